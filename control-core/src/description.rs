@@ -1,0 +1,1131 @@
+//! The machine file form: every thesis table with its source, in the table's own units
+//! (named in each field), and its one conversion to the SI [`Machine`].
+//!
+//! The file form derives `Deserialize` only; parsing TOML text and naming the file is the
+//! server's job. Validation reports the field path and the reason.
+
+use crate::kinematics::{DhChain, DhLink, Excavator, FellerBuncher, JointLimit};
+use crate::machine::{
+    Actuator, Arm, AxisGains, AxisMapping, Cylinder, DetentAxis, FourBar, JOYSTICK_AXES, Joint,
+    Joystick, LinkInertia, Linkage, Machine, Provenance, TaskCoordinate, TwoBar,
+};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use serde::Deserialize;
+use std::f64::consts::PI;
+
+const MM: f64 = 1e-3;
+const IN2_TO_M2: f64 = 0.0254 * 0.0254;
+/// Tables 6.7–6.11 give rotational stiffness in units of 100 N·m/rad.
+const HUNDRED_NM: f64 = 100.0;
+/// Tables 6.7 and 6.9 give rotational deadbands in units of 0.0001 rad.
+const HUNDRED_URAD: f64 = 1e-4;
+const KILO: f64 = 1e3;
+
+/// A field that failed validation.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct DescriptionError {
+    /// Path of the field, e.g. `joints[2].min_deg`.
+    pub field: String,
+    /// Why it is rejected.
+    pub reason: String,
+}
+
+fn fail<T>(field: impl Into<String>, reason: impl Into<String>) -> Result<T, DescriptionError> {
+    Err(DescriptionError {
+        field: field.into(),
+        reason: reason.into(),
+    })
+}
+
+fn finite(field: &str, value: f64) -> Result<f64, DescriptionError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        fail(field, format!("must be finite, got {value}"))
+    }
+}
+
+fn positive(field: &str, value: f64) -> Result<f64, DescriptionError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        fail(field, format!("must be a positive number, got {value}"))
+    }
+}
+
+fn non_negative(field: &str, value: f64) -> Result<f64, DescriptionError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(value)
+    } else {
+        fail(field, format!("must be zero or positive, got {value}"))
+    }
+}
+
+/// Machine class.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum MachineKind {
+    /// 4-DOF excavator, DH table 2.1.
+    Excavator,
+    /// 5-DOF feller-buncher, DH table 2.2.
+    FellerBuncher,
+}
+
+impl MachineKind {
+    fn dof(self) -> usize {
+        match self {
+            Self::Excavator => 4,
+            Self::FellerBuncher => 5,
+        }
+    }
+
+    fn task_coordinates(self) -> &'static [TaskCoordinate] {
+        use TaskCoordinate::*;
+        match self {
+            Self::Excavator => &[R, Theta, Z, BucketAngle],
+            Self::FellerBuncher => &[R, Theta, Z, Pitch, Roll],
+        }
+    }
+}
+
+/// A whole machine file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MachineFile {
+    /// Stable identifier: lower-case letters, digits and `-`.
+    pub id: String,
+    /// Human-readable name.
+    pub name: String,
+    /// Machine class.
+    pub kind: MachineKind,
+    /// One per joint, base to tip: DH row, limits, rate, home.
+    pub joints: Vec<JointFile>,
+    /// One per joint: mass properties of the link it moves.
+    pub links: Vec<LinkFile>,
+    /// One per joint: what drives it.
+    pub actuators: Vec<ActuatorFile>,
+    /// The maglev joystick.
+    pub joystick: JoystickFile,
+    /// Tables 6.7 / 6.9.
+    pub joystick_gains: JoystickGainsFile,
+    /// Tables 6.8 / 6.10.
+    pub force_saturation: ForceSaturationFile,
+    /// Table 6.11, where used.
+    #[serde(default)]
+    pub detent: Option<DetentFile>,
+    /// Joystick axes to task coordinates.
+    pub axis_map: AxisMapFile,
+}
+
+/// One DH row (standard convention, `Rz(θ) Tz(d) Tx(a) Rx(α)`) with its joint's limits.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointFile {
+    /// Joint name.
+    pub name: String,
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// aᵢ, mm.
+    pub a_mm: f64,
+    /// αᵢ, degrees.
+    pub alpha_deg: f64,
+    /// dᵢ, mm.
+    pub d_mm: f64,
+    /// Lower limit, degrees.
+    pub min_deg: f64,
+    /// Upper limit, degrees.
+    pub max_deg: f64,
+    /// Turns without end (limits ignored).
+    #[serde(default)]
+    pub continuous: bool,
+    /// Largest speed, degrees per second.
+    pub max_rate_deg_per_s: f64,
+    /// Rest angle, degrees.
+    pub home_deg: f64,
+}
+
+/// Mass properties of one link in its DH frame.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkFile {
+    /// The joint that moves this link.
+    pub joint: String,
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass in the link's DH frame, mm.
+    pub com_mm: [f64; 3],
+    /// Inertia about the centre of mass `[Ixx, Iyy, Izz, Ixy, Ixz, Iyz]`, kg·m².
+    pub inertia_kg_m2: [f64; 6],
+}
+
+/// What drives one joint: a swing motor, or a cylinder with a two-bar or four-bar linkage.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorFile {
+    /// The driven joint.
+    pub joint: String,
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed (dotted, e.g. `cylinder.count`).
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// A hydraulic swing motor.
+    pub swing_motor: Option<SwingMotorFile>,
+    /// A hydraulic cylinder.
+    pub cylinder: Option<CylinderFile>,
+    /// Two-bar linkage (fig 6.35).
+    pub two_bar: Option<TwoBarFile>,
+    /// Four-bar linkage (fig 6.36).
+    pub four_bar: Option<FourBarFile>,
+}
+
+/// A swing motor.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwingMotorFile {
+    /// Displacement, cm³ per motor revolution.
+    pub displacement_cm3_per_rev: f64,
+    /// Motor revolutions per swing revolution.
+    pub gear_ratio: f64,
+}
+
+/// Cylinder geometry: areas as table 6.3 gives them (in²; the rod area is the rod-side
+/// annulus) or diameters as table 6.4 does (mm; the rod side is the annulus between them).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CylinderFile {
+    /// Head-side area, in² (table 6.3).
+    pub head_area_in2: Option<f64>,
+    /// Rod-side area, in² (table 6.3).
+    pub rod_area_in2: Option<f64>,
+    /// Bore, mm (table 6.4).
+    pub head_diameter_mm: Option<f64>,
+    /// Rod diameter, mm (table 6.4).
+    pub rod_diameter_mm: Option<f64>,
+    /// Identical cylinders in parallel.
+    #[serde(default = "one")]
+    pub count: u32,
+    /// Pin-to-pin length retracted, mm.
+    pub min_length_mm: f64,
+    /// Pin-to-pin length extended, mm.
+    pub max_length_mm: f64,
+}
+
+fn one() -> u32 {
+    1
+}
+
+/// Two-bar linkage (tables 6.5, 6.6).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TwoBarFile {
+    /// Side a, mm.
+    pub a_mm: f64,
+    /// Side b, mm.
+    pub b_mm: f64,
+    /// β at joint angle zero, degrees.
+    pub beta_at_zero_deg: f64,
+    /// +1 or −1: β = β₀ + direction·θ.
+    pub beta_direction: i8,
+}
+
+/// Four-bar linkage (tables 6.5, 6.6), as published.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FourBarFile {
+    /// r1, mm.
+    pub r1_mm: f64,
+    /// r2, mm.
+    pub r2_mm: f64,
+    /// r3, mm.
+    pub r3_mm: f64,
+    /// r4, mm.
+    pub r4_mm: f64,
+    /// γ, rad (the tables give radians).
+    pub gamma_rad: f64,
+    /// α, rad (the tables give radians).
+    pub alpha_rad: f64,
+    /// L, mm.
+    #[serde(rename = "L_mm")]
+    pub l_mm: f64,
+    /// Joint angle at the linkage's zero, degrees.
+    pub theta_at_zero_deg: f64,
+}
+
+/// The maglev joystick's physical data.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JoystickFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// ± translation range, mm.
+    pub translation_range_mm: f64,
+    /// ± rotation range, degrees.
+    pub rotation_range_deg: f64,
+    /// Flotor mass, kg.
+    pub flotor_mass_kg: f64,
+    /// Flotor principal inertias, kg·m².
+    pub flotor_inertia_kg_m2: [f64; 3],
+}
+
+/// A translation row of tables 6.7 / 6.9.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationGainsFile {
+    /// Kp max, N/mm.
+    pub kp_max_n_per_mm: f64,
+    /// Kp nom, N/mm.
+    pub kp_nom_n_per_mm: f64,
+    /// Kp min, N/mm.
+    pub kp_min_n_per_mm: f64,
+    /// Kd, N/(mm/s).
+    pub kd_n_s_per_mm: f64,
+    /// Deadband, mm.
+    pub deadband_mm: f64,
+}
+
+/// A rotation row of tables 6.7 / 6.9.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationGainsFile {
+    /// Kp max, 100 N·m/rad.
+    pub kp_max_100nm_per_rad: f64,
+    /// Kp nom, 100 N·m/rad.
+    pub kp_nom_100nm_per_rad: f64,
+    /// Kp min, 100 N·m/rad.
+    pub kp_min_100nm_per_rad: f64,
+    /// Kd, 100 N·m/(rad/s).
+    pub kd_100nm_s_per_rad: f64,
+    /// Deadband, 0.0001 rad.
+    pub deadband_100urad: f64,
+}
+
+/// Tables 6.7 / 6.9.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JoystickGainsFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// X row.
+    pub x: TranslationGainsFile,
+    /// Y row.
+    pub y: TranslationGainsFile,
+    /// Z row.
+    pub z: TranslationGainsFile,
+    /// X rotation row.
+    pub rx: RotationGainsFile,
+    /// Y rotation row.
+    pub ry: RotationGainsFile,
+    /// Z rotation row.
+    pub rz: RotationGainsFile,
+}
+
+/// Tables 6.8 / 6.10 (whose header repeats "X Rotation" three times; the columns are the X,
+/// Y and Z rotations in order).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceSaturationFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// kN.
+    pub x_kn: f64,
+    /// kN.
+    pub y_kn: f64,
+    /// kN.
+    pub z_kn: f64,
+    /// kN·m.
+    pub rx_knm: f64,
+    /// kN·m.
+    pub ry_knm: f64,
+    /// kN·m.
+    pub rz_knm: f64,
+}
+
+/// A translation column of table 6.11.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TranslationDetentFile {
+    /// Force drop, N.
+    pub force_drop_n: f64,
+    /// Kp, N/mm.
+    pub kp_n_per_mm: f64,
+    /// Kp1, N/mm.
+    pub kp1_n_per_mm: f64,
+}
+
+/// A rotation column of table 6.11.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationDetentFile {
+    /// Force drop, N·m.
+    pub force_drop_nm: f64,
+    /// Kp, 100 N·m/rad.
+    pub kp_100nm_per_rad: f64,
+    /// Kp1, 100 N·m/rad.
+    pub kp1_100nm_per_rad: f64,
+}
+
+/// Table 6.11.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetentFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// X column.
+    pub x: TranslationDetentFile,
+    /// Y column.
+    pub y: TranslationDetentFile,
+    /// Z column.
+    pub z: TranslationDetentFile,
+    /// X rotation column.
+    pub rx: RotationDetentFile,
+    /// Y rotation column.
+    pub ry: RotationDetentFile,
+    /// Z rotation column.
+    pub rz: RotationDetentFile,
+}
+
+/// Joystick axes to task coordinates.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisMapFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// One entry per task coordinate.
+    pub map: Vec<AxisMapEntryFile>,
+}
+
+/// One joystick axis driving one task coordinate.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AxisMapEntryFile {
+    /// `x`, `y`, `z`, `rx`, `ry` or `rz`.
+    pub joystick_axis: String,
+    /// `r`, `theta`, `z`, `bucket_angle` (excavator), `pitch`, `roll` (feller-buncher).
+    pub task: String,
+    /// Rate at full deflection for `r` and `z`, m/s (negative inverts).
+    pub full_scale_rate_m_per_s: Option<f64>,
+    /// Rate at full deflection for the angles, degrees per second (negative inverts).
+    pub full_scale_rate_deg_per_s: Option<f64>,
+}
+
+fn provenance(
+    section: String,
+    source: &str,
+    assumed: &[String],
+) -> Result<Provenance, DescriptionError> {
+    if source.trim().is_empty() {
+        return fail(
+            format!("{section}.source"),
+            "must name the thesis table or say `assumed: …`",
+        );
+    }
+    for (i, name) in assumed.iter().enumerate() {
+        if name.trim().is_empty() {
+            return fail(format!("{section}.assumed[{i}]"), "must name a field");
+        }
+    }
+    Ok(Provenance {
+        section,
+        source: source.to_owned(),
+        assumed: assumed.to_vec(),
+    })
+}
+
+impl MachineFile {
+    /// Validates every field and converts to SI once.
+    pub fn into_machine(self) -> Result<Machine, DescriptionError> {
+        let mut sources = Vec::new();
+        if self.id.is_empty()
+            || !self
+                .id
+                .chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+        {
+            return fail(
+                "id",
+                format!(
+                    "must be lower-case letters, digits and '-', got {:?}",
+                    self.id
+                ),
+            );
+        }
+        if self.name.trim().is_empty() {
+            return fail("name", "must not be empty");
+        }
+        let dof = self.kind.dof();
+        if self.joints.len() != dof {
+            return fail(
+                "joints",
+                format!(
+                    "a {:?} has {dof} joints, the file lists {}",
+                    self.kind,
+                    self.joints.len()
+                ),
+            );
+        }
+        let (joints, dh) = self.convert_joints(&mut sources)?;
+        let arm = build_arm(self.kind, &dh, &joints)?;
+        let links = self.convert_links(&joints, &mut sources)?;
+        let actuators = self.convert_actuators(&joints, &mut sources)?;
+        let joystick = self.convert_joystick(&mut sources)?;
+        let force_saturation = self.convert_saturation(&mut sources)?;
+        let axis_map = self.convert_axis_map(&joystick, &mut sources)?;
+        Ok(Machine {
+            id: self.id,
+            name: self.name,
+            arm,
+            joints,
+            links,
+            actuators,
+            joystick,
+            force_saturation,
+            axis_map,
+            provenance: sources,
+        })
+    }
+
+    fn convert_joints(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<(Vec<Joint>, Vec<DhLink>), DescriptionError> {
+        let mut joints = Vec::with_capacity(self.joints.len());
+        let mut dh = Vec::with_capacity(self.joints.len());
+        for (i, j) in self.joints.iter().enumerate() {
+            let at = |field: &str| format!("joints[{i}].{field}");
+            sources.push(provenance(format!("joints[{i}]"), &j.source, &j.assumed)?);
+            if j.name.trim().is_empty() {
+                return fail(at("name"), "must not be empty");
+            }
+            if self.joints[..i].iter().any(|other| other.name == j.name) {
+                return fail(at("name"), format!("duplicate joint name {:?}", j.name));
+            }
+            dh.push(DhLink {
+                a_m: finite(&at("a_mm"), j.a_mm)? * MM,
+                alpha_rad: finite(&at("alpha_deg"), j.alpha_deg)?.to_radians(),
+                d_m: finite(&at("d_mm"), j.d_mm)? * MM,
+            });
+            let (min, max) = (
+                finite(&at("min_deg"), j.min_deg)?,
+                finite(&at("max_deg"), j.max_deg)?,
+            );
+            if min >= max {
+                return fail(
+                    at("max_deg"),
+                    format!("must exceed min_deg ({min}), got {max}"),
+                );
+            }
+            if !j.continuous && max - min > 360.0 {
+                return fail(
+                    at("max_deg"),
+                    "a bounded joint's range must not exceed 360°; set `continuous = true`",
+                );
+            }
+            let home = finite(&at("home_deg"), j.home_deg)?;
+            if !j.continuous && !(min..=max).contains(&home) {
+                return fail(
+                    at("home_deg"),
+                    format!("{home}° is outside the limits {min}° to {max}°"),
+                );
+            }
+            joints.push(Joint {
+                name: j.name.clone(),
+                limit: JointLimit {
+                    min_rad: min.to_radians(),
+                    max_rad: max.to_radians(),
+                    continuous: j.continuous,
+                },
+                max_rate_rad_per_s: positive(&at("max_rate_deg_per_s"), j.max_rate_deg_per_s)?
+                    .to_radians(),
+                home_rad: home.to_radians(),
+            });
+        }
+        Ok((joints, dh))
+    }
+
+    fn convert_links(
+        &self,
+        joints: &[Joint],
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Vec<LinkInertia>, DescriptionError> {
+        if self.links.len() != joints.len() {
+            return fail(
+                "links",
+                format!(
+                    "needs one entry per joint ({}), got {}",
+                    joints.len(),
+                    self.links.len()
+                ),
+            );
+        }
+        let mut links = Vec::with_capacity(joints.len());
+        for (i, (link, joint)) in self.links.iter().zip(joints).enumerate() {
+            let at = |field: &str| format!("links[{i}].{field}");
+            sources.push(provenance(
+                format!("links[{i}]"),
+                &link.source,
+                &link.assumed,
+            )?);
+            if link.joint != joint.name {
+                return fail(
+                    at("joint"),
+                    format!(
+                        "entry {i} must be for joint {:?}, got {:?}",
+                        joint.name, link.joint
+                    ),
+                );
+            }
+            let mass_kg = positive(&at("mass_kg"), link.mass_kg)?;
+            let com = link.com_mm;
+            for (k, c) in com.iter().enumerate() {
+                finite(&at(&format!("com_mm[{k}]")), *c)?;
+            }
+            let [ixx, iyy, izz, ixy, ixz, iyz] = link.inertia_kg_m2;
+            for (k, v) in link.inertia_kg_m2.iter().enumerate() {
+                finite(&at(&format!("inertia_kg_m2[{k}]")), *v)?;
+            }
+            #[rustfmt::skip]
+            let inertia = Matrix3::new(
+                ixx, ixy, ixz,
+                ixy, iyy, iyz,
+                ixz, iyz, izz,
+            );
+            let mut principal = SymmetricEigen::new(inertia).eigenvalues;
+            principal.as_mut_slice().sort_by(f64::total_cmp);
+            let [small, middle, large] = [principal[0], principal[1], principal[2]];
+            if small <= 0.0 || small + middle < large * (1.0 - 1e-9) {
+                return fail(
+                    at("inertia_kg_m2"),
+                    format!(
+                        "not a physical inertia: principal moments {small:.4}, {middle:.4}, {large:.4} kg·m² \
+                         must be positive and obey the triangle inequality"
+                    ),
+                );
+            }
+            links.push(LinkInertia {
+                mass_kg,
+                com_in_link_m: Vector3::new(com[0], com[1], com[2]) * MM,
+                inertia_about_com_kg_m2: inertia,
+            });
+        }
+        Ok(links)
+    }
+
+    fn convert_actuators(
+        &self,
+        joints: &[Joint],
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Vec<Actuator>, DescriptionError> {
+        if self.actuators.len() != joints.len() {
+            return fail(
+                "actuators",
+                format!(
+                    "needs one entry per joint ({}), got {}",
+                    joints.len(),
+                    self.actuators.len()
+                ),
+            );
+        }
+        let mut actuators = Vec::with_capacity(joints.len());
+        for (i, (a, joint)) in self.actuators.iter().zip(joints).enumerate() {
+            let at = |field: &str| format!("actuators[{i}].{field}");
+            sources.push(provenance(
+                format!("actuators[{i}]"),
+                &a.source,
+                &a.assumed,
+            )?);
+            if a.joint != joint.name {
+                return fail(
+                    at("joint"),
+                    format!(
+                        "entry {i} must be for joint {:?}, got {:?}",
+                        joint.name, a.joint
+                    ),
+                );
+            }
+            let actuator = match (&a.swing_motor, &a.cylinder) {
+                (Some(motor), None) => {
+                    if a.two_bar.is_some() || a.four_bar.is_some() {
+                        return fail(at("swing_motor"), "a swing motor has no linkage");
+                    }
+                    let displacement = positive(
+                        &at("swing_motor.displacement_cm3_per_rev"),
+                        motor.displacement_cm3_per_rev,
+                    )?;
+                    Actuator::SwingMotor {
+                        displacement_m3_per_rad: displacement * 1e-6 / (2.0 * PI),
+                        gear_ratio: positive(&at("swing_motor.gear_ratio"), motor.gear_ratio)?,
+                    }
+                }
+                (None, Some(cylinder)) => Actuator::Cylinder {
+                    cylinder: convert_cylinder(cylinder, &at)?,
+                    linkage: convert_linkage(a, &at)?,
+                },
+                _ => {
+                    return fail(
+                        at("cylinder"),
+                        "give exactly one of `swing_motor` and `cylinder`",
+                    );
+                }
+            };
+            actuators.push(actuator);
+        }
+        Ok(actuators)
+    }
+
+    fn convert_joystick(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Joystick, DescriptionError> {
+        let j = &self.joystick;
+        sources.push(provenance("joystick".into(), &j.source, &j.assumed)?);
+        let g = &self.joystick_gains;
+        sources.push(provenance("joystick_gains".into(), &g.source, &g.assumed)?);
+        let gains = [
+            translation_gains("joystick_gains.x", &g.x)?,
+            translation_gains("joystick_gains.y", &g.y)?,
+            translation_gains("joystick_gains.z", &g.z)?,
+            rotation_gains("joystick_gains.rx", &g.rx)?,
+            rotation_gains("joystick_gains.ry", &g.ry)?,
+            rotation_gains("joystick_gains.rz", &g.rz)?,
+        ];
+        let detent = match &self.detent {
+            None => None,
+            Some(d) => {
+                sources.push(provenance("detent".into(), &d.source, &d.assumed)?);
+                let t = |name: &str, f: &TranslationDetentFile| {
+                    (
+                        name.to_owned(),
+                        f.force_drop_n,
+                        f.kp_n_per_mm * KILO,
+                        f.kp1_n_per_mm * KILO,
+                    )
+                };
+                let r = |name: &str, f: &RotationDetentFile| {
+                    (
+                        name.to_owned(),
+                        f.force_drop_nm,
+                        f.kp_100nm_per_rad * HUNDRED_NM,
+                        f.kp1_100nm_per_rad * HUNDRED_NM,
+                    )
+                };
+                let rows = [
+                    t("x", &d.x),
+                    t("y", &d.y),
+                    t("z", &d.z),
+                    r("rx", &d.rx),
+                    r("ry", &d.ry),
+                    r("rz", &d.rz),
+                ];
+                let mut out = [DetentAxis {
+                    force_drop: 0.0,
+                    kp: 0.0,
+                    kp1: 0.0,
+                }; 6];
+                for (k, (axis, drop, kp, kp1)) in rows.into_iter().enumerate() {
+                    let at = |field: &str| format!("detent.{axis}.{field}");
+                    let (drop_name, kp_name, kp1_name) = if k < 3 {
+                        ("force_drop_n", "kp_n_per_mm", "kp1_n_per_mm")
+                    } else {
+                        ("force_drop_nm", "kp_100nm_per_rad", "kp1_100nm_per_rad")
+                    };
+                    let drop = non_negative(&at(drop_name), drop)?;
+                    let kp = positive(&at(kp_name), kp)?;
+                    let kp1 = positive(&at(kp1_name), kp1)?;
+                    if kp1 > kp {
+                        return fail(
+                            at(kp1_name),
+                            "the outer slope must not exceed the inner slope kp (fig 6.51)",
+                        );
+                    }
+                    let edge_force = kp * gains[k].deadband;
+                    if drop > edge_force {
+                        return fail(
+                            at(drop_name),
+                            format!(
+                                "the drop {drop} exceeds the force at the deadband edge, kp·deadband = {edge_force}"
+                            ),
+                        );
+                    }
+                    out[k] = DetentAxis {
+                        force_drop: drop,
+                        kp,
+                        kp1,
+                    };
+                }
+                Some(out)
+            }
+        };
+        let inertia = j.flotor_inertia_kg_m2;
+        for (k, v) in inertia.iter().enumerate() {
+            positive(&format!("joystick.flotor_inertia_kg_m2[{k}]"), *v)?;
+        }
+        Ok(Joystick {
+            translation_range_m: positive("joystick.translation_range_mm", j.translation_range_mm)?
+                * MM,
+            rotation_range_rad: positive("joystick.rotation_range_deg", j.rotation_range_deg)?
+                .to_radians(),
+            flotor_mass_kg: positive("joystick.flotor_mass_kg", j.flotor_mass_kg)?,
+            flotor_inertia_kg_m2: Vector3::from(inertia),
+            gains,
+            detent,
+        })
+    }
+
+    fn convert_saturation(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<[f64; 6], DescriptionError> {
+        let s = &self.force_saturation;
+        sources.push(provenance(
+            "force_saturation".into(),
+            &s.source,
+            &s.assumed,
+        )?);
+        Ok([
+            positive("force_saturation.x_kn", s.x_kn)? * KILO,
+            positive("force_saturation.y_kn", s.y_kn)? * KILO,
+            positive("force_saturation.z_kn", s.z_kn)? * KILO,
+            positive("force_saturation.rx_knm", s.rx_knm)? * KILO,
+            positive("force_saturation.ry_knm", s.ry_knm)? * KILO,
+            positive("force_saturation.rz_knm", s.rz_knm)? * KILO,
+        ])
+    }
+
+    fn convert_axis_map(
+        &self,
+        joystick: &Joystick,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Vec<AxisMapping>, DescriptionError> {
+        let m = &self.axis_map;
+        sources.push(provenance("axis_map".into(), &m.source, &m.assumed)?);
+        let coordinates = self.kind.task_coordinates();
+        let mut out: Vec<AxisMapping> = Vec::with_capacity(m.map.len());
+        for (i, entry) in m.map.iter().enumerate() {
+            let at = |field: &str| format!("axis_map.map[{i}].{field}");
+            let Some(axis) = JOYSTICK_AXES.iter().position(|a| *a == entry.joystick_axis) else {
+                return fail(
+                    at("joystick_axis"),
+                    format!("{:?} is not one of {JOYSTICK_AXES:?}", entry.joystick_axis),
+                );
+            };
+            let Some(task) = coordinates.iter().copied().find(|c| c.name() == entry.task) else {
+                let names: Vec<_> = coordinates.iter().map(|c| c.name()).collect();
+                return fail(
+                    at("task"),
+                    format!(
+                        "{:?} is not a task coordinate of a {:?}: {names:?}",
+                        entry.task, self.kind
+                    ),
+                );
+            };
+            let rate = match (
+                task.is_linear(),
+                entry.full_scale_rate_m_per_s,
+                entry.full_scale_rate_deg_per_s,
+            ) {
+                (true, Some(rate), None) => finite(&at("full_scale_rate_m_per_s"), rate)?,
+                (false, None, Some(rate)) => {
+                    finite(&at("full_scale_rate_deg_per_s"), rate)?.to_radians()
+                }
+                (true, _, _) => {
+                    return fail(
+                        at("full_scale_rate_m_per_s"),
+                        format!(
+                            "{} is a length: give only full_scale_rate_m_per_s",
+                            task.name()
+                        ),
+                    );
+                }
+                (false, _, _) => {
+                    return fail(
+                        at("full_scale_rate_deg_per_s"),
+                        format!(
+                            "{} is an angle: give only full_scale_rate_deg_per_s",
+                            task.name()
+                        ),
+                    );
+                }
+            };
+            if rate == 0.0 {
+                let unit = if task.is_linear() {
+                    "full_scale_rate_m_per_s"
+                } else {
+                    "full_scale_rate_deg_per_s"
+                };
+                return fail(at(unit), "must not be zero");
+            }
+            if out.iter().any(|o| o.joystick_axis == axis) {
+                return fail(
+                    at("joystick_axis"),
+                    format!("axis {:?} is mapped twice", entry.joystick_axis),
+                );
+            }
+            if out.iter().any(|o| o.task == task) {
+                return fail(at("task"), format!("{:?} is mapped twice", entry.task));
+            }
+            let range = if axis < 3 {
+                joystick.translation_range_m
+            } else {
+                joystick.rotation_range_rad
+            };
+            if joystick.gains[axis].deadband >= range {
+                return fail(
+                    at("joystick_axis"),
+                    format!(
+                        "axis {:?} cannot command: its deadband is not smaller than its range",
+                        entry.joystick_axis
+                    ),
+                );
+            }
+            out.push(AxisMapping {
+                joystick_axis: axis,
+                task,
+                full_scale_rate: rate,
+            });
+        }
+        if let Some(missing) = coordinates
+            .iter()
+            .find(|c| !out.iter().any(|o| o.task == **c))
+        {
+            return fail(
+                "axis_map.map",
+                format!("no joystick axis commands {:?}", missing.name()),
+            );
+        }
+        Ok(out)
+    }
+}
+
+fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, DescriptionError> {
+    let limits: Vec<JointLimit> = joints.iter().map(|j| j.limit).collect();
+    let structure = |reason: &str| {
+        fail(
+            "joints",
+            format!("{reason}; the closed-form inverse kinematics needs it"),
+        )
+    };
+    match kind {
+        MachineKind::Excavator => {
+            let (Ok(links), Ok(limits)) = (
+                <[DhLink; 4]>::try_from(dh),
+                <[JointLimit; 4]>::try_from(limits.as_slice()),
+            ) else {
+                return structure("an excavator has 4 joints");
+            };
+            Excavator::new(DhChain { links }, limits)
+                .map(Arm::Excavator)
+                .or_else(|e| structure(e))
+        }
+        MachineKind::FellerBuncher => {
+            let (Ok(links), Ok(limits)) = (
+                <[DhLink; 5]>::try_from(dh),
+                <[JointLimit; 5]>::try_from(limits.as_slice()),
+            ) else {
+                return structure("a feller-buncher has 5 joints");
+            };
+            FellerBuncher::new(DhChain { links }, limits)
+                .map(Arm::FellerBuncher)
+                .or_else(|e| structure(e))
+        }
+    }
+}
+
+fn convert_cylinder(
+    c: &CylinderFile,
+    at: &dyn Fn(&str) -> String,
+) -> Result<Cylinder, DescriptionError> {
+    let (head_area_m2, rod_area_m2) = match (
+        c.head_area_in2,
+        c.rod_area_in2,
+        c.head_diameter_mm,
+        c.rod_diameter_mm,
+    ) {
+        (Some(head), Some(rod), None, None) => {
+            let head = positive(&at("cylinder.head_area_in2"), head)?;
+            let rod = positive(&at("cylinder.rod_area_in2"), rod)?;
+            if rod >= head {
+                return fail(
+                    at("cylinder.rod_area_in2"),
+                    format!(
+                        "the rod-side annulus ({rod} in²) must be smaller than the head area ({head} in²)"
+                    ),
+                );
+            }
+            (head * IN2_TO_M2, rod * IN2_TO_M2)
+        }
+        (None, None, Some(bore), Some(rod)) => {
+            let bore = positive(&at("cylinder.head_diameter_mm"), bore)? * MM;
+            let rod = positive(&at("cylinder.rod_diameter_mm"), rod)? * MM;
+            if rod >= bore {
+                return fail(
+                    at("cylinder.rod_diameter_mm"),
+                    "the rod must be thinner than the bore",
+                );
+            }
+            (PI / 4.0 * bore * bore, PI / 4.0 * (bore * bore - rod * rod))
+        }
+        _ => {
+            return fail(
+                at("cylinder"),
+                "give either head_area_in2 and rod_area_in2 (table 6.3) or head_diameter_mm and rod_diameter_mm (table 6.4)",
+            );
+        }
+    };
+    if c.count == 0 {
+        return fail(at("cylinder.count"), "must be at least 1");
+    }
+    let min_length_m = positive(&at("cylinder.min_length_mm"), c.min_length_mm)? * MM;
+    let max_length_m = positive(&at("cylinder.max_length_mm"), c.max_length_mm)? * MM;
+    if max_length_m <= min_length_m {
+        return fail(at("cylinder.max_length_mm"), "must exceed min_length_mm");
+    }
+    Ok(Cylinder {
+        head_area_m2,
+        rod_area_m2,
+        count: c.count,
+        min_length_m,
+        max_length_m,
+    })
+}
+
+fn convert_linkage(
+    a: &ActuatorFile,
+    at: &dyn Fn(&str) -> String,
+) -> Result<Linkage, DescriptionError> {
+    match (&a.two_bar, &a.four_bar) {
+        (Some(t), None) => {
+            if t.beta_direction != 1 && t.beta_direction != -1 {
+                return fail(
+                    at("two_bar.beta_direction"),
+                    format!("must be 1 or -1, got {}", t.beta_direction),
+                );
+            }
+            Ok(Linkage::TwoBar(TwoBar {
+                a_m: positive(&at("two_bar.a_mm"), t.a_mm)? * MM,
+                b_m: positive(&at("two_bar.b_mm"), t.b_mm)? * MM,
+                beta_at_zero_rad: finite(&at("two_bar.beta_at_zero_deg"), t.beta_at_zero_deg)?
+                    .to_radians(),
+                beta_direction: f64::from(t.beta_direction),
+            }))
+        }
+        (None, Some(f)) => Ok(Linkage::FourBar(FourBar {
+            r_m: [
+                positive(&at("four_bar.r1_mm"), f.r1_mm)? * MM,
+                positive(&at("four_bar.r2_mm"), f.r2_mm)? * MM,
+                positive(&at("four_bar.r3_mm"), f.r3_mm)? * MM,
+                positive(&at("four_bar.r4_mm"), f.r4_mm)? * MM,
+            ],
+            gamma_rad: finite(&at("four_bar.gamma_rad"), f.gamma_rad)?,
+            alpha_rad: finite(&at("four_bar.alpha_rad"), f.alpha_rad)?,
+            l_m: positive(&at("four_bar.L_mm"), f.l_mm)? * MM,
+            theta_at_zero_rad: finite(&at("four_bar.theta_at_zero_deg"), f.theta_at_zero_deg)?
+                .to_radians(),
+        })),
+        _ => fail(
+            at("two_bar"),
+            "a cylinder needs exactly one of `two_bar` and `four_bar`",
+        ),
+    }
+}
+
+fn gains(
+    section: &str,
+    names: [&str; 5],
+    raw: [f64; 5],
+    scale: [f64; 5],
+) -> Result<AxisGains, DescriptionError> {
+    let mut v = [0.0; 5];
+    for k in 0..5 {
+        v[k] = non_negative(&format!("{section}.{}", names[k]), raw[k])? * scale[k];
+    }
+    let [kp_max, kp_nom, kp_min, kd, deadband] = v;
+    if kp_min <= 0.0 {
+        return fail(
+            format!("{section}.{}", names[2]),
+            "must be positive: Theorem 4-2 needs K_min > 0",
+        );
+    }
+    if !(kp_min <= kp_nom && kp_nom <= kp_max) {
+        return fail(
+            format!("{section}.{}", names[1]),
+            "needs kp_min ≤ kp_nom ≤ kp_max",
+        );
+    }
+    Ok(AxisGains {
+        kp_max,
+        kp_nom,
+        kp_min,
+        kd,
+        deadband,
+    })
+}
+
+fn translation_gains(
+    section: &str,
+    g: &TranslationGainsFile,
+) -> Result<AxisGains, DescriptionError> {
+    gains(
+        section,
+        [
+            "kp_max_n_per_mm",
+            "kp_nom_n_per_mm",
+            "kp_min_n_per_mm",
+            "kd_n_s_per_mm",
+            "deadband_mm",
+        ],
+        [
+            g.kp_max_n_per_mm,
+            g.kp_nom_n_per_mm,
+            g.kp_min_n_per_mm,
+            g.kd_n_s_per_mm,
+            g.deadband_mm,
+        ],
+        [KILO, KILO, KILO, KILO, MM],
+    )
+}
+
+fn rotation_gains(section: &str, g: &RotationGainsFile) -> Result<AxisGains, DescriptionError> {
+    gains(
+        section,
+        [
+            "kp_max_100nm_per_rad",
+            "kp_nom_100nm_per_rad",
+            "kp_min_100nm_per_rad",
+            "kd_100nm_s_per_rad",
+            "deadband_100urad",
+        ],
+        [
+            g.kp_max_100nm_per_rad,
+            g.kp_nom_100nm_per_rad,
+            g.kp_min_100nm_per_rad,
+            g.kd_100nm_s_per_rad,
+            g.deadband_100urad,
+        ],
+        [HUNDRED_NM, HUNDRED_NM, HUNDRED_NM, HUNDRED_NM, HUNDRED_URAD],
+    )
+}

@@ -1,0 +1,142 @@
+//! The arm-plane problem that the excavator and the feller-buncher share: boom, stick and a
+//! last link in the vertical plane of the swing, solved in closed form (thesis 2.3, 2.6, 2.25).
+//!
+//! ```text
+//!            stick end (O3)
+//!        a2 /  \ a3          θ2: boom from the swing plane's horizontal X1
+//!          /    \            θ3: stick relative to the boom (elbow up: θ3 < 0)
+//!  O1 ----●      ● tool      θ2+θ3+θ4: the last link's angle from X1
+//!   a1   joint 2
+//! ```
+
+use super::error::KinematicsError;
+
+/// Reach tolerance, m: a wrist this far outside the annulus is clamped onto it (FK then
+/// misses by at most this much); farther is unreachable.
+const REACH_TOLERANCE_M: f64 = 1e-10;
+
+/// The planar chain behind joint 1: boom foot offset a1, boom a2, stick a3, m.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmPlane {
+    /// Boom foot distance from the swing axis along X1, m.
+    pub a1_m: f64,
+    /// Boom length (joint 2 to joint 3), m.
+    pub a2_m: f64,
+    /// Stick length (joint 3 to the stick end O3), m.
+    pub a3_m: f64,
+}
+
+impl ArmPlane {
+    /// Both elbow solutions `[θ2, θ3, θ4]` that put the tool point at `(radial_m, height_m)`
+    /// in the arm plane (radial from the swing axis along X1, height along Y1 = Z0) with the
+    /// last link at `link_angle_rad` = θ2+θ3+θ4. The tool point is `(dx, dy)` from the stick
+    /// end in the last link's frame (2.5); the elbow-up solution (θ3 ≤ 0, the thesis's
+    /// θ3 = −(π−α)) comes first.
+    ///
+    /// With c = cos θ3 = (l² − a2² − a3²)/(2·a2·a3), sin θ3 = ∓√((1−c)(1+c)) is computed from
+    /// the factored differences of squares, and θ2 = atan2(z, x) − atan2(a3·s3, a2 + a3·c3),
+    /// which is (2.3)'s β + γ written with atan2 for every quadrant.
+    pub fn solve(
+        &self,
+        radial_m: f64,
+        height_m: f64,
+        link_angle_rad: f64,
+        tool_offset_m: [f64; 2],
+    ) -> Result<[[f64; 3]; 2], KinematicsError> {
+        let (s, c) = link_angle_rad.sin_cos();
+        let [dx, dy] = tool_offset_m;
+        // Stick end O3 relative to joint 2.
+        let x = radial_m - (dx * c - dy * s) - self.a1_m;
+        let z = height_m - (dx * s + dy * c);
+        let l = x.hypot(z);
+        let (a2, a3) = (self.a2_m, self.a3_m);
+        let (near, far) = ((a2 - a3).abs(), a2 + a3);
+        if !(l >= near - REACH_TOLERANCE_M && l <= far + REACH_TOLERANCE_M) {
+            return Err(KinematicsError::Unreachable {
+                quantity: "distance from the boom foot to the stick end",
+                value_m: l,
+                min_m: near,
+                max_m: far,
+            });
+        }
+        if l == 0.0 {
+            return Err(KinematicsError::Ambiguous {
+                reason: "the stick end is on the boom foot, the boom angle is free",
+            });
+        }
+        let denominator = 2.0 * a2 * a3;
+        let cos3 = (l * l - a2 * a2 - a3 * a3) / denominator;
+        let product = ((far - l) * (far + l)).max(0.0) * ((l - near) * (l + near)).max(0.0);
+        let sin3 = product.sqrt() / denominator;
+        let cos3 = cos3.clamp(-1.0, 1.0);
+        let to_wrist = z.atan2(x);
+        let mut out = [[0.0; 3]; 2];
+        for (solution, sin3) in out.iter_mut().zip([-sin3, sin3]) {
+            let theta3 = sin3.atan2(cos3);
+            let theta2 = to_wrist - (a3 * sin3).atan2(a2 + a3 * cos3);
+            *solution = [theta2, theta3, link_angle_rad - theta2 - theta3];
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_elbows_reach_the_point() {
+        let arm = ArmPlane {
+            a1_m: 0.3,
+            a2_m: 5.0,
+            a3_m: 2.5,
+        };
+        let (r, z, phi, offset) = (4.0, 1.0, -0.7, [1.4, 0.2]);
+        for [t2, t3, t4] in arm.solve(r, z, phi, offset).unwrap() {
+            let (t23, t234) = (t2 + t3, t2 + t3 + t4);
+            let x = arm.a1_m + arm.a2_m * t2.cos() + arm.a3_m * t23.cos() + offset[0] * t234.cos()
+                - offset[1] * t234.sin();
+            let y = arm.a2_m * t2.sin()
+                + arm.a3_m * t23.sin()
+                + offset[0] * t234.sin()
+                + offset[1] * t234.cos();
+            assert!((x - r).abs() < 1e-12 && (y - z).abs() < 1e-12);
+            assert!((t234 - phi).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn out_of_reach_is_reported_with_numbers() {
+        let arm = ArmPlane {
+            a1_m: 0.0,
+            a2_m: 2.0,
+            a3_m: 1.0,
+        };
+        let error = arm.solve(3.5, 0.0, 0.0, [0.0, 0.0]).unwrap_err();
+        assert_eq!(
+            error,
+            KinematicsError::Unreachable {
+                quantity: "distance from the boom foot to the stick end",
+                value_m: 3.5,
+                min_m: 1.0,
+                max_m: 3.0
+            }
+        );
+        assert!(
+            arm.solve(0.5, 0.0, 0.0, [0.0, 0.0]).is_err(),
+            "inside the inner radius"
+        );
+        assert!(arm.solve(f64::NAN, 0.0, 0.0, [0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn full_stretch_has_one_elbow() {
+        let arm = ArmPlane {
+            a1_m: 0.0,
+            a2_m: 2.0,
+            a3_m: 1.0,
+        };
+        let [up, down] = arm.solve(3.0, 0.0, 0.0, [0.0, 0.0]).unwrap();
+        assert!(up.iter().zip(&down).all(|(a, b)| (a - b).abs() < 1e-7));
+    }
+}

@@ -1,0 +1,245 @@
+//! Fixed-capacity sets of inverse-kinematics candidates, joint limits and the selector.
+
+use super::error::KinematicsError;
+use std::f64::consts::{PI, TAU};
+
+/// At most this many candidates: two swing branches × two tilt branches × two elbows.
+pub const MAX_SOLUTIONS: usize = 8;
+
+/// Joint-space distance below which two candidates are the same solution, rad.
+const SAME_SOLUTION_RAD: f64 = 1e-12;
+/// Slack allowed at a joint limit, rad.
+const LIMIT_SLACK_RAD: f64 = 1e-12;
+
+/// Range of motion of one revolute joint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointLimit {
+    /// Lower limit, rad.
+    pub min_rad: f64,
+    /// Upper limit, rad.
+    pub max_rad: f64,
+    /// A joint that turns without end (a swing on a slewing ring); its limits are ignored
+    /// and its angle is taken nearest to the seed.
+    pub continuous: bool,
+}
+
+impl JointLimit {
+    /// `angle + 2πk` nearest to `reference`.
+    fn nearest_turn(angle_rad: f64, reference_rad: f64) -> f64 {
+        angle_rad + TAU * ((reference_rad - angle_rad) / TAU).round()
+    }
+
+    /// The representative of `angle_rad` (mod 2π) that lies within the limits, if any, else
+    /// the one nearest to `reference_rad`; `true` when it is within the limits.
+    fn place(&self, angle_rad: f64, reference_rad: f64) -> (f64, bool) {
+        if self.continuous {
+            return (Self::nearest_turn(angle_rad, reference_rad), true);
+        }
+        let within =
+            |a: f64| a >= self.min_rad - LIMIT_SLACK_RAD && a <= self.max_rad + LIMIT_SLACK_RAD;
+        let near = Self::nearest_turn(angle_rad, reference_rad);
+        if within(near) {
+            return (near, true);
+        }
+        let low = self.min_rad + (angle_rad - self.min_rad).rem_euclid(TAU);
+        for candidate in [low - TAU, low, low + TAU] {
+            if within(candidate) {
+                return (candidate, true);
+            }
+        }
+        (near, false)
+    }
+
+    /// How far outside the limits `angle_rad` is, rad (0 inside).
+    fn violation(&self, angle_rad: f64) -> f64 {
+        if self.continuous {
+            0.0
+        } else {
+            (self.min_rad - angle_rad)
+                .max(angle_rad - self.max_rad)
+                .max(0.0)
+        }
+    }
+}
+
+/// Up to [`MAX_SOLUTIONS`] joint vectors, on the stack.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solutions<const N: usize> {
+    joints: [[f64; N]; MAX_SOLUTIONS],
+    len: usize,
+}
+
+impl<const N: usize> Default for Solutions<N> {
+    fn default() -> Self {
+        Self {
+            joints: [[0.0; N]; MAX_SOLUTIONS],
+            len: 0,
+        }
+    }
+}
+
+impl<const N: usize> Solutions<N> {
+    /// The candidates, selected first once [`Solutions::select`] has run.
+    pub fn as_slice(&self) -> &[[f64; N]] {
+        &self.joints[..self.len]
+    }
+
+    /// Number of candidates.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// `true` when there is none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The first (after selection: the selected) candidate.
+    pub fn first(&self) -> Option<&[f64; N]> {
+        self.as_slice().first()
+    }
+
+    /// Adds a candidate unless it duplicates one already held (or the set is full).
+    pub(crate) fn push(&mut self, q_rad: [f64; N]) {
+        let duplicate = self.as_slice().iter().any(|held| {
+            held.iter()
+                .zip(&q_rad)
+                .all(|(a, b)| wrapped_difference(*a, *b).abs() <= SAME_SOLUTION_RAD)
+        });
+        if !duplicate && self.len < MAX_SOLUTIONS {
+            self.joints[self.len] = q_rad;
+            self.len += 1;
+        }
+    }
+
+    /// The selector: places every angle in its joint's range (continuous joints nearest to
+    /// the seed), drops candidates outside the limits unless `ignore_limits`, and orders the
+    /// rest by squared joint-space distance to `seed_rad`, nearest first.
+    ///
+    /// Fails with [`KinematicsError::JointLimits`] (numbers of the least-violating candidate)
+    /// when limits remove every candidate.
+    pub fn select(
+        mut self,
+        limits: &[JointLimit; N],
+        seed_rad: &[f64; N],
+        ignore_limits: bool,
+    ) -> Result<Self, KinematicsError> {
+        let mut kept = Self::default();
+        let mut least_violation: Option<(f64, KinematicsError)> = None;
+        for q in &mut self.joints[..self.len] {
+            let mut inside = true;
+            for i in 0..N {
+                let (angle, ok) = limits[i].place(q[i], seed_rad[i]);
+                q[i] = angle;
+                inside &= ok;
+            }
+            if inside || ignore_limits {
+                kept.push(*q);
+                continue;
+            }
+            let total: f64 = (0..N).map(|i| limits[i].violation(q[i])).sum();
+            if least_violation.is_none_or(|(best, _)| total < best) {
+                let i = (0..N)
+                    .find(|&i| limits[i].violation(q[i]) > 0.0)
+                    .unwrap_or(0);
+                let error = KinematicsError::JointLimits {
+                    joint_index: i,
+                    value_rad: q[i],
+                    min_rad: limits[i].min_rad,
+                    max_rad: limits[i].max_rad,
+                };
+                least_violation = Some((total, error));
+            }
+        }
+        if kept.is_empty() {
+            if let Some((_, error)) = least_violation {
+                return Err(error);
+            }
+        }
+        let distance =
+            |q: &[f64; N]| -> f64 { q.iter().zip(seed_rad).map(|(a, b)| (a - b) * (a - b)).sum() };
+        // Insertion sort: at most eight entries, no allocation, stable.
+        let slice = &mut kept.joints[..kept.len];
+        for i in 1..slice.len() {
+            let mut j = i;
+            while j > 0 && distance(&slice[j]) < distance(&slice[j - 1]) {
+                slice.swap(j, j - 1);
+                j -= 1;
+            }
+        }
+        Ok(kept)
+    }
+}
+
+/// `a − b` wrapped to (−π, π].
+pub fn wrapped_difference(a_rad: f64, b_rad: f64) -> f64 {
+    let d = (a_rad - b_rad).rem_euclid(TAU);
+    if d > PI { d - TAU } else { d }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FREE: JointLimit = JointLimit {
+        min_rad: -PI,
+        max_rad: PI,
+        continuous: true,
+    };
+
+    #[test]
+    fn continuous_joint_is_taken_nearest_the_seed() {
+        let (angle, inside) = FREE.place(0.1, 2.0 * TAU);
+        assert!(inside);
+        assert!((angle - (0.1 + 2.0 * TAU)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bounded_joint_is_wrapped_into_its_range() {
+        let limit = JointLimit {
+            min_rad: 0.5,
+            max_rad: 4.0,
+            continuous: false,
+        };
+        let (angle, inside) = limit.place(3.5 - TAU, 0.0);
+        assert!(inside);
+        assert!((angle - 3.5).abs() < 1e-12);
+        let (_, inside) = limit.place(-1.0, 0.0);
+        assert!(!inside);
+    }
+
+    #[test]
+    fn selector_orders_by_distance_and_reports_the_least_violation() {
+        let limits = [
+            FREE,
+            JointLimit {
+                min_rad: -1.0,
+                max_rad: 1.0,
+                continuous: false,
+            },
+        ];
+        let mut s = Solutions::<2>::default();
+        s.push([0.0, 0.9]);
+        s.push([0.0, -0.2]);
+        s.push([0.0, 0.9]);
+        assert_eq!(s.len(), 2, "duplicates are dropped");
+        let selected = s.select(&limits, &[0.0, 0.0], false).unwrap();
+        assert_eq!(selected.as_slice(), &[[0.0, -0.2], [0.0, 0.9]]);
+
+        let mut s = Solutions::<2>::default();
+        s.push([0.0, 1.5]);
+        s.push([0.0, -2.5]);
+        let error = s.select(&limits, &[0.0, 0.0], false).unwrap_err();
+        assert_eq!(
+            error,
+            KinematicsError::JointLimits {
+                joint_index: 1,
+                value_rad: 1.5,
+                min_rad: -1.0,
+                max_rad: 1.0
+            }
+        );
+        let all = s.select(&limits, &[0.0, 0.0], true).unwrap();
+        assert_eq!(all.len(), 2);
+    }
+}

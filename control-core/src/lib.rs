@@ -1,0 +1,9 @@
+//! Pure, deterministic math and control for hydrotwin.
+//!
+//! No I/O, no async, no allocation per tick. SI units inside (m, rad, N, N·m, Pa, s); the
+//! thesis's table units (mm, in², N/mm, kN) are converted once, in [`description`].
+#![warn(missing_docs)]
+
+pub mod description;
+pub mod kinematics;
+pub mod machine;

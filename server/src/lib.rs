@@ -1,0 +1,7 @@
+//! hydrotwin: the server and command-line tools around `control-core`.
+//!
+//! Only this crate knows file and wire formats: it reads machine descriptions (TOML) and
+//! speaks JSON, converting to and from the core's SI types.
+
+pub mod cli;
+pub mod machines;

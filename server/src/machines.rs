@@ -1,0 +1,149 @@
+//! Machine descriptions: the built-in files under `assets/machines/` (embedded in the
+//! binary) or any TOML file, parsed, checked and converted to SI once.
+
+use control_core::description::MachineFile;
+use control_core::machine::Machine;
+use std::path::Path;
+
+/// The machines shipped with hydrotwin: `(id, file name, TOML text)`.
+pub const BUILTIN: [(&str, &str, &str); 2] = [
+    (
+        "excavator-cat215",
+        "assets/machines/excavator-cat215.toml",
+        include_str!("../../assets/machines/excavator-cat215.toml"),
+    ),
+    (
+        "feller-buncher-cat325",
+        "assets/machines/feller-buncher-cat325.toml",
+        include_str!("../../assets/machines/feller-buncher-cat325.toml"),
+    ),
+];
+
+/// Why a machine description could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum MachineLoadError {
+    /// Neither a built-in ID nor a readable file.
+    #[error(
+        "unknown machine {spec:?}: not a built-in ID ({known}) and not a readable file: {reason}"
+    )]
+    Unknown {
+        /// What was asked for.
+        spec: String,
+        /// The built-in IDs.
+        known: String,
+        /// Why the file could not be read.
+        reason: String,
+    },
+    /// The file was read but a field is wrong.
+    #[error("{file}: {location}field `{field}`: {reason}")]
+    Invalid {
+        /// The file, as named by the caller.
+        file: String,
+        /// `line N: ` when known, else empty.
+        location: String,
+        /// Path of the field, e.g. `joints[2].min_deg` (`(document)` for syntax errors).
+        field: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Loads a built-in machine by ID, or a TOML file by path.
+pub fn load(spec: &str) -> Result<Machine, MachineLoadError> {
+    if let Some((_, file, text)) = BUILTIN.iter().find(|(id, _, _)| *id == spec) {
+        return parse(file, text);
+    }
+    match std::fs::read_to_string(Path::new(spec)) {
+        Ok(text) => parse(spec, &text),
+        Err(error) => Err(MachineLoadError::Unknown {
+            spec: spec.to_owned(),
+            known: BUILTIN.map(|(id, _, _)| id).join(", "),
+            reason: error.to_string(),
+        }),
+    }
+}
+
+/// Parses, checks and converts one machine file; `file` names it in errors.
+pub fn parse(file: &str, text: &str) -> Result<Machine, MachineLoadError> {
+    let invalid = |span: Option<std::ops::Range<usize>>, field: String, reason: String| {
+        let location = span
+            .map(|s| format!("line {}: ", line_of(text, s.start)))
+            .unwrap_or_default();
+        MachineLoadError::Invalid {
+            file: file.to_owned(),
+            location,
+            field,
+            reason,
+        }
+    };
+    let deserializer = toml::Deserializer::parse(text)
+        .map_err(|e| invalid(e.span(), "(document)".into(), e.message().trim().to_owned()))?;
+    let machine_file: MachineFile =
+        serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let field = e.path().to_string();
+            let inner = e.into_inner();
+            invalid(inner.span(), field, inner.message().trim().to_owned())
+        })?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        invalid(e.span(), "(document)".into(), e.message().trim().to_owned())
+    })?;
+    check_assumed(&toml::Value::Table(table), "")
+        .map_err(|(field, reason)| invalid(None, field, reason))?;
+    machine_file
+        .into_machine()
+        .map_err(|e| invalid(None, e.field, e.reason))
+}
+
+/// 1-based line of byte offset `at`.
+fn line_of(text: &str, at: usize) -> usize {
+    text.get(..at).map_or(0, |head| head.matches('\n').count()) + 1
+}
+
+/// Every `assumed = [...]` entry must name a field of the table it sits in (dotted paths
+/// into inline tables allowed), so provenance cannot silently point at nothing.
+fn check_assumed(value: &toml::Value, path: &str) -> Result<(), (String, String)> {
+    match value {
+        toml::Value::Table(table) => {
+            if let Some(assumed) = table.get("assumed") {
+                let Some(entries) = assumed.as_array() else {
+                    return Err((
+                        join(path, "assumed"),
+                        "must be a list of field names".into(),
+                    ));
+                };
+                for (i, entry) in entries.iter().enumerate() {
+                    let field = join(path, &format!("assumed[{i}]"));
+                    let Some(name) = entry.as_str() else {
+                        return Err((field, "must be a field name (a string)".into()));
+                    };
+                    let mut here = Some(value);
+                    for part in name.split('.') {
+                        here = here.and_then(|v| v.as_table()).and_then(|t| t.get(part));
+                    }
+                    if here.is_none() || name == "assumed" || name == "source" {
+                        return Err((field, format!("{name:?} is not a field of this section")));
+                    }
+                }
+            }
+            for (key, child) in table {
+                check_assumed(child, &join(path, key))?;
+            }
+            Ok(())
+        }
+        toml::Value::Array(items) => {
+            for (i, item) in items.iter().enumerate() {
+                check_assumed(item, &format!("{path}[{i}]"))?;
+            }
+            Ok(())
+        }
+        _ => Ok(()),
+    }
+}
+
+fn join(path: &str, key: &str) -> String {
+    if path.is_empty() {
+        key.to_owned()
+    } else {
+        format!("{path}.{key}")
+    }
+}
