@@ -80,14 +80,15 @@ impl Failures {
         }
     }
 
-    /// Ambiguity (including a wrist behind the swing axis) before unreachability.
+    /// A free joint first, then a branch in front of the axis that is out of reach, then a
+    /// wrist behind the swing axis (the mirrored φ branch of a far target lands there too).
     fn into_error(self) -> KinematicsError {
         let behind = self.behind_axis_m.map(|_| KinematicsError::Ambiguous {
             reason: "the wrist O4 would be behind the swing axis, where φ = atan2(y, x) flips (2.14, 2.32)",
         });
         self.ambiguous
-            .or(behind)
             .or(self.unreachable)
+            .or(behind)
             .unwrap_or(KinematicsError::Unreachable {
                 quantity: "distance of the target from the machine",
                 value_m: f64::INFINITY,

@@ -1,0 +1,317 @@
+//! Machine descriptions: the built-in files carry the thesis's tables exactly, convert to
+//! SI once, and a bad file is refused with the file, the field and the reason.
+
+use control_core::machine::{Actuator, Linkage};
+use hydrotwin::machines::{self, MachineLoadError};
+use hydrotwin_tests::{excavator_machine, feller_buncher_machine};
+use std::f64::consts::PI;
+
+const EXCAVATOR: &str = include_str!("../../assets/machines/excavator-cat215.toml");
+const FELLER_BUNCHER: &str = include_str!("../../assets/machines/feller-buncher-cat325.toml");
+const IN2: f64 = 0.0254 * 0.0254;
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * b.abs().max(1.0)
+}
+
+fn cylinder_areas(actuator: &Actuator) -> (f64, f64) {
+    match actuator {
+        Actuator::Cylinder { cylinder, .. } => (cylinder.head_area_m2, cylinder.rod_area_m2),
+        Actuator::SwingMotor { .. } => panic!("expected a cylinder"),
+    }
+}
+
+#[test]
+fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
+    let m = excavator_machine();
+    assert_eq!(m.id, "excavator-cat215");
+    assert_eq!(m.dof(), 4);
+    // Table 6.3: areas in in², the rod area as published (the rod-side annulus).
+    let published = [(31.80, 19.92), (23.75, 14.13), (15.90, 9.96)];
+    for (actuator, (head, rod)) in m.actuators[1..].iter().zip(published) {
+        let (h, r) = cylinder_areas(actuator);
+        assert!(close(h, head * IN2) && close(r, rod * IN2), "{h} {r}");
+    }
+    // Table 6.5.
+    let Actuator::Cylinder {
+        linkage: Linkage::TwoBar(boom),
+        ..
+    } = &m.actuators[1]
+    else {
+        panic!("boom two-bar")
+    };
+    assert!(close(boom.a_m, 1.9998) && close(boom.b_m, 0.624));
+    let Actuator::Cylinder {
+        linkage: Linkage::FourBar(bucket),
+        ..
+    } = &m.actuators[3]
+    else {
+        panic!("bucket four-bar")
+    };
+    assert!(close(bucket.r_m[0], 0.3249) && close(bucket.r_m[3], 0.5486));
+    assert!(
+        close(bucket.gamma_rad, 0.0468407)
+            && close(bucket.alpha_rad, 0.3469905)
+            && close(bucket.l_m, 1.6027)
+    );
+    // Table 6.7: N/mm → N/m, 100 N·m/rad → N·m/rad, 0.0001 rad → rad.
+    let g = m.joystick.gains;
+    assert!(close(g[0].kp_max, 4000.0) && close(g[0].kp_nom, 600.0) && close(g[0].kp_min, 300.0));
+    assert!(close(g[0].kd, 60.0) && close(g[0].deadband, 0.0015));
+    assert!(close(g[4].kp_max, 10.0) && close(g[4].kd, 3.0) && close(g[4].deadband, 0.005));
+    assert!(close(g[3].deadband, 0.2));
+    // Table 6.8: kN → N.
+    assert_eq!(m.force_saturation, [50e3, 50e3, 50e3, 40e3, 40e3, 40e3]);
+    assert!(
+        m.joystick.detent.is_none(),
+        "the thesis used no detent on the excavator"
+    );
+    // A non-zero boom offset d2 exercises that path of the IK.
+    let control_core::machine::Arm::Excavator(arm) = m.arm else {
+        panic!("excavator arm")
+    };
+    assert!(close(arm.chain().links[1].d_m, 0.15));
+}
+
+#[test]
+fn feller_buncher_carries_tables_6_4_6_6_6_9_6_10_6_11_in_si() {
+    let m = feller_buncher_machine();
+    assert_eq!(m.dof(), 5);
+    // Table 6.4: diameters in mm; the rod side is the annulus.
+    let published = [(120.0, 85.0), (150.0, 105.0), (150.0, 105.0), (152.4, 63.5)];
+    for (actuator, (bore, rod)) in m.actuators[1..].iter().zip(published) {
+        let (h, r) = cylinder_areas(actuator);
+        let (bore, rod) = (bore * 1e-3, rod * 1e-3);
+        assert!(close(h, PI / 4.0 * bore * bore) && close(r, PI / 4.0 * (bore * bore - rod * rod)));
+    }
+    let Actuator::Cylinder {
+        linkage: Linkage::FourBar(tilt),
+        ..
+    } = &m.actuators[3]
+    else {
+        panic!("tilt four-bar")
+    };
+    assert!(close(tilt.r_m[1], 0.5637) && close(tilt.gamma_rad, 0.0728) && close(tilt.l_m, 2.3163));
+    let Actuator::Cylinder {
+        linkage: Linkage::TwoBar(head),
+        ..
+    } = &m.actuators[4]
+    else {
+        panic!("head two-bar")
+    };
+    assert!(close(head.a_m, 0.634) && close(head.b_m, 0.588));
+    let g = m.joystick.gains;
+    assert!(close(g[2].kp_max, 9000.0) && close(g[5].kp_min, 24.0) && close(g[3].deadband, 0.035));
+    assert_eq!(m.force_saturation, [30e3, 30e3, 30e3, 40e3, 40e3, 40e3]);
+    let detent = m.joystick.detent.expect("table 6.11");
+    assert!(close(detent[0].force_drop, 2.0) && close(detent[0].kp1, 300.0));
+    assert!(
+        close(detent[3].force_drop, 0.8)
+            && close(detent[3].kp1, 3.0)
+            && close(detent[5].force_drop, 0.0)
+    );
+    assert_eq!(
+        m.axis_map.len(),
+        5,
+        "every task coordinate has a joystick axis"
+    );
+}
+
+#[test]
+fn every_section_names_its_source_and_assumed_values_are_marked() {
+    for m in [excavator_machine(), feller_buncher_machine()] {
+        assert!(m.provenance.iter().all(|p| !p.source.is_empty()));
+        let joints: Vec<_> = m
+            .provenance
+            .iter()
+            .filter(|p| p.section.starts_with("joints["))
+            .collect();
+        assert_eq!(joints.len(), m.dof());
+        assert!(
+            joints.iter().all(|p| p.assumed.iter().any(|a| a == "a_mm")),
+            "DH lengths are assumed"
+        );
+        let gains = m
+            .provenance
+            .iter()
+            .find(|p| p.section == "joystick_gains")
+            .unwrap();
+        assert!(
+            gains.assumed.is_empty() && gains.source.contains("table 6."),
+            "tables 6.7/6.9 are the thesis's"
+        );
+    }
+}
+
+/// Replaces `from` (which must occur) in `text` and loads the result.
+fn load_changed(text: &str, from: &str, to: &str) -> MachineLoadError {
+    assert!(text.contains(from), "fixture text {from:?} not found");
+    match machines::parse("bad.toml", &text.replacen(from, to, 1)) {
+        Ok(_) => panic!("{from:?} → {to:?} was accepted"),
+        Err(error) => error,
+    }
+}
+
+fn assert_names(error: &MachineLoadError, field: &str, reason: &str) {
+    let message = error.to_string();
+    assert!(message.starts_with("bad.toml: "), "{message}");
+    assert!(
+        message.contains(&format!("field `{field}`")),
+        "{message} should name `{field}`"
+    );
+    assert!(message.contains(reason), "{message} should say {reason:?}");
+}
+
+#[test]
+fn bad_values_are_named_by_file_field_and_reason() {
+    let cases = [
+        (
+            "min_deg = -50.0",
+            "min_deg = 80.0",
+            "joints[1].max_deg",
+            "must exceed min_deg",
+        ),
+        (
+            "home_deg = -100.0",
+            "home_deg = 10.0",
+            "joints[2].home_deg",
+            "outside the limits",
+        ),
+        (
+            "max_rate_deg_per_s = 25.0",
+            "max_rate_deg_per_s = -1.0",
+            "joints[1].max_rate_deg_per_s",
+            "positive",
+        ),
+        (
+            "alpha_deg = 90.0",
+            "alpha_deg = 0.0",
+            "joints",
+            "alpha = 90°",
+        ),
+        (
+            "mass_kg = 1900.0",
+            "mass_kg = 0.0",
+            "links[1].mass_kg",
+            "positive",
+        ),
+        (
+            "[120.0, 4100.0, 4150.0",
+            "[120.0, 4100.0, 9150.0",
+            "links[1].inertia_kg_m2",
+            "triangle inequality",
+        ),
+        (
+            "rod_area_in2 = 19.92",
+            "rod_area_in2 = 40.0",
+            "actuators[1].cylinder.rod_area_in2",
+            "smaller than the head area",
+        ),
+        (
+            "head_area_in2 = 31.80,",
+            "head_area_in2 = 31.80, head_diameter_mm = 100.0,",
+            "actuators[1].cylinder",
+            "either",
+        ),
+        (
+            "beta_direction = 1 }",
+            "beta_direction = 2 }",
+            "actuators[1].two_bar.beta_direction",
+            "1 or -1",
+        ),
+        (
+            "kp_min_n_per_mm = 0.3, kd",
+            "kp_min_n_per_mm = 0.9, kd",
+            "joystick_gains.x.kp_nom_n_per_mm",
+            "kp_min ≤ kp_nom",
+        ),
+        (
+            "x_kn = 50.0",
+            "x_kn = 0.0",
+            "force_saturation.x_kn",
+            "positive",
+        ),
+        (
+            "task = \"r\"",
+            "task = \"pitch\"",
+            "axis_map.map[0].task",
+            "not a task coordinate",
+        ),
+        (
+            "joystick_axis = \"ry\"",
+            "joystick_axis = \"rx\"",
+            "axis_map.map[3].joystick_axis",
+            "deadband",
+        ),
+        (
+            "full_scale_rate_m_per_s = 0.6 },\n  { joystick_axis = \"y\"",
+            "full_scale_rate_deg_per_s = 0.6 },\n  { joystick_axis = \"y\"",
+            "axis_map.map[0].full_scale_rate_m_per_s",
+            "is a length",
+        ),
+        (
+            "\"max_rate_deg_per_s\", \"home_deg\"]\na_mm = 300.0",
+            "\"max_rate\"]\na_mm = 300.0",
+            "joints[0].assumed[3]",
+            "not a field",
+        ),
+        (
+            "id = \"excavator-cat215\"",
+            "id = \"Excavator 215\"",
+            "id",
+            "lower-case",
+        ),
+    ];
+    for (from, to, field, reason) in cases {
+        assert_names(&load_changed(EXCAVATOR, from, to), field, reason);
+    }
+    let detent = load_changed(
+        FELLER_BUNCHER,
+        "force_drop_n = 2.00, kp_n_per_mm = 4.0",
+        "force_drop_n = 9.00, kp_n_per_mm = 4.0",
+    );
+    assert_names(&detent, "detent.x.force_drop_n", "deadband edge");
+}
+
+#[test]
+fn structural_errors_name_the_field_and_the_line() {
+    let missing = load_changed(EXCAVATOR, "d_mm = 150.0\n", "");
+    assert_names(&missing, "joints[1]", "missing field `d_mm`");
+    assert!(missing.to_string().contains("line "), "{missing}");
+
+    let wrong_type = load_changed(EXCAVATOR, "mass_kg = 950.0", "mass_kg = \"heavy\"");
+    assert_names(&wrong_type, "links[2].mass_kg", "");
+    assert!(wrong_type.to_string().contains("line "), "{wrong_type}");
+
+    let unknown = load_changed(
+        EXCAVATOR,
+        "mass_kg = 950.0",
+        "mass_kg = 950.0\nmass_lb = 2094.0",
+    );
+    assert_names(&unknown, "links[2].mass_lb", "unknown field");
+
+    let syntax = load_changed(EXCAVATOR, "kind = \"excavator\"", "kind = \"excavator");
+    assert_names(&syntax, "(document)", "");
+    assert!(syntax.to_string().contains("line 13"), "{syntax}");
+
+    let kind = load_changed(EXCAVATOR, "kind = \"excavator\"", "kind = \"crane\"");
+    assert_names(&kind, "kind", "crane");
+}
+
+#[test]
+fn unknown_machine_lists_the_built_ins() {
+    let error = machines::load("no-such-machine").unwrap_err().to_string();
+    assert!(
+        error.contains("excavator-cat215") && error.contains("feller-buncher-cat325"),
+        "{error}"
+    );
+}
+
+#[test]
+fn a_file_path_loads_like_a_built_in() {
+    let path = std::env::temp_dir().join(format!("hydrotwin-machine-{}.toml", std::process::id()));
+    std::fs::write(&path, FELLER_BUNCHER).unwrap();
+    let from_file = machines::load(path.to_str().unwrap());
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(from_file.unwrap(), feller_buncher_machine());
+}
