@@ -48,7 +48,7 @@ impl ArmPlane {
         // Stick end O3 relative to joint 2.
         let x = radial_m - (dx * c - dy * s) - self.a1_m;
         let z = height_m - (dx * s + dy * c);
-        let l = x.hypot(z);
+        let l = (x * x + z * z).sqrt();
         let (a2, a3) = (self.a2_m, self.a3_m);
         let (near, far) = ((a2 - a3).abs(), a2 + a3);
         if !(l >= near - REACH_TOLERANCE_M && l <= far + REACH_TOLERANCE_M) {
@@ -65,17 +65,18 @@ impl ArmPlane {
             });
         }
         let denominator = 2.0 * a2 * a3;
-        let cos3 = (l * l - a2 * a2 - a3 * a3) / denominator;
+        let cos3 = ((l * l - a2 * a2 - a3 * a3) / denominator).clamp(-1.0, 1.0);
         let product = ((far - l) * (far + l)).max(0.0) * ((l - near) * (l + near)).max(0.0);
         let sin3 = product.sqrt() / denominator;
-        let cos3 = cos3.clamp(-1.0, 1.0);
+        // The elbows differ in the sign of sin θ3, which negates both atan2 terms.
+        let theta3 = sin3.atan2(cos3);
+        let correction = (a3 * sin3).atan2(a2 + a3 * cos3);
         let to_wrist = z.atan2(x);
-        let mut out = [[0.0; 3]; 2];
-        for (solution, sin3) in out.iter_mut().zip([-sin3, sin3]) {
-            let theta3 = sin3.atan2(cos3);
-            let theta2 = to_wrist - (a3 * sin3).atan2(a2 + a3 * cos3);
-            *solution = [theta2, theta3, link_angle_rad - theta2 - theta3];
-        }
+        let (up2, down2) = (to_wrist + correction, to_wrist - correction);
+        let out = [
+            [up2, -theta3, link_angle_rad - up2 + theta3],
+            [down2, theta3, link_angle_rad - down2 - theta3],
+        ];
         Ok(out)
     }
 }

@@ -68,3 +68,18 @@ pub(crate) fn require_finite(values: &[f64], what: &'static str) -> Result<(), K
         Err(KinematicsError::InvalidInput { what })
     }
 }
+
+/// Largest seed angle the selector accepts, rad (about 1600 turns): beyond it the spacing of
+/// f64 values would cost the returned angles precision.
+pub(crate) const MAX_SEED_RAD: f64 = 1e4;
+
+/// `Ok(())` when every seed angle is finite and within ±[`MAX_SEED_RAD`].
+pub(crate) fn require_seed(seed_rad: &[f64]) -> Result<(), KinematicsError> {
+    if seed_rad.iter().all(|v| v.abs() <= MAX_SEED_RAD) {
+        Ok(())
+    } else {
+        Err(KinematicsError::InvalidInput {
+            what: "seed joint angles must be finite and within ±10 000 rad",
+        })
+    }
+}

@@ -3,7 +3,7 @@
 use super::Cylindrical;
 use super::arm_plane::ArmPlane;
 use super::dh::DhChain;
-use super::error::{KinematicsError, require_finite};
+use super::error::{KinematicsError, require_finite, require_seed};
 use super::solutions::{JointLimit, Solutions};
 use nalgebra::{IsometryMatrix3, Matrix4, Point3, Vector3};
 use std::f64::consts::FRAC_PI_2;
@@ -176,7 +176,7 @@ impl Excavator {
         seed_rad: &[f64; 4],
         ignore_limits: bool,
     ) -> Result<Solutions<4>, KinematicsError> {
-        require_finite(seed_rad, "seed joint angles")?;
+        require_seed(seed_rad)?;
         self.ik_candidates(target, tool_offset_m)?
             .select(&self.limits, seed_rad, ignore_limits)
     }

@@ -7,7 +7,7 @@
 use super::Cylindrical;
 use super::arm_plane::ArmPlane;
 use super::dh::DhChain;
-use super::error::{KinematicsError, require_finite};
+use super::error::{KinematicsError, require_finite, require_seed};
 use super::solutions::{JointLimit, Solutions};
 use nalgebra::{IsometryMatrix3, Matrix5, RowVector5, Vector3};
 use std::f64::consts::{FRAC_PI_2, PI};
@@ -210,7 +210,7 @@ impl FellerBuncher {
             -st * d_o.x * cp + ct * d_o.z,
         );
         let (a_star, b_star, c_star) = (-p.y, p.x, -d1.y);
-        let horizontal_m = p.x.hypot(p.y);
+        let horizontal_m = (p.x * p.x + p.y * p.y).sqrt();
         if horizontal_m <= SWING_AXIS_TOLERANCE_M && c_star.abs() <= SWING_AXIS_TOLERANCE_M {
             return Err(KinematicsError::Ambiguous {
                 reason: "the head is on the swing axis, where the swing angle is free",
@@ -273,7 +273,7 @@ impl FellerBuncher {
         let m = x_axis / norm;
         let d_o = self.head_offset();
         let q = p - d_o.x * m;
-        if q.x.hypot(q.y) <= SWING_AXIS_TOLERANCE_M {
+        if q.x * q.x + q.y * q.y <= SWING_AXIS_TOLERANCE_M * SWING_AXIS_TOLERANCE_M {
             return Err(KinematicsError::Ambiguous {
                 reason: "p − a5·m is on the swing axis, where the swing angle is free",
             });
@@ -284,7 +284,7 @@ impl FellerBuncher {
         for phi in [phi0, phi0 + PI] {
             let (sf, cf) = phi.sin_cos();
             let (mx, my, mz) = (m.x * cf + m.y * sf, -m.x * sf + m.y * cf, m.z);
-            let cos_psi = mx.hypot(mz);
+            let cos_psi = (mx * mx + mz * mz).sqrt();
             if cos_psi < FREE_PITCH_TOLERANCE {
                 failures.ambiguous = Some(KinematicsError::Ambiguous {
                     reason: "X5 is normal to the arm plane (ψ = ±90°), the pitch is free",
@@ -314,7 +314,7 @@ impl FellerBuncher {
         seed_rad: &[f64; 5],
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
-        require_finite(seed_rad, "seed joint angles")?;
+        require_seed(seed_rad)?;
         self.ik_approach1_candidates(target)?
             .select(&self.limits, seed_rad, ignore_limits)
     }
@@ -326,7 +326,7 @@ impl FellerBuncher {
         seed_rad: &[f64; 5],
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
-        require_finite(seed_rad, "seed joint angles")?;
+        require_seed(seed_rad)?;
         self.ik_approach2_candidates(target)?
             .select(&self.limits, seed_rad, ignore_limits)
     }

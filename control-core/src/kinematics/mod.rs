@@ -37,7 +37,7 @@ impl Cylindrical {
     /// `r = √(x² + y²)`, `θ = atan2(y, x)`, `z` (2.2).
     pub fn from_point(p_in_base: &Vector3<f64>) -> Self {
         Self {
-            r_m: p_in_base.x.hypot(p_in_base.y),
+            r_m: (p_in_base.x * p_in_base.x + p_in_base.y * p_in_base.y).sqrt(),
             theta_rad: p_in_base.y.atan2(p_in_base.x),
             z_m: p_in_base.z,
         }

@@ -24,30 +24,46 @@ pub struct JointLimit {
 }
 
 impl JointLimit {
-    /// `angle + 2πk` nearest to `reference`.
+    /// `angle + 2πk` nearest to `reference`; no `round` call in the common case of at most
+    /// one turn apart.
     fn nearest_turn(angle_rad: f64, reference_rad: f64) -> f64 {
-        angle_rad + TAU * ((reference_rad - angle_rad) / TAU).round()
+        let d = angle_rad - reference_rad;
+        if d.abs() <= PI {
+            angle_rad
+        } else if d.abs() <= 3.0 * PI {
+            angle_rad - TAU * d.signum()
+        } else {
+            angle_rad + TAU * (-d / TAU).round()
+        }
+    }
+
+    fn within(&self, angle_rad: f64) -> bool {
+        angle_rad >= self.min_rad - LIMIT_SLACK_RAD && angle_rad <= self.max_rad + LIMIT_SLACK_RAD
     }
 
     /// The representative of `angle_rad` (mod 2π) that lies within the limits, if any, else
-    /// the one nearest to `reference_rad`; `true` when it is within the limits.
+    /// the one nearest to `reference_rad`; `true` when it is within the limits. A bounded
+    /// joint spans at most one turn, so that representative is unique.
     fn place(&self, angle_rad: f64, reference_rad: f64) -> (f64, bool) {
         if self.continuous {
             return (Self::nearest_turn(angle_rad, reference_rad), true);
         }
-        let within =
-            |a: f64| a >= self.min_rad - LIMIT_SLACK_RAD && a <= self.max_rad + LIMIT_SLACK_RAD;
-        let near = Self::nearest_turn(angle_rad, reference_rad);
-        if within(near) {
-            return (near, true);
-        }
-        let low = self.min_rad + (angle_rad - self.min_rad).rem_euclid(TAU);
-        for candidate in [low - TAU, low, low + TAU] {
-            if within(candidate) {
-                return (candidate, true);
+        // Within two turns of the range a few additions decide; farther, one `fmod`.
+        let offset = angle_rad - self.min_rad;
+        if offset.abs() <= 2.0 * TAU {
+            for turns in [0.0, -1.0, 1.0, -2.0, 2.0] {
+                let candidate = angle_rad + turns * TAU;
+                if self.within(candidate) {
+                    return (candidate, true);
+                }
+            }
+        } else {
+            let low = self.min_rad + offset.rem_euclid(TAU);
+            if self.within(low) {
+                return (low, true);
             }
         }
-        (near, false)
+        (Self::nearest_turn(angle_rad, reference_rad), false)
     }
 
     /// How far outside the limits `angle_rad` is, rad (0 inside).
@@ -99,12 +115,14 @@ impl<const N: usize> Solutions<N> {
         self.as_slice().first()
     }
 
-    /// Adds a candidate unless it duplicates one already held (or the set is full).
+    /// Adds a candidate unless it duplicates one already held (or the set is full). Angles
+    /// are compared as they are: the closed forms give equal solutions equal values, and the
+    /// selector places equivalent angles on the same turn before it de-duplicates.
     pub(crate) fn push(&mut self, q_rad: [f64; N]) {
         let duplicate = self.as_slice().iter().any(|held| {
             held.iter()
                 .zip(&q_rad)
-                .all(|(a, b)| wrapped_difference(*a, *b).abs() <= SAME_SOLUTION_RAD)
+                .all(|(a, b)| (a - b).abs() <= SAME_SOLUTION_RAD)
         });
         if !duplicate && self.len < MAX_SOLUTIONS {
             self.joints[self.len] = q_rad;
