@@ -4,6 +4,12 @@
 //!
 //! `cargo bench -p control-core --bench kinematics`
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::description::MachineFile;
 use control_core::kinematics::{
     ConditionNumber, DhChain, Excavator, ExcavatorTarget, FellerBuncher, HeadTargetApproach1,
@@ -126,14 +132,13 @@ fn k_chain<const N: usize>(chain: &DhChain<N>, limits: &[JointLimit; N]) -> k::S
         )
     };
     let mut nodes: Vec<k::Node<f64>> = Vec::new();
-    for i in 0..N {
+    for (i, limit) in limits.iter().enumerate() {
         let origin = if i == 0 {
             kna::Isometry3::identity()
         } else {
             fixed(i - 1)
         };
-        let range = (!limits[i].continuous)
-            .then(|| k::joint::Range::new(limits[i].min_rad, limits[i].max_rad));
+        let range = (!limit.continuous).then(|| k::joint::Range::new(limit.min_rad, limit.max_rad));
         let node: k::Node<f64> = k::NodeBuilder::new()
             .name(&format!("joint{}", i + 1))
             .origin(origin)

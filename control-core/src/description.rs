@@ -939,7 +939,7 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
             };
             Excavator::new(DhChain { links }, limits)
                 .map(Arm::Excavator)
-                .or_else(|e| structure(e))
+                .or_else(structure)
         }
         MachineKind::FellerBuncher => {
             let (Ok(links), Ok(limits)) = (
@@ -950,7 +950,7 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
             };
             FellerBuncher::new(DhChain { links }, limits)
                 .map(Arm::FellerBuncher)
-                .or_else(|e| structure(e))
+                .or_else(structure)
         }
     }
 }

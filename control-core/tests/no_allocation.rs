@@ -1,6 +1,12 @@
 //! FK, IK (every machine and approach, success and error paths), the selector and the
 //! Jacobians allocate nothing: counted by `allocation-counter`'s global allocator.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::description::MachineFile;
 use control_core::kinematics::{
     ConditionNumber, ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2,

@@ -1,5 +1,11 @@
 //! `hydrotwin kin`: the binary's JSON, exit codes and round trips, run as a process.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use serde_json::{Value, json};
 use std::process::Command;
 

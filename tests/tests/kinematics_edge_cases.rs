@@ -1,6 +1,12 @@
 //! Edge cases of the closed-form IK: each typed error with its numbers, never NaN, never a
 //! panic, and the boundary of the workspace answered exactly.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::kinematics::{
     ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, KinematicsError,
 };
@@ -282,4 +288,35 @@ fn feller_buncher_far_target_is_unreachable() {
         arm.ik_approach2(&t2, &FB_SEED, true).unwrap_err().kind(),
         "unreachable"
     );
+}
+
+#[test]
+fn seeds_beyond_ten_thousand_radians_are_invalid() {
+    let arm = excavator();
+    let t = excavator_target(5.0, 0.0, 0.0, -1.0);
+    let error = arm
+        .ik(
+            &t,
+            arm.bucket_tip_offset(),
+            &[1e5, 0.44, -1.75, -0.7],
+            false,
+        )
+        .unwrap_err();
+    assert_eq!(error.kind(), "invalid_input");
+    let fb = feller_buncher();
+    let t1 = HeadTargetApproach1 {
+        position_m: Vector3::new(7.0, 0.0, -1.0),
+        pitch_rad: 0.0,
+        roll_rad: 0.0,
+    };
+    assert_eq!(
+        fb.ik_approach1(&t1, &[0.0, 0.5, -1.6, 1.1, f64::NAN], false)
+            .unwrap_err()
+            .kind(),
+        "invalid_input"
+    );
+    // A seed many turns round the continuous swing is honoured: the answer stays near it.
+    let seed = [20.0 * std::f64::consts::TAU, 0.44, -1.75, -0.7];
+    let q = arm.ik(&t, arm.bucket_tip_offset(), &seed, false).unwrap();
+    assert!((q.first().unwrap()[0] - seed[0]).abs() < std::f64::consts::PI);
 }

@@ -2,6 +2,12 @@
 //! thesis's symbolic expressions (6.10, 6.11, frame C1); the square task Jacobians against
 //! differences of the task coordinates; condition numbers at good and singular poses.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::kinematics::{ConditionNumber, wrapped_difference};
 use hydrotwin_tests::{excavator, feller_buncher};
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};

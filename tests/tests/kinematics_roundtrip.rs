@@ -2,6 +2,12 @@
 //! every pose within the joint limits is found again, and whatever IK answers for any
 //! target reproduces it to 1e-9 m / 1e-9 rad.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::kinematics::{
     ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, JointLimit, KinematicsError,
     Solutions, wrapped_difference,

@@ -1,6 +1,12 @@
 //! Machine descriptions: the built-in files carry the thesis's tables exactly, convert to
 //! SI once, and a bad file is refused with the file, the field and the reason.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test and bench code: a panic is the failure report"
+)]
+
 use control_core::machine::{Actuator, Linkage};
 use hydrotwin::machines::{self, MachineLoadError};
 use hydrotwin_tests::{excavator_machine, feller_buncher_machine};

@@ -69,12 +69,12 @@ impl<const N: usize> DhChain<N> {
         let mut jacobian = SMatrix::<f64, 6, N>::zeros();
         let mut axis = Vector3::z();
         let mut origin = Vector3::zeros();
-        for i in 0..N {
+        for (i, frame) in frames.iter().enumerate() {
             let linear = axis.cross(&(point_in_base.coords - origin));
             jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
             jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&axis);
-            axis = frames[i].rotation * Vector3::z();
-            origin = frames[i].translation.vector;
+            axis = frame.rotation * Vector3::z();
+            origin = frame.translation.vector;
         }
         jacobian
     }

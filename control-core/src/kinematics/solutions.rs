@@ -169,10 +169,8 @@ impl<const N: usize> Solutions<N> {
                 least_violation = Some((total, error));
             }
         }
-        if kept.is_empty() {
-            if let Some((_, error)) = least_violation {
-                return Err(error);
-            }
+        if let (true, Some((_, error))) = (kept.is_empty(), least_violation) {
+            return Err(error);
         }
         let distance =
             |q: &[f64; N]| -> f64 { q.iter().zip(seed_rad).map(|(a, b)| (a - b) * (a - b)).sum() };
@@ -224,6 +222,16 @@ mod tests {
         assert!((angle - 3.5).abs() < 1e-12);
         let (_, inside) = limit.place(-1.0, 0.0);
         assert!(!inside);
+        let (angle, inside) = limit.place(1.0 + 10.0 * TAU, 0.0);
+        assert!(
+            inside && (angle - 1.0).abs() < 1e-9,
+            "many turns away: {angle}"
+        );
+        let (angle, inside) = limit.place(1.0 - 2.0 * TAU, 0.0);
+        assert!(
+            inside && (angle - 1.0).abs() < 1e-12,
+            "two turns away: {angle}"
+        );
     }
 
     #[test]

@@ -104,14 +104,14 @@ fn load(arg: &MachineArg) -> Result<Machine, Failure> {
 /// Exit 3 with the error's kind; joint indices are named after the machine's joints.
 fn kinematic(machine: &Machine, error: KinematicsError) -> Failure {
     let mut message = error.to_string();
-    if let KinematicsError::JointLimits { joint_index, .. } = error {
-        if let Some(joint) = machine.joints.get(joint_index) {
-            message = message.replacen(
-                &format!("joint {joint_index}"),
-                &format!("joint {:?}", joint.name),
-                1,
-            );
-        }
+    if let KinematicsError::JointLimits { joint_index, .. } = error
+        && let Some(joint) = machine.joints.get(joint_index)
+    {
+        message = message.replacen(
+            &format!("joint {joint_index}"),
+            &format!("joint {:?}", joint.name),
+            1,
+        );
     }
     Failure {
         code: 3,
