@@ -10,7 +10,7 @@ use std::process::ExitCode;
 /// Force-reflecting resolved-motion teleoperation of hydraulic excavators and
 /// feller-bunchers: server, digital twin and tools.
 #[derive(Debug, Parser)]
-#[command(name = "hydrotwin", version, about, propagate_version = true)]
+#[command(name = "hydrotwin", version, propagate_version = true)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -1,0 +1,49 @@
+# Shared set-up for scripts/run and scripts/test: install what a fresh machine lacks.
+# Sourced, not run.
+
+repo_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+
+# Runs a command as root (directly, or through sudo when there is one).
+as_root() {
+  if [ "$(id -u)" = 0 ]; then "$@"; elif command -v sudo >/dev/null; then sudo "$@"; else
+    echo "need root to run: $*" >&2; return 1
+  fi
+}
+
+# Installs the packages of scripts/system-packages.txt that are missing (apt-get update first).
+ensure_system_packages() {
+  local wanted=() missing=()
+  mapfile -t wanted < <(grep -v '^\s*#' "$repo_root/scripts/system-packages.txt" | grep -v '^\s*$')
+  for package in "${wanted[@]}"; do
+    dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q 'install ok installed' || missing+=("$package")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    echo "installing system packages: ${missing[*]}"
+    as_root apt-get update
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y --no-install-recommends "${missing[@]}"
+  fi
+}
+
+# Runs `npm ci` for the web console when its lockfile is newer than node_modules.
+ensure_web_dependencies() {
+  local web="$repo_root/web"
+  [ -f "$web/package.json" ] || return 0
+  if [ ! -f "$web/node_modules/.package-lock.json" ] || [ "$web/package-lock.json" -nt "$web/node_modules/.package-lock.json" ]; then
+    echo "installing web dependencies (npm ci)"
+    (cd "$web" && npm ci --no-audit --no-fund)
+  fi
+}
+
+# Fails when control-core's normal dependencies include an I/O, async, GPU or format crate
+# (../shared/style.md, item 1: layering you can see).
+check_layering() {
+  local forbidden='^(tokio|axum|hyper|wgpu|wgpu-core|mcap|tungstenite|tokio-tungstenite|mio|socket2|toml|serde_json|clap|rusqlite) '
+  local found
+  found=$(cd "$repo_root" && cargo tree -p control-core -e normal --prefix none --locked | sort -u | grep -E "$forbidden" || true)
+  if [ -n "$found" ]; then
+    echo "control-core must stay pure; it depends on:" >&2
+    echo "$found" >&2
+    return 1
+  fi
+  echo "layering: control-core depends on no I/O, async, GPU or format crate"
+}
