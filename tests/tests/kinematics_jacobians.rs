@@ -8,7 +8,7 @@
     reason = "test and bench code: a panic is the failure report"
 )]
 
-use control_core::kinematics::{ConditionNumber, wrapped_difference};
+use control_core::kinematics::{ConditionNumber, DhChain, wrapped_difference};
 use hydrotwin_tests::{excavator, feller_buncher};
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3};
 use proptest::prelude::*;
@@ -116,6 +116,23 @@ fn angular_differences<const N: usize>(
     out
 }
 
+/// The geometric Jacobian of the last frame's origin, checked against central differences
+/// of FK, then expressed in frame C1 as the thesis writes (6.10) and (6.11).
+fn checked_jacobian_in_c1<const N: usize>(chain: &DhChain<N>, q: &[f64; N]) -> SMatrix<f64, 6, N> {
+    let geometric = chain.jacobian(q, &Vector3::zeros());
+    let linear = differences(q, |q| chain.end_in_base(q).translation.vector);
+    let angular = angular_differences(q, |q| chain.end_in_base(q).rotation.into_inner());
+    assert!(
+        (geometric.fixed_rows::<3>(0) - linear).norm() < 1e-6,
+        "linear rows at {q:?}"
+    );
+    assert!(
+        (geometric.fixed_rows::<3>(3) - angular).norm() < 1e-6,
+        "angular rows at {q:?}"
+    );
+    in_c1(&chain.frames(q)[0].rotation.into_inner()) * geometric
+}
+
 fn joints<const N: usize>() -> impl Strategy<Value = [f64; N]> {
     prop::array::uniform(-3.0..3.0f64)
 }
@@ -127,16 +144,9 @@ proptest! {
     fn excavator_jacobian_matches_differences_and_thesis(q in joints::<4>()) {
         let arm = excavator();
         let chain = arm.chain();
-        let geometric = chain.jacobian(&q, &Vector3::zeros());
-        let linear = differences(&q, |q| chain.end_in_base(q).translation.vector);
-        let angular = angular_differences(&q, |q| chain.end_in_base(q).rotation.into_inner());
-        prop_assert!((geometric.fixed_rows::<3>(0) - linear).norm() < 1e-6);
-        prop_assert!((geometric.fixed_rows::<3>(3) - angular).norm() < 1e-6);
-
+        let ours = checked_jacobian_in_c1(chain, &q);
         let l = chain.links;
         let thesis = thesis_excavator(&q, [l[0].a_m, l[1].a_m, l[2].a_m, l[3].a_m], l[1].d_m);
-        let r1 = chain.frames(&q)[0].rotation.into_inner();
-        let ours = in_c1(&r1) * geometric;
         prop_assert!((ours - thesis).norm() < 1e-12, "ours {ours} thesis {thesis}");
     }
 
@@ -144,16 +154,9 @@ proptest! {
     fn feller_buncher_jacobian_matches_differences_and_thesis(q in joints::<5>()) {
         let arm = feller_buncher();
         let chain = arm.chain();
-        let geometric = chain.jacobian(&q, &Vector3::zeros());
-        let linear = differences(&q, |q| chain.end_in_base(q).translation.vector);
-        let angular = angular_differences(&q, |q| chain.end_in_base(q).rotation.into_inner());
-        prop_assert!((geometric.fixed_rows::<3>(0) - linear).norm() < 1e-6);
-        prop_assert!((geometric.fixed_rows::<3>(3) - angular).norm() < 1e-6);
-
+        let ours = checked_jacobian_in_c1(chain, &q);
         let l = chain.links;
         let thesis = thesis_feller_buncher(&q, [l[0].a_m, l[1].a_m, l[2].a_m, l[3].a_m, l[4].a_m], l[4].d_m);
-        let r1 = chain.frames(&q)[0].rotation.into_inner();
-        let ours = in_c1(&r1) * geometric;
         prop_assert!((ours - thesis).norm() < 1e-12, "ours {ours} thesis {thesis}");
     }
 
