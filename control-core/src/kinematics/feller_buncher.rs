@@ -69,7 +69,6 @@ pub struct FellerBuncher {
 struct Failures {
     ambiguous: Option<KinematicsError>,
     unreachable: Option<KinematicsError>,
-    behind_axis_m: Option<f64>,
 }
 
 impl Failures {
@@ -83,18 +82,11 @@ impl Failures {
     /// A free joint first, then a branch in front of the axis that is out of reach, then a
     /// wrist behind the swing axis (the mirrored φ branch of a far target lands there too).
     fn into_error(self) -> KinematicsError {
-        let behind = self.behind_axis_m.map(|_| KinematicsError::Ambiguous {
+        // A branch that neither yields solutions nor records an error had its wrist behind the axis.
+        let behind = KinematicsError::Ambiguous {
             reason: "the wrist O4 would be behind the swing axis, where φ = atan2(y, x) flips (2.14, 2.32)",
-        });
-        self.ambiguous
-            .or(self.unreachable)
-            .or(behind)
-            .unwrap_or(KinematicsError::Unreachable {
-                quantity: "distance of the target from the machine",
-                value_m: f64::INFINITY,
-                min_m: 0.0,
-                max_m: 0.0,
-            })
+        };
+        self.ambiguous.or(self.unreachable).unwrap_or(behind)
     }
 }
 
@@ -169,8 +161,7 @@ impl FellerBuncher {
         let (s, c) = phi_rad.sin_cos();
         let radial_m = wrist_in_base.x * c + wrist_in_base.y * s;
         if radial_m < -BEHIND_AXIS_TOLERANCE_M {
-            failures.behind_axis_m = Some(radial_m);
-            return;
+            return; // Extraneous (2.14, 2.32); reported as behind the axis if nothing else is.
         }
         let a4 = self.chain.links[3].a_m;
         match self
