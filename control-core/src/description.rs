@@ -257,8 +257,11 @@ pub struct FourBarFile {
     /// L, mm.
     #[serde(rename = "L_mm")]
     pub l_mm: f64,
-    /// Joint angle at the linkage's zero, degrees.
-    pub theta_at_zero_deg: f64,
+    /// δ₀: angle of the bucket's reference line from the stick axis X3 at joint angle zero,
+    /// degrees.
+    pub crank_angle_at_zero_deg: f64,
+    /// +1 or −1: the side of the line A→D that the rod-end pin C is on.
+    pub assembly: i8,
 }
 
 /// The maglev joystick's physical data.
@@ -681,10 +684,14 @@ impl MachineFile {
                         gear_ratio: positive(&at("swing_motor.gear_ratio"), motor.gear_ratio)?,
                     }
                 }
-                (None, Some(cylinder)) => Actuator::Cylinder {
-                    cylinder: convert_cylinder(cylinder, &at)?,
-                    linkage: convert_linkage(a, &at)?,
-                },
+                (None, Some(cylinder)) => {
+                    let actuator = Actuator::Cylinder {
+                        cylinder: convert_cylinder(cylinder, &at)?,
+                        linkage: convert_linkage(a, &at)?,
+                    };
+                    check_cylinder_covers_range(&actuator, joint, &at)?;
+                    actuator
+                }
                 _ => {
                     return fail(
                         at("cylinder"),
@@ -955,6 +962,77 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
     }
 }
 
+/// A cylinder must drive its joint over the whole range: the linkage closes, stays clear of
+/// dead centres with one sign of dl/dθ (so stroke ↔ angle is one-to-one), and the stroke
+/// covers the lengths the range needs.
+fn check_cylinder_covers_range(
+    actuator: &Actuator,
+    joint: &Joint,
+    at: &dyn Fn(&str) -> String,
+) -> Result<(), DescriptionError> {
+    let Actuator::Cylinder { cylinder, linkage } = actuator else {
+        return Ok(());
+    };
+    if joint.limit.continuous {
+        return fail(at("cylinder"), "a cylinder cannot drive a continuous joint");
+    }
+    const SAMPLES: usize = 720;
+    let (lo, hi) = (joint.limit.min_rad, joint.limit.max_rad);
+    let (mut shortest, mut longest) = ((f64::INFINITY, lo), (f64::NEG_INFINITY, lo));
+    let mut sign = 0.0;
+    for k in 0..=SAMPLES {
+        let theta = lo + (hi - lo) * k as f64 / SAMPLES as f64;
+        let g = linkage.geometry(theta).or_else(|e| {
+            fail(
+                at("cylinder"),
+                format!(
+                    "over the joint range {:.1}° to {:.1}°: {e}",
+                    lo.to_degrees(),
+                    hi.to_degrees()
+                ),
+            )
+        })?;
+        let s = g.dl_dtheta_m_per_rad.signum();
+        if sign != 0.0 && s != sign {
+            return fail(
+                at("cylinder"),
+                format!(
+                    "dl/dθ changes sign at {:.1}°: stroke and angle are not one-to-one",
+                    theta.to_degrees()
+                ),
+            );
+        }
+        sign = s;
+        if g.length_m < shortest.0 {
+            shortest = (g.length_m, theta);
+        }
+        if g.length_m > longest.0 {
+            longest = (g.length_m, theta);
+        }
+    }
+    if shortest.0 < cylinder.min_length_m {
+        return fail(
+            at("cylinder.min_length_mm"),
+            format!(
+                "the joint needs {:.1} mm at {:.1}°, shorter than the retracted cylinder",
+                shortest.0 / MM,
+                shortest.1.to_degrees()
+            ),
+        );
+    }
+    if longest.0 > cylinder.max_length_m {
+        return fail(
+            at("cylinder.max_length_mm"),
+            format!(
+                "the joint needs {:.1} mm at {:.1}°, longer than the extended cylinder",
+                longest.0 / MM,
+                longest.1.to_degrees()
+            ),
+        );
+    }
+    Ok(())
+}
+
 fn convert_cylinder(
     c: &CylinderFile,
     at: &dyn Fn(&str) -> String,
@@ -1033,19 +1111,31 @@ fn convert_linkage(
                 beta_direction: f64::from(t.beta_direction),
             }))
         }
-        (None, Some(f)) => Ok(Linkage::FourBar(FourBar {
-            r_m: [
-                positive(&at("four_bar.r1_mm"), f.r1_mm)? * MM,
-                positive(&at("four_bar.r2_mm"), f.r2_mm)? * MM,
-                positive(&at("four_bar.r3_mm"), f.r3_mm)? * MM,
-                positive(&at("four_bar.r4_mm"), f.r4_mm)? * MM,
-            ],
-            gamma_rad: finite(&at("four_bar.gamma_rad"), f.gamma_rad)?,
-            alpha_rad: finite(&at("four_bar.alpha_rad"), f.alpha_rad)?,
-            l_m: positive(&at("four_bar.L_mm"), f.l_mm)? * MM,
-            theta_at_zero_rad: finite(&at("four_bar.theta_at_zero_deg"), f.theta_at_zero_deg)?
+        (None, Some(f)) => {
+            if f.assembly != 1 && f.assembly != -1 {
+                return fail(
+                    at("four_bar.assembly"),
+                    format!("must be 1 or -1, got {}", f.assembly),
+                );
+            }
+            Ok(Linkage::FourBar(FourBar {
+                r_m: [
+                    positive(&at("four_bar.r1_mm"), f.r1_mm)? * MM,
+                    positive(&at("four_bar.r2_mm"), f.r2_mm)? * MM,
+                    positive(&at("four_bar.r3_mm"), f.r3_mm)? * MM,
+                    positive(&at("four_bar.r4_mm"), f.r4_mm)? * MM,
+                ],
+                gamma_rad: finite(&at("four_bar.gamma_rad"), f.gamma_rad)?,
+                alpha_rad: finite(&at("four_bar.alpha_rad"), f.alpha_rad)?,
+                l_m: positive(&at("four_bar.L_mm"), f.l_mm)? * MM,
+                crank_angle_at_zero_rad: finite(
+                    &at("four_bar.crank_angle_at_zero_deg"),
+                    f.crank_angle_at_zero_deg,
+                )?
                 .to_radians(),
-        })),
+                assembly: f64::from(f.assembly),
+            }))
+        }
         _ => fail(
             at("two_bar"),
             "a cylinder needs exactly one of `two_bar` and `four_bar`",

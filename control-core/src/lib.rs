@@ -5,5 +5,6 @@
 #![warn(missing_docs)]
 
 pub mod description;
+pub mod hydraulics;
 pub mod kinematics;
 pub mod machine;

@@ -1,6 +1,7 @@
 //! A machine description in SI units, as the rest of the core uses it. Built once from the
 //! file form in [`crate::description`], which converts the thesis's table units.
 
+pub use crate::hydraulics::{Actuator, Cylinder, FourBar, Linkage, TwoBar};
 use crate::kinematics::{Excavator, FellerBuncher, JointLimit};
 use nalgebra::{Matrix3, Vector3};
 
@@ -35,79 +36,6 @@ pub struct LinkInertia {
     pub com_in_link_m: Vector3<f64>,
     /// Inertia tensor about the centre of mass, axes of Cᵢ, kg·m².
     pub inertia_about_com_kg_m2: Matrix3<f64>,
-}
-
-/// A hydraulic cylinder (thesis 6.12: `F = P_head·A_head − P_rod·A_rod`).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Cylinder {
-    /// Piston (head-side) area, m².
-    pub head_area_m2: f64,
-    /// Rod-side (annulus) area, m².
-    pub rod_area_m2: f64,
-    /// Identical cylinders acting in parallel on the joint.
-    pub count: u32,
-    /// Pin-to-pin length fully retracted, m.
-    pub min_length_m: f64,
-    /// Pin-to-pin length fully extended, m.
-    pub max_length_m: f64,
-}
-
-/// Two-bar linkage (fig 6.35): the cylinder closes a triangle with sides a and b about the
-/// joint, `l(β) = √(a² + b² − 2ab·cos β)` (6.13); `β = β₀ + direction·θ`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct TwoBar {
-    /// Side a (table 6.5/6.6), m.
-    pub a_m: f64,
-    /// Side b (table 6.5/6.6), m.
-    pub b_m: f64,
-    /// β when the joint angle is zero, rad.
-    pub beta_at_zero_rad: f64,
-    /// +1 or −1: how β moves with the joint angle.
-    pub beta_direction: f64,
-}
-
-/// Four-bar linkage (fig 6.36) of the excavator bucket and the feller-buncher tilt, with the
-/// table's parameters as published (tables 6.5/6.6), converted to m.
-#[derive(Clone, Debug, PartialEq)]
-pub struct FourBar {
-    /// Bar lengths r1..r4, m.
-    pub r_m: [f64; 4],
-    /// γ, rad.
-    pub gamma_rad: f64,
-    /// α, rad.
-    pub alpha_rad: f64,
-    /// L, m.
-    pub l_m: f64,
-    /// Joint angle at which the linkage's reference angle is zero, rad.
-    pub theta_at_zero_rad: f64,
-}
-
-/// How a cylinder moves its joint.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Linkage {
-    /// Fig 6.35.
-    TwoBar(TwoBar),
-    /// Fig 6.36.
-    FourBar(FourBar),
-}
-
-/// What drives a joint.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Actuator {
-    /// The swing: a hydraulic motor through a reduction gear.
-    SwingMotor {
-        /// Motor displacement, m³/rad.
-        displacement_m3_per_rad: f64,
-        /// Motor turns per swing turn.
-        gear_ratio: f64,
-    },
-    /// A cylinder (or several in parallel) and its linkage.
-    Cylinder {
-        /// The cylinder.
-        cylinder: Cylinder,
-        /// Its linkage.
-        linkage: Linkage,
-    },
 }
 
 /// The six axes of the maglev joystick, in the order of tables 6.7–6.11.

@@ -317,6 +317,11 @@ fn seeds_beyond_ten_thousand_radians_are_invalid() {
     );
     // A seed many turns round the continuous swing is honoured: the answer stays near it.
     let seed = [20.0 * std::f64::consts::TAU, 0.44, -1.75, -0.7];
-    let q = arm.ik(&t, arm.bucket_tip_offset(), &seed, false).unwrap();
+    let pose = arm.fk(&[0.3, 0.44, -1.75, -0.7]).unwrap();
+    let c = pose.cylindrical;
+    let reachable = excavator_target(c.r_m, c.theta_rad, c.z_m, pose.bucket_angle_rad);
+    let q = arm
+        .ik(&reachable, arm.bucket_tip_offset(), &seed, false)
+        .unwrap();
     assert!((q.first().unwrap()[0] - seed[0]).abs() < std::f64::consts::PI);
 }
