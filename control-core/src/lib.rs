@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod description;
+pub mod dynamics;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod machine;

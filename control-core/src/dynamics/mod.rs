@@ -1,0 +1,69 @@
+//! Joint loads of the arm without contact: the static model `τ = g(q)` (6.5, 6.7) in its
+//! general form and in the thesis's regressor form `τ = Y(q)·P` (6.8, 6.9), and — beyond the
+//! thesis — the full rigid-body model `τ = D(q)q̈ + C(q,q̇)q̇ + g(q)` plus joint friction, by
+//! recursive Newton–Euler, linear in its parameters (6.3).
+//!
+//! C0's Z0 points up; gravity is `−g·Z0` with g = 9.806 65 m/s². A joint torque here is what
+//! the actuator must supply, so `τ_actuator − τ_model` is the torque the contact explains.
+
+mod gravity;
+mod rigid_body;
+
+pub use gravity::{ExcavatorGravity, FellerBuncherGravity, gravity_torques};
+pub use rigid_body::{DynamicRegressor, Friction, InertialParameters, RigidBody};
+
+use nalgebra::{SMatrix, SVector};
+
+/// Standard gravity, m/s².
+pub const GRAVITY_M_PER_S2: f64 = 9.806_65;
+
+/// Joint positions, velocities and accelerations at one instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointMotion<const N: usize> {
+    /// q, rad.
+    pub q_rad: [f64; N],
+    /// q̇, rad/s.
+    pub qd_rad_per_s: [f64; N],
+    /// q̈, rad/s².
+    pub qdd_rad_per_s2: [f64; N],
+}
+
+impl<const N: usize> JointMotion<N> {
+    /// At rest at `q_rad`.
+    pub fn at_rest(q_rad: [f64; N]) -> Self {
+        Self {
+            q_rad,
+            qd_rad_per_s: [0.0; N],
+            qdd_rad_per_s2: [0.0; N],
+        }
+    }
+}
+
+/// A joint-load model that is linear in `P` parameters: `τ = Y(q, q̇, q̈)·θ` (6.3).
+pub trait Regressor<const N: usize, const P: usize> {
+    /// Y at this motion; row i belongs to joint i.
+    fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P>;
+}
+
+/// Anything that predicts the actuator torques of free motion, N·m.
+pub trait LoadModel<const N: usize>: Send + Sync {
+    /// τ for this motion.
+    fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N>;
+}
+
+/// A linear-in-parameters model with its parameter vector: `τ = Y·θ`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Parameterised<R, const P: usize> {
+    /// The regressor.
+    pub model: R,
+    /// θ.
+    pub parameters: SVector<f64, P>,
+}
+
+impl<R: Regressor<N, P> + Send + Sync, const N: usize, const P: usize> LoadModel<N>
+    for Parameterised<R, P>
+{
+    fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {
+        self.model.regressor(motion) * self.parameters
+    }
+}

@@ -1,0 +1,312 @@
+//! Full rigid-body dynamics by recursive Newton–Euler in base-frame coordinates, and its
+//! regressor: each link carries ten inertial parameters (mass, first moment, inertia about
+//! the link frame's origin) and each joint viscous and Coulomb friction, twelve per joint.
+
+use super::{GRAVITY_M_PER_S2, JointMotion, LoadModel, Regressor};
+use crate::kinematics::DhChain;
+use crate::machine::LinkInertia;
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+/// Parameters per joint in the dynamic model: ten inertial, two friction.
+pub const PARAMETERS_PER_JOINT: usize = 12;
+
+/// Velocity scale of the smoothed Coulomb friction `F_c·tanh(q̇/ε)`, rad/s.
+pub const COULOMB_SMOOTHING_RAD_PER_S: f64 = 0.01;
+
+/// The ten inertial parameters of one link, in its DH frame Cᵢ, about the frame's origin:
+/// `[m, hx, hy, hz, Ixx, Ixy, Ixz, Iyy, Iyz, Izz]` with `h = m·c` (kg·m) and I (kg·m²) about
+/// the origin of Cᵢ. The dynamics are linear in them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InertialParameters {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// First moment `m·c` in Cᵢ, kg·m.
+    pub first_moment_kg_m: Vector3<f64>,
+    /// Inertia about the origin of Cᵢ, kg·m².
+    pub inertia_about_origin_kg_m2: Matrix3<f64>,
+}
+
+impl InertialParameters {
+    /// From mass, centre of mass and inertia about it, by the parallel-axis theorem
+    /// `I_o = I_c + m·(|c|²·1 − c·cᵀ)`.
+    pub fn from_link(link: &LinkInertia) -> Self {
+        let (m, c) = (link.mass_kg, link.com_in_link_m);
+        Self {
+            mass_kg: m,
+            first_moment_kg_m: m * c,
+            inertia_about_origin_kg_m2: link.inertia_about_com_kg_m2
+                + m * (c.norm_squared() * Matrix3::identity() - c * c.transpose()),
+        }
+    }
+
+    /// The ten-vector form.
+    pub fn to_array(&self) -> [f64; 10] {
+        let (h, i) = (self.first_moment_kg_m, self.inertia_about_origin_kg_m2);
+        [
+            self.mass_kg,
+            h.x,
+            h.y,
+            h.z,
+            i[(0, 0)],
+            i[(0, 1)],
+            i[(0, 2)],
+            i[(1, 1)],
+            i[(1, 2)],
+            i[(2, 2)],
+        ]
+    }
+
+    /// From the ten-vector form.
+    pub fn from_array(p: &[f64; 10]) -> Self {
+        #[rustfmt::skip]
+        let inertia = Matrix3::new(
+            p[4], p[5], p[6],
+            p[5], p[7], p[8],
+            p[6], p[8], p[9],
+        );
+        Self {
+            mass_kg: p[0],
+            first_moment_kg_m: Vector3::new(p[1], p[2], p[3]),
+            inertia_about_origin_kg_m2: inertia,
+        }
+    }
+}
+
+/// Joint friction `τ_f = F_v·q̇ + F_c·tanh(q̇/ε)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Friction {
+    /// F_v, N·m·s/rad.
+    pub viscous_nm_s_per_rad: f64,
+    /// F_c, N·m.
+    pub coulomb_nm: f64,
+}
+
+impl Friction {
+    fn torque(&self, qd: f64) -> f64 {
+        self.viscous_nm_s_per_rad * qd + self.coulomb_nm * (qd / COULOMB_SMOOTHING_RAD_PER_S).tanh()
+    }
+}
+
+/// Motion of link i (the body moved by joint i), all in C0.
+#[derive(Clone, Copy, Debug)]
+struct LinkState {
+    /// Joint i's axis z_{i−1} and the point o_{i−1} on it.
+    axis: Vector3<f64>,
+    joint_origin: Vector3<f64>,
+    /// Orientation of Cᵢ and position of its origin oᵢ.
+    rotation: Matrix3<f64>,
+    origin: Vector3<f64>,
+    omega: Vector3<f64>,
+    omega_dot: Vector3<f64>,
+    /// Acceleration of oᵢ plus the upward gravity acceleration (so weight appears as inertia).
+    accel: Vector3<f64>,
+}
+
+/// Forward recursion: `ωᵢ = ωᵢ₋₁ + z·q̇ᵢ`, `ω̇ᵢ = ω̇ᵢ₋₁ + z·q̈ᵢ + ωᵢ₋₁ × z·q̇ᵢ`,
+/// `aᵢ = aᵢ₋₁ + ω̇ᵢ × r + ωᵢ × (ωᵢ × r)` with `r = oᵢ − oᵢ₋₁`, starting at `a₀ = +g·Z0`.
+fn link_states<const N: usize>(chain: &DhChain<N>, motion: &JointMotion<N>) -> [LinkState; N] {
+    let frames = chain.frames(&motion.q_rad);
+    let mut axis = Vector3::z();
+    let mut joint_origin = Vector3::zeros();
+    let mut omega = Vector3::zeros();
+    let mut omega_dot = Vector3::zeros();
+    let mut accel = Vector3::new(0.0, 0.0, GRAVITY_M_PER_S2);
+    let blank = LinkState {
+        axis,
+        joint_origin,
+        rotation: Matrix3::identity(),
+        origin: joint_origin,
+        omega,
+        omega_dot,
+        accel,
+    };
+    let mut states = [blank; N];
+    for (i, state) in states.iter_mut().enumerate() {
+        let (qd, qdd) = (motion.qd_rad_per_s[i], motion.qdd_rad_per_s2[i]);
+        let origin = frames[i].translation.vector;
+        let r = origin - joint_origin;
+        omega_dot += axis * qdd + omega.cross(&(axis * qd));
+        omega += axis * qd;
+        accel += omega_dot.cross(&r) + omega.cross(&omega.cross(&r));
+        *state = LinkState {
+            axis,
+            joint_origin,
+            rotation: frames[i].rotation.into_inner(),
+            origin,
+            omega,
+            omega_dot,
+            accel,
+        };
+        axis = frames[i].rotation * Vector3::z();
+        joint_origin = origin;
+    }
+    states
+}
+
+/// Force and moment (about oᵢ) that link i's motion needs:
+/// `F = m·a + ω̇ × h + ω × (ω × h)`, `M = I·ω̇ + ω × (I·ω) + h × a`, all in C0.
+fn link_wrench(
+    s: &LinkState,
+    mass: f64,
+    h_base: &Vector3<f64>,
+    inertia_base: &Matrix3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let force = mass * s.accel + s.omega_dot.cross(h_base) + s.omega.cross(&s.omega.cross(h_base));
+    let moment = inertia_base * s.omega_dot
+        + s.omega.cross(&(inertia_base * s.omega))
+        + h_base.cross(&s.accel);
+    (force, moment)
+}
+
+/// The rigid-body model of a chain with friction: `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q̇)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigidBody<const N: usize> {
+    /// The chain.
+    pub chain: DhChain<N>,
+    /// Inertial parameters of links 1..=N.
+    pub links: [InertialParameters; N],
+    /// Friction of joints 1..=N.
+    pub friction: [Friction; N],
+}
+
+impl<const N: usize> RigidBody<N> {
+    /// From a machine description's links, without friction.
+    pub fn from_links(chain: DhChain<N>, links: &[LinkInertia; N]) -> Self {
+        Self {
+            chain,
+            links: links.each_ref().map(InertialParameters::from_link),
+            friction: [Friction::default(); N],
+        }
+    }
+
+    /// From a parameter vector in the layout of [`DynamicRegressor`]; `None` unless its
+    /// length is 12·N.
+    pub fn from_parameters(chain: DhChain<N>, parameters: &[f64]) -> Option<Self> {
+        if parameters.len() != PARAMETERS_PER_JOINT * N {
+            return None;
+        }
+        let mut links = [InertialParameters::from_array(&[0.0; 10]); N];
+        let mut friction = [Friction::default(); N];
+        for i in 0..N {
+            let mut p = [0.0; 10];
+            p.copy_from_slice(&parameters[10 * i..10 * i + 10]);
+            links[i] = InertialParameters::from_array(&p);
+            friction[i] = Friction {
+                viscous_nm_s_per_rad: parameters[10 * N + 2 * i],
+                coulomb_nm: parameters[10 * N + 2 * i + 1],
+            };
+        }
+        Some(Self {
+            chain,
+            links,
+            friction,
+        })
+    }
+
+    /// The parameter vector in the layout of [`DynamicRegressor`]; `None` unless P = 12·N.
+    pub fn parameters<const P: usize>(&self) -> Option<SVector<f64, P>> {
+        if P != PARAMETERS_PER_JOINT * N {
+            return None;
+        }
+        let mut out = SVector::<f64, P>::zeros();
+        for i in 0..N {
+            out.fixed_rows_mut::<10>(10 * i)
+                .copy_from_slice(&self.links[i].to_array());
+            out[10 * N + 2 * i] = self.friction[i].viscous_nm_s_per_rad;
+            out[10 * N + 2 * i + 1] = self.friction[i].coulomb_nm;
+        }
+        Some(out)
+    }
+
+    /// Actuator torques by recursive Newton–Euler: the backward pass
+    /// `fᵢ = Fᵢ + fᵢ₊₁`, `nᵢ = Mᵢ + nᵢ₊₁ + (oᵢ₊₁ − oᵢ) × fᵢ₊₁` (about oᵢ), then
+    /// `τᵢ = zᵢ₋₁·(nᵢ + (oᵢ − oᵢ₋₁) × fᵢ) + τ_f,i`. N·m.
+    pub fn torques(&self, motion: &JointMotion<N>) -> [f64; N] {
+        let states = link_states(&self.chain, motion);
+        let mut torques = [0.0; N];
+        let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
+        let mut next_origin = Vector3::zeros();
+        for i in (0..N).rev() {
+            let s = &states[i];
+            let p = &self.links[i];
+            let h = s.rotation * p.first_moment_kg_m;
+            let inertia = s.rotation * p.inertia_about_origin_kg_m2 * s.rotation.transpose();
+            let (f, m) = link_wrench(s, p.mass_kg, &h, &inertia);
+            moment = m + moment + (next_origin - s.origin).cross(&force);
+            force += f;
+            next_origin = s.origin;
+            torques[i] = s
+                .axis
+                .dot(&(moment + (s.origin - s.joint_origin).cross(&force)))
+                + self.friction[i].torque(motion.qd_rad_per_s[i]);
+        }
+        torques
+    }
+}
+
+impl<const N: usize> LoadModel<N> for RigidBody<N> {
+    fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {
+        SVector::from(RigidBody::torques(self, motion))
+    }
+}
+
+/// The regressor of [`RigidBody`]: `τ = Y(q, q̇, q̈)·θ` with θ = the ten inertial parameters
+/// of each link in turn, then `[F_v, F_c]` of each joint in turn; P = 12·N.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DynamicRegressor<const N: usize, const P: usize> {
+    chain: DhChain<N>,
+}
+
+impl<const N: usize, const P: usize> DynamicRegressor<N, P> {
+    /// `None` unless P = 12·N.
+    pub fn new(chain: DhChain<N>) -> Option<Self> {
+        (P == PARAMETERS_PER_JOINT * N).then_some(Self { chain })
+    }
+}
+
+/// Symmetric unit bases of the six inertia parameters, in the order Ixx, Ixy, Ixz, Iyy, Iyz, Izz.
+fn inertia_basis(k: usize) -> Matrix3<f64> {
+    let (r, c) = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)][k];
+    let mut e = Matrix3::zeros();
+    e[(r, c)] = 1.0;
+    e[(c, r)] = 1.0;
+    e
+}
+
+impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> {
+    /// Column (i, k) holds the torques that unit parameter k of link i alone causes: its
+    /// wrench `(F, M)` about oᵢ moved to each joint j ≤ i, `z_{j−1}·(M + (oᵢ − o_{j−1}) × F)`.
+    fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
+        let states = link_states(&self.chain, motion);
+        let mut y = SMatrix::<f64, N, P>::zeros();
+        let zero = Vector3::zeros();
+        for (i, s) in states.iter().enumerate() {
+            for k in 0..10 {
+                let (force, moment) = match k {
+                    0 => link_wrench(s, 1.0, &zero, &Matrix3::zeros()),
+                    1..=3 => link_wrench(
+                        s,
+                        0.0,
+                        &s.rotation.column(k - 1).into_owned(),
+                        &Matrix3::zeros(),
+                    ),
+                    _ => link_wrench(
+                        s,
+                        0.0,
+                        &zero,
+                        &(s.rotation * inertia_basis(k - 4) * s.rotation.transpose()),
+                    ),
+                };
+                for (j, joint) in states[..=i].iter().enumerate() {
+                    y[(j, 10 * i + k)] = joint
+                        .axis
+                        .dot(&(moment + (s.origin - joint.joint_origin).cross(&force)));
+                }
+            }
+            let qd = motion.qd_rad_per_s[i];
+            y[(i, 10 * N + 2 * i)] = qd;
+            y[(i, 10 * N + 2 * i + 1)] = (qd / COULOMB_SMOOTHING_RAD_PER_S).tanh();
+        }
+        y
+    }
+}
