@@ -128,7 +128,7 @@ impl TwoBar {
         let (a, b) = (self.a_m, self.b_m);
         let length_m = (a * a + b * b - 2.0 * a * b * beta.cos()).sqrt();
         let dl_dtheta = self.beta_direction * a * b * beta.sin() / length_m;
-        if !(dl_dtheta.abs() >= MIN_MOMENT_ARM_M_PER_RAD) {
+        if dl_dtheta.is_nan() || dl_dtheta.abs() < MIN_MOMENT_ARM_M_PER_RAD {
             return Err(LinkageError::DeadCentre {
                 joint_angle_rad: theta_rad,
             });
@@ -245,7 +245,7 @@ impl FourBar {
         let (lx, ly) = (c[0] - e[0], c[1] - e[1]);
         let length_m = (lx * lx + ly * ly).sqrt();
         let dl_dtheta = (lx * dcx + ly * dcy) / length_m;
-        if !(dl_dtheta.abs() >= MIN_MOMENT_ARM_M_PER_RAD) {
+        if dl_dtheta.is_nan() || dl_dtheta.abs() < MIN_MOMENT_ARM_M_PER_RAD {
             return Err(LinkageError::DeadCentre {
                 joint_angle_rad: theta_rad,
             });
