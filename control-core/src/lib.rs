@@ -6,6 +6,7 @@
 
 pub mod description;
 pub mod dynamics;
+pub mod estimation;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod machine;
