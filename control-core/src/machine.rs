@@ -171,6 +171,16 @@ pub struct Machine {
 }
 
 impl Machine {
+    /// The operator's task coordinates in Jacobian row order: excavator r, θ, z, bucket
+    /// angle; feller-buncher r, θ, z, pitch, roll.
+    pub fn task_coordinates(&self) -> &'static [TaskCoordinate] {
+        use TaskCoordinate::*;
+        match self.arm {
+            Arm::Excavator(_) => &[R, Theta, Z, BucketAngle],
+            Arm::FellerBuncher(_) => &[R, Theta, Z, Pitch, Roll],
+        }
+    }
+
     /// Number of joints.
     pub fn dof(&self) -> usize {
         self.joints.len()

@@ -101,3 +101,50 @@ fn the_counter_sees_allocations() {
     });
     assert_eq!(count, 1);
 }
+
+#[test]
+fn force_estimates_allocate_nothing() {
+    use control_core::dynamics::{ExcavatorGravity, JointMotion, Parameterised, RigidBody};
+    use control_core::estimation::ForceEstimator;
+    let machine = machine(include_str!("../../assets/machines/excavator-cat215.toml"));
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let links: [control_core::machine::LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let p = ExcavatorGravity::parameters(arm.chain(), &links);
+    let statics = ForceEstimator::new(
+        &machine,
+        arm,
+        Box::new(Parameterised {
+            model: ExcavatorGravity,
+            parameters: p,
+        }),
+    )
+    .unwrap();
+    let dynamic = ForceEstimator::new(
+        &machine,
+        arm,
+        Box::new(RigidBody::from_links(*arm.chain(), &links)),
+    )
+    .unwrap();
+    let pressures = [[6e6, 2e6], [14e6, 3e6], [9e6, 4e6], [8e6, 2e6]];
+    let mut checksum = 0.0;
+    let count = allocations_in(|| {
+        for i in 0..200 {
+            let t = f64::from(i) * 0.005;
+            let motion = JointMotion {
+                q_rad: [t, 0.4, -1.7 + t, -0.6],
+                qd_rad_per_s: [0.1; 4],
+                qdd_rad_per_s2: [0.2; 4],
+            };
+            checksum += statics
+                .estimate(&motion, &pressures)
+                .map_or(0.0, |e| e.force[2]);
+            checksum += dynamic
+                .estimate(&motion, &pressures)
+                .map_or(0.0, |e| e.force[0]);
+        }
+    });
+    assert!(checksum.is_finite());
+    assert_eq!(count, 0, "force estimates allocated {count} times");
+}

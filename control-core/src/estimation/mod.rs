@@ -4,5 +4,8 @@
 mod force;
 mod rls;
 
-// force estimator below
+pub use force::{
+    DEFAULT_CONDITION_LIMIT, DEFAULT_MAX_DAMPING, EndpointForce, ForceError, ForceEstimator,
+    ForceFlags,
+};
 pub use rls::{Prior, Rls, RlsConfig, RlsError, RlsStats, RlsUpdate};

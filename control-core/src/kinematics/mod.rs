@@ -64,6 +64,35 @@ impl Cylindrical {
     }
 }
 
+/// The square Jacobian of the coordinates the operator commands, with the azimuth row as
+/// arc length `r·θ` so that its force is the tangential force in N: the map that the
+/// endpoint force (6.6) inverts.
+pub trait OperatorJacobian<const N: usize>: Send + Sync {
+    /// `diag(1, r, 1, …)·∂(task)/∂q` at `q_rad`, rows in m/rad or rad/rad.
+    fn operator_jacobian(&self, q_rad: &[f64; N]) -> SMatrix<f64, N, N>;
+}
+
+impl OperatorJacobian<4> for Excavator {
+    fn operator_jacobian(&self, q_rad: &[f64; 4]) -> SMatrix<f64, 4, 4> {
+        let tool = self.bucket_tip_offset();
+        let mut j = self.task_jacobian(q_rad, tool);
+        let p = self.tool_in_base(q_rad, tool);
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        j.row_mut(1).scale_mut(r);
+        j
+    }
+}
+
+impl OperatorJacobian<5> for FellerBuncher {
+    fn operator_jacobian(&self, q_rad: &[f64; 5]) -> SMatrix<f64, 5, 5> {
+        let mut j = self.task_jacobian_approach1(q_rad);
+        let p = self.chain().end_in_base(q_rad).translation.vector;
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        j.row_mut(1).scale_mut(r);
+        j
+    }
+}
+
 /// 2-norm condition number `σ_max / σ_min` of a square task Jacobian in SI units (m, rad);
 /// infinite at a singularity. Large values mean a small task motion needs large joint motion
 /// and a joint-torque error maps to a large endpoint-force error.
