@@ -389,6 +389,47 @@ impl Actuator {
         }
     }
 
+    /// The inverse of [`Self::load`]: pressures `[first, second]` that give `torque_nm` at
+    /// `theta_rad` with the low side at `low_pa` (for a cylinder pushing, the rod side; for
+    /// one pulling, the head side; for the motor, the port against the torque).
+    pub fn pressures_for_torque(
+        &self,
+        theta_rad: f64,
+        torque_nm: f64,
+        low_pa: f64,
+    ) -> Result<[f64; 2], LinkageError> {
+        if !(theta_rad.is_finite() && torque_nm.is_finite() && low_pa.is_finite()) {
+            return Err(LinkageError::NonFinite);
+        }
+        match self {
+            Self::SwingMotor {
+                displacement_m3_per_rad,
+                gear_ratio,
+            } => {
+                let difference = torque_nm / (displacement_m3_per_rad * gear_ratio);
+                Ok(if difference >= 0.0 {
+                    [low_pa + difference, low_pa]
+                } else {
+                    [low_pa, low_pa - difference]
+                })
+            }
+            Self::Cylinder { cylinder, linkage } => {
+                let arm = linkage.geometry(theta_rad)?.dl_dtheta_m_per_rad;
+                let force = torque_nm / arm / f64::from(cylinder.count);
+                let head_for_rod_low =
+                    (force + low_pa * cylinder.rod_area_m2) / cylinder.head_area_m2;
+                Ok(if head_for_rod_low >= low_pa {
+                    [head_for_rod_low, low_pa]
+                } else {
+                    [
+                        low_pa,
+                        (low_pa * cylinder.head_area_m2 - force) / cylinder.rod_area_m2,
+                    ]
+                })
+            }
+        }
+    }
+
     /// The cylinder length at `theta_rad`, checked against the stroke; `None` for a motor.
     pub fn cylinder_length_m(&self, theta_rad: f64) -> Option<Result<f64, LinkageError>> {
         match self {
@@ -581,5 +622,20 @@ mod tests {
         };
         let load = motor.load(0.0, 20e6, 5e6).unwrap();
         assert!((load.joint_torque_nm - 15e6 * 1e-5 * 100.0).abs() < 1e-9);
+        for torque in [-2e5, -10.0, 0.0, 3e5] {
+            for actuator in [&motor, &actuator] {
+                let theta = 0.3;
+                let [p1, p2] = actuator.pressures_for_torque(theta, torque, 2e6).unwrap();
+                assert!(
+                    p1.min(p2) >= 2e6 - 1e-6,
+                    "the low side sits at the reference: {p1} {p2}"
+                );
+                let back = actuator.load(theta, p1, p2).unwrap().joint_torque_nm;
+                assert!(
+                    (back - torque).abs() < 1e-6 * torque.abs().max(1.0),
+                    "{torque} → {back}"
+                );
+            }
+        }
     }
 }

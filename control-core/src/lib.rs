@@ -10,3 +10,4 @@ pub mod estimation;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod machine;
+pub mod signal;

@@ -1,7 +1,6 @@
 //! `hydrotwin kin fk|ik`: forward and inverse kinematics of a machine description.
 
-use super::Failure;
-use crate::machines;
+use super::{Failure, MachineArg, joints, load};
 use clap::{Args, Subcommand};
 use control_core::kinematics::{
     ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, KinematicsError, Solutions,
@@ -17,13 +16,6 @@ pub(super) enum KinCommand {
     Fk(FkArgs),
     /// Closed-form inverse kinematics: every valid solution, the selected one first.
     Ik(IkArgs),
-}
-
-#[derive(Debug, Args)]
-pub(super) struct MachineArg {
-    /// `excavator-cat215`, `feller-buncher-cat325`, or a path to a machine TOML file.
-    #[arg(long)]
-    machine: String,
 }
 
 #[derive(Debug, Args)]
@@ -93,14 +85,6 @@ pub(super) fn run(command: KinCommand) -> Result<Value, Failure> {
     }
 }
 
-fn load(arg: &MachineArg) -> Result<Machine, Failure> {
-    machines::load(&arg.machine).map_err(|e| Failure {
-        code: 1,
-        kind: "machine_description",
-        message: e.to_string(),
-    })
-}
-
 /// Exit 3 with the error's kind; joint indices are named after the machine's joints.
 fn kinematic(machine: &Machine, error: KinematicsError) -> Failure {
     let mut message = error.to_string();
@@ -118,20 +102,6 @@ fn kinematic(machine: &Machine, error: KinematicsError) -> Failure {
         kind: error.kind(),
         message,
     }
-}
-
-fn joints<const N: usize>(
-    machine: &Machine,
-    values: &[f64],
-    flag: &str,
-) -> Result<[f64; N], Failure> {
-    <[f64; N]>::try_from(values).map_err(|_| {
-        Failure::usage(format!(
-            "{flag} needs {N} angles for {} (one per joint), got {}",
-            machine.id,
-            values.len()
-        ))
-    })
 }
 
 fn target<'a, T: Deserialize<'a>>(text: &'a str, shape: &str) -> Result<T, Failure> {

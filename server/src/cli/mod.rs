@@ -1,9 +1,14 @@
 //! The `hydrotwin` command line. Every command prints JSON on stdout. Exit codes: 0 success,
-//! 1 a machine description that cannot be loaded, 2 usage errors, 3 a kinematic error.
+//! 1 an input that cannot be used (machine description, data file, identification), 2 usage
+//! errors, 3 a kinematic or force error at the given joints.
 
+mod force;
+mod identify;
 mod kin;
 
-use clap::{Parser, Subcommand};
+use crate::machines;
+use clap::{Args, Parser, Subcommand};
+use control_core::machine::Machine;
 use serde_json::{Value, json};
 use std::process::ExitCode;
 
@@ -21,6 +26,43 @@ enum Command {
     /// Kinematics: forward and closed-form inverse (thesis chapter 2).
     #[command(subcommand)]
     Kin(kin::KinCommand),
+    /// Endpoint force from joint angles and cylinder pressures (thesis 6.1, 6.6).
+    Force(force::ForceArgs),
+    /// Identify the load-model parameters by recursive least squares from a CSV recording
+    /// (thesis 6.1.3).
+    Identify(identify::IdentifyArgs),
+}
+
+/// `--machine`.
+#[derive(Debug, Args)]
+pub(crate) struct MachineArg {
+    /// `excavator-cat215`, `feller-buncher-cat325`, or a path to a machine TOML file.
+    #[arg(long)]
+    machine: String,
+}
+
+/// Loads `--machine`; exit 1 if it cannot be loaded.
+fn load(arg: &MachineArg) -> Result<Machine, Failure> {
+    machines::load(&arg.machine).map_err(|e| Failure {
+        code: 1,
+        kind: "machine_description",
+        message: e.to_string(),
+    })
+}
+
+/// One value per joint from a list flag; exit 2 otherwise.
+fn joints<const N: usize>(
+    machine: &Machine,
+    values: &[f64],
+    flag: &str,
+) -> Result<[f64; N], Failure> {
+    <[f64; N]>::try_from(values).map_err(|_| {
+        Failure::usage(format!(
+            "{flag} needs {N} values for {} (one per joint), got {}",
+            machine.id,
+            values.len()
+        ))
+    })
 }
 
 /// A command's failure: its exit code and the JSON error object.
@@ -43,6 +85,15 @@ impl Failure {
             message: message.into(),
         }
     }
+
+    /// Exit 1: an input file or its data cannot be used.
+    pub fn input(kind: &'static str, message: impl Into<String>) -> Self {
+        Self {
+            code: 1,
+            kind,
+            message: message.into(),
+        }
+    }
 }
 
 /// Parses `args` and runs the command, printing its JSON on stdout.
@@ -57,6 +108,8 @@ where
     };
     let result = match cli.command {
         Command::Kin(command) => kin::run(command),
+        Command::Force(args) => force::run(args),
+        Command::Identify(args) => identify::run(args),
     };
     match result {
         Ok(value) => {

@@ -1,0 +1,64 @@
+//! Derivatives of sampled signals, for identifying the dynamic model from recorded joint
+//! angles (velocities and accelerations are not measured).
+
+/// q̇ and q̈ at sample k from a least-squares quadratic `x ≈ c0 + c1·τ + c2·τ²` (τ = t − t_k)
+/// over samples `k − h ..= k + h`: `(c1, 2·c2)`. Works for uneven sampling; the window both
+/// differentiates and filters. `None` near the ends, for non-finite input, or when the
+/// times do not determine the fit.
+pub fn local_quadratic_derivatives(
+    t_s: &[f64],
+    x: &[f64],
+    k: usize,
+    half_window: usize,
+) -> Option<(f64, f64)> {
+    if half_window == 0 || k < half_window || k + half_window >= t_s.len() || t_s.len() != x.len() {
+        return None;
+    }
+    let (mut s, mut b) = ([0.0f64; 5], [0.0f64; 3]);
+    for i in k - half_window..=k + half_window {
+        let tau = t_s[i] - t_s[k];
+        let mut p = 1.0;
+        for (j, sj) in s.iter_mut().enumerate() {
+            *sj += p;
+            if j < 3 {
+                b[j] += p * x[i];
+            }
+            p *= tau;
+        }
+    }
+    #[rustfmt::skip]
+    let normal = nalgebra::Matrix3::new(
+        s[0], s[1], s[2],
+        s[1], s[2], s[3],
+        s[2], s[3], s[4],
+    );
+    let c = normal.try_inverse()? * nalgebra::Vector3::from(b);
+    (c.iter().all(|v| v.is_finite())).then_some((c[1], 2.0 * c[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_quadratic_is_differentiated_exactly_on_uneven_samples() {
+        let t: Vec<f64> = (0..30)
+            .map(|i| f64::from(i) * 0.01 + 0.002 * f64::from(i % 3))
+            .collect();
+        let x: Vec<f64> = t.iter().map(|t| 1.0 + 2.0 * t - 3.0 * t * t).collect();
+        let (v, a) = local_quadratic_derivatives(&t, &x, 10, 4).unwrap();
+        assert!((v - (2.0 - 6.0 * t[10])).abs() < 1e-9 && (a + 6.0).abs() < 1e-7);
+        assert!(local_quadratic_derivatives(&t, &x, 2, 4).is_none());
+        assert!(local_quadratic_derivatives(&t, &x, 27, 4).is_none());
+    }
+
+    #[test]
+    fn a_sine_is_differentiated_closely() {
+        let t: Vec<f64> = (0..400).map(|i| f64::from(i) * 0.005).collect();
+        let x: Vec<f64> = t.iter().map(|t| (2.0 * t).sin()).collect();
+        // Over ±25 ms the fit's bias is about ω³·Στ⁴/(6·Στ²) ≈ 4e-4 in q̇.
+        let (v, a) = local_quadratic_derivatives(&t, &x, 200, 5).unwrap();
+        assert!((v - 2.0 * (2.0 * t[200]).cos()).abs() < 1e-3);
+        assert!((a + 4.0 * (2.0 * t[200]).sin()).abs() < 2e-2);
+    }
+}
