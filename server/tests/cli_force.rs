@@ -317,3 +317,77 @@ fn identify_reports_bad_input_by_line() {
     ]);
     assert_eq!((code, out["error"]["kind"].as_str()), (1, Some("input")));
 }
+
+#[test]
+fn identify_the_dynamic_model_from_a_moving_recording() {
+    use control_core::dynamics::{JointMotion, RigidBody};
+    let dir = TempDir::new("identify-dynamic");
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let body = RigidBody::from_links(*arm.chain(), &links);
+    let home: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let (amplitude, rate) = ([0.6, 0.25, 0.35, 0.4], [0.5, 0.8, 1.1, 1.4]);
+    let mut csv =
+        String::from("t,q1,q2,q3,q4,p_head1,p_rod1,p_head2,p_rod2,p_head3,p_rod3,p_head4,p_rod4\n");
+    let mut torque_sq = [0.0; 4];
+    let samples = 4000;
+    for k in 0..samples {
+        let t = k as f64 * 0.005;
+        let mut m = JointMotion::at_rest(home);
+        for j in 0..4 {
+            let (s, c) = (rate[j] * t).sin_cos();
+            m.q_rad[j] += amplitude[j] * s;
+            m.qd_rad_per_s[j] = amplitude[j] * rate[j] * c;
+            m.qdd_rad_per_s2[j] = -amplitude[j] * rate[j] * rate[j] * s;
+        }
+        let tau = body.torques(&m);
+        for j in 0..4 {
+            torque_sq[j] += tau[j] * tau[j] / samples as f64;
+        }
+        csv += &format!(
+            "{t},{},{}\n",
+            list(&m.q_rad),
+            list(&pressures(&machine, &m.q_rad, &tau))
+        );
+    }
+    let input = dir.file("moving.csv", &csv);
+    let (code, out) = hydrotwin(&[
+        "identify",
+        "--machine",
+        "excavator-cat215",
+        "--input",
+        &input,
+        "--model",
+        "dynamic",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    assert_eq!(out["model"], "dynamic");
+    assert_eq!(out["parameters"]["names"].as_array().unwrap().len(), 48);
+    assert_eq!(out["parameters"]["names"][0], "link1.m");
+    let rms = numbers(&out["residuals"]["rms"]);
+    for j in 0..4 {
+        assert!(
+            rms[j] < 0.01 * torque_sq[j].sqrt(),
+            "joint {}: residual {} N·m of {} N·m",
+            j + 1,
+            rms[j],
+            torque_sq[j].sqrt()
+        );
+    }
+    // The static model cannot explain the swing (its row is empty) and fits the rest worse.
+    let (code, statics) = hydrotwin(&[
+        "identify",
+        "--machine",
+        "excavator-cat215",
+        "--input",
+        &input,
+        "--every",
+        "20",
+    ]);
+    assert_eq!(code, 0, "{statics}");
+    assert_eq!(statics["samples"]["used"], 200);
+    assert!(numbers(&statics["residuals"]["rms"])[3] > rms[3]);
+}

@@ -309,42 +309,51 @@ impl<const N: usize, const P: usize> Rls<N, P> {
         self.estimate += gain * (innovation / alpha);
     }
 
-    /// Batch fit of the collected samples: robust noise scales (1.4826·MAD of the residuals
-    /// per output), outliers beyond the threshold dropped, refit, then Σ = (Σ ŷᵀŷ + Λ₀)⁻¹ in
-    /// U-D form.
+    /// Batch fit of the collected samples, as sequential Bierman updates from the prior (or
+    /// from a diffuse start, D = the variance cap, without one) — no normal equations, so no
+    /// squared conditioning. Four passes: the first unweighted, each later one with robust
+    /// noise scales (1.4826·MAD of the previous pass's residuals per output) and without the
+    /// samples whose residual exceeded the threshold. Without a prior, the data must cut every
+    /// parameter's variance at least a hundredfold below the diffuse start, else some
+    /// direction is not excited (the regressor rows do not span it).
     fn initialise(&mut self) -> Result<RlsUpdate, RlsError> {
         let samples = self.batch.len();
         self.outlier.clear();
         self.outlier.resize(samples, false);
-        let mut noise = SVector::<f64, N>::repeat(1.0);
-        let mut fit = self.solve(&noise);
-        for _ in 0..3 {
-            let Some(theta) = fit else { break };
-            noise = self.noise_scales(&theta);
-            for (flag, (y, tau)) in self.outlier.iter_mut().zip(&self.batch) {
-                let e = tau - y * theta;
-                *flag = (0..N).any(|j| e[j].abs() > self.config.outlier_threshold * noise[j]);
+        self.noise_std = SVector::repeat(1.0);
+        for pass in 0..4 {
+            if pass > 0 {
+                let theta = self.estimate;
+                self.noise_std = self.noise_scales(&theta);
+                for (flag, (y, tau)) in self.outlier.iter_mut().zip(&self.batch) {
+                    let e = tau - y * theta;
+                    *flag = (0..N).any(|j| {
+                        informative(&y.row(j).into_owned())
+                            && e[j].abs() > self.config.outlier_threshold * self.noise_std[j]
+                    });
+                }
             }
-            fit = self.solve(&noise);
+            self.batch_pass();
         }
-        let normal = self.normal_matrix(&noise);
-        let (Some(theta), Some(covariance)) = (fit, normal.cholesky().map(|c| c.inverse())) else {
+        let excited = self.prior.is_some()
+            || self
+                .covariance_diagonal()
+                .iter()
+                .all(|v| *v < 1e-2 * self.config.max_variance);
+        if !excited || !self.estimate.iter().all(|v| v.is_finite()) {
             self.batch.clear();
             return Err(RlsError::NotExcited {
                 samples,
                 parameters: P,
             });
-        };
-        self.noise_std = noise;
-        self.estimate = theta;
-        self.factor(&covariance);
+        }
         let rejected = self.outlier.iter().filter(|o| **o).count();
         for k in 0..samples {
             if self.outlier[k] {
                 continue;
             }
             let (y, tau) = self.batch[k];
-            let e = tau - y * theta;
+            let e = tau - y * self.estimate;
             for j in 0..N {
                 if informative(&y.row(j).into_owned()) {
                     self.record_residual(j, e[j]);
@@ -358,40 +367,35 @@ impl<const N: usize, const P: usize> Rls<N, P> {
         Ok(RlsUpdate::Initialised { rejected })
     }
 
-    /// Σ over kept samples and informative rows of ŷᵀŷ (rows whitened by `noise`), plus the
-    /// prior's information.
-    fn normal_matrix(&self, noise: &SVector<f64, N>) -> SMatrix<f64, P, P> {
-        let mut a = self.prior.map_or_else(SMatrix::zeros, |p| {
-            SMatrix::from_diagonal(&p.variance.map(|v| 1.0 / v))
-        });
-        for ((y, _), outlier) in self.batch.iter().zip(&self.outlier) {
-            if *outlier {
-                continue;
+    /// One pass over the kept batch samples from the prior (or the diffuse start).
+    fn batch_pass(&mut self) {
+        self.u = SMatrix::identity();
+        match self.prior {
+            Some(prior) => {
+                self.estimate = prior.mean;
+                self.d = prior.variance;
             }
-            for j in 0..N {
-                let row = y.row(j) / noise[j];
-                a += row.transpose() * row;
+            None => {
+                self.estimate = SVector::zeros();
+                self.d = SVector::repeat(self.config.max_variance);
             }
         }
-        a
-    }
-
-    fn solve(&self, noise: &SVector<f64, N>) -> Option<SVector<f64, P>> {
-        let a = self.normal_matrix(noise);
-        let mut b = self
-            .prior
-            .map_or_else(SVector::zeros, |p| p.mean.component_div(&p.variance));
-        for ((y, tau), outlier) in self.batch.iter().zip(&self.outlier) {
-            if *outlier {
+        for k in 0..self.batch.len() {
+            if self.outlier[k] {
                 continue;
             }
+            let (y, tau) = self.batch[k];
             for j in 0..N {
-                b += y.row(j).transpose() * (tau[j] / (noise[j] * noise[j]));
+                let row = y.row(j).into_owned();
+                if informative(&row) {
+                    let innovation = tau[j] - (row * self.estimate)[0];
+                    self.bierman(
+                        &(row.transpose() / self.noise_std[j]),
+                        innovation / self.noise_std[j],
+                    );
+                }
             }
         }
-        let cholesky = a.cholesky()?;
-        let theta = cholesky.solve(&b);
-        theta.iter().all(|v| v.is_finite()).then_some(theta)
     }
 
     /// 1.4826·median |residual| per output over the batch, floored at 1e-9 of the output's
@@ -416,24 +420,5 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             out[j] = (1.4826 * median).max(1e-9 * rms).max(1e-12);
         }
         out
-    }
-
-    /// `Σ = U·D·Uᵀ`: for j from the last down, `Dⱼ = Σⱼⱼ − Σ_{k>j} Uⱼₖ²Dₖ` and
-    /// `Uᵢⱼ = (Σᵢⱼ − Σ_{k>j} UᵢₖUⱼₖDₖ)/Dⱼ` for i < j.
-    fn factor(&mut self, covariance: &SMatrix<f64, P, P>) {
-        self.u = SMatrix::identity();
-        for j in (0..P).rev() {
-            let dj = covariance[(j, j)]
-                - (j + 1..P)
-                    .map(|k| self.u[(j, k)].powi(2) * self.d[k])
-                    .sum::<f64>();
-            self.d[j] = dj.clamp(f64::MIN_POSITIVE, self.config.max_variance);
-            for i in 0..j {
-                let s: f64 = (j + 1..P)
-                    .map(|k| self.u[(i, k)] * self.u[(j, k)] * self.d[k])
-                    .sum();
-                self.u[(i, j)] = (covariance[(i, j)] - s) / self.d[j];
-            }
-        }
     }
 }

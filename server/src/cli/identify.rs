@@ -12,7 +12,7 @@ use super::{Failure, MachineArg, load};
 use control_core::dynamics::{
     DynamicRegressor, ExcavatorGravity, FellerBuncherGravity, JointMotion, Regressor, RigidBody,
 };
-use control_core::estimation::{Prior, Rls, RlsConfig, RlsUpdate};
+use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsUpdate};
 use control_core::machine::{Actuator, Arm, Machine};
 use control_core::signal::local_quadratic_derivatives;
 use nalgebra::{SMatrix, SVector};
@@ -53,6 +53,10 @@ pub(super) struct IdentifyArgs {
     /// Half width, in samples, of the derivative fit (dynamic model).
     #[arg(long, default_value_t = 5)]
     derivative_window: usize,
+    /// Use every K-th sample (the thesis subsampled its recordings); derivatives still use
+    /// every sample.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    every: u32,
 }
 
 /// The recording, one entry per data line.
@@ -308,7 +312,8 @@ fn identify<const N: usize, const P: usize, R: Regressor<N, P>>(
     let columns: Vec<Vec<f64>> = (0..N)
         .map(|j| recording.q_rad.iter().map(|q| q[j]).collect())
         .collect();
-    for k in 0..recording.t_s.len() {
+    let mut unexcited_batches = 0usize;
+    for k in (0..recording.t_s.len()).step_by(args.every as usize) {
         let q: [f64; N] = std::array::from_fn(|j| recording.q_rad[k][j]);
         let mut motion = JointMotion::at_rest(q);
         if dynamic {
@@ -343,20 +348,30 @@ fn identify<const N: usize, const P: usize, R: Regressor<N, P>>(
         }
         used += 1;
         let y: SMatrix<f64, N, P> = regressor.regressor(&motion);
-        let outcome = rls
-            .update(&y, &tau)
-            .map_err(|e| Failure::input("identification", e.to_string()))?;
+        let outcome = match rls.update(&y, &tau) {
+            Ok(outcome) => outcome,
+            Err(RlsError::NotExcited { .. }) => {
+                unexcited_batches += 1; // the batch restarts with the next samples
+                continue;
+            }
+            Err(e) => return Err(Failure::input("identification", e.to_string())),
+        };
         if let Some(trace) = trace.as_mut() {
             trace.row(used, recording.t_s[k], &outcome, &rls)?;
         }
     }
     if !rls.is_initialised() {
+        let why = if unexcited_batches > 0 {
+            format!(
+                "{unexcited_batches} batches of {} samples did not excite every parameter",
+                config.batch_samples
+            )
+        } else {
+            format!("fewer than the batch of {}", config.batch_samples)
+        };
         return Err(Failure::input(
             "identification",
-            format!(
-                "{used} usable samples, fewer than the batch of {}",
-                config.batch_samples
-            ),
+            format!("{used} usable samples: {why}"),
         ));
     }
     if let Some(trace) = trace {
@@ -381,6 +396,7 @@ fn identify<const N: usize, const P: usize, R: Regressor<N, P>>(
             "invalid": invalid,
             "first_invalid_line": first_invalid,
             "batch": config.batch_samples,
+            "unexcited_batches": unexcited_batches,
         },
         "residuals": {
             "rms": stats.rms_residual.as_slice(),
