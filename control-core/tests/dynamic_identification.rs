@@ -7,6 +7,10 @@
     clippy::expect_used,
     reason = "test code: a panic is the failure report"
 )]
+#![allow(
+    clippy::needless_range_loop,
+    reason = "several per-joint arrays are indexed together"
+)]
 
 use control_core::description::MachineFile;
 use control_core::dynamics::{
