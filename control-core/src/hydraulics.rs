@@ -53,6 +53,26 @@ pub struct CylinderGeometry {
     pub dl_dtheta_m_per_rad: f64,
 }
 
+impl CylinderGeometry {
+    /// The geometry, unless the moment arm is below [`MIN_MOMENT_ARM_M_PER_RAD`] (or NaN):
+    /// then the cylinder cannot drive the joint at `theta_rad`.
+    fn clear_of_dead_centre(
+        length_m: f64,
+        dl_dtheta: f64,
+        theta_rad: f64,
+    ) -> Result<Self, LinkageError> {
+        if dl_dtheta.is_nan() || dl_dtheta.abs() < MIN_MOMENT_ARM_M_PER_RAD {
+            return Err(LinkageError::DeadCentre {
+                joint_angle_rad: theta_rad,
+            });
+        }
+        Ok(Self {
+            length_m,
+            dl_dtheta_m_per_rad: dl_dtheta,
+        })
+    }
+}
+
 /// A hydraulic cylinder (thesis 6.12: `F = P_head·A_head − P_rod·A_rod`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Cylinder {
@@ -128,15 +148,7 @@ impl TwoBar {
         let (a, b) = (self.a_m, self.b_m);
         let length_m = (a * a + b * b - 2.0 * a * b * beta.cos()).sqrt();
         let dl_dtheta = self.beta_direction * a * b * beta.sin() / length_m;
-        if dl_dtheta.is_nan() || dl_dtheta.abs() < MIN_MOMENT_ARM_M_PER_RAD {
-            return Err(LinkageError::DeadCentre {
-                joint_angle_rad: theta_rad,
-            });
-        }
-        Ok(CylinderGeometry {
-            length_m,
-            dl_dtheta_m_per_rad: dl_dtheta,
-        })
+        CylinderGeometry::clear_of_dead_centre(length_m, dl_dtheta, theta_rad)
     }
 
     /// θ(l): `β = acos((a² + b² − l²)/(2ab))` on the (0, π) branch.
@@ -245,15 +257,7 @@ impl FourBar {
         let (lx, ly) = (c[0] - e[0], c[1] - e[1]);
         let length_m = (lx * lx + ly * ly).sqrt();
         let dl_dtheta = (lx * dcx + ly * dcy) / length_m;
-        if dl_dtheta.is_nan() || dl_dtheta.abs() < MIN_MOMENT_ARM_M_PER_RAD {
-            return Err(LinkageError::DeadCentre {
-                joint_angle_rad: theta_rad,
-            });
-        }
-        Ok(CylinderGeometry {
-            length_m,
-            dl_dtheta_m_per_rad: dl_dtheta,
-        })
+        CylinderGeometry::clear_of_dead_centre(length_m, dl_dtheta, theta_rad)
     }
 
     /// θ(l) within `[min_rad, max_rad]`, where l(θ) is monotonic (checked when the machine is

@@ -16,7 +16,7 @@ use control_core::description::MachineFile;
 use control_core::dynamics::{
     DynamicRegressor, ExcavatorGravity, Friction, JointMotion, Regressor, RigidBody,
 };
-use control_core::estimation::{Prior, Rls, RlsConfig};
+use control_core::estimation::{Rls, RlsConfig};
 use control_core::kinematics::JointLimit;
 use control_core::machine::{Arm, LinkInertia};
 use control_core::signal::local_quadratic_derivatives;
@@ -113,28 +113,6 @@ fn trajectory(limits: &[JointLimit; 4], seed: u64) -> impl Fn(f64) -> JointMotio
     }
 }
 
-/// The description as a weak prior (half the link mass, half the largest inertia, frictions
-/// 5e4 N·m·s/rad and 5e3 N·m), as `hydrotwin identify --model dynamic` uses it.
-fn weak_prior(described: &RigidBody<4>) -> Prior<P> {
-    let mean = described.parameters::<P>().unwrap();
-    let mut std = SVector::<f64, P>::zeros();
-    for (i, link) in described.links.iter().enumerate() {
-        let inertia = link.inertia_about_origin_kg_m2.diagonal().max().max(1.0);
-        for k in 0..4 {
-            std[10 * i + k] = 0.5 * link.mass_kg;
-        }
-        for k in 4..10 {
-            std[10 * i + k] = 0.5 * inertia;
-        }
-        std[40 + 2 * i] = 5e4;
-        std[40 + 2 * i + 1] = 5e3;
-    }
-    Prior {
-        mean,
-        variance: std.component_mul(&std),
-    }
-}
-
 fn rms(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, n) = values.fold((0.0, 0.0), |(s, n), v| (s + v * v, n + 1.0));
     (sum / n).sqrt()
@@ -144,7 +122,7 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
 fn noise_free_identification_predicts_held_out_torques_to_1e_6() {
     let s = setup();
     let regressor = DynamicRegressor::<4, P>::new(s.truth.chain).unwrap();
-    let mut rls = Rls::<4, P>::new(RlsConfig::default(), Some(weak_prior(&s.described))).unwrap();
+    let mut rls = Rls::<4, P>::new(RlsConfig::default(), s.described.weak_prior::<P>()).unwrap();
     let motion = trajectory(&s.limits, 1);
     for k in 0..4000 {
         let m = motion(f64::from(k) * 0.02);
@@ -200,7 +178,7 @@ fn from_noisy_sampled_angles_the_dynamic_model_cuts_the_free_motion_error() {
     let columns: Vec<Vec<f64>> = (0..4).map(|j| q.iter().map(|q| q[j]).collect()).collect();
 
     let mut dynamic =
-        Rls::<4, P>::new(RlsConfig::default(), Some(weak_prior(&s.described))).unwrap();
+        Rls::<4, P>::new(RlsConfig::default(), s.described.weak_prior::<P>()).unwrap();
     let mut statics = Rls::<4, 6>::new(RlsConfig::default(), None).unwrap();
     for k in 0..samples {
         let mut m = JointMotion::at_rest(q[k]);

@@ -218,6 +218,31 @@ impl<const N: usize> RigidBody<N> {
         Some(out)
     }
 
+    /// This model as a weak prior for identification, in the layout of [`DynamicRegressor`]:
+    /// mean = these parameters, standard deviation half a per-kind scale — the link mass for
+    /// m and for each component of h (kg·m, about a metre of lever), the largest inertia about
+    /// the link origin for I, 5e4 N·m·s/rad and 5e3 N·m for the frictions. `None` unless
+    /// P = 12·N.
+    pub fn weak_prior<const P: usize>(&self) -> Option<crate::estimation::Prior<P>> {
+        let mean = self.parameters::<P>()?;
+        let mut std = SVector::<f64, P>::zeros();
+        for (i, link) in self.links.iter().enumerate() {
+            let inertia = link.inertia_about_origin_kg_m2.diagonal().max().max(1.0);
+            for k in 0..4 {
+                std[10 * i + k] = 0.5 * link.mass_kg.max(1.0);
+            }
+            for k in 4..10 {
+                std[10 * i + k] = 0.5 * inertia;
+            }
+            std[10 * N + 2 * i] = 5e4;
+            std[10 * N + 2 * i + 1] = 5e3;
+        }
+        Some(crate::estimation::Prior {
+            mean,
+            variance: std.component_mul(&std),
+        })
+    }
+
     /// Actuator torques by recursive Newton–Euler: the backward pass
     /// `fᵢ = Fᵢ + fᵢ₊₁`, `nᵢ = Mᵢ + nᵢ₊₁ + (oᵢ₊₁ − oᵢ) × fᵢ₊₁` (about oᵢ), then
     /// `τᵢ = zᵢ₋₁·(nᵢ + (oᵢ − oᵢ₋₁) × fᵢ) + τ_f,i`. N·m.

@@ -206,7 +206,8 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
             let body = RigidBody::from_links(*arm.chain(), &links::<4>(&machine)?);
             let regressor =
                 DynamicRegressor::<4, 48>::new(*arm.chain()).ok_or_else(parameter_count)?;
-            let (nominal, prior) = weak_prior(&body)?;
+            let prior = body.weak_prior::<48>().ok_or_else(parameter_count)?;
+            let nominal = prior.mean;
             identify::<4, 48, _>(
                 &machine,
                 &recording,
@@ -222,7 +223,8 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
             let body = RigidBody::from_links(*arm.chain(), &links::<5>(&machine)?);
             let regressor =
                 DynamicRegressor::<5, 60>::new(*arm.chain()).ok_or_else(parameter_count)?;
-            let (nominal, prior) = weak_prior(&body)?;
+            let prior = body.weak_prior::<60>().ok_or_else(parameter_count)?;
+            let nominal = prior.mean;
             identify::<5, 60, _>(
                 &machine,
                 &recording,
@@ -254,35 +256,6 @@ fn dynamic_names(dof: usize) -> Vec<String> {
         .collect();
     names.extend((1..=dof).flat_map(|j| [format!("joint{j}.fv"), format!("joint{j}.fc")]));
     names
-}
-
-/// The description's parameters as the prior mean, with a standard deviation of half a
-/// per-kind scale: the link mass for m, m·1 m for h, the largest inertia about the link
-/// origin for I, and 1e5 N·m·s/rad and 1e4 N·m for the frictions (assumed zero).
-fn weak_prior<const N: usize, const P: usize>(
-    body: &RigidBody<N>,
-) -> Result<(SVector<f64, P>, Prior<P>), Failure> {
-    let mean = body.parameters::<P>().ok_or_else(parameter_count)?;
-    let mut std = SVector::<f64, P>::zeros();
-    for (i, link) in body.links.iter().enumerate() {
-        let inertia = link.inertia_about_origin_kg_m2.diagonal().max().max(1.0);
-        let scales = [link.mass_kg, link.mass_kg, link.mass_kg, link.mass_kg];
-        for (k, s) in scales.iter().enumerate() {
-            std[10 * i + k] = 0.5 * s.max(1.0);
-        }
-        for k in 4..10 {
-            std[10 * i + k] = 0.5 * inertia;
-        }
-        std[10 * N + 2 * i] = 0.5e5;
-        std[10 * N + 2 * i + 1] = 0.5e4;
-    }
-    Ok((
-        mean,
-        Prior {
-            mean,
-            variance: std.component_mul(&std),
-        },
-    ))
 }
 
 #[allow(
