@@ -4,6 +4,7 @@
 //! thesis's table units (mm, in², N/mm, kN) are converted once, in [`description`].
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod description;
 pub mod dynamics;
 pub mod estimation;
