@@ -2,6 +2,7 @@
 //! 1 an input that cannot be used (machine description, data file, identification), 2 usage
 //! errors, 3 a kinematic or force error at the given joints.
 
+mod analyze;
 mod force;
 mod identify;
 mod kin;
@@ -28,6 +29,9 @@ enum Command {
     Kin(kin::KinCommand),
     /// Endpoint force from joint angles and cylinder pressures (thesis 6.1, 6.6).
     Force(force::ForceArgs),
+    /// Network analysis (thesis chapter 3) and the stiffness-feedback certificate (4.14).
+    #[command(subcommand)]
+    Analyze(analyze::AnalyzeCommand),
     /// Identify the load-model parameters by recursive least squares from a CSV recording
     /// (thesis 6.1.3).
     Identify(identify::IdentifyArgs),
@@ -110,6 +114,7 @@ where
         Command::Kin(command) => kin::run(command),
         Command::Force(args) => force::run(args),
         Command::Identify(args) => identify::run(args),
+        Command::Analyze(command) => analyze::run(command),
     };
     match result {
         Ok(value) => {
