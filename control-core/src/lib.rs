@@ -11,4 +11,5 @@ pub mod estimation;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod machine;
+pub mod master;
 pub mod signal;

@@ -1,0 +1,312 @@
+//! The simulated maglev joystick (thesis 5.1): a free flotor (5.5) flown by six Lorentz
+//! actuators, `[ᶠf; ᶠτ] = M·I` (5.1), under remote-centre-of-compliance control about the
+//! handle (5.8–5.10), with per-coil current limits, ±5 mm / ±7° hard stops, sensor
+//! resolution, and the operator's hand.
+
+use super::{HandInput, Master, MasterCommand, MasterState};
+use crate::analysis::HandModel;
+use crate::machine::Joystick;
+use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
+
+/// Integration substep of the flotor, s (its modes reach a few hundred hertz).
+const SUBSTEP_S: f64 = 1e-4;
+/// Gravity in the stator frame (Z up), m/s².
+const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.806_65);
+
+/// The current-to-wrench map of (5.1), `[ᶠf; ᶠτ] = M·I`, with its precomputed inverse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CoilMap {
+    /// M: N per A (rows f) and N·m per A (rows τ).
+    pub wrench_per_current: Matrix6<f64>,
+    /// M⁻¹ (5.11).
+    pub current_per_wrench: Matrix6<f64>,
+    /// Largest current of one coil, A.
+    pub max_current_a: f64,
+}
+
+impl CoilMap {
+    /// An assumed, well-conditioned map: three vertical coils at 120° on a 60 mm radius in
+    /// the flotor's mid-plane and three tangential ones 20 mm above it, 4 N/A each, limited to
+    /// ±3 A. `None` if singular.
+    pub fn assumed() -> Option<Self> {
+        let (radius_m, height_m, gain_n_per_a) = (0.06, 0.02, 4.0);
+        let mut m = Matrix6::zeros();
+        for k in 0..3 {
+            let angle = (k as f64) * 2.0 * std::f64::consts::PI / 3.0;
+            let (s, c) = angle.sin_cos();
+            let coils = [
+                (
+                    k,
+                    Vector3::new(radius_m * c, radius_m * s, 0.0),
+                    Vector3::z() * gain_n_per_a,
+                ),
+                (
+                    k + 3,
+                    Vector3::new(radius_m * c, radius_m * s, height_m),
+                    Vector3::new(-s, c, 0.0) * gain_n_per_a,
+                ),
+            ];
+            for (column, position, force) in coils {
+                m.fixed_view_mut::<3, 1>(0, column).copy_from(&force);
+                m.fixed_view_mut::<3, 1>(3, column)
+                    .copy_from(&position.cross(&force));
+            }
+        }
+        let inverse = m.try_inverse()?;
+        Some(Self {
+            wrench_per_current: m,
+            current_per_wrench: inverse,
+            max_current_a: 3.0,
+        })
+    }
+}
+
+/// Physical data of the flotor and its sensors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaglevParams {
+    /// Flotor mass, kg.
+    pub mass_kg: f64,
+    /// Principal inertias about the centre of gravity (flotor axes), kg·m².
+    pub inertia_kg_m2: Vector3<f64>,
+    /// Centre of gravity relative to the handle (the remote centre of compliance), flotor
+    /// axes, m.
+    pub gravity_centre_from_handle_m: Vector3<f64>,
+    /// ± translation range, m; ± rotation range, rad (hard stops beyond).
+    pub translation_range_m: f64,
+    /// ± rotation range, rad.
+    pub rotation_range_rad: f64,
+    /// Sensor resolution: translation m, rotation rad (thesis: ~1 µm, 0.001°).
+    pub resolution: (f64, f64),
+    /// Coil map.
+    pub coils: CoilMap,
+}
+
+impl MaglevParams {
+    /// From the machine description's joystick, with the assumed coil map, a handle 30 mm
+    /// above the centre of gravity, and the thesis's sensor resolution.
+    pub fn from_description(joystick: &Joystick) -> Option<Self> {
+        Some(Self {
+            mass_kg: joystick.flotor_mass_kg,
+            inertia_kg_m2: joystick.flotor_inertia_kg_m2,
+            gravity_centre_from_handle_m: Vector3::new(0.0, 0.0, -0.03),
+            translation_range_m: joystick.translation_range_m,
+            rotation_range_rad: joystick.rotation_range_rad,
+            resolution: (1e-6, 0.001f64.to_radians()),
+            coils: CoilMap::assumed()?,
+        })
+    }
+}
+
+/// The flotor's state and its local controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MaglevJoystick {
+    params: MaglevParams,
+    hand: HandModel,
+    command: MasterCommand,
+    /// Handle (RCC point) position in the stator frame, m.
+    handle_m: Vector3<f64>,
+    /// Handle velocity, m/s.
+    velocity_m_per_s: Vector3<f64>,
+    attitude: UnitQuaternion<f64>,
+    /// Angular velocity in the stator frame, rad/s.
+    omega_rad_per_s: Vector3<f64>,
+    /// The last coil currents, A.
+    currents_a: Vector6<f64>,
+    /// `true` when a coil current was clipped in the last step.
+    current_limited: bool,
+}
+
+/// The rotation vector (axis × angle) of a unit quaternion, from its vector part (5.6–5.7).
+fn rotation_vector(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    q.scaled_axis()
+}
+
+impl MaglevJoystick {
+    /// A centred, resting flotor under `command`, gripped by a hand with `hand`'s impedance.
+    pub fn new(params: MaglevParams, hand: HandModel, command: MasterCommand) -> Self {
+        Self {
+            params,
+            hand,
+            command,
+            handle_m: Vector3::zeros(),
+            velocity_m_per_s: Vector3::zeros(),
+            attitude: UnitQuaternion::identity(),
+            omega_rad_per_s: Vector3::zeros(),
+            currents_a: Vector6::zeros(),
+            current_limited: false,
+        }
+    }
+
+    /// The last coil currents, A.
+    pub fn currents_a(&self) -> &Vector6<f64> {
+        &self.currents_a
+    }
+
+    /// `true` when the last step clipped a coil current.
+    pub fn current_limited(&self) -> bool {
+        self.current_limited
+    }
+
+    /// Changes the hand's impedance.
+    pub fn set_hand(&mut self, hand: HandModel) {
+        self.hand = hand;
+    }
+
+    /// Advances by `dt_s` in substeps of at most 0.1 ms with the hand's input held.
+    pub fn step(&mut self, hand: &HandInput, dt_s: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let substeps = (dt_s / SUBSTEP_S).ceil().max(1.0);
+        let h = dt_s / substeps;
+        for _ in 0..substeps as u64 {
+            self.substep(hand, h);
+        }
+    }
+
+    /// One substep: RCC control wrench at the handle from the commanded laws, plus gravity
+    /// compensation; currents `I = M⁻¹[ᶠf; ᶠτ]` clipped per coil; the wrench the clipped
+    /// currents make, the hand and gravity drive the rigid body (5.5); semi-implicit Euler;
+    /// hard stops clamp the pose and stop motion into them.
+    fn substep(&mut self, hand: &HandInput, h: f64) {
+        let p = self.params;
+        let pose = self.true_pose();
+        let velocity = self.true_velocity();
+        // The commanded restoring wrench about the handle (5.9 in force units).
+        let mut wrench = Vector6::zeros();
+        for (k, law) in self.command.axes.iter().enumerate() {
+            wrench[k] = law.force(pose[k], velocity[k]);
+        }
+        let r_g = self.attitude * p.gravity_centre_from_handle_m; // handle → centre of gravity
+        let f_handle = Vector3::new(wrench[0], wrench[1], wrench[2]) - p.mass_kg * GRAVITY;
+        let tau_handle =
+            Vector3::new(wrench[3], wrench[4], wrench[5]) + r_g.cross(&(p.mass_kg * GRAVITY));
+        // Moved to the centre of gravity, expressed in flotor axes (5.10), then coils (5.11).
+        let tau_g = tau_handle - r_g.cross(&f_handle);
+        let to_flotor = self.attitude.inverse();
+        let mut flotor_wrench = Vector6::zeros();
+        flotor_wrench
+            .fixed_rows_mut::<3>(0)
+            .copy_from(&(to_flotor * f_handle));
+        flotor_wrench
+            .fixed_rows_mut::<3>(3)
+            .copy_from(&(to_flotor * tau_g));
+        let demanded = p.coils.current_per_wrench * flotor_wrench;
+        let limited = demanded.map(|i| i.clamp(-p.coils.max_current_a, p.coils.max_current_a));
+        self.current_limited = limited != demanded;
+        self.currents_a = limited;
+        let actual = p.coils.wrench_per_current * limited;
+        let force = self.attitude * Vector3::new(actual[0], actual[1], actual[2]);
+        let torque_g = self.attitude * Vector3::new(actual[3], actual[4], actual[5]);
+        // The hand at the handle.
+        let (mut hand_force, mut hand_torque) = (Vector3::zeros(), Vector3::zeros());
+        let (mut added_mass, mut added_inertia) = (0.0, 0.0);
+        if hand.gripping {
+            let hm = &self.hand;
+            for k in 0..3 {
+                hand_force[k] = hand.force[k]
+                    + hm.stiffness_n_per_m * (hand.intended_pose[k] - pose[k])
+                    - hm.damping_n_s_per_m * velocity[k];
+                hand_torque[k] = hand.force[k + 3]
+                    + hm.stiffness_nm_per_rad * (hand.intended_pose[k + 3] - pose[k + 3])
+                    - hm.damping_nm_s_per_rad * velocity[k + 3];
+            }
+            added_mass = hm.mass_kg;
+            added_inertia = hm.inertia_kg_m2;
+        }
+        // Rigid body (5.5): rotation about the centre of gravity, translation of the handle.
+        let inertia_body = Matrix3::from_diagonal(&p.inertia_kg_m2);
+        let r = self.attitude.to_rotation_matrix();
+        let inertia = r * inertia_body * r.transpose() + Matrix3::identity() * added_inertia;
+        let total_torque = torque_g + hand_torque + (-r_g).cross(&hand_force);
+        let gyroscopic = self
+            .omega_rad_per_s
+            .cross(&(inertia * self.omega_rad_per_s));
+        let omega_dot =
+            inertia.try_inverse().unwrap_or_else(Matrix3::zeros) * (total_torque - gyroscopic);
+        let total_mass = p.mass_kg + added_mass;
+        // The hand's own weight is carried by the operator's arm: gravity acts on the flotor.
+        let accel_g = (force + hand_force + p.mass_kg * GRAVITY) / total_mass;
+        // Rotate first, against the rotation stops; the handle then moves with the rotation
+        // the flotor really makes: a_handle = a_G − ω̇ × r_G − ω × (ω × r_G).
+        let omega_before = self.omega_rad_per_s;
+        self.omega_rad_per_s += h * omega_dot;
+        self.attitude = UnitQuaternion::from_scaled_axis(self.omega_rad_per_s * h) * self.attitude;
+        self.rotation_stops();
+        let omega_dot_actual = (self.omega_rad_per_s - omega_before) / h;
+        let accel_handle =
+            accel_g - omega_dot_actual.cross(&r_g) - omega_before.cross(&omega_before.cross(&r_g));
+        self.velocity_m_per_s += h * accel_handle;
+        self.handle_m += h * self.velocity_m_per_s;
+        self.translation_stops();
+    }
+
+    /// ±translation range per axis: clamp the handle, stop motion further into the stop.
+    fn translation_stops(&mut self) {
+        let t = self.params.translation_range_m;
+        for k in 0..3 {
+            if self.handle_m[k].abs() > t {
+                self.handle_m[k] = self.handle_m[k].clamp(-t, t);
+                if self.velocity_m_per_s[k] * self.handle_m[k] > 0.0 {
+                    self.velocity_m_per_s[k] = 0.0;
+                }
+            }
+        }
+    }
+
+    /// ±rotation range per axis of the rotation vector: clamp it, stop turning further in.
+    fn rotation_stops(&mut self) {
+        let a = self.params.rotation_range_rad;
+        let mut rv = rotation_vector(&self.attitude);
+        let mut clamped = false;
+        for k in 0..3 {
+            if rv[k].abs() > a {
+                rv[k] = rv[k].clamp(-a, a);
+                if self.omega_rad_per_s[k] * rv[k] > 0.0 {
+                    self.omega_rad_per_s[k] = 0.0;
+                }
+                clamped = true;
+            }
+        }
+        if clamped {
+            self.attitude = UnitQuaternion::from_scaled_axis(rv);
+        }
+    }
+
+    fn true_pose(&self) -> [f64; 6] {
+        let rv = rotation_vector(&self.attitude);
+        [
+            self.handle_m.x,
+            self.handle_m.y,
+            self.handle_m.z,
+            rv.x,
+            rv.y,
+            rv.z,
+        ]
+    }
+
+    fn true_velocity(&self) -> [f64; 6] {
+        let (v, w) = (self.velocity_m_per_s, self.omega_rad_per_s);
+        [v.x, v.y, v.z, w.x, w.y, w.z]
+    }
+}
+
+impl Master for MaglevJoystick {
+    /// The pose as the PSD sensors resolve it (quantised), and the velocity.
+    fn state(&self) -> MasterState {
+        let (step_m, step_rad) = self.params.resolution;
+        let mut pose = self.true_pose();
+        for (k, value) in pose.iter_mut().enumerate() {
+            let step = if k < 3 { step_m } else { step_rad };
+            *value = (*value / step).round() * step;
+        }
+        MasterState {
+            pose,
+            velocity: self.true_velocity(),
+        }
+    }
+
+    fn command(&mut self, command: &MasterCommand) {
+        self.command = *command;
+    }
+}
