@@ -1,0 +1,651 @@
+//! The force-reflecting resolved-motion controller (thesis fig 5.30): joystick pose →
+//! endpoint rate (or position) → integrated target → closed-form IK → joint set-points;
+//! pressures + joints → endpoint force → each joystick axis's law.
+//!
+//! `Controller::step` is a pure function of its inputs and state (same inputs, same bits),
+//! allocates nothing, and runs at any fixed rate.
+
+#![allow(clippy::needless_range_loop, reason = "task coordinates, rates, commands and drives are indexed together")]
+
+mod reflection;
+mod task;
+
+pub use reflection::{AxisReflection, AxisSignals, ReflectionGains, ReflectionMode};
+pub use task::{Approach1, Approach2, TaskSpace};
+
+use crate::analysis::{AxisCertificate, HandModel, certify_axis};
+use crate::dynamics::{JointMotion, LoadModel};
+use crate::estimation::{EndpointForce, ForceEstimator};
+use crate::kinematics::{OperatorJacobian, wrapped_difference};
+use crate::machine::{AxisGains, DetentAxis, Machine};
+use crate::master::{AxisLaw, MasterCommand, MasterState};
+
+/// Rate or position control of the task coordinates (thesis 6.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControlMode {
+    /// Handle displacement beyond the deadband → task rate.
+    Rate,
+    /// Handle displacement → task offset from where position mode began.
+    Position,
+}
+
+/// One task coordinate driven by one joystick axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Drive {
+    joystick_axis: usize,
+    full_scale_rate: f64,
+}
+
+/// Why a gain change was refused: it breaks (4.14).
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error(
+    "axis {axis}: B² − 4·M·K_max would be {margin:.1} alone and {margin_with_hand:.1} with the hand; \
+     K_max up to {largest_certified_k_max:.1} keeps the stiffness feedback certified (4.14)"
+)]
+pub struct GainRefused {
+    /// Joystick axis index.
+    pub axis: usize,
+    /// Margin of the master alone.
+    pub margin: f64,
+    /// Margin with the hand model.
+    pub margin_with_hand: f64,
+    /// The largest certified K_max for this damping.
+    pub largest_certified_k_max: f64,
+}
+
+/// Inputs of one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inputs<const N: usize> {
+    /// Measured joint angles, rad.
+    pub joints_rad: [f64; N],
+    /// Measured `[head, rod]` pressures per joint (ports A, B for the swing), Pa.
+    pub pressures_pa: [[f64; 2]; N],
+    /// The joystick.
+    pub joystick: MasterState,
+    /// The operator holds the deadman / the session is enabled.
+    pub enabled: bool,
+}
+
+/// What the controller noticed this tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Flags {
+    /// The target met the workspace boundary and slid along it (or stopped).
+    pub at_boundary: bool,
+    /// A joint-rate limit slowed the motion.
+    pub rate_limited: bool,
+    /// Not enabled: the target is coming to a smooth halt (or held).
+    pub halted: bool,
+    /// No force estimate this tick (bad sensor values or a linkage dead centre); the last one
+    /// is held.
+    pub force_unavailable: bool,
+    /// The force inversion was damped near a singularity.
+    pub force_damped: bool,
+    /// A force component was saturated.
+    pub force_saturated: bool,
+    /// Some mapped axis's gains break (4.14).
+    pub uncertified: bool,
+    /// Non-finite joints or joystick input: ignored this tick.
+    pub invalid_input: bool,
+}
+
+/// Outputs of one tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Outputs<const N: usize> {
+    /// Joint set-points for the machine's joint controllers, rad.
+    pub joint_setpoints_rad: [f64; N],
+    /// The task target, in the task space's coordinates.
+    pub target: [f64; N],
+    /// The commanded task rate.
+    pub target_rate: [f64; N],
+    /// Each joystick axis's law (stiffness or force command).
+    pub master: MasterCommand,
+    /// The endpoint force (the last valid one if this tick had none).
+    pub force: Option<EndpointForce<N>>,
+    /// Control mode.
+    pub mode: ControlMode,
+    /// Flags.
+    pub flags: Flags,
+}
+
+/// Controller settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ControllerConfig {
+    /// Rate or position control.
+    pub mode: ControlMode,
+    /// Reflection mode of each joystick axis.
+    pub reflection: [ReflectionMode; 6],
+    /// Seconds for a task rate to ramp between zero and full scale (smooth start and halt).
+    pub ramp_s: f64,
+    /// The hand model the certificate includes.
+    pub hand: HandModel,
+}
+
+impl Default for ControllerConfig {
+    /// Rate control with stiffness feedback on every axis, a 0.25 s ramp, the default hand.
+    fn default() -> Self {
+        Self {
+            mode: ControlMode::Rate,
+            reflection: [ReflectionMode::Stiffness; 6],
+            ramp_s: 0.25,
+            hand: HandModel::default(),
+        }
+    }
+}
+
+/// The controller for an N-joint machine with task space T and operator Jacobian A.
+pub struct Controller<const N: usize, T, A> {
+    task: T,
+    estimator: ForceEstimator<N, A>,
+    config: ControllerConfig,
+    drives: [Option<Drive>; N],
+    axis_of_task: [Option<usize>; 6],
+    gains: [AxisGains; 6],
+    detent: Option<[DetentAxis; 6]>,
+    ranges: [f64; 6],
+    inertia: [f64; 6],
+    reflections: [AxisReflection; 6],
+    certificates: [AxisCertificate; 6],
+    max_rates: [f64; N],
+    setpoints: [f64; N],
+    target: [f64; N],
+    rate: [f64; N],
+    reference: [f64; N],
+    previous_actual: Option<[f64; N]>,
+    last_force: Option<EndpointForce<N>>,
+    motion: JointMotion<N>,
+}
+
+/// Time constant of the filtered joint rates and accelerations the dynamic model uses, s.
+const JOINT_FILTER_S: f64 = 0.02;
+/// Task offset at full deflection in position mode, as seconds of the full-scale rate.
+const POSITION_SPAN_S: f64 = 1.0;
+
+/// `sgn x·(|x| − d)/(range − d)` beyond the deadband d, clamped to ±1.
+fn shaped(x: f64, deadband: f64, range: f64) -> f64 {
+    (((x.abs() - deadband).max(0.0)) / (range - deadband)).min(1.0) * x.signum()
+}
+
+impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A> {
+    /// A controller for `machine` starting at the measured `joints_rad`, with the task space
+    /// `task`, the operator Jacobian `arm` and the free-motion `model` of the force
+    /// estimate. `None` if the machine's description does not fit N joints, or the joints
+    /// have no task coordinates.
+    pub fn new(
+        machine: &Machine,
+        task: T,
+        arm: A,
+        model: Box<dyn LoadModel<N>>,
+        config: ControllerConfig,
+        joints_rad: [f64; N],
+    ) -> Option<Self> {
+        let estimator = ForceEstimator::new(machine, arm, model)?;
+        let coordinates = machine.task_coordinates();
+        let mut drives = [None; N];
+        let mut axis_of_task = [None; 6];
+        for (k, coordinate) in coordinates.iter().enumerate() {
+            let mapping = machine.axis_map.iter().find(|m| m.task == *coordinate)?;
+            *drives.get_mut(k)? = Some(Drive {
+                joystick_axis: mapping.joystick_axis,
+                full_scale_rate: mapping.full_scale_rate,
+            });
+            axis_of_task[mapping.joystick_axis] = Some(k);
+        }
+        let joystick = &machine.joystick;
+        let ranges = std::array::from_fn(|a| {
+            if a < 3 {
+                joystick.translation_range_m
+            } else {
+                joystick.rotation_range_rad
+            }
+        });
+        let inertia = std::array::from_fn(|a| {
+            if a < 3 {
+                joystick.flotor_mass_kg
+            } else {
+                joystick.flotor_inertia_kg_m2[a - 3]
+            }
+        });
+        let saturation = estimator.saturation();
+        let reflections = std::array::from_fn(|a| {
+            let (sat, rate) = axis_of_task[a]
+                .and_then(|k| Some((saturation[k], drives[k]?.full_scale_rate)))
+                .unwrap_or((machine.force_saturation[a], 1.0));
+            AxisReflection::new(
+                config.reflection[a],
+                ReflectionGains::for_axis(&joystick.gains[a], sat, ranges[a], rate),
+                sat,
+            )
+        });
+        let max_rates = std::array::from_fn(|j| {
+            machine
+                .joints
+                .get(j)
+                .map_or(0.0, |joint| joint.max_rate_rad_per_s)
+        });
+        let target = task.task_of(&joints_rad).ok()?;
+        let mut controller = Self {
+            task,
+            estimator,
+            config,
+            drives,
+            axis_of_task,
+            gains: joystick.gains,
+            detent: joystick.detent,
+            ranges,
+            inertia,
+            reflections,
+            certificates: [certify_axis(1.0, 1.0, 0.0, (0.0, 0.0, 0.0)); 6],
+            max_rates,
+            setpoints: joints_rad,
+            target,
+            rate: [0.0; N],
+            reference: target,
+            previous_actual: None,
+            last_force: None,
+            motion: JointMotion::at_rest(joints_rad),
+        };
+        controller.recertify();
+        Some(controller)
+    }
+
+    fn hand_axis(&self, a: usize) -> (f64, f64, f64) {
+        let h = &self.config.hand;
+        if a < 3 {
+            (h.mass_kg, h.damping_n_s_per_m, h.stiffness_n_per_m)
+        } else {
+            (
+                h.inertia_kg_m2,
+                h.damping_nm_s_per_rad,
+                h.stiffness_nm_per_rad,
+            )
+        }
+    }
+
+    fn recertify(&mut self) {
+        for a in 0..6 {
+            self.certificates[a] = certify_axis(
+                self.inertia[a],
+                self.gains[a].kd,
+                self.gains[a].kp_max,
+                self.hand_axis(a),
+            );
+        }
+    }
+
+    /// The live certificate (4.14) of each joystick axis.
+    pub fn certificates(&self) -> &[AxisCertificate; 6] {
+        &self.certificates
+    }
+
+    /// Changes an axis's gains. Refused when the result breaks (4.14) unless `force`.
+    pub fn set_gains(
+        &mut self,
+        axis: usize,
+        gains: AxisGains,
+        force: bool,
+    ) -> Result<(), GainRefused> {
+        if axis >= 6 {
+            return Err(GainRefused {
+                axis,
+                margin: f64::NAN,
+                margin_with_hand: f64::NAN,
+                largest_certified_k_max: 0.0,
+            });
+        }
+        let c = certify_axis(
+            self.inertia[axis],
+            gains.kd,
+            gains.kp_max,
+            self.hand_axis(axis),
+        );
+        if !c.certified && !force {
+            return Err(GainRefused {
+                axis,
+                margin: c.margin,
+                margin_with_hand: c.margin_with_hand,
+                largest_certified_k_max: c.largest_certified_k_max,
+            });
+        }
+        self.gains[axis] = gains;
+        self.recertify();
+        Ok(())
+    }
+
+    /// Switches rate/position control; position control starts from the current target.
+    pub fn set_mode(&mut self, mode: ControlMode) {
+        if mode != self.config.mode {
+            self.config.mode = mode;
+            self.reference = self.target;
+            self.rate = [0.0; N];
+        }
+    }
+
+    /// Switches one axis's reflection mode.
+    pub fn set_reflection(&mut self, axis: usize, mode: ReflectionMode) {
+        if let Some(r) = self.reflections.get_mut(axis) {
+            r.set_mode(mode);
+            self.config.reflection[axis] = mode;
+        }
+    }
+
+    /// The reflection state of an axis (for the identified impedance, say).
+    pub fn reflection(&self, axis: usize) -> Option<&AxisReflection> {
+        self.reflections.get(axis)
+    }
+
+    /// Swaps the force estimate's free-motion model (static or dynamic, described or
+    /// identified).
+    pub fn set_load_model(&mut self, model: Box<dyn LoadModel<N>>) {
+        self.estimator.set_model(model);
+    }
+
+    fn difference(&self, k: usize, a: f64, b: f64) -> f64 {
+        if self.task.is_angle(k) {
+            wrapped_difference(a, b)
+        } else {
+            a - b
+        }
+    }
+
+    /// One tick of `dt_s` seconds.
+    pub fn step(&mut self, inputs: &Inputs<N>, dt_s: f64) -> Outputs<N> {
+        let mut flags = Flags {
+            uncertified: self.uncertified(),
+            ..Flags::default()
+        };
+        let valid = dt_s.is_finite()
+            && dt_s > 0.0
+            && inputs.joints_rad.iter().all(|v| v.is_finite())
+            && inputs
+                .joystick
+                .pose
+                .iter()
+                .chain(&inputs.joystick.velocity)
+                .all(|v| v.is_finite());
+        if !valid {
+            flags.invalid_input = true;
+            flags.halted = true;
+            return self.outputs(self.centring(), flags);
+        }
+        let actual = self.task.task_of(&inputs.joints_rad).ok();
+        let actual_rate: [f64; N] = match (actual, self.previous_actual) {
+            (Some(now), Some(before)) => {
+                std::array::from_fn(|k| self.difference(k, now[k], before[k]) / dt_s)
+            }
+            _ => [0.0; N],
+        };
+        self.previous_actual = actual;
+        self.update_force(inputs, dt_s, &mut flags);
+        self.move_target(inputs, dt_s, &mut flags);
+        let master = self.master_command(inputs, actual, &actual_rate, dt_s);
+        self.outputs(master, flags)
+    }
+
+    fn uncertified(&self) -> bool {
+        self.axis_of_task
+            .iter()
+            .zip(&self.certificates)
+            .any(|(mapped, c)| mapped.is_some() && !c.certified)
+    }
+
+    fn outputs(&self, master: MasterCommand, flags: Flags) -> Outputs<N> {
+        Outputs {
+            joint_setpoints_rad: self.setpoints,
+            target: self.target,
+            target_rate: self.rate,
+            master,
+            force: self.last_force,
+            mode: self.config.mode,
+            flags,
+        }
+    }
+
+    /// The endpoint force from the measured joints and pressures, with joint rates and
+    /// accelerations differenced from the measured joints and low-passed (20 ms) for the
+    /// dynamic model.
+    fn update_force(&mut self, inputs: &Inputs<N>, dt_s: f64, flags: &mut Flags) {
+        let alpha = (dt_s / JOINT_FILTER_S).min(1.0);
+        for j in 0..N {
+            let rate = wrapped_difference(inputs.joints_rad[j], self.motion.q_rad[j]) / dt_s;
+            let filtered =
+                self.motion.qd_rad_per_s[j] + alpha * (rate - self.motion.qd_rad_per_s[j]);
+            let accel = (filtered - self.motion.qd_rad_per_s[j]) / dt_s;
+            self.motion.qdd_rad_per_s2[j] += alpha * (accel - self.motion.qdd_rad_per_s2[j]);
+            self.motion.qd_rad_per_s[j] = filtered;
+        }
+        self.motion.q_rad = inputs.joints_rad;
+        match self.estimator.estimate(&self.motion, &inputs.pressures_pa) {
+            Ok(force) => {
+                flags.force_damped = force.flags.damped;
+                flags.force_saturated = force.flags.saturated;
+                self.last_force = Some(force);
+            }
+            Err(_) => flags.force_unavailable = true,
+        }
+    }
+
+    /// Rate (or position) command → ramped task rate → proposed target → IK, sliding along
+    /// the workspace boundary and slowed by the joint-rate limits.
+    fn move_target(&mut self, inputs: &Inputs<N>, dt_s: f64, flags: &mut Flags) {
+        let mut commanded = [0.0; N];
+        let mut desired_target = self.target;
+        for k in 0..N {
+            let Some(drive) = self.drives[k] else {
+                continue;
+            };
+            let a = drive.joystick_axis;
+            let x = inputs.joystick.pose[a];
+            let s = shaped(x, self.gains[a].deadband, self.ranges[a]);
+            match self.config.mode {
+                ControlMode::Rate => {
+                    commanded[k] = if inputs.enabled {
+                        drive.full_scale_rate * s
+                    } else {
+                        0.0
+                    }
+                }
+                ControlMode::Position => {
+                    if inputs.enabled {
+                        desired_target[k] =
+                            self.reference[k] + drive.full_scale_rate * POSITION_SPAN_S * s;
+                    }
+                    let error = self.difference(k, desired_target[k], self.target[k]);
+                    let limit = drive.full_scale_rate.abs();
+                    commanded[k] = (error / dt_s).clamp(-limit, limit);
+                }
+            }
+        }
+        flags.halted = !inputs.enabled;
+        // Ramp each rate towards its command (smooth start and smooth halt).
+        for k in 0..N {
+            let Some(drive) = self.drives[k] else {
+                continue;
+            };
+            let step = drive.full_scale_rate.abs() * dt_s / self.config.ramp_s;
+            self.rate[k] += (commanded[k] - self.rate[k]).clamp(-step, step);
+        }
+        let mut proposed = self.target;
+        for k in 0..N {
+            proposed[k] += self.rate[k] * dt_s;
+        }
+        let Some((target, joints)) = self.reach(&proposed, &commanded, dt_s, flags) else {
+            self.rate = [0.0; N];
+            return;
+        };
+        // Joint-rate limits: slow the whole task step so every joint stays within its rate.
+        let ratio = (0..N)
+            .map(|j| {
+                (joints[j] - self.setpoints[j]).abs()
+                    / (self.max_rates[j] * dt_s).max(f64::MIN_POSITIVE)
+            })
+            .fold(0.0, f64::max);
+        if ratio > 1.0 {
+            flags.rate_limited = true;
+            let mut slowed = self.target;
+            for k in 0..N {
+                slowed[k] += self.difference(k, target[k], self.target[k]) / ratio;
+                self.rate[k] /= ratio;
+            }
+            if let Ok(q) = self.task.joints_for(&slowed, &self.setpoints) {
+                let fits = (0..N).all(|j| {
+                    (q[j] - self.setpoints[j]).abs() <= self.max_rates[j] * dt_s * 1.000_001
+                });
+                if fits {
+                    self.target = slowed;
+                    self.setpoints = q;
+                }
+            }
+            return;
+        }
+        self.target = target;
+        self.setpoints = joints;
+    }
+
+    /// The proposed target if IK reaches it. Otherwise: the farthest point towards it
+    /// (bisection), then sliding: a coordinate the operator pushes whose own step leaves the
+    /// workspace is *blocked* (its rate stops); every other remaining step is taken where it
+    /// stays reachable, or kept by pulling the blocked coordinates back (bisection, at most
+    /// two ticks of their full-scale rate) — which slides the target along a curved boundary.
+    fn reach(
+        &mut self,
+        proposed: &[f64; N],
+        commanded: &[f64; N],
+        dt_s: f64,
+        flags: &mut Flags,
+    ) -> Option<([f64; N], [f64; N])> {
+        if let Ok(q) = self.task.joints_for(proposed, &self.setpoints) {
+            return Some((*proposed, q));
+        }
+        flags.at_boundary = true;
+        let from = self.target;
+        let step: [f64; N] = std::array::from_fn(|k| self.difference(k, proposed[k], from[k]));
+        let at = |alpha: f64| -> [f64; N] { std::array::from_fn(|k| from[k] + alpha * step[k]) };
+        let mut lo = 0.0;
+        let mut hi = 1.0;
+        let mut best = self
+            .task
+            .joints_for(&from, &self.setpoints)
+            .ok()
+            .map(|q| (from, q));
+        for _ in 0..10 {
+            let mid = 0.5 * (lo + hi);
+            match self.task.joints_for(&at(mid), &self.setpoints) {
+                Ok(q) => {
+                    lo = mid;
+                    best = Some((at(mid), q));
+                }
+                Err(_) => hi = mid,
+            }
+        }
+        let (mut target, mut joints) = best?;
+        let remaining: [f64; N] = std::array::from_fn(|k| (1.0 - lo) * step[k]);
+        // A coordinate the operator pushes (commanded ≠ 0) is blocked when its own step —
+        // what remains of it, or one tick of its command — leaves the workspace.
+        let mut blocked = [false; N];
+        for k in 0..N {
+            let own = if remaining[k] != 0.0 {
+                remaining[k]
+            } else {
+                commanded[k] * dt_s
+            };
+            if own == 0.0 {
+                continue;
+            }
+            let mut alone = target;
+            alone[k] += own;
+            blocked[k] = self.task.joints_for(&alone, &joints).is_err();
+        }
+        // Progress of a displacement along the command, each coordinate in units of its
+        // full-scale rate: only moves with positive progress slide.
+        let progress = |from: &[f64; N], to: &[f64; N]| -> f64 {
+            (0..N)
+                .filter_map(|m| {
+                    self.drives[m].map(|d| (m, d.full_scale_rate.abs().max(f64::MIN_POSITIVE)))
+                })
+                .map(|(m, rate)| (to[m] - from[m]) * commanded[m] / (rate * rate))
+                .sum()
+        };
+        let mut moved = [false; N];
+        for k in 0..N {
+            if remaining[k] == 0.0 {
+                continue;
+            }
+            let mut slid = target;
+            slid[k] += remaining[k];
+            if let Ok(q) = self.task.joints_for(&slid, &joints) {
+                (target, joints, moved[k]) = (slid, q, true);
+                continue;
+            }
+            // Keep k's step by pulling the other blocked coordinates back from the boundary.
+            let retreat = |beta: f64| -> [f64; N] {
+                std::array::from_fn(|m| match (m != k && blocked[m], self.drives[m]) {
+                    (true, Some(d)) => {
+                        slid[m]
+                            - beta * 2.0 * d.full_scale_rate.abs() * dt_s * commanded[m].signum()
+                    }
+                    _ => slid[m],
+                })
+            };
+            if self.task.joints_for(&retreat(1.0), &joints).is_err() {
+                continue;
+            }
+            let (mut lo, mut hi) = (0.0, 1.0);
+            for _ in 0..10 {
+                let mid = 0.5 * (lo + hi);
+                if self.task.joints_for(&retreat(mid), &joints).is_ok() {
+                    hi = mid
+                } else {
+                    lo = mid
+                }
+            }
+            let candidate = retreat(hi);
+            if progress(&target, &candidate) > 0.0
+                && let Ok(q) = self.task.joints_for(&candidate, &joints)
+            {
+                (target, joints, moved[k]) = (candidate, q, true);
+            }
+        }
+        for k in 0..N {
+            if blocked[k] && !moved[k] {
+                self.rate[k] = 0.0;
+            }
+        }
+        Some((target, joints))
+    }
+
+    /// Nominal centring on every axis.
+    fn centring(&self) -> MasterCommand {
+        MasterCommand {
+            axes: std::array::from_fn(|a| AxisLaw {
+                stiffness: self.gains[a].kp_nom,
+                damping: self.gains[a].kd,
+                offset: 0.0,
+                detent: None,
+            }),
+        }
+    }
+
+    fn master_command(
+        &mut self,
+        inputs: &Inputs<N>,
+        actual: Option<[f64; N]>,
+        actual_rate: &[f64; N],
+        dt_s: f64,
+    ) -> MasterCommand {
+        let mut command = self.centring();
+        for a in 0..6 {
+            let Some(k) = self.axis_of_task[a] else {
+                continue;
+            };
+            let signals = AxisSignals {
+                force: self.last_force.map_or(0.0, |f| f.force[k]),
+                handle: (inputs.joystick.pose[a], inputs.joystick.velocity[a]),
+                commanded: (self.target[k], self.rate[k]),
+                actual: (actual.map_or(self.target[k], |t| t[k]), actual_rate[k]),
+            };
+            let detent = self.detent.as_ref().map(|d| &d[a]);
+            command.axes[a] = self.reflections[a].law(&self.gains[a], detent, &signals, dt_s);
+        }
+        command
+    }
+}

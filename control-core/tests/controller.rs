@@ -1,0 +1,273 @@
+//! The controller's promises one by one: the target stops at the workspace boundary and
+//! slides along it; gain changes that break (4.14) are refused with numbers; stiffness
+//! feedback stiffens the axis pushed into contact; direct force feedback opposes it; the
+//! impedance identification finds the environment's stiffness; a tick allocates nothing.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use control_core::controller::{
+    AxisReflection, AxisSignals, ControlMode, Controller, ControllerConfig, Inputs,
+    ReflectionGains, ReflectionMode,
+};
+use control_core::description::MachineFile;
+use control_core::dynamics::{ExcavatorGravity, Parameterised, gravity_torques};
+use control_core::kinematics::Excavator;
+use control_core::machine::{Arm, LinkInertia, Machine};
+use control_core::master::MasterState;
+
+fn excavator() -> (Machine, Excavator) {
+    let text = include_str!("../../assets/machines/excavator-cat215.toml");
+    let machine = toml::from_str::<MachineFile>(text)
+        .unwrap()
+        .into_machine()
+        .unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    (machine, arm)
+}
+
+fn controller(
+    config: ControllerConfig,
+) -> (Machine, Excavator, Controller<4, Excavator, Excavator>) {
+    let (machine, arm) = excavator();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let c = Controller::new(&machine, arm, arm, model, config, q0).unwrap();
+    (machine, arm, c)
+}
+
+/// Pressures that hold the arm still at q (no contact).
+fn holding(machine: &Machine, arm: &Excavator, q: &[f64; 4], extra: [f64; 4]) -> [[f64; 2]; 4] {
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let g = gravity_torques(arm.chain(), &links, q);
+    std::array::from_fn(|j| {
+        machine.actuators[j]
+            .pressures_for_torque(q[j], g[j] + extra[j], 2e6)
+            .unwrap()
+    })
+}
+
+fn deflected(axis: usize, x: f64) -> MasterState {
+    let mut state = MasterState::default();
+    state.pose[axis] = x;
+    state
+}
+
+#[test]
+fn the_target_stops_at_the_boundary_and_slides_along_it() {
+    let (machine, arm, mut c) = controller(ControllerConfig::default());
+    let dt = 0.005;
+    let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let mut previous = c
+        .step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
+                joystick: MasterState::default(),
+                enabled: true,
+            },
+            dt,
+        )
+        .target;
+    let mut boundary = 0;
+    // Full deflection outward (x → r) for 30 s: far beyond the reach.
+    for tick in 0..6000 {
+        let out = c.step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
+                joystick: deflected(0, 5e-3),
+                enabled: true,
+            },
+            dt,
+        );
+        q = out.joint_setpoints_rad;
+        assert!(out.target.iter().all(|v| v.is_finite()));
+        assert!(
+            (out.target[0] - previous[0]).abs() <= 0.6 * dt * 1.001,
+            "tick {tick}: r jumps"
+        );
+        boundary += usize::from(out.flags.at_boundary);
+        previous = out.target;
+    }
+    assert!(
+        boundary > 100,
+        "the boundary was reached ({boundary} ticks)"
+    );
+    let reach = arm.fk(&q).unwrap().cylindrical.r_m;
+    // Now slide: keep pushing out and also down; the height follows, the radius stays at the
+    // edge. (Upwards the bucket joint soon meets its −100° limit: with the bucket angle held,
+    // that is a true boundary and the target stops there.)
+    let z_before = previous[2];
+    for _ in 0..400 {
+        let mut joystick = deflected(0, 5e-3);
+        joystick.pose[2] = -4e-3;
+        let out = c.step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
+                joystick,
+                enabled: true,
+            },
+            dt,
+        );
+        q = out.joint_setpoints_rad;
+        previous = out.target;
+    }
+    assert!(
+        previous[2] < z_before - 0.3,
+        "slid down along the boundary: z {z_before} → {}",
+        previous[2]
+    );
+    let after = arm.fk(&q).unwrap().cylindrical.r_m;
+    assert!(
+        (after - reach).abs() < 0.5,
+        "still at the edge: {reach} → {after}"
+    );
+}
+
+#[test]
+fn gain_changes_that_break_the_certificate_are_refused_with_numbers() {
+    let (machine, _, mut c) = controller(ControllerConfig::default());
+    let mut gains = machine.joystick.gains[4];
+    // The rotation axes are certified with the thesis's gains (B = 3, J = 6e-4).
+    assert!(c.certificates()[4].certified);
+    gains.kp_max = 10_000.0;
+    let refused = c.set_gains(4, gains, false).unwrap_err();
+    assert!(
+        refused.margin < 0.0 && refused.largest_certified_k_max > 0.0,
+        "{refused}"
+    );
+    assert!(refused.to_string().contains("K_max up to"));
+    assert_eq!(c.set_gains(4, gains, true), Ok(()), "forcing accepts it");
+    assert!(!c.certificates()[4].certified);
+    let mut fine = machine.joystick.gains[4];
+    fine.kp_max = 0.5 * refused.largest_certified_k_max;
+    assert_eq!(c.set_gains(4, fine, false), Ok(()));
+}
+
+#[test]
+fn stiffness_rises_and_direct_force_opposes_the_push_into_contact() {
+    let dt = 0.005;
+    for (mode, check) in [
+        (ReflectionMode::Stiffness, "stiffness"),
+        (ReflectionMode::DirectForce, "offset"),
+    ] {
+        let config = ControllerConfig {
+            reflection: [mode; 6],
+            ..ControllerConfig::default()
+        };
+        let (machine, arm, mut c) = controller(config);
+        let q: [f64; 4] = machine.home_rad().try_into().unwrap();
+        // The bucket pushes 20 kN down on the ground while the operator pushes the handle down.
+        let jacobian = arm.chain().jacobian(&q, &nalgebra::Vector3::zeros());
+        let contact = jacobian.transpose()
+            * nalgebra::SVector::<f64, 6>::from([0.0, 0.0, -20e3, 0.0, 0.0, 0.0]);
+        let pressures = holding(
+            &machine,
+            &arm,
+            &q,
+            [contact[0], contact[1], contact[2], contact[3]],
+        );
+        let out = c.step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: pressures,
+                joystick: deflected(2, -3e-3),
+                enabled: true,
+            },
+            dt,
+        );
+        let force = out.force.unwrap().force;
+        assert!((force[2] + 20e3).abs() < 1.0, "estimated {force:?}");
+        let z = out.master.axes[2];
+        let gains = machine.joystick.gains[2];
+        match check {
+            "stiffness" => assert!(
+                z.stiffness > gains.kp_nom * 1.5 && z.stiffness <= gains.kp_max,
+                "K_z = {}",
+                z.stiffness
+            ),
+            _ => assert!(z.offset > 0.0, "the hand is pushed back up: {}", z.offset),
+        }
+    }
+}
+
+#[test]
+fn impedance_identification_finds_the_environment() {
+    let (machine, _) = excavator();
+    let gains = machine.joystick.gains[2];
+    let reflection_gains = ReflectionGains::for_axis(&gains, 50e3, 5e-3, 0.6);
+    let mut axis = AxisReflection::new(
+        ReflectionMode::ImpedanceIdentification,
+        reflection_gains,
+        50e3,
+    );
+    let (stiffness, damping) = (4e5, 2e4); // soil
+    let dt = 0.005;
+    let mut law = None;
+    for k in 0..2000 {
+        let t = f64::from(k) * dt;
+        let depth = 0.02 * (1.0 - (-t).exp()) + 0.004 * (3.0 * t).sin();
+        let speed = 0.02 * (-t).exp() + 0.012 * (3.0 * t).cos();
+        let signals = AxisSignals {
+            force: stiffness * depth + damping * speed,
+            handle: (2e-3, 0.0),
+            commanded: (depth, speed),
+            actual: (depth, speed),
+        };
+        law = Some(axis.law(&gains, None, &signals, dt));
+    }
+    let [_, b, k] = axis.identified_impedance().unwrap();
+    assert!(
+        (k / stiffness - 1.0).abs() < 0.05 && (b / damping - 1.0).abs() < 0.2,
+        "K̂ = {k}, B̂ = {b}"
+    );
+    assert!(
+        law.unwrap().offset < 0.0,
+        "the identified spring pushes the handle back"
+    );
+}
+
+#[test]
+fn a_tick_allocates_nothing_at_any_rate() {
+    for (mode, rate_hz) in [(ControlMode::Rate, 1000.0), (ControlMode::Position, 200.0)] {
+        let mut reflection = [ReflectionMode::Stiffness; 6];
+        reflection[1] = ReflectionMode::ImpedanceIdentification;
+        reflection[2] = ReflectionMode::TransparentRate;
+        let (machine, arm, mut c) = controller(ControllerConfig {
+            mode,
+            reflection,
+            ..ControllerConfig::default()
+        });
+        let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
+        let pressures = holding(&machine, &arm, &q, [0.0, 5e4, 1e4, 0.0]);
+        let count = allocation_counter::measure(|| {
+            for tick in 0..2000 {
+                let mut joystick = deflected(0, 4e-3);
+                joystick.pose[2] = if tick % 400 < 200 { -3e-3 } else { 3e-3 };
+                let out = c.step(
+                    &Inputs {
+                        joints_rad: q,
+                        pressures_pa: pressures,
+                        joystick,
+                        enabled: tick < 1500,
+                    },
+                    1.0 / rate_hz,
+                );
+                q = out.joint_setpoints_rad;
+            }
+        })
+        .count_total;
+        assert_eq!(count, 0, "{mode:?} at {rate_hz} Hz allocated {count} times");
+    }
+}
