@@ -5,7 +5,10 @@
 //! `Controller::step` is a pure function of its inputs and state (same inputs, same bits),
 //! allocates nothing, and runs at any fixed rate.
 
-#![allow(clippy::needless_range_loop, reason = "task coordinates, rates, commands and drives are indexed together")]
+#![allow(
+    clippy::needless_range_loop,
+    reason = "task coordinates, rates, commands and drives are indexed together"
+)]
 
 mod reflection;
 mod task;
@@ -520,28 +523,22 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         let from = self.target;
         let step: [f64; N] = std::array::from_fn(|k| self.difference(k, proposed[k], from[k]));
         let at = |alpha: f64| -> [f64; N] { std::array::from_fn(|k| from[k] + alpha * step[k]) };
-        let mut lo = 0.0;
-        let mut hi = 1.0;
-        let mut best = self
-            .task
-            .joints_for(&from, &self.setpoints)
-            .ok()
-            .map(|q| (from, q));
-        for _ in 0..10 {
+        // The current target is reachable: the set-points are its joints.
+        let (mut target, mut joints) = (from, self.setpoints);
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..8 {
             let mid = 0.5 * (lo + hi);
             match self.task.joints_for(&at(mid), &self.setpoints) {
-                Ok(q) => {
-                    lo = mid;
-                    best = Some((at(mid), q));
-                }
+                Ok(q) => (lo, target, joints) = (mid, at(mid), q),
                 Err(_) => hi = mid,
             }
         }
-        let (mut target, mut joints) = best?;
         let remaining: [f64; N] = std::array::from_fn(|k| (1.0 - lo) * step[k]);
-        // A coordinate the operator pushes (commanded ≠ 0) is blocked when its own step —
-        // what remains of it, or one tick of its command — leaves the workspace.
+        // Each remaining step alone, where it stays reachable. A coordinate the operator pushes
+        // (commanded ≠ 0) whose own step — or one tick of its command — leaves the workspace
+        // is blocked.
         let mut blocked = [false; N];
+        let mut moved = [false; N];
         for k in 0..N {
             let own = if remaining[k] != 0.0 {
                 remaining[k]
@@ -553,7 +550,11 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             }
             let mut alone = target;
             alone[k] += own;
-            blocked[k] = self.task.joints_for(&alone, &joints).is_err();
+            match self.task.joints_for(&alone, &joints) {
+                Ok(q) if remaining[k] != 0.0 => (target, joints, moved[k]) = (alone, q, true),
+                Ok(_) => {}
+                Err(_) => blocked[k] = true,
+            }
         }
         // Progress of a displacement along the command, each coordinate in units of its
         // full-scale rate: only moves with positive progress slide.
@@ -565,18 +566,13 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
                 .map(|(m, rate)| (to[m] - from[m]) * commanded[m] / (rate * rate))
                 .sum()
         };
-        let mut moved = [false; N];
         for k in 0..N {
-            if remaining[k] == 0.0 {
-                continue;
-            }
-            let mut slid = target;
-            slid[k] += remaining[k];
-            if let Ok(q) = self.task.joints_for(&slid, &joints) {
-                (target, joints, moved[k]) = (slid, q, true);
+            if remaining[k] == 0.0 || moved[k] || !(0..N).any(|m| m != k && blocked[m]) {
                 continue;
             }
             // Keep k's step by pulling the other blocked coordinates back from the boundary.
+            let mut slid = target;
+            slid[k] += remaining[k];
             let retreat = |beta: f64| -> [f64; N] {
                 std::array::from_fn(|m| match (m != k && blocked[m], self.drives[m]) {
                     (true, Some(d)) => {
@@ -586,23 +582,20 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
                     _ => slid[m],
                 })
             };
-            if self.task.joints_for(&retreat(1.0), &joints).is_err() {
+            let Ok(mut found) = self.task.joints_for(&retreat(1.0), &joints) else {
                 continue;
-            }
+            };
             let (mut lo, mut hi) = (0.0, 1.0);
-            for _ in 0..10 {
+            for _ in 0..8 {
                 let mid = 0.5 * (lo + hi);
-                if self.task.joints_for(&retreat(mid), &joints).is_ok() {
-                    hi = mid
-                } else {
-                    lo = mid
+                match self.task.joints_for(&retreat(mid), &joints) {
+                    Ok(q) => (hi, found) = (mid, q),
+                    Err(_) => lo = mid,
                 }
             }
             let candidate = retreat(hi);
-            if progress(&target, &candidate) > 0.0
-                && let Ok(q) = self.task.joints_for(&candidate, &joints)
-            {
-                (target, joints, moved[k]) = (candidate, q, true);
+            if progress(&target, &candidate) > 0.0 {
+                (target, joints, moved[k]) = (candidate, found, true);
             }
         }
         for k in 0..N {
