@@ -1,19 +1,38 @@
 //! `hydrotwin analyze twoport|stiffness`, run as a process.
 
-#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test code: a panic is the failure report")]
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
 
 use serde_json::Value;
 use std::process::Command;
 
 fn hydrotwin(args: &[&str]) -> (i32, Value) {
-    let output = Command::new(env!("CARGO_BIN_EXE_hydrotwin")).args(args).output().unwrap();
+    let output = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args(args)
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&output.stdout).into_owned();
-    (output.status.code().unwrap(), serde_json::from_str(&text).unwrap_or(Value::String(text)))
+    (
+        output.status.code().unwrap(),
+        serde_json::from_str(&text).unwrap_or(Value::String(text)),
+    )
 }
 
 #[test]
 fn twoport_reports_every_field_and_echoes_the_defaults() {
-    let (code, out) = hydrotwin(&["analyze", "twoport", "--structure", "intervenient", "--params", r#"{"Ms":0.6,"Bs":60,"Ks":600}"#, "--freqs", "0.1:10:5"]);
+    let (code, out) = hydrotwin(&[
+        "analyze",
+        "twoport",
+        "--structure",
+        "intervenient",
+        "--params",
+        r#"{"Ms":0.6,"Bs":60,"Ks":600}"#,
+        "--freqs",
+        "0.1:10:5",
+    ]);
     assert_eq!(code, 0, "{out}");
     assert_eq!(out["freq_hz"].as_array().unwrap().len(), 5);
     assert!((out["freq_hz"][4].as_f64().unwrap() - 10.0).abs() < 1e-12);
@@ -23,13 +42,26 @@ fn twoport_reports_every_field_and_echoes_the_defaults() {
     assert!(out["lg1_encirclements"].is_i64() && out["lg2_encirclements"].is_i64());
     assert_eq!(out["params"]["Ms"], 0.6);
     assert_eq!(out["params"]["Mm"], 0.6, "defaults are echoed");
-    for name in ["Mm", "Bm", "Km", "Ms", "Bs", "Ks", "Mh", "Bh", "Kh", "Me", "Be", "Ke", "Kv", "Kf", "Kp", "T"] {
+    for name in [
+        "Mm", "Bm", "Km", "Ms", "Bs", "Ks", "Mh", "Bh", "Kh", "Me", "Be", "Ke", "Kv", "Kf", "Kp",
+        "T",
+    ] {
         assert!(out["params"][name].is_number(), "{name} echoed");
     }
-    let (code, lossless) = hydrotwin(&["analyze", "twoport", "--structure", "transparent-position"]);
+    let (code, lossless) =
+        hydrotwin(&["analyze", "twoport", "--structure", "transparent-position"]);
     assert_eq!(code, 0);
     assert_eq!(lossless["passive"], true);
-    let (_, delayed) = hydrotwin(&["analyze", "twoport", "--structure", "delay-line", "--params", r#"{"T":0.2}"#, "--freqs", "0.1:5:200"]);
+    let (_, delayed) = hydrotwin(&[
+        "analyze",
+        "twoport",
+        "--structure",
+        "delay-line",
+        "--params",
+        r#"{"T":0.2}"#,
+        "--freqs",
+        "0.1:5:200",
+    ]);
     assert_eq!(delayed["passive"], false);
     assert!(delayed["lg1_encirclements"].is_null());
 }
@@ -38,13 +70,45 @@ fn twoport_reports_every_field_and_echoes_the_defaults() {
 fn twoport_usage_errors() {
     for args in [
         &["analyze", "twoport", "--structure", "telepathy"][..],
-        &["analyze", "twoport", "--structure", "rate-force", "--params", r#"{"Mx":1}"#],
-        &["analyze", "twoport", "--structure", "rate-force", "--freqs", "10:1:5"],
-        &["analyze", "twoport", "--structure", "rate-force", "--freqs", "0:1:5"],
-        &["analyze", "twoport", "--structure", "rate-force", "--params", "{not json"],
+        &[
+            "analyze",
+            "twoport",
+            "--structure",
+            "rate-force",
+            "--params",
+            r#"{"Mx":1}"#,
+        ],
+        &[
+            "analyze",
+            "twoport",
+            "--structure",
+            "rate-force",
+            "--freqs",
+            "10:1:5",
+        ],
+        &[
+            "analyze",
+            "twoport",
+            "--structure",
+            "rate-force",
+            "--freqs",
+            "0:1:5",
+        ],
+        &[
+            "analyze",
+            "twoport",
+            "--structure",
+            "rate-force",
+            "--params",
+            "{not json",
+        ],
     ] {
         let (code, out) = hydrotwin(args);
-        assert_eq!((code, out["error"]["kind"].as_str()), (2, Some("usage")), "{args:?}: {out}");
+        assert_eq!(
+            (code, out["error"]["kind"].as_str()),
+            (2, Some("usage")),
+            "{args:?}: {out}"
+        );
     }
 }
 
@@ -59,8 +123,25 @@ fn stiffness_certifies_each_axis_alone_and_with_the_hand() {
     assert_eq!(axes[0]["certified"], false);
     assert!((axes[0]["margin"].as_f64().unwrap() - (3600.0 - 4.0 * 0.6 * 4000.0)).abs() < 1e-6);
     assert_eq!(axes[4]["certified"], true, "the rotation axes meet it");
-    let (_, light) = hydrotwin(&["analyze", "stiffness", "--machine", "excavator-cat215", "--hand", r#"{"mass_kg":0,"damping_n_s_per_m":40,"stiffness_n_per_m":0}"#]);
-    assert!(light["axes"][0]["margin_with_hand"].as_f64().unwrap() > light["axes"][0]["margin"].as_f64().unwrap());
-    let (code, bad) = hydrotwin(&["analyze", "stiffness", "--machine", "excavator-cat215", "--hand", r#"{"mass":1}"#]);
+    let (_, light) = hydrotwin(&[
+        "analyze",
+        "stiffness",
+        "--machine",
+        "excavator-cat215",
+        "--hand",
+        r#"{"mass_kg":0,"damping_n_s_per_m":40,"stiffness_n_per_m":0}"#,
+    ]);
+    assert!(
+        light["axes"][0]["margin_with_hand"].as_f64().unwrap()
+            > light["axes"][0]["margin"].as_f64().unwrap()
+    );
+    let (code, bad) = hydrotwin(&[
+        "analyze",
+        "stiffness",
+        "--machine",
+        "excavator-cat215",
+        "--hand",
+        r#"{"mass":1}"#,
+    ]);
     assert_eq!((code, bad["error"]["kind"].as_str()), (2, Some("usage")));
 }

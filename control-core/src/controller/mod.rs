@@ -102,7 +102,9 @@ pub struct Outputs<const N: usize> {
     pub target_rate: [f64; N],
     /// Each joystick axis's law (stiffness or force command).
     pub master: MasterCommand,
-    /// The endpoint force (the last valid one if this tick had none).
+    /// The endpoint force (the last valid one if this tick had none), in the operator
+    /// coordinates of the machine's axis map (for the feller-buncher those of approach 1,
+    /// whichever approach commands the motion).
     pub force: Option<EndpointForce<N>>,
     /// Control mode.
     pub mode: ControlMode,

@@ -68,8 +68,8 @@ pub struct ReflectionGains {
     pub k_c: f64,
     /// B_c: coordinating damping on the task-rate error, N per task unit/s.
     pub b_c: f64,
-    /// K_v: the rate gain, task units/s of command per unit of handle displacement… inverted:
-    /// `ṫ = x_h/K_v`, s·(handle unit/task unit).
+    /// K_v: the rate gain of (3.14), `ṫ = x_h/K_v` — handle displacement per task rate, s·(handle
+    /// unit/task unit).
     pub k_v: f64,
     /// s: task displacement per handle displacement (position mode), task unit/handle unit.
     pub position_scale: f64,

@@ -2,7 +2,8 @@
 //! simulated flotor here and a hardware joystick later are driven alike.
 //!
 //! Axes, in [`crate::machine::JOYSTICK_AXES`] order: x, y, z — the handle's displacement from
-//! the centre, m — and rx, ry, rz — its rotation vector, rad. The controller commands each
+//! the centre, m — and rx, ry, rz — its rotation vector, rad (within ±7° it differs from the
+//! thesis's 2β, twice the quaternion's vector part (5.6, 5.9), by under 0.1 %). The controller commands each
 //! axis's force law: a spring (optionally the detent of fig 6.51), a damper and a force
 //! offset; the joystick's local RCC controller realises it about the handle.
 
