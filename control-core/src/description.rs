@@ -6,8 +6,9 @@
 
 use crate::kinematics::{DhChain, DhLink, Excavator, FellerBuncher, JointLimit};
 use crate::machine::{
-    Actuator, Arm, AxisGains, AxisMapping, Cylinder, DetentAxis, FourBar, JOYSTICK_AXES, Joint,
-    Joystick, LinkInertia, Linkage, Machine, Provenance, TaskCoordinate, TwoBar,
+    Actuator, Arm, AxisGains, AxisMapping, Cylinder, DetentAxis, FourBar, HydraulicCircuit,
+    JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine, Provenance, TaskCoordinate,
+    TwoBar, Undercarriage, ValveDrive,
 };
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::Deserialize;
@@ -116,6 +117,80 @@ pub struct MachineFile {
     pub detent: Option<DetentFile>,
     /// Joystick axes to task coordinates.
     pub axis_map: AxisMapFile,
+    /// The hydraulic circuit (for the simulator).
+    pub hydraulics: HydraulicsFile,
+    /// The undercarriage (for the tip-over margin).
+    pub undercarriage: UndercarriageFile,
+}
+
+/// The hydraulic circuit.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HydraulicsFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// Pump pressure, MPa.
+    pub supply_pressure_mpa: f64,
+    /// Port-relief setting, MPa.
+    pub relief_pressure_mpa: f64,
+    /// Tank pressure, MPa.
+    pub tank_pressure_mpa: f64,
+    /// Effective bulk modulus, MPa.
+    pub bulk_modulus_mpa: f64,
+    /// Oil density, kg/m³.
+    pub oil_density_kg_m3: f64,
+}
+
+/// The undercarriage.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UndercarriageFile {
+    /// Where the numbers come from.
+    pub source: String,
+    /// Which fields are assumed.
+    #[serde(default)]
+    pub assumed: Vec<String>,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass in C0, mm.
+    pub com_mm: [f64; 3],
+    /// Track footprint length, mm.
+    pub track_length_mm: f64,
+    /// Track gauge (centre to centre), mm.
+    pub track_gauge_mm: f64,
+    /// Shoe width, mm.
+    pub shoe_width_mm: f64,
+    /// Height of C0 above the ground, mm.
+    pub base_height_mm: f64,
+}
+
+/// The valve drive of one actuator.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveFile {
+    /// Flow at full opening and the rated drop, per metering edge, L/min.
+    pub rated_flow_l_per_min: f64,
+    /// Rated drop, MPa.
+    pub rated_drop_mpa: f64,
+    /// Spool time constant, ms.
+    pub spool_time_constant_ms: f64,
+    /// Oil volume per chamber (motor port) and hose at zero stroke, L.
+    pub dead_volume_l: f64,
+    /// Cross-port leakage, L/min per MPa.
+    pub leakage_l_per_min_per_mpa: f64,
+    /// Coulomb friction at the rod, N (cylinders).
+    pub coulomb_friction_n: Option<f64>,
+    /// Viscous friction at the rod, N·s/m (cylinders).
+    pub viscous_friction_n_s_per_m: Option<f64>,
+    /// Coulomb friction at the joint, N·m (swing motor).
+    pub coulomb_friction_nm: Option<f64>,
+    /// Viscous friction at the joint, N·m·s/rad (swing motor).
+    pub viscous_friction_nm_s_per_rad: Option<f64>,
+    /// Joint servo: spool opening (fraction of full) per degree of set-point error.
+    pub servo_gain_per_deg: f64,
 }
 
 /// One DH row (standard convention, `Rz(θ) Tz(d) Tx(a) Rx(α)`) with its joint's limits.
@@ -186,6 +261,8 @@ pub struct ActuatorFile {
     pub two_bar: Option<TwoBarFile>,
     /// Four-bar linkage (fig 6.36).
     pub four_bar: Option<FourBarFile>,
+    /// Valve, chambers, friction and joint servo (for the simulator).
+    pub drive: DriveFile,
 }
 
 /// A swing motor.
@@ -495,6 +572,9 @@ impl MachineFile {
         let arm = build_arm(self.kind, &dh, &joints)?;
         let links = self.convert_links(&joints, &mut sources)?;
         let actuators = self.convert_actuators(&joints, &mut sources)?;
+        let drives = self.convert_drives()?;
+        let hydraulics = self.convert_hydraulics(&mut sources)?;
+        let undercarriage = self.convert_undercarriage(&mut sources)?;
         let joystick = self.convert_joystick(&mut sources)?;
         let force_saturation = self.convert_saturation(&mut sources)?;
         let axis_map = self.convert_axis_map(&joystick, &mut sources)?;
@@ -505,6 +585,9 @@ impl MachineFile {
             joints,
             links,
             actuators,
+            drives,
+            hydraulics,
+            undercarriage,
             joystick,
             force_saturation,
             axis_map,
@@ -702,6 +785,107 @@ impl MachineFile {
             actuators.push(actuator);
         }
         Ok(actuators)
+    }
+
+    fn convert_drives(&self) -> Result<Vec<ValveDrive>, DescriptionError> {
+        const L_PER_MIN: f64 = 1e-3 / 60.0;
+        let mut drives = Vec::with_capacity(self.actuators.len());
+        for (i, a) in self.actuators.iter().enumerate() {
+            let d = &a.drive;
+            let at = |field: &str| format!("actuators[{i}].drive.{field}");
+            let motor = a.swing_motor.is_some();
+            let friction = (
+                d.coulomb_friction_n,
+                d.viscous_friction_n_s_per_m,
+                d.coulomb_friction_nm,
+                d.viscous_friction_nm_s_per_rad,
+            );
+            let (coulomb, viscous) = match (motor, friction) {
+                (false, (Some(c), Some(v), None, None)) => (
+                    non_negative(&at("coulomb_friction_n"), c)?,
+                    non_negative(&at("viscous_friction_n_s_per_m"), v)?,
+                ),
+                (true, (None, None, Some(c), Some(v))) => (
+                    non_negative(&at("coulomb_friction_nm"), c)?,
+                    non_negative(&at("viscous_friction_nm_s_per_rad"), v)?,
+                ),
+                (false, _) => {
+                    return fail(
+                        at("coulomb_friction_n"),
+                        "a cylinder's drive gives coulomb_friction_n and viscous_friction_n_s_per_m (at the rod)",
+                    );
+                }
+                (true, _) => {
+                    return fail(
+                        at("coulomb_friction_nm"),
+                        "a swing motor's drive gives coulomb_friction_nm and viscous_friction_nm_s_per_rad (at the joint)",
+                    );
+                }
+            };
+            drives.push(ValveDrive {
+                rated_flow_m3_per_s: positive(&at("rated_flow_l_per_min"), d.rated_flow_l_per_min)?
+                    * L_PER_MIN,
+                rated_drop_pa: positive(&at("rated_drop_mpa"), d.rated_drop_mpa)? * 1e6,
+                spool_time_constant_s: positive(
+                    &at("spool_time_constant_ms"),
+                    d.spool_time_constant_ms,
+                )? * 1e-3,
+                dead_volume_m3: positive(&at("dead_volume_l"), d.dead_volume_l)? * 1e-3,
+                leakage_m3_per_s_per_pa: non_negative(
+                    &at("leakage_l_per_min_per_mpa"),
+                    d.leakage_l_per_min_per_mpa,
+                )? * L_PER_MIN
+                    / 1e6,
+                coulomb_friction: coulomb,
+                viscous_friction: viscous,
+                servo_gain_per_rad: positive(&at("servo_gain_per_deg"), d.servo_gain_per_deg)?
+                    .to_degrees(),
+            });
+        }
+        Ok(drives)
+    }
+
+    fn convert_hydraulics(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<HydraulicCircuit, DescriptionError> {
+        let h = &self.hydraulics;
+        sources.push(provenance("hydraulics".into(), &h.source, &h.assumed)?);
+        let supply = positive("hydraulics.supply_pressure_mpa", h.supply_pressure_mpa)? * 1e6;
+        let relief = positive("hydraulics.relief_pressure_mpa", h.relief_pressure_mpa)? * 1e6;
+        let tank = non_negative("hydraulics.tank_pressure_mpa", h.tank_pressure_mpa)? * 1e6;
+        if !(tank < supply && supply <= relief) {
+            return fail(
+                "hydraulics.relief_pressure_mpa",
+                "needs tank < supply ≤ relief pressure",
+            );
+        }
+        Ok(HydraulicCircuit {
+            supply_pressure_pa: supply,
+            relief_pressure_pa: relief,
+            tank_pressure_pa: tank,
+            bulk_modulus_pa: positive("hydraulics.bulk_modulus_mpa", h.bulk_modulus_mpa)? * 1e6,
+            oil_density_kg_m3: positive("hydraulics.oil_density_kg_m3", h.oil_density_kg_m3)?,
+        })
+    }
+
+    fn convert_undercarriage(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Undercarriage, DescriptionError> {
+        let u = &self.undercarriage;
+        sources.push(provenance("undercarriage".into(), &u.source, &u.assumed)?);
+        for (k, c) in u.com_mm.iter().enumerate() {
+            finite(&format!("undercarriage.com_mm[{k}]"), *c)?;
+        }
+        Ok(Undercarriage {
+            mass_kg: positive("undercarriage.mass_kg", u.mass_kg)?,
+            com_in_base_m: Vector3::from(u.com_mm) * MM,
+            track_length_m: positive("undercarriage.track_length_mm", u.track_length_mm)? * MM,
+            track_gauge_m: positive("undercarriage.track_gauge_mm", u.track_gauge_mm)? * MM,
+            shoe_width_m: positive("undercarriage.shoe_width_mm", u.shoe_width_mm)? * MM,
+            base_height_m: positive("undercarriage.base_height_mm", u.base_height_mm)? * MM,
+        })
     }
 
     fn convert_joystick(

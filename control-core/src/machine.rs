@@ -145,6 +145,59 @@ pub struct Provenance {
     pub assumed: Vec<String>,
 }
 
+/// The hydraulic circuit that feeds every valve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HydraulicCircuit {
+    /// Pump (supply) pressure at the valves, Pa.
+    pub supply_pressure_pa: f64,
+    /// Port-relief setting of every chamber, Pa.
+    pub relief_pressure_pa: f64,
+    /// Tank (return) pressure, Pa.
+    pub tank_pressure_pa: f64,
+    /// Effective bulk modulus of oil and hoses, Pa.
+    pub bulk_modulus_pa: f64,
+    /// Oil density, kg/m³.
+    pub oil_density_kg_m3: f64,
+}
+
+/// The valve, chambers, friction and joint servo of one actuator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ValveDrive {
+    /// Flow through one metering edge at full opening and the rated drop, m³/s.
+    pub rated_flow_m3_per_s: f64,
+    /// The rated pressure drop, Pa.
+    pub rated_drop_pa: f64,
+    /// Spool time constant (first order), s.
+    pub spool_time_constant_s: f64,
+    /// Oil volume of each chamber (or motor port) and its hose at zero stroke, m³.
+    pub dead_volume_m3: f64,
+    /// Cross-port leakage, m³/s per Pa.
+    pub leakage_m3_per_s_per_pa: f64,
+    /// Coulomb friction: N at the rod (cylinder) or N·m at the joint (motor).
+    pub coulomb_friction: f64,
+    /// Viscous friction: N·s/m at the rod or N·m·s/rad at the joint.
+    pub viscous_friction: f64,
+    /// Joint servo gain: spool opening (fraction of full) per radian of set-point error.
+    pub servo_gain_per_rad: f64,
+}
+
+/// The undercarriage, for the tip-over margin: fixed to the base frame C0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Undercarriage {
+    /// Mass of tracks and frame, kg.
+    pub mass_kg: f64,
+    /// Their centre of mass in C0, m.
+    pub com_in_base_m: Vector3<f64>,
+    /// Length of the track footprint along X0, m.
+    pub track_length_m: f64,
+    /// Distance between the track centre lines along Y0, m.
+    pub track_gauge_m: f64,
+    /// Width of one track shoe, m.
+    pub shoe_width_m: f64,
+    /// Height of C0 above the ground, m.
+    pub base_height_m: f64,
+}
+
 /// A whole machine, in SI units.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Machine {
@@ -160,6 +213,12 @@ pub struct Machine {
     pub links: Vec<LinkInertia>,
     /// Actuator of each joint.
     pub actuators: Vec<Actuator>,
+    /// Valve drive of each joint's actuator.
+    pub drives: Vec<ValveDrive>,
+    /// The hydraulic circuit.
+    pub hydraulics: HydraulicCircuit,
+    /// The undercarriage.
+    pub undercarriage: Undercarriage,
     /// The master joystick.
     pub joystick: Joystick,
     /// Saturation of the reflected force per joystick axis (tables 6.8, 6.10): N or N·m.
