@@ -191,6 +191,8 @@ pub struct DriveFile {
     pub viscous_friction_nm_s_per_rad: Option<f64>,
     /// Joint servo: spool opening (fraction of full) per degree of set-point error.
     pub servo_gain_per_deg: f64,
+    /// Joint servo: spool closing per MPa of high-passed load pressure.
+    pub servo_pressure_feedback_per_mpa: f64,
 }
 
 /// One DH row (standard convention, `Rz(θ) Tz(d) Tx(a) Rx(α)`) with its joint's limits.
@@ -840,6 +842,10 @@ impl MachineFile {
                 viscous_friction: viscous,
                 servo_gain_per_rad: positive(&at("servo_gain_per_deg"), d.servo_gain_per_deg)?
                     .to_degrees(),
+                servo_pressure_feedback_per_pa: non_negative(
+                    &at("servo_pressure_feedback_per_mpa"),
+                    d.servo_pressure_feedback_per_mpa,
+                )? * 1e-6,
             });
         }
         Ok(drives)

@@ -14,3 +14,4 @@ pub mod kinematics;
 pub mod machine;
 pub mod master;
 pub mod signal;
+pub mod sim;

@@ -179,6 +179,9 @@ pub struct ValveDrive {
     pub viscous_friction: f64,
     /// Joint servo gain: spool opening (fraction of full) per radian of set-point error.
     pub servo_gain_per_rad: f64,
+    /// Joint servo dynamic pressure feedback: spool closing per pascal of high-passed load
+    /// pressure (the machine's controller damps the oil column with its transducers).
+    pub servo_pressure_feedback_per_pa: f64,
 }
 
 /// The undercarriage, for the tip-over margin: fixed to the base frame C0.

@@ -1,0 +1,107 @@
+//! Operators for scripted runs: a hand that follows a timed script, and a "trainee" who
+//! tracks a reference (a task coordinate or a contact force) with a human's reaction delay,
+//! gain and neuromuscular lag.
+
+use crate::master::HandInput;
+use crate::sim::sensors::Rng;
+
+/// A scripted hand: keyframes of force (N, N·m) on each joystick axis and whether the hand
+/// grips, linearly interpolated (the grip switches at a keyframe).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ScriptedHand {
+    /// `(t_s, force per axis, gripping)`, sorted by time.
+    pub keyframes: Vec<(f64, [f64; 6], bool)>,
+}
+
+impl ScriptedHand {
+    /// The hand at `t_s`: before the first keyframe as the first, after the last as the last.
+    pub fn at(&self, t_s: f64) -> HandInput {
+        let Some(first) = self.keyframes.first() else {
+            return HandInput::default();
+        };
+        let mut input = HandInput {
+            gripping: first.2,
+            force: first.1,
+            ..HandInput::default()
+        };
+        for pair in self.keyframes.windows(2) {
+            let ((t0, f0, g0), (t1, f1, _)) = (pair[0], pair[1]);
+            if t_s >= t0 && t_s < t1 {
+                let s = (t_s - t0) / (t1 - t0);
+                input.force = std::array::from_fn(|k| f0[k] + s * (f1[k] - f0[k]));
+                input.gripping = g0;
+                return input;
+            }
+        }
+        if let Some(last) = self.keyframes.last()
+            && t_s >= last.0
+        {
+            input.force = last.1;
+            input.gripping = last.2;
+        }
+        input
+    }
+}
+
+/// A trainee on one joystick axis: sees the error between a reference and what the machine
+/// does `delay_s` late, pushes the handle with `gain` (N per unit of error, capped at
+/// `max_force`) through a first-order lag `lag_s`, with a little tremor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trainee {
+    /// Joystick axis the trainee works.
+    pub axis: usize,
+    /// Reaction delay, s.
+    pub delay_s: f64,
+    /// Push per unit of error, N (or N·m).
+    pub gain: f64,
+    /// Largest push, N.
+    pub max_force: f64,
+    /// Neuromuscular lag, s.
+    pub lag_s: f64,
+    /// Tremor, standard deviation of the push, N.
+    pub tremor: f64,
+    observed: Vec<(f64, f64)>,
+    push: f64,
+    rng: Rng,
+}
+
+impl Trainee {
+    /// A trainee with typical human figures: 0.25 s delay, 0.12 s lag, 0.05 N tremor.
+    pub fn new(axis: usize, gain: f64, max_force: f64, seed: u64) -> Self {
+        Self {
+            axis,
+            delay_s: 0.25,
+            gain,
+            max_force,
+            lag_s: 0.12,
+            tremor: 0.05,
+            observed: Vec::with_capacity(4096),
+            push: 0.0,
+            rng: Rng(seed),
+        }
+    }
+
+    /// Observes `error = reference − actual` at `t_s` and returns the hand for this tick.
+    pub fn step(&mut self, t_s: f64, error: f64, dt_s: f64) -> HandInput {
+        if self.observed.len() == self.observed.capacity() {
+            self.observed.drain(..self.observed.len() / 2);
+        }
+        self.observed.push((t_s, error));
+        let seen = self
+            .observed
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= t_s - self.delay_s)
+            .map_or(0.0, |(_, e)| *e);
+        let wanted = (self.gain * seen).clamp(-self.max_force, self.max_force);
+        self.push += (wanted - self.push) * (dt_s / self.lag_s).min(1.0);
+        let mut input = HandInput {
+            gripping: true,
+            ..HandInput::default()
+        };
+        if let Some(force) = input.force.get_mut(self.axis) {
+            *force = self.push + self.tremor * self.rng.normal();
+        }
+        input
+    }
+}

@@ -1,0 +1,341 @@
+//! The simulated machine behaves like the machines of the thesis's experiments: at rest its
+//! chamber pressures balance g(q) through the linkages; a boom step response oscillates in
+//! pressure and settles (figs 6.56–6.58); in static ground contact the force estimator
+//! agrees with the true wrench; the tip-over margin matches a hand computation; faults
+//! read as specified; a tree is grabbed, cut, carried and bunched; runs are bit-identical.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+#![allow(
+    clippy::needless_range_loop,
+    reason = "several per-joint arrays are indexed together"
+)]
+
+use control_core::description::MachineFile;
+use control_core::dynamics::{ExcavatorGravity, JointMotion, Parameterised, gravity_torques};
+use control_core::estimation::ForceEstimator;
+use control_core::kinematics::{Excavator, FellerBuncher};
+use control_core::machine::{Arm, LinkInertia, Machine};
+use control_core::sim::{
+    Channel, Environment, Fault, FaultKind, Ground, MachineSim, Sensors, Tree, TreeState,
+    WorldEvent, tip_over,
+};
+use nalgebra::{Vector2, Vector3};
+
+fn load(text: &str) -> Machine {
+    toml::from_str::<MachineFile>(text)
+        .unwrap()
+        .into_machine()
+        .unwrap()
+}
+
+fn excavator() -> (Machine, Excavator) {
+    let m = load(include_str!("../../assets/machines/excavator-cat215.toml"));
+    let Arm::Excavator(arm) = m.arm else {
+        panic!("excavator")
+    };
+    (m, arm)
+}
+
+fn feller_buncher() -> (Machine, FellerBuncher) {
+    let m = load(include_str!(
+        "../../assets/machines/feller-buncher-cat325.toml"
+    ));
+    let Arm::FellerBuncher(arm) = m.arm else {
+        panic!("feller-buncher")
+    };
+    (m, arm)
+}
+
+fn ground(machine: &Machine) -> Ground {
+    Ground {
+        height_m: -machine.undercarriage.base_height_m,
+        stiffness_n_per_m: 2e6,
+        damping_n_s_per_m: 5e4,
+        friction: 0.6,
+        digging_n_per_m: 1e5,
+    }
+}
+
+fn home<const N: usize>(machine: &Machine) -> [f64; N] {
+    machine.home_rad().try_into().unwrap()
+}
+
+#[test]
+fn at_rest_the_chambers_balance_gravity_through_the_linkages() {
+    let (machine, arm) = excavator();
+    let q0 = home::<4>(&machine);
+    let mut sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q0,
+        Environment::empty(0.1),
+        Sensors::ideal(),
+    )
+    .unwrap();
+    for _ in 0..5000 {
+        sim.step(&q0, 1e-3).unwrap();
+    }
+    for j in 0..4 {
+        assert!(
+            (sim.joints_rad()[j] - q0[j]).abs() < 0.2f64.to_radians(),
+            "joint {j} drifted to {}",
+            sim.joints_rad()[j]
+        );
+    }
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let g = gravity_torques(arm.chain(), &links, sim.joints_rad());
+    let pressures = sim.pressures_pa();
+    for j in 1..4 {
+        let held = machine.actuators[j]
+            .load(sim.joints_rad()[j], pressures[j][0], pressures[j][1])
+            .unwrap()
+            .joint_torque_nm;
+        assert!(
+            (held - g[j]).abs() < 0.03 * g[j].abs().max(5e3),
+            "joint {j}: pressures hold {held} N·m, g(q) = {} N·m",
+            g[j]
+        );
+    }
+}
+
+#[test]
+fn a_boom_step_oscillates_in_pressure_and_settles() {
+    let (machine, arm) = feller_buncher();
+    let q0 = home::<5>(&machine);
+    let mut sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q0,
+        Environment::empty(0.4),
+        Sensors::ideal(),
+    )
+    .unwrap();
+    let mut target = q0;
+    target[1] += 8f64.to_radians();
+    let mut head = Vec::new();
+    for _ in 0..4000 {
+        sim.step(&target, 1e-3).unwrap();
+        head.push(sim.pressures_pa()[1][0]);
+    }
+    assert!(
+        (sim.joints_rad()[1] - target[1]).abs() < 0.3f64.to_radians(),
+        "boom at {}°",
+        sim.joints_rad()[1].to_degrees()
+    );
+    // Fig 6.56: the head pressure rings while the boom starts and stops.
+    let transient = &head[..2500];
+    let mean = transient.iter().sum::<f64>() / transient.len() as f64;
+    let swing = transient
+        .iter()
+        .fold(0.0f64, |m, p| m.max((p - mean).abs()));
+    let crossings = transient
+        .windows(2)
+        .filter(|w| (w[0] - mean).signum() != (w[1] - mean).signum())
+        .count();
+    assert!(
+        swing > 1e6 && crossings >= 4,
+        "pressure swing {swing} Pa, {crossings} crossings"
+    );
+}
+
+#[test]
+fn in_static_ground_contact_the_estimate_matches_the_true_wrench() {
+    let (machine, arm) = excavator();
+    let q0 = home::<4>(&machine);
+    let mut environment = Environment::empty(0.1);
+    environment.ground = Some(ground(&machine));
+    let mut sim =
+        MachineSim::new(&machine, *arm.chain(), q0, environment, Sensors::ideal()).unwrap();
+    // Lower the boom slowly until the bucket presses 30 kN into the soil, then hold the
+    // joints where they are: static contact.
+    let mut target = q0;
+    while sim.contact().force_n.z < 30e3 {
+        target[1] -= 2e-5;
+        sim.step(&target, 1e-3).unwrap();
+        assert!(sim.time_s() < 60.0, "never reached the ground");
+    }
+    let hold = *sim.joints_rad();
+    for _ in 0..3000 {
+        sim.step(&hold, 1e-3).unwrap();
+    }
+    let force = sim.contact().force_n;
+    assert!(force.z > 10e3, "pressing on the ground: {force}");
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let estimator = ForceEstimator::new(&machine, arm, model).unwrap();
+    let estimate = estimator
+        .estimate(
+            &JointMotion::at_rest(*sim.joints_rad()),
+            &sim.pressures_pa(),
+        )
+        .unwrap();
+    // The tool pushes down on the ground with −force (operator coordinates r, θ·r, z).
+    let tip = sim.tool_point();
+    let radial = Vector3::new(tip.x, tip.y, 0.0).normalize();
+    let truth = [
+        -force.dot(&radial),
+        -force.dot(&Vector3::z().cross(&radial)),
+        -force.z,
+    ];
+    let error = ((estimate.unsaturated_force[0] - truth[0]).powi(2)
+        + (estimate.unsaturated_force[2] - truth[2]).powi(2))
+    .sqrt();
+    assert!(
+        error < 0.05 * force.norm(),
+        "estimate {:?} vs true {truth:?}",
+        estimate.unsaturated_force
+    );
+    assert!(
+        sim.joint_rates().iter().all(|r| r.abs() < 1e-3),
+        "at rest: {:?}",
+        sim.joint_rates()
+    );
+}
+
+#[test]
+fn the_tip_over_margin_matches_the_moment_balance() {
+    let (machine, arm) = excavator();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let u = machine.undercarriage;
+    let q = [0.0, 0.0, -0.6, -0.4]; // reaching forward along X0
+    let tool = arm.chain().end_in_base(&q).translation.vector;
+    let unloaded = tip_over(arm.chain(), &links, &u, &q, &tool, &Vector3::zeros());
+    // By hand: the centre of pressure is the total centre of mass projected on the ground.
+    let frames = arm.chain().frames(&q);
+    let (mut mass, mut moment_x) = (u.mass_kg, u.mass_kg * u.com_in_base_m.x);
+    for (f, l) in frames.iter().zip(&links) {
+        mass += l.mass_kg;
+        moment_x += l.mass_kg * (f * nalgebra::Point3::from(l.com_in_link_m)).x;
+    }
+    assert!((unloaded.centre_of_pressure_m[0] - moment_x / mass).abs() < 1e-9);
+    // A load hanging at the tool moves the centre of pressure forward until the machine tips.
+    let mut margins = Vec::new();
+    for kn in [0.0, 20.0, 40.0, 60.0, 80.0, 100.0] {
+        let pull = Vector3::new(0.0, 0.0, -kn * 1e3);
+        margins.push(tip_over(arm.chain(), &links, &u, &q, &tool, &pull).margin_m);
+    }
+    assert!(margins.windows(2).all(|w| w[1] < w[0]), "{margins:?}");
+    assert!(margins[0] > 0.0 && margins[5] < 0.0, "{margins:?}");
+}
+
+#[test]
+fn faults_read_as_specified() {
+    let mut sensors = Sensors::<2>::ideal();
+    sensors.faults = vec![
+        Fault {
+            channel: Channel::Joint(0),
+            kind: FaultKind::Stuck,
+            start_s: 1.0,
+            end_s: 2.0,
+        },
+        Fault {
+            channel: Channel::Joint(1),
+            kind: FaultKind::NotANumber,
+            start_s: 1.0,
+            end_s: 2.0,
+        },
+        Fault {
+            channel: Channel::Pressure(0, 0),
+            kind: FaultKind::Dropout,
+            start_s: 1.0,
+            end_s: 2.0,
+        },
+        Fault {
+            channel: Channel::Pressure(1, 1),
+            kind: FaultKind::Spike { amplitude: 40e6 },
+            start_s: 1.0,
+            end_s: 2.0,
+        },
+    ];
+    let p = [[10e6, 2e6], [8e6, 3e6]];
+    let (before, _) = sensors.measure(0.5, &[0.1, 0.2], &p);
+    assert_eq!(before, [0.1, 0.2]);
+    let (joints, pressures) = sensors.measure(1.0, &[0.3, 0.4], &p);
+    assert_eq!(joints[0], 0.1, "stuck at the last good value");
+    assert!(joints[1].is_nan());
+    assert_eq!(pressures[0][0], 0.0, "dropout");
+    assert_eq!(pressures[1][1], 3e6 + 40e6, "a spike at the fault's start");
+    let (after, _) = sensors.measure(2.5, &[0.3, 0.4], &p);
+    assert_eq!(after, [0.3, 0.4], "faults end");
+    let mut noisy = Sensors::<1>::new(7);
+    let (q, _) = noisy.measure(0.0, &[0.123_456_789], &[[1e6, 1e6]]);
+    let step = std::f64::consts::TAU / 65536.0;
+    assert!(
+        ((q[0] / step) - (q[0] / step).round()).abs() < 1e-9
+            && (q[0] - 0.123_456_789).abs() <= step / 2.0
+    );
+}
+
+#[test]
+fn a_tree_is_grabbed_cut_carried_and_bunched() {
+    let (machine, arm) = feller_buncher();
+    let q0 = home::<5>(&machine);
+    let mut environment = Environment::empty(0.4);
+    environment.ground = Some(ground(&machine));
+    let head = arm.chain().end_in_base(&q0).translation.vector;
+    let tree = Tree {
+        base_m: Vector2::new(head.x + 0.3, head.y),
+        diameter_m: 0.35,
+        height_m: 18.0,
+        state: TreeState::Standing,
+    };
+    environment.trees.push(tree);
+    // Lower the head to cutting height (1 m above the ground) first.
+    let mut sim =
+        MachineSim::new(&machine, *arm.chain(), q0, environment, Sensors::ideal()).unwrap();
+    let mut target = q0;
+    while sim.tool_point().z > -machine.undercarriage.base_height_m + 1.0 {
+        target[1] -= 2e-4;
+        target[3] += 2e-4;
+        sim.step(&target, 1e-3).unwrap();
+        assert!(sim.time_s() < 20.0, "never reached cutting height");
+    }
+    assert_eq!(sim.grab(), Some(WorldEvent::Grabbed(0)));
+    sim.environment.saw_running = true;
+    let mut cut_at = None;
+    for _ in 0..6000 {
+        if let Some(WorldEvent::Cut(0)) = sim.step(&target, 1e-3).unwrap().world {
+            cut_at = Some(sim.time_s());
+        }
+    }
+    let cut_at = cut_at.expect("the saw cut through");
+    assert!(cut_at > 2.0, "a 0.35 m trunk at 0.12 m/s takes about 3 s");
+    let weight = tree.mass_kg() * 9.806_65;
+    assert!(
+        (sim.contact().force_n.z + weight).abs() < 0.05 * weight,
+        "carried: {} N",
+        sim.contact().force_n.z
+    );
+    assert_eq!(sim.release(), Some(WorldEvent::Bunched(0)));
+    assert_eq!(sim.environment.trees[0].state, TreeState::Bunched);
+}
+
+#[test]
+fn the_same_run_gives_the_same_bits() {
+    let run = || {
+        let (machine, arm) = excavator();
+        let q0 = home::<4>(&machine);
+        let mut environment = Environment::empty(0.1);
+        environment.ground = Some(ground(&machine));
+        let mut sim =
+            MachineSim::new(&machine, *arm.chain(), q0, environment, Sensors::new(42)).unwrap();
+        let mut target = q0;
+        let mut readings = Vec::new();
+        for k in 0..3000 {
+            target[1] -= 5e-5;
+            target[0] += 1e-4 * (f64::from(k) * 0.01).sin();
+            sim.step(&target, 1e-3).unwrap();
+            let (q, p) = sim.measure();
+            readings.push(q[1].to_bits() ^ p[1][0].to_bits());
+        }
+        (sim.joints_rad().map(f64::to_bits), readings)
+    };
+    assert_eq!(run(), run());
+}
