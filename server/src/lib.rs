@@ -5,3 +5,4 @@
 
 pub mod cli;
 pub mod machines;
+pub mod record;

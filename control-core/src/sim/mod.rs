@@ -7,7 +7,10 @@
 //! at most 0.5 ms then integrate servos, spools, chamber pressures, contact and the arm
 //! (semi-implicit Euler, linearly implicit pressures).
 
-#![allow(clippy::needless_range_loop, reason = "joints, actuators, rates and set-points are indexed together")]
+#![allow(
+    clippy::needless_range_loop,
+    reason = "joints, actuators, rates and set-points are indexed together"
+)]
 
 mod environment;
 mod hydraulic;

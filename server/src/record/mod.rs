@@ -1,0 +1,377 @@
+//! MCAP recording of a session: JSON messages on Foxglove-friendly topics with JSON-schema
+//! channels, chunked, indexed and zstd-compressed, written by a thread of its own from a
+//! bounded queue so the producer never waits on the disk (or, offline, waits instead of
+//! dropping). Chunks are closed at least every [`FLUSH_EVERY`] messages, so a file cut short
+//! by a crash stays readable up to its last closed chunk ([`read`]).
+
+use mcap::records::MessageHeader;
+use mcap::{Compression, WriteOptions};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+
+/// Messages between forced chunk closes.
+pub const FLUSH_EVERY: u64 = 2000;
+
+/// The recorded topics and the JSON schema of each.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Topic {
+    /// `/machine/joints`: measured and true joint angles and rates.
+    Joints,
+    /// `/machine/pressures`: measured and true `[head, rod]` pressures.
+    Pressures,
+    /// `/machine/tip`: the tool point and the tip-over margin.
+    Tip,
+    /// `/contact/estimate`: the endpoint force estimate.
+    ContactEstimate,
+    /// `/contact/true`: the simulator's true contact wrench.
+    ContactTrue,
+    /// `/joystick/state`: handle pose and velocity.
+    JoystickState,
+    /// `/joystick/stiffness`: each axis's law.
+    JoystickStiffness,
+    /// `/control/command`: set-points, target and rates.
+    ControlCommand,
+    /// `/control/mode`: control and reflection modes.
+    ControlMode,
+    /// `/events`: discrete events.
+    Events,
+    /// `/loop/timing`: tick timing.
+    LoopTiming,
+}
+
+impl Topic {
+    /// Every topic in channel order.
+    pub const ALL: [Topic; 11] = [
+        Self::Joints,
+        Self::Pressures,
+        Self::Tip,
+        Self::ContactEstimate,
+        Self::ContactTrue,
+        Self::JoystickState,
+        Self::JoystickStiffness,
+        Self::ControlCommand,
+        Self::ControlMode,
+        Self::Events,
+        Self::LoopTiming,
+    ];
+
+    /// The topic name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Joints => "/machine/joints",
+            Self::Pressures => "/machine/pressures",
+            Self::Tip => "/machine/tip",
+            Self::ContactEstimate => "/contact/estimate",
+            Self::ContactTrue => "/contact/true",
+            Self::JoystickState => "/joystick/state",
+            Self::JoystickStiffness => "/joystick/stiffness",
+            Self::ControlCommand => "/control/command",
+            Self::ControlMode => "/control/mode",
+            Self::Events => "/events",
+            Self::LoopTiming => "/loop/timing",
+        }
+    }
+
+    /// By name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.iter().copied().find(|t| t.name() == name)
+    }
+
+    /// The JSON schema of its messages.
+    pub fn schema(self) -> Value {
+        let numbers = json!({"type": "array", "items": {"type": "number"}});
+        let pairs = json!({"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}});
+        let object = |title: &str, properties: Value| json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object", "properties": properties});
+        match self {
+            Self::Joints => object(
+                "Joints (rad, rad/s)",
+                json!({"measured_rad": numbers, "true_rad": numbers, "rate_rad_per_s": numbers}),
+            ),
+            Self::Pressures => object(
+                "Pressures [head, rod] (Pa)",
+                json!({"measured_pa": pairs, "true_pa": pairs}),
+            ),
+            Self::Tip => object(
+                "Tool point in C0 (m) and tip-over margin (m)",
+                json!({"position_m": numbers, "tip_over_margin_m": {"type": "number"}}),
+            ),
+            Self::ContactEstimate => object(
+                "Endpoint force estimate in operator coordinates (N, N·m)",
+                json!({"force": numbers, "coordinates": {"type": "array", "items": {"type": "string"}}, "condition": {"type": ["number", "null"]}, "damped": {"type": "boolean"}, "saturated": {"type": "boolean"}}),
+            ),
+            Self::ContactTrue => object(
+                "True contact: force of the environment on the tool in C0 (N) and the tool's force in operator coordinates",
+                json!({"force_n": numbers, "point_m": numbers, "operator": numbers}),
+            ),
+            Self::JoystickState => object(
+                "Joystick handle pose (m, rad) and velocity",
+                json!({"pose": numbers, "velocity": numbers}),
+            ),
+            Self::JoystickStiffness => object(
+                "Joystick axis laws",
+                json!({"stiffness": numbers, "damping": numbers, "offset": numbers}),
+            ),
+            Self::ControlCommand => object(
+                "Controller command",
+                json!({"setpoints_rad": numbers, "target": numbers, "target_rate": numbers}),
+            ),
+            Self::ControlMode => object(
+                "Control mode",
+                json!({"mode": {"type": "string"}, "reflection": {"type": "array", "items": {"type": "string"}}}),
+            ),
+            Self::Events => object("Event", json!({"kind": {"type": "string"}, "detail": {}})),
+            Self::LoopTiming => object(
+                "Loop timing",
+                json!({"tick": {"type": "integer"}, "period_s": {"type": "number"}, "compute_us": {"type": "number"}}),
+            ),
+        }
+    }
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The MCAP writer or reader failed.
+    #[error("{path}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: mcap::McapError,
+    },
+    /// The writer thread stopped.
+    #[error("the writer thread stopped unexpectedly")]
+    WriterGone,
+}
+
+struct Item {
+    topic: Topic,
+    log_time_ns: u64,
+    payload: Vec<u8>,
+}
+
+/// What a finished recording holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RecordSummary {
+    /// Messages written.
+    pub messages: u64,
+    /// Messages dropped because the queue was full (real-time producers only).
+    pub dropped: u64,
+}
+
+/// A recording in progress.
+pub struct Recorder {
+    sender: Option<SyncSender<Item>>,
+    writer: Option<JoinHandle<Result<u64, RecordError>>>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl Recorder {
+    /// Creates `path` and starts the writer with a queue of `capacity` messages.
+    pub fn create(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let file = std::fs::File::create(path).map_err(|source| RecordError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mcap_error = |source| RecordError::Mcap {
+            path: path.to_owned(),
+            source,
+        };
+        let mut writer = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .chunk_size(Some(512 * 1024))
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(mcap_error)?;
+        let mut channels = BTreeMap::new();
+        for topic in Topic::ALL {
+            let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
+            let schema_id = writer
+                .add_schema(topic.name(), "jsonschema", &schema)
+                .map_err(mcap_error)?;
+            let channel = writer
+                .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())
+                .map_err(mcap_error)?;
+            channels.insert(topic, channel);
+        }
+        let (sender, receiver) = sync_channel::<Item>(capacity.max(1));
+        let path = path.to_owned();
+        let handle = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || write_all(&path, writer, &channels, &receiver))
+            .map_err(|source| RecordError::Io {
+                path: PathBuf::from("(writer thread)"),
+                source,
+            })?;
+        Ok(Self {
+            sender: Some(sender),
+            writer: Some(handle),
+            dropped: Arc::new(AtomicU64::new(0)),
+        })
+    }
+
+    /// Queues a message without waiting; a full queue drops it and counts it. For real-time
+    /// loops.
+    pub fn try_record(&self, topic: Topic, log_time_ns: u64, message: &Value) -> bool {
+        let Some(sender) = &self.sender else {
+            return false;
+        };
+        let item = Item {
+            topic,
+            log_time_ns,
+            payload: serde_json::to_vec(message).unwrap_or_default(),
+        };
+        match sender.try_send(item) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Queues a message, waiting while the queue is full: nothing is lost. For offline runs.
+    pub fn record(
+        &self,
+        topic: Topic,
+        log_time_ns: u64,
+        message: &Value,
+    ) -> Result<(), RecordError> {
+        let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
+        let item = Item {
+            topic,
+            log_time_ns,
+            payload: serde_json::to_vec(message).unwrap_or_default(),
+        };
+        sender.send(item).map_err(|_| RecordError::WriterGone)
+    }
+
+    /// Closes the queue, waits for the writer and writes the summary and index.
+    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        self.sender = None;
+        let handle = self.writer.take().ok_or(RecordError::WriterGone)?;
+        let messages = handle.join().map_err(|_| RecordError::WriterGone)??;
+        Ok(RecordSummary {
+            messages,
+            dropped: self.dropped.load(Ordering::Relaxed),
+        })
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.sender = None;
+        if let Some(handle) = self.writer.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+fn write_all(
+    path: &Path,
+    mut writer: mcap::Writer<BufWriter<std::fs::File>>,
+    channels: &BTreeMap<Topic, u16>,
+    receiver: &Receiver<Item>,
+) -> Result<u64, RecordError> {
+    let mcap_error = |source| RecordError::Mcap {
+        path: path.to_owned(),
+        source,
+    };
+    let mut count = 0u64;
+    while let Ok(item) = receiver.recv() {
+        let Some(&channel_id) = channels.get(&item.topic) else {
+            continue;
+        };
+        let header = MessageHeader {
+            channel_id,
+            sequence: count as u32,
+            log_time: item.log_time_ns,
+            publish_time: item.log_time_ns,
+        };
+        writer
+            .write_to_known_channel(&header, &item.payload)
+            .map_err(mcap_error)?;
+        count += 1;
+        if count.is_multiple_of(FLUSH_EVERY) {
+            writer.flush().map_err(mcap_error)?;
+        }
+    }
+    writer.finish().map_err(mcap_error)?;
+    Ok(count)
+}
+
+/// One recorded message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedMessage {
+    /// The topic name.
+    pub topic: String,
+    /// Log time, ns.
+    pub log_time_ns: u64,
+    /// The JSON message.
+    pub message: Value,
+}
+
+/// What [`read`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    /// The messages, in file order.
+    pub messages: Vec<RecordedMessage>,
+    /// The file ended early (a crash): the messages are those up to its last whole chunk.
+    pub truncated: bool,
+}
+
+impl Recording {
+    /// The messages of one topic.
+    pub fn topic<'a>(&'a self, topic: Topic) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+        self.messages
+            .iter()
+            .filter(move |m| m.topic == topic.name())
+    }
+}
+
+/// Reads every message of an MCAP file; a file cut short yields what precedes the cut.
+pub fn read(path: &Path) -> Result<Recording, RecordError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|source| RecordError::Mcap {
+            path: path.to_owned(),
+            source,
+        })?;
+    let mut messages = Vec::new();
+    let mut truncated = false;
+    for message in stream {
+        match message {
+            Ok(m) => messages.push(RecordedMessage {
+                topic: m.channel.topic.clone(),
+                log_time_ns: m.log_time,
+                message: serde_json::from_slice(&m.data).unwrap_or(Value::Null),
+            }),
+            Err(_) => {
+                truncated = true;
+                break;
+            }
+        }
+    }
+    Ok(Recording {
+        messages,
+        truncated,
+    })
+}
