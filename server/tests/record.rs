@@ -70,7 +70,7 @@ fn a_file_cut_short_reads_up_to_its_last_chunk() {
     assert!(recording.truncated, "the cut is noticed");
     let n = recording.messages.len() as u64;
     assert!(
-        n >= 2 * FLUSH_EVERY && n < 5 * FLUSH_EVERY && n % FLUSH_EVERY == 0,
+        (2 * FLUSH_EVERY..5 * FLUSH_EVERY).contains(&n) && n.is_multiple_of(FLUSH_EVERY),
         "{n} messages: whole chunks only"
     );
     for (k, m) in recording.messages.iter().enumerate() {
