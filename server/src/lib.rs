@@ -4,5 +4,7 @@
 //! speaks JSON, converting to and from the core's SI types.
 
 pub mod cli;
+pub mod identify;
 pub mod machines;
 pub mod record;
+pub mod scenario;

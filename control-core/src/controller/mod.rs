@@ -333,6 +333,15 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
     }
 
+    /// Sets an axis's direct-force gain K_f (hand N per tool N), keeping its mode.
+    pub fn set_force_gain(&mut self, axis: usize, k_f: f64) {
+        if let Some(r) = self.reflections.get_mut(axis)
+            && k_f.is_finite()
+        {
+            r.gains.k_f = k_f;
+        }
+    }
+
     /// The reflection state of an axis (for the identified impedance, say).
     pub fn reflection(&self, axis: usize) -> Option<&AxisReflection> {
         self.reflections.get(axis)

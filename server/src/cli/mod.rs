@@ -1,11 +1,14 @@
-//! The `hydrotwin` command line. Every command prints JSON on stdout. Exit codes: 0 success,
-//! 1 an input that cannot be used (machine description, data file, identification), 2 usage
-//! errors, 3 a kinematic or force error at the given joints.
+//! The `hydrotwin` command line. Every command prints JSON on stdout (`sim` prints a summary
+//! unless `--json`). Exit codes: 0 success, 1 an input that cannot be used (machine
+//! description, data or scenario file, identification, a simulation that cannot continue),
+//! 2 usage errors, 3 a kinematic or force error at the given joints, 4 a scenario metric out
+//! of its bounds.
 
 mod analyze;
 mod force;
 mod identify;
 mod kin;
+mod sim;
 
 use crate::machines;
 use clap::{Args, Parser, Subcommand};
@@ -32,9 +35,12 @@ enum Command {
     /// Network analysis (thesis chapter 3) and the stiffness-feedback certificate (4.14).
     #[command(subcommand)]
     Analyze(analyze::AnalyzeCommand),
-    /// Identify the load-model parameters by recursive least squares from a CSV recording
-    /// (thesis 6.1.3).
+    /// Identify the load-model parameters by recursive least squares from a CSV or MCAP
+    /// recording (thesis 6.1.3).
     Identify(identify::IdentifyArgs),
+    /// Simulated scenarios: thesis experiments with their metrics.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
 }
 
 /// `--machine`.
@@ -110,16 +116,21 @@ where
         Ok(cli) => cli,
         Err(error) => error.exit(),
     };
+    let json = |value: Value| sim::Printed {
+        text: value.to_string(),
+        code: 0,
+    };
     let result = match cli.command {
-        Command::Kin(command) => kin::run(command),
-        Command::Force(args) => force::run(args),
-        Command::Identify(args) => identify::run(args),
-        Command::Analyze(command) => analyze::run(command),
+        Command::Kin(command) => kin::run(command).map(json),
+        Command::Force(args) => force::run(args).map(json),
+        Command::Identify(args) => identify::run(args).map(json),
+        Command::Analyze(command) => analyze::run(command).map(json),
+        Command::Sim(command) => sim::run(command),
     };
     match result {
-        Ok(value) => {
-            println!("{value}");
-            ExitCode::SUCCESS
+        Ok(printed) => {
+            println!("{}", printed.text);
+            ExitCode::from(printed.code)
         }
         Err(failure) => {
             let value: Value = json!({"error": {"kind": failure.kind, "message": failure.message}});

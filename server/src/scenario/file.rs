@@ -1,0 +1,253 @@
+//! The scenario file form (`assets/scenarios/*.toml`): one thesis experiment with its
+//! machine, modes, environment, operator, actions, faults and metrics.
+
+use serde::Deserialize;
+
+/// A whole scenario file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Stable name, e.g. `line-up`.
+    pub name: String,
+    /// One line for humans.
+    pub title: String,
+    /// The thesis experiment it reproduces (figures).
+    pub reproduces: String,
+    /// Machine ID or file.
+    pub machine: String,
+    /// Simulated seconds.
+    pub duration_s: f64,
+    /// Controller rate, Hz.
+    #[serde(default = "default_rate")]
+    pub control_rate_hz: f64,
+    /// `rate` or `position`.
+    #[serde(default = "default_mode")]
+    pub mode: String,
+    /// Reflection mode of every joystick axis (`none`, `stiffness`, `direct`, `coordinating`,
+    /// `transparent-rate`, `impedance`).
+    #[serde(default = "default_reflection")]
+    pub reflection: String,
+    /// Direct force feedback gain K_f for every axis (hand N per tool N), when given.
+    pub force_gain: Option<f64>,
+    /// Feller-buncher IK approach (1 or 2).
+    #[serde(default = "default_approach")]
+    pub approach: u8,
+    /// Start pose, degrees (default: the machine's home).
+    pub start_joints_deg: Option<Vec<f64>>,
+    /// Seed of sensor noise and trainee tremor.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// `realistic` (quantised resolvers, noisy transducers) or `ideal`.
+    #[serde(default = "default_sensors")]
+    pub sensors: String,
+    /// The world.
+    #[serde(default)]
+    pub environment: EnvironmentFile,
+    /// Who drives.
+    pub operator: OperatorFile,
+    /// Timed actions.
+    #[serde(default)]
+    pub actions: Vec<ActionFile>,
+    /// Injected sensor faults.
+    #[serde(default)]
+    pub faults: Vec<FaultFile>,
+    /// What to measure, with the expected bounds.
+    #[serde(default)]
+    pub metrics: Vec<MetricFile>,
+}
+
+fn default_rate() -> f64 {
+    1000.0
+}
+fn default_mode() -> String {
+    "rate".into()
+}
+fn default_reflection() -> String {
+    "stiffness".into()
+}
+fn default_approach() -> u8 {
+    1
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_sensors() -> String {
+    "realistic".into()
+}
+
+/// The environment of a scenario.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvironmentFile {
+    /// Soil at the track ground.
+    #[serde(default)]
+    pub ground: bool,
+    /// Soil normal stiffness, N/m (default 2e6).
+    pub soil_stiffness_n_per_m: Option<f64>,
+    /// Rocks.
+    #[serde(default)]
+    pub rocks: Vec<RockFile>,
+    /// Trees.
+    #[serde(default)]
+    pub trees: Vec<TreeFile>,
+}
+
+/// A rock: a stiff sphere.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RockFile {
+    /// Centre in C0, m.
+    pub centre_m: [f64; 3],
+    /// Radius, m.
+    pub radius_m: f64,
+}
+
+/// A standing tree.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TreeFile {
+    /// Base in C0 x–y, m.
+    pub base_m: [f64; 2],
+    /// Diameter, m.
+    pub diameter_m: f64,
+    /// Height, m.
+    pub height_m: f64,
+}
+
+/// Who drives the machine.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorFile {
+    /// `script`, `trainee`, `setpoints` or `random`.
+    pub kind: String,
+    /// script: keyframes of hand force per joystick axis.
+    #[serde(default)]
+    pub keyframes: Vec<KeyframeFile>,
+    /// trainee: the joystick axis worked (`x` … `rz`).
+    pub axis: Option<String>,
+    /// trainee: what is tracked: `force:<coordinate>` (the estimate on the display),
+    /// `felt` (the force the handle pushes back with) or `coordinate:<name>`.
+    pub track: Option<String>,
+    /// trainee: the reference `[[t_s, value], …]`.
+    #[serde(default)]
+    pub profile: Vec<[f64; 2]>,
+    /// trainee: push per unit of error (N per N, N per m, …).
+    pub gain: Option<f64>,
+    /// trainee: largest push, N.
+    pub max_force_n: Option<f64>,
+    /// trainee: reaction delay, s (default 0.25).
+    pub delay_s: Option<f64>,
+    /// setpoints: joint steps `{t_s, joint, delta_deg}` from the start pose.
+    #[serde(default)]
+    pub steps: Vec<StepFile>,
+    /// random: amplitude per joint, degrees.
+    #[serde(default)]
+    pub amplitude_deg: Vec<f64>,
+    /// random: the slowest period, s.
+    pub period_s: Option<f64>,
+}
+
+/// A keyframe of the scripted hand.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeyframeFile {
+    /// Time, s.
+    pub t_s: f64,
+    /// Force (N) and torque (N·m) per joystick axis.
+    pub force: [f64; 6],
+    /// The hand lets go from here.
+    #[serde(default)]
+    pub release: bool,
+}
+
+/// A joint set-point step.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepFile {
+    /// Time, s.
+    pub t_s: f64,
+    /// Joint index from 0.
+    pub joint: usize,
+    /// Step from the start pose, degrees.
+    pub delta_deg: f64,
+}
+
+/// A timed action.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionFile {
+    /// Time, s.
+    pub t_s: f64,
+    /// `grab`, `saw_on`, `saw_off`, `release`, `enable`, `disable`.
+    pub action: String,
+}
+
+/// An injected sensor fault.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultFile {
+    /// `joint:<i>` or `pressure:<i>:head|rod`.
+    pub channel: String,
+    /// `stuck`, `nan`, `dropout` or `spike`.
+    pub kind: String,
+    /// Spike size (rad or Pa).
+    pub amplitude: Option<f64>,
+    /// From, s.
+    pub start_s: f64,
+    /// Until, s.
+    pub end_s: f64,
+}
+
+/// A metric and its expected bounds.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricFile {
+    /// Its name in the output.
+    pub name: String,
+    /// `deviation`, `travel`, `mean`, `rms_error`, `estimate_error_rms`, `peak_to_peak`,
+    /// `reversals`, `settling_time`, `min`, `events`, `identification`.
+    pub kind: String,
+    /// The signal: `coordinate:<name>`, `target:<name>`, `joint:<i>`, `pressure:<i>:head|rod`,
+    /// `force:<coordinate>` (estimate), `true_force:<coordinate>`, `joystick:<axis>`,
+    /// `stiffness:<axis>`, `tip_margin`; for `events` the event kind.
+    #[serde(default)]
+    pub signal: String,
+    /// Window start, s (default 0).
+    #[serde(default)]
+    pub from_s: f64,
+    /// Window end, s (default: the end).
+    pub to_s: Option<f64>,
+    /// rms_error: the reference `[[t_s, value], …]`; settling_time: tolerance in `value`.
+    #[serde(default)]
+    pub profile: Vec<[f64; 2]>,
+    /// settling_time: tolerance around the final value.
+    pub tolerance: Option<f64>,
+    /// identification: `static_parameter_error`, `static_free_force_rms`,
+    /// `dynamic_free_force_rms`.
+    pub quantity: Option<String>,
+    /// Expected upper bound.
+    pub max: Option<f64>,
+    /// Expected lower bound.
+    pub min: Option<f64>,
+}
+
+/// The built-in scenarios: `(name, text)`.
+pub const BUILTIN: [(&str, &str); 17] = [
+    ("line-up", include_str!("../../../assets/scenarios/line-up.toml")),
+    ("line-down", include_str!("../../../assets/scenarios/line-down.toml")),
+    ("line-out", include_str!("../../../assets/scenarios/line-out.toml")),
+    ("line-in", include_str!("../../../assets/scenarios/line-in.toml")),
+    ("ground-force-stiffness", include_str!("../../../assets/scenarios/ground-force-stiffness.toml")),
+    ("ground-force-direct", include_str!("../../../assets/scenarios/ground-force-direct.toml")),
+    ("rock-tracking-reflection", include_str!("../../../assets/scenarios/rock-tracking-reflection.toml")),
+    ("rock-tracking-visual", include_str!("../../../assets/scenarios/rock-tracking-visual.toml")),
+    ("tree-cutting", include_str!("../../../assets/scenarios/tree-cutting.toml")),
+    ("step-boom", include_str!("../../../assets/scenarios/step-boom.toml")),
+    ("step-stick", include_str!("../../../assets/scenarios/step-stick.toml")),
+    ("step-tilt", include_str!("../../../assets/scenarios/step-tilt.toml")),
+    ("slow-machine-position", include_str!("../../../assets/scenarios/slow-machine-position.toml")),
+    ("slow-machine-rate", include_str!("../../../assets/scenarios/slow-machine-rate.toml")),
+    ("identification", include_str!("../../../assets/scenarios/identification.toml")),
+    ("rate-force-instability", include_str!("../../../assets/scenarios/rate-force-instability.toml")),
+    ("rate-force-stiffness", include_str!("../../../assets/scenarios/rate-force-stiffness.toml")),
+];

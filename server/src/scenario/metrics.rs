@@ -1,0 +1,379 @@
+//! The trace of a run and the metrics computed from it.
+//!
+//! Signals (columns of the trace, one row per control tick): `coordinate:<c>` (the tool's
+//! operator coordinates from the true joints), `target:<c>`, `joint:<i>` (true, rad),
+//! `measured_joint:<i>`, `pressure:<i>:head|rod` (true, Pa), `measured_pressure:<i>:…`,
+//! `force:<c>` (the estimate), `true_force:<c>` (the true contact in the same coordinates),
+//! `joystick:<axis>`, `stiffness:<axis>`, `offset:<axis>`, `tip_margin` (m), `tool:x|y|z`
+//! (C0, m), `contact:x|y|z` (force of the environment on the tool, C0, N), `setpoint:<i>`.
+
+use super::file::MetricFile;
+use super::run::{EventRecord, profile_at};
+use control_core::machine::JOYSTICK_AXES;
+use serde_json::{Value, json};
+
+/// The metric kinds.
+pub const KINDS: [&str; 14] = [
+    "deviation",
+    "travel",
+    "mean",
+    "minimum",
+    "maximum",
+    "max_abs",
+    "peak_to_peak",
+    "rms",
+    "rms_error",
+    "estimate_error_rms",
+    "reversals",
+    "settling_time",
+    "events",
+    "identification",
+];
+
+/// One row per tick, in a fixed column layout.
+pub struct Trace {
+    names: Vec<String>,
+    data: Vec<f64>,
+}
+
+impl Trace {
+    /// The layout for `dof` joints, operator coordinates `coordinates` and controller
+    /// target coordinates `targets` (the order `run` fills rows in).
+    pub fn new(coordinates: &[&str], targets: &[&str], dof: usize) -> Self {
+        let mut names = vec!["t".to_owned()];
+        names.extend(coordinates.iter().map(|c| format!("coordinate:{c}")));
+        names.extend(targets.iter().map(|c| format!("target:{c}")));
+        names.extend((0..dof).map(|j| format!("joint:{j}")));
+        names.extend((0..dof).map(|j| format!("measured_joint:{j}")));
+        for prefix in ["pressure", "measured_pressure"] {
+            names.extend((0..dof).flat_map(|j| [format!("{prefix}:{j}:head"), format!("{prefix}:{j}:rod")]));
+        }
+        names.extend(coordinates.iter().map(|c| format!("force:{c}")));
+        names.extend(coordinates.iter().map(|c| format!("true_force:{c}")));
+        for prefix in ["joystick", "stiffness", "offset"] {
+            names.extend(JOYSTICK_AXES.iter().map(|a| format!("{prefix}:{a}")));
+        }
+        names.push("tip_margin".into());
+        names.extend(["tool:x", "tool:y", "tool:z", "contact:x", "contact:y", "contact:z"].map(String::from));
+        names.extend((0..dof).map(|j| format!("setpoint:{j}")));
+        Self {
+            names,
+            data: Vec::with_capacity(1 << 20),
+        }
+    }
+
+    /// Columns per row.
+    pub fn width(&self) -> usize {
+        self.names.len()
+    }
+
+    /// Appends a row (ignored if it is not `width()` long).
+    pub fn push(&mut self, row: &[f64]) {
+        if row.len() == self.width() {
+            self.data.extend_from_slice(row);
+        }
+    }
+
+    /// The column of a signal.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+
+    /// Writes the trace as CSV, a header of signal names and one line per tick.
+    pub fn write_csv(&self, path: &std::path::Path) -> std::io::Result<()> {
+        use std::io::Write;
+        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(out, "{}", self.names.join(","))?;
+        for row in self.rows() {
+            let line: Vec<String> = row.iter().map(f64::to_string).collect();
+            writeln!(out, "{}", line.join(","))?;
+        }
+        out.flush()
+    }
+
+    fn rows(&self) -> impl Iterator<Item = &[f64]> {
+        self.data.chunks_exact(self.width())
+    }
+
+    /// Times and rows within `[from_s, to_s]`.
+    pub fn window(&self, from_s: f64, to_s: Option<f64>) -> (Vec<f64>, Vec<&[f64]>) {
+        let to = to_s.unwrap_or(f64::INFINITY);
+        let rows: Vec<&[f64]> = self.rows().filter(|r| r[0] >= from_s - 1e-9 && r[0] <= to + 1e-9).collect();
+        (rows.iter().map(|r| r[0]).collect(), rows)
+    }
+
+    fn signal(&self, name: &str, from_s: f64, to_s: Option<f64>) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let c = self.column(name).ok_or_else(|| format!("no signal {name:?} on this machine"))?;
+        let (t, rows) = self.window(from_s, to_s);
+        if t.is_empty() {
+            return Err("the window holds no samples".into());
+        }
+        Ok((t, rows.iter().map(|r| r[c]).collect()))
+    }
+}
+
+/// A metric's value and verdict.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MetricResult {
+    /// Its name.
+    pub name: String,
+    /// Its kind.
+    pub kind: String,
+    /// The value.
+    pub value: f64,
+    /// Lower bound, if any.
+    pub min: Option<f64>,
+    /// Upper bound, if any.
+    pub max: Option<f64>,
+    /// Within the bounds (and finite).
+    pub passed: bool,
+}
+
+impl MetricResult {
+    fn new(m: &MetricFile, value: f64) -> Self {
+        let passed = value.is_finite()
+            && m.min.is_none_or(|lo| value >= lo)
+            && m.max.is_none_or(|hi| value <= hi);
+        Self {
+            name: m.name.clone(),
+            kind: m.kind.clone(),
+            value,
+            min: m.min,
+            max: m.max,
+            passed,
+        }
+    }
+
+    /// `{"value", "min", "max", "passed"}`.
+    pub fn to_json(&self) -> Value {
+        json!({
+            "kind": self.kind,
+            "value": if self.value.is_finite() { json!(self.value) } else { Value::Null },
+            "min": self.min,
+            "max": self.max,
+            "passed": self.passed,
+        })
+    }
+}
+
+/// Checks a metric entry.
+pub(super) fn check(m: &MetricFile) -> Result<(), String> {
+    if !KINDS.contains(&m.kind.as_str()) {
+        return Err(format!("kind {:?}: expected one of {}", m.kind, KINDS.join(", ")));
+    }
+    if m.min.is_none() && m.max.is_none() {
+        return Err(format!("metric {:?} needs a bound (min or max)", m.name));
+    }
+    if m.kind != "identification" && m.kind != "events" && m.signal.is_empty() {
+        return Err(format!("metric {:?} needs a signal", m.name));
+    }
+    if m.kind == "rms_error" && m.profile.is_empty() {
+        return Err(format!("metric {:?}: rms_error needs a profile", m.name));
+    }
+    if m.kind == "settling_time" && !m.tolerance.is_some_and(|t| t.is_finite() && t > 0.0) {
+        return Err(format!("metric {:?}: settling_time needs a positive tolerance", m.name));
+    }
+    if m.kind == "identification" && !m.quantity.as_deref().is_some_and(|q| QUANTITIES.contains(&q)) {
+        return Err(format!("metric {:?}: quantity must be one of {}", m.name, QUANTITIES.join(", ")));
+    }
+    if m.to_s.is_some_and(|to| !(to > m.from_s)) {
+        return Err(format!("metric {:?}: to_s must come after from_s", m.name));
+    }
+    Ok(())
+}
+
+/// The identification quantities.
+pub const QUANTITIES: [&str; 3] = [
+    "static_parameter_error",
+    "static_free_torque_rms_nm",
+    "dynamic_free_torque_rms_nm",
+];
+
+/// Evaluates a trace metric. `Err` when its signal or window does not exist.
+pub(super) fn evaluate(
+    m: &MetricFile,
+    trace: &Trace,
+    events: &[EventRecord],
+    end_s: f64,
+) -> Result<MetricResult, String> {
+    let (from, to) = (m.from_s, m.to_s);
+    let value = match m.kind.as_str() {
+        "events" => {
+            let until = to.unwrap_or(end_s);
+            events
+                .iter()
+                .filter(|e| e.kind == m.signal && e.t_s >= from && e.t_s <= until)
+                .count() as f64
+        }
+        "deviation" => deviation(&tool_path(m, trace)?),
+        "travel" if m.signal == "tool" => {
+            let path = tool_path(m, trace)?;
+            match (path.first(), path.last()) {
+                (Some(a), Some(b)) => distance(a, b),
+                _ => f64::NAN,
+            }
+        }
+        "estimate_error_rms" => {
+            let (_, estimate) = trace.signal(&format!("force:{}", m.signal), from, to)?;
+            let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
+            rms(estimate.iter().zip(&truth).map(|(e, t)| e - t))
+        }
+        kind => {
+            let (t, v) = trace.signal(&m.signal, from, to)?;
+            match kind {
+                "travel" => v.last().unwrap_or(&f64::NAN) - v.first().unwrap_or(&f64::NAN),
+                "mean" => v.iter().sum::<f64>() / v.len() as f64,
+                "minimum" => v.iter().copied().fold(f64::INFINITY, f64::min),
+                "maximum" => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                "max_abs" => v.iter().map(|x| x.abs()).fold(0.0, f64::max),
+                "peak_to_peak" => {
+                    v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min)
+                }
+                "rms" => rms(v.iter().copied()),
+                "rms_error" => rms(t.iter().zip(&v).map(|(t, v)| v - profile_at(&m.profile, *t))),
+                "reversals" => reversals(&v, m.tolerance.unwrap_or(0.0)) as f64,
+                "settling_time" => settling_time(&t, &v, m.tolerance.unwrap_or(0.0)),
+                other => return Err(format!("kind {other:?} is not a trace metric")),
+            }
+        }
+    };
+    Ok(MetricResult::new(m, value))
+}
+
+/// An identification metric from the identification results `{"static": …, "dynamic": …}`.
+pub(super) fn identification(m: &MetricFile, results: &Value) -> Result<MetricResult, String> {
+    let pick = |model: &str, pointer: &str| -> Result<Vec<f64>, String> {
+        results
+            .get(model)
+            .and_then(|r| r.pointer(pointer))
+            .and_then(Value::as_array)
+            .map(|a| a.iter().map(|v| v.as_f64().unwrap_or(f64::NAN)).collect())
+            .ok_or_else(|| format!("the {model} identification has no {pointer}"))
+    };
+    let value = match m.quantity.as_deref().unwrap_or_default() {
+        "static_parameter_error" => {
+            let estimate = pick("static", "/parameters/estimate")?;
+            let nominal = pick("static", "/parameters/description")?;
+            let scale = nominal.iter().map(|p| p.abs()).fold(0.0, f64::max);
+            estimate
+                .iter()
+                .zip(&nominal)
+                .map(|(e, n)| (e - n).abs() / scale.max(1e-9))
+                .fold(0.0, f64::max)
+        }
+        "static_free_torque_rms_nm" => norm(&pick("static", "/fit/torque_error_rms_nm")?),
+        _ => norm(&pick("dynamic", "/fit/torque_error_rms_nm")?),
+    };
+    Ok(MetricResult::new(m, value))
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn rms(values: impl Iterator<Item = f64>) -> f64 {
+    let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
+    if n == 0 { f64::NAN } else { (sum / n as f64).sqrt() }
+}
+
+fn tool_path(m: &MetricFile, trace: &Trace) -> Result<Vec<[f64; 3]>, String> {
+    let (_, x) = trace.signal("tool:x", m.from_s, m.to_s)?;
+    let (_, y) = trace.signal("tool:y", m.from_s, m.to_s)?;
+    let (_, z) = trace.signal("tool:z", m.from_s, m.to_s)?;
+    Ok(x.iter().zip(&y).zip(&z).map(|((x, y), z)| [*x, *y, *z]).collect())
+}
+
+fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Largest distance of the path from the straight line through its first and last points, m.
+fn deviation(path: &[[f64; 3]]) -> f64 {
+    let (Some(a), Some(b)) = (path.first(), path.last()) else {
+        return f64::NAN;
+    };
+    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let length = distance(a, b);
+    if length < 1e-9 {
+        return path.iter().map(|p| distance(p, a)).fold(0.0, f64::max);
+    }
+    path.iter()
+        .map(|p| {
+            let v = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+            let cross = [
+                v[1] * d[2] - v[2] * d[1],
+                v[2] * d[0] - v[0] * d[2],
+                v[0] * d[1] - v[1] * d[0],
+            ];
+            (cross[0].powi(2) + cross[1].powi(2) + cross[2].powi(2)).sqrt() / length
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Direction reversals: turns of the signal by more than `tolerance` from its last extreme.
+fn reversals(v: &[f64], tolerance: f64) -> usize {
+    let Some(&first) = v.first() else {
+        return 0;
+    };
+    let (mut extreme, mut direction, mut count) = (first, 0i8, 0usize);
+    for &x in v {
+        match direction {
+            0 if (x - extreme).abs() > tolerance => {
+                direction = if x > extreme { 1 } else { -1 };
+                extreme = x;
+            }
+            1 if x > extreme => extreme = x,
+            1 if extreme - x > tolerance => {
+                count += 1;
+                direction = -1;
+                extreme = x;
+            }
+            -1 if x < extreme => extreme = x,
+            -1 if x - extreme > tolerance => {
+                count += 1;
+                direction = 1;
+                extreme = x;
+            }
+            _ => {}
+        }
+    }
+    count
+}
+
+/// Time from the window start until the signal stays within `tolerance` of its final value.
+fn settling_time(t: &[f64], v: &[f64], tolerance: f64) -> f64 {
+    let (Some(&start), Some(&last)) = (t.first(), v.last()) else {
+        return f64::NAN;
+    };
+    let outside = v.iter().rposition(|x| (x - last).abs() > tolerance);
+    match outside {
+        None => 0.0,
+        Some(i) => t.get(i + 1).map_or(f64::INFINITY, |ti| ti - start),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::float_cmp, reason = "exact small cases")]
+    use super::*;
+
+    #[test]
+    fn the_deviation_of_a_bent_path_is_its_offset() {
+        let path = [[0.0, 0.0, 0.0], [1.0, 0.3, 0.0], [2.0, 0.0, 0.0]];
+        assert!((deviation(&path) - 0.3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reversals_need_the_tolerance() {
+        let v = [0.0, 1.0, 0.0, 1.0, 0.95, 1.0, 0.0];
+        assert_eq!(reversals(&v, 0.5), 3);
+        assert_eq!(reversals(&v, 0.01), 5);
+    }
+
+    #[test]
+    fn settling_is_the_last_exit_from_the_band() {
+        let t = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let v = [0.0, 2.0, 0.8, 1.05, 1.0];
+        assert_eq!(settling_time(&t, &v, 0.1), 3.0);
+    }
+}

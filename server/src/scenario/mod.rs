@@ -1,0 +1,101 @@
+//! Scenarios: thesis experiments reproduced in simulation, with their metrics. A scenario is
+//! loaded from a built-in name or a file, run by [`run`] as fast as the machine allows, and
+//! judged by the bounds its file gives each metric.
+
+mod file;
+mod metrics;
+mod run;
+
+pub use file::{BUILTIN, ScenarioFile};
+pub use metrics::MetricResult;
+pub use run::{EventRecord, RunOptions, RunResult, run};
+
+use crate::machines;
+use control_core::machine::Machine;
+use std::path::Path;
+
+/// Why a scenario cannot be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Neither a built-in name nor a readable file.
+    #[error("unknown scenario {spec:?}: not a built-in ({known}) and not a readable file: {reason}")]
+    Unknown {
+        /// What was asked for.
+        spec: String,
+        /// The built-in names.
+        known: String,
+        /// Why the file could not be read.
+        reason: String,
+    },
+    /// The file is not a valid scenario.
+    #[error("{file}: {location}field `{field}`: {reason}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// `line N: ` when known.
+        location: String,
+        /// The field.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// Its machine cannot be loaded.
+    #[error(transparent)]
+    Machine(#[from] machines::MachineLoadError),
+    /// The simulation could not start or continue.
+    #[error("simulation: {0}")]
+    Simulation(String),
+    /// Recording failed.
+    #[error(transparent)]
+    Record(#[from] crate::record::RecordError),
+}
+
+/// A loaded scenario.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// The file form.
+    pub file: ScenarioFile,
+    /// Where it came from (a built-in name's file or a path).
+    pub origin: String,
+}
+
+impl Scenario {
+    /// The machine it names (or `machine`, overriding it).
+    pub fn machine(&self, machine: Option<&str>) -> Result<Machine, ScenarioError> {
+        Ok(machines::load(machine.unwrap_or(&self.file.machine))?)
+    }
+}
+
+/// Loads a built-in scenario by name, or a TOML file by path.
+pub fn load(spec: &str) -> Result<Scenario, ScenarioError> {
+    if let Some((name, text)) = BUILTIN.iter().find(|(name, _)| *name == spec) {
+        return parse(&format!("assets/scenarios/{name}.toml"), text);
+    }
+    match std::fs::read_to_string(Path::new(spec)) {
+        Ok(text) => parse(spec, &text),
+        Err(error) => Err(ScenarioError::Unknown {
+            spec: spec.to_owned(),
+            known: BUILTIN.map(|(n, _)| n).join(", "),
+            reason: error.to_string(),
+        }),
+    }
+}
+
+/// Parses and checks one scenario file; `file` names it in errors.
+pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
+    let invalid = |span: Option<std::ops::Range<usize>>, field: String, reason: String| {
+        let location = span
+            .map(|s| format!("line {}: ", text.get(..s.start).map_or(0, |h| h.matches('\n').count()) + 1))
+            .unwrap_or_default();
+        ScenarioError::Invalid { file: file.to_owned(), location, field, reason }
+    };
+    let deserializer = toml::Deserializer::parse(text)
+        .map_err(|e| invalid(e.span(), "(document)".into(), e.message().trim().to_owned()))?;
+    let parsed: ScenarioFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let field = e.path().to_string();
+        let inner = e.into_inner();
+        invalid(inner.span(), field, inner.message().trim().to_owned())
+    })?;
+    run::check(&parsed).map_err(|(field, reason)| invalid(None, field, reason))?;
+    Ok(Scenario { file: parsed, origin: file.to_owned() })
+}

@@ -1,0 +1,872 @@
+//! The scenario runner: builds the simulated machine, its world, sensors, controller,
+//! joystick and operator from a scenario file, runs them tick by tick as fast as the
+//! machine allows, keeps a trace for the metrics and optionally records MCAP.
+//!
+//! One control tick: timed actions → sensors → controller (measured joints, pressures,
+//! joystick) → joint set-points (the controller's, or the operator's for set-point and
+//! random-motion scenarios) → [`MachineSim::step`] → joystick law → operator's hand → trace.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "joints, coordinates and axes are indexed together"
+)]
+
+use super::file::{FaultFile, MetricFile, OperatorFile, ScenarioFile};
+use super::metrics::{self, MetricResult, Trace};
+use super::{Scenario, ScenarioError};
+use crate::identify::{IdentifyModel, IdentifyOptions, Samples};
+use crate::record::{RecordSummary, Recorder, Topic};
+use control_core::analysis::HandModel;
+use control_core::controller::{
+    Approach1, Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode,
+    TaskSpace,
+};
+use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, LoadModel, Parameterised};
+use control_core::kinematics::{DhChain, OperatorJacobian};
+use control_core::machine::{Arm, JOYSTICK_AXES, LinkInertia, Machine};
+use control_core::master::{AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand};
+use control_core::sim::{
+    Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand,
+    Sensors, Trainee, Tree, TreeState, WorldEvent,
+};
+use nalgebra::{SVector, Vector2, Vector3};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Recording rate of the MCAP topics, Hz.
+const RECORD_RATE_HZ: f64 = 100.0;
+
+/// What a run may override.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Machine ID or file instead of the scenario's.
+    pub machine: Option<String>,
+    /// Seed instead of the scenario's.
+    pub seed: Option<u64>,
+    /// Record MCAP here.
+    pub out: Option<PathBuf>,
+    /// Write the per-tick trace (every metric signal) as CSV here.
+    pub trace_csv: Option<PathBuf>,
+}
+
+/// Something that happened during a run.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EventRecord {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// What: `tip_over`, `tip_over_cleared`, `grabbed`, `cut`, `bunched`, `action`,
+    /// `fault_start`, `fault_end`, `estimate_lost`, `estimate_restored`, `uncertified`.
+    pub kind: String,
+    /// Details.
+    pub detail: String,
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The scenario's name.
+    pub scenario: String,
+    /// Simulated seconds.
+    pub sim_time_s: f64,
+    /// Wall-clock seconds.
+    pub wall_time_s: f64,
+    /// Metrics with their bounds.
+    pub metrics: Vec<MetricResult>,
+    /// Events.
+    pub events: Vec<EventRecord>,
+    /// The final joint angles (rad), rates (rad/s) and chamber pressures (Pa), as bits.
+    pub final_state_bits: Vec<u64>,
+    /// What was recorded, if anything.
+    pub recorded: Option<RecordSummary>,
+}
+
+impl RunResult {
+    /// Every metric within its bounds.
+    pub fn passed(&self) -> bool {
+        self.metrics.iter().all(|m| m.passed)
+    }
+
+    /// The JSON the runner prints.
+    pub fn to_json(&self) -> Value {
+        let metrics: serde_json::Map<String, Value> = self
+            .metrics
+            .iter()
+            .map(|m| (m.name.clone(), m.to_json()))
+            .collect();
+        json!({
+            "scenario": self.scenario,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "real_time_factor": self.sim_time_s / self.wall_time_s.max(1e-9),
+            "passed": self.passed(),
+            "metrics": metrics,
+            "events": self.events,
+            "final_state_bits": self.final_state_bits.iter().map(|b| format!("{b:016x}")).collect::<Vec<_>>(),
+            "recorded": self.recorded.map(|r| json!({"messages": r.messages, "dropped": r.dropped})),
+        })
+    }
+}
+
+/// Checks what serde cannot: names, ranges and indices. `Err((field, reason))`.
+pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
+    let bad = |field: &str, reason: String| Err((field.to_owned(), reason));
+    if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= 3600.0) {
+        return bad("duration_s", format!("{} is not in (0, 3600] s", file.duration_s));
+    }
+    if !(file.control_rate_hz.is_finite() && (10.0..=10_000.0).contains(&file.control_rate_hz)) {
+        return bad(
+            "control_rate_hz",
+            format!("{} is not in [10, 10000] Hz", file.control_rate_hz),
+        );
+    }
+    if !matches!(file.mode.as_str(), "rate" | "position") {
+        return bad("mode", format!("{:?}: expected `rate` or `position`", file.mode));
+    }
+    if ReflectionMode::from_name(&file.reflection).is_none() {
+        let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
+        return bad(
+            "reflection",
+            format!("{:?}: expected one of {}", file.reflection, known.join(", ")),
+        );
+    }
+    if file.force_gain.is_some_and(|k| !(k.is_finite() && k >= 0.0)) {
+        return bad("force_gain", "must be a finite K_f ≥ 0".into());
+    }
+    if !matches!(file.approach, 1 | 2) {
+        return bad("approach", format!("{}: expected 1 or 2", file.approach));
+    }
+    if !matches!(file.sensors.as_str(), "realistic" | "ideal") {
+        return bad("sensors", format!("{:?}: expected `realistic` or `ideal`", file.sensors));
+    }
+    if let Some(q) = &file.start_joints_deg
+        && q.iter().any(|v| !v.is_finite())
+    {
+        return bad("start_joints_deg", "every angle must be finite".into());
+    }
+    let e = &file.environment;
+    if e.soil_stiffness_n_per_m.is_some_and(|k| !(k.is_finite() && k > 0.0)) {
+        return bad("environment.soil_stiffness_n_per_m", "must be positive".into());
+    }
+    for (i, r) in e.rocks.iter().enumerate() {
+        if !(r.radius_m.is_finite() && r.radius_m > 0.0) || r.centre_m.iter().any(|v| !v.is_finite()) {
+            return bad(&format!("environment.rocks[{i}]"), "needs a finite centre and a positive radius".into());
+        }
+    }
+    for (i, t) in e.trees.iter().enumerate() {
+        let ok = t.diameter_m.is_finite()
+            && t.diameter_m > 0.0
+            && t.height_m.is_finite()
+            && t.height_m > 0.0
+            && t.base_m.iter().all(|v| v.is_finite());
+        if !ok {
+            return bad(&format!("environment.trees[{i}]"), "needs a finite base and a positive diameter and height".into());
+        }
+    }
+    check_operator(&file.operator).map_err(|(f, r)| (format!("operator.{f}"), r))?;
+    for (i, a) in file.actions.iter().enumerate() {
+        if !matches!(a.action.as_str(), "grab" | "release" | "saw_on" | "saw_off" | "enable" | "disable") {
+            return bad(
+                &format!("actions[{i}].action"),
+                format!("{:?}: expected grab, release, saw_on, saw_off, enable or disable", a.action),
+            );
+        }
+        if !a.t_s.is_finite() {
+            return bad(&format!("actions[{i}].t_s"), "must be finite".into());
+        }
+    }
+    for (i, f) in file.faults.iter().enumerate() {
+        fault(f, usize::MAX).map_err(|reason| (format!("faults[{i}]"), reason))?;
+    }
+    for (i, m) in file.metrics.iter().enumerate() {
+        metrics::check(m).map_err(|reason| (format!("metrics[{i}]"), reason))?;
+    }
+    Ok(())
+}
+
+fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
+    let bad = |field: &str, reason: &str| Err((field.to_owned(), reason.to_owned()));
+    match o.kind.as_str() {
+        "script" => {
+            if o.keyframes.is_empty() {
+                return bad("keyframes", "a script needs keyframes");
+            }
+            if o.keyframes.windows(2).any(|w| !(w[1].t_s > w[0].t_s)) {
+                return bad("keyframes", "times must increase");
+            }
+            if o.keyframes.iter().any(|k| k.force.iter().any(|f| !f.is_finite())) {
+                return bad("keyframes", "forces must be finite");
+            }
+        }
+        "trainee" => {
+            let axis = o.axis.as_deref().unwrap_or_default();
+            if !JOYSTICK_AXES.contains(&axis) {
+                return bad("axis", "the trainee's joystick axis: x, y, z, rx, ry or rz");
+            }
+            let track = o.track.as_deref().unwrap_or_default();
+            if !(track.starts_with("force:") || track.starts_with("coordinate:")) {
+                return bad("track", "`force:<coordinate>` or `coordinate:<coordinate>`");
+            }
+            if o.profile.is_empty() || o.profile.windows(2).any(|w| !(w[1][0] > w[0][0])) {
+                return bad("profile", "a reference [[t_s, value], …] with increasing times");
+            }
+            if !o.gain.is_some_and(f64::is_finite) {
+                return bad("gain", "the trainee needs a finite gain");
+            }
+            if !o.max_force_n.is_some_and(|f| f.is_finite() && f > 0.0) {
+                return bad("max_force_n", "the trainee needs a positive largest push");
+            }
+            if o.delay_s.is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d))) {
+                return bad("delay_s", "a delay in [0, 2] s");
+            }
+        }
+        "setpoints" => {
+            if o.steps.iter().any(|s| !(s.t_s.is_finite() && s.delta_deg.is_finite())) {
+                return bad("steps", "times and steps must be finite");
+            }
+        }
+        "random" => {
+            if o.amplitude_deg.is_empty() || o.amplitude_deg.iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+                return bad("amplitude_deg", "one amplitude ≥ 0 per joint");
+            }
+            if !o.period_s.is_some_and(|p| p.is_finite() && p > 0.0) {
+                return bad("period_s", "a positive slowest period");
+            }
+        }
+        other => {
+            return Err((
+                "kind".into(),
+                format!("{other:?}: expected script, trainee, setpoints or random"),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The fault of a file entry on a machine with `dof` joints (`usize::MAX`: any).
+fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
+    let parts: Vec<&str> = f.channel.split(':').collect();
+    let index = |s: &str| {
+        s.parse::<usize>()
+            .ok()
+            .filter(|i| *i < dof)
+            .ok_or_else(|| format!("channel {:?}: joint index {s:?} is not below {dof}", f.channel))
+    };
+    let channel = match parts.as_slice() {
+        ["joint", i] => Channel::Joint(index(i)?),
+        ["pressure", i, "head"] => Channel::Pressure(index(i)?, 0),
+        ["pressure", i, "rod"] => Channel::Pressure(index(i)?, 1),
+        _ => {
+            return Err(format!(
+                "channel {:?}: expected `joint:<i>` or `pressure:<i>:head|rod`",
+                f.channel
+            ));
+        }
+    };
+    let kind = match f.kind.as_str() {
+        "stuck" => FaultKind::Stuck,
+        "nan" => FaultKind::NotANumber,
+        "dropout" => FaultKind::Dropout,
+        "spike" => FaultKind::Spike {
+            amplitude: f
+                .amplitude
+                .filter(|a| a.is_finite())
+                .ok_or("a spike needs a finite amplitude")?,
+        },
+        other => return Err(format!("kind {other:?}: expected stuck, nan, dropout or spike")),
+    };
+    if !(f.start_s.is_finite() && f.end_s.is_finite() && f.end_s > f.start_s) {
+        return Err("needs start_s < end_s".into());
+    }
+    Ok(Fault {
+        channel,
+        kind,
+        start_s: f.start_s,
+        end_s: f.end_s,
+    })
+}
+
+/// Runs a scenario to its end.
+pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, ScenarioError> {
+    let machine = scenario.machine(options.machine.as_deref())?;
+    let file = &scenario.file;
+    let links = |n| -> Result<Vec<LinkInertia>, ScenarioError> {
+        if machine.links.len() == n {
+            Ok(machine.links.clone())
+        } else {
+            Err(ScenarioError::Simulation(format!("the machine has {} links, not {n}", machine.links.len())))
+        }
+    };
+    match machine.arm {
+        Arm::Excavator(arm) => {
+            let links: [LinkInertia; 4] = links(4)?.try_into().map_err(|_| shape())?;
+            let model = Parameterised {
+                model: ExcavatorGravity,
+                parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+            };
+            let names = ["r", "theta", "z", "bucket_angle"];
+            simulate(file, options, &machine, *arm.chain(), arm, arm, &arm, Box::new(model), &names, &names)
+        }
+        Arm::FellerBuncher(arm) => {
+            let links: [LinkInertia; 5] = links(5)?.try_into().map_err(|_| shape())?;
+            let parameters = FellerBuncherGravity::parameters(arm.chain(), &links)
+                .map_err(|e| ScenarioError::Simulation(e.to_string()))?;
+            let model = Box::new(Parameterised {
+                model: FellerBuncherGravity,
+                parameters,
+            });
+            let operator = Approach1(arm);
+            let names = ["r", "theta", "z", "pitch", "roll"];
+            if file.approach == 2 {
+                let targets = ["x", "y", "z", "azimuth", "elevation"];
+                simulate(file, options, &machine, *arm.chain(), Approach2(arm), arm, &operator, model, &names, &targets)
+            } else {
+                simulate(file, options, &machine, *arm.chain(), operator, arm, &operator, model, &names, &names)
+            }
+        }
+    }
+}
+
+fn shape() -> ScenarioError {
+    ScenarioError::Simulation("the machine's links do not match its joints".into())
+}
+
+/// The hand of the scenario's operator.
+enum Operator<const N: usize> {
+    Script(ScriptedHand),
+    Trainee {
+        trainee: Trainee,
+        tracked: Tracked,
+        profile: Vec<[f64; 2]>,
+    },
+    /// Joint set-points `start + Σ steps`; the hand is off the joystick.
+    Setpoints(Vec<(f64, usize, f64)>),
+    /// Slow random joint motion: `start + Σ_m a_jm·sin(2π t/T_m + φ_jm)`.
+    Random {
+        amplitude_rad: [f64; N],
+        periods_s: [f64; 3],
+        phases: [[f64; 3]; N],
+    },
+}
+
+/// What a trainee watches.
+#[derive(Clone, Copy)]
+enum Tracked {
+    /// The force estimate on coordinate k (the display, or the handle with reflection).
+    Force(usize),
+    /// Task coordinate k of the tool.
+    Coordinate(usize),
+}
+
+/// Linear interpolation in `[[t, value], …]`, held at the ends.
+pub(super) fn profile_at(profile: &[[f64; 2]], t: f64) -> f64 {
+    let Some(first) = profile.first() else {
+        return 0.0;
+    };
+    if t <= first[0] {
+        return first[1];
+    }
+    for w in profile.windows(2) {
+        if t < w[1][0] {
+            let s = (t - w[0][0]) / (w[1][0] - w[0][0]);
+            return w[0][1] + s * (w[1][1] - w[0][1]);
+        }
+    }
+    profile.last().map_or(0.0, |p| p[1])
+}
+
+fn coordinate_index(names: &[&str], name: &str, field: &str) -> Result<usize, ScenarioError> {
+    names.iter().position(|n| *n == name).ok_or_else(|| ScenarioError::Invalid {
+        file: String::new(),
+        location: String::new(),
+        field: field.to_owned(),
+        reason: format!("{name:?} is not a coordinate of this machine ({})", names.join(", ")),
+    })
+}
+
+fn operator<const N: usize>(
+    o: &OperatorFile,
+    names: &[&str],
+    seed: u64,
+) -> Result<Operator<N>, ScenarioError> {
+    Ok(match o.kind.as_str() {
+        "script" => Operator::Script(ScriptedHand {
+            keyframes: o.keyframes.iter().map(|k| (k.t_s, k.force, !k.release)).collect(),
+        }),
+        "trainee" => {
+            let axis = JOYSTICK_AXES
+                .iter()
+                .position(|a| Some(*a) == o.axis.as_deref())
+                .unwrap_or(0);
+            let track = o.track.as_deref().unwrap_or_default();
+            let tracked = if let Some(name) = track.strip_prefix("force:") {
+                Tracked::Force(coordinate_index(names, name, "operator.track")?)
+            } else {
+                let name = track.strip_prefix("coordinate:").unwrap_or(track);
+                Tracked::Coordinate(coordinate_index(names, name, "operator.track")?)
+            };
+            let mut trainee = Trainee::new(
+                axis,
+                o.gain.unwrap_or(0.0),
+                o.max_force_n.unwrap_or(0.0),
+                seed ^ 0x7472_6169_6e65_6521,
+            );
+            if let Some(delay) = o.delay_s {
+                trainee.delay_s = delay;
+            }
+            Operator::Trainee {
+                trainee,
+                tracked,
+                profile: o.profile.clone(),
+            }
+        }
+        "setpoints" => {
+            if let Some(s) = o.steps.iter().find(|s| s.joint >= N) {
+                return Err(ScenarioError::Simulation(format!(
+                    "operator.steps: joint {} is not below {N}",
+                    s.joint
+                )));
+            }
+            Operator::Setpoints(o.steps.iter().map(|s| (s.t_s, s.joint, s.delta_deg.to_radians())).collect())
+        }
+        _ => {
+            if o.amplitude_deg.len() != N {
+                return Err(ScenarioError::Simulation(format!(
+                    "operator.amplitude_deg: {} amplitudes for {N} joints",
+                    o.amplitude_deg.len()
+                )));
+            }
+            let period = o.period_s.unwrap_or(20.0);
+            let mut rng = Rng(seed ^ 0x7261_6e64_6f6d_2121);
+            Operator::Random {
+                amplitude_rad: std::array::from_fn(|j| o.amplitude_deg[j].to_radians()),
+                periods_s: [period, period / 2.7, period / 6.1],
+                phases: std::array::from_fn(|_| std::array::from_fn(|_| std::f64::consts::TAU * rng.uniform())),
+            }
+        }
+    })
+}
+
+fn environment(file: &ScenarioFile, machine: &Machine) -> Environment {
+    let tool_radius_m = match machine.arm {
+        Arm::Excavator(_) => 0.1,
+        Arm::FellerBuncher(_) => 0.4,
+    };
+    let mut world = Environment::empty(tool_radius_m);
+    let e = &file.environment;
+    if e.ground {
+        world.ground = Some(Ground {
+            height_m: -machine.undercarriage.base_height_m,
+            stiffness_n_per_m: e.soil_stiffness_n_per_m.unwrap_or(2e6),
+            damping_n_s_per_m: 5e4,
+            friction: 0.6,
+            digging_n_per_m: 1e5,
+        });
+    }
+    world.rocks = e
+        .rocks
+        .iter()
+        .map(|r| Rock {
+            centre_m: Vector3::from(r.centre_m),
+            radius_m: r.radius_m,
+            stiffness_n_per_m: 2e7,
+            damping_n_s_per_m: 2e5,
+            friction: 0.3,
+        })
+        .collect();
+    world.trees = e
+        .trees
+        .iter()
+        .map(|t| Tree {
+            base_m: Vector2::from(t.base_m),
+            diameter_m: t.diameter_m,
+            height_m: t.height_m,
+            state: TreeState::Standing,
+        })
+        .collect();
+    world
+}
+
+/// The true force of the tool on the environment, per operator coordinate:
+/// `F_op = J_op⁻ᵀ·J_vᵀ·(−f_env)` (the same coordinates as the estimate, (3.8)).
+fn true_operator_force<const N: usize, A: OperatorJacobian<N>>(
+    chain: &DhChain<N>,
+    arm: &A,
+    q: &[f64; N],
+    force_on_tool_n: &Vector3<f64>,
+) -> [f64; N] {
+    let jacobian = chain.jacobian(q, &Vector3::zeros());
+    let torque: SVector<f64, N> = jacobian.fixed_rows::<3>(0).transpose() * (-force_on_tool_n);
+    let operator = arm.operator_jacobian(q);
+    match operator.transpose().try_inverse() {
+        Some(inverse) => {
+            let f = inverse * torque;
+            std::array::from_fn(|k| f[k])
+        }
+        None => [f64::NAN; N],
+    }
+}
+
+#[allow(clippy::too_many_arguments, reason = "one call site per machine and approach")]
+#[allow(clippy::too_many_lines, reason = "the tick loop reads best in one piece")]
+fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>(
+    file: &ScenarioFile,
+    options: &RunOptions,
+    machine: &Machine,
+    chain: DhChain<N>,
+    task: T,
+    arm: A,
+    operator_space: &dyn TaskSpace<N>,
+    model: Box<dyn LoadModel<N>>,
+    names: &[&str],
+    target_names: &[&str],
+) -> Result<RunResult, ScenarioError> {
+    let started = Instant::now();
+    let seed = options.seed.unwrap_or(file.seed);
+    let dt = 1.0 / file.control_rate_hz;
+    let ticks = (file.duration_s * file.control_rate_hz).round() as u64;
+    let q0: [f64; N] = match &file.start_joints_deg {
+        Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
+            .map_err(|_| ScenarioError::Simulation(format!("start_joints_deg: {} angles for {N} joints", q.len())))?,
+        None => machine.home_rad().try_into().map_err(|_| shape())?,
+    };
+    let mut sensors = if file.sensors == "ideal" { Sensors::ideal() } else { Sensors::new(seed) };
+    for f in &file.faults {
+        sensors.faults.push(fault(f, N).map_err(ScenarioError::Simulation)?);
+    }
+    let faults = sensors.faults.clone();
+    let mut sim = MachineSim::new(machine, chain, q0, environment(file, machine), sensors)
+        .map_err(|e| ScenarioError::Simulation(format!("at the start pose: {e}")))?;
+    let reflection = ReflectionMode::from_name(&file.reflection).unwrap_or(ReflectionMode::Stiffness);
+    let mode = if file.mode == "position" { ControlMode::Position } else { ControlMode::Rate };
+    let config = ControllerConfig {
+        mode,
+        reflection: [reflection; 6],
+        ..ControllerConfig::default()
+    };
+    let mut controller = Controller::new(machine, task, arm.clone(), model, config, q0)
+        .ok_or_else(|| ScenarioError::Simulation("the controller cannot be built for this machine".into()))?;
+    if let Some(k_f) = file.force_gain {
+        for axis in 0..6 {
+            controller.set_force_gain(axis, k_f);
+        }
+    }
+    let params = MaglevParams::from_description(&machine.joystick)
+        .ok_or_else(|| ScenarioError::Simulation("the machine's joystick has no maglev parameters".into()))?;
+    let idle = AxisLaw {
+        stiffness: 600.0,
+        damping: 60.0,
+        offset: 0.0,
+        detent: None,
+    };
+    let mut joystick = MaglevJoystick::new(params, HandModel::default(), MasterCommand { axes: [idle; 6] });
+    let mut hand = operator::<N>(&file.operator, names, seed)?;
+    let mut actions: Vec<(f64, String)> = file.actions.iter().map(|a| (a.t_s, a.action.clone())).collect();
+    actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut next_action = 0;
+    let mut enabled = true;
+
+    let mut trace = Trace::new(names, target_names, N);
+    let mut events: Vec<EventRecord> = Vec::new();
+    let recorder = match &options.out {
+        Some(path) => Some(Recorder::create(path, 4096)?),
+        None => None,
+    };
+    let record_every = ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1);
+    if let Some(r) = &recorder {
+        r.record(
+            Topic::ControlMode,
+            0,
+            &json!({"mode": file.mode, "reflection": vec![file.reflection.as_str(); 6], "scenario": file.name}),
+        )?;
+    }
+    let mut estimate_lost = false;
+    let mut uncertified = false;
+    let mut fault_active = vec![false; faults.len()];
+    let mut coordinates = operator_space.task_of(&q0).unwrap_or([f64::NAN; N]);
+    let mut force = [f64::NAN; N];
+    let mut row = Vec::with_capacity(trace.width());
+
+    for tick in 0..ticks {
+        let t = tick as f64 * dt;
+        let mut new_events: Vec<(String, String)> = Vec::new();
+        while let Some((at, action)) = actions.get(next_action)
+            && *at <= t + 1e-9
+        {
+            let world = match action.as_str() {
+                "grab" => sim.grab(),
+                "release" => sim.release(),
+                "saw_on" => {
+                    sim.environment.saw_running = true;
+                    None
+                }
+                "saw_off" => {
+                    sim.environment.saw_running = false;
+                    None
+                }
+                "enable" => {
+                    enabled = true;
+                    None
+                }
+                _ => {
+                    enabled = false;
+                    None
+                }
+            };
+            new_events.push(("action".into(), action.clone()));
+            if let Some(w) = world {
+                new_events.push(world_event(w));
+            }
+            next_action += 1;
+        }
+        for (i, f) in faults.iter().enumerate() {
+            let active = t >= f.start_s && t < f.end_s;
+            if active != fault_active[i] {
+                fault_active[i] = active;
+                let kind = if active { "fault_start" } else { "fault_end" };
+                new_events.push((kind.into(), format!("{:?} {:?}", f.channel, f.kind)));
+            }
+        }
+        let compute_started = recorder.as_ref().map(|_| Instant::now());
+        let (joints_measured, pressures_measured) = sim.measure();
+        let inputs = Inputs {
+            joints_rad: joints_measured,
+            pressures_pa: pressures_measured,
+            joystick: joystick.state(),
+            enabled,
+        };
+        let out = controller.step(&inputs, dt);
+        let compute_us = compute_started.map_or(0.0, |s| s.elapsed().as_secs_f64() * 1e6);
+        if out.flags.force_unavailable != estimate_lost {
+            estimate_lost = out.flags.force_unavailable;
+            let kind = if estimate_lost { "estimate_lost" } else { "estimate_restored" };
+            new_events.push((kind.into(), String::new()));
+        }
+        if out.flags.uncertified && !uncertified {
+            new_events.push(("uncertified".into(), "an axis's gains break (4.14)".into()));
+        }
+        uncertified = out.flags.uncertified;
+        if let Some(f) = &out.force {
+            force = f.force;
+        }
+        let setpoints = match &hand {
+            Operator::Setpoints(steps) => {
+                let mut q = q0;
+                for (at, j, delta) in steps {
+                    if t >= *at {
+                        q[*j] = q0[*j] + delta;
+                    }
+                }
+                q
+            }
+            Operator::Random {
+                amplitude_rad,
+                periods_s,
+                phases,
+            } => std::array::from_fn(|j| {
+                let limit = machine.joints[j].limit;
+                let wave: f64 = (0..3)
+                    .map(|m| {
+                        let ramp = (t / periods_s[0]).min(1.0);
+                        ramp * amplitude_rad[j] / 3.0
+                            * (std::f64::consts::TAU * t / periods_s[m] + phases[j][m]).sin()
+                    })
+                    .sum();
+                let q = q0[j] + wave;
+                if limit.continuous { q } else { q.clamp(limit.min_rad + 0.02, limit.max_rad - 0.02) }
+            }),
+            _ => out.joint_setpoints_rad,
+        };
+        let stepped = sim
+            .step(&setpoints, dt)
+            .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
+        if stepped.tip_over {
+            new_events.push(("tip_over".into(), format!("margin {:.3} m", sim.tip_over().margin_m)));
+        }
+        if stepped.tip_over_cleared {
+            new_events.push(("tip_over_cleared".into(), String::new()));
+        }
+        if let Some(w) = stepped.world {
+            new_events.push(world_event(w));
+        }
+        let q = *sim.joints_rad();
+        if q.iter().chain(sim.joint_rates()).any(|v| !v.is_finite()) {
+            return Err(ScenarioError::Simulation(format!("t = {t:.3} s: the state is no longer finite")));
+        }
+        if let Ok(c) = operator_space.task_of(&q) {
+            coordinates = c;
+        }
+        let contact = *sim.contact();
+        let true_force = true_operator_force(&chain, &arm, &q, &contact.force_n);
+        joystick.command(&out.master);
+        let hand_input = match &mut hand {
+            Operator::Script(script) => script.at(t),
+            Operator::Trainee {
+                trainee,
+                tracked,
+                profile,
+            } => {
+                let actual = match *tracked {
+                    Tracked::Force(k) => force[k],
+                    Tracked::Coordinate(k) => coordinates[k],
+                };
+                let error = profile_at(profile, t) - actual;
+                trainee.step(t, if error.is_finite() { error } else { 0.0 }, dt)
+            }
+            _ => HandInput::default(),
+        };
+        joystick.step(&hand_input, dt);
+        let pose = joystick.state().pose;
+        let tool = sim.tool_point();
+        let pressures = sim.pressures_pa();
+        row.clear();
+        row.push(t + dt);
+        row.extend_from_slice(&coordinates);
+        row.extend_from_slice(&out.target);
+        row.extend_from_slice(&q);
+        row.extend_from_slice(&joints_measured);
+        row.extend(pressures.iter().flatten());
+        row.extend(pressures_measured.iter().flatten());
+        row.extend_from_slice(&force);
+        row.extend_from_slice(&true_force);
+        row.extend_from_slice(&pose);
+        row.extend(out.master.axes.iter().map(|a| a.stiffness));
+        row.extend(out.master.axes.iter().map(|a| a.offset));
+        row.extend([sim.tip_over().margin_m, tool.x, tool.y, tool.z]);
+        row.extend(contact.force_n.iter());
+        row.extend_from_slice(&setpoints);
+        trace.push(&row);
+        for (kind, detail) in new_events {
+            if let Some(r) = &recorder {
+                r.record(Topic::Events, ns(t), &json!({"kind": kind, "detail": detail}))?;
+            }
+            events.push(EventRecord { t_s: t, kind, detail });
+        }
+        if let Some(r) = &recorder
+            && tick % record_every == 0
+        {
+            let at = ns(t + dt);
+            let estimate = out.force.as_ref();
+            r.record(Topic::Joints, at, &json!({"measured_rad": &joints_measured[..], "true_rad": &q[..], "rate_rad_per_s": &sim.joint_rates()[..]}))?;
+            r.record(Topic::Pressures, at, &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}))?;
+            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m}))?;
+            r.record(Topic::ContactEstimate, at, &json!({
+                "force": finite_or_null(&force),
+                "coordinates": names,
+                "condition": estimate.map(|e| e.condition).filter(|c| c.is_finite()),
+                "damped": out.flags.force_damped,
+                "saturated": out.flags.force_saturated,
+            }))?;
+            r.record(Topic::ContactTrue, at, &json!({"force_n": [contact.force_n.x, contact.force_n.y, contact.force_n.z], "point_m": [contact.point_m.x, contact.point_m.y, contact.point_m.z], "operator": finite_or_null(&true_force)}))?;
+            let state = joystick.state();
+            r.record(Topic::JoystickState, at, &json!({"pose": state.pose, "velocity": state.velocity}))?;
+            r.record(Topic::JoystickStiffness, at, &json!({
+                "stiffness": out.master.axes.map(|a| a.stiffness),
+                "damping": out.master.axes.map(|a| a.damping),
+                "offset": out.master.axes.map(|a| a.offset),
+            }))?;
+            r.record(Topic::ControlCommand, at, &json!({"setpoints_rad": &setpoints[..], "target": &out.target[..], "target_rate": &out.target_rate[..]}))?;
+            r.record(Topic::LoopTiming, at, &json!({"tick": tick, "period_s": dt, "compute_us": compute_us}))?;
+        }
+    }
+    let sim_time_s = ticks as f64 * dt;
+    let mut results: Vec<MetricResult> = Vec::with_capacity(file.metrics.len());
+    let mut identification: Option<Value> = None;
+    for m in &file.metrics {
+        let result = if m.kind == "identification" {
+            if identification.is_none() {
+                identification = Some(identify(machine, &trace, m)?);
+            }
+            metrics::identification(m, identification.as_ref().unwrap_or(&Value::Null))
+        } else {
+            metrics::evaluate(m, &trace, &events, sim_time_s)
+        };
+        results.push(result.map_err(|reason| ScenarioError::Invalid {
+            file: file.name.clone(),
+            location: String::new(),
+            field: format!("metrics `{}`", m.name),
+            reason,
+        })?);
+    }
+    if let Some(path) = &options.trace_csv {
+        trace
+            .write_csv(path)
+            .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))?;
+    }
+    let recorded = match recorder {
+        Some(r) => Some(r.finish()?),
+        None => None,
+    };
+    let mut final_state_bits: Vec<u64> = sim.joints_rad().iter().chain(sim.joint_rates()).map(|v| v.to_bits()).collect();
+    final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
+    Ok(RunResult {
+        scenario: file.name.clone(),
+        sim_time_s,
+        wall_time_s: started.elapsed().as_secs_f64(),
+        metrics: results,
+        events,
+        final_state_bits,
+        recorded,
+    })
+}
+
+/// Numbers as JSON, non-finite ones as null.
+fn finite_or_null(values: &[f64]) -> Value {
+    values
+        .iter()
+        .map(|v| if v.is_finite() { json!(v) } else { Value::Null })
+        .collect()
+}
+
+fn ns(t_s: f64) -> u64 {
+    (t_s * 1e9).round().max(0.0) as u64
+}
+
+fn world_event(event: WorldEvent) -> (String, String) {
+    match event {
+        WorldEvent::Grabbed(i) => ("grabbed".into(), format!("tree {i}")),
+        WorldEvent::Cut(i) => ("cut".into(), format!("tree {i}")),
+        WorldEvent::Bunched(i) => ("bunched".into(), format!("tree {i}")),
+    }
+}
+
+/// Identifies the static and dynamic load models from the measured joints and pressures of
+/// the metric's window, the way `hydrotwin identify` does from a recording.
+fn identify(machine: &Machine, trace: &Trace, metric: &MetricFile) -> Result<Value, ScenarioError> {
+    let dof = machine.dof();
+    let (t_s, rows) = trace.window(metric.from_s, metric.to_s);
+    let q_rad = rows
+        .iter()
+        .map(|r| (0..dof).map(|j| r[trace.column(&format!("measured_joint:{j}")).unwrap_or(0)]).collect())
+        .collect();
+    let pressures_pa = rows
+        .iter()
+        .map(|r| {
+            (0..dof)
+                .map(|j| {
+                    let head = trace.column(&format!("measured_pressure:{j}:head")).unwrap_or(0);
+                    let rod = trace.column(&format!("measured_pressure:{j}:rod")).unwrap_or(0);
+                    [r[head], r[rod]]
+                })
+                .collect()
+        })
+        .collect();
+    let samples = Samples {
+        line: (1..=t_s.len()).collect(),
+        t_s,
+        q_rad,
+        pressures_pa,
+    };
+    let mut out = serde_json::Map::new();
+    for (name, model) in [("static", IdentifyModel::Static), ("dynamic", IdentifyModel::Dynamic)] {
+        let options = IdentifyOptions {
+            model,
+            every: 10,
+            ..IdentifyOptions::default()
+        };
+        let value = crate::identify::identify(machine, &samples, &options)
+            .map_err(|f| ScenarioError::Simulation(format!("identification ({name}): {}", f.message)))?;
+        out.insert(name.into(), value);
+    }
+    Ok(Value::Object(out))
+}
