@@ -43,9 +43,13 @@ impl ScriptedHand {
     }
 }
 
-/// A trainee on one joystick axis: sees the error between a reference and what the machine
-/// does `delay_s` late, pushes the handle with `gain` (N per unit of error, capped at
-/// `max_force`) through a first-order lag `lag_s`, with a little tremor.
+/// A trainee on one joystick axis: sees the error `e` between a reference and what the machine
+/// does `delay_s` late and pushes the handle, through a first-order lag `lag_s` and with a
+/// little tremor, with
+/// `F = 0` for `|e| ≤ tolerance`, else `sgn e·(deadband_push + gain·(|e| − tolerance))`,
+/// capped at `max_force`, where the seen error is low-passed over `perception_s` (a person
+/// reads the trend of a plot or a feel, not its ripple): a trainee who has learnt the joystick's deadband pushes past its
+/// edge once the error is worth correcting, and lets the handle recentre (hold) otherwise.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Trainee {
     /// Joystick axis the trainee works.
@@ -56,23 +60,35 @@ pub struct Trainee {
     pub gain: f64,
     /// Largest push, N.
     pub max_force: f64,
+    /// Time constant of the low-pass on the seen error, s (0: none).
+    pub perception_s: f64,
+    /// Errors this small are left alone (units of the error).
+    pub tolerance: f64,
+    /// Push that reaches the edge of the joystick's deadband, N (or N·m).
+    pub deadband_push: f64,
     /// Neuromuscular lag, s.
     pub lag_s: f64,
     /// Tremor, standard deviation of the push, N.
     pub tremor: f64,
     observed: Vec<(f64, f64)>,
+    perceived: f64,
     push: f64,
     rng: Rng,
 }
 
 impl Trainee {
-    /// A trainee with typical human figures: 0.25 s delay, 0.12 s lag, 0.05 N tremor.
+    /// A trainee with typical human figures: 0.25 s delay, 0.12 s lag, 0.05 N tremor; no
+    /// tolerance and no deadband push (a plain proportional push).
     pub fn new(axis: usize, gain: f64, max_force: f64, seed: u64) -> Self {
         Self {
             axis,
             delay_s: 0.25,
             gain,
             max_force,
+            perception_s: 0.0,
+            perceived: 0.0,
+            tolerance: 0.0,
+            deadband_push: 0.0,
             lag_s: 0.12,
             tremor: 0.05,
             observed: Vec::with_capacity(4096),
@@ -93,7 +109,18 @@ impl Trainee {
             .rev()
             .find(|(t, _)| *t <= t_s - self.delay_s)
             .map_or(0.0, |(_, e)| *e);
-        let wanted = (self.gain * seen).clamp(-self.max_force, self.max_force);
+        self.perceived = if self.perception_s > 0.0 {
+            self.perceived + (seen - self.perceived) * (dt_s / self.perception_s).min(1.0)
+        } else {
+            seen
+        };
+        let seen = self.perceived;
+        let wanted = if seen.abs() <= self.tolerance {
+            0.0
+        } else {
+            (seen.signum() * (self.deadband_push + self.gain * (seen.abs() - self.tolerance)))
+                .clamp(-self.max_force, self.max_force)
+        };
         self.push += (wanted - self.push) * (dt_s / self.lag_s).min(1.0);
         let mut input = HandInput {
             gripping: true,

@@ -100,6 +100,9 @@ pub struct RockFile {
     pub centre_m: [f64; 3],
     /// Radius, m.
     pub radius_m: f64,
+    /// Contact stiffness, N/m (default 2e7: bare rock on steel; lower it for the compliance
+    /// of the tool and its mounting in series).
+    pub stiffness_n_per_m: Option<f64>,
 }
 
 /// A standing tree.
@@ -137,6 +140,12 @@ pub struct OperatorFile {
     pub max_force_n: Option<f64>,
     /// trainee: reaction delay, s (default 0.25).
     pub delay_s: Option<f64>,
+    /// trainee: time constant of the low-pass on the seen error, s (default 0).
+    pub perception_s: Option<f64>,
+    /// trainee: errors this small are left alone (default 0).
+    pub tolerance: Option<f64>,
+    /// trainee: the push that reaches the joystick deadband's edge, N (default 0).
+    pub deadband_push_n: Option<f64>,
     /// setpoints: joint steps `{t_s, joint, delta_deg}` from the start pose.
     #[serde(default)]
     pub steps: Vec<StepFile>,

@@ -149,7 +149,10 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
         return bad("environment.soil_stiffness_n_per_m", "must be positive".into());
     }
     for (i, r) in e.rocks.iter().enumerate() {
-        if !(r.radius_m.is_finite() && r.radius_m > 0.0) || r.centre_m.iter().any(|v| !v.is_finite()) {
+        if !(r.radius_m.is_finite() && r.radius_m > 0.0)
+            || r.centre_m.iter().any(|v| !v.is_finite())
+            || r.stiffness_n_per_m.is_some_and(|k| !(k.is_finite() && k > 0.0))
+        {
             return bad(&format!("environment.rocks[{i}]"), "needs a finite centre and a positive radius".into());
         }
     }
@@ -218,6 +221,15 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             }
             if o.delay_s.is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d))) {
                 return bad("delay_s", "a delay in [0, 2] s");
+            }
+            if o.perception_s.is_some_and(|t| !(t.is_finite() && (0.0..=5.0).contains(&t))) {
+                return bad("perception_s", "a time constant in [0, 5] s");
+            }
+            if o.tolerance.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+                return bad("tolerance", "a tolerance ≥ 0");
+            }
+            if o.deadband_push_n.is_some_and(|f| !(f.is_finite() && f >= 0.0)) {
+                return bad("deadband_push_n", "a push ≥ 0 N");
             }
         }
         "setpoints" => {
@@ -414,6 +426,9 @@ fn operator<const N: usize>(
             if let Some(delay) = o.delay_s {
                 trainee.delay_s = delay;
             }
+            trainee.tolerance = o.tolerance.unwrap_or(0.0);
+            trainee.perception_s = o.perception_s.unwrap_or(0.0);
+            trainee.deadband_push = o.deadband_push_n.unwrap_or(0.0);
             Operator::Trainee {
                 trainee,
                 tracked,
@@ -469,8 +484,8 @@ fn environment(file: &ScenarioFile, machine: &Machine) -> Environment {
         .map(|r| Rock {
             centre_m: Vector3::from(r.centre_m),
             radius_m: r.radius_m,
-            stiffness_n_per_m: 2e7,
-            damping_n_s_per_m: 2e5,
+            stiffness_n_per_m: r.stiffness_n_per_m.unwrap_or(2e7),
+            damping_n_s_per_m: 0.01 * r.stiffness_n_per_m.unwrap_or(2e7),
             friction: 0.3,
         })
         .collect();
