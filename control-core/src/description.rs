@@ -193,6 +193,9 @@ pub struct DriveFile {
     pub servo_gain_per_deg: f64,
     /// Joint servo: spool closing per MPa of high-passed load pressure.
     pub servo_pressure_feedback_per_mpa: f64,
+    /// Joint servo: spool closing per unit of rate error over the maximum rate (default 0).
+    #[serde(default)]
+    pub servo_rate_feedback: f64,
 }
 
 /// One DH row (standard convention, `Rz(θ) Tz(d) Tx(a) Rx(α)`) with its joint's limits.
@@ -846,6 +849,10 @@ impl MachineFile {
                     &at("servo_pressure_feedback_per_mpa"),
                     d.servo_pressure_feedback_per_mpa,
                 )? * 1e-6,
+                servo_rate_feedback: non_negative(
+                    &at("servo_rate_feedback"),
+                    d.servo_rate_feedback,
+                )?,
             });
         }
         Ok(drives)

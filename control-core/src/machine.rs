@@ -182,6 +182,9 @@ pub struct ValveDrive {
     /// Joint servo dynamic pressure feedback: spool closing per pascal of high-passed load
     /// pressure (the machine's controller damps the oil column with its transducers).
     pub servo_pressure_feedback_per_pa: f64,
+    /// Joint servo rate feedback: spool closing per unit of `(q̇ − q̇_d)/q̇_max` (a big
+    /// inertia such as the swing needs the valve shut before it arrives; 0 for none).
+    pub servo_rate_feedback: f64,
 }
 
 /// The undercarriage, for the tip-over margin: fixed to the base frame C0.

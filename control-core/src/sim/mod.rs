@@ -221,8 +221,9 @@ impl<const N: usize> MachineSim<N> {
 
     /// Advances one control period `dt_s` with the joint servos tracking `setpoints_rad`.
     ///
-    /// Servo law per joint (as on the machines: proportional with rate feed-forward and
-    /// dynamic pressure feedback): `u = dir·clamp(K·(q_d − q) + q̇_d/q̇_max − dir·K_p·(p_L − p̄_L), −1, 1)`,
+    /// Servo law per joint (as on the machines: proportional with rate feed-forward, rate
+    /// feedback and dynamic pressure feedback):
+    /// `u = dir·clamp(K·(q_d − q) + q̇_d/q̇_max − K_r·(q̇ − q̇_d)/q̇_max − dir·K_p·(p_L − p̄_L), −1, 1)`,
     /// dir the sign of dl/dθ, p_L the load pressure and p̄_L its 0.5 s low-pass.
     pub fn step(&mut self, setpoints_rad: &[f64; N], dt_s: f64) -> Result<StepEvents, SimError> {
         let mut events = StepEvents::default();
@@ -289,8 +290,11 @@ impl<const N: usize> MachineSim<N> {
                 let damping = direction
                     * drive.servo_pressure_feedback_per_pa
                     * (load - self.load_pressure_lowpass_pa[j]);
+                let rate_error =
+                    self.qd[j] / self.max_rates[j].max(1e-9) - feedforward[j];
                 let command = (drive.servo_gain_per_rad * (setpoints_rad[j] - self.q[j])
                     + feedforward[j]
+                    - drive.servo_rate_feedback * rate_error
                     - damping)
                     .clamp(-1.0, 1.0);
                 self.qd[j] += h * qdd[j];

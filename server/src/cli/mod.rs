@@ -14,6 +14,7 @@ use crate::machines;
 use clap::{Args, Parser, Subcommand};
 use control_core::machine::Machine;
 use serde_json::{Value, json};
+use std::io::Write;
 use std::process::ExitCode;
 
 /// Force-reflecting resolved-motion teleoperation of hydraulic excavators and
@@ -129,12 +130,13 @@ where
     };
     match result {
         Ok(printed) => {
-            println!("{}", printed.text);
+            // A closed stdout (`| head`) is not an error of the command.
+            let _ = writeln!(std::io::stdout(), "{}", printed.text);
             ExitCode::from(printed.code)
         }
         Err(failure) => {
             let value: Value = json!({"error": {"kind": failure.kind, "message": failure.message}});
-            println!("{value}");
+            let _ = writeln!(std::io::stdout(), "{value}");
             ExitCode::from(failure.code)
         }
     }
