@@ -394,7 +394,14 @@ fn identify_with<const N: usize, const P: usize, R: Regressor<N, P>>(
         used += 1;
         fitted.push((motion, tau));
         let y: SMatrix<f64, N, P> = regressor.regressor(&motion);
-        let outcome = match rls.update(&y, &tau) {
+        // A joint the model cannot load (the swing under gravity alone) says nothing about P.
+        let mut informative = tau;
+        for (j, t) in informative.iter_mut().enumerate() {
+            if y.row(j).iter().all(|v| *v == 0.0) {
+                *t = 0.0;
+            }
+        }
+        let outcome = match rls.update(&y, &informative) {
             Ok(outcome) => outcome,
             Err(RlsError::NotExcited { .. }) => {
                 unexcited_batches += 1; // the batch restarts with the next samples

@@ -790,7 +790,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     for m in &file.metrics {
         let result = if m.kind == "identification" {
             if identification.is_none() {
-                identification = Some(identify(machine, &trace, m)?);
+                identification = Some(identify(machine, &trace, m, file.control_rate_hz)?);
             }
             metrics::identification(m, identification.as_ref().unwrap_or(&Value::Null))
         } else {
@@ -847,7 +847,12 @@ fn world_event(event: WorldEvent) -> (String, String) {
 
 /// Identifies the static and dynamic load models from the measured joints and pressures of
 /// the metric's window, the way `hydrotwin identify` does from a recording.
-fn identify(machine: &Machine, trace: &Trace, metric: &MetricFile) -> Result<Value, ScenarioError> {
+fn identify(
+    machine: &Machine,
+    trace: &Trace,
+    metric: &MetricFile,
+    rate_hz: f64,
+) -> Result<Value, ScenarioError> {
     let dof = machine.dof();
     let (t_s, rows) = trace.window(metric.from_s, metric.to_s);
     let q_rad = rows
@@ -874,9 +879,11 @@ fn identify(machine: &Machine, trace: &Trace, metric: &MetricFile) -> Result<Val
     };
     let mut out = serde_json::Map::new();
     for (name, model) in [("static", IdentifyModel::Static), ("dynamic", IdentifyModel::Dynamic)] {
+        // Samples at 100 Hz; derivatives over ±50 ms, as from a recording.
         let options = IdentifyOptions {
             model,
-            every: 10,
+            every: ((rate_hz / 100.0).round() as usize).max(1),
+            derivative_window: ((0.05 * rate_hz).round() as usize).max(2),
             ..IdentifyOptions::default()
         };
         let value = crate::identify::identify(machine, &samples, &options)
