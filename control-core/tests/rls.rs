@@ -1,7 +1,8 @@
 //! Recursive least squares: known parameters recovered from synthetic data (1e-6 relative
 //! without noise; within the covariance bounds with noise and 5 % outliers), a covariance
 //! that stays symmetric positive definite over 10⁷ updates, agreement with the textbook
-//! covariance-form RLS, forgetting, reset and bad samples.
+//! covariance-form RLS, forgetting, reset and bad samples; a batch quieter than the data that
+//! follow does not freeze the estimate.
 
 #![allow(
     clippy::unwrap_used,
@@ -130,6 +131,55 @@ fn noisy_data_with_five_percent_outliers_lands_within_the_covariance_bounds() {
             (stats.noise_std[j] / sigma - 1.0).abs() < 0.25,
             "noise scale {} vs {sigma}",
             stats.noise_std[j]
+        );
+    }
+}
+
+#[test]
+fn a_quiet_batch_does_not_freeze_the_estimate_when_the_noise_grows() {
+    let (truth, sample) = excavator();
+    let mut rng = Rng(11);
+    let mut rls = Rls::<4, 6>::new(RlsConfig::default(), None).unwrap();
+    let samples = 6000;
+    let mut rejected_in_first_half = 0;
+    for k in 0..samples {
+        if k == samples / 2 {
+            rejected_in_first_half = rls.stats().rejected;
+        }
+        let y = sample(&mut rng);
+        // The batch sees 1/50 of the noise that follows (a slow start of the motion).
+        let sigma = if k < 50 { 40.0 } else { 2.0e3 };
+        let mut tau = y * truth;
+        for j in 1..4 {
+            tau[j] += sigma * rng.normal();
+        }
+        rls.update(&y, &tau).unwrap();
+    }
+    let stats = rls.stats();
+    assert!(
+        rejected_in_first_half < samples / 10,
+        "{rejected_in_first_half} rejected while the scale caught up"
+    );
+    assert!(
+        stats.rejected - rejected_in_first_half < samples / 200,
+        "{} rejected after it had caught up",
+        stats.rejected - rejected_in_first_half
+    );
+    for j in 1..4 {
+        assert!(
+            (stats.noise_std[j] / 2.0e3 - 1.0).abs() < 0.25,
+            "noise scale {}",
+            stats.noise_std[j]
+        );
+    }
+    let std = rls.covariance_diagonal().map(f64::sqrt);
+    for i in 0..6 {
+        let error = (rls.estimate()[i] - truth[i]).abs();
+        assert!(
+            error < 4.0 * std[i],
+            "P{}: error {error}, σ {}",
+            i + 1,
+            std[i]
         );
     }
 }

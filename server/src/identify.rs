@@ -189,14 +189,18 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     };
     let mut pressures = std::collections::BTreeMap::new();
     for (n, m) in recording.topic(Topic::Pressures).enumerate() {
-        let pairs: Option<Vec<[f64; 2]>> = m.message.get("measured_pa").and_then(Value::as_array).and_then(|a| {
-            a.iter()
-                .map(|pair| {
-                    let pair = numbers(Some(pair))?;
-                    Some([*pair.first()?, *pair.get(1)?])
-                })
-                .collect()
-        });
+        let pairs: Option<Vec<[f64; 2]>> = m
+            .message
+            .get("measured_pa")
+            .and_then(Value::as_array)
+            .and_then(|a| {
+                a.iter()
+                    .map(|pair| {
+                        let pair = numbers(Some(pair))?;
+                        Some([*pair.first()?, *pair.get(1)?])
+                    })
+                    .collect()
+            });
         match pairs {
             Some(p) if p.len() == dof => {
                 pressures.insert(m.log_time_ns, p);
@@ -204,21 +208,34 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
             _ => {
                 return Err(Failure::input(
                     "input",
-                    format!("{name}: /machine/pressures message {}: no {dof} measured [head, rod] pairs", n + 1),
+                    format!(
+                        "{name}: /machine/pressures message {}: no {dof} measured [head, rod] pairs",
+                        n + 1
+                    ),
                 ));
             }
         }
     }
     let mut samples = Samples::default();
     for (n, m) in recording.topic(Topic::Joints).enumerate() {
-        let q = numbers(m.message.get("measured_rad")).filter(|q| q.len() == dof).ok_or_else(|| {
-            Failure::input("input", format!("{name}: /machine/joints message {}: no {dof} measured angles", n + 1))
-        })?;
+        let q = numbers(m.message.get("measured_rad"))
+            .filter(|q| q.len() == dof)
+            .ok_or_else(|| {
+                Failure::input(
+                    "input",
+                    format!(
+                        "{name}: /machine/joints message {}: no {dof} measured angles",
+                        n + 1
+                    ),
+                )
+            })?;
         let Some(p) = pressures.get(&m.log_time_ns) else {
             continue;
         };
         let t = m.log_time_ns as f64 * 1e-9;
-        if samples.t_s.last().is_some_and(|last| t <= *last) || q.iter().chain(p.iter().flatten()).any(|v| !v.is_finite()) {
+        if samples.t_s.last().is_some_and(|last| t <= *last)
+            || q.iter().chain(p.iter().flatten()).any(|v| !v.is_finite())
+        {
             continue; // a repeated time or a faulted reading: not a usable sample
         }
         samples.line.push(n + 1);
@@ -236,7 +253,11 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
 }
 
 /// Identifies `options.model` from `samples` of `machine`.
-pub fn identify(machine: &Machine, recording: &Samples, options: &IdentifyOptions) -> Result<Value, Failure> {
+pub fn identify(
+    machine: &Machine,
+    recording: &Samples,
+    options: &IdentifyOptions,
+) -> Result<Value, Failure> {
     let args = options;
     let config = RlsConfig {
         forgetting_factor: args.forgetting,
@@ -394,14 +415,7 @@ fn identify_with<const N: usize, const P: usize, R: Regressor<N, P>>(
         used += 1;
         fitted.push((motion, tau));
         let y: SMatrix<f64, N, P> = regressor.regressor(&motion);
-        // A joint the model cannot load (the swing under gravity alone) says nothing about P.
-        let mut informative = tau;
-        for (j, t) in informative.iter_mut().enumerate() {
-            if y.row(j).iter().all(|v| *v == 0.0) {
-                *t = 0.0;
-            }
-        }
-        let outcome = match rls.update(&y, &informative) {
+        let outcome = match rls.update(&y, &tau) {
             Ok(outcome) => outcome,
             Err(RlsError::NotExcited { .. }) => {
                 unexcited_batches += 1; // the batch restarts with the next samples

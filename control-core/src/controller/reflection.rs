@@ -134,6 +134,7 @@ impl AxisReflection {
             batch_samples: 10,
             outlier_threshold: 1e9,
             max_variance: 1e16,
+            track_noise: false,
         };
         let identifier = Rls::new(config, None).ok();
         Self {

@@ -7,8 +7,20 @@
 //! positive definite by construction. Rows are whitened by the noise scale of their output,
 //! so Σ is the parameter covariance. Forgetting `Σ ← Σ/λ` per accepted sample, with each
 //! D entry capped against wind-up.
+//!
+//! The noise scale σ of each output starts from the batch (1.4826·MAD) and then (unless
+//! `track_noise` is off) follows the
+//! running median of the a-priori |innovation| of every sample, accepted or not:
+//! `σ ← σ·exp(±η)` as `|e|` is above or below `0.6745·σ`. The sign test is robust to the
+//! outliers themselves, and a batch taken while the data were quieter than later (slow start
+//! of a motion, unmodelled dynamics) cannot freeze the estimate by rejecting all that follows.
 
 use nalgebra::{SMatrix, SVector};
+
+/// Step η of the noise-scale median tracker (per sample, in log σ).
+const NOISE_SCALE_STEP: f64 = 0.01;
+/// The median of |e| over σ for Gaussian noise.
+const MEDIAN_ABS_OVER_STD: f64 = 0.674_49;
 
 /// Settings of [`Rls`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -22,6 +34,9 @@ pub struct RlsConfig {
     pub outlier_threshold: f64,
     /// Largest D entry (a parameter variance), against covariance wind-up.
     pub max_variance: f64,
+    /// The noise scales follow the running median innovation after the batch (for outlier
+    /// rejection on data whose noise changes); `false` keeps the batch's scales.
+    pub track_noise: bool,
 }
 
 impl Default for RlsConfig {
@@ -31,6 +46,7 @@ impl Default for RlsConfig {
             batch_samples: 50,
             outlier_threshold: 5.0,
             max_variance: 1e12,
+            track_noise: true,
         }
     }
 }
@@ -115,6 +131,9 @@ pub struct Rls<const N: usize, const P: usize> {
     u: SMatrix<f64, P, P>,
     d: SVector<f64, P>,
     noise_std: SVector<f64, N>,
+    /// Floor of σ per output: 1e-9 of the batch's RMS output (the precision of noise-free
+    /// data), at least 1e-12.
+    noise_floor: SVector<f64, N>,
     accepted: usize,
     rejected: usize,
     residual_sum_sq: SVector<f64, N>,
@@ -163,6 +182,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             u: SMatrix::identity(),
             d: prior.map_or_else(|| SVector::repeat(config.max_variance), |p| p.variance),
             noise_std: SVector::repeat(1.0),
+            noise_floor: SVector::repeat(1e-12),
             accepted: 0,
             rejected: 0,
             residual_sum_sq: SVector::zeros(),
@@ -241,8 +261,10 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             }
             return self.initialise();
         }
-        // Outlier test on a-priori innovations, before the sample changes anything.
+        // Outlier test on a-priori innovations, before the sample changes the estimate; then
+        // the noise scales move towards the median innovation.
         let mut worst = 0.0f64;
+        let mut pending_scale = SVector::<f64, N>::repeat(1.0);
         for j in 0..N {
             let row = y.row(j).into_owned();
             if !informative(&row) {
@@ -253,6 +275,17 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             let predicted_var = 1.0 + f.component_mul(&f).dot(&self.d);
             let innovation = (tau[j] - (row * self.estimate)[0]) / self.noise_std[j];
             worst = worst.max(innovation.abs() / predicted_var.sqrt());
+            let step = if innovation.abs() > MEDIAN_ABS_OVER_STD {
+                NOISE_SCALE_STEP
+            } else {
+                -NOISE_SCALE_STEP
+            };
+            pending_scale[j] = step.exp();
+        }
+        if self.config.track_noise {
+            for j in 0..N {
+                self.noise_std[j] = (self.noise_std[j] * pending_scale[j]).max(self.noise_floor[j]);
+            }
         }
         if worst > self.config.outlier_threshold {
             self.rejected += 1;
@@ -321,6 +354,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
         self.outlier.clear();
         self.outlier.resize(samples, false);
         self.noise_std = SVector::repeat(1.0);
+        self.noise_floor = SVector::repeat(1e-12);
         for pass in 0..4 {
             if pass > 0 {
                 let theta = self.estimate;
@@ -417,7 +451,8 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             self.scratch.sort_unstable_by(f64::total_cmp);
             let median = self.scratch[self.scratch.len() / 2];
             let rms = (sum_sq / self.scratch.len() as f64).sqrt();
-            out[j] = (1.4826 * median).max(1e-9 * rms).max(1e-12);
+            self.noise_floor[j] = (1e-9 * rms).max(1e-12);
+            out[j] = (1.4826 * median).max(self.noise_floor[j]);
         }
         out
     }

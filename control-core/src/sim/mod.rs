@@ -290,8 +290,7 @@ impl<const N: usize> MachineSim<N> {
                 let damping = direction
                     * drive.servo_pressure_feedback_per_pa
                     * (load - self.load_pressure_lowpass_pa[j]);
-                let rate_error =
-                    self.qd[j] / self.max_rates[j].max(1e-9) - feedforward[j];
+                let rate_error = self.qd[j] / self.max_rates[j].max(1e-9) - feedforward[j];
                 let command = (drive.servo_gain_per_rad * (setpoints_rad[j] - self.q[j])
                     + feedforward[j]
                     - drive.servo_rate_feedback * rate_error

@@ -91,7 +91,14 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
                 Value::from(list).to_string()
             } else {
                 list.iter()
-                    .map(|s| format!("{:<26} {}  ({})", s["name"].as_str().unwrap_or_default(), s["title"].as_str().unwrap_or_default(), s["reproduces"].as_str().unwrap_or_default()))
+                    .map(|s| {
+                        format!(
+                            "{:<26} {}  ({})",
+                            s["name"].as_str().unwrap_or_default(),
+                            s["title"].as_str().unwrap_or_default(),
+                            s["reproduces"].as_str().unwrap_or_default()
+                        )
+                    })
                     .collect::<Vec<_>>()
                     .join("\n")
             };
@@ -128,7 +135,10 @@ fn summary(r: &RunResult) -> String {
         lines.push(format!("  event {:>9.3} s {} {}", e.t_s, e.kind, e.detail));
     }
     if let Some(rec) = r.recorded {
-        lines.push(format!("  recorded {} messages ({} dropped)", rec.messages, rec.dropped));
+        lines.push(format!(
+            "  recorded {} messages ({} dropped)",
+            rec.messages, rec.dropped
+        ));
     }
     lines.join("\n")
 }

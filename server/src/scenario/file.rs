@@ -242,21 +242,72 @@ pub struct MetricFile {
 
 /// The built-in scenarios: `(name, text)`.
 pub const BUILTIN: [(&str, &str); 17] = [
-    ("line-up", include_str!("../../../assets/scenarios/line-up.toml")),
-    ("line-down", include_str!("../../../assets/scenarios/line-down.toml")),
-    ("line-out", include_str!("../../../assets/scenarios/line-out.toml")),
-    ("line-in", include_str!("../../../assets/scenarios/line-in.toml")),
-    ("ground-force-stiffness", include_str!("../../../assets/scenarios/ground-force-stiffness.toml")),
-    ("ground-force-direct", include_str!("../../../assets/scenarios/ground-force-direct.toml")),
-    ("rock-tracking-reflection", include_str!("../../../assets/scenarios/rock-tracking-reflection.toml")),
-    ("rock-tracking-visual", include_str!("../../../assets/scenarios/rock-tracking-visual.toml")),
-    ("tree-cutting", include_str!("../../../assets/scenarios/tree-cutting.toml")),
-    ("step-boom", include_str!("../../../assets/scenarios/step-boom.toml")),
-    ("step-stick", include_str!("../../../assets/scenarios/step-stick.toml")),
-    ("step-tilt", include_str!("../../../assets/scenarios/step-tilt.toml")),
-    ("slow-machine-position", include_str!("../../../assets/scenarios/slow-machine-position.toml")),
-    ("slow-machine-rate", include_str!("../../../assets/scenarios/slow-machine-rate.toml")),
-    ("identification", include_str!("../../../assets/scenarios/identification.toml")),
-    ("rate-force-instability", include_str!("../../../assets/scenarios/rate-force-instability.toml")),
-    ("rate-force-stiffness", include_str!("../../../assets/scenarios/rate-force-stiffness.toml")),
+    (
+        "line-up",
+        include_str!("../../../assets/scenarios/line-up.toml"),
+    ),
+    (
+        "line-down",
+        include_str!("../../../assets/scenarios/line-down.toml"),
+    ),
+    (
+        "line-out",
+        include_str!("../../../assets/scenarios/line-out.toml"),
+    ),
+    (
+        "line-in",
+        include_str!("../../../assets/scenarios/line-in.toml"),
+    ),
+    (
+        "ground-force-stiffness",
+        include_str!("../../../assets/scenarios/ground-force-stiffness.toml"),
+    ),
+    (
+        "ground-force-direct",
+        include_str!("../../../assets/scenarios/ground-force-direct.toml"),
+    ),
+    (
+        "rock-tracking-reflection",
+        include_str!("../../../assets/scenarios/rock-tracking-reflection.toml"),
+    ),
+    (
+        "rock-tracking-visual",
+        include_str!("../../../assets/scenarios/rock-tracking-visual.toml"),
+    ),
+    (
+        "tree-cutting",
+        include_str!("../../../assets/scenarios/tree-cutting.toml"),
+    ),
+    (
+        "step-boom",
+        include_str!("../../../assets/scenarios/step-boom.toml"),
+    ),
+    (
+        "step-stick",
+        include_str!("../../../assets/scenarios/step-stick.toml"),
+    ),
+    (
+        "step-tilt",
+        include_str!("../../../assets/scenarios/step-tilt.toml"),
+    ),
+    (
+        "slow-machine-position",
+        include_str!("../../../assets/scenarios/slow-machine-position.toml"),
+    ),
+    (
+        "slow-machine-rate",
+        include_str!("../../../assets/scenarios/slow-machine-rate.toml"),
+    ),
+    (
+        "identification",
+        include_str!("../../../assets/scenarios/identification.toml"),
+    ),
+    (
+        "rate-force-instability",
+        include_str!("../../../assets/scenarios/rate-force-instability.toml"),
+    ),
+    (
+        "rate-force-stiffness",
+        include_str!("../../../assets/scenarios/rate-force-stiffness.toml"),
+    ),
 ];

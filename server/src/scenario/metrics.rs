@@ -46,7 +46,9 @@ impl Trace {
         names.extend((0..dof).map(|j| format!("joint:{j}")));
         names.extend((0..dof).map(|j| format!("measured_joint:{j}")));
         for prefix in ["pressure", "measured_pressure"] {
-            names.extend((0..dof).flat_map(|j| [format!("{prefix}:{j}:head"), format!("{prefix}:{j}:rod")]));
+            names.extend(
+                (0..dof).flat_map(|j| [format!("{prefix}:{j}:head"), format!("{prefix}:{j}:rod")]),
+            );
         }
         names.extend(coordinates.iter().map(|c| format!("force:{c}")));
         names.extend(coordinates.iter().map(|c| format!("true_force:{c}")));
@@ -54,7 +56,17 @@ impl Trace {
             names.extend(JOYSTICK_AXES.iter().map(|a| format!("{prefix}:{a}")));
         }
         names.push("tip_margin".into());
-        names.extend(["tool:x", "tool:y", "tool:z", "contact:x", "contact:y", "contact:z"].map(String::from));
+        names.extend(
+            [
+                "tool:x",
+                "tool:y",
+                "tool:z",
+                "contact:x",
+                "contact:y",
+                "contact:z",
+            ]
+            .map(String::from),
+        );
         names.extend((0..dof).map(|j| format!("setpoint:{j}")));
         Self {
             names,
@@ -98,12 +110,22 @@ impl Trace {
     /// Times and rows within `[from_s, to_s]`.
     pub fn window(&self, from_s: f64, to_s: Option<f64>) -> (Vec<f64>, Vec<&[f64]>) {
         let to = to_s.unwrap_or(f64::INFINITY);
-        let rows: Vec<&[f64]> = self.rows().filter(|r| r[0] >= from_s - 1e-9 && r[0] <= to + 1e-9).collect();
+        let rows: Vec<&[f64]> = self
+            .rows()
+            .filter(|r| r[0] >= from_s - 1e-9 && r[0] <= to + 1e-9)
+            .collect();
         (rows.iter().map(|r| r[0]).collect(), rows)
     }
 
-    fn signal(&self, name: &str, from_s: f64, to_s: Option<f64>) -> Result<(Vec<f64>, Vec<f64>), String> {
-        let c = self.column(name).ok_or_else(|| format!("no signal {name:?} on this machine"))?;
+    fn signal(
+        &self,
+        name: &str,
+        from_s: f64,
+        to_s: Option<f64>,
+    ) -> Result<(Vec<f64>, Vec<f64>), String> {
+        let c = self
+            .column(name)
+            .ok_or_else(|| format!("no signal {name:?} on this machine"))?;
         let (t, rows) = self.window(from_s, to_s);
         if t.is_empty() {
             return Err("the window holds no samples".into());
@@ -159,7 +181,11 @@ impl MetricResult {
 /// Checks a metric entry.
 pub(super) fn check(m: &MetricFile) -> Result<(), String> {
     if !KINDS.contains(&m.kind.as_str()) {
-        return Err(format!("kind {:?}: expected one of {}", m.kind, KINDS.join(", ")));
+        return Err(format!(
+            "kind {:?}: expected one of {}",
+            m.kind,
+            KINDS.join(", ")
+        ));
     }
     if m.min.is_none() && m.max.is_none() {
         return Err(format!("metric {:?} needs a bound (min or max)", m.name));
@@ -171,12 +197,26 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
         return Err(format!("metric {:?}: rms_error needs a profile", m.name));
     }
     if m.kind == "settling_time" && !m.tolerance.is_some_and(|t| t.is_finite() && t > 0.0) {
-        return Err(format!("metric {:?}: settling_time needs a positive tolerance", m.name));
+        return Err(format!(
+            "metric {:?}: settling_time needs a positive tolerance",
+            m.name
+        ));
     }
-    if m.kind == "identification" && !m.quantity.as_deref().is_some_and(|q| QUANTITIES.contains(&q)) {
-        return Err(format!("metric {:?}: quantity must be one of {}", m.name, QUANTITIES.join(", ")));
+    if m.kind == "identification"
+        && !m
+            .quantity
+            .as_deref()
+            .is_some_and(|q| QUANTITIES.contains(&q))
+    {
+        return Err(format!(
+            "metric {:?}: quantity must be one of {}",
+            m.name,
+            QUANTITIES.join(", ")
+        ));
     }
-    if m.to_s.is_some_and(|to| !(to > m.from_s)) {
+    if m.to_s
+        .is_some_and(|to| to.partial_cmp(&m.from_s) != Some(std::cmp::Ordering::Greater))
+    {
         return Err(format!("metric {:?}: to_s must come after from_s", m.name));
     }
     Ok(())
@@ -227,10 +267,14 @@ pub(super) fn evaluate(
                 "maximum" => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                 "max_abs" => v.iter().map(|x| x.abs()).fold(0.0, f64::max),
                 "peak_to_peak" => {
-                    v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min)
+                    v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                        - v.iter().copied().fold(f64::INFINITY, f64::min)
                 }
                 "rms" => rms(v.iter().copied()),
-                "rms_error" => rms(t.iter().zip(&v).map(|(t, v)| v - profile_at(&m.profile, *t))),
+                "rms_error" => rms(t
+                    .iter()
+                    .zip(&v)
+                    .map(|(t, v)| v - profile_at(&m.profile, *t))),
                 "reversals" => reversals(&v, m.tolerance.unwrap_or(0.0)) as f64,
                 "settling_time" => settling_time(&t, &v, m.tolerance.unwrap_or(0.0)),
                 other => return Err(format!("kind {other:?} is not a trace metric")),
@@ -273,14 +317,22 @@ fn norm(v: &[f64]) -> f64 {
 
 fn rms(values: impl Iterator<Item = f64>) -> f64 {
     let (sum, n) = values.fold((0.0, 0usize), |(s, n), v| (s + v * v, n + 1));
-    if n == 0 { f64::NAN } else { (sum / n as f64).sqrt() }
+    if n == 0 {
+        f64::NAN
+    } else {
+        (sum / n as f64).sqrt()
+    }
 }
 
 fn tool_path(m: &MetricFile, trace: &Trace) -> Result<Vec<[f64; 3]>, String> {
     let (_, x) = trace.signal("tool:x", m.from_s, m.to_s)?;
     let (_, y) = trace.signal("tool:y", m.from_s, m.to_s)?;
     let (_, z) = trace.signal("tool:z", m.from_s, m.to_s)?;
-    Ok(x.iter().zip(&y).zip(&z).map(|((x, y), z)| [*x, *y, *z]).collect())
+    Ok(x.iter()
+        .zip(&y)
+        .zip(&z)
+        .map(|((x, y), z)| [*x, *y, *z])
+        .collect())
 }
 
 fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {

@@ -18,7 +18,9 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// Neither a built-in name nor a readable file.
-    #[error("unknown scenario {spec:?}: not a built-in ({known}) and not a readable file: {reason}")]
+    #[error(
+        "unknown scenario {spec:?}: not a built-in ({known}) and not a readable file: {reason}"
+    )]
     Unknown {
         /// What was asked for.
         spec: String,
@@ -85,9 +87,19 @@ pub fn load(spec: &str) -> Result<Scenario, ScenarioError> {
 pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
     let invalid = |span: Option<std::ops::Range<usize>>, field: String, reason: String| {
         let location = span
-            .map(|s| format!("line {}: ", text.get(..s.start).map_or(0, |h| h.matches('\n').count()) + 1))
+            .map(|s| {
+                format!(
+                    "line {}: ",
+                    text.get(..s.start).map_or(0, |h| h.matches('\n').count()) + 1
+                )
+            })
             .unwrap_or_default();
-        ScenarioError::Invalid { file: file.to_owned(), location, field, reason }
+        ScenarioError::Invalid {
+            file: file.to_owned(),
+            location,
+            field,
+            reason,
+        }
     };
     let deserializer = toml::Deserializer::parse(text)
         .map_err(|e| invalid(e.span(), "(document)".into(), e.message().trim().to_owned()))?;
@@ -97,5 +109,8 @@ pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
         invalid(inner.span(), field, inner.message().trim().to_owned())
     })?;
     run::check(&parsed).map_err(|(field, reason)| invalid(None, field, reason))?;
-    Ok(Scenario { file: parsed, origin: file.to_owned() })
+    Ok(Scenario {
+        file: parsed,
+        origin: file.to_owned(),
+    })
 }

@@ -24,10 +24,12 @@ use control_core::controller::{
 use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, LoadModel, Parameterised};
 use control_core::kinematics::{DhChain, OperatorJacobian};
 use control_core::machine::{Arm, JOYSTICK_AXES, LinkInertia, Machine};
-use control_core::master::{AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand};
+use control_core::master::{
+    AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
+};
 use control_core::sim::{
-    Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand,
-    Sensors, Trainee, Tree, TreeState, WorldEvent,
+    Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand, Sensors,
+    Trainee, Tree, TreeState, WorldEvent,
 };
 use nalgebra::{SVector, Vector2, Vector3};
 use serde_json::{Value, json};
@@ -112,7 +114,10 @@ impl RunResult {
 pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
     let bad = |field: &str, reason: String| Err((field.to_owned(), reason));
     if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= 3600.0) {
-        return bad("duration_s", format!("{} is not in (0, 3600] s", file.duration_s));
+        return bad(
+            "duration_s",
+            format!("{} is not in (0, 3600] s", file.duration_s),
+        );
     }
     if !(file.control_rate_hz.is_finite() && (10.0..=10_000.0).contains(&file.control_rate_hz)) {
         return bad(
@@ -121,23 +126,36 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
         );
     }
     if !matches!(file.mode.as_str(), "rate" | "position") {
-        return bad("mode", format!("{:?}: expected `rate` or `position`", file.mode));
+        return bad(
+            "mode",
+            format!("{:?}: expected `rate` or `position`", file.mode),
+        );
     }
     if ReflectionMode::from_name(&file.reflection).is_none() {
         let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
         return bad(
             "reflection",
-            format!("{:?}: expected one of {}", file.reflection, known.join(", ")),
+            format!(
+                "{:?}: expected one of {}",
+                file.reflection,
+                known.join(", ")
+            ),
         );
     }
-    if file.force_gain.is_some_and(|k| !(k.is_finite() && k >= 0.0)) {
+    if file
+        .force_gain
+        .is_some_and(|k| !(k.is_finite() && k >= 0.0))
+    {
         return bad("force_gain", "must be a finite K_f ≥ 0".into());
     }
     if !matches!(file.approach, 1 | 2) {
         return bad("approach", format!("{}: expected 1 or 2", file.approach));
     }
     if !matches!(file.sensors.as_str(), "realistic" | "ideal") {
-        return bad("sensors", format!("{:?}: expected `realistic` or `ideal`", file.sensors));
+        return bad(
+            "sensors",
+            format!("{:?}: expected `realistic` or `ideal`", file.sensors),
+        );
     }
     if let Some(q) = &file.start_joints_deg
         && q.iter().any(|v| !v.is_finite())
@@ -145,15 +163,24 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
         return bad("start_joints_deg", "every angle must be finite".into());
     }
     let e = &file.environment;
-    if e.soil_stiffness_n_per_m.is_some_and(|k| !(k.is_finite() && k > 0.0)) {
-        return bad("environment.soil_stiffness_n_per_m", "must be positive".into());
+    if e.soil_stiffness_n_per_m
+        .is_some_and(|k| !(k.is_finite() && k > 0.0))
+    {
+        return bad(
+            "environment.soil_stiffness_n_per_m",
+            "must be positive".into(),
+        );
     }
     for (i, r) in e.rocks.iter().enumerate() {
         if !(r.radius_m.is_finite() && r.radius_m > 0.0)
             || r.centre_m.iter().any(|v| !v.is_finite())
-            || r.stiffness_n_per_m.is_some_and(|k| !(k.is_finite() && k > 0.0))
+            || r.stiffness_n_per_m
+                .is_some_and(|k| !(k.is_finite() && k > 0.0))
         {
-            return bad(&format!("environment.rocks[{i}]"), "needs a finite centre and a positive radius".into());
+            return bad(
+                &format!("environment.rocks[{i}]"),
+                "needs a finite centre and a positive radius".into(),
+            );
         }
     }
     for (i, t) in e.trees.iter().enumerate() {
@@ -163,15 +190,24 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
             && t.height_m > 0.0
             && t.base_m.iter().all(|v| v.is_finite());
         if !ok {
-            return bad(&format!("environment.trees[{i}]"), "needs a finite base and a positive diameter and height".into());
+            return bad(
+                &format!("environment.trees[{i}]"),
+                "needs a finite base and a positive diameter and height".into(),
+            );
         }
     }
     check_operator(&file.operator).map_err(|(f, r)| (format!("operator.{f}"), r))?;
     for (i, a) in file.actions.iter().enumerate() {
-        if !matches!(a.action.as_str(), "grab" | "release" | "saw_on" | "saw_off" | "enable" | "disable") {
+        if !matches!(
+            a.action.as_str(),
+            "grab" | "release" | "saw_on" | "saw_off" | "enable" | "disable"
+        ) {
             return bad(
                 &format!("actions[{i}].action"),
-                format!("{:?}: expected grab, release, saw_on, saw_off, enable or disable", a.action),
+                format!(
+                    "{:?}: expected grab, release, saw_on, saw_off, enable or disable",
+                    a.action
+                ),
             );
         }
         if !a.t_s.is_finite() {
@@ -194,10 +230,16 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if o.keyframes.is_empty() {
                 return bad("keyframes", "a script needs keyframes");
             }
-            if o.keyframes.windows(2).any(|w| !(w[1].t_s > w[0].t_s)) {
+            if o.keyframes
+                .windows(2)
+                .any(|w| w[1].t_s.partial_cmp(&w[0].t_s) != Some(std::cmp::Ordering::Greater))
+            {
                 return bad("keyframes", "times must increase");
             }
-            if o.keyframes.iter().any(|k| k.force.iter().any(|f| !f.is_finite())) {
+            if o.keyframes
+                .iter()
+                .any(|k| k.force.iter().any(|f| !f.is_finite()))
+            {
                 return bad("keyframes", "forces must be finite");
             }
         }
@@ -210,8 +252,15 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if !(track.starts_with("force:") || track.starts_with("coordinate:")) {
                 return bad("track", "`force:<coordinate>` or `coordinate:<coordinate>`");
             }
-            if o.profile.is_empty() || o.profile.windows(2).any(|w| !(w[1][0] > w[0][0])) {
-                return bad("profile", "a reference [[t_s, value], …] with increasing times");
+            if o.profile.is_empty()
+                || o.profile
+                    .windows(2)
+                    .any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater))
+            {
+                return bad(
+                    "profile",
+                    "a reference [[t_s, value], …] with increasing times",
+                );
             }
             if !o.gain.is_some_and(f64::is_finite) {
                 return bad("gain", "the trainee needs a finite gain");
@@ -219,26 +268,39 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if !o.max_force_n.is_some_and(|f| f.is_finite() && f > 0.0) {
                 return bad("max_force_n", "the trainee needs a positive largest push");
             }
-            if o.delay_s.is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d))) {
+            if o.delay_s
+                .is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d)))
+            {
                 return bad("delay_s", "a delay in [0, 2] s");
             }
-            if o.perception_s.is_some_and(|t| !(t.is_finite() && (0.0..=5.0).contains(&t))) {
+            if o.perception_s
+                .is_some_and(|t| !(t.is_finite() && (0.0..=5.0).contains(&t)))
+            {
                 return bad("perception_s", "a time constant in [0, 5] s");
             }
             if o.tolerance.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
                 return bad("tolerance", "a tolerance ≥ 0");
             }
-            if o.deadband_push_n.is_some_and(|f| !(f.is_finite() && f >= 0.0)) {
+            if o.deadband_push_n
+                .is_some_and(|f| !(f.is_finite() && f >= 0.0))
+            {
                 return bad("deadband_push_n", "a push ≥ 0 N");
             }
         }
         "setpoints" => {
-            if o.steps.iter().any(|s| !(s.t_s.is_finite() && s.delta_deg.is_finite())) {
+            if o.steps
+                .iter()
+                .any(|s| !(s.t_s.is_finite() && s.delta_deg.is_finite()))
+            {
                 return bad("steps", "times and steps must be finite");
             }
         }
         "random" => {
-            if o.amplitude_deg.is_empty() || o.amplitude_deg.iter().any(|a| !(a.is_finite() && *a >= 0.0)) {
+            if o.amplitude_deg.is_empty()
+                || o.amplitude_deg
+                    .iter()
+                    .any(|a| !(a.is_finite() && *a >= 0.0))
+            {
                 return bad("amplitude_deg", "one amplitude ≥ 0 per joint");
             }
             if !o.period_s.is_some_and(|p| p.is_finite() && p > 0.0) {
@@ -259,10 +321,12 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
 fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
     let parts: Vec<&str> = f.channel.split(':').collect();
     let index = |s: &str| {
-        s.parse::<usize>()
-            .ok()
-            .filter(|i| *i < dof)
-            .ok_or_else(|| format!("channel {:?}: joint index {s:?} is not below {dof}", f.channel))
+        s.parse::<usize>().ok().filter(|i| *i < dof).ok_or_else(|| {
+            format!(
+                "channel {:?}: joint index {s:?} is not below {dof}",
+                f.channel
+            )
+        })
     };
     let channel = match parts.as_slice() {
         ["joint", i] => Channel::Joint(index(i)?),
@@ -285,7 +349,11 @@ fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
                 .filter(|a| a.is_finite())
                 .ok_or("a spike needs a finite amplitude")?,
         },
-        other => return Err(format!("kind {other:?}: expected stuck, nan, dropout or spike")),
+        other => {
+            return Err(format!(
+                "kind {other:?}: expected stuck, nan, dropout or spike"
+            ));
+        }
     };
     if !(f.start_s.is_finite() && f.end_s.is_finite() && f.end_s > f.start_s) {
         return Err("needs start_s < end_s".into());
@@ -306,7 +374,10 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
         if machine.links.len() == n {
             Ok(machine.links.clone())
         } else {
-            Err(ScenarioError::Simulation(format!("the machine has {} links, not {n}", machine.links.len())))
+            Err(ScenarioError::Simulation(format!(
+                "the machine has {} links, not {n}",
+                machine.links.len()
+            )))
         }
     };
     match machine.arm {
@@ -317,7 +388,18 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 parameters: ExcavatorGravity::parameters(arm.chain(), &links),
             };
             let names = ["r", "theta", "z", "bucket_angle"];
-            simulate(file, options, &machine, *arm.chain(), arm, arm, &arm, Box::new(model), &names, &names)
+            simulate(
+                file,
+                options,
+                &machine,
+                *arm.chain(),
+                arm,
+                arm,
+                &arm,
+                Box::new(model),
+                &names,
+                &names,
+            )
         }
         Arm::FellerBuncher(arm) => {
             let links: [LinkInertia; 5] = links(5)?.try_into().map_err(|_| shape())?;
@@ -331,9 +413,31 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
             let names = ["r", "theta", "z", "pitch", "roll"];
             if file.approach == 2 {
                 let targets = ["x", "y", "z", "azimuth", "elevation"];
-                simulate(file, options, &machine, *arm.chain(), Approach2(arm), arm, &operator, model, &names, &targets)
+                simulate(
+                    file,
+                    options,
+                    &machine,
+                    *arm.chain(),
+                    Approach2(arm),
+                    arm,
+                    &operator,
+                    model,
+                    &names,
+                    &targets,
+                )
             } else {
-                simulate(file, options, &machine, *arm.chain(), operator, arm, &operator, model, &names, &names)
+                simulate(
+                    file,
+                    options,
+                    &machine,
+                    *arm.chain(),
+                    operator,
+                    arm,
+                    &operator,
+                    model,
+                    &names,
+                    &names,
+                )
             }
         }
     }
@@ -388,12 +492,18 @@ pub(super) fn profile_at(profile: &[[f64; 2]], t: f64) -> f64 {
 }
 
 fn coordinate_index(names: &[&str], name: &str, field: &str) -> Result<usize, ScenarioError> {
-    names.iter().position(|n| *n == name).ok_or_else(|| ScenarioError::Invalid {
-        file: String::new(),
-        location: String::new(),
-        field: field.to_owned(),
-        reason: format!("{name:?} is not a coordinate of this machine ({})", names.join(", ")),
-    })
+    names
+        .iter()
+        .position(|n| *n == name)
+        .ok_or_else(|| ScenarioError::Invalid {
+            file: String::new(),
+            location: String::new(),
+            field: field.to_owned(),
+            reason: format!(
+                "{name:?} is not a coordinate of this machine ({})",
+                names.join(", ")
+            ),
+        })
 }
 
 fn operator<const N: usize>(
@@ -403,7 +513,11 @@ fn operator<const N: usize>(
 ) -> Result<Operator<N>, ScenarioError> {
     Ok(match o.kind.as_str() {
         "script" => Operator::Script(ScriptedHand {
-            keyframes: o.keyframes.iter().map(|k| (k.t_s, k.force, !k.release)).collect(),
+            keyframes: o
+                .keyframes
+                .iter()
+                .map(|k| (k.t_s, k.force, !k.release))
+                .collect(),
         }),
         "trainee" => {
             let axis = JOYSTICK_AXES
@@ -442,7 +556,12 @@ fn operator<const N: usize>(
                     s.joint
                 )));
             }
-            Operator::Setpoints(o.steps.iter().map(|s| (s.t_s, s.joint, s.delta_deg.to_radians())).collect())
+            Operator::Setpoints(
+                o.steps
+                    .iter()
+                    .map(|s| (s.t_s, s.joint, s.delta_deg.to_radians()))
+                    .collect(),
+            )
         }
         _ => {
             if o.amplitude_deg.len() != N {
@@ -456,7 +575,9 @@ fn operator<const N: usize>(
             Operator::Random {
                 amplitude_rad: std::array::from_fn(|j| o.amplitude_deg[j].to_radians()),
                 periods_s: [period, period / 2.7, period / 6.1],
-                phases: std::array::from_fn(|_| std::array::from_fn(|_| std::f64::consts::TAU * rng.uniform())),
+                phases: std::array::from_fn(|_| {
+                    std::array::from_fn(|_| std::f64::consts::TAU * rng.uniform())
+                }),
             }
         }
     })
@@ -522,8 +643,14 @@ fn true_operator_force<const N: usize, A: OperatorJacobian<N>>(
     }
 }
 
-#[allow(clippy::too_many_arguments, reason = "one call site per machine and approach")]
-#[allow(clippy::too_many_lines, reason = "the tick loop reads best in one piece")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "one call site per machine and approach"
+)]
+#[allow(
+    clippy::too_many_lines,
+    reason = "the tick loop reads best in one piece"
+)]
 fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>(
     file: &ScenarioFile,
     options: &RunOptions,
@@ -542,41 +669,68 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let ticks = (file.duration_s * file.control_rate_hz).round() as u64;
     let q0: [f64; N] = match &file.start_joints_deg {
         Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
-            .map_err(|_| ScenarioError::Simulation(format!("start_joints_deg: {} angles for {N} joints", q.len())))?,
+            .map_err(|_| {
+                ScenarioError::Simulation(format!(
+                    "start_joints_deg: {} angles for {N} joints",
+                    q.len()
+                ))
+            })?,
         None => machine.home_rad().try_into().map_err(|_| shape())?,
     };
-    let mut sensors = if file.sensors == "ideal" { Sensors::ideal() } else { Sensors::new(seed) };
+    let mut sensors = if file.sensors == "ideal" {
+        Sensors::ideal()
+    } else {
+        Sensors::new(seed)
+    };
     for f in &file.faults {
-        sensors.faults.push(fault(f, N).map_err(ScenarioError::Simulation)?);
+        sensors
+            .faults
+            .push(fault(f, N).map_err(ScenarioError::Simulation)?);
     }
     let faults = sensors.faults.clone();
     let mut sim = MachineSim::new(machine, chain, q0, environment(file, machine), sensors)
         .map_err(|e| ScenarioError::Simulation(format!("at the start pose: {e}")))?;
-    let reflection = ReflectionMode::from_name(&file.reflection).unwrap_or(ReflectionMode::Stiffness);
-    let mode = if file.mode == "position" { ControlMode::Position } else { ControlMode::Rate };
+    let reflection =
+        ReflectionMode::from_name(&file.reflection).unwrap_or(ReflectionMode::Stiffness);
+    let mode = if file.mode == "position" {
+        ControlMode::Position
+    } else {
+        ControlMode::Rate
+    };
     let config = ControllerConfig {
         mode,
         reflection: [reflection; 6],
         ..ControllerConfig::default()
     };
     let mut controller = Controller::new(machine, task, arm.clone(), model, config, q0)
-        .ok_or_else(|| ScenarioError::Simulation("the controller cannot be built for this machine".into()))?;
+        .ok_or_else(|| {
+            ScenarioError::Simulation("the controller cannot be built for this machine".into())
+        })?;
     if let Some(k_f) = file.force_gain {
         for axis in 0..6 {
             controller.set_force_gain(axis, k_f);
         }
     }
-    let params = MaglevParams::from_description(&machine.joystick)
-        .ok_or_else(|| ScenarioError::Simulation("the machine's joystick has no maglev parameters".into()))?;
+    let params = MaglevParams::from_description(&machine.joystick).ok_or_else(|| {
+        ScenarioError::Simulation("the machine's joystick has no maglev parameters".into())
+    })?;
     let idle = AxisLaw {
         stiffness: 600.0,
         damping: 60.0,
         offset: 0.0,
         detent: None,
     };
-    let mut joystick = MaglevJoystick::new(params, HandModel::default(), MasterCommand { axes: [idle; 6] });
+    let mut joystick = MaglevJoystick::new(
+        params,
+        HandModel::default(),
+        MasterCommand { axes: [idle; 6] },
+    );
     let mut hand = operator::<N>(&file.operator, names, seed)?;
-    let mut actions: Vec<(f64, String)> = file.actions.iter().map(|a| (a.t_s, a.action.clone())).collect();
+    let mut actions: Vec<(f64, String)> = file
+        .actions
+        .iter()
+        .map(|a| (a.t_s, a.action.clone()))
+        .collect();
     actions.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut next_action = 0;
     let mut enabled = true;
@@ -654,7 +808,11 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         let compute_us = compute_started.map_or(0.0, |s| s.elapsed().as_secs_f64() * 1e6);
         if out.flags.force_unavailable != estimate_lost {
             estimate_lost = out.flags.force_unavailable;
-            let kind = if estimate_lost { "estimate_lost" } else { "estimate_restored" };
+            let kind = if estimate_lost {
+                "estimate_lost"
+            } else {
+                "estimate_restored"
+            };
             new_events.push((kind.into(), String::new()));
         }
         if out.flags.uncertified && !uncertified {
@@ -688,7 +846,11 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                     })
                     .sum();
                 let q = q0[j] + wave;
-                if limit.continuous { q } else { q.clamp(limit.min_rad + 0.02, limit.max_rad - 0.02) }
+                if limit.continuous {
+                    q
+                } else {
+                    q.clamp(limit.min_rad + 0.02, limit.max_rad - 0.02)
+                }
             }),
             _ => out.joint_setpoints_rad,
         };
@@ -696,7 +858,10 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             .step(&setpoints, dt)
             .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
         if stepped.tip_over {
-            new_events.push(("tip_over".into(), format!("margin {:.3} m", sim.tip_over().margin_m)));
+            new_events.push((
+                "tip_over".into(),
+                format!("margin {:.3} m", sim.tip_over().margin_m),
+            ));
         }
         if stepped.tip_over_cleared {
             new_events.push(("tip_over_cleared".into(), String::new()));
@@ -706,7 +871,9 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         }
         let q = *sim.joints_rad();
         if q.iter().chain(sim.joint_rates()).any(|v| !v.is_finite()) {
-            return Err(ScenarioError::Simulation(format!("t = {t:.3} s: the state is no longer finite")));
+            return Err(ScenarioError::Simulation(format!(
+                "t = {t:.3} s: the state is no longer finite"
+            )));
         }
         if let Ok(c) = operator_space.task_of(&q) {
             coordinates = c;
@@ -753,9 +920,17 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         trace.push(&row);
         for (kind, detail) in new_events {
             if let Some(r) = &recorder {
-                r.record(Topic::Events, ns(t), &json!({"kind": kind, "detail": detail}))?;
+                r.record(
+                    Topic::Events,
+                    ns(t),
+                    &json!({"kind": kind, "detail": detail}),
+                )?;
             }
-            events.push(EventRecord { t_s: t, kind, detail });
+            events.push(EventRecord {
+                t_s: t,
+                kind,
+                detail,
+            });
         }
         if let Some(r) = &recorder
             && tick % record_every == 0
@@ -763,25 +938,45 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             let at = ns(t + dt);
             let estimate = out.force.as_ref();
             r.record(Topic::Joints, at, &json!({"measured_rad": &joints_measured[..], "true_rad": &q[..], "rate_rad_per_s": &sim.joint_rates()[..]}))?;
-            r.record(Topic::Pressures, at, &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}))?;
+            r.record(
+                Topic::Pressures,
+                at,
+                &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}),
+            )?;
             r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m}))?;
-            r.record(Topic::ContactEstimate, at, &json!({
-                "force": finite_or_null(&force),
-                "coordinates": names,
-                "condition": estimate.map(|e| e.condition).filter(|c| c.is_finite()),
-                "damped": out.flags.force_damped,
-                "saturated": out.flags.force_saturated,
-            }))?;
+            r.record(
+                Topic::ContactEstimate,
+                at,
+                &json!({
+                    "force": finite_or_null(&force),
+                    "coordinates": names,
+                    "condition": estimate.map(|e| e.condition).filter(|c| c.is_finite()),
+                    "damped": out.flags.force_damped,
+                    "saturated": out.flags.force_saturated,
+                }),
+            )?;
             r.record(Topic::ContactTrue, at, &json!({"force_n": [contact.force_n.x, contact.force_n.y, contact.force_n.z], "point_m": [contact.point_m.x, contact.point_m.y, contact.point_m.z], "operator": finite_or_null(&true_force)}))?;
             let state = joystick.state();
-            r.record(Topic::JoystickState, at, &json!({"pose": state.pose, "velocity": state.velocity}))?;
-            r.record(Topic::JoystickStiffness, at, &json!({
-                "stiffness": out.master.axes.map(|a| a.stiffness),
-                "damping": out.master.axes.map(|a| a.damping),
-                "offset": out.master.axes.map(|a| a.offset),
-            }))?;
+            r.record(
+                Topic::JoystickState,
+                at,
+                &json!({"pose": state.pose, "velocity": state.velocity}),
+            )?;
+            r.record(
+                Topic::JoystickStiffness,
+                at,
+                &json!({
+                    "stiffness": out.master.axes.map(|a| a.stiffness),
+                    "damping": out.master.axes.map(|a| a.damping),
+                    "offset": out.master.axes.map(|a| a.offset),
+                }),
+            )?;
             r.record(Topic::ControlCommand, at, &json!({"setpoints_rad": &setpoints[..], "target": &out.target[..], "target_rate": &out.target_rate[..]}))?;
-            r.record(Topic::LoopTiming, at, &json!({"tick": tick, "period_s": dt, "compute_us": compute_us}))?;
+            r.record(
+                Topic::LoopTiming,
+                at,
+                &json!({"tick": tick, "period_s": dt, "compute_us": compute_us}),
+            )?;
         }
     }
     let sim_time_s = ticks as f64 * dt;
@@ -812,7 +1007,12 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         Some(r) => Some(r.finish()?),
         None => None,
     };
-    let mut final_state_bits: Vec<u64> = sim.joints_rad().iter().chain(sim.joint_rates()).map(|v| v.to_bits()).collect();
+    let mut final_state_bits: Vec<u64> = sim
+        .joints_rad()
+        .iter()
+        .chain(sim.joint_rates())
+        .map(|v| v.to_bits())
+        .collect();
     final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
     Ok(RunResult {
         scenario: file.name.clone(),
@@ -857,15 +1057,23 @@ fn identify(
     let (t_s, rows) = trace.window(metric.from_s, metric.to_s);
     let q_rad = rows
         .iter()
-        .map(|r| (0..dof).map(|j| r[trace.column(&format!("measured_joint:{j}")).unwrap_or(0)]).collect())
+        .map(|r| {
+            (0..dof)
+                .map(|j| r[trace.column(&format!("measured_joint:{j}")).unwrap_or(0)])
+                .collect()
+        })
         .collect();
     let pressures_pa = rows
         .iter()
         .map(|r| {
             (0..dof)
                 .map(|j| {
-                    let head = trace.column(&format!("measured_pressure:{j}:head")).unwrap_or(0);
-                    let rod = trace.column(&format!("measured_pressure:{j}:rod")).unwrap_or(0);
+                    let head = trace
+                        .column(&format!("measured_pressure:{j}:head"))
+                        .unwrap_or(0);
+                    let rod = trace
+                        .column(&format!("measured_pressure:{j}:rod"))
+                        .unwrap_or(0);
                     [r[head], r[rod]]
                 })
                 .collect()
@@ -878,7 +1086,10 @@ fn identify(
         pressures_pa,
     };
     let mut out = serde_json::Map::new();
-    for (name, model) in [("static", IdentifyModel::Static), ("dynamic", IdentifyModel::Dynamic)] {
+    for (name, model) in [
+        ("static", IdentifyModel::Static),
+        ("dynamic", IdentifyModel::Dynamic),
+    ] {
         // Samples at 100 Hz; derivatives over ±50 ms, as from a recording.
         let options = IdentifyOptions {
             model,
@@ -886,8 +1097,9 @@ fn identify(
             derivative_window: ((0.05 * rate_hz).round() as usize).max(2),
             ..IdentifyOptions::default()
         };
-        let value = crate::identify::identify(machine, &samples, &options)
-            .map_err(|f| ScenarioError::Simulation(format!("identification ({name}): {}", f.message)))?;
+        let value = crate::identify::identify(machine, &samples, &options).map_err(|f| {
+            ScenarioError::Simulation(format!("identification ({name}): {}", f.message))
+        })?;
         out.insert(name.into(), value);
     }
     Ok(Value::Object(out))

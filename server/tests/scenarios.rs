@@ -1,0 +1,350 @@
+//! Every built-in scenario runs and meets its physical bounds; the thesis's comparisons hold
+//! between scenarios (reflection beats the screen alone, stiffness feedback stays stable where
+//! direct force feedback oscillates, the identified dynamic model explains free motion that
+//! the static one cannot); runs are bit-identical for a seed in one process and across
+//! processes; MCAP recordings read back and feed `hydrotwin identify`; bad scenarios are
+//! clear errors.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use hydrotwin::record::{Topic, read};
+use hydrotwin::scenario::{self, BUILTIN, RunOptions, RunResult};
+use serde_json::Value;
+use std::process::Command;
+
+fn run(name: &str) -> RunResult {
+    let s = scenario::load(name).unwrap();
+    scenario::run(&s, &RunOptions::default()).unwrap()
+}
+
+fn metric(r: &RunResult, name: &str) -> f64 {
+    r.metrics
+        .iter()
+        .find(|m| m.name == name)
+        .unwrap_or_else(|| panic!("{}: no metric {name}", r.scenario))
+        .value
+}
+
+fn cli(args: &[&str]) -> (i32, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8(out.stdout).unwrap(),
+    )
+}
+
+fn temp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("hydrotwin-scenario-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn every_builtin_scenario_meets_its_bounds_and_the_thesis_comparisons_hold() {
+    let mut results = std::collections::BTreeMap::new();
+    for (name, _) in BUILTIN {
+        let r = run(name);
+        for m in &r.metrics {
+            assert!(
+                m.passed,
+                "{name}: {} = {} outside [{:?}, {:?}]",
+                m.name, m.value, m.min, m.max
+            );
+        }
+        assert!(!r.metrics.is_empty(), "{name} measures something");
+        results.insert(name, r);
+    }
+    let rms = |n: &str| metric(&results[n], "force_error_rms_n");
+    // Figs 6.53 / 6.54: without reflection the force is far harder to track.
+    assert!(
+        rms("rock-tracking-visual") > 2.0 * rms("rock-tracking-reflection"),
+        "visual {} vs reflection {}",
+        rms("rock-tracking-visual"),
+        rms("rock-tracking-reflection")
+    );
+    // The same operator and task: direct force feedback at a high K_f oscillates, stiffness
+    // feedback does not.
+    let spread = |n: &str| metric(&results[n], "force_spread_n");
+    assert!(spread("rate-force-instability") > 10.0 * spread("rate-force-stiffness"));
+    // Position control oscillates on the slow machine; rate control does not.
+    let reversals = |n: &str| metric(&results[n], "height_reversals");
+    assert!(reversals("slow-machine-position") >= 3.0 * reversals("slow-machine-rate"));
+    // The identified full model leaves far less of the free-motion torque unexplained.
+    let id = &results["identification"];
+    assert!(
+        metric(id, "dynamic_free_torque_rms_nm") < 0.6 * metric(id, "static_free_torque_rms_nm")
+    );
+    // In static contact the estimate agrees with the true contact within a few per cent.
+    let ground = &results["ground-force-stiffness"];
+    assert!(
+        metric(ground, "estimate_error_in_contact_rms_n")
+            < 0.05 * metric(ground, "second_hold_mean_n").abs()
+    );
+    // Tree cutting: the machine never came near tipping; rock tracking without reflection
+    // did.
+    assert!(metric(&results["tree-cutting"], "tip_over_margin_m") > 0.0);
+    assert!(metric(&results["rock-tracking-visual"], "tip_overs") >= 1.0);
+}
+
+#[test]
+fn a_seed_gives_the_same_bits_in_one_process_and_another_seed_differs() {
+    let a = run("ground-force-stiffness");
+    let b = run("ground-force-stiffness");
+    assert_eq!(a.final_state_bits, b.final_state_bits);
+    let values =
+        |r: &RunResult| -> Vec<u64> { r.metrics.iter().map(|m| m.value.to_bits()).collect() };
+    assert_eq!(values(&a), values(&b));
+    assert_eq!(a.events, b.events);
+    let s = scenario::load("ground-force-stiffness").unwrap();
+    let other = scenario::run(
+        &s,
+        &RunOptions {
+            seed: Some(2),
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    assert_ne!(
+        other.final_state_bits, a.final_state_bits,
+        "the seed drives the sensor noise"
+    );
+    assert!(
+        other.passed(),
+        "the bounds hold for another seed: {:?}",
+        other.metrics
+    );
+}
+
+#[test]
+fn a_seed_gives_the_same_bits_across_processes() {
+    let (code_a, a) = cli(&["sim", "run", "--scenario", "step-boom", "--json"]);
+    let (code_b, b) = cli(&["sim", "run", "--scenario", "step-boom", "--json"]);
+    assert_eq!((code_a, code_b), (0, 0), "{a}");
+    let a: Value = serde_json::from_str(&a).unwrap();
+    let b: Value = serde_json::from_str(&b).unwrap();
+    assert_eq!(a["final_state_bits"], b["final_state_bits"]);
+    assert_eq!(a["final_state_bits"].as_array().unwrap().len(), 5 * 4);
+    assert_eq!(a["metrics"], b["metrics"]);
+    assert_eq!(a["events"], b["events"]);
+    for key in [
+        "scenario",
+        "sim_time_s",
+        "wall_time_s",
+        "real_time_factor",
+        "metrics",
+        "events",
+    ] {
+        assert!(a.get(key).is_some(), "the output has {key}");
+    }
+    assert_eq!(a["sim_time_s"], 6.0);
+}
+
+#[test]
+fn a_recorded_run_reads_back_and_identifies() {
+    let path = temp("identification.mcap");
+    let (code, out) = cli(&[
+        "sim",
+        "run",
+        "--scenario",
+        "identification",
+        "--out",
+        path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let printed: Value = serde_json::from_str(&out).unwrap();
+    let recording = read(&path).unwrap();
+    assert!(!recording.truncated);
+    // 120 s at 100 Hz on each state topic.
+    for topic in [
+        Topic::Joints,
+        Topic::Pressures,
+        Topic::Tip,
+        Topic::ContactEstimate,
+        Topic::ContactTrue,
+        Topic::JoystickState,
+        Topic::JoystickStiffness,
+        Topic::ControlCommand,
+        Topic::LoopTiming,
+    ] {
+        assert_eq!(recording.topic(topic).count(), 12_000, "{}", topic.name());
+    }
+    assert_eq!(recording.topic(Topic::ControlMode).count(), 1);
+    assert_eq!(
+        printed["recorded"]["messages"].as_u64().unwrap(),
+        recording.messages.len() as u64
+    );
+    assert_eq!(printed["recorded"]["dropped"], 0);
+    let joints: Vec<_> = recording.topic(Topic::Joints).collect();
+    assert!(
+        joints
+            .windows(2)
+            .all(|w| w[1].log_time_ns > w[0].log_time_ns)
+    );
+    let last = joints.last().unwrap();
+    assert_eq!(last.log_time_ns, 119_990_000_000 + 2_000_000);
+    assert_eq!(last.message["true_rad"].as_array().unwrap().len(), 4);
+
+    let identify = |model: &str| -> Value {
+        let (code, out) = cli(&[
+            "identify",
+            "--machine",
+            "excavator-cat215",
+            "--input",
+            path.to_str().unwrap(),
+            "--model",
+            model,
+        ]);
+        assert_eq!(code, 0, "{out}");
+        serde_json::from_str(&out).unwrap()
+    };
+    let norm = |v: &Value| -> f64 {
+        v["fit"]["torque_error_rms_nm"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap().powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let (fixed, dynamic) = (identify("static"), identify("dynamic"));
+    assert_eq!(fixed["samples"]["lines"], 12_000);
+    assert!(
+        norm(&dynamic) < 0.6 * norm(&fixed),
+        "{} vs {}",
+        norm(&dynamic),
+        norm(&fixed)
+    );
+    let estimate = fixed["parameters"]["estimate"].as_array().unwrap();
+    let nominal = fixed["parameters"]["description"].as_array().unwrap();
+    let scale = nominal
+        .iter()
+        .map(|p| p.as_f64().unwrap().abs())
+        .fold(0.0, f64::max);
+    for (e, n) in estimate.iter().zip(nominal) {
+        let error = (e.as_f64().unwrap() - n.as_f64().unwrap()).abs() / scale;
+        assert!(error < 0.1, "static parameter {e} vs {n}");
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn tree_cutting_records_its_events_and_contact() {
+    let path = temp("tree.mcap");
+    let s = scenario::load("tree-cutting").unwrap();
+    let r = scenario::run(
+        &s,
+        &RunOptions {
+            out: Some(path.clone()),
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    let recording = read(&path).unwrap();
+    let kinds: Vec<String> = recording
+        .topic(Topic::Events)
+        .map(|m| m.message["kind"].as_str().unwrap().to_owned())
+        .collect();
+    let order: Vec<&str> = kinds
+        .iter()
+        .map(String::as_str)
+        .filter(|k| matches!(*k, "grabbed" | "cut" | "bunched"))
+        .collect();
+    assert_eq!(order, ["grabbed", "cut", "bunched"]);
+    assert_eq!(kinds.len(), r.events.len());
+    // While the tree is carried, the true contact is its weight.
+    let carried = recording
+        .topic(Topic::ContactTrue)
+        .find(|m| m.log_time_ns == 8_001_000_000)
+        .unwrap();
+    let weight = 0.5 * 900.0 * std::f64::consts::PI * 0.175f64.powi(2) * 15.0 * 9.806_65;
+    let fz = carried.message["force_n"][2].as_f64().unwrap();
+    assert!((fz + weight).abs() < 1.0, "{fz} vs −{weight}");
+    std::fs::remove_file(&path).unwrap();
+}
+
+#[test]
+fn sim_list_names_every_scenario() {
+    let (code, out) = cli(&["sim", "list", "--json"]);
+    assert_eq!(code, 0);
+    let list: Value = serde_json::from_str(&out).unwrap();
+    let names: Vec<&str> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, BUILTIN.map(|(n, _)| n));
+    assert!(
+        list.as_array()
+            .unwrap()
+            .iter()
+            .all(|s| !s["reproduces"].as_str().unwrap().is_empty())
+    );
+}
+
+#[test]
+fn bad_scenarios_are_clear_errors() {
+    let (code, out) = cli(&["sim", "run", "--scenario", "no-such-scenario", "--json"]);
+    assert_eq!(code, 1);
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["error"]["kind"], "scenario");
+    assert!(v["error"]["message"].as_str().unwrap().contains("line-up"));
+
+    let base = BUILTIN[0].1;
+    let cases = [
+        (
+            base.replace("duration_s = 5.0", "duration_s = -1.0"),
+            "duration_s",
+        ),
+        (
+            base.replace("kind = \"travel\"", "kind = \"speed\""),
+            "metrics[0]",
+        ),
+        (
+            base.replace("mode = \"rate\"", "mode = \"velocity\""),
+            "mode",
+        ),
+        (format!("{base}\nunknown_key = 1\n"), "unknown_key"),
+        (
+            base.replace("duration_s = 5.0", "duration_s = \"long\""),
+            "line 5",
+        ),
+        (
+            base.replace(
+                "[operator]\nkind = \"script\"",
+                "[operator]\nkind = \"puppet\"",
+            ),
+            "operator.kind",
+        ),
+    ];
+    for (i, (text, expected)) in cases.iter().enumerate() {
+        let path = temp(&format!("bad-{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let (code, out) = cli(&["sim", "run", "--scenario", path.to_str().unwrap(), "--json"]);
+        assert_eq!(code, 1, "case {i}: {out}");
+        let v: Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["error"]["kind"], "scenario_file", "case {i}: {out}");
+        let message = v["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains(expected),
+            "case {i}: {message:?} names {expected:?}"
+        );
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    // A metric out of its bounds: exit 4, the result still printed.
+    let path = temp("strict.toml");
+    std::fs::write(&path, base.replace("max = 0.04", "max = 0.0001")).unwrap();
+    let (code, out) = cli(&["sim", "run", "--scenario", path.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 4, "{out}");
+    let v: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["passed"], false);
+    assert_eq!(v["metrics"]["deviation_from_line_m"]["passed"], false);
+    std::fs::remove_file(&path).unwrap();
+}
