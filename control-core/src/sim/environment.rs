@@ -117,6 +117,11 @@ impl Environment {
         }
     }
 
+    /// Nothing to touch: no ground, rocks or trees.
+    pub fn is_empty(&self) -> bool {
+        self.ground.is_none() && self.rocks.is_empty() && self.trees.is_empty()
+    }
+
     /// The force of the environment on the tool at `tool_m` moving at `velocity_m_per_s`, N.
     pub fn contact_force(
         &self,

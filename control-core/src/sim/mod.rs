@@ -2,8 +2,9 @@
 //! their valves, the machine's joint set-point servos, the environment, sensors with faults,
 //! and the tip-over margin. Pure and deterministic for a seed.
 //!
-//! One call to [`MachineSim::step`] covers a control period: the mass matrix and the bias
-//! forces `c(q, q̇) = C·q̇ + g` come from recursive Newton–Euler once per period; substeps of
+//! One call to [`MachineSim::step`] covers a control period: the bias forces
+//! `c(q, q̇) = C·q̇ + g` come from recursive Newton–Euler once per period, the mass matrix
+//! whenever a joint has moved 2 mrad since it was last computed; substeps of
 //! at most 0.5 ms then integrate servos, spools, chamber pressures, contact and the arm
 //! (semi-implicit Euler, linearly implicit pressures).
 
@@ -32,6 +33,9 @@ use nalgebra::{Point3, SMatrix, SVector, Vector3};
 
 /// Longest integration substep, s.
 pub const MAX_SUBSTEP_S: f64 = 5e-4;
+/// M(q)⁻¹ is recomputed once a joint has moved this far since the last time, rad (M changes
+/// by well under 1 % over it).
+const MASS_MATRIX_TOLERANCE_RAD: f64 = 2e-3;
 /// Time constant of the low-pass whose excess the servo's pressure feedback acts on, s.
 const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
 
@@ -92,6 +96,9 @@ pub struct MachineSim<const N: usize> {
     /// Low-passed load pressure per joint (the servo's pressure feedback is what is above it).
     load_pressure_lowpass_pa: [f64; N],
     time_s: f64,
+    /// M(q)⁻¹ and the joints it was computed at.
+    mass_inverse: Option<SMatrix<f64, N, N>>,
+    mass_q: [f64; N],
     contact: ContactWrench,
     tipping: bool,
     margin: TipOver,
@@ -144,6 +151,8 @@ impl<const N: usize> MachineSim<N> {
             previous_setpoints: q_rad,
             load_pressure_lowpass_pa: [0.0; N],
             time_s: 0.0,
+            mass_inverse: None,
+            mass_q: q_rad,
             contact: ContactWrench::default(),
             tipping: false,
             margin: TipOver {
@@ -234,23 +243,19 @@ impl<const N: usize> MachineSim<N> {
             (setpoints_rad[j] - self.previous_setpoints[j]) / dt_s / self.max_rates[j].max(1e-9)
         });
         self.previous_setpoints = *setpoints_rad;
-        // Once per period: M(q) by unit accelerations, and its inverse.
-        let motion = JointMotion {
-            q_rad: self.q,
-            qd_rad_per_s: [0.0; N],
-            qdd_rad_per_s2: [0.0; N],
-        };
-        let gravity = self.body.torques(&motion);
-        let mut mass = SMatrix::<f64, N, N>::zeros();
-        for k in 0..N {
-            let mut unit = motion;
-            unit.qdd_rad_per_s2[k] = 1.0;
-            let column = self.body.torques(&unit);
-            for j in 0..N {
-                mass[(j, k)] = column[j] - gravity[j];
-            }
+        // M(q)⁻¹ by unit accelerations, refreshed when a joint has moved by more than
+        // MASS_MATRIX_TOLERANCE_RAD since it was last computed.
+        if self.mass_inverse.is_none()
+            || self
+                .q
+                .iter()
+                .zip(&self.mass_q)
+                .any(|(q, at)| (q - at).abs() > MASS_MATRIX_TOLERANCE_RAD)
+        {
+            self.mass_inverse = Some(self.mass_inverse_at(&self.q)?);
+            self.mass_q = self.q;
         }
-        let inverse = mass.try_inverse().ok_or(SimError::Singular)?;
+        let inverse = self.mass_inverse.ok_or(SimError::Singular)?;
         let bias = SVector::<f64, N>::from(self.body.torques(&JointMotion {
             q_rad: self.q,
             qd_rad_per_s: self.qd,
@@ -269,17 +274,20 @@ impl<const N: usize> MachineSim<N> {
                 torque[j] += out.joint_torque_nm;
                 ratios[j] = out.ratio;
             }
-            // Contact at the tool, mapped to the joints through the geometric Jacobian.
-            let tool = self.tool_point();
-            let jacobian = self.chain.jacobian(&self.q, &Vector3::zeros());
-            let linear = jacobian.fixed_rows::<3>(0);
-            let velocity = linear * SVector::<f64, N>::from(self.qd);
-            let force = self.environment.contact_force(&tool, &velocity);
-            torque += linear.transpose() * force;
-            self.contact = ContactWrench {
-                force_n: force,
-                point_m: tool,
-            };
+            // Contact at the tool, mapped to the joints through the geometric Jacobian (an
+            // empty world has none).
+            if !self.environment.is_empty() {
+                let tool = self.tool_point();
+                let jacobian = self.chain.jacobian(&self.q, &Vector3::zeros());
+                let linear = jacobian.fixed_rows::<3>(0);
+                let velocity = linear * SVector::<f64, N>::from(self.qd);
+                let force = self.environment.contact_force(&tool, &velocity);
+                torque += linear.transpose() * force;
+                self.contact = ContactWrench {
+                    force_n: force,
+                    point_m: tool,
+                };
+            }
             let qdd = inverse * torque;
             for j in 0..N {
                 let direction = self.actuators[j].direction(self.q[j]);
@@ -305,12 +313,32 @@ impl<const N: usize> MachineSim<N> {
             }
             self.time_s += h;
         }
+        if self.environment.is_empty() {
+            self.contact.point_m = self.tool_point();
+        }
         self.margin = self.tip_over_now();
         let tipping = self.margin.margin_m < 0.0;
         events.tip_over = tipping && !self.tipping;
         events.tip_over_cleared = !tipping && self.tipping;
         self.tipping = tipping;
         Ok(events)
+    }
+
+    /// `M(q)⁻¹`, M by recursive Newton–Euler with unit accelerations: column k is
+    /// `τ(q, 0, e_k) − g(q)`.
+    fn mass_inverse_at(&self, q: &[f64; N]) -> Result<SMatrix<f64, N, N>, SimError> {
+        let motion = JointMotion::at_rest(*q);
+        let gravity = self.body.torques(&motion);
+        let mut mass = SMatrix::<f64, N, N>::zeros();
+        for k in 0..N {
+            let mut unit = motion;
+            unit.qdd_rad_per_s2[k] = 1.0;
+            let column = self.body.torques(&unit);
+            for j in 0..N {
+                mass[(j, k)] = column[j] - gravity[j];
+            }
+        }
+        mass.try_inverse().ok_or(SimError::Singular)
     }
 
     /// Closes the grab arms at the head.

@@ -879,7 +879,11 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             coordinates = c;
         }
         let contact = *sim.contact();
-        let true_force = true_operator_force(&chain, &arm, &q, &contact.force_n);
+        let true_force = if contact.force_n == Vector3::zeros() {
+            [0.0; N]
+        } else {
+            true_operator_force(&chain, &arm, &q, &contact.force_n)
+        };
         joystick.command(&out.master);
         let hand_input = match &mut hand {
             Operator::Script(script) => script.at(t),

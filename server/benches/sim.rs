@@ -1,0 +1,128 @@
+//! Simulation speed and recording throughput.
+//!
+//! * Real-time factor of the excavator with the controller at 1 kHz (target ≥ 200×): the
+//!   `line-up` scenario (5 simulated seconds of arm dynamics, hydraulics, sensors, joystick
+//!   and controller) beside the same seconds of the simulated machine alone holding its
+//!   set-points, so the controller's share shows.
+//! * Recorder throughput: 20 000 `/machine/joints` messages through [`Recorder`] (JSON
+//!   encoding, bounded queue, writer thread, zstd chunks) beside the raw `mcap` writer with
+//!   the same chunking and compression fed pre-encoded payloads.
+//!
+//! `cargo bench -p hydrotwin --bench sim`
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "bench code: a panic is the failure report"
+)]
+
+use control_core::machine::Arm;
+use control_core::sim::{Environment, MachineSim, Sensors};
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use hydrotwin::record::{Recorder, Topic};
+use hydrotwin::scenario::{self, RunOptions};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::hint::black_box;
+
+fn real_time_factor(c: &mut Criterion) {
+    let line_up = scenario::load("line-up").unwrap();
+    let simulated_s = line_up.file.duration_s;
+    // One run outside criterion for the factor itself.
+    let r = scenario::run(&line_up, &RunOptions::default()).unwrap();
+    println!(
+        "line-up: {simulated_s} s simulated in {:.4} s: real-time factor {:.0}×",
+        r.wall_time_s,
+        simulated_s / r.wall_time_s
+    );
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let mut group = c.benchmark_group("excavator_5_s_at_1_kHz");
+    group.sample_size(20);
+    group.bench_function("scenario_with_controller", |b| {
+        b.iter(|| black_box(scenario::run(&line_up, &RunOptions::default()).unwrap()));
+    });
+    group.bench_function("machine_alone_baseline", |b| {
+        b.iter(|| {
+            let mut sim = MachineSim::new(
+                &machine,
+                *arm.chain(),
+                q0,
+                Environment::empty(0.1),
+                Sensors::new(1),
+            )
+            .unwrap();
+            for _ in 0..5000 {
+                black_box(sim.measure());
+                sim.step(&q0, 1e-3).unwrap();
+            }
+            black_box(*sim.joints_rad())
+        });
+    });
+    group.finish();
+}
+
+const MESSAGES: u64 = 20_000;
+
+fn message(k: u64) -> serde_json::Value {
+    let x = k as f64 * 1e-3;
+    json!({"measured_rad": [x.sin(), 0.4 + 0.1 * x.cos(), -1.7, -0.7], "true_rad": [x.sin(), 0.4, -1.7, -0.7], "rate_rad_per_s": [x.cos(), 0.0, 0.0, 0.0]})
+}
+
+fn recorder_throughput(c: &mut Criterion) {
+    let dir = std::env::temp_dir();
+    let path = dir.join(format!("hydrotwin-bench-{}.mcap", std::process::id()));
+    let payloads: Vec<Vec<u8>> = (0..MESSAGES)
+        .map(|k| serde_json::to_vec(&message(k)).unwrap())
+        .collect();
+    let mut group = c.benchmark_group("record_20k_joint_messages");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(MESSAGES));
+    group.bench_function("recorder", |b| {
+        b.iter(|| {
+            let recorder = Recorder::create(&path, 4096).unwrap();
+            for k in 0..MESSAGES {
+                recorder
+                    .record(Topic::Joints, k * 10_000_000, &message(k))
+                    .unwrap();
+            }
+            black_box(recorder.finish().unwrap())
+        });
+    });
+    group.bench_function("raw_mcap_writer_baseline", |b| {
+        b.iter(|| {
+            let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+            let mut writer = mcap::WriteOptions::new()
+                .compression(Some(mcap::Compression::Zstd))
+                .chunk_size(Some(512 * 1024))
+                .profile("")
+                .create(file)
+                .unwrap();
+            let schema = serde_json::to_vec(&Topic::Joints.schema()).unwrap();
+            let schema_id = writer
+                .add_schema(Topic::Joints.name(), "jsonschema", &schema)
+                .unwrap();
+            let channel = writer
+                .add_channel(schema_id, Topic::Joints.name(), "json", &BTreeMap::new())
+                .unwrap();
+            for (k, payload) in payloads.iter().enumerate() {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: k as u32,
+                    log_time: k as u64 * 10_000_000,
+                    publish_time: k as u64 * 10_000_000,
+                };
+                writer.write_to_known_channel(&header, payload).unwrap();
+            }
+            writer.finish().unwrap();
+        });
+    });
+    group.finish();
+    let _ = std::fs::remove_file(&path);
+}
+
+criterion_group!(benches, real_time_factor, recorder_throughput);
+criterion_main!(benches);
