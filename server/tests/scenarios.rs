@@ -348,3 +348,64 @@ fn bad_scenarios_are_clear_errors() {
     assert_eq!(v["metrics"]["deviation_from_line_m"]["passed"], false);
     std::fs::remove_file(&path).unwrap();
 }
+
+#[test]
+fn injected_faults_are_events_and_the_controller_rides_them_out() {
+    let text = format!(
+        "{}\n{}",
+        BUILTIN
+            .iter()
+            .find(|(n, _)| *n == "ground-force-stiffness")
+            .unwrap()
+            .1
+            .replace("name = \"ground-force-stiffness\"", "name = \"faulted\""),
+        r#"
+[[faults]]
+channel = "pressure:1:head"
+kind = "nan"
+start_s = 10.0
+end_s = 10.5
+
+[[faults]]
+channel = "joint:2"
+kind = "stuck"
+start_s = 12.0
+end_s = 12.2
+"#
+    );
+    let s = scenario::parse("faulted.toml", &text).unwrap();
+    let r = scenario::run(&s, &RunOptions::default()).unwrap();
+    let at = |kind: &str| -> Vec<f64> {
+        r.events
+            .iter()
+            .filter(|e| e.kind == kind)
+            .map(|e| e.t_s)
+            .collect()
+    };
+    assert_eq!(at("fault_start").len(), 2);
+    assert_eq!(at("fault_end").len(), 2);
+    // A NaN pressure leaves no estimate while it lasts; the last one is held.
+    let lost = at("estimate_lost");
+    let restored = at("estimate_restored");
+    assert!(lost.iter().any(|t| (*t - 10.0).abs() < 0.002), "{lost:?}");
+    assert!(
+        restored.iter().any(|t| (*t - 10.5).abs() < 0.002),
+        "{restored:?}"
+    );
+    // The hold survives both faults.
+    assert!(
+        metric(&r, "force_spread_in_hold_n") < 5000.0,
+        "{}",
+        metric(&r, "force_spread_in_hold_n")
+    );
+    assert!(metric(&r, "second_hold_mean_n") < -20_000.0);
+    // A bad fault entry is an error naming it.
+    let bad = text.replace("kind = \"stuck\"", "kind = \"melted\"");
+    let error = scenario::parse("faulted.toml", &bad)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        error.contains("faults[1]") && error.contains("melted"),
+        "{error}"
+    );
+}
