@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod identify;
+pub mod input;
 pub mod machines;
 pub mod record;
 pub mod scenario;

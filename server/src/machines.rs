@@ -1,6 +1,7 @@
 //! Machine descriptions: the built-in files under `assets/machines/` (embedded in the
 //! binary) or any TOML file, parsed, checked and converted to SI once.
 
+use crate::input::{FileError, parse_toml};
 use control_core::description::MachineFile;
 use control_core::machine::Machine;
 use std::path::Path;
@@ -35,17 +36,8 @@ pub enum MachineLoadError {
         reason: String,
     },
     /// The file was read but a field is wrong.
-    #[error("{file}: {location}field `{field}`: {reason}")]
-    Invalid {
-        /// The file, as named by the caller.
-        file: String,
-        /// `line N: ` when known, else empty.
-        location: String,
-        /// Path of the field, e.g. `joints[2].min_deg` (`(document)` for syntax errors).
-        field: String,
-        /// What is wrong.
-        reason: String,
-    },
+    #[error(transparent)]
+    Invalid(#[from] FileError),
 }
 
 /// Loads a built-in machine by ID, or a TOML file by path.
@@ -65,38 +57,15 @@ pub fn load(spec: &str) -> Result<Machine, MachineLoadError> {
 
 /// Parses, checks and converts one machine file; `file` names it in errors.
 pub fn parse(file: &str, text: &str) -> Result<Machine, MachineLoadError> {
-    let invalid = |span: Option<std::ops::Range<usize>>, field: String, reason: String| {
-        let location = span
-            .map(|s| format!("line {}: ", line_of(text, s.start)))
-            .unwrap_or_default();
-        MachineLoadError::Invalid {
-            file: file.to_owned(),
-            location,
-            field,
-            reason,
-        }
-    };
-    let deserializer = toml::Deserializer::parse(text)
-        .map_err(|e| invalid(e.span(), "(document)".into(), e.message().trim().to_owned()))?;
-    let machine_file: MachineFile =
-        serde_path_to_error::deserialize(deserializer).map_err(|e| {
-            let field = e.path().to_string();
-            let inner = e.into_inner();
-            invalid(inner.span(), field, inner.message().trim().to_owned())
-        })?;
+    let machine_file: MachineFile = parse_toml(file, text)?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        invalid(e.span(), "(document)".into(), e.message().trim().to_owned())
+        FileError::new(file, text, e.span(), "(document)", e.message().trim())
     })?;
     check_assumed(&toml::Value::Table(table), "")
-        .map_err(|(field, reason)| invalid(None, field, reason))?;
-    machine_file
+        .map_err(|(field, reason)| FileError::new(file, text, None, field, reason))?;
+    Ok(machine_file
         .into_machine()
-        .map_err(|e| invalid(None, e.field, e.reason))
-}
-
-/// 1-based line of byte offset `at`.
-fn line_of(text: &str, at: usize) -> usize {
-    text.get(..at).map_or(0, |head| head.matches('\n').count()) + 1
+        .map_err(|e| FileError::new(file, text, None, e.field, e.reason))?)
 }
 
 /// Every `assumed = [...]` entry must name a field of the table it sits in (dotted paths

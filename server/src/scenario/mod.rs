@@ -10,6 +10,7 @@ pub use file::{BUILTIN, ScenarioFile};
 pub use metrics::MetricResult;
 pub use run::{EventRecord, RunOptions, RunResult, run};
 
+use crate::input::{FileError, parse_toml};
 use crate::machines;
 use control_core::machine::Machine;
 use std::path::Path;
@@ -30,17 +31,8 @@ pub enum ScenarioError {
         reason: String,
     },
     /// The file is not a valid scenario.
-    #[error("{file}: {location}field `{field}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: String,
-        /// `line N: ` when known.
-        location: String,
-        /// The field.
-        field: String,
-        /// Why.
-        reason: String,
-    },
+    #[error(transparent)]
+    Invalid(#[from] FileError),
     /// Its machine cannot be loaded.
     #[error(transparent)]
     Machine(#[from] machines::MachineLoadError),
@@ -85,30 +77,9 @@ pub fn load(spec: &str) -> Result<Scenario, ScenarioError> {
 
 /// Parses and checks one scenario file; `file` names it in errors.
 pub fn parse(file: &str, text: &str) -> Result<Scenario, ScenarioError> {
-    let invalid = |span: Option<std::ops::Range<usize>>, field: String, reason: String| {
-        let location = span
-            .map(|s| {
-                format!(
-                    "line {}: ",
-                    text.get(..s.start).map_or(0, |h| h.matches('\n').count()) + 1
-                )
-            })
-            .unwrap_or_default();
-        ScenarioError::Invalid {
-            file: file.to_owned(),
-            location,
-            field,
-            reason,
-        }
-    };
-    let deserializer = toml::Deserializer::parse(text)
-        .map_err(|e| invalid(e.span(), "(document)".into(), e.message().trim().to_owned()))?;
-    let parsed: ScenarioFile = serde_path_to_error::deserialize(deserializer).map_err(|e| {
-        let field = e.path().to_string();
-        let inner = e.into_inner();
-        invalid(inner.span(), field, inner.message().trim().to_owned())
-    })?;
-    run::check(&parsed).map_err(|(field, reason)| invalid(None, field, reason))?;
+    let parsed: ScenarioFile = parse_toml(file, text)?;
+    run::check(&parsed)
+        .map_err(|(field, reason)| FileError::new(file, text, None, field, reason))?;
     Ok(Scenario {
         file: parsed,
         origin: file.to_owned(),

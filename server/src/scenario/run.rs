@@ -15,6 +15,7 @@ use super::file::{FaultFile, MetricFile, OperatorFile, ScenarioFile};
 use super::metrics::{self, MetricResult, Trace};
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyModel, IdentifyOptions, Samples};
+use crate::input::FileError;
 use crate::record::{RecordSummary, Recorder, Topic};
 use control_core::analysis::HandModel;
 use control_core::controller::{
@@ -491,25 +492,27 @@ pub(super) fn profile_at(profile: &[[f64; 2]], t: f64) -> f64 {
     profile.last().map_or(0.0, |p| p[1])
 }
 
-fn coordinate_index(names: &[&str], name: &str, field: &str) -> Result<usize, ScenarioError> {
-    names
-        .iter()
-        .position(|n| *n == name)
-        .ok_or_else(|| ScenarioError::Invalid {
-            file: String::new(),
-            location: String::new(),
-            field: field.to_owned(),
-            reason: format!(
-                "{name:?} is not a coordinate of this machine ({})",
-                names.join(", ")
-            ),
-        })
+/// The index of coordinate `name`; an error names the scenario and `field`.
+fn coordinate_index(
+    names: &[&str],
+    name: &str,
+    field: &str,
+    scenario: &str,
+) -> Result<usize, ScenarioError> {
+    names.iter().position(|n| *n == name).ok_or_else(|| {
+        let reason = format!(
+            "{name:?} is not a coordinate of this machine ({})",
+            names.join(", ")
+        );
+        FileError::new(scenario, "", None, field, reason).into()
+    })
 }
 
 fn operator<const N: usize>(
     o: &OperatorFile,
     names: &[&str],
     seed: u64,
+    scenario: &str,
 ) -> Result<Operator<N>, ScenarioError> {
     Ok(match o.kind.as_str() {
         "script" => Operator::Script(ScriptedHand {
@@ -526,10 +529,10 @@ fn operator<const N: usize>(
                 .unwrap_or(0);
             let track = o.track.as_deref().unwrap_or_default();
             let tracked = if let Some(name) = track.strip_prefix("force:") {
-                Tracked::Force(coordinate_index(names, name, "operator.track")?)
+                Tracked::Force(coordinate_index(names, name, "operator.track", scenario)?)
             } else {
                 let name = track.strip_prefix("coordinate:").unwrap_or(track);
-                Tracked::Coordinate(coordinate_index(names, name, "operator.track")?)
+                Tracked::Coordinate(coordinate_index(names, name, "operator.track", scenario)?)
             };
             let mut trainee = Trainee::new(
                 axis,
@@ -725,7 +728,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         HandModel::default(),
         MasterCommand { axes: [idle; 6] },
     );
-    let mut hand = operator::<N>(&file.operator, names, seed)?;
+    let mut hand = operator::<N>(&file.operator, names, seed, &file.name)?;
     let mut actions: Vec<(f64, String)> = file
         .actions
         .iter()
@@ -995,11 +998,14 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         } else {
             metrics::evaluate(m, &trace, &events, sim_time_s)
         };
-        results.push(result.map_err(|reason| ScenarioError::Invalid {
-            file: file.name.clone(),
-            location: String::new(),
-            field: format!("metrics `{}`", m.name),
-            reason,
+        results.push(result.map_err(|reason| {
+            FileError::new(
+                &file.name,
+                "",
+                None,
+                format!("metrics `{}`", m.name),
+                reason,
+            )
         })?);
     }
     if let Some(path) = &options.trace_csv {
