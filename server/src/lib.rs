@@ -4,6 +4,7 @@
 //! speaks JSON, converting to and from the core's SI types.
 
 pub mod cli;
+pub mod hardware;
 pub mod identify;
 pub mod input;
 pub mod machines;
