@@ -10,3 +10,4 @@ pub mod input;
 pub mod machines;
 pub mod record;
 pub mod scenario;
+pub mod session;

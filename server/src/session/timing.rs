@@ -1,0 +1,148 @@
+//! The control loop's clock: a dedicated OS thread ticking at a fixed rate against absolute
+//! deadlines (no drift), and allocation-free statistics of its period error and overruns.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Width of a histogram bucket, µs.
+const BUCKET_US: u64 = 10;
+/// Buckets: 0 … 100 ms of period error; larger errors land in the last.
+const BUCKETS: usize = 10_000;
+
+/// Period error `|actual − nominal|` and overrun statistics.
+#[derive(Clone, Debug)]
+pub struct TimingStats {
+    histogram: Box<[u32; BUCKETS]>,
+    ticks: u64,
+    max_error_us: u64,
+    overruns: u64,
+}
+
+impl Default for TimingStats {
+    fn default() -> Self {
+        Self {
+            histogram: Box::new([0; BUCKETS]),
+            ticks: 0,
+            max_error_us: 0,
+            overruns: 0,
+        }
+    }
+}
+
+/// A summary of [`TimingStats`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TimingSummary {
+    /// Periods measured.
+    pub ticks: u64,
+    /// Median period error, µs (to the 10 µs bucket above).
+    pub period_error_p50_us: u64,
+    /// 99th percentile, µs (likewise).
+    pub period_error_p99_us: u64,
+    /// Largest, µs (exact).
+    pub period_error_max_us: u64,
+    /// Ticks whose work outlasted the period.
+    pub overruns: u64,
+}
+
+impl TimingStats {
+    /// Records one period: how long it actually was and whether its work overran.
+    pub fn record(&mut self, period: Duration, nominal: Duration, overran: bool) {
+        let error_us = period.abs_diff(nominal).as_micros() as u64;
+        let bucket = ((error_us / BUCKET_US) as usize).min(BUCKETS - 1);
+        self.histogram[bucket] = self.histogram[bucket].saturating_add(1);
+        self.ticks += 1;
+        self.max_error_us = self.max_error_us.max(error_us);
+        self.overruns += u64::from(overran);
+    }
+
+    fn percentile_us(&self, p: f64) -> u64 {
+        if self.ticks == 0 {
+            return 0;
+        }
+        let rank = ((p * self.ticks as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, count) in self.histogram.iter().enumerate() {
+            seen += u64::from(*count);
+            if seen >= rank {
+                return ((i as u64 + 1) * BUCKET_US).min(self.max_error_us.max(BUCKET_US));
+            }
+        }
+        self.max_error_us
+    }
+
+    /// The summary.
+    pub fn summary(&self) -> TimingSummary {
+        TimingSummary {
+            ticks: self.ticks,
+            period_error_p50_us: self.percentile_us(0.5),
+            period_error_p99_us: self.percentile_us(0.99),
+            period_error_max_us: self.max_error_us,
+            overruns: self.overruns,
+        }
+    }
+}
+
+/// Runs `tick(k)` every `period` on the calling thread until `stop` is set or `tick` returns
+/// `false`, sleeping to absolute deadlines `start + k·period` (a late tick does not shift the
+/// ones after it; ticks more than a period late are skipped and counted as overruns). Returns
+/// the timing statistics.
+pub fn run_fixed_rate(
+    period: Duration,
+    stop: &Arc<AtomicBool>,
+    mut tick: impl FnMut(u64) -> bool,
+) -> TimingStats {
+    let mut stats = TimingStats::default();
+    let start = Instant::now();
+    let mut k: u64 = 0;
+    let mut previous = start;
+    while !stop.load(Ordering::Relaxed) {
+        let now = Instant::now();
+        if k > 0 {
+            stats.record(now - previous, period, false);
+        }
+        previous = now;
+        if !tick(k) {
+            break;
+        }
+        k += 1;
+        let mut deadline = start + period.mul_f64(k as f64);
+        let done = Instant::now();
+        if done > deadline {
+            // The work overran: skip the deadlines already missed.
+            let behind = (done - deadline).as_secs_f64() / period.as_secs_f64();
+            let skipped = behind.floor() as u64;
+            stats.overruns += 1;
+            k += skipped;
+            deadline = start + period.mul_f64(k as f64);
+        }
+        if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    stats
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "test code")]
+    use super::*;
+
+    #[test]
+    fn percentiles_come_from_the_histogram() {
+        let mut s = TimingStats::default();
+        let nominal = Duration::from_millis(1);
+        for k in 0..1000u64 {
+            let error = if k < 990 { 5 } else { 500 };
+            s.record(nominal + Duration::from_micros(error), nominal, k == 999);
+        }
+        let summary = s.summary();
+        assert_eq!(summary.ticks, 1000);
+        assert_eq!(summary.period_error_p50_us, 10);
+        assert_eq!(summary.period_error_p99_us, 10);
+        assert_eq!(summary.period_error_max_us, 500);
+        assert_eq!(summary.overruns, 1);
+        s.record(nominal * 300, nominal, true);
+        assert_eq!(s.summary().period_error_max_us, 299_000);
+    }
+}
