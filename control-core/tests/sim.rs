@@ -339,3 +339,53 @@ fn the_same_run_gives_the_same_bits() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly() {
+    let (machine, arm) = excavator();
+    let q0 = home::<4>(&machine);
+    let mut sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q0,
+        Environment::empty(0.1),
+        Sensors::ideal(),
+    )
+    .unwrap();
+    let mut target = q0;
+    target[1] += 5f64.to_radians();
+    for _ in 0..300 {
+        sim.step(&target, 1e-3).unwrap(); // moving when the e-stop comes
+    }
+    let stopped_at = *sim.joints_rad();
+    let mut tail_rate = [0.0f64; 4];
+    for k in 0..2000 {
+        sim.step_neutral(1e-3).unwrap();
+        if k >= 1800 {
+            for j in 0..4 {
+                tail_rate[j] = tail_rate[j].max(sim.joint_rates()[j].abs());
+            }
+        }
+    }
+    for j in 1..4 {
+        let drift = (sim.joints_rad()[j] - stopped_at[j]).abs();
+        assert!(
+            drift < 0.5f64.to_radians(),
+            "joint {j} moved {drift} rad with the valves shut"
+        );
+    }
+    // Resuming at the measured joints: no lurch beyond the arm's own bounce on its oil.
+    let here = *sim.joints_rad();
+    for _ in 0..500 {
+        sim.step(&here, 1e-3).unwrap();
+        for j in 0..4 {
+            let rate = sim.joint_rates()[j].abs();
+            assert!(
+                rate <= 2.0 * tail_rate[j] + 0.01,
+                "joint {j} lurches at {rate} (bounce {})",
+                tail_rate[j]
+            );
+            assert!((sim.joints_rad()[j] - here[j]).abs() < 0.5f64.to_radians());
+        }
+    }
+}

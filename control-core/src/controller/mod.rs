@@ -333,6 +333,22 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
     }
 
+    /// Starts again from the measured `joints_rad` (after an e-stop, a link fault or a pause):
+    /// set-points, target and position-mode reference there, rates zero, so nothing jumps.
+    /// `false` (and nothing changed) if the joints have no task coordinates.
+    pub fn reseed(&mut self, joints_rad: &[f64; N]) -> bool {
+        let Ok(target) = self.task.task_of(joints_rad) else {
+            return false;
+        };
+        self.setpoints = *joints_rad;
+        self.target = target;
+        self.reference = target;
+        self.rate = [0.0; N];
+        self.previous_actual = None;
+        self.motion = JointMotion::at_rest(*joints_rad);
+        true
+    }
+
     /// Sets an axis's direct-force gain K_f (hand N per tool N), keeping its mode.
     pub fn set_force_gain(&mut self, axis: usize, k_f: f64) {
         if let Some(r) = self.reflections.get_mut(axis)

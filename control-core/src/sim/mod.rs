@@ -235,14 +235,30 @@ impl<const N: usize> MachineSim<N> {
     /// `u = dir·clamp(K·(q_d − q) + q̇_d/q̇_max − K_r·(q̇ − q̇_d)/q̇_max − dir·K_p·(p_L − p̄_L), −1, 1)`,
     /// dir the sign of dl/dθ, p_L the load pressure and p̄_L its 0.5 s low-pass.
     pub fn step(&mut self, setpoints_rad: &[f64; N], dt_s: f64) -> Result<StepEvents, SimError> {
+        self.advance(Some(setpoints_rad), dt_s)
+    }
+
+    /// Advances one period with every valve spool commanded to neutral (an e-stop or a lost
+    /// link): the arm stays where its oil holds it; the servos resume from where it is.
+    pub fn step_neutral(&mut self, dt_s: f64) -> Result<StepEvents, SimError> {
+        self.advance(None, dt_s)
+    }
+
+    fn advance(
+        &mut self,
+        setpoints_rad: Option<&[f64; N]>,
+        dt_s: f64,
+    ) -> Result<StepEvents, SimError> {
         let mut events = StepEvents::default();
+        let neutral = setpoints_rad.is_none();
+        let setpoints_rad = setpoints_rad.copied().unwrap_or(self.q);
         if !(dt_s.is_finite() && dt_s > 0.0) || setpoints_rad.iter().any(|v| !v.is_finite()) {
             return Ok(events);
         }
         let feedforward: [f64; N] = std::array::from_fn(|j| {
             (setpoints_rad[j] - self.previous_setpoints[j]) / dt_s / self.max_rates[j].max(1e-9)
         });
-        self.previous_setpoints = *setpoints_rad;
+        self.previous_setpoints = setpoints_rad;
         // M(q)⁻¹ by unit accelerations, refreshed when a joint has moved by more than
         // MASS_MATRIX_TOLERANCE_RAD since it was last computed.
         if self.mass_inverse.is_none()
@@ -299,11 +315,14 @@ impl<const N: usize> MachineSim<N> {
                     * drive.servo_pressure_feedback_per_pa
                     * (load - self.load_pressure_lowpass_pa[j]);
                 let rate_error = self.qd[j] / self.max_rates[j].max(1e-9) - feedforward[j];
-                let command = (drive.servo_gain_per_rad * (setpoints_rad[j] - self.q[j])
-                    + feedforward[j]
-                    - drive.servo_rate_feedback * rate_error
-                    - damping)
-                    .clamp(-1.0, 1.0);
+                let command = if neutral {
+                    0.0
+                } else {
+                    (drive.servo_gain_per_rad * (setpoints_rad[j] - self.q[j]) + feedforward[j]
+                        - drive.servo_rate_feedback * rate_error
+                        - damping)
+                        .clamp(-1.0, 1.0)
+                };
                 self.qd[j] += h * qdd[j];
                 self.q[j] += h * self.qd[j];
                 self.actuators[j].advance(direction * command, self.q[j], self.qd[j], ratios[j], h);

@@ -1,3 +1,7 @@
-//! Live sessions: the control loop on its own OS thread at a fixed rate.
+//! Live sessions: the control loop on its own OS thread at a fixed rate, its backends and
+//! its safety functions.
 
+pub mod backend;
+pub mod live;
+pub mod safety;
 pub mod timing;

@@ -1,0 +1,311 @@
+//! A live session's control loop: on its own OS thread at a fixed rate, it applies the
+//! commands that have arrived (never waiting for one), measures, steps the controller under
+//! the safety state, drives the backend, and offers a snapshot to the streaming side
+//! (dropped, and counted, when nobody keeps up). It never waits on the network, a client or
+//! the disk.
+
+use super::backend::{MachineBackend, Measured, Valves};
+use super::safety::{Safety, SafetyRefusal, SafetyState};
+use super::timing::{TimingSummary, run_fixed_rate};
+use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
+use control_core::kinematics::OperatorJacobian;
+use control_core::master::MasterState;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+/// What clients ask of a session.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SessionCommand {
+    /// Latch the e-stop: valves neutral from this tick.
+    EStop,
+    /// Unlatch the e-stop (stays disabled).
+    Reset,
+    /// Enable (refused while the e-stop is latched).
+    Enable,
+    /// Disable: halt and hold.
+    Disable,
+    /// The operator's joystick: pose (m, rad), velocity, deadman.
+    Joystick {
+        /// Handle pose per axis.
+        pose: [f64; 6],
+        /// Its rates.
+        velocity: [f64; 6],
+        /// The deadman is held.
+        deadman: bool,
+    },
+    /// Rate or position control.
+    SetMode(ControlMode),
+    /// Every axis's reflection mode.
+    SetReflection(ReflectionMode),
+}
+
+/// What the loop did with a command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Applied {
+    /// The command's number (in the order sent).
+    pub number: u64,
+    /// The tick that applied it.
+    pub tick: u64,
+    /// A refusal, if any.
+    pub refused: Option<SafetyRefusal>,
+}
+
+/// Most joints a snapshot carries.
+pub const MAX_JOINTS: usize = 8;
+
+/// `values` in a fixed array, the rest NaN.
+fn padded<const N: usize>(values: &[f64; N]) -> [f64; MAX_JOINTS] {
+    std::array::from_fn(|j| values.get(j).copied().unwrap_or(f64::NAN))
+}
+
+/// One tick's state, for streaming and recording (fixed size: the loop allocates nothing).
+/// Per-joint and per-coordinate arrays hold `dof` values, then NaN.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snapshot {
+    /// Joints (and task coordinates) of the machine.
+    pub dof: usize,
+    /// Tick number.
+    pub tick: u64,
+    /// Seconds since the session started (nominal: tick × period).
+    pub time_s: f64,
+    /// The safety state this tick ran under.
+    pub safety: SafetyState,
+    /// Commands applied so far.
+    pub commands_applied: u64,
+    /// Measured joints, rad.
+    pub joints_rad: [f64; MAX_JOINTS],
+    /// Measured `[head, rod]` pressures, Pa.
+    pub pressures_pa: [[f64; 2]; MAX_JOINTS],
+    /// Joint set-points sent, rad (the measured joints while neutral).
+    pub setpoints_rad: [f64; MAX_JOINTS],
+    /// The controller's task target.
+    pub target: [f64; MAX_JOINTS],
+    /// The force estimate per operator coordinate (NaN when none).
+    pub force: [f64; MAX_JOINTS],
+    /// The joystick laws: `[stiffness, damping, offset]` per axis.
+    pub joystick_laws: [[f64; 3]; 6],
+    /// The backend could not measure or take the command this tick.
+    pub faulted: bool,
+}
+
+/// The running session, from outside its thread.
+pub struct SessionHandle {
+    commands: SyncSender<SessionCommand>,
+    sent: u64,
+    /// Snapshots, newest last; dropped when full.
+    pub snapshots: Receiver<Snapshot>,
+    /// What became of each command.
+    pub applied: Receiver<Applied>,
+    dropped: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<TimingSummary>>,
+}
+
+/// Why a command could not be sent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SendError {
+    /// The loop's command queue is full (it applies up to its capacity per tick).
+    #[error("the session's command queue is full")]
+    Full,
+    /// The session has stopped.
+    #[error("the session has stopped")]
+    Stopped,
+}
+
+impl SessionHandle {
+    /// Queues a command without waiting; returns its number.
+    pub fn send(&mut self, command: SessionCommand) -> Result<u64, SendError> {
+        match self.commands.try_send(command) {
+            Ok(()) => {
+                self.sent += 1;
+                Ok(self.sent)
+            }
+            Err(TrySendError::Full(_)) => Err(SendError::Full),
+            Err(TrySendError::Disconnected(_)) => Err(SendError::Stopped),
+        }
+    }
+
+    /// Snapshots dropped because the streaming side did not keep up.
+    pub fn dropped_snapshots(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Stops the loop and returns its timing.
+    pub fn stop(mut self) -> Option<TimingSummary> {
+        self.stop.store(true, Ordering::Relaxed);
+        self.thread.take()?.join().ok()
+    }
+}
+
+impl Drop for SessionHandle {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// Queue sizes of a session.
+const COMMAND_QUEUE: usize = 256;
+const SNAPSHOT_QUEUE: usize = 1024;
+
+/// Starts a session's loop at `rate_hz` on a new thread.
+pub fn spawn<const N: usize, T, A>(
+    mut controller: Controller<N, T, A>,
+    mut backend: Box<dyn MachineBackend<N>>,
+    rate_hz: f64,
+) -> std::io::Result<SessionHandle>
+where
+    T: TaskSpace<N> + 'static,
+    A: OperatorJacobian<N> + 'static,
+{
+    if N > MAX_JOINTS {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("{N} joints: a session carries at most {MAX_JOINTS}"),
+        ));
+    }
+    let (command_tx, command_rx) = sync_channel::<SessionCommand>(COMMAND_QUEUE);
+    let (snapshot_tx, snapshot_rx) = sync_channel::<Snapshot>(SNAPSHOT_QUEUE);
+    let (applied_tx, applied_rx) = sync_channel::<Applied>(COMMAND_QUEUE);
+    let stop = Arc::new(AtomicBool::new(false));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let (stop_loop, dropped_loop) = (Arc::clone(&stop), Arc::clone(&dropped));
+    let period = Duration::from_secs_f64(1.0 / rate_hz.clamp(1.0, 10_000.0));
+    let dt = period.as_secs_f64();
+    let thread = std::thread::Builder::new()
+        .name("session-loop".into())
+        .spawn(move || {
+            let started = Instant::now();
+            let mut safety = Safety::default();
+            let mut joystick = MasterState::default();
+            let mut applied = 0u64;
+            let mut was_running = false;
+            let mut last: Option<Measured<N>> = None;
+            // Where a disabled session holds the machine: the joints when it was disabled.
+            let mut hold: Option<[f64; N]> = None;
+            let summary = run_fixed_rate(period, &stop_loop, |tick| {
+                let now_ns = started.elapsed().as_nanos() as u64;
+                while let Ok(command) = command_rx.try_recv() {
+                    applied += 1;
+                    let mut refused = None;
+                    match command {
+                        SessionCommand::EStop => safety.estop(),
+                        SessionCommand::Reset => safety.reset(),
+                        SessionCommand::Enable => refused = safety.enable().err(),
+                        SessionCommand::Disable => safety.disable(),
+                        SessionCommand::Joystick {
+                            pose,
+                            velocity,
+                            deadman,
+                        } => {
+                            joystick = MasterState { pose, velocity };
+                            safety.operator_input(now_ns, deadman);
+                        }
+                        SessionCommand::SetMode(mode) => controller.set_mode(mode),
+                        SessionCommand::SetReflection(mode) => {
+                            for axis in 0..6 {
+                                controller.set_reflection(axis, mode);
+                            }
+                        }
+                    }
+                    let _ = applied_tx.try_send(Applied {
+                        number: applied,
+                        tick,
+                        refused,
+                    });
+                }
+                let state = safety.state(now_ns);
+                let measured = backend.measure().ok();
+                let mut faulted = measured.is_none();
+                if let Some(m) = measured {
+                    last = Some(m);
+                }
+                let running = state == SafetyState::Running && measured.is_some();
+                // Coming back to driving: start from where the machine is, so nothing jumps.
+                if running
+                    && !was_running
+                    && let Some(m) = &last
+                {
+                    controller.reseed(&m.joints_rad);
+                }
+                was_running = running;
+                let (setpoints, target, force, laws) = match (&last, state) {
+                    (
+                        Some(m),
+                        SafetyState::Running | SafetyState::TimedOut | SafetyState::Disabled,
+                    ) if measured.is_some() => {
+                        let out = controller.step(
+                            &Inputs {
+                                joints_rad: m.joints_rad,
+                                pressures_pa: m.pressures_pa,
+                                joystick,
+                                enabled: running,
+                            },
+                            dt,
+                        );
+                        let held = if state == SafetyState::Disabled {
+                            Some(*hold.get_or_insert(m.joints_rad))
+                        } else {
+                            hold = None;
+                            None
+                        };
+                        let valves = match &held {
+                            Some(q) => Valves::Track(q),
+                            None => Valves::Track(&out.joint_setpoints_rad),
+                        };
+                        faulted |= backend.command(valves, dt).is_err();
+                        let force = out.force.map_or([f64::NAN; N], |f| f.force);
+                        let laws = out.master.axes.map(|a| [a.stiffness, a.damping, a.offset]);
+                        let setpoints = held.unwrap_or(out.joint_setpoints_rad);
+                        (setpoints, out.target, force, laws)
+                    }
+                    _ => {
+                        // E-stop or no measurement: valves neutral.
+                        hold = None;
+                        faulted |= backend.command(Valves::Neutral, dt).is_err();
+                        let joints = last.map_or([f64::NAN; N], |m| m.joints_rad);
+                        (joints, [f64::NAN; N], [f64::NAN; N], [[0.0; 3]; 6])
+                    }
+                };
+                let m = last.unwrap_or(Measured {
+                    joints_rad: [f64::NAN; N],
+                    pressures_pa: [[f64::NAN; 2]; N],
+                });
+                let snapshot = Snapshot {
+                    dof: N,
+                    tick,
+                    time_s: tick as f64 * dt,
+                    safety: state,
+                    commands_applied: applied,
+                    joints_rad: padded(&m.joints_rad),
+                    pressures_pa: std::array::from_fn(|j| {
+                        m.pressures_pa.get(j).copied().unwrap_or([f64::NAN; 2])
+                    }),
+                    setpoints_rad: padded(&setpoints),
+                    target: padded(&target),
+                    force: padded(&force),
+                    joystick_laws: laws,
+                    faulted,
+                };
+                if snapshot_tx.try_send(snapshot).is_err() {
+                    dropped_loop.fetch_add(1, Ordering::Relaxed);
+                }
+                true
+            });
+            summary.summary()
+        })?;
+    Ok(SessionHandle {
+        commands: command_tx,
+        sent: 0,
+        snapshots: snapshot_rx,
+        applied: applied_rx,
+        dropped,
+        stop,
+        thread: Some(thread),
+    })
+}

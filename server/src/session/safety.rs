@@ -1,0 +1,134 @@
+//! The safety functions of a live session, as a pure state machine over the caller's clock:
+//! a latched e-stop (a reset unlatches it but does not restart: a separate enable is needed),
+//! enable / disable, and the operator's command timeout (deadman input older than the
+//! timeout halts and holds).
+
+/// Default operator command timeout, ns (100 ms).
+pub const COMMAND_TIMEOUT_NS: u64 = 100_000_000;
+
+/// What the session may do this tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SafetyState {
+    /// E-stop latched: valves neutral.
+    EStopped,
+    /// Not enabled: hold position (valves drive the held set-points).
+    Disabled,
+    /// Enabled, but the operator's input is older than the timeout (or the deadman is
+    /// released): halt smoothly and hold.
+    TimedOut,
+    /// The operator drives.
+    Running,
+}
+
+/// A refused request, with the reason.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SafetyRefusal {
+    /// Enable while the e-stop is latched.
+    #[error("the e-stop is latched: reset it first")]
+    EStopLatched,
+}
+
+/// The safety state machine.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Safety {
+    estop_latched: bool,
+    enabled: bool,
+    deadman: bool,
+    last_operator_ns: Option<u64>,
+    /// Operator input older than this halts, ns.
+    pub command_timeout_ns: u64,
+}
+
+impl Default for Safety {
+    /// Disabled, not latched, 100 ms timeout.
+    fn default() -> Self {
+        Self {
+            estop_latched: false,
+            enabled: false,
+            deadman: false,
+            last_operator_ns: None,
+            command_timeout_ns: COMMAND_TIMEOUT_NS,
+        }
+    }
+}
+
+impl Safety {
+    /// E-stop: latched, and disabled.
+    pub fn estop(&mut self) {
+        self.estop_latched = true;
+        self.enabled = false;
+    }
+
+    /// Unlatches the e-stop; the session stays disabled.
+    pub fn reset(&mut self) {
+        self.estop_latched = false;
+    }
+
+    /// Enables, unless the e-stop is latched.
+    pub fn enable(&mut self) -> Result<(), SafetyRefusal> {
+        if self.estop_latched {
+            return Err(SafetyRefusal::EStopLatched);
+        }
+        self.enabled = true;
+        Ok(())
+    }
+
+    /// Disables.
+    pub fn disable(&mut self) {
+        self.enabled = false;
+    }
+
+    /// The operator's input arrived at `now_ns`, with the deadman held or not.
+    pub fn operator_input(&mut self, now_ns: u64, deadman: bool) {
+        self.last_operator_ns = Some(now_ns);
+        self.deadman = deadman;
+    }
+
+    /// The state at `now_ns`.
+    pub fn state(&self, now_ns: u64) -> SafetyState {
+        if self.estop_latched {
+            return SafetyState::EStopped;
+        }
+        if !self.enabled {
+            return SafetyState::Disabled;
+        }
+        let fresh = self
+            .last_operator_ns
+            .is_some_and(|at| now_ns.saturating_sub(at) <= self.command_timeout_ns);
+        if fresh && self.deadman {
+            SafetyState::Running
+        } else {
+            SafetyState::TimedOut
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_estop_latches_and_a_reset_does_not_restart() {
+        let mut s = Safety::default();
+        assert_eq!(s.state(0), SafetyState::Disabled);
+        s.enable().ok();
+        s.operator_input(0, true);
+        assert_eq!(s.state(50_000_000), SafetyState::Running);
+        assert_eq!(s.state(100_000_001), SafetyState::TimedOut);
+        s.operator_input(100_000_001, false);
+        assert_eq!(
+            s.state(100_000_002),
+            SafetyState::TimedOut,
+            "deadman released"
+        );
+        s.operator_input(100_000_003, true);
+        s.estop();
+        assert_eq!(s.state(100_000_004), SafetyState::EStopped);
+        assert_eq!(s.enable(), Err(SafetyRefusal::EStopLatched));
+        s.reset();
+        assert_eq!(s.state(100_000_005), SafetyState::Disabled);
+        s.enable().ok();
+        assert_eq!(s.state(100_000_006), SafetyState::Running);
+    }
+}

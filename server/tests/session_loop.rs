@@ -1,0 +1,152 @@
+//! A live session's loop on its own thread at 1 kHz against the simulated excavator: it
+//! starts disabled and holds; the operator's joystick drives it once enabled; stale input
+//! halts it; the e-stop takes effect in the tick that receives it, is latched against enable,
+//! and after reset and enable the controller restarts from the measured joints.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use control_core::controller::{Controller, ControllerConfig};
+use control_core::dynamics::{ExcavatorGravity, Parameterised};
+use control_core::machine::{Arm, LinkInertia};
+use control_core::sim::{Environment, MachineSim, Sensors};
+use hydrotwin::session::backend::SimBackend;
+use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot, spawn};
+use hydrotwin::session::safety::SafetyState;
+use std::time::{Duration, Instant};
+
+fn excavator_session() -> SessionHandle {
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let controller =
+        Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+    let sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q0,
+        Environment::empty(0.1),
+        Sensors::new(1),
+    )
+    .unwrap();
+    spawn(controller, Box::new(SimBackend { sim }), 1000.0).unwrap()
+}
+
+/// Drains snapshots for `duration`, sending `joystick` every 10 ms if given.
+fn run_for(
+    session: &mut SessionHandle,
+    duration: Duration,
+    joystick: Option<SessionCommand>,
+) -> Vec<Snapshot> {
+    let start = Instant::now();
+    let mut last_sent = None::<Instant>;
+    let mut out = Vec::new();
+    while start.elapsed() < duration {
+        if let Some(command) = joystick
+            && last_sent.is_none_or(|t| t.elapsed() >= Duration::from_millis(10))
+        {
+            session.send(command).unwrap();
+            last_sent = Some(Instant::now());
+        }
+        while let Ok(s) = session.snapshots.try_recv() {
+            out.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    out
+}
+
+fn up() -> SessionCommand {
+    let mut pose = [0.0; 6];
+    pose[2] = 4e-3; // z: up at most of full scale
+    SessionCommand::Joystick {
+        pose,
+        velocity: [0.0; 6],
+        deadman: true,
+    }
+}
+
+#[test]
+fn the_session_loop_drives_halts_and_stops_safely() {
+    let mut session = excavator_session();
+    let idle = run_for(&mut session, Duration::from_millis(200), None);
+    assert!(idle.len() > 100, "{} snapshots in 200 ms", idle.len());
+    assert!(idle.iter().all(|s| s.safety == SafetyState::Disabled));
+    let z0 = idle.last().unwrap().target[2];
+
+    session.send(SessionCommand::Enable).unwrap();
+    let driving = run_for(&mut session, Duration::from_millis(600), Some(up()));
+    assert!(driving.iter().any(|s| s.safety == SafetyState::Running));
+    let z1 = driving.last().unwrap().target[2];
+    assert!(z1 > z0 + 0.05, "the bucket target rose: {z0} → {z1}");
+
+    // No more joystick input: after the 100 ms timeout the target halts and holds.
+    let stale = run_for(&mut session, Duration::from_millis(500), None);
+    let timed_out: Vec<&Snapshot> = stale
+        .iter()
+        .filter(|s| s.safety == SafetyState::TimedOut)
+        .collect();
+    assert!(timed_out.len() > 200, "{} ticks timed out", timed_out.len());
+    let settled = &timed_out[timed_out.len() - 100..];
+    let spread = settled
+        .iter()
+        .map(|s| s.target[2])
+        .fold(f64::NEG_INFINITY, f64::max)
+        - settled
+            .iter()
+            .map(|s| s.target[2])
+            .fold(f64::INFINITY, f64::min);
+    assert!(spread < 1e-9, "the target holds: spread {spread}");
+
+    // E-stop: in effect in the very tick that applied it.
+    let number = session.send(SessionCommand::EStop).unwrap();
+    let after = run_for(&mut session, Duration::from_millis(100), None);
+    let applied = std::iter::from_fn(|| session.applied.try_recv().ok())
+        .find(|a| a.number == number)
+        .expect("the e-stop was applied");
+    let tick = after.iter().find(|s| s.tick == applied.tick).unwrap();
+    assert_eq!(tick.safety, SafetyState::EStopped);
+    assert!(
+        after
+            .iter()
+            .filter(|s| s.tick >= applied.tick)
+            .all(|s| s.safety == SafetyState::EStopped)
+    );
+
+    // Enable is refused while latched.
+    let number = session.send(SessionCommand::Enable).unwrap();
+    run_for(&mut session, Duration::from_millis(20), None);
+    let refused = std::iter::from_fn(|| session.applied.try_recv().ok())
+        .find(|a| a.number == number)
+        .unwrap();
+    assert!(refused.refused.is_some());
+
+    // Reset, enable, drive: the first running tick starts from the measured joints.
+    session.send(SessionCommand::Reset).unwrap();
+    session.send(SessionCommand::Enable).unwrap();
+    let resumed = run_for(&mut session, Duration::from_millis(300), Some(up()));
+    let first = resumed
+        .iter()
+        .find(|s| s.safety == SafetyState::Running)
+        .expect("running again");
+    for j in 0..4 {
+        assert!(
+            (first.setpoints_rad[j] - first.joints_rad[j]).abs() < 2e-3,
+            "joint {j}: set-point {} vs measured {}",
+            first.setpoints_rad[j],
+            first.joints_rad[j]
+        );
+    }
+    let timing = session.stop().unwrap();
+    assert!(timing.ticks > 1000, "{timing:?}");
+}
