@@ -11,3 +11,4 @@ pub mod machines;
 pub mod record;
 pub mod scenario;
 pub mod session;
+pub mod stream;
