@@ -10,5 +10,6 @@ pub mod input;
 pub mod machines;
 pub mod record;
 pub mod scenario;
+pub mod serve;
 pub mod session;
 pub mod stream;

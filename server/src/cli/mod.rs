@@ -8,6 +8,7 @@ mod analyze;
 mod force;
 mod identify;
 mod kin;
+mod serve;
 mod sim;
 
 use crate::machines;
@@ -39,6 +40,8 @@ enum Command {
     /// Identify the load-model parameters by recursive least squares from a CSV or MCAP
     /// recording (thesis 6.1.3).
     Identify(identify::IdentifyArgs),
+    /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
+    Serve(serve::ServeArgs),
     /// Simulated scenarios: thesis experiments with their metrics.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -127,6 +130,7 @@ where
         Command::Identify(args) => identify::run(args).map(json),
         Command::Analyze(command) => analyze::run(command).map(json),
         Command::Sim(command) => sim::run(command),
+        Command::Serve(args) => serve::run(args).map(json),
     };
     match result {
         Ok(printed) => {

@@ -115,7 +115,32 @@ pub enum SendError {
     Stopped,
 }
 
+/// A clonable sender of commands to a session (for the web side, while another thread owns
+/// the [`SessionHandle`]).
+#[derive(Clone)]
+pub struct Commander {
+    commands: SyncSender<SessionCommand>,
+}
+
+impl Commander {
+    /// Queues a command without waiting.
+    pub fn send(&self, command: SessionCommand) -> Result<(), SendError> {
+        match self.commands.try_send(command) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Full(_)) => Err(SendError::Full),
+            Err(TrySendError::Disconnected(_)) => Err(SendError::Stopped),
+        }
+    }
+}
+
 impl SessionHandle {
+    /// A sender of commands that can live elsewhere.
+    pub fn commander(&self) -> Commander {
+        Commander {
+            commands: self.commands.clone(),
+        }
+    }
+
     /// Queues a command without waiting; returns its number.
     pub fn send(&mut self, command: SessionCommand) -> Result<u64, SendError> {
         match self.commands.try_send(command) {

@@ -1,0 +1,185 @@
+//! `hydrotwin serve`: the HTTP and WebSocket server around live sessions. `/api/sessions`
+//! lists them; `/ws?session=ID` speaks `foxglove.websocket.v1` for one (the first by default).
+
+pub mod live;
+pub mod ws;
+
+use crate::machines;
+use crate::session::build::spawn_sim;
+use axum::Router;
+use axum::extract::{Query, State, WebSocketUpgrade};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use live::LiveSession;
+use serde_json::json;
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::{Arc, RwLock};
+
+/// Largest WebSocket message and frame a client may send, bytes.
+pub const MAX_CLIENT_MESSAGE_BYTES: usize = 64 * 1024;
+
+/// What the server serves.
+pub struct AppState {
+    /// The sessions.
+    pub sessions: RwLock<Vec<Arc<LiveSession>>>,
+    /// This server instance (Foxglove's `sessionId`).
+    pub server_id: String,
+}
+
+/// Settings of [`start`].
+#[derive(Clone, Debug)]
+pub struct ServeConfig {
+    /// Where to listen.
+    pub bind: SocketAddr,
+    /// Machines of the sessions started at boot (simulated).
+    pub boot_machines: Vec<String>,
+    /// Control rate, Hz.
+    pub control_rate_hz: f64,
+    /// Streaming rate, Hz.
+    pub stream_rate_hz: f64,
+}
+
+impl Default for ServeConfig {
+    /// 127.0.0.1:8080, one simulated excavator, 1 kHz control, 50 Hz streaming.
+    fn default() -> Self {
+        Self {
+            bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
+            boot_machines: vec!["excavator-cat215".into()],
+            control_rate_hz: 1000.0,
+            stream_rate_hz: 50.0,
+        }
+    }
+}
+
+/// Why the server could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// A boot machine.
+    #[error(transparent)]
+    Machine(#[from] machines::MachineLoadError),
+    /// A session.
+    #[error(transparent)]
+    Session(#[from] crate::session::build::StartError),
+    /// The socket or a thread.
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A running server.
+pub struct Running {
+    /// Where it listens.
+    pub addr: SocketAddr,
+    /// Its state.
+    pub state: Arc<AppState>,
+    shutdown: Option<tokio::sync::oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Running {
+    /// Stops accepting, closes connections and waits.
+    pub async fn shutdown(mut self) {
+        if let Some(tx) = self.shutdown.take() {
+            let _ = tx.send(());
+        }
+        let _ = self.task.await;
+        if let Ok(mut sessions) = self.state.sessions.write() {
+            sessions.clear();
+        }
+    }
+}
+
+/// Starts the boot sessions and the server (inside a tokio runtime).
+pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
+    let mut sessions = Vec::new();
+    for (i, id) in config.boot_machines.iter().enumerate() {
+        let machine = machines::load(id)?;
+        let handle = spawn_sim(&machine, config.control_rate_hz, i as u64 + 1)?;
+        let every = (config.control_rate_hz / config.stream_rate_hz)
+            .round()
+            .max(1.0) as u64;
+        let coordinates = machine
+            .task_coordinates()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect();
+        sessions.push(Arc::new(LiveSession::new(
+            format!("s{}", i + 1),
+            machine.id.clone(),
+            "sim".into(),
+            coordinates,
+            handle,
+            every,
+        )?));
+    }
+    let server_id = format!(
+        "{}",
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis())
+    );
+    let state = Arc::new(AppState {
+        sessions: RwLock::new(sessions),
+        server_id,
+    });
+    let app = Router::new()
+        .route("/api/sessions", get(list_sessions))
+        .route("/ws", get(websocket))
+        .with_state(Arc::clone(&state));
+    let listener = tokio::net::TcpListener::bind(config.bind).await?;
+    let addr = listener.local_addr()?;
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(async move {
+        let _ = axum::serve(listener, app)
+            .with_graceful_shutdown(async {
+                let _ = rx.await;
+            })
+            .await;
+    });
+    Ok(Running {
+        addr,
+        state,
+        shutdown: Some(tx),
+        task,
+    })
+}
+
+async fn list_sessions(State(state): State<Arc<AppState>>) -> Response {
+    let sessions: Vec<serde_json::Value> = state
+        .sessions
+        .read()
+        .map(|s| s.iter().map(|s| s.describe()).collect())
+        .unwrap_or_default();
+    axum::Json(json!({"sessions": sessions})).into_response()
+}
+
+async fn websocket(
+    State(state): State<Arc<AppState>>,
+    Query(query): Query<HashMap<String, String>>,
+    upgrade: WebSocketUpgrade,
+) -> Response {
+    let wanted = query.get("session");
+    let session = state.sessions.read().ok().and_then(|sessions| {
+        sessions
+            .iter()
+            .find(|s| wanted.is_none_or(|w| *w == s.id))
+            .cloned()
+    });
+    let Some(session) = session else {
+        return (StatusCode::NOT_FOUND, "no such session").into_response();
+    };
+    let upgrade = upgrade
+        .protocols([crate::stream::foxglove::SUBPROTOCOL])
+        .max_message_size(MAX_CLIENT_MESSAGE_BYTES)
+        .max_frame_size(MAX_CLIENT_MESSAGE_BYTES);
+    if upgrade.selected_protocol().is_none() {
+        return (
+            StatusCode::BAD_REQUEST,
+            "the foxglove.websocket.v1 subprotocol is required",
+        )
+            .into_response();
+    }
+    let server_id = state.server_id.clone();
+    upgrade.on_upgrade(move |socket| ws::serve(socket, session, server_id))
+}

@@ -1,0 +1,340 @@
+//! `/ws`: one `foxglove.websocket.v1` connection to a session. On connect: `serverInfo`,
+//! `advertise` (the session's topics with the recorder's JSON schemas) and
+//! `advertiseServices`; then subscriptions stream binary message data, client publishing on
+//! `/joystick/input` drives the session's joystick, and services reach its safety functions.
+//! A client that falls more than the queue behind is closed with code 4001.
+
+use super::live::{Frame, LiveSession, STREAMED};
+use crate::record::Topic;
+use crate::session::live::SessionCommand;
+use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText, Service};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
+use control_core::controller::{ControlMode, ReflectionMode};
+use serde_json::{Value, json};
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use tokio::sync::broadcast::error::RecvError;
+
+/// Close code for a client that could not keep up.
+pub const CLOSE_TOO_SLOW: u16 = 4001;
+/// The topic clients publish the joystick on.
+pub const JOYSTICK_INPUT_TOPIC: &str = "/joystick/input";
+
+/// The channel id of a streamed topic (its place in [`STREAMED`] + 1).
+pub fn channel_id(topic: Topic) -> Option<u32> {
+    STREAMED
+        .iter()
+        .position(|t| *t == topic)
+        .map(|i| i as u32 + 1)
+}
+
+fn channels() -> Vec<Channel> {
+    STREAMED
+        .iter()
+        .filter_map(|topic| {
+            Some(Channel {
+                id: channel_id(*topic)?,
+                topic: topic.name().to_owned(),
+                encoding: "json".into(),
+                schema_name: topic.name().trim_start_matches('/').replace('/', "."),
+                schema: topic.schema().to_string(),
+                schema_encoding: "jsonschema".into(),
+            })
+        })
+        .collect()
+}
+
+/// The services, by id.
+const SERVICES: [(&str, &str); 6] = [
+    ("/session/estop", "hydrotwin/Trigger"),
+    ("/session/reset", "hydrotwin/Trigger"),
+    ("/session/enable", "hydrotwin/Trigger"),
+    ("/session/disable", "hydrotwin/Trigger"),
+    ("/session/set_mode", "hydrotwin/SetMode"),
+    ("/session/set_reflection", "hydrotwin/SetReflection"),
+];
+
+fn services() -> Vec<Service> {
+    let empty = json!({"type": "object"}).to_string();
+    let named = |field: &str, values: &[&str]| {
+        json!({"type": "object", "properties": {field: {"enum": values}}, "required": [field]})
+            .to_string()
+    };
+    let reflections: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
+    SERVICES
+        .iter()
+        .enumerate()
+        .map(|(i, (name, type_name))| Service {
+            id: i as u32 + 1,
+            name: (*name).to_owned(),
+            type_name: (*type_name).to_owned(),
+            request_schema: match i {
+                4 => named("mode", &["rate", "position"]),
+                5 => named("reflection", &reflections),
+                _ => empty.clone(),
+            },
+            response_schema: json!({"type": "object", "properties": {"ok": {"type": "boolean"}, "message": {"type": "string"}}}).to_string(),
+        })
+        .collect()
+}
+
+/// The command a service call asks for, or why it cannot be made.
+fn service_command(service_id: u32, request: &[u8]) -> Result<SessionCommand, String> {
+    let body: Value = if request.is_empty() {
+        json!({})
+    } else {
+        serde_json::from_slice(request).map_err(|e| format!("the request is not JSON: {e}"))?
+    };
+    let field = |name: &str| {
+        body.get(name)
+            .and_then(Value::as_str)
+            .unwrap_or_default()
+            .to_owned()
+    };
+    Ok(match service_id {
+        1 => SessionCommand::EStop,
+        2 => SessionCommand::Reset,
+        3 => SessionCommand::Enable,
+        4 => SessionCommand::Disable,
+        5 => match field("mode").as_str() {
+            "rate" => SessionCommand::SetMode(ControlMode::Rate),
+            "position" => SessionCommand::SetMode(ControlMode::Position),
+            other => return Err(format!("mode {other:?}: expected rate or position")),
+        },
+        6 => {
+            let name = field("reflection");
+            SessionCommand::SetReflection(
+                ReflectionMode::from_name(&name)
+                    .ok_or_else(|| format!("reflection {name:?} is not a mode"))?,
+            )
+        }
+        other => return Err(format!("no service {other}")),
+    })
+}
+
+/// The joystick command in a `/joystick/input` message: `{"pose":[6],"velocity":[6],"deadman":bool}`.
+fn joystick_command(payload: &[u8]) -> Result<SessionCommand, String> {
+    let v: Value = serde_json::from_slice(payload).map_err(|e| format!("not JSON: {e}"))?;
+    let six = |name: &str, required: bool| -> Result<[f64; 6], String> {
+        match v.get(name) {
+            None if !required => Ok([0.0; 6]),
+            None => Err(format!("no {name}")),
+            Some(a) => {
+                let values: Vec<f64> = a
+                    .as_array()
+                    .ok_or(format!("{name} is not an array"))?
+                    .iter()
+                    .map(|x| x.as_f64().filter(|x| x.is_finite()))
+                    .collect::<Option<Vec<f64>>>()
+                    .ok_or(format!("{name} holds a non-number"))?;
+                values
+                    .try_into()
+                    .map_err(|_| format!("{name} needs six numbers"))
+            }
+        }
+    };
+    Ok(SessionCommand::Joystick {
+        pose: six("pose", true)?,
+        velocity: six("velocity", false)?,
+        deadman: v.get("deadman").and_then(Value::as_bool).unwrap_or(false),
+    })
+}
+
+async fn send_text(socket: &mut WebSocket, text: String) -> bool {
+    socket
+        .send(Message::Text(Utf8Bytes::from(text)))
+        .await
+        .is_ok()
+}
+
+/// Serves one connection until either side closes.
+pub async fn serve(mut socket: WebSocket, session: Arc<LiveSession>, server_id: String) {
+    let mut frames = session.subscribe();
+    let hello = [
+        foxglove::server_info(
+            &format!(
+                "hydrotwin {} — session {}",
+                env!("CARGO_PKG_VERSION"),
+                session.id
+            ),
+            &server_id,
+            &["clientPublish", "services"],
+        ),
+        foxglove::advertise(&channels()),
+        foxglove::advertise_services(&services()),
+    ];
+    for text in hello {
+        if !send_text(&mut socket, text).await {
+            return;
+        }
+    }
+    // channel id → subscription id, and the client's publishing channels.
+    let mut subscribed: BTreeMap<u32, u32> = BTreeMap::new();
+    let mut client_channels: BTreeMap<u32, String> = BTreeMap::new();
+    loop {
+        tokio::select! {
+            incoming = socket.recv() => {
+                let Some(Ok(message)) = incoming else { return };
+                let replies = match message {
+                    Message::Text(text) => on_text(text.as_str(), &mut subscribed, &mut client_channels),
+                    Message::Binary(bytes) => on_binary(&bytes, &session, &client_channels),
+                    Message::Close(_) => return,
+                    Message::Ping(_) | Message::Pong(_) => Vec::new(),
+                };
+                for reply in replies {
+                    if socket.send(reply).await.is_err() {
+                        return;
+                    }
+                }
+            }
+            frame = frames.recv() => match frame {
+                Ok(frame) => {
+                    if !send_frame(&mut socket, &frame, &subscribed).await {
+                        return;
+                    }
+                }
+                Err(RecvError::Lagged(missed)) => {
+                    let reason = format!("too slow: {missed} frames behind");
+                    let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_TOO_SLOW, reason: Utf8Bytes::from(reason) }))).await;
+                    return;
+                }
+                Err(RecvError::Closed) => return,
+            },
+        }
+    }
+}
+
+async fn send_frame(
+    socket: &mut WebSocket,
+    frame: &Frame,
+    subscribed: &BTreeMap<u32, u32>,
+) -> bool {
+    for (topic, payload) in &frame.messages {
+        let Some(subscription) = channel_id(*topic).and_then(|c| subscribed.get(&c)) else {
+            continue;
+        };
+        let data = foxglove::message_data(*subscription, frame.timestamp_ns, payload);
+        if socket.send(Message::Binary(data.into())).await.is_err() {
+            return false;
+        }
+    }
+    true
+}
+
+fn status(level: u8, message: &str) -> Message {
+    Message::Text(Utf8Bytes::from(foxglove::status(level, message)))
+}
+
+fn on_text(
+    text: &str,
+    subscribed: &mut BTreeMap<u32, u32>,
+    client_channels: &mut BTreeMap<u32, String>,
+) -> Vec<Message> {
+    let op = match foxglove::parse_text(text) {
+        Ok(op) => op,
+        Err(e) => return vec![status(2, &e.to_string())],
+    };
+    let mut replies = Vec::new();
+    match op {
+        ClientText::Subscribe { subscriptions } => {
+            for s in subscriptions {
+                if !STREAMED
+                    .iter()
+                    .any(|t| channel_id(*t) == Some(s.channel_id))
+                {
+                    replies.push(status(1, &format!("no channel {}", s.channel_id)));
+                } else if subscribed.values().any(|id| *id == s.id) {
+                    replies.push(status(1, &format!("subscription id {} is in use", s.id)));
+                } else {
+                    subscribed.insert(s.channel_id, s.id);
+                }
+            }
+        }
+        ClientText::Unsubscribe { subscription_ids } => {
+            subscribed.retain(|_, id| !subscription_ids.contains(id));
+        }
+        ClientText::Advertise { channels } => {
+            for c in channels {
+                if c.topic != JOYSTICK_INPUT_TOPIC || c.encoding != "json" {
+                    replies.push(status(
+                        1,
+                        &format!(
+                            "only json on {JOYSTICK_INPUT_TOPIC} is accepted, not {} on {}",
+                            c.encoding, c.topic
+                        ),
+                    ));
+                } else {
+                    client_channels.insert(c.id, c.topic);
+                }
+            }
+        }
+        ClientText::Unadvertise { channel_ids } => {
+            client_channels.retain(|id, _| !channel_ids.contains(id));
+        }
+        ClientText::GetParameters { .. }
+        | ClientText::SetParameters { .. }
+        | ClientText::SubscribeParameterUpdates { .. }
+        | ClientText::UnsubscribeParameterUpdates { .. } => {
+            replies.push(status(1, "parameters are not served yet"));
+        }
+    }
+    replies
+}
+
+fn on_binary(
+    bytes: &[u8],
+    session: &LiveSession,
+    client_channels: &BTreeMap<u32, String>,
+) -> Vec<Message> {
+    match foxglove::parse_binary(bytes) {
+        Err(e) => vec![status(2, &e.to_string())],
+        Ok(ClientBinary::MessageData {
+            channel_id,
+            payload,
+        }) => {
+            if !client_channels.contains_key(&channel_id) {
+                return vec![status(
+                    1,
+                    &format!("client channel {channel_id} was not advertised"),
+                )];
+            }
+            match joystick_command(payload)
+                .and_then(|c| session.commander.send(c).map_err(|e| e.to_string()))
+            {
+                Ok(()) => Vec::new(),
+                Err(e) => vec![status(1, &format!("{JOYSTICK_INPUT_TOPIC}: {e}"))],
+            }
+        }
+        Ok(ClientBinary::ServiceCall {
+            service_id,
+            call_id,
+            encoding,
+            payload,
+        }) => {
+            if encoding != "json" {
+                return vec![Message::Text(Utf8Bytes::from(
+                    foxglove::service_call_failure(service_id, call_id, "only json requests"),
+                ))];
+            }
+            match service_command(service_id, payload)
+                .and_then(|c| session.commander.send(c).map_err(|e| e.to_string()))
+            {
+                Ok(()) => {
+                    let response =
+                        json!({"ok": true, "message": "queued for the next control tick"});
+                    vec![Message::Binary(
+                        foxglove::service_call_response(
+                            service_id,
+                            call_id,
+                            response.to_string().as_bytes(),
+                        )
+                        .into(),
+                    )]
+                }
+                Err(e) => vec![Message::Text(Utf8Bytes::from(
+                    foxglove::service_call_failure(service_id, call_id, &e),
+                ))],
+            }
+        }
+    }
+}

@@ -1,0 +1,280 @@
+//! The server on 127.0.0.1 with a real `tokio-tungstenite` client speaking
+//! `foxglove.websocket.v1`: serverInfo, advertise (every streamed topic with its JSON schema)
+//! and advertiseServices on connect; a subscription streams binary message data whose JSON
+//! is the session's state; client publishing drives the joystick; services reach the safety
+//! functions (enable, e-stop) and answer; bad input gets a status, not a dropped connection;
+//! the subprotocol is required; `/api/sessions` lists the session.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use futures_util::{SinkExt, StreamExt};
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::{Value, json};
+use std::time::Duration;
+use tokio::time::timeout;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(addr: std::net::SocketAddr) -> Socket {
+    let mut request = format!("ws://{addr}/ws").into_client_request().unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (socket, response) = tokio_tungstenite::connect_async(request).await.unwrap();
+    assert_eq!(
+        response.headers()["sec-websocket-protocol"],
+        "foxglove.websocket.v1"
+    );
+    socket
+}
+
+async fn next_text(socket: &mut Socket) -> Value {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .expect("a message within 5 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = m {
+            return serde_json::from_str(t.as_str()).unwrap();
+        }
+    }
+}
+
+/// The next binary message data on `subscription`, as JSON.
+async fn next_data(socket: &mut Socket, subscription: u32) -> (u64, Value) {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .expect("data within 5 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Binary(b) = m
+            && b[0] == 1
+            && u32::from_le_bytes(b[1..5].try_into().unwrap()) == subscription
+        {
+            let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+            return (t, serde_json::from_slice(&b[13..]).unwrap());
+        }
+    }
+}
+
+fn service_call(service: u32, call: u32, body: &Value) -> Message {
+    let mut m = vec![2u8];
+    m.extend_from_slice(&service.to_le_bytes());
+    m.extend_from_slice(&call.to_le_bytes());
+    m.extend_from_slice(&4u32.to_le_bytes());
+    m.extend_from_slice(b"json");
+    m.extend_from_slice(body.to_string().as_bytes());
+    Message::Binary(m.into())
+}
+
+async fn service_response(socket: &mut Socket, call: u32) -> Value {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        match m {
+            Message::Binary(b)
+                if b[0] == 3 && u32::from_le_bytes(b[5..9].try_into().unwrap()) == call =>
+            {
+                let length = u32::from_le_bytes(b[9..13].try_into().unwrap()) as usize;
+                assert_eq!(&b[13..13 + length], b"json");
+                return serde_json::from_slice(&b[13 + length..]).unwrap();
+            }
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "serviceCallFailure" && v["callId"] == call {
+                    return v;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
+    let config = ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    };
+    let server = start(config).await.unwrap();
+    let addr = server.addr;
+
+    let mut socket = connect(addr).await;
+    let info = next_text(&mut socket).await;
+    assert_eq!(info["op"], "serverInfo");
+    assert!(
+        info["capabilities"]
+            .as_array()
+            .unwrap()
+            .contains(&json!("services"))
+    );
+    let advertise = next_text(&mut socket).await;
+    assert_eq!(advertise["op"], "advertise");
+    let channels = advertise["channels"].as_array().unwrap();
+    let id_of = |topic: &str| -> u32 {
+        let c = channels.iter().find(|c| c["topic"] == topic).unwrap();
+        assert_eq!(c["encoding"], "json");
+        assert_eq!(c["schemaEncoding"], "jsonschema");
+        let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
+        assert_eq!(schema["type"], "object");
+        c["id"].as_u64().unwrap() as u32
+    };
+    let joints = id_of("/machine/joints");
+    let command = id_of("/control/command");
+    let mode = id_of("/control/mode");
+    let services = next_text(&mut socket).await;
+    assert_eq!(services["op"], "advertiseServices");
+    let service_id = |name: &str| -> u32 {
+        services["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == name)
+            .unwrap()["id"]
+            .as_u64()
+            .unwrap() as u32
+    };
+
+    // A bad message gets an error status; the connection stays.
+    socket
+        .send(Message::Text("{\"op\":\"explode\"}".into()))
+        .await
+        .unwrap();
+    let status = next_text(&mut socket).await;
+    assert_eq!(
+        (status["op"].as_str(), status["level"].as_u64()),
+        (Some("status"), Some(2))
+    );
+
+    socket
+        .send(Message::Text(
+            json!({"op": "subscribe", "subscriptions": [
+                {"id": 10, "channelId": joints}, {"id": 11, "channelId": command}, {"id": 12, "channelId": mode}
+            ]})
+            .to_string()
+            .into(),
+        ))
+        .await
+        .unwrap();
+    let (t0, first) = next_data(&mut socket, 10).await;
+    assert_eq!(first["measured_rad"].as_array().unwrap().len(), 4);
+    let (t1, _) = next_data(&mut socket, 10).await;
+    assert!(t1 > t0, "times advance: {t0} → {t1}");
+    let (_, state) = next_data(&mut socket, 12).await;
+    assert_eq!(state["safety"], "disabled");
+
+    // Enable, then publish the joystick: the target rises.
+    let response = {
+        socket
+            .send(service_call(service_id("/session/enable"), 1, &json!({})))
+            .await
+            .unwrap();
+        service_response(&mut socket, 1).await
+    };
+    assert_eq!(response["ok"], true);
+    socket
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    let (_, before) = next_data(&mut socket, 11).await;
+    let z0 = before["target"][2].as_f64().unwrap();
+    let mut input = vec![1u8];
+    input.extend_from_slice(&1u32.to_le_bytes());
+    input.extend_from_slice(
+        json!({"pose": [0.0, 0.0, 0.004, 0.0, 0.0, 0.0], "deadman": true})
+            .to_string()
+            .as_bytes(),
+    );
+    let mut z1 = z0;
+    for _ in 0..40 {
+        socket
+            .send(Message::Binary(input.clone().into()))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let (_, now) = next_data(&mut socket, 11).await;
+        z1 = now["target"][2].as_f64().unwrap();
+    }
+    assert!(
+        z1 > z0 + 0.05,
+        "the published joystick raised the target: {z0} → {z1}"
+    );
+
+    // E-stop: the session reports it.
+    socket
+        .send(service_call(service_id("/session/estop"), 2, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut socket, 2).await["ok"], true);
+    let mut stopped = false;
+    for _ in 0..50 {
+        let (_, state) = next_data(&mut socket, 12).await;
+        if state["safety"] == "e_stopped" {
+            stopped = true;
+            break;
+        }
+    }
+    assert!(stopped);
+    // A bad request is a failure with the reason.
+    socket
+        .send(service_call(
+            service_id("/session/set_mode"),
+            3,
+            &json!({"mode": "warp"}),
+        ))
+        .await
+        .unwrap();
+    let failure = service_response(&mut socket, 3).await;
+    assert_eq!(failure["op"], "serviceCallFailure");
+    assert!(failure["message"].as_str().unwrap().contains("warp"));
+
+    // Without the subprotocol the upgrade is refused.
+    let plain = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await;
+    assert!(plain.is_err());
+
+    // REST.
+    let body = http_get(addr, "/api/sessions").await;
+    let list: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(list["sessions"][0]["machine"], "excavator-cat215");
+    assert_eq!(list["sessions"][0]["backend"], "sim");
+
+    socket.close(None).await.ok();
+    server.shutdown().await;
+}
+
+/// A minimal HTTP/1.1 GET over a raw socket (the body).
+async fn http_get(addr: std::net::SocketAddr, path: &str) -> String {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    stream
+        .write_all(
+            format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
+        )
+        .await
+        .unwrap();
+    let mut response = String::new();
+    stream.read_to_string(&mut response).await.unwrap();
+    assert!(response.starts_with("HTTP/1.1 200"), "{response}");
+    response
+        .split("\r\n\r\n")
+        .nth(1)
+        .unwrap_or_default()
+        .to_owned()
+}
