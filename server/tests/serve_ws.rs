@@ -3,7 +3,10 @@
 //! and advertiseServices on connect; a subscription streams binary message data whose JSON
 //! is the session's state; client publishing drives the joystick; services reach the safety
 //! functions (enable, e-stop) and answer; bad input gets a status, not a dropped connection;
-//! the subprotocol is required; `/api/sessions` lists the session.
+//! the subprotocol is required; `/api/sessions` lists the session. Roles: a wrong token or
+//! a foreign origin is refused; anonymous clients watch but may not e-stop or drive; a
+//! supervisor e-stops; only the operator holding the lease drives, and a second operator is
+//! refused the lease while it is held.
 
 #![allow(
     clippy::unwrap_used,
@@ -12,6 +15,7 @@
 )]
 
 use futures_util::{SinkExt, StreamExt};
+use hydrotwin::serve::auth::{Role, TokenEntry};
 use hydrotwin::serve::{ServeConfig, start};
 use serde_json::{Value, json};
 use std::time::Duration;
@@ -22,8 +26,11 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 type Socket =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-async fn connect(addr: std::net::SocketAddr) -> Socket {
-    let mut request = format!("ws://{addr}/ws").into_client_request().unwrap();
+async fn connect(addr: std::net::SocketAddr, token: Option<&str>) -> Socket {
+    let query = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    let mut request = format!("ws://{addr}/ws{query}")
+        .into_client_request()
+        .unwrap();
     request.headers_mut().insert(
         "Sec-WebSocket-Protocol",
         "foxglove.websocket.v1".parse().unwrap(),
@@ -105,14 +112,24 @@ async fn service_response(socket: &mut Socket, call: u32) -> Value {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
     let config = ServeConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("op-1", Role::Operator, "olivia"),
+            token("op-2", Role::Operator, "oscar"),
+            token("sup", Role::Supervisor, "sam"),
+        ],
         ..ServeConfig::default()
     };
     let server = start(config).await.unwrap();
     let addr = server.addr;
 
-    let mut socket = connect(addr).await;
+    let mut socket = connect(addr, Some("op-1")).await;
     let info = next_text(&mut socket).await;
     assert_eq!(info["op"], "serverInfo");
     assert!(
@@ -176,15 +193,50 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     let (_, state) = next_data(&mut socket, 12).await;
     assert_eq!(state["safety"], "disabled");
 
-    // Enable, then publish the joystick: the target rises.
-    let response = {
-        socket
-            .send(service_call(service_id("/session/enable"), 1, &json!({})))
-            .await
-            .unwrap();
-        service_response(&mut socket, 1).await
-    };
-    assert_eq!(response["ok"], true);
+    // Without the lease the operator may not enable; with it, it may.
+    socket
+        .send(service_call(service_id("/session/enable"), 1, &json!({})))
+        .await
+        .unwrap();
+    let refused = service_response(&mut socket, 1).await;
+    assert_eq!(refused["op"], "serviceCallFailure");
+    assert!(refused["message"].as_str().unwrap().contains("lease"));
+    socket
+        .send(service_call(
+            service_id("/session/lease_acquire"),
+            20,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut socket, 20).await["ok"], true);
+    // A second operator is refused the lease while it is held.
+    let mut other = connect(addr, Some("op-2")).await;
+    for _ in 0..3 {
+        next_text(&mut other).await;
+    }
+    other
+        .send(service_call(
+            service_id("/session/lease_acquire"),
+            1,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    let second = service_response(&mut other, 1).await;
+    assert_eq!(second["op"], "serviceCallFailure");
+    assert!(
+        second["message"]
+            .as_str()
+            .unwrap()
+            .contains("another operator")
+    );
+    other.close(None).await.ok();
+    socket
+        .send(service_call(service_id("/session/enable"), 21, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut socket, 21).await["ok"], true);
     socket
         .send(Message::Text(
             json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
@@ -217,12 +269,38 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         "the published joystick raised the target: {z0} → {z1}"
     );
 
-    // E-stop: the session reports it.
-    socket
+    // An anonymous watcher sees the data but may not e-stop or publish.
+    let mut watcher = connect(addr, None).await;
+    for _ in 0..3 {
+        next_text(&mut watcher).await;
+    }
+    watcher
+        .send(service_call(service_id("/session/estop"), 1, &json!({})))
+        .await
+        .unwrap();
+    let denied = service_response(&mut watcher, 1).await;
+    assert_eq!(denied["op"], "serviceCallFailure");
+    watcher
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "x"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(next_text(&mut watcher).await["level"], 2);
+    watcher.close(None).await.ok();
+
+    // The supervisor e-stops; the session reports it.
+    let mut supervisor = connect(addr, Some("sup")).await;
+    for _ in 0..3 {
+        next_text(&mut supervisor).await;
+    }
+    supervisor
         .send(service_call(service_id("/session/estop"), 2, &json!({})))
         .await
         .unwrap();
-    assert_eq!(service_response(&mut socket, 2).await["ok"], true);
+    assert_eq!(service_response(&mut supervisor, 2).await["ok"], true);
     let mut stopped = false;
     for _ in 0..50 {
         let (_, state) = next_data(&mut socket, 12).await;
@@ -245,9 +323,35 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     assert_eq!(failure["op"], "serviceCallFailure");
     assert!(failure["message"].as_str().unwrap().contains("warp"));
 
-    // Without the subprotocol the upgrade is refused.
+    // Without the subprotocol, with a wrong token or from a foreign page, the upgrade is
+    // refused.
     let plain = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await;
     assert!(plain.is_err());
+    let mut wrong = format!("ws://{addr}/ws?token=nope")
+        .into_client_request()
+        .unwrap();
+    wrong.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    match tokio_tungstenite::connect_async(wrong).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 401),
+        other => panic!("a wrong token was let in: {other:?}"),
+    }
+    let mut foreign = format!("ws://{addr}/ws?token=sup")
+        .into_client_request()
+        .unwrap();
+    foreign.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    foreign
+        .headers_mut()
+        .insert("Origin", "http://evil.example".parse().unwrap());
+    match tokio_tungstenite::connect_async(foreign).await {
+        Err(tokio_tungstenite::tungstenite::Error::Http(r)) => assert_eq!(r.status(), 403),
+        other => panic!("a foreign origin was let in: {other:?}"),
+    }
 
     // REST.
     let body = http_get(addr, "/api/sessions").await;

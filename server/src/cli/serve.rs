@@ -2,15 +2,55 @@
 //! SIGTERM.
 
 use super::Failure;
+use crate::input::parse_toml;
+use crate::serve::auth::{TokenEntry, Tokens};
 use crate::serve::{ServeConfig, start};
 use serde_json::{Value, json};
 use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
 pub(super) struct ServeArgs {
     /// Address and port to listen on.
     #[arg(long, default_value = "127.0.0.1:8080")]
     bind: SocketAddr,
+    /// Data directory (tokens in `tokens.toml`, generated and printed on first start).
+    #[arg(long, default_value = "data")]
+    data_dir: PathBuf,
+    /// Let clients without a token watch (default: only when bound to loopback).
+    #[arg(long)]
+    allow_anonymous_watch: Option<bool>,
+}
+
+/// The tokens file's form.
+#[derive(serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+struct TokensFile {
+    tokens: Vec<TokenEntry>,
+}
+
+/// Reads `DIR/tokens.toml`, or creates it with one fresh token per role and prints them.
+fn load_or_create_tokens(dir: &Path) -> Result<Vec<TokenEntry>, Failure> {
+    let path = dir.join("tokens.toml");
+    let io = |e: std::io::Error| Failure::input("data_dir", format!("{}: {e}", path.display()));
+    if path.exists() {
+        let text = std::fs::read_to_string(&path).map_err(io)?;
+        let file: TokensFile = parse_toml(&path.display().to_string(), &text)
+            .map_err(|e| Failure::input("tokens", e.to_string()))?;
+        return Ok(file.tokens);
+    }
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let tokens = Tokens::generate();
+    let text = toml::to_string(&TokensFile {
+        tokens: tokens.clone(),
+    })
+    .map_err(|e| Failure::input("tokens", e.to_string()))?;
+    std::fs::write(&path, text).map_err(io)?;
+    eprintln!("hydrotwin: created {} with these tokens:", path.display());
+    for t in &tokens {
+        eprintln!("  {:<10} {}", t.name, t.token);
+    }
+    Ok(tokens)
 }
 
 pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
@@ -19,6 +59,8 @@ pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
     runtime.block_on(async {
         let config = ServeConfig {
             bind: args.bind,
+            tokens: load_or_create_tokens(&args.data_dir)?,
+            anonymous_watch: args.allow_anonymous_watch,
             ..ServeConfig::default()
         };
         let running = start(config)

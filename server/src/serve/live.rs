@@ -46,6 +46,8 @@ pub struct LiveSession {
     pub coordinates: Vec<String>,
     /// Sends commands to its loop.
     pub commander: Commander,
+    /// The connection holding the operator lease, if any.
+    pub lease: std::sync::Mutex<Option<u64>>,
     frames: broadcast::Sender<Arc<Frame>>,
     stop: Arc<AtomicBool>,
     bridge: Option<std::thread::JoinHandle<()>>,
@@ -145,6 +147,7 @@ impl LiveSession {
             backend,
             coordinates,
             commander,
+            lease: std::sync::Mutex::new(None),
             frames,
             stop,
             bridge: Some(bridge),

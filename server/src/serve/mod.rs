@@ -1,14 +1,16 @@
 //! `hydrotwin serve`: the HTTP and WebSocket server around live sessions. `/api/sessions`
 //! lists them; `/ws?session=ID` speaks `foxglove.websocket.v1` for one (the first by default).
 
+pub mod auth;
 pub mod live;
 pub mod ws;
 
 use crate::machines;
 use crate::session::build::spawn_sim;
+use auth::{Action, AuthRefusal, Principal, TokenEntry, Tokens, allows, check_origin, token_of};
 use axum::Router;
 use axum::extract::{Query, State, WebSocketUpgrade};
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use live::LiveSession;
@@ -26,6 +28,36 @@ pub struct AppState {
     pub sessions: RwLock<Vec<Arc<LiveSession>>>,
     /// This server instance (Foxglove's `sessionId`).
     pub server_id: String,
+    /// Who may connect.
+    pub tokens: Tokens,
+    /// Clients without a token may watch.
+    pub anonymous_watch: bool,
+}
+
+impl AppState {
+    /// Who a request is, or why it is refused (origin, token).
+    pub fn principal(
+        &self,
+        headers: &HeaderMap,
+        query_token: Option<&str>,
+    ) -> Result<Principal, AuthRefusal> {
+        check_origin(headers)?;
+        self.tokens
+            .principal(token_of(headers, query_token), self.anonymous_watch)
+    }
+}
+
+/// The refusal as an HTTP answer: 403 for a foreign origin, 401 otherwise.
+fn refusal(r: &AuthRefusal) -> Response {
+    let status = match r {
+        AuthRefusal::Origin(_) => StatusCode::FORBIDDEN,
+        _ => StatusCode::UNAUTHORIZED,
+    };
+    (
+        status,
+        axum::Json(json!({"error": {"kind": "unauthorized", "message": r.to_string()}})),
+    )
+        .into_response()
 }
 
 /// Settings of [`start`].
@@ -39,16 +71,23 @@ pub struct ServeConfig {
     pub control_rate_hz: f64,
     /// Streaming rate, Hz.
     pub stream_rate_hz: f64,
+    /// The tokens and their roles.
+    pub tokens: Vec<TokenEntry>,
+    /// Clients without a token may watch (`None`: only when bound to loopback).
+    pub anonymous_watch: Option<bool>,
 }
 
 impl Default for ServeConfig {
-    /// 127.0.0.1:8080, one simulated excavator, 1 kHz control, 50 Hz streaming.
+    /// 127.0.0.1:8080, one simulated excavator, 1 kHz control, 50 Hz streaming, no tokens,
+    /// anonymous watching on loopback only.
     fn default() -> Self {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
             boot_machines: vec!["excavator-cat215".into()],
             control_rate_hz: 1000.0,
             stream_rate_hz: 50.0,
+            tokens: Vec::new(),
+            anonymous_watch: None,
         }
     }
 }
@@ -122,6 +161,10 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     let state = Arc::new(AppState {
         sessions: RwLock::new(sessions),
         server_id,
+        tokens: Tokens::new(config.tokens.clone()),
+        anonymous_watch: config
+            .anonymous_watch
+            .unwrap_or(config.bind.ip().is_loopback()),
     });
     let app = Router::new()
         .route("/api/sessions", get(list_sessions))
@@ -145,7 +188,16 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     })
 }
 
-async fn list_sessions(State(state): State<Arc<AppState>>) -> Response {
+async fn list_sessions(
+    State(state): State<Arc<AppState>>,
+    Query(query): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+) -> Response {
+    match state.principal(&headers, query.get("token").map(String::as_str)) {
+        Ok(p) if allows(p.role, Action::Watch) => {}
+        Ok(_) => return refusal(&AuthRefusal::TokenRequired),
+        Err(r) => return refusal(&r),
+    }
     let sessions: Vec<serde_json::Value> = state
         .sessions
         .read()
@@ -157,8 +209,13 @@ async fn list_sessions(State(state): State<Arc<AppState>>) -> Response {
 async fn websocket(
     State(state): State<Arc<AppState>>,
     Query(query): Query<HashMap<String, String>>,
+    headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
+    let principal = match state.principal(&headers, query.get("token").map(String::as_str)) {
+        Ok(p) => p,
+        Err(r) => return refusal(&r),
+    };
     let wanted = query.get("session");
     let session = state.sessions.read().ok().and_then(|sessions| {
         sessions
@@ -181,5 +238,5 @@ async fn websocket(
             .into_response();
     }
     let server_id = state.server_id.clone();
-    upgrade.on_upgrade(move |socket| ws::serve(socket, session, server_id))
+    upgrade.on_upgrade(move |socket| ws::serve(socket, session, server_id, principal))
 }

@@ -4,6 +4,7 @@
 //! `/joystick/input` drives the session's joystick, and services reach its safety functions.
 //! A client that falls more than the queue behind is closed with code 4001.
 
+use super::auth::{Action, Principal, allows};
 use super::live::{Frame, LiveSession, STREAMED};
 use crate::record::Topic;
 use crate::session::live::SessionCommand;
@@ -13,7 +14,11 @@ use control_core::controller::{ControlMode, ReflectionMode};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use tokio::sync::broadcast::error::RecvError;
+
+/// Numbers connections (the lease names its holder by it).
+static CONNECTIONS: AtomicU64 = AtomicU64::new(1);
 
 /// Close code for a client that could not keep up.
 pub const CLOSE_TOO_SLOW: u16 = 4001;
@@ -45,14 +50,26 @@ fn channels() -> Vec<Channel> {
 }
 
 /// The services, by id.
-const SERVICES: [(&str, &str); 6] = [
+const SERVICES: [(&str, &str); 8] = [
     ("/session/estop", "hydrotwin/Trigger"),
     ("/session/reset", "hydrotwin/Trigger"),
     ("/session/enable", "hydrotwin/Trigger"),
     ("/session/disable", "hydrotwin/Trigger"),
     ("/session/set_mode", "hydrotwin/SetMode"),
     ("/session/set_reflection", "hydrotwin/SetReflection"),
+    ("/session/lease_acquire", "hydrotwin/Trigger"),
+    ("/session/lease_release", "hydrotwin/Trigger"),
 ];
+
+/// What a service call asks for.
+enum Request {
+    /// A command for the loop, under this permission.
+    Command(SessionCommand, Action),
+    /// Take the operator lease.
+    Acquire,
+    /// Give it back.
+    Release,
+}
 
 fn services() -> Vec<Service> {
     let empty = json!({"type": "object"}).to_string();
@@ -78,8 +95,8 @@ fn services() -> Vec<Service> {
         .collect()
 }
 
-/// The command a service call asks for, or why it cannot be made.
-fn service_command(service_id: u32, request: &[u8]) -> Result<SessionCommand, String> {
+/// What a service call asks for, or why it cannot be made.
+fn service_request(service_id: u32, request: &[u8]) -> Result<Request, String> {
     let body: Value = if request.is_empty() {
         json!({})
     } else {
@@ -91,23 +108,26 @@ fn service_command(service_id: u32, request: &[u8]) -> Result<SessionCommand, St
             .unwrap_or_default()
             .to_owned()
     };
+    let drive = |c| Request::Command(c, Action::Drive);
     Ok(match service_id {
-        1 => SessionCommand::EStop,
-        2 => SessionCommand::Reset,
-        3 => SessionCommand::Enable,
-        4 => SessionCommand::Disable,
+        1 => Request::Command(SessionCommand::EStop, Action::EStop),
+        2 => drive(SessionCommand::Reset),
+        3 => drive(SessionCommand::Enable),
+        4 => drive(SessionCommand::Disable),
         5 => match field("mode").as_str() {
-            "rate" => SessionCommand::SetMode(ControlMode::Rate),
-            "position" => SessionCommand::SetMode(ControlMode::Position),
+            "rate" => drive(SessionCommand::SetMode(ControlMode::Rate)),
+            "position" => drive(SessionCommand::SetMode(ControlMode::Position)),
             other => return Err(format!("mode {other:?}: expected rate or position")),
         },
         6 => {
             let name = field("reflection");
-            SessionCommand::SetReflection(
+            drive(SessionCommand::SetReflection(
                 ReflectionMode::from_name(&name)
                     .ok_or_else(|| format!("reflection {name:?} is not a mode"))?,
-            )
+            ))
         }
+        7 => Request::Acquire,
+        8 => Request::Release,
         other => return Err(format!("no service {other}")),
     })
 }
@@ -147,8 +167,38 @@ async fn send_text(socket: &mut WebSocket, text: String) -> bool {
         .is_ok()
 }
 
-/// Serves one connection until either side closes.
-pub async fn serve(mut socket: WebSocket, session: Arc<LiveSession>, server_id: String) {
+/// One connection's identity and rights.
+struct Client {
+    id: u64,
+    principal: Principal,
+}
+
+impl Client {
+    fn holds_lease(&self, session: &LiveSession) -> bool {
+        session.lease.lock().is_ok_and(|l| *l == Some(self.id))
+    }
+}
+
+/// Serves one connection until either side closes; gives back its lease when it goes.
+pub async fn serve(
+    socket: WebSocket,
+    session: Arc<LiveSession>,
+    server_id: String,
+    principal: Principal,
+) {
+    let client = Client {
+        id: CONNECTIONS.fetch_add(1, Ordering::Relaxed),
+        principal,
+    };
+    run(socket, &session, server_id, &client).await;
+    if let Ok(mut lease) = session.lease.lock()
+        && *lease == Some(client.id)
+    {
+        *lease = None;
+    }
+}
+
+async fn run(mut socket: WebSocket, session: &LiveSession, server_id: String, client: &Client) {
     let mut frames = session.subscribe();
     let hello = [
         foxglove::server_info(
@@ -176,8 +226,8 @@ pub async fn serve(mut socket: WebSocket, session: Arc<LiveSession>, server_id: 
             incoming = socket.recv() => {
                 let Some(Ok(message)) = incoming else { return };
                 let replies = match message {
-                    Message::Text(text) => on_text(text.as_str(), &mut subscribed, &mut client_channels),
-                    Message::Binary(bytes) => on_binary(&bytes, &session, &client_channels),
+                    Message::Text(text) => on_text(text.as_str(), client, &mut subscribed, &mut client_channels),
+                    Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels),
                     Message::Close(_) => return,
                     Message::Ping(_) | Message::Pong(_) => Vec::new(),
                 };
@@ -227,6 +277,7 @@ fn status(level: u8, message: &str) -> Message {
 
 fn on_text(
     text: &str,
+    client: &Client,
     subscribed: &mut BTreeMap<u32, u32>,
     client_channels: &mut BTreeMap<u32, String>,
 ) -> Vec<Message> {
@@ -255,7 +306,15 @@ fn on_text(
         }
         ClientText::Advertise { channels } => {
             for c in channels {
-                if c.topic != JOYSTICK_INPUT_TOPIC || c.encoding != "json" {
+                if !allows(client.principal.role, Action::Drive) {
+                    replies.push(status(
+                        2,
+                        &format!(
+                            "{:?} {} may not publish: only an operator drives",
+                            client.principal.role, client.principal.name
+                        ),
+                    ));
+                } else if c.topic != JOYSTICK_INPUT_TOPIC || c.encoding != "json" {
                     replies.push(status(
                         1,
                         &format!(
@@ -284,6 +343,7 @@ fn on_text(
 fn on_binary(
     bytes: &[u8],
     session: &LiveSession,
+    client: &Client,
     client_channels: &BTreeMap<u32, String>,
 ) -> Vec<Message> {
     match foxglove::parse_binary(bytes) {
@@ -296,6 +356,12 @@ fn on_binary(
                 return vec![status(
                     1,
                     &format!("client channel {channel_id} was not advertised"),
+                )];
+            }
+            if !client.holds_lease(session) {
+                return vec![status(
+                    2,
+                    "joystick input needs the session's operator lease (/session/lease_acquire)",
                 )];
             }
             match joystick_command(payload)
@@ -316,12 +382,11 @@ fn on_binary(
                     foxglove::service_call_failure(service_id, call_id, "only json requests"),
                 ))];
             }
-            match service_command(service_id, payload)
-                .and_then(|c| session.commander.send(c).map_err(|e| e.to_string()))
+            match service_request(service_id, payload)
+                .and_then(|r| authorise_and_act(r, session, client))
             {
-                Ok(()) => {
-                    let response =
-                        json!({"ok": true, "message": "queued for the next control tick"});
+                Ok(message) => {
+                    let response = json!({"ok": true, "message": message});
                     vec![Message::Binary(
                         foxglove::service_call_response(
                             service_id,
@@ -335,6 +400,58 @@ fn on_binary(
                     foxglove::service_call_failure(service_id, call_id, &e),
                 ))],
             }
+        }
+    }
+}
+
+/// Checks the client's right to `request` and carries it out; `Ok` says what happened.
+fn authorise_and_act(
+    request: Request,
+    session: &LiveSession,
+    client: &Client,
+) -> Result<String, String> {
+    let who = format!("{:?} {}", client.principal.role, client.principal.name);
+    let action = match &request {
+        Request::Command(_, action) => *action,
+        Request::Acquire | Request::Release => Action::Lease,
+    };
+    if !allows(client.principal.role, action) {
+        return Err(format!("{who} may not do that"));
+    }
+    match request {
+        Request::Command(command, action) => {
+            if action == Action::Drive && !client.holds_lease(session) {
+                return Err(
+                    "this needs the session's operator lease (/session/lease_acquire)".into(),
+                );
+            }
+            session.commander.send(command).map_err(|e| e.to_string())?;
+            Ok("queued for the next control tick".into())
+        }
+        Request::Acquire => {
+            let mut lease = session
+                .lease
+                .lock()
+                .map_err(|_| "the lease is unavailable".to_owned())?;
+            match *lease {
+                Some(holder) if holder != client.id => {
+                    Err("another operator holds this session's lease".into())
+                }
+                _ => {
+                    *lease = Some(client.id);
+                    Ok("lease held".into())
+                }
+            }
+        }
+        Request::Release => {
+            let mut lease = session
+                .lease
+                .lock()
+                .map_err(|_| "the lease is unavailable".to_owned())?;
+            if *lease == Some(client.id) {
+                *lease = None;
+            }
+            Ok("lease released".into())
         }
     }
 }
