@@ -8,6 +8,7 @@ mod analyze;
 mod force;
 mod identify;
 mod kin;
+mod mcap;
 mod serve;
 mod sim;
 
@@ -40,6 +41,9 @@ enum Command {
     /// Identify the load-model parameters by recursive least squares from a CSV or MCAP
     /// recording (thesis 6.1.3).
     Identify(identify::IdentifyArgs),
+    /// Recordings: rebuild one cut short.
+    #[command(subcommand)]
+    Mcap(mcap::McapCommand),
     /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
     Serve(serve::ServeArgs),
     /// Simulated scenarios: thesis experiments with their metrics.
@@ -131,6 +135,7 @@ where
         Command::Analyze(command) => analyze::run(command).map(json),
         Command::Sim(command) => sim::run(command),
         Command::Serve(args) => serve::run(args).map(json),
+        Command::Mcap(command) => mcap::run(command).map(json),
     };
     match result {
         Ok(printed) => {

@@ -14,7 +14,8 @@ pub(super) struct ServeArgs {
     /// Address and port to listen on.
     #[arg(long, default_value = "127.0.0.1:8080")]
     bind: SocketAddr,
-    /// Data directory (tokens in `tokens.toml`, generated and printed on first start).
+    /// Data directory: tokens in `tokens.toml` (generated and printed on first start),
+    /// session recordings in `recordings/`.
     #[arg(long, default_value = "data")]
     data_dir: PathBuf,
     /// Let clients without a token watch (default: only when bound to loopback).
@@ -61,6 +62,7 @@ pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
             bind: args.bind,
             tokens: load_or_create_tokens(&args.data_dir)?,
             anonymous_watch: args.allow_anonymous_watch,
+            data_dir: Some(args.data_dir.clone()),
             ..ServeConfig::default()
         };
         let running = start(config)

@@ -1,8 +1,9 @@
 //! MCAP recording of a session: JSON messages on Foxglove-friendly topics with JSON-schema
 //! channels, chunked, indexed and zstd-compressed, written by a thread of its own from a
 //! bounded queue so the producer never waits on the disk (or, offline, waits instead of
-//! dropping). Chunks are closed at least every [`FLUSH_EVERY`] messages, so a file cut short
-//! by a crash stays readable up to its last closed chunk ([`read`]).
+//! dropping). Chunks are closed at least every [`FLUSH_EVERY`] messages and every
+//! [`FLUSH_INTERVAL`], so a file cut short by a crash (`kill -9`) stays readable up to its last
+//! closed chunk ([`read`]) and loses under a second.
 
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions};
@@ -12,11 +13,13 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 
 /// Messages between forced chunk closes.
 pub const FLUSH_EVERY: u64 = 2000;
+/// Longest time a written message waits for its chunk to be closed.
+pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_millis(500);
 
 /// The recorded topics and the JSON schema of each.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -227,13 +230,22 @@ impl Recorder {
     /// Queues a message without waiting; a full queue drops it and counts it. For real-time
     /// loops.
     pub fn try_record(&self, topic: Topic, log_time_ns: u64, message: &Value) -> bool {
+        self.try_record_json(
+            topic,
+            log_time_ns,
+            serde_json::to_vec(message).unwrap_or_default(),
+        )
+    }
+
+    /// [`Recorder::try_record`] for a message already encoded as JSON.
+    pub fn try_record_json(&self, topic: Topic, log_time_ns: u64, payload: Vec<u8>) -> bool {
         let Some(sender) = &self.sender else {
             return false;
         };
         let item = Item {
             topic,
             log_time_ns,
-            payload: serde_json::to_vec(message).unwrap_or_default(),
+            payload,
         };
         match sender.try_send(item) {
             Ok(()) => true,
@@ -292,7 +304,20 @@ fn write_all(
         source,
     };
     let mut count = 0u64;
-    while let Ok(item) = receiver.recv() {
+    let mut unflushed = 0u64;
+    let mut last_flush = std::time::Instant::now();
+    loop {
+        let item = match receiver.recv_timeout(FLUSH_INTERVAL) {
+            Ok(item) => item,
+            Err(RecvTimeoutError::Timeout) => {
+                if unflushed > 0 {
+                    writer.flush().map_err(mcap_error)?;
+                    (unflushed, last_flush) = (0, std::time::Instant::now());
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
         let Some(&channel_id) = channels.get(&item.topic) else {
             continue;
         };
@@ -306,8 +331,10 @@ fn write_all(
             .write_to_known_channel(&header, &item.payload)
             .map_err(mcap_error)?;
         count += 1;
-        if count.is_multiple_of(FLUSH_EVERY) {
+        unflushed += 1;
+        if count.is_multiple_of(FLUSH_EVERY) || last_flush.elapsed() >= FLUSH_INTERVAL {
             writer.flush().map_err(mcap_error)?;
+            (unflushed, last_flush) = (0, std::time::Instant::now());
         }
     }
     writer.finish().map_err(mcap_error)?;
@@ -373,5 +400,36 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
     Ok(Recording {
         messages,
         truncated,
+    })
+}
+
+/// What [`recover`] rebuilt.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Recovered {
+    /// Messages written to the new file.
+    pub messages: u64,
+    /// The input ended early.
+    pub truncated: bool,
+    /// Messages on topics this recorder does not know (left out).
+    pub skipped: u64,
+}
+
+/// Rebuilds `input` (perhaps cut short by a crash) as a complete file at `output`: every
+/// message up to its last whole chunk, with summary and index.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
+    let recording = read(input)?;
+    let recorder = Recorder::create(output, 4096)?;
+    let mut skipped = 0;
+    for m in &recording.messages {
+        match Topic::from_name(&m.topic) {
+            Some(topic) => recorder.record(topic, m.log_time_ns, &m.message)?,
+            None => skipped += 1,
+        }
+    }
+    let summary = recorder.finish()?;
+    Ok(Recovered {
+        messages: summary.messages,
+        truncated: recording.truncated,
+        skipped,
     })
 }

@@ -2,7 +2,7 @@
 //! frames (every topic's JSON at the streaming rate) fed by a bridge thread that owns the
 //! session's loop handle.
 
-use crate::record::Topic;
+use crate::record::{Recorder, Topic};
 use crate::session::live::{Commander, SessionHandle, Snapshot};
 use serde_json::{Value, json};
 use std::sync::Arc;
@@ -112,7 +112,8 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
 }
 
 impl LiveSession {
-    /// Wraps a started session; a bridge thread publishes every `every`-th snapshot.
+    /// Wraps a started session; a bridge thread publishes every `every`-th snapshot and
+    /// records every `record_every`-th to `recorder` (never waiting: a full queue drops).
     pub fn new(
         id: String,
         machine: String,
@@ -120,6 +121,7 @@ impl LiveSession {
         coordinates: Vec<String>,
         handle: SessionHandle,
         every: u64,
+        recording: Option<(Recorder, u64)>,
     ) -> std::io::Result<Self> {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
@@ -130,16 +132,33 @@ impl LiveSession {
             .spawn(move || {
                 let every = every.max(1);
                 while !flag.load(Ordering::Relaxed) {
-                    match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
-                        Ok(s) if s.tick % every == 0 => {
-                            // No receivers is fine: nobody is watching.
-                            let _ = tx.send(Arc::new(frame(&s, &names)));
-                        }
-                        Ok(_) | Err(RecvTimeoutError::Timeout) => {}
+                    let s = match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
+                        Ok(s) => s,
+                        Err(RecvTimeoutError::Timeout) => continue,
                         Err(RecvTimeoutError::Disconnected) => break,
+                    };
+                    let streamed = s.tick % every == 0;
+                    let recorded = recording
+                        .as_ref()
+                        .is_some_and(|(_, k)| s.tick % (*k).max(1) == 0);
+                    if !(streamed || recorded) {
+                        continue;
+                    }
+                    let frame = Arc::new(frame(&s, &names));
+                    if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
+                        for (topic, payload) in &frame.messages {
+                            recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
+                        }
+                    }
+                    if streamed {
+                        // No receivers is fine: nobody is watching.
+                        let _ = tx.send(frame);
                     }
                 }
                 let _ = handle.stop();
+                if let Some((recorder, _)) = recording {
+                    let _ = recorder.finish();
+                }
             })?;
         Ok(Self {
             id,

@@ -75,6 +75,8 @@ pub struct ServeConfig {
     pub tokens: Vec<TokenEntry>,
     /// Clients without a token may watch (`None`: only when bound to loopback).
     pub anonymous_watch: Option<bool>,
+    /// Record every session to `DIR/recordings/` (at 100 Hz).
+    pub data_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for ServeConfig {
@@ -88,6 +90,7 @@ impl Default for ServeConfig {
             stream_rate_hz: 50.0,
             tokens: Vec::new(),
             anonymous_watch: None,
+            data_dir: None,
         }
     }
 }
@@ -131,6 +134,20 @@ impl Running {
 
 /// Starts the boot sessions and the server (inside a tokio runtime).
 pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
+    let server_id = format!(
+        "{}",
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis())
+    );
+    let recordings = match &config.data_dir {
+        Some(dir) => {
+            let path = dir.join("recordings");
+            std::fs::create_dir_all(&path)?;
+            Some(path)
+        }
+        None => None,
+    };
     let mut sessions = Vec::new();
     for (i, id) in config.boot_machines.iter().enumerate() {
         let machine = machines::load(id)?;
@@ -143,21 +160,27 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
             .iter()
             .map(|c| c.name().to_owned())
             .collect();
+        let session_id = format!("s{}", i + 1);
+        let recording = match &recordings {
+            Some(dir) => {
+                let path = dir.join(format!("{server_id}-{session_id}.mcap"));
+                let recorder = crate::record::Recorder::create(&path, 8192)
+                    .map_err(|e| std::io::Error::other(e.to_string()))?;
+                let record_every = (config.control_rate_hz / 100.0).round().max(1.0) as u64;
+                Some((recorder, record_every))
+            }
+            None => None,
+        };
         sessions.push(Arc::new(LiveSession::new(
-            format!("s{}", i + 1),
+            session_id,
             machine.id.clone(),
             "sim".into(),
             coordinates,
             handle,
             every,
+            recording,
         )?));
     }
-    let server_id = format!(
-        "{}",
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_millis())
-    );
     let state = Arc::new(AppState {
         sessions: RwLock::new(sessions),
         server_id,

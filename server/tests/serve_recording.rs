@@ -1,0 +1,139 @@
+//! Every live session is recorded: `hydrotwin serve` killed with SIGKILL leaves a file that
+//! `hydrotwin mcap recover` rebuilds with every message but the last second's, in order and
+//! without gaps; stopped with SIGTERM it closes the file cleanly (summary and index).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use hydrotwin::record::{Topic, read};
+use serde_json::Value;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-serve-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Starts the server and waits for it to say it is serving.
+fn serve(data_dir: &Path) -> Child {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+        .arg(data_dir)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(stderr).lines();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(Instant::now() < deadline, "the server did not start");
+        let line = lines.next().expect("stderr open").unwrap();
+        if line.contains("serving on") {
+            break;
+        }
+    }
+    // Keep draining stderr so the server never blocks on it.
+    std::thread::spawn(move || for _ in lines {});
+    child
+}
+
+fn recording(data_dir: &Path) -> PathBuf {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(data_dir.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files.remove(0)
+}
+
+fn joint_times(path: &Path) -> Vec<u64> {
+    read(path)
+        .unwrap()
+        .topic(Topic::Joints)
+        .map(|m| m.log_time_ns)
+        .collect()
+}
+
+#[test]
+fn a_killed_server_leaves_a_recording_that_recovers_to_the_last_second() {
+    let dir = temp_dir("kill");
+    let mut child = serve(&dir);
+    let running = Duration::from_millis(3000);
+    std::thread::sleep(running);
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let cut = recording(&dir);
+    let raw = read(&cut).unwrap();
+    assert!(raw.truncated, "a killed writer leaves no footer");
+    let out = dir.join("recovered.mcap");
+    let status = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args(["mcap", "recover"])
+        .arg(&cut)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{status:?}");
+    let printed: Value = serde_json::from_slice(&status.stdout).unwrap();
+    assert_eq!(printed["truncated"], true);
+    let recovered = read(&out).unwrap();
+    assert!(!recovered.truncated);
+    assert_eq!(printed["messages"], recovered.messages.len() as u64);
+    // At 100 Hz from session time 0, everything but (at most) the last second: the session
+    // started before the server said it was serving, so it ran at least 3 s.
+    let times = joint_times(&out);
+    assert_eq!(times.first(), Some(&0));
+    let last = *times.last().unwrap();
+    assert!(
+        last >= 2_000_000_000,
+        "recovered up to {last} ns of at least 3 s"
+    );
+    assert!(
+        times.windows(2).all(|w| w[1] - w[0] == 10_000_000),
+        "10 ms apart, no gaps"
+    );
+    for topic in [Topic::Pressures, Topic::ControlCommand, Topic::ControlMode] {
+        assert!(
+            recovered.topic(topic).count() + 1 >= times.len(),
+            "{}",
+            topic.name()
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_terminated_server_closes_its_recording() {
+    let dir = temp_dir("term");
+    let mut child = serve(&dir);
+    std::thread::sleep(Duration::from_millis(1000));
+    let pid = child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let exit = child.wait().unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let file = recording(&dir);
+    let r = read(&file).unwrap();
+    assert!(!r.truncated, "a clean stop writes the footer");
+    assert!(joint_times(&file).len() >= 50);
+    // The summary and index are there: the file opens as an indexed MCAP.
+    let bytes = std::fs::read(&file).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap();
+    assert!(summary.is_some_and(|s| !s.chunk_indexes.is_empty()));
+    std::fs::remove_dir_all(&dir).ok();
+}
