@@ -9,6 +9,7 @@ mod force;
 mod identify;
 mod kin;
 mod mcap;
+mod rig;
 mod serve;
 mod sim;
 
@@ -44,6 +45,9 @@ enum Command {
     /// Recordings: rebuild one cut short.
     #[command(subcommand)]
     Mcap(mcap::McapCommand),
+    /// The simulated machine behind the hardware protocol over UDP (for testing the hardware
+    /// backend), with injectable loss, delay, duplication, corruption and freezing.
+    Rig(rig::RigArgs),
     /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
     Serve(serve::ServeArgs),
     /// Simulated scenarios: thesis experiments with their metrics.
@@ -136,6 +140,7 @@ where
         Command::Sim(command) => sim::run(command),
         Command::Serve(args) => serve::run(args).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),
+        Command::Rig(args) => rig::run_rig(args).map(json),
     };
     match result {
         Ok(printed) => {

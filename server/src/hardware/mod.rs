@@ -1,4 +1,6 @@
 //! The hardware backend's link to the machine and the joystick gateway
-//! (`docs/hardware-protocol.md`).
+//! (`docs/hardware-protocol.md`), and the rig that simulates a machine behind it.
 
+pub mod backend;
 pub mod protocol;
+pub mod rig;

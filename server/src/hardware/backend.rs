@@ -1,0 +1,115 @@
+//! The hardware backend: the machine's I/O computer over UDP (`docs/hardware-protocol.md`).
+//! Each tick it drains the socket without waiting, keeps the newest sensor frame, and sends
+//! one command frame; the link's watchdog turns silence into a fault.
+
+use super::protocol::{Frame, LinkHealth, Payload, Received, Receiver, encode};
+use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Instant;
+
+/// Command flag bits.
+const ENABLE: u8 = 1;
+const NEUTRAL: u8 = 2;
+
+/// A machine over UDP.
+pub struct HardwareBackend<const N: usize> {
+    socket: UdpSocket,
+    machine: SocketAddr,
+    receiver: Receiver,
+    started: Instant,
+    latest: Option<Measured<N>>,
+    sequence: u32,
+    buffer: Vec<u8>,
+}
+
+impl<const N: usize> HardwareBackend<N> {
+    /// Binds `local` and talks to the machine at `machine`.
+    pub fn connect(local: SocketAddr, machine: SocketAddr) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(local)?;
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            machine,
+            receiver: Receiver::default(),
+            started: Instant::now(),
+            latest: None,
+            sequence: 0,
+            buffer: vec![0; 2048],
+        })
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.started.elapsed().as_nanos() as u64
+    }
+
+    /// The link's counters and health.
+    pub fn link(&self) -> (super::protocol::LinkStats, LinkHealth) {
+        (self.receiver.stats(), self.receiver.health(self.now_ns()))
+    }
+}
+
+impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
+    fn measure(&mut self) -> Result<Measured<N>, BackendFault> {
+        loop {
+            let (size, from) = match self.socket.recv_from(&mut self.buffer) {
+                Ok(got) => got,
+                // Nothing more now; any other error (an ICMP refusal relayed by the OS) is left
+                // to the watchdog, which sees the silence.
+                Err(_) => break,
+            };
+            if from != self.machine {
+                continue; // not our machine
+            }
+            let now = self.now_ns();
+            if let Received::Frame { frame, .. } = self.receiver.accept(&self.buffer[..size], now)
+                && let Payload::Sensor {
+                    joints_rad,
+                    pressures_pa,
+                    ..
+                } = frame.payload
+                && let (Ok(joints_rad), Ok(pressures_pa)) = (
+                    <[f64; N]>::try_from(joints_rad),
+                    <[[f64; 2]; N]>::try_from(pressures_pa),
+                )
+            {
+                self.latest = Some(Measured {
+                    joints_rad,
+                    pressures_pa,
+                });
+            }
+        }
+        match (self.receiver.health(self.now_ns()), self.latest) {
+            (LinkHealth::Lost, _) => {
+                Err(BackendFault::LinkLost("no sensor frame for 100 ms".into()))
+            }
+            (_, Some(m)) => Ok(m),
+            (_, None) => Err(BackendFault::LinkLost("no sensor frame yet".into())),
+        }
+    }
+
+    fn command(&mut self, valves: Valves<'_, N>, _dt_s: f64) -> Result<(), BackendFault> {
+        let (setpoints_rad, flags) = match valves {
+            Valves::Track(q) => (q.to_vec(), ENABLE),
+            Valves::Neutral => (
+                self.latest.map_or(vec![0.0; N], |m| m.joints_rad.to_vec()),
+                NEUTRAL,
+            ),
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let frame = Frame {
+            sequence: self.sequence,
+            timestamp_ns: self.now_ns(),
+            payload: Payload::Command {
+                setpoints_rad,
+                flags,
+            },
+        };
+        let bytes = encode(&frame).map_err(|e| BackendFault::LinkLost(e.to_string()))?;
+        match self.socket.send_to(&bytes, self.machine) {
+            Ok(_) => Ok(()),
+            // A full send buffer drops this frame; the next tick sends a fresh one.
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),
+            Err(e) => Err(BackendFault::LinkLost(e.to_string())),
+        }
+    }
+}

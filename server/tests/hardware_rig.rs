@@ -1,0 +1,142 @@
+//! The hardware backend against `hydrotwin rig` over real UDP on loopback: with 10 % of the
+//! sensor frames lost and 50 ms of delay the session keeps running and the operator's
+//! joystick moves the rig's machine; when the rig is killed (the link cut) the session faults
+//! within the watchdog time and sends the valves neutral.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use control_core::controller::{Controller, ControllerConfig};
+use control_core::dynamics::{ExcavatorGravity, Parameterised};
+use control_core::machine::{Arm, LinkInertia};
+use hydrotwin::hardware::backend::HardwareBackend;
+use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot, spawn};
+use hydrotwin::session::safety::SafetyState;
+use std::io::{BufRead, BufReader};
+use std::net::SocketAddr;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn rig(args: &[&str]) -> (Child, SocketAddr) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args([
+            "rig",
+            "--machine",
+            "excavator-cat215",
+            "--listen",
+            "127.0.0.1:0",
+        ])
+        .args(args)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let line = lines.next().unwrap().unwrap();
+    let addr = line
+        .split_whitespace()
+        .find_map(|w| w.parse::<SocketAddr>().ok())
+        .unwrap_or_else(|| panic!("no address in {line:?}"));
+    std::thread::spawn(move || for _ in lines {});
+    (child, addr)
+}
+
+fn session(machine_addr: SocketAddr) -> SessionHandle {
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let controller =
+        Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+    let backend =
+        HardwareBackend::<4>::connect("127.0.0.1:0".parse().unwrap(), machine_addr).unwrap();
+    spawn(controller, Box::new(backend), 1000.0).unwrap()
+}
+
+fn run_for(session: &mut SessionHandle, duration: Duration, drive: bool) -> Vec<Snapshot> {
+    let start = Instant::now();
+    let mut sent = Instant::now() - Duration::from_secs(1);
+    let mut out = Vec::new();
+    while start.elapsed() < duration {
+        if drive && sent.elapsed() >= Duration::from_millis(10) {
+            let mut pose = [0.0; 6];
+            pose[2] = 4e-3;
+            session
+                .send(SessionCommand::Joystick {
+                    pose,
+                    velocity: [0.0; 6],
+                    deadman: true,
+                })
+                .unwrap();
+            sent = Instant::now();
+        }
+        while let Ok(s) = session.snapshots.try_recv() {
+            out.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    out
+}
+
+#[test]
+fn the_hardware_backend_rides_a_lossy_link_and_halts_when_it_is_cut() {
+    let (mut child, addr) = rig(&["--loss", "0.1", "--delay-ms", "50"]);
+    let mut s = session(addr);
+    // The rig answers once it has heard a command; give the link a moment.
+    let warmup = run_for(&mut s, Duration::from_millis(500), false);
+    assert!(
+        warmup.iter().rev().take(100).all(|x| !x.faulted),
+        "the link came up"
+    );
+    let boom0 = warmup.last().unwrap().joints_rad[1];
+
+    s.send(SessionCommand::Enable).unwrap();
+    let driving = run_for(&mut s, Duration::from_millis(1500), true);
+    let faulted = driving.iter().filter(|x| x.faulted).count();
+    assert!(
+        faulted * 100 <= driving.len(),
+        "{faulted} of {} ticks faulted",
+        driving.len()
+    );
+    assert!(
+        driving
+            .iter()
+            .filter(|x| x.safety == SafetyState::Running)
+            .count()
+            > driving.len() / 2
+    );
+    let last = driving.last().unwrap();
+    assert!(
+        (last.joints_rad[1] - boom0).abs() > 0.01,
+        "the rig's boom moved: {boom0} → {}",
+        last.joints_rad[1]
+    );
+
+    // Cut the link.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let cut = run_for(&mut s, Duration::from_millis(500), true);
+    let first_fault = cut
+        .iter()
+        .position(|x| x.faulted)
+        .expect("the session faults");
+    assert!(
+        cut[first_fault].time_s - cut[0].time_s <= 0.2,
+        "faulted {} s after the cut",
+        cut[first_fault].time_s - cut[0].time_s
+    );
+    assert!(
+        cut[first_fault..].iter().all(|x| x.faulted),
+        "and stays faulted"
+    );
+    s.stop();
+}
