@@ -50,13 +50,9 @@ impl<const N: usize> HardwareBackend<N> {
 
 impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
     fn measure(&mut self) -> Result<Measured<N>, BackendFault> {
-        loop {
-            let (size, from) = match self.socket.recv_from(&mut self.buffer) {
-                Ok(got) => got,
-                // Nothing more now; any other error (an ICMP refusal relayed by the OS) is left
-                // to the watchdog, which sees the silence.
-                Err(_) => break,
-            };
+        // Until nothing more is waiting; any error (an ICMP refusal relayed by the OS) is left
+        // to the watchdog, which sees the silence.
+        while let Ok((size, from)) = self.socket.recv_from(&mut self.buffer) {
             if from != self.machine {
                 continue; // not our machine
             }
