@@ -18,7 +18,7 @@ fn ticks_stay_on_the_grid_through_an_overrun() {
     let period = Duration::from_millis(2);
     let start = Instant::now();
     let mut seen: Vec<(u64, Duration)> = Vec::new();
-    let stats = run_fixed_rate(period, &stop, |k| {
+    let stats = run_fixed_rate(period, &stop, |k, _| {
         seen.push((k, start.elapsed()));
         if k == 50 {
             std::thread::sleep(Duration::from_millis(9)); // four and a half periods
@@ -51,7 +51,7 @@ fn the_stop_flag_ends_the_loop_from_another_thread() {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     let worker = std::thread::spawn(move || {
-        run_fixed_rate(Duration::from_millis(1), &flag, |_| true).summary()
+        run_fixed_rate(Duration::from_millis(1), &flag, |_, _| true).summary()
     });
     std::thread::sleep(Duration::from_millis(100));
     stop.store(true, Ordering::Relaxed);

@@ -152,6 +152,7 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     let joints = id_of("/machine/joints");
     let command = id_of("/control/command");
     let mode = id_of("/control/mode");
+    let timing = id_of("/loop/timing");
     let services = next_text(&mut socket).await;
     assert_eq!(services["op"], "advertiseServices");
     let service_id = |name: &str| -> u32 {
@@ -179,7 +180,7 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     socket
         .send(Message::Text(
             json!({"op": "subscribe", "subscriptions": [
-                {"id": 10, "channelId": joints}, {"id": 11, "channelId": command}, {"id": 12, "channelId": mode}
+                {"id": 10, "channelId": joints}, {"id": 11, "channelId": command}, {"id": 12, "channelId": mode}, {"id": 13, "channelId": timing}
             ]})
             .to_string()
             .into(),
@@ -192,6 +193,17 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     assert!(t1 > t0, "times advance: {t0} → {t1}");
     let (_, state) = next_data(&mut socket, 12).await;
     assert_eq!(state["safety"], "disabled");
+    // The loop's timing is streamed: ticks advance, the period error is measured.
+    let (_, loop_timing) = next_data(&mut socket, 13).await;
+    assert!(loop_timing["tick"].as_u64().unwrap() > 0);
+    for field in [
+        "period_error_p50_us",
+        "period_error_p99_us",
+        "period_error_max_us",
+        "overruns",
+    ] {
+        assert!(loop_timing[field].is_u64(), "{field}: {loop_timing}");
+    }
 
     // Without the lease the operator may not enable; with it, it may.
     socket

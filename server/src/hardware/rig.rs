@@ -77,7 +77,7 @@ fn rig_loop<const N: usize>(
     let mut outgoing: VecDeque<(Instant, Vec<u8>)> = VecDeque::new();
     let mut buffer = vec![0u8; 2048];
     let mut sequence = 0u32;
-    run_fixed_rate(Duration::from_millis(1), stop, |_| {
+    run_fixed_rate(Duration::from_millis(1), stop, |_, _| {
         let now = started.elapsed();
         let now_ns = now.as_nanos() as u64;
         while let Ok((size, from)) = socket.recv_from(&mut buffer) {

@@ -102,7 +102,14 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
         ),
         (
             Topic::LoopTiming,
-            bytes(json!({"tick": s.tick, "time_s": s.time_s})),
+            bytes(json!({
+                "tick": s.tick,
+                "time_s": s.time_s,
+                "period_error_p50_us": s.timing.period_error_p50_us,
+                "period_error_p99_us": s.timing.period_error_p99_us,
+                "period_error_max_us": s.timing.period_error_max_us,
+                "overruns": s.timing.overruns,
+            })),
         ),
     ];
     Frame {

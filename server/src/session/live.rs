@@ -89,6 +89,8 @@ pub struct Snapshot {
     pub joystick_laws: [[f64; 3]; 6],
     /// The backend could not measure or take the command this tick.
     pub faulted: bool,
+    /// The loop's period error and overruns so far (refreshed every 100 ticks).
+    pub timing: TimingSummary,
 }
 
 /// The running session, from outside its thread.
@@ -174,6 +176,9 @@ impl Drop for SessionHandle {
     }
 }
 
+/// Ticks between refreshes of the timing summary in the snapshots.
+const TIMING_EVERY: u64 = 100;
+
 /// Queue sizes of a session.
 const COMMAND_QUEUE: usize = 256;
 const SNAPSHOT_QUEUE: usize = 1024;
@@ -213,7 +218,11 @@ where
             let mut last: Option<Measured<N>> = None;
             // Where a disabled session holds the machine: the joints when it was disabled.
             let mut hold: Option<[f64; N]> = None;
-            let summary = run_fixed_rate(period, &stop_loop, |tick| {
+            let mut timing = TimingSummary::default();
+            let summary = run_fixed_rate(period, &stop_loop, |tick, stats| {
+                if tick % TIMING_EVERY == 0 {
+                    timing = stats.summary();
+                }
                 let now_ns = started.elapsed().as_nanos() as u64;
                 while let Ok(command) = command_rx.try_recv() {
                     applied += 1;
@@ -316,6 +325,7 @@ where
                     force: padded(&force),
                     joystick_laws: laws,
                     faulted,
+                    timing,
                 };
                 if snapshot_tx.try_send(snapshot).is_err() {
                     dropped_loop.fetch_add(1, Ordering::Relaxed);

@@ -83,14 +83,14 @@ impl TimingStats {
     }
 }
 
-/// Runs `tick(k)` every `period` on the calling thread until `stop` is set or `tick` returns
-/// `false`, sleeping to absolute deadlines `start + k·period` (a late tick does not shift the
+/// Runs `tick(k, stats so far)` every `period` on the calling thread until `stop` is set or
+/// `tick` returns `false`, sleeping to absolute deadlines `start + k·period` (a late tick does not shift the
 /// ones after it; ticks more than a period late are skipped and counted as overruns). Returns
 /// the timing statistics.
 pub fn run_fixed_rate(
     period: Duration,
     stop: &Arc<AtomicBool>,
-    mut tick: impl FnMut(u64) -> bool,
+    mut tick: impl FnMut(u64, &TimingStats) -> bool,
 ) -> TimingStats {
     let mut stats = TimingStats::default();
     let start = Instant::now();
@@ -102,7 +102,7 @@ pub fn run_fixed_rate(
             stats.record(now - previous, period, false);
         }
         previous = now;
-        if !tick(k) {
+        if !tick(k, &stats) {
             break;
         }
         k += 1;
