@@ -3,6 +3,7 @@
 //! Only this crate knows file and wire formats: it reads machine descriptions (TOML) and
 //! speaks JSON, converting to and from the core's SI types.
 
+pub mod catalog;
 pub mod cli;
 pub mod hardware;
 pub mod identify;

@@ -241,7 +241,7 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         second["message"]
             .as_str()
             .unwrap()
-            .contains("another operator")
+            .contains("operator olivia holds this session's lease")
     );
     other.close(None).await.ok();
     socket

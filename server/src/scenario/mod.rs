@@ -58,6 +58,19 @@ impl Scenario {
     pub fn machine(&self, machine: Option<&str>) -> Result<Machine, ScenarioError> {
         Ok(machines::load(machine.unwrap_or(&self.file.machine))?)
     }
+
+    /// Its world (ground, rocks, trees) for `machine`.
+    pub fn world(&self, machine: &Machine) -> control_core::sim::Environment {
+        run::environment(&self.file, machine)
+    }
+
+    /// Its start pose, rad (`None`: the machine's home).
+    pub fn start_rad(&self) -> Option<Vec<f64>> {
+        self.file
+            .start_joints_deg
+            .as_ref()
+            .map(|q| q.iter().map(|d| d.to_radians()).collect())
+    }
 }
 
 /// Loads a built-in scenario by name, or a TOML file by path.

@@ -586,7 +586,7 @@ fn operator<const N: usize>(
     })
 }
 
-fn environment(file: &ScenarioFile, machine: &Machine) -> Environment {
+pub(super) fn environment(file: &ScenarioFile, machine: &Machine) -> Environment {
     let tool_radius_m = match machine.arm {
         Arm::Excavator(_) => 0.1,
         Arm::FellerBuncher(_) => 0.4,

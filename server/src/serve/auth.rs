@@ -33,15 +33,17 @@ pub enum Action {
     Lease,
     /// Drive: joystick input, enable, disable, reset, mode and reflection (with the lease).
     Drive,
-    /// Create and delete sessions, inject faults.
+    /// Create and delete sessions, run scenarios, inject faults.
     Manage,
+    /// Read the event log.
+    Audit,
 }
 
 /// Whether `role` may do `action` (the lease is checked separately).
 pub fn allows(role: Role, action: Action) -> bool {
     match action {
         Action::Watch => true,
-        Action::EStop => role != Role::Anonymous,
+        Action::EStop | Action::Audit => role != Role::Anonymous,
         Action::Lease | Action::Drive => role == Role::Operator,
         Action::Manage => role == Role::Trainer,
     }

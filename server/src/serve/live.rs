@@ -1,13 +1,16 @@
 //! A session as the web side sees it: its description, a command sender, and a broadcast of
-//! frames (every topic's JSON at the streaming rate) fed by a bridge thread that owns the
-//! session's loop handle.
+//! frames (every topic's JSON) fed by a bridge thread. A live session's bridge owns the loop's
+//! handle and publishes its snapshots at the streaming rate; a replay's bridge reads an MCAP
+//! recording and publishes its messages at their recorded pace: one streaming path for both.
 
 use crate::record::{Recorder, Topic};
 use crate::session::live::{Commander, SessionHandle, Snapshot};
+use serde::Serialize;
 use serde_json::{Value, json};
-use std::sync::Arc;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::RecvTimeoutError;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
 
@@ -34,23 +37,91 @@ pub const STREAMED: [Topic; 7] = [
 /// Frames a slow client may fall behind before it is dropped.
 pub const CLIENT_QUEUE_FRAMES: usize = 64;
 
-/// A running session.
-pub struct LiveSession {
+/// What a session is, as listed.
+#[derive(Clone, Debug, Serialize)]
+pub struct SessionInfo {
     /// Its id.
     pub id: String,
     /// Machine id.
     pub machine: String,
     /// `sim`, `hardware` or `replay`.
     pub backend: String,
+    /// The scenario whose world it runs in (sim), if any.
+    pub scenario: Option<String>,
+    /// The trainee driving it, if named.
+    pub trainee: Option<String>,
+    /// The replayed recording's id (replay).
+    pub recording: Option<i64>,
     /// Operator coordinates of its force estimate.
     pub coordinates: Vec<String>,
-    /// Sends commands to its loop.
-    pub commander: Commander,
+    /// Started, ms since the Unix epoch.
+    pub started_ms: i64,
+}
+
+/// Who holds a session's operator lease.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Lease {
+    /// The connection.
+    pub connection: u64,
+    /// The operator's token name.
+    pub name: String,
+}
+
+/// The session's control and reflection modes, as last set.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Modes {
+    /// `rate` or `position`.
+    pub control_mode: String,
+    /// Reflection mode name.
+    pub reflection: String,
+}
+
+/// Where a session's frames come from.
+pub enum Source {
+    /// A running loop: publish every `stream_every`-th snapshot, record every
+    /// `record_every`-th to the recorder (never waiting: a full queue drops).
+    Live {
+        /// The loop.
+        handle: SessionHandle,
+        /// Ticks per streamed frame.
+        stream_every: u64,
+        /// The recorder and ticks per recorded frame.
+        recording: Option<(Recorder, u64)>,
+    },
+    /// An MCAP recording played at `speed` × its recorded pace, once.
+    Replay {
+        /// The file.
+        path: PathBuf,
+        /// Playback speed (1 = as recorded).
+        speed: f64,
+    },
+}
+
+/// How the bridge thread ended a session's source.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Finished {
+    /// Messages the recorder wrote (live) or the replay published.
+    pub messages: u64,
+    /// Messages the recorder dropped.
+    pub dropped: u64,
+}
+
+/// A running session.
+pub struct LiveSession {
+    /// What it is.
+    pub info: SessionInfo,
+    /// Sends commands to its loop (`None`: a replay, which cannot be driven).
+    pub commander: Option<Commander>,
     /// The connection holding the operator lease, if any.
-    pub lease: std::sync::Mutex<Option<u64>>,
-    frames: broadcast::Sender<Arc<Frame>>,
+    pub lease: Mutex<Option<Lease>>,
+    /// Its modes.
+    pub modes: Mutex<Modes>,
+    /// The latest streamed state: safety, faulted, time, loop timing (JSON).
+    status: Arc<Mutex<Value>>,
+    /// Dropped at close, so that every receiver sees the stream end.
+    frames: Arc<Mutex<Option<broadcast::Sender<Arc<Frame>>>>>,
     stop: Arc<AtomicBool>,
-    bridge: Option<std::thread::JoinHandle<()>>,
+    bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
 }
 
 fn finite_or_null(values: &[f64]) -> Value {
@@ -118,84 +189,257 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
     }
 }
 
+fn status_of(s: &Snapshot) -> Value {
+    json!({
+        "safety": s.safety,
+        "faulted": s.faulted,
+        "time_s": s.time_s,
+        "tick": s.tick,
+        "timing": {
+            "period_error_p50_us": s.timing.period_error_p50_us,
+            "period_error_p99_us": s.timing.period_error_p99_us,
+            "period_error_max_us": s.timing.period_error_max_us,
+            "overruns": s.timing.overruns,
+        },
+    })
+}
+
+/// Publishes a live loop's snapshots until `stop`; stops the loop and closes the recording.
+fn bridge_live(
+    handle: SessionHandle,
+    stream_every: u64,
+    recording: Option<(Recorder, u64)>,
+    names: &[String],
+    tx: &broadcast::Sender<Arc<Frame>>,
+    status: &Mutex<Value>,
+    stop: &AtomicBool,
+) -> Finished {
+    let every = stream_every.max(1);
+    while !stop.load(Ordering::Relaxed) {
+        let s = match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
+            Ok(s) => s,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let streamed = s.tick % every == 0;
+        let recorded = recording
+            .as_ref()
+            .is_some_and(|(_, k)| s.tick % (*k).max(1) == 0);
+        if !(streamed || recorded) {
+            continue;
+        }
+        let frame = Arc::new(frame(&s, names));
+        if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
+            for (topic, payload) in &frame.messages {
+                recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
+            }
+        }
+        if streamed {
+            if let Ok(mut latest) = status.lock() {
+                *latest = status_of(&s);
+            }
+            // No receivers is fine: nobody is watching.
+            let _ = tx.send(frame);
+        }
+    }
+    let _ = handle.stop();
+    match recording {
+        Some((recorder, _)) => recorder.finish().map_or(Finished::default(), |r| Finished {
+            messages: r.messages,
+            dropped: r.dropped,
+        }),
+        None => Finished::default(),
+    }
+}
+
+/// Publishes a recording's messages, grouped by log time, at `speed` × their recorded pace.
+fn bridge_replay(
+    path: &std::path::Path,
+    speed: f64,
+    tx: &broadcast::Sender<Arc<Frame>>,
+    status: &Mutex<Value>,
+    stop: &AtomicBool,
+) -> Finished {
+    let set_status = |v: Value| {
+        if let Ok(mut latest) = status.lock() {
+            *latest = v;
+        }
+    };
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) => {
+            set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
+            return Finished::default();
+        }
+    };
+    let stream = match mcap::MessageStream::new_with_options(
+        &bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    ) {
+        Ok(s) => s,
+        Err(e) => {
+            set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
+            return Finished::default();
+        }
+    };
+    let speed = if speed.is_finite() && speed > 0.0 {
+        speed
+    } else {
+        1.0
+    };
+    let started = std::time::Instant::now();
+    let mut first_ns: Option<u64> = None;
+    let mut pending: Option<Frame> = None;
+    let mut published = 0u64;
+    let mut publish = |frame: Frame| -> bool {
+        let t0 = *first_ns.get_or_insert(frame.timestamp_ns);
+        let due = Duration::from_secs_f64(
+            (frame.timestamp_ns - t0.min(frame.timestamp_ns)) as f64 * 1e-9 / speed,
+        );
+        while let Some(wait) = due.checked_sub(started.elapsed()) {
+            if stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            std::thread::sleep(wait.min(Duration::from_millis(50)));
+        }
+        published += frame.messages.len() as u64;
+        set_status(json!({"replay": "playing", "time_s": frame.timestamp_ns as f64 * 1e-9}));
+        let _ = tx.send(Arc::new(frame));
+        true
+    };
+    for message in stream {
+        let Ok(m) = message else { break };
+        let Some(topic) = Topic::from_name(&m.channel.topic) else {
+            continue;
+        };
+        let payload = m.data.into_owned();
+        match &mut pending {
+            Some(f) if f.timestamp_ns == m.log_time => f.messages.push((topic, payload)),
+            _ => {
+                if let Some(f) = pending.take()
+                    && !publish(f)
+                {
+                    return Finished {
+                        messages: published,
+                        dropped: 0,
+                    };
+                }
+                pending = Some(Frame {
+                    timestamp_ns: m.log_time,
+                    messages: vec![(topic, payload)],
+                });
+            }
+        }
+    }
+    if let Some(f) = pending.take() {
+        publish(f);
+    }
+    set_status(json!({"replay": "ended", "messages": published}));
+    Finished {
+        messages: published,
+        dropped: 0,
+    }
+}
+
 impl LiveSession {
-    /// Wraps a started session; a bridge thread publishes every `every`-th snapshot and
-    /// records every `record_every`-th to `recorder` (never waiting: a full queue drops).
-    pub fn new(
-        id: String,
-        machine: String,
-        backend: String,
-        coordinates: Vec<String>,
-        handle: SessionHandle,
-        every: u64,
-        recording: Option<(Recorder, u64)>,
-    ) -> std::io::Result<Self> {
+    /// Starts the bridge thread of `source` for a session described by `info`.
+    pub fn new(info: SessionInfo, modes: Modes, source: Source) -> std::io::Result<Self> {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
-        let commander = handle.commander();
-        let (tx, flag, names) = (frames.clone(), Arc::clone(&stop), coordinates.clone());
+        let status = Arc::new(Mutex::new(Value::Null));
+        let commander = match &source {
+            Source::Live { handle, .. } => Some(handle.commander()),
+            Source::Replay { .. } => None,
+        };
+        let (tx, flag, latest, names) = (
+            frames.clone(),
+            Arc::clone(&stop),
+            Arc::clone(&status),
+            info.coordinates.clone(),
+        );
+        let frames = Arc::new(Mutex::new(Some(frames)));
+        let ends = Arc::clone(&frames);
         let bridge = std::thread::Builder::new()
-            .name(format!("bridge-{id}"))
+            .name(format!("bridge-{}", info.id))
             .spawn(move || {
-                let every = every.max(1);
-                while !flag.load(Ordering::Relaxed) {
-                    let s = match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
-                        Ok(s) => s,
-                        Err(RecvTimeoutError::Timeout) => continue,
-                        Err(RecvTimeoutError::Disconnected) => break,
-                    };
-                    let streamed = s.tick % every == 0;
-                    let recorded = recording
-                        .as_ref()
-                        .is_some_and(|(_, k)| s.tick % (*k).max(1) == 0);
-                    if !(streamed || recorded) {
-                        continue;
+                let finished = match source {
+                    Source::Live {
+                        handle,
+                        stream_every,
+                        recording,
+                    } => bridge_live(handle, stream_every, recording, &names, &tx, &latest, &flag),
+                    Source::Replay { path, speed } => {
+                        bridge_replay(&path, speed, &tx, &latest, &flag)
                     }
-                    let frame = Arc::new(frame(&s, &names));
-                    if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
-                        for (topic, payload) in &frame.messages {
-                            recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
-                        }
-                    }
-                    if streamed {
-                        // No receivers is fine: nobody is watching.
-                        let _ = tx.send(frame);
-                    }
+                };
+                // The source is over: the stream ends for every receiver.
+                if let Ok(mut f) = ends.lock() {
+                    f.take();
                 }
-                let _ = handle.stop();
-                if let Some((recorder, _)) = recording {
-                    let _ = recorder.finish();
-                }
+                finished
             })?;
         Ok(Self {
-            id,
-            machine,
-            backend,
-            coordinates,
+            info,
             commander,
-            lease: std::sync::Mutex::new(None),
+            lease: Mutex::new(None),
+            modes: Mutex::new(modes),
+            status,
             frames,
             stop,
-            bridge: Some(bridge),
+            bridge: Mutex::new(Some(bridge)),
         })
     }
 
-    /// A new receiver of frames (bounded: a receiver that falls behind is told it lagged).
-    pub fn subscribe(&self) -> broadcast::Receiver<Arc<Frame>> {
-        self.frames.subscribe()
+    /// Its id.
+    pub fn id(&self) -> &str {
+        &self.info.id
     }
 
-    /// The REST description.
+    /// A new receiver of frames (bounded: a receiver that falls behind is told it lagged);
+    /// `None` once the session is closed.
+    pub fn subscribe(&self) -> Option<broadcast::Receiver<Arc<Frame>>> {
+        self.frames
+            .lock()
+            .ok()?
+            .as_ref()
+            .map(broadcast::Sender::subscribe)
+    }
+
+    /// The REST description: what it is, its modes, operator and latest state.
     pub fn describe(&self) -> Value {
-        json!({"id": self.id, "machine": self.machine, "backend": self.backend, "coordinates": self.coordinates})
+        let mut v = serde_json::to_value(&self.info).unwrap_or(Value::Null);
+        if let Some(o) = v.as_object_mut() {
+            if let Ok(m) = self.modes.lock() {
+                o.insert("control_mode".into(), json!(m.control_mode));
+                o.insert("reflection".into(), json!(m.reflection));
+            }
+            let operator = self
+                .lease
+                .lock()
+                .ok()
+                .and_then(|l| l.as_ref().map(|l| l.name.clone()));
+            o.insert("operator".into(), json!(operator));
+            let status = self.status.lock().map(|s| s.clone()).unwrap_or(Value::Null);
+            o.insert("status".into(), status);
+        }
+        v
+    }
+
+    /// Stops its source (the loop, the recording, the replay), ends every client's stream
+    /// and says what it wrote (the first time; later calls find nothing to stop).
+    pub fn close(&self) -> Finished {
+        self.stop.store(true, Ordering::Relaxed);
+        let bridge = self.bridge.lock().ok().and_then(|mut b| b.take());
+        let finished = bridge.and_then(|b| b.join().ok()).unwrap_or_default();
+        if let Ok(mut frames) = self.frames.lock() {
+            frames.take();
+        }
+        finished
     }
 }
 
 impl Drop for LiveSession {
     fn drop(&mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(bridge) = self.bridge.take() {
-            let _ = bridge.join();
-        }
+        self.close();
     }
 }

@@ -1,26 +1,36 @@
-//! `hydrotwin serve`: the HTTP and WebSocket server around live sessions. `/api/sessions`
-//! lists them; `/ws?session=ID` speaks `foxglove.websocket.v1` for one (the first by default).
+//! `hydrotwin serve`: the HTTP and WebSocket server around live sessions.
+//!
+//! REST (JSON; errors are `{"error": {"kind", "message"}}`): `GET/POST /api/sessions`,
+//! `GET/DELETE /api/sessions/{id}`, `GET /api/recordings`, `GET /api/recordings/{id}`,
+//! `GET /api/recordings/{id}/file`, `POST /api/recordings/{id}/replay`, `GET /api/events`,
+//! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`, `POST /api/sign-in`,
+//! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
+//! (the first by default).
 
 pub mod auth;
 pub mod live;
+pub mod spec;
 pub mod ws;
 
-use crate::machines;
-use crate::session::build::spawn_sim;
+use crate::catalog::{Catalog, Score};
 use auth::{Action, AuthRefusal, Principal, TokenEntry, Tokens, allows, check_origin, token_of};
 use axum::Router;
-use axum::extract::{Query, State, WebSocketUpgrade};
-use axum::http::{HeaderMap, StatusCode};
+use axum::extract::{Path, Query, State, WebSocketUpgrade};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{get, post};
 use live::LiveSession;
-use serde_json::json;
+use serde_json::{Value, json};
+use spec::{Context, SessionSpec};
 use std::collections::HashMap;
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 
 /// Largest WebSocket message and frame a client may send, bytes.
 pub const MAX_CLIENT_MESSAGE_BYTES: usize = 64 * 1024;
+/// Largest REST request body, bytes.
+pub const MAX_REQUEST_BYTES: usize = 16 * 1024;
 
 /// What the server serves.
 pub struct AppState {
@@ -32,6 +42,14 @@ pub struct AppState {
     pub tokens: Tokens,
     /// Clients without a token may watch.
     pub anonymous_watch: bool,
+    /// Sessions, recordings, trainees, scores and events.
+    pub catalog: Catalog,
+    /// How sessions are run and recorded.
+    config: ServeConfig,
+    /// Where recordings go.
+    recordings: Option<std::path::PathBuf>,
+    /// Numbers sessions (`s1`, `s2`, …).
+    next_session: AtomicU64,
 }
 
 impl AppState {
@@ -45,6 +63,103 @@ impl AppState {
         self.tokens
             .principal(token_of(headers, query_token), self.anonymous_watch)
     }
+
+    /// Starts the session `spec` asks for and lists it.
+    pub fn start_session(&self, spec: &SessionSpec) -> Result<Arc<LiveSession>, spec::SpecError> {
+        let running = self.sessions.read().map_or(0, |s| s.len());
+        if running >= self.config.max_sessions {
+            return Err(spec::SpecError::Start(format!(
+                "{running} sessions are running, the most this server runs (max_sessions)"
+            )));
+        }
+        let id = format!("s{}", self.next_session.fetch_add(1, Ordering::Relaxed));
+        let session = Arc::new(spec::start(
+            spec,
+            id,
+            &Context {
+                server_id: &self.server_id,
+                control_rate_hz: self.config.control_rate_hz,
+                stream_rate_hz: self.config.stream_rate_hz,
+                recordings: self.recordings.as_deref(),
+                catalog: &self.catalog,
+            },
+        )?);
+        if let Ok(mut sessions) = self.sessions.write() {
+            sessions.push(Arc::clone(&session));
+        }
+        tracing::info!(session = session.id(), machine = %session.info.machine, backend = %session.info.backend, "session started");
+        Ok(session)
+    }
+
+    /// The session `id`.
+    pub fn session(&self, id: &str) -> Option<Arc<LiveSession>> {
+        self.sessions
+            .read()
+            .ok()?
+            .iter()
+            .find(|s| s.id() == id)
+            .cloned()
+    }
+
+    /// Stops and unlists the session `id`: its loop stops, its recording is closed and
+    /// catalogued, its clients' streams end. Returns its description, or `None`.
+    pub fn end_session(&self, id: &str) -> Option<Value> {
+        let session = {
+            let mut sessions = self.sessions.write().ok()?;
+            let i = sessions.iter().position(|s| s.id() == id)?;
+            sessions.remove(i)
+        };
+        let description = session.describe();
+        let finished = session.close();
+        let mut recording = Value::Null;
+        if session.info.backend != "replay"
+            && let Some(rid) = session.info.recording
+        {
+            if let Err(e) =
+                self.catalog
+                    .recording_finished(rid, finished.messages, finished.dropped)
+            {
+                tracing::warn!("recording {rid} not catalogued as finished: {e}");
+            }
+            recording =
+                json!({"id": rid, "messages": finished.messages, "dropped": finished.dropped});
+        }
+        if let Err(e) = self.catalog.session_ended(&self.server_id, id) {
+            tracing::warn!("session {id} not catalogued as ended: {e}");
+        }
+        tracing::info!(session = id, "session ended");
+        Some(json!({"session": description, "recording": recording}))
+    }
+
+    fn log(
+        &self,
+        session: Option<&str>,
+        who: &Principal,
+        action: &str,
+        detail: &str,
+        outcome: &str,
+    ) {
+        let role = format!("{:?}", who.role).to_lowercase();
+        if let Err(e) = self.catalog.log_event(
+            &self.server_id,
+            session,
+            (&role, &who.name),
+            action,
+            detail,
+            outcome,
+        ) {
+            tracing::warn!("event not kept: {e}");
+        }
+    }
+}
+
+/// An error answer: `{"error": {"kind", "message"}}`.
+fn error(status: StatusCode, kind: &str, message: impl std::fmt::Display) -> Response {
+    (
+        status,
+        axum::Json(json!({"error": {"kind": kind, "message": message.to_string()}})),
+    )
+        .into_response()
 }
 
 /// The refusal as an HTTP answer: 403 for a foreign origin, 401 otherwise.
@@ -53,41 +168,67 @@ fn refusal(r: &AuthRefusal) -> Response {
         AuthRefusal::Origin(_) => StatusCode::FORBIDDEN,
         _ => StatusCode::UNAUTHORIZED,
     };
-    (
-        status,
-        axum::Json(json!({"error": {"kind": "unauthorized", "message": r.to_string()}})),
-    )
-        .into_response()
+    error(status, "unauthorized", r)
 }
 
-/// Settings of [`start`].
-#[derive(Clone, Debug)]
+/// The caller, if it may do `action`; otherwise the answer to send (401, or 403 naming the
+/// role).
+fn authorise(
+    state: &AppState,
+    headers: &HeaderMap,
+    query: &HashMap<String, String>,
+    action: Action,
+) -> Result<Principal, Response> {
+    let principal = state
+        .principal(headers, query.get("token").map(String::as_str))
+        .map_err(|r| refusal(&r))?;
+    if allows(principal.role, action) {
+        Ok(principal)
+    } else if principal.role == auth::Role::Anonymous {
+        Err(refusal(&AuthRefusal::TokenRequired))
+    } else {
+        Err(error(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!(
+                "{:?} {} may not do this ({action:?} needs another role)",
+                principal.role, principal.name
+            ),
+        ))
+    }
+}
+/// Settings of [`start`] (the `serve` config file's form; every field has a default).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct ServeConfig {
     /// Where to listen.
     pub bind: SocketAddr,
-    /// Machines of the sessions started at boot (simulated).
-    pub boot_machines: Vec<String>,
-    /// Control rate, Hz.
+    /// Sessions started at boot.
+    pub sessions: Vec<SessionSpec>,
+    /// Control rate of every session, Hz.
     pub control_rate_hz: f64,
-    /// Streaming rate, Hz.
+    /// Streaming rate to clients, Hz.
     pub stream_rate_hz: f64,
-    /// The tokens and their roles.
+    /// Most sessions running at once.
+    pub max_sessions: usize,
+    /// The tokens and their roles (none: `DATA_DIR/tokens.toml`, generated on first start).
     pub tokens: Vec<TokenEntry>,
     /// Clients without a token may watch (`None`: only when bound to loopback).
     pub anonymous_watch: Option<bool>,
-    /// Record every session to `DIR/recordings/` (at 100 Hz).
+    /// Data directory: `recordings/`, `hydrotwin.sqlite` (`None`: nothing kept on disk).
     pub data_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for ServeConfig {
-    /// 127.0.0.1:8080, one simulated excavator, 1 kHz control, 50 Hz streaming, no tokens,
-    /// anonymous watching on loopback only.
+    /// 127.0.0.1:8080, one simulated excavator, 1 kHz control, 50 Hz streaming, 16 sessions
+    /// at most, no tokens, anonymous watching on loopback only, nothing on disk.
     fn default() -> Self {
         Self {
             bind: SocketAddr::from(([127, 0, 0, 1], 8080)),
-            boot_machines: vec!["excavator-cat215".into()],
+            sessions: vec![SessionSpec::default()],
             control_rate_hz: 1000.0,
             stream_rate_hz: 50.0,
+            max_sessions: 16,
             tokens: Vec::new(),
             anonymous_watch: None,
             data_dir: None,
@@ -95,16 +236,54 @@ impl Default for ServeConfig {
     }
 }
 
+impl ServeConfig {
+    /// Checks the numbers (the sessions are checked when they start).
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.control_rate_hz.is_finite() && (10.0..=10_000.0).contains(&self.control_rate_hz))
+        {
+            return Err(format!(
+                "control_rate_hz = {}: expected 10 to 10000",
+                self.control_rate_hz
+            ));
+        }
+        if !(self.stream_rate_hz.is_finite()
+            && self.stream_rate_hz >= 1.0
+            && self.stream_rate_hz <= self.control_rate_hz)
+        {
+            return Err(format!(
+                "stream_rate_hz = {}: expected 1 to control_rate_hz",
+                self.stream_rate_hz
+            ));
+        }
+        if self.max_sessions == 0 || self.max_sessions < self.sessions.len() {
+            return Err(format!(
+                "max_sessions = {}: at least 1 and the boot sessions ({})",
+                self.max_sessions,
+                self.sessions.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Why the server could not start.
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
-    /// A boot machine.
+    /// A setting.
+    #[error("config: {0}")]
+    Config(String),
+    /// A boot session (its number in `sessions`, from 1).
+    #[error("sessions[{index}]: {source}")]
+    Session {
+        /// Its place in the config, from 1.
+        index: usize,
+        /// Why.
+        source: spec::SpecError,
+    },
+    /// The catalog.
     #[error(transparent)]
-    Machine(#[from] machines::MachineLoadError),
-    /// A session.
-    #[error(transparent)]
-    Session(#[from] crate::session::build::StartError),
-    /// The socket or a thread.
+    Catalog(#[from] crate::catalog::CatalogError),
+    /// The socket or the data directory.
     #[error("{0}")]
     Io(#[from] std::io::Error),
 }
@@ -120,78 +299,77 @@ pub struct Running {
 }
 
 impl Running {
-    /// Stops accepting, closes connections and waits.
+    /// Stops accepting, ends every session (closing and cataloguing its recording) and waits.
     pub async fn shutdown(mut self) {
+        let ids: Vec<String> = self
+            .state
+            .sessions
+            .read()
+            .map(|s| s.iter().map(|s| s.id().to_owned()).collect())
+            .unwrap_or_default();
+        let state = Arc::clone(&self.state);
+        let _ = tokio::task::spawn_blocking(move || {
+            for id in ids {
+                state.end_session(&id);
+            }
+        })
+        .await;
         if let Some(tx) = self.shutdown.take() {
             let _ = tx.send(());
         }
         let _ = self.task.await;
-        if let Ok(mut sessions) = self.state.sessions.write() {
-            sessions.clear();
-        }
     }
 }
 
 /// Starts the boot sessions and the server (inside a tokio runtime).
 pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
-    let server_id = format!(
-        "{}",
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_millis())
-    );
-    let recordings = match &config.data_dir {
+    config.check().map_err(ServeError::Config)?;
+    let server_id = format!("{}", crate::catalog::now_ms());
+    let (catalog, recordings) = match &config.data_dir {
         Some(dir) => {
             let path = dir.join("recordings");
             std::fs::create_dir_all(&path)?;
-            Some(path)
+            (Catalog::open(&dir.join("hydrotwin.sqlite"))?, Some(path))
         }
-        None => None,
+        None => (Catalog::in_memory()?, None),
     };
-    let mut sessions = Vec::new();
-    for (i, id) in config.boot_machines.iter().enumerate() {
-        let machine = machines::load(id)?;
-        let handle = spawn_sim(&machine, config.control_rate_hz, i as u64 + 1)?;
-        let every = (config.control_rate_hz / config.stream_rate_hz)
-            .round()
-            .max(1.0) as u64;
-        let coordinates = machine
-            .task_coordinates()
-            .iter()
-            .map(|c| c.name().to_owned())
-            .collect();
-        let session_id = format!("s{}", i + 1);
-        let recording = match &recordings {
-            Some(dir) => {
-                let path = dir.join(format!("{server_id}-{session_id}.mcap"));
-                let recorder = crate::record::Recorder::create(&path, 8192)
-                    .map_err(|e| std::io::Error::other(e.to_string()))?;
-                let record_every = (config.control_rate_hz / 100.0).round().max(1.0) as u64;
-                Some((recorder, record_every))
-            }
-            None => None,
-        };
-        sessions.push(Arc::new(LiveSession::new(
-            session_id,
-            machine.id.clone(),
-            "sim".into(),
-            coordinates,
-            handle,
-            every,
-            recording,
-        )?));
-    }
     let state = Arc::new(AppState {
-        sessions: RwLock::new(sessions),
+        sessions: RwLock::new(Vec::new()),
         server_id,
         tokens: Tokens::new(config.tokens.clone()),
         anonymous_watch: config
             .anonymous_watch
             .unwrap_or(config.bind.ip().is_loopback()),
+        catalog,
+        recordings,
+        next_session: AtomicU64::new(1),
+        config: config.clone(),
     });
+    for (i, spec) in config.sessions.iter().enumerate() {
+        state
+            .start_session(spec)
+            .map_err(|source| ServeError::Session {
+                index: i + 1,
+                source,
+            })?;
+    }
     let app = Router::new()
-        .route("/api/sessions", get(list_sessions))
+        .route("/api/sessions", get(list_sessions).post(create_session))
+        .route(
+            "/api/sessions/{id}",
+            get(get_session).delete(delete_session),
+        )
+        .route("/api/recordings", get(list_recordings))
+        .route("/api/recordings/{id}", get(get_recording))
+        .route("/api/recordings/{id}/file", get(download_recording))
+        .route("/api/recordings/{id}/replay", post(replay_recording))
+        .route("/api/events", get(list_events))
+        .route("/api/scenarios/{name}/run", post(run_scenario))
+        .route("/api/trainees/{name}/scores", get(trainee_scores))
+        .route("/api/sign-in", post(sign_in))
+        .route("/api/sign-out", post(sign_out))
         .route("/ws", get(websocket))
+        .layer(axum::extract::DefaultBodyLimit::max(MAX_REQUEST_BYTES))
         .with_state(Arc::clone(&state));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
@@ -203,6 +381,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
             })
             .await;
     });
+    tracing::info!(%addr, "serving");
     Ok(Running {
         addr,
         state,
@@ -211,17 +390,31 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     })
 }
 
+type Q = Query<HashMap<String, String>>;
+
+/// A JSON body, or the answer saying why it is not one.
+fn body<T: serde::de::DeserializeOwned + Default>(bytes: &[u8]) -> Result<T, Response> {
+    if bytes.iter().all(u8::is_ascii_whitespace) {
+        return Ok(T::default());
+    }
+    serde_json::from_slice(bytes).map_err(|e| {
+        error(
+            StatusCode::BAD_REQUEST,
+            "invalid_input",
+            format!("the body: {e}"),
+        )
+    })
+}
+
 async fn list_sessions(
     State(state): State<Arc<AppState>>,
-    Query(query): Query<HashMap<String, String>>,
+    Query(query): Q,
     headers: HeaderMap,
 ) -> Response {
-    match state.principal(&headers, query.get("token").map(String::as_str)) {
-        Ok(p) if allows(p.role, Action::Watch) => {}
-        Ok(_) => return refusal(&AuthRefusal::TokenRequired),
-        Err(r) => return refusal(&r),
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
     }
-    let sessions: Vec<serde_json::Value> = state
+    let sessions: Vec<Value> = state
         .sessions
         .read()
         .map(|s| s.iter().map(|s| s.describe()).collect())
@@ -229,9 +422,439 @@ async fn list_sessions(
     axum::Json(json!({"sessions": sessions})).into_response()
 }
 
+async fn get_session(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    match state.session(&id) {
+        Some(s) => axum::Json(s.describe()).into_response(),
+        None => error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no session {id:?}"),
+        ),
+    }
+}
+
+async fn create_session(
+    State(state): State<Arc<AppState>>,
+    Query(query): Q,
+    headers: HeaderMap,
+    bytes: axum::body::Bytes,
+) -> Response {
+    let who = match authorise(&state, &headers, &query, Action::Manage) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    let spec: SessionSpec = match body(&bytes) {
+        Ok(s) => s,
+        Err(r) => return r,
+    };
+    let detail = serde_json::to_string(&spec).unwrap_or_default();
+    let started = {
+        let state = Arc::clone(&state);
+        let spec = spec.clone();
+        tokio::task::spawn_blocking(move || state.start_session(&spec)).await
+    };
+    match started {
+        Ok(Ok(session)) => {
+            state.log(
+                Some(session.id()),
+                &who,
+                "POST /api/sessions",
+                &detail,
+                "ok: started",
+            );
+            (StatusCode::CREATED, axum::Json(session.describe())).into_response()
+        }
+        Ok(Err(e)) => {
+            state.log(
+                None,
+                &who,
+                "POST /api/sessions",
+                &detail,
+                &format!("refused: {e}"),
+            );
+            let status = match e {
+                spec::SpecError::Field { .. } => StatusCode::BAD_REQUEST,
+                spec::SpecError::Start(_) => StatusCode::SERVICE_UNAVAILABLE,
+            };
+            error(status, "invalid_input", e)
+        }
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e),
+    }
+}
+
+async fn delete_session(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    let who = match authorise(&state, &headers, &query, Action::Manage) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    let ended = {
+        let (state, id) = (Arc::clone(&state), id.clone());
+        tokio::task::spawn_blocking(move || state.end_session(&id)).await
+    };
+    match ended {
+        Ok(Some(v)) => {
+            state.log(Some(&id), &who, "DELETE /api/sessions", &id, "ok: ended");
+            axum::Json(v).into_response()
+        }
+        Ok(None) => error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no session {id:?}"),
+        ),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e),
+    }
+}
+
+fn recording_json(r: &crate::catalog::RecordingEntry) -> Value {
+    json!({
+        "id": r.id,
+        "server": r.server,
+        "session": r.session_id,
+        "machine": r.machine,
+        "file": r.path.file_name().map(|f| f.to_string_lossy().into_owned()),
+        "started_ms": r.started_ms,
+        "ended_ms": r.ended_ms,
+        "messages": r.messages,
+        "bytes": std::fs::metadata(&r.path).map(|m| m.len()).ok(),
+        "download": format!("/api/recordings/{}/file", r.id),
+    })
+}
+
+async fn list_recordings(
+    State(state): State<Arc<AppState>>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    match state.catalog.recordings() {
+        Ok(list) => {
+            axum::Json(json!({"recordings": list.iter().map(recording_json).collect::<Vec<_>>()}))
+                .into_response()
+        }
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e),
+    }
+}
+
+fn recording_entry(state: &AppState, id: &str) -> Result<crate::catalog::RecordingEntry, Response> {
+    let number: i64 = id.parse().map_err(|_| {
+        error(
+            StatusCode::BAD_REQUEST,
+            "invalid_input",
+            format!("recording id {id:?} is not a number"),
+        )
+    })?;
+    match state.catalog.recording(number) {
+        Ok(Some(r)) => Ok(r),
+        Ok(None) => Err(error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no recording {number}"),
+        )),
+        Err(e) => Err(error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e)),
+    }
+}
+
+async fn get_recording(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    match recording_entry(&state, &id) {
+        Ok(r) => axum::Json(recording_json(&r)).into_response(),
+        Err(r) => r,
+    }
+}
+
+async fn download_recording(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    let entry = match recording_entry(&state, &id) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    match tokio::fs::read(&entry.path).await {
+        Ok(bytes) => {
+            let name = entry.path.file_name().map_or_else(
+                || "recording.mcap".into(),
+                |f| f.to_string_lossy().into_owned(),
+            );
+            let mut response = bytes.into_response();
+            let h = response.headers_mut();
+            h.insert(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/octet-stream"),
+            );
+            if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"{name}\"")) {
+                h.insert(header::CONTENT_DISPOSITION, v);
+            }
+            response
+        }
+        Err(e) => error(
+            StatusCode::GONE,
+            "not_found",
+            format!("{}: {e}", entry.path.display()),
+        ),
+    }
+}
+
+/// `POST /api/recordings/{id}/replay` body.
+#[derive(Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReplayBody {
+    #[serde(default)]
+    speed: Option<f64>,
+}
+
+async fn replay_recording(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+    bytes: axum::body::Bytes,
+) -> Response {
+    let who = match authorise(&state, &headers, &query, Action::Manage) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    let replay: ReplayBody = match body(&bytes) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    let entry = match recording_entry(&state, &id) {
+        Ok(r) => r,
+        Err(r) => return r,
+    };
+    let spec = SessionSpec {
+        backend: spec::BackendKind::Replay,
+        recording: Some(entry.id),
+        speed: replay.speed,
+        ..SessionSpec::default()
+    };
+    match state.start_session(&spec) {
+        Ok(session) => {
+            state.log(
+                Some(session.id()),
+                &who,
+                "POST /api/recordings/replay",
+                &id,
+                "ok: replaying",
+            );
+            (StatusCode::CREATED, axum::Json(session.describe())).into_response()
+        }
+        Err(e) => error(StatusCode::BAD_REQUEST, "invalid_input", e),
+    }
+}
+
+async fn list_events(
+    State(state): State<Arc<AppState>>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Audit) {
+        return r;
+    }
+    let limit = match query.get("limit").map(|l| l.parse::<usize>()) {
+        None => 200,
+        Some(Ok(l)) if (1..=10_000).contains(&l) => l,
+        Some(_) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                "invalid_input",
+                "limit: expected 1 to 10000",
+            );
+        }
+    };
+    match state.catalog.events(
+        &state.server_id,
+        query.get("session").map(String::as_str),
+        limit,
+    ) {
+        Ok(events) => axum::Json(json!({"events": events})).into_response(),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e),
+    }
+}
+
+/// `POST /api/scenarios/{name}/run` body.
+#[derive(Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunBody {
+    #[serde(default)]
+    trainee: Option<String>,
+    #[serde(default)]
+    seed: Option<u64>,
+}
+
+async fn run_scenario(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+    bytes: axum::body::Bytes,
+) -> Response {
+    let who = match authorise(&state, &headers, &query, Action::Manage) {
+        Ok(p) => p,
+        Err(r) => return r,
+    };
+    let run: RunBody = match body(&bytes) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    if !crate::scenario::BUILTIN.iter().any(|(n, _)| *n == name) {
+        return error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no scenario {name:?}"),
+        );
+    }
+    let scenario = match crate::scenario::load(&name) {
+        Ok(s) => s,
+        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, "scenario", e),
+    };
+    let options = crate::scenario::RunOptions {
+        seed: run.seed,
+        ..crate::scenario::RunOptions::default()
+    };
+    let result =
+        tokio::task::spawn_blocking(move || crate::scenario::run(&scenario, &options)).await;
+    let result = match result {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => return error(StatusCode::UNPROCESSABLE_ENTITY, "simulation", e),
+        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e),
+    };
+    let scores: Vec<Score<'_>> = result
+        .metrics
+        .iter()
+        .map(|m| Score {
+            trainee: run.trainee.as_deref(),
+            scenario: &name,
+            metric: &m.name,
+            value: Some(m.value).filter(|v| v.is_finite()),
+            passed: m.passed,
+        })
+        .collect();
+    if let Err(e) = state.catalog.add_scores(&scores) {
+        return error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e);
+    }
+    let verdict = if result.passed() { "passed" } else { "failed" };
+    state.log(
+        None,
+        &who,
+        "POST /api/scenarios/run",
+        &name,
+        &format!("ok: {verdict}"),
+    );
+    axum::Json(result.to_json()).into_response()
+}
+
+async fn trainee_scores(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Audit) {
+        return r;
+    }
+    match state.catalog.scores_of(&name) {
+        Ok(scores) => axum::Json(json!({"trainee": name, "scores": scores})).into_response(),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e),
+    }
+}
+
+/// `POST /api/sign-in` body.
+#[derive(Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SignIn {
+    #[serde(default)]
+    token: String,
+}
+
+/// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict).
+async fn sign_in(
+    State(state): State<Arc<AppState>>,
+    headers: HeaderMap,
+    bytes: axum::body::Bytes,
+) -> Response {
+    if let Err(r) = check_origin(&headers) {
+        return refusal(&r);
+    }
+    let sign: SignIn = match body(&bytes) {
+        Ok(b) => b,
+        Err(r) => return r,
+    };
+    let anonymous = Principal {
+        role: auth::Role::Anonymous,
+        name: "anonymous".into(),
+    };
+    let principal = match state.tokens.principal(Some(sign.token.as_str()), false) {
+        Ok(p) => p,
+        Err(r) => {
+            state.log(
+                None,
+                &anonymous,
+                "POST /api/sign-in",
+                "",
+                &format!("refused: {r}"),
+            );
+            return refusal(&r);
+        }
+    };
+    state.log(None, &principal, "POST /api/sign-in", "", "ok: signed in");
+    let mut response =
+        axum::Json(json!({"role": principal.role, "name": principal.name})).into_response();
+    match HeaderValue::from_str(&format!(
+        "hydrotwin_token={}; HttpOnly; SameSite=Strict; Path=/",
+        sign.token
+    )) {
+        Ok(cookie) => {
+            response.headers_mut().insert(header::SET_COOKIE, cookie);
+            response
+        }
+        Err(_) => error(
+            StatusCode::BAD_REQUEST,
+            "invalid_input",
+            "the token cannot be a cookie",
+        ),
+    }
+}
+
+async fn sign_out() -> Response {
+    let mut response = axum::Json(json!({"signed_out": true})).into_response();
+    response.headers_mut().insert(
+        header::SET_COOKIE,
+        HeaderValue::from_static("hydrotwin_token=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0"),
+    );
+    response
+}
+
 async fn websocket(
     State(state): State<Arc<AppState>>,
-    Query(query): Query<HashMap<String, String>>,
+    Query(query): Q,
     headers: HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Response {
@@ -243,23 +866,22 @@ async fn websocket(
     let session = state.sessions.read().ok().and_then(|sessions| {
         sessions
             .iter()
-            .find(|s| wanted.is_none_or(|w| *w == s.id))
+            .find(|s| wanted.is_none_or(|w| w == s.id()))
             .cloned()
     });
     let Some(session) = session else {
-        return (StatusCode::NOT_FOUND, "no such session").into_response();
+        return error(StatusCode::NOT_FOUND, "not_found", "no such session");
     };
     let upgrade = upgrade
         .protocols([crate::stream::foxglove::SUBPROTOCOL])
         .max_message_size(MAX_CLIENT_MESSAGE_BYTES)
         .max_frame_size(MAX_CLIENT_MESSAGE_BYTES);
     if upgrade.selected_protocol().is_none() {
-        return (
+        return error(
             StatusCode::BAD_REQUEST,
+            "invalid_input",
             "the foxglove.websocket.v1 subprotocol is required",
-        )
-            .into_response();
+        );
     }
-    let server_id = state.server_id.clone();
-    upgrade.on_upgrade(move |socket| ws::serve(socket, session, server_id, principal))
+    upgrade.on_upgrade(move |socket| ws::serve(socket, session, state, principal))
 }

@@ -4,8 +4,9 @@
 //! `/joystick/input` drives the session's joystick, and services reach its safety functions.
 //! A client that falls more than the queue behind is closed with code 4001.
 
+use super::AppState;
 use super::auth::{Action, Principal, allows};
-use super::live::{Frame, LiveSession, STREAMED};
+use super::live::{Frame, Lease, LiveSession, STREAMED};
 use crate::record::Topic;
 use crate::session::live::SessionCommand;
 use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText, Service};
@@ -22,6 +23,8 @@ static CONNECTIONS: AtomicU64 = AtomicU64::new(1);
 
 /// Close code for a client that could not keep up.
 pub const CLOSE_TOO_SLOW: u16 = 4001;
+/// Close code when the session is deleted or its replay is over (1001, going away).
+pub const CLOSE_SESSION_ENDED: u16 = 1001;
 /// The topic clients publish the joystick on.
 pub const JOYSTICK_INPUT_TOPIC: &str = "/joystick/input";
 
@@ -171,11 +174,40 @@ async fn send_text(socket: &mut WebSocket, text: String) -> bool {
 struct Client {
     id: u64,
     principal: Principal,
+    state: Arc<AppState>,
 }
 
 impl Client {
     fn holds_lease(&self, session: &LiveSession) -> bool {
-        session.lease.lock().is_ok_and(|l| *l == Some(self.id))
+        session
+            .lease
+            .lock()
+            .is_ok_and(|l| l.as_ref().is_some_and(|l| l.connection == self.id))
+    }
+
+    /// Logs what this client asked of `session` and what came of it.
+    fn log(
+        &self,
+        session: &LiveSession,
+        action: &str,
+        detail: &str,
+        outcome: &Result<String, String>,
+    ) {
+        let outcome = match outcome {
+            Ok(m) => format!("ok: {m}"),
+            Err(e) => format!("refused: {e}"),
+        };
+        let role = format!("{:?}", self.principal.role).to_lowercase();
+        if let Err(e) = self.state.catalog.log_event(
+            &self.state.server_id,
+            Some(session.id()),
+            (&role, &self.principal.name),
+            action,
+            detail,
+            &outcome,
+        ) {
+            tracing::warn!("event not kept: {e}");
+        }
     }
 }
 
@@ -183,29 +215,52 @@ impl Client {
 pub async fn serve(
     socket: WebSocket,
     session: Arc<LiveSession>,
-    server_id: String,
+    state: Arc<AppState>,
     principal: Principal,
 ) {
     let client = Client {
         id: CONNECTIONS.fetch_add(1, Ordering::Relaxed),
         principal,
+        state,
     };
-    run(socket, &session, server_id, &client).await;
+    client.log(
+        &session,
+        "connect",
+        "/ws",
+        &Ok(format!("connection {}", client.id)),
+    );
+    run(socket, &session, &client).await;
     if let Ok(mut lease) = session.lease.lock()
-        && *lease == Some(client.id)
+        && lease.as_ref().is_some_and(|l| l.connection == client.id)
     {
         *lease = None;
+        drop(lease);
+        client.log(
+            &session,
+            "lease_release",
+            "disconnect",
+            &Ok("lease given back".into()),
+        );
     }
 }
 
-async fn run(mut socket: WebSocket, session: &LiveSession, server_id: String, client: &Client) {
-    let mut frames = session.subscribe();
+async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
+    let Some(mut frames) = session.subscribe() else {
+        let _ = socket
+            .send(Message::Close(Some(CloseFrame {
+                code: CLOSE_SESSION_ENDED,
+                reason: Utf8Bytes::from_static("the session has ended"),
+            })))
+            .await;
+        return;
+    };
+    let server_id = client.state.server_id.clone();
     let hello = [
         foxglove::server_info(
             &format!(
                 "hydrotwin {} — session {}",
                 env!("CARGO_PKG_VERSION"),
-                session.id
+                session.id()
             ),
             &server_id,
             &["clientPublish", "services"],
@@ -248,7 +303,10 @@ async fn run(mut socket: WebSocket, session: &LiveSession, server_id: String, cl
                     let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_TOO_SLOW, reason: Utf8Bytes::from(reason) }))).await;
                     return;
                 }
-                Err(RecvError::Closed) => return,
+                Err(RecvError::Closed) => {
+                    let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_SESSION_ENDED, reason: Utf8Bytes::from_static("the session has ended") }))).await;
+                    return;
+                }
             },
         }
     }
@@ -364,9 +422,7 @@ fn on_binary(
                     "joystick input needs the session's operator lease (/session/lease_acquire)",
                 )];
             }
-            match joystick_command(payload)
-                .and_then(|c| session.commander.send(c).map_err(|e| e.to_string()))
-            {
+            match joystick_command(payload).and_then(|c| send(session, c)) {
                 Ok(()) => Vec::new(),
                 Err(e) => vec![status(1, &format!("{JOYSTICK_INPUT_TOPIC}: {e}"))],
             }
@@ -382,9 +438,18 @@ fn on_binary(
                     foxglove::service_call_failure(service_id, call_id, "only json requests"),
                 ))];
             }
-            match service_request(service_id, payload)
-                .and_then(|r| authorise_and_act(r, session, client))
-            {
+            let name = SERVICES
+                .get((service_id as usize).wrapping_sub(1))
+                .map_or("unknown service", |(n, _)| *n);
+            let outcome = service_request(service_id, payload)
+                .and_then(|r| authorise_and_act(r, session, client));
+            client.log(
+                session,
+                &format!("service {name}"),
+                &String::from_utf8_lossy(payload),
+                &outcome,
+            );
+            match outcome {
                 Ok(message) => {
                     let response = json!({"ok": true, "message": message});
                     vec![Message::Binary(
@@ -401,6 +466,14 @@ fn on_binary(
                 ))],
             }
         }
+    }
+}
+
+/// Queues `command` for the session's loop.
+fn send(session: &LiveSession, command: SessionCommand) -> Result<(), String> {
+    match &session.commander {
+        Some(c) => c.send(command).map_err(|e| e.to_string()),
+        None => Err("a replay cannot be driven".into()),
     }
 }
 
@@ -425,7 +498,18 @@ fn authorise_and_act(
                     "this needs the session's operator lease (/session/lease_acquire)".into(),
                 );
             }
-            session.commander.send(command).map_err(|e| e.to_string())?;
+            send(session, command)?;
+            if let Ok(mut modes) = session.modes.lock() {
+                match command {
+                    SessionCommand::SetMode(mode) => {
+                        modes.control_mode = super::spec::mode_name(mode).into();
+                    }
+                    SessionCommand::SetReflection(mode) => {
+                        modes.reflection = mode.name().into();
+                    }
+                    _ => {}
+                }
+            }
             Ok("queued for the next control tick".into())
         }
         Request::Acquire => {
@@ -433,12 +517,16 @@ fn authorise_and_act(
                 .lease
                 .lock()
                 .map_err(|_| "the lease is unavailable".to_owned())?;
-            match *lease {
-                Some(holder) if holder != client.id => {
-                    Err("another operator holds this session's lease".into())
-                }
+            match &*lease {
+                Some(holder) if holder.connection != client.id => Err(format!(
+                    "operator {} holds this session's lease",
+                    holder.name
+                )),
                 _ => {
-                    *lease = Some(client.id);
+                    *lease = Some(Lease {
+                        connection: client.id,
+                        name: client.principal.name.clone(),
+                    });
                     Ok("lease held".into())
                 }
             }
@@ -448,7 +536,7 @@ fn authorise_and_act(
                 .lease
                 .lock()
                 .map_err(|_| "the lease is unavailable".to_owned())?;
-            if *lease == Some(client.id) {
+            if lease.as_ref().is_some_and(|l| l.connection == client.id) {
                 *lease = None;
             }
             Ok("lease released".into())

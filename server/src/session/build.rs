@@ -1,12 +1,16 @@
 //! Building a live session for a machine: its controller (the task space of the machine, the
-//! static load model from its description) and its backend.
+//! static load model from its description) and its backend: the simulator or a machine over
+//! UDP.
 
-use super::backend::SimBackend;
+use super::backend::{MachineBackend, SimBackend};
 use super::live::{SessionHandle, spawn};
+use crate::hardware::backend::HardwareBackend;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
 use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, Parameterised};
+use control_core::kinematics::DhChain;
 use control_core::machine::{Arm, LinkInertia, Machine};
 use control_core::sim::{Environment, Ground, MachineSim, Sensors};
+use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr};
 
 /// Why a session cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -24,13 +28,27 @@ pub enum StartError {
     Thread(#[from] std::io::Error),
 }
 
-/// Starts a simulated session of `machine` at its home pose on soil, with the controller at
-/// `rate_hz` (sensor noise from `seed`). It starts disabled.
-pub fn spawn_sim(machine: &Machine, rate_hz: f64, seed: u64) -> Result<SessionHandle, StartError> {
-    let bad = |reason: &str| StartError::Machine {
-        machine: machine.id.clone(),
-        reason: reason.to_owned(),
-    };
+/// Where a session's machine is.
+#[derive(Clone, Debug)]
+pub enum BackendChoice {
+    /// The simulator in `world`, from `start_rad` (default: home), sensor noise from `seed`.
+    Sim {
+        /// The world.
+        world: Environment,
+        /// The start pose, rad.
+        start_rad: Option<Vec<f64>>,
+        /// Sensor-noise seed.
+        seed: u64,
+    },
+    /// A machine (or `hydrotwin rig`) over UDP at this address (docs/hardware-protocol.md).
+    Hardware {
+        /// The machine's address.
+        machine: SocketAddr,
+    },
+}
+
+/// Flat soil at the tracks' level with no rocks or trees: the default world.
+pub fn soil(machine: &Machine) -> Environment {
     let mut world = Environment::empty(match machine.arm {
         Arm::Excavator(_) => 0.1,
         Arm::FellerBuncher(_) => 0.4,
@@ -42,12 +60,70 @@ pub fn spawn_sim(machine: &Machine, rate_hz: f64, seed: u64) -> Result<SessionHa
         friction: 0.6,
         digging_n_per_m: 1e5,
     });
+    world
+}
+
+fn backend<const N: usize>(
+    machine: &Machine,
+    chain: &DhChain<N>,
+    q0: [f64; N],
+    choice: BackendChoice,
+) -> Result<Box<dyn MachineBackend<N>>, StartError> {
+    Ok(match choice {
+        BackendChoice::Sim { world, seed, .. } => {
+            let sim =
+                MachineSim::new(machine, *chain, q0, world, Sensors::new(seed)).map_err(|e| {
+                    StartError::Machine {
+                        machine: machine.id.clone(),
+                        reason: e.to_string(),
+                    }
+                })?;
+            Box::new(SimBackend { sim })
+        }
+        BackendChoice::Hardware { machine: address } => {
+            let local = SocketAddr::new(
+                if address.is_ipv4() {
+                    Ipv4Addr::UNSPECIFIED.into()
+                } else {
+                    Ipv6Addr::UNSPECIFIED.into()
+                },
+                0,
+            );
+            Box::new(HardwareBackend::<N>::connect(local, address)?)
+        }
+    })
+}
+
+fn start_pose<const N: usize>(
+    machine: &Machine,
+    choice: &BackendChoice,
+) -> Result<[f64; N], StartError> {
+    let q = match choice {
+        BackendChoice::Sim {
+            start_rad: Some(q), ..
+        } => q.clone(),
+        _ => machine.home_rad(),
+    };
+    q.try_into().map_err(|q: Vec<f64>| StartError::Machine {
+        machine: machine.id.clone(),
+        reason: format!("a start pose of {} angles for {N} joints", q.len()),
+    })
+}
+
+/// Starts a session of `machine` on `choice` with its controller at `rate_hz` (rate control,
+/// stiffness reflection). It starts disabled.
+pub fn spawn_machine(
+    machine: &Machine,
+    rate_hz: f64,
+    choice: BackendChoice,
+) -> Result<SessionHandle, StartError> {
+    let bad = |reason: &str| StartError::Machine {
+        machine: machine.id.clone(),
+        reason: reason.to_owned(),
+    };
     match machine.arm {
         Arm::Excavator(arm) => {
-            let q0: [f64; 4] = machine
-                .home_rad()
-                .try_into()
-                .map_err(|_| bad("not four joints"))?;
+            let q0: [f64; 4] = start_pose(machine, &choice)?;
             let links: [LinkInertia; 4] = machine
                 .links
                 .clone()
@@ -60,15 +136,11 @@ pub fn spawn_sim(machine: &Machine, rate_hz: f64, seed: u64) -> Result<SessionHa
             let controller =
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
-            let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
-                .map_err(|e| bad(&e.to_string()))?;
-            Ok(spawn(controller, Box::new(SimBackend { sim }), rate_hz)?)
+            let backend = backend(machine, arm.chain(), q0, choice)?;
+            Ok(spawn(controller, backend, rate_hz)?)
         }
         Arm::FellerBuncher(arm) => {
-            let q0: [f64; 5] = machine
-                .home_rad()
-                .try_into()
-                .map_err(|_| bad("not five joints"))?;
+            let q0: [f64; 5] = start_pose(machine, &choice)?;
             let links: [LinkInertia; 5] = machine
                 .links
                 .clone()
@@ -89,9 +161,8 @@ pub fn spawn_sim(machine: &Machine, rate_hz: f64, seed: u64) -> Result<SessionHa
                 q0,
             )
             .ok_or_else(|| bad("no controller for it"))?;
-            let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
-                .map_err(|e| bad(&e.to_string()))?;
-            Ok(spawn(controller, Box::new(SimBackend { sim }), rate_hz)?)
+            let backend = backend(machine, arm.chain(), q0, choice)?;
+            Ok(spawn(controller, backend, rate_hz)?)
         }
     }
 }

@@ -1,0 +1,471 @@
+//! The catalog: sessions, recordings, trainees, scenario scores and the event log in an
+//! embedded SQLite database (`DATA_DIR/hydrotwin.sqlite`, WAL). The schema grows by numbered
+//! migrations, applied in order at open; `PRAGMA user_version` says how many are applied.
+
+use rusqlite::{Connection, OptionalExtension, params};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The migrations, in order. Never edit one that has shipped: add the next.
+const MIGRATIONS: [&str; 1] = ["
+CREATE TABLE trainees (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    created_ms INTEGER NOT NULL
+);
+CREATE TABLE sessions (
+    server TEXT NOT NULL,
+    id TEXT NOT NULL,
+    machine TEXT NOT NULL,
+    backend TEXT NOT NULL,
+    scenario TEXT,
+    control_mode TEXT NOT NULL,
+    reflection TEXT NOT NULL,
+    trainee_id INTEGER REFERENCES trainees(id),
+    started_ms INTEGER NOT NULL,
+    ended_ms INTEGER,
+    PRIMARY KEY (server, id)
+);
+CREATE TABLE recordings (
+    id INTEGER PRIMARY KEY,
+    server TEXT NOT NULL,
+    session_id TEXT NOT NULL,
+    machine TEXT NOT NULL,
+    path TEXT NOT NULL UNIQUE,
+    started_ms INTEGER NOT NULL,
+    ended_ms INTEGER,
+    messages INTEGER,
+    dropped INTEGER
+);
+CREATE TABLE scores (
+    id INTEGER PRIMARY KEY,
+    trainee_id INTEGER REFERENCES trainees(id),
+    scenario TEXT NOT NULL,
+    metric TEXT NOT NULL,
+    value REAL,
+    passed INTEGER NOT NULL,
+    at_ms INTEGER NOT NULL
+);
+CREATE TABLE events (
+    id INTEGER PRIMARY KEY,
+    at_ms INTEGER NOT NULL,
+    server TEXT NOT NULL,
+    session_id TEXT,
+    role TEXT NOT NULL,
+    principal TEXT NOT NULL,
+    action TEXT NOT NULL,
+    detail TEXT NOT NULL,
+    outcome TEXT NOT NULL
+);
+CREATE INDEX events_by_session ON events (server, session_id, id);
+"];
+
+/// Why the catalog failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CatalogError {
+    /// SQLite said no.
+    #[error("catalog {path}: {source}")]
+    Sqlite {
+        /// The database file (`:memory:` for an in-memory one).
+        path: String,
+        /// SQLite's error.
+        source: rusqlite::Error,
+    },
+    /// The database was written by a newer hydrotwin.
+    #[error(
+        "catalog {path}: schema version {found} is newer than this hydrotwin's {known}; upgrade hydrotwin"
+    )]
+    TooNew {
+        /// The database file.
+        path: String,
+        /// Its `user_version`.
+        found: i64,
+        /// The migrations this build knows.
+        known: usize,
+    },
+    /// The lock was poisoned by a panic elsewhere.
+    #[error("catalog: unavailable after an earlier failure")]
+    Poisoned,
+}
+
+/// One logged event: who asked for what, and what came of it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Event {
+    /// Its number (increasing).
+    pub id: i64,
+    /// Wall-clock time, ms since the Unix epoch.
+    pub at_ms: i64,
+    /// The session it concerns, if any.
+    pub session_id: Option<String>,
+    /// The caller's role.
+    pub role: String,
+    /// The caller's token name.
+    pub principal: String,
+    /// What was asked (`service /session/estop`, `POST /api/sessions`, …).
+    pub action: String,
+    /// The arguments, as given.
+    pub detail: String,
+    /// `ok: …` or `refused: why`.
+    pub outcome: String,
+}
+
+/// A recording in the catalog.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecordingEntry {
+    /// Its id (REST: `/api/recordings/{id}`).
+    pub id: i64,
+    /// The server run and session that made it.
+    pub server: String,
+    /// The session id within that run.
+    pub session_id: String,
+    /// Machine id.
+    pub machine: String,
+    /// The file.
+    pub path: PathBuf,
+    /// Started, ms since the Unix epoch.
+    pub started_ms: i64,
+    /// Finished cleanly (`None`: still recording, or the server died; recover the file).
+    pub ended_ms: Option<i64>,
+    /// Messages written (when finished).
+    pub messages: Option<i64>,
+}
+
+/// A session as the catalog keeps it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SessionEntry<'a> {
+    /// The server run.
+    pub server: &'a str,
+    /// The session id within it.
+    pub id: &'a str,
+    /// Machine id.
+    pub machine: &'a str,
+    /// `sim`, `hardware` or `replay`.
+    pub backend: &'a str,
+    /// The scenario, if any.
+    pub scenario: Option<&'a str>,
+    /// `rate` or `position`.
+    pub control_mode: &'a str,
+    /// Reflection mode.
+    pub reflection: &'a str,
+    /// The trainee, if any (created on first use).
+    pub trainee: Option<&'a str>,
+}
+
+/// A scenario score to keep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Score<'a> {
+    /// The trainee, if any.
+    pub trainee: Option<&'a str>,
+    /// The scenario name.
+    pub scenario: &'a str,
+    /// The metric name.
+    pub metric: &'a str,
+    /// Its value (`None` when it could not be computed).
+    pub value: Option<f64>,
+    /// Within its bounds.
+    pub passed: bool,
+}
+
+/// The catalog database.
+pub struct Catalog {
+    connection: Mutex<Connection>,
+    path: String,
+}
+
+/// Now, ms since the Unix epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+impl Catalog {
+    /// Opens (creating and migrating) the database at `path`.
+    pub fn open(path: &Path) -> Result<Self, CatalogError> {
+        let name = path.display().to_string();
+        let connection = Connection::open(path).map_err(|source| CatalogError::Sqlite {
+            path: name.clone(),
+            source,
+        })?;
+        Self::prepare(connection, name)
+    }
+
+    /// An in-memory catalog (a server without a data directory, tests).
+    pub fn in_memory() -> Result<Self, CatalogError> {
+        let name = ":memory:".to_owned();
+        let connection = Connection::open_in_memory().map_err(|source| CatalogError::Sqlite {
+            path: name.clone(),
+            source,
+        })?;
+        Self::prepare(connection, name)
+    }
+
+    fn prepare(mut connection: Connection, path: String) -> Result<Self, CatalogError> {
+        let sqlite = |source| CatalogError::Sqlite {
+            path: path.clone(),
+            source,
+        };
+        connection
+            .execute_batch(
+                "PRAGMA journal_mode = WAL; PRAGMA synchronous = NORMAL; PRAGMA foreign_keys = ON;",
+            )
+            .map_err(sqlite)?;
+        connection
+            .busy_timeout(std::time::Duration::from_secs(2))
+            .map_err(sqlite)?;
+        let applied: i64 = connection
+            .query_row("PRAGMA user_version", [], |r| r.get(0))
+            .map_err(sqlite)?;
+        if applied > MIGRATIONS.len() as i64 {
+            return Err(CatalogError::TooNew {
+                path,
+                found: applied,
+                known: MIGRATIONS.len(),
+            });
+        }
+        for (i, migration) in MIGRATIONS.iter().enumerate().skip(applied.max(0) as usize) {
+            let tx = connection.transaction().map_err(sqlite)?;
+            tx.execute_batch(migration).map_err(sqlite)?;
+            tx.pragma_update(None, "user_version", i as i64 + 1)
+                .map_err(sqlite)?;
+            tx.commit().map_err(sqlite)?;
+        }
+        Ok(Self {
+            connection: Mutex::new(connection),
+            path,
+        })
+    }
+
+    /// The schema version (migrations applied).
+    pub fn schema_version(&self) -> Result<i64, CatalogError> {
+        self.with(|c| c.query_row("PRAGMA user_version", [], |r| r.get(0)))
+    }
+
+    fn with<T>(
+        &self,
+        f: impl FnOnce(&Connection) -> rusqlite::Result<T>,
+    ) -> Result<T, CatalogError> {
+        let connection = self.connection.lock().map_err(|_| CatalogError::Poisoned)?;
+        f(&connection).map_err(|source| CatalogError::Sqlite {
+            path: self.path.clone(),
+            source,
+        })
+    }
+
+    fn trainee_id(c: &Connection, name: Option<&str>) -> rusqlite::Result<Option<i64>> {
+        let Some(name) = name else { return Ok(None) };
+        c.execute(
+            "INSERT OR IGNORE INTO trainees (name, created_ms) VALUES (?1, ?2)",
+            params![name, now_ms()],
+        )?;
+        c.query_row(
+            "SELECT id FROM trainees WHERE name = ?1",
+            params![name],
+            |r| r.get(0),
+        )
+        .map(Some)
+    }
+
+    /// Records that a session started.
+    pub fn session_started(&self, s: &SessionEntry<'_>) -> Result<(), CatalogError> {
+        self.with(|c| {
+            let trainee = Self::trainee_id(c, s.trainee)?;
+            c.execute(
+                "INSERT INTO sessions (server, id, machine, backend, scenario, control_mode, reflection, trainee_id, started_ms)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
+                params![s.server, s.id, s.machine, s.backend, s.scenario, s.control_mode, s.reflection, trainee, now_ms()],
+            )
+            .map(|_| ())
+        })
+    }
+
+    /// Records that a session ended.
+    pub fn session_ended(&self, server: &str, id: &str) -> Result<(), CatalogError> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE sessions SET ended_ms = ?3 WHERE server = ?1 AND id = ?2 AND ended_ms IS NULL",
+                params![server, id, now_ms()],
+            )
+            .map(|_| ())
+        })
+    }
+
+    /// Adds a recording in progress; returns its id.
+    pub fn recording_started(
+        &self,
+        server: &str,
+        session_id: &str,
+        machine: &str,
+        path: &Path,
+    ) -> Result<i64, CatalogError> {
+        self.with(|c| {
+            c.execute(
+                "INSERT INTO recordings (server, session_id, machine, path, started_ms) VALUES (?1, ?2, ?3, ?4, ?5)",
+                params![server, session_id, machine, path.display().to_string(), now_ms()],
+            )?;
+            Ok(c.last_insert_rowid())
+        })
+    }
+
+    /// Marks a recording finished with what it holds.
+    pub fn recording_finished(
+        &self,
+        id: i64,
+        messages: u64,
+        dropped: u64,
+    ) -> Result<(), CatalogError> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE recordings SET ended_ms = ?2, messages = ?3, dropped = ?4 WHERE id = ?1",
+                params![id, now_ms(), messages as i64, dropped as i64],
+            )
+            .map(|_| ())
+        })
+    }
+
+    /// Every recording, newest first.
+    pub fn recordings(&self) -> Result<Vec<RecordingEntry>, CatalogError> {
+        self.with(|c| {
+            let mut statement = c.prepare(
+                "SELECT id, server, session_id, machine, path, started_ms, ended_ms, messages FROM recordings ORDER BY id DESC",
+            )?;
+            let rows = statement.query_map([], recording_row)?;
+            rows.collect()
+        })
+    }
+
+    /// One recording.
+    pub fn recording(&self, id: i64) -> Result<Option<RecordingEntry>, CatalogError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT id, server, session_id, machine, path, started_ms, ended_ms, messages FROM recordings WHERE id = ?1",
+                params![id],
+                recording_row,
+            )
+            .optional()
+        })
+    }
+
+    /// Appends an event; returns its id.
+    pub fn log_event(
+        &self,
+        server: &str,
+        session_id: Option<&str>,
+        who: (&str, &str),
+        action: &str,
+        detail: &str,
+        outcome: &str,
+    ) -> Result<i64, CatalogError> {
+        tracing::info!(
+            session = session_id.unwrap_or("-"),
+            role = who.0,
+            principal = who.1,
+            action,
+            detail,
+            outcome,
+            "event"
+        );
+        self.with(|c| {
+            c.execute(
+                "INSERT INTO events (at_ms, server, session_id, role, principal, action, detail, outcome)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                params![now_ms(), server, session_id, who.0, who.1, action, detail, outcome],
+            )?;
+            Ok(c.last_insert_rowid())
+        })
+    }
+
+    /// The newest `limit` events of this server run (of one session when given), oldest first.
+    pub fn events(
+        &self,
+        server: &str,
+        session_id: Option<&str>,
+        limit: usize,
+    ) -> Result<Vec<Event>, CatalogError> {
+        self.with(|c| {
+            let mut statement = c.prepare(
+                "SELECT id, at_ms, session_id, role, principal, action, detail, outcome FROM events
+                 WHERE server = ?1 AND (?2 IS NULL OR session_id = ?2) ORDER BY id DESC LIMIT ?3",
+            )?;
+            let rows = statement.query_map(params![server, session_id, limit as i64], |r| {
+                Ok(Event {
+                    id: r.get(0)?,
+                    at_ms: r.get(1)?,
+                    session_id: r.get(2)?,
+                    role: r.get(3)?,
+                    principal: r.get(4)?,
+                    action: r.get(5)?,
+                    detail: r.get(6)?,
+                    outcome: r.get(7)?,
+                })
+            })?;
+            let mut events: Vec<Event> = rows.collect::<rusqlite::Result<_>>()?;
+            events.reverse();
+            Ok(events)
+        })
+    }
+
+    /// Keeps scenario scores.
+    pub fn add_scores(&self, scores: &[Score<'_>]) -> Result<(), CatalogError> {
+        self.with(|c| {
+            let at = now_ms();
+            for s in scores {
+                let trainee = Self::trainee_id(c, s.trainee)?;
+                c.execute(
+                    "INSERT INTO scores (trainee_id, scenario, metric, value, passed, at_ms) VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                    params![trainee, s.scenario, s.metric, s.value, s.passed, at],
+                )?;
+            }
+            Ok(())
+        })
+    }
+
+    /// A trainee's scores, oldest first: `(scenario, metric, value, passed, at_ms)`.
+    pub fn scores_of(&self, trainee: &str) -> Result<Vec<ScoreEntry>, CatalogError> {
+        self.with(|c| {
+            let mut statement = c.prepare(
+                "SELECT s.scenario, s.metric, s.value, s.passed, s.at_ms FROM scores s
+                 JOIN trainees t ON t.id = s.trainee_id WHERE t.name = ?1 ORDER BY s.id",
+            )?;
+            let rows = statement.query_map(params![trainee], |r| {
+                Ok(ScoreEntry {
+                    scenario: r.get(0)?,
+                    metric: r.get(1)?,
+                    value: r.get(2)?,
+                    passed: r.get(3)?,
+                    at_ms: r.get(4)?,
+                })
+            })?;
+            rows.collect()
+        })
+    }
+}
+
+/// A kept score.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ScoreEntry {
+    /// The scenario name.
+    pub scenario: String,
+    /// The metric.
+    pub metric: String,
+    /// Its value.
+    pub value: Option<f64>,
+    /// Within its bounds.
+    pub passed: bool,
+    /// When, ms since the Unix epoch.
+    pub at_ms: i64,
+}
+
+fn recording_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RecordingEntry> {
+    Ok(RecordingEntry {
+        id: r.get(0)?,
+        server: r.get(1)?,
+        session_id: r.get(2)?,
+        machine: r.get(3)?,
+        path: PathBuf::from(r.get::<_, String>(4)?),
+        started_ms: r.get(5)?,
+        ended_ms: r.get(6)?,
+        messages: r.get(7)?,
+    })
+}

@@ -1,0 +1,354 @@
+//! What a session is asked to be — the body of `POST /api/sessions` and a `[[sessions]]`
+//! entry of the config file — and starting one from it.
+
+use super::live::{LiveSession, Modes, SessionInfo, Source};
+use crate::catalog::{Catalog, SessionEntry};
+use crate::machines;
+use crate::record::Recorder;
+use crate::session::build::{BackendChoice, soil, spawn_machine};
+use crate::session::live::SessionCommand;
+use control_core::controller::{ControlMode, ReflectionMode};
+use serde::{Deserialize, Serialize};
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+
+/// Where a session's machine is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackendKind {
+    /// The simulator.
+    #[default]
+    Sim,
+    /// A machine over UDP (docs/hardware-protocol.md).
+    Hardware,
+    /// An MCAP recording played back.
+    Replay,
+}
+
+impl BackendKind {
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Hardware => "hardware",
+            Self::Replay => "replay",
+        }
+    }
+}
+
+/// A session to start.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionSpec {
+    /// Machine id (default: the scenario's machine, else `excavator-cat215`; a replay uses
+    /// the recording's).
+    #[serde(default)]
+    pub machine: Option<String>,
+    /// `sim` (default), `hardware` or `replay`.
+    #[serde(default)]
+    pub backend: BackendKind,
+    /// Sim: the scenario (built-in name) whose world and start pose to use (its scripted
+    /// operator is not: a trainee drives). Default: flat soil, home pose.
+    #[serde(default)]
+    pub scenario: Option<String>,
+    /// `rate` (default, or the scenario's) or `position`.
+    #[serde(default)]
+    pub control_mode: Option<String>,
+    /// Reflection mode (default `stiffness`, or the scenario's).
+    #[serde(default)]
+    pub reflection: Option<String>,
+    /// Who drives it (kept in the catalog with the session).
+    #[serde(default)]
+    pub trainee: Option<String>,
+    /// Hardware: the machine's UDP address, `host:port`.
+    #[serde(default)]
+    pub address: Option<String>,
+    /// Replay: the recording's catalog id.
+    #[serde(default)]
+    pub recording: Option<i64>,
+    /// Replay: playback speed (default 1).
+    #[serde(default)]
+    pub speed: Option<f64>,
+    /// Sim: sensor-noise seed (default: the scenario's, else the session number).
+    #[serde(default)]
+    pub seed: Option<u64>,
+}
+
+/// Why a session cannot start: the field at fault and why, or the machinery behind it.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// A field of the spec.
+    #[error("{field}: {reason}")]
+    Field {
+        /// The field.
+        field: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// The session could not start (its thread, socket or file).
+    #[error("{0}")]
+    Start(String),
+}
+
+fn field(field: &'static str, reason: impl Into<String>) -> SpecError {
+    SpecError::Field {
+        field,
+        reason: reason.into(),
+    }
+}
+
+/// The name of a control mode (`rate`, `position`).
+pub fn mode_name(mode: ControlMode) -> &'static str {
+    match mode {
+        ControlMode::Rate => "rate",
+        ControlMode::Position => "position",
+    }
+}
+
+/// What a server needs to start a session.
+pub struct Context<'a> {
+    /// This server run's id.
+    pub server_id: &'a str,
+    /// Control rate, Hz.
+    pub control_rate_hz: f64,
+    /// Streaming rate, Hz.
+    pub stream_rate_hz: f64,
+    /// Where recordings go (`None`: not recorded).
+    pub recordings: Option<&'a std::path::Path>,
+    /// The catalog.
+    pub catalog: &'a Catalog,
+}
+
+/// Starts the session `spec` asks for as `id`.
+pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSession, SpecError> {
+    if spec.backend != BackendKind::Sim && (spec.scenario.is_some() || spec.seed.is_some()) {
+        return Err(field(
+            "scenario",
+            "scenario and seed are for simulated sessions",
+        ));
+    }
+    if spec.backend != BackendKind::Hardware && spec.address.is_some() {
+        return Err(field("address", "only a hardware session has an address"));
+    }
+    if spec.backend != BackendKind::Replay && (spec.recording.is_some() || spec.speed.is_some()) {
+        return Err(field(
+            "recording",
+            "recording and speed are for replay sessions",
+        ));
+    }
+    if spec.backend == BackendKind::Replay {
+        return start_replay(spec, id, ctx);
+    }
+    let scenario = spec
+        .scenario
+        .as_deref()
+        .map(|name| {
+            if !crate::scenario::BUILTIN.iter().any(|(n, _)| *n == name) {
+                let known: Vec<&str> = crate::scenario::BUILTIN.iter().map(|(n, _)| *n).collect();
+                return Err(field(
+                    "scenario",
+                    format!("{name:?} is not a scenario ({})", known.join(", ")),
+                ));
+            }
+            crate::scenario::load(name).map_err(|e| field("scenario", e.to_string()))
+        })
+        .transpose()?;
+    let machine_id = spec
+        .machine
+        .clone()
+        .or_else(|| scenario.as_ref().map(|s| s.file.machine.clone()))
+        .unwrap_or_else(|| "excavator-cat215".into());
+    if !machines::BUILTIN.iter().any(|(n, _, _)| *n == machine_id) {
+        let known: Vec<&str> = machines::BUILTIN.iter().map(|(n, _, _)| *n).collect();
+        return Err(field(
+            "machine",
+            format!("{machine_id:?} is not a machine ({})", known.join(", ")),
+        ));
+    }
+    let machine = machines::load(&machine_id).map_err(|e| field("machine", e.to_string()))?;
+    let control = spec
+        .control_mode
+        .clone()
+        .or_else(|| scenario.as_ref().map(|s| s.file.mode.clone()))
+        .unwrap_or_else(|| "rate".into());
+    let control = match control.as_str() {
+        "rate" => ControlMode::Rate,
+        "position" => ControlMode::Position,
+        other => {
+            return Err(field(
+                "control_mode",
+                format!("{other:?}: expected rate or position"),
+            ));
+        }
+    };
+    let reflection_name = spec
+        .reflection
+        .clone()
+        .or_else(|| scenario.as_ref().map(|s| s.file.reflection.clone()))
+        .unwrap_or_else(|| "stiffness".into());
+    let reflection = ReflectionMode::from_name(&reflection_name).ok_or_else(|| {
+        let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
+        field(
+            "reflection",
+            format!("{reflection_name:?} is not a mode ({})", known.join(", ")),
+        )
+    })?;
+    let choice = match spec.backend {
+        BackendKind::Hardware => {
+            let address = spec.address.as_deref().ok_or_else(|| {
+                field("address", "a hardware session needs the machine's address")
+            })?;
+            let machine_addr: SocketAddr = address
+                .to_socket_addrs()
+                .ok()
+                .and_then(|mut a| a.next())
+                .ok_or_else(|| field("address", format!("{address:?} is not host:port")))?;
+            BackendChoice::Hardware {
+                machine: machine_addr,
+            }
+        }
+        _ => BackendChoice::Sim {
+            world: scenario
+                .as_ref()
+                .map_or_else(|| soil(&machine), |s| s.world(&machine)),
+            start_rad: scenario.as_ref().and_then(|s| s.start_rad()),
+            seed: spec
+                .seed
+                .or_else(|| scenario.as_ref().map(|s| s.file.seed))
+                .unwrap_or(1),
+        },
+    };
+    let handle = spawn_machine(&machine, ctx.control_rate_hz, choice)
+        .map_err(|e| SpecError::Start(e.to_string()))?;
+    for command in [
+        SessionCommand::SetMode(control),
+        SessionCommand::SetReflection(reflection),
+    ] {
+        handle
+            .commander()
+            .send(command)
+            .map_err(|e| SpecError::Start(e.to_string()))?;
+    }
+    let recording = match ctx.recordings {
+        Some(dir) => {
+            let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
+            let recorder =
+                Recorder::create(&path, 8192).map_err(|e| SpecError::Start(e.to_string()))?;
+            let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
+            let catalog_id = ctx
+                .catalog
+                .recording_started(ctx.server_id, &id, &machine.id, &path)
+                .map_err(|e| SpecError::Start(e.to_string()))?;
+            Some((recorder, record_every, catalog_id))
+        }
+        None => None,
+    };
+    let info = SessionInfo {
+        id,
+        machine: machine.id.clone(),
+        backend: spec.backend.name().into(),
+        scenario: scenario.as_ref().map(|s| s.file.name.clone()),
+        trainee: spec.trainee.clone(),
+        recording: recording.as_ref().map(|r| r.2),
+        coordinates: machine
+            .task_coordinates()
+            .iter()
+            .map(|c| c.name().to_owned())
+            .collect(),
+        started_ms: crate::catalog::now_ms(),
+    };
+    let modes = Modes {
+        control_mode: mode_name(control).into(),
+        reflection: reflection.name().into(),
+    };
+    catalog_started(ctx, &info, &modes)?;
+    let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
+    LiveSession::new(
+        info,
+        modes,
+        Source::Live {
+            handle,
+            stream_every,
+            recording: recording.map(|(r, every, _)| (r, every)),
+        },
+    )
+    .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+fn catalog_started(ctx: &Context<'_>, info: &SessionInfo, modes: &Modes) -> Result<(), SpecError> {
+    ctx.catalog
+        .session_started(&SessionEntry {
+            server: ctx.server_id,
+            id: &info.id,
+            machine: &info.machine,
+            backend: &info.backend,
+            scenario: info.scenario.as_deref(),
+            control_mode: &modes.control_mode,
+            reflection: &modes.reflection,
+            trainee: info.trainee.as_deref(),
+        })
+        .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+fn start_replay(
+    spec: &SessionSpec,
+    id: String,
+    ctx: &Context<'_>,
+) -> Result<LiveSession, SpecError> {
+    let recording_id = spec.recording.ok_or_else(|| {
+        field(
+            "recording",
+            "a replay needs a recording id (GET /api/recordings)",
+        )
+    })?;
+    let entry = ctx
+        .catalog
+        .recording(recording_id)
+        .map_err(|e| SpecError::Start(e.to_string()))?
+        .ok_or_else(|| field("recording", format!("no recording {recording_id}")))?;
+    if spec.machine.as_ref().is_some_and(|m| *m != entry.machine) {
+        return Err(field(
+            "machine",
+            format!("recording {recording_id} is of {}", entry.machine),
+        ));
+    }
+    let speed = spec.speed.unwrap_or(1.0);
+    if !(speed.is_finite() && (0.01..=100.0).contains(&speed)) {
+        return Err(field("speed", format!("{speed}: expected 0.01 to 100")));
+    }
+    let path: PathBuf = entry.path.clone();
+    if !path.is_file() {
+        return Err(field(
+            "recording",
+            format!(
+                "recording {recording_id}'s file {} is missing",
+                path.display()
+            ),
+        ));
+    }
+    let coordinates = machines::load(&entry.machine)
+        .map(|m| {
+            m.task_coordinates()
+                .iter()
+                .map(|c| c.name().to_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    let info = SessionInfo {
+        id,
+        machine: entry.machine.clone(),
+        backend: BackendKind::Replay.name().into(),
+        scenario: None,
+        trainee: spec.trainee.clone(),
+        recording: Some(recording_id),
+        coordinates,
+        started_ms: crate::catalog::now_ms(),
+    };
+    let modes = Modes {
+        control_mode: "recorded".into(),
+        reflection: "recorded".into(),
+    };
+    catalog_started(ctx, &info, &modes)?;
+    LiveSession::new(info, modes, Source::Replay { path, speed })
+        .map_err(|e| SpecError::Start(e.to_string()))
+}

@@ -1,0 +1,477 @@
+//! Session management, the catalog and replay, over real sockets on 127.0.0.1: a trainer
+//! starts several sessions (another machine, a scenario's world, a trainee, position
+//! control) and ends one (its clients' streams end, its recording is closed and
+//! catalogued); bad requests are refused with the field at fault, other roles with 403;
+//! recordings are listed, downloaded and read back whole; a replay streams the recorded
+//! frames again, in order, through the same `foxglove.websocket.v1` path; every command is in
+//! the event log with its outcome; sign-in sets a cookie that then authorises; a scenario run
+//! keeps its scores under the trainee; the SQLite file outlives the server.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use futures_util::{SinkExt, StreamExt};
+use hydrotwin::catalog::Catalog;
+use hydrotwin::serve::auth::{Role, TokenEntry};
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::time::timeout;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// An HTTP/1.1 answer.
+struct Answer {
+    status: u16,
+    headers: String,
+    body: Vec<u8>,
+}
+
+impl Answer {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
+    }
+}
+
+/// One request over a fresh connection (`Connection: close`), with extra header lines.
+async fn http(addr: SocketAddr, method: &str, path: &str, headers: &str, body: &str) -> Answer {
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let request = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{headers}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    stream.write_all(request.as_bytes()).await.unwrap();
+    let mut response = Vec::new();
+    timeout(Duration::from_secs(30), stream.read_to_end(&mut response))
+        .await
+        .expect("an answer within 30 s")
+        .unwrap();
+    let split = response
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a header");
+    let head = String::from_utf8_lossy(&response[..split]).into_owned();
+    let status = head[9..12].parse().unwrap();
+    Answer {
+        status,
+        headers: head,
+        body: response[split + 4..].to_vec(),
+    }
+}
+
+fn bearer(token: &str) -> String {
+    format!("Authorization: Bearer {token}\r\n")
+}
+
+async fn connect(addr: SocketAddr, session: &str) -> Socket {
+    let mut request = format!("ws://{addr}/ws?session={session}")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    for _ in 0..3 {
+        next_message(&mut socket).await;
+    }
+    socket
+}
+
+async fn next_message(socket: &mut Socket) -> Message {
+    timeout(Duration::from_secs(5), socket.next())
+        .await
+        .expect("a message within 5 s")
+        .expect("the stream is open")
+        .unwrap()
+}
+
+/// Subscribes `channel` as subscription 1.
+async fn subscribe(socket: &mut Socket, channel: u32) {
+    socket
+        .send(Message::Text(
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+}
+
+/// `(log time, JSON)` of a message data frame.
+fn data(message: &Message) -> Option<(u64, Value)> {
+    match message {
+        Message::Binary(b) if b[0] == 1 => Some((
+            u64::from_le_bytes(b[5..13].try_into().unwrap()),
+            serde_json::from_slice(&b[13..]).unwrap(),
+        )),
+        _ => None,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them() {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-sessions-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let config = ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("op-1", Role::Operator, "olivia"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        data_dir: Some(dir.clone()),
+        ..ServeConfig::default()
+    };
+    let server = start(config).await.unwrap();
+    let addr = server.addr;
+    let trainer = bearer("trainer-1");
+
+    // Start a feller-buncher in the tree-cutting world, position control, for a trainee.
+    let spec = json!({"machine": "feller-buncher-cat325", "scenario": "tree-cutting",
+                      "trainee": "tina", "control_mode": "position"});
+    let created = http(addr, "POST", "/api/sessions", &trainer, &spec.to_string()).await;
+    assert_eq!(
+        created.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&created.body)
+    );
+    let s2 = created.json();
+    assert_eq!(s2["id"], "s2");
+    assert_eq!(s2["machine"], "feller-buncher-cat325");
+    assert_eq!(s2["backend"], "sim");
+    assert_eq!(s2["scenario"], "tree-cutting");
+    assert_eq!(s2["trainee"], "tina");
+    assert_eq!(s2["control_mode"], "position");
+    assert_eq!(s2["coordinates"].as_array().unwrap().len(), 5);
+    let third = http(addr, "POST", "/api/sessions", &trainer, "").await;
+    assert_eq!(third.status, 201);
+    assert_eq!(third.json()["machine"], "excavator-cat215");
+    let list = http(addr, "GET", "/api/sessions", "", "").await.json();
+    let ids: Vec<&str> = list["sessions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["s1", "s2", "s3"]);
+
+    // Refusals: who, and what is wrong with the request.
+    let by_operator = http(addr, "POST", "/api/sessions", &bearer("op-1"), "{}").await;
+    assert_eq!(by_operator.status, 403);
+    assert!(String::from_utf8_lossy(&by_operator.body).contains("Operator olivia"));
+    assert_eq!(
+        http(addr, "POST", "/api/sessions", "", "{}").await.status,
+        401
+    );
+    for (body, field) in [
+        (json!({"machine": "bulldozer"}), "machine"),
+        (json!({"scenario": "moon-landing"}), "scenario"),
+        (json!({"control_mode": "fast"}), "control_mode"),
+        (json!({"reflection": "loud"}), "reflection"),
+        (json!({"backend": "hardware"}), "address"),
+        (json!({"backend": "replay"}), "recording"),
+        (
+            json!({"backend": "sim", "address": "127.0.0.1:9"}),
+            "address",
+        ),
+    ] {
+        let refused = http(addr, "POST", "/api/sessions", &trainer, &body.to_string()).await;
+        assert_eq!(refused.status, 400, "{body}");
+        let message = refused.json()["error"]["message"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        assert!(message.starts_with(field), "{body}: {message}");
+    }
+    let unknown = http(
+        addr,
+        "POST",
+        "/api/sessions",
+        &trainer,
+        r#"{"colour": "red"}"#,
+    )
+    .await;
+    assert_eq!(unknown.status, 400);
+    assert!(String::from_utf8_lossy(&unknown.body).contains("colour"));
+    assert_eq!(
+        http(addr, "GET", "/api/sessions/s9", "", "").await.status,
+        404
+    );
+
+    // The new session streams its five joints; the supervisor e-stops it (logged).
+    let mut watcher = connect(addr, "s2").await;
+    subscribe(&mut watcher, 1).await;
+    let joints = loop {
+        if let Some((_, v)) = data(&next_message(&mut watcher).await) {
+            break v;
+        }
+    };
+    assert_eq!(joints["measured_rad"].as_array().unwrap().len(), 5);
+    let mut supervisor = {
+        let mut request = format!("ws://{addr}/ws?session=s2&token=sup-1")
+            .into_client_request()
+            .unwrap();
+        request.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            "foxglove.websocket.v1".parse().unwrap(),
+        );
+        tokio_tungstenite::connect_async(request).await.unwrap().0
+    };
+    let mut call = vec![2u8];
+    call.extend_from_slice(&1u32.to_le_bytes()); // /session/estop
+    call.extend_from_slice(&7u32.to_le_bytes());
+    call.extend_from_slice(&4u32.to_le_bytes());
+    call.extend_from_slice(b"json{}");
+    supervisor.send(Message::Binary(call.into())).await.unwrap();
+    loop {
+        if let Message::Binary(b) = next_message(&mut supervisor).await
+            && b[0] == 3
+        {
+            break;
+        }
+    }
+    supervisor.close(None).await.ok();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+
+    // Ending it ends its clients' streams and closes its recording.
+    let deleted = http(addr, "DELETE", "/api/sessions/s2", &trainer, "").await;
+    assert_eq!(deleted.status, 200);
+    let recorded = deleted.json()["recording"]["messages"].as_u64().unwrap();
+    assert!(recorded > 7 * 100, "{recorded} messages in 1.5 s at 100 Hz");
+    let closed = loop {
+        match timeout(Duration::from_secs(5), watcher.next())
+            .await
+            .unwrap()
+        {
+            Some(Ok(Message::Close(frame))) => break frame,
+            Some(Ok(_)) => {}
+            other => panic!("the stream ended without a close: {other:?}"),
+        }
+    };
+    assert_eq!(u16::from(closed.unwrap().code), 1001);
+    assert_eq!(
+        http(addr, "GET", "/api/sessions/s2", "", "").await.status,
+        404
+    );
+    assert_eq!(
+        http(addr, "DELETE", "/api/sessions/s2", &trainer, "")
+            .await
+            .status,
+        404
+    );
+
+    // The recording is catalogued, downloads whole and reads back.
+    let recordings = http(addr, "GET", "/api/recordings", "", "").await.json();
+    let entry = recordings["recordings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["session"] == "s2")
+        .unwrap()
+        .clone();
+    assert_eq!(entry["machine"], "feller-buncher-cat325");
+    assert_eq!(entry["messages"].as_u64(), Some(recorded));
+    assert!(entry["ended_ms"].as_i64().is_some());
+    let id = entry["id"].as_i64().unwrap();
+    let file = http(addr, "GET", &format!("/api/recordings/{id}/file"), "", "").await;
+    assert_eq!(file.status, 200);
+    assert!(file.headers.contains("attachment; filename="));
+    let copy = dir.join("downloaded.mcap");
+    std::fs::write(&copy, &file.body).unwrap();
+    let recording = hydrotwin::record::read(&copy).unwrap();
+    assert!(!recording.truncated);
+    assert_eq!(recording.messages.len() as u64, recorded);
+    assert_eq!(
+        http(addr, "GET", "/api/recordings/999/file", "", "")
+            .await
+            .status,
+        404
+    );
+    assert_eq!(
+        http(addr, "GET", "/api/recordings/x/file", "", "")
+            .await
+            .status,
+        400
+    );
+
+    // A replay streams the recorded frames again, in order, over the same protocol.
+    let replay = http(
+        addr,
+        "POST",
+        &format!("/api/recordings/{id}/replay"),
+        &trainer,
+        r#"{"speed": 2}"#,
+    )
+    .await;
+    assert_eq!(
+        replay.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&replay.body)
+    );
+    let replay = replay.json();
+    assert_eq!(replay["backend"], "replay");
+    let replay_id = replay["id"].as_str().unwrap().to_owned();
+    let mut viewer = connect(addr, &replay_id).await;
+    subscribe(&mut viewer, 1).await;
+    let recorded_joints: Vec<(u64, Value)> = recording
+        .topic(hydrotwin::record::Topic::Joints)
+        .map(|m| (m.log_time_ns, m.message.clone()))
+        .collect();
+    let mut received = Vec::new();
+    loop {
+        match timeout(Duration::from_secs(5), viewer.next())
+            .await
+            .unwrap()
+        {
+            Some(Ok(Message::Close(_))) | None => break,
+            Some(Ok(m)) => received.extend(data(&m)),
+            Some(Err(e)) => panic!("{e}"),
+        }
+    }
+    assert!(
+        received.len() * 2 > recorded_joints.len(),
+        "{} of {} frames",
+        received.len(),
+        recorded_joints.len()
+    );
+    let start = recorded_joints
+        .iter()
+        .position(|r| *r == received[0])
+        .expect("the first replayed frame is a recorded one");
+    assert_eq!(
+        received[..],
+        recorded_joints[start..],
+        "the replay is the recording from where the viewer joined, to its end"
+    );
+    let driven = http(addr, "GET", &format!("/api/sessions/{replay_id}"), "", "")
+        .await
+        .json();
+    assert_eq!(driven["status"]["replay"], "ended");
+
+    // The event log: who did what, with the outcome; not for anonymous clients.
+    let events = http(addr, "GET", "/api/events?session=s2", &bearer("sup-1"), "")
+        .await
+        .json();
+    let events = events["events"].as_array().unwrap();
+    let find = |action: &str| {
+        events
+            .iter()
+            .find(|e| e["action"] == action)
+            .unwrap_or_else(|| panic!("no {action} in {events:?}"))
+    };
+    assert_eq!(find("POST /api/sessions")["principal"], "tom");
+    let estop = find("service /session/estop");
+    assert_eq!(estop["role"], "supervisor");
+    assert!(estop["outcome"].as_str().unwrap().starts_with("ok"));
+    assert_eq!(find("DELETE /api/sessions")["outcome"], "ok: ended");
+    assert_eq!(http(addr, "GET", "/api/events", "", "").await.status, 401);
+    let all = http(addr, "GET", "/api/events", &bearer("sup-1"), "")
+        .await
+        .json();
+    assert!(all["events"].as_array().unwrap().iter().any(|e| {
+        e["action"] == "POST /api/sessions"
+            && e["outcome"]
+                .as_str()
+                .unwrap()
+                .starts_with("refused: machine")
+    }));
+
+    // Sign-in sets a cookie that authorises; a wrong token does not.
+    let wrong = http(addr, "POST", "/api/sign-in", "", r#"{"token": "nope"}"#).await;
+    assert_eq!(wrong.status, 401);
+    let signed = http(addr, "POST", "/api/sign-in", "", r#"{"token": "sup-1"}"#).await;
+    assert_eq!(signed.status, 200);
+    assert_eq!(signed.json()["role"], "supervisor");
+    let cookie_line = signed
+        .headers
+        .lines()
+        .find(|l| l.to_ascii_lowercase().starts_with("set-cookie:"))
+        .unwrap()
+        .to_owned();
+    assert!(cookie_line.contains("HttpOnly") && cookie_line.contains("SameSite=Strict"));
+    let cookie = cookie_line[11..]
+        .split(';')
+        .next()
+        .unwrap()
+        .trim()
+        .to_owned();
+    let with_cookie = http(
+        addr,
+        "GET",
+        "/api/events",
+        &format!("Cookie: {cookie}\r\n"),
+        "",
+    )
+    .await;
+    assert_eq!(with_cookie.status, 200);
+
+    // A scenario run keeps its scores under the trainee.
+    let run = http(
+        addr,
+        "POST",
+        "/api/scenarios/line-up/run",
+        &trainer,
+        r#"{"trainee": "tina"}"#,
+    )
+    .await;
+    assert_eq!(run.status, 200, "{}", String::from_utf8_lossy(&run.body));
+    let metrics = run.json()["metrics"].as_object().unwrap().len();
+    let scores = http(
+        addr,
+        "GET",
+        "/api/trainees/tina/scores",
+        &bearer("sup-1"),
+        "",
+    )
+    .await
+    .json();
+    let scores = scores["scores"].as_array().unwrap();
+    assert_eq!(scores.len(), metrics);
+    assert!(
+        scores
+            .iter()
+            .all(|s| s["scenario"] == "line-up" && s["passed"] == true)
+    );
+    assert_eq!(
+        http(addr, "POST", "/api/scenarios/nope/run", &trainer, "")
+            .await
+            .status,
+        404
+    );
+
+    // Shutdown closes every recording; the catalog file outlives the server.
+    server.shutdown().await;
+    let catalog = Catalog::open(&dir.join("hydrotwin.sqlite")).unwrap();
+    assert_eq!(catalog.schema_version().unwrap(), 1);
+    let kept = catalog.recordings().unwrap();
+    assert_eq!(
+        kept.len(),
+        3,
+        "s1, s2 and s3 were recorded (the replay is not)"
+    );
+    assert!(
+        kept.iter()
+            .all(|r| r.ended_ms.is_some() && r.messages.unwrap_or(0) > 0)
+    );
+    for r in &kept {
+        assert!(!hydrotwin::record::read(&r.path).unwrap().truncated);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
