@@ -118,6 +118,19 @@ impl Failure {
     }
 }
 
+/// Structured logs (tracing, `key=value` fields) on stderr for the long-running commands;
+/// `RUST_LOG` filters them (default `info`).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_target(false)
+        .try_init();
+}
+
 /// Parses `args` and runs the command, printing its JSON on stdout.
 pub fn run<I, T>(args: I) -> ExitCode
 where
@@ -132,6 +145,9 @@ where
         text: value.to_string(),
         code: 0,
     };
+    if matches!(cli.command, Command::Serve(_) | Command::Rig(_)) {
+        init_logging();
+    }
     let result = match cli.command {
         Command::Kin(command) => kin::run(command).map(json),
         Command::Force(args) => force::run(args).map(json),

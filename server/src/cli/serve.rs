@@ -11,16 +11,47 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, clap::Args)]
 pub(super) struct ServeArgs {
-    /// Address and port to listen on.
-    #[arg(long, default_value = "127.0.0.1:8080")]
-    bind: SocketAddr,
+    /// Settings file (TOML; every key and its default: assets/serve.toml). Flags win over it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Address and port to listen on [default: 127.0.0.1:8080].
+    #[arg(long)]
+    bind: Option<SocketAddr>,
     /// Data directory: tokens in `tokens.toml` (generated and printed on first start),
-    /// session recordings in `recordings/`.
-    #[arg(long, default_value = "data")]
-    data_dir: PathBuf,
-    /// Let clients without a token watch (default: only when bound to loopback).
+    /// session recordings in `recordings/`, the catalog in `hydrotwin.sqlite`
+    /// [default: data].
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Let clients without a token watch [default: only when bound to loopback].
     #[arg(long)]
     allow_anonymous_watch: Option<bool>,
+}
+
+/// The settings: the defaults (data in `./data`), then the file, then the flags.
+fn settings(args: &ServeArgs) -> Result<ServeConfig, Failure> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Failure::input("config", format!("{}: {e}", path.display())))?;
+            parse_toml::<ServeConfig>(&path.display().to_string(), &text)
+                .map_err(|e| Failure::input("config", e.to_string()))?
+        }
+        None => ServeConfig::cli_default(),
+    };
+    if let Some(bind) = args.bind {
+        config.bind = bind;
+    }
+    if let Some(dir) = &args.data_dir {
+        config.data_dir = Some(dir.clone());
+    }
+    if config.data_dir.is_none() {
+        config.data_dir = ServeConfig::cli_default().data_dir;
+    }
+    if args.allow_anonymous_watch.is_some() {
+        config.anonymous_watch = args.allow_anonymous_watch;
+    }
+    config.check().map_err(|e| Failure::input("config", e))?;
+    Ok(config)
 }
 
 /// The tokens file's form.
@@ -58,13 +89,12 @@ pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
     let runtime = tokio::runtime::Runtime::new()
         .map_err(|e| Failure::input("server", format!("the async runtime: {e}")))?;
     runtime.block_on(async {
-        let config = ServeConfig {
-            bind: args.bind,
-            tokens: load_or_create_tokens(&args.data_dir)?,
-            anonymous_watch: args.allow_anonymous_watch,
-            data_dir: Some(args.data_dir.clone()),
-            ..ServeConfig::default()
-        };
+        let mut config = settings(&args)?;
+        if config.tokens.is_empty()
+            && let Some(dir) = &config.data_dir
+        {
+            config.tokens = load_or_create_tokens(dir)?;
+        }
         let running = start(config)
             .await
             .map_err(|e| Failure::input("server", e.to_string()))?;

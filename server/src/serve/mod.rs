@@ -237,6 +237,15 @@ impl Default for ServeConfig {
 }
 
 impl ServeConfig {
+    /// What `hydrotwin serve` runs without a config file: the defaults with data in `./data`
+    /// (`assets/serve.toml` spells it out).
+    pub fn cli_default() -> Self {
+        Self {
+            data_dir: Some("data".into()),
+            ..Self::default()
+        }
+    }
+
     /// Checks the numbers (the sessions are checked when they start).
     pub fn check(&self) -> Result<(), String> {
         if !(self.control_rate_hz.is_finite() && (10.0..=10_000.0).contains(&self.control_rate_hz))

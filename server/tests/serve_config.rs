@@ -1,0 +1,197 @@
+//! `hydrotwin serve --config FILE`: `assets/serve.toml` documents exactly the defaults the
+//! binary runs with; a config with an unknown key or a bad value is refused with its line;
+//! a config's sessions and tokens are what the server runs, flags win over the file, and the
+//! logs are structured (`key=value`) on stderr. `hydrotwin --version` answers.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use hydrotwin::input::parse_toml;
+use hydrotwin::serve::ServeConfig;
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_hydrotwin");
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-config-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn the_documented_defaults_are_the_defaults() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/serve.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let parsed: ServeConfig = parse_toml(path, &text).unwrap();
+    assert_eq!(parsed, ServeConfig::cli_default());
+}
+
+#[test]
+fn bad_configs_are_refused_with_the_line() {
+    let dir = temp_dir("bad");
+    for (text, expected) in [
+        ("bind = \"127.0.0.1:0\"\ncolour = \"red\"\n", "line 2"),
+        ("control_rate_hz = 5.0\n", "control_rate_hz"),
+        ("bind = \"nowhere\"\n", "line 1"),
+        (
+            "bind = \"127.0.0.1:0\"\n[[sessions]]\nmachine = \"bulldozer\"\n",
+            "sessions[1]: machine",
+        ),
+    ] {
+        let file = dir.join("bad.toml");
+        std::fs::write(&file, text).unwrap();
+        let out = Command::new(BIN)
+            .args(["serve", "--config"])
+            .arg(&file)
+            .arg("--data-dir")
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{text}");
+        let answer: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let message = answer["error"]["message"].as_str().unwrap();
+        assert!(message.contains(expected), "{text}: {message}");
+    }
+    let missing = Command::new(BIN)
+        .args(["serve", "--config", "/nonexistent/hydrotwin.toml"])
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    let version = Command::new(BIN).arg("--version").output().unwrap();
+    assert!(version.status.success());
+    assert!(
+        String::from_utf8_lossy(&version.stdout)
+            .contains(&format!("hydrotwin {}", env!("CARGO_PKG_VERSION")))
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_config_file_sets_the_sessions_and_tokens_and_flags_win() {
+    let dir = temp_dir("good");
+    let file = dir.join("serve.toml");
+    std::fs::write(
+        &file,
+        r#"
+bind = "127.0.0.1:9"          # overridden by --bind
+stream_rate_hz = 25.0
+anonymous_watch = false
+
+[[tokens]]
+token = "t-secret"
+role = "trainer"
+name = "tom"
+
+[[sessions]]
+machine = "excavator-cat215"
+trainee = "tina"
+
+[[sessions]]
+machine = "feller-buncher-cat325"
+scenario = "tree-cutting"
+"#,
+    )
+    .unwrap();
+    let mut child = Command::new(BIN)
+        .args(["serve", "--bind", "127.0.0.1:0", "--config"])
+        .arg(&file)
+        .arg("--data-dir")
+        .arg(&dir)
+        .env("RUST_LOG", "info")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut log = Vec::new();
+    let addr: SocketAddr = loop {
+        let line = rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            .expect("the server says it is serving");
+        if line.contains("serving on") {
+            break line
+                .split("http://")
+                .nth(1)
+                .and_then(|rest| rest.split_whitespace().next())
+                .unwrap()
+                .parse()
+                .unwrap();
+        }
+        log.push(line);
+    };
+    assert!(
+        log.iter().any(|l| l.contains("session started")
+            && (l.contains("session=\"s2\"") || l.contains("session=s2"))),
+        "structured session logs: {log:?}"
+    );
+    assert!(
+        !dir.join("tokens.toml").exists(),
+        "the config's tokens are used"
+    );
+
+    let get = |path: &str, token: Option<&str>| -> (u16, String) {
+        let mut stream = std::net::TcpStream::connect(addr).unwrap();
+        let auth = token
+            .map(|t| format!("Authorization: Bearer {t}\r\n"))
+            .unwrap_or_default();
+        write!(
+            stream,
+            "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}\r\n"
+        )
+        .unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).unwrap();
+        let status = response[9..12].parse().unwrap();
+        let body = response
+            .split("\r\n\r\n")
+            .nth(1)
+            .unwrap_or_default()
+            .to_owned();
+        (status, body)
+    };
+    assert_eq!(get("/api/sessions", None).0, 401, "anonymous_watch = false");
+    let (status, body) = get("/api/sessions", Some("t-secret"));
+    assert_eq!(status, 200);
+    let sessions: Value = serde_json::from_str(&body).unwrap();
+    let sessions = sessions["sessions"].as_array().unwrap();
+    assert_eq!(sessions.len(), 2);
+    assert_eq!(sessions[0]["trainee"], "tina");
+    assert_eq!(sessions[1]["machine"], "feller-buncher-cat325");
+    assert_eq!(sessions[1]["scenario"], "tree-cutting");
+
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let exit = loop {
+        if let Some(exit) = child.try_wait().unwrap() {
+            break exit;
+        }
+        assert!(Instant::now() < deadline, "the server did not stop");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(exit.success());
+    let _ = std::fs::remove_dir_all(&dir);
+}
