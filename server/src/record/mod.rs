@@ -130,8 +130,8 @@ impl Topic {
             ),
             Self::Events => object("Event", json!({"kind": {"type": "string"}, "detail": {}})),
             Self::LoopTiming => object(
-                "Loop timing: tick, period, compute time (µs), period error p50/p99/max (µs), overruns",
-                json!({"tick": {"type": "integer"}, "period_s": {"type": "number"}, "time_s": {"type": "number"}, "compute_us": {"type": "number"}, "period_error_p50_us": {"type": "integer"}, "period_error_p99_us": {"type": "integer"}, "period_error_max_us": {"type": "integer"}, "overruns": {"type": "integer"}}),
+                "Loop timing: tick, period, compute time (µs), period error p50/p99/max (µs), overruns, wall clock of the tick (ns since the Unix epoch, live sessions)",
+                json!({"tick": {"type": "integer"}, "unix_time_ns": {"type": "integer"}, "period_s": {"type": "number"}, "time_s": {"type": "number"}, "compute_us": {"type": "number"}, "period_error_p50_us": {"type": "integer"}, "period_error_p99_us": {"type": "integer"}, "period_error_max_us": {"type": "integer"}, "overruns": {"type": "integer"}, "recent": {"type": "object", "description": "the same over the last 5 to 10 s", "properties": {"ticks": {"type": "integer"}, "period_error_p50_us": {"type": "integer"}, "period_error_p99_us": {"type": "integer"}, "period_error_max_us": {"type": "integer"}, "overruns": {"type": "integer"}}}}),
             ),
         }
     }

@@ -176,10 +176,12 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
             bytes(json!({
                 "tick": s.tick,
                 "time_s": s.time_s,
+                "unix_time_ns": s.unix_time_ns,
                 "period_error_p50_us": s.timing.period_error_p50_us,
                 "period_error_p99_us": s.timing.period_error_p99_us,
                 "period_error_max_us": s.timing.period_error_max_us,
                 "overruns": s.timing.overruns,
+                "recent": s.timing_recent,
             })),
         ),
     ];
@@ -201,6 +203,8 @@ fn status_of(s: &Snapshot) -> Value {
             "period_error_max_us": s.timing.period_error_max_us,
             "overruns": s.timing.overruns,
         },
+        "timing_recent": s.timing_recent,
+        "realtime": s.realtime,
     })
 }
 

@@ -12,6 +12,7 @@ use crate::session::live::SessionCommand;
 use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText, Service};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
 use control_core::controller::{ControlMode, ReflectionMode};
+use futures_util::SinkExt;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -322,11 +323,12 @@ async fn send_frame(
             continue;
         };
         let data = foxglove::message_data(*subscription, frame.timestamp_ns, payload);
-        if socket.send(Message::Binary(data.into())).await.is_err() {
+        // Queued, not written: the whole frame goes out in one flush (one write, not seven).
+        if socket.feed(Message::Binary(data.into())).await.is_err() {
             return false;
         }
     }
-    true
+    socket.flush().await.is_ok()
 }
 
 fn status(level: u8, message: &str) -> Message {

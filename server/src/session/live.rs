@@ -6,7 +6,7 @@
 
 use super::backend::{MachineBackend, Measured, Valves};
 use super::safety::{Safety, SafetyRefusal, SafetyState};
-use super::timing::{TimingSummary, run_fixed_rate};
+use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::kinematics::OperatorJacobian;
 use control_core::master::MasterState;
@@ -91,6 +91,13 @@ pub struct Snapshot {
     pub faulted: bool,
     /// The loop's period error and overruns so far (refreshed every 100 ticks).
     pub timing: TimingSummary,
+    /// The same over the last 5 to 10 s (since the last mark, taken every 5 s).
+    pub timing_recent: TimingSummary,
+    /// Wall clock when the tick began, ns since the Unix epoch (for clients' staleness and
+    /// latency).
+    pub unix_time_ns: u64,
+    /// The loop thread runs under real-time scheduling (SCHED_FIFO).
+    pub realtime: bool,
 }
 
 /// The running session, from outside its thread.
@@ -178,10 +185,40 @@ impl Drop for SessionHandle {
 
 /// Ticks between refreshes of the timing summary in the snapshots.
 const TIMING_EVERY: u64 = 100;
+/// Seconds between the marks the recent timing window starts from.
+const RECENT_WINDOW_S: f64 = 5.0;
 
 /// Queue sizes of a session.
 const COMMAND_QUEUE: usize = 256;
 const SNAPSHOT_QUEUE: usize = 1024;
+
+/// Real-time priority of the loop threads (SCHED_FIFO, 1–99): above every ordinary thread,
+/// below the kernel's own.
+const LOOP_PRIORITY: u8 = 50;
+
+/// Asks for SCHED_FIFO at [`LOOP_PRIORITY`] for the calling thread: granted with CAP_SYS_NICE
+/// (root, or `setcap cap_sys_nice+ep`), so that the web side and other load cannot delay a
+/// tick. Refused, the loop runs at normal priority (and says so in its snapshots).
+fn raise_priority() -> bool {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    let Ok(value) = ThreadPriorityValue::try_from(LOOP_PRIORITY) else {
+        return false;
+    };
+    let granted = thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .is_ok();
+    if !granted {
+        tracing::warn!(
+            "the control loop runs at normal priority (SCHED_FIFO needs CAP_SYS_NICE): its timing may suffer under load"
+        );
+    }
+    granted
+}
 
 /// Starts a session's loop at `rate_hz` on a new thread.
 pub fn spawn<const N: usize, T, A>(
@@ -210,6 +247,7 @@ where
     let thread = std::thread::Builder::new()
         .name("session-loop".into())
         .spawn(move || {
+            let realtime = raise_priority();
             let started = Instant::now();
             let mut safety = Safety::default();
             let mut joystick = MasterState::default();
@@ -219,11 +257,24 @@ where
             // Where a disabled session holds the machine: the joints when it was disabled.
             let mut hold: Option<[f64; N]> = None;
             let mut timing = TimingSummary::default();
+            let mut timing_recent = TimingSummary::default();
+            // Allocated once, here: the loop copies into them.
+            let (mut mark, mut next_mark) = (TimingStats::default(), TimingStats::default());
+            let window_ticks = ((RECENT_WINDOW_S / dt).round() as u64).max(TIMING_EVERY);
             let summary = run_fixed_rate(period, &stop_loop, |tick, stats| {
                 if tick % TIMING_EVERY == 0 {
                     timing = stats.summary();
+                    timing_recent = stats.summary_since(&mark);
+                }
+                if tick % window_ticks == 0 {
+                    // The recent window runs from the mark before last: 5 to 10 s long.
+                    mark.copy_from(&next_mark);
+                    next_mark.copy_from(stats);
                 }
                 let now_ns = started.elapsed().as_nanos() as u64;
+                let unix_time_ns = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_nanos() as u64);
                 while let Ok(command) = command_rx.try_recv() {
                     applied += 1;
                     let mut refused = None;
@@ -326,6 +377,9 @@ where
                     joystick_laws: laws,
                     faulted,
                     timing,
+                    timing_recent,
+                    unix_time_ns,
+                    realtime,
                 };
                 if snapshot_tx.try_send(snapshot).is_err() {
                     dropped_loop.fetch_add(1, Ordering::Relaxed);

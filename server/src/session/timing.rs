@@ -71,6 +71,50 @@ impl TimingStats {
         self.max_error_us
     }
 
+    /// Makes `self` a copy of `other` without allocating (a mark to measure a window from).
+    pub fn copy_from(&mut self, other: &TimingStats) {
+        self.histogram.copy_from_slice(&other.histogram[..]);
+        self.ticks = other.ticks;
+        self.max_error_us = other.max_error_us;
+        self.overruns = other.overruns;
+    }
+
+    /// The summary of the periods recorded since `mark` (an earlier copy of these statistics);
+    /// the window's largest error is given to its 10 µs bucket. Allocation-free.
+    pub fn summary_since(&self, mark: &TimingStats) -> TimingSummary {
+        let ticks = self.ticks.saturating_sub(mark.ticks);
+        let count = |i: usize| u64::from(self.histogram[i].saturating_sub(mark.histogram[i]));
+        let highest = (0..BUCKETS).rev().find(|&i| count(i) > 0);
+        let max_us = highest.map_or(0, |i| {
+            if i == BUCKETS - 1 {
+                self.max_error_us
+            } else {
+                (i as u64 + 1) * BUCKET_US
+            }
+        });
+        let percentile = |p: f64| {
+            if ticks == 0 {
+                return 0;
+            }
+            let rank = ((p * ticks as f64).ceil() as u64).max(1);
+            let mut seen = 0u64;
+            for i in 0..BUCKETS {
+                seen += count(i);
+                if seen >= rank {
+                    return ((i as u64 + 1) * BUCKET_US).min(max_us.max(BUCKET_US));
+                }
+            }
+            max_us
+        };
+        TimingSummary {
+            ticks,
+            period_error_p50_us: percentile(0.5),
+            period_error_p99_us: percentile(0.99),
+            period_error_max_us: max_us,
+            overruns: self.overruns.saturating_sub(mark.overruns),
+        }
+    }
+
     /// The summary.
     pub fn summary(&self) -> TimingSummary {
         TimingSummary {
@@ -127,6 +171,29 @@ pub fn run_fixed_rate(
 mod tests {
     #![allow(clippy::unwrap_used, reason = "test code")]
     use super::*;
+
+    #[test]
+    fn a_window_counts_only_the_periods_since_its_mark() {
+        let nominal = Duration::from_millis(1);
+        let mut stats = TimingStats::default();
+        for _ in 0..1000 {
+            stats.record(nominal + Duration::from_micros(500), nominal, true);
+        }
+        let mut mark = TimingStats::default();
+        mark.copy_from(&stats);
+        for _ in 0..100 {
+            stats.record(nominal + Duration::from_micros(15), nominal, false);
+        }
+        let recent = stats.summary_since(&mark);
+        assert_eq!(recent.ticks, 100);
+        assert_eq!(recent.overruns, 0);
+        assert_eq!(recent.period_error_p99_us, 20);
+        assert_eq!(recent.period_error_max_us, 20);
+        let lifetime = stats.summary();
+        assert_eq!(lifetime.period_error_p50_us, 500);
+        assert_eq!(lifetime.overruns, 1000);
+        assert_eq!(stats.summary_since(&stats.clone()).ticks, 0);
+    }
 
     #[test]
     fn percentiles_come_from_the_histogram() {
