@@ -140,3 +140,57 @@ fn the_hardware_backend_rides_a_lossy_link_and_halts_when_it_is_cut() {
     );
     s.stop();
 }
+
+/// A trainer starts a hardware session on the rig through `hydrotwin serve`'s REST; it
+/// streams the rig's joints like any other session.
+#[test]
+fn serve_runs_a_hardware_session_named_by_address() {
+    let (mut child, rig_addr) = rig(&[]);
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let server = hydrotwin::serve::start(hydrotwin::serve::ServeConfig {
+            bind: "127.0.0.1:0".parse().unwrap(),
+            sessions: Vec::new(),
+            ..hydrotwin::serve::ServeConfig::default()
+        })
+        .await
+        .unwrap();
+        let spec: hydrotwin::serve::spec::SessionSpec = serde_json::from_value(
+            serde_json::json!({"backend": "hardware", "address": rig_addr.to_string()}),
+        )
+        .unwrap();
+        let session = server.state.start_session(&spec).unwrap();
+        assert_eq!(session.info.backend, "hardware");
+        let mut frames = session.subscribe().unwrap();
+        // Frames carry the rig's measured joints once the link is up.
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        let joints = loop {
+            assert!(std::time::Instant::now() < deadline, "no joints from the rig");
+            let frame = tokio::time::timeout(Duration::from_secs(2), frames.recv())
+                .await
+                .unwrap()
+                .unwrap();
+            let (_, payload) = frame
+                .messages
+                .iter()
+                .find(|(t, _)| *t == hydrotwin::record::Topic::Joints)
+                .unwrap();
+            let v: serde_json::Value = serde_json::from_slice(payload).unwrap();
+            let q: Vec<Option<f64>> = v["measured_rad"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(serde_json::Value::as_f64)
+                .collect();
+            if q.iter().all(Option::is_some) {
+                break q;
+            }
+        };
+        assert_eq!(joints.len(), 4);
+        let status = session.describe()["status"].clone();
+        assert_eq!(status["faulted"], false, "{status}");
+        server.shutdown().await;
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
