@@ -163,9 +163,9 @@ fn serve_runs_a_hardware_session_named_by_address() {
         assert_eq!(session.info.backend, "hardware");
         let mut frames = session.subscribe().unwrap();
         // Frames carry the rig's measured joints once the link is up.
-        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        let deadline = Instant::now() + Duration::from_secs(5);
         let joints = loop {
-            assert!(std::time::Instant::now() < deadline, "no joints from the rig");
+            assert!(Instant::now() < deadline, "no joints from the rig");
             let frame = tokio::time::timeout(Duration::from_secs(2), frames.recv())
                 .await
                 .unwrap()

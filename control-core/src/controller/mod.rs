@@ -137,6 +137,45 @@ impl Default for ControllerConfig {
     }
 }
 
+/// Flotor mass (translation axes, kg) or principal inertia (rotation axes, kg·m²) of
+/// joystick axis `a` (in [`crate::machine::JOYSTICK_AXES`] order).
+pub fn flotor_inertia(joystick: &crate::machine::Joystick, a: usize) -> f64 {
+    if a < 3 {
+        joystick.flotor_mass_kg
+    } else {
+        joystick.flotor_inertia_kg_m2[(a - 3).min(2)]
+    }
+}
+
+/// The hand's `(mass, damping, stiffness)` on joystick axis `a`.
+pub fn hand_on_axis(h: &HandModel, a: usize) -> (f64, f64, f64) {
+    if a < 3 {
+        (h.mass_kg, h.damping_n_s_per_m, h.stiffness_n_per_m)
+    } else {
+        (
+            h.inertia_kg_m2,
+            h.damping_nm_s_per_rad,
+            h.stiffness_nm_per_rad,
+        )
+    }
+}
+
+/// The certificate (4.14) of joystick axis `a` with `gains`: `B² − 4·M·K_max > 0`, alone
+/// and with `hand` — what [`Controller::set_gains`] checks.
+pub fn certify_gains(
+    joystick: &crate::machine::Joystick,
+    hand: &HandModel,
+    a: usize,
+    gains: &AxisGains,
+) -> AxisCertificate {
+    certify_axis(
+        flotor_inertia(joystick, a),
+        gains.kd,
+        gains.kp_max,
+        hand_on_axis(hand, a),
+    )
+}
+
 /// The controller for an N-joint machine with task space T and operator Jacobian A.
 pub struct Controller<const N: usize, T, A> {
     task: T,
@@ -149,6 +188,8 @@ pub struct Controller<const N: usize, T, A> {
     ranges: [f64; 6],
     inertia: [f64; 6],
     reflections: [AxisReflection; 6],
+    /// Full-scale task rate of each joystick axis's coordinate (1 where none).
+    axis_rates: [f64; 6],
     certificates: [AxisCertificate; 6],
     max_rates: [f64; N],
     setpoints: [f64; N],
@@ -203,24 +244,22 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
                 joystick.rotation_range_rad
             }
         });
-        let inertia = std::array::from_fn(|a| {
-            if a < 3 {
-                joystick.flotor_mass_kg
-            } else {
-                joystick.flotor_inertia_kg_m2[a - 3]
-            }
-        });
+        let inertia = std::array::from_fn(|a| flotor_inertia(joystick, a));
         let saturation = estimator.saturation();
-        let reflections = std::array::from_fn(|a| {
-            let (sat, rate) = axis_of_task[a]
+        let limits: [(f64, f64); 6] = std::array::from_fn(|a| {
+            axis_of_task[a]
                 .and_then(|k| Some((saturation[k], drives[k]?.full_scale_rate)))
-                .unwrap_or((machine.force_saturation[a], 1.0));
+                .unwrap_or((machine.force_saturation[a], 1.0))
+        });
+        let reflections = std::array::from_fn(|a| {
+            let (sat, rate) = limits[a];
             AxisReflection::new(
                 config.reflection[a],
                 ReflectionGains::for_axis(&joystick.gains[a], sat, ranges[a], rate),
                 sat,
             )
         });
+        let axis_rates = limits.map(|(_, rate)| rate);
         let max_rates = std::array::from_fn(|j| {
             machine
                 .joints
@@ -239,6 +278,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             ranges,
             inertia,
             reflections,
+            axis_rates,
             certificates: [certify_axis(1.0, 1.0, 0.0, (0.0, 0.0, 0.0)); 6],
             max_rates,
             setpoints: joints_rad,
@@ -254,16 +294,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
     }
 
     fn hand_axis(&self, a: usize) -> (f64, f64, f64) {
-        let h = &self.config.hand;
-        if a < 3 {
-            (h.mass_kg, h.damping_n_s_per_m, h.stiffness_n_per_m)
-        } else {
-            (
-                h.inertia_kg_m2,
-                h.damping_nm_s_per_rad,
-                h.stiffness_nm_per_rad,
-            )
-        }
+        hand_on_axis(&self.config.hand, a)
     }
 
     fn recertify(&mut self) {
@@ -312,6 +343,14 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             });
         }
         self.gains[axis] = gains;
+        // The reflection gains derive from K_nom and K_max (4.1, 3.33): refresh them too.
+        let reflection = &mut self.reflections[axis];
+        reflection.gains = ReflectionGains::for_axis(
+            &gains,
+            reflection.saturation(),
+            self.ranges[axis],
+            self.axis_rates[axis],
+        );
         self.recertify();
         Ok(())
     }

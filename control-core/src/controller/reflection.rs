@@ -154,6 +154,11 @@ impl AxisReflection {
         *self = Self::new(mode, self.gains, self.saturation);
     }
 
+    /// The force saturation of the axis's coordinate, N or N·m.
+    pub fn saturation(&self) -> f64 {
+        self.saturation
+    }
+
     /// The identified `[M_e, B_e, K_e]` (impedance mode), once identified.
     pub fn identified_impedance(&self) -> Option<[f64; 3]> {
         let rls = self.identifier.as_ref()?;

@@ -116,6 +116,8 @@ pub struct LiveSession {
     pub lease: Mutex<Option<Lease>>,
     /// Its modes.
     pub modes: Mutex<Modes>,
+    /// Its joystick gains (`None`: a replay).
+    pub parameters: Option<super::parameters::Parameters>,
     /// The latest streamed state: safety, faulted, time, loop timing (JSON).
     status: Arc<Mutex<Value>>,
     /// Dropped at close, so that every receiver sees the stream end.
@@ -347,7 +349,12 @@ fn bridge_replay(
 
 impl LiveSession {
     /// Starts the bridge thread of `source` for a session described by `info`.
-    pub fn new(info: SessionInfo, modes: Modes, source: Source) -> std::io::Result<Self> {
+    pub fn new(
+        info: SessionInfo,
+        modes: Modes,
+        parameters: Option<super::parameters::Parameters>,
+        source: Source,
+    ) -> std::io::Result<Self> {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
         let status = Arc::new(Mutex::new(Value::Null));
@@ -387,6 +394,7 @@ impl LiveSession {
             commander,
             lease: Mutex::new(None),
             modes: Mutex::new(modes),
+            parameters,
             status,
             frames,
             stop,

@@ -9,6 +9,7 @@
 
 pub mod auth;
 pub mod live;
+pub mod parameters;
 pub mod spec;
 pub mod ws;
 

@@ -2,12 +2,13 @@
 //! entry of the config file — and starting one from it.
 
 use super::live::{LiveSession, Modes, SessionInfo, Source};
+use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
 use crate::machines;
 use crate::record::Recorder;
 use crate::session::build::{BackendChoice, soil, spawn_machine};
 use crate::session::live::SessionCommand;
-use control_core::controller::{ControlMode, ReflectionMode};
+use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -263,9 +264,11 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     };
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
+    let parameters = Parameters::new(machine.joystick.clone(), ControllerConfig::default().hand);
     LiveSession::new(
         info,
         modes,
+        Some(parameters),
         Source::Live {
             handle,
             stream_every,
@@ -349,6 +352,6 @@ fn start_replay(
         reflection: "recorded".into(),
     };
     catalog_started(ctx, &info, &modes)?;
-    LiveSession::new(info, modes, Source::Replay { path, speed })
+    LiveSession::new(info, modes, None, Source::Replay { path, speed })
         .map_err(|e| SpecError::Start(e.to_string()))
 }

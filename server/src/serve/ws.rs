@@ -264,7 +264,12 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 session.id()
             ),
             &server_id,
-            &["clientPublish", "services"],
+            &[
+                "clientPublish",
+                "services",
+                "parameters",
+                "parametersSubscribe",
+            ],
         ),
         foxglove::advertise(&channels()),
         foxglove::advertise_services(&services()),
@@ -277,12 +282,38 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
     // channel id → subscription id, and the client's publishing channels.
     let mut subscribed: BTreeMap<u32, u32> = BTreeMap::new();
     let mut client_channels: BTreeMap<u32, String> = BTreeMap::new();
+    // The parameters this client follows (`Some(empty)`: all).
+    let mut followed: Option<Vec<String>> = None;
+    let mut gains = session
+        .parameters
+        .as_ref()
+        .map(super::parameters::Parameters::subscribe);
     loop {
+        let changed = async {
+            match &mut gains {
+                Some(g) => g.changed().await.is_ok(),
+                None => std::future::pending().await,
+            }
+        };
         tokio::select! {
+            ok = changed => {
+                if !ok {
+                    gains = None;
+                    continue;
+                }
+                if let (Some(names), Some(p)) = (&followed, &session.parameters) {
+                    let values = p.values(names);
+                    if !values.is_empty()
+                        && !send_text(&mut socket, foxglove::parameter_values(&values, None)).await
+                    {
+                        return;
+                    }
+                }
+            }
             incoming = socket.recv() => {
                 let Some(Ok(message)) = incoming else { return };
                 let replies = match message {
-                    Message::Text(text) => on_text(text.as_str(), client, &mut subscribed, &mut client_channels),
+                    Message::Text(text) => on_text(text.as_str(), session, client, &mut subscribed, &mut client_channels, &mut followed),
                     Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels),
                     Message::Close(_) => return,
                     Message::Ping(_) | Message::Pong(_) => Vec::new(),
@@ -337,9 +368,11 @@ fn status(level: u8, message: &str) -> Message {
 
 fn on_text(
     text: &str,
+    session: &LiveSession,
     client: &Client,
     subscribed: &mut BTreeMap<u32, u32>,
     client_channels: &mut BTreeMap<u32, String>,
+    followed: &mut Option<Vec<String>>,
 ) -> Vec<Message> {
     let op = match foxglove::parse_text(text) {
         Ok(op) => op,
@@ -390,14 +423,94 @@ fn on_text(
         ClientText::Unadvertise { channel_ids } => {
             client_channels.retain(|id, _| !channel_ids.contains(id));
         }
-        ClientText::GetParameters { .. }
-        | ClientText::SetParameters { .. }
-        | ClientText::SubscribeParameterUpdates { .. }
-        | ClientText::UnsubscribeParameterUpdates { .. } => {
-            replies.push(status(1, "parameters are not served yet"));
+        ClientText::GetParameters {
+            parameter_names,
+            id,
+        } => {
+            let values = session
+                .parameters
+                .as_ref()
+                .map(|p| p.values(&parameter_names))
+                .unwrap_or_default();
+            replies.push(Message::Text(Utf8Bytes::from(foxglove::parameter_values(
+                &values,
+                id.as_deref(),
+            ))));
+        }
+        ClientText::SetParameters { parameters, id } => {
+            let names: Vec<String> = parameters.iter().map(|p| p.name.clone()).collect();
+            let detail = names.join(", ");
+            let outcome = set_parameters(session, client, &parameters);
+            client.log(session, "setParameters", &detail, &outcome);
+            if let Err(e) = &outcome {
+                replies.push(status(2, e));
+            }
+            if id.is_some() {
+                let values = session
+                    .parameters
+                    .as_ref()
+                    .map(|p| p.values(&names))
+                    .unwrap_or_default();
+                replies.push(Message::Text(Utf8Bytes::from(foxglove::parameter_values(
+                    &values,
+                    id.as_deref(),
+                ))));
+            }
+        }
+        ClientText::SubscribeParameterUpdates { parameter_names } => {
+            // An empty list follows every parameter, and stays so.
+            if parameter_names.is_empty() || followed.as_ref().is_some_and(Vec::is_empty) {
+                *followed = Some(Vec::new());
+            } else {
+                followed
+                    .get_or_insert_with(Vec::new)
+                    .extend(parameter_names);
+            }
+        }
+        ClientText::UnsubscribeParameterUpdates { parameter_names } => {
+            if parameter_names.is_empty() {
+                *followed = None;
+            } else if let Some(list) = followed {
+                list.retain(|n| !parameter_names.contains(n));
+                if list.is_empty() {
+                    *followed = None;
+                }
+            }
         }
     }
     replies
+}
+
+/// Applies parameter settings: trainers only; gains checked against the certificate.
+fn set_parameters(
+    session: &LiveSession,
+    client: &Client,
+    settings: &[foxglove::ParameterSetting],
+) -> Result<String, String> {
+    if !allows(client.principal.role, Action::Manage) {
+        return Err(format!(
+            "{:?} {} may not set parameters: a trainer tunes the gains",
+            client.principal.role, client.principal.name
+        ));
+    }
+    let Some(parameters) = &session.parameters else {
+        return Err("a replay has no parameters to set".into());
+    };
+    let (accepted, refused) = parameters.set(settings);
+    for (axis, gains) in &accepted {
+        send(
+            session,
+            SessionCommand::SetGains {
+                axis: *axis,
+                gains: *gains,
+            },
+        )?;
+    }
+    if refused.is_empty() {
+        Ok(format!("{} axis gains set", accepted.len()))
+    } else {
+        Err(refused.join("; "))
+    }
 }
 
 fn on_binary(

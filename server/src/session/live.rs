@@ -9,6 +9,7 @@ use super::safety::{Safety, SafetyRefusal, SafetyState};
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::kinematics::OperatorJacobian;
+use control_core::machine::AxisGains;
 use control_core::master::MasterState;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -40,6 +41,14 @@ pub enum SessionCommand {
     SetMode(ControlMode),
     /// Every axis's reflection mode.
     SetReflection(ReflectionMode),
+    /// One joystick axis's gains (refused, and left as they were, when they break the
+    /// stability certificate 4.14).
+    SetGains {
+        /// Joystick axis, in `JOYSTICK_AXES` order.
+        axis: usize,
+        /// The new gains.
+        gains: AxisGains,
+    },
 }
 
 /// What the loop did with a command.
@@ -295,6 +304,11 @@ where
                         SessionCommand::SetReflection(mode) => {
                             for axis in 0..6 {
                                 controller.set_reflection(axis, mode);
+                            }
+                        }
+                        SessionCommand::SetGains { axis, gains } => {
+                            if controller.set_gains(axis, gains, false).is_err() {
+                                refused = Some(SafetyRefusal::Uncertified);
                             }
                         }
                     }

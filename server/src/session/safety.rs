@@ -27,6 +27,9 @@ pub enum SafetyRefusal {
     /// Enable while the e-stop is latched.
     #[error("the e-stop is latched: reset it first")]
     EStopLatched,
+    /// Gains that break the stability certificate (4.14).
+    #[error("the gains break the stability certificate (4.14)")]
+    Uncertified,
 }
 
 /// The safety state machine.

@@ -1,0 +1,232 @@
+//! Parameters over `foxglove.websocket.v1`: every joystick axis's gains and certificate are
+//! readable; a trainer's setting that breaks the stability certificate (4.14) is refused with
+//! the numbers and changes nothing; a certified one reaches the loop (the streamed stiffness
+//! follows it) and every client following the parameter is told; other roles are refused.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use futures_util::{SinkExt, StreamExt};
+use hydrotwin::serve::auth::{Role, TokenEntry};
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::time::timeout;
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+type Socket =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(addr: SocketAddr, token: &str) -> Socket {
+    let mut request = format!("ws://{addr}/ws?token={token}")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    let info = next_op(&mut socket, "serverInfo").await;
+    let capabilities = info["capabilities"].as_array().unwrap();
+    assert!(capabilities.contains(&json!("parameters")));
+    assert!(capabilities.contains(&json!("parametersSubscribe")));
+    socket
+}
+
+async fn send(socket: &mut Socket, v: Value) {
+    socket
+        .send(Message::Text(v.to_string().into()))
+        .await
+        .unwrap();
+}
+
+/// The next text message with this `op`.
+async fn next_op(socket: &mut Socket, op: &str) -> Value {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .unwrap_or_else(|_| panic!("no {op} within 5 s"))
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = m {
+            let v: Value = serde_json::from_str(t.as_str()).unwrap();
+            if v["op"] == op {
+                return v;
+            }
+        }
+    }
+}
+
+fn value(reply: &Value, name: &str) -> f64 {
+    reply["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no {name} in {reply}"))["value"]
+        .as_f64()
+        .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gains_are_parameters_checked_by_the_certificate() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let mut trainer = connect(addr, "trainer-1").await;
+    let mut supervisor = connect(addr, "sup-1").await;
+
+    // Everything is readable: 6 axes × (5 gains + 2 certificate figures).
+    send(
+        &mut trainer,
+        json!({"op": "getParameters", "parameterNames": [], "id": "all"}),
+    )
+    .await;
+    let all = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(all["id"], "all");
+    assert_eq!(all["parameters"].as_array().unwrap().len(), 42);
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    assert_eq!(
+        value(&all, "joystick.z.kp_max"),
+        machine.joystick.gains[2].kp_max
+    );
+    // The certificate figures agree with (4.14) on the reported gains (the thesis's own
+    // translation gains fall outside it: K_max 4000 N/m with B 60 N·s/m and M 0.6 kg).
+    let (kd, kp_max) = (value(&all, "joystick.z.kd"), value(&all, "joystick.z.kp_max"));
+    let margin = value(&all, "joystick.z.certificate_margin");
+    assert!(margin <= kd * kd - 4.0 * machine.joystick.flotor_mass_kg * kp_max + 1e-9);
+    let largest = value(&all, "joystick.z.largest_certified_kp_max");
+    assert!(largest > 0.0);
+    assert_eq!(kp_max < largest, margin > 0.0);
+
+    // The supervisor follows z's K_max; it may not set anything.
+    send(
+        &mut supervisor,
+        json!({"op": "subscribeParameterUpdates", "parameterNames": ["joystick.z.kp_max"]}),
+    )
+    .await;
+    send(
+        &mut supervisor,
+        json!({"op": "setParameters", "parameters": [{"name": "joystick.z.kp_nom", "value": 1.0}]}),
+    )
+    .await;
+    let refused = next_op(&mut supervisor, "status").await;
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("may not set parameters")
+    );
+
+    // Beyond the certificate: refused with the numbers, nothing changes.
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "too-stiff",
+               "parameters": [{"name": "joystick.z.kp_max", "value": 2.0 * largest}]}),
+    )
+    .await;
+    let status = next_op(&mut trainer, "status").await;
+    let message = status["message"].as_str().unwrap();
+    assert_eq!(status["level"], 2);
+    assert!(
+        message.contains("(4.14)") && message.contains("largest certified kp_max"),
+        "{message}"
+    );
+    let unchanged = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(unchanged["id"], "too-stiff");
+    assert_eq!(
+        value(&unchanged, "joystick.z.kp_max"),
+        machine.joystick.gains[2].kp_max
+    );
+    for bad in [
+        json!([{"name": "joystick.z.kp_min", "value": 1e9}]),
+        json!([{"name": "joystick.q.kp_max", "value": 1.0}]),
+        json!([{"name": "joystick.z.certificate_margin", "value": 1.0}]),
+        json!([{"name": "joystick.z.kd", "value": "soft"}]),
+    ] {
+        send(
+            &mut trainer,
+            json!({"op": "setParameters", "parameters": bad}),
+        )
+        .await;
+        let s = next_op(&mut trainer, "status").await;
+        assert_eq!(s["level"], 2, "{bad}: {s}");
+    }
+
+    // A certified constant stiffness: the loop applies it, the follower hears of it.
+    let stiffness = 0.5 * largest.min(machine.joystick.gains[2].kp_max);
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "flat", "parameters": [
+            {"name": "joystick.z.kp_min", "value": stiffness},
+            {"name": "joystick.z.kp_nom", "value": stiffness},
+            {"name": "joystick.z.kp_max", "value": stiffness}]}),
+    )
+    .await;
+    let set = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(set["id"], "flat");
+    assert_eq!(value(&set, "joystick.z.kp_nom"), stiffness);
+    let update = next_op(&mut supervisor, "parameterValues").await;
+    assert!(update.get("id").is_none());
+    assert_eq!(value(&update, "joystick.z.kp_max"), stiffness);
+    assert_eq!(update["parameters"].as_array().unwrap().len(), 1);
+
+    send(
+        &mut trainer,
+        json!({"op": "subscribe", "subscriptions": [{"id": 4, "channelId": 4}]}),
+    )
+    .await;
+    let streamed = timeout(Duration::from_secs(5), async {
+        loop {
+            let Some(Ok(Message::Binary(b))) = trainer.next().await else {
+                continue;
+            };
+            if b[0] != 1 || u32::from_le_bytes(b[1..5].try_into().unwrap()) != 4 {
+                continue;
+            }
+            let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+            let k = v["stiffness"][2].as_f64().unwrap();
+            if (k - stiffness).abs() < 1e-9 {
+                return k;
+            }
+        }
+    })
+    .await
+    .expect("the streamed z stiffness becomes the set constant");
+    assert!((streamed - stiffness).abs() < 1e-9);
+
+    let events = server
+        .state
+        .catalog
+        .events(&server.state.server_id, Some("s1"), 100)
+        .unwrap();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.action == "setParameters" && e.outcome.starts_with("refused"))
+    );
+    assert!(
+        events
+            .iter()
+            .any(|e| e.action == "setParameters" && e.outcome.starts_with("ok"))
+    );
+    server.shutdown().await;
+}
