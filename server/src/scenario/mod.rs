@@ -8,7 +8,7 @@ mod run;
 
 pub use file::{BUILTIN, ScenarioFile};
 pub use metrics::MetricResult;
-pub use run::{EventRecord, RunOptions, RunResult, run};
+pub use run::{EventRecord, RunOptions, RunResult, parse_fault, run};
 
 use crate::input::{FileError, parse_toml};
 use crate::machines;

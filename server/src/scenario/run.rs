@@ -320,42 +320,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
 
 /// The fault of a file entry on a machine with `dof` joints (`usize::MAX`: any).
 fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
-    let parts: Vec<&str> = f.channel.split(':').collect();
-    let index = |s: &str| {
-        s.parse::<usize>().ok().filter(|i| *i < dof).ok_or_else(|| {
-            format!(
-                "channel {:?}: joint index {s:?} is not below {dof}",
-                f.channel
-            )
-        })
-    };
-    let channel = match parts.as_slice() {
-        ["joint", i] => Channel::Joint(index(i)?),
-        ["pressure", i, "head"] => Channel::Pressure(index(i)?, 0),
-        ["pressure", i, "rod"] => Channel::Pressure(index(i)?, 1),
-        _ => {
-            return Err(format!(
-                "channel {:?}: expected `joint:<i>` or `pressure:<i>:head|rod`",
-                f.channel
-            ));
-        }
-    };
-    let kind = match f.kind.as_str() {
-        "stuck" => FaultKind::Stuck,
-        "nan" => FaultKind::NotANumber,
-        "dropout" => FaultKind::Dropout,
-        "spike" => FaultKind::Spike {
-            amplitude: f
-                .amplitude
-                .filter(|a| a.is_finite())
-                .ok_or("a spike needs a finite amplitude")?,
-        },
-        other => {
-            return Err(format!(
-                "kind {other:?}: expected stuck, nan, dropout or spike"
-            ));
-        }
-    };
+    let (channel, kind) = parse_fault(&f.channel, &f.kind, f.amplitude, dof)?;
     if !(f.start_s.is_finite() && f.end_s.is_finite() && f.end_s > f.start_s) {
         return Err("needs start_s < end_s".into());
     }
@@ -365,6 +330,50 @@ fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
         start_s: f.start_s,
         end_s: f.end_s,
     })
+}
+
+/// A sensor fault named as in scenario files: channel `joint:<i>` or
+/// `pressure:<i>:head|rod` of a machine with `dof` joints, kind `stuck`, `nan`, `dropout` or
+/// `spike` (with a finite `amplitude`, rad or Pa).
+pub fn parse_fault(
+    channel: &str,
+    kind: &str,
+    amplitude: Option<f64>,
+    dof: usize,
+) -> Result<(Channel, FaultKind), String> {
+    let parts: Vec<&str> = channel.split(':').collect();
+    let index = |s: &str| {
+        s.parse::<usize>()
+            .ok()
+            .filter(|i| *i < dof)
+            .ok_or_else(|| format!("channel {channel:?}: joint index {s:?} is not below {dof}"))
+    };
+    let channel = match parts.as_slice() {
+        ["joint", i] => Channel::Joint(index(i)?),
+        ["pressure", i, "head"] => Channel::Pressure(index(i)?, 0),
+        ["pressure", i, "rod"] => Channel::Pressure(index(i)?, 1),
+        _ => {
+            return Err(format!(
+                "channel {channel:?}: expected `joint:<i>` or `pressure:<i>:head|rod`"
+            ));
+        }
+    };
+    let kind = match kind {
+        "stuck" => FaultKind::Stuck,
+        "nan" => FaultKind::NotANumber,
+        "dropout" => FaultKind::Dropout,
+        "spike" => FaultKind::Spike {
+            amplitude: amplitude
+                .filter(|a| a.is_finite())
+                .ok_or("a spike needs a finite amplitude")?,
+        },
+        other => {
+            return Err(format!(
+                "kind {other:?}: expected stuck, nan, dropout or spike"
+            ));
+        }
+    };
+    Ok((channel, kind))
 }
 
 /// Runs a scenario to its end.

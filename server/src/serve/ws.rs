@@ -54,7 +54,7 @@ fn channels() -> Vec<Channel> {
 }
 
 /// The services, by id.
-const SERVICES: [(&str, &str); 8] = [
+const SERVICES: [(&str, &str); 9] = [
     ("/session/estop", "hydrotwin/Trigger"),
     ("/session/reset", "hydrotwin/Trigger"),
     ("/session/enable", "hydrotwin/Trigger"),
@@ -63,6 +63,7 @@ const SERVICES: [(&str, &str); 8] = [
     ("/session/set_reflection", "hydrotwin/SetReflection"),
     ("/session/lease_acquire", "hydrotwin/Trigger"),
     ("/session/lease_release", "hydrotwin/Trigger"),
+    ("/session/inject_fault", "hydrotwin/InjectFault"),
 ];
 
 /// What a service call asks for.
@@ -92,6 +93,13 @@ fn services() -> Vec<Service> {
             request_schema: match i {
                 4 => named("mode", &["rate", "position"]),
                 5 => named("reflection", &reflections),
+                8 => json!({"type": "object", "properties": {
+                        "channel": {"type": "string", "description": "joint:<i> or pressure:<i>:head|rod"},
+                        "kind": {"enum": ["stuck", "nan", "dropout", "spike"]},
+                        "amplitude": {"type": "number", "description": "spike size, rad or Pa"},
+                        "duration_s": {"type": "number", "exclusiveMinimum": 0, "maximum": 600}},
+                    "required": ["channel", "kind", "duration_s"]})
+                .to_string(),
                 _ => empty.clone(),
             },
             response_schema: json!({"type": "object", "properties": {"ok": {"type": "boolean"}, "message": {"type": "string"}}}).to_string(),
@@ -100,7 +108,7 @@ fn services() -> Vec<Service> {
 }
 
 /// What a service call asks for, or why it cannot be made.
-fn service_request(service_id: u32, request: &[u8]) -> Result<Request, String> {
+fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Request, String> {
     let body: Value = if request.is_empty() {
         json!({})
     } else {
@@ -132,6 +140,27 @@ fn service_request(service_id: u32, request: &[u8]) -> Result<Request, String> {
         }
         7 => Request::Acquire,
         8 => Request::Release,
+        9 => {
+            let (channel, kind) = crate::scenario::parse_fault(
+                &field("channel"),
+                &field("kind"),
+                body.get("amplitude").and_then(Value::as_f64),
+                dof,
+            )?;
+            let duration_s = body
+                .get("duration_s")
+                .and_then(Value::as_f64)
+                .filter(|d| d.is_finite() && *d > 0.0 && *d <= 600.0)
+                .ok_or("duration_s: expected a number of seconds, above 0 and at most 600")?;
+            Request::Command(
+                SessionCommand::InjectFault {
+                    channel,
+                    kind,
+                    duration_s,
+                },
+                Action::Manage,
+            )
+        }
         other => return Err(format!("no service {other}")),
     })
 }
@@ -556,7 +585,7 @@ fn on_binary(
             let name = SERVICES
                 .get((service_id as usize).wrapping_sub(1))
                 .map_or("unknown service", |(n, _)| *n);
-            let outcome = service_request(service_id, payload)
+            let outcome = service_request(service_id, payload, session.info.coordinates.len())
                 .and_then(|r| authorise_and_act(r, session, client));
             client.log(
                 session,
@@ -612,6 +641,14 @@ fn authorise_and_act(
                 return Err(
                     "this needs the session's operator lease (/session/lease_acquire)".into(),
                 );
+            }
+            if matches!(command, SessionCommand::InjectFault { .. })
+                && session.info.backend != "sim"
+            {
+                return Err(format!(
+                    "faults are injected into simulated sessions; this one is {}",
+                    session.info.backend
+                ));
             }
             send(session, command)?;
             if let Ok(mut modes) = session.modes.lock() {

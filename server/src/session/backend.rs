@@ -1,7 +1,7 @@
 //! What a session drives: a machine backend (simulated, hardware over UDP, or a replay),
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
-use control_core::sim::{MachineSim, SimError};
+use control_core::sim::{Channel, Fault, FaultKind, MachineSim, SimError};
 
 /// One tick's measurement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -41,7 +41,16 @@ pub trait MachineBackend<const N: usize>: Send {
     fn measure(&mut self) -> Result<Measured<N>, BackendFault>;
     /// Drives the valves for the next `dt_s` (the simulated backend advances its simulation).
     fn command(&mut self, valves: Valves<'_, N>, dt_s: f64) -> Result<(), BackendFault>;
+    /// Makes a sensor fail as `kind` for the next `duration_s` (training; simulated machines
+    /// only). `false`: this backend takes no injected faults, or has too many already.
+    fn inject_fault(&mut self, _channel: Channel, _kind: FaultKind, _duration_s: f64) -> bool {
+        false
+    }
 }
+
+/// Injected faults a simulated session holds at once (room reserved up front: the loop does
+/// not allocate).
+pub const MAX_INJECTED_FAULTS: usize = 32;
 
 /// The simulated machine as a backend.
 pub struct SimBackend<const N: usize> {
@@ -64,5 +73,31 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             Valves::Neutral => self.sim.step_neutral(dt_s)?,
         };
         Ok(())
+    }
+
+    fn inject_fault(&mut self, channel: Channel, kind: FaultKind, duration_s: f64) -> bool {
+        let now = self.sim.time_s();
+        let faults = &mut self.sim.sensors.faults;
+        faults.retain(|f| f.end_s > now);
+        if faults.len() >= MAX_INJECTED_FAULTS || !(duration_s.is_finite() && duration_s > 0.0) {
+            return false;
+        }
+        faults.push(Fault {
+            channel,
+            kind,
+            start_s: now,
+            end_s: now + duration_s,
+        });
+        true
+    }
+}
+
+impl<const N: usize> SimBackend<N> {
+    /// The simulated machine, with room for [`MAX_INJECTED_FAULTS`] injected faults.
+    pub fn new(mut sim: MachineSim<N>) -> Self {
+        sim.sensors
+            .faults
+            .reserve(MAX_INJECTED_FAULTS.saturating_sub(sim.sensors.faults.len()));
+        Self { sim }
     }
 }

@@ -78,7 +78,7 @@ fn backend<const N: usize>(
                         reason: e.to_string(),
                     }
                 })?;
-            Box::new(SimBackend { sim })
+            Box::new(SimBackend::new(sim))
         }
         BackendChoice::Hardware { machine: address } => {
             let local = SocketAddr::new(

@@ -11,6 +11,7 @@ use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, 
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
 use control_core::master::MasterState;
+use control_core::sim::{Channel, FaultKind};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -48,6 +49,15 @@ pub enum SessionCommand {
         axis: usize,
         /// The new gains.
         gains: AxisGains,
+    },
+    /// A trainer's sensor fault on a simulated machine, from now for `duration_s`.
+    InjectFault {
+        /// The sensor.
+        channel: Channel,
+        /// How it fails.
+        kind: FaultKind,
+        /// For how long, s.
+        duration_s: f64,
     },
 }
 
@@ -304,6 +314,15 @@ where
                         SessionCommand::SetReflection(mode) => {
                             for axis in 0..6 {
                                 controller.set_reflection(axis, mode);
+                            }
+                        }
+                        SessionCommand::InjectFault {
+                            channel,
+                            kind,
+                            duration_s,
+                        } => {
+                            if !backend.inject_fault(channel, kind, duration_s) {
+                                refused = Some(SafetyRefusal::NotInjectable);
                             }
                         }
                         SessionCommand::SetGains { axis, gains } => {

@@ -30,6 +30,9 @@ pub enum SafetyRefusal {
     /// Gains that break the stability certificate (4.14).
     #[error("the gains break the stability certificate (4.14)")]
     Uncertified,
+    /// A fault this backend cannot take.
+    #[error("this backend takes no injected faults (or holds too many)")]
+    NotInjectable,
 }
 
 /// The safety state machine.

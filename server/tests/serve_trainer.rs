@@ -1,7 +1,9 @@
-//! Parameters over `foxglove.websocket.v1`: every joystick axis's gains and certificate are
-//! readable; a trainer's setting that breaks the stability certificate (4.14) is refused with
-//! the numbers and changes nothing; a certified one reaches the loop (the streamed stiffness
-//! follows it) and every client following the parameter is told; other roles are refused.
+//! A trainer's tools over `foxglove.websocket.v1`. Parameters: every joystick axis's gains and
+//! certificate are readable; a setting that breaks the stability certificate (4.14) is
+//! refused with the numbers and changes nothing; a certified one reaches the loop (the
+//! streamed stiffness follows it) and every client following the parameter is told; other
+//! roles are refused. Fault injection: a sensor of the simulated machine fails as asked for
+//! as long as asked, the others untouched; bad requests and other roles are refused.
 
 #![allow(
     clippy::unwrap_used,
@@ -110,7 +112,10 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     );
     // The certificate figures agree with (4.14) on the reported gains (the thesis's own
     // translation gains fall outside it: K_max 4000 N/m with B 60 N·s/m and M 0.6 kg).
-    let (kd, kp_max) = (value(&all, "joystick.z.kd"), value(&all, "joystick.z.kp_max"));
+    let (kd, kp_max) = (
+        value(&all, "joystick.z.kd"),
+        value(&all, "joystick.z.kp_max"),
+    );
     let margin = value(&all, "joystick.z.certificate_margin");
     assert!(margin <= kd * kd - 4.0 * machine.joystick.flotor_mass_kg * kp_max + 1e-9);
     let largest = value(&all, "joystick.z.largest_certified_kp_max");
@@ -228,5 +233,145 @@ async fn gains_are_parameters_checked_by_the_certificate() {
             .iter()
             .any(|e| e.action == "setParameters" && e.outcome.starts_with("ok"))
     );
+    server.shutdown().await;
+}
+
+fn service_call(service: u32, call: u32, body: &Value) -> Message {
+    let mut m = vec![2u8];
+    m.extend_from_slice(&service.to_le_bytes());
+    m.extend_from_slice(&call.to_le_bytes());
+    m.extend_from_slice(&4u32.to_le_bytes());
+    m.extend_from_slice(b"json");
+    m.extend_from_slice(body.to_string().as_bytes());
+    Message::Binary(m.into())
+}
+
+/// The reply to call `call`: a response's JSON, or a failure's text message.
+async fn reply(socket: &mut Socket, call: u32) -> Result<Value, String> {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .expect("a reply within 5 s")
+            .unwrap()
+            .unwrap();
+        match m {
+            Message::Binary(b)
+                if b[0] == 3 && u32::from_le_bytes(b[5..9].try_into().unwrap()) == call =>
+            {
+                let encoding_len = u32::from_le_bytes(b[9..13].try_into().unwrap()) as usize;
+                return Ok(serde_json::from_slice(&b[13 + encoding_len..]).unwrap());
+            }
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "serviceCallFailure" && v["callId"] == call {
+                    return Err(v["message"].as_str().unwrap().to_owned());
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trainers_inject_sensor_faults_into_simulated_sessions() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let mut trainer = connect(addr, "trainer-1").await;
+    let services = next_op(&mut trainer, "advertiseServices").await;
+    let inject = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "/session/inject_fault")
+        .unwrap()["id"]
+        .as_u64()
+        .unwrap() as u32;
+
+    let mut supervisor = connect(addr, "sup-1").await;
+    let fault = json!({"channel": "joint:1", "kind": "nan", "duration_s": 0.5});
+    supervisor
+        .send(service_call(inject, 1, &fault))
+        .await
+        .unwrap();
+    assert!(
+        reply(&mut supervisor, 1)
+            .await
+            .unwrap_err()
+            .contains("may not")
+    );
+    for (bad, expected) in [
+        (
+            json!({"channel": "joint:7", "kind": "nan", "duration_s": 1}),
+            "joint index",
+        ),
+        (
+            json!({"channel": "valve:1", "kind": "nan", "duration_s": 1}),
+            "expected `joint:<i>`",
+        ),
+        (
+            json!({"channel": "joint:1", "kind": "melt", "duration_s": 1}),
+            "kind",
+        ),
+        (
+            json!({"channel": "joint:1", "kind": "spike", "duration_s": 1}),
+            "amplitude",
+        ),
+        (
+            json!({"channel": "joint:1", "kind": "nan", "duration_s": -1}),
+            "duration_s",
+        ),
+    ] {
+        trainer.send(service_call(inject, 2, &bad)).await.unwrap();
+        let e = reply(&mut trainer, 2).await.unwrap_err();
+        assert!(e.contains(expected), "{bad}: {e}");
+    }
+
+    send(
+        &mut trainer,
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 1}]}),
+    )
+    .await;
+    trainer.send(service_call(inject, 3, &fault)).await.unwrap();
+    assert_eq!(reply(&mut trainer, 3).await.unwrap()["ok"], true);
+    // The boom resolver reads NaN (streamed as null) for half a second, then recovers.
+    let mut seen_fault = false;
+    let recovered = timeout(Duration::from_secs(5), async {
+        loop {
+            let Some(Ok(Message::Binary(b))) = trainer.next().await else {
+                continue;
+            };
+            if b[0] != 1 || u32::from_le_bytes(b[1..5].try_into().unwrap()) != 1 {
+                continue;
+            }
+            let v: Value = serde_json::from_slice(&b[13..]).unwrap();
+            let boom = &v["measured_rad"][1];
+            assert!(
+                v["measured_rad"][0].is_number(),
+                "only the faulted channel: {v}"
+            );
+            if boom.is_null() {
+                seen_fault = true;
+            } else if seen_fault {
+                return boom.as_f64().unwrap();
+            }
+        }
+    })
+    .await
+    .expect("the fault shows and ends");
+    assert!(recovered.is_finite());
     server.shutdown().await;
 }
