@@ -59,7 +59,7 @@ fn session(machine_addr: SocketAddr) -> SessionHandle {
         Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
     let backend =
         HardwareBackend::<4>::connect("127.0.0.1:0".parse().unwrap(), machine_addr).unwrap();
-    spawn(controller, Box::new(backend), 1000.0).unwrap()
+    spawn(controller, Box::new(backend), None, 1000.0).unwrap()
 }
 
 fn run_for(session: &mut SessionHandle, duration: Duration, drive: bool) -> Vec<Snapshot> {

@@ -39,7 +39,7 @@ fn excavator_session() -> SessionHandle {
         Sensors::new(1),
     )
     .unwrap();
-    spawn(controller, Box::new(SimBackend { sim }), 1000.0).unwrap()
+    spawn(controller, Box::new(SimBackend::new(sim)), None, 1000.0).unwrap()
 }
 
 /// Drains snapshots for `duration`, sending `joystick` every 10 ms if given.

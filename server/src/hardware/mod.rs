@@ -2,5 +2,6 @@
 //! (`docs/hardware-protocol.md`), and the rig that simulates a machine behind it.
 
 pub mod backend;
+pub mod gateway;
 pub mod protocol;
 pub mod rig;

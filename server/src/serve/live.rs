@@ -50,8 +50,10 @@ pub struct SessionInfo {
     pub scenario: Option<String>,
     /// The trainee driving it, if named.
     pub trainee: Option<String>,
-    /// The replayed recording's id (replay).
+    /// The session's recording's catalog id (live), or the replayed one's (replay).
     pub recording: Option<i64>,
+    /// The joystick gateway's address, when a gateway drives it.
+    pub joystick: Option<String>,
     /// Operator coordinates of its force estimate.
     pub coordinates: Vec<String>,
     /// Started, ms since the Unix epoch.

@@ -64,6 +64,10 @@ pub struct SessionSpec {
     /// Hardware: the machine's UDP address, `host:port`.
     #[serde(default)]
     pub address: Option<String>,
+    /// A joystick gateway's UDP address, `host:port` (sim or hardware): it drives the
+    /// session instead of published input, and feels the laws.
+    #[serde(default)]
+    pub joystick: Option<String>,
     /// Replay: the recording's catalog id.
     #[serde(default)]
     pub recording: Option<i64>,
@@ -127,6 +131,9 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             "scenario",
             "scenario and seed are for simulated sessions",
         ));
+    }
+    if spec.backend == BackendKind::Replay && spec.joystick.is_some() {
+        return Err(field("joystick", "a replay has no joystick"));
     }
     if spec.backend != BackendKind::Hardware && spec.address.is_some() {
         return Err(field("address", "only a hardware session has an address"));
@@ -219,7 +226,17 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .unwrap_or(1),
         },
     };
-    let handle = spawn_machine(&machine, ctx.control_rate_hz, choice)
+    let joystick = spec
+        .joystick
+        .as_deref()
+        .map(|a| {
+            a.to_socket_addrs()
+                .ok()
+                .and_then(|mut a| a.next())
+                .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
+        })
+        .transpose()?;
+    let handle = spawn_machine(&machine, ctx.control_rate_hz, choice, joystick)
         .map_err(|e| SpecError::Start(e.to_string()))?;
     for command in [
         SessionCommand::SetMode(control),
@@ -251,6 +268,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         scenario: scenario.as_ref().map(|s| s.file.name.clone()),
         trainee: spec.trainee.clone(),
         recording: recording.as_ref().map(|r| r.2),
+        joystick: spec.joystick.clone(),
         coordinates: machine
             .task_coordinates()
             .iter()
@@ -344,6 +362,7 @@ fn start_replay(
         scenario: None,
         trainee: spec.trainee.clone(),
         recording: Some(recording_id),
+        joystick: None,
         coordinates,
         started_ms: crate::catalog::now_ms(),
     };

@@ -566,6 +566,12 @@ fn on_binary(
                     "joystick input needs the session's operator lease (/session/lease_acquire)",
                 )];
             }
+            if let Some(gateway) = &session.info.joystick {
+                return vec![status(
+                    2,
+                    &format!("this session's joystick is the gateway at {gateway}"),
+                )];
+            }
             match joystick_command(payload).and_then(|c| send(session, c)) {
                 Ok(()) => Vec::new(),
                 Err(e) => vec![status(1, &format!("{JOYSTICK_INPUT_TOPIC}: {e}"))],

@@ -48,6 +48,26 @@ pub trait MachineBackend<const N: usize>: Send {
     }
 }
 
+/// The operator's handle as the loop reads it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HandleInput {
+    /// x, y, z (m), rx, ry, rz (rad).
+    pub pose: [f64; 6],
+    /// Their rates.
+    pub velocity: [f64; 6],
+    /// The deadman is held.
+    pub deadman: bool,
+}
+
+/// A physical joystick at the session (a gateway over UDP): read each tick, and told each
+/// tick what the operator should feel.
+pub trait JoystickDevice: Send {
+    /// The newest handle state received since the last call, if any.
+    fn poll(&mut self) -> Option<HandleInput>;
+    /// Sends `[stiffness, damping, offset]` per axis.
+    fn command(&mut self, laws: &[[f64; 3]; 6]);
+}
+
 /// Injected faults a simulated session holds at once (room reserved up front: the loop does
 /// not allocate).
 pub const MAX_INJECTED_FAULTS: usize = 32;

@@ -2,9 +2,10 @@
 //! static load model from its description) and its backend: the simulator or a machine over
 //! UDP.
 
-use super::backend::{MachineBackend, SimBackend};
+use super::backend::{JoystickDevice, MachineBackend, SimBackend};
 use super::live::{SessionHandle, spawn};
 use crate::hardware::backend::HardwareBackend;
+use crate::hardware::gateway::JoystickGateway;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
 use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, Parameterised};
 use control_core::kinematics::DhChain;
@@ -63,6 +64,16 @@ pub fn soil(machine: &Machine) -> Environment {
     world
 }
 
+/// Any local address of `peer`'s family, any port.
+fn unspecified(peer: SocketAddr) -> SocketAddr {
+    let ip = if peer.is_ipv4() {
+        Ipv4Addr::UNSPECIFIED.into()
+    } else {
+        Ipv6Addr::UNSPECIFIED.into()
+    };
+    SocketAddr::new(ip, 0)
+}
+
 fn backend<const N: usize>(
     machine: &Machine,
     chain: &DhChain<N>,
@@ -80,17 +91,10 @@ fn backend<const N: usize>(
                 })?;
             Box::new(SimBackend::new(sim))
         }
-        BackendChoice::Hardware { machine: address } => {
-            let local = SocketAddr::new(
-                if address.is_ipv4() {
-                    Ipv4Addr::UNSPECIFIED.into()
-                } else {
-                    Ipv6Addr::UNSPECIFIED.into()
-                },
-                0,
-            );
-            Box::new(HardwareBackend::<N>::connect(local, address)?)
-        }
+        BackendChoice::Hardware { machine: address } => Box::new(HardwareBackend::<N>::connect(
+            unspecified(address),
+            address,
+        )?),
     })
 }
 
@@ -111,12 +115,21 @@ fn start_pose<const N: usize>(
 }
 
 /// Starts a session of `machine` on `choice` with its controller at `rate_hz` (rate control,
-/// stiffness reflection). It starts disabled.
+/// stiffness reflection), the joystick a gateway at `joystick` when given (else the
+/// operator's published input). It starts disabled.
 pub fn spawn_machine(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
+    joystick: Option<SocketAddr>,
 ) -> Result<SessionHandle, StartError> {
+    let device: Option<Box<dyn JoystickDevice>> = match joystick {
+        Some(gateway) => Some(Box::new(JoystickGateway::connect(
+            unspecified(gateway),
+            gateway,
+        )?)),
+        None => None,
+    };
     let bad = |reason: &str| StartError::Machine {
         machine: machine.id.clone(),
         reason: reason.to_owned(),
@@ -137,7 +150,7 @@ pub fn spawn_machine(
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(spawn(controller, backend, rate_hz)?)
+            Ok(spawn(controller, backend, device, rate_hz)?)
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = start_pose(machine, &choice)?;
@@ -162,7 +175,7 @@ pub fn spawn_machine(
             )
             .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(spawn(controller, backend, rate_hz)?)
+            Ok(spawn(controller, backend, device, rate_hz)?)
         }
     }
 }

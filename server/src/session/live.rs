@@ -4,7 +4,7 @@
 //! (dropped, and counted, when nobody keeps up). It never waits on the network, a client or
 //! the disk.
 
-use super::backend::{MachineBackend, Measured, Valves};
+use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
 use super::safety::{Safety, SafetyRefusal, SafetyState};
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
@@ -239,10 +239,13 @@ fn raise_priority() -> bool {
     granted
 }
 
-/// Starts a session's loop at `rate_hz` on a new thread.
+/// Starts a session's loop at `rate_hz` on a new thread, driving `backend`; the operator's
+/// joystick is `device` when the session has one at the machine's side (a gateway), else
+/// the [`SessionCommand::Joystick`] commands.
 pub fn spawn<const N: usize, T, A>(
     mut controller: Controller<N, T, A>,
     mut backend: Box<dyn MachineBackend<N>>,
+    mut device: Option<Box<dyn JoystickDevice>>,
     rate_hz: f64,
 ) -> std::io::Result<SessionHandle>
 where
@@ -337,6 +340,13 @@ where
                         refused,
                     });
                 }
+                if let Some(input) = device.as_mut().and_then(|d| d.poll()) {
+                    joystick = MasterState {
+                        pose: input.pose,
+                        velocity: input.velocity,
+                    };
+                    safety.operator_input(now_ns, input.deadman);
+                }
                 let state = safety.state(now_ns);
                 let measured = backend.measure().ok();
                 let mut faulted = measured.is_none();
@@ -390,6 +400,9 @@ where
                         (joints, [f64::NAN; N], [f64::NAN; N], [[0.0; 3]; 6])
                     }
                 };
+                if let Some(d) = device.as_mut() {
+                    d.command(&laws);
+                }
                 let m = last.unwrap_or(Measured {
                     joints_rad: [f64::NAN; N],
                     pressures_pa: [[f64::NAN; 2]; N],

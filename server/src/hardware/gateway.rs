@@ -1,0 +1,83 @@
+//! The joystick gateway over UDP (`docs/hardware-protocol.md`, kinds 3 and 4): each tick the
+//! loop drains the gateway's joystick state frames without waiting (the newest wins; late and
+//! duplicated ones are dropped by sequence) and sends one joystick command frame with the
+//! laws the operator should feel. A silent gateway is the operator's silence: the session's
+//! command timeout (100 ms) halts the machine.
+
+use super::protocol::{Frame, Payload, Received, Receiver, encode};
+use crate::session::backend::{HandleInput, JoystickDevice};
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Instant;
+
+/// Buttons bit: the deadman is held.
+const DEADMAN: u8 = 1;
+
+/// A joystick gateway at a UDP address.
+pub struct JoystickGateway {
+    socket: UdpSocket,
+    gateway: SocketAddr,
+    receiver: Receiver,
+    started: Instant,
+    sequence: u32,
+    buffer: Vec<u8>,
+}
+
+impl JoystickGateway {
+    /// Binds `local` and talks to the gateway at `gateway`.
+    pub fn connect(local: SocketAddr, gateway: SocketAddr) -> std::io::Result<Self> {
+        let socket = UdpSocket::bind(local)?;
+        socket.set_nonblocking(true)?;
+        Ok(Self {
+            socket,
+            gateway,
+            receiver: Receiver::default(),
+            started: Instant::now(),
+            sequence: 0,
+            buffer: vec![0; 2048],
+        })
+    }
+
+    /// The local address (the gateway sends its state frames here).
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+}
+
+impl JoystickDevice for JoystickGateway {
+    fn poll(&mut self) -> Option<HandleInput> {
+        let mut newest = None;
+        while let Ok((size, from)) = self.socket.recv_from(&mut self.buffer) {
+            if from != self.gateway {
+                continue;
+            }
+            let now = self.started.elapsed().as_nanos() as u64;
+            if let Received::Frame { frame, .. } = self.receiver.accept(&self.buffer[..size], now)
+                && let Payload::JoystickState {
+                    pose,
+                    velocity,
+                    buttons,
+                } = frame.payload
+            {
+                newest = Some(HandleInput {
+                    pose,
+                    velocity,
+                    deadman: buttons & DEADMAN != 0,
+                });
+            }
+        }
+        newest
+    }
+
+    fn command(&mut self, laws: &[[f64; 3]; 6]) {
+        self.sequence = self.sequence.wrapping_add(1);
+        let frame = Frame {
+            sequence: self.sequence,
+            timestamp_ns: self.started.elapsed().as_nanos() as u64,
+            payload: Payload::JoystickCommand { axes: *laws },
+        };
+        // Non-finite laws cannot be framed; a lost frame is replaced by the next tick's.
+        if let Ok(bytes) = encode(&frame) {
+            let _ = self.socket.send_to(&bytes, self.gateway);
+        }
+    }
+}

@@ -1,0 +1,193 @@
+//! A joystick gateway over UDP on loopback (`docs/hardware-protocol.md`, kinds 3 and 4)
+//! drives a simulated session: its state frames move the machine once enabled, it is sent a
+//! joystick command frame every tick carrying the laws the loop computed, duplicated and
+//! corrupted datagrams change nothing, and when it falls silent the command timeout halts
+//! the machine.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use hydrotwin::hardware::protocol::{Frame, Payload, decode, encode};
+use hydrotwin::session::build::{BackendChoice, soil, spawn_machine};
+use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot};
+use hydrotwin::session::safety::SafetyState;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+struct Gateway {
+    socket: UdpSocket,
+    session: Option<SocketAddr>,
+    sequence: u32,
+    commands: Vec<[[f64; 3]; 6]>,
+}
+
+impl Gateway {
+    /// Takes every joystick command frame waiting (and learns where the session is).
+    fn drain(&mut self) {
+        let mut buffer = [0u8; 2048];
+        while let Ok((n, from)) = self.socket.recv_from(&mut buffer) {
+            self.session = Some(from);
+            if let Ok(Frame {
+                payload: Payload::JoystickCommand { axes },
+                ..
+            }) = decode(&buffer[..n])
+            {
+                self.commands.push(axes);
+            }
+        }
+    }
+
+    fn state(&mut self, z_m: f64, deadman: bool, repeat_sequence: bool) {
+        let Some(to) = self.session else { return };
+        if !repeat_sequence {
+            self.sequence += 1;
+        }
+        let mut pose = [0.0; 6];
+        pose[2] = z_m;
+        let bytes = encode(&Frame {
+            sequence: self.sequence,
+            timestamp_ns: 0,
+            payload: Payload::JoystickState {
+                pose,
+                velocity: [0.0; 6],
+                buttons: u8::from(deadman),
+            },
+        })
+        .unwrap();
+        self.socket.send_to(&bytes, to).unwrap();
+    }
+}
+
+/// Runs for `duration`, the gateway sending `z` every 10 ms while `sending`.
+fn run(
+    session: &mut SessionHandle,
+    gateway: &mut Gateway,
+    duration: Duration,
+    send: Option<(f64, bool)>,
+) -> Vec<Snapshot> {
+    let start = Instant::now();
+    let mut sent = start - Duration::from_secs(1);
+    let mut out = Vec::new();
+    while start.elapsed() < duration {
+        gateway.drain();
+        if let Some((z, repeat)) = send
+            && sent.elapsed() >= Duration::from_millis(10)
+        {
+            gateway.state(z, true, repeat);
+            sent = Instant::now();
+        }
+        while let Ok(s) = session.snapshots.try_recv() {
+            out.push(s);
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    out
+}
+
+#[test]
+fn a_gateway_drives_feels_and_its_silence_halts() {
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.set_nonblocking(true).unwrap();
+    let address = socket.local_addr().unwrap();
+    let mut gateway = Gateway {
+        socket,
+        session: None,
+        sequence: 0,
+        commands: Vec::new(),
+    };
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let mut session = spawn_machine(
+        &machine,
+        1000.0,
+        BackendChoice::Sim {
+            world: soil(&machine),
+            start_rad: None,
+            seed: 1,
+        },
+        Some(address),
+    )
+    .unwrap();
+
+    // Command frames arrive every tick, from the start.
+    let idle = run(&mut session, &mut gateway, Duration::from_millis(300), None);
+    assert!(
+        gateway.session.is_some(),
+        "the session sends joystick commands"
+    );
+    assert!(
+        gateway.commands.len() > 150,
+        "{} frames in 0.3 s",
+        gateway.commands.len()
+    );
+    let z0 = idle.last().unwrap().target[2];
+
+    // Enabled, the gateway's handle (4 mm up) raises the target, under the laws it is sent.
+    session.send(SessionCommand::Enable).unwrap();
+    gateway.commands.clear();
+    let driving = run(
+        &mut session,
+        &mut gateway,
+        Duration::from_millis(800),
+        Some((4e-3, false)),
+    );
+    let last = driving.last().unwrap();
+    assert_eq!(last.safety, SafetyState::Running);
+    assert!(
+        last.target[2] - z0 > 0.02,
+        "z target {z0} → {}",
+        last.target[2]
+    );
+    let felt = gateway.commands.last().unwrap();
+    assert!(
+        felt[2][0] > 0.0 && felt[2][0].is_finite(),
+        "z stiffness {felt:?}"
+    );
+    assert!(
+        driving
+            .iter()
+            .rev()
+            .take(50)
+            .any(|s| s.joystick_laws[2][0] == felt[2][0]),
+        "the laws sent are the loop's"
+    );
+
+    // Repeated sequence numbers (duplicates) are dropped: a frozen gateway counter is silence.
+    let frozen = run(
+        &mut session,
+        &mut gateway,
+        Duration::from_millis(400),
+        Some((4e-3, true)),
+    );
+    assert!(
+        frozen.iter().any(|s| s.safety == SafetyState::TimedOut),
+        "duplicates do not keep the session alive"
+    );
+
+    // Fresh frames again, then silence: halted within the 100 ms timeout and a tick or so.
+    run(
+        &mut session,
+        &mut gateway,
+        Duration::from_millis(300),
+        Some((4e-3, false)),
+    );
+    let cut = run(&mut session, &mut gateway, Duration::from_millis(400), None);
+    let halted = cut
+        .iter()
+        .position(|s| s.safety == SafetyState::TimedOut)
+        .expect("silence halts");
+    assert!(
+        cut[halted].time_s - cut[0].time_s <= 0.13,
+        "halted {} s after the last frame",
+        cut[halted].time_s - cut[0].time_s
+    );
+    // Garbage on the socket is not input either.
+    if let Some(to) = gateway.session {
+        gateway.socket.send_to(b"not a frame", to).unwrap();
+    }
+    let after = run(&mut session, &mut gateway, Duration::from_millis(100), None);
+    assert!(after.iter().all(|s| s.safety == SafetyState::TimedOut));
+    session.stop();
+}
