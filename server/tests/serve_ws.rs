@@ -3,7 +3,8 @@
 //! and advertiseServices on connect; a subscription streams binary message data whose JSON
 //! is the session's state; client publishing drives the joystick; services reach the safety
 //! functions (enable, e-stop) and answer; bad input gets a status, not a dropped connection;
-//! the subprotocol is required; `/api/sessions` lists the session. Roles: a wrong token or
+//! the subprotocol is required; unadvertise and unsubscribe take effect; `/api/sessions`
+//! lists the session. Roles: a wrong token or
 //! a foreign origin is refused; anonymous clients watch but may not e-stop or drive; a
 //! supervisor e-stops; only the operator holding the lease drives, and a second operator is
 //! refused the lease while it is held.
@@ -334,6 +335,61 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     let failure = service_response(&mut socket, 3).await;
     assert_eq!(failure["op"], "serviceCallFailure");
     assert!(failure["message"].as_str().unwrap().contains("warp"));
+
+    // Unadvertised, the joystick channel is refused; unsubscribed, a topic stops while the
+    // others go on.
+    socket
+        .send(Message::Text(
+            json!({"op": "unadvertise", "channelIds": [1]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    socket
+        .send(Message::Binary(input.clone().into()))
+        .await
+        .unwrap();
+    let refused = loop {
+        let v = next_text(&mut socket).await;
+        if v["op"] == "status" {
+            break v;
+        }
+    };
+    assert!(
+        refused["message"]
+            .as_str()
+            .unwrap()
+            .contains("was not advertised"),
+        "{refused}"
+    );
+    socket
+        .send(Message::Text(
+            json!({"op": "unsubscribe", "subscriptionIds": [12]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    // Frames already on their way may still carry it; after two more, none does.
+    for _ in 0..2 {
+        next_data(&mut socket, 11).await;
+    }
+    let mut others = 0;
+    while others < 20 {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        if let Message::Binary(b) = m
+            && b[0] == 1
+        {
+            let subscription = u32::from_le_bytes(b[1..5].try_into().unwrap());
+            assert_ne!(subscription, 12, "an unsubscribed topic kept coming");
+            others += usize::from(subscription == 11);
+        }
+    }
 
     // Without the subprotocol, with a wrong token or from a foreign page, the upgrade is
     // refused.

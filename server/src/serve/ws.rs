@@ -429,13 +429,12 @@ fn on_text(
         ClientText::Advertise { channels } => {
             for c in channels {
                 if !allows(client.principal.role, Action::Drive) {
-                    replies.push(status(
-                        2,
-                        &format!(
-                            "{:?} {} may not publish: only an operator drives",
-                            client.principal.role, client.principal.name
-                        ),
-                    ));
+                    let refusal = format!(
+                        "{:?} {} may not publish: only an operator drives",
+                        client.principal.role, client.principal.name
+                    );
+                    client.log(session, "advertise", &c.topic, &Err(refusal.clone()));
+                    replies.push(status(2, &refusal));
                 } else if c.topic != JOYSTICK_INPUT_TOPIC || c.encoding != "json" {
                     replies.push(status(
                         1,
