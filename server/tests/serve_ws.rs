@@ -450,3 +450,88 @@ async fn http_get(addr: std::net::SocketAddr, path: &str) -> String {
         .unwrap_or_default()
         .to_owned()
 }
+
+/// A client that stops reading is dropped (it lags, or its socket stays full past the send
+/// timeout); a client beside it receives every frame, on time.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let subscribe_all = Message::Text(
+        json!({"op": "subscribe", "subscriptions": (1..=7).map(|i| json!({"id": i, "channelId": i})).collect::<Vec<_>>()})
+            .to_string()
+            .into(),
+    );
+    // The stalled client: a small receive buffer, and it never reads.
+    let tcp = tokio::net::TcpSocket::new_v4().unwrap();
+    tcp.set_recv_buffer_size(2048).unwrap();
+    let stream = tcp.connect(addr).await.unwrap();
+    let mut request = format!("ws://{addr}/ws").into_client_request().unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut stalled, _) = tokio_tungstenite::client_async(request, stream)
+        .await
+        .unwrap();
+    stalled.send(subscribe_all.clone()).await.unwrap();
+
+    let mut healthy = connect(addr, None).await;
+    healthy.send(subscribe_all).await.unwrap();
+    let mut times = Vec::new();
+    let start = std::time::Instant::now();
+    while start.elapsed() < Duration::from_secs(5) {
+        times.push(next_data(&mut healthy, 7).await.0);
+    }
+    assert!(times.len() > 200, "{} frames in 5 s", times.len());
+    for w in times.windows(2) {
+        assert_eq!(
+            w[1] - w[0],
+            20_000_000,
+            "the healthy client missed no frame"
+        );
+    }
+
+    // The stalled one finds its stream ended, far behind.
+    let mut last_seen = 0u64;
+    let ended = timeout(Duration::from_secs(20), async {
+        loop {
+            match stalled.next().await {
+                Some(Ok(Message::Binary(b))) if b[0] == 1 => {
+                    last_seen = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                }
+                Some(Ok(Message::Close(frame))) => return frame.map(|f| u16::from(f.code)),
+                Some(Ok(_)) => {}
+                None | Some(Err(_)) => return None,
+            }
+        }
+    })
+    .await
+    .expect("the stalled client is dropped");
+    if let Some(code) = ended {
+        assert_eq!(code, 4001);
+    }
+    assert!(
+        *times.last().unwrap() > last_seen + 2_000_000_000,
+        "the stalled client got frames up to {last_seen} ns, the healthy one to {}",
+        times.last().unwrap()
+    );
+    let events = server
+        .state
+        .catalog
+        .events(&server.state.server_id, Some("s1"), 100)
+        .unwrap();
+    assert!(
+        events
+            .iter()
+            .any(|e| e.action == "disconnect" && e.outcome.starts_with("refused")),
+        "{events:?}"
+    );
+    healthy.close(None).await.ok();
+    server.shutdown().await;
+}

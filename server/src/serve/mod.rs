@@ -30,6 +30,8 @@ use std::sync::{Arc, RwLock};
 
 /// Largest WebSocket message and frame a client may send, bytes.
 pub const MAX_CLIENT_MESSAGE_BYTES: usize = 64 * 1024;
+/// Kernel send buffer of each connection, bytes (Linux doubles it for bookkeeping).
+pub const SEND_BUFFER_BYTES: usize = 64 * 1024;
 /// Largest REST request body, bytes.
 pub const MAX_REQUEST_BYTES: usize = 16 * 1024;
 
@@ -383,9 +385,12 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .with_state(Arc::clone(&state));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
-    // Frames are small and latency matters: no Nagle delay on any connection.
+    // Frames are small and latency matters: no Nagle delay on any connection. The kernel's
+    // send buffer is part of a client's queue: bounded, so that a client that stops reading
+    // is found out (ws::SEND_TIMEOUT) instead of buffered for minutes.
     let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
         let _ = tcp.set_nodelay(true);
+        let _ = socket2::SockRef::from(&*tcp).set_send_buffer_size(SEND_BUFFER_BYTES);
     });
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let task = tokio::spawn(async move {

@@ -24,6 +24,8 @@ static CONNECTIONS: AtomicU64 = AtomicU64::new(1);
 
 /// Close code for a client that could not keep up.
 pub const CLOSE_TOO_SLOW: u16 = 4001;
+/// Longest a frame may take to go out to one client before the client is dropped.
+pub const SEND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
 /// Close code when the session is deleted or its replay is over (1001, going away).
 pub const CLOSE_SESSION_ENDED: u16 = 1001;
 /// The topic clients publish the joystick on.
@@ -355,13 +357,20 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
             }
             frame = frames.recv() => match frame {
                 Ok(frame) => {
-                    if !send_frame(&mut socket, &frame, &subscribed).await {
+                    // A client that stops reading fills the socket; past the timeout it is
+                    // dropped (a close frame could not reach it either).
+                    let sent = tokio::time::timeout(SEND_TIMEOUT, send_frame(&mut socket, &frame, &subscribed)).await;
+                    if !matches!(sent, Ok(true)) {
+                        if sent.is_err() {
+                            client.log(session, "disconnect", "/ws", &Err(format!("stopped reading: a frame took over {} s to send", SEND_TIMEOUT.as_secs_f64())));
+                        }
                         return;
                     }
                 }
                 Err(RecvError::Lagged(missed)) => {
                     let reason = format!("too slow: {missed} frames behind");
-                    let _ = socket.send(Message::Close(Some(CloseFrame { code: CLOSE_TOO_SLOW, reason: Utf8Bytes::from(reason) }))).await;
+                    client.log(session, "disconnect", "/ws", &Err(reason.clone()));
+                    let _ = tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Close(Some(CloseFrame { code: CLOSE_TOO_SLOW, reason: Utf8Bytes::from(reason) })))).await;
                     return;
                 }
                 Err(RecvError::Closed) => {
