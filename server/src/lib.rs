@@ -11,6 +11,7 @@ pub mod input;
 pub mod machines;
 pub mod record;
 pub mod scenario;
+pub mod scene;
 pub mod serve;
 pub mod session;
 pub mod stream;

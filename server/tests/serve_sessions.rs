@@ -456,6 +456,30 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         404
     );
 
+    // The twin's model.
+    let model = http(
+        addr,
+        "GET",
+        "/api/machines/feller-buncher-cat325/model.glb",
+        "",
+        "",
+    )
+    .await;
+    assert_eq!(model.status, 200);
+    assert!(
+        model
+            .headers
+            .to_ascii_lowercase()
+            .contains("content-type: model/gltf-binary")
+    );
+    assert!(gltf::Gltf::from_slice(&model.body).is_ok());
+    assert_eq!(
+        http(addr, "GET", "/api/machines/bulldozer/model.glb", "", "")
+            .await
+            .status,
+        404
+    );
+
     // Shutdown closes every recording; the catalog file outlives the server.
     server.shutdown().await;
     let catalog = Catalog::open(&dir.join("hydrotwin.sqlite")).unwrap();

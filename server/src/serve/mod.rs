@@ -3,7 +3,8 @@
 //! REST (JSON; errors are `{"error": {"kind", "message"}}`): `GET/POST /api/sessions`,
 //! `GET/DELETE /api/sessions/{id}`, `GET /api/recordings`, `GET /api/recordings/{id}`,
 //! `GET /api/recordings/{id}/file`, `POST /api/recordings/{id}/replay`, `GET /api/events`,
-//! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`, `POST /api/sign-in`,
+//! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`,
+//! `GET /api/machines/{id}/model.glb`, `POST /api/sign-in`,
 //! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
 //! (the first by default).
 
@@ -378,6 +379,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .route("/api/events", get(list_events))
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
+        .route("/api/machines/{id}/model.glb", get(machine_model))
         .route("/api/sign-in", post(sign_in))
         .route("/api/sign-out", post(sign_out))
         .route("/ws", get(websocket))
@@ -803,6 +805,37 @@ async fn trainee_scores(
         Ok(scores) => axum::Json(json!({"trainee": name, "scores": scores})).into_response(),
         Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "catalog", e),
     }
+}
+
+/// The machine's twin as binary glTF (joint nodes named after the joints).
+async fn machine_model(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    if !crate::machines::BUILTIN.iter().any(|(n, _, _)| *n == id) {
+        return error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no machine {id:?}"),
+        );
+    }
+    let machine = match crate::machines::load(&id) {
+        Ok(m) => m,
+        Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, "machine", e),
+    };
+    let model = crate::scene::Model::build(&machine);
+    let bytes = crate::scene::gltf::glb(&model, &machine, &[]);
+    let mut response = bytes.into_response();
+    response.headers_mut().insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("model/gltf-binary"),
+    );
+    response
 }
 
 /// `POST /api/sign-in` body.
