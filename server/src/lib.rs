@@ -10,6 +10,7 @@ pub mod identify;
 pub mod input;
 pub mod machines;
 pub mod record;
+pub mod render;
 pub mod scenario;
 pub mod scene;
 pub mod serve;

@@ -480,6 +480,64 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         404
     );
 
+    // A snapshot of a live session (a PNG of the requested size), or 503 without a graphics
+    // adapter (never in CI: the snapshot tests need one there).
+    let snapshot = http(
+        addr,
+        "GET",
+        "/api/sessions/s1/snapshot.png?w=320&h=180&camera=side",
+        "",
+        "",
+    )
+    .await;
+    if snapshot.status == 503 && std::env::var_os("CI").is_none() {
+        eprintln!(
+            "no graphics adapter: {}",
+            String::from_utf8_lossy(&snapshot.body)
+        );
+    } else {
+        assert_eq!(
+            snapshot.status,
+            200,
+            "{}",
+            String::from_utf8_lossy(&snapshot.body)
+        );
+        assert!(
+            snapshot
+                .headers
+                .to_ascii_lowercase()
+                .contains("content-type: image/png")
+        );
+        let b = &snapshot.body;
+        assert_eq!(&b[1..4], b"PNG");
+        let (w, h) = (
+            u32::from_be_bytes(b[16..20].try_into().unwrap()),
+            u32::from_be_bytes(b[20..24].try_into().unwrap()),
+        );
+        assert_eq!((w, h), (320, 180));
+    }
+    for bad in ["?camera=fisheye", "?w=huge", "?w=4&h=4"] {
+        let refused = http(
+            addr,
+            "GET",
+            &format!("/api/sessions/s1/snapshot.png{bad}"),
+            "",
+            "",
+        )
+        .await;
+        assert!(
+            refused.status == 400 || refused.status == 503,
+            "{bad}: {}",
+            refused.status
+        );
+    }
+    assert_eq!(
+        http(addr, "GET", "/api/sessions/s9/snapshot.png", "", "")
+            .await
+            .status,
+        404
+    );
+
     // Shutdown closes every recording; the catalog file outlives the server.
     server.shutdown().await;
     let catalog = Catalog::open(&dir.join("hydrotwin.sqlite")).unwrap();

@@ -12,6 +12,7 @@ mod mcap;
 mod rig;
 mod serve;
 mod sim;
+mod snapshot;
 
 use crate::machines;
 use clap::{Args, Parser, Subcommand};
@@ -48,6 +49,8 @@ enum Command {
     /// The simulated machine behind the hardware protocol over UDP (for testing the hardware
     /// backend), with injectable loss, delay, duplication, corruption and freezing.
     Rig(rig::RigArgs),
+    /// A PNG of the twin at given joints or at a moment of a recording (offscreen wgpu).
+    Snapshot(snapshot::SnapshotArgs),
     /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
     Serve(serve::ServeArgs),
     /// Simulated scenarios: thesis experiments with their metrics.
@@ -157,6 +160,7 @@ where
         Command::Serve(args) => serve::run(args).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),
         Command::Rig(args) => rig::run_rig(args).map(json),
+        Command::Snapshot(args) => snapshot::run(args).map(json),
     };
     match result {
         Ok(printed) => {

@@ -120,8 +120,8 @@ pub struct LiveSession {
     pub modes: Mutex<Modes>,
     /// Its joystick gains (`None`: a replay).
     pub parameters: Option<super::parameters::Parameters>,
-    /// The latest streamed state: safety, faulted, time, loop timing (JSON).
-    status: Arc<Mutex<Value>>,
+    /// The latest published state and frame.
+    published: Arc<Mutex<Published>>,
     /// Dropped at close, so that every receiver sees the stream end.
     frames: Arc<Mutex<Option<broadcast::Sender<Arc<Frame>>>>>,
     stop: Arc<AtomicBool>,
@@ -195,6 +195,15 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
     }
 }
 
+/// What the bridge last published.
+#[derive(Default)]
+struct Published {
+    /// Safety, faulted, time, loop timing (live) or the replay's progress (JSON).
+    status: Value,
+    /// The latest frame.
+    frame: Option<Arc<Frame>>,
+}
+
 fn status_of(s: &Snapshot) -> Value {
     json!({
         "safety": s.safety,
@@ -219,7 +228,7 @@ fn bridge_live(
     recording: Option<(Recorder, u64)>,
     names: &[String],
     tx: &broadcast::Sender<Arc<Frame>>,
-    status: &Mutex<Value>,
+    published: &Mutex<Published>,
     stop: &AtomicBool,
 ) -> Finished {
     let every = stream_every.max(1);
@@ -243,8 +252,9 @@ fn bridge_live(
             }
         }
         if streamed {
-            if let Ok(mut latest) = status.lock() {
-                *latest = status_of(&s);
+            if let Ok(mut p) = published.lock() {
+                p.status = status_of(&s);
+                p.frame = Some(Arc::clone(&frame));
             }
             // No receivers is fine: nobody is watching.
             let _ = tx.send(frame);
@@ -265,12 +275,12 @@ fn bridge_replay(
     path: &std::path::Path,
     speed: f64,
     tx: &broadcast::Sender<Arc<Frame>>,
-    status: &Mutex<Value>,
+    published: &Mutex<Published>,
     stop: &AtomicBool,
 ) -> Finished {
     let set_status = |v: Value| {
-        if let Ok(mut latest) = status.lock() {
-            *latest = v;
+        if let Ok(mut p) = published.lock() {
+            p.status = v;
         }
     };
     let bytes = match std::fs::read(path) {
@@ -298,7 +308,7 @@ fn bridge_replay(
     let started = std::time::Instant::now();
     let mut first_ns: Option<u64> = None;
     let mut pending: Option<Frame> = None;
-    let mut published = 0u64;
+    let mut sent = 0u64;
     let mut publish = |frame: Frame| -> bool {
         let t0 = *first_ns.get_or_insert(frame.timestamp_ns);
         let due = Duration::from_secs_f64(
@@ -310,9 +320,13 @@ fn bridge_replay(
             }
             std::thread::sleep(wait.min(Duration::from_millis(50)));
         }
-        published += frame.messages.len() as u64;
-        set_status(json!({"replay": "playing", "time_s": frame.timestamp_ns as f64 * 1e-9}));
-        let _ = tx.send(Arc::new(frame));
+        sent += frame.messages.len() as u64;
+        let frame = Arc::new(frame);
+        if let Ok(mut p) = published.lock() {
+            p.status = json!({"replay": "playing", "time_s": frame.timestamp_ns as f64 * 1e-9});
+            p.frame = Some(Arc::clone(&frame));
+        }
+        let _ = tx.send(frame);
         true
     };
     for message in stream {
@@ -328,7 +342,7 @@ fn bridge_replay(
                     && !publish(f)
                 {
                     return Finished {
-                        messages: published,
+                        messages: sent,
                         dropped: 0,
                     };
                 }
@@ -342,9 +356,9 @@ fn bridge_replay(
     if let Some(f) = pending.take() {
         publish(f);
     }
-    set_status(json!({"replay": "ended", "messages": published}));
+    set_status(json!({"replay": "ended", "messages": sent}));
     Finished {
-        messages: published,
+        messages: sent,
         dropped: 0,
     }
 }
@@ -359,7 +373,7 @@ impl LiveSession {
     ) -> std::io::Result<Self> {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
-        let status = Arc::new(Mutex::new(Value::Null));
+        let published = Arc::new(Mutex::new(Published::default()));
         let commander = match &source {
             Source::Live { handle, .. } => Some(handle.commander()),
             Source::Replay { .. } => None,
@@ -367,7 +381,7 @@ impl LiveSession {
         let (tx, flag, latest, names) = (
             frames.clone(),
             Arc::clone(&stop),
-            Arc::clone(&status),
+            Arc::clone(&published),
             info.coordinates.clone(),
         );
         let frames = Arc::new(Mutex::new(Some(frames)));
@@ -397,7 +411,7 @@ impl LiveSession {
             lease: Mutex::new(None),
             modes: Mutex::new(modes),
             parameters,
-            status,
+            published,
             frames,
             stop,
             bridge: Mutex::new(Some(bridge)),
@@ -419,6 +433,11 @@ impl LiveSession {
             .map(broadcast::Sender::subscribe)
     }
 
+    /// The latest published frame, if any.
+    pub fn latest_frame(&self) -> Option<Arc<Frame>> {
+        self.published.lock().ok()?.frame.clone()
+    }
+
     /// The REST description: what it is, its modes, operator and latest state.
     pub fn describe(&self) -> Value {
         let mut v = serde_json::to_value(&self.info).unwrap_or(Value::Null);
@@ -433,7 +452,11 @@ impl LiveSession {
                 .ok()
                 .and_then(|l| l.as_ref().map(|l| l.name.clone()));
             o.insert("operator".into(), json!(operator));
-            let status = self.status.lock().map(|s| s.clone()).unwrap_or(Value::Null);
+            let status = self
+                .published
+                .lock()
+                .map(|p| p.status.clone())
+                .unwrap_or(Value::Null);
             o.insert("status".into(), status);
         }
         v

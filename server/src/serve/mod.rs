@@ -4,7 +4,8 @@
 //! `GET/DELETE /api/sessions/{id}`, `GET /api/recordings`, `GET /api/recordings/{id}`,
 //! `GET /api/recordings/{id}/file`, `POST /api/recordings/{id}/replay`, `GET /api/events`,
 //! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`,
-//! `GET /api/machines/{id}/model.glb`, `POST /api/sign-in`,
+//! `GET /api/machines/{id}/model.glb`, `GET /api/sessions/{id}/snapshot.png`,
+//! `POST /api/sign-in`,
 //! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
 //! (the first by default).
 
@@ -54,6 +55,8 @@ pub struct AppState {
     recordings: Option<std::path::PathBuf>,
     /// Numbers sessions (`s1`, `s2`, …).
     next_session: AtomicU64,
+    /// The offscreen renderer, made on the first snapshot (or why there is none).
+    renderer: std::sync::OnceLock<Result<crate::render::Renderer, String>>,
 }
 
 impl AppState {
@@ -356,6 +359,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         catalog,
         recordings,
         next_session: AtomicU64::new(1),
+        renderer: std::sync::OnceLock::new(),
         config: config.clone(),
     });
     for (i, spec) in config.sessions.iter().enumerate() {
@@ -380,6 +384,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/machines/{id}/model.glb", get(machine_model))
+        .route("/api/sessions/{id}/snapshot.png", get(session_snapshot))
         .route("/api/sign-in", post(sign_in))
         .route("/api/sign-out", post(sign_out))
         .route("/ws", get(websocket))
@@ -836,6 +841,120 @@ async fn machine_model(
         HeaderValue::from_static("model/gltf-binary"),
     );
     response
+}
+
+/// A PNG of a session's latest state: `?w=&h=` (default 640×360) and `?camera=` (`side`,
+/// `top`, `operator`, `iso`: default). 503 when there is no graphics adapter.
+async fn session_snapshot(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    let Some(session) = state.session(&id) else {
+        return error(
+            StatusCode::NOT_FOUND,
+            "not_found",
+            format!("no session {id:?}"),
+        );
+    };
+    let size = |key: &str, default: u32| -> Result<u32, Response> {
+        match query.get(key) {
+            None => Ok(default),
+            Some(v) => v.parse().map_err(|_| {
+                error(
+                    StatusCode::BAD_REQUEST,
+                    "invalid_input",
+                    format!("{key}={v:?}: expected pixels"),
+                )
+            }),
+        }
+    };
+    let (width, height) = match (size("w", 640), size("h", 360)) {
+        (Ok(w), Ok(h)) => (w, h),
+        (Err(r), _) | (_, Err(r)) => return r,
+    };
+    let camera_name = query.get("camera").map_or("iso", String::as_str);
+    let Some(camera) = crate::render::Camera::from_name(camera_name) else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "invalid_input",
+            format!("camera={camera_name:?}: expected side, top, operator or iso"),
+        );
+    };
+    let rendered = tokio::task::spawn_blocking(move || {
+        render_session(&state, &session, camera, width, height)
+    })
+    .await;
+    match rendered {
+        Ok(Ok(bytes)) => {
+            let mut response = bytes.into_response();
+            response
+                .headers_mut()
+                .insert(header::CONTENT_TYPE, HeaderValue::from_static("image/png"));
+            response
+        }
+        Ok(Err(r)) => r,
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e),
+    }
+}
+
+fn render_session(
+    state: &AppState,
+    session: &LiveSession,
+    camera: crate::render::Camera,
+    width: u32,
+    height: u32,
+) -> Result<Vec<u8>, Response> {
+    let renderer = state
+        .renderer
+        .get_or_init(|| crate::render::Renderer::new().map_err(|e| e.to_string()))
+        .as_ref()
+        .map_err(|e| error(StatusCode::SERVICE_UNAVAILABLE, "no_renderer", e))?;
+    let machine = crate::machines::load(&session.info.machine)
+        .map_err(|e| error(StatusCode::INTERNAL_SERVER_ERROR, "machine", e))?;
+    let frame = session.latest_frame();
+    use crate::record::Topic;
+    let message = |topic: Topic| -> Option<Value> {
+        let frame = frame.as_ref()?;
+        let (_, payload) = frame.messages.iter().find(|(t, _)| *t == topic)?;
+        serde_json::from_slice(payload).ok()
+    };
+    let streamed = crate::render::StreamedState::from_messages(
+        message(Topic::Joints).as_ref(),
+        message(Topic::ContactEstimate).as_ref(),
+        message(Topic::ControlCommand).as_ref(),
+        message(Topic::JoystickStiffness).as_ref(),
+    );
+    let model = crate::scene::Model::build(&machine);
+    let joints = if streamed.joints_rad.len() == machine.joints.len() {
+        streamed.joints_rad.clone()
+    } else {
+        model.home_rad.clone()
+    };
+    let world = match &session.info.scenario {
+        Some(name) => crate::scenario::load(name).ok().map(|s| s.world(&machine)),
+        None => Some(crate::session::build::soil(&machine)),
+    };
+    let view = crate::render::View {
+        model: &model,
+        base_height_m: machine.undercarriage.base_height_m,
+        joints_rad: &joints,
+        world: world.as_ref(),
+        camera,
+        overlays: streamed.overlays(&machine),
+    };
+    let pixels = renderer.render(&view, width, height).map_err(|e| match e {
+        crate::render::RenderError::Size { .. } => {
+            error(StatusCode::BAD_REQUEST, "invalid_input", e)
+        }
+        other => error(StatusCode::SERVICE_UNAVAILABLE, "no_renderer", other),
+    })?;
+    crate::render::png(&pixels, width, height)
+        .map_err(|e| error(StatusCode::INTERNAL_SERVER_ERROR, "render", e))
 }
 
 /// `POST /api/sign-in` body.
