@@ -628,6 +628,38 @@ fn build(view: &View<'_>, width: u32, height: u32) -> (Geometry, Geometry, Point
             1.0,
         ];
         screen.push(&fill, &Isometry3::identity(), color, [0.0, -1.0]);
+        // The joystick above it, its stick and knob in the same colour: what the hand feels.
+        let ellipse = |cx: f64, cy: f64, r: f64| -> Vec<[f64; 2]> {
+            (0..24)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * f64::from(i) / 24.0;
+                    [cx + r * a.cos() / aspect, cy + r * a.sin()]
+                })
+                .collect()
+        };
+        let (cx, cy) = (x0 + w / 2.0, y0 + h + 0.1);
+        let base = Mesh::extrusion(&ellipse(cx, cy, 0.06), 0.3, 0.3);
+        screen.push(
+            &base,
+            &Isometry3::identity(),
+            [0.15, 0.15, 0.15, 0.9],
+            [0.0, -1.0],
+        );
+        let (sx, sy) = (cx + 0.02 / aspect, cy + 0.16);
+        let half = 0.012 / aspect;
+        let stick = Mesh::extrusion(
+            &[
+                [cx - half, cy],
+                [cx + half, cy],
+                [sx + half, sy],
+                [sx - half, sy],
+            ],
+            0.2,
+            0.2,
+        );
+        screen.push(&stick, &Isometry3::identity(), color, [0.0, -1.0]);
+        let knob = Mesh::extrusion(&ellipse(sx, sy, 0.035), 0.1, 0.1);
+        screen.push(&knob, &Isometry3::identity(), color, [0.0, -1.0]);
     }
     let eye = eye_of(view, &posed, &world);
     (world, screen, eye)
