@@ -697,9 +697,9 @@ fn bounds(world: &Geometry) -> (Point3<f64>, f64) {
 fn eye_of(view: &View<'_>, posed: &crate::scene::Posed, world: &Geometry) -> Point3<f64> {
     let (c, r) = bounds(world);
     match view.camera {
-        Camera::Side => c + Vector3::new(0.0, 2.3 * r, 0.15 * r),
-        Camera::Top => c + Vector3::new(-0.001, 0.0, 2.6 * r),
-        Camera::Iso => c + Vector3::new(1.5 * r, 1.5 * r, 1.1 * r),
+        Camera::Side => c + Vector3::new(0.0, 2.6 * r, 0.15 * r),
+        Camera::Top => c + Vector3::new(-0.001, 0.0, 2.9 * r),
+        Camera::Iso => c + Vector3::new(1.7 * r, 1.7 * r, 1.25 * r),
         Camera::Operator => {
             let swing = view
                 .model

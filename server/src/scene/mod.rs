@@ -748,49 +748,52 @@ fn bucket(a: f64) -> Vec<(usize, Mesh)> {
 /// (`d₅ < 0`), the saw disc at its foot, grab arms in front.
 fn felling_head(link: &control_core::kinematics::DhLink) -> Vec<(usize, Mesh)> {
     let (a, d) = (link.a_m, link.d_m);
-    let bottom = d.min(-0.5);
-    let mut frame = Mesh::cuboid([-0.2, -0.45, bottom], [0.35, 0.45, 0.25]);
+    let bottom = d.min(-0.5) - 0.2;
+    // The frame: a tall box behind the stem, a horn plate in front.
+    let mut frame = Mesh::cuboid([-0.35, -0.65, bottom], [0.35, 0.65, 0.3]);
+    frame.append(&Mesh::cuboid([0.35, -0.2, bottom + 0.3], [0.5, 0.2, 0.1]));
+    frame.append(&Mesh::cuboid(
+        [0.1, -0.7, bottom + 0.05],
+        [0.8, 0.7, bottom + 0.3],
+    ));
     // Grab arms: two pairs of curved bars reaching forward round the stem.
     let mut arms = Mesh::default();
-    for z in [bottom * 0.35, bottom * 0.7] {
+    for z in [bottom * 0.3, bottom * 0.65] {
         for side in [-1.0, 1.0] {
-            let root = p(0.3, side * 0.35, z);
-            let mid = p(0.75, side * 0.65, z);
-            let tip = p(1.05, side * 0.25, z);
+            let root = p(0.35, side * 0.55, z);
+            let mid = p(0.95, side * 0.85, z);
+            let tip = p(1.35, side * 0.3, z);
             arms.append(&Mesh::beam(
                 root,
                 mid,
                 Vector3::z(),
-                (0.14, 0.1),
-                (0.12, 0.1),
+                (0.18, 0.14),
+                (0.14, 0.12),
             ));
             arms.append(&Mesh::beam(
                 mid,
                 tip,
                 Vector3::z(),
-                (0.1, 0.08),
-                (0.1, 0.08),
+                (0.14, 0.1),
+                (0.12, 0.1),
             ));
         }
     }
-    frame.append(&Mesh::cuboid(
-        [0.1, -0.5, bottom + 0.1],
-        [0.6, 0.5, bottom + 0.3],
-    ));
     // The saw: a housing and the disc under it, and the rotator at the top.
+    let (sx, radius) = (a.max(0.3), 0.85);
     let housing = Mesh::cylinder(
-        p(a * 0.8, 0.0, bottom - 0.05),
-        p(a * 0.8, 0.0, bottom + 0.1),
-        0.8,
+        p(sx, 0.0, bottom - 0.02),
+        p(sx, 0.0, bottom + 0.12),
+        radius,
         40,
     );
     let disc = Mesh::cylinder(
-        p(a * 0.8, 0.0, bottom - 0.12),
-        p(a * 0.8, 0.0, bottom - 0.05),
-        0.78,
+        p(sx, 0.0, bottom - 0.1),
+        p(sx, 0.0, bottom - 0.02),
+        radius - 0.03,
         48,
     );
-    let rotator = Mesh::cylinder(p(0.0, 0.0, 0.25), p(0.0, 0.0, 0.55), 0.25, 24);
+    let rotator = Mesh::cylinder(p(0.0, 0.0, 0.3), p(0.0, 0.0, 0.6), 0.3, 24);
     vec![
         (material::PAINT, frame),
         (material::PAINT, housing),
