@@ -73,7 +73,13 @@ fn bearer(token: &str) -> String {
 }
 
 async fn connect(addr: SocketAddr, session: &str) -> Socket {
-    let mut request = format!("ws://{addr}/ws?session={session}")
+    connect_as(addr, session, None).await
+}
+
+/// Connects to `session` with a token (or none) and reads the three hello messages.
+async fn connect_as(addr: SocketAddr, session: &str, token: Option<&str>) -> Socket {
+    let token = token.map(|t| format!("&token={t}")).unwrap_or_default();
+    let mut request = format!("ws://{addr}/ws?session={session}{token}")
         .into_client_request()
         .unwrap();
     request.headers_mut().insert(
@@ -334,15 +340,18 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         .topic(hydrotwin::record::Topic::Joints)
         .map(|m| (m.log_time_ns, m.message.clone()))
         .collect();
+    // Everything to the end; the replay then holds there (the stream stays open).
     let mut received = Vec::new();
     loop {
-        match timeout(Duration::from_secs(5), viewer.next())
-            .await
-            .unwrap()
-        {
-            Some(Ok(Message::Close(_))) | None => break,
-            Some(Ok(m)) => received.extend(data(&m)),
-            Some(Err(e)) => panic!("{e}"),
+        match timeout(Duration::from_millis(400), viewer.next()).await {
+            Ok(Some(Ok(m))) => received.extend(data(&m)),
+            Ok(other) => panic!("the replay stream ended: {other:?}"),
+            Err(_) => {
+                let s = http(addr, "GET", &format!("/api/sessions/{replay_id}"), "", "").await;
+                if s.json()["status"]["replay"] == "ended" {
+                    break;
+                }
+            }
         }
     }
     assert!(
@@ -360,10 +369,98 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         recorded_joints[start..],
         "the replay is the recording from where the viewer joined, to its end"
     );
-    let driven = http(addr, "GET", &format!("/api/sessions/{replay_id}"), "", "")
+
+    // The trainer scrubs: seek shows the frame there (held), play goes on from it, pause
+    // holds; a watcher may not steer it, and a bad request is refused.
+    let mut trainer_ws = connect_as(addr, &replay_id, Some("trainer-1")).await;
+    let replay_service = 10u32;
+    let call = |id: u32, body: Value| {
+        let mut m = vec![2u8];
+        m.extend_from_slice(&replay_service.to_le_bytes());
+        m.extend_from_slice(&id.to_le_bytes());
+        m.extend_from_slice(&4u32.to_le_bytes());
+        m.extend_from_slice(b"json");
+        m.extend_from_slice(body.to_string().as_bytes());
+        Message::Binary(m.into())
+    };
+    let t0 = recorded_joints[0].0;
+    trainer_ws
+        .send(call(1, json!({"action": "seek", "t_s": 0.5})))
+        .await
+        .unwrap();
+    let (t, v) = loop {
+        if let Some(d) = data(&next_message(&mut viewer).await) {
+            break d;
+        }
+    };
+    let expected = recorded_joints
+        .iter()
+        .find(|r| r.0 >= t0 + 500_000_000)
+        .unwrap();
+    assert_eq!(
+        (t, &v),
+        (expected.0, &expected.1),
+        "seek shows the frame at 0.5 s"
+    );
+    assert!(
+        timeout(Duration::from_millis(300), viewer.next())
+            .await
+            .is_err(),
+        "held after the seek"
+    );
+    trainer_ws
+        .send(call(2, json!({"action": "play"})))
+        .await
+        .unwrap();
+    let mut resumed = Vec::new();
+    while resumed.len() < 20 {
+        resumed.extend(data(&next_message(&mut viewer).await));
+    }
+    let at = recorded_joints
+        .iter()
+        .position(|r| r.0 == resumed[0].0)
+        .unwrap();
+    assert_eq!(
+        resumed[..],
+        recorded_joints[at..at + 20],
+        "play goes on from the seek"
+    );
+    assert!(resumed[0].0 > t);
+    trainer_ws
+        .send(call(3, json!({"action": "pause"})))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while timeout(Duration::from_millis(300), viewer.next())
+        .await
+        .is_ok()
+    {}
+    let paused = http(addr, "GET", &format!("/api/sessions/{replay_id}"), "", "")
         .await
         .json();
-    assert_eq!(driven["status"]["replay"], "ended");
+    assert_eq!(paused["status"]["replay"], "paused", "{paused}");
+    let mut failures = 0;
+    trainer_ws
+        .send(call(4, json!({"action": "rewind"})))
+        .await
+        .unwrap();
+    let mut watcher = connect(addr, &replay_id).await;
+    watcher
+        .send(call(5, json!({"action": "play"})))
+        .await
+        .unwrap();
+    for socket in [&mut trainer_ws, &mut watcher] {
+        loop {
+            if let Message::Text(t) = next_message(socket).await {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "serviceCallFailure" {
+                    failures += 1;
+                    break;
+                }
+            }
+        }
+    }
+    assert_eq!(failures, 2, "a bad action and a watcher's call are refused");
 
     // The event log: who did what, with the outcome; not for anonymous clients.
     let events = http(addr, "GET", "/api/events?session=s2", &bearer("sup-1"), "")

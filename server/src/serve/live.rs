@@ -120,6 +120,8 @@ pub struct LiveSession {
     pub modes: Mutex<Modes>,
     /// Its joystick gains (`None`: a replay).
     pub parameters: Option<super::parameters::Parameters>,
+    /// A replay's controls (`None`: a live session).
+    replay: Option<std::sync::mpsc::Sender<ReplayControl>>,
     /// The latest published state and frame.
     published: Arc<Mutex<Published>>,
     /// Dropped at close, so that every receiver sees the stream end.
@@ -270,10 +272,87 @@ fn bridge_live(
     }
 }
 
-/// Publishes a recording's messages, grouped by log time, at `speed` × their recorded pace.
+/// What a trainer does to a replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ReplayControl {
+    /// Go on from where it is (from the start once it has ended).
+    Play,
+    /// Hold where it is.
+    Pause,
+    /// Jump to this many seconds after the recording's first message (and show that frame,
+    /// paused or not).
+    Seek {
+        /// Seconds from the start.
+        t_s: f64,
+    },
+    /// Play at this multiple of the recorded pace.
+    Speed(f64),
+}
+
+/// A replay's clock: recording time (ns from its first message) advancing at `speed` while
+/// playing.
+struct Playback {
+    anchor_ns: u64,
+    anchor_wall: std::time::Instant,
+    speed: f64,
+    playing: bool,
+}
+
+impl Playback {
+    fn now_ns(&self) -> u64 {
+        if self.playing {
+            self.anchor_ns + (self.anchor_wall.elapsed().as_secs_f64() * self.speed * 1e9) as u64
+        } else {
+            self.anchor_ns
+        }
+    }
+
+    fn set(&mut self, at_ns: u64) {
+        self.anchor_ns = at_ns;
+        self.anchor_wall = std::time::Instant::now();
+    }
+}
+
+/// An MCAP file's messages grouped by log time into frames (topics the stream does not know
+/// are left out).
+struct FramesOf<'a> {
+    stream: mcap::MessageStream<'a>,
+    pending: Option<Frame>,
+}
+
+impl Iterator for FramesOf<'_> {
+    type Item = Frame;
+
+    fn next(&mut self) -> Option<Frame> {
+        for message in self.stream.by_ref() {
+            let Ok(m) = message else { break };
+            let Some(topic) = Topic::from_name(&m.channel.topic) else {
+                continue;
+            };
+            let payload = m.data.into_owned();
+            match &mut self.pending {
+                Some(f) if f.timestamp_ns == m.log_time => f.messages.push((topic, payload)),
+                _ => {
+                    let next = Frame {
+                        timestamp_ns: m.log_time,
+                        messages: vec![(topic, payload)],
+                    };
+                    if let Some(done) = self.pending.replace(next) {
+                        return Some(done);
+                    }
+                }
+            }
+        }
+        self.pending.take()
+    }
+}
+
+/// Publishes a recording's frames at `speed` × their recorded pace, following the trainer's
+/// controls; at the end it holds there (a seek or play starts it again) until stopped.
 fn bridge_replay(
     path: &std::path::Path,
     speed: f64,
+    controls: &std::sync::mpsc::Receiver<ReplayControl>,
     tx: &broadcast::Sender<Arc<Frame>>,
     published: &Mutex<Published>,
     stop: &AtomicBool,
@@ -283,83 +362,143 @@ fn bridge_replay(
             p.status = v;
         }
     };
+    let failed = |e: String| {
+        set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
+        Finished::default()
+    };
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
-        Err(e) => {
-            set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
-            return Finished::default();
-        }
+        Err(e) => return failed(e.to_string()),
     };
-    let stream = match mcap::MessageStream::new_with_options(
-        &bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    ) {
-        Ok(s) => s,
-        Err(e) => {
-            set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
-            return Finished::default();
-        }
+    let open = || {
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map(|stream| FramesOf {
+                stream,
+                pending: None,
+            })
     };
-    let speed = if speed.is_finite() && speed > 0.0 {
-        speed
-    } else {
-        1.0
+    let first_ns = match open() {
+        Ok(mut frames) => frames.next().map_or(0, |f| f.timestamp_ns),
+        Err(e) => return failed(e.to_string()),
     };
-    let started = std::time::Instant::now();
-    let mut first_ns: Option<u64> = None;
-    let mut pending: Option<Frame> = None;
+    let duration_s = mcap::Summary::read(&bytes)
+        .ok()
+        .flatten()
+        .and_then(|s| s.stats)
+        .map(|st| st.message_end_time.saturating_sub(first_ns) as f64 * 1e-9);
+    let mut clock = Playback {
+        anchor_ns: 0,
+        anchor_wall: std::time::Instant::now(),
+        speed: if speed.is_finite() && speed > 0.0 {
+            speed
+        } else {
+            1.0
+        },
+        playing: true,
+    };
+    let status = |state: &str, clock: &Playback| {
+        json!({"replay": state, "time_s": clock.now_ns() as f64 * 1e-9,
+               "speed": clock.speed, "duration_s": duration_s})
+    };
     let mut sent = 0u64;
-    let mut publish = |frame: Frame| -> bool {
-        let t0 = *first_ns.get_or_insert(frame.timestamp_ns);
-        let due = Duration::from_secs_f64(
-            (frame.timestamp_ns - t0.min(frame.timestamp_ns)) as f64 * 1e-9 / speed,
-        );
-        while let Some(wait) = due.checked_sub(started.elapsed()) {
-            if stop.load(Ordering::Relaxed) {
-                return false;
-            }
-            std::thread::sleep(wait.min(Duration::from_millis(50)));
-        }
-        sent += frame.messages.len() as u64;
-        let frame = Arc::new(frame);
-        if let Ok(mut p) = published.lock() {
-            p.status = json!({"replay": "playing", "time_s": frame.timestamp_ns as f64 * 1e-9});
-            p.frame = Some(Arc::clone(&frame));
-        }
-        let _ = tx.send(frame);
-        true
-    };
-    for message in stream {
-        let Ok(m) = message else { break };
-        let Some(topic) = Topic::from_name(&m.channel.topic) else {
-            continue;
+    // Where to start (ns from the first message), and whether to show that frame at once.
+    let mut from_ns = 0u64;
+    let mut show_next = false;
+    'play: loop {
+        let Ok(frames) = open() else {
+            return failed("cannot be read again".into());
         };
-        let payload = m.data.into_owned();
-        match &mut pending {
-            Some(f) if f.timestamp_ns == m.log_time => f.messages.push((topic, payload)),
-            _ => {
-                if let Some(f) = pending.take()
-                    && !publish(f)
-                {
+        for frame in frames {
+            let at = frame.timestamp_ns.saturating_sub(first_ns);
+            if at < from_ns {
+                continue;
+            }
+            // Wait until it is due, taking the controls meanwhile.
+            loop {
+                if stop.load(Ordering::Relaxed) {
                     return Finished {
                         messages: sent,
                         dropped: 0,
                     };
                 }
-                pending = Some(Frame {
-                    timestamp_ns: m.log_time,
-                    messages: vec![(topic, payload)],
-                });
+                while let Ok(c) = controls.try_recv() {
+                    match c {
+                        ReplayControl::Play => {
+                            let now = clock.now_ns();
+                            clock.playing = true;
+                            clock.set(now);
+                        }
+                        ReplayControl::Pause => {
+                            let now = clock.now_ns();
+                            clock.playing = false;
+                            clock.set(now);
+                        }
+                        ReplayControl::Speed(v) => {
+                            let now = clock.now_ns();
+                            clock.speed = v;
+                            clock.set(now);
+                        }
+                        ReplayControl::Seek { t_s } => {
+                            from_ns = (t_s.max(0.0) * 1e9) as u64;
+                            clock.set(from_ns);
+                            show_next = true;
+                            continue 'play;
+                        }
+                    }
+                }
+                if show_next || (clock.playing && clock.now_ns() >= at) {
+                    break;
+                }
+                if !clock.playing {
+                    set_status(status("paused", &clock));
+                }
+                let wait_ns = at.saturating_sub(clock.now_ns()) as f64 / clock.speed;
+                std::thread::sleep(Duration::from_secs_f64((wait_ns * 1e-9).clamp(0.0, 0.02)));
+            }
+            show_next = false;
+            sent += frame.messages.len() as u64;
+            let frame = Arc::new(frame);
+            if let Ok(mut p) = published.lock() {
+                p.status = status(if clock.playing { "playing" } else { "paused" }, &clock);
+                p.frame = Some(Arc::clone(&frame));
+            }
+            let _ = tx.send(frame);
+        }
+        // The end: hold until a seek or play (from the start), or stop.
+        let end_ns = clock.now_ns();
+        clock.playing = false;
+        clock.set(end_ns);
+        set_status(status("ended", &clock));
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Finished {
+                    messages: sent,
+                    dropped: 0,
+                };
+            }
+            match controls.recv_timeout(Duration::from_millis(50)) {
+                Ok(ReplayControl::Seek { t_s }) => {
+                    from_ns = (t_s.max(0.0) * 1e9) as u64;
+                    clock.set(from_ns);
+                    show_next = true;
+                    continue 'play;
+                }
+                Ok(ReplayControl::Play) => {
+                    from_ns = 0;
+                    clock.playing = true;
+                    clock.set(0);
+                    continue 'play;
+                }
+                Ok(ReplayControl::Speed(v)) => clock.speed = v,
+                Ok(ReplayControl::Pause) | Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Finished {
+                        messages: sent,
+                        dropped: 0,
+                    };
+                }
             }
         }
-    }
-    if let Some(f) = pending.take() {
-        publish(f);
-    }
-    set_status(json!({"replay": "ended", "messages": sent}));
-    Finished {
-        messages: sent,
-        dropped: 0,
     }
 }
 
@@ -378,6 +517,13 @@ impl LiveSession {
             Source::Live { handle, .. } => Some(handle.commander()),
             Source::Replay { .. } => None,
         };
+        let (replay, controls) = match &source {
+            Source::Replay { .. } => {
+                let (tx, rx) = std::sync::mpsc::channel();
+                (Some(tx), Some(rx))
+            }
+            Source::Live { .. } => (None, None),
+        };
         let (tx, flag, latest, names) = (
             frames.clone(),
             Arc::clone(&stop),
@@ -395,9 +541,12 @@ impl LiveSession {
                         stream_every,
                         recording,
                     } => bridge_live(handle, stream_every, recording, &names, &tx, &latest, &flag),
-                    Source::Replay { path, speed } => {
-                        bridge_replay(&path, speed, &tx, &latest, &flag)
-                    }
+                    Source::Replay { path, speed } => match &controls {
+                        Some(controls) => {
+                            bridge_replay(&path, speed, controls, &tx, &latest, &flag)
+                        }
+                        None => Finished::default(),
+                    },
                 };
                 // The source is over: the stream ends for every receiver.
                 if let Ok(mut f) = ends.lock() {
@@ -411,6 +560,7 @@ impl LiveSession {
             lease: Mutex::new(None),
             modes: Mutex::new(modes),
             parameters,
+            replay,
             published,
             frames,
             stop,
@@ -431,6 +581,16 @@ impl LiveSession {
             .ok()?
             .as_ref()
             .map(broadcast::Sender::subscribe)
+    }
+
+    /// Steers a replay (play, pause, seek, speed); `Err` for a live session.
+    pub fn control_replay(&self, control: ReplayControl) -> Result<(), String> {
+        match &self.replay {
+            Some(tx) => tx
+                .send(control)
+                .map_err(|_| "the replay has stopped".to_owned()),
+            None => Err("this is a live session, not a replay".into()),
+        }
     }
 
     /// The latest published frame, if any.

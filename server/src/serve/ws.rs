@@ -56,7 +56,7 @@ fn channels() -> Vec<Channel> {
 }
 
 /// The services, by id.
-const SERVICES: [(&str, &str); 9] = [
+const SERVICES: [(&str, &str); 10] = [
     ("/session/estop", "hydrotwin/Trigger"),
     ("/session/reset", "hydrotwin/Trigger"),
     ("/session/enable", "hydrotwin/Trigger"),
@@ -66,6 +66,7 @@ const SERVICES: [(&str, &str); 9] = [
     ("/session/lease_acquire", "hydrotwin/Trigger"),
     ("/session/lease_release", "hydrotwin/Trigger"),
     ("/session/inject_fault", "hydrotwin/InjectFault"),
+    ("/session/replay", "hydrotwin/ReplayControl"),
 ];
 
 /// What a service call asks for.
@@ -76,6 +77,8 @@ enum Request {
     Acquire,
     /// Give it back.
     Release,
+    /// Steer a replay.
+    Replay(super::live::ReplayControl),
 }
 
 fn services() -> Vec<Service> {
@@ -101,6 +104,12 @@ fn services() -> Vec<Service> {
                         "amplitude": {"type": "number", "description": "spike size, rad or Pa"},
                         "duration_s": {"type": "number", "exclusiveMinimum": 0, "maximum": 600}},
                     "required": ["channel", "kind", "duration_s"]})
+                .to_string(),
+                9 => json!({"type": "object", "properties": {
+                        "action": {"enum": ["play", "pause", "seek", "speed"]},
+                        "t_s": {"type": "number", "minimum": 0},
+                        "speed": {"type": "number", "minimum": 0.01, "maximum": 100}},
+                    "required": ["action"]})
                 .to_string(),
                 _ => empty.clone(),
             },
@@ -162,6 +171,29 @@ fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Reques
                 },
                 Action::Manage,
             )
+        }
+        10 => {
+            use super::live::ReplayControl;
+            let number = |name: &str| body.get(name).and_then(Value::as_f64);
+            Request::Replay(match field("action").as_str() {
+                "play" => ReplayControl::Play,
+                "pause" => ReplayControl::Pause,
+                "seek" => ReplayControl::Seek {
+                    t_s: number("t_s")
+                        .filter(|t| t.is_finite() && *t >= 0.0)
+                        .ok_or("t_s: expected seconds from the start, at least 0")?,
+                },
+                "speed" => ReplayControl::Speed(
+                    number("speed")
+                        .filter(|v| v.is_finite() && (0.01..=100.0).contains(v))
+                        .ok_or("speed: expected 0.01 to 100")?,
+                ),
+                other => {
+                    return Err(format!(
+                        "action {other:?}: expected play, pause, seek or speed"
+                    ));
+                }
+            })
         }
         other => return Err(format!("no service {other}")),
     })
@@ -645,6 +677,7 @@ fn authorise_and_act(
     let action = match &request {
         Request::Command(_, action) => *action,
         Request::Acquire | Request::Release => Action::Lease,
+        Request::Replay(_) => Action::Manage,
     };
     if !allows(client.principal.role, action) {
         return Err(format!("{who} may not do that"));
@@ -706,6 +739,10 @@ fn authorise_and_act(
                 *lease = None;
             }
             Ok("lease released".into())
+        }
+        Request::Replay(control) => {
+            session.control_replay(control)?;
+            Ok("the replay follows".into())
         }
     }
 }
