@@ -23,10 +23,9 @@ use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::time::timeout;
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+mod common;
+use common::Socket;
 
 /// An HTTP/1.1 answer.
 struct Answer {
@@ -79,14 +78,7 @@ async fn connect(addr: SocketAddr, session: &str) -> Socket {
 /// Connects to `session` with a token (or none) and reads the three hello messages.
 async fn connect_as(addr: SocketAddr, session: &str, token: Option<&str>) -> Socket {
     let token = token.map(|t| format!("&token={t}")).unwrap_or_default();
-    let mut request = format!("ws://{addr}/ws?session={session}{token}")
-        .into_client_request()
-        .unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    let mut socket = common::open(addr, &format!("?session={session}{token}")).await;
     for _ in 0..3 {
         next_message(&mut socket).await;
     }
@@ -229,22 +221,12 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         }
     };
     assert_eq!(joints["measured_rad"].as_array().unwrap().len(), 5);
-    let mut supervisor = {
-        let mut request = format!("ws://{addr}/ws?session=s2&token=sup-1")
-            .into_client_request()
-            .unwrap();
-        request.headers_mut().insert(
-            "Sec-WebSocket-Protocol",
-            "foxglove.websocket.v1".parse().unwrap(),
-        );
-        tokio_tungstenite::connect_async(request).await.unwrap().0
-    };
-    let mut call = vec![2u8];
-    call.extend_from_slice(&1u32.to_le_bytes()); // /session/estop
-    call.extend_from_slice(&7u32.to_le_bytes());
-    call.extend_from_slice(&4u32.to_le_bytes());
-    call.extend_from_slice(b"json{}");
-    supervisor.send(Message::Binary(call.into())).await.unwrap();
+    let mut supervisor = connect_as(addr, "s2", Some("sup-1")).await;
+    // Service 1: /session/estop.
+    supervisor
+        .send(common::service_call(1, 7, &json!({})))
+        .await
+        .unwrap();
     loop {
         if let Message::Binary(b) = next_message(&mut supervisor).await
             && b[0] == 3
@@ -374,15 +356,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     // holds; a watcher may not steer it, and a bad request is refused.
     let mut trainer_ws = connect_as(addr, &replay_id, Some("trainer-1")).await;
     let replay_service = 10u32;
-    let call = |id: u32, body: Value| {
-        let mut m = vec![2u8];
-        m.extend_from_slice(&replay_service.to_le_bytes());
-        m.extend_from_slice(&id.to_le_bytes());
-        m.extend_from_slice(&4u32.to_le_bytes());
-        m.extend_from_slice(b"json");
-        m.extend_from_slice(body.to_string().as_bytes());
-        Message::Binary(m.into())
-    };
+    let call = |id: u32, body: Value| common::service_call(replay_service, id, &body);
     let t0 = recorded_joints[0].0;
     trainer_ws
         .send(call(1, json!({"action": "seek", "t_s": 0.5})))

@@ -19,20 +19,12 @@ use std::net::SocketAddr;
 use std::time::Duration;
 use tokio::time::timeout;
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+mod common;
+use common::{Socket, service_call};
 
 async fn connect(addr: SocketAddr, token: &str) -> Socket {
-    let mut request = format!("ws://{addr}/ws?token={token}")
-        .into_client_request()
-        .unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (mut socket, _) = tokio_tungstenite::connect_async(request).await.unwrap();
+    let mut socket = common::open(addr, &format!("?token={token}")).await;
     let info = next_op(&mut socket, "serverInfo").await;
     let capabilities = info["capabilities"].as_array().unwrap();
     assert!(capabilities.contains(&json!("parameters")));
@@ -234,16 +226,6 @@ async fn gains_are_parameters_checked_by_the_certificate() {
             .any(|e| e.action == "setParameters" && e.outcome.starts_with("ok"))
     );
     server.shutdown().await;
-}
-
-fn service_call(service: u32, call: u32, body: &Value) -> Message {
-    let mut m = vec![2u8];
-    m.extend_from_slice(&service.to_le_bytes());
-    m.extend_from_slice(&call.to_le_bytes());
-    m.extend_from_slice(&4u32.to_le_bytes());
-    m.extend_from_slice(b"json");
-    m.extend_from_slice(body.to_string().as_bytes());
-    Message::Binary(m.into())
 }
 
 /// The reply to call `call`: a response's JSON, or a failure's text message.

@@ -24,24 +24,12 @@ use tokio::time::timeout;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-type Socket =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+mod common;
+use common::{Socket, service_call};
 
 async fn connect(addr: std::net::SocketAddr, token: Option<&str>) -> Socket {
     let query = token.map(|t| format!("?token={t}")).unwrap_or_default();
-    let mut request = format!("ws://{addr}/ws{query}")
-        .into_client_request()
-        .unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (socket, response) = tokio_tungstenite::connect_async(request).await.unwrap();
-    assert_eq!(
-        response.headers()["sec-websocket-protocol"],
-        "foxglove.websocket.v1"
-    );
-    socket
+    common::open(addr, &query).await
 }
 
 async fn next_text(socket: &mut Socket) -> Value {
@@ -73,16 +61,6 @@ async fn next_data(socket: &mut Socket, subscription: u32) -> (u64, Value) {
             return (t, serde_json::from_slice(&b[13..]).unwrap());
         }
     }
-}
-
-fn service_call(service: u32, call: u32, body: &Value) -> Message {
-    let mut m = vec![2u8];
-    m.extend_from_slice(&service.to_le_bytes());
-    m.extend_from_slice(&call.to_le_bytes());
-    m.extend_from_slice(&4u32.to_le_bytes());
-    m.extend_from_slice(b"json");
-    m.extend_from_slice(body.to_string().as_bytes());
-    Message::Binary(m.into())
 }
 
 async fn service_response(socket: &mut Socket, call: u32) -> Value {
