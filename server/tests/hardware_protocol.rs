@@ -174,3 +174,42 @@ fn health_goes_healthy_stale_lost_and_back() {
     rx.accept(&sensor(2), 160_000_000);
     assert_eq!(rx.health(160_000_000), LinkHealth::Healthy);
 }
+
+/// `encode_into` writes what `encode` returns, into a buffer it reuses without growing it.
+#[test]
+fn encoding_into_a_kept_buffer_gives_the_same_bytes_without_allocating() {
+    let mut out = Vec::with_capacity(256);
+    let frames = [
+        Frame {
+            sequence: 7,
+            timestamp_ns: 123_456_789,
+            payload: Payload::Command {
+                setpoints_rad: vec![0.1, -0.2, 0.3, 1.4],
+                flags: 1,
+            },
+        },
+        Frame {
+            sequence: 8,
+            timestamp_ns: 223_456_789,
+            payload: Payload::JoystickCommand {
+                axes: [[1000.0, 20.0, -1.5]; 6],
+            },
+        },
+    ];
+    let pointer = out.as_ptr();
+    for frame in &frames {
+        hydrotwin::hardware::protocol::encode_into(frame, &mut out).unwrap();
+        assert_eq!(out, encode(frame).unwrap());
+        assert_eq!(decode(&out).unwrap(), *frame);
+        assert_eq!(out.as_ptr(), pointer, "the buffer was reallocated");
+    }
+    let bad = Frame {
+        sequence: 9,
+        timestamp_ns: 0,
+        payload: Payload::JoystickCommand {
+            axes: [[f64::NAN, 0.0, 0.0]; 6],
+        },
+    };
+    assert!(hydrotwin::hardware::protocol::encode_into(&bad, &mut out).is_err());
+    assert!(out.is_empty(), "no half frame is left behind");
+}

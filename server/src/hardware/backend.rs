@@ -2,7 +2,7 @@
 //! Each tick it drains the socket without waiting, keeps the newest sensor frame, and sends
 //! one command frame; the link's watchdog turns silence into a fault.
 
-use super::protocol::{Frame, LinkHealth, Payload, Received, Receiver, encode};
+use super::protocol::{Frame, LinkHealth, Payload, Received, Receiver, encode_into};
 use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -18,8 +18,10 @@ pub struct HardwareBackend<const N: usize> {
     receiver: Receiver,
     started: Instant,
     latest: Option<Measured<N>>,
-    sequence: u32,
     buffer: Vec<u8>,
+    /// The command frame, rewritten each tick in place (no allocation per tick).
+    command: Frame,
+    out: Vec<u8>,
 }
 
 impl<const N: usize> HardwareBackend<N> {
@@ -33,8 +35,16 @@ impl<const N: usize> HardwareBackend<N> {
             receiver: Receiver::default(),
             started: Instant::now(),
             latest: None,
-            sequence: 0,
             buffer: vec![0; 2048],
+            command: Frame {
+                sequence: 0,
+                timestamp_ns: 0,
+                payload: Payload::Command {
+                    setpoints_rad: Vec::with_capacity(N),
+                    flags: 0,
+                },
+            },
+            out: Vec::with_capacity(256),
         })
     }
 
@@ -84,24 +94,32 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
     }
 
     fn command(&mut self, valves: Valves<'_, N>, _dt_s: f64) -> Result<(), BackendFault> {
-        let (setpoints_rad, flags) = match valves {
-            Valves::Track(q) => (q.to_vec(), ENABLE),
-            Valves::Neutral => (
-                self.latest.map_or(vec![0.0; N], |m| m.joints_rad.to_vec()),
-                NEUTRAL,
-            ),
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        let frame = Frame {
-            sequence: self.sequence,
-            timestamp_ns: self.now_ns(),
-            payload: Payload::Command {
-                setpoints_rad,
-                flags,
-            },
-        };
-        let bytes = encode(&frame).map_err(|e| BackendFault::LinkLost(e.to_string()))?;
-        match self.socket.send_to(&bytes, self.machine) {
+        let now = self.now_ns();
+        let held = self.latest.map(|m| m.joints_rad);
+        let frame = &mut self.command;
+        frame.sequence = frame.sequence.wrapping_add(1);
+        frame.timestamp_ns = now;
+        if let Payload::Command {
+            setpoints_rad,
+            flags,
+        } = &mut frame.payload
+        {
+            setpoints_rad.clear();
+            match valves {
+                Valves::Track(q) => {
+                    setpoints_rad.extend_from_slice(q);
+                    *flags = ENABLE;
+                }
+                Valves::Neutral => {
+                    setpoints_rad.extend_from_slice(&held.unwrap_or([0.0; N]));
+                    *flags = NEUTRAL;
+                }
+            }
+        }
+        encode_into(&self.command, &mut self.out)
+            .map_err(|e| BackendFault::LinkLost(e.to_string()))?;
+        let bytes = &self.out;
+        match self.socket.send_to(bytes, self.machine) {
             Ok(_) => Ok(()),
             // A full send buffer drops this frame; the next tick sends a fresh one.
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),

@@ -4,7 +4,7 @@
 //! laws the operator should feel. A silent gateway is the operator's silence: the session's
 //! command timeout (100 ms) halts the machine.
 
-use super::protocol::{Frame, Payload, Received, Receiver, encode};
+use super::protocol::{Frame, Payload, Received, Receiver, encode_into};
 use crate::session::backend::{HandleInput, JoystickDevice};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -20,6 +20,7 @@ pub struct JoystickGateway {
     started: Instant,
     sequence: u32,
     buffer: Vec<u8>,
+    out: Vec<u8>,
 }
 
 impl JoystickGateway {
@@ -34,6 +35,7 @@ impl JoystickGateway {
             started: Instant::now(),
             sequence: 0,
             buffer: vec![0; 2048],
+            out: Vec::with_capacity(256),
         })
     }
 
@@ -76,8 +78,8 @@ impl JoystickDevice for JoystickGateway {
             payload: Payload::JoystickCommand { axes: *laws },
         };
         // Non-finite laws cannot be framed; a lost frame is replaced by the next tick's.
-        if let Ok(bytes) = encode(&frame) {
-            let _ = self.socket.send_to(&bytes, self.gateway);
+        if encode_into(&frame, &mut self.out).is_ok() {
+            let _ = self.socket.send_to(&self.out, self.gateway);
         }
     }
 }

@@ -124,8 +124,35 @@ fn put_f64s(out: &mut Vec<u8>, values: impl IntoIterator<Item = f64>) -> Result<
 
 /// Encodes a frame. Errors only for more than 16 joints or a non-finite number.
 pub fn encode(frame: &Frame) -> Result<Vec<u8>, FrameError> {
-    let mut payload = Vec::with_capacity(256);
-    match &frame.payload {
+    let mut out = Vec::with_capacity(256);
+    encode_into(frame, &mut out)?;
+    Ok(out)
+}
+
+/// Encodes a frame into `out` (cleared first; its capacity is reused, so a sender that keeps
+/// one buffer allocates nothing per frame). On an error `out` holds no frame.
+pub fn encode_into(frame: &Frame, out: &mut Vec<u8>) -> Result<(), FrameError> {
+    out.clear();
+    out.extend_from_slice(&MAGIC);
+    out.push(VERSION);
+    out.push(frame.payload.kind());
+    out.extend_from_slice(&frame.sequence.to_le_bytes());
+    out.extend_from_slice(&frame.timestamp_ns.to_le_bytes());
+    out.extend_from_slice(&[0, 0]); // the payload length, written below
+    let written = encode_payload(&frame.payload, out);
+    if let Err(e) = written {
+        out.clear();
+        return Err(e);
+    }
+    let length = (out.len() - HEADER_BYTES) as u16;
+    out[HEADER_BYTES - 2..HEADER_BYTES].copy_from_slice(&length.to_le_bytes());
+    let crc = crc32fast::hash(out);
+    out.extend_from_slice(&crc.to_le_bytes());
+    Ok(())
+}
+
+fn encode_payload(payload: &Payload, out: &mut Vec<u8>) -> Result<(), FrameError> {
+    match payload {
         Payload::Sensor {
             joints_rad,
             pressures_pa,
@@ -135,10 +162,10 @@ pub fn encode(frame: &Frame) -> Result<Vec<u8>, FrameError> {
             if n > MAX_JOINTS || pressures_pa.len() != n {
                 return Err(FrameError::Joints(n.max(pressures_pa.len())));
             }
-            payload.push(n as u8);
-            put_f64s(&mut payload, joints_rad.iter().copied())?;
-            put_f64s(&mut payload, pressures_pa.iter().flatten().copied())?;
-            payload.push(*status);
+            out.push(n as u8);
+            put_f64s(out, joints_rad.iter().copied())?;
+            put_f64s(out, pressures_pa.iter().flatten().copied())?;
+            out.push(*status);
         }
         Payload::Command {
             setpoints_rad,
@@ -147,33 +174,23 @@ pub fn encode(frame: &Frame) -> Result<Vec<u8>, FrameError> {
             if setpoints_rad.len() > MAX_JOINTS {
                 return Err(FrameError::Joints(setpoints_rad.len()));
             }
-            payload.push(setpoints_rad.len() as u8);
-            put_f64s(&mut payload, setpoints_rad.iter().copied())?;
-            payload.push(*flags);
+            out.push(setpoints_rad.len() as u8);
+            put_f64s(out, setpoints_rad.iter().copied())?;
+            out.push(*flags);
         }
         Payload::JoystickState {
             pose,
             velocity,
             buttons,
         } => {
-            put_f64s(&mut payload, pose.iter().chain(velocity).copied())?;
-            payload.push(*buttons);
+            put_f64s(out, pose.iter().chain(velocity).copied())?;
+            out.push(*buttons);
         }
         Payload::JoystickCommand { axes } => {
-            put_f64s(&mut payload, axes.iter().flatten().copied())?;
+            put_f64s(out, axes.iter().flatten().copied())?;
         }
     }
-    let mut out = Vec::with_capacity(HEADER_BYTES + payload.len() + CRC_BYTES);
-    out.extend_from_slice(&MAGIC);
-    out.push(VERSION);
-    out.push(frame.payload.kind());
-    out.extend_from_slice(&frame.sequence.to_le_bytes());
-    out.extend_from_slice(&frame.timestamp_ns.to_le_bytes());
-    out.extend_from_slice(&(payload.len() as u16).to_le_bytes());
-    out.extend_from_slice(&payload);
-    let crc = crc32fast::hash(&out);
-    out.extend_from_slice(&crc.to_le_bytes());
-    Ok(out)
+    Ok(())
 }
 
 /// Reads little-endian fields from a payload.
