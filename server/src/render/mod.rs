@@ -345,7 +345,7 @@ impl Renderer {
                 max: self.max_side,
             });
         }
-        let (world, screen, eye) = build(view, width, height);
+        let (world, screen, eye, view_proj) = build(view, width, height);
         let uniforms = |m: &Matrix4<f64>, eye: &Point3<f64>| -> Vec<u8> {
             let light = Vector3::new(-0.45, 0.35, -0.82).normalize();
             let mut bytes = Vec::with_capacity(96);
@@ -357,7 +357,7 @@ impl Renderer {
             }
             bytes
         };
-        let scene_uniforms = uniforms(&camera_matrix(view, &world, width, height, &eye), &eye);
+        let scene_uniforms = uniforms(&view_proj, &eye);
         let screen_uniforms = uniforms(&Matrix4::identity(), &eye);
         let d = &self.device;
         let texture = |format, samples, usage| {
@@ -529,9 +529,13 @@ pub fn png(pixels: &[u8], width: u32, height: u32) -> Result<Vec<u8>, RenderErro
     Ok(out)
 }
 
-/// The world geometry (scene, environment, force arrow, target) and the screen-space
-/// overlays (the stiffness gauge), and the camera's eye.
-fn build(view: &View<'_>, width: u32, height: u32) -> (Geometry, Geometry, Point3<f64>) {
+/// The world geometry (scene, environment, force arrow, target), the screen-space overlays
+/// (the stiffness gauge and joystick), the camera's eye and its projection × view.
+fn build(
+    view: &View<'_>,
+    width: u32,
+    height: u32,
+) -> (Geometry, Geometry, Point3<f64>, Matrix4<f64>) {
     let model = view.model;
     let posed = model.pose(view.joints_rad);
     let mut world = Geometry::default();
@@ -661,8 +665,8 @@ fn build(view: &View<'_>, width: u32, height: u32) -> (Geometry, Geometry, Point
         let knob = Mesh::extrusion(&ellipse(sx, sy, 0.035), 0.1, 0.1);
         screen.push(&knob, &Isometry3::identity(), color, [0.0, -1.0]);
     }
-    let eye = eye_of(view, &posed, &world);
-    (world, screen, eye)
+    let (eye, view_proj) = camera(view, &posed, &world, f64::from(width) / f64::from(height));
+    (world, screen, eye, view_proj)
 }
 
 /// The machine's bounds (centre, radius) from the world vertices near it.
@@ -694,45 +698,45 @@ fn bounds(world: &Geometry) -> (Point3<f64>, f64) {
     )
 }
 
-fn eye_of(view: &View<'_>, posed: &crate::scene::Posed, world: &Geometry) -> Point3<f64> {
-    let (c, r) = bounds(world);
-    match view.camera {
-        Camera::Side => c + Vector3::new(0.0, 2.6 * r, 0.15 * r),
-        Camera::Top => c + Vector3::new(-0.001, 0.0, 2.9 * r),
-        Camera::Iso => c + Vector3::new(1.7 * r, 1.7 * r, 1.25 * r),
-        Camera::Operator => {
-            let swing = view
-                .model
-                .joint_nodes
-                .first()
-                .map_or(Isometry3::identity(), |&n| posed.nodes[n]);
-            swing * Point3::new(0.2, 0.6, 0.45)
-        }
-    }
-}
-
-/// Projection × view for the camera (wgpu's clip depth 0…1).
-fn camera_matrix(
+/// The camera's eye and projection × view (wgpu's clip depth 0…1), framing the machine's
+/// bounds (the operator's seat follows the swing).
+fn camera(
     view: &View<'_>,
+    posed: &crate::scene::Posed,
     world: &Geometry,
-    width: u32,
-    height: u32,
-    eye: &Point3<f64>,
-) -> Matrix4<f64> {
+    aspect: f64,
+) -> (Point3<f64>, Matrix4<f64>) {
     let (c, r) = bounds(world);
-    let aspect = f64::from(width) / f64::from(height);
-    let (target, up, fov) = match view.camera {
-        Camera::Top => (c, Vector3::x(), 0.75),
-        Camera::Operator => {
-            let posed = view.model.pose(view.joints_rad);
-            let swing = view
-                .model
-                .joint_nodes
-                .first()
-                .map_or(Isometry3::identity(), |&n| posed.nodes[n]);
-            (swing * Point3::new(6.0, 0.0, -0.8), Vector3::z(), 1.1)
-        }
-        _ => (c, Vector3::z(), 0.75),
+    let swing = view
+        .model
+        .joint_nodes
+        .first()
+        .map_or(Isometry3::identity(), |&n| posed.nodes[n]);
+    let (eye, target, up, fov) = match view.camera {
+        Camera::Side => (
+            c + Vector3::new(0.0, 2.6 * r, 0.15 * r),
+            c,
+            Vector3::z(),
+            0.75,
+        ),
+        Camera::Top => (
+            c + Vector3::new(-0.001, 0.0, 2.9 * r),
+            c,
+            Vector3::x(),
+            0.75,
+        ),
+        Camera::Iso => (
+            c + Vector3::new(1.7 * r, 1.7 * r, 1.25 * r),
+            c,
+            Vector3::z(),
+            0.75,
+        ),
+        Camera::Operator => (
+            swing * Point3::new(0.2, 0.6, 0.45),
+            swing * Point3::new(6.0, 0.0, -0.8),
+            Vector3::z(),
+            1.1,
+        ),
     };
     let distance = (eye - target).norm();
     let near = (distance - 3.0 * r).max(0.05);
@@ -746,6 +750,6 @@ fn camera_matrix(
         0.0, 0.0, 0.5, 0.5,
         0.0, 0.0, 0.0, 1.0,
     );
-    let look = Isometry3::look_at_rh(eye, &target, &up).to_homogeneous();
-    depth * projection * look
+    let look = Isometry3::look_at_rh(&eye, &target, &up).to_homogeneous();
+    (eye, depth * projection * look)
 }

@@ -311,6 +311,23 @@ impl Playback {
         self.anchor_ns = at_ns;
         self.anchor_wall = std::time::Instant::now();
     }
+
+    /// Takes a control; a seek moves the clock there and returns where to restart, ns.
+    fn apply(&mut self, control: ReplayControl) -> Option<u64> {
+        let now = self.now_ns();
+        match control {
+            ReplayControl::Play => self.playing = true,
+            ReplayControl::Pause => self.playing = false,
+            ReplayControl::Speed(v) => self.speed = v,
+            ReplayControl::Seek { t_s } => {
+                let at = (t_s.max(0.0) * 1e9) as u64;
+                self.set(at);
+                return Some(at);
+            }
+        }
+        self.set(now);
+        None
+    }
 }
 
 /// An MCAP file's messages grouped by log time into frames (topics the stream does not know
@@ -422,28 +439,10 @@ fn bridge_replay(
                     };
                 }
                 while let Ok(c) = controls.try_recv() {
-                    match c {
-                        ReplayControl::Play => {
-                            let now = clock.now_ns();
-                            clock.playing = true;
-                            clock.set(now);
-                        }
-                        ReplayControl::Pause => {
-                            let now = clock.now_ns();
-                            clock.playing = false;
-                            clock.set(now);
-                        }
-                        ReplayControl::Speed(v) => {
-                            let now = clock.now_ns();
-                            clock.speed = v;
-                            clock.set(now);
-                        }
-                        ReplayControl::Seek { t_s } => {
-                            from_ns = (t_s.max(0.0) * 1e9) as u64;
-                            clock.set(from_ns);
-                            show_next = true;
-                            continue 'play;
-                        }
+                    if let Some(at) = clock.apply(c) {
+                        from_ns = at;
+                        show_next = true;
+                        continue 'play;
                     }
                 }
                 if show_next || (clock.playing && clock.now_ns() >= at) {
@@ -477,20 +476,21 @@ fn bridge_replay(
                 };
             }
             match controls.recv_timeout(Duration::from_millis(50)) {
-                Ok(ReplayControl::Seek { t_s }) => {
-                    from_ns = (t_s.max(0.0) * 1e9) as u64;
-                    clock.set(from_ns);
-                    show_next = true;
-                    continue 'play;
-                }
                 Ok(ReplayControl::Play) => {
+                    // From the start again.
                     from_ns = 0;
                     clock.playing = true;
                     clock.set(0);
                     continue 'play;
                 }
-                Ok(ReplayControl::Speed(v)) => clock.speed = v,
-                Ok(ReplayControl::Pause) | Err(RecvTimeoutError::Timeout) => {}
+                Ok(c) => {
+                    if let Some(at) = clock.apply(c) {
+                        from_ns = at;
+                        show_next = true;
+                        continue 'play;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => {
                     return Finished {
                         messages: sent,
@@ -513,16 +513,12 @@ impl LiveSession {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
         let published = Arc::new(Mutex::new(Published::default()));
-        let commander = match &source {
-            Source::Live { handle, .. } => Some(handle.commander()),
-            Source::Replay { .. } => None,
-        };
-        let (replay, controls) = match &source {
+        let (commander, replay, controls) = match &source {
+            Source::Live { handle, .. } => (Some(handle.commander()), None, None),
             Source::Replay { .. } => {
                 let (tx, rx) = std::sync::mpsc::channel();
-                (Some(tx), Some(rx))
+                (None, Some(tx), Some(rx))
             }
-            Source::Live { .. } => (None, None),
         };
         let (tx, flag, latest, names) = (
             frames.clone(),
