@@ -98,9 +98,27 @@ fn a_killed_server_leaves_a_recording_that_recovers_to_the_last_second() {
         last >= 2_000_000_000,
         "recovered up to {last} ns of at least 3 s"
     );
+    // On the 10 ms grid, in order; a slot is missing only where the loop itself skipped
+    // ticks (an overrun, counted on /loop/timing), never because a message was lost.
     assert!(
-        times.windows(2).all(|w| w[1] - w[0] == 10_000_000),
-        "10 ms apart, no gaps"
+        times
+            .windows(2)
+            .all(|w| w[1] > w[0] && (w[1] - w[0]) % 10_000_000 == 0),
+        "on the 10 ms grid"
+    );
+    let (timed_to, overruns) = recovered
+        .topic(Topic::LoopTiming)
+        .last()
+        .map_or((0, 0), |m| {
+            (m.log_time_ns, m.message["overruns"].as_u64().unwrap_or(0))
+        });
+    let gaps = times
+        .windows(2)
+        .filter(|w| w[1] <= timed_to && w[1] - w[0] != 10_000_000)
+        .count() as u64;
+    assert!(
+        gaps <= overruns,
+        "{gaps} gaps in the 10 ms grid but {overruns} loop overruns: a recorded message was lost"
     );
     for topic in [Topic::Pressures, Topic::ControlCommand, Topic::ControlMode] {
         assert!(
