@@ -1,5 +1,7 @@
 //! Shared helpers for the cross-crate integration tests in `tests/tests/`.
 
+pub mod golden;
+
 use control_core::kinematics::{Excavator, FellerBuncher, wrapped_difference};
 use control_core::machine::{Arm, Machine};
 

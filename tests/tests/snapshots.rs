@@ -1,8 +1,8 @@
 //! Golden-image tests of the offscreen renderer (wgpu on lavapipe in CI): both machines in
 //! several poses and from every camera, in a scenario's world, with the contact-force arrow,
-//! the commanded target and the stiffness gauge. One comparison decides: a pixel differs when
-//! a channel is off by more than [`CHANNEL_TOLERANCE`], and at most [`MAX_DIFFERING_SHARE`]
-//! of the pixels may differ. On a mismatch `NAME-actual.png` and `NAME-diff.png` are written
+//! the commanded target and the stiffness gauge. One comparison decides
+//! (`hydrotwin_tests::golden`): a pixel differs when a channel is off by more than 24, and at
+//! most 0.5 % of the pixels may differ. On a mismatch `NAME-actual.png` and `NAME-diff.png` are written
 //! (the paths are in the panic). `UPDATE_SNAPSHOTS=1` rewrites the goldens in
 //! `tests/snapshots/`; a missing golden fails when `CI` is set (and is written otherwise).
 //! Without a graphics adapter the tests fail when `CI` is set and are skipped otherwise.
@@ -15,14 +15,16 @@
 
 use hydrotwin::render::{Camera, Overlays, Renderer, View, png};
 use hydrotwin::scene::Model;
+use hydrotwin_tests::golden::{self, Tolerance};
 use nalgebra::{Point3, Vector3};
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-/// Largest channel difference (of 255) a pixel may have and still match.
-const CHANNEL_TOLERANCE: u8 = 24;
-/// Largest share of differing pixels.
-const MAX_DIFFERING_SHARE: f64 = 0.005;
+/// A pixel differs when a channel is off by more than 24; at most 0.5 % may differ.
+const TOLERANCE: Tolerance = Tolerance {
+    channel: 24,
+    differing_share: 0.005,
+};
 const WIDTH: u32 = 480;
 const HEIGHT: u32 = 270;
 
@@ -43,89 +45,15 @@ fn renderer() -> Option<&'static Renderer> {
         .as_ref()
 }
 
-fn decode(bytes: &[u8]) -> (u32, u32, Vec<u8>) {
-    let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
-    let mut reader = decoder.read_info().unwrap();
-    let mut buffer = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buffer).unwrap();
-    assert_eq!(info.color_type, png::ColorType::Rgba, "goldens are RGBA");
-    buffer.truncate(info.buffer_size());
-    (info.width, info.height, buffer)
-}
-
-/// The one comparison: `Ok` or the share of differing pixels and a diff image (differing
-/// pixels red over a faded copy of the golden).
-fn compare(actual: &[u8], golden: &[u8]) -> Result<(), (f64, Vec<u8>)> {
-    if actual.len() != golden.len() {
-        return Err((1.0, actual.to_vec()));
-    }
-    let mut differing = 0usize;
-    let mut diff = Vec::with_capacity(actual.len());
-    for (a, g) in actual.chunks(4).zip(golden.chunks(4)) {
-        let off = a
-            .iter()
-            .zip(g)
-            .any(|(x, y)| x.abs_diff(*y) > CHANNEL_TOLERANCE);
-        if off {
-            differing += 1;
-            diff.extend_from_slice(&[255, 0, 0, 255]);
-        } else {
-            diff.extend(g[..3].iter().map(|c| 128 + c / 2));
-            diff.push(255);
-        }
-    }
-    let share = differing as f64 / (actual.len() / 4) as f64;
-    if share <= MAX_DIFFERING_SHARE {
-        Ok(())
-    } else {
-        Err((share, diff))
-    }
-}
-
-fn golden_path(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("snapshots")
-        .join(format!("{name}.png"))
-}
-
 /// Renders and checks against the golden `name`.
 fn check(name: &str, view: &View<'_>) {
     let Some(renderer) = renderer() else { return };
     let pixels = renderer.render(view, WIDTH, HEIGHT).unwrap();
-    assert!(
-        pixels.chunks(4).any(|p| p != &pixels[..4]),
-        "{name}: the image is blank"
-    );
-    let path = golden_path(name);
-    let update = std::env::var_os("UPDATE_SNAPSHOTS").is_some_and(|v| v == "1");
-    if update || !path.exists() {
-        assert!(
-            update || std::env::var_os("CI").is_none(),
-            "{name}: no golden at {} (run with UPDATE_SNAPSHOTS=1 to create it)",
-            path.display()
-        );
-        std::fs::write(&path, png(&pixels, WIDTH, HEIGHT).unwrap()).unwrap();
-        eprintln!("{name}: golden written to {}", path.display());
-        return;
-    }
-    let (w, h, golden) = decode(&std::fs::read(&path).unwrap());
-    assert_eq!((w, h), (WIDTH, HEIGHT), "{name}: the golden's size");
-    if let Err((share, diff)) = compare(&pixels, &golden) {
-        let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots");
-        std::fs::create_dir_all(&out).unwrap();
-        let actual_path = out.join(format!("{name}-actual.png"));
-        let diff_path = out.join(format!("{name}-diff.png"));
-        std::fs::write(&actual_path, png(&pixels, WIDTH, HEIGHT).unwrap()).unwrap();
-        std::fs::write(&diff_path, png(&diff, WIDTH, HEIGHT).unwrap()).unwrap();
-        panic!(
-            "{name}: {:.2} % of the pixels differ from {} (at most {:.2} %): see {} and {}",
-            share * 100.0,
-            path.display(),
-            MAX_DIFFERING_SHARE * 100.0,
-            actual_path.display(),
-            diff_path.display()
-        );
-    }
+    golden::check(name, WIDTH, HEIGHT, &pixels, TOLERANCE, &out_dir());
+}
+
+fn out_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots")
 }
 
 struct Case {
@@ -208,7 +136,7 @@ fn a_changed_pose_or_overlay_does_not_match() {
         .render(&view(&c, &home, Camera::Side), WIDTH, HEIGHT)
         .unwrap();
     assert!(
-        compare(&again, &base).is_ok(),
+        golden::compare(&again, &base, TOLERANCE).is_ok(),
         "the same view renders the same"
     );
     let mut moved = home.clone();
@@ -217,7 +145,7 @@ fn a_changed_pose_or_overlay_does_not_match() {
         .render(&view(&c, &moved, Camera::Side), WIDTH, HEIGHT)
         .unwrap();
     assert!(
-        compare(&posed, &base).is_err(),
+        golden::compare(&posed, &base, TOLERANCE).is_err(),
         "a boom raised by 0.15 rad matched"
     );
     let mut with_arrow = view(&c, &home, Camera::Side);
@@ -225,10 +153,10 @@ fn a_changed_pose_or_overlay_does_not_match() {
     with_arrow.overlays.target_m = Some(Point3::new(7.0, 0.0, -1.0));
     let overlaid = renderer.render(&with_arrow, WIDTH, HEIGHT).unwrap();
     assert!(
-        compare(&overlaid, &base).is_err(),
+        golden::compare(&overlaid, &base, TOLERANCE).is_err(),
         "the force arrow and target went unseen"
     );
-    let Err((_, diff)) = compare(&overlaid, &base) else {
+    let Err((_, diff)) = golden::compare(&overlaid, &base, TOLERANCE) else {
         unreachable!()
     };
     assert!(
@@ -258,7 +186,7 @@ fn a_mismatch_writes_the_actual_and_diff_images() {
     let c = case("excavator-cat215");
     let home = c.model.home_rad.clone();
     let name = "probe-mismatch";
-    let golden = golden_path(name);
+    let golden = golden::golden_dir().join(format!("{name}.png"));
     let stale = renderer
         .render(&view(&c, &home, Camera::Top), WIDTH, HEIGHT)
         .unwrap();
@@ -275,9 +203,9 @@ fn a_mismatch_writes_the_actual_and_diff_images() {
         message.contains("-actual.png") && message.contains("-diff.png"),
         "{message}"
     );
-    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots");
+    let out = out_dir();
     for file in [format!("{name}-actual.png"), format!("{name}-diff.png")] {
-        let (w, h, _) = decode(&std::fs::read(out.join(&file)).unwrap());
+        let (w, h, _) = golden::decode(&std::fs::read(out.join(&file)).unwrap()).unwrap();
         assert_eq!((w, h), (WIDTH, HEIGHT), "{file}");
     }
 }

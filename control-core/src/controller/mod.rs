@@ -402,6 +402,12 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.reflections.get(axis)
     }
 
+    /// A joint torque as force per operator coordinate, `F = J⁻ᵀ·τ` (3.8): the coordinates
+    /// the estimate and the joystick use (to set a known force beside the estimate).
+    pub fn operator_force(&self, q_rad: &[f64; N], joint_torque: &[f64; N]) -> [f64; N] {
+        self.estimator.operator_force(q_rad, joint_torque)
+    }
+
     /// Swaps the force estimate's free-motion model (static or dynamic, described or
     /// identified).
     pub fn set_load_model(&mut self, model: Box<dyn LoadModel<N>>) {

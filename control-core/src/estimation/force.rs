@@ -109,6 +109,19 @@ impl<const N: usize, A: OperatorJacobian<N>> ForceEstimator<N, A> {
         self.max_damping = max_damping;
     }
 
+    /// A joint torque `τ` as force per operator coordinate, `F = J⁻ᵀ·τ` (3.8), with J the
+    /// operator Jacobian at `q_rad`; NaN at a singularity.
+    pub fn operator_force(&self, q_rad: &[f64; N], joint_torque: &[f64; N]) -> [f64; N] {
+        let torque = SVector::<f64, N>::from_column_slice(joint_torque);
+        match self.arm.operator_jacobian(q_rad).transpose().try_inverse() {
+            Some(inverse) => {
+                let f = inverse * torque;
+                std::array::from_fn(|k| f[k])
+            }
+            None => [f64::NAN; N],
+        }
+    }
+
     /// Saturation per operator coordinate (tables 6.8 / 6.10), N or N·m.
     pub fn saturation(&self) -> &[f64; N] {
         &self.saturation

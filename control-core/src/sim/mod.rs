@@ -206,6 +206,17 @@ impl<const N: usize> MachineSim<N> {
         &self.margin
     }
 
+    /// The joint torque the true contact exerts through the tool, `τ = J_vᵀ·(−f_env)`
+    /// (the tool's force on the environment, as the estimate sees it), N·m or N.
+    pub fn contact_joint_torque(&self) -> [f64; N] {
+        if self.contact.force_n == Vector3::zeros() {
+            return [0.0; N];
+        }
+        let jacobian = self.chain.jacobian(&self.q, &Vector3::zeros());
+        let torque = jacobian.fixed_rows::<3>(0).transpose() * (-self.contact.force_n);
+        std::array::from_fn(|j| torque[j])
+    }
+
     /// The tool point (bucket tip, or the origin of C5), C0, m.
     pub fn tool_point(&self) -> Vector3<f64> {
         self.chain.end_in_base(&self.q).translation.vector

@@ -25,6 +25,10 @@ pub(super) struct ServeArgs {
     /// Let clients without a token watch [default: only when bound to loopback].
     #[arg(long)]
     allow_anonymous_watch: Option<bool>,
+    /// Serve the browser console from this `web/` directory instead of the built-in copy
+    /// (for working on the console without rebuilding).
+    #[arg(long)]
+    web_dir: Option<PathBuf>,
 }
 
 /// The settings: the defaults (data in `./data`), then the file, then the flags.
@@ -46,6 +50,9 @@ fn settings(args: &ServeArgs) -> Result<ServeConfig, Failure> {
     }
     if config.data_dir.is_none() {
         config.data_dir = ServeConfig::cli_default().data_dir;
+    }
+    if let Some(dir) = &args.web_dir {
+        config.web_dir = Some(dir.clone());
     }
     if args.allow_anonymous_watch.is_some() {
         config.anonymous_watch = args.allow_anonymous_watch;

@@ -32,7 +32,7 @@ use control_core::sim::{
     Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand, Sensors,
     Trainee, Tree, TreeState, WorldEvent,
 };
-use nalgebra::{SVector, Vector2, Vector3};
+use nalgebra::{Vector2, Vector3};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -635,26 +635,6 @@ pub(super) fn environment(file: &ScenarioFile, machine: &Machine) -> Environment
     world
 }
 
-/// The true force of the tool on the environment, per operator coordinate:
-/// `F_op = J_op⁻ᵀ·J_vᵀ·(−f_env)` (the same coordinates as the estimate, (3.8)).
-fn true_operator_force<const N: usize, A: OperatorJacobian<N>>(
-    chain: &DhChain<N>,
-    arm: &A,
-    q: &[f64; N],
-    force_on_tool_n: &Vector3<f64>,
-) -> [f64; N] {
-    let jacobian = chain.jacobian(q, &Vector3::zeros());
-    let torque: SVector<f64, N> = jacobian.fixed_rows::<3>(0).transpose() * (-force_on_tool_n);
-    let operator = arm.operator_jacobian(q);
-    match operator.transpose().try_inverse() {
-        Some(inverse) => {
-            let f = inverse * torque;
-            std::array::from_fn(|k| f[k])
-        }
-        None => [f64::NAN; N],
-    }
-}
-
 #[allow(
     clippy::too_many_arguments,
     reason = "one call site per machine and approach"
@@ -894,7 +874,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         let true_force = if contact.force_n == Vector3::zeros() {
             [0.0; N]
         } else {
-            true_operator_force(&chain, &arm, &q, &contact.force_n)
+            controller.operator_force(&q, &sim.contact_joint_torque())
         };
         joystick.command(&out.master);
         let hand_input = match &mut hand {

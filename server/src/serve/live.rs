@@ -23,8 +23,10 @@ pub struct Frame {
     pub messages: Vec<(Topic, Vec<u8>)>,
 }
 
-/// The topics a live session streams.
-pub const STREAMED: [Topic; 7] = [
+/// The topics a live session streams, in channel order (`/machine/tip` carries only the
+/// tip-over margin and `/contact/true` only the operator-coordinate force, from simulated
+/// machines; NaN is `null`).
+pub const STREAMED: [Topic; 10] = [
     Topic::Joints,
     Topic::Pressures,
     Topic::ContactEstimate,
@@ -32,6 +34,9 @@ pub const STREAMED: [Topic; 7] = [
     Topic::ControlCommand,
     Topic::ControlMode,
     Topic::LoopTiming,
+    Topic::Tip,
+    Topic::ContactTrue,
+    Topic::JoystickState,
 ];
 
 /// Frames a slow client may fall behind before it is dropped.
@@ -56,8 +61,58 @@ pub struct SessionInfo {
     pub joystick: Option<String>,
     /// Operator coordinates of its force estimate.
     pub coordinates: Vec<String>,
+    /// The operator's handle (for the console's input and what the operator feels).
+    pub handle: Option<HandleInfo>,
     /// Started, ms since the Unix epoch.
     pub started_ms: i64,
+}
+
+/// A machine's operator handle: its range and which task coordinate each axis commands.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandleInfo {
+    /// Translation range of x, y, z, ± m.
+    pub translation_range_m: f64,
+    /// Rotation range of rx, ry, rz, ± rad.
+    pub rotation_range_rad: f64,
+    /// Deadband per axis (m or rad), in `x, y, z, rx, ry, rz` order.
+    pub deadband: [f64; 6],
+    /// The mapped axes.
+    pub axes: Vec<HandleAxis>,
+}
+
+/// One mapped handle axis.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandleAxis {
+    /// `x`, `y`, `z`, `rx`, `ry` or `rz`.
+    pub axis: &'static str,
+    /// The task coordinate it commands (`r`, `theta`, `z`, `bucket_angle`, `pitch`, `roll`).
+    pub task: &'static str,
+    /// Rate at full deflection, m/s or rad/s (negative: inverted).
+    pub full_scale_rate: f64,
+}
+
+impl HandleInfo {
+    /// The handle of `machine`.
+    pub fn of(machine: &control_core::machine::Machine) -> Self {
+        let j = &machine.joystick;
+        Self {
+            translation_range_m: j.translation_range_m,
+            rotation_range_rad: j.rotation_range_rad,
+            deadband: j.gains.map(|g| g.deadband),
+            axes: machine
+                .axis_map
+                .iter()
+                .map(|m| HandleAxis {
+                    axis: control_core::machine::JOYSTICK_AXES
+                        .get(m.joystick_axis)
+                        .copied()
+                        .unwrap_or("?"),
+                    task: m.task.name(),
+                    full_scale_rate: m.full_scale_rate,
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Who holds a session's operator lease.
@@ -190,6 +245,18 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
                 "recent": s.timing_recent,
             })),
         ),
+        (
+            Topic::Tip,
+            bytes(json!({"tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0]})),
+        ),
+        (
+            Topic::ContactTrue,
+            bytes(json!({"operator": finite_or_null(&s.true_force[..n])})),
+        ),
+        (
+            Topic::JoystickState,
+            bytes(json!({"pose": s.joystick.pose, "velocity": s.joystick.velocity})),
+        ),
     ];
     Frame {
         timestamp_ns: (s.time_s * 1e9).round() as u64,
@@ -220,6 +287,8 @@ fn status_of(s: &Snapshot) -> Value {
         },
         "timing_recent": s.timing_recent,
         "realtime": s.realtime,
+        "tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0],
+        "unix_time_ns": s.unix_time_ns,
     })
 }
 
@@ -608,6 +677,13 @@ impl LiveSession {
                 .ok()
                 .and_then(|l| l.as_ref().map(|l| l.name.clone()));
             o.insert("operator".into(), json!(operator));
+            if let Some(p) = &self.parameters {
+                let margin = p.stability_margin();
+                o.insert(
+                    "stability_margin".into(),
+                    if margin.is_finite() { json!(margin) } else { Value::Null },
+                );
+            }
             let status = self
                 .published
                 .lock()

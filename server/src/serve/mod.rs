@@ -5,14 +5,15 @@
 //! `GET /api/recordings/{id}/file`, `POST /api/recordings/{id}/replay`, `GET /api/events`,
 //! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`,
 //! `GET /api/machines/{id}/model.glb`, `GET /api/sessions/{id}/snapshot.png`,
-//! `POST /api/sign-in`,
+//! `GET /api/me`, `GET /api/library` (machines and scenarios), `POST /api/sign-in`,
 //! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
-//! (the first by default).
+//! (the first by default). Everything else is the browser console ([`web`]).
 
 pub mod auth;
 pub mod live;
 pub mod parameters;
 pub mod spec;
+pub mod web;
 pub mod ws;
 
 use crate::catalog::{Catalog, Score};
@@ -224,6 +225,8 @@ pub struct ServeConfig {
     pub anonymous_watch: Option<bool>,
     /// Data directory: `recordings/`, `hydrotwin.sqlite` (`None`: nothing kept on disk).
     pub data_dir: Option<std::path::PathBuf>,
+    /// The console's files from this `web/` directory (`None`: those built in).
+    pub web_dir: Option<std::path::PathBuf>,
 }
 
 impl Default for ServeConfig {
@@ -239,6 +242,7 @@ impl Default for ServeConfig {
             tokens: Vec::new(),
             anonymous_watch: None,
             data_dir: None,
+            web_dir: None,
         }
     }
 }
@@ -385,11 +389,17 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/machines/{id}/model.glb", get(machine_model))
         .route("/api/sessions/{id}/snapshot.png", get(session_snapshot))
+        .route("/api/me", get(me))
+        .route("/api/library", get(library))
         .route("/api/sign-in", post(sign_in))
         .route("/api/sign-out", post(sign_out))
         .route("/ws", get(websocket))
         .layer(axum::extract::DefaultBodyLimit::max(MAX_REQUEST_BYTES))
-        .with_state(Arc::clone(&state));
+        .with_state(Arc::clone(&state))
+        .merge(web::router(match &config.web_dir {
+            Some(dir) => web::WebFiles::Disk(dir.clone()),
+            None => web::WebFiles::Embedded,
+        }));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
     // Frames are small and latency matters: no Nagle delay on any connection. The kernel's
@@ -812,7 +822,35 @@ async fn trainee_scores(
     }
 }
 
-/// The machine's twin as binary glTF (joint nodes named after the joints).
+/// Who the request's token (or cookie) is: `{"role", "name"}` (401 where watching needs a
+/// token and none was given).
+async fn me(State(state): State<Arc<AppState>>, Query(query): Q, headers: HeaderMap) -> Response {
+    match authorise(&state, &headers, &query, Action::Watch) {
+        Ok(p) => axum::Json(json!({"role": p.role, "name": p.name})).into_response(),
+        Err(r) => r,
+    }
+}
+
+/// What sessions can be started with: the built-in machines and scenarios.
+async fn library(
+    State(state): State<Arc<AppState>>,
+    Query(query): Q,
+    headers: HeaderMap,
+) -> Response {
+    if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
+        return r;
+    }
+    let machines: Vec<&str> = crate::machines::BUILTIN.iter().map(|(id, _, _)| *id).collect();
+    let scenarios: Vec<Value> = crate::scenario::BUILTIN
+        .iter()
+        .filter_map(|(name, text)| crate::scenario::parse(name, text).ok())
+        .map(|s| json!({"name": s.file.name, "title": s.file.title, "machine": s.file.machine, "control_mode": s.file.mode, "reflection": s.file.reflection}))
+        .collect();
+    axum::Json(json!({"machines": machines, "scenarios": scenarios})).into_response()
+}
+
+/// The machine's twin as binary glTF (joint nodes named after the joints), with the world
+/// of `?scenario=NAME` (default: flat soil) as meshes in the scene frame.
 async fn machine_model(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
@@ -833,8 +871,18 @@ async fn machine_model(
         Ok(m) => m,
         Err(e) => return error(StatusCode::INTERNAL_SERVER_ERROR, "machine", e),
     };
+    // The world around it: a scenario's (`?scenario=`), else the default flat soil.
+    let world = match query.get("scenario") {
+        Some(name) => match crate::scenario::load(name) {
+            Ok(s) => s.world(&machine),
+            Err(e) => return error(StatusCode::NOT_FOUND, "not_found", e),
+        },
+        None => crate::session::build::soil(&machine),
+    };
+    let environment =
+        crate::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
     let model = crate::scene::Model::build(&machine);
-    let bytes = crate::scene::gltf::glb(&model, &machine, &[]);
+    let bytes = crate::scene::gltf::glb(&model, &machine, &environment);
     let mut response = bytes.into_response();
     response.headers_mut().insert(
         header::CONTENT_TYPE,

@@ -70,6 +70,19 @@ impl Parameters {
         self.gains.subscribe()
     }
 
+    /// The stability headroom of the stiffness feedback, the smallest over the axes of
+    /// `1 − K_max / K_max,certified` ((4.14), with the hand): 0.25 means K_max could rise by a
+    /// third before the certificate breaks; negative means it is broken.
+    pub fn stability_margin(&self) -> f64 {
+        let gains = *self.gains.borrow();
+        (0..JOYSTICK_AXES.len())
+            .map(|a| {
+                let c = certify_gains(&self.joystick, &self.hand, a, &gains[a]);
+                1.0 - gains[a].kp_max / c.largest_certified_k_max
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
     /// Every parameter name.
     pub fn names() -> Vec<String> {
         JOYSTICK_AXES

@@ -1,7 +1,7 @@
 //! What a session is asked to be — the body of `POST /api/sessions` and a `[[sessions]]`
 //! entry of the config file — and starting one from it.
 
-use super::live::{LiveSession, Modes, SessionInfo, Source};
+use super::live::{HandleInfo, LiveSession, Modes, SessionInfo, Source};
 use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
 use crate::machines;
@@ -274,6 +274,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             .iter()
             .map(|c| c.name().to_owned())
             .collect(),
+        handle: Some(HandleInfo::of(&machine)),
         started_ms: crate::catalog::now_ms(),
     };
     let modes = Modes {
@@ -347,7 +348,9 @@ fn start_replay(
             ),
         ));
     }
-    let coordinates = machines::load(&entry.machine)
+    let machine = machines::load(&entry.machine).ok();
+    let coordinates = machine
+        .as_ref()
         .map(|m| {
             m.task_coordinates()
                 .iter()
@@ -364,6 +367,7 @@ fn start_replay(
         recording: Some(recording_id),
         joystick: None,
         coordinates,
+        handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
     };
     let modes = Modes {

@@ -12,6 +12,15 @@ pub struct Measured<const N: usize> {
     pub pressures_pa: [[f64; 2]; N],
 }
 
+/// What only a simulation knows: the true contact and the tip-over margin.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Truth<const N: usize> {
+    /// The joint torque of the true contact, `τ = J_vᵀ·(−f_env)`, N·m or N.
+    pub contact_joint_torque: [f64; N],
+    /// The tip-over margin, m (negative: tipping).
+    pub tip_over_margin_m: f64,
+}
+
 /// How the valves are driven this tick.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Valves<'a, const N: usize> {
@@ -45,6 +54,10 @@ pub trait MachineBackend<const N: usize>: Send {
     /// only). `false`: this backend takes no injected faults, or has too many already.
     fn inject_fault(&mut self, _channel: Channel, _kind: FaultKind, _duration_s: f64) -> bool {
         false
+    }
+    /// The true state, where the backend knows it (simulated machines).
+    fn truth(&self) -> Option<Truth<N>> {
+        None
     }
 }
 
@@ -109,6 +122,13 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             end_s: now + duration_s,
         });
         true
+    }
+
+    fn truth(&self) -> Option<Truth<N>> {
+        Some(Truth {
+            contact_joint_torque: self.sim.contact_joint_torque(),
+            tip_over_margin_m: self.sim.tip_over().margin_m,
+        })
     }
 }
 

@@ -104,6 +104,12 @@ pub struct Snapshot {
     pub target: [f64; MAX_JOINTS],
     /// The force estimate per operator coordinate (NaN when none).
     pub force: [f64; MAX_JOINTS],
+    /// The true contact force per operator coordinate (simulated machines; NaN otherwise).
+    pub true_force: [f64; MAX_JOINTS],
+    /// The tip-over margin, m (simulated machines; NaN otherwise).
+    pub tip_over_margin_m: f64,
+    /// The operator's handle: pose x, y, z (m), rx, ry, rz (rad), and its rates.
+    pub joystick: MasterState,
     /// The joystick laws: `[stiffness, damping, offset]` per axis.
     pub joystick_laws: [[f64; 3]; 6],
     /// The backend could not measure or take the command this tick.
@@ -403,6 +409,13 @@ where
                 if let Some(d) = device.as_mut() {
                     d.command(&laws);
                 }
+                let truth = backend.truth();
+                let true_force = match (&truth, &last) {
+                    (Some(t), Some(m)) => {
+                        controller.operator_force(&m.joints_rad, &t.contact_joint_torque)
+                    }
+                    _ => [f64::NAN; N],
+                };
                 let m = last.unwrap_or(Measured {
                     joints_rad: [f64::NAN; N],
                     pressures_pa: [[f64::NAN; 2]; N],
@@ -420,6 +433,9 @@ where
                     setpoints_rad: padded(&setpoints),
                     target: padded(&target),
                     force: padded(&force),
+                    true_force: padded(&true_force),
+                    tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
+                    joystick,
                     joystick_laws: laws,
                     faulted,
                     timing,

@@ -1,0 +1,615 @@
+//! The browser console in a real headless Chromium (Debian's `chromium` and
+//! `chromium-driver`), driven through chromedriver with fantoccini, against a real server on
+//! 127.0.0.1: the page loads without console errors, the twin renders (screenshot against a
+//! golden, with tolerance), live values change, the keyboard drives the simulated machine
+//! (checked on the server's stream), the e-stop button halts it, a bad token is refused, a
+//! supervisor cannot drive, a fake gamepad (`navigator.getGamepads` replaced) drives it, a
+//! trainer starts a session from the overview.
+//!
+//! Without Chromium or chromedriver the tests fail when `CI` is set and are skipped
+//! otherwise. One browser at a time (they share 2 cores with the server's 1 kHz loops).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+#[path = "../../server/tests/common/mod.rs"]
+mod common;
+
+use fantoccini::actions::{InputSource, KeyAction, KeyActions};
+use fantoccini::wd::WebDriverCompatibleCommand;
+use fantoccini::{Client, ClientBuilder, Locator};
+use futures_util::{SinkExt, StreamExt};
+use hydrotwin::serve::auth::{Role, TokenEntry};
+use hydrotwin::serve::{Running, ServeConfig, start};
+use hydrotwin_tests::golden::{self, Tolerance};
+use serde_json::{Value, json};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio_tungstenite::tungstenite::Message;
+
+/// Chromium's flags for a closed network and a CPU-only WebGL2 (SwiftShader).
+const CHROMIUM_FLAGS: [&str; 10] = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--window-size=1280,1100",
+];
+/// Each test ends by itself within this.
+const TEST_LIMIT: Duration = Duration::from_secs(150);
+/// Screenshots: SwiftShader renders the same frame run to run; the live pose carries sensor
+/// noise, and anti-aliased edges may move by a pixel.
+const TWIN_TOLERANCE: Tolerance = Tolerance {
+    channel: 32,
+    differing_share: 0.01,
+};
+
+/// One browser at a time.
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn find(program: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|dir| dir.join(program))
+            .find(|p| p.is_file())
+    })
+}
+
+/// chromedriver's legacy log endpoint: the browser's console and network errors.
+#[derive(Debug)]
+struct BrowserLog;
+
+impl WebDriverCompatibleCommand for BrowserLog {
+    fn endpoint(
+        &self,
+        base_url: &url::Url,
+        session_id: Option<&str>,
+    ) -> Result<url::Url, url::ParseError> {
+        base_url.join(&format!("session/{}/se/log", session_id.unwrap_or_default()))
+    }
+
+    fn method_and_body(&self, _: &url::Url) -> (http::Method, Option<String>) {
+        (http::Method::POST, Some(json!({"type": "browser"}).to_string()))
+    }
+}
+
+struct Browser {
+    client: Client,
+    driver: std::process::Child,
+    profile: PathBuf,
+}
+
+impl Browser {
+    /// Starts chromedriver and a fresh headless Chromium; `None` (skipped) where either is
+    /// missing and `CI` is not set.
+    async fn start() -> Option<Browser> {
+        let chromium = find("chromium").or_else(|| find("chromium-browser"));
+        let driver = find("chromedriver");
+        let (Some(chromium), Some(driver)) = (chromium, driver) else {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI is set and Chromium or chromedriver is missing (apt-get install chromium chromium-driver)"
+            );
+            eprintln!("skipped: no chromium or chromedriver on PATH");
+            return None;
+        };
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let child = std::process::Command::new(driver)
+            .arg(format!("--port={port}"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("chromedriver starts");
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while tokio::net::TcpStream::connect(("127.0.0.1", port))
+            .await
+            .is_err()
+        {
+            assert!(Instant::now() < deadline, "chromedriver did not listen");
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let profile = std::env::temp_dir().join(format!(
+            "hydrotwin-chromium-{}-{port}",
+            std::process::id()
+        ));
+        let mut args: Vec<String> = CHROMIUM_FLAGS.iter().map(|s| (*s).to_owned()).collect();
+        args.push(format!("--user-data-dir={}", profile.display()));
+        let capabilities = json!({
+            "browserName": "chrome",
+            "goog:chromeOptions": {"binary": chromium, "args": args},
+            "goog:loggingPrefs": {"browser": "ALL"},
+        });
+        let Value::Object(capabilities) = capabilities else {
+            unreachable!()
+        };
+        let client = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+            .capabilities(capabilities)
+            .connect(&format!("http://127.0.0.1:{port}"))
+            .await
+            .expect("a chromedriver session");
+        Some(Browser {
+            client,
+            driver: child,
+            profile,
+        })
+    }
+
+    /// The browser's log since the last call: `(level, message)`.
+    async fn log(&self) -> Vec<(String, String)> {
+        let entries = self.client.issue_cmd(BrowserLog).await.expect("the browser log");
+        entries
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|e| {
+                (
+                    e["level"].as_str().unwrap_or("").to_owned(),
+                    e["message"].as_str().unwrap_or("").to_owned(),
+                )
+            })
+            .collect()
+    }
+
+    /// Evaluates `expression` in the page until it is truthy; returns its value.
+    async fn wait_for(&self, what: &str, expression: &str, limit: Duration) -> Value {
+        let deadline = Instant::now() + limit;
+        let script = format!("try {{ return ({expression}); }} catch (e) {{ return null; }}");
+        loop {
+            let value = self.client.execute(&script, vec![]).await.unwrap();
+            let truthy = match &value {
+                Value::Null => false,
+                Value::Bool(b) => *b,
+                Value::Number(n) => n.as_f64() != Some(0.0),
+                Value::String(s) => !s.is_empty(),
+                _ => true,
+            };
+            if truthy {
+                return value;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{what}: `{expression}` was not true within {limit:?}"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    async fn eval(&self, expression: &str) -> Value {
+        self.client
+            .execute(&format!("return ({expression});"), vec![])
+            .await
+            .unwrap()
+    }
+
+    async fn click(&self, testid: &str) {
+        self.client
+            .find(Locator::Css(&format!("[data-testid={testid:?}]")))
+            .await
+            .unwrap_or_else(|e| panic!("no [data-testid={testid}]: {e}"))
+            .click()
+            .await
+            .unwrap();
+    }
+
+    async fn text(&self, testid: &str) -> String {
+        self.eval(&format!(
+            "document.querySelector('[data-testid={testid:?}]')?.textContent ?? ''"
+        ))
+        .await
+        .as_str()
+        .unwrap_or("")
+        .to_owned()
+    }
+
+    /// Signs in through the header's form and waits for the identity to show the role.
+    async fn sign_in(&self, token: &str, role: &str) {
+        let field = self
+            .client
+            .find(Locator::Css("[data-testid=token]"))
+            .await
+            .unwrap();
+        field.send_keys(token).await.unwrap();
+        self.click("sign-in").await;
+        self.wait_for(
+            "signed in",
+            &format!("document.querySelector('[data-testid=identity]')?.textContent.startsWith({role:?})"),
+            Duration::from_secs(10),
+        )
+        .await;
+    }
+
+    /// Takes the lease and enables the session, as an operator does.
+    async fn take_the_lease_and_enable(&self) {
+        self.wait_for(
+            "connected",
+            "window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0",
+            Duration::from_secs(20),
+        )
+        .await;
+        self.click("lease-acquire").await;
+        self.wait_for(
+            "the lease",
+            "window.__hydrotwin.live.leaseHeld",
+            Duration::from_secs(10),
+        )
+        .await;
+        self.click("enable").await;
+        self.wait_for(
+            "enabled",
+            "['timed_out', 'running'].includes(window.__hydrotwin.live.safety)",
+            Duration::from_secs(10),
+        )
+        .await;
+    }
+
+    /// Ends the WebDriver session (Chromium quits); the rest is [`Drop`]'s.
+    async fn close(self) {
+        let _ = self.client.clone().close().await;
+    }
+}
+
+impl Drop for Browser {
+    fn drop(&mut self) {
+        // Also after a panic: end chromedriver and any Chromium it left.
+        let _ = self.driver.kill();
+        let _ = self.driver.wait();
+        let _ = std::process::Command::new("pkill")
+            .args(["-f", &self.profile.display().to_string()])
+            .stderr(std::process::Stdio::null())
+            .status();
+        let _ = std::fs::remove_dir_all(&self.profile);
+    }
+}
+
+fn token(token: &str, role: Role, name: &str) -> TokenEntry {
+    TokenEntry {
+        token: token.into(),
+        role,
+        name: name.into(),
+    }
+}
+
+/// A server on 127.0.0.1 with one simulated excavator (s1) and a token per role.
+async fn server(data: &Path) -> Running {
+    start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-token", Role::Trainer, "tom"),
+            token("operator-token", Role::Operator, "olivia"),
+            token("supervisor-token", Role::Supervisor, "sam"),
+        ],
+        data_dir: Some(data.to_path_buf()),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap()
+}
+
+fn data_dir(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("browser-{name}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The newest message on `topic` of session `session`, from the server's own stream.
+async fn latest(addr: SocketAddr, session: &str, topic: &str) -> Value {
+    let mut socket = common::open(addr, &format!("?session={session}")).await;
+    let mut channel = None;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline {
+        let Ok(Some(Ok(message))) =
+            tokio::time::timeout(Duration::from_secs(5), socket.next()).await
+        else {
+            break;
+        };
+        match message {
+            Message::Text(text) => {
+                let v: Value = serde_json::from_str(&text).unwrap();
+                if v["op"] == "advertise" {
+                    let id = v["channels"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|c| c["topic"] == topic)
+                        .map(|c| c["id"].as_u64().unwrap())
+                        .unwrap_or_else(|| panic!("{topic} is not advertised"));
+                    channel = Some(id);
+                    let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": id}]});
+                    socket
+                        .send(Message::Text(subscribe.to_string().into()))
+                        .await
+                        .unwrap();
+                }
+            }
+            Message::Binary(bytes) if channel.is_some() && bytes.first() == Some(&1) => {
+                return serde_json::from_slice(&bytes[13..]).unwrap();
+            }
+            _ => {}
+        }
+    }
+    panic!("no {topic} message from session {session}");
+}
+
+/// `GET path` on the server as JSON (anonymous: loopback may watch).
+async fn get_json(addr: SocketAddr, path: &str) -> Value {
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let request = format!("GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n");
+    stream.write_all(request.as_bytes()).await.unwrap();
+    let mut response = Vec::new();
+    stream.read_to_end(&mut response).await.unwrap();
+    let text = String::from_utf8_lossy(&response);
+    let (head, body) = text.split_once("\r\n\r\n").expect("an HTTP answer");
+    assert!(head.starts_with("HTTP/1.0 200") || head.starts_with("HTTP/1.1 200"), "{path}: {head}");
+    serde_json::from_str(body).unwrap()
+}
+
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
+/// The largest joint change between two `/machine/joints` messages, rad.
+fn moved(before: &Value, after: &Value) -> f64 {
+    numbers(&before["measured_rad"])
+        .iter()
+        .zip(numbers(&after["measured_rad"]))
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+}
+
+/// Runs `body` with one browser and a fresh server, within [`TEST_LIMIT`].
+async fn with_browser<F, Fut>(name: &str, body: F)
+where
+    F: FnOnce(Browser, SocketAddr) -> Fut,
+    Fut: Future<Output = Browser>,
+{
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(browser) = Browser::start().await else {
+        return;
+    };
+    let data = data_dir(name);
+    let server = server(&data).await;
+    let addr = server.addr;
+    let browser = tokio::time::timeout(TEST_LIMIT, body(browser, addr))
+        .await
+        .unwrap_or_else(|_| panic!("{name}: not done within {TEST_LIMIT:?}"));
+    browser.close().await;
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
+    with_browser("loads", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        // The overview: a card for the boot session, its state and time updating.
+        b.wait_for("the card", "document.querySelector('[data-testid=card-s1]')", Duration::from_secs(10)).await;
+        let first = b.text("time-s1").await;
+        b.wait_for(
+            "the card updates",
+            &format!("document.querySelector('[data-testid=time-s1]').textContent !== {first:?}"),
+            Duration::from_secs(10),
+        )
+        .await;
+        assert_eq!(b.text("state-s1").await, "disabled");
+        assert!(b.text("tip-s1").await.ends_with(" m"), "tip-over margin in m");
+        // The session view by its link.
+        b.click("card-s1").await;
+        b.wait_for("the twin", "window.__hydrotwin.twin && window.__hydrotwin.twin.loaded && window.__hydrotwin.twin.frames > 2", Duration::from_secs(30)).await;
+        assert_eq!(b.client.current_url().await.unwrap().path(), "/sessions/s1");
+        // Live values change: session time and the joint-angle plot.
+        let t0 = b.wait_for("a frame", "window.__hydrotwin.live.timeS", Duration::from_secs(10)).await.as_f64().unwrap();
+        b.wait_for("time advances", &format!("window.__hydrotwin.live.timeS > {t0} + 0.5"), Duration::from_secs(10)).await;
+        let joints = b.wait_for("joint plot", "window.__hydrotwin.charts.joints.latest().every(Number.isFinite) && window.__hydrotwin.charts.joints.latest()", Duration::from_secs(10)).await;
+        assert_eq!(joints.as_array().unwrap().len(), 4, "four joints plotted");
+        assert!(b.text("connection").await.starts_with("connected"));
+        assert!(b.text("age").await.contains(" ms old"), "{}", b.text("age").await);
+        let tip = b.text("gauge-tip").await;
+        assert!(tip.ends_with(" m") && !tip.starts_with('—'), "tip-over gauge: {tip}");
+        // The twin, framed by the iso preset, against the golden.
+        b.click("camera-iso").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let twin = b.client.find(Locator::Css("[data-testid=twin]")).await.unwrap();
+        let png = twin.screenshot().await.unwrap();
+        let (w, h, rgba) = golden::decode(&png).unwrap();
+        let machine_yellow = rgba
+            .chunks(4)
+            .filter(|p| p[0] > 150 && p[1] > 120 && p[2] < 90)
+            .count();
+        assert!(
+            machine_yellow > (w * h / 100) as usize,
+            "the machine's paint covers {machine_yellow} of {} pixels",
+            w * h
+        );
+        golden::check(
+            "browser-twin-iso",
+            w,
+            h,
+            &rgba,
+            TWIN_TOLERANCE,
+            &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"),
+        );
+        // Nothing went wrong in the page.
+        let errors: Vec<_> = b.log().await.into_iter().filter(|(level, _)| level == "SEVERE").collect();
+        assert!(errors.is_empty(), "console errors: {errors:?}");
+        b
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
+    with_browser("keyboard", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.sign_in("operator-token", "operator").await;
+        b.take_the_lease_and_enable().await;
+        let lease = b.text("lease").await;
+        assert!(lease.contains("held by you"), "{lease}");
+        let before = latest(addr, "s1", "/machine/joints").await;
+        // Hold the deadman (Space) and reach out (W).
+        let keys = KeyActions::new("keyboard".into())
+            .then(KeyAction::Down { value: ' ' })
+            .then(KeyAction::Down { value: 'w' });
+        b.client.perform_actions(keys).await.unwrap();
+        b.wait_for("running", "window.__hydrotwin.live.safety === 'running'", Duration::from_secs(5)).await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let handle = latest(addr, "s1", "/joystick/state").await;
+        let x = numbers(&handle["pose"])[0];
+        assert!(x > 0.003, "the server has the handle reaching out: x = {x} m");
+        let after = latest(addr, "s1", "/machine/joints").await;
+        assert!(moved(&before, &after) > 0.01, "the machine moved: {before} → {after}");
+        let command = latest(addr, "s1", "/control/command").await;
+        assert!(numbers(&command["target"])[0].is_finite(), "a target while driving");
+        // The e-stop button, with the keys still held.
+        b.click("estop").await;
+        b.wait_for("e-stopped", "window.__hydrotwin.live.safety === 'e_stopped'", Duration::from_secs(5)).await;
+        let status = get_json(addr, "/api/sessions/s1").await;
+        assert_eq!(status["status"]["safety"], "e_stopped");
+        let stopped = latest(addr, "s1", "/machine/joints").await;
+        tokio::time::sleep(Duration::from_millis(700)).await;
+        let later = latest(addr, "s1", "/machine/joints").await;
+        assert!(moved(&stopped, &later) < 0.005, "halted: {stopped} → {later}");
+        assert_eq!(b.text("state").await, "e-stopped");
+        b.client.release_actions().await.unwrap();
+        b
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bad_token_is_refused_and_a_supervisor_cannot_drive() {
+    with_browser("roles", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        let field = b.client.find(Locator::Css("[data-testid=token]")).await.unwrap();
+        field.send_keys("not-a-token").await.unwrap();
+        b.click("sign-in").await;
+        let refused = b.wait_for("refused", "document.querySelector('[data-testid=sign-in-error]').textContent", Duration::from_secs(10)).await;
+        assert!(refused.as_str().unwrap().starts_with("refused"), "{refused}");
+        assert_eq!(b.text("identity").await, "watching (anonymous)");
+        // A supervisor: the e-stop, but no lease or stick.
+        field.clear().await.unwrap();
+        b.sign_in("supervisor-token", "supervisor").await;
+        b.wait_for("connected", "window.__hydrotwin.live && window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0", Duration::from_secs(20)).await;
+        assert_eq!(b.eval("document.querySelector('[data-testid=lease-acquire]') === null").await, json!(true));
+        assert_eq!(b.eval("document.querySelector('[data-testid=estop]').disabled").await, json!(false));
+        // Asking the server anyway is refused there.
+        let refusal = b
+            .client
+            .execute_async(
+                "const done = arguments[arguments.length - 1];
+                 window.__hydrotwin.stream.call('/session/lease_acquire').then(() => done('granted'), (e) => done(e.message));",
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert!(refusal.as_str().unwrap().contains("may not"), "{refusal}");
+        b.eval("window.__hydrotwin.stream.publishJoystick({pose: [0.004, 0, 0, 0, 0, 0], velocity: [0, 0, 0, 0, 0, 0], deadman: true})").await;
+        let said = b.wait_for("the refusal", "document.querySelector('[data-testid=messages]').textContent.includes('may not publish')", Duration::from_secs(5)).await;
+        assert_eq!(said, json!(true));
+        let handle = latest(addr, "s1", "/joystick/state").await;
+        assert_eq!(numbers(&handle["pose"])[0], 0.0, "the supervisor's input did not reach the loop");
+        b
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_gamepad_drives_the_machine_and_rumbles() {
+    with_browser("gamepad", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.sign_in("operator-token", "operator").await;
+        b.take_the_lease_and_enable().await;
+        let before = latest(addr, "s1", "/machine/joints").await;
+        // A pad with the left stick pushed forward (reach out) and LB held (deadman).
+        b.eval(
+            "(() => {
+               window.__rumbles = [];
+               const pad = { id: 'test pad', index: 0, connected: true, mapping: 'standard', timestamp: 0,
+                 axes: [0, -1, 0, 0],
+                 buttons: Array.from({ length: 17 }, (_, i) => ({ pressed: i === 4, touched: i === 4, value: i === 4 ? 1 : 0 })),
+                 vibrationActuator: { type: 'dual-rumble', playEffect: (kind, p) => { window.__rumbles.push(p); return Promise.resolve('complete'); } } };
+               navigator.getGamepads = () => [pad, null, null, null];
+               window.dispatchEvent(new Event('gamepadconnected'));
+               return true;
+             })()",
+        )
+        .await;
+        b.wait_for("running", "window.__hydrotwin.live.safety === 'running'", Duration::from_secs(5)).await;
+        let source = b.text("input-source").await;
+        assert!(source.contains("gamepad") && source.contains("deadman held"), "{source}");
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let handle = latest(addr, "s1", "/joystick/state").await;
+        let x = numbers(&handle["pose"])[0];
+        assert!(x > 0.004, "the server has the handle reaching out: x = {x} m");
+        let after = latest(addr, "s1", "/machine/joints").await;
+        assert!(moved(&before, &after) > 0.01, "the machine moved: {before} → {after}");
+        let rumbles = b.eval("window.__rumbles.length").await.as_u64().unwrap();
+        assert!(rumbles > 3, "rumble effects played: {rumbles}");
+        // Letting go of the deadman halts it.
+        b.eval("(() => { const p = navigator.getGamepads()[0]; p.buttons[4] = { pressed: false, touched: false, value: 0 }; return true; })()").await;
+        b.wait_for("halted", "window.__hydrotwin.live.safety === 'timed_out'", Duration::from_secs(5)).await;
+        b
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
+    with_browser("trainer", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.sign_in("trainer-token", "trainer").await;
+        b.wait_for("the form", "document.querySelector('[data-testid=new-start]')", Duration::from_secs(10)).await;
+        let chosen = b
+            .eval(
+                "(() => {
+                   const m = document.querySelector('[data-testid=new-machine]');
+                   m.value = 'feller-buncher-cat325';
+                   m.dispatchEvent(new Event('change'));
+                   const s = document.querySelector('[data-testid=new-scenario]');
+                   s.value = 'rock-tracking-reflection';
+                   return s.value;
+                 })()",
+            )
+            .await;
+        assert_eq!(chosen, "rock-tracking-reflection", "the scenario is offered for the feller-buncher");
+        let trainee = b.client.find(Locator::Css("[data-testid=new-trainee]")).await.unwrap();
+        trainee.send_keys("tina").await.unwrap();
+        b.click("new-start").await;
+        b.wait_for("the new session", "location.pathname === '/sessions/s2'", Duration::from_secs(15)).await;
+        let session = get_json(addr, "/api/sessions/s2").await;
+        assert_eq!(session["scenario"], "rock-tracking-reflection");
+        assert_eq!(session["machine"], "feller-buncher-cat325");
+        assert_eq!(session["trainee"], "tina");
+        b.wait_for("connected", "window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0", Duration::from_secs(20)).await;
+        b.wait_for("the feller-buncher's twin", "window.__hydrotwin.twin.loaded && window.__hydrotwin.twin.joints.length === 5", Duration::from_secs(30)).await;
+        b.click("inject-fault").await;
+        let said = b.wait_for("the fault", "document.querySelector('[data-testid=messages]').textContent.includes('/session/inject_fault')", Duration::from_secs(5)).await;
+        assert_eq!(said, json!(true));
+        let messages = b.text("messages").await;
+        assert!(!messages.contains("may not"), "{messages}");
+        b.wait_for("the event log", "document.querySelector('[data-testid=events]').textContent.includes('inject_fault')", Duration::from_secs(10)).await;
+        b
+    })
+    .await;
+}

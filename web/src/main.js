@@ -1,0 +1,118 @@
+// The hydrotwin console: one page that routes itself.
+//   /                 the overview: every session as a live card, recordings, and (trainers)
+//                     starting a simulated session
+//   /sessions/{id}    a session: 3D twin, plots, gauges, events, e-stop, operator input,
+//                     trainer controls
+//   /recordings/{id}  a recording replayed (trainers start the replay; the view is the
+//                     session view with a timeline)
+// Signing in stores the token in an HttpOnly cookie (POST /api/sign-in); the role the server
+// reports decides what the page offers, and the server checks every request again.
+
+import { api, ApiError } from './api.js';
+import { el } from './ui.js';
+import { overview } from './overview.js';
+import { sessionView, replayView } from './session.js';
+
+const state = { me: null, dispose: null };
+window.__hydrotwin = { ready: false, state };
+
+async function whoAmI() {
+  try {
+    return await api('/api/me');
+  } catch (e) {
+    if (e instanceof ApiError && (e.status === 401 || e.status === 403)) return null;
+    throw e;
+  }
+}
+
+export function navigate(path) {
+  if (path !== location.pathname) history.pushState({}, '', path);
+  render();
+}
+
+function signInForm(message) {
+  const token = el('input', { type: 'password', placeholder: 'token', autocomplete: 'current-password', 'data-testid': 'token', 'aria-label': 'token' });
+  const error = el('span.error', { 'data-testid': 'sign-in-error' }, message || '');
+  const form = el('form.sign-in', {
+    onsubmit: async (e) => {
+      e.preventDefault();
+      error.textContent = '';
+      try {
+        state.me = await api('/api/sign-in', { method: 'POST', body: { token: token.value } });
+        render();
+      } catch (err) {
+        error.textContent = `refused: ${err.message}`;
+        token.select();
+      }
+    },
+  }, token, el('button', { type: 'submit', 'data-testid': 'sign-in' }, 'Sign in'), error);
+  return form;
+}
+
+function header() {
+  const me = state.me;
+  const who = me && me.role !== 'anonymous'
+    ? el('span.identity', { 'data-testid': 'identity' }, `${me.role} ${me.name}`, ' ',
+      el('button', {
+        'data-testid': 'sign-out',
+        onclick: async () => {
+          await api('/api/sign-out', { method: 'POST' }).catch(() => {});
+          state.me = await whoAmI();
+          render();
+        },
+      }, 'Sign out'))
+    : el('span.identity', {}, me ? el('span', { 'data-testid': 'identity' }, 'watching (anonymous)') : null, signInForm());
+  return el('header', {},
+    el('a.brand', { href: '/', 'data-link': true }, 'hydrotwin'),
+    el('nav', {}, el('a', { href: '/', 'data-link': true }, 'Overview')),
+    who);
+}
+
+async function render() {
+  if (state.dispose) {
+    try { state.dispose(); } catch (e) { console.warn(e); }
+    state.dispose = null;
+  }
+  const root = document.getElementById('app');
+  root.replaceChildren(header());
+  const main = el('main');
+  root.append(main);
+  if (!state.me) {
+    main.append(el('section.panel', {}, el('h2', {}, 'Sign in'),
+      el('p', {}, 'This server needs a token to watch. Ask your trainer for one (the server prints them on its first start, in DATA_DIR/tokens.toml).')));
+    window.__hydrotwin.ready = true;
+    return;
+  }
+  const path = location.pathname;
+  let match;
+  const context = { me: state.me, navigate };
+  if ((match = path.match(/^\/sessions\/([^/]+)$/))) {
+    state.dispose = await sessionView(main, decodeURIComponent(match[1]), context);
+  } else if ((match = path.match(/^\/recordings\/([^/]+)$/))) {
+    state.dispose = await replayView(main, decodeURIComponent(match[1]), context);
+  } else {
+    state.dispose = await overview(main, context);
+  }
+  window.__hydrotwin.ready = true;
+}
+
+document.addEventListener('click', (e) => {
+  const link = e.target.closest && e.target.closest('a[data-link]');
+  if (link && !e.ctrlKey && !e.metaKey && !e.shiftKey && e.button === 0) {
+    e.preventDefault();
+    navigate(link.getAttribute('href'));
+  }
+});
+window.addEventListener('popstate', render);
+
+async function boot() {
+  try {
+    state.me = await whoAmI();
+  } catch (e) {
+    document.getElementById('app').replaceChildren(el('p.error', {}, `The server cannot be reached: ${e.message}`));
+    return;
+  }
+  await render();
+}
+
+boot();

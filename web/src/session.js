@@ -1,0 +1,471 @@
+// A session's view: the 3D twin, live plots, gauges, the event log, the connection and data
+// age, the e-stop (always on screen), the operator's input and what the operator feels, the
+// trainer's controls, and for a replay the timeline.
+
+import { api, can } from './api.js';
+import { SessionStream } from './foxglove.js';
+import { Twin } from './twin.js';
+import { StripChart } from './plots.js';
+import { OperatorInput } from './input.js';
+import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit } from './ui.js';
+
+const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
+/** Publish the operator's handle this often (the deadman heartbeat must be ≤ 100 ms). */
+const PUBLISH_MS = 40;
+/** Frames older than this are shown as stale. */
+const STALE_MS = 500;
+const DEG = 180 / Math.PI;
+
+export async function sessionView(main, id, context, replay = null) {
+  let info;
+  try {
+    info = await api(`/api/sessions/${encodeURIComponent(id)}`);
+  } catch (e) {
+    main.append(el('section.panel', {}, el('h2', {}, `Session ${id}`), el('p.error', { 'data-testid': 'session-error' }, e.message),
+      el('a', { href: '/', 'data-link': true }, 'Back to the overview')));
+    return () => {};
+  }
+  const role = context.me.role;
+  const coordinates = info.coordinates || [];
+  const handle = info.handle;
+  const disposers = [];
+  const live = {
+    connected: false, lastFrameMs: NaN, unixTimeNs: NaN, timeS: NaN, safety: null, faulted: false,
+    joints: [], force: [], trueForce: [], stiffness: [], pose: [], gains: {}, tipMarginM: NaN, leaseHeld: false,
+  };
+  window.__hydrotwin.live = live;
+
+  // --- Layout -------------------------------------------------------------------------
+  const stateBadge = el('span.state', { 'data-testid': 'state' }, 'connecting');
+  const connection = el('span.connection', { 'data-testid': 'connection' }, 'connecting…');
+  const dataAge = el('span.age', { 'data-testid': 'age' }, 'no data yet');
+  const estop = el('button.estop', {
+    'data-testid': 'estop',
+    title: can.estop(role) ? 'Latch the e-stop: valves to neutral until reset and enabled again' : 'Sign in (supervisor, operator or trainer) to use the e-stop',
+    disabled: !can.estop(role) || info.backend === 'replay',
+  }, 'E-STOP');
+  const messages = el('div.messages', { 'data-testid': 'messages' });
+  const say = (text, level = 0) => {
+    messages.prepend(el('div', { class: `message level${level}` }, `${new Date().toLocaleTimeString()} ${text}`));
+    while (messages.childElementCount > 6) messages.lastChild.remove();
+  };
+  const twinBox = el('div.twin', { 'data-testid': 'twin' });
+  const presets = el('div.presets', {}, ['iso', 'side', 'top', 'operator'].map((p) => el('button', { 'data-testid': `camera-${p}`, onclick: () => twin.frame(p) }, p)));
+  const gauges = el('div.gauges');
+  const side = el('div.side');
+  const plots = el('div.plots');
+  main.append(
+    el('div.session-bar', {},
+      el('h2', {}, `${info.id} · ${info.machine}`, info.scenario ? ` · ${info.scenario}` : '', ` · ${info.backend}`),
+      stateBadge, connection, dataAge, estop),
+    messages,
+    el('div.session', {}, el('div.view', {}, twinBox, presets), side),
+    plots);
+  side.append(el('section.panel', {}, el('h3', {}, 'Gauges'), gauges));
+
+  // --- Twin ---------------------------------------------------------------------------
+  const twin = new Twin(twinBox);
+  disposers.push(() => twin.dispose());
+  window.__hydrotwin.twin = twin;
+  twin.load(info.machine, info.scenario).catch((e) => say(`twin: ${e.message}`, 2));
+
+  // --- Gauges -------------------------------------------------------------------------
+  const stiffnessGauge = new Gauge(gauges, 'joystick stiffness', { testid: 'gauge-stiffness' });
+  const forceGauge = new Gauge(gauges, 'contact force', { testid: 'gauge-force' });
+  const tipGauge = new Gauge(gauges, 'tip-over margin', { testid: 'gauge-tip', dangerHigh: false });
+  const stabilityGauge = new Gauge(gauges, 'stability margin (4.14)', { testid: 'gauge-stability', dangerHigh: false });
+  const timingGauge = new Gauge(gauges, 'loop period error p99', { testid: 'gauge-timing' });
+
+  // --- Plots --------------------------------------------------------------------------
+  const forceCoordinates = coordinates.slice(0, 3);
+  const forceChart = new StripChart(plots, {
+    title: 'Contact force: estimate (solid) vs true (dashed, simulation)',
+    unit: 'kN, kN·m',
+    scale: 1e-3,
+    series: [...forceCoordinates.map((c) => ({ label: `${c} est (${forceUnit(c)})` })),
+      ...forceCoordinates.map((c) => ({ label: `${c} true (${forceUnit(c)})`, dash: [6, 4] }))],
+  });
+  const mapped = (handle?.axes || []).map((a) => ({ ...a, index: AXES.indexOf(a.axis) })).filter((a) => a.index >= 0);
+  const stiffnessChart = new StripChart(plots, {
+    title: 'Joystick stiffness', unit: 'N/m, N·m/rad',
+    series: mapped.map((a) => ({ label: `${a.axis} → ${a.task} (${stiffnessUnit(a.index)})` })),
+  });
+  const poseChart = new StripChart(plots, {
+    title: 'Joystick displacement', unit: '% of range',
+    series: mapped.map((a) => ({ label: `${a.axis} → ${a.task}` })),
+  });
+  const jointsChart = new StripChart(plots, {
+    title: 'Joint angles', unit: '°',
+    series: Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} (°)` })),
+  });
+  const pressureChart = new StripChart(plots, {
+    title: 'Cylinder pressures, head (solid) and rod (dashed)', unit: 'MPa', scale: 1e-6,
+    series: [...Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} head` })),
+      ...Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} rod`, dash: [6, 4] }))],
+  });
+  for (const chart of [forceChart, stiffnessChart, poseChart, jointsChart, pressureChart]) disposers.push(() => chart.dispose());
+  window.__hydrotwin.charts = { force: forceChart, stiffness: stiffnessChart, pose: poseChart, joints: jointsChart, pressure: pressureChart };
+
+  const range = (index) => (index < 3 ? handle.translation_range_m : handle.rotation_range_rad);
+  /** The stiffest mapped axis's share of its K_min … K_max (from the parameters). */
+  const stiffnessShare = () => {
+    let share = 0;
+    for (const a of mapped) {
+      const g = live.gains[a.axis];
+      const k = live.stiffness[a.index];
+      if (!g || !Number.isFinite(k) || !(g.kp_max > g.kp_min)) continue;
+      share = Math.max(share, (k - g.kp_min) / (g.kp_max - g.kp_min));
+    }
+    return Math.max(0, Math.min(1, share));
+  };
+
+  // --- The operator's feel --------------------------------------------------------------
+  const feel = el('div.feel', { 'data-testid': 'feel' });
+  const feelRows = mapped.map((a) => {
+    const marker = el('div.marker');
+    const deadband = el('div.deadband');
+    const notchLeft = el('div.notch');
+    const notchRight = el('div.notch');
+    const value = el('span.value', { 'data-testid': `feel-${a.axis}` }, '—');
+    const bar = el('div.axis-bar', {}, deadband, notchLeft, notchRight, marker);
+    const share = (v) => 50 + (50 * v) / range(a.index);
+    const db = handle.deadband[a.index] || 0;
+    deadband.style.left = `${share(-db)}%`;
+    deadband.style.width = `${share(db) - share(-db)}%`;
+    notchLeft.style.left = `${share(-db)}%`;
+    notchRight.style.left = `${share(db)}%`;
+    feel.append(el('div.feel-row', {}, el('span.label', {}, `${a.axis} → ${a.task}`), bar, value));
+    return { a, marker, value, share };
+  });
+  const updateFeel = () => {
+    for (const row of feelRows) {
+      const p = live.pose[row.a.index];
+      row.marker.style.left = `${Math.max(0, Math.min(100, row.share(Number.isFinite(p) ? p : 0)))}%`;
+      row.value.textContent = fmt(live.stiffness[row.a.index], stiffnessUnit(row.a.index), row.a.index < 3 ? 0 : 2);
+    }
+  };
+
+  // --- Stream -------------------------------------------------------------------------
+  const stream = new SessionStream(id, {
+    onState: (s) => {
+      live.connected = s.connected;
+      if (s.connected) {
+        connection.textContent = 'connected';
+        connection.className = 'connection ok';
+        stream.getParameters();
+      } else {
+        live.leaseHeld = false;
+        connection.textContent = s.retryInMs === undefined
+          ? `closed (${s.closeCode}${s.reason ? `: ${s.reason}` : ''})`
+          : `disconnected, retrying in ${age(s.retryInMs)}`;
+        connection.className = 'connection bad';
+      }
+    },
+    onStatus: (level, message) => say(message, level),
+    onParameters: (values) => {
+      for (const { name, value } of values) {
+        const m = name.match(/^joystick\.(\w+)\.(\w+)$/);
+        if (m) (live.gains[m[1]] ||= {})[m[2]] = value;
+      }
+    },
+    onMessage: (topic, value, tS, receivedMs) => {
+      live.lastFrameMs = receivedMs;
+      switch (topic) {
+        case '/machine/joints':
+          live.joints = value.measured_rad || [];
+          twin.pose(live.joints);
+          jointsChart.push(tS, live.joints.map((q) => (q === null ? null : q * DEG)));
+          break;
+        case '/machine/pressures': {
+          const p = value.measured_pa || [];
+          pressureChart.push(tS, [...p.map((x) => x?.[0]), ...p.map((x) => x?.[1])]);
+          break;
+        }
+        case '/contact/estimate':
+          live.force = value.force || [];
+          twin.setForce(live.force, live.joints[0]);
+          break;
+        case '/contact/true':
+          // The last of a frame's force topics: plot the estimate beside the truth.
+          live.trueForce = value.operator || [];
+          forceChart.push(tS, [...forceCoordinates.map((_, k) => live.force[k]), ...forceCoordinates.map((_, k) => live.trueForce[k])]);
+          break;
+        case '/joystick/stiffness':
+          live.stiffness = value.stiffness || [];
+          stiffnessChart.push(tS, mapped.map((a) => live.stiffness[a.index]));
+          break;
+        case '/joystick/state':
+          live.pose = value.pose || [];
+          poseChart.push(tS, mapped.map((a) => (100 * (live.pose[a.index] ?? NaN)) / range(a.index)));
+          break;
+        case '/control/command':
+          twin.setTarget(value.target);
+          break;
+        case '/control/mode':
+          live.safety = value.safety;
+          live.faulted = value.faulted;
+          break;
+        case '/loop/timing':
+          live.timeS = value.time_s;
+          live.unixTimeNs = value.unix_time_ns;
+          live.timingP99Us = value.recent?.period_error_p99_us;
+          break;
+        case '/machine/tip':
+          live.tipMarginM = value.tip_over_margin_m;
+          break;
+        default:
+          break;
+      }
+    },
+  });
+  disposers.push(() => stream.close());
+  window.__hydrotwin.stream = stream;
+
+  const call = async (service, request = {}) => {
+    try {
+      const answer = await stream.call(service, request);
+      say(`${service}: ${answer?.message ?? 'ok'}`);
+      return answer;
+    } catch (e) {
+      say(`${service}: ${e.message}`, 2);
+      return null;
+    }
+  };
+  estop.addEventListener('click', () => call('/session/estop'));
+
+  // --- Operator -----------------------------------------------------------------------
+  let input = null;
+  const leaseText = el('span', { 'data-testid': 'lease' }, '—');
+  if (can.drive(role) && handle && info.backend !== 'replay') {
+    input = new OperatorInput(handle);
+    disposers.push(() => input.dispose());
+    window.__hydrotwin.input = input;
+    const lease = el('button', {
+      'data-testid': 'lease-acquire',
+      onclick: async () => {
+        if (live.leaseHeld) {
+          if (await call('/session/lease_release')) live.leaseHeld = false;
+        } else if (await call('/session/lease_acquire')) {
+          live.leaseHeld = true;
+        }
+        lease.textContent = live.leaseHeld ? 'Release the lease' : 'Take the lease';
+      },
+    }, 'Take the lease');
+    const leftStick = el('div.stick', { 'data-testid': 'stick-left', title: 'swing (left/right), reach (up/down)' }, el('div.knob'));
+    const rightStick = el('div.stick', { 'data-testid': 'stick-right', title: 'tool (left/right), height (up/down)' }, el('div.knob'));
+    const deadman = el('button.deadman', { 'data-testid': 'deadman', title: 'hold to drive (or hold Space, or LB/RB on a gamepad)' }, 'hold to drive');
+    input.attachStick(leftStick, 'theta', 'r');
+    input.attachStick(rightStick, 'tool', 'z');
+    input.attachDeadman(deadman);
+    const mode = el('select', { 'data-testid': 'control-mode', onchange: () => call('/session/set_mode', { mode: mode.value }) },
+      ['rate', 'position'].map((m) => el('option', { value: m, selected: m === info.control_mode }, m)));
+    const reflection = el('select', { 'data-testid': 'reflection', onchange: () => call('/session/set_reflection', { reflection: reflection.value }) },
+      ['stiffness', 'none', 'direct', 'coordinating', 'transparent-rate', 'impedance'].map((m) => el('option', { value: m, selected: m === info.reflection }, m)));
+    const source = el('span', { 'data-testid': 'input-source' }, 'none');
+    side.append(el('section.panel.operator', {},
+      el('h3', {}, 'Operator'),
+      el('div.row', {}, 'lease: ', leaseText, ' ', lease),
+      el('div.row', {},
+        el('button', { 'data-testid': 'enable', onclick: () => call('/session/enable') }, 'Enable'),
+        el('button', { 'data-testid': 'disable', onclick: () => call('/session/disable') }, 'Disable'),
+        el('button', { 'data-testid': 'reset', onclick: () => call('/session/reset') }, 'Reset e-stop')),
+      el('div.row', {}, el('label', {}, 'control ', mode), el('label', {}, 'reflection ', reflection)),
+      el('div.sticks', {}, leftStick, deadman, rightStick),
+      el('div.row.hint', {}, 'Keys: W/S reach, A/D swing, R/F height, Q/E tool, Z/C roll; hold Space as deadman. Input: ', source),
+      el('h4', {}, 'What you feel (stiffness; shaded: deadband, ticks: detent notch)'), feel));
+    const publisher = setInterval(() => {
+      if (!live.leaseHeld) return;
+      const s = input.state();
+      stream.publishJoystick(s);
+    }, PUBLISH_MS);
+    disposers.push(() => clearInterval(publisher));
+    let frame;
+    const poll = () => {
+      input.update();
+      source.textContent = `${input.source}${input.deadman ? ', deadman held' : ''}${input.pad ? ` · gamepad ${input.pad.gamepad.id}` : ''}`;
+      frame = requestAnimationFrame(poll);
+    };
+    poll();
+    disposers.push(() => cancelAnimationFrame(frame));
+    // Haptic stand-in: rumble with the stiffness and the force, ten times a second.
+    const rumble = setInterval(() => {
+      const force = Math.hypot(...live.force.slice(0, 3).map((f) => (Number.isFinite(f) ? f : 0)));
+      input.rumble(stiffnessShare(), Math.min(force / 40e3, 1));
+    }, 100);
+    disposers.push(() => clearInterval(rumble));
+  } else {
+    side.append(el('section.panel.operator', {}, el('h3', {}, 'Operator'), el('div.row', {}, 'lease: ', leaseText),
+      el('p.hint', {}, info.backend === 'replay' ? 'A replay cannot be driven.' : 'Sign in as an operator to drive.'), feel));
+  }
+
+  // --- Trainer ------------------------------------------------------------------------
+  if (can.manage(role) && info.backend !== 'replay') {
+    const channels = [];
+    for (let j = 0; j < coordinates.length; j += 1) channels.push(`joint:${j}`, `pressure:${j}:head`, `pressure:${j}:rod`);
+    const channel = el('select', { 'data-testid': 'fault-channel' }, channels.map((c) => el('option', { value: c }, c)));
+    const kind = el('select', { 'data-testid': 'fault-kind' }, ['stuck', 'nan', 'dropout', 'spike'].map((k) => el('option', { value: k }, k)));
+    const amplitude = el('input', { type: 'number', step: 'any', value: '0.2', 'data-testid': 'fault-amplitude', title: 'spike amplitude (rad or Pa)' });
+    const duration = el('input', { type: 'number', step: 'any', min: '0.1', max: '600', value: '2', 'data-testid': 'fault-duration' });
+    const scores = el('div.scores', { 'data-testid': 'scores' });
+    side.append(el('section.panel.trainer', {}, el('h3', {}, 'Trainer'),
+      el('div.row', {}, el('label', {}, 'channel ', channel), el('label', {}, 'kind ', kind)),
+      el('div.row', {}, el('label', {}, 'amplitude ', amplitude, ' rad or Pa'), el('label', {}, 'for ', duration, ' s')),
+      el('div.row', {},
+        el('button', {
+          'data-testid': 'inject-fault',
+          onclick: () => call('/session/inject_fault', { channel: channel.value, kind: kind.value, amplitude: Number(amplitude.value), duration_s: Number(duration.value) }),
+        }, 'Inject fault'),
+        el('button.danger', {
+          'data-testid': 'end-session',
+          onclick: async () => {
+            if (!window.confirm(`End session ${id}? Its recording is closed and catalogued.`)) return;
+            try {
+              await api(`/api/sessions/${encodeURIComponent(id)}`, { method: 'DELETE' });
+              context.navigate('/');
+            } catch (e) { say(`end: ${e.message}`, 2); }
+          },
+        }, 'End the session')),
+      el('h4', {}, `Scores${info.trainee ? ` of ${info.trainee}` : ''}`), scores));
+    if (info.trainee) {
+      api(`/api/trainees/${encodeURIComponent(info.trainee)}/scores`).then(({ scores: list }) => {
+        scores.replaceChildren(list.length
+          ? el('table', {}, el('tr', {}, ['scenario', 'metric', 'value', 'passed'].map((h) => el('th', {}, h))),
+            ...list.slice(-20).map((s) => el('tr', {}, el('td', {}, s.scenario), el('td', {}, s.metric), el('td', {}, fmt(s.value, '', 3)), el('td', {}, s.passed ? 'yes' : 'no'))))
+          : el('p', {}, 'No scores yet.'));
+      }).catch((e) => scores.replaceChildren(el('p.error', {}, e.message)));
+    } else {
+      scores.append(el('p', {}, 'No trainee named for this session.'));
+    }
+  }
+
+  // --- Replay timeline ----------------------------------------------------------------
+  if (replay) {
+    const slider = el('input', { type: 'range', min: '0', max: '1', step: '0.01', value: '0', 'data-testid': 'replay-scrubber' });
+    const position = el('span', { 'data-testid': 'replay-time' }, '—');
+    const play = el('button', { 'data-testid': 'replay-play', onclick: () => call('/session/replay', { action: replay.playing ? 'pause' : 'play' }) }, 'Pause');
+    const speed = el('select', { 'data-testid': 'replay-speed', onchange: () => call('/session/replay', { action: 'speed', speed: Number(speed.value) }) },
+      ['0.25', '0.5', '1', '2', '4', '10'].map((s) => el('option', { value: s, selected: s === '1' }, `${s}×`)));
+    let dragging = false;
+    slider.addEventListener('input', () => { dragging = true; });
+    slider.addEventListener('change', () => {
+      dragging = false;
+      call('/session/replay', { action: 'seek', t_s: Number(slider.value) });
+    });
+    const controls = can.manage(role) ? [play, speed] : [el('span.hint', {}, 'Trainers control the replay.')];
+    if (!can.manage(role)) slider.disabled = true;
+    main.insertBefore(el('div.timeline.panel', {}, el('span', {}, `Recording ${replay.recording}`), slider, position, ...controls), plots);
+    replay.update = (status) => {
+      if (!status || !status.replay) return;
+      replay.playing = status.replay === 'playing';
+      play.textContent = replay.playing ? 'Pause' : 'Play';
+      slider.max = String(status.duration_s || 1);
+      if (!dragging) slider.value = String(status.time_s || 0);
+      position.textContent = `${fmt(status.time_s, 's', 1)} of ${fmt(status.duration_s, 's', 1)} · ${status.replay} · ${status.speed}×`;
+    };
+  }
+
+  // --- Events -------------------------------------------------------------------------
+  const events = el('table.events', { 'data-testid': 'events' });
+  side.append(el('section.panel', {}, el('h3', {}, 'Events'), can.audit(role) ? events : el('p.hint', {}, 'Sign in to read the event log.')));
+  const refreshEvents = async () => {
+    if (!can.audit(role)) return;
+    try {
+      const list = (await api(`/api/events?session=${encodeURIComponent(id)}&limit=15`)).events;
+      events.replaceChildren(...list.map((e) => el('tr', {},
+        el('td', {}, new Date(e.at_ms).toLocaleTimeString()), el('td', {}, `${e.role} ${e.principal}`),
+        el('td', {}, e.action), el('td', {}, e.detail), el('td', {}, e.outcome))));
+    } catch (e) {
+      events.replaceChildren(el('tr', {}, el('td', {}, e.message)));
+    }
+  };
+
+  // --- Refresh ------------------------------------------------------------------------
+  let ended = false;
+  const describeTimer = setInterval(async () => {
+    try {
+      info = await api(`/api/sessions/${encodeURIComponent(id)}`);
+      leaseText.textContent = info.operator ? (live.leaseHeld ? `held by you (${info.operator})` : `held by ${info.operator}`) : 'free';
+      stabilityGauge.set(info.stability_margin, Number.isFinite(info.stability_margin) ? `${(100 * info.stability_margin).toFixed(0)} % headroom` : '—');
+      replay?.update?.(info.status);
+    } catch (e) {
+      if (e.status === 404 && !ended) {
+        ended = true;
+        say('the session has ended', 1);
+        stateBadge.textContent = 'ended';
+        stateBadge.className = 'state stale';
+      }
+    }
+  }, replay ? 500 : 1000);
+  disposers.push(() => clearInterval(describeTimer));
+  refreshEvents();
+  const eventsTimer = setInterval(refreshEvents, 2000);
+  disposers.push(() => clearInterval(eventsTimer));
+
+  // Readouts, 10 times a second: state, data age, gauges, feel.
+  const readouts = setInterval(() => {
+    // The age of the newest frame on this browser's clock (no clock skew to the server).
+    const staleMs = performance.now() - live.lastFrameMs;
+    const stale = !(staleMs < STALE_MS);
+    dataAge.textContent = Number.isFinite(live.lastFrameMs) ? `data ${age(staleMs)} old${stale ? ' — STALE' : ''}` : 'no data yet';
+    dataAge.className = `age${stale ? ' stale' : ''}`;
+    const s = ended ? { text: 'ended', cls: 'stale' }
+      : stale && Number.isFinite(live.lastFrameMs) ? { text: `stale (${age(staleMs)})`, cls: 'stale' }
+        : info.backend === 'replay' ? describeState(info.status, NaN)
+          : describeState(live.safety ? { safety: live.safety, faulted: live.faulted } : null, NaN);
+    stateBadge.textContent = s.text;
+    stateBadge.className = `state ${s.cls}`;
+    const share = stiffnessShare();
+    const k = Math.max(...mapped.filter((a) => a.index < 3).map((a) => live.stiffness[a.index]).filter(Number.isFinite));
+    stiffnessGauge.set(share, `${fmt(k, 'N/m', 0)} (${(share * 100).toFixed(0)} % of K_min…K_max)`);
+    const force = Math.hypot(...forceCoordinates.map((_, i) => live.force[i]).filter(Number.isFinite));
+    forceGauge.set(force / 40e3, fmt(force / 1e3, 'kN', 2));
+    tipGauge.set(live.tipMarginM / 2, fmt(live.tipMarginM, 'm', 2));
+    timingGauge.set((live.timingP99Us || 0) / 1000, fmt(live.timingP99Us, 'µs', 0));
+    updateFeel();
+  }, 100);
+  disposers.push(() => clearInterval(readouts));
+
+  return () => {
+    for (const d of disposers.reverse()) {
+      try { d(); } catch (e) { console.warn(e); }
+    }
+    replay?.dispose?.();
+  };
+}
+
+/** `/recordings/{id}`: a replay of the recording, started by a trainer (or joined). */
+export async function replayView(main, recordingId, context) {
+  let sessions = [];
+  try {
+    sessions = (await api('/api/sessions')).sessions;
+  } catch (e) {
+    main.append(el('p.error', {}, e.message));
+    return () => {};
+  }
+  let session = sessions.find((s) => s.backend === 'replay' && String(s.recording) === String(recordingId));
+  let started = false;
+  if (!session) {
+    if (!can.manage(context.me.role)) {
+      main.append(el('section.panel', {}, el('h2', {}, `Recording ${recordingId}`),
+        el('p', { 'data-testid': 'replay-needs-trainer' }, 'No replay of this recording is running; a trainer starts replays.'),
+        el('a', { href: `/api/recordings/${encodeURIComponent(recordingId)}/file` }, 'Download the .mcap')));
+      return () => {};
+    }
+    try {
+      session = await api(`/api/recordings/${encodeURIComponent(recordingId)}/replay`, { method: 'POST', body: {} });
+      started = true;
+    } catch (e) {
+      main.append(el('section.panel', {}, el('h2', {}, `Recording ${recordingId}`), el('p.error', { 'data-testid': 'session-error' }, e.message)));
+      return () => {};
+    }
+  }
+  const replay = {
+    recording: recordingId,
+    playing: true,
+    // A replay this page started ends with the page.
+    dispose: () => {
+      if (started) api(`/api/sessions/${encodeURIComponent(session.id)}`, { method: 'DELETE' }).catch(() => {});
+    },
+  };
+  return sessionView(main, session.id, context, replay);
+}

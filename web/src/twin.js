@@ -1,0 +1,213 @@
+// The 3D twin: the server's GLB of the machine and its world (/api/machines/{id}/model.glb),
+// joints posed from /machine/joints (each joint node's rotation is Rz(θ)), the two-bar
+// cylinders re-aimed between their pins, the contact-force arrow at the tool (1 m per 20 kN,
+// as in the server's snapshots), the commanded target as a ghost marker, an orbit camera and
+// the presets side, top, operator and iso.
+
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const X = new THREE.Vector3(1, 0, 0);
+const Z = new THREE.Vector3(0, 0, 1);
+/** Forces under this are not drawn: the estimate's noise in free motion is about 1 kN. */
+const MIN_ARROW_N = 2000;
+/** At most this many renders a second (the stream is 50 Hz; SwiftShader is a CPU). */
+const MAX_FPS = 30;
+
+export class Twin {
+  /** @param {HTMLElement} container */
+  constructor(container) {
+    this.container = container;
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.outputColorSpace = THREE.SRGBColorSpace;
+    this.renderer.domElement.setAttribute('data-testid', 'twin-canvas');
+    container.appendChild(this.renderer.domElement);
+    this.scene = new THREE.Scene();
+    this.scene.background = new THREE.Color(0xb9d3ea);
+    this.scene.add(new THREE.HemisphereLight(0xdfefff, 0x6b5a45, 1.4));
+    const sun = new THREE.DirectionalLight(0xffffff, 2.2);
+    sun.position.set(8, 14, 6);
+    this.scene.add(sun);
+    this.camera = new THREE.PerspectiveCamera(40, 1, 0.1, 400);
+    this.camera.position.set(12, 8, 12);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.target.set(0, 2, 0);
+    this.controls.enableDamping = false;
+    this.joints = []; // index -> node
+    this.pieces = []; // two-bar cylinder pieces
+    this.loaded = false;
+    this.frames = 0;
+    this.dirty = true;
+    this.controls.addEventListener('change', () => { this.dirty = true; });
+    this.resizeObserver = new ResizeObserver(() => this.resize());
+    this.resizeObserver.observe(container);
+    this.resize();
+    const loop = () => {
+      if (this.disposed) return;
+      this.animation = requestAnimationFrame(loop);
+      const now = performance.now();
+      if (this.dirty && now - (this.lastRender || 0) >= 1000 / MAX_FPS - 1) {
+        this.lastRender = now;
+        this.dirty = false;
+        this.renderer.render(this.scene, this.camera);
+        this.frames += 1;
+      }
+    };
+    loop();
+  }
+
+  resize() {
+    const width = Math.max(this.container.clientWidth, 16);
+    const height = Math.max(this.container.clientHeight, 16);
+    this.renderer.setSize(width, height, false);
+    this.camera.aspect = width / height;
+    this.camera.updateProjectionMatrix();
+    this.dirty = true;
+  }
+
+  /** Loads the machine (and the scenario's world) from the server. */
+  async load(machine, scenario) {
+    const query = scenario ? `?scenario=${encodeURIComponent(scenario)}` : '';
+    const gltf = await new GLTFLoader().loadAsync(`/api/machines/${encodeURIComponent(machine)}/model.glb${query}`);
+    this.root = gltf.scene;
+    this.scene.add(this.root);
+    this.root.updateMatrixWorld(true);
+    this.root.traverse((node) => {
+      const extras = node.userData || {};
+      if (Number.isInteger(extras.joint)) this.joints[extras.joint] = node;
+      if (node.name === 'undercarriage') this.base = node;
+    });
+    this.root.traverse((node) => {
+      const extras = node.userData || {};
+      if (extras.linkage === 'two_bar' && (extras.kind === 'barrel' || extras.kind === 'rod')) {
+        const joint = this.root.getObjectByName(extras.joint);
+        if (!joint || !joint.parent) return;
+        const rest = new THREE.Quaternion();
+        node.getWorldQuaternion(rest);
+        this.pieces.push({
+          node,
+          barrel: extras.kind === 'barrel',
+          joint,
+          base: new THREE.Vector3(...extras.base_pin_in_parent_of_joint_m),
+          rod: new THREE.Vector3(...extras.rod_pin_in_joint_m),
+          restQuaternion: rest,
+          restDirection: X.clone().applyQuaternion(rest),
+        });
+      }
+    });
+    this.tool = this.joints.length ? this.root.getObjectByName(`${this.joints[this.joints.length - 1].name}_mount`) : null;
+    this.arrow = new THREE.ArrowHelper(X, new THREE.Vector3(), 1, 0xe6140d, 0.4, 0.3);
+    this.arrow.visible = false;
+    this.ghost = new THREE.Mesh(
+      new THREE.SphereGeometry(0.18, 16, 10),
+      new THREE.MeshStandardMaterial({ color: 0x33aaff, transparent: true, opacity: 0.45 }),
+    );
+    this.ghost.visible = false;
+    (this.base || this.root).add(this.ghost);
+    this.scene.add(this.arrow);
+    this.frame('iso');
+    this.loaded = true;
+    this.dirty = true;
+  }
+
+  /** Poses the joints (rad); NaN or null joints stay where they were. */
+  pose(jointsRad) {
+    if (!this.loaded) return;
+    jointsRad.forEach((theta, j) => {
+      if (this.joints[j] && Number.isFinite(theta)) this.joints[j].quaternion.setFromAxisAngle(Z, theta);
+    });
+    this.root.updateMatrixWorld(true);
+    const a = new THREE.Vector3();
+    const b = new THREE.Vector3();
+    const inverse = new THREE.Matrix4();
+    for (const p of this.pieces) {
+      a.copy(p.base).applyMatrix4(p.joint.parent.matrixWorld);
+      b.copy(p.rod).applyMatrix4(p.joint.matrixWorld);
+      const [from, to] = p.barrel ? [a, b] : [b, a];
+      const direction = to.clone().sub(from).normalize();
+      const turn = new THREE.Quaternion().setFromUnitVectors(p.restDirection, direction);
+      const world = new THREE.Matrix4().compose(from, turn.multiply(p.restQuaternion), new THREE.Vector3(1, 1, 1));
+      inverse.copy(p.node.parent.matrixWorld).invert();
+      world.premultiply(inverse).decompose(p.node.position, p.node.quaternion, p.node.scale);
+    }
+    this.root.updateMatrixWorld(true);
+    this.dirty = true;
+  }
+
+  /**
+   * The force estimate's first three operator coordinates (F_r, F_θ, F_z, N) as an arrow at
+   * the tool: F = F_r·r̂ + F_θ·θ̂ + F_z·ẑ at the swing angle; 1 m per 20 kN, 0.5 to 4 m, from 2 kN.
+   */
+  setForce(force, swingRad) {
+    if (!this.loaded || !this.tool) return;
+    const ok = force && force.length >= 3 && force.slice(0, 3).every(Number.isFinite) && Number.isFinite(swingRad);
+    const f = ok ? new THREE.Vector3(
+      Math.cos(swingRad) * force[0] - Math.sin(swingRad) * force[1],
+      Math.sin(swingRad) * force[0] + Math.cos(swingRad) * force[1],
+      force[2],
+    ) : null;
+    const magnitude = f ? f.length() : 0;
+    this.arrow.visible = magnitude > MIN_ARROW_N;
+    if (this.arrow.visible) {
+      // Scene Z-up to the root's Y-up.
+      const direction = f.divideScalar(magnitude).transformDirection(this.base ? this.base.matrixWorld : this.root.matrixWorld);
+      const start = new THREE.Vector3();
+      this.tool.getWorldPosition(start);
+      this.arrow.position.copy(start);
+      this.arrow.setDirection(direction);
+      const length = Math.min(Math.max(magnitude / 20e3, 0.5), 4);
+      this.arrow.setLength(length, length * 0.25, length * 0.12);
+    }
+    this.dirty = true;
+  }
+
+  /** The task target `r, θ, z, …` (m, rad, m) as a ghost at `(r cos θ, r sin θ, z)` in C0. */
+  setTarget(target) {
+    if (!this.loaded) return;
+    const ok = target && target.length >= 3 && target.slice(0, 3).every(Number.isFinite);
+    this.ghost.visible = !!ok;
+    if (ok) this.ghost.position.set(target[0] * Math.cos(target[1]), target[0] * Math.sin(target[1]), target[2]);
+    this.dirty = true;
+  }
+
+  /** Camera presets around the machine's bounds. */
+  frame(preset) {
+    const box = new THREE.Box3();
+    this.root.traverse((node) => {
+      if (node.isMesh && node.name !== 'ground' && !node.parent?.name?.startsWith('ground')) box.expandByObject(node);
+    });
+    if (box.isEmpty()) box.setFromObject(this.root);
+    const centre = box.getCenter(new THREE.Vector3());
+    const size = box.getSize(new THREE.Vector3()).length();
+    const distance = Math.max(size, 4) * 1.1;
+    const positions = {
+      iso: new THREE.Vector3(0.7, 0.5, 0.7),
+      side: new THREE.Vector3(0, 0.15, 1),
+      top: new THREE.Vector3(0.001, 1, 0),
+      operator: null,
+    };
+    const cab = this.joints[0] || this.base;
+    if (preset === 'operator' && cab) {
+      // From about the seat, in the turntable's frame (x forward, z up), looking ahead.
+      this.camera.position.copy(new THREE.Vector3(0.4, 0.9, 1.8).applyMatrix4(cab.matrixWorld));
+      this.controls.target.copy(new THREE.Vector3(6, 0, 0.2).applyMatrix4(cab.matrixWorld));
+    } else {
+      const direction = (positions[preset] || positions.iso).clone().normalize();
+      this.camera.position.copy(centre).addScaledVector(direction, distance);
+      this.controls.target.copy(centre);
+    }
+    this.controls.update();
+    this.dirty = true;
+  }
+
+  dispose() {
+    this.disposed = true;
+    cancelAnimationFrame(this.animation);
+    this.resizeObserver.disconnect();
+    this.controls.dispose();
+    this.renderer.dispose();
+    this.renderer.domElement.remove();
+  }
+}

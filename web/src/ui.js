@@ -1,0 +1,78 @@
+// Small DOM helpers, number formatting with units, gauges.
+
+/** `el('div.card', {onclick}, child, …)`: an element with classes, attributes and children. */
+export function el(spec, attributes = {}, ...children) {
+  const [tag, ...classes] = spec.split('.');
+  const node = document.createElement(tag || 'div');
+  if (classes.length) node.className = classes.join(' ');
+  for (const [key, value] of Object.entries(attributes || {})) {
+    if (value === undefined || value === null || value === false) continue;
+    if (key.startsWith('on')) node.addEventListener(key.slice(2), value);
+    else if (key === 'text') node.textContent = value;
+    else node.setAttribute(key, value === true ? '' : value);
+  }
+  for (const child of children.flat()) {
+    if (child === null || child === undefined || child === false) continue;
+    node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+  }
+  return node;
+}
+
+/** `value` with `digits` decimals and its unit, or an em dash when it is not a number. */
+export function fmt(value, unit, digits = 1) {
+  if (typeof value !== 'number' || !Number.isFinite(value)) return `— ${unit}`;
+  return `${value.toFixed(digits)} ${unit}`;
+}
+
+/** A duration in ms as "850 ms" or "12.3 s". */
+export function age(ms) {
+  if (!Number.isFinite(ms)) return '—';
+  return ms < 1000 ? `${Math.max(0, Math.round(ms))} ms` : `${(ms / 1000).toFixed(1)} s`;
+}
+
+/** The unit of a task coordinate's force: torque for angles, force for lengths. */
+export function forceUnit(coordinate) {
+  return ['theta', 'bucket_angle', 'pitch', 'roll'].includes(coordinate) ? 'kN·m' : 'kN';
+}
+
+/** The unit of a handle axis's stiffness. */
+export function stiffnessUnit(axisIndex) {
+  return axisIndex < 3 ? 'N/m' : 'N·m/rad';
+}
+
+/**
+ * A horizontal gauge: label, a bar filled to `share` (0…1, coloured green → red when
+ * `danger` says high is bad), and the value with its unit.
+ */
+export class Gauge {
+  constructor(container, label, { testid, dangerHigh = true } = {}) {
+    this.dangerHigh = dangerHigh;
+    this.fill = el('div.fill');
+    this.value = el('span.value', { 'data-testid': testid }, '—');
+    this.element = el('div.gauge', {}, el('span.label', {}, label), el('div.bar', {}, this.fill), this.value);
+    container.append(this.element);
+  }
+
+  set(share, text) {
+    const s = Number.isFinite(share) ? Math.max(0, Math.min(1, share)) : 0;
+    this.fill.style.width = `${(s * 100).toFixed(1)}%`;
+    const bad = this.dangerHigh ? s : 1 - s;
+    this.fill.style.background = `hsl(${(120 * (1 - bad)).toFixed(0)} 70% 45%)`;
+    this.value.textContent = text;
+  }
+}
+
+/** Session state in words and a CSS class: running, disabled, timed out, e-stopped, faulted, stale. */
+export function describeState(status, staleMs) {
+  if (!status) return { text: 'no data', cls: 'stale' };
+  if (status.replay) return { text: `replay ${status.replay}`, cls: 'replay' };
+  if (Number.isFinite(staleMs) && staleMs > 1000) return { text: `stale link (${age(staleMs)})`, cls: 'stale' };
+  if (status.faulted) return { text: 'faulted', cls: 'faulted' };
+  switch (status.safety) {
+    case 'e_stopped': return { text: 'e-stopped', cls: 'estopped' };
+    case 'running': return { text: 'running', cls: 'running' };
+    case 'timed_out': return { text: 'halted (no deadman)', cls: 'halted' };
+    case 'disabled': return { text: 'disabled', cls: 'disabled' };
+    default: return { text: String(status.safety ?? 'unknown'), cls: 'stale' };
+  }
+}
