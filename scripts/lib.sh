@@ -28,6 +28,11 @@ ensure_system_packages() {
 ensure_web_dependencies() {
   local web="$repo_root/web"
   [ -f "$web/package.json" ] || return 0
+  if ! command -v npm >/dev/null; then
+    echo "installing Node.js and npm (for the console's modules)"
+    as_root apt-get update
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y --no-install-recommends nodejs npm
+  fi
   if [ ! -f "$web/node_modules/.package-lock.json" ] || [ "$web/package-lock.json" -nt "$web/node_modules/.package-lock.json" ]; then
     echo "installing web dependencies (npm ci)"
     (cd "$web" && npm ci --no-audit --no-fund)

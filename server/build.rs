@@ -55,7 +55,9 @@ fn main() {
             );
         }
     }
-    let mut code = String::from("/// The embedded console files: `(path, bytes)`.\npub static ASSETS: &[(&str, &[u8])] = &[\n");
+    let mut code = String::from(
+        "/// The embedded console files: `(path, bytes)`.\npub static ASSETS: &[(&str, &[u8])] = &[\n",
+    );
     for (name, path) in &assets {
         let _ = writeln!(
             code,

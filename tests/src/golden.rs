@@ -85,7 +85,14 @@ fn write_png(path: &Path, rgba: &[u8], width: u32, height: u32) {
 /// Checks `rgba` (`width` × `height`) against the golden `NAME.png` in `golden_dir()`;
 /// a mismatch's images go to `out_dir`. Panics with the reason on a blank image or a
 /// mismatch.
-pub fn check(name: &str, width: u32, height: u32, rgba: &[u8], tolerance: Tolerance, out_dir: &Path) {
+pub fn check(
+    name: &str,
+    width: u32,
+    height: u32,
+    rgba: &[u8],
+    tolerance: Tolerance,
+    out_dir: &Path,
+) {
     assert!(
         rgba.chunks(4).any(|p| p != &rgba[..4]),
         "{name}: the image is blank"

@@ -56,7 +56,7 @@ const TWIN_TOLERANCE: Tolerance = Tolerance {
 };
 
 /// One browser at a time.
-static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn find(program: &str) -> Option<PathBuf> {
     std::env::var_os("PATH").and_then(|paths| {
@@ -76,11 +76,17 @@ impl WebDriverCompatibleCommand for BrowserLog {
         base_url: &url::Url,
         session_id: Option<&str>,
     ) -> Result<url::Url, url::ParseError> {
-        base_url.join(&format!("session/{}/se/log", session_id.unwrap_or_default()))
+        base_url.join(&format!(
+            "session/{}/se/log",
+            session_id.unwrap_or_default()
+        ))
     }
 
     fn method_and_body(&self, _: &url::Url) -> (http::Method, Option<String>) {
-        (http::Method::POST, Some(json!({"type": "browser"}).to_string()))
+        (
+            http::Method::POST,
+            Some(json!({"type": "browser"}).to_string()),
+        )
     }
 }
 
@@ -123,10 +129,8 @@ impl Browser {
             assert!(Instant::now() < deadline, "chromedriver did not listen");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        let profile = std::env::temp_dir().join(format!(
-            "hydrotwin-chromium-{}-{port}",
-            std::process::id()
-        ));
+        let profile =
+            std::env::temp_dir().join(format!("hydrotwin-chromium-{}-{port}", std::process::id()));
         let mut args: Vec<String> = CHROMIUM_FLAGS.iter().map(|s| (*s).to_owned()).collect();
         args.push(format!("--user-data-dir={}", profile.display()));
         let capabilities = json!({
@@ -151,7 +155,11 @@ impl Browser {
 
     /// The browser's log since the last call: `(level, message)`.
     async fn log(&self) -> Vec<(String, String)> {
-        let entries = self.client.issue_cmd(BrowserLog).await.expect("the browser log");
+        let entries = self
+            .client
+            .issue_cmd(BrowserLog)
+            .await
+            .expect("the browser log");
         entries
             .as_array()
             .into_iter()
@@ -227,7 +235,9 @@ impl Browser {
         self.click("sign-in").await;
         self.wait_for(
             "signed in",
-            &format!("document.querySelector('[data-testid=identity]')?.textContent.startsWith({role:?})"),
+            &format!(
+                "document.querySelector('[data-testid=identity]')?.textContent.startsWith({role:?})"
+            ),
             Duration::from_secs(10),
         )
         .await;
@@ -330,7 +340,8 @@ async fn latest(addr: SocketAddr, session: &str, topic: &str) -> Value {
                         .map(|c| c["id"].as_u64().unwrap())
                         .unwrap_or_else(|| panic!("{topic} is not advertised"));
                     channel = Some(id);
-                    let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": id}]});
+                    let subscribe =
+                        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": id}]});
                     socket
                         .send(Message::Text(subscribe.to_string().into()))
                         .await
@@ -355,7 +366,10 @@ async fn get_json(addr: SocketAddr, path: &str) -> Value {
     stream.read_to_end(&mut response).await.unwrap();
     let text = String::from_utf8_lossy(&response);
     let (head, body) = text.split_once("\r\n\r\n").expect("an HTTP answer");
-    assert!(head.starts_with("HTTP/1.0 200") || head.starts_with("HTTP/1.1 200"), "{path}: {head}");
+    assert!(
+        head.starts_with("HTTP/1.0 200") || head.starts_with("HTTP/1.1 200"),
+        "{path}: {head}"
+    );
     serde_json::from_str(body).unwrap()
 }
 
@@ -380,7 +394,7 @@ where
     F: FnOnce(Browser, SocketAddr) -> Fut,
     Fut: Future<Output = Browser>,
 {
-    let _one = ONE_BROWSER.lock().unwrap_or_else(|e| e.into_inner());
+    let _one = ONE_BROWSER.lock().await;
     let Some(browser) = Browser::start().await else {
         return;
     };
@@ -425,6 +439,7 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
         assert!(tip.ends_with(" m") && !tip.starts_with('—'), "tip-over gauge: {tip}");
         // The twin, framed by the iso preset, against the golden.
         b.click("camera-iso").await;
+        b.eval("(() => { document.querySelector('.presets').style.visibility = 'hidden'; return true; })()").await;
         tokio::time::sleep(Duration::from_millis(500)).await;
         let twin = b.client.find(Locator::Css("[data-testid=twin]")).await.unwrap();
         let png = twin.screenshot().await.unwrap();
@@ -438,6 +453,17 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
             "the machine's paint covers {machine_yellow} of {} pixels",
             w * h
         );
+        // The comparison is not blind: the top view does not pass for the iso golden.
+        b.eval("(() => { window.__hydrotwin.twin.frame('top'); return true; })()").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let top = golden::decode(&twin.screenshot().await.unwrap()).unwrap().2;
+        let golden_iso = golden::decode(&std::fs::read(golden::golden_dir().join("browser-twin-iso.png")).unwrap_or_default());
+        if let Ok((_, _, iso)) = golden_iso {
+            assert!(golden::compare(&top, &iso, TWIN_TOLERANCE).is_err(), "the top view matched the iso golden");
+        }
+        b.eval("(() => { window.__hydrotwin.twin.frame('iso'); return true; })()").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let (w, h, rgba) = golden::decode(&twin.screenshot().await.unwrap()).unwrap();
         golden::check(
             "browser-twin-iso",
             w,
@@ -478,6 +504,28 @@ async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
         assert!(moved(&before, &after) > 0.01, "the machine moved: {before} → {after}");
         let command = latest(addr, "s1", "/control/command").await;
         assert!(numbers(&command["target"])[0].is_finite(), "a target while driving");
+        // Lower the bucket (F) into the soil: the operator feels (sees) the stiffness rise.
+        let free = latest(addr, "s1", "/joystick/stiffness").await;
+        let free_z = numbers(&free["stiffness"])[2];
+        let keys = KeyActions::new("keyboard".into())
+            .then(KeyAction::Up { value: 'w' })
+            .then(KeyAction::Down { value: 'f' });
+        b.client.perform_actions(keys).await.unwrap();
+        let risen = b
+            .wait_for(
+                "the stiffness rises on contact",
+                &format!("window.__hydrotwin.live.stiffness[2] > 2 * {free_z} && window.__hydrotwin.live.stiffness[2]"),
+                Duration::from_secs(20),
+            )
+            .await;
+        let contact = latest(addr, "s1", "/joystick/stiffness").await;
+        assert!(
+            numbers(&contact["stiffness"])[2] > 2.0 * free_z,
+            "the server's z stiffness {} (free {free_z} N/m, the page saw {risen})",
+            contact["stiffness"]
+        );
+        let gauge = b.text("gauge-stiffness").await;
+        assert!(gauge.contains("N/m"), "{gauge}");
         // The e-stop button, with the keys still held.
         b.click("estop").await;
         b.wait_for("e-stopped", "window.__hydrotwin.live.safety === 'e_stopped'", Duration::from_secs(5)).await;

@@ -681,7 +681,11 @@ impl LiveSession {
                 let margin = p.stability_margin();
                 o.insert(
                     "stability_margin".into(),
-                    if margin.is_finite() { json!(margin) } else { Value::Null },
+                    if margin.is_finite() {
+                        json!(margin)
+                    } else {
+                        Value::Null
+                    },
                 );
             }
             let status = self

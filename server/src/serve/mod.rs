@@ -840,7 +840,10 @@ async fn library(
     if let Err(r) = authorise(&state, &headers, &query, Action::Watch) {
         return r;
     }
-    let machines: Vec<&str> = crate::machines::BUILTIN.iter().map(|(id, _, _)| *id).collect();
+    let machines: Vec<&str> = crate::machines::BUILTIN
+        .iter()
+        .map(|(id, _, _)| *id)
+        .collect();
     let scenarios: Vec<Value> = crate::scenario::BUILTIN
         .iter()
         .filter_map(|(name, text)| crate::scenario::parse(name, text).ok())
@@ -879,8 +882,7 @@ async fn machine_model(
         },
         None => crate::session::build::soil(&machine),
     };
-    let environment =
-        crate::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
+    let environment = crate::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
     let model = crate::scene::Model::build(&machine);
     let bytes = crate::scene::gltf::glb(&model, &machine, &environment);
     let mut response = bytes.into_response();

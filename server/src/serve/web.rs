@@ -46,10 +46,9 @@ impl WebFiles {
                 .map(|(_, bytes)| bytes.to_vec()),
             Self::Disk(dir) => {
                 // Plain relative names only: nothing outside the web directory.
-                if path
-                    .split('/')
-                    .any(|part| part.is_empty() || part == "." || part == ".." || part.contains('\\'))
-                {
+                if path.split('/').any(|part| {
+                    part.is_empty() || part == "." || part == ".." || part.contains('\\')
+                }) {
                     return None;
                 }
                 let file = if let Some(app) = path.strip_prefix("app/") {
@@ -138,7 +137,10 @@ mod tests {
         std::fs::write(dir.join("node_modules/pkg/other.js"), "secret").unwrap();
         let files = WebFiles::Disk(dir.clone());
         assert_eq!(files.get("app/index.html").as_deref(), Some(&b"page"[..]));
-        assert_eq!(files.get("vendor/pkg/listed.js").as_deref(), Some(&b"ok"[..]));
+        assert_eq!(
+            files.get("vendor/pkg/listed.js").as_deref(),
+            Some(&b"ok"[..])
+        );
         assert_eq!(files.get("vendor/pkg/other.js"), None, "not listed");
         assert_eq!(files.get("app/../vendor.txt"), None);
         assert_eq!(files.get("app//etc/passwd"), None);
@@ -151,7 +153,10 @@ mod tests {
         let files = WebFiles::Embedded;
         assert!(files.get("app/index.html").is_some());
         let list = include_str!("../../../web/vendor.txt");
-        for line in list.lines().filter(|l| !l.is_empty() && !l.starts_with('#')) {
+        for line in list
+            .lines()
+            .filter(|l| !l.is_empty() && !l.starts_with('#'))
+        {
             assert!(
                 files.get(&format!("vendor/{line}")).is_some(),
                 "{line} is not embedded: run `npm ci` in web/"
