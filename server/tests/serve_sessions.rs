@@ -25,47 +25,7 @@ use tokio::time::timeout;
 use tokio_tungstenite::tungstenite::Message;
 
 mod common;
-use common::Socket;
-
-/// An HTTP/1.1 answer.
-struct Answer {
-    status: u16,
-    headers: String,
-    body: Vec<u8>,
-}
-
-impl Answer {
-    fn json(&self) -> Value {
-        serde_json::from_slice(&self.body)
-            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
-    }
-}
-
-/// One request over a fresh connection (`Connection: close`), with extra header lines.
-async fn http(addr: SocketAddr, method: &str, path: &str, headers: &str, body: &str) -> Answer {
-    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let request = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{headers}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    stream.write_all(request.as_bytes()).await.unwrap();
-    let mut response = Vec::new();
-    timeout(Duration::from_secs(30), stream.read_to_end(&mut response))
-        .await
-        .expect("an answer within 30 s")
-        .unwrap();
-    let split = response
-        .windows(4)
-        .position(|w| w == b"\r\n\r\n")
-        .expect("a header");
-    let head = String::from_utf8_lossy(&response[..split]).into_owned();
-    let status = head[9..12].parse().unwrap();
-    Answer {
-        status,
-        headers: head,
-        body: response[split + 4..].to_vec(),
-    }
-}
+use common::{Socket, http};
 
 fn bearer(token: &str) -> String {
     format!("Authorization: Bearer {token}\r\n")

@@ -400,33 +400,14 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     }
 
     // REST.
-    let body = http_get(addr, "/api/sessions").await;
-    let list: Value = serde_json::from_str(&body).unwrap();
+    let answer = common::http(addr, "GET", "/api/sessions", "", "").await;
+    assert_eq!(answer.status, 200);
+    let list = answer.json();
     assert_eq!(list["sessions"][0]["machine"], "excavator-cat215");
     assert_eq!(list["sessions"][0]["backend"], "sim");
 
     socket.close(None).await.ok();
     server.shutdown().await;
-}
-
-/// A minimal HTTP/1.1 GET over a raw socket (the body).
-async fn http_get(addr: std::net::SocketAddr, path: &str) -> String {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-    stream
-        .write_all(
-            format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
-        )
-        .await
-        .unwrap();
-    let mut response = String::new();
-    stream.read_to_string(&mut response).await.unwrap();
-    assert!(response.starts_with("HTTP/1.1 200"), "{response}");
-    response
-        .split("\r\n\r\n")
-        .nth(1)
-        .unwrap_or_default()
-        .to_owned()
 }
 
 /// A client that stops reading is dropped (it lags, or its socket stays full past the send

@@ -30,7 +30,6 @@ use std::future::Future;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 
 /// Chromium's flags for a closed network and a CPU-only WebGL2 (SwiftShader).
@@ -317,11 +316,18 @@ fn data_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// The newest message on `topic` of session `session`, from the server's own stream.
-async fn latest(addr: SocketAddr, session: &str, topic: &str) -> Value {
+/// The first message on `topic` of session `session` that `wanted` accepts, from the
+/// server's own stream, within `limit`.
+async fn until(
+    addr: SocketAddr,
+    session: &str,
+    topic: &str,
+    limit: Duration,
+    wanted: impl Fn(&Value) -> bool,
+) -> Value {
     let mut socket = common::open(addr, &format!("?session={session}")).await;
     let mut channel = None;
-    let deadline = Instant::now() + Duration::from_secs(10);
+    let deadline = Instant::now() + limit;
     while Instant::now() < deadline {
         let Ok(Some(Ok(message))) =
             tokio::time::timeout(Duration::from_secs(5), socket.next()).await
@@ -349,28 +355,27 @@ async fn latest(addr: SocketAddr, session: &str, topic: &str) -> Value {
                 }
             }
             Message::Binary(bytes) if channel.is_some() && bytes.first() == Some(&1) => {
-                return serde_json::from_slice(&bytes[13..]).unwrap();
+                let value: Value = serde_json::from_slice(&bytes[13..]).unwrap();
+                if wanted(&value) {
+                    return value;
+                }
             }
             _ => {}
         }
     }
-    panic!("no {topic} message from session {session}");
+    panic!("no wanted {topic} message from session {session} within {limit:?}");
+}
+
+/// The newest message on `topic` of session `session`, from the server's own stream.
+async fn latest(addr: SocketAddr, session: &str, topic: &str) -> Value {
+    until(addr, session, topic, Duration::from_secs(10), |_| true).await
 }
 
 /// `GET path` on the server as JSON (anonymous: loopback may watch).
 async fn get_json(addr: SocketAddr, path: &str) -> Value {
-    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let request = format!("GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n");
-    stream.write_all(request.as_bytes()).await.unwrap();
-    let mut response = Vec::new();
-    stream.read_to_end(&mut response).await.unwrap();
-    let text = String::from_utf8_lossy(&response);
-    let (head, body) = text.split_once("\r\n\r\n").expect("an HTTP answer");
-    assert!(
-        head.starts_with("HTTP/1.0 200") || head.starts_with("HTTP/1.1 200"),
-        "{path}: {head}"
-    );
-    serde_json::from_str(body).unwrap()
+    let answer = common::http(addr, "GET", path, "", "").await;
+    assert_eq!(answer.status, 200, "{path}: {}", answer.headers);
+    answer.json()
 }
 
 fn numbers(v: &Value) -> Vec<f64> {
@@ -483,8 +488,16 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
     with_browser("keyboard", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.client
+            .goto(&format!("http://{addr}/sessions/s1"))
+            .await
+            .unwrap();
+        b.wait_for(
+            "ready",
+            "window.__hydrotwin && window.__hydrotwin.ready",
+            Duration::from_secs(20),
+        )
+        .await;
         b.sign_in("operator-token", "operator").await;
         b.take_the_lease_and_enable().await;
         let lease = b.text("lease").await;
@@ -495,15 +508,29 @@ async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
             .then(KeyAction::Down { value: ' ' })
             .then(KeyAction::Down { value: 'w' });
         b.client.perform_actions(keys).await.unwrap();
-        b.wait_for("running", "window.__hydrotwin.live.safety === 'running'", Duration::from_secs(5)).await;
+        b.wait_for(
+            "running",
+            "window.__hydrotwin.live.safety === 'running'",
+            Duration::from_secs(5),
+        )
+        .await;
         tokio::time::sleep(Duration::from_millis(1500)).await;
         let handle = latest(addr, "s1", "/joystick/state").await;
         let x = numbers(&handle["pose"])[0];
-        assert!(x > 0.003, "the server has the handle reaching out: x = {x} m");
+        assert!(
+            x > 0.003,
+            "the server has the handle reaching out: x = {x} m"
+        );
         let after = latest(addr, "s1", "/machine/joints").await;
-        assert!(moved(&before, &after) > 0.01, "the machine moved: {before} → {after}");
+        assert!(
+            moved(&before, &after) > 0.01,
+            "the machine moved: {before} → {after}"
+        );
         let command = latest(addr, "s1", "/control/command").await;
-        assert!(numbers(&command["target"])[0].is_finite(), "a target while driving");
+        assert!(
+            numbers(&command["target"])[0].is_finite(),
+            "a target while driving"
+        );
         // Lower the bucket (F) into the soil: the operator feels (sees) the stiffness rise.
         let free = latest(addr, "s1", "/joystick/stiffness").await;
         let free_z = numbers(&free["stiffness"])[2];
@@ -511,30 +538,40 @@ async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
             .then(KeyAction::Up { value: 'w' })
             .then(KeyAction::Down { value: 'f' });
         b.client.perform_actions(keys).await.unwrap();
-        let risen = b
-            .wait_for(
-                "the stiffness rises on contact",
-                &format!("window.__hydrotwin.live.stiffness[2] > 2 * {free_z} && window.__hydrotwin.live.stiffness[2]"),
-                Duration::from_secs(20),
-            )
-            .await;
-        let contact = latest(addr, "s1", "/joystick/stiffness").await;
-        assert!(
-            numbers(&contact["stiffness"])[2] > 2.0 * free_z,
-            "the server's z stiffness {} (free {free_z} N/m, the page saw {risen})",
-            contact["stiffness"]
-        );
+        // On the server's stream first, then on the page.
+        until(
+            addr,
+            "s1",
+            "/joystick/stiffness",
+            Duration::from_secs(20),
+            |v| numbers(&v["stiffness"])[2] > 2.0 * free_z,
+        )
+        .await;
+        b.wait_for(
+            "the page shows the stiffness risen",
+            &format!("window.__hydrotwin.charts.stiffness.data[3].some((k) => k > 2 * {free_z})"),
+            Duration::from_secs(5),
+        )
+        .await;
         let gauge = b.text("gauge-stiffness").await;
         assert!(gauge.contains("N/m"), "{gauge}");
         // The e-stop button, with the keys still held.
         b.click("estop").await;
-        b.wait_for("e-stopped", "window.__hydrotwin.live.safety === 'e_stopped'", Duration::from_secs(5)).await;
+        b.wait_for(
+            "e-stopped",
+            "window.__hydrotwin.live.safety === 'e_stopped'",
+            Duration::from_secs(5),
+        )
+        .await;
         let status = get_json(addr, "/api/sessions/s1").await;
         assert_eq!(status["status"]["safety"], "e_stopped");
         let stopped = latest(addr, "s1", "/machine/joints").await;
         tokio::time::sleep(Duration::from_millis(700)).await;
         let later = latest(addr, "s1", "/machine/joints").await;
-        assert!(moved(&stopped, &later) < 0.005, "halted: {stopped} → {later}");
+        assert!(
+            moved(&stopped, &later) < 0.005,
+            "halted: {stopped} → {later}"
+        );
         assert_eq!(b.text("state").await, "e-stopped");
         b.client.release_actions().await.unwrap();
         b
@@ -660,4 +697,130 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
         b
     })
     .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trainer_replays_a_recording_with_the_timeline() {
+    with_browser("replay", |b, addr| async move {
+        // A 10 s session, ended: its recording is catalogued.
+        let trainer = "Authorization: Bearer trainer-token\r\n";
+        let created = common::http(addr, "POST", "/api/sessions", trainer, "{}").await;
+        assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
+        let id = created.json()["id"].as_str().unwrap().to_owned();
+        tokio::time::sleep(Duration::from_secs(10)).await;
+        let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
+        assert_eq!(ended.status, 200);
+        let recordings = get_json(addr, "/api/recordings").await;
+        let recording = recordings["recordings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["session"] == id.as_str())
+            .expect("the ended session's recording")["id"]
+            .as_i64()
+            .unwrap();
+        b.client.goto(&format!("http://{addr}/")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.sign_in("trainer-token", "trainer").await;
+        b.client.goto(&format!("http://{addr}/recordings/{recording}")).await.unwrap();
+        b.wait_for("the timeline", "Number(document.querySelector('[data-testid=replay-scrubber]')?.max) > 2", Duration::from_secs(20)).await;
+        b.wait_for("frames", "window.__hydrotwin.live.joints.length === 4", Duration::from_secs(10)).await;
+        let replay = get_json(addr, "/api/sessions").await["sessions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["backend"] == "replay")
+            .expect("a replay session")["id"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        // Pause, seek, speed: each reaches the server.
+        b.wait_for("playing", "document.querySelector('[data-testid=replay-play]').textContent === 'Pause'", Duration::from_secs(5)).await;
+        b.click("replay-play").await;
+        b.wait_for("paused", "document.querySelector('[data-testid=replay-play]').textContent === 'Play'", Duration::from_secs(5)).await;
+        assert_eq!(get_json(addr, &format!("/api/sessions/{replay}")).await["status"]["replay"], "paused");
+        b.eval(
+            "(() => { const s = document.querySelector('[data-testid=replay-scrubber]'); s.value = '1.5'; s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; })()",
+        )
+        .await;
+        b.wait_for("seeked", "document.querySelector('[data-testid=replay-time]').textContent.startsWith('1.5 s')", Duration::from_secs(5)).await;
+        let t = get_json(addr, &format!("/api/sessions/{replay}")).await["status"]["time_s"].as_f64().unwrap();
+        assert!((t - 1.5).abs() < 0.05, "the replay is at {t} s");
+        b.eval("(() => { const s = document.querySelector('[data-testid=replay-speed]'); s.value = '2'; s.dispatchEvent(new Event('change')); return true; })()").await;
+        b.wait_for("speed", "document.querySelector('[data-testid=replay-time]').textContent.endsWith('2×')", Duration::from_secs(5)).await;
+        // Leaving the page ends the replay it started.
+        b.client.goto(&format!("http://{addr}/")).await.unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while get_json(addr, "/api/sessions").await["sessions"].as_array().unwrap().iter().any(|s| s["id"] == replay.as_str()) {
+            assert!(Instant::now() < deadline, "the replay {replay} still runs");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        b
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_page_shows_stale_data_and_reconnects_to_a_restarted_server() {
+    let _one = ONE_BROWSER.lock().await;
+    let Some(b) = Browser::start().await else {
+        return;
+    };
+    let data = data_dir("reconnect");
+    let first = server(&data).await;
+    let addr = first.addr;
+    let run = async {
+        b.client
+            .goto(&format!("http://{addr}/sessions/s1"))
+            .await
+            .unwrap();
+        b.wait_for(
+            "live",
+            "window.__hydrotwin.live && window.__hydrotwin.live.timeS > 1",
+            Duration::from_secs(30),
+        )
+        .await;
+        first.shutdown().await;
+        b.wait_for("disconnected", "document.querySelector('[data-testid=connection]').textContent.startsWith('disconnected')", Duration::from_secs(10)).await;
+        let stale = b
+            .wait_for(
+                "stale",
+                "document.querySelector('[data-testid=state]').textContent.startsWith('stale')",
+                Duration::from_secs(5),
+            )
+            .await;
+        assert_eq!(stale, json!(true));
+        assert!(
+            b.text("age").await.contains("STALE"),
+            "{}",
+            b.text("age").await
+        );
+        // The same address again: the page reconnects by itself and the data is fresh.
+        let second = start(ServeConfig {
+            bind: addr,
+            data_dir: Some(data.clone()),
+            ..ServeConfig::default()
+        })
+        .await
+        .unwrap();
+        b.wait_for(
+            "reconnected",
+            "document.querySelector('[data-testid=connection]').textContent === 'connected'",
+            Duration::from_secs(20),
+        )
+        .await;
+        b.wait_for(
+            "fresh",
+            "!document.querySelector('[data-testid=age]').textContent.includes('STALE')",
+            Duration::from_secs(5),
+        )
+        .await;
+        let state = b.text("state").await;
+        assert_eq!(state, "disabled", "a fresh state after the restart");
+        second.shutdown().await;
+    };
+    tokio::time::timeout(TEST_LIMIT, run)
+        .await
+        .expect("not done in time");
+    b.close().await;
 }

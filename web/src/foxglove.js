@@ -50,14 +50,12 @@ export class SessionStream {
       for (const { reject } of this.pending.values()) reject(new Error('the connection closed'));
       this.pending.clear();
       if (this.closed) return;
-      // 1001: the session ended; 1008: refused (bad token, origin): do not hammer the server.
-      const final = event.code === 1001 || event.code === 1008;
-      const retryInMs = final ? undefined : this.backoffMs;
+      // Every drop is retried (a restarted server ends its sessions with 1001 too); the
+      // backoff keeps a server that refuses or is gone from being hammered.
+      const retryInMs = this.backoffMs;
       this.handlers.onState?.({ connected: false, retryInMs, closeCode: event.code, reason: event.reason, wasConnected });
-      if (!final) {
-        setTimeout(() => { if (!this.closed) this.connect(); }, this.backoffMs);
-        this.backoffMs = Math.min(this.backoffMs * 2, BACKOFF_MAX_MS);
-      }
+      setTimeout(() => { if (!this.closed) this.connect(); }, this.backoffMs);
+      this.backoffMs = Math.min(this.backoffMs * 2, BACKOFF_MAX_MS);
     };
   }
 

@@ -155,9 +155,7 @@ export async function sessionView(main, id, context, replay = null) {
         stream.getParameters();
       } else {
         live.leaseHeld = false;
-        connection.textContent = s.retryInMs === undefined
-          ? `closed (${s.closeCode}${s.reason ? `: ${s.reason}` : ''})`
-          : `disconnected, retrying in ${age(s.retryInMs)}`;
+        connection.textContent = `disconnected (${s.closeCode}${s.reason ? `: ${s.reason}` : ''}), retrying in ${age(s.retryInMs)}`;
         connection.className = 'connection bad';
       }
     },
@@ -248,9 +246,13 @@ export async function sessionView(main, id, context, replay = null) {
         } else if (await call('/session/lease_acquire')) {
           live.leaseHeld = true;
         }
-        lease.textContent = live.leaseHeld ? 'Release the lease' : 'Take the lease';
       },
     }, 'Take the lease');
+    // The lease is the server's: it is gone when the connection drops.
+    const showLease = setInterval(() => {
+      lease.textContent = live.leaseHeld ? 'Release the lease' : 'Take the lease';
+    }, 100);
+    disposers.push(() => clearInterval(showLease));
     const leftStick = el('div.stick', { 'data-testid': 'stick-left', title: 'swing (left/right), reach (up/down)' }, el('div.knob'));
     const rightStick = el('div.stick', { 'data-testid': 'stick-right', title: 'tool (left/right), height (up/down)' }, el('div.knob'));
     const deadman = el('button.deadman', { 'data-testid': 'deadman', title: 'hold to drive (or hold Space, or LB/RB on a gamepad)' }, 'hold to drive');
@@ -342,7 +344,13 @@ export async function sessionView(main, id, context, replay = null) {
   if (replay) {
     const slider = el('input', { type: 'range', min: '0', max: '1', step: '0.01', value: '0', 'data-testid': 'replay-scrubber' });
     const position = el('span', { 'data-testid': 'replay-time' }, '—');
-    const play = el('button', { 'data-testid': 'replay-play', onclick: () => call('/session/replay', { action: replay.playing ? 'pause' : 'play' }) }, 'Pause');
+    const play = el('button', {
+      'data-testid': 'replay-play',
+      onclick: async () => {
+        if (replay.ended) await call('/session/replay', { action: 'seek', t_s: 0 });
+        await call('/session/replay', { action: replay.playing && !replay.ended ? 'pause' : 'play' });
+      },
+    }, 'Pause');
     const speed = el('select', { 'data-testid': 'replay-speed', onchange: () => call('/session/replay', { action: 'speed', speed: Number(speed.value) }) },
       ['0.25', '0.5', '1', '2', '4', '10'].map((s) => el('option', { value: s, selected: s === '1' }, `${s}×`)));
     let dragging = false;
@@ -357,7 +365,8 @@ export async function sessionView(main, id, context, replay = null) {
     replay.update = (status) => {
       if (!status || !status.replay) return;
       replay.playing = status.replay === 'playing';
-      play.textContent = replay.playing ? 'Pause' : 'Play';
+      replay.ended = status.replay === 'ended';
+      play.textContent = replay.ended ? 'From the start' : replay.playing ? 'Pause' : 'Play';
       slider.max = String(status.duration_s || 1);
       if (!dragging) slider.value = String(status.time_s || 0);
       position.textContent = `${fmt(status.time_s, 's', 1)} of ${fmt(status.duration_s, 's', 1)} · ${status.replay} · ${status.speed}×`;
@@ -384,6 +393,7 @@ export async function sessionView(main, id, context, replay = null) {
   const describeTimer = setInterval(async () => {
     try {
       info = await api(`/api/sessions/${encodeURIComponent(id)}`);
+      ended = false;
       leaseText.textContent = info.operator ? (live.leaseHeld ? `held by you (${info.operator})` : `held by ${info.operator}`) : 'free';
       stabilityGauge.set(info.stability_margin, Number.isFinite(info.stability_margin) ? `${(100 * info.stability_margin).toFixed(0)} % headroom` : '—');
       replay?.update?.(info.status);
@@ -459,13 +469,16 @@ export async function replayView(main, recordingId, context) {
       return () => {};
     }
   }
-  const replay = {
-    recording: recordingId,
-    playing: true,
-    // A replay this page started ends with the page.
-    dispose: () => {
-      if (started) api(`/api/sessions/${encodeURIComponent(session.id)}`, { method: 'DELETE' }).catch(() => {});
-    },
+  // A replay this page started ends with the page: on leaving the view, or the page itself
+  // (a keep-alive request outlives the page).
+  const end = () => {
+    window.removeEventListener('pagehide', end);
+    if (started) {
+      started = false;
+      fetch(`/api/sessions/${encodeURIComponent(session.id)}`, { method: 'DELETE', keepalive: true, credentials: 'same-origin' }).catch(() => {});
+    }
   };
+  window.addEventListener('pagehide', end);
+  const replay = { recording: recordingId, playing: true, dispose: end };
   return sessionView(main, session.id, context, replay);
 }

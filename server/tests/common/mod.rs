@@ -8,6 +8,9 @@
 )]
 
 use serde_json::Value;
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
@@ -42,4 +45,48 @@ pub fn service_call(service: u32, call: u32, body: &Value) -> Message {
     m.extend_from_slice(b"json");
     m.extend_from_slice(body.to_string().as_bytes());
     Message::Binary(m.into())
+}
+
+/// An HTTP/1.1 answer.
+pub struct Answer {
+    /// The status code.
+    pub status: u16,
+    /// The status line and header lines.
+    pub headers: String,
+    /// The body.
+    pub body: Vec<u8>,
+}
+
+impl Answer {
+    /// The body as JSON.
+    pub fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&self.body)))
+    }
+}
+
+/// One request over a fresh connection (`Connection: close`), with extra header lines.
+pub async fn http(addr: SocketAddr, method: &str, path: &str, headers: &str, body: &str) -> Answer {
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let request = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{headers}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    stream.write_all(request.as_bytes()).await.unwrap();
+    let mut response = Vec::new();
+    tokio::time::timeout(Duration::from_secs(30), stream.read_to_end(&mut response))
+        .await
+        .expect("an answer within 30 s")
+        .unwrap();
+    let split = response
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("a header");
+    let head = String::from_utf8_lossy(&response[..split]).into_owned();
+    let status = head[9..12].parse().unwrap();
+    Answer {
+        status,
+        headers: head,
+        body: response[split + 4..].to_vec(),
+    }
 }
