@@ -20,7 +20,7 @@ pub type Socket =
 
 /// Opens `ws://ADDR/ws{query}` asking for `foxglove.websocket.v1`, and checks the server
 /// chose it.
-pub async fn open(addr: std::net::SocketAddr, query: &str) -> Socket {
+pub async fn open(addr: SocketAddr, query: &str) -> Socket {
     let mut request = format!("ws://{addr}/ws{query}")
         .into_client_request()
         .unwrap();
