@@ -442,6 +442,27 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
         assert!(b.text("age").await.contains(" ms old"), "{}", b.text("age").await);
         let tip = b.text("gauge-tip").await;
         assert!(tip.ends_with(" m") && !tip.starts_with('—'), "tip-over gauge: {tip}");
+        // Posed in the page as the server's scene poses it: every cylinder and four-bar piece
+        // where `Model::pose` puts it (scene Z-up → three.js Y-up: (x, y, z) → (x, z, −y)).
+        let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+        let model = hydrotwin::scene::Model::build(&machine);
+        let q = [0.4, 0.6, -1.4, -1.1];
+        let posed = model.pose(&q);
+        let page = b
+            .eval(&format!(
+                "(() => {{ const t = window.__hydrotwin.twin; t.pose({q:?}); const out = {{}};
+                   for (const p of t.pieces) {{ const v = p.node.getWorldPosition(new p.node.position.constructor()); out[p.node.name] = [v.x, v.y, v.z]; }}
+                   return out; }})()"
+            ))
+            .await;
+        assert_eq!(page.as_object().unwrap().len(), model.pieces.len(), "every piece is posed: {page}");
+        for (piece, pose) in model.pieces.iter().zip(&posed.pieces) {
+            let t = pose.translation.vector;
+            let seen = numbers(&page[&piece.name]);
+            let expected = [t.x, t.z, -t.y];
+            let off = seen.iter().zip(expected).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(off < 1e-3, "{}: the page has {seen:?}, the scene {expected:?}", piece.name);
+        }
         // The twin, framed by the iso preset, against the golden.
         b.click("camera-iso").await;
         b.eval("(() => { document.querySelector('.presets').style.visibility = 'hidden'; return true; })()").await;

@@ -1,6 +1,6 @@
 // The 3D twin: the server's GLB of the machine and its world (/api/machines/{id}/model.glb),
-// joints posed from /machine/joints (each joint node's rotation is Rz(θ)), the two-bar
-// cylinders re-aimed between their pins, the contact-force arrow at the tool (1 m per 20 kN,
+// joints posed from /machine/joints (each joint node's rotation is Rz(θ)), the cylinders
+// and the bucket's four-bar links re-aimed between their pins, the contact-force arrow at the tool (1 m per 20 kN,
 // as in the server's snapshots), the commanded target as a ghost marker, an orbit camera and
 // the presets side, top, operator and iso.
 
@@ -14,6 +14,68 @@ const Z = new THREE.Vector3(0, 0, 1);
 const MIN_ARROW_N = 2000;
 /** At most this many renders a second (the stream is 50 Hz; SwiftShader is a CPU). */
 const MAX_FPS = 30;
+
+/**
+ * A two-bar cylinder piece's ends in the world: the barrel from the base pin (in the joint's
+ * parent frame) towards the rod pin (in the joint's frame), the rod the other way.
+ */
+function twoBarEnds(extras, joint) {
+  const base = new THREE.Vector3(...extras.base_pin_in_parent_of_joint_m);
+  const rod = new THREE.Vector3(...extras.rod_pin_in_joint_m);
+  const barrel = extras.kind === 'barrel';
+  return (from, to) => {
+    const b = base.clone().applyMatrix4(joint.parent.matrixWorld);
+    const r = rod.clone().applyMatrix4(joint.matrixWorld);
+    from.copy(barrel ? b : r);
+    to.copy(barrel ? r : b);
+    return true;
+  };
+}
+
+/**
+ * The four-bar's pins A, C, D, E in the joint's parent (the stick) frame at the joint angle
+ * θ, as `FourBar::pins` in control-core: A = r1·u, E = L·u with u = (−cos α, sin α),
+ * D = r4·(cos δ, sin δ) with δ = θ + γ + δ₀, C where |C − A| = r2 and |C − D| = r3 meet on
+ * the `assembly` side of A→D. `null` where the loop does not close.
+ */
+export function fourBarPins(f, thetaRad) {
+  const [r1, r2, r3, r4] = f.r_m;
+  const u = [-Math.cos(f.alpha_rad), Math.sin(f.alpha_rad)];
+  const a = [r1 * u[0], r1 * u[1]];
+  const e = [f.l_m * u[0], f.l_m * u[1]];
+  const delta = thetaRad + f.gamma_rad + f.crank_angle_at_zero_rad;
+  const d = [r4 * Math.cos(delta), r4 * Math.sin(delta)];
+  const v = [d[0] - a[0], d[1] - a[1]];
+  const s2 = v[0] * v[0] + v[1] * v[1];
+  const s = Math.sqrt(s2);
+  const along = (r2 * r2 - r3 * r3 + s2) / (2 * s);
+  const h2 = r2 * r2 - along * along;
+  if (!(h2 >= 0 && s > 0)) return null;
+  const h = f.assembly * Math.sqrt(h2);
+  const c = [a[0] + (along * v[0] - h * v[1]) / s, a[1] + (along * v[1] + h * v[0]) / s];
+  return { a, c, d, e };
+}
+
+/** A four-bar piece's ends: barrel E→C, rod C→E, side link A→C, H-link C→D. */
+function fourBarEnds(extras, joint, hLink) {
+  const pick = {
+    barrel: ['e', 'c'], rod: ['c', 'e'], bar: hLink ? ['c', 'd'] : ['a', 'c'],
+  }[extras.kind];
+  const angle = new THREE.Quaternion();
+  const axis = new THREE.Vector3();
+  return (from, to) => {
+    // The joint node carries only Rz(θ): read θ back from its rotation.
+    angle.copy(joint.quaternion);
+    axis.set(angle.x, angle.y, angle.z);
+    const theta = 2 * Math.atan2(axis.dot(Z), angle.w);
+    const pins = fourBarPins(extras, theta);
+    if (!pins) return false;
+    const [p, q] = pick.map((k) => pins[k]);
+    from.set(p[0], p[1], 0).applyMatrix4(joint.parent.matrixWorld);
+    to.set(q[0], q[1], 0).applyMatrix4(joint.parent.matrixWorld);
+    return true;
+  };
+}
 
 export class Twin {
   /** @param {HTMLElement} container */
@@ -81,21 +143,14 @@ export class Twin {
     });
     this.root.traverse((node) => {
       const extras = node.userData || {};
-      if (extras.linkage === 'two_bar' && (extras.kind === 'barrel' || extras.kind === 'rod')) {
-        const joint = this.root.getObjectByName(extras.joint);
-        if (!joint || !joint.parent) return;
-        const rest = new THREE.Quaternion();
-        node.getWorldQuaternion(rest);
-        this.pieces.push({
-          node,
-          barrel: extras.kind === 'barrel',
-          joint,
-          base: new THREE.Vector3(...extras.base_pin_in_parent_of_joint_m),
-          rod: new THREE.Vector3(...extras.rod_pin_in_joint_m),
-          restQuaternion: rest,
-          restDirection: X.clone().applyQuaternion(rest),
-        });
-      }
+      const joint = extras.joint && typeof extras.joint === 'string' ? this.root.getObjectByName(extras.joint) : null;
+      if (!joint || !joint.parent || !['barrel', 'rod', 'bar'].includes(extras.kind)) return;
+      const ends = extras.linkage === 'two_bar' ? twoBarEnds(extras, joint)
+        : extras.linkage === 'four_bar' ? fourBarEnds(extras, joint, node.name.endsWith('h_link')) : null;
+      if (!ends) return;
+      const rest = new THREE.Quaternion();
+      node.getWorldQuaternion(rest);
+      this.pieces.push({ node, ends, restQuaternion: rest, restDirection: X.clone().applyQuaternion(rest) });
     });
     this.tool = this.joints.length ? this.root.getObjectByName(`${this.joints[this.joints.length - 1].name}_mount`) : null;
     this.arrow = new THREE.ArrowHelper(X, new THREE.Vector3(), 1, 0xe6140d, 0.4, 0.3);
@@ -123,9 +178,8 @@ export class Twin {
     const b = new THREE.Vector3();
     const inverse = new THREE.Matrix4();
     for (const p of this.pieces) {
-      a.copy(p.base).applyMatrix4(p.joint.parent.matrixWorld);
-      b.copy(p.rod).applyMatrix4(p.joint.matrixWorld);
-      const [from, to] = p.barrel ? [a, b] : [b, a];
+      if (!p.ends(a, b)) continue;
+      const [from, to] = [a, b];
       const direction = to.clone().sub(from).normalize();
       const turn = new THREE.Quaternion().setFromUnitVectors(p.restDirection, direction);
       const world = new THREE.Matrix4().compose(from, turn.multiply(p.restQuaternion), new THREE.Vector3(1, 1, 1));
