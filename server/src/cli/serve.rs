@@ -106,7 +106,7 @@ pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
             .await
             .map_err(|e| Failure::input("server", e.to_string()))?;
         eprintln!(
-            "hydrotwin: serving on http://{0} (foxglove.websocket.v1 at ws://{0}/ws)",
+            "hydrotwin: the console is at http://{0} (foxglove.websocket.v1 at ws://{0}/ws)",
             running.addr
         );
         shutdown_signal().await;

@@ -559,8 +559,8 @@ fn build(
             world.material(&mesh, &Isometry3::identity(), m);
         }
     }
-    // A world without soil still gets a plate to stand on (the machine's tracks are on it).
-    if view.world.is_none_or(|w| w.ground.is_none()) {
+    // Without a world, still a plate to stand on (the machine's tracks are on it).
+    if view.world.is_none() {
         let plate = Mesh::cuboid([-25.0, -25.0, -0.05], [25.0, 25.0, 0.0]);
         world.material(&plate, &Isometry3::identity(), material::GROUND);
     }

@@ -804,24 +804,25 @@ fn felling_head(link: &control_core::kinematics::DhLink) -> Vec<(usize, Mesh)> {
 }
 
 /// The world around the machine in the scene's frame (ground at z = 0): the ground plate
-/// (`extent_m` each way), rocks and trees of `world`, whose positions are in the machine's
-/// base frame C0, `base_height_m` above the ground.
+/// (`extent_m` each way; at the soil's height, or under the tracks where the world has no
+/// soil), rocks and trees of `world`, whose positions are in the machine's base frame C0,
+/// `base_height_m` above the ground.
 pub fn environment(
     world: &control_core::sim::Environment,
     base_height_m: f64,
     extent_m: f64,
 ) -> Vec<(usize, Mesh)> {
-    let mut out = Vec::new();
-    if let Some(g) = &world.ground {
-        let top = g.height_m + base_height_m;
-        out.push((
-            material::GROUND,
-            Mesh::cuboid(
-                [-extent_m, -extent_m, top - 0.05],
-                [extent_m, extent_m, top],
-            ),
-        ));
-    }
+    let top = world
+        .ground
+        .as_ref()
+        .map_or(0.0, |g| g.height_m + base_height_m);
+    let mut out = vec![(
+        material::GROUND,
+        Mesh::cuboid(
+            [-extent_m, -extent_m, top - 0.05],
+            [extent_m, extent_m, top],
+        ),
+    )];
     let floor = world
         .ground
         .as_ref()
