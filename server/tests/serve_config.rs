@@ -128,7 +128,7 @@ scenario = "tree-cutting"
         let line = rx
             .recv_timeout(deadline.saturating_duration_since(Instant::now()))
             .expect("the server says it is serving");
-        if line.contains("serving on") {
+        if line.contains("the console is at") {
             break line
                 .split("http://")
                 .nth(1)

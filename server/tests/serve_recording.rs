@@ -37,7 +37,7 @@ fn serve(data_dir: &Path) -> Child {
     loop {
         assert!(Instant::now() < deadline, "the server did not start");
         let line = lines.next().expect("stderr open").unwrap();
-        if line.contains("serving on") {
+        if line.contains("the console is at") {
             break;
         }
     }

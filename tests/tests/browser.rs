@@ -18,7 +18,9 @@
 #[path = "../../server/tests/common/mod.rs"]
 mod common;
 
-use fantoccini::actions::{InputSource, KeyAction, KeyActions};
+use fantoccini::actions::{
+    Actions, InputSource, KeyAction, KeyActions, PointerAction, TouchActions,
+};
 use fantoccini::wd::WebDriverCompatibleCommand;
 use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::{SinkExt, StreamExt};
@@ -844,4 +846,44 @@ async fn the_page_shows_stale_data_and_reconnects_to_a_restarted_server() {
         .await
         .expect("not done in time");
     b.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_fingers_drive_with_the_on_screen_stick_and_deadman() {
+    with_browser("touch", |b, addr| async move {
+        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
+        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.sign_in("operator-token", "operator").await;
+        b.take_the_lease_and_enable().await;
+        b.eval("(() => { document.querySelector('[data-testid=deadman]').scrollIntoView({block: 'center'}); return true; })()").await;
+        let before = latest(addr, "s1", "/machine/joints").await;
+        let deadman = b.client.find(Locator::Css("[data-testid=deadman]")).await.unwrap();
+        let stick = b.client.find(Locator::Css("[data-testid=stick-left]")).await.unwrap();
+        // One finger holds the deadman, the other pushes the left stick up (reach out).
+        let hold = TouchActions::new("hold".into())
+            .then(PointerAction::MoveToElement { element: deadman, duration: None, x: 0.0, y: 0.0 })
+            .then(PointerAction::Down { button: 0 })
+            .then(PointerAction::Pause { duration: Duration::from_millis(10) });
+        let push = TouchActions::new("push".into())
+            .then(PointerAction::MoveToElement { element: stick, duration: None, x: 0.0, y: 0.0 })
+            .then(PointerAction::Down { button: 0 })
+            .then(PointerAction::MoveBy { duration: Some(Duration::from_millis(200)), x: 0.0, y: -45.0 });
+        b.client.perform_actions(Actions::from(hold).and(push)).await.unwrap();
+        b.wait_for("running", "window.__hydrotwin.live.safety === 'running'", Duration::from_secs(5)).await;
+        let source = b.text("input-source").await;
+        assert!(source.starts_with("virtual stick") && source.contains("deadman held"), "{source}");
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let handle = latest(addr, "s1", "/joystick/state").await;
+        let x = numbers(&handle["pose"])[0];
+        assert!(x > 0.0025, "the server has the handle reaching out: x = {x} m");
+        let after = latest(addr, "s1", "/machine/joints").await;
+        assert!(moved(&before, &after) > 0.01, "the machine moved: {before} → {after}");
+        // Lifting the fingers re-centres the stick and releases the deadman.
+        b.client.release_actions().await.unwrap();
+        b.wait_for("halted", "window.__hydrotwin.live.safety === 'timed_out'", Duration::from_secs(5)).await;
+        let centred = until(addr, "s1", "/joystick/state", Duration::from_secs(5), |v| numbers(&v["pose"])[0] == 0.0).await;
+        assert_eq!(numbers(&centred["pose"])[0], 0.0);
+        b
+    })
+    .await;
 }
