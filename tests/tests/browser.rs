@@ -244,14 +244,33 @@ impl Browser {
         .await;
     }
 
-    /// Takes the lease and enables the session, as an operator does.
-    async fn take_the_lease_and_enable(&self) {
+    /// Opens `path` on the server and waits for the console to have rendered it.
+    async fn open(&self, addr: SocketAddr, path: &str) {
+        self.client
+            .goto(&format!("http://{addr}{path}"))
+            .await
+            .unwrap();
         self.wait_for(
-            "connected",
-            "window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0",
+            "ready",
+            "window.__hydrotwin && window.__hydrotwin.ready",
             Duration::from_secs(20),
         )
         .await;
+    }
+
+    /// Waits for the session view's stream to be connected, with its services.
+    async fn connected(&self) {
+        self.wait_for(
+            "connected",
+            "window.__hydrotwin.live && window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0",
+            Duration::from_secs(20),
+        )
+        .await;
+    }
+
+    /// Takes the lease and enables the session, as an operator does.
+    async fn take_the_lease_and_enable(&self) {
+        self.connected().await;
         self.click("lease-acquire").await;
         self.wait_for(
             "the lease",
@@ -418,8 +437,7 @@ where
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
     with_browser("loads", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/").await;
         // The overview: a card for the boot session, its state and time updating.
         b.wait_for("the card", "document.querySelector('[data-testid=card-s1]')", Duration::from_secs(10)).await;
         let first = b.text("time-s1").await;
@@ -511,16 +529,7 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
     with_browser("keyboard", |b, addr| async move {
-        b.client
-            .goto(&format!("http://{addr}/sessions/s1"))
-            .await
-            .unwrap();
-        b.wait_for(
-            "ready",
-            "window.__hydrotwin && window.__hydrotwin.ready",
-            Duration::from_secs(20),
-        )
-        .await;
+        b.open(addr, "/sessions/s1").await;
         b.sign_in("operator-token", "operator").await;
         b.take_the_lease_and_enable().await;
         let lease = b.text("lease").await;
@@ -605,8 +614,7 @@ async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bad_token_is_refused_and_a_supervisor_cannot_drive() {
     with_browser("roles", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/sessions/s1").await;
         let field = b.client.find(Locator::Css("[data-testid=token]")).await.unwrap();
         field.send_keys("not-a-token").await.unwrap();
         b.click("sign-in").await;
@@ -616,7 +624,7 @@ async fn a_bad_token_is_refused_and_a_supervisor_cannot_drive() {
         // A supervisor: the e-stop, but no lease or stick.
         field.clear().await.unwrap();
         b.sign_in("supervisor-token", "supervisor").await;
-        b.wait_for("connected", "window.__hydrotwin.live && window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0", Duration::from_secs(20)).await;
+        b.connected().await;
         assert_eq!(b.eval("document.querySelector('[data-testid=lease-acquire]') === null").await, json!(true));
         assert_eq!(b.eval("document.querySelector('[data-testid=estop]').disabled").await, json!(false));
         // Asking the server anyway is refused there.
@@ -643,8 +651,7 @@ async fn a_bad_token_is_refused_and_a_supervisor_cannot_drive() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_gamepad_drives_the_machine_and_rumbles() {
     with_browser("gamepad", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/sessions/s1").await;
         b.sign_in("operator-token", "operator").await;
         b.take_the_lease_and_enable().await;
         let before = latest(addr, "s1", "/machine/joints").await;
@@ -684,8 +691,7 @@ async fn a_gamepad_drives_the_machine_and_rumbles() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
     with_browser("trainer", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/").await;
         b.sign_in("trainer-token", "trainer").await;
         b.wait_for("the form", "document.querySelector('[data-testid=new-start]')", Duration::from_secs(10)).await;
         let chosen = b
@@ -709,7 +715,7 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
         assert_eq!(session["scenario"], "rock-tracking-reflection");
         assert_eq!(session["machine"], "feller-buncher-cat325");
         assert_eq!(session["trainee"], "tina");
-        b.wait_for("connected", "window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0", Duration::from_secs(20)).await;
+        b.connected().await;
         b.wait_for("the feller-buncher's twin", "window.__hydrotwin.twin.loaded && window.__hydrotwin.twin.joints.length === 5", Duration::from_secs(30)).await;
         b.click("inject-fault").await;
         let said = b.wait_for("the fault", "document.querySelector('[data-testid=messages]').textContent.includes('/session/inject_fault')", Duration::from_secs(5)).await;
@@ -742,10 +748,9 @@ async fn a_trainer_replays_a_recording_with_the_timeline() {
             .expect("the ended session's recording")["id"]
             .as_i64()
             .unwrap();
-        b.client.goto(&format!("http://{addr}/")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/").await;
         b.sign_in("trainer-token", "trainer").await;
-        b.client.goto(&format!("http://{addr}/recordings/{recording}")).await.unwrap();
+        b.open(addr, &format!("/recordings/{recording}")).await;
         b.wait_for("the timeline", "Number(document.querySelector('[data-testid=replay-scrubber]')?.max) > 2", Duration::from_secs(20)).await;
         b.wait_for("frames", "window.__hydrotwin.live.joints.length === 4", Duration::from_secs(10)).await;
         let replay = get_json(addr, "/api/sessions").await["sessions"]
@@ -793,10 +798,7 @@ async fn the_page_shows_stale_data_and_reconnects_to_a_restarted_server() {
     let first = server(&data).await;
     let addr = first.addr;
     let run = async {
-        b.client
-            .goto(&format!("http://{addr}/sessions/s1"))
-            .await
-            .unwrap();
+        b.open(addr, "/sessions/s1").await;
         b.wait_for(
             "live",
             "window.__hydrotwin.live && window.__hydrotwin.live.timeS > 1",
@@ -851,8 +853,7 @@ async fn the_page_shows_stale_data_and_reconnects_to_a_restarted_server() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_fingers_drive_with_the_on_screen_stick_and_deadman() {
     with_browser("touch", |b, addr| async move {
-        b.client.goto(&format!("http://{addr}/sessions/s1")).await.unwrap();
-        b.wait_for("ready", "window.__hydrotwin && window.__hydrotwin.ready", Duration::from_secs(20)).await;
+        b.open(addr, "/sessions/s1").await;
         b.sign_in("operator-token", "operator").await;
         b.take_the_lease_and_enable().await;
         b.eval("(() => { document.querySelector('[data-testid=deadman]').scrollIntoView({block: 'center'}); return true; })()").await;
