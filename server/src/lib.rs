@@ -5,6 +5,7 @@
 
 pub mod catalog;
 pub mod cli;
+pub mod fuzzing;
 pub mod hardware;
 pub mod identify;
 pub mod input;

@@ -200,6 +200,36 @@ fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Reques
 }
 
 /// The joystick command in a `/joystick/input` message: `{"pose":[6],"velocity":[6],"deadman":bool}`.
+/// Every parser a client's bytes reach before a session sees them — the protocol's text and
+/// binary messages, `/joystick/input` payloads, service requests — on `bytes`, for fuzzing
+/// (`crate::fuzzing`): `true` when some parser accepted them. Never panics.
+pub fn parse_client_bytes(bytes: &[u8], dof: usize) -> bool {
+    let mut accepted = false;
+    if let Ok(text) = std::str::from_utf8(bytes) {
+        accepted |= foxglove::parse_text(text).is_ok();
+    }
+    if let Ok(message) = foxglove::parse_binary(bytes) {
+        accepted = true;
+        match message {
+            ClientBinary::MessageData { payload, .. } => {
+                let _ = joystick_command(payload);
+            }
+            ClientBinary::ServiceCall {
+                service_id,
+                payload,
+                ..
+            } => {
+                let _ = service_request(service_id, payload, dof);
+            }
+        }
+    }
+    accepted |= joystick_command(bytes).is_ok();
+    for service_id in 1..=SERVICES.len() as u32 {
+        accepted |= service_request(service_id, bytes, dof).is_ok();
+    }
+    accepted
+}
+
 fn joystick_command(payload: &[u8]) -> Result<SessionCommand, String> {
     let v: Value = serde_json::from_slice(payload).map_err(|e| format!("not JSON: {e}"))?;
     let six = |name: &str, required: bool| -> Result<[f64; 6], String> {
