@@ -39,7 +39,10 @@ fn the_websocket_corpus_replays() {
         if hydrotwin::serve::ws::parse_client_bytes(&bytes, 4) {
             accepted += 1;
         } else {
-            assert!(name.starts_with("truncated"), "seed {name} is refused by every parser");
+            assert!(
+                name.starts_with("truncated"),
+                "seed {name} is refused by every parser"
+            );
         }
     }
     assert!(accepted >= 10, "{accepted} seeds accepted");

@@ -13,7 +13,7 @@ use control_core::controller::{Controller, ControllerConfig};
 use control_core::dynamics::{ExcavatorGravity, Parameterised};
 use control_core::machine::{Arm, LinkInertia};
 use hydrotwin::hardware::backend::HardwareBackend;
-use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot, spawn};
+use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
 use hydrotwin::session::safety::SafetyState;
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
@@ -59,7 +59,10 @@ fn session(machine_addr: SocketAddr) -> SessionHandle {
         Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
     let backend =
         HardwareBackend::<4>::connect("127.0.0.1:0".parse().unwrap(), machine_addr).unwrap();
-    spawn(controller, Box::new(backend), None, 1000.0).unwrap()
+    spawn(Box::new(
+        SessionCore::new(controller, Box::new(backend), None, 1000.0).unwrap(),
+    ))
+    .unwrap()
 }
 
 fn run_for(session: &mut SessionHandle, duration: Duration, drive: bool) -> Vec<Snapshot> {

@@ -14,7 +14,7 @@ use control_core::dynamics::{ExcavatorGravity, Parameterised};
 use control_core::machine::{Arm, LinkInertia};
 use control_core::sim::{Environment, MachineSim, Sensors};
 use hydrotwin::session::backend::SimBackend;
-use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot, spawn};
+use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
 use hydrotwin::session::safety::SafetyState;
 use std::time::{Duration, Instant};
 
@@ -39,7 +39,10 @@ fn excavator_session() -> SessionHandle {
         Sensors::new(1),
     )
     .unwrap();
-    spawn(controller, Box::new(SimBackend::new(sim)), None, 1000.0).unwrap()
+    spawn(Box::new(
+        SessionCore::new(controller, Box::new(SimBackend::new(sim)), None, 1000.0).unwrap(),
+    ))
+    .unwrap()
 }
 
 /// Drains snapshots for `duration`, sending `joystick` every 10 ms if given.

@@ -3,7 +3,7 @@
 //! UDP.
 
 use super::backend::{JoystickDevice, MachineBackend, SimBackend};
-use super::live::{SessionHandle, spawn};
+use super::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
@@ -116,13 +116,24 @@ fn start_pose<const N: usize>(
 
 /// Starts a session of `machine` on `choice` with its controller at `rate_hz` (rate control,
 /// stiffness reflection), the joystick a gateway at `joystick` when given (else the
-/// operator's published input). It starts disabled.
+/// operator's published input), on its own loop thread. It starts disabled.
 pub fn spawn_machine(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
     joystick: Option<SocketAddr>,
 ) -> Result<SessionHandle, StartError> {
+    Ok(spawn(session_core(machine, rate_hz, choice, joystick)?)?)
+}
+
+/// The control tick of a session as [`spawn_machine`] would start it, for a caller that
+/// drives it on its own clock (the fault campaigns run it faster than real time).
+pub fn session_core(
+    machine: &Machine,
+    rate_hz: f64,
+    choice: BackendChoice,
+    joystick: Option<SocketAddr>,
+) -> Result<Box<dyn SessionTick>, StartError> {
     let device: Option<Box<dyn JoystickDevice>> = match joystick {
         Some(gateway) => Some(Box::new(JoystickGateway::connect(
             unspecified(gateway),
@@ -150,7 +161,9 @@ pub fn spawn_machine(
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(spawn(controller, backend, device, rate_hz)?)
+            Ok(Box::new(SessionCore::new(
+                controller, backend, device, rate_hz,
+            )?))
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = start_pose(machine, &choice)?;
@@ -175,7 +188,9 @@ pub fn spawn_machine(
             )
             .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(spawn(controller, backend, device, rate_hz)?)
+            Ok(Box::new(SessionCore::new(
+                controller, backend, device, rate_hz,
+            )?))
         }
     }
 }

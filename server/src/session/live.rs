@@ -245,45 +245,241 @@ fn raise_priority() -> bool {
     granted
 }
 
-/// Starts a session's loop at `rate_hz` on a new thread, driving `backend`; the operator's
-/// joystick is `device` when the session has one at the machine's side (a gateway), else
-/// the [`SessionCommand::Joystick`] commands.
-pub fn spawn<const N: usize, T, A>(
-    mut controller: Controller<N, T, A>,
-    mut backend: Box<dyn MachineBackend<N>>,
-    mut device: Option<Box<dyn JoystickDevice>>,
-    rate_hz: f64,
-) -> std::io::Result<SessionHandle>
+/// One session's control tick on the caller's clock: the commands that have arrived, then
+/// measure, step the controller under the safety state, drive the backend. The loop thread
+/// ([`spawn`]) drives it against wall-clock deadlines; the fault campaigns drive it on a
+/// simulated clock, faster than real time. Allocation-free per tick.
+pub trait SessionTick: Send {
+    /// Applies `command` at `now_ns` (ns since the session started) in tick `tick`.
+    fn apply(&mut self, command: SessionCommand, tick: u64, now_ns: u64) -> Applied;
+    /// Runs tick `tick` at `now_ns`; the snapshot's timing fields are left at their defaults
+    /// (the loop thread fills them).
+    fn step(&mut self, tick: u64, now_ns: u64) -> Snapshot;
+    /// The control period, s.
+    fn period_s(&self) -> f64;
+}
+
+/// The [`SessionTick`] of a machine with `N` joints: its controller, backend and joystick
+/// device, and the loop's state between ticks.
+pub struct SessionCore<const N: usize, T, A> {
+    controller: Controller<N, T, A>,
+    backend: Box<dyn MachineBackend<N>>,
+    device: Option<Box<dyn JoystickDevice>>,
+    dt_s: f64,
+    safety: Safety,
+    joystick: MasterState,
+    applied: u64,
+    was_running: bool,
+    last: Option<Measured<N>>,
+    /// Where a disabled session holds the machine: the joints when it was disabled.
+    hold: Option<[f64; N]>,
+}
+
+impl<const N: usize, T, A> SessionCore<N, T, A>
 where
     T: TaskSpace<N> + 'static,
     A: OperatorJacobian<N> + 'static,
 {
-    if N > MAX_JOINTS {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            format!("{N} joints: a session carries at most {MAX_JOINTS}"),
-        ));
+    /// A session driving `backend` at `rate_hz`; the operator's joystick is `device` when the
+    /// session has one at the machine's side (a gateway), else the
+    /// [`SessionCommand::Joystick`] commands. It starts disabled.
+    pub fn new(
+        controller: Controller<N, T, A>,
+        backend: Box<dyn MachineBackend<N>>,
+        device: Option<Box<dyn JoystickDevice>>,
+        rate_hz: f64,
+    ) -> std::io::Result<Self> {
+        if N > MAX_JOINTS {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("{N} joints: a session carries at most {MAX_JOINTS}"),
+            ));
+        }
+        Ok(Self {
+            controller,
+            backend,
+            device,
+            dt_s: 1.0 / rate_hz.clamp(1.0, 10_000.0),
+            safety: Safety::default(),
+            joystick: MasterState::default(),
+            applied: 0,
+            was_running: false,
+            last: None,
+            hold: None,
+        })
     }
+}
+
+impl<const N: usize, T, A> SessionTick for SessionCore<N, T, A>
+where
+    T: TaskSpace<N> + 'static,
+    A: OperatorJacobian<N> + 'static,
+{
+    fn period_s(&self) -> f64 {
+        self.dt_s
+    }
+
+    fn apply(&mut self, command: SessionCommand, tick: u64, now_ns: u64) -> Applied {
+        self.applied += 1;
+        let mut refused = None;
+        match command {
+            SessionCommand::EStop => self.safety.estop(),
+            SessionCommand::Reset => self.safety.reset(),
+            SessionCommand::Enable => refused = self.safety.enable().err(),
+            SessionCommand::Disable => self.safety.disable(),
+            SessionCommand::Joystick {
+                pose,
+                velocity,
+                deadman,
+            } => {
+                self.joystick = MasterState { pose, velocity };
+                self.safety.operator_input(now_ns, deadman);
+            }
+            SessionCommand::SetMode(mode) => self.controller.set_mode(mode),
+            SessionCommand::SetReflection(mode) => {
+                for axis in 0..6 {
+                    self.controller.set_reflection(axis, mode);
+                }
+            }
+            SessionCommand::InjectFault {
+                channel,
+                kind,
+                duration_s,
+            } => {
+                if !self.backend.inject_fault(channel, kind, duration_s) {
+                    refused = Some(SafetyRefusal::NotInjectable);
+                }
+            }
+            SessionCommand::SetGains { axis, gains } => {
+                if self.controller.set_gains(axis, gains, false).is_err() {
+                    refused = Some(SafetyRefusal::Uncertified);
+                }
+            }
+        }
+        Applied {
+            number: self.applied,
+            tick,
+            refused,
+        }
+    }
+
+    fn step(&mut self, tick: u64, now_ns: u64) -> Snapshot {
+        let dt = self.dt_s;
+        if let Some(input) = self.device.as_mut().and_then(|d| d.poll()) {
+            self.joystick = MasterState {
+                pose: input.pose,
+                velocity: input.velocity,
+            };
+            self.safety.operator_input(now_ns, input.deadman);
+        }
+        let state = self.safety.state(now_ns);
+        let measured = self.backend.measure().ok();
+        let mut faulted = measured.is_none();
+        if let Some(m) = measured {
+            self.last = Some(m);
+        }
+        let running = state == SafetyState::Running && measured.is_some();
+        // Coming back to driving: start from where the machine is, so nothing jumps.
+        if running
+            && !self.was_running
+            && let Some(m) = &self.last
+        {
+            self.controller.reseed(&m.joints_rad);
+        }
+        self.was_running = running;
+        let (setpoints, target, force, laws) = match (&self.last, state) {
+            (Some(m), SafetyState::Running | SafetyState::TimedOut | SafetyState::Disabled)
+                if measured.is_some() =>
+            {
+                let out = self.controller.step(
+                    &Inputs {
+                        joints_rad: m.joints_rad,
+                        pressures_pa: m.pressures_pa,
+                        joystick: self.joystick,
+                        enabled: running,
+                    },
+                    dt,
+                );
+                let held = if state == SafetyState::Disabled {
+                    Some(*self.hold.get_or_insert(m.joints_rad))
+                } else {
+                    self.hold = None;
+                    None
+                };
+                let valves = match &held {
+                    Some(q) => Valves::Track(q),
+                    None => Valves::Track(&out.joint_setpoints_rad),
+                };
+                faulted |= self.backend.command(valves, dt).is_err();
+                let force = out.force.map_or([f64::NAN; N], |f| f.force);
+                let laws = out.master.axes.map(|a| [a.stiffness, a.damping, a.offset]);
+                let setpoints = held.unwrap_or(out.joint_setpoints_rad);
+                (setpoints, out.target, force, laws)
+            }
+            _ => {
+                // E-stop or no measurement: valves neutral.
+                self.hold = None;
+                faulted |= self.backend.command(Valves::Neutral, dt).is_err();
+                let joints = self.last.map_or([f64::NAN; N], |m| m.joints_rad);
+                (joints, [f64::NAN; N], [f64::NAN; N], [[0.0; 3]; 6])
+            }
+        };
+        if let Some(d) = self.device.as_mut() {
+            d.command(&laws);
+        }
+        let truth = self.backend.truth();
+        let true_force = match (&truth, &self.last) {
+            (Some(t), Some(m)) => self
+                .controller
+                .operator_force(&m.joints_rad, &t.contact_joint_torque),
+            _ => [f64::NAN; N],
+        };
+        let m = self.last.unwrap_or(Measured {
+            joints_rad: [f64::NAN; N],
+            pressures_pa: [[f64::NAN; 2]; N],
+        });
+        Snapshot {
+            dof: N,
+            tick,
+            time_s: tick as f64 * dt,
+            safety: state,
+            commands_applied: self.applied,
+            joints_rad: padded(&m.joints_rad),
+            pressures_pa: std::array::from_fn(|j| {
+                m.pressures_pa.get(j).copied().unwrap_or([f64::NAN; 2])
+            }),
+            setpoints_rad: padded(&setpoints),
+            target: padded(&target),
+            force: padded(&force),
+            true_force: padded(&true_force),
+            tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
+            joystick: self.joystick,
+            joystick_laws: laws,
+            faulted,
+            timing: TimingSummary::default(),
+            timing_recent: TimingSummary::default(),
+            unix_time_ns: 0,
+            realtime: false,
+        }
+    }
+}
+
+/// Starts a session's loop on a new thread, ticking `core` at its rate against absolute
+/// deadlines.
+pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
     let (command_tx, command_rx) = sync_channel::<SessionCommand>(COMMAND_QUEUE);
     let (snapshot_tx, snapshot_rx) = sync_channel::<Snapshot>(SNAPSHOT_QUEUE);
     let (applied_tx, applied_rx) = sync_channel::<Applied>(COMMAND_QUEUE);
     let stop = Arc::new(AtomicBool::new(false));
     let dropped = Arc::new(AtomicU64::new(0));
     let (stop_loop, dropped_loop) = (Arc::clone(&stop), Arc::clone(&dropped));
-    let period = Duration::from_secs_f64(1.0 / rate_hz.clamp(1.0, 10_000.0));
+    let period = Duration::from_secs_f64(core.period_s());
     let dt = period.as_secs_f64();
     let thread = std::thread::Builder::new()
         .name("session-loop".into())
         .spawn(move || {
             let realtime = raise_priority();
             let started = Instant::now();
-            let mut safety = Safety::default();
-            let mut joystick = MasterState::default();
-            let mut applied = 0u64;
-            let mut was_running = false;
-            let mut last: Option<Measured<N>> = None;
-            // Where a disabled session holds the machine: the joints when it was disabled.
-            let mut hold: Option<[f64; N]> = None;
             let mut timing = TimingSummary::default();
             let mut timing_recent = TimingSummary::default();
             // Allocated once, here: the loop copies into them.
@@ -304,144 +500,14 @@ where
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_nanos() as u64);
                 while let Ok(command) = command_rx.try_recv() {
-                    applied += 1;
-                    let mut refused = None;
-                    match command {
-                        SessionCommand::EStop => safety.estop(),
-                        SessionCommand::Reset => safety.reset(),
-                        SessionCommand::Enable => refused = safety.enable().err(),
-                        SessionCommand::Disable => safety.disable(),
-                        SessionCommand::Joystick {
-                            pose,
-                            velocity,
-                            deadman,
-                        } => {
-                            joystick = MasterState { pose, velocity };
-                            safety.operator_input(now_ns, deadman);
-                        }
-                        SessionCommand::SetMode(mode) => controller.set_mode(mode),
-                        SessionCommand::SetReflection(mode) => {
-                            for axis in 0..6 {
-                                controller.set_reflection(axis, mode);
-                            }
-                        }
-                        SessionCommand::InjectFault {
-                            channel,
-                            kind,
-                            duration_s,
-                        } => {
-                            if !backend.inject_fault(channel, kind, duration_s) {
-                                refused = Some(SafetyRefusal::NotInjectable);
-                            }
-                        }
-                        SessionCommand::SetGains { axis, gains } => {
-                            if controller.set_gains(axis, gains, false).is_err() {
-                                refused = Some(SafetyRefusal::Uncertified);
-                            }
-                        }
-                    }
-                    let _ = applied_tx.try_send(Applied {
-                        number: applied,
-                        tick,
-                        refused,
-                    });
+                    let _ = applied_tx.try_send(core.apply(command, tick, now_ns));
                 }
-                if let Some(input) = device.as_mut().and_then(|d| d.poll()) {
-                    joystick = MasterState {
-                        pose: input.pose,
-                        velocity: input.velocity,
-                    };
-                    safety.operator_input(now_ns, input.deadman);
-                }
-                let state = safety.state(now_ns);
-                let measured = backend.measure().ok();
-                let mut faulted = measured.is_none();
-                if let Some(m) = measured {
-                    last = Some(m);
-                }
-                let running = state == SafetyState::Running && measured.is_some();
-                // Coming back to driving: start from where the machine is, so nothing jumps.
-                if running
-                    && !was_running
-                    && let Some(m) = &last
-                {
-                    controller.reseed(&m.joints_rad);
-                }
-                was_running = running;
-                let (setpoints, target, force, laws) = match (&last, state) {
-                    (
-                        Some(m),
-                        SafetyState::Running | SafetyState::TimedOut | SafetyState::Disabled,
-                    ) if measured.is_some() => {
-                        let out = controller.step(
-                            &Inputs {
-                                joints_rad: m.joints_rad,
-                                pressures_pa: m.pressures_pa,
-                                joystick,
-                                enabled: running,
-                            },
-                            dt,
-                        );
-                        let held = if state == SafetyState::Disabled {
-                            Some(*hold.get_or_insert(m.joints_rad))
-                        } else {
-                            hold = None;
-                            None
-                        };
-                        let valves = match &held {
-                            Some(q) => Valves::Track(q),
-                            None => Valves::Track(&out.joint_setpoints_rad),
-                        };
-                        faulted |= backend.command(valves, dt).is_err();
-                        let force = out.force.map_or([f64::NAN; N], |f| f.force);
-                        let laws = out.master.axes.map(|a| [a.stiffness, a.damping, a.offset]);
-                        let setpoints = held.unwrap_or(out.joint_setpoints_rad);
-                        (setpoints, out.target, force, laws)
-                    }
-                    _ => {
-                        // E-stop or no measurement: valves neutral.
-                        hold = None;
-                        faulted |= backend.command(Valves::Neutral, dt).is_err();
-                        let joints = last.map_or([f64::NAN; N], |m| m.joints_rad);
-                        (joints, [f64::NAN; N], [f64::NAN; N], [[0.0; 3]; 6])
-                    }
-                };
-                if let Some(d) = device.as_mut() {
-                    d.command(&laws);
-                }
-                let truth = backend.truth();
-                let true_force = match (&truth, &last) {
-                    (Some(t), Some(m)) => {
-                        controller.operator_force(&m.joints_rad, &t.contact_joint_torque)
-                    }
-                    _ => [f64::NAN; N],
-                };
-                let m = last.unwrap_or(Measured {
-                    joints_rad: [f64::NAN; N],
-                    pressures_pa: [[f64::NAN; 2]; N],
-                });
                 let snapshot = Snapshot {
-                    dof: N,
-                    tick,
-                    time_s: tick as f64 * dt,
-                    safety: state,
-                    commands_applied: applied,
-                    joints_rad: padded(&m.joints_rad),
-                    pressures_pa: std::array::from_fn(|j| {
-                        m.pressures_pa.get(j).copied().unwrap_or([f64::NAN; 2])
-                    }),
-                    setpoints_rad: padded(&setpoints),
-                    target: padded(&target),
-                    force: padded(&force),
-                    true_force: padded(&true_force),
-                    tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
-                    joystick,
-                    joystick_laws: laws,
-                    faulted,
                     timing,
                     timing_recent,
                     unix_time_ns,
                     realtime,
+                    ..core.step(tick, now_ns)
                 };
                 if snapshot_tx.try_send(snapshot).is_err() {
                     dropped_loop.fetch_add(1, Ordering::Relaxed);
