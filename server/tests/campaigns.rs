@@ -1,0 +1,404 @@
+//! Fault campaigns on the session's own control tick (`SessionTick`, the code the loop thread
+//! runs), driven on a simulated 1 kHz clock, faster than real time: many random cuts of the
+//! operator's stream, the e-stop in every control and reflection mode, the deadman released
+//! mid-motion, sensor faults. Each has a pass criterion that can fail (docs/safety.md).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use control_core::controller::{ControlMode, ReflectionMode};
+use control_core::sim::{Channel, FaultKind};
+use hydrotwin::session::build::{BackendChoice, session_core, soil};
+use hydrotwin::session::live::{SessionCommand, SessionTick, Snapshot};
+use hydrotwin::session::safety::{COMMAND_TIMEOUT_NS, SafetyRefusal, SafetyState};
+
+const TICK_NS: u64 = 1_000_000;
+/// The command timeout in ticks.
+const TIMEOUT_TICKS: u64 = COMMAND_TIMEOUT_NS / TICK_NS;
+
+/// A small deterministic generator (xorshift64*), so a failure names a reproducible case.
+struct Random(u64);
+
+impl Random {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    /// Uniform in `lo..hi`.
+    fn range(&mut self, lo: u64, hi: u64) -> u64 {
+        lo + self.next() % (hi - lo)
+    }
+
+    /// Uniform in −1…1.
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    }
+}
+
+/// A simulated session of `machine` and its simulated clock.
+struct Session {
+    core: Box<dyn SessionTick>,
+    tick: u64,
+}
+
+impl Session {
+    fn new(machine: &str, seed: u64) -> Session {
+        let machine = hydrotwin::machines::load(machine).unwrap();
+        let core = session_core(
+            &machine,
+            1000.0,
+            BackendChoice::Sim {
+                world: soil(&machine),
+                start_rad: None,
+                seed,
+            },
+            None,
+        )
+        .unwrap();
+        Session { core, tick: 0 }
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.tick * TICK_NS
+    }
+
+    fn apply(&mut self, command: SessionCommand) -> Option<SafetyRefusal> {
+        let now = self.now_ns();
+        self.core.apply(command, self.tick, now).refused
+    }
+
+    fn step(&mut self) -> Snapshot {
+        let now = self.now_ns();
+        let s = self.core.step(self.tick, now);
+        self.tick += 1;
+        s
+    }
+
+    /// The operator's handle at `pose` (a share of the ±5 mm / ±7° range), deadman as given.
+    fn input(&mut self, pose: [f64; 6], deadman: bool) {
+        let scaled = std::array::from_fn(|a| pose[a] * if a < 3 { 5e-3 } else { 0.122 });
+        self.apply(SessionCommand::Joystick {
+            pose: scaled,
+            velocity: [0.0; 6],
+            deadman,
+        });
+    }
+}
+
+fn finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}
+
+/// 1 000 cuts of the operator's stream at random phases of random publishing periods: each
+/// halts within the timeout and one tick of the last message, stays halted (latched) while
+/// the stream comes back, and drives again only after a fresh enable; the target then holds.
+#[test]
+fn a_thousand_cuts_of_the_operator_stream_halt_and_latch_every_time() {
+    let mut s = Session::new("excavator-cat215", 7);
+    let mut rng = Random(0x9e37_79b9_7f4a_7c15);
+    s.input([0.0; 6], true);
+    assert_eq!(s.apply(SessionCommand::Enable), None);
+    let mut halts = Vec::with_capacity(1000);
+    for cut in 0..1000 {
+        // Drive: a random handle, published every 5 to 40 ms, for 20 to 200 ms.
+        let period = rng.range(5, 41);
+        let phase = rng.range(0, period);
+        let pose = [
+            rng.unit() * 0.8,
+            rng.unit() * 0.8,
+            rng.unit() * 0.8,
+            0.0,
+            rng.unit() * 0.8,
+            0.0,
+        ];
+        let drive = rng.range(20, 201);
+        let mut last_input = s.tick;
+        s.input(pose, true);
+        for k in 0..drive {
+            if k % period == phase {
+                s.input(pose, true);
+                last_input = s.tick;
+            }
+            let snap = s.step();
+            assert_eq!(
+                snap.safety,
+                SafetyState::Running,
+                "cut {cut}: driving at tick {}",
+                snap.tick
+            );
+        }
+        // Cut: step until it halts.
+        let halted = loop {
+            let snap = s.step();
+            if snap.safety != SafetyState::Running {
+                assert_eq!(snap.safety, SafetyState::StreamLost, "cut {cut}");
+                break snap.tick;
+            }
+            assert!(
+                snap.tick <= last_input + TIMEOUT_TICKS + 1,
+                "cut {cut}: still running at tick {}",
+                snap.tick
+            );
+        };
+        let after = halted - last_input;
+        assert!(
+            (TIMEOUT_TICKS..=TIMEOUT_TICKS + 1).contains(&after),
+            "cut {cut}: halted {after} ticks after the last message (timeout {TIMEOUT_TICKS})"
+        );
+        halts.push(after);
+        // The stream comes back: still halted, whatever it says.
+        for k in 0..rng.range(5, 60) {
+            if k % 10 == 0 {
+                s.input(pose, true);
+            }
+            assert_eq!(
+                s.step().safety,
+                SafetyState::StreamLost,
+                "cut {cut}: latched"
+            );
+        }
+        // Enabled again: it drives.
+        s.input(pose, true);
+        assert_eq!(s.apply(SessionCommand::Enable), None);
+        assert_eq!(
+            s.step().safety,
+            SafetyState::Running,
+            "cut {cut}: enabled again"
+        );
+    }
+    let worst = halts.iter().max().unwrap();
+    eprintln!("1000 cuts: halted {TIMEOUT_TICKS} to {worst} ticks after the last message");
+    // Finally the halt holds: the target stops once the ramp (0.25 s) is through.
+    loop {
+        if s.step().safety != SafetyState::Running {
+            break;
+        }
+    }
+    let targets: Vec<[f64; 8]> = (0..600).map(|_| s.step().target).collect();
+    let drift = targets[300..]
+        .iter()
+        .flat_map(|t| {
+            t.iter()
+                .zip(&targets[300])
+                .take(4)
+                .map(|(a, b)| (a - b).abs())
+        })
+        .fold(0.0, f64::max);
+    assert!(drift < 1e-9, "the halted target drifts by {drift}");
+}
+
+/// The e-stop in every control and reflection mode: in effect in the tick that applies it
+/// (valves neutral: the set-points are the measured joints), the joints come to rest, and
+/// enabling is refused until a reset.
+#[test]
+fn the_e_stop_halts_in_every_control_and_reflection_mode() {
+    let mut rng = Random(42);
+    for (m, mode) in [ControlMode::Rate, ControlMode::Position]
+        .into_iter()
+        .enumerate()
+    {
+        for (r, (name, reflection)) in ReflectionMode::ALL.into_iter().enumerate() {
+            let case = format!("{mode:?} with {name}");
+            let mut s = Session::new("excavator-cat215", (m * 10 + r) as u64);
+            s.apply(SessionCommand::SetMode(mode));
+            s.apply(SessionCommand::SetReflection(reflection));
+            s.input([0.0; 6], true);
+            s.apply(SessionCommand::Enable);
+            let pose = [0.7, 0.3, -0.6, 0.0, 0.5, 0.0];
+            for k in 0..rng.range(200, 600) {
+                if k % 20 == 0 {
+                    s.input(pose, true);
+                }
+                assert_eq!(s.step().safety, SafetyState::Running, "{case}");
+            }
+            s.input(pose, true);
+            s.apply(SessionCommand::EStop);
+            let stopped = s.step();
+            assert_eq!(
+                stopped.safety,
+                SafetyState::EStopped,
+                "{case}: in the tick it was applied"
+            );
+            assert_eq!(
+                stopped.setpoints_rad[..4],
+                stopped.joints_rad[..4],
+                "{case}: valves neutral"
+            );
+            let mut joints = Vec::new();
+            for k in 0..1500 {
+                if k % 20 == 0 {
+                    s.input(pose, true);
+                }
+                let snap = s.step();
+                assert_eq!(snap.safety, SafetyState::EStopped, "{case}: latched");
+                joints.push(snap.joints_rad);
+            }
+            // At rest, but for the neutral spools' leakage creep: from 1.0 s to 1.4 s after
+            // the e-stop the mean joint angles (means: the transducers' noise does not count)
+            // move under 2 mrad — 5 mrad/s, 1 % of the joints' driven rates (~0.5 rad/s).
+            let mean = |w: &[[f64; 8]]| -> [f64; 4] {
+                std::array::from_fn(|j| w.iter().map(|q| q[j]).sum::<f64>() / w.len() as f64)
+            };
+            let (early, late) = (mean(&joints[1000..1100]), mean(&joints[1400..1500]));
+            let drift = early
+                .iter()
+                .zip(late)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                drift < 2e-3,
+                "{case}: the joints moved {drift} rad from 1.0 to 1.4 s after the e-stop"
+            );
+            assert_eq!(
+                s.apply(SessionCommand::Enable),
+                Some(SafetyRefusal::EStopLatched),
+                "{case}: enable refused while latched"
+            );
+            s.apply(SessionCommand::Reset);
+            assert_eq!(
+                s.step().safety,
+                SafetyState::Disabled,
+                "{case}: a reset does not restart"
+            );
+        }
+    }
+}
+
+/// Releasing the deadman mid-motion halts in the tick the release arrives, the target comes
+/// to rest within the ramp, and holding the deadman again drives on (no latch: the operator
+/// let go on purpose).
+#[test]
+fn releasing_the_deadman_mid_motion_halts_and_holding_it_drives_on() {
+    let mut rng = Random(3);
+    let mut s = Session::new("feller-buncher-cat325", 5);
+    s.input([0.0; 6], true);
+    s.apply(SessionCommand::Enable);
+    for release in 0..50 {
+        let pose = [
+            rng.unit() * 0.8,
+            rng.unit() * 0.8,
+            rng.unit() * 0.8,
+            rng.unit() * 0.5,
+            rng.unit() * 0.5,
+            0.0,
+        ];
+        for k in 0..rng.range(100, 400) {
+            if k % 20 == 0 {
+                s.input(pose, true);
+            }
+            assert_eq!(s.step().safety, SafetyState::Running, "release {release}");
+        }
+        s.input(pose, false);
+        assert_eq!(
+            s.step().safety,
+            SafetyState::TimedOut,
+            "release {release}: halted at once"
+        );
+        let mut targets = Vec::new();
+        for k in 0..400 {
+            if k % 20 == 0 {
+                s.input(pose, false);
+            }
+            let snap = s.step();
+            assert_eq!(snap.safety, SafetyState::TimedOut, "release {release}");
+            targets.push(snap.target);
+        }
+        let drift = targets[300..]
+            .iter()
+            .flat_map(|t| {
+                t.iter()
+                    .zip(&targets[300])
+                    .take(5)
+                    .map(|(a, b)| (a - b).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(
+            drift < 1e-9,
+            "release {release}: the target drifts {drift} after the ramp"
+        );
+        s.input(pose, true);
+        assert_eq!(
+            s.step().safety,
+            SafetyState::Running,
+            "release {release}: held again"
+        );
+    }
+}
+
+/// NaN, spikes, stuck and dropped angle and pressure sensors while driving: no NaN reaches
+/// the valve set-points, the target or the joystick's laws, and the session drives on.
+#[test]
+fn sensor_faults_never_put_a_nan_into_the_outputs() {
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let dof = machine.joints.len();
+    let mut channels = Vec::new();
+    for j in 0..dof {
+        channels.push(format!("joint:{j}"));
+        channels.push(format!("pressure:{j}:head"));
+        channels.push(format!("pressure:{j}:rod"));
+    }
+    let mut rng = Random(11);
+    let mut s = Session::new("excavator-cat215", 9);
+    s.input([0.0; 6], true);
+    s.apply(SessionCommand::Enable);
+    let mut injected = 0;
+    for channel in &channels {
+        for kind in ["nan", "spike", "stuck", "dropout"] {
+            let amplitude = if channel.starts_with("joint") {
+                0.3
+            } else {
+                5e6
+            };
+            let (channel_id, fault): (Channel, FaultKind) =
+                hydrotwin::scenario::parse_fault(channel, kind, Some(amplitude), dof).unwrap();
+            assert_eq!(
+                s.apply(SessionCommand::InjectFault {
+                    channel: channel_id,
+                    kind: fault,
+                    duration_s: 0.3
+                }),
+                None,
+                "{channel} {kind} is injectable"
+            );
+            injected += 1;
+            let pose = [
+                rng.unit() * 0.6,
+                rng.unit() * 0.6,
+                rng.unit() * 0.6,
+                0.0,
+                rng.unit() * 0.6,
+                0.0,
+            ];
+            for k in 0..500 {
+                if k % 20 == 0 {
+                    s.input(pose, true);
+                }
+                let snap = s.step();
+                let case = format!("{channel} {kind}, tick {}", snap.tick);
+                assert!(
+                    finite(&snap.setpoints_rad[..dof]),
+                    "{case}: set-points {:?}",
+                    &snap.setpoints_rad[..dof]
+                );
+                assert!(
+                    finite(&snap.target[..dof]),
+                    "{case}: target {:?}",
+                    &snap.target[..dof]
+                );
+                assert!(
+                    snap.joystick_laws.iter().all(|l| finite(l)),
+                    "{case}: laws {:?}",
+                    snap.joystick_laws
+                );
+                assert_ne!(snap.safety, SafetyState::EStopped, "{case}");
+            }
+        }
+    }
+    assert_eq!(injected, channels.len() * 4);
+}
