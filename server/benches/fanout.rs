@@ -1,7 +1,9 @@
-//! WebSocket fan-out: 100 `foxglove.websocket.v1` clients on loopback, each subscribed to every
-//! topic of the simulated excavator's session (7 messages a frame, a frame every 17th tick of
-//! the 1 kHz loop: 58.8 Hz), beside a bare tokio-tungstenite server broadcasting frames of the
-//! same shape (7 binary messages, 60 Hz) from a thread to 100 clients, in the same run.
+//! WebSocket fan-out: 100 `foxglove.websocket.v1` clients on loopback, each subscribed to the
+//! seven state topics of the simulated excavator's session (channels 1–7, `/loop/timing`
+//! last; the console's tip, true-contact and handle topics are left out): 7 messages a frame,
+//! a frame every 17th tick of the 1 kHz loop (58.8 Hz), beside a bare tokio-tungstenite
+//! server broadcasting frames of the same shape (7 binary messages, 60 Hz) from a thread to
+//! 100 clients, in the same run.
 //!
 //! Each criterion iteration is one frame; its time is the latency from the loop's tick (its
 //! `unix_time_ns` stamp on `/loop/timing`, the frame's last message) to the moment the last
