@@ -1,0 +1,164 @@
+//! Load: 500 WebSocket viewers across 10 simulated sessions (50 each, real sockets on
+//! 127.0.0.1, every session's loop at 1 kHz and its stream at 50 Hz) and one viewer that
+//! stops reading. Every other viewer gets at least 99 % of its session's frames, the stalled
+//! one is dropped, and the loops keep their timing.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use futures_util::{SinkExt, StreamExt};
+use hydrotwin::serve::spec::SessionSpec;
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+mod common;
+
+const SESSIONS: usize = 10;
+const VIEWERS_PER_SESSION: usize = 50;
+/// How long the viewers count frames.
+const WINDOW: Duration = Duration::from_secs(10);
+/// `/loop/timing`'s channel (each viewer follows it: one message per frame).
+const TIMING: u32 = 7;
+
+/// The loops' p99 period error over their recent window, µs, per session.
+async fn loop_p99_us(addr: std::net::SocketAddr) -> Vec<u64> {
+    let list = common::http(addr, "GET", "/api/sessions", "", "")
+        .await
+        .json();
+    list["sessions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            s["status"]["timing_recent"]["period_error_p99_us"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
+}
+
+/// A viewer of `session`: subscribes to `/loop/timing` and counts its frames' session times
+/// over [`WINDOW`]; returns `(frames received, frames the session published meanwhile)`.
+async fn viewer(addr: std::net::SocketAddr, session: String) -> (u64, u64) {
+    let mut socket = common::open(addr, &format!("?session={session}")).await;
+    let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": TIMING}]});
+    socket
+        .send(Message::Text(subscribe.to_string().into()))
+        .await
+        .unwrap();
+    let (mut first, mut last, mut received) = (None, 0u64, 0u64);
+    let end = Instant::now() + WINDOW;
+    while Instant::now() < end {
+        let Ok(Some(Ok(message))) =
+            tokio::time::timeout(Duration::from_secs(2), socket.next()).await
+        else {
+            break;
+        };
+        if let Message::Binary(bytes) = message
+            && bytes.first() == Some(&1)
+        {
+            let t = u64::from_le_bytes(bytes[5..13].try_into().unwrap());
+            first.get_or_insert(t);
+            last = t;
+            received += 1;
+        }
+    }
+    socket.close(None).await.ok();
+    let published = first.map_or(0, |f| (last - f) / 20_000_000 + 1);
+    (received, published)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn five_hundred_viewers_and_a_stalled_one() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        sessions: vec![SessionSpec::default(); SESSIONS],
+        max_sessions: SESSIONS,
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    // The loops without viewers, over their recent window (5–10 s).
+    tokio::time::sleep(Duration::from_secs(6)).await;
+    let idle = loop_p99_us(addr).await;
+
+    // The stalled viewer: a small receive buffer, every topic, never reads.
+    let tcp = tokio::net::TcpSocket::new_v4().unwrap();
+    tcp.set_recv_buffer_size(2048).unwrap();
+    let stream = tcp.connect(addr).await.unwrap();
+    let mut request = format!("ws://{addr}/ws?session=s1")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut stalled, _) = tokio_tungstenite::client_async(request, stream)
+        .await
+        .unwrap();
+    let all = json!({"op": "subscribe", "subscriptions": (1..=10).map(|i| json!({"id": i, "channelId": i})).collect::<Vec<Value>>()});
+    stalled
+        .send(Message::Text(all.to_string().into()))
+        .await
+        .unwrap();
+
+    let viewers: Vec<_> = (0..SESSIONS * VIEWERS_PER_SESSION)
+        .map(|i| tokio::spawn(viewer(addr, format!("s{}", i % SESSIONS + 1))))
+        .collect();
+    let mut counts = Vec::with_capacity(viewers.len());
+    for v in viewers {
+        counts.push(v.await.unwrap());
+    }
+    let loaded = loop_p99_us(addr).await;
+    let worst = counts
+        .iter()
+        .map(|(got, published)| *got as f64 / (*published).max(1) as f64)
+        .fold(1.0, f64::min);
+    let total: u64 = counts.iter().map(|c| c.0).sum();
+    eprintln!(
+        "500 viewers: {total} frames; worst viewer {:.2} % of its session's; loop p99 idle {idle:?} µs, loaded {loaded:?} µs",
+        worst * 100.0
+    );
+    for (i, (got, published)) in counts.iter().enumerate() {
+        assert!(
+            *published > 350,
+            "viewer {i}: only {published} frames published in {WINDOW:?}"
+        );
+        assert!(
+            *got as f64 >= 0.99 * *published as f64,
+            "viewer {i}: {got} of {published} frames"
+        );
+    }
+
+    // The stalled viewer's stream has ended.
+    let ended = tokio::time::timeout(Duration::from_secs(20), async {
+        loop {
+            match stalled.next().await {
+                Some(Ok(Message::Close(frame))) => return frame.map(|f| u16::from(f.code)),
+                Some(Ok(_)) => {}
+                None | Some(Err(_)) => return None,
+            }
+        }
+    })
+    .await
+    .expect("the stalled viewer is dropped");
+    if let Some(code) = ended {
+        assert_eq!(code, 4001);
+    }
+    // The loops kept their timing: p99 within 1 ms of the 1 ms period, loaded as idle.
+    for (i, (before, after)) in idle.iter().zip(&loaded).enumerate() {
+        assert!(
+            *after <= (*before * 3).max(1000),
+            "session s{}: loop p99 {before} µs idle, {after} µs with 50 viewers each",
+            i + 1
+        );
+    }
+    server.shutdown().await;
+}
