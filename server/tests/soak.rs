@@ -111,7 +111,7 @@ async fn memory_stays_bounded_under_churn() {
         if rss_start.is_none() && started.elapsed() >= warm_up {
             rss_start = Some(rss_kib());
         }
-        if round % 30 == 0 {
+        if round.is_multiple_of(30) {
             eprintln!("{:?}: RSS {} KiB", started.elapsed(), rss_kib());
         }
     }
