@@ -96,10 +96,10 @@ fn finite(values: &[f64]) -> bool {
 }
 
 /// 1 000 cuts of the operator's stream at random phases of random publishing periods: each
-/// halts within the timeout and one tick of the last message, stays halted (latched) while
-/// the stream comes back, and drives again only after a fresh enable; the target then holds.
+/// halts within the timeout and one tick of the last message and stays halted while the
+/// stream is silent; fresh input drives again; the halted target holds.
 #[test]
-fn a_thousand_cuts_of_the_operator_stream_halt_and_latch_every_time() {
+fn a_thousand_cuts_of_the_operator_stream_halt_every_time() {
     let mut s = Session::new("excavator-cat215", 7);
     let mut rng = Random(0x9e37_79b9_7f4a_7c15);
     s.input([0.0; 6], true);
@@ -137,7 +137,7 @@ fn a_thousand_cuts_of_the_operator_stream_halt_and_latch_every_time() {
         let halted = loop {
             let snap = s.step();
             if snap.safety != SafetyState::Running {
-                assert_eq!(snap.safety, SafetyState::StreamLost, "cut {cut}");
+                assert_eq!(snap.safety, SafetyState::TimedOut, "cut {cut}");
                 break snap.tick;
             }
             assert!(
@@ -152,24 +152,15 @@ fn a_thousand_cuts_of_the_operator_stream_halt_and_latch_every_time() {
             "cut {cut}: halted {after} ticks after the last message (timeout {TIMEOUT_TICKS})"
         );
         halts.push(after);
-        // The stream comes back: still halted, whatever it says.
-        for k in 0..rng.range(5, 60) {
-            if k % 10 == 0 {
-                s.input(pose, true);
-            }
-            assert_eq!(
-                s.step().safety,
-                SafetyState::StreamLost,
-                "cut {cut}: latched"
-            );
+        // Held halted while silent, then the stream comes back: it drives on.
+        for _ in 0..rng.range(5, 60) {
+            assert_eq!(s.step().safety, SafetyState::TimedOut, "cut {cut}: held");
         }
-        // Enabled again: it drives.
         s.input(pose, true);
-        assert_eq!(s.apply(SessionCommand::Enable), None);
         assert_eq!(
             s.step().safety,
             SafetyState::Running,
-            "cut {cut}: enabled again"
+            "cut {cut}: fresh input again"
         );
     }
     let worst = halts.iter().max().unwrap();

@@ -15,7 +15,6 @@ use hydrotwin::serve::{ServeConfig, start};
 use serde_json::{Value, json};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
 mod common;
 
@@ -89,20 +88,8 @@ async fn five_hundred_viewers_and_a_stalled_one() {
     tokio::time::sleep(Duration::from_secs(6)).await;
     let idle = loop_p99_us(addr).await;
 
-    // The stalled viewer: a small receive buffer, every topic, never reads.
-    let tcp = tokio::net::TcpSocket::new_v4().unwrap();
-    tcp.set_recv_buffer_size(2048).unwrap();
-    let stream = tcp.connect(addr).await.unwrap();
-    let mut request = format!("ws://{addr}/ws?session=s1")
-        .into_client_request()
-        .unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (mut stalled, _) = tokio_tungstenite::client_async(request, stream)
-        .await
-        .unwrap();
+    // The stalled viewer: every topic, never reads.
+    let mut stalled = common::open_stalling(addr, "?session=s1").await;
     let all = json!({"op": "subscribe", "subscriptions": (1..=10).map(|i| json!({"id": i, "channelId": i})).collect::<Vec<Value>>()});
     stalled
         .send(Message::Text(all.to_string().into()))
@@ -138,18 +125,8 @@ async fn five_hundred_viewers_and_a_stalled_one() {
     }
 
     // The stalled viewer's stream has ended.
-    let ended = tokio::time::timeout(Duration::from_secs(20), async {
-        loop {
-            match stalled.next().await {
-                Some(Ok(Message::Close(frame))) => return frame.map(|f| u16::from(f.code)),
-                Some(Ok(_)) => {}
-                None | Some(Err(_)) => return None,
-            }
-        }
-    })
-    .await
-    .expect("the stalled viewer is dropped");
-    if let Some(code) = ended {
+    let (code, _) = common::read_until_closed(&mut stalled, Duration::from_secs(20)).await;
+    if let Some(code) = code {
         assert_eq!(code, 4001);
     }
     // The loops kept their timing: p99 within 1 ms of the 1 ms period, loaded as idle.

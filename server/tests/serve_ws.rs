@@ -427,17 +427,7 @@ async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
             .into(),
     );
     // The stalled client: a small receive buffer, and it never reads.
-    let tcp = tokio::net::TcpSocket::new_v4().unwrap();
-    tcp.set_recv_buffer_size(2048).unwrap();
-    let stream = tcp.connect(addr).await.unwrap();
-    let mut request = format!("ws://{addr}/ws").into_client_request().unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
-    let (mut stalled, _) = tokio_tungstenite::client_async(request, stream)
-        .await
-        .unwrap();
+    let mut stalled = common::open_stalling(addr, "").await;
     stalled.send(subscribe_all.clone()).await.unwrap();
 
     let mut healthy = connect(addr, None).await;
@@ -457,21 +447,7 @@ async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
     }
 
     // The stalled one finds its stream ended, far behind.
-    let mut last_seen = 0u64;
-    let ended = timeout(Duration::from_secs(20), async {
-        loop {
-            match stalled.next().await {
-                Some(Ok(Message::Binary(b))) if b[0] == 1 => {
-                    last_seen = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                }
-                Some(Ok(Message::Close(frame))) => return frame.map(|f| u16::from(f.code)),
-                Some(Ok(_)) => {}
-                None | Some(Err(_)) => return None,
-            }
-        }
-    })
-    .await
-    .expect("the stalled client is dropped");
+    let (ended, last_seen) = common::read_until_closed(&mut stalled, Duration::from_secs(20)).await;
     if let Some(code) = ended {
         assert_eq!(code, 4001);
     }

@@ -36,6 +36,53 @@ pub async fn open(addr: SocketAddr, query: &str) -> Socket {
     socket
 }
 
+/// A client meant to stop reading: a 2 KiB receive buffer (so that the server's side fills
+/// at once), connected to `ws://ADDR/ws{query}` with `foxglove.websocket.v1`.
+pub async fn open_stalling(
+    addr: SocketAddr,
+    query: &str,
+) -> tokio_tungstenite::WebSocketStream<tokio::net::TcpStream> {
+    let tcp = tokio::net::TcpSocket::new_v4().unwrap();
+    tcp.set_recv_buffer_size(2048).unwrap();
+    let stream = tcp.connect(addr).await.unwrap();
+    let mut request = format!("ws://{addr}/ws{query}")
+        .into_client_request()
+        .unwrap();
+    request.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    tokio_tungstenite::client_async(request, stream)
+        .await
+        .unwrap()
+        .0
+}
+
+/// Reads `socket` until its stream ends, within `limit` (else panics): the close code if one
+/// came, and the timestamp of the last message data read (0: none).
+pub async fn read_until_closed<S>(socket: &mut S, limit: Duration) -> (Option<u16>, u64)
+where
+    S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
+{
+    use futures_util::StreamExt;
+    let mut last_stamp = 0u64;
+    let code = tokio::time::timeout(limit, async {
+        loop {
+            match socket.next().await {
+                Some(Ok(Message::Binary(b))) if b.len() >= 13 && b[0] == 1 => {
+                    last_stamp = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                }
+                Some(Ok(Message::Close(frame))) => return frame.map(|f| u16::from(f.code)),
+                Some(Ok(_)) => {}
+                None | Some(Err(_)) => return None,
+            }
+        }
+    })
+    .await
+    .expect("the stream ends");
+    (code, last_stamp)
+}
+
 /// A binary `serviceCall` (op 2) with a JSON request.
 pub fn service_call(service: u32, call: u32, body: &Value) -> Message {
     let mut m = vec![2u8];
