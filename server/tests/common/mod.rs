@@ -18,9 +18,11 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 pub type Socket =
     tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-/// Opens `ws://ADDR/ws{query}` asking for `foxglove.websocket.v1`, and checks the server
-/// chose it.
-pub async fn open(addr: SocketAddr, query: &str) -> Socket {
+/// The handshake request for `ws://ADDR/ws{query}` asking for `foxglove.websocket.v1`.
+pub fn request(
+    addr: SocketAddr,
+    query: &str,
+) -> tokio_tungstenite::tungstenite::handshake::client::Request {
     let mut request = format!("ws://{addr}/ws{query}")
         .into_client_request()
         .unwrap();
@@ -28,6 +30,13 @@ pub async fn open(addr: SocketAddr, query: &str) -> Socket {
         "Sec-WebSocket-Protocol",
         "foxglove.websocket.v1".parse().unwrap(),
     );
+    request
+}
+
+/// Opens `ws://ADDR/ws{query}` asking for `foxglove.websocket.v1`, and checks the server
+/// chose it.
+pub async fn open(addr: SocketAddr, query: &str) -> Socket {
+    let request = request(addr, query);
     let (socket, response) = tokio_tungstenite::connect_async(request).await.unwrap();
     assert_eq!(
         response.headers()["sec-websocket-protocol"],
@@ -45,13 +54,7 @@ pub async fn open_stalling(
     let tcp = tokio::net::TcpSocket::new_v4().unwrap();
     tcp.set_recv_buffer_size(2048).unwrap();
     let stream = tcp.connect(addr).await.unwrap();
-    let mut request = format!("ws://{addr}/ws{query}")
-        .into_client_request()
-        .unwrap();
-    request.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
+    let request = request(addr, query);
     tokio_tungstenite::client_async(request, stream)
         .await
         .unwrap()
