@@ -96,10 +96,10 @@ fn finite(values: &[f64]) -> bool {
 }
 
 /// 1 000 cuts of the operator's stream at random phases of random publishing periods: each
-/// halts within the timeout and one tick of the last message and stays halted while the
-/// stream is silent; fresh input drives again; the halted target holds.
+/// halts within the timeout and one tick of the last message, stays halted (latched) while
+/// the stream comes back, and drives again only after a fresh enable; the target then holds.
 #[test]
-fn a_thousand_cuts_of_the_operator_stream_halt_every_time() {
+fn a_thousand_cuts_of_the_operator_stream_halt_and_latch_every_time() {
     let mut s = Session::new("excavator-cat215", 7);
     let mut rng = Random(0x9e37_79b9_7f4a_7c15);
     s.input([0.0; 6], true);
@@ -137,7 +137,7 @@ fn a_thousand_cuts_of_the_operator_stream_halt_every_time() {
         let halted = loop {
             let snap = s.step();
             if snap.safety != SafetyState::Running {
-                assert_eq!(snap.safety, SafetyState::TimedOut, "cut {cut}");
+                assert_eq!(snap.safety, SafetyState::StreamLost, "cut {cut}");
                 break snap.tick;
             }
             assert!(
@@ -152,15 +152,24 @@ fn a_thousand_cuts_of_the_operator_stream_halt_every_time() {
             "cut {cut}: halted {after} ticks after the last message (timeout {TIMEOUT_TICKS})"
         );
         halts.push(after);
-        // Held halted while silent, then the stream comes back: it drives on.
-        for _ in 0..rng.range(5, 60) {
-            assert_eq!(s.step().safety, SafetyState::TimedOut, "cut {cut}: held");
+        // The stream comes back: still halted, whatever it says.
+        for k in 0..rng.range(5, 60) {
+            if k % 10 == 0 {
+                s.input(pose, true);
+            }
+            assert_eq!(
+                s.step().safety,
+                SafetyState::StreamLost,
+                "cut {cut}: latched"
+            );
         }
+        // Enabled again: it drives.
         s.input(pose, true);
+        assert_eq!(s.apply(SessionCommand::Enable), None);
         assert_eq!(
             s.step().safety,
             SafetyState::Running,
-            "cut {cut}: fresh input again"
+            "cut {cut}: enabled again"
         );
     }
     let worst = halts.iter().max().unwrap();
@@ -392,4 +401,140 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
         }
     }
     assert_eq!(injected, channels.len() * 4);
+}
+
+/// The machine side of the hardware link (`hydrotwin rig`'s code) on a simulated clock: a
+/// stream of command frames at 1 kHz, randomly interleaved with duplicates, replays of old
+/// frames, reordered pairs, frozen-counter episodes (newer set-points under an old sequence
+/// number) and garbage. Every stale frame is rejected and counted exactly, the machine only
+/// ever tracks the newest accepted set-points, and a frozen counter is silence: the
+/// machine-side watchdog puts the valves to neutral 100 ms + one tick after the last fresh
+/// frame, and fresh frames power them again.
+#[test]
+fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() {
+    use control_core::machine::Arm;
+    use control_core::sim::{Environment, MachineSim, Sensors};
+    use hydrotwin::hardware::protocol::{Frame, Payload, encode};
+    use hydrotwin::hardware::rig::{MachineSide, WATCHDOG_NS};
+
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("an excavator")
+    };
+    let home: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        home,
+        Environment::empty(0.1),
+        Sensors::new(3),
+    )
+    .unwrap();
+    let mut side = MachineSide::new(sim);
+    // Set-points that name their sequence number: the boom creeps up 1 µrad per frame.
+    let setpoints = |sequence: u32| {
+        let mut q = home;
+        q[1] += f64::from(sequence % 20_000) * 1e-6;
+        q
+    };
+    let frame = |sequence: u32, q: [f64; 4], flags: u8| {
+        encode(&Frame {
+            sequence,
+            timestamp_ns: u64::from(sequence) * TICK_NS,
+            payload: Payload::Command {
+                setpoints_rad: q.to_vec(),
+                flags,
+            },
+        })
+        .unwrap()
+    };
+    let mut rng = Random(0x5eed_c0de);
+    let (mut newest, mut accepted, mut stale, mut invalid) = (0u32, 0u64, 0u64, 0u64);
+    let mut last_fresh_tick = 0u64;
+    let mut frozen_until = 0u64;
+    let mut halts = Vec::new();
+    let mut was_powered = false;
+    for tick in 0..30_000u64 {
+        let now = tick * TICK_NS;
+        if tick < frozen_until {
+            // A frozen counter: new set-points, the old sequence number.
+            let mut q = setpoints(newest);
+            q[0] += rng.unit() * 0.1;
+            assert!(!side.receive(&frame(newest, q, 1), now), "tick {tick}");
+            stale += 1;
+        } else {
+            match rng.range(0, 100) {
+                0..=4 if newest > 0 => {
+                    assert!(!side.receive(&frame(newest, setpoints(newest), 1), now));
+                    stale += 1;
+                }
+                5..=9 if newest > 600 => {
+                    let old = newest - rng.range(1, 500) as u32;
+                    assert!(!side.receive(&frame(old, setpoints(old), 1), now));
+                    stale += 1;
+                }
+                10..=13 => {
+                    // Reordered: the later frame arrives first, the earlier one is late.
+                    assert!(side.receive(&frame(newest + 2, setpoints(newest + 2), 1), now));
+                    assert!(!side.receive(&frame(newest + 1, setpoints(newest + 1), 1), now));
+                    newest += 2;
+                    accepted += 1;
+                    stale += 1;
+                    last_fresh_tick = tick;
+                }
+                14..=15 => {
+                    let mut bytes = frame(newest + 1, setpoints(newest + 1), 1);
+                    let at = rng.range(0, bytes.len() as u64) as usize;
+                    bytes[at] ^= 0x20;
+                    assert!(!side.receive(&bytes, now));
+                    invalid += 1;
+                }
+                16 if tick > 1000 => frozen_until = tick + rng.range(50, 400),
+                _ => {
+                    newest += 1;
+                    assert!(side.receive(&frame(newest, setpoints(newest), 1), now));
+                    accepted += 1;
+                    last_fresh_tick = tick;
+                }
+            }
+        }
+        assert_eq!(
+            side.command_rad(),
+            (newest > 0).then(|| setpoints(newest)),
+            "tick {tick}: the newest accepted set-points, never an older or frozen one"
+        );
+        side.step(now, 1e-3).expect("the simulation steps");
+        let since_fresh_ns = (tick - last_fresh_tick) * TICK_NS;
+        assert_eq!(
+            side.valves_powered(),
+            newest > 0 && since_fresh_ns <= WATCHDOG_NS,
+            "tick {tick}: {since_fresh_ns} ns since the last fresh command"
+        );
+        if was_powered && !side.valves_powered() {
+            halts.push(tick - last_fresh_tick);
+        }
+        was_powered = side.valves_powered();
+    }
+    let stats = side.stats();
+    assert_eq!(stats.accepted, accepted);
+    assert_eq!(stats.stale, stale, "every duplicate, replay, late and frozen frame");
+    assert_eq!(stats.invalid, invalid);
+    assert!(halts.len() >= 20, "{} frozen episodes halted", halts.len());
+    assert!(halts.iter().all(|&h| h == WATCHDOG_NS / TICK_NS + 1), "{halts:?}");
+    eprintln!(
+        "{} frames accepted, {} stale and {} invalid rejected; {} frozen-counter halts, each {} ticks after the last fresh frame",
+        stats.accepted,
+        stats.stale,
+        stats.invalid,
+        halts.len(),
+        WATCHDOG_NS / TICK_NS + 1
+    );
+
+    // Not enabled (bit 0 clear) or "neutral now" (bit 1): neutral in that tick.
+    for flags in [0u8, 3] {
+        newest += 1;
+        assert!(side.receive(&frame(newest, setpoints(newest), flags), 0));
+        side.step(0, 1e-3).unwrap();
+        assert!(!side.valves_powered(), "flags {flags}");
+    }
 }

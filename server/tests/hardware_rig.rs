@@ -144,6 +144,97 @@ fn the_hardware_backend_rides_a_lossy_link_and_halts_when_it_is_cut() {
     s.stop();
 }
 
+/// `hydrotwin rig` alone, driven by a bare UDP client: its sensor frames say the valves are
+/// powered (status bit 0) while fresh enabled commands arrive; silence, and then a replayed
+/// old command stream, leave them neutral by the machine-side watchdog within 100 ms (plus
+/// the scheduling of two processes on loopback); fresh commands power them again.
+#[test]
+fn the_rig_puts_its_valves_neutral_by_itself_without_fresh_commands() {
+    use hydrotwin::hardware::protocol::{Frame, Payload, Received, Receiver, encode};
+    use hydrotwin::hardware::rig::STATUS_VALVES_POWERED;
+    use std::net::UdpSocket;
+
+    let (mut child, addr) = rig(&[]);
+    let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.set_nonblocking(true).unwrap();
+    let home: [f64; 4] = hydrotwin::machines::load("excavator-cat215")
+        .unwrap()
+        .home_rad()
+        .try_into()
+        .unwrap();
+    let command = |sequence: u32| {
+        encode(&Frame {
+            sequence,
+            timestamp_ns: 0,
+            payload: Payload::Command {
+                setpoints_rad: home.to_vec(),
+                flags: 1,
+            },
+        })
+        .unwrap()
+    };
+    let mut receiver = Receiver::default();
+    let started = Instant::now();
+    let mut buffer = vec![0u8; 2048];
+    // Sends `sequences` (one each millisecond) for `duration` and returns when each sensor
+    // frame arrived (s since the start) with its valves-powered bit.
+    let mut exchange = |sequences: &mut dyn Iterator<Item = u32>, duration: Duration| {
+        let until = Instant::now() + duration;
+        let mut frames = Vec::new();
+        while Instant::now() < until {
+            if let Some(sequence) = sequences.next() {
+                socket.send_to(&command(sequence), addr).unwrap();
+            }
+            while let Ok((size, _)) = socket.recv_from(&mut buffer) {
+                let now = started.elapsed();
+                if let Received::Frame { frame, .. } =
+                    receiver.accept(&buffer[..size], now.as_nanos() as u64)
+                    && let Payload::Sensor { status, .. } = frame.payload
+                {
+                    frames.push((now.as_secs_f64(), status & STATUS_VALVES_POWERED != 0));
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        frames
+    };
+    let driving = exchange(&mut (1..), Duration::from_millis(500));
+    let tail = &driving[driving.len() / 2..];
+    assert!(
+        !tail.is_empty() && tail.iter().all(|(_, powered)| *powered),
+        "powered while fresh commands arrive: {} frames",
+        driving.len()
+    );
+
+    let cut_at = started.elapsed().as_secs_f64();
+    let silent = exchange(&mut std::iter::empty(), Duration::from_millis(400));
+    let neutral = silent
+        .iter()
+        .find(|(_, powered)| !powered)
+        .expect("the watchdog puts the valves to neutral");
+    let after_s = neutral.0 - cut_at;
+    assert!(
+        (0.09..=0.2).contains(&after_s),
+        "neutral {after_s} s after the last command (watchdog 0.1 s)"
+    );
+    assert!(
+        silent
+            .iter()
+            .skip_while(|(_, powered)| *powered)
+            .all(|(_, powered)| !powered),
+        "and stays neutral"
+    );
+
+    // A replay of the old stream (sequence numbers it has seen) is not fresh.
+    let replay = exchange(&mut (1..100).cycle(), Duration::from_millis(400));
+    assert!(!replay.is_empty() && replay.iter().all(|(_, powered)| !powered));
+
+    let resumed = exchange(&mut (10_000..), Duration::from_millis(300));
+    assert!(resumed.last().is_some_and(|(_, powered)| *powered));
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
 /// A trainer starts a hardware session on the rig through `hydrotwin serve`'s REST; it
 /// streams the rig's joints like any other session.
 #[test]

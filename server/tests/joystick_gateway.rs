@@ -162,9 +162,19 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
         Some((4e-3, true)),
     );
     assert!(
-        frozen.iter().any(|s| s.safety == SafetyState::TimedOut),
+        frozen.iter().any(|s| s.safety == SafetyState::StreamLost),
         "duplicates do not keep the session alive"
     );
+
+    // Latched: fresh frames alone do not restart it; enabling again does.
+    let fresh = run(
+        &mut session,
+        &mut gateway,
+        Duration::from_millis(100),
+        Some((4e-3, false)),
+    );
+    assert!(fresh.iter().all(|s| s.safety != SafetyState::Running));
+    session.send(SessionCommand::Enable).unwrap();
 
     // Fresh frames again, then silence: halted within the 100 ms timeout and a tick or so.
     let resumed = run(
@@ -177,7 +187,7 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
     let cut = run(&mut session, &mut gateway, Duration::from_millis(400), None);
     let halted = cut
         .iter()
-        .position(|s| s.safety == SafetyState::TimedOut)
+        .position(|s| s.safety == SafetyState::StreamLost)
         .expect("silence halts");
     assert!(
         cut[halted].time_s - cut[0].time_s <= 0.13,
@@ -189,6 +199,6 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
         gateway.socket.send_to(b"not a frame", to).unwrap();
     }
     let after = run(&mut session, &mut gateway, Duration::from_millis(100), None);
-    assert!(after.iter().all(|s| s.safety == SafetyState::TimedOut));
+    assert!(after.iter().all(|s| s.safety == SafetyState::StreamLost));
     session.stop();
 }

@@ -97,7 +97,7 @@ fn the_session_loop_drives_halts_and_stops_safely() {
     let stale = run_for(&mut session, Duration::from_millis(500), None);
     let timed_out: Vec<&Snapshot> = stale
         .iter()
-        .filter(|s| s.safety == SafetyState::TimedOut)
+        .filter(|s| s.safety == SafetyState::StreamLost)
         .collect();
     assert!(timed_out.len() > 200, "{} ticks timed out", timed_out.len());
     let settled = &timed_out[timed_out.len() - 100..];

@@ -764,7 +764,9 @@ async fn a_trainer_replays_a_recording_with_the_timeline() {
             .to_owned();
         // Pause, seek, speed: each reaches the server.
         b.wait_for("playing", "document.querySelector('[data-testid=replay-play]').textContent === 'Pause'", Duration::from_secs(5)).await;
-        b.click("replay-play").await;
+        // Clicked from the page: a WebDriver click on this busy page can take seconds to be
+        // dispatched, longer than is left of the recording.
+        b.eval("(() => { document.querySelector('[data-testid=replay-play]').click(); return true; })()").await;
         b.wait_for("paused", "document.querySelector('[data-testid=replay-play]').textContent === 'Play'", Duration::from_secs(5)).await;
         assert_eq!(get_json(addr, &format!("/api/sessions/{replay}")).await["status"]["replay"], "paused");
         b.eval(

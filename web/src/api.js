@@ -11,7 +11,8 @@ export class ApiError extends Error {
 
 /** `method` `path` with an optional JSON `body`; resolves with the JSON answer. */
 export async function api(path, { method = 'GET', body } = {}) {
-  const init = { method, headers: {}, credentials: 'same-origin' };
+  // Live state: never from the browser's cache.
+  const init = { method, headers: {}, credentials: 'same-origin', cache: 'no-store' };
   if (body !== undefined) {
     init.headers['content-type'] = 'application/json';
     init.body = JSON.stringify(body);

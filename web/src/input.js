@@ -1,7 +1,7 @@
 // Operator input: keyboard, Gamepad API and an on-screen virtual stick, mixed into one
 // handle state — pose x, y, z (m), rx, ry, rz (rad) within the handle's range, its rates,
-// and the deadman — that the session view publishes on /joystick/input every 40 ms (the
-// server halts the machine when the deadman heartbeat is older than 100 ms).
+// and the deadman — that the session's stream worker publishes on /joystick/input every
+// 40 ms (the server halts the machine when the heartbeat is older than 100 ms, latched).
 //
 // Keys and sticks command task coordinates; the machine's axis map (the session's
 // `handle.axes`) says which handle axis drives each one, and its sign.

@@ -10,8 +10,8 @@ import { OperatorInput } from './input.js';
 import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit } from './ui.js';
 
 const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
-/** Publish the operator's handle this often (the deadman heartbeat must be ≤ 100 ms). */
-const PUBLISH_MS = 40;
+/** Read the operator's input at least this often, besides every animation frame, ms. */
+const READ_MS = 40;
 /** Frames older than this are shown as stale. */
 const STALE_MS = 500;
 const DEG = 180 / Math.PI;
@@ -275,15 +275,14 @@ export async function sessionView(main, id, context, replay = null) {
       el('div.sticks', {}, leftStick, deadman, rightStick),
       el('div.row.hint', {}, 'Keys: W/S reach, A/D swing, R/F height, Q/E tool, Z/C roll; hold Space as deadman. Input: ', source),
       el('h4', {}, 'What you feel (stiffness; shaded: deadband, ticks: detent notch)'), feel));
-    const publisher = setInterval(() => {
-      if (!live.leaseHeld) return;
-      const s = input.state();
-      stream.publishJoystick(s);
-    }, PUBLISH_MS);
-    disposers.push(() => clearInterval(publisher));
+    // The stream's worker publishes the newest of these every 40 ms while the lease is held
+    // (and the deadman released once the page has not read its input for 100 ms).
+    const read = () => stream.setInput(input.update(), live.leaseHeld);
+    const reader = setInterval(read, READ_MS);
+    disposers.push(() => clearInterval(reader));
     let frame;
     const poll = () => {
-      input.update();
+      read();
       source.textContent = `${input.source}${input.deadman ? ', deadman held' : ''}${input.pad ? ` · gamepad ${input.pad.gamepad.id}` : ''}`;
       frame = requestAnimationFrame(poll);
     };
@@ -347,6 +346,8 @@ export async function sessionView(main, id, context, replay = null) {
     const play = el('button', {
       'data-testid': 'replay-play',
       onclick: async () => {
+        // Act on the replay's state now, not as last polled.
+        try { replay.update((await api(`/api/sessions/${encodeURIComponent(id)}`)).status); } catch { /* as last polled */ }
         if (replay.ended) await call('/session/replay', { action: 'seek', t_s: 0 });
         await call('/session/replay', { action: replay.playing && !replay.ended ? 'pause' : 'play' });
       },

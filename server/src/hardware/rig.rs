@@ -5,7 +5,7 @@
 //! frames through injectable impairments: loss, delay, duplication, corruption and a freeze
 //! (the link cut).
 
-use super::protocol::{Frame, Payload, Received, Receiver, encode};
+use super::protocol::{Frame, LinkStats, Payload, Received, Receiver, encode};
 use crate::session::timing::run_fixed_rate;
 use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, MachineSim, Rng, Sensors};
@@ -31,7 +31,7 @@ pub struct Impairments {
 }
 
 /// Machine-side watchdog, ns.
-const WATCHDOG_NS: u64 = 100_000_000;
+pub const WATCHDOG_NS: u64 = 100_000_000;
 
 /// Runs the rig for `machine` on `socket` until `stop` is set.
 pub fn run(
@@ -62,56 +62,126 @@ pub fn run(
     Ok(())
 }
 
+/// Sensor status bit 0: the valves are powered (driven from a fresh enabled command).
+pub const STATUS_VALVES_POWERED: u8 = 1;
+
+/// The machine side of the link on the caller's clock: takes command frames (accepted only
+/// when newer by sequence, so duplicates, replays and reordered frames are dropped and
+/// counted), drives the valves only from a fresh enabled command — the machine-side
+/// watchdog: no newer enabled command for 100 ms, or bit 1 (neutral now), and the valves go
+/// to neutral by themselves — and makes each tick's sensor frame.
+pub struct MachineSide<const N: usize> {
+    sim: MachineSim<N>,
+    receiver: Receiver,
+    /// The newest accepted command: set-points, flags, when it arrived (ns).
+    command: Option<([f64; N], u8, u64)>,
+    sequence: u32,
+    powered: bool,
+}
+
+impl<const N: usize> MachineSide<N> {
+    /// The machine side of `sim`, valves neutral until a command arrives.
+    pub fn new(sim: MachineSim<N>) -> Self {
+        Self {
+            sim,
+            receiver: Receiver::default(),
+            command: None,
+            sequence: 0,
+            powered: false,
+        }
+    }
+
+    /// Takes one datagram received at `now_ns`; true when it was a newer command frame
+    /// for this machine's joint count.
+    pub fn receive(&mut self, bytes: &[u8], now_ns: u64) -> bool {
+        if let Received::Frame { frame, .. } = self.receiver.accept(bytes, now_ns)
+            && let Payload::Command {
+                setpoints_rad,
+                flags,
+            } = frame.payload
+            && let Ok(q) = <[f64; N]>::try_from(setpoints_rad)
+        {
+            self.command = Some((q, flags, now_ns));
+            return true;
+        }
+        false
+    }
+
+    /// One tick of `dt_s` at `now_ns`: the valves track the newest command while it is
+    /// enabled and at most [`WATCHDOG_NS`] old, else neutral. Returns the sensor frame
+    /// (status bit 0: [`STATUS_VALVES_POWERED`]), or `None` when the simulation failed.
+    pub fn step(&mut self, now_ns: u64, dt_s: f64) -> Option<Frame> {
+        let fresh = self.command.filter(|(_, flags, at)| {
+            flags & 1 == 1 && flags & 2 == 0 && now_ns.saturating_sub(*at) <= WATCHDOG_NS
+        });
+        self.powered = fresh.is_some();
+        let stepped = match fresh {
+            Some((q, _, _)) => self.sim.step(&q, dt_s),
+            None => self.sim.step_neutral(dt_s),
+        };
+        stepped.ok()?;
+        let (joints, pressures) = self.sim.measure();
+        self.sequence = self.sequence.wrapping_add(1);
+        Some(Frame {
+            sequence: self.sequence,
+            timestamp_ns: now_ns,
+            payload: Payload::Sensor {
+                joints_rad: joints.to_vec(),
+                pressures_pa: pressures.to_vec(),
+                status: if self.powered {
+                    STATUS_VALVES_POWERED
+                } else {
+                    0
+                },
+            },
+        })
+    }
+
+    /// Whether the last tick drove the valves.
+    pub fn valves_powered(&self) -> bool {
+        self.powered
+    }
+
+    /// The set-points of the newest accepted command.
+    pub fn command_rad(&self) -> Option<[f64; N]> {
+        self.command.map(|(q, _, _)| q)
+    }
+
+    /// The command link's counters (accepted, lost, stale: duplicates, replays and
+    /// reordered frames; invalid).
+    pub fn stats(&self) -> LinkStats {
+        self.receiver.stats()
+    }
+
+    /// The simulated machine.
+    pub fn sim(&self) -> &MachineSim<N> {
+        &self.sim
+    }
+}
+
 fn rig_loop<const N: usize>(
-    mut sim: MachineSim<N>,
+    sim: MachineSim<N>,
     socket: &UdpSocket,
     impairments: Impairments,
     seed: u64,
     stop: &Arc<AtomicBool>,
 ) {
     let started = Instant::now();
-    let mut receiver = Receiver::default();
+    let mut machine = MachineSide::new(sim);
     let mut rng = Rng(seed ^ 0x7269_6721);
     let mut peer: Option<SocketAddr> = None;
-    let mut command: Option<([f64; N], u8, u64)> = None;
     let mut outgoing: VecDeque<(Instant, Vec<u8>)> = VecDeque::new();
     let mut buffer = vec![0u8; 2048];
-    let mut sequence = 0u32;
     run_fixed_rate(Duration::from_millis(1), stop, |_, _| {
         let now = started.elapsed();
         let now_ns = now.as_nanos() as u64;
         while let Ok((size, from)) = socket.recv_from(&mut buffer) {
-            if let Received::Frame { frame, .. } = receiver.accept(&buffer[..size], now_ns)
-                && let Payload::Command {
-                    setpoints_rad,
-                    flags,
-                } = frame.payload
-                && let Ok(q) = <[f64; N]>::try_from(setpoints_rad)
-            {
+            if machine.receive(&buffer[..size], now_ns) {
                 peer = Some(from);
-                command = Some((q, flags, now_ns));
             }
         }
-        let fresh = command.filter(|(_, flags, at)| {
-            flags & 1 == 1 && flags & 2 == 0 && now_ns.saturating_sub(*at) <= WATCHDOG_NS
-        });
-        let stepped = match fresh {
-            Some((q, _, _)) => sim.step(&q, 1e-3),
-            None => sim.step_neutral(1e-3),
-        };
-        if stepped.is_err() {
+        let Some(frame) = machine.step(now_ns, 1e-3) else {
             return false;
-        }
-        let (joints, pressures) = sim.measure();
-        sequence = sequence.wrapping_add(1);
-        let frame = Frame {
-            sequence,
-            timestamp_ns: now_ns,
-            payload: Payload::Sensor {
-                joints_rad: joints.to_vec(),
-                pressures_pa: pressures.to_vec(),
-                status: 1,
-            },
         };
         let frozen = impairments.freeze_after.is_some_and(|after| now >= after);
         if let (Some(_), Ok(mut bytes), false) = (peer, encode(&frame), frozen)

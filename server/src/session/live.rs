@@ -388,9 +388,13 @@ where
         }
         self.was_running = running;
         let (setpoints, target, force, laws) = match (&self.last, state) {
-            (Some(m), SafetyState::Running | SafetyState::TimedOut | SafetyState::Disabled)
-                if measured.is_some() =>
-            {
+            (
+                Some(m),
+                SafetyState::Running
+                | SafetyState::TimedOut
+                | SafetyState::StreamLost
+                | SafetyState::Disabled,
+            ) if measured.is_some() => {
                 let out = self.controller.step(
                     &Inputs {
                         joints_rad: m.joints_rad,

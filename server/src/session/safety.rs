@@ -1,8 +1,9 @@
 //! The safety functions of a live session, as a pure state machine over the caller's clock:
 //! a latched e-stop (a reset unlatches it but does not restart: a separate enable is needed),
 //! enable / disable, the deadman (released: halt and hold; held again: drive on) and the
-//! operator's command timeout (input older than the timeout halts and holds; fresh input
-//! with the deadman held drives on).
+//! operator's command timeout (input with the deadman held that goes silent for longer than
+//! the timeout halts and holds, latched until the operator enables again — a lost stream
+//! never restarts the machine by itself coming back).
 
 /// Default operator command timeout, ns (100 ms).
 pub const COMMAND_TIMEOUT_NS: u64 = 100_000_000;
@@ -18,6 +19,9 @@ pub enum SafetyState {
     /// Enabled, but the operator's input is older than the timeout (or the deadman is
     /// released): halt smoothly and hold.
     TimedOut,
+    /// Enabled, but the operator's stream went silent with the deadman held for longer than
+    /// the timeout: halted smoothly and held until the operator enables again.
+    StreamLost,
     /// The operator drives.
     Running,
 }
@@ -43,6 +47,8 @@ pub struct Safety {
     enabled: bool,
     deadman: bool,
     last_operator_ns: Option<u64>,
+    /// The operator's stream went silent with the deadman held: halted until enabled again.
+    stream_lost: bool,
     /// Operator input older than this halts, ns.
     pub command_timeout_ns: u64,
 }
@@ -55,6 +61,7 @@ impl Default for Safety {
             enabled: false,
             deadman: false,
             last_operator_ns: None,
+            stream_lost: false,
             command_timeout_ns: COMMAND_TIMEOUT_NS,
         }
     }
@@ -72,12 +79,13 @@ impl Safety {
         self.estop_latched = false;
     }
 
-    /// Enables, unless the e-stop is latched.
+    /// Enables (and clears a lost stream's halt), unless the e-stop is latched.
     pub fn enable(&mut self) -> Result<(), SafetyRefusal> {
         if self.estop_latched {
             return Err(SafetyRefusal::EStopLatched);
         }
         self.enabled = true;
+        self.stream_lost = false;
         Ok(())
     }
 
@@ -92,8 +100,9 @@ impl Safety {
         self.deadman = deadman;
     }
 
-    /// The state at `now_ns`.
-    pub fn state(&self, now_ns: u64) -> SafetyState {
+    /// The state at `now_ns`; latches a lost stream (input with the deadman held, silent for
+    /// longer than the timeout).
+    pub fn state(&mut self, now_ns: u64) -> SafetyState {
         if self.estop_latched {
             return SafetyState::EStopped;
         }
@@ -103,11 +112,21 @@ impl Safety {
         let fresh = self
             .last_operator_ns
             .is_some_and(|at| now_ns.saturating_sub(at) <= self.command_timeout_ns);
-        if fresh && self.deadman {
+        if self.deadman && !fresh && self.last_operator_ns.is_some() {
+            self.stream_lost = true;
+        }
+        if self.stream_lost {
+            SafetyState::StreamLost
+        } else if fresh && self.deadman {
             SafetyState::Running
         } else {
             SafetyState::TimedOut
         }
+    }
+
+    /// The operator's stream was lost (the halt holds until [`Safety::enable`]).
+    pub fn stream_lost(&self) -> bool {
+        self.stream_lost
     }
 }
 
@@ -122,12 +141,29 @@ mod tests {
         s.enable().ok();
         s.operator_input(0, true);
         assert_eq!(s.state(50_000_000), SafetyState::Running);
-        assert_eq!(s.state(100_000_001), SafetyState::TimedOut);
+        assert_eq!(s.state(100_000_001), SafetyState::StreamLost);
         s.operator_input(100_000_001, false);
         assert_eq!(
             s.state(100_000_002),
-            SafetyState::TimedOut,
-            "deadman released"
+            SafetyState::StreamLost,
+            "latched, deadman or not"
+        );
+        s.operator_input(100_000_003, true);
+        assert_eq!(
+            s.state(100_000_004),
+            SafetyState::StreamLost,
+            "the stream was lost with the deadman held: latched until enabled"
+        );
+        assert!(s.stream_lost());
+        s.enable().ok();
+        assert_eq!(s.state(100_000_004), SafetyState::Running);
+        s.operator_input(100_000_005, false);
+        assert_eq!(s.state(300_000_000), SafetyState::TimedOut, "released");
+        s.operator_input(300_000_001, true);
+        assert_eq!(
+            s.state(300_000_002),
+            SafetyState::Running,
+            "a released deadman held again drives on"
         );
         s.operator_input(100_000_003, true);
         s.estop();
