@@ -69,7 +69,8 @@ async fn viewer(addr: std::net::SocketAddr, session: String) -> (u64, u64) {
         }
     }
     socket.close(None).await.ok();
-    let published = first.map_or(0, |f| (last - f) / 20_000_000 + 1);
+    // One frame per 20 ms of session time (counted by period: a late tick stands in).
+    let published = first.map_or(0, |f| last / 20_000_000 - f / 20_000_000 + 1);
     (received, published)
 }
 

@@ -98,27 +98,12 @@ fn a_killed_server_leaves_a_recording_that_recovers_to_the_last_second() {
         last >= 2_000_000_000,
         "recovered up to {last} ns of at least 3 s"
     );
-    // On the 10 ms grid, in order; a slot is missing only where the loop itself skipped
-    // ticks (an overrun, counted on /loop/timing), never because a message was lost.
+    // One message in every 10 ms period, in order (where the loop was late and skipped
+    // tick numbers, the next tick stands in): none lost.
+    let period = |t: u64| t / 10_000_000;
     assert!(
-        times
-            .windows(2)
-            .all(|w| w[1] > w[0] && (w[1] - w[0]) % 10_000_000 == 0),
-        "on the 10 ms grid"
-    );
-    let (timed_to, overruns) = recovered
-        .topic(Topic::LoopTiming)
-        .last()
-        .map_or((0, 0), |m| {
-            (m.log_time_ns, m.message["overruns"].as_u64().unwrap_or(0))
-        });
-    let gaps = times
-        .windows(2)
-        .filter(|w| w[1] <= timed_to && w[1] - w[0] != 10_000_000)
-        .count() as u64;
-    assert!(
-        gaps <= overruns,
-        "{gaps} gaps in the 10 ms grid but {overruns} loop overruns: a recorded message was lost"
+        times.windows(2).all(|w| period(w[1]) == period(w[0]) + 1),
+        "one message per 10 ms period, none lost"
     );
     for topic in [Topic::Pressures, Topic::ControlCommand, Topic::ControlMode] {
         assert!(

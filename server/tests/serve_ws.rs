@@ -438,11 +438,14 @@ async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
         times.push(next_data(&mut healthy, 7).await.0);
     }
     assert!(times.len() > 200, "{} frames in 5 s", times.len());
+    // One frame in every 20 ms of session time (a late loop tick stands in for a skipped one).
     for w in times.windows(2) {
         assert_eq!(
-            w[1] - w[0],
-            20_000_000,
-            "the healthy client missed no frame"
+            w[1] / 20_000_000 - w[0] / 20_000_000,
+            1,
+            "the healthy client missed no frame: {} → {} ns",
+            w[0],
+            w[1]
         );
     }
 

@@ -303,16 +303,24 @@ fn bridge_live(
     stop: &AtomicBool,
 ) -> Finished {
     let every = stream_every.max(1);
+    let record_every = recording.as_ref().map_or(1, |(_, k)| (*k).max(1));
+    // The first tick of each period is streamed (recorded): a late loop skips tick numbers
+    // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
+    let (mut stream_from, mut record_from) = (0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
         let s = match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
             Ok(s) => s,
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        let streamed = s.tick % every == 0;
-        let recorded = recording
-            .as_ref()
-            .is_some_and(|(_, k)| s.tick % (*k).max(1) == 0);
+        let streamed = s.tick >= stream_from;
+        if streamed {
+            stream_from = (s.tick / every + 1) * every;
+        }
+        let recorded = recording.is_some() && s.tick >= record_from;
+        if recorded {
+            record_from = (s.tick / record_every + 1) * record_every;
+        }
         if !(streamed || recorded) {
             continue;
         }
