@@ -517,10 +517,16 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
     }
     let stats = side.stats();
     assert_eq!(stats.accepted, accepted);
-    assert_eq!(stats.stale, stale, "every duplicate, replay, late and frozen frame");
+    assert_eq!(
+        stats.stale, stale,
+        "every duplicate, replay, late and frozen frame"
+    );
     assert_eq!(stats.invalid, invalid);
     assert!(halts.len() >= 20, "{} frozen episodes halted", halts.len());
-    assert!(halts.iter().all(|&h| h == WATCHDOG_NS / TICK_NS + 1), "{halts:?}");
+    assert!(
+        halts.iter().all(|&h| h == WATCHDOG_NS / TICK_NS + 1),
+        "{halts:?}"
+    );
     eprintln!(
         "{} frames accepted, {} stale and {} invalid rejected; {} frozen-counter halts, each {} ticks after the last fresh frame",
         stats.accepted,
@@ -536,5 +542,191 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
         assert!(side.receive(&frame(newest, setpoints(newest), flags), 0));
         side.step(0, 1e-3).unwrap();
         assert!(!side.valves_powered(), "flags {flags}");
+    }
+}
+
+/// The operator's station behind a delayed link: the simulated maglev joystick held by a
+/// hand that pushes the handle down with a steady 3 N (the operator wants the bucket on the
+/// ground, pressed in), its handle state reaching the session `delay` (+ up to `jitter`)
+/// later and the joystick laws coming back as late, in order (a FIFO link).
+struct DelayedStation {
+    joystick: control_core::master::MaglevJoystick,
+    tick: u64,
+    delay_ticks: u64,
+    jitter_ticks: u64,
+    rng: Random,
+    /// Handle states on their way to the session: (due tick, state).
+    up: std::collections::VecDeque<(u64, hydrotwin::session::backend::HandleInput)>,
+    /// Laws on their way to the joystick: (due tick, laws).
+    down: std::collections::VecDeque<(u64, [[f64; 3]; 6])>,
+}
+
+impl DelayedStation {
+    fn new(machine: &control_core::machine::Machine, delay_ms: u64, jitter_ms: u64) -> Self {
+        use control_core::master::{AxisLaw, MaglevJoystick, MaglevParams, MasterCommand};
+        let idle = AxisLaw {
+            stiffness: 600.0,
+            damping: 60.0,
+            offset: 0.0,
+            detent: None,
+        };
+        DelayedStation {
+            joystick: MaglevJoystick::new(
+                MaglevParams::from_description(&machine.joystick).unwrap(),
+                control_core::analysis::HandModel::default(),
+                MasterCommand { axes: [idle; 6] },
+            ),
+            tick: 0,
+            delay_ticks: delay_ms,
+            jitter_ticks: jitter_ms,
+            rng: Random(0xde1a_0000 + delay_ms),
+            up: Default::default(),
+            down: Default::default(),
+        }
+    }
+
+    /// When something sent now arrives: after the delay and its jitter, never before what
+    /// was sent earlier.
+    fn due(&mut self, last_due: Option<u64>) -> u64 {
+        let jitter = if self.jitter_ticks > 0 {
+            self.rng.range(0, self.jitter_ticks + 1)
+        } else {
+            0
+        };
+        let due = self.tick + self.delay_ticks + jitter;
+        last_due.map_or(due, |last| due.max(last))
+    }
+}
+
+impl hydrotwin::session::backend::JoystickDevice for DelayedStation {
+    fn poll(&mut self) -> Option<hydrotwin::session::backend::HandleInput> {
+        use control_core::master::{AxisLaw, HandInput, Master, MasterCommand};
+        // The laws that have arrived, then one millisecond of the hand on the handle.
+        while let Some((_, laws)) = self.down.front().filter(|(at, _)| *at <= self.tick) {
+            let axes = laws.map(|[stiffness, damping, offset]| AxisLaw {
+                stiffness,
+                damping,
+                offset,
+                detent: None,
+            });
+            self.joystick.command(&MasterCommand { axes });
+            self.down.pop_front();
+        }
+        let push = -2.0 * (self.tick as f64 / 1000.0).min(1.0);
+        let mut hand = HandInput {
+            gripping: true,
+            ..HandInput::default()
+        };
+        hand.force[2] = push;
+        self.joystick.step(&hand, 1e-3);
+        let state = self.joystick.state();
+        let due = self.due(self.up.back().map(|(at, _)| *at));
+        self.up.push_back((
+            due,
+            hydrotwin::session::backend::HandleInput {
+                pose: state.pose,
+                velocity: state.velocity,
+                deadman: true,
+            },
+        ));
+        self.tick += 1;
+        let mut newest = None;
+        while let Some((_, input)) = self.up.front().filter(|(at, _)| *at < self.tick) {
+            newest = Some(*input);
+            self.up.pop_front();
+        }
+        newest
+    }
+
+    fn command(&mut self, laws: &[[f64; 3]; 6]) {
+        let due = self.due(self.down.back().map(|(at, _)| *at));
+        self.down.push_back((due, *laws));
+    }
+}
+
+/// What a delayed run did: the true contact force's spread over its last 2 s (N), its
+/// largest magnitude (N), whether the session left `running` after its first second (the
+/// delayed heartbeat must not time out).
+#[derive(Debug)]
+struct DelayedRun {
+    spread_n: f64,
+    largest_n: f64,
+    halted: bool,
+    /// The boom's largest rate over the last second, rad/s.
+    last_boom_rate: f64,
+}
+
+fn delayed_run(
+    reflection: ReflectionMode,
+    delay_ms: u64,
+    jitter_ms: u64,
+    duration_s: f64,
+) -> DelayedRun {
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let station = DelayedStation::new(&machine, delay_ms, jitter_ms);
+    let core = hydrotwin::session::build::session_core_with_device(
+        &machine,
+        1000.0,
+        BackendChoice::Sim {
+            world: soil(&machine),
+            start_rad: None,
+            seed: 5,
+        },
+        Some(Box::new(station)),
+    )
+    .unwrap();
+    let mut s = Session { core, tick: 0 };
+    assert_eq!(s.apply(SessionCommand::SetReflection(reflection)), None);
+    assert_eq!(s.apply(SessionCommand::Enable), None);
+    let ticks = (duration_s * 1000.0) as u64;
+    let mut force_z = Vec::with_capacity(ticks as usize);
+    let mut boom = Vec::with_capacity(ticks as usize);
+    let mut halted = false;
+    for _ in 0..ticks {
+        let snap = s.step();
+        assert!(finite(&snap.setpoints_rad[..4]), "{snap:?}");
+        halted |= snap.safety != SafetyState::Running && snap.tick > 1000;
+        force_z.push(if snap.true_force[2].is_finite() {
+            snap.true_force[2]
+        } else {
+            0.0
+        });
+        boom.push(snap.joints_rad[1]);
+    }
+    let tail = &force_z[force_z.len() - 2000..];
+    let max = tail.iter().copied().fold(f64::MIN, f64::max);
+    let min = tail.iter().copied().fold(f64::MAX, f64::min);
+    let last_boom_rate = boom[boom.len() - 1000..]
+        .windows(100)
+        .map(|w| ((w[99] - w[0]) / 0.099).abs())
+        .fold(0.0, f64::max);
+    DelayedRun {
+        spread_n: max - min,
+        largest_n: force_z.iter().map(|f| f.abs()).fold(0.0, f64::max),
+        halted,
+        last_boom_rate,
+    }
+}
+
+/// 0–500 ms of link delay (with up to 50 ms of jitter, in order) between the operator's
+/// station and the machine while the operator presses the bucket into the ground under
+/// stiffness feedback: at every delay the force loop settles (the handle is only ever
+/// stiffened, never pushed back) — no sustained oscillation, the boom at rest — and the
+/// delayed heartbeat never times out.
+#[test]
+fn link_delay_leaves_stiffness_feedback_stable() {
+    for delay_ms in [0u64, 100, 250, 500] {
+        let run = delayed_run(ReflectionMode::Stiffness, delay_ms, 50, 12.0);
+        eprintln!("{delay_ms} ms of delay: {run:?}");
+        assert!(!run.halted, "{delay_ms} ms: {run:?}");
+        assert!(
+            run.largest_n > 5e3,
+            "{delay_ms} ms: the bucket reached the ground: {run:?}"
+        );
+        assert!(run.spread_n < 2e3, "{delay_ms} ms: settled: {run:?}");
+        assert!(
+            run.last_boom_rate < 0.005,
+            "{delay_ms} ms: at rest: {run:?}"
+        );
     }
 }

@@ -141,6 +141,17 @@ pub fn session_core(
         )?)),
         None => None,
     };
+    session_core_with_device(machine, rate_hz, choice, device)
+}
+
+/// [`session_core`] with the operator's joystick as any [`JoystickDevice`] (the campaigns'
+/// simulated operator station behind a delayed link), or none.
+pub fn session_core_with_device(
+    machine: &Machine,
+    rate_hz: f64,
+    choice: BackendChoice,
+    device: Option<Box<dyn JoystickDevice>>,
+) -> Result<Box<dyn SessionTick>, StartError> {
     let bad = |reason: &str| StartError::Machine {
         machine: machine.id.clone(),
         reason: reason.to_owned(),
