@@ -237,6 +237,7 @@ fn the_e_stop_halts_in_every_control_and_reflection_mode() {
                 }
                 let snap = s.step();
                 assert_eq!(snap.safety, SafetyState::EStopped, "{case}: latched");
+                assert_eq!(snap.sensor_faults, 0, "{case}: healthy transducers");
                 joints.push(snap.joints_rad);
             }
             // At rest, but for the neutral spools' leakage creep: from 1.0 s to 1.4 s after
@@ -348,6 +349,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
     s.input([0.0; 6], true);
     s.apply(SessionCommand::Enable);
     let mut injected = 0;
+    let mut raised_count = 0;
     for channel in &channels {
         for kind in ["nan", "spike", "stuck", "dropout"] {
             let amplitude = if channel.starts_with("joint") {
@@ -355,6 +357,11 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
             } else {
                 5e6
             };
+            let angle_before = s.step().joints_rad[channel
+                .split(':')
+                .nth(1)
+                .and_then(|j| j.parse::<usize>().ok())
+                .unwrap()];
             let (channel_id, fault): (Channel, FaultKind) =
                 hydrotwin::scenario::parse_fault(channel, kind, Some(amplitude), dof).unwrap();
             assert_eq!(
@@ -375,12 +382,24 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                 rng.unit() * 0.6,
                 0.0,
             ];
+            let mut parts = channel.split(':');
+            let joint: usize = parts.nth(1).unwrap().parse().unwrap();
+            let side = parts.next().map(|p| usize::from(p == "rod"));
+            let bit = hydrotwin::session::sensors::channel_bit(dof, joint, side);
+            let mut raised = false;
             for k in 0..500 {
                 if k % 20 == 0 {
                     s.input(pose, true);
                 }
                 let snap = s.step();
                 let case = format!("{channel} {kind}, tick {}", snap.tick);
+                raised |= snap.sensor_faults & bit != 0;
+                assert_eq!(
+                    snap.sensor_faults & !bit,
+                    0,
+                    "{case}: only the faulted channel is raised: {:?}",
+                    hydrotwin::session::sensors::channel_names(dof, snap.sensor_faults)
+                );
                 assert!(
                     finite(&snap.setpoints_rad[..dof]),
                     "{case}: set-points {:?}",
@@ -398,9 +417,18 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                 );
                 assert_ne!(snap.safety, SafetyState::EStopped, "{case}");
             }
+            // A stuck angle cannot be told from a joint standing still, nor a dropped angle
+            // (read as 0) from a joint near 0 (sensors.rs): those need not be raised.
+            let undetectable = side.is_none()
+                && (kind == "stuck" || (kind == "dropout" && angle_before.abs() < 0.1));
+            if !undetectable {
+                assert!(raised, "{channel} {kind}: the fault is raised");
+                raised_count += 1;
+            }
         }
     }
     assert_eq!(injected, channels.len() * 4);
+    eprintln!("{injected} faults injected, {raised_count} raised");
 }
 
 /// The machine side of the hardware link (`hydrotwin rig`'s code) on a simulated clock: a
@@ -686,6 +714,11 @@ fn delayed_run(
         let snap = s.step();
         assert!(finite(&snap.setpoints_rad[..4]), "{snap:?}");
         halted |= snap.safety != SafetyState::Running && snap.tick > 1000;
+        assert_eq!(
+            snap.sensor_faults, 0,
+            "healthy transducers, tick {}",
+            snap.tick
+        );
         force_z.push(if snap.true_force[2].is_finite() {
             snap.true_force[2]
         } else {

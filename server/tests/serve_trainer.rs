@@ -324,36 +324,50 @@ async fn trainers_inject_sensor_faults_into_simulated_sessions() {
 
     send(
         &mut trainer,
-        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 1}]}),
+        json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 1}, {"id": 6, "channelId": 6}]}),
     )
     .await;
     trainer.send(service_call(inject, 3, &fault)).await.unwrap();
     assert_eq!(reply(&mut trainer, 3).await.unwrap()["ok"], true);
-    // The boom resolver reads NaN (streamed as null) for half a second, then recovers.
+    // The boom resolver reads NaN for half a second: the session raises it as a sensor fault
+    // (on /control/mode) and holds its last plausible reading (the joints stay numbers); then
+    // the fault clears.
     let mut seen_fault = false;
     let recovered = timeout(Duration::from_secs(5), async {
         loop {
             let Some(Ok(Message::Binary(b))) = trainer.next().await else {
                 continue;
             };
-            if b[0] != 1 || u32::from_le_bytes(b[1..5].try_into().unwrap()) != 1 {
+            if b[0] != 1 {
                 continue;
             }
             let v: Value = serde_json::from_slice(&b[13..]).unwrap();
-            let boom = &v["measured_rad"][1];
-            assert!(
-                v["measured_rad"][0].is_number(),
-                "only the faulted channel: {v}"
-            );
-            if boom.is_null() {
-                seen_fault = true;
-            } else if seen_fault {
-                return boom.as_f64().unwrap();
+            match u32::from_le_bytes(b[1..5].try_into().unwrap()) {
+                1 => assert!(
+                    v["measured_rad"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .all(Value::is_number),
+                    "held, never NaN: {v}"
+                ),
+                6 => {
+                    let faults = v["sensor_faults"].as_array().unwrap();
+                    if faults.is_empty() {
+                        if seen_fault {
+                            return true;
+                        }
+                    } else {
+                        assert_eq!(faults, &[json!("joint:1")], "only the faulted channel");
+                        seen_fault = true;
+                    }
+                }
+                _ => {}
             }
         }
     })
     .await
     .expect("the fault shows and ends");
-    assert!(recovered.is_finite());
+    assert!(recovered);
     server.shutdown().await;
 }

@@ -202,6 +202,7 @@ export async function sessionView(main, id, context, replay = null) {
         case '/control/mode':
           live.safety = value.safety;
           live.faulted = value.faulted;
+          live.sensorFaults = value.sensor_faults || [];
           break;
         case '/loop/timing':
           live.timeS = value.time_s;
@@ -423,8 +424,9 @@ export async function sessionView(main, id, context, replay = null) {
       : stale && Number.isFinite(live.lastFrameMs) ? { text: `stale (${age(staleMs)})`, cls: 'stale' }
         : info.backend === 'replay' ? describeState(info.status, NaN)
           : describeState(live.safety ? { safety: live.safety, faulted: live.faulted } : null, NaN);
-    stateBadge.textContent = s.text;
-    stateBadge.className = `state ${s.cls}`;
+    const sensorFaults = stale ? [] : live.sensorFaults || [];
+    stateBadge.textContent = sensorFaults.length ? `${s.text} · sensor fault: ${sensorFaults.join(', ')}` : s.text;
+    stateBadge.className = `state ${sensorFaults.length ? 'faulted' : s.cls}`;
     const share = stiffnessShare();
     const k = Math.max(...mapped.filter((a) => a.index < 3).map((a) => live.stiffness[a.index]).filter(Number.isFinite));
     stiffnessGauge.set(share, `${fmt(k, 'N/m', 0)} (${(share * 100).toFixed(0)} % of K_min…K_max)`);

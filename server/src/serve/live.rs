@@ -5,6 +5,7 @@
 
 use crate::record::{Recorder, Topic};
 use crate::session::live::{Commander, SessionHandle, Snapshot};
+use crate::session::sensors::channel_names;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -229,7 +230,8 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
         (
             Topic::ControlMode,
             bytes(
-                json!({"safety": safety, "faulted": s.faulted, "commands_applied": s.commands_applied}),
+                json!({"safety": safety, "faulted": s.faulted, "commands_applied": s.commands_applied,
+                       "sensor_faults": channel_names(s.dof, s.sensor_faults)}),
             ),
         ),
         (
@@ -277,6 +279,7 @@ fn status_of(s: &Snapshot) -> Value {
     json!({
         "safety": s.safety,
         "faulted": s.faulted,
+        "sensor_faults": channel_names(s.dof, s.sensor_faults),
         "time_s": s.time_s,
         "tick": s.tick,
         "timing": {

@@ -6,6 +6,7 @@
 
 use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
 use super::safety::{Safety, SafetyRefusal, SafetyState};
+use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::kinematics::OperatorJacobian;
@@ -114,6 +115,9 @@ pub struct Snapshot {
     pub joystick_laws: [[f64; 3]; 6],
     /// The backend could not measure or take the command this tick.
     pub faulted: bool,
+    /// Transducers whose readings are implausible, a bit per channel
+    /// ([`super::sensors::channel_bit`]): their last plausible readings are held.
+    pub sensor_faults: u32,
     /// The loop's period error and overruns so far (refreshed every 100 ticks).
     pub timing: TimingSummary,
     /// The same over the last 5 to 10 s (since the last mark, taken every 5 s).
@@ -267,6 +271,8 @@ pub struct SessionCore<const N: usize, T, A> {
     device: Option<Box<dyn JoystickDevice>>,
     dt_s: f64,
     safety: Safety,
+    /// The transducers' plausibility; faulted channels held at their last good reading.
+    sensors: SensorMonitor<N>,
     joystick: MasterState,
     applied: u64,
     was_running: bool,
@@ -301,6 +307,7 @@ where
             device,
             dt_s: 1.0 / rate_hz.clamp(1.0, 10_000.0),
             safety: Safety::default(),
+            sensors: SensorMonitor::default(),
             joystick: MasterState::default(),
             applied: 0,
             was_running: false,
@@ -373,7 +380,12 @@ where
             self.safety.operator_input(now_ns, input.deadman);
         }
         let state = self.safety.state(now_ns);
-        let measured = self.backend.measure().ok();
+        let mut sensor_faults = 0;
+        let measured = self.backend.measure().ok().map(|raw| {
+            let (held, bits) = self.sensors.check(raw);
+            sensor_faults = bits;
+            held
+        });
         let mut faulted = measured.is_none();
         if let Some(m) = measured {
             self.last = Some(m);
@@ -460,6 +472,7 @@ where
             joystick: self.joystick,
             joystick_laws: laws,
             faulted,
+            sensor_faults,
             timing: TimingSummary::default(),
             timing_recent: TimingSummary::default(),
             unix_time_ns: 0,

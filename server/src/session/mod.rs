@@ -5,4 +5,5 @@ pub mod backend;
 pub mod build;
 pub mod live;
 pub mod safety;
+pub mod sensors;
 pub mod timing;
