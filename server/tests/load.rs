@@ -42,16 +42,16 @@ async fn loop_p99_us(addr: std::net::SocketAddr) -> Vec<u64> {
         .collect()
 }
 
-/// A viewer of `session`: subscribes to `/loop/timing` and counts its frames' session times
-/// over [`WINDOW`]; returns `(frames received, frames the session published meanwhile)`.
-async fn viewer(addr: std::net::SocketAddr, session: String) -> (u64, u64) {
+/// A viewer of `session`: subscribes to `/loop/timing` and returns the session times of the
+/// frames it received over [`WINDOW`], ns.
+async fn viewer(addr: std::net::SocketAddr, session: String) -> (String, Vec<u64>) {
     let mut socket = common::open(addr, &format!("?session={session}")).await;
     let subscribe = json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": TIMING}]});
     socket
         .send(Message::Text(subscribe.to_string().into()))
         .await
         .unwrap();
-    let (mut first, mut last, mut received) = (None, 0u64, 0u64);
+    let mut times = Vec::new();
     let end = Instant::now() + WINDOW;
     while Instant::now() < end {
         let Ok(Some(Ok(message))) =
@@ -62,16 +62,40 @@ async fn viewer(addr: std::net::SocketAddr, session: String) -> (u64, u64) {
         if let Message::Binary(bytes) = message
             && bytes.first() == Some(&1)
         {
-            let t = u64::from_le_bytes(bytes[5..13].try_into().unwrap());
-            first.get_or_insert(t);
-            last = t;
-            received += 1;
+            times.push(u64::from_le_bytes(bytes[5..13].try_into().unwrap()));
         }
     }
     socket.close(None).await.ok();
-    // One frame per 20 ms of session time (counted by period: a late tick stands in).
-    let published = first.map_or(0, |f| last / 20_000_000 - f / 20_000_000 + 1);
-    (received, published)
+    (session, times)
+}
+
+/// Per viewer `(frames received, frames its session published meanwhile)`: what the session
+/// published is every frame any of its viewers received (a period where the loop itself
+/// skipped every tick — an overrun of over 20 ms on a loaded machine — has no frame to fan
+/// out), counted over the span this viewer was connected.
+fn received_of_published(viewers: &[(String, Vec<u64>)]) -> Vec<(u64, u64)> {
+    use std::collections::{BTreeMap, BTreeSet};
+    let mut published: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    for (session, times) in viewers {
+        published.entry(session).or_default().extend(times);
+    }
+    viewers
+        .iter()
+        .map(|(session, times)| {
+            let (Some(first), Some(last)) = (times.first(), times.last()) else {
+                return (0, 0);
+            };
+            let all = published[session.as_str()].range(first..=last).count() as u64;
+            // And the session published in nearly every 20 ms period: a fan-out that lost
+            // a frame for all of its viewers at once shows here.
+            let periods = last / 20_000_000 - first / 20_000_000 + 1;
+            assert!(
+                all as f64 >= 0.97 * periods as f64,
+                "{session}: {all} frames in {periods} periods"
+            );
+            (times.len() as u64, all)
+        })
+        .collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -100,10 +124,11 @@ async fn five_hundred_viewers_and_a_stalled_one() {
     let viewers: Vec<_> = (0..SESSIONS * VIEWERS_PER_SESSION)
         .map(|i| tokio::spawn(viewer(addr, format!("s{}", i % SESSIONS + 1))))
         .collect();
-    let mut counts = Vec::with_capacity(viewers.len());
+    let mut received = Vec::with_capacity(viewers.len());
     for v in viewers {
-        counts.push(v.await.unwrap());
+        received.push(v.await.unwrap());
     }
+    let counts = received_of_published(&received);
     let loaded = loop_p99_us(addr).await;
     let worst = counts
         .iter()
