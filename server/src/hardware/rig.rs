@@ -152,11 +152,6 @@ impl<const N: usize> MachineSide<N> {
     pub fn stats(&self) -> LinkStats {
         self.receiver.stats()
     }
-
-    /// The simulated machine.
-    pub fn sim(&self) -> &MachineSim<N> {
-        &self.sim
-    }
 }
 
 fn rig_loop<const N: usize>(

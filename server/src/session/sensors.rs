@@ -60,12 +60,13 @@ impl<const N: usize> SensorMonitor<N> {
     /// last plausible reading, and the channel bits now raised.
     pub fn check(&mut self, raw: Measured<N>) -> (Measured<N>, u32) {
         let mut held = raw;
+        let (good, previous) = (self.good, self.last_raw);
         for j in 0..N {
-            let last_good = self.good.map(|g| g.joints_rad[j]);
+            let last_good = good.map(|g| g.joints_rad[j]);
             let q = raw.joints_rad[j];
             // Jumps are judged against the previous reading, so that a channel recovers
             // once its readings are consistent again, wherever the machine went meanwhile.
-            let last_raw = self.last_raw.map_or(f64::NAN, |r| r.joints_rad[j]);
+            let last_raw = previous.map_or(f64::NAN, |r| r.joints_rad[j]);
             let bad = !q.is_finite() || (q - last_raw).abs() > ANGLE_JUMP_RAD;
             if bad {
                 self.raise(channel_bit(N, j, None));
@@ -75,8 +76,8 @@ impl<const N: usize> SensorMonitor<N> {
             }
             for side in 0..2 {
                 let p = raw.pressures_pa[j][side];
-                let last_good = self.good.map(|g| g.pressures_pa[j][side]);
-                let last_raw = self.last_raw.map_or(f64::NAN, |r| r.pressures_pa[j][side]);
+                let last_good = good.map(|g| g.pressures_pa[j][side]);
+                let last_raw = previous.map_or(f64::NAN, |r| r.pressures_pa[j][side]);
                 let repeats = last_raw.to_bits() == p.to_bits();
                 self.repeated[j][side] = if repeats {
                     self.repeated[j][side].saturating_add(1)
