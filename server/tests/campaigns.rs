@@ -587,6 +587,8 @@ struct DelayedStation {
     up: std::collections::VecDeque<(u64, hydrotwin::session::backend::HandleInput)>,
     /// Laws on their way to the joystick: (due tick, laws).
     down: std::collections::VecDeque<(u64, [[f64; 3]; 6])>,
+    /// The hand's steady push down, N.
+    push_n: f64,
 }
 
 impl DelayedStation {
@@ -610,6 +612,7 @@ impl DelayedStation {
             rng: Random(0xde1a_0000 + delay_ms),
             up: Default::default(),
             down: Default::default(),
+            push_n: 2.0,
         }
     }
 
@@ -640,7 +643,7 @@ impl hydrotwin::session::backend::JoystickDevice for DelayedStation {
             self.joystick.command(&MasterCommand { axes });
             self.down.pop_front();
         }
-        let push = -2.0 * (self.tick as f64 / 1000.0).min(1.0);
+        let push = -self.push_n * (self.tick as f64 / 1000.0).min(1.0);
         let mut hand = HandInput {
             gripping: true,
             ..HandInput::default()
@@ -682,16 +685,39 @@ struct DelayedRun {
     halted: bool,
     /// The boom's largest rate over the last second, rad/s.
     last_boom_rate: f64,
+    /// When the session halted as `unstable`, s (the operator enables again `hold_ticks`
+    /// later).
+    trips_s: Vec<f64>,
+    /// The boom's largest rate over the last 0.5 s of each of those halts, rad/s.
+    held_boom_rate: f64,
+    /// Time in `running` after the first halt, s.
+    running_after_halt_s: f64,
+    /// Whole contact cycles: the bucket pressed in with more than 20 kN, lifted off (under
+    /// 1 kN for 0.5 s: not a bounce), pressed in again.
+    contact_cycles: usize,
+    /// The largest force of each press, N.
+    press_peaks_n: Vec<f64>,
+}
+
+/// The boom's largest rate over the last `ticks` of `boom` (rad at 1 kHz), rad/s.
+fn boom_rate(boom: &[f64], ticks: usize) -> f64 {
+    boom[boom.len().saturating_sub(ticks)..]
+        .windows(100)
+        .map(|w| ((w[99] - w[0]) / 0.099).abs())
+        .fold(0.0, f64::max)
 }
 
 fn delayed_run(
     reflection: ReflectionMode,
+    push_n: f64,
     delay_ms: u64,
     jitter_ms: u64,
     duration_s: f64,
+    hold_ticks: u64,
 ) -> DelayedRun {
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
-    let station = DelayedStation::new(&machine, delay_ms, jitter_ms);
+    let mut station = DelayedStation::new(&machine, delay_ms, jitter_ms);
+    station.push_n = push_n;
     let core = hydrotwin::session::build::session_core_with_device(
         &machine,
         1000.0,
@@ -710,6 +736,12 @@ fn delayed_run(
     let mut force_z = Vec::with_capacity(ticks as usize);
     let mut boom = Vec::with_capacity(ticks as usize);
     let mut halted = false;
+    let mut trips_s = Vec::new();
+    let mut tripped_at: Option<u64> = None;
+    let mut held_boom_rate = 0.0f64;
+    let mut running_after_halt_s = 0.0;
+    let (mut pressed, mut lifted, mut clear_ticks, mut contact_cycles) = (false, false, 0, 0);
+    let mut press_peaks_n: Vec<f64> = Vec::new();
     for _ in 0..ticks {
         let snap = s.step();
         assert!(finite(&snap.setpoints_rad[..4]), "{snap:?}");
@@ -719,25 +751,61 @@ fn delayed_run(
             "healthy transducers, tick {}",
             snap.tick
         );
-        force_z.push(if snap.true_force[2].is_finite() {
+        let f = if snap.true_force[2].is_finite() {
             snap.true_force[2]
         } else {
             0.0
-        });
+        };
+        force_z.push(f);
         boom.push(snap.joints_rad[1]);
+        match (tripped_at, snap.safety) {
+            (None, SafetyState::Unstable) => {
+                trips_s.push(snap.time_s);
+                tripped_at = Some(snap.tick);
+            }
+            (Some(at), SafetyState::Unstable) if snap.tick >= at + hold_ticks => {
+                held_boom_rate = held_boom_rate.max(boom_rate(&boom, 500.min(hold_ticks as usize)));
+                assert_eq!(s.apply(SessionCommand::Enable), None);
+                tripped_at = None;
+            }
+            (Some(_), SafetyState::Unstable) | (None, _) => {}
+            (Some(_), other) => panic!(
+                "tick {}: {other:?} — latched until the operator enables again",
+                snap.tick
+            ),
+        }
+        if !trips_s.is_empty() && snap.safety == SafetyState::Running {
+            running_after_halt_s += 1e-3;
+        }
+        if f.abs() > 20e3 {
+            if !pressed || lifted {
+                press_peaks_n.push(0.0);
+            }
+            contact_cycles += usize::from(pressed && lifted);
+            (pressed, lifted, clear_ticks) = (true, false, 0);
+        } else if pressed && f.abs() < 1e3 {
+            clear_ticks += 1;
+            lifted |= clear_ticks >= 500;
+        } else {
+            clear_ticks = 0;
+        }
+        if let Some(peak) = press_peaks_n.last_mut().filter(|_| !lifted) {
+            *peak = peak.max(f.abs());
+        }
     }
     let tail = &force_z[force_z.len() - 2000..];
     let max = tail.iter().copied().fold(f64::MIN, f64::max);
     let min = tail.iter().copied().fold(f64::MAX, f64::min);
-    let last_boom_rate = boom[boom.len() - 1000..]
-        .windows(100)
-        .map(|w| ((w[99] - w[0]) / 0.099).abs())
-        .fold(0.0, f64::max);
     DelayedRun {
         spread_n: max - min,
         largest_n: force_z.iter().map(|f| f.abs()).fold(0.0, f64::max),
         halted,
-        last_boom_rate,
+        last_boom_rate: boom_rate(&boom, 1000),
+        trips_s,
+        held_boom_rate,
+        running_after_halt_s,
+        contact_cycles,
+        press_peaks_n,
     }
 }
 
@@ -749,7 +817,7 @@ fn delayed_run(
 #[test]
 fn link_delay_leaves_stiffness_feedback_stable() {
     for delay_ms in [0u64, 100, 250, 500] {
-        let run = delayed_run(ReflectionMode::Stiffness, delay_ms, 50, 12.0);
+        let run = delayed_run(ReflectionMode::Stiffness, 2.0, delay_ms, 50, 12.0, 0);
         eprintln!("{delay_ms} ms of delay: {run:?}");
         assert!(!run.halted, "{delay_ms} ms: {run:?}");
         assert!(
@@ -762,4 +830,52 @@ fn link_delay_leaves_stiffness_feedback_stable() {
             "{delay_ms} ms: at rest: {run:?}"
         );
     }
+}
+
+/// The same station under direct force feedback (`offset = −K_f·f_e`), the hand pushing with
+/// 1.5 N (what 25 kN on the ground balances). Up to 250 ms of delay the loop settles and
+/// nothing trips. At 500 ms it goes round a limit cycle — the bucket pressed in to the
+/// saturation, lifted off, pressed in again — and the controller's oscillation monitor halts
+/// the session (`unstable`), which holds, the boom at rest, until the operator enables again.
+/// An operator who enables again at once keeps the cycle going (it is sustained, not an
+/// overshoot) and is halted again each time it has gone round twice more.
+#[test]
+fn link_delay_under_direct_force_feedback_is_detected_and_halted() {
+    for delay_ms in [0u64, 100, 250] {
+        let run = delayed_run(ReflectionMode::DirectForce, 1.5, delay_ms, 50, 20.0, 0);
+        eprintln!("{delay_ms} ms of delay, direct: {run:?}");
+        assert!(
+            run.largest_n > 5e3,
+            "{delay_ms} ms: reached the ground: {run:?}"
+        );
+        assert!(run.trips_s.is_empty(), "{delay_ms} ms: {run:?}");
+        assert!(!run.halted, "{delay_ms} ms: {run:?}");
+        assert!(run.spread_n < 2e3, "{delay_ms} ms: settled: {run:?}");
+        assert!(
+            run.last_boom_rate < 0.005,
+            "{delay_ms} ms: at rest: {run:?}"
+        );
+        assert!(run.contact_cycles <= 1, "{delay_ms} ms: decayed: {run:?}");
+    }
+    // Halted and held 3 s, then enabled again.
+    let run = delayed_run(ReflectionMode::DirectForce, 1.5, 500, 50, 40.0, 3000);
+    eprintln!("500 ms of delay, direct, enabled again after 3 s: {run:?}");
+    assert!(!run.trips_s.is_empty(), "detected: {run:?}");
+    assert!(run.trips_s[0] < 15.0, "detected within two cycles: {run:?}");
+    assert!(
+        run.contact_cycles >= 1,
+        "lifted off and pressed in again first: {run:?}"
+    );
+    assert!(run.held_boom_rate < 0.005, "held at rest: {run:?}");
+    assert!(run.running_after_halt_s > 20.0, "drove again: {run:?}");
+    // Enabled again at once, every time.
+    let run = delayed_run(ReflectionMode::DirectForce, 1.5, 500, 50, 40.0, 1);
+    eprintln!("500 ms of delay, direct, enabled again at once: {run:?}");
+    assert!(run.trips_s.len() >= 3, "halted each time: {run:?}");
+    assert!(run.contact_cycles >= 4, "sustained: {run:?}");
+    let peaks = &run.press_peaks_n;
+    assert!(
+        peaks.iter().all(|p| *p > 0.5 * peaks[0]),
+        "not decaying: {run:?}"
+    );
 }

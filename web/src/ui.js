@@ -73,6 +73,7 @@ export function describeState(status, staleMs) {
     case 'running': return { text: 'running', cls: 'running' };
     case 'timed_out': return { text: 'halted (no deadman)', cls: 'halted' };
     case 'stream_lost': return { text: 'halted: input lost, enable again', cls: 'halted' };
+    case 'unstable': return { text: 'halted: force loop oscillated, enable again', cls: 'halted' };
     case 'disabled': return { text: 'disabled', cls: 'disabled' };
     default: return { text: String(status.safety ?? 'unknown'), cls: 'stale' };
   }

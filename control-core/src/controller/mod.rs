@@ -10,9 +10,11 @@
     reason = "task coordinates, rates, commands and drives are indexed together"
 )]
 
+mod oscillation;
 mod reflection;
 mod task;
 
+pub use oscillation::OscillationMonitor;
 pub use reflection::{AxisReflection, AxisSignals, ReflectionGains, ReflectionMode};
 pub use task::{Approach1, Approach2, TaskSpace};
 
@@ -89,6 +91,10 @@ pub struct Flags {
     pub uncertified: bool,
     /// Non-finite joints or joystick input: ignored this tick.
     pub invalid_input: bool,
+    /// Some axis's reflected force oscillates (two whole cycles within 10 s, see
+    /// [`OscillationMonitor`]): the force loop is unstable. Holds until
+    /// [`Controller::clear_oscillation`].
+    pub oscillating: bool,
 }
 
 /// Outputs of one tick.
@@ -188,6 +194,7 @@ pub struct Controller<const N: usize, T, A> {
     ranges: [f64; 6],
     inertia: [f64; 6],
     reflections: [AxisReflection; 6],
+    oscillation: [OscillationMonitor; 6],
     /// Full-scale task rate of each joystick axis's coordinate (1 where none).
     axis_rates: [f64; 6],
     certificates: [AxisCertificate; 6],
@@ -278,6 +285,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             ranges,
             inertia,
             reflections,
+            oscillation: [OscillationMonitor::default(); 6],
             axis_rates,
             certificates: [certify_axis(1.0, 1.0, 0.0, (0.0, 0.0, 0.0)); 6],
             max_rates,
@@ -369,7 +377,13 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         if let Some(r) = self.reflections.get_mut(axis) {
             r.set_mode(mode);
             self.config.reflection[axis] = mode;
+            self.oscillation[axis] = OscillationMonitor::default();
         }
+    }
+
+    /// Forgets every axis's oscillation (the operator enables again after the halt).
+    pub fn clear_oscillation(&mut self) {
+        self.oscillation = [OscillationMonitor::default(); 6];
     }
 
     /// Starts again from the measured `joints_rad` (after an e-stop, a link fault or a pause):
@@ -440,6 +454,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         if !valid {
             flags.invalid_input = true;
             flags.halted = true;
+            flags.oscillating = self.oscillation.iter().any(OscillationMonitor::oscillating);
             return self.outputs(self.centring(), flags);
         }
         let actual = self.task.task_of(&inputs.joints_rad).ok();
@@ -453,6 +468,10 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.update_force(inputs, dt_s, &mut flags);
         self.move_target(inputs, dt_s, &mut flags);
         let master = self.master_command(inputs, actual, &actual_rate, dt_s);
+        for (a, law) in master.axes.iter().enumerate() {
+            let full_deflection = self.gains[a].kp_nom * self.ranges[a];
+            flags.oscillating |= self.oscillation[a].observe(law.offset, full_deflection, dt_s);
+        }
         self.outputs(master, flags)
     }
 

@@ -5,7 +5,9 @@
 //! `measured_joint:<i>`, `pressure:<i>:head|rod` (true, Pa), `measured_pressure:<i>:…`,
 //! `force:<c>` (the estimate), `true_force:<c>` (the true contact in the same coordinates),
 //! `joystick:<axis>`, `stiffness:<axis>`, `offset:<axis>`, `tip_margin` (m), `tool:x|y|z`
-//! (C0, m), `contact:x|y|z` (force of the environment on the tool, C0, N), `setpoint:<i>`.
+//! (C0, m), `contact:x|y|z` (force of the environment on the tool, C0, N), `setpoint:<i>`,
+//! `oscillating` (1 while the controller's oscillation monitor reports the force loop
+//! oscillating, else 0).
 
 use super::file::MetricFile;
 use super::run::{EventRecord, profile_at};
@@ -68,6 +70,7 @@ impl Trace {
             .map(String::from),
         );
         names.extend((0..dof).map(|j| format!("setpoint:{j}")));
+        names.push("oscillating".into());
         Self {
             names,
             data: Vec::with_capacity(1 << 20),

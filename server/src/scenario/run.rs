@@ -913,6 +913,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         row.extend([sim.tip_over().margin_m, tool.x, tool.y, tool.z]);
         row.extend(contact.force_n.iter());
         row.extend_from_slice(&setpoints);
+        row.push(if out.flags.oscillating { 1.0 } else { 0.0 });
         trace.push(&row);
         for (kind, detail) in new_events {
             if let Some(r) = &recorder {

@@ -332,7 +332,12 @@ where
         match command {
             SessionCommand::EStop => self.safety.estop(),
             SessionCommand::Reset => self.safety.reset(),
-            SessionCommand::Enable => refused = self.safety.enable().err(),
+            SessionCommand::Enable => {
+                refused = self.safety.enable().err();
+                if refused.is_none() {
+                    self.controller.clear_oscillation();
+                }
+            }
             SessionCommand::Disable => self.safety.disable(),
             SessionCommand::Joystick {
                 pose,
@@ -405,6 +410,7 @@ where
                 SafetyState::Running
                 | SafetyState::TimedOut
                 | SafetyState::StreamLost
+                | SafetyState::Unstable
                 | SafetyState::Disabled,
             ) if measured.is_some() => {
                 let out = self.controller.step(
@@ -416,6 +422,10 @@ where
                     },
                     dt,
                 );
+                if out.flags.oscillating {
+                    // Halted from the next tick, held until the operator enables again.
+                    self.safety.loop_unstable();
+                }
                 let held = if state == SafetyState::Disabled {
                     Some(*self.hold.get_or_insert(m.joints_rad))
                 } else {

@@ -3,7 +3,9 @@
 //! enable / disable, the deadman (released: halt and hold; held again: drive on) and the
 //! operator's command timeout (input with the deadman held that goes silent for longer than
 //! the timeout halts and holds, latched until the operator enables again — a lost stream
-//! never restarts the machine by itself coming back).
+//! never restarts the machine by itself coming back), and the halt on an unstable force loop
+//! (the controller saw the reflected force oscillate: halted and held until the operator
+//! enables again).
 
 /// Default operator command timeout, ns (100 ms).
 pub const COMMAND_TIMEOUT_NS: u64 = 100_000_000;
@@ -22,6 +24,9 @@ pub enum SafetyState {
     /// Enabled, but the operator's stream went silent with the deadman held for longer than
     /// the timeout: halted smoothly and held until the operator enables again.
     StreamLost,
+    /// Enabled, but the force reflection oscillated (the controller's
+    /// `Flags::oscillating`): halted smoothly and held until the operator enables again.
+    Unstable,
     /// The operator drives.
     Running,
 }
@@ -49,6 +54,8 @@ pub struct Safety {
     last_operator_ns: Option<u64>,
     /// The operator's stream went silent with the deadman held: halted until enabled again.
     stream_lost: bool,
+    /// The force loop oscillated: halted until enabled again.
+    unstable: bool,
     /// Operator input older than this halts, ns.
     pub command_timeout_ns: u64,
 }
@@ -62,6 +69,7 @@ impl Default for Safety {
             deadman: false,
             last_operator_ns: None,
             stream_lost: false,
+            unstable: false,
             command_timeout_ns: COMMAND_TIMEOUT_NS,
         }
     }
@@ -79,14 +87,24 @@ impl Safety {
         self.estop_latched = false;
     }
 
-    /// Enables (and clears a lost stream's halt), unless the e-stop is latched.
+    /// Enables (and clears a lost stream's or an unstable loop's halt), unless the e-stop is
+    /// latched.
     pub fn enable(&mut self) -> Result<(), SafetyRefusal> {
         if self.estop_latched {
             return Err(SafetyRefusal::EStopLatched);
         }
         self.enabled = true;
         self.stream_lost = false;
+        self.unstable = false;
         Ok(())
+    }
+
+    /// The force loop oscillated: halt and hold until [`Safety::enable`] (while enabled; a
+    /// disabled or e-stopped session is halted already).
+    pub fn loop_unstable(&mut self) {
+        if self.enabled && !self.estop_latched {
+            self.unstable = true;
+        }
     }
 
     /// Disables.
@@ -115,7 +133,9 @@ impl Safety {
         if self.deadman && !fresh && self.last_operator_ns.is_some() {
             self.stream_lost = true;
         }
-        if self.stream_lost {
+        if self.unstable {
+            SafetyState::Unstable
+        } else if self.stream_lost {
             SafetyState::StreamLost
         } else if fresh && self.deadman {
             SafetyState::Running
@@ -173,5 +193,31 @@ mod tests {
         assert_eq!(s.state(100_000_005), SafetyState::Disabled);
         s.enable().ok();
         assert_eq!(s.state(100_000_006), SafetyState::Running);
+    }
+
+    #[test]
+    fn an_unstable_loop_halts_until_enabled_again() {
+        let mut s = Safety::default();
+        s.loop_unstable();
+        s.enable().ok();
+        s.operator_input(0, true);
+        assert_eq!(
+            s.state(1),
+            SafetyState::Running,
+            "not latched while disabled"
+        );
+        s.loop_unstable();
+        assert_eq!(s.state(2), SafetyState::Unstable);
+        s.operator_input(3, true);
+        assert_eq!(
+            s.state(4),
+            SafetyState::Unstable,
+            "fresh input does not restart"
+        );
+        s.enable().ok();
+        assert_eq!(s.state(5), SafetyState::Running);
+        s.loop_unstable();
+        s.estop();
+        assert_eq!(s.state(6), SafetyState::EStopped);
     }
 }
