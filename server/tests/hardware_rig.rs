@@ -13,6 +13,7 @@ use control_core::controller::{Controller, ControllerConfig};
 use control_core::dynamics::{ExcavatorGravity, Parameterised};
 use control_core::machine::{Arm, LinkInertia};
 use hydrotwin::hardware::backend::HardwareBackend;
+use hydrotwin::hardware::protocol::LinkHealth;
 use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
 use hydrotwin::session::safety::SafetyState;
 use std::io::{BufRead, BufReader};
@@ -118,6 +119,14 @@ fn the_hardware_backend_rides_a_lossy_link_and_halts_when_it_is_cut() {
             > driving.len() / 2
     );
     let last = driving.last().unwrap();
+    // The session's counters see the rig's 10 % loss.
+    let link = last.machine_link.expect("a machine link");
+    let share_lost = link.stats.lost as f64 / (link.stats.accepted + link.stats.lost) as f64;
+    assert!(
+        link.stats.accepted > 500 && (0.05..0.15).contains(&share_lost),
+        "{link:?}: {share_lost} lost"
+    );
+    assert_eq!(link.health, LinkHealth::Healthy, "{link:?}");
     assert!(
         (last.joints_rad[1] - boom0).abs() > 0.01,
         "the rig's boom moved: {boom0} → {}",
@@ -141,6 +150,8 @@ fn the_hardware_backend_rides_a_lossy_link_and_halts_when_it_is_cut() {
         cut[first_fault..].iter().all(|x| x.faulted),
         "and stays faulted"
     );
+    let link = cut.last().unwrap().machine_link.expect("a machine link");
+    assert_eq!(link.health, LinkHealth::Lost, "{link:?}");
     s.stop();
 }
 
@@ -283,6 +294,10 @@ fn serve_runs_a_hardware_session_named_by_address() {
         assert_eq!(joints.len(), 4);
         let status = session.describe()["status"].clone();
         assert_eq!(status["faulted"], false, "{status}");
+        let machine = &status["links"]["machine"];
+        assert!(machine["accepted"].as_u64() > Some(0), "{status}");
+        assert_eq!(machine["invalid"], 0, "{status}");
+        assert!(status["links"]["joystick"].is_null(), "{status}");
         server.shutdown().await;
     });
     child.kill().unwrap();

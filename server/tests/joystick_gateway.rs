@@ -10,7 +10,7 @@
     reason = "test code: a panic is the failure report"
 )]
 
-use hydrotwin::hardware::protocol::{Frame, Payload, decode, encode};
+use hydrotwin::hardware::protocol::{Frame, LinkHealth, Payload, decode, encode};
 use hydrotwin::session::build::{BackendChoice, soil, spawn_machine};
 use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot};
 use hydrotwin::session::safety::SafetyState;
@@ -22,6 +22,9 @@ struct Gateway {
     session: Option<SocketAddr>,
     sequence: u32,
     commands: Vec<[[f64; 3]; 6]>,
+    /// State frames sent with a new sequence number, and repeating the last one.
+    sent_fresh: u64,
+    sent_repeated: u64,
 }
 
 impl Gateway {
@@ -42,8 +45,11 @@ impl Gateway {
 
     fn state(&mut self, z_m: f64, deadman: bool, repeat_sequence: bool) {
         let Some(to) = self.session else { return };
-        if !repeat_sequence {
+        if repeat_sequence {
+            self.sent_repeated += 1;
+        } else {
             self.sequence += 1;
+            self.sent_fresh += 1;
         }
         let mut pose = [0.0; 6];
         pose[2] = z_m;
@@ -97,6 +103,8 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
         session: None,
         sequence: 0,
         commands: Vec::new(),
+        sent_fresh: 0,
+        sent_repeated: 0,
     };
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
     let mut session = spawn_machine(
@@ -200,5 +208,23 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
     }
     let after = run(&mut session, &mut gateway, Duration::from_millis(100), None);
     assert!(after.iter().all(|s| s.safety == SafetyState::StreamLost));
+    // The session counted every datagram it was sent (loopback loses none).
+    let link = after.last().unwrap().joystick_link.expect("a gateway link");
+    assert_eq!(
+        (
+            link.stats.accepted,
+            link.stats.stale,
+            link.stats.invalid,
+            link.stats.lost
+        ),
+        (gateway.sent_fresh, gateway.sent_repeated, 1, 0),
+        "{link:?}"
+    );
+    assert_eq!(link.health, LinkHealth::Lost, "silent for 0.5 s");
+    assert_eq!(
+        after.last().unwrap().machine_link,
+        None,
+        "a simulated machine"
+    );
     session.stop();
 }

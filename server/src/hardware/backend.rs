@@ -2,7 +2,7 @@
 //! Each tick it drains the socket without waiting, keeps the newest sensor frame, and sends
 //! one command frame; the link's watchdog turns silence into a fault.
 
-use super::protocol::{Frame, LinkHealth, Payload, Received, Receiver, encode_into};
+use super::protocol::{Frame, LinkHealth, LinkReport, Payload, Received, Receiver, encode_into};
 use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -51,14 +51,13 @@ impl<const N: usize> HardwareBackend<N> {
     fn now_ns(&self) -> u64 {
         self.started.elapsed().as_nanos() as u64
     }
-
-    /// The link's counters and health.
-    pub fn link(&self) -> (super::protocol::LinkStats, LinkHealth) {
-        (self.receiver.stats(), self.receiver.health(self.now_ns()))
-    }
 }
 
 impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
+    fn link(&self) -> Option<LinkReport> {
+        Some(self.receiver.report(self.now_ns()))
+    }
+
     fn measure(&mut self) -> Result<Measured<N>, BackendFault> {
         // Until nothing more is waiting; any error (an ICMP refusal relayed by the OS) is left
         // to the watchdog, which sees the silence.

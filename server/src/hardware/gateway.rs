@@ -4,7 +4,7 @@
 //! laws the operator should feel. A silent gateway is the operator's silence: the session's
 //! command timeout (100 ms) halts the machine.
 
-use super::protocol::{Frame, Payload, Received, Receiver, encode_into};
+use super::protocol::{Frame, LinkReport, Payload, Received, Receiver, encode_into};
 use crate::session::backend::{HandleInput, JoystickDevice};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -46,6 +46,13 @@ impl JoystickGateway {
 }
 
 impl JoystickDevice for JoystickGateway {
+    fn link(&self) -> Option<LinkReport> {
+        Some(
+            self.receiver
+                .report(self.started.elapsed().as_nanos() as u64),
+        )
+    }
+
     fn poll(&mut self) -> Option<HandleInput> {
         let mut newest = None;
         while let Ok((size, from)) = self.socket.recv_from(&mut self.buffer) {

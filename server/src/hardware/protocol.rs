@@ -337,7 +337,8 @@ pub enum Received {
 }
 
 /// The health of a link.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum LinkHealth {
     /// Nothing accepted yet.
     Waiting,
@@ -350,7 +351,7 @@ pub enum LinkHealth {
 }
 
 /// Counters of a link.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct LinkStats {
     /// Accepted frames.
     pub accepted: u64,
@@ -360,6 +361,16 @@ pub struct LinkStats {
     pub stale: u64,
     /// Datagrams that were not frames.
     pub invalid: u64,
+}
+
+/// What a session reports of one of its links: the receiver's counters and its health now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct LinkReport {
+    /// The counters.
+    #[serde(flatten)]
+    pub stats: LinkStats,
+    /// The health.
+    pub health: LinkHealth,
 }
 
 /// The receiving side of a link: sequence tracking per kind and the watchdog, driven by the
@@ -443,5 +454,13 @@ impl Receiver {
     /// The counters.
     pub fn stats(&self) -> LinkStats {
         self.stats
+    }
+
+    /// The counters and the health at `now_ns`.
+    pub fn report(&self, now_ns: u64) -> LinkReport {
+        LinkReport {
+            stats: self.stats,
+            health: self.health(now_ns),
+        }
     }
 }

@@ -290,6 +290,7 @@ fn status_of(s: &Snapshot) -> Value {
         },
         "timing_recent": s.timing_recent,
         "realtime": s.realtime,
+        "links": {"machine": s.machine_link, "joystick": s.joystick_link},
         "tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0],
         "unix_time_ns": s.unix_time_ns,
     })

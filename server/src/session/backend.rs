@@ -1,6 +1,7 @@
 //! What a session drives: a machine backend (simulated, hardware over UDP, or a replay),
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
+use crate::hardware::protocol::LinkReport;
 use control_core::sim::{Channel, Fault, FaultKind, MachineSim, SimError};
 
 /// One tick's measurement.
@@ -59,6 +60,10 @@ pub trait MachineBackend<const N: usize>: Send {
     fn truth(&self) -> Option<Truth<N>> {
         None
     }
+    /// The link to the machine's counters and health, where there is one (hardware).
+    fn link(&self) -> Option<LinkReport> {
+        None
+    }
 }
 
 /// The operator's handle as the loop reads it.
@@ -79,6 +84,10 @@ pub trait JoystickDevice: Send {
     fn poll(&mut self) -> Option<HandleInput>;
     /// Sends `[stiffness, damping, offset]` per axis.
     fn command(&mut self, laws: &[[f64; 3]; 6]);
+    /// The link to the device's counters and health, where there is one (a UDP gateway).
+    fn link(&self) -> Option<LinkReport> {
+        None
+    }
 }
 
 /// Injected faults a simulated session holds at once (room reserved up front: the loop does

@@ -8,6 +8,7 @@ use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
 use super::safety::{Safety, SafetyRefusal, SafetyState};
 use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
+use crate::hardware::protocol::LinkReport;
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
@@ -127,6 +128,11 @@ pub struct Snapshot {
     pub unix_time_ns: u64,
     /// The loop thread runs under real-time scheduling (SCHED_FIFO).
     pub realtime: bool,
+    /// The link to the machine (hardware backend): frames accepted, lost, stale, invalid,
+    /// and its health.
+    pub machine_link: Option<LinkReport>,
+    /// The link to the joystick gateway, where there is one.
+    pub joystick_link: Option<LinkReport>,
 }
 
 /// The running session, from outside its thread.
@@ -487,6 +493,8 @@ where
             timing_recent: TimingSummary::default(),
             unix_time_ns: 0,
             realtime: false,
+            machine_link: self.backend.link(),
+            joystick_link: self.device.as_ref().and_then(|d| d.link()),
         }
     }
 }
