@@ -42,14 +42,16 @@ pub struct OscillationMonitor {
     /// The two low-pass stages, in the offset's unit (None before the first sample).
     stages: Option<(f64, f64)>,
     direction: Direction,
-    /// The extreme since the last reversal (highest while rising, lowest while falling); while
-    /// the direction is unknown, the range seen so far.
+    /// The extreme since the last reversal (highest while rising, lowest while falling).
     extreme: f64,
+    /// While the direction is unknown, the range seen so far.
     low: f64,
     high: f64,
     /// Times of the last [`REVERSALS`] reversals, s, oldest first once full.
     reversals_s: [f64; REVERSALS],
     count: usize,
+    /// Two whole cycles fell within the window once: latched.
+    tripped: bool,
 }
 
 impl OscillationMonitor {
@@ -99,9 +101,9 @@ impl OscillationMonitor {
         self.oscillating()
     }
 
-    /// Two whole cycles within the window.
+    /// Two whole cycles fell within the window (latched).
     pub fn oscillating(&self) -> bool {
-        self.count == REVERSALS && self.reversals_s[REVERSALS - 1] - self.reversals_s[0] <= WINDOW_S
+        self.tripped
     }
 
     fn reversal(&mut self) {
@@ -112,6 +114,8 @@ impl OscillationMonitor {
             self.reversals_s[self.count] = self.time_s;
             self.count += 1;
         }
+        self.tripped |= self.count == REVERSALS
+            && self.reversals_s[REVERSALS - 1] - self.reversals_s[0] <= WINDOW_S;
     }
 }
 
@@ -138,6 +142,19 @@ mod tests {
         })
         .expect("trips");
         assert!((period..3.0 * period).contains(&at), "{at}");
+        // Latched: a cycle that goes on slowly, or stops, does not clear it.
+        let mut m = OscillationMonitor::default();
+        let two_pi = 2.0 * std::f64::consts::PI;
+        for i in 0..60_000 {
+            let t = f64::from(i) * 1e-3;
+            let offset = if t < 20.0 {
+                1.5 - 1.5 * (two_pi * t / period).cos()
+            } else {
+                1.5 - 1.5 * (two_pi * t / 25.0).cos()
+            };
+            m.observe(offset, 3.0, 1e-3);
+        }
+        assert!(m.oscillating());
     }
 
     #[test]
