@@ -7,8 +7,8 @@
 use crate::kinematics::{DhChain, DhLink, Excavator, FellerBuncher, JointLimit};
 use crate::machine::{
     Actuator, Arm, AxisGains, AxisMapping, Cylinder, DetentAxis, FourBar, HydraulicCircuit,
-    JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine, Provenance, TaskCoordinate,
-    TwoBar, Undercarriage, ValveDrive,
+    JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine, Provenance, Pump,
+    TaskCoordinate, TwoBar, Undercarriage, ValveDrive,
 };
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use serde::Deserialize;
@@ -123,7 +123,7 @@ pub struct MachineFile {
     pub undercarriage: UndercarriageFile,
 }
 
-/// The hydraulic circuit.
+/// The hydraulic circuit: the pumps and their engine, the reliefs, the oil.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HydraulicsFile {
@@ -132,8 +132,25 @@ pub struct HydraulicsFile {
     /// Which fields are assumed.
     #[serde(default)]
     pub assumed: Vec<String>,
-    /// Pump pressure, MPa.
-    pub supply_pressure_mpa: f64,
+    /// How the pumps' flow reaches the valves: `load_sensing_flow_sharing` (the one modelled:
+    /// a load-sensing pump and post-compensated valves that share a short flow alike).
+    pub circuit: String,
+    /// Number of main pumps.
+    pub pump_count: u32,
+    /// Displacement of one pump, cm³/rev.
+    pub pump_displacement_cm3_per_rev: f64,
+    /// Pump (engine) speed at the rated point, rpm.
+    pub pump_speed_rpm: f64,
+    /// Engine power, kW.
+    pub engine_power_kw: f64,
+    /// Overall pump efficiency (hydraulic power out over shaft power in), 0–1.
+    pub pump_efficiency: f64,
+    /// Load-sensing standby pressure, MPa.
+    pub standby_pressure_mpa: f64,
+    /// Load-sensing margin (pump pressure above the highest load), MPa.
+    pub load_sensing_margin_mpa: f64,
+    /// Pressure cut-off / main relief, MPa.
+    pub max_pressure_mpa: f64,
     /// Port-relief setting, MPa.
     pub relief_pressure_mpa: f64,
     /// Tank pressure, MPa.
@@ -157,6 +174,8 @@ pub struct UndercarriageFile {
     pub mass_kg: f64,
     /// Centre of mass in C0, mm.
     pub com_mm: [f64; 3],
+    /// Inertia about the centre of mass `[Ixx, Iyy, Izz]`, C0 axes, kg·m².
+    pub inertia_kg_m2: [f64; 3],
     /// Track footprint length, mm.
     pub track_length_mm: f64,
     /// Track gauge (centre to centre), mm.
@@ -165,6 +184,10 @@ pub struct UndercarriageFile {
     pub shoe_width_mm: f64,
     /// Height of C0 above the ground, mm.
     pub base_height_mm: f64,
+    /// Vertical stiffness of the tracks on the ground, the whole footprint, kN/mm.
+    pub ground_stiffness_kn_per_mm: f64,
+    /// Vertical damping of the tracks on the ground, the whole footprint, kN·s/m.
+    pub ground_damping_kn_s_per_m: f64,
 }
 
 /// The valve drive of one actuator.
@@ -175,6 +198,9 @@ pub struct DriveFile {
     pub rated_flow_l_per_min: f64,
     /// Rated drop, MPa.
     pub rated_drop_mpa: f64,
+    /// The meter-out edges' size as a share of the meter-in edges' (below 1: the outlet
+    /// throttles a load that would run ahead of the oil, as a boom-down notch does).
+    pub meter_out_ratio: f64,
     /// Spool time constant, ms.
     pub spool_time_constant_ms: f64,
     /// Oil volume per chamber (motor port) and hose at zero stroke, L.
@@ -193,9 +219,14 @@ pub struct DriveFile {
     pub servo_gain_per_deg: f64,
     /// Joint servo: spool closing per MPa of high-passed load pressure.
     pub servo_pressure_feedback_per_mpa: f64,
-    /// Joint servo: spool closing per unit of rate error over the maximum rate (default 0).
+    /// Joint servo: spool opening per unit of rate error over the rate a full spool gives
+    /// (default 0).
     #[serde(default)]
     pub servo_rate_feedback: f64,
+    /// Joint servo: natural frequency of the critically damped filter that shapes the
+    /// set-point the servo tracks (its acceleration stays continuous, so the oil column is
+    /// not struck), Hz.
+    pub servo_reference_hz: f64,
 }
 
 /// One DH row (standard convention, `Rz(θ) Tz(d) Tx(a) Rx(α)`) with its joint's limits.
@@ -296,10 +327,16 @@ pub struct CylinderFile {
     /// Identical cylinders in parallel.
     #[serde(default = "one")]
     pub count: u32,
-    /// Pin-to-pin length retracted, mm.
+    /// The areas (or diameters) given are the total of all `count` cylinders, as table 6.3's
+    /// boom row is (twice the bucket row: two 4.5″ bores); default: per cylinder.
+    #[serde(default)]
+    pub areas_are_total: bool,
+    /// Pin-to-pin length retracted, mm: the stop at one end of the joint's range.
     pub min_length_mm: f64,
-    /// Pin-to-pin length extended, mm.
+    /// Pin-to-pin length extended, mm: the stop at the other end.
     pub max_length_mm: f64,
+    /// End-of-stroke cushion length at each end, mm.
+    pub cushion_mm: f64,
 }
 
 fn one() -> u32 {
@@ -579,6 +616,7 @@ impl MachineFile {
         let actuators = self.convert_actuators(&joints, &mut sources)?;
         let drives = self.convert_drives()?;
         let hydraulics = self.convert_hydraulics(&mut sources)?;
+        check_rates(&joints, &actuators, &drives, &hydraulics)?;
         let undercarriage = self.convert_undercarriage(&mut sources)?;
         let joystick = self.convert_joystick(&mut sources)?;
         let force_saturation = self.convert_saturation(&mut sources)?;
@@ -777,7 +815,7 @@ impl MachineFile {
                         cylinder: convert_cylinder(cylinder, &at)?,
                         linkage: convert_linkage(a, &at)?,
                     };
-                    check_cylinder_covers_range(&actuator, joint, &at)?;
+                    check_cylinder_stops(&actuator, joint, &at)?;
                     actuator
                 }
                 _ => {
@@ -831,6 +869,7 @@ impl MachineFile {
                 rated_flow_m3_per_s: positive(&at("rated_flow_l_per_min"), d.rated_flow_l_per_min)?
                     * L_PER_MIN,
                 rated_drop_pa: positive(&at("rated_drop_mpa"), d.rated_drop_mpa)? * 1e6,
+                meter_out_ratio: positive(&at("meter_out_ratio"), d.meter_out_ratio)?,
                 spool_time_constant_s: positive(
                     &at("spool_time_constant_ms"),
                     d.spool_time_constant_ms,
@@ -853,6 +892,9 @@ impl MachineFile {
                     &at("servo_rate_feedback"),
                     d.servo_rate_feedback,
                 )?,
+                servo_reference_rad_per_s: positive(&at("servo_reference_hz"), d.servo_reference_hz)?
+                    * 2.0
+                    * PI,
             });
         }
         Ok(drives)
@@ -862,19 +904,60 @@ impl MachineFile {
         &self,
         sources: &mut Vec<Provenance>,
     ) -> Result<HydraulicCircuit, DescriptionError> {
+        const CIRCUIT: &str = "load_sensing_flow_sharing";
         let h = &self.hydraulics;
         sources.push(provenance("hydraulics".into(), &h.source, &h.assumed)?);
-        let supply = positive("hydraulics.supply_pressure_mpa", h.supply_pressure_mpa)? * 1e6;
-        let relief = positive("hydraulics.relief_pressure_mpa", h.relief_pressure_mpa)? * 1e6;
-        let tank = non_negative("hydraulics.tank_pressure_mpa", h.tank_pressure_mpa)? * 1e6;
-        if !(tank < supply && supply <= relief) {
+        if h.circuit != CIRCUIT {
             return fail(
-                "hydraulics.relief_pressure_mpa",
-                "needs tank < supply ≤ relief pressure",
+                "hydraulics.circuit",
+                format!(
+                    "{:?} is not modelled; the one circuit is {CIRCUIT:?} (a load-sensing pump, post-compensated valves)",
+                    h.circuit
+                ),
             );
         }
+        if h.pump_count == 0 {
+            return fail("hydraulics.pump_count", "must be at least 1");
+        }
+        let efficiency = positive("hydraulics.pump_efficiency", h.pump_efficiency)?;
+        if efficiency > 1.0 {
+            return fail("hydraulics.pump_efficiency", "must be at most 1");
+        }
+        let mpa = |field: &str, value: f64| -> Result<f64, DescriptionError> {
+            Ok(positive(&format!("hydraulics.{field}"), value)? * 1e6)
+        };
+        let standby = mpa("standby_pressure_mpa", h.standby_pressure_mpa)?;
+        let margin = mpa("load_sensing_margin_mpa", h.load_sensing_margin_mpa)?;
+        let max_pressure = mpa("max_pressure_mpa", h.max_pressure_mpa)?;
+        let relief = mpa("relief_pressure_mpa", h.relief_pressure_mpa)?;
+        let tank = non_negative("hydraulics.tank_pressure_mpa", h.tank_pressure_mpa)? * 1e6;
+        if !(tank < standby && standby < max_pressure && margin < max_pressure) {
+            return fail(
+                "hydraulics.max_pressure_mpa",
+                "needs tank < standby < max pressure and a margin below the max pressure",
+            );
+        }
+        if relief < max_pressure {
+            return fail(
+                "hydraulics.relief_pressure_mpa",
+                "the port reliefs must be set at or above the pump's max pressure (they guard the chambers against outside loads)",
+            );
+        }
+        let displacement_m3 = positive(
+            "hydraulics.pump_displacement_cm3_per_rev",
+            h.pump_displacement_cm3_per_rev,
+        )? * 1e-6;
+        let speed_rev_per_s = positive("hydraulics.pump_speed_rpm", h.pump_speed_rpm)? / 60.0;
         Ok(HydraulicCircuit {
-            supply_pressure_pa: supply,
+            pump: Pump {
+                max_flow_m3_per_s: f64::from(h.pump_count) * displacement_m3 * speed_rev_per_s,
+                max_power_w: positive("hydraulics.engine_power_kw", h.engine_power_kw)?
+                    * 1e3
+                    * efficiency,
+                standby_pressure_pa: standby,
+                margin_pa: margin,
+                max_pressure_pa: max_pressure,
+            },
             relief_pressure_pa: relief,
             tank_pressure_pa: tank,
             bulk_modulus_pa: positive("hydraulics.bulk_modulus_mpa", h.bulk_modulus_mpa)? * 1e6,
@@ -891,13 +974,26 @@ impl MachineFile {
         for (k, c) in u.com_mm.iter().enumerate() {
             finite(&format!("undercarriage.com_mm[{k}]"), *c)?;
         }
+        let mut inertia = [0.0; 3];
+        for (k, i) in u.inertia_kg_m2.iter().enumerate() {
+            inertia[k] = positive(&format!("undercarriage.inertia_kg_m2[{k}]"), *i)?;
+        }
         Ok(Undercarriage {
             mass_kg: positive("undercarriage.mass_kg", u.mass_kg)?,
             com_in_base_m: Vector3::from(u.com_mm) * MM,
+            inertia_kg_m2: Matrix3::from_diagonal(&Vector3::from(inertia)),
             track_length_m: positive("undercarriage.track_length_mm", u.track_length_mm)? * MM,
             track_gauge_m: positive("undercarriage.track_gauge_mm", u.track_gauge_mm)? * MM,
             shoe_width_m: positive("undercarriage.shoe_width_mm", u.shoe_width_mm)? * MM,
             base_height_m: positive("undercarriage.base_height_mm", u.base_height_mm)? * MM,
+            ground_stiffness_n_per_m: positive(
+                "undercarriage.ground_stiffness_kn_per_mm",
+                u.ground_stiffness_kn_per_mm,
+            )? * 1e6,
+            ground_damping_n_s_per_m: positive(
+                "undercarriage.ground_damping_kn_s_per_m",
+                u.ground_damping_kn_s_per_m,
+            )? * 1e3,
         })
     }
 
@@ -1159,10 +1255,18 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
     }
 }
 
-/// A cylinder must drive its joint over the whole range: the linkage closes, stays clear of
-/// dead centres with one sign of dl/dθ (so stroke ↔ angle is one-to-one), and the stroke
-/// covers the lengths the range needs.
-fn check_cylinder_covers_range(
+/// How far beyond each stop the linkage must stay clear of dead centres, degrees: the stop's
+/// compliance and a hard push cannot carry the joint there.
+const STOP_CLEARANCE_DEG: f64 = 2.0;
+/// How close to its joint limit a cylinder's stroke end must stop the joint, degrees.
+const STOP_AT_LIMIT_DEG: f64 = 0.1;
+
+/// A cylinder drives its joint over the whole range and is the joint's mechanical stop at
+/// both ends: the linkage closes and keeps one sign of dl/dθ (stroke ↔ angle one-to-one)
+/// from [`STOP_CLEARANCE_DEG`] before the lower limit to as far past the upper one, so no
+/// push into a stop can reach a dead centre; and the stroke ends where the joint's limits
+/// are (within [`STOP_AT_LIMIT_DEG`]).
+fn check_cylinder_stops(
     actuator: &Actuator,
     joint: &Joint,
     at: &dyn Fn(&str) -> String,
@@ -1175,15 +1279,16 @@ fn check_cylinder_covers_range(
     }
     const SAMPLES: usize = 720;
     let (lo, hi) = (joint.limit.min_rad, joint.limit.max_rad);
-    let (mut shortest, mut longest) = ((f64::INFINITY, lo), (f64::NEG_INFINITY, lo));
+    let clearance = STOP_CLEARANCE_DEG.to_radians();
+    let (from, to) = (lo - clearance, hi + clearance);
     let mut sign = 0.0;
     for k in 0..=SAMPLES {
-        let theta = lo + (hi - lo) * k as f64 / SAMPLES as f64;
+        let theta = from + (to - from) * k as f64 / SAMPLES as f64;
         let g = linkage.geometry(theta).or_else(|e| {
             fail(
                 at("cylinder"),
                 format!(
-                    "over the joint range {:.1}° to {:.1}°: {e}",
+                    "over the joint range {:.1}° to {:.1}° and {STOP_CLEARANCE_DEG}° beyond each stop: {e}",
                     lo.to_degrees(),
                     hi.to_degrees()
                 ),
@@ -1194,38 +1299,115 @@ fn check_cylinder_covers_range(
             return fail(
                 at("cylinder"),
                 format!(
-                    "dl/dθ changes sign at {:.1}°: stroke and angle are not one-to-one",
-                    theta.to_degrees()
+                    "dl/dθ changes sign at {:.1}° (a dead centre within {STOP_CLEARANCE_DEG}° of the range {:.1}° to {:.1}°): stroke and angle are not one-to-one",
+                    theta.to_degrees(),
+                    lo.to_degrees(),
+                    hi.to_degrees()
                 ),
             );
         }
         sign = s;
-        if g.length_m < shortest.0 {
-            shortest = (g.length_m, theta);
-        }
-        if g.length_m > longest.0 {
-            longest = (g.length_m, theta);
+    }
+    let ends = [(lo, "min_deg"), (hi, "max_deg")].map(|(theta, name)| {
+        linkage
+            .geometry(theta)
+            .map(|g| (theta, name, g))
+            .map_err(|e| DescriptionError {
+                field: at("cylinder"),
+                reason: e.to_string(),
+            })
+    });
+    let [low, high] = ends;
+    let (low, high) = (low?, high?);
+    let (short, long) = if low.2.length_m < high.2.length_m {
+        (low, high)
+    } else {
+        (high, low)
+    };
+    for ((theta, name, g), end_m, field) in [
+        (short, cylinder.min_length_m, "cylinder.min_length_mm"),
+        (long, cylinder.max_length_m, "cylinder.max_length_mm"),
+    ] {
+        let off_deg = ((end_m - g.length_m) / g.dl_dtheta_m_per_rad).to_degrees();
+        if off_deg.abs() > STOP_AT_LIMIT_DEG {
+            return fail(
+                at(field),
+                format!(
+                    "the cylinder is the joint's stop: at its limit {name} = {:.1}° the linkage needs {:.1} mm, the stroke ends at {:.1} mm ({:.1}° {} the limit)",
+                    theta.to_degrees(),
+                    g.length_m / MM,
+                    end_m / MM,
+                    off_deg.abs(),
+                    if (off_deg > 0.0) == (theta == hi) { "beyond" } else { "short of" }
+                ),
+            );
         }
     }
-    if shortest.0 < cylinder.min_length_m {
-        return fail(
-            at("cylinder.min_length_mm"),
-            format!(
-                "the joint needs {:.1} mm at {:.1}°, shorter than the retracted cylinder",
-                shortest.0 / MM,
-                shortest.1.to_degrees()
+    Ok(())
+}
+
+/// Each joint's rate limit (what the controller commands at most) is one the hydraulics
+/// give everywhere in its range and both ways: a full spool passes
+/// `Q = Q_rated·√(Δp_LS/Δp_rated)` (the compensated drop is the load-sensing margin), at most
+/// the pumps' flow, and moves the joint at `Q/(A·|dl/dθ|)` (A the area fed: head extending,
+/// annulus retracting) or `Q/D` for a motor.
+fn check_rates(
+    joints: &[Joint],
+    actuators: &[Actuator],
+    drives: &[ValveDrive],
+    circuit: &HydraulicCircuit,
+) -> Result<(), DescriptionError> {
+    const SAMPLES: usize = 240;
+    const L_PER_MIN: f64 = 1e-3 / 60.0;
+    for (i, ((joint, actuator), drive)) in joints.iter().zip(actuators).zip(drives).enumerate() {
+        let flow = (drive.rated_flow_m3_per_s
+            * (circuit.pump.margin_pa / drive.rated_drop_pa).sqrt())
+        .min(circuit.pump.max_flow_m3_per_s);
+        let (slowest_rad_per_s, at_rad, how) = match actuator {
+            Actuator::SwingMotor {
+                displacement_m3_per_rad,
+                gear_ratio,
+            } => (
+                flow / (displacement_m3_per_rad * gear_ratio),
+                joint.home_rad,
+                "turning",
             ),
-        );
-    }
-    if longest.0 > cylinder.max_length_m {
-        return fail(
-            at("cylinder.max_length_mm"),
-            format!(
-                "the joint needs {:.1} mm at {:.1}°, longer than the extended cylinder",
-                longest.0 / MM,
-                longest.1.to_degrees()
-            ),
-        );
+            Actuator::Cylinder { cylinder, linkage } => {
+                let n = f64::from(cylinder.count);
+                let (lo, hi) = (joint.limit.min_rad, joint.limit.max_rad);
+                let mut slowest = (f64::INFINITY, lo, "extending");
+                for k in 0..=SAMPLES {
+                    let theta = lo + (hi - lo) * k as f64 / SAMPLES as f64;
+                    let Ok(g) = linkage.geometry(theta) else {
+                        continue;
+                    };
+                    let arm = g.dl_dtheta_m_per_rad.abs();
+                    for (area, how) in [
+                        (cylinder.head_area_m2, "extending"),
+                        (cylinder.rod_area_m2, "retracting"),
+                    ] {
+                        let rate = flow / (n * area * arm);
+                        if rate < slowest.0 {
+                            slowest = (rate, theta, how);
+                        }
+                    }
+                }
+                slowest
+            }
+        };
+        if joint.max_rate_rad_per_s > slowest_rad_per_s * (1.0 + 1e-9) {
+            return fail(
+                format!("joints[{i}].max_rate_deg_per_s"),
+                format!(
+                    "{:.1}°/s is more than the hydraulics give: a full spool ({:.0} L/min at the {:.1} MPa load-sensing margin) moves the joint at {:.1}°/s at {:.1}° ({how})",
+                    joint.max_rate_rad_per_s.to_degrees(),
+                    flow / L_PER_MIN,
+                    circuit.pump.margin_pa * 1e-6,
+                    slowest_rad_per_s.to_degrees(),
+                    at_rad.to_degrees()
+                ),
+            );
+        }
     }
     Ok(())
 }
@@ -1274,17 +1456,45 @@ fn convert_cylinder(
     if c.count == 0 {
         return fail(at("cylinder.count"), "must be at least 1");
     }
+    let per_cylinder = if c.areas_are_total {
+        1.0 / f64::from(c.count)
+    } else {
+        1.0
+    };
     let min_length_m = positive(&at("cylinder.min_length_mm"), c.min_length_mm)? * MM;
     let max_length_m = positive(&at("cylinder.max_length_mm"), c.max_length_mm)? * MM;
     if max_length_m <= min_length_m {
         return fail(at("cylinder.max_length_mm"), "must exceed min_length_mm");
     }
+    let stroke_m = max_length_m - min_length_m;
+    if stroke_m >= min_length_m {
+        return fail(
+            at("cylinder.max_length_mm"),
+            format!(
+                "a stroke of {:.1} mm does not fit a cylinder {:.1} mm long retracted (barrel, piston and gland need length of their own)",
+                stroke_m / MM,
+                min_length_m / MM
+            ),
+        );
+    }
+    let cushion_m = positive(&at("cylinder.cushion_mm"), c.cushion_mm)? * MM;
+    if cushion_m > stroke_m / 4.0 {
+        return fail(
+            at("cylinder.cushion_mm"),
+            format!(
+                "a cushion of {:.1} mm at each end is more than a quarter of the {:.1} mm stroke",
+                cushion_m / MM,
+                stroke_m / MM
+            ),
+        );
+    }
     Ok(Cylinder {
-        head_area_m2,
-        rod_area_m2,
+        head_area_m2: head_area_m2 * per_cylinder,
+        rod_area_m2: rod_area_m2 * per_cylinder,
         count: c.count,
         min_length_m,
         max_length_m,
+        cushion_m,
     })
 }
 

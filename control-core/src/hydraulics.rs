@@ -86,6 +86,9 @@ pub struct Cylinder {
     pub min_length_m: f64,
     /// Pin-to-pin length fully extended, m.
     pub max_length_m: f64,
+    /// Length of the end-of-stroke cushion at each end, m: over it the piston closes the
+    /// cushion throttle and is braked before it meets the stop.
+    pub cushion_m: f64,
 }
 
 impl Cylinder {
@@ -606,6 +609,7 @@ mod tests {
             count: 2,
             min_length_m: 1.0,
             max_length_m: 2.0,
+            cushion_m: 0.03,
         };
         assert_eq!(c.force_n(10e6, 5e6), 2.0 * (10e6 * 0.02 - 5e6 * 0.012));
         let actuator = Actuator::Cylinder {

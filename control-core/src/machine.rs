@@ -145,14 +145,32 @@ pub struct Provenance {
     pub assumed: Vec<String>,
 }
 
-/// The hydraulic circuit that feeds every valve.
+/// The pumps: variable-displacement, load-sensing, with a pressure cut-off and a power
+/// (torque) limiter, driven by the engine at its rated speed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pump {
+    /// Largest flow of all pumps together at rated speed (count · displacement · speed), m³/s.
+    pub max_flow_m3_per_s: f64,
+    /// Hydraulic power the engine can give the pumps (engine power · pump efficiency), W.
+    pub max_power_w: f64,
+    /// Pump pressure with no function working (the load-sensing standby), Pa.
+    pub standby_pressure_pa: f64,
+    /// Load-sensing margin: the pump holds its pressure this far above the highest load, Pa.
+    pub margin_pa: f64,
+    /// Pressure cut-off (the main relief): the pump never delivers above it, Pa.
+    pub max_pressure_pa: f64,
+}
+
+/// The hydraulic circuit that feeds every valve: a load-sensing pump with flow sharing
+/// (post-compensated valves: when the pump cannot deliver what the spools ask, every
+/// function gets the same share of its demand).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HydraulicCircuit {
-    /// Pump (supply) pressure at the valves, Pa.
-    pub supply_pressure_pa: f64,
+    /// The pumps.
+    pub pump: Pump,
     /// Port-relief setting of every chamber, Pa.
     pub relief_pressure_pa: f64,
-    /// Tank (return) pressure, Pa.
+    /// Tank (return) pressure, Pa: the anti-cavitation valves refill a chamber from it.
     pub tank_pressure_pa: f64,
     /// Effective bulk modulus of oil and hoses, Pa.
     pub bulk_modulus_pa: f64,
@@ -167,6 +185,8 @@ pub struct ValveDrive {
     pub rated_flow_m3_per_s: f64,
     /// The rated pressure drop, Pa.
     pub rated_drop_pa: f64,
+    /// Meter-out edges' flow coefficient as a share of the meter-in edges'.
+    pub meter_out_ratio: f64,
     /// Spool time constant (first order), s.
     pub spool_time_constant_s: f64,
     /// Oil volume of each chamber (or motor port) and its hose at zero stroke, m³.
@@ -182,18 +202,25 @@ pub struct ValveDrive {
     /// Joint servo dynamic pressure feedback: spool closing per pascal of high-passed load
     /// pressure (the machine's controller damps the oil column with its transducers).
     pub servo_pressure_feedback_per_pa: f64,
-    /// Joint servo rate feedback: spool closing per unit of `(q̇ − q̇_d)/q̇_max` (a big
-    /// inertia such as the swing needs the valve shut before it arrives; 0 for none).
+    /// Joint servo rate feedback: spool opening per unit of `(q̇_r − q̇)/g`, g the joint
+    /// rate a full spool gives (a big inertia such as the swing needs the valve shut before
+    /// it arrives; 0 for none).
     pub servo_rate_feedback: f64,
+    /// Natural frequency of the critically damped filter `r̈ = ω²(q_d − r) − 2ω·ṙ` that
+    /// shapes the set-point q_d into the reference r the servo tracks, rad/s.
+    pub servo_reference_rad_per_s: f64,
 }
 
-/// The undercarriage, for the tip-over margin: fixed to the base frame C0.
+/// The undercarriage: the base frame C0 rides on it, and it rests on the ground on its
+/// tracks (unilateral, stiff, damped supports at the corners of the footprint).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Undercarriage {
     /// Mass of tracks and frame, kg.
     pub mass_kg: f64,
     /// Their centre of mass in C0, m.
     pub com_in_base_m: Vector3<f64>,
+    /// Their inertia about that centre, C0 axes, kg·m².
+    pub inertia_kg_m2: Matrix3<f64>,
     /// Length of the track footprint along X0, m.
     pub track_length_m: f64,
     /// Distance between the track centre lines along Y0, m.
@@ -202,6 +229,10 @@ pub struct Undercarriage {
     pub shoe_width_m: f64,
     /// Height of C0 above the ground, m.
     pub base_height_m: f64,
+    /// Vertical stiffness of the tracks on the ground, all four footprint corners together, N/m.
+    pub ground_stiffness_n_per_m: f64,
+    /// Vertical damping of the tracks on the ground, all corners together, N·s/m.
+    pub ground_damping_n_s_per_m: f64,
 }
 
 /// A whole machine, in SI units.

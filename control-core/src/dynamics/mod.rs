@@ -10,7 +10,7 @@ mod gravity;
 mod rigid_body;
 
 pub use gravity::{ExcavatorGravity, FellerBuncherGravity, gravity_torques};
-pub use rigid_body::{DynamicRegressor, Friction, InertialParameters, RigidBody};
+pub use rigid_body::{BaseMotion, DynamicRegressor, Friction, InertialParameters, RigidBody};
 
 use nalgebra::{SMatrix, SVector};
 

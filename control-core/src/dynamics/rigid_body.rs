@@ -102,15 +102,42 @@ struct LinkState {
     accel: Vector3<f64>,
 }
 
+/// The motion of the base frame C0, in C0 coordinates: its angular velocity and
+/// acceleration, and the acceleration of its origin with gravity's `+g` added (so weight
+/// appears as inertia). A fixed, level base is [`BaseMotion::FIXED`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaseMotion {
+    /// ω₀, rad/s.
+    pub omega_rad_per_s: Vector3<f64>,
+    /// ω̇₀, rad/s².
+    pub omega_dot_rad_per_s2: Vector3<f64>,
+    /// `a₀ − g` (gravity pointing down, so a base at rest has `+g` along up), m/s².
+    pub accel_m_per_s2: Vector3<f64>,
+}
+
+impl BaseMotion {
+    /// A base at rest and level: `a₀ = +g·Z0`.
+    pub const FIXED: Self = Self {
+        omega_rad_per_s: Vector3::new(0.0, 0.0, 0.0),
+        omega_dot_rad_per_s2: Vector3::new(0.0, 0.0, 0.0),
+        accel_m_per_s2: Vector3::new(0.0, 0.0, GRAVITY_M_PER_S2),
+    };
+}
+
 /// Forward recursion: `ωᵢ = ωᵢ₋₁ + z·q̇ᵢ`, `ω̇ᵢ = ω̇ᵢ₋₁ + z·q̈ᵢ + ωᵢ₋₁ × z·q̇ᵢ`,
-/// `aᵢ = aᵢ₋₁ + ω̇ᵢ × r + ωᵢ × (ωᵢ × r)` with `r = oᵢ − oᵢ₋₁`, starting at `a₀ = +g·Z0`.
-fn link_states<const N: usize>(chain: &DhChain<N>, motion: &JointMotion<N>) -> [LinkState; N] {
+/// `aᵢ = aᵢ₋₁ + ω̇ᵢ × r + ωᵢ × (ωᵢ × r)` with `r = oᵢ − oᵢ₋₁`, starting from the base's motion
+/// (`a₀ = +g·Z0` for a fixed base).
+fn link_states<const N: usize>(
+    chain: &DhChain<N>,
+    motion: &JointMotion<N>,
+    base: &BaseMotion,
+) -> [LinkState; N] {
     let frames = chain.frames(&motion.q_rad);
     let mut axis = Vector3::z();
     let mut joint_origin = Vector3::zeros();
-    let mut omega = Vector3::zeros();
-    let mut omega_dot = Vector3::zeros();
-    let mut accel = Vector3::new(0.0, 0.0, GRAVITY_M_PER_S2);
+    let mut omega = base.omega_rad_per_s;
+    let mut omega_dot = base.omega_dot_rad_per_s2;
+    let mut accel = base.accel_m_per_s2;
     let blank = LinkState {
         axis,
         joint_origin,
@@ -243,11 +270,22 @@ impl<const N: usize> RigidBody<N> {
         })
     }
 
-    /// Actuator torques by recursive Newton–Euler: the backward pass
+    /// Actuator torques by recursive Newton–Euler on a fixed, level base: the backward pass
     /// `fᵢ = Fᵢ + fᵢ₊₁`, `nᵢ = Mᵢ + nᵢ₊₁ + (oᵢ₊₁ − oᵢ) × fᵢ₊₁` (about oᵢ), then
     /// `τᵢ = zᵢ₋₁·(nᵢ + (oᵢ − oᵢ₋₁) × fᵢ) + τ_f,i`. N·m.
     pub fn torques(&self, motion: &JointMotion<N>) -> [f64; N] {
-        let states = link_states(&self.chain, motion);
+        self.torques_on_base(motion, &BaseMotion::FIXED).0
+    }
+
+    /// The same on a moving base, and the wrench the base must exert on link 1 for it —
+    /// force and moment about the origin of C0, in C0 coordinates (the chain's push on the
+    /// base is its opposite).
+    pub fn torques_on_base(
+        &self,
+        motion: &JointMotion<N>,
+        base: &BaseMotion,
+    ) -> ([f64; N], Vector3<f64>, Vector3<f64>) {
+        let states = link_states(&self.chain, motion, base);
         let mut torques = [0.0; N];
         let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
         let mut next_origin = Vector3::zeros();
@@ -265,7 +303,9 @@ impl<const N: usize> RigidBody<N> {
                 .dot(&(moment + (s.origin - s.joint_origin).cross(&force)))
                 + self.friction[i].torque(motion.qd_rad_per_s[i]);
         }
-        torques
+        // About o₀ = 0: the moment about o₁ moved by the whole chain's force.
+        let moment_about_base = moment + next_origin.cross(&force);
+        (torques, force, moment_about_base)
     }
 }
 
@@ -302,7 +342,7 @@ impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> 
     /// Column (i, k) holds the torques that unit parameter k of link i alone causes: its
     /// wrench `(F, M)` about oᵢ moved to each joint j ≤ i, `z_{j−1}·(M + (oᵢ − o_{j−1}) × F)`.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
-        let states = link_states(&self.chain, motion);
+        let states = link_states(&self.chain, motion, &BaseMotion::FIXED);
         let mut y = SMatrix::<f64, N, P>::zeros();
         let zero = Vector3::zeros();
         for (i, s) in states.iter().enumerate() {

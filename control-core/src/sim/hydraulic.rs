@@ -1,24 +1,49 @@
-//! One hydraulic actuator as the machine has it: a closed-centre proportional valve with
-//! first-order spool dynamics metering supply → one chamber and the other → tank by the
-//! orifice law `Q = K·u·√Δp` (`K = Q_rated/√Δp_rated`, i.e. C_d·w·x·√(2/ρ) at full opening),
-//! two chambers whose pressures follow `ṗ = β/V·(Q − A·ẋ − Q_leak − Q_relief)`, port reliefs,
-//! cross-port leakage, rod friction and end stops; or the swing motor with the same valve and
-//! two ports.
+//! One hydraulic actuator as the machine has it: a proportional, closed-centre,
+//! post-compensated valve section on the load-sensing circuit ([`super::pump`]), two
+//! chambers, port reliefs, anti-cavitation valves, cross-port leakage, friction, and — for a
+//! cylinder — end-of-stroke cushions and the stops; or the swing motor with the same valve.
+//!
+//! * Spool: first order, `τ_s·u̇ = u_cmd − u`.
+//! * Meter-in edge (pump → the chamber fed), held at the margin by its compensator and
+//!   shared when the pump is short: `Q_in = K·|u|·min(s·√Δp_LS, √(p_max − p))`, never back
+//!   into the pump (load-holding check), `K = Q_rated/√Δp_rated`.
+//! * Meter-out edge (the other chamber → tank): `Q_out = r·K·|u|·√(p − p_t)` (laminar below
+//!   [`LAMINAR_DROP_PA`]; r the drive's meter-out ratio).
+//! * Chambers: `ṗ = β/V·(Q_in − Q_out − A·ẋ ∓ Q_leak − Q_relief + Q_makeup)`,
+//!   `V = V_dead + A·stroke`, integrated linearly implicitly in each pressure.
+//! * Port relief above `p_relief`, anti-cavitation valve from the tank line below `p_t`.
+//! * Cylinder ends: over the last `c` of stroke a cushion brakes the piston
+//!   (`F = −κ·A_closing·ξ·v`, ξ the depth into it, 0–1); past the end a stiff damped stop
+//!   (`F = max(0, k·δ + d·δ̇)`, k and d per m² of piston).
+//!
+//! The joint servo is the machine's electro-hydraulic set-point controller: the spool
+//! opening that passes the set-point's rate (its flow through the fed area and the
+//! edge that sets the speed), plus proportional and rate feedback and dynamic pressure
+//! feedback ([`HydraulicActuator::servo`]).
 
+use super::energy::EnergyAudit;
+use super::pump::Supply;
 use crate::hydraulics::{Actuator, LinkageError};
 use crate::machine::{HydraulicCircuit, ValveDrive};
 
 /// Below this pressure drop the orifice flow is taken laminar (linear), Pa: keeps `∂Q/∂Δp`
 /// finite at Δp = 0.
-const LAMINAR_DROP_PA: f64 = 2e5;
-/// Relief valve conductance above its setting, m³/s per Pa (passes ~5 L/s per MPa override).
+pub const LAMINAR_DROP_PA: f64 = 2e5;
+/// Port-relief conductance above its setting, m³/s per Pa (passes ~5 L/s per MPa override).
 const RELIEF_CONDUCTANCE: f64 = 5e-9;
-/// End-stop stiffness and damping at the rod, N/m and N·s/m.
-const END_STOP: (f64, f64) = (5e7, 5e5);
+/// Anti-cavitation valve conductance below the tank pressure, m³/s per Pa.
+const MAKEUP_CONDUCTANCE: f64 = 5e-8;
+/// Cushion: pressure in the closing chamber per m/s of piston speed at full depth, Pa·s/m
+/// (20 MPa at 0.1 m/s).
+pub const CUSHION_PA_S_PER_M: f64 = 2e8;
+/// Stop stiffness per m² of piston, N/m per m² (2·10⁹ N/m for a 0.02 m² boom pair).
+pub const STOP_STIFFNESS_PA_PER_M: f64 = 1e11;
+/// Stop damping per m² of piston, N·s/m per m².
+pub const STOP_DAMPING_PA_S_PER_M: f64 = 5e8;
 /// Velocity scale of the smoothed Coulomb friction, m/s or rad/s.
 const FRICTION_SMOOTHING: f64 = 0.005;
 
-/// `sgn(Δp)·√|Δp|`, linear (with matching slope) below the laminar drop.
+/// `sgn(Δp)·√|Δp|` and its slope, linear (with matching slope) below the laminar drop.
 fn orifice(drop_pa: f64) -> (f64, f64) {
     let a = drop_pa.abs();
     if a < LAMINAR_DROP_PA {
@@ -36,22 +61,33 @@ pub struct ActuatorState {
     pub pressure_a_pa: f64,
     /// Rod-side (port B) pressure, Pa.
     pub pressure_b_pa: f64,
-    /// Spool position, −1 … 1 (positive: supply to A).
+    /// Spool position, −1 … 1 (positive: pump to A, B to tank).
     pub spool: f64,
 }
 
-/// What drives the joint: areas and volumes of the cylinder(s), or the motor's displacement.
+/// What drives the joint: areas, stroke and cushion of the cylinder(s) (all in parallel
+/// together), or the motor's displacement at the joint.
 #[derive(Clone, Debug, PartialEq)]
 enum Displacement {
     Cylinder {
         head_area_m2: f64,
         rod_area_m2: f64,
         min_length_m: f64,
-        max_length_m: f64,
+        stroke_m: f64,
+        cushion_m: f64,
     },
     Motor {
         displacement_m3_per_rad: f64,
     },
+}
+
+/// One end of a cylinder's stroke.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StrokeEnd {
+    /// Fully retracted.
+    Retracted,
+    /// Fully extended.
+    Extended,
 }
 
 /// One actuator with its valve, in the state it is in.
@@ -69,10 +105,68 @@ pub struct HydraulicActuator {
 /// Loads on the joint from one actuator at one instant.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ActuatorOutput {
-    /// Torque on the joint, N·m.
-    pub joint_torque_nm: f64,
+    /// Torque on the joint from the chamber pressures, N·m.
+    pub pressure_torque_nm: f64,
+    /// Torque of friction (opposing the motion), N·m.
+    pub friction_torque_nm: f64,
+    /// Torque of the cushions and the stops' damping, N·m.
+    pub stop_damping_torque_nm: f64,
+    /// Torque of the stops' springs, N·m.
+    pub stop_spring_torque_nm: f64,
+    /// Elastic energy in the stop now, J.
+    pub stop_elastic_j: f64,
+    /// The stop the cylinder presses on, if any.
+    pub at_stop: Option<StrokeEnd>,
     /// dl/dθ (m/rad) for a cylinder, the joint-side displacement (m³/rad) for a motor.
     pub ratio: f64,
+}
+
+impl ActuatorOutput {
+    /// Everything the actuator puts on the joint, N·m.
+    pub fn joint_torque_nm(&self) -> f64 {
+        self.pressure_torque_nm
+            + self.friction_torque_nm
+            + self.stop_damping_torque_nm
+            + self.stop_spring_torque_nm
+    }
+}
+
+/// The flows of one chamber over a substep, each linear in its pressure (`Q + Q'·Δp`).
+#[derive(Clone, Copy, Debug, Default)]
+struct ChamberFlows {
+    /// Pump → chamber through the meter-in edge.
+    pump: (f64, f64),
+    /// Chamber → tank through the meter-out edge.
+    tank: (f64, f64),
+    /// Chamber → tank through the port relief.
+    relief: (f64, f64),
+    /// Tank line → chamber through the anti-cavitation valve.
+    makeup: (f64, f64),
+    /// Chamber → the other chamber (leakage).
+    leak: (f64, f64),
+}
+
+impl ChamberFlows {
+    /// The net flow in and its slope with the pressure, without the piston's displacement.
+    fn net(&self) -> (f64, f64) {
+        let terms = [
+            (self.pump, 1.0),
+            (self.tank, -1.0),
+            (self.relief, -1.0),
+            (self.makeup, 1.0),
+            (self.leak, -1.0),
+        ];
+        terms
+            .iter()
+            .fold((0.0, 0.0), |(q, dq), ((f, df), sign)| {
+                (q + sign * f, dq + sign * df)
+            })
+    }
+
+    /// Each flow at the pressure change `dp` from where they were linearised.
+    fn at(&self, dp: f64) -> [f64; 5] {
+        [self.pump, self.tank, self.relief, self.makeup, self.leak].map(|(f, df)| f + df * dp)
+    }
 }
 
 impl HydraulicActuator {
@@ -95,7 +189,8 @@ impl HydraulicActuator {
                 head_area_m2: cylinder.head_area_m2 * f64::from(cylinder.count),
                 rod_area_m2: cylinder.rod_area_m2 * f64::from(cylinder.count),
                 min_length_m: cylinder.min_length_m,
-                max_length_m: cylinder.max_length_m,
+                stroke_m: cylinder.max_length_m - cylinder.min_length_m,
+                cushion_m: cylinder.cushion_m,
             },
         };
         Self {
@@ -128,7 +223,21 @@ impl HydraulicActuator {
         Ok(())
     }
 
-    /// The joint torque (pressures, friction and end stops) at joint angle and rate.
+    /// `(l − l_min, dl/dθ)` of a cylinder at θ; the motor has no stroke.
+    fn stroke(&self, theta_rad: f64) -> Result<(f64, f64), LinkageError> {
+        match (&self.displacement, &self.actuator) {
+            (Displacement::Cylinder { min_length_m, .. }, Actuator::Cylinder { linkage, .. }) => {
+                let g = linkage.geometry(theta_rad)?;
+                Ok((g.length_m - min_length_m, g.dl_dtheta_m_per_rad))
+            }
+            (Displacement::Motor {
+                displacement_m3_per_rad,
+            }, _) => Ok((0.0, *displacement_m3_per_rad)),
+            (Displacement::Cylinder { .. }, Actuator::SwingMotor { .. }) => Ok((0.0, 0.0)),
+        }
+    }
+
+    /// The loads on the joint (pressures, friction, cushions, stops) at joint angle and rate.
     pub fn output(
         &self,
         theta_rad: f64,
@@ -136,66 +245,223 @@ impl HydraulicActuator {
     ) -> Result<ActuatorOutput, LinkageError> {
         let s = &self.state;
         let d = &self.drive;
-        match (&self.displacement, &self.actuator) {
-            (
-                Displacement::Motor {
-                    displacement_m3_per_rad,
-                },
-                _,
-            ) => {
-                let friction = d.viscous_friction * rate_rad_per_s
-                    + d.coulomb_friction * (rate_rad_per_s / FRICTION_SMOOTHING).tanh();
-                Ok(ActuatorOutput {
-                    joint_torque_nm: (s.pressure_a_pa - s.pressure_b_pa) * displacement_m3_per_rad
-                        - friction,
-                    ratio: *displacement_m3_per_rad,
-                })
+        let (stroke, ratio) = self.stroke(theta_rad)?;
+        let mut out = ActuatorOutput {
+            pressure_torque_nm: 0.0,
+            friction_torque_nm: 0.0,
+            stop_damping_torque_nm: 0.0,
+            stop_spring_torque_nm: 0.0,
+            stop_elastic_j: 0.0,
+            at_stop: None,
+            ratio,
+        };
+        match self.displacement {
+            Displacement::Motor {
+                displacement_m3_per_rad,
+            } => {
+                out.pressure_torque_nm =
+                    (s.pressure_a_pa - s.pressure_b_pa) * displacement_m3_per_rad;
+                out.friction_torque_nm = -(d.viscous_friction * rate_rad_per_s
+                    + d.coulomb_friction * (rate_rad_per_s / FRICTION_SMOOTHING).tanh());
             }
-            (
-                Displacement::Cylinder {
-                    head_area_m2,
-                    rod_area_m2,
-                    min_length_m,
-                    max_length_m,
-                },
-                Actuator::Cylinder { linkage, .. },
-            ) => {
-                let g = linkage.geometry(theta_rad)?;
-                let rod_speed = g.dl_dtheta_m_per_rad * rate_rad_per_s;
-                let mut force = s.pressure_a_pa * head_area_m2
-                    - s.pressure_b_pa * rod_area_m2
-                    - d.viscous_friction * rod_speed
-                    - d.coulomb_friction * (rod_speed / FRICTION_SMOOTHING).tanh();
-                let (k, c) = END_STOP;
-                if g.length_m < *min_length_m {
-                    force += k * (min_length_m - g.length_m) - c * rod_speed.min(0.0);
-                } else if g.length_m > *max_length_m {
-                    force -= k * (g.length_m - max_length_m) + c * rod_speed.max(0.0);
+            Displacement::Cylinder {
+                head_area_m2,
+                rod_area_m2,
+                stroke_m,
+                cushion_m,
+                ..
+            } => {
+                let v = ratio * rate_rad_per_s;
+                let pressure_force = s.pressure_a_pa * head_area_m2 - s.pressure_b_pa * rod_area_m2;
+                let friction_force = -(d.viscous_friction * v
+                    + d.coulomb_friction * (v / FRICTION_SMOOTHING).tanh());
+                // Cushions: the closing chamber's throttle brakes the last `cushion_m`.
+                let mut damping_force = 0.0;
+                if stroke < cushion_m && v < 0.0 {
+                    let depth = ((cushion_m - stroke) / cushion_m).min(1.0);
+                    damping_force -= CUSHION_PA_S_PER_M * head_area_m2 * depth * v;
+                } else if stroke > stroke_m - cushion_m && v > 0.0 {
+                    let depth = ((stroke - (stroke_m - cushion_m)) / cushion_m).min(1.0);
+                    damping_force -= CUSHION_PA_S_PER_M * rod_area_m2 * depth * v;
                 }
-                Ok(ActuatorOutput {
-                    joint_torque_nm: force * g.dl_dtheta_m_per_rad,
-                    ratio: g.dl_dtheta_m_per_rad,
-                })
+                // Stops: unilateral spring-dampers past either end; the force pushes back
+                // into the stroke and never pulls (leaving, the damper lets go).
+                let (k, c) = (
+                    STOP_STIFFNESS_PA_PER_M * head_area_m2,
+                    STOP_DAMPING_PA_S_PER_M * head_area_m2,
+                );
+                let mut spring_force = 0.0;
+                for (penetration, speed_in, outward, end) in [
+                    (-stroke, -v, 1.0, StrokeEnd::Retracted),
+                    (stroke - stroke_m, v, -1.0, StrokeEnd::Extended),
+                ] {
+                    if penetration > 0.0 {
+                        let total = (k * penetration + c * speed_in).max(0.0);
+                        spring_force += outward * k * penetration;
+                        damping_force += outward * (total - k * penetration);
+                        out.stop_elastic_j += 0.5 * k * penetration * penetration;
+                        out.at_stop = Some(end);
+                    }
+                }
+                out.pressure_torque_nm = pressure_force * ratio;
+                out.friction_torque_nm = friction_force * ratio;
+                out.stop_damping_torque_nm = damping_force * ratio;
+                out.stop_spring_torque_nm = spring_force * ratio;
             }
-            (Displacement::Cylinder { .. }, Actuator::SwingMotor { .. }) => Ok(ActuatorOutput {
-                joint_torque_nm: 0.0,
-                ratio: 0.0,
-            }),
         }
+        Ok(out)
     }
 
-    /// Advances spool and chamber pressures by `dt_s` with the valve commanded to `spool_command`
-    /// (−1 … 1) while the joint moves at `rate_rad_per_s` with ratio `ratio` (from
-    /// [`Self::output`]) at joint angle `theta_rad`. Linearly implicit in each pressure (the
-    /// orifice, relief and leakage terms), so the fast valve–chamber poles stay stable.
+    /// Joint rate per unit of spool opening moving towards `+θ` (`positive`) or `−θ` at
+    /// `theta_rad` and the present pressures, rad/s: the faster of the meter-in edge at the
+    /// margin (`K·√Δp_LS/A_in`, a resistive load) and the meter-out edge with the outlet
+    /// chamber's pressure (`K·√(p_out − p_t)/A_out`, a load that runs ahead of the oil),
+    /// through `|dl/dθ|` (or the motor's displacement).
+    pub fn rate_per_spool(&self, theta_rad: f64, positive: bool) -> f64 {
+        let k = self.valve_coefficient;
+        let c = &self.circuit;
+        let Ok((_, ratio)) = self.stroke(theta_rad) else {
+            return 0.0;
+        };
+        // Fed from A when the chamber A grows with the motion.
+        let from_a = (ratio >= 0.0) == positive;
+        let (p_out, area_in, area_out) = match self.displacement {
+            Displacement::Motor {
+                displacement_m3_per_rad,
+            } => (
+                if from_a {
+                    self.state.pressure_b_pa
+                } else {
+                    self.state.pressure_a_pa
+                },
+                displacement_m3_per_rad,
+                displacement_m3_per_rad,
+            ),
+            Displacement::Cylinder {
+                head_area_m2,
+                rod_area_m2,
+                ..
+            } => {
+                if from_a {
+                    (self.state.pressure_b_pa, head_area_m2, rod_area_m2)
+                } else {
+                    (self.state.pressure_a_pa, rod_area_m2, head_area_m2)
+                }
+            }
+        };
+        let meter_in = k * c.pump.margin_pa.sqrt() / area_in;
+        let meter_out = self.drive.meter_out_ratio
+            * k
+            * orifice(p_out - c.tank_pressure_pa).0.max(0.0)
+            / area_out;
+        let arm = match self.displacement {
+            Displacement::Motor { .. } => 1.0,
+            Displacement::Cylinder { .. } => ratio.abs(),
+        };
+        meter_in.max(meter_out) / arm.max(1e-9)
+    }
+
+    /// The joint servo's spool command for a set-point moving at `setpoint_rate`:
+    /// `u = dir·clamp(K·(q_d − q) + q̇_d/g + K_r·(q̇_d − q̇)/g − dir·K_p·(p_L − p̄_L), −1, 1)`
+    /// with `g` the joint rate per unit spool ([`Self::rate_per_spool`]) in the way the
+    /// set-point moves, dir the sign of dl/dθ (spool → +θ), p_L the load pressure and p̄_L
+    /// its low-pass. The feed-forward opens the valve as far as the set-point's rate needs —
+    /// never further — so the joint follows behind its set-point.
+    pub fn servo(
+        &self,
+        setpoint_rad: f64,
+        setpoint_rate_rad_per_s: f64,
+        theta_rad: f64,
+        rate_rad_per_s: f64,
+        load_pressure_lowpass_pa: f64,
+    ) -> f64 {
+        let d = &self.drive;
+        let direction = self.direction(theta_rad);
+        let moving_up = if setpoint_rate_rad_per_s != 0.0 {
+            setpoint_rate_rad_per_s > 0.0
+        } else {
+            setpoint_rad >= theta_rad
+        };
+        let gain = self.rate_per_spool(theta_rad, moving_up).max(1e-9);
+        let damping = direction
+            * d.servo_pressure_feedback_per_pa
+            * (self.load_pressure_pa() - load_pressure_lowpass_pa);
+        let command = d.servo_gain_per_rad * (setpoint_rad - theta_rad)
+            + setpoint_rate_rad_per_s / gain
+            + d.servo_rate_feedback * (setpoint_rate_rad_per_s - rate_rad_per_s) / gain
+            - damping;
+        direction * command.clamp(-1.0, 1.0)
+    }
+
+    /// What the actuator asks of the pump now: the meter-in flow at the margin,
+    /// `K·|u|·√Δp_LS`, and the pressure of the chamber it feeds.
+    pub fn demand(&self) -> (f64, f64) {
+        let u = self.state.spool;
+        let load = if u >= 0.0 {
+            self.state.pressure_a_pa
+        } else {
+            self.state.pressure_b_pa
+        };
+        (
+            self.valve_coefficient * u.abs() * self.circuit.pump.margin_pa.sqrt(),
+            load,
+        )
+    }
+
+    /// The flows of a chamber at pressure `p` (the other at `other`): fed by the pump with
+    /// opening `into`, drained to tank with opening `out`.
+    fn chamber_flows(&self, p: f64, other: f64, into: f64, out: f64, supply: &Supply) -> ChamberFlows {
+        let k = self.valve_coefficient;
+        let c = &self.circuit;
+        let leak = self.drive.leakage_m3_per_s_per_pa;
+        let mut flows = ChamberFlows::default();
+        if into > 0.0 {
+            let compensated = supply.share * supply.margin_pa.sqrt();
+            let (headroom, slope) = orifice(supply.max_pressure_pa - p);
+            flows.pump = if headroom <= 0.0 {
+                (0.0, 0.0)
+            } else if headroom < compensated {
+                (k * into * headroom, -k * into * slope)
+            } else {
+                (k * into * compensated, 0.0)
+            };
+        }
+        if out > 0.0 {
+            let (q, dq) = orifice(p - c.tank_pressure_pa);
+            let k_out = k * self.drive.meter_out_ratio;
+            flows.tank = (k_out * out * q, k_out * out * dq);
+        }
+        if p > c.relief_pressure_pa {
+            flows.relief = (
+                RELIEF_CONDUCTANCE * (p - c.relief_pressure_pa),
+                RELIEF_CONDUCTANCE,
+            );
+        }
+        if p < c.tank_pressure_pa {
+            flows.makeup = (
+                MAKEUP_CONDUCTANCE * (c.tank_pressure_pa - p),
+                -MAKEUP_CONDUCTANCE,
+            );
+        }
+        flows.leak = (leak * (p - other), leak);
+        flows
+    }
+
+    /// Advances spool and chamber pressures by `dt_s` with the valve commanded to
+    /// `spool_command` (−1 … 1) while the joint moves at `rate_rad_per_s` (the rate this
+    /// substep ends with) at `theta_rad`, fed by `supply`. Linearly implicit in each pressure
+    /// (the orifice, relief, make-up and leakage terms), so the fast valve–chamber poles stay
+    /// stable. Books the energies in `audit` at the substep's mean pressures and returns the
+    /// flow drawn from the pump, m³/s.
     pub fn advance(
         &mut self,
         spool_command: f64,
         theta_rad: f64,
         rate_rad_per_s: f64,
-        ratio: f64,
+        supply: &Supply,
         dt_s: f64,
-    ) {
+        audit: &mut EnergyAudit,
+    ) -> f64 {
         let d = self.drive;
         let c = self.circuit;
         let command = spool_command.clamp(-1.0, 1.0);
@@ -203,7 +469,8 @@ impl HydraulicActuator {
             (command - self.state.spool) * (dt_s / d.spool_time_constant_s).min(1.0);
         let u = self.state.spool;
         let (u_plus, u_minus) = (u.max(0.0), (-u).max(0.0));
-        let (volume_a, volume_b, flow_a, flow_b) = match self.displacement {
+        let (stroke, ratio) = self.stroke(theta_rad).unwrap_or((0.0, 0.0));
+        let (volume_a, volume_b, swept_a, swept_b) = match self.displacement {
             Displacement::Motor { .. } => {
                 let swept = ratio * rate_rad_per_s;
                 (d.dead_volume_m3, d.dead_volume_m3, swept, -swept)
@@ -211,44 +478,49 @@ impl HydraulicActuator {
             Displacement::Cylinder {
                 head_area_m2,
                 rod_area_m2,
-                min_length_m,
-                max_length_m,
+                stroke_m,
+                ..
             } => {
-                let length = match &self.actuator {
-                    Actuator::Cylinder { linkage, .. } => linkage
-                        .geometry(theta_rad)
-                        .map_or(min_length_m, |g| g.length_m),
-                    Actuator::SwingMotor { .. } => min_length_m,
-                };
-                let stroke = (length - min_length_m).clamp(0.0, max_length_m - min_length_m);
+                let x = stroke.clamp(0.0, stroke_m);
                 let rod_speed = ratio * rate_rad_per_s;
                 (
-                    d.dead_volume_m3 + head_area_m2 * stroke,
-                    d.dead_volume_m3 + rod_area_m2 * (max_length_m - min_length_m - stroke),
+                    d.dead_volume_m3 + head_area_m2 * x,
+                    d.dead_volume_m3 + rod_area_m2 * (stroke_m - x),
                     head_area_m2 * rod_speed,
                     -rod_area_m2 * rod_speed,
                 )
             }
         };
-        let k = self.valve_coefficient;
-        let leak = d.leakage_m3_per_s_per_pa;
         let (pa, pb) = (self.state.pressure_a_pa, self.state.pressure_b_pa);
-        // Port A: in from supply when u > 0, out to tank when u < 0.
-        let step =
-            |p: f64, into: f64, out_to_tank: f64, swept: f64, other: f64, volume: f64| -> f64 {
-                let (q_in, dq_in) = orifice(c.supply_pressure_pa - p);
-                let (q_out, dq_out) = orifice(p - c.tank_pressure_pa);
-                let mut net = k * (into * q_in - out_to_tank * q_out) - swept - leak * (p - other);
-                let mut slope = k * (into * dq_in + out_to_tank * dq_out) + leak;
-                if p > c.relief_pressure_pa {
-                    net -= RELIEF_CONDUCTANCE * (p - c.relief_pressure_pa);
-                    slope += RELIEF_CONDUCTANCE;
-                }
-                let gain = c.bulk_modulus_pa / volume * dt_s;
-                (p + gain * net / (1.0 + gain * slope)).max(0.0)
-            };
-        self.state.pressure_a_pa = step(pa, u_plus, u_minus, flow_a, pb, volume_a);
-        self.state.pressure_b_pa = step(pb, u_minus, u_plus, flow_b, pa, volume_b);
+        let flows_a = self.chamber_flows(pa, pb, u_plus, u_minus, supply);
+        let flows_b = self.chamber_flows(pb, pa, u_minus, u_plus, supply);
+        let mut pump_flow = 0.0;
+        for (p, flows, swept, volume, is_a) in [
+            (pa, &flows_a, swept_a, volume_a, true),
+            (pb, &flows_b, swept_b, volume_b, false),
+        ] {
+            let (net, slope) = flows.net();
+            let gain = c.bulk_modulus_pa / volume * dt_s;
+            // p_new = p + gain·(net − swept + slope·(p_new − p))
+            let p_new = (p + gain * (net - swept) / (1.0 - gain * slope)).max(0.0);
+            let dp = p_new - p;
+            let [pump, tank, relief, makeup, leak] = flows.at(dp);
+            let mean = 0.5 * (p + p_new);
+            audit.pump_in_j += supply.pressure_pa * pump * dt_s;
+            audit.metering_in_loss_j += (supply.pressure_pa - mean) * pump * dt_s;
+            audit.metering_out_loss_j += mean * tank * dt_s;
+            audit.relief_loss_j += mean * relief * dt_s;
+            audit.tank_in_j += c.tank_pressure_pa * makeup * dt_s;
+            audit.leakage_loss_j += (c.tank_pressure_pa - mean) * makeup * dt_s + mean * leak * dt_s;
+            audit.oil_j += mean * (pump - tank - relief + makeup - leak - swept) * dt_s;
+            pump_flow += pump;
+            if is_a {
+                self.state.pressure_a_pa = p_new;
+            } else {
+                self.state.pressure_b_pa = p_new;
+            }
+        }
+        pump_flow
     }
 
     /// The valve opening that moves the joint in `+θ`: `+1` if the spool extending the

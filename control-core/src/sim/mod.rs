@@ -1,48 +1,67 @@
-//! The simulated machine (the `sim` backend): rigid multibody arm, hydraulic actuators and
-//! their valves, the machine's joint set-point servos, the environment, sensors with faults,
-//! and the tip-over margin. Pure and deterministic for a seed.
+//! The simulated machine (the `sim` backend): rigid multibody arm on an undercarriage that
+//! rocks on its tracks, hydraulic actuators on a load-sensing pump, the machine's joint
+//! set-point servos, the environment, sensors with faults, the tip-over margin and an energy
+//! audit. Pure and deterministic for a seed. The model's equations and sources are in
+//! `docs/simulator.md`.
 //!
-//! One call to [`MachineSim::step`] covers a control period: the bias forces
-//! `c(q, q̇) = C·q̇ + g` come from recursive Newton–Euler once per period, the mass matrix
-//! whenever a joint has moved 2 mrad since it was last computed; substeps of
-//! at most 0.5 ms then integrate servos, spools, chamber pressures, contact and the arm
-//! (semi-implicit Euler, linearly implicit pressures).
+//! Generalised coordinates: the base's `(z, ω_x, ω_y)` ([`base`]) and the joints q. One call
+//! to [`MachineSim::step`] covers a control period: the bias forces `c(q, q̇, u) = C·v + g`
+//! come from recursive Newton–Euler on the moving base once per period, the mass matrix
+//! (and its inverse, by the Schur complement of the joints' block) whenever a joint or the
+//! base has turned 2 mrad since it was last computed; substeps of at most 0.5 ms then
+//! integrate the pump, servos, spools, chamber pressures, stops, tracks, contact and the
+//! bodies (semi-implicit Euler, linearly implicit pressures).
 
 #![allow(
     clippy::needless_range_loop,
     reason = "joints, actuators, rates and set-points are indexed together"
 )]
 
+mod base;
+mod energy;
 mod environment;
 mod hydraulic;
 mod operator;
+mod pump;
 mod sensors;
 mod stability;
 
-pub use environment::{Environment, Ground, Rock, Tree, TreeState, WorldEvent};
-pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator};
+pub use base::{Base, BaseState, BaseTilt, Support};
+pub use energy::EnergyAudit;
+pub use environment::{
+    Contact, Environment, GRAB_FORCE_N, GRAB_SPEED_M_PER_S, Ground, Load, Rock, Tree, TreeState,
+    WorldEvent,
+};
+pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator, StrokeEnd};
 pub use operator::{ScriptedHand, Trainee};
+pub use pump::{PumpLimit, PumpState, Supply};
 pub use sensors::{Channel, Fault, FaultKind, Rng, Sensors};
 pub use stability::{TipOver, tip_over};
 
-use crate::dynamics::{JointMotion, RigidBody};
+use crate::dynamics::{BaseMotion, GRAVITY_M_PER_S2, JointMotion, RigidBody};
 use crate::hydraulics::LinkageError;
 use crate::kinematics::DhChain;
-use crate::machine::{LinkInertia, Machine, Undercarriage};
-use nalgebra::{Point3, SMatrix, SVector, Vector3};
+use crate::machine::{HydraulicCircuit, LinkInertia, Machine};
+use nalgebra::{Matrix3, Point3, SMatrix, SVector, Vector3};
 
 /// Longest integration substep, s.
 pub const MAX_SUBSTEP_S: f64 = 5e-4;
-/// M(q)⁻¹ is recomputed once a joint has moved this far since the last time, rad (M changes
-/// by well under 1 % over it).
+/// The mass matrix is recomputed once a joint or the base has turned this far since the
+/// last time, rad (it changes by well under 1 % over it).
 const MASS_MATRIX_TOLERANCE_RAD: f64 = 2e-3;
 /// Time constant of the low-pass whose excess the servo's pressure feedback acts on, s.
 const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
+/// A track lifting higher than this off the ground is a tip-over, m.
+pub const TIP_OVER_LIFT_M: f64 = 0.02;
+/// A tip-over clears once every track is back within this of the ground, m.
+const TIP_OVER_CLEARED_LIFT_M: f64 = 0.005;
+/// Low side of the chambers holding the arm at the start, Pa.
+const START_LOW_SIDE_PA: f64 = 2e6;
 
-/// The true contact at the tool.
+/// The true contact at the tool, in the machine's frame C0 (as the estimate sees it).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ContactWrench {
-    /// Force of the environment on the tool, C0, N.
+    /// Force on the tool from outside the arm (environment and grab arms), C0, N.
     pub force_n: Vector3<f64>,
     /// Where it acts (the tool point), C0, m.
     pub point_m: Vector3<f64>,
@@ -51,12 +70,14 @@ pub struct ContactWrench {
 /// What happened during a step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepEvents {
-    /// The tip-over margin went negative.
+    /// A track lifted more than [`TIP_OVER_LIFT_M`] off the ground.
     pub tip_over: bool,
-    /// The tip-over margin recovered.
+    /// Every track is back on the ground.
     pub tip_over_cleared: bool,
     /// An environment event.
     pub world: Option<WorldEvent>,
+    /// Joint index and the stop its cylinder came to press on this step.
+    pub end_stop: Option<(usize, StrokeEnd)>,
 }
 
 /// Why the simulation cannot be built or continue.
@@ -78,35 +99,52 @@ pub enum SimError {
     Singular,
 }
 
+/// The inverse of the whole mass matrix `[[M_bb, M_bq], [M_qb, M_qq]]` (base first), in
+/// blocks: `P_bb = S⁻¹`, `P_bq = −S⁻¹·M_bq·M_qq⁻¹`, `P_qq = M_qq⁻¹ − M_qq⁻¹·M_qb·P_bq` with
+/// the Schur complement `S = M_bb − M_bq·M_qq⁻¹·M_qb`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct MassInverse<const N: usize> {
+    bb: Matrix3<f64>,
+    bq: SMatrix<f64, 3, N>,
+    qq: SMatrix<f64, N, N>,
+}
+
+/// Generalised forces on the base's `(z, ω_x, ω_y)` and on the joints.
+type Generalised<const N: usize> = (Vector3<f64>, SVector<f64, N>);
+
 /// The simulated machine.
 pub struct MachineSim<const N: usize> {
     chain: DhChain<N>,
     links: [LinkInertia; N],
     body: RigidBody<N>,
-    undercarriage: Undercarriage,
+    base: Base,
     actuators: [HydraulicActuator; N],
-    max_rates: [f64; N],
+    circuit: HydraulicCircuit,
     /// The world.
     pub environment: Environment,
     /// The transducers.
     pub sensors: Sensors<N>,
     q: [f64; N],
     qd: [f64; N],
-    previous_setpoints: [f64; N],
+    /// The servos' shaped references `(r, ṙ)` ([`crate::machine::ValveDrive::servo_reference_rad_per_s`]).
+    reference: [(f64, f64); N],
     /// Low-passed load pressure per joint (the servo's pressure feedback is what is above it).
     load_pressure_lowpass_pa: [f64; N],
     time_s: f64,
-    /// M(q)⁻¹ and the joints it was computed at.
-    mass_inverse: Option<SMatrix<f64, N, N>>,
-    mass_q: [f64; N],
+    mass_inverse: Option<MassInverse<N>>,
+    mass_at: ([f64; N], Vector3<f64>),
     contact: ContactWrench,
     tipping: bool,
     margin: TipOver,
+    pump: PumpState,
+    audit: EnergyAudit,
+    at_stop: [Option<StrokeEnd>; N],
+    payload_kg: f64,
 }
 
 impl<const N: usize> MachineSim<N> {
-    /// The machine at rest at `q_rad` with its chambers holding the arm against gravity
-    /// (low sides at 2 MPa).
+    /// The machine at rest at `q_rad`, its chambers holding the arm against gravity (low
+    /// sides at 2 MPa) and its tracks settled under its weight.
     pub fn new(
         machine: &Machine,
         chain: DhChain<N>,
@@ -123,47 +161,84 @@ impl<const N: usize> MachineSim<N> {
             return Err(SimError::Shape);
         }
         let body = RigidBody::from_links(chain, &links);
-        let gravity = body.torques(&JointMotion::at_rest(q_rad));
-        let mut actuators: [HydraulicActuator; N] = std::array::from_fn(|j| {
+        let actuators: [HydraulicActuator; N] = std::array::from_fn(|j| {
             HydraulicActuator::new(
                 &machine.actuators[j],
                 machine.drives[j],
                 machine.hydraulics,
-                2e6,
+                START_LOW_SIDE_PA,
             )
         });
-        for (j, actuator) in actuators.iter_mut().enumerate() {
-            actuator
-                .balance(q_rad[j], gravity[j], 2e6)
-                .map_err(|source| SimError::Linkage { joint: j, source })?;
-        }
         let mut sim = Self {
             chain,
             links,
             body,
-            undercarriage: machine.undercarriage,
+            base: Base::new(machine.undercarriage),
             actuators,
-            max_rates: std::array::from_fn(|j| machine.joints[j].max_rate_rad_per_s),
+            circuit: machine.hydraulics,
             environment,
             sensors,
             q: q_rad,
             qd: [0.0; N],
-            previous_setpoints: q_rad,
+            reference: q_rad.map(|q| (q, 0.0)),
             load_pressure_lowpass_pa: [0.0; N],
             time_s: 0.0,
             mass_inverse: None,
-            mass_q: q_rad,
+            mass_at: (q_rad, Vector3::zeros()),
             contact: ContactWrench::default(),
             tipping: false,
             margin: TipOver {
                 centre_of_pressure_m: [0.0, 0.0],
                 margin_m: 0.0,
             },
+            pump: PumpState::default(),
+            audit: EnergyAudit::default(),
+            at_stop: [None; N],
+            payload_kg: 0.0,
         };
-        sim.load_pressure_lowpass_pa = std::array::from_fn(|j| sim.actuators[j].load_pressure_pa());
+        sim.settle()?;
         sim.contact.point_m = sim.tool_point();
         sim.margin = sim.tip_over_now();
+        sim.book_state();
         Ok(sim)
+    }
+
+    /// Holds the arm where it is (the chambers' pressures balance gravity through the
+    /// linkages) and sets the base where its tracks carry the machine's weight.
+    fn settle(&mut self) -> Result<(), SimError> {
+        let gravity = self.body.torques(&JointMotion::at_rest(self.q));
+        for (j, actuator) in self.actuators.iter_mut().enumerate() {
+            actuator
+                .balance(self.q[j], gravity[j], START_LOW_SIDE_PA)
+                .map_err(|source| SimError::Linkage { joint: j, source })?;
+        }
+        self.load_pressure_lowpass_pa = std::array::from_fn(|j| self.actuators[j].load_pressure_pa());
+        let (force, moment) = self.weight_about_base();
+        self.base.settle(-force.z, &moment);
+        self.mass_inverse = None;
+        Ok(())
+    }
+
+    /// The weight of everything on the tracks (N, W) and its moment about O.
+    fn weight_about_base(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let frames = self.chain.frames(&self.q);
+        let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
+        let mut add = |mass: f64, p_c0: Vector3<f64>| {
+            let f = Vector3::new(0.0, 0.0, -mass * GRAVITY_M_PER_S2);
+            force += f;
+            moment += self.base.from_origin_w(&p_c0).cross(&f);
+        };
+        for (frame, link) in frames.iter().zip(&self.body.links) {
+            if link.mass_kg > 0.0 {
+                add(
+                    link.mass_kg,
+                    (frame * Point3::from(link.first_moment_kg_m / link.mass_kg)).coords,
+                );
+            }
+        }
+        let u = &self.base.undercarriage;
+        add(u.mass_kg, u.com_in_base_m);
+        (force, moment)
     }
 
     /// Simulated time, s.
@@ -196,18 +271,48 @@ impl<const N: usize> MachineSim<N> {
         std::array::from_fn(|j| self.actuators[j].state.spool)
     }
 
-    /// The true contact wrench.
+    /// The pump's working point over the last substep.
+    pub fn pump(&self) -> &PumpState {
+        &self.pump
+    }
+
+    /// The energy books so far.
+    pub fn energy(&self) -> &EnergyAudit {
+        &self.audit
+    }
+
+    /// The base's tilt and the tracks' lift.
+    pub fn base_tilt(&self) -> BaseTilt {
+        self.base.tilt()
+    }
+
+    /// The base's pose.
+    pub fn base_state(&self) -> &BaseState {
+        &self.base.state
+    }
+
+    /// Which cylinders press on a stop.
+    pub fn at_stop(&self) -> &[Option<StrokeEnd>; N] {
+        &self.at_stop
+    }
+
+    /// The true contact wrench, C0.
     pub fn contact(&self) -> &ContactWrench {
         &self.contact
     }
 
-    /// The tip-over margin now.
+    /// The tip-over margin now (static, in C0).
     pub fn tip_over(&self) -> &TipOver {
         &self.margin
     }
 
-    /// The joint torque the true contact exerts through the tool, `τ = J_vᵀ·(−f_env)`
-    /// (the tool's force on the environment, as the estimate sees it), N·m or N.
+    /// The mass carried at the tool point, kg.
+    pub fn payload_kg(&self) -> f64 {
+        self.payload_kg
+    }
+
+    /// The joint torque the true contact exerts through the tool, `τ = J_vᵀ·(−f)` (the
+    /// tool's force on the environment, as the estimate sees it), N·m or N.
     pub fn contact_joint_torque(&self) -> [f64; N] {
         if self.contact.force_n == Vector3::zeros() {
             return [0.0; N];
@@ -222,6 +327,11 @@ impl<const N: usize> MachineSim<N> {
         self.chain.end_in_base(&self.q).translation.vector
     }
 
+    /// The tool point in the world, m.
+    pub fn tool_point_world(&self) -> Vector3<f64> {
+        self.base.to_world(&self.tool_point())
+    }
+
     /// What the transducers report now.
     pub fn measure(&mut self) -> ([f64; N], [[f64; 2]; N]) {
         let pressures = self.pressures_pa();
@@ -232,19 +342,33 @@ impl<const N: usize> MachineSim<N> {
         tip_over(
             &self.chain,
             &self.links,
-            &self.undercarriage,
+            &self.base.undercarriage,
             &self.q,
             &self.contact.point_m,
             &self.contact.force_n,
         )
     }
 
-    /// Advances one control period `dt_s` with the joint servos tracking `setpoints_rad`.
-    ///
-    /// Servo law per joint (as on the machines: proportional with rate feed-forward, rate
-    /// feedback and dynamic pressure feedback):
-    /// `u = dir·clamp(K·(q_d − q) + q̇_d/q̇_max − K_r·(q̇ − q̇_d)/q̇_max − dir·K_p·(p_L − p̄_L), −1, 1)`,
-    /// dir the sign of dl/dθ, p_L the load pressure and p̄_L its 0.5 s low-pass.
+    /// Carries `mass_kg` at the tool point from now on (a full bucket, a cut tree), booking
+    /// the energy it brings or takes as it joins or leaves the machine.
+    pub fn set_payload(&mut self, mass_kg: f64) {
+        let mass_kg = if mass_kg.is_finite() { mass_kg.max(0.0) } else { 0.0 };
+        let change = mass_kg - self.payload_kg;
+        if change == 0.0 {
+            return;
+        }
+        let tool = self.tool_point_world();
+        let velocity = self.tool_velocity_world(&self.chain.jacobian(&self.q, &Vector3::zeros()));
+        self.audit.payload_in_j +=
+            change * (GRAVITY_M_PER_S2 * tool.z + 0.5 * velocity.norm_squared());
+        self.body.links[N - 1].mass_kg += change;
+        self.payload_kg = mass_kg;
+        self.mass_inverse = None;
+        self.book_state();
+    }
+
+    /// Advances one control period `dt_s` with the joint servos tracking `setpoints_rad`
+    /// ([`HydraulicActuator::servo`]).
     pub fn step(&mut self, setpoints_rad: &[f64; N], dt_s: f64) -> Result<StepEvents, SimError> {
         self.advance(Some(setpoints_rad), dt_s)
     }
@@ -253,6 +377,100 @@ impl<const N: usize> MachineSim<N> {
     /// link): the arm stays where its oil holds it; the servos resume from where it is.
     pub fn step_neutral(&mut self, dt_s: f64) -> Result<StepEvents, SimError> {
         self.advance(None, dt_s)
+    }
+
+    /// Whole-machine inverse dynamics: the generalised forces that give joint accelerations
+    /// `qdd` and base accelerations `base_acceleration` at joint rates `qd` and base velocity
+    /// `base_velocity` (with gravity, or without for the mass matrix's columns).
+    fn inverse_dynamics(
+        &self,
+        qd: &[f64; N],
+        qdd: &[f64; N],
+        base_velocity: &[f64; 3],
+        base_acceleration: &[f64; 3],
+        gravity: bool,
+    ) -> Generalised<N> {
+        let rotation = self.base.state.rotation;
+        let inverse = rotation.inverse();
+        let omega = Vector3::new(base_velocity[1], base_velocity[2], 0.0);
+        let alpha = Vector3::new(base_acceleration[1], base_acceleration[2], 0.0);
+        let linear = Vector3::new(0.0, 0.0, base_acceleration[0]);
+        let up = Vector3::new(0.0, 0.0, if gravity { GRAVITY_M_PER_S2 } else { 0.0 });
+        let accel_at = |r: &Vector3<f64>| linear + alpha.cross(r) + omega.cross(&omega.cross(r)) + up;
+        let r_c0 = self.base.from_origin_w(&Vector3::zeros());
+        let motion = BaseMotion {
+            omega_rad_per_s: inverse * omega,
+            omega_dot_rad_per_s2: inverse * alpha,
+            accel_m_per_s2: inverse * accel_at(&r_c0),
+        };
+        let (torques, force, moment) = self.body.torques_on_base(
+            &JointMotion {
+                q_rad: self.q,
+                qd_rad_per_s: *qd,
+                qdd_rad_per_s2: *qdd,
+            },
+            &motion,
+        );
+        let force_w = rotation * force;
+        let mut moment_o = rotation * moment + r_c0.cross(&force_w);
+        let mut force_w = force_w;
+        // The undercarriage itself.
+        let u = &self.base.undercarriage;
+        let rho = self.base.from_origin_w(&u.com_in_base_m);
+        let f = u.mass_kg * accel_at(&rho);
+        let inertia = rotation.matrix() * u.inertia_kg_m2 * rotation.matrix().transpose();
+        force_w += f;
+        moment_o += rho.cross(&f) + inertia * alpha + omega.cross(&(inertia * omega));
+        (
+            Vector3::new(force_w.z, moment_o.x, moment_o.y),
+            SVector::from(torques),
+        )
+    }
+
+    /// The mass matrix's inverse by unit accelerations: column k of M is the inverse
+    /// dynamics with a unit acceleration k, no velocity and no gravity.
+    fn mass_inverse_now(&self) -> Result<MassInverse<N>, SimError> {
+        let zero_q = [0.0; N];
+        let zero_b = [0.0; 3];
+        let mut m_bb = Matrix3::zeros();
+        let mut m_qb = SMatrix::<f64, N, 3>::zeros();
+        for k in 0..3 {
+            let mut unit = zero_b;
+            unit[k] = 1.0;
+            let (b, q) = self.inverse_dynamics(&zero_q, &zero_q, &zero_b, &unit, false);
+            m_bb.set_column(k, &b);
+            m_qb.set_column(k, &q);
+        }
+        let mut m_qq = SMatrix::<f64, N, N>::zeros();
+        let mut m_bq = SMatrix::<f64, 3, N>::zeros();
+        for k in 0..N {
+            let mut unit = zero_q;
+            unit[k] = 1.0;
+            let (b, q) = self.inverse_dynamics(&zero_q, &unit, &zero_b, &zero_b, false);
+            m_qq.set_column(k, &q);
+            m_bq.set_column(k, &b);
+        }
+        // M is symmetric; average the two halves' rounding.
+        let m_bq = 0.5 * (m_bq + m_qb.transpose());
+        let m_qq = 0.5 * (m_qq + m_qq.transpose());
+        let a = m_qq.try_inverse().ok_or(SimError::Singular)?;
+        let s = m_bb - m_bq * a * m_bq.transpose();
+        let bb = s.try_inverse().ok_or(SimError::Singular)?;
+        let bq = -bb * m_bq * a;
+        let qq = a - a * m_bq.transpose() * bq;
+        Ok(MassInverse { bb, bq, qq })
+    }
+
+    /// The base's rotation vector relative to the level pose, for the mass matrix's refresh.
+    fn tilt_vector(&self) -> Vector3<f64> {
+        self.base.state.rotation.scaled_axis()
+    }
+
+    /// The tool's velocity in W with the arm's Jacobian `jacobian` (C0).
+    fn tool_velocity_world(&self, jacobian: &SMatrix<f64, 6, N>) -> Vector3<f64> {
+        let v_c0 = jacobian.fixed_rows::<3>(0) * SVector::<f64, N>::from(self.qd);
+        let r = self.base.from_origin_w(&self.tool_point());
+        self.base.state.rotation * v_c0 + self.base.point_velocity_w(&r)
     }
 
     fn advance(
@@ -266,120 +484,221 @@ impl<const N: usize> MachineSim<N> {
         if !(dt_s.is_finite() && dt_s > 0.0) || setpoints_rad.iter().any(|v| !v.is_finite()) {
             return Ok(events);
         }
-        let feedforward: [f64; N] = std::array::from_fn(|j| {
-            (setpoints_rad[j] - self.previous_setpoints[j]) / dt_s / self.max_rates[j].max(1e-9)
-        });
-        self.previous_setpoints = setpoints_rad;
-        // M(q)⁻¹ by unit accelerations, refreshed when a joint has moved by more than
-        // MASS_MATRIX_TOLERANCE_RAD since it was last computed.
+        if neutral {
+            // Valves shut: the servos will resume from where the joints are.
+            self.reference = self.q.map(|q| (q, 0.0));
+        }
+        let tilt = self.tilt_vector();
         if self.mass_inverse.is_none()
             || self
                 .q
                 .iter()
-                .zip(&self.mass_q)
+                .zip(&self.mass_at.0)
                 .any(|(q, at)| (q - at).abs() > MASS_MATRIX_TOLERANCE_RAD)
+            || (tilt - self.mass_at.1).amax() > MASS_MATRIX_TOLERANCE_RAD
         {
-            self.mass_inverse = Some(self.mass_inverse_at(&self.q)?);
-            self.mass_q = self.q;
+            self.mass_inverse = Some(self.mass_inverse_now()?);
+            self.mass_at = (self.q, tilt);
         }
         let inverse = self.mass_inverse.ok_or(SimError::Singular)?;
-        let bias = SVector::<f64, N>::from(self.body.torques(&JointMotion {
-            q_rad: self.q,
-            qd_rad_per_s: self.qd,
-            qdd_rad_per_s2: [0.0; N],
-        }));
+        let (bias_b, bias_q) =
+            self.inverse_dynamics(&self.qd, &[0.0; N], &self.base.state.velocity, &[0.0; 3], true);
         let substeps = (dt_s / MAX_SUBSTEP_S).ceil().max(1.0);
         let h = dt_s / substeps;
+        let with_world = !self.environment.is_empty();
         for _ in 0..substeps as u64 {
-            let mut torque = -bias;
-            let mut ratios = [0.0; N];
+            let mut torque = -bias_q;
+            let mut force_b = -bias_b;
+            let mut outputs = [None; N];
             for j in 0..N {
-                let a = &self.actuators[j];
-                let out = a
+                let out = self.actuators[j]
                     .output(self.q[j], self.qd[j])
                     .map_err(|source| SimError::Linkage { joint: j, source })?;
-                torque[j] += out.joint_torque_nm;
-                ratios[j] = out.ratio;
+                torque[j] += out.joint_torque_nm();
+                outputs[j] = Some(out);
             }
-            // Contact at the tool, mapped to the joints through the geometric Jacobian (an
-            // empty world has none).
-            if !self.environment.is_empty() {
-                let tool = self.tool_point();
+            let support = self.base.support();
+            force_b += Vector3::from(support.generalised);
+            // Contact at the tool (an empty world has none): W forces onto the joints
+            // through the arm's Jacobian (C0) and onto the base about O.
+            let mut tool_contact = None;
+            if with_world {
+                let tool_c0 = self.tool_point();
+                let tool_w = self.base.to_world(&tool_c0);
                 let jacobian = self.chain.jacobian(&self.q, &Vector3::zeros());
-                let linear = jacobian.fixed_rows::<3>(0);
-                let velocity = linear * SVector::<f64, N>::from(self.qd);
-                let force = self.environment.contact_force(&tool, &velocity);
-                torque += linear.transpose() * force;
+                let velocity = self.tool_velocity_world(&jacobian);
+                let contact = self.environment.contact(&tool_w, &velocity);
+                let total = contact.total_n();
+                let in_c0 = self.base.state.rotation.inverse() * total;
+                torque += jacobian.fixed_rows::<3>(0).transpose() * in_c0;
+                force_b += Vector3::from(Base::generalised(
+                    &self.base.from_origin_w(&tool_c0),
+                    &total,
+                ));
                 self.contact = ContactWrench {
-                    force_n: force,
-                    point_m: tool,
+                    force_n: in_c0,
+                    point_m: tool_c0,
                 };
+                tool_contact = Some((contact, jacobian));
             }
-            let qdd = inverse * torque;
+            // The servos shape their set-points and read the state at the start of the
+            // substep.
+            let mut commands = [0.0; N];
             for j in 0..N {
-                let direction = self.actuators[j].direction(self.q[j]);
-                let drive = *self.actuators[j].drive();
                 let load = self.actuators[j].load_pressure_pa();
                 self.load_pressure_lowpass_pa[j] +=
                     (load - self.load_pressure_lowpass_pa[j]) * (h / PRESSURE_FEEDBACK_HIGHPASS_S);
-                let damping = direction
-                    * drive.servo_pressure_feedback_per_pa
-                    * (load - self.load_pressure_lowpass_pa[j]);
-                let rate_error = self.qd[j] / self.max_rates[j].max(1e-9) - feedforward[j];
-                let command = if neutral {
-                    0.0
-                } else {
-                    (drive.servo_gain_per_rad * (setpoints_rad[j] - self.q[j]) + feedforward[j]
-                        - drive.servo_rate_feedback * rate_error
-                        - damping)
-                        .clamp(-1.0, 1.0)
-                };
-                self.qd[j] += h * qdd[j];
-                self.q[j] += h * self.qd[j];
-                self.actuators[j].advance(direction * command, self.q[j], self.qd[j], ratios[j], h);
+                if !neutral {
+                    let omega = self.actuators[j].drive().servo_reference_rad_per_s;
+                    let (r, rate) = &mut self.reference[j];
+                    *rate += h * (omega * omega * (setpoints_rad[j] - *r) - 2.0 * omega * *rate);
+                    *r += h * *rate;
+                    commands[j] = self.actuators[j].servo(
+                        *r,
+                        *rate,
+                        self.q[j],
+                        self.qd[j],
+                        self.load_pressure_lowpass_pa[j],
+                    );
+                }
             }
-            if let Some(event) = self.environment.advance(h) {
-                events.world = Some(event);
+            let acceleration_b = inverse.bb * force_b + inverse.bq * torque;
+            let acceleration_q = inverse.bq.transpose() * force_b + inverse.qq * torque;
+            for k in 0..3 {
+                self.base.state.velocity[k] += h * acceleration_b[k];
+            }
+            for j in 0..N {
+                self.qd[j] += h * acceleration_q[j];
+            }
+            // Work of the dissipative forces and of the contact over the substep, at the
+            // rates it ends with (the positions move by them).
+            for (j, out) in outputs.iter().enumerate() {
+                if let Some(out) = out {
+                    self.audit.friction_loss_j -= out.friction_torque_nm * self.qd[j] * h;
+                    self.audit.stop_loss_j -= out.stop_damping_torque_nm * self.qd[j] * h;
+                }
+            }
+            let u = Vector3::from(self.base.state.velocity);
+            self.audit.support_loss_j -= Vector3::from(support.damping_generalised).dot(&u) * h;
+            if let Some((contact, jacobian)) = &tool_contact {
+                let velocity = self.tool_velocity_world(jacobian);
+                self.audit.environment_in_j += contact.environment_n.dot(&velocity) * h;
+                self.audit.grab_in_j += contact.grab_n.dot(&velocity) * h;
+            }
+            for j in 0..N {
+                self.q[j] += h * self.qd[j];
+            }
+            self.base.advance(h);
+            // The pump answers the spools' demands; the valves meter its flow.
+            let (supply, mut pump) =
+                pump::supply(&self.circuit.pump, self.actuators.iter().map(HydraulicActuator::demand));
+            for j in 0..N {
+                pump.flow_m3_per_s += self.actuators[j].advance(
+                    commands[j],
+                    self.q[j],
+                    self.qd[j],
+                    &supply,
+                    h,
+                    &mut self.audit,
+                );
+            }
+            self.pump = pump;
+            if with_world {
+                let tool_w = self.tool_point_world();
+                let velocity =
+                    self.tool_velocity_world(&self.chain.jacobian(&self.q, &Vector3::zeros()));
+                if let Some(event) = self.environment.advance(h, &tool_w, &velocity) {
+                    events.world = Some(event);
+                    if matches!(event, WorldEvent::Cut(_)) {
+                        self.set_payload(self.payload_kg + self.environment.carried_kg());
+                    }
+                }
             }
             self.time_s += h;
         }
-        if self.environment.is_empty() {
+        if !with_world {
             self.contact.point_m = self.tool_point();
         }
+        self.book_state();
+        for j in 0..N {
+            let stop = self.actuators[j]
+                .output(self.q[j], self.qd[j])
+                .ok()
+                .and_then(|o| o.at_stop);
+            if let Some(end) = stop
+                && self.at_stop[j] != Some(end)
+            {
+                events.end_stop = Some((j, end));
+            }
+            self.at_stop[j] = stop;
+        }
         self.margin = self.tip_over_now();
-        let tipping = self.margin.margin_m < 0.0;
+        let lift = self.base.tilt().track_lift_m;
+        let tipping = if self.tipping {
+            lift > TIP_OVER_CLEARED_LIFT_M
+        } else {
+            lift > TIP_OVER_LIFT_M
+        };
         events.tip_over = tipping && !self.tipping;
         events.tip_over_cleared = !tipping && self.tipping;
         self.tipping = tipping;
         Ok(events)
     }
 
-    /// `M(q)⁻¹`, M by recursive Newton–Euler with unit accelerations: column k is
-    /// `τ(q, 0, e_k) − g(q)`.
-    fn mass_inverse_at(&self, q: &[f64; N]) -> Result<SMatrix<f64, N, N>, SimError> {
-        let motion = JointMotion::at_rest(*q);
-        let gravity = self.body.torques(&motion);
-        let mut mass = SMatrix::<f64, N, N>::zeros();
-        for k in 0..N {
-            let mut unit = motion;
-            unit.qdd_rad_per_s2[k] = 1.0;
-            let column = self.body.torques(&unit);
-            for j in 0..N {
-                mass[(j, k)] = column[j] - gravity[j];
-            }
+    /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M·v by inverse
+    /// dynamics with the velocities as accelerations), potential, the stops' and the tracks'
+    /// springs (the oil's is integrated as it is compressed).
+    fn book_state(&mut self) {
+        let (mv_b, mv_q) = self.inverse_dynamics(
+            &[0.0; N],
+            &self.qd,
+            &[0.0; 3],
+            &self.base.state.velocity,
+            false,
+        );
+        self.audit.kinetic_j = 0.5
+            * (mv_b.dot(&Vector3::from(self.base.state.velocity))
+                + mv_q.dot(&SVector::<f64, N>::from(self.qd)));
+        let frames = self.chain.frames(&self.q);
+        let mut potential = 0.0;
+        for (frame, link) in frames.iter().zip(&self.body.links) {
+            let first_moment = frame.translation.vector * link.mass_kg
+                + frame.rotation * link.first_moment_kg_m;
+            let world = self.base.state.rotation
+                * (first_moment
+                    + Vector3::new(0.0, 0.0, self.base.undercarriage.base_height_m * link.mass_kg))
+                + self.base.origin_w() * link.mass_kg;
+            potential += GRAVITY_M_PER_S2 * world.z;
         }
-        mass.try_inverse().ok_or(SimError::Singular)
+        let u = &self.base.undercarriage;
+        potential += GRAVITY_M_PER_S2 * u.mass_kg * self.base.to_world(&u.com_in_base_m).z;
+        self.audit.potential_j = potential;
+        self.audit.support_elastic_j = self.base.support().elastic_j;
+        self.audit.stop_elastic_j = (0..N)
+            .filter_map(|j| self.actuators[j].output(self.q[j], self.qd[j]).ok())
+            .map(|o| o.stop_elastic_j)
+            .sum();
+    }
+
+    /// The energy the environment holds now, J.
+    pub fn environment_energy_j(&self) -> f64 {
+        self.environment.held_energy_j(&self.tool_point_world())
     }
 
     /// Closes the grab arms at the head.
     pub fn grab(&mut self) -> Option<WorldEvent> {
-        let head = self.tool_point();
+        let head = self.tool_point_world();
         self.environment.grab(&head, 0.8)
     }
 
-    /// Opens the grab arms.
+    /// Opens the grab arms; a carried tree leaves the head.
     pub fn release(&mut self) -> Option<WorldEvent> {
-        self.environment.release()
+        let carried = self.environment.carried_kg();
+        let event = self.environment.release();
+        if carried > 0.0 {
+            self.set_payload(self.payload_kg - carried);
+        }
+        event
     }
 
     /// Centre of mass of link `i` in C0 (for scenes and checks).

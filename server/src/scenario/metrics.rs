@@ -32,6 +32,67 @@ pub const KINDS: [&str; 14] = [
     "identification",
 ];
 
+/// The simulator's whole-machine signals: the pump's working point, the base's tilt and the
+/// tracks' lift, the payload; each with how it is read.
+pub const MACHINE_SIGNALS: [(&str, fn(&MachineSignals) -> f64); 10] = [
+    ("pump:pressure", |m| m.pump.pressure_pa),
+    ("pump:flow", |m| m.pump.flow_m3_per_s),
+    ("pump:demand", |m| m.pump.demand_m3_per_s),
+    ("pump:share", |m| m.pump.share),
+    ("pump:power", |m| m.pump.power_w()),
+    ("base:roll", |m| m.tilt.roll_rad),
+    ("base:pitch", |m| m.tilt.pitch_rad),
+    ("base:heave", |m| m.tilt.heave_m),
+    ("track_lift", |m| m.tilt.track_lift_m),
+    ("payload", |m| m.payload_kg),
+];
+
+/// What [`MACHINE_SIGNALS`] read.
+pub struct MachineSignals {
+    /// The pump.
+    pub pump: control_core::sim::PumpState,
+    /// The base.
+    pub tilt: control_core::sim::BaseTilt,
+    /// Mass at the tool, kg.
+    pub payload_kg: f64,
+}
+
+/// The energy audit's books (`energy:<name>`, J) with how each is read; `residual` is what
+/// they leave unexplained since the start and `environment_held` what the environment holds.
+pub const ENERGY_SIGNALS: [(&str, fn(&EnergyBooks) -> f64); 21] = [
+    ("pump_in", |e| e.now.pump_in_j),
+    ("tank_in", |e| e.now.tank_in_j),
+    ("grab_in", |e| e.now.grab_in_j),
+    ("environment_in", |e| e.now.environment_in_j),
+    ("payload_in", |e| e.now.payload_in_j),
+    ("metering_in_loss", |e| e.now.metering_in_loss_j),
+    ("metering_out_loss", |e| e.now.metering_out_loss_j),
+    ("relief_loss", |e| e.now.relief_loss_j),
+    ("leakage_loss", |e| e.now.leakage_loss_j),
+    ("friction_loss", |e| e.now.friction_loss_j),
+    ("stop_loss", |e| e.now.stop_loss_j),
+    ("support_loss", |e| e.now.support_loss_j),
+    ("kinetic", |e| e.now.kinetic_j),
+    ("potential", |e| e.now.potential_j),
+    ("oil", |e| e.now.oil_j),
+    ("stop_elastic", |e| e.now.stop_elastic_j),
+    ("support_elastic", |e| e.now.support_elastic_j),
+    ("environment_held", |e| e.environment_held_j),
+    ("inputs", |e| e.now.inputs_j() - e.start.inputs_j()),
+    ("scale", |e| e.now.scale_j(&e.start)),
+    ("residual", |e| e.now.residual_j(&e.start)),
+];
+
+/// What [`ENERGY_SIGNALS`] read: the books now and at the start, and the environment's.
+pub struct EnergyBooks {
+    /// Now.
+    pub now: control_core::sim::EnergyAudit,
+    /// At the start of the run.
+    pub start: control_core::sim::EnergyAudit,
+    /// Energy the environment holds now, J.
+    pub environment_held_j: f64,
+}
+
 /// One row per tick, in a fixed column layout.
 pub struct Trace {
     names: Vec<String>,
@@ -71,6 +132,11 @@ impl Trace {
         );
         names.extend((0..dof).map(|j| format!("setpoint:{j}")));
         names.push("oscillating".into());
+        names.extend((0..dof).map(|j| format!("rate:{j}")));
+        names.extend((0..dof).map(|j| format!("spool:{j}")));
+        names.extend((0..dof).map(|j| format!("at_stop:{j}")));
+        names.extend(MACHINE_SIGNALS.iter().map(|(name, _)| (*name).to_owned()));
+        names.extend(ENERGY_SIGNALS.iter().map(|(name, _)| format!("energy:{name}")));
         Self {
             names,
             data: Vec::with_capacity(1 << 20),

@@ -12,7 +12,9 @@
 )]
 
 use super::file::{FaultFile, MetricFile, OperatorFile, ScenarioFile};
-use super::metrics::{self, MetricResult, Trace};
+use super::metrics::{
+    self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricResult, Trace,
+};
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyModel, IdentifyOptions, Samples};
 use crate::input::FileError;
@@ -30,6 +32,7 @@ use control_core::master::{
 };
 use control_core::sim::{
     Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand, Sensors,
+    StrokeEnd,
     Trainee, Tree, TreeState, WorldEvent,
 };
 use nalgebra::{Vector2, Vector3};
@@ -747,6 +750,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let mut coordinates = operator_space.task_of(&q0).unwrap_or([f64::NAN; N]);
     let mut force = [f64::NAN; N];
     let mut row = Vec::with_capacity(trace.width());
+    let energy_start = *sim.energy();
 
     for tick in 0..ticks {
         let t = tick as f64 * dt;
@@ -914,6 +918,25 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         row.extend(contact.force_n.iter());
         row.extend_from_slice(&setpoints);
         row.push(if out.flags.oscillating { 1.0 } else { 0.0 });
+        row.extend_from_slice(sim.joint_rates());
+        row.extend_from_slice(&sim.spools());
+        row.extend(sim.at_stop().iter().map(|s| match s {
+            None => 0.0,
+            Some(StrokeEnd::Retracted) => -1.0,
+            Some(StrokeEnd::Extended) => 1.0,
+        }));
+        let machine_signals = MachineSignals {
+            pump: *sim.pump(),
+            tilt: sim.base_tilt(),
+            payload_kg: sim.payload_kg(),
+        };
+        row.extend(MACHINE_SIGNALS.iter().map(|(_, read)| read(&machine_signals)));
+        let books = EnergyBooks {
+            now: *sim.energy(),
+            start: energy_start,
+            environment_held_j: sim.environment_energy_j(),
+        };
+        row.extend(ENERGY_SIGNALS.iter().map(|(_, read)| read(&books)));
         trace.push(&row);
         for (kind, detail) in new_events {
             if let Some(r) = &recorder {
