@@ -5,7 +5,7 @@
 use super::{GRAVITY_M_PER_S2, JointMotion, LoadModel, Regressor};
 use crate::kinematics::DhChain;
 use crate::machine::LinkInertia;
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, SMatrix, SVector, Vector3};
 
 /// Parameters per joint in the dynamic model: ten inertial, two friction.
 pub const PARAMETERS_PER_JOINT: usize = 12;
@@ -128,11 +128,10 @@ impl BaseMotion {
 /// `aᵢ = aᵢ₋₁ + ω̇ᵢ × r + ωᵢ × (ωᵢ × r)` with `r = oᵢ − oᵢ₋₁`, starting from the base's motion
 /// (`a₀ = +g·Z0` for a fixed base).
 fn link_states<const N: usize>(
-    chain: &DhChain<N>,
+    frames: &[IsometryMatrix3<f64>; N],
     motion: &JointMotion<N>,
     base: &BaseMotion,
 ) -> [LinkState; N] {
-    let frames = chain.frames(&motion.q_rad);
     let mut axis = Vector3::z();
     let mut joint_origin = Vector3::zeros();
     let mut omega = base.omega_rad_per_s;
@@ -285,7 +284,18 @@ impl<const N: usize> RigidBody<N> {
         motion: &JointMotion<N>,
         base: &BaseMotion,
     ) -> ([f64; N], Vector3<f64>, Vector3<f64>) {
-        let states = link_states(&self.chain, motion, base);
+        self.torques_on_base_at(&self.chain.frames(&motion.q_rad), motion, base)
+    }
+
+    /// [`Self::torques_on_base`] with the chain's frames at `motion.q_rad` already solved
+    /// (several calls at one pose share them).
+    pub fn torques_on_base_at(
+        &self,
+        frames: &[IsometryMatrix3<f64>; N],
+        motion: &JointMotion<N>,
+        base: &BaseMotion,
+    ) -> ([f64; N], Vector3<f64>, Vector3<f64>) {
+        let states = link_states(frames, motion, base);
         let mut torques = [0.0; N];
         let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
         let mut next_origin = Vector3::zeros();
@@ -342,7 +352,7 @@ impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> 
     /// Column (i, k) holds the torques that unit parameter k of link i alone causes: its
     /// wrench `(F, M)` about oᵢ moved to each joint j ≤ i, `z_{j−1}·(M + (oᵢ − o_{j−1}) × F)`.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
-        let states = link_states(&self.chain, motion, &BaseMotion::FIXED);
+        let states = link_states(&self.chain.frames(&motion.q_rad), motion, &BaseMotion::FIXED);
         let mut y = SMatrix::<f64, N, P>::zeros();
         let zero = Vector3::zeros();
         for (i, s) in states.iter().enumerate() {

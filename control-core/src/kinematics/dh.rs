@@ -64,7 +64,14 @@ impl<const N: usize> DhChain<N> {
     /// Geometric Jacobian of the point `point_in_last` (fixed in frame CN), in base-frame
     /// coordinates, rows `[v; ω]`: column i is `[zᵢ₋₁ × (p − oᵢ₋₁); zᵢ₋₁]`.
     pub fn jacobian(&self, q_rad: &[f64; N], point_in_last: &Vector3<f64>) -> SMatrix<f64, 6, N> {
-        let frames = self.frames(q_rad);
+        Self::jacobian_of_frames(&self.frames(q_rad), point_in_last)
+    }
+
+    /// [`Self::jacobian`] from the chain's frames (as [`Self::frames`] gives them).
+    pub fn jacobian_of_frames(
+        frames: &[IsometryMatrix3<f64>; N],
+        point_in_last: &Vector3<f64>,
+    ) -> SMatrix<f64, 6, N> {
         let point_in_base = frames[N - 1] * nalgebra::Point3::from(*point_in_last);
         let mut jacobian = SMatrix::<f64, 6, N>::zeros();
         let mut axis = Vector3::z();

@@ -15,7 +15,7 @@
 
 use crate::dynamics::GRAVITY_M_PER_S2;
 use crate::machine::Undercarriage;
-use nalgebra::{Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 /// Pose and velocity of the base.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -171,11 +171,18 @@ impl Base {
     }
 
     /// Advances the pose by `dt_s` at the velocity it has now (semi-implicit Euler: call
-    /// after the velocity update); `R ← exp([ω]×·dt)·R`.
+    /// after the velocity update); `R ← cay(ω·dt/2)·R`, the Cayley rotation
+    /// `I + 2/(1 + |a|²)·([a]× + [a]×²)` (exactly orthogonal, the angle `2·atan|a|` differs
+    /// from `|ω|·dt` by `|ω·dt|³/12`).
     pub fn advance(&mut self, dt_s: f64) {
-        let omega = self.omega_w();
+        let a = self.omega_w() * (0.5 * dt_s);
         self.state.heave_m += self.state.velocity[0] * dt_s;
-        self.state.rotation = Rotation3::new(omega * dt_s) * self.state.rotation;
+        if a != Vector3::zeros() {
+            let skew = a.cross_matrix();
+            let cayley = Matrix3::identity() + (skew + skew * skew) * (2.0 / (1.0 + a.norm_squared()));
+            self.state.rotation =
+                Rotation3::from_matrix_unchecked(cayley * self.state.rotation.matrix());
+        }
     }
 
     /// Settles the base statically under a weight `weight_n` (N, downward) whose moment

@@ -40,8 +40,15 @@ pub const CUSHION_PA_S_PER_M: f64 = 2e8;
 pub const STOP_STIFFNESS_PA_PER_M: f64 = 1e11;
 /// Stop damping per m² of piston, N·s/m per m².
 pub const STOP_DAMPING_PA_S_PER_M: f64 = 5e8;
-/// Velocity scale of the smoothed Coulomb friction, m/s or rad/s.
+/// Velocity scale of the smoothed Coulomb friction ([`smooth_sign`]), m/s or rad/s.
 const FRICTION_SMOOTHING: f64 = 0.005;
+
+/// The smoothed sign of Coulomb friction, `x/√(1 + x²)` with `x = v/ε` (odd, smooth,
+/// saturating like tanh at a fraction of its cost).
+fn smooth_sign(v: f64) -> f64 {
+    let x = v / FRICTION_SMOOTHING;
+    x / (1.0 + x * x).sqrt()
+}
 
 /// `sgn(Δp)·√|Δp|` and its slope, linear (with matching slope) below the laminar drop.
 fn orifice(drop_pa: f64) -> (f64, f64) {
@@ -79,6 +86,17 @@ enum Displacement {
     Motor {
         displacement_m3_per_rad: f64,
     },
+}
+
+/// Where an actuator stands: the cylinder's stroke from fully retracted (0 for a motor) and
+/// the ratio of its displacement to the joint's, dl/dθ (m/rad) or the motor's displacement
+/// at the joint (m³/rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stroke {
+    /// l − l_min, m.
+    pub stroke_m: f64,
+    /// dl/dθ, m/rad, or m³/rad for a motor.
+    pub ratio: f64,
 }
 
 /// One end of a cylinder's stroke.
@@ -223,29 +241,42 @@ impl HydraulicActuator {
         Ok(())
     }
 
-    /// `(l − l_min, dl/dθ)` of a cylinder at θ; the motor has no stroke.
-    fn stroke(&self, theta_rad: f64) -> Result<(f64, f64), LinkageError> {
+    /// Where the actuator stands at joint angle `theta_rad`: a cylinder's stroke and dl/dθ
+    /// (the linkage solved once for everything the actuator does at that angle).
+    pub fn stroke(&self, theta_rad: f64) -> Result<Stroke, LinkageError> {
         match (&self.displacement, &self.actuator) {
             (Displacement::Cylinder { min_length_m, .. }, Actuator::Cylinder { linkage, .. }) => {
                 let g = linkage.geometry(theta_rad)?;
-                Ok((g.length_m - min_length_m, g.dl_dtheta_m_per_rad))
+                Ok(Stroke {
+                    stroke_m: g.length_m - min_length_m,
+                    ratio: g.dl_dtheta_m_per_rad,
+                })
             }
-            (Displacement::Motor {
-                displacement_m3_per_rad,
-            }, _) => Ok((0.0, *displacement_m3_per_rad)),
-            (Displacement::Cylinder { .. }, Actuator::SwingMotor { .. }) => Ok((0.0, 0.0)),
+            (
+                Displacement::Motor {
+                    displacement_m3_per_rad,
+                },
+                _,
+            ) => Ok(Stroke {
+                stroke_m: 0.0,
+                ratio: *displacement_m3_per_rad,
+            }),
+            (Displacement::Cylinder { .. }, Actuator::SwingMotor { .. }) => Ok(Stroke {
+                stroke_m: 0.0,
+                ratio: 0.0,
+            }),
         }
     }
 
-    /// The loads on the joint (pressures, friction, cushions, stops) at joint angle and rate.
-    pub fn output(
-        &self,
-        theta_rad: f64,
-        rate_rad_per_s: f64,
-    ) -> Result<ActuatorOutput, LinkageError> {
+    /// The loads on the joint (pressures, friction, cushions, stops) at a stroke and joint
+    /// rate.
+    pub fn output(&self, at: &Stroke, rate_rad_per_s: f64) -> ActuatorOutput {
         let s = &self.state;
         let d = &self.drive;
-        let (stroke, ratio) = self.stroke(theta_rad)?;
+        let Stroke {
+            stroke_m: stroke,
+            ratio,
+        } = *at;
         let mut out = ActuatorOutput {
             pressure_torque_nm: 0.0,
             friction_torque_nm: 0.0,
@@ -262,7 +293,7 @@ impl HydraulicActuator {
                 out.pressure_torque_nm =
                     (s.pressure_a_pa - s.pressure_b_pa) * displacement_m3_per_rad;
                 out.friction_torque_nm = -(d.viscous_friction * rate_rad_per_s
-                    + d.coulomb_friction * (rate_rad_per_s / FRICTION_SMOOTHING).tanh());
+                    + d.coulomb_friction * smooth_sign(rate_rad_per_s));
             }
             Displacement::Cylinder {
                 head_area_m2,
@@ -274,7 +305,7 @@ impl HydraulicActuator {
                 let v = ratio * rate_rad_per_s;
                 let pressure_force = s.pressure_a_pa * head_area_m2 - s.pressure_b_pa * rod_area_m2;
                 let friction_force = -(d.viscous_friction * v
-                    + d.coulomb_friction * (v / FRICTION_SMOOTHING).tanh());
+                    + d.coulomb_friction * smooth_sign(v));
                 // Cushions: the closing chamber's throttle brakes the last `cushion_m`.
                 let mut damping_force = 0.0;
                 if stroke < cushion_m && v < 0.0 {
@@ -309,20 +340,18 @@ impl HydraulicActuator {
                 out.stop_spring_torque_nm = spring_force * ratio;
             }
         }
-        Ok(out)
+        out
     }
 
     /// Joint rate per unit of spool opening moving towards `+θ` (`positive`) or `−θ` at
-    /// `theta_rad` and the present pressures, rad/s: the faster of the meter-in edge at the
+    /// stroke `at` and the present pressures, rad/s: the faster of the meter-in edge at the
     /// margin (`K·√Δp_LS/A_in`, a resistive load) and the meter-out edge with the outlet
     /// chamber's pressure (`K·√(p_out − p_t)/A_out`, a load that runs ahead of the oil),
     /// through `|dl/dθ|` (or the motor's displacement).
-    pub fn rate_per_spool(&self, theta_rad: f64, positive: bool) -> f64 {
+    pub fn rate_per_spool(&self, at: &Stroke, positive: bool) -> f64 {
         let k = self.valve_coefficient;
         let c = &self.circuit;
-        let Ok((_, ratio)) = self.stroke(theta_rad) else {
-            return 0.0;
-        };
+        let ratio = at.ratio;
         // Fed from A when the chamber A grows with the motion.
         let from_a = (ratio >= 0.0) == positive;
         let (p_out, area_in, area_out) = match self.displacement {
@@ -373,16 +402,17 @@ impl HydraulicActuator {
         setpoint_rate_rad_per_s: f64,
         theta_rad: f64,
         rate_rad_per_s: f64,
+        at: &Stroke,
         load_pressure_lowpass_pa: f64,
     ) -> f64 {
         let d = &self.drive;
-        let direction = self.direction(theta_rad);
+        let direction = self.direction(at);
         let moving_up = if setpoint_rate_rad_per_s != 0.0 {
             setpoint_rate_rad_per_s > 0.0
         } else {
             setpoint_rad >= theta_rad
         };
-        let gain = self.rate_per_spool(theta_rad, moving_up).max(1e-9);
+        let gain = self.rate_per_spool(at, moving_up).max(1e-9);
         let damping = direction
             * d.servo_pressure_feedback_per_pa
             * (self.load_pressure_pa() - load_pressure_lowpass_pa);
@@ -449,14 +479,14 @@ impl HydraulicActuator {
 
     /// Advances spool and chamber pressures by `dt_s` with the valve commanded to
     /// `spool_command` (−1 … 1) while the joint moves at `rate_rad_per_s` (the rate this
-    /// substep ends with) at `theta_rad`, fed by `supply`. Linearly implicit in each pressure
+    /// substep ends with) at stroke `at`, fed by `supply`. Linearly implicit in each pressure
     /// (the orifice, relief, make-up and leakage terms), so the fast valve–chamber poles stay
     /// stable. Books the energies in `audit` at the substep's mean pressures and returns the
     /// flow drawn from the pump, m³/s.
     pub fn advance(
         &mut self,
         spool_command: f64,
-        theta_rad: f64,
+        at: &Stroke,
         rate_rad_per_s: f64,
         supply: &Supply,
         dt_s: f64,
@@ -469,7 +499,10 @@ impl HydraulicActuator {
             (command - self.state.spool) * (dt_s / d.spool_time_constant_s).min(1.0);
         let u = self.state.spool;
         let (u_plus, u_minus) = (u.max(0.0), (-u).max(0.0));
-        let (stroke, ratio) = self.stroke(theta_rad).unwrap_or((0.0, 0.0));
+        let Stroke {
+            stroke_m: stroke,
+            ratio,
+        } = *at;
         let (volume_a, volume_b, swept_a, swept_b) = match self.displacement {
             Displacement::Motor { .. } => {
                 let swept = ratio * rate_rad_per_s;
@@ -525,13 +558,8 @@ impl HydraulicActuator {
 
     /// The valve opening that moves the joint in `+θ`: `+1` if the spool extending the
     /// cylinder (or turning the motor forward) increases θ.
-    pub fn direction(&self, theta_rad: f64) -> f64 {
-        match &self.actuator {
-            Actuator::SwingMotor { .. } => 1.0,
-            Actuator::Cylinder { linkage, .. } => linkage
-                .geometry(theta_rad)
-                .map_or(1.0, |g| g.dl_dtheta_m_per_rad.signum()),
-        }
+    pub fn direction(&self, at: &Stroke) -> f64 {
+        if at.ratio < 0.0 { -1.0 } else { 1.0 }
     }
 
     /// The drive data.

@@ -32,17 +32,17 @@ pub use environment::{
     Contact, Environment, GRAB_FORCE_N, GRAB_SPEED_M_PER_S, Ground, Load, Rock, Tree, TreeState,
     WorldEvent,
 };
-pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator, StrokeEnd};
+pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator, Stroke, StrokeEnd};
 pub use operator::{ScriptedHand, Trainee};
 pub use pump::{PumpLimit, PumpState, Supply};
 pub use sensors::{Channel, Fault, FaultKind, Rng, Sensors};
-pub use stability::{TipOver, tip_over};
+pub use stability::{TipOver, tip_over, tip_over_at};
 
 use crate::dynamics::{BaseMotion, GRAVITY_M_PER_S2, JointMotion, RigidBody};
 use crate::hydraulics::LinkageError;
 use crate::kinematics::DhChain;
 use crate::machine::{HydraulicCircuit, LinkInertia, Machine};
-use nalgebra::{Matrix3, Point3, SMatrix, SVector, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, Point3, SMatrix, SVector, Vector3};
 
 /// Longest integration substep, s.
 pub const MAX_SUBSTEP_S: f64 = 5e-4;
@@ -107,6 +107,8 @@ struct MassInverse<const N: usize> {
     bb: Matrix3<f64>,
     bq: SMatrix<f64, 3, N>,
     qq: SMatrix<f64, N, N>,
+    /// The mass matrix itself, `[[bb, bq], [bqᵀ, qq]]`, for the kinetic energy.
+    mass: (Matrix3<f64>, SMatrix<f64, 3, N>, SMatrix<f64, N, N>),
 }
 
 /// Generalised forces on the base's `(z, ω_x, ω_y)` and on the joints.
@@ -139,6 +141,10 @@ pub struct MachineSim<const N: usize> {
     pump: PumpState,
     audit: EnergyAudit,
     at_stop: [Option<StrokeEnd>; N],
+    /// Every actuator's stroke at the joints as they are.
+    strokes_now: [Stroke; N],
+    /// The chain's frames at the joints as they are.
+    frames_now: [IsometryMatrix3<f64>; N],
     payload_kg: f64,
 }
 
@@ -194,8 +200,15 @@ impl<const N: usize> MachineSim<N> {
             pump: PumpState::default(),
             audit: EnergyAudit::default(),
             at_stop: [None; N],
+            strokes_now: [Stroke {
+                stroke_m: 0.0,
+                ratio: 0.0,
+            }; N],
+            frames_now: chain.frames(&q_rad),
             payload_kg: 0.0,
         };
+        sim.strokes_now = sim.strokes()?;
+        sim.frames_now = sim.chain.frames(&sim.q);
         sim.settle()?;
         sim.contact.point_m = sim.tool_point();
         sim.margin = sim.tip_over_now();
@@ -221,7 +234,7 @@ impl<const N: usize> MachineSim<N> {
 
     /// The weight of everything on the tracks (N, W) and its moment about O.
     fn weight_about_base(&self) -> (Vector3<f64>, Vector3<f64>) {
-        let frames = self.chain.frames(&self.q);
+        let frames = self.frames_now;
         let (mut force, mut moment) = (Vector3::zeros(), Vector3::zeros());
         let mut add = |mass: f64, p_c0: Vector3<f64>| {
             let f = Vector3::new(0.0, 0.0, -mass * GRAVITY_M_PER_S2);
@@ -324,7 +337,7 @@ impl<const N: usize> MachineSim<N> {
 
     /// The tool point (bucket tip, or the origin of C5), C0, m.
     pub fn tool_point(&self) -> Vector3<f64> {
-        self.chain.end_in_base(&self.q).translation.vector
+        self.frames_now[N - 1].translation.vector
     }
 
     /// The tool point in the world, m.
@@ -339,11 +352,10 @@ impl<const N: usize> MachineSim<N> {
     }
 
     fn tip_over_now(&self) -> TipOver {
-        tip_over(
-            &self.chain,
+        tip_over_at(
+            &self.frames_now,
             &self.links,
             &self.base.undercarriage,
-            &self.q,
             &self.contact.point_m,
             &self.contact.force_n,
         )
@@ -357,8 +369,8 @@ impl<const N: usize> MachineSim<N> {
         if change == 0.0 {
             return;
         }
-        let tool = self.tool_point_world();
-        let velocity = self.tool_velocity_world(&self.chain.jacobian(&self.q, &Vector3::zeros()));
+        let (tool_c0, jacobian, tool) = self.tool_now();
+        let velocity = self.tool_velocity_at(&tool_c0, &jacobian);
         self.audit.payload_in_j +=
             change * (GRAVITY_M_PER_S2 * tool.z + 0.5 * velocity.norm_squared());
         self.body.links[N - 1].mass_kg += change;
@@ -384,6 +396,7 @@ impl<const N: usize> MachineSim<N> {
     /// `base_velocity` (with gravity, or without for the mass matrix's columns).
     fn inverse_dynamics(
         &self,
+        frames: &[IsometryMatrix3<f64>; N],
         qd: &[f64; N],
         qdd: &[f64; N],
         base_velocity: &[f64; 3],
@@ -403,7 +416,8 @@ impl<const N: usize> MachineSim<N> {
             omega_dot_rad_per_s2: inverse * alpha,
             accel_m_per_s2: inverse * accel_at(&r_c0),
         };
-        let (torques, force, moment) = self.body.torques_on_base(
+        let (torques, force, moment) = self.body.torques_on_base_at(
+            frames,
             &JointMotion {
                 q_rad: self.q,
                 qd_rad_per_s: *qd,
@@ -430,6 +444,7 @@ impl<const N: usize> MachineSim<N> {
     /// The mass matrix's inverse by unit accelerations: column k of M is the inverse
     /// dynamics with a unit acceleration k, no velocity and no gravity.
     fn mass_inverse_now(&self) -> Result<MassInverse<N>, SimError> {
+        let frames = self.frames_now;
         let zero_q = [0.0; N];
         let zero_b = [0.0; 3];
         let mut m_bb = Matrix3::zeros();
@@ -437,7 +452,7 @@ impl<const N: usize> MachineSim<N> {
         for k in 0..3 {
             let mut unit = zero_b;
             unit[k] = 1.0;
-            let (b, q) = self.inverse_dynamics(&zero_q, &zero_q, &zero_b, &unit, false);
+            let (b, q) = self.inverse_dynamics(&frames, &zero_q, &zero_q, &zero_b, &unit, false);
             m_bb.set_column(k, &b);
             m_qb.set_column(k, &q);
         }
@@ -446,7 +461,7 @@ impl<const N: usize> MachineSim<N> {
         for k in 0..N {
             let mut unit = zero_q;
             unit[k] = 1.0;
-            let (b, q) = self.inverse_dynamics(&zero_q, &unit, &zero_b, &zero_b, false);
+            let (b, q) = self.inverse_dynamics(&frames, &zero_q, &unit, &zero_b, &zero_b, false);
             m_qq.set_column(k, &q);
             m_bq.set_column(k, &b);
         }
@@ -458,7 +473,12 @@ impl<const N: usize> MachineSim<N> {
         let bb = s.try_inverse().ok_or(SimError::Singular)?;
         let bq = -bb * m_bq * a;
         let qq = a - a * m_bq.transpose() * bq;
-        Ok(MassInverse { bb, bq, qq })
+        Ok(MassInverse {
+            bb,
+            bq,
+            qq,
+            mass: (m_bb, m_bq, m_qq),
+        })
     }
 
     /// The base's rotation vector relative to the level pose, for the mass matrix's refresh.
@@ -466,13 +486,39 @@ impl<const N: usize> MachineSim<N> {
         self.base.state.rotation.scaled_axis()
     }
 
-    /// The tool's velocity in W with the arm's Jacobian `jacobian` (C0).
-    fn tool_velocity_world(&self, jacobian: &SMatrix<f64, 6, N>) -> Vector3<f64> {
+    /// Every actuator's stroke at the joints now.
+    fn strokes(&self) -> Result<[Stroke; N], SimError> {
+        let mut strokes = [Stroke {
+            stroke_m: 0.0,
+            ratio: 0.0,
+        }; N];
+        for (j, stroke) in strokes.iter_mut().enumerate() {
+            *stroke = self.actuators[j]
+                .stroke(self.q[j])
+                .map_err(|source| SimError::Linkage { joint: j, source })?;
+        }
+        Ok(strokes)
+    }
+
+    /// The tool in C0, its Jacobian (C0) and the tool in W, from the chain's frames now.
+    fn tool_now(&self) -> (Vector3<f64>, SMatrix<f64, 6, N>, Vector3<f64>) {
+        let frames = self.chain.frames(&self.q);
+        let tool_c0 = frames[N - 1].translation.vector;
+        let jacobian = DhChain::jacobian_of_frames(&frames, &Vector3::zeros());
+        (tool_c0, jacobian, self.base.to_world(&tool_c0))
+    }
+
+    /// The tool's velocity in W at the tool `tool_c0` with the arm's Jacobian (C0).
+    fn tool_velocity_at(&self, tool_c0: &Vector3<f64>, jacobian: &SMatrix<f64, 6, N>) -> Vector3<f64> {
         let v_c0 = jacobian.fixed_rows::<3>(0) * SVector::<f64, N>::from(self.qd);
-        let r = self.base.from_origin_w(&self.tool_point());
+        let r = self.base.from_origin_w(tool_c0);
         self.base.state.rotation * v_c0 + self.base.point_velocity_w(&r)
     }
 
+    #[allow(
+        clippy::too_many_lines,
+        reason = "one substep of the whole machine reads best in one piece"
+    )]
     fn advance(
         &mut self,
         setpoints_rad: Option<&[f64; N]>,
@@ -501,21 +547,25 @@ impl<const N: usize> MachineSim<N> {
             self.mass_at = (self.q, tilt);
         }
         let inverse = self.mass_inverse.ok_or(SimError::Singular)?;
-        let (bias_b, bias_q) =
-            self.inverse_dynamics(&self.qd, &[0.0; N], &self.base.state.velocity, &[0.0; 3], true);
+        let (bias_b, bias_q) = self.inverse_dynamics(
+            &self.frames_now,
+            &self.qd,
+            &[0.0; N],
+            &self.base.state.velocity,
+            &[0.0; 3],
+            true,
+        );
         let substeps = (dt_s / MAX_SUBSTEP_S).ceil().max(1.0);
         let h = dt_s / substeps;
         let with_world = !self.environment.is_empty();
+        let mut strokes = self.strokes_now;
         for _ in 0..substeps as u64 {
             let mut torque = -bias_q;
             let mut force_b = -bias_b;
-            let mut outputs = [None; N];
+            let outputs: [ActuatorOutput; N] =
+                std::array::from_fn(|j| self.actuators[j].output(&strokes[j], self.qd[j]));
             for j in 0..N {
-                let out = self.actuators[j]
-                    .output(self.q[j], self.qd[j])
-                    .map_err(|source| SimError::Linkage { joint: j, source })?;
-                torque[j] += out.joint_torque_nm();
-                outputs[j] = Some(out);
+                torque[j] += outputs[j].joint_torque_nm();
             }
             let support = self.base.support();
             force_b += Vector3::from(support.generalised);
@@ -523,10 +573,8 @@ impl<const N: usize> MachineSim<N> {
             // through the arm's Jacobian (C0) and onto the base about O.
             let mut tool_contact = None;
             if with_world {
-                let tool_c0 = self.tool_point();
-                let tool_w = self.base.to_world(&tool_c0);
-                let jacobian = self.chain.jacobian(&self.q, &Vector3::zeros());
-                let velocity = self.tool_velocity_world(&jacobian);
+                let (tool_c0, jacobian, tool_w) = self.tool_now();
+                let velocity = self.tool_velocity_at(&tool_c0, &jacobian);
                 let contact = self.environment.contact(&tool_w, &velocity);
                 let total = contact.total_n();
                 let in_c0 = self.base.state.rotation.inverse() * total;
@@ -539,7 +587,7 @@ impl<const N: usize> MachineSim<N> {
                     force_n: in_c0,
                     point_m: tool_c0,
                 };
-                tool_contact = Some((contact, jacobian));
+                tool_contact = Some((contact, jacobian, tool_c0));
             }
             // The servos shape their set-points and read the state at the start of the
             // substep.
@@ -558,6 +606,7 @@ impl<const N: usize> MachineSim<N> {
                         *rate,
                         self.q[j],
                         self.qd[j],
+                        &strokes[j],
                         self.load_pressure_lowpass_pa[j],
                     );
                 }
@@ -573,15 +622,13 @@ impl<const N: usize> MachineSim<N> {
             // Work of the dissipative forces and of the contact over the substep, at the
             // rates it ends with (the positions move by them).
             for (j, out) in outputs.iter().enumerate() {
-                if let Some(out) = out {
-                    self.audit.friction_loss_j -= out.friction_torque_nm * self.qd[j] * h;
-                    self.audit.stop_loss_j -= out.stop_damping_torque_nm * self.qd[j] * h;
-                }
+                self.audit.friction_loss_j -= out.friction_torque_nm * self.qd[j] * h;
+                self.audit.stop_loss_j -= out.stop_damping_torque_nm * self.qd[j] * h;
             }
             let u = Vector3::from(self.base.state.velocity);
             self.audit.support_loss_j -= Vector3::from(support.damping_generalised).dot(&u) * h;
-            if let Some((contact, jacobian)) = &tool_contact {
-                let velocity = self.tool_velocity_world(jacobian);
+            if let Some((contact, jacobian, tool_c0)) = &tool_contact {
+                let velocity = self.tool_velocity_at(tool_c0, jacobian);
                 self.audit.environment_in_j += contact.environment_n.dot(&velocity) * h;
                 self.audit.grab_in_j += contact.grab_n.dot(&velocity) * h;
             }
@@ -589,13 +636,16 @@ impl<const N: usize> MachineSim<N> {
                 self.q[j] += h * self.qd[j];
             }
             self.base.advance(h);
+            strokes = self.strokes()?;
             // The pump answers the spools' demands; the valves meter its flow.
-            let (supply, mut pump) =
-                pump::supply(&self.circuit.pump, self.actuators.iter().map(HydraulicActuator::demand));
+            let (supply, mut pump) = pump::supply(
+                &self.circuit.pump,
+                self.actuators.iter().map(HydraulicActuator::demand),
+            );
             for j in 0..N {
                 pump.flow_m3_per_s += self.actuators[j].advance(
                     commands[j],
-                    self.q[j],
+                    &strokes[j],
                     self.qd[j],
                     &supply,
                     h,
@@ -604,9 +654,8 @@ impl<const N: usize> MachineSim<N> {
             }
             self.pump = pump;
             if with_world {
-                let tool_w = self.tool_point_world();
-                let velocity =
-                    self.tool_velocity_world(&self.chain.jacobian(&self.q, &Vector3::zeros()));
+                let (tool_c0, jacobian, tool_w) = self.tool_now();
+                let velocity = self.tool_velocity_at(&tool_c0, &jacobian);
                 if let Some(event) = self.environment.advance(h, &tool_w, &velocity) {
                     events.world = Some(event);
                     if matches!(event, WorldEvent::Cut(_)) {
@@ -616,15 +665,14 @@ impl<const N: usize> MachineSim<N> {
             }
             self.time_s += h;
         }
+        self.frames_now = self.chain.frames(&self.q);
         if !with_world {
-            self.contact.point_m = self.tool_point();
+            self.contact.point_m = self.frames_now[N - 1].translation.vector;
         }
+        self.strokes_now = strokes;
         self.book_state();
         for j in 0..N {
-            let stop = self.actuators[j]
-                .output(self.q[j], self.qd[j])
-                .ok()
-                .and_then(|o| o.at_stop);
+            let stop = self.actuators[j].output(&strokes[j], self.qd[j]).at_stop;
             if let Some(end) = stop
                 && self.at_stop[j] != Some(end)
             {
@@ -645,23 +693,26 @@ impl<const N: usize> MachineSim<N> {
         Ok(events)
     }
 
-    /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M·v by inverse
-    /// dynamics with the velocities as accelerations), potential, the stops' and the tracks'
-    /// springs (the oil's is integrated as it is compressed).
+    /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M as last computed, at
+    /// most 2 mrad away), potential, the stops' and the tracks' springs (the oil's is
+    /// integrated as it is compressed).
     fn book_state(&mut self) {
-        let (mv_b, mv_q) = self.inverse_dynamics(
-            &[0.0; N],
-            &self.qd,
-            &[0.0; 3],
-            &self.base.state.velocity,
-            false,
-        );
-        self.audit.kinetic_j = 0.5
-            * (mv_b.dot(&Vector3::from(self.base.state.velocity))
-                + mv_q.dot(&SVector::<f64, N>::from(self.qd)));
-        let frames = self.chain.frames(&self.q);
+        if self.mass_inverse.is_none() {
+            self.mass_inverse = self.mass_inverse_now().ok();
+            self.mass_at = (self.q, self.tilt_vector());
+        }
+        if let Some(MassInverse {
+            mass: (bb, bq, qq),
+            ..
+        }) = &self.mass_inverse
+        {
+            let u = Vector3::from(self.base.state.velocity);
+            let qd = SVector::<f64, N>::from(self.qd);
+            self.audit.kinetic_j =
+                0.5 * (u.dot(&(bb * u)) + 2.0 * u.dot(&(bq * qd)) + qd.dot(&(qq * qd)));
+        }
         let mut potential = 0.0;
-        for (frame, link) in frames.iter().zip(&self.body.links) {
+        for (frame, link) in self.frames_now.iter().zip(&self.body.links) {
             let first_moment = frame.translation.vector * link.mass_kg
                 + frame.rotation * link.first_moment_kg_m;
             let world = self.base.state.rotation
@@ -675,8 +726,7 @@ impl<const N: usize> MachineSim<N> {
         self.audit.potential_j = potential;
         self.audit.support_elastic_j = self.base.support().elastic_j;
         self.audit.stop_elastic_j = (0..N)
-            .filter_map(|j| self.actuators[j].output(self.q[j], self.qd[j]).ok())
-            .map(|o| o.stop_elastic_j)
+            .map(|j| self.actuators[j].output(&self.strokes_now[j], self.qd[j]).stop_elastic_j)
             .sum();
     }
 
@@ -703,7 +753,6 @@ impl<const N: usize> MachineSim<N> {
 
     /// Centre of mass of link `i` in C0 (for scenes and checks).
     pub fn link_com(&self, i: usize) -> Option<Vector3<f64>> {
-        let frames = self.chain.frames(&self.q);
-        Some((frames.get(i)? * Point3::from(self.links.get(i)?.com_in_link_m)).coords)
+        Some((self.frames_now.get(i)? * Point3::from(self.links.get(i)?.com_in_link_m)).coords)
     }
 }

@@ -4,7 +4,7 @@
 
 use crate::kinematics::DhChain;
 use crate::machine::{LinkInertia, Undercarriage};
-use nalgebra::{Point3, Vector3};
+use nalgebra::{IsometryMatrix3, Point3, Vector3};
 
 const G: f64 = 9.806_65;
 
@@ -31,7 +31,17 @@ pub fn tip_over<const N: usize>(
     tool_m: &Vector3<f64>,
     contact_n: &Vector3<f64>,
 ) -> TipOver {
-    let frames = chain.frames(q_rad);
+    tip_over_at(&chain.frames(q_rad), links, undercarriage, tool_m, contact_n)
+}
+
+/// [`tip_over`] with the chain's frames already solved.
+pub fn tip_over_at<const N: usize>(
+    frames: &[IsometryMatrix3<f64>; N],
+    links: &[LinkInertia; N],
+    undercarriage: &Undercarriage,
+    tool_m: &Vector3<f64>,
+    contact_n: &Vector3<f64>,
+) -> TipOver {
     let weight = |m: f64| Vector3::new(0.0, 0.0, -m * G);
     let mut total = *contact_n + weight(undercarriage.mass_kg);
     let mut moment = tool_m.cross(contact_n)
