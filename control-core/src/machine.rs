@@ -207,7 +207,8 @@ pub struct ValveDrive {
     /// it arrives; 0 for none).
     pub servo_rate_feedback: f64,
     /// Natural frequency of the critically damped filter `r̈ = ω²(q_d − r) − 2ω·ṙ` that
-    /// shapes the set-point q_d into the reference r the servo tracks, rad/s.
+    /// shapes the set-point q_d into the reference r the servo tracks (ṙ held within the
+    /// joint's rate limit), rad/s.
     pub servo_reference_rad_per_s: f64,
 }
 

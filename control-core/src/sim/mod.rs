@@ -121,6 +121,8 @@ pub struct MachineSim<const N: usize> {
     body: RigidBody<N>,
     base: Base,
     actuators: [HydraulicActuator; N],
+    /// Each joint's rate limit: the servo's reference never moves faster, rad/s.
+    max_rates: [f64; N],
     circuit: HydraulicCircuit,
     /// The world.
     pub environment: Environment,
@@ -181,6 +183,7 @@ impl<const N: usize> MachineSim<N> {
             body,
             base: Base::new(machine.undercarriage),
             actuators,
+            max_rates: std::array::from_fn(|j| machine.joints[j].max_rate_rad_per_s),
             circuit: machine.hydraulics,
             environment,
             sensors,
@@ -598,8 +601,11 @@ impl<const N: usize> MachineSim<N> {
                     (load - self.load_pressure_lowpass_pa[j]) * (h / PRESSURE_FEEDBACK_HIGHPASS_S);
                 if !neutral {
                     let omega = self.actuators[j].drive().servo_reference_rad_per_s;
+                    let limit = self.max_rates[j];
                     let (r, rate) = &mut self.reference[j];
-                    *rate += h * (omega * omega * (setpoints_rad[j] - *r) - 2.0 * omega * *rate);
+                    *rate = (*rate
+                        + h * (omega * omega * (setpoints_rad[j] - *r) - 2.0 * omega * *rate))
+                        .clamp(-limit, limit);
                     *r += h * *rate;
                     commands[j] = self.actuators[j].servo(
                         *r,
