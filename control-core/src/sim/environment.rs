@@ -26,8 +26,8 @@ pub const GRAB_FORCE_N: f64 = 60e3;
 const GRAB_STIFFNESS: (f64, f64) = (1e6, 2e4);
 /// Stiffness of a standing trunk against the head, N/m.
 const TRUNK_STIFFNESS_N_PER_M: f64 = 2e5;
-/// A sling's stiffness and damping in tension, N/m and N·s/m.
-const SLING: (f64, f64) = (2e6, 2e4);
+/// A sling's damping in tension per N/m of its stiffness, s.
+const SLING_DAMPING_S: f64 = 0.02;
 /// The ground under a load: stiffness, damping (N/m, N·s/m) and the sliding friction's
 /// viscous stand-in, N·s/m.
 const LOAD_GROUND: (f64, f64, f64) = (1e7, 2e5, 1e5);
@@ -115,6 +115,8 @@ pub struct Load {
     pub mass_kg: f64,
     /// Sling length, m: taut beyond it, slack within.
     pub sling_m: f64,
+    /// Sling stiffness in tension, N/m (a 2 m polyester round sling ≈ 5·10⁵, a chain ≈ 10⁷).
+    pub sling_stiffness_n_per_m: f64,
     /// Where it started (its potential energy counts from there), m.
     pub start_height_m: f64,
 }
@@ -122,13 +124,20 @@ pub struct Load {
 impl Load {
     /// At rest on ground at height `ground_m` at `(x, y)`, sunk to where the ground carries
     /// its weight.
-    pub fn resting(ground_m: f64, xy_m: Vector2<f64>, mass_kg: f64, sling_m: f64) -> Self {
+    pub fn resting(
+        ground_m: f64,
+        xy_m: Vector2<f64>,
+        mass_kg: f64,
+        sling_m: f64,
+        sling_stiffness_n_per_m: f64,
+    ) -> Self {
         let z = ground_m - mass_kg * G / LOAD_GROUND.0;
         Self {
             position_m: Vector3::new(xy_m.x, xy_m.y, z),
             velocity_m_per_s: Vector3::zeros(),
             mass_kg,
             sling_m,
+            sling_stiffness_n_per_m,
             start_height_m: z,
         }
     }
@@ -143,7 +152,8 @@ impl Load {
         }
         let n = offset / length;
         let rate = (tool_velocity - self.velocity_m_per_s).dot(&n);
-        ((SLING.0 * stretch + SLING.1 * rate).max(0.0), n)
+        let k = self.sling_stiffness_n_per_m;
+        ((k * stretch + k * SLING_DAMPING_S * rate).max(0.0), n)
     }
 }
 
@@ -289,7 +299,7 @@ impl Environment {
         let ground = self.ground.map(|g| g.height_m);
         for load in &self.loads {
             let stretch = ((tool_m - load.position_m).norm() - load.sling_m).max(0.0);
-            held += 0.5 * SLING.0 * stretch * stretch
+            held += 0.5 * load.sling_stiffness_n_per_m * stretch * stretch
                 + 0.5 * load.mass_kg * load.velocity_m_per_s.norm_squared()
                 + load.mass_kg * G * (load.position_m.z - load.start_height_m);
             if let Some(z) = ground {

@@ -343,6 +343,18 @@ impl HydraulicActuator {
         out
     }
 
+    /// How far the piston stands from stroke end `end`, m (negative past it; infinite for a
+    /// motor).
+    pub fn distance_to_end(&self, at: &Stroke, end: StrokeEnd) -> f64 {
+        match (self.displacement.clone(), end) {
+            (Displacement::Cylinder { .. }, StrokeEnd::Retracted) => at.stroke_m,
+            (Displacement::Cylinder { stroke_m, .. }, StrokeEnd::Extended) => {
+                stroke_m - at.stroke_m
+            }
+            (Displacement::Motor { .. }, _) => f64::INFINITY,
+        }
+    }
+
     /// Joint rate per unit of spool opening moving towards `+θ` (`positive`) or `−θ` at
     /// stroke `at` and the present pressures, rad/s: the faster of the meter-in edge at the
     /// margin (`K·√Δp_LS/A_in`, a resistive load) and the meter-out edge with the outlet

@@ -55,6 +55,8 @@ const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
 pub const TIP_OVER_LIFT_M: f64 = 0.02;
 /// A tip-over clears once every track is back within this of the ground, m.
 const TIP_OVER_CLEARED_LIFT_M: f64 = 0.005;
+/// A cylinder counts as off its stop once it has backed off this far, m.
+const END_STOP_RELEASE_M: f64 = 1e-3;
 /// Low side of the chambers holding the arm at the start, Pa.
 const START_LOW_SIDE_PA: f64 = 2e6;
 
@@ -684,7 +686,12 @@ impl<const N: usize> MachineSim<N> {
             {
                 events.end_stop = Some((j, end));
             }
-            self.at_stop[j] = stop;
+            // A cylinder that bounces on its stop stays "at the stop" until it has backed
+            // off by END_STOP_RELEASE_M.
+            let held = self.at_stop[j].filter(|end| {
+                self.actuators[j].distance_to_end(&strokes[j], *end) < END_STOP_RELEASE_M
+            });
+            self.at_stop[j] = stop.or(held);
         }
         self.margin = self.tip_over_now();
         let lift = self.base.tilt().track_lift_m;

@@ -90,6 +90,25 @@ pub struct EnvironmentFile {
     /// Trees.
     #[serde(default)]
     pub trees: Vec<TreeFile>,
+    /// Loads resting on the ground, hooked to the tool by a sling from the start.
+    #[serde(default)]
+    pub loads: Vec<LoadFile>,
+    /// Mass carried at the tool point from the start (a full bucket), kg.
+    pub payload_kg: Option<f64>,
+}
+
+/// A load on the ground hooked to the tool.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadFile {
+    /// Where it rests, C0 x–y, m.
+    pub position_m: [f64; 2],
+    /// Its mass, kg.
+    pub mass_kg: f64,
+    /// The sling's length, m.
+    pub sling_m: f64,
+    /// The sling's stiffness in tension, N/m (default 5e5: a 2 m polyester round sling).
+    pub sling_stiffness_n_per_m: Option<f64>,
 }
 
 /// A rock: a stiff sphere.
@@ -241,7 +260,7 @@ pub struct MetricFile {
 }
 
 /// The built-in scenarios: `(name, text)`.
-pub const BUILTIN: [(&str, &str); 17] = [
+pub const BUILTIN: [(&str, &str); 19] = [
     (
         "line-up",
         include_str!("../../../assets/scenarios/line-up.toml"),
@@ -309,5 +328,13 @@ pub const BUILTIN: [(&str, &str); 17] = [
     (
         "rate-force-stiffness",
         include_str!("../../../assets/scenarios/rate-force-stiffness.toml"),
+    ),
+    (
+        "lift-visual",
+        include_str!("../../../assets/scenarios/lift-visual.toml"),
+    ),
+    (
+        "lift-stiffness",
+        include_str!("../../../assets/scenarios/lift-stiffness.toml"),
     ),
 ];

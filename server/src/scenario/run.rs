@@ -31,8 +31,8 @@ use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
 use control_core::sim::{
-    Channel, Environment, Fault, FaultKind, Ground, MachineSim, Rng, Rock, ScriptedHand, Sensors,
-    StrokeEnd,
+    Channel, Environment, Fault, FaultKind, Ground, Load, MachineSim, Rng, Rock, ScriptedHand,
+    Sensors, StrokeEnd,
     Trainee, Tree, TreeState, WorldEvent,
 };
 use nalgebra::{Vector2, Vector3};
@@ -61,7 +61,8 @@ pub struct RunOptions {
 pub struct EventRecord {
     /// Simulated time, s.
     pub t_s: f64,
-    /// What: `tip_over`, `tip_over_cleared`, `grabbed`, `cut`, `bunched`, `action`,
+    /// What: `tip_over` (a track lifted more than 20 mm), `tip_over_cleared`, `end_stop` (a
+    /// cylinder came to press on its stop), `grabbed`, `cut`, `bunched`, `action`,
     /// `fault_start`, `fault_end`, `estimate_lost`, `estimate_restored`, `uncertified`.
     pub kind: String,
     /// Details.
@@ -199,6 +200,30 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
                 "needs a finite base and a positive diameter and height".into(),
             );
         }
+    }
+    for (i, l) in e.loads.iter().enumerate() {
+        let ok = l.mass_kg.is_finite()
+            && l.mass_kg > 0.0
+            && l.sling_m.is_finite()
+            && l.sling_m > 0.0
+            && l.position_m.iter().all(|v| v.is_finite())
+            && l
+                .sling_stiffness_n_per_m
+                .is_none_or(|k| k.is_finite() && k > 0.0);
+        if !ok {
+            return bad(
+                &format!("environment.loads[{i}]"),
+                "needs a finite position and a positive mass, sling length and stiffness".into(),
+            );
+        }
+    }
+    if e.payload_kg
+        .is_some_and(|m| !(m.is_finite() && (0.0..=50_000.0).contains(&m)))
+    {
+        return bad(
+            "environment.payload_kg",
+            "must be a mass in [0, 50000] kg".into(),
+        );
     }
     check_operator(&file.operator).map_err(|(f, r)| (format!("operator.{f}"), r))?;
     for (i, a) in file.actions.iter().enumerate() {
@@ -635,6 +660,20 @@ pub(super) fn environment(file: &ScenarioFile, machine: &Machine) -> Environment
             state: TreeState::Standing,
         })
         .collect();
+    let ground_m = -machine.undercarriage.base_height_m;
+    world.loads = e
+        .loads
+        .iter()
+        .map(|l| {
+            Load::resting(
+                ground_m,
+                Vector2::from(l.position_m),
+                l.mass_kg,
+                l.sling_m,
+                l.sling_stiffness_n_per_m.unwrap_or(5e5),
+            )
+        })
+        .collect();
     world
 }
 
@@ -685,6 +724,9 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let faults = sensors.faults.clone();
     let mut sim = MachineSim::new(machine, chain, q0, environment(file, machine), sensors)
         .map_err(|e| ScenarioError::Simulation(format!("at the start pose: {e}")))?;
+    if let Some(mass) = file.environment.payload_kg {
+        sim.set_payload(mass);
+    }
     let reflection =
         ReflectionMode::from_name(&file.reflection).unwrap_or(ReflectionMode::Stiffness);
     let mode = if file.mode == "position" {
@@ -854,9 +896,30 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             .step(&setpoints, dt)
             .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
         if stepped.tip_over {
+            let tilt = sim.base_tilt();
             new_events.push((
                 "tip_over".into(),
-                format!("margin {:.3} m", sim.tip_over().margin_m),
+                format!(
+                    "a track lifted {:.0} mm (pitch {:.2}°, roll {:.2}°; static margin {:.3} m)",
+                    tilt.track_lift_m * 1e3,
+                    tilt.pitch_rad.to_degrees(),
+                    tilt.roll_rad.to_degrees(),
+                    sim.tip_over().margin_m
+                ),
+            ));
+        }
+        if let Some((joint, end)) = stepped.end_stop {
+            new_events.push((
+                "end_stop".into(),
+                format!(
+                    "{} cylinder {} (its joint at {:.2}°)",
+                    machine.joints[joint].name,
+                    match end {
+                        StrokeEnd::Retracted => "fully retracted",
+                        StrokeEnd::Extended => "fully extended",
+                    },
+                    sim.joints_rad()[joint].to_degrees()
+                ),
             ));
         }
         if stepped.tip_over_cleared {
