@@ -211,6 +211,8 @@ export async function sessionView(main, id, context, replay = null) {
           break;
         case '/machine/tip':
           live.tipMarginM = value.tip_over_margin_m;
+          live.trackLiftM = value.base?.track_lift_m;
+          twin.setBase(value.base);
           break;
         default:
           break;
@@ -432,7 +434,8 @@ export async function sessionView(main, id, context, replay = null) {
     stiffnessGauge.set(share, `${fmt(k, 'N/m', 0)} (${(share * 100).toFixed(0)} % of K_min…K_max)`);
     const force = Math.hypot(...forceCoordinates.map((_, i) => live.force[i]).filter(Number.isFinite));
     forceGauge.set(force / 40e3, fmt(force / 1e3, 'kN', 2));
-    tipGauge.set(live.tipMarginM / 2, fmt(live.tipMarginM, 'm', 2));
+    const lift = Number.isFinite(live.trackLiftM) && live.trackLiftM > 0.005 ? ` · a track ${fmt(live.trackLiftM * 1000, 'mm', 0)} off the ground` : '';
+    tipGauge.set(live.tipMarginM / 2, `${fmt(live.tipMarginM, 'm', 2)}${lift}`);
     timingGauge.set((live.timingP99Us || 0) / 1000, fmt(live.timingP99Us, 'µs', 0));
     updateFeel();
   }, 100);

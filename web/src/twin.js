@@ -1,5 +1,6 @@
 // The 3D twin: the server's GLB of the machine and its world (/api/machines/{id}/model.glb),
-// joints posed from /machine/joints (each joint node's rotation is Rz(θ)), the cylinders
+// joints posed from /machine/joints (each joint node's rotation is Rz(θ)), the base tilted
+// on its tracks from /machine/tip, the cylinders
 // and the bucket's four-bar links re-aimed between their pins, the contact-force arrow at the tool (1 m per 20 kN,
 // as in the server's snapshots), the commanded target as a ghost marker, an orbit camera and
 // the presets side, top, operator and iso.
@@ -141,6 +142,8 @@ export class Twin {
       if (Number.isInteger(extras.joint)) this.joints[extras.joint] = node;
       if (node.name === 'undercarriage') this.base = node;
     });
+    // C0's height above the ground: the base rocks about the point below it.
+    this.baseHeightM = this.base ? this.base.position.z : 0;
     this.root.traverse((node) => {
       const extras = node.userData || {};
       const joint = extras.joint && typeof extras.joint === 'string' ? this.root.getObjectByName(extras.joint) : null;
@@ -188,6 +191,21 @@ export class Twin {
     }
     this.root.updateMatrixWorld(true);
     this.dirty = true;
+  }
+
+  /**
+   * The base's tilt on its tracks (/machine/tip `base`: roll about X, pitch about Y, rad;
+   * heave of the point below C0, m): the undercarriage turns about that point on the ground,
+   * `p = (0, 0, heave) + R·(p_C0 + h_b·Z)` with `R = Ry(pitch)·Rx(roll)`.
+   */
+  setBase(base) {
+    if (!this.loaded || !this.base || !base) return;
+    const { roll_rad: roll, pitch_rad: pitch, heave_m: heave } = base;
+    if (![roll, pitch, heave].every(Number.isFinite)) return;
+    this.base.quaternion.setFromEuler(new THREE.Euler(roll, pitch, 0, 'YXZ'));
+    this.base.position.set(0, 0, this.baseHeightM).applyQuaternion(this.base.quaternion);
+    this.base.position.z += heave;
+    this.pose([]);
   }
 
   /**

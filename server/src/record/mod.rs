@@ -28,8 +28,10 @@ pub enum Topic {
     Joints,
     /// `/machine/pressures`: measured and true `[head, rod]` pressures.
     Pressures,
-    /// `/machine/tip`: the tool point and the tip-over margin.
+    /// `/machine/tip`: the tool point, the tip-over margin and the base's tilt on its tracks.
     Tip,
+    /// `/machine/pump`: the pump's pressure, flow and what limits it (simulated machines).
+    Pump,
     /// `/contact/estimate`: the endpoint force estimate.
     ContactEstimate,
     /// `/contact/true`: the simulator's true contact wrench.
@@ -50,10 +52,11 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic in channel order.
-    pub const ALL: [Topic; 11] = [
+    pub const ALL: [Topic; 12] = [
         Self::Joints,
         Self::Pressures,
         Self::Tip,
+        Self::Pump,
         Self::ContactEstimate,
         Self::ContactTrue,
         Self::JoystickState,
@@ -70,6 +73,7 @@ impl Topic {
             Self::Joints => "/machine/joints",
             Self::Pressures => "/machine/pressures",
             Self::Tip => "/machine/tip",
+            Self::Pump => "/machine/pump",
             Self::ContactEstimate => "/contact/estimate",
             Self::ContactTrue => "/contact/true",
             Self::JoystickState => "/joystick/state",
@@ -101,8 +105,12 @@ impl Topic {
                 json!({"measured_pa": pairs, "true_pa": pairs}),
             ),
             Self::Tip => object(
-                "Tool point in C0 (m) and tip-over margin (m)",
-                json!({"position_m": numbers, "tip_over_margin_m": {"type": "number"}}),
+                "Tool point in C0 (m), tip-over margin (m), the base's tilt on its tracks (rad, m)",
+                json!({"position_m": numbers, "tip_over_margin_m": {"type": ["number", "null"]}, "base": {"type": ["object", "null"], "properties": {"roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"}, "heave_m": {"type": "number"}, "track_lift_m": {"type": "number"}}}}),
+            ),
+            Self::Pump => object(
+                "Load-sensing pump: pressure (Pa), flow delivered and asked for (m³/s), the share each function gets, hydraulic power (W), what limits it",
+                json!({"pressure_pa": {"type": "number"}, "flow_m3_per_s": {"type": "number"}, "demand_m3_per_s": {"type": "number"}, "available_m3_per_s": {"type": "number"}, "share": {"type": "number"}, "power_w": {"type": "number"}, "limit": {"type": "string", "enum": ["none", "flow", "power", "pressure"]}}),
             ),
             Self::ContactEstimate => object(
                 "Endpoint force estimate in operator coordinates (N, N·m)",
@@ -135,6 +143,30 @@ impl Topic {
             ),
         }
     }
+}
+
+/// The `/machine/pump` message.
+pub fn pump_message(p: &control_core::sim::PumpState) -> Value {
+    use control_core::sim::PumpLimit;
+    json!({
+        "pressure_pa": p.pressure_pa,
+        "flow_m3_per_s": p.flow_m3_per_s,
+        "demand_m3_per_s": p.demand_m3_per_s,
+        "available_m3_per_s": p.available_m3_per_s,
+        "share": p.share,
+        "power_w": p.power_w(),
+        "limit": match p.limit {
+            PumpLimit::None => "none",
+            PumpLimit::Flow => "flow",
+            PumpLimit::Power => "power",
+            PumpLimit::Pressure => "pressure",
+        },
+    })
+}
+
+/// The `base` part of `/machine/tip`.
+pub fn base_message(t: &control_core::sim::BaseTilt) -> Value {
+    json!({"roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad, "heave_m": t.heave_m, "track_lift_m": t.track_lift_m})
 }
 
 /// Why recording failed.

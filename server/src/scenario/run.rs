@@ -18,7 +18,7 @@ use super::metrics::{
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyModel, IdentifyOptions, Samples};
 use crate::input::FileError;
-use crate::record::{RecordSummary, Recorder, Topic};
+use crate::record::{RecordSummary, Recorder, Topic, base_message, pump_message};
 use control_core::analysis::HandModel;
 use control_core::controller::{
     Approach1, Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode,
@@ -1026,7 +1026,8 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                 at,
                 &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}),
             )?;
-            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m}))?;
+            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_message(&sim.base_tilt())}))?;
+            r.record(Topic::Pump, at, &pump_message(sim.pump()))?;
             r.record(
                 Topic::ContactEstimate,
                 at,

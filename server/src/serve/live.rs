@@ -3,7 +3,7 @@
 //! handle and publishes its snapshots at the streaming rate; a replay's bridge reads an MCAP
 //! recording and publishes its messages at their recorded pace: one streaming path for both.
 
-use crate::record::{Recorder, Topic};
+use crate::record::{Recorder, Topic, base_message, pump_message};
 use crate::session::live::{Commander, SessionHandle, Snapshot};
 use crate::session::sensors::channel_names;
 use serde::Serialize;
@@ -25,9 +25,9 @@ pub struct Frame {
 }
 
 /// The topics a live session streams, in channel order (`/machine/tip` carries only the
-/// tip-over margin and `/contact/true` only the operator-coordinate force, from simulated
-/// machines; NaN is `null`).
-pub const STREAMED: [Topic; 10] = [
+/// tip-over margin and the base's tilt, `/machine/pump` the pump, and `/contact/true` only
+/// the operator-coordinate force, from simulated machines; NaN is `null`).
+pub const STREAMED: [Topic; 11] = [
     Topic::Joints,
     Topic::Pressures,
     Topic::ContactEstimate,
@@ -38,6 +38,7 @@ pub const STREAMED: [Topic; 10] = [
     Topic::Tip,
     Topic::ContactTrue,
     Topic::JoystickState,
+    Topic::Pump,
 ];
 
 /// Frames a slow client may fall behind before it is dropped.
@@ -249,7 +250,10 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
         ),
         (
             Topic::Tip,
-            bytes(json!({"tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0]})),
+            bytes(json!({
+                "tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0],
+                "base": s.base_tilt.as_ref().map(base_message),
+            })),
         ),
         (
             Topic::ContactTrue,
@@ -258,6 +262,10 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
         (
             Topic::JoystickState,
             bytes(json!({"pose": s.joystick.pose, "velocity": s.joystick.velocity})),
+        ),
+        (
+            Topic::Pump,
+            bytes(s.pump.as_ref().map_or(Value::Null, pump_message)),
         ),
     ];
     Frame {

@@ -2,7 +2,7 @@
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
 use crate::hardware::protocol::LinkReport;
-use control_core::sim::{Channel, Fault, FaultKind, MachineSim, SimError};
+use control_core::sim::{BaseTilt, Channel, Fault, FaultKind, MachineSim, PumpState, SimError};
 
 /// One tick's measurement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -13,13 +13,18 @@ pub struct Measured<const N: usize> {
     pub pressures_pa: [[f64; 2]; N],
 }
 
-/// What only a simulation knows: the true contact and the tip-over margin.
+/// What only a simulation knows: the true contact, the tip-over margin, the pump and the
+/// base's tilt.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Truth<const N: usize> {
     /// The joint torque of the true contact, `τ = J_vᵀ·(−f_env)`, N·m or N.
     pub contact_joint_torque: [f64; N],
     /// The tip-over margin, m (negative: tipping).
     pub tip_over_margin_m: f64,
+    /// The pump's working point.
+    pub pump: PumpState,
+    /// The base's tilt on its tracks and the tracks' lift.
+    pub base_tilt: BaseTilt,
 }
 
 /// How the valves are driven this tick.
@@ -137,6 +142,8 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
         Some(Truth {
             contact_joint_torque: self.sim.contact_joint_torque(),
             tip_over_margin_m: self.sim.tip_over().margin_m,
+            pump: *self.sim.pump(),
+            base_tilt: self.sim.base_tilt(),
         })
     }
 }

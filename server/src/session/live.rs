@@ -13,7 +13,7 @@ use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, 
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
 use control_core::master::MasterState;
-use control_core::sim::{Channel, FaultKind};
+use control_core::sim::{BaseTilt, Channel, FaultKind, PumpState};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -110,6 +110,10 @@ pub struct Snapshot {
     pub true_force: [f64; MAX_JOINTS],
     /// The tip-over margin, m (simulated machines; NaN otherwise).
     pub tip_over_margin_m: f64,
+    /// The pump's working point (simulated machines).
+    pub pump: Option<PumpState>,
+    /// The base's tilt on its tracks (simulated machines).
+    pub base_tilt: Option<BaseTilt>,
     /// The operator's handle: pose x, y, z (m), rx, ry, rz (rad), and its rates.
     pub joystick: MasterState,
     /// The joystick laws: `[stiffness, damping, offset]` per axis.
@@ -485,6 +489,8 @@ where
             force: padded(&force),
             true_force: padded(&true_force),
             tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
+            pump: truth.map(|t| t.pump),
+            base_tilt: truth.map(|t| t.base_tilt),
             joystick: self.joystick,
             joystick_laws: laws,
             faulted,
