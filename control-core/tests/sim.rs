@@ -126,7 +126,8 @@ fn a_boom_step_oscillates_in_pressure_and_settles() {
         "boom at {}°",
         sim.joints_rad()[1].to_degrees()
     );
-    // Fig 6.56: the head pressure rings while the boom starts and stops.
+    // Fig 6.56: the head pressure rings while the boom starts and stops (the servo's shaped
+    // reference starts and stops it smoothly, so it rings less than a raw step would).
     let transient = &head[..2500];
     let mean = transient.iter().sum::<f64>() / transient.len() as f64;
     let swing = transient
@@ -137,7 +138,7 @@ fn a_boom_step_oscillates_in_pressure_and_settles() {
         .filter(|w| (w[0] - mean).signum() != (w[1] - mean).signum())
         .count();
     assert!(
-        swing > 1e6 && crossings >= 4,
+        swing > 1e6 && crossings >= 3,
         "pressure swing {swing} Pa, {crossings} crossings"
     );
 }
@@ -307,14 +308,13 @@ fn a_tree_is_grabbed_cut_carried_and_bunched() {
     }
     let cut_at = cut_at.expect("the saw cut through");
     assert!(cut_at > 2.0, "a 0.35 m trunk at 0.12 m/s takes about 3 s");
-    let weight = tree.mass_kg() * 9.806_65;
-    assert!(
-        (sim.contact().force_n.z + weight).abs() < 0.05 * weight,
-        "carried: {} N",
-        sim.contact().force_n.z
-    );
+    // Cut free, the tree rides in the head as its payload (its weight is the machine's now,
+    // not a contact force), and leaves with it.
+    assert_eq!(sim.payload_kg(), tree.mass_kg());
+    assert_eq!(sim.contact().force_n, Vector3::zeros());
     assert_eq!(sim.release(), Some(WorldEvent::Bunched(0)));
     assert_eq!(sim.environment.trees[0].state, TreeState::Bunched);
+    assert_eq!(sim.payload_kg(), 0.0);
 }
 
 #[test]
@@ -359,8 +359,12 @@ fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly(
     }
     let stopped_at = *sim.joints_rad();
     let mut tail_rate = [0.0f64; 4];
+    let mut settled = stopped_at;
     for k in 0..2000 {
         sim.step_neutral(1e-3).unwrap();
+        if k == 499 {
+            settled = *sim.joints_rad();
+        }
         if k >= 1800 {
             for j in 0..4 {
                 tail_rate[j] = tail_rate[j].max(sim.joint_rates()[j].abs());
@@ -368,10 +372,13 @@ fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly(
         }
     }
     for j in 1..4 {
-        let drift = (sim.joints_rad()[j] - stopped_at[j]).abs();
+        // The boom coasts while its spool closes (30 ms) and its oil takes up its momentum,
+        // then the shut chambers hold it.
+        let coast = (settled[j] - stopped_at[j]).abs();
+        let drift = (sim.joints_rad()[j] - settled[j]).abs();
         assert!(
-            drift < 0.5f64.to_radians(),
-            "joint {j} moved {drift} rad with the valves shut"
+            coast < 1.5f64.to_radians() && drift < 0.1f64.to_radians(),
+            "joint {j} coasted {coast} rad and then moved {drift} rad with the valves shut"
         );
     }
     // Resuming at the measured joints: no lurch beyond the arm's own bounce on its oil.

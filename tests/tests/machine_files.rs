@@ -20,9 +20,13 @@ fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-12 * b.abs().max(1.0)
 }
 
+/// Head and rod areas of all the actuator's cylinders together, m².
 fn cylinder_areas(actuator: &Actuator) -> (f64, f64) {
     match actuator {
-        Actuator::Cylinder { cylinder, .. } => (cylinder.head_area_m2, cylinder.rod_area_m2),
+        Actuator::Cylinder { cylinder, .. } => {
+            let n = f64::from(cylinder.count);
+            (n * cylinder.head_area_m2, n * cylinder.rod_area_m2)
+        }
         Actuator::SwingMotor { .. } => panic!("expected a cylinder"),
     }
 }
@@ -32,7 +36,8 @@ fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
     let m = excavator_machine();
     assert_eq!(m.id, "excavator-cat215");
     assert_eq!(m.dof(), 4);
-    // Table 6.3: areas in in², the rod area as published (the rod-side annulus).
+    // Table 6.3: areas in in², the rod area as published (the rod-side annulus); the boom row
+    // is its two cylinders' total (twice the bucket row), so each of them has half.
     let published = [(31.80, 19.92), (23.75, 14.13), (15.90, 9.96)];
     for (actuator, (head, rod)) in m.actuators[1..].iter().zip(published) {
         let (h, r) = cylinder_areas(actuator);
@@ -83,10 +88,13 @@ fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
 fn feller_buncher_carries_tables_6_4_6_6_6_9_6_10_6_11_in_si() {
     let m = feller_buncher_machine();
     assert_eq!(m.dof(), 5);
-    // Table 6.4: diameters in mm; the rod side is the annulus.
+    // Table 6.4: diameters in mm, per cylinder; the rod side is the annulus.
     let published = [(120.0, 85.0), (150.0, 105.0), (150.0, 105.0), (152.4, 63.5)];
     for (actuator, (bore, rod)) in m.actuators[1..].iter().zip(published) {
-        let (h, r) = cylinder_areas(actuator);
+        let Actuator::Cylinder { cylinder, .. } = actuator else {
+            panic!("expected a cylinder")
+        };
+        let (h, r) = (cylinder.head_area_m2, cylinder.rod_area_m2);
         let (bore, rod) = (bore * 1e-3, rod * 1e-3);
         assert!(close(h, PI / 4.0 * bore * bore) && close(r, PI / 4.0 * (bore * bore - rod * rod)));
     }
@@ -184,7 +192,7 @@ fn bad_values_are_named_by_file_field_and_reason() {
             "outside the limits",
         ),
         (
-            "max_rate_deg_per_s = 25.0",
+            "max_rate_deg_per_s = 20.0",
             "max_rate_deg_per_s = -1.0",
             "joints[1].max_rate_deg_per_s",
             "positive",
@@ -266,6 +274,45 @@ fn bad_values_are_named_by_file_field_and_reason() {
             "id = \"Excavator 215\"",
             "id",
             "lower-case",
+        ),
+        // The bucket cylinder retracting past the joint's limit, towards the four-bar's dead
+        // centre at -103.4° (the stop the file had before the hydraulic twin).
+        (
+            "min_length_mm = 876.20",
+            "min_length_mm = 860.00",
+            "actuators[3].cylinder.min_length_mm",
+            "the cylinder is the joint's stop",
+        ),
+        // A range that ends within 2° of that dead centre.
+        (
+            "min_deg = -100.0",
+            "min_deg = -102.0",
+            "actuators[3].cylinder",
+            "dl/dθ changes sign",
+        ),
+        (
+            "max_rate_deg_per_s = 40.0",
+            "max_rate_deg_per_s = 60.0",
+            "joints[3].max_rate_deg_per_s",
+            "more than the hydraulics give",
+        ),
+        (
+            "circuit = \"load_sensing_flow_sharing\"",
+            "circuit = \"open_centre\"",
+            "hydraulics.circuit",
+            "is not modelled",
+        ),
+        (
+            "relief_pressure_mpa = 36.0",
+            "relief_pressure_mpa = 30.0",
+            "hydraulics.relief_pressure_mpa",
+            "port reliefs",
+        ),
+        (
+            "cushion_mm = 20.0",
+            "cushion_mm = 400.0",
+            "actuators[3].cylinder.cushion_mm",
+            "quarter of the",
         ),
     ];
     for (from, to, field, reason) in cases {
