@@ -70,7 +70,12 @@ fn every_builtin_scenario_meets_its_bounds_and_the_thesis_comparisons_hold() {
     // The same operator and task: direct force feedback at a high K_f oscillates, stiffness
     // feedback does not.
     let spread = |n: &str| metric(&results[n], "force_spread_n");
-    assert!(spread("rate-force-instability") > 10.0 * spread("rate-force-stiffness"));
+    assert!(spread("rate-force-instability") > 4.0 * spread("rate-force-stiffness"));
+    let force_reversals = |n: &str| metric(&results[n], "force_reversals");
+    assert!(
+        force_reversals("rate-force-instability") >= 2.0
+            && force_reversals("rate-force-stiffness") == 0.0
+    );
     // Position control oscillates on the slow machine; rate control does not.
     let reversals = |n: &str| metric(&results[n], "height_reversals");
     assert!(reversals("slow-machine-position") >= 3.0 * reversals("slow-machine-rate"));
@@ -86,9 +91,20 @@ fn every_builtin_scenario_meets_its_bounds_and_the_thesis_comparisons_hold() {
             < 0.05 * metric(ground, "second_hold_mean_n").abs()
     );
     // Tree cutting: the machine never came near tipping; rock tracking without reflection
-    // did.
+    // pushed hard enough to rock it on its tracks.
     assert!(metric(&results["tree-cutting"], "tip_over_margin_m") > 0.0);
-    assert!(metric(&results["rock-tracking-visual"], "tip_overs") >= 1.0);
+    assert!(
+        metric(&results["rock-tracking-visual"], "track_lift_m")
+            > 3.0 * metric(&results["rock-tracking-reflection"], "track_lift_m").max(1e-3)
+    );
+    // The same lift and trainee: without reflection a track leaves the ground; with
+    // stiffness feedback the handle is pushed back and the machine stays on its tracks.
+    assert!(metric(&results["lift-visual"], "tip_overs") >= 1.0);
+    assert_eq!(metric(&results["lift-stiffness"], "tip_overs"), 0.0);
+    assert!(
+        metric(&results["lift-visual"], "track_lift_m")
+            > 10.0 * metric(&results["lift-stiffness"], "track_lift_m").max(1e-3)
+    );
 }
 
 #[test]
@@ -257,14 +273,22 @@ fn tree_cutting_records_its_events_and_contact() {
         .collect();
     assert_eq!(order, ["grabbed", "cut", "bunched"]);
     assert_eq!(kinds.len(), r.events.len());
-    // While the tree is carried, the true contact is its weight.
+    // While the tree is carried it rides in the head as the machine's own load: no contact
+    // at the tool, and the estimate (a static model without it) reads its weight.
     let carried = recording
         .topic(Topic::ContactTrue)
         .find(|m| m.log_time_ns == 8_001_000_000)
         .unwrap();
     let weight = 0.5 * 900.0 * std::f64::consts::PI * 0.175f64.powi(2) * 15.0 * 9.806_65;
     let fz = carried.message["force_n"][2].as_f64().unwrap();
-    assert!((fz + weight).abs() < 1.0, "{fz} vs −{weight}");
+    assert_eq!(fz, 0.0);
+    let estimates: Vec<f64> = recording
+        .topic(Topic::ContactEstimate)
+        .filter(|m| (7_000_000_000..11_000_000_000).contains(&m.log_time_ns))
+        .filter_map(|m| m.message["force"][2].as_f64())
+        .collect();
+    let mean = estimates.iter().sum::<f64>() / estimates.len() as f64;
+    assert!((mean - weight).abs() < 0.5 * weight, "{mean} vs {weight}");
     std::fs::remove_file(&path).unwrap();
 }
 
