@@ -367,7 +367,8 @@ impl<const N: usize> MachineSim<N> {
     }
 
     /// Carries `mass_kg` at the tool point from now on (a full bucket, a cut tree), booking
-    /// the energy it brings or takes as it joins or leaves the machine.
+    /// the energy it brings or takes as it joins or leaves the machine; before the first step
+    /// the machine is settled holding it.
     pub fn set_payload(&mut self, mass_kg: f64) {
         let mass_kg = if mass_kg.is_finite() { mass_kg.max(0.0) } else { 0.0 };
         let change = mass_kg - self.payload_kg;
@@ -381,6 +382,10 @@ impl<const N: usize> MachineSim<N> {
         self.body.links[N - 1].mass_kg += change;
         self.payload_kg = mass_kg;
         self.mass_inverse = None;
+        if self.time_s == 0.0 {
+            // Loaded before the start: the machine starts at rest holding it.
+            let _ = self.settle();
+        }
         self.book_state();
     }
 

@@ -7,7 +7,12 @@
 //! `joystick:<axis>`, `stiffness:<axis>`, `offset:<axis>`, `tip_margin` (m), `tool:x|y|z`
 //! (C0, m), `contact:x|y|z` (force of the environment on the tool, C0, N), `setpoint:<i>`,
 //! `oscillating` (1 while the controller's oscillation monitor reports the force loop
-//! oscillating, else 0).
+//! oscillating, else 0), `rate:<i>` (true joint rate, rad/s), `spool:<i>` (−1…1),
+//! `at_stop:<i>` (−1 retracted, 1 extended, 0 free), the [`MACHINE_SIGNALS`] (`pump:pressure`
+//! Pa, `pump:flow` / `pump:demand` m³/s, `pump:share`, `pump:power` W, `base:roll` /
+//! `base:pitch` rad, `base:heave` m, `track_lift` m, `payload` kg) and the energy audit's
+//! [`ENERGY_SIGNALS`] (`energy:<book>`, J; `energy:residual` is what the books leave
+//! unexplained since the start, `energy:scale` the larger side of them).
 
 use super::file::MetricFile;
 use super::run::{EventRecord, profile_at};
@@ -15,7 +20,7 @@ use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
 /// The metric kinds.
-pub const KINDS: [&str; 14] = [
+pub const KINDS: [&str; 17] = [
     "deviation",
     "travel",
     "mean",
@@ -30,6 +35,9 @@ pub const KINDS: [&str; 14] = [
     "settling_time",
     "events",
     "identification",
+    "lead",
+    "run_back",
+    "energy_balance",
 ];
 
 /// The simulator's whole-machine signals: the pump's working point, the base's tilt and the
@@ -259,7 +267,9 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
     if m.min.is_none() && m.max.is_none() {
         return Err(format!("metric {:?} needs a bound (min or max)", m.name));
     }
-    if m.kind != "identification" && m.kind != "events" && m.signal.is_empty() {
+    if !matches!(m.kind.as_str(), "identification" | "events" | "energy_balance")
+        && m.signal.is_empty()
+    {
         return Err(format!("metric {:?} needs a signal", m.name));
     }
     if m.kind == "rms_error" && m.profile.is_empty() {
@@ -320,6 +330,40 @@ pub(super) fn evaluate(
             match (path.first(), path.last()) {
                 (Some(a), Some(b)) => distance(a, b),
                 _ => f64::NAN,
+            }
+        }
+        // How far `coordinate:<c>` ran ahead of `target:<c>` in the way the run travels
+        // (start to end), m: positive only while the tool leads the operator's target.
+        "lead" => {
+            let (_, c) = trace.signal(&format!("coordinate:{}", m.signal), from, to)?;
+            let (_, target) = trace.signal(&format!("target:{}", m.signal), from, to)?;
+            let (_, whole) = trace.signal(&format!("coordinate:{}", m.signal), 0.0, None)?;
+            let way = (whole.last().unwrap_or(&0.0) - whole.first().unwrap_or(&0.0)).signum();
+            c.iter()
+                .zip(&target)
+                .map(|(c, t)| (c - t) * way)
+                .fold(f64::NEG_INFINITY, f64::max)
+        }
+        // The largest retreat of `coordinate:<c>` from the furthest point it reached in the
+        // way the run travels, m (a tool that runs back along the line).
+        "run_back" => {
+            let (_, whole) = trace.signal(&format!("coordinate:{}", m.signal), 0.0, None)?;
+            let way = (whole.last().unwrap_or(&0.0) - whole.first().unwrap_or(&0.0)).signum();
+            let (_, c) = trace.signal(&format!("coordinate:{}", m.signal), from, to)?;
+            let mut furthest = f64::NEG_INFINITY;
+            c.iter().fold(0.0, |back: f64, c| {
+                furthest = furthest.max(c * way);
+                back.max(furthest - c * way)
+            })
+        }
+        // What the energy books leave unexplained at the end of the window, as a share of
+        // the energy that went through them (`energy:residual / energy:scale`).
+        "energy_balance" => {
+            let (_, residual) = trace.signal("energy:residual", from, to)?;
+            let (_, scale) = trace.signal("energy:scale", from, to)?;
+            match (residual.last(), scale.last()) {
+                (Some(r), Some(s)) if *s > 0.0 => (r / s).abs(),
+                _ => 0.0,
             }
         }
         "estimate_error_rms" => {
