@@ -892,8 +892,10 @@ impl MachineFile {
                     &at("servo_rate_feedback"),
                     d.servo_rate_feedback,
                 )?,
-                servo_reference_rad_per_s: positive(&at("servo_reference_hz"), d.servo_reference_hz)?
-                    * 2.0
+                servo_reference_rad_per_s: positive(
+                    &at("servo_reference_hz"),
+                    d.servo_reference_hz,
+                )? * 2.0
                     * PI,
             });
         }
@@ -1338,7 +1340,11 @@ fn check_cylinder_stops(
                     g.length_m / MM,
                     end_m / MM,
                     off_deg.abs(),
-                    if (off_deg > 0.0) == (theta == hi) { "beyond" } else { "short of" }
+                    if (off_deg > 0.0) == (theta == hi) {
+                        "beyond"
+                    } else {
+                        "short of"
+                    }
                 ),
             );
         }

@@ -352,7 +352,11 @@ impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> 
     /// Column (i, k) holds the torques that unit parameter k of link i alone causes: its
     /// wrench `(F, M)` about oᵢ moved to each joint j ≤ i, `z_{j−1}·(M + (oᵢ − o_{j−1}) × F)`.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
-        let states = link_states(&self.chain.frames(&motion.q_rad), motion, &BaseMotion::FIXED);
+        let states = link_states(
+            &self.chain.frames(&motion.q_rad),
+            motion,
+            &BaseMotion::FIXED,
+        );
         let mut y = SMatrix::<f64, N, P>::zeros();
         let zero = Vector3::zeros();
         for (i, s) in states.iter().enumerate() {

@@ -102,8 +102,7 @@ impl Base {
 
     /// A point given in C0 as a vector from O in W, m.
     pub fn from_origin_w(&self, p_c0: &Vector3<f64>) -> Vector3<f64> {
-        self.state.rotation
-            * (p_c0 + Vector3::new(0.0, 0.0, self.undercarriage.base_height_m))
+        self.state.rotation * (p_c0 + Vector3::new(0.0, 0.0, self.undercarriage.base_height_m))
     }
 
     /// A point given in C0, in W, m.
@@ -179,7 +178,8 @@ impl Base {
         self.state.heave_m += self.state.velocity[0] * dt_s;
         if a != Vector3::zeros() {
             let skew = a.cross_matrix();
-            let cayley = Matrix3::identity() + (skew + skew * skew) * (2.0 / (1.0 + a.norm_squared()));
+            let cayley =
+                Matrix3::identity() + (skew + skew * skew) * (2.0 / (1.0 + a.norm_squared()));
             self.state.rotation =
                 Rotation3::from_matrix_unchecked(cayley * self.state.rotation.matrix());
         }

@@ -203,7 +203,10 @@ impl Environment {
 
     /// Nothing to touch: no ground, rocks or trees.
     pub fn is_empty(&self) -> bool {
-        self.ground.is_none() && self.rocks.is_empty() && self.trees.is_empty() && self.loads.is_empty()
+        self.ground.is_none()
+            && self.rocks.is_empty()
+            && self.trees.is_empty()
+            && self.loads.is_empty()
     }
 
     /// The forces on the tool at `tool_m` moving at `velocity_m_per_s`, W.
@@ -387,7 +390,8 @@ impl Environment {
         }
         for load in &mut self.loads {
             let (tension, n) = load.sling(tool_m, velocity_m_per_s);
-            let mut force = n * tension - Vector3::z() * load.mass_kg * G
+            let mut force = n * tension
+                - Vector3::z() * load.mass_kg * G
                 - load.velocity_m_per_s * LOAD_DRAG_N_S_PER_M;
             if let Some(z) = ground {
                 let depth = z - load.position_m.z;

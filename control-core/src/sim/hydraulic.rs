@@ -174,11 +174,9 @@ impl ChamberFlows {
             (self.makeup, 1.0),
             (self.leak, -1.0),
         ];
-        terms
-            .iter()
-            .fold((0.0, 0.0), |(q, dq), ((f, df), sign)| {
-                (q + sign * f, dq + sign * df)
-            })
+        terms.iter().fold((0.0, 0.0), |(q, dq), ((f, df), sign)| {
+            (q + sign * f, dq + sign * df)
+        })
     }
 
     /// Each flow at the pressure change `dp` from where they were linearised.
@@ -304,8 +302,8 @@ impl HydraulicActuator {
             } => {
                 let v = ratio * rate_rad_per_s;
                 let pressure_force = s.pressure_a_pa * head_area_m2 - s.pressure_b_pa * rod_area_m2;
-                let friction_force = -(d.viscous_friction * v
-                    + d.coulomb_friction * smooth_sign(v));
+                let friction_force =
+                    -(d.viscous_friction * v + d.coulomb_friction * smooth_sign(v));
                 // Cushions: the closing chamber's throttle brakes the last `cushion_m`.
                 let mut damping_force = 0.0;
                 if stroke < cushion_m && v < 0.0 {
@@ -391,10 +389,9 @@ impl HydraulicActuator {
             }
         };
         let meter_in = k * c.pump.margin_pa.sqrt() / area_in;
-        let meter_out = self.drive.meter_out_ratio
-            * k
-            * orifice(p_out - c.tank_pressure_pa).0.max(0.0)
-            / area_out;
+        let meter_out =
+            self.drive.meter_out_ratio * k * orifice(p_out - c.tank_pressure_pa).0.max(0.0)
+                / area_out;
         let arm = match self.displacement {
             Displacement::Motor { .. } => 1.0,
             Displacement::Cylinder { .. } => ratio.abs(),
@@ -452,7 +449,14 @@ impl HydraulicActuator {
 
     /// The flows of a chamber at pressure `p` (the other at `other`): fed by the pump with
     /// opening `into`, drained to tank with opening `out`.
-    fn chamber_flows(&self, p: f64, other: f64, into: f64, out: f64, supply: &Supply) -> ChamberFlows {
+    fn chamber_flows(
+        &self,
+        p: f64,
+        other: f64,
+        into: f64,
+        out: f64,
+        supply: &Supply,
+    ) -> ChamberFlows {
         let k = self.valve_coefficient;
         let c = &self.circuit;
         let leak = self.drive.leakage_m3_per_s_per_pa;
@@ -556,7 +560,8 @@ impl HydraulicActuator {
             audit.metering_out_loss_j += mean * tank * dt_s;
             audit.relief_loss_j += mean * relief * dt_s;
             audit.tank_in_j += c.tank_pressure_pa * makeup * dt_s;
-            audit.leakage_loss_j += (c.tank_pressure_pa - mean) * makeup * dt_s + mean * leak * dt_s;
+            audit.leakage_loss_j +=
+                (c.tank_pressure_pa - mean) * makeup * dt_s + mean * leak * dt_s;
             audit.oil_j += mean * (pump - tank - relief + makeup - leak - swept) * dt_s;
             pump_flow += pump;
             if is_a {

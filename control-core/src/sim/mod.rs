@@ -230,7 +230,8 @@ impl<const N: usize> MachineSim<N> {
                 .balance(self.q[j], gravity[j], START_LOW_SIDE_PA)
                 .map_err(|source| SimError::Linkage { joint: j, source })?;
         }
-        self.load_pressure_lowpass_pa = std::array::from_fn(|j| self.actuators[j].load_pressure_pa());
+        self.load_pressure_lowpass_pa =
+            std::array::from_fn(|j| self.actuators[j].load_pressure_pa());
         let (force, moment) = self.weight_about_base();
         self.base.settle(-force.z, &moment);
         self.mass_inverse = None;
@@ -370,7 +371,11 @@ impl<const N: usize> MachineSim<N> {
     /// the energy it brings or takes as it joins or leaves the machine; before the first step
     /// the machine is settled holding it.
     pub fn set_payload(&mut self, mass_kg: f64) {
-        let mass_kg = if mass_kg.is_finite() { mass_kg.max(0.0) } else { 0.0 };
+        let mass_kg = if mass_kg.is_finite() {
+            mass_kg.max(0.0)
+        } else {
+            0.0
+        };
         let change = mass_kg - self.payload_kg;
         if change == 0.0 {
             return;
@@ -419,7 +424,8 @@ impl<const N: usize> MachineSim<N> {
         let alpha = Vector3::new(base_acceleration[1], base_acceleration[2], 0.0);
         let linear = Vector3::new(0.0, 0.0, base_acceleration[0]);
         let up = Vector3::new(0.0, 0.0, if gravity { GRAVITY_M_PER_S2 } else { 0.0 });
-        let accel_at = |r: &Vector3<f64>| linear + alpha.cross(r) + omega.cross(&omega.cross(r)) + up;
+        let accel_at =
+            |r: &Vector3<f64>| linear + alpha.cross(r) + omega.cross(&omega.cross(r)) + up;
         let r_c0 = self.base.from_origin_w(&Vector3::zeros());
         let motion = BaseMotion {
             omega_rad_per_s: inverse * omega,
@@ -519,7 +525,11 @@ impl<const N: usize> MachineSim<N> {
     }
 
     /// The tool's velocity in W at the tool `tool_c0` with the arm's Jacobian (C0).
-    fn tool_velocity_at(&self, tool_c0: &Vector3<f64>, jacobian: &SMatrix<f64, 6, N>) -> Vector3<f64> {
+    fn tool_velocity_at(
+        &self,
+        tool_c0: &Vector3<f64>,
+        jacobian: &SMatrix<f64, 6, N>,
+    ) -> Vector3<f64> {
         let v_c0 = jacobian.fixed_rows::<3>(0) * SVector::<f64, N>::from(self.qd);
         let r = self.base.from_origin_w(tool_c0);
         self.base.state.rotation * v_c0 + self.base.point_velocity_w(&r)
@@ -720,8 +730,7 @@ impl<const N: usize> MachineSim<N> {
             self.mass_at = (self.q, self.tilt_vector());
         }
         if let Some(MassInverse {
-            mass: (bb, bq, qq),
-            ..
+            mass: (bb, bq, qq), ..
         }) = &self.mass_inverse
         {
             let u = Vector3::from(self.base.state.velocity);
@@ -731,11 +740,15 @@ impl<const N: usize> MachineSim<N> {
         }
         let mut potential = 0.0;
         for (frame, link) in self.frames_now.iter().zip(&self.body.links) {
-            let first_moment = frame.translation.vector * link.mass_kg
-                + frame.rotation * link.first_moment_kg_m;
+            let first_moment =
+                frame.translation.vector * link.mass_kg + frame.rotation * link.first_moment_kg_m;
             let world = self.base.state.rotation
                 * (first_moment
-                    + Vector3::new(0.0, 0.0, self.base.undercarriage.base_height_m * link.mass_kg))
+                    + Vector3::new(
+                        0.0,
+                        0.0,
+                        self.base.undercarriage.base_height_m * link.mass_kg,
+                    ))
                 + self.base.origin_w() * link.mass_kg;
             potential += GRAVITY_M_PER_S2 * world.z;
         }
@@ -744,7 +757,11 @@ impl<const N: usize> MachineSim<N> {
         self.audit.potential_j = potential;
         self.audit.support_elastic_j = self.base.support().elastic_j;
         self.audit.stop_elastic_j = (0..N)
-            .map(|j| self.actuators[j].output(&self.strokes_now[j], self.qd[j]).stop_elastic_j)
+            .map(|j| {
+                self.actuators[j]
+                    .output(&self.strokes_now[j], self.qd[j])
+                    .stop_elastic_j
+            })
             .sum();
     }
 

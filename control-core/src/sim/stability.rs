@@ -31,7 +31,13 @@ pub fn tip_over<const N: usize>(
     tool_m: &Vector3<f64>,
     contact_n: &Vector3<f64>,
 ) -> TipOver {
-    tip_over_at(&chain.frames(q_rad), links, undercarriage, tool_m, contact_n)
+    tip_over_at(
+        &chain.frames(q_rad),
+        links,
+        undercarriage,
+        tool_m,
+        contact_n,
+    )
 }
 
 /// [`tip_over`] with the chain's frames already solved.

@@ -144,7 +144,11 @@ impl Trace {
         names.extend((0..dof).map(|j| format!("spool:{j}")));
         names.extend((0..dof).map(|j| format!("at_stop:{j}")));
         names.extend(MACHINE_SIGNALS.iter().map(|(name, _)| (*name).to_owned()));
-        names.extend(ENERGY_SIGNALS.iter().map(|(name, _)| format!("energy:{name}")));
+        names.extend(
+            ENERGY_SIGNALS
+                .iter()
+                .map(|(name, _)| format!("energy:{name}")),
+        );
         Self {
             names,
             data: Vec::with_capacity(1 << 20),
@@ -267,8 +271,10 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
     if m.min.is_none() && m.max.is_none() {
         return Err(format!("metric {:?} needs a bound (min or max)", m.name));
     }
-    if !matches!(m.kind.as_str(), "identification" | "events" | "energy_balance")
-        && m.signal.is_empty()
+    if !matches!(
+        m.kind.as_str(),
+        "identification" | "events" | "energy_balance"
+    ) && m.signal.is_empty()
     {
         return Err(format!("metric {:?} needs a signal", m.name));
     }

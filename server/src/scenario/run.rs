@@ -32,8 +32,7 @@ use control_core::master::{
 };
 use control_core::sim::{
     Channel, Environment, Fault, FaultKind, Ground, Load, MachineSim, Rng, Rock, ScriptedHand,
-    Sensors, StrokeEnd,
-    Trainee, Tree, TreeState, WorldEvent,
+    Sensors, StrokeEnd, Trainee, Tree, TreeState, WorldEvent,
 };
 use nalgebra::{Vector2, Vector3};
 use serde_json::{Value, json};
@@ -207,8 +206,7 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
             && l.sling_m.is_finite()
             && l.sling_m > 0.0
             && l.position_m.iter().all(|v| v.is_finite())
-            && l
-                .sling_stiffness_n_per_m
+            && l.sling_stiffness_n_per_m
                 .is_none_or(|k| k.is_finite() && k > 0.0);
         if !ok {
             return bad(
@@ -993,7 +991,11 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             tilt: sim.base_tilt(),
             payload_kg: sim.payload_kg(),
         };
-        row.extend(MACHINE_SIGNALS.iter().map(|(_, read)| read(&machine_signals)));
+        row.extend(
+            MACHINE_SIGNALS
+                .iter()
+                .map(|(_, read)| read(&machine_signals)),
+        );
         let books = EnergyBooks {
             now: *sim.energy(),
             start: energy_start,

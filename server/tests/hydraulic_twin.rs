@@ -1,0 +1,322 @@
+//! The simulated machines behave like hydraulic machines, on every built-in scenario and on
+//! variations of them: the tool follows the operator's target from behind and comes to rest
+//! without running back; the pumps never deliver more flow or power than they have; joints
+//! stay within their stops and push into them to the pump's pressure without ending the run;
+//! the energy books close and the environment gives back no more than it holds; grabbing a
+//! tree is a pressure-limited clamp, not a snap; the machine can react only what it weighs.
+//! Each check would fail on the simulator before the hydraulic twin (servos that led their
+//! set-points, no pump, stops past the dead centres, a grab spring that made 70 kJ).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+use control_core::sim::GRAB_FORCE_N;
+use hydrotwin::machines;
+use hydrotwin::record::{Topic, read};
+use hydrotwin::scenario::{self, BUILTIN, RunOptions, RunResult};
+use std::collections::HashMap;
+use std::path::PathBuf;
+
+fn temp(name: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("hydrotwin-twin-{}-{name}", std::process::id()))
+}
+
+/// A run's trace, column by name.
+struct Trace(HashMap<String, Vec<f64>>);
+
+impl Trace {
+    fn column(&self, name: &str) -> &[f64] {
+        self.0
+            .get(name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    }
+
+    fn max(&self, name: &str) -> f64 {
+        self.column(name)
+            .iter()
+            .copied()
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    fn last(&self, name: &str) -> f64 {
+        *self.column(name).last().unwrap()
+    }
+}
+
+/// Runs a scenario (built-in name or file text) with a seed, returning its result and trace.
+fn run_with_trace(text: &str, seed: u64, label: &str) -> (RunResult, Trace) {
+    let s = scenario::parse(label, text).unwrap();
+    let path = temp(&format!("{label}-{seed}.csv"));
+    let r = scenario::run(
+        &s,
+        &RunOptions {
+            seed: Some(seed),
+            trace_csv: Some(path.clone()),
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    let csv = std::fs::read_to_string(&path).unwrap();
+    std::fs::remove_file(&path).unwrap();
+    let mut lines = csv.lines();
+    let names: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    for line in lines {
+        for (column, value) in columns.iter_mut().zip(line.split(',')) {
+            column.push(value.parse().unwrap());
+        }
+    }
+    (r, Trace(names.into_iter().zip(columns).collect()))
+}
+
+fn builtin(name: &str) -> &'static str {
+    BUILTIN.iter().find(|(n, _)| *n == name).unwrap().1
+}
+
+fn metric(r: &RunResult, name: &str) -> f64 {
+    r.metrics
+        .iter()
+        .find(|m| m.name == name)
+        .unwrap_or_else(|| panic!("{}: no metric {name}", r.scenario))
+        .value
+}
+
+const LINES: [&str; 4] = ["line-up", "line-down", "line-out", "line-in"];
+
+#[test]
+fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_back() {
+    for name in LINES {
+        let text = builtin(name);
+        // Other seeds, a gentler and a harder push, and the feller-buncher on the same lines
+        // (its handle wants four times the push to leave the deadband).
+        let push = |newtons: &str| {
+            text.replace("3.0, 0.0, 0.0, 0.0]", &format!("{newtons}, 0.0, 0.0, 0.0]"))
+                .replace("[3.0, 0.0,", &format!("[{newtons}, 0.0,"))
+                .replace("[-3.0, 0.0,", &format!("[-{newtons}, 0.0,"))
+        };
+        let (gentler, harder) = (push("2.0"), push("4.5"));
+        let feller = push("12.0").replace("excavator-cat215", "feller-buncher-cat325");
+        let feller: String = feller
+            .split("[[metrics]]")
+            .filter(|m| !m.contains("bucket_angle"))
+            .collect::<Vec<_>>()
+            .join("[[metrics]]");
+        for (label, variant, seed) in [
+            ("builtin", text.to_owned(), 2),
+            ("gentler", gentler, 1),
+            ("harder", harder, 3),
+            ("feller", feller, 1),
+        ] {
+            assert!(
+                label == "builtin" || variant != text,
+                "{name} ({label}) differs"
+            );
+            let (r, _) = run_with_trace(&variant, seed, &format!("{name}-{label}"));
+            let lead = metric(&r, "lead_m");
+            let back = metric(&r, "run_back_after_release_m");
+            assert!(
+                lead <= 0.02 && back <= 0.01,
+                "{name} ({label}, seed {seed}): the tool led the target by {lead} m and ran back {back} m"
+            );
+            assert!(metric(&r, "travel_m").abs() > 0.3, "{name} ({label}) moved");
+        }
+    }
+}
+
+#[test]
+fn every_scenario_stays_within_the_pump_the_stops_the_energy_books_and_its_weight() {
+    for (name, text) in BUILTIN {
+        let (r, trace) = run_with_trace(text, 1, name);
+        let machine = machines::load(&r_machine(text)).unwrap();
+        let pump = machine.hydraulics.pump;
+        // Flow sharing: the valves never take more than the pumps deliver, nor more power
+        // than the engine gives (at the pressure the pump stood at).
+        let flow = trace.max("pump:flow");
+        assert!(
+            flow <= pump.max_flow_m3_per_s * 1.0001,
+            "{name}: {} L/min from pumps of {} L/min",
+            flow * 6e4,
+            pump.max_flow_m3_per_s * 6e4
+        );
+        let power = trace.max("pump:power");
+        assert!(
+            power <= pump.max_power_w * 1.05,
+            "{name}: {power} W from {} W",
+            pump.max_power_w
+        );
+        assert!(trace.max("pump:pressure") <= pump.max_pressure_pa * 1.0001);
+        for (j, joint) in machine.joints.iter().enumerate() {
+            // Rates as the hydraulics give them, and never past a stop by more than its give.
+            let rate = trace
+                .column(&format!("rate:{j}"))
+                .iter()
+                .fold(0.0f64, |m, r| m.max(r.abs()));
+            assert!(
+                rate <= 1.5 * joint.max_rate_rad_per_s,
+                "{name}: joint {j} at {}°/s, its limit {}°/s",
+                rate.to_degrees(),
+                joint.max_rate_rad_per_s.to_degrees()
+            );
+            if !joint.limit.continuous {
+                let q = trace.column(&format!("joint:{j}"));
+                let give = 0.5f64.to_radians();
+                assert!(
+                    q.iter()
+                        .all(|q| *q >= joint.limit.min_rad - give
+                            && *q <= joint.limit.max_rad + give),
+                    "{name}: joint {j} passed a stop"
+                );
+            }
+        }
+        // The books close, and the environment gives back no more than it holds.
+        let scale = trace.last("energy:scale");
+        let residual = trace.last("energy:residual");
+        assert!(
+            residual.abs() <= 0.02 * scale,
+            "{name}: {residual} J unexplained of {scale} J"
+        );
+        let given = trace.last("energy:environment_in");
+        let held = trace.last("energy:environment_held");
+        assert!(
+            given <= held + 1e-3 * scale.max(1.0),
+            "{name}: the environment gave {given} J and holds {held} J"
+        );
+        // The machine can push down on the world only as hard as it weighs.
+        let weight_n = 9.806_65
+            * (machine.links.iter().map(|l| l.mass_kg).sum::<f64>()
+                + machine.undercarriage.mass_kg);
+        let pushed = trace
+            .column("contact:z")
+            .iter()
+            .fold(0.0f64, |m, f| m.max(*f));
+        assert!(
+            pushed < weight_n,
+            "{name}: {pushed} N of reaction from a machine of {weight_n} N"
+        );
+    }
+}
+
+/// The machine a scenario text names.
+fn r_machine(text: &str) -> String {
+    let line = text.lines().find(|l| l.starts_with("machine = ")).unwrap();
+    line.trim_start_matches("machine = ")
+        .trim_matches('"')
+        .to_owned()
+}
+
+#[test]
+fn a_push_into_every_stop_reaches_the_pump_pressure_and_is_logged_but_ends_nothing() {
+    for (machine_name, dof) in [("excavator-cat215", 4), ("feller-buncher-cat325", 5)] {
+        let machine = machines::load(machine_name).unwrap();
+        for j in 1..dof {
+            let limit = machine.joints[j].limit;
+            let home = machine.joints[j].home_rad;
+            for (end, target) in [("min", limit.min_rad), ("max", limit.max_rad)] {
+                let beyond = (target - home).to_degrees() + if end == "min" { -10.0 } else { 10.0 };
+                let text = format!(
+                    "name = \"stop-{j}-{end}\"\ntitle = \"push into a stop\"\nreproduces = \"-\"\nmachine = \"{machine_name}\"\nduration_s = 10.0\nsensors = \"ideal\"\n[operator]\nkind = \"setpoints\"\nsteps = [{{ t_s = 0.5, joint = {j}, delta_deg = {beyond} }}]\n"
+                );
+                let (r, trace) =
+                    run_with_trace(&text, 1, &format!("{machine_name}-stop-{j}-{end}"));
+                let q = trace.column(&format!("joint:{j}"));
+                let past = q
+                    .iter()
+                    .map(|q| if end == "min" { target - q } else { q - target })
+                    .fold(f64::NEG_INFINITY, f64::max);
+                assert!(
+                    past <= 0.5f64.to_radians(),
+                    "{machine_name} joint {j} {end}: {}° past its stop",
+                    past.to_degrees()
+                );
+                let pressure = trace.column(&format!("pressure:{j}:head"))[5000..]
+                    .iter()
+                    .chain(&trace.column(&format!("pressure:{j}:rod"))[5000..])
+                    .fold(0.0f64, |m, p| m.max(*p));
+                assert!(
+                    pressure >= 0.95 * machine.hydraulics.pump.max_pressure_pa,
+                    "{machine_name} joint {j} {end}: {pressure} Pa pushing into the stop"
+                );
+                assert!(
+                    r.events.iter().any(|e| e.kind == "end_stop"),
+                    "{machine_name} joint {j} {end}: no end_stop event"
+                );
+                let balance = trace.last("energy:residual").abs() / trace.last("energy:scale");
+                assert!(balance <= 0.02, "{machine_name} joint {j} {end}: {balance}");
+            }
+        }
+    }
+}
+
+#[test]
+fn grabbing_a_tree_closes_a_pressure_limited_clamp_and_makes_no_energy() {
+    let (r, trace) = run_with_trace(builtin("tree-cutting"), 1, "tree-cutting");
+    let t = trace.column("t");
+    let grab = r.events.iter().find(|e| e.kind == "grabbed").unwrap().t_s;
+    let window: Vec<usize> = (0..t.len())
+        .filter(|&k| t[k] >= grab && t[k] <= grab + 2.5)
+        .collect();
+    let force = window
+        .iter()
+        .map(|&k| {
+            let f = ["contact:x", "contact:y"].map(|c| trace.column(c)[k]);
+            f[0].hypot(f[1])
+        })
+        .fold(0.0f64, f64::max);
+    // The arms pull with at most their relief force (plus the trunk the head presses on).
+    assert!(
+        force <= GRAB_FORCE_N + 20e3,
+        "{force} N while the arms close (the old spring: 387 kN)"
+    );
+    let machine = machines::load("feller-buncher-cat325").unwrap();
+    for (j, joint) in machine.joints.iter().enumerate() {
+        let rate = window
+            .iter()
+            .map(|&k| trace.column(&format!("rate:{j}"))[k].abs())
+            .fold(0.0f64, f64::max);
+        assert!(
+            rate <= joint.max_rate_rad_per_s * 1.5,
+            "joint {j} at {rate} rad/s"
+        );
+    }
+    // The grab arms are the machine's cylinders: their work is booked as theirs, and the
+    // books close with it.
+    let residual = trace.last("energy:residual").abs() / trace.last("energy:scale");
+    assert!(residual <= 0.02, "{residual}");
+    assert!(trace.last("energy:environment_in") <= trace.last("energy:environment_held"));
+    // Cut free, the tree rode in the head and left it on the bunch.
+    assert!(trace.max("payload") > 600.0);
+    assert_eq!(trace.last("payload"), 0.0);
+}
+
+#[test]
+fn a_recording_carries_the_pump_and_the_base() {
+    let path = temp("lift.mcap");
+    let s = scenario::load("lift-visual").unwrap();
+    scenario::run(
+        &s,
+        &RunOptions {
+            out: Some(path.clone()),
+            ..RunOptions::default()
+        },
+    )
+    .unwrap();
+    let recording = read(&path).unwrap();
+    let pump: Vec<_> = recording.topic(Topic::Pump).collect();
+    assert!(pump.len() >= 999, "{} /machine/pump messages", pump.len());
+    assert!(
+        pump.iter()
+            .all(|m| m.message["pressure_pa"].as_f64().unwrap() > 0.0)
+    );
+    let lifted = recording
+        .topic(Topic::Tip)
+        .filter_map(|m| m.message["base"]["track_lift_m"].as_f64())
+        .fold(0.0f64, f64::max);
+    assert!(
+        lifted > 0.02,
+        "the tip-over shows in the recording: {lifted} m"
+    );
+    std::fs::remove_file(&path).unwrap();
+}
