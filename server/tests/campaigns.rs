@@ -688,10 +688,6 @@ struct DelayedRun {
     /// When the session halted as `unstable`, s (the operator enables again `hold_ticks`
     /// later).
     trips_s: Vec<f64>,
-    /// The boom's largest rate over the last 0.5 s of each of those halts, rad/s.
-    held_boom_rate: f64,
-    /// Time in `running` after the first halt, s.
-    running_after_halt_s: f64,
     /// Whole contact cycles: the bucket pressed in with more than 20 kN, lifted off (under
     /// 1 kN for 0.5 s: not a bounce), pressed in again.
     contact_cycles: usize,
@@ -738,8 +734,6 @@ fn delayed_run(
     let mut halted = false;
     let mut trips_s = Vec::new();
     let mut tripped_at: Option<u64> = None;
-    let mut held_boom_rate = 0.0f64;
-    let mut running_after_halt_s = 0.0;
     let (mut pressed, mut lifted, mut clear_ticks, mut contact_cycles) = (false, false, 0, 0);
     let mut press_peaks_n: Vec<f64> = Vec::new();
     for _ in 0..ticks {
@@ -764,7 +758,6 @@ fn delayed_run(
                 tripped_at = Some(snap.tick);
             }
             (Some(at), SafetyState::Unstable) if snap.tick >= at + hold_ticks => {
-                held_boom_rate = held_boom_rate.max(boom_rate(&boom, 500.min(hold_ticks as usize)));
                 assert_eq!(s.apply(SessionCommand::Enable), None);
                 tripped_at = None;
             }
@@ -773,9 +766,6 @@ fn delayed_run(
                 "tick {}: {other:?} — latched until the operator enables again",
                 snap.tick
             ),
-        }
-        if !trips_s.is_empty() && snap.safety == SafetyState::Running {
-            running_after_halt_s += 1e-3;
         }
         if f.abs() > 20e3 {
             if !pressed || lifted {
@@ -794,7 +784,14 @@ fn delayed_run(
         }
     }
     if std::env::var("CAMPAIGN_DEBUG").is_ok() {
-        eprintln!("force every 0.5 s: {:?}", force_z.iter().step_by(500).map(|f| (f / 100.0).round() / 10.0).collect::<Vec<_>>());
+        eprintln!(
+            "force every 0.5 s: {:?}",
+            force_z
+                .iter()
+                .step_by(500)
+                .map(|f| (f / 100.0).round() / 10.0)
+                .collect::<Vec<_>>()
+        );
     }
     let tail = &force_z[force_z.len() - 2000..];
     let max = tail.iter().copied().fold(f64::MIN, f64::max);
@@ -805,8 +802,6 @@ fn delayed_run(
         halted,
         last_boom_rate: boom_rate(&boom, 1000),
         trips_s,
-        held_boom_rate,
-        running_after_halt_s,
         contact_cycles,
         press_peaks_n,
     }

@@ -129,7 +129,7 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
 #[test]
 fn every_scenario_stays_within_the_pump_the_stops_the_energy_books_and_its_weight() {
     for (name, text) in BUILTIN {
-        let (r, trace) = run_with_trace(text, 1, name);
+        let (_, trace) = run_with_trace(text, 1, name);
         let machine = machines::load(&r_machine(text)).unwrap();
         let pump = machine.hydraulics.pump;
         // Flow sharing: the valves never take more than the pumps deliver, nor more power

@@ -40,9 +40,12 @@ pub const KINDS: [&str; 17] = [
     "energy_balance",
 ];
 
+/// A trace column: its name and how it is read from `T`.
+pub type Signal<T> = (&'static str, fn(&T) -> f64);
+
 /// The simulator's whole-machine signals: the pump's working point, the base's tilt and the
 /// tracks' lift, the payload; each with how it is read.
-pub const MACHINE_SIGNALS: [(&str, fn(&MachineSignals) -> f64); 10] = [
+pub const MACHINE_SIGNALS: [Signal<MachineSignals>; 10] = [
     ("pump:pressure", |m| m.pump.pressure_pa),
     ("pump:flow", |m| m.pump.flow_m3_per_s),
     ("pump:demand", |m| m.pump.demand_m3_per_s),
@@ -67,7 +70,7 @@ pub struct MachineSignals {
 
 /// The energy audit's books (`energy:<name>`, J) with how each is read; `residual` is what
 /// they leave unexplained since the start and `environment_held` what the environment holds.
-pub const ENERGY_SIGNALS: [(&str, fn(&EnergyBooks) -> f64); 21] = [
+pub const ENERGY_SIGNALS: [Signal<EnergyBooks>; 21] = [
     ("pump_in", |e| e.now.pump_in_j),
     ("tank_in", |e| e.now.tank_in_j),
     ("grab_in", |e| e.now.grab_in_j),
