@@ -463,14 +463,15 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
         let tip = b.text("gauge-tip").await;
         assert!(tip.ends_with(" m") && !tip.starts_with('—'), "tip-over gauge: {tip}");
         // Posed in the page as the server's scene poses it: every cylinder and four-bar piece
-        // where `Model::pose` puts it (scene Z-up → three.js Y-up: (x, y, z) → (x, z, −y)).
+        // where `Model::pose` puts it (scene Z-up → three.js Y-up: (x, y, z) → (x, z, −y)),
+        // with the base levelled (the live twin rocks it on its tracks, /machine/tip).
         let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
         let model = hydrotwin::scene::Model::build(&machine);
         let q = [0.4, 0.6, -1.4, -1.1];
         let posed = model.pose(&q);
         let page = b
             .eval(&format!(
-                "(() => {{ const t = window.__hydrotwin.twin; t.pose({q:?}); const out = {{}};
+                "(() => {{ const t = window.__hydrotwin.twin; t.setBase({{roll_rad: 0, pitch_rad: 0, heave_m: 0}}); t.pose({q:?}); const out = {{}};
                    for (const p of t.pieces) {{ const v = p.node.getWorldPosition(new p.node.position.constructor()); out[p.node.name] = [v.x, v.y, v.z]; }}
                    return out; }})()"
             ))
@@ -483,6 +484,15 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
             let off = seen.iter().zip(expected).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(off < 1e-3, "{}: the page has {seen:?}, the scene {expected:?}", piece.name);
         }
+        // The base rocks as /machine/tip says: a roll of 0.05 rad turns the undercarriage
+        // about the ground point below C0 (its C0 rises by h_b·(1 − cos) and moves sideways).
+        let tilted = b
+            .eval("(() => { const t = window.__hydrotwin.twin; t.setBase({roll_rad: 0.05, pitch_rad: 0, heave_m: 0}); const q = t.base.quaternion; const p = t.base.position; const out = [q.x, q.w, p.y, p.z]; t.setBase({roll_rad: 0, pitch_rad: 0, heave_m: 0}); return out; })()")
+            .await;
+        let [qx, qw, py, pz] = [0, 1, 2, 3].map(|k| tilted[k].as_f64().unwrap());
+        let h = machine.undercarriage.base_height_m;
+        assert!((qx - 0.025f64.sin()).abs() < 1e-9 && (qw - 0.025f64.cos()).abs() < 1e-9);
+        assert!((py + h * 0.05f64.sin()).abs() < 1e-9 && (pz - h * 0.05f64.cos()).abs() < 1e-9, "{tilted}");
         // The twin, framed by the iso preset, against the golden.
         b.click("camera-iso").await;
         b.eval("(() => { document.querySelector('.presets').style.visibility = 'hidden'; return true; })()").await;
