@@ -13,7 +13,6 @@
 //! `δ_k = −z − (R·r_k)_z` and is pushed up by `F_k = max(0, k·δ_k + c·δ̇_k)` while δ_k > 0
 //! (k and c a quarter of the file's footprint figures).
 
-use crate::dynamics::GRAVITY_M_PER_S2;
 use crate::machine::Undercarriage;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -50,8 +49,6 @@ pub struct Support {
     pub elastic_j: f64,
     /// The dampers' share of `generalised` (their power `·u` is what they dissipate).
     pub damping_generalised: [f64; 3],
-    /// Height of the highest corner above the ground, m.
-    pub lift_m: f64,
 }
 
 /// The undercarriage as the simulator moves it.
@@ -133,7 +130,6 @@ impl Base {
         for corner in &self.corners_m {
             let r = self.state.rotation * corner;
             let penetration = -self.state.heave_m - r.z;
-            out.lift_m = out.lift_m.max(-penetration);
             if penetration <= 0.0 {
                 continue;
             }
@@ -158,7 +154,7 @@ impl Base {
         let lift = self
             .corners_m
             .iter()
-            .map(|corner| -(-self.state.heave_m - (self.state.rotation * corner).z))
+            .map(|corner| self.state.heave_m + (self.state.rotation * corner).z)
             .fold(f64::NEG_INFINITY, f64::max)
             .max(0.0);
         BaseTilt {
@@ -203,13 +199,5 @@ impl Base {
             self.state.heave_m = heave;
             self.state.rotation = Rotation3::new(Vector3::new(roll, pitch, 0.0));
         }
-    }
-
-    /// Weight of the undercarriage, N (downward), and where it acts from O in W.
-    pub fn weight(&self) -> (f64, Vector3<f64>) {
-        (
-            self.undercarriage.mass_kg * GRAVITY_M_PER_S2,
-            self.from_origin_w(&self.undercarriage.com_in_base_m),
-        )
     }
 }

@@ -344,7 +344,7 @@ impl HydraulicActuator {
     /// How far the piston stands from stroke end `end`, m (negative past it; infinite for a
     /// motor).
     pub fn distance_to_end(&self, at: &Stroke, end: StrokeEnd) -> f64 {
-        match (self.displacement.clone(), end) {
+        match (&self.displacement, end) {
             (Displacement::Cylinder { .. }, StrokeEnd::Retracted) => at.stroke_m,
             (Displacement::Cylinder { stroke_m, .. }, StrokeEnd::Extended) => {
                 stroke_m - at.stroke_m

@@ -217,7 +217,7 @@ impl<const N: usize> MachineSim<N> {
         sim.settle()?;
         sim.contact.point_m = sim.tool_point();
         sim.margin = sim.tip_over_now();
-        sim.book_state();
+        let _ = sim.book_state();
         Ok(sim)
     }
 
@@ -391,7 +391,7 @@ impl<const N: usize> MachineSim<N> {
             // Loaded before the start: the machine starts at rest holding it.
             let _ = self.settle();
         }
-        self.book_state();
+        let _ = self.book_state();
     }
 
     /// Advances one control period `dt_s` with the joint servos tracking `setpoints_rad`
@@ -693,9 +693,9 @@ impl<const N: usize> MachineSim<N> {
             self.contact.point_m = self.frames_now[N - 1].translation.vector;
         }
         self.strokes_now = strokes;
-        self.book_state();
+        let outputs = self.book_state();
         for j in 0..N {
-            let stop = self.actuators[j].output(&strokes[j], self.qd[j]).at_stop;
+            let stop = outputs[j].at_stop;
             if let Some(end) = stop
                 && self.at_stop[j] != Some(end)
             {
@@ -724,7 +724,8 @@ impl<const N: usize> MachineSim<N> {
     /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M as last computed, at
     /// most 2 mrad away), potential, the stops' and the tracks' springs (the oil's is
     /// integrated as it is compressed).
-    fn book_state(&mut self) {
+    /// Returns the actuators' loads at the state booked.
+    fn book_state(&mut self) -> [ActuatorOutput; N] {
         if self.mass_inverse.is_none() {
             self.mass_inverse = self.mass_inverse_now().ok();
             self.mass_at = (self.q, self.tilt_vector());
@@ -756,13 +757,10 @@ impl<const N: usize> MachineSim<N> {
         potential += GRAVITY_M_PER_S2 * u.mass_kg * self.base.to_world(&u.com_in_base_m).z;
         self.audit.potential_j = potential;
         self.audit.support_elastic_j = self.base.support().elastic_j;
-        self.audit.stop_elastic_j = (0..N)
-            .map(|j| {
-                self.actuators[j]
-                    .output(&self.strokes_now[j], self.qd[j])
-                    .stop_elastic_j
-            })
-            .sum();
+        let outputs: [ActuatorOutput; N] =
+            std::array::from_fn(|j| self.actuators[j].output(&self.strokes_now[j], self.qd[j]));
+        self.audit.stop_elastic_j = outputs.iter().map(|o| o.stop_elastic_j).sum();
+        outputs
     }
 
     /// The energy the environment holds now, J.
