@@ -125,7 +125,7 @@ fn feller_buncher_targets(
 /// `Tz(d) Tx(a) Rx(α)` of link i−1; a fixed end node carries link N's.
 fn k_chain<const N: usize>(chain: &DhChain<N>, limits: &[JointLimit; N]) -> k::SerialChain<f64> {
     let fixed = |i: usize| {
-        let l = chain.links[i];
+        let l = chain.links()[i];
         kna::Isometry3::from_parts(
             kna::Translation3::new(l.a_m, 0.0, l.d_m),
             kna::UnitQuaternion::from_axis_angle(&kna::Vector3::x_axis(), l.alpha_rad),

@@ -1239,7 +1239,7 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
             ) else {
                 return structure("an excavator has 4 joints");
             };
-            Excavator::new(DhChain { links }, limits)
+            Excavator::new(DhChain::new(links), limits)
                 .map(Arm::Excavator)
                 .or_else(structure)
         }
@@ -1250,7 +1250,7 @@ fn build_arm(kind: MachineKind, dh: &[DhLink], joints: &[Joint]) -> Result<Arm, 
             ) else {
                 return structure("a feller-buncher has 5 joints");
             };
-            FellerBuncher::new(DhChain { links }, limits)
+            FellerBuncher::new(DhChain::new(links), limits)
                 .map(Arm::FellerBuncher)
                 .or_else(structure)
         }

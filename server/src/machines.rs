@@ -5,6 +5,7 @@ use crate::input::{FileError, parse_toml};
 use control_core::description::MachineFile;
 use control_core::machine::Machine;
 use std::path::Path;
+use std::sync::OnceLock;
 
 /// The machines shipped with hydrotwin: `(id, file name, TOML text)`.
 pub const BUILTIN: [(&str, &str, &str); 2] = [
@@ -40,10 +41,17 @@ pub enum MachineLoadError {
     Invalid(#[from] FileError),
 }
 
-/// Loads a built-in machine by ID, or a TOML file by path.
+/// Loads a built-in machine by ID (parsed and checked on first use, then kept: its text is
+/// part of the binary), or a TOML file by path (read and checked on every call).
 pub fn load(spec: &str) -> Result<Machine, MachineLoadError> {
-    if let Some((_, file, text)) = BUILTIN.iter().find(|(id, _, _)| *id == spec) {
-        return parse(file, text);
+    static PARSED: [OnceLock<Machine>; BUILTIN.len()] = [const { OnceLock::new() }; BUILTIN.len()];
+    if let Some(index) = BUILTIN.iter().position(|(id, _, _)| *id == spec) {
+        if let Some(machine) = PARSED[index].get() {
+            return Ok(machine.clone());
+        }
+        let (_, file, text) = BUILTIN[index];
+        let machine = parse(file, text)?;
+        return Ok(PARSED[index].get_or_init(|| machine).clone());
     }
     match std::fs::read_to_string(Path::new(spec)) {
         Ok(text) => parse(spec, &text),

@@ -66,7 +66,7 @@ fn excavator_behind_the_swing_axis_is_ambiguous() {
 #[test]
 fn excavator_inside_the_boom_offset_is_unreachable_with_numbers() {
     let arm = excavator();
-    let d2 = arm.chain().links[1].d_m;
+    let d2 = arm.chain().links()[1].d_m;
     assert!(
         d2 > 0.0,
         "the excavator exercises a non-zero boom offset d2"
@@ -89,7 +89,7 @@ fn excavator_inside_the_boom_offset_is_unreachable_with_numbers() {
 #[test]
 fn excavator_beyond_full_reach_is_unreachable_and_full_reach_is_exact() {
     let arm = excavator();
-    let [l1, l2, l3, l4] = arm.chain().links;
+    let [l1, l2, l3, l4] = *arm.chain().links();
     let error = arm.ik(
         &excavator_target(20.0, 0.0, 0.0, 0.0),
         arm.bucket_tip_offset(),
@@ -224,7 +224,7 @@ fn feller_buncher_on_the_swing_axis_is_ambiguous() {
         "ambiguous"
     );
     // Approach 2: p − a5·m on the axis.
-    let a5 = arm.chain().links[4].a_m;
+    let a5 = arm.chain().links()[4].a_m;
     let t2 = HeadTargetApproach2 {
         position_m: Vector3::new(a5, 0.0, 1.0),
         x_axis: Vector3::x(),
@@ -239,7 +239,7 @@ fn feller_buncher_on_the_swing_axis_is_ambiguous() {
 fn feller_buncher_head_inside_its_lateral_offset_is_unreachable() {
     let arm = feller_buncher();
     // Roll 90° swings d_o sideways by a5: the head can never be nearer the axis than that.
-    let a5 = arm.chain().links[4].a_m;
+    let a5 = arm.chain().links()[4].a_m;
     let t1 = HeadTargetApproach1 {
         position_m: Vector3::new(0.1, 0.0, 0.0),
         pitch_rad: 0.0,
@@ -256,7 +256,7 @@ fn feller_buncher_head_inside_its_lateral_offset_is_unreachable() {
 #[test]
 fn feller_buncher_x_axis_normal_to_the_arm_plane_is_ambiguous() {
     let arm = feller_buncher();
-    let a5 = arm.chain().links[4].a_m;
+    let a5 = arm.chain().links()[4].a_m;
     // X5 along Y0 and the head in the X0–Z0 plane offset by a5 along Y0: ψ = ±90°, θ free.
     let t2 = HeadTargetApproach2 {
         position_m: Vector3::new(7.0, a5, -1.0),

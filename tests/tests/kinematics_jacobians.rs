@@ -145,7 +145,7 @@ proptest! {
         let arm = excavator();
         let chain = arm.chain();
         let ours = checked_jacobian_in_c1(chain, &q);
-        let l = chain.links;
+        let l = *chain.links();
         let thesis = thesis_excavator(&q, [l[0].a_m, l[1].a_m, l[2].a_m, l[3].a_m], l[1].d_m);
         prop_assert!((ours - thesis).norm() < 1e-12, "ours {ours} thesis {thesis}");
     }
@@ -155,7 +155,7 @@ proptest! {
         let arm = feller_buncher();
         let chain = arm.chain();
         let ours = checked_jacobian_in_c1(chain, &q);
-        let l = chain.links;
+        let l = *chain.links();
         let thesis = thesis_feller_buncher(&q, [l[0].a_m, l[1].a_m, l[2].a_m, l[3].a_m, l[4].a_m], l[4].d_m);
         prop_assert!((ours - thesis).norm() < 1e-12, "ours {ours} thesis {thesis}");
     }

@@ -81,7 +81,7 @@ fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
     let control_core::machine::Arm::Excavator(arm) = m.arm else {
         panic!("excavator arm")
     };
-    assert!(close(arm.chain().links[1].d_m, 0.15));
+    assert!(close(arm.chain().links()[1].d_m, 0.15));
 }
 
 #[test]

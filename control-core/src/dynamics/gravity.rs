@@ -53,7 +53,7 @@ impl ExcavatorGravity {
     /// `P4 = −g·m3·cy3`, `P5 = g·((m3 + m4)·a2 + m2(a2 + cx2))`, `P6 = −g·m2·cy2`.
     pub fn parameters(chain: &DhChain<4>, links: &[LinkInertia; 4]) -> SVector<f64, 6> {
         let g = GRAVITY_M_PER_S2;
-        let a = chain.links.map(|l| l.a_m);
+        let a = chain.links().map(|l| l.a_m);
         let (m, c) = (
             links.each_ref().map(|l| l.mass_kg),
             links.each_ref().map(|l| l.com_in_link_m),
@@ -106,8 +106,8 @@ impl FellerBuncherGravity {
         links: &[LinkInertia; 5],
     ) -> Result<SVector<f64, 7>, NotInRegressorForm> {
         let g = GRAVITY_M_PER_S2;
-        let a = chain.links.map(|l| l.a_m);
-        let d5 = chain.links[4].d_m;
+        let a = chain.links().map(|l| l.a_m);
+        let d5 = chain.links()[4].d_m;
         let (m, c) = (
             links.each_ref().map(|l| l.mass_kg),
             links.each_ref().map(|l| l.com_in_link_m),

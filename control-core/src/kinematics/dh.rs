@@ -18,8 +18,12 @@ pub struct DhLink {
 impl DhLink {
     /// `ⁱ⁻¹Tᵢ(θ)`: the pose of frame Cᵢ in frame Cᵢ₋₁.
     pub fn transform(&self, theta_rad: f64) -> IsometryMatrix3<f64> {
+        self.transform_with_twist(theta_rad, self.alpha_rad.sin_cos())
+    }
+
+    /// [`Self::transform`] with `(sin αᵢ, cos αᵢ)` given (a chain keeps them).
+    fn transform_with_twist(&self, theta_rad: f64, (sa, ca): (f64, f64)) -> IsometryMatrix3<f64> {
         let (st, ct) = theta_rad.sin_cos();
-        let (sa, ca) = self.alpha_rad.sin_cos();
         #[rustfmt::skip]
         let rotation = Matrix3::new(
             ct, -st * ca,  st * sa,
@@ -37,16 +41,32 @@ impl DhLink {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DhChain<const N: usize> {
     /// Links 1..=N in order.
-    pub links: [DhLink; N],
+    links: [DhLink; N],
+    /// `(sin αᵢ, cos αᵢ)` of every link: the twists are constant, so the frames need only
+    /// the joint angles' trigonometry.
+    twists: [(f64, f64); N],
 }
 
 impl<const N: usize> DhChain<N> {
+    /// The chain of `links` (1..=N in order).
+    pub fn new(links: [DhLink; N]) -> Self {
+        Self {
+            links,
+            twists: links.map(|l| l.alpha_rad.sin_cos()),
+        }
+    }
+
+    /// Links 1..=N in order.
+    pub fn links(&self) -> &[DhLink; N] {
+        &self.links
+    }
+
     /// Every frame of the chain in the base: `frames[i] = ⁰T_{i+1}` (C1 … CN in C0).
     pub fn frames(&self, q_rad: &[f64; N]) -> [IsometryMatrix3<f64>; N] {
         let mut frames = [IsometryMatrix3::identity(); N];
         let mut base_from_link = IsometryMatrix3::identity();
         for (i, frame) in frames.iter_mut().enumerate() {
-            base_from_link *= self.links[i].transform(q_rad[i]);
+            base_from_link *= self.links[i].transform_with_twist(q_rad[i], self.twists[i]);
             *frame = base_from_link;
         }
         frames
@@ -55,8 +75,8 @@ impl<const N: usize> DhChain<N> {
     /// `⁰T_N`: the last frame in the base.
     pub fn end_in_base(&self, q_rad: &[f64; N]) -> IsometryMatrix3<f64> {
         let mut base_from_link = IsometryMatrix3::identity();
-        for (link, &q) in self.links.iter().zip(q_rad) {
-            base_from_link *= link.transform(q);
+        for ((link, &twist), &q) in self.links.iter().zip(&self.twists).zip(q_rad) {
+            base_from_link *= link.transform_with_twist(q, twist);
         }
         base_from_link
     }
@@ -93,25 +113,23 @@ mod tests {
     use std::f64::consts::FRAC_PI_2;
 
     fn chain() -> DhChain<3> {
-        DhChain {
-            links: [
-                DhLink {
-                    a_m: 0.3,
-                    alpha_rad: FRAC_PI_2,
-                    d_m: 0.2,
-                },
-                DhLink {
-                    a_m: 2.0,
-                    alpha_rad: 0.0,
-                    d_m: 0.1,
-                },
-                DhLink {
-                    a_m: 1.5,
-                    alpha_rad: -FRAC_PI_2,
-                    d_m: 0.4,
-                },
-            ],
-        }
+        DhChain::new([
+            DhLink {
+                a_m: 0.3,
+                alpha_rad: FRAC_PI_2,
+                d_m: 0.2,
+            },
+            DhLink {
+                a_m: 2.0,
+                alpha_rad: 0.0,
+                d_m: 0.1,
+            },
+            DhLink {
+                a_m: 1.5,
+                alpha_rad: -FRAC_PI_2,
+                d_m: 0.4,
+            },
+        ])
     }
 
     #[test]

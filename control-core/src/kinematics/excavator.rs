@@ -49,7 +49,7 @@ pub struct Excavator {
 impl Excavator {
     /// Checks that `chain` has the structure of table 2.1, which the closed form needs.
     pub fn new(chain: DhChain<4>, limits: [JointLimit; 4]) -> Result<Self, &'static str> {
-        let [l1, l2, l3, l4] = chain.links;
+        let [l1, l2, l3, l4] = *chain.links();
         let near = |a: f64, b: f64| (a - b).abs() <= STRUCTURE_TOLERANCE;
         if !near(l1.alpha_rad, FRAC_PI_2) || !near(l1.d_m, 0.0) {
             return Err("joint 1 must have alpha = 90° and d = 0 (table 2.1)");
@@ -78,11 +78,11 @@ impl Excavator {
 
     /// The bucket tip as a tool offset from the stick end: `(dx, dy) = (a4, 0)` (2.5).
     pub fn bucket_tip_offset(&self) -> [f64; 2] {
-        [self.chain.links[3].a_m, 0.0]
+        [self.chain.links()[3].a_m, 0.0]
     }
 
     fn arm_plane(&self) -> ArmPlane {
-        let [l1, l2, l3, _] = self.chain.links;
+        let [l1, l2, l3, _] = *self.chain.links();
         ArmPlane {
             a1_m: l1.a_m,
             a2_m: l2.a_m,
@@ -94,7 +94,7 @@ impl Excavator {
     /// the stick end).
     fn tool_in_c4(&self, tool_offset_m: [f64; 2]) -> Vector3<f64> {
         Vector3::new(
-            tool_offset_m[0] - self.chain.links[3].a_m,
+            tool_offset_m[0] - self.chain.links()[3].a_m,
             tool_offset_m[1],
             0.0,
         )
@@ -141,7 +141,7 @@ impl Excavator {
                 reason: "r < 0 is behind the swing axis; (r, θ) and (−r, θ+π) name the same point",
             });
         }
-        let d2 = self.chain.links[1].d_m;
+        let d2 = self.chain.links()[1].d_m;
         if d2.abs() <= SWING_AXIS_TOLERANCE_M && r_m <= SWING_AXIS_TOLERANCE_M {
             return Err(KinematicsError::Ambiguous {
                 reason: "the target is on the swing axis, where the swing angle is free",
@@ -184,13 +184,24 @@ impl Excavator {
     /// The square task Jacobian `∂(r, θ, z, θ_Z1)/∂q` of the tool point `(dx, dy)` from the
     /// stick end, rows in m/rad, rad/rad, m/rad, rad/rad: the coordinates the operator commands.
     pub fn task_jacobian(&self, q_rad: &[f64; 4], tool_offset_m: [f64; 2]) -> Matrix4<f64> {
+        self.task_jacobian_and_tool(q_rad, tool_offset_m).0
+    }
+
+    /// [`Self::task_jacobian`] and the tool point in the base frame, from one pass over the
+    /// chain's frames.
+    pub(crate) fn task_jacobian_and_tool(
+        &self,
+        q_rad: &[f64; 4],
+        tool_offset_m: [f64; 2],
+    ) -> (Matrix4<f64>, Vector3<f64>) {
         let tool_in_c4 = self.tool_in_c4(tool_offset_m);
-        let geometric = self.chain.jacobian(q_rad, &tool_in_c4);
-        let tool = self.tool_in_base(q_rad, tool_offset_m);
+        let frames = self.chain.frames(q_rad);
+        let geometric = DhChain::jacobian_of_frames(&frames, &tool_in_c4);
+        let tool = (frames[3] * Point3::from(tool_in_c4)).coords;
         let cylindrical_rows = Cylindrical::jacobian_of_point(&tool) * geometric.fixed_rows::<3>(0);
         let mut task = Matrix4::zeros();
         task.fixed_rows_mut::<3>(0).copy_from(&cylindrical_rows);
         task.set_row(3, &nalgebra::RowVector4::new(0.0, 1.0, 1.0, 1.0));
-        task
+        (task, tool)
     }
 }

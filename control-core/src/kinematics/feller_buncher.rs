@@ -93,7 +93,7 @@ impl Failures {
 impl FellerBuncher {
     /// Checks that `chain` has the structure of table 2.2, which the closed forms need.
     pub fn new(chain: DhChain<5>, limits: [JointLimit; 5]) -> Result<Self, &'static str> {
-        let [l1, l2, l3, l4, l5] = chain.links;
+        let [l1, l2, l3, l4, l5] = *chain.links();
         let near = |a: f64, b: f64| (a - b).abs() <= STRUCTURE_TOLERANCE;
         if !near(l1.alpha_rad, FRAC_PI_2) || !near(l4.alpha_rad, -FRAC_PI_2) {
             return Err("joint 1 must have alpha = 90° and joint 4 alpha = −90° (table 2.2)");
@@ -121,7 +121,7 @@ impl FellerBuncher {
     }
 
     fn arm_plane(&self) -> ArmPlane {
-        let [l1, l2, l3, _, _] = self.chain.links;
+        let [l1, l2, l3, _, _] = *self.chain.links();
         ArmPlane {
             a1_m: l1.a_m,
             a2_m: l2.a_m,
@@ -131,7 +131,7 @@ impl FellerBuncher {
 
     /// `d_o = [a5, 0, d5]`, the origin of C5 in C'5 (2.28).
     fn head_offset(&self) -> Vector3<f64> {
-        let l5 = self.chain.links[4];
+        let l5 = self.chain.links()[4];
         Vector3::new(l5.a_m, 0.0, l5.d_m)
     }
 
@@ -163,7 +163,7 @@ impl FellerBuncher {
         if radial_m < -BEHIND_AXIS_TOLERANCE_M {
             return; // Extraneous (2.14, 2.32); reported as behind the axis if nothing else is.
         }
-        let a4 = self.chain.links[3].a_m;
+        let a4 = self.chain.links()[3].a_m;
         match self
             .arm_plane()
             .solve(radial_m.max(0.0), wrist_in_base.z, -pitch_rad, [a4, 0.0])
@@ -325,22 +325,33 @@ impl FellerBuncher {
     /// Square task Jacobian for approach 1, `∂(r, θ_e, z, θ, ψ)/∂q`: the head origin in
     /// cylindrical coordinates (the operator rides in the cab), pitch and roll.
     pub fn task_jacobian_approach1(&self, q_rad: &[f64; 5]) -> Matrix5<f64> {
-        let geometric = self.chain.jacobian(q_rad, &Vector3::zeros());
-        let head = self.chain.end_in_base(q_rad).translation.vector;
+        self.task_jacobian_approach1_and_head(q_rad).0
+    }
+
+    /// [`Self::task_jacobian_approach1`] and the head origin in the base frame, from one pass
+    /// over the chain's frames.
+    pub(crate) fn task_jacobian_approach1_and_head(
+        &self,
+        q_rad: &[f64; 5],
+    ) -> (Matrix5<f64>, Vector3<f64>) {
+        let frames = self.chain.frames(q_rad);
+        let geometric = DhChain::jacobian_of_frames(&frames, &Vector3::zeros());
+        let head = frames[4].translation.vector;
         let cylindrical_rows = Cylindrical::jacobian_of_point(&head) * geometric.fixed_rows::<3>(0);
         let mut task = Matrix5::zeros();
         task.fixed_rows_mut::<3>(0).copy_from(&cylindrical_rows);
         task.set_row(3, &RowVector5::new(0.0, -1.0, -1.0, -1.0, 0.0));
         task.set_row(4, &RowVector5::new(0.0, 0.0, 0.0, 0.0, 1.0));
-        task
+        (task, head)
     }
 
     /// Square task Jacobian for approach 2: rows `(x, y, z)` of the head origin in C0 and the
     /// angular velocity about two unit axes t1, t2 normal to X5 (`t1 ∝ X5 × Z0`, or
     /// `X5 × X0` when X5 is vertical; `t2 = X5 × t1`), which together give `Ẋ5 = ω × X5`.
     pub fn task_jacobian_approach2(&self, q_rad: &[f64; 5]) -> Matrix5<f64> {
-        let geometric = self.chain.jacobian(q_rad, &Vector3::zeros());
-        let x5 = self.chain.end_in_base(q_rad).rotation * Vector3::x();
+        let frames = self.chain.frames(q_rad);
+        let geometric = DhChain::jacobian_of_frames(&frames, &Vector3::zeros());
+        let x5 = frames[4].rotation * Vector3::x();
         let mut t1 = x5.cross(&Vector3::z());
         if t1.norm() < 1e-6 {
             t1 = x5.cross(&Vector3::x());

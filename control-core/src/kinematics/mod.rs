@@ -75,8 +75,7 @@ pub trait OperatorJacobian<const N: usize>: Send + Sync {
 impl OperatorJacobian<4> for Excavator {
     fn operator_jacobian(&self, q_rad: &[f64; 4]) -> SMatrix<f64, 4, 4> {
         let tool = self.bucket_tip_offset();
-        let mut j = self.task_jacobian(q_rad, tool);
-        let p = self.tool_in_base(q_rad, tool);
+        let (mut j, p) = self.task_jacobian_and_tool(q_rad, tool);
         let r = (p.x * p.x + p.y * p.y).sqrt();
         j.row_mut(1).scale_mut(r);
         j
@@ -85,8 +84,7 @@ impl OperatorJacobian<4> for Excavator {
 
 impl OperatorJacobian<5> for FellerBuncher {
     fn operator_jacobian(&self, q_rad: &[f64; 5]) -> SMatrix<f64, 5, 5> {
-        let mut j = self.task_jacobian_approach1(q_rad);
-        let p = self.chain().end_in_base(q_rad).translation.vector;
+        let (mut j, p) = self.task_jacobian_approach1_and_head(q_rad);
         let r = (p.x * p.x + p.y * p.y).sqrt();
         j.row_mut(1).scale_mut(r);
         j

@@ -6,7 +6,7 @@
 use super::{HandInput, Master, MasterCommand, MasterState};
 use crate::analysis::HandModel;
 use crate::machine::Joystick;
-use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
 
 /// Integration substep of the flotor, s (its modes reach a few hundred hertz).
 const SUBSTEP_S: f64 = 1e-4;
@@ -108,6 +108,8 @@ pub struct MaglevJoystick {
     /// Handle velocity, m/s.
     velocity_m_per_s: Vector3<f64>,
     attitude: UnitQuaternion<f64>,
+    /// The attitude's rotation vector (axis × angle), rad: the rotation part of the pose.
+    rotation_rad: Vector3<f64>,
     /// Angular velocity in the stator frame, rad/s.
     omega_rad_per_s: Vector3<f64>,
     /// The last coil currents, A.
@@ -131,6 +133,7 @@ impl MaglevJoystick {
             handle_m: Vector3::zeros(),
             velocity_m_per_s: Vector3::zeros(),
             attitude: UnitQuaternion::identity(),
+            rotation_rad: Vector3::zeros(),
             omega_rad_per_s: Vector3::zeros(),
             currents_a: Vector6::zeros(),
             current_limited: false,
@@ -169,7 +172,7 @@ impl MaglevJoystick {
     /// currents make, the hand and gravity drive the rigid body (5.5); semi-implicit Euler;
     /// hard stops clamp the pose and stop motion into them.
     fn substep(&mut self, hand: &HandInput, h: f64) {
-        let p = self.params;
+        let p = &self.params;
         let pose = self.true_pose();
         let velocity = self.true_velocity();
         // The commanded restoring wrench about the handle (5.9 in force units).
@@ -177,27 +180,34 @@ impl MaglevJoystick {
         for (k, law) in self.command.axes.iter().enumerate() {
             wrench[k] = law.force(pose[k], velocity[k]);
         }
-        let r_g = self.attitude * p.gravity_centre_from_handle_m; // handle → centre of gravity
+        // Flotor axes → stator frame.
+        let r = self.attitude.to_rotation_matrix().into_inner();
+        let r_g = r * p.gravity_centre_from_handle_m; // handle → centre of gravity
         let f_handle = Vector3::new(wrench[0], wrench[1], wrench[2]) - p.mass_kg * GRAVITY;
         let tau_handle =
             Vector3::new(wrench[3], wrench[4], wrench[5]) + r_g.cross(&(p.mass_kg * GRAVITY));
         // Moved to the centre of gravity, expressed in flotor axes (5.10), then coils (5.11).
         let tau_g = tau_handle - r_g.cross(&f_handle);
-        let to_flotor = self.attitude.inverse();
         let mut flotor_wrench = Vector6::zeros();
         flotor_wrench
             .fixed_rows_mut::<3>(0)
-            .copy_from(&(to_flotor * f_handle));
+            .copy_from(&(r.tr_mul(&f_handle)));
         flotor_wrench
             .fixed_rows_mut::<3>(3)
-            .copy_from(&(to_flotor * tau_g));
+            .copy_from(&(r.tr_mul(&tau_g)));
         let demanded = p.coils.current_per_wrench * flotor_wrench;
         let limited = demanded.map(|i| i.clamp(-p.coils.max_current_a, p.coils.max_current_a));
-        self.current_limited = limited != demanded;
-        self.currents_a = limited;
-        let actual = p.coils.wrench_per_current * limited;
-        let force = self.attitude * Vector3::new(actual[0], actual[1], actual[2]);
-        let torque_g = self.attitude * Vector3::new(actual[3], actual[4], actual[5]);
+        let current_limited = limited != demanded;
+        // M·M⁻¹ = 1: the wrench is the demanded one unless a coil was clipped.
+        let (force, torque_g) = if current_limited {
+            let actual = p.coils.wrench_per_current * limited;
+            (
+                r * Vector3::new(actual[0], actual[1], actual[2]),
+                r * Vector3::new(actual[3], actual[4], actual[5]),
+            )
+        } else {
+            (f_handle, tau_g)
+        };
         // The hand at the handle.
         let (mut hand_force, mut hand_torque) = (Vector3::zeros(), Vector3::zeros());
         let (mut added_mass, mut added_inertia) = (0.0, 0.0);
@@ -215,18 +225,26 @@ impl MaglevJoystick {
             added_inertia = hm.inertia_kg_m2;
         }
         // Rigid body (5.5): rotation about the centre of gravity, translation of the handle.
-        let inertia_body = Matrix3::from_diagonal(&p.inertia_kg_m2);
-        let r = self.attitude.to_rotation_matrix();
-        let inertia = r * inertia_body * r.transpose() + Matrix3::identity() * added_inertia;
+        // The inertia in the stator frame is `R·(I_body + I_hand·1)·Rᵀ` (the hand's is
+        // isotropic), so products with it and its inverse go through flotor axes.
+        let principal = p.inertia_kg_m2.add_scalar(added_inertia);
         let total_torque = torque_g + hand_torque + (-r_g).cross(&hand_force);
+        let omega_flotor = r.tr_mul(&self.omega_rad_per_s);
         let gyroscopic = self
             .omega_rad_per_s
-            .cross(&(inertia * self.omega_rad_per_s));
-        let omega_dot =
-            inertia.try_inverse().unwrap_or_else(Matrix3::zeros) * (total_torque - gyroscopic);
+            .cross(&(r * principal.component_mul(&omega_flotor)));
+        let omega_dot = if principal.iter().all(|&i| i > 0.0) {
+            r * r
+                .tr_mul(&(total_torque - gyroscopic))
+                .component_div(&principal)
+        } else {
+            Vector3::zeros()
+        };
         let total_mass = p.mass_kg + added_mass;
         // The hand's own weight is carried by the operator's arm: gravity acts on the flotor.
         let accel_g = (force + hand_force + p.mass_kg * GRAVITY) / total_mass;
+        self.current_limited = current_limited;
+        self.currents_a = limited;
         // Rotate first, against the rotation stops; the handle then moves with the rotation
         // the flotor really makes: a_handle = a_G − ω̇ × r_G − ω × (ω × r_G).
         let omega_before = self.omega_rad_per_s;
@@ -254,7 +272,8 @@ impl MaglevJoystick {
         }
     }
 
-    /// ±rotation range per axis of the rotation vector: clamp it, stop turning further in.
+    /// ±rotation range per axis of the rotation vector: clamp it, stop turning further in;
+    /// the rotation vector of the new attitude kept for the pose.
     fn rotation_stops(&mut self) {
         let a = self.params.rotation_range_rad;
         let mut rv = rotation_vector(&self.attitude);
@@ -271,10 +290,11 @@ impl MaglevJoystick {
         if clamped {
             self.attitude = UnitQuaternion::from_scaled_axis(rv);
         }
+        self.rotation_rad = rv;
     }
 
     fn true_pose(&self) -> [f64; 6] {
-        let rv = rotation_vector(&self.attitude);
+        let rv = self.rotation_rad;
         [
             self.handle_m.x,
             self.handle_m.y,

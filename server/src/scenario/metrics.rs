@@ -163,7 +163,12 @@ impl Trace {
         self.names.len()
     }
 
-    /// Appends a row (ignored if it is not `width()` long).
+    /// Room for `rows` more rows, so a run of known length never moves its trace.
+    pub fn reserve_rows(&mut self, rows: usize) {
+        self.data.reserve(rows.saturating_mul(self.width()));
+    }
+
+    /// Appends a row (ignored unless it has one value per signal).
     pub fn push(&mut self, row: &[f64]) {
         if row.len() == self.width() {
             self.data.extend_from_slice(row);

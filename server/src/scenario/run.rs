@@ -771,6 +771,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let mut enabled = true;
 
     let mut trace = Trace::new(names, target_names, N);
+    trace.reserve_rows(ticks as usize);
     let mut events: Vec<EventRecord> = Vec::new();
     let recorder = match &options.out {
         Some(path) => Some(Recorder::create(path, 4096)?),

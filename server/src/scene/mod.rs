@@ -246,8 +246,8 @@ impl Model {
     /// Builds the scene of `machine`.
     pub fn build(machine: &Machine) -> Model {
         let links: Vec<control_core::kinematics::DhLink> = match &machine.arm {
-            Arm::Excavator(a) => a.chain().links.to_vec(),
-            Arm::FellerBuncher(a) => a.chain().links.to_vec(),
+            Arm::Excavator(a) => a.chain().links().to_vec(),
+            Arm::FellerBuncher(a) => a.chain().links().to_vec(),
         };
         let u = &machine.undercarriage;
         let mut nodes = vec![Node {
