@@ -227,6 +227,45 @@ fn the_tip_over_margin_matches_the_moment_balance() {
 }
 
 #[test]
+fn a_carried_payload_counts_in_the_margin_as_its_weight_at_the_tool() {
+    let (machine, arm) = excavator();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let q = [0.0, 0.3, -0.9, -0.6];
+    let mut sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q,
+        Environment::empty(0.1),
+        Sensors::ideal(),
+    )
+    .unwrap();
+    let empty = sim.tip_over().margin_m;
+    sim.set_payload(1500.0);
+    sim.step(&q, 1e-3).unwrap();
+    let loaded = *sim.tip_over();
+    // The same margin as the load's weight hanging at the tool point, arm where it is now.
+    let tool = sim.tool_point();
+    let weight = Vector3::new(0.0, 0.0, -1500.0 * 9.806_65);
+    let expected = tip_over(
+        arm.chain(),
+        &links,
+        &machine.undercarriage,
+        sim.joints_rad(),
+        &tool,
+        &weight,
+    );
+    assert!(
+        (loaded.margin_m - expected.margin_m).abs() < 1e-9,
+        "{loaded:?} vs {expected:?}"
+    );
+    assert!(
+        loaded.margin_m < empty - 0.1,
+        "{empty} → {}",
+        loaded.margin_m
+    );
+}
+
+#[test]
 fn faults_read_as_specified() {
     let mut sensors = Sensors::<2>::ideal();
     sensors.faults = vec![

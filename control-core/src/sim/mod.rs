@@ -357,13 +357,17 @@ impl<const N: usize> MachineSim<N> {
         self.sensors.measure(self.time_s, &self.q, &pressures)
     }
 
+    /// The static margin with the contact and the payload's weight at the tool point.
     fn tip_over_now(&self) -> TipOver {
+        let payload_weight_n = Vector3::new(0.0, 0.0, -self.payload_kg * GRAVITY_M_PER_S2);
         tip_over_at(
             &self.frames_now,
             &self.links,
             &self.base.undercarriage,
-            &self.contact.point_m,
-            &self.contact.force_n,
+            &[
+                (self.contact.point_m, self.contact.force_n),
+                (self.tool_point(), payload_weight_n),
+            ],
         )
     }
 

@@ -35,25 +35,27 @@ pub fn tip_over<const N: usize>(
         &chain.frames(q_rad),
         links,
         undercarriage,
-        tool_m,
-        contact_n,
+        &[(*tool_m, *contact_n)],
     )
 }
 
-/// [`tip_over`] with the chain's frames already solved.
+/// [`tip_over`] with the chain's frames already solved and any number of external forces
+/// `(point, force)` in C0 (the contact, a carried payload's weight at the tool point).
 pub fn tip_over_at<const N: usize>(
     frames: &[IsometryMatrix3<f64>; N],
     links: &[LinkInertia; N],
     undercarriage: &Undercarriage,
-    tool_m: &Vector3<f64>,
-    contact_n: &Vector3<f64>,
+    loads: &[(Vector3<f64>, Vector3<f64>)],
 ) -> TipOver {
     let weight = |m: f64| Vector3::new(0.0, 0.0, -m * G);
-    let mut total = *contact_n + weight(undercarriage.mass_kg);
-    let mut moment = tool_m.cross(contact_n)
-        + undercarriage
-            .com_in_base_m
-            .cross(&weight(undercarriage.mass_kg));
+    let mut total = weight(undercarriage.mass_kg);
+    let mut moment = undercarriage
+        .com_in_base_m
+        .cross(&weight(undercarriage.mass_kg));
+    for (point, force) in loads {
+        total += force;
+        moment += point.cross(force);
+    }
     for (frame, link) in frames.iter().zip(links) {
         let com = (frame * Point3::from(link.com_in_link_m)).coords;
         total += weight(link.mass_kg);
