@@ -10,7 +10,7 @@ use crate::machine::{
     JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine, Provenance, Pump,
     TaskCoordinate, TwoBar, Undercarriage, ValveDrive,
 };
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 use serde::Deserialize;
 use std::f64::consts::PI;
 
@@ -621,6 +621,7 @@ impl MachineFile {
         let joystick = self.convert_joystick(&mut sources)?;
         let force_saturation = self.convert_saturation(&mut sources)?;
         let axis_map = self.convert_axis_map(&joystick, &mut sources)?;
+        check_task_rates(&arm, &joints, &axis_map)?;
         Ok(Machine {
             id: self.id,
             name: self.name,
@@ -1347,6 +1348,74 @@ fn check_cylinder_stops(
                     }
                 ),
             );
+        }
+    }
+    Ok(())
+}
+
+/// Each full-scale task rate is one the joints give at the home pose: the coordinate moved
+/// alone at full deflection needs `q̇ = J⁻¹·e_k·|v_k|` (J the controller's task Jacobian at
+/// home, [`Excavator::task_jacobian`] of the bucket tip or
+/// [`FellerBuncher::task_jacobian_approach1`]), and every `|q̇_j|` must be within joint j's
+/// rate limit — otherwise the controller slows that axis below its full scale from the start.
+fn check_task_rates(
+    arm: &Arm,
+    joints: &[Joint],
+    axis_map: &[AxisMapping],
+) -> Result<(), DescriptionError> {
+    let home: Vec<f64> = joints.iter().map(|j| j.home_rad).collect();
+    let shape = || DescriptionError {
+        field: "joints".into(),
+        reason: format!("the arm needs one home angle per joint, got {}", home.len()),
+    };
+    let (jacobian, coordinates) = match arm {
+        Arm::Excavator(e) => {
+            let q = <[f64; 4]>::try_from(home.as_slice()).map_err(|_| shape())?;
+            let j = e.task_jacobian(&q, e.bucket_tip_offset());
+            (
+                DMatrix::from_column_slice(4, 4, j.as_slice()),
+                MachineKind::Excavator.task_coordinates(),
+            )
+        }
+        Arm::FellerBuncher(f) => {
+            let q = <[f64; 5]>::try_from(home.as_slice()).map_err(|_| shape())?;
+            let j = f.task_jacobian_approach1(&q);
+            (
+                DMatrix::from_column_slice(5, 5, j.as_slice()),
+                MachineKind::FellerBuncher.task_coordinates(),
+            )
+        }
+    };
+    let Some(inverse) = jacobian.try_inverse() else {
+        return fail(
+            "joints",
+            "the home pose is a singularity of the task Jacobian: no task rate can be commanded there",
+        );
+    };
+    for (i, mapping) in axis_map.iter().enumerate() {
+        let Some(row) = coordinates.iter().position(|c| *c == mapping.task) else {
+            continue;
+        };
+        let rate = mapping.full_scale_rate.abs();
+        let needed = inverse.column(row) * rate;
+        for (j, joint) in joints.iter().enumerate() {
+            if needed[j].abs() > joint.max_rate_rad_per_s * (1.0 + 1e-9) {
+                let (field, shown, unit) = if mapping.task.is_linear() {
+                    ("full_scale_rate_m_per_s", rate, "m/s")
+                } else {
+                    ("full_scale_rate_deg_per_s", rate.to_degrees(), "°/s")
+                };
+                return fail(
+                    format!("axis_map.map[{i}].{field}"),
+                    format!(
+                        "{} at {shown:.3} {unit} needs {} at {:.1}°/s at the home pose, more than its limit joints[{j}].max_rate_deg_per_s = {:.1}°/s",
+                        mapping.task.name(),
+                        joint.name,
+                        needed[j].abs().to_degrees(),
+                        joint.max_rate_rad_per_s.to_degrees()
+                    ),
+                );
+            }
         }
     }
     Ok(())

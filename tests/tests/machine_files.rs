@@ -7,7 +7,8 @@
     reason = "test and bench code: a panic is the failure report"
 )]
 
-use control_core::machine::{Actuator, Linkage};
+use control_core::controller::{Approach1, TaskSpace};
+use control_core::machine::{Actuator, Arm, Linkage, Machine};
 use hydrotwin::machines::{self, MachineLoadError};
 use hydrotwin_tests::{excavator_machine, feller_buncher_machine};
 use std::f64::consts::PI;
@@ -296,6 +297,14 @@ fn bad_values_are_named_by_file_field_and_reason() {
             "joints[3].max_rate_deg_per_s",
             "more than the hydraulics give",
         ),
+        // The bucket angle's full scale before the hydraulic twin: at home it needs the
+        // bucket at 47.8°/s against its 40°/s.
+        (
+            "task = \"bucket_angle\", full_scale_rate_deg_per_s = 28.0",
+            "task = \"bucket_angle\", full_scale_rate_deg_per_s = 35.0",
+            "axis_map.map[3].full_scale_rate_deg_per_s",
+            "needs bucket at 47.8°/s at the home pose",
+        ),
         (
             "circuit = \"load_sensing_flow_sharing\"",
             "circuit = \"open_centre\"",
@@ -324,6 +333,75 @@ fn bad_values_are_named_by_file_field_and_reason() {
         "force_drop_n = 9.00, kp_n_per_mm = 4.0",
     );
     assert_names(&detent, "detent.x.force_drop_n", "deadband edge");
+    let pitch = load_changed(
+        FELLER_BUNCHER,
+        "task = \"pitch\", full_scale_rate_deg_per_s = 13.0",
+        "task = \"pitch\", full_scale_rate_deg_per_s = 18.0",
+    );
+    assert_names(
+        &pitch,
+        "axis_map.map[3].full_scale_rate_deg_per_s",
+        "needs tilt at 27.5°/s",
+    );
+}
+
+/// The largest `|q̇_j|/q̇_max,j` that moving task coordinate `k` alone at `scale` times its
+/// full-scale rate needs at home, from the closed-form IK one millisecond ahead (not the
+/// Jacobian the loader inverts).
+fn joint_rate_share<const N: usize>(
+    task: &dyn TaskSpace<N>,
+    machine: &Machine,
+    k: usize,
+    scale: f64,
+) -> f64 {
+    const DT: f64 = 1e-3;
+    let home: [f64; N] = machine.home_rad().try_into().unwrap();
+    let rate = machine
+        .axis_map
+        .iter()
+        .find(|m| m.task == machine.task_coordinates()[k])
+        .unwrap()
+        .full_scale_rate;
+    let mut target = task.task_of(&home).unwrap();
+    target[k] += rate.abs() * scale * DT;
+    let q = task.joints_for(&target, &home).unwrap();
+    (0..N)
+        .map(|j| (q[j] - home[j]).abs() / DT / machine.joints[j].max_rate_rad_per_s)
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn every_full_scale_task_rate_is_one_the_joints_give_at_home() {
+    let excavator = excavator_machine();
+    let Arm::Excavator(arm) = excavator.arm else {
+        panic!("an excavator");
+    };
+    let feller_buncher = feller_buncher_machine();
+    let Arm::FellerBuncher(head) = feller_buncher.arm else {
+        panic!("a feller-buncher");
+    };
+    let approach1 = Approach1(head);
+    let mut shares = Vec::new();
+    for k in 0..4 {
+        shares.push(("excavator", k, joint_rate_share(&arm, &excavator, k, 1.0)));
+    }
+    for k in 0..5 {
+        shares.push((
+            "feller-buncher",
+            k,
+            joint_rate_share(&approach1, &feller_buncher, k, 1.0),
+        ));
+    }
+    for (machine, k, share) in &shares {
+        assert!(
+            *share <= 1.0 + 1e-3,
+            "{machine}: coordinate {k} at full scale needs {share:.3} of a joint's rate limit"
+        );
+    }
+    // The bound is met, not passed by far: the bucket angle and the head's pitch at the
+    // full scales the files had before (35 and 18 °/s) would need more than the joints give.
+    assert!(joint_rate_share(&arm, &excavator, 3, 35.0 / 28.0) > 1.1);
+    assert!(joint_rate_share(&approach1, &feller_buncher, 3, 18.0 / 13.0) > 1.1);
 }
 
 #[test]
