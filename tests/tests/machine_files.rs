@@ -79,7 +79,7 @@ fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
         "the thesis used no detent on the excavator"
     );
     // A non-zero boom offset d2 exercises that path of the IK.
-    let control_core::machine::Arm::Excavator(arm) = m.arm else {
+    let Arm::Excavator(arm) = m.arm else {
         panic!("excavator arm")
     };
     assert!(close(arm.chain().links()[1].d_m, 0.15));
