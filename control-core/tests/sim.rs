@@ -17,13 +17,14 @@
 use control_core::description::MachineFile;
 use control_core::dynamics::{ExcavatorGravity, JointMotion, Parameterised, gravity_torques};
 use control_core::estimation::ForceEstimator;
-use control_core::kinematics::{Excavator, FellerBuncher};
-use control_core::machine::{Arm, LinkInertia, Machine};
+use control_core::kinematics::{DhChain, Excavator, FellerBuncher};
+use control_core::machine::{Actuator, Arm, LinkInertia, Machine};
 use control_core::sim::{
     Channel, Environment, Fault, FaultKind, Ground, MachineSim, Sensors, Tree, TreeState,
     WorldEvent, tip_over,
 };
 use nalgebra::{Vector2, Vector3};
+use std::f64::consts::PI;
 
 fn load(text: &str) -> Machine {
     toml::from_str::<MachineFile>(text)
@@ -64,13 +65,14 @@ fn home<const N: usize>(machine: &Machine) -> [f64; N] {
     machine.home_rad().try_into().unwrap()
 }
 
-#[test]
-fn at_rest_the_chambers_balance_gravity_through_the_linkages() {
-    let (machine, arm) = excavator();
-    let q0 = home::<4>(&machine);
+/// Holds `machine` at home for 5 s and checks that every cylinder's chamber pressures hold
+/// g(q) through its linkage; returns the boom's head and rod pressures (Pa) and
+/// `(dl/dθ)/g_boom(q)` (m/rad per N·m), for a check of the boom by hand.
+fn held_at_home<const N: usize>(machine: &Machine, chain: DhChain<N>) -> (f64, f64, f64) {
+    let q0 = home::<N>(machine);
     let mut sim = MachineSim::new(
-        &machine,
-        *arm.chain(),
+        machine,
+        chain,
         q0,
         Environment::empty(0.1),
         Sensors::ideal(),
@@ -79,27 +81,68 @@ fn at_rest_the_chambers_balance_gravity_through_the_linkages() {
     for _ in 0..5000 {
         sim.step(&q0, 1e-3).unwrap();
     }
-    for j in 0..4 {
+    for j in 0..N {
         assert!(
             (sim.joints_rad()[j] - q0[j]).abs() < 0.2f64.to_radians(),
-            "joint {j} drifted to {}",
+            "{}: joint {j} drifted to {}",
+            machine.id,
             sim.joints_rad()[j]
         );
     }
-    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let g = gravity_torques(arm.chain(), &links, sim.joints_rad());
+    let links: [LinkInertia; N] = machine.links.clone().try_into().unwrap();
+    let g = gravity_torques(&chain, &links, sim.joints_rad());
     let pressures = sim.pressures_pa();
-    for j in 1..4 {
+    for j in 1..N {
         let held = machine.actuators[j]
             .load(sim.joints_rad()[j], pressures[j][0], pressures[j][1])
             .unwrap()
             .joint_torque_nm;
         assert!(
             (held - g[j]).abs() < 0.03 * g[j].abs().max(5e3),
-            "joint {j}: pressures hold {held} N·m, g(q) = {} N·m",
+            "{} joint {j}: pressures hold {held} N·m, g(q) = {} N·m",
+            machine.id,
             g[j]
         );
     }
+    let Actuator::Cylinder { linkage, .. } = &machine.actuators[1] else {
+        panic!("a boom cylinder");
+    };
+    let dl_dtheta = linkage
+        .geometry(sim.joints_rad()[1])
+        .unwrap()
+        .dl_dtheta_m_per_rad;
+    (pressures[1][0], pressures[1][1], dl_dtheta / g[1])
+}
+
+#[test]
+fn at_rest_the_chambers_balance_gravity_through_the_linkages() {
+    const IN2: f64 = 0.0254 * 0.0254;
+    let (excavator, arm) = excavator();
+    let (head, rod, arm_per_g) = held_at_home(&excavator, *arm.chain());
+    // Table 6.3's boom row is the two cylinders' total (31.80 / 19.92 in²): those areas, and
+    // no more, hold the boom's g(q). Counting the row twice would halve the pressures.
+    let force = head * 31.80 * IN2 - rod * 19.92 * IN2;
+    assert!(
+        (force * arm_per_g - 1.0).abs() < 0.03,
+        "excavator boom: {head} / {rod} Pa on the table's areas give {force} N, {} of g(q)",
+        force * arm_per_g
+    );
+    assert!(
+        (10e6..20e6).contains(&head),
+        "excavator boom holding pressure at home {head} Pa (about 14 MPa)"
+    );
+    let (feller_buncher, head_arm) = feller_buncher();
+    let (head, rod, arm_per_g) = held_at_home(&feller_buncher, *head_arm.chain());
+    // Table 6.4 gives one boom cylinder's bore and rod (120 / 85 mm); the carrier has three.
+    let (bore, rod_d) = (0.120f64, 0.085f64);
+    let head_area = 3.0 * PI / 4.0 * bore * bore;
+    let rod_area = 3.0 * PI / 4.0 * (bore * bore - rod_d * rod_d);
+    let force = head * head_area - rod * rod_area;
+    assert!(
+        (force * arm_per_g - 1.0).abs() < 0.03,
+        "feller-buncher boom: {head} / {rod} Pa give {force} N, {} of g(q)",
+        force * arm_per_g
+    );
 }
 
 #[test]
