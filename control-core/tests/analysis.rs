@@ -9,7 +9,9 @@
     reason = "test code: a panic is the failure report"
 )]
 
-use control_core::analysis::{Structure, TwoPortParams, certify_axis, encirclements_of_minus_one};
+use control_core::analysis::{
+    LoopVerdict, Structure, TwoPortParams, certify_axis, encirclements_of_minus_one,
+};
 use nalgebra::Complex;
 
 fn identical() -> TwoPortParams {
@@ -159,4 +161,136 @@ fn the_certificate_is_b_squared_minus_four_m_k_max() {
     assert!(!heavy.certified && heavy.margin < 0.0);
     let rotation = certify_axis(6e-4, 3.0, 10.0, (1e-4, 0.05, 1.0));
     assert!(rotation.certified && rotation.margin_with_hand > 0.0);
+}
+
+fn hz() -> Vec<f64> {
+    (0..=200)
+        .map(|k| 0.01 * 10f64.powf(f64::from(k) / 50.0))
+        .collect()
+}
+
+/// Lossless networks are passive to rounding — position-position and intervenient with
+/// equal master and slave, transparent position control — and the tolerance that allows
+/// for rounding is far too small to pass a network that is active by a millionth.
+#[test]
+fn lossless_networks_are_passive_and_the_rounding_allowance_is_tight() {
+    let equal = TwoPortParams {
+        Ms: 0.6,
+        Bs: 60.0,
+        Ks: 600.0,
+        ..TwoPortParams::default()
+    };
+    let identical = identical();
+    for (label, p, structure) in [
+        (
+            "position-position, Zm = Zs",
+            equal,
+            Structure::PositionPosition,
+        ),
+        ("intervenient, Zm = Zs", equal, Structure::Intervenient),
+        (
+            "intervenient, identical",
+            identical,
+            Structure::Intervenient,
+        ),
+        (
+            "transparent position",
+            TwoPortParams::default(),
+            Structure::TransparentPosition,
+        ),
+    ] {
+        let response = p.response(structure, &hz());
+        let worst = response.scattering.iter().copied().fold(0.0, f64::max);
+        assert!(response.passive, "{label}: max ‖S‖ = 1 + {:e}", worst - 1.0);
+        assert!((worst - 1.0).abs() < 1e-9, "{label} is lossless: {worst}");
+        for f in hz() {
+            let s = Complex::new(0.0, 2.0 * std::f64::consts::PI * f);
+            let tolerance = p.passivity_tolerance(structure, s);
+            assert!(tolerance < 1e-9, "{label} at {f} Hz allows {tolerance:e}");
+        }
+    }
+    // The default intervenient (master and slave differ) is active by 0.8 %: not passive.
+    let unequal = TwoPortParams::default().response(Structure::Intervenient, &hz());
+    assert!(!unequal.passive);
+}
+
+/// For every structure and a spread of gains, masses and environments, Nyquist's
+/// Z = N + P equals the closed-loop right-half-plane poles found directly, and those poles
+/// are zeros of 1 + LG (checked by evaluating the loop gain there).
+#[test]
+fn nyquist_decides_and_agrees_with_the_closed_loop_poles() {
+    let structures = [
+        Structure::PositionPosition,
+        Structure::RatePosition,
+        Structure::PositionForce,
+        Structure::RateForce,
+        Structure::TransparentPosition,
+        Structure::Intervenient,
+        Structure::TransparentRate,
+    ];
+    let mut unstable = 0;
+    let mut open_loop_unstable = 0;
+    for structure in structures {
+        for kf in [1e-5, 1e-4, 1e-3, 3e-3, 1e-2] {
+            for (mm, ke, kv) in [(0.6, 1e5, 0.01), (0.2, 1e4, 0.05), (2.0, 1e6, 0.002)] {
+                let p = TwoPortParams {
+                    Kf: kf,
+                    Mm: mm,
+                    Ke: ke,
+                    Kv: kv,
+                    ..TwoPortParams::default()
+                };
+                let (r1, r2) = p.loop_gain_rationals(structure);
+                for (k, rational) in [(0, r1), (1, r2)] {
+                    let lg = |s: Complex<f64>| {
+                        let (a, b) = p.loop_gains(structure, s);
+                        if k == 0 { a } else { b }
+                    };
+                    let v = LoopVerdict::of(lg, &rational);
+                    let label =
+                        format!("{structure:?} LG{} Kf {kf} Mm {mm} Ke {ke} Kv {kv}", k + 1);
+                    assert!(v.agrees, "{label}: {v:?}");
+                    assert_eq!(
+                        v.closed_loop_rhp_poles,
+                        v.encirclements + v.open_loop_rhp_poles as i32
+                    );
+                    for pole in &v.closed_loop_poles {
+                        if pole.norm() < 1e-6 {
+                            continue;
+                        }
+                        // A zero of 1 + LG's numerator, den + num, to the rounding of its terms.
+                        let characteristic = rational.characteristic();
+                        let residual = characteristic.at(*pole).norm();
+                        let size: f64 = characteristic
+                            .0
+                            .iter()
+                            .enumerate()
+                            .map(|(k, c)| c.abs() * pole.norm().powi(k as i32))
+                            .sum();
+                        assert!(
+                            residual <= 1e-6 * size,
+                            "{label}: pole {pole} leaves {residual:e} of {size:e}"
+                        );
+                    }
+                    unstable += usize::from(!v.stable);
+                    open_loop_unstable += usize::from(v.open_loop_rhp_poles > 0);
+                }
+            }
+        }
+    }
+    assert!(
+        unstable > 10 && open_loop_unstable > 10,
+        "{unstable} unstable, {open_loop_unstable} open-loop unstable"
+    );
+    // Rate-force: stable at K_f = 1e-3, unstable at 3e-3 with a complex pair in the RHP.
+    let rate_force = |kf: f64| {
+        let p = TwoPortParams {
+            Kf: kf,
+            ..TwoPortParams::default()
+        };
+        p.response(Structure::RateForce, &hz()).lg2.unwrap()
+    };
+    assert!(rate_force(1e-3).stable);
+    let v = rate_force(3e-3);
+    assert!(!v.stable && v.closed_loop_rhp_direct == 2, "{v:?}");
 }

@@ -40,6 +40,25 @@ fn twoport_reports_every_field_and_echoes_the_defaults() {
     assert_eq!(out["scattering_norm"].as_array().unwrap().len(), 5);
     assert!(out["passive"].is_boolean());
     assert!(out["lg1_encirclements"].is_i64() && out["lg2_encirclements"].is_i64());
+    // Intervenient with Z_m = Z_s is lossless: passive, and each loop's verdict decides.
+    assert_eq!(out["passive"], true, "{out}");
+    for lg in ["lg1", "lg2"] {
+        let v = &out[lg];
+        assert_eq!(
+            v["closed_loop_rhp_poles"].as_i64().unwrap(),
+            v["encirclements"].as_i64().unwrap() + v["open_loop_rhp_poles"].as_i64().unwrap(),
+            "Z = N + P"
+        );
+        assert_eq!(v["agrees"], true, "{v}");
+        assert!(v["stable"].is_boolean() && v["closed_loop_poles"].is_array());
+    }
+    // Rate-position's master loop is open-loop unstable (P = 2) and Nyquist says −2: the
+    // closed loop has no right-half-plane pole.
+    let (_, rate) = hydrotwin(&["analyze", "twoport", "--structure", "rate-position"]);
+    assert_eq!(rate["lg1"]["open_loop_rhp_poles"], 2, "{rate}");
+    assert_eq!(rate["lg1"]["encirclements"], -2);
+    assert_eq!(rate["lg1"]["closed_loop_rhp_poles"], 0);
+    assert_eq!(rate["lg1"]["stable"], true);
     assert_eq!(out["params"]["Ms"], 0.6);
     assert_eq!(out["params"]["Mm"], 0.6, "defaults are echoed");
     for name in [
@@ -63,7 +82,7 @@ fn twoport_reports_every_field_and_echoes_the_defaults() {
         "0.1:5:200",
     ]);
     assert_eq!(delayed["passive"], false);
-    assert!(delayed["lg1_encirclements"].is_null());
+    assert!(delayed["lg1_encirclements"].is_null() && delayed["lg1"].is_null());
 }
 
 #[test]

@@ -3,7 +3,12 @@
 //! with Nyquist encirclement counts, and the stiffness-feedback certificate (4.14).
 
 mod certificate;
+mod rational;
 mod twoport;
 
 pub use certificate::{AxisCertificate, HandModel, certify_axis};
-pub use twoport::{Structure, TwoPortParams, TwoPortResponse, encirclements_of_minus_one};
+pub use rational::{Poly, Rational};
+pub use twoport::{
+    LoopVerdict, Structure, TwoPortParams, TwoPortResponse, encirclements_of_minus_one,
+    encirclements_on_contour,
+};

@@ -4,7 +4,7 @@
 
 use super::{Failure, MachineArg, load};
 use clap::{Args, Subcommand};
-use control_core::analysis::{HandModel, Structure, TwoPortParams, certify_axis};
+use control_core::analysis::{HandModel, LoopVerdict, Structure, TwoPortParams, certify_axis};
 use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
@@ -106,9 +106,25 @@ fn twoport(args: &TwoportArgs) -> Result<Value, Failure> {
         "zt": response.transmitted.iter().map(|z| json!([finite(z.re), finite(z.im)])).collect::<Vec<_>>(),
         "scattering_norm": response.scattering.iter().map(|n| finite(*n)).collect::<Vec<_>>(),
         "passive": response.passive,
-        "lg1_encirclements": response.lg1_encirclements,
-        "lg2_encirclements": response.lg2_encirclements,
+        "lg1_encirclements": response.lg1.as_ref().map(|v| v.encirclements),
+        "lg2_encirclements": response.lg2.as_ref().map(|v| v.encirclements),
+        "lg1": response.lg1.as_ref().map(verdict),
+        "lg2": response.lg2.as_ref().map(verdict),
     }))
+}
+
+/// A loop's Nyquist verdict: P, N, Z = N + P, the direct count and the poles (rad/s).
+fn verdict(v: &LoopVerdict) -> Value {
+    json!({
+        "open_loop_rhp_poles": v.open_loop_rhp_poles,
+        "encirclements": v.encirclements,
+        "closed_loop_rhp_poles": v.closed_loop_rhp_poles,
+        "closed_loop_rhp_direct": v.closed_loop_rhp_direct,
+        "closed_loop_on_axis": v.closed_loop_on_axis,
+        "closed_loop_poles": v.closed_loop_poles.iter().map(|p| json!([finite(p.re), finite(p.im)])).collect::<Vec<_>>(),
+        "stable": v.stable,
+        "agrees": v.agrees,
+    })
 }
 
 fn stiffness(args: &StiffnessArgs) -> Result<Value, Failure> {
