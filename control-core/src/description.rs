@@ -6,9 +6,9 @@
 
 use crate::kinematics::{DhChain, DhLink, Excavator, FellerBuncher, JointLimit};
 use crate::machine::{
-    Actuator, Arm, AxisGains, AxisMapping, Cylinder, DetentAxis, FourBar, HydraulicCircuit,
-    JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine, Provenance, Pump,
-    TaskCoordinate, TwoBar, Undercarriage, ValveDrive,
+    Actuator, Arm, AxisGains, AxisMapping, Cylinder, DEFAULT_GAIN_PROFILE, DetentAxis, FourBar,
+    GainProfile, HydraulicCircuit, JOYSTICK_AXES, Joint, Joystick, LinkInertia, Linkage, Machine,
+    Provenance, Pump, TaskCoordinate, TwoBar, Undercarriage, ValveDrive,
 };
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 use serde::Deserialize;
@@ -108,8 +108,11 @@ pub struct MachineFile {
     pub actuators: Vec<ActuatorFile>,
     /// The maglev joystick.
     pub joystick: JoystickFile,
-    /// Tables 6.7 / 6.9.
+    /// Tables 6.7 / 6.9: the default gains.
     pub joystick_gains: JoystickGainsFile,
+    /// Other named gain sets, `[joystick_gain_profiles.NAME]`, each as `[joystick_gains]`.
+    #[serde(default)]
+    pub joystick_gain_profiles: std::collections::BTreeMap<String, JoystickGainsFile>,
     /// Tables 6.8 / 6.10.
     pub force_saturation: ForceSaturationFile,
     /// Table 6.11, where used.
@@ -1006,16 +1009,32 @@ impl MachineFile {
     ) -> Result<Joystick, DescriptionError> {
         let j = &self.joystick;
         sources.push(provenance("joystick".into(), &j.source, &j.assumed)?);
-        let g = &self.joystick_gains;
-        sources.push(provenance("joystick_gains".into(), &g.source, &g.assumed)?);
-        let gains = [
-            translation_gains("joystick_gains.x", &g.x)?,
-            translation_gains("joystick_gains.y", &g.y)?,
-            translation_gains("joystick_gains.z", &g.z)?,
-            rotation_gains("joystick_gains.rx", &g.rx)?,
-            rotation_gains("joystick_gains.ry", &g.ry)?,
-            rotation_gains("joystick_gains.rz", &g.rz)?,
-        ];
+        let gains = axis_gains("joystick_gains", &self.joystick_gains, sources)?;
+        let mut profiles = Vec::new();
+        for (name, g) in &self.joystick_gain_profiles {
+            let section = format!("joystick_gain_profiles.{name}");
+            if name.is_empty()
+                || !name
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+            {
+                return fail(
+                    section,
+                    "a profile's name is lower-case letters, digits and `-`",
+                );
+            }
+            if name == DEFAULT_GAIN_PROFILE {
+                return fail(
+                    section,
+                    "`default` is the name of [joystick_gains]; give this profile another",
+                );
+            }
+            profiles.push(GainProfile {
+                name: name.clone(),
+                source: g.source.clone(),
+                gains: axis_gains(&section, g, sources)?,
+            });
+        }
         let detent = match &self.detent {
             None => None,
             Some(d) => {
@@ -1095,6 +1114,7 @@ impl MachineFile {
             flotor_mass_kg: positive("joystick.flotor_mass_kg", j.flotor_mass_kg)?,
             flotor_inertia_kg_m2: Vector3::from(inertia),
             gains,
+            profiles,
             detent,
         })
     }
@@ -1655,6 +1675,23 @@ fn gains(
         kd,
         deadband,
     })
+}
+
+/// The six rows of a `[joystick_gains]`-shaped section, its provenance kept.
+fn axis_gains(
+    section: &str,
+    g: &JoystickGainsFile,
+    sources: &mut Vec<Provenance>,
+) -> Result<[AxisGains; 6], DescriptionError> {
+    sources.push(provenance(section.to_owned(), &g.source, &g.assumed)?);
+    Ok([
+        translation_gains(&format!("{section}.x"), &g.x)?,
+        translation_gains(&format!("{section}.y"), &g.y)?,
+        translation_gains(&format!("{section}.z"), &g.z)?,
+        rotation_gains(&format!("{section}.rx"), &g.rx)?,
+        rotation_gains(&format!("{section}.ry"), &g.ry)?,
+        rotation_gains(&format!("{section}.rz"), &g.rz)?,
+    ])
 }
 
 fn translation_gains(

@@ -80,10 +80,48 @@ pub struct Joystick {
     pub flotor_mass_kg: f64,
     /// Flotor principal inertias, kg·m².
     pub flotor_inertia_kg_m2: Vector3<f64>,
-    /// Gains per axis, in [`JOYSTICK_AXES`] order.
+    /// Gains per axis, in [`JOYSTICK_AXES`] order: the default profile, what every session
+    /// and scenario starts with.
     pub gains: [AxisGains; 6],
+    /// Other named gain sets a trainer may choose (the thesis's table as printed, say); the
+    /// certificate (4.14) is checked when one is chosen, not here.
+    pub profiles: Vec<GainProfile>,
     /// Detent per axis, where the machine uses one.
     pub detent: Option<[DetentAxis; 6]>,
+}
+
+/// The name of the gains a machine file's `[joystick_gains]` gives.
+pub const DEFAULT_GAIN_PROFILE: &str = "default";
+
+/// A named set of joystick gains from the machine file's `[joystick_gain_profiles.NAME]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GainProfile {
+    /// Its name: lower-case letters, digits and `-`.
+    pub name: String,
+    /// Where its numbers come from.
+    pub source: String,
+    /// Gains per axis, in [`JOYSTICK_AXES`] order.
+    pub gains: [AxisGains; 6],
+}
+
+impl Joystick {
+    /// The gains of profile `name` ([`DEFAULT_GAIN_PROFILE`]: [`Joystick::gains`]).
+    pub fn profile(&self, name: &str) -> Option<[AxisGains; 6]> {
+        if name == DEFAULT_GAIN_PROFILE {
+            return Some(self.gains);
+        }
+        self.profiles
+            .iter()
+            .find(|p| p.name == name)
+            .map(|p| p.gains)
+    }
+
+    /// Every profile's name, the default first.
+    pub fn profile_names(&self) -> Vec<&str> {
+        std::iter::once(DEFAULT_GAIN_PROFILE)
+            .chain(self.profiles.iter().map(|p| p.name.as_str()))
+            .collect()
+    }
 }
 
 /// A task coordinate the operator commands.

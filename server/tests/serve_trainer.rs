@@ -88,7 +88,8 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     let mut trainer = connect(addr, "trainer-1").await;
     let mut supervisor = connect(addr, "sup-1").await;
 
-    // Everything is readable: 6 axes × (5 gains + 2 certificate figures).
+    // Everything is readable: the profile, the profiles and the force switch, then 6 axes ×
+    // (5 gains + 2 certificate figures).
     send(
         &mut trainer,
         json!({"op": "getParameters", "parameterNames": [], "id": "all"}),
@@ -96,14 +97,14 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     .await;
     let all = next_op(&mut trainer, "parameterValues").await;
     assert_eq!(all["id"], "all");
-    assert_eq!(all["parameters"].as_array().unwrap().len(), 42);
+    assert_eq!(all["parameters"].as_array().unwrap().len(), 45);
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
     assert_eq!(
         value(&all, "joystick.z.kp_max"),
         machine.joystick.gains[2].kp_max
     );
-    // The certificate figures agree with (4.14) on the reported gains (the thesis's own
-    // translation gains fall outside it: K_max 4000 N/m with B 60 N·s/m and M 0.6 kg).
+    // The certificate figures agree with (4.14) on the reported gains, the defaults inside
+    // it.
     let (kd, kp_max) = (
         value(&all, "joystick.z.kd"),
         value(&all, "joystick.z.kp_max"),
@@ -113,6 +114,7 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     let largest = value(&all, "joystick.z.largest_certified_kp_max");
     assert!(largest > 0.0);
     assert_eq!(kp_max < largest, margin > 0.0);
+    assert!(margin > 0.0, "the default gains are certified: {margin}");
 
     // The supervisor follows z's K_max; it may not set anything.
     send(
@@ -224,6 +226,172 @@ async fn gains_are_parameters_checked_by_the_certificate() {
         events
             .iter()
             .any(|e| e.action == "setParameters" && e.outcome.starts_with("ok"))
+    );
+    server.shutdown().await;
+}
+
+fn text<'a>(reply: &'a Value, name: &str) -> &'a Value {
+    reply["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap_or_else(|| panic!("no {name} in {reply}"))
+}
+
+/// The built-in sessions start certified; the thesis's table as printed is a profile a
+/// trainer may choose only knowingly: refused without `force_uncertified`, at start or live,
+/// and when forced it reaches the loop, is logged and shows as uncertified.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_thesis_table_is_a_profile_chosen_knowingly() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![TokenEntry {
+            token: "trainer-1".into(),
+            role: Role::Trainer,
+            name: "tom".into(),
+        }],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let auth = "Authorization: Bearer trainer-1\r\n";
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let table = machine.joystick.profile("thesis-table-6-7").unwrap();
+
+    // The default session: certified, positive headroom, the default profile.
+    let s1 = common::http(addr, "GET", "/api/sessions/s1", auth, "")
+        .await
+        .json();
+    assert!(s1["stability_margin"].as_f64().unwrap() > 0.0, "{s1}");
+    assert_eq!(s1["gain_profile"], "default");
+
+    // At start: an unknown profile and the uncertified table without force are refused.
+    for (spec, says) in [
+        (json!({"gain_profile": "soft"}), "not a gain profile"),
+        (
+            json!({"gain_profile": "thesis-table-6-7"}),
+            "force_uncertified",
+        ),
+    ] {
+        let a = common::http(addr, "POST", "/api/sessions", auth, &spec.to_string()).await;
+        assert_eq!(a.status, 400, "{spec}");
+        assert!(
+            a.json()["error"]["message"]
+                .as_str()
+                .unwrap()
+                .contains(says),
+            "{spec}"
+        );
+    }
+    let forced = json!({"gain_profile": "thesis-table-6-7", "force_uncertified": true});
+    let a = common::http(addr, "POST", "/api/sessions", auth, &forced.to_string()).await;
+    assert_eq!(a.status, 201, "{}", String::from_utf8_lossy(&a.body));
+    let started = a.json();
+    let id = started["id"].as_str().unwrap().to_owned();
+    assert_eq!(started["gain_profile"], "thesis-table-6-7");
+    assert!(
+        started["stability_margin"].as_f64().unwrap() < 0.0,
+        "{started}"
+    );
+    let mut socket = connect(addr, &format!("trainer-1&session={id}")).await;
+    send(
+        &mut socket,
+        json!({"op": "getParameters", "parameterNames": ["joystick.z.kd", "joystick.profile"], "id": "p"}),
+    )
+    .await;
+    let p = next_op(&mut socket, "parameterValues").await;
+    assert_eq!(value(&p, "joystick.z.kd"), table[2].kd);
+    assert_eq!(text(&p, "joystick.profile")["value"], "thesis-table-6-7");
+    drop(socket);
+
+    // Live, on the certified session: the table is refused without force and nothing
+    // changes; with force it is applied and logged.
+    let mut trainer = connect(addr, "trainer-1&session=s1").await;
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "table",
+               "parameters": [{"name": "joystick.profile", "value": "thesis-table-6-7"}]}),
+    )
+    .await;
+    let status = next_op(&mut trainer, "status").await;
+    assert!(
+        status["message"]
+            .as_str()
+            .unwrap()
+            .contains("joystick.force_uncertified"),
+        "{status}"
+    );
+    let unchanged = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(text(&unchanged, "joystick.profile")["value"], "default");
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "forced", "parameters": [
+            {"name": "joystick.profile", "value": "thesis-table-6-7"},
+            {"name": "joystick.force_uncertified", "value": true}]}),
+    )
+    .await;
+    let set = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(set["id"], "forced");
+    assert_eq!(text(&set, "joystick.profile")["value"], "thesis-table-6-7");
+    send(
+        &mut trainer,
+        json!({"op": "getParameters", "parameterNames": [], "id": "now"}),
+    )
+    .await;
+    let now = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(value(&now, "joystick.x.kd"), table[0].kd);
+    assert!(value(&now, "joystick.z.certificate_margin") < 0.0);
+    let s1 = common::http(addr, "GET", "/api/sessions/s1", auth, "")
+        .await
+        .json();
+    assert!(s1["stability_margin"].as_f64().unwrap() < 0.0, "{s1}");
+    // Back to the default, certified, without force; a hand-tuned axis reads `custom`.
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "back",
+               "parameters": [{"name": "joystick.profile", "value": "default"}]}),
+    )
+    .await;
+    let back = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(text(&back, "joystick.profile")["value"], "default");
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "id": "tuned",
+               "parameters": [{"name": "joystick.z.kp_max", "value": 3000.0}]}),
+    )
+    .await;
+    let tuned = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(tuned["id"], "tuned");
+    send(
+        &mut trainer,
+        json!({"op": "getParameters", "parameterNames": ["joystick.profile", "joystick.z.kd"], "id": "custom"}),
+    )
+    .await;
+    let custom = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(text(&custom, "joystick.profile")["value"], "custom");
+    assert_eq!(
+        value(&custom, "joystick.z.kd"),
+        machine.joystick.gains[2].kd
+    );
+    let s1 = common::http(addr, "GET", "/api/sessions/s1", auth, "")
+        .await
+        .json();
+    assert!(s1["stability_margin"].as_f64().unwrap() > 0.0, "{s1}");
+
+    let events = server
+        .state
+        .catalog
+        .events(&server.state.server_id, None, 100)
+        .unwrap();
+    assert!(events.iter().any(|e| e.action == "POST /api/sessions"
+        && e.detail.contains("force_uncertified\":true")
+        && e.outcome.starts_with("ok")));
+    assert!(
+        events
+            .iter()
+            .any(|e| e.action == "setParameters" && e.outcome.contains("forced: uncertified"))
     );
     server.shutdown().await;
 }

@@ -66,10 +66,16 @@ fn excavator_carries_tables_6_3_6_5_6_7_6_8_in_si() {
             && close(bucket.alpha_rad, 0.3469905)
             && close(bucket.l_m, 1.6027)
     );
-    // Table 6.7: N/mm → N/m, 100 N·m/rad → N·m/rad, 0.0001 rad → rad.
+    // Table 6.7: N/mm → N/m, 100 N·m/rad → N·m/rad, 0.0001 rad → rad; the default kd is the
+    // certified one, the table's own in its profile.
     let g = m.joystick.gains;
     assert!(close(g[0].kp_max, 4000.0) && close(g[0].kp_nom, 600.0) && close(g[0].kp_min, 300.0));
-    assert!(close(g[0].kd, 60.0) && close(g[0].deadband, 0.0015));
+    assert!(close(g[0].kd, 120.0) && close(g[0].deadband, 0.0015));
+    let printed = m
+        .joystick
+        .profile("thesis-table-6-7")
+        .expect("the table as printed");
+    assert!(close(printed[0].kd, 60.0) && close(printed[2].kd, 60.0));
     assert!(close(g[4].kp_max, 10.0) && close(g[4].kd, 3.0) && close(g[4].deadband, 0.005));
     assert!(close(g[3].deadband, 0.2));
     // Table 6.8: kN → N.
@@ -152,8 +158,21 @@ fn every_section_names_its_source_and_assumed_values_are_marked() {
             .find(|p| p.section == "joystick_gains")
             .unwrap();
         assert!(
-            gains.assumed.is_empty() && gains.source.contains("table 6."),
-            "tables 6.7/6.9 are the thesis's"
+            gains.source.contains("table 6.")
+                && gains.assumed == ["x.kd_n_s_per_mm", "y.kd_n_s_per_mm", "z.kd_n_s_per_mm"],
+            "tables 6.7/6.9 but for the certified translation damping"
+        );
+        let printed = m
+            .provenance
+            .iter()
+            .find(|p| {
+                p.section
+                    .starts_with("joystick_gain_profiles.thesis-table-6-")
+            })
+            .unwrap();
+        assert!(
+            printed.assumed.is_empty() && printed.source.contains("as printed"),
+            "the printed table is the thesis's"
         );
     }
 }
@@ -175,6 +194,51 @@ fn assert_names(error: &MachineLoadError, field: &str, reason: &str) {
         "{message} should name `{field}`"
     );
     assert!(message.contains(reason), "{message} should say {reason:?}");
+}
+
+/// Every built-in machine's default gains pass (4.14) on every axis, alone and with the
+/// default hand, with K_max headroom to spare; its `thesis-table-*` profile keeps the thesis's
+/// stiffnesses and damping exactly, and breaks (4.14) on the translation axes, which is why it
+/// is not the default.
+#[test]
+fn default_gains_are_certified_and_the_printed_table_is_a_profile() {
+    use control_core::analysis::HandModel;
+    use control_core::controller::certify_gains;
+    for (m, table) in [
+        (excavator_machine(), "thesis-table-6-7"),
+        (feller_buncher_machine(), "thesis-table-6-9"),
+    ] {
+        let hand = HandModel::default();
+        let printed = m.joystick.profile(table).expect("the printed table");
+        assert_eq!(m.joystick.profile_names(), ["default", table]);
+        for a in 0..6 {
+            let g = &m.joystick.gains[a];
+            let c = certify_gains(&m.joystick, &hand, a, g);
+            // By hand: B² − 4·M·K_max and (B + B_h)² − 4·(M + M_h)·(K_max + K_h).
+            let (mass, (hm, hb, hk)) = (
+                control_core::controller::flotor_inertia(&m.joystick, a),
+                control_core::controller::hand_on_axis(&hand, a),
+            );
+            let alone = g.kd * g.kd - 4.0 * mass * g.kp_max;
+            let with_hand = (g.kd + hb).powi(2) - 4.0 * (mass + hm) * (g.kp_max + hk);
+            assert!(close(c.margin, alone) && close(c.margin_with_hand, with_hand));
+            assert!(alone > 0.0 && with_hand > 0.0, "{} axis {a}", m.id);
+            let headroom = 1.0 - g.kp_max / c.largest_certified_k_max;
+            assert!(headroom > 0.05, "{} axis {a}: headroom {headroom}", m.id);
+            // The profile differs from the default only in the translation damping.
+            let p = &printed[a];
+            assert_eq!(
+                (p.kp_max, p.kp_nom, p.kp_min, p.deadband),
+                (g.kp_max, g.kp_nom, g.kp_min, g.deadband)
+            );
+            if a < 3 {
+                assert!(close(p.kd, 60.0), "table kd 0.06 N·s/mm");
+                assert!(!certify_gains(&m.joystick, &hand, a, p).certified);
+            } else {
+                assert_eq!(p.kd, g.kd);
+            }
+        }
+    }
 }
 
 #[test]
@@ -239,6 +303,18 @@ fn bad_values_are_named_by_file_field_and_reason() {
             "kp_min_n_per_mm = 0.9, kd",
             "joystick_gains.x.kp_nom_n_per_mm",
             "kp_min ≤ kp_nom",
+        ),
+        (
+            "[joystick_gain_profiles.thesis-table-6-7]",
+            "[joystick_gain_profiles.default]",
+            "joystick_gain_profiles.default",
+            "the name of [joystick_gains]",
+        ),
+        (
+            "[joystick_gain_profiles.thesis-table-6-7]",
+            "[joystick_gain_profiles.Table]",
+            "joystick_gain_profiles.Table",
+            "lower-case",
         ),
         (
             "x_kn = 50.0",

@@ -70,8 +70,14 @@ pub struct Trainee {
     pub lag_s: f64,
     /// Tremor, standard deviation of the push, N.
     pub tremor: f64,
+    /// Lead on the seen error, s (0: none): the push follows `e + T_L·ė`, ė filtered over
+    /// `lag_s` — how a trained operator cancels the lag of what they drive (McRuer's crossover
+    /// model: the handle's `B/K` lag is met with a lead of the same time).
+    pub lead_s: f64,
     observed: Vec<(f64, f64)>,
     perceived: f64,
+    /// The seen error low-passed over `lag_s`, for the lead's derivative.
+    trend: f64,
     push: f64,
     rng: Rng,
 }
@@ -91,6 +97,8 @@ impl Trainee {
             deadband_push: 0.0,
             lag_s: 0.12,
             tremor: 0.05,
+            lead_s: 0.0,
+            trend: 0.0,
             observed: Vec::with_capacity(4096),
             push: 0.0,
             rng: Rng(seed),
@@ -114,7 +122,9 @@ impl Trainee {
         } else {
             seen
         };
-        let seen = self.perceived;
+        // ė over lag_s: (e − trend)/lag_s is e·s/(lag_s·s + 1).
+        self.trend += (self.perceived - self.trend) * (dt_s / self.lag_s).min(1.0);
+        let seen = self.perceived + self.lead_s * (self.perceived - self.trend) / self.lag_s;
         let wanted = if seen.abs() <= self.tolerance {
             0.0
         } else {
@@ -130,5 +140,31 @@ impl Trainee {
             *force = self.push + self.tremor * self.rng.normal();
         }
         input
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Trainee;
+
+    /// On a ramp error `e = a·t` the push lags `gain·e` by `lag_s`; a lead of the same time
+    /// cancels it (McRuer: the operator's lead meets the lag), without one it stays.
+    #[test]
+    fn a_lead_equal_to_the_lag_cancels_it_on_a_ramp() {
+        let (a, dt) = (2.0, 1e-3);
+        for (lead, expected_lag) in [(0.0, 0.12), (0.12, 0.0)] {
+            let mut trainee = Trainee::new(0, 1.0, 1e9, 1);
+            trainee.delay_s = 0.0;
+            trainee.tremor = 0.0;
+            trainee.lead_s = lead;
+            let mut push = 0.0;
+            let mut t = 0.0;
+            for _ in 0..3000 {
+                t += dt;
+                push = trainee.step(t, a * t, dt).force[0];
+            }
+            let lag = (a * t - push) / a;
+            assert!((lag - expected_lag).abs() < 5e-3, "lead {lead}: lag {lag}");
+        }
     }
 }

@@ -165,6 +165,8 @@ pub struct OperatorFile {
     pub tolerance: Option<f64>,
     /// trainee: the push that reaches the joystick deadband's edge, N (default 0).
     pub deadband_push_n: Option<f64>,
+    /// trainee: lead on the seen error, s (default 0), to cancel the handle's lag.
+    pub lead_s: Option<f64>,
     /// setpoints: joint steps `{t_s, joint, delta_deg}` from the start pose.
     #[serde(default)]
     pub steps: Vec<StepFile>,

@@ -308,6 +308,11 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if o.tolerance.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
                 return bad("tolerance", "a tolerance ≥ 0");
             }
+            if o.lead_s
+                .is_some_and(|t| !(t.is_finite() && (0.0..=2.0).contains(&t)))
+            {
+                return bad("lead_s", "a lead in [0, 2] s");
+            }
             if o.deadband_push_n
                 .is_some_and(|f| !(f.is_finite() && f >= 0.0))
             {
@@ -581,6 +586,7 @@ fn operator<const N: usize>(
             trainee.tolerance = o.tolerance.unwrap_or(0.0);
             trainee.perception_s = o.perception_s.unwrap_or(0.0);
             trainee.deadband_push = o.deadband_push_n.unwrap_or(0.0);
+            trainee.lead_s = o.lead_s.unwrap_or(0.0);
             Operator::Trainee {
                 trainee,
                 tracked,

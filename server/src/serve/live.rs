@@ -698,6 +698,7 @@ impl LiveSession {
                 .and_then(|l| l.as_ref().map(|l| l.name.clone()));
             o.insert("operator".into(), json!(operator));
             if let Some(p) = &self.parameters {
+                o.insert("gain_profile".into(), json!(p.current().profile));
                 let margin = p.stability_margin();
                 o.insert(
                     "stability_margin".into(),

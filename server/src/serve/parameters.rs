@@ -2,8 +2,12 @@
 //! `joystick.{axis}.{kp_max|kp_nom|kp_min|kd|deadband}` (axis x, y, z, rx, ry, rz; N/m, N·s/m
 //! and m on translation axes, N·m/rad, N·m·s/rad and rad on rotation axes), settable, and
 //! the read-only `joystick.{axis}.certificate_margin` (the smaller margin of (4.14), alone and
-//! with the hand) and `joystick.{axis}.largest_certified_kp_max`. A setting that breaks the
-//! certificate `B² − 4·M·K_max > 0` is refused with the numbers; the others go to the loop.
+//! with the hand) and `joystick.{axis}.largest_certified_kp_max`. `joystick.profile` names
+//! the machine file's gain profile in use (`custom` once an axis is tuned by hand) and sets
+//! all six axes from one (`joystick.profiles` lists them). A setting that breaks the
+//! certificate `B² − 4·M·K_max > 0` is refused with the numbers unless the same request sets
+//! `joystick.force_uncertified` to true: then it goes to the loop forced, the event log keeps
+//! it and the session shows itself uncertified (negative headroom).
 
 use crate::stream::foxglove::ParameterSetting;
 use control_core::analysis::HandModel;
@@ -16,12 +20,40 @@ use tokio::sync::watch;
 const FIELDS: [&str; 5] = ["kp_max", "kp_nom", "kp_min", "kd", "deadband"];
 /// The read-only ones.
 const DERIVED: [&str; 2] = ["certificate_margin", "largest_certified_kp_max"];
+/// The gain profile in use, settable by name.
+const PROFILE: &str = "joystick.profile";
+/// The profiles there are (read-only).
+const PROFILES: &str = "joystick.profiles";
+/// Set to true beside uncertified gains to apply them knowingly (not kept).
+const FORCE: &str = "joystick.force_uncertified";
+/// What `joystick.profile` reads once an axis is tuned by hand.
+const CUSTOM: &str = "custom";
+
+/// A session's gains and the profile they came from (`None`: tuned by hand).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Gains {
+    /// Per axis, in [`JOYSTICK_AXES`] order.
+    pub axes: [AxisGains; 6],
+    /// The machine file's profile they are, if they are one.
+    pub profile: Option<String>,
+}
+
+/// What a request to set parameters came to.
+#[derive(Debug, Default)]
+pub struct Settled {
+    /// Each axis whose gains changed, with its new gains.
+    pub accepted: Vec<(usize, AxisGains)>,
+    /// The accepted gains break (4.14) and were forced.
+    pub forced: bool,
+    /// What was refused, each with the reason.
+    pub refused: Vec<String>,
+}
 
 /// A session's gains, shared by its connections.
 pub struct Parameters {
     joystick: Joystick,
     hand: HandModel,
-    gains: watch::Sender<[AxisGains; 6]>,
+    gains: watch::Sender<Gains>,
 }
 
 fn field(g: &AxisGains, name: &str) -> Option<f64> {
@@ -55,26 +87,56 @@ fn parse_name(name: &str) -> Option<(usize, &str)> {
 }
 
 impl Parameters {
-    /// The machine's joystick with its described gains; `hand` as the controller's.
-    pub fn new(joystick: Joystick, hand: HandModel) -> Self {
-        let (gains, _) = watch::channel(joystick.gains);
-        Self {
+    /// The machine's joystick with the gains of its `profile`; `hand` as the controller's.
+    /// `None` when the machine has no such profile.
+    pub fn new(joystick: Joystick, hand: HandModel, profile: &str) -> Option<Self> {
+        let axes = joystick.profile(profile)?;
+        let (gains, _) = watch::channel(Gains {
+            axes,
+            profile: Some(profile.to_owned()),
+        });
+        Some(Self {
             joystick,
             hand,
             gains,
-        }
+        })
     }
 
     /// Follows changes.
-    pub fn subscribe(&self) -> watch::Receiver<[AxisGains; 6]> {
+    pub fn subscribe(&self) -> watch::Receiver<Gains> {
         self.gains.subscribe()
+    }
+
+    /// The current gains.
+    pub fn current(&self) -> Gains {
+        self.gains.borrow().clone()
+    }
+
+    /// Every axis of `gains` certified under (4.14), alone and with the hand; else the reason
+    /// for the first that is not.
+    pub fn certify(&self, gains: &[AxisGains; 6]) -> Result<(), String> {
+        for (a, g) in gains.iter().enumerate() {
+            let c = certify_gains(&self.joystick, &self.hand, a, g);
+            if !c.certified {
+                return Err(format!(
+                    "joystick.{}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4}",
+                    JOYSTICK_AXES[a],
+                    g.kp_max,
+                    g.kd,
+                    c.margin,
+                    c.margin_with_hand,
+                    c.largest_certified_k_max
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The stability headroom of the stiffness feedback, the smallest over the axes of
     /// `1 − K_max / K_max,certified` ((4.14), with the hand): 0.25 means K_max could rise by a
     /// third before the certificate breaks; negative means it is broken.
     pub fn stability_margin(&self) -> f64 {
-        let gains = *self.gains.borrow();
+        let gains = self.gains.borrow().axes;
         (0..JOYSTICK_AXES.len())
             .map(|a| {
                 let c = certify_gains(&self.joystick, &self.hand, a, &gains[a]);
@@ -85,20 +147,22 @@ impl Parameters {
 
     /// Every parameter name.
     pub fn names() -> Vec<String> {
-        JOYSTICK_AXES
-            .iter()
-            .flat_map(|a| {
+        [PROFILE, PROFILES, FORCE]
+            .into_iter()
+            .map(String::from)
+            .chain(JOYSTICK_AXES.iter().flat_map(|a| {
                 FIELDS
                     .iter()
                     .chain(DERIVED.iter())
                     .map(move |f| format!("joystick.{a}.{f}"))
-            })
+            }))
             .collect()
     }
 
     /// The values of `names` (empty: all); unknown names are left out.
     pub fn values(&self, names: &[String]) -> Vec<(String, Value)> {
-        let gains = *self.gains.borrow();
+        let current = self.current();
+        let gains = current.axes;
         let all = Self::names();
         let wanted: Vec<&String> = if names.is_empty() {
             all.iter().collect()
@@ -108,6 +172,17 @@ impl Parameters {
         wanted
             .into_iter()
             .filter_map(|name| {
+                match name.as_str() {
+                    PROFILE => {
+                        let profile = current.profile.as_deref().unwrap_or(CUSTOM);
+                        return Some((name.clone(), json!(profile)));
+                    }
+                    PROFILES => {
+                        return Some((name.clone(), json!(self.joystick.profile_names())));
+                    }
+                    FORCE => return Some((name.clone(), json!(false))),
+                    _ => {}
+                }
                 let (a, f) = parse_name(name)?;
                 let g = &gains[a];
                 let value = match f {
@@ -125,41 +200,75 @@ impl Parameters {
             .collect()
     }
 
-    /// Checks `settings` axis by axis: an axis whose new gains are consistent and certified
-    /// is returned with them (and becomes the current value); the others are refused, each
-    /// with the reason.
-    pub fn set(&self, settings: &[ParameterSetting]) -> (Vec<(usize, AxisGains)>, Vec<String>) {
-        let mut refused = Vec::new();
-        let current = *self.gains.borrow();
+    /// Checks `settings` axis by axis: a profile named by `joystick.profile` gives all six
+    /// axes, the fields given change them further; an axis whose new gains are consistent and
+    /// certified — or forced by `joystick.force_uncertified` — is returned with them (and
+    /// becomes the current value); the others are refused, each with the reason.
+    pub fn set(&self, settings: &[ParameterSetting]) -> Settled {
+        let mut out = Settled::default();
+        let current = self.current();
         let mut proposed: [Option<AxisGains>; 6] = [None; 6];
-        for s in settings {
+        let mut force = false;
+        let mut profile = None;
+        for s in settings
+            .iter()
+            .filter(|s| s.name == FORCE || s.name == PROFILE)
+        {
+            if s.name == FORCE {
+                match s.value.as_ref().and_then(Value::as_bool) {
+                    Some(f) => force = f,
+                    None => out.refused.push(format!("{FORCE}: expected true or false")),
+                }
+                continue;
+            }
+            let name = s.value.as_ref().and_then(Value::as_str).unwrap_or_default();
+            match self.joystick.profile(name) {
+                Some(axes) => {
+                    proposed = axes.map(Some);
+                    profile = Some(name.to_owned());
+                }
+                None => out.refused.push(format!(
+                    "{PROFILE}: {name:?} is not a profile of this machine ({})",
+                    self.joystick.profile_names().join(", ")
+                )),
+            }
+        }
+        for s in settings
+            .iter()
+            .filter(|s| s.name != FORCE && s.name != PROFILE)
+        {
             let Some((a, f)) = parse_name(&s.name) else {
-                refused.push(format!("{}: no such parameter", s.name));
+                let why = if s.name == PROFILES {
+                    "read-only"
+                } else {
+                    "no such parameter"
+                };
+                out.refused.push(format!("{}: {why}", s.name));
                 continue;
             };
             if DERIVED.contains(&f) {
-                refused.push(format!("{}: read-only", s.name));
+                out.refused.push(format!("{}: read-only", s.name));
                 continue;
             }
             let Some(value) = s.value.as_ref().and_then(Value::as_f64) else {
-                refused.push(format!("{}: expected a number", s.name));
+                out.refused.push(format!("{}: expected a number", s.name));
                 continue;
             };
-            set_field(proposed[a].get_or_insert(current[a]), f, value);
+            set_field(proposed[a].get_or_insert(current.axes[a]), f, value);
+            profile = None;
         }
-        let mut accepted = Vec::new();
         for (a, g) in proposed.iter().enumerate() {
             let Some(g) = g else { continue };
             let axis = JOYSTICK_AXES[a];
             let values = [g.kp_max, g.kp_nom, g.kp_min, g.kd, g.deadband];
             if values.iter().any(|v| !v.is_finite() || *v < 0.0) {
-                refused.push(format!(
+                out.refused.push(format!(
                     "joystick.{axis}: every gain must be finite and ≥ 0"
                 ));
                 continue;
             }
             if !(g.kp_min <= g.kp_nom && g.kp_nom <= g.kp_max) {
-                refused.push(format!(
+                out.refused.push(format!(
                     "joystick.{axis}: expected kp_min ≤ kp_nom ≤ kp_max, got {} ≤ {} ≤ {}",
                     g.kp_min, g.kp_nom, g.kp_max
                 ));
@@ -167,21 +276,34 @@ impl Parameters {
             }
             let c = certify_gains(&self.joystick, &self.hand, a, g);
             if !c.certified {
-                refused.push(format!(
-                    "joystick.{axis}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4}",
-                    g.kp_max, g.kd, c.margin, c.margin_with_hand, c.largest_certified_k_max
-                ));
-                continue;
-            }
-            accepted.push((a, *g));
-        }
-        if !accepted.is_empty() {
-            self.gains.send_modify(|gains| {
-                for (a, g) in &accepted {
-                    gains[*a] = *g;
+                if !force {
+                    out.refused.push(format!(
+                        "joystick.{axis}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4} (set {FORCE} to apply it knowingly)",
+                        g.kp_max, g.kd, c.margin, c.margin_with_hand, c.largest_certified_k_max
+                    ));
+                    continue;
                 }
+                out.forced = true;
+            }
+            out.accepted.push((a, *g));
+        }
+        if profile.is_some() && !out.refused.is_empty() {
+            // A profile is all six axes or nothing.
+            out.accepted.clear();
+            out.forced = false;
+        }
+        if !out.accepted.is_empty() {
+            self.gains.send_modify(|gains| {
+                for (a, g) in &out.accepted {
+                    gains.axes[*a] = *g;
+                }
+                gains.profile = profile.or_else(|| {
+                    (self.joystick.profile(gains.profile.as_deref()?) == Some(gains.axes))
+                        .then(|| gains.profile.clone())
+                        .flatten()
+                });
             });
         }
-        (accepted, refused)
+        out
     }
 }

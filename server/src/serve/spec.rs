@@ -9,6 +9,7 @@ use crate::record::Recorder;
 use crate::session::build::{BackendChoice, soil, spawn_machine};
 use crate::session::live::SessionCommand;
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
+use control_core::machine::DEFAULT_GAIN_PROFILE;
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -77,6 +78,15 @@ pub struct SessionSpec {
     /// Sim: sensor-noise seed (default: the scenario's, else the session number).
     #[serde(default)]
     pub seed: Option<u64>,
+    /// The machine file's joystick gain profile to start with (default `default`, certified
+    /// on the built-in machines; `thesis-table-6-7` / `thesis-table-6-9` are the thesis's
+    /// tables as printed).
+    #[serde(default)]
+    pub gain_profile: Option<String>,
+    /// Start even though the profile breaks the certificate (4.14): a trainer's knowing
+    /// choice, kept in the event log; the session shows itself uncertified.
+    #[serde(default)]
+    pub force_uncertified: bool,
 }
 
 /// Why a session cannot start: the field at fault and why, or the machinery behind it.
@@ -236,12 +246,51 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
         })
         .transpose()?;
+    let profile = spec.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
+    let parameters = Parameters::new(
+        machine.joystick.clone(),
+        ControllerConfig::default().hand,
+        profile,
+    )
+    .ok_or_else(|| {
+        field(
+            "gain_profile",
+            format!(
+                "{profile:?} is not a gain profile of {} ({})",
+                machine.id,
+                machine.joystick.profile_names().join(", ")
+            ),
+        )
+    })?;
+    let gains = parameters.current().axes;
+    let forced = match parameters.certify(&gains) {
+        Ok(()) => false,
+        Err(_) if spec.force_uncertified => true,
+        Err(why) => {
+            return Err(field(
+                "gain_profile",
+                format!("{why}; set force_uncertified to start with it knowingly"),
+            ));
+        }
+    };
     let handle = spawn_machine(&machine, ctx.control_rate_hz, choice, joystick)
         .map_err(|e| SpecError::Start(e.to_string()))?;
+    let set_gains = gains
+        .iter()
+        .enumerate()
+        .filter(|(a, g)| machine.joystick.gains[*a] != **g)
+        .map(|(axis, g)| SessionCommand::SetGains {
+            axis,
+            gains: *g,
+            force: forced,
+        });
     for command in [
         SessionCommand::SetMode(control),
         SessionCommand::SetReflection(reflection),
-    ] {
+    ]
+    .into_iter()
+    .chain(set_gains)
+    {
         handle
             .commander()
             .send(command)
@@ -283,7 +332,6 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     };
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
-    let parameters = Parameters::new(machine.joystick.clone(), ControllerConfig::default().hand);
     LiveSession::new(
         info,
         modes,

@@ -595,20 +595,32 @@ fn set_parameters(
     let Some(parameters) = &session.parameters else {
         return Err("a replay has no parameters to set".into());
     };
-    let (accepted, refused) = parameters.set(settings);
-    for (axis, gains) in &accepted {
+    let settled = parameters.set(settings);
+    for (axis, gains) in &settled.accepted {
         send(
             session,
             SessionCommand::SetGains {
                 axis: *axis,
                 gains: *gains,
+                force: settled.forced,
             },
         )?;
     }
-    if refused.is_empty() {
-        Ok(format!("{} axis gains set", accepted.len()))
+    let set = format!(
+        "{} axis gains set{}",
+        settled.accepted.len(),
+        if settled.forced {
+            ", forced: uncertified under (4.14)"
+        } else {
+            ""
+        }
+    );
+    if settled.refused.is_empty() {
+        Ok(set)
+    } else if settled.accepted.is_empty() {
+        Err(settled.refused.join("; "))
     } else {
-        Err(refused.join("; "))
+        Err(format!("{set}; {}", settled.refused.join("; ")))
     }
 }
 

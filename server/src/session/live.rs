@@ -45,12 +45,15 @@ pub enum SessionCommand {
     /// Every axis's reflection mode.
     SetReflection(ReflectionMode),
     /// One joystick axis's gains (refused, and left as they were, when they break the
-    /// stability certificate 4.14).
+    /// stability certificate 4.14 and are not forced).
     SetGains {
         /// Joystick axis, in `JOYSTICK_AXES` order.
         axis: usize,
         /// The new gains.
         gains: AxisGains,
+        /// Applied even when uncertified (a trainer's knowing choice, logged; the session
+        /// then reports itself uncertified).
+        force: bool,
     },
     /// A trainer's sensor fault on a simulated machine, from now for `duration_s`.
     InjectFault {
@@ -372,8 +375,8 @@ where
                     refused = Some(SafetyRefusal::NotInjectable);
                 }
             }
-            SessionCommand::SetGains { axis, gains } => {
-                if self.controller.set_gains(axis, gains, false).is_err() {
+            SessionCommand::SetGains { axis, gains, force } => {
+                if self.controller.set_gains(axis, gains, force).is_err() {
                     refused = Some(SafetyRefusal::Uncertified);
                 }
             }
