@@ -211,8 +211,7 @@ fn default_gains_are_certified_and_the_printed_table_is_a_profile() {
         let hand = HandModel::default();
         let printed = m.joystick.profile(table).expect("the printed table");
         assert_eq!(m.joystick.profile_names(), ["default", table]);
-        for a in 0..6 {
-            let g = &m.joystick.gains[a];
+        for (a, (g, p)) in m.joystick.gains.iter().zip(&printed).enumerate() {
             let c = certify_gains(&m.joystick, &hand, a, g);
             // By hand: B² − 4·M·K_max and (B + B_h)² − 4·(M + M_h)·(K_max + K_h).
             let (mass, (hm, hb, hk)) = (
@@ -226,7 +225,6 @@ fn default_gains_are_certified_and_the_printed_table_is_a_profile() {
             let headroom = 1.0 - g.kp_max / c.largest_certified_k_max;
             assert!(headroom > 0.05, "{} axis {a}: headroom {headroom}", m.id);
             // The profile differs from the default only in the translation damping.
-            let p = &printed[a];
             assert_eq!(
                 (p.kp_max, p.kp_nom, p.kp_min, p.deadband),
                 (g.kp_max, g.kp_nom, g.kp_min, g.deadband)
