@@ -138,10 +138,40 @@ fn stiffness_certifies_each_axis_alone_and_with_the_hand() {
     let axes = out["axes"].as_array().unwrap();
     let names: Vec<&str> = axes.iter().map(|a| a["axis"].as_str().unwrap()).collect();
     assert_eq!(names, ["x", "y", "z", "rx", "ry", "rz"]);
-    // Table 6.7's translational gains break (4.14) with the assumed 0.6 kg flotor: 60² < 4·0.6·4000.
+    // The default gains meet (4.14) with headroom: 120² > 4·0.6·4000.
+    assert_eq!(out["profile"], "default");
+    for a in axes {
+        assert_eq!(a["certified"], true, "{a}");
+        assert!(a["headroom"].as_f64().unwrap() > 0.05, "{a}");
+    }
+    assert!((axes[0]["margin"].as_f64().unwrap() - (14400.0 - 4.0 * 0.6 * 4000.0)).abs() < 1e-6);
+    // Table 6.7 as printed breaks it on the translation axes: 60² < 4·0.6·4000.
+    let (code, table) = hydrotwin(&[
+        "analyze",
+        "stiffness",
+        "--machine",
+        "excavator-cat215",
+        "--profile",
+        "thesis-table-6-7",
+    ]);
+    assert_eq!(code, 0, "{table}");
+    let axes = table["axes"].as_array().unwrap();
     assert_eq!(axes[0]["certified"], false);
+    assert!(axes[0]["headroom"].as_f64().unwrap() < 0.0);
     assert!((axes[0]["margin"].as_f64().unwrap() - (3600.0 - 4.0 * 0.6 * 4000.0)).abs() < 1e-6);
     assert_eq!(axes[4]["certified"], true, "the rotation axes meet it");
+    let (code, unknown) = hydrotwin(&[
+        "analyze",
+        "stiffness",
+        "--machine",
+        "excavator-cat215",
+        "--profile",
+        "soft",
+    ]);
+    assert_eq!(
+        (code, unknown["error"]["kind"].as_str()),
+        (2, Some("usage"))
+    );
     let (_, light) = hydrotwin(&[
         "analyze",
         "stiffness",

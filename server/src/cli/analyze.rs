@@ -4,7 +4,9 @@
 
 use super::{Failure, MachineArg, load};
 use clap::{Args, Subcommand};
-use control_core::analysis::{HandModel, LoopVerdict, Structure, TwoPortParams, certify_axis};
+use control_core::analysis::{HandModel, LoopVerdict, Structure, TwoPortParams};
+use control_core::controller::{certify_gains, flotor_inertia};
+use control_core::machine::DEFAULT_GAIN_PROFILE;
 use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
@@ -39,6 +41,9 @@ pub(super) struct StiffnessArgs {
     /// inertia_kg_m2, damping_nm_s_per_rad, stiffness_nm_per_rad (missing ones defaulted).
     #[arg(long, default_value = "{}")]
     hand: String,
+    /// The machine file's gain profile to certify (`default`, or e.g. `thesis-table-6-7`).
+    #[arg(long, default_value = DEFAULT_GAIN_PROFILE)]
+    profile: String,
 }
 
 pub(super) fn run(command: AnalyzeCommand) -> Result<Value, Failure> {
@@ -132,38 +137,32 @@ fn stiffness(args: &StiffnessArgs) -> Result<Value, Failure> {
     let hand: HandModel =
         serde_json::from_str(&args.hand).map_err(|e| Failure::usage(format!("--hand: {e}")))?;
     let joystick = &machine.joystick;
+    let gains = joystick.profile(&args.profile).ok_or_else(|| {
+        Failure::usage(format!(
+            "--profile: {:?} is not a gain profile of {} ({})",
+            args.profile,
+            machine.id,
+            joystick.profile_names().join(", ")
+        ))
+    })?;
     let axes: Vec<Value> = JOYSTICK_AXES
         .iter()
+        .zip(&gains)
         .enumerate()
-        .map(|(k, axis)| {
-            let gains = joystick.gains[k];
-            let (mass, hand_axis) = if k < 3 {
-                (
-                    joystick.flotor_mass_kg,
-                    (hand.mass_kg, hand.damping_n_s_per_m, hand.stiffness_n_per_m),
-                )
-            } else {
-                (
-                    joystick.flotor_inertia_kg_m2[k - 3],
-                    (
-                        hand.inertia_kg_m2,
-                        hand.damping_nm_s_per_rad,
-                        hand.stiffness_nm_per_rad,
-                    ),
-                )
-            };
-            let c = certify_axis(mass, gains.kd, gains.kp_max, hand_axis);
+        .map(|(k, (axis, g))| {
+            let c = certify_gains(joystick, &hand, k, g);
             json!({
                 "axis": axis,
                 "margin": c.margin,
                 "margin_with_hand": c.margin_with_hand,
                 "certified": c.certified,
-                "mass": mass,
-                "damping": gains.kd,
-                "k_max": gains.kp_max,
+                "mass": flotor_inertia(joystick, k),
+                "damping": g.kd,
+                "k_max": g.kp_max,
                 "largest_certified_k_max": c.largest_certified_k_max,
+                "headroom": 1.0 - g.kp_max / c.largest_certified_k_max,
             })
         })
         .collect();
-    Ok(json!({ "machine": machine.id, "hand": hand, "axes": axes }))
+    Ok(json!({ "machine": machine.id, "profile": args.profile, "hand": hand, "axes": axes }))
 }
