@@ -12,9 +12,7 @@
 
 use control_core::controller::{Approach1, Controller, ControllerConfig, Inputs, ReflectionMode};
 use control_core::description::MachineFile;
-use control_core::dynamics::{
-    ExcavatorGravity, FellerBuncherGravity, Parameterised, gravity_torques,
-};
+use control_core::dynamics::{FreeMotion, gravity_torques};
 use control_core::machine::{Arm, LinkInertia, Machine};
 use control_core::master::MasterState;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -70,27 +68,6 @@ fn benches(c: &mut Criterion) {
             .pressures_for_torque(q0[j], g[j] + 1e4, 2e6)
             .unwrap()
     });
-    let model = || {
-        Box::new(Parameterised {
-            model: ExcavatorGravity,
-            parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-        })
-    };
-    let mut controller =
-        Controller::new(&exc, arm, arm, model(), ControllerConfig::default(), q0).unwrap();
-    let mut q = q0;
-    distribution("excavator tick (stiffness feedback, rate control)", |k| {
-        let inputs = Inputs {
-            joints_rad: q,
-            pressures_pa: pressures,
-            joystick: joystick(k),
-            enabled: k % 20_000 < 18_000,
-        };
-        q = controller
-            .step(black_box(&inputs), 1e-3)
-            .joint_setpoints_rad;
-    });
-
     let fb = machine(include_str!(
         "../../assets/machines/feller-buncher-cat325.toml"
     ));
@@ -105,63 +82,85 @@ fn benches(c: &mut Criterion) {
             .pressures_for_torque(fq0[j], fg[j] + 1e4, 2e6)
             .unwrap()
     });
-    let fb_model = Box::new(Parameterised {
-        model: FellerBuncherGravity,
-        parameters: FellerBuncherGravity::parameters(fb_arm.chain(), &fb_links).unwrap(),
-    });
     let mut reflection = [ReflectionMode::Stiffness; 6];
     reflection[3] = ReflectionMode::ImpedanceIdentification;
-    let config = ControllerConfig {
+    let fb_config = ControllerConfig {
         reflection,
         ..ControllerConfig::default()
     };
-    let mut fb_controller =
-        Controller::new(&fb, Approach1(fb_arm), fb_arm, fb_model, config, fq0).unwrap();
-    let mut fq = fq0;
-    distribution(
-        "feller-buncher tick (approach 1, stiffness + impedance identification)",
-        |k| {
-            let inputs = Inputs {
-                joints_rad: fq,
-                pressures_pa: fb_pressures,
-                joystick: joystick(k),
-                enabled: true,
-            };
-            fq = fb_controller
-                .step(black_box(&inputs), 1e-3)
-                .joint_setpoints_rad;
-        },
-    );
 
-    let mut k = 0;
-    c.bench_function("controller_tick/excavator", |b| {
-        b.iter(|| {
-            k += 1;
-            let inputs = Inputs {
-                joints_rad: q,
-                pressures_pa: pressures,
-                joystick: joystick(k),
-                enabled: true,
-            };
-            q = controller
-                .step(black_box(&inputs), 1e-3)
-                .joint_setpoints_rad;
-        })
-    });
-    c.bench_function("controller_tick/feller_buncher", |b| {
-        b.iter(|| {
-            k += 1;
-            let inputs = Inputs {
-                joints_rad: fq,
-                pressures_pa: fb_pressures,
-                joystick: joystick(k),
-                enabled: true,
-            };
-            fq = fb_controller
-                .step(black_box(&inputs), 1e-3)
-                .joint_setpoints_rad;
-        })
-    });
+    // The static model (the thesis's) and the dynamic one (the default) side by side.
+    for kind in [FreeMotion::Static, FreeMotion::Dynamic] {
+        let name = kind.name();
+        let model = kind.excavator(&exc, &arm).unwrap();
+        let mut controller =
+            Controller::new(&exc, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+        let mut q = q0;
+        distribution(
+            &format!("excavator tick, {name} model (stiffness feedback, rate control)"),
+            |k| {
+                let inputs = Inputs {
+                    joints_rad: q,
+                    pressures_pa: pressures,
+                    joystick: joystick(k),
+                    enabled: k % 20_000 < 18_000,
+                };
+                q = controller
+                    .step(black_box(&inputs), 1e-3)
+                    .joint_setpoints_rad;
+            },
+        );
+        let fb_model = kind.feller_buncher(&fb, &fb_arm).unwrap();
+        let mut fb_controller =
+            Controller::new(&fb, Approach1(fb_arm), fb_arm, fb_model, fb_config, fq0).unwrap();
+        let mut fq = fq0;
+        distribution(
+            &format!(
+                "feller-buncher tick, {name} model (approach 1, stiffness + impedance identification)"
+            ),
+            |k| {
+                let inputs = Inputs {
+                    joints_rad: fq,
+                    pressures_pa: fb_pressures,
+                    joystick: joystick(k),
+                    enabled: true,
+                };
+                fq = fb_controller
+                    .step(black_box(&inputs), 1e-3)
+                    .joint_setpoints_rad;
+            },
+        );
+
+        let mut k = 0;
+        c.bench_function(&format!("controller_tick/excavator_{name}"), |b| {
+            b.iter(|| {
+                k += 1;
+                let inputs = Inputs {
+                    joints_rad: q,
+                    pressures_pa: pressures,
+                    joystick: joystick(k),
+                    enabled: true,
+                };
+                q = controller
+                    .step(black_box(&inputs), 1e-3)
+                    .joint_setpoints_rad;
+            })
+        });
+        c.bench_function(&format!("controller_tick/feller_buncher_{name}"), |b| {
+            b.iter(|| {
+                k += 1;
+                let inputs = Inputs {
+                    joints_rad: fq,
+                    pressures_pa: fb_pressures,
+                    joystick: joystick(k),
+                    enabled: true,
+                };
+                fq = fb_controller
+                    .step(black_box(&inputs), 1e-3)
+                    .joint_setpoints_rad;
+            })
+        });
+    }
 }
 
 criterion_group! {

@@ -333,6 +333,17 @@ impl Linkage {
     }
 }
 
+/// Velocity scale of the smoothed Coulomb friction ([`coulomb_sign`]), m/s or rad/s.
+pub const FRICTION_SMOOTHING: f64 = 0.005;
+
+/// The smoothed sign of Coulomb friction, `x/√(1 + x²)` with `x = v/ε`, ε =
+/// [`FRICTION_SMOOTHING`] (odd, smooth, saturating like tanh at a fraction of its cost): the
+/// simulator's friction and the dynamic model's.
+pub fn coulomb_sign(v: f64) -> f64 {
+    let x = v / FRICTION_SMOOTHING;
+    x / (1.0 + x * x).sqrt()
+}
+
 /// What drives a joint.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Actuator {

@@ -14,7 +14,7 @@ use control_core::controller::{
     ReflectionGains, ReflectionMode,
 };
 use control_core::description::MachineFile;
-use control_core::dynamics::{ExcavatorGravity, Parameterised, gravity_torques};
+use control_core::dynamics::{ExcavatorGravity, FreeMotion, Parameterised, gravity_torques};
 use control_core::kinematics::Excavator;
 use control_core::machine::{Arm, LinkInertia, Machine};
 use control_core::master::MasterState;
@@ -240,7 +240,12 @@ fn impedance_identification_finds_the_environment() {
 
 #[test]
 fn a_tick_allocates_nothing_at_any_rate() {
-    for (mode, rate_hz) in [(ControlMode::Rate, 1000.0), (ControlMode::Position, 200.0)] {
+    for (mode, rate_hz, kind) in [
+        (ControlMode::Rate, 1000.0, FreeMotion::Static),
+        (ControlMode::Position, 200.0, FreeMotion::Static),
+        (ControlMode::Rate, 1000.0, FreeMotion::Dynamic),
+        (ControlMode::Position, 200.0, FreeMotion::Dynamic),
+    ] {
         let mut reflection = [ReflectionMode::Stiffness; 6];
         reflection[1] = ReflectionMode::ImpedanceIdentification;
         reflection[2] = ReflectionMode::TransparentRate;
@@ -249,6 +254,7 @@ fn a_tick_allocates_nothing_at_any_rate() {
             reflection,
             ..ControllerConfig::default()
         });
+        c.set_load_model(kind.excavator(&machine, &arm).unwrap());
         let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
         let pressures = holding(&machine, &arm, &q, [0.0, 5e4, 1e4, 0.0]);
         let count = allocation_counter::measure(|| {
@@ -268,6 +274,11 @@ fn a_tick_allocates_nothing_at_any_rate() {
             }
         })
         .count_total;
-        assert_eq!(count, 0, "{mode:?} at {rate_hz} Hz allocated {count} times");
+        assert_eq!(
+            count,
+            0,
+            "{mode:?} at {rate_hz} Hz, {} model: allocated {count} times",
+            kind.name()
+        );
     }
 }

@@ -11,6 +11,7 @@
     reason = "test code: a panic is the failure report"
 )]
 
+use control_core::dynamics::FreeMotion;
 use hydrotwin::record::{Topic, read};
 use hydrotwin::scenario::{self, BUILTIN, RunOptions, RunResult};
 use serde_json::Value;
@@ -105,6 +106,99 @@ fn every_builtin_scenario_meets_its_bounds_and_the_thesis_comparisons_hold() {
         metric(&results["lift-visual"], "track_lift_m")
             > 10.0 * metric(&results["lift-stiffness"], "track_lift_m").max(1e-3)
     );
+}
+
+fn run_with(name: &str, seed: u64, model: FreeMotion) -> RunResult {
+    let s = scenario::load(name).unwrap();
+    let options = RunOptions {
+        seed: Some(seed),
+        load_model: Some(model),
+        ..RunOptions::default()
+    };
+    scenario::run(&s, &options).unwrap()
+}
+
+/// Live dynamic compensation (issue 17, item 1): in free motion along every line, on several
+/// seeds, the estimate with the default dynamic model stays within 1.5 kN RMS of the true 0
+/// and the handle's stiffness within 10 % of K_nom; the static model's phantom force moves
+/// the stiffness out of that band. In static contact the dynamic estimate is within 3 %.
+#[test]
+fn the_dynamic_model_feels_the_contact_not_the_arm() {
+    for name in ["line-in", "line-out", "line-up", "line-down"] {
+        for seed in 1..=4 {
+            let r = run_with(name, seed, FreeMotion::default());
+            assert_eq!(r.load_model, FreeMotion::Dynamic);
+            for m in r
+                .metrics
+                .iter()
+                .filter(|m| m.name.starts_with("free_motion_") || m.name.starts_with("stiffness_"))
+            {
+                assert!(m.passed, "{name} seed {seed}: {} = {}", m.name, m.value);
+            }
+        }
+        let r = run_with(name, 1, FreeMotion::Static);
+        let stiffness = |m: &str| metric(&r, m);
+        let (lowest, highest) = if name == "line-in" || name == "line-out" {
+            ("stiffness_x_lowest_n_per_m", "stiffness_x_highest_n_per_m")
+        } else {
+            ("stiffness_z_lowest_n_per_m", "stiffness_z_highest_n_per_m")
+        };
+        assert!(
+            stiffness(lowest) < 540.0 || stiffness(highest) > 660.0,
+            "{name}: the static model's phantom force moves the stiffness: {} – {}",
+            stiffness(lowest),
+            stiffness(highest)
+        );
+    }
+    let press = temp("press.toml");
+    std::fs::write(
+        &press,
+        r#"name = "press"
+title = "The bucket pressed into soft soil by the joint set-points alone"
+reproduces = "static contact"
+machine = "excavator-cat215"
+duration_s = 6.0
+
+[environment]
+ground = true
+soil_stiffness_n_per_m = 6e5
+
+[operator]
+kind = "setpoints"
+steps = [{ t_s = 0.5, joint = 1, delta_deg = -4.5 }]
+
+[[metrics]]
+name = "held_n"
+kind = "mean"
+signal = "true_force:z"
+from_s = 4.0
+max = -20000.0
+
+[[metrics]]
+name = "error_n"
+kind = "estimate_error_rms"
+signal = "z"
+from_s = 4.0
+max = 1e9
+"#,
+    )
+    .unwrap();
+    let s = scenario::load(press.to_str().unwrap()).unwrap();
+    for seed in 1..=3 {
+        let options = RunOptions {
+            seed: Some(seed),
+            ..RunOptions::default()
+        };
+        let r = scenario::run(&s, &options).unwrap();
+        assert_eq!(r.load_model, FreeMotion::Dynamic);
+        let (held, error) = (metric(&r, "held_n"), metric(&r, "error_n"));
+        assert!(held < -20_000.0, "seed {seed}: in contact, {held} N");
+        assert!(
+            error < 0.03 * held.abs(),
+            "seed {seed}: {error} N of {held} N"
+        );
+    }
+    let _ = std::fs::remove_file(press);
 }
 
 #[test]

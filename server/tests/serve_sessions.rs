@@ -100,7 +100,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
 
     // Start a feller-buncher in the tree-cutting world, position control, for a trainee.
     let spec = json!({"machine": "feller-buncher-cat325", "scenario": "tree-cutting",
-                      "trainee": "tina", "control_mode": "position"});
+                      "trainee": "tina", "control_mode": "position", "load_model": "static"});
     let created = http(addr, "POST", "/api/sessions", &trainer, &spec.to_string()).await;
     assert_eq!(
         created.status,
@@ -116,9 +116,11 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     assert_eq!(s2["trainee"], "tina");
     assert_eq!(s2["control_mode"], "position");
     assert_eq!(s2["coordinates"].as_array().unwrap().len(), 5);
+    assert_eq!(s2["load_model"], "static");
     let third = http(addr, "POST", "/api/sessions", &trainer, "").await;
     assert_eq!(third.status, 201);
     assert_eq!(third.json()["machine"], "excavator-cat215");
+    assert_eq!(third.json()["load_model"], "dynamic", "the default");
     let list = http(addr, "GET", "/api/sessions", "", "").await.json();
     let ids: Vec<&str> = list["sessions"]
         .as_array()
@@ -141,6 +143,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         (json!({"scenario": "moon-landing"}), "scenario"),
         (json!({"control_mode": "fast"}), "control_mode"),
         (json!({"reflection": "loud"}), "reflection"),
+        (json!({"load_model": "psychic"}), "load_model"),
         (json!({"backend": "hardware"}), "address"),
         (json!({"backend": "replay"}), "recording"),
         (

@@ -19,7 +19,7 @@ pub use reflection::{AxisReflection, AxisSignals, ReflectionGains, ReflectionMod
 pub use task::{Approach1, Approach2, TaskSpace};
 
 use crate::analysis::{AxisCertificate, HandModel, certify_axis};
-use crate::dynamics::{JointMotion, LoadModel};
+use crate::dynamics::{JointMotion, LoadModel, StateVariableFilter};
 use crate::estimation::{EndpointForce, ForceEstimator};
 use crate::kinematics::{OperatorJacobian, wrapped_difference};
 use crate::machine::{AxisGains, DetentAxis, Machine};
@@ -205,11 +205,16 @@ pub struct Controller<const N: usize, T, A> {
     reference: [f64; N],
     previous_actual: Option<[f64; N]>,
     last_force: Option<EndpointForce<N>>,
-    motion: JointMotion<N>,
+    /// The joints through the estimate's filter: angle, rate and acceleration in one phase.
+    joint_filters: [StateVariableFilter; N],
+    /// Each actuator's two pressures through the same filter (from the first finite reading).
+    pressure_filters: Option<[[StateVariableFilter; 2]; N]>,
 }
 
-/// Time constant of the filtered joint rates and accelerations the dynamic model uses, s.
-const JOINT_FILTER_S: f64 = 0.02;
+/// Corner of the force estimate's filter `H(s) = ω²/(s + ω)²` on the joints and the pressures,
+/// rad/s (about 9.5 Hz): the dynamic model's rates and accelerations and the torques from the
+/// pressures come out in one phase, the estimate about 2/ω = 33 ms late.
+const ESTIMATE_FILTER_RAD_PER_S: f64 = 20.0;
 /// Task offset at full deflection in position mode, as seconds of the full-scale rate.
 const POSITION_SPAN_S: f64 = 1.0;
 
@@ -295,7 +300,9 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             reference: target,
             previous_actual: None,
             last_force: None,
-            motion: JointMotion::at_rest(joints_rad),
+            joint_filters: joints_rad
+                .map(|q| StateVariableFilter::at_rest(q, ESTIMATE_FILTER_RAD_PER_S)),
+            pressure_filters: None,
         };
         controller.recertify();
         Some(controller)
@@ -398,7 +405,8 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.reference = target;
         self.rate = [0.0; N];
         self.previous_actual = None;
-        self.motion = JointMotion::at_rest(*joints_rad);
+        self.joint_filters =
+            joints_rad.map(|q| StateVariableFilter::at_rest(q, ESTIMATE_FILTER_RAD_PER_S));
         true
     }
 
@@ -494,21 +502,40 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
     }
 
-    /// The endpoint force from the measured joints and pressures, with joint rates and
-    /// accelerations differenced from the measured joints and low-passed (20 ms) for the
-    /// dynamic model.
+    /// The endpoint force from the measured joints and pressures. A model that uses q̇ and q̈
+    /// gets them, the angles and the pressures through one filter
+    /// ([`ESTIMATE_FILTER_RAD_PER_S`]) so that motion and torques stay in phase; a static one
+    /// gets the measurements as they are (no lag). A non-finite pressure leaves the filter as
+    /// it was and the estimate unavailable.
     fn update_force(&mut self, inputs: &Inputs<N>, dt_s: f64, flags: &mut Flags) {
-        let alpha = (dt_s / JOINT_FILTER_S).min(1.0);
-        for j in 0..N {
-            let rate = wrapped_difference(inputs.joints_rad[j], self.motion.q_rad[j]) / dt_s;
-            let filtered =
-                self.motion.qd_rad_per_s[j] + alpha * (rate - self.motion.qd_rad_per_s[j]);
-            let accel = (filtered - self.motion.qd_rad_per_s[j]) / dt_s;
-            self.motion.qdd_rad_per_s2[j] += alpha * (accel - self.motion.qdd_rad_per_s2[j]);
-            self.motion.qd_rad_per_s[j] = filtered;
+        for (f, q) in self.joint_filters.iter_mut().zip(&inputs.joints_rad) {
+            f.step_error(wrapped_difference(*q, f.value()), dt_s);
         }
-        self.motion.q_rad = inputs.joints_rad;
-        match self.estimator.estimate(&self.motion, &inputs.pressures_pa) {
+        let finite = inputs.pressures_pa.iter().flatten().all(|p| p.is_finite());
+        if finite {
+            let filters = self.pressure_filters.get_or_insert_with(|| {
+                inputs
+                    .pressures_pa
+                    .map(|p| p.map(|p| StateVariableFilter::at_rest(p, ESTIMATE_FILTER_RAD_PER_S)))
+            });
+            for (pair, measured) in filters.iter_mut().zip(&inputs.pressures_pa) {
+                for (f, p) in pair.iter_mut().zip(measured) {
+                    f.step(*p, dt_s);
+                }
+            }
+        }
+        let (motion, pressures) = match (&self.pressure_filters, finite) {
+            (Some(filters), true) if self.estimator.model_uses_motion() => (
+                JointMotion {
+                    q_rad: self.joint_filters.map(|f| f.value()),
+                    qd_rad_per_s: self.joint_filters.map(|f| f.rate()),
+                    qdd_rad_per_s2: self.joint_filters.map(|f| f.accel()),
+                },
+                filters.map(|pair| pair.map(|f| f.value())),
+            ),
+            _ => (JointMotion::at_rest(inputs.joints_rad), inputs.pressures_pa),
+        };
+        match self.estimator.estimate(&motion, &pressures) {
             Ok(force) => {
                 flags.force_damped = force.flags.damped;
                 flags.force_saturated = force.flags.saturated;

@@ -70,6 +70,8 @@ impl ExcavatorGravity {
 }
 
 impl Regressor<4, 6> for ExcavatorGravity {
+    const USES_MOTION: bool = false;
+
     fn regressor(&self, motion: &JointMotion<4>) -> SMatrix<f64, 4, 6> {
         let [(s2, c2), (s23, c23), (s234, c234)] = sums(&motion.q_rad);
         #[rustfmt::skip]
@@ -128,6 +130,8 @@ impl FellerBuncherGravity {
 }
 
 impl Regressor<5, 7> for FellerBuncherGravity {
+    const USES_MOTION: bool = false;
+
     fn regressor(&self, motion: &JointMotion<5>) -> SMatrix<f64, 5, 7> {
         let [(s2, c2), (s23, c23), (s234, c234)] = sums(&motion.q_rad);
         let (s5, c5) = motion.q_rad[4].sin_cos();

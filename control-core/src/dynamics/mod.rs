@@ -6,9 +6,11 @@
 //! C0's Z0 points up; gravity is `−g·Z0` with g = 9.806 65 m/s². A joint torque here is what
 //! the actuator must supply, so `τ_actuator − τ_model` is the torque the contact explains.
 
+mod free_motion;
 mod gravity;
 mod rigid_body;
 
+pub use free_motion::{DescribedDynamics, FreeMotion, StateVariableFilter};
 pub use gravity::{ExcavatorGravity, FellerBuncherGravity, gravity_torques};
 pub use rigid_body::{BaseMotion, DynamicRegressor, Friction, InertialParameters, RigidBody};
 
@@ -41,6 +43,8 @@ impl<const N: usize> JointMotion<N> {
 
 /// A joint-load model that is linear in `P` parameters: `τ = Y(q, q̇, q̈)·θ` (6.3).
 pub trait Regressor<const N: usize, const P: usize> {
+    /// Whether Y depends on q̇ or q̈ (not on q alone).
+    const USES_MOTION: bool = true;
     /// Y at this motion; row i belongs to joint i.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P>;
 }
@@ -49,6 +53,12 @@ pub trait Regressor<const N: usize, const P: usize> {
 pub trait LoadModel<const N: usize>: Send + Sync {
     /// τ for this motion.
     fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N>;
+
+    /// Whether τ depends on q̇ or q̈: then the estimate feeds the model and the pressures
+    /// through one filter, so that they stay in phase; a static model gets them unfiltered.
+    fn uses_motion(&self) -> bool {
+        true
+    }
 }
 
 /// A linear-in-parameters model with its parameter vector: `τ = Y·θ`.
@@ -65,5 +75,9 @@ impl<R: Regressor<N, P> + Send + Sync, const N: usize, const P: usize> LoadModel
 {
     fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {
         self.model.regressor(motion) * self.parameters
+    }
+
+    fn uses_motion(&self) -> bool {
+        R::USES_MOTION
     }
 }

@@ -102,6 +102,11 @@ impl<const N: usize, A: OperatorJacobian<N>> ForceEstimator<N, A> {
         self.model = model;
     }
 
+    /// Whether the free-motion model uses q̇ or q̈ ([`LoadModel::uses_motion`]).
+    pub fn model_uses_motion(&self) -> bool {
+        self.model.uses_motion()
+    }
+
     /// Sets the condition limit beyond which the inversion is damped, and the damping λ at a
     /// singularity.
     pub fn set_damping(&mut self, condition_limit: f64, max_damping: f64) {

@@ -23,7 +23,7 @@
 
 use super::energy::EnergyAudit;
 use super::pump::Supply;
-use crate::hydraulics::{Actuator, LinkageError};
+use crate::hydraulics::{Actuator, LinkageError, coulomb_sign};
 use crate::machine::{HydraulicCircuit, ValveDrive};
 
 /// Below this pressure drop the orifice flow is taken laminar (linear), Pa: keeps `∂Q/∂Δp`
@@ -40,16 +40,6 @@ pub const CUSHION_PA_S_PER_M: f64 = 2e8;
 pub const STOP_STIFFNESS_PA_PER_M: f64 = 1e11;
 /// Stop damping per m² of piston, N·s/m per m².
 pub const STOP_DAMPING_PA_S_PER_M: f64 = 5e8;
-/// Velocity scale of the smoothed Coulomb friction ([`smooth_sign`]), m/s or rad/s.
-const FRICTION_SMOOTHING: f64 = 0.005;
-
-/// The smoothed sign of Coulomb friction, `x/√(1 + x²)` with `x = v/ε` (odd, smooth,
-/// saturating like tanh at a fraction of its cost).
-fn smooth_sign(v: f64) -> f64 {
-    let x = v / FRICTION_SMOOTHING;
-    x / (1.0 + x * x).sqrt()
-}
-
 /// `sgn(Δp)·√|Δp|` and its slope, linear (with matching slope) below the laminar drop.
 fn orifice(drop_pa: f64) -> (f64, f64) {
     let a = drop_pa.abs();
@@ -291,7 +281,7 @@ impl HydraulicActuator {
                 out.pressure_torque_nm =
                     (s.pressure_a_pa - s.pressure_b_pa) * displacement_m3_per_rad;
                 out.friction_torque_nm = -(d.viscous_friction * rate_rad_per_s
-                    + d.coulomb_friction * smooth_sign(rate_rad_per_s));
+                    + d.coulomb_friction * coulomb_sign(rate_rad_per_s));
             }
             Displacement::Cylinder {
                 head_area_m2,
@@ -303,7 +293,7 @@ impl HydraulicActuator {
                 let v = ratio * rate_rad_per_s;
                 let pressure_force = s.pressure_a_pa * head_area_m2 - s.pressure_b_pa * rod_area_m2;
                 let friction_force =
-                    -(d.viscous_friction * v + d.coulomb_friction * smooth_sign(v));
+                    -(d.viscous_friction * v + d.coulomb_friction * coulomb_sign(v));
                 // Cushions: the closing chamber's throttle brakes the last `cushion_m`.
                 let mut damping_force = 0.0;
                 if stroke < cushion_m && v < 0.0 {

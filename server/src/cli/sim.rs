@@ -3,6 +3,7 @@
 
 use super::Failure;
 use crate::scenario::{self, BUILTIN, RunOptions, RunResult, ScenarioError};
+use control_core::dynamics::FreeMotion;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -31,6 +32,9 @@ pub(super) struct RunArgs {
     /// Write the per-tick trace of every metric signal as CSV to this file.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// The force estimate's free-motion model instead of the scenario's: dynamic or static.
+    #[arg(long)]
+    load_model: Option<String>,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -66,11 +70,23 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
     match command {
         SimCommand::Run(args) => {
             let loaded = scenario::load(&args.scenario).map_err(failure)?;
+            let load_model = args
+                .load_model
+                .as_deref()
+                .map(|name| {
+                    FreeMotion::from_name(name).ok_or_else(|| {
+                        Failure::usage(format!(
+                            "--load-model: {name:?}: expected dynamic or static"
+                        ))
+                    })
+                })
+                .transpose()?;
             let options = RunOptions {
                 machine: args.machine,
                 seed: args.seed,
                 out: args.out,
                 trace_csv: args.trace,
+                load_model,
             };
             let result = scenario::run(&loaded, &options).map_err(failure)?;
             let code = if result.passed() { 0 } else { 4 };

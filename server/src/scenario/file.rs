@@ -27,6 +27,10 @@ pub struct ScenarioFile {
     /// `transparent-rate`, `impedance`).
     #[serde(default = "default_reflection")]
     pub reflection: String,
+    /// The force estimate's free-motion model: `dynamic` (default: rigid body and friction
+    /// from the machine file) or `static` (the thesis's `g(q)`, 6.5–6.9).
+    #[serde(default = "default_load_model")]
+    pub load_model: String,
     /// Direct force feedback gain K_f for every axis (hand N per tool N), when given.
     pub force_gain: Option<f64>,
     /// Feller-buncher IK approach (1 or 2).
@@ -64,6 +68,9 @@ fn default_mode() -> String {
 }
 fn default_reflection() -> String {
     "stiffness".into()
+}
+fn default_load_model() -> String {
+    "dynamic".into()
 }
 fn default_approach() -> u8 {
     1

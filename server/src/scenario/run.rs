@@ -24,9 +24,9 @@ use control_core::controller::{
     Approach1, Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode,
     TaskSpace,
 };
-use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, LoadModel, Parameterised};
+use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::{DhChain, OperatorJacobian};
-use control_core::machine::{Arm, JOYSTICK_AXES, LinkInertia, Machine};
+use control_core::machine::{Arm, JOYSTICK_AXES, Machine};
 use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
@@ -53,6 +53,8 @@ pub struct RunOptions {
     pub out: Option<PathBuf>,
     /// Write the per-tick trace (every metric signal) as CSV here.
     pub trace_csv: Option<PathBuf>,
+    /// The free-motion model instead of the scenario's.
+    pub load_model: Option<FreeMotion>,
 }
 
 /// Something that happened during a run.
@@ -73,6 +75,8 @@ pub struct EventRecord {
 pub struct RunResult {
     /// The scenario's name.
     pub scenario: String,
+    /// The free-motion model the force estimate used.
+    pub load_model: FreeMotion,
     /// Simulated seconds.
     pub sim_time_s: f64,
     /// Wall-clock seconds.
@@ -102,6 +106,7 @@ impl RunResult {
             .collect();
         json!({
             "scenario": self.scenario,
+            "load_model": self.load_model.name(),
             "sim_time_s": self.sim_time_s,
             "wall_time_s": self.wall_time_s,
             "real_time_factor": self.sim_time_s / self.wall_time_s.max(1e-9),
@@ -133,6 +138,12 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
         return bad(
             "mode",
             format!("{:?}: expected `rate` or `position`", file.mode),
+        );
+    }
+    if FreeMotion::from_name(&file.load_model).is_none() {
+        return bad(
+            "load_model",
+            format!("{:?}: expected `dynamic` or `static`", file.load_model),
         );
     }
     if ReflectionMode::from_name(&file.reflection).is_none() {
@@ -411,23 +422,20 @@ pub fn parse_fault(
 pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, ScenarioError> {
     let machine = scenario.machine(options.machine.as_deref())?;
     let file = &scenario.file;
-    let links = |n| -> Result<Vec<LinkInertia>, ScenarioError> {
-        if machine.links.len() == n {
-            Ok(machine.links.clone())
-        } else {
-            Err(ScenarioError::Simulation(format!(
-                "the machine has {} links, not {n}",
-                machine.links.len()
-            )))
-        }
+    let kind = options
+        .load_model
+        .or_else(|| FreeMotion::from_name(&file.load_model))
+        .unwrap_or_default();
+    let no_model = || {
+        ScenarioError::Simulation(format!(
+            "no {} free-motion model for {}",
+            kind.name(),
+            machine.id
+        ))
     };
-    match machine.arm {
+    let result = match machine.arm {
         Arm::Excavator(arm) => {
-            let links: [LinkInertia; 4] = links(4)?.try_into().map_err(|_| shape())?;
-            let model = Parameterised {
-                model: ExcavatorGravity,
-                parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-            };
+            let model = kind.excavator(&machine, &arm).ok_or_else(no_model)?;
             let names = ["r", "theta", "z", "bucket_angle"];
             simulate(
                 file,
@@ -437,19 +445,13 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 arm,
                 arm,
                 &arm,
-                Box::new(model),
+                model,
                 &names,
                 &names,
             )
         }
         Arm::FellerBuncher(arm) => {
-            let links: [LinkInertia; 5] = links(5)?.try_into().map_err(|_| shape())?;
-            let parameters = FellerBuncherGravity::parameters(arm.chain(), &links)
-                .map_err(|e| ScenarioError::Simulation(e.to_string()))?;
-            let model = Box::new(Parameterised {
-                model: FellerBuncherGravity,
-                parameters,
-            });
+            let model = kind.feller_buncher(&machine, &arm).ok_or_else(no_model)?;
             let operator = Approach1(arm);
             let names = ["r", "theta", "z", "pitch", "roll"];
             if file.approach == 2 {
@@ -481,7 +483,11 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 )
             }
         }
-    }
+    };
+    result.map(|r| RunResult {
+        load_model: kind,
+        ..r
+    })
 }
 
 fn shape() -> ScenarioError {
@@ -1112,6 +1118,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
     Ok(RunResult {
         scenario: file.name.clone(),
+        load_model: FreeMotion::default(),
         sim_time_s,
         wall_time_s: started.elapsed().as_secs_f64(),
         metrics: results,

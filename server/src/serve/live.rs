@@ -63,6 +63,8 @@ pub struct SessionInfo {
     pub joystick: Option<String>,
     /// Operator coordinates of its force estimate.
     pub coordinates: Vec<String>,
+    /// The force estimate's free-motion model, `dynamic` or `static` (none: a replay).
+    pub load_model: Option<String>,
     /// The operator's handle (for the console's input and what the operator feels).
     pub handle: Option<HandleInfo>,
     /// Started, ms since the Unix epoch.

@@ -9,6 +9,7 @@ use crate::record::Recorder;
 use crate::session::build::{BackendChoice, soil, spawn_machine};
 use crate::session::live::SessionCommand;
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
+use control_core::dynamics::FreeMotion;
 use control_core::machine::DEFAULT_GAIN_PROFILE;
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -87,6 +88,10 @@ pub struct SessionSpec {
     /// choice, kept in the event log; the session shows itself uncertified.
     #[serde(default)]
     pub force_uncertified: bool,
+    /// The force estimate's free-motion model: `dynamic` (default: the machine file's rigid
+    /// body and friction) or `static` (the thesis's g(q), 6.5–6.9).
+    #[serde(default)]
+    pub load_model: Option<String>,
 }
 
 /// Why a session cannot start: the field at fault and why, or the machinery behind it.
@@ -141,6 +146,9 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             "scenario",
             "scenario and seed are for simulated sessions",
         ));
+    }
+    if spec.backend == BackendKind::Replay && spec.load_model.is_some() {
+        return Err(field("load_model", "a replay estimates nothing"));
     }
     if spec.backend == BackendKind::Replay && spec.joystick.is_some() {
         return Err(field("joystick", "a replay has no joystick"));
@@ -246,6 +254,15 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
         })
         .transpose()?;
+    let load_model = match spec.load_model.as_deref() {
+        None => FreeMotion::default(),
+        Some(name) => FreeMotion::from_name(name).ok_or_else(|| {
+            field(
+                "load_model",
+                format!("{name:?}: expected dynamic or static"),
+            )
+        })?,
+    };
     let profile = spec.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
     let parameters = Parameters::new(
         machine.joystick.clone(),
@@ -287,6 +304,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     for command in [
         SessionCommand::SetMode(control),
         SessionCommand::SetReflection(reflection),
+        SessionCommand::SetLoadModel(load_model),
     ]
     .into_iter()
     .chain(set_gains)
@@ -323,6 +341,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             .iter()
             .map(|c| c.name().to_owned())
             .collect(),
+        load_model: Some(load_model.name().into()),
         handle: Some(HandleInfo::of(&machine)),
         started_ms: crate::catalog::now_ms(),
     };
@@ -415,6 +434,7 @@ fn start_replay(
         recording: Some(recording_id),
         joystick: None,
         coordinates,
+        load_model: None,
         handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
     };

@@ -7,9 +7,9 @@ use super::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
-use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, Parameterised};
+use control_core::dynamics::FreeMotion;
 use control_core::kinematics::DhChain;
-use control_core::machine::{Arm, LinkInertia, Machine};
+use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, Ground, MachineSim, Sensors};
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr};
 
@@ -159,36 +159,24 @@ pub fn session_core_with_device(
     match machine.arm {
         Arm::Excavator(arm) => {
             let q0: [f64; 4] = start_pose(machine, &choice)?;
-            let links: [LinkInertia; 4] = machine
-                .links
-                .clone()
-                .try_into()
-                .map_err(|_| bad("not four links"))?;
-            let model = Box::new(Parameterised {
-                model: ExcavatorGravity,
-                parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-            });
+            let model = FreeMotion::default()
+                .excavator(machine, &arm)
+                .ok_or_else(|| bad("no free-motion model for it"))?;
             let controller =
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(Box::new(SessionCore::new(
-                controller, backend, device, rate_hz,
-            )?))
+            let described = machine.clone();
+            Ok(Box::new(
+                SessionCore::new(controller, backend, device, rate_hz)?
+                    .with_models(Box::new(move |kind| kind.excavator(&described, &arm))),
+            ))
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = start_pose(machine, &choice)?;
-            let links: [LinkInertia; 5] = machine
-                .links
-                .clone()
-                .try_into()
-                .map_err(|_| bad("not five links"))?;
-            let parameters = FellerBuncherGravity::parameters(arm.chain(), &links)
-                .map_err(|e| bad(&e.to_string()))?;
-            let model = Box::new(Parameterised {
-                model: FellerBuncherGravity,
-                parameters,
-            });
+            let model = FreeMotion::default()
+                .feller_buncher(machine, &arm)
+                .ok_or_else(|| bad("no free-motion model for it"))?;
             let controller = Controller::new(
                 machine,
                 Approach1(arm),
@@ -199,9 +187,11 @@ pub fn session_core_with_device(
             )
             .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(Box::new(SessionCore::new(
-                controller, backend, device, rate_hz,
-            )?))
+            let described = machine.clone();
+            Ok(Box::new(
+                SessionCore::new(controller, backend, device, rate_hz)?
+                    .with_models(Box::new(move |kind| kind.feller_buncher(&described, &arm))),
+            ))
         }
     }
 }

@@ -10,6 +10,7 @@ use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use crate::hardware::protocol::LinkReport;
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
+use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
 use control_core::master::MasterState;
@@ -44,6 +45,9 @@ pub enum SessionCommand {
     SetMode(ControlMode),
     /// Every axis's reflection mode.
     SetReflection(ReflectionMode),
+    /// The free-motion model the force estimate subtracts (refused where the session cannot
+    /// build that kind for its machine).
+    SetLoadModel(FreeMotion),
     /// One joystick axis's gains (refused, and left as they were, when they break the
     /// stability certificate 4.14 and are not forced).
     SetGains {
@@ -292,7 +296,13 @@ pub struct SessionCore<const N: usize, T, A> {
     last: Option<Measured<N>>,
     /// Where a disabled session holds the machine: the joints when it was disabled.
     hold: Option<[f64; N]>,
+    /// Builds the machine's free-motion model of each kind (none: the one it has stays).
+    models: Option<ModelBuilder<N>>,
 }
+
+/// Builds a machine's free-motion model of a kind, `None` where it has none.
+pub type ModelBuilder<const N: usize> =
+    Box<dyn Fn(FreeMotion) -> Option<Box<dyn LoadModel<N>>> + Send>;
 
 impl<const N: usize, T, A> SessionCore<N, T, A>
 where
@@ -326,7 +336,15 @@ where
             was_running: false,
             last: None,
             hold: None,
+            models: None,
         })
+    }
+
+    /// With `models` to build the free-motion model [`SessionCommand::SetLoadModel`] asks
+    /// for.
+    pub fn with_models(mut self, models: ModelBuilder<N>) -> Self {
+        self.models = Some(models);
+        self
     }
 }
 
@@ -373,6 +391,12 @@ where
             } => {
                 if !self.backend.inject_fault(channel, kind, duration_s) {
                     refused = Some(SafetyRefusal::NotInjectable);
+                }
+            }
+            SessionCommand::SetLoadModel(kind) => {
+                match self.models.as_ref().and_then(|build| build(kind)) {
+                    Some(model) => self.controller.set_load_model(model),
+                    None => refused = Some(SafetyRefusal::NoSuchModel),
                 }
             }
             SessionCommand::SetGains { axis, gains, force } => {

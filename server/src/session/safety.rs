@@ -43,6 +43,9 @@ pub enum SafetyRefusal {
     /// A fault this backend cannot take.
     #[error("this backend takes no injected faults (or holds too many)")]
     NotInjectable,
+    /// No free-motion model of that kind for this machine.
+    #[error("this session has no free-motion model of that kind")]
+    NoSuchModel,
 }
 
 /// The safety state machine.

@@ -1,0 +1,220 @@
+//! The free-motion model a contact-force estimate subtracts from the actuators' torques, and
+//! the filter that keeps what it is fed in phase.
+//!
+//! The thesis estimates with the static model `τ = g(q)` (6.5–6.9) and names the dynamic one
+//! as further work: with it the arm's inertia, Coriolis and friction no longer read as
+//! contact. [`DescribedDynamics`] is that model from the machine file: the rigid body of
+//! [`RigidBody`] plus each actuator's friction, `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q, q̇)`.
+
+use super::{
+    ExcavatorGravity, FellerBuncherGravity, JointMotion, LoadModel, Parameterised, RigidBody,
+};
+use crate::hydraulics::{Actuator, coulomb_sign};
+use crate::kinematics::{DhChain, Excavator, FellerBuncher};
+use crate::machine::{LinkInertia, Machine};
+use nalgebra::SVector;
+
+/// Which free-motion model a session or scenario estimates the contact force with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FreeMotion {
+    /// `τ = g(q)`, the thesis's (6.5–6.9).
+    Static,
+    /// `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f` ([`DescribedDynamics`]), the default.
+    #[default]
+    Dynamic,
+}
+
+impl FreeMotion {
+    /// Every model with its name.
+    pub const ALL: [(&'static str, Self); 2] =
+        [("static", Self::Static), ("dynamic", Self::Dynamic)];
+
+    /// The model called `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, m)| *m)
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Static => "static",
+            Self::Dynamic => "dynamic",
+        }
+    }
+
+    /// This model of the excavator `machine` with its `arm`, from the machine file's
+    /// parameters; `None` unless the machine has four links, actuators and drives.
+    pub fn excavator(self, machine: &Machine, arm: &Excavator) -> Option<Box<dyn LoadModel<4>>> {
+        Some(match self {
+            Self::Static => {
+                let links: [LinkInertia; 4] = machine.links.clone().try_into().ok()?;
+                Box::new(Parameterised {
+                    model: ExcavatorGravity,
+                    parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+                })
+            }
+            Self::Dynamic => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+        })
+    }
+
+    /// The same for the feller-buncher; `None` also when its links are not in the static
+    /// regressor's form (6.9 needs cy5 = 0).
+    pub fn feller_buncher(
+        self,
+        machine: &Machine,
+        arm: &FellerBuncher,
+    ) -> Option<Box<dyn LoadModel<5>>> {
+        Some(match self {
+            Self::Static => {
+                let links: [LinkInertia; 5] = machine.links.clone().try_into().ok()?;
+                Box::new(Parameterised {
+                    model: FellerBuncherGravity,
+                    parameters: FellerBuncherGravity::parameters(arm.chain(), &links).ok()?,
+                })
+            }
+            Self::Dynamic => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+        })
+    }
+}
+
+/// One actuator's friction as the simulator and the machine file have it: at the rod of a
+/// cylinder `F = F_v·v + F_c·s(v)` with `v = (dl/dθ)·q̇`, at the joint `τ = F·dl/dθ`; at the
+/// joint for the swing motor, `τ = F_v·q̇ + F_c·s(q̇)`. `s` is [`coulomb_sign`].
+#[derive(Clone, Debug, PartialEq)]
+struct ActuatorFriction {
+    actuator: Actuator,
+    coulomb: f64,
+    viscous: f64,
+}
+
+impl ActuatorFriction {
+    fn torque_nm(&self, q_rad: f64, qd_rad_per_s: f64) -> f64 {
+        let lever = match &self.actuator {
+            Actuator::SwingMotor { .. } => 1.0,
+            Actuator::Cylinder { linkage, .. } => linkage
+                .geometry(q_rad)
+                .map_or(0.0, |g| g.dl_dtheta_m_per_rad),
+        };
+        let v = lever * qd_rad_per_s;
+        lever * (self.viscous * v + self.coulomb * coulomb_sign(v))
+    }
+}
+
+/// The machine file's rigid body and actuator friction:
+/// `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q, q̇)` (Newton–Euler, 6.3, plus friction).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DescribedDynamics<const N: usize> {
+    body: RigidBody<N>,
+    friction: [ActuatorFriction; N],
+}
+
+impl<const N: usize> DescribedDynamics<N> {
+    /// From `machine`'s links, actuators and drives on `chain`; `None` unless each has N.
+    pub fn new(machine: &Machine, chain: DhChain<N>) -> Option<Self> {
+        let links: [LinkInertia; N] = machine.links.clone().try_into().ok()?;
+        if machine.actuators.len() != N || machine.drives.len() != N {
+            return None;
+        }
+        Some(Self {
+            body: RigidBody::from_links(chain, &links),
+            friction: std::array::from_fn(|j| ActuatorFriction {
+                actuator: machine.actuators[j].clone(),
+                coulomb: machine.drives[j].coulomb_friction,
+                viscous: machine.drives[j].viscous_friction,
+            }),
+        })
+    }
+}
+
+impl<const N: usize> LoadModel<N> for DescribedDynamics<N> {
+    fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {
+        let rigid = self.body.torques(motion);
+        SVector::from_fn(|j, _| {
+            rigid[j] + self.friction[j].torque_nm(motion.q_rad[j], motion.qd_rad_per_s[j])
+        })
+    }
+}
+
+/// A critically damped second-order low-pass, `H(s) = ω²/(s + ω)²`, as a state-variable
+/// filter: it gives a signal's filtered value, rate and acceleration from one state, all with
+/// the same phase, and the same `H` on the actuator pressures keeps torques and motion in
+/// phase (the estimate lags by about `2/ω`, but never reads its own lag as force).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateVariableFilter {
+    omega_rad_per_s: f64,
+    value: f64,
+    rate: f64,
+    accel: f64,
+}
+
+impl StateVariableFilter {
+    /// At rest at `value`, with corner `omega_rad_per_s`.
+    pub fn at_rest(value: f64, omega_rad_per_s: f64) -> Self {
+        Self {
+            omega_rad_per_s,
+            value,
+            rate: 0.0,
+            accel: 0.0,
+        }
+    }
+
+    /// Advances by `dt_s` towards the input whose distance from the filtered value is
+    /// `error = input − value` (so that a wrapping angle passes its wrapped difference):
+    /// `ẍ_f = ω²·error − 2ω·ẋ_f`, semi-implicit Euler (exact at rest, stable for ω·dt < 1).
+    pub fn step_error(&mut self, error: f64, dt_s: f64) {
+        let w = self.omega_rad_per_s;
+        self.accel = w * w * error - 2.0 * w * self.rate;
+        self.rate += self.accel * dt_s;
+        self.value += self.rate * dt_s;
+    }
+
+    /// [`Self::step_error`] for an input that does not wrap.
+    pub fn step(&mut self, input: f64, dt_s: f64) {
+        self.step_error(input - self.value, dt_s);
+    }
+
+    /// The filtered value.
+    pub fn value(&self) -> f64 {
+        self.value
+    }
+
+    /// Its rate.
+    pub fn rate(&self) -> f64 {
+        self.rate
+    }
+
+    /// Its acceleration.
+    pub fn accel(&self) -> f64 {
+        self.accel
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::StateVariableFilter;
+
+    /// What the filter gives of q and of a pure inertia's torque `τ = I·q̈` agree: the filtered
+    /// τ is I times the filtered q̈ (in phase), while the raw τ leads it — the error that
+    /// reads as phantom force.
+    #[test]
+    fn one_filter_keeps_torque_and_acceleration_in_phase() {
+        let (inertia, dt, omega) = (1e4, 1e-3, 20.0);
+        let q = |t: f64| (3.0 * t).sin() + 0.5 * (7.0 * t).sin();
+        let qdd = |t: f64| -9.0 * (3.0 * t).sin() - 24.5 * (7.0 * t).sin();
+        let mut on_q = StateVariableFilter::at_rest(q(0.0), omega);
+        let mut on_tau = StateVariableFilter::at_rest(inertia * qdd(0.0), omega);
+        let (mut in_phase, mut raw, mut scale) = (0.0_f64, 0.0_f64, 0.0_f64);
+        for k in 1..=10_000 {
+            let t = k as f64 * dt;
+            on_q.step(q(t), dt);
+            on_tau.step(inertia * qdd(t), dt);
+            if t > 2.0 {
+                in_phase = in_phase.max((on_tau.value() - inertia * on_q.accel()).abs());
+                raw = raw.max((inertia * qdd(t) - inertia * on_q.accel()).abs());
+                scale = scale.max((inertia * qdd(t)).abs());
+            }
+        }
+        assert!(in_phase < 0.02 * scale, "in phase: {in_phase} of {scale}");
+        assert!(raw > 0.3 * scale, "out of phase: {raw} of {scale}");
+    }
+}
