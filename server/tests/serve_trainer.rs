@@ -396,6 +396,81 @@ async fn the_thesis_table_is_a_profile_chosen_knowingly() {
     server.shutdown().await;
 }
 
+/// A trainer switches a live session's free-motion model; the description follows; a bad
+/// name and other roles are refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trainers_switch_the_free_motion_model_live() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let auth = "Authorization: Bearer trainer-1\r\n";
+    let described = || async {
+        common::http(addr, "GET", "/api/sessions/s1", auth, "")
+            .await
+            .json()["load_model"]
+            .clone()
+    };
+    assert_eq!(described().await, "dynamic");
+    let mut trainer = connect(addr, "trainer-1").await;
+    let services = next_op(&mut trainer, "advertiseServices").await;
+    let set = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "/session/set_load_model")
+        .unwrap()["id"]
+        .as_u64()
+        .unwrap() as u32;
+    trainer
+        .send(service_call(set, 1, &json!({"load_model": "static"})))
+        .await
+        .unwrap();
+    reply(&mut trainer, 1).await.unwrap();
+    assert_eq!(described().await, "static");
+    trainer
+        .send(service_call(set, 2, &json!({"load_model": "clairvoyant"})))
+        .await
+        .unwrap();
+    assert!(
+        reply(&mut trainer, 2)
+            .await
+            .unwrap_err()
+            .contains("expected dynamic or static")
+    );
+    let mut supervisor = connect(addr, "sup-1").await;
+    supervisor
+        .send(service_call(set, 3, &json!({"load_model": "dynamic"})))
+        .await
+        .unwrap();
+    assert!(
+        reply(&mut supervisor, 3)
+            .await
+            .unwrap_err()
+            .contains("may not")
+    );
+    assert_eq!(described().await, "static");
+    trainer
+        .send(service_call(set, 4, &json!({"load_model": "dynamic"})))
+        .await
+        .unwrap();
+    reply(&mut trainer, 4).await.unwrap();
+    assert_eq!(described().await, "dynamic");
+    server.shutdown().await;
+}
+
 /// The reply to call `call`: a response's JSON, or a failure's text message.
 async fn reply(socket: &mut Socket, call: u32) -> Result<Value, String> {
     loop {

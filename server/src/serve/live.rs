@@ -63,8 +63,6 @@ pub struct SessionInfo {
     pub joystick: Option<String>,
     /// Operator coordinates of its force estimate.
     pub coordinates: Vec<String>,
-    /// The force estimate's free-motion model, `dynamic` or `static` (none: a replay).
-    pub load_model: Option<String>,
     /// The operator's handle (for the console's input and what the operator feels).
     pub handle: Option<HandleInfo>,
     /// Started, ms since the Unix epoch.
@@ -135,6 +133,8 @@ pub struct Modes {
     pub control_mode: String,
     /// Reflection mode name.
     pub reflection: String,
+    /// The force estimate's free-motion model, `dynamic` or `static` (`recorded`: a replay).
+    pub load_model: String,
 }
 
 /// Where a session's frames come from.
@@ -692,6 +692,7 @@ impl LiveSession {
             if let Ok(m) = self.modes.lock() {
                 o.insert("control_mode".into(), json!(m.control_mode));
                 o.insert("reflection".into(), json!(m.reflection));
+                o.insert("load_model".into(), json!(m.load_model));
             }
             let operator = self
                 .lease

@@ -341,13 +341,13 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             .iter()
             .map(|c| c.name().to_owned())
             .collect(),
-        load_model: Some(load_model.name().into()),
         handle: Some(HandleInfo::of(&machine)),
         started_ms: crate::catalog::now_ms(),
     };
     let modes = Modes {
         control_mode: mode_name(control).into(),
         reflection: reflection.name().into(),
+        load_model: load_model.name().into(),
     };
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
@@ -434,13 +434,13 @@ fn start_replay(
         recording: Some(recording_id),
         joystick: None,
         coordinates,
-        load_model: None,
         handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
     };
     let modes = Modes {
         control_mode: "recorded".into(),
         reflection: "recorded".into(),
+        load_model: "recorded".into(),
     };
     catalog_started(ctx, &info, &modes)?;
     LiveSession::new(info, modes, None, Source::Replay { path, speed })

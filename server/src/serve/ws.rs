@@ -12,6 +12,7 @@ use crate::session::live::SessionCommand;
 use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText, Service};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
 use control_core::controller::{ControlMode, ReflectionMode};
+use control_core::dynamics::FreeMotion;
 use futures_util::SinkExt;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -56,7 +57,7 @@ fn channels() -> Vec<Channel> {
 }
 
 /// The services, by id.
-const SERVICES: [(&str, &str); 10] = [
+const SERVICES: [(&str, &str); 11] = [
     ("/session/estop", "hydrotwin/Trigger"),
     ("/session/reset", "hydrotwin/Trigger"),
     ("/session/enable", "hydrotwin/Trigger"),
@@ -67,6 +68,7 @@ const SERVICES: [(&str, &str); 10] = [
     ("/session/lease_release", "hydrotwin/Trigger"),
     ("/session/inject_fault", "hydrotwin/InjectFault"),
     ("/session/replay", "hydrotwin/ReplayControl"),
+    ("/session/set_load_model", "hydrotwin/SetLoadModel"),
 ];
 
 /// What a service call asks for.
@@ -88,6 +90,7 @@ fn services() -> Vec<Service> {
             .to_string()
     };
     let reflections: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
+    let models: Vec<&str> = FreeMotion::ALL.iter().map(|(n, _)| *n).collect();
     SERVICES
         .iter()
         .enumerate()
@@ -98,6 +101,7 @@ fn services() -> Vec<Service> {
             request_schema: match i {
                 4 => named("mode", &["rate", "position"]),
                 5 => named("reflection", &reflections),
+                10 => named("load_model", &models),
                 8 => json!({"type": "object", "properties": {
                         "channel": {"type": "string", "description": "joint:<i> or pressure:<i>:head|rod"},
                         "kind": {"enum": ["stuck", "nan", "dropout", "spike"]},
@@ -194,6 +198,17 @@ fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Reques
                     ));
                 }
             })
+        }
+        11 => {
+            let name = field("load_model");
+            Request::Command(
+                SessionCommand::SetLoadModel(
+                    FreeMotion::from_name(&name).ok_or_else(|| {
+                        format!("load_model {name:?}: expected dynamic or static")
+                    })?,
+                ),
+                Action::Manage,
+            )
         }
         other => return Err(format!("no service {other}")),
     })
@@ -747,6 +762,9 @@ fn authorise_and_act(
                     }
                     SessionCommand::SetReflection(mode) => {
                         modes.reflection = mode.name().into();
+                    }
+                    SessionCommand::SetLoadModel(kind) => {
+                        modes.load_model = kind.name().into();
                     }
                     _ => {}
                 }
