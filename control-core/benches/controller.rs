@@ -10,9 +10,12 @@
     reason = "bench code: a panic is the failure report"
 )]
 
-use control_core::controller::{Approach1, Controller, ControllerConfig, Inputs, ReflectionMode};
+use control_core::controller::{
+    Approach1, Controller, ControllerConfig, Inputs, ReflectionMode, TaskSpace,
+};
 use control_core::description::MachineFile;
 use control_core::dynamics::{FreeMotion, gravity_torques};
+use control_core::kinematics::OperatorJacobian;
 use control_core::machine::{Arm, LinkInertia, Machine};
 use control_core::master::MasterState;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -36,6 +39,25 @@ fn joystick(k: usize) -> MasterState {
     state.pose[3] = 0.08 * (0.5 * t).sin();
     state.pose[4] = 0.1 * (0.43 * t).cos();
     state
+}
+
+/// One tick from `q` with `pressures` and the scripted joystick `k`; the new set-points.
+fn tick<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>>(
+    controller: &mut Controller<N, T, A>,
+    q: [f64; N],
+    pressures: [[f64; 2]; N],
+    k: usize,
+    enabled: bool,
+) -> [f64; N] {
+    let inputs = Inputs {
+        joints_rad: q,
+        pressures_pa: pressures,
+        joystick: joystick(k),
+        enabled,
+    };
+    controller
+        .step(black_box(&inputs), 1e-3)
+        .joint_setpoints_rad
 }
 
 fn distribution(name: &str, mut tick: impl FnMut(usize)) {
@@ -98,17 +120,7 @@ fn benches(c: &mut Criterion) {
         let mut q = q0;
         distribution(
             &format!("excavator tick, {name} model (stiffness feedback, rate control)"),
-            |k| {
-                let inputs = Inputs {
-                    joints_rad: q,
-                    pressures_pa: pressures,
-                    joystick: joystick(k),
-                    enabled: k % 20_000 < 18_000,
-                };
-                q = controller
-                    .step(black_box(&inputs), 1e-3)
-                    .joint_setpoints_rad;
-            },
+            |k| q = tick(&mut controller, q, pressures, k, k % 20_000 < 18_000),
         );
         let fb_model = kind.feller_buncher(&fb, &fb_arm).unwrap();
         let mut fb_controller =
@@ -118,46 +130,20 @@ fn benches(c: &mut Criterion) {
             &format!(
                 "feller-buncher tick, {name} model (approach 1, stiffness + impedance identification)"
             ),
-            |k| {
-                let inputs = Inputs {
-                    joints_rad: fq,
-                    pressures_pa: fb_pressures,
-                    joystick: joystick(k),
-                    enabled: true,
-                };
-                fq = fb_controller
-                    .step(black_box(&inputs), 1e-3)
-                    .joint_setpoints_rad;
-            },
+            |k| fq = tick(&mut fb_controller, fq, fb_pressures, k, true),
         );
 
         let mut k = 0;
         c.bench_function(&format!("controller_tick/excavator_{name}"), |b| {
             b.iter(|| {
                 k += 1;
-                let inputs = Inputs {
-                    joints_rad: q,
-                    pressures_pa: pressures,
-                    joystick: joystick(k),
-                    enabled: true,
-                };
-                q = controller
-                    .step(black_box(&inputs), 1e-3)
-                    .joint_setpoints_rad;
+                q = tick(&mut controller, q, pressures, k, true);
             })
         });
         c.bench_function(&format!("controller_tick/feller_buncher_{name}"), |b| {
             b.iter(|| {
                 k += 1;
-                let inputs = Inputs {
-                    joints_rad: fq,
-                    pressures_pa: fb_pressures,
-                    joystick: joystick(k),
-                    enabled: true,
-                };
-                fq = fb_controller
-                    .step(black_box(&inputs), 1e-3)
-                    .joint_setpoints_rad;
+                fq = tick(&mut fb_controller, fq, fb_pressures, k, true);
             })
         });
     }

@@ -13,7 +13,7 @@
 
 use futures_util::{SinkExt, StreamExt};
 use hydrotwin::serve::auth::{Role, TokenEntry};
-use hydrotwin::serve::{ServeConfig, start};
+use hydrotwin::serve::{Running, ServeConfig, start};
 use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -56,6 +56,37 @@ async fn next_op(socket: &mut Socket, op: &str) -> Value {
     }
 }
 
+/// A server on loopback with a trainer (`trainer-1`, tom) and a supervisor (`sup-1`, sam).
+async fn trainer_and_supervisor() -> Running {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap()
+}
+
+/// The id of the advertised service `name`.
+fn service_id(services: &Value, name: &str) -> u32 {
+    services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == name)
+        .unwrap_or_else(|| panic!("no service {name}"))["id"]
+        .as_u64()
+        .unwrap() as u32
+}
+
 fn value(reply: &Value, name: &str) -> f64 {
     reply["parameters"]
         .as_array()
@@ -69,21 +100,7 @@ fn value(reply: &Value, name: &str) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn gains_are_parameters_checked_by_the_certificate() {
-    let token = |t: &str, role, name: &str| TokenEntry {
-        token: t.into(),
-        role,
-        name: name.into(),
-    };
-    let server = start(ServeConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![
-            token("trainer-1", Role::Trainer, "tom"),
-            token("sup-1", Role::Supervisor, "sam"),
-        ],
-        ..ServeConfig::default()
-    })
-    .await
-    .unwrap();
+    let server = trainer_and_supervisor().await;
     let addr = server.addr;
     let mut trainer = connect(addr, "trainer-1").await;
     let mut supervisor = connect(addr, "sup-1").await;
@@ -244,17 +261,7 @@ fn text<'a>(reply: &'a Value, name: &str) -> &'a Value {
 /// and when forced it reaches the loop, is logged and shows as uncertified.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_thesis_table_is_a_profile_chosen_knowingly() {
-    let server = start(ServeConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![TokenEntry {
-            token: "trainer-1".into(),
-            role: Role::Trainer,
-            name: "tom".into(),
-        }],
-        ..ServeConfig::default()
-    })
-    .await
-    .unwrap();
+    let server = trainer_and_supervisor().await;
     let addr = server.addr;
     let auth = "Authorization: Bearer trainer-1\r\n";
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
@@ -400,21 +407,7 @@ async fn the_thesis_table_is_a_profile_chosen_knowingly() {
 /// name and other roles are refused.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn trainers_switch_the_free_motion_model_live() {
-    let token = |t: &str, role, name: &str| TokenEntry {
-        token: t.into(),
-        role,
-        name: name.into(),
-    };
-    let server = start(ServeConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![
-            token("trainer-1", Role::Trainer, "tom"),
-            token("sup-1", Role::Supervisor, "sam"),
-        ],
-        ..ServeConfig::default()
-    })
-    .await
-    .unwrap();
+    let server = trainer_and_supervisor().await;
     let addr = server.addr;
     let auth = "Authorization: Bearer trainer-1\r\n";
     let described = || async {
@@ -426,14 +419,7 @@ async fn trainers_switch_the_free_motion_model_live() {
     assert_eq!(described().await, "dynamic");
     let mut trainer = connect(addr, "trainer-1").await;
     let services = next_op(&mut trainer, "advertiseServices").await;
-    let set = services["services"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == "/session/set_load_model")
-        .unwrap()["id"]
-        .as_u64()
-        .unwrap() as u32;
+    let set = service_id(&services, "/session/set_load_model");
     trainer
         .send(service_call(set, 1, &json!({"load_model": "static"})))
         .await
@@ -499,32 +485,11 @@ async fn reply(socket: &mut Socket, call: u32) -> Result<Value, String> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn trainers_inject_sensor_faults_into_simulated_sessions() {
-    let token = |t: &str, role, name: &str| TokenEntry {
-        token: t.into(),
-        role,
-        name: name.into(),
-    };
-    let server = start(ServeConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![
-            token("trainer-1", Role::Trainer, "tom"),
-            token("sup-1", Role::Supervisor, "sam"),
-        ],
-        ..ServeConfig::default()
-    })
-    .await
-    .unwrap();
+    let server = trainer_and_supervisor().await;
     let addr = server.addr;
     let mut trainer = connect(addr, "trainer-1").await;
     let services = next_op(&mut trainer, "advertiseServices").await;
-    let inject = services["services"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == "/session/inject_fault")
-        .unwrap()["id"]
-        .as_u64()
-        .unwrap() as u32;
+    let inject = service_id(&services, "/session/inject_fault");
 
     let mut supervisor = connect(addr, "sup-1").await;
     let fault = json!({"channel": "joint:1", "kind": "nan", "duration_s": 0.5});

@@ -212,8 +212,9 @@ pub struct Controller<const N: usize, T, A> {
 }
 
 /// Corner of the force estimate's filter `H(s) = ω²/(s + ω)²` on the joints and the pressures,
-/// rad/s (about 9.5 Hz): the dynamic model's rates and accelerations and the torques from the
-/// pressures come out in one phase, the estimate about 2/ω = 33 ms late.
+/// rad/s (about 3.2 Hz): the dynamic model's rates and accelerations and the torques from the
+/// pressures come out in one phase, the estimate about 2/ω = 100 ms late (a higher corner lets
+/// the resolvers' steps, differenced twice, through as force: docs/simulator.md).
 const ESTIMATE_FILTER_RAD_PER_S: f64 = 20.0;
 /// Task offset at full deflection in position mode, as seconds of the full-scale rate.
 const POSITION_SPAN_S: f64 = 1.0;
@@ -436,6 +437,12 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.estimator.set_model(model);
     }
 
+    /// Exchanges the force estimate's free-motion model with `other`, allocating nothing
+    /// (what a live switch does in the loop).
+    pub fn swap_load_model(&mut self, other: &mut Box<dyn LoadModel<N>>) {
+        self.estimator.swap_model(other);
+    }
+
     fn difference(&self, k: usize, a: f64, b: f64) -> f64 {
         if self.task.is_angle(k) {
             wrapped_difference(a, b)
@@ -505,8 +512,9 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
     /// The endpoint force from the measured joints and pressures. A model that uses q̇ and q̈
     /// gets them, the angles and the pressures through one filter
     /// ([`ESTIMATE_FILTER_RAD_PER_S`]) so that motion and torques stay in phase; a static one
-    /// gets the measurements as they are (no lag). A non-finite pressure leaves the filter as
-    /// it was and the estimate unavailable.
+    /// gets the measurements as they are (no lag). The filters run either way, so that a switch
+    /// of model starts from settled ones. A non-finite pressure leaves the filter as it was and
+    /// the estimate unavailable.
     fn update_force(&mut self, inputs: &Inputs<N>, dt_s: f64, flags: &mut Flags) {
         for (f, q) in self.joint_filters.iter_mut().zip(&inputs.joints_rad) {
             f.step_error(wrapped_difference(*q, f.value()), dt_s);

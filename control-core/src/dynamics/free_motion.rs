@@ -34,6 +34,19 @@ impl FreeMotion {
         Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, m)| *m)
     }
 
+    /// [`Self::from_name`], or why `name` is none.
+    pub fn parse(name: &str) -> Result<Self, String> {
+        Self::from_name(name).ok_or_else(|| format!("{name:?}: expected dynamic or static"))
+    }
+
+    /// The other kind.
+    pub fn other(self) -> Self {
+        match self {
+            Self::Static => Self::Dynamic,
+            Self::Dynamic => Self::Static,
+        }
+    }
+
     /// Its name.
     pub fn name(self) -> &'static str {
         match self {

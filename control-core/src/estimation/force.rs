@@ -102,6 +102,11 @@ impl<const N: usize, A: OperatorJacobian<N>> ForceEstimator<N, A> {
         self.model = model;
     }
 
+    /// Exchanges the free-motion model with `other` (nothing allocated or freed).
+    pub fn swap_model(&mut self, other: &mut Box<dyn LoadModel<N>>) {
+        std::mem::swap(&mut self.model, other);
+    }
+
     /// Whether the free-motion model uses q̇ or q̈ ([`LoadModel::uses_motion`]).
     pub fn model_uses_motion(&self) -> bool {
         self.model.uses_motion()

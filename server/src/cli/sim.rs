@@ -74,11 +74,8 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
                 .load_model
                 .as_deref()
                 .map(|name| {
-                    FreeMotion::from_name(name).ok_or_else(|| {
-                        Failure::usage(format!(
-                            "--load-model: {name:?}: expected dynamic or static"
-                        ))
-                    })
+                    FreeMotion::parse(name)
+                        .map_err(|why| Failure::usage(format!("--load-model: {why}")))
                 })
                 .transpose()?;
             let options = RunOptions {

@@ -140,11 +140,8 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
             format!("{:?}: expected `rate` or `position`", file.mode),
         );
     }
-    if FreeMotion::from_name(&file.load_model).is_none() {
-        return bad(
-            "load_model",
-            format!("{:?}: expected `dynamic` or `static`", file.load_model),
-        );
+    if let Err(why) = FreeMotion::parse(&file.load_model) {
+        return bad("load_model", why);
     }
     if ReflectionMode::from_name(&file.reflection).is_none() {
         let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
@@ -422,10 +419,7 @@ pub fn parse_fault(
 pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, ScenarioError> {
     let machine = scenario.machine(options.machine.as_deref())?;
     let file = &scenario.file;
-    let kind = options
-        .load_model
-        .or_else(|| FreeMotion::from_name(&file.load_model))
-        .unwrap_or_default();
+    let kind = free_motion(file, options);
     let no_model = || {
         ScenarioError::Simulation(format!(
             "no {} free-motion model for {}",
@@ -433,7 +427,7 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
             machine.id
         ))
     };
-    let result = match machine.arm {
+    match machine.arm {
         Arm::Excavator(arm) => {
             let model = kind.excavator(&machine, &arm).ok_or_else(no_model)?;
             let names = ["r", "theta", "z", "bucket_angle"];
@@ -483,11 +477,15 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 )
             }
         }
-    };
-    result.map(|r| RunResult {
-        load_model: kind,
-        ..r
-    })
+    }
+}
+
+/// The free-motion model of a run: the options', else the scenario's (checked on load).
+fn free_motion(file: &ScenarioFile, options: &RunOptions) -> FreeMotion {
+    options
+        .load_model
+        .or_else(|| FreeMotion::from_name(&file.load_model))
+        .unwrap_or_default()
 }
 
 fn shape() -> ScenarioError {
@@ -1118,7 +1116,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
     Ok(RunResult {
         scenario: file.name.clone(),
-        load_model: FreeMotion::default(),
+        load_model: free_motion(file, options),
         sim_time_s,
         wall_time_s: started.elapsed().as_secs_f64(),
         metrics: results,

@@ -115,21 +115,26 @@ impl Parameters {
     /// Every axis of `gains` certified under (4.14), alone and with the hand; else the reason
     /// for the first that is not.
     pub fn certify(&self, gains: &[AxisGains; 6]) -> Result<(), String> {
-        for (a, g) in gains.iter().enumerate() {
-            let c = certify_gains(&self.joystick, &self.hand, a, g);
-            if !c.certified {
-                return Err(format!(
-                    "joystick.{}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4}",
-                    JOYSTICK_AXES[a],
-                    g.kp_max,
-                    g.kd,
-                    c.margin,
-                    c.margin_with_hand,
-                    c.largest_certified_k_max
-                ));
-            }
-        }
-        Ok(())
+        gains
+            .iter()
+            .enumerate()
+            .try_for_each(|(a, g)| self.uncertified(a, g).map_or(Ok(()), Err))
+    }
+
+    /// Why axis `a` with gains `g` breaks (4.14), with the numbers; `None` when it does not.
+    fn uncertified(&self, a: usize, g: &AxisGains) -> Option<String> {
+        let c = certify_gains(&self.joystick, &self.hand, a, g);
+        (!c.certified).then(|| {
+            format!(
+                "joystick.{}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4}",
+                JOYSTICK_AXES[a],
+                g.kp_max,
+                g.kd,
+                c.margin,
+                c.margin_with_hand,
+                c.largest_certified_k_max
+            )
+        })
     }
 
     /// The stability headroom of the stiffness feedback, the smallest over the axes of
@@ -274,13 +279,10 @@ impl Parameters {
                 ));
                 continue;
             }
-            let c = certify_gains(&self.joystick, &self.hand, a, g);
-            if !c.certified {
+            if let Some(why) = self.uncertified(a, g) {
                 if !force {
-                    out.refused.push(format!(
-                        "joystick.{axis}: kp_max {} with kd {} breaks the stability certificate B² − 4·M·K_max > 0 (4.14): margin {:.4} alone, {:.4} with the hand; the largest certified kp_max for this kd is {:.4} (set {FORCE} to apply it knowingly)",
-                        g.kp_max, g.kd, c.margin, c.margin_with_hand, c.largest_certified_k_max
-                    ));
+                    out.refused
+                        .push(format!("{why} (set {FORCE} to apply it knowingly)"));
                     continue;
                 }
                 out.forced = true;
@@ -297,11 +299,12 @@ impl Parameters {
                 for (a, g) in &out.accepted {
                     gains.axes[*a] = *g;
                 }
-                gains.profile = profile.or_else(|| {
-                    (self.joystick.profile(gains.profile.as_deref()?) == Some(gains.axes))
-                        .then(|| gains.profile.clone())
-                        .flatten()
-                });
+                // Tuned by hand, the gains stay their profile only while they equal it.
+                let kept = gains
+                    .profile
+                    .take()
+                    .filter(|p| self.joystick.profile(p) == Some(gains.axes));
+                gains.profile = profile.or(kept);
             });
         }
         out

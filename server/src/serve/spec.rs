@@ -256,12 +256,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         .transpose()?;
     let load_model = match spec.load_model.as_deref() {
         None => FreeMotion::default(),
-        Some(name) => FreeMotion::from_name(name).ok_or_else(|| {
-            field(
-                "load_model",
-                format!("{name:?}: expected dynamic or static"),
-            )
-        })?,
+        Some(name) => FreeMotion::parse(name).map_err(|why| field("load_model", why))?,
     };
     let profile = spec.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
     let parameters = Parameters::new(

@@ -199,17 +199,13 @@ fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Reques
                 }
             })
         }
-        11 => {
-            let name = field("load_model");
-            Request::Command(
-                SessionCommand::SetLoadModel(
-                    FreeMotion::from_name(&name).ok_or_else(|| {
-                        format!("load_model {name:?}: expected dynamic or static")
-                    })?,
-                ),
-                Action::Manage,
-            )
-        }
+        11 => Request::Command(
+            SessionCommand::SetLoadModel(
+                FreeMotion::parse(&field("load_model"))
+                    .map_err(|why| format!("load_model {why}"))?,
+            ),
+            Action::Manage,
+        ),
         other => return Err(format!("no service {other}")),
     })
 }

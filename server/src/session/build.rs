@@ -159,22 +159,23 @@ pub fn session_core_with_device(
     match machine.arm {
         Arm::Excavator(arm) => {
             let q0: [f64; 4] = start_pose(machine, &choice)?;
-            let model = FreeMotion::default()
+            let kind = FreeMotion::default();
+            let model = kind
                 .excavator(machine, &arm)
                 .ok_or_else(|| bad("no free-motion model for it"))?;
             let controller =
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            let described = machine.clone();
             Ok(Box::new(
                 SessionCore::new(controller, backend, device, rate_hz)?
-                    .with_models(Box::new(move |kind| kind.excavator(&described, &arm))),
+                    .with_spare_model(kind, kind.other().excavator(machine, &arm)),
             ))
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = start_pose(machine, &choice)?;
-            let model = FreeMotion::default()
+            let kind = FreeMotion::default();
+            let model = kind
                 .feller_buncher(machine, &arm)
                 .ok_or_else(|| bad("no free-motion model for it"))?;
             let controller = Controller::new(
@@ -187,10 +188,9 @@ pub fn session_core_with_device(
             )
             .ok_or_else(|| bad("no controller for it"))?;
             let backend = backend(machine, arm.chain(), q0, choice)?;
-            let described = machine.clone();
             Ok(Box::new(
                 SessionCore::new(controller, backend, device, rate_hz)?
-                    .with_models(Box::new(move |kind| kind.feller_buncher(&described, &arm))),
+                    .with_spare_model(kind, kind.other().feller_buncher(machine, &arm)),
             ))
         }
     }

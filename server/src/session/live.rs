@@ -45,8 +45,8 @@ pub enum SessionCommand {
     SetMode(ControlMode),
     /// Every axis's reflection mode.
     SetReflection(ReflectionMode),
-    /// The free-motion model the force estimate subtracts (refused where the session cannot
-    /// build that kind for its machine).
+    /// The free-motion model the force estimate subtracts (refused where the session has none
+    /// of that kind for its machine).
     SetLoadModel(FreeMotion),
     /// One joystick axis's gains (refused, and left as they were, when they break the
     /// stability certificate 4.14 and are not forced).
@@ -296,13 +296,10 @@ pub struct SessionCore<const N: usize, T, A> {
     last: Option<Measured<N>>,
     /// Where a disabled session holds the machine: the joints when it was disabled.
     hold: Option<[f64; N]>,
-    /// Builds the machine's free-motion model of each kind (none: the one it has stays).
-    models: Option<ModelBuilder<N>>,
+    /// The kind of free-motion model the estimate uses, and the other kind built beside it
+    /// (`None`: the machine has none), so that a switch allocates nothing in the loop.
+    models: Option<(FreeMotion, Option<Box<dyn LoadModel<N>>>)>,
 }
-
-/// Builds a machine's free-motion model of a kind, `None` where it has none.
-pub type ModelBuilder<const N: usize> =
-    Box<dyn Fn(FreeMotion) -> Option<Box<dyn LoadModel<N>>> + Send>;
 
 impl<const N: usize, T, A> SessionCore<N, T, A>
 where
@@ -340,10 +337,14 @@ where
         })
     }
 
-    /// With `models` to build the free-motion model [`SessionCommand::SetLoadModel`] asks
-    /// for.
-    pub fn with_models(mut self, models: ModelBuilder<N>) -> Self {
-        self.models = Some(models);
+    /// Its controller estimating with a model of kind `in_use`, and `spare`, the other kind
+    /// (`None`: none for this machine), for [`SessionCommand::SetLoadModel`] to swap in.
+    pub fn with_spare_model(
+        mut self,
+        in_use: FreeMotion,
+        spare: Option<Box<dyn LoadModel<N>>>,
+    ) -> Self {
+        self.models = Some((in_use, spare));
         self
     }
 }
@@ -393,12 +394,15 @@ where
                     refused = Some(SafetyRefusal::NotInjectable);
                 }
             }
-            SessionCommand::SetLoadModel(kind) => {
-                match self.models.as_ref().and_then(|build| build(kind)) {
-                    Some(model) => self.controller.set_load_model(model),
-                    None => refused = Some(SafetyRefusal::NoSuchModel),
+            SessionCommand::SetLoadModel(kind) => match &mut self.models {
+                Some((in_use, _)) if *in_use == kind => {}
+                // Two kinds: the spare is the one asked for.
+                Some((in_use, Some(spare))) => {
+                    self.controller.swap_load_model(spare);
+                    *in_use = kind;
                 }
-            }
+                _ => refused = Some(SafetyRefusal::NoSuchModel),
+            },
             SessionCommand::SetGains { axis, gains, force } => {
                 if self.controller.set_gains(axis, gains, force).is_err() {
                     refused = Some(SafetyRefusal::Uncertified);
