@@ -154,9 +154,9 @@ fn benches(c: &mut Criterion) {
             rls7.update(black_box(&fb_samples[i].0), &fb_samples[i].1)
         })
     });
-    let dynamic_regressor = DynamicRegressor::<4, 48>::new(*exc_arm.chain()).unwrap();
-    let theta = body.parameters::<48>().unwrap();
-    let dyn_samples: Vec<(SMatrix<f64, 4, 48>, SVector<f64, 4>)> = motions
+    let dynamic_regressor = DynamicRegressor::<4, 40>::new(*exc_arm.chain()).unwrap();
+    let theta = SVector::<f64, 40>::from_column_slice(&body.parameters());
+    let dyn_samples: Vec<(SMatrix<f64, 4, 40>, SVector<f64, 4>)> = motions
         .iter()
         .map(|m| {
             let y = dynamic_regressor.regressor(m);
@@ -167,14 +167,14 @@ fn benches(c: &mut Criterion) {
         mean: theta,
         variance: SVector::repeat(1e6),
     };
-    let mut rls48 = Rls::<4, 48>::new(config, Some(prior)).unwrap();
+    let mut rls40 = Rls::<4, 40>::new(config, Some(prior)).unwrap();
     for (y, tau) in &dyn_samples {
-        rls48.update(y, tau).unwrap();
+        rls40.update(y, tau).unwrap();
     }
-    group.bench_function("excavator_dynamic_48", |b| {
+    group.bench_function("excavator_rigid_body_40", |b| {
         b.iter(|| {
             i = (i + 1) % dyn_samples.len();
-            rls48.update(black_box(&dyn_samples[i].0), &dyn_samples[i].1)
+            rls40.update(black_box(&dyn_samples[i].0), &dyn_samples[i].1)
         })
     });
     group.finish();

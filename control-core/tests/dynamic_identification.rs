@@ -1,6 +1,7 @@
-//! Beyond the thesis: the full rigid-body model with friction, identified by the same RLS,
-//! predicts the torques of free motion that the static model cannot — on synthetic data from
-//! a "true" machine that differs from its description (heavier links, friction).
+//! Beyond the thesis: the full model — rigid body, each actuator's friction and force offset —
+//! identified by the same RLS, predicts the torques of free motion that the static model
+//! cannot — on synthetic data from a "true" machine that differs from its description
+//! (heavier links, more friction, transducer offsets).
 
 #![allow(
     clippy::unwrap_used,
@@ -14,20 +15,41 @@
 
 use control_core::description::MachineFile;
 use control_core::dynamics::{
-    DynamicRegressor, ExcavatorGravity, Friction, JointMotion, Regressor, RigidBody,
+    ActuatorTerms, DescribedDynamics, DynamicRegressor, ExcavatorGravity, JointMotion, LoadModel,
+    Regressor, RigidBody, WithActuators,
 };
-use control_core::estimation::{Rls, RlsConfig};
+use control_core::estimation::{Prior, Rls, RlsConfig};
 use control_core::kinematics::JointLimit;
-use control_core::machine::{Arm, LinkInertia};
+use control_core::machine::{Arm, LinkInertia, Machine};
 use control_core::signal::local_quadratic_derivatives;
 use nalgebra::{SMatrix, SVector};
 
-const P: usize = 48;
+const P: usize = 52;
+
+type FullRegressor = WithActuators<DynamicRegressor<4, 40>, 4, 40>;
 
 struct Setup {
-    truth: RigidBody<4>,
-    described: RigidBody<4>,
+    truth: DescribedDynamics<4>,
+    described: DescribedDynamics<4>,
+    regressor: FullRegressor,
+    machine: Machine,
+    chain: control_core::kinematics::DhChain<4>,
     limits: [JointLimit; 4],
+}
+
+impl Setup {
+    /// The description as a weak prior.
+    fn prior(&self) -> Prior<P> {
+        let std = self.described.weak_prior_std();
+        Prior {
+            mean: SVector::from_column_slice(&self.described.parameters()),
+            variance: SVector::from_fn(|i, _| std[i] * std[i]),
+        }
+    }
+
+    fn identified(&self, estimate: &SVector<f64, P>) -> DescribedDynamics<4> {
+        DescribedDynamics::from_parameters(&self.machine, self.chain, estimate.as_slice()).unwrap()
+    }
 }
 
 fn setup() -> Setup {
@@ -39,36 +61,34 @@ fn setup() -> Setup {
     let Arm::Excavator(arm) = machine.arm else {
         panic!("excavator")
     };
+    let chain = *arm.chain();
+    let described = DescribedDynamics::new(&machine, chain).unwrap();
+    // The real machine: 8 % heavier stick and bucket (a wet, worn bucket), twice the
+    // friction, and transducers whose offsets read as a force at each rod.
     let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let described = RigidBody::from_links(*arm.chain(), &links);
-    // The real machine: 8 % heavier stick and bucket (a wet, worn bucket), friction everywhere.
     let mut heavier = links.clone();
     for link in &mut heavier[2..] {
         link.mass_kg *= 1.08;
         link.inertia_about_com_kg_m2 *= 1.08;
     }
-    let mut truth = RigidBody::from_links(*arm.chain(), &heavier);
-    truth.friction = [
-        Friction {
-            viscous_nm_s_per_rad: 8e4,
-            coulomb_nm: 6e3,
-        },
-        Friction {
-            viscous_nm_s_per_rad: 5e4,
-            coulomb_nm: 4e3,
-        },
-        Friction {
-            viscous_nm_s_per_rad: 3e4,
-            coulomb_nm: 2e3,
-        },
-        Friction {
-            viscous_nm_s_per_rad: 1e4,
-            coulomb_nm: 1e3,
-        },
-    ];
+    let mut truth = RigidBody::from_links(chain, &heavier).parameters();
+    for (j, drive) in machine.drives.iter().enumerate() {
+        let offset = [300.0, -1500.0, 800.0, -400.0][j];
+        truth.extend([
+            2.0 * drive.viscous_friction,
+            2.0 * drive.coulomb_friction,
+            offset,
+        ]);
+    }
+    let truth = DescribedDynamics::from_parameters(&machine, chain, &truth).unwrap();
+    let terms: [ActuatorTerms; 4] =
+        std::array::from_fn(|j| ActuatorTerms::new(machine.actuators[j].clone()));
     Setup {
         truth,
         described,
+        regressor: WithActuators::new(DynamicRegressor::new(chain).unwrap(), terms),
+        machine,
+        chain,
         limits: *arm.limits(),
     }
 }
@@ -121,18 +141,15 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
 #[test]
 fn noise_free_identification_predicts_held_out_torques_to_1e_6() {
     let s = setup();
-    let regressor = DynamicRegressor::<4, P>::new(s.truth.chain).unwrap();
-    let mut rls = Rls::<4, P>::new(RlsConfig::default(), s.described.weak_prior::<P>()).unwrap();
+    let regressor = &s.regressor;
+    let mut rls = Rls::<4, P>::new(RlsConfig::default(), Some(s.prior())).unwrap();
     let motion = trajectory(&s.limits, 1);
     for k in 0..4000 {
         let m = motion(f64::from(k) * 0.02);
-        rls.update(
-            &regressor.regressor(&m),
-            &SVector::from(s.truth.torques(&m)),
-        )
-        .unwrap();
+        rls.update(&regressor.regressor(&m), &s.truth.torques(&m))
+            .unwrap();
     }
-    let identified = RigidBody::from_parameters(s.truth.chain, rls.estimate().as_slice()).unwrap();
+    let identified = s.identified(rls.estimate());
     let held_out = trajectory(&s.limits, 99);
     let (mut error, mut scale) = (0.0f64, 0.0f64);
     for k in 0..500 {
@@ -153,7 +170,7 @@ fn noise_free_identification_predicts_held_out_torques_to_1e_6() {
 #[test]
 fn from_noisy_sampled_angles_the_dynamic_model_cuts_the_free_motion_error() {
     let s = setup();
-    let regressor = DynamicRegressor::<4, P>::new(s.truth.chain).unwrap();
+    let regressor = &s.regressor;
     let dt = 0.005; // 200 Hz, as the thesis's loop
     let motion = trajectory(&s.limits, 3);
     let samples = 12_000;
@@ -173,12 +190,16 @@ fn from_noisy_sampled_angles_the_dynamic_model_cuts_the_free_motion_error() {
         .collect();
     let tau: Vec<[f64; 4]> = exact
         .iter()
-        .map(|m| s.truth.torques(m).map(|v| v * (1.0 + 0.01 * noise())))
+        .map(|m| {
+            s.truth
+                .torques(m)
+                .map(|v| v * (1.0 + 0.01 * noise()))
+                .into()
+        })
         .collect();
     let columns: Vec<Vec<f64>> = (0..4).map(|j| q.iter().map(|q| q[j]).collect()).collect();
 
-    let mut dynamic =
-        Rls::<4, P>::new(RlsConfig::default(), s.described.weak_prior::<P>()).unwrap();
+    let mut dynamic = Rls::<4, P>::new(RlsConfig::default(), Some(s.prior())).unwrap();
     let mut statics = Rls::<4, 6>::new(RlsConfig::default(), None).unwrap();
     for k in 0..samples {
         let mut m = JointMotion::at_rest(q[k]);
@@ -204,8 +225,7 @@ fn from_noisy_sampled_angles_the_dynamic_model_cuts_the_free_motion_error() {
             statics.update(&y, &SVector::from(tau[k])).unwrap();
         }
     }
-    let identified =
-        RigidBody::from_parameters(s.truth.chain, dynamic.estimate().as_slice()).unwrap();
+    let identified = s.identified(dynamic.estimate());
     let held_out = trajectory(&s.limits, 77);
     let (mut dynamic_error, mut static_error) = (Vec::new(), Vec::new());
     for k in 0..2000 {

@@ -3,19 +3,24 @@
 //! found by name, others ignored), an MCAP recording of `hydrotwin sim run` (topics
 //! `/machine/joints` and `/machine/pressures`, the measured values), or samples in memory.
 //!
-//! The static model is the thesis's regressor (6.8 / 6.9); the dynamic one is the full
-//! rigid-body model with friction, identified from velocities and accelerations that a local
-//! quadratic fit over ±`derivative_window` samples derives from the recorded angles, with
-//! the description's parameters as a weak prior. After the pass, the final estimate predicts
-//! every used sample's joint torques: `fit.torque_error_rms_nm` is the RMS of
-//! `τ_measured − Y·P̂` per joint (in free motion, the force the model would wrongly report).
+//! The fit is the full model — rigid body, each actuator's friction and force offset — from
+//! velocities and accelerations that a local quadratic fit over ±`derivative_window_s`
+//! derives from the recorded angles, with the description's parameters as a weak prior; the
+//! static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
+//! estimator, the static regressor alone, for recordings of poses held still. After the
+//! pass, the final estimate predicts every used sample's joint torques:
+//! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the
+//! force the model would wrongly report). Each parameter's covariance comes from the
+//! residuals themselves (a block sandwich), so that its error lies within a few σ.
 
 use crate::cli::Failure;
 use crate::record::{self, Topic};
 use control_core::dynamics::{
-    DynamicRegressor, ExcavatorGravity, FellerBuncherGravity, JointMotion, Regressor, RigidBody,
+    ACTUATOR_PARAMETERS, ActuatorTerms, DescribedDynamics, DynamicRegressor, ExcavatorGravity,
+    FellerBuncherGravity, JointMotion, PARAMETERS_PER_LINK, Regressor, WithActuators,
 };
-use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsUpdate};
+use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsStats, RlsUpdate};
+use control_core::kinematics::DhChain;
 use control_core::machine::{Actuator, Arm, LinkInertia, Machine};
 use control_core::signal::local_quadratic_derivatives;
 use nalgebra::{SMatrix, SVector};
@@ -23,28 +28,43 @@ use serde_json::{Value, json};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Which load model.
+/// Which load model's parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum IdentifyModel {
     /// τ = Y(q)·P (6.8 / 6.9).
     Static,
-    /// τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + friction.
+    /// τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + each actuator's friction and offset.
     Dynamic,
+}
+
+/// Which model the recording is fitted with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum IdentifyFit {
+    /// The rigid body and each actuator's `[F_v, F_c, F_0]`, from the joints' rates and
+    /// accelerations; the static parameters follow from its first moments. Needs a
+    /// recording of continuous motion.
+    Full,
+    /// The thesis's estimator: the static regressor alone on the recorded angles (for a
+    /// recording of poses held still; in motion, inertia, friction and the transducers'
+    /// offsets read as gravity).
+    Gravity,
 }
 
 /// How to identify.
 #[derive(Debug, Clone)]
 pub struct IdentifyOptions {
-    /// Which model.
+    /// Which parameters.
     pub model: IdentifyModel,
+    /// Fitted with which model.
+    pub fit: IdentifyFit,
     /// Forgetting factor λ in (0, 1].
     pub forgetting: f64,
     /// Samples in the initial batch fit.
     pub batch: usize,
     /// Outlier threshold, in standard deviations of the predicted residual.
     pub outlier_threshold: f64,
-    /// Half width, in samples, of the derivative fit (dynamic model).
-    pub derivative_window: usize,
+    /// Half width of the derivative fit, s.
+    pub derivative_window_s: f64,
     /// Use every K-th sample (≥ 1); derivatives still use every sample.
     pub every: usize,
     /// Write the convergence trace here.
@@ -52,19 +72,31 @@ pub struct IdentifyOptions {
 }
 
 impl Default for IdentifyOptions {
-    /// Static, λ = 1, a batch of 50, 5σ outliers, ±5 samples, every sample, no trace.
+    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, ±0.2 s, every sample, no
+    /// trace.
     fn default() -> Self {
         Self {
             model: IdentifyModel::Static,
+            fit: IdentifyFit::Full,
             forgetting: 1.0,
             batch: 50,
             outlier_threshold: 5.0,
-            derivative_window: 5,
+            derivative_window_s: DERIVATIVE_WINDOW_S,
             every: 1,
             trace: None,
         }
     }
 }
+
+/// The smallest noise scale of a joint torque, N·m: far below any transducer's, far above
+/// rounding (see [`RlsConfig::min_noise_std`]).
+const MIN_TORQUE_NOISE_NM: f64 = 1.0;
+
+/// Default half width of the derivative fit, s: wide enough that the resolvers' steps do
+/// not read as acceleration (at ±50 ms their 0.1 mrad steps gave ~0.02 rad/s² of noise, a
+/// few kN·m through the arm's inertia), narrow enough that the fit follows the motion
+/// (under 1 % loss at a 13 s period).
+pub const DERIVATIVE_WINDOW_S: f64 = 0.2;
 
 /// Recorded samples: one entry per sample, `line` naming it in messages (a CSV line, an MCAP
 /// message number).
@@ -253,169 +285,325 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
 }
 
 /// Identifies `options.model` from `samples` of `machine`.
+///
+/// The full fit carries each actuator's `[F_v, F_c, F_0]` ([`ActuatorTerms`]) beside the
+/// rigid body: friction and the transducers' force offsets act through the actuators'
+/// levers, and a model without them, or without inertia, reads them as gravity (the
+/// thesis's static fit of a moving recording is off by tens of per cent). The static
+/// parameters are then the combination of the rigid body's that gravity sees,
+/// `P = G·θ` with `G` from `Y_s(q)·G = Y_d(q, 0, 0)` over the joint ranges, and
+/// `Σ_P = G·Σ_θ·Gᵀ`.
 pub fn identify(
     machine: &Machine,
     recording: &Samples,
     options: &IdentifyOptions,
 ) -> Result<Value, Failure> {
-    let args = options;
     let config = RlsConfig {
-        forgetting_factor: args.forgetting,
-        batch_samples: args.batch,
-        outlier_threshold: args.outlier_threshold,
+        forgetting_factor: options.forgetting,
+        batch_samples: options.batch,
+        outlier_threshold: options.outlier_threshold,
+        min_noise_std: MIN_TORQUE_NOISE_NM,
         ..RlsConfig::default()
     };
     let p = |i| format!("P{i}");
-    match (machine.arm, args.model) {
-        (Arm::Excavator(arm), IdentifyModel::Static) => {
-            let nominal = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
-            identify_with::<4, 6, _>(
+    match (machine.arm, options.fit) {
+        (_, IdentifyFit::Gravity) if options.model == IdentifyModel::Dynamic => {
+            Err(Failure::usage(
+                "--fit gravity identifies only the static model (its regressor has no inertia)",
+            ))
+        }
+        (Arm::Excavator(arm), IdentifyFit::Gravity) => {
+            let own = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
+            let layout = Layout::own((1..=6).map(p).collect(), own.as_slice());
+            let fit = fit::<4, 6, _>(
                 machine,
                 recording,
-                args,
+                options,
                 config,
-                ExcavatorGravity,
-                (1..=6).map(p).collect(),
-                nominal,
+                &ExcavatorGravity,
+                &layout,
                 None,
-            )
+            )?;
+            Ok(fit.report(
+                options,
+                machine,
+                &layout,
+                fit.estimate,
+                fit.covariance,
+                |m| ExcavatorGravity.regressor(&JointMotion::at_rest(m.q_rad)),
+            ))
         }
-        (Arm::FellerBuncher(arm), IdentifyModel::Static) => {
-            let nominal = FellerBuncherGravity::parameters(arm.chain(), &links::<5>(machine)?)
+        (Arm::FellerBuncher(arm), IdentifyFit::Gravity) => {
+            let own = FellerBuncherGravity::parameters(arm.chain(), &links::<5>(machine)?)
                 .map_err(|e| Failure::input("machine_description", e.to_string()))?;
-            identify_with::<5, 7, _>(
+            let layout = Layout::own((1..=7).map(p).collect(), own.as_slice());
+            let fit = fit::<5, 7, _>(
                 machine,
                 recording,
-                args,
+                options,
                 config,
-                FellerBuncherGravity,
-                (1..=7).map(p).collect(),
-                nominal,
+                &FellerBuncherGravity,
+                &layout,
                 None,
-            )
+            )?;
+            Ok(fit.report(
+                options,
+                machine,
+                &layout,
+                fit.estimate,
+                fit.covariance,
+                |m| FellerBuncherGravity.regressor(&JointMotion::at_rest(m.q_rad)),
+            ))
         }
-        (Arm::Excavator(arm), IdentifyModel::Dynamic) => {
-            let body = RigidBody::from_links(*arm.chain(), &links::<4>(machine)?);
-            let regressor =
-                DynamicRegressor::<4, 48>::new(*arm.chain()).ok_or_else(parameter_count)?;
-            let prior = body.weak_prior::<48>().ok_or_else(parameter_count)?;
-            let nominal = prior.mean;
-            identify_with::<4, 48, _>(
+        (Arm::Excavator(arm), IdentifyFit::Full) => {
+            let own = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
+            full::<4, 40, 52, 6, _>(
                 machine,
                 recording,
-                args,
+                options,
                 config,
-                regressor,
-                dynamic_names(4),
-                nominal,
-                Some(prior),
+                *arm.chain(),
+                ExcavatorGravity,
+                Layout::own((1..=6).map(p).collect(), own.as_slice()),
             )
         }
-        (Arm::FellerBuncher(arm), IdentifyModel::Dynamic) => {
-            let body = RigidBody::from_links(*arm.chain(), &links::<5>(machine)?);
-            let regressor =
-                DynamicRegressor::<5, 60>::new(*arm.chain()).ok_or_else(parameter_count)?;
-            let prior = body.weak_prior::<60>().ok_or_else(parameter_count)?;
-            let nominal = prior.mean;
-            identify_with::<5, 60, _>(
+        (Arm::FellerBuncher(arm), IdentifyFit::Full) => {
+            let own = FellerBuncherGravity::parameters(arm.chain(), &links::<5>(machine)?)
+                .map_err(|e| Failure::input("machine_description", e.to_string()))?;
+            full::<5, 50, 65, 7, _>(
                 machine,
                 recording,
-                args,
+                options,
                 config,
-                regressor,
-                dynamic_names(5),
-                nominal,
-                Some(prior),
+                *arm.chain(),
+                FellerBuncherGravity,
+                Layout::own((1..=7).map(p).collect(), own.as_slice()),
             )
         }
     }
 }
 
-fn parameter_count() -> Failure {
+/// The full fit (I inertial parameters, Q with the actuators'), reported as the dynamic
+/// set or as the S static parameters of `gravity` that follow from it.
+fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regressor<N, S>>(
+    machine: &Machine,
+    recording: &Samples,
+    options: &IdentifyOptions,
+    config: RlsConfig,
+    chain: DhChain<N>,
+    gravity: G,
+    statics: Layout,
+) -> Result<Value, Failure> {
+    let described = DescribedDynamics::<N>::new(machine, chain).ok_or_else(count)?;
+    let layout = Layout::full(&described);
+    let inertial = DynamicRegressor::<N, I>::new(chain).ok_or_else(count)?;
+    let regressor = WithActuators::<_, N, I>::new(inertial, terms(machine)?);
+    let prior = layout.prior::<Q>();
+    let fit = fit::<N, Q, _>(
+        machine, recording, options, config, &regressor, &layout, prior,
+    )?;
+    match options.model {
+        IdentifyModel::Dynamic => Ok(fit.report(
+            options,
+            machine,
+            &layout,
+            fit.estimate,
+            fit.covariance,
+            |m| regressor.regressor(m),
+        )),
+        IdentifyModel::Static => {
+            let g = gravity_map::<N, I, S, _>(machine, inertial, &gravity)?;
+            let theta = fit.estimate.fixed_rows::<I>(0).into_owned();
+            let sigma = fit.covariance.fixed_view::<I, I>(0, 0).into_owned();
+            Ok(fit.report(
+                options,
+                machine,
+                &statics,
+                g * theta,
+                g * sigma * g.transpose(),
+                |m| gravity.regressor(&JointMotion::at_rest(m.q_rad)),
+            ))
+        }
+    }
+}
+
+/// G with `Y_s(q)·G = Y_d(q, 0, 0)`: the static parameters as a linear map of the inertial
+/// ones, by least squares over poses spread through the joint ranges (exact where the
+/// static regressor spans gravity, as (6.8) does; for (6.9) while the head's centre of mass
+/// lies in the arm's plane).
+fn gravity_map<const N: usize, const I: usize, const S: usize, G: Regressor<N, S>>(
+    machine: &Machine,
+    inertial: DynamicRegressor<N, I>,
+    gravity: &G,
+) -> Result<SMatrix<f64, S, I>, Failure> {
+    let (mut normal, mut cross) = (SMatrix::<f64, S, S>::zeros(), SMatrix::<f64, S, I>::zeros());
+    // A Halton-like spread: joint j at the fractional part of k·φ_j through its range.
+    let golden = [0.618_034, 0.414_214, 0.732_051, 0.236_068, 0.645_751];
+    for k in 0..400 {
+        let q: [f64; N] = std::array::from_fn(|j| {
+            let limit = &machine.joints[j].limit;
+            let u = (k as f64 * golden[j % golden.len()]).fract();
+            if limit.continuous {
+                std::f64::consts::TAU * u
+            } else {
+                limit.min_rad + (limit.max_rad - limit.min_rad) * u
+            }
+        });
+        let motion = JointMotion::at_rest(q);
+        let (ys, yd) = (gravity.regressor(&motion), inertial.regressor(&motion));
+        normal += ys.transpose() * ys;
+        cross += ys.transpose() * yd;
+    }
+    normal.cholesky().map(|c| c.solve(&cross)).ok_or_else(|| {
+        Failure::input(
+            "identification",
+            "internal: the static regressor is singular over the joint ranges",
+        )
+    })
+}
+
+fn count() -> Failure {
     Failure::input(
         "identification",
         "internal: the dynamic model's parameter count does not match the joints",
     )
 }
 
-/// Names in the layout of the dynamic regressor.
-fn dynamic_names(dof: usize) -> Vec<String> {
+/// A parameter vector's names, what the machine file says of each (`None` for the
+/// transducers' offsets, which it does not know) and, for a model with a prior, its
+/// standard deviations.
+struct Layout {
+    names: Vec<String>,
+    described: Vec<Option<f64>>,
+    prior_std: Option<Vec<f64>>,
+}
+
+impl Layout {
+    /// A model's own parameters, without a prior.
+    fn own(names: Vec<String>, described: &[f64]) -> Self {
+        Self {
+            names,
+            described: described.iter().copied().map(Some).collect(),
+            prior_std: None,
+        }
+    }
+
+    /// The full model's parameters, [`DescribedDynamics::parameters`]: the rigid body's,
+    /// then `[F_v, F_c, F_0]` per actuator, with its weak prior.
+    fn full<const N: usize>(described: &DescribedDynamics<N>) -> Self {
+        let mut names = inertial_names(N);
+        names.extend((1..=N).flat_map(|a| {
+            [
+                format!("actuator{a}.viscous"),
+                format!("actuator{a}.coulomb"),
+                format!("actuator{a}.offset"),
+            ]
+        }));
+        let offset = |i: usize| {
+            i >= PARAMETERS_PER_LINK * N
+                && (i - PARAMETERS_PER_LINK * N) % ACTUATOR_PARAMETERS == ACTUATOR_PARAMETERS - 1
+        };
+        Self {
+            names,
+            described: described
+                .parameters()
+                .into_iter()
+                .enumerate()
+                .map(|(i, v)| (!offset(i)).then_some(v))
+                .collect(),
+            prior_std: Some(described.weak_prior_std()),
+        }
+    }
+
+    /// The prior: the machine file's values (0 for the offsets, which it does not know) with
+    /// its standard deviations.
+    fn prior<const P: usize>(&self) -> Option<Prior<P>> {
+        let std = self.prior_std.as_ref()?;
+        Some(Prior {
+            mean: SVector::from_fn(|i, _| self.described[i].unwrap_or(0.0)),
+            variance: SVector::from_fn(|i, _| std[i] * std[i]),
+        })
+    }
+}
+
+/// Names in the layout of the dynamic regressor's inertial part.
+fn inertial_names(dof: usize) -> Vec<String> {
     let inertial = [
         "m", "hx", "hy", "hz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz",
     ];
-    let mut names: Vec<String> = (1..=dof)
+    (1..=dof)
         .flat_map(|i| inertial.iter().map(move |p| format!("link{i}.{p}")))
-        .collect();
-    names.extend((1..=dof).flat_map(|j| [format!("joint{j}.fv"), format!("joint{j}.fc")]));
-    names
+        .collect()
 }
 
-#[allow(
-    clippy::too_many_arguments,
-    reason = "one call site per machine and model"
-)]
-fn identify_with<const N: usize, const P: usize, R: Regressor<N, P>>(
+/// Length of the blocks over which the score is summed for the covariance, s: longer than
+/// the correlation of the residuals (the derivative window, the servos' and the oil
+/// columns' time constants are well under a second), short enough for tens of blocks.
+const COVARIANCE_BLOCK_S: f64 = 2.0;
+
+/// What one pass of the estimator gives: the estimate, its covariance, the samples it
+/// used and its counts.
+struct Fit<const N: usize, const P: usize> {
+    estimate: SVector<f64, P>,
+    covariance: SMatrix<f64, P, P>,
+    /// The accepted samples: time, motion, measured joint torques.
+    samples: Vec<(f64, JointMotion<N>, SVector<f64, N>)>,
+    counts: Value,
+    stats: RlsStats<N>,
+}
+
+fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     machine: &Machine,
     recording: &Samples,
     args: &IdentifyOptions,
     config: RlsConfig,
-    regressor: R,
-    names: Vec<String>,
-    nominal: SVector<f64, P>,
+    regressor: &R,
+    layout: &Layout,
     prior: Option<Prior<P>>,
-) -> Result<Value, Failure> {
+) -> Result<Fit<N, P>, Failure> {
     let actuators: [Actuator; N] = <[Actuator; N]>::try_from(machine.actuators.clone())
         .map_err(|_| Failure::input("machine_description", "one actuator per joint expected"))?;
     let mut rls = Rls::<N, P>::new(config, prior).map_err(|e| Failure::usage(e.to_string()))?;
-    let dynamic = matches!(args.model, IdentifyModel::Dynamic);
     let mut trace = match &args.trace {
-        Some(path) => Some(Trace::create(path, &names)?),
+        Some(path) => Some(Trace::create(path, &layout.names)?),
         None => None,
     };
+    let half_window = derivative_half_window(&recording.t_s, args.derivative_window_s);
     let (mut invalid, mut first_invalid) = (0usize, None);
     let mut used = 0usize;
     let columns: Vec<Vec<f64>> = (0..N)
         .map(|j| recording.q_rad.iter().map(|q| q[j]).collect())
         .collect();
     let mut unexcited_batches = 0usize;
-    let mut fitted: Vec<(JointMotion<N>, SVector<f64, N>)> = Vec::new();
-    for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
+    let mut samples = Vec::new();
+    'samples: for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
         let q: [f64; N] = std::array::from_fn(|j| recording.q_rad[k][j]);
         let mut motion = JointMotion::at_rest(q);
-        if dynamic {
-            let mut complete = true;
+        if R::USES_MOTION {
             for (j, column) in columns.iter().enumerate() {
-                match local_quadratic_derivatives(&recording.t_s, column, k, args.derivative_window)
-                {
-                    Some((v, a)) => {
-                        motion.qd_rad_per_s[j] = v;
-                        motion.qdd_rad_per_s2[j] = a;
-                    }
-                    None => complete = false,
-                }
-            }
-            if !complete {
-                continue; // the ends of the recording, where the derivative window does not fit
+                let Some((v, a)) =
+                    local_quadratic_derivatives(&recording.t_s, column, k, half_window)
+                else {
+                    continue 'samples; // the ends of the recording, where the window does not fit
+                };
+                motion.qd_rad_per_s[j] = v;
+                motion.qdd_rad_per_s2[j] = a;
             }
         }
         let mut tau = SVector::<f64, N>::zeros();
-        let mut valid = true;
         for j in 0..N {
             let [head, rod] = recording.pressures_pa[k][j];
             match actuators[j].load(q[j], head, rod) {
                 Ok(load) => tau[j] = load.joint_torque_nm,
-                Err(_) => valid = false,
+                Err(_) => {
+                    invalid += 1;
+                    first_invalid.get_or_insert(recording.line[k]);
+                    continue 'samples;
+                }
             }
         }
-        if !valid {
-            invalid += 1;
-            first_invalid.get_or_insert(recording.line[k]);
-            continue;
-        }
         used += 1;
-        fitted.push((motion, tau));
-        let y: SMatrix<f64, N, P> = regressor.regressor(&motion);
-        let outcome = match rls.update(&y, &tau) {
+        let outcome = match rls.update(&regressor.regressor(&motion), &tau) {
             Ok(outcome) => outcome,
             Err(RlsError::NotExcited { .. }) => {
                 unexcited_batches += 1; // the batch restarts with the next samples
@@ -423,6 +611,9 @@ fn identify_with<const N: usize, const P: usize, R: Regressor<N, P>>(
             }
             Err(e) => return Err(Failure::input("identification", e.to_string())),
         };
+        if !matches!(outcome, RlsUpdate::Rejected { .. }) {
+            samples.push((recording.t_s[k], motion, tau));
+        }
         if let Some(trace) = trace.as_mut() {
             trace.row(used, recording.t_s[k], &outcome, &rls)?;
         }
@@ -444,44 +635,171 @@ fn identify_with<const N: usize, const P: usize, R: Regressor<N, P>>(
     if let Some(trace) = trace {
         trace.finish()?;
     }
-    let mut squared = [0.0; N];
-    for (motion, tau) in &fitted {
-        let predicted = regressor.regressor(motion) * rls.estimate();
-        for (sum, (measured, model)) in squared.iter_mut().zip(tau.iter().zip(predicted.iter())) {
-            *sum += (measured - model).powi(2);
-        }
-    }
-    let torque_error_rms_nm = squared.map(|s| (s / fitted.len().max(1) as f64).sqrt());
     let stats = rls.stats();
-    let variance = rls.covariance_diagonal();
-    Ok(json!({
-        "model": if dynamic { "dynamic" } else { "static" },
-        "parameters": {
-            "names": names,
-            "estimate": rls.estimate().as_slice(),
-            "covariance_diagonal": variance.as_slice(),
-            "std": variance.map(f64::sqrt).as_slice(),
-            "description": nominal.as_slice(),
-        },
-        "samples": {
-            "lines": recording.t_s.len(),
-            "used": used,
-            "accepted": stats.accepted,
-            "rejected": stats.rejected,
-            "invalid": invalid,
-            "first_invalid_line": first_invalid,
-            "batch": config.batch_samples,
-            "unexcited_batches": unexcited_batches,
-        },
-        "fit": {
+    let (estimate, covariance) = solve(
+        &samples,
+        regressor,
+        rls.estimate(),
+        &stats.noise_std,
+        prior.as_ref(),
+    )
+    .ok_or_else(|| {
+        Failure::input(
+            "identification",
+            "the recording does not determine every parameter (its information matrix is singular)",
+        )
+    })?;
+    let counts = json!({
+        "lines": recording.t_s.len(),
+        "used": used,
+        "accepted": stats.accepted,
+        "rejected": stats.rejected,
+        "invalid": invalid,
+        "first_invalid_line": first_invalid,
+        "batch": config.batch_samples,
+        "unexcited_batches": unexcited_batches,
+        "derivative_half_window": R::USES_MOTION.then_some(half_window),
+    });
+    Ok(Fit {
+        estimate,
+        covariance,
+        samples,
+        counts,
+        stats,
+    })
+}
+
+impl<const N: usize, const P: usize> Fit<N, P> {
+    /// The report of the parameter set `estimate` (with `covariance`, named by `layout`)
+    /// that `model` turns into torques: each parameter with its standard deviation and,
+    /// where the machine file says its value, its error; what the model leaves unexplained
+    /// of the measured torques (in free motion, the force it would wrongly report).
+    fn report<const K: usize>(
+        &self,
+        options: &IdentifyOptions,
+        machine: &Machine,
+        layout: &Layout,
+        estimate: SVector<f64, K>,
+        covariance: SMatrix<f64, K, K>,
+        model: impl Fn(&JointMotion<N>) -> SMatrix<f64, N, K>,
+    ) -> Value {
+        let mut squared = [0.0; N];
+        for (_, motion, tau) in &self.samples {
+            let residual = tau - model(motion) * estimate;
+            for (sum, e) in squared.iter_mut().zip(residual.iter()) {
+                *sum += e * e;
+            }
+        }
+        let torque_error_rms_nm = squared.map(|s| (s / self.samples.len().max(1) as f64).sqrt());
+        let parameters: Vec<Value> = (0..K)
+            .map(|i| {
+                let std = covariance[(i, i)].max(0.0).sqrt();
+                let described = layout.described[i];
+                let error = described.map(|d| estimate[i] - d);
+                json!({
+                    "name": layout.names[i],
+                    "estimate": estimate[i],
+                    "std": std,
+                    "described": described,
+                    "error": error,
+                    "relative_error": described
+                        .zip(error)
+                        .and_then(|(d, e)| (d != 0.0).then(|| e / d.abs())),
+                    "error_over_std": error.map(|e| e / std.max(f64::MIN_POSITIVE)),
+                })
+            })
+            .collect();
+        json!({
+            "model": match options.model {
+                IdentifyModel::Static => "static",
+                IdentifyModel::Dynamic => "dynamic",
+            },
+            "fit": match options.fit {
+                IdentifyFit::Full => "full",
+                IdentifyFit::Gravity => "gravity",
+            },
+            "machine": machine.id,
+            "parameters": parameters,
+            "samples": self.counts,
             "torque_error_rms_nm": &torque_error_rms_nm[..],
-        },
-        "residuals": {
-            "rms": stats.rms_residual.as_slice(),
-            "max": stats.max_residual.as_slice(),
-            "noise_std": stats.noise_std.as_slice(),
-        },
-    }))
+            "residuals": {
+                "rms": self.stats.rms_residual.as_slice(),
+                "max": self.stats.max_residual.as_slice(),
+                "noise_std": self.stats.noise_std.as_slice(),
+            },
+        })
+    }
+}
+
+/// The half width in samples of a derivative window of `window_s` on either side, from the
+/// median sample interval (at least 2 samples).
+fn derivative_half_window(t_s: &[f64], window_s: f64) -> usize {
+    let mut steps: Vec<f64> = t_s.windows(2).map(|w| w[1] - w[0]).collect();
+    steps.sort_by(f64::total_cmp);
+    let step = steps.get(steps.len() / 2).copied().unwrap_or(window_s);
+    ((window_s / step).round() as usize).max(2)
+}
+
+/// The weighted least-squares solution of the accepted samples with the rows whitened by
+/// the final noise scale σ of their output (`W = diag(1/σ²)`) and the prior, if any, as
+/// data — one Gauss–Newton step from the recursive estimate, exact since the model is
+/// linear — and its covariance by the sandwich `A⁻¹·B·A⁻¹`: `A = Σ Yᵀ·W·Y` and
+/// `B = Σ_b g_b·g_bᵀ`, `g_b = Σ_{k∈b} Yₖᵀ·W·eₖ` over blocks of [`COVARIANCE_BLOCK_S`] (both
+/// with the prior's precision added). The recursion's own covariance, `σ²·A⁻¹` for white
+/// noise, was 7–132× too small for residuals that are correlated in time or not noise at
+/// all (unmodelled dynamics); the step removes what the recursion lost to rounding where
+/// the prior and the data differ by many orders of magnitude. `None` when A is singular.
+fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
+    samples: &[(f64, JointMotion<N>, SVector<f64, N>)],
+    regressor: &R,
+    recursive: &SVector<f64, P>,
+    noise_std: &SVector<f64, N>,
+    prior: Option<&Prior<P>>,
+) -> Option<(SVector<f64, P>, SMatrix<f64, P, P>)> {
+    // Any weights give a consistent sandwich; these are the estimator's, floored at 1e-3 of
+    // the largest so that an output the model fits exactly cannot swamp the others.
+    let floor = 1e-3 * noise_std.max();
+    let weight = SMatrix::<f64, N, N>::from_diagonal(
+        &noise_std.map(|s| 1.0 / s.max(floor).max(f64::MIN_POSITIVE).powi(2)),
+    );
+    let mut precision = SMatrix::<f64, P, P>::zeros();
+    let mut information = SMatrix::<f64, P, P>::zeros();
+    let mut gradient = SVector::<f64, P>::zeros();
+    if let Some(prior) = prior {
+        for i in 0..P {
+            precision[(i, i)] = 1.0 / prior.variance[i];
+        }
+        information = precision;
+        gradient = precision * (prior.mean - recursive);
+    }
+    for (_, motion, tau) in samples {
+        let y = regressor.regressor(motion);
+        let weighted = weight * y;
+        information += y.transpose() * weighted;
+        gradient += weighted.transpose() * (tau - y * recursive);
+    }
+    // Inverted with its diagonal scaled to 1: the prior's precision and the data's differ by
+    // twenty orders of magnitude between a link mass and an actuator's friction.
+    let scale = information
+        .diagonal()
+        .map(|v| 1.0 / v.max(f64::MIN_POSITIVE).sqrt());
+    let scaling = SMatrix::<f64, P, P>::from_diagonal(&scale);
+    let inverse = scaling * (scaling * information * scaling).cholesky()?.inverse() * scaling;
+    let estimate = recursive + inverse * gradient;
+    let mut meat = precision;
+    let mut score = SVector::<f64, P>::zeros();
+    let mut block_start = samples.first().map_or(0.0, |s| s.0);
+    for (t, motion, tau) in samples {
+        if t - block_start >= COVARIANCE_BLOCK_S {
+            meat += score * score.transpose();
+            score.fill(0.0);
+            block_start = *t;
+        }
+        let y = regressor.regressor(motion);
+        score += (weight * y).transpose() * (tau - y * estimate);
+    }
+    meat += score * score.transpose();
+    Some((estimate, inverse * meat * inverse))
 }
 
 /// The convergence trace: `sample,t,status,<estimate…>,<std…>`.
@@ -542,6 +860,14 @@ impl Trace {
             .flush()
             .map_err(|e| Failure::input("io", format!("{}: {e}", self.path.display())))
     }
+}
+
+fn terms<const N: usize>(machine: &Machine) -> Result<[ActuatorTerms; N], Failure> {
+    let actuators: [Actuator; N] =
+        machine.actuators.clone().try_into().map_err(|_| {
+            Failure::input("machine_description", "one actuator per joint expected")
+        })?;
+    Ok(actuators.map(ActuatorTerms::new))
 }
 
 fn links<const N: usize>(machine: &Machine) -> Result<[LinkInertia; N], Failure> {

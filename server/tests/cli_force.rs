@@ -33,6 +33,16 @@ fn numbers(value: &Value) -> Vec<f64> {
         .collect()
 }
 
+/// One field of each reported parameter.
+fn field(out: &Value, key: &str) -> Vec<f64> {
+    out["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p[key].as_f64().unwrap())
+        .collect()
+}
+
 fn list(values: &[f64]) -> String {
     values
         .iter()
@@ -205,17 +215,20 @@ fn identify_recovers_the_static_parameters_and_writes_a_trace() {
         let machine = hydrotwin::machines::load(id).unwrap();
         let input = dir.file(&format!("{id}.csv"), &static_recording(&machine, 300, 42));
         let trace = dir.0.join(format!("{id}-trace.csv"));
+        // Poses held still: the thesis's static regressor alone.
         let (code, out) = hydrotwin(&[
             "identify",
             "--machine",
             id,
             "--input",
             &input,
+            "--fit",
+            "gravity",
             "--trace",
             trace.to_str().unwrap(),
         ]);
         assert_eq!(code, 0, "{out}");
-        let estimate = numbers(&out["parameters"]["estimate"]);
+        let estimate = field(&out, "estimate");
         let truth: Vec<f64> = match machine.arm {
             Arm::Excavator(arm) => {
                 let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
@@ -239,10 +252,10 @@ fn identify_recovers_the_static_parameters_and_writes_a_trace() {
             );
         }
         assert_eq!(out["samples"]["accepted"], 300);
-        assert_eq!(
-            numbers(&out["parameters"]["covariance_diagonal"]).len(),
-            truth.len()
-        );
+        assert_eq!(field(&out, "std").len(), truth.len());
+        for (d, t) in field(&out, "described").iter().zip(&truth) {
+            assert!((d - t).abs() <= 1e-9 * t.abs().max(1.0), "{d} vs {t}");
+        }
         let trace = std::fs::read_to_string(&trace).unwrap();
         let mut lines = trace.lines();
         assert!(lines.next().unwrap().starts_with("sample,t,status,P1,"));
@@ -354,19 +367,25 @@ fn identify_the_dynamic_model_from_a_moving_recording() {
         );
     }
     let input = dir.file("moving.csv", &csv);
-    let (code, out) = hydrotwin(&[
-        "identify",
-        "--machine",
-        "excavator-cat215",
-        "--input",
-        &input,
-        "--model",
-        "dynamic",
-    ]);
-    assert_eq!(code, 0, "{out}");
+    let identify = |extra: &[&str]| {
+        let mut args = vec![
+            "identify",
+            "--machine",
+            "excavator-cat215",
+            "--input",
+            &input,
+        ];
+        args.extend_from_slice(extra);
+        let (code, out) = hydrotwin(&args);
+        assert_eq!(code, 0, "{out}");
+        out
+    };
+    // Exact samples at 200 Hz: a narrow derivative window loses nothing to noise.
+    let out = identify(&["--model", "dynamic", "--derivative-window-s", "0.05"]);
     assert_eq!(out["model"], "dynamic");
-    assert_eq!(out["parameters"]["names"].as_array().unwrap().len(), 48);
-    assert_eq!(out["parameters"]["names"][0], "link1.m");
+    assert_eq!(out["parameters"].as_array().unwrap().len(), 52);
+    assert_eq!(out["parameters"][0]["name"], "link1.m");
+    assert_eq!(out["parameters"][51]["name"], "actuator4.offset");
     let rms = numbers(&out["residuals"]["rms"]);
     for j in 0..4 {
         assert!(
@@ -377,17 +396,31 @@ fn identify_the_dynamic_model_from_a_moving_recording() {
             torque_sq[j].sqrt()
         );
     }
-    // The static model cannot explain the swing (its row is empty) and fits the rest worse.
-    let (code, statics) = hydrotwin(&[
-        "identify",
-        "--machine",
-        "excavator-cat215",
-        "--input",
-        &input,
-        "--every",
-        "20",
-    ]);
-    assert_eq!(code, 0, "{statics}");
-    assert_eq!(statics["samples"]["used"], 200);
-    assert!(numbers(&statics["residuals"]["rms"])[3] > rms[3]);
+    // The static parameters from the full fit are the description's (the recording is
+    // exact); the thesis's static fit of the same motion reads inertia as gravity.
+    let truth = ExcavatorGravity::parameters(arm.chain(), &links);
+    let full = identify(&["--derivative-window-s", "0.05"]);
+    assert_eq!(full["model"], "static");
+    assert_eq!(full["fit"], "full");
+    // Within 0.1 % (20 N·m near 0), or within 3σ where this short recording (the boom
+    // swings ±14°) hardly tells the boom's weight from a force offset at its rod.
+    let std = field(&full, "std");
+    for ((e, t), s) in field(&full, "estimate").iter().zip(truth.iter()).zip(&std) {
+        assert!(
+            (e - t).abs() <= (1e-3 * t.abs() + 20.0).max(3.0 * s),
+            "{e} vs {t} (σ {s}): {full}"
+        );
+    }
+    assert!(std[4] < 0.002 * truth[4], "{std:?}");
+    let gravity = identify(&["--every", "20", "--fit", "gravity"]);
+    assert_eq!(gravity["samples"]["used"], 200);
+    let worst = field(&gravity, "estimate")
+        .iter()
+        .zip(truth.iter())
+        .map(|(e, t)| (e - t).abs() / t.abs().max(1e3))
+        .fold(0.0, f64::max);
+    assert!(worst > 0.05, "the gravity fit of motion is off: {worst}");
+    // What each model leaves unexplained: the static model misses the inertia.
+    let left = |v: &Value| numbers(&v["torque_error_rms_nm"]);
+    assert!(left(&full)[3] > 10.0 * left(&out)[3]);
 }

@@ -314,7 +314,7 @@ fn a_recorded_run_reads_back_and_identifies() {
         serde_json::from_str(&out).unwrap()
     };
     let norm = |v: &Value| -> f64 {
-        v["fit"]["torque_error_rms_nm"]
+        v["torque_error_rms_nm"]
             .as_array()
             .unwrap()
             .iter()
@@ -330,15 +330,26 @@ fn a_recorded_run_reads_back_and_identifies() {
         norm(&dynamic),
         norm(&fixed)
     );
-    let estimate = fixed["parameters"]["estimate"].as_array().unwrap();
-    let nominal = fixed["parameters"]["description"].as_array().unwrap();
-    let scale = nominal
-        .iter()
-        .map(|p| p.as_f64().unwrap().abs())
-        .fold(0.0, f64::max);
-    for (e, n) in estimate.iter().zip(nominal) {
-        let error = (e.as_f64().unwrap() - n.as_f64().unwrap()).abs() / scale;
-        assert!(error < 0.1, "static parameter {e} vs {n}");
+    // Each static parameter within 2 % of itself (200 N·m near 0) and within 3σ of what it
+    // reports; each friction the machine file gives within 5 %.
+    for p in fixed["parameters"].as_array().unwrap() {
+        let (e, d, s) = (
+            p["estimate"].as_f64().unwrap(),
+            p["described"].as_f64().unwrap(),
+            p["std"].as_f64().unwrap(),
+        );
+        assert!((e - d).abs() <= (0.02 * d.abs()).max(200.0), "{p}");
+        assert!((e - d).abs() <= 3.0 * s, "{p}");
+    }
+    for p in dynamic["parameters"].as_array().unwrap() {
+        let name = p["name"].as_str().unwrap();
+        if name.ends_with(".coulomb") {
+            let (e, d) = (
+                p["estimate"].as_f64().unwrap(),
+                p["described"].as_f64().unwrap(),
+            );
+            assert!((e - d).abs() <= 0.05 * d, "{p}");
+        }
     }
     std::fs::remove_file(&path).unwrap();
 }

@@ -10,8 +10,8 @@
 )]
 
 use control_core::dynamics::{
-    DynamicRegressor, ExcavatorGravity, FellerBuncherGravity, Friction, GRAVITY_M_PER_S2,
-    JointMotion, Regressor, RigidBody, gravity_torques,
+    ActuatorTerms, DescribedDynamics, DynamicRegressor, ExcavatorGravity, FellerBuncherGravity,
+    GRAVITY_M_PER_S2, JointMotion, LoadModel, Regressor, RigidBody, WithActuators, gravity_torques,
 };
 use control_core::kinematics::DhChain;
 use control_core::machine::{LinkInertia, Machine};
@@ -88,18 +88,51 @@ proptest! {
         q in prop::array::uniform5(-3.0..3.0f64),
         qd in prop::array::uniform5(-1.0..1.0f64),
         qdd in prop::array::uniform5(-2.0..2.0f64),
-        fv in 0.0..5e4f64, fc in 0.0..2e4f64,
     ) {
         let (arm, machine) = (feller_buncher(), feller_buncher_machine());
-        let mut body = RigidBody::from_links(*arm.chain(), &links::<5>(&machine));
-        body.friction = [Friction { viscous_nm_s_per_rad: fv, coulomb_nm: fc }; 5];
+        let body = RigidBody::from_links(*arm.chain(), &links::<5>(&machine));
         let motion = JointMotion { q_rad: q, qd_rad_per_s: qd, qdd_rad_per_s2: qdd };
-        let regressor = DynamicRegressor::<5, 60>::new(*arm.chain()).unwrap();
-        let theta = body.parameters::<60>().unwrap();
+        let regressor = DynamicRegressor::<5, 50>::new(*arm.chain()).unwrap();
+        let theta = nalgebra::SVector::<f64, 50>::from_column_slice(&body.parameters());
         let predicted = regressor.regressor(&motion) * theta;
         assert_relative(predicted.as_slice(), &body.torques(&motion), 1e-10, "Y·θ vs RNE");
         let back = RigidBody::from_parameters(*arm.chain(), theta.as_slice()).unwrap();
         prop_assert_eq!(back, body);
+    }
+
+    /// The full model's regressor — the rigid body's with each actuator's `[F_v, F_c, F_0]`
+    /// through its lever — times its parameters is the model itself, friction and offsets
+    /// included, at poses inside the linkages' range.
+    #[test]
+    fn the_full_regressor_times_its_parameters_is_the_full_model(
+        u in prop::array::uniform4(0.05..0.95f64),
+        qd in prop::array::uniform4(-0.5..0.5f64),
+        qdd in prop::array::uniform4(-1.0..1.0f64),
+        fv in 0.0..5e4f64, fc in 0.0..5e3f64, f0 in -5e3..5e3f64,
+    ) {
+        let (arm, machine) = (excavator(), excavator_machine());
+        let q: [f64; 4] = std::array::from_fn(|j| {
+            let l = &machine.joints[j].limit;
+            l.min_rad + (l.max_rad - l.min_rad) * u[j]
+        });
+        let motion = JointMotion { q_rad: q, qd_rad_per_s: qd, qdd_rad_per_s2: qdd };
+        let described = DescribedDynamics::<4>::new(&machine, *arm.chain()).unwrap();
+        let mut theta = described.parameters();
+        for j in 0..4 {
+            theta[40 + 3 * j..40 + 3 * j + 3].copy_from_slice(&[fv, fc, f0]);
+        }
+        let model = DescribedDynamics::<4>::from_parameters(&machine, *arm.chain(), &theta).unwrap();
+        let terms: [ActuatorTerms; 4] =
+            std::array::from_fn(|j| ActuatorTerms::new(machine.actuators[j].clone()));
+        let regressor = WithActuators::<_, 4, 40>::new(
+            DynamicRegressor::<4, 40>::new(*arm.chain()).unwrap(),
+            terms,
+        );
+        let y: SMatrix<f64, 4, 52> = regressor.regressor(&motion);
+        let predicted = y * nalgebra::SVector::<f64, 52>::from_column_slice(&theta);
+        let torques = model.torques(&motion);
+        assert_relative(predicted.as_slice(), torques.as_slice(), 1e-10, "Y·θ vs the model");
+        prop_assert!(DescribedDynamics::<4>::from_parameters(&machine, *arm.chain(), &theta[..51]).is_none());
     }
 }
 
@@ -113,8 +146,8 @@ fn the_head_must_sit_in_the_arm_plane_for_6_9() {
 
 #[test]
 fn dynamic_regressor_refuses_a_wrong_parameter_count() {
-    assert!(DynamicRegressor::<4, 40>::new(*excavator().chain()).is_none());
-    assert!(RigidBody::from_parameters(*excavator().chain(), &[0.0; 40]).is_none());
+    assert!(DynamicRegressor::<4, 48>::new(*excavator().chain()).is_none());
+    assert!(RigidBody::from_parameters(*excavator().chain(), &[0.0; 39]).is_none());
 }
 
 /// Kinetic energy from link velocities found by differencing FK in time: independent of

@@ -135,6 +135,7 @@ impl AxisReflection {
             outlier_threshold: 1e9,
             max_variance: 1e16,
             track_noise: false,
+            ..RlsConfig::default()
         };
         let identifier = Rls::new(config, None).ok();
         Self {

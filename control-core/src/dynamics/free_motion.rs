@@ -7,9 +7,9 @@
 //! [`RigidBody`] plus each actuator's friction, `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q, q̇)`.
 
 use super::{
-    ExcavatorGravity, FellerBuncherGravity, JointMotion, LoadModel, Parameterised, RigidBody,
+    ACTUATOR_PARAMETERS, ActuatorTerms, ExcavatorGravity, FellerBuncherGravity, JointMotion,
+    LoadModel, PARAMETERS_PER_LINK, Parameterised, RigidBody,
 };
-use crate::hydraulics::{Actuator, coulomb_sign};
 use crate::kinematics::{DhChain, Excavator, FellerBuncher};
 use crate::machine::{LinkInertia, Machine};
 use nalgebra::SVector;
@@ -90,60 +90,88 @@ impl FreeMotion {
     }
 }
 
-/// One actuator's friction as the simulator and the machine file have it: at the rod of a
-/// cylinder `F = F_v·v + F_c·s(v)` with `v = (dl/dθ)·q̇`, at the joint `τ = F·dl/dθ`; at the
-/// joint for the swing motor, `τ = F_v·q̇ + F_c·s(q̇)`. `s` is [`coulomb_sign`].
-#[derive(Clone, Debug, PartialEq)]
-struct ActuatorFriction {
-    actuator: Actuator,
-    coulomb: f64,
-    viscous: f64,
-}
-
-impl ActuatorFriction {
-    fn torque_nm(&self, q_rad: f64, qd_rad_per_s: f64) -> f64 {
-        let lever = match &self.actuator {
-            Actuator::SwingMotor { .. } => 1.0,
-            Actuator::Cylinder { linkage, .. } => linkage
-                .geometry(q_rad)
-                .map_or(0.0, |g| g.dl_dtheta_m_per_rad),
-        };
-        let v = lever * qd_rad_per_s;
-        lever * (self.viscous * v + self.coulomb * coulomb_sign(v))
-    }
-}
-
-/// The machine file's rigid body and actuator friction:
-/// `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q, q̇)` (Newton–Euler, 6.3, plus friction).
+/// The machine's free-motion dynamics: a rigid body and each actuator's terms,
+/// `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_a(q, q̇)` (Newton–Euler, 6.3, plus [`ActuatorTerms`]),
+/// from the machine file ([`Self::new`]: its friction, no offset) or an identified set
+/// ([`Self::from_parameters`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DescribedDynamics<const N: usize> {
     body: RigidBody<N>,
-    friction: [ActuatorFriction; N],
+    actuators: [(ActuatorTerms, [f64; ACTUATOR_PARAMETERS]); N],
 }
 
 impl<const N: usize> DescribedDynamics<N> {
     /// From `machine`'s links, actuators and drives on `chain`; `None` unless each has N.
     pub fn new(machine: &Machine, chain: DhChain<N>) -> Option<Self> {
         let links: [LinkInertia; N] = machine.links.clone().try_into().ok()?;
-        if machine.actuators.len() != N || machine.drives.len() != N {
+        let parameters: Vec<f64> = RigidBody::from_links(chain, &links)
+            .parameters()
+            .into_iter()
+            .chain(
+                machine
+                    .drives
+                    .iter()
+                    .flat_map(|d| [d.viscous_friction, d.coulomb_friction, 0.0]),
+            )
+            .collect();
+        Self::from_parameters(machine, chain, &parameters)
+    }
+
+    /// From a parameter vector in the layout of `WithActuators<DynamicRegressor>`: ten
+    /// inertial parameters per link, then `[F_v, F_c, F_0]` per actuator (13·N); `None`
+    /// unless it has that length and `machine` N actuators.
+    pub fn from_parameters(
+        machine: &Machine,
+        chain: DhChain<N>,
+        parameters: &[f64],
+    ) -> Option<Self> {
+        let inertial = PARAMETERS_PER_LINK * N;
+        if parameters.len() != (PARAMETERS_PER_LINK + ACTUATOR_PARAMETERS) * N
+            || machine.actuators.len() != N
+        {
             return None;
         }
         Some(Self {
-            body: RigidBody::from_links(chain, &links),
-            friction: std::array::from_fn(|j| ActuatorFriction {
-                actuator: machine.actuators[j].clone(),
-                coulomb: machine.drives[j].coulomb_friction,
-                viscous: machine.drives[j].viscous_friction,
+            body: RigidBody::from_parameters(chain, &parameters[..inertial])?,
+            actuators: std::array::from_fn(|j| {
+                let at = inertial + ACTUATOR_PARAMETERS * j;
+                (
+                    ActuatorTerms::new(machine.actuators[j].clone()),
+                    [parameters[at], parameters[at + 1], parameters[at + 2]],
+                )
             }),
         })
     }
 }
 
+impl<const N: usize> DescribedDynamics<N> {
+    /// The parameter vector, in the layout of [`Self::from_parameters`].
+    pub fn parameters(&self) -> Vec<f64> {
+        let mut out = self.body.parameters();
+        out.extend(self.actuators.iter().flat_map(|(_, p)| *p));
+        out
+    }
+
+    /// Standard deviations of a weak prior on [`Self::parameters`]: the rigid body's
+    /// ([`RigidBody::weak_prior_std`]), then [`ACTUATOR_PRIOR_STD`] per actuator.
+    pub fn weak_prior_std(&self) -> Vec<f64> {
+        let mut out = self.body.weak_prior_std();
+        out.extend((0..N).flat_map(|_| ACTUATOR_PRIOR_STD));
+        out
+    }
+}
+
+/// Prior standard deviations of each actuator's `[F_v, F_c, F_0]` in identification:
+/// 5·10⁴ N·s/m, 5 kN and 5 kN at a rod (N·m·s/rad and N·m at the swing motor) — a few
+/// times what the machines have.
+pub const ACTUATOR_PRIOR_STD: [f64; ACTUATOR_PARAMETERS] = [5e4, 5e3, 5e3];
+
 impl<const N: usize> LoadModel<N> for DescribedDynamics<N> {
     fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {
         let rigid = self.body.torques(motion);
         SVector::from_fn(|j, _| {
-            rigid[j] + self.friction[j].torque_nm(motion.q_rad[j], motion.qd_rad_per_s[j])
+            let (terms, parameters) = &self.actuators[j];
+            rigid[j] + terms.torque_nm(motion.q_rad[j], motion.qd_rad_per_s[j], parameters)
         })
     }
 }

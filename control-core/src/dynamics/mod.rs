@@ -1,18 +1,22 @@
 //! Joint loads of the arm without contact: the static model `τ = g(q)` (6.5, 6.7) in its
 //! general form and in the thesis's regressor form `τ = Y(q)·P` (6.8, 6.9), and — beyond the
-//! thesis — the full rigid-body model `τ = D(q)q̈ + C(q,q̇)q̇ + g(q)` plus joint friction, by
-//! recursive Newton–Euler, linear in its parameters (6.3).
+//! thesis — the full rigid-body model `τ = D(q)q̈ + C(q,q̇)q̇ + g(q)` by recursive
+//! Newton–Euler plus each actuator's friction and force offset, linear in its parameters (6.3).
 //!
 //! C0's Z0 points up; gravity is `−g·Z0` with g = 9.806 65 m/s². A joint torque here is what
 //! the actuator must supply, so `τ_actuator − τ_model` is the torque the contact explains.
 
+mod actuator;
 mod free_motion;
 mod gravity;
 mod rigid_body;
 
-pub use free_motion::{DescribedDynamics, FreeMotion, StateVariableFilter};
+pub use actuator::{ACTUATOR_PARAMETERS, ActuatorTerms, WithActuators};
+pub use free_motion::{ACTUATOR_PRIOR_STD, DescribedDynamics, FreeMotion, StateVariableFilter};
 pub use gravity::{ExcavatorGravity, FellerBuncherGravity, gravity_torques};
-pub use rigid_body::{BaseMotion, DynamicRegressor, Friction, InertialParameters, RigidBody};
+pub use rigid_body::{
+    BaseMotion, DynamicRegressor, InertialParameters, PARAMETERS_PER_LINK, RigidBody,
+};
 
 use nalgebra::{SMatrix, SVector};
 

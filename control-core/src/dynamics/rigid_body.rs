@@ -1,17 +1,14 @@
 //! Full rigid-body dynamics by recursive Newton–Euler in base-frame coordinates, and its
 //! regressor: each link carries ten inertial parameters (mass, first moment, inertia about
-//! the link frame's origin) and each joint viscous and Coulomb friction, twelve per joint.
+//! the link frame's origin). Friction belongs to the actuators ([`super::ActuatorTerms`]).
 
 use super::{GRAVITY_M_PER_S2, JointMotion, LoadModel, Regressor};
 use crate::kinematics::DhChain;
 use crate::machine::LinkInertia;
 use nalgebra::{IsometryMatrix3, Matrix3, SMatrix, SVector, Vector3};
 
-/// Parameters per joint in the dynamic model: ten inertial, two friction.
-pub const PARAMETERS_PER_JOINT: usize = 12;
-
-/// Velocity scale of the smoothed Coulomb friction `F_c·tanh(q̇/ε)`, rad/s.
-pub const COULOMB_SMOOTHING_RAD_PER_S: f64 = 0.01;
+/// Inertial parameters per link in the rigid-body model.
+pub const PARAMETERS_PER_LINK: usize = 10;
 
 /// The ten inertial parameters of one link, in its DH frame Cᵢ, about the frame's origin:
 /// `[m, hx, hy, hz, Ixx, Ixy, Ixz, Iyy, Iyz, Izz]` with `h = m·c` (kg·m) and I (kg·m²) about
@@ -69,21 +66,6 @@ impl InertialParameters {
             first_moment_kg_m: Vector3::new(p[1], p[2], p[3]),
             inertia_about_origin_kg_m2: inertia,
         }
-    }
-}
-
-/// Joint friction `τ_f = F_v·q̇ + F_c·tanh(q̇/ε)`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Friction {
-    /// F_v, N·m·s/rad.
-    pub viscous_nm_s_per_rad: f64,
-    /// F_c, N·m.
-    pub coulomb_nm: f64,
-}
-
-impl Friction {
-    fn torque(&self, qd: f64) -> f64 {
-        self.viscous_nm_s_per_rad * qd + self.coulomb_nm * (qd / COULOMB_SMOOTHING_RAD_PER_S).tanh()
     }
 }
 
@@ -184,89 +166,55 @@ fn link_wrench(
     (force, moment)
 }
 
-/// The rigid-body model of a chain with friction: `τ = D(q)q̈ + C(q,q̇)q̇ + g(q) + τ_f(q̇)`.
+/// The rigid-body model of a chain: `τ = D(q)q̈ + C(q,q̇)q̇ + g(q)`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigidBody<const N: usize> {
     /// The chain.
     pub chain: DhChain<N>,
     /// Inertial parameters of links 1..=N.
     pub links: [InertialParameters; N],
-    /// Friction of joints 1..=N.
-    pub friction: [Friction; N],
 }
 
 impl<const N: usize> RigidBody<N> {
-    /// From a machine description's links, without friction.
+    /// From a machine description's links.
     pub fn from_links(chain: DhChain<N>, links: &[LinkInertia; N]) -> Self {
         Self {
             chain,
             links: links.each_ref().map(InertialParameters::from_link),
-            friction: [Friction::default(); N],
         }
     }
 
-    /// From a parameter vector in the layout of [`DynamicRegressor`]; `None` unless its
-    /// length is 12·N.
+    /// From a parameter vector in the layout of [`DynamicRegressor`] (its first 10·N
+    /// entries; any after them are not the rigid body's); `None` when it is shorter.
     pub fn from_parameters(chain: DhChain<N>, parameters: &[f64]) -> Option<Self> {
-        if parameters.len() != PARAMETERS_PER_JOINT * N {
+        if parameters.len() < PARAMETERS_PER_LINK * N {
             return None;
         }
-        let mut links = [InertialParameters::from_array(&[0.0; 10]); N];
-        let mut friction = [Friction::default(); N];
-        for i in 0..N {
-            let mut p = [0.0; 10];
-            p.copy_from_slice(&parameters[10 * i..10 * i + 10]);
-            links[i] = InertialParameters::from_array(&p);
-            friction[i] = Friction {
-                viscous_nm_s_per_rad: parameters[10 * N + 2 * i],
-                coulomb_nm: parameters[10 * N + 2 * i + 1],
-            };
-        }
-        Some(Self {
-            chain,
-            links,
-            friction,
-        })
+        let links = std::array::from_fn(|i| {
+            let mut p = [0.0; PARAMETERS_PER_LINK];
+            p.copy_from_slice(&parameters[PARAMETERS_PER_LINK * i..PARAMETERS_PER_LINK * (i + 1)]);
+            InertialParameters::from_array(&p)
+        });
+        Some(Self { chain, links })
     }
 
-    /// The parameter vector in the layout of [`DynamicRegressor`]; `None` unless P = 12·N.
-    pub fn parameters<const P: usize>(&self) -> Option<SVector<f64, P>> {
-        if P != PARAMETERS_PER_JOINT * N {
-            return None;
-        }
-        let mut out = SVector::<f64, P>::zeros();
-        for i in 0..N {
-            out.fixed_rows_mut::<10>(10 * i)
-                .copy_from_slice(&self.links[i].to_array());
-            out[10 * N + 2 * i] = self.friction[i].viscous_nm_s_per_rad;
-            out[10 * N + 2 * i + 1] = self.friction[i].coulomb_nm;
-        }
-        Some(out)
+    /// The parameter vector in the layout of [`DynamicRegressor`], 10·N entries.
+    pub fn parameters(&self) -> Vec<f64> {
+        self.links.iter().flat_map(|l| l.to_array()).collect()
     }
 
-    /// This model as a weak prior for identification, in the layout of [`DynamicRegressor`]:
-    /// mean = these parameters, standard deviation half a per-kind scale — the link mass for
-    /// m and for each component of h (kg·m, about a metre of lever), the largest inertia about
-    /// the link origin for I, 5e4 N·m·s/rad and 5e3 N·m for the frictions. `None` unless
-    /// P = 12·N.
-    pub fn weak_prior<const P: usize>(&self) -> Option<crate::estimation::Prior<P>> {
-        let mean = self.parameters::<P>()?;
-        let mut std = SVector::<f64, P>::zeros();
-        for (i, link) in self.links.iter().enumerate() {
-            let inertia = link.inertia_about_origin_kg_m2.diagonal().max().max(1.0);
-            for k in 0..4 {
-                std[10 * i + k] = 0.5 * link.mass_kg.max(1.0);
-            }
-            for k in 4..10 {
-                std[10 * i + k] = 0.5 * inertia;
-            }
-            std[10 * N + 2 * i] = 5e4;
-            std[10 * N + 2 * i + 1] = 5e3;
-        }
-        Some(crate::estimation::Prior {
-            mean,
-            variance: std.component_mul(&std),
-        })
+    /// Standard deviations of a weak prior on [`Self::parameters`]: half a per-kind scale,
+    /// the link mass for m and for each component of h (kg·m, about a metre of lever) and
+    /// the largest inertia about the link origin for I.
+    pub fn weak_prior_std(&self) -> Vec<f64> {
+        self.links
+            .iter()
+            .flat_map(|link| {
+                let mass = 0.5 * link.mass_kg.max(1.0);
+                let inertia = 0.5 * link.inertia_about_origin_kg_m2.diagonal().max().max(1.0);
+                [mass; 4].into_iter().chain([inertia; 6])
+            })
+            .collect()
     }
 
     /// Actuator torques by recursive Newton–Euler on a fixed, level base: the backward pass
@@ -310,8 +258,7 @@ impl<const N: usize> RigidBody<N> {
             next_origin = s.origin;
             torques[i] = s
                 .axis
-                .dot(&(moment + (s.origin - s.joint_origin).cross(&force)))
-                + self.friction[i].torque(motion.qd_rad_per_s[i]);
+                .dot(&(moment + (s.origin - s.joint_origin).cross(&force)));
         }
         // About o₀ = 0: the moment about o₁ moved by the whole chain's force.
         let moment_about_base = moment + next_origin.cross(&force);
@@ -326,16 +273,16 @@ impl<const N: usize> LoadModel<N> for RigidBody<N> {
 }
 
 /// The regressor of [`RigidBody`]: `τ = Y(q, q̇, q̈)·θ` with θ = the ten inertial parameters
-/// of each link in turn, then `[F_v, F_c]` of each joint in turn; P = 12·N.
+/// of each link in turn; P = 10·N.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DynamicRegressor<const N: usize, const P: usize> {
     chain: DhChain<N>,
 }
 
 impl<const N: usize, const P: usize> DynamicRegressor<N, P> {
-    /// `None` unless P = 12·N.
+    /// `None` unless P = 10·N.
     pub fn new(chain: DhChain<N>) -> Option<Self> {
-        (P == PARAMETERS_PER_JOINT * N).then_some(Self { chain })
+        (P == PARAMETERS_PER_LINK * N).then_some(Self { chain })
     }
 }
 
@@ -382,9 +329,6 @@ impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> 
                         .dot(&(moment + (s.origin - joint.joint_origin).cross(&force)));
                 }
             }
-            let qd = motion.qd_rad_per_s[i];
-            y[(i, 10 * N + 2 * i)] = qd;
-            y[(i, 10 * N + 2 * i + 1)] = (qd / COULOMB_SMOOTHING_RAD_PER_S).tanh();
         }
         y
     }

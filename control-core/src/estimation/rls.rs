@@ -37,6 +37,11 @@ pub struct RlsConfig {
     /// The noise scales follow the running median innovation after the batch (for outlier
     /// rejection on data whose noise changes); `false` keeps the batch's scales.
     pub track_noise: bool,
+    /// Smallest noise scale σ of any output, in its unit: the resolution below which a
+    /// residual is not noise. Without it an output that the batch fits exactly (noise-free
+    /// data, an output held at zero) gets a σ near 0, its rows a weight that swamps the
+    /// others' in rounding, and every later sample is rejected.
+    pub min_noise_std: f64,
 }
 
 impl Default for RlsConfig {
@@ -47,6 +52,7 @@ impl Default for RlsConfig {
             outlier_threshold: 5.0,
             max_variance: 1e12,
             track_noise: true,
+            min_noise_std: 1e-12,
         }
     }
 }
@@ -132,7 +138,7 @@ pub struct Rls<const N: usize, const P: usize> {
     d: SVector<f64, P>,
     noise_std: SVector<f64, N>,
     /// Floor of σ per output: 1e-9 of the batch's RMS output (the precision of noise-free
-    /// data), at least 1e-12.
+    /// data), at least `min_noise_std`.
     noise_floor: SVector<f64, N>,
     accepted: usize,
     rejected: usize,
@@ -182,7 +188,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             u: SMatrix::identity(),
             d: prior.map_or_else(|| SVector::repeat(config.max_variance), |p| p.variance),
             noise_std: SVector::repeat(1.0),
-            noise_floor: SVector::repeat(1e-12),
+            noise_floor: SVector::repeat(config.min_noise_std),
             accepted: 0,
             rejected: 0,
             residual_sum_sq: SVector::zeros(),
@@ -354,7 +360,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
         self.outlier.clear();
         self.outlier.resize(samples, false);
         self.noise_std = SVector::repeat(1.0);
-        self.noise_floor = SVector::repeat(1e-12);
+        self.noise_floor = SVector::repeat(self.config.min_noise_std);
         for pass in 0..4 {
             if pass > 0 {
                 let theta = self.estimate;
@@ -433,7 +439,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
     }
 
     /// 1.4826·median |residual| per output over the batch, floored at 1e-9 of the output's
-    /// RMS (noise-free data) and 1e-12 absolute.
+    /// RMS (noise-free data) and `min_noise_std`.
     fn noise_scales(&mut self, theta: &SVector<f64, P>) -> SVector<f64, N> {
         let mut out = SVector::<f64, N>::repeat(1.0);
         for j in 0..N {
@@ -451,7 +457,7 @@ impl<const N: usize, const P: usize> Rls<N, P> {
             self.scratch.sort_unstable_by(f64::total_cmp);
             let median = self.scratch[self.scratch.len() / 2];
             let rms = (sum_sq / self.scratch.len() as f64).sqrt();
-            self.noise_floor[j] = (1e-9 * rms).max(1e-12);
+            self.noise_floor[j] = (1e-9 * rms).max(self.config.min_noise_std);
             out[j] = (1.4826 * median).max(self.noise_floor[j]);
         }
         out

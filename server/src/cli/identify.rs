@@ -2,7 +2,9 @@
 //! from a CSV or MCAP recording; see [`crate::identify`].
 
 use super::{Failure, MachineArg, load};
-use crate::identify::{IdentifyModel, IdentifyOptions, identify, read_csv, read_mcap};
+use crate::identify::{
+    DERIVATIVE_WINDOW_S, IdentifyFit, IdentifyModel, IdentifyOptions, identify, read_csv, read_mcap,
+};
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -14,9 +16,13 @@ pub(super) struct IdentifyArgs {
     /// `.mcap` recording of `hydrotwin sim run` (its measured joints and pressures).
     #[arg(long)]
     input: PathBuf,
-    /// Which load model to identify.
+    /// Which load model's parameters to report.
     #[arg(long, value_enum, default_value = "static")]
     model: IdentifyModel,
+    /// Fitted with which model: `full` (rigid body and actuators, from continuous motion)
+    /// or `gravity` (the thesis's static regressor alone, for poses held still).
+    #[arg(long, value_enum, default_value = "full")]
+    fit: IdentifyFit,
     /// Write the convergence trace (estimate and standard deviations per sample) here.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -29,9 +35,9 @@ pub(super) struct IdentifyArgs {
     /// Outlier threshold, in standard deviations of the predicted residual.
     #[arg(long, default_value_t = 5.0)]
     outlier_threshold: f64,
-    /// Half width, in samples, of the derivative fit (dynamic model).
-    #[arg(long, default_value_t = 5)]
-    derivative_window: usize,
+    /// Half width of the derivative fit that gives the joint rates and accelerations, s.
+    #[arg(long, default_value_t = DERIVATIVE_WINDOW_S)]
+    derivative_window_s: f64,
     /// Use every K-th sample (the thesis subsampled its recordings); derivatives still use
     /// every sample.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
@@ -51,10 +57,11 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
     };
     let options = IdentifyOptions {
         model: args.model,
+        fit: args.fit,
         forgetting: args.forgetting,
         batch: args.batch,
         outlier_threshold: args.outlier_threshold,
-        derivative_window: args.derivative_window,
+        derivative_window_s: args.derivative_window_s,
         every: args.every as usize,
         trace: args.trace,
     };

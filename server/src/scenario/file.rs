@@ -182,6 +182,8 @@ pub struct OperatorFile {
     pub amplitude_deg: Vec<f64>,
     /// random: the slowest period, s.
     pub period_s: Option<f64>,
+    /// random: the amplitude ramps in over this long, s (default the slowest period).
+    pub ramp_s: Option<f64>,
 }
 
 /// A keyframe of the scripted hand.
@@ -246,7 +248,8 @@ pub struct MetricFile {
     pub kind: String,
     /// The signal: `coordinate:<name>`, `target:<name>`, `joint:<i>`, `pressure:<i>:head|rod`,
     /// `force:<coordinate>` (estimate), `true_force:<coordinate>`, `joystick:<axis>`,
-    /// `stiffness:<axis>`, `tip_margin`; for `events` the event kind.
+    /// `stiffness:<axis>`, `tip_margin`; for `events` the event kind; for a parameter's
+    /// `identification` quantity `<model>:<parameter>`.
     #[serde(default)]
     pub signal: String,
     /// Window start, s (default 0).
@@ -259,8 +262,8 @@ pub struct MetricFile {
     pub profile: Vec<[f64; 2]>,
     /// settling_time: tolerance around the final value.
     pub tolerance: Option<f64>,
-    /// identification: `static_parameter_error`, `static_free_force_rms`,
-    /// `dynamic_free_force_rms`.
+    /// identification: `relative_error`, `error`, `error_over_std` (of the parameter that
+    /// `signal` names, `static:P1`), `static_free_torque_rms_nm`, `dynamic_free_torque_rms_nm`.
     pub quantity: Option<String>,
     /// Expected upper bound.
     pub max: Option<f64>,

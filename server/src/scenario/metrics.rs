@@ -307,6 +307,19 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
             QUANTITIES.join(", ")
         ));
     }
+    if m.kind == "identification"
+        && PER_PARAMETER.contains(&m.quantity.as_deref().unwrap_or_default())
+        && !m
+            .signal
+            .split_once(':')
+            .is_some_and(|(model, name)| matches!(model, "static" | "dynamic") && !name.is_empty())
+    {
+        return Err(format!(
+            "metric {:?}: {} needs the parameter as its signal, `static:<name>` or `dynamic:<name>` (e.g. static:P1)",
+            m.name,
+            m.quantity.as_deref().unwrap_or_default()
+        ));
+    }
     if m.to_s
         .is_some_and(|to| to.partial_cmp(&m.from_s) != Some(std::cmp::Ordering::Greater))
     {
@@ -316,11 +329,18 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
 }
 
 /// The identification quantities.
-pub const QUANTITIES: [&str; 3] = [
-    "static_parameter_error",
+pub const QUANTITIES: [&str; 5] = [
+    "relative_error",
+    "error",
+    "error_over_std",
     "static_free_torque_rms_nm",
     "dynamic_free_torque_rms_nm",
 ];
+
+/// The identification quantities of one parameter, named by the metric's signal
+/// `<model>:<name>`: the error relative to what the machine file says, the error in the
+/// parameter's unit, and the error in standard deviations of its reported uncertainty.
+const PER_PARAMETER: [&str; 3] = ["relative_error", "error", "error_over_std"];
 
 /// Evaluates a trace metric. `Err` when its signal or window does not exist.
 pub(super) fn evaluate(
@@ -421,19 +441,29 @@ pub(super) fn identification(m: &MetricFile, results: &Value) -> Result<MetricRe
             .map(|a| a.iter().map(|v| v.as_f64().unwrap_or(f64::NAN)).collect())
             .ok_or_else(|| format!("the {model} identification has no {pointer}"))
     };
-    let value = match m.quantity.as_deref().unwrap_or_default() {
-        "static_parameter_error" => {
-            let estimate = pick("static", "/parameters/estimate")?;
-            let nominal = pick("static", "/parameters/description")?;
-            let scale = nominal.iter().map(|p| p.abs()).fold(0.0, f64::max);
-            estimate
-                .iter()
-                .zip(&nominal)
-                .map(|(e, n)| (e - n).abs() / scale.max(1e-9))
-                .fold(0.0, f64::max)
+    let quantity = m.quantity.as_deref().unwrap_or_default();
+    let value = match quantity {
+        q if PER_PARAMETER.contains(&q) => {
+            let (model, name) = m.signal.split_once(':').unwrap_or_default();
+            let parameter = results
+                .get(model)
+                .and_then(|r| r.get("parameters"))
+                .and_then(Value::as_array)
+                .and_then(|a| {
+                    a.iter()
+                        .find(|p| p.get("name").and_then(Value::as_str) == Some(name))
+                })
+                .ok_or_else(|| format!("the {model} identification has no parameter {name:?}"))?;
+            parameter
+                .get(q)
+                .and_then(Value::as_f64)
+                .map(f64::abs)
+                .ok_or_else(|| {
+                    format!("the {model} identification gives no {q} for {name:?} (the machine file does not say its value, or it is 0)")
+                })?
         }
-        "static_free_torque_rms_nm" => norm(&pick("static", "/fit/torque_error_rms_nm")?),
-        _ => norm(&pick("dynamic", "/fit/torque_error_rms_nm")?),
+        "static_free_torque_rms_nm" => norm(&pick("static", "/torque_error_rms_nm")?),
+        _ => norm(&pick("dynamic", "/torque_error_rms_nm")?),
     };
     Ok(MetricResult::new(m, value))
 }

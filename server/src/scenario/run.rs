@@ -346,6 +346,9 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if !o.period_s.is_some_and(|p| p.is_finite() && p > 0.0) {
                 return bad("period_s", "a positive slowest period");
             }
+            if o.ramp_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
+                return bad("ramp_s", "a positive ramp time");
+            }
         }
         other => {
             return Err((
@@ -502,9 +505,11 @@ enum Operator<const N: usize> {
     },
     /// Joint set-points `start + Σ steps`; the hand is off the joystick.
     Setpoints(Vec<(f64, usize, f64)>),
-    /// Slow random joint motion: `start + Σ_m a_jm·sin(2π t/T_m + φ_jm)`.
+    /// Slow random joint motion: `start + r(t)·Σ_m (a_j/3)·sin(2π t/T_m + φ_jm)`, the ramp
+    /// `r = min(t/ramp_s, 1)`.
     Random {
         amplitude_rad: [f64; N],
+        ramp_s: f64,
         periods_s: [f64; 3],
         phases: [[f64; 3]; N],
     },
@@ -622,6 +627,7 @@ fn operator<const N: usize>(
             let mut rng = Rng(seed ^ 0x7261_6e64_6f6d_2121);
             Operator::Random {
                 amplitude_rad: std::array::from_fn(|j| o.amplitude_deg[j].to_radians()),
+                ramp_s: o.ramp_s.unwrap_or(period),
                 periods_s: [period, period / 2.7, period / 6.1],
                 phases: std::array::from_fn(|_| {
                     std::array::from_fn(|_| std::f64::consts::TAU * rng.uniform())
@@ -881,13 +887,14 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             }
             Operator::Random {
                 amplitude_rad,
+                ramp_s,
                 periods_s,
                 phases,
             } => std::array::from_fn(|j| {
                 let limit = machine.joints[j].limit;
                 let wave: f64 = (0..3)
                     .map(|m| {
-                        let ramp = (t / periods_s[0]).min(1.0);
+                        let ramp = (t / ramp_s).min(1.0);
                         ramp * amplitude_rad[j] / 3.0
                             * (std::f64::consts::TAU * t / periods_s[m] + phases[j][m]).sin()
                     })
@@ -1191,11 +1198,10 @@ fn identify(
         ("static", IdentifyModel::Static),
         ("dynamic", IdentifyModel::Dynamic),
     ] {
-        // Samples at 100 Hz; derivatives over ±50 ms, as from a recording.
+        // Samples at 100 Hz, as from a recording.
         let options = IdentifyOptions {
             model,
             every: ((rate_hz / 100.0).round() as usize).max(1),
-            derivative_window: ((0.05 * rate_hz).round() as usize).max(2),
             ..IdentifyOptions::default()
         };
         let value = crate::identify::identify(machine, &samples, &options).map_err(|f| {
