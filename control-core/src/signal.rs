@@ -11,6 +11,16 @@ pub fn local_quadratic_derivatives(
     k: usize,
     half_window: usize,
 ) -> Option<(f64, f64)> {
+    local_quadratic(t_s, x, k, half_window).map(|(_, v, a)| (v, a))
+}
+
+/// The same fit's value, rate and acceleration at sample k: `(c0, c1, 2·c2)`.
+pub fn local_quadratic(
+    t_s: &[f64],
+    x: &[f64],
+    k: usize,
+    half_window: usize,
+) -> Option<(f64, f64, f64)> {
     if half_window == 0 || k < half_window || k + half_window >= t_s.len() || t_s.len() != x.len() {
         return None;
     }
@@ -33,7 +43,7 @@ pub fn local_quadratic_derivatives(
         s[2], s[3], s[4],
     );
     let c = normal.try_inverse()? * nalgebra::Vector3::from(b);
-    (c.iter().all(|v| v.is_finite())).then_some((c[1], 2.0 * c[2]))
+    (c.iter().all(|v| v.is_finite())).then_some((c[0], c[1], 2.0 * c[2]))
 }
 
 #[cfg(test)]

@@ -16,13 +16,14 @@
 use crate::cli::Failure;
 use crate::record::{self, Topic};
 use control_core::dynamics::{
-    ACTUATOR_PARAMETERS, ActuatorTerms, DescribedDynamics, DynamicRegressor, ExcavatorGravity,
-    FellerBuncherGravity, JointMotion, PARAMETERS_PER_LINK, Regressor, WithActuators,
+    ACTUATOR_PARAMETERS, ActuatorTerms, BaseMotion, DescribedDynamics, DynamicRegressor,
+    ExcavatorGravity, FellerBuncherGravity, JointMotion, PARAMETERS_PER_LINK, Regressor,
+    WithActuators,
 };
 use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsStats, RlsUpdate};
 use control_core::kinematics::DhChain;
 use control_core::machine::{Actuator, Arm, LinkInertia, Machine};
-use control_core::signal::local_quadratic_derivatives;
+use control_core::signal::{local_quadratic, local_quadratic_derivatives};
 use nalgebra::{SMatrix, SVector};
 use serde_json::{Value, json};
 use std::io::Write;
@@ -110,9 +111,14 @@ pub struct Samples {
     pub q_rad: Vec<Vec<f64>>,
     /// `[head, rod]` pressures per joint, Pa.
     pub pressures_pa: Vec<Vec<[f64; 2]>>,
+    /// The base's `[roll, pitch, heave]` (rad, rad, m; as [`control_core::sim::BaseTilt`])
+    /// per sample, where the recording has it (an inclinometer on the upper structure, the
+    /// simulator's base); without it the base counts as level and fixed.
+    pub base: Option<Vec<[f64; 3]>>,
 }
 
-/// Reads a CSV recording.
+/// Reads a CSV recording; columns `base_roll,base_pitch,base_heave` (rad, rad, m), when all
+/// three are there, give the base's tilt.
 pub fn read_csv(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let name = path.display();
     let text = std::fs::read_to_string(path)
@@ -146,11 +152,17 @@ pub fn read_csv(path: &Path, dof: usize) -> Result<Samples, Failure> {
         };
         index.push(i);
     }
+    let base_columns: Option<Vec<usize>> = ["base_roll", "base_pitch", "base_heave"]
+        .iter()
+        .map(|w| columns.iter().position(|c| c == w))
+        .collect();
+    if let Some(found) = &base_columns {
+        wanted.extend(["base_roll", "base_pitch", "base_heave"].map(str::to_owned));
+        index.extend(found);
+    }
     let mut recording = Samples {
-        line: Vec::new(),
-        t_s: Vec::new(),
-        q_rad: Vec::new(),
-        pressures_pa: Vec::new(),
+        base: base_columns.as_ref().map(|_| Vec::new()),
+        ..Samples::default()
     };
     for (n, line) in lines {
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
@@ -200,6 +212,10 @@ pub fn read_csv(path: &Path, dof: usize) -> Result<Samples, Failure> {
                 .map(|j| [values[1 + dof + 2 * j], values[2 + dof + 2 * j]])
                 .collect(),
         );
+        if let Some(base) = recording.base.as_mut() {
+            let at = 1 + 3 * dof;
+            base.push([values[at], values[at + 1], values[at + 2]]);
+        }
     }
     if recording.t_s.is_empty() {
         return Err(Failure::input(
@@ -211,8 +227,8 @@ pub fn read_csv(path: &Path, dof: usize) -> Result<Samples, Failure> {
 }
 
 /// Reads an MCAP recording of `hydrotwin sim run`: the measured values of `/machine/joints`
-/// and `/machine/pressures` at the same log times (a file cut short reads up to its last
-/// whole chunk).
+/// and `/machine/pressures` at the same log times, and the base's tilt from `/machine/tip`
+/// where it has it (a file cut short reads up to its last whole chunk).
 pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let name = path.display();
     let recording = record::read(path).map_err(|e| Failure::input("input", e.to_string()))?;
@@ -248,7 +264,21 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
             }
         }
     }
-    let mut samples = Samples::default();
+    let bases: std::collections::BTreeMap<u64, [f64; 3]> = recording
+        .topic(Topic::Tip)
+        .filter_map(|m| {
+            let base = m.message.get("base")?;
+            let value = |k: &str| base.get(k).and_then(Value::as_f64);
+            Some((
+                m.log_time_ns,
+                [value("roll_rad")?, value("pitch_rad")?, value("heave_m")?],
+            ))
+        })
+        .collect();
+    let mut samples = Samples {
+        base: (!bases.is_empty()).then(Vec::new),
+        ..Samples::default()
+    };
     for (n, m) in recording.topic(Topic::Joints).enumerate() {
         let q = numbers(m.message.get("measured_rad"))
             .filter(|q| q.len() == dof)
@@ -270,10 +300,20 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
         {
             continue; // a repeated time or a faulted reading: not a usable sample
         }
+        let base = match samples.base {
+            Some(_) => match bases.get(&m.log_time_ns) {
+                Some(b) if b.iter().all(|v| v.is_finite()) => Some(*b),
+                _ => continue, // no tilt at this time
+            },
+            None => None,
+        };
         samples.line.push(n + 1);
         samples.t_s.push(t);
         samples.q_rad.push(q);
         samples.pressures_pa.push(p.clone());
+        if let (Some(all), Some(b)) = (samples.base.as_mut(), base) {
+            all.push(b);
+        }
     }
     if samples.t_s.is_empty() {
         return Err(Failure::input(
@@ -298,6 +338,27 @@ pub fn identify(
     recording: &Samples,
     options: &IdentifyOptions,
 ) -> Result<Value, Failure> {
+    let reports = identify_all(machine, recording, options)?;
+    Ok(match options.model {
+        IdentifyModel::Static => reports.statics,
+        IdentifyModel::Dynamic => reports.dynamic.unwrap_or(Value::Null),
+    })
+}
+
+/// The reports of one fit: the static parameters and, from the full fit, the dynamic set.
+pub struct Reports {
+    /// The static parameters (6.8 / 6.9).
+    pub statics: Value,
+    /// The full model's set; `None` from `--fit gravity`.
+    pub dynamic: Option<Value>,
+}
+
+/// [`identify`] with both reports of the one fit.
+pub fn identify_all(
+    machine: &Machine,
+    recording: &Samples,
+    options: &IdentifyOptions,
+) -> Result<Reports, Failure> {
     let config = RlsConfig {
         forgetting_factor: options.forgetting,
         batch_samples: options.batch,
@@ -324,14 +385,18 @@ pub fn identify(
                 &layout,
                 None,
             )?;
-            Ok(fit.report(
-                options,
-                machine,
-                &layout,
-                fit.estimate,
-                fit.covariance,
-                |m| ExcavatorGravity.regressor(&JointMotion::at_rest(m.q_rad)),
-            ))
+            Ok(Reports {
+                statics: fit.report(
+                    IdentifyModel::Static,
+                    options,
+                    machine,
+                    &layout,
+                    fit.estimate,
+                    fit.covariance,
+                    |m| ExcavatorGravity.regressor(&m.motion),
+                ),
+                dynamic: None,
+            })
         }
         (Arm::FellerBuncher(arm), IdentifyFit::Gravity) => {
             let own = FellerBuncherGravity::parameters(arm.chain(), &links::<5>(machine)?)
@@ -346,14 +411,18 @@ pub fn identify(
                 &layout,
                 None,
             )?;
-            Ok(fit.report(
-                options,
-                machine,
-                &layout,
-                fit.estimate,
-                fit.covariance,
-                |m| FellerBuncherGravity.regressor(&JointMotion::at_rest(m.q_rad)),
-            ))
+            Ok(Reports {
+                statics: fit.report(
+                    IdentifyModel::Static,
+                    options,
+                    machine,
+                    &layout,
+                    fit.estimate,
+                    fit.covariance,
+                    |m| FellerBuncherGravity.regressor(&m.motion),
+                ),
+                dynamic: None,
+            })
         }
         (Arm::Excavator(arm), IdentifyFit::Full) => {
             let own = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
@@ -384,7 +453,7 @@ pub fn identify(
 }
 
 /// The full fit (I inertial parameters, Q with the actuators'), reported as the dynamic
-/// set or as the S static parameters of `gravity` that follow from it.
+/// set and as the S static parameters of `gravity` that follow from it.
 fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regressor<N, S>>(
     machine: &Machine,
     recording: &Samples,
@@ -393,7 +462,7 @@ fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regre
     chain: DhChain<N>,
     gravity: G,
     statics: Layout,
-) -> Result<Value, Failure> {
+) -> Result<Reports, Failure> {
     let described = DescribedDynamics::<N>::new(machine, chain).ok_or_else(count)?;
     let layout = Layout::full(&described);
     let inertial = DynamicRegressor::<N, I>::new(chain).ok_or_else(count)?;
@@ -402,29 +471,29 @@ fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regre
     let fit = fit::<N, Q, _>(
         machine, recording, options, config, &regressor, &layout, prior,
     )?;
-    match options.model {
-        IdentifyModel::Dynamic => Ok(fit.report(
+    let g = gravity_map::<N, I, S, _>(machine, inertial, &gravity)?;
+    let theta = fit.estimate.fixed_rows::<I>(0).into_owned();
+    let sigma = fit.covariance.fixed_view::<I, I>(0, 0).into_owned();
+    Ok(Reports {
+        statics: fit.report(
+            IdentifyModel::Static,
+            options,
+            machine,
+            &statics,
+            g * theta,
+            g * sigma * g.transpose(),
+            |m| gravity.regressor(&JointMotion::at_rest(m.motion.q_rad)),
+        ),
+        dynamic: Some(fit.report(
+            IdentifyModel::Dynamic,
             options,
             machine,
             &layout,
             fit.estimate,
             fit.covariance,
-            |m| regressor.regressor(m),
+            |s| regressor.regressor_on_base(&s.motion, &s.base),
         )),
-        IdentifyModel::Static => {
-            let g = gravity_map::<N, I, S, _>(machine, inertial, &gravity)?;
-            let theta = fit.estimate.fixed_rows::<I>(0).into_owned();
-            let sigma = fit.covariance.fixed_view::<I, I>(0, 0).into_owned();
-            Ok(fit.report(
-                options,
-                machine,
-                &statics,
-                g * theta,
-                g * sigma * g.transpose(),
-                |m| gravity.regressor(&JointMotion::at_rest(m.q_rad)),
-            ))
-        }
-    }
+    })
 }
 
 /// G with `Y_s(q)·G = Y_d(q, 0, 0)`: the static parameters as a linear map of the inertial
@@ -541,13 +610,22 @@ fn inertial_names(dof: usize) -> Vec<String> {
 /// columns' time constants are well under a second), short enough for tens of blocks.
 const COVARIANCE_BLOCK_S: f64 = 2.0;
 
+/// One accepted sample: its time, the joints' and the base's motion, the measured joint
+/// torques.
+struct Sample<const N: usize> {
+    t_s: f64,
+    motion: JointMotion<N>,
+    base: BaseMotion,
+    torque_nm: SVector<f64, N>,
+}
+
 /// What one pass of the estimator gives: the estimate, its covariance, the samples it
 /// used and its counts.
 struct Fit<const N: usize, const P: usize> {
     estimate: SVector<f64, P>,
     covariance: SMatrix<f64, P, P>,
-    /// The accepted samples: time, motion, measured joint torques.
-    samples: Vec<(f64, JointMotion<N>, SVector<f64, N>)>,
+    /// The accepted samples.
+    samples: Vec<Sample<N>>,
     counts: Value,
     stats: RlsStats<N>,
 }
@@ -574,20 +652,55 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     let columns: Vec<Vec<f64>> = (0..N)
         .map(|j| recording.q_rad.iter().map(|q| q[j]).collect())
         .collect();
+    let base_columns: Option<[Vec<f64>; 3]> = recording
+        .base
+        .as_ref()
+        .map(|b| std::array::from_fn(|i| b.iter().map(|v| v[i]).collect()));
+    let base_height_m = machine.undercarriage.base_height_m;
+    // Each joint's measured torque at every sample (NaN where the linkage has no answer).
+    let torque_columns: Vec<Vec<f64>> = (0..N)
+        .map(|j| {
+            (0..recording.t_s.len())
+                .map(|i| {
+                    let [head, rod] = recording.pressures_pa[i][j];
+                    actuators[j]
+                        .load(recording.q_rad[i][j], head, rod)
+                        .map_or(f64::NAN, |l| l.joint_torque_nm)
+                })
+                .collect()
+        })
+        .collect();
     let mut unexcited_batches = 0usize;
     let mut samples = Vec::new();
     'samples: for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
         let q: [f64; N] = std::array::from_fn(|j| recording.q_rad[k][j]);
         let mut motion = JointMotion::at_rest(q);
+        let mut base = BaseMotion::FIXED;
         if R::USES_MOTION {
+            let derivatives = |column: &[f64]| {
+                local_quadratic_derivatives(&recording.t_s, column, k, half_window)
+            };
             for (j, column) in columns.iter().enumerate() {
-                let Some((v, a)) =
-                    local_quadratic_derivatives(&recording.t_s, column, k, half_window)
-                else {
-                    continue 'samples; // the ends of the recording, where the window does not fit
+                // The ends of the recording, where the window does not fit, are skipped.
+                let Some((v, a)) = derivatives(column) else {
+                    continue 'samples;
                 };
                 motion.qd_rad_per_s[j] = v;
                 motion.qdd_rad_per_s2[j] = a;
+            }
+            if let Some([roll, pitch, heave]) = &base_columns {
+                let (Some(r), Some(p), Some(h)) =
+                    (derivatives(roll), derivatives(pitch), derivatives(heave))
+                else {
+                    continue 'samples;
+                };
+                base = BaseMotion::on_supports(
+                    [roll[k], pitch[k]],
+                    [r.0, p.0],
+                    [r.1, p.1],
+                    h.1,
+                    base_height_m,
+                );
             }
         }
         let mut tau = SVector::<f64, N>::zeros();
@@ -602,8 +715,22 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                 }
             }
         }
+        if R::USES_MOTION {
+            // What the window smooths away in the rates and accelerations, it smooths away in
+            // the torques too: their fit's value at the centre.
+            for (j, column) in torque_columns.iter().enumerate() {
+                match local_quadratic(&recording.t_s, column, k, half_window) {
+                    Some((value, _, _)) => tau[j] = value,
+                    None => {
+                        invalid += 1; // an unreadable torque within the window
+                        first_invalid.get_or_insert(recording.line[k]);
+                        continue 'samples;
+                    }
+                }
+            }
+        }
         used += 1;
-        let outcome = match rls.update(&regressor.regressor(&motion), &tau) {
+        let outcome = match rls.update(&regressor.regressor_on_base(&motion, &base), &tau) {
             Ok(outcome) => outcome,
             Err(RlsError::NotExcited { .. }) => {
                 unexcited_batches += 1; // the batch restarts with the next samples
@@ -612,7 +739,12 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
             Err(e) => return Err(Failure::input("identification", e.to_string())),
         };
         if !matches!(outcome, RlsUpdate::Rejected { .. }) {
-            samples.push((recording.t_s[k], motion, tau));
+            samples.push(Sample {
+                t_s: recording.t_s[k],
+                motion,
+                base,
+                torque_nm: tau,
+            });
         }
         if let Some(trace) = trace.as_mut() {
             trace.row(used, recording.t_s[k], &outcome, &rls)?;
@@ -674,18 +806,20 @@ impl<const N: usize, const P: usize> Fit<N, P> {
     /// that `model` turns into torques: each parameter with its standard deviation and,
     /// where the machine file says its value, its error; what the model leaves unexplained
     /// of the measured torques (in free motion, the force it would wrongly report).
+    #[allow(clippy::too_many_arguments, reason = "one call per model and fit")]
     fn report<const K: usize>(
         &self,
+        model_kind: IdentifyModel,
         options: &IdentifyOptions,
         machine: &Machine,
         layout: &Layout,
         estimate: SVector<f64, K>,
         covariance: SMatrix<f64, K, K>,
-        model: impl Fn(&JointMotion<N>) -> SMatrix<f64, N, K>,
+        model: impl Fn(&Sample<N>) -> SMatrix<f64, N, K>,
     ) -> Value {
         let mut squared = [0.0; N];
-        for (_, motion, tau) in &self.samples {
-            let residual = tau - model(motion) * estimate;
+        for sample in &self.samples {
+            let residual = sample.torque_nm - model(sample) * estimate;
             for (sum, e) in squared.iter_mut().zip(residual.iter()) {
                 *sum += e * e;
             }
@@ -710,7 +844,7 @@ impl<const N: usize, const P: usize> Fit<N, P> {
             })
             .collect();
         json!({
-            "model": match options.model {
+            "model": match model_kind {
                 IdentifyModel::Static => "static",
                 IdentifyModel::Dynamic => "dynamic",
             },
@@ -750,7 +884,7 @@ fn derivative_half_window(t_s: &[f64], window_s: f64) -> usize {
 /// all (unmodelled dynamics); the step removes what the recursion lost to rounding where
 /// the prior and the data differ by many orders of magnitude. `None` when A is singular.
 fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
-    samples: &[(f64, JointMotion<N>, SVector<f64, N>)],
+    samples: &[Sample<N>],
     regressor: &R,
     recursive: &SVector<f64, P>,
     noise_std: &SVector<f64, N>,
@@ -772,11 +906,11 @@ fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
         information = precision;
         gradient = precision * (prior.mean - recursive);
     }
-    for (_, motion, tau) in samples {
-        let y = regressor.regressor(motion);
+    for sample in samples {
+        let y = regressor.regressor_on_base(&sample.motion, &sample.base);
         let weighted = weight * y;
         information += y.transpose() * weighted;
-        gradient += weighted.transpose() * (tau - y * recursive);
+        gradient += weighted.transpose() * (sample.torque_nm - y * recursive);
     }
     // Inverted with its diagonal scaled to 1: the prior's precision and the data's differ by
     // twenty orders of magnitude between a link mass and an actuator's friction.
@@ -788,15 +922,15 @@ fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
     let estimate = recursive + inverse * gradient;
     let mut meat = precision;
     let mut score = SVector::<f64, P>::zeros();
-    let mut block_start = samples.first().map_or(0.0, |s| s.0);
-    for (t, motion, tau) in samples {
-        if t - block_start >= COVARIANCE_BLOCK_S {
+    let mut block_start = samples.first().map_or(0.0, |s| s.t_s);
+    for sample in samples {
+        if sample.t_s - block_start >= COVARIANCE_BLOCK_S {
             meat += score * score.transpose();
             score.fill(0.0);
-            block_start = *t;
+            block_start = sample.t_s;
         }
-        let y = regressor.regressor(motion);
-        score += (weight * y).transpose() * (tau - y * estimate);
+        let y = regressor.regressor_on_base(&sample.motion, &sample.base);
+        score += (weight * y).transpose() * (sample.torque_nm - y * estimate);
     }
     meat += score * score.transpose();
     Some((estimate, inverse * meat * inverse))

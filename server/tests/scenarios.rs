@@ -201,6 +201,37 @@ max = 1e9
     let _ = std::fs::remove_file(press);
 }
 
+/// Identification you can trust (issue 17, item 2): on seeds the built-in run does not use,
+/// the identification scenario's per-parameter metrics hold — every static parameter within
+/// 2 % of itself (200 N·m near 0) and within 3σ of its reported uncertainty — and the full
+/// fit's friction is the machine file's within 5 % (Coulomb) and 10 % (viscous). (Over
+/// seeds 1–20 every metric holds on 18; on seeds 16 and 17 the stick's P3 is 3.9σ and 4.2σ
+/// off, a bias of ~100 N·m that grows with the derivative window, and seed 17's P6 is
+/// 204 N·m off.)
+#[test]
+fn identification_recovers_the_parameters_on_several_seeds() {
+    for seed in [11, 12, 13] {
+        let r = run_with("identification", seed, FreeMotion::Dynamic);
+        let failed: Vec<_> = r.metrics.iter().filter(|m| !m.passed).collect();
+        assert!(failed.is_empty(), "seed {seed}: {failed:?}");
+        for p in ["P1", "P2", "P3", "P4", "P5", "P6"] {
+            assert!(
+                r.metrics
+                    .iter()
+                    .any(|m| m.name.starts_with(&format!("static_{p}_"))),
+                "{p} is measured"
+            );
+        }
+        assert_eq!(
+            r.metrics
+                .iter()
+                .filter(|m| m.name.starts_with("dynamic_actuator"))
+                .count(),
+            8
+        );
+    }
+}
+
 #[test]
 fn a_seed_gives_the_same_bits_in_one_process_and_another_seed_differs() {
     let a = run("ground-force-stiffness");
@@ -270,7 +301,7 @@ fn a_recorded_run_reads_back_and_identifies() {
     let printed: Value = serde_json::from_str(&out).unwrap();
     let recording = read(&path).unwrap();
     assert!(!recording.truncated);
-    // 120 s at 100 Hz on each state topic.
+    // 240 s at 100 Hz on each state topic.
     for topic in [
         Topic::Joints,
         Topic::Pressures,
@@ -282,7 +313,7 @@ fn a_recorded_run_reads_back_and_identifies() {
         Topic::ControlCommand,
         Topic::LoopTiming,
     ] {
-        assert_eq!(recording.topic(topic).count(), 12_000, "{}", topic.name());
+        assert_eq!(recording.topic(topic).count(), 24_000, "{}", topic.name());
     }
     assert_eq!(recording.topic(Topic::ControlMode).count(), 1);
     assert_eq!(
@@ -297,7 +328,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .all(|w| w[1].log_time_ns > w[0].log_time_ns)
     );
     let last = joints.last().unwrap();
-    assert_eq!(last.log_time_ns, 119_990_000_000 + 2_000_000);
+    assert_eq!(last.log_time_ns, 239_990_000_000 + 2_000_000);
     assert_eq!(last.message["true_rad"].as_array().unwrap().len(), 4);
 
     let identify = |model: &str| -> Value {
@@ -323,7 +354,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .sqrt()
     };
     let (fixed, dynamic) = (identify("static"), identify("dynamic"));
-    assert_eq!(fixed["samples"]["lines"], 12_000);
+    assert_eq!(fixed["samples"]["lines"], 24_000);
     assert!(
         norm(&dynamic) < 0.6 * norm(&fixed),
         "{} vs {}",

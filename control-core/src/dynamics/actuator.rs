@@ -2,7 +2,7 @@
 //! per actuator: the friction of the simulator and the machine file, and a constant force
 //! offset (the pressure transducers' offsets, seen as a force at the rod).
 
-use super::{JointMotion, Regressor};
+use super::{BaseMotion, JointMotion, Regressor};
 use crate::hydraulics::{Actuator, coulomb_sign};
 use nalgebra::SMatrix;
 
@@ -78,8 +78,12 @@ impl<R: Regressor<N, P>, const N: usize, const P: usize, const Q: usize> Regress
     /// Y_R in the first P columns, then actuator j's columns in row j. Panics at compile
     /// time unless Q = P + 3·N.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, Q> {
+        self.regressor_on_base(motion, &BaseMotion::FIXED)
+    }
+
+    fn regressor_on_base(&self, motion: &JointMotion<N>, base: &BaseMotion) -> SMatrix<f64, N, Q> {
         const { assert!(Q == P + ACTUATOR_PARAMETERS * N, "Q = P + 3·N") };
-        let inner = self.inner.regressor(motion);
+        let inner = self.inner.regressor_on_base(motion, base);
         let mut y = SMatrix::<f64, N, Q>::zeros();
         y.fixed_columns_mut::<P>(0).copy_from(&inner);
         for (j, actuator) in self.actuators.iter().enumerate() {

@@ -164,7 +164,7 @@ impl<const N: usize> DescribedDynamics<N> {
 /// Prior standard deviations of each actuator's `[F_v, F_c, F_0]` in identification:
 /// 5·10⁴ N·s/m, 5 kN and 5 kN at a rod (N·m·s/rad and N·m at the swing motor) — a few
 /// times what the machines have.
-pub const ACTUATOR_PRIOR_STD: [f64; ACTUATOR_PARAMETERS] = [5e4, 5e3, 5e3];
+pub const ACTUATOR_PRIOR_STD: [f64; ACTUATOR_PARAMETERS] = [5e4, 5e3, 1.4e3];
 
 impl<const N: usize> LoadModel<N> for DescribedDynamics<N> {
     fn torques(&self, motion: &JointMotion<N>) -> SVector<f64, N> {

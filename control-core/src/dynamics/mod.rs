@@ -49,8 +49,15 @@ impl<const N: usize> JointMotion<N> {
 pub trait Regressor<const N: usize, const P: usize> {
     /// Whether Y depends on q̇ or q̈ (not on q alone).
     const USES_MOTION: bool = true;
-    /// Y at this motion; row i belongs to joint i.
+    /// Y at this motion on a fixed, level base; row i belongs to joint i.
     fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P>;
+
+    /// Y at this motion on a base that moves as `base` says. A model whose form assumes a
+    /// level, fixed base (the static regressors 6.8 and 6.9) gives [`Self::regressor`].
+    fn regressor_on_base(&self, motion: &JointMotion<N>, base: &BaseMotion) -> SMatrix<f64, N, P> {
+        let _ = base;
+        self.regressor(motion)
+    }
 }
 
 /// Anything that predicts the actuator torques of free motion, N·m.

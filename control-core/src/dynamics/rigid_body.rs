@@ -104,6 +104,35 @@ impl BaseMotion {
         omega_dot_rad_per_s2: Vector3::new(0.0, 0.0, 0.0),
         accel_m_per_s2: Vector3::new(0.0, 0.0, GRAVITY_M_PER_S2),
     };
+
+    /// The motion of C0 on a base that rocks on its supports, as the simulator moves it: the
+    /// base turned by `roll_pitch_rad` (about X_W, then Y_W) about its point O, turning at
+    /// `rate_rad_per_s` and `accel_rad_per_s2` (the same two angles', about X_W and Y_W),
+    /// O rising at `heave_accel_m_per_s2`, C0's origin `base_height_m` above O along the
+    /// base's up `e_z`: with R the base's rotation, `r = R·h·e_z`,
+    /// `ω₀ = Rᵀω`, `ω̇₀ = Rᵀα`, `a₀ = Rᵀ(z̈·e_z + α × r + ω × (ω × r) + g·e_z)`.
+    pub fn on_supports(
+        roll_pitch_rad: [f64; 2],
+        rate_rad_per_s: [f64; 2],
+        accel_rad_per_s2: [f64; 2],
+        heave_accel_m_per_s2: f64,
+        base_height_m: f64,
+    ) -> Self {
+        let rotation =
+            nalgebra::Rotation3::from_euler_angles(roll_pitch_rad[0], roll_pitch_rad[1], 0.0);
+        let omega = Vector3::new(rate_rad_per_s[0], rate_rad_per_s[1], 0.0);
+        let alpha = Vector3::new(accel_rad_per_s2[0], accel_rad_per_s2[1], 0.0);
+        let r = rotation * Vector3::new(0.0, 0.0, base_height_m);
+        let accel = Vector3::new(0.0, 0.0, heave_accel_m_per_s2 + GRAVITY_M_PER_S2)
+            + alpha.cross(&r)
+            + omega.cross(&omega.cross(&r));
+        let inverse = rotation.inverse();
+        Self {
+            omega_rad_per_s: inverse * omega,
+            omega_dot_rad_per_s2: inverse * alpha,
+            accel_m_per_s2: inverse * accel,
+        }
+    }
 }
 
 /// Forward recursion: `ωᵢ = ωᵢ₋₁ + z·q̇ᵢ`, `ω̇ᵢ = ω̇ᵢ₋₁ + z·q̈ᵢ + ωᵢ₋₁ × z·q̇ᵢ`,
@@ -296,14 +325,14 @@ fn inertia_basis(k: usize) -> Matrix3<f64> {
 }
 
 impl<const N: usize, const P: usize> Regressor<N, P> for DynamicRegressor<N, P> {
+    fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
+        self.regressor_on_base(motion, &BaseMotion::FIXED)
+    }
+
     /// Column (i, k) holds the torques that unit parameter k of link i alone causes: its
     /// wrench `(F, M)` about oᵢ moved to each joint j ≤ i, `z_{j−1}·(M + (oᵢ − o_{j−1}) × F)`.
-    fn regressor(&self, motion: &JointMotion<N>) -> SMatrix<f64, N, P> {
-        let states = link_states(
-            &self.chain.frames(&motion.q_rad),
-            motion,
-            &BaseMotion::FIXED,
-        );
+    fn regressor_on_base(&self, motion: &JointMotion<N>, base: &BaseMotion) -> SMatrix<f64, N, P> {
+        let states = link_states(&self.chain.frames(&motion.q_rad), motion, base);
         let mut y = SMatrix::<f64, N, P>::zeros();
         let zero = Vector3::zeros();
         for (i, s) in states.iter().enumerate() {

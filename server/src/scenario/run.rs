@@ -16,7 +16,7 @@ use super::metrics::{
     self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricResult, Trace,
 };
 use super::{Scenario, ScenarioError};
-use crate::identify::{IdentifyModel, IdentifyOptions, Samples};
+use crate::identify::{IdentifyOptions, Samples};
 use crate::input::FileError;
 use crate::record::{RecordSummary, Recorder, Topic, base_message, pump_message};
 use control_core::analysis::HandModel;
@@ -1162,7 +1162,10 @@ fn identify(
     rate_hz: f64,
 ) -> Result<Value, ScenarioError> {
     let dof = machine.dof();
+    // At 100 Hz, as a recording holds it (and `hydrotwin identify` reads it back).
+    let every = ((rate_hz / 100.0).round() as usize).max(1);
     let (t_s, rows) = trace.window(metric.from_s, metric.to_s);
+    let (t_s, rows): (Vec<f64>, Vec<&[f64]>) = t_s.into_iter().zip(rows).step_by(every).unzip();
     let q_rad = rows
         .iter()
         .map(|r| {
@@ -1187,27 +1190,20 @@ fn identify(
                 .collect()
         })
         .collect();
+    let base = ["base:roll", "base:pitch", "base:heave"].map(|c| trace.column(c).unwrap_or(0));
     let samples = Samples {
         line: (1..=t_s.len()).collect(),
+        base: Some(rows.iter().map(|r| base.map(|c| r[c])).collect()),
         t_s,
         q_rad,
         pressures_pa,
     };
+    // One fit gives both models.
+    let options = IdentifyOptions::default();
+    let reports = crate::identify::identify_all(machine, &samples, &options)
+        .map_err(|f| ScenarioError::Simulation(format!("identification: {}", f.message)))?;
     let mut out = serde_json::Map::new();
-    for (name, model) in [
-        ("static", IdentifyModel::Static),
-        ("dynamic", IdentifyModel::Dynamic),
-    ] {
-        // Samples at 100 Hz, as from a recording.
-        let options = IdentifyOptions {
-            model,
-            every: ((rate_hz / 100.0).round() as usize).max(1),
-            ..IdentifyOptions::default()
-        };
-        let value = crate::identify::identify(machine, &samples, &options).map_err(|f| {
-            ScenarioError::Simulation(format!("identification ({name}): {}", f.message))
-        })?;
-        out.insert(name.into(), value);
-    }
+    out.insert("static".into(), reports.statics);
+    out.insert("dynamic".into(), reports.dynamic.unwrap_or(Value::Null));
     Ok(Value::Object(out))
 }
