@@ -12,6 +12,7 @@
 )]
 
 use control_core::dynamics::FreeMotion;
+use hydrotwin::identify::LoadModelChoice;
 use hydrotwin::record::{Topic, read};
 use hydrotwin::scenario::{self, BUILTIN, RunOptions, RunResult};
 use serde_json::Value;
@@ -112,7 +113,7 @@ fn run_with(name: &str, seed: u64, model: FreeMotion) -> RunResult {
     let s = scenario::load(name).unwrap();
     let options = RunOptions {
         seed: Some(seed),
-        load_model: Some(model),
+        load_model: Some(LoadModelChoice::Described(model)),
         ..RunOptions::default()
     };
     scenario::run(&s, &options).unwrap()
@@ -382,7 +383,76 @@ fn a_recorded_run_reads_back_and_identifies() {
             assert!((e - d).abs() <= 0.05 * d, "{p}");
         }
     }
-    std::fs::remove_file(&path).unwrap();
+    // Identified once, compensated from then on: the identified full set, written by
+    // `identify --out` and loaded by a line scenario on the same machine (the same seed, so
+    // the same transducers), feels free motion as little as the machine file's parameters.
+    let set = temp("identified-dynamic.json");
+    let (code, out) = cli(&[
+        "identify",
+        "--machine",
+        "excavator-cat215",
+        "--input",
+        path.to_str().unwrap(),
+        "--model",
+        "dynamic",
+        "--out",
+        set.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let written: Value = serde_json::from_str(&std::fs::read_to_string(&set).unwrap()).unwrap();
+    assert_eq!(written["format"], "hydrotwin-identified-set/1");
+    assert_eq!(written["values"].as_array().unwrap().len(), 52);
+    let line = |load_model: Option<&str>| -> Value {
+        let mut args = vec!["sim", "run", "--scenario", "line-in", "--json"];
+        if let Some(m) = load_model {
+            args.extend(["--load-model", m]);
+        }
+        let (code, out) = cli(&args);
+        assert_eq!(code, 0, "{out}");
+        serde_json::from_str(&out).unwrap()
+    };
+    let (identified, described) = (line(set.to_str()), line(None));
+    assert_eq!(identified["load_model"], "dynamic");
+    assert_eq!(identified["load_model_file"], set.to_str().unwrap());
+    for axis in ["r", "z"] {
+        let error = |v: &Value| {
+            v["metrics"][format!("free_motion_error_{axis}_rms_n")]["value"]
+                .as_f64()
+                .unwrap()
+        };
+        assert!(
+            error(&identified) <= 1.2 * error(&described) + 50.0,
+            "{axis}: identified {} N vs described {} N",
+            error(&identified),
+            error(&described)
+        );
+    }
+    // A set is refused on another machine, and a file that is not one is refused.
+    let (code, out) = cli(&[
+        "sim",
+        "run",
+        "--scenario",
+        "tree-cutting",
+        "--load-model",
+        set.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(out.contains("identified on excavator-cat215"), "{out}");
+    let bad = temp("not-a-set.json");
+    std::fs::write(&bad, r#"{"format": "something else"}"#).unwrap();
+    let (code, out) = cli(&[
+        "sim",
+        "run",
+        "--scenario",
+        "line-in",
+        "--load-model",
+        bad.to_str().unwrap(),
+    ]);
+    assert_ne!(code, 0);
+    assert!(out.contains("not-a-set.json"), "{out}");
+    for f in [&path, &set, &bad] {
+        std::fs::remove_file(f).unwrap();
+    }
 }
 
 #[test]

@@ -590,3 +590,84 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A trainer starts a session that compensates with an identified set from the server's
+/// `<data_dir>/identified` by its file name; no other path on the server is read, a set of
+/// another machine is refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_loads_an_identified_set_from_the_data_directory() {
+    use control_core::dynamics::DescribedDynamics;
+    use control_core::machine::Arm;
+    let dir = std::env::temp_dir().join(format!("hydrotwin-identified-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let config = ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![TokenEntry {
+            token: "trainer-1".into(),
+            role: Role::Trainer,
+            name: "tom".into(),
+        }],
+        data_dir: Some(dir.clone()),
+        ..ServeConfig::default()
+    };
+    let server = start(config).await.unwrap();
+    let (addr, trainer) = (server.addr, bearer("trainer-1"));
+    // A set as `identify --out` writes it: the machine file's parameters, 5 % heavier.
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator")
+    };
+    let values: Vec<f64> = DescribedDynamics::<4>::new(&machine, *arm.chain())
+        .unwrap()
+        .parameters()
+        .iter()
+        .map(|v| 1.05 * v)
+        .collect();
+    let set = |machine: &str| {
+        json!({"format": "hydrotwin-identified-set/1", "machine": machine, "model": "dynamic",
+               "names": vec!["p"; values.len()], "values": values, "std": vec![1.0; values.len()]})
+        .to_string()
+    };
+    std::fs::write(dir.join("identified/cat215.json"), set("excavator-cat215")).unwrap();
+    std::fs::write(
+        dir.join("identified/other.json"),
+        set("feller-buncher-cat325"),
+    )
+    .unwrap();
+    let created = http(
+        addr,
+        "POST",
+        "/api/sessions",
+        &trainer,
+        r#"{"load_model": "cat215.json"}"#,
+    )
+    .await;
+    assert_eq!(
+        created.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&created.body)
+    );
+    let model = created.json()["load_model"].as_str().unwrap().to_owned();
+    assert!(
+        model.starts_with("dynamic (") && model.contains("cat215.json"),
+        "{model}"
+    );
+    for (name, why) in [
+        ("../cat215.json", "file name"),
+        ("/etc/cat215.json", "file name"),
+        ("missing.json", "missing.json"),
+        ("other.json", "identified on feller-buncher-cat325"),
+    ] {
+        let body = json!({"load_model": name}).to_string();
+        let refused = http(addr, "POST", "/api/sessions", &trainer, &body).await;
+        let text = String::from_utf8_lossy(&refused.body).into_owned();
+        assert!(
+            refused.status >= 400 && text.contains(why),
+            "{name}: {} {text}",
+            refused.status
+        );
+    }
+    server.shutdown().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}

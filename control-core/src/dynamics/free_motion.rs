@@ -58,15 +58,36 @@ impl FreeMotion {
     /// This model of the excavator `machine` with its `arm`, from the machine file's
     /// parameters; `None` unless the machine has four links, actuators and drives.
     pub fn excavator(self, machine: &Machine, arm: &Excavator) -> Option<Box<dyn LoadModel<4>>> {
-        Some(match self {
-            Self::Static => {
+        self.excavator_with(machine, arm, None)
+    }
+
+    /// The same with `identified` parameters instead of the machine file's (P1…P6 for the
+    /// static model, the layout of [`DescribedDynamics::from_parameters`] for the dynamic
+    /// one); `None` also when their count does not fit.
+    pub fn excavator_with(
+        self,
+        machine: &Machine,
+        arm: &Excavator,
+        identified: Option<&[f64]>,
+    ) -> Option<Box<dyn LoadModel<4>>> {
+        Some(match (self, identified) {
+            (Self::Static, None) => {
                 let links: [LinkInertia; 4] = machine.links.clone().try_into().ok()?;
                 Box::new(Parameterised {
                     model: ExcavatorGravity,
                     parameters: ExcavatorGravity::parameters(arm.chain(), &links),
                 })
             }
-            Self::Dynamic => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+            (Self::Static, Some(p)) => Box::new(Parameterised {
+                model: ExcavatorGravity,
+                parameters: SVector::<f64, 6>::from_row_iterator(exactly(p, 6)?.iter().copied()),
+            }),
+            (Self::Dynamic, None) => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+            (Self::Dynamic, Some(p)) => Box::new(DescribedDynamics::from_parameters(
+                machine,
+                *arm.chain(),
+                p,
+            )?),
         })
     }
 
@@ -77,17 +98,41 @@ impl FreeMotion {
         machine: &Machine,
         arm: &FellerBuncher,
     ) -> Option<Box<dyn LoadModel<5>>> {
-        Some(match self {
-            Self::Static => {
+        self.feller_buncher_with(machine, arm, None)
+    }
+
+    /// [`Self::feller_buncher`] with `identified` parameters (P1…P7 or the dynamic layout).
+    pub fn feller_buncher_with(
+        self,
+        machine: &Machine,
+        arm: &FellerBuncher,
+        identified: Option<&[f64]>,
+    ) -> Option<Box<dyn LoadModel<5>>> {
+        Some(match (self, identified) {
+            (Self::Static, None) => {
                 let links: [LinkInertia; 5] = machine.links.clone().try_into().ok()?;
                 Box::new(Parameterised {
                     model: FellerBuncherGravity,
                     parameters: FellerBuncherGravity::parameters(arm.chain(), &links).ok()?,
                 })
             }
-            Self::Dynamic => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+            (Self::Static, Some(p)) => Box::new(Parameterised {
+                model: FellerBuncherGravity,
+                parameters: SVector::<f64, 7>::from_row_iterator(exactly(p, 7)?.iter().copied()),
+            }),
+            (Self::Dynamic, None) => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
+            (Self::Dynamic, Some(p)) => Box::new(DescribedDynamics::from_parameters(
+                machine,
+                *arm.chain(),
+                p,
+            )?),
         })
     }
+}
+
+/// `p` when it has `n` entries, all finite.
+fn exactly(p: &[f64], n: usize) -> Option<&[f64]> {
+    (p.len() == n && p.iter().all(|v| v.is_finite())).then_some(p)
 }
 
 /// The machine's free-motion dynamics: a rigid body and each actuator's terms,
@@ -119,16 +164,15 @@ impl<const N: usize> DescribedDynamics<N> {
 
     /// From a parameter vector in the layout of `WithActuators<DynamicRegressor>`: ten
     /// inertial parameters per link, then `[F_v, F_c, F_0]` per actuator (13·N); `None`
-    /// unless it has that length and `machine` N actuators.
+    /// unless it has that length, all finite, and `machine` N actuators.
     pub fn from_parameters(
         machine: &Machine,
         chain: DhChain<N>,
         parameters: &[f64],
     ) -> Option<Self> {
         let inertial = PARAMETERS_PER_LINK * N;
-        if parameters.len() != (PARAMETERS_PER_LINK + ACTUATOR_PARAMETERS) * N
-            || machine.actuators.len() != N
-        {
+        exactly(parameters, (PARAMETERS_PER_LINK + ACTUATOR_PARAMETERS) * N)?;
+        if machine.actuators.len() != N {
             return None;
         }
         Some(Self {

@@ -3,7 +3,8 @@
 
 use super::{Failure, MachineArg, load};
 use crate::identify::{
-    DERIVATIVE_WINDOW_S, IdentifyFit, IdentifyModel, IdentifyOptions, identify, read_csv, read_mcap,
+    DERIVATIVE_WINDOW_S, IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions, identify,
+    read_csv, read_mcap,
 };
 use serde_json::Value;
 use std::path::PathBuf;
@@ -26,6 +27,9 @@ pub(super) struct IdentifyArgs {
     /// Write the convergence trace (estimate and standard deviations per sample) here.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Write the identified set here (JSON), for a session's or scenario's `load_model`.
+    #[arg(long)]
+    out: Option<PathBuf>,
     /// Forgetting factor λ in (0, 1].
     #[arg(long, default_value_t = 1.0)]
     forgetting: f64,
@@ -63,7 +67,13 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
         outlier_threshold: args.outlier_threshold,
         derivative_window_s: args.derivative_window_s,
         every: args.every as usize,
-        trace: args.trace,
+        trace: args.trace.clone(),
     };
-    identify(&machine, &samples, &options)
+    let report = identify(&machine, &samples, &options)?;
+    if let Some(path) = &args.out {
+        IdentifiedSet::from_report(&report)
+            .ok_or_else(|| Failure::input("identification", "internal: the report has no set"))?
+            .write(path)?;
+    }
+    Ok(report)
 }

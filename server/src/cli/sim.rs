@@ -2,8 +2,8 @@
 //! metrics; list the built-in scenarios.
 
 use super::Failure;
+use crate::identify::LoadModelChoice;
 use crate::scenario::{self, BUILTIN, RunOptions, RunResult, ScenarioError};
-use control_core::dynamics::FreeMotion;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -32,7 +32,8 @@ pub(super) struct RunArgs {
     /// Write the per-tick trace of every metric signal as CSV to this file.
     #[arg(long)]
     trace: Option<PathBuf>,
-    /// The force estimate's free-motion model instead of the scenario's: dynamic or static.
+    /// The force estimate's free-motion model instead of the scenario's: dynamic, static, or
+    /// an identified set (`identify --out FILE.json`).
     #[arg(long)]
     load_model: Option<String>,
     /// Print the result as JSON.
@@ -74,7 +75,7 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
                 .load_model
                 .as_deref()
                 .map(|name| {
-                    FreeMotion::parse(name)
+                    LoadModelChoice::parse(name)
                         .map_err(|why| Failure::usage(format!("--load-model: {why}")))
                 })
                 .transpose()?;

@@ -16,7 +16,7 @@ use super::metrics::{
     self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricResult, Trace,
 };
 use super::{Scenario, ScenarioError};
-use crate::identify::{IdentifyOptions, Samples};
+use crate::identify::{IdentifyOptions, LoadModelChoice, Samples};
 use crate::input::FileError;
 use crate::record::{RecordSummary, Recorder, Topic, base_message, pump_message};
 use control_core::analysis::HandModel;
@@ -54,7 +54,7 @@ pub struct RunOptions {
     /// Write the per-tick trace (every metric signal) as CSV here.
     pub trace_csv: Option<PathBuf>,
     /// The free-motion model instead of the scenario's.
-    pub load_model: Option<FreeMotion>,
+    pub load_model: Option<LoadModelChoice>,
 }
 
 /// Something that happened during a run.
@@ -77,6 +77,8 @@ pub struct RunResult {
     pub scenario: String,
     /// The free-motion model the force estimate used.
     pub load_model: FreeMotion,
+    /// The identified set it was loaded from, if any.
+    pub load_model_file: Option<PathBuf>,
     /// Simulated seconds.
     pub sim_time_s: f64,
     /// Wall-clock seconds.
@@ -107,6 +109,7 @@ impl RunResult {
         json!({
             "scenario": self.scenario,
             "load_model": self.load_model.name(),
+            "load_model_file": self.load_model_file,
             "sim_time_s": self.sim_time_s,
             "wall_time_s": self.wall_time_s,
             "real_time_factor": self.sim_time_s / self.wall_time_s.max(1e-9),
@@ -140,7 +143,7 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
             format!("{:?}: expected `rate` or `position`", file.mode),
         );
     }
-    if let Err(why) = FreeMotion::parse(&file.load_model) {
+    if let Err(why) = LoadModelChoice::parse(&file.load_model) {
         return bad("load_model", why);
     }
     if ReflectionMode::from_name(&file.reflection).is_none() {
@@ -422,17 +425,28 @@ pub fn parse_fault(
 pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, ScenarioError> {
     let machine = scenario.machine(options.machine.as_deref())?;
     let file = &scenario.file;
-    let kind = free_motion(file, options);
+    let choice = free_motion(file, options)?;
+    let kind = choice.kind();
+    let identified = choice
+        .parameters(&machine)
+        .map_err(|why| ScenarioError::Simulation(format!("load_model: {why}")))?;
     let no_model = || {
         ScenarioError::Simulation(format!(
-            "no {} free-motion model for {}",
+            "no {} free-motion model for {}{}",
             kind.name(),
-            machine.id
+            machine.id,
+            if identified.is_some() {
+                " from these parameters (their count does not fit the model)"
+            } else {
+                ""
+            }
         ))
     };
-    match machine.arm {
+    let mut result = match machine.arm {
         Arm::Excavator(arm) => {
-            let model = kind.excavator(&machine, &arm).ok_or_else(no_model)?;
+            let model = kind
+                .excavator_with(&machine, &arm, identified)
+                .ok_or_else(no_model)?;
             let names = ["r", "theta", "z", "bucket_angle"];
             simulate(
                 file,
@@ -448,7 +462,9 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
             )
         }
         Arm::FellerBuncher(arm) => {
-            let model = kind.feller_buncher(&machine, &arm).ok_or_else(no_model)?;
+            let model = kind
+                .feller_buncher_with(&machine, &arm, identified)
+                .ok_or_else(no_model)?;
             let operator = Approach1(arm);
             let names = ["r", "theta", "z", "pitch", "roll"];
             if file.approach == 2 {
@@ -480,15 +496,25 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 )
             }
         }
+    }?;
+    result.load_model = kind;
+    if let LoadModelChoice::Identified { path, .. } = &choice {
+        result.load_model_file = Some(path.clone());
     }
+    Ok(result)
 }
 
-/// The free-motion model of a run: the options', else the scenario's (checked on load).
-fn free_motion(file: &ScenarioFile, options: &RunOptions) -> FreeMotion {
-    options
-        .load_model
-        .or_else(|| FreeMotion::from_name(&file.load_model))
-        .unwrap_or_default()
+/// The free-motion model of a run: the options', else the scenario's (checked on load, read
+/// again here: a set's file may have changed since).
+fn free_motion(
+    file: &ScenarioFile,
+    options: &RunOptions,
+) -> Result<LoadModelChoice, ScenarioError> {
+    match &options.load_model {
+        Some(choice) => Ok(choice.clone()),
+        None => LoadModelChoice::parse(&file.load_model)
+            .map_err(|why| ScenarioError::Simulation(format!("load_model: {why}"))),
+    }
 }
 
 fn shape() -> ScenarioError {
@@ -1123,7 +1149,9 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
     Ok(RunResult {
         scenario: file.name.clone(),
-        load_model: free_motion(file, options),
+        // `run` names the model it built.
+        load_model: FreeMotion::default(),
+        load_model_file: None,
         sim_time_s,
         wall_time_s: started.elapsed().as_secs_f64(),
         metrics: results,

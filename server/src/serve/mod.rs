@@ -54,6 +54,8 @@ pub struct AppState {
     config: ServeConfig,
     /// Where recordings go.
     recordings: Option<std::path::PathBuf>,
+    /// Where identified sets are (`<data_dir>/identified`).
+    identified: Option<std::path::PathBuf>,
     /// Numbers sessions (`s1`, `s2`, …).
     next_session: AtomicU64,
     /// The offscreen renderer, made on the first snapshot (or why there is none).
@@ -89,6 +91,7 @@ impl AppState {
                 control_rate_hz: self.config.control_rate_hz,
                 stream_rate_hz: self.config.stream_rate_hz,
                 recordings: self.recordings.as_deref(),
+                identified: self.identified.as_deref(),
                 catalog: &self.catalog,
             },
         )?);
@@ -345,13 +348,19 @@ impl Running {
 pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     config.check().map_err(ServeError::Config)?;
     let server_id = format!("{}", crate::catalog::now_ms());
-    let (catalog, recordings) = match &config.data_dir {
+    let (catalog, recordings, identified) = match &config.data_dir {
         Some(dir) => {
             let path = dir.join("recordings");
             std::fs::create_dir_all(&path)?;
-            (Catalog::open(&dir.join("hydrotwin.sqlite"))?, Some(path))
+            let sets = dir.join("identified");
+            std::fs::create_dir_all(&sets)?;
+            (
+                Catalog::open(&dir.join("hydrotwin.sqlite"))?,
+                Some(path),
+                Some(sets),
+            )
         }
-        None => (Catalog::in_memory()?, None),
+        None => (Catalog::in_memory()?, None, None),
     };
     let state = Arc::new(AppState {
         sessions: RwLock::new(Vec::new()),
@@ -362,6 +371,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
             .unwrap_or(config.bind.ip().is_loopback()),
         catalog,
         recordings,
+        identified,
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         config: config.clone(),

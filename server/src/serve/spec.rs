@@ -4,12 +4,12 @@
 use super::live::{HandleInfo, LiveSession, Modes, SessionInfo, Source};
 use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
+use crate::identify::LoadModelChoice;
 use crate::machines;
 use crate::record::Recorder;
-use crate::session::build::{BackendChoice, soil, spawn_machine};
+use crate::session::build::{BackendChoice, soil, spawn_machine_with};
 use crate::session::live::SessionCommand;
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
-use control_core::dynamics::FreeMotion;
 use control_core::machine::DEFAULT_GAIN_PROFILE;
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -135,6 +135,8 @@ pub struct Context<'a> {
     pub stream_rate_hz: f64,
     /// Where recordings go (`None`: not recorded).
     pub recordings: Option<&'a std::path::Path>,
+    /// Where identified sets are (`None`: no data directory).
+    pub identified: Option<&'a std::path::Path>,
     /// The catalog.
     pub catalog: &'a Catalog,
 }
@@ -254,10 +256,13 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
         })
         .transpose()?;
-    let load_model = match spec.load_model.as_deref() {
-        None => FreeMotion::default(),
-        Some(name) => FreeMotion::parse(name).map_err(|why| field("load_model", why))?,
+    let load_model_choice = match spec.load_model.as_deref() {
+        None => LoadModelChoice::default(),
+        Some(name) => {
+            session_load_model(name, ctx.identified).map_err(|why| field("load_model", why))?
+        }
     };
+    let load_model = load_model_choice.kind();
     let profile = spec.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
     let parameters = Parameters::new(
         machine.joystick.clone(),
@@ -285,8 +290,14 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             ));
         }
     };
-    let handle = spawn_machine(&machine, ctx.control_rate_hz, choice, joystick)
-        .map_err(|e| SpecError::Start(e.to_string()))?;
+    let handle = spawn_machine_with(
+        &machine,
+        ctx.control_rate_hz,
+        choice,
+        joystick,
+        &load_model_choice,
+    )
+    .map_err(|e| SpecError::Start(e.to_string()))?;
     let set_gains = gains
         .iter()
         .enumerate()
@@ -342,7 +353,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     let modes = Modes {
         control_mode: mode_name(control).into(),
         reflection: reflection.name().into(),
-        load_model: load_model.name().into(),
+        load_model: load_model_choice.describe(),
     };
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
@@ -440,4 +451,28 @@ fn start_replay(
     catalog_started(ctx, &info, &modes)?;
     LiveSession::new(info, modes, None, Source::Replay { path, speed })
         .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// A session's `load_model`: `static`, `dynamic`, or an identified set `NAME.json` in the
+/// server's `<data_dir>/identified` (a client names no other file on the server).
+fn session_load_model(
+    name: &str,
+    identified: Option<&std::path::Path>,
+) -> Result<LoadModelChoice, String> {
+    if !name.ends_with(".json") {
+        return LoadModelChoice::parse(name);
+    }
+    let plain = std::path::Path::new(name)
+        .components()
+        .all(|c| matches!(c, std::path::Component::Normal(_)))
+        && !name.contains(['/', '\\']);
+    if !plain {
+        return Err(format!(
+            "{name:?}: an identified set is named by its file name in the server's data directory (identified/)"
+        ));
+    }
+    let dir = identified.ok_or_else(|| {
+        format!("{name:?}: this server has no data directory for identified sets")
+    })?;
+    LoadModelChoice::parse(&dir.join(name).to_string_lossy())
 }

@@ -6,8 +6,8 @@ use super::backend::{JoystickDevice, MachineBackend, SimBackend};
 use super::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
+use crate::identify::LoadModelChoice;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
-use control_core::dynamics::FreeMotion;
 use control_core::kinematics::DhChain;
 use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, Ground, MachineSim, Sensors};
@@ -123,7 +123,43 @@ pub fn spawn_machine(
     choice: BackendChoice,
     joystick: Option<SocketAddr>,
 ) -> Result<SessionHandle, StartError> {
-    Ok(spawn(session_core(machine, rate_hz, choice, joystick)?)?)
+    spawn_machine_with(
+        machine,
+        rate_hz,
+        choice,
+        joystick,
+        &LoadModelChoice::default(),
+    )
+}
+
+/// [`spawn_machine`] with the force estimate's free-motion model from `load_model` (an
+/// identified set, or the machine file's parameters); its other kind, from the machine
+/// file, is the spare a trainer may switch to.
+pub fn spawn_machine_with(
+    machine: &Machine,
+    rate_hz: f64,
+    choice: BackendChoice,
+    joystick: Option<SocketAddr>,
+    load_model: &LoadModelChoice,
+) -> Result<SessionHandle, StartError> {
+    Ok(spawn(session_core_with_load_model(
+        machine,
+        rate_hz,
+        choice,
+        gateway(joystick)?,
+        load_model,
+    )?)?)
+}
+
+/// The joystick gateway at `joystick`, if any.
+fn gateway(joystick: Option<SocketAddr>) -> Result<Option<Box<dyn JoystickDevice>>, StartError> {
+    Ok(match joystick {
+        Some(gateway) => Some(Box::new(JoystickGateway::connect(
+            unspecified(gateway),
+            gateway,
+        )?)),
+        None => None,
+    })
 }
 
 /// The control tick of a session as [`spawn_machine`] would start it, for a caller that
@@ -134,14 +170,7 @@ pub fn session_core(
     choice: BackendChoice,
     joystick: Option<SocketAddr>,
 ) -> Result<Box<dyn SessionTick>, StartError> {
-    let device: Option<Box<dyn JoystickDevice>> = match joystick {
-        Some(gateway) => Some(Box::new(JoystickGateway::connect(
-            unspecified(gateway),
-            gateway,
-        )?)),
-        None => None,
-    };
-    session_core_with_device(machine, rate_hz, choice, device)
+    session_core_with_device(machine, rate_hz, choice, gateway(joystick)?)
 }
 
 /// [`session_core`] with the operator's joystick as any [`JoystickDevice`] (the campaigns'
@@ -152,17 +181,35 @@ pub fn session_core_with_device(
     choice: BackendChoice,
     device: Option<Box<dyn JoystickDevice>>,
 ) -> Result<Box<dyn SessionTick>, StartError> {
+    session_core_with_load_model(
+        machine,
+        rate_hz,
+        choice,
+        device,
+        &LoadModelChoice::default(),
+    )
+}
+
+/// [`session_core_with_device`] with the free-motion model from `load_model`.
+pub fn session_core_with_load_model(
+    machine: &Machine,
+    rate_hz: f64,
+    choice: BackendChoice,
+    device: Option<Box<dyn JoystickDevice>>,
+    load_model: &LoadModelChoice,
+) -> Result<Box<dyn SessionTick>, StartError> {
     let bad = |reason: &str| StartError::Machine {
         machine: machine.id.clone(),
         reason: reason.to_owned(),
     };
+    let kind = load_model.kind();
+    let identified = load_model.parameters(machine).map_err(|why| bad(&why))?;
     match machine.arm {
         Arm::Excavator(arm) => {
             let q0: [f64; 4] = start_pose(machine, &choice)?;
-            let kind = FreeMotion::default();
             let model = kind
-                .excavator(machine, &arm)
-                .ok_or_else(|| bad("no free-motion model for it"))?;
+                .excavator_with(machine, &arm, identified)
+                .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
             let controller =
                 Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
                     .ok_or_else(|| bad("no controller for it"))?;
@@ -174,10 +221,9 @@ pub fn session_core_with_device(
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = start_pose(machine, &choice)?;
-            let kind = FreeMotion::default();
             let model = kind
-                .feller_buncher(machine, &arm)
-                .ok_or_else(|| bad("no free-motion model for it"))?;
+                .feller_buncher_with(machine, &arm, identified)
+                .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
             let controller = Controller::new(
                 machine,
                 Approach1(arm),
