@@ -201,7 +201,7 @@ fn benches(c: &mut Criterion) {
     group.bench_function("newton_euler_4", |b| {
         b.iter(|| body.torques(black_box(&motions[3])))
     });
-    group.bench_function("dynamic_regressor_4x48", |b| {
+    group.bench_function("dynamic_regressor_4x40", |b| {
         b.iter(|| dynamic_regressor.regressor(black_box(&motions[3])))
     });
     group.finish();
