@@ -484,16 +484,160 @@ fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regre
             g * sigma * g.transpose(),
             |m| gravity.regressor(&JointMotion::at_rest(m.motion.q_rad)),
         ),
-        dynamic: Some(fit.report(
-            IdentifyModel::Dynamic,
-            options,
-            machine,
-            &layout,
-            fit.estimate,
-            fit.covariance,
-            |s| regressor.regressor_on_base(&s.motion, &s.base),
-        )),
+        dynamic: Some({
+            let mut report = fit.report(
+                IdentifyModel::Dynamic,
+                options,
+                machine,
+                &layout,
+                fit.estimate,
+                fit.covariance,
+                |s| regressor.regressor_on_base(&s.motion, &s.base),
+            );
+            let base = base_parameters::<N, I>(machine, &inertial, &layout.names);
+            let described: Vec<f64> = layout.described[..I]
+                .iter()
+                .map(|d| d.unwrap_or(0.0))
+                .collect();
+            let described = nalgebra::DVector::from_vec(described);
+            let theta = nalgebra::DVector::from_column_slice(theta.as_slice());
+            let sigma = nalgebra::DMatrix::from_column_slice(I, I, sigma.as_slice());
+            let (estimate, truth) = (&base.map * theta, &base.map * described);
+            let variance = (&base.map * sigma * base.map.transpose()).diagonal();
+            let rows: Vec<Value> = (0..base.names.len())
+                .map(|j| {
+                    let std = variance[j].max(0.0).sqrt();
+                    let error = estimate[j] - truth[j];
+                    json!({
+                        "name": base.names[j],
+                        "leading": layout.names[base.leading[j]],
+                        "estimate": estimate[j],
+                        "std": std,
+                        "described": truth[j],
+                        "error": error,
+                        "relative_error": (truth[j] != 0.0).then(|| error / truth[j].abs()),
+                        "error_over_std": error / std.max(f64::MIN_POSITIVE),
+                    })
+                })
+                .collect();
+            if let Some(object) = report.as_object_mut() {
+                object.insert("base_parameters".into(), Value::Array(rows));
+            }
+            report
+        }),
     })
+}
+
+/// The identifiable combinations of the rigid body's parameters (its base parameters) and
+/// the map from all of them: `b = K·θ`, one row per base parameter, named after its leading
+/// parameter and the others it absorbs.
+struct BaseParameters {
+    names: Vec<String>,
+    map: nalgebra::DMatrix<f64>,
+    /// The parameter of each row's leading column.
+    leading: Vec<usize>,
+}
+
+/// [`BaseParameters`] of the rigid body's regressor, by pivoted Gram–Schmidt on its columns
+/// (scaled to unit norm) over motions spread through the joint ranges, rates and
+/// accelerations: a column that adds less than 1e-6 of its norm to the span of the chosen
+/// ones depends on them, `Y_D = Y_B·β`, and `b = θ_B + β·θ_D` (Gautier's numerical base
+/// parameters). Which combinations a recording determines is its excitation's business;
+/// these are the ones any motion could.
+fn base_parameters<const N: usize, const I: usize>(
+    machine: &Machine,
+    inertial: &DynamicRegressor<N, I>,
+    names: &[String],
+) -> BaseParameters {
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let samples = 200;
+    let mut w = nalgebra::DMatrix::<f64>::zeros(samples * N, I);
+    for k in 0..samples {
+        let mut motion = JointMotion::at_rest([0.0; N]);
+        for j in 0..N {
+            let limit = &machine.joints[j].limit;
+            motion.q_rad[j] = if limit.continuous {
+                std::f64::consts::TAU * uniform()
+            } else {
+                limit.min_rad + (limit.max_rad - limit.min_rad) * uniform()
+            };
+            motion.qd_rad_per_s[j] = 2.0 * uniform() - 1.0;
+            motion.qdd_rad_per_s2[j] = 4.0 * uniform() - 2.0;
+        }
+        let y = inertial.regressor(&motion);
+        for r in 0..N {
+            for c in 0..I {
+                w[(k * N + r, c)] = y[(r, c)];
+            }
+        }
+    }
+    // A column within rounding of zero (link 1's mass and first moment under a vertical
+    // swing axis) names a parameter no motion shows.
+    let largest = (0..I).map(|c| w.column(c).norm()).fold(0.0, f64::max);
+    let scale: Vec<f64> = (0..I)
+        .map(|c| w.column(c).norm())
+        .map(|n| if n > 1e-9 * largest { n } else { 0.0 })
+        .collect();
+    let mut residual = w.clone();
+    for (c, s) in scale.iter().enumerate() {
+        if *s > 0.0 {
+            residual.column_mut(c).scale_mut(1.0 / s);
+        }
+    }
+    let scaled = residual.clone();
+    let mut chosen: Vec<usize> = Vec::new();
+    loop {
+        let next = (0..I)
+            .filter(|c| !chosen.contains(c) && scale[*c] > 0.0)
+            .map(|c| (c, residual.column(c).norm()))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((c, norm)) = next.filter(|(_, n)| *n > 1e-6) else {
+            break;
+        };
+        chosen.push(c);
+        let q = residual.column(c) / norm;
+        for k in 0..I {
+            let along = q.dot(&residual.column(k));
+            let mut column = residual.column_mut(k);
+            column.axpy(-along, &q, 1.0);
+        }
+    }
+    chosen.sort_unstable();
+    let dependent: Vec<usize> = (0..I)
+        .filter(|c| !chosen.contains(c) && scale[*c] > 0.0)
+        .collect();
+    let basis = scaled.select_columns(&chosen);
+    let rest = scaled.select_columns(&dependent);
+    let beta = (basis.transpose() * &basis)
+        .cholesky()
+        .map(|c| c.solve(&(basis.transpose() * &rest)))
+        .unwrap_or_else(|| nalgebra::DMatrix::zeros(chosen.len(), dependent.len()));
+    let mut map = nalgebra::DMatrix::<f64>::zeros(chosen.len(), I);
+    let mut base_names = Vec::with_capacity(chosen.len());
+    for (j, &b) in chosen.iter().enumerate() {
+        map[(j, b)] = 1.0;
+        let mut name = names[b].clone();
+        for (k, &d) in dependent.iter().enumerate() {
+            let coefficient = beta[(j, k)] * scale[d] / scale[b];
+            if coefficient.abs() > 1e-9 {
+                map[(j, d)] = coefficient;
+                let sign = if coefficient < 0.0 { '−' } else { '+' };
+                name += &format!(" {sign} {:.4}·{}", coefficient.abs(), names[d]);
+            }
+        }
+        base_names.push(name);
+    }
+    BaseParameters {
+        names: base_names,
+        map,
+        leading: chosen,
+    }
 }
 
 /// G with `Y_s(q)·G = Y_d(q, 0, 0)`: the static parameters as a linear map of the inertial
@@ -1157,6 +1301,57 @@ impl LoadModelChoice {
                 machine.id
             )),
             Self::Identified { set, .. } => Ok(Some(&set.values)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(
+        clippy::unwrap_used,
+        reason = "test code: a panic is the failure report"
+    )]
+    use super::*;
+
+    /// The base parameters lose nothing: for any parameters θ and any motion, the rigid
+    /// body's torques are those of its base parameters alone, `Y·θ = Y_B·(K·θ)`.
+    #[test]
+    fn the_base_parameters_give_every_torque_the_full_set_gives() {
+        let machine = crate::machines::load("excavator-cat215").unwrap();
+        let Arm::Excavator(arm) = machine.arm else {
+            panic!("excavator")
+        };
+        let inertial = DynamicRegressor::<4, 40>::new(*arm.chain()).unwrap();
+        let names: Vec<String> = (0..40).map(|i| format!("p{i}")).collect();
+        let base = base_parameters::<4, 40>(&machine, &inertial, &names);
+        assert!(
+            base.names.len() < 40 && base.names.len() > 10,
+            "{}",
+            base.names.len()
+        );
+        let theta = nalgebra::DVector::from_fn(40, |i, _| ((i * 7919) % 113) as f64 - 50.0);
+        let b = &base.map * &theta;
+        for k in 0..20 {
+            let t = f64::from(k);
+            let motion = JointMotion {
+                q_rad: [0.3 * t, 0.4 + 0.01 * t, -1.5 + 0.02 * t, -0.6 + 0.03 * t],
+                qd_rad_per_s: [0.2, -0.1 * t.sin(), 0.3, 0.05 * t],
+                qdd_rad_per_s2: [0.5 * t.cos(), 0.2, -0.4, 0.1],
+            };
+            let y = inertial.regressor(&motion);
+            for r in 0..4 {
+                let full: f64 = (0..40).map(|c| y[(r, c)] * theta[c]).sum();
+                let reduced: f64 = base
+                    .leading
+                    .iter()
+                    .enumerate()
+                    .map(|(j, &c)| y[(r, c)] * b[j])
+                    .sum();
+                assert!(
+                    (full - reduced).abs() <= 1e-6 * full.abs().max(1.0),
+                    "joint {r}: {full} vs {reduced}"
+                );
+            }
         }
     }
 }

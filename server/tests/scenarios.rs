@@ -373,6 +373,26 @@ fn a_recorded_run_reads_back_and_identifies() {
         assert!((e - d).abs() <= (0.02 * d.abs()).max(200.0), "{p}");
         assert!((e - d).abs() <= 3.0 * s, "{p}");
     }
+    // The rigid body's base parameters that this slow motion determines to 1 % of
+    // themselves are within 5 % (the others are reported with the σ that says so).
+    let base = dynamic["base_parameters"].as_array().unwrap();
+    assert!(base.len() > 10, "{}", base.len());
+    let mut determined = 0;
+    for p in base {
+        let (e, d, s) = (
+            p["estimate"].as_f64().unwrap(),
+            p["described"].as_f64().unwrap(),
+            p["std"].as_f64().unwrap(),
+        );
+        if s < 0.01 * d.abs() {
+            determined += 1;
+            assert!((e - d).abs() <= 0.05 * d.abs(), "{p}");
+        }
+    }
+    assert!(
+        determined >= 4,
+        "{determined} base parameters determined to 1 %"
+    );
     for p in dynamic["parameters"].as_array().unwrap() {
         let name = p["name"].as_str().unwrap();
         if name.ends_with(".coulomb") {
