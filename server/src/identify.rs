@@ -376,53 +376,27 @@ pub fn identify_all(
         (Arm::Excavator(arm), IdentifyFit::Gravity) => {
             let own = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
             let layout = Layout::own((1..=6).map(p).collect(), own.as_slice());
-            let fit = fit::<4, 6, _>(
+            gravity_only::<4, 6, _>(
                 machine,
                 recording,
                 options,
                 config,
-                &ExcavatorGravity,
-                &layout,
-                None,
-            )?;
-            Ok(Reports {
-                statics: fit.report(
-                    IdentifyModel::Static,
-                    options,
-                    machine,
-                    &layout,
-                    fit.estimate,
-                    fit.covariance,
-                    |m| ExcavatorGravity.regressor(&m.motion),
-                ),
-                dynamic: None,
-            })
+                ExcavatorGravity,
+                layout,
+            )
         }
         (Arm::FellerBuncher(arm), IdentifyFit::Gravity) => {
             let own = FellerBuncherGravity::parameters(arm.chain(), &links::<5>(machine)?)
                 .map_err(|e| Failure::input("machine_description", e.to_string()))?;
             let layout = Layout::own((1..=7).map(p).collect(), own.as_slice());
-            let fit = fit::<5, 7, _>(
+            gravity_only::<5, 7, _>(
                 machine,
                 recording,
                 options,
                 config,
-                &FellerBuncherGravity,
-                &layout,
-                None,
-            )?;
-            Ok(Reports {
-                statics: fit.report(
-                    IdentifyModel::Static,
-                    options,
-                    machine,
-                    &layout,
-                    fit.estimate,
-                    fit.covariance,
-                    |m| FellerBuncherGravity.regressor(&m.motion),
-                ),
-                dynamic: None,
-            })
+                FellerBuncherGravity,
+                layout,
+            )
         }
         (Arm::Excavator(arm), IdentifyFit::Full) => {
             let own = ExcavatorGravity::parameters(arm.chain(), &links::<4>(machine)?);
@@ -450,6 +424,30 @@ pub fn identify_all(
             )
         }
     }
+}
+
+/// The thesis's fit: the static regressor `gravity` alone (S parameters), at rest.
+fn gravity_only<const N: usize, const S: usize, G: Regressor<N, S>>(
+    machine: &Machine,
+    recording: &Samples,
+    options: &IdentifyOptions,
+    config: RlsConfig,
+    gravity: G,
+    layout: Layout,
+) -> Result<Reports, Failure> {
+    let fit = fit::<N, S, _>(machine, recording, options, config, &gravity, &layout, None)?;
+    Ok(Reports {
+        statics: fit.report(
+            IdentifyModel::Static,
+            options,
+            machine,
+            &layout,
+            fit.estimate,
+            fit.covariance,
+            |m| gravity.regressor(&m.motion),
+        ),
+        dynamic: None,
+    })
 }
 
 /// The full fit (I inertial parameters, Q with the actuators'), reported as the dynamic
