@@ -329,6 +329,44 @@ fn identify_reports_bad_input_by_line() {
         "/nonexistent/data.csv",
     ]);
     assert_eq!((code, out["error"]["kind"].as_str()), (1, Some("input")));
+    // The thesis's static fit has no inertia to give a dynamic set; a set that cannot be
+    // written is an error naming its path.
+    let input = dir.file("held.csv", &good);
+    let (code, out) = hydrotwin(&[
+        "identify",
+        "--machine",
+        "excavator-cat215",
+        "--input",
+        &input,
+        "--fit",
+        "gravity",
+        "--model",
+        "dynamic",
+    ]);
+    assert_eq!(
+        (code, out["error"]["kind"].as_str()),
+        (2, Some("usage")),
+        "{out}"
+    );
+    let (code, out) = hydrotwin(&[
+        "identify",
+        "--machine",
+        "excavator-cat215",
+        "--input",
+        &input,
+        "--fit",
+        "gravity",
+        "--out",
+        "/nonexistent/dir/set.json",
+    ]);
+    assert_eq!(code, 1, "{out}");
+    assert!(
+        out["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("/nonexistent/dir/set.json"),
+        "{out}"
+    );
 }
 
 #[test]
