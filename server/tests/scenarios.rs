@@ -120,8 +120,9 @@ fn run_with(name: &str, seed: u64, model: FreeMotion) -> RunResult {
 }
 
 /// Live dynamic compensation (issue 17, item 1): in free motion along every line, on several
-/// seeds, the estimate with the default dynamic model stays within 1.5 kN RMS of the true 0
-/// and the handle's stiffness within 10 % of K_nom; the static model's phantom force moves
+/// seeds, the estimate with the default dynamic model stays within 1.5 kN RMS of the true 0,
+/// the handle's stiffness within 10 % of K_nom and the tool never moves backwards while
+/// pushed; the static model's phantom force moves
 /// the stiffness out of that band. In static contact the dynamic estimate is within 3 %.
 #[test]
 fn the_dynamic_model_feels_the_contact_not_the_arm() {
@@ -129,11 +130,11 @@ fn the_dynamic_model_feels_the_contact_not_the_arm() {
         for seed in 1..=4 {
             let r = run_with(name, seed, FreeMotion::default());
             assert_eq!(r.load_model, FreeMotion::Dynamic);
-            for m in r
-                .metrics
-                .iter()
-                .filter(|m| m.name.starts_with("free_motion_") || m.name.starts_with("stiffness_"))
-            {
+            for m in r.metrics.iter().filter(|m| {
+                m.name.starts_with("free_motion_")
+                    || m.name.starts_with("stiffness_")
+                    || m.name == "run_back_while_pushed_m"
+            }) {
                 assert!(m.passed, "{name} seed {seed}: {} = {}", m.name, m.value);
             }
         }
