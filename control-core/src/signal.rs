@@ -14,6 +14,39 @@ pub fn local_quadratic_derivatives(
     local_quadratic(t_s, x, k, half_window).map(|(_, v, a)| (v, a))
 }
 
+/// The weights of the same fit's value at sample k, `c0 = Σᵢ wᵢ·xᵢ` over samples
+/// `from ..= k + h`: `(from, w)` with `w = e₀ᵀ(AᵀA)⁻¹Aᵀ`, `A`'s rows `[1, τᵢ, τᵢ²]` — a
+/// smoothing filter that passes any quadratic in time unchanged. `None` near the ends or
+/// when the times do not determine the fit.
+pub fn local_quadratic_value_weights(
+    t_s: &[f64],
+    k: usize,
+    half_window: usize,
+) -> Option<(usize, Vec<f64>)> {
+    if half_window == 0 || k < half_window || k + half_window >= t_s.len() {
+        return None;
+    }
+    let from = k - half_window;
+    let mut normal = nalgebra::Matrix3::<f64>::zeros();
+    for t in &t_s[from..=k + half_window] {
+        let tau = t - t_s[k];
+        let a = nalgebra::Vector3::new(1.0, tau, tau * tau);
+        normal += a * a.transpose();
+    }
+    let first = normal.try_inverse()?.row(0).into_owned();
+    let weights: Vec<f64> = t_s[from..=k + half_window]
+        .iter()
+        .map(|t| {
+            let tau = t - t_s[k];
+            first[0] + first[1] * tau + first[2] * tau * tau
+        })
+        .collect();
+    weights
+        .iter()
+        .all(|w| w.is_finite())
+        .then_some((from, weights))
+}
+
 /// The same fit's value, rate and acceleration at sample k: `(c0, c1, 2·c2)`.
 pub fn local_quadratic(
     t_s: &[f64],
@@ -49,6 +82,26 @@ pub fn local_quadratic(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_value_weights_pass_a_quadratic_and_match_the_fit() {
+        let t: Vec<f64> = (0..30)
+            .map(|i| f64::from(i) * 0.01 + 0.003 * f64::from(i % 4))
+            .collect();
+        let x: Vec<f64> = t.iter().map(|t| 1.0 + 2.0 * t - 3.0 * t * t).collect();
+        let (from, w) = local_quadratic_value_weights(&t, 12, 5).unwrap();
+        let value: f64 = w.iter().zip(&x[from..]).map(|(w, x)| w * x).sum();
+        assert!((value - x[12]).abs() < 1e-12, "{value} vs {}", x[12]);
+        let noisy: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + 0.1 * f64::from(i as u8 % 3))
+            .collect();
+        let by_weights: f64 = w.iter().zip(&noisy[from..]).map(|(w, x)| w * x).sum();
+        let (c0, _, _) = local_quadratic(&t, &noisy, 12, 5).unwrap();
+        assert!((by_weights - c0).abs() < 1e-12);
+        assert!(local_quadratic_value_weights(&t, 3, 5).is_none());
+    }
 
     #[test]
     fn a_quadratic_is_differentiated_exactly_on_uneven_samples() {

@@ -23,7 +23,7 @@ use control_core::dynamics::{
 use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsStats, RlsUpdate};
 use control_core::kinematics::DhChain;
 use control_core::machine::{Actuator, Arm, LinkInertia, Machine};
-use control_core::signal::{local_quadratic, local_quadratic_derivatives};
+use control_core::signal::{local_quadratic_derivatives, local_quadratic_value_weights};
 use nalgebra::{SMatrix, SVector};
 use serde_json::{Value, json};
 use std::io::Write;
@@ -73,7 +73,7 @@ pub struct IdentifyOptions {
 }
 
 impl Default for IdentifyOptions {
-    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, ±0.2 s, every sample, no
+    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, ±0.1 s, every sample, no
     /// trace.
     fn default() -> Self {
         Self {
@@ -93,11 +93,17 @@ impl Default for IdentifyOptions {
 /// rounding (see [`RlsConfig::min_noise_std`]).
 const MIN_TORQUE_NOISE_NM: f64 = 1.0;
 
-/// Default half width of the derivative fit, s: wide enough that the resolvers' steps do
-/// not read as acceleration (at ±50 ms their 0.1 mrad steps gave ~0.02 rad/s² of noise, a
-/// few kN·m through the arm's inertia), narrow enough that the fit follows the motion
-/// (under 1 % loss at a 13 s period).
-pub const DERIVATIVE_WINDOW_S: f64 = 0.2;
+/// Default half width of the derivative fit at each sample, s: narrow enough that the fit
+/// follows the motion (its loss grows with the window: the stick's P3 read 100 N·m off at
+/// ±0.2 s without the smoothing below), wide enough that the resolvers' 0.1 mrad steps stay
+/// small beside the motion's acceleration once smoothed.
+pub const DERIVATIVE_WINDOW_S: f64 = 0.1;
+
+/// The smoothing window (the same quadratic fit's value, applied to the measured torques and
+/// to the model's rows alike) as a multiple of the derivative window: it averages the
+/// transducers' noise and the resolvers' steps without a filter that differs between the two
+/// sides of `τ = Y·θ`.
+const SMOOTHING_OVER_DERIVATIVE: usize = 2;
 
 /// Recorded samples: one entry per sample, `line` naming it in messages (a CSV line, an MCAP
 /// message number).
@@ -444,7 +450,7 @@ fn gravity_only<const N: usize, const S: usize, G: Regressor<N, S>>(
             &layout,
             fit.estimate,
             fit.covariance,
-            |m| gravity.regressor(&m.motion),
+            |_, m| gravity.regressor(&m.motion),
         ),
         dynamic: None,
     })
@@ -480,7 +486,7 @@ fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regre
             &statics,
             g * theta,
             g * sigma * g.transpose(),
-            |m| gravity.regressor(&JointMotion::at_rest(m.motion.q_rad)),
+            |_, m| gravity.regressor(&m.motion),
         ),
         dynamic: Some({
             let mut report = fit.report(
@@ -490,7 +496,7 @@ fn full<const N: usize, const I: usize, const Q: usize, const S: usize, G: Regre
                 &layout,
                 fit.estimate,
                 fit.covariance,
-                |s| regressor.regressor_on_base(&s.motion, &s.base),
+                |n, _| fit.rows[n],
             );
             let base = base_parameters::<N, I>(machine, &inertial, &layout.names);
             let described: Vec<f64> = layout.described[..I]
@@ -752,12 +758,11 @@ fn inertial_names(dof: usize) -> Vec<String> {
 /// columns' time constants are well under a second), short enough for tens of blocks.
 const COVARIANCE_BLOCK_S: f64 = 2.0;
 
-/// One accepted sample: its time, the joints' and the base's motion, the measured joint
-/// torques.
+/// One accepted sample: its time, the joints' angles (at rest), the measured joint torques
+/// as fitted (smoothed where the model has motion).
 struct Sample<const N: usize> {
     t_s: f64,
     motion: JointMotion<N>,
-    base: BaseMotion,
     torque_nm: SVector<f64, N>,
 }
 
@@ -768,6 +773,8 @@ struct Fit<const N: usize, const P: usize> {
     covariance: SMatrix<f64, P, P>,
     /// The accepted samples.
     samples: Vec<Sample<N>>,
+    /// The model's row of each, as fitted.
+    rows: Vec<SMatrix<f64, N, P>>,
     counts: Value,
     stats: RlsStats<N>,
 }
@@ -789,6 +796,7 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         None => None,
     };
     let half_window = derivative_half_window(&recording.t_s, args.derivative_window_s);
+    let smoothing_half_window = SMOOTHING_OVER_DERIVATIVE * half_window;
     let (mut invalid, mut first_invalid) = (0usize, None);
     let mut used = 0usize;
     let columns: Vec<Vec<f64>> = (0..N)
@@ -812,67 +820,78 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                 .collect()
         })
         .collect();
+    // A model of the motion: its regressor at every sample, the rates and accelerations (the
+    // joints' and the base's) from the local quadratic fit there; `None` where the fit's
+    // window does not fit (the ends).
+    let rows_at: Vec<Option<SMatrix<f64, N, P>>> = if R::USES_MOTION {
+        let derivatives =
+            |column: &[f64], i| local_quadratic_derivatives(&recording.t_s, column, i, half_window);
+        (0..recording.t_s.len())
+            .map(|i| {
+                let mut motion =
+                    JointMotion::at_rest(std::array::from_fn(|j| recording.q_rad[i][j]));
+                for (j, column) in columns.iter().enumerate() {
+                    (motion.qd_rad_per_s[j], motion.qdd_rad_per_s2[j]) = derivatives(column, i)?;
+                }
+                let mut base = BaseMotion::FIXED;
+                if let Some([roll, pitch, heave]) = &base_columns {
+                    let (r, p, h) = (
+                        derivatives(roll, i)?,
+                        derivatives(pitch, i)?,
+                        derivatives(heave, i)?,
+                    );
+                    base = BaseMotion::on_supports(
+                        [roll[i], pitch[i]],
+                        [r.0, p.0],
+                        [r.1, p.1],
+                        h.1,
+                        base_height_m,
+                    );
+                }
+                Some(regressor.regressor_on_base(&motion, &base))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let mut unexcited_batches = 0usize;
     let mut samples = Vec::new();
+    let mut rows = Vec::new();
     'samples: for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
-        let q: [f64; N] = std::array::from_fn(|j| recording.q_rad[k][j]);
-        let mut motion = JointMotion::at_rest(q);
-        let mut base = BaseMotion::FIXED;
-        if R::USES_MOTION {
-            let derivatives = |column: &[f64]| {
-                local_quadratic_derivatives(&recording.t_s, column, k, half_window)
+        let motion = JointMotion::at_rest(std::array::from_fn(|j| recording.q_rad[k][j]));
+        let (row, tau) = if R::USES_MOTION {
+            // The measured torques and the model's rows through one smoothing filter (the
+            // value at the centre of a local quadratic fit): what it takes from the
+            // accelerations, friction's switching or the base's rocking, it takes from both.
+            let Some((from, weights)) =
+                local_quadratic_value_weights(&recording.t_s, k, smoothing_half_window)
+            else {
+                continue 'samples; // the ends of the recording
             };
-            for (j, column) in columns.iter().enumerate() {
-                // The ends of the recording, where the window does not fit, are skipped.
-                let Some((v, a)) = derivatives(column) else {
+            let (mut row, mut tau) = (SMatrix::<f64, N, P>::zeros(), SVector::<f64, N>::zeros());
+            for (i, w) in (from..).zip(&weights) {
+                let Some(at) = &rows_at[i] else {
                     continue 'samples;
                 };
-                motion.qd_rad_per_s[j] = v;
-                motion.qdd_rad_per_s2[j] = a;
-            }
-            if let Some([roll, pitch, heave]) = &base_columns {
-                let (Some(r), Some(p), Some(h)) =
-                    (derivatives(roll), derivatives(pitch), derivatives(heave))
-                else {
-                    continue 'samples;
-                };
-                base = BaseMotion::on_supports(
-                    [roll[k], pitch[k]],
-                    [r.0, p.0],
-                    [r.1, p.1],
-                    h.1,
-                    base_height_m,
-                );
-            }
-        }
-        let mut tau = SVector::<f64, N>::zeros();
-        for j in 0..N {
-            let [head, rod] = recording.pressures_pa[k][j];
-            match actuators[j].load(q[j], head, rod) {
-                Ok(load) => tau[j] = load.joint_torque_nm,
-                Err(_) => {
-                    invalid += 1;
-                    first_invalid.get_or_insert(recording.line[k]);
-                    continue 'samples;
+                row += at * *w;
+                for j in 0..N {
+                    tau[j] += w * torque_columns[j][i];
                 }
             }
-        }
-        if R::USES_MOTION {
-            // What the window smooths away in the rates and accelerations, it smooths away in
-            // the torques too: their fit's value at the centre.
-            for (j, column) in torque_columns.iter().enumerate() {
-                match local_quadratic(&recording.t_s, column, k, half_window) {
-                    Some((value, _, _)) => tau[j] = value,
-                    None => {
-                        invalid += 1; // an unreadable torque within the window
-                        first_invalid.get_or_insert(recording.line[k]);
-                        continue 'samples;
-                    }
-                }
-            }
+            (row, tau)
+        } else {
+            (
+                regressor.regressor(&motion),
+                SVector::<f64, N>::from_fn(|j, _| torque_columns[j][k]),
+            )
+        };
+        if !tau.iter().all(|v| v.is_finite()) {
+            invalid += 1; // an unreadable torque (within the window)
+            first_invalid.get_or_insert(recording.line[k]);
+            continue;
         }
         used += 1;
-        let outcome = match rls.update(&regressor.regressor_on_base(&motion, &base), &tau) {
+        let outcome = match rls.update(&row, &tau) {
             Ok(outcome) => outcome,
             Err(RlsError::NotExcited { .. }) => {
                 unexcited_batches += 1; // the batch restarts with the next samples
@@ -884,9 +903,9 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
             samples.push(Sample {
                 t_s: recording.t_s[k],
                 motion,
-                base,
                 torque_nm: tau,
             });
+            rows.push(row);
         }
         if let Some(trace) = trace.as_mut() {
             trace.row(used, recording.t_s[k], &outcome, &rls)?;
@@ -912,7 +931,7 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     let stats = rls.stats();
     let (estimate, covariance) = solve(
         &samples,
-        regressor,
+        &rows,
         rls.estimate(),
         &stats.noise_std,
         prior.as_ref(),
@@ -938,6 +957,7 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         estimate,
         covariance,
         samples,
+        rows,
         counts,
         stats,
     })
@@ -957,11 +977,11 @@ impl<const N: usize, const P: usize> Fit<N, P> {
         layout: &Layout,
         estimate: SVector<f64, K>,
         covariance: SMatrix<f64, K, K>,
-        model: impl Fn(&Sample<N>) -> SMatrix<f64, N, K>,
+        model: impl Fn(usize, &Sample<N>) -> SMatrix<f64, N, K>,
     ) -> Value {
         let mut squared = [0.0; N];
-        for sample in &self.samples {
-            let residual = sample.torque_nm - model(sample) * estimate;
+        for (n, sample) in self.samples.iter().enumerate() {
+            let residual = sample.torque_nm - model(n, sample) * estimate;
             for (sum, e) in squared.iter_mut().zip(residual.iter()) {
                 *sum += e * e;
             }
@@ -1025,9 +1045,9 @@ fn derivative_half_window(t_s: &[f64], window_s: f64) -> usize {
 /// noise, was 7–132× too small for residuals that are correlated in time or not noise at
 /// all (unmodelled dynamics); the step removes what the recursion lost to rounding where
 /// the prior and the data differ by many orders of magnitude. `None` when A is singular.
-fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
+fn solve<const N: usize, const P: usize>(
     samples: &[Sample<N>],
-    regressor: &R,
+    rows: &[SMatrix<f64, N, P>],
     recursive: &SVector<f64, P>,
     noise_std: &SVector<f64, N>,
     prior: Option<&Prior<P>>,
@@ -1048,8 +1068,7 @@ fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
         information = precision;
         gradient = precision * (prior.mean - recursive);
     }
-    for sample in samples {
-        let y = regressor.regressor_on_base(&sample.motion, &sample.base);
+    for (sample, y) in samples.iter().zip(rows) {
         let weighted = weight * y;
         information += y.transpose() * weighted;
         gradient += weighted.transpose() * (sample.torque_nm - y * recursive);
@@ -1065,13 +1084,12 @@ fn solve<const N: usize, const P: usize, R: Regressor<N, P>>(
     let mut meat = precision;
     let mut score = SVector::<f64, P>::zeros();
     let mut block_start = samples.first().map_or(0.0, |s| s.t_s);
-    for sample in samples {
+    for (sample, y) in samples.iter().zip(rows) {
         if sample.t_s - block_start >= COVARIANCE_BLOCK_S {
             meat += score * score.transpose();
             score.fill(0.0);
             block_start = sample.t_s;
         }
-        let y = regressor.regressor_on_base(&sample.motion, &sample.base);
         score += (weight * y).transpose() * (sample.torque_nm - y * estimate);
     }
     meat += score * score.transpose();

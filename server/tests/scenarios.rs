@@ -207,9 +207,7 @@ max = 1e9
 /// the identification scenario's per-parameter metrics hold — every static parameter within
 /// 2 % of itself (200 N·m near 0) and within 3σ of its reported uncertainty — and the full
 /// fit's friction is the machine file's within 5 % (Coulomb) and 10 % (viscous). (Over
-/// seeds 1–20 every metric holds on 18; on seeds 16 and 17 the stick's P3 is 3.9σ and 4.2σ
-/// off, a bias of ~100 N·m that grows with the derivative window, and seed 17's P6 is
-/// 204 N·m off.)
+/// seeds 1–30 every metric holds on 29; on seed 24 P6 is 254 N·m off, against 200.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     for seed in [11, 12, 13] {

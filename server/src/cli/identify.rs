@@ -39,7 +39,8 @@ pub(super) struct IdentifyArgs {
     /// Outlier threshold, in standard deviations of the predicted residual.
     #[arg(long, default_value_t = 5.0)]
     outlier_threshold: f64,
-    /// Half width of the derivative fit that gives the joint rates and accelerations, s.
+    /// Half width of the derivative fit that gives the joint rates and accelerations at each
+    /// sample, s (the torques and the model are smoothed over twice it).
     #[arg(long, default_value_t = DERIVATIVE_WINDOW_S)]
     derivative_window_s: f64,
     /// Use every K-th sample (the thesis subsampled its recordings); derivatives still use
