@@ -1,12 +1,14 @@
 //! Load-model identification by recursive least squares (thesis 6.1.3) from recorded
 //! joints and pressures: a CSV file `t,q1..qn,p_head1,p_rod1,…` (header required; columns
 //! found by name, others ignored), an MCAP recording of `hydrotwin sim run` (topics
-//! `/machine/joints` and `/machine/pressures`, the measured values), or samples in memory.
+//! `/machine/joints` and `/machine/pressures`, the measured values, and the base's tilt on
+//! `/machine/tip`), or samples in memory.
 //!
-//! The fit is the full model — rigid body, each actuator's friction and force offset — from
-//! velocities and accelerations that a local quadratic fit over ±`derivative_window_s`
-//! derives from the recorded angles, with the description's parameters as a weak prior; the
-//! static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
+//! The fit is the full model — rigid body on the recorded base, each actuator's friction and
+//! force offset — from velocities and accelerations that a local quadratic fit over
+//! ±`derivative_window_s` derives from the recorded angles, the measured torques and the
+//! model's rows smoothed alike over twice that, with the description's parameters as a weak
+//! prior; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
 //! estimator, the static regressor alone, for recordings of poses held still. After the
 //! pass, the final estimate predicts every used sample's joint torques:
 //! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the

@@ -8,7 +8,7 @@
 
 use super::{
     ACTUATOR_PARAMETERS, ActuatorTerms, ExcavatorGravity, FellerBuncherGravity, JointMotion,
-    LoadModel, PARAMETERS_PER_LINK, Parameterised, RigidBody,
+    LoadModel, PARAMETERS_PER_LINK, Parameterised, Regressor, RigidBody,
 };
 use crate::kinematics::{DhChain, Excavator, FellerBuncher};
 use crate::machine::{LinkInertia, Machine};
@@ -70,24 +70,9 @@ impl FreeMotion {
         arm: &Excavator,
         identified: Option<&[f64]>,
     ) -> Option<Box<dyn LoadModel<4>>> {
-        Some(match (self, identified) {
-            (Self::Static, None) => {
-                let links: [LinkInertia; 4] = machine.links.clone().try_into().ok()?;
-                Box::new(Parameterised {
-                    model: ExcavatorGravity,
-                    parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-                })
-            }
-            (Self::Static, Some(p)) => Box::new(Parameterised {
-                model: ExcavatorGravity,
-                parameters: SVector::<f64, 6>::from_row_iterator(exactly(p, 6)?.iter().copied()),
-            }),
-            (Self::Dynamic, None) => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
-            (Self::Dynamic, Some(p)) => Box::new(DescribedDynamics::from_parameters(
-                machine,
-                *arm.chain(),
-                p,
-            )?),
+        self.build(machine, *arm.chain(), ExcavatorGravity, identified, || {
+            let links: [LinkInertia; 4] = machine.links.clone().try_into().ok()?;
+            Some(ExcavatorGravity::parameters(arm.chain(), &links))
         })
     }
 
@@ -108,24 +93,41 @@ impl FreeMotion {
         arm: &FellerBuncher,
         identified: Option<&[f64]>,
     ) -> Option<Box<dyn LoadModel<5>>> {
-        Some(match (self, identified) {
-            (Self::Static, None) => {
+        self.build(
+            machine,
+            *arm.chain(),
+            FellerBuncherGravity,
+            identified,
+            || {
                 let links: [LinkInertia; 5] = machine.links.clone().try_into().ok()?;
-                Box::new(Parameterised {
-                    model: FellerBuncherGravity,
-                    parameters: FellerBuncherGravity::parameters(arm.chain(), &links).ok()?,
-                })
-            }
-            (Self::Static, Some(p)) => Box::new(Parameterised {
-                model: FellerBuncherGravity,
-                parameters: SVector::<f64, 7>::from_row_iterator(exactly(p, 7)?.iter().copied()),
+                FellerBuncherGravity::parameters(arm.chain(), &links).ok()
+            },
+        )
+    }
+
+    /// This model on `chain` with the static regressor `gravity`: from `identified`
+    /// parameters when given, else from the machine file (`described` for the static ones).
+    fn build<const N: usize, const P: usize, R: Regressor<N, P> + Send + Sync + 'static>(
+        self,
+        machine: &Machine,
+        chain: DhChain<N>,
+        gravity: R,
+        identified: Option<&[f64]>,
+        described: impl FnOnce() -> Option<SVector<f64, P>>,
+    ) -> Option<Box<dyn LoadModel<N>>> {
+        Some(match (self, identified) {
+            (Self::Static, None) => Box::new(Parameterised {
+                model: gravity,
+                parameters: described()?,
             }),
-            (Self::Dynamic, None) => Box::new(DescribedDynamics::new(machine, *arm.chain())?),
-            (Self::Dynamic, Some(p)) => Box::new(DescribedDynamics::from_parameters(
-                machine,
-                *arm.chain(),
-                p,
-            )?),
+            (Self::Static, Some(p)) => Box::new(Parameterised {
+                model: gravity,
+                parameters: SVector::<f64, P>::from_column_slice(exactly(p, P)?),
+            }),
+            (Self::Dynamic, None) => Box::new(DescribedDynamics::new(machine, chain)?),
+            (Self::Dynamic, Some(p)) => {
+                Box::new(DescribedDynamics::from_parameters(machine, chain, p)?)
+            }
         })
     }
 }
