@@ -556,6 +556,22 @@ fn bad_scenarios_are_clear_errors() {
             "metrics[0]",
         ),
         (
+            base.replace(
+                "mode = \"rate\"",
+                "mode = \"position\"\nhold_at_contact = true",
+            ),
+            "hold_at_contact",
+        ),
+        (
+            BUILTIN
+                .iter()
+                .find(|(n, _)| *n == "rock-tracking-reflection")
+                .map_or(String::new(), |(_, t)| {
+                    t.replace("gain = 1e-4", "gain = 1e-4\ngrip_stiffness_n_per_mm = -1.0")
+                }),
+            "operator.grip_stiffness_n_per_mm",
+        ),
+        (
             base.replace("mode = \"rate\"", "mode = \"velocity\""),
             "mode",
         ),
@@ -657,4 +673,81 @@ end_s = 12.2
         error.contains("faults[1]") && error.contains("melted"),
         "{error}"
     );
+}
+
+/// Rate control's hold at contact (the anti-windup of `ControllerConfig::hold_at_contact`)
+/// with a trainee who steers by the handle's position through a compliant grip, on the
+/// built-in rock-tracking task with the rock 1 mm under the head at the start and the dynamic
+/// model: on seeds 1–3 the head stays on the rock the whole tracking window, within 3.5 kN RMS
+/// of the desired force, the estimate within 10 % of the true force in contact. The same run
+/// without the hold lets the target run ahead into the rock and the head bounces off it.
+#[test]
+fn the_hold_at_contact_keeps_a_tracked_force_on_the_rock() {
+    let built_in = BUILTIN
+        .iter()
+        .find(|(n, _)| *n == "rock-tracking-reflection")
+        .map(|(_, text)| *text)
+        .unwrap();
+    let held = built_in
+        .replace("-2.4474", "-2.4714")
+        .replace(
+            "load_model = \"static\"",
+            "load_model = \"dynamic\"\nhold_at_contact = true",
+        )
+        .replace(
+            "gain = 1e-4",
+            "gain = 0.0\ngrip_stiffness_n_per_mm = 4.0\nreach_mm = 3.3\nreach_gain_mm = 5e-5",
+        )
+        + r#"
+[[metrics]]
+name = "on_rock"
+kind = "contact_share"
+signal = "z"
+from_s = 4.0
+min = 0.9
+
+[[metrics]]
+name = "estimate_error_in_contact"
+kind = "contact_estimate_error"
+signal = "z"
+from_s = 4.0
+max = 0.1
+"#;
+    assert!(held.contains("hold_at_contact = true") && held.contains("grip_stiffness"));
+    let held = held.replace("max = 20000.0", "max = 3500.0");
+    for (hold, text) in [
+        (true, held.clone()),
+        (
+            false,
+            held.replace("hold_at_contact = true", "hold_at_contact = false"),
+        ),
+    ] {
+        let path = temp(&format!("rock-hold-{hold}.toml"));
+        std::fs::write(&path, &text).unwrap();
+        let s = scenario::load(path.to_str().unwrap()).unwrap();
+        for seed in 1..=3 {
+            let options = RunOptions {
+                seed: Some(seed),
+                ..RunOptions::default()
+            };
+            let r = scenario::run(&s, &options).unwrap();
+            let (error, on_rock, estimate) = (
+                metric(&r, "force_error_rms_n"),
+                metric(&r, "on_rock"),
+                metric(&r, "estimate_error_in_contact"),
+            );
+            if hold {
+                for m in &r.metrics {
+                    assert!(m.passed, "seed {seed}: {} = {}", m.name, m.value);
+                }
+            } else {
+                assert!(
+                    on_rock < 0.8 && error > 2.0 * 3500.0,
+                    "seed {seed}: without the hold on the rock {on_rock}, error {error} N"
+                );
+            }
+            assert!(estimate.is_finite());
+        }
+        let _ = std::fs::remove_file(&path);
+    }
 }

@@ -78,6 +78,9 @@ pub struct Flags {
     pub at_boundary: bool,
     /// A joint-rate limit slowed the motion.
     pub rate_limited: bool,
+    /// In contact, the target was held within [`CONTACT_LEAD_M`] (or [`CONTACT_LEAD_RAD`]) of
+    /// the tool along a coordinate it pushes into (rate control's anti-windup).
+    pub held_at_contact: bool,
     /// Not enabled: the target is coming to a smooth halt (or held).
     pub halted: bool,
     /// No force estimate this tick (bad sensor values or a linkage dead centre); the last one
@@ -129,16 +132,21 @@ pub struct ControllerConfig {
     pub ramp_s: f64,
     /// The hand model the certificate includes.
     pub hand: HandModel,
+    /// Rate control's anti-windup in contact ([`Flags::held_at_contact`]): off by default,
+    /// because with it the thesis's comparisons no longer hold (docs/safety.md).
+    pub hold_at_contact: bool,
 }
 
 impl Default for ControllerConfig {
-    /// Rate control with stiffness feedback on every axis, a 0.25 s ramp, the default hand.
+    /// Rate control with stiffness feedback on every axis, a 0.25 s ramp, the default hand, no
+    /// hold at contact.
     fn default() -> Self {
         Self {
             mode: ControlMode::Rate,
             reflection: [ReflectionMode::Stiffness; 6],
             ramp_s: 0.25,
             hand: HandModel::default(),
+            hold_at_contact: false,
         }
     }
 }
@@ -216,6 +224,18 @@ pub struct Controller<const N: usize, T, A> {
 /// pressures come out in one phase, the estimate about 2/ω = 100 ms late (a higher corner lets
 /// the resolvers' steps, differenced twice, through as force: docs/simulator.md).
 const ESTIMATE_FILTER_RAD_PER_S: f64 = 20.0;
+/// How far, in rate control, the target may lead the tool into a contact along a
+/// translation (r, r·θ, z), m: the servo holds the force that this lead gives, so after the
+/// handle returns to its deadband the force rises by no more than the environment's
+/// stiffness times it (about 6 kN on a 1.3 MN/m rock) — not to the relief, as a target that
+/// ran on at the commanded rate while the tool stalled would make it.
+pub const CONTACT_LEAD_M: f64 = 0.005;
+/// The same along an angle (bucket, pitch, roll), rad.
+pub const CONTACT_LEAD_RAD: f64 = 0.005;
+/// A coordinate is in contact when its estimated force exceeds this share of its saturation
+/// (tables 6.8 / 6.10: 5 kN on the excavator, 3 kN on the feller-buncher) — above the dynamic
+/// model's free-motion error (≤ 1.5 kN RMS).
+const CONTACT_SHARE: f64 = 0.1;
 /// Task offset at full deflection in position mode, as seconds of the full-scale rate.
 const POSITION_SPAN_S: f64 = 1.0;
 
@@ -482,6 +502,9 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.previous_actual = actual;
         self.update_force(inputs, dt_s, &mut flags);
         self.move_target(inputs, dt_s, &mut flags);
+        if self.config.mode == ControlMode::Rate && self.config.hold_at_contact {
+            flags.held_at_contact = self.hold_at_contact(&inputs.joints_rad, dt_s);
+        }
         let master = self.master_command(inputs, actual, &actual_rate, dt_s);
         for (a, law) in master.axes.iter().enumerate() {
             let full_deflection = self.gains[a].kp_nom * self.ranges[a];
@@ -628,6 +651,56 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
         self.target = target;
         self.setpoints = joints;
+    }
+
+    /// Rate control's anti-windup in contact: along each operator coordinate k whose
+    /// estimated force `f_k` exceeds [`CONTACT_SHARE`] of its saturation and whose lead
+    /// `Δx = J(q)·(q_set − q)` pushes into it (`f_k·Δx_k > 0`, f being the tool's force on the
+    /// environment), the lead beyond [`CONTACT_LEAD_M`] / [`CONTACT_LEAD_RAD`] is taken back
+    /// (`Δq = −J⁻¹·excess`, slowed to the joint-rate limits), and the target follows the
+    /// set-points. Free coordinates keep their lead. `true` if it held the target.
+    fn hold_at_contact(&mut self, joints_rad: &[f64; N], dt_s: f64) -> bool {
+        let Some(force) = self.last_force.as_ref() else {
+            return false;
+        };
+        let saturation = self.estimator.saturation();
+        let jacobian = self.estimator.operator_jacobian(joints_rad);
+        let lead_q = nalgebra::SVector::<f64, N>::from_fn(|j, _| {
+            wrapped_difference(self.setpoints[j], joints_rad[j])
+        });
+        let lead = jacobian * lead_q;
+        let mut excess = nalgebra::SVector::<f64, N>::zeros();
+        for k in 0..N {
+            if self.drives[k].is_none() {
+                continue;
+            }
+            let allowed = if k < 3 {
+                CONTACT_LEAD_M
+            } else {
+                CONTACT_LEAD_RAD
+            };
+            let touching = force.force[k].abs() > CONTACT_SHARE * saturation[k];
+            if touching && lead[k].abs() > allowed {
+                excess[k] = lead[k] - allowed * lead[k].signum();
+            }
+        }
+        if excess.iter().all(|e| *e == 0.0) {
+            return false;
+        }
+        let Some(inverse) = jacobian.try_inverse() else {
+            return false;
+        };
+        let back = inverse * (-excess);
+        let ratio = (0..N)
+            .map(|j| back[j].abs() / (self.max_rates[j] * dt_s).max(f64::MIN_POSITIVE))
+            .fold(1.0, f64::max);
+        let setpoints: [f64; N] = std::array::from_fn(|j| self.setpoints[j] + back[j] / ratio);
+        let Ok(target) = self.task.task_of(&setpoints) else {
+            return false;
+        };
+        self.setpoints = setpoints;
+        self.target = target;
+        true
     }
 
     /// The proposed target if IK reaches it. Otherwise: the farthest point towards it

@@ -119,6 +119,12 @@ impl<const N: usize, A: OperatorJacobian<N>> ForceEstimator<N, A> {
         self.max_damping = max_damping;
     }
 
+    /// The operator Jacobian at `q_rad` (rows r, r·θ, z in m per rad, the angles in rad per
+    /// rad): what the force is conjugate to.
+    pub fn operator_jacobian(&self, q_rad: &[f64; N]) -> SMatrix<f64, N, N> {
+        self.arm.operator_jacobian(q_rad)
+    }
+
     /// A joint torque `τ` as force per operator coordinate, `F = J⁻ᵀ·τ` (3.8), with J the
     /// operator Jacobian at `q_rad`; NaN at a singularity.
     pub fn operator_force(&self, q_rad: &[f64; N], joint_torque: &[f64; N]) -> [f64; N] {

@@ -33,7 +33,7 @@ pub use environment::{
     WorldEvent,
 };
 pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator, Stroke, StrokeEnd};
-pub use operator::{ScriptedHand, Trainee};
+pub use operator::{Grip, ScriptedHand, Trainee};
 pub use pump::{PumpLimit, PumpState, Supply};
 pub use sensors::{Channel, Fault, FaultKind, Rng, Sensors};
 pub use stability::{TipOver, tip_over, tip_over_at};

@@ -43,6 +43,25 @@ impl ScriptedHand {
     }
 }
 
+/// How a trainee holds the handle when it steers by where the handle is rather than by how
+/// hard it pushes: it wants the handle at `x_w = 0` for `|e| ≤ tolerance`, else
+/// `sgn e·min(reach + reach_gain·(|e| − tolerance), range)`, and pushes with its grip's
+/// stiffness towards it, `F = grip·(x_w − x)` (proprioception: the handle's position is felt
+/// at once). Through a compliant grip a handle that stiffens pushes the hand back (thesis
+/// 6.2): the harder the contact, the less far the same intent deflects it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Grip {
+    /// The grip's stiffness, N/m (or N·m/rad).
+    pub stiffness: f64,
+    /// The deflection wanted once the error is worth correcting: just past the deadband's
+    /// edge, m (or rad).
+    pub reach: f64,
+    /// Further deflection per unit of error, m (or rad) per unit.
+    pub reach_gain: f64,
+    /// The handle's range, m (or rad).
+    pub range: f64,
+}
+
 /// A trainee on one joystick axis: sees the error `e` between a reference and what the machine
 /// does `delay_s` late and pushes the handle, through a first-order lag `lag_s` and with a
 /// little tremor, with
@@ -74,6 +93,9 @@ pub struct Trainee {
     /// `lag_s` — how a trained operator cancels the lag of what they drive (McRuer's crossover
     /// model: the handle's `B/K` lag is met with a lead of the same time).
     pub lead_s: f64,
+    /// Steer by the handle's position through a compliant grip instead of by a push
+    /// ([`Grip`]); `gain`, `deadband_push` and `max_force` then do not apply.
+    pub grip: Option<Grip>,
     observed: Vec<(f64, f64)>,
     perceived: f64,
     /// The seen error low-passed over `lag_s`, for the lead's derivative.
@@ -98,6 +120,7 @@ impl Trainee {
             lag_s: 0.12,
             tremor: 0.05,
             lead_s: 0.0,
+            grip: None,
             trend: 0.0,
             observed: Vec::with_capacity(4096),
             push: 0.0,
@@ -105,8 +128,9 @@ impl Trainee {
         }
     }
 
-    /// Observes `error = reference − actual` at `t_s` and returns the hand for this tick.
-    pub fn step(&mut self, t_s: f64, error: f64, dt_s: f64) -> HandInput {
+    /// Observes `error = reference − actual` at `t_s` with the handle at `handle` (m or rad,
+    /// the trainee's axis) and returns the hand for this tick.
+    pub fn step(&mut self, t_s: f64, error: f64, handle: f64, dt_s: f64) -> HandInput {
         if self.observed.len() == self.observed.capacity() {
             self.observed.drain(..self.observed.len() / 2);
         }
@@ -125,11 +149,19 @@ impl Trainee {
         // ė over lag_s: (e − trend)/lag_s is e·s/(lag_s·s + 1).
         self.trend += (self.perceived - self.trend) * (dt_s / self.lag_s).min(1.0);
         let seen = self.perceived + self.lead_s * (self.perceived - self.trend) / self.lag_s;
-        let wanted = if seen.abs() <= self.tolerance {
-            0.0
-        } else {
-            (seen.signum() * (self.deadband_push + self.gain * (seen.abs() - self.tolerance)))
-                .clamp(-self.max_force, self.max_force)
+        let beyond = seen.abs() - self.tolerance;
+        let wanted = match self.grip {
+            Some(grip) => {
+                let intent = if beyond <= 0.0 {
+                    0.0
+                } else {
+                    seen.signum() * (grip.reach + grip.reach_gain * beyond).min(grip.range)
+                };
+                (grip.stiffness * (intent - handle)).clamp(-self.max_force, self.max_force)
+            }
+            None if beyond <= 0.0 => 0.0,
+            None => (seen.signum() * (self.deadband_push + self.gain * beyond))
+                .clamp(-self.max_force, self.max_force),
         };
         self.push += (wanted - self.push) * (dt_s / self.lag_s).min(1.0);
         let mut input = HandInput {
@@ -147,6 +179,36 @@ impl Trainee {
 mod tests {
     use super::Trainee;
 
+    /// With a grip the push is `grip·(x_w − x)`: nothing inside the tolerance but the pull
+    /// back to the centre, `reach + reach_gain·(|e| − tolerance)` wanted beyond it, capped
+    /// at the handle's range and at the largest push.
+    #[test]
+    fn a_grip_pushes_towards_the_deflection_it_wants() {
+        let mut trainee = Trainee::new(2, 0.0, 20.0, 1);
+        (
+            trainee.delay_s,
+            trainee.tremor,
+            trainee.lag_s,
+            trainee.tolerance,
+        ) = (0.0, 0.0, 1e-3, 1.0);
+        trainee.grip = Some(super::Grip {
+            stiffness: 4000.0,
+            reach: 0.003,
+            reach_gain: 0.001,
+            range: 0.005,
+        });
+        let push = |t: &mut Trainee, e: f64, x: f64| {
+            let mut f = 0.0;
+            for i in 0..200 {
+                f = t.step(f64::from(i) * 1e-3, e, x, 1e-3).force[2];
+            }
+            f
+        };
+        assert!((push(&mut trainee, 0.5, 0.001) + 4.0).abs() < 1e-6);
+        assert!((push(&mut trainee, -2.0, -0.001) - 4000.0 * (-0.004 + 0.001)).abs() < 1e-6);
+        assert!((push(&mut trainee, 10.0, 0.0) - 20.0).abs() < 1e-9);
+    }
+
     /// On a ramp error `e = a·t` the push lags `gain·e` by `lag_s`; a lead of the same time
     /// cancels it (McRuer: the operator's lead meets the lag), without one it stays.
     #[test]
@@ -161,7 +223,7 @@ mod tests {
             let mut t = 0.0;
             for _ in 0..3000 {
                 t += dt;
-                push = trainee.step(t, a * t, dt).force[0];
+                push = trainee.step(t, a * t, 0.0, dt).force[0];
             }
             let lag = (a * t - push) / a;
             assert!((lag - expected_lag).abs() < 5e-3, "lead {lead}: lag {lag}");

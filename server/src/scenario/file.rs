@@ -33,6 +33,10 @@ pub struct ScenarioFile {
     pub load_model: String,
     /// Direct force feedback gain K_f for every axis (hand N per tool N), when given.
     pub force_gain: Option<f64>,
+    /// Rate control's anti-windup in contact: the target leads the tool into (or out of) a
+    /// contact by at most 5 mm (default false; `ControllerConfig::hold_at_contact`).
+    #[serde(default)]
+    pub hold_at_contact: bool,
     /// Feller-buncher IK approach (1 or 2).
     #[serde(default = "default_approach")]
     pub approach: u8,
@@ -174,6 +178,13 @@ pub struct OperatorFile {
     pub deadband_push_n: Option<f64>,
     /// trainee: lead on the seen error, s (default 0), to cancel the handle's lag.
     pub lead_s: Option<f64>,
+    /// trainee: steer by the handle's position through a grip this stiff, N/mm (a translation
+    /// axis; `gain` and `deadband_push_n` then do not apply, `max_force_n` still caps the push).
+    pub grip_stiffness_n_per_mm: Option<f64>,
+    /// trainee with a grip: the deflection wanted once the error exceeds the tolerance, mm.
+    pub reach_mm: Option<f64>,
+    /// trainee with a grip: further deflection per unit of error, mm per unit.
+    pub reach_gain_mm: Option<f64>,
     /// setpoints: joint steps `{t_s, joint, delta_deg}` from the start pose.
     #[serde(default)]
     pub steps: Vec<StepFile>,
@@ -243,8 +254,9 @@ pub struct FaultFile {
 pub struct MetricFile {
     /// Its name in the output.
     pub name: String,
-    /// `deviation`, `travel`, `mean`, `rms_error`, `estimate_error_rms`, `peak_to_peak`,
-    /// `reversals`, `settling_time`, `min`, `events`, `identification`.
+    /// One of the kinds in `metrics.rs`: `deviation`, `travel`, `mean`, `rms_error`,
+    /// `estimate_error_rms`, `contact_share`, `contact_estimate_error`, `peak_to_peak`,
+    /// `reversals`, `settling_time`, `min`, `events`, `identification`, ….
     pub kind: String,
     /// The signal: `coordinate:<name>`, `target:<name>`, `joint:<i>`, `pressure:<i>:head|rod`,
     /// `force:<coordinate>` (estimate), `true_force:<coordinate>`, `joystick:<axis>`,

@@ -20,7 +20,7 @@ use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
 /// The metric kinds.
-pub const KINDS: [&str; 17] = [
+pub const KINDS: [&str; 19] = [
     "deviation",
     "travel",
     "mean",
@@ -31,6 +31,8 @@ pub const KINDS: [&str; 17] = [
     "rms",
     "rms_error",
     "estimate_error_rms",
+    "contact_share",
+    "contact_estimate_error",
     "reversals",
     "settling_time",
     "events",
@@ -404,6 +406,26 @@ pub(super) fn evaluate(
             let (_, estimate) = trace.signal(&format!("force:{}", m.signal), from, to)?;
             let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
             rms(estimate.iter().zip(&truth).map(|(e, t)| e - t))
+        }
+        // The share of the window's ticks in which the tool touches something along the
+        // coordinate (`true_force:<c>` not 0): how long a tracked contact was kept.
+        "contact_share" => {
+            let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
+            let touching = truth.iter().filter(|f| **f != 0.0).count();
+            touching as f64 / truth.len().max(1) as f64
+        }
+        // Over the window's ticks in contact: `rms(estimate − truth) / rms(truth)`, the
+        // estimate's error as a share of the force it estimates (0 without contact).
+        "contact_estimate_error" => {
+            let (_, estimate) = trace.signal(&format!("force:{}", m.signal), from, to)?;
+            let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
+            let touching = || estimate.iter().zip(&truth).filter(|(_, t)| **t != 0.0);
+            let truth_rms = rms(touching().map(|(_, t)| *t));
+            if truth_rms > 0.0 {
+                rms(touching().map(|(e, t)| e - t)) / truth_rms
+            } else {
+                0.0
+            }
         }
         kind => {
             let (t, v) = trace.signal(&m.signal, from, to)?;

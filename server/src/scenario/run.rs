@@ -31,8 +31,8 @@ use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
 use control_core::sim::{
-    Channel, Environment, Fault, FaultKind, Ground, Load, MachineSim, Rng, Rock, ScriptedHand,
-    Sensors, StrokeEnd, Trainee, Tree, TreeState, WorldEvent,
+    Channel, Environment, Fault, FaultKind, Grip, Ground, Load, MachineSim, Rng, Rock,
+    ScriptedHand, Sensors, StrokeEnd, Trainee, Tree, TreeState, WorldEvent,
 };
 use nalgebra::{Vector2, Vector3};
 use serde_json::{Value, json};
@@ -141,6 +141,13 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
         return bad(
             "mode",
             format!("{:?}: expected `rate` or `position`", file.mode),
+        );
+    }
+    if file.hold_at_contact && file.mode != "rate" {
+        return bad(
+            "hold_at_contact",
+            "the hold at contact is rate control's anti-windup: it needs `mode = \"rate\"`"
+                .to_string(),
         );
     }
     if let Err(why) = LoadModelChoice::parse(&file.load_model) {
@@ -300,8 +307,25 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                     "a reference [[t_s, value], …] with increasing times",
                 );
             }
-            if !o.gain.is_some_and(f64::is_finite) {
-                return bad("gain", "the trainee needs a finite gain");
+            if o.grip_stiffness_n_per_mm.is_none() && !o.gain.is_some_and(f64::is_finite) {
+                return bad("gain", "the trainee needs a finite gain (or a grip)");
+            }
+            if let Some(grip) = o.grip_stiffness_n_per_mm {
+                if !(grip.is_finite() && grip > 0.0) {
+                    return bad("grip_stiffness_n_per_mm", "a grip stiffness > 0 N/mm");
+                }
+                if !["x", "y", "z"].contains(&axis) {
+                    return bad(
+                        "grip_stiffness_n_per_mm",
+                        "a grip on a translation axis: x, y or z",
+                    );
+                }
+                for (field, value) in [("reach_mm", o.reach_mm), ("reach_gain_mm", o.reach_gain_mm)]
+                {
+                    if !value.is_some_and(|v| v.is_finite() && v >= 0.0) {
+                        return bad(field, "the grip's reach, ≥ 0 mm");
+                    }
+                }
             }
             if !o.max_force_n.is_some_and(|f| f.is_finite() && f > 0.0) {
                 return bad("max_force_n", "the trainee needs a positive largest push");
@@ -587,6 +611,7 @@ fn operator<const N: usize>(
     o: &OperatorFile,
     names: &[&str],
     seed: u64,
+    handle_range_m: f64,
     scenario: &str,
 ) -> Result<Operator<N>, ScenarioError> {
     Ok(match o.kind.as_str() {
@@ -622,6 +647,14 @@ fn operator<const N: usize>(
             trainee.perception_s = o.perception_s.unwrap_or(0.0);
             trainee.deadband_push = o.deadband_push_n.unwrap_or(0.0);
             trainee.lead_s = o.lead_s.unwrap_or(0.0);
+            if let Some(stiffness_n_per_mm) = o.grip_stiffness_n_per_mm {
+                trainee.grip = Some(Grip {
+                    stiffness: stiffness_n_per_mm * 1e3,
+                    reach: o.reach_mm.unwrap_or(0.0) * 1e-3,
+                    reach_gain: o.reach_gain_mm.unwrap_or(0.0) * 1e-3,
+                    range: handle_range_m,
+                });
+            }
             Operator::Trainee {
                 trainee,
                 tracked,
@@ -777,6 +810,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let config = ControllerConfig {
         mode,
         reflection: [reflection; 6],
+        hold_at_contact: file.hold_at_contact,
         ..ControllerConfig::default()
     };
     let mut controller = Controller::new(machine, task, arm.clone(), model, config, q0)
@@ -802,7 +836,13 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         HandModel::default(),
         MasterCommand { axes: [idle; 6] },
     );
-    let mut hand = operator::<N>(&file.operator, names, seed, &file.name)?;
+    let mut hand = operator::<N>(
+        &file.operator,
+        names,
+        seed,
+        machine.joystick.translation_range_m,
+        &file.name,
+    )?;
     let mut actions: Vec<(f64, String)> = file
         .actions
         .iter()
@@ -998,7 +1038,8 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                     Tracked::Coordinate(k) => coordinates[k],
                 };
                 let error = profile_at(profile, t) - actual;
-                trainee.step(t, if error.is_finite() { error } else { 0.0 }, dt)
+                let handle = joystick.state().pose[trainee.axis];
+                trainee.step(t, if error.is_finite() { error } else { 0.0 }, handle, dt)
             }
             _ => HandInput::default(),
         };
