@@ -320,3 +320,93 @@ fn a_recording_carries_the_pump_and_the_base() {
     );
     std::fs::remove_file(&path).unwrap();
 }
+
+/// A 3.5 t (or lighter) load in the bucket, swung over the side with the stick in, and the
+/// hand pushing the handle out for 10 s; `ground` says whether there is soil under the tool
+/// (without it, the tool reaches out over a trench).
+fn reaching_out(payload_kg: f64, ground: bool) -> String {
+    format!(
+        r#"name = "reach-out"
+title = "a load in the bucket carried out over the side"
+reproduces = "-"
+machine = "excavator-cat215"
+duration_s = 12.0
+mode = "rate"
+reflection = "none"
+start_joints_deg = [90.0, 30.0, -90.0, -60.0]
+[environment]
+ground = {ground}
+payload_kg = {payload_kg}
+[operator]
+kind = "script"
+keyframes = [{{ t_s = 0.0, force = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] }}, {{ t_s = 0.5, force = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0] }}, {{ t_s = 10.5, force = [3.0, 0.0, 0.0, 0.0, 0.0, 0.0] }}]
+"#
+    )
+}
+
+#[test]
+fn a_load_carried_out_past_the_tipping_line_over_a_trench_falls_over_and_the_run_goes_on() {
+    for seed in [1, 2] {
+        let (r, trace) = run_with_trace(&reaching_out(3500.0, false), seed, "fall");
+        let at = |kind: &str| {
+            r.events
+                .iter()
+                .find(|e| e.kind == kind)
+                .unwrap_or_else(|| panic!("seed {seed}: no {kind} in {:?}", r.events))
+                .t_s
+        };
+        let (tipped, fell) = (at("tip_over"), at("fell_over"));
+        assert!(
+            tipped < fell,
+            "seed {seed}: tipped {tipped} s, fell {fell} s"
+        );
+        let t = trace.column("t");
+        let roll = trace.column("base:roll");
+        let fallen: Vec<usize> = (0..t.len()).filter(|&k| t[k] > fell + 0.01).collect();
+        assert!(
+            fallen.len() > 1000,
+            "seed {seed}: the run ended at the fall"
+        );
+        let first = fallen[0];
+        assert!(
+            roll[first].abs() >= 30f64.to_radians() - 1e-3,
+            "seed {seed}: fell at a roll of {}°",
+            roll[first].to_degrees()
+        );
+        // Fallen, it stands still: the pose, the joints, no flow from the pump.
+        for column in ["base:roll", "base:pitch", "joint:1", "joint:2", "joint:3"] {
+            let c = trace.column(column);
+            assert!(
+                fallen.iter().all(|&k| c[k] == c[first]),
+                "seed {seed}: {column} moved after the fall"
+            );
+        }
+        assert!(fallen.iter().all(|&k| trace.column("pump:flow")[k] == 0.0));
+        // The motion the fall ends is booked as lost in the ground: the books still close.
+        let balance = trace.last("energy:residual").abs() / trace.last("energy:scale");
+        assert!(balance <= 0.02, "seed {seed}: {balance}");
+    }
+    // Lighter, the machine holds the load at full reach: no track lifts.
+    let (r, trace) = run_with_trace(&reaching_out(2500.0, false), 1, "holds");
+    assert!(
+        r.events
+            .iter()
+            .all(|e| e.kind != "tip_over" && e.kind != "fell_over"),
+        "{:?}",
+        r.events
+    );
+    assert!(trace.max("track_lift") < 0.02);
+    // Over soil, the bucket comes down on the ground and the machine leans on it.
+    let (r, trace) = run_with_trace(&reaching_out(3500.0, true), 1, "leans");
+    assert!(r.events.iter().any(|e| e.kind == "tip_over"));
+    assert!(r.events.iter().all(|e| e.kind != "fell_over"));
+    let roll = trace
+        .column("base:roll")
+        .iter()
+        .fold(0.0f64, |m, r| m.max(r.abs()));
+    assert!(roll < 20f64.to_radians(), "{}°", roll.to_degrees());
+    assert!(
+        trace.column("true_force:z").iter().any(|f| *f < -50e3),
+        "the bucket never bore on the ground"
+    );
+}

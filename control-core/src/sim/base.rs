@@ -14,7 +14,7 @@
 //! (k and c a quarter of the file's footprint figures).
 
 use crate::machine::Undercarriage;
-use nalgebra::{Matrix3, Rotation3, Vector3};
+use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 
 /// Pose and velocity of the base.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -121,6 +121,11 @@ impl Base {
     pub fn generalised(r_w: &Vector3<f64>, f_w: &Vector3<f64>) -> [f64; 3] {
         let moment = r_w.cross(f_w);
         [f_w.z, moment.x, moment.y]
+    }
+
+    /// The footprint's corners seen from above (x, y in W from O), in order round it.
+    pub fn footprint_w(&self) -> [Vector2<f64>; 4] {
+        [0, 1, 3, 2].map(|i| (self.state.rotation * self.corners_m[i]).xy())
     }
 
     /// The four supports now.

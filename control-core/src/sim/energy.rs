@@ -33,7 +33,7 @@ pub struct EnergyAudit {
     pub friction_loss_j: f64,
     /// End-of-stroke cushions and the stops' damping.
     pub stop_loss_j: f64,
-    /// The tracks' damping on the ground.
+    /// The tracks' damping on the ground, and the motion a fall ends in it.
     pub support_loss_j: f64,
     /// Kinetic energy of arm, upper structure, undercarriage and payload, `½·vᵀM v`.
     pub kinetic_j: f64,

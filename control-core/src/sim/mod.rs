@@ -20,6 +20,7 @@
 mod base;
 mod energy;
 mod environment;
+mod events;
 mod hydraulic;
 mod operator;
 mod pump;
@@ -32,6 +33,7 @@ pub use environment::{
     Contact, Environment, GRAB_FORCE_N, GRAB_SPEED_M_PER_S, Ground, Load, Rock, Tree, TreeState,
     WorldEvent,
 };
+pub use events::MachineEvent;
 pub use hydraulic::{ActuatorOutput, ActuatorState, HydraulicActuator, Stroke, StrokeEnd};
 pub use operator::{Grip, ScriptedHand, Trainee};
 pub use pump::{PumpLimit, PumpState, Supply};
@@ -42,7 +44,7 @@ use crate::dynamics::{BaseMotion, GRAVITY_M_PER_S2, JointMotion, RigidBody};
 use crate::hydraulics::LinkageError;
 use crate::kinematics::DhChain;
 use crate::machine::{HydraulicCircuit, LinkInertia, Machine};
-use nalgebra::{IsometryMatrix3, Matrix3, Point3, SMatrix, SVector, Vector3};
+use nalgebra::{IsometryMatrix3, Matrix3, Point3, SMatrix, SVector, Vector2, Vector3};
 
 /// Longest integration substep, s.
 pub const MAX_SUBSTEP_S: f64 = 5e-4;
@@ -53,6 +55,10 @@ const MASS_MATRIX_TOLERANCE_RAD: f64 = 2e-3;
 const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
 /// A track lifting higher than this off the ground is a tip-over, m.
 pub const TIP_OVER_LIFT_M: f64 = 0.02;
+/// Tilted this far with its centre of mass beyond the footprint, the machine has fallen
+/// over (its upper structure would be on the ground; the simulation does not follow the
+/// rest of the fall), rad.
+pub const FALLEN_TILT_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
 /// A tip-over clears once every track is back within this of the ground, m.
 const TIP_OVER_CLEARED_LIFT_M: f64 = 0.005;
 /// A cylinder counts as off its stop once it has backed off this far, m.
@@ -80,6 +86,8 @@ pub struct StepEvents {
     pub world: Option<WorldEvent>,
     /// Joint index and the stop its cylinder came to press on this step.
     pub end_stop: Option<(usize, StrokeEnd)>,
+    /// The machine fell over on this step ([`MachineSim::fallen`]).
+    pub fell_over: bool,
 }
 
 /// Why the simulation cannot be built or continue.
@@ -150,6 +158,8 @@ pub struct MachineSim<const N: usize> {
     /// The chain's frames at the joints as they are.
     frames_now: [IsometryMatrix3<f64>; N],
     payload_kg: f64,
+    /// The machine has fallen over: everything stands still from then on.
+    fallen: bool,
 }
 
 impl<const N: usize> MachineSim<N> {
@@ -211,6 +221,7 @@ impl<const N: usize> MachineSim<N> {
             }; N],
             frames_now: chain.frames(&q_rad),
             payload_kg: 0.0,
+            fallen: false,
         };
         sim.strokes_now = sim.strokes()?;
         sim.frames_now = sim.chain.frames(&sim.q);
@@ -323,6 +334,15 @@ impl<const N: usize> MachineSim<N> {
     /// The tip-over margin now (static, in C0).
     pub fn tip_over(&self) -> &TipOver {
         &self.margin
+    }
+
+    /// The machine has fallen over ([`StepEvents::fell_over`]): tilted past
+    /// [`FALLEN_TILT_RAD`] with its own centre of mass beyond the footprint's edge. The
+    /// simulation does not follow the fall to
+    /// the ground: from that step the machine and its world stand still (the motion they
+    /// had booked as lost in the ground) and every later step only advances the clock.
+    pub fn fallen(&self) -> bool {
+        self.fallen
     }
 
     /// The mass carried at the tool point, kg.
@@ -554,6 +574,10 @@ impl<const N: usize> MachineSim<N> {
         if !(dt_s.is_finite() && dt_s > 0.0) || setpoints_rad.iter().any(|v| !v.is_finite()) {
             return Ok(events);
         }
+        if self.fallen {
+            self.time_s += dt_s;
+            return Ok(events);
+        }
         if neutral {
             // Valves shut: the servos will resume from where the joints are.
             self.reference = self.q.map(|q| (q, 0.0));
@@ -722,7 +746,52 @@ impl<const N: usize> MachineSim<N> {
         events.tip_over = tipping && !self.tipping;
         events.tip_over_cleared = !tipping && self.tipping;
         self.tipping = tipping;
+        if tipping && self.past_the_tipping_point() {
+            self.fall();
+            events.fell_over = true;
+        }
         Ok(events)
+    }
+
+    /// The machine lies past its tipping point: tilted more than [`FALLEN_TILT_RAD`] with its
+    /// own centre of mass (arm, upper structure, undercarriage and what the tool carries;
+    /// `x = M_y/W`, `y = −M_x/W` from the weight's moment about O) horizontally outside the
+    /// footprint's corners, so its weight turns it further over.
+    fn past_the_tipping_point(&self) -> bool {
+        let up_c0 = self.base.state.rotation.matrix()[(2, 2)];
+        if up_c0 > FALLEN_TILT_RAD.cos() {
+            return false;
+        }
+        let (force, moment) = self.weight_about_base();
+        let weight_n = -force.z;
+        if weight_n <= 0.0 {
+            return false;
+        }
+        let centre = Vector2::new(moment.y / weight_n, -moment.x / weight_n);
+        let corners = self.base.footprint_w();
+        // The footprint is convex and its corners go round in order: inside when the centre
+        // is on the same side of every edge.
+        let (mut left, mut right) = (false, false);
+        for i in 0..4 {
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            let (edge, to) = (b - a, centre - a);
+            let side = edge.x * to.y - edge.y * to.x;
+            left |= side > 0.0;
+            right |= side < 0.0;
+        }
+        left && right
+    }
+
+    /// Ends the fall: the machine and its world stand still where they are, the motion's
+    /// kinetic energy booked as lost in the ground, the pump idle.
+    fn fall(&mut self) {
+        self.fallen = true;
+        self.audit.support_loss_j += self.audit.kinetic_j;
+        self.audit.kinetic_j = 0.0;
+        self.qd = [0.0; N];
+        self.base.state.velocity = [0.0; 3];
+        self.reference = self.q.map(|q| (q, 0.0));
+        self.pump = PumpState::default();
     }
 
     /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M as last computed, at

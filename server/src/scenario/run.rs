@@ -31,8 +31,8 @@ use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
 use control_core::sim::{
-    Channel, Environment, Fault, FaultKind, Grip, Ground, Load, MachineSim, Rng, Rock,
-    ScriptedHand, Sensors, StrokeEnd, Trainee, Tree, TreeState, WorldEvent,
+    Channel, Environment, Fault, FaultKind, Grip, Ground, Load, MachineEvent, MachineSim, Rng,
+    Rock, ScriptedHand, Sensors, StrokeEnd, Trainee, Tree, TreeState,
 };
 use nalgebra::{Vector2, Vector3};
 use serde_json::{Value, json};
@@ -903,7 +903,8 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             };
             new_events.push(("action".into(), action.clone()));
             if let Some(w) = world {
-                new_events.push(world_event(w));
+                let event = MachineEvent::World(w);
+                new_events.push((event.kind().into(), event.detail(machine)));
             }
             next_action += 1;
         }
@@ -977,38 +978,8 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         let stepped = sim
             .step(&setpoints, dt)
             .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
-        if stepped.tip_over {
-            let tilt = sim.base_tilt();
-            new_events.push((
-                "tip_over".into(),
-                format!(
-                    "a track lifted {:.0} mm (pitch {:.2}°, roll {:.2}°; static margin {:.3} m)",
-                    tilt.track_lift_m * 1e3,
-                    tilt.pitch_rad.to_degrees(),
-                    tilt.roll_rad.to_degrees(),
-                    sim.tip_over().margin_m
-                ),
-            ));
-        }
-        if let Some((joint, end)) = stepped.end_stop {
-            new_events.push((
-                "end_stop".into(),
-                format!(
-                    "{} cylinder {} (its joint at {:.2}°)",
-                    machine.joints[joint].name,
-                    match end {
-                        StrokeEnd::Retracted => "fully retracted",
-                        StrokeEnd::Extended => "fully extended",
-                    },
-                    sim.joints_rad()[joint].to_degrees()
-                ),
-            ));
-        }
-        if stepped.tip_over_cleared {
-            new_events.push(("tip_over_cleared".into(), String::new()));
-        }
-        if let Some(w) = stepped.world {
-            new_events.push(world_event(w));
+        for event in MachineEvent::of_step(&sim, &stepped) {
+            new_events.push((event.kind().into(), event.detail(machine)));
         }
         let q = *sim.joints_rad();
         if q.iter().chain(sim.joint_rates()).any(|v| !v.is_finite()) {
@@ -1212,14 +1183,6 @@ fn finite_or_null(values: &[f64]) -> Value {
 
 fn ns(t_s: f64) -> u64 {
     (t_s * 1e9).round().max(0.0) as u64
-}
-
-fn world_event(event: WorldEvent) -> (String, String) {
-    match event {
-        WorldEvent::Grabbed(i) => ("grabbed".into(), format!("tree {i}")),
-        WorldEvent::Cut(i) => ("cut".into(), format!("tree {i}")),
-        WorldEvent::Bunched(i) => ("bunched".into(), format!("tree {i}")),
-    }
 }
 
 /// Identifies the static and dynamic load models from the measured joints and pressures of
