@@ -10,7 +10,7 @@
 )]
 
 use control_core::controller::{ControlMode, ReflectionMode};
-use control_core::sim::{Channel, FaultKind};
+use control_core::sim::{Channel, Environment, FaultKind, MachineEvent, StrokeEnd};
 use hydrotwin::session::build::{BackendChoice, session_core, soil};
 use hydrotwin::session::live::{SessionCommand, SessionTick, Snapshot};
 use hydrotwin::session::safety::{COMMAND_TIMEOUT_NS, SafetyRefusal, SafetyState};
@@ -48,6 +48,29 @@ struct Session {
 }
 
 impl Session {
+    /// `machine` in `world` from `start_deg` (home when `None`), carrying `payload_kg`.
+    fn in_world(
+        machine: &str,
+        world: Option<Environment>,
+        start_deg: Option<Vec<f64>>,
+        payload_kg: f64,
+    ) -> Session {
+        let machine = hydrotwin::machines::load(machine).unwrap();
+        let core = session_core(
+            &machine,
+            1000.0,
+            BackendChoice::Sim {
+                world: world.unwrap_or_else(|| soil(&machine)),
+                payload_kg,
+                start_rad: start_deg.map(|q| q.iter().map(|d| d.to_radians()).collect()),
+                seed: 3,
+            },
+            None,
+        )
+        .unwrap();
+        Session { core, tick: 0 }
+    }
+
     fn new(machine: &str, seed: u64) -> Session {
         let machine = hydrotwin::machines::load(machine).unwrap();
         let core = session_core(
@@ -55,6 +78,7 @@ impl Session {
             1000.0,
             BackendChoice::Sim {
                 world: soil(&machine),
+                payload_kg: 0.0,
                 start_rad: None,
                 seed,
             },
@@ -719,6 +743,7 @@ fn delayed_run(
         1000.0,
         BackendChoice::Sim {
             world: soil(&machine),
+            payload_kg: 0.0,
             start_rad: None,
             seed: 5,
         },
@@ -870,5 +895,100 @@ fn link_delay_under_direct_force_feedback_settles_to_250_ms_and_cycles_at_500() 
     assert!(
         run.trips_s.is_empty(),
         "the monitor caught the 11 s cycle: update this test and docs/safety.md: {run:?}"
+    );
+}
+
+/// A live machine that falls over (4 t in the bucket, swung over the side with the stick
+/// out, over a trench: past its tipping line from the start): the loop reports the tip-over
+/// and the fall as machine events, latches the e-stop in the tick it fell and holds it
+/// latched; nothing moves again, not after a reset and an enable either.
+#[test]
+fn a_live_machine_that_falls_over_latches_the_e_stop_and_says_so() {
+    let mut s = Session::in_world(
+        "excavator-cat215",
+        Some(Environment::empty(0.1)),
+        Some(vec![90.0, 30.0, -40.0, -60.0]),
+        4000.0,
+    );
+    s.input([0.0; 6], true);
+    assert_eq!(s.apply(SessionCommand::Enable), None);
+    let mut events = Vec::new();
+    let mut fell_at = None;
+    for _ in 0..5000 {
+        s.input([0.0; 6], true);
+        let snap = s.step();
+        while let Some(e) = s.core.take_event() {
+            if matches!(e, MachineEvent::FellOver { .. }) {
+                fell_at = Some(snap.tick);
+            }
+            events.push(e);
+        }
+        match fell_at {
+            None => assert_ne!(snap.safety, SafetyState::EStopped, "tick {}", snap.tick),
+            Some(t) if snap.tick > t => assert_eq!(snap.safety, SafetyState::EStopped),
+            Some(_) => {}
+        }
+    }
+    let kinds: Vec<&str> = events.iter().map(MachineEvent::kind).collect();
+    let fell = kinds
+        .iter()
+        .position(|k| *k == "fell_over")
+        .expect("it fell");
+    assert!(kinds[..fell].contains(&"tip_over"), "{kinds:?}");
+    let down = s.step();
+    let tilt = down.base_tilt.unwrap();
+    assert!(tilt.roll_rad.abs() >= 29.9f64.to_radians(), "{tilt:?}");
+    // Reset and enable: the e-stop comes back in the next tick, and nothing moves.
+    assert_eq!(s.apply(SessionCommand::Reset), None);
+    let _ = s.apply(SessionCommand::Enable);
+    for _ in 0..500 {
+        s.input([0.0, 0.0, 0.8, 0.0, 0.0, 0.0], true);
+        let snap = s.step();
+        assert_eq!(snap.safety, SafetyState::EStopped);
+        assert_eq!(snap.base_tilt.unwrap().roll_rad, tilt.roll_rad);
+    }
+}
+
+/// The operator curls the bucket to its limit in a live session: the cylinder comes to its
+/// stop, the loop reports it as a machine event (once), and the session drives on; the
+/// joint stays within the cushion of its limit.
+#[test]
+fn a_live_push_into_a_joint_limit_is_reported_and_ends_nothing() {
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let limit = machine.joints[3].limit.max_rad;
+    let mut start: Vec<f64> = machine.home_rad().iter().map(|q| q.to_degrees()).collect();
+    start[3] = limit.to_degrees() - 15.0;
+    let mut s = Session::in_world("excavator-cat215", None, Some(start), 0.0);
+    s.input([0.0; 6], true);
+    assert_eq!(s.apply(SessionCommand::Enable), None);
+    let mut stops = Vec::new();
+    let mut highest = f64::NEG_INFINITY;
+    for k in 0..4000 {
+        if k % 10 == 0 {
+            // ry: the bucket angle, curling in at 80 % of full scale.
+            s.input([0.0, 0.0, 0.0, 0.0, 0.8, 0.0], true);
+        }
+        let snap = s.step();
+        assert_eq!(snap.safety, SafetyState::Running, "tick {}", snap.tick);
+        highest = highest.max(snap.joints_rad[3]);
+        while let Some(e) = s.core.take_event() {
+            stops.push(e);
+        }
+    }
+    assert!(
+        matches!(
+            stops.as_slice(),
+            [MachineEvent::EndStop {
+                joint: 3,
+                end: StrokeEnd::Extended,
+                ..
+            }]
+        ),
+        "{stops:?}"
+    );
+    assert!(
+        highest <= limit + 0.5f64.to_radians(),
+        "{}° past the limit",
+        (highest - limit).to_degrees()
     );
 }

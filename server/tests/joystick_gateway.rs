@@ -112,6 +112,7 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
         1000.0,
         BackendChoice::Sim {
             world: soil(&machine),
+            payload_kg: 0.0,
             start_rad: None,
             seed: 1,
         },

@@ -260,6 +260,57 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         "the published joystick raised the target: {z0} → {z1}"
     );
 
+    // Curling the bucket to its limit: the machine's own entry in the event log says that its
+    // cylinder came to the stop, and the session drives on.
+    let mut curl = vec![1u8];
+    curl.extend_from_slice(&1u32.to_le_bytes());
+    curl.extend_from_slice(
+        json!({"pose": [0.0, 0.0, 0.0, 0.0, 0.1, 0.0], "deadman": true})
+            .to_string()
+            .as_bytes(),
+    );
+    let mut logged = None;
+    for k in 0..400 {
+        socket
+            .send(Message::Binary(curl.clone().into()))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        next_data(&mut socket, 11).await;
+        if k % 10 == 9 {
+            let events = common::http(
+                addr,
+                "GET",
+                "/api/events?session=s1",
+                "Authorization: Bearer sup\r\n",
+                "",
+            )
+            .await
+            .json();
+            logged = events["events"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|e| e["action"] == "end_stop")
+                .cloned();
+            if logged.is_some() {
+                break;
+            }
+        }
+    }
+    let logged = logged.expect("the stop in the event log within 8 s");
+    assert_eq!(logged["role"], "machine");
+    assert_eq!(logged["principal"], "excavator-cat215");
+    assert!(
+        logged["detail"]
+            .as_str()
+            .unwrap()
+            .starts_with("bucket cylinder fully extended"),
+        "{logged}"
+    );
+    let (_, state) = next_data(&mut socket, 12).await;
+    assert_eq!(state["safety"], "running");
+
     // An anonymous watcher sees the data but may not e-stop or publish.
     let mut watcher = connect(addr, None).await;
     for _ in 0..3 {

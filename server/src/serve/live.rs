@@ -4,7 +4,7 @@
 //! recording and publishes its messages at their recorded pace: one streaming path for both.
 
 use crate::record::{Recorder, Topic, base_message, pump_message};
-use crate::session::live::{Commander, SessionHandle, Snapshot};
+use crate::session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
 use crate::session::sensors::channel_names;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -148,6 +148,8 @@ pub enum Source {
         stream_every: u64,
         /// The recorder and ticks per recorded frame.
         recording: Option<(Recorder, u64)>,
+        /// Where the machine's events go (the event log).
+        events: EventSink,
     },
     /// An MCAP recording played at `speed` × its recorded pace, once.
     Replay {
@@ -306,11 +308,20 @@ fn status_of(s: &Snapshot) -> Value {
     })
 }
 
-/// Publishes a live loop's snapshots until `stop`; stops the loop and closes the recording.
+/// Takes what a live machine did (off the loop's thread).
+pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
+
+/// Publishes a live loop's snapshots until `stop`, passing its machine events to `events`;
+/// stops the loop and closes the recording.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the bridge's inputs and outputs, each its own thing"
+)]
 fn bridge_live(
     handle: SessionHandle,
     stream_every: u64,
     recording: Option<(Recorder, u64)>,
+    mut events: EventSink,
     names: &[String],
     tx: &broadcast::Sender<Arc<Frame>>,
     published: &Mutex<Published>,
@@ -322,7 +333,11 @@ fn bridge_live(
     // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
     let (mut stream_from, mut record_from) = (0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
-        let s = match handle.snapshots.recv_timeout(Duration::from_millis(100)) {
+        let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
+        while let Ok(e) = handle.machine_events.try_recv() {
+            events(&e);
+        }
+        let s = match next {
             Ok(s) => s,
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => break,
@@ -352,6 +367,9 @@ fn bridge_live(
             // No receivers is fine: nobody is watching.
             let _ = tx.send(frame);
         }
+    }
+    while let Ok(e) = handle.machine_events.try_recv() {
+        events(&e);
     }
     let _ = handle.stop();
     match recording {
@@ -627,7 +645,17 @@ impl LiveSession {
                         handle,
                         stream_every,
                         recording,
-                    } => bridge_live(handle, stream_every, recording, &names, &tx, &latest, &flag),
+                        events,
+                    } => bridge_live(
+                        handle,
+                        stream_every,
+                        recording,
+                        events,
+                        &names,
+                        &tx,
+                        &latest,
+                        &flag,
+                    ),
                     Source::Replay { path, speed } => match &controls {
                         Some(controls) => {
                             bridge_replay(&path, speed, controls, &tx, &latest, &flag)

@@ -48,8 +48,9 @@ pub struct AppState {
     pub tokens: Tokens,
     /// Clients without a token may watch.
     pub anonymous_watch: bool,
-    /// Sessions, recordings, trainees, scores and events.
-    pub catalog: Catalog,
+    /// Sessions, recordings, trainees, scores and events (shared with the sessions' bridges,
+    /// which log what the machines do).
+    pub catalog: Arc<Catalog>,
     /// How sessions are run and recorded.
     config: ServeConfig,
     /// Where recordings go.
@@ -369,7 +370,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         anonymous_watch: config
             .anonymous_watch
             .unwrap_or(config.bind.ip().is_loopback()),
-        catalog,
+        catalog: Arc::new(catalog),
         recordings,
         identified,
         next_session: AtomicU64::new(1),

@@ -1,16 +1,17 @@
 //! What a session is asked to be — the body of `POST /api/sessions` and a `[[sessions]]`
 //! entry of the config file — and starting one from it.
 
-use super::live::{HandleInfo, LiveSession, Modes, SessionInfo, Source};
+use super::live::{EventSink, HandleInfo, LiveSession, Modes, SessionInfo, Source};
 use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
 use crate::identify::LoadModelChoice;
 use crate::machines;
 use crate::record::Recorder;
 use crate::session::build::{BackendChoice, soil, spawn_machine_with};
-use crate::session::live::SessionCommand;
+use crate::session::live::{SessionCommand, SessionEvent};
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
 use control_core::machine::DEFAULT_GAIN_PROFILE;
+use control_core::machine::Machine;
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -138,7 +139,7 @@ pub struct Context<'a> {
     /// Where identified sets are (`None`: no data directory).
     pub identified: Option<&'a std::path::Path>,
     /// The catalog.
-    pub catalog: &'a Catalog,
+    pub catalog: &'a std::sync::Arc<Catalog>,
 }
 
 /// Starts the session `spec` asks for as `id`.
@@ -240,6 +241,10 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .as_ref()
                 .map_or_else(|| soil(&machine), |s| s.world(&machine)),
             start_rad: scenario.as_ref().and_then(|s| s.start_rad()),
+            payload_kg: scenario
+                .as_ref()
+                .and_then(|s| s.file.environment.payload_kg)
+                .unwrap_or(0.0),
             seed: spec
                 .seed
                 .or_else(|| scenario.as_ref().map(|s| s.file.seed))
@@ -357,6 +362,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     };
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
+    let events = machine_event_log(ctx, &info.id, machine);
     LiveSession::new(
         info,
         modes,
@@ -365,9 +371,29 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             handle,
             stream_every,
             recording: recording.map(|(r, every, _)| (r, every)),
+            events,
         },
     )
     .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// What the session's machine does goes to the event log as the machine's own entries
+/// (role `machine`, principal the machine's id; outcome the session time it happened at).
+fn machine_event_log(ctx: &Context<'_>, session: &str, machine: Machine) -> EventSink {
+    let catalog = std::sync::Arc::clone(ctx.catalog);
+    let (server, session) = (ctx.server_id.to_owned(), session.to_owned());
+    Box::new(move |e: &SessionEvent| {
+        if let Err(why) = catalog.log_event(
+            &server,
+            Some(&session),
+            ("machine", &machine.id),
+            e.event.kind(),
+            &e.event.detail(&machine),
+            &format!("at {:.3} s", e.time_s),
+        ) {
+            tracing::warn!("machine event not kept: {why}");
+        }
+    })
 }
 
 fn catalog_started(ctx: &Context<'_>, info: &SessionInfo, modes: &Modes) -> Result<(), SpecError> {

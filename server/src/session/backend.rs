@@ -2,7 +2,10 @@
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
 use crate::hardware::protocol::LinkReport;
-use control_core::sim::{BaseTilt, Channel, Fault, FaultKind, MachineSim, PumpState, SimError};
+use control_core::sim::{
+    BaseTilt, Channel, Fault, FaultKind, MachineEvent, MachineSim, PumpState, SimError,
+};
+use std::collections::VecDeque;
 
 /// One tick's measurement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -25,6 +28,8 @@ pub struct Truth<const N: usize> {
     pub pump: PumpState,
     /// The base's tilt on its tracks and the tracks' lift.
     pub base_tilt: BaseTilt,
+    /// The machine has fallen over ([`MachineSim::fallen`]).
+    pub fallen: bool,
 }
 
 /// How the valves are driven this tick.
@@ -69,6 +74,11 @@ pub trait MachineBackend<const N: usize>: Send {
     fn link(&self) -> Option<LinkReport> {
         None
     }
+    /// The oldest machine event not taken yet (simulated machines: stops, tip-overs, a fall,
+    /// trees).
+    fn take_event(&mut self) -> Option<MachineEvent> {
+        None
+    }
 }
 
 /// The operator's handle as the loop reads it.
@@ -99,10 +109,16 @@ pub trait JoystickDevice: Send {
 /// not allocate).
 pub const MAX_INJECTED_FAULTS: usize = 32;
 
+/// Machine events a simulated session holds until the loop takes them (room reserved up
+/// front; the loop takes them every tick, so more than a few never wait).
+pub const MAX_PENDING_EVENTS: usize = 16;
+
 /// The simulated machine as a backend.
 pub struct SimBackend<const N: usize> {
     /// The simulation (public for scenarios' actions and for tests).
     pub sim: MachineSim<N>,
+    /// Its events not taken yet, oldest first (the oldest give way when it is full).
+    events: VecDeque<MachineEvent>,
 }
 
 impl<const N: usize> MachineBackend<N> for SimBackend<N> {
@@ -115,10 +131,16 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
     }
 
     fn command(&mut self, valves: Valves<'_, N>, dt_s: f64) -> Result<(), BackendFault> {
-        match valves {
+        let stepped = match valves {
             Valves::Track(setpoints) => self.sim.step(setpoints, dt_s)?,
             Valves::Neutral => self.sim.step_neutral(dt_s)?,
         };
+        for event in MachineEvent::of_step(&self.sim, &stepped) {
+            if self.events.len() == MAX_PENDING_EVENTS {
+                self.events.pop_front();
+            }
+            self.events.push_back(event);
+        }
         Ok(())
     }
 
@@ -144,7 +166,12 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             tip_over_margin_m: self.sim.tip_over().margin_m,
             pump: *self.sim.pump(),
             base_tilt: self.sim.base_tilt(),
+            fallen: self.sim.fallen(),
         })
+    }
+
+    fn take_event(&mut self) -> Option<MachineEvent> {
+        self.events.pop_front()
     }
 }
 
@@ -154,6 +181,9 @@ impl<const N: usize> SimBackend<N> {
         sim.sensors
             .faults
             .reserve(MAX_INJECTED_FAULTS.saturating_sub(sim.sensors.faults.len()));
-        Self { sim }
+        Self {
+            sim,
+            events: VecDeque::with_capacity(MAX_PENDING_EVENTS),
+        }
     }
 }

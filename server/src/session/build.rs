@@ -32,12 +32,15 @@ pub enum StartError {
 /// Where a session's machine is.
 #[derive(Clone, Debug)]
 pub enum BackendChoice {
-    /// The simulator in `world`, from `start_rad` (default: home), sensor noise from `seed`.
+    /// The simulator in `world`, from `start_rad` (default: home), carrying `payload_kg` at
+    /// the tool, sensor noise from `seed`.
     Sim {
         /// The world.
         world: Environment,
         /// The start pose, rad.
         start_rad: Option<Vec<f64>>,
+        /// Mass carried at the tool from the start (a scenario's `payload_kg`), kg.
+        payload_kg: f64,
         /// Sensor-noise seed.
         seed: u64,
     },
@@ -81,14 +84,20 @@ fn backend<const N: usize>(
     choice: BackendChoice,
 ) -> Result<Box<dyn MachineBackend<N>>, StartError> {
     Ok(match choice {
-        BackendChoice::Sim { world, seed, .. } => {
-            let sim =
+        BackendChoice::Sim {
+            world,
+            seed,
+            payload_kg,
+            ..
+        } => {
+            let mut sim =
                 MachineSim::new(machine, *chain, q0, world, Sensors::new(seed)).map_err(|e| {
                     StartError::Machine {
                         machine: machine.id.clone(),
                         reason: e.to_string(),
                     }
                 })?;
+            sim.set_payload(payload_kg);
             Box::new(SimBackend::new(sim))
         }
         BackendChoice::Hardware { machine: address } => Box::new(HardwareBackend::<N>::connect(

@@ -14,7 +14,7 @@ use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
 use control_core::master::MasterState;
-use control_core::sim::{BaseTilt, Channel, FaultKind, PumpState};
+use control_core::sim::{BaseTilt, Channel, FaultKind, MachineEvent, PumpState};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -146,6 +146,15 @@ pub struct Snapshot {
     pub joystick_link: Option<LinkReport>,
 }
 
+/// Something the machine did, and when.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SessionEvent {
+    /// Seconds since the session started (the tick's nominal time).
+    pub time_s: f64,
+    /// What.
+    pub event: MachineEvent,
+}
+
 /// The running session, from outside its thread.
 pub struct SessionHandle {
     commands: SyncSender<SessionCommand>,
@@ -154,6 +163,9 @@ pub struct SessionHandle {
     pub snapshots: Receiver<Snapshot>,
     /// What became of each command.
     pub applied: Receiver<Applied>,
+    /// What the machine did (stops, tip-overs, a fall), oldest first; kept apart from the
+    /// snapshots so that none is lost when snapshots are dropped.
+    pub machine_events: Receiver<SessionEvent>,
     dropped: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<TimingSummary>>,
@@ -237,6 +249,7 @@ const RECENT_WINDOW_S: f64 = 5.0;
 /// Queue sizes of a session.
 const COMMAND_QUEUE: usize = 256;
 const SNAPSHOT_QUEUE: usize = 1024;
+const EVENT_QUEUE: usize = 256;
 
 /// Real-time priority of the loop threads (SCHED_FIFO, 1–99): above every ordinary thread,
 /// below the kernel's own.
@@ -278,6 +291,10 @@ pub trait SessionTick: Send {
     fn step(&mut self, tick: u64, now_ns: u64) -> Snapshot;
     /// The control period, s.
     fn period_s(&self) -> f64;
+    /// The oldest machine event not taken yet.
+    fn take_event(&mut self) -> Option<MachineEvent> {
+        None
+    }
 }
 
 /// The [`SessionTick`] of a machine with `N` joints: its controller, backend and joystick
@@ -296,6 +313,8 @@ pub struct SessionCore<const N: usize, T, A> {
     last: Option<Measured<N>>,
     /// Where a disabled session holds the machine: the joints when it was disabled.
     hold: Option<[f64; N]>,
+    /// The machine has fallen over (simulated machines): the e-stop is held latched.
+    fallen: bool,
     /// The kind of free-motion model the estimate uses, and the other kind built beside it
     /// (`None`: the machine has none), so that a switch allocates nothing in the loop.
     models: Option<(FreeMotion, Option<Box<dyn LoadModel<N>>>)>,
@@ -333,6 +352,7 @@ where
             was_running: false,
             last: None,
             hold: None,
+            fallen: false,
             models: None,
         })
     }
@@ -356,6 +376,10 @@ where
 {
     fn period_s(&self) -> f64 {
         self.dt_s
+    }
+
+    fn take_event(&mut self) -> Option<MachineEvent> {
+        self.backend.take_event()
     }
 
     fn apply(&mut self, command: SessionCommand, tick: u64, now_ns: u64) -> Applied {
@@ -424,6 +448,11 @@ where
                 velocity: input.velocity,
             };
             self.safety.operator_input(now_ns, input.deadman);
+        }
+        if self.fallen {
+            // A machine on its side drives nothing again: the e-stop stays latched (a reset
+            // since the last tick is undone before it could enable anything).
+            self.safety.estop();
         }
         let state = self.safety.state(now_ns);
         let mut sensor_faults = 0;
@@ -495,6 +524,10 @@ where
             d.command(&laws);
         }
         let truth = self.backend.truth();
+        if truth.is_some_and(|t| t.fallen) && !self.fallen {
+            self.fallen = true;
+            self.safety.estop();
+        }
         let true_force = match (&truth, &self.last) {
             (Some(t), Some(m)) => self
                 .controller
@@ -542,6 +575,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
     let (command_tx, command_rx) = sync_channel::<SessionCommand>(COMMAND_QUEUE);
     let (snapshot_tx, snapshot_rx) = sync_channel::<Snapshot>(SNAPSHOT_QUEUE);
     let (applied_tx, applied_rx) = sync_channel::<Applied>(COMMAND_QUEUE);
+    let (event_tx, event_rx) = sync_channel::<SessionEvent>(EVENT_QUEUE);
     let stop = Arc::new(AtomicBool::new(false));
     let dropped = Arc::new(AtomicU64::new(0));
     let (stop_loop, dropped_loop) = (Arc::clone(&stop), Arc::clone(&dropped));
@@ -581,6 +615,12 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                     realtime,
                     ..core.step(tick, now_ns)
                 };
+                while let Some(event) = core.take_event() {
+                    let _ = event_tx.try_send(SessionEvent {
+                        time_s: snapshot.time_s,
+                        event,
+                    });
+                }
                 if snapshot_tx.try_send(snapshot).is_err() {
                     dropped_loop.fetch_add(1, Ordering::Relaxed);
                 }
@@ -593,6 +633,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
         sent: 0,
         snapshots: snapshot_rx,
         applied: applied_rx,
+        machine_events: event_rx,
         dropped,
         stop,
         thread: Some(thread),
