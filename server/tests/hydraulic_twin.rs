@@ -131,71 +131,111 @@ fn every_scenario_stays_within_the_pump_the_stops_the_energy_books_and_its_weigh
     for (name, text) in BUILTIN {
         let (_, trace) = run_with_trace(text, 1, name);
         let machine = machines::load(&r_machine(text)).unwrap();
-        let pump = machine.hydraulics.pump;
-        // Flow sharing: the valves never take more than the pumps deliver, nor more power
-        // than the engine gives (at the pressure the pump stood at).
-        let flow = trace.max("pump:flow");
-        assert!(
-            flow <= pump.max_flow_m3_per_s * 1.0001,
-            "{name}: {} L/min from pumps of {} L/min",
-            flow * 6e4,
-            pump.max_flow_m3_per_s * 6e4
-        );
-        let power = trace.max("pump:power");
-        assert!(
-            power <= pump.max_power_w * 1.05,
-            "{name}: {power} W from {} W",
-            pump.max_power_w
-        );
-        assert!(trace.max("pump:pressure") <= pump.max_pressure_pa * 1.0001);
-        for (j, joint) in machine.joints.iter().enumerate() {
-            // Rates as the hydraulics give them, and never past a stop by more than its give.
-            let rate = trace
-                .column(&format!("rate:{j}"))
-                .iter()
-                .fold(0.0f64, |m, r| m.max(r.abs()));
-            assert!(
-                rate <= 1.5 * joint.max_rate_rad_per_s,
-                "{name}: joint {j} at {}°/s, its limit {}°/s",
-                rate.to_degrees(),
-                joint.max_rate_rad_per_s.to_degrees()
-            );
-            if !joint.limit.continuous {
-                let q = trace.column(&format!("joint:{j}"));
-                let give = 0.5f64.to_radians();
-                assert!(
-                    q.iter()
-                        .all(|q| *q >= joint.limit.min_rad - give
-                            && *q <= joint.limit.max_rad + give),
-                    "{name}: joint {j} passed a stop"
-                );
-            }
-        }
-        // The books close, and the environment gives back no more than it holds.
-        let scale = trace.last("energy:scale");
-        let residual = trace.last("energy:residual");
-        assert!(
-            residual.abs() <= 0.02 * scale,
-            "{name}: {residual} J unexplained of {scale} J"
-        );
-        let given = trace.last("energy:environment_in");
-        let held = trace.last("energy:environment_held");
-        assert!(
-            given <= held + 1e-3 * scale.max(1.0),
-            "{name}: the environment gave {given} J and holds {held} J"
-        );
-        // The machine can push down on the world only as hard as it weighs.
-        let weight_n = 9.806_65
-            * (machine.links.iter().map(|l| l.mass_kg).sum::<f64>()
-                + machine.undercarriage.mass_kg);
-        let pushed = trace
-            .column("contact:z")
+        stays_within_the_machine(name, &machine, &trace);
+    }
+}
+
+/// A run's trace against what `machine` can do: the pumps' flow, power and pressure, its
+/// joints' rates and stops, the energy books, and the weight it can push down with.
+fn stays_within_the_machine(name: &str, machine: &control_core::machine::Machine, trace: &Trace) {
+    let pump = machine.hydraulics.pump;
+    // Flow sharing: the valves never take more than the pumps deliver, nor more power
+    // than the engine gives (at the pressure the pump stood at).
+    let flow = trace.max("pump:flow");
+    assert!(
+        flow <= pump.max_flow_m3_per_s * 1.0001,
+        "{name}: {} L/min from pumps of {} L/min",
+        flow * 6e4,
+        pump.max_flow_m3_per_s * 6e4
+    );
+    let power = trace.max("pump:power");
+    assert!(
+        power <= pump.max_power_w * 1.05,
+        "{name}: {power} W from {} W",
+        pump.max_power_w
+    );
+    assert!(trace.max("pump:pressure") <= pump.max_pressure_pa * 1.0001);
+    for (j, joint) in machine.joints.iter().enumerate() {
+        // Rates as the hydraulics give them, and never past a stop by more than its give.
+        let rate = trace
+            .column(&format!("rate:{j}"))
             .iter()
-            .fold(0.0f64, |m, f| m.max(*f));
+            .fold(0.0f64, |m, r| m.max(r.abs()));
         assert!(
-            pushed < weight_n,
-            "{name}: {pushed} N of reaction from a machine of {weight_n} N"
+            rate <= 1.5 * joint.max_rate_rad_per_s,
+            "{name}: joint {j} at {}°/s, its limit {}°/s",
+            rate.to_degrees(),
+            joint.max_rate_rad_per_s.to_degrees()
         );
+        if !joint.limit.continuous {
+            let q = trace.column(&format!("joint:{j}"));
+            let give = 0.5f64.to_radians();
+            assert!(
+                q.iter()
+                    .all(|q| *q >= joint.limit.min_rad - give && *q <= joint.limit.max_rad + give),
+                "{name}: joint {j} passed a stop"
+            );
+        }
+    }
+    // The books close, and the environment gives back no more than it holds.
+    let scale = trace.last("energy:scale");
+    let residual = trace.last("energy:residual");
+    assert!(
+        residual.abs() <= 0.02 * scale,
+        "{name}: {residual} J unexplained of {scale} J"
+    );
+    let given = trace.last("energy:environment_in");
+    let held = trace.last("energy:environment_held");
+    assert!(
+        given <= held + 1e-3 * scale.max(1.0),
+        "{name}: the environment gave {given} J and holds {held} J"
+    );
+    // The machine can push down on the world only as hard as it weighs.
+    let weight_n = 9.806_65
+        * (machine.links.iter().map(|l| l.mass_kg).sum::<f64>() + machine.undercarriage.mass_kg);
+    let pushed = trace
+        .column("contact:z")
+        .iter()
+        .fold(0.0f64, |m, f| m.max(*f));
+    assert!(
+        pushed < weight_n,
+        "{name}: {pushed} N of reaction from a machine of {weight_n} N"
+    );
+}
+
+/// Each line pushed on for 9 s, far past where the workspace ends (both machines): the
+/// controller's target stops at the boundary or slides along it, the tool still follows
+/// from behind, cylinders that come to their stops are logged, and the run ends normally
+/// within what the machine can do.
+#[test]
+fn driven_past_the_workspace_boundary_the_tool_follows_from_behind_and_stays_within_the_machine() {
+    for name in LINES {
+        let far = builtin(name)
+            .replace("t_s = 3.5,", "t_s = 9.5,")
+            .replace("t_s = 3.6,", "t_s = 9.6,")
+            .replace("duration_s = 5.0", "duration_s = 12.0");
+        let feller: String = far
+            .replace("3.0, 0.0, 0.0, 0.0]", "12.0, 0.0, 0.0, 0.0]")
+            .replace("[3.0, 0.0,", "[12.0, 0.0,")
+            .replace("[-3.0, 0.0,", "[-12.0, 0.0,")
+            .replace("excavator-cat215", "feller-buncher-cat325")
+            .split("[[metrics]]")
+            .filter(|m| !m.contains("bucket_angle"))
+            .collect::<Vec<_>>()
+            .join("[[metrics]]");
+        for (label, text) in [("excavator", far), ("feller", feller)] {
+            let label = format!("{name}-far-{label}");
+            let (r, trace) = run_with_trace(&text, 1, &label);
+            let machine = machines::load(&r_machine(&text)).unwrap();
+            stays_within_the_machine(&label, &machine, &trace);
+            let lead = metric(&r, "lead_m");
+            assert!(lead <= 0.02, "{label}: the tool led the target by {lead} m");
+            let t = trace.column("t");
+            assert!(*t.last().unwrap() > 11.9, "{label}: the run ended early");
+            // Far enough to have met the boundary: beyond a line's built-in travel.
+            let travel = metric(&r, "travel_m").abs();
+            assert!(travel > 2.0, "{label}: {travel} m");
+        }
     }
 }
 
