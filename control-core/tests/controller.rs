@@ -1,5 +1,5 @@
 //! The controller's promises one by one: the target stops at the workspace boundary and
-//! slides along it; gain changes that break (4.14) are refused with numbers; stiffness
+//! slides along it; a joint brakes into its limit (soft stops); gain changes that break (4.14) are refused with numbers; stiffness
 //! feedback stiffens the axis pushed into contact; direct force feedback opposes it; the
 //! impedance identification finds the environment's stiffness; a tick allocates nothing.
 
@@ -11,7 +11,7 @@
 
 use control_core::controller::{
     AxisReflection, AxisSignals, ControlMode, Controller, ControllerConfig, Inputs,
-    ReflectionGains, ReflectionMode,
+    ReflectionGains, ReflectionMode, SOFT_STOP_S,
 };
 use control_core::description::MachineFile;
 use control_core::dynamics::{ExcavatorGravity, FreeMotion, Parameterised, gravity_torques};
@@ -132,6 +132,67 @@ fn the_target_stops_at_the_boundary_and_slides_along_it() {
     assert!(
         (after - reach).abs() < 0.5,
         "still at the edge: {reach} → {after}"
+    );
+}
+
+/// The bucket curled at full deflection from 30° short of its limit: its set-point runs
+/// at the joint's rate, brakes over the last of the way no faster than the soft stop's
+/// `√(2·a·d) + a·dt` (a = q̇_max / SOFT_STOP_S), reaches the limit and stays there.
+#[test]
+fn a_joint_brakes_into_its_limit_and_reaches_it() {
+    let (machine, arm, _) = controller(ControllerConfig::default());
+    let limit = machine.joints[3].limit.max_rad;
+    let max_rate = machine.joints[3].max_rate_rad_per_s;
+    let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
+    q[3] = limit - 30f64.to_radians();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let mut c = Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q).unwrap();
+    let dt = 0.001;
+    let deceleration = max_rate / SOFT_STOP_S;
+    let mut fastest = 0.0f64;
+    for tick in 0..5000 {
+        let out = c.step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
+                // ry: the bucket angle, curling at full deflection.
+                joystick: deflected(4, 0.12),
+                enabled: true,
+            },
+            dt,
+        );
+        let next = out.joint_setpoints_rad[3];
+        let rate = (next - q[3]) / dt;
+        let left = limit - q[3];
+        let brake = (2.0 * deceleration * left.max(0.0)).sqrt() + deceleration * dt;
+        assert!(
+            rate <= brake * 1.000_001 + 1e-9,
+            "tick {tick}: {rate} rad/s with {left} rad to go (the brake allows {brake})"
+        );
+        assert!(next <= limit + 1e-9, "tick {tick}: past the limit");
+        // Over the last 2° it has braked to under half its rate (it would arrive at full
+        // rate and halt on the stop without the soft stop).
+        if left < 2f64.to_radians() {
+            assert!(
+                rate < 0.5 * max_rate,
+                "tick {tick}: {rate} rad/s, {left} rad short"
+            );
+        }
+        fastest = fastest.max(rate);
+        q = out.joint_setpoints_rad;
+    }
+    assert!(
+        fastest > 0.5 * max_rate,
+        "it ran at {fastest} of {max_rate} rad/s before braking"
+    );
+    assert!(
+        limit - q[3] < 1e-3,
+        "reached the limit: {}° short",
+        (limit - q[3]).to_degrees()
     );
 }
 

@@ -204,15 +204,22 @@ fn stays_within_the_machine(name: &str, machine: &control_core::machine::Machine
 }
 
 /// Each line pushed on for 9 s, far past where the workspace ends (both machines): the
-/// controller's target stops at the boundary or slides along it, the tool still follows
-/// from behind, cylinders that come to their stops are logged, and the run ends normally
-/// within what the machine can do.
+/// controller's target brakes into the boundary (the soft stops) and stops there or slides
+/// along it; the tool still follows from behind, never moves backwards along the line
+/// while pushed, comes to rest without running back, and the run ends normally within
+/// what the machine can do. Without the soft stops the target halted on a joint limit with
+/// the arm 0.3 s behind it: the feller-buncher's head overshot and came back 22 mm while
+/// the hand still pushed.
 #[test]
-fn driven_past_the_workspace_boundary_the_tool_follows_from_behind_and_stays_within_the_machine() {
+fn driven_past_the_workspace_boundary_the_tool_brakes_into_it_from_behind_and_stays_within_the_machine()
+ {
     for name in LINES {
         let far = builtin(name)
             .replace("t_s = 3.5,", "t_s = 9.5,")
             .replace("t_s = 3.6,", "t_s = 9.6,")
+            .replace("to_s = 3.5", "to_s = 9.5")
+            .replace("from_s = 3.6", "from_s = 9.6")
+            .replace("from_s = 4.5", "from_s = 10.5")
             .replace("duration_s = 5.0", "duration_s = 12.0");
         let feller: String = far
             .replace("3.0, 0.0, 0.0, 0.0]", "12.0, 0.0, 0.0, 0.0]")
@@ -230,6 +237,13 @@ fn driven_past_the_workspace_boundary_the_tool_follows_from_behind_and_stays_wit
             stays_within_the_machine(&label, &machine, &trace);
             let lead = metric(&r, "lead_m");
             assert!(lead <= 0.02, "{label}: the tool led the target by {lead} m");
+            let pushed_back = metric(&r, "run_back_while_pushed_m");
+            assert!(
+                pushed_back <= 0.001,
+                "{label}: back {pushed_back} m while pushed"
+            );
+            let back = metric(&r, "run_back_after_release_m");
+            assert!(back <= 0.01, "{label}: ran back {back} m after release");
             let t = trace.column("t");
             assert!(*t.last().unwrap() > 11.9, "{label}: the run ended early");
             // Far enough to have met the boundary: beyond a line's built-in travel.

@@ -238,6 +238,9 @@ pub const CONTACT_LEAD_RAD: f64 = 0.005;
 const CONTACT_SHARE: f64 = 0.1;
 /// Task offset at full deflection in position mode, as seconds of the full-scale rate.
 const POSITION_SPAN_S: f64 = 1.0;
+/// Soft stops: a joint set-point at its full rate brakes to rest at its limit over this
+/// long (its deceleration is `q̇_max` over it), s.
+pub const SOFT_STOP_S: f64 = 2.0;
 
 /// `sgn x·(|x| − d)/(range − d)` beyond the deadband d, clamped to ±1.
 fn shaped(x: f64, deadband: f64, range: f64) -> f64 {
@@ -624,11 +627,12 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             self.rate = [0.0; N];
             return;
         };
-        // Joint-rate limits: slow the whole task step so every joint stays within its rate.
+        // Joint-rate limits and soft stops: slow the whole task step so every joint stays
+        // within its rate and can still stop at its limit.
         let ratio = (0..N)
             .map(|j| {
-                (joints[j] - self.setpoints[j]).abs()
-                    / (self.max_rates[j] * dt_s).max(f64::MIN_POSITIVE)
+                let step = joints[j] - self.setpoints[j];
+                step.abs() / self.allowed_step(j, step, dt_s).max(f64::MIN_POSITIVE)
             })
             .fold(0.0, f64::max);
         if ratio > 1.0 {
@@ -651,6 +655,26 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
         self.target = target;
         self.setpoints = joints;
+    }
+
+    /// The largest step joint j's set-point may take this tick in the direction of `step`:
+    /// its rate limit, and near a limit the soft stop's `(√(2·a·d) + a·dt)·dt`, d the
+    /// distance left to the limit and `a = q̇_max/`[`SOFT_STOP_S`] the deceleration that
+    /// stops it there (the set-point brakes before the stop instead of halting on it while
+    /// the arm, behind it, runs on; `a·dt` lets it close the last of the distance).
+    fn allowed_step(&self, j: usize, step: f64, dt_s: f64) -> f64 {
+        let rate = self.max_rates[j] * dt_s;
+        let limit = self.task.joint_limits()[j];
+        if limit.continuous || step == 0.0 {
+            return rate;
+        }
+        let left = if step > 0.0 {
+            limit.max_rad - self.setpoints[j]
+        } else {
+            self.setpoints[j] - limit.min_rad
+        };
+        let deceleration = self.max_rates[j] / SOFT_STOP_S;
+        rate.min(((2.0 * deceleration * left.max(0.0)).sqrt() + deceleration * dt_s) * dt_s)
     }
 
     /// Rate control's anti-windup in contact: along each operator coordinate k whose
