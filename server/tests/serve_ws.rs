@@ -45,6 +45,18 @@ async fn next_text(socket: &mut Socket) -> Value {
     }
 }
 
+/// A `/joystick/input` message on client channel 1: the handle at `pose`, deadman held.
+fn joystick_input(pose: [f64; 6]) -> Message {
+    let mut input = vec![1u8];
+    input.extend_from_slice(&1u32.to_le_bytes());
+    input.extend_from_slice(
+        json!({"pose": pose, "deadman": true})
+            .to_string()
+            .as_bytes(),
+    );
+    Message::Binary(input.into())
+}
+
 /// The next binary message data on `subscription`, as JSON.
 async fn next_data(socket: &mut Socket, subscription: u32) -> (u64, Value) {
     loop {
@@ -238,17 +250,10 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         .unwrap();
     let (_, before) = next_data(&mut socket, 11).await;
     let z0 = before["target"][2].as_f64().unwrap();
-    let mut input = vec![1u8];
-    input.extend_from_slice(&1u32.to_le_bytes());
-    input.extend_from_slice(
-        json!({"pose": [0.0, 0.0, 0.004, 0.0, 0.0, 0.0], "deadman": true})
-            .to_string()
-            .as_bytes(),
-    );
     let mut z1 = z0;
     for _ in 0..40 {
         socket
-            .send(Message::Binary(input.clone().into()))
+            .send(joystick_input([0.0, 0.0, 0.004, 0.0, 0.0, 0.0]))
             .await
             .unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;
@@ -262,17 +267,10 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
 
     // Curling the bucket to its limit: the machine's own entry in the event log says that its
     // cylinder came to the stop, and the session drives on.
-    let mut curl = vec![1u8];
-    curl.extend_from_slice(&1u32.to_le_bytes());
-    curl.extend_from_slice(
-        json!({"pose": [0.0, 0.0, 0.0, 0.0, 0.1, 0.0], "deadman": true})
-            .to_string()
-            .as_bytes(),
-    );
     let mut logged = None;
     for k in 0..400 {
         socket
-            .send(Message::Binary(curl.clone().into()))
+            .send(joystick_input([0.0, 0.0, 0.0, 0.0, 0.1, 0.0]))
             .await
             .unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;
@@ -376,7 +374,7 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         .await
         .unwrap();
     socket
-        .send(Message::Binary(input.clone().into()))
+        .send(joystick_input([0.0, 0.0, 0.004, 0.0, 0.0, 0.0]))
         .await
         .unwrap();
     let refused = loop {
