@@ -901,7 +901,7 @@ fn link_delay_under_direct_force_feedback_settles_to_250_ms_and_cycles_at_500() 
 /// A live machine that falls over (4 t in the bucket, swung over the side with the stick
 /// out, over a trench: past its tipping line from the start): the loop reports the tip-over
 /// and the fall as machine events, latches the e-stop in the tick it fell and holds it
-/// latched; nothing moves again, not after a reset and an enable either.
+/// latched; a reset and an enable are refused, and nothing moves again.
 #[test]
 fn a_live_machine_that_falls_over_latches_the_e_stop_and_says_so() {
     let mut s = Session::in_world(
@@ -938,9 +938,15 @@ fn a_live_machine_that_falls_over_latches_the_e_stop_and_says_so() {
     let down = s.step();
     let tilt = down.base_tilt.unwrap();
     assert!(tilt.roll_rad.abs() >= 29.9f64.to_radians(), "{tilt:?}");
-    // Reset and enable: the e-stop comes back in the next tick, and nothing moves.
-    assert_eq!(s.apply(SessionCommand::Reset), None);
-    let _ = s.apply(SessionCommand::Enable);
+    // A reset and an enable are refused, saying why; the e-stop holds and nothing moves.
+    assert_eq!(
+        s.apply(SessionCommand::Reset),
+        Some(SafetyRefusal::MachineFallen)
+    );
+    assert_eq!(
+        s.apply(SessionCommand::Enable),
+        Some(SafetyRefusal::MachineFallen)
+    );
     for _ in 0..500 {
         s.input([0.0, 0.0, 0.8, 0.0, 0.0, 0.0], true);
         let snap = s.step();

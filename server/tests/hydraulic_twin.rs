@@ -203,7 +203,8 @@ fn stays_within_the_machine(name: &str, machine: &control_core::machine::Machine
     );
 }
 
-/// Each line pushed on for 9 s, far past where the workspace ends (both machines): the
+/// Each line pushed on for 9 s, far past where the workspace ends (both machines; down, the
+/// tool is still going 5 m below the tracks): the
 /// controller's target brakes into the boundary (the soft stops) and stops there or slides
 /// along it; the tool still follows from behind, never moves backwards along the line
 /// while pushed, comes to rest without running back, and the run ends normally within
@@ -214,7 +215,21 @@ fn stays_within_the_machine(name: &str, machine: &control_core::machine::Machine
 fn driven_past_the_workspace_boundary_the_tool_brakes_into_it_from_behind_and_stays_within_the_machine()
  {
     for name in LINES {
-        let far = builtin(name)
+        let text = builtin(name);
+        for (held, why) in [
+            ("t_s = 3.5,", "the push"),
+            ("t_s = 3.6,", "the release"),
+            ("to_s = 3.5", "the pushed window"),
+            ("from_s = 3.6", "the run-back window"),
+            ("from_s = 4.5", "the rest window"),
+            ("duration_s = 5.0", "the duration"),
+        ] {
+            assert!(
+                text.contains(held),
+                "{name}: {why} ({held:?}) is not where it was"
+            );
+        }
+        let far = text
             .replace("t_s = 3.5,", "t_s = 9.5,")
             .replace("t_s = 3.6,", "t_s = 9.6,")
             .replace("to_s = 3.5", "to_s = 9.5")
@@ -246,9 +261,24 @@ fn driven_past_the_workspace_boundary_the_tool_brakes_into_it_from_behind_and_st
             assert!(back <= 0.01, "{label}: ran back {back} m after release");
             let t = trace.column("t");
             assert!(*t.last().unwrap() > 11.9, "{label}: the run ended early");
-            // Far enough to have met the boundary: beyond a line's built-in travel.
+            // Far enough to have met the boundary: beyond a line's built-in travel, and some
+            // joint at its limit — or, where the machine's strength ends first (the
+            // feller-buncher lifting its head at reach), the pump at its cut-off.
             let travel = metric(&r, "travel_m").abs();
             assert!(travel > 2.0, "{label}: {travel} m");
+            let at_a_limit = machine.joints.iter().enumerate().any(|(j, joint)| {
+                let q = trace.last(&format!("joint:{j}"));
+                !joint.limit.continuous
+                    && (q - joint.limit.min_rad).min(joint.limit.max_rad - q) < 1f64.to_radians()
+            });
+            let at_cut_off =
+                trace.max("pump:pressure") >= 0.99 * machine.hydraulics.pump.max_pressure_pa;
+            // (Down, with no soil in the line scenarios, the tool is still going 5 m below
+            // the tracks when the push ends: no boundary there.)
+            assert!(
+                name == "line-down" || at_a_limit || at_cut_off,
+                "{label}: neither a joint limit nor the pump's cut-off reached"
+            );
         }
     }
 }

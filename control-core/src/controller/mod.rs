@@ -644,7 +644,8 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             }
             if let Ok(q) = self.task.joints_for(&slowed, &self.setpoints) {
                 let fits = (0..N).all(|j| {
-                    (q[j] - self.setpoints[j]).abs() <= self.max_rates[j] * dt_s * 1.000_001
+                    let step = q[j] - self.setpoints[j];
+                    step.abs() <= self.allowed_step(j, step, dt_s) * 1.000_001
                 });
                 if fits {
                     self.target = slowed;

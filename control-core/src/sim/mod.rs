@@ -783,11 +783,17 @@ impl<const N: usize> MachineSim<N> {
     }
 
     /// Ends the fall: the machine and its world stand still where they are, the motion's
-    /// kinetic energy booked as lost in the ground, the pump idle.
+    /// kinetic energy (the machine's and the slung loads') booked as lost in the ground, no
+    /// contact reported at the tool, the pump idle.
     fn fall(&mut self) {
         self.fallen = true;
         self.audit.support_loss_j += self.audit.kinetic_j;
         self.audit.kinetic_j = 0.0;
+        for load in &mut self.environment.loads {
+            self.audit.support_loss_j += 0.5 * load.mass_kg * load.velocity_m_per_s.norm_squared();
+            load.velocity_m_per_s = Vector3::zeros();
+        }
+        self.contact.force_n = Vector3::zeros();
         self.qd = [0.0; N];
         self.base.state.velocity = [0.0; 3];
         self.reference = self.q.map(|q| (q, 0.0));
@@ -841,14 +847,21 @@ impl<const N: usize> MachineSim<N> {
         self.environment.held_energy_j(&self.tool_point_world())
     }
 
-    /// Closes the grab arms at the head.
+    /// Closes the grab arms at the head (not once the machine has fallen over).
     pub fn grab(&mut self) -> Option<WorldEvent> {
+        if self.fallen {
+            return None;
+        }
         let head = self.tool_point_world();
         self.environment.grab(&head, 0.8)
     }
 
-    /// Opens the grab arms; a carried tree leaves the head.
+    /// Opens the grab arms; a carried tree leaves the head (not once the machine has fallen
+    /// over).
     pub fn release(&mut self) -> Option<WorldEvent> {
+        if self.fallen {
+            return None;
+        }
         let carried = self.environment.carried_kg();
         let event = self.environment.release();
         if carried > 0.0 {

@@ -318,7 +318,7 @@ pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
     reason = "the bridge's inputs and outputs, each its own thing"
 )]
 fn bridge_live(
-    handle: SessionHandle,
+    mut handle: SessionHandle,
     stream_every: u64,
     recording: Option<(Recorder, u64)>,
     mut events: EventSink,
@@ -368,10 +368,17 @@ fn bridge_live(
             let _ = tx.send(frame);
         }
     }
+    let _ = handle.stop();
+    // What the loop did up to its last tick.
     while let Ok(e) = handle.machine_events.try_recv() {
         events(&e);
     }
-    let _ = handle.stop();
+    if handle.dropped_events() > 0 {
+        tracing::warn!(
+            dropped = handle.dropped_events(),
+            "machine events dropped: their queue was full"
+        );
+    }
     match recording {
         Some((recorder, _)) => recorder.finish().map_or(Finished::default(), |r| Finished {
             messages: r.messages,

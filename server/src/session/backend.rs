@@ -74,8 +74,7 @@ pub trait MachineBackend<const N: usize>: Send {
     fn link(&self) -> Option<LinkReport> {
         None
     }
-    /// The oldest machine event not taken yet (simulated machines: stops, tip-overs, a fall,
-    /// trees).
+    /// The oldest machine event not taken yet (simulated machines: stops, tip-overs, a fall).
     fn take_event(&mut self) -> Option<MachineEvent> {
         None
     }

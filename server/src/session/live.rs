@@ -164,8 +164,10 @@ pub struct SessionHandle {
     /// What became of each command.
     pub applied: Receiver<Applied>,
     /// What the machine did (stops, tip-overs, a fall), oldest first; kept apart from the
-    /// snapshots so that none is lost when snapshots are dropped.
+    /// snapshots so that none is lost when snapshots are dropped (it holds 256; the loop
+    /// drops, and counts, what finds it full).
     pub machine_events: Receiver<SessionEvent>,
+    dropped_events: Arc<AtomicU64>,
     dropped: Arc<AtomicU64>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<TimingSummary>>,
@@ -225,8 +227,14 @@ impl SessionHandle {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Stops the loop and returns its timing.
-    pub fn stop(mut self) -> Option<TimingSummary> {
+    /// Machine events dropped because their queue was full.
+    pub fn dropped_events(&self) -> u64 {
+        self.dropped_events.load(Ordering::Relaxed)
+    }
+
+    /// Stops the loop and returns its timing (the queues stay readable: what the loop sent
+    /// before it stopped can still be taken).
+    pub fn stop(&mut self) -> Option<TimingSummary> {
         self.stop.store(true, Ordering::Relaxed);
         self.thread.take()?.join().ok()
     }
@@ -387,6 +395,9 @@ where
         let mut refused = None;
         match command {
             SessionCommand::EStop => self.safety.estop(),
+            SessionCommand::Reset | SessionCommand::Enable if self.fallen => {
+                refused = Some(SafetyRefusal::MachineFallen);
+            }
             SessionCommand::Reset => self.safety.reset(),
             SessionCommand::Enable => {
                 refused = self.safety.enable().err();
@@ -578,7 +589,9 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
     let (event_tx, event_rx) = sync_channel::<SessionEvent>(EVENT_QUEUE);
     let stop = Arc::new(AtomicBool::new(false));
     let dropped = Arc::new(AtomicU64::new(0));
+    let dropped_events = Arc::new(AtomicU64::new(0));
     let (stop_loop, dropped_loop) = (Arc::clone(&stop), Arc::clone(&dropped));
+    let dropped_events_loop = Arc::clone(&dropped_events);
     let period = Duration::from_secs_f64(core.period_s());
     let dt = period.as_secs_f64();
     let thread = std::thread::Builder::new()
@@ -616,10 +629,13 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                     ..core.step(tick, now_ns)
                 };
                 while let Some(event) = core.take_event() {
-                    let _ = event_tx.try_send(SessionEvent {
+                    let sent = event_tx.try_send(SessionEvent {
                         time_s: snapshot.time_s,
                         event,
                     });
+                    if sent.is_err() {
+                        dropped_events_loop.fetch_add(1, Ordering::Relaxed);
+                    }
                 }
                 if snapshot_tx.try_send(snapshot).is_err() {
                     dropped_loop.fetch_add(1, Ordering::Relaxed);
@@ -634,6 +650,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
         snapshots: snapshot_rx,
         applied: applied_rx,
         machine_events: event_rx,
+        dropped_events,
         dropped,
         stop,
         thread: Some(thread),

@@ -46,6 +46,9 @@ pub enum SafetyRefusal {
     /// No free-motion model of that kind for this machine.
     #[error("this session has no free-motion model of that kind")]
     NoSuchModel,
+    /// A reset or an enable of a machine that has fallen over.
+    #[error("the machine has fallen over: its e-stop stays latched")]
+    MachineFallen,
 }
 
 /// The safety state machine.
