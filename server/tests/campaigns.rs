@@ -936,6 +936,7 @@ fn a_live_machine_that_falls_over_latches_the_e_stop_and_says_so() {
         .expect("it fell");
     assert!(kinds[..fell].contains(&"tip_over"), "{kinds:?}");
     let down = s.step();
+    assert!(down.fallen, "the snapshot says it fell");
     let tilt = down.base_tilt.unwrap();
     assert!(tilt.roll_rad.abs() >= 29.9f64.to_radians(), "{tilt:?}");
     // A reset and an enable are refused, saying why; the e-stop holds and nothing moves.

@@ -202,6 +202,7 @@ export async function sessionView(main, id, context, replay = null) {
         case '/control/mode':
           live.safety = value.safety;
           live.faulted = value.faulted;
+          live.fallen = value.fallen === true;
           live.sensorFaults = value.sensor_faults || [];
           break;
         case '/loop/timing':
@@ -425,7 +426,7 @@ export async function sessionView(main, id, context, replay = null) {
     const s = ended ? { text: 'ended', cls: 'stale' }
       : stale && Number.isFinite(live.lastFrameMs) ? { text: `stale (${age(staleMs)})`, cls: 'stale' }
         : info.backend === 'replay' ? describeState(info.status, NaN)
-          : describeState(live.safety ? { safety: live.safety, faulted: live.faulted } : null, NaN);
+          : describeState(live.safety ? { safety: live.safety, faulted: live.faulted, fallen: live.fallen } : null, NaN);
     const sensorFaults = stale ? [] : live.sensorFaults || [];
     stateBadge.textContent = sensorFaults.length ? `${s.text} · sensor fault: ${sensorFaults.join(', ')}` : s.text;
     stateBadge.className = `state ${sensorFaults.length ? 'faulted' : s.cls}`;

@@ -62,12 +62,13 @@ export class Gauge {
   }
 }
 
-/** Session state in words and a CSS class: running, disabled, timed out, e-stopped, faulted, stale. */
+/** Session state in words and a CSS class: running, disabled, timed out, e-stopped (fallen over), faulted, stale. */
 export function describeState(status, staleMs) {
   if (!status) return { text: 'no data', cls: 'stale' };
   if (status.replay) return { text: `replay ${status.replay}`, cls: 'replay' };
   if (Number.isFinite(staleMs) && staleMs > 1000) return { text: `stale link (${age(staleMs)})`, cls: 'stale' };
   if (status.faulted) return { text: 'faulted', cls: 'faulted' };
+  if (status.fallen) return { text: 'e-stopped: the machine fell over', cls: 'estopped' };
   switch (status.safety) {
     case 'e_stopped': return { text: 'e-stopped', cls: 'estopped' };
     case 'running': return { text: 'running', cls: 'running' };

@@ -236,7 +236,7 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
             Topic::ControlMode,
             bytes(
                 json!({"safety": safety, "faulted": s.faulted, "commands_applied": s.commands_applied,
-                       "sensor_faults": channel_names(s.dof, s.sensor_faults)}),
+                       "sensor_faults": channel_names(s.dof, s.sensor_faults), "fallen": s.fallen}),
             ),
         ),
         (
@@ -291,6 +291,7 @@ fn status_of(s: &Snapshot) -> Value {
     json!({
         "safety": s.safety,
         "faulted": s.faulted,
+        "fallen": s.fallen,
         "sensor_faults": channel_names(s.dof, s.sensor_faults),
         "time_s": s.time_s,
         "tick": s.tick,

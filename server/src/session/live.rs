@@ -144,6 +144,8 @@ pub struct Snapshot {
     pub machine_link: Option<LinkReport>,
     /// The link to the joystick gateway, where there is one.
     pub joystick_link: Option<LinkReport>,
+    /// The machine has fallen over (simulated machines): its e-stop stays latched.
+    pub fallen: bool,
 }
 
 /// Something the machine did, and when.
@@ -576,6 +578,7 @@ where
             realtime: false,
             machine_link: self.backend.link(),
             joystick_link: self.device.as_ref().and_then(|d| d.link()),
+            fallen: self.fallen,
         }
     }
 }
