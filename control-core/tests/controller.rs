@@ -11,7 +11,7 @@
 
 use control_core::controller::{
     AxisReflection, AxisSignals, ControlMode, Controller, ControllerConfig, Inputs,
-    ReflectionGains, ReflectionMode, SOFT_STOP_S,
+    ReflectionGains, ReflectionMode, SOFT_STOP_ARRIVED_RAD, SOFT_STOP_S,
 };
 use control_core::description::MachineFile;
 use control_core::dynamics::{ExcavatorGravity, FreeMotion, Parameterised, gravity_torques};
@@ -137,7 +137,8 @@ fn the_target_stops_at_the_boundary_and_slides_along_it() {
 
 /// The bucket curled at full deflection from 30° short of its limit: its set-point runs
 /// at the joint's rate, brakes over the last of the way no faster than the soft stop's
-/// `√(2·a·d) + a·dt` (a = q̇_max / SOFT_STOP_S), reaches the limit and stays there.
+/// `√(2·a·d) + a·dt` (a = q̇_max / SOFT_STOP_S) until it has arrived, reaches the limit
+/// and stays there.
 #[test]
 fn a_joint_brakes_into_its_limit_and_reaches_it() {
     let (machine, arm, _) = controller(ControllerConfig::default());
@@ -170,7 +171,7 @@ fn a_joint_brakes_into_its_limit_and_reaches_it() {
         let left = limit - q[3];
         let brake = (2.0 * deceleration * left.max(0.0)).sqrt() + deceleration * dt;
         assert!(
-            rate <= brake * 1.000_001 + 1e-9,
+            left <= SOFT_STOP_ARRIVED_RAD || rate <= brake * 1.000_001 + 1e-9,
             "tick {tick}: {rate} rad/s with {left} rad to go (the brake allows {brake})"
         );
         assert!(next <= limit + 1e-9, "tick {tick}: past the limit");
@@ -193,6 +194,63 @@ fn a_joint_brakes_into_its_limit_and_reaches_it() {
         limit - q[3] < 1e-3,
         "reached the limit: {}° short",
         (limit - q[3]).to_degrees()
+    );
+}
+
+/// Curling the bucket into its limit while lifting (a full bucket raised): once the bucket
+/// has arrived at its limit the lift goes on at its commanded rate, the bucket's angle
+/// giving way along the limit — the soft stop holds back only the approach.
+#[test]
+fn a_lift_goes_on_while_the_bucket_sits_at_its_limit() {
+    let (machine, arm, _) = controller(ControllerConfig::default());
+    let limit = machine.joints[3].limit.max_rad;
+    let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
+    q[3] = limit - 10f64.to_radians();
+    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
+    let model = Box::new(Parameterised {
+        model: ExcavatorGravity,
+        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
+    });
+    let mut c = Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q).unwrap();
+    let dt = 0.001;
+    // ry curls at full deflection, z lifts at 4 of the 5 mm.
+    let mut joystick = deflected(4, 0.12);
+    joystick.pose[2] = 4e-3;
+    let mut z = Vec::with_capacity(6000);
+    let mut closest = f64::INFINITY;
+    for _ in 0..6000 {
+        let out = c.step(
+            &Inputs {
+                joints_rad: q,
+                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
+                joystick,
+                enabled: true,
+            },
+            dt,
+        );
+        q = out.joint_setpoints_rad;
+        closest = closest.min(limit - q[3]);
+        z.push(out.target[2]);
+    }
+    assert!(
+        closest < 0.5f64.to_radians(),
+        "the bucket came to its limit: {}° short",
+        closest.to_degrees()
+    );
+    let gains = machine.joystick.gains[2];
+    let range = machine.joystick.translation_range_m;
+    let full = machine
+        .axis_map
+        .iter()
+        .find(|m| m.joystick_axis == 2)
+        .unwrap()
+        .full_scale_rate;
+    let commanded = full * (4e-3 - gains.deadband) / (range - gains.deadband);
+    let rate = z[5999] - z[4999];
+    println!("lift {rate} m/s of {commanded}");
+    assert!(
+        rate > 0.8 * commanded,
+        "z rises at {rate} m/s over the last second, commanded {commanded} m/s"
     );
 }
 

@@ -241,6 +241,9 @@ const POSITION_SPAN_S: f64 = 1.0;
 /// Soft stops: a joint set-point at its full rate brakes to rest at its limit over this
 /// long (its deceleration is `q̇_max` over it), s.
 pub const SOFT_STOP_S: f64 = 2.0;
+/// Within this of its limit a joint set-point has arrived and the soft stop lets go (0.2°),
+/// rad.
+pub const SOFT_STOP_ARRIVED_RAD: f64 = 0.0035;
 
 /// `sgn x·(|x| − d)/(range − d)` beyond the deadband d, clamped to ±1.
 fn shaped(x: f64, deadband: f64, range: f64) -> f64 {
@@ -662,7 +665,9 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
     /// its rate limit, and near a limit the soft stop's `(√(2·a·d) + a·dt)·dt`, d the
     /// distance left to the limit and `a = q̇_max/`[`SOFT_STOP_S`] the deceleration that
     /// stops it there (the set-point brakes before the stop instead of halting on it while
-    /// the arm, behind it, runs on; `a·dt` lets it close the last of the distance).
+    /// the arm, behind it, runs on; `a·dt` lets it close the last of the distance). Within
+    /// [`SOFT_STOP_ARRIVED_RAD`] it has arrived and only the rate limit applies, so that a
+    /// push going on along the limit (a full bucket curled in and lifted) is not held back.
     fn allowed_step(&self, j: usize, step: f64, dt_s: f64) -> f64 {
         let rate = self.max_rates[j] * dt_s;
         let limit = self.task.joint_limits()[j];
@@ -674,6 +679,11 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         } else {
             self.setpoints[j] - limit.min_rad
         };
+        if left <= SOFT_STOP_ARRIVED_RAD {
+            // Arrived: the workspace's own limits hold it there, and the other coordinates
+            // go on (sliding along the limit) at their own rates.
+            return rate;
+        }
         let deceleration = self.max_rates[j] / SOFT_STOP_S;
         rate.min(((2.0 * deceleration * left.max(0.0)).sqrt() + deceleration * dt_s) * dt_s)
     }
