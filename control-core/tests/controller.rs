@@ -34,15 +34,45 @@ fn excavator() -> (Machine, Excavator) {
 fn controller(
     config: ControllerConfig,
 ) -> (Machine, Excavator, Controller<4, Excavator, Excavator>) {
+    let (machine, _) = excavator();
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    controller_at(config, q0)
+}
+
+/// The excavator's controller with the static model, starting at `q0`.
+fn controller_at(
+    config: ControllerConfig,
+    q0: [f64; 4],
+) -> (Machine, Excavator, Controller<4, Excavator, Excavator>) {
     let (machine, arm) = excavator();
     let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
     let model = Box::new(Parameterised {
         model: ExcavatorGravity,
         parameters: ExcavatorGravity::parameters(arm.chain(), &links),
     });
-    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
     let c = Controller::new(&machine, arm, arm, model, config, q0).unwrap();
     (machine, arm, c)
+}
+
+/// One enabled tick at the measured joints `q` (held still, no contact), the handle at
+/// `joystick`.
+fn drive(
+    c: &mut Controller<4, Excavator, Excavator>,
+    machine: &Machine,
+    arm: &Excavator,
+    q: &[f64; 4],
+    joystick: MasterState,
+    dt: f64,
+) -> control_core::controller::Outputs<4> {
+    c.step(
+        &Inputs {
+            joints_rad: *q,
+            pressures_pa: holding(machine, arm, q, [0.0; 4]),
+            joystick,
+            enabled: true,
+        },
+        dt,
+    )
 }
 
 /// Pressures that hold the arm still at q (no contact).
@@ -67,29 +97,11 @@ fn the_target_stops_at_the_boundary_and_slides_along_it() {
     let (machine, arm, mut c) = controller(ControllerConfig::default());
     let dt = 0.005;
     let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
-    let mut previous = c
-        .step(
-            &Inputs {
-                joints_rad: q,
-                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
-                joystick: MasterState::default(),
-                enabled: true,
-            },
-            dt,
-        )
-        .target;
+    let mut previous = drive(&mut c, &machine, &arm, &q, MasterState::default(), dt).target;
     let mut boundary = 0;
     // Full deflection outward (x → r) for 30 s: far beyond the reach.
     for tick in 0..6000 {
-        let out = c.step(
-            &Inputs {
-                joints_rad: q,
-                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
-                joystick: deflected(0, 5e-3),
-                enabled: true,
-            },
-            dt,
-        );
+        let out = drive(&mut c, &machine, &arm, &q, deflected(0, 5e-3), dt);
         q = out.joint_setpoints_rad;
         assert!(out.target.iter().all(|v| v.is_finite()));
         assert!(
@@ -111,15 +123,7 @@ fn the_target_stops_at_the_boundary_and_slides_along_it() {
     for _ in 0..400 {
         let mut joystick = deflected(0, 5e-3);
         joystick.pose[2] = -4e-3;
-        let out = c.step(
-            &Inputs {
-                joints_rad: q,
-                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
-                joystick,
-                enabled: true,
-            },
-            dt,
-        );
+        let out = drive(&mut c, &machine, &arm, &q, joystick, dt);
         q = out.joint_setpoints_rad;
         previous = out.target;
     }
@@ -141,31 +145,18 @@ fn the_target_stops_at_the_boundary_and_slides_along_it() {
 /// and stays there.
 #[test]
 fn a_joint_brakes_into_its_limit_and_reaches_it() {
-    let (machine, arm, _) = controller(ControllerConfig::default());
+    let (machine, _) = excavator();
     let limit = machine.joints[3].limit.max_rad;
     let max_rate = machine.joints[3].max_rate_rad_per_s;
     let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
     q[3] = limit - 30f64.to_radians();
-    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let model = Box::new(Parameterised {
-        model: ExcavatorGravity,
-        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-    });
-    let mut c = Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q).unwrap();
+    let (machine, arm, mut c) = controller_at(ControllerConfig::default(), q);
     let dt = 0.001;
     let deceleration = max_rate / SOFT_STOP_S;
     let mut fastest = 0.0f64;
     for tick in 0..5000 {
-        let out = c.step(
-            &Inputs {
-                joints_rad: q,
-                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
-                // ry: the bucket angle, curling at full deflection.
-                joystick: deflected(4, 0.12),
-                enabled: true,
-            },
-            dt,
-        );
+        // ry: the bucket angle, curling at full deflection.
+        let out = drive(&mut c, &machine, &arm, &q, deflected(4, 0.12), dt);
         let next = out.joint_setpoints_rad[3];
         let rate = (next - q[3]) / dt;
         let left = limit - q[3];
@@ -202,16 +193,11 @@ fn a_joint_brakes_into_its_limit_and_reaches_it() {
 /// giving way along the limit — the soft stop holds back only the approach.
 #[test]
 fn a_lift_goes_on_while_the_bucket_sits_at_its_limit() {
-    let (machine, arm, _) = controller(ControllerConfig::default());
+    let (machine, _) = excavator();
     let limit = machine.joints[3].limit.max_rad;
     let mut q: [f64; 4] = machine.home_rad().try_into().unwrap();
     q[3] = limit - 10f64.to_radians();
-    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let model = Box::new(Parameterised {
-        model: ExcavatorGravity,
-        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-    });
-    let mut c = Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q).unwrap();
+    let (machine, arm, mut c) = controller_at(ControllerConfig::default(), q);
     let dt = 0.001;
     // ry curls at full deflection, z lifts at 4 of the 5 mm.
     let mut joystick = deflected(4, 0.12);
@@ -219,15 +205,7 @@ fn a_lift_goes_on_while_the_bucket_sits_at_its_limit() {
     let mut z = Vec::with_capacity(6000);
     let mut closest = f64::INFINITY;
     for _ in 0..6000 {
-        let out = c.step(
-            &Inputs {
-                joints_rad: q,
-                pressures_pa: holding(&machine, &arm, &q, [0.0; 4]),
-                joystick,
-                enabled: true,
-            },
-            dt,
-        );
+        let out = drive(&mut c, &machine, &arm, &q, joystick, dt);
         q = out.joint_setpoints_rad;
         closest = closest.min(limit - q[3]);
         z.push(out.target[2]);

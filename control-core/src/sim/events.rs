@@ -40,10 +40,9 @@ impl MachineEvent {
         sim: &MachineSim<N>,
         stepped: &StepEvents,
     ) -> impl Iterator<Item = MachineEvent> {
-        let tilt = sim.base_tilt();
         [
             stepped.tip_over.then(|| MachineEvent::TipOver {
-                tilt,
+                tilt: sim.base_tilt(),
                 margin_m: sim.tip_over().margin_m,
             }),
             stepped.end_stop.map(|(joint, end)| MachineEvent::EndStop {
@@ -55,7 +54,9 @@ impl MachineEvent {
                 .tip_over_cleared
                 .then_some(MachineEvent::TipOverCleared),
             stepped.world.map(MachineEvent::World),
-            stepped.fell_over.then_some(MachineEvent::FellOver { tilt }),
+            stepped.fell_over.then(|| MachineEvent::FellOver {
+                tilt: sim.base_tilt(),
+            }),
         ]
         .into_iter()
         .flatten()
