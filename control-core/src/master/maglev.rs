@@ -8,8 +8,11 @@ use crate::analysis::HandModel;
 use crate::machine::Joystick;
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
 
-/// Integration substep of the flotor, s (its modes reach a few hundred hertz).
-const SUBSTEP_S: f64 = 1e-4;
+/// Longest integration substep of the flotor, s (its oscillating modes stay below about
+/// 30 Hz; the damped ones set the substep, [`MaglevJoystick::substep_s`]).
+const MAX_SUBSTEP_S: f64 = 1e-3;
+/// Shortest substep, s: bounds the work of a tick under a damping far beyond the tables'.
+const MIN_SUBSTEP_S: f64 = 1e-5;
 /// Gravity in the stator frame (Z up), m/s².
 const GRAVITY: Vector3<f64> = Vector3::new(0.0, 0.0, -9.806_65);
 
@@ -155,16 +158,46 @@ impl MaglevJoystick {
         self.hand = hand;
     }
 
-    /// Advances by `dt_s` in substeps of at most 0.1 ms with the hand's input held.
+    /// Advances by `dt_s` in equal substeps no longer than [`Self::substep_s`] with the
+    /// hand's input held.
     pub fn step(&mut self, hand: &HandInput, dt_s: f64) {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
-        let substeps = (dt_s / SUBSTEP_S).ceil().max(1.0);
+        let substeps = (dt_s / self.substep_s(hand)).ceil().max(1.0);
         let h = dt_s / substeps;
         for _ in 0..substeps as u64 {
             self.substep(hand, h);
         }
+    }
+
+    /// The longest substep under which every damped axis decays without changing sign
+    /// under semi-implicit Euler, `h·B/m ≤ 1`: B the commanded damping plus the hand's, m
+    /// the flotor's own mass or smallest principal inertia (the hand's adds to it, so this
+    /// holds gripped or not); within [`MIN_SUBSTEP_S`, `MAX_SUBSTEP_S`]. The thesis's
+    /// rotation damping (3–4 N·m·s/rad on 6·10⁻⁴ kg·m²) gives 0.15–0.2 ms.
+    fn substep_s(&self, hand: &HandInput) -> f64 {
+        let p = &self.params;
+        let inertia = p.inertia_kg_m2.min();
+        let (hand_b, hand_b_rotation) = if hand.gripping {
+            (self.hand.damping_n_s_per_m, self.hand.damping_nm_s_per_rad)
+        } else {
+            (0.0, 0.0)
+        };
+        self.command
+            .axes
+            .iter()
+            .enumerate()
+            .map(|(k, law)| {
+                let (m, b) = if k < 3 {
+                    (p.mass_kg, law.damping.abs() + hand_b)
+                } else {
+                    (inertia, law.damping.abs() + hand_b_rotation)
+                };
+                if b > 0.0 { m / b } else { MAX_SUBSTEP_S }
+            })
+            .fold(MAX_SUBSTEP_S, f64::min)
+            .max(MIN_SUBSTEP_S)
     }
 
     /// One substep: RCC control wrench at the handle from the commanded laws, plus gravity

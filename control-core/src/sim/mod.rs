@@ -160,6 +160,8 @@ pub struct MachineSim<const N: usize> {
     payload_kg: f64,
     /// The machine has fallen over: everything stands still from then on.
     fallen: bool,
+    /// The base's tilt at the end of the last step (the base moves only in steps).
+    tilt: BaseTilt,
 }
 
 impl<const N: usize> MachineSim<N> {
@@ -222,10 +224,12 @@ impl<const N: usize> MachineSim<N> {
             frames_now: chain.frames(&q_rad),
             payload_kg: 0.0,
             fallen: false,
+            tilt: BaseTilt::default(),
         };
         sim.strokes_now = sim.strokes()?;
         sim.frames_now = sim.chain.frames(&sim.q);
         sim.settle()?;
+        sim.tilt = sim.base.tilt();
         sim.contact.point_m = sim.tool_point();
         sim.margin = sim.tip_over_now();
         let _ = sim.book_state();
@@ -313,7 +317,7 @@ impl<const N: usize> MachineSim<N> {
 
     /// The base's tilt and the tracks' lift.
     pub fn base_tilt(&self) -> BaseTilt {
-        self.base.tilt()
+        self.tilt
     }
 
     /// The base's pose.
@@ -737,7 +741,8 @@ impl<const N: usize> MachineSim<N> {
             self.at_stop[j] = stop.or(held);
         }
         self.margin = self.tip_over_now();
-        let lift = self.base.tilt().track_lift_m;
+        self.tilt = self.base.tilt();
+        let lift = self.tilt.track_lift_m;
         let tipping = if self.tipping {
             lift > TIP_OVER_CLEARED_LIFT_M
         } else {

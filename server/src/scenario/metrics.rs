@@ -170,7 +170,7 @@ impl Trace {
         self.data.reserve(rows.saturating_mul(self.width()));
     }
 
-    /// Appends a row (ignored unless it has one value per signal).
+    /// Appends a row (ignored unless it has one value per signal); rows come in time order.
     pub fn push(&mut self, row: &[f64]) {
         if row.len() == self.width() {
             self.data.extend_from_slice(row);
@@ -200,12 +200,17 @@ impl Trace {
 
     /// Times and rows within `[from_s, to_s]`.
     pub fn window(&self, from_s: f64, to_s: Option<f64>) -> (Vec<f64>, Vec<&[f64]>) {
-        let to = to_s.unwrap_or(f64::INFINITY);
-        let rows: Vec<&[f64]> = self
-            .rows()
-            .filter(|r| r[0] >= from_s - 1e-9 && r[0] <= to + 1e-9)
-            .collect();
+        let rows: Vec<&[f64]> = self.rows_within(from_s, to_s).collect();
         (rows.iter().map(|r| r[0]).collect(), rows)
+    }
+
+    /// The rows within `[from_s, to_s]` (the rows' times rise, so the window is one run of
+    /// them).
+    fn rows_within(&self, from_s: f64, to_s: Option<f64>) -> impl Iterator<Item = &[f64]> {
+        let to = to_s.unwrap_or(f64::INFINITY);
+        self.rows()
+            .skip_while(move |r| r[0] < from_s - 1e-9)
+            .take_while(move |r| r[0] <= to + 1e-9)
     }
 
     fn signal(
@@ -217,11 +222,12 @@ impl Trace {
         let c = self
             .column(name)
             .ok_or_else(|| format!("no signal {name:?} on this machine"))?;
-        let (t, rows) = self.window(from_s, to_s);
+        let (t, x): (Vec<f64>, Vec<f64>) =
+            self.rows_within(from_s, to_s).map(|r| (r[0], r[c])).unzip();
         if t.is_empty() {
             return Err("the window holds no samples".into());
         }
-        Ok((t, rows.iter().map(|r| r[c]).collect()))
+        Ok((t, x))
     }
 }
 
