@@ -126,6 +126,33 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
     }
 }
 
+/// A full bucket drawn in: the stick's load mode with 0.8–2 t in the bucket is damped by the
+/// servo's rate and pressure feedback, so the tool still follows from behind and comes to
+/// rest without running back. Before the stick's feedback gains were raised the stick rang at
+/// 1.2 Hz after release: 1.5 t ran back 38.6 mm, 2 t 51 mm, 0.8 t at the harder push 18.8 mm.
+#[test]
+fn a_heavy_bucket_drawn_in_follows_from_behind_and_comes_to_rest() {
+    let text = builtin("line-in");
+    assert!(text.contains("[operator]") && !text.contains("[environment]"));
+    for (payload_kg, push_n, seed) in [(1500.0, "3.0", 1), (2000.0, "3.0", 2), (800.0, "4.5", 3)] {
+        let loaded = text
+            .replace(
+                "[operator]",
+                &format!("[environment]\npayload_kg = {payload_kg:.1}\n\n[operator]"),
+            )
+            .replace("[-3.0, 0.0,", &format!("[-{push_n}, 0.0,"));
+        let (r, trace) = run_with_trace(&loaded, seed, &format!("line-in-{payload_kg}"));
+        assert_eq!(trace.max("payload"), payload_kg, "the bucket is loaded");
+        let lead = metric(&r, "lead_m");
+        let back = metric(&r, "run_back_after_release_m");
+        assert!(
+            lead <= 0.02 && back <= 0.01,
+            "{payload_kg} kg at {push_n} N: the tool led the target by {lead} m and ran back {back} m"
+        );
+        assert!(metric(&r, "travel_m") < -0.5, "{payload_kg} kg: drawn in");
+    }
+}
+
 #[test]
 fn every_scenario_stays_within_the_pump_the_stops_the_energy_books_and_its_weight() {
     for (name, text) in BUILTIN {
