@@ -108,6 +108,35 @@ fn a_released_handle_returns_to_the_centre() {
     assert!(state.velocity.iter().all(|v| v.abs() < 1e-3));
 }
 
+/// A damping ten times the tables' (40 N·m·s/rad on the flotor's 6·10⁻⁴ kg·m², B/I ≈ 7·10⁴
+/// /s) still returns the released handle without ringing: the substep shrinks with the
+/// damping (`h·B/I ≤ 1`). A fixed 0.1 ms substep (h·B/I ≈ 7) would flip its rate's sign
+/// every substep and blow up.
+#[test]
+fn a_heavily_damped_handle_creeps_back_without_ringing() {
+    let mut command = springs(3000.0, 45.0);
+    for law in &mut command.axes[3..] {
+        law.damping = 40.0;
+    }
+    let mut joystick = MaglevJoystick::new(params(), no_hand(), command);
+    joystick.step(&push([0.0, 0.0, 0.0, 0.0, 0.2, 0.0]), 3.0);
+    let held = joystick.state().pose[4];
+    assert!(held > 1e-3, "deflected by the torque: {held}");
+    let mut last = held;
+    for _ in 0..2000 {
+        joystick.step(&HandInput::default(), 1e-3);
+        let state = joystick.state();
+        let angle = state.pose[4];
+        assert!(angle.is_finite() && state.velocity[4].is_finite());
+        assert!(
+            angle <= last + 1e-9 && angle > -1e-6,
+            "creeps back to 0 from {held} without passing it: {last} → {angle}"
+        );
+        last = angle;
+    }
+    assert!(last < 0.5 * held, "on its way back: {last} of {held}");
+}
+
 #[test]
 fn hard_stops_hold_at_five_millimetres_and_seven_degrees() {
     let mut joystick = MaglevJoystick::new(params(), no_hand(), springs(300.0, 5.0));
