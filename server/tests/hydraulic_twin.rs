@@ -126,30 +126,78 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
     }
 }
 
-/// A full bucket drawn in: the stick's load mode with 0.8–2 t in the bucket is damped by the
-/// servo's rate and pressure feedback, so the tool still follows from behind and comes to
-/// rest without running back. Before the stick's feedback gains were raised the stick rang at
-/// 1.2 Hz after release: 1.5 t ran back 38.6 mm, 2 t 51 mm, 0.8 t at the harder push 18.8 mm.
+/// A heavy load on the lines: the excavator drawing in 0.8–2 t, the feller-buncher moving
+/// 1 t in its head. The stick's rate and pressure feedback damp its load mode, and the
+/// servos weigh the payload and slow their references with it, so the tool still follows
+/// from behind and comes to rest without running back. Before, the stick rang at 1.2 Hz after
+/// release (1.5 t ran back 38.6 mm, 2 t 51 mm, 0.8 t at the harder push 18.8 mm; 2 t at full
+/// rate still 33 mm with the feedback alone), and the feller-buncher's tilt gave way as its
+/// stick braked the head (1 t ran back 18.5 mm on line-in, 14.1 mm on line-up).
 #[test]
-fn a_heavy_bucket_drawn_in_follows_from_behind_and_comes_to_rest() {
-    let text = builtin("line-in");
-    assert!(text.contains("[operator]") && !text.contains("[environment]"));
-    for (payload_kg, push_n, seed) in [(1500.0, "3.0", 1), (2000.0, "3.0", 2), (800.0, "4.5", 3)] {
-        let loaded = text
+fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
+    let loaded = |name: &str, payload_kg: f64, push_n: &str| {
+        let text = builtin(name);
+        assert!(text.contains("[operator]") && !text.contains("[environment]"));
+        let with_payload = text.replace(
+            "[operator]",
+            &format!("[environment]\npayload_kg = {payload_kg:.1}\n\n[operator]"),
+        );
+        let pushed = with_payload
+            .replace("[-3.0, 0.0,", &format!("[-{push_n}, 0.0,"))
             .replace(
-                "[operator]",
-                &format!("[environment]\npayload_kg = {payload_kg:.1}\n\n[operator]"),
-            )
-            .replace("[-3.0, 0.0,", &format!("[-{push_n}, 0.0,"));
-        let (r, trace) = run_with_trace(&loaded, seed, &format!("line-in-{payload_kg}"));
-        assert_eq!(trace.max("payload"), payload_kg, "the bucket is loaded");
+                "0.0, 3.0, 0.0, 0.0, 0.0]",
+                &format!("0.0, {push_n}, 0.0, 0.0, 0.0]"),
+            );
+        assert!(
+            push_n == "3.0" || pushed != with_payload,
+            "{name}: pushed at {push_n} N"
+        );
+        pushed
+    };
+    let feller = |text: String| {
+        text.replace("excavator-cat215", "feller-buncher-cat325")
+            .split("[[metrics]]")
+            .filter(|m| !m.contains("bucket_angle"))
+            .collect::<Vec<_>>()
+            .join("[[metrics]]")
+    };
+    for (label, text, payload_kg, seed) in [
+        ("line-in 1.5 t", loaded("line-in", 1500.0, "3.0"), 1500.0, 1),
+        ("line-in 2 t", loaded("line-in", 2000.0, "3.0"), 2000.0, 2),
+        (
+            "line-in 0.8 t, harder",
+            loaded("line-in", 800.0, "4.5"),
+            800.0,
+            3,
+        ),
+        (
+            "line-in 2 t, full rate",
+            loaded("line-in", 2000.0, "4.5"),
+            2000.0,
+            3,
+        ),
+        (
+            "feller line-in 1 t",
+            feller(loaded("line-in", 1000.0, "12.0")),
+            1000.0,
+            1,
+        ),
+        (
+            "feller line-up 1 t",
+            feller(loaded("line-up", 1000.0, "12.0")),
+            1000.0,
+            2,
+        ),
+    ] {
+        let (r, trace) = run_with_trace(&text, seed, &label.replace([' ', ','], "-"));
+        assert_eq!(trace.max("payload"), payload_kg, "{label}: loaded");
         let lead = metric(&r, "lead_m");
         let back = metric(&r, "run_back_after_release_m");
         assert!(
             lead <= 0.02 && back <= 0.01,
-            "{payload_kg} kg at {push_n} N: the tool led the target by {lead} m and ran back {back} m"
+            "{label}: the tool led the target by {lead} m and ran back {back} m"
         );
-        assert!(metric(&r, "travel_m") < -0.5, "{payload_kg} kg: drawn in");
+        assert!(metric(&r, "travel_m").abs() > 0.5, "{label}: moved");
     }
 }
 

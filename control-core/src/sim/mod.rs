@@ -53,6 +53,8 @@ pub const MAX_SUBSTEP_S: f64 = 5e-4;
 const MASS_MATRIX_TOLERANCE_RAD: f64 = 2e-3;
 /// Time constant of the low-pass whose excess the servo's pressure feedback acts on, s.
 const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
+/// The slowest a payload makes the servos' references: half their bandwidth.
+const MIN_REFERENCE_SCALE: f64 = 0.5;
 /// A track lifting higher than this off the ground is a tip-over, m.
 pub const TIP_OVER_LIFT_M: f64 = 0.02;
 /// Tilted this far with its centre of mass beyond the footprint, the machine has fallen
@@ -142,6 +144,9 @@ pub struct MachineSim<const N: usize> {
     qd: [f64; N],
     /// The servos' shaped references `(r, ṙ)` ([`crate::machine::ValveDrive::servo_reference_rad_per_s`]).
     reference: [(f64, f64); N],
+    /// The scale of every servo reference's bandwidth for the payload the arm carries
+    /// ([`Self::reference_scale_for_payload`]); 1 unloaded.
+    reference_scale: f64,
     /// Low-passed load pressure per joint (the servo's pressure feedback is what is above it).
     load_pressure_lowpass_pa: [f64; N],
     time_s: f64,
@@ -204,6 +209,7 @@ impl<const N: usize> MachineSim<N> {
             q: q_rad,
             qd: [0.0; N],
             reference: q_rad.map(|q| (q, 0.0)),
+            reference_scale: 1.0,
             load_pressure_lowpass_pa: [0.0; N],
             time_s: 0.0,
             mass_inverse: None,
@@ -415,6 +421,7 @@ impl<const N: usize> MachineSim<N> {
         self.body.links[N - 1].mass_kg += change;
         self.payload_kg = mass_kg;
         self.mass_inverse = None;
+        self.reference_scale = self.reference_scale_for_payload();
         if self.time_s == 0.0 {
             // Loaded before the start: the machine starts at rest holding it.
             let _ = self.settle();
@@ -437,6 +444,38 @@ impl<const N: usize> MachineSim<N> {
     /// Whole-machine inverse dynamics: the generalised forces that give joint accelerations
     /// `qdd` and base accelerations `base_acceleration` at joint rates `qd` and base velocity
     /// `base_velocity` (with gravity, or without for the mass matrix's columns).
+    /// The servos weigh the payload where it is picked up and slow their references with it,
+    /// all by one factor so the tool keeps its path: `s = √(min_j M_jj,empty / M_jj)`, the
+    /// joint-space inertias without and with the payload at the pose it joins (the arm's
+    /// load modes fall as `1/√M`), within [[`MIN_REFERENCE_SCALE`], 1].
+    fn reference_scale_for_payload(&mut self) -> f64 {
+        if self.payload_kg <= 0.0 {
+            return 1.0;
+        }
+        let loaded = self.joint_inertias();
+        self.body.links[N - 1].mass_kg -= self.payload_kg;
+        let unloaded = self.joint_inertias();
+        self.body.links[N - 1].mass_kg += self.payload_kg;
+        let ratio = (0..N)
+            .filter(|&j| loaded[j] > 0.0 && unloaded[j] > 0.0)
+            .map(|j| unloaded[j] / loaded[j])
+            .fold(1.0, f64::min);
+        ratio.sqrt().clamp(MIN_REFERENCE_SCALE, 1.0)
+    }
+
+    /// The diagonal of the joint-space mass matrix at the joints as they are, kg·m² (or kg).
+    fn joint_inertias(&self) -> [f64; N] {
+        let zero_q = [0.0; N];
+        let zero_b = [0.0; 3];
+        std::array::from_fn(|k| {
+            let mut unit = zero_q;
+            unit[k] = 1.0;
+            let (_, q) =
+                self.inverse_dynamics(&self.frames_now, &zero_q, &unit, &zero_b, &zero_b, false);
+            q[k]
+        })
+    }
+
     fn inverse_dynamics(
         &self,
         frames: &[IsometryMatrix3<f64>; N],
@@ -649,7 +688,8 @@ impl<const N: usize> MachineSim<N> {
                 self.load_pressure_lowpass_pa[j] +=
                     (load - self.load_pressure_lowpass_pa[j]) * (h / PRESSURE_FEEDBACK_HIGHPASS_S);
                 if !neutral {
-                    let omega = self.actuators[j].drive().servo_reference_rad_per_s;
+                    let omega =
+                        self.actuators[j].drive().servo_reference_rad_per_s * self.reference_scale;
                     let limit = self.max_rates[j];
                     let (r, rate) = &mut self.reference[j];
                     *rate = (*rate
