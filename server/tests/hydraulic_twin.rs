@@ -86,6 +86,17 @@ fn metric(r: &RunResult, name: &str) -> f64 {
 
 const LINES: [&str; 4] = ["line-up", "line-down", "line-out", "line-in"];
 
+/// The figures for a line: the tool never leads the target by more than 20 mm and,
+/// once released, runs back along the line by at most 10 mm.
+fn follows_from_behind_and_comes_to_rest(r: &RunResult, label: &str) {
+    let lead = metric(r, "lead_m");
+    let back = metric(r, "run_back_after_release_m");
+    assert!(
+        lead <= 0.02 && back <= 0.01,
+        "{label}: the tool led the target by {lead} m and ran back {back} m"
+    );
+}
+
 #[test]
 fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_back() {
     for name in LINES {
@@ -115,12 +126,7 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
                 "{name} ({label}) differs"
             );
             let (r, _) = run_with_trace(&variant, seed, &format!("{name}-{label}"));
-            let lead = metric(&r, "lead_m");
-            let back = metric(&r, "run_back_after_release_m");
-            assert!(
-                lead <= 0.02 && back <= 0.01,
-                "{name} ({label}, seed {seed}): the tool led the target by {lead} m and ran back {back} m"
-            );
+            follows_from_behind_and_comes_to_rest(&r, &format!("{name} ({label}, seed {seed})"));
             assert!(metric(&r, "travel_m").abs() > 0.3, "{name} ({label}) moved");
         }
     }
@@ -191,12 +197,7 @@ fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
     ] {
         let (r, trace) = run_with_trace(&text, seed, &label.replace([' ', ','], "-"));
         assert_eq!(trace.max("payload"), payload_kg, "{label}: loaded");
-        let lead = metric(&r, "lead_m");
-        let back = metric(&r, "run_back_after_release_m");
-        assert!(
-            lead <= 0.02 && back <= 0.01,
-            "{label}: the tool led the target by {lead} m and ran back {back} m"
-        );
+        follows_from_behind_and_comes_to_rest(&r, label);
         assert!(metric(&r, "travel_m").abs() > 0.5, "{label}: moved");
     }
 }
