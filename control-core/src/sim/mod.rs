@@ -441,9 +441,6 @@ impl<const N: usize> MachineSim<N> {
         self.advance(None, dt_s)
     }
 
-    /// Whole-machine inverse dynamics: the generalised forces that give joint accelerations
-    /// `qdd` and base accelerations `base_acceleration` at joint rates `qd` and base velocity
-    /// `base_velocity` (with gravity, or without for the mass matrix's columns).
     /// The servos weigh the payload where it is picked up and slow their references with it,
     /// all by one factor so the tool keeps its path: `s = √(min_j M_jj,empty / M_jj)`, the
     /// joint-space inertias without and with the payload at the pose it joins (the arm's
@@ -463,19 +460,16 @@ impl<const N: usize> MachineSim<N> {
         ratio.sqrt().clamp(MIN_REFERENCE_SCALE, 1.0)
     }
 
-    /// The diagonal of the joint-space mass matrix at the joints as they are, kg·m² (or kg).
+    /// The diagonal of the joint-space mass matrix at the joints as they are, kg·m² (or kg);
+    /// zeros where the mass matrix is singular.
     fn joint_inertias(&self) -> [f64; N] {
-        let zero_q = [0.0; N];
-        let zero_b = [0.0; 3];
-        std::array::from_fn(|k| {
-            let mut unit = zero_q;
-            unit[k] = 1.0;
-            let (_, q) =
-                self.inverse_dynamics(&self.frames_now, &zero_q, &unit, &zero_b, &zero_b, false);
-            q[k]
-        })
+        self.mass_inverse_now()
+            .map_or([0.0; N], |m| std::array::from_fn(|j| m.mass.2[(j, j)]))
     }
 
+    /// Whole-machine inverse dynamics: the generalised forces that give joint accelerations
+    /// `qdd` and base accelerations `base_acceleration` at joint rates `qd` and base velocity
+    /// `base_velocity` (with gravity, or without for the mass matrix's columns).
     fn inverse_dynamics(
         &self,
         frames: &[IsometryMatrix3<f64>; N],
