@@ -138,7 +138,8 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
 /// from behind and comes to rest without running back. Before, the stick rang at 1.2 Hz after
 /// release (1.5 t ran back 38.6 mm, 2 t 51 mm, 0.8 t at the harder push 18.8 mm; 2 t at full
 /// rate still 33 mm with the feedback alone), and the feller-buncher's tilt gave way as its
-/// stick braked the head (1 t ran back 18.5 mm on line-in, 14.1 mm on line-up).
+/// stick braked the head (1 t ran back 18.5 mm on line-in, 14.1 mm on line-up; with the
+/// references slowed by `√(M_empty/M)` instead of `M_empty/M`, 2 t at 18 N still 15.2 mm).
 #[test]
 fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
     let loaded = |name: &str, payload_kg: f64, push_n: &str| {
@@ -193,6 +194,12 @@ fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
             feller(loaded("line-up", 1000.0, "12.0")),
             1000.0,
             2,
+        ),
+        (
+            "feller line-in 2 t, harder",
+            feller(loaded("line-in", 2000.0, "18.0")),
+            2000.0,
+            3,
         ),
     ] {
         let (r, trace) = run_with_trace(&text, seed, &label.replace([' ', ','], "-"));

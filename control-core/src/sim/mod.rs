@@ -442,9 +442,12 @@ impl<const N: usize> MachineSim<N> {
     }
 
     /// The servos weigh the payload where it is picked up and slow their references with it,
-    /// all by one factor so the tool keeps its path: `s = √(min_j M_jj,empty / M_jj)`, the
-    /// joint-space inertias without and with the payload at the pose it joins (the arm's
-    /// load modes fall as `1/√M`), within [[`MIN_REFERENCE_SCALE`], 1].
+    /// all by one factor so the tool keeps its path: `s = min_j M_jj,empty / M_jj`, the
+    /// joint-space inertias without and with the payload at the pose it joins, within
+    /// [[`MIN_REFERENCE_SCALE`], 1]. A reference of bandwidth `s·ω` stops a joint moving at
+    /// `q̇` with a deceleration `∝ s·ω·q̇`, so the torque that brakes the loaded arm,
+    /// `M·s·ω·q̇`, is the empty arm's: the oil in the chambers springs no further than it does
+    /// unloaded, and the tool does not run back.
     fn reference_scale_for_payload(&mut self) -> f64 {
         if self.payload_kg <= 0.0 {
             return 1.0;
@@ -457,7 +460,7 @@ impl<const N: usize> MachineSim<N> {
             .filter(|&j| loaded[j] > 0.0 && unloaded[j] > 0.0)
             .map(|j| unloaded[j] / loaded[j])
             .fold(1.0, f64::min);
-        ratio.sqrt().clamp(MIN_REFERENCE_SCALE, 1.0)
+        ratio.clamp(MIN_REFERENCE_SCALE, 1.0)
     }
 
     /// The diagonal of the joint-space mass matrix at the joints as they are, kg·m² (or kg);

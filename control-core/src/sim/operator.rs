@@ -124,7 +124,7 @@ impl Trainee {
             trend: 0.0,
             observed: Vec::with_capacity(4096),
             push: 0.0,
-            rng: Rng(seed),
+            rng: Rng::new(seed),
         }
     }
 

@@ -40,24 +40,43 @@ pub struct Fault {
     pub end_s: f64,
 }
 
-/// SplitMix64: small, fast, deterministic.
+/// SplitMix64: small, fast, deterministic; normals by Box–Muller, both of each pair used.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Rng(pub u64);
+pub struct Rng {
+    state: u64,
+    /// The second normal of the last Box–Muller pair, not yet drawn.
+    spare: Option<f64>,
+}
 
 impl Rng {
+    /// The generator of `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            state: seed,
+            spare: None,
+        }
+    }
+
     /// Uniform in [0, 1).
     pub fn uniform(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
     }
 
-    /// Standard normal (Box–Muller).
+    /// Standard normal: Box–Muller, `r = √(−2 ln a)`, the pair `(r cos 2πb, r sin 2πb)`
+    /// given out one at a time.
     pub fn normal(&mut self) -> f64 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
         let (a, b) = (self.uniform().max(1e-300), self.uniform());
-        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        let r = (-2.0 * a.ln()).sqrt();
+        let (sin, cos) = (std::f64::consts::TAU * b).sin_cos();
+        self.spare = Some(r * sin);
+        r * cos
     }
 }
 
@@ -81,7 +100,7 @@ pub struct Sensors<const N: usize> {
 impl<const N: usize> Sensors<N> {
     /// 16-bit resolvers, 0.05 MPa noise, offsets up to ±0.1 MPa drawn from `seed`.
     pub fn new(seed: u64) -> Self {
-        let mut rng = Rng(seed);
+        let mut rng = Rng::new(seed);
         let pressure_offset_pa =
             std::array::from_fn(|_| [0.2e6 * (rng.uniform() - 0.5), 0.2e6 * (rng.uniform() - 0.5)]);
         Self {

@@ -163,7 +163,7 @@ fn rig_loop<const N: usize>(
 ) {
     let started = Instant::now();
     let mut machine = MachineSide::new(sim);
-    let mut rng = Rng(seed ^ 0x7269_6721);
+    let mut rng = Rng::new(seed ^ 0x7269_6721);
     let mut peer: Option<SocketAddr> = None;
     let mut outgoing: VecDeque<(Instant, Vec<u8>)> = VecDeque::new();
     let mut buffer = vec![0u8; 2048];

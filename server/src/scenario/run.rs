@@ -683,7 +683,7 @@ fn operator<const N: usize>(
                 )));
             }
             let period = o.period_s.unwrap_or(20.0);
-            let mut rng = Rng(seed ^ 0x7261_6e64_6f6d_2121);
+            let mut rng = Rng::new(seed ^ 0x7261_6e64_6f6d_2121);
             Operator::Random {
                 amplitude_rad: std::array::from_fn(|j| o.amplitude_deg[j].to_radians()),
                 ramp_s: o.ramp_s.unwrap_or(period),
