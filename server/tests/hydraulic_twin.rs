@@ -109,17 +109,23 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
                 .replace("[-3.0, 0.0,", &format!("[-{newtons}, 0.0,"))
         };
         let (gentler, harder) = (push("2.0"), push("4.5"));
-        let feller = push("12.0").replace("excavator-cat215", "feller-buncher-cat325");
-        let feller: String = feller
-            .split("[[metrics]]")
-            .filter(|m| !m.contains("bucket_angle"))
-            .collect::<Vec<_>>()
-            .join("[[metrics]]");
+        let feller = |newtons: &str| -> String {
+            push(newtons)
+                .replace("excavator-cat215", "feller-buncher-cat325")
+                .split("[[metrics]]")
+                .filter(|m| !m.contains("bucket_angle"))
+                .collect::<Vec<_>>()
+                .join("[[metrics]]")
+        };
+        // 25 N holds the feller-buncher's handle on its stop: full rate (with the stick's
+        // rate feedback at 2.0 its line-in ran back 10.1 mm, the stick arriving before the
+        // tilt).
         for (label, variant, seed) in [
             ("builtin", text.to_owned(), 2),
             ("gentler", gentler, 1),
             ("harder", harder, 3),
-            ("feller", feller, 1),
+            ("feller", feller("12.0"), 1),
+            ("feller at full rate", feller("25.0"), 4),
         ] {
             assert!(
                 label == "builtin" || variant != text,
