@@ -441,23 +441,48 @@ fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly(
     }
     let stopped_at = *sim.joints_rad();
     let mut tail_rate = [0.0f64; 4];
-    let mut settled = stopped_at;
+    let mut motion: Vec<([f64; 4], [f64; 4])> = Vec::with_capacity(2000);
     for k in 0..2000 {
         sim.step_neutral(1e-3).unwrap();
-        if k == 499 {
-            settled = *sim.joints_rad();
-        }
+        motion.push((*sim.joints_rad(), *sim.joint_rates()));
         if k >= 1800 {
             for j in 0..4 {
                 tail_rate[j] = tail_rate[j].max(sim.joint_rates()[j].abs());
             }
         }
     }
+    // Where joint j rests while it still bounces on its oil (the boom at about 1.8 Hz), half
+    // a second after the stop and at the end: the middle of the bounce from three turning
+    // points e₀, e₁, e₂ in a row (each a reversal by more than 1 mrad), (e₀ + 2e₁ + e₂)/4, free
+    // of the bounce's phase and of its decay; the first three and the last three.
+    let rests = |j: usize| {
+        let mut turns = Vec::new();
+        let (mut extreme, mut rising) = (motion[500].0[j], None);
+        for (q, _) in &motion[500..] {
+            let q = q[j];
+            match rising {
+                None if (q - extreme).abs() > 1e-3 => (rising, extreme) = (Some(q > extreme), q),
+                Some(up) if (q > extreme) == up => extreme = q,
+                Some(up) if (q - extreme).abs() > 1e-3 => {
+                    turns.push(extreme);
+                    (rising, extreme) = (Some(!up), q);
+                }
+                _ => {}
+            }
+        }
+        let middle = |e: &[f64]| (e[0] + 2.0 * e[1] + e[2]) / 4.0;
+        if turns.len() >= 3 {
+            (middle(&turns[..3]), middle(&turns[turns.len() - 3..]))
+        } else {
+            (motion[500].0[j], motion[motion.len() - 1].0[j])
+        }
+    };
     for j in 1..4 {
         // The boom coasts while its spool closes (30 ms) and its oil takes up its momentum,
-        // then the shut chambers hold it.
-        let coast = (settled[j] - stopped_at[j]).abs();
-        let drift = (sim.joints_rad()[j] - settled[j]).abs();
+        // then the shut chambers hold it: the middle of its bounce does not creep.
+        let (settled, at_end) = rests(j);
+        let coast = (settled - stopped_at[j]).abs();
+        let drift = (at_end - settled).abs();
         assert!(
             coast < 1.5f64.to_radians() && drift < 0.1f64.to_radians(),
             "joint {j} coasted {coast} rad and then moved {drift} rad with the valves shut"

@@ -118,8 +118,7 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
                 .join("[[metrics]]")
         };
         // 25 N holds the feller-buncher's handle on its stop: full rate (with the stick's
-        // rate feedback at 2.0 its line-in ran back 10.1 mm, the stick arriving before the
-        // tilt).
+        // gain at 0.1/° its line-in ran back 10.1 mm, the stick arriving before the tilt).
         for (label, variant, seed) in [
             ("builtin", text.to_owned(), 2),
             ("gentler", gentler, 1),
