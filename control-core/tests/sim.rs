@@ -441,10 +441,10 @@ fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly(
     }
     let stopped_at = *sim.joints_rad();
     let mut tail_rate = [0.0f64; 4];
-    let mut motion: Vec<([f64; 4], [f64; 4])> = Vec::with_capacity(2000);
+    let mut motion: Vec<[f64; 4]> = Vec::with_capacity(2000);
     for k in 0..2000 {
         sim.step_neutral(1e-3).unwrap();
-        motion.push((*sim.joints_rad(), *sim.joint_rates()));
+        motion.push(*sim.joints_rad());
         if k >= 1800 {
             for j in 0..4 {
                 tail_rate[j] = tail_rate[j].max(sim.joint_rates()[j].abs());
@@ -453,39 +453,52 @@ fn with_the_valves_neutral_the_oil_holds_the_arm_and_the_servos_resume_smoothly(
     }
     // Where joint j rests while it still bounces on its oil (the boom at about 1.8 Hz), half
     // a second after the stop and at the end: the middle of the bounce from three turning
-    // points e₀, e₁, e₂ in a row (each a reversal by more than 1 mrad), (e₀ + 2e₁ + e₂)/4, free
-    // of the bounce's phase and of its decay; the first three and the last three.
+    // points e₀, e₁, e₂ in a row (each a reversal by more than 1 mrad), (e₀ + 2e₁ + e₂)/4,
+    // free of the bounce's phase and, to second order, of its decay; the first three and the
+    // last three (at least four in all, so the two differ). Where the bounce has died down
+    // (no turning point in the last 0.3 s) the end is the mean of the last 0.2 s, and with
+    // no bounce at all the start is the sample at 0.5 s.
     let rests = |j: usize| {
         let mut turns = Vec::new();
-        let (mut extreme, mut rising) = (motion[500].0[j], None);
-        for (q, _) in &motion[500..] {
+        let (mut extreme, mut rising) = (motion[500][j], None);
+        for (k, q) in motion.iter().enumerate().skip(500) {
             let q = q[j];
             match rising {
                 None if (q - extreme).abs() > 1e-3 => (rising, extreme) = (Some(q > extreme), q),
                 Some(up) if (q > extreme) == up => extreme = q,
                 Some(up) if (q - extreme).abs() > 1e-3 => {
-                    turns.push(extreme);
+                    turns.push((k, extreme));
                     (rising, extreme) = (Some(!up), q);
                 }
                 _ => {}
             }
         }
-        let middle = |e: &[f64]| (e[0] + 2.0 * e[1] + e[2]) / 4.0;
-        if turns.len() >= 3 {
-            (middle(&turns[..3]), middle(&turns[turns.len() - 3..]))
+        let middle = |e: &[(usize, f64)]| (e[0].1 + 2.0 * e[1].1 + e[2].1) / 4.0;
+        let tail = &motion[motion.len() - 200..];
+        let tail_mean = tail.iter().map(|q| q[j]).sum::<f64>() / tail.len() as f64;
+        let start = if turns.len() >= 3 {
+            middle(&turns[..3])
         } else {
-            (motion[500].0[j], motion[motion.len() - 1].0[j])
-        }
+            motion[500][j]
+        };
+        let end = match turns.last() {
+            Some(&(k, _)) if turns.len() >= 4 && k >= motion.len() - 300 => {
+                middle(&turns[turns.len() - 3..])
+            }
+            _ => tail_mean,
+        };
+        (start, end, turns.len())
     };
     for j in 1..4 {
         // The boom coasts while its spool closes (30 ms) and its oil takes up its momentum,
         // then the shut chambers hold it: the middle of its bounce does not creep.
-        let (settled, at_end) = rests(j);
+        let (settled, at_end, turns) = rests(j);
         let coast = (settled - stopped_at[j]).abs();
         let drift = (at_end - settled).abs();
         assert!(
             coast < 1.5f64.to_radians() && drift < 0.1f64.to_radians(),
-            "joint {j} coasted {coast} rad and then moved {drift} rad with the valves shut"
+            "joint {j} coasted {coast} rad and then moved {drift} rad with the valves shut \
+             ({turns} turning points)"
         );
     }
     // Resuming at the measured joints: no lurch beyond the arm's own bounce on its oil.

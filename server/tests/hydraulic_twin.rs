@@ -76,6 +76,16 @@ fn builtin(name: &str) -> &'static str {
     BUILTIN.iter().find(|(n, _)| *n == name).unwrap().1
 }
 
+/// A line scenario's text on the feller-buncher: the machine renamed and the excavator's
+/// bucket-angle metrics dropped (the head has none).
+fn on_the_feller(text: &str) -> String {
+    text.replace("excavator-cat215", "feller-buncher-cat325")
+        .split("[[metrics]]")
+        .filter(|m| !m.contains("bucket_angle"))
+        .collect::<Vec<_>>()
+        .join("[[metrics]]")
+}
+
 fn metric(r: &RunResult, name: &str) -> f64 {
     r.metrics
         .iter()
@@ -109,13 +119,10 @@ fn the_tool_follows_the_target_from_behind_and_comes_to_rest_without_running_bac
                 .replace("[-3.0, 0.0,", &format!("[-{newtons}, 0.0,"))
         };
         let (gentler, harder) = (push("2.0"), push("4.5"));
-        let feller = |newtons: &str| -> String {
-            push(newtons)
-                .replace("excavator-cat215", "feller-buncher-cat325")
-                .split("[[metrics]]")
-                .filter(|m| !m.contains("bucket_angle"))
-                .collect::<Vec<_>>()
-                .join("[[metrics]]")
+        let feller = |newtons: &str| {
+            let pushed = push(newtons);
+            assert_ne!(pushed, text, "{name}: pushed at {newtons} N");
+            on_the_feller(&pushed)
         };
         // 25 N holds the feller-buncher's handle on its stop: full rate (with the stick's
         // gain at 0.1/° its line-in ran back 10.1 mm, the stick arriving before the tilt).
@@ -166,13 +173,7 @@ fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
         );
         pushed
     };
-    let feller = |text: String| {
-        text.replace("excavator-cat215", "feller-buncher-cat325")
-            .split("[[metrics]]")
-            .filter(|m| !m.contains("bucket_angle"))
-            .collect::<Vec<_>>()
-            .join("[[metrics]]")
-    };
+    let feller = |text: String| on_the_feller(&text);
     for (label, text, payload_kg, seed) in [
         ("line-in 1.5 t", loaded("line-in", 1500.0, "3.0"), 1500.0, 1),
         ("line-in 2 t", loaded("line-in", 2000.0, "3.0"), 2000.0, 2),
@@ -324,15 +325,11 @@ fn driven_past_the_workspace_boundary_the_tool_brakes_into_it_from_behind_and_st
             .replace("from_s = 3.6", "from_s = 9.6")
             .replace("from_s = 4.5", "from_s = 10.5")
             .replace("duration_s = 5.0", "duration_s = 12.0");
-        let feller: String = far
-            .replace("3.0, 0.0, 0.0, 0.0]", "12.0, 0.0, 0.0, 0.0]")
-            .replace("[3.0, 0.0,", "[12.0, 0.0,")
-            .replace("[-3.0, 0.0,", "[-12.0, 0.0,")
-            .replace("excavator-cat215", "feller-buncher-cat325")
-            .split("[[metrics]]")
-            .filter(|m| !m.contains("bucket_angle"))
-            .collect::<Vec<_>>()
-            .join("[[metrics]]");
+        let feller = on_the_feller(
+            &far.replace("3.0, 0.0, 0.0, 0.0]", "12.0, 0.0, 0.0, 0.0]")
+                .replace("[3.0, 0.0,", "[12.0, 0.0,")
+                .replace("[-3.0, 0.0,", "[-12.0, 0.0,"),
+        );
         for (label, text) in [("excavator", far), ("feller", feller)] {
             let label = format!("{name}-far-{label}");
             let (r, trace) = run_with_trace(&text, 1, &label);

@@ -446,8 +446,9 @@ impl<const N: usize> MachineSim<N> {
     /// joint-space inertias without and with the payload at the pose it joins, within
     /// [[`MIN_REFERENCE_SCALE`], 1]. A reference of bandwidth `s·ω` stops a joint moving at
     /// `q̇` with a deceleration `∝ s·ω·q̇`, so the torque that brakes the loaded arm,
-    /// `M·s·ω·q̇`, is the empty arm's: the oil in the chambers springs no further than it does
-    /// unloaded, and the tool does not run back.
+    /// `M·s·ω·q̇`, is the empty arm's at the joint the payload weighs on most (less at the
+    /// others; more where the floor holds `s` up): the oil in the chambers springs no further
+    /// than it does unloaded, and the tool does not run back.
     fn reference_scale_for_payload(&mut self) -> f64 {
         if self.payload_kg <= 0.0 {
             return 1.0;
