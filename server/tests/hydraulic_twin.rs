@@ -173,7 +173,6 @@ fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
         );
         pushed
     };
-    let feller = |text: String| on_the_feller(&text);
     for (label, text, payload_kg, seed) in [
         ("line-in 1.5 t", loaded("line-in", 1500.0, "3.0"), 1500.0, 1),
         ("line-in 2 t", loaded("line-in", 2000.0, "3.0"), 2000.0, 2),
@@ -191,19 +190,19 @@ fn a_heavy_load_follows_from_behind_and_comes_to_rest() {
         ),
         (
             "feller line-in 1 t",
-            feller(loaded("line-in", 1000.0, "12.0")),
+            on_the_feller(&loaded("line-in", 1000.0, "12.0")),
             1000.0,
             1,
         ),
         (
             "feller line-up 1 t",
-            feller(loaded("line-up", 1000.0, "12.0")),
+            on_the_feller(&loaded("line-up", 1000.0, "12.0")),
             1000.0,
             2,
         ),
         (
             "feller line-in 2 t, harder",
-            feller(loaded("line-in", 2000.0, "18.0")),
+            on_the_feller(&loaded("line-in", 2000.0, "18.0")),
             2000.0,
             3,
         ),

@@ -454,9 +454,11 @@ impl<const N: usize> MachineSim<N> {
             return 1.0;
         }
         let loaded = self.joint_inertias();
-        self.body.links[N - 1].mass_kg -= self.payload_kg;
+        let loaded_mass_kg = self.body.links[N - 1].mass_kg;
+        self.body.links[N - 1].mass_kg = loaded_mass_kg - self.payload_kg;
         let unloaded = self.joint_inertias();
-        self.body.links[N - 1].mass_kg += self.payload_kg;
+        // Restored exactly, not by adding the payload back (which may round).
+        self.body.links[N - 1].mass_kg = loaded_mass_kg;
         let ratio = (0..N)
             .filter(|&j| loaded[j] > 0.0 && unloaded[j] > 0.0)
             .map(|j| unloaded[j] / loaded[j])
