@@ -1,6 +1,110 @@
 //! Derivatives of sampled signals, for identifying the dynamic model from recorded joint
 //! angles (velocities and accelerations are not measured).
 
+/// A Gaussian smoothing kernel at one sample and its first two derivatives, as weights over
+/// samples `from ..`: with `g_i = exp(−τ_i²/2σ²)`, `τ_i = t_i − t_k`, `|τ_i| ≤ 4σ`,
+///
+/// * `value` = `g_i / Σg`: the signal smoothed, `(K∗x)(t_k)`;
+/// * `rate`, `accel`: the Gaussian-weighted least-squares quadratic's `c1` and `2·c2` — exact
+///   for any quadratic in time, and on evenly spaced samples exactly `τ_i·g_i/Σgτ²` and
+///   `(a·τ_i² + b)·g_i`, the sampled K′ and K″ of the same Gaussian (moment-corrected).
+///
+/// So `K∗q̈` and the acceleration of the smoothed angle agree: smoothing the measured torques
+/// with `value` and evaluating a model on `(K∗q, K′∗q, K″∗q)` keep every term linear in q̈
+/// alike on both sides, and the Gaussian (unlike a flat window) leaves almost nothing of the
+/// samples' noise above `1/(2πσ)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GaussianKernel {
+    /// First sample of the weights.
+    pub from: usize,
+    /// Smoothing weights (sum 1).
+    pub value: Vec<f64>,
+    /// First-derivative weights, 1/s.
+    pub rate: Vec<f64>,
+    /// Second-derivative weights, 1/s².
+    pub accel: Vec<f64>,
+}
+
+impl GaussianKernel {
+    /// The kernel of width `sigma_s` at sample `k` of `t_s` (increasing). `None` where its
+    /// ±4σ reach passes either end of the samples, for a non-positive or non-finite width,
+    /// or when the samples within reach do not determine a quadratic.
+    pub fn at(t_s: &[f64], k: usize, sigma_s: f64) -> Option<Self> {
+        let (first, last) = (*t_s.first()?, *t_s.last()?);
+        let centre = *t_s.get(k)?;
+        let reach = 4.0 * sigma_s;
+        if !(sigma_s.is_finite() && sigma_s > 0.0)
+            || centre - first < reach
+            || last - centre < reach
+        {
+            return None;
+        }
+        let from = t_s[..k].partition_point(|t| centre - t > reach);
+        let to = k + t_s[k..].partition_point(|t| t - centre <= reach);
+        let window = &t_s[from..to];
+        if window.len() < 5 {
+            return None;
+        }
+        let weight = |t: &f64| {
+            let tau = t - centre;
+            (tau, (-tau * tau / (2.0 * sigma_s * sigma_s)).exp())
+        };
+        let mut moments = [0.0f64; 5];
+        for (tau, g) in window.iter().map(weight) {
+            let mut p = g;
+            for m in &mut moments {
+                *m += p;
+                p *= tau;
+            }
+        }
+        let m = moments;
+        #[rustfmt::skip]
+        let normal = nalgebra::Matrix3::new(
+            m[0], m[1], m[2],
+            m[1], m[2], m[3],
+            m[2], m[3], m[4],
+        );
+        let inverse = normal.try_inverse()?;
+        let (r1, r2) = (inverse.row(1).into_owned(), inverse.row(2).into_owned());
+        let (mut value, mut rate, mut accel) = (
+            Vec::with_capacity(window.len()),
+            Vec::with_capacity(window.len()),
+            Vec::with_capacity(window.len()),
+        );
+        for (tau, g) in window.iter().map(weight) {
+            let basis = nalgebra::Vector3::new(g, g * tau, g * tau * tau);
+            value.push(g / m[0]);
+            rate.push(r1.dot(&basis.transpose()));
+            accel.push(2.0 * r2.dot(&basis.transpose()));
+        }
+        value
+            .iter()
+            .chain(&rate)
+            .chain(&accel)
+            .all(|w| w.is_finite())
+            .then_some(Self {
+                from,
+                value,
+                rate,
+                accel,
+            })
+    }
+
+    /// `(value, rate, acceleration)` of `x` (the same samples as the kernel's times); `None`
+    /// if `x` is too short.
+    pub fn apply(&self, x: &[f64]) -> Option<(f64, f64, f64)> {
+        let x = x.get(self.from..self.from + self.value.len())?;
+        let dot = |w: &[f64]| w.iter().zip(x).map(|(w, x)| w * x).sum::<f64>();
+        Some((dot(&self.value), dot(&self.rate), dot(&self.accel)))
+    }
+
+    /// The smoothed value of `x` alone.
+    pub fn smooth(&self, x: &[f64]) -> Option<f64> {
+        let x = x.get(self.from..self.from + self.value.len())?;
+        Some(self.value.iter().zip(x).map(|(w, x)| w * x).sum())
+    }
+}
+
 /// q̇ and q̈ at sample k from a least-squares quadratic `x ≈ c0 + c1·τ + c2·τ²` (τ = t − t_k)
 /// over samples `k − h ..= k + h`: `(c1, 2·c2)`. Works for uneven sampling; the window both
 /// differentiates and filters. `None` near the ends, for non-finite input, or when the
@@ -12,39 +116,6 @@ pub fn local_quadratic_derivatives(
     half_window: usize,
 ) -> Option<(f64, f64)> {
     local_quadratic(t_s, x, k, half_window).map(|(_, v, a)| (v, a))
-}
-
-/// The weights of the same fit's value at sample k, `c0 = Σᵢ wᵢ·xᵢ` over samples
-/// `from ..= k + h`: `(from, w)` with `w = e₀ᵀ(AᵀA)⁻¹Aᵀ`, `A`'s rows `[1, τᵢ, τᵢ²]` — a
-/// smoothing filter that passes any quadratic in time unchanged. `None` near the ends or
-/// when the times do not determine the fit.
-pub fn local_quadratic_value_weights(
-    t_s: &[f64],
-    k: usize,
-    half_window: usize,
-) -> Option<(usize, Vec<f64>)> {
-    if half_window == 0 || k < half_window || k + half_window >= t_s.len() {
-        return None;
-    }
-    let from = k - half_window;
-    let mut normal = nalgebra::Matrix3::<f64>::zeros();
-    for t in &t_s[from..=k + half_window] {
-        let tau = t - t_s[k];
-        let a = nalgebra::Vector3::new(1.0, tau, tau * tau);
-        normal += a * a.transpose();
-    }
-    let first = normal.try_inverse()?.row(0).into_owned();
-    let weights: Vec<f64> = t_s[from..=k + half_window]
-        .iter()
-        .map(|t| {
-            let tau = t - t_s[k];
-            first[0] + first[1] * tau + first[2] * tau * tau
-        })
-        .collect();
-    weights
-        .iter()
-        .all(|w| w.is_finite())
-        .then_some((from, weights))
 }
 
 /// The same fit's value, rate and acceleration at sample k: `(c0, c1, 2·c2)`.
@@ -84,23 +155,46 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_value_weights_pass_a_quadratic_and_match_the_fit() {
-        let t: Vec<f64> = (0..30)
+    fn the_gaussian_kernel_differentiates_a_quadratic_exactly_and_smooths_a_line_unchanged() {
+        let t: Vec<f64> = (0..300)
             .map(|i| f64::from(i) * 0.01 + 0.003 * f64::from(i % 4))
             .collect();
         let x: Vec<f64> = t.iter().map(|t| 1.0 + 2.0 * t - 3.0 * t * t).collect();
-        let (from, w) = local_quadratic_value_weights(&t, 12, 5).unwrap();
-        let value: f64 = w.iter().zip(&x[from..]).map(|(w, x)| w * x).sum();
-        assert!((value - x[12]).abs() < 1e-12, "{value} vs {}", x[12]);
-        let noisy: Vec<f64> = x
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v + 0.1 * f64::from(i as u8 % 3))
-            .collect();
-        let by_weights: f64 = w.iter().zip(&noisy[from..]).map(|(w, x)| w * x).sum();
-        let (c0, _, _) = local_quadratic(&t, &noisy, 12, 5).unwrap();
-        assert!((by_weights - c0).abs() < 1e-12);
-        assert!(local_quadratic_value_weights(&t, 3, 5).is_none());
+        let k = GaussianKernel::at(&t, 150, 0.1).unwrap();
+        let (_, v, a) = k.apply(&x).unwrap();
+        assert!((v - (2.0 - 6.0 * t[150])).abs() < 1e-9, "{v}");
+        assert!((a + 6.0).abs() < 1e-7, "{a}");
+        assert!((k.value.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // Its reach must fit: 4σ from either end.
+        assert!(GaussianKernel::at(&t, 30, 0.1).is_none());
+        assert!(GaussianKernel::at(&t, 290, 0.1).is_none());
+        assert!(GaussianKernel::at(&t, 150, 0.0).is_none());
+        assert!(GaussianKernel::at(&t, 150, f64::NAN).is_none());
+    }
+
+    /// On even samples the derivative weights are the smoothing kernel's own derivatives: the
+    /// acceleration of a signal is the smoothed second difference of it (to the sampling's
+    /// O(Δt²)), which is what keeps a model's inertia terms and the smoothed torques alike.
+    #[test]
+    fn on_even_samples_the_kernel_s_acceleration_is_the_smoothed_acceleration() {
+        let dt = 0.01;
+        let t: Vec<f64> = (0..2000).map(|i| f64::from(i) * dt).collect();
+        let q = |t: f64| (3.0 * t).sin() + 0.3 * (17.0 * t).sin() + 0.1 * (40.0 * t).cos();
+        let qdd =
+            |t: f64| -9.0 * (3.0 * t).sin() - 86.7 * (17.0 * t).sin() - 160.0 * (40.0 * t).cos();
+        let x: Vec<f64> = t.iter().map(|t| q(*t)).collect();
+        let true_accel: Vec<f64> = t.iter().map(|t| qdd(*t)).collect();
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for k in 100..1900 {
+            let kernel = GaussianKernel::at(&t, k, 0.1).unwrap();
+            let (_, _, a) = kernel.apply(&x).unwrap();
+            let smoothed = kernel.smooth(&true_accel).unwrap();
+            worst = worst.max((a - smoothed).abs());
+            largest = largest.max(smoothed.abs());
+        }
+        // Within 1.5 % of the smoothed acceleration (its 17 rad/s part is a quarter of itself,
+        // the 40 rad/s part e^-8).
+        assert!(worst < 0.015 * largest, "{worst} of {largest}");
     }
 
     #[test]

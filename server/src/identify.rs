@@ -5,10 +5,11 @@
 //! `/machine/tip`), or samples in memory.
 //!
 //! The fit is the full model — rigid body on the recorded base, each actuator's friction and
-//! force offset — from velocities and accelerations that a local quadratic fit over
-//! ±`derivative_window_s` derives from the recorded angles, the measured torques and the
-//! model's rows smoothed alike over twice that, with the description's parameters as a weak
-//! prior; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
+//! force offset — with the description's parameters as a weak prior: the measured torques
+//! smoothed by a Gaussian of width `smoothing_s`, the model evaluated on the recorded angles
+//! (and base) smoothed by the same Gaussian with their rates and accelerations its
+//! derivatives ([`GaussianKernel`]), so that the inertia's and the base's rocking terms are
+//! filtered alike on both sides of `τ = Y·θ`; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
 //! estimator, the static regressor alone, for recordings of poses held still. After the
 //! pass, the final estimate predicts every used sample's joint torques:
 //! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the
@@ -25,7 +26,7 @@ use control_core::dynamics::{
 use control_core::estimation::{Prior, Rls, RlsConfig, RlsError, RlsStats, RlsUpdate};
 use control_core::kinematics::DhChain;
 use control_core::machine::{Actuator, Arm, LinkInertia, Machine};
-use control_core::signal::{local_quadratic_derivatives, local_quadratic_value_weights};
+use control_core::signal::GaussianKernel;
 use nalgebra::{SMatrix, SVector};
 use serde_json::{Value, json};
 use std::io::Write;
@@ -66,17 +67,17 @@ pub struct IdentifyOptions {
     pub batch: usize,
     /// Outlier threshold, in standard deviations of the predicted residual.
     pub outlier_threshold: f64,
-    /// Half width of the derivative fit, s.
-    pub derivative_window_s: f64,
-    /// Use every K-th sample (≥ 1); derivatives still use every sample.
+    /// Width σ of the Gaussian that smooths the torques and the motion, s.
+    pub smoothing_s: f64,
+    /// Use every K-th sample (≥ 1); the smoothing still uses every sample.
     pub every: usize,
     /// Write the convergence trace here.
     pub trace: Option<PathBuf>,
 }
 
 impl Default for IdentifyOptions {
-    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, ±0.1 s, every sample, no
-    /// trace.
+    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, σ = 0.1 s, every sample,
+    /// no trace.
     fn default() -> Self {
         Self {
             model: IdentifyModel::Static,
@@ -84,7 +85,7 @@ impl Default for IdentifyOptions {
             forgetting: 1.0,
             batch: 50,
             outlier_threshold: 5.0,
-            derivative_window_s: DERIVATIVE_WINDOW_S,
+            smoothing_s: SMOOTHING_S,
             every: 1,
             trace: None,
         }
@@ -95,17 +96,13 @@ impl Default for IdentifyOptions {
 /// rounding (see [`RlsConfig::min_noise_std`]).
 const MIN_TORQUE_NOISE_NM: f64 = 1.0;
 
-/// Default half width of the derivative fit at each sample, s: narrow enough that the fit
-/// follows the motion (its loss grows with the window: the stick's P3 read 100 N·m off at
-/// ±0.2 s without the smoothing below), wide enough that the resolvers' 0.1 mrad steps stay
-/// small beside the motion's acceleration once smoothed.
-pub const DERIVATIVE_WINDOW_S: f64 = 0.1;
-
-/// The smoothing window (the same quadratic fit's value, applied to the measured torques and
-/// to the model's rows alike) as a multiple of the derivative window: it averages the
-/// transducers' noise and the resolvers' steps without a filter that differs between the two
-/// sides of `τ = Y·θ`.
-const SMOOTHING_OVER_DERIVATIVE: usize = 2;
+/// Default width σ of the Gaussian smoothing, s (it passes 82 % at 1 Hz, 17 % at 3 Hz,
+/// 0.7 % at 5 Hz): wide enough that the resolvers' 0.1 mrad steps, differenced twice, stay
+/// small beside the motion's acceleration, narrow enough to keep the excitation (periods of
+/// 13 s and more). What it takes of the base's rocking on its tracks (2–5 Hz) it takes from
+/// both sides; a flat window that derives and smooths with different filters left the
+/// feller-buncher's boom and stick 1–1.2 kN·m unexplained even on ideal sensors.
+pub const SMOOTHING_S: f64 = 0.1;
 
 /// Recorded samples: one entry per sample, `line` naming it in messages (a CSV line, an MCAP
 /// message number).
@@ -374,6 +371,12 @@ pub fn identify_all(
         min_noise_std: MIN_TORQUE_NOISE_NM,
         ..RlsConfig::default()
     };
+    if !(options.smoothing_s.is_finite() && options.smoothing_s > 0.0) {
+        return Err(Failure::usage(format!(
+            "--smoothing-s {}: expected a width in seconds above 0",
+            options.smoothing_s
+        )));
+    }
     let p = |i| format!("P{i}");
     match (machine.arm, options.fit) {
         (_, IdentifyFit::Gravity) if options.model == IdentifyModel::Dynamic => {
@@ -797,8 +800,6 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         Some(path) => Some(Trace::create(path, &layout.names)?),
         None => None,
     };
-    let half_window = derivative_half_window(&recording.t_s, args.derivative_window_s);
-    let smoothing_half_window = SMOOTHING_OVER_DERIVATIVE * half_window;
     let (mut invalid, mut first_invalid) = (0usize, None);
     let mut used = 0usize;
     let columns: Vec<Vec<f64>> = (0..N)
@@ -822,35 +823,39 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                 .collect()
         })
         .collect();
-    // A model of the motion: its regressor at every sample, the rates and accelerations (the
-    // joints' and the base's) from the local quadratic fit there; `None` where the fit's
-    // window does not fit (the ends).
-    let rows_at: Vec<Option<SMatrix<f64, N, P>>> = if R::USES_MOTION {
-        let derivatives =
-            |column: &[f64], i| local_quadratic_derivatives(&recording.t_s, column, i, half_window);
+    // A model of the motion: at every sample the measured torques smoothed by the Gaussian,
+    // and the regressor at the angles (and the base) smoothed by it, with its derivatives
+    // for rates and accelerations; `None` where its reach passes the recording's ends.
+    let smoothed_at: Vec<Option<(SMatrix<f64, N, P>, SVector<f64, N>)>> = if R::USES_MOTION {
         (0..recording.t_s.len())
             .map(|i| {
-                let mut motion =
-                    JointMotion::at_rest(std::array::from_fn(|j| recording.q_rad[i][j]));
-                for (j, column) in columns.iter().enumerate() {
-                    (motion.qd_rad_per_s[j], motion.qdd_rad_per_s2[j]) = derivatives(column, i)?;
+                let kernel = GaussianKernel::at(&recording.t_s, i, args.smoothing_s)?;
+                let mut motion = JointMotion::at_rest([0.0; N]);
+                let mut tau = SVector::<f64, N>::zeros();
+                for j in 0..N {
+                    (
+                        motion.q_rad[j],
+                        motion.qd_rad_per_s[j],
+                        motion.qdd_rad_per_s2[j],
+                    ) = kernel.apply(&columns[j])?;
+                    tau[j] = kernel.smooth(&torque_columns[j])?;
                 }
                 let mut base = BaseMotion::FIXED;
                 if let Some([roll, pitch, heave]) = &base_columns {
                     let (r, p, h) = (
-                        derivatives(roll, i)?,
-                        derivatives(pitch, i)?,
-                        derivatives(heave, i)?,
+                        kernel.apply(roll)?,
+                        kernel.apply(pitch)?,
+                        kernel.apply(heave)?,
                     );
                     base = BaseMotion::on_supports(
-                        [roll[i], pitch[i]],
                         [r.0, p.0],
                         [r.1, p.1],
-                        h.1,
+                        [r.2, p.2],
+                        h.2,
                         base_height_m,
                     );
                 }
-                Some(regressor.regressor_on_base(&motion, &base))
+                Some((regressor.regressor_on_base(&motion, &base), tau))
             })
             .collect()
     } else {
@@ -862,24 +867,9 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     'samples: for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
         let motion = JointMotion::at_rest(std::array::from_fn(|j| recording.q_rad[k][j]));
         let (row, tau) = if R::USES_MOTION {
-            // The measured torques and the model's rows through one smoothing filter (the
-            // value at the centre of a local quadratic fit): what it takes from the
-            // accelerations, friction's switching or the base's rocking, it takes from both.
-            let Some((from, weights)) =
-                local_quadratic_value_weights(&recording.t_s, k, smoothing_half_window)
-            else {
+            let Some((row, tau)) = smoothed_at[k] else {
                 continue 'samples; // the ends of the recording
             };
-            let (mut row, mut tau) = (SMatrix::<f64, N, P>::zeros(), SVector::<f64, N>::zeros());
-            for (i, w) in (from..).zip(&weights) {
-                let Some(at) = &rows_at[i] else {
-                    continue 'samples;
-                };
-                row += at * *w;
-                for j in 0..N {
-                    tau[j] += w * torque_columns[j][i];
-                }
-            }
             (row, tau)
         } else {
             (
@@ -953,7 +943,7 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         "first_invalid_line": first_invalid,
         "batch": config.batch_samples,
         "unexcited_batches": unexcited_batches,
-        "derivative_half_window": R::USES_MOTION.then_some(half_window),
+        "smoothing_s": R::USES_MOTION.then_some(args.smoothing_s),
     });
     Ok(Fit {
         estimate,
@@ -1027,15 +1017,6 @@ impl<const N: usize, const P: usize> Fit<N, P> {
             },
         })
     }
-}
-
-/// The half width in samples of a derivative window of `window_s` on either side, from the
-/// median sample interval (at least 2 samples).
-fn derivative_half_window(t_s: &[f64], window_s: f64) -> usize {
-    let mut steps: Vec<f64> = t_s.windows(2).map(|w| w[1] - w[0]).collect();
-    steps.sort_by(f64::total_cmp);
-    let step = steps.get(steps.len() / 2).copied().unwrap_or(window_s);
-    ((window_s / step).round() as usize).max(2)
 }
 
 /// The weighted least-squares solution of the accepted samples with the rows whitened by

@@ -418,8 +418,8 @@ fn identify_the_dynamic_model_from_a_moving_recording() {
         assert_eq!(code, 0, "{out}");
         out
     };
-    // Exact samples at 200 Hz: a narrow derivative window loses nothing to noise.
-    let out = identify(&["--model", "dynamic", "--derivative-window-s", "0.05"]);
+    // Exact samples at 200 Hz: a narrow smoothing loses nothing to noise.
+    let out = identify(&["--model", "dynamic", "--smoothing-s", "0.025"]);
     assert_eq!(out["model"], "dynamic");
     assert_eq!(out["parameters"].as_array().unwrap().len(), 52);
     assert_eq!(out["parameters"][0]["name"], "link1.m");
@@ -437,7 +437,7 @@ fn identify_the_dynamic_model_from_a_moving_recording() {
     // The static parameters from the full fit are the description's (the recording is
     // exact); the thesis's static fit of the same motion reads inertia as gravity.
     let truth = ExcavatorGravity::parameters(arm.chain(), &links);
-    let full = identify(&["--derivative-window-s", "0.05"]);
+    let full = identify(&["--smoothing-s", "0.025"]);
     assert_eq!(full["model"], "static");
     assert_eq!(full["fit"], "full");
     // Within 0.1 % (20 N·m near 0), or within 3σ where this short recording (the boom

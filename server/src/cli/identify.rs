@@ -3,8 +3,8 @@
 
 use super::{Failure, MachineArg, load};
 use crate::identify::{
-    DERIVATIVE_WINDOW_S, IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions, identify,
-    read_csv, read_mcap,
+    IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions, SMOOTHING_S, identify, read_csv,
+    read_mcap,
 };
 use serde_json::Value;
 use std::path::PathBuf;
@@ -39,11 +39,11 @@ pub(super) struct IdentifyArgs {
     /// Outlier threshold, in standard deviations of the predicted residual.
     #[arg(long, default_value_t = 5.0)]
     outlier_threshold: f64,
-    /// Half width of the derivative fit that gives the joint rates and accelerations at each
-    /// sample, s (the torques and the model are smoothed over twice it).
-    #[arg(long, default_value_t = DERIVATIVE_WINDOW_S)]
-    derivative_window_s: f64,
-    /// Use every K-th sample (the thesis subsampled its recordings); derivatives still use
+    /// Width σ of the Gaussian that smooths the measured torques and the recorded motion,
+    /// whose derivatives give the joint rates and accelerations, s.
+    #[arg(long, default_value_t = SMOOTHING_S)]
+    smoothing_s: f64,
+    /// Use every K-th sample (the thesis subsampled its recordings); the smoothing still uses
     /// every sample.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     every: u32,
@@ -66,7 +66,7 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
         forgetting: args.forgetting,
         batch: args.batch,
         outlier_threshold: args.outlier_threshold,
-        derivative_window_s: args.derivative_window_s,
+        smoothing_s: args.smoothing_s,
         every: args.every as usize,
         trace: args.trace.clone(),
     };

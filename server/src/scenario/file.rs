@@ -284,7 +284,7 @@ pub struct MetricFile {
 }
 
 /// The built-in scenarios: `(name, text)`.
-pub const BUILTIN: [(&str, &str); 19] = [
+pub const BUILTIN: [(&str, &str); 20] = [
     (
         "line-up",
         include_str!("../../../assets/scenarios/line-up.toml"),
@@ -344,6 +344,10 @@ pub const BUILTIN: [(&str, &str); 19] = [
     (
         "identification",
         include_str!("../../../assets/scenarios/identification.toml"),
+    ),
+    (
+        "identification-feller-buncher",
+        include_str!("../../../assets/scenarios/identification-feller-buncher.toml"),
     ),
     (
         "rate-force-instability",
