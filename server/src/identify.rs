@@ -5,11 +5,11 @@
 //! `/machine/tip`), or samples in memory.
 //!
 //! The fit is the full model — rigid body on the recorded base, each actuator's friction and
-//! force offset — with the description's parameters as a weak prior: the measured torques
-//! smoothed by a Gaussian of width `smoothing_s`, the model evaluated on the recorded angles
-//! (and base) smoothed by the same Gaussian with their rates and accelerations its
-//! derivatives ([`GaussianKernel`]), so that the inertia's and the base's rocking terms are
-//! filtered alike on both sides of `τ = Y·θ`; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
+//! force offset — with the description's parameters as a weak prior: the model evaluated on
+//! the recorded angles (and base) smoothed by a narrow Gaussian (`derivative_smoothing_s`)
+//! with its derivatives for rates and accelerations ([`GaussianKernel`]), its rows smoothed
+//! by a wide one (`smoothing_s`) and the measured torques by both, so that the inertia's and
+//! the base's rocking terms are filtered alike on both sides of `τ = Y·θ`; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
 //! estimator, the static regressor alone, for recordings of poses held still. After the
 //! pass, the final estimate predicts every used sample's joint torques:
 //! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the
@@ -67,8 +67,12 @@ pub struct IdentifyOptions {
     pub batch: usize,
     /// Outlier threshold, in standard deviations of the predicted residual.
     pub outlier_threshold: f64,
-    /// Width σ of the Gaussian that smooths the torques and the motion, s.
+    /// Width σ of the Gaussian that smooths the model's rows (and, with the next, the
+    /// measured torques), s.
     pub smoothing_s: f64,
+    /// Width σ_d of the Gaussian whose derivatives give the joints' and the base's rates and
+    /// accelerations, s.
+    pub derivative_smoothing_s: f64,
     /// Use every K-th sample (≥ 1); the smoothing still uses every sample.
     pub every: usize,
     /// Write the convergence trace here.
@@ -76,8 +80,8 @@ pub struct IdentifyOptions {
 }
 
 impl Default for IdentifyOptions {
-    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, σ = 0.1 s, every sample,
-    /// no trace.
+    /// Static from the full fit, λ = 1, a batch of 50, 5σ outliers, σ = 0.1 s and
+    /// σ_d = 0.02 s, every sample, no trace.
     fn default() -> Self {
         Self {
             model: IdentifyModel::Static,
@@ -86,6 +90,7 @@ impl Default for IdentifyOptions {
             batch: 50,
             outlier_threshold: 5.0,
             smoothing_s: SMOOTHING_S,
+            derivative_smoothing_s: DERIVATIVE_SMOOTHING_S,
             every: 1,
             trace: None,
         }
@@ -96,13 +101,20 @@ impl Default for IdentifyOptions {
 /// rounding (see [`RlsConfig::min_noise_std`]).
 const MIN_TORQUE_NOISE_NM: f64 = 1.0;
 
-/// Default width σ of the Gaussian smoothing, s (it passes 82 % at 1 Hz, 17 % at 3 Hz,
-/// 0.7 % at 5 Hz): wide enough that the resolvers' 0.1 mrad steps, differenced twice, stay
-/// small beside the motion's acceleration, narrow enough to keep the excitation (periods of
-/// 13 s and more). What it takes of the base's rocking on its tracks (2–5 Hz) it takes from
-/// both sides; a flat window that derives and smooths with different filters left the
-/// feller-buncher's boom and stick 1–1.2 kN·m unexplained even on ideal sensors.
+/// Default width σ of the smoothing of the model's rows and the torques, s (it passes 82 %
+/// at 1 Hz, 17 % at 3 Hz, 0.7 % at 5 Hz): it averages the transducers' noise and the
+/// resolvers' steps, differenced twice, down beside the motion's torques, and keeps the
+/// excitation (periods of 13 s and more). What it takes of the base's rocking on its tracks
+/// (2–5 Hz) it takes from both sides.
 pub const SMOOTHING_S: f64 = 0.1;
+
+/// Default width σ_d of the Gaussian whose derivatives give the rates and accelerations, s:
+/// narrow, so that the terms not linear in q̈ (Coriolis, friction's sign) see the motion
+/// nearly as it was. With one wide Gaussian for both, a motion twice as fast left the swing
+/// 4 kN·m unexplained on ideal sensors (50 N·m with this one); a flat window that derived
+/// and smoothed with different filters left the feller-buncher's boom and stick 1–1.2 kN·m
+/// unexplained at this excitation's speed.
+pub const DERIVATIVE_SMOOTHING_S: f64 = 0.02;
 
 /// Recorded samples: one entry per sample, `line` naming it in messages (a CSV line, an MCAP
 /// message number).
@@ -371,11 +383,15 @@ pub fn identify_all(
         min_noise_std: MIN_TORQUE_NOISE_NM,
         ..RlsConfig::default()
     };
-    if !(options.smoothing_s.is_finite() && options.smoothing_s > 0.0) {
-        return Err(Failure::usage(format!(
-            "--smoothing-s {}: expected a width in seconds above 0",
-            options.smoothing_s
-        )));
+    for (flag, width) in [
+        ("--smoothing-s", options.smoothing_s),
+        ("--derivative-smoothing-s", options.derivative_smoothing_s),
+    ] {
+        if !(width.is_finite() && width > 0.0) {
+            return Err(Failure::usage(format!(
+                "{flag} {width}: expected a width in seconds above 0"
+            )));
+        }
     }
     let p = |i| format!("P{i}");
     match (machine.arm, options.fit) {
@@ -823,22 +839,24 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                 .collect()
         })
         .collect();
-    // A model of the motion: at every sample the measured torques smoothed by the Gaussian,
-    // and the regressor at the angles (and the base) smoothed by it, with its derivatives
-    // for rates and accelerations; `None` where its reach passes the recording's ends.
-    let smoothed_at: Vec<Option<(SMatrix<f64, N, P>, SVector<f64, N>)>> = if R::USES_MOTION {
+    // A model of the motion in two stages. At every sample, the regressor at the angles (and
+    // the base) smoothed by a narrow Gaussian, with its derivatives for rates and
+    // accelerations; then the regressor's rows smoothed by the wide Gaussian and the measured
+    // torques by both in turn (one Gaussian of √(σ² + σ_d²)): every term linear in q̈ — the
+    // inertia, the base's rocking — is filtered alike on both sides, and the terms that are
+    // not (Coriolis, friction) are evaluated on a motion smoothed only over σ_d. `None` where
+    // a reach passes the recording's ends.
+    let narrow_rows: Vec<Option<SMatrix<f64, N, P>>> = if R::USES_MOTION {
         (0..recording.t_s.len())
             .map(|i| {
-                let kernel = GaussianKernel::at(&recording.t_s, i, args.smoothing_s)?;
+                let kernel = GaussianKernel::at(&recording.t_s, i, args.derivative_smoothing_s)?;
                 let mut motion = JointMotion::at_rest([0.0; N]);
-                let mut tau = SVector::<f64, N>::zeros();
-                for j in 0..N {
+                for (j, column) in columns.iter().enumerate() {
                     (
                         motion.q_rad[j],
                         motion.qd_rad_per_s[j],
                         motion.qdd_rad_per_s2[j],
-                    ) = kernel.apply(&columns[j])?;
-                    tau[j] = kernel.smooth(&torque_columns[j])?;
+                    ) = kernel.apply(column)?;
                 }
                 let mut base = BaseMotion::FIXED;
                 if let Some([roll, pitch, heave]) = &base_columns {
@@ -855,11 +873,25 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                         base_height_m,
                     );
                 }
-                Some((regressor.regressor_on_base(&motion, &base), tau))
+                Some(regressor.regressor_on_base(&motion, &base))
             })
             .collect()
     } else {
         Vec::new()
+    };
+    let torque_smoothing_s = args.smoothing_s.hypot(args.derivative_smoothing_s);
+    let smoothed_at = |k: usize| -> Option<(SMatrix<f64, N, P>, SVector<f64, N>)> {
+        let rows = GaussianKernel::at(&recording.t_s, k, args.smoothing_s)?;
+        let torques = GaussianKernel::at(&recording.t_s, k, torque_smoothing_s)?;
+        let mut row = SMatrix::<f64, N, P>::zeros();
+        for (i, w) in (rows.from..).zip(&rows.value) {
+            row += narrow_rows.get(i)?.as_ref()? * *w;
+        }
+        let mut tau = SVector::<f64, N>::zeros();
+        for (j, column) in torque_columns.iter().enumerate() {
+            tau[j] = torques.smooth(column)?;
+        }
+        Some((row, tau))
     };
     let mut unexcited_batches = 0usize;
     let mut samples = Vec::new();
@@ -867,10 +899,10 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     'samples: for k in (0..recording.t_s.len()).step_by(args.every.max(1)) {
         let motion = JointMotion::at_rest(std::array::from_fn(|j| recording.q_rad[k][j]));
         let (row, tau) = if R::USES_MOTION {
-            let Some((row, tau)) = smoothed_at[k] else {
+            let Some(smoothed) = smoothed_at(k) else {
                 continue 'samples; // the ends of the recording
             };
-            (row, tau)
+            smoothed
         } else {
             (
                 regressor.regressor(&motion),
@@ -944,6 +976,7 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         "batch": config.batch_samples,
         "unexcited_batches": unexcited_batches,
         "smoothing_s": R::USES_MOTION.then_some(args.smoothing_s),
+        "derivative_smoothing_s": R::USES_MOTION.then_some(args.derivative_smoothing_s),
     });
     Ok(Fit {
         estimate,

@@ -211,10 +211,11 @@ max = 1e9
 /// for both machines: every static parameter within 2 % of itself (200 N·m where that is
 /// more), the excavator's friction within 5 % (Coulomb) and 10 % (viscous) of the machine
 /// file's, and a covariance that is calibrated — the errors over their reported σ have an
-/// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ:
-/// over the excavator's seeds 11–30, one of 120 was, P2 at 3.2σ on seed 11. The
-/// feller-buncher's P4 lies 0.03–0.09 % off — 100 N·m of 139 kN·m, the simulator's own
-/// cached mass matrix — which its σ of 26–40 N·m does not cover on every seed.)
+/// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ.
+/// Over seeds 1–30 the RMS is 1.14 (excavator, 180 errors) and 1.05 (feller-buncher, 210);
+/// 2 and 1 of them lie beyond 3σ, at most 3.3σ; every metric holds on 27 and 28 of the 30
+/// seeds — the others have one error at 3.05–3.3σ, or one beyond its bound within 1.6σ: the
+/// excavator's P6 203 N·m on seed 16, the feller-buncher's P1 329 N·m on seed 22.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut excavator_z = Vec::new();

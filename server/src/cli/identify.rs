@@ -3,8 +3,8 @@
 
 use super::{Failure, MachineArg, load};
 use crate::identify::{
-    IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions, SMOOTHING_S, identify, read_csv,
-    read_mcap,
+    DERIVATIVE_SMOOTHING_S, IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions,
+    SMOOTHING_S, identify, read_csv, read_mcap,
 };
 use serde_json::Value;
 use std::path::PathBuf;
@@ -39,10 +39,14 @@ pub(super) struct IdentifyArgs {
     /// Outlier threshold, in standard deviations of the predicted residual.
     #[arg(long, default_value_t = 5.0)]
     outlier_threshold: f64,
-    /// Width σ of the Gaussian that smooths the measured torques and the recorded motion,
-    /// whose derivatives give the joint rates and accelerations, s.
+    /// Width σ of the Gaussian that smooths the model's rows and, with the next, the
+    /// measured torques, s.
     #[arg(long, default_value_t = SMOOTHING_S)]
     smoothing_s: f64,
+    /// Width σ_d of the Gaussian whose derivatives give the joints' rates and
+    /// accelerations from the recorded angles, s.
+    #[arg(long, default_value_t = DERIVATIVE_SMOOTHING_S)]
+    derivative_smoothing_s: f64,
     /// Use every K-th sample (the thesis subsampled its recordings); the smoothing still uses
     /// every sample.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
@@ -67,6 +71,7 @@ pub(super) fn run(args: IdentifyArgs) -> Result<Value, Failure> {
         batch: args.batch,
         outlier_threshold: args.outlier_threshold,
         smoothing_s: args.smoothing_s,
+        derivative_smoothing_s: args.derivative_smoothing_s,
         every: args.every as usize,
         trace: args.trace.clone(),
     };
