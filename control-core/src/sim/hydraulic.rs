@@ -422,10 +422,20 @@ impl HydraulicActuator {
         direction * command.clamp(-1.0, 1.0)
     }
 
-    /// What the actuator asks of the pump now: the meter-in flow at the margin,
-    /// `K·|u|·√Δp_LS`, and the pressure of the chamber it feeds.
-    pub fn demand(&self) -> (f64, f64) {
-        let u = self.state.spool;
+    /// The spool's opening at the end of a substep of `dt_s` commanded to `spool_command`:
+    /// a first-order lag, `u += (u_cmd − u)·min(dt/τ, 1)`.
+    fn spool_after(&self, spool_command: f64, dt_s: f64) -> f64 {
+        let command = spool_command.clamp(-1.0, 1.0);
+        self.state.spool
+            + (command - self.state.spool) * (dt_s / self.drive.spool_time_constant_s).min(1.0)
+    }
+
+    /// What the actuator asks of the pump over a substep of `dt_s` commanded to
+    /// `spool_command`: the meter-in flow at the margin through the opening the spool will
+    /// have ([`Self::advance`] meters with it), `K·|u|·√Δp_LS`, and the pressure of the
+    /// chamber it feeds — so that the shares the pump hands out are those the valves take.
+    pub fn demand(&self, spool_command: f64, dt_s: f64) -> (f64, f64) {
+        let u = self.spool_after(spool_command, dt_s);
         let load = if u >= 0.0 {
             self.state.pressure_a_pa
         } else {
@@ -500,9 +510,7 @@ impl HydraulicActuator {
     ) -> f64 {
         let d = self.drive;
         let c = self.circuit;
-        let command = spool_command.clamp(-1.0, 1.0);
-        self.state.spool +=
-            (command - self.state.spool) * (dt_s / d.spool_time_constant_s).min(1.0);
+        self.state.spool = self.spool_after(spool_command, dt_s);
         let u = self.state.spool;
         let (u_plus, u_minus) = (u.max(0.0), (-u).max(0.0));
         let Stroke {

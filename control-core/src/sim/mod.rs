@@ -735,7 +735,10 @@ impl<const N: usize> MachineSim<N> {
             // The pump answers the spools' demands; the valves meter its flow.
             let (supply, mut pump) = pump::supply(
                 &self.circuit.pump,
-                self.actuators.iter().map(HydraulicActuator::demand),
+                self.actuators
+                    .iter()
+                    .zip(&commands)
+                    .map(|(a, command)| a.demand(*command, h)),
             );
             for j in 0..N {
                 pump.flow_m3_per_s += self.actuators[j].advance(
