@@ -6,13 +6,14 @@
 ///
 /// * `value` = `g_i / Σg`: the signal smoothed, `(K∗x)(t_k)`;
 /// * `rate`, `accel`: the Gaussian-weighted least-squares quadratic's `c1` and `2·c2` — exact
-///   for any quadratic in time, and on evenly spaced samples exactly `τ_i·g_i/Σgτ²` and
-///   `(a·τ_i² + b)·g_i`, the sampled K′ and K″ of the same Gaussian (moment-corrected).
+///   for any quadratic in time; on evenly spaced samples (a window symmetric to rounding at
+///   its ±4σ edge, where g = e⁻⁸) they are `τ_i·g_i/Σgτ²` and `(a·τ_i² + b)·g_i`, the sampled
+///   K′ and K″ of the same Gaussian, moment-corrected.
 ///
 /// So `K∗q̈` and the acceleration of the smoothed angle agree: smoothing the measured torques
 /// with `value` and evaluating a model on `(K∗q, K′∗q, K″∗q)` keep every term linear in q̈
-/// alike on both sides, and the Gaussian (unlike a flat window) leaves almost nothing of the
-/// samples' noise above `1/(2πσ)`.
+/// alike on both sides. The Gaussian passes `exp(−ω²σ²/2)` of a sine (61 % at ω = 1/σ, 1.1 %
+/// at 3/σ) and, unlike a flat window, has no side lobes to let the samples' noise through.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GaussianKernel {
     /// First sample of the weights.
@@ -32,7 +33,9 @@ impl GaussianKernel {
     pub fn at(t_s: &[f64], k: usize, sigma_s: f64) -> Option<Self> {
         let (first, last) = (*t_s.first()?, *t_s.last()?);
         let centre = *t_s.get(k)?;
-        let reach = 4.0 * sigma_s;
+        // ±4σ, widened by rounding's worth so that evenly spaced samples at the edge fall in
+        // on both sides alike.
+        let reach = 4.0 * sigma_s * (1.0 + 1e-9);
         if !(sigma_s.is_finite() && sigma_s > 0.0)
             || centre - first < reach
             || last - centre < reach
@@ -155,7 +158,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_gaussian_kernel_differentiates_a_quadratic_exactly_and_smooths_a_line_unchanged() {
+    fn the_gaussian_kernel_differentiates_a_quadratic_exactly_on_uneven_samples() {
         let t: Vec<f64> = (0..300)
             .map(|i| f64::from(i) * 0.01 + 0.003 * f64::from(i % 4))
             .collect();
@@ -165,6 +168,14 @@ mod tests {
         assert!((v - (2.0 - 6.0 * t[150])).abs() < 1e-9, "{v}");
         assert!((a + 6.0).abs() < 1e-7, "{a}");
         assert!((k.value.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // On even samples the window is symmetric: a line is smoothed unchanged.
+        let even: Vec<f64> = (0..300).map(|i| f64::from(i) * 0.01).collect();
+        let line: Vec<f64> = even.iter().map(|t| 1.0 + 2.0 * t).collect();
+        let smoothed = GaussianKernel::at(&even, 150, 0.1)
+            .unwrap()
+            .smooth(&line)
+            .unwrap();
+        assert!((smoothed - line[150]).abs() < 1e-9, "{smoothed}");
         // Its reach must fit: 4σ from either end.
         assert!(GaussianKernel::at(&t, 30, 0.1).is_none());
         assert!(GaussianKernel::at(&t, 290, 0.1).is_none());

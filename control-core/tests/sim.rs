@@ -114,6 +114,43 @@ fn held_at_home<const N: usize>(machine: &Machine, chain: DhChain<N>) -> (f64, f
     (pressures[1][0], pressures[1][1], dl_dtheta / g[1])
 }
 
+/// Every joint driven at once towards set-points far off asks more than the pump has: the
+/// pump shares its flow, and what the valves take never exceeds what it delivers (the
+/// demands are taken at the openings the spools will have over the substep, the ones the
+/// valves meter with; taken at the openings before, the sum ran 0.2 % over).
+#[test]
+fn a_pump_short_of_flow_never_delivers_more_than_it_has() {
+    let (machine, arm) = feller_buncher();
+    let q0: [f64; 5] = home(&machine);
+    let mut sim = MachineSim::new(
+        &machine,
+        *arm.chain(),
+        q0,
+        Environment::empty(0.1),
+        Sensors::ideal(),
+    )
+    .unwrap();
+    let max_flow = machine.hydraulics.pump.max_flow_m3_per_s;
+    let (mut highest, mut short) = (0.0f64, 0usize);
+    for k in 0..3000 {
+        // Each joint reverses its far set-point every 0.7 s.
+        let sign = if (k / 700) % 2 == 0 { 1.0 } else { -1.0 };
+        let setpoints: [f64; 5] =
+            std::array::from_fn(|j| q0[j] + sign * 0.5 * (1.0 - 0.1 * j as f64));
+        sim.step(&setpoints, 1e-3).unwrap();
+        let pump = sim.pump();
+        highest = highest.max(pump.flow_m3_per_s);
+        short += usize::from(pump.share < 1.0);
+    }
+    assert!(short > 100, "the pump was short of flow on {short} ticks");
+    assert!(
+        highest <= max_flow * (1.0 + 1e-9),
+        "{} L/min from a pump of {} L/min",
+        highest * 6e4,
+        max_flow * 6e4
+    );
+}
+
 #[test]
 fn at_rest_the_chambers_balance_gravity_through_the_linkages() {
     const IN2: f64 = 0.0254 * 0.0254;

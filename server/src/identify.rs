@@ -9,8 +9,10 @@
 //! the recorded angles (and base) smoothed by a narrow Gaussian (`derivative_smoothing_s`)
 //! with its derivatives for rates and accelerations ([`GaussianKernel`]), its rows smoothed
 //! by a wide one (`smoothing_s`) and the measured torques by both, so that the inertia's and
-//! the base's rocking terms are filtered alike on both sides of `τ = Y·θ`; the static parameters (6.8 / 6.9) follow from it. `--fit gravity` is the thesis's own
-//! estimator, the static regressor alone, for recordings of poses held still. After the
+//! the base's rocking terms are filtered alike on both sides of `τ = Y·θ` (a sample that
+//! cannot be read spoils the ±4σ around it); the static parameters (6.8 / 6.9) follow from
+//! it. `--fit gravity` is the thesis's own estimator, the static regressor alone, for
+//! recordings of poses held still. After the
 //! pass, the final estimate predicts every used sample's joint torques:
 //! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the
 //! force the model would wrongly report). Each parameter's covariance comes from the
@@ -775,7 +777,7 @@ fn inertial_names(dof: usize) -> Vec<String> {
 }
 
 /// Length of the blocks over which the score is summed for the covariance, s: longer than
-/// the correlation of the residuals (the derivative window, the servos' and the oil
+/// the correlation of the residuals (the smoothing's ±4σ ≈ 0.4 s, the servos' and the oil
 /// columns' time constants are well under a second), short enough for tens of blocks.
 const COVARIANCE_BLOCK_S: f64 = 2.0;
 
@@ -909,8 +911,8 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
                 SVector::<f64, N>::from_fn(|j, _| torque_columns[j][k]),
             )
         };
-        if !tau.iter().all(|v| v.is_finite()) {
-            invalid += 1; // an unreadable torque (within the window)
+        if !(tau.iter().all(|v| v.is_finite()) && row.iter().all(|v| v.is_finite())) {
+            invalid += 1; // an unreadable torque or angle (within the window)
             first_invalid.get_or_insert(recording.line[k]);
             continue;
         }
@@ -940,6 +942,13 @@ fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
             format!(
                 "{unexcited_batches} batches of {} samples did not excite every parameter",
                 config.batch_samples
+            )
+        } else if R::USES_MOTION && narrow_rows.iter().all(Option::is_none) {
+            format!(
+                "no sample has ±{:.3} s of others around it with 5 or more within it (the \
+                 reach of --derivative-smoothing-s {}: record longer or faster, or widen it)",
+                4.0 * args.derivative_smoothing_s,
+                args.derivative_smoothing_s
             )
         } else {
             format!("fewer than the batch of {}", config.batch_samples)

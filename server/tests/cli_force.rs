@@ -461,4 +461,29 @@ fn identify_the_dynamic_model_from_a_moving_recording() {
     // What each model leaves unexplained: the static model misses the inertia.
     let left = |v: &Value| numbers(&v["torque_error_rms_nm"]);
     assert!(left(&full)[3] > 10.0 * left(&out)[3]);
+    // A smoothing width that is no width is a usage error naming its flag; a derivative
+    // smoothing too narrow for the sampling (±8 ms holds 3 of these 5 ms samples) says so.
+    for (flag, width, exit, kind) in [
+        ("--smoothing-s", "0", 2, "usage"),
+        ("--derivative-smoothing-s", "NaN", 2, "usage"),
+        ("--derivative-smoothing-s", "0.002", 1, "identification"),
+    ] {
+        let args = [
+            "identify",
+            "--machine",
+            "excavator-cat215",
+            "--input",
+            &input,
+            flag,
+            width,
+        ];
+        let (code, out) = hydrotwin(&args);
+        assert_eq!(
+            (code, out["error"]["kind"].as_str()),
+            (exit, Some(kind)),
+            "{out}"
+        );
+        let message = out["error"]["message"].as_str().unwrap();
+        assert!(message.contains(flag), "{message}");
+    }
 }

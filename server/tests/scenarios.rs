@@ -218,7 +218,7 @@ max = 1e9
 /// excavator's P6 203 N·m on seed 16, the feller-buncher's P1 329 N·m on seed 22.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
-    let mut excavator_z = Vec::new();
+    let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();
     for (name, seeds, statics) in [
         ("identification", [11, 12, 13].as_slice(), 6),
         ("identification-feller-buncher", [11, 12].as_slice(), 7),
@@ -244,9 +244,7 @@ fn identification_recovers_the_parameters_on_several_seeds() {
             for p in 1..=statics {
                 let z = metric(&r, &format!("static_P{p}_error_over_std"));
                 assert!(z.abs() <= 3.5, "{name} seed {seed}: P{p} at {z}σ");
-                if name == "identification" {
-                    excavator_z.push(z);
-                }
+                z_of.entry(name).or_default().push(z);
                 assert!(
                     r.metrics
                         .iter()
@@ -257,8 +255,13 @@ fn identification_recovers_the_parameters_on_several_seeds() {
             }
         }
     }
-    let rms = (excavator_z.iter().map(|z| z * z).sum::<f64>() / excavator_z.len() as f64).sqrt();
-    assert!((0.4..=1.6).contains(&rms), "the errors over σ: RMS {rms}");
+    for (name, z) in z_of {
+        let rms = (z.iter().map(|z| z * z).sum::<f64>() / z.len() as f64).sqrt();
+        assert!(
+            (0.4..=1.6).contains(&rms),
+            "{name}: the errors over σ, RMS {rms}"
+        );
+    }
 }
 
 #[test]
