@@ -212,10 +212,10 @@ max = 1e9
 /// more), the excavator's friction within 5 % (Coulomb) and 10 % (viscous) of the machine
 /// file's, and a covariance that is calibrated — the errors over their reported σ have an
 /// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ.
-/// Over seeds 1–30 the RMS is 1.14 (excavator, 180 errors) and 1.05 (feller-buncher, 210);
-/// 2 and 1 of them lie beyond 3σ, at most 3.3σ; every metric holds on 27 and 28 of the 30
-/// seeds — the others have one error at 3.05–3.3σ, or one beyond its bound within 1.6σ: the
-/// excavator's P6 203 N·m on seed 16, the feller-buncher's P1 329 N·m on seed 22.)
+/// Over seeds 1–30 the RMS is 1.11 (excavator, 180 errors) and 1.05 (feller-buncher, 210);
+/// 2 and 1 of them lie beyond 3σ, at most 3.2σ; every metric holds on 28 of the 30 seeds of
+/// each — the others have one error at 3.09–3.2σ, or, on the feller-buncher's seed 22, P1
+/// 314 N·m off against 200 at 1.6σ.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();
