@@ -12,8 +12,8 @@
 //! the base's rocking terms are filtered alike on both sides of `τ = Y·θ` (a sample that
 //! cannot be read spoils the ±4σ around it); the static parameters (6.8 / 6.9) follow from
 //! it. `--fit gravity` is the thesis's own estimator, the static regressor alone, for
-//! recordings of poses held still. After the
-//! pass, the final estimate predicts every used sample's joint torques:
+//! recordings of poses held still. After the pass, the final estimate predicts every used
+//! sample's joint torques:
 //! `torque_error_rms_nm` is the RMS of `τ_measured − Y·P̂` per joint (in free motion, the
 //! force the model would wrongly report). Each parameter's covariance comes from the
 //! residuals themselves (a block sandwich), so that its error lies within a few σ.
