@@ -707,12 +707,16 @@ end_s = 12.2
     );
 }
 
-/// Rate control's hold at contact (the anti-windup of `ControllerConfig::hold_at_contact`)
-/// with a trainee who steers by the handle's position through a compliant grip, on the
-/// built-in rock-tracking task with the rock 1 mm under the head at the start and the dynamic
-/// model: on seeds 1–3 the head stays on the rock the whole tracking window, within 3.5 kN RMS
-/// of the desired force, the estimate within 10 % of the true force in contact. The same run
-/// without the hold lets the target run ahead into the rock and the head bounces off it.
+/// Rate control's hold at contact (the anti-windup of `ControllerConfig::hold_at_contact`) on
+/// the built-in rock-tracking task with the rock 1 mm under the head at the start and the
+/// dynamic model, for the built-in trainee (who pushes) and for one who steers by the handle's
+/// position through a compliant grip: on seeds 1–3 the head stays on the rock the whole
+/// tracking window, within 3 kN RMS of the desired force (issue 17, item 6), the estimate
+/// within 10 % of the true force in contact. The same runs without the hold let the target run
+/// ahead into the rock and the head bounces off it. Before the hold kept a coordinate in
+/// contact until the tool had backed off by the allowed lead, a pull-back threw the head off
+/// the rock as soon as the estimate dipped under the contact share: 4.6–5.4 kN RMS for the
+/// pushing trainee, 3.2 kN on seed 2 with the grip.
 #[test]
 fn the_hold_at_contact_keeps_a_tracked_force_on_the_rock() {
     let built_in = BUILTIN
@@ -720,16 +724,13 @@ fn the_hold_at_contact_keeps_a_tracked_force_on_the_rock() {
         .find(|(n, _)| *n == "rock-tracking-reflection")
         .map(|(_, text)| *text)
         .unwrap();
-    let held = built_in
+    let pushing = built_in
         .replace("-2.4474", "-2.4714")
         .replace(
             "load_model = \"static\"",
             "load_model = \"dynamic\"\nhold_at_contact = true",
         )
-        .replace(
-            "gain = 1e-4",
-            "gain = 0.0\ngrip_stiffness_n_per_mm = 4.0\nreach_mm = 3.3\nreach_gain_mm = 5e-5",
-        )
+        .replace("max = 20000.0", "max = 3000.0")
         + r#"
 [[metrics]]
 name = "on_rock"
@@ -745,16 +746,26 @@ signal = "z"
 from_s = 4.0
 max = 0.1
 "#;
-    assert!(held.contains("hold_at_contact = true") && held.contains("grip_stiffness"));
-    let held = held.replace("max = 20000.0", "max = 3500.0");
+    assert!(pushing.contains("hold_at_contact = true") && pushing.contains("max = 3000.0"));
+    let gripping = pushing.replace(
+        "gain = 1e-4",
+        "gain = 0.0\ngrip_stiffness_n_per_mm = 4.0\nreach_mm = 3.3\nreach_gain_mm = 5e-5",
+    );
+    assert!(gripping.contains("grip_stiffness"));
+    for (trainee, held) in [("pushing", pushing), ("gripping", gripping)] {
+        check_the_hold_on_the_rock(trainee, &held);
+    }
+}
+
+fn check_the_hold_on_the_rock(trainee: &str, held: &str) {
     for (hold, text) in [
-        (true, held.clone()),
+        (true, held.to_string()),
         (
             false,
             held.replace("hold_at_contact = true", "hold_at_contact = false"),
         ),
     ] {
-        let path = temp(&format!("rock-hold-{hold}.toml"));
+        let path = temp(&format!("rock-hold-{trainee}-{hold}.toml"));
         std::fs::write(&path, &text).unwrap();
         let s = scenario::load(path.to_str().unwrap()).unwrap();
         for seed in 1..=3 {
@@ -770,12 +781,12 @@ max = 0.1
             );
             if hold {
                 for m in &r.metrics {
-                    assert!(m.passed, "seed {seed}: {} = {}", m.name, m.value);
+                    assert!(m.passed, "{trainee}, seed {seed}: {} = {}", m.name, m.value);
                 }
             } else {
                 assert!(
                     on_rock < 0.8 && error > 2.0 * 3500.0,
-                    "seed {seed}: without the hold on the rock {on_rock}, error {error} N"
+                    "{trainee}, seed {seed}: without the hold on the rock {on_rock}, error {error} N"
                 );
             }
             assert!(estimate.is_finite());

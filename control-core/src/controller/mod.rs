@@ -213,6 +213,8 @@ pub struct Controller<const N: usize, T, A> {
     reference: [f64; N],
     previous_actual: Option<[f64; N]>,
     last_force: Option<EndpointForce<N>>,
+    /// Where each operator coordinate last touched a contact ([`Self::hold_at_contact`]).
+    touched_at: [Option<f64>; N],
     /// The joints through the estimate's filter: angle, rate and acceleration in one phase.
     joint_filters: [StateVariableFilter; N],
     /// Each actuator's two pressures through the same filter (from the first finite reading).
@@ -327,6 +329,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             reference: target,
             previous_actual: None,
             last_force: None,
+            touched_at: [None; N],
             joint_filters: joints_rad
                 .map(|q| StateVariableFilter::at_rest(q, ESTIMATE_FILTER_RAD_PER_S)),
             pressure_filters: None,
@@ -432,6 +435,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.reference = target;
         self.rate = [0.0; N];
         self.previous_actual = None;
+        self.touched_at = [None; N];
         self.joint_filters =
             joints_rad.map(|q| StateVariableFilter::at_rest(q, ESTIMATE_FILTER_RAD_PER_S));
         true
@@ -688,12 +692,15 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         rate.min(((2.0 * deceleration * left.max(0.0)).sqrt() + deceleration * dt_s) * dt_s)
     }
 
-    /// Rate control's anti-windup in contact: along each operator coordinate k whose
-    /// estimated force `f_k` exceeds [`CONTACT_SHARE`] of its saturation and whose lead
-    /// `Δx = J(q)·(q_set − q)` pushes into it (`f_k·Δx_k > 0`, f being the tool's force on the
-    /// environment), the lead beyond [`CONTACT_LEAD_M`] / [`CONTACT_LEAD_RAD`] is taken back
-    /// (`Δq = −J⁻¹·excess`, slowed to the joint-rate limits), and the target follows the
-    /// set-points. Free coordinates keep their lead. `true` if it held the target.
+    /// Rate control's anti-windup in contact: along each operator coordinate k in contact,
+    /// the lead `Δx = J(q)·(q_set − q)` beyond [`CONTACT_LEAD_M`] / [`CONTACT_LEAD_RAD`] is
+    /// taken back, either way (`Δq = −J⁻¹·excess`, slowed to the joint-rate limits), and the
+    /// target follows the set-points. A coordinate is in contact while its estimated force
+    /// exceeds [`CONTACT_SHARE`] of its saturation, and after that until the tool has backed
+    /// off the point where it last did by the allowed lead: a pull-back eases the force off
+    /// the surface at the lead's pace instead of throwing the tool off it at the commanded
+    /// rate as soon as the estimate dips under the share. Free coordinates keep their lead.
+    /// `true` if it held the target.
     fn hold_at_contact(&mut self, joints_rad: &[f64; N], dt_s: f64) -> bool {
         let Some(force) = self.last_force.as_ref() else {
             return false;
@@ -714,7 +721,22 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             } else {
                 CONTACT_LEAD_RAD
             };
-            let touching = force.force[k].abs() > CONTACT_SHARE * saturation[k];
+            let here = self.previous_actual.map(|a| a[k]);
+            let touching = if force.force[k].abs() > CONTACT_SHARE * saturation[k] {
+                self.touched_at[k] = here;
+                true
+            } else {
+                // Still in contact until the tool has backed off where it last touched by
+                // the allowed lead.
+                let near = matches!(
+                    (self.touched_at[k], here),
+                    (Some(at), Some(now)) if self.difference(k, now, at).abs() < allowed
+                );
+                if !near {
+                    self.touched_at[k] = None;
+                }
+                near
+            };
             if touching && lead[k].abs() > allowed {
                 excess[k] = lead[k] - allowed * lead[k].signum();
             }
