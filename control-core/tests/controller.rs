@@ -1,7 +1,8 @@
 //! The controller's promises one by one: the target stops at the workspace boundary and
 //! slides along it; a joint brakes into its limit (soft stops); gain changes that break (4.14) are refused with numbers; stiffness
 //! feedback stiffens the axis pushed into contact; direct force feedback opposes it; the
-//! impedance identification finds the environment's stiffness; a tick allocates nothing.
+//! impedance identification finds the environment's stiffness; the hold at contact caps the
+//! target's lead and lets go once the tool has backed off; a tick allocates nothing.
 
 #![allow(
     clippy::unwrap_used,
@@ -11,7 +12,7 @@
 
 use control_core::controller::{
     AxisReflection, AxisSignals, ControlMode, Controller, ControllerConfig, Inputs,
-    ReflectionGains, ReflectionMode, SOFT_STOP_ARRIVED_RAD, SOFT_STOP_S,
+    ReflectionGains, ReflectionMode, SOFT_STOP_ARRIVED_RAD, SOFT_STOP_S, TaskSpace,
 };
 use control_core::description::MachineFile;
 use control_core::dynamics::{ExcavatorGravity, FreeMotion, Parameterised, gravity_torques};
@@ -378,4 +379,73 @@ fn a_tick_allocates_nothing_at_any_rate() {
             kind.name()
         );
     }
+}
+
+/// The hold at contact (rate control's anti-windup) caps the target's lead along a coordinate
+/// in contact at `CONTACT_LEAD_M` either way, and the coordinate stays in contact after the
+/// estimate falls under the contact share until the tool has backed off where it last touched
+/// by that lead: a pull-back on a bucket pressed into the ground then eases the force off at
+/// the lead's pace instead of sending the target up at the commanded rate. Once the tool has
+/// risen by more than the lead, the target is free again.
+#[test]
+fn the_hold_at_contact_lets_go_once_the_tool_has_backed_off() {
+    let dt = 0.002;
+    let config = ControllerConfig {
+        hold_at_contact: true,
+        ..ControllerConfig::default()
+    };
+    let (machine, arm, mut c) = controller(config);
+    let q: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let jacobian = arm.chain().jacobian(&q, &nalgebra::Vector3::zeros());
+    let contact =
+        jacobian.transpose() * nalgebra::SVector::<f64, 6>::from([0.0, 0.0, -20e3, 0.0, 0.0, 0.0]);
+    let pressed = holding(
+        &machine,
+        &arm,
+        &q,
+        [contact[0], contact[1], contact[2], contact[3]],
+    );
+    let lead_z = |c: &mut Controller<4, Excavator, Excavator>,
+                  q: &[f64; 4],
+                  pressures: [[f64; 2]; 4],
+                  handle_z: f64,
+                  ticks: usize| {
+        let mut out = None;
+        for _ in 0..ticks {
+            out = Some(c.step(
+                &Inputs {
+                    joints_rad: *q,
+                    pressures_pa: pressures,
+                    joystick: deflected(2, handle_z),
+                    enabled: true,
+                },
+                dt,
+            ));
+        }
+        let out = out.unwrap();
+        let actual = arm.task_of(q).unwrap();
+        (out.target[2] - actual[2], out.flags.held_at_contact)
+    };
+    let lead = control_core::controller::CONTACT_LEAD_M;
+    // Pressed 20 kN into the ground and pushed down for 1 s: the target leads by the cap.
+    let (down, held) = lead_z(&mut c, &q, pressed, -4e-3, 500);
+    assert!(held && (down + lead).abs() < 1e-4, "lead {down} m");
+    // The force gone (the estimate under the share), the handle pulled up for 1 s, the tool
+    // where it was: still in contact, the target at most the cap above the tool.
+    let free = holding(&machine, &arm, &q, [0.0; 4]);
+    let (up, held) = lead_z(&mut c, &q, free, 4e-3, 500);
+    assert!(held && (up - lead).abs() < 1e-4, "lead {up} m");
+    // The tool 2 mrad of boom higher (about 10 mm at the bucket): backed off, the target runs.
+    let mut risen = q;
+    risen[1] += 2e-3;
+    let rise = arm.task_of(&risen).unwrap()[2] - arm.task_of(&q).unwrap()[2];
+    assert!(rise > 1.5 * lead, "the tool rose {rise} m");
+    let (up, held) = lead_z(
+        &mut c,
+        &risen,
+        holding(&machine, &arm, &risen, [0.0; 4]),
+        4e-3,
+        500,
+    );
+    assert!(!held && up > 10.0 * lead, "lead {up} m");
 }
