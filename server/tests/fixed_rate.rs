@@ -18,9 +18,13 @@ fn ticks_stay_on_the_grid_through_an_overrun() {
     let period = Duration::from_millis(2);
     let start = Instant::now();
     let mut seen: Vec<(u64, Duration)> = Vec::new();
+    // The first tick from index 50 on is slow (on a loaded machine an earlier overrun may
+    // already have skipped index 50 itself).
+    let mut slow = None;
     let stats = run_fixed_rate(period, &stop, |k, _| {
         seen.push((k, start.elapsed()));
-        if k == 50 {
+        if k >= 50 && slow.is_none() {
+            slow = Some(k);
             std::thread::sleep(Duration::from_millis(9)); // four and a half periods
         }
         k < 300
@@ -28,8 +32,13 @@ fn ticks_stay_on_the_grid_through_an_overrun() {
     let summary = stats.summary();
     assert!(summary.overruns >= 1, "{summary:?}");
     // After the slow tick the index jumps past the missed deadlines…
-    let after = seen.iter().position(|(k, _)| *k > 50).unwrap();
-    assert!(seen[after].0 >= 54, "resumed at tick {}", seen[after].0);
+    let slow = slow.unwrap();
+    let after = seen.iter().position(|(k, _)| *k > slow).unwrap();
+    assert!(
+        seen[after].0 >= slow + 4,
+        "tick {slow} was slow, the next was {}",
+        seen[after].0
+    );
     // …and every tick runs at (not before) its deadline start + k·period, without drift.
     for (k, at) in &seen {
         assert!(
@@ -37,12 +46,13 @@ fn ticks_stay_on_the_grid_through_an_overrun() {
             "tick {k} early at {at:?}"
         );
     }
+    // The loop ends at the first tick from 300 on (an overrun may skip 300 itself).
     let (last_k, last_at) = *seen.last().unwrap();
-    assert_eq!(last_k, 300);
-    let lag = last_at.saturating_sub(period * 300);
+    assert!((300..310).contains(&last_k), "ended at tick {last_k}");
+    let lag = last_at.saturating_sub(period * last_k as u32);
     assert!(
         lag < Duration::from_millis(50),
-        "tick 300 at {last_at:?}: {lag:?} late"
+        "tick {last_k} at {last_at:?}: {lag:?} late"
     );
 }
 
