@@ -87,6 +87,20 @@ fn holding(machine: &Machine, arm: &Excavator, q: &[f64; 4], extra: [f64; 4]) ->
     })
 }
 
+/// Pressures that hold the arm still at q with the tool pushing `force_z_n` on the ground
+/// (z, N; downward negative).
+fn pressed(machine: &Machine, arm: &Excavator, q: &[f64; 4], force_z_n: f64) -> [[f64; 2]; 4] {
+    let jacobian = arm.chain().jacobian(q, &nalgebra::Vector3::zeros());
+    let contact = jacobian.transpose()
+        * nalgebra::SVector::<f64, 6>::from([0.0, 0.0, force_z_n, 0.0, 0.0, 0.0]);
+    holding(
+        machine,
+        arm,
+        q,
+        [contact[0], contact[1], contact[2], contact[3]],
+    )
+}
+
 fn deflected(axis: usize, x: f64) -> MasterState {
     let mut state = MasterState::default();
     state.pose[axis] = x;
@@ -267,15 +281,7 @@ fn stiffness_rises_and_direct_force_opposes_the_push_into_contact() {
         let (machine, arm, mut c) = controller(config);
         let q: [f64; 4] = machine.home_rad().try_into().unwrap();
         // The bucket pushes 20 kN down on the ground while the operator pushes the handle down.
-        let jacobian = arm.chain().jacobian(&q, &nalgebra::Vector3::zeros());
-        let contact = jacobian.transpose()
-            * nalgebra::SVector::<f64, 6>::from([0.0, 0.0, -20e3, 0.0, 0.0, 0.0]);
-        let pressures = holding(
-            &machine,
-            &arm,
-            &q,
-            [contact[0], contact[1], contact[2], contact[3]],
-        );
+        let pressures = pressed(&machine, &arm, &q, -20e3);
         let out = c.step(
             &Inputs {
                 joints_rad: q,
@@ -396,15 +402,7 @@ fn the_hold_at_contact_lets_go_once_the_tool_has_backed_off() {
     };
     let (machine, arm, mut c) = controller(config);
     let q: [f64; 4] = machine.home_rad().try_into().unwrap();
-    let jacobian = arm.chain().jacobian(&q, &nalgebra::Vector3::zeros());
-    let contact =
-        jacobian.transpose() * nalgebra::SVector::<f64, 6>::from([0.0, 0.0, -20e3, 0.0, 0.0, 0.0]);
-    let pressed = holding(
-        &machine,
-        &arm,
-        &q,
-        [contact[0], contact[1], contact[2], contact[3]],
-    );
+
     let lead_z = |c: &mut Controller<4, Excavator, Excavator>,
                   q: &[f64; 4],
                   pressures: [[f64; 2]; 4],
@@ -428,7 +426,7 @@ fn the_hold_at_contact_lets_go_once_the_tool_has_backed_off() {
     };
     let lead = control_core::controller::CONTACT_LEAD_M;
     // Pressed 20 kN into the ground and pushed down for 1 s: the target leads by the cap.
-    let (down, held) = lead_z(&mut c, &q, pressed, -4e-3, 500);
+    let (down, held) = lead_z(&mut c, &q, pressed(&machine, &arm, &q, -20e3), -4e-3, 500);
     assert!(held && (down + lead).abs() < 1e-4, "lead {down} m");
     // The force gone (the estimate under the share), the handle pulled up for 1 s, the tool
     // where it was: still in contact, the target at most the cap above the tool.

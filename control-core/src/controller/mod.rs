@@ -513,7 +513,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.update_force(inputs, dt_s, &mut flags);
         self.move_target(inputs, dt_s, &mut flags);
         if self.config.mode == ControlMode::Rate && self.config.hold_at_contact {
-            flags.held_at_contact = self.hold_at_contact(&inputs.joints_rad, dt_s);
+            flags.held_at_contact = self.hold_at_contact(&inputs.joints_rad, actual, dt_s);
         }
         let master = self.master_command(inputs, actual, &actual_rate, dt_s);
         for (a, law) in master.axes.iter().enumerate() {
@@ -700,8 +700,13 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
     /// off the point where it last did by the allowed lead: a pull-back eases the force off
     /// the surface at the lead's pace instead of throwing the tool off it at the commanded
     /// rate as soon as the estimate dips under the share. Free coordinates keep their lead.
-    /// `true` if it held the target.
-    fn hold_at_contact(&mut self, joints_rad: &[f64; N], dt_s: f64) -> bool {
+    /// `actual` is the tool's task coordinates at `joints_rad`. `true` if it held the target.
+    fn hold_at_contact(
+        &mut self,
+        joints_rad: &[f64; N],
+        actual: Option<[f64; N]>,
+        dt_s: f64,
+    ) -> bool {
         let Some(force) = self.last_force.as_ref() else {
             return false;
         };
@@ -721,7 +726,7 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             } else {
                 CONTACT_LEAD_RAD
             };
-            let here = self.previous_actual.map(|a| a[k]);
+            let here = actual.map(|a| a[k]);
             let touching = if force.force[k].abs() > CONTACT_SHARE * saturation[k] {
                 self.touched_at[k] = here;
                 true
