@@ -708,8 +708,8 @@ end_s = 12.2
 }
 
 /// Rate control's hold at contact (the anti-windup of `ControllerConfig::hold_at_contact`) on
-/// the built-in rock-tracking task with the rock 1 mm under the head at the start and the
-/// dynamic model, for the built-in trainee (who pushes) and for one who steers by the handle's
+/// the built-in rock-tracking task (the rock 1 mm under the head at the start, the dynamic
+/// model), for the built-in trainee (who pushes) and for one who steers by the handle's
 /// position through a compliant grip: on seeds 1–3 the head stays on the rock the whole
 /// tracking window, within 3 kN RMS of the desired force (issue 17, item 6), the estimate
 /// within 10 % of the true force in contact. The same runs without the hold let the target run
@@ -719,41 +719,19 @@ end_s = 12.2
 /// pushing trainee, 3.2 kN on seed 2 with the grip.
 #[test]
 fn the_hold_at_contact_keeps_a_tracked_force_on_the_rock() {
-    let built_in = BUILTIN
+    let pushing = BUILTIN
         .iter()
         .find(|(n, _)| *n == "rock-tracking-reflection")
         .map(|(_, text)| *text)
         .unwrap();
-    let pushing = built_in
-        .replace("-2.4474", "-2.4714")
-        .replace(
-            "load_model = \"static\"",
-            "load_model = \"dynamic\"\nhold_at_contact = true",
-        )
-        .replace("max = 20000.0", "max = 3000.0")
-        + r#"
-[[metrics]]
-name = "on_rock"
-kind = "contact_share"
-signal = "z"
-from_s = 4.0
-min = 0.9
-
-[[metrics]]
-name = "estimate_error_in_contact"
-kind = "contact_estimate_error"
-signal = "z"
-from_s = 4.0
-max = 0.1
-"#;
     assert!(pushing.contains("hold_at_contact = true") && pushing.contains("max = 3000.0"));
     let gripping = pushing.replace(
         "gain = 1e-4",
         "gain = 0.0\ngrip_stiffness_n_per_mm = 4.0\nreach_mm = 3.3\nreach_gain_mm = 5e-5",
     );
     assert!(gripping.contains("grip_stiffness"));
-    for (trainee, held) in [("pushing", pushing), ("gripping", gripping)] {
-        check_the_hold_on_the_rock(trainee, &held);
+    for (trainee, held) in [("pushing", pushing), ("gripping", gripping.as_str())] {
+        check_the_hold_on_the_rock(trainee, held);
     }
 }
 
@@ -785,7 +763,7 @@ fn check_the_hold_on_the_rock(trainee: &str, held: &str) {
                 }
             } else {
                 assert!(
-                    on_rock < 0.8 && error > 2.0 * 3500.0,
+                    on_rock < 0.8 && error > 3.0 * 3000.0,
                     "{trainee}, seed {seed}: without the hold on the rock {on_rock}, error {error} N"
                 );
             }
