@@ -317,6 +317,65 @@ fn a_seed_gives_the_same_bits_across_processes() {
     assert_eq!(a["sim_time_s"], 6.0);
 }
 
+/// The recording pairs each measured angle and pressure with the base's tilt at the same
+/// instant: on ideal sensors (no noise, no offsets) with the identification scenario's motion
+/// three times as fast, the fitted full model explains the boom's torque (130 kN·m RMS) to
+/// within 30 N·m RMS: 17–22 N·m on seeds 4–7, and 44 N·m on seed 4 while `/machine/tip` held
+/// the tilt a tick after the joints (the base's rocking on its tracks then read out of
+/// phase).
+#[test]
+fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
+    let text = BUILTIN
+        .iter()
+        .find(|(name, _)| *name == "identification")
+        .unwrap()
+        .1
+        .replace(
+            "duration_s = 240.0",
+            "duration_s = 90.0\nsensors = \"ideal\"",
+        )
+        .replace("period_s = 80.0", "period_s = 27.0");
+    assert!(text.contains("sensors = \"ideal\"") && text.contains("period_s = 27.0"));
+    let (scenario_path, recording) = (temp("ideal-fast.toml"), temp("ideal-fast.mcap"));
+    std::fs::write(&scenario_path, text).unwrap();
+    for seed in ["4", "5"] {
+        let (code, out) = cli(&[
+            "sim",
+            "run",
+            "--scenario",
+            scenario_path.to_str().unwrap(),
+            "--seed",
+            seed,
+            "--out",
+            recording.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{out}");
+        let (code, out) = cli(&[
+            "identify",
+            "--machine",
+            "excavator-cat215",
+            "--input",
+            recording.to_str().unwrap(),
+            "--model",
+            "dynamic",
+        ]);
+        assert_eq!(code, 0, "{out}");
+        let report: Value = serde_json::from_str(&out).unwrap();
+        let rms: Vec<f64> = report["torque_error_rms_nm"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(rms.len(), 4);
+        assert!(rms[1] < 30.0, "seed {seed}: the boom leaves {} N·m", rms[1]);
+        assert!(rms.iter().all(|r| *r < 30.0), "seed {seed}: {rms:?}");
+    }
+    let _ = std::fs::remove_file(&scenario_path);
+    let _ = std::fs::remove_file(&recording);
+}
+
 #[test]
 fn a_recorded_run_reads_back_and_identifies() {
     let path = temp("identification.mcap");

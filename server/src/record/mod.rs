@@ -105,7 +105,7 @@ impl Topic {
                 json!({"measured_pa": pairs, "true_pa": pairs}),
             ),
             Self::Tip => object(
-                "Tool point in C0 (m), tip-over margin (m), the base's tilt on its tracks (rad, m)",
+                "Tool point in C0 (m), tip-over margin (m), the base's tilt on its tracks as the joints and pressures were measured (rad, m)",
                 json!({"position_m": numbers, "tip_over_margin_m": {"type": ["number", "null"]}, "base": {"type": ["object", "null"], "properties": {"roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"}, "heave_m": {"type": "number"}, "track_lift_m": {"type": "number"}}}}),
             ),
             Self::Pump => object(

@@ -918,6 +918,10 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         }
         let compute_started = recorder.as_ref().map(|_| Instant::now());
         let (joints_measured, pressures_measured) = sim.measure();
+        // The base's tilt at the same instant (an inclinometer read with the resolvers and
+        // transducers): what `/machine/tip` records beside them, so that `identify` pairs
+        // each angle and pressure with the base's rocking as it was, not a tick later.
+        let base_measured = recorder.as_ref().map(|_| sim.base_tilt());
         let inputs = Inputs {
             joints_rad: joints_measured,
             pressures_pa: pressures_measured,
@@ -1084,7 +1088,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                 at,
                 &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}),
             )?;
-            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_message(&sim.base_tilt())}))?;
+            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_measured.as_ref().map(base_message)}))?;
             r.record(Topic::Pump, at, &pump_message(sim.pump()))?;
             r.record(
                 Topic::ContactEstimate,

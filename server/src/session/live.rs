@@ -474,6 +474,9 @@ where
             sensor_faults = bits;
             held
         });
+        // What the simulator knows at the same instant (the base's tilt, the true contact):
+        // read with the measurement, so that what a tick publishes describes one instant.
+        let truth = self.backend.truth();
         let mut faulted = measured.is_none();
         if let Some(m) = measured {
             self.last = Some(m);
@@ -536,7 +539,6 @@ where
         if let Some(d) = self.device.as_mut() {
             d.command(&laws);
         }
-        let truth = self.backend.truth();
         if truth.is_some_and(|t| t.fallen) && !self.fallen {
             self.fallen = true;
             self.safety.estop();
