@@ -318,11 +318,13 @@ fn a_seed_gives_the_same_bits_across_processes() {
 }
 
 /// The recording pairs each measured angle and pressure with the base's tilt at the same
-/// instant: on ideal sensors (no noise, no offsets) with the identification scenario's motion
-/// three times as fast, the fitted full model explains the boom's torque (130 kN·m RMS) to
-/// within 30 N·m RMS: 17–22 N·m on seeds 4–7, and 44 N·m on seed 4 while `/machine/tip` held
-/// the tilt a tick after the joints (the base's rocking on its tracks then read out of
-/// phase).
+/// instant, and the simulator integrates the rigid body as the model describes it: on ideal
+/// sensors (no noise, no offsets) with the identification scenario's motion three times as
+/// fast, the fitted full model explains every joint's torque (the boom's is 130 kN·m RMS) to
+/// within 16 N·m RMS. Seeds 4–7 leave 10.5–12.2 N·m on the boom; 21 N·m on seed 4 while the
+/// simulator held the bias forces over a control period and the mass matrix over 2 mrad, and
+/// 44 N·m while `/machine/tip` held the tilt a tick after the joints as well (the base's
+/// rocking on its tracks then read out of phase).
 #[test]
 fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
     let text = BUILTIN
@@ -350,7 +352,9 @@ fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
             recording.to_str().unwrap(),
             "--json",
         ]);
-        assert_eq!(code, 0, "{out}");
+        // 4: a bound missed. The bounds on the errors over σ are for noisy sensors; on ideal
+        // ones σ is tiny and the recording is what this test is about.
+        assert!(code == 0 || code == 4, "{code}: {out}");
         let (code, out) = cli(&[
             "identify",
             "--machine",
@@ -369,8 +373,7 @@ fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
             .map(|v| v.as_f64().unwrap())
             .collect();
         assert_eq!(rms.len(), 4);
-        assert!(rms[1] < 30.0, "seed {seed}: the boom leaves {} N·m", rms[1]);
-        assert!(rms.iter().all(|r| *r < 30.0), "seed {seed}: {rms:?}");
+        assert!(rms.iter().all(|r| *r < 16.0), "seed {seed}: {rms:?}");
     }
     let _ = std::fs::remove_file(&scenario_path);
     let _ = std::fs::remove_file(&recording);

@@ -5,12 +5,12 @@
 //! `docs/simulator.md`.
 //!
 //! Generalised coordinates: the base's `(z, ω_x, ω_y)` ([`base`]) and the joints q. One call
-//! to [`MachineSim::step`] covers a control period: the bias forces `c(q, q̇, u) = C·v + g`
-//! come from recursive Newton–Euler on the moving base once per period, the mass matrix
-//! (and its inverse, by the Schur complement of the joints' block) whenever a joint or the
-//! base has turned 2 mrad since it was last computed; substeps of at most 0.5 ms then
-//! integrate the pump, servos, spools, chamber pressures, stops, tracks, contact and the
-//! bodies (semi-implicit Euler, linearly implicit pressures).
+//! to [`MachineSim::step`] covers a control period in substeps of at most 0.5 ms. Each
+//! substep takes the bias forces `c(q, q̇, u) = C·v + g` from recursive Newton–Euler on the
+//! moving base at its start, and the mass matrix (and its inverse, by the Schur complement of
+//! the joints' block) as last computed, recomputed whenever a joint or the base has turned
+//! 0.5 mrad since; it integrates the pump, servos, spools, chamber pressures, stops, tracks,
+//! contact and the bodies (semi-implicit Euler, linearly implicit pressures).
 
 #![allow(
     clippy::needless_range_loop,
@@ -49,8 +49,10 @@ use nalgebra::{IsometryMatrix3, Matrix3, Point3, SMatrix, SVector, Vector2, Vect
 /// Longest integration substep, s.
 pub const MAX_SUBSTEP_S: f64 = 5e-4;
 /// The mass matrix is recomputed once a joint or the base has turned this far since the
-/// last time, rad (it changes by well under 1 % over it).
-const MASS_MATRIX_TOLERANCE_RAD: f64 = 2e-3;
+/// last time, rad. It changes by well under 0.3 % over it: the inertia torque it leaves out is
+/// under the few N·m that identification resolves (2 mrad and bias forces held over a
+/// control period left 21 N·m of the boom's torque unexplained on ideal sensors).
+const MASS_MATRIX_TOLERANCE_RAD: f64 = 5e-4;
 /// Time constant of the low-pass whose excess the servo's pressure feedback acts on, s.
 const PRESSURE_FEEDBACK_HIGHPASS_S: f64 = 0.5;
 /// The slowest a payload makes the servos' references: half their bandwidth.
@@ -564,6 +566,30 @@ impl<const N: usize> MachineSim<N> {
         })
     }
 
+    /// The mass matrix's inverse, recomputed once a joint or the base has turned
+    /// [`MASS_MATRIX_TOLERANCE_RAD`] since it last was.
+    fn mass_inverse_within_tolerance(&mut self) -> Result<MassInverse<N>, SimError> {
+        let tilt = self.tilt_vector();
+        match self.mass_inverse {
+            Some(inverse)
+                if self
+                    .q
+                    .iter()
+                    .zip(&self.mass_at.0)
+                    .all(|(q, at)| (q - at).abs() <= MASS_MATRIX_TOLERANCE_RAD)
+                    && (tilt - self.mass_at.1).amax() <= MASS_MATRIX_TOLERANCE_RAD =>
+            {
+                Ok(inverse)
+            }
+            _ => {
+                let inverse = self.mass_inverse_now()?;
+                self.mass_inverse = Some(inverse);
+                self.mass_at = (self.q, tilt);
+                Ok(inverse)
+            }
+        }
+    }
+
     /// The base's rotation vector relative to the level pose, for the mass matrix's refresh.
     fn tilt_vector(&self) -> Vector3<f64> {
         self.base.state.rotation.scaled_axis()
@@ -625,32 +651,25 @@ impl<const N: usize> MachineSim<N> {
             // Valves shut: the servos will resume from where the joints are.
             self.reference = self.q.map(|q| (q, 0.0));
         }
-        let tilt = self.tilt_vector();
-        if self.mass_inverse.is_none()
-            || self
-                .q
-                .iter()
-                .zip(&self.mass_at.0)
-                .any(|(q, at)| (q - at).abs() > MASS_MATRIX_TOLERANCE_RAD)
-            || (tilt - self.mass_at.1).amax() > MASS_MATRIX_TOLERANCE_RAD
-        {
-            self.mass_inverse = Some(self.mass_inverse_now()?);
-            self.mass_at = (self.q, tilt);
-        }
-        let inverse = self.mass_inverse.ok_or(SimError::Singular)?;
-        let (bias_b, bias_q) = self.inverse_dynamics(
-            &self.frames_now,
-            &self.qd,
-            &[0.0; N],
-            &self.base.state.velocity,
-            &[0.0; 3],
-            true,
-        );
         let substeps = (dt_s / MAX_SUBSTEP_S).ceil().max(1.0);
         let h = dt_s / substeps;
         let with_world = !self.environment.is_empty();
         let mut strokes = self.strokes_now;
-        for _ in 0..substeps as u64 {
+        for substep in 0..substeps as u64 {
+            // The bodies at the substep's start: the bias forces at its pose and rates, the
+            // mass matrix within its tolerance.
+            if substep > 0 {
+                self.frames_now = self.chain.frames(&self.q);
+            }
+            let inverse = self.mass_inverse_within_tolerance()?;
+            let (bias_b, bias_q) = self.inverse_dynamics(
+                &self.frames_now,
+                &self.qd,
+                &[0.0; N],
+                &self.base.state.velocity,
+                &[0.0; 3],
+                true,
+            );
             let mut torque = -bias_q;
             let mut force_b = -bias_b;
             let outputs: [ActuatorOutput; N] =
@@ -849,7 +868,7 @@ impl<const N: usize> MachineSim<N> {
     }
 
     /// Books the stored energies as they are now: kinetic `½·vᵀM v` (M as last computed, at
-    /// most 2 mrad away), potential, the stops' and the tracks' springs (the oil's is
+    /// most 0.5 mrad away), potential, the stops' and the tracks' springs (the oil's is
     /// integrated as it is compressed).
     /// Returns the actuators' loads at the state booked.
     fn book_state(&mut self) -> [ActuatorOutput; N] {
