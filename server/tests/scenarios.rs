@@ -212,10 +212,10 @@ max = 1e9
 /// more), the excavator's friction within 5 % (Coulomb) and 10 % (viscous) of the machine
 /// file's, and a covariance that is calibrated — the errors over their reported σ have an
 /// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ.
-/// Over seeds 1–30 the RMS is 1.11 (excavator, 180 errors) and 1.05 (feller-buncher, 210);
-/// 2 and 1 of them lie beyond 3σ, at most 3.2σ; every metric holds on 28 of the 30 seeds of
-/// each — the others have one error at 3.09–3.2σ, or, on the feller-buncher's seed 22, P1
-/// 314 N·m off against 200 at 1.6σ.)
+/// Over seeds 1–30 the RMS is 1.06 (excavator, 180 errors, with its swing sweep) and 1.09
+/// (feller-buncher, 210); none lies beyond 3σ (at most 2.7 and 2.8σ). Every metric holds on
+/// all 30 of the excavator's seeds and on 28 of the feller-buncher's: its seed 22 has P1
+/// 473 N·m off against 200 and P2 2.3 %, its seed 23 P7 318 N·m.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();
@@ -319,8 +319,8 @@ fn a_seed_gives_the_same_bits_across_processes() {
 
 /// The recording pairs each measured angle and pressure with the base's tilt at the same
 /// instant, and the simulator integrates the rigid body as the model describes it: on ideal
-/// sensors (no noise, no offsets) with the identification scenario's motion three times as
-/// fast, the fitted full model explains every joint's torque (the boom's is 130 kN·m RMS) to
+/// sensors (no noise, no offsets), on the identification scenario's sines three times as fast
+/// and without its swing sweep, the fitted full model explains every joint's torque (the boom's is 130 kN·m RMS) to
 /// within 16 N·m RMS. Seeds 4–7 leave 10.5–12.2 N·m on the boom; 21 N·m on seed 4 while the
 /// simulator held the bias forces over a control period and the mass matrix over 2 mrad, and
 /// 44 N·m while `/machine/tip` held the tilt a tick after the joints as well (the base's
@@ -333,11 +333,16 @@ fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
         .unwrap()
         .1
         .replace(
-            "duration_s = 240.0",
+            "duration_s = 600.0",
             "duration_s = 90.0\nsensors = \"ideal\"",
         )
-        .replace("period_s = 80.0", "period_s = 27.0");
-    assert!(text.contains("sensors = \"ideal\"") && text.contains("period_s = 27.0"));
+        .replace("period_s = 80.0", "period_s = 27.0")
+        .replace("[42.0, 0.0, 0.0, 0.0]", "[0.0, 0.0, 0.0, 0.0]");
+    assert!(
+        text.contains("sensors = \"ideal\"")
+            && text.contains("period_s = 27.0")
+            && text.contains("sweep_deg_per_s = [0.0,")
+    );
     let (scenario_path, recording) = (temp("ideal-fast.toml"), temp("ideal-fast.mcap"));
     std::fs::write(&scenario_path, text).unwrap();
     for seed in ["4", "5"] {
@@ -395,7 +400,7 @@ fn a_recorded_run_reads_back_and_identifies() {
     let printed: Value = serde_json::from_str(&out).unwrap();
     let recording = read(&path).unwrap();
     assert!(!recording.truncated);
-    // 240 s at 100 Hz on each state topic.
+    // 600 s at 100 Hz on each state topic.
     for topic in [
         Topic::Joints,
         Topic::Pressures,
@@ -407,7 +412,7 @@ fn a_recorded_run_reads_back_and_identifies() {
         Topic::ControlCommand,
         Topic::LoopTiming,
     ] {
-        assert_eq!(recording.topic(topic).count(), 24_000, "{}", topic.name());
+        assert_eq!(recording.topic(topic).count(), 60_000, "{}", topic.name());
     }
     assert_eq!(recording.topic(Topic::ControlMode).count(), 1);
     assert_eq!(
@@ -422,7 +427,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .all(|w| w[1].log_time_ns > w[0].log_time_ns)
     );
     let last = joints.last().unwrap();
-    assert_eq!(last.log_time_ns, 239_990_000_000 + 2_000_000);
+    assert_eq!(last.log_time_ns, 599_990_000_000 + 2_000_000);
     assert_eq!(last.message["true_rad"].as_array().unwrap().len(), 4);
 
     let identify = |model: &str| -> Value {
@@ -448,7 +453,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .sqrt()
     };
     let (fixed, dynamic) = (identify("static"), identify("dynamic"));
-    assert_eq!(fixed["samples"]["lines"], 24_000);
+    assert_eq!(fixed["samples"]["lines"], 60_000);
     assert!(
         norm(&dynamic) < 0.6 * norm(&fixed),
         "{} vs {}",
@@ -466,26 +471,21 @@ fn a_recorded_run_reads_back_and_identifies() {
         assert!((e - d).abs() <= (0.02 * d.abs()).max(200.0), "{p}");
         assert!((e - d).abs() <= 3.0 * s, "{p}");
     }
-    // The rigid body's base parameters that this slow motion determines to 1 % of
-    // themselves are within 5 % (the others are reported with the σ that says so).
+    // Every base parameter of the rigid body within 3.5σ of the machine file's, and on this
+    // seed each that is not 0 within 5 % of itself. (Not on every seed: over seeds 1–30, 28
+    // have every one that is not 0 within 5 %; seed 21 has link4.Ixy 7.2 % off at 3.05σ, seed 29 link2.Ixy
+    // 5.8 % at 1.3σ. 7 of the 660 errors lie beyond 3σ, at most 3.9σ.)
     let base = dynamic["base_parameters"].as_array().unwrap();
     assert!(base.len() > 10, "{}", base.len());
-    let mut determined = 0;
     for p in base {
         let (e, d, s) = (
             p["estimate"].as_f64().unwrap(),
             p["described"].as_f64().unwrap(),
             p["std"].as_f64().unwrap(),
         );
-        if s < 0.01 * d.abs() {
-            determined += 1;
-            assert!((e - d).abs() <= 0.05 * d.abs(), "{p}");
-        }
+        assert!((e - d).abs() <= 3.5 * s, "{p}");
+        assert!(d == 0.0 || (e - d).abs() <= 0.05 * d.abs(), "{p}");
     }
-    assert!(
-        determined >= 4,
-        "{determined} base parameters determined to 1 %"
-    );
     for p in dynamic["parameters"].as_array().unwrap() {
         let name = p["name"].as_str().unwrap();
         if name.ends_with(".coulomb") {
@@ -640,6 +640,11 @@ fn bad_scenarios_are_clear_errors() {
     assert!(v["error"]["message"].as_str().unwrap().contains("line-up"));
 
     let base = BUILTIN[0].1;
+    let identification = BUILTIN
+        .iter()
+        .find(|(n, _)| *n == "identification")
+        .map_or("", |(_, t)| *t);
+    assert!(identification.contains("sweep_half_period_s = 6.0"));
     let cases = [
         (
             base.replace("duration_s = 5.0", "duration_s = -1.0"),
@@ -664,6 +669,14 @@ fn bad_scenarios_are_clear_errors() {
                     t.replace("gain = 1e-4", "gain = 1e-4\ngrip_stiffness_n_per_mm = -1.0")
                 }),
             "operator.grip_stiffness_n_per_mm",
+        ),
+        (
+            identification.replace("[42.0, 0.0, 0.0, 0.0]", "[40.0, -1.0, 0.0, 0.0]"),
+            "operator.sweep_deg_per_s",
+        ),
+        (
+            identification.replace("sweep_half_period_s = 6.0", ""),
+            "operator.sweep_half_period_s",
         ),
         (
             base.replace("mode = \"rate\"", "mode = \"velocity\""),

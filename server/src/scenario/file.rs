@@ -195,6 +195,12 @@ pub struct OperatorFile {
     pub period_s: Option<f64>,
     /// random: the amplitude ramps in over this long, s (default the slowest period).
     pub ramp_s: Option<f64>,
+    /// random: a sweep on top of the sines, per joint, degrees per second (default none):
+    /// the joint turns this fast one way for `sweep_half_period_s`, then back.
+    #[serde(default)]
+    pub sweep_deg_per_s: Vec<f64>,
+    /// random: how long the sweep turns each way, s.
+    pub sweep_half_period_s: Option<f64>,
 }
 
 /// A keyframe of the scripted hand.

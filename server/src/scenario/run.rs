@@ -376,6 +376,22 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
             if o.ramp_s.is_some_and(|r| !(r.is_finite() && r > 0.0)) {
                 return bad("ramp_s", "a positive ramp time");
             }
+            if o.sweep_deg_per_s
+                .iter()
+                .any(|w| !(w.is_finite() && *w >= 0.0))
+            {
+                return bad("sweep_deg_per_s", "one sweep rate ≥ 0 per joint");
+            }
+            if !o.sweep_deg_per_s.is_empty()
+                && !o
+                    .sweep_half_period_s
+                    .is_some_and(|h| h.is_finite() && h > 0.0)
+            {
+                return bad(
+                    "sweep_half_period_s",
+                    "a positive time for each way of the sweep",
+                );
+            }
         }
         other => {
             return Err((
@@ -555,13 +571,17 @@ enum Operator<const N: usize> {
     },
     /// Joint set-points `start + Σ steps`; the hand is off the joystick.
     Setpoints(Vec<(f64, usize, f64)>),
-    /// Slow random joint motion: `start + r(t)·Σ_m (a_j/3)·sin(2π t/T_m + φ_jm)`, the ramp
-    /// `r = min(t/ramp_s, 1)`.
+    /// Slow random joint motion with a sweep:
+    /// `start + r(t)·(Σ_m (a_j/3)·sin(2π t/T_m + φ_jm) + w_j·h·(Λ(t/h + ½) − ½))`, the ramp
+    /// `r = min(t/ramp_s, 1)`, `Λ` the triangle wave between 0 and 1 of period 2 (the sweep
+    /// turns at `±w_j` from the middle of its stroke, reversing every `h`).
     Random {
         amplitude_rad: [f64; N],
         ramp_s: f64,
         periods_s: [f64; 3],
         phases: [[f64; 3]; N],
+        sweep_rad_per_s: [f64; N],
+        sweep_half_period_s: f64,
     },
 }
 
@@ -682,6 +702,12 @@ fn operator<const N: usize>(
                     o.amplitude_deg.len()
                 )));
             }
+            if !(o.sweep_deg_per_s.is_empty() || o.sweep_deg_per_s.len() == N) {
+                return Err(ScenarioError::Simulation(format!(
+                    "operator.sweep_deg_per_s: {} rates for {N} joints",
+                    o.sweep_deg_per_s.len()
+                )));
+            }
             let period = o.period_s.unwrap_or(20.0);
             let mut rng = Rng::new(seed ^ 0x7261_6e64_6f6d_2121);
             Operator::Random {
@@ -691,6 +717,14 @@ fn operator<const N: usize>(
                 phases: std::array::from_fn(|_| {
                     std::array::from_fn(|_| std::f64::consts::TAU * rng.uniform())
                 }),
+                sweep_rad_per_s: std::array::from_fn(|j| {
+                    o.sweep_deg_per_s
+                        .get(j)
+                        .copied()
+                        .unwrap_or(0.0)
+                        .to_radians()
+                }),
+                sweep_half_period_s: o.sweep_half_period_s.unwrap_or(1.0),
             }
         }
     })
@@ -961,16 +995,20 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                 ramp_s,
                 periods_s,
                 phases,
+                sweep_rad_per_s,
+                sweep_half_period_s: h,
             } => std::array::from_fn(|j| {
                 let limit = machine.joints[j].limit;
-                let wave: f64 = (0..3)
+                let sines: f64 = (0..3)
                     .map(|m| {
-                        let ramp = (t / ramp_s).min(1.0);
-                        ramp * amplitude_rad[j] / 3.0
+                        amplitude_rad[j] / 3.0
                             * (std::f64::consts::TAU * t / periods_s[m] + phases[j][m]).sin()
                     })
                     .sum();
-                let q = q0[j] + wave;
+                let folded = (t / h + 0.5).rem_euclid(2.0);
+                let triangle = if folded < 1.0 { folded } else { 2.0 - folded };
+                let sweep = sweep_rad_per_s[j] * h * (triangle - 0.5);
+                let q = q0[j] + (t / ramp_s).min(1.0) * (sines + sweep);
                 if limit.continuous {
                     q
                 } else {
