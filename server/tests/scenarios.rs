@@ -212,10 +212,9 @@ max = 1e9
 /// more), the excavator's friction within 5 % (Coulomb) and 10 % (viscous) of the machine
 /// file's, and a covariance that is calibrated — the errors over their reported σ have an
 /// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ.
-/// Over seeds 1–30 the RMS is 1.06 (excavator, 180 errors, with its swing sweep) and 1.09
-/// (feller-buncher, 210); none lies beyond 3σ (at most 2.7 and 2.8σ). Every metric holds on
-/// all 30 of the excavator's seeds and on 28 of the feller-buncher's: its seed 22 has P1
-/// 473 N·m off against 200 and P2 2.3 %, its seed 23 P7 318 N·m.)
+/// Over seeds 1–30, with the swing sweeping, the RMS is 1.07 (excavator, 180 errors) and 1.01
+/// (feller-buncher, 210); none lies beyond 3σ (at most 2.6 and 2.9σ), and every metric holds
+/// on all 30 seeds of each. On the slow sines alone, 28 of each machine's 30 seeds did.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();

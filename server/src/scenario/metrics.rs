@@ -64,7 +64,7 @@ pub const MACHINE_SIGNALS: [Signal<MachineSignals>; 10] = [
 pub struct MachineSignals {
     /// The pump.
     pub pump: control_core::sim::PumpState,
-    /// The base.
+    /// The base, as the joints and pressures were measured (at the tick's start).
     pub tilt: control_core::sim::BaseTilt,
     /// Mass at the tool, kg.
     pub payload_kg: f64,

@@ -953,9 +953,10 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         let compute_started = recorder.as_ref().map(|_| Instant::now());
         let (joints_measured, pressures_measured) = sim.measure();
         // The base's tilt at the same instant (an inclinometer read with the resolvers and
-        // transducers): what `/machine/tip` records beside them, so that `identify` pairs
-        // each angle and pressure with the base's rocking as it was, not a tick later.
-        let base_measured = recorder.as_ref().map(|_| sim.base_tilt());
+        // transducers): what the trace's `base:*` and `/machine/tip` hold beside them, so that
+        // identification pairs each angle and pressure with the base's rocking as it was, not
+        // a tick later.
+        let base_measured = sim.base_tilt();
         let inputs = Inputs {
             joints_rad: joints_measured,
             pressures_pa: pressures_measured,
@@ -1086,7 +1087,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         }));
         let machine_signals = MachineSignals {
             pump: *sim.pump(),
-            tilt: sim.base_tilt(),
+            tilt: base_measured,
             payload_kg: sim.payload_kg(),
         };
         row.extend(
@@ -1126,7 +1127,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
                 at,
                 &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}),
             )?;
-            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_measured.as_ref().map(base_message)}))?;
+            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_message(&base_measured)}))?;
             r.record(Topic::Pump, at, &pump_message(sim.pump()))?;
             r.record(
                 Topic::ContactEstimate,
