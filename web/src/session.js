@@ -237,7 +237,7 @@ export async function sessionView(main, id, context, replay = null) {
 
   // --- Operator -----------------------------------------------------------------------
   let input = null;
-  const leaseText = el('span', { 'data-testid': 'lease' }, '—');
+  const leaseText = el('span', { 'data-testid': 'lease' }, info.operator ? `held by ${info.operator}` : 'free');
   if (can.drive(role) && handle && info.backend !== 'replay') {
     input = new OperatorInput(handle);
     disposers.push(() => input.dispose());
@@ -250,6 +250,8 @@ export async function sessionView(main, id, context, replay = null) {
         } else if (await call('/session/lease_acquire')) {
           live.leaseHeld = true;
         }
+        // Who holds it now, at once rather than at the next refresh.
+        await describe();
       },
     }, 'Take the lease');
     // The lease is the server's: it is gone when the connection drops.
@@ -395,7 +397,7 @@ export async function sessionView(main, id, context, replay = null) {
 
   // --- Refresh ------------------------------------------------------------------------
   let ended = false;
-  const describeTimer = setInterval(async () => {
+  const describe = async () => {
     try {
       info = await api(`/api/sessions/${encodeURIComponent(id)}`);
       ended = false;
@@ -410,7 +412,8 @@ export async function sessionView(main, id, context, replay = null) {
         stateBadge.className = 'state stale';
       }
     }
-  }, replay ? 500 : 1000);
+  };
+  const describeTimer = setInterval(describe, replay ? 500 : 1000);
   disposers.push(() => clearInterval(describeTimer));
   refreshEvents();
   const eventsTimer = setInterval(refreshEvents, 2000);

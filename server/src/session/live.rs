@@ -462,6 +462,13 @@ where
             };
             self.safety.operator_input(now_ns, input.deadman);
         }
+        // What the simulator knows now (the base's tilt, the true contact, a fall), read with
+        // the measurement below, so that what a tick publishes describes one instant; a fall
+        // in the last step latches the e-stop before this tick drives anything.
+        let truth = self.backend.truth();
+        if truth.is_some_and(|t| t.fallen) && !self.fallen {
+            self.fallen = true;
+        }
         if self.fallen {
             // A machine on its side drives nothing again: the e-stop stays latched (a reset
             // since the last tick is undone before it could enable anything).
@@ -474,9 +481,6 @@ where
             sensor_faults = bits;
             held
         });
-        // What the simulator knows at the same instant (the base's tilt, the true contact):
-        // read with the measurement, so that what a tick publishes describes one instant.
-        let truth = self.backend.truth();
         let mut faulted = measured.is_none();
         if let Some(m) = measured {
             self.last = Some(m);
@@ -538,10 +542,6 @@ where
         };
         if let Some(d) = self.device.as_mut() {
             d.command(&laws);
-        }
-        if truth.is_some_and(|t| t.fallen) && !self.fallen {
-            self.fallen = true;
-            self.safety.estop();
         }
         let true_force = match (&truth, &self.last) {
             (Some(t), Some(m)) => self
