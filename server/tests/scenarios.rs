@@ -209,12 +209,16 @@ max = 1e9
 
 /// Identification you can trust (issue 17, item 2), on seeds the built-in runs do not use and
 /// for both machines: every static parameter within 2 % of itself (200 N·m where that is
-/// more), the excavator's friction within 5 % (Coulomb) and 10 % (viscous) of the machine
-/// file's, and a covariance that is calibrated — the errors over their reported σ have an
-/// RMS near 1 and none beyond 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ.
-/// Over seeds 1–30, with the swing sweeping, the RMS is 1.07 (excavator, 180 errors) and 1.01
-/// (feller-buncher, 210); none lies beyond 3σ (at most 2.6 and 2.9σ), and every metric holds
-/// on all 30 seeds of each. On the slow sines alone, 28 of each machine's 30 seeds did.)
+/// more), every base parameter of the rigid body that is not 0 within 5 %, the excavator's
+/// friction within 5 % (Coulomb) and 10 % (viscous) of the machine file's, and a covariance
+/// that is calibrated — the errors over their reported σ have an RMS near 1 and none beyond
+/// 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ. Over seeds 1–30, with the
+/// swing sweeping, the static errors' RMS is 1.07 (excavator, 180 errors) and 1.01
+/// (feller-buncher, 210), none beyond 3σ (at most 2.6 and 2.9σ), and every static and
+/// friction bound holds on all 30 seeds of each; on the slow sines alone, 28 of each
+/// machine's 30 seeds did. The base parameters' 5 % holds on 28 and 21 of the 30 seeds, their
+/// errors over σ have an RMS of 1.10 and 1.06, 7 of 660 and 2 of 870 beyond 3σ, at most 4.0σ:
+/// item 2 is not met on every seed.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();
@@ -239,6 +243,21 @@ fn identification_recovers_the_parameters_on_several_seeds() {
                     .iter()
                     .filter(|m| m.name.starts_with("dynamic_actuator"));
                 assert_eq!(friction.count(), 8, "each actuator's friction is measured");
+            }
+            let base: Vec<_> = r
+                .metrics
+                .iter()
+                .filter(|m| m.name.starts_with("base_") && m.name.ends_with("_error_over_std"))
+                .collect();
+            assert!(base.len() >= 14, "{name}: {} base parameters", base.len());
+            for m in base {
+                assert!(
+                    m.value <= 3.5,
+                    "{name} seed {seed}: {} = {}",
+                    m.name,
+                    m.value
+                );
+                z_of.entry(name).or_default().push(m.value);
             }
             for p in 1..=statics {
                 let z = metric(&r, &format!("static_P{p}_error_over_std"));

@@ -281,7 +281,8 @@ pub struct MetricFile {
     /// settling_time: tolerance around the final value.
     pub tolerance: Option<f64>,
     /// identification: `relative_error`, `error`, `error_over_std` (of the parameter that
-    /// `signal` names, `static:P1`), `static_free_torque_rms_nm`, `dynamic_free_torque_rms_nm`.
+    /// `signal` names: `static:P1`, `dynamic:actuator1.coulomb`, `base:link4.Ixy` for a base
+    /// parameter by its leading one), `static_free_torque_rms_nm`, `dynamic_free_torque_rms_nm`.
     pub quantity: Option<String>,
     /// Expected upper bound.
     pub max: Option<f64>,

@@ -317,13 +317,12 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
     }
     if m.kind == "identification"
         && PER_PARAMETER.contains(&m.quantity.as_deref().unwrap_or_default())
-        && !m
-            .signal
-            .split_once(':')
-            .is_some_and(|(model, name)| matches!(model, "static" | "dynamic") && !name.is_empty())
+        && !m.signal.split_once(':').is_some_and(|(model, name)| {
+            matches!(model, "static" | "dynamic" | "base") && !name.is_empty()
+        })
     {
         return Err(format!(
-            "metric {:?}: {} needs the parameter as its signal, `static:<name>` or `dynamic:<name>` (e.g. static:P1)",
+            "metric {:?}: {} needs the parameter as its signal, `static:<name>`, `dynamic:<name>` or `base:<leading parameter>` (e.g. static:P1, base:link4.Ixy)",
             m.name,
             m.quantity.as_deref().unwrap_or_default()
         ));
@@ -346,8 +345,9 @@ pub const QUANTITIES: [&str; 5] = [
 ];
 
 /// The identification quantities of one parameter, named by the metric's signal
-/// `<model>:<name>`: the error relative to what the machine file says, the error in the
-/// parameter's unit, and the error in standard deviations of its reported uncertainty.
+/// `<model>:<name>` (`base:<leading parameter>` for a base parameter of the full fit's rigid
+/// body): the error relative to what the machine file says, the error in the parameter's
+/// unit, and the error in standard deviations of its reported uncertainty.
 const PER_PARAMETER: [&str; 3] = ["relative_error", "error", "error_over_std"];
 
 /// Evaluates a trace metric. `Err` when its signal or window does not exist.
@@ -473,13 +473,17 @@ pub(super) fn identification(m: &MetricFile, results: &Value) -> Result<MetricRe
     let value = match quantity {
         q if PER_PARAMETER.contains(&q) => {
             let (model, name) = m.signal.split_once(':').unwrap_or_default();
+            let (report, list, key) = match model {
+                "base" => ("dynamic", "base_parameters", "leading"),
+                _ => (model, "parameters", "name"),
+            };
             let parameter = results
-                .get(model)
-                .and_then(|r| r.get("parameters"))
+                .get(report)
+                .and_then(|r| r.get(list))
                 .and_then(Value::as_array)
                 .and_then(|a| {
                     a.iter()
-                        .find(|p| p.get("name").and_then(Value::as_str) == Some(name))
+                        .find(|p| p.get(key).and_then(Value::as_str) == Some(name))
                 })
                 .ok_or_else(|| format!("the {model} identification has no parameter {name:?}"))?;
             parameter
