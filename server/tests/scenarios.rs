@@ -212,13 +212,14 @@ max = 1e9
 /// more), every base parameter of the rigid body that is not 0 within 5 %, the excavator's
 /// friction within 5 % (Coulomb) and 10 % (viscous) of the machine file's, and a covariance
 /// that is calibrated — the errors over their reported σ have an RMS near 1 and none beyond
-/// 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ. Over seeds 1–30, with the
-/// swing sweeping, the static errors' RMS is 1.07 (excavator, 180 errors) and 1.01
-/// (feller-buncher, 210), none beyond 3σ (at most 2.6 and 2.9σ), and every static and
-/// friction bound holds on all 30 seeds of each; on the slow sines alone, 28 of each
-/// machine's 30 seeds did. The base parameters' 5 % holds on 28 and 21 of the 30 seeds, their
-/// errors over σ have an RMS of 1.10 and 1.06, 7 of 660 and 2 of 870 beyond 3σ, at most 4.0σ:
-/// item 2 is not met on every seed.)
+/// 3.5σ. (A calibrated σ leaves about one error in 370 beyond 3σ. Over seeds 1–30, twenty
+/// minutes with the swing sweeping: every static and friction bound holds on all 30 seeds of
+/// each machine, the static errors over σ have an RMS of 1.16 (excavator, 180 errors; 2
+/// beyond 3σ, at most 3.6σ) and 1.07 (feller-buncher, 210; at most 3.0σ). The base
+/// parameters' 5 % holds on 30 and 29 of the 30 seeds (the feller-buncher's seed 5: its
+/// head's link5.Izz 5.6 %), their errors over σ have an RMS of 1.10 and 1.08, 3 of 420 and 3
+/// of 510 beyond 3σ, at most 3.6σ. Over ten minutes the 5 % held on 28 and 21 seeds, the
+/// static errors' RMS 1.07 and 1.01.)
 #[test]
 fn identification_recovers_the_parameters_on_several_seeds() {
     let mut z_of = std::collections::BTreeMap::<&str, Vec<f64>>::new();
@@ -351,7 +352,7 @@ fn an_ideal_recording_explains_the_boom_with_the_base_read_with_the_joints() {
         .unwrap()
         .1
         .replace(
-            "duration_s = 600.0",
+            "duration_s = 1200.0",
             "duration_s = 90.0\nsensors = \"ideal\"",
         )
         .replace("period_s = 80.0", "period_s = 27.0")
@@ -418,7 +419,7 @@ fn a_recorded_run_reads_back_and_identifies() {
     let printed: Value = serde_json::from_str(&out).unwrap();
     let recording = read(&path).unwrap();
     assert!(!recording.truncated);
-    // 600 s at 100 Hz on each state topic.
+    // 1200 s at 100 Hz on each state topic.
     for topic in [
         Topic::Joints,
         Topic::Pressures,
@@ -430,7 +431,7 @@ fn a_recorded_run_reads_back_and_identifies() {
         Topic::ControlCommand,
         Topic::LoopTiming,
     ] {
-        assert_eq!(recording.topic(topic).count(), 60_000, "{}", topic.name());
+        assert_eq!(recording.topic(topic).count(), 120_000, "{}", topic.name());
     }
     assert_eq!(recording.topic(Topic::ControlMode).count(), 1);
     assert_eq!(
@@ -445,7 +446,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .all(|w| w[1].log_time_ns > w[0].log_time_ns)
     );
     let last = joints.last().unwrap();
-    assert_eq!(last.log_time_ns, 599_990_000_000 + 2_000_000);
+    assert_eq!(last.log_time_ns, 1_199_990_000_000 + 2_000_000);
     assert_eq!(last.message["true_rad"].as_array().unwrap().len(), 4);
 
     let identify = |model: &str| -> Value {
@@ -471,7 +472,7 @@ fn a_recorded_run_reads_back_and_identifies() {
             .sqrt()
     };
     let (fixed, dynamic) = (identify("static"), identify("dynamic"));
-    assert_eq!(fixed["samples"]["lines"], 60_000);
+    assert_eq!(fixed["samples"]["lines"], 120_000);
     assert!(
         norm(&dynamic) < 0.6 * norm(&fixed),
         "{} vs {}",
@@ -489,10 +490,9 @@ fn a_recorded_run_reads_back_and_identifies() {
         assert!((e - d).abs() <= (0.02 * d.abs()).max(200.0), "{p}");
         assert!((e - d).abs() <= 3.0 * s, "{p}");
     }
-    // Every base parameter of the rigid body within 3.5σ of the machine file's, and on this
-    // seed each that is not 0 within 5 % of itself. (Not on every seed: over seeds 1–30, 28
-    // have every one that is not 0 within 5 %; seed 21 has link4.Ixy 7.2 % off at 3.05σ, seed 29 link2.Ixy
-    // 5.8 % at 1.3σ. 7 of the 660 errors lie beyond 3σ, at most 3.9σ.)
+    // Every base parameter of the rigid body within 3.5σ of the machine file's, and each that
+    // is not 0 within 5 % of itself (over seeds 1–30 every one is; 4 of the 660 errors lie
+    // beyond 3σ, at most 3.6σ).
     let base = dynamic["base_parameters"].as_array().unwrap();
     assert!(base.len() > 10, "{}", base.len());
     for p in base {
