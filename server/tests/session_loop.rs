@@ -1,7 +1,8 @@
 //! A live session's loop on its own thread at 1 kHz against the simulated excavator: it
 //! starts disabled and holds; the operator's joystick drives it once enabled; stale input
 //! halts it; the e-stop takes effect in the tick that receives it, is latched against enable,
-//! and after reset and enable the controller restarts from the measured joints.
+//! and after reset and enable the controller restarts from the measured joints; an e-stop or
+//! a disable is never refused and takes effect within a tick under a flood of input.
 
 #![allow(
     clippy::unwrap_used,
@@ -112,10 +113,10 @@ fn the_session_loop_drives_halts_and_stops_safely() {
     assert!(spread < 1e-9, "the target holds: spread {spread}");
 
     // E-stop: in effect in the very tick that applied it.
-    let number = session.send(SessionCommand::EStop).unwrap();
+    session.send(SessionCommand::EStop).unwrap();
     let after = run_for(&mut session, Duration::from_millis(100), None);
     let applied = std::iter::from_fn(|| session.applied.try_recv().ok())
-        .find(|a| a.number == number)
+        .find(|a| a.command == SessionCommand::EStop)
         .expect("the e-stop was applied");
     let tick = after.iter().find(|s| s.tick == applied.tick).unwrap();
     assert_eq!(tick.safety, SafetyState::EStopped);
@@ -127,10 +128,10 @@ fn the_session_loop_drives_halts_and_stops_safely() {
     );
 
     // Enable is refused while latched.
-    let number = session.send(SessionCommand::Enable).unwrap();
+    session.send(SessionCommand::Enable).unwrap();
     run_for(&mut session, Duration::from_millis(20), None);
     let refused = std::iter::from_fn(|| session.applied.try_recv().ok())
-        .find(|a| a.number == number)
+        .find(|a| a.command == SessionCommand::Enable)
         .unwrap();
     assert!(refused.refused.is_some());
 
@@ -152,4 +153,77 @@ fn the_session_loop_drives_halts_and_stops_safely() {
     }
     let timing = session.stop().unwrap();
     assert!(timing.ticks > 1000, "{timing:?}");
+}
+
+/// Issue 18 item 3: while a client floods joystick input as fast as it can (the queue full
+/// most of the time), a supervisor's e-stop and a disable are accepted every time and in
+/// effect within a few ticks. Before, they shared the 256-slot queue with the input and came
+/// back "the session's command queue is full" in 1 of 5–7 trials.
+#[test]
+fn an_estop_is_never_refused_under_a_flood_of_input() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let mut session = excavator_session();
+    let flooder = session.commander();
+    let supervisor = session.commander();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop_flood = Arc::clone(&stop);
+    let flood = std::thread::spawn(move || {
+        let (mut sent, mut full) = (0u64, 0u64);
+        while !stop_flood.load(Ordering::Relaxed) {
+            match flooder.send(up()) {
+                Ok(()) => sent += 1,
+                Err(_) => full += 1,
+            }
+        }
+        (sent, full)
+    });
+    for (trial, safety) in [SessionCommand::EStop, SessionCommand::Disable]
+        .into_iter()
+        .cycle()
+        .take(20)
+        .enumerate()
+    {
+        for command in [SessionCommand::Reset, SessionCommand::Enable] {
+            while session.send(command).is_err() {
+                std::thread::sleep(Duration::from_micros(100)); // queued: the flood may fill it
+            }
+        }
+        let before = run_for(&mut session, Duration::from_millis(30), None);
+        let last_tick = before.last().map_or(0, |s| s.tick);
+        supervisor
+            .send(safety)
+            .unwrap_or_else(|e| panic!("trial {trial}: {safety:?} refused: {e}"));
+        let expected = if safety == SessionCommand::EStop {
+            SafetyState::EStopped
+        } else {
+            SafetyState::Disabled
+        };
+        let after = run_for(&mut session, Duration::from_millis(30), None);
+        let first = after
+            .iter()
+            .find(|s| s.safety == expected)
+            .unwrap_or_else(|| panic!("trial {trial}: never {expected:?}"));
+        // Within a few ticks of the last snapshot read before it was sent (that one lags the
+        // loop by a tick or two; the loop reads the flag every tick).
+        assert!(
+            first.tick <= last_tick + 5,
+            "trial {trial}: {expected:?} from tick {} (the last before it {last_tick})",
+            first.tick
+        );
+        assert!(
+            after
+                .iter()
+                .filter(|s| s.tick >= first.tick)
+                .all(|s| s.safety == expected),
+            "trial {trial}"
+        );
+    }
+    stop.store(true, Ordering::Relaxed);
+    let (sent, full) = flood.join().unwrap();
+    assert!(
+        full > 0 && sent > 1000,
+        "the flood filled the queue: {sent} sent, {full} refused"
+    );
+    session.stop();
 }

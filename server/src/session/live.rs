@@ -73,8 +73,11 @@ pub enum SessionCommand {
 /// What the loop did with a command.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Applied {
-    /// The command's number (in the order sent).
+    /// How many commands the loop has applied, this one included (in the order applied: a
+    /// safety request overtakes what waits in the queue).
     pub number: u64,
+    /// The command.
+    pub command: SessionCommand,
     /// The tick that applied it.
     pub tick: u64,
     /// A refusal, if any.
@@ -159,7 +162,7 @@ pub struct SessionEvent {
 
 /// The running session, from outside its thread.
 pub struct SessionHandle {
-    commands: SyncSender<SessionCommand>,
+    commands: Commander,
     sent: u64,
     /// Snapshots, newest last; dropped when full.
     pub snapshots: Receiver<Snapshot>,
@@ -186,16 +189,56 @@ pub enum SendError {
     Stopped,
 }
 
+/// The safety requests that do not wait in the command queue: latched flags that the loop
+/// takes once a tick, after the queue (so an e-stop or a disable wins over anything queued
+/// in the same tick), and that a flood of input cannot refuse.
+#[derive(Debug, Default)]
+struct SafetyRequests {
+    estop: AtomicBool,
+    disable: AtomicBool,
+}
+
+impl SafetyRequests {
+    /// The flag of `command` if it is a safety request.
+    fn flag(&self, command: SessionCommand) -> Option<&AtomicBool> {
+        match command {
+            SessionCommand::EStop => Some(&self.estop),
+            SessionCommand::Disable => Some(&self.disable),
+            _ => None,
+        }
+    }
+}
+
+/// Raises its flag when dropped.
+struct RaisedOnDrop(Arc<AtomicBool>);
+
+impl Drop for RaisedOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
 /// A clonable sender of commands to a session (for the web side, while another thread owns
 /// the [`SessionHandle`]).
 #[derive(Clone)]
 pub struct Commander {
     commands: SyncSender<SessionCommand>,
+    safety: Arc<SafetyRequests>,
+    stopped: Arc<AtomicBool>,
 }
 
 impl Commander {
-    /// Queues a command without waiting.
+    /// Queues a command without waiting. An e-stop or a disable is never queued: it raises
+    /// its flag, which the loop applies within its next tick whatever waits in the queue
+    /// ([`SendError::Full`] is never the answer to one).
     pub fn send(&self, command: SessionCommand) -> Result<(), SendError> {
+        if let Some(flag) = self.safety.flag(command) {
+            if self.stopped.load(Ordering::Acquire) {
+                return Err(SendError::Stopped);
+            }
+            flag.store(true, Ordering::Release);
+            return Ok(());
+        }
         match self.commands.try_send(command) {
             Ok(()) => Ok(()),
             Err(TrySendError::Full(_)) => Err(SendError::Full),
@@ -207,21 +250,15 @@ impl Commander {
 impl SessionHandle {
     /// A sender of commands that can live elsewhere.
     pub fn commander(&self) -> Commander {
-        Commander {
-            commands: self.commands.clone(),
-        }
+        self.commands.clone()
     }
 
-    /// Queues a command without waiting; returns its number.
+    /// Queues a command without waiting (a safety request raises its flag:
+    /// [`Commander::send`]); returns how many this handle has sent.
     pub fn send(&mut self, command: SessionCommand) -> Result<u64, SendError> {
-        match self.commands.try_send(command) {
-            Ok(()) => {
-                self.sent += 1;
-                Ok(self.sent)
-            }
-            Err(TrySendError::Full(_)) => Err(SendError::Full),
-            Err(TrySendError::Disconnected(_)) => Err(SendError::Stopped),
-        }
+        self.commands.send(command)?;
+        self.sent += 1;
+        Ok(self.sent)
     }
 
     /// Snapshots dropped because the streaming side did not keep up.
@@ -448,6 +485,7 @@ where
         }
         Applied {
             number: self.applied,
+            command,
             tick,
             refused,
         }
@@ -589,6 +627,9 @@ where
 /// deadlines.
 pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
     let (command_tx, command_rx) = sync_channel::<SessionCommand>(COMMAND_QUEUE);
+    let safety = Arc::new(SafetyRequests::default());
+    let stopped = Arc::new(AtomicBool::new(false));
+    let (safety_loop, stopped_loop) = (Arc::clone(&safety), Arc::clone(&stopped));
     let (snapshot_tx, snapshot_rx) = sync_channel::<Snapshot>(SNAPSHOT_QUEUE);
     let (applied_tx, applied_rx) = sync_channel::<Applied>(COMMAND_QUEUE);
     let (event_tx, event_rx) = sync_channel::<SessionEvent>(EVENT_QUEUE);
@@ -602,6 +643,9 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
     let thread = std::thread::Builder::new()
         .name("session-loop".into())
         .spawn(move || {
+            // Raised however the loop ends (a panic included): safety requests answer
+            // `Stopped` from then on.
+            let _stopped = RaisedOnDrop(stopped_loop);
             let realtime = raise_priority();
             let started = Instant::now();
             let mut timing = TimingSummary::default();
@@ -623,8 +667,18 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                 let unix_time_ns = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
                     .map_or(0, |d| d.as_nanos() as u64);
-                while let Ok(command) = command_rx.try_recv() {
+                // At most a queue's worth a tick, so that a flood cannot hold the tick here;
+                // then the safety requests, whatever the queue held.
+                for command in command_rx.try_iter().take(COMMAND_QUEUE) {
                     let _ = applied_tx.try_send(core.apply(command, tick, now_ns));
+                }
+                for command in [SessionCommand::Disable, SessionCommand::EStop] {
+                    if safety_loop
+                        .flag(command)
+                        .is_some_and(|f| f.swap(false, Ordering::AcqRel))
+                    {
+                        let _ = applied_tx.try_send(core.apply(command, tick, now_ns));
+                    }
                 }
                 let snapshot = Snapshot {
                     timing,
@@ -650,7 +704,11 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
             summary.summary()
         })?;
     Ok(SessionHandle {
-        commands: command_tx,
+        commands: Commander {
+            commands: command_tx,
+            safety,
+            stopped,
+        },
         sent: 0,
         snapshots: snapshot_rx,
         applied: applied_rx,
