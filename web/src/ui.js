@@ -62,6 +62,14 @@ export class Gauge {
   }
 }
 
+/** What a hardware session's machine reported or failed to do (`machine_fault` in the status). */
+const MACHINE_FAULTS = {
+  link_lost: 'machine link lost',
+  machine_e_stop: "the machine's own e-stop",
+  valves_unpowered: 'valves unpowered',
+  restarted: 'the machine restarted',
+};
+
 /** Session state in words and a CSS class: running, disabled, timed out, e-stopped (fallen over), faulted, stale. */
 export function describeState(status, staleMs) {
   if (!status) return { text: 'no data', cls: 'stale' };
@@ -75,6 +83,7 @@ export function describeState(status, staleMs) {
     case 'timed_out': return { text: 'halted (no deadman)', cls: 'halted' };
     case 'stream_lost': return { text: 'halted: input lost, enable again', cls: 'halted' };
     case 'unstable': return { text: 'halted: force loop oscillated, enable again', cls: 'halted' };
+    case 'machine_fault': return { text: `halted: ${MACHINE_FAULTS[status.machine_fault] ?? 'machine fault'}, enable again`, cls: 'faulted' };
     case 'disabled': return { text: 'disabled', cls: 'disabled' };
     default: return { text: String(status.safety ?? 'unknown'), cls: 'stale' };
   }

@@ -2,14 +2,24 @@
 //! Each tick it drains the socket without waiting, keeps the newest sensor frame, and sends
 //! one command frame; the link's watchdog turns silence into a fault.
 
-use super::protocol::{Frame, LinkHealth, LinkReport, Payload, Received, Receiver, encode_into};
+use super::protocol::{
+    Carries, Frame, LinkHealth, LinkReport, Payload, Received, Receiver, encode_into,
+};
 use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
+use crate::session::safety::MachineFault;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
 
 /// Command flag bits.
 const ENABLE: u8 = 1;
 const NEUTRAL: u8 = 2;
+/// Sensor status bits: the valves are powered; the machine's own e-stop is pressed.
+const VALVES_POWERED: u8 = 1;
+const MACHINE_ESTOP: u8 = 2;
+
+/// How long the valves may read unpowered after the session starts driving them (the
+/// machine's answer to the first enabled commands on its way back), ns.
+pub const VALVE_POWER_GRACE_NS: u64 = 250_000_000;
 
 /// A machine over UDP.
 pub struct HardwareBackend<const N: usize> {
@@ -18,6 +28,10 @@ pub struct HardwareBackend<const N: usize> {
     receiver: Receiver,
     started: Instant,
     latest: Option<Measured<N>>,
+    /// The status bits of the newest sensor frame.
+    status: u8,
+    /// Since when the valves have been driven (enabled commands without a break), ns.
+    driving_since_ns: Option<u64>,
     buffer: Vec<u8>,
     /// The command frame, rewritten each tick in place (no allocation per tick).
     command: Frame,
@@ -32,9 +46,11 @@ impl<const N: usize> HardwareBackend<N> {
         Ok(Self {
             socket,
             machine,
-            receiver: Receiver::default(),
+            receiver: Receiver::carrying(Carries::Sensor(N)),
             started: Instant::now(),
             latest: None,
+            status: 0,
+            driving_since_ns: None,
             buffer: vec![0; 2048],
             command: Frame {
                 sequence: 0,
@@ -58,6 +74,22 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
         Some(self.receiver.report(self.now_ns()))
     }
 
+    fn machine_fault(&self) -> Option<MachineFault> {
+        let now = self.now_ns();
+        let driven_long = self
+            .driving_since_ns
+            .is_some_and(|since| now.saturating_sub(since) > VALVE_POWER_GRACE_NS);
+        if self.receiver.health(now) == LinkHealth::Lost {
+            Some(MachineFault::LinkLost)
+        } else if self.status & MACHINE_ESTOP != 0 {
+            Some(MachineFault::MachineEStop)
+        } else if driven_long && self.status & VALVES_POWERED == 0 {
+            Some(MachineFault::ValvesUnpowered)
+        } else {
+            None
+        }
+    }
+
     fn measure(&mut self) -> Result<Measured<N>, BackendFault> {
         // Until nothing more is waiting; any error (an ICMP refusal relayed by the OS) is left
         // to the watchdog, which sees the silence.
@@ -70,7 +102,7 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 && let Payload::Sensor {
                     joints_rad,
                     pressures_pa,
-                    ..
+                    status,
                 } = frame.payload
                 && let (Ok(joints_rad), Ok(pressures_pa)) = (
                     <[f64; N]>::try_from(joints_rad),
@@ -81,6 +113,7 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                     joints_rad,
                     pressures_pa,
                 });
+                self.status = status;
             }
         }
         match (self.receiver.health(self.now_ns()), self.latest) {
@@ -108,10 +141,12 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 Valves::Track(q) => {
                     setpoints_rad.extend_from_slice(q);
                     *flags = ENABLE;
+                    self.driving_since_ns.get_or_insert(now);
                 }
                 Valves::Neutral => {
                     setpoints_rad.extend_from_slice(&held.unwrap_or([0.0; N]));
                     *flags = NEUTRAL;
+                    self.driving_since_ns = None;
                 }
             }
         }

@@ -4,7 +4,7 @@
 //! laws the operator should feel. A silent gateway is the operator's silence: the session's
 //! command timeout (100 ms) halts the machine.
 
-use super::protocol::{Frame, LinkReport, Payload, Received, Receiver, encode_into};
+use super::protocol::{Carries, Frame, LinkReport, Payload, Received, Receiver, encode_into};
 use crate::session::backend::{HandleInput, JoystickDevice};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -31,7 +31,7 @@ impl JoystickGateway {
         Ok(Self {
             socket,
             gateway,
-            receiver: Receiver::default(),
+            receiver: Receiver::carrying(Carries::JoystickState),
             started: Instant::now(),
             sequence: 0,
             buffer: vec![0; 2048],

@@ -49,6 +49,15 @@ pub enum Payload {
 }
 
 impl Payload {
+    /// Its joints (0 for the joystick's kinds).
+    pub fn joints(&self) -> usize {
+        match self {
+            Self::Sensor { joints_rad, .. } => joints_rad.len(),
+            Self::Command { setpoints_rad, .. } => setpoints_rad.len(),
+            Self::JoystickState { .. } | Self::JoystickCommand { .. } => 0,
+        }
+    }
+
     /// The kind byte.
     pub fn kind(&self) -> u8 {
         match self {
@@ -106,6 +115,17 @@ pub enum FrameError {
     /// Too many joints to encode.
     #[error("{0} joints (at most 16)")]
     Joints(usize),
+    /// A frame this link does not carry: another kind, or another joint count than the
+    /// machine's.
+    #[error("a kind {kind} frame of {joints} joints on a link that carries {expected}")]
+    Unexpected {
+        /// Its kind byte.
+        kind: u8,
+        /// Its joints (0 for the joystick's kinds).
+        joints: usize,
+        /// What the link carries, in words.
+        expected: &'static str,
+    },
 }
 
 /// Most joints a frame carries.
@@ -373,10 +393,47 @@ pub struct LinkReport {
     pub health: LinkHealth,
 }
 
-/// The receiving side of a link: sequence tracking per kind and the watchdog, driven by the
-/// caller's clock (ns).
+/// The frames a link carries: one kind, and for the machine's kinds its joint count.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Carries {
+    /// Sensor frames of this many joints (the server's side of a machine link).
+    Sensor(usize),
+    /// Command frames of this many joints (the machine's side).
+    Command(usize),
+    /// Joystick state frames (the server's side of a gateway link).
+    JoystickState,
+    /// Joystick command frames (the gateway's side).
+    JoystickCommand,
+}
+
+impl Carries {
+    fn admits(self, payload: &Payload) -> bool {
+        match (self, payload) {
+            (Self::Sensor(n), Payload::Sensor { joints_rad, .. }) => joints_rad.len() == n,
+            (Self::Command(n), Payload::Command { setpoints_rad, .. }) => setpoints_rad.len() == n,
+            (Self::JoystickState, Payload::JoystickState { .. })
+            | (Self::JoystickCommand, Payload::JoystickCommand { .. }) => true,
+            _ => false,
+        }
+    }
+
+    fn words(self) -> &'static str {
+        match self {
+            Self::Sensor(_) => "the machine's sensor frames",
+            Self::Command(_) => "the machine's command frames",
+            Self::JoystickState => "joystick state frames",
+            Self::JoystickCommand => "joystick command frames",
+        }
+    }
+}
+
+/// The receiving side of a link: what it carries, sequence tracking per kind and the
+/// watchdog, driven by the caller's clock (ns). Only frames the link carries count: any other
+/// kind or shape is invalid and feeds no watchdog.
 #[derive(Clone, Debug)]
 pub struct Receiver {
+    /// `None`: any frame (the fuzzers and the protocol's own tests).
+    carries: Option<Carries>,
     last_sequence: [Option<u32>; 4],
     last_accepted_ns: Option<u64>,
     /// No frame for this long: [`LinkHealth::Stale`], ns.
@@ -390,6 +447,7 @@ impl Default for Receiver {
     /// Stale after 20 ms, lost after 100 ms.
     fn default() -> Self {
         Self {
+            carries: None,
             last_sequence: [None; 4],
             last_accepted_ns: None,
             stale_after_ns: 20_000_000,
@@ -400,9 +458,25 @@ impl Default for Receiver {
 }
 
 impl Receiver {
+    /// A receiver of the frames a link `carries` (stale after 20 ms, lost after 100 ms).
+    pub fn carrying(carries: Carries) -> Self {
+        Self {
+            carries: Some(carries),
+            ..Self::default()
+        }
+    }
+
     /// Takes one datagram received at `now_ns`.
     pub fn accept(&mut self, bytes: &[u8], now_ns: u64) -> Received {
-        let frame = match decode(bytes) {
+        let decoded = decode(bytes).and_then(|frame| match self.carries {
+            Some(carries) if !carries.admits(&frame.payload) => Err(FrameError::Unexpected {
+                kind: frame.payload.kind(),
+                joints: frame.payload.joints(),
+                expected: carries.words(),
+            }),
+            _ => Ok(frame),
+        });
+        let frame = match decoded {
             Ok(frame) => frame,
             Err(e) => {
                 self.stats.invalid += 1;

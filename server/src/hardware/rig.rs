@@ -5,7 +5,7 @@
 //! frames through injectable impairments: loss, delay, duplication, corruption and a freeze
 //! (the link cut).
 
-use super::protocol::{Frame, LinkStats, Payload, Received, Receiver, encode};
+use super::protocol::{Carries, Frame, LinkStats, Payload, Received, Receiver, encode};
 use crate::session::timing::run_fixed_rate;
 use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, MachineSim, Rng, Sensors};
@@ -84,7 +84,7 @@ impl<const N: usize> MachineSide<N> {
     pub fn new(sim: MachineSim<N>) -> Self {
         Self {
             sim,
-            receiver: Receiver::default(),
+            receiver: Receiver::carrying(Carries::Command(N)),
             command: None,
             sequence: 0,
             powered: false,

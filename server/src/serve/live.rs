@@ -292,6 +292,7 @@ fn status_of(s: &Snapshot) -> Value {
         "safety": s.safety,
         "faulted": s.faulted,
         "fallen": s.fallen,
+        "machine_fault": s.machine_fault,
         "sensor_faults": channel_names(s.dof, s.sensor_faults),
         "time_s": s.time_s,
         "tick": s.tick,

@@ -2,6 +2,7 @@
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
 use crate::hardware::protocol::LinkReport;
+use crate::session::safety::MachineFault;
 use control_core::sim::{
     BaseTilt, Channel, Fault, FaultKind, MachineEvent, MachineSim, PumpState, SimError,
 };
@@ -72,6 +73,11 @@ pub trait MachineBackend<const N: usize>: Send {
     }
     /// The link to the machine's counters and health, where there is one (hardware).
     fn link(&self) -> Option<LinkReport> {
+        None
+    }
+    /// What the machine's side reports wrong now (hardware: the link lost, the machine's own
+    /// e-stop, its valves unpowered while driven, a restart), for the session to latch.
+    fn machine_fault(&self) -> Option<MachineFault> {
         None
     }
     /// The oldest machine event not taken yet (simulated machines: stops, tip-overs, a fall).

@@ -5,7 +5,7 @@
 //! the disk.
 
 use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
-use super::safety::{Safety, SafetyRefusal, SafetyState};
+use super::safety::{MachineFault, Safety, SafetyRefusal, SafetyState};
 use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use crate::hardware::protocol::LinkReport;
@@ -149,6 +149,8 @@ pub struct Snapshot {
     pub joystick_link: Option<LinkReport>,
     /// The machine has fallen over (simulated machines): its e-stop stays latched.
     pub fallen: bool,
+    /// The machine's latched fault (hardware), the cause of [`SafetyState::MachineFault`].
+    pub machine_fault: Option<MachineFault>,
 }
 
 /// Something the machine did, and when.
@@ -512,6 +514,7 @@ where
             // since the last tick is undone before it could enable anything).
             self.safety.estop();
         }
+        self.safety.machine_condition(self.backend.machine_fault());
         let state = self.safety.state(now_ns);
         let mut sensor_faults = 0;
         let measured = self.backend.measure().ok().map(|raw| {
@@ -619,6 +622,7 @@ where
             machine_link: self.backend.link(),
             joystick_link: self.device.as_ref().and_then(|d| d.link()),
             fallen: self.fallen,
+            machine_fault: self.safety.machine_fault(),
         }
     }
 }

@@ -3,9 +3,11 @@
 //! enable / disable, the deadman (released: halt and hold; held again: drive on) and the
 //! operator's command timeout (input with the deadman held that goes silent for longer than
 //! the timeout halts and holds, latched until the operator enables again — a lost stream
-//! never restarts the machine by itself coming back), and the halt on an unstable force loop
+//! never restarts the machine by itself coming back), the halt on an unstable force loop
 //! (the controller saw the reflected force oscillate: halted and held until the operator
-//! enables again).
+//! enables again), and the machine's own faults — its link lost, its e-stop pressed, its
+//! valves unpowered while driven, a restart — latched with their cause: valves neutral until
+//! the operator enables again, which is refused while the cause persists.
 
 /// Default operator command timeout, ns (100 ms).
 pub const COMMAND_TIMEOUT_NS: u64 = 100_000_000;
@@ -27,8 +29,29 @@ pub enum SafetyState {
     /// Enabled, but the force reflection oscillated (the controller's
     /// `Flags::oscillating`): halted smoothly and held until the operator enables again.
     Unstable,
+    /// The machine faulted ([`MachineFault`], latched): valves neutral until the operator
+    /// enables again once the cause has gone.
+    MachineFault,
     /// The operator drives.
     Running,
+}
+
+/// What the machine itself reported or failed to do (hardware backends).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, thiserror::Error)]
+#[serde(rename_all = "snake_case")]
+pub enum MachineFault {
+    /// No authenticated sensor frame of the machine's shape for the watchdog time.
+    #[error("the machine link was lost")]
+    LinkLost,
+    /// The machine's own e-stop is pressed (its status bit 1).
+    #[error("the machine's own e-stop is pressed")]
+    MachineEStop,
+    /// The session drives the valves but the machine reports them unpowered (status bit 0).
+    #[error("the machine reports its valves unpowered")]
+    ValvesUnpowered,
+    /// The machine's I/O computer restarted (a new epoch on its link).
+    #[error("the machine's I/O computer restarted")]
+    Restarted,
 }
 
 /// A refused request, with the reason.
@@ -49,6 +72,9 @@ pub enum SafetyRefusal {
     /// A reset or an enable of a machine that has fallen over.
     #[error("the machine has fallen over: its e-stop stays latched")]
     MachineFallen,
+    /// Enable while the cause of a machine fault persists.
+    #[error("{0}")]
+    MachineFault(MachineFault),
 }
 
 /// The safety state machine.
@@ -62,6 +88,10 @@ pub struct Safety {
     stream_lost: bool,
     /// The force loop oscillated: halted until enabled again.
     unstable: bool,
+    /// The machine's fault, latched until enabled again.
+    machine_fault: Option<MachineFault>,
+    /// The machine's fault now, if one persists (an enable is refused).
+    machine_fault_now: Option<MachineFault>,
     /// Operator input older than this halts, ns.
     pub command_timeout_ns: u64,
 }
@@ -76,6 +106,8 @@ impl Default for Safety {
             last_operator_ns: None,
             stream_lost: false,
             unstable: false,
+            machine_fault: None,
+            machine_fault_now: None,
             command_timeout_ns: COMMAND_TIMEOUT_NS,
         }
     }
@@ -93,16 +125,34 @@ impl Safety {
         self.estop_latched = false;
     }
 
-    /// Enables (and clears a lost stream's or an unstable loop's halt), unless the e-stop is
-    /// latched.
+    /// Enables (and clears a lost stream's, an unstable loop's or a machine fault's halt),
+    /// unless the e-stop is latched or a machine fault's cause persists.
     pub fn enable(&mut self) -> Result<(), SafetyRefusal> {
         if self.estop_latched {
             return Err(SafetyRefusal::EStopLatched);
         }
+        if let Some(fault) = self.machine_fault_now {
+            return Err(SafetyRefusal::MachineFault(fault));
+        }
         self.enabled = true;
         self.stream_lost = false;
         self.unstable = false;
+        self.machine_fault = None;
         Ok(())
+    }
+
+    /// What the machine's side says this tick: `Some` latches that fault (the first one
+    /// stays the one reported until an enable clears it), `None` says the cause is gone.
+    pub fn machine_condition(&mut self, fault: Option<MachineFault>) {
+        self.machine_fault_now = fault;
+        if self.machine_fault.is_none() {
+            self.machine_fault = fault;
+        }
+    }
+
+    /// The latched machine fault, if any.
+    pub fn machine_fault(&self) -> Option<MachineFault> {
+        self.machine_fault
     }
 
     /// The force loop oscillated: halt and hold until [`Safety::enable`] (while enabled; a
@@ -129,6 +179,9 @@ impl Safety {
     pub fn state(&mut self, now_ns: u64) -> SafetyState {
         if self.estop_latched {
             return SafetyState::EStopped;
+        }
+        if self.machine_fault.is_some() {
+            return SafetyState::MachineFault;
         }
         if !self.enabled {
             return SafetyState::Disabled;
@@ -159,6 +212,39 @@ impl Safety {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_machine_fault_latches_until_enabled_once_its_cause_is_gone() {
+        let mut s = Safety::default();
+        s.enable().ok();
+        s.operator_input(0, true);
+        assert_eq!(s.state(1), SafetyState::Running);
+        s.machine_condition(Some(MachineFault::LinkLost));
+        assert_eq!(s.state(2), SafetyState::MachineFault);
+        s.machine_condition(Some(MachineFault::MachineEStop));
+        assert_eq!(
+            s.machine_fault(),
+            Some(MachineFault::LinkLost),
+            "the first cause"
+        );
+        assert_eq!(
+            s.enable(),
+            Err(SafetyRefusal::MachineFault(MachineFault::MachineEStop))
+        );
+        s.machine_condition(None);
+        s.operator_input(3, true);
+        assert_eq!(
+            s.state(4),
+            SafetyState::MachineFault,
+            "the link back and fresh input do not restart"
+        );
+        s.enable().ok();
+        assert_eq!(s.state(5), SafetyState::Running);
+        assert_eq!(s.machine_fault(), None);
+        s.machine_condition(Some(MachineFault::Restarted));
+        s.estop();
+        assert_eq!(s.state(6), SafetyState::EStopped);
+    }
 
     #[test]
     fn the_estop_latches_and_a_reset_does_not_restart() {
