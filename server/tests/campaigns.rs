@@ -456,9 +456,10 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
 }
 
 /// The machine side of the hardware link (`hydrotwin rig`'s code) on a simulated clock: a
-/// stream of command frames at 1 kHz, randomly interleaved with duplicates, replays of old
-/// frames, reordered pairs, frozen-counter episodes (newer set-points under an old sequence
-/// number) and garbage. Every stale frame is rejected and counted exactly, the machine only
+/// stream of its paired server's command frames at 1 kHz, randomly interleaved with
+/// duplicates, replays of old frames, reordered pairs, frozen-counter episodes (newer
+/// set-points under an old sequence number), garbage and a stranger's frames (another key,
+/// sequence 10⁹ ahead, enable set). Every stale frame is rejected and counted exactly, the machine only
 /// ever tracks the newest accepted set-points, and a frozen counter is silence: the
 /// machine-side watchdog puts the valves to neutral 100 ms + one tick after the last fresh
 /// frame, and fresh frames power them again.
@@ -466,7 +467,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
 fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() {
     use control_core::machine::Arm;
     use control_core::sim::{Environment, MachineSim, Sensors};
-    use hydrotwin::hardware::protocol::{Frame, Payload, encode};
+    use hydrotwin::hardware::protocol::{Frame, LinkKey, Payload, encode};
     use hydrotwin::hardware::rig::{MachineSide, WATCHDOG_NS};
 
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
@@ -482,26 +483,53 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
         Sensors::new(3),
     )
     .unwrap();
-    let mut side = MachineSide::new(sim);
+    let key = LinkKey::new([0x31; 32]);
+    let (server_epoch, machine_epoch) = (0x5e4e, 0x3ac4);
+    let mut side = MachineSide::new(sim, key.clone(), machine_epoch);
+    let from: std::net::SocketAddr = "127.0.0.1:4000".parse().unwrap();
     // Set-points that name their sequence number: the boom creeps up 1 µrad per frame.
-    let setpoints = |sequence: u32| {
+    let setpoints = |sequence: u64| {
         let mut q = home;
-        q[1] += f64::from(sequence % 20_000) * 1e-6;
+        q[1] += (sequence % 20_000) as f64 * 1e-6;
         q
     };
-    let frame = |sequence: u32, q: [f64; 4], flags: u8| {
-        encode(&Frame {
-            sequence,
-            timestamp_ns: u64::from(sequence) * TICK_NS,
-            payload: Payload::Command {
-                setpoints_rad: q.to_vec(),
-                flags,
+    // The paired server's frames (naming the machine's epoch), under the link's key.
+    let frame = |sequence: u64, q: [f64; 4], flags: u8| {
+        encode(
+            &Frame {
+                epoch: server_epoch,
+                peer_epoch: machine_epoch,
+                sequence,
+                timestamp_ns: sequence * TICK_NS,
+                payload: Payload::Command {
+                    setpoints_rad: q.to_vec(),
+                    flags,
+                },
             },
-        })
+            &key,
+        )
+        .unwrap()
+    };
+    // A stranger's: the newest sequence and more, enable set, under another key.
+    let stranger = LinkKey::new([0x99; 32]);
+    let forged = |sequence: u64, q: [f64; 4]| {
+        encode(
+            &Frame {
+                epoch: server_epoch,
+                peer_epoch: machine_epoch,
+                sequence,
+                timestamp_ns: 0,
+                payload: Payload::Command {
+                    setpoints_rad: q.to_vec(),
+                    flags: 1,
+                },
+            },
+            &stranger,
+        )
         .unwrap()
     };
     let mut rng = Random(0x5eed_c0de);
-    let (mut newest, mut accepted, mut stale, mut invalid) = (0u32, 0u64, 0u64, 0u64);
+    let (mut newest, mut accepted, mut stale, mut invalid) = (0u64, 0u64, 0u64, 0u64);
     let mut last_fresh_tick = 0u64;
     let mut frozen_until = 0u64;
     let mut halts = Vec::new();
@@ -512,23 +540,26 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
             // A frozen counter: new set-points, the old sequence number.
             let mut q = setpoints(newest);
             q[0] += rng.unit() * 0.1;
-            assert!(!side.receive(&frame(newest, q, 1), now), "tick {tick}");
+            assert!(
+                !side.receive(&frame(newest, q, 1), from, now),
+                "tick {tick}"
+            );
             stale += 1;
         } else {
             match rng.range(0, 100) {
                 0..=4 if newest > 0 => {
-                    assert!(!side.receive(&frame(newest, setpoints(newest), 1), now));
+                    assert!(!side.receive(&frame(newest, setpoints(newest), 1), from, now));
                     stale += 1;
                 }
                 5..=9 if newest > 600 => {
-                    let old = newest - rng.range(1, 500) as u32;
-                    assert!(!side.receive(&frame(old, setpoints(old), 1), now));
+                    let old = newest - rng.range(1, 500);
+                    assert!(!side.receive(&frame(old, setpoints(old), 1), from, now));
                     stale += 1;
                 }
                 10..=13 => {
                     // Reordered: the later frame arrives first, the earlier one is late.
-                    assert!(side.receive(&frame(newest + 2, setpoints(newest + 2), 1), now));
-                    assert!(!side.receive(&frame(newest + 1, setpoints(newest + 1), 1), now));
+                    assert!(side.receive(&frame(newest + 2, setpoints(newest + 2), 1), from, now));
+                    assert!(!side.receive(&frame(newest + 1, setpoints(newest + 1), 1), from, now));
                     newest += 2;
                     accepted += 1;
                     stale += 1;
@@ -538,13 +569,19 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
                     let mut bytes = frame(newest + 1, setpoints(newest + 1), 1);
                     let at = rng.range(0, bytes.len() as u64) as usize;
                     bytes[at] ^= 0x20;
-                    assert!(!side.receive(&bytes, now));
+                    assert!(!side.receive(&bytes, from, now));
+                    invalid += 1;
+                }
+                17 => {
+                    let mut q = setpoints(newest);
+                    q[2] -= 0.2;
+                    assert!(!side.receive(&forged(newest + 1_000_000_000, q), from, now));
                     invalid += 1;
                 }
                 16 if tick > 1000 => frozen_until = tick + rng.range(50, 400),
                 _ => {
                     newest += 1;
-                    assert!(side.receive(&frame(newest, setpoints(newest), 1), now));
+                    assert!(side.receive(&frame(newest, setpoints(newest), 1), from, now));
                     accepted += 1;
                     last_fresh_tick = tick;
                 }
@@ -591,7 +628,7 @@ fn replayed_duplicated_reordered_and_frozen_commands_are_rejected_and_counted() 
     // Not enabled (bit 0 clear) or "neutral now" (bit 1): neutral in that tick.
     for flags in [0u8, 3] {
         newest += 1;
-        assert!(side.receive(&frame(newest, setpoints(newest), flags), 0));
+        assert!(side.receive(&frame(newest, setpoints(newest), flags), from, 0));
         side.step(0, 1e-3).unwrap();
         assert!(!side.valves_powered(), "flags {flags}");
     }

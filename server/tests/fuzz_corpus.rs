@@ -53,7 +53,7 @@ fn the_hardware_corpus_replays() {
     let mut decoded = 0;
     for (_, bytes) in corpus("hardware_frames") {
         hydrotwin::fuzzing::hardware_frames(&bytes);
-        decoded += usize::from(hydrotwin::hardware::protocol::decode(&bytes).is_ok());
+        decoded += usize::from(hydrotwin::hardware::protocol::decode_authenticated(&bytes).is_ok());
     }
     assert!(decoded >= 4, "every frame kind decodes: {decoded}");
 }

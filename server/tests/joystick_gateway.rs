@@ -2,7 +2,8 @@
 //! drives a simulated session: its state frames move the machine once enabled, it is sent a
 //! joystick command frame every tick carrying the laws the loop computed, duplicated and
 //! corrupted datagrams change nothing, and when it falls silent the command timeout halts
-//! the machine.
+//! the machine. Both ends speak version 2 under the link's key: the session's first
+//! command frames are hellos until the gateway names the session's epoch.
 
 #![allow(
     clippy::unwrap_used,
@@ -10,7 +11,9 @@
     reason = "test code: a panic is the failure report"
 )]
 
-use hydrotwin::hardware::protocol::{Frame, LinkHealth, Payload, decode, encode};
+use hydrotwin::hardware::protocol::{
+    Carries, Frame, LinkEnd, LinkHealth, LinkKey, Payload, Received,
+};
 use hydrotwin::session::build::{BackendChoice, soil, spawn_machine};
 use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot};
 use hydrotwin::session::safety::SafetyState;
@@ -20,7 +23,10 @@ use std::time::{Duration, Instant};
 struct Gateway {
     socket: UdpSocket,
     session: Option<SocketAddr>,
-    sequence: u32,
+    link: LinkEnd,
+    /// The last state frame sent (resent as it was to repeat its sequence number).
+    last: Vec<u8>,
+    /// The laws of the fresh command frames.
     commands: Vec<[[f64; 3]; 6]>,
     /// State frames sent with a new sequence number, and repeating the last one.
     sent_fresh: u64,
@@ -33,10 +39,14 @@ impl Gateway {
         let mut buffer = [0u8; 2048];
         while let Ok((n, from)) = self.socket.recv_from(&mut buffer) {
             self.session = Some(from);
-            if let Ok(Frame {
-                payload: Payload::JoystickCommand { axes },
+            if let Received::Frame {
+                frame:
+                    Frame {
+                        payload: Payload::JoystickCommand { axes },
+                        ..
+                    },
                 ..
-            }) = decode(&buffer[..n])
+            } = self.link.accept(&buffer[..n], 0)
             {
                 self.commands.push(axes);
             }
@@ -48,22 +58,17 @@ impl Gateway {
         if repeat_sequence {
             self.sent_repeated += 1;
         } else {
-            self.sequence += 1;
             self.sent_fresh += 1;
-        }
-        let mut pose = [0.0; 6];
-        pose[2] = z_m;
-        let bytes = encode(&Frame {
-            sequence: self.sequence,
-            timestamp_ns: 0,
-            payload: Payload::JoystickState {
+            let mut pose = [0.0; 6];
+            pose[2] = z_m;
+            let payload = Payload::JoystickState {
                 pose,
                 velocity: [0.0; 6],
                 buttons: u8::from(deadman),
-            },
-        })
-        .unwrap();
-        self.socket.send_to(&bytes, to).unwrap();
+            };
+            self.link.seal_into(&payload, 0, &mut self.last).unwrap();
+        }
+        self.socket.send_to(&self.last, to).unwrap();
     }
 }
 
@@ -98,10 +103,12 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
     let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
     socket.set_nonblocking(true).unwrap();
     let address = socket.local_addr().unwrap();
+    let key = LinkKey::new([0x42; 32]);
     let mut gateway = Gateway {
         socket,
         session: None,
-        sequence: 0,
+        link: LinkEnd::new(key.clone(), Carries::JoystickCommand, 0x6a7e),
+        last: Vec::new(),
         commands: Vec::new(),
         sent_fresh: 0,
         sent_repeated: 0,
@@ -116,20 +123,21 @@ fn a_gateway_drives_feels_and_its_silence_halts() {
             start_rad: None,
             seed: 1,
         },
-        Some(address),
+        Some((address, key)),
     )
     .unwrap();
 
-    // Command frames arrive every tick, from the start.
+    // Command frames arrive every tick, from the start (hellos: the gateway has not named
+    // the session's epoch yet), each authenticated.
     let idle = run(&mut session, &mut gateway, Duration::from_millis(300), None);
     assert!(
         gateway.session.is_some(),
         "the session sends joystick commands"
     );
+    let heard = gateway.link.stats();
     assert!(
-        gateway.commands.len() > 150,
-        "{} frames in 0.3 s",
-        gateway.commands.len()
+        heard.hellos > 150 && heard.invalid == 0 && heard.accepted == 0,
+        "{heard:?} in 0.3 s"
     );
     let z0 = idle.last().unwrap().target[2];
 

@@ -145,6 +145,12 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         (json!({"reflection": "loud"}), "reflection"),
         (json!({"load_model": "psychic"}), "load_model"),
         (json!({"backend": "hardware"}), "address"),
+        // No key for the machine's link: refused, naming the key and how to make one.
+        (
+            json!({"backend": "hardware", "address": "127.0.0.1:9"}),
+            "address",
+        ),
+        (json!({"joystick": "127.0.0.1:9"}), "joystick"),
         (json!({"backend": "replay"}), "recording"),
         (
             json!({"backend": "sim", "address": "127.0.0.1:9"}),
@@ -158,6 +164,14 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
             .unwrap()
             .to_owned();
         assert!(message.starts_with(field), "{body}: {message}");
+        if body.get("address").is_some() && body["backend"] == "hardware"
+            || body.get("joystick").is_some()
+        {
+            assert!(
+                message.contains("link") && message.contains("hydrotwin link-key"),
+                "{message}"
+            );
+        }
     }
     let unknown = http(
         addr,

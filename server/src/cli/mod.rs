@@ -49,6 +49,9 @@ enum Command {
     /// The simulated machine behind the hardware protocol over UDP (for testing the hardware
     /// backend), with injectable loss, delay, duplication, corruption and freezing.
     Rig(rig::RigArgs),
+    /// A new random key for a machine link (docs/hardware-protocol.md), written to a file
+    /// readable by its owner only.
+    LinkKey(rig::LinkKeyArgs),
     /// A PNG of the twin at given joints or at a moment of a recording (offscreen wgpu).
     Snapshot(snapshot::SnapshotArgs),
     /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
@@ -160,6 +163,7 @@ where
         Command::Serve(args) => serve::run(args).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),
         Command::Rig(args) => rig::run_rig(args).map(json),
+        Command::LinkKey(args) => rig::new_link_key(args).map(json),
         Command::Snapshot(args) => snapshot::run(args).map(json),
     };
     match result {

@@ -2,9 +2,11 @@
 //! injectable impairments, until killed.
 
 use super::{Failure, MachineArg, load};
+use crate::hardware::protocol::LinkKey;
 use crate::hardware::rig::{Impairments, run};
 use serde_json::{Value, json};
 use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
@@ -16,6 +18,10 @@ pub(super) struct RigArgs {
     /// UDP address to listen on (port 0: any; the address is printed on stderr).
     #[arg(long)]
     listen: SocketAddr,
+    /// The machine link's key file (`hydrotwin link-key --out FILE`; the server's is
+    /// `<data_dir>/link-keys/<machine id>.key`).
+    #[arg(long)]
+    key_file: PathBuf,
     /// Share of sensor frames lost, 0–1.
     #[arg(long, default_value_t = 0.0)]
     loss: f64,
@@ -59,6 +65,7 @@ pub(super) fn run_rig(args: RigArgs) -> Result<Value, Failure> {
             .transpose()?,
     };
     let machine = load(&args.machine)?;
+    let key = LinkKey::read(&args.key_file).map_err(|e| Failure::input("link_key", e))?;
     let socket = UdpSocket::bind(args.listen)
         .map_err(|e| Failure::input("rig", format!("{}: {e}", args.listen)))?;
     let addr = socket
@@ -66,6 +73,19 @@ pub(super) fn run_rig(args: RigArgs) -> Result<Value, Failure> {
         .map_err(|e| Failure::input("rig", e.to_string()))?;
     eprintln!("hydrotwin rig: listening on {addr} ({})", machine.id);
     let stop = Arc::new(AtomicBool::new(false));
-    run(&machine, socket, impairments, args.seed, &stop).map_err(|e| Failure::input("rig", e))?;
+    run(&machine, socket, key, impairments, args.seed, &stop)
+        .map_err(|e| Failure::input("rig", e))?;
     Ok(json!({"rig": addr.to_string(), "stopped": true}))
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct LinkKeyArgs {
+    /// The key file to create (it must not exist).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+pub(super) fn new_link_key(args: LinkKeyArgs) -> Result<Value, Failure> {
+    LinkKey::write_new(&args.out).map_err(|e| Failure::input("link_key", e))?;
+    Ok(json!({"link_key": args.out.display().to_string(), "mode": "0600"}))
 }

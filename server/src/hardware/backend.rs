@@ -1,9 +1,11 @@
 //! The hardware backend: the machine's I/O computer over UDP (`docs/hardware-protocol.md`).
-//! Each tick it drains the socket without waiting, keeps the newest sensor frame, and sends
-//! one command frame; the link's watchdog turns silence into a fault.
+//! Each tick it drains the socket without waiting, keeps the newest fresh sensor frame of
+//! its paired machine, and sends one command frame under the link's key; the link's watchdog
+//! turns silence into a fault, and the machine's status bits and restarts into the session's
+//! machine faults.
 
 use super::protocol::{
-    Carries, Frame, LinkHealth, LinkReport, Payload, Received, Receiver, encode_into,
+    Carries, LinkEnd, LinkHealth, LinkKey, LinkReport, Payload, Received, new_epoch,
 };
 use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
 use crate::session::safety::MachineFault;
@@ -25,40 +27,40 @@ pub const VALVE_POWER_GRACE_NS: u64 = 250_000_000;
 pub struct HardwareBackend<const N: usize> {
     socket: UdpSocket,
     machine: SocketAddr,
-    receiver: Receiver,
+    link: LinkEnd,
     started: Instant,
     latest: Option<Measured<N>>,
     /// The status bits of the newest sensor frame.
     status: u8,
     /// Since when the valves have been driven (enabled commands without a break), ns.
     driving_since_ns: Option<u64>,
+    /// The machine restarted since the last tick asked.
+    restarted: bool,
     buffer: Vec<u8>,
-    /// The command frame, rewritten each tick in place (no allocation per tick).
-    command: Frame,
+    /// The command payload, rewritten each tick in place (no allocation per tick).
+    command: Payload,
     out: Vec<u8>,
 }
 
 impl<const N: usize> HardwareBackend<N> {
-    /// Binds `local` and talks to the machine at `machine`.
-    pub fn connect(local: SocketAddr, machine: SocketAddr) -> std::io::Result<Self> {
+    /// Binds `local` and talks to the machine at `machine` under `key`, in a new epoch.
+    pub fn connect(local: SocketAddr, machine: SocketAddr, key: LinkKey) -> std::io::Result<Self> {
+        let epoch = new_epoch().map_err(std::io::Error::other)?;
         let socket = UdpSocket::bind(local)?;
         socket.set_nonblocking(true)?;
         Ok(Self {
             socket,
             machine,
-            receiver: Receiver::carrying(Carries::Sensor(N)),
+            link: LinkEnd::new(key, Carries::Sensor(N), epoch),
             started: Instant::now(),
             latest: None,
             status: 0,
             driving_since_ns: None,
+            restarted: false,
             buffer: vec![0; 2048],
-            command: Frame {
-                sequence: 0,
-                timestamp_ns: 0,
-                payload: Payload::Command {
-                    setpoints_rad: Vec::with_capacity(N),
-                    flags: 0,
-                },
+            command: Payload::Command {
+                setpoints_rad: Vec::with_capacity(N),
+                flags: 0,
             },
             out: Vec::with_capacity(256),
         })
@@ -71,15 +73,18 @@ impl<const N: usize> HardwareBackend<N> {
 
 impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
     fn link(&self) -> Option<LinkReport> {
-        Some(self.receiver.report(self.now_ns()))
+        Some(self.link.report(self.now_ns()))
     }
 
-    fn machine_fault(&self) -> Option<MachineFault> {
+    fn machine_fault(&mut self) -> Option<MachineFault> {
         let now = self.now_ns();
+        if std::mem::take(&mut self.restarted) {
+            return Some(MachineFault::Restarted);
+        }
         let driven_long = self
             .driving_since_ns
             .is_some_and(|since| now.saturating_sub(since) > VALVE_POWER_GRACE_NS);
-        if self.receiver.health(now) == LinkHealth::Lost {
+        if self.link.health(now) == LinkHealth::Lost {
             Some(MachineFault::LinkLost)
         } else if self.status & MACHINE_ESTOP != 0 {
             Some(MachineFault::MachineEStop)
@@ -98,7 +103,14 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 continue; // not our machine
             }
             let now = self.now_ns();
-            if let Received::Frame { frame, .. } = self.receiver.accept(&self.buffer[..size], now)
+            let received = self.link.accept(&self.buffer[..size], now);
+            if let Received::Frame {
+                restarted: true, ..
+            } = received
+            {
+                self.restarted = true;
+            }
+            if let Received::Frame { frame, .. } = received
                 && let Payload::Sensor {
                     joints_rad,
                     pressures_pa,
@@ -116,7 +128,7 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 self.status = status;
             }
         }
-        match (self.receiver.health(self.now_ns()), self.latest) {
+        match (self.link.health(self.now_ns()), self.latest) {
             (LinkHealth::Lost, _) => {
                 Err(BackendFault::LinkLost("no sensor frame for 100 ms".into()))
             }
@@ -128,13 +140,10 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
     fn command(&mut self, valves: Valves<'_, N>, _dt_s: f64) -> Result<(), BackendFault> {
         let now = self.now_ns();
         let held = self.latest.map(|m| m.joints_rad);
-        let frame = &mut self.command;
-        frame.sequence = frame.sequence.wrapping_add(1);
-        frame.timestamp_ns = now;
         if let Payload::Command {
             setpoints_rad,
             flags,
-        } = &mut frame.payload
+        } = &mut self.command
         {
             setpoints_rad.clear();
             match valves {
@@ -150,10 +159,10 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 }
             }
         }
-        encode_into(&self.command, &mut self.out)
+        self.link
+            .seal_into(&self.command, now, &mut self.out)
             .map_err(|e| BackendFault::LinkLost(e.to_string()))?;
-        let bytes = &self.out;
-        match self.socket.send_to(bytes, self.machine) {
+        match self.socket.send_to(&self.out, self.machine) {
             Ok(_) => Ok(()),
             // A full send buffer drops this frame; the next tick sends a fresh one.
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Ok(()),

@@ -1,10 +1,11 @@
 //! The joystick gateway over UDP (`docs/hardware-protocol.md`, kinds 3 and 4): each tick the
 //! loop drains the gateway's joystick state frames without waiting (the newest wins; late and
 //! duplicated ones are dropped by sequence) and sends one joystick command frame with the
-//! laws the operator should feel. A silent gateway is the operator's silence: the session's
+//! laws the operator should feel, under the link's key (a frame not authenticated, not naming
+//! this run's epoch or not newer is dropped). A silent gateway is the operator's silence: the session's
 //! command timeout (100 ms) halts the machine.
 
-use super::protocol::{Carries, Frame, LinkReport, Payload, Received, Receiver, encode_into};
+use super::protocol::{Carries, LinkEnd, LinkKey, LinkReport, Payload, Received, new_epoch};
 use crate::session::backend::{HandleInput, JoystickDevice};
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
@@ -16,24 +17,23 @@ const DEADMAN: u8 = 1;
 pub struct JoystickGateway {
     socket: UdpSocket,
     gateway: SocketAddr,
-    receiver: Receiver,
+    link: LinkEnd,
     started: Instant,
-    sequence: u32,
     buffer: Vec<u8>,
     out: Vec<u8>,
 }
 
 impl JoystickGateway {
-    /// Binds `local` and talks to the gateway at `gateway`.
-    pub fn connect(local: SocketAddr, gateway: SocketAddr) -> std::io::Result<Self> {
+    /// Binds `local` and talks to the gateway at `gateway` under `key`, in a new epoch.
+    pub fn connect(local: SocketAddr, gateway: SocketAddr, key: LinkKey) -> std::io::Result<Self> {
+        let epoch = new_epoch().map_err(std::io::Error::other)?;
         let socket = UdpSocket::bind(local)?;
         socket.set_nonblocking(true)?;
         Ok(Self {
             socket,
             gateway,
-            receiver: Receiver::carrying(Carries::JoystickState),
+            link: LinkEnd::new(key, Carries::JoystickState, epoch),
             started: Instant::now(),
-            sequence: 0,
             buffer: vec![0; 2048],
             out: Vec::with_capacity(256),
         })
@@ -47,10 +47,7 @@ impl JoystickGateway {
 
 impl JoystickDevice for JoystickGateway {
     fn link(&self) -> Option<LinkReport> {
-        Some(
-            self.receiver
-                .report(self.started.elapsed().as_nanos() as u64),
-        )
+        Some(self.link.report(self.started.elapsed().as_nanos() as u64))
     }
 
     fn poll(&mut self) -> Option<HandleInput> {
@@ -60,7 +57,7 @@ impl JoystickDevice for JoystickGateway {
                 continue;
             }
             let now = self.started.elapsed().as_nanos() as u64;
-            if let Received::Frame { frame, .. } = self.receiver.accept(&self.buffer[..size], now)
+            if let Received::Frame { frame, .. } = self.link.accept(&self.buffer[..size], now)
                 && let Payload::JoystickState {
                     pose,
                     velocity,
@@ -78,14 +75,10 @@ impl JoystickDevice for JoystickGateway {
     }
 
     fn command(&mut self, laws: &[[f64; 3]; 6]) {
-        self.sequence = self.sequence.wrapping_add(1);
-        let frame = Frame {
-            sequence: self.sequence,
-            timestamp_ns: self.started.elapsed().as_nanos() as u64,
-            payload: Payload::JoystickCommand { axes: *laws },
-        };
+        let now = self.started.elapsed().as_nanos() as u64;
+        let payload = Payload::JoystickCommand { axes: *laws };
         // Non-finite laws cannot be framed; a lost frame is replaced by the next tick's.
-        if encode_into(&frame, &mut self.out).is_ok() {
+        if self.link.seal_into(&payload, now, &mut self.out).is_ok() {
             let _ = self.socket.send_to(&self.out, self.gateway);
         }
     }

@@ -1,17 +1,121 @@
-//! The hardware link's wire format (`docs/hardware-protocol.md`): frames, their encoding and
-//! decoding, and the receiving state machine (sequence, loss, duplicates, staleness). Pure:
-//! no sockets and no clock; the caller passes bytes and times.
+//! The hardware link's wire format (`docs/hardware-protocol.md`, version 2): frames, their
+//! encoding under the link's key (HMAC-SHA-256) and decoding, and one end of a link
+//! ([`LinkEnd`]: its epoch, its sequence, the pairing with the peer's epoch, loss, replays,
+//! staleness). Pure but for the key's file and the epoch's randomness: no sockets and no
+//! clock; the caller passes bytes and times.
+
+use hmac::{Hmac, Mac};
+use sha2::Sha256;
 
 /// `"HT"`.
 pub const MAGIC: [u8; 2] = [0x48, 0x54];
 /// Protocol version.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Largest frame, bytes.
 pub const MAX_FRAME_BYTES: usize = 1024;
 /// Header bytes before the payload.
-const HEADER_BYTES: usize = 18;
-/// CRC bytes after the payload.
-const CRC_BYTES: usize = 4;
+const HEADER_BYTES: usize = 38;
+/// MAC bytes after the payload (HMAC-SHA-256, untruncated).
+pub const MAC_BYTES: usize = 32;
+/// Past peer epochs an end remembers, so that a replay of an earlier run of its peer is
+/// refused.
+const RETIRED_EPOCHS: usize = 8;
+
+/// A link's shared secret, 32 bytes, kept in the machine's and the server's configuration
+/// (a file of 64 hex digits, readable by its owner only). Its `Debug` shows no byte.
+#[derive(Clone, PartialEq, Eq)]
+pub struct LinkKey([u8; 32]);
+
+impl std::fmt::Debug for LinkKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LinkKey(..)")
+    }
+}
+
+impl LinkKey {
+    /// The key of 32 bytes.
+    pub fn new(bytes: [u8; 32]) -> Self {
+        Self(bytes)
+    }
+
+    /// A new random key from the operating system.
+    pub fn generate() -> Result<Self, String> {
+        let mut bytes = [0u8; 32];
+        getrandom::fill(&mut bytes).map_err(|e| format!("no randomness: {e}"))?;
+        Ok(Self(bytes))
+    }
+
+    /// From 64 hex digits (surrounding white space ignored).
+    pub fn from_hex(text: &str) -> Result<Self, String> {
+        let text = text.trim();
+        if text.len() != 64 || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(format!(
+                "a link key is 64 hex digits, not {} characters",
+                text.len()
+            ));
+        }
+        let mut bytes = [0u8; 32];
+        for (i, byte) in bytes.iter_mut().enumerate() {
+            *byte = u8::from_str_radix(&text[2 * i..2 * i + 2], 16)
+                .map_err(|_| "a link key is 64 hex digits".to_string())?;
+        }
+        Ok(Self(bytes))
+    }
+
+    /// As 64 hex digits.
+    pub fn to_hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Reads a key file; refused when others than its owner may read it (Unix).
+    pub fn read(path: &std::path::Path) -> Result<Self, String> {
+        let shown = path.display();
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(path)
+                .map_err(|e| format!("link key {shown}: {e}"))?
+                .permissions()
+                .mode();
+            if mode & 0o077 != 0 {
+                return Err(format!(
+                    "link key {shown} is readable by others (mode {:o}): chmod 600 it",
+                    mode & 0o777
+                ));
+            }
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| format!("link key {shown}: {e}"))?;
+        Self::from_hex(&text).map_err(|e| format!("link key {shown}: {e}"))
+    }
+
+    /// Writes a new random key to `path` (which must not exist), readable by its owner only.
+    pub fn write_new(path: &std::path::Path) -> Result<Self, String> {
+        use std::io::Write;
+        let key = Self::generate()?;
+        let mut options = std::fs::OpenOptions::new();
+        options.write(true).create_new(true);
+        #[cfg(unix)]
+        std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+        let mut file = options
+            .open(path)
+            .map_err(|e| format!("link key {}: {e}", path.display()))?;
+        writeln!(file, "{}", key.to_hex())
+            .map_err(|e| format!("link key {}: {e}", path.display()))?;
+        Ok(key)
+    }
+
+    fn mac(&self) -> Hmac<Sha256> {
+        // HMAC takes a key of any length; 32 bytes never fail.
+        <Hmac<Sha256> as Mac>::new_from_slice(&self.0).unwrap_or_else(|_| unreachable!())
+    }
+}
+
+/// A random epoch for one run of a link's end (never 0, which means "none").
+pub fn new_epoch() -> Result<u64, String> {
+    let mut bytes = [0u8; 8];
+    getrandom::fill(&mut bytes).map_err(|e| format!("no randomness: {e}"))?;
+    Ok(u64::from_le_bytes(bytes).max(1))
+}
 
 /// What a frame carries.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,8 +176,13 @@ impl Payload {
 /// A frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
-    /// Per sender and kind, +1 per frame.
-    pub sequence: u32,
+    /// The sender's epoch: random for each run of it, never 0.
+    pub epoch: u64,
+    /// The receiver's epoch as the sender last heard it (0: not yet). A frame that does not
+    /// name the receiver's own epoch is only a hello: it drives nothing.
+    pub peer_epoch: u64,
+    /// +1 per frame from this sender in its epoch, from 1.
+    pub sequence: u64,
     /// The sender's monotonic clock, ns.
     pub timestamp_ns: u64,
     /// What it carries.
@@ -83,15 +192,18 @@ pub struct Frame {
 /// Why bytes are not a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    /// Shorter than a header and CRC, or longer than [`MAX_FRAME_BYTES`].
+    /// Shorter than a header and MAC, or longer than [`MAX_FRAME_BYTES`].
     #[error("{0} bytes is not a frame size")]
     Size(usize),
     /// Not `"HT"`.
     #[error("bad magic")]
     Magic,
-    /// Another protocol version.
+    /// Another protocol version (version 1, without a MAC, included).
     #[error("version {0} (this is {VERSION})")]
     Version(u8),
+    /// The MAC does not match the link's key: not from the peer, or altered.
+    #[error("not authenticated by the link's key")]
+    Mac,
     /// Unknown kind.
     #[error("unknown kind {0}")]
     Kind(u8),
@@ -103,9 +215,6 @@ pub enum FrameError {
         /// Present.
         actual: usize,
     },
-    /// The CRC does not match.
-    #[error("CRC mismatch")]
-    Crc,
     /// The payload's size is wrong for its kind (or joint count).
     #[error("payload of {0} bytes does not fit its kind")]
     Payload(usize),
@@ -142,32 +251,58 @@ fn put_f64s(out: &mut Vec<u8>, values: impl IntoIterator<Item = f64>) -> Result<
     Ok(())
 }
 
-/// Encodes a frame. Errors only for more than 16 joints or a non-finite number.
-pub fn encode(frame: &Frame) -> Result<Vec<u8>, FrameError> {
+/// Encodes a frame under `key`. Errors only for more than 16 joints or a non-finite number.
+pub fn encode(frame: &Frame, key: &LinkKey) -> Result<Vec<u8>, FrameError> {
     let mut out = Vec::with_capacity(256);
-    encode_into(frame, &mut out)?;
+    encode_into(frame, key, &mut out)?;
     Ok(out)
 }
 
-/// Encodes a frame into `out` (cleared first; its capacity is reused, so a sender that keeps
-/// one buffer allocates nothing per frame). On an error `out` holds no frame.
-pub fn encode_into(frame: &Frame, out: &mut Vec<u8>) -> Result<(), FrameError> {
+/// Encodes a frame under `key` into `out` (cleared first; its capacity is reused, so a sender
+/// that keeps one buffer allocates nothing per frame). On an error `out` holds no frame.
+pub fn encode_into(frame: &Frame, key: &LinkKey, out: &mut Vec<u8>) -> Result<(), FrameError> {
+    let header = FrameHeader {
+        epoch: frame.epoch,
+        peer_epoch: frame.peer_epoch,
+        sequence: frame.sequence,
+        timestamp_ns: frame.timestamp_ns,
+    };
+    encode_parts(&header, &frame.payload, key, out)
+}
+
+/// A frame's fields but its payload.
+struct FrameHeader {
+    epoch: u64,
+    peer_epoch: u64,
+    sequence: u64,
+    timestamp_ns: u64,
+}
+
+fn encode_parts(
+    header: &FrameHeader,
+    payload: &Payload,
+    key: &LinkKey,
+    out: &mut Vec<u8>,
+) -> Result<(), FrameError> {
     out.clear();
     out.extend_from_slice(&MAGIC);
     out.push(VERSION);
-    out.push(frame.payload.kind());
-    out.extend_from_slice(&frame.sequence.to_le_bytes());
-    out.extend_from_slice(&frame.timestamp_ns.to_le_bytes());
+    out.push(payload.kind());
+    out.extend_from_slice(&header.epoch.to_le_bytes());
+    out.extend_from_slice(&header.peer_epoch.to_le_bytes());
+    out.extend_from_slice(&header.sequence.to_le_bytes());
+    out.extend_from_slice(&header.timestamp_ns.to_le_bytes());
     out.extend_from_slice(&[0, 0]); // the payload length, written below
-    let written = encode_payload(&frame.payload, out);
+    let written = encode_payload(payload, out);
     if let Err(e) = written {
         out.clear();
         return Err(e);
     }
     let length = (out.len() - HEADER_BYTES) as u16;
     out[HEADER_BYTES - 2..HEADER_BYTES].copy_from_slice(&length.to_le_bytes());
-    let crc = crc32fast::hash(out);
-    out.extend_from_slice(&crc.to_le_bytes());
+    let mut mac = key.mac();
+    mac.update(out);
+    out.extend_from_slice(&mac.finalize().into_bytes());
     Ok(())
 }
 
@@ -242,10 +377,11 @@ impl Cursor<'_> {
     }
 }
 
-/// Decodes one datagram.
-pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
+/// Decodes one datagram under `key`: its size, magic and version, then its MAC (compared in
+/// constant time) before anything else of it is read.
+pub fn decode(bytes: &[u8], key: &LinkKey) -> Result<Frame, FrameError> {
     let size = bytes.len();
-    if !(HEADER_BYTES + CRC_BYTES..=MAX_FRAME_BYTES).contains(&size) {
+    if !(HEADER_BYTES + MAC_BYTES..=MAX_FRAME_BYTES).contains(&size) {
         return Err(FrameError::Size(size));
     }
     if bytes[0..2] != MAGIC {
@@ -254,24 +390,36 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
     if bytes[2] != VERSION {
         return Err(FrameError::Version(bytes[2]));
     }
+    let (body, tag) = bytes.split_at(size - MAC_BYTES);
+    let mut mac = key.mac();
+    mac.update(body);
+    mac.verify_slice(tag).map_err(|_| FrameError::Mac)?;
+    decode_authenticated(body)
+}
+
+/// The frame of bytes whose MAC has been checked (the datagram less its MAC). Public for the
+/// fuzzers, which cannot forge a MAC; a link reads frames through [`decode`] only.
+pub fn decode_authenticated(body: &[u8]) -> Result<Frame, FrameError> {
+    let size = body.len() + MAC_BYTES;
+    if body.len() < HEADER_BYTES || size > MAX_FRAME_BYTES {
+        return Err(FrameError::Size(size));
+    }
+    let bytes = body;
     let kind = bytes[3];
     if !(1..=4).contains(&kind) {
         return Err(FrameError::Kind(kind));
     }
-    let declared = usize::from(u16::from_le_bytes([bytes[16], bytes[17]]));
-    let actual = size - HEADER_BYTES - CRC_BYTES;
+    let declared = usize::from(u16::from_le_bytes([bytes[36], bytes[37]]));
+    let actual = body.len() - HEADER_BYTES;
     if declared != actual {
         return Err(FrameError::Length { declared, actual });
     }
-    let (body, crc) = bytes.split_at(size - CRC_BYTES);
-    let crc = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-    if crc32fast::hash(body) != crc {
-        return Err(FrameError::Crc);
-    }
-    let sequence = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]);
-    let mut stamp = [0u8; 8];
-    stamp.copy_from_slice(&bytes[8..16]);
-    let timestamp_ns = u64::from_le_bytes(stamp);
+    let word = |at: usize| {
+        let mut w = [0u8; 8];
+        w.copy_from_slice(&bytes[at..at + 8]);
+        u64::from_le_bytes(w)
+    };
+    let (epoch, peer_epoch, sequence, timestamp_ns) = (word(4), word(12), word(20), word(28));
     let payload_bytes = &body[HEADER_BYTES..];
     let mut c = Cursor {
         bytes: payload_bytes,
@@ -334,25 +482,40 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
         }
     };
     Ok(Frame {
+        epoch,
+        peer_epoch,
         sequence,
         timestamp_ns,
         payload,
     })
 }
 
-/// What [`Receiver::accept`] did with a datagram.
+/// What [`LinkEnd::accept`] did with a datagram.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Received {
-    /// A newer frame; `lost` frames were skipped before it.
+    /// A fresh frame of the paired peer: authenticated, naming this end's epoch, newer than
+    /// the last of its epoch; `lost` frames were skipped before it. `restarted`: the first of
+    /// a new epoch of a peer this end was paired with (the peer restarted).
     Frame {
         /// The frame.
         frame: Frame,
         /// Frames missing between the previous accepted one and this.
-        lost: u32,
+        lost: u64,
+        /// The peer's new run: its earlier epoch retired.
+        restarted: bool,
     },
-    /// Not newer than the last accepted frame of its kind: a duplicate or reordered.
+    /// An authenticated frame that does not name this end's epoch: a peer that has not heard
+    /// this run of it yet (or a replay of an earlier run). It drives nothing and feeds no
+    /// watchdog; while no fresh frame arrives, its epoch is what this end names.
+    Hello {
+        /// The sender's epoch.
+        epoch: u64,
+    },
+    /// Not newer than the last fresh frame of its epoch, or of a retired epoch: a duplicate,
+    /// reordered or replayed.
     Stale,
-    /// Not a frame.
+    /// Not a frame of this link: unauthenticated, another version, malformed, or of a kind
+    /// or shape the link does not carry.
     Invalid(FrameError),
 }
 
@@ -360,9 +523,9 @@ pub enum Received {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LinkHealth {
-    /// Nothing accepted yet.
+    /// Nothing fresh yet.
     Waiting,
-    /// Frames are arriving.
+    /// Fresh frames are arriving.
     Healthy,
     /// None for the stale time: hold the last values.
     Stale,
@@ -373,17 +536,25 @@ pub enum LinkHealth {
 /// Counters of a link.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct LinkStats {
-    /// Accepted frames.
+    /// Fresh frames accepted.
     pub accepted: u64,
     /// Frames missing in the sequence.
     pub lost: u64,
-    /// Duplicates and late frames dropped.
+    /// Duplicates, late and replayed frames dropped.
     pub stale: u64,
-    /// Datagrams that were not frames.
+    /// Datagrams that were not frames of this link (all of the below included).
     pub invalid: u64,
+    /// Of those, frames whose MAC did not match the key.
+    pub unauthenticated: u64,
+    /// Of those, frames of another protocol version (version 1 included).
+    pub other_version: u64,
+    /// Hellos: authenticated frames that did not name this end's epoch.
+    pub hellos: u64,
+    /// Restarts of the peer (a fresh frame of a new epoch).
+    pub restarts: u64,
 }
 
-/// What a session reports of one of its links: the receiver's counters and its health now.
+/// What a session reports of one of its links: the counters and its health now.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct LinkReport {
     /// The counters.
@@ -427,84 +598,158 @@ impl Carries {
     }
 }
 
-/// The receiving side of a link: what it carries, sequence tracking per kind and the
-/// watchdog, driven by the caller's clock (ns). Only frames the link carries count: any other
-/// kind or shape is invalid and feeds no watchdog.
+/// The peer an end is paired with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Peer {
+    epoch: u64,
+    last_sequence: u64,
+}
+
+/// One end of a link: its key, its own epoch and sequence for what it sends, and what it
+/// knows of its peer for what it receives — the pairing and the watchdog, on the caller's
+/// clock (ns). A frame counts only when authenticated, of the kind and shape the link
+/// carries, naming this end's epoch (so a recording of an earlier run is no use), and newer
+/// than the last of its sender's epoch (so a replay of this run is none either). A peer's
+/// new epoch, naming this end's, is its restart: the earlier one is retired.
 #[derive(Clone, Debug)]
-pub struct Receiver {
-    /// `None`: any frame (the fuzzers and the protocol's own tests).
-    carries: Option<Carries>,
-    last_sequence: [Option<u32>; 4],
-    last_accepted_ns: Option<u64>,
-    /// No frame for this long: [`LinkHealth::Stale`], ns.
+pub struct LinkEnd {
+    key: LinkKey,
+    carries: Carries,
+    epoch: u64,
+    sequence: u64,
+    peer: Option<Peer>,
+    /// The epoch of the newest hello heard while no fresh frame arrives.
+    hello: Option<u64>,
+    retired: [u64; RETIRED_EPOCHS],
+    retired_next: usize,
+    last_fresh_ns: Option<u64>,
+    /// No fresh frame for this long: [`LinkHealth::Stale`], ns.
     pub stale_after_ns: u64,
-    /// No frame for this long: [`LinkHealth::Lost`], ns.
+    /// No fresh frame for this long: [`LinkHealth::Lost`], ns.
     pub lost_after_ns: u64,
     stats: LinkStats,
 }
 
-impl Default for Receiver {
-    /// Stale after 20 ms, lost after 100 ms.
-    fn default() -> Self {
+impl LinkEnd {
+    /// An end under `key` receiving what `carries` names, in its run `epoch` (non-zero;
+    /// [`new_epoch`]); stale after 20 ms, lost after 100 ms.
+    pub fn new(key: LinkKey, carries: Carries, epoch: u64) -> Self {
         Self {
-            carries: None,
-            last_sequence: [None; 4],
-            last_accepted_ns: None,
+            key,
+            carries,
+            epoch: epoch.max(1),
+            sequence: 0,
+            peer: None,
+            hello: None,
+            retired: [0; RETIRED_EPOCHS],
+            retired_next: 0,
+            last_fresh_ns: None,
             stale_after_ns: 20_000_000,
             lost_after_ns: 100_000_000,
             stats: LinkStats::default(),
         }
     }
-}
 
-impl Receiver {
-    /// A receiver of the frames a link `carries` (stale after 20 ms, lost after 100 ms).
-    pub fn carrying(carries: Carries) -> Self {
-        Self {
-            carries: Some(carries),
-            ..Self::default()
-        }
+    /// This end's epoch.
+    pub fn epoch(&self) -> u64 {
+        self.epoch
+    }
+
+    /// The peer's epoch this end names in what it sends: the newest hello's heard since the
+    /// last fresh frame (one heard only while the link was not healthy: a peer's new run),
+    /// else the paired peer's, else 0.
+    pub fn peer_epoch(&self) -> u64 {
+        self.hello.or(self.peer.map(|p| p.epoch)).unwrap_or(0)
+    }
+
+    /// Encodes `payload` made at `now_ns` as this end's next frame into `out` (its capacity
+    /// reused).
+    pub fn seal_into(
+        &mut self,
+        payload: &Payload,
+        now_ns: u64,
+        out: &mut Vec<u8>,
+    ) -> Result<(), FrameError> {
+        self.sequence += 1;
+        let header = FrameHeader {
+            epoch: self.epoch,
+            peer_epoch: self.peer_epoch(),
+            sequence: self.sequence,
+            timestamp_ns: now_ns,
+        };
+        encode_parts(&header, payload, &self.key, out)
     }
 
     /// Takes one datagram received at `now_ns`.
     pub fn accept(&mut self, bytes: &[u8], now_ns: u64) -> Received {
-        let decoded = decode(bytes).and_then(|frame| match self.carries {
-            Some(carries) if !carries.admits(&frame.payload) => Err(FrameError::Unexpected {
-                kind: frame.payload.kind(),
-                joints: frame.payload.joints(),
-                expected: carries.words(),
-            }),
-            _ => Ok(frame),
+        let decoded = decode(bytes, &self.key).and_then(|frame| {
+            if self.carries.admits(&frame.payload) {
+                Ok(frame)
+            } else {
+                Err(FrameError::Unexpected {
+                    kind: frame.payload.kind(),
+                    joints: frame.payload.joints(),
+                    expected: self.carries.words(),
+                })
+            }
         });
         let frame = match decoded {
             Ok(frame) => frame,
             Err(e) => {
                 self.stats.invalid += 1;
+                match e {
+                    FrameError::Mac => self.stats.unauthenticated += 1,
+                    FrameError::Version(_) => self.stats.other_version += 1,
+                    _ => {}
+                }
                 return Received::Invalid(e);
             }
         };
-        let slot = usize::from(frame.payload.kind() - 1);
-        let lost = match self.last_sequence[slot] {
-            None => 0,
-            Some(last) => {
-                let ahead = frame.sequence.wrapping_sub(last);
-                if ahead == 0 || ahead >= 1 << 31 {
+        if self.retired.contains(&frame.epoch) {
+            self.stats.stale += 1;
+            return Received::Stale;
+        }
+        if frame.peer_epoch != self.epoch {
+            self.stats.hellos += 1;
+            if self.health(now_ns) != LinkHealth::Healthy {
+                self.hello = Some(frame.epoch);
+            }
+            return Received::Hello { epoch: frame.epoch };
+        }
+        let (lost, restarted) = match self.peer {
+            Some(peer) if peer.epoch == frame.epoch => {
+                if frame.sequence <= peer.last_sequence {
                     self.stats.stale += 1;
                     return Received::Stale;
                 }
-                ahead - 1
+                (frame.sequence - peer.last_sequence - 1, false)
             }
+            Some(peer) => {
+                self.retired[self.retired_next] = peer.epoch;
+                self.retired_next = (self.retired_next + 1) % RETIRED_EPOCHS;
+                self.stats.restarts += 1;
+                (0, true)
+            }
+            None => (0, false),
         };
-        self.last_sequence[slot] = Some(frame.sequence);
-        self.last_accepted_ns = Some(now_ns);
+        self.peer = Some(Peer {
+            epoch: frame.epoch,
+            last_sequence: frame.sequence,
+        });
+        self.hello = None;
+        self.last_fresh_ns = Some(now_ns);
         self.stats.accepted += 1;
-        self.stats.lost += u64::from(lost);
-        Received::Frame { frame, lost }
+        self.stats.lost += lost;
+        Received::Frame {
+            frame,
+            lost,
+            restarted,
+        }
     }
 
     /// The link's health at `now_ns`.
     pub fn health(&self, now_ns: u64) -> LinkHealth {
-        match self.last_accepted_ns {
+        match self.last_fresh_ns {
             None => LinkHealth::Waiting,
             Some(at) => {
                 let quiet = now_ns.saturating_sub(at);
@@ -517,12 +762,6 @@ impl Receiver {
                 }
             }
         }
-    }
-
-    /// Forgets the sequence numbers (a restarted peer), keeping the counters.
-    pub fn reset(&mut self) {
-        self.last_sequence = [None; 4];
-        self.last_accepted_ns = None;
     }
 
     /// The counters.

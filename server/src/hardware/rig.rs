@@ -1,11 +1,14 @@
 //! `hydrotwin rig`: the simulated machine behind the hardware protocol, so the hardware
-//! backend can be tested end to end over real UDP. It takes command frames from whoever
-//! sends them, runs the simulation in real time at 1 kHz with the machine-side watchdog
+//! backend can be tested end to end over real UDP. It takes command frames only from its
+//! paired peer (authenticated by the link's key, naming the rig's epoch, newer than the last),
+//! runs the simulation in real time at 1 kHz with the machine-side watchdog
 //! (valves neutral without a fresh enabled command for 100 ms), and answers with sensor
 //! frames through injectable impairments: loss, delay, duplication, corruption and a freeze
 //! (the link cut).
 
-use super::protocol::{Carries, Frame, LinkStats, Payload, Received, Receiver, encode};
+use super::protocol::{
+    Carries, LinkEnd, LinkHealth, LinkKey, LinkStats, Payload, Received, new_epoch,
+};
 use crate::session::timing::run_fixed_rate;
 use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, MachineSim, Rng, Sensors};
@@ -33,14 +36,16 @@ pub struct Impairments {
 /// Machine-side watchdog, ns.
 pub const WATCHDOG_NS: u64 = 100_000_000;
 
-/// Runs the rig for `machine` on `socket` until `stop` is set.
+/// Runs the rig for `machine` on `socket` under `key` until `stop` is set.
 pub fn run(
     machine: &Machine,
     socket: UdpSocket,
+    key: LinkKey,
     impairments: Impairments,
     seed: u64,
     stop: &Arc<AtomicBool>,
 ) -> Result<(), String> {
+    let epoch = new_epoch()?;
     socket
         .set_nonblocking(true)
         .map_err(|e| format!("socket: {e}"))?;
@@ -50,13 +55,25 @@ pub fn run(
             let q0: [f64; 4] = machine.home_rad().try_into().map_err(|_| "not 4 joints")?;
             let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
                 .map_err(|e| e.to_string())?;
-            rig_loop(sim, &socket, impairments, seed, stop);
+            rig_loop(
+                MachineSide::new(sim, key, epoch),
+                &socket,
+                impairments,
+                seed,
+                stop,
+            );
         }
         Arm::FellerBuncher(arm) => {
             let q0: [f64; 5] = machine.home_rad().try_into().map_err(|_| "not 5 joints")?;
             let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
                 .map_err(|e| e.to_string())?;
-            rig_loop(sim, &socket, impairments, seed, stop);
+            rig_loop(
+                MachineSide::new(sim, key, epoch),
+                &socket,
+                impairments,
+                seed,
+                stop,
+            );
         }
     }
     Ok(())
@@ -65,55 +82,86 @@ pub fn run(
 /// Sensor status bit 0: the valves are powered (driven from a fresh enabled command).
 pub const STATUS_VALVES_POWERED: u8 = 1;
 
-/// The machine side of the link on the caller's clock: takes command frames (accepted only
-/// when newer by sequence, so duplicates, replays and reordered frames are dropped and
-/// counted), drives the valves only from a fresh enabled command — the machine-side
+/// Sensor status bit 1: the machine's own e-stop is pressed.
+pub const STATUS_MACHINE_ESTOP: u8 = 2;
+
+/// The machine side of the link on the caller's clock: takes command frames only from its
+/// paired peer (fresh frames of its [`LinkEnd`]: authenticated, naming this run's epoch,
+/// newer than the last, so duplicates, replays, reordered frames and strangers are dropped
+/// and counted), drives the valves only from a fresh enabled command — the machine-side
 /// watchdog: no newer enabled command for 100 ms, or bit 1 (neutral now), and the valves go
-/// to neutral by themselves — and makes each tick's sensor frame.
+/// to neutral by themselves — and makes each tick's sensor frame for its peer: the address
+/// of the newest fresh command, or, while none arrives, of the newest hello (a server that
+/// has not heard this run yet learns its epoch from the answer).
 pub struct MachineSide<const N: usize> {
     sim: MachineSim<N>,
-    receiver: Receiver,
+    link: LinkEnd,
     /// The newest accepted command: set-points, flags, when it arrived (ns).
     command: Option<([f64; N], u8, u64)>,
-    sequence: u32,
+    reply_to: Option<SocketAddr>,
     powered: bool,
+    /// The machine's own e-stop: valves neutral while pressed (status bit 1).
+    pub estop_pressed: bool,
+    /// The valves' power supply (on): off, the valves stay neutral whatever is commanded.
+    pub valve_supply: bool,
 }
 
 impl<const N: usize> MachineSide<N> {
-    /// The machine side of `sim`, valves neutral until a command arrives.
-    pub fn new(sim: MachineSim<N>) -> Self {
+    /// The machine side of `sim` under `key` in its run `epoch`, valves neutral until a
+    /// command arrives.
+    pub fn new(sim: MachineSim<N>, key: LinkKey, epoch: u64) -> Self {
         Self {
             sim,
-            receiver: Receiver::carrying(Carries::Command(N)),
+            link: LinkEnd::new(key, Carries::Command(N), epoch),
             command: None,
-            sequence: 0,
+            reply_to: None,
             powered: false,
+            estop_pressed: false,
+            valve_supply: true,
         }
     }
 
-    /// Takes one datagram received at `now_ns`; true when it was a newer command frame
-    /// for this machine's joint count.
-    pub fn receive(&mut self, bytes: &[u8], now_ns: u64) -> bool {
-        if let Received::Frame { frame, .. } = self.receiver.accept(bytes, now_ns)
-            && let Payload::Command {
-                setpoints_rad,
-                flags,
-            } = frame.payload
-            && let Ok(q) = <[f64; N]>::try_from(setpoints_rad)
-        {
-            self.command = Some((q, flags, now_ns));
-            return true;
+    /// Takes one datagram from `from` received at `now_ns`; true when it was a fresh
+    /// command frame of the paired peer.
+    pub fn receive(&mut self, bytes: &[u8], from: SocketAddr, now_ns: u64) -> bool {
+        match self.link.accept(bytes, now_ns) {
+            Received::Frame {
+                frame:
+                    super::protocol::Frame {
+                        payload:
+                            Payload::Command {
+                                setpoints_rad,
+                                flags,
+                            },
+                        ..
+                    },
+                ..
+            } => {
+                let Ok(q) = <[f64; N]>::try_from(setpoints_rad) else {
+                    return false; // the link admits only N set-points
+                };
+                self.command = Some((q, flags, now_ns));
+                self.reply_to = Some(from);
+                true
+            }
+            Received::Hello { .. } if self.link.health(now_ns) != LinkHealth::Healthy => {
+                self.reply_to = Some(from);
+                false
+            }
+            _ => false,
         }
-        false
     }
 
     /// One tick of `dt_s` at `now_ns`: the valves track the newest command while it is
-    /// enabled and at most [`WATCHDOG_NS`] old, else neutral. Returns the sensor frame
-    /// (status bit 0: [`STATUS_VALVES_POWERED`]), or `None` when the simulation failed.
-    pub fn step(&mut self, now_ns: u64, dt_s: f64) -> Option<Frame> {
+    /// enabled and at most [`WATCHDOG_NS`] old, the e-stop is not pressed and the valves'
+    /// supply is on, else neutral.
+    /// Returns the sensor payload (status: [`STATUS_VALVES_POWERED`],
+    /// [`STATUS_MACHINE_ESTOP`]), or `None` when the simulation failed.
+    pub fn step(&mut self, now_ns: u64, dt_s: f64) -> Option<Payload> {
         let fresh = self.command.filter(|(_, flags, at)| {
             flags & 1 == 1 && flags & 2 == 0 && now_ns.saturating_sub(*at) <= WATCHDOG_NS
         });
+        let fresh = fresh.filter(|_| self.valve_supply && !self.estop_pressed);
         self.powered = fresh.is_some();
         let stepped = match fresh {
             Some((q, _, _)) => self.sim.step(&q, dt_s),
@@ -121,20 +169,33 @@ impl<const N: usize> MachineSide<N> {
         };
         stepped.ok()?;
         let (joints, pressures) = self.sim.measure();
-        self.sequence = self.sequence.wrapping_add(1);
-        Some(Frame {
-            sequence: self.sequence,
-            timestamp_ns: now_ns,
-            payload: Payload::Sensor {
-                joints_rad: joints.to_vec(),
-                pressures_pa: pressures.to_vec(),
-                status: if self.powered {
-                    STATUS_VALVES_POWERED
-                } else {
-                    0
-                },
-            },
+        let status = if self.powered {
+            STATUS_VALVES_POWERED
+        } else {
+            0
+        } | if self.estop_pressed {
+            STATUS_MACHINE_ESTOP
+        } else {
+            0
+        };
+        Some(Payload::Sensor {
+            joints_rad: joints.to_vec(),
+            pressures_pa: pressures.to_vec(),
+            status,
         })
+    }
+
+    /// Seals `payload` made at `now_ns` as this side's next frame into `out`; where to send
+    /// it (`None`: no peer has spoken yet).
+    pub fn seal(
+        &mut self,
+        payload: &Payload,
+        now_ns: u64,
+        out: &mut Vec<u8>,
+    ) -> Option<SocketAddr> {
+        let to = self.reply_to?;
+        self.link.seal_into(payload, now_ns, out).ok()?;
+        Some(to)
     }
 
     /// Whether the last tick drove the valves.
@@ -148,38 +209,35 @@ impl<const N: usize> MachineSide<N> {
     }
 
     /// The command link's counters (accepted, lost, stale: duplicates, replays and
-    /// reordered frames; invalid).
+    /// reordered frames; invalid, unauthenticated among them; hellos, restarts).
     pub fn stats(&self) -> LinkStats {
-        self.receiver.stats()
+        self.link.stats()
     }
 }
 
 fn rig_loop<const N: usize>(
-    sim: MachineSim<N>,
+    mut machine: MachineSide<N>,
     socket: &UdpSocket,
     impairments: Impairments,
     seed: u64,
     stop: &Arc<AtomicBool>,
 ) {
     let started = Instant::now();
-    let mut machine = MachineSide::new(sim);
     let mut rng = Rng::new(seed ^ 0x7269_6721);
-    let mut peer: Option<SocketAddr> = None;
-    let mut outgoing: VecDeque<(Instant, Vec<u8>)> = VecDeque::new();
+    let mut outgoing: VecDeque<(Instant, SocketAddr, Vec<u8>)> = VecDeque::new();
     let mut buffer = vec![0u8; 2048];
     run_fixed_rate(Duration::from_millis(1), stop, |_, _| {
         let now = started.elapsed();
         let now_ns = now.as_nanos() as u64;
         while let Ok((size, from)) = socket.recv_from(&mut buffer) {
-            if machine.receive(&buffer[..size], now_ns) {
-                peer = Some(from);
-            }
+            machine.receive(&buffer[..size], from, now_ns);
         }
-        let Some(frame) = machine.step(now_ns, 1e-3) else {
+        let Some(payload) = machine.step(now_ns, 1e-3) else {
             return false;
         };
         let frozen = impairments.freeze_after.is_some_and(|after| now >= after);
-        if let (Some(_), Ok(mut bytes), false) = (peer, encode(&frame), frozen)
+        let mut bytes = Vec::with_capacity(256);
+        if let (Some(to), false) = (machine.seal(&payload, now_ns, &mut bytes), frozen)
             && rng.uniform() >= impairments.loss
         {
             if rng.uniform() < impairments.corrupt {
@@ -188,15 +246,15 @@ fn rig_loop<const N: usize>(
             }
             let due = Instant::now() + impairments.delay;
             if rng.uniform() < impairments.duplicate {
-                outgoing.push_back((due, bytes.clone()));
+                outgoing.push_back((due, to, bytes.clone()));
             }
-            outgoing.push_back((due, bytes));
+            outgoing.push_back((due, to, bytes));
         }
-        while let (Some((due, _)), Some(to)) = (outgoing.front(), peer) {
+        while let Some((due, _, _)) = outgoing.front() {
             if *due > Instant::now() {
                 break;
             }
-            if let Some((_, bytes)) = outgoing.pop_front() {
+            if let Some((_, to, bytes)) = outgoing.pop_front() {
                 let _ = socket.send_to(&bytes, to);
             }
         }

@@ -57,6 +57,8 @@ pub struct AppState {
     recordings: Option<std::path::PathBuf>,
     /// Where identified sets are (`<data_dir>/identified`).
     identified: Option<std::path::PathBuf>,
+    /// Where the machine links' keys are (`<data_dir>/link-keys`).
+    link_keys: Option<std::path::PathBuf>,
     /// Numbers sessions (`s1`, `s2`, …).
     next_session: AtomicU64,
     /// The offscreen renderer, made on the first snapshot (or why there is none).
@@ -93,6 +95,7 @@ impl AppState {
                 stream_rate_hz: self.config.stream_rate_hz,
                 recordings: self.recordings.as_deref(),
                 identified: self.identified.as_deref(),
+                link_keys: self.link_keys.as_deref(),
                 catalog: &self.catalog,
             },
         )?);
@@ -349,7 +352,7 @@ impl Running {
 pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     config.check().map_err(ServeError::Config)?;
     let server_id = format!("{}", crate::catalog::now_ms());
-    let (catalog, recordings, identified) = match &config.data_dir {
+    let (catalog, recordings, identified, link_keys) = match &config.data_dir {
         Some(dir) => {
             let path = dir.join("recordings");
             std::fs::create_dir_all(&path)?;
@@ -359,9 +362,10 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
                 Catalog::open(&dir.join("hydrotwin.sqlite"))?,
                 Some(path),
                 Some(sets),
+                Some(dir.join("link-keys")),
             )
         }
-        None => (Catalog::in_memory()?, None, None),
+        None => (Catalog::in_memory()?, None, None, None),
     };
     let state = Arc::new(AppState {
         sessions: RwLock::new(Vec::new()),
@@ -373,6 +377,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         catalog: Arc::new(catalog),
         recordings,
         identified,
+        link_keys,
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         config: config.clone(),

@@ -4,6 +4,7 @@
 use super::live::{EventSink, HandleInfo, LiveSession, Modes, SessionInfo, Source};
 use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
+use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;
 use crate::machines;
 use crate::record::Recorder;
@@ -110,6 +111,27 @@ pub enum SpecError {
     Start(String),
 }
 
+/// The key of `machine`'s links (its I/O computer's and its joystick gateway's):
+/// `<data_dir>/link-keys/<machine id>.key`, readable by the server's user only.
+fn link_key(
+    ctx: &Context<'_>,
+    machine: &Machine,
+    for_field: &'static str,
+) -> Result<LinkKey, SpecError> {
+    let dir = ctx.link_keys.ok_or_else(|| {
+        field(
+            for_field,
+            "a link needs its key, and this server has no data directory",
+        )
+    })?;
+    LinkKey::read(&dir.join(format!("{}.key", machine.id))).map_err(|e| {
+        field(
+            for_field,
+            format!("{e} (create it with `hydrotwin link-key --out FILE`)"),
+        )
+    })
+}
+
 fn field(field: &'static str, reason: impl Into<String>) -> SpecError {
     SpecError::Field {
         field,
@@ -137,6 +159,8 @@ pub struct Context<'a> {
     pub recordings: Option<&'a std::path::Path>,
     /// Where identified sets are (`None`: no data directory).
     pub identified: Option<&'a std::path::Path>,
+    /// Where the machine links' keys are, `<machine id>.key` (`None`: no data directory).
+    pub link_keys: Option<&'a std::path::Path>,
     /// The catalog.
     pub catalog: &'a std::sync::Arc<Catalog>,
 }
@@ -233,6 +257,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .ok_or_else(|| field("address", format!("{address:?} is not host:port")))?;
             BackendChoice::Hardware {
                 machine: machine_addr,
+                key: link_key(ctx, &machine, "address")?,
             }
         }
         _ => BackendChoice::Sim {
@@ -258,6 +283,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .ok()
                 .and_then(|mut a| a.next())
                 .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
+                .and_then(|address| Ok((address, link_key(ctx, &machine, "joystick")?)))
         })
         .transpose()?;
     let load_model_choice = match spec.load_model.as_deref() {

@@ -77,7 +77,7 @@ pub trait MachineBackend<const N: usize>: Send {
     }
     /// What the machine's side reports wrong now (hardware: the link lost, the machine's own
     /// e-stop, its valves unpowered while driven, a restart), for the session to latch.
-    fn machine_fault(&self) -> Option<MachineFault> {
+    fn machine_fault(&mut self) -> Option<MachineFault> {
         None
     }
     /// The oldest machine event not taken yet (simulated machines: stops, tip-overs, a fall).

@@ -6,6 +6,7 @@ use super::backend::{JoystickDevice, MachineBackend, SimBackend};
 use super::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
+use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;
 use control_core::controller::{Approach1, Controller, ControllerConfig};
 use control_core::kinematics::DhChain;
@@ -44,10 +45,13 @@ pub enum BackendChoice {
         /// Sensor-noise seed.
         seed: u64,
     },
-    /// A machine (or `hydrotwin rig`) over UDP at this address (docs/hardware-protocol.md).
+    /// A machine (or `hydrotwin rig`) over UDP at this address under the link's key
+    /// (docs/hardware-protocol.md).
     Hardware {
         /// The machine's address.
         machine: SocketAddr,
+        /// The machine link's key.
+        key: LinkKey,
     },
 }
 
@@ -100,9 +104,13 @@ fn backend<const N: usize>(
             sim.set_payload(payload_kg);
             Box::new(SimBackend::new(sim))
         }
-        BackendChoice::Hardware { machine: address } => Box::new(HardwareBackend::<N>::connect(
+        BackendChoice::Hardware {
+            machine: address,
+            key,
+        } => Box::new(HardwareBackend::<N>::connect(
             unspecified(address),
             address,
+            key,
         )?),
     })
 }
@@ -130,7 +138,7 @@ pub fn spawn_machine(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
-    joystick: Option<SocketAddr>,
+    joystick: Option<(SocketAddr, LinkKey)>,
 ) -> Result<SessionHandle, StartError> {
     spawn_machine_with(
         machine,
@@ -148,7 +156,7 @@ pub fn spawn_machine_with(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
-    joystick: Option<SocketAddr>,
+    joystick: Option<(SocketAddr, LinkKey)>,
     load_model: &LoadModelChoice,
 ) -> Result<SessionHandle, StartError> {
     Ok(spawn(session_core_with_load_model(
@@ -160,12 +168,15 @@ pub fn spawn_machine_with(
     )?)?)
 }
 
-/// The joystick gateway at `joystick`, if any.
-fn gateway(joystick: Option<SocketAddr>) -> Result<Option<Box<dyn JoystickDevice>>, StartError> {
+/// The joystick gateway at `joystick` under its link's key, if any.
+fn gateway(
+    joystick: Option<(SocketAddr, LinkKey)>,
+) -> Result<Option<Box<dyn JoystickDevice>>, StartError> {
     Ok(match joystick {
-        Some(gateway) => Some(Box::new(JoystickGateway::connect(
+        Some((gateway, key)) => Some(Box::new(JoystickGateway::connect(
             unspecified(gateway),
             gateway,
+            key,
         )?)),
         None => None,
     })
@@ -177,7 +188,7 @@ pub fn session_core(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
-    joystick: Option<SocketAddr>,
+    joystick: Option<(SocketAddr, LinkKey)>,
 ) -> Result<Box<dyn SessionTick>, StartError> {
     session_core_with_device(machine, rate_hz, choice, gateway(joystick)?)
 }
