@@ -491,7 +491,7 @@ fn a_recorded_run_reads_back_and_identifies() {
         assert!((e - d).abs() <= 3.0 * s, "{p}");
     }
     // Every base parameter of the rigid body within 3.5σ of the machine file's, and each that
-    // is not 0 within 5 % of itself (over seeds 1–30 every one is; 4 of the 660 errors lie
+    // is not 0 within 5 % of itself (over seeds 1–30 every one is; 5 of the 660 errors lie
     // beyond 3σ, at most 3.6σ).
     let base = dynamic["base_parameters"].as_array().unwrap();
     assert!(base.len() > 10, "{}", base.len());

@@ -195,3 +195,42 @@ scenario = "tree-cutting"
     assert!(exit.success());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 18 item 7: the tokens file `hydrotwin serve` generates is readable by its owner
+/// only (it was 0644), and a server refuses to start on one that others may read.
+#[test]
+fn the_generated_tokens_file_is_private_and_a_readable_one_is_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir("tokens");
+    let mut child = Command::new(BIN)
+        .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+        .arg(&dir)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(stderr).lines();
+    let serving = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .any(|l| l.contains("the console is at"));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(serving, "the server started");
+    let tokens = dir.join("tokens.toml");
+    let mode = std::fs::metadata(&tokens).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o600, "{mode:o}");
+
+    std::fs::set_permissions(&tokens, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let refused = Command::new(BIN)
+        .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let answer: Value = serde_json::from_slice(&refused.stdout).unwrap();
+    let message = answer["error"]["message"].as_str().unwrap();
+    assert!(message.contains("readable by others"), "{message}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -7,7 +7,8 @@
 //! lists the session. Roles: a wrong token or
 //! a foreign origin is refused; anonymous clients watch but may not e-stop or drive; a
 //! supervisor e-stops; only the operator holding the lease drives, and a second operator is
-//! refused the lease while it is held.
+//! refused the lease while it is held; a frozen holder's lease expires, a new holder finds
+//! the session disabled, and a supervisor revokes a lease.
 
 #![allow(
     clippy::unwrap_used,
@@ -520,5 +521,187 @@ async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
         "{events:?}"
     );
     healthy.close(None).await.ok();
+    server.shutdown().await;
+}
+
+/// Calls `service` (an empty request) as call `call` and returns the answer.
+async fn call_service(socket: &mut Socket, service: u32, call: u32) -> Value {
+    socket
+        .send(service_call(service, call, &json!({})))
+        .await
+        .unwrap();
+    service_response(socket, call).await
+}
+
+/// The session's safety state from its REST description.
+async fn safety_of(addr: std::net::SocketAddr) -> (String, Value) {
+    let described = common::http(addr, "GET", "/api/sessions/s1", "", "")
+        .await
+        .json();
+    (
+        described["status"]["safety"]
+            .as_str()
+            .unwrap_or("?")
+            .to_owned(),
+        described["operator"].clone(),
+    )
+}
+
+/// Issue 18 item 4: a frozen operator client loses its lease after the lease timeout (0.5 s
+/// here) without input or a heartbeat, and another operator may take it — finding the
+/// session disabled, so that it drives only after its own enable (before, a frozen client
+/// kept the lease for good, and an operator who took a released lease drove at once); a
+/// heartbeat keeps a lease; a supervisor revokes one (the holder may drive no more, the
+/// session disabled), an operator may not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_operator_loses_the_lease_and_a_supervisor_revokes_one() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("op-1", Role::Operator, "olivia"),
+            token("op-2", Role::Operator, "oscar"),
+            token("sup", Role::Supervisor, "sam"),
+        ],
+        lease_timeout_s: 0.5,
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let open = |token: &'static str| async move {
+        let mut socket = connect(addr, Some(token)).await;
+        next_text(&mut socket).await;
+        next_text(&mut socket).await;
+        let services = next_text(&mut socket).await;
+        let ids: std::collections::BTreeMap<String, u32> = services["services"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                (
+                    s["name"].as_str().unwrap().to_owned(),
+                    s["id"].as_u64().unwrap() as u32,
+                )
+            })
+            .collect();
+        (socket, ids)
+    };
+    let (mut olivia, ids) = open("op-1").await;
+    let (mut oscar, _) = open("op-2").await;
+    let (mut sam, _) = open("sup").await;
+    for socket in [&mut olivia, &mut oscar] {
+        socket
+            .send(Message::Text(
+                json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                    .to_string()
+                    .into(),
+            ))
+            .await
+            .unwrap();
+    }
+    assert_eq!(
+        call_service(&mut olivia, ids["/session/lease_acquire"], 1).await["ok"],
+        true
+    );
+    assert_eq!(
+        call_service(&mut olivia, ids["/session/enable"], 2).await["ok"],
+        true
+    );
+    for _ in 0..10 {
+        olivia
+            .send(joystick_input([0.0, 0.0, 0.004, 0.0, 0.0, 0.0]))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(safety_of(addr).await, ("running".into(), json!("olivia")));
+    // Heartbeats alone keep it past the timeout.
+    for k in 0..4 {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let renewed = call_service(&mut olivia, ids["/session/lease_acquire"], 10 + k).await;
+        assert_eq!(renewed["ok"], true, "{renewed}");
+    }
+    let refused = call_service(&mut oscar, ids["/session/lease_acquire"], 3).await;
+    assert_eq!(refused["op"], "serviceCallFailure", "{refused}");
+
+    // Olivia freezes: no input, no heartbeat. After 0.5 s the lease is free.
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    assert_eq!(
+        safety_of(addr).await.1,
+        Value::Null,
+        "the expired lease names nobody"
+    );
+    let taken = call_service(&mut oscar, ids["/session/lease_acquire"], 4).await;
+    assert_eq!(taken["ok"], true, "{taken}");
+    assert!(
+        taken["message"].as_str().unwrap().contains("disabled"),
+        "{taken}"
+    );
+    // Oscar's input does not drive until he enables.
+    for _ in 0..10 {
+        oscar
+            .send(joystick_input([0.0, 0.0, 0.004, 0.0, 0.0, 0.0]))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(safety_of(addr).await, ("disabled".into(), json!("oscar")));
+    let stale = call_service(&mut olivia, ids["/session/enable"], 5).await;
+    assert_eq!(
+        stale["op"], "serviceCallFailure",
+        "olivia holds no lease: {stale}"
+    );
+    assert_eq!(
+        call_service(&mut oscar, ids["/session/enable"], 6).await["ok"],
+        true
+    );
+    for _ in 0..10 {
+        oscar
+            .send(joystick_input([0.0, 0.0, 0.004, 0.0, 0.0, 0.0]))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(safety_of(addr).await.0, "running");
+
+    // An operator may not revoke; a supervisor may: disabled, and Oscar drives no more.
+    let by_operator = call_service(&mut olivia, ids["/session/lease_revoke"], 7).await;
+    assert_eq!(by_operator["op"], "serviceCallFailure", "{by_operator}");
+    let revoked = call_service(&mut sam, ids["/session/lease_revoke"], 8).await;
+    assert_eq!(revoked["ok"], true, "{revoked}");
+    assert!(
+        revoked["message"].as_str().unwrap().contains("oscar"),
+        "{revoked}"
+    );
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    assert_eq!(safety_of(addr).await, ("disabled".into(), Value::Null));
+    let after = call_service(&mut oscar, ids["/session/enable"], 9).await;
+    assert_eq!(after["op"], "serviceCallFailure", "{after}");
+    // The revocation is in the event log, by whom.
+    let events = common::http(
+        addr,
+        "GET",
+        "/api/events?session=s1",
+        "Authorization: Bearer sup\r\n",
+        "",
+    )
+    .await
+    .json();
+    assert!(
+        events["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| {
+                let e = e.to_string();
+                e.contains("lease_revoke") && e.contains("sam") && e.contains("oscar")
+            }),
+        "{events}"
+    );
     server.shutdown().await;
 }

@@ -73,6 +73,7 @@ fn load_or_create_tokens(dir: &Path) -> Result<Vec<TokenEntry>, Failure> {
     let path = dir.join("tokens.toml");
     let io = |e: std::io::Error| Failure::input("data_dir", format!("{}: {e}", path.display()));
     if path.exists() {
+        refuse_if_others_may_read(&path)?;
         let text = std::fs::read_to_string(&path).map_err(io)?;
         let file: TokensFile = parse_toml(&path.display().to_string(), &text)
             .map_err(|e| Failure::input("tokens", e.to_string()))?;
@@ -84,12 +85,45 @@ fn load_or_create_tokens(dir: &Path) -> Result<Vec<TokenEntry>, Failure> {
         tokens: tokens.clone(),
     })
     .map_err(|e| Failure::input("tokens", e.to_string()))?;
-    std::fs::write(&path, text).map_err(io)?;
+    write_private(&path, &text).map_err(io)?;
     eprintln!("hydrotwin: created {} with these tokens:", path.display());
     for t in &tokens {
         eprintln!("  {:<10} {}", t.name, t.token);
     }
     Ok(tokens)
+}
+
+/// Writes a new file readable by its owner only (mode 0600 on Unix).
+fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    options.open(path)?.write_all(text.as_bytes())
+}
+
+/// Refuses a secrets file that others than its owner may read (Unix).
+fn refuse_if_others_may_read(path: &Path) -> Result<(), Failure> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(path)
+            .map_err(|e| Failure::input("tokens", format!("{}: {e}", path.display())))?
+            .permissions()
+            .mode();
+        if mode & 0o077 != 0 {
+            return Err(Failure::input(
+                "tokens",
+                format!(
+                    "{} is readable by others (mode {:o}): chmod 600 it",
+                    path.display(),
+                    mode & 0o777
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {

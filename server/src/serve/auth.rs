@@ -31,6 +31,8 @@ pub enum Action {
     EStop,
     /// Take or give back a session's operator lease.
     Lease,
+    /// Take the lease from whoever holds it.
+    Revoke,
     /// Drive: joystick input, enable, disable, reset, mode and reflection (with the lease).
     Drive,
     /// Create and delete sessions, run scenarios, inject faults.
@@ -46,6 +48,7 @@ pub fn allows(role: Role, action: Action) -> bool {
         Action::EStop | Action::Audit => role != Role::Anonymous,
         Action::Lease | Action::Drive => role == Role::Operator,
         Action::Manage => role == Role::Trainer,
+        Action::Revoke => matches!(role, Role::Supervisor | Role::Trainer),
     }
 }
 
@@ -232,6 +235,10 @@ mod tests {
         );
         assert!(allows(Role::Operator, Action::Drive) && !allows(Role::Operator, Action::Manage));
         assert!(allows(Role::Trainer, Action::Manage) && !allows(Role::Trainer, Action::Drive));
+        assert!(allows(Role::Supervisor, Action::Revoke) && allows(Role::Trainer, Action::Revoke));
+        assert!(
+            !allows(Role::Operator, Action::Revoke) && !allows(Role::Anonymous, Action::Revoke)
+        );
     }
 
     #[test]

@@ -117,15 +117,6 @@ impl HandleInfo {
     }
 }
 
-/// Who holds a session's operator lease.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Lease {
-    /// The connection.
-    pub connection: u64,
-    /// The operator's token name.
-    pub name: String,
-}
-
 /// The session's control and reflection modes, as last set.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 pub struct Modes {
@@ -175,8 +166,8 @@ pub struct LiveSession {
     pub info: SessionInfo,
     /// Sends commands to its loop (`None`: a replay, which cannot be driven).
     pub commander: Option<Commander>,
-    /// The connection holding the operator lease, if any.
-    pub lease: Mutex<Option<Lease>>,
+    /// The operator lease: who drives it.
+    pub lease: super::lease::LeaseSlot,
     /// Its modes.
     pub modes: Mutex<Modes>,
     /// Its joystick gains (`None`: a replay).
@@ -681,7 +672,7 @@ impl LiveSession {
         Ok(Self {
             info,
             commander,
-            lease: Mutex::new(None),
+            lease: super::lease::LeaseSlot::new(super::lease::DEFAULT_LEASE_TIMEOUT),
             modes: Mutex::new(modes),
             parameters,
             replay,
@@ -690,6 +681,12 @@ impl LiveSession {
             stop,
             bridge: Mutex::new(Some(bridge)),
         })
+    }
+
+    /// With its operator lease expiring after `timeout` without the holder's activity.
+    pub fn with_lease_timeout(mut self, timeout: Duration) -> Self {
+        self.lease = super::lease::LeaseSlot::new(timeout);
+        self
     }
 
     /// Its id.
@@ -731,11 +728,7 @@ impl LiveSession {
                 o.insert("reflection".into(), json!(m.reflection));
                 o.insert("load_model".into(), json!(m.load_model));
             }
-            let operator = self
-                .lease
-                .lock()
-                .ok()
-                .and_then(|l| l.as_ref().map(|l| l.name.clone()));
+            let operator = self.lease.holder().map(|l| l.name);
             o.insert("operator".into(), json!(operator));
             if let Some(p) = &self.parameters {
                 o.insert("gain_profile".into(), json!(p.current().profile));

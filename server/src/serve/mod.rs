@@ -10,6 +10,7 @@
 //! (the first by default). Everything else is the browser console ([`web`]).
 
 pub mod auth;
+pub mod lease;
 pub mod live;
 pub mod parameters;
 pub mod spec;
@@ -96,6 +97,7 @@ impl AppState {
                 recordings: self.recordings.as_deref(),
                 identified: self.identified.as_deref(),
                 link_keys: self.link_keys.as_deref(),
+                lease_timeout: std::time::Duration::from_secs_f64(self.config.lease_timeout_s),
                 catalog: &self.catalog,
             },
         )?);
@@ -234,6 +236,8 @@ pub struct ServeConfig {
     pub data_dir: Option<std::path::PathBuf>,
     /// The console's files from this `web/` directory (`None`: those built in).
     pub web_dir: Option<std::path::PathBuf>,
+    /// An operator lease expires after this long without its holder's input or heartbeat, s.
+    pub lease_timeout_s: f64,
 }
 
 impl Default for ServeConfig {
@@ -250,6 +254,7 @@ impl Default for ServeConfig {
             anonymous_watch: None,
             data_dir: None,
             web_dir: None,
+            lease_timeout_s: 2.0,
         }
     }
 }
@@ -280,6 +285,12 @@ impl ServeConfig {
             return Err(format!(
                 "stream_rate_hz = {}: expected 1 to control_rate_hz",
                 self.stream_rate_hz
+            ));
+        }
+        if !(self.lease_timeout_s.is_finite() && (0.2..=3600.0).contains(&self.lease_timeout_s)) {
+            return Err(format!(
+                "lease_timeout_s = {}: expected 0.2 to 3600",
+                self.lease_timeout_s
             ));
         }
         if self.max_sessions == 0 || self.max_sessions < self.sessions.len() {

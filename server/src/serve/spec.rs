@@ -161,6 +161,8 @@ pub struct Context<'a> {
     pub identified: Option<&'a std::path::Path>,
     /// Where the machine links' keys are, `<machine id>.key` (`None`: no data directory).
     pub link_keys: Option<&'a std::path::Path>,
+    /// How long an operator lease lasts without its holder's input or heartbeat.
+    pub lease_timeout: std::time::Duration,
     /// The catalog.
     pub catalog: &'a std::sync::Arc<Catalog>,
 }
@@ -399,6 +401,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             events,
         },
     )
+    .map(|session| session.with_lease_timeout(ctx.lease_timeout))
     .map_err(|e| SpecError::Start(e.to_string()))
 }
 

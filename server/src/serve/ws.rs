@@ -6,7 +6,8 @@
 
 use super::AppState;
 use super::auth::{Action, Principal, allows};
-use super::live::{Frame, Lease, LiveSession, STREAMED};
+use super::lease::Acquired;
+use super::live::{Frame, LiveSession, STREAMED};
 use crate::record::Topic;
 use crate::session::live::SessionCommand;
 use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText, Service};
@@ -57,7 +58,7 @@ fn channels() -> Vec<Channel> {
 }
 
 /// The services, by id.
-const SERVICES: [(&str, &str); 11] = [
+const SERVICES: [(&str, &str); 12] = [
     ("/session/estop", "hydrotwin/Trigger"),
     ("/session/reset", "hydrotwin/Trigger"),
     ("/session/enable", "hydrotwin/Trigger"),
@@ -69,6 +70,7 @@ const SERVICES: [(&str, &str); 11] = [
     ("/session/inject_fault", "hydrotwin/InjectFault"),
     ("/session/replay", "hydrotwin/ReplayControl"),
     ("/session/set_load_model", "hydrotwin/SetLoadModel"),
+    ("/session/lease_revoke", "hydrotwin/Trigger"),
 ];
 
 /// What a service call asks for.
@@ -79,6 +81,8 @@ enum Request {
     Acquire,
     /// Give it back.
     Release,
+    /// Take it from its holder (supervisors and trainers).
+    Revoke,
     /// Steer a replay.
     Replay(super::live::ReplayControl),
 }
@@ -206,6 +210,7 @@ fn service_request(service_id: u32, request: &[u8], dof: usize) -> Result<Reques
             ),
             Action::Manage,
         ),
+        12 => Request::Revoke,
         other => return Err(format!("no service {other}")),
     })
 }
@@ -283,11 +288,9 @@ struct Client {
 }
 
 impl Client {
+    /// Whether this client holds `session`'s lease (and, if so, that it is active).
     fn holds_lease(&self, session: &LiveSession) -> bool {
-        session
-            .lease
-            .lock()
-            .is_ok_and(|l| l.as_ref().is_some_and(|l| l.connection == self.id))
+        session.lease.held_by(self.id)
     }
 
     /// Logs what this client asked of `session` and what came of it.
@@ -335,11 +338,7 @@ pub async fn serve(
         &Ok(format!("connection {}", client.id)),
     );
     run(socket, &session, &client).await;
-    if let Ok(mut lease) = session.lease.lock()
-        && lease.as_ref().is_some_and(|l| l.connection == client.id)
-    {
-        *lease = None;
-        drop(lease);
+    if session.lease.release(client.id) {
         client.log(
             &session,
             "lease_release",
@@ -730,6 +729,7 @@ fn authorise_and_act(
     let action = match &request {
         Request::Command(_, action) => *action,
         Request::Acquire | Request::Release => Action::Lease,
+        Request::Revoke => Action::Revoke,
         Request::Replay(_) => Action::Manage,
     };
     if !allows(client.principal.role, action) {
@@ -767,35 +767,42 @@ fn authorise_and_act(
             }
             Ok("queued for the next control tick".into())
         }
-        Request::Acquire => {
-            let mut lease = session
-                .lease
-                .lock()
-                .map_err(|_| "the lease is unavailable".to_owned())?;
-            match &*lease {
-                Some(holder) if holder.connection != client.id => Err(format!(
-                    "operator {} holds this session's lease",
-                    holder.name
-                )),
-                _ => {
-                    *lease = Some(Lease {
-                        connection: client.id,
-                        name: client.principal.name.clone(),
-                    });
-                    Ok("lease held".into())
+        Request::Acquire => match session.lease.acquire(client.id, &client.principal.name)? {
+            Acquired::Renewed => Ok("lease held (renewed)".into()),
+            Acquired::New { expired } => {
+                // A new holder starts from a disabled session: enabling is its own act (the
+                // disable queued ahead of the enable it sends next).
+                let queued = session.commander.as_ref().map_or(Ok(()), |c| {
+                    c.queue(SessionCommand::Disable).map_err(|e| e.to_string())
+                });
+                if let Err(e) = queued {
+                    session.lease.release(client.id);
+                    return Err(e);
                 }
+                Ok(match expired {
+                    Some(name) => format!(
+                        "lease held (operator {name}'s had expired); the session is disabled: enable to drive"
+                    ),
+                    None => "lease held; the session is disabled: enable to drive".into(),
+                })
             }
-        }
+        },
         Request::Release => {
-            let mut lease = session
-                .lease
-                .lock()
-                .map_err(|_| "the lease is unavailable".to_owned())?;
-            if lease.as_ref().is_some_and(|l| l.connection == client.id) {
-                *lease = None;
-            }
+            session.lease.release(client.id);
             Ok("lease released".into())
         }
+        Request::Revoke => match session.lease.revoke() {
+            Some(holder) => {
+                if let Some(c) = &session.commander {
+                    c.send(SessionCommand::Disable).map_err(|e| e.to_string())?;
+                }
+                Ok(format!(
+                    "lease revoked from operator {}; the session is disabled",
+                    holder.name
+                ))
+            }
+            None => Ok("no lease was held".into()),
+        },
         Request::Replay(control) => {
             session.control_replay(control)?;
             Ok("the replay follows".into())

@@ -241,6 +241,13 @@ impl Commander {
             flag.store(true, Ordering::Release);
             return Ok(());
         }
+        self.queue(command)
+    }
+
+    /// Queues a command behind those sent before it, a disable included (a new lease
+    /// holder's disable must come before the enable it sends next); refused when the queue
+    /// is full.
+    pub fn queue(&self, command: SessionCommand) -> Result<(), SendError> {
         match self.commands.try_send(command) {
             Ok(()) => Ok(()),
             Err(TrySendError::Full(_)) => Err(SendError::Full),
