@@ -685,3 +685,50 @@ async fn a_session_loads_an_identified_set_from_the_data_directory() {
     server.shutdown().await;
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 18 item 9: sixteen parallel creates against `max_sessions = 4` (one boot session)
+/// start exactly three more, the rest refused naming the limit (before, parallel creates
+/// ran 22 sessions with 16 allowed).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn parallel_creates_do_not_pass_max_sessions() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        max_sessions: 4,
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let spec: hydrotwin::serve::spec::SessionSpec = serde_json::from_value(json!({})).unwrap();
+    let outcomes: Vec<Result<String, String>> = std::thread::scope(|scope| {
+        let threads: Vec<_> = (0..16)
+            .map(|_| {
+                scope.spawn(|| {
+                    server
+                        .state
+                        .start_session(&spec)
+                        .map(|s| s.id().to_owned())
+                        .map_err(|e| e.to_string())
+                })
+            })
+            .collect();
+        threads.into_iter().map(|t| t.join().unwrap()).collect()
+    });
+    let started = outcomes.iter().filter(|o| o.is_ok()).count();
+    assert_eq!(started, 3, "{outcomes:?}");
+    assert!(
+        outcomes
+            .iter()
+            .filter_map(|o| o.as_ref().err())
+            .all(|e| e.contains("max_sessions")),
+        "{outcomes:?}"
+    );
+    let listed = http(server.addr, "GET", "/api/sessions", "", "")
+        .await
+        .json();
+    assert_eq!(
+        listed["sessions"].as_array().map(Vec::len),
+        Some(4),
+        "{listed}"
+    );
+    server.shutdown().await;
+}

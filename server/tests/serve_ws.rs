@@ -693,14 +693,10 @@ async fn a_frozen_operator_loses_the_lease_and_a_supervisor_revokes_one() {
     .await
     .json();
     assert!(
-        events["events"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|e| {
-                let e = e.to_string();
-                e.contains("lease_revoke") && e.contains("sam") && e.contains("oscar")
-            }),
+        events["events"].as_array().unwrap().iter().any(|e| {
+            let e = e.to_string();
+            e.contains("lease_revoke") && e.contains("sam") && e.contains("oscar")
+        }),
         "{events}"
     );
     server.shutdown().await;

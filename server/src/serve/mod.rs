@@ -60,6 +60,8 @@ pub struct AppState {
     identified: Option<std::path::PathBuf>,
     /// Where the machine links' keys are (`<data_dir>/link-keys`).
     link_keys: Option<std::path::PathBuf>,
+    /// Held while a session starts.
+    starting: std::sync::Mutex<()>,
     /// Numbers sessions (`s1`, `s2`, …).
     next_session: AtomicU64,
     /// The offscreen renderer, made on the first snapshot (or why there is none).
@@ -80,6 +82,12 @@ impl AppState {
 
     /// Starts the session `spec` asks for and lists it.
     pub fn start_session(&self, spec: &SessionSpec) -> Result<Arc<LiveSession>, spec::SpecError> {
+        // One start at a time, from the count to the listing: parallel creates cannot pass
+        // max_sessions together.
+        let _starting = self
+            .starting
+            .lock()
+            .map_err(|_| spec::SpecError::Start("the session list is unavailable".into()))?;
         let running = self.sessions.read().map_or(0, |s| s.len());
         if running >= self.config.max_sessions {
             return Err(spec::SpecError::Start(format!(
@@ -389,6 +397,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         recordings,
         identified,
         link_keys,
+        starting: std::sync::Mutex::new(()),
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         config: config.clone(),
