@@ -732,3 +732,82 @@ async fn parallel_creates_do_not_pass_max_sessions() {
     );
     server.shutdown().await;
 }
+
+/// A raw HTTP/1.1 GET with the given `Host` and `Origin`; the status code.
+async fn status_with(addr: SocketAddr, path: &str, host: &str, origin: Option<&str>) -> u16 {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut stream = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let origin = origin
+        .map(|o| format!("Origin: {o}\r\n"))
+        .unwrap_or_default();
+    let request =
+        format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n{origin}Connection: close\r\n\r\n");
+    stream.write_all(request.as_bytes()).await.unwrap();
+    let mut response = Vec::new();
+    timeout(Duration::from_secs(10), stream.read_to_end(&mut response))
+        .await
+        .unwrap()
+        .unwrap();
+    String::from_utf8_lossy(&response[9..12]).parse().unwrap()
+}
+
+/// Issue 18 item 7: a page on another name that resolves to the server (DNS rebinding: its
+/// `Host` and `Origin` agree) is refused on the API, the WebSocket and the console's files
+/// (before, it was served); a name in `allowed_hosts` and an origin in `allowed_origins` (a
+/// browser-hosted Foxglove, allowed knowingly) are let in; IP addresses and localhost are.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rebound_host_is_refused_and_allowed_names_and_origins_are_not() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        allowed_hosts: vec!["twin.quarry.local".into()],
+        allowed_origins: vec!["https://app.foxglove.dev".into()],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let port = addr.port();
+    let evil = format!("evil.example:{port}");
+    let evil_origin = format!("http://{evil}");
+    for path in ["/api/sessions", "/ws", "/"] {
+        assert_eq!(
+            status_with(addr, path, &evil, Some(&evil_origin)).await,
+            403,
+            "{path}"
+        );
+        assert_eq!(status_with(addr, path, &evil, None).await, 403, "{path}");
+    }
+    for host in [
+        format!("127.0.0.1:{port}"),
+        format!("localhost:{port}"),
+        format!("twin.quarry.local:{port}"),
+    ] {
+        assert_eq!(
+            status_with(addr, "/api/sessions", &host, None).await,
+            200,
+            "{host}"
+        );
+    }
+    let own = format!("127.0.0.1:{port}");
+    assert_eq!(
+        status_with(
+            addr,
+            "/api/sessions",
+            &own,
+            Some("https://app.foxglove.dev")
+        )
+        .await,
+        200
+    );
+    assert_eq!(
+        status_with(
+            addr,
+            "/api/sessions",
+            &own,
+            Some("https://elsewhere.example")
+        )
+        .await,
+        403
+    );
+    server.shutdown().await;
+}

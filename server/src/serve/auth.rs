@@ -83,8 +83,11 @@ pub enum AuthRefusal {
     #[error("a token is required (Authorization: Bearer, ?token= or the sign-in cookie)")]
     TokenRequired,
     /// A browser page from another origin.
-    #[error("origin {0:?} is not this server")]
+    #[error("origin {0:?} is not this server (nor in allowed_origins)")]
     Origin(String),
+    /// A request to a name that is not this server's (DNS rebinding).
+    #[error("host {0:?} is not a name of this server (an IP address, localhost, or allowed_hosts)")]
+    Host(String),
 }
 
 /// The configured tokens.
@@ -177,8 +180,9 @@ pub fn token_of<'a>(headers: &'a HeaderMap, query_token: Option<&'a str>) -> Opt
     bearer.or(query_token).or_else(cookie)
 }
 
-/// A browser's `Origin` must name this server's `Host` (non-browser clients send none).
-pub fn check_origin(headers: &HeaderMap) -> Result<(), AuthRefusal> {
+/// A browser's `Origin` must name this server's `Host` or be one of `allowed_origins` (a
+/// browser-hosted Foxglove, allowed knowingly); non-browser clients send none.
+pub fn check_origin(headers: &HeaderMap, allowed_origins: &[String]) -> Result<(), AuthRefusal> {
     let Some(origin) = headers
         .get(axum::http::header::ORIGIN)
         .and_then(|v| v.to_str().ok())
@@ -193,10 +197,38 @@ pub fn check_origin(headers: &HeaderMap) -> Result<(), AuthRefusal> {
         .strip_prefix("http://")
         .or_else(|| origin.strip_prefix("https://"))
         .unwrap_or(origin);
-    if !host.is_empty() && origin_host == host {
+    if (!host.is_empty() && origin_host == host) || allowed_origins.iter().any(|o| o == origin) {
         Ok(())
     } else {
         Err(AuthRefusal::Origin(origin.to_owned()))
+    }
+}
+
+/// The `Host` a request names must be this server: an IP address (v4 or v6, any port),
+/// `localhost`, or one of `allowed_hosts` (names, with or without a port). A page on another
+/// name that resolves to this server (DNS rebinding) is refused; a request without a `Host`
+/// (HTTP/1.0) is let through.
+pub fn check_host(headers: &HeaderMap, allowed_hosts: &[String]) -> Result<(), AuthRefusal> {
+    let Some(host) = headers.get(axum::http::header::HOST) else {
+        return Ok(());
+    };
+    let host = host
+        .to_str()
+        .map_err(|_| AuthRefusal::Host(String::from_utf8_lossy(host.as_bytes()).into_owned()))?;
+    let name = if host.starts_with('[') {
+        return Ok(()); // an IPv6 literal
+    } else {
+        host.rsplit_once(':').map_or(host, |(name, _)| name)
+    };
+    let allowed = name.parse::<std::net::Ipv4Addr>().is_ok()
+        || name.eq_ignore_ascii_case("localhost")
+        || allowed_hosts
+            .iter()
+            .any(|a| a.eq_ignore_ascii_case(name) || a.eq_ignore_ascii_case(host));
+    if allowed {
+        Ok(())
+    } else {
+        Err(AuthRefusal::Host(host.to_owned()))
     }
 }
 
@@ -250,10 +282,41 @@ mod tests {
         h.insert("authorization", "Bearer b3ar".parse().unwrap());
         assert_eq!(token_of(&h, Some("q")), Some("b3ar"));
         h.insert("host", "127.0.0.1:8080".parse().unwrap());
-        assert!(check_origin(&h).is_ok());
+        assert!(check_origin(&h, &[]).is_ok());
         h.insert("origin", "http://127.0.0.1:8080".parse().unwrap());
-        assert!(check_origin(&h).is_ok());
+        assert!(check_origin(&h, &[]).is_ok());
+        h.insert("origin", "https://app.foxglove.dev".parse().unwrap());
+        assert!(check_origin(&h, &[]).is_err());
+        assert!(check_origin(&h, &["https://app.foxglove.dev".into()]).is_ok());
         h.insert("origin", "http://evil.example".parse().unwrap());
-        assert!(check_origin(&h).is_err());
+        assert!(check_origin(&h, &["https://app.foxglove.dev".into()]).is_err());
+    }
+
+    #[test]
+    fn the_host_must_be_this_server() {
+        let host = |value: &str, allowed: &[&str]| {
+            let mut h = HeaderMap::new();
+            h.insert("host", value.parse().unwrap());
+            let allowed: Vec<String> = allowed.iter().map(|a| (*a).to_owned()).collect();
+            check_host(&h, &allowed).is_ok()
+        };
+        for ok in [
+            "127.0.0.1:8080",
+            "10.1.2.3",
+            "[::1]:8080",
+            "localhost:8080",
+            "LOCALHOST",
+        ] {
+            assert!(host(ok, &[]), "{ok}");
+        }
+        assert!(!host("evil.example:8080", &[]));
+        assert!(!host("localhost.evil.example:8080", &[]));
+        assert!(host("twin.quarry.local:8080", &["twin.quarry.local"]));
+        assert!(host("twin.quarry.local:443", &["twin.quarry.local:443"]));
+        assert!(!host("twin.quarry.local:8080", &["twin.quarry.local:443"]));
+        assert!(
+            check_host(&HeaderMap::new(), &[]).is_ok(),
+            "HTTP/1.0: no Host"
+        );
     }
 }

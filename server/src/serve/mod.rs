@@ -18,7 +18,9 @@ pub mod web;
 pub mod ws;
 
 use crate::catalog::{Catalog, Score};
-use auth::{Action, AuthRefusal, Principal, TokenEntry, Tokens, allows, check_origin, token_of};
+use auth::{
+    Action, AuthRefusal, Principal, TokenEntry, Tokens, allows, check_host, check_origin, token_of,
+};
 use axum::Router;
 use axum::extract::{Path, Query, State, WebSocketUpgrade};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
@@ -75,7 +77,7 @@ impl AppState {
         headers: &HeaderMap,
         query_token: Option<&str>,
     ) -> Result<Principal, AuthRefusal> {
-        check_origin(headers)?;
+        check_origin(headers, &self.config.allowed_origins)?;
         self.tokens
             .principal(token_of(headers, query_token), self.anonymous_watch)
     }
@@ -190,7 +192,7 @@ fn error(status: StatusCode, kind: &str, message: impl std::fmt::Display) -> Res
 /// The refusal as an HTTP answer: 403 for a foreign origin, 401 otherwise.
 fn refusal(r: &AuthRefusal) -> Response {
     let status = match r {
-        AuthRefusal::Origin(_) => StatusCode::FORBIDDEN,
+        AuthRefusal::Origin(_) | AuthRefusal::Host(_) => StatusCode::FORBIDDEN,
         _ => StatusCode::UNAUTHORIZED,
     };
     error(status, "unauthorized", r)
@@ -246,6 +248,12 @@ pub struct ServeConfig {
     pub web_dir: Option<std::path::PathBuf>,
     /// An operator lease expires after this long without its holder's input or heartbeat, s.
     pub lease_timeout_s: f64,
+    /// Names this server is reached by besides IP addresses and `localhost` (the `Host` of
+    /// every request must be one: a page on another name is refused, DNS rebinding).
+    pub allowed_hosts: Vec<String>,
+    /// Browser origins allowed besides the server's own (`https://app.foxglove.dev`, say):
+    /// none by default.
+    pub allowed_origins: Vec<String>,
 }
 
 impl Default for ServeConfig {
@@ -263,6 +271,8 @@ impl Default for ServeConfig {
             data_dir: None,
             web_dir: None,
             lease_timeout_s: 2.0,
+            allowed_hosts: Vec::new(),
+            allowed_origins: Vec::new(),
         }
     }
 }
@@ -435,7 +445,11 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .merge(web::router(match &config.web_dir {
             Some(dir) => web::WebFiles::Disk(dir.clone()),
             None => web::WebFiles::Embedded,
-        }));
+        }))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::new(config.allowed_hosts.clone()),
+            host_is_this_server,
+        ));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
     // Frames are small and latency matters: no Nagle delay on any connection. The kernel's
@@ -460,6 +474,18 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         shutdown: Some(tx),
         task,
     })
+}
+
+/// Refuses, before any route, a request whose `Host` is not this server ([`check_host`]).
+async fn host_is_this_server(
+    State(allowed_hosts): State<Arc<Vec<String>>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    match check_host(request.headers(), &allowed_hosts) {
+        Ok(()) => next.run(request).await,
+        Err(r) => refusal(&r),
+    }
 }
 
 type Q = Query<HashMap<String, String>>;
@@ -1057,7 +1083,7 @@ async fn sign_in(
     headers: HeaderMap,
     bytes: axum::body::Bytes,
 ) -> Response {
-    if let Err(r) = check_origin(&headers) {
+    if let Err(r) = check_origin(&headers, &state.config.allowed_origins) {
         return refusal(&r);
     }
     let sign: SignIn = match body(&bytes) {
