@@ -578,6 +578,33 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
             refused.status
         );
     }
+    // Issue 18 item 5: a snapshot larger than 1920×1080 is refused with the numbers before
+    // anything is rendered (8 concurrent 4096² requests once took 1.5 GB and jittered the
+    // loop by 22 ms); renders run one at a time.
+    for huge in [
+        "?w=4096&h=4096",
+        "?w=1921&h=1080",
+        "?w=1920&h=1081",
+        "?w=0&h=10",
+    ] {
+        let refused = http(
+            addr,
+            "GET",
+            &format!("/api/sessions/s1/snapshot.png{huge}"),
+            "",
+            "",
+        )
+        .await;
+        assert_eq!(refused.status, 400, "{huge}");
+        let message = refused.json()["error"]["message"]
+            .as_str()
+            .unwrap()
+            .to_owned();
+        assert!(
+            message.contains("1920") && message.contains("1080"),
+            "{message}"
+        );
+    }
     assert_eq!(
         http(addr, "GET", "/api/sessions/s9/snapshot.png", "", "")
             .await

@@ -701,3 +701,60 @@ async fn a_frozen_operator_loses_the_lease_and_a_supervisor_revokes_one() {
     );
     server.shutdown().await;
 }
+
+/// Issue 18 item 5: parameter names that are not the session's are not kept (an anonymous
+/// client once took the server from 15 MB to 1–2 GB in seconds with
+/// `subscribeParameterUpdates`, every name kept): 200 messages of 2 000 made-up names each
+/// (each message under the 64 KiB limit) are each answered by one status and followed by
+/// nothing; the connection is still served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn made_up_parameter_names_are_not_kept() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let mut socket = connect(server.addr, None).await;
+    for _ in 0..3 {
+        next_text(&mut socket).await;
+    }
+    for round in 0..200 {
+        let mut names: Vec<String> = (0..2_000).map(|i| format!("j{round}.{i}")).collect();
+        names.push("joystick.x.kd".into());
+        socket
+            .send(Message::Text(
+                json!({"op": "subscribeParameterUpdates", "parameterNames": names})
+                    .to_string()
+                    .into(),
+            ))
+            .await
+            .unwrap();
+        let status = next_text(&mut socket).await;
+        assert_eq!(status["op"], "status", "{status}");
+        assert!(
+            status["message"]
+                .as_str()
+                .unwrap()
+                .starts_with("2000 parameter names"),
+            "{status}"
+        );
+    }
+    // The connection is still served.
+    socket
+        .send(Message::Text(
+            json!({"op": "getParameters", "parameterNames": ["joystick.x.kd"], "id": "q"})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    let values = next_text(&mut socket).await;
+    assert_eq!(values["op"], "parameterValues", "{values}");
+    assert_eq!(
+        values["parameters"].as_array().map(Vec::len),
+        Some(1),
+        "{values}"
+    );
+    server.shutdown().await;
+}

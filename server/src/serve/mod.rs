@@ -64,6 +64,8 @@ pub struct AppState {
     link_keys: Option<std::path::PathBuf>,
     /// Held while a session starts.
     starting: std::sync::Mutex<()>,
+    /// One snapshot render at a time.
+    renders: Arc<tokio::sync::Semaphore>,
     /// Numbers sessions (`s1`, `s2`, …).
     next_session: AtomicU64,
     /// The offscreen renderer, made on the first snapshot (or why there is none).
@@ -408,6 +410,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         identified,
         link_keys,
         starting: std::sync::Mutex::new(()),
+        renders: Arc::new(tokio::sync::Semaphore::new(1)),
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         config: config.clone(),
@@ -487,6 +490,12 @@ async fn host_is_this_server(
         Err(r) => refusal(&r),
     }
 }
+
+/// Largest snapshot, pixels.
+const MAX_SNAPSHOT_WIDTH: u32 = 1920;
+const MAX_SNAPSHOT_HEIGHT: u32 = 1080;
+/// How long a snapshot request waits for the renderer.
+const RENDER_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
 type Q = Query<HashMap<String, String>>;
 
@@ -988,6 +997,26 @@ async fn session_snapshot(
     let (width, height) = match (size("w", 640), size("h", 360)) {
         (Ok(w), Ok(h)) => (w, h),
         (Err(r), _) | (_, Err(r)) => return r,
+    };
+    if !(1..=MAX_SNAPSHOT_WIDTH).contains(&width) || !(1..=MAX_SNAPSHOT_HEIGHT).contains(&height) {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "invalid_input",
+            format!(
+                "{width}×{height}: a snapshot is 1 to {MAX_SNAPSHOT_WIDTH} × 1 to {MAX_SNAPSHOT_HEIGHT} pixels"
+            ),
+        );
+    }
+    // One render at a time (each holds its frame's memory and a core): a queue of requests
+    // waits its turn for a while, then is told the renderer is busy.
+    let Ok(Ok(_turn)) =
+        tokio::time::timeout(RENDER_WAIT, Arc::clone(&state.renders).acquire_owned()).await
+    else {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "busy",
+            "the renderer is busy: try again",
+        );
     };
     let camera_name = query.get("camera").map_or("iso", String::as_str);
     let Some(camera) = crate::render::Camera::from_name(camera_name) else {

@@ -32,6 +32,8 @@ pub const SEND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
 pub const CLOSE_SESSION_ENDED: u16 = 1001;
 /// The topic clients publish the joystick on.
 pub const JOYSTICK_INPUT_TOPIC: &str = "/joystick/input";
+/// Client channels one connection may advertise (all of them `/joystick/input`).
+const MAX_CLIENT_CHANNELS: usize = 4;
 
 /// The channel id of a streamed topic (its place in [`STREAMED`] + 1).
 pub fn channel_id(topic: Topic) -> Option<u32> {
@@ -524,6 +526,13 @@ fn on_text(
                             c.encoding, c.topic
                         ),
                     ));
+                } else if client_channels.len() >= MAX_CLIENT_CHANNELS
+                    && !client_channels.contains_key(&c.id)
+                {
+                    replies.push(status(
+                        1,
+                        &format!("at most {MAX_CLIENT_CHANNELS} client channels"),
+                    ));
                 } else {
                     client_channels.insert(c.id, c.topic);
                 }
@@ -567,13 +576,31 @@ fn on_text(
             }
         }
         ClientText::SubscribeParameterUpdates { parameter_names } => {
-            // An empty list follows every parameter, and stays so.
+            // An empty list follows every parameter, and stays so. Only the session's own
+            // names are kept, each once: what a client may make the server hold is bounded
+            // by the few dozen parameters there are (it once kept every name it was sent).
             if parameter_names.is_empty() || followed.as_ref().is_some_and(Vec::is_empty) {
                 *followed = Some(Vec::new());
             } else {
-                followed
-                    .get_or_insert_with(Vec::new)
-                    .extend(parameter_names);
+                let known = super::parameters::Parameters::names();
+                let list = followed.get_or_insert_with(Vec::new);
+                let mut unknown = 0usize;
+                for name in parameter_names {
+                    if !known.contains(&name) {
+                        unknown += 1;
+                    } else if !list.contains(&name) {
+                        list.push(name);
+                    }
+                }
+                if unknown > 0 {
+                    replies.push(status(
+                        1,
+                        &format!("{unknown} parameter names are not this session's: not followed"),
+                    ));
+                }
+                if list.is_empty() {
+                    *followed = None;
+                }
             }
         }
         ClientText::UnsubscribeParameterUpdates { parameter_names } => {
