@@ -758,3 +758,73 @@ async fn made_up_parameter_names_are_not_kept() {
     );
     server.shutdown().await;
 }
+
+/// Issue 18 item 5: 1 000 refused service calls from one connection, each with a 40 KB body,
+/// leave one event of them with its detail cut to a few hundred bytes, and one event that
+/// counts the rest (before, each was logged whole: 60 MB in SQLite and the log in 1.8 s).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refused_calls_are_counted_not_logged_one_by_one() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![TokenEntry {
+            token: "sup".into(),
+            role: Role::Supervisor,
+            name: "sam".into(),
+        }],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let mut socket = connect(addr, None).await;
+    next_text(&mut socket).await;
+    next_text(&mut socket).await;
+    let services = next_text(&mut socket).await;
+    let estop = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "/session/estop")
+        .unwrap()["id"]
+        .as_u64()
+        .unwrap() as u32;
+    let padding = "x".repeat(40_000);
+    for call in 0..1000 {
+        socket
+            .send(service_call(estop, call, &json!({"padding": padding})))
+            .await
+            .unwrap();
+        let answer = service_response(&mut socket, call).await;
+        assert_eq!(answer["op"], "serviceCallFailure", "{answer}");
+    }
+    socket.close(None).await.ok();
+    drop(socket);
+    let events = loop {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        let events = common::http(
+            addr,
+            "GET",
+            "/api/events?session=s1&limit=1000",
+            "Authorization: Bearer sup\r\n",
+            "",
+        )
+        .await
+        .json();
+        let list = events["events"].as_array().cloned().unwrap_or_default();
+        if list.iter().any(|e| e["action"] == "refusals_counted") {
+            break list;
+        }
+    };
+    let refused: Vec<&Value> = events
+        .iter()
+        .filter(|e| e["action"] == "service /session/estop")
+        .collect();
+    assert_eq!(refused.len(), 1, "{refused:?}");
+    assert!(refused[0].to_string().len() < 2_000, "{}", refused[0]);
+    let counted = events
+        .iter()
+        .find(|e| e["action"] == "refusals_counted")
+        .unwrap();
+    assert!(counted.to_string().contains("999 more"), "{counted}");
+    server.shutdown().await;
+}

@@ -287,6 +287,74 @@ struct Client {
     id: u64,
     principal: Principal,
     state: Arc<AppState>,
+    /// Its refusals in the current window, for the event log's bound.
+    refusals: std::sync::Mutex<Refusals>,
+}
+
+/// Refusals logged per connection and window; the rest, and each repeat of the last one,
+/// are only counted, and the count is logged when the window closes.
+const REFUSALS_PER_WINDOW: u32 = 10;
+/// The refusals' window.
+const REFUSAL_WINDOW: std::time::Duration = std::time::Duration::from_secs(10);
+/// The longest request detail an event keeps, bytes.
+const MAX_EVENT_DETAIL_BYTES: usize = 256;
+
+/// A connection's refusals in the current window.
+#[derive(Debug)]
+struct Refusals {
+    since: std::time::Instant,
+    logged: u32,
+    /// The last refusal logged: action and outcome.
+    last: Option<(String, String)>,
+    /// Refusals only counted since the window began.
+    counted: u64,
+}
+
+impl Default for Refusals {
+    fn default() -> Self {
+        Self {
+            since: std::time::Instant::now(),
+            logged: 0,
+            last: None,
+            counted: 0,
+        }
+    }
+}
+
+impl Refusals {
+    /// Whether the refusal `(action, outcome)` is logged: not a repeat of the last one and
+    /// within the window's allowance. Returns what the closed window had only counted.
+    fn admit(&mut self, action: &str, outcome: &str) -> (bool, u64) {
+        let mut closed = 0;
+        if self.since.elapsed() >= REFUSAL_WINDOW {
+            closed = std::mem::take(&mut self.counted);
+            self.since = std::time::Instant::now();
+            self.logged = 0;
+        }
+        let repeat = self
+            .last
+            .as_ref()
+            .is_some_and(|(a, o)| a == action && o == outcome);
+        if repeat || self.logged >= REFUSALS_PER_WINDOW {
+            self.counted += 1;
+            return (false, closed);
+        }
+        self.logged += 1;
+        self.last = Some((action.to_owned(), outcome.to_owned()));
+        (true, closed)
+    }
+}
+
+/// `text` cut to at most `max` bytes at a character boundary, with "…" where it was cut.
+fn cut(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    if text.len() <= max {
+        return text.into();
+    }
+    let mut end = max;
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}… ({} bytes)", &text[..end], text.len()).into()
 }
 
 impl Client {
@@ -307,6 +375,46 @@ impl Client {
             Ok(m) => format!("ok: {m}"),
             Err(e) => format!("refused: {e}"),
         };
+        if outcome.starts_with("refused") {
+            let (logged, closed) = self
+                .refusals
+                .lock()
+                .map_or((true, 0), |mut r| r.admit(action, &outcome));
+            self.log_counted(session, closed);
+            if !logged {
+                return;
+            }
+        }
+        self.write_event(
+            session,
+            action,
+            &cut(detail, MAX_EVENT_DETAIL_BYTES),
+            &outcome,
+        );
+    }
+
+    /// Logs that `count` refusals were only counted (nothing when 0).
+    fn log_counted(&self, session: &LiveSession, count: u64) {
+        if count > 0 {
+            self.write_event(
+                session,
+                "refusals_counted",
+                "repeats of the last refusal, or beyond 10 in 10 s",
+                &format!("refused: {count} more, not logged one by one"),
+            );
+        }
+    }
+
+    /// Logs the refusals the current window has only counted (at disconnect).
+    fn flush_refusals(&self, session: &LiveSession) {
+        let counted = self
+            .refusals
+            .lock()
+            .map_or(0, |mut r| std::mem::take(&mut r.counted));
+        self.log_counted(session, counted);
+    }
+
+    fn write_event(&self, session: &LiveSession, action: &str, detail: &str, outcome: &str) {
         let role = format!("{:?}", self.principal.role).to_lowercase();
         if let Err(e) = self.state.catalog.log_event(
             &self.state.server_id,
@@ -314,7 +422,7 @@ impl Client {
             (&role, &self.principal.name),
             action,
             detail,
-            &outcome,
+            outcome,
         ) {
             tracing::warn!("event not kept: {e}");
         }
@@ -332,6 +440,7 @@ pub async fn serve(
         id: CONNECTIONS.fetch_add(1, Ordering::Relaxed),
         principal,
         state,
+        refusals: std::sync::Mutex::new(Refusals::default()),
     };
     client.log(
         &session,
@@ -340,6 +449,7 @@ pub async fn serve(
         &Ok(format!("connection {}", client.id)),
     );
     run(socket, &session, &client).await;
+    client.flush_refusals(&session);
     if session.lease.release(client.id) {
         client.log(
             &session,
