@@ -403,6 +403,19 @@ pub struct JoystickFile {
     pub flotor_mass_kg: f64,
     /// Flotor principal inertias, kg·m².
     pub flotor_inertia_kg_m2: [f64; 3],
+    /// The largest stiffness the joystick renders on a translation axis, N/mm (left out: no
+    /// bound but finite).
+    #[serde(default)]
+    pub max_kp_n_per_mm: Option<f64>,
+    /// The largest damping on a translation axis, N·s/mm.
+    #[serde(default)]
+    pub max_kd_n_s_per_mm: Option<f64>,
+    /// The largest stiffness on a rotation axis, 100 N·m/rad.
+    #[serde(default)]
+    pub max_kp_100nm_per_rad: Option<f64>,
+    /// The largest damping on a rotation axis, 100 N·m/(rad/s).
+    #[serde(default)]
+    pub max_kd_100nm_s_per_rad: Option<f64>,
 }
 
 /// A translation row of tables 6.7 / 6.9.
@@ -1106,7 +1119,42 @@ impl MachineFile {
         for (k, v) in inertia.iter().enumerate() {
             positive(&format!("joystick.flotor_inertia_kg_m2[{k}]"), *v)?;
         }
+        let limit = |name: &str, value: Option<f64>, unit: f64| match value {
+            None => Ok(f64::INFINITY),
+            Some(v) => positive(&format!("joystick.{name}"), v).map(|v| v * unit),
+        };
+        let max_gains = [
+            [
+                limit("max_kp_n_per_mm", j.max_kp_n_per_mm, 1.0 / MM)?,
+                limit("max_kd_n_s_per_mm", j.max_kd_n_s_per_mm, 1.0 / MM)?,
+            ],
+            [
+                limit("max_kp_100nm_per_rad", j.max_kp_100nm_per_rad, HUNDRED_NM)?,
+                limit(
+                    "max_kd_100nm_s_per_rad",
+                    j.max_kd_100nm_s_per_rad,
+                    HUNDRED_NM,
+                )?,
+            ],
+        ];
+        for (profile, axes) in std::iter::once(("joystick_gains", &gains))
+            .chain(profiles.iter().map(|p| (p.name.as_str(), &p.gains)))
+        {
+            for (a, g) in axes.iter().enumerate() {
+                let [kp, kd] = max_gains[usize::from(a >= 3)];
+                if g.kp_max > kp || g.kd > kd {
+                    return fail(
+                        format!("{profile}.{}", JOYSTICK_AXES[a]),
+                        format!(
+                            "kp_max {} and kd {} beyond what the joystick renders ({kp}, {kd})",
+                            g.kp_max, g.kd
+                        ),
+                    );
+                }
+            }
+        }
         Ok(Joystick {
+            max_gains,
             translation_range_m: positive("joystick.translation_range_mm", j.translation_range_mm)?
                 * MM,
             rotation_range_rad: positive("joystick.rotation_range_deg", j.rotation_range_deg)?

@@ -80,6 +80,10 @@ pub struct Joystick {
     pub flotor_mass_kg: f64,
     /// Flotor principal inertias, kg·m².
     pub flotor_inertia_kg_m2: Vector3<f64>,
+    /// The largest `[kp_max, kd]` the joystick renders, on translation axes (N/m, N·s/m)
+    /// and on rotation axes (N·m/rad, N·m·s/rad); infinite where the machine file states
+    /// none.
+    pub max_gains: [[f64; 2]; 2],
     /// Gains per axis, in [`JOYSTICK_AXES`] order: the default profile, what every session
     /// and scenario starts with.
     pub gains: [AxisGains; 6],

@@ -14,6 +14,8 @@
 use futures_util::{SinkExt, StreamExt};
 use hydrotwin::serve::auth::{Role, TokenEntry};
 use hydrotwin::serve::{Running, ServeConfig, start};
+/// Set beside uncertified gains to apply them knowingly.
+const FORCE_UNCERTIFIED: &str = "joystick.force_uncertified";
 use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::time::Duration;
@@ -172,11 +174,41 @@ async fn gains_are_parameters_checked_by_the_certificate() {
         value(&unchanged, "joystick.z.kp_max"),
         machine.joystick.gains[2].kp_max
     );
-    for bad in [
-        json!([{"name": "joystick.z.kp_min", "value": 1e9}]),
-        json!([{"name": "joystick.q.kp_max", "value": 1.0}]),
-        json!([{"name": "joystick.z.certificate_margin", "value": 1.0}]),
-        json!([{"name": "joystick.z.kd", "value": "soft"}]),
+    for (bad, says) in [
+        (
+            json!([{"name": "joystick.z.kp_min", "value": 1e9}]),
+            "kp_min ≤ kp_nom",
+        ),
+        (
+            json!([{"name": "joystick.q.kp_max", "value": 1.0}]),
+            "joystick.q",
+        ),
+        (
+            json!([{"name": "joystick.z.certificate_margin", "value": 1.0}]),
+            "read-only",
+        ),
+        (
+            json!([{"name": "joystick.z.kd", "value": "soft"}]),
+            "a number",
+        ),
+        // Issue 18 item 6: gains without physical sense are refused with the numbers, forced
+        // or not (kd = 1e308 and deadband = 1e300 were accepted).
+        (
+            json!([{"name": "joystick.z.kd", "value": 1e308}, {"name": FORCE_UNCERTIFIED, "value": true}]),
+            "renders at most 90000 N/m and 1800 N·s/m",
+        ),
+        (
+            json!([{"name": "joystick.z.kp_max", "value": 90001.0}]),
+            "renders at most",
+        ),
+        (
+            json!([{"name": "joystick.x.deadband", "value": 1e300}]),
+            "beyond twice the flotor's travel of ±0.005 m",
+        ),
+        (
+            json!([{"name": "joystick.ry.deadband", "value": 0.25}]),
+            "±0.12",
+        ),
     ] {
         send(
             &mut trainer,
@@ -185,6 +217,7 @@ async fn gains_are_parameters_checked_by_the_certificate() {
         .await;
         let s = next_op(&mut trainer, "status").await;
         assert_eq!(s["level"], 2, "{bad}: {s}");
+        assert!(s["message"].as_str().unwrap().contains(says), "{bad}: {s}");
     }
 
     // A certified constant stiffness: the loop applies it, the follower hears of it.
@@ -578,4 +611,27 @@ async fn trainers_inject_sensor_faults_into_simulated_sessions() {
     .expect("the fault shows and ends");
     assert!(recovered);
     server.shutdown().await;
+}
+
+/// A machine file whose own gain profiles pass what it says the joystick renders is refused
+/// when it loads, naming the profile and axis.
+#[test]
+fn a_machine_file_cannot_ask_for_more_than_its_joystick_renders() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/machines/excavator-cat215.toml"
+    ))
+    .unwrap();
+    assert!(hydrotwin::machines::parse("excavator-cat215", &text).is_ok());
+    let tight = text.replace("max_kd_n_s_per_mm = 1.8", "max_kd_n_s_per_mm = 0.1");
+    assert_ne!(tight, text);
+    let refused = hydrotwin::machines::parse("excavator-cat215", &tight)
+        .map(|_| ())
+        .expect_err("refused")
+        .to_string();
+    assert!(
+        refused.contains("joystick_gains.x")
+            && refused.contains("beyond what the joystick renders"),
+        "{refused}"
+    );
 }

@@ -7,7 +7,11 @@
 //! all six axes from one (`joystick.profiles` lists them). A setting that breaks the
 //! certificate `B² − 4·M·K_max > 0` is refused with the numbers unless the same request sets
 //! `joystick.force_uncertified` to true: then it goes to the loop forced, the event log keeps
-//! it and the session shows itself uncertified (negative headroom).
+//! it and the session shows itself uncertified (negative headroom). Every gain must make
+//! physical sense first, forced or not: finite and ≥ 0, `kp_min ≤ kp_nom ≤ kp_max`, a
+//! deadband within twice the flotor's travel (beyond its travel the axis is off already),
+//! and a stiffness and damping within what the machine file says the joystick renders
+//! (`[joystick] max_kp_…`, `max_kd_…`).
 
 use crate::stream::foxglove::ParameterSetting;
 use control_core::analysis::HandModel;
@@ -100,6 +104,43 @@ impl Parameters {
             hand,
             gains,
         })
+    }
+
+    /// Why axis `a`'s gains `g` make no physical sense, with the numbers; `None` when they do.
+    fn implausible(&self, a: usize, g: &AxisGains) -> Option<String> {
+        let axis = JOYSTICK_AXES[a];
+        let values = [g.kp_max, g.kp_nom, g.kp_min, g.kd, g.deadband];
+        if values.iter().any(|v| !v.is_finite() || *v < 0.0) {
+            return Some(format!(
+                "joystick.{axis}: every gain must be finite and ≥ 0"
+            ));
+        }
+        if !(g.kp_min <= g.kp_nom && g.kp_nom <= g.kp_max) {
+            return Some(format!(
+                "joystick.{axis}: expected kp_min ≤ kp_nom ≤ kp_max, got {} ≤ {} ≤ {}",
+                g.kp_min, g.kp_nom, g.kp_max
+            ));
+        }
+        let j = &self.joystick;
+        let (travel, unit, kp_unit, kd_unit) = if a < 3 {
+            (j.translation_range_m, "m", "N/m", "N·s/m")
+        } else {
+            (j.rotation_range_rad, "rad", "N·m/rad", "N·m·s/rad")
+        };
+        if g.deadband > 2.0 * travel {
+            return Some(format!(
+                "joystick.{axis}: deadband {} {unit} is beyond twice the flotor's travel of ±{travel} {unit}",
+                g.deadband
+            ));
+        }
+        let [max_kp, max_kd] = j.max_gains[usize::from(a >= 3)];
+        if g.kp_max > max_kp || g.kd > max_kd {
+            return Some(format!(
+                "joystick.{axis}: kp_max {} {kp_unit} and kd {} {kd_unit}: the joystick renders at most {max_kp} {kp_unit} and {max_kd} {kd_unit} (its machine file's max_kp, max_kd)",
+                g.kp_max, g.kd
+            ));
+        }
+        None
     }
 
     /// Follows changes.
@@ -264,19 +305,8 @@ impl Parameters {
         }
         for (a, g) in proposed.iter().enumerate() {
             let Some(g) = g else { continue };
-            let axis = JOYSTICK_AXES[a];
-            let values = [g.kp_max, g.kp_nom, g.kp_min, g.kd, g.deadband];
-            if values.iter().any(|v| !v.is_finite() || *v < 0.0) {
-                out.refused.push(format!(
-                    "joystick.{axis}: every gain must be finite and ≥ 0"
-                ));
-                continue;
-            }
-            if !(g.kp_min <= g.kp_nom && g.kp_nom <= g.kp_max) {
-                out.refused.push(format!(
-                    "joystick.{axis}: expected kp_min ≤ kp_nom ≤ kp_max, got {} ≤ {} ≤ {}",
-                    g.kp_min, g.kp_nom, g.kp_max
-                ));
+            if let Some(why) = self.implausible(a, g) {
+                out.refused.push(why);
                 continue;
             }
             if let Some(why) = self.uncertified(a, g) {
