@@ -524,6 +524,29 @@ async fn a_client_that_stops_reading_is_dropped_and_the_others_are_not() {
     server.shutdown().await;
 }
 
+/// A connection past its hello (serverInfo, advertise), with the services' ids by name.
+async fn open(
+    addr: std::net::SocketAddr,
+    token: Option<&str>,
+) -> (Socket, std::collections::BTreeMap<String, u32>) {
+    let mut socket = connect(addr, token).await;
+    next_text(&mut socket).await;
+    next_text(&mut socket).await;
+    let services = next_text(&mut socket).await;
+    let ids = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["name"].as_str().unwrap().to_owned(),
+                s["id"].as_u64().unwrap() as u32,
+            )
+        })
+        .collect();
+    (socket, ids)
+}
+
 /// Calls `service` (an empty request) as call `call` and returns the answer.
 async fn call_service(socket: &mut Socket, service: u32, call: u32) -> Value {
     socket
@@ -573,27 +596,9 @@ async fn a_frozen_operator_loses_the_lease_and_a_supervisor_revokes_one() {
     .await
     .unwrap();
     let addr = server.addr;
-    let open = |token: &'static str| async move {
-        let mut socket = connect(addr, Some(token)).await;
-        next_text(&mut socket).await;
-        next_text(&mut socket).await;
-        let services = next_text(&mut socket).await;
-        let ids: std::collections::BTreeMap<String, u32> = services["services"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| {
-                (
-                    s["name"].as_str().unwrap().to_owned(),
-                    s["id"].as_u64().unwrap() as u32,
-                )
-            })
-            .collect();
-        (socket, ids)
-    };
-    let (mut olivia, ids) = open("op-1").await;
-    let (mut oscar, _) = open("op-2").await;
-    let (mut sam, _) = open("sup").await;
+    let (mut olivia, ids) = open(addr, Some("op-1")).await;
+    let (mut oscar, _) = open(addr, Some("op-2")).await;
+    let (mut sam, _) = open(addr, Some("sup")).await;
     for socket in [&mut olivia, &mut oscar] {
         socket
             .send(Message::Text(
@@ -776,18 +781,8 @@ async fn refused_calls_are_counted_not_logged_one_by_one() {
     .await
     .unwrap();
     let addr = server.addr;
-    let mut socket = connect(addr, None).await;
-    next_text(&mut socket).await;
-    next_text(&mut socket).await;
-    let services = next_text(&mut socket).await;
-    let estop = services["services"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|s| s["name"] == "/session/estop")
-        .unwrap()["id"]
-        .as_u64()
-        .unwrap() as u32;
+    let (mut socket, ids) = open(addr, None).await;
+    let estop = ids["/session/estop"];
     let padding = "x".repeat(40_000);
     for call in 0..1000 {
         socket
