@@ -140,3 +140,78 @@ fn a_terminated_server_closes_its_recording() {
     assert!(summary.is_some_and(|s| !s.chunk_indexes.is_empty()));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Issue 18 item 8: a recording that fails is raised, and the session goes on safely. Its
+/// file on a full disk (`/dev/full`, every write ENOSPC) fails its writer within seconds; a
+/// recordings directory gone makes the next recording fail to start. Either way the session
+/// keeps ticking, its status says `recording: failed` with why, and the event log has
+/// `recording_failed` (before, a full disk stopped the recording silently and a read-only
+/// directory refused the session).
+#[test]
+fn a_failed_recording_is_raised_and_the_session_goes_on() {
+    let dir = temp_dir("full-disk");
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let server = hydrotwin::serve::start(hydrotwin::serve::ServeConfig {
+            bind: "127.0.0.1:0".parse().unwrap(),
+            sessions: Vec::new(),
+            data_dir: Some(dir.clone()),
+            ..hydrotwin::serve::ServeConfig::default()
+        })
+        .await
+        .unwrap();
+        let full = dir
+            .join("recordings")
+            .join(format!("{}-s1.mcap", server.state.server_id));
+        std::os::unix::fs::symlink("/dev/full", &full).unwrap();
+        let spec: hydrotwin::serve::spec::SessionSpec =
+            serde_json::from_value(serde_json::json!({})).unwrap();
+        let status_of = |session: &hydrotwin::serve::live::LiveSession| -> Value {
+            session.describe()["status"].clone()
+        };
+        let first = server.state.start_session(&spec).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let failed = loop {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let status = status_of(&first);
+            if status["recording"]["state"] == "failed" {
+                break status;
+            }
+            assert!(Instant::now() < deadline, "never failed: {status}");
+        };
+        let error = failed["recording"]["error"].as_str().unwrap();
+        assert!(
+            error.contains("s1.mcap") && error.contains("I/O error"),
+            "{error}"
+        );
+        let tick = failed["tick"].as_u64().unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let later = status_of(&first);
+        assert!(
+            later["tick"].as_u64().unwrap() > tick + 100,
+            "the loop goes on: {later}"
+        );
+        assert_eq!(later["faulted"], false, "{later}");
+        assert_eq!(later["safety"], "disabled", "{later}");
+
+        // The directory gone: the next session starts, not recording.
+        std::fs::remove_dir_all(dir.join("recordings")).unwrap();
+        let second = server.state.start_session(&spec).unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let status = status_of(&second);
+        assert_eq!(status["recording"]["state"], "failed", "{status}");
+        assert!(second.describe()["recording"].is_null());
+
+        let events: Vec<_> = server
+            .state
+            .catalog
+            .events(&server.state.server_id, None, 100)
+            .unwrap()
+            .into_iter()
+            .filter(|e| e.action == "recording_failed")
+            .collect();
+        assert_eq!(events.len(), 2, "{events:?}");
+        server.shutdown().await;
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -70,8 +70,17 @@ const MACHINE_FAULTS = {
   restarted: 'the machine restarted',
 };
 
-/** Session state in words and a CSS class: running, disabled, timed out, e-stopped (fallen over), faulted, stale. */
+/** Session state in words and a CSS class, saying "not recording" when its recording failed. */
 export function describeState(status, staleMs) {
+  const state = describeSafety(status, staleMs);
+  if (status?.recording?.state === 'failed') {
+    return { text: `${state.text} · not recording`, cls: state.cls, title: `recording failed: ${status.recording.error}` };
+  }
+  return state;
+}
+
+/** Session state in words and a CSS class: running, disabled, timed out, e-stopped (fallen over), faulted, stale. */
+function describeSafety(status, staleMs) {
   if (!status) return { text: 'no data', cls: 'stale' };
   if (status.replay) return { text: `replay ${status.replay}`, cls: 'replay' };
   if (Number.isFinite(staleMs) && staleMs > 1000) return { text: `stale link (${age(staleMs)})`, cls: 'stale' };

@@ -213,6 +213,8 @@ pub struct Recorder {
     sender: Option<SyncSender<Item>>,
     writer: Option<JoinHandle<Result<u64, RecordError>>>,
     dropped: Arc<AtomicU64>,
+    /// Why the writer stopped, once it has failed (a full disk, a file gone).
+    failure: Arc<std::sync::OnceLock<String>>,
 }
 
 impl Recorder {
@@ -245,9 +247,27 @@ impl Recorder {
         }
         let (sender, receiver) = sync_channel::<Item>(capacity.max(1));
         let path = path.to_owned();
+        let failure = Arc::new(std::sync::OnceLock::new());
+        let failed = Arc::clone(&failure);
         let handle = std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || write_all(&path, writer, &channels, &receiver))
+            .spawn(move || {
+                let written = write_all(&path, writer, &channels, &receiver);
+                if let Err(e) = &written {
+                    // With its causes: the MCAP writer's own message does not name the disk's.
+                    let mut why = e.to_string();
+                    let mut cause = std::error::Error::source(e);
+                    while let Some(c) = cause {
+                        let text = c.to_string();
+                        if !why.contains(&text) {
+                            why = format!("{why}: {text}");
+                        }
+                        cause = c.source();
+                    }
+                    let _ = failed.set(why);
+                }
+                written
+            })
             .map_err(|source| RecordError::Io {
                 path: PathBuf::from("(writer thread)"),
                 source,
@@ -256,7 +276,19 @@ impl Recorder {
             sender: Some(sender),
             writer: Some(handle),
             dropped: Arc::new(AtomicU64::new(0)),
+            failure,
         })
+    }
+
+    /// Messages dropped so far (a full queue, or a writer that has stopped).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Why the recording stopped, if its writer has failed; what was queued after is dropped
+    /// and counted.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
     }
 
     /// Queues a message without waiting; a full queue drops it and counts it. For real-time

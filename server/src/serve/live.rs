@@ -129,6 +129,10 @@ pub struct Modes {
 }
 
 /// Where a session's frames come from.
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one per session, made once and moved into its bridge thread"
+)]
 pub enum Source {
     /// A running loop: publish every `stream_every`-th snapshot, record every
     /// `record_every`-th to the recorder (never waiting: a full queue drops).
@@ -137,10 +141,13 @@ pub enum Source {
         handle: SessionHandle,
         /// Ticks per streamed frame.
         stream_every: u64,
-        /// The recorder and ticks per recorded frame.
-        recording: Option<(Recorder, u64)>,
+        /// The recorder and ticks per recorded frame, or why there is none (`Ok(None)`: not
+        /// recorded, by configuration).
+        recording: Result<Option<(Recorder, u64)>, String>,
         /// Where the machine's events go (the event log).
         events: EventSink,
+        /// Where the session's own notes go (the event log): `(action, outcome)`.
+        notes: NoteSink,
     },
     /// An MCAP recording played at `speed` × its recorded pace, once.
     Replay {
@@ -304,6 +311,23 @@ fn status_of(s: &Snapshot) -> Value {
 /// Takes what a live machine did (off the loop's thread).
 pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
 
+/// Takes what the session itself has to say: `(action, outcome)` (a recording that failed).
+pub type NoteSink = Box<dyn FnMut(&str, &str) + Send>;
+
+/// Where a live session's recording stands, as its status says it: `recording` (with the
+/// messages dropped so far), `off` (not configured) or `failed` with why (it could not start,
+/// or its writer stopped: a full disk) — the session goes on, not recording.
+fn recording_status(failed_at_start: Option<&str>, recorder: Option<&Recorder>) -> Value {
+    match (failed_at_start, recorder) {
+        (Some(why), _) => json!({"state": "failed", "error": why}),
+        (None, Some(r)) => match r.failure() {
+            Some(why) => json!({"state": "failed", "error": why, "dropped": r.dropped()}),
+            None => json!({"state": "recording", "dropped": r.dropped()}),
+        },
+        (None, None) => json!({"state": "off"}),
+    }
+}
+
 /// Publishes a live loop's snapshots until `stop`, passing its machine events to `events`;
 /// stops the loop and closes the recording.
 #[allow(
@@ -313,14 +337,21 @@ pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
 fn bridge_live(
     mut handle: SessionHandle,
     stream_every: u64,
-    recording: Option<(Recorder, u64)>,
+    recording: Result<Option<(Recorder, u64)>, String>,
     mut events: EventSink,
+    mut notes: NoteSink,
     names: &[String],
     tx: &broadcast::Sender<Arc<Frame>>,
     published: &Mutex<Published>,
     stop: &AtomicBool,
 ) -> Finished {
     let every = stream_every.max(1);
+    let failed_at_start = recording.as_ref().err().cloned();
+    if let Some(why) = &failed_at_start {
+        notes("recording_failed", &format!("not recording: {why}"));
+    }
+    let mut failure_noted = false;
+    let recording = recording.unwrap_or(None);
     let record_every = recording.as_ref().map_or(1, |(_, k)| (*k).max(1));
     // The first tick of each period is streamed (recorded): a late loop skips tick numbers
     // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
@@ -351,10 +382,27 @@ fn bridge_live(
             for (topic, payload) in &frame.messages {
                 recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
             }
+            if let Some(why) = recorder.failure().filter(|_| !failure_noted) {
+                failure_noted = true;
+                tracing::error!(error = why, "the recording failed; the session goes on");
+                notes(
+                    "recording_failed",
+                    &format!("not recording from {:.3} s: {why}", s.time_s),
+                );
+            }
         }
         if streamed {
             if let Ok(mut p) = published.lock() {
                 p.status = status_of(&s);
+                if let Some(o) = p.status.as_object_mut() {
+                    o.insert(
+                        "recording".into(),
+                        recording_status(
+                            failed_at_start.as_deref(),
+                            recording.as_ref().map(|(r, _)| r),
+                        ),
+                    );
+                }
                 p.frame = Some(Arc::clone(&frame));
             }
             // No receivers is fine: nobody is watching.
@@ -646,11 +694,13 @@ impl LiveSession {
                         stream_every,
                         recording,
                         events,
+                        notes,
                     } => bridge_live(
                         handle,
                         stream_every,
                         recording,
                         events,
+                        notes,
                         &names,
                         &tx,
                         &latest,

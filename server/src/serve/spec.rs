@@ -1,7 +1,7 @@
 //! What a session is asked to be — the body of `POST /api/sessions` and a `[[sessions]]`
 //! entry of the config file — and starting one from it.
 
-use super::live::{EventSink, HandleInfo, LiveSession, Modes, SessionInfo, Source};
+use super::live::{EventSink, HandleInfo, LiveSession, Modes, NoteSink, SessionInfo, Source};
 use super::parameters::Parameters;
 use crate::catalog::{Catalog, SessionEntry};
 use crate::hardware::protocol::LinkKey;
@@ -352,19 +352,23 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             .send(command)
             .map_err(|e| SpecError::Start(e.to_string()))?;
     }
-    let recording = match ctx.recordings {
+    // A recording that cannot start (a read-only or missing directory, a full disk) leaves
+    // the session running, not recording: its status and the event log say why.
+    let recording: Result<Option<(Recorder, u64, i64)>, String> = match ctx.recordings {
         Some(dir) => {
             let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
-            let recorder =
-                Recorder::create(&path, 8192).map_err(|e| SpecError::Start(e.to_string()))?;
-            let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
-            let catalog_id = ctx
-                .catalog
-                .recording_started(ctx.server_id, &id, &machine.id, &path)
-                .map_err(|e| SpecError::Start(e.to_string()))?;
-            Some((recorder, record_every, catalog_id))
+            Recorder::create(&path, 8192)
+                .map_err(|e| e.to_string())
+                .and_then(|recorder| {
+                    let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
+                    let catalog_id = ctx
+                        .catalog
+                        .recording_started(ctx.server_id, &id, &machine.id, &path)
+                        .map_err(|e| e.to_string())?;
+                    Ok(Some((recorder, record_every, catalog_id)))
+                })
         }
-        None => None,
+        None => Ok(None),
     };
     let info = SessionInfo {
         id,
@@ -372,7 +376,10 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         backend: spec.backend.name().into(),
         scenario: scenario.as_ref().map(|s| s.file.name.clone()),
         trainee: spec.trainee.clone(),
-        recording: recording.as_ref().map(|r| r.2),
+        recording: recording
+            .as_ref()
+            .ok()
+            .and_then(|r| r.as_ref().map(|r| r.2)),
         joystick: spec.joystick.clone(),
         coordinates: machine
             .task_coordinates()
@@ -390,6 +397,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
     let events = machine_event_log(ctx, &info.id, machine);
+    let notes = session_notes(ctx, &info.id);
     LiveSession::new(
         info,
         modes,
@@ -397,8 +405,9 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         Source::Live {
             handle,
             stream_every,
-            recording: recording.map(|(r, every, _)| (r, every)),
+            recording: recording.map(|r| r.map(|(r, every, _)| (r, every))),
             events,
+            notes,
         },
     )
     .map(|session| session.with_lease_timeout(ctx.lease_timeout))
@@ -420,6 +429,24 @@ fn machine_event_log(ctx: &Context<'_>, session: &str, machine: Machine) -> Even
             &format!("at {:.3} s", e.time_s),
         ) {
             tracing::warn!("machine event not kept: {why}");
+        }
+    })
+}
+
+/// The session's own notes to the event log, as the server's.
+fn session_notes(ctx: &Context<'_>, session: &str) -> NoteSink {
+    let catalog = std::sync::Arc::clone(ctx.catalog);
+    let (server, session) = (ctx.server_id.to_owned(), session.to_owned());
+    Box::new(move |action: &str, outcome: &str| {
+        if let Err(why) = catalog.log_event(
+            &server,
+            Some(&session),
+            ("server", "recorder"),
+            action,
+            "",
+            outcome,
+        ) {
+            tracing::warn!("event not kept: {why}");
         }
     })
 }
