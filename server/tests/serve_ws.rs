@@ -823,3 +823,73 @@ async fn refused_calls_are_counted_not_logged_one_by_one() {
     assert!(counted.to_string().contains("999 more"), "{counted}");
     server.shutdown().await;
 }
+
+/// Issue 18 item 5: the server pings every client every 2 s; one that answers nothing, not
+/// even a pong, for 8 s is closed (4002) and logged, while one that keeps reading (its
+/// library answers the pings) stays (before, a silent connection was held indefinitely).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_client_is_closed_and_a_listening_one_is_not() {
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let (mut quiet, _) = open(addr, None).await;
+    let (mut listening, _) = open(addr, None).await;
+    // The listening client reads (and so answers pings) for 11 s; the quiet one does not.
+    let until = tokio::time::Instant::now() + Duration::from_secs(11);
+    let mut pings = 0;
+    while tokio::time::Instant::now() < until {
+        if let Ok(Some(Ok(m))) = timeout(Duration::from_millis(200), listening.next()).await
+            && matches!(m, Message::Ping(_))
+        {
+            pings += 1;
+        }
+    }
+    assert!(pings >= 4, "{pings} pings in 11 s");
+    // The quiet one has been closed: its close frame waits behind the pings it never read
+    // (and the pongs its library sends on reading them meet a closed socket), and the event
+    // log says why.
+    let mut ended = false;
+    while let Ok(Some(m)) = timeout(Duration::from_secs(2), quiet.next()).await {
+        match m {
+            Ok(Message::Close(frame)) => {
+                assert_eq!(frame.map(|f| u16::from(f.code)), Some(4002));
+                ended = true;
+                break;
+            }
+            Ok(_) => {}
+            Err(_) => {
+                ended = true;
+                break;
+            }
+        }
+    }
+    assert!(ended, "the quiet client is still connected");
+    let events = server
+        .state
+        .catalog
+        .events(&server.state.server_id, Some("s1"), 100)
+        .unwrap();
+    assert_eq!(
+        events
+            .iter()
+            .filter(|e| e.action == "disconnect" && e.outcome.contains("silent"))
+            .count(),
+        1,
+        "{events:?}"
+    );
+    // The listening one is still served.
+    listening
+        .send(Message::Text(
+            json!({"op": "getParameters", "parameterNames": ["joystick.x.kd"], "id": "q"})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(next_text(&mut listening).await["op"], "parameterValues");
+    server.shutdown().await;
+}

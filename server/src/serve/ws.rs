@@ -32,6 +32,12 @@ pub const SEND_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(1);
 pub const CLOSE_SESSION_ENDED: u16 = 1001;
 /// The topic clients publish the joystick on.
 pub const JOYSTICK_INPUT_TOPIC: &str = "/joystick/input";
+/// Close code for a client that answered nothing, not even a ping, for [`SILENT_AFTER`].
+pub const CLOSE_SILENT: u16 = 4002;
+/// How often the server pings each client.
+pub const PING_EVERY: std::time::Duration = std::time::Duration::from_secs(2);
+/// A client that sends nothing, pongs included, for this long is closed.
+pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(8);
 /// Client channels one connection may advertise (all of them `/joystick/input`).
 const MAX_CLIENT_CHANNELS: usize = 4;
 
@@ -503,6 +509,9 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
         .parameters
         .as_ref()
         .map(super::parameters::Parameters::subscribe);
+    let mut pings = tokio::time::interval(PING_EVERY);
+    pings.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut heard = tokio::time::Instant::now();
     loop {
         let changed = async {
             match &mut gains {
@@ -525,8 +534,20 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                     }
                 }
             }
+            _ = pings.tick() => {
+                if heard.elapsed() > SILENT_AFTER {
+                    let reason = format!("silent: nothing, not even a pong, for {} s", SILENT_AFTER.as_secs());
+                    client.log(session, "disconnect", "/ws", &Err(reason.clone()));
+                    let _ = tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Close(Some(CloseFrame { code: CLOSE_SILENT, reason: Utf8Bytes::from(reason) })))).await;
+                    return;
+                }
+                if tokio::time::timeout(SEND_TIMEOUT, socket.send(Message::Ping(axum::body::Bytes::new()))).await.map_or(true, |r| r.is_err()) {
+                    return;
+                }
+            }
             incoming = socket.recv() => {
                 let Some(Ok(message)) = incoming else { return };
+                heard = tokio::time::Instant::now();
                 let replies = match message {
                     Message::Text(text) => on_text(text.as_str(), session, client, &mut subscribed, &mut client_channels, &mut followed),
                     Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels),
