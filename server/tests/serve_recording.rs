@@ -142,8 +142,11 @@ fn a_terminated_server_closes_its_recording() {
 }
 
 /// Issue 18 item 8: a recording that fails is raised, and the session goes on safely. Its
-/// file on a full disk (`/dev/full`, every write ENOSPC) fails its writer within seconds; a
-/// recordings directory gone makes the next recording fail to start. Either way the session
+/// file on a full disk (`/dev/full`, every write ENOSPC) cannot start: the header and the
+/// schemas already pass the write buffer, and the error names the disk's "No space left"; a
+/// recordings directory gone makes the next recording fail to start. (A writer that fails
+/// later, in mid-recording, takes the same path through `Recorder::failure`; no test makes
+/// a disk fill up after the start.) Either way the session
 /// keeps ticking, its status says `recording: failed` with why, and the event log has
 /// `recording_failed` (before, a full disk stopped the recording silently and a read-only
 /// directory refused the session).

@@ -5,19 +5,13 @@
 //! machine faults.
 
 use super::protocol::{
-    Carries, LinkEnd, LinkHealth, LinkKey, LinkReport, Payload, Received, new_epoch,
+    COMMAND_ENABLE, COMMAND_NEUTRAL, Carries, LinkEnd, LinkHealth, LinkKey, LinkReport, Payload,
+    Received, STATUS_MACHINE_ESTOP, STATUS_VALVES_POWERED, new_epoch,
 };
 use crate::session::backend::{BackendFault, MachineBackend, Measured, Valves};
 use crate::session::safety::MachineFault;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
-
-/// Command flag bits.
-const ENABLE: u8 = 1;
-const NEUTRAL: u8 = 2;
-/// Sensor status bits: the valves are powered; the machine's own e-stop is pressed.
-const VALVES_POWERED: u8 = 1;
-const MACHINE_ESTOP: u8 = 2;
 
 /// How long the valves may read unpowered after the session starts driving them (the
 /// machine's answer to the first enabled commands on its way back), ns.
@@ -86,9 +80,9 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
             .is_some_and(|since| now.saturating_sub(since) > VALVE_POWER_GRACE_NS);
         if self.link.health(now) == LinkHealth::Lost {
             Some(MachineFault::LinkLost)
-        } else if self.status & MACHINE_ESTOP != 0 {
+        } else if self.status & STATUS_MACHINE_ESTOP != 0 {
             Some(MachineFault::MachineEStop)
-        } else if driven_long && self.status & VALVES_POWERED == 0 {
+        } else if driven_long && self.status & STATUS_VALVES_POWERED == 0 {
             Some(MachineFault::ValvesUnpowered)
         } else {
             None
@@ -103,19 +97,18 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
                 continue; // not our machine
             }
             let now = self.now_ns();
-            let received = self.link.accept(&self.buffer[..size], now);
-            if let Received::Frame {
-                restarted: true, ..
-            } = received
-            {
-                self.restarted = true;
-            }
-            if let Received::Frame { frame, .. } = received
-                && let Payload::Sensor {
-                    joints_rad,
-                    pressures_pa,
-                    status,
-                } = frame.payload
+            let Received::Frame {
+                frame, restarted, ..
+            } = self.link.accept(&self.buffer[..size], now)
+            else {
+                continue;
+            };
+            self.restarted |= restarted;
+            if let Payload::Sensor {
+                joints_rad,
+                pressures_pa,
+                status,
+            } = frame.payload
                 && let (Ok(joints_rad), Ok(pressures_pa)) = (
                     <[f64; N]>::try_from(joints_rad),
                     <[[f64; 2]; N]>::try_from(pressures_pa),
@@ -149,12 +142,12 @@ impl<const N: usize> MachineBackend<N> for HardwareBackend<N> {
             match valves {
                 Valves::Track(q) => {
                     setpoints_rad.extend_from_slice(q);
-                    *flags = ENABLE;
+                    *flags = COMMAND_ENABLE;
                     self.driving_since_ns.get_or_insert(now);
                 }
                 Valves::Neutral => {
                     setpoints_rad.extend_from_slice(&held.unwrap_or([0.0; N]));
-                    *flags = NEUTRAL;
+                    *flags = COMMAND_NEUTRAL;
                     self.driving_since_ns = None;
                 }
             }

@@ -17,6 +17,15 @@ pub const MAX_FRAME_BYTES: usize = 1024;
 const HEADER_BYTES: usize = 38;
 /// MAC bytes after the payload (HMAC-SHA-256, untruncated).
 pub const MAC_BYTES: usize = 32;
+/// Sensor status bit 0: the valves are powered (driven from a fresh enabled command).
+pub const STATUS_VALVES_POWERED: u8 = 1;
+/// Sensor status bit 1: the machine's own e-stop is pressed.
+pub const STATUS_MACHINE_ESTOP: u8 = 2;
+/// Command flag bit 0: enable (the machine drives its valves only from fresh frames with it).
+pub const COMMAND_ENABLE: u8 = 1;
+/// Command flag bit 1: valves neutral now.
+pub const COMMAND_NEUTRAL: u8 = 2;
+
 /// Past peer epochs an end remembers, so that a replay of an earlier run of its peer is
 /// refused.
 const RETIRED_EPOCHS: usize = 8;

@@ -7,8 +7,10 @@
 //! (the link cut).
 
 use super::protocol::{
-    Carries, LinkEnd, LinkHealth, LinkKey, LinkStats, Payload, Received, new_epoch,
+    COMMAND_ENABLE, COMMAND_NEUTRAL, Carries, LinkEnd, LinkHealth, LinkKey, LinkStats, Payload,
+    Received, new_epoch,
 };
+pub use super::protocol::{STATUS_MACHINE_ESTOP, STATUS_VALVES_POWERED};
 use crate::session::timing::run_fixed_rate;
 use control_core::machine::{Arm, Machine};
 use control_core::sim::{Environment, MachineSim, Rng, Sensors};
@@ -78,12 +80,6 @@ pub fn run(
     }
     Ok(())
 }
-
-/// Sensor status bit 0: the valves are powered (driven from a fresh enabled command).
-pub const STATUS_VALVES_POWERED: u8 = 1;
-
-/// Sensor status bit 1: the machine's own e-stop is pressed.
-pub const STATUS_MACHINE_ESTOP: u8 = 2;
 
 /// The machine side of the link on the caller's clock: takes command frames only from its
 /// paired peer (fresh frames of its [`LinkEnd`]: authenticated, naming this run's epoch,
@@ -159,7 +155,9 @@ impl<const N: usize> MachineSide<N> {
     /// [`STATUS_MACHINE_ESTOP`]), or `None` when the simulation failed.
     pub fn step(&mut self, now_ns: u64, dt_s: f64) -> Option<Payload> {
         let fresh = self.command.filter(|(_, flags, at)| {
-            flags & 1 == 1 && flags & 2 == 0 && now_ns.saturating_sub(*at) <= WATCHDOG_NS
+            flags & COMMAND_ENABLE != 0
+                && flags & COMMAND_NEUTRAL == 0
+                && now_ns.saturating_sub(*at) <= WATCHDOG_NS
         });
         let fresh = fresh.filter(|_| self.valve_supply && !self.estop_pressed);
         self.powered = fresh.is_some();

@@ -169,6 +169,21 @@ pub fn base_message(t: &control_core::sim::BaseTilt) -> Value {
     json!({"roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad, "heave_m": t.heave_m, "track_lift_m": t.track_lift_m})
 }
 
+/// `error` with its causes, each once: the MCAP writer's own message does not name the
+/// disk's ("I/O error from writing…", not "No space left on device").
+pub fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut why = error.to_string();
+    let mut cause = error.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !why.contains(&text) {
+            why = format!("{why}: {text}");
+        }
+        cause = c.source();
+    }
+    why
+}
+
 /// Why recording failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -254,17 +269,7 @@ impl Recorder {
             .spawn(move || {
                 let written = write_all(&path, writer, &channels, &receiver);
                 if let Err(e) = &written {
-                    // With its causes: the MCAP writer's own message does not name the disk's.
-                    let mut why = e.to_string();
-                    let mut cause = std::error::Error::source(e);
-                    while let Some(c) = cause {
-                        let text = c.to_string();
-                        if !why.contains(&text) {
-                            why = format!("{why}: {text}");
-                        }
-                        cause = c.source();
-                    }
-                    let _ = failed.set(why);
+                    let _ = failed.set(with_causes(e));
                 }
                 written
             })

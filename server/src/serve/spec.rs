@@ -358,7 +358,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         Some(dir) => {
             let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
             Recorder::create(&path, 8192)
-                .map_err(|e| e.to_string())
+                .map_err(|e| crate::record::with_causes(&e))
                 .and_then(|recorder| {
                     let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
                     let catalog_id = ctx
