@@ -13,11 +13,11 @@ use hydrotwin::input::parse_toml;
 use hydrotwin::serve::ServeConfig;
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
-use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
+
+mod common;
 
 const BIN: &str = env!("CARGO_BIN_EXE_hydrotwin");
 
@@ -102,43 +102,13 @@ scenario = "tree-cutting"
 "#,
     )
     .unwrap();
-    let mut child = Command::new(BIN)
+    let mut command = Command::new(BIN);
+    command
         .args(["serve", "--bind", "127.0.0.1:0", "--config"])
         .arg(&file)
         .arg("--data-dir")
-        .arg(&dir)
-        .env("RUST_LOG", "info")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let (tx, rx) = mpsc::channel::<String>();
-    let stderr = child.stderr.take().unwrap();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines() {
-            let Ok(line) = line else { break };
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let mut log = Vec::new();
-    let addr: SocketAddr = loop {
-        let line = rx
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            .expect("the server says it is serving");
-        if line.contains("the console is at") {
-            break line
-                .split("http://")
-                .nth(1)
-                .and_then(|rest| rest.split_whitespace().next())
-                .unwrap()
-                .parse()
-                .unwrap();
-        }
-        log.push(line);
-    };
+        .arg(&dir);
+    let (mut child, addr, log) = common::serving(command);
     assert!(
         log.iter().any(|l| l.contains("session started")
             && (l.contains("session=\"s2\"") || l.contains("session=s2"))),

@@ -157,7 +157,7 @@ fn the_session_loop_drives_halts_and_stops_safely() {
 
 /// Issue 18 item 3: while a client floods joystick input as fast as it can (the queue full
 /// most of the time), a supervisor's e-stop and a disable are accepted every time and in
-/// effect within a few ticks. Before, they shared the 256-slot queue with the input and came
+/// effect within a few ticks, and the loop keeps its timing. Before, they shared the 256-slot queue with the input and came
 /// back "the session's command queue is full" in 1 of 5–7 trials.
 #[test]
 fn an_estop_is_never_refused_under_a_flood_of_input() {
@@ -225,5 +225,9 @@ fn an_estop_is_never_refused_under_a_flood_of_input() {
         full > 0 && sent > 1000,
         "the flood filled the queue: {sent} sent, {full} refused"
     );
-    session.stop();
+    // The loop kept its timing under the flood: p99 within 1 ms of the 1 ms period, the
+    // load test's criterion.
+    let timing = session.stop().unwrap();
+    eprintln!("under the flood: {sent} sent, {full} refused; loop {timing:?}");
+    assert!(timing.period_error_p99_us <= 1000, "{timing:?}");
 }

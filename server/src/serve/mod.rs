@@ -11,6 +11,7 @@
 
 pub mod auth;
 pub mod lease;
+pub mod listen;
 pub mod live;
 pub mod parameters;
 pub mod spec;
@@ -70,6 +71,8 @@ pub struct AppState {
     next_session: AtomicU64,
     /// The offscreen renderer, made on the first snapshot (or why there is none).
     renderer: std::sync::OnceLock<Result<crate::render::Renderer, String>>,
+    /// The client connections, held and pending, and their limits.
+    pub connections: Arc<listen::Gate>,
 }
 
 impl AppState {
@@ -256,6 +259,13 @@ pub struct ServeConfig {
     /// Browser origins allowed besides the server's own (`https://app.foxglove.dev`, say):
     /// none by default.
     pub allowed_origins: Vec<String>,
+    /// Most client connections held at once (fewer when the process may open fewer files).
+    pub max_connections: usize,
+    /// Of `max_connections`, how many only a client whose token may e-stop gets.
+    pub reserved_connections: usize,
+    /// Longest wait for a request's headers (the first, or the next on a kept-alive
+    /// connection) and again for its body, s; the connection is closed after it.
+    pub read_timeout_s: f64,
 }
 
 impl Default for ServeConfig {
@@ -275,6 +285,9 @@ impl Default for ServeConfig {
             lease_timeout_s: 2.0,
             allowed_hosts: Vec::new(),
             allowed_origins: Vec::new(),
+            max_connections: 1024,
+            reserved_connections: 32,
+            read_timeout_s: 10.0,
         }
     }
 }
@@ -311,6 +324,19 @@ impl ServeConfig {
             return Err(format!(
                 "lease_timeout_s = {}: expected 0.2 to 3600",
                 self.lease_timeout_s
+            ));
+        }
+        if !(self.read_timeout_s.is_finite() && (0.2..=600.0).contains(&self.read_timeout_s)) {
+            return Err(format!(
+                "read_timeout_s = {}: expected 0.2 to 600",
+                self.read_timeout_s
+            ));
+        }
+        if self.reserved_connections == 0 || self.max_connections < 2 * self.reserved_connections {
+            return Err(format!(
+                "max_connections = {}, reserved_connections = {}: at least one reserved, and \
+                 at most half of the connections",
+                self.max_connections, self.reserved_connections
             ));
         }
         if self.max_sessions == 0 || self.max_sessions < self.sessions.len() {
@@ -382,6 +408,14 @@ impl Running {
 /// Starts the boot sessions and the server (inside a tokio runtime).
 pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
     config.check().map_err(ServeError::Config)?;
+    let descriptors = listen::raise_descriptor_limit();
+    let limits = listen::Limits::within_descriptors(
+        config.max_connections,
+        config.reserved_connections,
+        std::time::Duration::from_secs_f64(config.read_timeout_s),
+        descriptors,
+    )
+    .map_err(ServeError::Config)?;
     let server_id = format!("{}", crate::catalog::now_ms());
     let (catalog, recordings, identified, link_keys) = match &config.data_dir {
         Some(dir) => {
@@ -413,6 +447,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         renders: Arc::new(tokio::sync::Semaphore::new(1)),
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
+        connections: listen::Gate::new(limits),
         config: config.clone(),
     });
     for (i, spec) in config.sessions.iter().enumerate() {
@@ -443,7 +478,6 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         .route("/api/sign-in", post(sign_in))
         .route("/api/sign-out", post(sign_out))
         .route("/ws", get(websocket))
-        .layer(axum::extract::DefaultBodyLimit::max(MAX_REQUEST_BYTES))
         .with_state(Arc::clone(&state))
         .merge(web::router(match &config.web_dir {
             Some(dir) => web::WebFiles::Disk(dir.clone()),
@@ -455,21 +489,32 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         ));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
-    // Frames are small and latency matters: no Nagle delay on any connection. The kernel's
-    // send buffer is part of a client's queue: bounded, so that a client that stops reading
-    // is found out (ws::SEND_TIMEOUT) instead of buffered for minutes.
-    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp| {
-        let _ = tcp.set_nodelay(true);
-        let _ = socket2::SockRef::from(&*tcp).set_send_buffer_size(SEND_BUFFER_BYTES);
-    });
+    let may_stop: listen::MayStop = {
+        let state = Arc::clone(&state);
+        Arc::new(move |request: &axum::http::request::Parts| {
+            let query = Query::<HashMap<String, String>>::try_from_uri(&request.uri)
+                .map(|q| q.0)
+                .unwrap_or_default();
+            state
+                .principal(&request.headers, query.get("token").map(String::as_str))
+                .is_ok_and(|p| allows(p.role, Action::EStop))
+        })
+    };
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        let _ = axum::serve(listener, app)
-            .with_graceful_shutdown(async {
-                let _ = rx.await;
-            })
-            .await;
-    });
+    let task = tokio::spawn(listen::serve(
+        listener,
+        app,
+        Arc::clone(&state.connections),
+        may_stop,
+        rx,
+    ));
+    tracing::info!(
+        held = limits.held,
+        reserved = limits.reserved,
+        pending = limits.pending,
+        descriptors,
+        "connection limits"
+    );
     tracing::info!(%addr, "serving");
     Ok(Running {
         addr,
@@ -1168,6 +1213,7 @@ async fn websocket(
     State(state): State<Arc<AppState>>,
     Query(query): Q,
     headers: HeaderMap,
+    axum::Extension(held): axum::Extension<listen::HeldSlot>,
     upgrade: WebSocketUpgrade,
 ) -> Response {
     let principal = match state.principal(&headers, query.get("token").map(String::as_str)) {
@@ -1195,5 +1241,9 @@ async fn websocket(
             "the foxglove.websocket.v1 subprotocol is required",
         );
     }
-    upgrade.on_upgrade(move |socket| ws::serve(socket, session, state, principal))
+    // The connection's place is held for as long as the WebSocket lives.
+    upgrade.on_upgrade(move |socket| async move {
+        ws::serve(socket, session, state, principal).await;
+        drop(held);
+    })
 }

@@ -140,3 +140,52 @@ pub async fn http(addr: SocketAddr, method: &str, path: &str, headers: &str, bod
         body: response[split + 4..].to_vec(),
     }
 }
+
+/// Starts `command` (a `hydrotwin serve …`, perhaps through `sh -c`) with `RUST_LOG=info` and
+/// its stderr read: the child, where it serves (from its "the console is at" line, within
+/// 20 s, else panics), and its log lines until then.
+pub fn serving(
+    mut command: std::process::Command,
+) -> (std::process::Child, SocketAddr, Vec<String>) {
+    use std::io::BufRead;
+    let mut child = command
+        .env("RUST_LOG", "info")
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stderr).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let mut log = Vec::new();
+    loop {
+        let Ok(line) =
+            rx.recv_timeout(deadline.saturating_duration_since(std::time::Instant::now()))
+        else {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the server did not say where it serves: {log:?}");
+        };
+        if line.contains("the console is at") {
+            let addr = line
+                .split("http://")
+                .nth(1)
+                .and_then(|rest| rest.split_whitespace().next())
+                .unwrap()
+                .parse()
+                .unwrap();
+            // Keep draining (a full pipe would block the server's logging).
+            std::thread::spawn(move || while rx.recv().is_ok() {});
+            return (child, addr, log);
+        }
+        log.push(line);
+    }
+}
