@@ -39,6 +39,20 @@ ensure_web_dependencies() {
   fi
 }
 
+# Installs the Python readers of scripts/python-requirements.txt when they are missing
+# (python3 and pip first, from Debian, on a machine without them).
+ensure_python_tools() {
+  if python3 -c 'import mcap, jsonschema' 2>/dev/null; then return 0; fi
+  if ! python3 -m pip --version >/dev/null 2>&1; then
+    echo "installing python3 and pip (for the tests' independent readers)"
+    as_root apt-get update
+    DEBIAN_FRONTEND=noninteractive as_root apt-get install -y --no-install-recommends python3 python3-pip
+  fi
+  echo "installing the tests' Python readers (pip)"
+  python3 -m pip install --quiet -r "$repo_root/scripts/python-requirements.txt" ||
+    python3 -m pip install --quiet --break-system-packages -r "$repo_root/scripts/python-requirements.txt"
+}
+
 # Fails when control-core's normal dependencies include an I/O, async, GPU or format crate
 # (../shared/style.md, item 1: layering you can see).
 check_layering() {

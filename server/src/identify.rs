@@ -19,7 +19,8 @@
 //! residuals themselves (a block sandwich), so that its error lies within a few σ.
 
 use crate::cli::Failure;
-use crate::record::{self, Topic};
+use crate::record;
+use crate::topics::{self, Message, Topic};
 use control_core::dynamics::{
     ACTUATOR_PARAMETERS, ActuatorTerms, BaseMotion, DescribedDynamics, DynamicRegressor,
     ExcavatorGravity, FellerBuncherGravity, FreeMotion, JointMotion, PARAMETERS_PER_LINK,
@@ -251,26 +252,12 @@ pub fn read_csv(path: &Path, dof: usize) -> Result<Samples, Failure> {
 pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let name = path.display();
     let recording = record::read(path).map_err(|e| Failure::input("input", e.to_string()))?;
-    let numbers = |v: Option<&Value>| -> Option<Vec<f64>> {
-        v?.as_array()?.iter().map(Value::as_f64).collect()
-    };
     let mut pressures = std::collections::BTreeMap::new();
     for (n, m) in recording.topic(Topic::Pressures).enumerate() {
-        let pairs: Option<Vec<[f64; 2]>> = m
-            .message
-            .get("measured_pa")
-            .and_then(Value::as_array)
-            .and_then(|a| {
-                a.iter()
-                    .map(|pair| {
-                        let pair = numbers(Some(pair))?;
-                        Some([*pair.first()?, *pair.get(1)?])
-                    })
-                    .collect()
-            });
-        match pairs {
-            Some(p) if p.len() == dof => {
-                pressures.insert(m.log_time_ns, p);
+        match topics::Pressures::decode(&m.message) {
+            Ok(p) if p.measured_pa.len() == dof => {
+                let pairs: Vec<[f64; 2]> = p.measured_pa.iter().map(|p| p.map(|r| r.0)).collect();
+                pressures.insert(m.log_time_ns, pairs);
             }
             _ => {
                 return Err(Failure::input(
@@ -286,12 +273,8 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let bases: std::collections::BTreeMap<u64, [f64; 3]> = recording
         .topic(Topic::Tip)
         .filter_map(|m| {
-            let base = m.message.get("base")?;
-            let value = |k: &str| base.get(k).and_then(Value::as_f64);
-            Some((
-                m.log_time_ns,
-                [value("roll_rad")?, value("pitch_rad")?, value("heave_m")?],
-            ))
+            let base = topics::Tip::decode(&m.message).ok()?.base?;
+            Some((m.log_time_ns, [base.roll_rad, base.pitch_rad, base.heave_m]))
         })
         .collect();
     let mut samples = Samples {
@@ -299,7 +282,9 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
         ..Samples::default()
     };
     for (n, m) in recording.topic(Topic::Joints).enumerate() {
-        let q = numbers(m.message.get("measured_rad"))
+        let q = topics::Joints::decode(&m.message)
+            .ok()
+            .map(|j| topics::values(&j.measured_rad))
             .filter(|q| q.len() == dof)
             .ok_or_else(|| {
                 Failure::input(

@@ -17,3 +17,4 @@ pub mod scene;
 pub mod serve;
 pub mod session;
 pub mod stream;
+pub mod topics;

@@ -15,6 +15,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
 fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("hydrotwin-serve-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -216,5 +218,152 @@ fn a_failed_recording_is_raised_and_the_session_goes_on() {
         assert_eq!(events.len(), 2, "{events:?}");
         server.shutdown().await;
     });
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Whether Python's `mcap` reader and `jsonschema` validator are here (the independent
+/// readers; `scripts/test` installs them). Under CI their absence fails the test.
+fn python_readers() -> bool {
+    let here = Command::new("python3")
+        .args(["-c", "import mcap, jsonschema"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        here || std::env::var_os("CI").is_none(),
+        "CI: python3 with mcap and jsonschema is required (scripts/python-requirements.txt)"
+    );
+    here
+}
+
+/// Issue 19 item 1: every message a live session streams, every message of its recording
+/// and of a scenario run's recording validates against the JSON Schema advertised or
+/// recorded for its topic (generated from the topic's struct), checked by Python's `mcap`
+/// reader and `jsonschema` validator; each topic's schema has one name on the wire and in
+/// recordings.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_message_streamed_and_recorded_matches_its_schema() {
+    use futures_util::{SinkExt, StreamExt};
+    use hydrotwin::serve::ServeConfig;
+    use hydrotwin::serve::spec::SessionSpec;
+    use serde_json::json;
+    use tokio_tungstenite::tungstenite::Message;
+    if !python_readers() {
+        eprintln!("skipped: python3 with mcap and jsonschema is not here");
+        return;
+    }
+    let dir = temp_dir("schemas");
+    let server = hydrotwin::serve::start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        data_dir: Some(dir.clone()),
+        sessions: vec![SessionSpec {
+            machine: Some("feller-buncher-cat325".into()),
+            scenario: Some("tree-cutting".into()),
+            ..SessionSpec::default()
+        }],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let mut socket = common::open(server.addr, "").await;
+    let mut channels = Value::Null;
+    let mut messages = Vec::new();
+    let until = tokio::time::Instant::now() + Duration::from_millis(1500);
+    while tokio::time::Instant::now() < until {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_millis(200), socket.next()).await
+        else {
+            continue;
+        };
+        match m {
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "advertise" {
+                    channels = v["channels"].clone();
+                    let all: Vec<Value> = channels
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|c| json!({"id": c["id"], "channelId": c["id"]}))
+                        .collect();
+                    socket
+                        .send(Message::Text(
+                            json!({"op": "subscribe", "subscriptions": all})
+                                .to_string()
+                                .into(),
+                        ))
+                        .await
+                        .unwrap();
+                }
+            }
+            Message::Binary(b) if b.len() > 13 && b[0] == 1 => {
+                let channel = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                let payload: Value = serde_json::from_slice(&b[13..]).unwrap();
+                messages.push(json!({"channel": channel, "payload": payload}));
+            }
+            _ => {}
+        }
+    }
+    socket.close(None).await.ok();
+    server.shutdown().await;
+    let live = dir.join("live.json");
+    std::fs::write(
+        &live,
+        json!({"channels": channels, "messages": messages}).to_string(),
+    )
+    .unwrap();
+    let scenario = dir.join("line-up.mcap");
+    let ran = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+        .args([
+            "sim",
+            "run",
+            "--scenario",
+            "line-up",
+            "--seed",
+            "3",
+            "--out",
+        ])
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    assert!(
+        ran.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ran.stderr)
+    );
+    let checked = Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/validate_topics.py"
+        ))
+        .arg("--live")
+        .arg(&live)
+        .arg(recording(&dir))
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_slice(&checked.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&checked.stderr)));
+    assert!(checked.status.success(), "{report}");
+    assert_eq!(report["errors"], json!([]), "{report}");
+    let sources = report["checked"].as_object().unwrap();
+    assert_eq!(sources.len(), 3, "{report}");
+    // Every streamed topic was checked in each source (the scenario writes /control/mode
+    // once, at its start, and /events only when something happens).
+    for (source, topics) in sources {
+        let topics = topics.as_object().unwrap();
+        assert!(topics.len() >= 11, "{source}: {topics:?}");
+        assert!(
+            topics["/machine/joints"].as_u64() > Some(20),
+            "{source}: {topics:?}"
+        );
+    }
+    // One schema name per topic, the same everywhere.
+    let mut names = std::collections::BTreeMap::new();
+    for (source, seen) in report["schema_names"].as_object().unwrap() {
+        for (topic, name) in seen.as_object().unwrap() {
+            let first = names.entry(topic.clone()).or_insert_with(|| name.clone());
+            assert_eq!(first, name, "{source}: {topic}");
+            assert!(name.as_str().unwrap().starts_with("hydrotwin."), "{name}");
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

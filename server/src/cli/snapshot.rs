@@ -61,12 +61,7 @@ fn recorded_state(path: &std::path::Path, t_s: f64) -> Result<StreamedState, Fai
             .last()
             .map(|m| m.message.clone())
     };
-    let state = StreamedState::from_messages(
-        latest(Topic::Joints).as_ref(),
-        latest(Topic::ContactEstimate).as_ref(),
-        latest(Topic::ControlCommand).as_ref(),
-        latest(Topic::JoystickStiffness).as_ref(),
-    );
+    let state = StreamedState::from_latest(latest);
     if state.joints_rad.is_empty() {
         return Err(Failure::input(
             "mcap",

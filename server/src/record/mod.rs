@@ -5,9 +5,11 @@
 //! [`FLUSH_INTERVAL`], so a file cut short by a crash (`kill -9`) stays readable up to its last
 //! closed chunk ([`read`]) and loses under a second.
 
+use crate::topics::Message;
+pub use crate::topics::Topic;
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -20,154 +22,6 @@ use std::thread::JoinHandle;
 pub const FLUSH_EVERY: u64 = 2000;
 /// Longest time a written message waits for its chunk to be closed.
 pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_millis(500);
-
-/// The recorded topics and the JSON schema of each.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-pub enum Topic {
-    /// `/machine/joints`: measured and true joint angles and rates.
-    Joints,
-    /// `/machine/pressures`: measured and true `[head, rod]` pressures.
-    Pressures,
-    /// `/machine/tip`: the tool point, the tip-over margin and the base's tilt on its tracks.
-    Tip,
-    /// `/machine/pump`: the pump's pressure, flow and what limits it (simulated machines).
-    Pump,
-    /// `/contact/estimate`: the endpoint force estimate.
-    ContactEstimate,
-    /// `/contact/true`: the simulator's true contact wrench.
-    ContactTrue,
-    /// `/joystick/state`: handle pose and velocity.
-    JoystickState,
-    /// `/joystick/stiffness`: each axis's law.
-    JoystickStiffness,
-    /// `/control/command`: set-points, target and rates.
-    ControlCommand,
-    /// `/control/mode`: control and reflection modes.
-    ControlMode,
-    /// `/events`: discrete events.
-    Events,
-    /// `/loop/timing`: tick timing.
-    LoopTiming,
-}
-
-impl Topic {
-    /// Every topic in channel order.
-    pub const ALL: [Topic; 12] = [
-        Self::Joints,
-        Self::Pressures,
-        Self::Tip,
-        Self::Pump,
-        Self::ContactEstimate,
-        Self::ContactTrue,
-        Self::JoystickState,
-        Self::JoystickStiffness,
-        Self::ControlCommand,
-        Self::ControlMode,
-        Self::Events,
-        Self::LoopTiming,
-    ];
-
-    /// The topic name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Joints => "/machine/joints",
-            Self::Pressures => "/machine/pressures",
-            Self::Tip => "/machine/tip",
-            Self::Pump => "/machine/pump",
-            Self::ContactEstimate => "/contact/estimate",
-            Self::ContactTrue => "/contact/true",
-            Self::JoystickState => "/joystick/state",
-            Self::JoystickStiffness => "/joystick/stiffness",
-            Self::ControlCommand => "/control/command",
-            Self::ControlMode => "/control/mode",
-            Self::Events => "/events",
-            Self::LoopTiming => "/loop/timing",
-        }
-    }
-
-    /// By name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.iter().copied().find(|t| t.name() == name)
-    }
-
-    /// The JSON schema of its messages.
-    pub fn schema(self) -> Value {
-        let numbers = json!({"type": "array", "items": {"type": "number"}});
-        let pairs = json!({"type": "array", "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}});
-        let object = |title: &str, properties: Value| json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object", "properties": properties});
-        match self {
-            Self::Joints => object(
-                "Joints (rad, rad/s)",
-                json!({"measured_rad": numbers, "true_rad": numbers, "rate_rad_per_s": numbers}),
-            ),
-            Self::Pressures => object(
-                "Pressures [head, rod] (Pa)",
-                json!({"measured_pa": pairs, "true_pa": pairs}),
-            ),
-            Self::Tip => object(
-                "Tool point in C0 (m), tip-over margin (m), the base's tilt on its tracks as the joints and pressures were measured (rad, m)",
-                json!({"position_m": numbers, "tip_over_margin_m": {"type": ["number", "null"]}, "base": {"type": ["object", "null"], "properties": {"roll_rad": {"type": "number"}, "pitch_rad": {"type": "number"}, "heave_m": {"type": "number"}, "track_lift_m": {"type": "number"}}}}),
-            ),
-            Self::Pump => object(
-                "Load-sensing pump: pressure (Pa), flow delivered and asked for (m³/s), the share each function gets, hydraulic power (W), what limits it",
-                json!({"pressure_pa": {"type": "number"}, "flow_m3_per_s": {"type": "number"}, "demand_m3_per_s": {"type": "number"}, "available_m3_per_s": {"type": "number"}, "share": {"type": "number"}, "power_w": {"type": "number"}, "limit": {"type": "string", "enum": ["none", "flow", "power", "pressure"]}}),
-            ),
-            Self::ContactEstimate => object(
-                "Endpoint force estimate in operator coordinates (N, N·m)",
-                json!({"force": numbers, "coordinates": {"type": "array", "items": {"type": "string"}}, "condition": {"type": ["number", "null"]}, "damped": {"type": "boolean"}, "saturated": {"type": "boolean"}}),
-            ),
-            Self::ContactTrue => object(
-                "True contact: force of the environment on the tool in C0 (N) and the tool's force in operator coordinates",
-                json!({"force_n": numbers, "point_m": numbers, "operator": numbers}),
-            ),
-            Self::JoystickState => object(
-                "Joystick handle pose (m, rad) and velocity",
-                json!({"pose": numbers, "velocity": numbers}),
-            ),
-            Self::JoystickStiffness => object(
-                "Joystick axis laws",
-                json!({"stiffness": numbers, "damping": numbers, "offset": numbers}),
-            ),
-            Self::ControlCommand => object(
-                "Controller command",
-                json!({"setpoints_rad": numbers, "target": numbers, "target_rate": numbers}),
-            ),
-            Self::ControlMode => object(
-                "Control mode",
-                json!({"mode": {"type": "string"}, "reflection": {"type": "array", "items": {"type": "string"}}}),
-            ),
-            Self::Events => object("Event", json!({"kind": {"type": "string"}, "detail": {}})),
-            Self::LoopTiming => object(
-                "Loop timing: tick, period, compute time (µs), period error p50/p99/max (µs), overruns, wall clock of the tick (ns since the Unix epoch, live sessions)",
-                json!({"tick": {"type": "integer"}, "unix_time_ns": {"type": "integer"}, "period_s": {"type": "number"}, "time_s": {"type": "number"}, "compute_us": {"type": "number"}, "period_error_p50_us": {"type": "integer"}, "period_error_p99_us": {"type": "integer"}, "period_error_max_us": {"type": "integer"}, "overruns": {"type": "integer"}, "recent": {"type": "object", "description": "the same over the last 5 to 10 s", "properties": {"ticks": {"type": "integer"}, "period_error_p50_us": {"type": "integer"}, "period_error_p99_us": {"type": "integer"}, "period_error_max_us": {"type": "integer"}, "overruns": {"type": "integer"}}}}),
-            ),
-        }
-    }
-}
-
-/// The `/machine/pump` message.
-pub fn pump_message(p: &control_core::sim::PumpState) -> Value {
-    use control_core::sim::PumpLimit;
-    json!({
-        "pressure_pa": p.pressure_pa,
-        "flow_m3_per_s": p.flow_m3_per_s,
-        "demand_m3_per_s": p.demand_m3_per_s,
-        "available_m3_per_s": p.available_m3_per_s,
-        "share": p.share,
-        "power_w": p.power_w(),
-        "limit": match p.limit {
-            PumpLimit::None => "none",
-            PumpLimit::Flow => "flow",
-            PumpLimit::Power => "power",
-            PumpLimit::Pressure => "pressure",
-        },
-    })
-}
-
-/// The `base` part of `/machine/tip`.
-pub fn base_message(t: &control_core::sim::BaseTilt) -> Value {
-    json!({"roll_rad": t.roll_rad, "pitch_rad": t.pitch_rad, "heave_m": t.heave_m, "track_lift_m": t.track_lift_m})
-}
 
 /// `error` with its causes, each once: the MCAP writer's own message does not name the
 /// disk's ("I/O error from writing…", not "No space left on device").
@@ -253,7 +107,7 @@ impl Recorder {
         for topic in Topic::ALL {
             let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
             let schema_id = writer
-                .add_schema(topic.name(), "jsonschema", &schema)
+                .add_schema(&topic.schema_name(), "jsonschema", &schema)
                 .map_err(mcap_error)?;
             let channel = writer
                 .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())
@@ -326,11 +180,11 @@ impl Recorder {
     }
 
     /// Queues a message, waiting while the queue is full: nothing is lost. For offline runs.
-    pub fn record(
+    pub fn record<T: serde::Serialize + ?Sized>(
         &self,
         topic: Topic,
         log_time_ns: u64,
-        message: &Value,
+        message: &T,
     ) -> Result<(), RecordError> {
         let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
         let item = Item {
@@ -339,6 +193,11 @@ impl Recorder {
             payload: serde_json::to_vec(message).unwrap_or_default(),
         };
         sender.send(item).map_err(|_| RecordError::WriterGone)
+    }
+
+    /// [`Recorder::record`] of a topic's message, on its topic.
+    pub fn publish<M: Message>(&self, log_time_ns: u64, message: &M) -> Result<(), RecordError> {
+        self.record(M::TOPIC, log_time_ns, message)
     }
 
     /// Closes the queue, waits for the writer and writes the summary and index.

@@ -8,6 +8,7 @@ mod shader;
 
 use crate::scene::mesh::Mesh;
 use crate::scene::{MATERIALS, Model, environment, material};
+use crate::topics::{self, Message, Topic, values};
 use nalgebra::{Isometry3, Matrix4, Perspective3, Point3, Vector3};
 
 /// Why a snapshot could not be made.
@@ -87,24 +88,21 @@ pub struct StreamedState {
 }
 
 impl StreamedState {
-    /// From the JSON messages of those topics (any may be missing; nulls read as NaN).
-    pub fn from_messages(
-        joints: Option<&serde_json::Value>,
-        contact: Option<&serde_json::Value>,
-        command: Option<&serde_json::Value>,
-        stiffness: Option<&serde_json::Value>,
-    ) -> StreamedState {
-        let numbers = |v: Option<&serde_json::Value>, field: &str| -> Vec<f64> {
-            v.and_then(|v| v[field].as_array())
-                .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
-                .unwrap_or_default()
-        };
-        let k = numbers(stiffness, "stiffness");
+    /// From the latest message of each of those topics that `latest` has (any may be
+    /// missing, or not of its topic's shape: then left empty; nulls read as NaN).
+    pub fn from_latest(latest: impl Fn(Topic) -> Option<serde_json::Value>) -> StreamedState {
+        fn decoded<M: Message>(latest: &impl Fn(Topic) -> Option<serde_json::Value>) -> Option<M> {
+            M::decode(&latest(M::TOPIC)?).ok()
+        }
+        let joints = decoded::<topics::Joints>(&latest);
+        let contact = decoded::<topics::ContactEstimate>(&latest);
+        let command = decoded::<topics::ControlCommand>(&latest);
+        let stiffness = decoded::<topics::JoystickStiffness>(&latest);
         StreamedState {
-            joints_rad: numbers(joints, "measured_rad"),
-            force: numbers(contact, "force"),
-            target: numbers(command, "target"),
-            laws: (k.len() == 6).then(|| std::array::from_fn(|a| [k[a], 0.0, 0.0])),
+            joints_rad: joints.map_or_else(Vec::new, |j| values(&j.measured_rad)),
+            force: contact.map_or_else(Vec::new, |c| values(&c.force)),
+            target: command.map_or_else(Vec::new, |c| values(&c.target)),
+            laws: stiffness.map(|k| k.stiffness.map(|kp| [kp, 0.0, 0.0])),
         }
     }
 

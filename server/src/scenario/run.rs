@@ -18,7 +18,8 @@ use super::metrics::{
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyOptions, LoadModelChoice, Samples};
 use crate::input::FileError;
-use crate::record::{RecordSummary, Recorder, Topic, base_message, pump_message};
+use crate::record::{RecordSummary, Recorder};
+use crate::topics::{self, Reading, readings};
 use control_core::analysis::HandModel;
 use control_core::controller::{
     Approach1, Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode,
@@ -895,10 +896,14 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     };
     let record_every = ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1);
     if let Some(r) = &recorder {
-        r.record(
-            Topic::ControlMode,
+        r.publish(
             0,
-            &json!({"mode": file.mode, "reflection": vec![file.reflection.as_str(); 6], "scenario": file.name}),
+            &topics::ControlMode {
+                mode: Some(file.mode.clone()),
+                reflection: Some(vec![file.reflection.clone(); 6]),
+                scenario: Some(file.name.clone()),
+                ..topics::ControlMode::default()
+            },
         )?;
     }
     let mut estimate_lost = false;
@@ -1104,10 +1109,12 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         trace.push(&row);
         for (kind, detail) in new_events {
             if let Some(r) = &recorder {
-                r.record(
-                    Topic::Events,
+                r.publish(
                     ns(t),
-                    &json!({"kind": kind, "detail": detail}),
+                    &topics::Event {
+                        kind: kind.clone(),
+                        detail: detail.clone(),
+                    },
                 )?;
             }
             events.push(EventRecord {
@@ -1121,46 +1128,83 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         {
             let at = ns(t + dt);
             let estimate = out.force.as_ref();
-            r.record(Topic::Joints, at, &json!({"measured_rad": &joints_measured[..], "true_rad": &q[..], "rate_rad_per_s": &sim.joint_rates()[..]}))?;
-            r.record(
-                Topic::Pressures,
+            r.publish(
                 at,
-                &json!({"measured_pa": &pressures_measured[..], "true_pa": &pressures[..]}),
+                &topics::Joints {
+                    measured_rad: readings(&joints_measured),
+                    true_rad: Some(readings(&q)),
+                    rate_rad_per_s: Some(readings(sim.joint_rates())),
+                },
             )?;
-            r.record(Topic::Tip, at, &json!({"position_m": [tool.x, tool.y, tool.z], "tip_over_margin_m": sim.tip_over().margin_m, "base": base_message(&base_measured)}))?;
-            r.record(Topic::Pump, at, &pump_message(sim.pump()))?;
-            r.record(
-                Topic::ContactEstimate,
+            r.publish(
                 at,
-                &json!({
-                    "force": finite_or_null(&force),
-                    "coordinates": names,
-                    "condition": estimate.map(|e| e.condition).filter(|c| c.is_finite()),
-                    "damped": out.flags.force_damped,
-                    "saturated": out.flags.force_saturated,
-                }),
+                &topics::Pressures {
+                    measured_pa: topics::reading_pairs(&pressures_measured),
+                    true_pa: Some(topics::reading_pairs(&pressures)),
+                },
             )?;
-            r.record(Topic::ContactTrue, at, &json!({"force_n": [contact.force_n.x, contact.force_n.y, contact.force_n.z], "point_m": [contact.point_m.x, contact.point_m.y, contact.point_m.z], "operator": finite_or_null(&true_force)}))?;
+            r.publish(
+                at,
+                &topics::Tip {
+                    position_m: Some([tool.x, tool.y, tool.z].map(Reading)),
+                    tip_over_margin_m: Reading(sim.tip_over().margin_m),
+                    base: Some(topics::BaseTilt::from(&base_measured)),
+                },
+            )?;
+            r.publish(at, &topics::Pump::from(sim.pump()))?;
+            r.publish(
+                at,
+                &topics::ContactEstimate {
+                    force: readings(&force),
+                    coordinates: names.iter().map(|n| (*n).to_owned()).collect(),
+                    condition: estimate.map(|e| e.condition).filter(|c| c.is_finite()),
+                    damped: Some(out.flags.force_damped),
+                    saturated: Some(out.flags.force_saturated),
+                },
+            )?;
+            r.publish(
+                at,
+                &topics::ContactTrue {
+                    force_n: Some(contact.force_n.into()),
+                    point_m: Some(contact.point_m.into()),
+                    operator: readings(&true_force),
+                },
+            )?;
             let state = joystick.state();
-            r.record(
-                Topic::JoystickState,
+            r.publish(
                 at,
-                &json!({"pose": state.pose, "velocity": state.velocity}),
+                &topics::JoystickState {
+                    pose: state.pose,
+                    velocity: state.velocity,
+                },
             )?;
-            r.record(
-                Topic::JoystickStiffness,
+            r.publish(
                 at,
-                &json!({
-                    "stiffness": out.master.axes.map(|a| a.stiffness),
-                    "damping": out.master.axes.map(|a| a.damping),
-                    "offset": out.master.axes.map(|a| a.offset),
-                }),
+                &topics::JoystickStiffness {
+                    stiffness: out.master.axes.map(|a| a.stiffness),
+                    damping: out.master.axes.map(|a| a.damping),
+                    offset: out.master.axes.map(|a| a.offset),
+                },
             )?;
-            r.record(Topic::ControlCommand, at, &json!({"setpoints_rad": &setpoints[..], "target": &out.target[..], "target_rate": &out.target_rate[..]}))?;
-            r.record(
-                Topic::LoopTiming,
+            r.publish(
                 at,
-                &json!({"tick": tick, "period_s": dt, "compute_us": compute_us}),
+                &topics::ControlCommand {
+                    setpoints_rad: readings(&setpoints),
+                    target: readings(&out.target),
+                    target_rate: Some(readings(&out.target_rate)),
+                },
+            )?;
+            r.publish(
+                at,
+                &topics::LoopTiming {
+                    tick,
+                    time_s: None,
+                    unix_time_ns: None,
+                    period_s: Some(dt),
+                    compute_us: Some(compute_us),
+                    since_start: None,
+                    recent: None,
+                },
             )?;
         }
     }
@@ -1217,13 +1261,6 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
 }
 
 /// Numbers as JSON, non-finite ones as null.
-fn finite_or_null(values: &[f64]) -> Value {
-    values
-        .iter()
-        .map(|v| if v.is_finite() { json!(v) } else { Value::Null })
-        .collect()
-}
-
 fn ns(t_s: f64) -> u64 {
     (t_s * 1e9).round().max(0.0) as u64
 }

@@ -3,9 +3,10 @@
 //! handle and publishes its snapshots at the streaming rate; a replay's bridge reads an MCAP
 //! recording and publishes its messages at their recorded pace: one streaming path for both.
 
-use crate::record::{Recorder, Topic, base_message, pump_message};
+use crate::record::Recorder;
 use crate::session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
 use crate::session::sensors::channel_names;
+use crate::topics::Topic;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -189,87 +190,76 @@ pub struct LiveSession {
     bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
 }
 
-fn finite_or_null(values: &[f64]) -> Value {
-    values
-        .iter()
-        .map(|v| if v.is_finite() { json!(v) } else { Value::Null })
-        .collect()
-}
-
+/// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
 fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
+    use crate::topics::{self as t, Message, readings};
     let n = s.dof;
     let laws = &s.joystick_laws;
-    let bytes = |v: Value| serde_json::to_vec(&v).unwrap_or_default();
-    let safety = serde_json::to_value(s.safety).unwrap_or(Value::Null);
-    let messages = vec![
-        (
-            Topic::Joints,
-            bytes(json!({"measured_rad": finite_or_null(&s.joints_rad[..n])})),
-        ),
-        (
-            Topic::Pressures,
-            bytes(
-                json!({"measured_pa": s.pressures_pa[..n].iter().map(|p| finite_or_null(p)).collect::<Vec<_>>()}),
-            ),
-        ),
-        (
-            Topic::ContactEstimate,
-            bytes(json!({"force": finite_or_null(&s.force[..n]), "coordinates": coordinates})),
-        ),
-        (
-            Topic::JoystickStiffness,
-            bytes(json!({
-                "stiffness": laws.map(|l| l[0]),
-                "damping": laws.map(|l| l[1]),
-                "offset": laws.map(|l| l[2]),
-            })),
-        ),
-        (
-            Topic::ControlCommand,
-            bytes(
-                json!({"setpoints_rad": finite_or_null(&s.setpoints_rad[..n]), "target": finite_or_null(&s.target[..n])}),
-            ),
-        ),
-        (
-            Topic::ControlMode,
-            bytes(
-                json!({"safety": safety, "faulted": s.faulted, "commands_applied": s.commands_applied,
-                       "sensor_faults": channel_names(s.dof, s.sensor_faults), "fallen": s.fallen}),
-            ),
-        ),
-        (
-            Topic::LoopTiming,
-            bytes(json!({
-                "tick": s.tick,
-                "time_s": s.time_s,
-                "unix_time_ns": s.unix_time_ns,
-                "period_error_p50_us": s.timing.period_error_p50_us,
-                "period_error_p99_us": s.timing.period_error_p99_us,
-                "period_error_max_us": s.timing.period_error_max_us,
-                "overruns": s.timing.overruns,
-                "recent": s.timing_recent,
-            })),
-        ),
-        (
-            Topic::Tip,
-            bytes(json!({
-                "tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0],
-                "base": s.base_tilt.as_ref().map(base_message),
-            })),
-        ),
-        (
-            Topic::ContactTrue,
-            bytes(json!({"operator": finite_or_null(&s.true_force[..n])})),
-        ),
-        (
-            Topic::JoystickState,
-            bytes(json!({"pose": s.joystick.pose, "velocity": s.joystick.velocity})),
-        ),
-        (
-            Topic::Pump,
-            bytes(s.pump.as_ref().map_or(Value::Null, pump_message)),
-        ),
+    fn pair<M: Message>(m: &M) -> (Topic, Vec<u8>) {
+        (M::TOPIC, m.encode())
+    }
+    let mut messages = vec![
+        pair(&t::Joints {
+            measured_rad: readings(&s.joints_rad[..n]),
+            true_rad: None,
+            rate_rad_per_s: None,
+        }),
+        pair(&t::Pressures {
+            measured_pa: t::reading_pairs(&s.pressures_pa[..n]),
+            true_pa: None,
+        }),
+        pair(&t::ContactEstimate {
+            force: readings(&s.force[..n]),
+            coordinates: coordinates.to_vec(),
+            condition: None,
+            damped: None,
+            saturated: None,
+        }),
+        pair(&t::JoystickStiffness {
+            stiffness: laws.map(|l| l[0]),
+            damping: laws.map(|l| l[1]),
+            offset: laws.map(|l| l[2]),
+        }),
+        pair(&t::ControlCommand {
+            setpoints_rad: readings(&s.setpoints_rad[..n]),
+            target: readings(&s.target[..n]),
+            target_rate: None,
+        }),
+        pair(&t::ControlMode {
+            safety: Some(s.safety),
+            faulted: Some(s.faulted),
+            commands_applied: Some(s.commands_applied),
+            sensor_faults: Some(channel_names(s.dof, s.sensor_faults)),
+            fallen: Some(s.fallen),
+            ..t::ControlMode::default()
+        }),
+        pair(&t::LoopTiming {
+            tick: s.tick,
+            time_s: Some(s.time_s),
+            unix_time_ns: Some(s.unix_time_ns),
+            period_s: None,
+            compute_us: None,
+            since_start: Some(t::PeriodErrors::from(&s.timing)),
+            recent: Some(s.timing_recent),
+        }),
+        pair(&t::Tip {
+            position_m: None,
+            tip_over_margin_m: t::Reading(s.tip_over_margin_m),
+            base: s.base_tilt.as_ref().map(t::BaseTilt::from),
+        }),
+        pair(&t::ContactTrue {
+            force_n: None,
+            point_m: None,
+            operator: readings(&s.true_force[..n]),
+        }),
+        pair(&t::JoystickState {
+            pose: s.joystick.pose,
+            velocity: s.joystick.velocity,
+        }),
     ];
+    if let Some(pump) = &s.pump {
+        messages.push(pair(&t::Pump::from(pump)));
+    }
     Frame {
         timestamp_ns: (s.time_s * 1e9).round() as u64,
         messages,
@@ -303,7 +293,7 @@ fn status_of(s: &Snapshot) -> Value {
         "timing_recent": s.timing_recent,
         "realtime": s.realtime,
         "links": {"machine": s.machine_link, "joystick": s.joystick_link},
-        "tip_over_margin_m": finite_or_null(&[s.tip_over_margin_m])[0],
+        "tip_over_margin_m": crate::topics::Reading(s.tip_over_margin_m),
         "unix_time_ns": s.unix_time_ns,
     })
 }

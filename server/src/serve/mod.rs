@@ -1103,18 +1103,11 @@ fn render_session(
     let machine = crate::machines::load(&session.info.machine)
         .map_err(|e| error(StatusCode::INTERNAL_SERVER_ERROR, "machine", e))?;
     let frame = session.latest_frame();
-    use crate::record::Topic;
-    let message = |topic: Topic| -> Option<Value> {
+    let streamed = crate::render::StreamedState::from_latest(|topic| {
         let frame = frame.as_ref()?;
         let (_, payload) = frame.messages.iter().find(|(t, _)| *t == topic)?;
         serde_json::from_slice(payload).ok()
-    };
-    let streamed = crate::render::StreamedState::from_messages(
-        message(Topic::Joints).as_ref(),
-        message(Topic::ContactEstimate).as_ref(),
-        message(Topic::ControlCommand).as_ref(),
-        message(Topic::JoystickStiffness).as_ref(),
-    );
+    });
     let model = crate::scene::Model::build(&machine);
     let joints = if streamed.joints_rad.len() == machine.joints.len() {
         streamed.joints_rad.clone()

@@ -57,7 +57,7 @@ fn channels() -> Vec<Channel> {
                 id: channel_id(*topic)?,
                 topic: topic.name().to_owned(),
                 encoding: "json".into(),
-                schema_name: topic.name().trim_start_matches('/').replace('/', "."),
+                schema_name: topic.schema_name(),
                 schema: topic.schema().to_string(),
                 schema_encoding: "jsonschema".into(),
             })

@@ -13,7 +13,9 @@
 pub const COMMAND_TIMEOUT_NS: u64 = 100_000_000;
 
 /// What the session may do this tick.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum SafetyState {
     /// E-stop latched: valves neutral.

@@ -31,7 +31,16 @@ impl Default for TimingStats {
 }
 
 /// A summary of [`TimingStats`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
 pub struct TimingSummary {
     /// Periods measured.
     pub ticks: u64,

@@ -1,0 +1,81 @@
+"""Checks hydrotwin's messages against the JSON Schemas it advertises, with readers that are
+not hydrotwin's: Python's `mcap` reader and `jsonschema` validator (PyPI).
+
+    python3 validate_topics.py [--live LIVE.json] RECORDING.mcap ...
+
+Every message of each recording is validated against the schema of its channel's schema
+record; with --live, every message a WebSocket client received (LIVE.json: {"channels": the
+advertise op's channels, "messages": [{"channel": id, "payload": message}]}) against the
+schema its channel was advertised with. Prints {"checked": {source: {topic: count}},
+"schema_names": {source: {topic: name}}, "errors": [...]} and exits 1 when anything fails.
+"""
+
+import json
+import sys
+
+from jsonschema import Draft202012Validator
+from mcap.reader import make_reader
+
+
+def validator(schema_text, errors, where):
+    try:
+        schema = json.loads(schema_text)
+        Draft202012Validator.check_schema(schema)
+        return Draft202012Validator(schema)
+    except Exception as e:  # a schema that is not one is an error, not a crash
+        errors.append(f"{where}: bad schema: {e}")
+        return None
+
+
+def check(v, message, errors, where):
+    for e in v.iter_errors(message):
+        if len(errors) < 50:
+            errors.append(f"{where}: {e.message} at {list(e.absolute_path)}")
+
+
+def main(argv):
+    live = None
+    if len(argv) >= 2 and argv[0] == "--live":
+        live, argv = argv[1], argv[2:]
+    checked, names, errors = {}, {}, []
+    for path in argv:
+        counts, seen = checked.setdefault(path, {}), names.setdefault(path, {})
+        validators = {}
+        with open(path, "rb") as f:
+            for schema, channel, message in make_reader(f).iter_messages():
+                if channel.id not in validators:
+                    seen[channel.topic] = schema.name
+                    validators[channel.id] = validator(
+                        schema.data.decode(), errors, f"{path} {channel.topic}"
+                    )
+                v = validators[channel.id]
+                if v is None:
+                    continue
+                check(v, json.loads(message.data), errors, f"{path} {channel.topic} at {message.log_time}")
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    if live is not None:
+        with open(live) as f:
+            stream = json.load(f)
+        counts, seen = checked.setdefault("live", {}), names.setdefault("live", {})
+        channels = {}
+        for c in stream["channels"]:
+            if c.get("schemaEncoding") != "jsonschema":
+                errors.append(f"live {c['topic']}: schema encoding {c.get('schemaEncoding')!r}")
+                continue
+            seen[c["topic"]] = c["schemaName"]
+            channels[c["id"]] = (c["topic"], validator(c["schema"], errors, f"live {c['topic']}"))
+        for m in stream["messages"]:
+            topic, v = channels.get(m["channel"], (None, None))
+            if topic is None:
+                errors.append(f"live: a message on channel {m['channel']}, never advertised")
+                continue
+            if v is None:
+                continue
+            check(v, m["payload"], errors, f"live {topic}")
+            counts[topic] = counts.get(topic, 0) + 1
+    print(json.dumps({"checked": checked, "schema_names": names, "errors": errors}))
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
