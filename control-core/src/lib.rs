@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod analysis;
+pub mod arm;
 pub mod controller;
 pub mod description;
 pub mod dynamics;

@@ -49,6 +49,23 @@ pub struct Ground {
     pub digging_n_per_m: f64,
 }
 
+impl Ground {
+    /// Stiffness of the default soil, N/m.
+    pub const SOIL_STIFFNESS_N_PER_M: f64 = 2e6;
+
+    /// Soil at `height_m` in C0 of `stiffness_n_per_m`: damping 5·10⁴ N·s/m, friction 0.6,
+    /// digging resistance 10⁵ N/m — the default world's, and every scenario's.
+    pub fn soil(height_m: f64, stiffness_n_per_m: f64) -> Self {
+        Self {
+            height_m,
+            stiffness_n_per_m,
+            damping_n_s_per_m: 5e4,
+            friction: 0.6,
+            digging_n_per_m: 1e5,
+        }
+    }
+}
+
 /// A rock: a stiff sphere.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rock {

@@ -2,12 +2,11 @@
 //! the static model of the description (thesis 6.1, 6.6).
 
 use super::{Failure, MachineArg, joints, load};
-use control_core::dynamics::{
-    ExcavatorGravity, FellerBuncherGravity, JointMotion, LoadModel, Parameterised,
-};
+use control_core::arm::{ArmJob, ArmKind};
+use control_core::dynamics::{FreeMotion, JointMotion, LoadModel};
 use control_core::estimation::{ForceError, ForceEstimator};
 use control_core::kinematics::OperatorJacobian;
-use control_core::machine::{Arm, LinkInertia, Machine};
+use control_core::machine::Machine;
 use serde_json::{Value, json};
 
 #[derive(Debug, clap::Args)]
@@ -35,35 +34,27 @@ pub(super) struct ForceArgs {
 
 pub(super) fn run(args: ForceArgs) -> Result<Value, Failure> {
     let machine = load(&args.machine)?;
-    match machine.arm {
-        Arm::Excavator(arm) => {
-            let links = links::<4>(&machine)?;
-            let model = Parameterised {
-                model: ExcavatorGravity,
-                parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-            };
-            estimate::<4, _>(&machine, arm, Box::new(model), &args)
-        }
-        Arm::FellerBuncher(arm) => {
-            let links = links::<5>(&machine)?;
-            let parameters = FellerBuncherGravity::parameters(arm.chain(), &links)
-                .map_err(|e| Failure::input("machine_description", e.to_string()))?;
-            estimate::<5, _>(
-                &machine,
-                arm,
-                Box::new(Parameterised {
-                    model: FellerBuncherGravity,
-                    parameters,
-                }),
-                &args,
-            )
-        }
-    }
+    machine.on_arm(Estimate(&args))
 }
 
-pub(super) fn links<const N: usize>(machine: &Machine) -> Result<[LinkInertia; N], Failure> {
-    <[LinkInertia; N]>::try_from(machine.links.clone())
-        .map_err(|_| Failure::input("machine_description", "one link per joint expected"))
+/// The static estimate (6.5–6.9) on a machine's arm at the given joints and pressures.
+struct Estimate<'a>(&'a ForceArgs);
+
+impl ArmJob for Estimate<'_> {
+    type Output = Result<Value, Failure>;
+
+    fn run<const N: usize, A: ArmKind<N>>(self, machine: &Machine, arm: A) -> Self::Output {
+        let model = arm
+            .free_motion(machine, FreeMotion::Static, None)
+            .ok_or_else(|| {
+                Failure::input(
+                    "machine_description",
+                    "no static model (6.5–6.9) from its links: one per joint expected, and \
+                     for the feller-buncher its fifth in the regressor's form (cy5 = 0)",
+                )
+            })?;
+        estimate::<N, _>(machine, arm, model, self.0)
+    }
 }
 
 fn estimate<const N: usize, A: OperatorJacobian<N>>(

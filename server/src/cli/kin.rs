@@ -2,6 +2,7 @@
 
 use super::{Failure, MachineArg, joints, load};
 use clap::{Args, Subcommand};
+use control_core::arm::{ArmJob, ArmKind};
 use control_core::kinematics::{
     ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, KinematicsError, Solutions,
 };
@@ -120,22 +121,23 @@ fn tool_json(tool_in_base: &IsometryMatrix3<f64>) -> Value {
 
 fn fk(args: FkArgs) -> Result<Value, Failure> {
     let machine = load(&args.machine)?;
-    let (tool, cylindrical) = match machine.arm {
-        Arm::Excavator(arm) => {
-            let q = joints::<4>(&machine, &args.joints, "--joints")?;
-            let pose = arm.fk(&q).map_err(|e| kinematic(&machine, e))?;
-            (pose.tip_in_base, pose.cylindrical)
-        }
-        Arm::FellerBuncher(arm) => {
-            let q = joints::<5>(&machine, &args.joints, "--joints")?;
-            let pose = arm.fk(&q).map_err(|e| kinematic(&machine, e))?;
-            (pose.head_in_base, pose.cylindrical)
-        }
-    };
-    Ok(json!({
-        "tool": tool_json(&tool),
-        "cylindrical": {"r": cylindrical.r_m, "theta": cylindrical.theta_rad, "z": cylindrical.z_m},
-    }))
+    machine.on_arm(Fk(&args.joints))
+}
+
+/// The tool's pose at the given joints, on a machine's arm.
+struct Fk<'a>(&'a [f64]);
+
+impl ArmJob for Fk<'_> {
+    type Output = Result<Value, Failure>;
+
+    fn run<const N: usize, A: ArmKind<N>>(self, machine: &Machine, arm: A) -> Self::Output {
+        let q = joints::<N>(machine, self.0, "--joints")?;
+        let (tool, cylindrical) = arm.tool_pose(&q).map_err(|e| kinematic(machine, e))?;
+        Ok(json!({
+            "tool": tool_json(&tool),
+            "cylindrical": {"r": cylindrical.r_m, "theta": cylindrical.theta_rad, "z": cylindrical.z_m},
+        }))
+    }
 }
 
 fn solutions_json<const N: usize>(solutions: &Solutions<N>) -> Value {

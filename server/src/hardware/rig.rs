@@ -12,7 +12,8 @@ use super::protocol::{
 };
 pub use super::protocol::{STATUS_MACHINE_ESTOP, STATUS_VALVES_POWERED};
 use crate::session::timing::run_fixed_rate;
-use control_core::machine::{Arm, Machine};
+use control_core::arm::{ArmJob, ArmKind};
+use control_core::machine::Machine;
 use control_core::sim::{Environment, MachineSim, Rng, Sensors};
 use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
@@ -51,34 +52,47 @@ pub fn run(
     socket
         .set_nonblocking(true)
         .map_err(|e| format!("socket: {e}"))?;
-    let world = Environment::empty(0.1);
-    match machine.arm {
-        Arm::Excavator(arm) => {
-            let q0: [f64; 4] = machine.home_rad().try_into().map_err(|_| "not 4 joints")?;
-            let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
-                .map_err(|e| e.to_string())?;
-            rig_loop(
-                MachineSide::new(sim, key, epoch),
-                &socket,
-                impairments,
-                seed,
-                stop,
-            );
-        }
-        Arm::FellerBuncher(arm) => {
-            let q0: [f64; 5] = machine.home_rad().try_into().map_err(|_| "not 5 joints")?;
-            let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(seed))
-                .map_err(|e| e.to_string())?;
-            rig_loop(
-                MachineSide::new(sim, key, epoch),
-                &socket,
-                impairments,
-                seed,
-                stop,
-            );
-        }
-    }
+    machine.on_arm(Rig {
+        socket: &socket,
+        key,
+        epoch,
+        impairments,
+        seed,
+        stop,
+    })?;
     Ok(())
+}
+
+/// The rig's machine on a machine's arm, from its home pose in an empty world.
+struct Rig<'a> {
+    socket: &'a UdpSocket,
+    key: LinkKey,
+    epoch: u64,
+    impairments: Impairments,
+    seed: u64,
+    stop: &'a Arc<AtomicBool>,
+}
+
+impl ArmJob for Rig<'_> {
+    type Output = Result<(), String>;
+
+    fn run<const N: usize, A: ArmKind<N>>(self, machine: &Machine, arm: A) -> Self::Output {
+        let q0: [f64; N] = machine
+            .home_rad()
+            .try_into()
+            .map_err(|_| format!("not {N} joints"))?;
+        let world = Environment::empty(machine.arm.tool_radius_m());
+        let sim = MachineSim::new(machine, *arm.chain(), q0, world, Sensors::new(self.seed))
+            .map_err(|e| e.to_string())?;
+        rig_loop(
+            MachineSide::new(sim, self.key, self.epoch),
+            self.socket,
+            self.impairments,
+            self.seed,
+            self.stop,
+        );
+        Ok(())
+    }
 }
 
 /// The machine side of the link on the caller's clock: takes command frames only from its

@@ -21,9 +21,9 @@ use crate::input::FileError;
 use crate::record::{RecordSummary, Recorder};
 use crate::topics::{self, Reading, readings};
 use control_core::analysis::HandModel;
+use control_core::arm::{ArmJob, ArmKind};
 use control_core::controller::{
-    Approach1, Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode,
-    TaskSpace,
+    Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode, TaskSpace,
 };
 use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::{DhChain, OperatorJacobian};
@@ -484,65 +484,80 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
         ))
     };
     let mut result = match machine.arm {
-        Arm::Excavator(arm) => {
-            let model = kind
-                .excavator_with(&machine, &arm, identified)
+        // Approach 2 is the feller-buncher's alone: its own task space and targets.
+        Arm::FellerBuncher(arm) if file.approach == 2 => {
+            let model = arm
+                .free_motion(&machine, kind, identified)
                 .ok_or_else(no_model)?;
-            let names = ["r", "theta", "z", "bucket_angle"];
+            let names: Vec<&str> = machine
+                .task_coordinates()
+                .iter()
+                .map(|c| c.name())
+                .collect();
             simulate(
                 file,
                 options,
                 &machine,
                 *arm.chain(),
+                Approach2(arm),
                 arm,
-                arm,
-                &arm,
+                &arm.task(),
                 model,
                 &names,
-                &names,
+                &["x", "y", "z", "azimuth", "elevation"],
             )
         }
-        Arm::FellerBuncher(arm) => {
-            let model = kind
-                .feller_buncher_with(&machine, &arm, identified)
-                .ok_or_else(no_model)?;
-            let operator = Approach1(arm);
-            let names = ["r", "theta", "z", "pitch", "roll"];
-            if file.approach == 2 {
-                let targets = ["x", "y", "z", "azimuth", "elevation"];
-                simulate(
-                    file,
-                    options,
-                    &machine,
-                    *arm.chain(),
-                    Approach2(arm),
-                    arm,
-                    &operator,
-                    model,
-                    &names,
-                    &targets,
-                )
-            } else {
-                simulate(
-                    file,
-                    options,
-                    &machine,
-                    *arm.chain(),
-                    operator,
-                    arm,
-                    &operator,
-                    model,
-                    &names,
-                    &names,
-                )
-            }
-        }
+        _ => machine.on_arm(Simulation {
+            file,
+            options,
+            kind,
+            identified,
+            no_model: &no_model,
+        }),
     }?;
     result.load_model = kind;
     if let LoadModelChoice::Identified { path, .. } = &choice {
         result.load_model_file = Some(path.clone());
     }
     Ok(result)
+}
+
+/// A scenario's run on a machine's arm in its own task space, with the free-motion model
+/// `kind` (from `identified` parameters when given).
+struct Simulation<'a> {
+    file: &'a ScenarioFile,
+    options: &'a RunOptions,
+    kind: FreeMotion,
+    identified: Option<&'a [f64]>,
+    no_model: &'a dyn Fn() -> ScenarioError,
+}
+
+impl ArmJob for Simulation<'_> {
+    type Output = Result<RunResult, ScenarioError>;
+
+    fn run<const N: usize, A: ArmKind<N>>(self, machine: &Machine, arm: A) -> Self::Output {
+        let model = arm
+            .free_motion(machine, self.kind, self.identified)
+            .ok_or_else(self.no_model)?;
+        let names: Vec<&str> = machine
+            .task_coordinates()
+            .iter()
+            .map(|c| c.name())
+            .collect();
+        let task = arm.task();
+        simulate(
+            self.file,
+            self.options,
+            machine,
+            *arm.chain(),
+            task,
+            arm,
+            &task,
+            model,
+            &names,
+            &names,
+        )
+    }
 }
 
 /// The free-motion model of a run: the options', else the scenario's (checked on load, read
@@ -732,20 +747,14 @@ fn operator<const N: usize>(
 }
 
 pub(super) fn environment(file: &ScenarioFile, machine: &Machine) -> Environment {
-    let tool_radius_m = match machine.arm {
-        Arm::Excavator(_) => 0.1,
-        Arm::FellerBuncher(_) => 0.4,
-    };
-    let mut world = Environment::empty(tool_radius_m);
+    let mut world = Environment::empty(machine.arm.tool_radius_m());
     let e = &file.environment;
     if e.ground {
-        world.ground = Some(Ground {
-            height_m: -machine.undercarriage.base_height_m,
-            stiffness_n_per_m: e.soil_stiffness_n_per_m.unwrap_or(2e6),
-            damping_n_s_per_m: 5e4,
-            friction: 0.6,
-            digging_n_per_m: 1e5,
-        });
+        world.ground = Some(Ground::soil(
+            -machine.undercarriage.base_height_m,
+            e.soil_stiffness_n_per_m
+                .unwrap_or(Ground::SOIL_STIFFNESS_N_PER_M),
+        ));
     }
     world.rocks = e
         .rocks

@@ -245,10 +245,7 @@ fn aim(direction: &Vector3<f64>) -> UnitQuaternion<f64> {
 impl Model {
     /// Builds the scene of `machine`.
     pub fn build(machine: &Machine) -> Model {
-        let links: Vec<control_core::kinematics::DhLink> = match &machine.arm {
-            Arm::Excavator(a) => a.chain().links().to_vec(),
-            Arm::FellerBuncher(a) => a.chain().links().to_vec(),
-        };
+        let links = machine.arm.links();
         let u = &machine.undercarriage;
         let mut nodes = vec![Node {
             name: "ground".into(),
@@ -280,7 +277,7 @@ impl Model {
         }
         let excavator = matches!(machine.arm, Arm::Excavator(_));
         for (i, joint) in joint_nodes.iter().enumerate() {
-            nodes[*joint].meshes = link_meshes(machine, &links, i, excavator);
+            nodes[*joint].meshes = link_meshes(machine, links, i, excavator);
         }
         let mut model = Model {
             machine: machine.id.clone(),
@@ -290,7 +287,7 @@ impl Model {
             joint_nodes,
             home_rad: machine.home_rad(),
         };
-        model.add_linkages(machine, &links);
+        model.add_linkages(machine, links);
         model
     }
 

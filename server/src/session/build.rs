@@ -8,9 +8,10 @@ use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
 use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;
-use control_core::controller::{Approach1, Controller, ControllerConfig};
+use control_core::arm::{ArmJob, ArmKind};
+use control_core::controller::{Controller, ControllerConfig};
 use control_core::kinematics::DhChain;
-use control_core::machine::{Arm, Machine};
+use control_core::machine::Machine;
 use control_core::sim::{Environment, Ground, MachineSim, Sensors};
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr};
 
@@ -57,17 +58,11 @@ pub enum BackendChoice {
 
 /// Flat soil at the tracks' level with no rocks or trees: the default world.
 pub fn soil(machine: &Machine) -> Environment {
-    let mut world = Environment::empty(match machine.arm {
-        Arm::Excavator(_) => 0.1,
-        Arm::FellerBuncher(_) => 0.4,
-    });
-    world.ground = Some(Ground {
-        height_m: -machine.undercarriage.base_height_m,
-        stiffness_n_per_m: 2e6,
-        damping_n_s_per_m: 5e4,
-        friction: 0.6,
-        digging_n_per_m: 1e5,
-    });
+    let mut world = Environment::empty(machine.arm.tool_radius_m());
+    world.ground = Some(Ground::soil(
+        -machine.undercarriage.base_height_m,
+        Ground::SOIL_STIFFNESS_N_PER_M,
+    ));
     world
 }
 
@@ -218,46 +213,53 @@ pub fn session_core_with_load_model(
     device: Option<Box<dyn JoystickDevice>>,
     load_model: &LoadModelChoice,
 ) -> Result<Box<dyn SessionTick>, StartError> {
-    let bad = |reason: &str| StartError::Machine {
-        machine: machine.id.clone(),
-        reason: reason.to_owned(),
-    };
-    let kind = load_model.kind();
-    let identified = load_model.parameters(machine).map_err(|why| bad(&why))?;
-    match machine.arm {
-        Arm::Excavator(arm) => {
-            let q0: [f64; 4] = start_pose(machine, &choice)?;
-            let model = kind
-                .excavator_with(machine, &arm, identified)
-                .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
-            let controller =
-                Controller::new(machine, arm, arm, model, ControllerConfig::default(), q0)
-                    .ok_or_else(|| bad("no controller for it"))?;
-            let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(Box::new(
-                SessionCore::new(controller, backend, device, rate_hz)?
-                    .with_spare_model(kind, kind.other().excavator(machine, &arm)),
-            ))
-        }
-        Arm::FellerBuncher(arm) => {
-            let q0: [f64; 5] = start_pose(machine, &choice)?;
-            let model = kind
-                .feller_buncher_with(machine, &arm, identified)
-                .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
-            let controller = Controller::new(
-                machine,
-                Approach1(arm),
-                arm,
-                model,
-                ControllerConfig::default(),
-                q0,
-            )
-            .ok_or_else(|| bad("no controller for it"))?;
-            let backend = backend(machine, arm.chain(), q0, choice)?;
-            Ok(Box::new(
-                SessionCore::new(controller, backend, device, rate_hz)?
-                    .with_spare_model(kind, kind.other().feller_buncher(machine, &arm)),
-            ))
-        }
+    machine.on_arm(Core {
+        rate_hz,
+        choice,
+        device,
+        load_model,
+    })
+}
+
+/// A session's core on a machine's arm: the controller with the free-motion model asked for
+/// (and the other kind as its spare), the backend chosen, the joystick device.
+struct Core<'a> {
+    rate_hz: f64,
+    choice: BackendChoice,
+    device: Option<Box<dyn JoystickDevice>>,
+    load_model: &'a LoadModelChoice,
+}
+
+impl ArmJob for Core<'_> {
+    type Output = Result<Box<dyn SessionTick>, StartError>;
+
+    fn run<const N: usize, A: ArmKind<N>>(self, machine: &Machine, arm: A) -> Self::Output {
+        let bad = |reason: &str| StartError::Machine {
+            machine: machine.id.clone(),
+            reason: reason.to_owned(),
+        };
+        let kind = self.load_model.kind();
+        let identified = self
+            .load_model
+            .parameters(machine)
+            .map_err(|why| bad(&why))?;
+        let q0: [f64; N] = start_pose(machine, &self.choice)?;
+        let model = arm
+            .free_motion(machine, kind, identified)
+            .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
+        let controller = Controller::new(
+            machine,
+            arm.task(),
+            arm,
+            model,
+            ControllerConfig::default(),
+            q0,
+        )
+        .ok_or_else(|| bad("no controller for it"))?;
+        let backend = backend(machine, arm.chain(), q0, self.choice)?;
+        Ok(Box::new(
+            SessionCore::new(controller, backend, self.device, self.rate_hz)?
+                .with_spare_model(kind, arm.free_motion(machine, kind.other(), None)),
+        ))
     }
 }
