@@ -25,13 +25,25 @@ use crate::kinematics::{OperatorJacobian, wrapped_difference};
 use crate::machine::{AxisGains, DetentAxis, Machine};
 use crate::master::{AxisLaw, MasterCommand, MasterState};
 
-/// Rate or position control of the task coordinates (thesis 6.2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Rate or position control of the task coordinates (thesis 6.2); `rate`, `position` in
+/// files and requests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum ControlMode {
     /// Handle displacement beyond the deadband → task rate.
     Rate,
     /// Handle displacement → task offset from where position mode began.
     Position,
+}
+
+impl ControlMode {
+    /// Its name in files and requests.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Rate => "rate",
+            Self::Position => "position",
+        }
+    }
 }
 
 /// One task coordinate driven by one joystick axis.

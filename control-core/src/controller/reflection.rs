@@ -9,14 +9,17 @@ use crate::machine::{AxisGains, DetentAxis};
 use crate::master::{AxisLaw, Detent};
 use nalgebra::{SMatrix, SVector};
 
-/// How an axis reflects the contact force.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How an axis reflects the contact force (in files and requests by the names of
+/// [`ReflectionMode::ALL`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ReflectionMode {
     /// Nominal centring only.
     None,
     /// Stiffness feedback (4.1): `K_m = clamp(K_nom + f_e·K_r·sgn(x_h), K_min, K_max)`.
     Stiffness,
     /// Direct force feedback: `offset = −K_f·f_e`.
+    #[serde(rename = "direct")]
     DirectForce,
     /// Coordinating force (position error, 3.52): `offset = −K_f·K_c·(target − actual)`.
     Coordinating,
@@ -28,6 +31,7 @@ pub enum ReflectionMode {
     /// `f_e = M_e·ẍ_e + B_e·ẋ_e + K_e·x_e` from the moment of contact, reflected as
     /// `offset = −K_f·s·(M̂_e·ẍ_h·s + B̂_e·ẋ_h·s + K̂_e·x_h·s)` with s the task displacement per
     /// handle displacement.
+    #[serde(rename = "impedance")]
     ImpedanceIdentification,
 }
 
@@ -41,6 +45,11 @@ impl ReflectionMode {
         ("transparent-rate", Self::TransparentRate),
         ("impedance", Self::ImpedanceIdentification),
     ];
+
+    /// Every name, as files and requests spell them.
+    pub fn names() -> impl Iterator<Item = &'static str> {
+        Self::ALL.iter().map(|(n, _)| *n)
+    }
 
     /// By name.
     pub fn from_name(name: &str) -> Option<Self> {

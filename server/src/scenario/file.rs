@@ -1,6 +1,7 @@
 //! The scenario file form (`assets/scenarios/*.toml`): one thesis experiment with its
 //! machine, modes, environment, operator, actions, faults and metrics.
 
+use control_core::controller::{ControlMode, ReflectionMode};
 use serde::Deserialize;
 
 /// A whole scenario file.
@@ -20,13 +21,13 @@ pub struct ScenarioFile {
     /// Controller rate, Hz.
     #[serde(default = "default_rate")]
     pub control_rate_hz: f64,
-    /// `rate` or `position`.
+    /// `rate` (default) or `position`.
     #[serde(default = "default_mode")]
-    pub mode: String,
-    /// Reflection mode of every joystick axis (`none`, `stiffness`, `direct`, `coordinating`,
-    /// `transparent-rate`, `impedance`).
+    pub mode: ControlMode,
+    /// Reflection mode of every joystick axis (`none`, `stiffness` (default), `direct`,
+    /// `coordinating`, `transparent-rate`, `impedance`).
     #[serde(default = "default_reflection")]
-    pub reflection: String,
+    pub reflection: ReflectionMode,
     /// The force estimate's free-motion model: `dynamic` (default: rigid body and friction
     /// from the machine file) or `static` (the thesis's `g(q)`, 6.5–6.9).
     #[serde(default = "default_load_model")]
@@ -45,9 +46,9 @@ pub struct ScenarioFile {
     /// Seed of sensor noise and trainee tremor.
     #[serde(default = "default_seed")]
     pub seed: u64,
-    /// `realistic` (quantised resolvers, noisy transducers) or `ideal`.
-    #[serde(default = "default_sensors")]
-    pub sensors: String,
+    /// `realistic` (default: quantised resolvers, noisy transducers) or `ideal`.
+    #[serde(default)]
+    pub sensors: SensorQuality,
     /// The world.
     #[serde(default)]
     pub environment: EnvironmentFile,
@@ -67,11 +68,11 @@ pub struct ScenarioFile {
 fn default_rate() -> f64 {
     1000.0
 }
-fn default_mode() -> String {
-    "rate".into()
+fn default_mode() -> ControlMode {
+    ControlMode::Rate
 }
-fn default_reflection() -> String {
-    "stiffness".into()
+fn default_reflection() -> ReflectionMode {
+    ReflectionMode::Stiffness
 }
 fn default_load_model() -> String {
     "dynamic".into()
@@ -82,8 +83,16 @@ fn default_approach() -> u8 {
 fn default_seed() -> u64 {
     1
 }
-fn default_sensors() -> String {
-    "realistic".into()
+
+/// How the simulated sensors read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorQuality {
+    /// Quantised resolvers, noisy transducers.
+    #[default]
+    Realistic,
+    /// Exact readings.
+    Ideal,
 }
 
 /// The environment of a scenario.
@@ -152,7 +161,7 @@ pub struct TreeFile {
 #[serde(deny_unknown_fields)]
 pub struct OperatorFile {
     /// `script`, `trainee`, `setpoints` or `random`.
-    pub kind: String,
+    pub kind: OperatorKind,
     /// script: keyframes of hand force per joystick axis.
     #[serde(default)]
     pub keyframes: Vec<KeyframeFile>,
@@ -203,6 +212,20 @@ pub struct OperatorFile {
     pub sweep_half_period_s: Option<f64>,
 }
 
+/// Who the operator is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OperatorKind {
+    /// A scripted hand: keyframes of force per joystick axis.
+    Script,
+    /// A trainee model tracking a reference.
+    Trainee,
+    /// Joint set-point steps, no joystick.
+    Setpoints,
+    /// Random joint motion (sines, a sweep), no joystick.
+    Random,
+}
+
 /// A keyframe of the scripted hand.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -234,8 +257,40 @@ pub struct StepFile {
 pub struct ActionFile {
     /// Time, s.
     pub t_s: f64,
-    /// `grab`, `saw_on`, `saw_off`, `release`, `enable`, `disable`.
-    pub action: String,
+    /// What happens.
+    pub action: Action,
+}
+
+/// Something a scenario does at a time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    /// The felling head's clamp closes on the tree at the tool.
+    Grab,
+    /// It opens.
+    Release,
+    /// The saw runs.
+    SawOn,
+    /// The saw stops.
+    SawOff,
+    /// The operator enables the machine.
+    Enable,
+    /// The operator disables it.
+    Disable,
+}
+
+impl Action {
+    /// Its name in files and event logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Grab => "grab",
+            Self::Release => "release",
+            Self::SawOn => "saw_on",
+            Self::SawOff => "saw_off",
+            Self::Enable => "enable",
+            Self::Disable => "disable",
+        }
+    }
 }
 
 /// An injected sensor fault.

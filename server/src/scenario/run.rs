@@ -11,7 +11,9 @@
     reason = "joints, coordinates and axes are indexed together"
 )]
 
-use super::file::{FaultFile, MetricFile, OperatorFile, ScenarioFile};
+use super::file::{
+    Action, FaultFile, MetricFile, OperatorFile, OperatorKind, ScenarioFile, SensorQuality,
+};
 use super::metrics::{
     self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricResult, Trace,
 };
@@ -23,7 +25,7 @@ use crate::topics::{self, Reading, readings};
 use control_core::analysis::HandModel;
 use control_core::arm::{ArmJob, ArmKind};
 use control_core::controller::{
-    Approach2, ControlMode, Controller, ControllerConfig, Inputs, ReflectionMode, TaskSpace,
+    Approach2, ControlMode, Controller, ControllerConfig, Inputs, TaskSpace,
 };
 use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::{DhChain, OperatorJacobian};
@@ -138,13 +140,7 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
             format!("{} is not in [10, 10000] Hz", file.control_rate_hz),
         );
     }
-    if !matches!(file.mode.as_str(), "rate" | "position") {
-        return bad(
-            "mode",
-            format!("{:?}: expected `rate` or `position`", file.mode),
-        );
-    }
-    if file.hold_at_contact && file.mode != "rate" {
+    if file.hold_at_contact && file.mode != ControlMode::Rate {
         return bad(
             "hold_at_contact",
             "the hold at contact is rate control's anti-windup: it needs `mode = \"rate\"`"
@@ -154,17 +150,6 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
     if let Err(why) = LoadModelChoice::parse(&file.load_model) {
         return bad("load_model", why);
     }
-    if ReflectionMode::from_name(&file.reflection).is_none() {
-        let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
-        return bad(
-            "reflection",
-            format!(
-                "{:?}: expected one of {}",
-                file.reflection,
-                known.join(", ")
-            ),
-        );
-    }
     if file
         .force_gain
         .is_some_and(|k| !(k.is_finite() && k >= 0.0))
@@ -173,12 +158,6 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
     }
     if !matches!(file.approach, 1 | 2) {
         return bad("approach", format!("{}: expected 1 or 2", file.approach));
-    }
-    if !matches!(file.sensors.as_str(), "realistic" | "ideal") {
-        return bad(
-            "sensors",
-            format!("{:?}: expected `realistic` or `ideal`", file.sensors),
-        );
     }
     if let Some(q) = &file.start_joints_deg
         && q.iter().any(|v| !v.is_finite())
@@ -244,18 +223,6 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
     }
     check_operator(&file.operator).map_err(|(f, r)| (format!("operator.{f}"), r))?;
     for (i, a) in file.actions.iter().enumerate() {
-        if !matches!(
-            a.action.as_str(),
-            "grab" | "release" | "saw_on" | "saw_off" | "enable" | "disable"
-        ) {
-            return bad(
-                &format!("actions[{i}].action"),
-                format!(
-                    "{:?}: expected grab, release, saw_on, saw_off, enable or disable",
-                    a.action
-                ),
-            );
-        }
         if !a.t_s.is_finite() {
             return bad(&format!("actions[{i}].t_s"), "must be finite".into());
         }
@@ -271,8 +238,8 @@ pub(super) fn check(file: &ScenarioFile) -> Result<(), (String, String)> {
 
 fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
     let bad = |field: &str, reason: &str| Err((field.to_owned(), reason.to_owned()));
-    match o.kind.as_str() {
-        "script" => {
+    match o.kind {
+        OperatorKind::Script => {
             if o.keyframes.is_empty() {
                 return bad("keyframes", "a script needs keyframes");
             }
@@ -289,7 +256,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                 return bad("keyframes", "forces must be finite");
             }
         }
-        "trainee" => {
+        OperatorKind::Trainee => {
             let axis = o.axis.as_deref().unwrap_or_default();
             if !JOYSTICK_AXES.contains(&axis) {
                 return bad("axis", "the trainee's joystick axis: x, y, z, rx, ry or rz");
@@ -355,7 +322,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                 return bad("deadband_push_n", "a push ≥ 0 N");
             }
         }
-        "setpoints" => {
+        OperatorKind::Setpoints => {
             if o.steps
                 .iter()
                 .any(|s| !(s.t_s.is_finite() && s.delta_deg.is_finite()))
@@ -363,7 +330,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                 return bad("steps", "times and steps must be finite");
             }
         }
-        "random" => {
+        OperatorKind::Random => {
             if o.amplitude_deg.is_empty()
                 || o.amplitude_deg
                     .iter()
@@ -393,12 +360,6 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                     "a positive time for each way of the sweep",
                 );
             }
-        }
-        other => {
-            return Err((
-                "kind".into(),
-                format!("{other:?}: expected script, trainee, setpoints or random"),
-            ));
         }
     }
     Ok(())
@@ -650,15 +611,15 @@ fn operator<const N: usize>(
     handle_range_m: f64,
     scenario: &str,
 ) -> Result<Operator<N>, ScenarioError> {
-    Ok(match o.kind.as_str() {
-        "script" => Operator::Script(ScriptedHand {
+    Ok(match o.kind {
+        OperatorKind::Script => Operator::Script(ScriptedHand {
             keyframes: o
                 .keyframes
                 .iter()
                 .map(|k| (k.t_s, k.force, !k.release))
                 .collect(),
         }),
-        "trainee" => {
+        OperatorKind::Trainee => {
             let axis = JOYSTICK_AXES
                 .iter()
                 .position(|a| Some(*a) == o.axis.as_deref())
@@ -697,7 +658,7 @@ fn operator<const N: usize>(
                 profile: o.profile.clone(),
             }
         }
-        "setpoints" => {
+        OperatorKind::Setpoints => {
             if let Some(s) = o.steps.iter().find(|s| s.joint >= N) {
                 return Err(ScenarioError::Simulation(format!(
                     "operator.steps: joint {} is not below {N}",
@@ -711,7 +672,7 @@ fn operator<const N: usize>(
                     .collect(),
             )
         }
-        _ => {
+        OperatorKind::Random => {
             if o.amplitude_deg.len() != N {
                 return Err(ScenarioError::Simulation(format!(
                     "operator.amplitude_deg: {} amplitudes for {N} joints",
@@ -828,10 +789,9 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
             })?,
         None => machine.home_rad().try_into().map_err(|_| shape())?,
     };
-    let mut sensors = if file.sensors == "ideal" {
-        Sensors::ideal()
-    } else {
-        Sensors::new(seed)
+    let mut sensors = match file.sensors {
+        SensorQuality::Ideal => Sensors::ideal(),
+        SensorQuality::Realistic => Sensors::new(seed),
     };
     for f in &file.faults {
         sensors
@@ -844,13 +804,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     if let Some(mass) = file.environment.payload_kg {
         sim.set_payload(mass);
     }
-    let reflection =
-        ReflectionMode::from_name(&file.reflection).unwrap_or(ReflectionMode::Stiffness);
-    let mode = if file.mode == "position" {
-        ControlMode::Position
-    } else {
-        ControlMode::Rate
-    };
+    let (reflection, mode) = (file.reflection, file.mode);
     let config = ControllerConfig {
         mode,
         reflection: [reflection; 6],
@@ -887,11 +841,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         machine.joystick.translation_range_m,
         &file.name,
     )?;
-    let mut actions: Vec<(f64, String)> = file
-        .actions
-        .iter()
-        .map(|a| (a.t_s, a.action.clone()))
-        .collect();
+    let mut actions: Vec<(f64, Action)> = file.actions.iter().map(|a| (a.t_s, a.action)).collect();
     actions.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut next_action = 0;
     let mut enabled = true;
@@ -908,8 +858,8 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         r.publish(
             0,
             &topics::ControlMode {
-                mode: Some(file.mode.clone()),
-                reflection: Some(vec![file.reflection.clone(); 6]),
+                mode: Some(file.mode.name().to_owned()),
+                reflection: Some(vec![file.reflection.name().to_owned(); 6]),
                 scenario: Some(file.name.clone()),
                 ..topics::ControlMode::default()
             },
@@ -929,27 +879,27 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
         while let Some((at, action)) = actions.get(next_action)
             && *at <= t + 1e-9
         {
-            let world = match action.as_str() {
-                "grab" => sim.grab(),
-                "release" => sim.release(),
-                "saw_on" => {
+            let world = match action {
+                Action::Grab => sim.grab(),
+                Action::Release => sim.release(),
+                Action::SawOn => {
                     sim.environment.saw_running = true;
                     None
                 }
-                "saw_off" => {
+                Action::SawOff => {
                     sim.environment.saw_running = false;
                     None
                 }
-                "enable" => {
+                Action::Enable => {
                     enabled = true;
                     None
                 }
-                _ => {
+                Action::Disable => {
                     enabled = false;
                     None
                 }
             };
-            new_events.push(("action".into(), action.clone()));
+            new_events.push(("action".into(), action.name().to_owned()));
             if let Some(w) = world {
                 let event = MachineEvent::World(w);
                 new_events.push((event.kind().into(), event.detail(machine)));

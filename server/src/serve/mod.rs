@@ -544,16 +544,23 @@ const RENDER_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
 
 type Q = Query<HashMap<String, String>>;
 
-/// A JSON body, or the answer saying why it is not one.
+/// A JSON body, or the answer saying why it is not one (naming the field at fault).
 fn body<T: serde::de::DeserializeOwned + Default>(bytes: &[u8]) -> Result<T, Response> {
     if bytes.iter().all(u8::is_ascii_whitespace) {
         return Ok(T::default());
     }
-    serde_json::from_slice(bytes).map_err(|e| {
+    let mut json = serde_json::Deserializer::from_slice(bytes);
+    serde_path_to_error::deserialize(&mut json).map_err(|e| {
+        let path = e.path().to_string();
+        let at = if path == "." {
+            "the body".to_owned()
+        } else {
+            path
+        };
         error(
             StatusCode::BAD_REQUEST,
             "invalid_input",
-            format!("the body: {e}"),
+            format!("{at}: {}", e.into_inner()),
         )
     })
 }

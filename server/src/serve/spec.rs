@@ -57,10 +57,10 @@ pub struct SessionSpec {
     pub scenario: Option<String>,
     /// `rate` (default, or the scenario's) or `position`.
     #[serde(default)]
-    pub control_mode: Option<String>,
+    pub control_mode: Option<ControlMode>,
     /// Reflection mode (default `stiffness`, or the scenario's).
     #[serde(default)]
-    pub reflection: Option<String>,
+    pub reflection: Option<ReflectionMode>,
     /// Who drives it (kept in the catalog with the session).
     #[serde(default)]
     pub trainee: Option<String>,
@@ -139,14 +139,6 @@ fn field(field: &'static str, reason: impl Into<String>) -> SpecError {
     }
 }
 
-/// The name of a control mode (`rate`, `position`).
-pub fn mode_name(mode: ControlMode) -> &'static str {
-    match mode {
-        ControlMode::Rate => "rate",
-        ControlMode::Position => "position",
-    }
-}
-
 /// What a server needs to start a session.
 pub struct Context<'a> {
     /// This server run's id.
@@ -222,31 +214,12 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     let machine = machines::load(&machine_id).map_err(|e| field("machine", e.to_string()))?;
     let control = spec
         .control_mode
-        .clone()
-        .or_else(|| scenario.as_ref().map(|s| s.file.mode.clone()))
-        .unwrap_or_else(|| "rate".into());
-    let control = match control.as_str() {
-        "rate" => ControlMode::Rate,
-        "position" => ControlMode::Position,
-        other => {
-            return Err(field(
-                "control_mode",
-                format!("{other:?}: expected rate or position"),
-            ));
-        }
-    };
-    let reflection_name = spec
+        .or_else(|| scenario.as_ref().map(|s| s.file.mode))
+        .unwrap_or(ControlMode::Rate);
+    let reflection = spec
         .reflection
-        .clone()
-        .or_else(|| scenario.as_ref().map(|s| s.file.reflection.clone()))
-        .unwrap_or_else(|| "stiffness".into());
-    let reflection = ReflectionMode::from_name(&reflection_name).ok_or_else(|| {
-        let known: Vec<&str> = ReflectionMode::ALL.iter().map(|(n, _)| *n).collect();
-        field(
-            "reflection",
-            format!("{reflection_name:?} is not a mode ({})", known.join(", ")),
-        )
-    })?;
+        .or_else(|| scenario.as_ref().map(|s| s.file.reflection))
+        .unwrap_or(ReflectionMode::Stiffness);
     let choice = match spec.backend {
         BackendKind::Hardware => {
             let address = spec.address.as_deref().ok_or_else(|| {
@@ -390,7 +363,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         started_ms: crate::catalog::now_ms(),
     };
     let modes = Modes {
-        control_mode: mode_name(control).into(),
+        control_mode: control.name().into(),
         reflection: reflection.name().into(),
         load_model: load_model_choice.describe(),
     };
