@@ -1,6 +1,7 @@
 //! The scenario file form (`assets/scenarios/*.toml`): one thesis experiment with its
 //! machine, modes, environment, operator, actions, faults and metrics.
 
+use super::metrics::{MetricKind, Quantity};
 use control_core::controller::{ControlMode, ReflectionMode};
 use serde::Deserialize;
 
@@ -315,10 +316,10 @@ pub struct FaultFile {
 pub struct MetricFile {
     /// Its name in the output.
     pub name: String,
-    /// One of the kinds in `metrics.rs`: `deviation`, `travel`, `mean`, `rms_error`,
+    /// What it measures ([`MetricKind`]: `deviation`, `travel`, `mean`, `rms_error`,
     /// `estimate_error_rms`, `contact_share`, `contact_estimate_error`, `peak_to_peak`,
-    /// `reversals`, `settling_time`, `min`, `events`, `identification`, ….
-    pub kind: String,
+    /// `reversals`, `settling_time`, `events`, `identification`, …).
+    pub kind: MetricKind,
     /// The signal: `coordinate:<name>`, `target:<name>`, `joint:<i>`, `pressure:<i>:head|rod`,
     /// `force:<coordinate>` (estimate), `true_force:<coordinate>`, `joystick:<axis>`,
     /// `stiffness:<axis>`, `tip_margin`; for `events` the event kind; for a parameter's
@@ -338,7 +339,7 @@ pub struct MetricFile {
     /// identification: `relative_error`, `error`, `error_over_std` (of the parameter that
     /// `signal` names: `static:P1`, `dynamic:actuator1.coulomb`, `base:link4.Ixy` for a base
     /// parameter by its leading one), `static_free_torque_rms_nm`, `dynamic_free_torque_rms_nm`.
-    pub quantity: Option<String>,
+    pub quantity: Option<Quantity>,
     /// Expected upper bound.
     pub max: Option<f64>,
     /// Expected lower bound.

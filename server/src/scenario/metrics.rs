@@ -19,28 +19,84 @@ use super::run::{EventRecord, profile_at};
 use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
-/// The metric kinds.
-pub const KINDS: [&str; 19] = [
-    "deviation",
-    "travel",
-    "mean",
-    "minimum",
-    "maximum",
-    "max_abs",
-    "peak_to_peak",
-    "rms",
-    "rms_error",
-    "estimate_error_rms",
-    "contact_share",
-    "contact_estimate_error",
-    "reversals",
-    "settling_time",
-    "events",
-    "identification",
-    "lead",
-    "run_back",
-    "energy_balance",
-];
+/// What a metric measures (its `kind` in scenario files and results).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MetricKind {
+    /// The tool path's largest distance from the line through its ends, m.
+    Deviation,
+    /// A signal's change over the window (`tool`: the straight distance moved).
+    Travel,
+    /// A signal's mean.
+    Mean,
+    /// Its least value.
+    Minimum,
+    /// Its greatest value.
+    Maximum,
+    /// Its largest magnitude.
+    MaxAbs,
+    /// Greatest minus least.
+    PeakToPeak,
+    /// Root mean square.
+    Rms,
+    /// RMS from the profile.
+    RmsError,
+    /// RMS of the estimate's error from the true force along a coordinate.
+    EstimateErrorRms,
+    /// Share of the window in contact along a coordinate.
+    ContactShare,
+    /// The estimate's error as a share of the true force, over the ticks in contact.
+    ContactEstimateError,
+    /// Reversals of the signal's direction beyond the tolerance.
+    Reversals,
+    /// When the signal last enters its final value's tolerance band, s.
+    SettlingTime,
+    /// How many events of the kind the signal names.
+    Events,
+    /// An identification quantity.
+    Identification,
+    /// How far a coordinate ran ahead of its target in the way the run travels, m.
+    Lead,
+    /// A coordinate's largest retreat from the furthest point it reached, m.
+    RunBack,
+    /// The energy books' unexplained share at the window's end.
+    EnergyBalance,
+}
+
+/// An identification metric's quantity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Quantity {
+    /// A parameter's error relative to the machine file's value.
+    RelativeError,
+    /// Its error in its unit.
+    Error,
+    /// Its error in standard deviations of its reported uncertainty.
+    ErrorOverStd,
+    /// The static model's free-motion torque error, RMS over the joints, N·m.
+    StaticFreeTorqueRmsNm,
+    /// The dynamic model's, N·m.
+    DynamicFreeTorqueRmsNm,
+}
+
+impl Quantity {
+    /// Its name in the identification report.
+    fn name(self) -> &'static str {
+        match self {
+            Self::RelativeError => "relative_error",
+            Self::Error => "error",
+            Self::ErrorOverStd => "error_over_std",
+            Self::StaticFreeTorqueRmsNm => "static_free_torque_rms_nm",
+            Self::DynamicFreeTorqueRmsNm => "dynamic_free_torque_rms_nm",
+        }
+    }
+
+    /// Whether it is one parameter's, named by the metric's signal `<model>:<name>`
+    /// (`base:<leading parameter>` for a base parameter of the full fit's rigid body).
+    fn per_parameter(self) -> bool {
+        matches!(self, Self::RelativeError | Self::Error | Self::ErrorOverStd)
+    }
+}
 
 /// A trace column: its name and how it is read from `T`.
 pub type Signal<T> = (&'static str, fn(&T) -> f64);
@@ -237,7 +293,7 @@ pub struct MetricResult {
     /// Its name.
     pub name: String,
     /// Its kind.
-    pub kind: String,
+    pub kind: MetricKind,
     /// The value.
     pub value: f64,
     /// Lower bound, if any.
@@ -255,7 +311,7 @@ impl MetricResult {
             && m.max.is_none_or(|hi| value <= hi);
         Self {
             name: m.name.clone(),
-            kind: m.kind.clone(),
+            kind: m.kind,
             value,
             min: m.min,
             max: m.max,
@@ -277,46 +333,34 @@ impl MetricResult {
 
 /// Checks a metric entry.
 pub(super) fn check(m: &MetricFile) -> Result<(), String> {
-    if !KINDS.contains(&m.kind.as_str()) {
-        return Err(format!(
-            "kind {:?}: expected one of {}",
-            m.kind,
-            KINDS.join(", ")
-        ));
-    }
     if m.min.is_none() && m.max.is_none() {
         return Err(format!("metric {:?} needs a bound (min or max)", m.name));
     }
     if !matches!(
-        m.kind.as_str(),
-        "identification" | "events" | "energy_balance"
+        m.kind,
+        MetricKind::Identification | MetricKind::Events | MetricKind::EnergyBalance
     ) && m.signal.is_empty()
     {
         return Err(format!("metric {:?} needs a signal", m.name));
     }
-    if m.kind == "rms_error" && m.profile.is_empty() {
+    if m.kind == MetricKind::RmsError && m.profile.is_empty() {
         return Err(format!("metric {:?}: rms_error needs a profile", m.name));
     }
-    if m.kind == "settling_time" && !m.tolerance.is_some_and(|t| t.is_finite() && t > 0.0) {
+    if m.kind == MetricKind::SettlingTime && !m.tolerance.is_some_and(|t| t.is_finite() && t > 0.0)
+    {
         return Err(format!(
             "metric {:?}: settling_time needs a positive tolerance",
             m.name
         ));
     }
-    if m.kind == "identification"
-        && !m
-            .quantity
-            .as_deref()
-            .is_some_and(|q| QUANTITIES.contains(&q))
-    {
+    if m.kind == MetricKind::Identification && m.quantity.is_none() {
         return Err(format!(
-            "metric {:?}: quantity must be one of {}",
-            m.name,
-            QUANTITIES.join(", ")
+            "metric {:?}: an identification metric needs its quantity",
+            m.name
         ));
     }
-    if m.kind == "identification"
-        && PER_PARAMETER.contains(&m.quantity.as_deref().unwrap_or_default())
+    if m.kind == MetricKind::Identification
+        && m.quantity.is_some_and(Quantity::per_parameter)
         && !m.signal.split_once(':').is_some_and(|(model, name)| {
             matches!(model, "static" | "dynamic" | "base") && !name.is_empty()
         })
@@ -324,7 +368,7 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
         return Err(format!(
             "metric {:?}: {} needs the parameter as its signal, `static:<name>`, `dynamic:<name>` or `base:<leading parameter>` (e.g. static:P1, base:link4.Ixy)",
             m.name,
-            m.quantity.as_deref().unwrap_or_default()
+            m.quantity.map_or("", Quantity::name)
         ));
     }
     if m.to_s
@@ -335,21 +379,6 @@ pub(super) fn check(m: &MetricFile) -> Result<(), String> {
     Ok(())
 }
 
-/// The identification quantities.
-pub const QUANTITIES: [&str; 5] = [
-    "relative_error",
-    "error",
-    "error_over_std",
-    "static_free_torque_rms_nm",
-    "dynamic_free_torque_rms_nm",
-];
-
-/// The identification quantities of one parameter, named by the metric's signal
-/// `<model>:<name>` (`base:<leading parameter>` for a base parameter of the full fit's rigid
-/// body): the error relative to what the machine file says, the error in the parameter's
-/// unit, and the error in standard deviations of its reported uncertainty.
-const PER_PARAMETER: [&str; 3] = ["relative_error", "error", "error_over_std"];
-
 /// Evaluates a trace metric. `Err` when its signal or window does not exist.
 pub(super) fn evaluate(
     m: &MetricFile,
@@ -358,16 +387,16 @@ pub(super) fn evaluate(
     end_s: f64,
 ) -> Result<MetricResult, String> {
     let (from, to) = (m.from_s, m.to_s);
-    let value = match m.kind.as_str() {
-        "events" => {
+    let value = match m.kind {
+        MetricKind::Events => {
             let until = to.unwrap_or(end_s);
             events
                 .iter()
                 .filter(|e| e.kind == m.signal && e.t_s >= from && e.t_s <= until)
                 .count() as f64
         }
-        "deviation" => deviation(&tool_path(m, trace)?),
-        "travel" if m.signal == "tool" => {
+        MetricKind::Deviation => deviation(&tool_path(m, trace)?),
+        MetricKind::Travel if m.signal == "tool" => {
             let path = tool_path(m, trace)?;
             match (path.first(), path.last()) {
                 (Some(a), Some(b)) => distance(a, b),
@@ -376,7 +405,7 @@ pub(super) fn evaluate(
         }
         // How far `coordinate:<c>` ran ahead of `target:<c>` in the way the run travels
         // (start to end), m: positive only while the tool leads the operator's target.
-        "lead" => {
+        MetricKind::Lead => {
             let (_, c) = trace.signal(&format!("coordinate:{}", m.signal), from, to)?;
             let (_, target) = trace.signal(&format!("target:{}", m.signal), from, to)?;
             let (_, whole) = trace.signal(&format!("coordinate:{}", m.signal), 0.0, None)?;
@@ -388,7 +417,7 @@ pub(super) fn evaluate(
         }
         // The largest retreat of `coordinate:<c>` from the furthest point it reached in the
         // way the run travels, m (a tool that runs back along the line).
-        "run_back" => {
+        MetricKind::RunBack => {
             let (_, whole) = trace.signal(&format!("coordinate:{}", m.signal), 0.0, None)?;
             let way = (whole.last().unwrap_or(&0.0) - whole.first().unwrap_or(&0.0)).signum();
             let (_, c) = trace.signal(&format!("coordinate:{}", m.signal), from, to)?;
@@ -400,7 +429,7 @@ pub(super) fn evaluate(
         }
         // What the energy books leave unexplained at the end of the window, as a share of
         // the energy that went through them (`energy:residual / energy:scale`).
-        "energy_balance" => {
+        MetricKind::EnergyBalance => {
             let (_, residual) = trace.signal("energy:residual", from, to)?;
             let (_, scale) = trace.signal("energy:scale", from, to)?;
             match (residual.last(), scale.last()) {
@@ -408,21 +437,21 @@ pub(super) fn evaluate(
                 _ => 0.0,
             }
         }
-        "estimate_error_rms" => {
+        MetricKind::EstimateErrorRms => {
             let (_, estimate) = trace.signal(&format!("force:{}", m.signal), from, to)?;
             let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
             rms(estimate.iter().zip(&truth).map(|(e, t)| e - t))
         }
         // The share of the window's ticks in which the tool touches something along the
         // coordinate (`true_force:<c>` not 0): how long a tracked contact was kept.
-        "contact_share" => {
+        MetricKind::ContactShare => {
             let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
             let touching = truth.iter().filter(|f| **f != 0.0).count();
             touching as f64 / truth.len().max(1) as f64
         }
         // Over the window's ticks in contact: `rms(estimate − truth) / rms(truth)`, the
         // estimate's error as a share of the force it estimates (0 without contact).
-        "contact_estimate_error" => {
+        MetricKind::ContactEstimateError => {
             let (_, estimate) = trace.signal(&format!("force:{}", m.signal), from, to)?;
             let (_, truth) = trace.signal(&format!("true_force:{}", m.signal), from, to)?;
             let touching = || estimate.iter().zip(&truth).filter(|(_, t)| **t != 0.0);
@@ -436,22 +465,24 @@ pub(super) fn evaluate(
         kind => {
             let (t, v) = trace.signal(&m.signal, from, to)?;
             match kind {
-                "travel" => v.last().unwrap_or(&f64::NAN) - v.first().unwrap_or(&f64::NAN),
-                "mean" => v.iter().sum::<f64>() / v.len() as f64,
-                "minimum" => v.iter().copied().fold(f64::INFINITY, f64::min),
-                "maximum" => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                "max_abs" => v.iter().map(|x| x.abs()).fold(0.0, f64::max),
-                "peak_to_peak" => {
+                MetricKind::Travel => {
+                    v.last().unwrap_or(&f64::NAN) - v.first().unwrap_or(&f64::NAN)
+                }
+                MetricKind::Mean => v.iter().sum::<f64>() / v.len() as f64,
+                MetricKind::Minimum => v.iter().copied().fold(f64::INFINITY, f64::min),
+                MetricKind::Maximum => v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                MetricKind::MaxAbs => v.iter().map(|x| x.abs()).fold(0.0, f64::max),
+                MetricKind::PeakToPeak => {
                     v.iter().copied().fold(f64::NEG_INFINITY, f64::max)
                         - v.iter().copied().fold(f64::INFINITY, f64::min)
                 }
-                "rms" => rms(v.iter().copied()),
-                "rms_error" => rms(t
+                MetricKind::Rms => rms(v.iter().copied()),
+                MetricKind::RmsError => rms(t
                     .iter()
                     .zip(&v)
                     .map(|(t, v)| v - profile_at(&m.profile, *t))),
-                "reversals" => reversals(&v, m.tolerance.unwrap_or(0.0)) as f64,
-                "settling_time" => settling_time(&t, &v, m.tolerance.unwrap_or(0.0)),
+                MetricKind::Reversals => reversals(&v, m.tolerance.unwrap_or(0.0)) as f64,
+                MetricKind::SettlingTime => settling_time(&t, &v, m.tolerance.unwrap_or(0.0)),
                 other => return Err(format!("kind {other:?} is not a trace metric")),
             }
         }
@@ -469,9 +500,12 @@ pub(super) fn identification(m: &MetricFile, results: &Value) -> Result<MetricRe
             .map(|a| a.iter().map(|v| v.as_f64().unwrap_or(f64::NAN)).collect())
             .ok_or_else(|| format!("the {model} identification has no {pointer}"))
     };
-    let quantity = m.quantity.as_deref().unwrap_or_default();
+    let quantity = m
+        .quantity
+        .ok_or_else(|| format!("metric {:?} has no quantity", m.name))?;
     let value = match quantity {
-        q if PER_PARAMETER.contains(&q) => {
+        q if q.per_parameter() => {
+            let q = q.name();
             let (model, name) = m.signal.split_once(':').unwrap_or_default();
             let (report, list, key) = match model {
                 "base" => ("dynamic", "base_parameters", "leading"),
@@ -494,7 +528,7 @@ pub(super) fn identification(m: &MetricFile, results: &Value) -> Result<MetricRe
                     format!("the {model} identification gives no {q} for {name:?} (the machine file does not say its value, or it is 0)")
                 })?
         }
-        "static_free_torque_rms_nm" => norm(&pick("static", "/torque_error_rms_nm")?),
+        Quantity::StaticFreeTorqueRmsNm => norm(&pick("static", "/torque_error_rms_nm")?),
         _ => norm(&pick("dynamic", "/torque_error_rms_nm")?),
     };
     Ok(MetricResult::new(m, value))

@@ -15,7 +15,8 @@ use super::file::{
     Action, FaultFile, MetricFile, OperatorFile, OperatorKind, ScenarioFile, SensorQuality,
 };
 use super::metrics::{
-    self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricResult, Trace,
+    self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricKind, MetricResult,
+    Trace,
 };
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyOptions, LoadModelChoice, Samples};
@@ -1171,7 +1172,7 @@ fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + 
     let mut results: Vec<MetricResult> = Vec::with_capacity(file.metrics.len());
     let mut identification: Option<Value> = None;
     for m in &file.metrics {
-        let result = if m.kind == "identification" {
+        let result = if m.kind == MetricKind::Identification {
             if identification.is_none() {
                 identification = Some(identify(machine, &trace, m, file.control_rate_hz)?);
             }
