@@ -2,8 +2,7 @@
 
 use super::{Failure, MachineArg, load};
 use crate::record::Topic;
-use crate::render::{Camera, Overlays, Renderer, StreamedState, View, png};
-use crate::scene::Model;
+use crate::render::{Camera, Overlays, Renderer, StreamedState};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -122,28 +121,22 @@ pub(super) fn run(args: SnapshotArgs) -> Result<Value, Failure> {
         }
         None => None,
     };
-    let model = Model::build(&machine);
     let renderer = Renderer::new().map_err(|e| Failure::input("render", e.to_string()))?;
     let started = std::time::Instant::now();
-    let pixels = renderer
-        .render(
-            &View {
-                model: &model,
-                base_height_m: machine.undercarriage.base_height_m,
-                joints_rad: &joints,
-                world: world.as_ref(),
-                camera,
-                overlays,
-            },
-            width,
-            height,
-        )
-        .map_err(|e| match e {
-            crate::render::RenderError::Size { .. } => Failure::usage(e.to_string()),
-            other => Failure::input("render", other.to_string()),
-        })?;
+    let bytes = crate::render::snapshot(
+        &renderer,
+        &machine,
+        &joints,
+        overlays,
+        world.as_ref(),
+        camera,
+        (width, height),
+    )
+    .map_err(|e| match e {
+        crate::render::RenderError::Size { .. } => Failure::usage(e.to_string()),
+        other => Failure::input("render", other.to_string()),
+    })?;
     let rendered_s = started.elapsed().as_secs_f64();
-    let bytes = png(&pixels, width, height).map_err(|e| Failure::input("render", e.to_string()))?;
     std::fs::write(&args.out, &bytes)
         .map_err(|e| Failure::input("output", format!("{}: {e}", args.out.display())))?;
     Ok(json!({

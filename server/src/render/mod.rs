@@ -527,6 +527,36 @@ pub fn png(pixels: &[u8], width: u32, height: u32) -> Result<Vec<u8>, RenderErro
     Ok(out)
 }
 
+/// A PNG of `machine` at `joints_rad` (its home pose where they are not one per joint) with
+/// `overlays`, in `world`, from `camera`, `width × height`: what `hydrotwin snapshot` and
+/// `GET /api/sessions/{id}/snapshot.png` both render.
+pub fn snapshot(
+    renderer: &Renderer,
+    machine: &control_core::machine::Machine,
+    joints_rad: &[f64],
+    overlays: Overlays,
+    world: Option<&control_core::sim::Environment>,
+    camera: Camera,
+    (width, height): (u32, u32),
+) -> Result<Vec<u8>, RenderError> {
+    let model = Model::build(machine);
+    let joints = if joints_rad.len() == machine.joints.len() {
+        joints_rad
+    } else {
+        &model.home_rad
+    };
+    let view = View {
+        model: &model,
+        base_height_m: machine.undercarriage.base_height_m,
+        joints_rad: joints,
+        world,
+        camera,
+        overlays,
+    };
+    let pixels = renderer.render(&view, width, height)?;
+    png(&pixels, width, height)
+}
+
 /// The world geometry (scene, environment, force arrow, target), the screen-space overlays
 /// (the stiffness gauge and joystick), the camera's eye and its projection × view.
 fn build(
