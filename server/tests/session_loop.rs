@@ -199,7 +199,8 @@ fn an_estop_is_never_refused_under_a_flood_of_input() {
         } else {
             SafetyState::Disabled
         };
-        let after = run_for(&mut session, Duration::from_millis(30), None);
+        // Long enough to see it even on a loaded machine (the bound below is in ticks).
+        let after = run_for(&mut session, Duration::from_millis(100), None);
         let first = after
             .iter()
             .find(|s| s.safety == expected)

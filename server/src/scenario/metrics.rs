@@ -16,7 +16,6 @@
 
 use super::file::MetricFile;
 use super::run::{EventRecord, profile_at};
-use control_core::machine::JOYSTICK_AXES;
 use serde_json::{Value, json};
 
 /// What a metric measures (its `kind` in scenario files and results).
@@ -117,6 +116,7 @@ pub const MACHINE_SIGNALS: [Signal<MachineSignals>; 10] = [
 ];
 
 /// What [`MACHINE_SIGNALS`] read.
+#[derive(Clone, Copy, Debug, Default)]
 pub struct MachineSignals {
     /// The pump.
     pub pump: control_core::sim::PumpState,
@@ -153,6 +153,7 @@ pub const ENERGY_SIGNALS: [Signal<EnergyBooks>; 21] = [
 ];
 
 /// What [`ENERGY_SIGNALS`] read: the books now and at the start, and the environment's.
+#[derive(Clone, Copy, Debug, Default)]
 pub struct EnergyBooks {
     /// Now.
     pub now: control_core::sim::EnergyAudit,
@@ -169,47 +170,8 @@ pub struct Trace {
 }
 
 impl Trace {
-    /// The layout for `dof` joints, operator coordinates `coordinates` and controller
-    /// target coordinates `targets` (the order `run` fills rows in).
-    pub fn new(coordinates: &[&str], targets: &[&str], dof: usize) -> Self {
-        let mut names = vec!["t".to_owned()];
-        names.extend(coordinates.iter().map(|c| format!("coordinate:{c}")));
-        names.extend(targets.iter().map(|c| format!("target:{c}")));
-        names.extend((0..dof).map(|j| format!("joint:{j}")));
-        names.extend((0..dof).map(|j| format!("measured_joint:{j}")));
-        for prefix in ["pressure", "measured_pressure"] {
-            names.extend(
-                (0..dof).flat_map(|j| [format!("{prefix}:{j}:head"), format!("{prefix}:{j}:rod")]),
-            );
-        }
-        names.extend(coordinates.iter().map(|c| format!("force:{c}")));
-        names.extend(coordinates.iter().map(|c| format!("true_force:{c}")));
-        for prefix in ["joystick", "stiffness", "offset"] {
-            names.extend(JOYSTICK_AXES.iter().map(|a| format!("{prefix}:{a}")));
-        }
-        names.push("tip_margin".into());
-        names.extend(
-            [
-                "tool:x",
-                "tool:y",
-                "tool:z",
-                "contact:x",
-                "contact:y",
-                "contact:z",
-            ]
-            .map(String::from),
-        );
-        names.extend((0..dof).map(|j| format!("setpoint:{j}")));
-        names.push("oscillating".into());
-        names.extend((0..dof).map(|j| format!("rate:{j}")));
-        names.extend((0..dof).map(|j| format!("spool:{j}")));
-        names.extend((0..dof).map(|j| format!("at_stop:{j}")));
-        names.extend(MACHINE_SIGNALS.iter().map(|(name, _)| (*name).to_owned()));
-        names.extend(
-            ENERGY_SIGNALS
-                .iter()
-                .map(|(name, _)| format!("energy:{name}")),
-        );
+    /// A trace of these columns ([`super::tick::TickRecord::column_names`]).
+    pub fn new(names: Vec<String>) -> Self {
         Self {
             names,
             data: Vec::with_capacity(1 << 20),

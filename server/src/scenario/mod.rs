@@ -5,6 +5,8 @@
 mod file;
 mod metrics;
 mod run;
+mod simulate;
+mod tick;
 
 pub use file::{BUILTIN, ScenarioFile};
 pub use metrics::MetricResult;

@@ -1,50 +1,32 @@
-//! The scenario runner: builds the simulated machine, its world, sensors, controller,
-//! joystick and operator from a scenario file, runs them tick by tick as fast as the
-//! machine allows, keeps a trace for the metrics and optionally records MCAP.
-//!
-//! One control tick: timed actions → sensors → controller (measured joints, pressures,
-//! joystick) → joint set-points (the controller's, or the operator's for set-point and
-//! random-motion scenarios) → [`MachineSim::step`] → joystick law → operator's hand → trace.
+//! The scenario runner's front: a scenario file checked field by field, its machine's
+//! free-motion model and task space chosen ([`run`]), its world, sensor faults and
+//! operator built from the file, and the metrics' identification; the run itself, tick by
+//! tick, is `simulate.rs`.
 
 #![allow(
     clippy::needless_range_loop,
     reason = "joints, coordinates and axes are indexed together"
 )]
 
-use super::file::{
-    Action, FaultFile, MetricFile, OperatorFile, OperatorKind, ScenarioFile, SensorQuality,
-};
-use super::metrics::{
-    self, ENERGY_SIGNALS, EnergyBooks, MACHINE_SIGNALS, MachineSignals, MetricKind, MetricResult,
-    Trace,
-};
+use super::file::{FaultFile, MetricFile, OperatorFile, OperatorKind, ScenarioFile};
+use super::metrics::{self, MetricResult, Trace};
+use super::simulate::{Run, Setup};
+use super::tick::Labels;
 use super::{Scenario, ScenarioError};
 use crate::identify::{IdentifyOptions, LoadModelChoice, Samples};
 use crate::input::FileError;
-use crate::record::{RecordSummary, Recorder};
-use crate::topics::{self, Reading, readings};
-use control_core::analysis::HandModel;
+use crate::record::RecordSummary;
 use control_core::arm::{ArmJob, ArmKind};
-use control_core::controller::{
-    Approach2, ControlMode, Controller, ControllerConfig, Inputs, TaskSpace,
-};
-use control_core::dynamics::{FreeMotion, LoadModel};
-use control_core::kinematics::{DhChain, OperatorJacobian};
+use control_core::controller::{Approach2, ControlMode};
+use control_core::dynamics::FreeMotion;
 use control_core::machine::{Arm, JOYSTICK_AXES, Machine};
-use control_core::master::{
-    AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
-};
 use control_core::sim::{
-    Channel, Environment, Fault, FaultKind, Grip, Ground, Load, MachineEvent, MachineSim, Rng,
-    Rock, ScriptedHand, Sensors, StrokeEnd, Trainee, Tree, TreeState,
+    Channel, Environment, Fault, FaultKind, Grip, Ground, Load, Rng, Rock, ScriptedHand, Trainee,
+    Tree, TreeState,
 };
 use nalgebra::{Vector2, Vector3};
 use serde_json::{Value, json};
 use std::path::PathBuf;
-use std::time::Instant;
-
-/// Recording rate of the MCAP topics, Hz.
-const RECORD_RATE_HZ: f64 = 100.0;
 
 /// What a run may override.
 #[derive(Clone, Debug, Default)]
@@ -367,7 +349,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
 }
 
 /// The fault of a file entry on a machine with `dof` joints (`usize::MAX`: any).
-fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
+pub(super) fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
     let (channel, kind) = parse_fault(&f.channel, &f.kind, f.amplitude, dof)?;
     if !(f.start_s.is_finite() && f.end_s.is_finite() && f.end_s > f.start_s) {
         return Err("needs start_s < end_s".into());
@@ -456,18 +438,22 @@ pub fn run(scenario: &Scenario, options: &RunOptions) -> Result<RunResult, Scena
                 .iter()
                 .map(|c| c.name())
                 .collect();
-            simulate(
+            let operator_space = arm.task();
+            Run::new(Setup {
                 file,
                 options,
-                &machine,
-                *arm.chain(),
-                Approach2(arm),
+                machine: &machine,
+                chain: *arm.chain(),
+                task: Approach2(arm),
                 arm,
-                &arm.task(),
+                operator_space: &operator_space,
                 model,
-                &names,
-                &["x", "y", "z", "azimuth", "elevation"],
-            )
+                labels: Labels {
+                    coordinates: &names,
+                    targets: &["x", "y", "z", "azimuth", "elevation"],
+                },
+            })?
+            .run_to_end()
         }
         _ => machine.on_arm(Simulation {
             file,
@@ -507,18 +493,21 @@ impl ArmJob for Simulation<'_> {
             .map(|c| c.name())
             .collect();
         let task = arm.task();
-        simulate(
-            self.file,
-            self.options,
+        Run::new(Setup {
+            file: self.file,
+            options: self.options,
             machine,
-            *arm.chain(),
+            chain: *arm.chain(),
             task,
             arm,
-            &task,
+            operator_space: &task,
             model,
-            &names,
-            &names,
-        )
+            labels: Labels {
+                coordinates: &names,
+                targets: &names,
+            },
+        })?
+        .run_to_end()
     }
 }
 
@@ -535,12 +524,12 @@ fn free_motion(
     }
 }
 
-fn shape() -> ScenarioError {
+pub(super) fn shape() -> ScenarioError {
     ScenarioError::Simulation("the machine's links do not match its joints".into())
 }
 
 /// The hand of the scenario's operator.
-enum Operator<const N: usize> {
+pub(super) enum Operator<const N: usize> {
     Script(ScriptedHand),
     Trainee {
         trainee: Trainee,
@@ -565,7 +554,7 @@ enum Operator<const N: usize> {
 
 /// What a trainee watches.
 #[derive(Clone, Copy)]
-enum Tracked {
+pub(super) enum Tracked {
     /// The force estimate on coordinate k (the display, or the handle with reflection).
     Force(usize),
     /// Task coordinate k of the tool.
@@ -605,7 +594,7 @@ fn coordinate_index(
     })
 }
 
-fn operator<const N: usize>(
+pub(super) fn operator<const N: usize>(
     o: &OperatorFile,
     names: &[&str],
     seed: u64,
@@ -756,478 +745,14 @@ pub(super) fn environment(file: &ScenarioFile, machine: &Machine) -> Environment
     world
 }
 
-#[allow(
-    clippy::too_many_arguments,
-    reason = "one call site per machine and approach"
-)]
-#[allow(
-    clippy::too_many_lines,
-    reason = "the tick loop reads best in one piece"
-)]
-fn simulate<const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>(
-    file: &ScenarioFile,
-    options: &RunOptions,
-    machine: &Machine,
-    chain: DhChain<N>,
-    task: T,
-    arm: A,
-    operator_space: &dyn TaskSpace<N>,
-    model: Box<dyn LoadModel<N>>,
-    names: &[&str],
-    target_names: &[&str],
-) -> Result<RunResult, ScenarioError> {
-    let started = Instant::now();
-    let seed = options.seed.unwrap_or(file.seed);
-    let dt = 1.0 / file.control_rate_hz;
-    let ticks = (file.duration_s * file.control_rate_hz).round() as u64;
-    let q0: [f64; N] = match &file.start_joints_deg {
-        Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
-            .map_err(|_| {
-                ScenarioError::Simulation(format!(
-                    "start_joints_deg: {} angles for {N} joints",
-                    q.len()
-                ))
-            })?,
-        None => machine.home_rad().try_into().map_err(|_| shape())?,
-    };
-    let mut sensors = match file.sensors {
-        SensorQuality::Ideal => Sensors::ideal(),
-        SensorQuality::Realistic => Sensors::new(seed),
-    };
-    for f in &file.faults {
-        sensors
-            .faults
-            .push(fault(f, N).map_err(ScenarioError::Simulation)?);
-    }
-    let faults = sensors.faults.clone();
-    let mut sim = MachineSim::new(machine, chain, q0, environment(file, machine), sensors)
-        .map_err(|e| ScenarioError::Simulation(format!("at the start pose: {e}")))?;
-    if let Some(mass) = file.environment.payload_kg {
-        sim.set_payload(mass);
-    }
-    let (reflection, mode) = (file.reflection, file.mode);
-    let config = ControllerConfig {
-        mode,
-        reflection: [reflection; 6],
-        hold_at_contact: file.hold_at_contact,
-        ..ControllerConfig::default()
-    };
-    let mut controller = Controller::new(machine, task, arm.clone(), model, config, q0)
-        .ok_or_else(|| {
-            ScenarioError::Simulation("the controller cannot be built for this machine".into())
-        })?;
-    if let Some(k_f) = file.force_gain {
-        for axis in 0..6 {
-            controller.set_force_gain(axis, k_f);
-        }
-    }
-    let params = MaglevParams::from_description(&machine.joystick).ok_or_else(|| {
-        ScenarioError::Simulation("the machine's joystick has no maglev parameters".into())
-    })?;
-    let idle = AxisLaw {
-        stiffness: 600.0,
-        damping: 60.0,
-        offset: 0.0,
-        detent: None,
-    };
-    let mut joystick = MaglevJoystick::new(
-        params,
-        HandModel::default(),
-        MasterCommand { axes: [idle; 6] },
-    );
-    let mut hand = operator::<N>(
-        &file.operator,
-        names,
-        seed,
-        machine.joystick.translation_range_m,
-        &file.name,
-    )?;
-    let mut actions: Vec<(f64, Action)> = file.actions.iter().map(|a| (a.t_s, a.action)).collect();
-    actions.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut next_action = 0;
-    let mut enabled = true;
-
-    let mut trace = Trace::new(names, target_names, N);
-    trace.reserve_rows(ticks as usize);
-    let mut events: Vec<EventRecord> = Vec::new();
-    let recorder = match &options.out {
-        Some(path) => Some(Recorder::create(path, 4096)?),
-        None => None,
-    };
-    let record_every = ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1);
-    if let Some(r) = &recorder {
-        r.publish(
-            0,
-            &topics::ControlMode {
-                mode: Some(file.mode.name().to_owned()),
-                reflection: Some(vec![file.reflection.name().to_owned(); 6]),
-                scenario: Some(file.name.clone()),
-                ..topics::ControlMode::default()
-            },
-        )?;
-    }
-    let mut estimate_lost = false;
-    let mut uncertified = false;
-    let mut fault_active = vec![false; faults.len()];
-    let mut coordinates = operator_space.task_of(&q0).unwrap_or([f64::NAN; N]);
-    let mut force = [f64::NAN; N];
-    let mut row = Vec::with_capacity(trace.width());
-    let energy_start = *sim.energy();
-
-    for tick in 0..ticks {
-        let t = tick as f64 * dt;
-        let mut new_events: Vec<(String, String)> = Vec::new();
-        while let Some((at, action)) = actions.get(next_action)
-            && *at <= t + 1e-9
-        {
-            let world = match action {
-                Action::Grab => sim.grab(),
-                Action::Release => sim.release(),
-                Action::SawOn => {
-                    sim.environment.saw_running = true;
-                    None
-                }
-                Action::SawOff => {
-                    sim.environment.saw_running = false;
-                    None
-                }
-                Action::Enable => {
-                    enabled = true;
-                    None
-                }
-                Action::Disable => {
-                    enabled = false;
-                    None
-                }
-            };
-            new_events.push(("action".into(), action.name().to_owned()));
-            if let Some(w) = world {
-                let event = MachineEvent::World(w);
-                new_events.push((event.kind().into(), event.detail(machine)));
-            }
-            next_action += 1;
-        }
-        for (i, f) in faults.iter().enumerate() {
-            let active = t >= f.start_s && t < f.end_s;
-            if active != fault_active[i] {
-                fault_active[i] = active;
-                let kind = if active { "fault_start" } else { "fault_end" };
-                new_events.push((kind.into(), format!("{:?} {:?}", f.channel, f.kind)));
-            }
-        }
-        let compute_started = recorder.as_ref().map(|_| Instant::now());
-        let (joints_measured, pressures_measured) = sim.measure();
-        // The base's tilt at the same instant (an inclinometer read with the resolvers and
-        // transducers): what the trace's `base:*` and `/machine/tip` hold beside them, so that
-        // identification pairs each angle and pressure with the base's rocking as it was, not
-        // a tick later.
-        let base_measured = sim.base_tilt();
-        let inputs = Inputs {
-            joints_rad: joints_measured,
-            pressures_pa: pressures_measured,
-            joystick: joystick.state(),
-            enabled,
-        };
-        let out = controller.step(&inputs, dt);
-        let compute_us = compute_started.map_or(0.0, |s| s.elapsed().as_secs_f64() * 1e6);
-        if out.flags.force_unavailable != estimate_lost {
-            estimate_lost = out.flags.force_unavailable;
-            let kind = if estimate_lost {
-                "estimate_lost"
-            } else {
-                "estimate_restored"
-            };
-            new_events.push((kind.into(), String::new()));
-        }
-        if out.flags.uncertified && !uncertified {
-            new_events.push(("uncertified".into(), "an axis's gains break (4.14)".into()));
-        }
-        uncertified = out.flags.uncertified;
-        if let Some(f) = &out.force {
-            force = f.force;
-        }
-        let setpoints = match &hand {
-            Operator::Setpoints(steps) => {
-                let mut q = q0;
-                for (at, j, delta) in steps {
-                    if t >= *at {
-                        q[*j] = q0[*j] + delta;
-                    }
-                }
-                q
-            }
-            Operator::Random {
-                amplitude_rad,
-                ramp_s,
-                periods_s,
-                phases,
-                sweep_rad_per_s,
-                sweep_half_period_s: h,
-            } => std::array::from_fn(|j| {
-                let limit = machine.joints[j].limit;
-                let sines: f64 = (0..3)
-                    .map(|m| {
-                        amplitude_rad[j] / 3.0
-                            * (std::f64::consts::TAU * t / periods_s[m] + phases[j][m]).sin()
-                    })
-                    .sum();
-                let folded = (t / h + 0.5).rem_euclid(2.0);
-                let triangle = if folded < 1.0 { folded } else { 2.0 - folded };
-                let sweep = sweep_rad_per_s[j] * h * (triangle - 0.5);
-                let q = q0[j] + (t / ramp_s).min(1.0) * (sines + sweep);
-                if limit.continuous {
-                    q
-                } else {
-                    q.clamp(limit.min_rad + 0.02, limit.max_rad - 0.02)
-                }
-            }),
-            _ => out.joint_setpoints_rad,
-        };
-        let stepped = sim
-            .step(&setpoints, dt)
-            .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
-        for event in MachineEvent::of_step(&sim, &stepped) {
-            new_events.push((event.kind().into(), event.detail(machine)));
-        }
-        let q = *sim.joints_rad();
-        if q.iter().chain(sim.joint_rates()).any(|v| !v.is_finite()) {
-            return Err(ScenarioError::Simulation(format!(
-                "t = {t:.3} s: the state is no longer finite"
-            )));
-        }
-        if let Ok(c) = operator_space.task_of(&q) {
-            coordinates = c;
-        }
-        let contact = *sim.contact();
-        let true_force = if contact.force_n == Vector3::zeros() {
-            [0.0; N]
-        } else {
-            controller.operator_force(&q, &sim.contact_joint_torque())
-        };
-        joystick.command(&out.master);
-        let hand_input = match &mut hand {
-            Operator::Script(script) => script.at(t),
-            Operator::Trainee {
-                trainee,
-                tracked,
-                profile,
-            } => {
-                let actual = match *tracked {
-                    Tracked::Force(k) => force[k],
-                    Tracked::Coordinate(k) => coordinates[k],
-                };
-                let error = profile_at(profile, t) - actual;
-                let handle = joystick.state().pose[trainee.axis];
-                trainee.step(t, if error.is_finite() { error } else { 0.0 }, handle, dt)
-            }
-            _ => HandInput::default(),
-        };
-        joystick.step(&hand_input, dt);
-        let pose = joystick.state().pose;
-        let tool = sim.tool_point();
-        let pressures = sim.pressures_pa();
-        row.clear();
-        row.push(t + dt);
-        row.extend_from_slice(&coordinates);
-        row.extend_from_slice(&out.target);
-        row.extend_from_slice(&q);
-        row.extend_from_slice(&joints_measured);
-        row.extend(pressures.iter().flatten());
-        row.extend(pressures_measured.iter().flatten());
-        row.extend_from_slice(&force);
-        row.extend_from_slice(&true_force);
-        row.extend_from_slice(&pose);
-        row.extend(out.master.axes.iter().map(|a| a.stiffness));
-        row.extend(out.master.axes.iter().map(|a| a.offset));
-        row.extend([sim.tip_over().margin_m, tool.x, tool.y, tool.z]);
-        row.extend(contact.force_n.iter());
-        row.extend_from_slice(&setpoints);
-        row.push(if out.flags.oscillating { 1.0 } else { 0.0 });
-        row.extend_from_slice(sim.joint_rates());
-        row.extend_from_slice(&sim.spools());
-        row.extend(sim.at_stop().iter().map(|s| match s {
-            None => 0.0,
-            Some(StrokeEnd::Retracted) => -1.0,
-            Some(StrokeEnd::Extended) => 1.0,
-        }));
-        let machine_signals = MachineSignals {
-            pump: *sim.pump(),
-            tilt: base_measured,
-            payload_kg: sim.payload_kg(),
-        };
-        row.extend(
-            MACHINE_SIGNALS
-                .iter()
-                .map(|(_, read)| read(&machine_signals)),
-        );
-        let books = EnergyBooks {
-            now: *sim.energy(),
-            start: energy_start,
-            environment_held_j: sim.environment_energy_j(),
-        };
-        row.extend(ENERGY_SIGNALS.iter().map(|(_, read)| read(&books)));
-        trace.push(&row);
-        for (kind, detail) in new_events {
-            if let Some(r) = &recorder {
-                r.publish(
-                    ns(t),
-                    &topics::Event {
-                        kind: kind.clone(),
-                        detail: detail.clone(),
-                    },
-                )?;
-            }
-            events.push(EventRecord {
-                t_s: t,
-                kind,
-                detail,
-            });
-        }
-        if let Some(r) = &recorder
-            && tick % record_every == 0
-        {
-            let at = ns(t + dt);
-            let estimate = out.force.as_ref();
-            r.publish(
-                at,
-                &topics::Joints {
-                    measured_rad: readings(&joints_measured),
-                    true_rad: Some(readings(&q)),
-                    rate_rad_per_s: Some(readings(sim.joint_rates())),
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::Pressures {
-                    measured_pa: topics::reading_pairs(&pressures_measured),
-                    true_pa: Some(topics::reading_pairs(&pressures)),
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::Tip {
-                    position_m: Some([tool.x, tool.y, tool.z].map(Reading)),
-                    tip_over_margin_m: Reading(sim.tip_over().margin_m),
-                    base: Some(topics::BaseTilt::from(&base_measured)),
-                },
-            )?;
-            r.publish(at, &topics::Pump::from(sim.pump()))?;
-            r.publish(
-                at,
-                &topics::ContactEstimate {
-                    force: readings(&force),
-                    coordinates: names.iter().map(|n| (*n).to_owned()).collect(),
-                    condition: estimate.map(|e| e.condition).filter(|c| c.is_finite()),
-                    damped: Some(out.flags.force_damped),
-                    saturated: Some(out.flags.force_saturated),
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::ContactTrue {
-                    force_n: Some(contact.force_n.into()),
-                    point_m: Some(contact.point_m.into()),
-                    operator: readings(&true_force),
-                },
-            )?;
-            let state = joystick.state();
-            r.publish(
-                at,
-                &topics::JoystickState {
-                    pose: state.pose,
-                    velocity: state.velocity,
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::JoystickStiffness {
-                    stiffness: out.master.axes.map(|a| a.stiffness),
-                    damping: out.master.axes.map(|a| a.damping),
-                    offset: out.master.axes.map(|a| a.offset),
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::ControlCommand {
-                    setpoints_rad: readings(&setpoints),
-                    target: readings(&out.target),
-                    target_rate: Some(readings(&out.target_rate)),
-                },
-            )?;
-            r.publish(
-                at,
-                &topics::LoopTiming {
-                    tick,
-                    time_s: None,
-                    unix_time_ns: None,
-                    period_s: Some(dt),
-                    compute_us: Some(compute_us),
-                    since_start: None,
-                    recent: None,
-                },
-            )?;
-        }
-    }
-    let sim_time_s = ticks as f64 * dt;
-    let mut results: Vec<MetricResult> = Vec::with_capacity(file.metrics.len());
-    let mut identification: Option<Value> = None;
-    for m in &file.metrics {
-        let result = if m.kind == MetricKind::Identification {
-            if identification.is_none() {
-                identification = Some(identify(machine, &trace, m, file.control_rate_hz)?);
-            }
-            metrics::identification(m, identification.as_ref().unwrap_or(&Value::Null))
-        } else {
-            metrics::evaluate(m, &trace, &events, sim_time_s)
-        };
-        results.push(result.map_err(|reason| {
-            FileError::new(
-                &file.name,
-                "",
-                None,
-                format!("metrics `{}`", m.name),
-                reason,
-            )
-        })?);
-    }
-    if let Some(path) = &options.trace_csv {
-        trace
-            .write_csv(path)
-            .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))?;
-    }
-    let recorded = match recorder {
-        Some(r) => Some(r.finish()?),
-        None => None,
-    };
-    let mut final_state_bits: Vec<u64> = sim
-        .joints_rad()
-        .iter()
-        .chain(sim.joint_rates())
-        .map(|v| v.to_bits())
-        .collect();
-    final_state_bits.extend(sim.pressures_pa().iter().flatten().map(|p| p.to_bits()));
-    Ok(RunResult {
-        scenario: file.name.clone(),
-        // `run` names the model it built.
-        load_model: FreeMotion::default(),
-        load_model_file: None,
-        sim_time_s,
-        wall_time_s: started.elapsed().as_secs_f64(),
-        metrics: results,
-        events,
-        final_state_bits,
-        recorded,
-    })
-}
-
-/// Numbers as JSON, non-finite ones as null.
-fn ns(t_s: f64) -> u64 {
+/// Seconds as nanoseconds (a recording's log time).
+pub(super) fn ns(t_s: f64) -> u64 {
     (t_s * 1e9).round().max(0.0) as u64
 }
 
 /// Identifies the static and dynamic load models from the measured joints and pressures of
 /// the metric's window, the way `hydrotwin identify` does from a recording.
-fn identify(
+pub(super) fn identify(
     machine: &Machine,
     trace: &Trace,
     metric: &MetricFile,
