@@ -18,7 +18,7 @@
 //! force the model would wrongly report). Each parameter's covariance comes from the
 //! residuals themselves (a block sandwich), so that its error lies within a few σ.
 
-use crate::cli::Failure;
+use crate::failure::Failure;
 use crate::record;
 use crate::topics::{self, Message, Topic};
 use control_core::dynamics::{

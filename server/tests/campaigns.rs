@@ -11,7 +11,7 @@
 
 use control_core::controller::{ControlMode, ReflectionMode};
 use control_core::sim::{Channel, Environment, FaultKind, MachineEvent, StrokeEnd};
-use hydrotwin::session::build::{BackendChoice, session_core, soil};
+use hydrotwin::launch::{BackendChoice, session_core, soil};
 use hydrotwin::session::live::{SessionCommand, SessionTick, Snapshot};
 use hydrotwin::session::safety::{COMMAND_TIMEOUT_NS, SafetyRefusal, SafetyState};
 
@@ -775,7 +775,7 @@ fn delayed_run(
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
     let mut station = DelayedStation::new(&machine, delay_ms, jitter_ms);
     station.push_n = push_n;
-    let core = hydrotwin::session::build::session_core_with_device(
+    let core = hydrotwin::launch::session_core_with_device(
         &machine,
         1000.0,
         BackendChoice::Sim {

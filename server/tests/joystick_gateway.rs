@@ -14,7 +14,7 @@
 use hydrotwin::hardware::protocol::{
     Carries, Frame, LinkEnd, LinkHealth, LinkKey, Payload, Received,
 };
-use hydrotwin::session::build::{BackendChoice, soil, spawn_machine};
+use hydrotwin::launch::{BackendChoice, soil, spawn_machine};
 use hydrotwin::session::live::{SessionCommand, SessionHandle, Snapshot};
 use hydrotwin::session::safety::SafetyState;
 use std::net::{SocketAddr, UdpSocket};

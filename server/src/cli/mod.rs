@@ -93,36 +93,7 @@ fn joints<const N: usize>(
     })
 }
 
-/// A command's failure: its exit code and the JSON error object.
-#[derive(Debug)]
-pub struct Failure {
-    /// Process exit code.
-    pub code: u8,
-    /// `kind` in the JSON error.
-    pub kind: &'static str,
-    /// Human-readable explanation.
-    pub message: String,
-}
-
-impl Failure {
-    /// Exit 2: the arguments are wrong.
-    pub fn usage(message: impl Into<String>) -> Self {
-        Self {
-            code: 2,
-            kind: "usage",
-            message: message.into(),
-        }
-    }
-
-    /// Exit 1: an input file or its data cannot be used.
-    pub fn input(kind: &'static str, message: impl Into<String>) -> Self {
-        Self {
-            code: 1,
-            kind,
-            message: message.into(),
-        }
-    }
-}
+pub use crate::failure::Failure;
 
 /// Structured logs (tracing, `key=value` fields) on stderr for the long-running commands;
 /// `RUST_LOG` filters them (default `info`).

@@ -1,7 +1,6 @@
 //! The scenario file form (`assets/scenarios/*.toml`): one thesis experiment with its
 //! machine, modes, environment, operator, actions, faults and metrics.
 
-use super::metrics::{MetricKind, Quantity};
 use control_core::controller::{ControlMode, ReflectionMode};
 use serde::Deserialize;
 
@@ -429,3 +428,82 @@ pub const BUILTIN: [(&str, &str); 20] = [
         include_str!("../../../assets/scenarios/lift-stiffness.toml"),
     ),
 ];
+
+/// What a metric measures (its `kind` in scenario files and results).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MetricKind {
+    /// The tool path's largest distance from the line through its ends, m.
+    Deviation,
+    /// A signal's change over the window (`tool`: the straight distance moved).
+    Travel,
+    /// A signal's mean.
+    Mean,
+    /// Its least value.
+    Minimum,
+    /// Its greatest value.
+    Maximum,
+    /// Its largest magnitude.
+    MaxAbs,
+    /// Greatest minus least.
+    PeakToPeak,
+    /// Root mean square.
+    Rms,
+    /// RMS from the profile.
+    RmsError,
+    /// RMS of the estimate's error from the true force along a coordinate.
+    EstimateErrorRms,
+    /// Share of the window in contact along a coordinate.
+    ContactShare,
+    /// The estimate's error as a share of the true force, over the ticks in contact.
+    ContactEstimateError,
+    /// Reversals of the signal's direction beyond the tolerance.
+    Reversals,
+    /// When the signal last enters its final value's tolerance band, s.
+    SettlingTime,
+    /// How many events of the kind the signal names.
+    Events,
+    /// An identification quantity.
+    Identification,
+    /// How far a coordinate ran ahead of its target in the way the run travels, m.
+    Lead,
+    /// A coordinate's largest retreat from the furthest point it reached, m.
+    RunBack,
+    /// The energy books' unexplained share at the window's end.
+    EnergyBalance,
+}
+
+/// An identification metric's quantity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Quantity {
+    /// A parameter's error relative to the machine file's value.
+    RelativeError,
+    /// Its error in its unit.
+    Error,
+    /// Its error in standard deviations of its reported uncertainty.
+    ErrorOverStd,
+    /// The static model's free-motion torque error, RMS over the joints, N·m.
+    StaticFreeTorqueRmsNm,
+    /// The dynamic model's, N·m.
+    DynamicFreeTorqueRmsNm,
+}
+
+impl Quantity {
+    /// Its name in the identification report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::RelativeError => "relative_error",
+            Self::Error => "error",
+            Self::ErrorOverStd => "error_over_std",
+            Self::StaticFreeTorqueRmsNm => "static_free_torque_rms_nm",
+            Self::DynamicFreeTorqueRmsNm => "dynamic_free_torque_rms_nm",
+        }
+    }
+
+    /// Whether it is one parameter's, named by the metric's signal `<model>:<name>`
+    /// (`base:<leading parameter>` for a base parameter of the full fit's rigid body).
+    pub fn per_parameter(self) -> bool {
+        matches!(self, Self::RelativeError | Self::Error | Self::ErrorOverStd)
+    }
+}

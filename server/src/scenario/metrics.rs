@@ -14,88 +14,11 @@
 //! [`ENERGY_SIGNALS`] (`energy:<book>`, J; `energy:residual` is what the books leave
 //! unexplained since the start, `energy:scale` the larger side of them).
 
-use super::file::MetricFile;
-use super::run::{EventRecord, profile_at};
+use super::ScenarioError;
+use super::file::{MetricFile, MetricKind, Quantity};
+use crate::identify::{IdentifyOptions, Samples};
+use control_core::machine::Machine;
 use serde_json::{Value, json};
-
-/// What a metric measures (its `kind` in scenario files and results).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum MetricKind {
-    /// The tool path's largest distance from the line through its ends, m.
-    Deviation,
-    /// A signal's change over the window (`tool`: the straight distance moved).
-    Travel,
-    /// A signal's mean.
-    Mean,
-    /// Its least value.
-    Minimum,
-    /// Its greatest value.
-    Maximum,
-    /// Its largest magnitude.
-    MaxAbs,
-    /// Greatest minus least.
-    PeakToPeak,
-    /// Root mean square.
-    Rms,
-    /// RMS from the profile.
-    RmsError,
-    /// RMS of the estimate's error from the true force along a coordinate.
-    EstimateErrorRms,
-    /// Share of the window in contact along a coordinate.
-    ContactShare,
-    /// The estimate's error as a share of the true force, over the ticks in contact.
-    ContactEstimateError,
-    /// Reversals of the signal's direction beyond the tolerance.
-    Reversals,
-    /// When the signal last enters its final value's tolerance band, s.
-    SettlingTime,
-    /// How many events of the kind the signal names.
-    Events,
-    /// An identification quantity.
-    Identification,
-    /// How far a coordinate ran ahead of its target in the way the run travels, m.
-    Lead,
-    /// A coordinate's largest retreat from the furthest point it reached, m.
-    RunBack,
-    /// The energy books' unexplained share at the window's end.
-    EnergyBalance,
-}
-
-/// An identification metric's quantity.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Quantity {
-    /// A parameter's error relative to the machine file's value.
-    RelativeError,
-    /// Its error in its unit.
-    Error,
-    /// Its error in standard deviations of its reported uncertainty.
-    ErrorOverStd,
-    /// The static model's free-motion torque error, RMS over the joints, N·m.
-    StaticFreeTorqueRmsNm,
-    /// The dynamic model's, N·m.
-    DynamicFreeTorqueRmsNm,
-}
-
-impl Quantity {
-    /// Its name in the identification report.
-    fn name(self) -> &'static str {
-        match self {
-            Self::RelativeError => "relative_error",
-            Self::Error => "error",
-            Self::ErrorOverStd => "error_over_std",
-            Self::StaticFreeTorqueRmsNm => "static_free_torque_rms_nm",
-            Self::DynamicFreeTorqueRmsNm => "dynamic_free_torque_rms_nm",
-        }
-    }
-
-    /// Whether it is one parameter's, named by the metric's signal `<model>:<name>`
-    /// (`base:<leading parameter>` for a base parameter of the full fit's rigid body).
-    fn per_parameter(self) -> bool {
-        matches!(self, Self::RelativeError | Self::Error | Self::ErrorOverStd)
-    }
-}
 
 /// A trace column: its name and how it is read from `T`.
 pub type Signal<T> = (&'static str, fn(&T) -> f64);
@@ -613,4 +536,89 @@ mod tests {
         let v = [0.0, 2.0, 0.8, 1.05, 1.0];
         assert_eq!(settling_time(&t, &v, 0.1), 3.0);
     }
+}
+
+/// Something that happened during a run.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EventRecord {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// What: `tip_over` (a track lifted more than 20 mm), `tip_over_cleared`, `end_stop` (a
+    /// cylinder came to press on its stop), `grabbed`, `cut`, `bunched`, `action`,
+    /// `fault_start`, `fault_end`, `estimate_lost`, `estimate_restored`, `uncertified`.
+    pub kind: String,
+    /// Details.
+    pub detail: String,
+}
+
+/// Linear interpolation in `[[t, value], …]`, held at the ends.
+pub fn profile_at(profile: &[[f64; 2]], t: f64) -> f64 {
+    let Some(first) = profile.first() else {
+        return 0.0;
+    };
+    if t <= first[0] {
+        return first[1];
+    }
+    for w in profile.windows(2) {
+        if t < w[1][0] {
+            let s = (t - w[0][0]) / (w[1][0] - w[0][0]);
+            return w[0][1] + s * (w[1][1] - w[0][1]);
+        }
+    }
+    profile.last().map_or(0.0, |p| p[1])
+}
+
+/// Identifies the static and dynamic load models from the measured joints and pressures of
+/// the metric's window, the way `hydrotwin identify` does from a recording.
+pub(super) fn identify(
+    machine: &Machine,
+    trace: &Trace,
+    metric: &MetricFile,
+    rate_hz: f64,
+) -> Result<Value, ScenarioError> {
+    let dof = machine.dof();
+    // At 100 Hz, as a recording holds it (and `hydrotwin identify` reads it back).
+    let every = ((rate_hz / 100.0).round() as usize).max(1);
+    let (t_s, rows) = trace.window(metric.from_s, metric.to_s);
+    let (t_s, rows): (Vec<f64>, Vec<&[f64]>) = t_s.into_iter().zip(rows).step_by(every).unzip();
+    let q_rad = rows
+        .iter()
+        .map(|r| {
+            (0..dof)
+                .map(|j| r[trace.column(&format!("measured_joint:{j}")).unwrap_or(0)])
+                .collect()
+        })
+        .collect();
+    let pressures_pa = rows
+        .iter()
+        .map(|r| {
+            (0..dof)
+                .map(|j| {
+                    let head = trace
+                        .column(&format!("measured_pressure:{j}:head"))
+                        .unwrap_or(0);
+                    let rod = trace
+                        .column(&format!("measured_pressure:{j}:rod"))
+                        .unwrap_or(0);
+                    [r[head], r[rod]]
+                })
+                .collect()
+        })
+        .collect();
+    let base = ["base:roll", "base:pitch", "base:heave"].map(|c| trace.column(c).unwrap_or(0));
+    let samples = Samples {
+        line: (1..=t_s.len()).collect(),
+        base: Some(rows.iter().map(|r| base.map(|c| r[c])).collect()),
+        t_s,
+        q_rad,
+        pressures_pa,
+    };
+    // One fit gives both models.
+    let options = IdentifyOptions::default();
+    let reports = crate::identify::identify_all(machine, &samples, &options)
+        .map_err(|f| ScenarioError::Simulation(format!("identification: {}", f.message)))?;
+    let mut out = serde_json::Map::new();
+    out.insert("static".into(), reports.statics);
+    out.insert("dynamic".into(), reports.dynamic.unwrap_or(Value::Null));
+    Ok(Value::Object(out))
 }

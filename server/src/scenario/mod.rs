@@ -2,15 +2,19 @@
 //! loaded from a built-in name or a file, run by [`run`] as fast as the machine allows, and
 //! judged by the bounds its file gives each metric.
 
+mod build;
 mod file;
 mod metrics;
 mod run;
 mod simulate;
 mod tick;
 
+pub use build::parse_fault;
 pub use file::{BUILTIN, ScenarioFile};
+pub use metrics::EventRecord;
 pub use metrics::MetricResult;
-pub use run::{EventRecord, RunOptions, RunResult, parse_fault, run};
+pub use run::run;
+pub use simulate::{RunOptions, RunResult};
 
 use crate::input::{FileError, parse_toml};
 use crate::machines;
@@ -63,7 +67,7 @@ impl Scenario {
 
     /// Its world (ground, rocks, trees) for `machine`.
     pub fn world(&self, machine: &Machine) -> control_core::sim::Environment {
-        run::environment(&self.file, machine)
+        build::environment(&self.file, machine)
     }
 
     /// Its start pose, rad (`None`: the machine's home).

@@ -8,15 +8,15 @@
 //! a [`TickRecord`] for the trace (and, every 10 ms, the recording).
 
 use super::ScenarioError;
-use super::file::{Action, ScenarioFile, SensorQuality};
-use super::metrics::{self, EnergyBooks, MachineSignals, MetricKind, MetricResult, Trace};
-use super::run::{
-    EventRecord, Operator, RunOptions, RunResult, Tracked, environment, fault, identify, ns,
-    operator, profile_at, shape,
+use super::build::{Operator, Tracked, environment, fault, ns, operator, shape};
+use super::file::{Action, MetricKind, ScenarioFile, SensorQuality};
+use super::metrics::{
+    self, EnergyBooks, EventRecord, MachineSignals, MetricResult, Trace, identify, profile_at,
 };
 use super::tick::{Labels, TickRecord};
+use crate::identify::LoadModelChoice;
 use crate::input::FileError;
-use crate::record::Recorder;
+use crate::record::{RecordSummary, Recorder};
 use crate::topics::{self, Reading, readings};
 use control_core::analysis::HandModel;
 use control_core::controller::{Controller, ControllerConfig, Inputs, Outputs, TaskSpace};
@@ -28,11 +28,79 @@ use control_core::master::{
 };
 use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
 use nalgebra::Vector3;
-use serde_json::Value;
+use serde_json::{Value, json};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// Recording rate of the MCAP topics, Hz (every k-th tick).
 const RECORD_RATE_HZ: f64 = 100.0;
+
+/// What a run may override.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Machine ID or file instead of the scenario's.
+    pub machine: Option<String>,
+    /// Seed instead of the scenario's.
+    pub seed: Option<u64>,
+    /// Record MCAP here.
+    pub out: Option<PathBuf>,
+    /// Write the per-tick trace (every metric signal) as CSV here.
+    pub trace_csv: Option<PathBuf>,
+    /// The free-motion model instead of the scenario's.
+    pub load_model: Option<LoadModelChoice>,
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The free-motion model the force estimate used.
+    pub load_model: FreeMotion,
+    /// The identified set it was loaded from, if any.
+    pub load_model_file: Option<PathBuf>,
+    /// Simulated seconds.
+    pub sim_time_s: f64,
+    /// Wall-clock seconds.
+    pub wall_time_s: f64,
+    /// Metrics with their bounds.
+    pub metrics: Vec<MetricResult>,
+    /// Events.
+    pub events: Vec<EventRecord>,
+    /// The final joint angles (rad), rates (rad/s) and chamber pressures (Pa), as bits.
+    pub final_state_bits: Vec<u64>,
+    /// What was recorded, if anything.
+    pub recorded: Option<RecordSummary>,
+}
+
+impl RunResult {
+    /// Every metric within its bounds.
+    pub fn passed(&self) -> bool {
+        self.metrics.iter().all(|m| m.passed)
+    }
+
+    /// The JSON the runner prints.
+    pub fn to_json(&self) -> Value {
+        let metrics: serde_json::Map<String, Value> = self
+            .metrics
+            .iter()
+            .map(|m| (m.name.clone(), m.to_json()))
+            .collect();
+        json!({
+            "scenario": self.scenario,
+            "load_model": self.load_model.name(),
+            "load_model_file": self.load_model_file,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "real_time_factor": self.sim_time_s / self.wall_time_s.max(1e-9),
+            "passed": self.passed(),
+            "metrics": metrics,
+            "events": self.events,
+            "final_state_bits": self.final_state_bits.iter().map(|b| format!("{b:016x}")).collect::<Vec<_>>(),
+            "recorded": self.recorded.map(|r| json!({"messages": r.messages, "dropped": r.dropped})),
+        })
+    }
+}
 
 /// What a run is made of: the scenario and the machine in its task space.
 pub(super) struct Setup<'a, const N: usize, T, A> {

@@ -1,7 +1,7 @@
 //! What a session drives: a machine backend (simulated, hardware over UDP, or a replay),
 //! behind one interface. The joystick side is [`control_core::master::Master`].
 
-use crate::hardware::protocol::LinkReport;
+use super::link::LinkReport;
 use crate::session::safety::MachineFault;
 use control_core::sim::{
     BaseTilt, Channel, Fault, FaultKind, MachineEvent, MachineSim, PumpState, SimError,

@@ -5,10 +5,10 @@
 //! the disk.
 
 use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
+use super::link::LinkReport;
 use super::safety::{MachineFault, Safety, SafetyRefusal, SafetyState};
 use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
-use crate::hardware::protocol::LinkReport;
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::OperatorJacobian;

@@ -2,7 +2,7 @@
 //! its safety functions.
 
 pub mod backend;
-pub mod build;
+pub mod link;
 pub mod live;
 pub mod safety;
 pub mod sensors;

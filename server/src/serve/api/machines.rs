@@ -48,7 +48,7 @@ async fn machine_model(
         Some(name) => crate::scenario::load(name)
             .map_err(ApiError::not_found)?
             .world(&machine),
-        None => crate::session::build::soil(&machine),
+        None => crate::launch::soil(&machine),
     };
     let environment = crate::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
     let model = crate::scene::Model::build(&machine);

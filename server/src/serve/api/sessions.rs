@@ -158,7 +158,7 @@ async fn snapshot(
         });
         let world = match &session.info.scenario {
             Some(name) => crate::scenario::load(name).ok().map(|s| s.world(&machine)),
-            None => Some(crate::session::build::soil(&machine)),
+            None => Some(crate::launch::soil(&machine)),
         };
         crate::render::snapshot(
             renderer,

@@ -1,13 +1,13 @@
-//! Building a live session for a machine: its controller (the task space of the machine, the
+//! Launching a live session for a machine (above `session` and `hardware`, which it joins): its controller (the task space of the machine, the
 //! static load model from its description) and its backend: the simulator or a machine over
 //! UDP.
 
-use super::backend::{JoystickDevice, MachineBackend, SimBackend};
-use super::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
 use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;
+use crate::session::backend::{JoystickDevice, MachineBackend, SimBackend};
+use crate::session::live::{SessionCore, SessionHandle, SessionTick, spawn};
 use control_core::arm::{ArmJob, ArmKind};
 use control_core::controller::{Controller, ControllerConfig};
 use control_core::kinematics::DhChain;
