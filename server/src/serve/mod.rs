@@ -15,6 +15,7 @@ pub mod lease;
 pub mod listen;
 pub mod live;
 pub mod parameters;
+mod services;
 pub mod spec;
 pub mod web;
 pub mod ws;
