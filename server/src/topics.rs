@@ -1,6 +1,6 @@
 //! What flows: the topics and one struct for each one's messages, in which unit and frame.
 //!
-//! The stream (`serve::live`), the recorder (`scenario::run`, the sessions' bridges), the
+//! The stream (`serve::session`), the recorder (`scenario::run`, the sessions' bridges), the
 //! renderer and the CLI encode and decode only through these structs; the JSON Schema that
 //! the wire's `advertise` and the recordings' schema records carry is generated from them
 //! ([`Topic::schema`], schemars), under one name per topic ([`Topic::schema_name`]).

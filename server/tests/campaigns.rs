@@ -409,7 +409,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
             let mut parts = channel.split(':');
             let joint: usize = parts.nth(1).unwrap().parse().unwrap();
             let side = parts.next().map(|p| usize::from(p == "rod"));
-            let bit = hydrotwin::session::sensors::channel_bit(dof, joint, side);
+            let bit = hydrotwin::session::plausibility::channel_bit(dof, joint, side);
             let mut raised = false;
             for k in 0..500 {
                 if k % 20 == 0 {
@@ -422,7 +422,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                     snap.sensor_faults & !bit,
                     0,
                     "{case}: only the faulted channel is raised: {:?}",
-                    hydrotwin::session::sensors::channel_names(dof, snap.sensor_faults)
+                    hydrotwin::session::plausibility::channel_names(dof, snap.sensor_faults)
                 );
                 assert!(
                     finite(&snap.setpoints_rad[..dof]),

@@ -171,7 +171,7 @@ fn a_failed_recording_is_raised_and_the_session_goes_on() {
         std::os::unix::fs::symlink("/dev/full", &full).unwrap();
         let spec: hydrotwin::serve::spec::SessionSpec =
             serde_json::from_value(serde_json::json!({})).unwrap();
-        let status_of = |session: &hydrotwin::serve::live::LiveSession| -> Value {
+        let status_of = |session: &hydrotwin::serve::session::LiveSession| -> Value {
             session.describe()["status"].clone()
         };
         let first = server.state.start_session(&spec).unwrap();

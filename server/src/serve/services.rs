@@ -156,7 +156,7 @@ impl SessionService {
                 )
             }
             Self::Replay => {
-                use super::live::ReplayControl;
+                use super::session::ReplayControl;
                 let number = |name: &str| body.get(name).and_then(Value::as_f64);
                 Request::Replay(match field("action").as_str() {
                     "play" => ReplayControl::Play,
@@ -201,7 +201,7 @@ pub(super) enum Request {
     /// Take it from its holder (supervisors and trainers).
     Revoke,
     /// Steer a replay.
-    Replay(super::live::ReplayControl),
+    Replay(super::session::ReplayControl),
 }
 
 pub(super) fn services() -> Vec<Service> {

@@ -1,8 +1,8 @@
 //! What a session is asked to be — the body of `POST /api/sessions` and a `[[sessions]]`
 //! entry of the config file — and starting one from it.
 
-use super::live::{EventSink, HandleInfo, LiveSession, Modes, NoteSink, SessionInfo, Source};
 use super::parameters::Parameters;
+use super::session::{EventSink, HandleInfo, LiveSession, Modes, NoteSink, SessionInfo, Source};
 use crate::catalog::{Catalog, SessionEntry};
 use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;

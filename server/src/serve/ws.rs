@@ -7,8 +7,8 @@
 use super::AppState;
 use super::auth::{Action, Principal, allows};
 use super::lease::Acquired;
-use super::live::{Frame, LiveSession, STREAMED};
 use super::services::{Request, SessionService, service_request, services};
+use super::session::{Frame, LiveSession, STREAMED};
 use crate::record::Topic;
 use crate::session::live::SessionCommand;
 use crate::stream::foxglove::{self, Channel, ClientBinary, ClientText};

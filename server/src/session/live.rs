@@ -6,8 +6,8 @@
 
 use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
 use super::link::LinkReport;
+use super::plausibility::SensorMonitor;
 use super::safety::{MachineFault, Safety, SafetyRefusal, SafetyState};
-use super::sensors::SensorMonitor;
 use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::dynamics::{FreeMotion, LoadModel};
@@ -131,7 +131,7 @@ pub struct Snapshot {
     /// The backend could not measure or take the command this tick.
     pub faulted: bool,
     /// Transducers whose readings are implausible, a bit per channel
-    /// ([`super::sensors::channel_bit`]): their last plausible readings are held.
+    /// ([`super::plausibility::channel_bit`]): their last plausible readings are held.
     pub sensor_faults: u32,
     /// The loop's period error and overruns so far (refreshed every 100 ticks).
     pub timing: TimingSummary,

@@ -4,6 +4,6 @@
 pub mod backend;
 pub mod link;
 pub mod live;
+pub mod plausibility;
 pub mod safety;
-pub mod sensors;
 pub mod timing;

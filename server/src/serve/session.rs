@@ -5,7 +5,7 @@
 
 use crate::record::Recorder;
 use crate::session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
-use crate::session::sensors::channel_names;
+use crate::session::plausibility::channel_names;
 use crate::topics::Topic;
 use serde::Serialize;
 use serde_json::{Value, json};
