@@ -4,12 +4,17 @@
 //! the commanded target, and the joystick's stiffness as a coloured gauge — from a camera
 //! preset; read back and encoded as PNG. No adapter is a [`RenderError`], never a panic.
 
+mod camera;
+mod overlays;
 mod shader;
+
+pub use camera::Camera;
+use camera::camera;
+pub use overlays::{Overlays, StreamedState};
 
 use crate::scene::mesh::Mesh;
 use crate::scene::{MATERIALS, Model, environment, material};
-use crate::topics::{self, Message, Topic, values};
-use nalgebra::{Isometry3, Matrix4, Perspective3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix4, Point3, Vector3};
 
 /// Why a snapshot could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -33,133 +38,6 @@ pub enum RenderError {
     /// Reading the image back or encoding it failed.
     #[error("readback: {0}")]
     Readback(String),
-}
-
-/// Where the camera looks from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Camera {
-    /// From the machine's left, level.
-    Side,
-    /// From above.
-    Top,
-    /// From the operator's seat in the cab, forward along the swing.
-    Operator,
-    /// From front-left, above.
-    Iso,
-}
-
-impl Camera {
-    /// Every preset with its name.
-    pub const ALL: [(&'static str, Camera); 4] = [
-        ("side", Camera::Side),
-        ("top", Camera::Top),
-        ("operator", Camera::Operator),
-        ("iso", Camera::Iso),
-    ];
-
-    /// By name.
-    pub fn from_name(name: &str) -> Option<Camera> {
-        Self::ALL.iter().find(|(n, _)| *n == name).map(|(_, c)| *c)
-    }
-}
-
-/// What to draw besides the machine.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Overlays {
-    /// The contact force at the tool in the world (base) frame, N: drawn as an arrow.
-    pub force_n: Option<Vector3<f64>>,
-    /// The commanded tool position in the base frame C0, m: drawn as a ghost marker.
-    pub target_m: Option<Point3<f64>>,
-    /// Joystick stiffness as a share of its range, 0 (K_min) … 1 (K_max): the gauge.
-    pub stiffness: Option<f64>,
-}
-
-/// A session's state as its streamed (or recorded) messages carry it.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StreamedState {
-    /// `/machine/joints` `measured_rad`.
-    pub joints_rad: Vec<f64>,
-    /// `/contact/estimate` `force` (operator coordinates).
-    pub force: Vec<f64>,
-    /// `/control/command` `target` (task coordinates).
-    pub target: Vec<f64>,
-    /// `/joystick/stiffness` `stiffness` per axis, as laws `[K, 0, 0]`.
-    pub laws: Option<[[f64; 3]; 6]>,
-}
-
-impl StreamedState {
-    /// From the latest message of each of those topics that `latest` has (any may be
-    /// missing, or not of its topic's shape: then left empty; nulls read as NaN).
-    pub fn from_latest(latest: impl Fn(Topic) -> Option<serde_json::Value>) -> StreamedState {
-        fn decoded<M: Message>(latest: &impl Fn(Topic) -> Option<serde_json::Value>) -> Option<M> {
-            M::decode(&latest(M::TOPIC)?).ok()
-        }
-        let joints = decoded::<topics::Joints>(&latest);
-        let contact = decoded::<topics::ContactEstimate>(&latest);
-        let command = decoded::<topics::ControlCommand>(&latest);
-        let stiffness = decoded::<topics::JoystickStiffness>(&latest);
-        StreamedState {
-            joints_rad: joints.map_or_else(Vec::new, |j| values(&j.measured_rad)),
-            force: contact.map_or_else(Vec::new, |c| values(&c.force)),
-            target: command.map_or_else(Vec::new, |c| values(&c.target)),
-            laws: stiffness.map(|k| k.stiffness.map(|kp| [kp, 0.0, 0.0])),
-        }
-    }
-
-    /// Its overlays on `machine`.
-    pub fn overlays(&self, machine: &control_core::machine::Machine) -> Overlays {
-        Overlays::from_state(
-            machine,
-            &self.joints_rad,
-            &self.force,
-            &self.target,
-            self.laws.as_ref(),
-        )
-    }
-}
-
-impl Overlays {
-    /// The overlays of a session's state: the force estimate in operator coordinates
-    /// (`r, θ, z, …`: the first three, N, turned into a Cartesian force at the tool with
-    /// `F = F_r·r̂ + F_θ·θ̂ + F_z·ẑ` at the swing angle `joints_rad[0]`), the task target
-    /// (`r, θ, z, …` → `(r cos θ, r sin θ, z)` in C0) and the joystick laws (the stiffest
-    /// translation axis's share of its `K_min … K_max`).
-    pub fn from_state(
-        machine: &control_core::machine::Machine,
-        joints_rad: &[f64],
-        force: &[f64],
-        target: &[f64],
-        laws: Option<&[[f64; 3]; 6]>,
-    ) -> Overlays {
-        let swing = joints_rad.first().copied().unwrap_or(0.0);
-        let (s, c) = swing.sin_cos();
-        let force_n = (force.len() >= 3).then(|| {
-            Vector3::new(c, s, 0.0) * force[0]
-                + Vector3::new(-s, c, 0.0) * force[1]
-                + Vector3::z() * force[2]
-        });
-        let target_m = (target.len() >= 3).then(|| {
-            Point3::new(
-                target[0] * target[1].cos(),
-                target[0] * target[1].sin(),
-                target[2],
-            )
-        });
-        let stiffness = laws.map(|laws| {
-            (0..3)
-                .map(|a| {
-                    let g = &machine.joystick.gains[a];
-                    let span = (g.kp_max - g.kp_min).max(f64::MIN_POSITIVE);
-                    ((laws[a][0] - g.kp_min) / span).clamp(0.0, 1.0)
-                })
-                .fold(0.0, f64::max)
-        });
-        Overlays {
-            force_n: force_n.filter(|f| f.iter().all(|v| v.is_finite())),
-            target_m: target_m.filter(|t| t.iter().all(|v| v.is_finite())),
-            stiffness,
-        }
-    }
 }
 
 /// What a snapshot shows.
@@ -695,89 +573,4 @@ fn build(
     }
     let (eye, view_proj) = camera(view, &posed, &world, f64::from(width) / f64::from(height));
     (world, screen, eye, view_proj)
-}
-
-/// The machine's bounds (centre, radius) from the world vertices near it.
-fn bounds(world: &Geometry) -> (Point3<f64>, f64) {
-    let mut lo = Vector3::repeat(f64::INFINITY);
-    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-    for v in world.bytes.chunks(VERTEX_BYTES as usize) {
-        let f = |k: usize| {
-            f64::from(f32::from_le_bytes([
-                v[4 * k],
-                v[4 * k + 1],
-                v[4 * k + 2],
-                v[4 * k + 3],
-            ]))
-        };
-        let p = Vector3::new(f(0), f(1), f(2));
-        // The machine, not the ground plate around it.
-        if p.x.abs() < 20.0 && p.y.abs() < 20.0 && p.z > 0.01 {
-            lo = lo.inf(&p);
-            hi = hi.sup(&p);
-        }
-    }
-    if !lo.x.is_finite() {
-        return (Point3::new(0.0, 0.0, 1.0), 5.0);
-    }
-    (
-        Point3::from((lo + hi) / 2.0),
-        ((hi - lo).norm() / 2.0).max(1.0),
-    )
-}
-
-/// The camera's eye and projection × view (wgpu's clip depth 0…1), framing the machine's
-/// bounds (the operator's seat follows the swing).
-fn camera(
-    view: &View<'_>,
-    posed: &crate::scene::Posed,
-    world: &Geometry,
-    aspect: f64,
-) -> (Point3<f64>, Matrix4<f64>) {
-    let (c, r) = bounds(world);
-    let swing = view
-        .model
-        .joint_nodes
-        .first()
-        .map_or(Isometry3::identity(), |&n| posed.nodes[n]);
-    let (eye, target, up, fov) = match view.camera {
-        Camera::Side => (
-            c + Vector3::new(0.0, 2.6 * r, 0.15 * r),
-            c,
-            Vector3::z(),
-            0.75,
-        ),
-        Camera::Top => (
-            c + Vector3::new(-0.001, 0.0, 2.9 * r),
-            c,
-            Vector3::x(),
-            0.75,
-        ),
-        Camera::Iso => (
-            c + Vector3::new(1.7 * r, 1.7 * r, 1.25 * r),
-            c,
-            Vector3::z(),
-            0.75,
-        ),
-        Camera::Operator => (
-            swing * Point3::new(0.2, 0.6, 0.45),
-            swing * Point3::new(6.0, 0.0, -0.8),
-            Vector3::z(),
-            1.1,
-        ),
-    };
-    let distance = (eye - target).norm();
-    let near = (distance - 3.0 * r).max(0.05);
-    let far = distance + 40.0;
-    let projection = Perspective3::new(aspect, fov, near, far).to_homogeneous();
-    // OpenGL clip z −1…1 → 0…1.
-    #[rustfmt::skip]
-    let depth = Matrix4::new(
-        1.0, 0.0, 0.0, 0.0,
-        0.0, 1.0, 0.0, 0.0,
-        0.0, 0.0, 0.5, 0.5,
-        0.0, 0.0, 0.0, 1.0,
-    );
-    let look = Isometry3::look_at_rh(&eye, &target, &up).to_homogeneous();
-    (eye, depth * projection * look)
 }
