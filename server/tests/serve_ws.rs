@@ -764,6 +764,15 @@ async fn made_up_parameter_names_are_not_kept() {
     server.shutdown().await;
 }
 
+/// One token: supervisor sam's, `sup`.
+fn supervisor_sam() -> Vec<TokenEntry> {
+    vec![TokenEntry {
+        token: "sup".into(),
+        role: Role::Supervisor,
+        name: "sam".into(),
+    }]
+}
+
 /// Issue 18 item 5: 1 000 refused service calls from one connection, each with a 40 KB body,
 /// leave one event of them with its detail cut to a few hundred bytes, and one event that
 /// counts the rest (before, each was logged whole: 60 MB in SQLite and the log in 1.8 s).
@@ -771,11 +780,7 @@ async fn made_up_parameter_names_are_not_kept() {
 async fn refused_calls_are_counted_not_logged_one_by_one() {
     let server = start(ServeConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![TokenEntry {
-            token: "sup".into(),
-            role: Role::Supervisor,
-            name: "sam".into(),
-        }],
+        tokens: supervisor_sam(),
         ..ServeConfig::default()
     })
     .await
@@ -915,11 +920,7 @@ async fn slow_and_idle_clients_are_closed_and_the_last_places_are_kept_for_an_e_
     use tokio::io::AsyncWriteExt;
     let server = start(ServeConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
-        tokens: vec![TokenEntry {
-            token: "sup".into(),
-            role: Role::Supervisor,
-            name: "sam".into(),
-        }],
+        tokens: supervisor_sam(),
         max_connections: 12,
         reserved_connections: 4,
         read_timeout_s: 1.0,
