@@ -8,6 +8,9 @@ import { Twin } from './twin.js';
 import { StripChart } from './plots.js';
 import { OperatorInput } from './input.js';
 import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit } from './ui.js';
+import { trainerPanel } from './panels/trainer.js';
+import { replayTimeline } from './panels/replay.js';
+import { eventsPanel } from './panels/events.js';
 
 const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
 /** Read the operator's input at least this often, besides every animation frame, ms. */
@@ -305,95 +308,12 @@ export async function sessionView(main, id, context, replay = null) {
       el('p.hint', {}, info.backend === 'replay' ? 'A replay cannot be driven.' : 'Sign in as an operator to drive.'), feel));
   }
 
-  // --- Trainer ------------------------------------------------------------------------
+  // --- Trainer, replay timeline, events: panels of their own -------------------------
   if (can.manage(role) && info.backend !== 'replay') {
-    const channels = [];
-    for (let j = 0; j < coordinates.length; j += 1) channels.push(`joint:${j}`, `pressure:${j}:head`, `pressure:${j}:rod`);
-    const channel = el('select', { 'data-testid': 'fault-channel' }, channels.map((c) => el('option', { value: c }, c)));
-    const kind = el('select', { 'data-testid': 'fault-kind' }, ['stuck', 'nan', 'dropout', 'spike'].map((k) => el('option', { value: k }, k)));
-    const amplitude = el('input', { type: 'number', step: 'any', value: '0.2', 'data-testid': 'fault-amplitude', title: 'spike amplitude (rad or Pa)' });
-    const duration = el('input', { type: 'number', step: 'any', min: '0.1', max: '600', value: '2', 'data-testid': 'fault-duration' });
-    const scores = el('div.scores', { 'data-testid': 'scores' });
-    side.append(el('section.panel.trainer', {}, el('h3', {}, 'Trainer'),
-      el('div.row', {}, el('label', {}, 'channel ', channel), el('label', {}, 'kind ', kind)),
-      el('div.row', {}, el('label', {}, 'amplitude ', amplitude, ' rad or Pa'), el('label', {}, 'for ', duration, ' s')),
-      el('div.row', {},
-        el('button', {
-          'data-testid': 'inject-fault',
-          onclick: () => call('/session/inject_fault', { channel: channel.value, kind: kind.value, amplitude: Number(amplitude.value), duration_s: Number(duration.value) }),
-        }, 'Inject fault'),
-        el('button.danger', {
-          'data-testid': 'end-session',
-          onclick: async () => {
-            if (!window.confirm(`End session ${id}? Its recording is closed and catalogued.`)) return;
-            try {
-              await api(`/api/sessions/${encodeURIComponent(id)}`, { method: 'DELETE' });
-              context.navigate('/');
-            } catch (e) { say(`end: ${e.message}`, 2); }
-          },
-        }, 'End the session')),
-      el('h4', {}, `Scores${info.trainee ? ` of ${info.trainee}` : ''}`), scores));
-    if (info.trainee) {
-      api(`/api/trainees/${encodeURIComponent(info.trainee)}/scores`).then(({ scores: list }) => {
-        scores.replaceChildren(list.length
-          ? el('table', {}, el('tr', {}, ['scenario', 'metric', 'value', 'passed'].map((h) => el('th', {}, h))),
-            ...list.slice(-20).map((s) => el('tr', {}, el('td', {}, s.scenario), el('td', {}, s.metric), el('td', {}, fmt(s.value, '', 3)), el('td', {}, s.passed ? 'yes' : 'no'))))
-          : el('p', {}, 'No scores yet.'));
-      }).catch((e) => scores.replaceChildren(el('p.error', {}, e.message)));
-    } else {
-      scores.append(el('p', {}, 'No trainee named for this session.'));
-    }
+    disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));
   }
-
-  // --- Replay timeline ----------------------------------------------------------------
-  if (replay) {
-    const slider = el('input', { type: 'range', min: '0', max: '1', step: '0.01', value: '0', 'data-testid': 'replay-scrubber' });
-    const position = el('span', { 'data-testid': 'replay-time' }, '—');
-    const play = el('button', {
-      'data-testid': 'replay-play',
-      onclick: async () => {
-        // Act on the replay's state now, not as last polled.
-        try { replay.update((await api(`/api/sessions/${encodeURIComponent(id)}`)).status); } catch { /* as last polled */ }
-        if (replay.ended) await call('/session/replay', { action: 'seek', t_s: 0 });
-        await call('/session/replay', { action: replay.playing && !replay.ended ? 'pause' : 'play' });
-      },
-    }, 'Pause');
-    const speed = el('select', { 'data-testid': 'replay-speed', onchange: () => call('/session/replay', { action: 'speed', speed: Number(speed.value) }) },
-      ['0.25', '0.5', '1', '2', '4', '10'].map((s) => el('option', { value: s, selected: s === '1' }, `${s}×`)));
-    let dragging = false;
-    slider.addEventListener('input', () => { dragging = true; });
-    slider.addEventListener('change', () => {
-      dragging = false;
-      call('/session/replay', { action: 'seek', t_s: Number(slider.value) });
-    });
-    const controls = can.manage(role) ? [play, speed] : [el('span.hint', {}, 'Trainers control the replay.')];
-    if (!can.manage(role)) slider.disabled = true;
-    main.insertBefore(el('div.timeline.panel', {}, el('span', {}, `Recording ${replay.recording}`), slider, position, ...controls), plots);
-    replay.update = (status) => {
-      if (!status || !status.replay) return;
-      replay.playing = status.replay === 'playing';
-      replay.ended = status.replay === 'ended';
-      play.textContent = replay.ended ? 'From the start' : replay.playing ? 'Pause' : 'Play';
-      slider.max = String(status.duration_s || 1);
-      if (!dragging) slider.value = String(status.time_s || 0);
-      position.textContent = `${fmt(status.time_s, 's', 1)} of ${fmt(status.duration_s, 's', 1)} · ${status.replay} · ${status.speed}×`;
-    };
-  }
-
-  // --- Events -------------------------------------------------------------------------
-  const events = el('table.events', { 'data-testid': 'events' });
-  side.append(el('section.panel', {}, el('h3', {}, 'Events'), can.audit(role) ? events : el('p.hint', {}, 'Sign in to read the event log.')));
-  const refreshEvents = async () => {
-    if (!can.audit(role)) return;
-    try {
-      const list = (await api(`/api/events?session=${encodeURIComponent(id)}&limit=15`)).events;
-      events.replaceChildren(...list.map((e) => el('tr', {},
-        el('td', {}, new Date(e.at_ms).toLocaleTimeString()), el('td', {}, `${e.role} ${e.principal}`),
-        el('td', {}, e.action), el('td', {}, e.detail), el('td', {}, e.outcome))));
-    } catch (e) {
-      events.replaceChildren(el('tr', {}, el('td', {}, e.message)));
-    }
-  };
+  if (replay) disposers.push(replayTimeline(main, plots, { id, role, replay, call }));
+  disposers.push(eventsPanel(side, { id, role }));
 
   // --- Refresh ------------------------------------------------------------------------
   let ended = false;
@@ -415,9 +335,6 @@ export async function sessionView(main, id, context, replay = null) {
   };
   const describeTimer = setInterval(describe, replay ? 500 : 1000);
   disposers.push(() => clearInterval(describeTimer));
-  refreshEvents();
-  const eventsTimer = setInterval(refreshEvents, 2000);
-  disposers.push(() => clearInterval(eventsTimer));
 
   // Readouts, 10 times a second: state, data age, gauges, feel.
   const readouts = setInterval(() => {
