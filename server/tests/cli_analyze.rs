@@ -6,19 +6,13 @@
     reason = "test code: a panic is the failure report"
 )]
 
+mod common;
+
 use serde_json::Value;
-use std::process::Command;
 
 fn hydrotwin(args: &[&str]) -> (i32, Value) {
-    let output = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
-        .args(args)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&output.stdout).into_owned();
-    (
-        output.status.code().unwrap(),
-        serde_json::from_str(&text).unwrap_or(Value::String(text)),
-    )
+    let run = common::run(env!("CARGO_BIN_EXE_hydrotwin"), args);
+    (run.code, run.stdout)
 }
 
 #[test]

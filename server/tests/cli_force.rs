@@ -6,22 +6,16 @@
     reason = "test code: a panic is the failure report"
 )]
 
+mod common;
+
 use control_core::dynamics::{ExcavatorGravity, FellerBuncherGravity, gravity_torques};
 use control_core::machine::{Arm, LinkInertia, Machine};
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::Command;
 
 fn hydrotwin(args: &[&str]) -> (i32, Value) {
-    let output = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
-        .args(args)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&output.stdout).into_owned();
-    (
-        output.status.code().unwrap(),
-        serde_json::from_str(&text).unwrap_or(Value::String(text)),
-    )
+    let run = common::run(env!("CARGO_BIN_EXE_hydrotwin"), args);
+    (run.code, run.stdout)
 }
 
 fn numbers(value: &Value) -> Vec<f64> {

@@ -6,26 +6,15 @@
     reason = "test and bench code: a panic is the failure report"
 )]
 
+mod common;
+
 use serde_json::{Value, json};
 use std::process::Command;
 
-struct Run {
-    code: i32,
-    stdout: Value,
-    stderr: String,
-}
+use common::Run;
 
 fn hydrotwin(args: &[&str]) -> Run {
-    let output = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
-        .args(args)
-        .output()
-        .expect("run hydrotwin");
-    let text = String::from_utf8_lossy(&output.stdout).into_owned();
-    Run {
-        code: output.status.code().expect("exit code"),
-        stdout: serde_json::from_str(&text).unwrap_or(Value::String(text)),
-        stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
-    }
+    common::run(env!("CARGO_BIN_EXE_hydrotwin"), args)
 }
 
 fn numbers(value: &Value) -> Vec<f64> {

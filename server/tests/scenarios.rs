@@ -11,12 +11,13 @@
     reason = "test code: a panic is the failure report"
 )]
 
+mod common;
+
 use control_core::dynamics::FreeMotion;
 use hydrotwin::identify::LoadModelChoice;
 use hydrotwin::record::{Topic, read};
 use hydrotwin::scenario::{self, BUILTIN, RunOptions, RunResult};
 use serde_json::Value;
-use std::process::Command;
 
 fn run(name: &str) -> RunResult {
     let s = scenario::load(name).unwrap();
@@ -32,14 +33,8 @@ fn metric(r: &RunResult, name: &str) -> f64 {
 }
 
 fn cli(args: &[&str]) -> (i32, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8(out.stdout).unwrap(),
-    )
+    let run = common::run(env!("CARGO_BIN_EXE_hydrotwin"), args);
+    (run.code, run.text)
 }
 
 fn temp(name: &str) -> std::path::PathBuf {

@@ -10,9 +10,8 @@
 
 use hydrotwin::record::{Topic, read};
 use serde_json::Value;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 mod common;
@@ -26,26 +25,11 @@ fn temp_dir(name: &str) -> PathBuf {
 
 /// Starts the server and waits for it to say it is serving.
 fn serve(data_dir: &Path) -> Child {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
+    let mut command = Command::new(env!("CARGO_BIN_EXE_hydrotwin"));
+    command
         .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
-        .arg(data_dir)
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let mut lines = BufReader::new(stderr).lines();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        assert!(Instant::now() < deadline, "the server did not start");
-        let line = lines.next().expect("stderr open").unwrap();
-        if line.contains("the console is at") {
-            break;
-        }
-    }
-    // Keep draining stderr so the server never blocks on it.
-    std::thread::spawn(move || for _ in lines {});
-    child
+        .arg(data_dir);
+    common::serving(command).0
 }
 
 fn recording(data_dir: &Path) -> PathBuf {

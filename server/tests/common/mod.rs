@@ -189,3 +189,30 @@ pub fn serving(
         log.push(line);
     }
 }
+
+/// What a run of the `hydrotwin` binary gave.
+pub struct Run {
+    /// Its exit code (-1 when a signal ended it).
+    pub code: i32,
+    /// Its stdout as JSON, or as a JSON string when it is not JSON.
+    pub stdout: Value,
+    /// Its stdout as text.
+    pub text: String,
+    /// Its stderr.
+    pub stderr: String,
+}
+
+/// Runs `binary ARGS` (`env!("CARGO_BIN_EXE_hydrotwin")`) to its end.
+pub fn run(binary: &str, args: &[&str]) -> Run {
+    let output = std::process::Command::new(binary)
+        .args(args)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&output.stdout).into_owned();
+    Run {
+        code: output.status.code().unwrap_or(-1),
+        stdout: serde_json::from_str(&text).unwrap_or_else(|_| Value::String(text.clone())),
+        text,
+        stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
+    }
+}
