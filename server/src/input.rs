@@ -51,6 +51,36 @@ pub fn parse_toml<T: DeserializeOwned>(file: &str, text: &str) -> Result<T, File
     })
 }
 
+/// Where a named input is found: a built-in (its index in the list), or a file at that path.
+pub enum Named {
+    /// The built-in at this index.
+    Builtin(usize),
+    /// A file's text.
+    File(String),
+}
+
+/// Why a name is neither a built-in nor a readable file.
+pub struct Unknown {
+    /// The built-ins' names, comma-separated.
+    pub known: String,
+    /// Why the file could not be read.
+    pub reason: String,
+}
+
+/// The input `spec` names: the built-in of `builtins` of that name, else the file at that
+/// path — the one lookup of machines and scenarios.
+pub fn builtin_or_file(spec: &str, builtins: &[&str]) -> Result<Named, Unknown> {
+    if let Some(index) = builtins.iter().position(|name| *name == spec) {
+        return Ok(Named::Builtin(index));
+    }
+    std::fs::read_to_string(std::path::Path::new(spec))
+        .map(Named::File)
+        .map_err(|error| Unknown {
+            known: builtins.join(", "),
+            reason: error.to_string(),
+        })
+}
+
 /// 1-based line of byte offset `at`.
 fn line_of(text: &str, at: usize) -> usize {
     text.get(..at).map_or(0, |head| head.matches('\n').count()) + 1

@@ -1,10 +1,9 @@
 //! Machine descriptions: the built-in files under `assets/machines/` (embedded in the
 //! binary) or any TOML file, parsed, checked and converted to SI once.
 
-use crate::input::{FileError, parse_toml};
+use crate::input::{FileError, Named, builtin_or_file, parse_toml};
 use control_core::description::MachineFile;
 use control_core::machine::Machine;
-use std::path::Path;
 use std::sync::OnceLock;
 
 /// The machines shipped with hydrotwin: `(id, file name, TOML text)`.
@@ -45,21 +44,23 @@ pub enum MachineLoadError {
 /// part of the binary), or a TOML file by path (read and checked on every call).
 pub fn load(spec: &str) -> Result<Machine, MachineLoadError> {
     static PARSED: [OnceLock<Machine>; BUILTIN.len()] = [const { OnceLock::new() }; BUILTIN.len()];
-    if let Some(index) = BUILTIN.iter().position(|(id, _, _)| *id == spec) {
-        if let Some(machine) = PARSED[index].get() {
-            return Ok(machine.clone());
-        }
-        let (_, file, text) = BUILTIN[index];
-        let machine = parse(file, text)?;
-        return Ok(PARSED[index].get_or_init(|| machine).clone());
-    }
-    match std::fs::read_to_string(Path::new(spec)) {
-        Ok(text) => parse(spec, &text),
-        Err(error) => Err(MachineLoadError::Unknown {
+    let named = builtin_or_file(spec, &BUILTIN.map(|(id, _, _)| id)).map_err(|u| {
+        MachineLoadError::Unknown {
             spec: spec.to_owned(),
-            known: BUILTIN.map(|(id, _, _)| id).join(", "),
-            reason: error.to_string(),
-        }),
+            known: u.known,
+            reason: u.reason,
+        }
+    })?;
+    match named {
+        Named::Builtin(index) => {
+            if let Some(machine) = PARSED[index].get() {
+                return Ok(machine.clone());
+            }
+            let (_, file, text) = BUILTIN[index];
+            let machine = parse(file, text)?;
+            Ok(PARSED[index].get_or_init(|| machine).clone())
+        }
+        Named::File(text) => parse(spec, &text),
     }
 }
 

@@ -16,10 +16,9 @@ pub use metrics::MetricResult;
 pub use run::run;
 pub use simulate::{RunOptions, RunResult};
 
-use crate::input::{FileError, parse_toml};
+use crate::input::{FileError, Named, builtin_or_file, parse_toml};
 use crate::machines;
 use control_core::machine::Machine;
-use std::path::Path;
 
 /// Why a scenario cannot be loaded or run.
 #[derive(Debug, thiserror::Error)]
@@ -81,16 +80,18 @@ impl Scenario {
 
 /// Loads a built-in scenario by name, or a TOML file by path.
 pub fn load(spec: &str) -> Result<Scenario, ScenarioError> {
-    if let Some((name, text)) = BUILTIN.iter().find(|(name, _)| *name == spec) {
-        return parse(&format!("assets/scenarios/{name}.toml"), text);
-    }
-    match std::fs::read_to_string(Path::new(spec)) {
-        Ok(text) => parse(spec, &text),
-        Err(error) => Err(ScenarioError::Unknown {
+    let named =
+        builtin_or_file(spec, &BUILTIN.map(|(n, _)| n)).map_err(|u| ScenarioError::Unknown {
             spec: spec.to_owned(),
-            known: BUILTIN.map(|(n, _)| n).join(", "),
-            reason: error.to_string(),
-        }),
+            known: u.known,
+            reason: u.reason,
+        })?;
+    match named {
+        Named::Builtin(index) => {
+            let (name, text) = BUILTIN[index];
+            parse(&format!("assets/scenarios/{name}.toml"), text)
+        }
+        Named::File(text) => parse(spec, &text),
     }
 }
 
