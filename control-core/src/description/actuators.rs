@@ -3,7 +3,8 @@
 //! with the cylinders' stops checked against the joints' limits.
 
 use super::{
-    DescriptionError, DriveFile, IN2_TO_M2, MM, MachineFile, fail, finite, positive, provenance,
+    DescriptionError, DriveFile, IN2_TO_M2, JointEntry, MM, MachineFile, fail, finite, per_joint,
+    positive,
 };
 use crate::machine::{Actuator, Cylinder, FourBar, Joint, Linkage, Provenance, TwoBar};
 use serde::Deserialize;
@@ -120,33 +121,10 @@ impl MachineFile {
         joints: &[Joint],
         sources: &mut Vec<Provenance>,
     ) -> Result<Vec<Actuator>, DescriptionError> {
-        if self.actuators.len() != joints.len() {
-            return fail(
-                "actuators",
-                format!(
-                    "needs one entry per joint ({}), got {}",
-                    joints.len(),
-                    self.actuators.len()
-                ),
-            );
-        }
+        per_joint("actuators", &self.actuators, joints, sources)?;
         let mut actuators = Vec::with_capacity(joints.len());
         for (i, (a, joint)) in self.actuators.iter().zip(joints).enumerate() {
             let at = |field: &str| format!("actuators[{i}].{field}");
-            sources.push(provenance(
-                format!("actuators[{i}]"),
-                &a.source,
-                &a.assumed,
-            )?);
-            if a.joint != joint.name {
-                return fail(
-                    at("joint"),
-                    format!(
-                        "entry {i} must be for joint {:?}, got {:?}",
-                        joint.name, a.joint
-                    ),
-                );
-            }
             let actuator = match (&a.swing_motor, &a.cylinder) {
                 (Some(motor), None) => {
                     if a.two_bar.is_some() || a.four_bar.is_some() {
@@ -412,5 +390,17 @@ pub(super) fn convert_linkage(
             at("two_bar"),
             "a cylinder needs exactly one of `two_bar` and `four_bar`",
         ),
+    }
+}
+
+impl JointEntry for ActuatorFile {
+    fn joint(&self) -> &str {
+        &self.joint
+    }
+    fn source(&self) -> &str {
+        &self.source
+    }
+    fn assumed(&self) -> &[String] {
+        &self.assumed
     }
 }

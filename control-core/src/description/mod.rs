@@ -290,6 +290,64 @@ pub struct LinkFile {
     pub inertia_kg_m2: [f64; 6],
 }
 
+/// An entry of a per-joint section (`links`, `actuators`): the joint it is for and where
+/// its numbers come from.
+trait JointEntry {
+    fn joint(&self) -> &str;
+    fn source(&self) -> &str;
+    fn assumed(&self) -> &[String];
+}
+
+impl JointEntry for LinkFile {
+    fn joint(&self) -> &str {
+        &self.joint
+    }
+    fn source(&self) -> &str {
+        &self.source
+    }
+    fn assumed(&self) -> &[String] {
+        &self.assumed
+    }
+}
+
+/// What every per-joint section must be: one entry per joint, in joint order (entry i names
+/// joint i); each entry's provenance is kept.
+fn per_joint<E: JointEntry>(
+    section: &str,
+    entries: &[E],
+    joints: &[Joint],
+    sources: &mut Vec<Provenance>,
+) -> Result<(), DescriptionError> {
+    if entries.len() != joints.len() {
+        return fail(
+            section,
+            format!(
+                "needs one entry per joint ({}), got {}",
+                joints.len(),
+                entries.len()
+            ),
+        );
+    }
+    for (i, (entry, joint)) in entries.iter().zip(joints).enumerate() {
+        sources.push(provenance(
+            format!("{section}[{i}]"),
+            entry.source(),
+            entry.assumed(),
+        )?);
+        if entry.joint() != joint.name {
+            return fail(
+                format!("{section}[{i}].joint"),
+                format!(
+                    "entry {i} must be for joint {:?}, got {:?}",
+                    joint.name,
+                    entry.joint()
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
 fn provenance(
     section: String,
     source: &str,
@@ -437,33 +495,10 @@ impl MachineFile {
         joints: &[Joint],
         sources: &mut Vec<Provenance>,
     ) -> Result<Vec<LinkInertia>, DescriptionError> {
-        if self.links.len() != joints.len() {
-            return fail(
-                "links",
-                format!(
-                    "needs one entry per joint ({}), got {}",
-                    joints.len(),
-                    self.links.len()
-                ),
-            );
-        }
+        per_joint("links", &self.links, joints, sources)?;
         let mut links = Vec::with_capacity(joints.len());
-        for (i, (link, joint)) in self.links.iter().zip(joints).enumerate() {
+        for (i, link) in self.links.iter().enumerate() {
             let at = |field: &str| format!("links[{i}].{field}");
-            sources.push(provenance(
-                format!("links[{i}]"),
-                &link.source,
-                &link.assumed,
-            )?);
-            if link.joint != joint.name {
-                return fail(
-                    at("joint"),
-                    format!(
-                        "entry {i} must be for joint {:?}, got {:?}",
-                        joint.name, link.joint
-                    ),
-                );
-            }
             let mass_kg = positive(&at("mass_kg"), link.mass_kg)?;
             let com = link.com_mm;
             for (k, c) in com.iter().enumerate() {
