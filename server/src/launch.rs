@@ -2,8 +2,8 @@
 //! static load model from its description) and its backend: the simulator or a machine over
 //! UDP.
 
-use crate::hardware::backend::HardwareBackend;
 use crate::hardware::gateway::JoystickGateway;
+use crate::hardware::machine_link::HardwareBackend;
 use crate::hardware::protocol::LinkKey;
 use crate::identify::LoadModelChoice;
 use crate::session::backend::{JoystickDevice, MachineBackend, SimBackend};

@@ -14,7 +14,7 @@
 use control_core::controller::{Controller, ControllerConfig};
 use control_core::dynamics::{ExcavatorGravity, Parameterised};
 use control_core::machine::{Arm, LinkInertia};
-use hydrotwin::hardware::backend::HardwareBackend;
+use hydrotwin::hardware::machine_link::HardwareBackend;
 use hydrotwin::hardware::protocol::{LinkHealth, LinkKey};
 use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
 use hydrotwin::session::safety::SafetyState;
