@@ -12,6 +12,7 @@
 use control_core::controller::{ControlMode, ReflectionMode};
 use control_core::sim::{Channel, Environment, FaultKind, MachineEvent, StrokeEnd};
 use hydrotwin::launch::{BackendChoice, session_core, soil};
+use hydrotwin::scenario::FaultKindName;
 use hydrotwin::session::live::{SessionCommand, SessionTick, Snapshot};
 use hydrotwin::session::safety::{COMMAND_TIMEOUT_NS, SafetyRefusal, SafetyState};
 
@@ -375,7 +376,12 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
     let mut injected = 0;
     let mut raised_count = 0;
     for channel in &channels {
-        for kind in ["nan", "spike", "stuck", "dropout"] {
+        for kind in [
+            FaultKindName::Nan,
+            FaultKindName::Spike,
+            FaultKindName::Stuck,
+            FaultKindName::Dropout,
+        ] {
             let amplitude = if channel.starts_with("joint") {
                 0.3
             } else {
@@ -395,7 +401,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                     duration_s: 0.3
                 }),
                 None,
-                "{channel} {kind} is injectable"
+                "{channel} {kind:?} is injectable"
             );
             injected += 1;
             let pose = [
@@ -416,7 +422,7 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                     s.input(pose, true);
                 }
                 let snap = s.step();
-                let case = format!("{channel} {kind}, tick {}", snap.tick);
+                let case = format!("{channel} {kind:?}, tick {}", snap.tick);
                 raised |= snap.sensor_faults & bit != 0;
                 assert_eq!(
                     snap.sensor_faults & !bit,
@@ -442,11 +448,12 @@ fn sensor_faults_never_put_a_nan_into_the_outputs() {
                 assert_ne!(snap.safety, SafetyState::EStopped, "{case}");
             }
             // A stuck angle cannot be told from a joint standing still, nor a dropped angle
-            // (read as 0) from a joint near 0 (sensors.rs): those need not be raised.
+            // (read as 0) from a joint near 0 (plausibility.rs): those need not be raised.
             let undetectable = side.is_none()
-                && (kind == "stuck" || (kind == "dropout" && angle_before.abs() < 0.1));
+                && (kind == FaultKindName::Stuck
+                    || (kind == FaultKindName::Dropout && angle_before.abs() < 0.1));
             if !undetectable {
-                assert!(raised, "{channel} {kind}: the fault is raised");
+                assert!(raised, "{channel} {kind:?}: the fault is raised");
                 raised_count += 1;
             }
         }

@@ -8,7 +8,7 @@
 )]
 
 use super::ScenarioError;
-use super::file::{FaultFile, OperatorFile, OperatorKind, ScenarioFile};
+use super::file::{FaultFile, FaultKindName, OperatorFile, OperatorKind, ScenarioFile};
 use crate::input::FileError;
 use control_core::machine::{JOYSTICK_AXES, Machine};
 use control_core::sim::{
@@ -19,7 +19,7 @@ use nalgebra::{Vector2, Vector3};
 
 /// The fault of a file entry on a machine with `dof` joints (`usize::MAX`: any).
 pub fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
-    let (channel, kind) = parse_fault(&f.channel, &f.kind, f.amplitude, dof)?;
+    let (channel, kind) = parse_fault(&f.channel, f.kind, f.amplitude, dof)?;
     if !(f.start_s.is_finite() && f.end_s.is_finite() && f.end_s > f.start_s) {
         return Err("needs start_s < end_s".into());
     }
@@ -36,7 +36,7 @@ pub fn fault(f: &FaultFile, dof: usize) -> Result<Fault, String> {
 /// `spike` (with a finite `amplitude`, rad or Pa).
 pub fn parse_fault(
     channel: &str,
-    kind: &str,
+    kind: FaultKindName,
     amplitude: Option<f64>,
     dof: usize,
 ) -> Result<(Channel, FaultKind), String> {
@@ -58,19 +58,14 @@ pub fn parse_fault(
         }
     };
     let kind = match kind {
-        "stuck" => FaultKind::Stuck,
-        "nan" => FaultKind::NotANumber,
-        "dropout" => FaultKind::Dropout,
-        "spike" => FaultKind::Spike {
+        FaultKindName::Stuck => FaultKind::Stuck,
+        FaultKindName::Nan => FaultKind::NotANumber,
+        FaultKindName::Dropout => FaultKind::Dropout,
+        FaultKindName::Spike => FaultKind::Spike {
             amplitude: amplitude
                 .filter(|a| a.is_finite())
                 .ok_or("a spike needs a finite amplitude")?,
         },
-        other => {
-            return Err(format!(
-                "kind {other:?}: expected stuck, nan, dropout or spike"
-            ));
-        }
     };
     Ok((channel, kind))
 }

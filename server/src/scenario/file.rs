@@ -299,14 +299,28 @@ impl Action {
 pub struct FaultFile {
     /// `joint:<i>` or `pressure:<i>:head|rod`.
     pub channel: String,
-    /// `stuck`, `nan`, `dropout` or `spike`.
-    pub kind: String,
+    /// What the transducer does.
+    pub kind: FaultKindName,
     /// Spike size (rad or Pa).
     pub amplitude: Option<f64>,
     /// From, s.
     pub start_s: f64,
     /// Until, s.
     pub end_s: f64,
+}
+
+/// What a faulted transducer does (a fault's `kind` in files and requests).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKindName {
+    /// Holds its last reading.
+    Stuck,
+    /// Reads NaN.
+    Nan,
+    /// Reads 0 (a broken wire).
+    Dropout,
+    /// Adds the fault's amplitude.
+    Spike,
 }
 
 /// A metric and its expected bounds.

@@ -10,7 +10,7 @@ mod simulate;
 mod tick;
 
 pub use build::parse_fault;
-pub use file::{BUILTIN, ScenarioFile};
+pub use file::{BUILTIN, FaultKindName, ScenarioFile};
 pub use metrics::EventRecord;
 pub use metrics::MetricResult;
 pub use run::run;

@@ -137,7 +137,7 @@ impl SessionService {
             Self::InjectFault => {
                 let (channel, kind) = crate::scenario::parse_fault(
                     &field("channel"),
-                    &field("kind"),
+                    typed(&body, "kind")?,
                     body.get("amplitude").and_then(Value::as_f64),
                     dof,
                 )?;
