@@ -83,12 +83,21 @@ impl Topic {
     /// The name of its messages' schema, on the wire and in recordings: `hydrotwin.` and the
     /// struct's name (`hydrotwin.Joints`).
     pub fn schema_name(self) -> String {
-        format!("hydrotwin.{}", self.generate().0)
+        format!("hydrotwin.{}", self.generated().0)
     }
 
     /// The JSON Schema (draft 2020-12) of its messages, generated from their struct.
     pub fn schema(self) -> Value {
-        self.generate().1
+        self.generated().1.clone()
+    }
+
+    /// The struct's name and schema, generated once per process (every connection and
+    /// recording advertises them).
+    fn generated(self) -> &'static (String, Value) {
+        static GENERATED: std::sync::OnceLock<Vec<(String, Value)>> = std::sync::OnceLock::new();
+        let all = GENERATED.get_or_init(|| Topic::ALL.iter().map(|t| t.generate()).collect());
+        let at = Topic::ALL.iter().position(|t| *t == self).unwrap_or(0);
+        &all[at]
     }
 
     /// The struct's name and schema.

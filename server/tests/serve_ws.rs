@@ -746,6 +746,19 @@ async fn made_up_parameter_names_are_not_kept() {
         );
     }
     // The connection is still served.
+    let values = get_kd(&mut socket).await;
+    assert_eq!(values["op"], "parameterValues", "{values}");
+    assert_eq!(
+        values["parameters"].as_array().map(Vec::len),
+        Some(1),
+        "{values}"
+    );
+    server.shutdown().await;
+}
+
+/// Asks `socket` for `joystick.x.kd` and returns the answer (a served connection answers
+/// `parameterValues`).
+async fn get_kd(socket: &mut Socket) -> Value {
     socket
         .send(Message::Text(
             json!({"op": "getParameters", "parameterNames": ["joystick.x.kd"], "id": "q"})
@@ -754,14 +767,7 @@ async fn made_up_parameter_names_are_not_kept() {
         ))
         .await
         .unwrap();
-    let values = next_text(&mut socket).await;
-    assert_eq!(values["op"], "parameterValues", "{values}");
-    assert_eq!(
-        values["parameters"].as_array().map(Vec::len),
-        Some(1),
-        "{values}"
-    );
-    server.shutdown().await;
+    next_text(socket).await
 }
 
 /// One token: supervisor sam's, `sup`.
@@ -887,15 +893,7 @@ async fn a_silent_client_is_closed_and_a_listening_one_is_not() {
         "{events:?}"
     );
     // The listening one is still served.
-    listening
-        .send(Message::Text(
-            json!({"op": "getParameters", "parameterNames": ["joystick.x.kd"], "id": "q"})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-    assert_eq!(next_text(&mut listening).await["op"], "parameterValues");
+    assert_eq!(get_kd(&mut listening).await["op"], "parameterValues");
     server.shutdown().await;
 }
 
