@@ -55,14 +55,31 @@ ensure_python_tools() {
 
 # Fails when control-core's normal dependencies include an I/O, async, GPU or format crate
 # (../shared/style.md, item 1: layering you can see).
-check_layering() {
-  local forbidden='^(tokio|axum|hyper|wgpu|wgpu-core|mcap|tungstenite|tokio-tungstenite|mio|socket2|toml|serde_json|clap|rusqlite) '
-  local found
-  found=$(cd "$repo_root" && cargo tree -p control-core -e normal --prefix none --locked | sort -u | grep -E "$forbidden" || true)
+# `crate` may not depend, directly or through others, on any crate matching `forbidden`.
+forbid_dependencies() {
+  local crate=$1 why=$2 forbidden=$3 tree found
+  tree=$(cd "$repo_root" && cargo tree -p "$crate" -e normal --prefix none --locked) || {
+    echo "layering: cargo tree -p $crate failed" >&2
+    return 1
+  }
+  found=$(printf '%s\n' "$tree" | sed 1d | sort -u | grep -E "^($forbidden) " || true)
   if [ -n "$found" ]; then
-    echo "control-core must stay pure; it depends on:" >&2
+    echo "$crate $why; it depends on:" >&2
     echo "$found" >&2
     return 1
   fi
-  echo "layering: control-core depends on no I/O, async, GPU or format crate"
+}
+
+# The layers keep out of what the layers above them use (ARCHITECTURE.md, "Code map"). A
+# crate may not name one above it at all: cargo refuses the circle.
+check_layering() {
+  local io='tokio|axum|hyper|wgpu|wgpu-core|mcap|tungstenite|tokio-tungstenite|mio|socket2|toml|serde_json|clap|rusqlite'
+  local web='tokio|axum|hyper|tungstenite|tokio-tungstenite|mio|rusqlite|hydrotwin-serve'
+  forbid_dependencies control-core "must stay pure" "$io"
+  forbid_dependencies hydrotwin-session "is the loop: no async, GPU, files or formats" 'tokio|axum|hyper|wgpu|mcap|mio|socket2|toml|rusqlite|hydrotwin-(hardware|record|render|sim|serve)'
+  forbid_dependencies hydrotwin-hardware "is the link: no async, GPU or files" 'tokio|axum|hyper|wgpu|mcap|mio|rusqlite|hydrotwin-(record|render|sim|serve)'
+  forbid_dependencies hydrotwin-record "is data: no async, GPU or web" "$web|wgpu|hydrotwin-(hardware|render|sim)"
+  forbid_dependencies hydrotwin-render "is the view: no async or web" "$web|hydrotwin-(hardware|sim)"
+  forbid_dependencies hydrotwin-sim "is offline: no async, GPU or web" "$web|wgpu|hydrotwin-(hardware|render)"
+  echo "layering: control-core depends on no I/O, async, GPU or format crate; each server layer on none above it"
 }

@@ -4,14 +4,14 @@
 //! Each takes arbitrary bytes and must never panic; each checks what must hold of what it
 //! accepts.
 
-use crate::hardware::protocol::{
+use hydrotwin_hardware::protocol::{
     Carries, LinkEnd, LinkKey, MAC_BYTES, decode, decode_authenticated, encode, encode_into,
 };
 
 /// A WebSocket client's bytes through every parser they reach (4- and 5-joint sessions).
 pub fn ws_client_message(bytes: &[u8]) {
     for dof in [4, 5] {
-        let _ = crate::serve::ws::parse_client_bytes(bytes, dof);
+        let _ = hydrotwin_serve::ws::parse_client_bytes(bytes, dof);
     }
 }
 
@@ -60,13 +60,13 @@ pub fn hardware_frames(bytes: &[u8]) {
 /// Bytes as a machine description (TOML).
 pub fn machine_description(bytes: &[u8]) {
     if let Ok(text) = std::str::from_utf8(bytes) {
-        let _ = crate::machines::parse("fuzz.toml", text);
+        let _ = hydrotwin_sim::machines::parse("fuzz.toml", text);
     }
 }
 
 /// Bytes as a scenario file (TOML).
 pub fn scenario_file(bytes: &[u8]) {
     if let Ok(text) = std::str::from_utf8(bytes) {
-        let _ = crate::scenario::parse("fuzz.toml", text);
+        let _ = hydrotwin_sim::scenario::parse("fuzz.toml", text);
     }
 }

@@ -1,25 +1,21 @@
-//! hydrotwin: the server and command-line tools around `control-core`.
+//! hydrotwin: the command-line tools, over the server's layers.
 //!
-//! Only this crate knows file and wire formats: it reads machine descriptions (TOML) and
-//! speaks JSON, converting to and from the core's SI types.
+//! The layers are crates of their own under `server/`, lowest first (ARCHITECTURE.md): cargo
+//! refuses an import circle between them. This crate re-exports each under its old module
+//! name, so `hydrotwin::session`, `hydrotwin::serve` and the rest name one thing each.
+//!
+//! Only these crates know file and wire formats: they read machine descriptions (TOML) and
+//! speak JSON, converting to and from the core's SI types.
 
-pub mod catalog;
 pub mod cli;
-pub mod failure;
 pub mod fuzzing;
-pub mod hardware;
-pub mod identify;
-pub mod input;
-pub mod launch;
-pub mod machines;
-pub mod record;
-pub mod render;
-pub mod scenario;
-pub mod scene;
-pub mod serve;
-pub mod session;
-pub mod stream;
-pub mod topics;
+
+pub use hydrotwin_hardware as hardware;
+pub use hydrotwin_record::{self as record, topics};
+pub use hydrotwin_render::{self as render, scene};
+pub use hydrotwin_serve::{self as serve, catalog, launch, stream};
+pub use hydrotwin_session as session;
+pub use hydrotwin_sim::{failure, identify, input, machines, scenario};
 
 #[cfg(test)]
 mod layering {
@@ -81,10 +77,9 @@ mod layering {
         None
     }
 
-    #[test]
-    fn the_modules_import_one_another_without_a_circle() {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-        let modules: BTreeSet<String> = std::fs::read_dir(&src)
+    /// `src`'s top-level modules and the modules each names, as `crate::<module>`.
+    fn edges(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
+        let modules: BTreeSet<String> = std::fs::read_dir(src)
             .into_iter()
             .flatten()
             .flatten()
@@ -94,8 +89,7 @@ mod layering {
             })
             .filter(|name| !matches!(name.as_str(), "lib" | "main"))
             .collect();
-        assert!(modules.len() > 10, "{modules:?}");
-        let edges: BTreeMap<String, BTreeSet<String>> = modules
+        modules
             .iter()
             .map(|m| {
                 let mut found = BTreeSet::new();
@@ -104,12 +98,37 @@ mod layering {
                 found.remove(m);
                 (m.clone(), found)
             })
-            .collect();
-        assert!(edges["serve"].contains("session"), "{edges:?}");
-        let mut done = BTreeSet::new();
-        for m in &modules {
-            let found = circle(m, &edges, &mut Vec::new(), &mut done);
-            assert!(found.is_none(), "an import circle: {found:?}");
+            .collect()
+    }
+
+    /// Cargo refuses a circle between the layers' crates; inside each crate, its top-level
+    /// modules import one another without one either.
+    #[test]
+    fn the_modules_import_one_another_without_a_circle() {
+        let server = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let layers = ["session", "hardware", "record", "render", "sim", "serve"];
+        let mut all = BTreeMap::new();
+        for crate_dir in layers
+            .iter()
+            .map(|l| server.join(l))
+            .chain([server.to_owned()])
+        {
+            let edges = edges(&crate_dir.join("src"));
+            assert!(!edges.is_empty(), "{}: no modules", crate_dir.display());
+            let mut done = BTreeSet::new();
+            for m in edges.keys() {
+                let found = circle(m, &edges, &mut Vec::new(), &mut done);
+                assert!(
+                    found.is_none(),
+                    "an import circle in {}: {found:?}",
+                    crate_dir.display()
+                );
+            }
+            all.insert(crate_dir, edges);
         }
+        let modules: usize = all.values().map(BTreeMap::len).sum();
+        assert!(modules > 30, "{all:?}");
+        let sim = &all[&server.join("sim")];
+        assert!(sim["scenario"].contains("identify"), "{sim:?}");
     }
 }

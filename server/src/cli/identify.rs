@@ -1,8 +1,8 @@
 //! `hydrotwin identify`: the load-model parameters by recursive least squares (thesis 6.1.3)
-//! from a CSV or MCAP recording; see [`crate::identify`].
+//! from a CSV or MCAP recording; see [`hydrotwin_sim::identify`].
 
 use super::{Failure, MachineArg, load};
-use crate::identify::{
+use hydrotwin_sim::identify::{
     DERIVATIVE_SMOOTHING_S, IdentifiedSet, IdentifyFit, IdentifyModel, IdentifyOptions,
     SMOOTHING_S, identify, read_csv, read_mcap,
 };

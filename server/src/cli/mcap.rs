@@ -1,7 +1,7 @@
 //! `hydrotwin mcap`: tools for recordings.
 
 use super::Failure;
-use crate::record::recover;
+use hydrotwin_record::recover;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 

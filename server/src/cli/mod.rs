@@ -14,9 +14,9 @@ mod serve;
 mod sim;
 mod snapshot;
 
-use crate::machines;
 use clap::{Args, Parser, Subcommand};
 use control_core::machine::Machine;
+use hydrotwin_sim::machines;
 use serde_json::{Value, json};
 use std::io::Write;
 use std::process::ExitCode;
@@ -93,7 +93,7 @@ fn joints<const N: usize>(
     })
 }
 
-pub use crate::failure::Failure;
+pub use hydrotwin_sim::failure::Failure;
 
 /// Structured logs (tracing, `key=value` fields) on stderr for the long-running commands;
 /// `RUST_LOG` filters them (default `info`).

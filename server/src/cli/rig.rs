@@ -2,8 +2,8 @@
 //! injectable impairments, until killed.
 
 use super::{Failure, MachineArg, load};
-use crate::hardware::protocol::LinkKey;
-use crate::hardware::rig::{Impairments, run};
+use hydrotwin_hardware::protocol::LinkKey;
+use hydrotwin_hardware::rig::{Impairments, run};
 use serde_json::{Value, json};
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;

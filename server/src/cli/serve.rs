@@ -2,9 +2,9 @@
 //! SIGTERM.
 
 use super::Failure;
-use crate::input::parse_toml;
-use crate::serve::auth::{TokenEntry, Tokens};
-use crate::serve::{ServeConfig, start};
+use hydrotwin_serve::auth::{TokenEntry, Tokens};
+use hydrotwin_serve::{ServeConfig, start};
+use hydrotwin_sim::input::parse_toml;
 use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

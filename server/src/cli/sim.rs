@@ -2,8 +2,8 @@
 //! metrics; list the built-in scenarios.
 
 use super::Failure;
-use crate::identify::LoadModelChoice;
-use crate::scenario::{self, BUILTIN, RunOptions, RunResult, ScenarioError};
+use hydrotwin_sim::identify::LoadModelChoice;
+use hydrotwin_sim::scenario::{self, BUILTIN, RunOptions, RunResult, ScenarioError};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 

@@ -1,8 +1,8 @@
 //! `hydrotwin snapshot`: a PNG of the twin at given joints or at a moment of a recording.
 
 use super::{Failure, MachineArg, load};
-use crate::record::Topic;
-use crate::render::{Camera, Overlays, Renderer, StreamedState};
+use hydrotwin_record::Topic;
+use hydrotwin_render::{Camera, Overlays, Renderer, StreamedState};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 
@@ -46,7 +46,8 @@ pub(crate) fn parse_size(size: &str) -> Option<(u32, u32)> {
 
 /// The state at `t_s` into a recording (the latest message of each topic at or before it).
 fn recorded_state(path: &std::path::Path, t_s: f64) -> Result<StreamedState, Failure> {
-    let recording = crate::record::read(path).map_err(|e| Failure::input("mcap", e.to_string()))?;
+    let recording =
+        hydrotwin_record::read(path).map_err(|e| Failure::input("mcap", e.to_string()))?;
     let start = recording
         .messages
         .first()
@@ -115,7 +116,7 @@ pub(super) fn run(args: SnapshotArgs) -> Result<Value, Failure> {
     };
     let world = match &args.scenario {
         Some(name) => {
-            let s = crate::scenario::load(name)
+            let s = hydrotwin_sim::scenario::load(name)
                 .map_err(|e| Failure::input("scenario", e.to_string()))?;
             Some(s.world(&machine))
         }
@@ -123,7 +124,7 @@ pub(super) fn run(args: SnapshotArgs) -> Result<Value, Failure> {
     };
     let renderer = Renderer::new().map_err(|e| Failure::input("render", e.to_string()))?;
     let started = std::time::Instant::now();
-    let bytes = crate::render::snapshot(
+    let bytes = hydrotwin_render::snapshot(
         &renderer,
         &machine,
         &joints,
@@ -133,7 +134,7 @@ pub(super) fn run(args: SnapshotArgs) -> Result<Value, Failure> {
         (width, height),
     )
     .map_err(|e| match e {
-        crate::render::RenderError::Size { .. } => Failure::usage(e.to_string()),
+        hydrotwin_render::RenderError::Size { .. } => Failure::usage(e.to_string()),
         other => Failure::input("render", other.to_string()),
     })?;
     let rendered_s = started.elapsed().as_secs_f64();

@@ -1,0 +1,365 @@
+//! MCAP recording of a session: JSON messages on Foxglove-friendly topics with JSON-schema
+//! channels, chunked, indexed and zstd-compressed, written by a thread of its own from a
+//! bounded queue so the producer never waits on the disk (or, offline, waits instead of
+//! dropping). Chunks are closed at least every [`FLUSH_EVERY`] messages and every
+//! [`FLUSH_INTERVAL`], so a file cut short by a crash (`kill -9`) stays readable up to its last
+//! closed chunk ([`read`]) and loses under a second.
+
+pub mod topics;
+
+use crate::topics::Message;
+pub use crate::topics::Topic;
+use mcap::records::MessageHeader;
+use mcap::{Compression, WriteOptions};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+
+/// Messages between forced chunk closes.
+pub const FLUSH_EVERY: u64 = 2000;
+/// Longest time a written message waits for its chunk to be closed.
+pub const FLUSH_INTERVAL: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// `error` with its causes, each once: the MCAP writer's own message does not name the
+/// disk's ("I/O error from writing…", not "No space left on device").
+pub fn with_causes(error: &dyn std::error::Error) -> String {
+    let mut why = error.to_string();
+    let mut cause = error.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !why.contains(&text) {
+            why = format!("{why}: {text}");
+        }
+        cause = c.source();
+    }
+    why
+}
+
+/// Why recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The MCAP writer or reader failed.
+    #[error("{path}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: mcap::McapError,
+    },
+    /// The writer thread stopped.
+    #[error("the writer thread stopped unexpectedly")]
+    WriterGone,
+}
+
+struct Item {
+    topic: Topic,
+    log_time_ns: u64,
+    payload: Vec<u8>,
+}
+
+/// What a finished recording holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RecordSummary {
+    /// Messages written.
+    pub messages: u64,
+    /// Messages dropped because the queue was full (real-time producers only).
+    pub dropped: u64,
+}
+
+/// A recording in progress.
+pub struct Recorder {
+    sender: Option<SyncSender<Item>>,
+    writer: Option<JoinHandle<Result<u64, RecordError>>>,
+    dropped: Arc<AtomicU64>,
+    /// Why the writer stopped, once it has failed (a full disk, a file gone).
+    failure: Arc<std::sync::OnceLock<String>>,
+}
+
+impl Recorder {
+    /// Creates `path` and starts the writer with a queue of `capacity` messages.
+    pub fn create(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+        let file = std::fs::File::create(path).map_err(|source| RecordError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mcap_error = |source| RecordError::Mcap {
+            path: path.to_owned(),
+            source,
+        };
+        let mut writer = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .chunk_size(Some(512 * 1024))
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(mcap_error)?;
+        let mut channels = BTreeMap::new();
+        for topic in Topic::ALL {
+            let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
+            let schema_id = writer
+                .add_schema(&topic.schema_name(), "jsonschema", &schema)
+                .map_err(mcap_error)?;
+            let channel = writer
+                .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())
+                .map_err(mcap_error)?;
+            channels.insert(topic, channel);
+        }
+        let (sender, receiver) = sync_channel::<Item>(capacity.max(1));
+        let path = path.to_owned();
+        let failure = Arc::new(std::sync::OnceLock::new());
+        let failed = Arc::clone(&failure);
+        let handle = std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || {
+                let written = write_all(&path, writer, &channels, &receiver);
+                if let Err(e) = &written {
+                    let _ = failed.set(with_causes(e));
+                }
+                written
+            })
+            .map_err(|source| RecordError::Io {
+                path: PathBuf::from("(writer thread)"),
+                source,
+            })?;
+        Ok(Self {
+            sender: Some(sender),
+            writer: Some(handle),
+            dropped: Arc::new(AtomicU64::new(0)),
+            failure,
+        })
+    }
+
+    /// Messages dropped so far (a full queue, or a writer that has stopped).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Why the recording stopped, if its writer has failed; what was queued after is dropped
+    /// and counted.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.get().map(String::as_str)
+    }
+
+    /// Queues a message without waiting; a full queue drops it and counts it. For real-time
+    /// loops.
+    pub fn try_record(&self, topic: Topic, log_time_ns: u64, message: &Value) -> bool {
+        self.try_record_json(
+            topic,
+            log_time_ns,
+            serde_json::to_vec(message).unwrap_or_default(),
+        )
+    }
+
+    /// [`Recorder::try_record`] for a message already encoded as JSON.
+    pub fn try_record_json(&self, topic: Topic, log_time_ns: u64, payload: Vec<u8>) -> bool {
+        let Some(sender) = &self.sender else {
+            return false;
+        };
+        let item = Item {
+            topic,
+            log_time_ns,
+            payload,
+        };
+        match sender.try_send(item) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Queues a message, waiting while the queue is full: nothing is lost. For offline runs.
+    pub fn record<T: serde::Serialize + ?Sized>(
+        &self,
+        topic: Topic,
+        log_time_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordError> {
+        let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
+        let item = Item {
+            topic,
+            log_time_ns,
+            payload: serde_json::to_vec(message).unwrap_or_default(),
+        };
+        sender.send(item).map_err(|_| RecordError::WriterGone)
+    }
+
+    /// [`Recorder::record`] of a topic's message, on its topic.
+    pub fn publish<M: Message>(&self, log_time_ns: u64, message: &M) -> Result<(), RecordError> {
+        self.record(M::TOPIC, log_time_ns, message)
+    }
+
+    /// Closes the queue, waits for the writer and writes the summary and index.
+    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        self.sender = None;
+        let handle = self.writer.take().ok_or(RecordError::WriterGone)?;
+        let messages = handle.join().map_err(|_| RecordError::WriterGone)??;
+        Ok(RecordSummary {
+            messages,
+            dropped: self.dropped.load(Ordering::Relaxed),
+        })
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.sender = None;
+        if let Some(handle) = self.writer.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+fn write_all(
+    path: &Path,
+    mut writer: mcap::Writer<BufWriter<std::fs::File>>,
+    channels: &BTreeMap<Topic, u16>,
+    receiver: &Receiver<Item>,
+) -> Result<u64, RecordError> {
+    let mcap_error = |source| RecordError::Mcap {
+        path: path.to_owned(),
+        source,
+    };
+    let mut count = 0u64;
+    let mut unflushed = 0u64;
+    let mut last_flush = std::time::Instant::now();
+    loop {
+        let item = match receiver.recv_timeout(FLUSH_INTERVAL) {
+            Ok(item) => item,
+            Err(RecvTimeoutError::Timeout) => {
+                if unflushed > 0 {
+                    writer.flush().map_err(mcap_error)?;
+                    (unflushed, last_flush) = (0, std::time::Instant::now());
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let Some(&channel_id) = channels.get(&item.topic) else {
+            continue;
+        };
+        let header = MessageHeader {
+            channel_id,
+            sequence: count as u32,
+            log_time: item.log_time_ns,
+            publish_time: item.log_time_ns,
+        };
+        writer
+            .write_to_known_channel(&header, &item.payload)
+            .map_err(mcap_error)?;
+        count += 1;
+        unflushed += 1;
+        if count.is_multiple_of(FLUSH_EVERY) || last_flush.elapsed() >= FLUSH_INTERVAL {
+            writer.flush().map_err(mcap_error)?;
+            (unflushed, last_flush) = (0, std::time::Instant::now());
+        }
+    }
+    writer.finish().map_err(mcap_error)?;
+    Ok(count)
+}
+
+/// One recorded message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordedMessage {
+    /// The topic name.
+    pub topic: String,
+    /// Log time, ns.
+    pub log_time_ns: u64,
+    /// The JSON message.
+    pub message: Value,
+}
+
+/// What [`read`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recording {
+    /// The messages, in file order.
+    pub messages: Vec<RecordedMessage>,
+    /// The file ended early (a crash): the messages are those up to its last whole chunk.
+    pub truncated: bool,
+}
+
+impl Recording {
+    /// The messages of one topic.
+    pub fn topic<'a>(&'a self, topic: Topic) -> impl Iterator<Item = &'a RecordedMessage> + 'a {
+        self.messages
+            .iter()
+            .filter(move |m| m.topic == topic.name())
+    }
+}
+
+/// Reads every message of an MCAP file; a file cut short yields what precedes the cut.
+pub fn read(path: &Path) -> Result<Recording, RecordError> {
+    let bytes = std::fs::read(path).map_err(|source| RecordError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|source| RecordError::Mcap {
+            path: path.to_owned(),
+            source,
+        })?;
+    let mut messages = Vec::new();
+    let mut truncated = false;
+    for message in stream {
+        match message {
+            Ok(m) => messages.push(RecordedMessage {
+                topic: m.channel.topic.clone(),
+                log_time_ns: m.log_time,
+                message: serde_json::from_slice(&m.data).unwrap_or(Value::Null),
+            }),
+            Err(_) => {
+                truncated = true;
+                break;
+            }
+        }
+    }
+    Ok(Recording {
+        messages,
+        truncated,
+    })
+}
+
+/// What [`recover`] rebuilt.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Recovered {
+    /// Messages written to the new file.
+    pub messages: u64,
+    /// The input ended early.
+    pub truncated: bool,
+    /// Messages on topics this recorder does not know (left out).
+    pub skipped: u64,
+}
+
+/// Rebuilds `input` (perhaps cut short by a crash) as a complete file at `output`: every
+/// message up to its last whole chunk, with summary and index.
+pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
+    let recording = read(input)?;
+    let recorder = Recorder::create(output, 4096)?;
+    let mut skipped = 0;
+    for m in &recording.messages {
+        match Topic::from_name(&m.topic) {
+            Some(topic) => recorder.record(topic, m.log_time_ns, &m.message)?,
+            None => skipped += 1,
+        }
+    }
+    let summary = recorder.finish()?;
+    Ok(Recovered {
+        messages: summary.messages,
+        truncated: recording.truncated,
+        skipped,
+    })
+}

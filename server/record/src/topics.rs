@@ -1,0 +1,546 @@
+//! What flows: the topics and one struct for each one's messages, in which unit and frame.
+//!
+//! The stream (`serve::session`), the recorder (`scenario::run`, the sessions' bridges), the
+//! renderer and the CLI encode and decode only through these structs; the JSON Schema that
+//! the wire's `advertise` and the recordings' schema records carry is generated from them
+//! ([`Topic::schema`], schemars), under one name per topic ([`Topic::schema_name`]).
+//! A field that only some producers fill is an `Option`, left out when `None` (live sessions
+//! do not know the true joint angles; the simulator does).
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// A topic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Topic {
+    /// `/machine/joints`: [`Joints`].
+    Joints,
+    /// `/machine/pressures`: [`Pressures`].
+    Pressures,
+    /// `/machine/tip`: [`Tip`].
+    Tip,
+    /// `/machine/pump`: [`Pump`] (simulated machines).
+    Pump,
+    /// `/contact/estimate`: [`ContactEstimate`].
+    ContactEstimate,
+    /// `/contact/true`: [`ContactTrue`].
+    ContactTrue,
+    /// `/joystick/state`: [`JoystickState`].
+    JoystickState,
+    /// `/joystick/stiffness`: [`JoystickStiffness`].
+    JoystickStiffness,
+    /// `/control/command`: [`ControlCommand`].
+    ControlCommand,
+    /// `/control/mode`: [`ControlMode`].
+    ControlMode,
+    /// `/events`: [`Event`].
+    Events,
+    /// `/loop/timing`: [`LoopTiming`].
+    LoopTiming,
+}
+
+impl Topic {
+    /// Every topic in channel order.
+    pub const ALL: [Topic; 12] = [
+        Self::Joints,
+        Self::Pressures,
+        Self::Tip,
+        Self::Pump,
+        Self::ContactEstimate,
+        Self::ContactTrue,
+        Self::JoystickState,
+        Self::JoystickStiffness,
+        Self::ControlCommand,
+        Self::ControlMode,
+        Self::Events,
+        Self::LoopTiming,
+    ];
+
+    /// The topic name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Joints => "/machine/joints",
+            Self::Pressures => "/machine/pressures",
+            Self::Tip => "/machine/tip",
+            Self::Pump => "/machine/pump",
+            Self::ContactEstimate => "/contact/estimate",
+            Self::ContactTrue => "/contact/true",
+            Self::JoystickState => "/joystick/state",
+            Self::JoystickStiffness => "/joystick/stiffness",
+            Self::ControlCommand => "/control/command",
+            Self::ControlMode => "/control/mode",
+            Self::Events => "/events",
+            Self::LoopTiming => "/loop/timing",
+        }
+    }
+
+    /// By name.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.iter().copied().find(|t| t.name() == name)
+    }
+
+    /// The name of its messages' schema, on the wire and in recordings: `hydrotwin.` and the
+    /// struct's name (`hydrotwin.Joints`).
+    pub fn schema_name(self) -> String {
+        format!("hydrotwin.{}", self.generated().0)
+    }
+
+    /// The JSON Schema (draft 2020-12) of its messages, generated from their struct.
+    pub fn schema(self) -> Value {
+        self.generated().1.clone()
+    }
+
+    /// The struct's name and schema, generated once per process (every connection and
+    /// recording advertises them).
+    fn generated(self) -> &'static (String, Value) {
+        static GENERATED: std::sync::OnceLock<Vec<(String, Value)>> = std::sync::OnceLock::new();
+        let all = GENERATED.get_or_init(|| Topic::ALL.iter().map(|t| t.generate()).collect());
+        let at = Topic::ALL.iter().position(|t| *t == self).unwrap_or(0);
+        &all[at]
+    }
+
+    /// The struct's name and schema.
+    fn generate(self) -> (String, Value) {
+        fn of<M: JsonSchema>() -> (String, Value) {
+            (
+                M::schema_name().into_owned(),
+                schemars::schema_for!(M).into(),
+            )
+        }
+        match self {
+            Self::Joints => of::<Joints>(),
+            Self::Pressures => of::<Pressures>(),
+            Self::Tip => of::<Tip>(),
+            Self::Pump => of::<Pump>(),
+            Self::ContactEstimate => of::<ContactEstimate>(),
+            Self::ContactTrue => of::<ContactTrue>(),
+            Self::JoystickState => of::<JoystickState>(),
+            Self::JoystickStiffness => of::<JoystickStiffness>(),
+            Self::ControlCommand => of::<ControlCommand>(),
+            Self::ControlMode => of::<ControlMode>(),
+            Self::Events => of::<Event>(),
+            Self::LoopTiming => of::<LoopTiming>(),
+        }
+    }
+}
+
+/// A topic's message.
+pub trait Message: Serialize + for<'de> Deserialize<'de> + JsonSchema {
+    /// Its topic.
+    const TOPIC: Topic;
+
+    /// As JSON bytes.
+    fn encode(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    /// From a recorded or streamed JSON value.
+    fn decode(value: &Value) -> Result<Self, serde_json::Error> {
+        Self::deserialize(value)
+    }
+}
+
+/// A reading that may be missing (a sensor fault, an estimate not available): NaN in memory,
+/// `null` in JSON.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Reading(pub f64);
+
+impl Serialize for Reading {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        if self.0.is_finite() {
+            serializer.serialize_f64(self.0)
+        } else {
+            serializer.serialize_none()
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Reading {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        Ok(Self(
+            Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN),
+        ))
+    }
+}
+
+impl JsonSchema for Reading {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Reading".into()
+    }
+
+    fn inline_schema() -> bool {
+        true
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": ["number", "null"],
+            "description": "null: not available (a sensor fault, no estimate)"
+        })
+    }
+}
+
+/// `values` as readings.
+pub fn readings(values: &[f64]) -> Vec<Reading> {
+    values.iter().copied().map(Reading).collect()
+}
+
+/// `values` as `[head, rod]` reading pairs.
+pub fn reading_pairs(values: &[[f64; 2]]) -> Vec<[Reading; 2]> {
+    values.iter().map(|p| p.map(Reading)).collect()
+}
+
+/// `readings` as numbers (NaN where missing).
+pub fn values(readings: &[Reading]) -> Vec<f64> {
+    readings.iter().map(|r| r.0).collect()
+}
+
+/// `/machine/joints`: joint angles (rad) and rates (rad/s), joint order of the machine file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Joints {
+    /// As measured (resolvers), rad.
+    pub measured_rad: Vec<Reading>,
+    /// The simulator's true angles, rad.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub true_rad: Option<Vec<Reading>>,
+    /// The simulator's true rates, rad/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_rad_per_s: Option<Vec<Reading>>,
+}
+
+impl Message for Joints {
+    const TOPIC: Topic = Topic::Joints;
+}
+
+/// `/machine/pressures`: each joint's cylinder `[head, rod]` pressures, Pa.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Pressures {
+    /// As measured (transducers), Pa.
+    pub measured_pa: Vec<[Reading; 2]>,
+    /// The simulator's true pressures, Pa.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub true_pa: Option<Vec<[Reading; 2]>>,
+}
+
+impl Message for Pressures {
+    const TOPIC: Topic = Topic::Pressures;
+}
+
+/// The base's tilt on its tracks (simulated machines).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct BaseTilt {
+    /// About the track direction, rad.
+    pub roll_rad: f64,
+    /// About the axis across the tracks, rad.
+    pub pitch_rad: f64,
+    /// Heave of the base, m.
+    pub heave_m: f64,
+    /// How far the lighter track's edge has lifted, m.
+    pub track_lift_m: f64,
+}
+
+impl From<&control_core::sim::BaseTilt> for BaseTilt {
+    fn from(t: &control_core::sim::BaseTilt) -> Self {
+        Self {
+            roll_rad: t.roll_rad,
+            pitch_rad: t.pitch_rad,
+            heave_m: t.heave_m,
+            track_lift_m: t.track_lift_m,
+        }
+    }
+}
+
+/// `/machine/tip`: the tool point, the tip-over margin and the base's tilt as the joints and
+/// pressures were measured.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Tip {
+    /// The tool point in C0, m (simulated runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_m: Option<[Reading; 3]>,
+    /// Distance of the centre of pressure inside the tipping lines, m.
+    pub tip_over_margin_m: Reading,
+    /// The base's tilt (simulated machines; `null` otherwise).
+    pub base: Option<BaseTilt>,
+}
+
+impl Message for Tip {
+    const TOPIC: Topic = Topic::Tip;
+}
+
+/// What limits the pump's flow.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PumpLimit {
+    /// Nothing: every function gets what it asks.
+    None,
+    /// The pump's displacement.
+    Flow,
+    /// The engine's power.
+    Power,
+    /// The relief pressure.
+    Pressure,
+}
+
+/// `/machine/pump`: the load-sensing pump (simulated machines).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Pump {
+    /// Pump pressure, Pa.
+    pub pressure_pa: f64,
+    /// Flow delivered, m³/s.
+    pub flow_m3_per_s: f64,
+    /// Flow the valves ask for, m³/s.
+    pub demand_m3_per_s: f64,
+    /// Flow the pump can give at this pressure, m³/s.
+    pub available_m3_per_s: f64,
+    /// The share of its demand each function gets, 0 to 1.
+    pub share: f64,
+    /// Hydraulic power, W.
+    pub power_w: f64,
+    /// What limits the flow.
+    pub limit: PumpLimit,
+}
+
+impl From<&control_core::sim::PumpState> for Pump {
+    fn from(p: &control_core::sim::PumpState) -> Self {
+        use control_core::sim::PumpLimit as L;
+        Self {
+            pressure_pa: p.pressure_pa,
+            flow_m3_per_s: p.flow_m3_per_s,
+            demand_m3_per_s: p.demand_m3_per_s,
+            available_m3_per_s: p.available_m3_per_s,
+            share: p.share,
+            power_w: p.power_w(),
+            limit: match p.limit {
+                L::None => PumpLimit::None,
+                L::Flow => PumpLimit::Flow,
+                L::Power => PumpLimit::Power,
+                L::Pressure => PumpLimit::Pressure,
+            },
+        }
+    }
+}
+
+impl Message for Pump {
+    const TOPIC: Topic = Topic::Pump;
+}
+
+/// `/contact/estimate`: the endpoint force estimate in operator coordinates (N, N·m).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ContactEstimate {
+    /// One per coordinate, N or N·m.
+    pub force: Vec<Reading>,
+    /// The operator coordinates' names (`r`, `theta`, `z`, …).
+    pub coordinates: Vec<String>,
+    /// Condition number of the Jacobian the estimate was solved with.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub condition: Option<f64>,
+    /// Whether the solve was damped (near a singularity).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damped: Option<bool>,
+    /// Whether the estimate was clipped to what the machine can react.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saturated: Option<bool>,
+}
+
+impl Message for ContactEstimate {
+    const TOPIC: Topic = Topic::ContactEstimate;
+}
+
+/// `/contact/true`: the simulator's true contact.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ContactTrue {
+    /// Force of the environment on the tool, in C0, N (simulated runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub force_n: Option<[f64; 3]>,
+    /// Where it acts, in C0, m (simulated runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub point_m: Option<[f64; 3]>,
+    /// The tool's force in operator coordinates, N or N·m.
+    pub operator: Vec<Reading>,
+}
+
+impl Message for ContactTrue {
+    const TOPIC: Topic = Topic::ContactTrue;
+}
+
+/// `/joystick/state`: the handle's pose (m, rad) and velocity (m/s, rad/s), axes
+/// `x, y, z, rx, ry, rz`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct JoystickState {
+    /// Pose, m and rad.
+    pub pose: [f64; 6],
+    /// Velocity, m/s and rad/s.
+    pub velocity: [f64; 6],
+}
+
+impl Message for JoystickState {
+    const TOPIC: Topic = Topic::JoystickState;
+}
+
+/// `/joystick/stiffness`: each axis's law `F = −K·(x − offset) − B·ẋ`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct JoystickStiffness {
+    /// K per axis, N/m or N·m/rad.
+    pub stiffness: [f64; 6],
+    /// B per axis, N·s/m or N·m·s/rad.
+    pub damping: [f64; 6],
+    /// The law's centre per axis, m or rad.
+    pub offset: [f64; 6],
+}
+
+impl Message for JoystickStiffness {
+    const TOPIC: Topic = Topic::JoystickStiffness;
+}
+
+/// `/control/command`: what the controller asks of the machine.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControlCommand {
+    /// Joint set-points, rad.
+    pub setpoints_rad: Vec<Reading>,
+    /// The task target in operator coordinates (m, rad).
+    pub target: Vec<Reading>,
+    /// Its rate (m/s, rad/s; simulated runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_rate: Option<Vec<Reading>>,
+}
+
+impl Message for ControlCommand {
+    const TOPIC: Topic = Topic::ControlCommand;
+}
+
+/// `/control/mode`: the modes a run was set to (scenario recordings write it at the start)
+/// and the session's safety state (live sessions, every frame).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControlMode {
+    /// `rate` or `position`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mode: Option<String>,
+    /// Each axis's force reflection.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflection: Option<Vec<String>>,
+    /// The scenario run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scenario: Option<String>,
+    /// The safety state (`running`, `disabled`, `e_stopped`, …).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety: Option<hydrotwin_session::safety::SafetyState>,
+    /// Whether a fault halted the loop.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faulted: Option<bool>,
+    /// Commands the loop has applied.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub commands_applied: Option<u64>,
+    /// Sensor channels faulted now (`joint:1`, `pressure:2:rod`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_faults: Option<Vec<String>>,
+    /// Whether the machine has tipped over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fallen: Option<bool>,
+}
+
+impl Message for ControlMode {
+    const TOPIC: Topic = Topic::ControlMode;
+}
+
+/// `/events`: something that happened (an action, a fault, a contact).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Event {
+    /// What kind (`action`, `fault_start`, `estimate_lost`, …).
+    pub kind: String,
+    /// What exactly.
+    pub detail: String,
+}
+
+impl Message for Event {
+    const TOPIC: Topic = Topic::Events;
+}
+
+/// `/loop/timing`: the loop's tick and timing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct LoopTiming {
+    /// The tick.
+    pub tick: u64,
+    /// Session time, s (live sessions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_s: Option<f64>,
+    /// Wall clock of the tick, ns since the Unix epoch (live sessions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unix_time_ns: Option<u64>,
+    /// The period, s (simulated runs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub period_s: Option<f64>,
+    /// The tick's compute time, µs (simulated runs that record).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compute_us: Option<f64>,
+    /// The period error since the start (live sessions).
+    #[serde(default, skip_serializing_if = "Option::is_none", flatten)]
+    pub since_start: Option<PeriodErrors>,
+    /// The same over the last 5 to 10 s (live sessions).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recent: Option<hydrotwin_session::timing::TimingSummary>,
+}
+
+/// A loop's period error, µs, and its overruns.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PeriodErrors {
+    /// Median, µs.
+    pub period_error_p50_us: u64,
+    /// 99th percentile, µs.
+    pub period_error_p99_us: u64,
+    /// Largest, µs.
+    pub period_error_max_us: u64,
+    /// Ticks whose work outlasted the period.
+    pub overruns: u64,
+}
+
+impl From<&hydrotwin_session::timing::TimingSummary> for PeriodErrors {
+    fn from(t: &hydrotwin_session::timing::TimingSummary) -> Self {
+        Self {
+            period_error_p50_us: t.period_error_p50_us,
+            period_error_p99_us: t.period_error_p99_us,
+            period_error_max_us: t.period_error_max_us,
+            overruns: t.overruns,
+        }
+    }
+}
+
+impl Message for LoopTiming {
+    const TOPIC: Topic = Topic::LoopTiming;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_readings_are_null_and_read_back_as_nan() {
+        let joints = Joints {
+            measured_rad: readings(&[0.5, f64::NAN, f64::INFINITY]),
+            true_rad: None,
+            rate_rad_per_s: None,
+        };
+        let text = String::from_utf8(joints.encode()).unwrap_or_default();
+        assert_eq!(text, r#"{"measured_rad":[0.5,null,null]}"#);
+        let back = Joints::decode(&serde_json::from_str(&text).unwrap_or_default());
+        let back = values(&back.map(|j| j.measured_rad).unwrap_or_default());
+        assert_eq!(back[0], 0.5);
+        assert!(back[1].is_nan() && back[2].is_nan());
+    }
+
+    #[test]
+    fn every_topic_has_a_named_object_schema() {
+        for topic in Topic::ALL {
+            let schema = topic.schema();
+            assert_eq!(schema["type"], "object", "{topic:?}: {schema}");
+            assert!(schema["properties"].is_object(), "{topic:?}");
+            assert!(topic.schema_name().starts_with("hydrotwin."));
+        }
+        let joints = Topic::Joints.schema();
+        assert_eq!(joints["required"], serde_json::json!(["measured_rad"]));
+        assert_eq!(
+            joints["properties"]["measured_rad"]["items"]["type"],
+            serde_json::json!(["number", "null"])
+        );
+    }
+}

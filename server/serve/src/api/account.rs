@@ -1,0 +1,80 @@
+//! `GET /api/me` (who the request is), `POST /api/sign-in` (`{"token"}`: the
+//! `hydrotwin_token` cookie, HttpOnly, SameSite=Strict) and `POST /api/sign-out`.
+
+use super::{ApiError, ApiResult, Caller, JsonBody, ok_json};
+use crate::AppState;
+use crate::auth::{Action, Principal, Role, check_origin};
+use axum::Router;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, header};
+use axum::response::Response;
+use axum::routing::{get, post};
+use serde_json::json;
+use std::sync::Arc;
+
+pub(super) fn routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/api/me", get(me))
+        .route("/api/sign-in", post(sign_in))
+        .route("/api/sign-out", post(sign_out))
+}
+
+/// Who the request's token (or cookie) is: `{"role", "name"}` (401 where watching needs a
+/// token and none was given).
+async fn me(caller: Caller) -> ApiResult {
+    let p = caller.may(Action::Watch)?;
+    Ok(ok_json(json!({"role": p.role, "name": p.name})))
+}
+
+/// `POST /api/sign-in` body.
+#[derive(Default, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SignIn {
+    /// The token.
+    #[serde(default)]
+    token: String,
+}
+
+/// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict).
+async fn sign_in(
+    State(state): State<Arc<AppState>>,
+    headers: HeaderMap,
+    JsonBody(sign): JsonBody<SignIn>,
+) -> ApiResult {
+    check_origin(&headers, &state.config.allowed_origins)?;
+    let principal = state
+        .tokens
+        .principal(Some(sign.token.as_str()), false)
+        .map_err(|r| {
+            let anonymous = Principal {
+                role: Role::Anonymous,
+                name: "anonymous".into(),
+            };
+            state.log(
+                None,
+                &anonymous,
+                "POST /api/sign-in",
+                "",
+                &format!("refused: {r}"),
+            );
+            ApiError::from(r)
+        })?;
+    state.log(None, &principal, "POST /api/sign-in", "", "ok: signed in");
+    let cookie = HeaderValue::from_str(&format!(
+        "hydrotwin_token={}; HttpOnly; SameSite=Strict; Path=/",
+        sign.token
+    ))
+    .map_err(|_| ApiError::invalid("the token cannot be a cookie"))?;
+    let mut response = ok_json(json!({"role": principal.role, "name": principal.name}));
+    response.headers_mut().insert(header::SET_COOKIE, cookie);
+    Ok(response)
+}
+
+async fn sign_out() -> Response {
+    let mut response = ok_json(json!({"signed_out": true}));
+    response.headers_mut().insert(
+        header::SET_COOKIE,
+        HeaderValue::from_static("hydrotwin_token=; HttpOnly; SameSite=Strict; Path=/; Max-Age=0"),
+    );
+    response
+}

@@ -1,0 +1,219 @@
+//! `GET/POST /api/sessions`, `GET/DELETE /api/sessions/{id}`,
+//! `GET /api/sessions/{id}/snapshot.png` and `/ws?session=ID` (`foxglove.websocket.v1`).
+
+use super::{Allowed, ApiError, ApiResult, Caller, JsonBody, ToManage, ToWatch, ok_json, typed};
+use crate::spec::{SessionSpec, SpecError};
+use crate::{AppState, MAX_CLIENT_MESSAGE_BYTES, listen, ws};
+use axum::Router;
+use axum::extract::{Path, Query, State, WebSocketUpgrade};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use serde_json::json;
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// Largest snapshot, pixels.
+const MAX_SNAPSHOT_WIDTH: u32 = 1920;
+const MAX_SNAPSHOT_HEIGHT: u32 = 1080;
+/// How long a snapshot request waits for the renderer.
+const RENDER_WAIT: std::time::Duration = std::time::Duration::from_secs(10);
+
+pub(super) fn routes() -> Router<Arc<AppState>> {
+    Router::new()
+        .route("/api/sessions", get(list).post(create))
+        .route("/api/sessions/{id}", get(describe).delete(end))
+        .route("/api/sessions/{id}/snapshot.png", get(snapshot))
+        .route("/ws", get(websocket))
+}
+
+async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiResult {
+    let sessions: Vec<serde_json::Value> = state
+        .sessions
+        .read()
+        .map(|s| s.iter().map(|s| s.describe()).collect())
+        .unwrap_or_default();
+    Ok(ok_json(json!({"sessions": sessions})))
+}
+
+async fn describe(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    _: Allowed<ToWatch>,
+) -> ApiResult {
+    let session = state
+        .session(&id)
+        .ok_or_else(|| ApiError::not_found(format!("no session {id:?}")))?;
+    Ok(ok_json(session.describe()))
+}
+
+async fn create(
+    State(state): State<Arc<AppState>>,
+    Allowed(who, _): Allowed<ToManage>,
+    JsonBody(spec): JsonBody<SessionSpec>,
+) -> ApiResult {
+    let detail = serde_json::to_string(&spec).unwrap_or_default();
+    let started = {
+        let state = Arc::clone(&state);
+        let spec = spec.clone();
+        tokio::task::spawn_blocking(move || state.start_session(&spec)).await?
+    };
+    match started {
+        Ok(session) => {
+            state.log(
+                Some(session.id()),
+                &who,
+                "POST /api/sessions",
+                &detail,
+                "ok: started",
+            );
+            Ok((StatusCode::CREATED, axum::Json(session.describe())).into_response())
+        }
+        Err(e) => {
+            state.log(
+                None,
+                &who,
+                "POST /api/sessions",
+                &detail,
+                &format!("refused: {e}"),
+            );
+            let status = match e {
+                SpecError::Field { .. } => StatusCode::BAD_REQUEST,
+                SpecError::Start(_) => StatusCode::SERVICE_UNAVAILABLE,
+            };
+            Err(ApiError::new(status, "invalid_input", e))
+        }
+    }
+}
+
+async fn end(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Allowed(who, _): Allowed<ToManage>,
+) -> ApiResult {
+    let ended = {
+        let (state, id) = (Arc::clone(&state), id.clone());
+        tokio::task::spawn_blocking(move || state.end_session(&id)).await?
+    };
+    let ended = ended.ok_or_else(|| ApiError::not_found(format!("no session {id:?}")))?;
+    state.log(Some(&id), &who, "DELETE /api/sessions", &id, "ok: ended");
+    Ok(ok_json(ended))
+}
+
+/// A PNG of a session's latest state: `?w=&h=` (default 640×360) and `?camera=` (`side`,
+/// `top`, `operator`, `iso`: default). 503 when there is no graphics adapter.
+async fn snapshot(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Query(query): Query<HashMap<String, String>>,
+    _: Allowed<ToWatch>,
+) -> ApiResult {
+    let session = state
+        .session(&id)
+        .ok_or_else(|| ApiError::not_found(format!("no session {id:?}")))?;
+    let size = |key: &str, default: u32| -> ApiResult<u32> {
+        match query.get(key) {
+            None => Ok(default),
+            Some(v) => v
+                .parse()
+                .map_err(|_| ApiError::invalid(format!("{key}={v:?}: expected pixels"))),
+        }
+    };
+    let (width, height) = (size("w", 640)?, size("h", 360)?);
+    if !(1..=MAX_SNAPSHOT_WIDTH).contains(&width) || !(1..=MAX_SNAPSHOT_HEIGHT).contains(&height) {
+        return Err(ApiError::invalid(format!(
+            "{width}×{height}: a snapshot is 1 to {MAX_SNAPSHOT_WIDTH} × 1 to {MAX_SNAPSHOT_HEIGHT} pixels"
+        )));
+    }
+    // One render at a time (each holds its frame's memory and a core): a queue of requests
+    // waits its turn for a while, then is told the renderer is busy.
+    let Ok(Ok(_turn)) =
+        tokio::time::timeout(RENDER_WAIT, Arc::clone(&state.renders).acquire_owned()).await
+    else {
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "busy",
+            "the renderer is busy: try again",
+        ));
+    };
+    let camera_name = query.get("camera").map_or("iso", String::as_str);
+    let camera = hydrotwin_render::Camera::from_name(camera_name).ok_or_else(|| {
+        ApiError::invalid(format!(
+            "camera={camera_name:?}: expected side, top, operator or iso"
+        ))
+    })?;
+    let png = tokio::task::spawn_blocking(move || {
+        let renderer = state
+            .renderer
+            .get_or_init(|| hydrotwin_render::Renderer::new().map_err(|e| e.to_string()))
+            .as_ref()
+            .map_err(|e| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_renderer", e))?;
+        let machine = hydrotwin_sim::machines::load(&session.info.machine)
+            .map_err(|e| ApiError::internal("machine", e))?;
+        let frame = session.latest_frame();
+        let streamed = hydrotwin_render::StreamedState::from_latest(|topic| {
+            let frame = frame.as_ref()?;
+            let (_, payload) = frame.messages.iter().find(|(t, _)| *t == topic)?;
+            serde_json::from_slice(payload).ok()
+        });
+        let world = match &session.info.scenario {
+            Some(name) => hydrotwin_sim::scenario::load(name)
+                .ok()
+                .map(|s| s.world(&machine)),
+            None => Some(crate::launch::soil(&machine)),
+        };
+        hydrotwin_render::snapshot(
+            renderer,
+            &machine,
+            &streamed.joints_rad,
+            streamed.overlays(&machine),
+            world.as_ref(),
+            camera,
+            (width, height),
+        )
+        .map_err(|e| match e {
+            hydrotwin_render::RenderError::Size { .. } => ApiError::invalid(e),
+            hydrotwin_render::RenderError::Readback(_) => ApiError::internal("render", e),
+            other => ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_renderer", other),
+        })
+    })
+    .await??;
+    Ok(typed(png, "image/png"))
+}
+
+/// `/ws?session=ID` (the first session by default), `foxglove.websocket.v1` required.
+async fn websocket(
+    State(state): State<Arc<AppState>>,
+    Query(query): Query<HashMap<String, String>>,
+    caller: Caller,
+    axum::Extension(held): axum::Extension<listen::HeldSlot>,
+    upgrade: WebSocketUpgrade,
+) -> Result<Response, ApiError> {
+    let principal = caller.0;
+    let wanted = query.get("session");
+    let session = state
+        .sessions
+        .read()
+        .ok()
+        .and_then(|sessions| {
+            sessions
+                .iter()
+                .find(|s| wanted.is_none_or(|w| w == s.id()))
+                .cloned()
+        })
+        .ok_or_else(|| ApiError::not_found("no such session"))?;
+    let upgrade = upgrade
+        .protocols([crate::stream::foxglove::SUBPROTOCOL])
+        .max_message_size(MAX_CLIENT_MESSAGE_BYTES)
+        .max_frame_size(MAX_CLIENT_MESSAGE_BYTES);
+    if upgrade.selected_protocol().is_none() {
+        return Err(ApiError::invalid(
+            "the foxglove.websocket.v1 subprotocol is required",
+        ));
+    }
+    // The connection's place is held for as long as the WebSocket lives.
+    Ok(upgrade.on_upgrade(move |socket| async move {
+        ws::serve(socket, session, state, principal).await;
+        drop(held);
+    }))
+}

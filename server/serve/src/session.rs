@@ -1,0 +1,812 @@
+//! A session as the web side sees it: its description, a command sender, and a broadcast of
+//! frames (every topic's JSON) fed by a bridge thread. A live session's bridge owns the loop's
+//! handle and publishes its snapshots at the streaming rate; a replay's bridge reads an MCAP
+//! recording and publishes its messages at their recorded pace: one streaming path for both.
+
+use hydrotwin_record::Recorder;
+use hydrotwin_record::topics::Topic;
+use hydrotwin_session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
+use hydrotwin_session::plausibility::channel_names;
+use serde::Serialize;
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::RecvTimeoutError;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast;
+
+/// One instant of a session on every streamed topic.
+#[derive(Debug)]
+pub struct Frame {
+    /// Session time, ns.
+    pub timestamp_ns: u64,
+    /// `(topic, JSON payload)`.
+    pub messages: Vec<(Topic, Vec<u8>)>,
+}
+
+/// The topics a live session streams, in channel order (`/machine/tip` carries only the
+/// tip-over margin and the base's tilt, `/machine/pump` the pump, and `/contact/true` only
+/// the operator-coordinate force, from simulated machines; NaN is `null`).
+pub const STREAMED: [Topic; 11] = [
+    Topic::Joints,
+    Topic::Pressures,
+    Topic::ContactEstimate,
+    Topic::JoystickStiffness,
+    Topic::ControlCommand,
+    Topic::ControlMode,
+    Topic::LoopTiming,
+    Topic::Tip,
+    Topic::ContactTrue,
+    Topic::JoystickState,
+    Topic::Pump,
+];
+
+/// Frames a slow client may fall behind before it is dropped.
+pub const CLIENT_QUEUE_FRAMES: usize = 64;
+
+/// What a session is, as listed.
+#[derive(Clone, Debug, Serialize)]
+pub struct SessionInfo {
+    /// Its id.
+    pub id: String,
+    /// Machine id.
+    pub machine: String,
+    /// `sim`, `hardware` or `replay`.
+    pub backend: String,
+    /// The scenario whose world it runs in (sim), if any.
+    pub scenario: Option<String>,
+    /// The trainee driving it, if named.
+    pub trainee: Option<String>,
+    /// The session's recording's catalog id (live), or the replayed one's (replay).
+    pub recording: Option<i64>,
+    /// The joystick gateway's address, when a gateway drives it.
+    pub joystick: Option<String>,
+    /// Operator coordinates of its force estimate.
+    pub coordinates: Vec<String>,
+    /// The operator's handle (for the console's input and what the operator feels).
+    pub handle: Option<HandleInfo>,
+    /// Started, ms since the Unix epoch.
+    pub started_ms: i64,
+}
+
+/// A machine's operator handle: its range and which task coordinate each axis commands.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandleInfo {
+    /// Translation range of x, y, z, ± m.
+    pub translation_range_m: f64,
+    /// Rotation range of rx, ry, rz, ± rad.
+    pub rotation_range_rad: f64,
+    /// Deadband per axis (m or rad), in `x, y, z, rx, ry, rz` order.
+    pub deadband: [f64; 6],
+    /// The mapped axes.
+    pub axes: Vec<HandleAxis>,
+}
+
+/// One mapped handle axis.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandleAxis {
+    /// `x`, `y`, `z`, `rx`, `ry` or `rz`.
+    pub axis: &'static str,
+    /// The task coordinate it commands (`r`, `theta`, `z`, `bucket_angle`, `pitch`, `roll`).
+    pub task: &'static str,
+    /// Rate at full deflection, m/s or rad/s (negative: inverted).
+    pub full_scale_rate: f64,
+}
+
+impl HandleInfo {
+    /// The handle of `machine`.
+    pub fn of(machine: &control_core::machine::Machine) -> Self {
+        let j = &machine.joystick;
+        Self {
+            translation_range_m: j.translation_range_m,
+            rotation_range_rad: j.rotation_range_rad,
+            deadband: j.gains.map(|g| g.deadband),
+            axes: machine
+                .axis_map
+                .iter()
+                .map(|m| HandleAxis {
+                    axis: control_core::machine::JOYSTICK_AXES
+                        .get(m.joystick_axis)
+                        .copied()
+                        .unwrap_or("?"),
+                    task: m.task.name(),
+                    full_scale_rate: m.full_scale_rate,
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The session's control and reflection modes, as last set.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Modes {
+    /// `rate` or `position`.
+    pub control_mode: String,
+    /// Reflection mode name.
+    pub reflection: String,
+    /// The force estimate's free-motion model, `dynamic` or `static` (`recorded`: a replay).
+    pub load_model: String,
+}
+
+/// Where a session's frames come from.
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one per session, made once and moved into its bridge thread"
+)]
+pub enum Source {
+    /// A running loop: publish every `stream_every`-th snapshot, record every
+    /// `record_every`-th to the recorder (never waiting: a full queue drops).
+    Live {
+        /// The loop.
+        handle: SessionHandle,
+        /// Ticks per streamed frame.
+        stream_every: u64,
+        /// The recorder and ticks per recorded frame, or why there is none (`Ok(None)`: not
+        /// recorded, by configuration).
+        recording: Result<Option<(Recorder, u64)>, String>,
+        /// Where the machine's events go (the event log).
+        events: EventSink,
+        /// Where the session's own notes go (the event log): `(action, outcome)`.
+        notes: NoteSink,
+    },
+    /// An MCAP recording played at `speed` × its recorded pace, once.
+    Replay {
+        /// The file.
+        path: PathBuf,
+        /// Playback speed (1 = as recorded).
+        speed: f64,
+    },
+}
+
+/// How the bridge thread ended a session's source.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Finished {
+    /// Messages the recorder wrote (live) or the replay published.
+    pub messages: u64,
+    /// Messages the recorder dropped.
+    pub dropped: u64,
+}
+
+/// A running session.
+pub struct LiveSession {
+    /// What it is.
+    pub info: SessionInfo,
+    /// Sends commands to its loop (`None`: a replay, which cannot be driven).
+    pub commander: Option<Commander>,
+    /// The operator lease: who drives it.
+    pub lease: super::lease::LeaseSlot,
+    /// Its modes.
+    pub modes: Mutex<Modes>,
+    /// Its joystick gains (`None`: a replay).
+    pub parameters: Option<super::parameters::Parameters>,
+    /// A replay's controls (`None`: a live session).
+    replay: Option<std::sync::mpsc::Sender<ReplayControl>>,
+    /// The latest published state and frame.
+    published: Arc<Mutex<Published>>,
+    /// Dropped at close, so that every receiver sees the stream end.
+    frames: Arc<Mutex<Option<broadcast::Sender<Arc<Frame>>>>>,
+    stop: Arc<AtomicBool>,
+    bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
+}
+
+/// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
+fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
+    use hydrotwin_record::topics::{self as t, Message, readings};
+    let n = s.dof;
+    let laws = &s.joystick_laws;
+    fn pair<M: Message>(m: &M) -> (Topic, Vec<u8>) {
+        (M::TOPIC, m.encode())
+    }
+    let mut messages = vec![
+        pair(&t::Joints {
+            measured_rad: readings(&s.joints_rad[..n]),
+            true_rad: None,
+            rate_rad_per_s: None,
+        }),
+        pair(&t::Pressures {
+            measured_pa: t::reading_pairs(&s.pressures_pa[..n]),
+            true_pa: None,
+        }),
+        pair(&t::ContactEstimate {
+            force: readings(&s.force[..n]),
+            coordinates: coordinates.to_vec(),
+            condition: None,
+            damped: None,
+            saturated: None,
+        }),
+        pair(&t::JoystickStiffness {
+            stiffness: laws.map(|l| l[0]),
+            damping: laws.map(|l| l[1]),
+            offset: laws.map(|l| l[2]),
+        }),
+        pair(&t::ControlCommand {
+            setpoints_rad: readings(&s.setpoints_rad[..n]),
+            target: readings(&s.target[..n]),
+            target_rate: None,
+        }),
+        pair(&t::ControlMode {
+            safety: Some(s.safety),
+            faulted: Some(s.faulted),
+            commands_applied: Some(s.commands_applied),
+            sensor_faults: Some(channel_names(s.dof, s.sensor_faults)),
+            fallen: Some(s.fallen),
+            ..t::ControlMode::default()
+        }),
+        pair(&t::LoopTiming {
+            tick: s.tick,
+            time_s: Some(s.time_s),
+            unix_time_ns: Some(s.unix_time_ns),
+            period_s: None,
+            compute_us: None,
+            since_start: Some(t::PeriodErrors::from(&s.timing)),
+            recent: Some(s.timing_recent),
+        }),
+        pair(&t::Tip {
+            position_m: None,
+            tip_over_margin_m: t::Reading(s.tip_over_margin_m),
+            base: s.base_tilt.as_ref().map(t::BaseTilt::from),
+        }),
+        pair(&t::ContactTrue {
+            force_n: None,
+            point_m: None,
+            operator: readings(&s.true_force[..n]),
+        }),
+        pair(&t::JoystickState {
+            pose: s.joystick.pose,
+            velocity: s.joystick.velocity,
+        }),
+    ];
+    if let Some(pump) = &s.pump {
+        messages.push(pair(&t::Pump::from(pump)));
+    }
+    Frame {
+        timestamp_ns: (s.time_s * 1e9).round() as u64,
+        messages,
+    }
+}
+
+/// What the bridge last published.
+#[derive(Default)]
+struct Published {
+    /// Safety, faulted, time, loop timing (live) or the replay's progress (JSON).
+    status: Value,
+    /// The latest frame.
+    frame: Option<Arc<Frame>>,
+}
+
+fn status_of(s: &Snapshot) -> Value {
+    json!({
+        "safety": s.safety,
+        "faulted": s.faulted,
+        "fallen": s.fallen,
+        "machine_fault": s.machine_fault,
+        "sensor_faults": channel_names(s.dof, s.sensor_faults),
+        "time_s": s.time_s,
+        "tick": s.tick,
+        "timing": {
+            "period_error_p50_us": s.timing.period_error_p50_us,
+            "period_error_p99_us": s.timing.period_error_p99_us,
+            "period_error_max_us": s.timing.period_error_max_us,
+            "overruns": s.timing.overruns,
+        },
+        "timing_recent": s.timing_recent,
+        "realtime": s.realtime,
+        "links": {"machine": s.machine_link, "joystick": s.joystick_link},
+        "tip_over_margin_m": hydrotwin_record::topics::Reading(s.tip_over_margin_m),
+        "unix_time_ns": s.unix_time_ns,
+    })
+}
+
+/// Takes what a live machine did (off the loop's thread).
+pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
+
+/// Takes what the session itself has to say: `(action, outcome)` (a recording that failed).
+pub type NoteSink = Box<dyn FnMut(&str, &str) + Send>;
+
+/// Where a live session's recording stands, as its status says it: `recording` (with the
+/// messages dropped so far), `off` (not configured) or `failed` with why (it could not start,
+/// or its writer stopped: a full disk) — the session goes on, not recording.
+fn recording_status(failed_at_start: Option<&str>, recorder: Option<&Recorder>) -> Value {
+    match (failed_at_start, recorder) {
+        (Some(why), _) => json!({"state": "failed", "error": why}),
+        (None, Some(r)) => match r.failure() {
+            Some(why) => json!({"state": "failed", "error": why, "dropped": r.dropped()}),
+            None => json!({"state": "recording", "dropped": r.dropped()}),
+        },
+        (None, None) => json!({"state": "off"}),
+    }
+}
+
+/// Publishes a live loop's snapshots until `stop`, passing its machine events to `events`;
+/// stops the loop and closes the recording.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the bridge's inputs and outputs, each its own thing"
+)]
+fn bridge_live(
+    mut handle: SessionHandle,
+    stream_every: u64,
+    recording: Result<Option<(Recorder, u64)>, String>,
+    mut events: EventSink,
+    mut notes: NoteSink,
+    names: &[String],
+    tx: &broadcast::Sender<Arc<Frame>>,
+    published: &Mutex<Published>,
+    stop: &AtomicBool,
+) -> Finished {
+    let every = stream_every.max(1);
+    let failed_at_start = recording.as_ref().err().cloned();
+    if let Some(why) = &failed_at_start {
+        notes("recording_failed", &format!("not recording: {why}"));
+    }
+    let mut failure_noted = false;
+    let recording = recording.unwrap_or(None);
+    let record_every = recording.as_ref().map_or(1, |(_, k)| (*k).max(1));
+    // The first tick of each period is streamed (recorded): a late loop skips tick numbers
+    // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
+    let (mut stream_from, mut record_from) = (0u64, 0u64);
+    while !stop.load(Ordering::Relaxed) {
+        let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
+        while let Ok(e) = handle.machine_events.try_recv() {
+            events(&e);
+        }
+        let s = match next {
+            Ok(s) => s,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        let streamed = s.tick >= stream_from;
+        if streamed {
+            stream_from = (s.tick / every + 1) * every;
+        }
+        let recorded = recording.is_some() && s.tick >= record_from;
+        if recorded {
+            record_from = (s.tick / record_every + 1) * record_every;
+        }
+        if !(streamed || recorded) {
+            continue;
+        }
+        let frame = Arc::new(frame(&s, names));
+        if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
+            for (topic, payload) in &frame.messages {
+                recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
+            }
+            if let Some(why) = recorder.failure().filter(|_| !failure_noted) {
+                failure_noted = true;
+                tracing::error!(error = why, "the recording failed; the session goes on");
+                notes(
+                    "recording_failed",
+                    &format!("not recording from {:.3} s: {why}", s.time_s),
+                );
+            }
+        }
+        if streamed {
+            if let Ok(mut p) = published.lock() {
+                p.status = status_of(&s);
+                if let Some(o) = p.status.as_object_mut() {
+                    o.insert(
+                        "recording".into(),
+                        recording_status(
+                            failed_at_start.as_deref(),
+                            recording.as_ref().map(|(r, _)| r),
+                        ),
+                    );
+                }
+                p.frame = Some(Arc::clone(&frame));
+            }
+            // No receivers is fine: nobody is watching.
+            let _ = tx.send(frame);
+        }
+    }
+    let _ = handle.stop();
+    // What the loop did up to its last tick.
+    while let Ok(e) = handle.machine_events.try_recv() {
+        events(&e);
+    }
+    if handle.dropped_events() > 0 {
+        tracing::warn!(
+            dropped = handle.dropped_events(),
+            "machine events dropped: their queue was full"
+        );
+    }
+    match recording {
+        Some((recorder, _)) => recorder.finish().map_or(Finished::default(), |r| Finished {
+            messages: r.messages,
+            dropped: r.dropped,
+        }),
+        None => Finished::default(),
+    }
+}
+
+/// What a trainer does to a replay.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ReplayControl {
+    /// Go on from where it is (from the start once it has ended).
+    Play,
+    /// Hold where it is.
+    Pause,
+    /// Jump to this many seconds after the recording's first message (and show that frame,
+    /// paused or not).
+    Seek {
+        /// Seconds from the start.
+        t_s: f64,
+    },
+    /// Play at this multiple of the recorded pace.
+    Speed(f64),
+}
+
+/// A replay's clock: recording time (ns from its first message) advancing at `speed` while
+/// playing.
+struct Playback {
+    anchor_ns: u64,
+    anchor_wall: std::time::Instant,
+    speed: f64,
+    playing: bool,
+}
+
+impl Playback {
+    fn now_ns(&self) -> u64 {
+        if self.playing {
+            self.anchor_ns + (self.anchor_wall.elapsed().as_secs_f64() * self.speed * 1e9) as u64
+        } else {
+            self.anchor_ns
+        }
+    }
+
+    fn set(&mut self, at_ns: u64) {
+        self.anchor_ns = at_ns;
+        self.anchor_wall = std::time::Instant::now();
+    }
+
+    /// Takes a control; a seek moves the clock there and returns where to restart, ns.
+    fn apply(&mut self, control: ReplayControl) -> Option<u64> {
+        let now = self.now_ns();
+        match control {
+            ReplayControl::Play => self.playing = true,
+            ReplayControl::Pause => self.playing = false,
+            ReplayControl::Speed(v) => self.speed = v,
+            ReplayControl::Seek { t_s } => {
+                let at = (t_s.max(0.0) * 1e9) as u64;
+                self.set(at);
+                return Some(at);
+            }
+        }
+        self.set(now);
+        None
+    }
+}
+
+/// An MCAP file's messages grouped by log time into frames (topics the stream does not know
+/// are left out).
+struct FramesOf<'a> {
+    stream: mcap::MessageStream<'a>,
+    pending: Option<Frame>,
+}
+
+impl Iterator for FramesOf<'_> {
+    type Item = Frame;
+
+    fn next(&mut self) -> Option<Frame> {
+        for message in self.stream.by_ref() {
+            let Ok(m) = message else { break };
+            let Some(topic) = Topic::from_name(&m.channel.topic) else {
+                continue;
+            };
+            let payload = m.data.into_owned();
+            match &mut self.pending {
+                Some(f) if f.timestamp_ns == m.log_time => f.messages.push((topic, payload)),
+                _ => {
+                    let next = Frame {
+                        timestamp_ns: m.log_time,
+                        messages: vec![(topic, payload)],
+                    };
+                    if let Some(done) = self.pending.replace(next) {
+                        return Some(done);
+                    }
+                }
+            }
+        }
+        self.pending.take()
+    }
+}
+
+/// Publishes a recording's frames at `speed` × their recorded pace, following the trainer's
+/// controls; at the end it holds there (a seek or play starts it again) until stopped.
+fn bridge_replay(
+    path: &std::path::Path,
+    speed: f64,
+    controls: &std::sync::mpsc::Receiver<ReplayControl>,
+    tx: &broadcast::Sender<Arc<Frame>>,
+    published: &Mutex<Published>,
+    stop: &AtomicBool,
+) -> Finished {
+    let set_status = |v: Value| {
+        if let Ok(mut p) = published.lock() {
+            p.status = v;
+        }
+    };
+    let failed = |e: String| {
+        set_status(json!({"replay": "failed", "error": format!("{}: {e}", path.display())}));
+        Finished::default()
+    };
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) => return failed(e.to_string()),
+    };
+    let open = || {
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .map(|stream| FramesOf {
+                stream,
+                pending: None,
+            })
+    };
+    let first_ns = match open() {
+        Ok(mut frames) => frames.next().map_or(0, |f| f.timestamp_ns),
+        Err(e) => return failed(e.to_string()),
+    };
+    let duration_s = mcap::Summary::read(&bytes)
+        .ok()
+        .flatten()
+        .and_then(|s| s.stats)
+        .map(|st| st.message_end_time.saturating_sub(first_ns) as f64 * 1e-9);
+    let mut clock = Playback {
+        anchor_ns: 0,
+        anchor_wall: std::time::Instant::now(),
+        speed: if speed.is_finite() && speed > 0.0 {
+            speed
+        } else {
+            1.0
+        },
+        playing: true,
+    };
+    let status = |state: &str, clock: &Playback| {
+        json!({"replay": state, "time_s": clock.now_ns() as f64 * 1e-9,
+               "speed": clock.speed, "duration_s": duration_s})
+    };
+    let mut sent = 0u64;
+    // Where to start (ns from the first message), and whether to show that frame at once.
+    let mut from_ns = 0u64;
+    let mut show_next = false;
+    'play: loop {
+        let Ok(frames) = open() else {
+            return failed("cannot be read again".into());
+        };
+        for frame in frames {
+            let at = frame.timestamp_ns.saturating_sub(first_ns);
+            if at < from_ns {
+                continue;
+            }
+            // Wait until it is due, taking the controls meanwhile.
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    return Finished {
+                        messages: sent,
+                        dropped: 0,
+                    };
+                }
+                while let Ok(c) = controls.try_recv() {
+                    if let Some(at) = clock.apply(c) {
+                        from_ns = at;
+                        show_next = true;
+                        continue 'play;
+                    }
+                }
+                if show_next || (clock.playing && clock.now_ns() >= at) {
+                    break;
+                }
+                if !clock.playing {
+                    set_status(status("paused", &clock));
+                }
+                let wait_ns = at.saturating_sub(clock.now_ns()) as f64 / clock.speed;
+                std::thread::sleep(Duration::from_secs_f64((wait_ns * 1e-9).clamp(0.0, 0.02)));
+            }
+            show_next = false;
+            sent += frame.messages.len() as u64;
+            let frame = Arc::new(frame);
+            if let Ok(mut p) = published.lock() {
+                p.status = status(if clock.playing { "playing" } else { "paused" }, &clock);
+                p.frame = Some(Arc::clone(&frame));
+            }
+            let _ = tx.send(frame);
+        }
+        // The end: hold until a seek or play (from the start), or stop.
+        let end_ns = clock.now_ns();
+        clock.playing = false;
+        clock.set(end_ns);
+        set_status(status("ended", &clock));
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Finished {
+                    messages: sent,
+                    dropped: 0,
+                };
+            }
+            match controls.recv_timeout(Duration::from_millis(50)) {
+                Ok(ReplayControl::Play) => {
+                    // From the start again.
+                    from_ns = 0;
+                    clock.playing = true;
+                    clock.set(0);
+                    continue 'play;
+                }
+                Ok(c) => {
+                    if let Some(at) = clock.apply(c) {
+                        from_ns = at;
+                        show_next = true;
+                        continue 'play;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    return Finished {
+                        messages: sent,
+                        dropped: 0,
+                    };
+                }
+            }
+        }
+    }
+}
+
+impl LiveSession {
+    /// Starts the bridge thread of `source` for a session described by `info`.
+    pub fn new(
+        info: SessionInfo,
+        modes: Modes,
+        parameters: Option<super::parameters::Parameters>,
+        source: Source,
+    ) -> std::io::Result<Self> {
+        let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
+        let stop = Arc::new(AtomicBool::new(false));
+        let published = Arc::new(Mutex::new(Published::default()));
+        let (commander, replay, controls) = match &source {
+            Source::Live { handle, .. } => (Some(handle.commander()), None, None),
+            Source::Replay { .. } => {
+                let (tx, rx) = std::sync::mpsc::channel();
+                (None, Some(tx), Some(rx))
+            }
+        };
+        let (tx, flag, latest, names) = (
+            frames.clone(),
+            Arc::clone(&stop),
+            Arc::clone(&published),
+            info.coordinates.clone(),
+        );
+        let frames = Arc::new(Mutex::new(Some(frames)));
+        let ends = Arc::clone(&frames);
+        let bridge = std::thread::Builder::new()
+            .name(format!("bridge-{}", info.id))
+            .spawn(move || {
+                let finished = match source {
+                    Source::Live {
+                        handle,
+                        stream_every,
+                        recording,
+                        events,
+                        notes,
+                    } => bridge_live(
+                        handle,
+                        stream_every,
+                        recording,
+                        events,
+                        notes,
+                        &names,
+                        &tx,
+                        &latest,
+                        &flag,
+                    ),
+                    Source::Replay { path, speed } => match &controls {
+                        Some(controls) => {
+                            bridge_replay(&path, speed, controls, &tx, &latest, &flag)
+                        }
+                        None => Finished::default(),
+                    },
+                };
+                // The source is over: the stream ends for every receiver.
+                if let Ok(mut f) = ends.lock() {
+                    f.take();
+                }
+                finished
+            })?;
+        Ok(Self {
+            info,
+            commander,
+            lease: super::lease::LeaseSlot::new(super::lease::DEFAULT_LEASE_TIMEOUT),
+            modes: Mutex::new(modes),
+            parameters,
+            replay,
+            published,
+            frames,
+            stop,
+            bridge: Mutex::new(Some(bridge)),
+        })
+    }
+
+    /// With its operator lease expiring after `timeout` without the holder's activity.
+    pub fn with_lease_timeout(mut self, timeout: Duration) -> Self {
+        self.lease = super::lease::LeaseSlot::new(timeout);
+        self
+    }
+
+    /// Its id.
+    pub fn id(&self) -> &str {
+        &self.info.id
+    }
+
+    /// A new receiver of frames (bounded: a receiver that falls behind is told it lagged);
+    /// `None` once the session is closed.
+    pub fn subscribe(&self) -> Option<broadcast::Receiver<Arc<Frame>>> {
+        self.frames
+            .lock()
+            .ok()?
+            .as_ref()
+            .map(broadcast::Sender::subscribe)
+    }
+
+    /// Steers a replay (play, pause, seek, speed); `Err` for a live session.
+    pub fn control_replay(&self, control: ReplayControl) -> Result<(), String> {
+        match &self.replay {
+            Some(tx) => tx
+                .send(control)
+                .map_err(|_| "the replay has stopped".to_owned()),
+            None => Err("this is a live session, not a replay".into()),
+        }
+    }
+
+    /// The latest published frame, if any.
+    pub fn latest_frame(&self) -> Option<Arc<Frame>> {
+        self.published.lock().ok()?.frame.clone()
+    }
+
+    /// The REST description: what it is, its modes, operator and latest state.
+    pub fn describe(&self) -> Value {
+        let mut v = serde_json::to_value(&self.info).unwrap_or(Value::Null);
+        if let Some(o) = v.as_object_mut() {
+            if let Ok(m) = self.modes.lock() {
+                o.insert("control_mode".into(), json!(m.control_mode));
+                o.insert("reflection".into(), json!(m.reflection));
+                o.insert("load_model".into(), json!(m.load_model));
+            }
+            let operator = self.lease.holder().map(|l| l.name);
+            o.insert("operator".into(), json!(operator));
+            if let Some(p) = &self.parameters {
+                o.insert("gain_profile".into(), json!(p.current().profile));
+                let margin = p.stability_margin();
+                o.insert(
+                    "stability_margin".into(),
+                    if margin.is_finite() {
+                        json!(margin)
+                    } else {
+                        Value::Null
+                    },
+                );
+            }
+            let status = self
+                .published
+                .lock()
+                .map(|p| p.status.clone())
+                .unwrap_or(Value::Null);
+            o.insert("status".into(), status);
+        }
+        v
+    }
+
+    /// Stops its source (the loop, the recording, the replay), ends every client's stream
+    /// and says what it wrote (the first time; later calls find nothing to stop).
+    pub fn close(&self) -> Finished {
+        self.stop.store(true, Ordering::Relaxed);
+        let bridge = self.bridge.lock().ok().and_then(|mut b| b.take());
+        let finished = bridge.and_then(|b| b.join().ok()).unwrap_or_default();
+        if let Ok(mut frames) = self.frames.lock() {
+            frames.take();
+        }
+        finished
+    }
+}
+
+impl Drop for LiveSession {
+    fn drop(&mut self) {
+        self.close();
+    }
+}

@@ -1,0 +1,715 @@
+//! A scenario run tick by tick: [`Run::new`] sets up the simulated machine, its world,
+//! sensors, controller, joystick and operator; [`Run::tick`] runs one control tick; and
+//! [`Run::finish`] computes the metrics and closes the trace and the recording.
+//!
+//! One control tick: timed actions → sensors → controller (measured joints, pressures,
+//! joystick) → joint set-points (the controller's, or the operator's for set-point and
+//! random-motion scenarios) → [`MachineSim::step`] → joystick law → operator's hand →
+//! a [`TickRecord`] for the trace (and, every 10 ms, the recording).
+
+use super::ScenarioError;
+use super::build::{Operator, Tracked, environment, fault, ns, operator, shape};
+use super::file::{Action, MetricKind, ScenarioFile, SensorQuality};
+use super::metrics::{
+    self, EnergyBooks, EventRecord, MachineSignals, MetricResult, Trace, identify, profile_at,
+};
+use super::tick::{Labels, TickRecord};
+use crate::identify::LoadModelChoice;
+use crate::input::FileError;
+use control_core::analysis::HandModel;
+use control_core::controller::{Controller, ControllerConfig, Inputs, Outputs, TaskSpace};
+use control_core::dynamics::{FreeMotion, LoadModel};
+use control_core::kinematics::{DhChain, OperatorJacobian};
+use control_core::machine::Machine;
+use control_core::master::{
+    AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
+};
+use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
+use hydrotwin_record::topics::{self, Reading, readings};
+use hydrotwin_record::{RecordSummary, Recorder};
+use nalgebra::Vector3;
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Recording rate of the MCAP topics, Hz (every k-th tick).
+const RECORD_RATE_HZ: f64 = 100.0;
+
+/// What a run may override.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// Machine ID or file instead of the scenario's.
+    pub machine: Option<String>,
+    /// Seed instead of the scenario's.
+    pub seed: Option<u64>,
+    /// Record MCAP here.
+    pub out: Option<PathBuf>,
+    /// Write the per-tick trace (every metric signal) as CSV here.
+    pub trace_csv: Option<PathBuf>,
+    /// The free-motion model instead of the scenario's.
+    pub load_model: Option<LoadModelChoice>,
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The scenario's name.
+    pub scenario: String,
+    /// The free-motion model the force estimate used.
+    pub load_model: FreeMotion,
+    /// The identified set it was loaded from, if any.
+    pub load_model_file: Option<PathBuf>,
+    /// Simulated seconds.
+    pub sim_time_s: f64,
+    /// Wall-clock seconds.
+    pub wall_time_s: f64,
+    /// Metrics with their bounds.
+    pub metrics: Vec<MetricResult>,
+    /// Events.
+    pub events: Vec<EventRecord>,
+    /// The final joint angles (rad), rates (rad/s) and chamber pressures (Pa), as bits.
+    pub final_state_bits: Vec<u64>,
+    /// What was recorded, if anything.
+    pub recorded: Option<RecordSummary>,
+}
+
+impl RunResult {
+    /// Every metric within its bounds.
+    pub fn passed(&self) -> bool {
+        self.metrics.iter().all(|m| m.passed)
+    }
+
+    /// The JSON the runner prints.
+    pub fn to_json(&self) -> Value {
+        let metrics: serde_json::Map<String, Value> = self
+            .metrics
+            .iter()
+            .map(|m| (m.name.clone(), m.to_json()))
+            .collect();
+        json!({
+            "scenario": self.scenario,
+            "load_model": self.load_model.name(),
+            "load_model_file": self.load_model_file,
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "real_time_factor": self.sim_time_s / self.wall_time_s.max(1e-9),
+            "passed": self.passed(),
+            "metrics": metrics,
+            "events": self.events,
+            "final_state_bits": self.final_state_bits.iter().map(|b| format!("{b:016x}")).collect::<Vec<_>>(),
+            "recorded": self.recorded.map(|r| json!({"messages": r.messages, "dropped": r.dropped})),
+        })
+    }
+}
+
+/// What a run is made of: the scenario and the machine in its task space.
+pub(super) struct Setup<'a, const N: usize, T, A> {
+    pub file: &'a ScenarioFile,
+    pub options: &'a RunOptions,
+    pub machine: &'a Machine,
+    pub chain: DhChain<N>,
+    /// The task space the controller runs in.
+    pub task: T,
+    /// The operator Jacobian of the force estimate.
+    pub arm: A,
+    /// The operator's coordinates (what the trace's `coordinate:` hold).
+    pub operator_space: &'a dyn TaskSpace<N>,
+    pub model: Box<dyn LoadModel<N>>,
+    pub labels: Labels<'a>,
+}
+
+/// A run in progress.
+pub(super) struct Run<'a, const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> {
+    file: &'a ScenarioFile,
+    options: &'a RunOptions,
+    machine: &'a Machine,
+    operator_space: &'a dyn TaskSpace<N>,
+    labels: Labels<'a>,
+    started: Instant,
+    dt: f64,
+    ticks: u64,
+    q0: [f64; N],
+    sim: MachineSim<N>,
+    controller: Controller<N, T, A>,
+    joystick: MaglevJoystick,
+    hand: Operator<N>,
+    /// Timed actions in time order, and the next one.
+    actions: Vec<(f64, Action)>,
+    next_action: usize,
+    enabled: bool,
+    faults: Vec<Fault>,
+    fault_active: Vec<bool>,
+    estimate_lost: bool,
+    uncertified: bool,
+    /// The latest operator coordinates and force estimate (held while unavailable).
+    coordinates: [f64; N],
+    force: [f64; N],
+    energy_start: control_core::sim::EnergyAudit,
+    trace: Trace,
+    row: Vec<f64>,
+    events: Vec<EventRecord>,
+    recorder: Option<Recorder>,
+    record_every: u64,
+}
+
+impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>
+    Run<'a, N, T, A>
+{
+    /// The machine at its start pose in the scenario's world, its sensors (and faults), the
+    /// controller, joystick and operator, the trace and the recording (its `/control/mode`
+    /// written).
+    pub(super) fn new(setup: Setup<'a, N, T, A>) -> Result<Self, ScenarioError> {
+        let Setup {
+            file,
+            options,
+            machine,
+            chain,
+            task,
+            arm,
+            operator_space,
+            model,
+            labels,
+        } = setup;
+        let seed = options.seed.unwrap_or(file.seed);
+        let q0: [f64; N] = match &file.start_joints_deg {
+            Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
+                .map_err(|_| {
+                ScenarioError::Simulation(format!(
+                    "start_joints_deg: {} angles for {N} joints",
+                    q.len()
+                ))
+            })?,
+            None => machine.home_rad().try_into().map_err(|_| shape())?,
+        };
+        let mut sensors = match file.sensors {
+            SensorQuality::Ideal => Sensors::ideal(),
+            SensorQuality::Realistic => Sensors::new(seed),
+        };
+        for f in &file.faults {
+            sensors
+                .faults
+                .push(fault(f, N).map_err(ScenarioError::Simulation)?);
+        }
+        let faults = sensors.faults.clone();
+        let mut sim = MachineSim::new(machine, chain, q0, environment(file, machine), sensors)
+            .map_err(|e| ScenarioError::Simulation(format!("at the start pose: {e}")))?;
+        if let Some(mass) = file.environment.payload_kg {
+            sim.set_payload(mass);
+        }
+        let config = ControllerConfig {
+            mode: file.mode,
+            reflection: [file.reflection; 6],
+            hold_at_contact: file.hold_at_contact,
+            ..ControllerConfig::default()
+        };
+        let mut controller =
+            Controller::new(machine, task, arm, model, config, q0).ok_or_else(|| {
+                ScenarioError::Simulation("the controller cannot be built for this machine".into())
+            })?;
+        if let Some(k_f) = file.force_gain {
+            for axis in 0..6 {
+                controller.set_force_gain(axis, k_f);
+            }
+        }
+        let params = MaglevParams::from_description(&machine.joystick).ok_or_else(|| {
+            ScenarioError::Simulation("the machine's joystick has no maglev parameters".into())
+        })?;
+        let idle = AxisLaw {
+            stiffness: 600.0,
+            damping: 60.0,
+            offset: 0.0,
+            detent: None,
+        };
+        let joystick = MaglevJoystick::new(
+            params,
+            HandModel::default(),
+            MasterCommand { axes: [idle; 6] },
+        );
+        let hand = operator::<N>(
+            &file.operator,
+            labels.coordinates,
+            seed,
+            machine.joystick.translation_range_m,
+            &file.name,
+        )?;
+        let mut actions: Vec<(f64, Action)> =
+            file.actions.iter().map(|a| (a.t_s, a.action)).collect();
+        actions.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let ticks = (file.duration_s * file.control_rate_hz).round() as u64;
+        let mut trace = Trace::new(TickRecord::<N>::column_names(&labels));
+        trace.reserve_rows(ticks as usize);
+        let recorder = match &options.out {
+            Some(path) => Some(Recorder::create(path, 4096)?),
+            None => None,
+        };
+        if let Some(r) = &recorder {
+            r.publish(
+                0,
+                &topics::ControlMode {
+                    mode: Some(file.mode.name().to_owned()),
+                    reflection: Some(vec![file.reflection.name().to_owned(); 6]),
+                    scenario: Some(file.name.clone()),
+                    ..topics::ControlMode::default()
+                },
+            )?;
+        }
+        Ok(Self {
+            file,
+            options,
+            machine,
+            operator_space,
+            started: Instant::now(),
+            dt: 1.0 / file.control_rate_hz,
+            ticks,
+            q0,
+            coordinates: operator_space.task_of(&q0).unwrap_or([f64::NAN; N]),
+            force: [f64::NAN; N],
+            energy_start: *sim.energy(),
+            fault_active: vec![false; faults.len()],
+            faults,
+            sim,
+            controller,
+            joystick,
+            hand,
+            actions,
+            next_action: 0,
+            enabled: true,
+            estimate_lost: false,
+            uncertified: false,
+            row: Vec::with_capacity(trace.width()),
+            trace,
+            events: Vec::new(),
+            recorder,
+            record_every: ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1),
+            labels,
+        })
+    }
+
+    /// Runs every tick, then [`Self::finish`].
+    pub(super) fn run_to_end(mut self) -> Result<RunResult, ScenarioError> {
+        for tick in 0..self.ticks {
+            self.tick(tick)?;
+        }
+        self.finish()
+    }
+
+    /// One control tick.
+    fn tick(&mut self, tick: u64) -> Result<(), ScenarioError> {
+        let (dt, machine) = (self.dt, self.machine);
+        let t = tick as f64 * dt;
+        let mut new_events = self.timed_events(t);
+        let compute_started = self.recorder.as_ref().map(|_| Instant::now());
+        let (joints_measured, pressures_measured) = self.sim.measure();
+        // The base's tilt at the same instant (an inclinometer read with the resolvers and
+        // transducers): what the trace's `base:*` and `/machine/tip` hold beside them, so
+        // that identification pairs each angle and pressure with the base's rocking as it
+        // was, not a tick later.
+        let base_measured = self.sim.base_tilt();
+        let inputs = Inputs {
+            joints_rad: joints_measured,
+            pressures_pa: pressures_measured,
+            joystick: self.joystick.state(),
+            enabled: self.enabled,
+        };
+        let out = self.controller.step(&inputs, dt);
+        let compute_us = compute_started.map_or(0.0, |s| s.elapsed().as_secs_f64() * 1e6);
+        self.flag_events(&out, &mut new_events);
+        if let Some(f) = &out.force {
+            self.force = f.force;
+        }
+        let setpoints = self
+            .hand
+            .setpoints(machine, &self.q0, t)
+            .unwrap_or(out.joint_setpoints_rad);
+        let stepped = self
+            .sim
+            .step(&setpoints, dt)
+            .map_err(|e| ScenarioError::Simulation(format!("t = {t:.3} s: {e}")))?;
+        for event in MachineEvent::of_step(&self.sim, &stepped) {
+            new_events.push((event.kind().into(), event.detail(machine)));
+        }
+        let q = *self.sim.joints_rad();
+        if q.iter()
+            .chain(self.sim.joint_rates())
+            .any(|v| !v.is_finite())
+        {
+            return Err(ScenarioError::Simulation(format!(
+                "t = {t:.3} s: the state is no longer finite"
+            )));
+        }
+        if let Ok(c) = self.operator_space.task_of(&q) {
+            self.coordinates = c;
+        }
+        let contact = *self.sim.contact();
+        let true_force = if contact.force_n == Vector3::zeros() {
+            [0.0; N]
+        } else {
+            self.controller
+                .operator_force(&q, &self.sim.contact_joint_torque())
+        };
+        self.joystick.command(&out.master);
+        let hand_input = self.hand_input(t);
+        self.joystick.step(&hand_input, dt);
+        let tool = self.sim.tool_point();
+        let record = TickRecord {
+            t_s: t + dt,
+            coordinates: self.coordinates,
+            target: out.target,
+            joints_rad: q,
+            joints_measured_rad: joints_measured,
+            pressures_pa: self.sim.pressures_pa(),
+            pressures_measured_pa: pressures_measured,
+            force: self.force,
+            true_force,
+            joystick_pose: self.joystick.state().pose,
+            stiffness: out.master.axes.map(|a| a.stiffness),
+            offset: out.master.axes.map(|a| a.offset),
+            tip_margin_m: self.sim.tip_over().margin_m,
+            tool_m: [tool.x, tool.y, tool.z],
+            contact_n: contact.force_n.into(),
+            setpoints_rad: setpoints,
+            oscillating: out.flags.oscillating,
+            rates_rad_per_s: *self.sim.joint_rates(),
+            spools: self.sim.spools(),
+            at_stop: self.sim.at_stop().map(|s| match s {
+                None => 0.0,
+                Some(StrokeEnd::Retracted) => -1.0,
+                Some(StrokeEnd::Extended) => 1.0,
+            }),
+            machine: MachineSignals {
+                pump: *self.sim.pump(),
+                tilt: base_measured,
+                payload_kg: self.sim.payload_kg(),
+            },
+            books: EnergyBooks {
+                now: *self.sim.energy(),
+                start: self.energy_start,
+                environment_held_j: self.sim.environment_energy_j(),
+            },
+        };
+        record.flatten(&self.labels, &mut self.row);
+        self.trace.push(&self.row);
+        for (kind, detail) in new_events {
+            if let Some(r) = &self.recorder {
+                r.publish(
+                    ns(t),
+                    &topics::Event {
+                        kind: kind.clone(),
+                        detail: detail.clone(),
+                    },
+                )?;
+            }
+            self.events.push(EventRecord {
+                t_s: t,
+                kind,
+                detail,
+            });
+        }
+        if tick.is_multiple_of(self.record_every) {
+            self.record(tick, &record, &out, compute_us)?;
+        }
+        Ok(())
+    }
+
+    /// The timed actions due by `t` (applied) and the faults that start or end, as events.
+    fn timed_events(&mut self, t: f64) -> Vec<(String, String)> {
+        let mut events = Vec::new();
+        while let Some((at, action)) = self.actions.get(self.next_action).copied()
+            && at <= t + 1e-9
+        {
+            let world = match action {
+                Action::Grab => self.sim.grab(),
+                Action::Release => self.sim.release(),
+                Action::SawOn => {
+                    self.sim.environment.saw_running = true;
+                    None
+                }
+                Action::SawOff => {
+                    self.sim.environment.saw_running = false;
+                    None
+                }
+                Action::Enable => {
+                    self.enabled = true;
+                    None
+                }
+                Action::Disable => {
+                    self.enabled = false;
+                    None
+                }
+            };
+            events.push(("action".into(), action.name().to_owned()));
+            if let Some(w) = world {
+                let event = MachineEvent::World(w);
+                events.push((event.kind().into(), event.detail(self.machine)));
+            }
+            self.next_action += 1;
+        }
+        for (f, active_before) in self.faults.iter().zip(&mut self.fault_active) {
+            let active = t >= f.start_s && t < f.end_s;
+            if active != *active_before {
+                *active_before = active;
+                let kind = if active { "fault_start" } else { "fault_end" };
+                events.push((kind.into(), format!("{:?} {:?}", f.channel, f.kind)));
+            }
+        }
+        events
+    }
+
+    /// The controller's flags that changed, as events: the estimate lost or restored, the
+    /// gains uncertified.
+    fn flag_events(&mut self, out: &Outputs<N>, events: &mut Vec<(String, String)>) {
+        if out.flags.force_unavailable != self.estimate_lost {
+            self.estimate_lost = out.flags.force_unavailable;
+            let kind = if self.estimate_lost {
+                "estimate_lost"
+            } else {
+                "estimate_restored"
+            };
+            events.push((kind.into(), String::new()));
+        }
+        if out.flags.uncertified && !self.uncertified {
+            events.push(("uncertified".into(), "an axis's gains break (4.14)".into()));
+        }
+        self.uncertified = out.flags.uncertified;
+    }
+
+    /// What the operator's hand does to the joystick at `t`.
+    fn hand_input(&mut self, t: f64) -> HandInput {
+        match &mut self.hand {
+            Operator::Script(script) => script.at(t),
+            Operator::Trainee {
+                trainee,
+                tracked,
+                profile,
+            } => {
+                let actual = match *tracked {
+                    Tracked::Force(k) => self.force[k],
+                    Tracked::Coordinate(k) => self.coordinates[k],
+                };
+                let error = profile_at(profile, t) - actual;
+                let handle = self.joystick.state().pose[trainee.axis];
+                trainee.step(
+                    t,
+                    if error.is_finite() { error } else { 0.0 },
+                    handle,
+                    self.dt,
+                )
+            }
+            _ => HandInput::default(),
+        }
+    }
+
+    /// The recording's messages of tick `tick` (when the run records).
+    fn record(
+        &self,
+        tick: u64,
+        record: &TickRecord<N>,
+        out: &Outputs<N>,
+        compute_us: f64,
+    ) -> Result<(), ScenarioError> {
+        let Some(r) = &self.recorder else {
+            return Ok(());
+        };
+        let at = ns(record.t_s);
+        let contact = self.sim.contact();
+        r.publish(
+            at,
+            &topics::Joints {
+                measured_rad: readings(&record.joints_measured_rad),
+                true_rad: Some(readings(&record.joints_rad)),
+                rate_rad_per_s: Some(readings(&record.rates_rad_per_s)),
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::Pressures {
+                measured_pa: topics::reading_pairs(&record.pressures_measured_pa),
+                true_pa: Some(topics::reading_pairs(&record.pressures_pa)),
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::Tip {
+                position_m: Some(record.tool_m.map(Reading)),
+                tip_over_margin_m: Reading(record.tip_margin_m),
+                base: Some(topics::BaseTilt::from(&record.machine.tilt)),
+            },
+        )?;
+        r.publish(at, &topics::Pump::from(&record.machine.pump))?;
+        r.publish(
+            at,
+            &topics::ContactEstimate {
+                force: readings(&record.force),
+                coordinates: self
+                    .labels
+                    .coordinates
+                    .iter()
+                    .map(|n| (*n).to_owned())
+                    .collect(),
+                condition: out
+                    .force
+                    .as_ref()
+                    .map(|e| e.condition)
+                    .filter(|c| c.is_finite()),
+                damped: Some(out.flags.force_damped),
+                saturated: Some(out.flags.force_saturated),
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::ContactTrue {
+                force_n: Some(record.contact_n),
+                point_m: Some(contact.point_m.into()),
+                operator: readings(&record.true_force),
+            },
+        )?;
+        let state = self.joystick.state();
+        r.publish(
+            at,
+            &topics::JoystickState {
+                pose: state.pose,
+                velocity: state.velocity,
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::JoystickStiffness {
+                stiffness: record.stiffness,
+                damping: out.master.axes.map(|a| a.damping),
+                offset: record.offset,
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::ControlCommand {
+                setpoints_rad: readings(&record.setpoints_rad),
+                target: readings(&record.target),
+                target_rate: Some(readings(&out.target_rate)),
+            },
+        )?;
+        r.publish(
+            at,
+            &topics::LoopTiming {
+                tick,
+                time_s: None,
+                unix_time_ns: None,
+                period_s: Some(self.dt),
+                compute_us: Some(compute_us),
+                since_start: None,
+                recent: None,
+            },
+        )?;
+        Ok(())
+    }
+
+    /// The metrics over the trace, the trace's CSV, the recording closed, the final state.
+    fn finish(self) -> Result<RunResult, ScenarioError> {
+        let file = self.file;
+        let sim_time_s = self.ticks as f64 * self.dt;
+        let mut results: Vec<MetricResult> = Vec::with_capacity(file.metrics.len());
+        let mut identification: Option<Value> = None;
+        for m in &file.metrics {
+            let result = if m.kind == MetricKind::Identification {
+                if identification.is_none() {
+                    identification = Some(identify(
+                        self.machine,
+                        &self.trace,
+                        m,
+                        file.control_rate_hz,
+                    )?);
+                }
+                metrics::identification(m, identification.as_ref().unwrap_or(&Value::Null))
+            } else {
+                metrics::evaluate(m, &self.trace, &self.events, sim_time_s)
+            };
+            results.push(result.map_err(|reason| {
+                FileError::new(
+                    &file.name,
+                    "",
+                    None,
+                    format!("metrics `{}`", m.name),
+                    reason,
+                )
+            })?);
+        }
+        if let Some(path) = &self.options.trace_csv {
+            self.trace
+                .write_csv(path)
+                .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))?;
+        }
+        let recorded = match self.recorder {
+            Some(r) => Some(r.finish()?),
+            None => None,
+        };
+        let mut final_state_bits: Vec<u64> = self
+            .sim
+            .joints_rad()
+            .iter()
+            .chain(self.sim.joint_rates())
+            .map(|v| v.to_bits())
+            .collect();
+        final_state_bits.extend(
+            self.sim
+                .pressures_pa()
+                .iter()
+                .flatten()
+                .map(|p| p.to_bits()),
+        );
+        Ok(RunResult {
+            scenario: file.name.clone(),
+            // `run` names the model it built.
+            load_model: FreeMotion::default(),
+            load_model_file: None,
+            sim_time_s,
+            wall_time_s: self.started.elapsed().as_secs_f64(),
+            metrics: results,
+            events: self.events,
+            final_state_bits,
+            recorded,
+        })
+    }
+}
+
+impl<const N: usize> Operator<N> {
+    /// The operator's own joint set-points at `t` from the start pose `q0`, where it gives
+    /// them (set-point steps, random motion); `None` where the controller's are used.
+    fn setpoints(&self, machine: &Machine, q0: &[f64; N], t: f64) -> Option<[f64; N]> {
+        match self {
+            Operator::Setpoints(steps) => {
+                let mut q = *q0;
+                for (at, j, delta) in steps {
+                    if t >= *at {
+                        q[*j] = q0[*j] + delta;
+                    }
+                }
+                Some(q)
+            }
+            Operator::Random {
+                amplitude_rad,
+                ramp_s,
+                periods_s,
+                phases,
+                sweep_rad_per_s,
+                sweep_half_period_s: h,
+            } => Some(std::array::from_fn(|j| {
+                let limit = machine.joints[j].limit;
+                let sines: f64 = (0..3)
+                    .map(|m| {
+                        amplitude_rad[j] / 3.0
+                            * (std::f64::consts::TAU * t / periods_s[m] + phases[j][m]).sin()
+                    })
+                    .sum();
+                let folded = (t / h + 0.5).rem_euclid(2.0);
+                let triangle = if folded < 1.0 { folded } else { 2.0 - folded };
+                let sweep = sweep_rad_per_s[j] * h * (triangle - 0.5);
+                let q = q0[j] + (t / ramp_s).min(1.0) * (sines + sweep);
+                if limit.continuous {
+                    q
+                } else {
+                    q.clamp(limit.min_rad + 0.02, limit.max_rad - 0.02)
+                }
+            })),
+            _ => None,
+        }
+    }
+}
