@@ -11,9 +11,6 @@
     reason = "test code: a panic is the failure report"
 )]
 
-use control_core::controller::{Controller, ControllerConfig};
-use control_core::dynamics::{ExcavatorGravity, Parameterised};
-use control_core::machine::{Arm, LinkInertia};
 use hydrotwin::hardware::machine_link::HardwareBackend;
 use hydrotwin::hardware::protocol::{LinkHealth, LinkKey};
 use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
@@ -23,6 +20,8 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+mod common;
 
 /// A data directory of its own with the excavator's link key, `link-keys/excavator-cat215.key`
 /// (as `hydrotwin serve` reads it), and the key.
@@ -65,18 +64,7 @@ fn rig(dir: &Path, args: &[&str]) -> (Child, SocketAddr) {
 }
 
 fn session(machine_addr: SocketAddr, key: LinkKey) -> SessionHandle {
-    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
-    let Arm::Excavator(arm) = machine.arm else {
-        panic!("excavator")
-    };
-    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
-    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let model = Box::new(Parameterised {
-        model: ExcavatorGravity,
-        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-    });
-    let controller =
-        Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+    let (_, _, _, controller) = common::excavator_at_home();
     let backend =
         HardwareBackend::<4>::connect("127.0.0.1:0".parse().unwrap(), machine_addr, key).unwrap();
     spawn(Box::new(
@@ -373,11 +361,7 @@ fn machine_in_process(
     let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     socket.set_nonblocking(true).unwrap();
     let addr = socket.local_addr().unwrap();
-    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
-    let Arm::Excavator(arm) = machine.arm else {
-        panic!("excavator")
-    };
-    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let (machine, arm, q0, _) = common::excavator_at_home();
     let make = move |epoch: u64| {
         let sim = MachineSim::new(
             &machine,

@@ -239,11 +239,10 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
     let server = hydrotwin::serve::start(ServeConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
         data_dir: Some(dir.clone()),
-        sessions: vec![SessionSpec {
-            machine: Some("feller-buncher-cat325".into()),
-            scenario: Some("tree-cutting".into()),
-            ..SessionSpec::default()
-        }],
+        sessions: vec![SessionSpec::sim(
+            Some("feller-buncher-cat325"),
+            Some("tree-cutting"),
+        )],
         ..ServeConfig::default()
     })
     .await

@@ -606,7 +606,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
         );
     }
     assert_eq!(
-        http(addr, "GET", "/api/sessions/s9/snapshot.png", "", "")
+        http(addr, "GET", "/api/sessions/s99/snapshot.png", "", "")
             .await
             .status,
         404

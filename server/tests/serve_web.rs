@@ -124,3 +124,98 @@ async fn a_web_directory_is_served_from_disk() {
     );
     server.shutdown().await;
 }
+
+/// The schema `schema` gives the value at `path` (object properties, through `$ref`s into
+/// `$defs` and the `anyOf` of an optional field), or `None`.
+fn schema_at<'a>(
+    root: &'a serde_json::Value,
+    mut schema: &'a serde_json::Value,
+    path: &[&str],
+) -> Option<&'a serde_json::Value> {
+    for field in path {
+        let mut resolved = schema;
+        loop {
+            if let Some(name) = resolved["$ref"].as_str() {
+                resolved = &root["$defs"][name.strip_prefix("#/$defs/")?];
+            } else if let Some(inner) = resolved["anyOf"]
+                .as_array()
+                .and_then(|a| a.iter().find(|s| s["type"] != "null"))
+            {
+                resolved = inner;
+            } else {
+                break;
+            }
+        }
+        schema = resolved["properties"].get(*field)?;
+    }
+    Some(schema)
+}
+
+/// The console reads each topic through the topics' generated schemas: every field the
+/// session view takes from a message (`value.a?.b` in `onMessage`'s cases of
+/// `web/src/session.js`, and the base's pose that `twin.js` `setBase` destructures) is in
+/// that topic's schema (`hydrotwin::topics`), so a renamed struct field fails here rather
+/// than in a supervisor's browser.
+#[test]
+fn the_console_reads_only_fields_the_topics_schemas_have() {
+    use hydrotwin::topics::Topic;
+    let web = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../web/src");
+    let session = std::fs::read_to_string(web.join("session.js")).unwrap();
+    let handler = session
+        .split("onMessage:")
+        .nth(1)
+        .and_then(|rest| rest.split("default:").next())
+        .expect("session.js has onMessage's switch");
+    let mut read: Vec<(Topic, Vec<String>)> = Vec::new();
+    for case in handler.split("case '").skip(1) {
+        let (name, block) = case.split_once('\'').unwrap();
+        let topic = Topic::from_name(name).unwrap_or_else(|| panic!("{name} is not a topic"));
+        let block = block.split("break;").next().unwrap();
+        for (at, _) in block.match_indices("value") {
+            let before = block[..at].chars().next_back();
+            if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == '.') {
+                continue;
+            }
+            let chain: String = block[at + "value".len()..]
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || matches!(c, '_' | '.' | '?'))
+                .collect();
+            let path: Vec<String> = chain
+                .split('.')
+                .map(|s| s.trim_end_matches('?').to_owned())
+                .filter(|s| !s.is_empty())
+                .collect();
+            if !path.is_empty() {
+                read.push((topic, path));
+            }
+        }
+    }
+    let twin = std::fs::read_to_string(web.join("twin.js")).unwrap();
+    let set_base = twin
+        .split("setBase(base) {")
+        .nth(1)
+        .expect("twin.js setBase");
+    let pattern = set_base
+        .split("const {")
+        .nth(1)
+        .and_then(|p| p.split("} = base;").next())
+        .expect("setBase destructures the base");
+    for key in pattern.split(',').filter_map(|e| e.split(':').next()) {
+        read.push((Topic::Tip, vec!["base".into(), key.trim().to_owned()]));
+    }
+    assert!(read.len() >= 18, "{read:?}");
+    let topics: std::collections::BTreeSet<Topic> = read.iter().map(|(t, _)| *t).collect();
+    assert!(topics.len() >= 10, "{topics:?}");
+    for (topic, path) in &read {
+        let schema = topic.schema();
+        let path: Vec<&str> = path.iter().map(String::as_str).collect();
+        assert!(
+            schema_at(&schema, &schema, &path).is_some(),
+            "the console reads {}.{} of {}, which its schema {} does not have",
+            topic.name(),
+            path.join("."),
+            topic.name(),
+            topic.schema_name()
+        );
+    }
+}

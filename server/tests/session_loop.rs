@@ -10,28 +10,16 @@
     reason = "test code: a panic is the failure report"
 )]
 
-use control_core::controller::{Controller, ControllerConfig};
-use control_core::dynamics::{ExcavatorGravity, Parameterised};
-use control_core::machine::{Arm, LinkInertia};
 use control_core::sim::{Environment, MachineSim, Sensors};
 use hydrotwin::session::backend::SimBackend;
 use hydrotwin::session::live::{SessionCommand, SessionCore, SessionHandle, Snapshot, spawn};
 use hydrotwin::session::safety::SafetyState;
 use std::time::{Duration, Instant};
 
+mod common;
+
 fn excavator_session() -> SessionHandle {
-    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
-    let Arm::Excavator(arm) = machine.arm else {
-        panic!("excavator")
-    };
-    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
-    let links: [LinkInertia; 4] = machine.links.clone().try_into().unwrap();
-    let model = Box::new(Parameterised {
-        model: ExcavatorGravity,
-        parameters: ExcavatorGravity::parameters(arm.chain(), &links),
-    });
-    let controller =
-        Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+    let (machine, arm, q0, controller) = common::excavator_at_home();
     let sim = MachineSim::new(
         &machine,
         *arm.chain(),

@@ -40,59 +40,306 @@ impl BackendKind {
     }
 }
 
-/// A session to start.
+/// A session to start, as written: the body of `POST /api/sessions` and a `[[sessions]]`
+/// entry. Flat, with `backend` (default `sim`) naming which of the other fields apply;
+/// [`SessionSpec`] is its checked, tagged form, and refuses a field its backend does not take.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
-pub struct SessionSpec {
+pub struct SessionRequest {
     /// Machine id (default: the scenario's machine, else `excavator-cat215`; a replay uses
     /// the recording's).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub machine: Option<String>,
     /// `sim` (default), `hardware` or `replay`.
     #[serde(default)]
     pub backend: BackendKind,
     /// Sim: the scenario (built-in name) whose world and start pose to use (its scripted
     /// operator is not: a trainee drives). Default: flat soil, home pose.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scenario: Option<String>,
-    /// `rate` (default, or the scenario's) or `position`.
-    #[serde(default)]
+    /// Sim and hardware: `rate` (default, or the scenario's) or `position`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control_mode: Option<ControlMode>,
-    /// Reflection mode (default `stiffness`, or the scenario's).
-    #[serde(default)]
+    /// Sim and hardware: reflection mode (default `stiffness`, or the scenario's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reflection: Option<ReflectionMode>,
     /// Who drives it (kept in the catalog with the session).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trainee: Option<String>,
     /// Hardware: the machine's UDP address, `host:port`.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub address: Option<String>,
-    /// A joystick gateway's UDP address, `host:port` (sim or hardware): it drives the
+    /// Sim and hardware: a joystick gateway's UDP address, `host:port`: it drives the
     /// session instead of published input, and feels the laws.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joystick: Option<String>,
     /// Replay: the recording's catalog id.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recording: Option<i64>,
     /// Replay: playback speed (default 1).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub speed: Option<f64>,
-    /// Sim: sensor-noise seed (default: the scenario's, else the session number).
-    #[serde(default)]
+    /// Sim: sensor-noise seed (default: the scenario's, else 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
-    /// The machine file's joystick gain profile to start with (default `default`, certified
-    /// on the built-in machines; `thesis-table-6-7` / `thesis-table-6-9` are the thesis's
-    /// tables as printed).
-    #[serde(default)]
+    /// Sim and hardware: the machine file's joystick gain profile to start with (default
+    /// `default`, certified on the built-in machines; `thesis-table-6-7` /
+    /// `thesis-table-6-9` are the thesis's tables as printed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain_profile: Option<String>,
-    /// Start even though the profile breaks the certificate (4.14): a trainer's knowing
-    /// choice, kept in the event log; the session shows itself uncertified.
-    #[serde(default)]
+    /// Sim and hardware: start even though the profile breaks the certificate (4.14): a
+    /// trainer's knowing choice, kept in the event log; the session shows itself uncertified.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub force_uncertified: bool,
-    /// The force estimate's free-motion model: `dynamic` (default: the machine file's rigid
-    /// body and friction) or `static` (the thesis's g(q), 6.5–6.9).
-    #[serde(default)]
+    /// Sim and hardware: the force estimate's free-motion model: `dynamic` (default: the
+    /// machine file's rigid body and friction), `static` (the thesis's g(q), 6.5–6.9) or an
+    /// identified set `NAME.json`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub load_model: Option<String>,
+}
+
+/// A session to start, by where its machine is, each backend with only what it takes.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(try_from = "SessionRequest", into = "SessionRequest")]
+pub enum SessionSpec {
+    /// The simulator, in a scenario's world and start pose or on flat soil at home.
+    Sim {
+        /// The scenario (a built-in name).
+        scenario: Option<String>,
+        /// Sensor-noise seed (default: the scenario's, else 1).
+        seed: Option<u64>,
+        /// How it is driven.
+        live: LiveSpec,
+    },
+    /// A machine over UDP (docs/hardware-protocol.md).
+    Hardware {
+        /// The machine's address, `host:port`.
+        address: String,
+        /// How it is driven.
+        live: LiveSpec,
+    },
+    /// An MCAP recording played back.
+    Replay {
+        /// The recording's catalog id.
+        recording: i64,
+        /// Playback speed (default 1).
+        speed: Option<f64>,
+        /// The machine it must be of, if given.
+        machine: Option<String>,
+        /// Who watches it.
+        trainee: Option<String>,
+    },
+}
+
+/// What a session that drives a machine (simulated or real) takes besides its backend.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LiveSpec {
+    /// Machine id (default: the scenario's, else `excavator-cat215`).
+    pub machine: Option<String>,
+    /// Control mode (default `rate`, or the scenario's).
+    pub control_mode: Option<ControlMode>,
+    /// Reflection mode (default `stiffness`, or the scenario's).
+    pub reflection: Option<ReflectionMode>,
+    /// Who drives it.
+    pub trainee: Option<String>,
+    /// A joystick gateway's address, `host:port`.
+    pub joystick: Option<String>,
+    /// The gain profile to start with (default `default`).
+    pub gain_profile: Option<String>,
+    /// Start even though the profile breaks the certificate.
+    pub force_uncertified: bool,
+    /// The free-motion model (default `dynamic`).
+    pub load_model: Option<String>,
+}
+
+impl Default for SessionSpec {
+    /// A simulated excavator on flat soil.
+    fn default() -> Self {
+        Self::Sim {
+            scenario: None,
+            seed: None,
+            live: LiveSpec::default(),
+        }
+    }
+}
+
+impl SessionSpec {
+    /// A simulated session of `machine` in `scenario`'s world (each as by default when
+    /// `None`).
+    pub fn sim(machine: Option<&str>, scenario: Option<&str>) -> Self {
+        Self::Sim {
+            scenario: scenario.map(str::to_owned),
+            seed: None,
+            live: LiveSpec {
+                machine: machine.map(str::to_owned),
+                ..LiveSpec::default()
+            },
+        }
+    }
+
+    /// Where its machine is.
+    pub fn backend(&self) -> BackendKind {
+        match self {
+            Self::Sim { .. } => BackendKind::Sim,
+            Self::Hardware { .. } => BackendKind::Hardware,
+            Self::Replay { .. } => BackendKind::Replay,
+        }
+    }
+}
+
+impl TryFrom<SessionRequest> for SessionSpec {
+    type Error = SpecError;
+
+    /// The request's backend with its fields; a field that backend does not take is refused,
+    /// named, with why.
+    fn try_from(r: SessionRequest) -> Result<Self, SpecError> {
+        let refuse = |given: bool, name: &'static str, why: &str| {
+            if given { Err(field(name, why)) } else { Ok(()) }
+        };
+        let simulated = r.scenario.is_some() || r.seed.is_some();
+        let replayed = r.recording.is_some() || r.speed.is_some();
+        if r.backend != BackendKind::Sim {
+            refuse(
+                simulated,
+                "scenario",
+                "scenario and seed are for simulated sessions",
+            )?;
+        }
+        if r.backend != BackendKind::Hardware {
+            refuse(
+                r.address.is_some(),
+                "address",
+                "only a hardware session has an address",
+            )?;
+        }
+        if r.backend != BackendKind::Replay {
+            refuse(
+                replayed,
+                "recording",
+                "recording and speed are for replay sessions",
+            )?;
+        }
+        let live = LiveSpec {
+            machine: r.machine,
+            control_mode: r.control_mode,
+            reflection: r.reflection,
+            trainee: r.trainee,
+            joystick: r.joystick,
+            gain_profile: r.gain_profile,
+            force_uncertified: r.force_uncertified,
+            load_model: r.load_model,
+        };
+        Ok(match r.backend {
+            BackendKind::Sim => Self::Sim {
+                scenario: r.scenario,
+                seed: r.seed,
+                live,
+            },
+            BackendKind::Hardware => Self::Hardware {
+                address: r.address.ok_or_else(|| {
+                    field("address", "a hardware session needs the machine's address")
+                })?,
+                live,
+            },
+            BackendKind::Replay => {
+                refuse(
+                    live.load_model.is_some(),
+                    "load_model",
+                    "a replay estimates nothing",
+                )?;
+                refuse(
+                    live.joystick.is_some(),
+                    "joystick",
+                    "a replay has no joystick",
+                )?;
+                let plays_as_recorded = "a replay plays the modes and gains it recorded";
+                refuse(
+                    live.control_mode.is_some(),
+                    "control_mode",
+                    plays_as_recorded,
+                )?;
+                refuse(live.reflection.is_some(), "reflection", plays_as_recorded)?;
+                refuse(
+                    live.gain_profile.is_some(),
+                    "gain_profile",
+                    plays_as_recorded,
+                )?;
+                refuse(
+                    live.force_uncertified,
+                    "force_uncertified",
+                    plays_as_recorded,
+                )?;
+                Self::Replay {
+                    recording: r.recording.ok_or_else(|| {
+                        field(
+                            "recording",
+                            "a replay needs a recording id (GET /api/recordings)",
+                        )
+                    })?,
+                    speed: r.speed,
+                    machine: live.machine,
+                    trainee: live.trainee,
+                }
+            }
+        })
+    }
+}
+
+impl From<SessionSpec> for SessionRequest {
+    fn from(spec: SessionSpec) -> Self {
+        let backend = spec.backend();
+        let live = |request: Self, live: LiveSpec| Self {
+            machine: live.machine,
+            control_mode: live.control_mode,
+            reflection: live.reflection,
+            trainee: live.trainee,
+            joystick: live.joystick,
+            gain_profile: live.gain_profile,
+            force_uncertified: live.force_uncertified,
+            load_model: live.load_model,
+            ..request
+        };
+        let request = Self {
+            backend,
+            ..Self::default()
+        };
+        match spec {
+            SessionSpec::Sim {
+                scenario,
+                seed,
+                live: driven,
+            } => live(
+                Self {
+                    scenario,
+                    seed,
+                    ..request
+                },
+                driven,
+            ),
+            SessionSpec::Hardware {
+                address,
+                live: driven,
+            } => live(
+                Self {
+                    address: Some(address),
+                    ..request
+                },
+                driven,
+            ),
+            SessionSpec::Replay {
+                recording,
+                speed,
+                machine,
+                trainee,
+            } => Self {
+                recording: Some(recording),
+                speed,
+                machine,
+                trainee,
+                ..request
+            },
+        }
+    }
 }
 
 /// Why a session cannot start: the field at fault and why, or the machinery behind it.
@@ -161,51 +408,29 @@ pub struct Context<'a> {
 
 /// Starts the session `spec` asks for as `id`.
 pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSession, SpecError> {
-    if spec.backend != BackendKind::Sim && (spec.scenario.is_some() || spec.seed.is_some()) {
-        return Err(field(
-            "scenario",
-            "scenario and seed are for simulated sessions",
-        ));
-    }
-    if spec.backend == BackendKind::Replay && spec.load_model.is_some() {
-        return Err(field("load_model", "a replay estimates nothing"));
-    }
-    if spec.backend == BackendKind::Replay && spec.joystick.is_some() {
-        return Err(field("joystick", "a replay has no joystick"));
-    }
-    if spec.backend != BackendKind::Hardware && spec.address.is_some() {
-        return Err(field("address", "only a hardware session has an address"));
-    }
-    if spec.backend != BackendKind::Replay && (spec.recording.is_some() || spec.speed.is_some()) {
-        return Err(field(
-            "recording",
-            "recording and speed are for replay sessions",
-        ));
-    }
-    if spec.backend == BackendKind::Replay {
-        return start_replay(spec, id, ctx);
-    }
-    let scenario = spec
-        .scenario
-        .as_deref()
-        .map(|name| {
-            if !hydrotwin_sim::scenario::BUILTIN
-                .iter()
-                .any(|(n, _)| *n == name)
-            {
-                let known: Vec<&str> = hydrotwin_sim::scenario::BUILTIN
-                    .iter()
-                    .map(|(n, _)| *n)
-                    .collect();
-                return Err(field(
-                    "scenario",
-                    format!("{name:?} is not a scenario ({})", known.join(", ")),
-                ));
-            }
-            hydrotwin_sim::scenario::load(name).map_err(|e| field("scenario", e.to_string()))
-        })
-        .transpose()?;
-    let machine_id = spec
+    let (live, scenario, address, seed) = match spec {
+        SessionSpec::Replay {
+            recording,
+            speed,
+            machine,
+            trainee,
+        } => {
+            let asked = (machine.as_deref(), trainee.clone());
+            return start_replay(*recording, speed.unwrap_or(1.0), asked, id, ctx);
+        }
+        SessionSpec::Sim {
+            scenario,
+            seed,
+            live,
+        } => (
+            live,
+            scenario.as_deref().map(scenario_named).transpose()?,
+            None,
+            *seed,
+        ),
+        SessionSpec::Hardware { address, live } => (live, None, Some(address.as_str()), None),
+    };
+    let machine_id = live
         .machine
         .clone()
         .or_else(|| scenario.as_ref().map(|s| s.file.machine.clone()))
@@ -218,19 +443,16 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         ));
     }
     let machine = machines::load(&machine_id).map_err(|e| field("machine", e.to_string()))?;
-    let control = spec
+    let control = live
         .control_mode
         .or_else(|| scenario.as_ref().map(|s| s.file.mode))
         .unwrap_or(ControlMode::Rate);
-    let reflection = spec
+    let reflection = live
         .reflection
         .or_else(|| scenario.as_ref().map(|s| s.file.reflection))
         .unwrap_or(ReflectionMode::Stiffness);
-    let choice = match spec.backend {
-        BackendKind::Hardware => {
-            let address = spec.address.as_deref().ok_or_else(|| {
-                field("address", "a hardware session needs the machine's address")
-            })?;
+    let choice = match address {
+        Some(address) => {
             let machine_addr: SocketAddr = address
                 .to_socket_addrs()
                 .ok()
@@ -241,7 +463,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 key: link_key(ctx, &machine, "address")?,
             }
         }
-        _ => BackendChoice::Sim {
+        None => BackendChoice::Sim {
             world: scenario
                 .as_ref()
                 .map_or_else(|| soil(&machine), |s| s.world(&machine)),
@@ -250,13 +472,12 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .as_ref()
                 .and_then(|s| s.file.environment.payload_kg)
                 .unwrap_or(0.0),
-            seed: spec
-                .seed
+            seed: seed
                 .or_else(|| scenario.as_ref().map(|s| s.file.seed))
                 .unwrap_or(1),
         },
     };
-    let joystick = spec
+    let joystick = live
         .joystick
         .as_deref()
         .map(|a| {
@@ -267,14 +488,14 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
                 .and_then(|address| Ok((address, link_key(ctx, &machine, "joystick")?)))
         })
         .transpose()?;
-    let load_model_choice = match spec.load_model.as_deref() {
+    let load_model_choice = match live.load_model.as_deref() {
         None => LoadModelChoice::default(),
         Some(name) => {
             session_load_model(name, ctx.identified).map_err(|why| field("load_model", why))?
         }
     };
     let load_model = load_model_choice.kind();
-    let profile = spec.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
+    let profile = live.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
     let parameters = Parameters::new(
         machine.joystick.clone(),
         ControllerConfig::default().hand,
@@ -293,7 +514,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     let gains = parameters.current().axes;
     let forced = match parameters.certify(&gains) {
         Ok(()) => false,
-        Err(_) if spec.force_uncertified => true,
+        Err(_) if live.force_uncertified => true,
         Err(why) => {
             return Err(field(
                 "gain_profile",
@@ -352,14 +573,14 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     let info = SessionInfo {
         id,
         machine: machine.id.clone(),
-        backend: spec.backend.name().into(),
+        backend: spec.backend().name().into(),
         scenario: scenario.as_ref().map(|s| s.file.name.clone()),
-        trainee: spec.trainee.clone(),
+        trainee: live.trainee.clone(),
         recording: recording
             .as_ref()
             .ok()
             .and_then(|r| r.as_ref().map(|r| r.2)),
-        joystick: spec.joystick.clone(),
+        joystick: live.joystick.clone(),
         coordinates: machine
             .task_coordinates()
             .iter()
@@ -391,6 +612,19 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     )
     .map(|session| session.with_lease_timeout(ctx.lease_timeout))
     .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// The built-in scenario `name`, or why not (naming those there are).
+fn scenario_named(name: &str) -> Result<hydrotwin_sim::scenario::Scenario, SpecError> {
+    let builtin = hydrotwin_sim::scenario::BUILTIN;
+    if !builtin.iter().any(|(n, _)| *n == name) {
+        let known: Vec<&str> = builtin.iter().map(|(n, _)| *n).collect();
+        return Err(field(
+            "scenario",
+            format!("{name:?} is not a scenario ({})", known.join(", ")),
+        ));
+    }
+    hydrotwin_sim::scenario::load(name).map_err(|e| field("scenario", e.to_string()))
 }
 
 /// What the session's machine does goes to the event log as the machine's own entries
@@ -445,29 +679,27 @@ fn catalog_started(ctx: &Context<'_>, info: &SessionInfo, modes: &Modes) -> Resu
         .map_err(|e| SpecError::Start(e.to_string()))
 }
 
+/// A replay of catalog recording `recording_id` at `speed`; `asked`: the machine it must be
+/// of and who watches it.
 fn start_replay(
-    spec: &SessionSpec,
+    recording_id: i64,
+    speed: f64,
+    asked: (Option<&str>, Option<String>),
     id: String,
     ctx: &Context<'_>,
 ) -> Result<LiveSession, SpecError> {
-    let recording_id = spec.recording.ok_or_else(|| {
-        field(
-            "recording",
-            "a replay needs a recording id (GET /api/recordings)",
-        )
-    })?;
+    let (machine, trainee) = asked;
     let entry = ctx
         .catalog
         .recording(recording_id)
         .map_err(|e| SpecError::Start(e.to_string()))?
         .ok_or_else(|| field("recording", format!("no recording {recording_id}")))?;
-    if spec.machine.as_ref().is_some_and(|m| *m != entry.machine) {
+    if machine.is_some_and(|m| m != entry.machine) {
         return Err(field(
             "machine",
             format!("recording {recording_id} is of {}", entry.machine),
         ));
     }
-    let speed = spec.speed.unwrap_or(1.0);
     if !(speed.is_finite() && (0.01..=100.0).contains(&speed)) {
         return Err(field("speed", format!("{speed}: expected 0.01 to 100")));
     }
@@ -496,7 +728,7 @@ fn start_replay(
         machine: entry.machine.clone(),
         backend: BackendKind::Replay.name().into(),
         scenario: None,
-        trainee: spec.trainee.clone(),
+        trainee,
         recording: Some(recording_id),
         joystick: None,
         coordinates,
@@ -535,4 +767,111 @@ fn session_load_model(
         format!("{name:?}: this server has no data directory for identified sets")
     })?;
     LoadModelChoice::parse(&dir.join(name).to_string_lossy())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn spec(body: serde_json::Value) -> Result<SessionSpec, String> {
+        let request: SessionRequest = serde_json::from_value(body).map_err(|e| e.to_string())?;
+        SessionSpec::try_from(request).map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn each_backend_takes_only_its_fields_and_refuses_the_others_by_name() {
+        assert_eq!(spec(json!({})), Ok(SessionSpec::default()));
+        assert_eq!(
+            spec(json!({"machine": "feller-buncher-cat325", "scenario": "tree-cutting"})),
+            Ok(SessionSpec::sim(
+                Some("feller-buncher-cat325"),
+                Some("tree-cutting")
+            ))
+        );
+        let Ok(SessionSpec::Hardware { address, live }) = spec(json!({
+            "backend": "hardware", "address": "10.0.0.9:7000", "control_mode": "position"
+        })) else {
+            panic!("a hardware spec")
+        };
+        assert_eq!(address, "10.0.0.9:7000");
+        assert_eq!(live.control_mode, Some(ControlMode::Position));
+        assert_eq!(
+            spec(json!({"backend": "replay", "recording": 3, "trainee": "tina"})),
+            Ok(SessionSpec::Replay {
+                recording: 3,
+                speed: None,
+                machine: None,
+                trainee: Some("tina".into())
+            })
+        );
+        for (body, refused) in [
+            (json!({"backend": "hardware"}), "address"),
+            (
+                json!({"backend": "hardware", "address": "h:1", "seed": 2}),
+                "scenario",
+            ),
+            (json!({"address": "h:1"}), "address"),
+            (json!({"speed": 2.0}), "recording"),
+            (json!({"backend": "replay"}), "recording"),
+            (
+                json!({"backend": "replay", "recording": 1, "load_model": "static"}),
+                "load_model",
+            ),
+            (
+                json!({"backend": "replay", "recording": 1, "joystick": "h:1"}),
+                "joystick",
+            ),
+            (
+                json!({"backend": "replay", "recording": 1, "reflection": "direct"}),
+                "reflection",
+            ),
+            (
+                json!({"backend": "replay", "recording": 1, "force_uncertified": true}),
+                "force_uncertified",
+            ),
+        ] {
+            let message = spec(body.clone()).expect_err(&body.to_string());
+            assert!(
+                message.starts_with(&format!("{refused}: ")),
+                "{body}: {message}"
+            );
+        }
+        let unknown = spec(json!({"backend": "submarine"})).unwrap_err();
+        assert!(
+            unknown.contains("unknown variant `submarine`") && unknown.contains("`replay`"),
+            "{unknown}"
+        );
+    }
+
+    #[test]
+    fn a_spec_is_written_flat_with_only_what_it_says() {
+        let hardware = SessionSpec::Hardware {
+            address: "10.0.0.9:7000".into(),
+            live: LiveSpec {
+                trainee: Some("tina".into()),
+                ..LiveSpec::default()
+            },
+        };
+        let written = serde_json::to_value(&hardware).unwrap();
+        assert_eq!(
+            written,
+            json!({"backend": "hardware", "address": "10.0.0.9:7000", "trainee": "tina"})
+        );
+        assert_eq!(
+            serde_json::from_value::<SessionSpec>(written).unwrap(),
+            hardware
+        );
+        let text = "backend = \"replay\"\nrecording = 4\nspeed = 2.0\n";
+        let replay: SessionSpec = toml::from_str(text).unwrap();
+        assert_eq!(replay.backend(), BackendKind::Replay);
+        let refused =
+            toml::from_str::<SessionSpec>("seed = 1\nbackend = \"replay\"\nrecording = 4\n")
+                .unwrap_err()
+                .to_string();
+        assert!(
+            refused.contains("scenario: scenario and seed are for simulated sessions"),
+            "{refused}"
+        );
+    }
 }

@@ -216,3 +216,28 @@ pub fn run(binary: &str, args: &[&str]) -> Run {
         stderr: String::from_utf8_lossy(&output.stderr).into_owned(),
     }
 }
+
+/// The session tests' machine: the built-in excavator, its arm, its home pose and its
+/// controller there (default config, the thesis's static model).
+pub fn excavator_at_home() -> (
+    control_core::machine::Machine,
+    control_core::kinematics::Excavator,
+    [f64; 4],
+    control_core::controller::Controller<
+        4,
+        control_core::kinematics::Excavator,
+        control_core::kinematics::Excavator,
+    >,
+) {
+    use control_core::controller::{Controller, ControllerConfig};
+    use control_core::dynamics::FreeMotion;
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let control_core::machine::Arm::Excavator(arm) = machine.arm else {
+        panic!("excavator-cat215 is an excavator")
+    };
+    let q0: [f64; 4] = machine.home_rad().try_into().unwrap();
+    let model = FreeMotion::Static.excavator(&machine, &arm).unwrap();
+    let controller =
+        Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
+    (machine, arm, q0, controller)
+}

@@ -4,7 +4,7 @@
 use super::{Allowed, ApiError, ApiResult, JsonBody, ToManage, ToWatch, ok_json};
 use crate::AppState;
 use crate::catalog::RecordingEntry;
-use crate::spec::{BackendKind, SessionSpec};
+use crate::spec::SessionSpec;
 use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::{HeaderValue, StatusCode, header};
@@ -111,11 +111,11 @@ async fn replay(
     JsonBody(replay): JsonBody<ReplayBody>,
 ) -> ApiResult {
     let entry = entry(&state, &id)?;
-    let spec = SessionSpec {
-        backend: BackendKind::Replay,
-        recording: Some(entry.id),
+    let spec = SessionSpec::Replay {
+        recording: entry.id,
         speed: replay.speed,
-        ..SessionSpec::default()
+        machine: None,
+        trainee: None,
     };
     let session = state.start_session(&spec).map_err(ApiError::invalid)?;
     state.log(

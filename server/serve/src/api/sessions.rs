@@ -2,7 +2,7 @@
 //! `GET /api/sessions/{id}/snapshot.png` and `/ws?session=ID` (`foxglove.websocket.v1`).
 
 use super::{Allowed, ApiError, ApiResult, Caller, JsonBody, ToManage, ToWatch, ok_json, typed};
-use crate::spec::{SessionSpec, SpecError};
+use crate::spec::{SessionRequest, SessionSpec, SpecError};
 use crate::{AppState, MAX_CLIENT_MESSAGE_BYTES, listen, ws};
 use axum::Router;
 use axum::extract::{Path, Query, State, WebSocketUpgrade};
@@ -50,13 +50,15 @@ async fn describe(
 async fn create(
     State(state): State<Arc<AppState>>,
     Allowed(who, _): Allowed<ToManage>,
-    JsonBody(spec): JsonBody<SessionSpec>,
+    JsonBody(request): JsonBody<SessionRequest>,
 ) -> ApiResult {
-    let detail = serde_json::to_string(&spec).unwrap_or_default();
-    let started = {
-        let state = Arc::clone(&state);
-        let spec = spec.clone();
-        tokio::task::spawn_blocking(move || state.start_session(&spec)).await?
+    let detail = serde_json::to_string(&request).unwrap_or_default();
+    let started = match SessionSpec::try_from(request) {
+        Ok(spec) => {
+            let state = Arc::clone(&state);
+            tokio::task::spawn_blocking(move || state.start_session(&spec)).await?
+        }
+        Err(refused) => Err(refused),
     };
     match started {
         Ok(session) => {
