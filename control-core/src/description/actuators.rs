@@ -3,8 +3,7 @@
 //! with the cylinders' stops checked against the joints' limits.
 
 use super::{
-    DescriptionError, DriveFile, IN2_TO_M2, JointEntry, MM, MachineFile, fail, finite, per_joint,
-    positive,
+    DescriptionError, DriveFile, IN2_TO_M2, MM, MachineFile, fail, finite, per_joint, positive,
 };
 use crate::machine::{Actuator, Cylinder, FourBar, Joint, Linkage, Provenance, TwoBar};
 use serde::Deserialize;
@@ -390,17 +389,5 @@ pub(super) fn convert_linkage(
             at("two_bar"),
             "a cylinder needs exactly one of `two_bar` and `four_bar`",
         ),
-    }
-}
-
-impl JointEntry for ActuatorFile {
-    fn joint(&self) -> &str {
-        &self.joint
-    }
-    fn source(&self) -> &str {
-        &self.source
-    }
-    fn assumed(&self) -> &[String] {
-        &self.assumed
     }
 }

@@ -298,17 +298,23 @@ trait JointEntry {
     fn assumed(&self) -> &[String];
 }
 
-impl JointEntry for LinkFile {
-    fn joint(&self) -> &str {
-        &self.joint
-    }
-    fn source(&self) -> &str {
-        &self.source
-    }
-    fn assumed(&self) -> &[String] {
-        &self.assumed
-    }
+/// [`JointEntry`] for the per-joint sections' entries, whose fields say it alike.
+macro_rules! joint_entries {
+    ($($entry:ty),*) => {$(
+        impl JointEntry for $entry {
+            fn joint(&self) -> &str {
+                &self.joint
+            }
+            fn source(&self) -> &str {
+                &self.source
+            }
+            fn assumed(&self) -> &[String] {
+                &self.assumed
+            }
+        }
+    )*};
 }
+joint_entries!(LinkFile, ActuatorFile);
 
 /// What every per-joint section must be: one entry per joint, in joint order (entry i names
 /// joint i); each entry's provenance is kept.

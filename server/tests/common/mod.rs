@@ -7,10 +7,12 @@
     reason = "test helpers: each test file uses some; a panic is the failure report"
 )]
 
-use serde_json::Value;
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::time::timeout;
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
@@ -67,9 +69,8 @@ pub async fn read_until_closed<S>(socket: &mut S, limit: Duration) -> (Option<u1
 where
     S: futures_util::Stream<Item = Result<Message, tokio_tungstenite::tungstenite::Error>> + Unpin,
 {
-    use futures_util::StreamExt;
     let mut last_stamp = 0u64;
-    let code = tokio::time::timeout(limit, async {
+    let code = timeout(limit, async {
         loop {
             match socket.next().await {
                 Some(Ok(Message::Binary(b))) if b.len() >= 13 && b[0] == 1 => {
@@ -124,7 +125,7 @@ pub async fn http(addr: SocketAddr, method: &str, path: &str, headers: &str, bod
     );
     stream.write_all(request.as_bytes()).await.unwrap();
     let mut response = Vec::new();
-    tokio::time::timeout(Duration::from_secs(30), stream.read_to_end(&mut response))
+    timeout(Duration::from_secs(30), stream.read_to_end(&mut response))
         .await
         .expect("an answer within 30 s")
         .unwrap();
@@ -240,4 +241,92 @@ pub fn excavator_at_home() -> (
     let controller =
         Controller::new(&machine, arm, arm, model, ControllerConfig::default(), q0).unwrap();
     (machine, arm, q0, controller)
+}
+
+/// A `foxglove.websocket.v1` connection with `token` (in the query), if any.
+pub async fn connect(addr: SocketAddr, token: Option<&str>) -> Socket {
+    let query = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    open(addr, &query).await
+}
+
+/// The next text message, as JSON (within 5 s).
+pub async fn next_text(socket: &mut Socket) -> Value {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .expect("a message within 5 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = m {
+            return serde_json::from_str(t.as_str()).unwrap();
+        }
+    }
+}
+
+/// The answer to service call `call`: its JSON response, or the `serviceCallFailure`.
+pub async fn service_response(socket: &mut Socket, call: u32) -> Value {
+    loop {
+        let m = timeout(Duration::from_secs(5), socket.next())
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        match m {
+            Message::Binary(b)
+                if b[0] == 3 && u32::from_le_bytes(b[5..9].try_into().unwrap()) == call =>
+            {
+                let length = u32::from_le_bytes(b[9..13].try_into().unwrap()) as usize;
+                assert_eq!(&b[13..13 + length], b"json");
+                return serde_json::from_slice(&b[13 + length..]).unwrap();
+            }
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "serviceCallFailure" && v["callId"] == call {
+                    return v;
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// A connection past its hello (serverInfo, advertise), with the services' ids by name.
+pub async fn open_services(
+    addr: SocketAddr,
+    token: Option<&str>,
+) -> (Socket, std::collections::BTreeMap<String, u32>) {
+    let mut socket = connect(addr, token).await;
+    next_text(&mut socket).await;
+    next_text(&mut socket).await;
+    let services = next_text(&mut socket).await;
+    let ids = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["name"].as_str().unwrap().to_owned(),
+                s["id"].as_u64().unwrap() as u32,
+            )
+        })
+        .collect();
+    (socket, ids)
+}
+
+/// Calls `service` (an empty request) as call `call` and returns the answer.
+pub async fn call_service(socket: &mut Socket, service: u32, call: u32) -> Value {
+    socket
+        .send(service_call(service, call, &json!({})))
+        .await
+        .unwrap();
+    service_response(socket, call).await
+}
+
+/// One supervisor, `sup` (sam).
+pub fn supervisor_sam() -> Vec<hydrotwin::serve::auth::TokenEntry> {
+    vec![hydrotwin::serve::auth::TokenEntry {
+        token: "sup".into(),
+        role: hydrotwin::serve::auth::Role::Supervisor,
+        name: "sam".into(),
+    }]
 }
