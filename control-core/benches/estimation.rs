@@ -51,6 +51,10 @@ fn motions(machine: &Machine) -> Vec<JointMotion<4>> {
         .collect()
 }
 
+#[allow(
+    clippy::too_many_lines,
+    reason = "one benchmark after another, in the order docs/performance.md reports them"
+)]
 fn benches(c: &mut Criterion) {
     let exc = machine(include_str!("../../assets/machines/excavator-cat215.toml"));
     let fb = machine(include_str!(

@@ -4,9 +4,10 @@
 //! mid-motion, sensor faults. Each has a pass criterion that can fail (docs/safety.md).
 
 #![allow(
+    clippy::too_many_lines,
     clippy::unwrap_used,
     clippy::expect_used,
-    reason = "test code: a panic is the failure report"
+    reason = "test code: a panic is the failure report; each test reads as one story, end to end"
 )]
 
 use control_core::controller::{ControlMode, ReflectionMode};

@@ -6,9 +6,10 @@
 //! (a cut, its e-stop, its valves' supply, a restart), each latched until enabled again.
 
 #![allow(
+    clippy::too_many_lines,
     clippy::unwrap_used,
     clippy::expect_used,
-    reason = "test code: a panic is the failure report"
+    reason = "test code: a panic is the failure report; each test reads as one story, end to end"
 )]
 
 use hydrotwin::hardware::machine_link::HardwareBackend;

@@ -6,9 +6,10 @@
 //! command frames are hellos until the gateway names the session's epoch.
 
 #![allow(
+    clippy::too_many_lines,
     clippy::unwrap_used,
     clippy::expect_used,
-    reason = "test code: a panic is the failure report"
+    reason = "test code: a panic is the failure report; each test reads as one story, end to end"
 )]
 
 use hydrotwin::hardware::protocol::{

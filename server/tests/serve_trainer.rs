@@ -6,9 +6,10 @@
 //! as long as asked, the others untouched; bad requests and other roles are refused.
 
 #![allow(
+    clippy::too_many_lines,
     clippy::unwrap_used,
     clippy::expect_used,
-    reason = "test code: a panic is the failure report"
+    reason = "test code: a panic is the failure report; each test reads as one story, end to end"
 )]
 
 use futures_util::{SinkExt, StreamExt};

@@ -11,9 +11,10 @@
 //! the session disabled, and a supervisor revokes a lease.
 
 #![allow(
+    clippy::too_many_lines,
     clippy::unwrap_used,
     clippy::expect_used,
-    reason = "test code: a panic is the failure report"
+    reason = "test code: a panic is the failure report; each test reads as one story, end to end"
 )]
 
 use futures_util::{SinkExt, StreamExt};

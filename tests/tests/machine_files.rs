@@ -239,6 +239,10 @@ fn default_gains_are_certified_and_the_printed_table_is_a_profile() {
     }
 }
 
+#[allow(
+    clippy::too_many_lines,
+    reason = "a table of bad values, one case each, with the field and reason each must name"
+)]
 #[test]
 fn bad_values_are_named_by_file_field_and_reason() {
     let cases = [

@@ -205,6 +205,66 @@ impl MachineFile {
         let j = &self.joystick;
         sources.push(provenance("joystick".into(), &j.source, &j.assumed)?);
         let gains = axis_gains("joystick_gains", &self.joystick_gains, sources)?;
+        let profiles = self.gain_profiles(sources)?;
+        let detent = self.detent(&gains, sources)?;
+        let inertia = j.flotor_inertia_kg_m2;
+        for (k, v) in inertia.iter().enumerate() {
+            positive(&format!("joystick.flotor_inertia_kg_m2[{k}]"), *v)?;
+        }
+        let limit = |name: &str, value: Option<f64>, unit: f64| match value {
+            None => Ok(f64::INFINITY),
+            Some(v) => positive(&format!("joystick.{name}"), v).map(|v| v * unit),
+        };
+        let max_gains = [
+            [
+                limit("max_kp_n_per_mm", j.max_kp_n_per_mm, 1.0 / MM)?,
+                limit("max_kd_n_s_per_mm", j.max_kd_n_s_per_mm, 1.0 / MM)?,
+            ],
+            [
+                limit("max_kp_100nm_per_rad", j.max_kp_100nm_per_rad, HUNDRED_NM)?,
+                limit(
+                    "max_kd_100nm_s_per_rad",
+                    j.max_kd_100nm_s_per_rad,
+                    HUNDRED_NM,
+                )?,
+            ],
+        ];
+        for (profile, axes) in std::iter::once(("joystick_gains", &gains))
+            .chain(profiles.iter().map(|p| (p.name.as_str(), &p.gains)))
+        {
+            for (a, g) in axes.iter().enumerate() {
+                let [kp, kd] = max_gains[usize::from(a >= 3)];
+                if g.kp_max > kp || g.kd > kd {
+                    return fail(
+                        format!("{profile}.{}", JOYSTICK_AXES[a]),
+                        format!(
+                            "kp_max {} and kd {} beyond what the joystick renders ({kp}, {kd})",
+                            g.kp_max, g.kd
+                        ),
+                    );
+                }
+            }
+        }
+        Ok(Joystick {
+            max_gains,
+            translation_range_m: positive("joystick.translation_range_mm", j.translation_range_mm)?
+                * MM,
+            rotation_range_rad: positive("joystick.rotation_range_deg", j.rotation_range_deg)?
+                .to_radians(),
+            flotor_mass_kg: positive("joystick.flotor_mass_kg", j.flotor_mass_kg)?,
+            flotor_inertia_kg_m2: Vector3::from(inertia),
+            gains,
+            profiles,
+            detent,
+        })
+    }
+
+    /// `[joystick_gain_profiles.NAME]`: the machine file's other gain sets, each named in
+    /// lower case and not `default`.
+    fn gain_profiles(
+        &self,
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Vec<GainProfile>, DescriptionError> {
         let mut profiles = Vec::new();
         for (name, g) in &self.joystick_gain_profiles {
             let section = format!("joystick_gain_profiles.{name}");
@@ -230,7 +290,17 @@ impl MachineFile {
                 gains: axis_gains(&section, g, sources)?,
             });
         }
-        let detent = match &self.detent {
+        Ok(profiles)
+    }
+
+    /// `[detent]`: fig 6.51's notch at each axis's deadband edge, in SI; its outer slope
+    /// within the inner one and its drop within the force at the edge (`gains`' deadband).
+    fn detent(
+        &self,
+        gains: &[AxisGains; 6],
+        sources: &mut Vec<Provenance>,
+    ) -> Result<Option<[DetentAxis; 6]>, DescriptionError> {
+        Ok(match &self.detent {
             None => None,
             Some(d) => {
                 sources.push(provenance("detent".into(), &d.source, &d.assumed)?);
@@ -296,56 +366,6 @@ impl MachineFile {
                 }
                 Some(out)
             }
-        };
-        let inertia = j.flotor_inertia_kg_m2;
-        for (k, v) in inertia.iter().enumerate() {
-            positive(&format!("joystick.flotor_inertia_kg_m2[{k}]"), *v)?;
-        }
-        let limit = |name: &str, value: Option<f64>, unit: f64| match value {
-            None => Ok(f64::INFINITY),
-            Some(v) => positive(&format!("joystick.{name}"), v).map(|v| v * unit),
-        };
-        let max_gains = [
-            [
-                limit("max_kp_n_per_mm", j.max_kp_n_per_mm, 1.0 / MM)?,
-                limit("max_kd_n_s_per_mm", j.max_kd_n_s_per_mm, 1.0 / MM)?,
-            ],
-            [
-                limit("max_kp_100nm_per_rad", j.max_kp_100nm_per_rad, HUNDRED_NM)?,
-                limit(
-                    "max_kd_100nm_s_per_rad",
-                    j.max_kd_100nm_s_per_rad,
-                    HUNDRED_NM,
-                )?,
-            ],
-        ];
-        for (profile, axes) in std::iter::once(("joystick_gains", &gains))
-            .chain(profiles.iter().map(|p| (p.name.as_str(), &p.gains)))
-        {
-            for (a, g) in axes.iter().enumerate() {
-                let [kp, kd] = max_gains[usize::from(a >= 3)];
-                if g.kp_max > kp || g.kd > kd {
-                    return fail(
-                        format!("{profile}.{}", JOYSTICK_AXES[a]),
-                        format!(
-                            "kp_max {} and kd {} beyond what the joystick renders ({kp}, {kd})",
-                            g.kp_max, g.kd
-                        ),
-                    );
-                }
-            }
-        }
-        Ok(Joystick {
-            max_gains,
-            translation_range_m: positive("joystick.translation_range_mm", j.translation_range_mm)?
-                * MM,
-            rotation_range_rad: positive("joystick.rotation_range_deg", j.rotation_range_deg)?
-                .to_radians(),
-            flotor_mass_kg: positive("joystick.flotor_mass_kg", j.flotor_mass_kg)?,
-            flotor_inertia_kg_m2: Vector3::from(inertia),
-            gains,
-            profiles,
-            detent,
         })
     }
 

@@ -224,17 +224,6 @@ impl Renderer {
             });
         }
         let (world, screen, eye, view_proj) = build(view, width, height);
-        let uniforms = |m: &Matrix4<f64>, eye: &Point3<f64>| -> Vec<u8> {
-            let light = Vector3::new(-0.45, 0.35, -0.82).normalize();
-            let mut bytes = Vec::with_capacity(96);
-            for v in m.as_slice() {
-                bytes.extend_from_slice(&(*v as f32).to_le_bytes());
-            }
-            for v in [eye.x, eye.y, eye.z, 1.0, light.x, light.y, light.z, 0.0] {
-                bytes.extend_from_slice(&(v as f32).to_le_bytes());
-            }
-            bytes
-        };
         let scene_uniforms = uniforms(&view_proj, &eye);
         let screen_uniforms = uniforms(&Matrix4::identity(), &eye);
         let d = &self.device;
@@ -304,13 +293,6 @@ impl Renderer {
             )
         })
         .collect();
-        let padded = (width * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
-        let readback = d.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: u64::from(padded) * u64::from(height),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
         let mut encoder = d.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         {
             let msaa_view = msaa.create_view(&Default::default());
@@ -345,9 +327,29 @@ impl Renderer {
                 pass.draw_indexed(0..*count, 0, 0..1);
             }
         }
+        self.read_back(encoder, &resolved, width, height)
+    }
+
+    /// Copies the resolved `texture` out through `encoder` and returns its RGBA8 rows,
+    /// without wgpu's row padding.
+    fn read_back(
+        &self,
+        mut encoder: wgpu::CommandEncoder,
+        resolved: &wgpu::Texture,
+        width: u32,
+        height: u32,
+    ) -> Result<Vec<u8>, RenderError> {
+        let d = &self.device;
+        let padded = (width * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT);
+        let readback = d.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: u64::from(padded) * u64::from(height),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: &resolved,
+                texture: resolved,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
@@ -388,6 +390,19 @@ impl Renderer {
         readback.unmap();
         Ok(pixels)
     }
+}
+
+/// A pass's uniforms: the clip-from-world matrix, the eye and the sun's direction, as f32.
+fn uniforms(m: &Matrix4<f64>, eye: &Point3<f64>) -> Vec<u8> {
+    let light = Vector3::new(-0.45, 0.35, -0.82).normalize();
+    let mut bytes = Vec::with_capacity(96);
+    for v in m.as_slice() {
+        bytes.extend_from_slice(&(*v as f32).to_le_bytes());
+    }
+    for v in [eye.x, eye.y, eye.z, 1.0, light.x, light.y, light.z, 0.0] {
+        bytes.extend_from_slice(&(v as f32).to_le_bytes());
+    }
+    bytes
 }
 
 /// Encodes RGBA8 pixels as PNG.
@@ -516,63 +531,72 @@ fn build(
             [0.0, -1.0],
         );
     }
-    let mut screen = Geometry::default();
-    if let Some(k) = view.overlays.stiffness.filter(|k| k.is_finite()) {
-        let k = k.clamp(0.0, 1.0);
-        // A bar at the bottom left, in clip space, its fill coloured green (soft) to red.
-        let aspect = f64::from(width) / f64::from(height);
-        let (x0, y0, w, h) = (-0.95, -0.93, 0.06 / aspect * 3.0, 0.5);
-        let frame = Mesh::cuboid(
-            [x0 - 0.01, y0 - 0.01, 0.5],
-            [x0 + w + 0.01, y0 + h + 0.01, 0.5],
-        );
-        screen.push(
-            &frame,
-            &Isometry3::identity(),
-            [0.08, 0.08, 0.08, 0.85],
-            [0.0, -1.0],
-        );
-        let fill = Mesh::cuboid([x0, y0, 0.4], [x0 + w, y0 + h * k.max(0.02), 0.4]);
-        let color = [
-            (2.0 * k).min(1.0) as f32,
-            (2.0 * (1.0 - k)).min(1.0) as f32,
-            0.1,
-            1.0,
-        ];
-        screen.push(&fill, &Isometry3::identity(), color, [0.0, -1.0]);
-        // The joystick above it, its stick and knob in the same colour: what the hand feels.
-        let ellipse = |cx: f64, cy: f64, r: f64| -> Vec<[f64; 2]> {
-            (0..24)
-                .map(|i| {
-                    let a = std::f64::consts::TAU * f64::from(i) / 24.0;
-                    [cx + r * a.cos() / aspect, cy + r * a.sin()]
-                })
-                .collect()
-        };
-        let (cx, cy) = (x0 + w / 2.0, y0 + h + 0.1);
-        let base = Mesh::extrusion(&ellipse(cx, cy, 0.06), 0.3, 0.3);
-        screen.push(
-            &base,
-            &Isometry3::identity(),
-            [0.15, 0.15, 0.15, 0.9],
-            [0.0, -1.0],
-        );
-        let (sx, sy) = (cx + 0.02 / aspect, cy + 0.16);
-        let half = 0.012 / aspect;
-        let stick = Mesh::extrusion(
-            &[
-                [cx - half, cy],
-                [cx + half, cy],
-                [sx + half, sy],
-                [sx - half, sy],
-            ],
-            0.2,
-            0.2,
-        );
-        screen.push(&stick, &Isometry3::identity(), color, [0.0, -1.0]);
-        let knob = Mesh::extrusion(&ellipse(sx, sy, 0.035), 0.1, 0.1);
-        screen.push(&knob, &Isometry3::identity(), color, [0.0, -1.0]);
-    }
-    let (eye, view_proj) = camera(view, &posed, &world, f64::from(width) / f64::from(height));
+    let aspect = f64::from(width) / f64::from(height);
+    let screen = view
+        .overlays
+        .stiffness
+        .filter(|k| k.is_finite())
+        .map_or_else(Geometry::default, |k| gauge(k, aspect));
+    let (eye, view_proj) = camera(view, &posed, &world, aspect);
     (world, screen, eye, view_proj)
+}
+
+/// The stiffness gauge in clip space for a `k` of 0…1 (of the axis's range) and the
+/// viewport's `aspect`: a bar at the bottom left, its fill coloured green (soft) to red, and
+/// above it the joystick, its stick and knob in the same colour (what the hand feels).
+fn gauge(k: f64, aspect: f64) -> Geometry {
+    let mut screen = Geometry::default();
+    let k = k.clamp(0.0, 1.0);
+    let (x0, y0, w, h) = (-0.95, -0.93, 0.06 / aspect * 3.0, 0.5);
+    let frame = Mesh::cuboid(
+        [x0 - 0.01, y0 - 0.01, 0.5],
+        [x0 + w + 0.01, y0 + h + 0.01, 0.5],
+    );
+    screen.push(
+        &frame,
+        &Isometry3::identity(),
+        [0.08, 0.08, 0.08, 0.85],
+        [0.0, -1.0],
+    );
+    let fill = Mesh::cuboid([x0, y0, 0.4], [x0 + w, y0 + h * k.max(0.02), 0.4]);
+    let color = [
+        (2.0 * k).min(1.0) as f32,
+        (2.0 * (1.0 - k)).min(1.0) as f32,
+        0.1,
+        1.0,
+    ];
+    screen.push(&fill, &Isometry3::identity(), color, [0.0, -1.0]);
+    // The joystick above it, its stick and knob in the same colour: what the hand feels.
+    let ellipse = |cx: f64, cy: f64, r: f64| -> Vec<[f64; 2]> {
+        (0..24)
+            .map(|i| {
+                let a = std::f64::consts::TAU * f64::from(i) / 24.0;
+                [cx + r * a.cos() / aspect, cy + r * a.sin()]
+            })
+            .collect()
+    };
+    let (cx, cy) = (x0 + w / 2.0, y0 + h + 0.1);
+    let base = Mesh::extrusion(&ellipse(cx, cy, 0.06), 0.3, 0.3);
+    screen.push(
+        &base,
+        &Isometry3::identity(),
+        [0.15, 0.15, 0.15, 0.9],
+        [0.0, -1.0],
+    );
+    let (sx, sy) = (cx + 0.02 / aspect, cy + 0.16);
+    let half = 0.012 / aspect;
+    let stick = Mesh::extrusion(
+        &[
+            [cx - half, cy],
+            [cx + half, cy],
+            [sx + half, sy],
+            [sx - half, sy],
+        ],
+        0.2,
+        0.2,
+    );
+    screen.push(&stick, &Isometry3::identity(), color, [0.0, -1.0]);
+    let knob = Mesh::extrusion(&ellipse(sx, sy, 0.035), 0.1, 0.1);
+    screen.push(&knob, &Isometry3::identity(), color, [0.0, -1.0]);
+    screen
 }

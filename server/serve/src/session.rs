@@ -513,6 +513,10 @@ impl Iterator for FramesOf<'_> {
 
 /// Publishes a recording's frames at `speed` × their recorded pace, following the trainer's
 /// controls; at the end it holds there (a seek or play starts it again) until stopped.
+#[allow(
+    clippy::too_many_lines,
+    reason = "the player's one loop (play on the clock, wait under the controls, hold at the end; a seek restarts it at `'play`) reads best whole"
+)]
 fn bridge_replay(
     path: &std::path::Path,
     speed: f64,

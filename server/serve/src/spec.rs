@@ -9,9 +9,10 @@ use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
 use control_core::machine::{DEFAULT_GAIN_PROFILE, Machine};
 use hydrotwin_hardware::protocol::LinkKey;
 use hydrotwin_record::Recorder;
-use hydrotwin_session::live::{SessionCommand, SessionEvent};
+use hydrotwin_session::live::{SessionCommand, SessionEvent, SessionHandle};
 use hydrotwin_sim::identify::LoadModelChoice;
 use hydrotwin_sim::machines;
+use hydrotwin_sim::scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -430,62 +431,25 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         ),
         SessionSpec::Hardware { address, live } => (live, None, Some(address.as_str()), None),
     };
-    let machine_id = live
-        .machine
-        .clone()
-        .or_else(|| scenario.as_ref().map(|s| s.file.machine.clone()))
-        .unwrap_or_else(|| "excavator-cat215".into());
-    if !machines::BUILTIN.iter().any(|(n, _, _)| *n == machine_id) {
-        let known: Vec<&str> = machines::BUILTIN.iter().map(|(n, _, _)| *n).collect();
-        return Err(field(
-            "machine",
-            format!("{machine_id:?} is not a machine ({})", known.join(", ")),
-        ));
-    }
-    let machine = machines::load(&machine_id).map_err(|e| field("machine", e.to_string()))?;
+    let scenario = scenario.as_ref();
+    let machine = machine_for(live, scenario)?;
     let control = live
         .control_mode
-        .or_else(|| scenario.as_ref().map(|s| s.file.mode))
+        .or_else(|| scenario.map(|s| s.file.mode))
         .unwrap_or(ControlMode::Rate);
     let reflection = live
         .reflection
-        .or_else(|| scenario.as_ref().map(|s| s.file.reflection))
+        .or_else(|| scenario.map(|s| s.file.reflection))
         .unwrap_or(ReflectionMode::Stiffness);
-    let choice = match address {
-        Some(address) => {
-            let machine_addr: SocketAddr = address
-                .to_socket_addrs()
-                .ok()
-                .and_then(|mut a| a.next())
-                .ok_or_else(|| field("address", format!("{address:?} is not host:port")))?;
-            BackendChoice::Hardware {
-                machine: machine_addr,
-                key: link_key(ctx, &machine, "address")?,
-            }
-        }
-        None => BackendChoice::Sim {
-            world: scenario
-                .as_ref()
-                .map_or_else(|| soil(&machine), |s| s.world(&machine)),
-            start_rad: scenario.as_ref().and_then(|s| s.start_rad()),
-            payload_kg: scenario
-                .as_ref()
-                .and_then(|s| s.file.environment.payload_kg)
-                .unwrap_or(0.0),
-            seed: seed
-                .or_else(|| scenario.as_ref().map(|s| s.file.seed))
-                .unwrap_or(1),
-        },
-    };
+    let choice = backend_choice(ctx, &machine, scenario, address, seed)?;
     let joystick = live
         .joystick
         .as_deref()
         .map(|a| {
-            a.to_socket_addrs()
-                .ok()
-                .and_then(|mut a| a.next())
-                .ok_or_else(|| field("joystick", format!("{a:?} is not host:port")))
-                .and_then(|address| Ok((address, link_key(ctx, &machine, "joystick")?)))
+            Ok((
+                socket_address(a, "joystick")?,
+                link_key(ctx, &machine, "joystick")?,
+            ))
         })
         .transpose()?;
     let load_model_choice = match live.load_model.as_deref() {
@@ -495,33 +459,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         }
     };
     let load_model = load_model_choice.kind();
-    let profile = live.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
-    let parameters = Parameters::new(
-        machine.joystick.clone(),
-        ControllerConfig::default().hand,
-        profile,
-    )
-    .ok_or_else(|| {
-        field(
-            "gain_profile",
-            format!(
-                "{profile:?} is not a gain profile of {} ({})",
-                machine.id,
-                machine.joystick.profile_names().join(", ")
-            ),
-        )
-    })?;
-    let gains = parameters.current().axes;
-    let forced = match parameters.certify(&gains) {
-        Ok(()) => false,
-        Err(_) if live.force_uncertified => true,
-        Err(why) => {
-            return Err(field(
-                "gain_profile",
-                format!("{why}; set force_uncertified to start with it knowingly"),
-            ));
-        }
-    };
+    let (parameters, forced) = starting_gains(&machine, live)?;
     let handle = spawn_machine_with(
         &machine,
         ctx.control_rate_hz,
@@ -530,51 +468,18 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         &load_model_choice,
     )
     .map_err(|e| SpecError::Start(e.to_string()))?;
-    let set_gains = gains
-        .iter()
-        .enumerate()
-        .filter(|(a, g)| machine.joystick.gains[*a] != **g)
-        .map(|(axis, g)| SessionCommand::SetGains {
-            axis,
-            gains: *g,
-            force: forced,
-        });
-    for command in [
+    let modes_asked = [
         SessionCommand::SetMode(control),
         SessionCommand::SetReflection(reflection),
         SessionCommand::SetLoadModel(load_model),
-    ]
-    .into_iter()
-    .chain(set_gains)
-    {
-        handle
-            .commander()
-            .send(command)
-            .map_err(|e| SpecError::Start(e.to_string()))?;
-    }
-    // A recording that cannot start (a read-only or missing directory, a full disk) leaves
-    // the session running, not recording: its status and the event log say why.
-    let recording: Result<Option<(Recorder, u64, i64)>, String> = match ctx.recordings {
-        Some(dir) => {
-            let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
-            Recorder::create(&path, 8192)
-                .map_err(|e| hydrotwin_record::with_causes(&e))
-                .and_then(|recorder| {
-                    let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
-                    let catalog_id = ctx
-                        .catalog
-                        .recording_started(ctx.server_id, &id, &machine.id, &path)
-                        .map_err(|e| e.to_string())?;
-                    Ok(Some((recorder, record_every, catalog_id)))
-                })
-        }
-        None => Ok(None),
-    };
+    ];
+    configure(&handle, &machine, modes_asked, &parameters, forced)?;
+    let recording = start_recording(ctx, &id, &machine);
     let info = SessionInfo {
         id,
         machine: machine.id.clone(),
         backend: spec.backend().name().into(),
-        scenario: scenario.as_ref().map(|s| s.file.name.clone()),
+        scenario: scenario.map(|s| s.file.name.clone()),
         trainee: live.trainee.clone(),
         recording: recording
             .as_ref()
@@ -614,8 +519,143 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     .map_err(|e| SpecError::Start(e.to_string()))
 }
 
+/// Sends a new session's loop its first commands: the modes asked for, then the gains of
+/// the profile where they differ from the machine file's (`forced`: knowingly uncertified).
+fn configure(
+    handle: &SessionHandle,
+    machine: &Machine,
+    modes: [SessionCommand; 3],
+    parameters: &Parameters,
+    forced: bool,
+) -> Result<(), SpecError> {
+    let gains = parameters.current().axes;
+    let set_gains = gains
+        .iter()
+        .enumerate()
+        .filter(|(a, g)| machine.joystick.gains[*a] != **g)
+        .map(|(axis, g)| SessionCommand::SetGains {
+            axis,
+            gains: *g,
+            force: forced,
+        });
+    for command in modes.into_iter().chain(set_gains) {
+        handle
+            .commander()
+            .send(command)
+            .map_err(|e| SpecError::Start(e.to_string()))?;
+    }
+    Ok(())
+}
+
+/// Where a driven session's machine is: the machine at `address` (hardware, with its link
+/// key), or the simulator in the scenario's world and start pose (else on soil at home),
+/// with its sensor-noise `seed` (else the scenario's, else 1).
+fn backend_choice(
+    ctx: &Context<'_>,
+    machine: &Machine,
+    scenario: Option<&Scenario>,
+    address: Option<&str>,
+    seed: Option<u64>,
+) -> Result<BackendChoice, SpecError> {
+    Ok(match address {
+        Some(address) => BackendChoice::Hardware {
+            machine: socket_address(address, "address")?,
+            key: link_key(ctx, machine, "address")?,
+        },
+        None => BackendChoice::Sim {
+            world: scenario.map_or_else(|| soil(machine), |s| s.world(machine)),
+            start_rad: scenario.and_then(|s| s.start_rad()),
+            payload_kg: scenario
+                .and_then(|s| s.file.environment.payload_kg)
+                .unwrap_or(0.0),
+            seed: seed.or_else(|| scenario.map(|s| s.file.seed)).unwrap_or(1),
+        },
+    })
+}
+
+/// The machine a driven session asks for: its own, else the scenario's, else the excavator;
+/// a built-in one.
+fn machine_for(live: &LiveSpec, scenario: Option<&Scenario>) -> Result<Machine, SpecError> {
+    let machine_id = live
+        .machine
+        .clone()
+        .or_else(|| scenario.map(|s| s.file.machine.clone()))
+        .unwrap_or_else(|| "excavator-cat215".into());
+    if !machines::BUILTIN.iter().any(|(n, _, _)| *n == machine_id) {
+        let known: Vec<&str> = machines::BUILTIN.iter().map(|(n, _, _)| *n).collect();
+        return Err(field(
+            "machine",
+            format!("{machine_id:?} is not a machine ({})", known.join(", ")),
+        ));
+    }
+    machines::load(&machine_id).map_err(|e| field("machine", e.to_string()))
+}
+
+/// `host:port` of `for_field`, resolved.
+fn socket_address(address: &str, for_field: &'static str) -> Result<SocketAddr, SpecError> {
+    address
+        .to_socket_addrs()
+        .ok()
+        .and_then(|mut a| a.next())
+        .ok_or_else(|| field(for_field, format!("{address:?} is not host:port")))
+}
+
+/// The joystick parameters a session starts with (the machine file's profile `live` names)
+/// and whether they start uncertified, knowingly; a profile that breaks (4.14) is refused
+/// unless `force_uncertified`.
+fn starting_gains(machine: &Machine, live: &LiveSpec) -> Result<(Parameters, bool), SpecError> {
+    let profile = live.gain_profile.as_deref().unwrap_or(DEFAULT_GAIN_PROFILE);
+    let parameters = Parameters::new(
+        machine.joystick.clone(),
+        ControllerConfig::default().hand,
+        profile,
+    )
+    .ok_or_else(|| {
+        field(
+            "gain_profile",
+            format!(
+                "{profile:?} is not a gain profile of {} ({})",
+                machine.id,
+                machine.joystick.profile_names().join(", ")
+            ),
+        )
+    })?;
+    let forced = match parameters.certify(&parameters.current().axes) {
+        Ok(()) => false,
+        Err(_) if live.force_uncertified => true,
+        Err(why) => {
+            return Err(field(
+                "gain_profile",
+                format!("{why}; set force_uncertified to start with it knowingly"),
+            ));
+        }
+    };
+    Ok((parameters, forced))
+}
+
+/// The session's recorder, its recording period in ticks and its catalog id, when the server
+/// records. A recording that cannot start (a read-only or missing directory, a full disk)
+/// leaves the session running, not recording: its status and the event log say why.
+fn start_recording(
+    ctx: &Context<'_>,
+    id: &str,
+    machine: &Machine,
+) -> Result<Option<(Recorder, u64, i64)>, String> {
+    let Some(dir) = ctx.recordings else {
+        return Ok(None);
+    };
+    let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
+    let recorder = Recorder::create(&path, 8192).map_err(|e| hydrotwin_record::with_causes(&e))?;
+    let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
+    let catalog_id = ctx
+        .catalog
+        .recording_started(ctx.server_id, id, &machine.id, &path)
+        .map_err(|e| e.to_string())?;
+    Ok(Some((recorder, record_every, catalog_id)))
+}
+
 /// The built-in scenario `name`, or why not (naming those there are).
-fn scenario_named(name: &str) -> Result<hydrotwin_sim::scenario::Scenario, SpecError> {
+fn scenario_named(name: &str) -> Result<Scenario, SpecError> {
     let builtin = hydrotwin_sim::scenario::BUILTIN;
     if !builtin.iter().any(|(n, _)| *n == name) {
         let known: Vec<&str> = builtin.iter().map(|(n, _)| *n).collect();

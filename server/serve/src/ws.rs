@@ -450,6 +450,10 @@ fn status(level: u8, message: &str) -> Message {
     Message::Text(Utf8Bytes::from(foxglove::status(level, message)))
 }
 
+#[allow(
+    clippy::too_many_lines,
+    reason = "one arm per client op of foxglove.websocket.v1, each short, in the spec's order"
+)]
 fn on_text(
     text: &str,
     session: &LiveSession,

@@ -500,6 +500,10 @@ where
         }
     }
 
+    #[allow(
+        clippy::too_many_lines,
+        reason = "the loop's one tick in the order it runs (input, truth, safety, measure, control or neutral, laws, snapshot) reads best whole"
+    )]
     fn step(&mut self, tick: u64, now_ns: u64) -> Snapshot {
         let dt = self.dt_s;
         if let Some(input) = self.device.as_mut().and_then(|d| d.poll()) {

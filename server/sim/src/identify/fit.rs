@@ -56,64 +56,9 @@ pub(super) fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
     };
     let (mut invalid, mut first_invalid) = (0usize, None);
     let mut used = 0usize;
-    let columns: Vec<Vec<f64>> = (0..N)
-        .map(|j| recording.q_rad.iter().map(|q| q[j]).collect())
-        .collect();
-    let base_columns: Option<[Vec<f64>; 3]> = recording
-        .base
-        .as_ref()
-        .map(|b| std::array::from_fn(|i| b.iter().map(|v| v[i]).collect()));
-    let base_height_m = machine.undercarriage.base_height_m;
-    // Each joint's measured torque at every sample (NaN where the linkage has no answer).
-    let torque_columns: Vec<Vec<f64>> = (0..N)
-        .map(|j| {
-            (0..recording.t_s.len())
-                .map(|i| {
-                    let [head, rod] = recording.pressures_pa[i][j];
-                    actuators[j]
-                        .load(recording.q_rad[i][j], head, rod)
-                        .map_or(f64::NAN, |l| l.joint_torque_nm)
-                })
-                .collect()
-        })
-        .collect();
-    // A model of the motion in two stages. At every sample, the regressor at the angles (and
-    // the base) smoothed by a narrow Gaussian, with its derivatives for rates and
-    // accelerations; then the regressor's rows smoothed by the wide Gaussian and the measured
-    // torques by both in turn (one Gaussian of √(σ² + σ_d²)): every term linear in q̈ — the
-    // inertia, the base's rocking — is filtered alike on both sides, and the terms that are
-    // not (Coriolis, friction) are evaluated on a motion smoothed only over σ_d. `None` where
-    // a reach passes the recording's ends.
-    let narrow_rows: Vec<Option<SMatrix<f64, N, P>>> = if R::USES_MOTION {
-        (0..recording.t_s.len())
-            .map(|i| {
-                let kernel = GaussianKernel::at(&recording.t_s, i, args.derivative_smoothing_s)?;
-                let mut motion = JointMotion::at_rest([0.0; N]);
-                for (j, column) in columns.iter().enumerate() {
-                    (
-                        motion.q_rad[j],
-                        motion.qd_rad_per_s[j],
-                        motion.qdd_rad_per_s2[j],
-                    ) = kernel.apply(column)?;
-                }
-                let mut base = BaseMotion::FIXED;
-                if let Some([roll, pitch, heave]) = &base_columns {
-                    let (r, p, h) = (
-                        kernel.apply(roll)?,
-                        kernel.apply(pitch)?,
-                        kernel.apply(heave)?,
-                    );
-                    base = BaseMotion::on_supports(
-                        [r.0, p.0],
-                        [r.1, p.1],
-                        [r.2, p.2],
-                        h.2,
-                        base_height_m,
-                    );
-                }
-                Some(regressor.regressor_on_base(&motion, &base))
-            })
-            .collect()
+    let torque_columns = measured_torques(&actuators, recording);
+    let narrow_rows = if R::USES_MOTION {
+        motion_rows(machine, recording, args, regressor)
     } else {
         Vec::new()
     };
@@ -174,24 +119,13 @@ pub(super) fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         }
     }
     if !rls.is_initialised() {
-        let why = if unexcited_batches > 0 {
-            format!(
-                "{unexcited_batches} batches of {} samples did not excite every parameter",
-                config.batch_samples
-            )
-        } else if R::USES_MOTION && narrow_rows.iter().all(Option::is_none) {
-            format!(
-                "no sample has ±{:.3} s of others around it with 5 or more within it (the \
-                 reach of --derivative-smoothing-s {}: record longer or faster, or widen it)",
-                4.0 * args.derivative_smoothing_s,
-                args.derivative_smoothing_s
-            )
-        } else {
-            format!("fewer than the batch of {}", config.batch_samples)
-        };
-        return Err(Failure::input(
-            "identification",
-            format!("{used} usable samples: {why}"),
+        let no_window = R::USES_MOTION && narrow_rows.iter().all(Option::is_none);
+        return Err(too_few(
+            used,
+            unexcited_batches,
+            no_window,
+            config.batch_samples,
+            args,
         ));
     }
     if let Some(trace) = trace {
@@ -231,6 +165,97 @@ pub(super) fn fit<const N: usize, const P: usize, R: Regressor<N, P>>(
         counts,
         stats,
     })
+}
+
+/// Why an RLS never started: `used` samples, of which `unexcited` batches of `batch` did not
+/// excite every parameter, or (`no_window`) none had the smoothing's reach around it.
+fn too_few(
+    used: usize,
+    unexcited_batches: usize,
+    no_window: bool,
+    batch: usize,
+    args: &IdentifyOptions,
+) -> Failure {
+    let why = if unexcited_batches > 0 {
+        format!("{unexcited_batches} batches of {batch} samples did not excite every parameter")
+    } else if no_window {
+        format!(
+            "no sample has ±{:.3} s of others around it with 5 or more within it (the \
+             reach of --derivative-smoothing-s {}: record longer or faster, or widen it)",
+            4.0 * args.derivative_smoothing_s,
+            args.derivative_smoothing_s
+        )
+    } else {
+        format!("fewer than the batch of {batch}")
+    };
+    Failure::input("identification", format!("{used} usable samples: {why}"))
+}
+
+/// Each joint's measured torque at every sample, from its pressures through its linkage
+/// (NaN where the linkage has no answer).
+fn measured_torques<const N: usize>(
+    actuators: &[Actuator; N],
+    recording: &Samples,
+) -> Vec<Vec<f64>> {
+    (0..N)
+        .map(|j| {
+            (0..recording.t_s.len())
+                .map(|i| {
+                    let [head, rod] = recording.pressures_pa[i][j];
+                    actuators[j]
+                        .load(recording.q_rad[i][j], head, rod)
+                        .map_or(f64::NAN, |l| l.joint_torque_nm)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// A model of the motion in two stages. At every sample, the regressor at the angles (and
+/// the base) smoothed by a narrow Gaussian, with its derivatives for rates and
+/// accelerations; then the regressor's rows smoothed by the wide Gaussian and the measured
+/// torques by both in turn (one Gaussian of √(σ² + σ_d²)): every term linear in q̈ — the
+/// inertia, the base's rocking — is filtered alike on both sides, and the terms that are
+/// not (Coriolis, friction) are evaluated on a motion smoothed only over σ_d. `None` where
+/// a reach passes the recording's ends.
+fn motion_rows<const N: usize, const P: usize, R: Regressor<N, P>>(
+    machine: &Machine,
+    recording: &Samples,
+    args: &IdentifyOptions,
+    regressor: &R,
+) -> Vec<Option<SMatrix<f64, N, P>>> {
+    let columns: Vec<Vec<f64>> = (0..N)
+        .map(|j| recording.q_rad.iter().map(|q| q[j]).collect())
+        .collect();
+    let base_columns: Option<[Vec<f64>; 3]> = recording
+        .base
+        .as_ref()
+        .map(|b| std::array::from_fn(|i| b.iter().map(|v| v[i]).collect()));
+    let base_height_m = machine.undercarriage.base_height_m;
+    (0..recording.t_s.len())
+        .map(|i| {
+            let kernel = GaussianKernel::at(&recording.t_s, i, args.derivative_smoothing_s)?;
+            let mut motion = JointMotion::at_rest([0.0; N]);
+            for (j, column) in columns.iter().enumerate() {
+                (
+                    motion.q_rad[j],
+                    motion.qd_rad_per_s[j],
+                    motion.qdd_rad_per_s2[j],
+                ) = kernel.apply(column)?;
+            }
+            let mut base = BaseMotion::FIXED;
+            if let Some([roll, pitch, heave]) = &base_columns {
+                let (r, p, h) = (
+                    kernel.apply(roll)?,
+                    kernel.apply(pitch)?,
+                    kernel.apply(heave)?,
+                );
+                base =
+                    BaseMotion::on_supports([r.0, p.0], [r.1, p.1], [r.2, p.2], h.2, base_height_m);
+            }
+            Some(regressor.regressor_on_base(&motion, &base))
+        })
+        .collect()
 }
 
 impl<const N: usize, const P: usize> Fit<N, P> {

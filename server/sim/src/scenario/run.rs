@@ -150,72 +150,7 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                 return bad("keyframes", "forces must be finite");
             }
         }
-        OperatorKind::Trainee => {
-            let axis = o.axis.as_deref().unwrap_or_default();
-            if !JOYSTICK_AXES.contains(&axis) {
-                return bad("axis", "the trainee's joystick axis: x, y, z, rx, ry or rz");
-            }
-            let track = o.track.as_deref().unwrap_or_default();
-            if !(track.starts_with("force:") || track.starts_with("coordinate:")) {
-                return bad("track", "`force:<coordinate>` or `coordinate:<coordinate>`");
-            }
-            if o.profile.is_empty()
-                || o.profile
-                    .windows(2)
-                    .any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater))
-            {
-                return bad(
-                    "profile",
-                    "a reference [[t_s, value], …] with increasing times",
-                );
-            }
-            if o.grip_stiffness_n_per_mm.is_none() && !o.gain.is_some_and(f64::is_finite) {
-                return bad("gain", "the trainee needs a finite gain (or a grip)");
-            }
-            if let Some(grip) = o.grip_stiffness_n_per_mm {
-                if !(grip.is_finite() && grip > 0.0) {
-                    return bad("grip_stiffness_n_per_mm", "a grip stiffness > 0 N/mm");
-                }
-                if !["x", "y", "z"].contains(&axis) {
-                    return bad(
-                        "grip_stiffness_n_per_mm",
-                        "a grip on a translation axis: x, y or z",
-                    );
-                }
-                for (field, value) in [("reach_mm", o.reach_mm), ("reach_gain_mm", o.reach_gain_mm)]
-                {
-                    if !value.is_some_and(|v| v.is_finite() && v >= 0.0) {
-                        return bad(field, "the grip's reach, ≥ 0 mm");
-                    }
-                }
-            }
-            if !o.max_force_n.is_some_and(|f| f.is_finite() && f > 0.0) {
-                return bad("max_force_n", "the trainee needs a positive largest push");
-            }
-            if o.delay_s
-                .is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d)))
-            {
-                return bad("delay_s", "a delay in [0, 2] s");
-            }
-            if o.perception_s
-                .is_some_and(|t| !(t.is_finite() && (0.0..=5.0).contains(&t)))
-            {
-                return bad("perception_s", "a time constant in [0, 5] s");
-            }
-            if o.tolerance.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
-                return bad("tolerance", "a tolerance ≥ 0");
-            }
-            if o.lead_s
-                .is_some_and(|t| !(t.is_finite() && (0.0..=2.0).contains(&t)))
-            {
-                return bad("lead_s", "a lead in [0, 2] s");
-            }
-            if o.deadband_push_n
-                .is_some_and(|f| !(f.is_finite() && f >= 0.0))
-            {
-                return bad("deadband_push_n", "a push ≥ 0 N");
-            }
-        }
+        OperatorKind::Trainee => check_trainee(o)?,
         OperatorKind::Setpoints => {
             if o.steps
                 .iter()
@@ -255,6 +190,76 @@ fn check_operator(o: &OperatorFile) -> Result<(), (String, String)> {
                 );
             }
         }
+    }
+    Ok(())
+}
+
+/// The trainee's fields: the axis it pushes, what it tracks, its reference, gain or grip,
+/// largest push and the human factors, each within what a person does.
+fn check_trainee(o: &OperatorFile) -> Result<(), (String, String)> {
+    let bad = |field: &str, reason: &str| Err((field.to_owned(), reason.to_owned()));
+    let axis = o.axis.as_deref().unwrap_or_default();
+    if !JOYSTICK_AXES.contains(&axis) {
+        return bad("axis", "the trainee's joystick axis: x, y, z, rx, ry or rz");
+    }
+    let track = o.track.as_deref().unwrap_or_default();
+    if !(track.starts_with("force:") || track.starts_with("coordinate:")) {
+        return bad("track", "`force:<coordinate>` or `coordinate:<coordinate>`");
+    }
+    if o.profile.is_empty()
+        || o.profile
+            .windows(2)
+            .any(|w| w[1][0].partial_cmp(&w[0][0]) != Some(std::cmp::Ordering::Greater))
+    {
+        return bad(
+            "profile",
+            "a reference [[t_s, value], …] with increasing times",
+        );
+    }
+    if o.grip_stiffness_n_per_mm.is_none() && !o.gain.is_some_and(f64::is_finite) {
+        return bad("gain", "the trainee needs a finite gain (or a grip)");
+    }
+    if let Some(grip) = o.grip_stiffness_n_per_mm {
+        if !(grip.is_finite() && grip > 0.0) {
+            return bad("grip_stiffness_n_per_mm", "a grip stiffness > 0 N/mm");
+        }
+        if !["x", "y", "z"].contains(&axis) {
+            return bad(
+                "grip_stiffness_n_per_mm",
+                "a grip on a translation axis: x, y or z",
+            );
+        }
+        for (field, value) in [("reach_mm", o.reach_mm), ("reach_gain_mm", o.reach_gain_mm)] {
+            if !value.is_some_and(|v| v.is_finite() && v >= 0.0) {
+                return bad(field, "the grip's reach, ≥ 0 mm");
+            }
+        }
+    }
+    if !o.max_force_n.is_some_and(|f| f.is_finite() && f > 0.0) {
+        return bad("max_force_n", "the trainee needs a positive largest push");
+    }
+    if o.delay_s
+        .is_some_and(|d| !(d.is_finite() && (0.0..=2.0).contains(&d)))
+    {
+        return bad("delay_s", "a delay in [0, 2] s");
+    }
+    if o.perception_s
+        .is_some_and(|t| !(t.is_finite() && (0.0..=5.0).contains(&t)))
+    {
+        return bad("perception_s", "a time constant in [0, 5] s");
+    }
+    if o.tolerance.is_some_and(|t| !(t.is_finite() && t >= 0.0)) {
+        return bad("tolerance", "a tolerance ≥ 0");
+    }
+    if o.lead_s
+        .is_some_and(|t| !(t.is_finite() && (0.0..=2.0).contains(&t)))
+    {
+        return bad("lead_s", "a lead in [0, 2] s");
+    }
+    if o.deadband_push_n
+        .is_some_and(|f| !(f.is_finite() && f >= 0.0))
+    {
+        return bad("deadband_push_n", "a push ≥ 0 N");
     }
     Ok(())
 }

@@ -171,16 +171,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             labels,
         } = setup;
         let seed = options.seed.unwrap_or(file.seed);
-        let q0: [f64; N] = match &file.start_joints_deg {
-            Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
-                .map_err(|_| {
-                ScenarioError::Simulation(format!(
-                    "start_joints_deg: {} angles for {N} joints",
-                    q.len()
-                ))
-            })?,
-            None => machine.home_rad().try_into().map_err(|_| shape())?,
-        };
+        let q0 = start_pose::<N>(file, machine)?;
         let mut sensors = match file.sensors {
             SensorQuality::Ideal => Sensors::ideal(),
             SensorQuality::Realistic => Sensors::new(seed),
@@ -211,20 +202,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
                 controller.set_force_gain(axis, k_f);
             }
         }
-        let params = MaglevParams::from_description(&machine.joystick).ok_or_else(|| {
-            ScenarioError::Simulation("the machine's joystick has no maglev parameters".into())
-        })?;
-        let idle = AxisLaw {
-            stiffness: 600.0,
-            damping: 60.0,
-            offset: 0.0,
-            detent: None,
-        };
-        let joystick = MaglevJoystick::new(
-            params,
-            HandModel::default(),
-            MasterCommand { axes: [idle; 6] },
-        );
+        let joystick = idle_joystick(machine)?;
         let hand = operator::<N>(
             &file.operator,
             labels.coordinates,
@@ -712,4 +690,40 @@ impl<const N: usize> Operator<N> {
             _ => None,
         }
     }
+}
+
+/// The simulated maglev joystick of `machine`, held by the hand model and idling on a soft
+/// spring until the controller's first laws.
+fn idle_joystick(machine: &Machine) -> Result<MaglevJoystick, ScenarioError> {
+    let params = MaglevParams::from_description(&machine.joystick).ok_or_else(|| {
+        ScenarioError::Simulation("the machine's joystick has no maglev parameters".into())
+    })?;
+    let idle = AxisLaw {
+        stiffness: 600.0,
+        damping: 60.0,
+        offset: 0.0,
+        detent: None,
+    };
+    Ok(MaglevJoystick::new(
+        params,
+        HandModel::default(),
+        MasterCommand { axes: [idle; 6] },
+    ))
+}
+
+/// Where the scenario starts the machine: its `start_joints_deg`, else home.
+fn start_pose<const N: usize>(
+    file: &ScenarioFile,
+    machine: &Machine,
+) -> Result<[f64; N], ScenarioError> {
+    Ok(match &file.start_joints_deg {
+        Some(q) => <[f64; N]>::try_from(q.iter().map(|v| v.to_radians()).collect::<Vec<_>>())
+            .map_err(|_| {
+                ScenarioError::Simulation(format!(
+                    "start_joints_deg: {} angles for {N} joints",
+                    q.len()
+                ))
+            })?,
+        None => machine.home_rad().try_into().map_err(|_| shape())?,
+    })
 }
