@@ -4,7 +4,8 @@
 //! `GET/DELETE /api/sessions/{id}`, `GET /api/recordings`, `GET /api/recordings/{id}`,
 //! `GET /api/recordings/{id}/file`, `POST /api/recordings/{id}/replay`, `GET /api/events`,
 //! `POST /api/scenarios/{name}/run`, `GET /api/trainees/{name}/scores`,
-//! `GET /api/machines/{id}/model.glb`, `GET /api/sessions/{id}/snapshot.png`,
+//! `GET /api/machines/{id}/model.glb`, `GET /api/machines/{id}/robot.urdf` (and
+//! `meshes/{link}.glb` beside it), `GET /api/sessions/{id}/snapshot.png`,
 //! `GET /api/me`, `GET /api/library` (machines and scenarios), `POST /api/sign-in`,
 //! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
 //! (the first by default). Everything else is the browser console ([`web`]).

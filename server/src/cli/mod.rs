@@ -5,6 +5,7 @@
 //! of its bounds.
 
 mod analyze;
+mod export;
 mod force;
 mod identify;
 mod kin;
@@ -59,6 +60,9 @@ enum Command {
     /// Simulated scenarios: thesis experiments with their metrics.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// A machine in the formats other tools read (URDF).
+    #[command(subcommand)]
+    Export(export::ExportCommand),
 }
 
 /// `--machine`.
@@ -136,6 +140,10 @@ where
         Command::Rig(args) => rig::run_rig(args).map(json),
         Command::LinkKey(args) => rig::new_link_key(args).map(json),
         Command::Snapshot(args) => snapshot::run(args).map(json),
+        Command::Export(command) => export::run(command).map(|exported| match exported {
+            export::Exported::Document(text) => sim::Printed { text, code: 0 },
+            export::Exported::Written(value) => json(value),
+        }),
     };
     match result {
         Ok(printed) => {

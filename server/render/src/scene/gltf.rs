@@ -184,25 +184,67 @@ pub fn glb(
         }
         nodes.push(n);
     }
-    let materials: Vec<Value> = MATERIALS
+    bin.align();
+    let document = json!({
+        "asset": asset(),
+        "scene": 0,
+        "scenes": [{"name": model.machine, "nodes": [0]}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": materials(),
+        "accessors": bin.accessors,
+        "bufferViews": bin.views,
+        "buffers": [{"byteLength": bin.bytes.len()}],
+    });
+    container(&document, bin)
+}
+
+/// One body's `parts` (meshes in its frame, Z-up) as a GLB of their own, under a root that
+/// turns them Y-up (a URDF link's visual: [`super::urdf`]).
+pub fn part_glb(name: &str, parts: &[(usize, Mesh)]) -> Vec<u8> {
+    let mut bin = Binary::default();
+    let mut meshes = Vec::new();
+    let up = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
+    let mut nodes = vec![json!({
+        "name": name,
+        "rotation": [up.i, up.j, up.k, up.w],
+        "extras": {"frame": "the link's frame is Z-up in metres; this node turns it Y-up"},
+    })];
+    if let Some(mesh) = bin.mesh(name, parts, &mut meshes) {
+        nodes[0]["mesh"] = json!(mesh);
+    }
+    bin.align();
+    let document = json!({
+        "asset": asset(),
+        "scene": 0,
+        "scenes": [{"name": name, "nodes": [0]}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": materials(),
+        "accessors": bin.accessors,
+        "bufferViews": bin.views,
+        "buffers": [{"byteLength": bin.bytes.len()}],
+    });
+    container(&document, bin)
+}
+
+fn asset() -> Value {
+    json!({"version": "2.0", "generator": format!("hydrotwin {}", env!("CARGO_PKG_VERSION"))})
+}
+
+/// The scene's PBR metallic-roughness materials, by index.
+fn materials() -> Vec<Value> {
+    MATERIALS
         .iter()
         .map(|m| {
             json!({"name": m.name, "pbrMetallicRoughness": {
                 "baseColorFactor": m.base_color, "metallicFactor": m.metallic, "roughnessFactor": m.roughness}})
         })
-        .collect();
-    bin.align();
-    let document = json!({
-        "asset": {"version": "2.0", "generator": format!("hydrotwin {}", env!("CARGO_PKG_VERSION"))},
-        "scene": 0,
-        "scenes": [{"name": model.machine, "nodes": [0]}],
-        "nodes": nodes,
-        "meshes": meshes,
-        "materials": materials,
-        "accessors": bin.accessors,
-        "bufferViews": bin.views,
-        "buffers": [{"byteLength": bin.bytes.len()}],
-    });
+        .collect()
+}
+
+/// The GLB container: the header, the JSON chunk (space-padded) and the binary chunk.
+fn container(document: &Value, bin: Binary) -> Vec<u8> {
     let mut text = document.to_string().into_bytes();
     while !text.len().is_multiple_of(4) {
         text.push(b' ');

@@ -12,6 +12,7 @@ pub mod gltf;
 mod materials;
 pub mod mesh;
 mod parts;
+pub mod urdf;
 mod world;
 
 pub use materials::{MATERIALS, Material, material};

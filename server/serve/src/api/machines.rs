@@ -1,5 +1,7 @@
-//! `GET /api/library` (the built-in machines and scenarios) and
-//! `GET /api/machines/{id}/model.glb?scenario=` (the twin).
+//! `GET /api/library` (the built-in machines and scenarios),
+//! `GET /api/machines/{id}/model.glb?scenario=` (the twin), and
+//! `GET /api/machines/{id}/robot.urdf` with its meshes at `GET /api/machines/{id}/meshes/{file}`
+//! (the URDF names them relative to itself).
 
 use super::{Allowed, ApiError, ApiResult, ToWatch, ok_json, typed};
 use crate::AppState;
@@ -14,6 +16,8 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/api/library", get(library))
         .route("/api/machines/{id}/model.glb", get(machine_model))
+        .route("/api/machines/{id}/robot.urdf", get(robot_description))
+        .route("/api/machines/{id}/meshes/{file}", get(robot_mesh))
 }
 
 /// What sessions can be started with: the built-in machines and scenarios.
@@ -39,14 +43,7 @@ async fn machine_model(
     Query(query): Query<HashMap<String, String>>,
     _: Allowed<ToWatch>,
 ) -> ApiResult {
-    if !hydrotwin_sim::machines::BUILTIN
-        .iter()
-        .any(|(n, _, _)| *n == id)
-    {
-        return Err(ApiError::not_found(format!("no machine {id:?}")));
-    }
-    let machine =
-        hydrotwin_sim::machines::load(&id).map_err(|e| ApiError::internal("machine", e))?;
+    let machine = builtin(&id)?;
     // The world around it: a scenario's (`?scenario=`), else the default flat soil.
     let world = match query.get("scenario") {
         Some(name) => hydrotwin_sim::scenario::load(name)
@@ -59,4 +56,40 @@ async fn machine_model(
     let model = hydrotwin_render::scene::Model::build(&machine);
     let bytes = hydrotwin_render::scene::gltf::glb(&model, &machine, &environment);
     Ok(typed(bytes, "model/gltf-binary"))
+}
+
+/// The built-in machine `id` (a client names no file on the server).
+fn builtin(id: &str) -> Result<control_core::machine::Machine, ApiError> {
+    if !hydrotwin_sim::machines::BUILTIN
+        .iter()
+        .any(|(n, _, _)| *n == id)
+    {
+        return Err(ApiError::not_found(format!("no machine {id:?}")));
+    }
+    hydrotwin_sim::machines::load(id).map_err(|e| ApiError::internal("machine", e))
+}
+
+/// The machine's URDF (`hydrotwin_render::scene::urdf`), its meshes named `meshes/<link>.glb`.
+fn described(id: &str) -> Result<hydrotwin_render::scene::urdf::Urdf, ApiError> {
+    let machine = builtin(id)?;
+    let model = hydrotwin_render::scene::Model::build(&machine);
+    Ok(hydrotwin_render::scene::urdf::urdf(
+        &machine, &model, "meshes/",
+    ))
+}
+
+/// The machine's robot description, URDF.
+async fn robot_description(Path(id): Path<String>, _: Allowed<ToWatch>) -> ApiResult {
+    Ok(typed(described(&id)?.xml.into_bytes(), "application/xml"))
+}
+
+/// One of the meshes its URDF names (by name only: anything else is not found).
+async fn robot_mesh(Path((id, file)): Path<(String, String)>, _: Allowed<ToWatch>) -> ApiResult {
+    let described = described(&id)?;
+    let (_, glb) = described
+        .meshes
+        .into_iter()
+        .find(|(name, _)| *name == file)
+        .ok_or_else(|| ApiError::not_found(format!("{id} has no mesh {file:?}")))?;
+    Ok(typed(glb, "model/gltf-binary"))
 }
