@@ -79,6 +79,7 @@ check_layering() {
   forbid_dependencies hydrotwin-session "is the loop: no async, GPU, files or formats" 'tokio|axum|hyper|wgpu|mcap|mio|socket2|toml|rusqlite|hydrotwin-(hardware|record|render|sim|serve)'
   forbid_dependencies hydrotwin-hardware "is the link: no async, GPU or files" 'tokio|axum|hyper|wgpu|mcap|mio|rusqlite|hydrotwin-(record|render|sim|serve)'
   forbid_dependencies hydrotwin-record "is data: no async, GPU or web" "$web|wgpu|hydrotwin-(hardware|render|sim)"
+  forbid_dependencies hydrotwin-scene "is geometry: no async, GPU, files or web" "$web|wgpu|mcap|hydrotwin-.*"
   forbid_dependencies hydrotwin-render "is the view: no async or web" "$web|hydrotwin-(hardware|sim)"
   forbid_dependencies hydrotwin-sim "is offline: no async, GPU or web" "$web|wgpu|hydrotwin-(hardware|render)"
   echo "layering: control-core depends on no I/O, async, GPU or format crate; each server layer on none above it"

@@ -12,7 +12,8 @@ pub mod fuzzing;
 
 pub use hydrotwin_hardware as hardware;
 pub use hydrotwin_record::{self as record, topics};
-pub use hydrotwin_render::{self as render, scene};
+pub use hydrotwin_render as render;
+pub use hydrotwin_scene as scene;
 pub use hydrotwin_serve::{self as serve, catalog, launch, stream};
 pub use hydrotwin_session as session;
 pub use hydrotwin_sim::{failure, identify, input, machines, scenario};
@@ -106,7 +107,9 @@ mod layering {
     #[test]
     fn the_modules_import_one_another_without_a_circle() {
         let server = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let layers = ["session", "hardware", "record", "render", "sim", "serve"];
+        let layers = [
+            "session", "hardware", "record", "scene", "render", "sim", "serve",
+        ];
         let mut all = BTreeMap::new();
         for crate_dir in layers
             .iter()

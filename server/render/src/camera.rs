@@ -65,7 +65,7 @@ pub(super) fn bounds(world: &Geometry) -> (Point3<f64>, f64) {
 /// bounds (the operator's seat follows the swing).
 pub(super) fn camera(
     view: &View<'_>,
-    posed: &crate::scene::Posed,
+    posed: &hydrotwin_scene::Posed,
     world: &Geometry,
     aspect: f64,
 ) -> (Point3<f64>, Matrix4<f64>) {

@@ -4,8 +4,6 @@
 //! the commanded target, and the joystick's stiffness as a coloured gauge — from a camera
 //! preset; read back and encoded as PNG. No adapter is a [`RenderError`], never a panic.
 
-pub mod scene;
-
 mod camera;
 mod overlays;
 mod shader;
@@ -14,8 +12,8 @@ pub use camera::Camera;
 use camera::camera;
 pub use overlays::{Overlays, StreamedState};
 
-use crate::scene::mesh::Mesh;
-use crate::scene::{MATERIALS, Model, environment, material};
+use hydrotwin_scene::mesh::Mesh;
+use hydrotwin_scene::{MATERIALS, Model, environment, material};
 use nalgebra::{Isometry3, Matrix4, Point3, Vector3};
 
 /// Why a snapshot could not be made.

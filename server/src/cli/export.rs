@@ -1,7 +1,7 @@
 //! `hydrotwin export`: a machine in the formats other tools read.
 
 use super::{Failure, MachineArg, load};
-use hydrotwin_render::scene::{Model, urdf};
+use hydrotwin_scene::{Model, urdf};
 use serde_json::{Value, json};
 use std::path::PathBuf;
 

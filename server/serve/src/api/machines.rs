@@ -52,9 +52,9 @@ async fn machine_model(
         None => crate::launch::soil(&machine),
     };
     let environment =
-        hydrotwin_render::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
-    let model = hydrotwin_render::scene::Model::build(&machine);
-    let bytes = hydrotwin_render::scene::gltf::glb(&model, &machine, &environment);
+        hydrotwin_scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
+    let model = hydrotwin_scene::Model::build(&machine);
+    let bytes = hydrotwin_scene::gltf::glb(&model, &machine, &environment);
     Ok(typed(bytes, "model/gltf-binary"))
 }
 
@@ -69,13 +69,11 @@ fn builtin(id: &str) -> Result<control_core::machine::Machine, ApiError> {
     hydrotwin_sim::machines::load(id).map_err(|e| ApiError::internal("machine", e))
 }
 
-/// The machine's URDF (`hydrotwin_render::scene::urdf`), its meshes named `meshes/<link>.glb`.
-fn described(id: &str) -> Result<hydrotwin_render::scene::urdf::Urdf, ApiError> {
+/// The machine's URDF (`hydrotwin_scene::urdf`), its meshes named `meshes/<link>.glb`.
+fn described(id: &str) -> Result<hydrotwin_scene::urdf::Urdf, ApiError> {
     let machine = builtin(id)?;
-    let model = hydrotwin_render::scene::Model::build(&machine);
-    Ok(hydrotwin_render::scene::urdf::urdf(
-        &machine, &model, "meshes/",
-    ))
+    let model = hydrotwin_scene::Model::build(&machine);
+    Ok(hydrotwin_scene::urdf::urdf(&machine, &model, "meshes/"))
 }
 
 /// The machine's robot description, URDF.
