@@ -83,7 +83,9 @@ fn recorder_throughput(c: &mut Criterion) {
     group.throughput(Throughput::Elements(MESSAGES));
     group.bench_function("recorder", |b| {
         b.iter(|| {
-            let recorder = Recorder::create(&path, 4096).unwrap();
+            let recorder =
+                Recorder::create(&path, 4096, &hydrotwin::record::RecordingInfo::default())
+                    .unwrap();
             for k in 0..MESSAGES {
                 recorder
                     .record(Topic::Joints, k * 10_000_000, &message(k))

@@ -21,7 +21,8 @@ fn temp(name: &str) -> std::path::PathBuf {
 #[test]
 fn messages_read_back_as_written() {
     let path = temp("roundtrip");
-    let recorder = Recorder::create(&path, 64).unwrap();
+    let recorder =
+        Recorder::create(&path, 64, &hydrotwin::record::RecordingInfo::default()).unwrap();
     for k in 0..10_000u64 {
         let topic = Topic::ALL[(k % 11) as usize];
         recorder
@@ -52,7 +53,8 @@ fn messages_read_back_as_written() {
 #[test]
 fn a_file_cut_short_reads_up_to_its_last_chunk() {
     let path = temp("crash");
-    let recorder = Recorder::create(&path, 64).unwrap();
+    let recorder =
+        Recorder::create(&path, 64, &hydrotwin::record::RecordingInfo::default()).unwrap();
     for k in 0..(5 * FLUSH_EVERY) {
         recorder
             .record(
@@ -83,7 +85,8 @@ fn a_file_cut_short_reads_up_to_its_last_chunk() {
 #[test]
 fn a_full_queue_drops_for_real_time_producers_and_counts() {
     let path = temp("drops");
-    let recorder = Recorder::create(&path, 1).unwrap();
+    let recorder =
+        Recorder::create(&path, 1, &hydrotwin::record::RecordingInfo::default()).unwrap();
     let big: Vec<f64> = (0..300).map(f64::from).collect();
     let mut accepted = 0u64;
     for k in 0..5_000u64 {

@@ -226,11 +226,9 @@ fn python_readers() -> bool {
 /// recordings.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_message_streamed_and_recorded_matches_its_schema() {
-    use futures_util::{SinkExt, StreamExt};
     use hydrotwin::serve::ServeConfig;
     use hydrotwin::serve::spec::SessionSpec;
     use serde_json::json;
-    use tokio_tungstenite::tungstenite::Message;
     if !python_readers() {
         eprintln!("skipped: python3 with mcap and jsonschema is not here");
         return;
@@ -247,45 +245,9 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
     })
     .await
     .unwrap();
-    let mut socket = common::open(server.addr, "").await;
-    let mut channels = Value::Null;
-    let mut messages = Vec::new();
-    let until = tokio::time::Instant::now() + Duration::from_millis(1500);
-    while tokio::time::Instant::now() < until {
-        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_millis(200), socket.next()).await
-        else {
-            continue;
-        };
-        match m {
-            Message::Text(t) => {
-                let v: Value = serde_json::from_str(t.as_str()).unwrap();
-                if v["op"] == "advertise" {
-                    channels = v["channels"].clone();
-                    let all: Vec<Value> = channels
-                        .as_array()
-                        .unwrap()
-                        .iter()
-                        .map(|c| json!({"id": c["id"], "channelId": c["id"]}))
-                        .collect();
-                    socket
-                        .send(Message::Text(
-                            json!({"op": "subscribe", "subscriptions": all})
-                                .to_string()
-                                .into(),
-                        ))
-                        .await
-                        .unwrap();
-                }
-            }
-            Message::Binary(b) if b.len() > 13 && b[0] == 1 => {
-                let channel = u32::from_le_bytes(b[1..5].try_into().unwrap());
-                let payload: Value = serde_json::from_slice(&b[13..]).unwrap();
-                messages.push(json!({"channel": channel, "payload": payload}));
-            }
-            _ => {}
-        }
-    }
-    socket.close(None).await.ok();
+    let connected_unix_ns = hydrotwin::record::unix_now_ns();
+    let (channels, messages, stamps) =
+        everything_streamed(server.addr, Duration::from_millis(1500)).await;
     server.shutdown().await;
     let live = dir.join("live.json");
     std::fs::write(
@@ -348,5 +310,134 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
             assert!(name.as_str().unwrap().starts_with("hydrotwin."), "{name}");
         }
     }
+    let finished_unix_ns = hydrotwin::record::unix_now_ns();
+    assert_stamped_and_described(
+        &report,
+        &stamps,
+        (connected_unix_ns, finished_unix_ns),
+        (&recording(&dir), &scenario),
+    );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 20 item 3: the live stream's messages (`stamps`) are stamped in Unix time, within
+/// `during`; the recordings (`live`, a session's, and `run`, a scenario's) describe
+/// themselves — library, metadata, attachments — and count their log times from their start.
+fn assert_stamped_and_described(
+    report: &Value,
+    stamps: &[u64],
+    during: (u64, u64),
+    recordings: (&Path, &Path),
+) {
+    let (connected_unix_ns, finished_unix_ns) = during;
+    let (live, run) = recordings;
+    assert!(!stamps.is_empty());
+    for t in stamps {
+        assert!(
+            (connected_unix_ns - 5_000_000_000..=finished_unix_ns).contains(t),
+            "a live message stamped {t}, not between {connected_unix_ns} − 5 s and {finished_unix_ns}"
+        );
+    }
+    for (path, recorded) in report["recordings"].as_object().unwrap() {
+        let library = recorded["library"].as_str().unwrap();
+        assert!(
+            library.starts_with("hydrotwin "),
+            "{path}: library {library:?}"
+        );
+        let meta = &recorded["metadata"]["hydrotwin"];
+        for key in [
+            "machine",
+            "software",
+            "start_unix_ns",
+            "control_mode",
+            "reflection",
+            "load_model",
+            "seed",
+        ] {
+            assert!(
+                meta[key].is_string(),
+                "{path}: metadata has no {key}: {meta}"
+            );
+        }
+        let start: u64 = meta["start_unix_ns"].as_str().unwrap().parse().unwrap();
+        assert!(start > 1_700_000_000_000_000_000, "{path}: start {start}");
+        let [first, last] = [0, 1].map(|i| recorded["log_time"][i].as_u64().unwrap());
+        // Since its start; a scenario's in simulated time, faster than the clock.
+        assert!(
+            first >= start && first <= last && last - start < 3_600_000_000_000,
+            "{path}: {recorded}"
+        );
+        assert_eq!(recorded["publish_equals_log"], true, "{path}");
+        let attached: Vec<&str> = recorded["attachments"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            attached,
+            ["machine.toml", "robot.urdf", "model.glb"],
+            "{path}"
+        );
+    }
+    let live_meta = &report["recordings"][live.display().to_string()]["metadata"]["hydrotwin"];
+    assert_eq!(live_meta["machine"], "feller-buncher-cat325", "{live_meta}");
+    assert_eq!(live_meta["scenario"], "tree-cutting", "{live_meta}");
+    assert_eq!(live_meta["session"], "s1", "{live_meta}");
+    let run_meta = &report["recordings"][run.display().to_string()]["metadata"]["hydrotwin"];
+    assert_eq!(run_meta["scenario"], "line-up", "{run_meta}");
+    assert_eq!(run_meta["seed"], "3", "{run_meta}");
+}
+
+/// Everything a client that subscribes to every channel receives for `watched`: the
+/// advertised channels, each message's channel and payload, and each message's timestamp.
+async fn everything_streamed(
+    addr: std::net::SocketAddr,
+    watched: Duration,
+) -> (Value, Vec<Value>, Vec<u64>) {
+    use futures_util::{SinkExt, StreamExt};
+    use serde_json::json;
+    use tokio_tungstenite::tungstenite::Message;
+    let mut socket = common::open(addr, "").await;
+    let mut channels = Value::Null;
+    let mut messages = Vec::new();
+    let mut stamps = Vec::new();
+    let until = tokio::time::Instant::now() + watched;
+    while tokio::time::Instant::now() < until {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_millis(200), socket.next()).await
+        else {
+            continue;
+        };
+        match m {
+            Message::Text(t) => {
+                let v: Value = serde_json::from_str(t.as_str()).unwrap();
+                if v["op"] == "advertise" {
+                    channels = v["channels"].clone();
+                    let all: Vec<Value> = channels
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|c| json!({"id": c["id"], "channelId": c["id"]}))
+                        .collect();
+                    socket
+                        .send(Message::Text(
+                            json!({"op": "subscribe", "subscriptions": all})
+                                .to_string()
+                                .into(),
+                        ))
+                        .await
+                        .unwrap();
+                }
+            }
+            Message::Binary(b) if b.len() > 13 && b[0] == 1 => {
+                let channel = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                stamps.push(u64::from_le_bytes(b[5..13].try_into().unwrap()));
+                let payload: Value = serde_json::from_slice(&b[13..]).unwrap();
+                messages.push(json!({"channel": channel, "payload": payload}));
+            }
+            _ => {}
+        }
+    }
+    socket.close(None).await.ok();
+    (channels, messages, stamps)
 }

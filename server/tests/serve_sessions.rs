@@ -295,9 +295,12 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     let replay_id = replay["id"].as_str().unwrap().to_owned();
     let mut viewer = connect(addr, &replay_id).await;
     subscribe(&mut viewer, 1).await;
+    // The stream is stamped in Unix time: the recording's start plus the time since it.
+    let start_unix_ns = recording.info.start_unix_ns;
+    assert!(start_unix_ns > 1_700_000_000_000_000_000, "{start_unix_ns}");
     let recorded_joints: Vec<(u64, Value)> = recording
         .topic(hydrotwin::record::Topic::Joints)
-        .map(|m| (m.log_time_ns, m.message.clone()))
+        .map(|m| (start_unix_ns + m.log_time_ns, m.message.clone()))
         .collect();
     // Everything to the end; the replay then holds there (the stream stays open).
     let mut received = Vec::new();

@@ -6,8 +6,11 @@ not hydrotwin's: Python's `mcap` reader and `jsonschema` validator (PyPI).
 Every message of each recording is validated against the schema of its channel's schema
 record; with --live, every message a WebSocket client received (LIVE.json: {"channels": the
 advertise op's channels, "messages": [{"channel": id, "payload": message}]}) against the
-schema its channel was advertised with. Prints {"checked": {source: {topic: count}},
-"schema_names": {source: {topic: name}}, "errors": [...]} and exits 1 when anything fails.
+schema its channel was advertised with. Every record's CRC is checked. Prints {"checked":
+{source: {topic: count}}, "schema_names": {source: {topic: name}}, "recordings": {path:
+{"library", "metadata": {name: {key: value}}, "attachments": [{"name", "media_type",
+"bytes"}], "log_time": [first, last], "publish_equals_log": bool}}, "errors": [...]} and
+exits 1 when anything fails.
 """
 
 import json
@@ -37,12 +40,23 @@ def main(argv):
     live = None
     if len(argv) >= 2 and argv[0] == "--live":
         live, argv = argv[1], argv[2:]
-    checked, names, errors = {}, {}, []
+    checked, names, errors, recordings = {}, {}, [], {}
     for path in argv:
         counts, seen = checked.setdefault(path, {}), names.setdefault(path, {})
         validators = {}
         with open(path, "rb") as f:
-            for schema, channel, message in make_reader(f).iter_messages():
+            reader = make_reader(f, validate_crcs=True)
+            described = recordings.setdefault(path, {})
+            described["library"] = reader.get_header().library
+            described["metadata"] = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            described["attachments"] = [
+                {"name": a.name, "media_type": a.media_type, "bytes": len(a.data)}
+                for a in reader.iter_attachments()
+            ]
+            times, same = [], True
+            for schema, channel, message in reader.iter_messages():
+                times.append(message.log_time)
+                same = same and message.publish_time == message.log_time
                 if channel.id not in validators:
                     seen[channel.topic] = schema.name
                     validators[channel.id] = validator(
@@ -53,6 +67,8 @@ def main(argv):
                     continue
                 check(v, json.loads(message.data), errors, f"{path} {channel.topic} at {message.log_time}")
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            described["log_time"] = [min(times), max(times)] if times else None
+            described["publish_equals_log"] = same
     if live is not None:
         with open(live) as f:
             stream = json.load(f)
@@ -73,7 +89,7 @@ def main(argv):
                 continue
             check(v, m["payload"], errors, f"live {topic}")
             counts[topic] = counts.get(topic, 0) + 1
-    print(json.dumps({"checked": checked, "schema_names": names, "errors": errors}))
+    print(json.dumps({"checked": checked, "schema_names": names, "recordings": recordings, "errors": errors}))
     return 1 if errors else 0
 
 

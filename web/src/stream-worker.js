@@ -88,6 +88,10 @@ class Connection {
       let message;
       try { message = JSON.parse(data); } catch { return; }
       switch (message.op) {
+        case 'serverInfo':
+          // Messages are stamped in Unix time; the session's time 0 turns them back.
+          this.startNs = /^\d+$/.test(message.metadata?.start_unix_ns ?? '') ? BigInt(message.metadata.start_unix_ns) : 0n;
+          break;
         case 'advertise': {
           const subscriptions = [];
           for (const channel of message.channels) {
@@ -122,8 +126,8 @@ class Connection {
       if (topic === undefined) return;
       let value;
       try { value = JSON.parse(decoder.decode(new Uint8Array(data, 13))); } catch { return; }
-      // The message's timestamp is the session time, ns.
-      const timeS = Number(view.getBigUint64(5, true)) / 1e9;
+      // The message's timestamp is Unix time, ns: less the session's time 0, session time.
+      const timeS = Number(view.getBigUint64(5, true) - (this.startNs ?? 0n)) / 1e9;
       postMessage({ type: 'message', topic, value, timeS });
     } else if (opcode === 3) {
       const callId = view.getUint32(5, true);

@@ -79,6 +79,57 @@ pub struct RecordSummary {
     pub dropped: u64,
 }
 
+/// A file kept in a recording (an MCAP attachment).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Attachment {
+    /// Its name, e.g. `robot.urdf`.
+    pub name: String,
+    /// Its media type, e.g. `application/xml`.
+    pub media_type: String,
+    /// Its bytes.
+    pub data: Vec<u8>,
+}
+
+/// What a recording says of itself: its time origin, its metadata and the files kept with it.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RecordingInfo {
+    /// Unix time of the recording's time 0, ns. Producers give each message's time since
+    /// then; the file's log and publish times are this plus it, and [`read`] gives the time
+    /// since it again.
+    pub start_unix_ns: u64,
+    /// The `hydrotwin` metadata record (machine, scenario, seed, session, trainee, model, …);
+    /// `software` and `start_unix_ns` are added.
+    pub metadata: BTreeMap<String, String>,
+    /// The files kept with it (the machine file, its URDF and GLB).
+    pub attachments: Vec<Attachment>,
+}
+
+impl RecordingInfo {
+    /// Starting now, with `metadata` and `attachments`.
+    pub fn now(metadata: BTreeMap<String, String>, attachments: Vec<Attachment>) -> Self {
+        Self {
+            start_unix_ns: unix_now_ns(),
+            metadata,
+            attachments,
+        }
+    }
+}
+
+/// The name of the metadata record hydrotwin writes.
+pub const METADATA_NAME: &str = "hydrotwin";
+
+/// Unix time now, ns (0 before 1970).
+pub fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+}
+
+/// The header's library field: hydrotwin and its version.
+pub fn library() -> String {
+    format!("hydrotwin {}", env!("CARGO_PKG_VERSION"))
+}
+
 /// A recording in progress.
 pub struct Recorder {
     sender: Option<SyncSender<Item>>,
@@ -89,8 +140,9 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates `path` and starts the writer with a queue of `capacity` messages.
-    pub fn create(path: &Path, capacity: usize) -> Result<Self, RecordError> {
+    /// Creates `path` — its header naming hydrotwin, `info`'s metadata and attachments
+    /// first — and starts the writer with a queue of `capacity` messages.
+    pub fn create(path: &Path, capacity: usize, info: &RecordingInfo) -> Result<Self, RecordError> {
         let file = std::fs::File::create(path).map_err(|source| RecordError::Io {
             path: path.to_owned(),
             source,
@@ -103,8 +155,29 @@ impl Recorder {
             .compression(Some(Compression::Zstd))
             .chunk_size(Some(512 * 1024))
             .profile("")
+            .library(library())
             .create(BufWriter::new(file))
             .map_err(mcap_error)?;
+        let mut metadata = info.metadata.clone();
+        metadata.insert("software".into(), library());
+        metadata.insert("start_unix_ns".into(), info.start_unix_ns.to_string());
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: METADATA_NAME.into(),
+                metadata,
+            })
+            .map_err(mcap_error)?;
+        for a in &info.attachments {
+            writer
+                .attach(&mcap::Attachment {
+                    log_time: info.start_unix_ns,
+                    create_time: info.start_unix_ns,
+                    name: a.name.clone(),
+                    media_type: a.media_type.clone(),
+                    data: std::borrow::Cow::Borrowed(&a.data),
+                })
+                .map_err(mcap_error)?;
+        }
         let mut channels = BTreeMap::new();
         for topic in Topic::ALL {
             let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
@@ -120,10 +193,11 @@ impl Recorder {
         let path = path.to_owned();
         let failure = Arc::new(std::sync::OnceLock::new());
         let failed = Arc::clone(&failure);
+        let start_ns = info.start_unix_ns;
         let handle = std::thread::Builder::new()
             .name("mcap-writer".into())
             .spawn(move || {
-                let written = write_all(&path, writer, &channels, &receiver);
+                let written = write_all(&path, writer, &channels, &receiver, start_ns);
                 if let Err(e) = &written {
                     let _ = failed.set(with_causes(e));
                 }
@@ -228,6 +302,7 @@ fn write_all(
     mut writer: mcap::Writer<BufWriter<std::fs::File>>,
     channels: &BTreeMap<Topic, u16>,
     receiver: &Receiver<Item>,
+    start_unix_ns: u64,
 ) -> Result<u64, RecordError> {
     let mcap_error = |source| RecordError::Mcap {
         path: path.to_owned(),
@@ -254,8 +329,8 @@ fn write_all(
         let header = MessageHeader {
             channel_id,
             sequence: count as u32,
-            log_time: item.log_time_ns,
-            publish_time: item.log_time_ns,
+            log_time: start_unix_ns.saturating_add(item.log_time_ns),
+            publish_time: start_unix_ns.saturating_add(item.log_time_ns),
         };
         writer
             .write_to_known_channel(&header, &item.payload)
@@ -276,7 +351,8 @@ fn write_all(
 pub struct RecordedMessage {
     /// The topic name.
     pub topic: String,
-    /// Log time, ns.
+    /// Log time since the recording's start (the file's log time less its metadata's
+    /// `start_unix_ns`), ns.
     pub log_time_ns: u64,
     /// The JSON message.
     pub message: Value,
@@ -289,6 +365,9 @@ pub struct Recording {
     pub messages: Vec<RecordedMessage>,
     /// The file ended early (a crash): the messages are those up to its last whole chunk.
     pub truncated: bool,
+    /// What it says of itself: its start, its `hydrotwin` metadata (without the entries the
+    /// recorder adds) and its attachments (start 0 and nothing else for a file without them).
+    pub info: RecordingInfo,
 }
 
 impl Recording {
@@ -312,13 +391,14 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
             path: path.to_owned(),
             source,
         })?;
+    let info = info_of(&bytes);
     let mut messages = Vec::new();
     let mut truncated = false;
     for message in stream {
         match message {
             Ok(m) => messages.push(RecordedMessage {
                 topic: m.channel.topic.clone(),
-                log_time_ns: m.log_time,
+                log_time_ns: m.log_time.saturating_sub(info.start_unix_ns),
                 message: serde_json::from_slice(&m.data).unwrap_or(Value::Null),
             }),
             Err(_) => {
@@ -330,7 +410,69 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
     Ok(Recording {
         messages,
         truncated,
+        info,
     })
+}
+
+/// The recording's time 0 (its metadata's `start_unix_ns`; 0 for a file without it): the
+/// records before its first chunk are read, no more.
+pub fn start_of(bytes: &[u8]) -> u64 {
+    let Ok(records) = mcap::read::LinearReader::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    ) else {
+        return 0;
+    };
+    for record in records {
+        match record {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == METADATA_NAME => {
+                return m
+                    .metadata
+                    .get("start_unix_ns")
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(0);
+            }
+            Ok(mcap::records::Record::Chunk { .. } | mcap::records::Record::Message { .. })
+            | Err(_) => return 0,
+            Ok(_) => {}
+        }
+    }
+    0
+}
+
+/// The `hydrotwin` metadata and the attachments of an MCAP file's records, read in order
+/// up to a cut, if any.
+pub fn info_of(bytes: &[u8]) -> RecordingInfo {
+    let mut info = RecordingInfo::default();
+    let Ok(records) = mcap::read::LinearReader::new_with_options(
+        bytes,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    ) else {
+        return info;
+    };
+    for record in records {
+        match record {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == METADATA_NAME => {
+                let mut metadata = m.metadata;
+                info.start_unix_ns = metadata
+                    .remove("start_unix_ns")
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(0);
+                metadata.remove("software");
+                info.metadata = metadata;
+            }
+            Ok(mcap::records::Record::Attachment { header, data, .. }) => {
+                info.attachments.push(Attachment {
+                    name: header.name,
+                    media_type: header.media_type,
+                    data: data.into_owned(),
+                });
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    info
 }
 
 /// What [`recover`] rebuilt.
@@ -348,7 +490,7 @@ pub struct Recovered {
 /// message up to its last whole chunk, with summary and index.
 pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     let recording = read(input)?;
-    let recorder = Recorder::create(output, 4096)?;
+    let recorder = Recorder::create(output, 4096, &recording.info)?;
     let mut skipped = 0;
     for m in &recording.messages {
         match Topic::from_name(&m.topic) {

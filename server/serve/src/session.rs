@@ -68,6 +68,10 @@ pub struct SessionInfo {
     pub handle: Option<HandleInfo>,
     /// Started, ms since the Unix epoch.
     pub started_ms: i64,
+    /// Unix time of its time 0, ns: its frames' times are since then (a replay's is its
+    /// recording's start, so it shows the recorded times).
+    #[serde(skip)]
+    pub start_unix_ns: u64,
 }
 
 /// A machine's operator handle: its range and which task coordinate each axis commands.
@@ -477,11 +481,12 @@ impl Playback {
     }
 }
 
-/// An MCAP file's messages grouped by log time into frames (topics the stream does not know
-/// are left out).
+/// An MCAP file's messages grouped by log time into frames, timed since the recording's
+/// start `start_ns` (topics the stream does not know are left out).
 struct FramesOf<'a> {
     stream: mcap::MessageStream<'a>,
     pending: Option<Frame>,
+    start_ns: u64,
 }
 
 impl Iterator for FramesOf<'_> {
@@ -494,11 +499,12 @@ impl Iterator for FramesOf<'_> {
                 continue;
             };
             let payload = m.data.into_owned();
+            let at = m.log_time.saturating_sub(self.start_ns);
             match &mut self.pending {
-                Some(f) if f.timestamp_ns == m.log_time => f.messages.push((topic, payload)),
+                Some(f) if f.timestamp_ns == at => f.messages.push((topic, payload)),
                 _ => {
                     let next = Frame {
-                        timestamp_ns: m.log_time,
+                        timestamp_ns: at,
                         messages: vec![(topic, payload)],
                     };
                     if let Some(done) = self.pending.replace(next) {
@@ -538,11 +544,13 @@ fn bridge_replay(
         Ok(b) => b,
         Err(e) => return failed(e.to_string()),
     };
+    let start_ns = hydrotwin_record::start_of(&bytes);
     let open = || {
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map(|stream| FramesOf {
                 stream,
                 pending: None,
+                start_ns,
             })
     };
     let first_ns = match open() {
@@ -553,7 +561,10 @@ fn bridge_replay(
         .ok()
         .flatten()
         .and_then(|s| s.stats)
-        .map(|st| st.message_end_time.saturating_sub(first_ns) as f64 * 1e-9);
+        .map(|st| {
+            let end_ns = st.message_end_time.saturating_sub(start_ns);
+            end_ns.saturating_sub(first_ns) as f64 * 1e-9
+        });
     let mut clock = Playback {
         anchor_ns: 0,
         anchor_wall: std::time::Instant::now(),

@@ -8,7 +8,7 @@ use crate::launch::{BackendChoice, soil, spawn_machine_with};
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
 use control_core::machine::{DEFAULT_GAIN_PROFILE, Machine};
 use hydrotwin_hardware::protocol::LinkKey;
-use hydrotwin_record::Recorder;
+use hydrotwin_record::{Recorder, RecordingInfo};
 use hydrotwin_session::live::{SessionCommand, SessionEvent, SessionHandle};
 use hydrotwin_sim::identify::LoadModelChoice;
 use hydrotwin_sim::machines;
@@ -442,6 +442,11 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         .or_else(|| scenario.map(|s| s.file.reflection))
         .unwrap_or(ReflectionMode::Stiffness);
     let choice = backend_choice(ctx, &machine, scenario, address, seed)?;
+    // What its recording keeps: the simulator's seed and world (a real machine's: the soil).
+    let (seed, world) = match &choice {
+        BackendChoice::Sim { seed, world, .. } => (Some(*seed), world.clone()),
+        BackendChoice::Hardware { .. } => (None, soil(&machine)),
+    };
     let joystick = live
         .joystick
         .as_deref()
@@ -474,17 +479,13 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         SessionCommand::SetLoadModel(load_model),
     ];
     configure(&handle, &machine, modes_asked, &parameters, forced)?;
-    let recording = start_recording(ctx, &id, &machine);
-    let info = SessionInfo {
+    let mut info = SessionInfo {
         id,
         machine: machine.id.clone(),
         backend: spec.backend().name().into(),
         scenario: scenario.map(|s| s.file.name.clone()),
         trainee: live.trainee.clone(),
-        recording: recording
-            .as_ref()
-            .ok()
-            .and_then(|r| r.as_ref().map(|r| r.2)),
+        recording: None,
         joystick: live.joystick.clone(),
         coordinates: machine
             .task_coordinates()
@@ -493,12 +494,18 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             .collect(),
         handle: Some(HandleInfo::of(&machine)),
         started_ms: crate::catalog::now_ms(),
+        start_unix_ns: hydrotwin_record::unix_now_ns(),
     };
     let modes = Modes {
         control_mode: control.name().into(),
         reflection: reflection.name().into(),
         load_model: load_model_choice.describe(),
     };
+    let recording = start_recording(ctx, (&info, &modes, seed), &machine, &world);
+    info.recording = recording
+        .as_ref()
+        .ok()
+        .and_then(|r| r.as_ref().map(|r| r.2));
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
     let events = machine_event_log(ctx, &info.id, machine);
@@ -634,18 +641,45 @@ fn starting_gains(machine: &Machine, live: &LiveSpec) -> Result<(Parameters, boo
 }
 
 /// The session's recorder, its recording period in ticks and its catalog id, when the server
-/// records. A recording that cannot start (a read-only or missing directory, a full disk)
+/// records: starting at the session's time 0, its metadata what `described` says of the
+/// session (with its simulator's seed), the machine file, its URDF and its GLB in `world`
+/// attached. A recording that cannot start (a read-only or missing directory, a full disk)
 /// leaves the session running, not recording: its status and the event log say why.
 fn start_recording(
     ctx: &Context<'_>,
-    id: &str,
+    described: (&SessionInfo, &Modes, Option<u64>),
     machine: &Machine,
+    world: &control_core::sim::Environment,
 ) -> Result<Option<(Recorder, u64, i64)>, String> {
+    let (session, modes, seed) = described;
+    let id = &session.id;
     let Some(dir) = ctx.recordings else {
         return Ok(None);
     };
     let path = dir.join(format!("{}-{id}.mcap", ctx.server_id));
-    let recorder = Recorder::create(&path, 8192).map_err(|e| hydrotwin_record::with_causes(&e))?;
+    let metadata = [
+        ("machine", Some(session.machine.clone())),
+        ("session", Some(id.clone())),
+        ("server", Some(ctx.server_id.to_owned())),
+        ("backend", Some(session.backend.clone())),
+        ("scenario", session.scenario.clone()),
+        ("seed", seed.map(|s| s.to_string())),
+        ("trainee", session.trainee.clone()),
+        ("control_mode", Some(modes.control_mode.clone())),
+        ("reflection", Some(modes.reflection.clone())),
+        ("load_model", Some(modes.load_model.clone())),
+        ("control_rate_hz", Some(ctx.control_rate_hz.to_string())),
+    ]
+    .into_iter()
+    .filter_map(|(k, v)| Some((k.to_owned(), v?)))
+    .collect();
+    let info = RecordingInfo {
+        start_unix_ns: session.start_unix_ns,
+        metadata,
+        attachments: hydrotwin_sim::described::machine_attachments(&machine.id, machine, world),
+    };
+    let recorder =
+        Recorder::create(&path, 8192, &info).map_err(|e| hydrotwin_record::with_causes(&e))?;
     let record_every = (ctx.control_rate_hz / 100.0).round().max(1.0) as u64;
     let catalog_id = ctx
         .catalog
@@ -774,6 +808,7 @@ fn start_replay(
         coordinates,
         handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
+        start_unix_ns: recording_start(&path),
     };
     let modes = Modes {
         control_mode: "recorded".into(),
@@ -783,6 +818,16 @@ fn start_replay(
     catalog_started(ctx, &info, &modes)?;
     LiveSession::new(info, modes, None, Source::Replay { path, speed })
         .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// The time 0 of the recording at `path` (its metadata comes first: 64 KiB are read).
+fn recording_start(path: &std::path::Path) -> u64 {
+    use std::io::Read as _;
+    let mut head = Vec::new();
+    match std::fs::File::open(path).and_then(|f| f.take(64 * 1024).read_to_end(&mut head)) {
+        Ok(_) => hydrotwin_record::start_of(&head),
+        Err(_) => 0,
+    }
 }
 
 /// A session's `load_model`: `static`, `dynamic`, or an identified set `NAME.json` in the

@@ -332,6 +332,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 "parameters",
                 "parametersSubscribe",
             ],
+            session.info.start_unix_ns,
         ),
         foxglove::advertise(&channels()),
         foxglove::advertise_services(&services()),
@@ -405,7 +406,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 Ok(frame) => {
                     // A client that stops reading fills the socket; past the timeout it is
                     // dropped (a close frame could not reach it either).
-                    let sent = tokio::time::timeout(SEND_TIMEOUT, send_frame(&mut socket, &frame, &subscribed)).await;
+                    let sent = tokio::time::timeout(SEND_TIMEOUT, send_frame(&mut socket, &frame, session.info.start_unix_ns, &subscribed)).await;
                     if !matches!(sent, Ok(true)) {
                         if sent.is_err() {
                             client.log(session, "disconnect", "/ws", &Err(format!("stopped reading: a frame took over {} s to send", SEND_TIMEOUT.as_secs_f64())));
@@ -428,16 +429,20 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
     }
 }
 
+/// Sends `frame`'s subscribed messages, stamped in Unix time (`start_unix_ns` plus the
+/// frame's time in its session).
 async fn send_frame(
     socket: &mut WebSocket,
     frame: &Frame,
+    start_unix_ns: u64,
     subscribed: &BTreeMap<u32, u32>,
 ) -> bool {
+    let timestamp_ns = start_unix_ns.saturating_add(frame.timestamp_ns);
     for (topic, payload) in &frame.messages {
         let Some(subscription) = channel_id(*topic).and_then(|c| subscribed.get(&c)) else {
             continue;
         };
-        let data = foxglove::message_data(*subscription, frame.timestamp_ns, payload);
+        let data = foxglove::message_data(*subscription, timestamp_ns, payload);
         // Queued, not written: the whole frame goes out in one flush (one write, not seven).
         if socket.feed(Message::Binary(data.into())).await.is_err() {
             return false;

@@ -64,6 +64,20 @@ pub fn load(spec: &str) -> Result<Machine, MachineLoadError> {
     }
 }
 
+/// The text of the machine file `spec` names (a built-in ID's embedded file, or the file
+/// at a path), as [`load`] reads it.
+pub fn source(spec: &str) -> Result<String, MachineLoadError> {
+    match builtin_or_file(spec, &BUILTIN.map(|(id, _, _)| id)) {
+        Ok(Named::Builtin(index)) => Ok(BUILTIN[index].2.to_owned()),
+        Ok(Named::File(text)) => Ok(text),
+        Err(u) => Err(MachineLoadError::Unknown {
+            spec: spec.to_owned(),
+            known: u.known,
+            reason: u.reason,
+        }),
+    }
+}
+
 /// Parses, checks and converts one machine file; `file` names it in errors.
 pub fn parse(file: &str, text: &str) -> Result<Machine, MachineLoadError> {
     let machine_file: MachineFile = parse_toml(file, text)?;

@@ -59,14 +59,20 @@ pub struct Service {
     pub response_schema: String,
 }
 
-/// `serverInfo`.
-pub fn server_info(name: &str, session_id: &str, capabilities: &[&str]) -> String {
+/// `serverInfo`; `start_unix_ns` (in `metadata`): the session's time 0, so that a client can
+/// turn the messages' Unix timestamps back into session time.
+pub fn server_info(
+    name: &str,
+    session_id: &str,
+    capabilities: &[&str],
+    start_unix_ns: u64,
+) -> String {
     json!({
         "op": "serverInfo",
         "name": name,
         "capabilities": capabilities,
         "supportedEncodings": ["json"],
-        "metadata": {},
+        "metadata": {"start_unix_ns": start_unix_ns.to_string()},
         "sessionId": session_id,
     })
     .to_string()

@@ -26,7 +26,7 @@ use control_core::master::{
 };
 use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
 use hydrotwin_record::topics::{self, Reading, readings};
-use hydrotwin_record::{RecordSummary, Recorder};
+use hydrotwin_record::{RecordSummary, Recorder, RecordingInfo};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -217,7 +217,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         let mut trace = Trace::new(TickRecord::<N>::column_names(&labels));
         trace.reserve_rows(ticks as usize);
         let recorder = match &options.out {
-            Some(path) => Some(Recorder::create(path, 4096)?),
+            Some(path) => Some(open_recording(path, file, options, machine, seed)?),
             None => None,
         };
         if let Some(r) = &recorder {
@@ -726,4 +726,40 @@ fn start_pose<const N: usize>(
             })?,
         None => machine.home_rad().try_into().map_err(|_| shape())?,
     })
+}
+
+/// The run's recording at `path`: starting now, saying which machine, scenario, seed, modes
+/// and free-motion model it is of, with the machine file, its URDF and its GLB in the
+/// scenario's world attached.
+fn open_recording(
+    path: &std::path::Path,
+    file: &ScenarioFile,
+    options: &RunOptions,
+    machine: &Machine,
+    seed: u64,
+) -> Result<Recorder, ScenarioError> {
+    let spec = options.machine.as_deref().unwrap_or(&file.machine);
+    let load_model = options
+        .load_model
+        .as_ref()
+        .map_or_else(|| file.load_model.clone(), LoadModelChoice::describe);
+    let metadata = [
+        ("machine", machine.id.clone()),
+        ("scenario", file.name.clone()),
+        ("seed", seed.to_string()),
+        ("control_mode", file.mode.name().to_owned()),
+        ("reflection", file.reflection.name().to_owned()),
+        ("load_model", load_model),
+        ("control_rate_hz", file.control_rate_hz.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_owned(), v))
+    .collect();
+    let attachments =
+        crate::described::machine_attachments(spec, machine, &environment(file, machine));
+    Ok(Recorder::create(
+        path,
+        4096,
+        &RecordingInfo::now(metadata, attachments),
+    )?)
 }
