@@ -91,13 +91,20 @@ fn a_killed_server_leaves_a_recording_that_recovers_to_the_last_second() {
         times.windows(2).all(|w| period(w[1]) == period(w[0]) + 1),
         "one message per 10 ms period, none lost"
     );
-    for topic in [Topic::Pressures, Topic::ControlCommand, Topic::ControlMode] {
+    for topic in [Topic::Pressures, Topic::ControlCommand] {
         assert!(
             recovered.topic(topic).count() + 1 >= times.len(),
             "{}",
             topic.name()
         );
     }
+    // `/control/mode` when it changes, as a scenario run records it: from the first tick,
+    // and here (a session nobody drives) never again.
+    let modes: Vec<u64> = recovered
+        .topic(Topic::ControlMode)
+        .map(|m| m.log_time_ns)
+        .collect();
+    assert_eq!(modes, [0], "{modes:?}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -227,7 +227,20 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     );
 
     // Curling the bucket to its limit: the machine's own entry in the event log says that its
-    // cylinder came to the stop, and the session drives on.
+    // cylinder came to the stop, and the session drives on; a watcher of `/events` is told.
+    let events_channel = id_of("/events");
+    let mut events_watcher = connect(addr, None).await;
+    for _ in 0..3 {
+        next_text(&mut events_watcher).await;
+    }
+    events_watcher
+        .send(Message::Text(
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": events_channel}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
     let mut logged = None;
     for k in 0..400 {
         socket
@@ -258,6 +271,9 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
         }
     }
     let logged = logged.expect("the stop in the event log within 8 s");
+    let (_, streamed) = next_data(&mut events_watcher, 1).await;
+    assert_eq!(streamed["kind"], "end_stop", "{streamed}");
+    assert_eq!(streamed["detail"], logged["detail"], "{streamed}");
     assert_eq!(logged["role"], "machine");
     assert_eq!(logged["principal"], "excavator-cat215");
     assert!(

@@ -28,7 +28,9 @@ pub struct Frame {
 /// The topics a live session streams, in channel order (`/machine/tip` carries only the
 /// tip-over margin and the base's tilt, `/machine/pump` the pump, and `/contact/true` only
 /// the operator-coordinate force, from simulated machines; NaN is `null`).
-pub const STREAMED: [Topic; 11] = [
+/// `/events` carries the machine's events (a stop reached, a tip-over, a fault) as they
+/// happen.
+pub const STREAMED: [Topic; 12] = [
     Topic::Joints,
     Topic::Pressures,
     Topic::ContactEstimate,
@@ -40,6 +42,7 @@ pub const STREAMED: [Topic; 11] = [
     Topic::ContactTrue,
     Topic::JoystickState,
     Topic::Pump,
+    Topic::Events,
 ];
 
 /// Frames a slow client may fall behind before it is dropped.
@@ -195,6 +198,16 @@ pub struct LiveSession {
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
+/// A machine event as a frame of its own on `/events`, at the session time it happened;
+/// `events` logs it and gives its words.
+fn event_frame(e: &SessionEvent, events: &mut EventSink) -> Frame {
+    use hydrotwin_record::topics::Message as _;
+    Frame {
+        timestamp_ns: (e.time_s.max(0.0) * 1e9).round() as u64,
+        messages: vec![(Topic::Events, events(e).encode())],
+    }
+}
+
 fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
     use hydrotwin_record::topics::{self as t, Message, readings};
     let n = s.dof;
@@ -303,7 +316,7 @@ fn status_of(s: &Snapshot) -> Value {
 }
 
 /// Takes what a live machine did (off the loop's thread).
-pub type EventSink = Box<dyn FnMut(&SessionEvent) + Send>;
+pub type EventSink = Box<dyn FnMut(&SessionEvent) -> hydrotwin_record::topics::Event + Send>;
 
 /// Takes what the session itself has to say: `(action, outcome)` (a recording that failed).
 pub type NoteSink = Box<dyn FnMut(&str, &str) + Send>;
@@ -350,10 +363,18 @@ fn bridge_live(
     // The first tick of each period is streamed (recorded): a late loop skips tick numbers
     // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
     let (mut stream_from, mut record_from) = (0u64, 0u64);
+    let mut last_mode: Option<Vec<u8>> = None;
     while !stop.load(Ordering::Relaxed) {
         let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
         while let Ok(e) = handle.machine_events.try_recv() {
-            events(&e);
+            let event = Arc::new(event_frame(&e, &mut events));
+            if let Some((recorder, _)) = &recording {
+                for (topic, payload) in &event.messages {
+                    recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());
+                }
+            }
+            // Streamed on its own, not kept as the latest frame.
+            let _ = tx.send(event);
         }
         let s = match next {
             Ok(s) => s,
@@ -374,6 +395,13 @@ fn bridge_live(
         let frame = Arc::new(frame(&s, names));
         if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
             for (topic, payload) in &frame.messages {
+                // `/control/mode` only when it changes, as a scenario run records it.
+                if *topic == Topic::ControlMode {
+                    if last_mode.as_ref() == Some(payload) {
+                        continue;
+                    }
+                    last_mode = Some(payload.clone());
+                }
                 recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
             }
             if let Some(why) = recorder.failure().filter(|_| !failure_noted) {
@@ -406,7 +434,12 @@ fn bridge_live(
     let _ = handle.stop();
     // What the loop did up to its last tick.
     while let Ok(e) = handle.machine_events.try_recv() {
-        events(&e);
+        let event = event_frame(&e, &mut events);
+        if let Some((recorder, _)) = &recording {
+            for (topic, payload) in &event.messages {
+                recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());
+            }
+        }
     }
     if handle.dropped_events() > 0 {
         tracing::warn!(

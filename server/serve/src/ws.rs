@@ -307,6 +307,27 @@ pub async fn serve(
     }
 }
 
+/// What the server offers a session's clients: publishing, services and parameters; and for
+/// a replay `time`, the playback time it sends before each frame.
+fn capabilities(session: &LiveSession) -> &'static [&'static str] {
+    if session.info.backend == "replay" {
+        &[
+            "clientPublish",
+            "services",
+            "parameters",
+            "parametersSubscribe",
+            "time",
+        ]
+    } else {
+        &[
+            "clientPublish",
+            "services",
+            "parameters",
+            "parametersSubscribe",
+        ]
+    }
+}
+
 async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
     let Some(mut frames) = session.subscribe() else {
         let _ = socket
@@ -326,12 +347,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 session.id()
             ),
             &server_id,
-            &[
-                "clientPublish",
-                "services",
-                "parameters",
-                "parametersSubscribe",
-            ],
+            capabilities(session),
             session.info.start_unix_ns,
         ),
         foxglove::advertise(&channels()),
@@ -342,6 +358,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
             return;
         }
     }
+    let replay = session.info.backend == "replay";
     // channel id → subscription id, and the client's publishing channels.
     let mut subscribed: BTreeMap<u32, u32> = BTreeMap::new();
     let mut client_channels: BTreeMap<u32, String> = BTreeMap::new();
@@ -393,7 +410,11 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 let replies = match message {
                     Message::Text(text) => on_text(text.as_str(), session, client, &mut subscribed, &mut client_channels, &mut followed),
                     Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels),
-                    Message::Close(_) => return,
+                    Message::Close(_) => {
+                        // Answered, so the client sees its own close code (RFC 6455 §5.5.1).
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, socket.flush()).await;
+                        return;
+                    }
                     Message::Ping(_) | Message::Pong(_) => Vec::new(),
                 };
                 for reply in replies {
@@ -406,7 +427,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 Ok(frame) => {
                     // A client that stops reading fills the socket; past the timeout it is
                     // dropped (a close frame could not reach it either).
-                    let sent = tokio::time::timeout(SEND_TIMEOUT, send_frame(&mut socket, &frame, session.info.start_unix_ns, &subscribed)).await;
+                    let sent = tokio::time::timeout(SEND_TIMEOUT, send_frame(&mut socket, &frame, (session.info.start_unix_ns, replay), &subscribed)).await;
                     if !matches!(sent, Ok(true)) {
                         if sent.is_err() {
                             client.log(session, "disconnect", "/ws", &Err(format!("stopped reading: a frame took over {} s to send", SEND_TIMEOUT.as_secs_f64())));
@@ -429,15 +450,24 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
     }
 }
 
-/// Sends `frame`'s subscribed messages, stamped in Unix time (`start_unix_ns` plus the
-/// frame's time in its session).
+/// Sends `frame`'s subscribed messages, stamped in Unix time (`clock.0`, the session's time
+/// 0, plus the frame's time in it); for a replay (`clock.1`) the playback time first.
 async fn send_frame(
     socket: &mut WebSocket,
     frame: &Frame,
-    start_unix_ns: u64,
+    clock: (u64, bool),
     subscribed: &BTreeMap<u32, u32>,
 ) -> bool {
+    let (start_unix_ns, replay) = clock;
     let timestamp_ns = start_unix_ns.saturating_add(frame.timestamp_ns);
+    if replay
+        && socket
+            .feed(Message::Binary(foxglove::time(timestamp_ns).into()))
+            .await
+            .is_err()
+    {
+        return false;
+    }
     for (topic, payload) in &frame.messages {
         let Some(subscription) = channel_id(*topic).and_then(|c| subscribed.get(&c)) else {
             continue;

@@ -183,7 +183,8 @@ async fn snapshot(
     Ok(typed(png, "image/png"))
 }
 
-/// `/ws?session=ID` (the first session by default), `foxglove.websocket.v1` required.
+/// `/ws?session=ID` (the first session by default), `foxglove.websocket.v1` or
+/// `foxglove.sdk.v1` required.
 async fn websocket(
     State(state): State<Arc<AppState>>,
     Query(query): Query<HashMap<String, String>>,
@@ -205,12 +206,12 @@ async fn websocket(
         })
         .ok_or_else(|| ApiError::not_found("no such session"))?;
     let upgrade = upgrade
-        .protocols([crate::stream::foxglove::SUBPROTOCOL])
+        .protocols(crate::stream::foxglove::SUBPROTOCOLS)
         .max_message_size(MAX_CLIENT_MESSAGE_BYTES)
         .max_frame_size(MAX_CLIENT_MESSAGE_BYTES);
     if upgrade.selected_protocol().is_none() {
         return Err(ApiError::invalid(
-            "the foxglove.websocket.v1 subprotocol is required",
+            "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
         ));
     }
     // The connection's place is held for as long as the WebSocket lives.

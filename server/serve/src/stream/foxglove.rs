@@ -7,6 +7,9 @@ use serde_json::{Value, json};
 
 /// The WebSocket subprotocol.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+/// The subprotocols accepted, the server's preference first: the protocol's first name and
+/// the one current Foxglove clients (the SDK's) also offer.
+pub const SUBPROTOCOLS: [&str; 2] = [SUBPROTOCOL, "foxglove.sdk.v1"];
 
 /// Binary opcodes the server sends.
 pub mod server_opcode {
@@ -288,8 +291,34 @@ pub enum ProtocolError {
 
 /// Parses a client text message.
 pub fn parse_text(text: &str) -> Result<ClientText, ProtocolError> {
-    serde_json::from_str(text).map_err(|e| ProtocolError::Text(e.to_string()))
+    let value: Value =
+        serde_json::from_str(text).map_err(|e| ProtocolError::Text(format!("not JSON: {e}")))?;
+    let Some(op) = value.get("op").and_then(Value::as_str) else {
+        return Err(ProtocolError::Text(
+            "a message needs its \"op\" (subscribe, advertise, getParameters, …)".into(),
+        ));
+    };
+    if !CLIENT_OPS.contains(&op) {
+        return Err(ProtocolError::Text(format!(
+            "unknown op {op:?}: this server takes {}",
+            CLIENT_OPS.join(", ")
+        )));
+    }
+    let op = op.to_owned();
+    serde_json::from_value(value).map_err(|e| ProtocolError::Text(format!("{op}: {e}")))
 }
+
+/// The client text ops the server takes.
+pub const CLIENT_OPS: [&str; 8] = [
+    "subscribe",
+    "unsubscribe",
+    "advertise",
+    "unadvertise",
+    "getParameters",
+    "setParameters",
+    "subscribeParameterUpdates",
+    "unsubscribeParameterUpdates",
+];
 
 fn u32_at(bytes: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_le_bytes(bytes.get(at..at + 4)?.try_into().ok()?))
