@@ -281,11 +281,14 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
         "{}",
         String::from_utf8_lossy(&ran.stderr)
     );
+    let official = foxglove_schemas(&dir);
     let checked = Command::new("python3")
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/tests/validate_topics.py"
         ))
+        .arg("--foxglove")
+        .arg(&official)
         .arg("--live")
         .arg(&live)
         .arg(recording(&dir))
@@ -314,9 +317,30 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
         for (topic, name) in seen.as_object().unwrap() {
             let first = names.entry(topic.clone()).or_insert_with(|| name.clone());
             assert_eq!(first, name, "{source}: {topic}");
-            assert!(name.as_str().unwrap().starts_with("hydrotwin."), "{name}");
+            // Ours, or Foxglove's for a topic in its well-known shape.
+            let name = name.as_str().unwrap();
+            assert!(
+                name.starts_with("hydrotwin.")
+                    || (topic == "/tf" && name == "foxglove.FrameTransforms"),
+                "{topic}: {name}"
+            );
         }
     }
+    // Issue 20 item 2: `/tf` in Foxglove's own shape, live and in both recordings, and its
+    // frames one tree rooted at the ground.
+    for source in [
+        "live".to_owned(),
+        recording(&dir).display().to_string(),
+        scenario.display().to_string(),
+    ] {
+        let key = format!("{source} foxglove.FrameTransforms");
+        assert!(
+            report["foxglove_checked"][&key].as_u64() > Some(20),
+            "{key}: {}",
+            report["foxglove_checked"]
+        );
+    }
+    assert_one_tree(&channels, &messages);
     let finished_unix_ns = hydrotwin::record::unix_now_ns();
     assert_stamped_and_described(
         &report,
@@ -447,4 +471,70 @@ async fn everything_streamed(
     }
     socket.close(None).await.ok();
     (channels, messages, stamps)
+}
+
+/// Foxglove's published JSON Schemas of the well-known topics hydrotwin sends, from the
+/// `@foxglove/schemas` package (web/node_modules), written to a file under `dir`.
+fn foxglove_schemas(dir: &Path) -> PathBuf {
+    let package = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../web/node_modules/@foxglove/schemas/dist/jsonschema/index.js"
+    );
+    let out = dir.join("foxglove-schemas.json");
+    let dumped = Command::new("node")
+        .arg("-e")
+        .arg(
+            "const s = require(process.argv[1]); \
+             process.stdout.write(JSON.stringify({'foxglove.FrameTransforms': s.FrameTransforms}));",
+        )
+        .arg(package)
+        .output()
+        .expect("node (the console's npm modules need it) runs");
+    assert!(
+        dumped.status.success(),
+        "@foxglove/schemas (web/package.json, npm ci): {}",
+        String::from_utf8_lossy(&dumped.stderr)
+    );
+    std::fs::write(&out, &dumped.stdout).unwrap();
+    out
+}
+
+/// The live `/tf` messages' frames form one tree: every child has one parent, and every
+/// frame reaches `ground`, the root.
+fn assert_one_tree(channels: &Value, messages: &[Value]) {
+    let tf = channels
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/tf")
+        .expect("/tf is advertised");
+    assert_eq!(tf["schemaName"], "foxglove.FrameTransforms");
+    let mut seen = 0;
+    for m in messages.iter().filter(|m| m["channel"] == tf["id"]) {
+        let mut parent_of = std::collections::BTreeMap::new();
+        for t in m["payload"]["transforms"].as_array().unwrap() {
+            let (parent, child) = (
+                t["parent_frame_id"].as_str().unwrap(),
+                t["child_frame_id"].as_str().unwrap(),
+            );
+            assert!(
+                parent_of.insert(child, parent).is_none(),
+                "{child} has two parents"
+            );
+        }
+        assert!(!parent_of.contains_key("ground"), "the ground is the root");
+        for child in parent_of.keys() {
+            let mut at = *child;
+            for _ in 0..=parent_of.len() {
+                match parent_of.get(at) {
+                    Some(parent) => at = parent,
+                    None => break,
+                }
+            }
+            assert_eq!(at, "ground", "{child} does not reach the ground");
+        }
+        assert!(parent_of.contains_key("tool"), "{parent_of:?}");
+        seen += 1;
+    }
+    assert!(seen > 20, "{seen} /tf messages");
 }

@@ -195,6 +195,52 @@ fn the_urdf_is_the_kinematics_and_urdfdom_reads_it() {
     }
 }
 
+/// `/tf` poses the URDF's tree: its links are the URDF's, parent and child as its joints say,
+/// and its poses compose to the DH frames (`DhChain::frames`) to 1e-9 m.
+#[test]
+fn tf_poses_the_urdfs_own_tree() {
+    let mut random = Random(0x7f);
+    for id in MACHINES {
+        let machine = machines::load(id).unwrap();
+        let model = hydrotwin::scene::Model::build(&machine);
+        let robot = urdf_rs::read_from_string(
+            &hydrotwin::scene::urdf::urdf(&machine, &model, "meshes/").xml,
+        )
+        .unwrap();
+        let mut link = "ground".to_owned();
+        let mut chain = Vec::new();
+        while let Some(joint) = joint_from(&robot, &link) {
+            chain.push(joint);
+            link = joint.child.link.clone();
+        }
+        let frames = hydrotwin::scene::urdf::Frames::of(&machine);
+        for _ in 0..20 {
+            let q: Vec<f64> = machine
+                .joints
+                .iter()
+                .map(|_| random.unit() * 2.0 - 1.0)
+                .collect();
+            let poses = frames.poses(&q, None);
+            assert_eq!(poses.len(), chain.len(), "{id}");
+            for (pose, joint) in poses.iter().zip(&chain) {
+                assert_eq!(
+                    (pose.parent, pose.child),
+                    (joint.parent.link.as_str(), joint.child.link.as_str())
+                );
+            }
+            let expected = dh_frames(&machine, &q);
+            // From C0 (the undercarriage) through every joint to the tool: Cₙ.
+            let tool = poses[1..]
+                .iter()
+                .fold(Isometry3::identity(), |at, pose| at * pose.pose);
+            let error = (tool.translation.vector - expected[machine.dof() - 1].0).norm();
+            assert!(error < 1e-9, "{id}: /tf's tool off by {error} m");
+            let turn = tool.rotation.angle_to(&expected[machine.dof() - 1].1);
+            assert!(turn < 1e-9, "{id}: /tf's tool turned by {turn} rad");
+        }
+    }
+}
+
 /// urdfdom's own reader accepts it, with `ground` as the root.
 fn check_urdf(path: &Path) {
     match std::process::Command::new("check_urdf").arg(path).output() {

@@ -1,7 +1,7 @@
 """Checks hydrotwin's messages against the JSON Schemas it advertises, with readers that are
 not hydrotwin's: Python's `mcap` reader and `jsonschema` validator (PyPI).
 
-    python3 validate_topics.py [--live LIVE.json] RECORDING.mcap ...
+    python3 validate_topics.py [--foxglove SCHEMAS.json] [--live LIVE.json] RECORDING.mcap ...
 
 Every message of each recording is validated against the schema of its channel's schema
 record; with --live, every message a WebSocket client received (LIVE.json: {"channels": the
@@ -10,7 +10,10 @@ schema its channel was advertised with. Every record's CRC is checked. Prints {"
 {source: {topic: count}}, "schema_names": {source: {topic: name}}, "recordings": {path:
 {"library", "metadata": {name: {key: value}}, "attachments": [{"name", "media_type",
 "bytes"}], "log_time": [first, last], "publish_equals_log": bool}}, "errors": [...]} and
-exits 1 when anything fails.
+exits 1 when anything fails. With --foxglove (SCHEMAS.json: {schema name: JSON Schema}, as
+Foxglove's `@foxglove/schemas` package publishes them), every message whose channel has one
+of those schema names is also validated against Foxglove's own schema, counted under
+"foxglove_checked".
 """
 
 import json
@@ -37,9 +40,14 @@ def check(v, message, errors, where):
 
 
 def main(argv):
-    live = None
+    live, official = None, {}
+    if len(argv) >= 2 and argv[0] == "--foxglove":
+        with open(argv[1]) as f:
+            official = {name: Draft202012Validator(schema) for name, schema in json.load(f).items()}
+        argv = argv[2:]
     if len(argv) >= 2 and argv[0] == "--live":
         live, argv = argv[1], argv[2:]
+    foxglove_checked = {}
     checked, names, errors, recordings = {}, {}, [], {}
     for path in argv:
         counts, seen = checked.setdefault(path, {}), names.setdefault(path, {})
@@ -65,8 +73,13 @@ def main(argv):
                 v = validators[channel.id]
                 if v is None:
                     continue
-                check(v, json.loads(message.data), errors, f"{path} {channel.topic} at {message.log_time}")
+                payload = json.loads(message.data)
+                check(v, payload, errors, f"{path} {channel.topic} at {message.log_time}")
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
+                if schema.name in official:
+                    check(official[schema.name], payload, errors, f"{path} {channel.topic} (Foxglove's {schema.name})")
+                    key = f"{path} {schema.name}"
+                    foxglove_checked[key] = foxglove_checked.get(key, 0) + 1
             described["log_time"] = [min(times), max(times)] if times else None
             described["publish_equals_log"] = same
     if live is not None:
@@ -89,7 +102,13 @@ def main(argv):
                 continue
             check(v, m["payload"], errors, f"live {topic}")
             counts[topic] = counts.get(topic, 0) + 1
-    print(json.dumps({"checked": checked, "schema_names": names, "recordings": recordings, "errors": errors}))
+            name = seen.get(topic)
+            if name in official:
+                check(official[name], m["payload"], errors, f"live {topic} (Foxglove's {name})")
+                key = f"live {name}"
+                foxglove_checked[key] = foxglove_checked.get(key, 0) + 1
+    print(json.dumps({"checked": checked, "schema_names": names, "recordings": recordings,
+                      "foxglove_checked": foxglove_checked, "errors": errors}))
     return 1 if errors else 0
 
 

@@ -38,11 +38,13 @@ pub enum Topic {
     Events,
     /// `/loop/timing`: [`LoopTiming`].
     LoopTiming,
+    /// `/tf`: [`FrameTransforms`] (`foxglove.FrameTransforms`).
+    Transforms,
 }
 
 impl Topic {
     /// Every topic in channel order.
-    pub const ALL: [Topic; 12] = [
+    pub const ALL: [Topic; 13] = [
         Self::Joints,
         Self::Pressures,
         Self::Tip,
@@ -55,6 +57,7 @@ impl Topic {
         Self::ControlMode,
         Self::Events,
         Self::LoopTiming,
+        Self::Transforms,
     ];
 
     /// The topic name.
@@ -72,6 +75,7 @@ impl Topic {
             Self::ControlMode => "/control/mode",
             Self::Events => "/events",
             Self::LoopTiming => "/loop/timing",
+            Self::Transforms => "/tf",
         }
     }
 
@@ -81,9 +85,13 @@ impl Topic {
     }
 
     /// The name of its messages' schema, on the wire and in recordings: `hydrotwin.` and the
-    /// struct's name (`hydrotwin.Joints`).
+    /// struct's name (`hydrotwin.Joints`), or for a topic in one of Foxglove's well-known
+    /// shapes Foxglove's name (`foxglove.FrameTransforms`), which its panels recognise.
     pub fn schema_name(self) -> String {
-        format!("hydrotwin.{}", self.generated().0)
+        match self {
+            Self::Transforms => "foxglove.FrameTransforms".into(),
+            _ => format!("hydrotwin.{}", self.generated().0),
+        }
     }
 
     /// The JSON Schema (draft 2020-12) of its messages, generated from their struct.
@@ -121,6 +129,7 @@ impl Topic {
             Self::ControlMode => of::<ControlMode>(),
             Self::Events => of::<Event>(),
             Self::LoopTiming => of::<LoopTiming>(),
+            Self::Transforms => of::<FrameTransforms>(),
         }
     }
 }
@@ -543,4 +552,74 @@ mod tests {
             serde_json::json!(["number", "null"])
         );
     }
+}
+
+/// A time as Foxglove's schemas write it: whole seconds and nanoseconds since the Unix epoch.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Time {
+    /// Seconds.
+    pub sec: u32,
+    /// Nanoseconds within the second.
+    pub nsec: u32,
+}
+
+impl Time {
+    /// `ns` since the Unix epoch (saturating at 2106).
+    pub fn from_unix_ns(ns: u64) -> Self {
+        Self {
+            sec: u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX),
+            nsec: (ns % 1_000_000_000) as u32,
+        }
+    }
+}
+
+/// A vector as Foxglove's schemas write it, m.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Vector3 {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+}
+
+/// A rotation as Foxglove's schemas write it, a unit quaternion.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+/// One link's frame in its parent's (`foxglove.FrameTransform`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FrameTransform {
+    /// When it held.
+    pub timestamp: Time,
+    /// The parent frame: a URDF link (`ground`, `undercarriage`, a joint's link).
+    pub parent_frame_id: String,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's origin in the parent, m.
+    pub translation: Vector3,
+    /// The child's orientation in the parent.
+    pub rotation: Quaternion,
+}
+
+/// `/tf`: every link of the machine's URDF posed by the measured joints and the base's tilt,
+/// one tree rooted at `ground` (`foxglove.FrameTransforms`, which Foxglove's 3D panel reads).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FrameTransforms {
+    /// The transforms, parents before children.
+    pub transforms: Vec<FrameTransform>,
+}
+
+impl Message for FrameTransforms {
+    const TOPIC: Topic = Topic::Transforms;
 }

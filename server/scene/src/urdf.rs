@@ -212,3 +212,79 @@ pub fn urdf(machine: &Machine, model: &Model, mesh_prefix: &str) -> Urdf {
     xml.push_str("</robot>\n");
     Urdf { xml, meshes }
 }
+
+/// The URDF's tree posed: each moving or fixed joint as the pose of its child link in its
+/// parent, for `/tf` (`foxglove.FrameTransforms`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frames {
+    /// Link names: `ground`, `undercarriage`, one per joint, `tool`.
+    links: Vec<String>,
+    /// Each DH link's fixed part `Tz(d)·Tx(a)·Rx(α)`, by joint.
+    mounts: Vec<Isometry3<f64>>,
+    /// Height of C0 above the ground, m.
+    base_height_m: f64,
+}
+
+/// A link's pose in its parent.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkPose<'a> {
+    /// The parent link.
+    pub parent: &'a str,
+    /// The child link.
+    pub child: &'a str,
+    /// The child's frame in the parent's.
+    pub pose: Isometry3<f64>,
+}
+
+impl Frames {
+    /// The tree of `machine`'s URDF.
+    pub fn of(machine: &Machine) -> Self {
+        let mut links = vec!["ground".to_owned(), "undercarriage".to_owned()];
+        links.extend(machine.joints.iter().map(|j| j.name.clone()));
+        links.push("tool".into());
+        Self {
+            links,
+            mounts: machine.arm.links().iter().map(mount).collect(),
+            base_height_m: machine.undercarriage.base_height_m,
+        }
+    }
+
+    /// Every link's pose in its parent at joints `q_rad` (one per joint; a missing or
+    /// non-finite angle leaves the result empty) with the base rocked by
+    /// `(roll, pitch, heave)` on its tracks (rad, rad, m; `R = Ry(pitch)·Rx(roll)` about
+    /// the point on the ground below C0): ground → undercarriage → the joints' links → tool.
+    pub fn poses(&self, q_rad: &[f64], base: Option<(f64, f64, f64)>) -> Vec<LinkPose<'_>> {
+        let dof = self.mounts.len();
+        if q_rad.len() < dof || !q_rad[..dof].iter().all(|q| q.is_finite()) {
+            return Vec::new();
+        }
+        let (roll, pitch, heave) = base
+            .filter(|(r, p, h)| r.is_finite() && p.is_finite() && h.is_finite())
+            .unwrap_or((0.0, 0.0, 0.0));
+        let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll);
+        let mut poses = Vec::with_capacity(dof + 2);
+        poses.push(LinkPose {
+            parent: &self.links[0],
+            child: &self.links[1],
+            pose: Isometry3::translation(0.0, 0.0, heave)
+                * Isometry3::from_parts(Translation3::identity(), tilt)
+                * Isometry3::translation(0.0, 0.0, self.base_height_m),
+        });
+        let mut origin = Isometry3::identity();
+        for (j, q) in q_rad[..dof].iter().enumerate() {
+            poses.push(LinkPose {
+                parent: &self.links[j + 1],
+                child: &self.links[j + 2],
+                pose: origin * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), *q),
+            });
+            origin = self.mounts[j];
+        }
+        poses.push(LinkPose {
+            parent: &self.links[dof + 1],
+            child: &self.links[dof + 2],
+            pose: origin,
+        });
+        poses
+    }
+}

@@ -5,6 +5,7 @@
 
 use hydrotwin_record::Recorder;
 use hydrotwin_record::topics::Topic;
+use hydrotwin_scene::urdf::Frames;
 use hydrotwin_session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
 use hydrotwin_session::plausibility::channel_names;
 use serde::Serialize;
@@ -29,8 +30,8 @@ pub struct Frame {
 /// tip-over margin and the base's tilt, `/machine/pump` the pump, and `/contact/true` only
 /// the operator-coordinate force, from simulated machines; NaN is `null`).
 /// `/events` carries the machine's events (a stop reached, a tip-over, a fault) as they
-/// happen.
-pub const STREAMED: [Topic; 12] = [
+/// happen, `/tf` the machine's URDF links posed by the measured joints and the base's tilt.
+pub const STREAMED: [Topic; 13] = [
     Topic::Joints,
     Topic::Pressures,
     Topic::ContactEstimate,
@@ -43,6 +44,7 @@ pub const STREAMED: [Topic; 12] = [
     Topic::JoystickState,
     Topic::Pump,
     Topic::Events,
+    Topic::Transforms,
 ];
 
 /// Frames a slow client may fall behind before it is dropped.
@@ -156,6 +158,8 @@ pub enum Source {
         events: EventSink,
         /// Where the session's own notes go (the event log): `(action, outcome)`.
         notes: NoteSink,
+        /// The machine's URDF links, posed on `/tf`.
+        frames: Frames,
     },
     /// An MCAP recording played at `speed` × its recorded pace, once.
     Replay {
@@ -208,9 +212,19 @@ fn event_frame(e: &SessionEvent, events: &mut EventSink) -> Frame {
     }
 }
 
-fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
+/// What a live session's frames are made with besides a snapshot: the estimate's
+/// coordinates, the URDF's links for `/tf` and the session's time 0 (Unix ns).
+struct FrameShape {
+    coordinates: Vec<String>,
+    frames: Frames,
+    start_unix_ns: u64,
+}
+
+fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
     use hydrotwin_record::topics::{self as t, Message, readings};
     let n = s.dof;
+    let coordinates = &shape.coordinates;
+    let timestamp_ns = (s.time_s * 1e9).round() as u64;
     let laws = &s.joystick_laws;
     fn pair<M: Message>(m: &M) -> (Topic, Vec<u8>) {
         (M::TOPIC, m.encode())
@@ -277,8 +291,18 @@ fn frame(s: &Snapshot, coordinates: &[String]) -> Frame {
     if let Some(pump) = &s.pump {
         messages.push(pair(&t::Pump::from(pump)));
     }
+    let base = s
+        .base_tilt
+        .as_ref()
+        .map(|b| (b.roll_rad, b.pitch_rad, b.heave_m));
+    messages.push(pair(&hydrotwin_sim::described::transforms(
+        &shape.frames,
+        &s.joints_rad[..n],
+        base,
+        shape.start_unix_ns.saturating_add(timestamp_ns),
+    )));
     Frame {
-        timestamp_ns: (s.time_s * 1e9).round() as u64,
+        timestamp_ns,
         messages,
     }
 }
@@ -347,7 +371,7 @@ fn bridge_live(
     recording: Result<Option<(Recorder, u64)>, String>,
     mut events: EventSink,
     mut notes: NoteSink,
-    names: &[String],
+    shape: &FrameShape,
     tx: &broadcast::Sender<Arc<Frame>>,
     published: &Mutex<Published>,
     stop: &AtomicBool,
@@ -392,7 +416,7 @@ fn bridge_live(
         if !(streamed || recorded) {
             continue;
         }
-        let frame = Arc::new(frame(&s, names));
+        let frame = Arc::new(frame(&s, shape));
         if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
             for (topic, payload) in &frame.messages {
                 // `/control/mode` only when it changes, as a scenario run records it.
@@ -721,6 +745,7 @@ impl LiveSession {
             Arc::clone(&published),
             info.coordinates.clone(),
         );
+        let start_unix_ns = info.start_unix_ns;
         let frames = Arc::new(Mutex::new(Some(frames)));
         let ends = Arc::clone(&frames);
         let bridge = std::thread::Builder::new()
@@ -733,13 +758,18 @@ impl LiveSession {
                         recording,
                         events,
                         notes,
+                        frames,
                     } => bridge_live(
                         handle,
                         stream_every,
                         recording,
                         events,
                         notes,
-                        &names,
+                        &FrameShape {
+                            coordinates: names,
+                            frames,
+                            start_unix_ns,
+                        },
                         &tx,
                         &latest,
                         &flag,

@@ -508,6 +508,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         .and_then(|r| r.as_ref().map(|r| r.2));
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
+    let frames = hydrotwin_scene::urdf::Frames::of(&machine);
     let events = machine_event_log(ctx, &info.id, machine);
     let notes = session_notes(ctx, &info.id);
     LiveSession::new(
@@ -520,6 +521,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             recording: recording.map(|r| r.map(|(r, every, _)| (r, every))),
             events,
             notes,
+            frames,
         },
     )
     .map(|session| session.with_lease_timeout(ctx.lease_timeout))

@@ -27,6 +27,7 @@ use control_core::master::{
 use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
 use hydrotwin_record::topics::{self, Reading, readings};
 use hydrotwin_record::{RecordSummary, Recorder, RecordingInfo};
+use hydrotwin_scene::urdf::Frames;
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -148,8 +149,11 @@ pub(super) struct Run<'a, const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N
     trace: Trace,
     row: Vec<f64>,
     events: Vec<EventRecord>,
-    recorder: Option<Recorder>,
+    /// The recorder and its time 0 (Unix ns), when recording.
+    recorder: Option<(Recorder, u64)>,
     record_every: u64,
+    /// The URDF's links, posed on `/tf`.
+    frames: Frames,
 }
 
 impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>
@@ -220,7 +224,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             Some(path) => Some(open_recording(path, file, options, machine, seed)?),
             None => None,
         };
-        if let Some(r) = &recorder {
+        if let Some((r, _)) = &recorder {
             r.publish(
                 0,
                 &topics::ControlMode {
@@ -259,6 +263,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             events: Vec::new(),
             recorder,
             record_every: ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1),
+            frames: Frames::of(machine),
             labels,
         })
     }
@@ -368,7 +373,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         record.flatten(&self.labels, &mut self.row);
         self.trace.push(&self.row);
         for (kind, detail) in new_events {
-            if let Some(r) = &self.recorder {
+            if let Some((r, _)) = &self.recorder {
                 r.publish(
                     ns(t),
                     &topics::Event {
@@ -485,10 +490,20 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         out: &Outputs<N>,
         compute_us: f64,
     ) -> Result<(), ScenarioError> {
-        let Some(r) = &self.recorder else {
+        let Some((r, start_unix_ns)) = &self.recorder else {
             return Ok(());
         };
         let at = ns(record.t_s);
+        let tilt = &record.machine.tilt;
+        r.publish(
+            at,
+            &crate::described::transforms(
+                &self.frames,
+                &record.joints_measured_rad,
+                Some((tilt.roll_rad, tilt.pitch_rad, tilt.heave_m)),
+                start_unix_ns.saturating_add(at),
+            ),
+        )?;
         let contact = self.sim.contact();
         r.publish(
             at,
@@ -616,7 +631,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
                 .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))?;
         }
         let recorded = match self.recorder {
-            Some(r) => Some(r.finish()?),
+            Some((r, _)) => Some(r.finish()?),
             None => None,
         };
         let mut final_state_bits: Vec<u64> = self
@@ -737,7 +752,7 @@ fn open_recording(
     options: &RunOptions,
     machine: &Machine,
     seed: u64,
-) -> Result<Recorder, ScenarioError> {
+) -> Result<(Recorder, u64), ScenarioError> {
     let spec = options.machine.as_deref().unwrap_or(&file.machine);
     let load_model = options
         .load_model
@@ -757,9 +772,6 @@ fn open_recording(
     .collect();
     let attachments =
         crate::described::machine_attachments(spec, machine, &environment(file, machine));
-    Ok(Recorder::create(
-        path,
-        4096,
-        &RecordingInfo::now(metadata, attachments),
-    )?)
+    let info = RecordingInfo::now(metadata, attachments);
+    Ok((Recorder::create(path, 4096, &info)?, info.start_unix_ns))
 }
