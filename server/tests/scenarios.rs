@@ -597,7 +597,7 @@ fn tree_cutting_records_its_events_and_contact() {
     let recording = read(&path).unwrap();
     let kinds: Vec<String> = recording
         .topic(Topic::Events)
-        .map(|m| m.message["kind"].as_str().unwrap().to_owned())
+        .map(|m| m.message["name"].as_str().unwrap().to_owned())
         .collect();
     let order: Vec<&str> = kinds
         .iter()

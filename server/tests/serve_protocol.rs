@@ -80,7 +80,7 @@ async fn a_current_foxglove_client_is_served_in_unix_time_and_its_close_is_answe
         .iter()
         .find(|c| c["topic"] == "/events")
         .expect("/events is advertised");
-    assert_eq!(events["schemaName"], "hydrotwin.Event");
+    assert_eq!(events["schemaName"], "foxglove.Log");
     let joints = channels
         .iter()
         .find(|c| c["topic"] == "/machine/joints")

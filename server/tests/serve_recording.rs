@@ -262,13 +262,13 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
         json!({"channels": channels, "messages": messages}).to_string(),
     )
     .unwrap();
-    let scenario = dir.join("line-up.mcap");
+    let scenario = dir.join("tree-cutting.mcap");
     let ran = Command::new(env!("CARGO_BIN_EXE_hydrotwin"))
         .args([
             "sim",
             "run",
             "--scenario",
-            "line-up",
+            "tree-cutting",
             "--seed",
             "3",
             "--out",
@@ -321,7 +321,8 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
             let name = name.as_str().unwrap();
             assert!(
                 name.starts_with("hydrotwin.")
-                    || (topic == "/tf" && name == "foxglove.FrameTransforms"),
+                    || (topic == "/tf" && name == "foxglove.FrameTransforms")
+                    || (topic == "/events" && name == "foxglove.Log"),
                 "{topic}: {name}"
             );
         }
@@ -340,6 +341,14 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
             report["foxglove_checked"]
         );
     }
+    // The run's events (its grab, the cut, the bunching) are `foxglove.Log`s by Foxglove's
+    // own schema too.
+    let logs = format!("{} foxglove.Log", scenario.display());
+    assert!(
+        report["foxglove_checked"][&logs].as_u64() >= Some(3),
+        "{logs}: {}",
+        report["foxglove_checked"]
+    );
     assert_one_tree(&channels, &messages);
     let finished_unix_ns = hydrotwin::record::unix_now_ns();
     assert_stamped_and_described(
@@ -416,7 +425,7 @@ fn assert_stamped_and_described(
     assert_eq!(live_meta["scenario"], "tree-cutting", "{live_meta}");
     assert_eq!(live_meta["session"], "s1", "{live_meta}");
     let run_meta = &report["recordings"][run.display().to_string()]["metadata"]["hydrotwin"];
-    assert_eq!(run_meta["scenario"], "line-up", "{run_meta}");
+    assert_eq!(run_meta["scenario"], "tree-cutting", "{run_meta}");
     assert_eq!(run_meta["seed"], "3", "{run_meta}");
 }
 
@@ -485,7 +494,8 @@ fn foxglove_schemas(dir: &Path) -> PathBuf {
         .arg("-e")
         .arg(
             "const s = require(process.argv[1]); \
-             process.stdout.write(JSON.stringify({'foxglove.FrameTransforms': s.FrameTransforms}));",
+             process.stdout.write(JSON.stringify({'foxglove.FrameTransforms': s.FrameTransforms, \
+             'foxglove.Log': s.Log}));",
         )
         .arg(package)
         .output()

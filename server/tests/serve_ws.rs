@@ -272,8 +272,10 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     }
     let logged = logged.expect("the stop in the event log within 8 s");
     let (_, streamed) = next_data(&mut events_watcher, 1).await;
-    assert_eq!(streamed["kind"], "end_stop", "{streamed}");
-    assert_eq!(streamed["detail"], logged["detail"], "{streamed}");
+    // A `foxglove.Log`: its name the kind, its message the detail.
+    assert_eq!(streamed["name"], "end_stop", "{streamed}");
+    assert_eq!(streamed["message"], logged["detail"], "{streamed}");
+    assert_eq!(streamed["level"], 2, "{streamed}");
     assert_eq!(logged["role"], "machine");
     assert_eq!(logged["principal"], "excavator-cat215");
     assert!(

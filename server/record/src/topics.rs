@@ -34,7 +34,7 @@ pub enum Topic {
     ControlCommand,
     /// `/control/mode`: [`ControlMode`].
     ControlMode,
-    /// `/events`: [`Event`].
+    /// `/events`: [`Log`] (`foxglove.Log`).
     Events,
     /// `/loop/timing`: [`LoopTiming`].
     LoopTiming,
@@ -90,6 +90,7 @@ impl Topic {
     pub fn schema_name(self) -> String {
         match self {
             Self::Transforms => "foxglove.FrameTransforms".into(),
+            Self::Events => "foxglove.Log".into(),
             _ => format!("hydrotwin.{}", self.generated().0),
         }
     }
@@ -127,7 +128,7 @@ impl Topic {
             Self::JoystickStiffness => of::<JoystickStiffness>(),
             Self::ControlCommand => of::<ControlCommand>(),
             Self::ControlMode => of::<ControlMode>(),
-            Self::Events => of::<Event>(),
+            Self::Events => of::<Log>(),
             Self::LoopTiming => of::<LoopTiming>(),
             Self::Transforms => of::<FrameTransforms>(),
         }
@@ -452,16 +453,47 @@ impl Message for ControlMode {
     const TOPIC: Topic = Topic::ControlMode;
 }
 
-/// `/events`: something that happened (an action, a fault, a contact).
+/// `/events`: what happened — a scenario's actions, faults and the estimate's state, the
+/// machine's events (a stop reached, a tip-over, a tree cut) — as a `foxglove.Log`, which
+/// Foxglove's Log panel reads: `name` the kind (`end_stop`, `fault_start`, …), `message`
+/// what exactly, the level by kind.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
-pub struct Event {
-    /// What kind (`action`, `fault_start`, `estimate_lost`, …).
-    pub kind: String,
+pub struct Log {
+    /// When it happened (Unix time).
+    pub timestamp: Time,
+    /// 2 info; 3 warning (a fault, a tip-over, the estimate lost, gains uncertified); 4 error
+    /// (the machine fell over).
+    pub level: u8,
     /// What exactly.
-    pub detail: String,
+    pub message: String,
+    /// What kind (`action`, `fault_start`, `end_stop`, …).
+    pub name: String,
+    /// Foxglove's source file field: empty.
+    pub file: String,
+    /// Foxglove's source line field: 0.
+    pub line: u32,
 }
 
-impl Message for Event {
+impl Log {
+    /// The event `kind` with `detail` at Unix time `stamp_ns`, its level by kind.
+    pub fn event(kind: &str, detail: &str, stamp_ns: u64) -> Self {
+        let level = match kind {
+            "fell_over" => 4,
+            "tip_over" | "fault_start" | "estimate_lost" | "uncertified" => 3,
+            _ => 2,
+        };
+        Self {
+            timestamp: Time::from_unix_ns(stamp_ns),
+            level,
+            message: detail.to_owned(),
+            name: kind.to_owned(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+}
+
+impl Message for Log {
     const TOPIC: Topic = Topic::Events;
 }
 
@@ -516,42 +548,6 @@ impl From<&hydrotwin_session::timing::TimingSummary> for PeriodErrors {
 
 impl Message for LoopTiming {
     const TOPIC: Topic = Topic::LoopTiming;
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn missing_readings_are_null_and_read_back_as_nan() {
-        let joints = Joints {
-            measured_rad: readings(&[0.5, f64::NAN, f64::INFINITY]),
-            true_rad: None,
-            rate_rad_per_s: None,
-        };
-        let text = String::from_utf8(joints.encode()).unwrap_or_default();
-        assert_eq!(text, r#"{"measured_rad":[0.5,null,null]}"#);
-        let back = Joints::decode(&serde_json::from_str(&text).unwrap_or_default());
-        let back = values(&back.map(|j| j.measured_rad).unwrap_or_default());
-        assert_eq!(back[0], 0.5);
-        assert!(back[1].is_nan() && back[2].is_nan());
-    }
-
-    #[test]
-    fn every_topic_has_a_named_object_schema() {
-        for topic in Topic::ALL {
-            let schema = topic.schema();
-            assert_eq!(schema["type"], "object", "{topic:?}: {schema}");
-            assert!(schema["properties"].is_object(), "{topic:?}");
-            assert!(topic.schema_name().starts_with("hydrotwin."));
-        }
-        let joints = Topic::Joints.schema();
-        assert_eq!(joints["required"], serde_json::json!(["measured_rad"]));
-        assert_eq!(
-            joints["properties"]["measured_rad"]["items"]["type"],
-            serde_json::json!(["number", "null"])
-        );
-    }
 }
 
 /// A time as Foxglove's schemas write it: whole seconds and nanoseconds since the Unix epoch.
@@ -622,4 +618,45 @@ pub struct FrameTransforms {
 
 impl Message for FrameTransforms {
     const TOPIC: Topic = Topic::Transforms;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_readings_are_null_and_read_back_as_nan() {
+        let joints = Joints {
+            measured_rad: readings(&[0.5, f64::NAN, f64::INFINITY]),
+            true_rad: None,
+            rate_rad_per_s: None,
+        };
+        let text = String::from_utf8(joints.encode()).unwrap_or_default();
+        assert_eq!(text, r#"{"measured_rad":[0.5,null,null]}"#);
+        let back = Joints::decode(&serde_json::from_str(&text).unwrap_or_default());
+        let back = values(&back.map(|j| j.measured_rad).unwrap_or_default());
+        assert_eq!(back[0], 0.5);
+        assert!(back[1].is_nan() && back[2].is_nan());
+    }
+
+    #[test]
+    fn every_topic_has_a_named_object_schema() {
+        for topic in Topic::ALL {
+            let schema = topic.schema();
+            assert_eq!(schema["type"], "object", "{topic:?}: {schema}");
+            assert!(schema["properties"].is_object(), "{topic:?}");
+            // Ours, or Foxglove's for a topic in one of its well-known shapes.
+            let name = topic.schema_name();
+            assert!(
+                name.starts_with("hydrotwin.") || name.starts_with("foxglove."),
+                "{name}"
+            );
+        }
+        let joints = Topic::Joints.schema();
+        assert_eq!(joints["required"], serde_json::json!(["measured_rad"]));
+        assert_eq!(
+            joints["properties"]["measured_rad"]["items"]["type"],
+            serde_json::json!(["number", "null"])
+        );
+    }
 }

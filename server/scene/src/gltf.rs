@@ -184,19 +184,7 @@ pub fn glb(
         }
         nodes.push(n);
     }
-    bin.align();
-    let document = json!({
-        "asset": asset(),
-        "scene": 0,
-        "scenes": [{"name": model.machine, "nodes": [0]}],
-        "nodes": nodes,
-        "meshes": meshes,
-        "materials": materials(),
-        "accessors": bin.accessors,
-        "bufferViews": bin.views,
-        "buffers": [{"byteLength": bin.bytes.len()}],
-    });
-    container(&document, bin)
+    container(&model.machine, nodes, meshes, bin)
 }
 
 /// One body's `parts` (meshes in its frame, Z-up) as a GLB of their own, under a root that
@@ -213,23 +201,7 @@ pub fn part_glb(name: &str, parts: &[(usize, Mesh)]) -> Vec<u8> {
     if let Some(mesh) = bin.mesh(name, parts, &mut meshes) {
         nodes[0]["mesh"] = json!(mesh);
     }
-    bin.align();
-    let document = json!({
-        "asset": asset(),
-        "scene": 0,
-        "scenes": [{"name": name, "nodes": [0]}],
-        "nodes": nodes,
-        "meshes": meshes,
-        "materials": materials(),
-        "accessors": bin.accessors,
-        "bufferViews": bin.views,
-        "buffers": [{"byteLength": bin.bytes.len()}],
-    });
-    container(&document, bin)
-}
-
-fn asset() -> Value {
-    json!({"version": "2.0", "generator": format!("hydrotwin {}", env!("CARGO_PKG_VERSION"))})
+    container(name, nodes, meshes, bin)
 }
 
 /// The scene's PBR metallic-roughness materials, by index.
@@ -243,8 +215,21 @@ fn materials() -> Vec<Value> {
         .collect()
 }
 
-/// The GLB container: the header, the JSON chunk (space-padded) and the binary chunk.
-fn container(document: &Value, bin: Binary) -> Vec<u8> {
+/// The GLB of scene `scene` whose root is node 0: the header, the JSON chunk (the document
+/// with the scene's materials; space-padded) and the binary chunk.
+fn container(scene: &str, nodes: Vec<Value>, meshes: Vec<Value>, mut bin: Binary) -> Vec<u8> {
+    bin.align();
+    let document = json!({
+        "asset": {"version": "2.0", "generator": format!("hydrotwin {}", env!("CARGO_PKG_VERSION"))},
+        "scene": 0,
+        "scenes": [{"name": scene, "nodes": [0]}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": materials(),
+        "accessors": bin.accessors,
+        "bufferViews": bin.views,
+        "buffers": [{"byteLength": bin.bytes.len()}],
+    });
     let mut text = document.to_string().into_bytes();
     while !text.len().is_multiple_of(4) {
         text.push(b' ');

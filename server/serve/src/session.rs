@@ -202,13 +202,19 @@ pub struct LiveSession {
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
-/// A machine event as a frame of its own on `/events`, at the session time it happened;
-/// `events` logs it and gives its words.
-fn event_frame(e: &SessionEvent, events: &mut EventSink) -> Frame {
-    use hydrotwin_record::topics::Message as _;
+/// A machine event as a frame of its own on `/events` (a `foxglove.Log` stamped at
+/// `start_unix_ns` plus its session time), at the session time it happened; `events` logs it
+/// and gives its kind and detail.
+fn event_frame(e: &SessionEvent, events: &mut EventSink, start_unix_ns: u64) -> Frame {
+    use hydrotwin_record::topics::{Log, Message as _};
+    let (kind, detail) = events(e);
+    let timestamp_ns = (e.time_s.max(0.0) * 1e9).round() as u64;
     Frame {
-        timestamp_ns: (e.time_s.max(0.0) * 1e9).round() as u64,
-        messages: vec![(Topic::Events, events(e).encode())],
+        timestamp_ns,
+        messages: vec![(
+            Topic::Events,
+            Log::event(&kind, &detail, start_unix_ns.saturating_add(timestamp_ns)).encode(),
+        )],
     }
 }
 
@@ -340,7 +346,7 @@ fn status_of(s: &Snapshot) -> Value {
 }
 
 /// Takes what a live machine did (off the loop's thread).
-pub type EventSink = Box<dyn FnMut(&SessionEvent) -> hydrotwin_record::topics::Event + Send>;
+pub type EventSink = Box<dyn FnMut(&SessionEvent) -> (String, String) + Send>;
 
 /// Takes what the session itself has to say: `(action, outcome)` (a recording that failed).
 pub type NoteSink = Box<dyn FnMut(&str, &str) + Send>;
@@ -391,7 +397,7 @@ fn bridge_live(
     while !stop.load(Ordering::Relaxed) {
         let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
         while let Ok(e) = handle.machine_events.try_recv() {
-            let event = Arc::new(event_frame(&e, &mut events));
+            let event = Arc::new(event_frame(&e, &mut events, shape.start_unix_ns));
             if let Some((recorder, _)) = &recording {
                 for (topic, payload) in &event.messages {
                     recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());
@@ -458,7 +464,7 @@ fn bridge_live(
     let _ = handle.stop();
     // What the loop did up to its last tick.
     while let Ok(e) = handle.machine_events.try_recv() {
-        let event = event_frame(&e, &mut events);
+        let event = event_frame(&e, &mut events, shape.start_unix_ns);
         if let Some((recorder, _)) = &recording {
             for (topic, payload) in &event.messages {
                 recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());

@@ -709,21 +709,18 @@ fn machine_event_log(ctx: &Context<'_>, session: &str, machine: Machine) -> Even
     let catalog = std::sync::Arc::clone(ctx.catalog);
     let (server, session) = (ctx.server_id.to_owned(), session.to_owned());
     Box::new(move |e: &SessionEvent| {
-        let words = hydrotwin_record::topics::Event {
-            kind: e.event.kind().to_owned(),
-            detail: e.event.detail(&machine),
-        };
+        let (kind, detail) = (e.event.kind().to_owned(), e.event.detail(&machine));
         if let Err(why) = catalog.log_event(
             &server,
             Some(&session),
             ("machine", &machine.id),
-            &words.kind,
-            &words.detail,
+            &kind,
+            &detail,
             &format!("at {:.3} s", e.time_s),
         ) {
             tracing::warn!("machine event not kept: {why}");
         }
-        words
+        (kind, detail)
     })
 }
 

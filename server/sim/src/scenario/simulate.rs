@@ -373,13 +373,11 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         record.flatten(&self.labels, &mut self.row);
         self.trace.push(&self.row);
         for (kind, detail) in new_events {
-            if let Some((r, _)) = &self.recorder {
+            if let Some((r, start_unix_ns)) = &self.recorder {
+                let at = ns(t);
                 r.publish(
-                    ns(t),
-                    &topics::Event {
-                        kind: kind.clone(),
-                        detail: detail.clone(),
-                    },
+                    at,
+                    &topics::Log::event(&kind, &detail, start_unix_ns.saturating_add(at)),
                 )?;
             }
             self.events.push(EventRecord {
