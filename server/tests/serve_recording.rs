@@ -548,3 +548,69 @@ fn assert_one_tree(channels: &Value, messages: &[Value]) {
     }
     assert!(seen > 20, "{seen} /tf messages");
 }
+
+/// Issue 20 item 5: Foxglove's own WebSocket client (`@foxglove/ws-protocol`, driven by
+/// `foxglove_client.js` under Node) subscribes to every channel a live session advertises,
+/// and every message it receives validates against the schema its channel was advertised
+/// with, and a well-known topic's against Foxglove's published schema too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn foxglove_s_own_client_receives_every_channel_valid() {
+    use hydrotwin::serve::ServeConfig;
+    if !python_readers() {
+        eprintln!("skipped: python3 with mcap and jsonschema is not here");
+        return;
+    }
+    let dir = temp_dir("official-client");
+    let server = hydrotwin::serve::start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let modules = concat!(env!("CARGO_MANIFEST_DIR"), "/../web/node_modules");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/foxglove_client.js");
+    let url = format!("ws://{}/ws", server.addr);
+    let watched = tokio::task::spawn_blocking(move || {
+        Command::new("node")
+            .args([script, modules, &url, "1.5"])
+            .output()
+            .expect("node (the console's npm modules need it) runs")
+    })
+    .await
+    .unwrap();
+    server.shutdown().await;
+    let report: Value = serde_json::from_slice(&watched.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&watched.stderr)));
+    assert!(watched.status.success(), "{report}");
+    assert_eq!(
+        report["serverInfo"]["supportedEncodings"],
+        serde_json::json!(["json"])
+    );
+    let live = dir.join("official.json");
+    std::fs::write(&live, report.to_string()).unwrap();
+    let checked = Command::new("python3")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/validate_topics.py"
+        ))
+        .arg("--foxglove")
+        .arg(foxglove_schemas(&dir))
+        .arg("--live")
+        .arg(&live)
+        .output()
+        .unwrap();
+    let validated: Value = serde_json::from_slice(&checked.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&checked.stderr)));
+    assert!(checked.status.success(), "{validated}");
+    assert_eq!(validated["errors"], serde_json::json!([]), "{validated}");
+    let topics = validated["checked"]["live"].as_object().unwrap();
+    // Every streamed topic but those a flat-soil excavator nobody drives has nothing on
+    // (its events).
+    assert!(topics.len() >= 11, "{topics:?}");
+    assert!(topics["/machine/joints"].as_u64() > Some(20), "{topics:?}");
+    assert!(
+        validated["foxglove_checked"]["live foxglove.FrameTransforms"].as_u64() > Some(20),
+        "{validated}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
