@@ -111,7 +111,7 @@ async fn a_current_foxglove_client_is_served_in_unix_time_and_its_close_is_answe
         ))
         .await
         .unwrap();
-    let stamp = loop {
+    let (stamp, joints_now) = loop {
         let m = timeout(Duration::from_secs(5), socket.next())
             .await
             .expect("data within 5 s")
@@ -120,9 +120,19 @@ async fn a_current_foxglove_client_is_served_in_unix_time_and_its_close_is_answe
         if let Message::Binary(b) = m
             && b[0] == 1
         {
-            break u64::from_le_bytes(b[5..13].try_into().unwrap());
+            let payload: Value = serde_json::from_slice(&b[13..]).unwrap();
+            break (u64::from_le_bytes(b[5..13].try_into().unwrap()), payload);
         }
     };
+    // Every field the schema advertises is sent where it is known: a simulated machine's
+    // truth beside what its resolvers measure.
+    for field in ["measured_rad", "true_rad", "rate_rad_per_s"] {
+        assert_eq!(
+            joints_now[field].as_array().map(Vec::len),
+            Some(4),
+            "{field}: {joints_now}"
+        );
+    }
     let now_ns = hydrotwin::record::unix_now_ns();
     assert!(
         stamp >= start_ns && stamp <= now_ns + 1_000_000_000 && stamp + 10_000_000_000 > before_ns,

@@ -236,14 +236,15 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
         (M::TOPIC, m.encode())
     }
     let mut messages = vec![
+        // The simulator's truth where there is one (a real machine's is not known).
         pair(&t::Joints {
             measured_rad: readings(&s.joints_rad[..n]),
-            true_rad: None,
-            rate_rad_per_s: None,
+            true_rad: s.truth.map(|t| readings(&t.joints_rad[..n])),
+            rate_rad_per_s: s.truth.map(|t| readings(&t.rates_rad_per_s[..n])),
         }),
         pair(&t::Pressures {
             measured_pa: t::reading_pairs(&s.pressures_pa[..n]),
-            true_pa: None,
+            true_pa: s.truth.map(|t| t::reading_pairs(&t.pressures_pa[..n])),
         }),
         pair(&t::ContactEstimate {
             force: readings(&s.force[..n]),

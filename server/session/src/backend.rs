@@ -31,6 +31,12 @@ pub struct Truth<const N: usize> {
     pub base_tilt: BaseTilt,
     /// The machine has fallen over ([`MachineSim::fallen`]).
     pub fallen: bool,
+    /// The true joint angles, rad.
+    pub joints_rad: [f64; N],
+    /// The true joint rates, rad/s.
+    pub rates_rad_per_s: [f64; N],
+    /// The true `[head, rod]` pressures, Pa.
+    pub pressures_pa: [[f64; 2]; N],
 }
 
 /// How the valves are driven this tick.
@@ -172,6 +178,9 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             pump: *self.sim.pump(),
             base_tilt: self.sim.base_tilt(),
             fallen: self.sim.fallen(),
+            joints_rad: *self.sim.joints_rad(),
+            rates_rad_per_s: *self.sim.joint_rates(),
+            pressures_pa: self.sim.pressures_pa(),
         })
     }
 

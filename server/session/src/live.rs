@@ -92,6 +92,17 @@ fn padded<const N: usize>(values: &[f64; N]) -> [f64; MAX_JOINTS] {
     std::array::from_fn(|j| values.get(j).copied().unwrap_or(f64::NAN))
 }
 
+/// A simulated machine's true state in a tick, padded as the snapshot's arrays are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrueState {
+    /// The true joint angles, rad.
+    pub joints_rad: [f64; MAX_JOINTS],
+    /// The true joint rates, rad/s.
+    pub rates_rad_per_s: [f64; MAX_JOINTS],
+    /// The true `[head, rod]` pressures, Pa.
+    pub pressures_pa: [[f64; 2]; MAX_JOINTS],
+}
+
 /// One tick's state, for streaming and recording (fixed size: the loop allocates nothing).
 /// Per-joint and per-coordinate arrays hold `dof` values, then NaN.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -124,6 +135,8 @@ pub struct Snapshot {
     pub pump: Option<PumpState>,
     /// The base's tilt on its tracks (simulated machines).
     pub base_tilt: Option<BaseTilt>,
+    /// What the simulator knows that no transducer tells (simulated machines).
+    pub truth: Option<TrueState>,
     /// The operator's handle: pose x, y, z (m), rx, ry, rz (rad), and its rates.
     pub joystick: MasterState,
     /// The joystick laws: `[stiffness, damping, offset]` per axis.
@@ -622,6 +635,13 @@ where
             tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
             pump: truth.map(|t| t.pump),
             base_tilt: truth.map(|t| t.base_tilt),
+            truth: truth.map(|t| TrueState {
+                joints_rad: padded(&t.joints_rad),
+                rates_rad_per_s: padded(&t.rates_rad_per_s),
+                pressures_pa: std::array::from_fn(|j| {
+                    t.pressures_pa.get(j).copied().unwrap_or([f64::NAN; 2])
+                }),
+            }),
             joystick: self.joystick,
             joystick_laws: laws,
             faulted,
