@@ -414,34 +414,9 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
     })
 }
 
-/// The recording's time 0 (its metadata's `start_unix_ns`; 0 for a file without it): the
-/// records before its first chunk are read, no more.
-pub fn start_of(bytes: &[u8]) -> u64 {
-    let Ok(records) = mcap::read::LinearReader::new_with_options(
-        bytes,
-        mcap::read::Options::IgnoreEndMagic.into(),
-    ) else {
-        return 0;
-    };
-    for record in records {
-        match record {
-            Ok(mcap::records::Record::Metadata(m)) if m.name == METADATA_NAME => {
-                return m
-                    .metadata
-                    .get("start_unix_ns")
-                    .and_then(|s| s.parse().ok())
-                    .unwrap_or(0);
-            }
-            Ok(mcap::records::Record::Chunk { .. } | mcap::records::Record::Message { .. })
-            | Err(_) => return 0,
-            Ok(_) => {}
-        }
-    }
-    0
-}
-
-/// The `hydrotwin` metadata and the attachments of an MCAP file's records, read in order
-/// up to a cut, if any.
+/// The `hydrotwin` metadata and the attachments of an MCAP file: the records before its
+/// first chunk (where [`Recorder::create`] writes them), read in order up to a cut, if any
+/// (start 0 and nothing else for a file without them).
 pub fn info_of(bytes: &[u8]) -> RecordingInfo {
     let mut info = RecordingInfo::default();
     let Ok(records) = mcap::read::LinearReader::new_with_options(
@@ -468,8 +443,9 @@ pub fn info_of(bytes: &[u8]) -> RecordingInfo {
                     data: data.into_owned(),
                 });
             }
+            Ok(mcap::records::Record::Chunk { .. } | mcap::records::Record::Message { .. })
+            | Err(_) => break,
             Ok(_) => {}
-            Err(_) => break,
         }
     }
     info

@@ -133,8 +133,9 @@ fn p(x: f64, y: f64, z: f64) -> Point3<f64> {
     Point3::new(x, y, z)
 }
 
-/// The fixed part of a DH link: `Tz(d)·Tx(a)·Rx(α)`.
-fn mount(link: &control_core::kinematics::DhLink) -> Isometry3<f64> {
+/// The fixed part of a DH link, `Tz(d)·Tx(a)·Rx(α)`: where the next joint is in a link's
+/// frame.
+pub(crate) fn mount(link: &control_core::kinematics::DhLink) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(link.a_m, 0.0, link.d_m),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), link.alpha_rad),

@@ -18,11 +18,17 @@
 //!   `model.glb`, has them).
 
 use super::mesh::Mesh;
-use super::{Model, gltf};
-use control_core::kinematics::DhLink;
+use super::{Model, gltf, mount};
 use control_core::machine::Machine;
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use std::fmt::Write as _;
+
+/// The root link: the ground under the machine, z = 0.
+const ROOT: &str = "ground";
+/// The undercarriage's link, whose frame is C0 (the scene's node of the same name).
+const BASE: &str = "undercarriage";
+/// The tool's link, at Cₙ.
+const TOOL: &str = "tool";
 
 /// A machine's URDF and the meshes it names.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,15 +37,6 @@ pub struct Urdf {
     pub xml: String,
     /// Each mesh the URDF names: its file name (without the prefix) and its GLB.
     pub meshes: Vec<(String, Vec<u8>)>,
-}
-
-/// The fixed part of a DH link, `Tz(d)·Tx(a)·Rx(α)`: where the next joint is in a link's
-/// frame.
-fn mount(link: &DhLink) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(link.a_m, 0.0, link.d_m),
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), link.alpha_rad),
-    )
 }
 
 /// `<origin xyz rpy>` of `pose` (URDF's rpy: `R = Rz(y)·Ry(p)·Rx(r)`), rounding's dust
@@ -146,12 +143,12 @@ pub fn urdf(machine: &Machine, model: &Model, mesh_prefix: &str) -> Urdf {
             origin(pose)
         );
     };
-    link(&mut xml, "ground", &[], "");
+    link(&mut xml, ROOT, &[], "");
     let u = &machine.undercarriage;
-    let base = model.nodes.iter().find(|n| n.name == "undercarriage");
+    let base = model.nodes.iter().find(|n| n.name == BASE);
     link(
         &mut xml,
-        "undercarriage",
+        BASE,
         base.map_or(&[][..], |n| &n.meshes),
         &inertial(
             u.mass_kg,
@@ -163,11 +160,11 @@ pub fn urdf(machine: &Machine, model: &Model, mesh_prefix: &str) -> Urdf {
     fixed(
         &mut xml,
         "undercarriage_joint",
-        "ground",
-        "undercarriage",
+        ROOT,
+        BASE,
         &Isometry3::translation(0.0, 0.0, u.base_height_m),
     );
-    let mut parent = "undercarriage".to_owned();
+    let mut parent = BASE.to_owned();
     let mut joint_origin = Isometry3::identity();
     for (i, (dh, joint)) in links.iter().zip(&machine.joints).enumerate() {
         let name = joint.name.clone();
@@ -207,8 +204,8 @@ pub fn urdf(machine: &Machine, model: &Model, mesh_prefix: &str) -> Urdf {
         joint_origin = mount(dh);
         parent = name;
     }
-    link(&mut xml, "tool", &[], "");
-    fixed(&mut xml, "tool_joint", &parent, "tool", &joint_origin);
+    link(&mut xml, TOOL, &[], "");
+    fixed(&mut xml, "tool_joint", &parent, TOOL, &joint_origin);
     xml.push_str("</robot>\n");
     Urdf { xml, meshes }
 }
@@ -239,9 +236,9 @@ pub struct LinkPose<'a> {
 impl Frames {
     /// The tree of `machine`'s URDF.
     pub fn of(machine: &Machine) -> Self {
-        let mut links = vec!["ground".to_owned(), "undercarriage".to_owned()];
+        let mut links = vec![ROOT.to_owned(), BASE.to_owned()];
         links.extend(machine.joints.iter().map(|j| j.name.clone()));
-        links.push("tool".into());
+        links.push(TOOL.into());
         Self {
             links,
             mounts: machine.arm.links().iter().map(mount).collect(),

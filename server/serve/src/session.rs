@@ -581,14 +581,16 @@ impl Iterator for FramesOf<'_> {
     }
 }
 
-/// Publishes a recording's frames at `speed` × their recorded pace, following the trainer's
-/// controls; at the end it holds there (a seek or play starts it again) until stopped.
+/// Publishes a recording's frames (timed from its time 0, `start_ns`, as the session's info
+/// read it) at `speed` × their recorded pace, following the trainer's controls; at the end it
+/// holds there (a seek or play starts it again) until stopped.
 #[allow(
     clippy::too_many_lines,
     reason = "the player's one loop (play on the clock, wait under the controls, hold at the end; a seek restarts it at `'play`) reads best whole"
 )]
 fn bridge_replay(
     path: &std::path::Path,
+    start_ns: u64,
     speed: f64,
     controls: &std::sync::mpsc::Receiver<ReplayControl>,
     tx: &broadcast::Sender<Arc<Frame>>,
@@ -608,7 +610,6 @@ fn bridge_replay(
         Ok(b) => b,
         Err(e) => return failed(e.to_string()),
     };
-    let start_ns = hydrotwin_record::start_of(&bytes);
     let open = || {
         mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
             .map(|stream| FramesOf {
@@ -782,9 +783,15 @@ impl LiveSession {
                         &flag,
                     ),
                     Source::Replay { path, speed } => match &controls {
-                        Some(controls) => {
-                            bridge_replay(&path, speed, controls, &tx, &latest, &flag)
-                        }
+                        Some(controls) => bridge_replay(
+                            &path,
+                            start_unix_ns,
+                            speed,
+                            controls,
+                            &tx,
+                            &latest,
+                            &flag,
+                        ),
                         None => Finished::default(),
                     },
                 };

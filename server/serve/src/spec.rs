@@ -829,7 +829,7 @@ fn recording_start(path: &std::path::Path) -> u64 {
     use std::io::Read as _;
     let mut head = Vec::new();
     match std::fs::File::open(path).and_then(|f| f.take(64 * 1024).read_to_end(&mut head)) {
-        Ok(_) => hydrotwin_record::start_of(&head),
+        Ok(_) => hydrotwin_record::info_of(&head).start_unix_ns,
         Err(_) => 0,
     }
 }

@@ -308,9 +308,9 @@ pub async fn serve(
 }
 
 /// What the server offers a session's clients: publishing, services and parameters; and for
-/// a replay `time`, the playback time it sends before each frame.
-fn capabilities(session: &LiveSession) -> &'static [&'static str] {
-    if session.info.backend == "replay" {
+/// a `replay`, `time`, the playback time it sends before each frame.
+fn capabilities(replay: bool) -> &'static [&'static str] {
+    if replay {
         &[
             "clientPublish",
             "services",
@@ -339,6 +339,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
         return;
     };
     let server_id = client.state.server_id.clone();
+    let replay = session.info.backend == "replay";
     let hello = [
         foxglove::server_info(
             &format!(
@@ -347,7 +348,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 session.id()
             ),
             &server_id,
-            capabilities(session),
+            capabilities(replay),
             session.info.start_unix_ns,
         ),
         foxglove::advertise(&channels()),
@@ -358,7 +359,6 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
             return;
         }
     }
-    let replay = session.info.backend == "replay";
     // channel id → subscription id, and the client's publishing channels.
     let mut subscribed: BTreeMap<u32, u32> = BTreeMap::new();
     let mut client_channels: BTreeMap<u32, String> = BTreeMap::new();

@@ -359,6 +359,21 @@ mod tests {
     #![allow(clippy::unwrap_used, reason = "test code")]
     use super::*;
 
+    /// The ops named to a client are exactly those `ClientText` takes: serde's own list of
+    /// the enum's variants (its error for an unknown one) names each, and no other.
+    #[test]
+    fn the_ops_named_are_the_ops_taken() {
+        let serde_says = serde_json::from_str::<ClientText>(r#"{"op":"dance"}"#)
+            .unwrap_err()
+            .to_string();
+        let taken: Vec<&str> = serde_says.split('`').skip(3).step_by(2).collect();
+        let mut named = CLIENT_OPS.to_vec();
+        let mut taken_sorted = taken.clone();
+        named.sort_unstable();
+        taken_sorted.sort_unstable();
+        assert_eq!(named, taken_sorted, "{serde_says}");
+    }
+
     #[test]
     fn client_messages_parse() {
         let s =
