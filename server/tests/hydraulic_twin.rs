@@ -479,11 +479,11 @@ fn a_recording_carries_the_pump_and_the_base() {
     assert!(pump.len() >= 999, "{} /machine/pump messages", pump.len());
     assert!(
         pump.iter()
-            .all(|m| m.message["pressure_pa"].as_f64().unwrap() > 0.0)
+            .all(|m| m.message()["pressure_pa"].as_f64().unwrap() > 0.0)
     );
     let lifted = recording
         .topic(Topic::Tip)
-        .filter_map(|m| m.message["base"]["track_lift_m"].as_f64())
+        .filter_map(|m| m.message()["base"]["track_lift_m"].as_f64())
         .fold(0.0f64, f64::max);
     assert!(
         lifted > 0.02,

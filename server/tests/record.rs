@@ -41,7 +41,7 @@ fn messages_read_back_as_written() {
     for (k, m) in recording.messages.iter().enumerate() {
         assert_eq!(m.topic, Topic::ALL[k % 11].name());
         assert_eq!(m.log_time_ns, k as u64 * 1_000_000);
-        assert_eq!(m.message["k"], k as u64);
+        assert_eq!(m.message()["k"], k as u64);
     }
     assert_eq!(
         recording.topic(Topic::Events).count(),
@@ -76,7 +76,7 @@ fn a_file_cut_short_reads_up_to_its_last_chunk() {
         "{n} messages: whole chunks only"
     );
     for (k, m) in recording.messages.iter().enumerate() {
-        assert_eq!(m.message["measured_rad"][0], k as f64, "a clean prefix");
+        assert_eq!(m.message()["measured_rad"][0], k as f64, "a clean prefix");
     }
     std::fs::remove_file(&path).unwrap();
     std::fs::remove_file(&cut).unwrap();

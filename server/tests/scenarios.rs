@@ -443,7 +443,7 @@ fn a_recorded_run_reads_back_and_identifies() {
     );
     let last = joints.last().unwrap();
     assert_eq!(last.log_time_ns, 1_199_990_000_000 + 2_000_000);
-    assert_eq!(last.message["true_rad"].as_array().unwrap().len(), 4);
+    assert_eq!(last.message()["true_rad"].as_array().unwrap().len(), 4);
 
     let identify = |model: &str| -> Value {
         let (code, out) = cli(&[
@@ -597,7 +597,7 @@ fn tree_cutting_records_its_events_and_contact() {
     let recording = read(&path).unwrap();
     let kinds: Vec<String> = recording
         .topic(Topic::Events)
-        .map(|m| m.message["name"].as_str().unwrap().to_owned())
+        .map(|m| m.message()["name"].as_str().unwrap().to_owned())
         .collect();
     let order: Vec<&str> = kinds
         .iter()
@@ -613,12 +613,12 @@ fn tree_cutting_records_its_events_and_contact() {
         .find(|m| m.log_time_ns == 8_001_000_000)
         .unwrap();
     let weight = 0.5 * 900.0 * std::f64::consts::PI * 0.175f64.powi(2) * 15.0 * 9.806_65;
-    let fz = carried.message["force_n"][2].as_f64().unwrap();
+    let fz = carried.message()["force_n"][2].as_f64().unwrap();
     assert_eq!(fz, 0.0);
     let estimates: Vec<f64> = recording
         .topic(Topic::ContactEstimate)
         .filter(|m| (7_000_000_000..11_000_000_000).contains(&m.log_time_ns))
-        .filter_map(|m| m.message["force"][2].as_f64())
+        .filter_map(|m| m.message()["force"][2].as_f64())
         .collect();
     let mean = estimates.iter().sum::<f64>() / estimates.len() as f64;
     assert!((mean - weight).abs() < 0.5 * weight, "{mean} vs {weight}");

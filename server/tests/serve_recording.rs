@@ -322,24 +322,11 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
             assert!(
                 name.starts_with("hydrotwin.")
                     || (topic == "/tf" && name == "foxglove.FrameTransforms")
+                    || (topic == "/scene" && name == "foxglove.SceneUpdate")
                     || (topic == "/events" && name == "foxglove.Log"),
                 "{topic}: {name}"
             );
         }
-    }
-    // Issue 20 item 2: `/tf` in Foxglove's own shape, live and in both recordings, and its
-    // frames one tree rooted at the ground.
-    for source in [
-        "live".to_owned(),
-        recording(&dir).display().to_string(),
-        scenario.display().to_string(),
-    ] {
-        let key = format!("{source} foxglove.FrameTransforms");
-        assert!(
-            report["foxglove_checked"][&key].as_u64() > Some(20),
-            "{key}: {}",
-            report["foxglove_checked"]
-        );
     }
     // The run's events (its grab, the cut, the bunching) are `foxglove.Log`s by Foxglove's
     // own schema too.
@@ -349,7 +336,12 @@ async fn every_message_streamed_and_recorded_matches_its_schema() {
         "{logs}: {}",
         report["foxglove_checked"]
     );
-    assert_one_tree(&channels, &messages);
+    assert_what_the_3d_panel_needs(
+        &report,
+        (&channels, &messages),
+        &official,
+        (&recording(&dir), &scenario),
+    );
     let finished_unix_ns = hydrotwin::record::unix_now_ns();
     assert_stamped_and_described(
         &report,
@@ -495,7 +487,7 @@ fn foxglove_schemas(dir: &Path) -> PathBuf {
         .arg(
             "const s = require(process.argv[1]); \
              process.stdout.write(JSON.stringify({'foxglove.FrameTransforms': s.FrameTransforms, \
-             'foxglove.Log': s.Log}));",
+             'foxglove.Log': s.Log, 'foxglove.SceneUpdate': s.SceneUpdate}));",
         )
         .arg(package)
         .output()
@@ -507,6 +499,146 @@ fn foxglove_schemas(dir: &Path) -> PathBuf {
     );
     std::fs::write(&out, &dumped.stdout).unwrap();
     out
+}
+
+/// Issue 20's Done-when: the live stream (`live`: its channels and messages) and both
+/// recordings (`recordings`: a session's and a scenario run's) have what Foxglove's 3D panel
+/// needs: `/tf` one tree rooted at the ground, Foxglove's own schemas, the scene's entities.
+fn assert_what_the_3d_panel_needs(
+    report: &Value,
+    live: (&Value, &[Value]),
+    official: &Path,
+    recordings: (&Path, &Path),
+) {
+    let (channels, messages) = live;
+    assert_one_tree(channels, messages);
+    assert_every_advertised_field_sent(channels, messages);
+    assert_foxglove_s_own_schemas(channels, official);
+    let scenario = recordings.1.display().to_string();
+    for source in [
+        "live".to_owned(),
+        recordings.0.display().to_string(),
+        scenario.clone(),
+    ] {
+        // `/tf` in Foxglove's own shape.
+        let key = format!("{source} foxglove.FrameTransforms");
+        assert!(
+            report["foxglove_checked"][&key].as_u64() > Some(20),
+            "{key}: {}",
+            report["foxglove_checked"]
+        );
+        assert_scene(report, &source, source == scenario);
+    }
+}
+
+/// Issue 20 item 4: every field a live simulated session's channels advertise (each
+/// top-level property of its schema) is sent in some message.
+fn assert_every_advertised_field_sent(channels: &Value, messages: &[Value]) {
+    for channel in channels.as_array().unwrap() {
+        let schema: Value = serde_json::from_str(channel["schema"].as_str().unwrap()).unwrap();
+        let on_it: Vec<&Value> = messages
+            .iter()
+            .filter(|m| m["channel"] == channel["id"])
+            .map(|m| &m["payload"])
+            .collect();
+        if channel["topic"] == "/events" && on_it.is_empty() {
+            continue; // nothing happened
+        }
+        assert!(!on_it.is_empty(), "nothing on {}", channel["topic"]);
+        for field in schema["properties"].as_object().unwrap().keys() {
+            assert!(
+                on_it.iter().any(|p| p.get(field).is_some()),
+                "{}: {field} is advertised, never sent",
+                channel["topic"]
+            );
+        }
+    }
+}
+
+/// Issue 20 item 2: the topics in Foxglove's well-known shapes carry its schemas exactly as
+/// `@foxglove/schemas` publishes them (`official`, dumped from the package), on the wire and
+/// as the topics say.
+fn assert_foxglove_s_own_schemas(channels: &Value, official: &Path) {
+    let official: Value = serde_json::from_slice(&std::fs::read(official).unwrap()).unwrap();
+    let mut seen = 0;
+    for topic in Topic::ALL {
+        let Some((name, _)) = topic.foxglove() else {
+            continue;
+        };
+        let theirs = &official[format!("foxglove.{name}")];
+        assert!(theirs.is_object(), "@foxglove/schemas has no {name}");
+        assert_eq!(&topic.schema(), theirs, "{topic:?}: not Foxglove's {name}");
+        let advertised = channels
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["topic"] == topic.name())
+            .unwrap_or_else(|| panic!("{} is not advertised", topic.name()));
+        let schema: Value = serde_json::from_str(advertised["schema"].as_str().unwrap()).unwrap();
+        assert_eq!(&schema, theirs, "{} advertised", topic.name());
+        seen += 1;
+    }
+    assert_eq!(seen, 3, "/tf, /scene and /events");
+}
+
+/// Issue 20 item 2 and its Done-when: `source`'s `/scene` (validate_topics.py's summary) has
+/// everything Foxglove's 3D panel needs to show the feller-buncher in the tree-cutting world:
+/// every URDF link with a visual as a GLB model frame-locked to that link, each a frame of
+/// `/tf`; the world's ground and its tree; the linkage's cylinders; the target's ghost; and
+/// (`pushed`: a run that grabs and cuts) the contact force's arrow with its label.
+fn assert_scene(report: &Value, source: &str, pushed: bool) {
+    use serde_json::json;
+    let scene = &report["scenes"][source];
+    let frames: Vec<&str> = report["tf_frames"][source]
+        .as_array()
+        .unwrap_or_else(|| panic!("{source}: no /tf"))
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let machine = hydrotwin::machines::load("feller-buncher-cat325").unwrap();
+    let model = hydrotwin::scene::Model::build(&machine);
+    let links: Vec<String> = hydrotwin::scene::urdf::urdf(&machine, &model, "")
+        .link_meshes()
+        .map(|(link, _)| link.to_owned())
+        .collect();
+    assert!(links.len() >= 6, "{links:?}");
+    for link in &links {
+        let entity = &scene[format!("link/{link}")];
+        assert_eq!(
+            entity["frame_ids"],
+            json!([link]),
+            "{source} {link}: {scene}"
+        );
+        assert_eq!(entity["models"], 1, "{source} {link}");
+        assert_eq!(entity["glb"], true, "{source} {link}");
+        assert!(
+            frames.contains(&link.as_str()),
+            "{source}: {link} not on /tf {frames:?}"
+        );
+    }
+    let count = |id: &str, kind: &str| scene[id][kind].as_u64().unwrap_or(0);
+    assert_eq!(scene["world"]["frame_ids"], json!(["ground"]), "{source}");
+    assert_eq!(count("world", "cubes"), 1, "{source}: the ground");
+    assert!(
+        count("world", "cylinders") >= 2,
+        "{source}: a tree's trunk and crown"
+    );
+    for (id, kind) in [("linkage", "cylinders"), ("target", "spheres")] {
+        assert_eq!(
+            scene[id]["frame_ids"],
+            json!(["undercarriage"]),
+            "{source} {id}"
+        );
+        assert!(count(id, kind) >= 1, "{source}: {id} {kind}: {scene}");
+        assert!(
+            count(id, "updates") > 20,
+            "{source}: {id} moves with every frame"
+        );
+    }
+    if pushed {
+        assert_eq!(count("force", "arrows"), 1, "{source}: {scene}");
+        assert_eq!(count("force", "texts"), 1, "{source}");
+    }
 }
 
 /// The live `/tf` messages' frames form one tree: every child has one parent, and every

@@ -300,7 +300,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     assert!(start_unix_ns > 1_700_000_000_000_000_000, "{start_unix_ns}");
     let recorded_joints: Vec<(u64, Value)> = recording
         .topic(hydrotwin::record::Topic::Joints)
-        .map(|m| (start_unix_ns + m.log_time_ns, m.message.clone()))
+        .map(|m| (start_unix_ns + m.log_time_ns, m.message()))
         .collect();
     // Everything to the end; the replay then holds there (the stream stays open).
     let mut received = Vec::new();

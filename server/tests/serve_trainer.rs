@@ -117,7 +117,8 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     .await;
     let all = next_op(&mut trainer, "parameterValues").await;
     assert_eq!(all["id"], "all");
-    assert_eq!(all["parameters"].as_array().unwrap().len(), 45);
+    // And the robot description (`/robot_description`, the URDF).
+    assert_eq!(all["parameters"].as_array().unwrap().len(), 46);
     let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
     assert_eq!(
         value(&all, "joystick.z.kp_max"),

@@ -317,3 +317,106 @@ async fn the_server_serves_the_urdf_and_its_meshes() {
     let unknown = common::http(addr, "GET", "/api/machines/bulldozer/robot.urdf", "", "").await;
     assert_eq!(unknown.status, 404);
 }
+
+/// Issue 20 item 2: a client finds the session's robot description where Foxglove's 3D panel
+/// and ROS tools look for it, the read-only parameter `/robot_description`: the machine's
+/// URDF, whose meshes are URLs on the server the client reached, each a GLB it can fetch.
+#[tokio::test]
+async fn a_session_s_robot_description_is_a_parameter_with_meshes_at_urls() {
+    use futures_util::SinkExt as _;
+    use hydrotwin::serve::spec::SessionSpec;
+    use tokio_tungstenite::tungstenite::Message;
+    let server = hydrotwin::serve::start(hydrotwin::serve::ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        sessions: vec![SessionSpec::sim(Some("excavator-cat215"), None)],
+        ..hydrotwin::serve::ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let mut socket = common::connect(addr, None).await;
+    let ask = |names: serde_json::Value, id: &str| {
+        Message::Text(
+            serde_json::json!({"op": "getParameters", "parameterNames": names, "id": id})
+                .to_string()
+                .into(),
+        )
+    };
+    socket
+        .send(ask(serde_json::json!(["/robot_description"]), "urdf"))
+        .await
+        .unwrap();
+    let answer = loop {
+        let m = common::next_text(&mut socket).await;
+        if m["op"] == "parameterValues" {
+            break m;
+        }
+    };
+    assert_eq!(answer["id"], "urdf");
+    let parameters = answer["parameters"].as_array().unwrap();
+    assert_eq!(parameters.len(), 1, "{answer}");
+    assert_eq!(parameters[0]["name"], "/robot_description");
+    let xml = parameters[0]["value"].as_str().unwrap();
+    let robot = urdf_rs::read_from_string(xml).unwrap();
+    assert_eq!(robot.name, "excavator-cat215");
+    let origin = format!("http://{addr}");
+    let mut fetched = 0;
+    for link in &robot.links {
+        for visual in &link.visual {
+            let urdf_rs::Geometry::Mesh { filename, .. } = &visual.geometry else {
+                panic!("{}: not a mesh", link.name);
+            };
+            let path = filename
+                .strip_prefix(&origin)
+                .unwrap_or_else(|| panic!("{filename} is not on {origin}"));
+            assert_eq!(
+                path,
+                format!("/api/machines/excavator-cat215/meshes/{}.glb", link.name)
+            );
+            let mesh = common::http(addr, "GET", path, "", "").await;
+            assert_eq!(mesh.status, 200, "{filename}");
+            assert_eq!(&mesh.body[..4], b"glTF", "{filename}");
+            fetched += 1;
+        }
+    }
+    assert_eq!(fetched, 5, "undercarriage, swing, boom, stick, bucket");
+    // Listed with every parameter; not to be set.
+    socket
+        .send(ask(serde_json::json!([]), "all"))
+        .await
+        .unwrap();
+    let all = loop {
+        let m = common::next_text(&mut socket).await;
+        if m["op"] == "parameterValues" {
+            break m;
+        }
+    };
+    assert!(
+        all["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p["name"] == "/robot_description" && p["value"].as_str() == Some(xml)),
+        "{all}"
+    );
+    socket
+        .send(Message::Text(
+            serde_json::json!({"op": "setParameters",
+                "parameters": [{"name": "/robot_description", "value": "<robot/>"}]})
+            .to_string()
+            .into(),
+        ))
+        .await
+        .unwrap();
+    let refused = loop {
+        let m = common::next_text(&mut socket).await;
+        if m["op"] == "status" {
+            break m;
+        }
+    };
+    assert!(
+        refused["message"].as_str().unwrap().contains("read-only"),
+        "{refused}"
+    );
+    server.shutdown().await;
+}

@@ -13,8 +13,13 @@ schema its channel was advertised with. Every record's CRC is checked. Prints {"
 exits 1 when anything fails. With --foxglove (SCHEMAS.json: {schema name: JSON Schema}, as
 Foxglove's `@foxglove/schemas` package publishes them), every message whose channel has one
 of those schema names is also validated against Foxglove's own schema, counted under
-"foxglove_checked".
+"foxglove_checked". Every `foxglove.SceneUpdate` is summed up under "scenes": {source: {entity
+id: {"frame_ids": [...], "updates": n, and per primitive kind the most in one update; "glb":
+whether every model's data is a GLB}}}, and the `foxglove.FrameTransforms` child frames under
+"tf_frames": {source: [...]}.
 """
+
+import base64
 
 import json
 import sys
@@ -39,6 +44,29 @@ def check(v, message, errors, where):
             errors.append(f"{where}: {e.message} at {list(e.absolute_path)}")
 
 
+PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+
+
+def summarise(scenes, frames, name, payload):
+    """Adds a SceneUpdate or FrameTransforms message to its source's summary."""
+    if name == "foxglove.FrameTransforms":
+        for t in payload.get("transforms", []):
+            if t.get("child_frame_id") not in frames:
+                frames.append(t.get("child_frame_id"))
+    if name != "foxglove.SceneUpdate":
+        return
+    for e in payload.get("entities", []):
+        s = scenes.setdefault(e.get("id"), {"frame_ids": [], "updates": 0, "glb": True})
+        s["updates"] += 1
+        if e.get("frame_id") not in s["frame_ids"]:
+            s["frame_ids"].append(e.get("frame_id"))
+        for kind in PRIMITIVES:
+            s[kind] = max(s.get(kind, 0), len(e.get(kind, [])))
+        for m in e.get("models", []):
+            data = base64.b64decode(m.get("data", ""))
+            s["glb"] = s["glb"] and data[:4] == b"glTF" and m.get("media_type") == "model/gltf-binary"
+
+
 def main(argv):
     live, official = None, {}
     if len(argv) >= 2 and argv[0] == "--foxglove":
@@ -49,6 +77,7 @@ def main(argv):
         live, argv = argv[1], argv[2:]
     foxglove_checked = {}
     checked, names, errors, recordings = {}, {}, [], {}
+    scenes, tf_frames = {}, {}
     for path in argv:
         counts, seen = checked.setdefault(path, {}), names.setdefault(path, {})
         validators = {}
@@ -75,6 +104,7 @@ def main(argv):
                     continue
                 payload = json.loads(message.data)
                 check(v, payload, errors, f"{path} {channel.topic} at {message.log_time}")
+                summarise(scenes.setdefault(path, {}), tf_frames.setdefault(path, []), schema.name, payload)
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
                 if schema.name in official:
                     check(official[schema.name], payload, errors, f"{path} {channel.topic} (Foxglove's {schema.name})")
@@ -103,12 +133,14 @@ def main(argv):
             check(v, m["payload"], errors, f"live {topic}")
             counts[topic] = counts.get(topic, 0) + 1
             name = seen.get(topic)
+            summarise(scenes.setdefault("live", {}), tf_frames.setdefault("live", []), name, m["payload"])
             if name in official:
                 check(official[name], m["payload"], errors, f"live {topic} (Foxglove's {name})")
                 key = f"live {name}"
                 foxglove_checked[key] = foxglove_checked.get(key, 0) + 1
     print(json.dumps({"checked": checked, "schema_names": names, "recordings": recordings,
-                      "foxglove_checked": foxglove_checked, "errors": errors}))
+                      "foxglove_checked": foxglove_checked, "scenes": scenes,
+                      "tf_frames": tf_frames, "errors": errors}))
     return 1 if errors else 0
 
 

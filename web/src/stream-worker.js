@@ -1,6 +1,7 @@
 // The session's foxglove.websocket.v1 connection, in a dedicated worker so that the page's
 // main thread — busy rendering the twin and the plots — cannot delay the operator's deadman
-// heartbeat. It subscribes to every advertised channel, calls services, follows parameters,
+// heartbeat. It subscribes to every advertised channel but those drawn for Foxglove's 3D
+// panel (/tf, /scene: the twin poses its own model), calls services, follows parameters,
 // reconnects with exponential backoff (0.5 s doubling to 8 s) and, while the page holds the
 // lease, publishes /joystick/input every 40 ms.
 //
@@ -29,6 +30,8 @@ const PUBLISH_MS = 40;
 /** Page input older than this is not vouched for: published with the deadman released. */
 const PAGE_INPUT_MAX_AGE_MS = 100;
 const CALL_TIMEOUT_MS = 5000;
+/** Topics for Foxglove's 3D panel, not read here. */
+const FOR_FOXGLOVE = new Set(['/tf', '/scene']);
 const decoder = new TextDecoder();
 const encoder = new TextEncoder();
 
@@ -96,7 +99,7 @@ class Connection {
           const subscriptions = [];
           for (const channel of message.channels) {
             this.channels.set(channel.id, channel.topic);
-            subscriptions.push({ id: channel.id, channelId: channel.id });
+            if (!FOR_FOXGLOVE.has(channel.topic)) subscriptions.push({ id: channel.id, channelId: channel.id });
           }
           this.send({ op: 'subscribe', subscriptions });
           break;

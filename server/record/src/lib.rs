@@ -262,11 +262,25 @@ impl Recorder {
         log_time_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
+        self.record_json(
+            topic,
+            log_time_ns,
+            serde_json::to_vec(message).unwrap_or_default(),
+        )
+    }
+
+    /// [`Recorder::record`] for a message already encoded as JSON.
+    pub fn record_json(
+        &self,
+        topic: Topic,
+        log_time_ns: u64,
+        payload: Vec<u8>,
+    ) -> Result<(), RecordError> {
         let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
         let item = Item {
             topic,
             log_time_ns,
-            payload: serde_json::to_vec(message).unwrap_or_default(),
+            payload,
         };
         sender.send(item).map_err(|_| RecordError::WriterGone)
     }
@@ -354,8 +368,21 @@ pub struct RecordedMessage {
     /// Log time since the recording's start (the file's log time less its metadata's
     /// `start_unix_ns`), ns.
     pub log_time_ns: u64,
-    /// The JSON message.
-    pub message: Value,
+    /// The JSON message as recorded (decoded only when asked: a recording's `/scene` and
+    /// `/tf` are most of it, and few readers want them).
+    pub data: Vec<u8>,
+}
+
+impl RecordedMessage {
+    /// The message as a JSON value (`null` if it is not JSON).
+    pub fn message(&self) -> Value {
+        serde_json::from_slice(&self.data).unwrap_or(Value::Null)
+    }
+
+    /// The message as its topic's struct.
+    pub fn decode<M: Message>(&self) -> Result<M, serde_json::Error> {
+        serde_json::from_slice(&self.data)
+    }
 }
 
 /// What [`read`] found.
@@ -399,7 +426,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordError> {
             Ok(m) => messages.push(RecordedMessage {
                 topic: m.channel.topic.clone(),
                 log_time_ns: m.log_time.saturating_sub(info.start_unix_ns),
-                message: serde_json::from_slice(&m.data).unwrap_or(Value::Null),
+                data: m.data.into_owned(),
             }),
             Err(_) => {
                 truncated = true;
@@ -470,7 +497,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     let mut skipped = 0;
     for m in &recording.messages {
         match Topic::from_name(&m.topic) {
-            Some(topic) => recorder.record(topic, m.log_time_ns, &m.message)?,
+            Some(topic) => recorder.record_json(topic, m.log_time_ns, m.data.clone())?,
             None => skipped += 1,
         }
     }

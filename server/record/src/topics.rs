@@ -3,7 +3,10 @@
 //! The stream (`serve::session`), the recorder (`scenario::run`, the sessions' bridges), the
 //! renderer and the CLI encode and decode only through these structs; the JSON Schema that
 //! the wire's `advertise` and the recordings' schema records carry is generated from them
-//! ([`Topic::schema`], schemars), under one name per topic ([`Topic::schema_name`]).
+//! ([`Topic::schema`], schemars), under one name per topic ([`Topic::schema_name`]). The
+//! topics in one of Foxglove's well-known shapes (`/tf`, `/scene`, `/events`) carry
+//! Foxglove's own name and JSON Schema instead, as `@foxglove/schemas` publishes it
+//! (`schemas/foxglove/`), so that its panels recognise them.
 //! A field that only some producers fill is an `Option`, left out when `None` (live sessions
 //! do not know the true joint angles; the simulator does).
 
@@ -40,11 +43,13 @@ pub enum Topic {
     LoopTiming,
     /// `/tf`: [`FrameTransforms`] (`foxglove.FrameTransforms`).
     Transforms,
+    /// `/scene`: [`SceneUpdate`] (`foxglove.SceneUpdate`).
+    Scene,
 }
 
 impl Topic {
     /// Every topic in channel order.
-    pub const ALL: [Topic; 13] = [
+    pub const ALL: [Topic; 14] = [
         Self::Joints,
         Self::Pressures,
         Self::Tip,
@@ -58,6 +63,7 @@ impl Topic {
         Self::Events,
         Self::LoopTiming,
         Self::Transforms,
+        Self::Scene,
     ];
 
     /// The topic name.
@@ -76,6 +82,7 @@ impl Topic {
             Self::Events => "/events",
             Self::LoopTiming => "/loop/timing",
             Self::Transforms => "/tf",
+            Self::Scene => "/scene",
         }
     }
 
@@ -88,16 +95,37 @@ impl Topic {
     /// struct's name (`hydrotwin.Joints`), or for a topic in one of Foxglove's well-known
     /// shapes Foxglove's name (`foxglove.FrameTransforms`), which its panels recognise.
     pub fn schema_name(self) -> String {
-        match self {
-            Self::Transforms => "foxglove.FrameTransforms".into(),
-            Self::Events => "foxglove.Log".into(),
-            _ => format!("hydrotwin.{}", self.generated().0),
+        match self.foxglove() {
+            Some((name, _)) => format!("foxglove.{name}"),
+            None => format!("hydrotwin.{}", self.generated().0),
         }
     }
 
-    /// The JSON Schema (draft 2020-12) of its messages, generated from their struct.
+    /// The JSON Schema of its messages: generated from their struct (draft 2020-12), or for a
+    /// topic in one of Foxglove's shapes Foxglove's own.
     pub fn schema(self) -> Value {
-        self.generated().1.clone()
+        match self.foxglove() {
+            Some((_, text)) => serde_json::from_str(text).unwrap_or_default(),
+            None => self.generated().1.clone(),
+        }
+    }
+
+    /// For a topic in one of Foxglove's well-known shapes: the shape's name and its JSON
+    /// Schema as `@foxglove/schemas` 2.1.0 publishes it (`schemas/foxglove/`, checked against
+    /// the package by `tests/serve_recording.rs`).
+    pub fn foxglove(self) -> Option<(&'static str, &'static str)> {
+        match self {
+            Self::Transforms => Some((
+                "FrameTransforms",
+                include_str!("../schemas/foxglove/FrameTransforms.json"),
+            )),
+            Self::Events => Some(("Log", include_str!("../schemas/foxglove/Log.json"))),
+            Self::Scene => Some((
+                "SceneUpdate",
+                include_str!("../schemas/foxglove/SceneUpdate.json"),
+            )),
+            _ => None,
+        }
     }
 
     /// The struct's name and schema, generated once per process (every connection and
@@ -131,6 +159,7 @@ impl Topic {
             Self::Events => of::<Log>(),
             Self::LoopTiming => of::<LoopTiming>(),
             Self::Transforms => of::<FrameTransforms>(),
+            Self::Scene => of::<SceneUpdate>(),
         }
     }
 }
@@ -410,7 +439,7 @@ pub struct ControlCommand {
     pub setpoints_rad: Vec<Reading>,
     /// The task target in operator coordinates (m, rad).
     pub target: Vec<Reading>,
-    /// Its rate (m/s, rad/s; simulated runs).
+    /// Its rate (m/s, rad/s; where the controller ran).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub target_rate: Option<Vec<Reading>>,
 }
@@ -438,9 +467,6 @@ pub struct ControlMode {
     /// Whether a fault halted the loop.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faulted: Option<bool>,
-    /// Commands the loop has applied.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub commands_applied: Option<u64>,
     /// Sensor channels faulted now (`joint:1`, `pressure:2:rod`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sensor_faults: Option<Vec<String>>,
@@ -508,12 +534,17 @@ pub struct LoopTiming {
     /// Wall clock of the tick, ns since the Unix epoch (live sessions).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unix_time_ns: Option<u64>,
-    /// The period, s (simulated runs).
+    /// The loop's period, s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub period_s: Option<f64>,
-    /// The tick's compute time, µs (simulated runs that record).
+    /// The tick's compute time, µs (a live session's: from the tick's start to its
+    /// snapshot).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_us: Option<f64>,
+    /// Commands the loop has applied, the operator's included (live sessions; on
+    /// `/loop/timing`, not `/control/mode`, which a recording writes when it changes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub commands_applied: Option<u64>,
     /// The period error since the start (live sessions).
     #[serde(default, skip_serializing_if = "Option::is_none", flatten)]
     pub since_start: Option<PeriodErrors>,
@@ -618,6 +649,236 @@ pub struct FrameTransforms {
 
 impl Message for FrameTransforms {
     const TOPIC: Topic = Topic::Transforms;
+}
+
+/// A position and orientation as Foxglove's schemas write them (`foxglove.Pose`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Pose {
+    /// The origin, m.
+    pub position: Vector3,
+    /// The orientation.
+    pub orientation: Quaternion,
+}
+
+/// A colour, linear RGBA from 0 to 1 (`foxglove.Color`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Color {
+    /// Red.
+    pub r: f64,
+    /// Green.
+    pub g: f64,
+    /// Blue.
+    pub b: f64,
+    /// Opacity.
+    pub a: f64,
+}
+
+/// A span of time as Foxglove's schemas write it (`duration`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Duration {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second.
+    pub nsec: u32,
+}
+
+/// An arrow along its pose's +X (`foxglove.ArrowPrimitive`), m.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ArrowPrimitive {
+    /// Its tail and direction.
+    pub pose: Pose,
+    /// Shaft length, m.
+    pub shaft_length: f64,
+    /// Shaft diameter, m.
+    pub shaft_diameter: f64,
+    /// Head length, m.
+    pub head_length: f64,
+    /// Head diameter, m.
+    pub head_diameter: f64,
+    /// Colour.
+    pub color: Color,
+}
+
+/// A box or an ellipsoid about its pose (`foxglove.CubePrimitive`, `foxglove.SpherePrimitive`:
+/// the same fields).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SolidPrimitive {
+    /// Its centre and orientation.
+    pub pose: Pose,
+    /// Its extent along its axes, m.
+    pub size: Vector3,
+    /// Colour.
+    pub color: Color,
+}
+
+/// A cylinder or cone along its pose's Z, centred on it (`foxglove.CylinderPrimitive`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CylinderPrimitive {
+    /// Its centre and axis (Z).
+    pub pose: Pose,
+    /// Diameters along X and Y at scale 1, and the length along Z, m.
+    pub size: Vector3,
+    /// Scale of the diameters at −Z.
+    pub bottom_scale: f64,
+    /// Scale of the diameters at +Z.
+    pub top_scale: f64,
+    /// Colour.
+    pub color: Color,
+}
+
+/// A label (`foxglove.TextPrimitive`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TextPrimitive {
+    /// Where.
+    pub pose: Pose,
+    /// Whether it always faces the camera.
+    pub billboard: bool,
+    /// Its size: px when `scale_invariant`, else m.
+    pub font_size: f64,
+    /// Whether its size is in screen pixels.
+    pub scale_invariant: bool,
+    /// Colour.
+    pub color: Color,
+    /// The text.
+    pub text: String,
+}
+
+/// A 3D model with its file embedded (`foxglove.ModelPrimitive`): a GLB in `data`, base64 in
+/// JSON.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ModelPrimitive {
+    /// Its origin in the entity's frame.
+    pub pose: Pose,
+    /// Scale along each axis.
+    pub scale: Vector3,
+    /// The colour used instead of the model's materials when `override_color`.
+    pub color: Color,
+    /// Whether to use `color`.
+    pub override_color: bool,
+    /// Where the file is (empty: it is in `data`).
+    pub url: String,
+    /// The file's media type (`model/gltf-binary`).
+    pub media_type: String,
+    /// The file.
+    #[serde(with = "base64_bytes")]
+    #[schemars(with = "String")]
+    pub data: Vec<u8>,
+}
+
+/// Bytes as base64 text, as Foxglove's JSON schemas write a `bytes` field.
+mod base64_bytes {
+    use base64::Engine as _;
+    use base64::engine::general_purpose::STANDARD;
+
+    pub fn serialize<S: serde::Serializer>(bytes: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&STANDARD.encode(bytes))
+    }
+
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
+        let text = <String as serde::Deserialize>::deserialize(d)?;
+        STANDARD.decode(text).map_err(serde::de::Error::custom)
+    }
+}
+
+/// A key and its value (`foxglove.KeyValuePair`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct KeyValuePair {
+    /// The key.
+    pub key: String,
+    /// Its value.
+    pub value: String,
+}
+
+/// One thing in the 3D scene, made of primitives in one frame (`foxglove.SceneEntity`); it
+/// replaces the entity of the same `id` sent before.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneEntity {
+    /// When it held.
+    pub timestamp: Time,
+    /// The frame its primitives are in: a URDF link of `/tf`.
+    pub frame_id: String,
+    /// Its id (`link/boom`, `world/trees`, `force`, …).
+    pub id: String,
+    /// How long it shows (0: until replaced).
+    pub lifetime: Duration,
+    /// Whether it moves with its frame (`true`) or stays where the frame was.
+    pub frame_locked: bool,
+    /// What it is, in words.
+    pub metadata: Vec<KeyValuePair>,
+    /// Arrows.
+    pub arrows: Vec<ArrowPrimitive>,
+    /// Boxes.
+    pub cubes: Vec<SolidPrimitive>,
+    /// Spheres and ellipsoids.
+    pub spheres: Vec<SolidPrimitive>,
+    /// Cylinders and cones.
+    pub cylinders: Vec<CylinderPrimitive>,
+    /// Lines (none sent).
+    pub lines: Vec<Value>,
+    /// Triangle lists (none sent).
+    pub triangles: Vec<Value>,
+    /// Labels.
+    pub texts: Vec<TextPrimitive>,
+    /// Models.
+    pub models: Vec<ModelPrimitive>,
+}
+
+impl SceneEntity {
+    /// An entity `id` in `frame_id` at `timestamp` that moves with its frame and shows until
+    /// replaced, described by `metadata`, with no primitives yet.
+    pub fn new(id: &str, frame_id: &str, timestamp: Time, metadata: &[(&str, &str)]) -> Self {
+        Self {
+            timestamp,
+            frame_id: frame_id.to_owned(),
+            id: id.to_owned(),
+            lifetime: Duration::default(),
+            frame_locked: true,
+            metadata: metadata
+                .iter()
+                .map(|(key, value)| KeyValuePair {
+                    key: (*key).to_owned(),
+                    value: (*value).to_owned(),
+                })
+                .collect(),
+            arrows: Vec::new(),
+            cubes: Vec::new(),
+            spheres: Vec::new(),
+            cylinders: Vec::new(),
+            lines: Vec::new(),
+            triangles: Vec::new(),
+            texts: Vec::new(),
+            models: Vec::new(),
+        }
+    }
+}
+
+/// An entity to take away (`foxglove.SceneEntityDeletion`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneEntityDeletion {
+    /// When.
+    pub timestamp: Time,
+    /// 0: the entity `id`; 1: every entity.
+    #[serde(rename = "type")]
+    pub kind: u8,
+    /// The entity (with `kind` 0).
+    pub id: String,
+}
+
+/// `/scene`: what Foxglove's 3D panel draws besides the frames (`foxglove.SceneUpdate`). A
+/// stream or recording first sends the machine and its world (each URDF link's model,
+/// frame-locked to the link; the ground, rocks and trees), then with every frame what moves
+/// besides the links: the cylinders and the bucket's four-bar, the contact-force arrow and
+/// the commanded target's ghost (`hydrotwin_sim::described::Scene`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct SceneUpdate {
+    /// Entities to take away.
+    pub deletions: Vec<SceneEntityDeletion>,
+    /// Entities to add or replace.
+    pub entities: Vec<SceneEntity>,
+}
+
+impl Message for SceneUpdate {
+    const TOPIC: Topic = Topic::Scene;
 }
 
 #[cfg(test)]

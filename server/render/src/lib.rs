@@ -485,27 +485,19 @@ fn build(
         let plate = Mesh::cuboid([-25.0, -25.0, -0.05], [25.0, 25.0, 0.0]);
         world.material(&plate, &Isometry3::identity(), material::GROUND);
     }
-    if let Some(f) = view
-        .overlays
-        .force_n
-        .filter(|f| f.iter().all(|v| v.is_finite()))
-    {
-        let magnitude = f.norm();
-        if magnitude > 1.0 {
-            // 1 m per 20 kN, between 0.5 and 4 m; the arrow points where the tool pushes.
-            let length = (magnitude / 20e3).clamp(0.5, 4.0);
-            let dir = f / magnitude;
-            let start = Point3::from(tool.translation.vector);
-            let shaft_end = start + dir * (length * 0.75);
-            let mut arrow = Mesh::cylinder(start, shaft_end, 0.06, 16);
-            arrow.append(&Mesh::cone(shaft_end, start + dir * length, 0.16, 16));
-            world.push(
-                &arrow,
-                &Isometry3::identity(),
-                [0.9, 0.08, 0.05, 1.0],
-                [0.0, -1.0],
-            );
-        }
+    if let Some(arrow) = view.overlays.force_arrow() {
+        use hydrotwin_scene::overlays::ForceArrow as A;
+        let (dir, length) = (arrow.direction.into_inner(), arrow.length_m);
+        let start = Point3::from(tool.translation.vector);
+        let shaft_end = start + dir * (length * A::SHAFT_SHARE);
+        let mut mesh = Mesh::cylinder(start, shaft_end, A::SHAFT_RADIUS_M, 16);
+        mesh.append(&Mesh::cone(
+            shaft_end,
+            start + dir * length,
+            A::HEAD_RADIUS_M,
+            16,
+        ));
+        world.push(&mesh, &Isometry3::identity(), A::COLOR, [0.0, -1.0]);
     }
     if let Some(t) = view
         .overlays
@@ -513,7 +505,7 @@ fn build(
         .filter(|t| t.iter().all(|v| v.is_finite()))
     {
         let centre = lift * t;
-        let mut ghost = Mesh::sphere(centre, 0.18, 10, 16);
+        let mut ghost = Mesh::sphere(centre, hydrotwin_scene::overlays::GHOST_RADIUS_M, 10, 16);
         for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
             ghost.append(&Mesh::cylinder(
                 centre - axis * 0.4,
@@ -525,7 +517,7 @@ fn build(
         world.push(
             &ghost,
             &Isometry3::identity(),
-            [0.1, 0.85, 0.95, 0.55],
+            hydrotwin_scene::overlays::GHOST_COLOR,
             [0.0, -1.0],
         );
     }

@@ -11,11 +11,13 @@
 pub mod gltf;
 mod materials;
 pub mod mesh;
+pub mod overlays;
 mod parts;
 pub mod urdf;
-mod world;
+pub mod world;
 
 pub use materials::{MATERIALS, Material, material};
+pub use overlays::Overlays;
 use parts::{link_meshes, undercarriage};
 pub use world::environment;
 

@@ -24,9 +24,9 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use std::fmt::Write as _;
 
 /// The root link: the ground under the machine, z = 0.
-const ROOT: &str = "ground";
+pub const ROOT: &str = "ground";
 /// The undercarriage's link, whose frame is C0 (the scene's node of the same name).
-const BASE: &str = "undercarriage";
+pub const BASE: &str = "undercarriage";
 /// The tool's link, at Cₙ.
 const TOOL: &str = "tool";
 
@@ -38,6 +38,19 @@ pub struct Urdf {
     /// Each mesh the URDF names: its file name (without the prefix) and its GLB.
     pub meshes: Vec<(String, Vec<u8>)>,
 }
+
+impl Urdf {
+    /// Each link that has a visual, with its GLB (the mesh file named after the link).
+    pub fn link_meshes(&self) -> impl Iterator<Item = (&str, &[u8])> {
+        self.meshes.iter().filter_map(|(file, glb)| {
+            file.strip_suffix(MESH_SUFFIX)
+                .map(|link| (link, glb.as_slice()))
+        })
+    }
+}
+
+/// A link's mesh file is its name with this suffix.
+const MESH_SUFFIX: &str = ".glb";
 
 /// `<origin xyz rpy>` of `pose` (URDF's rpy: `R = Rz(y)·Ry(p)·Rx(r)`), rounding's dust
 /// (under 1e-12) written as 0.
@@ -123,7 +136,7 @@ pub fn urdf(machine: &Machine, model: &Model, mesh_prefix: &str) -> Urdf {
         let _ = writeln!(xml, "  <link name=\"{}\">", escaped(name));
         xml.push_str(inertial);
         if parts.iter().any(|(_, m)| !m.indices.is_empty()) {
-            let file = format!("{name}.glb");
+            let file = format!("{name}{MESH_SUFFIX}");
             let _ = writeln!(
                 xml,
                 "    <visual>\n      <origin xyz=\"0 0 0\" rpy=\"0 0 0\"/>\n      <geometry>\n        <mesh filename=\"{}\"/>\n      </geometry>\n    </visual>",

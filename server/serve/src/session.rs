@@ -4,7 +4,7 @@
 //! recording and publishes its messages at their recorded pace: one streaming path for both.
 
 use hydrotwin_record::Recorder;
-use hydrotwin_record::topics::Topic;
+use hydrotwin_record::topics::{Message as _, Topic};
 use hydrotwin_scene::urdf::Frames;
 use hydrotwin_session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
 use hydrotwin_session::plausibility::channel_names;
@@ -26,12 +26,14 @@ pub struct Frame {
     pub messages: Vec<(Topic, Vec<u8>)>,
 }
 
-/// The topics a live session streams, in channel order (`/machine/tip` carries only the
-/// tip-over margin and the base's tilt, `/machine/pump` the pump, and `/contact/true` only
-/// the operator-coordinate force, from simulated machines; NaN is `null`).
+/// The topics a live session streams, in channel order (`/machine/pump`, `/contact/true`,
+/// the tool point and the base's tilt on `/machine/tip` and the true joints and pressures come
+/// from simulated machines, whose truth is known; NaN is `null`).
 /// `/events` carries the machine's events (a stop reached, a tip-over, a fault) as they
-/// happen, `/tf` the machine's URDF links posed by the measured joints and the base's tilt.
-pub const STREAMED: [Topic; 13] = [
+/// happen, `/tf` the machine's URDF links posed by the measured joints and the base's tilt,
+/// `/scene` what moves besides them (the machine's links and its world go to each client
+/// that subscribes: [`LiveSession::fixed_scene`]).
+pub const STREAMED: [Topic; 14] = [
     Topic::Joints,
     Topic::Pressures,
     Topic::ContactEstimate,
@@ -45,6 +47,7 @@ pub const STREAMED: [Topic; 13] = [
     Topic::Pump,
     Topic::Events,
     Topic::Transforms,
+    Topic::Scene,
 ];
 
 /// Frames a slow client may fall behind before it is dropped.
@@ -160,6 +163,8 @@ pub enum Source {
         notes: NoteSink,
         /// The machine's URDF links, posed on `/tf`.
         frames: Frames,
+        /// The machine and its world on `/scene`.
+        scene: hydrotwin_sim::described::Scene,
     },
     /// An MCAP recording played at `speed` × its recorded pace, once.
     Replay {
@@ -188,7 +193,7 @@ pub struct LiveSession {
     /// The operator lease: who drives it.
     pub lease: super::lease::LeaseSlot,
     /// Its modes.
-    pub modes: Mutex<Modes>,
+    pub modes: Arc<Mutex<Modes>>,
     /// Its joystick gains (`None`: a replay).
     pub parameters: Option<super::parameters::Parameters>,
     /// A replay's controls (`None`: a live session).
@@ -219,11 +224,16 @@ fn event_frame(e: &SessionEvent, events: &mut EventSink, start_unix_ns: u64) -> 
 }
 
 /// What a live session's frames are made with besides a snapshot: the estimate's
-/// coordinates, the URDF's links for `/tf` and the session's time 0 (Unix ns).
+/// coordinates, the URDF's links for `/tf`, the machine in its world for `/scene` and the
+/// session's time 0 (Unix ns).
 struct FrameShape {
     coordinates: Vec<String>,
     frames: Frames,
+    scene: hydrotwin_sim::described::Scene,
     start_unix_ns: u64,
+    /// The session's modes as last set, and the scenario whose world it runs in.
+    modes: Arc<Mutex<Modes>>,
+    scenario: Option<String>,
 }
 
 fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
@@ -232,6 +242,7 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
     let coordinates = &shape.coordinates;
     let timestamp_ns = (s.time_s * 1e9).round() as u64;
     let laws = &s.joystick_laws;
+    let modes = shape.modes.lock().ok().map(|m| m.clone());
     fn pair<M: Message>(m: &M) -> (Topic, Vec<u8>) {
         (M::TOPIC, m.encode())
     }
@@ -249,9 +260,9 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
         pair(&t::ContactEstimate {
             force: readings(&s.force[..n]),
             coordinates: coordinates.to_vec(),
-            condition: None,
-            damped: None,
-            saturated: None,
+            condition: s.estimate.map(|e| e.condition).filter(|c| c.is_finite()),
+            damped: s.estimate.map(|e| e.damped),
+            saturated: s.estimate.map(|e| e.saturated),
         }),
         pair(&t::JoystickStiffness {
             stiffness: laws.map(|l| l[0]),
@@ -261,33 +272,35 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
         pair(&t::ControlCommand {
             setpoints_rad: readings(&s.setpoints_rad[..n]),
             target: readings(&s.target[..n]),
-            target_rate: None,
+            target_rate: s.estimate.map(|_| readings(&s.target_rate[..n])),
         }),
         pair(&t::ControlMode {
+            mode: modes.as_ref().map(|m| m.control_mode.clone()),
+            reflection: modes.as_ref().map(|m| vec![m.reflection.clone(); 6]),
+            scenario: shape.scenario.clone(),
             safety: Some(s.safety),
             faulted: Some(s.faulted),
-            commands_applied: Some(s.commands_applied),
             sensor_faults: Some(channel_names(s.dof, s.sensor_faults)),
             fallen: Some(s.fallen),
-            ..t::ControlMode::default()
         }),
         pair(&t::LoopTiming {
             tick: s.tick,
             time_s: Some(s.time_s),
             unix_time_ns: Some(s.unix_time_ns),
-            period_s: None,
-            compute_us: None,
+            period_s: Some(s.period_s),
+            compute_us: Some(s.compute_us).filter(|c| c.is_finite()),
+            commands_applied: Some(s.commands_applied),
             since_start: Some(t::PeriodErrors::from(&s.timing)),
             recent: Some(s.timing_recent),
         }),
         pair(&t::Tip {
-            position_m: None,
+            position_m: s.truth.map(|t| t.tool_m.map(t::Reading)),
             tip_over_margin_m: t::Reading(s.tip_over_margin_m),
             base: s.base_tilt.as_ref().map(t::BaseTilt::from),
         }),
         pair(&t::ContactTrue {
-            force_n: None,
-            point_m: None,
+            force_n: s.truth.map(|t| t.contact_n),
+            point_m: s.truth.map(|t| t.contact_point_m),
             operator: readings(&s.true_force[..n]),
         }),
         pair(&t::JoystickState {
@@ -302,11 +315,20 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
         .base_tilt
         .as_ref()
         .map(|b| (b.roll_rad, b.pitch_rad, b.heave_m));
+    let stamp_ns = shape.start_unix_ns.saturating_add(timestamp_ns);
     messages.push(pair(&hydrotwin_sim::described::transforms(
         &shape.frames,
         &s.joints_rad[..n],
         base,
-        shape.start_unix_ns.saturating_add(timestamp_ns),
+        stamp_ns,
+    )));
+    let overlays = shape
+        .scene
+        .overlays(&s.joints_rad[..n], &s.force[..n], &s.target[..n]);
+    messages.push(pair(&shape.scene.moving(
+        &s.joints_rad[..n],
+        &overlays,
+        stamp_ns,
     )));
     Frame {
         timestamp_ns,
@@ -321,6 +343,8 @@ struct Published {
     status: Value,
     /// The latest frame.
     frame: Option<Arc<Frame>>,
+    /// `/scene`'s machine and world (a replay's: its recording's first `/scene` message).
+    fixed_scene: Option<Arc<Vec<u8>>>,
 }
 
 fn status_of(s: &Snapshot) -> Value {
@@ -395,6 +419,12 @@ fn bridge_live(
     // (`run_fixed_rate`), and then the next tick stands in for the skipped one.
     let (mut stream_from, mut record_from) = (0u64, 0u64);
     let mut last_mode: Option<Vec<u8>> = None;
+    // The recording's `/scene` machine and world: first, then every so often (a player that
+    // seeks shows the latest message of each topic).
+    let mut fixed_scene_due_ns = 0u64;
+    if let Ok(mut p) = published.lock() {
+        p.fixed_scene = Some(Arc::new(shape.scene.fixed(shape.start_unix_ns).encode()));
+    }
     while !stop.load(Ordering::Relaxed) {
         let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
         while let Ok(e) = handle.machine_events.try_recv() {
@@ -425,6 +455,17 @@ fn bridge_live(
         }
         let frame = Arc::new(frame(&s, shape));
         if let Some((recorder, _)) = recording.as_ref().filter(|_| recorded) {
+            if frame.timestamp_ns >= fixed_scene_due_ns {
+                let stamp_ns = shape.start_unix_ns.saturating_add(frame.timestamp_ns);
+                recorder.try_record_json(
+                    Topic::Scene,
+                    frame.timestamp_ns,
+                    shape.scene.fixed(stamp_ns).encode(),
+                );
+                fixed_scene_due_ns = frame
+                    .timestamp_ns
+                    .saturating_add(hydrotwin_sim::described::Scene::FIXED_EVERY_NS);
+            }
             for (topic, payload) in &frame.messages {
                 // `/control/mode` only when it changes, as a scenario run records it.
                 if *topic == Topic::ControlMode {
@@ -622,6 +663,15 @@ fn bridge_replay(
         Ok(mut frames) => frames.next().map_or(0, |f| f.timestamp_ns),
         Err(e) => return failed(e.to_string()),
     };
+    // The recording's machine and world: its first `/scene` message.
+    let fixed_scene = open().ok().and_then(|frames| {
+        frames
+            .flat_map(|f| f.messages)
+            .find_map(|(topic, payload)| (topic == Topic::Scene).then_some(payload))
+    });
+    if let Ok(mut p) = published.lock() {
+        p.fixed_scene = fixed_scene.map(Arc::new);
+    }
     let duration_s = mcap::Summary::read(&bytes)
         .ok()
         .flatten()
@@ -737,6 +787,7 @@ impl LiveSession {
         parameters: Option<super::parameters::Parameters>,
         source: Source,
     ) -> std::io::Result<Self> {
+        let modes = Arc::new(Mutex::new(modes));
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
         let published = Arc::new(Mutex::new(Published::default()));
@@ -753,6 +804,7 @@ impl LiveSession {
             Arc::clone(&published),
             info.coordinates.clone(),
         );
+        let (shared_modes, scenario) = (Arc::clone(&modes), info.scenario.clone());
         let start_unix_ns = info.start_unix_ns;
         let frames = Arc::new(Mutex::new(Some(frames)));
         let ends = Arc::clone(&frames);
@@ -767,6 +819,7 @@ impl LiveSession {
                         events,
                         notes,
                         frames,
+                        scene,
                     } => bridge_live(
                         handle,
                         stream_every,
@@ -776,7 +829,10 @@ impl LiveSession {
                         &FrameShape {
                             coordinates: names,
                             frames,
+                            scene,
                             start_unix_ns,
+                            modes: shared_modes,
+                            scenario,
                         },
                         &tx,
                         &latest,
@@ -805,7 +861,7 @@ impl LiveSession {
             info,
             commander,
             lease: super::lease::LeaseSlot::new(super::lease::DEFAULT_LEASE_TIMEOUT),
-            modes: Mutex::new(modes),
+            modes,
             parameters,
             replay,
             published,
@@ -844,6 +900,13 @@ impl LiveSession {
                 .map_err(|_| "the replay has stopped".to_owned()),
             None => Err("this is a live session, not a replay".into()),
         }
+    }
+
+    /// `/scene`'s machine and its world (the links' models, the ground, rocks and trees),
+    /// which a client that subscribes to `/scene` is sent first; `None` before the bridge
+    /// has it (a replay whose recording has no `/scene`).
+    pub fn fixed_scene(&self) -> Option<Arc<Vec<u8>>> {
+        self.published.lock().ok()?.fixed_scene.clone()
     }
 
     /// The latest published frame, if any.

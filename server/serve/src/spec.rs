@@ -509,6 +509,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     catalog_started(ctx, &info, &modes)?;
     let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
     let frames = hydrotwin_scene::urdf::Frames::of(&machine);
+    let scene = hydrotwin_sim::described::Scene::new(&machine, &world);
     let events = machine_event_log(ctx, &info.id, machine);
     let notes = session_notes(ctx, &info.id);
     LiveSession::new(
@@ -522,6 +523,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             events,
             notes,
             frames,
+            scene,
         },
     )
     .map(|session| session.with_lease_timeout(ctx.lease_timeout))

@@ -133,6 +133,8 @@ async fn send_text(socket: &mut WebSocket, text: String) -> bool {
 struct Client {
     id: u64,
     principal: Principal,
+    /// Where it reached the server (`http://HOST`).
+    origin: String,
     state: Arc<AppState>,
     /// Its refusals in the current window, for the event log's bound.
     refusals: std::sync::Mutex<Refusals>,
@@ -281,11 +283,12 @@ pub async fn serve(
     socket: WebSocket,
     session: Arc<LiveSession>,
     state: Arc<AppState>,
-    principal: Principal,
+    (principal, origin): (Principal, String),
 ) {
     let client = Client {
         id: CONNECTIONS.fetch_add(1, Ordering::Relaxed),
         principal,
+        origin,
         state,
         refusals: std::sync::Mutex::new(Refusals::default()),
     };
@@ -514,6 +517,18 @@ fn on_text(
                     replies.push(status(1, &format!("subscription id {} is in use", s.id)));
                 } else {
                     subscribed.insert(s.channel_id, s.id);
+                    // `/scene`: the machine and its world first, then what moves with
+                    // every frame.
+                    if Some(s.channel_id) == channel_id(Topic::Scene)
+                        && let Some(fixed) = session.fixed_scene()
+                    {
+                        let at_ns = session
+                            .info
+                            .start_unix_ns
+                            .saturating_add(session.latest_frame().map_or(0, |f| f.timestamp_ns));
+                        let data = foxglove::message_data(s.id, at_ns, &fixed);
+                        replies.push(Message::Binary(data.into()));
+                    }
                 }
             }
         }
@@ -556,11 +571,15 @@ fn on_text(
             parameter_names,
             id,
         } => {
-            let values = session
+            let mut values = session
                 .parameters
                 .as_ref()
                 .map(|p| p.values(&parameter_names))
                 .unwrap_or_default();
+            if parameter_names.is_empty() || parameter_names.iter().any(|n| n == ROBOT_DESCRIPTION)
+            {
+                values.extend(robot_description(session, &client.origin));
+            }
             replies.push(Message::Text(Utf8Bytes::from(foxglove::parameter_values(
                 &values,
                 id.as_deref(),
@@ -597,7 +616,7 @@ fn on_text(
                 let list = followed.get_or_insert_with(Vec::new);
                 let mut unknown = 0usize;
                 for name in parameter_names {
-                    if !known.contains(&name) {
+                    if !known.contains(&name) && name != ROBOT_DESCRIPTION {
                         unknown += 1;
                     } else if !list.contains(&name) {
                         list.push(name);
@@ -628,12 +647,34 @@ fn on_text(
     replies
 }
 
-/// Applies parameter settings: trainers only; gains checked against the certificate.
+/// The read-only parameter that holds the session's machine as URDF, where Foxglove's 3D
+/// panel and ROS tools look for a robot description.
+pub const ROBOT_DESCRIPTION: &str = "/robot_description";
+
+/// [`ROBOT_DESCRIPTION`] and its value: the URDF of the session's machine, its meshes at
+/// `origin`'s `/api/machines/{id}/meshes/` (a client that may watch may fetch them); none
+/// when the machine cannot be read.
+fn robot_description(session: &LiveSession, origin: &str) -> Option<(String, Value)> {
+    let id = &session.info.machine;
+    let machine = hydrotwin_sim::machines::load(id).ok()?;
+    let model = hydrotwin_scene::Model::build(&machine);
+    let meshes = format!("{origin}/api/machines/{id}/meshes/");
+    let urdf = hydrotwin_scene::urdf::urdf(&machine, &model, &meshes);
+    Some((ROBOT_DESCRIPTION.to_owned(), Value::String(urdf.xml)))
+}
+
+/// Applies parameter settings: trainers only; gains checked against the certificate; the
+/// robot description is read-only.
 fn set_parameters(
     session: &LiveSession,
     client: &Client,
     settings: &[foxglove::ParameterSetting],
 ) -> Result<String, String> {
+    if settings.iter().any(|s| s.name == ROBOT_DESCRIPTION) {
+        return Err(format!(
+            "{ROBOT_DESCRIPTION} is read-only: the machine's URDF"
+        ));
+    }
     if !allows(client.principal.role, Action::Manage) {
         return Err(format!(
             "{:?} {} may not set parameters: a trainer tunes the gains",

@@ -37,6 +37,10 @@ pub struct Truth<const N: usize> {
     pub rates_rad_per_s: [f64; N],
     /// The true `[head, rod]` pressures, Pa.
     pub pressures_pa: [[f64; 2]; N],
+    /// The tool point in C0, m.
+    pub tool_m: [f64; 3],
+    /// The force on the tool from outside the arm and where it acts, in C0 (N, m).
+    pub contact: control_core::sim::ContactWrench,
 }
 
 /// How the valves are driven this tick.
@@ -181,6 +185,8 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             joints_rad: *self.sim.joints_rad(),
             rates_rad_per_s: *self.sim.joint_rates(),
             pressures_pa: self.sim.pressures_pa(),
+            tool_m: self.sim.tool_point().into(),
+            contact: *self.sim.contact(),
         })
     }
 

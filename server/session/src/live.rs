@@ -101,6 +101,23 @@ pub struct TrueState {
     pub rates_rad_per_s: [f64; MAX_JOINTS],
     /// The true `[head, rod]` pressures, Pa.
     pub pressures_pa: [[f64; 2]; MAX_JOINTS],
+    /// The tool point in C0, m.
+    pub tool_m: [f64; 3],
+    /// The force on the tool from outside the arm, C0, N.
+    pub contact_n: [f64; 3],
+    /// Where it acts, C0, m.
+    pub contact_point_m: [f64; 3],
+}
+
+/// How the force estimate was solved this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimateState {
+    /// Condition number of the Jacobian it was solved with.
+    pub condition: f64,
+    /// Damped near a singularity.
+    pub damped: bool,
+    /// Clipped to what the machine can react.
+    pub saturated: bool,
 }
 
 /// One tick's state, for streaming and recording (fixed size: the loop allocates nothing).
@@ -113,6 +130,10 @@ pub struct Snapshot {
     pub tick: u64,
     /// Seconds since the session started (nominal: tick × period).
     pub time_s: f64,
+    /// The loop's period, s.
+    pub period_s: f64,
+    /// The tick's work, from its start to this snapshot, µs (NaN where not measured).
+    pub compute_us: f64,
     /// The safety state this tick ran under.
     pub safety: SafetyState,
     /// Commands applied so far.
@@ -125,6 +146,10 @@ pub struct Snapshot {
     pub setpoints_rad: [f64; MAX_JOINTS],
     /// The controller's task target.
     pub target: [f64; MAX_JOINTS],
+    /// Its rate (NaN when the controller did not run).
+    pub target_rate: [f64; MAX_JOINTS],
+    /// How the force estimate was solved (`None` when the controller did not run).
+    pub estimate: Option<EstimateState>,
     /// The force estimate per operator coordinate (NaN when none).
     pub force: [f64; MAX_JOINTS],
     /// The true contact force per operator coordinate (simulated machines; NaN otherwise).
@@ -559,7 +584,7 @@ where
             self.controller.reseed(&m.joints_rad);
         }
         self.was_running = running;
-        let (setpoints, target, force, laws) = match (&self.last, state) {
+        let (setpoints, target, force, laws, (target_rate, estimate)) = match (&self.last, state) {
             (
                 Some(m),
                 SafetyState::Running
@@ -595,14 +620,31 @@ where
                 let force = out.force.map_or([f64::NAN; N], |f| f.force);
                 let laws = out.master.axes.map(|a| [a.stiffness, a.damping, a.offset]);
                 let setpoints = held.unwrap_or(out.joint_setpoints_rad);
-                (setpoints, out.target, force, laws)
+                let estimate = EstimateState {
+                    condition: out.force.map_or(f64::NAN, |f| f.condition),
+                    damped: out.flags.force_damped,
+                    saturated: out.flags.force_saturated,
+                };
+                (
+                    setpoints,
+                    out.target,
+                    force,
+                    laws,
+                    (out.target_rate, Some(estimate)),
+                )
             }
             _ => {
                 // E-stop or no measurement: valves neutral.
                 self.hold = None;
                 faulted |= self.backend.command(Valves::Neutral, dt).is_err();
                 let joints = self.last.map_or([f64::NAN; N], |m| m.joints_rad);
-                (joints, [f64::NAN; N], [f64::NAN; N], [[0.0; 3]; 6])
+                (
+                    joints,
+                    [f64::NAN; N],
+                    [f64::NAN; N],
+                    [[0.0; 3]; 6],
+                    ([f64::NAN; N], None),
+                )
             }
         };
         if let Some(d) = self.device.as_mut() {
@@ -622,6 +664,8 @@ where
             dof: N,
             tick,
             time_s: tick as f64 * dt,
+            period_s: dt,
+            compute_us: f64::NAN,
             safety: state,
             commands_applied: self.applied,
             joints_rad: padded(&m.joints_rad),
@@ -630,6 +674,8 @@ where
             }),
             setpoints_rad: padded(&setpoints),
             target: padded(&target),
+            target_rate: padded(&target_rate),
+            estimate,
             force: padded(&force),
             true_force: padded(&true_force),
             tip_over_margin_m: truth.map_or(f64::NAN, |t| t.tip_over_margin_m),
@@ -641,6 +687,9 @@ where
                 pressures_pa: std::array::from_fn(|j| {
                     t.pressures_pa.get(j).copied().unwrap_or([f64::NAN; 2])
                 }),
+                tool_m: t.tool_m,
+                contact_n: t.contact.force_n.into(),
+                contact_point_m: t.contact.point_m.into(),
             }),
             joystick: self.joystick,
             joystick_laws: laws,
@@ -698,6 +747,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                     mark.copy_from(&next_mark);
                     next_mark.copy_from(stats);
                 }
+                let began = Instant::now();
                 let now_ns = started.elapsed().as_nanos() as u64;
                 let unix_time_ns = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
@@ -715,13 +765,14 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                         let _ = applied_tx.try_send(core.apply(command, tick, now_ns));
                     }
                 }
-                let snapshot = Snapshot {
+                let mut snapshot = Snapshot {
                     timing,
                     timing_recent,
                     unix_time_ns,
                     realtime,
                     ..core.step(tick, now_ns)
                 };
+                snapshot.compute_us = began.elapsed().as_secs_f64() * 1e6;
                 while let Some(event) = core.take_event() {
                     let sent = event_tx.try_send(SessionEvent {
                         time_s: snapshot.time_s,

@@ -59,7 +59,7 @@ fn recorded_state(path: &std::path::Path, t_s: f64) -> Result<StreamedState, Fai
             .topic(topic)
             .take_while(|m| m.log_time_ns <= at)
             .last()
-            .map(|m| m.message.clone())
+            .map(|m| m.message())
     };
     let state = StreamedState::from_latest(latest);
     if state.joints_rad.is_empty() {

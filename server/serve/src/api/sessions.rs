@@ -190,8 +190,15 @@ async fn websocket(
     Query(query): Query<HashMap<String, String>>,
     caller: Caller,
     axum::Extension(held): axum::Extension<listen::HeldSlot>,
+    headers: axum::http::HeaderMap,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
+    // Where this client reached the server (its `Host`, checked before any route): the
+    // robot description's mesh URLs name it.
+    let origin = headers
+        .get(axum::http::header::HOST)
+        .and_then(|h| h.to_str().ok())
+        .map_or_else(String::new, |host| format!("http://{host}"));
     let principal = caller.0;
     let wanted = query.get("session");
     let session = state
@@ -216,7 +223,7 @@ async fn websocket(
     }
     // The connection's place is held for as long as the WebSocket lives.
     Ok(upgrade.on_upgrade(move |socket| async move {
-        ws::serve(socket, session, state, principal).await;
+        ws::serve(socket, session, state, (principal, origin)).await;
         drop(held);
     }))
 }

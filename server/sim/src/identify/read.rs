@@ -4,7 +4,7 @@
 
 use crate::failure::Failure;
 use hydrotwin_record as record;
-use hydrotwin_record::topics::{self, Message, Topic};
+use hydrotwin_record::topics::{self, Topic};
 use std::path::Path;
 
 /// Recorded samples: one entry per sample, `line` naming it in messages (a CSV line, an MCAP
@@ -142,7 +142,7 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let recording = record::read(path).map_err(|e| Failure::input("input", e.to_string()))?;
     let mut pressures = std::collections::BTreeMap::new();
     for (n, m) in recording.topic(Topic::Pressures).enumerate() {
-        match topics::Pressures::decode(&m.message) {
+        match m.decode::<topics::Pressures>() {
             Ok(p) if p.measured_pa.len() == dof => {
                 let pairs: Vec<[f64; 2]> = p.measured_pa.iter().map(|p| p.map(|r| r.0)).collect();
                 pressures.insert(m.log_time_ns, pairs);
@@ -161,7 +161,7 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
     let bases: std::collections::BTreeMap<u64, [f64; 3]> = recording
         .topic(Topic::Tip)
         .filter_map(|m| {
-            let base = topics::Tip::decode(&m.message).ok()?.base?;
+            let base = m.decode::<topics::Tip>().ok()?.base?;
             Some((m.log_time_ns, [base.roll_rad, base.pitch_rad, base.heave_m]))
         })
         .collect();
@@ -170,7 +170,8 @@ pub fn read_mcap(path: &Path, dof: usize) -> Result<Samples, Failure> {
         ..Samples::default()
     };
     for (n, m) in recording.topic(Topic::Joints).enumerate() {
-        let q = topics::Joints::decode(&m.message)
+        let q = m
+            .decode::<topics::Joints>()
             .ok()
             .map(|j| topics::values(&j.measured_rad))
             .filter(|q| q.len() == dof)

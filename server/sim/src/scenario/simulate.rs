@@ -154,6 +154,8 @@ pub(super) struct Run<'a, const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N
     record_every: u64,
     /// The URDF's links, posed on `/tf`.
     frames: Frames,
+    /// `/scene`, when recording, and the recording time (ns) its fixed part is due again.
+    scene: Option<(crate::described::Scene, u64)>,
 }
 
 impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>
@@ -261,9 +263,15 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             row: Vec::with_capacity(trace.width()),
             trace,
             events: Vec::new(),
-            recorder,
             record_every: ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1),
             frames: Frames::of(machine),
+            scene: recorder.as_ref().map(|_| {
+                (
+                    crate::described::Scene::new(machine, &environment(file, machine)),
+                    0,
+                )
+            }),
+            recorder,
             labels,
         })
     }
@@ -482,7 +490,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
 
     /// The recording's messages of tick `tick` (when the run records).
     fn record(
-        &self,
+        &mut self,
         tick: u64,
         record: &TickRecord<N>,
         out: &Outputs<N>,
@@ -493,6 +501,19 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         };
         let at = ns(record.t_s);
         let tilt = &record.machine.tilt;
+        if let Some((scene, due_ns)) = &mut self.scene {
+            let stamp = start_unix_ns.saturating_add(at);
+            if at >= *due_ns {
+                r.publish(at, &scene.fixed(stamp))?;
+                *due_ns = at.saturating_add(crate::described::Scene::FIXED_EVERY_NS);
+            }
+            let overlays =
+                scene.overlays(&record.joints_measured_rad, &record.force, &record.target);
+            r.publish(
+                at,
+                &scene.moving(&record.joints_measured_rad, &overlays, stamp),
+            )?;
+        }
         r.publish(
             at,
             &crate::described::transforms(
@@ -586,6 +607,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
                 unix_time_ns: None,
                 period_s: Some(self.dt),
                 compute_us: Some(compute_us),
+                commands_applied: None,
                 since_start: None,
                 recent: None,
             },
