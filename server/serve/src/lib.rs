@@ -21,6 +21,7 @@ pub mod listen;
 pub mod parameters;
 mod services;
 pub mod session;
+pub mod site;
 pub mod spec;
 pub mod web;
 pub mod ws;
@@ -77,6 +78,8 @@ pub struct AppState {
     renderer: std::sync::OnceLock<Result<hydrotwin_render::Renderer, String>>,
     /// The client connections, held and pending, and their limits.
     pub connections: Arc<listen::Gate>,
+    /// The site this server has joined, if any.
+    pub site: Option<Arc<site::SiteLink>>,
 }
 
 impl AppState {
@@ -235,6 +238,8 @@ pub struct ServeConfig {
     /// Longest wait for a request's headers (the first, or the next on a kept-alive
     /// connection) and again for its body, s; the connection is closed after it.
     pub read_timeout_s: f64,
+    /// The site bus to join (`None`: this server works alone).
+    pub site: Option<site::SiteConfig>,
 }
 
 impl Default for ServeConfig {
@@ -257,6 +262,7 @@ impl Default for ServeConfig {
             max_connections: 1024,
             reserved_connections: 32,
             read_timeout_s: 10.0,
+            site: None,
         }
     }
 }
@@ -307,6 +313,9 @@ impl ServeConfig {
                  at most half of the connections",
                 self.max_connections, self.reserved_connections
             ));
+        }
+        if let Some(site) = &self.site {
+            site.check()?;
         }
         if self.max_sessions == 0 || self.max_sessions < self.sessions.len() {
             return Err(format!(
@@ -417,6 +426,10 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         connections: listen::Gate::new(limits),
+        site: config
+            .site
+            .clone()
+            .map(|s| Arc::new(site::SiteLink::new(s))),
         config: config.clone(),
     });
     for (i, spec) in config.sessions.iter().enumerate() {
@@ -426,6 +439,11 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
                 index: i + 1,
                 source,
             })?;
+    }
+    if let Some(link) = &state.site {
+        site::join(Arc::clone(&state), Arc::clone(link))
+            .await
+            .map_err(ServeError::Config)?;
     }
     let app = api::router()
         .with_state(Arc::clone(&state))

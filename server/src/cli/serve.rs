@@ -29,6 +29,16 @@ pub(super) struct ServeArgs {
     /// (for working on the console without rebuilding).
     #[arg(long)]
     web_dir: Option<PathBuf>,
+    /// Join a site: its NATS bus (`nats://HOST:PORT`, several comma-separated), with
+    /// `--site` and `--server-name` (or the config file's `[site]`).
+    #[arg(long, requires_all = ["site", "server_name"])]
+    nats: Option<String>,
+    /// The site's name on the bus.
+    #[arg(long, requires = "nats")]
+    site: Option<String>,
+    /// This server's name on the site.
+    #[arg(long, requires = "nats")]
+    server_name: Option<String>,
 }
 
 /// The settings: the defaults (data in `./data`), then the file, then the flags.
@@ -56,6 +66,15 @@ fn settings(args: &ServeArgs) -> Result<ServeConfig, Failure> {
     }
     if args.allow_anonymous_watch.is_some() {
         config.anonymous_watch = args.allow_anonymous_watch;
+    }
+    if let (Some(url), Some(site), Some(server)) = (&args.nats, &args.site, &args.server_name) {
+        // The flags name the bus and the names; credentials stay in the file's `[site]`.
+        let mut joined = config
+            .site
+            .take()
+            .unwrap_or_else(|| hydrotwin_serve::site::SiteConfig::new(url, site, server));
+        (joined.url, joined.site, joined.server_name) = (url.clone(), site.clone(), server.clone());
+        config.site = Some(joined);
     }
     config.check().map_err(|e| Failure::input("config", e))?;
     Ok(config)

@@ -31,9 +31,19 @@ async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiRes
     let sessions: Vec<serde_json::Value> = state
         .sessions
         .read()
-        .map(|s| s.iter().map(|s| s.describe()).collect())
+        .map(|s| s.iter().map(|s| described(&state, s)).collect())
         .unwrap_or_default();
     Ok(ok_json(json!({"sessions": sessions})))
+}
+
+/// A session as the API describes it: [`LiveSession::describe`] and, where the server has
+/// joined a site, where it stands with it ([`crate::site::SiteLink::annotate`]).
+fn described(state: &AppState, session: &crate::session::LiveSession) -> serde_json::Value {
+    let mut v = session.describe();
+    if let Some(link) = &state.site {
+        link.annotate(&mut v);
+    }
+    v
 }
 
 async fn describe(
@@ -44,7 +54,7 @@ async fn describe(
     let session = state
         .session(&id)
         .ok_or_else(|| ApiError::not_found(format!("no session {id:?}")))?;
-    Ok(ok_json(session.describe()))
+    Ok(ok_json(described(&state, &session)))
 }
 
 async fn create(

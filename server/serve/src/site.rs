@@ -1,0 +1,333 @@
+//! The site bus (NATS, `async-nats`): a server that joins a site (`serve --nats URL --site
+//! NAME --server-name NAME`) publishes, from this side only, each session's status at 1 Hz
+//! on `hydrotwin.<site>.<server>.<session>.status` and its telemetry, the topics' payloads
+//! downsampled to `telemetry_rate_hz` (`/events` whole), on
+//! `hydrotwin.<site>.<server>.<session>.topic.<topic>` (`/machine/joints` →
+//! `topic.machine.joints`); and answers e-stop and disable requests from anywhere on the
+//! site on `hydrotwin.<site>.<server>.<session>.safety` (`{"command":"estop"|"disable"}`),
+//! which go to the loop by its safety path, never behind input.
+//!
+//! The control loops never touch the bus: the bridge reads the sessions' published frames
+//! as any client does. A bus that is lost or not up yet changes nothing but `site` in each
+//! session's description (`connected` or `lost`); the client keeps trying (every 0.25 s,
+//! backing off to 2 s) and, once back, publishes again (nothing is queued while lost: the
+//! next status is the news).
+
+use crate::AppState;
+use crate::session::LiveSession;
+use hydrotwin_session::live::SessionCommand;
+use serde_json::{Value, json};
+use std::collections::HashSet;
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+/// How often each session's status is published.
+pub const STATUS_EVERY: Duration = Duration::from_secs(1);
+
+/// `site` of the serve config: where the site's bus is and who this server is on it.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteConfig {
+    /// The bus: `nats://HOST:PORT`, or several, comma-separated (a cluster's nodes).
+    pub url: String,
+    /// The site's name (letters, digits, `-` and `_`: a subject token).
+    pub site: String,
+    /// This server's name on the site (the same characters).
+    pub server_name: String,
+    /// A token the bus takes.
+    #[serde(default)]
+    pub token: Option<String>,
+    /// A user and password the bus takes.
+    #[serde(default)]
+    pub user: Option<String>,
+    /// The user's password.
+    #[serde(default)]
+    pub password: Option<String>,
+    /// Refuse a bus that does not speak TLS.
+    #[serde(default)]
+    pub tls_required: bool,
+    /// The CA certificate (PEM) to trust the bus's TLS certificate by.
+    #[serde(default)]
+    pub tls_ca_file: Option<std::path::PathBuf>,
+    /// Telemetry published per session, Hz (`/events` whole).
+    #[serde(default = "default_telemetry_rate_hz")]
+    pub telemetry_rate_hz: f64,
+}
+
+fn default_telemetry_rate_hz() -> f64 {
+    10.0
+}
+
+/// A subject token: letters, digits, `-` and `_`, not empty.
+fn token(what: &str, value: &str) -> Result<(), String> {
+    if value.is_empty()
+        || !value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!(
+            "{what} = {value:?}: expected letters, digits, '-' and '_' (a NATS subject token)"
+        ));
+    }
+    Ok(())
+}
+
+impl SiteConfig {
+    /// The site `site` on the bus at `url`, this server named `server_name`, the rest by
+    /// default.
+    pub fn new(url: &str, site: &str, server_name: &str) -> Self {
+        Self {
+            url: url.to_owned(),
+            site: site.to_owned(),
+            server_name: server_name.to_owned(),
+            token: None,
+            user: None,
+            password: None,
+            tls_required: false,
+            tls_ca_file: None,
+            telemetry_rate_hz: default_telemetry_rate_hz(),
+        }
+    }
+
+    /// Checks the names, the address and the rate.
+    pub fn check(&self) -> Result<(), String> {
+        token("site", &self.site)?;
+        token("server_name", &self.server_name)?;
+        if self.url.trim().is_empty() {
+            return Err("site url: empty (nats://HOST:PORT)".into());
+        }
+        if self.user.is_some() != self.password.is_some() {
+            return Err("site user and password: both or neither".into());
+        }
+        if !(self.telemetry_rate_hz.is_finite() && (0.1..=1000.0).contains(&self.telemetry_rate_hz))
+        {
+            return Err(format!(
+                "site telemetry_rate_hz = {}: expected 0.1 to 1000",
+                self.telemetry_rate_hz
+            ));
+        }
+        Ok(())
+    }
+
+    /// `hydrotwin.<site>.<server>.<session>.<leaf>`.
+    pub fn subject(&self, session: &str, leaf: &str) -> String {
+        format!(
+            "hydrotwin.{}.{}.{session}.{leaf}",
+            self.site, self.server_name
+        )
+    }
+
+    /// The subject of a topic's telemetry: `/machine/joints` → `…topic.machine.joints`.
+    pub fn topic_subject(&self, session: &str, topic: &str) -> String {
+        let path = topic.trim_matches('/').replace('/', ".");
+        self.subject(session, &format!("topic.{path}"))
+    }
+}
+
+/// Where this server stands with its site.
+pub struct SiteLink {
+    /// The settings.
+    pub config: SiteConfig,
+    client: OnceLock<async_nats::Client>,
+}
+
+impl SiteLink {
+    /// Not joined yet.
+    pub fn new(config: SiteConfig) -> Self {
+        Self {
+            config,
+            client: OnceLock::new(),
+        }
+    }
+
+    /// `connected`, or `lost` (not up yet, or gone: the client keeps trying).
+    pub fn state(&self) -> &'static str {
+        match self.client.get().map(async_nats::Client::connection_state) {
+            Some(async_nats::connection::State::Connected) => "connected",
+            _ => "lost",
+        }
+    }
+
+    /// Adds to a session's description where this server stands with its site: `site`
+    /// (`connected` or `lost`), `site_name` and `server` (its name on the site).
+    pub fn annotate(&self, description: &mut Value) {
+        if let Some(o) = description.as_object_mut() {
+            o.insert("site".into(), json!(self.state()));
+            o.insert("site_name".into(), json!(self.config.site));
+            o.insert("server".into(), json!(self.config.server_name));
+        }
+    }
+
+    fn connected(&self) -> Option<&async_nats::Client> {
+        self.client
+            .get()
+            .filter(|c| c.connection_state() == async_nats::connection::State::Connected)
+    }
+}
+
+/// The connection's options from the settings.
+fn options(config: &SiteConfig) -> async_nats::ConnectOptions {
+    let mut options = async_nats::ConnectOptions::new()
+        .name(format!("hydrotwin {}", config.server_name))
+        .retry_on_initial_connect()
+        .max_reconnects(None)
+        .reconnect_delay_callback(|attempts| {
+            Duration::from_millis((250 * attempts as u64).clamp(250, 2000))
+        })
+        .require_tls(config.tls_required);
+    if let Some(t) = &config.token {
+        options = options.token(t.clone());
+    }
+    if let (Some(u), Some(p)) = (&config.user, &config.password) {
+        options = options.user_and_password(u.clone(), p.clone());
+    }
+    if let Some(ca) = &config.tls_ca_file {
+        options = options.add_root_certificates(ca.clone());
+    }
+    options
+}
+
+/// Joins the site: connects in the background and starts publishing and answering; returns
+/// at once (the bus may be down: the server works alone meanwhile).
+pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), String> {
+    let client = options(&link.config)
+        .connect(link.config.url.as_str())
+        .await
+        .map_err(|e| format!("site url {}: {e}", link.config.url))?;
+    let _ = link.client.set(client.clone());
+    tokio::spawn(publish_status(Arc::clone(&state), Arc::clone(&link)));
+    tokio::spawn(publish_telemetry(Arc::clone(&state), Arc::clone(&link)));
+    tokio::spawn(answer_safety(state, link, client));
+    Ok(())
+}
+
+/// Each session's status, at [`STATUS_EVERY`], while connected.
+async fn publish_status(state: Arc<AppState>, link: Arc<SiteLink>) {
+    let mut every = tokio::time::interval(STATUS_EVERY);
+    every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        every.tick().await;
+        let Some(client) = link.connected() else {
+            continue;
+        };
+        for session in sessions(&state) {
+            let mut status = session.describe();
+            link.annotate(&mut status);
+            let subject = link.config.subject(session.id(), "status");
+            let _ = client.publish(subject, status.to_string().into()).await;
+        }
+    }
+}
+
+fn sessions(state: &AppState) -> Vec<Arc<LiveSession>> {
+    state.sessions.read().map(|s| s.clone()).unwrap_or_default()
+}
+
+/// Starts a telemetry publisher for each session as it appears.
+async fn publish_telemetry(state: Arc<AppState>, link: Arc<SiteLink>) {
+    let mut started: HashSet<String> = HashSet::new();
+    let mut every = tokio::time::interval(Duration::from_millis(250));
+    loop {
+        every.tick().await;
+        for session in sessions(&state) {
+            if started.insert(session.id().to_owned()) {
+                tokio::spawn(session_telemetry(session, Arc::clone(&link)));
+            }
+        }
+    }
+}
+
+/// One session's frames, every `1 / telemetry_rate_hz` of session time (its `/events` every
+/// one), each topic's payload on its subject, while connected; ends with the session.
+async fn session_telemetry(session: Arc<LiveSession>, link: Arc<SiteLink>) {
+    use tokio::sync::broadcast::error::RecvError;
+    let Some(mut frames) = session.subscribe() else {
+        return;
+    };
+    let every_ns = (1e9 / link.config.telemetry_rate_hz) as u64;
+    let mut next_ns = 0u64;
+    loop {
+        let frame = match frames.recv().await {
+            Ok(frame) => frame,
+            Err(RecvError::Lagged(_)) => continue,
+            Err(RecvError::Closed) => return,
+        };
+        let Some(client) = link.connected() else {
+            continue;
+        };
+        let due = frame.timestamp_ns >= next_ns;
+        if due {
+            next_ns = frame.timestamp_ns.saturating_add(every_ns);
+        }
+        for (topic, payload) in &frame.messages {
+            if due || *topic == hydrotwin_record::topics::Topic::Events {
+                let subject = link.config.topic_subject(session.id(), topic.name());
+                let _ = client.publish(subject, payload.clone().into()).await;
+            }
+        }
+    }
+}
+
+/// Answers `…<session>.safety` requests: `{"command":"estop"|"disable"}` to the session's
+/// loop by its safety path; the reply says what was done or why not.
+async fn answer_safety(state: Arc<AppState>, link: Arc<SiteLink>, client: async_nats::Client) {
+    use futures_util::StreamExt as _;
+    let wildcard = link.config.subject("*", "safety");
+    let mut requests = match client.subscribe(wildcard.clone()).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!(subject = wildcard, error = %e, "site: safety requests not taken");
+            return;
+        }
+    };
+    while let Some(request) = requests.next().await {
+        let session = request.subject.split('.').nth(3).unwrap_or_default();
+        let answer = safety(&state, session, &request.payload);
+        let outcome = answer.get("error").and_then(Value::as_str).map_or_else(
+            || "ok: from the site bus".to_owned(),
+            |e| format!("refused: {e}"),
+        );
+        let command = answer.get("command").and_then(Value::as_str).unwrap_or("?");
+        if let Err(e) = state.catalog.log_event(
+            &state.server_id,
+            Some(session).filter(|s| !s.is_empty()),
+            ("site", &link.config.site),
+            &format!("site_{command}"),
+            request.subject.as_str(),
+            &outcome,
+        ) {
+            tracing::warn!("event not kept: {e}");
+        }
+        if let Some(reply) = request.reply {
+            let _ = client.publish(reply, answer.to_string().into()).await;
+        }
+    }
+}
+
+/// Carries out one safety request for `session`: `{"ok":true,…}` or `{"ok":false,"error"}`.
+fn safety(state: &AppState, session: &str, payload: &[u8]) -> Value {
+    let asked: Value = serde_json::from_slice(payload).unwrap_or(Value::Null);
+    let name = asked.get("command").and_then(Value::as_str).unwrap_or("");
+    let command = match name {
+        "estop" => SessionCommand::EStop,
+        "disable" => SessionCommand::Disable,
+        _ => {
+            return json!({"ok": false, "session": session,
+                "error": format!("command {name:?}: expected {{\"command\":\"estop\"|\"disable\"}}")});
+        }
+    };
+    let Some(target) = sessions(state).into_iter().find(|s| s.id() == session) else {
+        return json!({"ok": false, "session": session, "command": name,
+            "error": format!("no session {session:?} on this server")});
+    };
+    match &target.commander {
+        Some(c) => match c.send(command) {
+            Ok(()) => json!({"ok": true, "session": session, "command": name}),
+            Err(e) => {
+                json!({"ok": false, "session": session, "command": name, "error": e.to_string()})
+            }
+        },
+        None => json!({"ok": false, "session": session, "command": name,
+            "error": "a replay has no machine to stop"}),
+    }
+}

@@ -1,0 +1,327 @@
+//! Issue 21 (items 1–3, in part): a server joins its site on a real `nats-server` (Debian's,
+//! started here on loopback): each session's status at 1 Hz and its telemetry downsampled to
+//! 10 Hz, read by a NATS client of the test's own; an e-stop by request/reply from the site,
+//! answered within 100 ms and seen on the machine's own stream; a bus that is down at the
+//! start or lost later changes nothing but `site`, and the server joins when it comes back.
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report"
+)]
+
+mod common;
+
+use futures_util::StreamExt as _;
+use hydrotwin::serve::site::SiteConfig;
+use hydrotwin::serve::{Running, ServeConfig};
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A `nats-server` on a loopback port of its own, JetStream on, killed when dropped.
+struct Bus {
+    port: u16,
+    dir: PathBuf,
+    child: Option<Child>,
+}
+
+impl Bus {
+    /// A free port and a store for a bus not started yet; `None` (and a note) where
+    /// `nats-server` is not installed, which fails under `CI`.
+    fn new(name: &str) -> Option<Self> {
+        let here = Command::new("nats-server")
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success());
+        assert!(
+            here || std::env::var_os("CI").is_none(),
+            "CI: nats-server (Debian package nats-server, scripts/system-packages.txt) is required"
+        );
+        if !here {
+            eprintln!("skipped: nats-server is not installed");
+            return None;
+        }
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let dir = std::env::temp_dir().join(format!(
+            "hydrotwin-site-{name}-{}-{port}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Some(Self {
+            port,
+            dir,
+            child: None,
+        })
+    }
+
+    fn url(&self) -> String {
+        format!("nats://127.0.0.1:{}", self.port)
+    }
+
+    /// Starts it and waits until it takes connections.
+    fn start(&mut self) {
+        let child = Command::new("nats-server")
+            .args([
+                "-a",
+                "127.0.0.1",
+                "-p",
+                &self.port.to_string(),
+                "-js",
+                "-sd",
+            ])
+            .arg(&self.dir)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        self.child = Some(child);
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while std::net::TcpStream::connect(("127.0.0.1", self.port)).is_err() {
+            assert!(Instant::now() < deadline, "nats-server did not start");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Kills it (SIGKILL: the bus gone, not shut down).
+    fn kill(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+impl Drop for Bus {
+    fn drop(&mut self) {
+        self.kill();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A server with one simulated excavator that joins site `test` as `alpha` on `bus`.
+async fn server_on(bus: &Bus) -> Running {
+    hydrotwin::serve::start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        site: Some(SiteConfig::new(&bus.url(), "test", "alpha")),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap()
+}
+
+/// The first session as `GET /api/sessions` describes it.
+async fn described(addr: SocketAddr) -> Value {
+    let answer = common::http(addr, "GET", "/api/sessions", "", "").await;
+    assert_eq!(answer.status, 200);
+    answer.json()["sessions"][0].clone()
+}
+
+/// Waits up to `limit` for the first session's `site` to read `state`; how long it took.
+async fn site_reads(addr: SocketAddr, state: &str, limit: Duration) -> Duration {
+    let started = Instant::now();
+    loop {
+        let s = described(addr).await;
+        if s["site"] == state {
+            return started.elapsed();
+        }
+        assert!(
+            started.elapsed() < limit,
+            "site is {} after {limit:?}, not {state}",
+            s["site"]
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The test's own client of the bus.
+async fn watcher(bus: &Bus) -> async_nats::Client {
+    async_nats::connect(bus.url()).await.unwrap()
+}
+
+/// Subscribes `socket` to the session's `/control/mode` (its safety state, every frame).
+async fn subscribe_to_control_mode(socket: &mut common::Socket) {
+    use futures_util::SinkExt as _;
+    let channel = loop {
+        let m = common::next_text(socket).await;
+        if m["op"] == "advertise" {
+            break m["channels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|c| c["topic"] == "/control/mode")
+                .expect("/control/mode is advertised")["id"]
+                .clone();
+        }
+    };
+    socket
+        .send(tokio_tungstenite::tungstenite::Message::Text(
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_publishes_status_and_telemetry_and_is_stopped_from_the_site() {
+    let Some(mut bus) = Bus::new("publish") else {
+        return;
+    };
+    bus.start();
+    let server = server_on(&bus).await;
+    let client = watcher(&bus).await;
+    let mut messages = client.subscribe("hydrotwin.test.alpha.>").await.unwrap();
+    site_reads(server.addr, "connected", Duration::from_secs(5)).await;
+    // 3 s of what the server publishes.
+    let (mut statuses, mut joints) = (Vec::new(), 0);
+    let until = tokio::time::Instant::now() + Duration::from_secs(3);
+    while let Ok(Some(m)) = tokio::time::timeout_at(until, messages.next()).await {
+        let payload: Value = serde_json::from_slice(&m.payload).unwrap();
+        match m.subject.as_str() {
+            "hydrotwin.test.alpha.s1.status" => statuses.push(payload),
+            "hydrotwin.test.alpha.s1.topic.machine.joints" => {
+                assert_eq!(payload["measured_rad"].as_array().unwrap().len(), 4);
+                joints += 1;
+            }
+            _ => {}
+        }
+    }
+    assert!(
+        (2..=4).contains(&statuses.len()),
+        "{} statuses in 3 s, at 1 Hz",
+        statuses.len()
+    );
+    let status = &statuses[0];
+    assert_eq!(status["machine"], "excavator-cat215");
+    assert_eq!(status["server"], "alpha");
+    assert_eq!(status["site_name"], "test");
+    assert_eq!(status["site"], "connected");
+    assert!(status["status"]["safety"].is_string(), "{status}");
+    assert!(
+        (20..=40).contains(&joints),
+        "{joints} /machine/joints in 3 s, at 10 Hz"
+    );
+
+    // An e-stop from anywhere on the site: answered at once, and the machine's own stream
+    // (its WebSocket's /control/mode) says so.
+    let mut socket = common::connect(server.addr, None).await;
+    subscribe_to_control_mode(&mut socket).await;
+    let started = Instant::now();
+    let reply = client
+        .request(
+            "hydrotwin.test.alpha.s1.safety",
+            json!({"command": "estop"}).to_string().into(),
+        )
+        .await
+        .unwrap();
+    let took = started.elapsed();
+    let answer: Value = serde_json::from_slice(&reply.payload).unwrap();
+    assert_eq!(answer["ok"], true, "{answer}");
+    assert!(took < Duration::from_millis(100), "answered in {took:?}");
+    let mut seen = false;
+    let until = Instant::now() + Duration::from_secs(3);
+    while !seen && Instant::now() < until {
+        let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(1), socket.next()).await
+        else {
+            continue;
+        };
+        if let tokio_tungstenite::tungstenite::Message::Binary(b) = m
+            && b.len() > 13
+            && b[0] == 1
+            && let Ok(payload) = serde_json::from_slice::<Value>(&b[13..])
+        {
+            seen = payload["safety"] == "e_stopped";
+        }
+    }
+    assert!(seen, "the machine's stream shows the site's e-stop");
+    // Bad requests are answered in words, and change nothing.
+    for (subject, body, says) in [
+        (
+            "hydrotwin.test.alpha.s1.safety",
+            json!({"command": "dance"}),
+            "expected",
+        ),
+        (
+            "hydrotwin.test.alpha.s99.safety",
+            json!({"command": "estop"}),
+            "no session",
+        ),
+    ] {
+        let reply = client
+            .request(subject, body.to_string().into())
+            .await
+            .unwrap();
+        let answer: Value = serde_json::from_slice(&reply.payload).unwrap();
+        assert_eq!(answer["ok"], false, "{answer}");
+        assert!(answer["error"].as_str().unwrap().contains(says), "{answer}");
+    }
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_it_is_back() {
+    let Some(mut bus) = Bus::new("lost") else {
+        return;
+    };
+    // Started while the bus is down: it works alone.
+    let server = server_on(&bus).await;
+    let addr = server.addr;
+    site_reads(addr, "lost", Duration::from_secs(1)).await;
+    let time_s = |s: &Value| s["status"]["time_s"].as_f64().unwrap_or(0.0);
+    let before = time_s(&described(addr).await);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        time_s(&described(addr).await) > before + 0.3,
+        "the loop runs"
+    );
+    // The bus comes up: the server joins by itself.
+    bus.start();
+    site_reads(addr, "connected", Duration::from_secs(5)).await;
+    let client = watcher(&bus).await;
+    let mut status = client
+        .subscribe("hydrotwin.test.alpha.s1.status")
+        .await
+        .unwrap();
+    tokio::time::timeout(Duration::from_secs(3), status.next())
+        .await
+        .expect("a status within 3 s of joining")
+        .unwrap();
+    drop(status);
+    drop(client);
+    // Lost: within 3 s the session says so; its loop goes on.
+    bus.kill();
+    let took = site_reads(addr, "lost", Duration::from_secs(3)).await;
+    eprintln!("site lost seen after {took:?}");
+    let before = time_s(&described(addr).await);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let after = described(addr).await;
+    assert!(time_s(&after) > before + 0.3, "the loop runs: {after}");
+    assert_eq!(
+        after["status"]["safety"],
+        described(addr).await["status"]["safety"]
+    );
+    // Back: joined again, publishing.
+    bus.start();
+    site_reads(addr, "connected", Duration::from_secs(5)).await;
+    let client = watcher(&bus).await;
+    let mut status = client
+        .subscribe("hydrotwin.test.alpha.s1.status")
+        .await
+        .unwrap();
+    let m = tokio::time::timeout(Duration::from_secs(3), status.next())
+        .await
+        .expect("a status within 3 s of rejoining")
+        .unwrap();
+    let s: Value = serde_json::from_slice(&m.payload).unwrap();
+    assert_eq!(s["site"], "connected");
+    server.shutdown().await;
+}
