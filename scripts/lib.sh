@@ -74,10 +74,11 @@ forbid_dependencies() {
 # crate may not name one above it at all: cargo refuses the circle.
 check_layering() {
   local io='tokio|axum|hyper|wgpu|wgpu-core|mcap|tungstenite|tokio-tungstenite|mio|socket2|toml|serde_json|clap|rusqlite'
-  local web='tokio|axum|hyper|tungstenite|tokio-tungstenite|mio|rusqlite|hydrotwin-serve'
+  # The site bus (async-nats) is the web side's too: no layer below it may reach it.
+  local web='tokio|axum|hyper|tungstenite|tokio-tungstenite|mio|rusqlite|async-nats|hydrotwin-serve'
   forbid_dependencies control-core "must stay pure" "$io"
-  forbid_dependencies hydrotwin-session "is the loop: no async, GPU, files or formats" 'tokio|axum|hyper|wgpu|mcap|mio|socket2|toml|rusqlite|hydrotwin-(hardware|record|render|sim|serve)'
-  forbid_dependencies hydrotwin-hardware "is the link: no async, GPU or files" 'tokio|axum|hyper|wgpu|mcap|mio|rusqlite|hydrotwin-(record|render|sim|serve)'
+  forbid_dependencies hydrotwin-session "is the loop: no async, GPU, files, formats or bus" 'tokio|axum|hyper|wgpu|mcap|mio|socket2|toml|rusqlite|async-nats|hydrotwin-(hardware|record|render|sim|serve)'
+  forbid_dependencies hydrotwin-hardware "is the link: no async, GPU, files or bus" 'tokio|axum|hyper|wgpu|mcap|mio|rusqlite|async-nats|hydrotwin-(record|render|sim|serve)'
   forbid_dependencies hydrotwin-record "is data: no async, GPU or web" "$web|wgpu|hydrotwin-(hardware|render|sim)"
   forbid_dependencies hydrotwin-scene "is geometry: no async, GPU, files or web" "$web|wgpu|mcap|hydrotwin-.*"
   forbid_dependencies hydrotwin-render "is the view: no async or web" "$web|hydrotwin-(hardware|sim)"

@@ -141,6 +141,42 @@ async fn site_reads(addr: SocketAddr, state: &str, limit: Duration) -> Duration 
     }
 }
 
+/// The actions of the events in the site's event stream, oldest first.
+async fn streamed_actions(client: &async_nats::Client) -> Vec<String> {
+    let js = async_nats::jetstream::new(client.clone());
+    let mut stream = js.get_stream("HYDROTWIN_EVENTS_test").await.unwrap();
+    let last = stream.info().await.unwrap().state.last_sequence;
+    let mut actions = Vec::new();
+    for seq in 1..=last {
+        if let Ok(m) = stream.get_raw_message(seq).await {
+            assert_eq!(m.subject.as_str(), "hydrotwin.test.alpha.events");
+            let event: Value = serde_json::from_slice(&m.payload).unwrap();
+            assert_eq!(event["kind"], "event", "{event}");
+            assert_eq!(event["server_name"], "alpha");
+            actions.push(event["action"].as_str().unwrap().to_owned());
+        }
+    }
+    actions
+}
+
+/// Waits up to 5 s for the site's event stream to hold `action`.
+async fn streamed(client: &async_nats::Client, action: &str) {
+    streamed_times(client, action, 1).await;
+}
+
+/// Waits up to 5 s for the site's event stream to hold `action` `times` times.
+async fn streamed_times(client: &async_nats::Client, action: &str, times: usize) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let actions = streamed_actions(client).await;
+        if actions.iter().filter(|a| *a == action).count() >= times {
+            return;
+        }
+        assert!(Instant::now() < deadline, "{action} not in {actions:?}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 /// The test's own client of the bus.
 async fn watcher(bus: &Bus) -> async_nats::Client {
     async_nats::connect(bus.url()).await.unwrap()
@@ -243,6 +279,8 @@ async fn a_server_publishes_status_and_telemetry_and_is_stopped_from_the_site() 
         }
     }
     assert!(seen, "the machine's stream shows the site's e-stop");
+    // And the site's event stream keeps it (JetStream: durable, site-wide).
+    streamed(&client, "site_estop").await;
     // Bad requests are answered in words, and change nothing.
     for (subject, body, says) in [
         (
@@ -276,6 +314,8 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
     let server = server_on(&bus).await;
     let addr = server.addr;
     site_reads(addr, "lost", Duration::from_secs(1)).await;
+    // An event while the bus is down (a client connects): kept, and sent once it is up.
+    let socket = common::connect(addr, None).await;
     let time_s = |s: &Value| s["status"]["time_s"].as_f64().unwrap_or(0.0);
     let before = time_s(&described(addr).await);
     tokio::time::sleep(Duration::from_millis(500)).await;
@@ -295,12 +335,16 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
         .await
         .expect("a status within 3 s of joining")
         .unwrap();
+    streamed(&client, "connect").await;
+    drop(socket);
     drop(status);
     drop(client);
     // Lost: within 3 s the session says so; its loop goes on.
     bus.kill();
     let took = site_reads(addr, "lost", Duration::from_secs(3)).await;
     eprintln!("site lost seen after {took:?}");
+    // An event while it is lost: sent when it is back, nothing lost.
+    let socket = common::connect(addr, None).await;
     let before = time_s(&described(addr).await);
     tokio::time::sleep(Duration::from_millis(500)).await;
     let after = described(addr).await;
@@ -323,5 +367,7 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
         .unwrap();
     let s: Value = serde_json::from_slice(&m.payload).unwrap();
     assert_eq!(s["site"], "connected");
+    streamed_times(&client, "connect", 2).await;
+    drop(socket);
     server.shutdown().await;
 }

@@ -171,6 +171,44 @@ pub struct Score<'a> {
 pub struct Catalog {
     connection: Mutex<Connection>,
     path: String,
+    /// Where each event and score kept also goes (the site bus's spool), once joined.
+    forward: std::sync::OnceLock<tokio::sync::mpsc::UnboundedSender<Kept>>,
+}
+
+/// An event or a score as kept, for the site's streams ([`Catalog::forward_to`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Kept {
+    /// An event of the event log.
+    Event {
+        /// Its id in this server's catalog.
+        id: i64,
+        /// When, ms since the Unix epoch.
+        at_ms: i64,
+        /// The server run (`server_id`).
+        server: String,
+        /// The session, if any.
+        session: Option<String>,
+        /// Who: role and name.
+        role: String,
+        /// Who: name.
+        principal: String,
+        /// What.
+        action: String,
+        /// On what.
+        detail: String,
+        /// What came of it.
+        outcome: String,
+    },
+    /// A scenario's scores.
+    Scores {
+        /// When, ms since the Unix epoch.
+        at_ms: i64,
+        /// The trainee, if any.
+        trainee: Option<String>,
+        /// `(scenario, metric, value, passed)`.
+        scores: Vec<(String, String, Option<f64>, bool)>,
+    },
 }
 
 /// Now, ms since the Unix epoch.
@@ -232,6 +270,7 @@ impl Catalog {
             tx.commit().map_err(sqlite)?;
         }
         Ok(Self {
+            forward: std::sync::OnceLock::new(),
             connection: Mutex::new(connection),
             path,
         })
@@ -366,14 +405,35 @@ impl Catalog {
             outcome,
             "event"
         );
-        self.with(|c| {
+        let at_ms = now_ms();
+        let id = self.with(|c| {
             c.execute(
                 "INSERT INTO events (at_ms, server, session_id, role, principal, action, detail, outcome)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
-                params![now_ms(), server, session_id, who.0, who.1, action, detail, outcome],
+                params![at_ms, server, session_id, who.0, who.1, action, detail, outcome],
             )?;
             Ok(c.last_insert_rowid())
-        })
+        })?;
+        if let Some(forward) = self.forward.get() {
+            let _ = forward.send(Kept::Event {
+                id,
+                at_ms,
+                server: server.to_owned(),
+                session: session_id.map(str::to_owned),
+                role: who.0.to_owned(),
+                principal: who.1.to_owned(),
+                action: action.to_owned(),
+                detail: detail.to_owned(),
+                outcome: outcome.to_owned(),
+            });
+        }
+        Ok(id)
+    }
+
+    /// From now on, sends each event and score it keeps to `to` too (once: a later call is
+    /// ignored).
+    pub fn forward_to(&self, to: tokio::sync::mpsc::UnboundedSender<Kept>) {
+        let _ = self.forward.set(to);
     }
 
     /// The newest `limit` events of this server run (of one session when given), oldest first.
@@ -408,8 +468,8 @@ impl Catalog {
 
     /// Keeps scenario scores.
     pub fn add_scores(&self, scores: &[Score<'_>]) -> Result<(), CatalogError> {
+        let at = now_ms();
         self.with(|c| {
-            let at = now_ms();
             for s in scores {
                 let trainee = Self::trainee_id(c, s.trainee)?;
                 c.execute(
@@ -418,7 +478,25 @@ impl Catalog {
                 )?;
             }
             Ok(())
-        })
+        })?;
+        if let (Some(forward), Some(first)) = (self.forward.get(), scores.first()) {
+            let _ = forward.send(Kept::Scores {
+                at_ms: at,
+                trainee: first.trainee.map(str::to_owned),
+                scores: scores
+                    .iter()
+                    .map(|s| {
+                        (
+                            s.scenario.to_owned(),
+                            s.metric.to_owned(),
+                            s.value,
+                            s.passed,
+                        )
+                    })
+                    .collect(),
+            });
+        }
+        Ok(())
     }
 
     /// A trainee's scores, oldest first: `(scenario, metric, value, passed, at_ms)`.

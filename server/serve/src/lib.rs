@@ -432,6 +432,12 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
             .map(|s| Arc::new(site::SiteLink::new(s))),
         config: config.clone(),
     });
+    // Joined first, so that the boot sessions' events reach the site too.
+    if let Some(link) = &state.site {
+        site::join(Arc::clone(&state), Arc::clone(link))
+            .await
+            .map_err(ServeError::Config)?;
+    }
     for (i, spec) in config.sessions.iter().enumerate() {
         state
             .start_session(spec)
@@ -439,11 +445,6 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
                 index: i + 1,
                 source,
             })?;
-    }
-    if let Some(link) = &state.site {
-        site::join(Arc::clone(&state), Arc::clone(link))
-            .await
-            .map_err(ServeError::Config)?;
     }
     let app = api::router()
         .with_state(Arc::clone(&state))

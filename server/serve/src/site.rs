@@ -5,7 +5,12 @@
 //! `hydrotwin.<site>.<server>.<session>.topic.<topic>` (`/machine/joints` →
 //! `topic.machine.joints`); and answers e-stop and disable requests from anywhere on the
 //! site on `hydrotwin.<site>.<server>.<session>.safety` (`{"command":"estop"|"disable"}`),
-//! which go to the loop by its safety path, never behind input.
+//! which go to the loop by its safety path, never behind input. Every event the server
+//! logs (who did what, and what the machines did) and every score it keeps go to the site's
+//! JetStream streams `HYDROTWIN_EVENTS_<site>` (`hydrotwin.<site>.<server>.events`) and
+//! `HYDROTWIN_SCORES_<site>` (`….scores`): durable, site-wide, replayable; kept in order
+//! while the bus is away (up to [`SPOOL_MAX`]) and sent once it is back, each once
+//! (JetStream's de-duplication by message id).
 //!
 //! The control loops never touch the bus: the bridge reads the sessions' published frames
 //! as any client does. A bus that is lost or not up yet changes nothing but `site` in each
@@ -23,6 +28,8 @@ use std::time::Duration;
 
 /// How often each session's status is published.
 pub const STATUS_EVERY: Duration = Duration::from_secs(1);
+/// Most events and scores held while the bus is away; past it the oldest go (counted).
+pub const SPOOL_MAX: usize = 100_000;
 
 /// `site` of the serve config: where the site's bus is and who this server is on it.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -52,6 +59,13 @@ pub struct SiteConfig {
     /// Telemetry published per session, Hz (`/events` whole).
     #[serde(default = "default_telemetry_rate_hz")]
     pub telemetry_rate_hz: f64,
+    /// Replicas of the site's event and score streams (3 on a three-node cluster).
+    #[serde(default = "default_stream_replicas")]
+    pub stream_replicas: usize,
+}
+
+fn default_stream_replicas() -> usize {
+    1
 }
 
 fn default_telemetry_rate_hz() -> f64 {
@@ -86,6 +100,7 @@ impl SiteConfig {
             tls_required: false,
             tls_ca_file: None,
             telemetry_rate_hz: default_telemetry_rate_hz(),
+            stream_replicas: default_stream_replicas(),
         }
     }
 
@@ -95,6 +110,12 @@ impl SiteConfig {
         token("server_name", &self.server_name)?;
         if self.url.trim().is_empty() {
             return Err("site url: empty (nats://HOST:PORT)".into());
+        }
+        if !(1..=5).contains(&self.stream_replicas) {
+            return Err(format!(
+                "site stream_replicas = {}: expected 1 to 5",
+                self.stream_replicas
+            ));
         }
         if self.user.is_some() != self.password.is_some() {
             return Err("site user and password: both or neither".into());
@@ -158,6 +179,14 @@ impl SiteLink {
         }
     }
 
+    /// Adds `site_name` and `server` to what goes to the site's streams.
+    fn annotate_kept(&self, kept: &mut Value) {
+        if let Some(o) = kept.as_object_mut() {
+            o.insert("site_name".into(), json!(self.config.site));
+            o.insert("server_name".into(), json!(self.config.server_name));
+        }
+    }
+
     fn connected(&self) -> Option<&async_nats::Client> {
         self.client
             .get()
@@ -195,6 +224,14 @@ pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), Strin
         .await
         .map_err(|e| format!("site url {}: {e}", link.config.url))?;
     let _ = link.client.set(client.clone());
+    let (kept, spooled) = tokio::sync::mpsc::unbounded_channel();
+    state.catalog.forward_to(kept);
+    tokio::spawn(spool(
+        Arc::clone(&link),
+        client.clone(),
+        spooled,
+        state.server_id.clone(),
+    ));
     tokio::spawn(publish_status(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(publish_telemetry(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(answer_safety(state, link, client));
@@ -330,4 +367,126 @@ fn safety(state: &AppState, session: &str, payload: &[u8]) -> Value {
         None => json!({"ok": false, "session": session, "command": name,
             "error": "a replay has no machine to stop"}),
     }
+}
+
+/// The site's streams of what servers keep: `(name, subjects)`.
+fn streams(site: &str) -> [(String, String); 2] {
+    [
+        (
+            format!("HYDROTWIN_EVENTS_{site}"),
+            format!("hydrotwin.{site}.*.events"),
+        ),
+        (
+            format!("HYDROTWIN_SCORES_{site}"),
+            format!("hydrotwin.{site}.*.scores"),
+        ),
+    ]
+}
+
+/// Sends what the catalog keeps (`spooled`) to the site's streams in order, each once: held
+/// while the bus is away or a stream is not there yet, retried until JetStream acknowledges
+/// it (a message id, `<server run>-<n>`, makes a retry that had landed a duplicate JetStream
+/// drops).
+async fn spool(
+    link: Arc<SiteLink>,
+    client: async_nats::Client,
+    mut spooled: tokio::sync::mpsc::UnboundedReceiver<crate::catalog::Kept>,
+    server_run: String,
+) {
+    use async_nats::jetstream;
+    let js = jetstream::new(client);
+    let mut backlog: std::collections::VecDeque<(String, String, Vec<u8>)> =
+        std::collections::VecDeque::new();
+    let (mut made, mut numbered, mut dropped) = (false, 0u64, 0u64);
+    loop {
+        if backlog.is_empty() {
+            match spooled.recv().await {
+                Some(k) => backlog.push_back(numbered_entry(&link, &server_run, &mut numbered, &k)),
+                None => return,
+            }
+        }
+        while let Ok(k) = spooled.try_recv() {
+            backlog.push_back(numbered_entry(&link, &server_run, &mut numbered, &k));
+            if backlog.len() > SPOOL_MAX {
+                backlog.pop_front();
+                dropped += 1;
+                tracing::warn!(
+                    dropped,
+                    "site: the spool is full, the oldest event is dropped"
+                );
+            }
+        }
+        if link.connected().is_none() {
+            tokio::time::sleep(Duration::from_millis(250)).await;
+            continue;
+        }
+        if !made {
+            made = true;
+            for (name, subjects) in streams(&link.config.site) {
+                let made_now = js
+                    .get_or_create_stream(jetstream::stream::Config {
+                        name: name.clone(),
+                        subjects: vec![subjects],
+                        num_replicas: link.config.stream_replicas,
+                        storage: jetstream::stream::StorageType::File,
+                        duplicate_window: Duration::from_secs(120),
+                        ..Default::default()
+                    })
+                    .await;
+                if let Err(e) = made_now {
+                    tracing::warn!(stream = name, error = %e, "site: stream not made yet");
+                    made = false;
+                }
+            }
+            if !made {
+                tokio::time::sleep(Duration::from_millis(500)).await;
+                continue;
+            }
+        }
+        let Some((subject, id, payload)) = backlog.front().cloned() else {
+            continue;
+        };
+        let sent = js
+            .send_publish(
+                subject,
+                jetstream::message::PublishMessage::build()
+                    .payload(payload.into())
+                    .message_id(id),
+            )
+            .await;
+        let acknowledged = match sent {
+            Ok(ack) => ack.await.is_ok(),
+            Err(_) => false,
+        };
+        if acknowledged {
+            backlog.pop_front();
+        } else {
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        }
+    }
+}
+
+/// A kept event or score as `(subject, message id, payload)`.
+fn numbered_entry(
+    link: &SiteLink,
+    server_run: &str,
+    numbered: &mut u64,
+    kept: &crate::catalog::Kept,
+) -> (String, String, Vec<u8>) {
+    use crate::catalog::Kept;
+    *numbered += 1;
+    let leaf = match kept {
+        Kept::Event { .. } => "events",
+        Kept::Scores { .. } => "scores",
+    };
+    let mut payload = serde_json::to_value(kept).unwrap_or(Value::Null);
+    link.annotate_kept(&mut payload);
+    (
+        format!(
+            "hydrotwin.{}.{}.{leaf}",
+            link.config.site, link.config.server_name
+        ),
+        format!("{}-{server_run}-{numbered}", link.config.server_name),
+        payload.to_string().into_bytes(),
+    )
 }
