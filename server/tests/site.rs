@@ -177,6 +177,22 @@ async fn streamed_times(client: &async_nats::Client, action: &str, times: usize)
     }
 }
 
+/// Waits for the server at `addr` to read `connected`, then for a status of its session on
+/// `bus` within 3 s: the test's client and that status.
+async fn joined(bus: &Bus, addr: SocketAddr) -> (async_nats::Client, Value) {
+    site_reads(addr, "connected", Duration::from_secs(5)).await;
+    let client = watcher(bus).await;
+    let mut status = client
+        .subscribe("hydrotwin.test.alpha.s1.status")
+        .await
+        .unwrap();
+    let m = tokio::time::timeout(Duration::from_secs(3), status.next())
+        .await
+        .expect("a status within 3 s of joining")
+        .unwrap();
+    (client, serde_json::from_slice(&m.payload).unwrap())
+}
+
 /// The test's own client of the bus.
 async fn watcher(bus: &Bus) -> async_nats::Client {
     async_nats::connect(bus.url()).await.unwrap()
@@ -325,21 +341,12 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
     );
     // The bus comes up: the server joins by itself.
     bus.start();
-    site_reads(addr, "connected", Duration::from_secs(5)).await;
-    let client = watcher(&bus).await;
-    let mut status = client
-        .subscribe("hydrotwin.test.alpha.s1.status")
-        .await
-        .unwrap();
-    tokio::time::timeout(Duration::from_secs(3), status.next())
-        .await
-        .expect("a status within 3 s of joining")
-        .unwrap();
+    let (client, _) = joined(&bus, addr).await;
     streamed(&client, "connect").await;
     drop(socket);
-    drop(status);
     drop(client);
-    // Lost: within 3 s the session says so; its loop goes on.
+    // Lost: within 3 s the session says so; its loop goes on, its safety state as it was.
+    let safety = described(addr).await["status"]["safety"].clone();
     bus.kill();
     let took = site_reads(addr, "lost", Duration::from_secs(3)).await;
     eprintln!("site lost seen after {took:?}");
@@ -350,23 +357,13 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
     let after = described(addr).await;
     assert!(time_s(&after) > before + 0.3, "the loop runs: {after}");
     assert_eq!(
-        after["status"]["safety"],
-        described(addr).await["status"]["safety"]
+        after["status"]["safety"], safety,
+        "the bus is not the loop's"
     );
     // Back: joined again, publishing.
     bus.start();
-    site_reads(addr, "connected", Duration::from_secs(5)).await;
-    let client = watcher(&bus).await;
-    let mut status = client
-        .subscribe("hydrotwin.test.alpha.s1.status")
-        .await
-        .unwrap();
-    let m = tokio::time::timeout(Duration::from_secs(3), status.next())
-        .await
-        .expect("a status within 3 s of rejoining")
-        .unwrap();
-    let s: Value = serde_json::from_slice(&m.payload).unwrap();
-    assert_eq!(s["site"], "connected");
+    let (client, status) = joined(&bus, addr).await;
+    assert_eq!(status["site"], "connected");
     streamed_times(&client, "connect", 2).await;
     drop(socket);
     server.shutdown().await;

@@ -318,6 +318,16 @@ async fn the_server_serves_the_urdf_and_its_meshes() {
     assert_eq!(unknown.status, 404);
 }
 
+/// The next text message whose op is `op`.
+async fn next_op(socket: &mut common::Socket, op: &str) -> serde_json::Value {
+    loop {
+        let m = common::next_text(socket).await;
+        if m["op"] == op {
+            return m;
+        }
+    }
+}
+
 /// Issue 20 item 2: a client finds the session's robot description where Foxglove's 3D panel
 /// and ROS tools look for it, the read-only parameter `/robot_description`: the machine's
 /// URDF, whose meshes are URLs on the server the client reached, each a GLB it can fetch.
@@ -346,12 +356,7 @@ async fn a_session_s_robot_description_is_a_parameter_with_meshes_at_urls() {
         .send(ask(serde_json::json!(["/robot_description"]), "urdf"))
         .await
         .unwrap();
-    let answer = loop {
-        let m = common::next_text(&mut socket).await;
-        if m["op"] == "parameterValues" {
-            break m;
-        }
-    };
+    let answer = next_op(&mut socket, "parameterValues").await;
     assert_eq!(answer["id"], "urdf");
     let parameters = answer["parameters"].as_array().unwrap();
     assert_eq!(parameters.len(), 1, "{answer}");
@@ -385,12 +390,7 @@ async fn a_session_s_robot_description_is_a_parameter_with_meshes_at_urls() {
         .send(ask(serde_json::json!([]), "all"))
         .await
         .unwrap();
-    let all = loop {
-        let m = common::next_text(&mut socket).await;
-        if m["op"] == "parameterValues" {
-            break m;
-        }
-    };
+    let all = next_op(&mut socket, "parameterValues").await;
     assert!(
         all["parameters"]
             .as_array()
@@ -408,12 +408,7 @@ async fn a_session_s_robot_description_is_a_parameter_with_meshes_at_urls() {
         ))
         .await
         .unwrap();
-    let refused = loop {
-        let m = common::next_text(&mut socket).await;
-        if m["op"] == "status" {
-            break m;
-        }
-    };
+    let refused = next_op(&mut socket, "status").await;
     assert!(
         refused["message"].as_str().unwrap().contains("read-only"),
         "{refused}"
