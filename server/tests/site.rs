@@ -26,6 +26,17 @@ struct Bus {
     port: u16,
     dir: PathBuf,
     child: Option<Child>,
+    /// Its cluster flags, for a node of a cluster.
+    cluster: Vec<String>,
+}
+
+/// A free loopback port.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 impl Bus {
@@ -44,11 +55,7 @@ impl Bus {
             eprintln!("skipped: nats-server is not installed");
             return None;
         }
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
+        let port = free_port();
         let dir = std::env::temp_dir().join(format!(
             "hydrotwin-site-{name}-{}-{port}",
             std::process::id()
@@ -59,7 +66,35 @@ impl Bus {
             port,
             dir,
             child: None,
+            cluster: Vec::new(),
         })
+    }
+
+    /// Three nodes of one cluster (`--cluster_name`, routes to one another), not started.
+    fn cluster(name: &str) -> Option<[Self; 3]> {
+        let mut nodes = [
+            Self::new(&format!("{name}-a"))?,
+            Self::new(&format!("{name}-b"))?,
+            Self::new(&format!("{name}-c"))?,
+        ];
+        let routes = [free_port(), free_port(), free_port()];
+        for (i, node) in nodes.iter_mut().enumerate() {
+            let others: Vec<String> = (0..3)
+                .filter(|j| *j != i)
+                .map(|j| format!("nats://127.0.0.1:{}", routes[j]))
+                .collect();
+            node.cluster = vec![
+                "--name".into(),
+                format!("{name}-{i}"),
+                "--cluster_name".into(),
+                name.into(),
+                "--cluster".into(),
+                format!("nats://127.0.0.1:{}", routes[i]),
+                "--routes".into(),
+                others.join(","),
+            ];
+        }
+        Some(nodes)
     }
 
     fn url(&self) -> String {
@@ -78,6 +113,7 @@ impl Bus {
                 "-sd",
             ])
             .arg(&self.dir)
+            .args(&self.cluster)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -108,9 +144,14 @@ impl Drop for Bus {
 
 /// A server with one simulated excavator that joins site `test` as `alpha` on `bus`.
 async fn server_on(bus: &Bus) -> Running {
+    server_with(SiteConfig::new(&bus.url(), "test", "alpha")).await
+}
+
+/// A server with one simulated excavator that joins the site `site` names.
+async fn server_with(site: SiteConfig) -> Running {
     hydrotwin::serve::start(ServeConfig {
         bind: "127.0.0.1:0".parse().unwrap(),
-        site: Some(SiteConfig::new(&bus.url(), "test", "alpha")),
+        site: Some(site),
         ..ServeConfig::default()
     })
     .await
@@ -366,5 +407,74 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
     assert_eq!(status["site"], "connected");
     streamed_times(&client, "connect", 2).await;
     drop(socket);
+    server.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cluster_node_lost_leaves_no_status_gap_and_no_event_lost() {
+    let Some(mut nodes) = Bus::cluster("site-cluster") else {
+        return;
+    };
+    for node in &mut nodes {
+        node.start();
+    }
+    // The server knows only the first node; it learns the others from the cluster.
+    let mut site = SiteConfig::new(&nodes[0].url(), "test", "alpha");
+    site.stream_replicas = 3;
+    let server = server_with(site).await;
+    let addr = server.addr;
+    // A watcher on the third node, which stays up.
+    site_reads(addr, "connected", Duration::from_secs(5)).await;
+    let client = async_nats::connect(nodes[2].url()).await.unwrap();
+    let mut statuses = client
+        .subscribe("hydrotwin.test.alpha.s1.status")
+        .await
+        .unwrap();
+    tokio::time::timeout(Duration::from_secs(10), statuses.next())
+        .await
+        .expect("a status through the cluster")
+        .unwrap();
+    // Its events reach the three-replica stream (the cluster's JetStream takes a few
+    // seconds to elect its leaders).
+    let first = common::connect(addr, None).await;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let js = async_nats::jetstream::new(client.clone());
+        if let Ok(mut stream) = js.get_stream("HYDROTWIN_EVENTS_test").await
+            && let Ok(info) = stream.info().await
+        {
+            assert_eq!(info.config.num_replicas, 3);
+            if info.state.messages >= 1 {
+                break;
+            }
+        }
+        assert!(Instant::now() < deadline, "no event in the stream");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // The node the server joined by dies; events go on being logged.
+    nodes[0].kill();
+    let killed = Instant::now();
+    let second = common::connect(addr, None).await;
+    let mut last = Instant::now();
+    let mut longest = Duration::ZERO;
+    while killed.elapsed() < Duration::from_secs(6) {
+        match tokio::time::timeout(Duration::from_millis(500), statuses.next()).await {
+            Ok(Some(_)) => {
+                longest = longest.max(last.elapsed());
+                last = Instant::now();
+            }
+            Ok(None) => panic!("the watcher's subscription ended"),
+            Err(_) => {}
+        }
+    }
+    longest = longest.max(last.elapsed());
+    eprintln!("longest status gap across the node's loss: {longest:?}");
+    assert!(
+        longest <= Duration::from_secs(3),
+        "a status gap of {longest:?}"
+    );
+    // Both connections' events are in the stream, none lost.
+    streamed_times(&client, "connect", 2).await;
+    drop((first, second));
     server.shutdown().await;
 }
