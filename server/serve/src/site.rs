@@ -490,3 +490,38 @@ fn numbered_entry(
         payload.to_string().into_bytes(),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_site_s_names_are_subject_tokens_and_bad_settings_are_refused_in_words() {
+        let good = SiteConfig::new("nats://127.0.0.1:4222", "quarry-north", "excavator_07");
+        assert_eq!(good.check(), Ok(()));
+        assert_eq!(
+            good.subject("s1", "status"),
+            "hydrotwin.quarry-north.excavator_07.s1.status"
+        );
+        assert_eq!(
+            good.topic_subject("s1", "/machine/joints"),
+            "hydrotwin.quarry-north.excavator_07.s1.topic.machine.joints"
+        );
+        let refused = |change: &dyn Fn(&mut SiteConfig), says: &str| {
+            let mut bad = good.clone();
+            change(&mut bad);
+            let e = bad.check().expect_err(says);
+            assert!(e.contains(says), "{e}");
+        };
+        refused(
+            &|c| c.site = "quarry north".into(),
+            "site = \"quarry north\"",
+        );
+        refused(&|c| c.server_name = "a.b".into(), "server_name");
+        refused(&|c| c.server_name = String::new(), "server_name");
+        refused(&|c| c.url = " ".into(), "url");
+        refused(&|c| c.user = Some("u".into()), "both or neither");
+        refused(&|c| c.telemetry_rate_hz = f64::NAN, "telemetry_rate_hz");
+        refused(&|c| c.stream_replicas = 0, "stream_replicas");
+    }
+}
