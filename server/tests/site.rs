@@ -478,3 +478,97 @@ async fn a_cluster_node_lost_leaves_no_status_gap_and_no_event_lost() {
     drop((first, second));
     server.shutdown().await;
 }
+
+/// A server of site `test` named `name` on `bus` whose session drives the real machine at
+/// `machine` (nothing answers there: the lease is what is tested), with operator token
+/// `op-<name>`; its data directory holds the machine link's key.
+async fn server_of_machine(bus: &Bus, name: &str, machine: SocketAddr) -> (Running, PathBuf) {
+    use hydrotwin::serve::auth::{Role, TokenEntry};
+    let dir = bus.dir.join(format!("server-{name}"));
+    std::fs::create_dir_all(dir.join("link-keys")).unwrap();
+    hydrotwin::hardware::protocol::LinkKey::write_new(&dir.join("link-keys/excavator-cat215.key"))
+        .unwrap();
+    let spec: hydrotwin::serve::spec::SessionSpec =
+        serde_json::from_value(json!({"backend": "hardware", "address": machine.to_string()}))
+            .unwrap();
+    let server = hydrotwin::serve::start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        sessions: vec![spec],
+        data_dir: Some(dir.clone()),
+        tokens: vec![TokenEntry {
+            token: format!("op-{name}"),
+            role: Role::Operator,
+            name: format!("operator-{name}"),
+        }],
+        site: Some(SiteConfig::new(&bus.url(), "test", name)),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    (server, dir)
+}
+
+/// Issue 21 item 3: a machine has one operator site-wide. Two servers whose sessions drive
+/// the same machine; their operators ask for the lease at once: exactly one gets it, the
+/// other is told who holds it; once the holder gives it back, the other gets it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
+    let Some(mut bus) = Bus::new("lease") else {
+        return;
+    };
+    bus.start();
+    let machine: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
+    let (alpha, _) = server_of_machine(&bus, "alpha", machine).await;
+    let (beta, _) = server_of_machine(&bus, "beta", machine).await;
+    site_reads(alpha.addr, "connected", Duration::from_secs(5)).await;
+    site_reads(beta.addr, "connected", Duration::from_secs(5)).await;
+    let (mut a, a_ids) = common::open_services(alpha.addr, Some("op-alpha")).await;
+    let (mut b, b_ids) = common::open_services(beta.addr, Some("op-beta")).await;
+    let acquire = "/session/lease_acquire";
+    let (won_a, won_b) = tokio::join!(
+        common::call_service(&mut a, a_ids[acquire], 1),
+        common::call_service(&mut b, b_ids[acquire], 1)
+    );
+    let won = |answer: &Value| answer["ok"] == true;
+    assert!(
+        won(&won_a) != won(&won_b),
+        "exactly one wins: {won_a} / {won_b}"
+    );
+    let (winner, loser, mut winner_socket, winner_ids, mut loser_socket, loser_ids) = if won(&won_a)
+    {
+        (won_a, won_b, a, a_ids, b, b_ids)
+    } else {
+        (won_b, won_a, b, b_ids, a, a_ids)
+    };
+    assert!(
+        loser["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("holds this machine on server")),
+        "the loser is told who holds it: {loser} (the winner: {winner})"
+    );
+    // The holder keeps it while it is active (heartbeats), past the bucket's lease timeout.
+    for call in 2..6 {
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        let renewed = common::call_service(&mut winner_socket, winner_ids[acquire], call).await;
+        assert_eq!(renewed["ok"], true, "{renewed}");
+    }
+    let still = common::call_service(&mut loser_socket, loser_ids[acquire], 10).await;
+    assert_ne!(still["ok"], true, "{still}");
+    // Given back: the other operator gets it.
+    let released =
+        common::call_service(&mut winner_socket, winner_ids["/session/lease_release"], 20).await;
+    assert_eq!(released["ok"], true, "{released}");
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let mut call = 30;
+    loop {
+        let answer = common::call_service(&mut loser_socket, loser_ids[acquire], call).await;
+        if answer["ok"] == true {
+            break;
+        }
+        assert!(Instant::now() < deadline, "never given: {answer}");
+        call += 1;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    alpha.shutdown().await;
+    beta.shutdown().await;
+}

@@ -426,10 +426,12 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         next_session: AtomicU64::new(1),
         renderer: std::sync::OnceLock::new(),
         connections: listen::Gate::new(limits),
-        site: config
-            .site
-            .clone()
-            .map(|s| Arc::new(site::SiteLink::new(s))),
+        site: config.site.clone().map(|s| {
+            Arc::new(site::SiteLink::new(
+                s,
+                std::time::Duration::from_secs_f64(config.lease_timeout_s),
+            ))
+        }),
         config: config.clone(),
     });
     // Joined first, so that the boot sessions' events reach the site too.

@@ -80,6 +80,11 @@ pub struct SessionInfo {
     /// recording's start, so it shows the recorded times).
     #[serde(skip)]
     pub start_unix_ns: u64,
+    /// The machine's name for its site-wide operator lease: `machine-<address>` for a real
+    /// machine, which sessions on several servers may drive; empty for a simulated one, which
+    /// only its session drives (the site names it by server and session).
+    #[serde(skip)]
+    pub lease_key: String,
 }
 
 /// A machine's operator handle: its range and which task coordinate each axis commands.

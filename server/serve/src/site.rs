@@ -12,6 +12,14 @@
 //! while the bus is away (up to [`SPOOL_MAX`]) and sent once it is back, each once
 //! (JetStream's de-duplication by message id).
 //!
+//! A machine has one operator site-wide: a new operator's lease is also claimed in the
+//! site's key-value bucket `hydrotwin_leases_<site>` (`create`, or compare-and-set for this
+//! session's own key), under the machine's name (`machine-<address>` for a real machine,
+//! `<server>-<session>` for a simulated one); a keeper refreshes it while the lease is held
+//! (the bucket forgets a key after the lease timeout) and deletes it when it goes. Two
+//! operators racing on two servers for one machine: one wins. While the bus is lost no new
+//! lease is given (a held one goes on).
+//!
 //! The control loops never touch the bus: the bridge reads the sessions' published frames
 //! as any client does. A bus that is lost or not up yet changes nothing but `site` in each
 //! session's description (`connected` or `lost`); the client keeps trying (every 0.25 s,
@@ -150,15 +158,115 @@ pub struct SiteLink {
     /// The settings.
     pub config: SiteConfig,
     client: OnceLock<async_nats::Client>,
+    /// The site's lease bucket, once made.
+    leases: tokio::sync::OnceCell<async_nats::jetstream::kv::Store>,
+    /// The lease keys this server holds, by session.
+    held: std::sync::Mutex<std::collections::HashMap<String, HeldLease>>,
+    /// How long the bucket keeps a key its holder does not refresh.
+    lease_ttl: Duration,
 }
 
 impl SiteLink {
-    /// Not joined yet.
-    pub fn new(config: SiteConfig) -> Self {
+    /// Not joined yet; leases forgotten `lease_ttl` after their last refresh.
+    pub fn new(config: SiteConfig, lease_ttl: Duration) -> Self {
         Self {
             config,
             client: OnceLock::new(),
+            leases: tokio::sync::OnceCell::new(),
+            held: std::sync::Mutex::new(std::collections::HashMap::new()),
+            lease_ttl,
         }
+    }
+
+    /// The name of `session`'s machine in the lease bucket.
+    fn lease_key(&self, session: &LiveSession) -> String {
+        if session.info.lease_key.is_empty() {
+            format!("{}-{}", self.config.server_name, session.id())
+        } else {
+            session.info.lease_key.clone()
+        }
+    }
+
+    /// The site's lease bucket (its stream made here: Debian's nats-server 2.9 answers
+    /// `create_key_value` in a form the client cannot read).
+    async fn leases(&self) -> Result<&async_nats::jetstream::kv::Store, String> {
+        use async_nats::jetstream::{self, stream};
+        self.leases
+            .get_or_try_init(|| async {
+                let client = self.connected().ok_or("the site bus is lost")?.clone();
+                let js = jetstream::new(client);
+                let bucket = format!("hydrotwin_leases_{}", self.config.site);
+                js.get_or_create_stream(stream::Config {
+                    name: format!("KV_{bucket}"),
+                    subjects: vec![format!("$KV.{bucket}.>")],
+                    max_messages_per_subject: 1,
+                    allow_rollup: true,
+                    deny_delete: true,
+                    allow_direct: true,
+                    discard: stream::DiscardPolicy::New,
+                    max_age: self.lease_ttl,
+                    num_replicas: self.config.stream_replicas,
+                    ..Default::default()
+                })
+                .await
+                .map_err(|e| format!("the site's lease bucket: {e}"))?;
+                js.get_key_value(bucket)
+                    .await
+                    .map_err(|e| format!("the site's lease bucket: {e}"))
+            })
+            .await
+    }
+
+    /// Claims `session`'s machine site-wide for `operator` (a new holder of its lease): refused
+    /// while another server's operator holds it, or while the bus is lost.
+    pub async fn claim(&self, session: &LiveSession, operator: &str) -> Result<(), String> {
+        use async_nats::jetstream::kv::{CreateErrorKind, Operation};
+        let kv = self.leases().await?;
+        if self.connected().is_none() {
+            return Err("the site bus is lost: no new operator until it is back".into());
+        }
+        let key = self.lease_key(session);
+        let value = json!({"server": self.config.server_name, "session": session.id(),
+                           "operator": operator})
+        .to_string()
+        .into_bytes();
+        let revision = match kv.create(&key, value.clone().into()).await {
+            Ok(revision) => revision,
+            Err(e) if e.kind() == CreateErrorKind::AlreadyExists => {
+                let entry = kv
+                    .entry(&key)
+                    .await
+                    .map_err(|e| format!("the site's lease: {e}"))?
+                    .filter(|e| e.operation == Operation::Put)
+                    .ok_or("the site's lease changed meanwhile: try again")?;
+                let holder: Value = serde_json::from_slice(&entry.value).unwrap_or(Value::Null);
+                let ours = holder["server"] == self.config.server_name.as_str()
+                    && holder["session"] == session.id();
+                if !ours {
+                    return Err(format!(
+                        "operator {} holds this machine on server {} (session {})",
+                        holder["operator"].as_str().unwrap_or("?"),
+                        holder["server"].as_str().unwrap_or("?"),
+                        holder["session"].as_str().unwrap_or("?")
+                    ));
+                }
+                kv.update(&key, value.clone().into(), entry.revision)
+                    .await
+                    .map_err(|e| format!("the site's lease: {e}"))?
+            }
+            Err(e) => return Err(format!("the site's lease: {e}")),
+        };
+        if let Ok(mut held) = self.held.lock() {
+            held.insert(
+                session.id().to_owned(),
+                HeldLease {
+                    key,
+                    revision,
+                    value,
+                },
+            );
+        }
+        Ok(())
     }
 
     /// `connected`, or `lost` (not up yet, or gone: the client keeps trying).
@@ -192,6 +300,17 @@ impl SiteLink {
             .get()
             .filter(|c| c.connection_state() == async_nats::connection::State::Connected)
     }
+}
+
+/// A lease key this server holds in the site's bucket.
+#[derive(Clone, Debug)]
+struct HeldLease {
+    /// The machine's name in the bucket.
+    key: String,
+    /// The revision last written.
+    revision: u64,
+    /// The holder, as written.
+    value: Vec<u8>,
 }
 
 /// The connection's options from the settings.
@@ -233,6 +352,7 @@ pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), Strin
         state.server_id.clone(),
     ));
     tokio::spawn(publish_status(Arc::clone(&state), Arc::clone(&link)));
+    tokio::spawn(keep_leases(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(publish_telemetry(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(answer_safety(state, link, client));
     Ok(())
@@ -253,6 +373,82 @@ async fn publish_status(state: Arc<AppState>, link: Arc<SiteLink>) {
             let subject = link.config.subject(session.id(), "status");
             let _ = client.publish(subject, status.to_string().into()).await;
         }
+    }
+}
+
+/// Refreshes the site's keys of the leases this server's sessions hold, four times per lease
+/// timeout, and deletes those whose lease has gone (released, revoked, expired). A key that
+/// cannot be refreshed because someone else's revision is there (the bus was away past the
+/// timeout and another operator took the machine) revokes the local lease.
+async fn keep_leases(state: Arc<AppState>, link: Arc<SiteLink>) {
+    let mut every = tokio::time::interval((link.lease_ttl / 4).max(Duration::from_millis(50)));
+    every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        every.tick().await;
+        if link.connected().is_none() {
+            continue;
+        }
+        let Ok(kv) = link.leases().await else {
+            continue;
+        };
+        let held: Vec<(String, HeldLease)> = link
+            .held
+            .lock()
+            .map(|h| h.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+            .unwrap_or_default();
+        for (id, lease) in held {
+            let HeldLease {
+                key,
+                revision,
+                value,
+            } = lease;
+            let session = sessions(&state).into_iter().find(|s| s.id() == id);
+            let holding = session.as_ref().is_some_and(|s| s.lease.holder().is_some());
+            if holding {
+                match kv.update(&key, value.clone().into(), revision).await {
+                    Ok(next) => {
+                        if let Ok(mut h) = link.held.lock() {
+                            h.insert(
+                                id,
+                                HeldLease {
+                                    key,
+                                    revision: next,
+                                    value,
+                                },
+                            );
+                        }
+                    }
+                    // A claim for a new holder moved the revision meanwhile: nothing lost.
+                    Err(_)
+                        if link
+                            .held
+                            .lock()
+                            .is_ok_and(|h| h.get(&id).map(|v| v.revision) != Some(revision)) => {}
+                    Err(e) => {
+                        tracing::warn!(key, error = %e, "site: the lease was lost; revoked here");
+                        if let Some(s) = &session
+                            && s.lease.revoke().is_some()
+                            && let Some(c) = &s.commander
+                        {
+                            let _ = c.send(SessionCommand::Disable);
+                        }
+                        forget(&link, &id, revision);
+                    }
+                }
+            } else {
+                let _ = kv.delete_expect_revision(&key, Some(revision)).await;
+                forget(&link, &id, revision);
+            }
+        }
+    }
+}
+
+/// Forgets `session`'s key if it is still at `revision` (a new holder's claim since is kept).
+fn forget(link: &SiteLink, session: &str, revision: u64) {
+    if let Ok(mut h) = link.held.lock()
+        && h.get(session).map(|v| v.revision) == Some(revision)
+    {
+        h.remove(session);
     }
 }
 

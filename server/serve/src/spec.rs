@@ -495,6 +495,7 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         handle: Some(HandleInfo::of(&machine)),
         started_ms: crate::catalog::now_ms(),
         start_unix_ns: hydrotwin_record::unix_now_ns(),
+        lease_key: address.map_or_else(String::new, machine_lease_key),
     };
     let modes = Modes {
         control_mode: control.name().into(),
@@ -528,6 +529,16 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     )
     .map(|session| session.with_lease_timeout(ctx.lease_timeout))
     .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// A real machine's name for its site-wide operator lease: `machine-<address>`, every
+/// character but letters and digits as `_` (`machine-127_0_0_1_9000`).
+fn machine_lease_key(address: &str) -> String {
+    let name: String = address
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    format!("machine-{name}")
 }
 
 /// Sends a new session's loop its first commands: the modes asked for, then the gains of
@@ -815,6 +826,7 @@ fn start_replay(
         handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
         start_unix_ns: recording_start(&path),
+        lease_key: String::new(),
     };
     let modes = Modes {
         control_mode: "recorded".into(),

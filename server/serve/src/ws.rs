@@ -412,7 +412,7 @@ async fn run(mut socket: WebSocket, session: &LiveSession, client: &Client) {
                 heard = tokio::time::Instant::now();
                 let replies = match message {
                     Message::Text(text) => on_text(text.as_str(), session, client, &mut subscribed, &mut client_channels, &mut followed),
-                    Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels),
+                    Message::Binary(bytes) => on_binary(&bytes, session, client, &client_channels).await,
                     Message::Close(_) => {
                         // Answered, so the client sees its own close code (RFC 6455 §5.5.1).
                         let _ = tokio::time::timeout(SEND_TIMEOUT, socket.flush()).await;
@@ -713,7 +713,7 @@ fn set_parameters(
     }
 }
 
-fn on_binary(
+async fn on_binary(
     bytes: &[u8],
     session: &LiveSession,
     client: &Client,
@@ -761,8 +761,11 @@ fn on_binary(
             }
             let name = SessionService::from_id(service_id)
                 .map_or("unknown service", |s| s.name_and_type().0);
-            let outcome = service_request(service_id, payload, session.info.coordinates.len())
-                .and_then(|r| authorise_and_act(r, session, client));
+            let outcome = match service_request(service_id, payload, session.info.coordinates.len())
+            {
+                Ok(r) => authorise_and_act(r, session, client).await,
+                Err(e) => Err(e),
+            };
             client.log(
                 session,
                 &format!("service {name}"),
@@ -797,8 +800,36 @@ fn send(session: &LiveSession, command: SessionCommand) -> Result<(), String> {
     }
 }
 
+/// What a lease acquired locally (`acquired`) comes to: a renewal, or a new holder who finds
+/// the session disabled (enabling is its own act: the disable is queued ahead of the enable
+/// it sends next).
+fn acquired_lease(
+    acquired: Acquired,
+    session: &LiveSession,
+    client: &Client,
+) -> Result<String, String> {
+    match acquired {
+        Acquired::Renewed => Ok("lease held (renewed)".into()),
+        Acquired::New { expired } => {
+            let queued = session.commander.as_ref().map_or(Ok(()), |c| {
+                c.queue(SessionCommand::Disable).map_err(|e| e.to_string())
+            });
+            if let Err(e) = queued {
+                session.lease.release(client.id);
+                return Err(e);
+            }
+            Ok(match expired {
+                Some(name) => format!(
+                    "lease held (operator {name}'s had expired); the session is disabled: enable to drive"
+                ),
+                None => "lease held; the session is disabled: enable to drive".into(),
+            })
+        }
+    }
+}
+
 /// Checks the client's right to `request` and carries it out; `Ok` says what happened.
-fn authorise_and_act(
+async fn authorise_and_act(
     request: Request,
     session: &LiveSession,
     client: &Client,
@@ -845,26 +876,18 @@ fn authorise_and_act(
             }
             Ok("queued for the next control tick".into())
         }
-        Request::Acquire => match session.lease.acquire(client.id, &client.principal.name)? {
-            Acquired::Renewed => Ok("lease held (renewed)".into()),
-            Acquired::New { expired } => {
-                // A new holder starts from a disabled session: enabling is its own act (the
-                // disable queued ahead of the enable it sends next).
-                let queued = session.commander.as_ref().map_or(Ok(()), |c| {
-                    c.queue(SessionCommand::Disable).map_err(|e| e.to_string())
-                });
-                if let Err(e) = queued {
-                    session.lease.release(client.id);
-                    return Err(e);
-                }
-                Ok(match expired {
-                    Some(name) => format!(
-                        "lease held (operator {name}'s had expired); the session is disabled: enable to drive"
-                    ),
-                    None => "lease held; the session is disabled: enable to drive".into(),
-                })
+        Request::Acquire => {
+            let acquired = session.lease.acquire(client.id, &client.principal.name)?;
+            // A new holder on a server of a site holds the machine site-wide, or not at all.
+            if matches!(acquired, Acquired::New { .. })
+                && let Some(site) = &client.state.site
+                && let Err(e) = site.claim(session, &client.principal.name).await
+            {
+                session.lease.release(client.id);
+                return Err(e);
             }
-        },
+            acquired_lease(acquired, session, client)
+        }
         Request::Release => {
             session.lease.release(client.id);
             Ok("lease released".into())
