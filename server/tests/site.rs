@@ -534,6 +534,7 @@ async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
         won(&won_a) != won(&won_b),
         "exactly one wins: {won_a} / {won_b}"
     );
+    let winner_addr = if won(&won_a) { alpha.addr } else { beta.addr };
     let (winner, loser, mut winner_socket, winner_ids, mut loser_socket, loser_ids) = if won(&won_a)
     {
         (won_a, won_b, a, a_ids, b, b_ids)
@@ -569,6 +570,21 @@ async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
         call += 1;
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+    // Now the first operator is the one refused; and with the bus lost, no new lease is
+    // given on its server, while the holder's goes on.
+    let refused = common::call_service(&mut winner_socket, winner_ids[acquire], 100).await;
+    assert_ne!(refused["ok"], true, "{refused}");
+    bus.kill();
+    site_reads(winner_addr, "lost", Duration::from_secs(3)).await;
+    let refused = common::call_service(&mut winner_socket, winner_ids[acquire], 101).await;
+    assert!(
+        refused["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("site bus is lost")),
+        "{refused}"
+    );
+    let renewed = common::call_service(&mut loser_socket, loser_ids[acquire], 102).await;
+    assert_eq!(renewed["ok"], true, "the holder's lease goes on: {renewed}");
     alpha.shutdown().await;
     beta.shutdown().await;
 }
