@@ -47,6 +47,15 @@ fn bad_configs_are_refused_with_the_line() {
             "bind = \"127.0.0.1:0\"\n[[sessions]]\nmachine = \"bulldozer\"\n",
             "sessions[1]: machine",
         ),
+        // The site bus: its names are subject tokens, its keys known.
+        (
+            "bind = \"127.0.0.1:0\"\n[site]\nurl = \"nats://127.0.0.1:4222\"\nsite = \"quarry north\"\nserver_name = \"a\"\n",
+            "site = \"quarry north\"",
+        ),
+        (
+            "bind = \"127.0.0.1:0\"\n[site]\nurl = \"nats://127.0.0.1:4222\"\nsite = \"q\"\nserver_name = \"a\"\ncreds = \"x\"\n",
+            "line 6",
+        ),
     ] {
         let file = dir.join("bad.toml");
         std::fs::write(&file, text).unwrap();
@@ -67,6 +76,17 @@ fn bad_configs_are_refused_with_the_line() {
         .output()
         .unwrap();
     assert!(!missing.status.success());
+    // `--nats` needs the site's and this server's names.
+    let half = Command::new(BIN)
+        .args(["serve", "--nats", "nats://127.0.0.1:4222"])
+        .output()
+        .unwrap();
+    assert!(!half.status.success());
+    let said = String::from_utf8_lossy(&half.stderr);
+    assert!(
+        said.contains("--site") && said.contains("--server-name"),
+        "{said}"
+    );
     let version = Command::new(BIN).arg("--version").output().unwrap();
     assert!(version.status.success());
     assert!(
