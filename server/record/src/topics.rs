@@ -95,19 +95,13 @@ impl Topic {
     /// struct's name (`hydrotwin.Joints`), or for a topic in one of Foxglove's well-known
     /// shapes Foxglove's name (`foxglove.FrameTransforms`), which its panels recognise.
     pub fn schema_name(self) -> String {
-        match self.foxglove() {
-            Some((name, _)) => format!("foxglove.{name}"),
-            None => format!("hydrotwin.{}", self.generated().0),
-        }
+        self.advertised().0.clone()
     }
 
     /// The JSON Schema of its messages: generated from their struct (draft 2020-12), or for a
     /// topic in one of Foxglove's shapes Foxglove's own.
     pub fn schema(self) -> Value {
-        match self.foxglove() {
-            Some((_, text)) => serde_json::from_str(text).unwrap_or_default(),
-            None => self.generated().1.clone(),
-        }
+        self.advertised().1.clone()
     }
 
     /// For a topic in one of Foxglove's well-known shapes: the shape's name and its JSON
@@ -128,24 +122,31 @@ impl Topic {
         }
     }
 
-    /// The struct's name and schema, generated once per process (every connection and
-    /// recording advertises them).
-    fn generated(self) -> &'static (String, Value) {
-        static GENERATED: std::sync::OnceLock<Vec<(String, Value)>> = std::sync::OnceLock::new();
-        let all = GENERATED.get_or_init(|| Topic::ALL.iter().map(|t| t.generate()).collect());
+    /// Its schema's name and schema, made once per process (every connection and recording
+    /// advertises them).
+    fn advertised(self) -> &'static (String, Value) {
+        static ADVERTISED: std::sync::OnceLock<Vec<(String, Value)>> = std::sync::OnceLock::new();
+        let all = ADVERTISED.get_or_init(|| Topic::ALL.iter().map(|t| t.describe()).collect());
         let at = Topic::ALL.iter().position(|t| *t == self).unwrap_or(0);
         &all[at]
     }
 
-    /// The struct's name and schema.
-    fn generate(self) -> (String, Value) {
+    /// Its schema's name and schema: Foxglove's for one of its shapes, else `hydrotwin.` and
+    /// the struct's name with the schema generated from the struct.
+    fn describe(self) -> (String, Value) {
         fn of<M: JsonSchema>() -> (String, Value) {
             (
                 M::schema_name().into_owned(),
                 schemars::schema_for!(M).into(),
             )
         }
-        match self {
+        if let Some((name, text)) = self.foxglove() {
+            return (
+                format!("foxglove.{name}"),
+                serde_json::from_str(text).unwrap_or_default(),
+            );
+        }
+        let (name, schema) = match self {
             Self::Joints => of::<Joints>(),
             Self::Pressures => of::<Pressures>(),
             Self::Tip => of::<Tip>(),
@@ -156,11 +157,11 @@ impl Topic {
             Self::JoystickStiffness => of::<JoystickStiffness>(),
             Self::ControlCommand => of::<ControlCommand>(),
             Self::ControlMode => of::<ControlMode>(),
-            Self::Events => of::<Log>(),
             Self::LoopTiming => of::<LoopTiming>(),
-            Self::Transforms => of::<FrameTransforms>(),
-            Self::Scene => of::<SceneUpdate>(),
-        }
+            // Foxglove's shapes, answered above.
+            Self::Events | Self::Transforms | Self::Scene => (String::new(), Value::Null),
+        };
+        (format!("hydrotwin.{name}"), schema)
     }
 }
 

@@ -396,13 +396,14 @@ async fn keep_leases(state: Arc<AppState>, link: Arc<SiteLink>) {
             .lock()
             .map(|h| h.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
             .unwrap_or_default();
+        let running = sessions(&state);
         for (id, lease) in held {
             let HeldLease {
                 key,
                 revision,
                 value,
             } = lease;
-            let session = sessions(&state).into_iter().find(|s| s.id() == id);
+            let session = running.iter().find(|s| s.id() == id);
             let holding = session.as_ref().is_some_and(|s| s.lease.holder().is_some());
             if holding {
                 match kv.update(&key, value.clone().into(), revision).await {

@@ -99,6 +99,13 @@ pub struct Scene {
     base_node: usize,
 }
 
+/// The base colour of the scene's material `index` (grey for one it does not have).
+fn material_color(index: usize) -> [f32; 4] {
+    hydrotwin_scene::MATERIALS
+        .get(index)
+        .map_or([0.5; 4], |m| m.base_color)
+}
+
 /// A material's colour as Foxglove's.
 fn color(rgba: [f32; 4]) -> topics::Color {
     let [r, g, b, a] = rgba.map(|c| micro(f64::from(c)));
@@ -235,9 +242,7 @@ impl Scene {
             )],
         );
         for solid in &self.world {
-            let rgba = hydrotwin_scene::MATERIALS
-                .get(solid.material)
-                .map_or([0.5; 4], |m| m.base_color);
+            let rgba = material_color(solid.material);
             match solid.shape {
                 Shape::Cuboid { min, max } => world.cubes.push(topics::SolidPrimitive {
                     pose: pose(&Isometry3::translation(
@@ -311,9 +316,7 @@ impl Scene {
             .zip(&self.piece_diameters_m)
         {
             let placed = c0 * at_pin;
-            let rgba = hydrotwin_scene::MATERIALS
-                .get(piece.mesh.0)
-                .map_or([0.5; 4], |m| m.base_color);
+            let rgba = material_color(piece.mesh.0);
             linkage.cylinders.push(cylinder(
                 &(placed * Point3::origin()),
                 &(placed * Point3::new(piece.length_m, 0.0, 0.0)),
