@@ -16,6 +16,7 @@ pub mod stream;
 
 pub mod api;
 pub mod auth;
+pub mod hub;
 pub mod lease;
 pub mod listen;
 pub mod parameters;

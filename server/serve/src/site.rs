@@ -4,7 +4,8 @@
 //! downsampled to `telemetry_rate_hz` (`/events` whole), on
 //! `hydrotwin.<site>.<server>.<session>.topic.<topic>` (`/machine/joints` →
 //! `topic.machine.joints`); and answers e-stop and disable requests from anywhere on the
-//! site on `hydrotwin.<site>.<server>.<session>.safety` (`{"command":"estop"|"disable"}`),
+//! site on `hydrotwin.<site>.<server>.<session>.safety` (`{"command":"estop"|"disable"}`,
+//! optionally `"by"`: who asks, for the event log),
 //! which go to the loop by its safety path, never behind input. Every event the server
 //! logs (who did what, and what the machines did) and every score it keeps go to the site's
 //! JetStream streams `HYDROTWIN_EVENTS_<site>` (`hydrotwin.<site>.<server>.events`) and
@@ -19,6 +20,13 @@
 //! (the bucket forgets a key after the lease timeout) and deletes it when it goes. Two
 //! operators racing on two servers for one machine: one wins. While the bus is lost no new
 //! lease is given (a held one goes on).
+//!
+//! Each server also says it is there, at 1 Hz, on `hydrotwin.<site>.<server>.server`
+//! (`{"server", "site", "sessions": [ids], "server_run", "at_ms"}`): the hub learns from it
+//! which sessions have ended. A hub that relays a session to its supervisors asks for its
+//! telemetry at full rate by publishing on `….<session>.watch` (at least every
+//! [`WATCH_FOR`]`/ 3`); telemetry messages carry their Unix time in the
+//! [`UNIX_NS_HEADER`] header.
 //!
 //! The control loops never touch the bus: the bridge reads the sessions' published frames
 //! as any client does. A bus that is lost or not up yet changes nothing but `site` in each
@@ -38,6 +46,10 @@ use std::time::Duration;
 pub const STATUS_EVERY: Duration = Duration::from_secs(1);
 /// Most events and scores held while the bus is away; past it the oldest go (counted).
 pub const SPOOL_MAX: usize = 100_000;
+/// A session's telemetry goes at full rate for this long after a hub asked (`….watch`).
+pub const WATCH_FOR: Duration = Duration::from_secs(3);
+/// The header of a telemetry message that carries its Unix time, ns.
+pub const UNIX_NS_HEADER: &str = "Hydrotwin-Unix-Ns";
 
 /// `site` of the serve config: where the site's bus is and who this server is on it.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -164,6 +176,8 @@ pub struct SiteLink {
     held: std::sync::Mutex<std::collections::HashMap<String, HeldLease>>,
     /// How long the bucket keeps a key its holder does not refresh.
     lease_ttl: Duration,
+    /// Until when each session's telemetry goes at full rate (a hub relays it).
+    watched: std::sync::Mutex<std::collections::HashMap<String, std::time::Instant>>,
 }
 
 impl SiteLink {
@@ -175,7 +189,38 @@ impl SiteLink {
             leases: tokio::sync::OnceCell::new(),
             held: std::sync::Mutex::new(std::collections::HashMap::new()),
             lease_ttl,
+            watched: std::sync::Mutex::new(std::collections::HashMap::new()),
         }
+    }
+
+    /// The bus client, once [`SiteLink::connect`]ed.
+    pub(crate) fn client(&self) -> Option<&async_nats::Client> {
+        self.client.get()
+    }
+
+    /// Connects in the background (returns at once; the bus may be down) and keeps the client.
+    pub(crate) async fn connect(&self) -> Result<async_nats::Client, String> {
+        let addresses = self
+            .config
+            .url
+            .split(',')
+            .map(|u| u.trim().parse::<async_nats::ServerAddr>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("site url {}: {e}", self.config.url))?;
+        let client = options(&self.config)
+            .connect(addresses)
+            .await
+            .map_err(|e| format!("site url {}: {e}", self.config.url))?;
+        let _ = self.client.set(client.clone());
+        Ok(client)
+    }
+
+    /// Whether a hub relays `session` now (its telemetry then goes at full rate).
+    fn is_watched(&self, session: &str) -> bool {
+        self.watched.lock().is_ok_and(|w| {
+            w.get(session)
+                .is_some_and(|until| *until > std::time::Instant::now())
+        })
     }
 
     /// The name of `session`'s machine in the lease bucket.
@@ -295,7 +340,7 @@ impl SiteLink {
         }
     }
 
-    fn connected(&self) -> Option<&async_nats::Client> {
+    pub(crate) fn connected(&self) -> Option<&async_nats::Client> {
         self.client
             .get()
             .filter(|c| c.connection_state() == async_nats::connection::State::Connected)
@@ -338,11 +383,7 @@ fn options(config: &SiteConfig) -> async_nats::ConnectOptions {
 /// Joins the site: connects in the background and starts publishing and answering; returns
 /// at once (the bus may be down: the server works alone meanwhile).
 pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), String> {
-    let client = options(&link.config)
-        .connect(link.config.url.as_str())
-        .await
-        .map_err(|e| format!("site url {}: {e}", link.config.url))?;
-    let _ = link.client.set(client.clone());
+    let client = link.connect().await?;
     let (kept, spooled) = tokio::sync::mpsc::unbounded_channel();
     state.catalog.forward_to(kept);
     tokio::spawn(spool(
@@ -354,8 +395,27 @@ pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), Strin
     tokio::spawn(publish_status(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(keep_leases(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(publish_telemetry(Arc::clone(&state), Arc::clone(&link)));
+    tokio::spawn(follow_watchers(Arc::clone(&link), client.clone()));
     tokio::spawn(answer_safety(state, link, client));
     Ok(())
+}
+
+/// Notes the hubs' `….<session>.watch` requests: that session's telemetry at full rate for
+/// [`WATCH_FOR`].
+async fn follow_watchers(link: Arc<SiteLink>, client: async_nats::Client) {
+    use futures_util::StreamExt as _;
+    let Ok(mut asks) = client.subscribe(link.config.subject("*", "watch")).await else {
+        tracing::error!("site: watch requests not taken");
+        return;
+    };
+    while let Some(ask) = asks.next().await {
+        let session = ask.subject.split('.').nth(3).unwrap_or_default().to_owned();
+        if let Ok(mut w) = link.watched.lock() {
+            let now = std::time::Instant::now();
+            w.retain(|_, until| *until > now);
+            w.insert(session, now + WATCH_FOR);
+        }
+    }
 }
 
 /// Each session's status, at [`STATUS_EVERY`], while connected.
@@ -367,12 +427,30 @@ async fn publish_status(state: Arc<AppState>, link: Arc<SiteLink>) {
         let Some(client) = link.connected() else {
             continue;
         };
-        for session in sessions(&state) {
+        let running = sessions(&state);
+        let at_ms = crate::catalog::now_ms();
+        for session in &running {
             let mut status = session.describe();
             link.annotate(&mut status);
+            if let Some(o) = status.as_object_mut() {
+                o.insert("start_unix_ns".into(), json!(session.info.start_unix_ns));
+                o.insert("at_ms".into(), json!(at_ms));
+            }
             let subject = link.config.subject(session.id(), "status");
             let _ = client.publish(subject, status.to_string().into()).await;
         }
+        let here = json!({
+            "server": link.config.server_name,
+            "site": link.config.site,
+            "sessions": running.iter().map(|s| s.id()).collect::<Vec<_>>(),
+            "server_run": state.server_id,
+            "at_ms": at_ms,
+        });
+        let subject = format!(
+            "hydrotwin.{}.{}.server",
+            link.config.site, link.config.server_name
+        );
+        let _ = client.publish(subject, here.to_string().into()).await;
     }
 }
 
@@ -489,14 +567,22 @@ async fn session_telemetry(session: Arc<LiveSession>, link: Arc<SiteLink>) {
         let Some(client) = link.connected() else {
             continue;
         };
-        let due = frame.timestamp_ns >= next_ns;
+        let due = frame.timestamp_ns >= next_ns || link.is_watched(session.id());
         if due {
             next_ns = frame.timestamp_ns.saturating_add(every_ns);
         }
+        let mut headers = async_nats::HeaderMap::new();
+        let unix_ns = session
+            .info
+            .start_unix_ns
+            .saturating_add(frame.timestamp_ns);
+        headers.insert(UNIX_NS_HEADER, unix_ns.to_string().as_str());
         for (topic, payload) in &frame.messages {
             if due || *topic == hydrotwin_record::topics::Topic::Events {
                 let subject = link.config.topic_subject(session.id(), topic.name());
-                let _ = client.publish(subject, payload.clone().into()).await;
+                let _ = client
+                    .publish_with_headers(subject, headers.clone(), payload.clone().into())
+                    .await;
             }
         }
     }
@@ -522,10 +608,13 @@ async fn answer_safety(state: Arc<AppState>, link: Arc<SiteLink>, client: async_
             |e| format!("refused: {e}"),
         );
         let command = answer.get("command").and_then(Value::as_str).unwrap_or("?");
+        // Who asked, as the asker says it (a hub: `supervisor sam at hub`), else the site.
+        let asked: Value = serde_json::from_slice(&request.payload).unwrap_or(Value::Null);
+        let by = asked["by"].as_str().unwrap_or(&link.config.site);
         if let Err(e) = state.catalog.log_event(
             &state.server_id,
             Some(session).filter(|s| !s.is_empty()),
-            ("site", &link.config.site),
+            ("site", by),
             &format!("site_{command}"),
             request.subject.as_str(),
             &outcome,
@@ -567,7 +656,7 @@ fn safety(state: &AppState, session: &str, payload: &[u8]) -> Value {
 }
 
 /// The site's streams of what servers keep: `(name, subjects)`.
-fn streams(site: &str) -> [(String, String); 2] {
+pub(crate) fn streams(site: &str) -> [(String, String); 2] {
     [
         (
             format!("HYDROTWIN_EVENTS_{site}"),
@@ -584,7 +673,7 @@ fn streams(site: &str) -> [(String, String); 2] {
 /// while the bus is away or a stream is not there yet, retried until JetStream acknowledges
 /// it (a message id, `<server run>-<n>`, makes a retry that had landed a duplicate JetStream
 /// drops).
-async fn spool(
+pub(crate) async fn spool(
     link: Arc<SiteLink>,
     client: async_nats::Client,
     mut spooled: tokio::sync::mpsc::UnboundedReceiver<crate::catalog::Kept>,

@@ -48,7 +48,7 @@ pub fn channel_id(topic: Topic) -> Option<u32> {
         .map(|i| i as u32 + 1)
 }
 
-fn channels() -> Vec<Channel> {
+pub(crate) fn channels() -> Vec<Channel> {
     STREAMED
         .iter()
         .filter_map(|topic| {

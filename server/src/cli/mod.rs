@@ -57,6 +57,9 @@ enum Command {
     Snapshot(snapshot::SnapshotArgs),
     /// Serve live sessions over HTTP and foxglove.websocket.v1 (until SIGINT / SIGTERM).
     Serve(serve::ServeArgs),
+    /// Serve the site console for supervisors: every server and session of a site on its NATS
+    /// bus, their telemetry relayed, e-stops over the bus (until SIGINT / SIGTERM).
+    Hub(serve::HubArgs),
     /// Simulated scenarios: thesis experiments with their metrics.
     #[command(subcommand)]
     Sim(sim::SimCommand),
@@ -126,7 +129,10 @@ where
         text: value.to_string(),
         code: 0,
     };
-    if matches!(cli.command, Command::Serve(_) | Command::Rig(_)) {
+    if matches!(
+        cli.command,
+        Command::Serve(_) | Command::Hub(_) | Command::Rig(_)
+    ) {
         init_logging();
     }
     let result = match cli.command {
@@ -136,6 +142,7 @@ where
         Command::Analyze(command) => analyze::run(command).map(json),
         Command::Sim(command) => sim::run(command),
         Command::Serve(args) => serve::run(args).map(json),
+        Command::Hub(args) => serve::run_hub(args).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),
         Command::Rig(args) => rig::run_rig(args).map(json),
         Command::LinkKey(args) => rig::new_link_key(args).map(json),

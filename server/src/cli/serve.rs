@@ -3,6 +3,7 @@
 
 use super::Failure;
 use hydrotwin_serve::auth::{TokenEntry, Tokens};
+use hydrotwin_serve::hub::HubConfig;
 use hydrotwin_serve::{ServeConfig, start};
 use hydrotwin_sim::input::parse_toml;
 use serde_json::{Value, json};
@@ -39,6 +40,111 @@ pub(super) struct ServeArgs {
     /// This server's name on the site.
     #[arg(long, requires = "nats")]
     server_name: Option<String>,
+}
+
+#[derive(Debug, clap::Args)]
+pub(super) struct HubArgs {
+    /// Settings file (TOML: `bind`, `data_dir`, `tokens`, `[site]` with the bus's credentials
+    /// and TLS, …; every key: assets/hub.toml). Flags win over it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The site's NATS bus (`nats://HOST:PORT`, several comma-separated).
+    #[arg(long)]
+    nats: Option<String>,
+    /// The site's name on the bus.
+    #[arg(long)]
+    site: Option<String>,
+    /// The hub's own name on the bus (what it logs under) [default: hub].
+    #[arg(long)]
+    name: Option<String>,
+    /// Address and port to listen on [default: 127.0.0.1:8090].
+    #[arg(long)]
+    bind: Option<SocketAddr>,
+    /// Data directory: tokens in `tokens.toml` (generated and printed on first start), the
+    /// hub's own events in `hub.sqlite` [default: hub-data].
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Let clients without a token watch [default: only when bound to loopback].
+    #[arg(long)]
+    allow_anonymous_watch: Option<bool>,
+    /// Serve the browser console from this `web/` directory instead of the built-in copy.
+    #[arg(long)]
+    web_dir: Option<PathBuf>,
+}
+
+/// The hub's settings: the defaults, then the file, then the flags.
+fn hub_settings(args: &HubArgs) -> Result<HubConfig, Failure> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Failure::input("config", format!("{}: {e}", path.display())))?;
+            parse_toml::<HubConfig>(&path.display().to_string(), &text)
+                .map_err(|e| Failure::input("config", e.to_string()))?
+        }
+        None => {
+            if args.nats.is_none() || args.site.is_none() {
+                return Err(Failure::input(
+                    "hub",
+                    "--nats URL and --site NAME are needed (or a --config with [site])",
+                ));
+            }
+            HubConfig::default()
+        }
+    };
+    if let Some(url) = &args.nats {
+        config.site.url = url.clone();
+    }
+    if let Some(site) = &args.site {
+        config.site.site = site.clone();
+    }
+    if let Some(name) = &args.name {
+        config.site.server_name = name.clone();
+    }
+    if let Some(bind) = args.bind {
+        config.bind = bind;
+    }
+    if let Some(dir) = &args.data_dir {
+        config.data_dir = Some(dir.clone());
+    }
+    if config.data_dir.is_none() {
+        config.data_dir = Some("hub-data".into());
+    }
+    if let Some(dir) = &args.web_dir {
+        config.web_dir = Some(dir.clone());
+    }
+    if args.allow_anonymous_watch.is_some() {
+        config.anonymous_watch = args.allow_anonymous_watch;
+    }
+    config
+        .site
+        .check()
+        .map_err(|e| Failure::input("config", e))?;
+    Ok(config)
+}
+
+pub(super) fn run_hub(args: HubArgs) -> Result<Value, Failure> {
+    let runtime = tokio::runtime::Runtime::new()
+        .map_err(|e| Failure::input("hub", format!("the async runtime: {e}")))?;
+    runtime.block_on(async {
+        let mut config = hub_settings(&args)?;
+        if config.tokens.is_empty()
+            && let Some(dir) = &config.data_dir
+        {
+            config.tokens = load_or_create_tokens(dir)?;
+        }
+        let running = hydrotwin_serve::hub::start(config)
+            .await
+            .map_err(|e| Failure::input("hub", e.to_string()))?;
+        eprintln!(
+            "hydrotwin: the site console is at http://{} (site {})",
+            running.addr, running.state.link.config.site
+        );
+        shutdown_signal().await;
+        eprintln!("hydrotwin: shutting down");
+        let addr = running.addr;
+        running.shutdown().await;
+        Ok(json!({"served": addr.to_string(), "stopped": true}))
+    })
 }
 
 /// The settings: the defaults (data in `./data`), then the file, then the flags.

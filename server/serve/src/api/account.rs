@@ -1,8 +1,7 @@
 //! `GET /api/me` (who the request is), `POST /api/sign-in` (`{"token"}`: the
 //! `hydrotwin_token` cookie, HttpOnly, SameSite=Strict) and `POST /api/sign-out`.
 
-use super::{ApiError, ApiResult, Caller, JsonBody, ok_json};
-use crate::AppState;
+use super::{ApiError, ApiResult, Authority, Caller, JsonBody, ok_json};
 use crate::auth::{Action, Principal, Role, check_origin};
 use axum::Router;
 use axum::extract::State;
@@ -12,18 +11,23 @@ use axum::routing::{get, post};
 use serde_json::json;
 use std::sync::Arc;
 
-pub(super) fn routes() -> Router<Arc<AppState>> {
+pub(crate) fn routes<S: Authority>() -> Router<Arc<S>> {
     Router::new()
-        .route("/api/me", get(me))
-        .route("/api/sign-in", post(sign_in))
+        .route("/api/me", get(me::<S>))
+        .route("/api/sign-in", post(sign_in::<S>))
         .route("/api/sign-out", post(sign_out))
 }
 
-/// Who the request's token (or cookie) is: `{"role", "name"}` (401 where watching needs a
-/// token and none was given).
-async fn me(caller: Caller) -> ApiResult {
+/// Who the request's token (or cookie) is: `{"role", "name", "kind"}` (`kind`: `server`, or
+/// `hub` with its `site`; 401 where watching needs a token and none was given).
+async fn me<S: Authority>(State(state): State<Arc<S>>, caller: Caller) -> ApiResult {
     let p = caller.may(Action::Watch)?;
-    Ok(ok_json(json!({"role": p.role, "name": p.name})))
+    let mut answer = state.console();
+    if let Some(o) = answer.as_object_mut() {
+        o.insert("role".into(), json!(p.role));
+        o.insert("name".into(), json!(p.name));
+    }
+    Ok(ok_json(answer))
 }
 
 /// `POST /api/sign-in` body.
@@ -36,14 +40,14 @@ struct SignIn {
 }
 
 /// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict).
-async fn sign_in(
-    State(state): State<Arc<AppState>>,
+async fn sign_in<S: Authority>(
+    State(state): State<Arc<S>>,
     headers: HeaderMap,
     JsonBody(sign): JsonBody<SignIn>,
 ) -> ApiResult {
-    check_origin(&headers, &state.config.allowed_origins)?;
+    check_origin(&headers, state.allowed_origins())?;
     let principal = state
-        .tokens
+        .tokens()
         .principal(Some(sign.token.as_str()), false)
         .map_err(|r| {
             let anonymous = Principal {

@@ -3,8 +3,7 @@
 //! `GET /api/machines/{id}/robot.urdf` with its meshes at `GET /api/machines/{id}/meshes/{file}`
 //! (the URDF names them relative to itself).
 
-use super::{Allowed, ApiError, ApiResult, ToWatch, ok_json, typed};
-use crate::AppState;
+use super::{Allowed, ApiError, ApiResult, Authority, ToWatch, ok_json, typed};
 use axum::Router;
 use axum::extract::{Path, Query};
 use axum::routing::get;
@@ -12,7 +11,7 @@ use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::sync::Arc;
 
-pub(super) fn routes() -> Router<Arc<AppState>> {
+pub(crate) fn routes<S: Authority>() -> Router<Arc<S>> {
     Router::new()
         .route("/api/library", get(library))
         .route("/api/machines/{id}/model.glb", get(machine_model))

@@ -7,15 +7,15 @@
 //! `Result<_, ApiError>`: one error type, mapped to its response once
 //! (`{"error": {"kind", "message"}}`).
 
-mod account;
+pub(crate) mod account;
 mod events;
-mod machines;
+pub(crate) mod machines;
 mod recordings;
 mod sessions;
 mod training;
 
 use super::AppState;
-use super::auth::{Action, AuthRefusal, Principal, Role, allows};
+use super::auth::{Action, AuthRefusal, Principal, Role, Tokens, allows};
 use axum::Router;
 use axum::extract::{FromRequest, FromRequestParts, Query, Request};
 use axum::http::StatusCode;
@@ -35,6 +35,67 @@ pub fn router() -> Router<Arc<AppState>> {
         .merge(events::routes())
 }
 
+/// What the REST guards and the account routes need of whoever serves them (a server's
+/// [`AppState`], the site hub's state): who a request is, the tokens, the origins allowed,
+/// where what callers did is logged, and what the console is talking to.
+pub trait Authority: Send + Sync + 'static {
+    /// Who a request is, or why it is refused (origin, token).
+    fn principal(
+        &self,
+        headers: &axum::http::HeaderMap,
+        query_token: Option<&str>,
+    ) -> Result<Principal, AuthRefusal>;
+    /// The tokens and their roles.
+    fn tokens(&self) -> &Tokens;
+    /// Browser origins allowed besides the server's own.
+    fn allowed_origins(&self) -> &[String];
+    /// Keeps what `who` did and how it went in the event log.
+    fn log(
+        &self,
+        session: Option<&str>,
+        who: &Principal,
+        action: &str,
+        detail: &str,
+        outcome: &str,
+    );
+    /// What `GET /api/me` adds for the console: `{"kind": "server"}` or `{"kind": "hub",
+    /// "site"}`.
+    fn console(&self) -> serde_json::Value;
+}
+
+impl Authority for AppState {
+    fn principal(
+        &self,
+        headers: &axum::http::HeaderMap,
+        query_token: Option<&str>,
+    ) -> Result<Principal, AuthRefusal> {
+        AppState::principal(self, headers, query_token)
+    }
+
+    fn tokens(&self) -> &Tokens {
+        &self.tokens
+    }
+
+    fn allowed_origins(&self) -> &[String] {
+        &self.config.allowed_origins
+    }
+
+    fn log(
+        &self,
+        session: Option<&str>,
+        who: &Principal,
+        action: &str,
+        detail: &str,
+        outcome: &str,
+    ) {
+        AppState::log(self, session, who, action, detail, outcome);
+    }
+
+    fn console(&self) -> serde_json::Value {
+        serde_json::json!({"kind": "server"})
+    }
+}
+
 /// Why a request failed: its status, a machine-readable kind and a sentence.
 #[derive(Debug)]
 pub struct ApiError {
@@ -51,6 +112,11 @@ impl ApiError {
             kind,
             message: message.to_string(),
         }
+    }
+
+    /// The sentence.
+    pub fn message(&self) -> &str {
+        &self.message
     }
 
     /// 400 `invalid_input`.
@@ -120,12 +186,12 @@ impl Caller {
     }
 }
 
-impl FromRequestParts<Arc<AppState>> for Caller {
+impl<S: Authority> FromRequestParts<Arc<S>> for Caller {
     type Rejection = ApiError;
 
     async fn from_request_parts(
         parts: &mut Parts,
-        state: &Arc<AppState>,
+        state: &Arc<S>,
     ) -> Result<Self, Self::Rejection> {
         let query = query_of(parts);
         Ok(Self(state.principal(
@@ -159,14 +225,14 @@ impl Permission for ToAudit {
 }
 
 /// A caller allowed `P`: the route's guard, refused (401, 403) before its body is read.
-pub struct Allowed<P>(pub Principal, std::marker::PhantomData<P>);
+pub struct Allowed<P>(pub Principal, pub std::marker::PhantomData<P>);
 
-impl<P: Permission> FromRequestParts<Arc<AppState>> for Allowed<P> {
+impl<P: Permission, S: Authority> FromRequestParts<Arc<S>> for Allowed<P> {
     type Rejection = ApiError;
 
     async fn from_request_parts(
         parts: &mut Parts,
-        state: &Arc<AppState>,
+        state: &Arc<S>,
     ) -> Result<Self, Self::Rejection> {
         let caller = Caller::from_request_parts(parts, state).await?;
         caller.may(P::ACTION)?;
@@ -215,7 +281,7 @@ where
 }
 
 /// `body` with a content type.
-fn typed(body: Vec<u8>, content_type: &'static str) -> Response {
+pub(crate) fn typed(body: Vec<u8>, content_type: &'static str) -> Response {
     let mut response = body.into_response();
     response.headers_mut().insert(
         axum::http::header::CONTENT_TYPE,
@@ -225,7 +291,7 @@ fn typed(body: Vec<u8>, content_type: &'static str) -> Response {
 }
 
 /// `value` as a JSON answer.
-fn ok_json(value: serde_json::Value) -> Response {
+pub(crate) fn ok_json(value: serde_json::Value) -> Response {
     axum::Json(value).into_response()
 }
 
