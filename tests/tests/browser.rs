@@ -17,6 +17,8 @@
 
 #[path = "../../server/tests/common/mod.rs"]
 mod common;
+#[path = "../../server/tests/nats/mod.rs"]
+mod nats;
 
 use fantoccini::actions::{
     Actions, InputSource, KeyAction, KeyActions, PointerAction, TouchActions,
@@ -899,4 +901,130 @@ async fn two_fingers_drive_with_the_on_screen_stick_and_deadman() {
         b
     })
     .await;
+}
+
+/// Issue 21 item 4: a supervisor at the site hub (a real `nats-server` on loopback, a server
+/// joined to it, the hub) sees the site's session live with its server, stops it with the
+/// card's E-STOP over the bus (the alert appears in the banner, the machine's own server says
+/// e-stopped), and watches its page, the telemetry relayed by the hub.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_supervisor_at_the_hub_sees_the_site_and_stops_a_machine_over_the_bus() {
+    use hydrotwin::serve::hub::{self, HubConfig};
+    use hydrotwin::serve::site::SiteConfig;
+    let _one = ONE_BROWSER.lock().await;
+    let Some(mut bus) = nats::Bus::new("browser-hub") else {
+        return;
+    };
+    bus.start();
+    let Some(b) = Browser::start().await else {
+        return;
+    };
+    let data = data_dir("hub");
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        data_dir: Some(data.clone()),
+        site: Some(SiteConfig::new(&bus.url(), "yard", "alpha")),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let hub = hub::start(HubConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        site: SiteConfig::new(&bus.url(), "yard", "hub"),
+        tokens: vec![token("supervisor-token", Role::Supervisor, "sam")],
+        ..HubConfig::default()
+    })
+    .await
+    .unwrap();
+    let body = async {
+        b.open(hub.addr, "/").await;
+        b.wait_for(
+            "the site's card",
+            "document.querySelector('[data-testid=\"card-alpha.s1\"]')",
+            Duration::from_secs(15),
+        )
+        .await;
+        assert_eq!(b.text("server-alpha.s1").await, "alpha");
+        assert!(
+            b.text("state-alpha.s1").await.starts_with("disabled"),
+            "{}",
+            b.text("state-alpha.s1").await
+        );
+        assert!(
+            b.eval("document.querySelector('[data-testid=\"estop-alpha.s1\"]').disabled")
+                .await
+                == json!(true),
+            "an anonymous watcher cannot stop"
+        );
+        b.sign_in("supervisor-token", "supervisor").await;
+        b.wait_for(
+            "the card again",
+            "document.querySelector('[data-testid=\"estop-alpha.s1\"]')?.disabled === false",
+            Duration::from_secs(10),
+        )
+        .await;
+        b.click("estop-alpha.s1").await;
+        b.wait_for(
+            "acknowledged",
+            "document.querySelector('[data-testid=said]').textContent.includes('acknowledged')",
+            Duration::from_secs(5),
+        )
+        .await;
+        b.wait_for(
+            "the alert in the banner",
+            "document.querySelector('[role=alert] [data-testid=\"alert-e_stopped-alpha.s1\"]')",
+            Duration::from_secs(5),
+        )
+        .await;
+        let own = get_json(server.addr, "/api/sessions").await;
+        assert_eq!(
+            own["sessions"][0]["status"]["safety"], "e_stopped",
+            "the machine's own server"
+        );
+        // The session's page at the hub: the relayed stream, the twin, the state.
+        b.click("card-alpha.s1").await;
+        b.wait_for(
+            "relayed frames",
+            "window.__hydrotwin.live && window.__hydrotwin.live.timeS > 0",
+            Duration::from_secs(15),
+        )
+        .await;
+        let t0 = b
+            .eval("window.__hydrotwin.live.timeS")
+            .await
+            .as_f64()
+            .unwrap();
+        b.wait_for(
+            "time advances",
+            &format!("window.__hydrotwin.live.timeS > {t0} + 0.5"),
+            Duration::from_secs(10),
+        )
+        .await;
+        b.wait_for(
+            "the twin",
+            "window.__hydrotwin.twin && window.__hydrotwin.twin.loaded",
+            Duration::from_secs(30),
+        )
+        .await;
+        b.wait_for(
+            "e-stopped",
+            "document.querySelector('[data-testid=state]').textContent.startsWith('e-stopped')",
+            Duration::from_secs(5),
+        )
+        .await;
+        assert!(b.text("at-hub").await.contains("Server alpha"));
+        let errors: Vec<_> = b
+            .log()
+            .await
+            .into_iter()
+            .filter(|(level, _)| level == "SEVERE")
+            .collect();
+        assert!(errors.is_empty(), "console errors: {errors:?}");
+    };
+    tokio::time::timeout(TEST_LIMIT, body)
+        .await
+        .expect("done within the test's limit");
+    b.close().await;
+    hub.shutdown().await;
+    server.shutdown().await;
 }

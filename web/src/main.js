@@ -5,12 +5,15 @@
 //                     trainer controls
 //   /recordings/{id}  a recording replayed (trainers start the replay; the view is the
 //                     session view with a timeline)
+// At the site hub (`/api/me` says `kind: "hub"`), `/` is the site overview (site.js) and a
+// session's page is its telemetry relayed by the hub, with the e-stop over the bus.
 // Signing in stores the token in an HttpOnly cookie (POST /api/sign-in); the role the server
 // reports decides what the page offers, and the server checks every request again.
 
 import { api, ApiError } from './api.js';
 import { el } from './ui.js';
 import { overview } from './overview.js';
+import { siteOverview } from './site.js';
 import { sessionView, replayView } from './session.js';
 
 const state = { me: null, dispose: null };
@@ -64,7 +67,7 @@ function header() {
     : el('span.identity', {}, me ? el('span', { 'data-testid': 'identity' }, 'watching (anonymous)') : null, signInForm());
   return el('header', {},
     el('a.brand', { href: '/', 'data-link': true }, 'hydrotwin'),
-    el('nav', {}, el('a', { href: '/', 'data-link': true }, 'Overview')),
+    el('nav', {}, el('a', { href: '/', 'data-link': true }, me && me.kind === 'hub' ? `Site ${me.site}` : 'Overview')),
     who);
 }
 
@@ -90,6 +93,8 @@ async function render() {
     state.dispose = await sessionView(main, decodeURIComponent(match[1]), context);
   } else if ((match = path.match(/^\/recordings\/([^/]+)$/))) {
     state.dispose = await replayView(main, decodeURIComponent(match[1]), context);
+  } else if (state.me.kind === 'hub') {
+    state.dispose = await siteOverview(main, context);
   } else {
     state.dispose = await overview(main, context);
   }

@@ -153,7 +153,8 @@ export async function sessionView(main, id, context, replay = null) {
       if (s.connected) {
         connection.textContent = 'connected';
         connection.className = 'connection ok';
-        stream.getParameters();
+        // The hub has no parameters: they are on the machine's own server.
+        if (context.me.kind !== 'hub') stream.getParameters();
       } else {
         live.leaseHeld = false;
         connection.textContent = `disconnected (${s.closeCode}${s.reason ? `: ${s.reason}` : ''}), retrying in ${age(s.retryInMs)}`;
@@ -237,13 +238,21 @@ export async function sessionView(main, id, context, replay = null) {
   estop.addEventListener('click', () => call('/session/estop'));
 
   // --- Operator -----------------------------------------------------------------------
+  // At the hub a session is watched and stopped, never driven: drive on its own server.
+  const atHub = context.me.kind === 'hub';
   const leaseText = el('span', { 'data-testid': 'lease' }, info.operator ? `held by ${info.operator}` : 'free');
-  disposers.push(operatorPanel(side, {
-    info, role, live, stream, call, feel, leaseText, stiffnessShare, describe: () => describe(),
-  }));
+  if (!atHub) {
+    disposers.push(operatorPanel(side, {
+      info, role, live, stream, call, feel, leaseText, stiffnessShare, describe: () => describe(),
+    }));
+  } else {
+    side.append(el('section.panel', { 'data-testid': 'at-hub' }, el('h3', {}, `Server ${info.server}`),
+      el('p.hint', {}, 'Relayed by the site hub: watch and e-stop here; the operator drives on the machine\'s own server.'),
+      el('div.row', {}, el('span.label', {}, 'operator'), leaseText)));
+  }
 
   // --- Trainer, replay timeline, events: panels of their own -------------------------
-  if (can.manage(role) && info.backend !== 'replay') {
+  if (can.manage(role) && info.backend !== 'replay' && !atHub) {
     disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));
   }
   if (replay) disposers.push(replayTimeline(main, plots, { id, role, replay, call }));

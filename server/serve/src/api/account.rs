@@ -39,7 +39,8 @@ struct SignIn {
     token: String,
 }
 
-/// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict).
+/// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict);
+/// answers as `GET /api/me` does.
 async fn sign_in<S: Authority>(
     State(state): State<Arc<S>>,
     headers: HeaderMap,
@@ -69,7 +70,12 @@ async fn sign_in<S: Authority>(
         sign.token
     ))
     .map_err(|_| ApiError::invalid("the token cannot be a cookie"))?;
-    let mut response = ok_json(json!({"role": principal.role, "name": principal.name}));
+    let mut answer = state.console();
+    if let Some(o) = answer.as_object_mut() {
+        o.insert("role".into(), json!(principal.role));
+        o.insert("name".into(), json!(principal.name));
+    }
+    let mut response = ok_json(answer);
     response.headers_mut().insert(header::SET_COOKIE, cookie);
     Ok(response)
 }

@@ -1,0 +1,130 @@
+// The site overview, at the hub (`hydrotwin hub`): the site's alerts (a banner), every server
+// and every session of the site as a live card with its server, state (live or lost) and
+// alerts, an E-STOP per session that goes over the bus, the site's event log and its score
+// book (from JetStream). Refreshed every second; the sessions' own pages are the session
+// view, its telemetry relayed by the hub.
+
+import { api, can } from './api.js';
+import { el, fmt, describeState } from './ui.js';
+
+const REFRESH_MS = 1000;
+const LOG_MS = 3000;
+
+/** An alert in words: what, where. */
+function alertItem(alert) {
+  const where = alert.session ? el('a', { href: `/sessions/${encodeURIComponent(alert.session)}`, 'data-link': true }, alert.session) : alert.server;
+  return el('li', { class: `alert ${alert.kind}`, 'data-testid': `alert-${alert.kind}-${alert.session || alert.server}` },
+    el('strong', {}, alert.kind.replaceAll('_', ' ')), ' · ', where, ': ', alert.message);
+}
+
+function sessionCard(session, role, say) {
+  const status = session.status || {};
+  const lost = session.state === 'lost';
+  const state = lost ? { text: `lost (${(session.age_ms / 1000).toFixed(1)} s)`, cls: 'stale' } : describeState(status, NaN);
+  const row = (label, value, testid) => el('div.row', {}, el('span.label', {}, label), el('span', { 'data-testid': testid }, value));
+  const stop = el('button.danger', {
+    'data-testid': `estop-${session.id}`,
+    disabled: !can.estop(role) || lost,
+    title: can.estop(role) ? 'E-stop this machine over the site bus' : 'Sign in (supervisor, operator or trainer) to stop a machine',
+    onclick: async (e) => {
+      e.preventDefault();
+      e.stopPropagation();
+      try {
+        const answer = await api(`/api/sessions/${encodeURIComponent(session.id)}/estop`, { method: 'POST' });
+        say(`${session.id}: e-stop acknowledged in ${answer.answered_ms.toFixed(0)} ms`);
+      } catch (err) {
+        say(`${session.id}: e-stop failed: ${err.message}`, true);
+      }
+    },
+  }, 'E-STOP');
+  return el('a.card', { href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}` },
+    el('div.card-title', {}, el('strong', {}, session.id), ' ', session.machine),
+    el('span', { class: `state ${state.cls}`, 'data-testid': `state-${session.id}` }, state.text), ' ', stop,
+    row('server', session.server, `server-${session.id}`),
+    row('backend', session.backend + (session.scenario ? ` · ${session.scenario}` : '')),
+    row('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—')),
+    row('mode', `${session.control_mode} · ${session.reflection}`),
+    row('tip-over margin', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`),
+    row('session time', fmt(status.time_s, 's', 1), `time-${session.id}`),
+    row('alerts', session.alerts.length ? session.alerts.map((a) => a.kind.replaceAll('_', ' ')).join(', ') : 'none', `alerts-${session.id}`));
+}
+
+/** The event log's table: newest first. */
+function eventRows(events) {
+  return [el('tr', {}, ['time', 'server', 'session', 'who', 'what', 'outcome'].map((h) => el('th', {}, h))),
+    ...events.slice().reverse().map((e) => el('tr', {},
+      el('td', {}, new Date(e.at_ms).toLocaleTimeString()), el('td', {}, e.server ?? ''), el('td', {}, e.session_id ?? ''),
+      el('td', {}, `${e.role} ${e.principal}`), el('td', {}, e.action), el('td', {}, e.outcome)))];
+}
+
+/** The score book's table: newest first, one row per metric. */
+function scoreRows(sets) {
+  const rows = [];
+  for (const set of sets.slice().reverse()) {
+    for (const [scenario, metric, value, passed] of set.scores) {
+      rows.push(el('tr', {}, el('td', {}, new Date(set.at_ms).toLocaleString()), el('td', {}, set.server_name),
+        el('td', {}, set.trainee ?? '—'), el('td', {}, scenario), el('td', {}, metric),
+        el('td', {}, Number.isFinite(value) ? value.toPrecision(4) : '—'), el('td', {}, passed ? 'pass' : 'fail')));
+    }
+  }
+  return [el('tr', {}, ['when', 'server', 'trainee', 'scenario', 'metric', 'value', ''].map((h) => el('th', {}, h))), ...rows];
+}
+
+export async function siteOverview(main, context) {
+  const role = context.me.role;
+  const alerts = el('ul.alerts', { role: 'alert', 'data-testid': 'alerts' });
+  const bus = el('span', { 'data-testid': 'bus' }, '');
+  const servers = el('table.recordings', { 'data-testid': 'servers' });
+  const cards = el('div.cards', { 'data-testid': 'cards' });
+  const problem = el('p.error', { 'data-testid': 'site-problem' });
+  const said = el('p.hint', { 'data-testid': 'said' });
+  const events = el('table.recordings', { 'data-testid': 'site-events' });
+  const scores = el('table.recordings', { 'data-testid': 'site-scores' });
+  const say = (text, bad = false) => { said.textContent = text; said.className = bad ? 'error' : 'hint'; };
+  main.append(
+    el('section', {}, el('h2', {}, `Site ${context.me.site}`, ' ', bus), alerts, problem, said),
+    el('section', {}, el('h2', {}, 'Servers'), servers),
+    el('section', {}, el('h2', {}, 'Sessions'), cards));
+  if (can.audit(role)) {
+    main.append(el('section', {}, el('h2', {}, 'Site event log'), events),
+      el('section', {}, el('h2', {}, 'Scores'), scores));
+  } else {
+    main.append(el('p.hint', {}, 'Sign in to read the site\'s event log and scores.'));
+  }
+  let stopped = false;
+  const refresh = async () => {
+    try {
+      const site = await api('/api/sessions');
+      bus.textContent = `· bus ${site.bus}`;
+      bus.className = site.bus === 'connected' ? 'connection ok' : 'connection bad';
+      alerts.replaceChildren(...site.alerts.map(alertItem));
+      alerts.hidden = site.alerts.length === 0;
+      servers.replaceChildren(el('tr', {}, ['server', 'state', 'sessions', 'last heard'].map((h) => el('th', {}, h))),
+        ...site.servers.map((s) => el('tr', { 'data-testid': `server-${s.name}` }, el('td', {}, s.name),
+          el('td', {}, el('span', { class: `state ${s.state === 'live' ? 'running' : 'stale'}` }, s.state)),
+          el('td', {}, s.sessions.join(', ') || '—'), el('td', {}, `${(s.age_ms / 1000).toFixed(1)} s ago`))));
+      cards.replaceChildren(...(site.sessions.length ? site.sessions.map((s) => sessionCard(s, role, say)) : [el('p', {}, 'No session of the site has been heard yet.')]));
+      problem.textContent = '';
+    } catch (e) {
+      problem.textContent = `site: ${e.message}`;
+    }
+  };
+  const refreshLog = async () => {
+    if (!can.audit(role)) return;
+    try {
+      events.replaceChildren(...eventRows((await api('/api/events?limit=30')).events));
+      scores.replaceChildren(...scoreRows((await api('/api/scores?limit=20')).scores));
+    } catch (e) {
+      events.replaceChildren(el('tr', {}, el('td', {}, `event log: ${e.message}`)));
+    }
+  };
+  await refresh();
+  await refreshLog();
+  const timer = setInterval(() => { if (!stopped) refresh(); }, REFRESH_MS);
+  const slowTimer = setInterval(() => { if (!stopped) refreshLog(); }, LOG_MS);
+  return () => {
+    stopped = true;
+    clearInterval(timer);
+    clearInterval(slowTimer);
+  };
+}
