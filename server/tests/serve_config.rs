@@ -37,6 +37,50 @@ fn the_documented_defaults_are_the_defaults() {
 }
 
 #[test]
+fn the_hub_s_documented_defaults_are_the_defaults_and_bad_hub_settings_are_refused() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/hub.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let parsed: hydrotwin::serve::hub::HubConfig = parse_toml(path, &text).unwrap();
+    assert_eq!(parsed, hydrotwin::serve::hub::HubConfig::default());
+    let dir = temp_dir("hub");
+    for (args, expected) in [
+        (vec!["hub"], "--nats URL and --site NAME"),
+        (
+            vec!["hub", "--nats", "nats://127.0.0.1:4222", "--site", "a site"],
+            "site = \"a site\"",
+        ),
+        (
+            vec![
+                "hub",
+                "--nats",
+                "nats://127.0.0.1:4222",
+                "--site",
+                "s",
+                "--name",
+                "a.b",
+            ],
+            "server_name",
+        ),
+        (
+            vec!["hub", "--nats", "nats://127.0.0.1:notaport", "--site", "s"],
+            "site url",
+        ),
+    ] {
+        let out = Command::new(BIN)
+            .args(&args)
+            .arg("--data-dir")
+            .arg(&dir)
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{args:?}");
+        let answer: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let message = answer["error"]["message"].as_str().unwrap();
+        assert!(message.contains(expected), "{args:?}: {message}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn bad_configs_are_refused_with_the_line() {
     let dir = temp_dir("bad");
     for (text, expected) in [
