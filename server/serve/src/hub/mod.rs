@@ -365,14 +365,35 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         ));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
+    // A server's connection handling (limits, read timeouts, no Nagle), its defaults.
+    let defaults = crate::ServeConfig::default();
+    let limits = crate::listen::Limits::within_descriptors(
+        defaults.max_connections,
+        defaults.reserved_connections,
+        Duration::from_secs_f64(defaults.read_timeout_s),
+        crate::listen::raise_descriptor_limit(),
+    )
+    .map_err(HubError::Config)?;
+    let may_stop: crate::listen::MayStop = {
+        let state = Arc::clone(&state);
+        Arc::new(move |request: &axum::http::request::Parts| {
+            let query = crate::api::query_of(request);
+            Authority::principal(
+                &*state,
+                &request.headers,
+                query.get("token").map(String::as_str),
+            )
+            .is_ok_and(|p| crate::auth::allows(p.role, crate::auth::Action::EStop))
+        })
+    };
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(async move {
-        let _ = axum::serve(listener, app)
-            .with_graceful_shutdown(async {
-                let _ = rx.await;
-            })
-            .await;
-    });
+    let task = tokio::spawn(crate::listen::serve(
+        listener,
+        app,
+        crate::listen::Gate::new(limits),
+        may_stop,
+        rx,
+    ));
     tracing::info!(%addr, site = config.site.site, "hub serving");
     Ok(RunningHub {
         addr,

@@ -168,6 +168,7 @@ async fn websocket(
     State(hub): State<Arc<HubState>>,
     Query(query): Query<HashMap<String, String>>,
     caller: Caller,
+    axum::Extension(held): axum::Extension<crate::listen::HeldSlot>,
     upgrade: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
     let who = caller.may(Action::Watch)?.clone();
@@ -194,5 +195,9 @@ async fn websocket(
             "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
         ));
     }
-    Ok(upgrade.on_upgrade(move |socket| super::relay::serve(socket, hub, who, id, described)))
+    // The connection's place is held for as long as the WebSocket lives.
+    Ok(upgrade.on_upgrade(move |socket| async move {
+        super::relay::serve(socket, hub, who, id, described).await;
+        drop(held);
+    }))
 }
