@@ -7,7 +7,8 @@
 //!   services back over the bus.
 //! - [`routes`]: `GET /api/sessions` (every session of the site, with `server` and `state`),
 //!   `GET /api/sessions/{id}`, `POST /api/sessions/{id}/estop|disable` (request/reply over
-//!   the bus), `GET /api/events` and `GET /api/scores` (the site's JetStream streams),
+//!   the bus), `GET /api/events` and `GET /api/scores` (the site's JetStream streams, as
+//!   [`book`] follows them),
 //!   `GET /api/trainees/{name}/scores`; and a server's `/api/me`, sign-in, machines and
 //!   console.
 //!
@@ -15,6 +16,7 @@
 //! stopping machines) is kept in the hub's own catalog and goes to the site's event stream
 //! like a server's.
 
+pub mod book;
 pub mod relay;
 pub mod roster;
 pub mod routes;
@@ -85,6 +87,10 @@ pub struct HubState {
     pub roster: Mutex<roster::Roster>,
     /// The sessions watched through the hub.
     pub relays: relay::Relays,
+    /// The site's event log (its stream's newest entries).
+    pub events: Arc<book::Book>,
+    /// The site's score book (its stream's newest entries).
+    pub scores: Arc<book::Book>,
 }
 
 impl Authority for HubState {
@@ -233,55 +239,7 @@ impl HubState {
             ))
         }
     }
-
-    /// The newest `limit` entries of the site's stream `stream` that `keep` keeps, oldest
-    /// first, each with its stream sequence `seq` (at most [`SCAN_MAX`] entries read).
-    pub async fn site_log(
-        &self,
-        stream: &str,
-        keep: impl Fn(&Value) -> bool,
-        limit: usize,
-    ) -> Result<Vec<Value>, ApiError> {
-        use async_nats::jetstream;
-        let client = self.link.connected().ok_or_else(|| {
-            ApiError::new(
-                axum::http::StatusCode::SERVICE_UNAVAILABLE,
-                "site",
-                "the site bus is lost",
-            )
-        })?;
-        let js = jetstream::new(client.clone());
-        let Ok(stream) = js.get_stream(stream).await else {
-            // No server has kept anything yet.
-            return Ok(Vec::new());
-        };
-        let info = stream
-            .get_info()
-            .await
-            .map_err(|e| ApiError::new(axum::http::StatusCode::BAD_GATEWAY, "site", e))?;
-        let (first, mut seq) = (info.state.first_sequence.max(1), info.state.last_sequence);
-        let mut found = Vec::new();
-        let mut scanned = 0;
-        while seq >= first && found.len() < limit && scanned < SCAN_MAX {
-            if let Ok(message) = stream.get_raw_message(seq).await
-                && let Ok(mut entry) = serde_json::from_slice::<Value>(&message.payload)
-                && keep(&entry)
-            {
-                if let Some(o) = entry.as_object_mut() {
-                    o.insert("seq".into(), json!(seq));
-                }
-                found.push(entry);
-            }
-            seq -= 1;
-            scanned += 1;
-        }
-        found.reverse();
-        Ok(found)
-    }
 }
-
-/// Most stream entries one read of the site's log looks at.
-pub const SCAN_MAX: usize = 20_000;
 
 /// Why the hub could not start.
 #[derive(Debug, thiserror::Error)]
@@ -350,8 +308,21 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         link,
         roster: Mutex::new(roster::Roster::default()),
         relays: relay::Relays::default(),
+        events: Arc::default(),
+        scores: Arc::default(),
         config: config.clone(),
     });
+    let [(events, _), (scores, _)] = crate::site::streams(&config.site.site);
+    tokio::spawn(book::follow(
+        client.clone(),
+        events,
+        Arc::clone(&state.events),
+    ));
+    tokio::spawn(book::follow(
+        client.clone(),
+        scores,
+        Arc::clone(&state.scores),
+    ));
     tokio::spawn(listen(Arc::clone(&state), client));
     let app = routes::router()
         .with_state(Arc::clone(&state))

@@ -5,7 +5,6 @@ use super::HubState;
 use super::roster::split_id;
 use crate::api::{Allowed, ApiError, ApiResult, Caller, Permission, ToAudit, ToWatch, ok_json};
 use crate::auth::Action;
-use crate::site::streams;
 use axum::Router;
 use axum::extract::{Path, Query, State, WebSocketUpgrade};
 use axum::response::Response;
@@ -99,7 +98,7 @@ fn limit_of(query: &HashMap<String, String>, default: usize) -> Result<usize, Ap
     }
 }
 
-/// The site's event log from its JetStream stream, oldest first: `?session=<server>.<session>`,
+/// The site's event log from its JetStream stream (as [`super::book`] holds it), oldest first: `?session=<server>.<session>`,
 /// `?server=`, `?limit=` (200). Each event as its server kept it, with `session_id` the hub's
 /// id, `server` the server's name and `seq` its place in the stream.
 async fn events(
@@ -110,13 +109,12 @@ async fn events(
     let limit = limit_of(&query, 200)?;
     let session = query.get("session").map(|s| split_id(s).unwrap_or((s, "")));
     let server = query.get("server");
-    let [(events_stream, _), _] = streams(&hub.link.config.site);
     let keep = |e: &Value| {
         let from = e["server_name"].as_str().unwrap_or("");
         server.is_none_or(|s| s == from)
             && session.is_none_or(|(s, id)| s == from && e["session"] == id)
     };
-    let mut events = hub.site_log(&events_stream, keep, limit).await?;
+    let mut events = hub.events.newest(keep, limit);
     for e in &mut events {
         let (server, session) = (e["server_name"].clone(), e["session"].clone());
         if let Some(o) = e.as_object_mut() {
@@ -156,9 +154,8 @@ async fn trainee_scores(
 }
 
 async fn scored(hub: &HubState, trainee: Option<&str>, limit: usize) -> ApiResult {
-    let [_, (scores_stream, _)] = streams(&hub.link.config.site);
     let keep = |s: &Value| trainee.is_none_or(|t| s["trainee"] == t);
-    let sets = hub.site_log(&scores_stream, keep, limit).await?;
+    let sets = hub.scores.newest(keep, limit);
     Ok(ok_json(json!({"scores": sets})))
 }
 
