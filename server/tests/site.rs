@@ -292,6 +292,7 @@ async fn a_bus_down_or_lost_changes_nothing_but_site_and_the_server_joins_when_i
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_cluster_node_lost_leaves_no_status_gap_and_no_event_lost() {
+    let _one = ONE_CLUSTER.lock().await;
     let Some(mut nodes) = Bus::cluster("site-cluster") else {
         return;
     };
@@ -359,10 +360,42 @@ async fn a_cluster_node_lost_leaves_no_status_gap_and_no_event_lost() {
     server.shutdown().await;
 }
 
-/// A server of site `test` named `name` on `bus` whose session drives the real machine at
+/// A server of site `test` named `name` whose session drives the real machine at
 /// `machine` (nothing answers there: the lease is what is tested), with operator token
 /// `op-<name>`; its data directory holds the machine link's key.
-async fn server_of_machine(bus: &Bus, name: &str, machine: SocketAddr) -> (Running, PathBuf) {
+/// Held by a test that runs a three-node cluster: one at a time on two cores.
+static ONE_CLUSTER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+/// Waits up to 30 s for a three-node cluster's JetStream to make a stream of three copies.
+async fn jetstream_ready(url: &str) {
+    let js = async_nats::jetstream::new(async_nats::connect(url).await.unwrap());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while js
+        .get_or_create_stream(async_nats::jetstream::stream::Config {
+            name: "READY".into(),
+            subjects: vec!["ready".into()],
+            num_replicas: 3,
+            ..Default::default()
+        })
+        .await
+        .is_err()
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the cluster's JetStream is not up"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// [`server_of_machine`], joined to the bus at `url` (`bus`'s own, a link to it, or a
+/// cluster's nodes), the site's streams and bucket with `replicas` copies.
+async fn server_of_machine_on(
+    (url, replicas): (&str, usize),
+    bus: &Bus,
+    name: &str,
+    machine: SocketAddr,
+) -> (Running, PathBuf) {
     use hydrotwin::serve::auth::{Role, TokenEntry};
     let dir = bus.dir.join(format!("server-{name}"));
     std::fs::create_dir_all(dir.join("link-keys")).unwrap();
@@ -380,7 +413,10 @@ async fn server_of_machine(bus: &Bus, name: &str, machine: SocketAddr) -> (Runni
             role: Role::Operator,
             name: format!("operator-{name}"),
         }],
-        site: Some(SiteConfig::new(&bus.url(), "test", name)),
+        site: Some(SiteConfig {
+            stream_replicas: replicas,
+            ..SiteConfig::new(url, "test", name)
+        }),
         ..ServeConfig::default()
     })
     .await
@@ -388,20 +424,41 @@ async fn server_of_machine(bus: &Bus, name: &str, machine: SocketAddr) -> (Runni
     (server, dir)
 }
 
-/// Issue 21 item 3: a machine has one operator site-wide. Two servers whose sessions drive
-/// the same machine; their operators ask for the lease at once: exactly one gets it, the
+/// Issue 21 item 3: a machine has one operator site-wide. Two servers, on two nodes of a
+/// three-node cluster, whose sessions drive the same machine; their operators ask for the lease at once: exactly one gets it, the
 /// other is told who holds it; once the holder gives it back, the other gets it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
-    let Some(mut bus) = Bus::new("lease") else {
+    let _one = ONE_CLUSTER.lock().await;
+    let Some(mut nodes) = Bus::cluster("lease") else {
         return;
     };
-    bus.start();
+    for node in &mut nodes {
+        node.start();
+    }
+    // The cluster's JetStream elects its leaders first (a few seconds).
+    jetstream_ready(&nodes[2].url()).await;
+    // Each server on a node of its own; the bucket with three copies.
     let machine: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
-    let (alpha, _) = server_of_machine(&bus, "alpha", machine).await;
-    let (beta, _) = server_of_machine(&bus, "beta", machine).await;
+    let (alpha, _) = server_of_machine_on((&nodes[0].url(), 3), &nodes[0], "alpha", machine).await;
+    let (beta, _) = server_of_machine_on((&nodes[1].url(), 3), &nodes[1], "beta", machine).await;
     site_reads(alpha.addr, "connected", Duration::from_secs(5)).await;
     site_reads(beta.addr, "connected", Duration::from_secs(5)).await;
+    // The servers make the bucket when they join; its three copies elect a leader.
+    let js = async_nats::jetstream::new(async_nats::connect(nodes[2].url()).await.unwrap());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(stream) = js.get_stream("KV_hydrotwin_leases_test").await
+            && let Ok(info) = stream.get_info().await
+            && info
+                .cluster
+                .is_some_and(|c| c.leader.is_some() && c.replicas.len() == 2)
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the lease bucket has no leader");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     let (mut a, a_ids) = common::open_services(alpha.addr, Some("op-alpha")).await;
     let (mut b, b_ids) = common::open_services(beta.addr, Some("op-beta")).await;
     let acquire = "/session/lease_acquire";
@@ -454,7 +511,9 @@ async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
     // given on its server, while the holder's goes on.
     let refused = common::call_service(&mut winner_socket, winner_ids[acquire], 100).await;
     assert_ne!(refused["ok"], true, "{refused}");
-    bus.kill();
+    for node in &mut nodes {
+        node.kill();
+    }
     site_reads(winner_addr, "lost", Duration::from_secs(3)).await;
     let refused = common::call_service(&mut winner_socket, winner_ids[acquire], 101).await;
     assert!(
@@ -465,6 +524,123 @@ async fn two_operators_racing_on_two_servers_for_one_machine_one_wins() {
     );
     let renewed = common::call_service(&mut loser_socket, loser_ids[acquire], 102).await;
     assert_eq!(renewed["ok"], true, "the holder's lease goes on: {renewed}");
+    alpha.shutdown().await;
+    beta.shutdown().await;
+}
+
+/// A TCP forwarder on loopback to `to`, which the test can cut (every connection through it
+/// dropped, nothing accepted) and mend (on the same port): one server's own link to the bus.
+struct Link {
+    port: u16,
+    to: SocketAddr,
+    tasks: std::sync::Arc<std::sync::Mutex<Vec<tokio::task::JoinHandle<()>>>>,
+}
+
+impl Link {
+    async fn new(to: SocketAddr) -> Self {
+        let link = Self {
+            port: free_port(),
+            to,
+            tasks: std::sync::Arc::default(),
+        };
+        link.mend().await;
+        link
+    }
+
+    fn url(&self) -> String {
+        format!("nats://127.0.0.1:{}", self.port)
+    }
+
+    async fn mend(&self) {
+        let listener = tokio::net::TcpListener::bind(("127.0.0.1", self.port))
+            .await
+            .unwrap();
+        let (to, tasks) = (self.to, std::sync::Arc::clone(&self.tasks));
+        let accepting = tokio::spawn(async move {
+            while let Ok((mut inbound, _)) = listener.accept().await {
+                let forward = tokio::spawn(async move {
+                    if let Ok(mut outbound) = tokio::net::TcpStream::connect(to).await {
+                        let _ = tokio::io::copy_bidirectional(&mut inbound, &mut outbound).await;
+                    }
+                });
+                tasks.lock().unwrap().push(forward);
+            }
+        });
+        self.tasks.lock().unwrap().push(accepting);
+    }
+
+    fn cut(&self) {
+        for task in self.tasks.lock().unwrap().drain(..) {
+            task.abort();
+        }
+    }
+}
+
+/// Issue 21 item 3, the keeper: a holder whose server lost the bus for longer than the lease
+/// timeout loses the machine to an operator on another server; when its bus is back, its
+/// server finds the site's key taken, revokes the local lease and disables the session — one
+/// operator per machine, even across a partition.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_holder_cut_off_past_the_timeout_loses_the_machine_and_is_revoked_when_back() {
+    let Some(mut bus) = Bus::new("takeover") else {
+        return;
+    };
+    bus.start();
+    let node: SocketAddr = format!("127.0.0.1:{}", bus.port).parse().unwrap();
+    let alpha_link = Link::new(node).await;
+    let machine: SocketAddr = format!("127.0.0.1:{}", free_port()).parse().unwrap();
+    // Alpha reaches the bus only through its link; beta directly.
+    let (alpha, _) = server_of_machine_on((&alpha_link.url(), 1), &bus, "alpha", machine).await;
+    let (beta, _) = server_of_machine_on((&bus.url(), 1), &bus, "beta", machine).await;
+    site_reads(alpha.addr, "connected", Duration::from_secs(5)).await;
+    site_reads(beta.addr, "connected", Duration::from_secs(5)).await;
+    let (mut a, a_ids) = common::open_services(alpha.addr, Some("op-alpha")).await;
+    let (mut b, b_ids) = common::open_services(beta.addr, Some("op-beta")).await;
+    let acquire = "/session/lease_acquire";
+    let got = common::call_service(&mut a, a_ids[acquire], 1).await;
+    assert_eq!(got["ok"], true, "{got}");
+    // Alpha's link is cut; its operator stays active (heartbeats) past the lease timeout
+    // (2 s): the site's key expires, and beta's operator gets the machine.
+    alpha_link.cut();
+    site_reads(alpha.addr, "lost", Duration::from_secs(5)).await;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut call = 10;
+    loop {
+        let held = common::call_service(&mut a, a_ids[acquire], call).await;
+        assert_eq!(held["ok"], true, "alpha's lease goes on locally: {held}");
+        let taken = common::call_service(&mut b, b_ids[acquire], call).await;
+        if taken["ok"] == true {
+            break;
+        }
+        assert!(Instant::now() < deadline, "beta never got it: {taken}");
+        call += 1;
+        tokio::time::sleep(Duration::from_millis(400)).await;
+    }
+    // The link is back: alpha's keeper finds the key taken and revokes alpha's lease, though
+    // its operator goes on heartbeating; asking again, alpha's operator is told who holds it.
+    alpha_link.mend().await;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let refused = loop {
+        let renewed = common::call_service(&mut a, a_ids[acquire], call).await;
+        if renewed["ok"] != true {
+            break renewed;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "alpha's lease was not revoked: {renewed}"
+        );
+        call += 1;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    };
+    assert_eq!(described(alpha.addr).await["site"], "connected");
+    assert!(
+        refused["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("holds this machine on server beta")),
+        "{refused}"
+    );
+    let held = common::call_service(&mut b, b_ids[acquire], 101).await;
+    assert_eq!(held["ok"], true, "beta holds it: {held}");
     alpha.shutdown().await;
     beta.shutdown().await;
 }

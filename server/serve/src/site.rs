@@ -393,6 +393,7 @@ pub async fn join(state: Arc<AppState>, link: Arc<SiteLink>) -> Result<(), Strin
         state.server_id.clone(),
     ));
     tokio::spawn(publish_status(Arc::clone(&state), Arc::clone(&link)));
+    tokio::spawn(make_leases(Arc::clone(&link)));
     tokio::spawn(keep_leases(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(publish_telemetry(Arc::clone(&state), Arc::clone(&link)));
     tokio::spawn(follow_watchers(Arc::clone(&link), client.clone()));
@@ -451,6 +452,17 @@ async fn publish_status(state: Arc<AppState>, link: Arc<SiteLink>) {
             link.config.site, link.config.server_name
         );
         let _ = client.publish(subject, here.to_string().into()).await;
+    }
+}
+
+/// Makes the site's lease bucket as soon as the bus is there (on a fresh cluster its
+/// replicas take seconds to elect a leader: not on an operator's first claim).
+async fn make_leases(link: Arc<SiteLink>) {
+    loop {
+        if link.connected().is_some() && link.leases().await.is_ok() {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
     }
 }
 
