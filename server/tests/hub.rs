@@ -302,6 +302,26 @@ async fn relays_a_session(at: SocketAddr) {
         joints.len()
     );
     assert_eq!(joints[0]["measured_rad"].as_array().unwrap().len(), 4);
+    // `/scene`: the machine's and the world's models first (made at the hub: too large for
+    // a bus message), then what moves, relayed.
+    let mut scene = hub_socket(at, "m1.s1").await;
+    subscribe(&mut scene, "/scene").await;
+    let updates = received(&mut scene, Duration::from_secs(2)).await;
+    let models: Vec<&Value> = updates[0]["entities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["models"].as_array().is_some_and(|m| !m.is_empty()))
+        .collect();
+    assert!(
+        models.len() >= 4
+            && models
+                .iter()
+                .all(|e| e["models"][0]["media_type"] == "model/gltf-binary"),
+        "the fixed scene's link models: {} of them",
+        models.len()
+    );
+    assert!(updates.len() > 5, "{} /scene updates in 2 s", updates.len());
 }
 
 /// A site e-stop from the hub, over REST and over its WebSocket.
@@ -450,23 +470,42 @@ async fn survives_a_node_lost(at: SocketAddr, servers: &[Server], node: &mut Bus
             |e| e["action"] == "connect" && e["at_ms"].as_i64().unwrap() >= killed_ms,
         )
         .await;
+        eprintln!(
+            "{server}'s connect event at the hub {:?} after the node was killed",
+            killed.elapsed()
+        );
     }
-    let scores = common::http(
-        at,
-        "GET",
-        "/api/trainees/tom/scores",
-        "Authorization: Bearer sup\r\n",
-        "",
-    )
-    .await;
-    assert_eq!(scores.status, 200);
-    let sets = scores.json()["scores"].clone();
-    assert!(
-        sets.as_array()
+    // The score reaches the hub's score book through the stream (its consumer made again on
+    // a node that stayed up, where the killed node had it).
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let scores = common::http(
+            at,
+            "GET",
+            "/api/trainees/tom/scores",
+            "Authorization: Bearer sup\r\n",
+            "",
+        )
+        .await;
+        assert_eq!(scores.status, 200);
+        let sets = scores.json()["scores"].clone();
+        if sets
+            .as_array()
             .unwrap()
             .iter()
-            .any(|s| s["server_name"] == "m0" && s["trainee"] == "tom"),
-        "{sets}"
-    );
+            .any(|s| s["server_name"] == "m0" && s["trainee"] == "tom")
+        {
+            eprintln!(
+                "the score reached the hub {:?} after the node was killed",
+                killed.elapsed()
+            );
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no score of tom at the hub: {sets}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     drop(connections);
 }

@@ -1,7 +1,9 @@
 //! The site's event log and score book as the hub holds them: the newest [`BOOK_MAX`]
 //! entries of each of the site's JetStream streams, followed by an ordered consumer (from
 //! the newest [`BOOK_MAX`] at the hub's start, then every new one), so that a query is
-//! answered from memory — also while the bus is away — and never scans the stream.
+//! answered from memory — also while the bus is away — and never scans the stream. A
+//! consumer that falls silent while the stream holds more (its node lost) is made again
+//! from the last entry taken.
 
 use serde_json::{Value, json};
 use std::collections::VecDeque;
@@ -12,6 +14,8 @@ use std::time::Duration;
 pub const BOOK_MAX: usize = 20_000;
 /// Wait before following a stream again (not there yet, or its consumer lost).
 const RETRY: Duration = Duration::from_secs(1);
+/// How long a consumer may be silent before the stream is asked whether it missed anything.
+const CHECK_EVERY: Duration = Duration::from_secs(2);
 
 /// One stream's newest entries, each with its stream sequence `seq`.
 #[derive(Default)]
@@ -95,16 +99,33 @@ pub async fn follow(client: async_nats::Client, name: String, book: Arc<Book>) {
             tokio::time::sleep(RETRY).await;
             continue;
         };
-        while let Some(Ok(message)) = messages.next().await {
-            let Ok(seq) = message.info().map(|i| i.stream_sequence) else {
-                continue;
-            };
-            next = seq + 1;
-            if let Ok(mut entry) = serde_json::from_slice::<Value>(&message.payload) {
-                if let Some(o) = entry.as_object_mut() {
-                    o.insert("seq".into(), json!(seq));
+        // A consumer whose node went can stay silent: each CHECK_EVERY without a message,
+        // the stream is asked whether it holds more than was taken, and if so the consumer
+        // is made again from there.
+        let mut check = tokio::time::interval(CHECK_EVERY);
+        check.reset();
+        loop {
+            tokio::select! {
+                message = messages.next() => {
+                    let Some(Ok(message)) = message else { break };
+                    check.reset();
+                    let Ok(seq) = message.info().map(|i| i.stream_sequence) else {
+                        continue;
+                    };
+                    next = seq + 1;
+                    if let Ok(mut entry) = serde_json::from_slice::<Value>(&message.payload) {
+                        if let Some(o) = entry.as_object_mut() {
+                            o.insert("seq".into(), json!(seq));
+                        }
+                        book.push(entry);
+                    }
                 }
-                book.push(entry);
+                _ = check.tick() => {
+                    if stream.get_info().await.is_ok_and(|i| i.state.last_sequence >= next) {
+                        tracing::info!(stream = name, next, "hub: the stream's consumer fell silent; made again");
+                        break;
+                    }
+                }
             }
         }
         tokio::time::sleep(RETRY).await;

@@ -18,6 +18,7 @@ use crate::ws::{PING_EVERY, SEND_TIMEOUT, SILENT_AFTER, channel_id};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
 use futures_util::StreamExt;
 use hydrotwin_record::Topic;
+use hydrotwin_record::topics::Message as _;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex, Weak};
@@ -45,6 +46,8 @@ pub struct Relay {
     /// Its messages.
     pub messages: broadcast::Sender<Arc<Relayed>>,
     task: tokio::task::JoinHandle<()>,
+    /// `/scene`'s fixed part, made here on the first subscription ([`fixed_scene`]).
+    fixed_scene: tokio::sync::OnceCell<Option<Arc<Vec<u8>>>>,
 }
 
 impl Drop for Relay {
@@ -78,7 +81,11 @@ impl Relays {
         let (messages, _) = broadcast::channel(QUEUE);
         let prefix = format!("hydrotwin.{site}.{server}.{session}");
         let task = tokio::spawn(relay(client.clone(), prefix, messages.clone()));
-        let relay = Arc::new(Relay { messages, task });
+        let relay = Arc::new(Relay {
+            messages,
+            task,
+            fixed_scene: tokio::sync::OnceCell::new(),
+        });
         by_session.insert(id.to_owned(), Arc::downgrade(&relay));
         relay
     }
@@ -132,6 +139,32 @@ async fn relay(
             }
         }
     }
+}
+
+/// `/scene`'s fixed part for a session its server describes as `described` — the machine's
+/// links and its world, made from the built-in library as its server made them (the
+/// scenario's world, else flat soil; a replay's recorded world is not known here: soil).
+/// Made at the hub, for the part is too large for a bus message (its GLBs). `None` for a
+/// machine that is not built in.
+fn fixed_scene(described: &Value) -> Option<Vec<u8>> {
+    let id = described["machine"].as_str()?;
+    if !hydrotwin_sim::machines::BUILTIN
+        .iter()
+        .any(|(n, _, _)| *n == id)
+    {
+        return None;
+    }
+    let machine = hydrotwin_sim::machines::load(id).ok()?;
+    let world = match described["scenario"].as_str() {
+        Some(name) => hydrotwin_sim::scenario::load(name).ok()?.world(&machine),
+        None => crate::launch::soil(&machine),
+    };
+    let start_unix_ns = described["start_unix_ns"].as_u64().unwrap_or(0);
+    Some(
+        hydrotwin_sim::described::Scene::new(&machine, &world)
+            .fixed(start_unix_ns)
+            .encode(),
+    )
 }
 
 /// The services the hub offers a session's watchers: the safety ones, under the server's ids.
@@ -193,7 +226,25 @@ pub async fn serve(
                 let Some(Ok(incoming)) = incoming else { return };
                 heard = tokio::time::Instant::now();
                 let answer = match incoming {
-                    Message::Text(text) => on_text(&text, &mut subscribed).map(|t| Message::Text(Utf8Bytes::from(t))),
+                    Message::Text(text) => {
+                        let (answer, scene) = on_text(&text, &mut subscribed);
+                        // `/scene`: the machine and its world first, then what moves.
+                        if let Some(subscription) = scene
+                            && let Some(fixed) = relay.fixed_scene.get_or_init(|| async {
+                                let described = described.clone();
+                                tokio::task::spawn_blocking(move || fixed_scene(&described).map(Arc::new))
+                                    .await
+                                    .ok()
+                                    .flatten()
+                            }).await
+                        {
+                            let data = foxglove::message_data(subscription, start_unix_ns, fixed);
+                            if socket.send(Message::Binary(data.into())).await.is_err() {
+                                return;
+                            }
+                        }
+                        answer.map(|t| Message::Text(Utf8Bytes::from(t)))
+                    }
                     Message::Binary(bytes) => Some(on_binary(&bytes, &hub, &who, &id).await),
                     Message::Close(_) => return,
                     _ => None,
@@ -235,8 +286,13 @@ pub async fn serve(
 }
 
 /// A text message: subscriptions change; the rest is answered with a status saying why not.
-fn on_text(text: &str, subscribed: &mut BTreeMap<Topic, Vec<u32>>) -> Option<String> {
-    match foxglove::parse_text(text) {
+/// Also says the id of a new `/scene` subscription (its fixed part goes first).
+fn on_text(
+    text: &str,
+    subscribed: &mut BTreeMap<Topic, Vec<u32>>,
+) -> (Option<String>, Option<u32>) {
+    let mut scene = None;
+    let answer = match foxglove::parse_text(text) {
         Ok(ClientText::Subscribe { subscriptions }) => {
             let mut unknown = Vec::new();
             for s in subscriptions {
@@ -250,6 +306,9 @@ fn on_text(text: &str, subscribed: &mut BTreeMap<Topic, Vec<u32>>) -> Option<Str
                             ids.retain(|i| *i != s.id);
                         }
                         subscribed.entry(topic).or_default().push(s.id);
+                        if topic == Topic::Scene {
+                            scene = Some(s.id);
+                        }
                     }
                     None => unknown.push(s.channel_id.to_string()),
                 }
@@ -269,7 +328,8 @@ fn on_text(text: &str, subscribed: &mut BTreeMap<Topic, Vec<u32>>) -> Option<Str
              on the machine's own server",
         )),
         Err(e) => Some(foxglove::status(2, &e.to_string())),
-    }
+    };
+    (answer, scene)
 }
 
 /// A binary message: a call of a safety service goes over the bus; the answer says how it went.
