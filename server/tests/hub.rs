@@ -466,7 +466,8 @@ async fn survives_a_node_lost(at: SocketAddr, servers: &[Server], node: &mut Bus
         until_event(
             at,
             Some(&format!("{server}.s1")),
-            Duration::from_secs(15),
+            // The hub's consumer is made again once JetStream has its meta leader back.
+            Duration::from_secs(30),
             |e| e["action"] == "connect" && e["at_ms"].as_i64().unwrap() >= killed_ms,
         )
         .await;
@@ -477,7 +478,7 @@ async fn survives_a_node_lost(at: SocketAddr, servers: &[Server], node: &mut Bus
     }
     // The score reaches the hub's score book through the stream (its consumer made again on
     // a node that stayed up, where the killed node had it).
-    let deadline = Instant::now() + Duration::from_secs(15);
+    let deadline = Instant::now() + Duration::from_secs(30);
     loop {
         let scores = common::http(
             at,
