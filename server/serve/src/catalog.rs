@@ -430,6 +430,22 @@ impl Catalog {
         Ok(id)
     }
 
+    /// Keeps what `who` did (`action` on `detail`, and its `outcome`) in `server`'s event log;
+    /// an event that cannot be kept is a warning in the log, never a failed request.
+    pub fn log_by(
+        &self,
+        server: &str,
+        session: Option<&str>,
+        who: &crate::auth::Principal,
+        (action, detail, outcome): (&str, &str, &str),
+    ) {
+        let role = format!("{:?}", who.role).to_lowercase();
+        if let Err(e) = self.log_event(server, session, (&role, &who.name), action, detail, outcome)
+        {
+            tracing::warn!("event not kept: {e}");
+        }
+    }
+
     /// From now on, sends each event and score it keeps to `to` too (once: a later call is
     /// ignored).
     pub fn forward_to(&self, to: tokio::sync::mpsc::UnboundedSender<Kept>) {

@@ -179,17 +179,8 @@ impl AppState {
         detail: &str,
         outcome: &str,
     ) {
-        let role = format!("{:?}", who.role).to_lowercase();
-        if let Err(e) = self.catalog.log_event(
-            &self.server_id,
-            session,
-            (&role, &who.name),
-            action,
-            detail,
-            outcome,
-        ) {
-            tracing::warn!("event not kept: {e}");
-        }
+        self.catalog
+            .log_by(&self.server_id, session, who, (action, detail, outcome));
     }
 }
 

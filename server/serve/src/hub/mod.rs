@@ -120,17 +120,8 @@ impl Authority for HubState {
         detail: &str,
         outcome: &str,
     ) {
-        let role = format!("{:?}", who.role).to_lowercase();
-        if let Err(e) = self.catalog.log_event(
-            &self.run_id,
-            session,
-            (&role, &who.name),
-            action,
-            detail,
-            outcome,
-        ) {
-            tracing::warn!("event not kept: {e}");
-        }
+        self.catalog
+            .log_by(&self.run_id, session, who, (action, detail, outcome));
     }
 
     fn console(&self) -> Value {
