@@ -972,7 +972,7 @@ async fn a_supervisor_at_the_hub_sees_the_site_and_stops_a_machine_over_the_bus(
         .await;
         b.wait_for(
             "the alert in the banner",
-            "document.querySelector('[role=alert] [data-testid=\"alert-e_stopped-alpha.s1\"]')",
+            "document.querySelector('[role=alert] [data-testid=\"alarm-e_stopped-alpha.s1\"]')",
             Duration::from_secs(5),
         )
         .await;
@@ -1027,4 +1027,72 @@ async fn a_supervisor_at_the_hub_sees_the_site_and_stops_a_machine_over_the_bus(
     b.close().await;
     hub.shutdown().await;
     server.shutdown().await;
+}
+
+/// Issue 22 item 1: the alarm banner (`role="alert"`) on every page lists the server's active
+/// alarms; an e-stop appears with its session, cause and time, a supervisor acknowledges it
+/// (logged), and it clears when the machine is reset. The certificate's state is an alarm
+/// when the gains break it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn alarms_appear_are_acknowledged_and_clear() {
+    with_browser("alarms", |b, addr| async move {
+        b.open(addr, "/sessions/s1").await;
+        b.sign_in("supervisor-token", "supervisor").await;
+        b.connected().await;
+        let margin = get_json(addr, "/api/sessions/s1").await["stability_margin"].as_f64().unwrap();
+        let uncertified = "document.querySelector('[role=alert] [data-testid=\"alarm-stability_uncertified-s1\"]') !== null";
+        assert_eq!(
+            b.wait_for("the banner", "document.querySelector('[data-testid=alarms]') !== null", Duration::from_secs(5)).await,
+            json!(true)
+        );
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(b.eval(uncertified).await, json!(margin < 0.0), "stability margin {margin}");
+        assert_eq!(
+            b.eval("document.querySelector('[data-testid=\"alarm-e_stopped-s1\"]') === null").await,
+            json!(true)
+        );
+        // E-STOP: the alarm appears, with its cause and a link to the session.
+        b.click("estop").await;
+        b.wait_for("the e-stop alarm", "document.querySelector('[role=alert] [data-testid=\"alarm-e_stopped-s1\"]') !== null", Duration::from_secs(5)).await;
+        let text = b.text("alarm-e_stopped-s1").await;
+        assert!(text.contains("E-STOPPED") && text.contains("s1") && text.contains("since"), "{text}");
+        // Acknowledged by the supervisor: muted, named, logged.
+        b.click("ack-e_stopped-s1").await;
+        b.wait_for("acknowledged", "document.querySelector('[data-testid=\"alarm-e_stopped-s1\"]').textContent.includes('acknowledged by sam')", Duration::from_secs(5)).await;
+        let events = hydrotwin_tests_events(addr).await;
+        assert!(
+            events.iter().any(|e| e["action"] == "POST /api/alarms/ack" && e["outcome"] == "ok: acknowledged" && e["detail"] == "e_stopped"),
+            "{events:?}"
+        );
+        // The operator resets the machine: the alarm clears, on this page and the overview.
+        let (mut socket, ids) = common::open_services(addr, Some("operator-token")).await;
+        assert_eq!(common::call_service(&mut socket, ids["/session/lease_acquire"], 1).await["ok"], true);
+        assert_eq!(common::call_service(&mut socket, ids["/session/reset"], 2).await["ok"], true);
+        b.wait_for("cleared", "document.querySelector('[data-testid=\"alarm-e_stopped-s1\"]') === null", Duration::from_secs(5)).await;
+        b.open(addr, "/").await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(b.eval("document.querySelector('[data-testid=\"alarm-e_stopped-s1\"]') === null").await, json!(true));
+        assert_eq!(b.eval(uncertified).await, json!(margin < 0.0));
+        let errors: Vec<_> = b.log().await.into_iter().filter(|(level, _)| level == "SEVERE").collect();
+        assert!(errors.is_empty(), "console errors: {errors:?}");
+        b
+    })
+    .await;
+}
+
+/// The server's event log, as a supervisor reads it.
+async fn hydrotwin_tests_events(addr: SocketAddr) -> Vec<Value> {
+    let answer = common::http(
+        addr,
+        "GET",
+        "/api/events?limit=1000",
+        "Authorization: Bearer supervisor-token\r\n",
+        "",
+    )
+    .await;
+    assert_eq!(answer.status, 200);
+    answer.json()["events"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
 }

@@ -41,4 +41,5 @@ export const can = {
   drive: (role) => role === 'operator',
   manage: (role) => role === 'trainer',
   audit: (role) => role !== 'anonymous',
+  acknowledge: (role) => role === 'supervisor' || role === 'trainer',
 };

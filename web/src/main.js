@@ -14,9 +14,10 @@ import { api, ApiError } from './api.js';
 import { el } from './ui.js';
 import { overview } from './overview.js';
 import { siteOverview } from './site.js';
+import { alarmBanner } from './alarms.js';
 import { sessionView, replayView } from './session.js';
 
-const state = { me: null, dispose: null };
+const state = { me: null, dispose: null, alarms: null };
 window.__hydrotwin = { ready: false, state };
 
 async function whoAmI() {
@@ -77,7 +78,9 @@ async function render() {
     state.dispose = null;
   }
   const root = document.getElementById('app');
-  root.replaceChildren(header());
+  if (!state.alarms) state.alarms = alarmBanner();
+  state.alarms.setRole(state.me?.role ?? 'anonymous');
+  root.replaceChildren(header(), state.alarms.element);
   const main = el('main');
   root.append(main);
   if (!state.me) {

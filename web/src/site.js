@@ -1,4 +1,5 @@
-// The site overview, at the hub (`hydrotwin hub`): the site's alerts (a banner), every server
+// The site overview, at the hub (`hydrotwin hub`; the site's alarms are the page's banner,
+// alarms.js): every server
 // and every session of the site as a live card with its server, state (live or lost) and
 // alerts, an E-STOP per session that goes over the bus, the site's event log and its score
 // book (from JetStream). Refreshed every second; the sessions' own pages are the session
@@ -9,13 +10,6 @@ import { el, fmt, describeState } from './ui.js';
 
 const REFRESH_MS = 1000;
 const LOG_MS = 3000;
-
-/** An alert in words: what, where. */
-function alertItem(alert) {
-  const where = alert.session ? el('a', { href: `/sessions/${encodeURIComponent(alert.session)}`, 'data-link': true }, alert.session) : alert.server;
-  return el('li', { class: `alert ${alert.kind}`, 'data-testid': `alert-${alert.kind}-${alert.session || alert.server}` },
-    el('strong', {}, alert.kind.replaceAll('_', ' ')), ' · ', where, ': ', alert.message);
-}
 
 function sessionCard(session, role, say) {
   const status = session.status || {};
@@ -72,7 +66,6 @@ function scoreRows(sets) {
 
 export async function siteOverview(main, context) {
   const role = context.me.role;
-  const alerts = el('ul.alerts', { role: 'alert', 'data-testid': 'alerts' });
   const bus = el('span', { 'data-testid': 'bus' }, '');
   const servers = el('table.recordings', { 'data-testid': 'servers' });
   const cards = el('div.cards', { 'data-testid': 'cards' });
@@ -82,7 +75,7 @@ export async function siteOverview(main, context) {
   const scores = el('table.recordings', { 'data-testid': 'site-scores' });
   const say = (text, bad = false) => { said.textContent = text; said.className = bad ? 'error' : 'hint'; };
   main.append(
-    el('section', {}, el('h2', {}, `Site ${context.me.site}`, ' ', bus), alerts, problem, said),
+    el('section', {}, el('h2', {}, `Site ${context.me.site}`, ' ', bus), problem, said),
     el('section', {}, el('h2', {}, 'Servers'), servers),
     el('section', {}, el('h2', {}, 'Sessions'), cards));
   if (can.audit(role)) {
@@ -97,8 +90,6 @@ export async function siteOverview(main, context) {
       const site = await api('/api/sessions');
       bus.textContent = `· bus ${site.bus}`;
       bus.className = site.bus === 'connected' ? 'connection ok' : 'connection bad';
-      alerts.replaceChildren(...site.alerts.map(alertItem));
-      alerts.hidden = site.alerts.length === 0;
       servers.replaceChildren(el('tr', {}, ['server', 'state', 'sessions', 'last heard'].map((h) => el('th', {}, h))),
         ...site.servers.map((s) => el('tr', { 'data-testid': `server-${s.name}` }, el('td', {}, s.name),
           el('td', {}, el('span', { class: `state ${s.state === 'live' ? 'running' : 'stale'}` }, s.state)),

@@ -39,6 +39,8 @@ pub enum Action {
     Manage,
     /// Read the event log.
     Audit,
+    /// Acknowledge an alarm (supervisors and trainers).
+    Acknowledge,
 }
 
 /// Whether `role` may do `action` (the lease is checked separately).
@@ -48,7 +50,7 @@ pub fn allows(role: Role, action: Action) -> bool {
         Action::EStop | Action::Audit => role != Role::Anonymous,
         Action::Lease | Action::Drive => role == Role::Operator,
         Action::Manage => role == Role::Trainer,
-        Action::Revoke => matches!(role, Role::Supervisor | Role::Trainer),
+        Action::Revoke | Action::Acknowledge => matches!(role, Role::Supervisor | Role::Trainer),
     }
 }
 

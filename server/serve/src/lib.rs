@@ -10,6 +10,7 @@
 //! `POST /api/sign-out`. `/ws?session=ID` speaks `foxglove.websocket.v1` for one session
 //! (the first by default). Everything else is the browser console ([`web`]).
 
+pub mod alarms;
 pub mod catalog;
 pub mod launch;
 pub mod stream;
@@ -81,6 +82,8 @@ pub struct AppState {
     pub connections: Arc<listen::Gate>,
     /// The site this server has joined, if any.
     pub site: Option<Arc<site::SiteLink>>,
+    /// The active alarms of its sessions.
+    pub alarms: alarms::Alarms,
 }
 
 impl AppState {
@@ -424,6 +427,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
                 std::time::Duration::from_secs_f64(config.lease_timeout_s),
             ))
         }),
+        alarms: alarms::Alarms::default(),
         config: config.clone(),
     });
     // Joined first, so that the boot sessions' events reach the site too.

@@ -8,6 +8,7 @@
 //! (`{"error": {"kind", "message"}}`).
 
 pub(crate) mod account;
+pub(crate) mod alarms;
 mod events;
 pub(crate) mod machines;
 mod recordings;
@@ -33,6 +34,7 @@ pub fn router() -> Router<Arc<AppState>> {
         .merge(machines::routes())
         .merge(account::routes())
         .merge(events::routes())
+        .merge(alarms::routes())
 }
 
 /// What the REST guards and the account routes need of whoever serves them (a server's
@@ -61,6 +63,10 @@ pub trait Authority: Send + Sync + 'static {
     /// What `GET /api/me` adds for the console: `{"kind": "server"}` or `{"kind": "hub",
     /// "site"}`.
     fn console(&self) -> serde_json::Value;
+    /// Every alarm raised now, `(session, alarm)` (a session as the console names it).
+    fn raised(&self) -> Vec<(String, crate::alarms::Alarm)>;
+    /// The active alarms, kept here.
+    fn alarms(&self) -> &crate::alarms::Alarms;
 }
 
 impl Authority for AppState {
@@ -93,6 +99,23 @@ impl Authority for AppState {
 
     fn console(&self) -> serde_json::Value {
         serde_json::json!({"kind": "server"})
+    }
+
+    fn raised(&self) -> Vec<(String, crate::alarms::Alarm)> {
+        let now_ns = crate::catalog::now_ms().max(0) as u64 * 1_000_000;
+        let sessions = self.sessions.read().map(|s| s.clone()).unwrap_or_default();
+        sessions
+            .iter()
+            .flat_map(|s| {
+                crate::alarms::raised(&s.describe(), now_ns)
+                    .into_iter()
+                    .map(|a| (s.id().to_owned(), a))
+            })
+            .collect()
+    }
+
+    fn alarms(&self) -> &crate::alarms::Alarms {
+        &self.alarms
     }
 }
 
@@ -213,6 +236,8 @@ pub struct ToWatch;
 pub struct ToManage;
 /// Reading the event log and scores (anyone with a token).
 pub struct ToAudit;
+/// Acknowledging an alarm (supervisors and trainers).
+pub struct ToAcknowledge;
 
 impl Permission for ToWatch {
     const ACTION: Action = Action::Watch;
@@ -222,6 +247,9 @@ impl Permission for ToManage {
 }
 impl Permission for ToAudit {
     const ACTION: Action = Action::Audit;
+}
+impl Permission for ToAcknowledge {
+    const ACTION: Action = Action::Acknowledge;
 }
 
 /// A caller allowed `P`: the route's guard, refused (401, 403) before its body is read.

@@ -91,6 +91,8 @@ pub struct HubState {
     pub events: Arc<book::Book>,
     /// The site's score book (its stream's newest entries).
     pub scores: Arc<book::Book>,
+    /// The site's active alarms.
+    pub alarms: crate::alarms::Alarms,
 }
 
 impl Authority for HubState {
@@ -126,6 +128,14 @@ impl Authority for HubState {
 
     fn console(&self) -> Value {
         json!({"kind": "hub", "site": self.link.config.site, "hub": self.link.config.server_name})
+    }
+
+    fn raised(&self) -> Vec<(String, crate::alarms::Alarm)> {
+        self.with_roster(roster::Roster::raised)
+    }
+
+    fn alarms(&self) -> &crate::alarms::Alarms {
+        &self.alarms
     }
 }
 
@@ -301,6 +311,7 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         relays: relay::Relays::default(),
         events: Arc::default(),
         scores: Arc::default(),
+        alarms: crate::alarms::Alarms::default(),
         config: config.clone(),
     });
     let [(events, _), (scores, _)] = crate::site::streams(&config.site.site);

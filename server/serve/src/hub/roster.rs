@@ -4,6 +4,8 @@
 //! A session is `live` while its status arrives (1 Hz) and `lost` once none came for
 //! [`LOST_AFTER`]; a server's own announcement (`….server`, 1 Hz) lists its sessions, so one
 //! that ended is forgotten. A session's hub id is `<server>.<session>` (neither holds a `.`).
+//! Its alerts are [`crate::alarms::raised`] by its status as its server published it, and
+//! `lost`.
 
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -11,8 +13,6 @@ use std::time::{Duration, Instant};
 
 /// A session or server not heard from for this long is `lost` (statuses come at 1 Hz).
 pub const LOST_AFTER: Duration = Duration::from_millis(2500);
-/// Below this tip-over margin a session raises `tip_over_margin_low`, m.
-pub const TIP_OVER_MARGIN_LOW_M: f64 = 0.3;
 
 /// The hub's id of `session` on `server`.
 pub fn hub_id(server: &str, session: &str) -> String {
@@ -120,6 +120,18 @@ impl Roster {
             .collect()
     }
 
+    /// Every alarm of the site now, `(hub id, alarm)`: each session's (`lost` included).
+    pub fn raised(&self, now: Instant) -> Vec<(String, crate::alarms::Alarm)> {
+        self.sessions
+            .iter()
+            .flat_map(|((server, session), heard)| {
+                alarms_of(heard, now)
+                    .into_iter()
+                    .map(move |a| (hub_id(server, session), a))
+            })
+            .collect()
+    }
+
     /// Every alert of the site: each session's, and each server that went silent.
     pub fn alerts(&self, now: Instant) -> Vec<Value> {
         let mut all: Vec<Value> = self
@@ -137,15 +149,18 @@ impl Roster {
     }
 }
 
-fn described(server: &str, session: &str, heard: &Heard, now: Instant) -> Value {
-    let mut v = heard.said.clone();
-    let state = heard.state(now);
-    let id = hub_id(server, session);
-    let mut raised = alerts(&heard.said);
-    if state == "lost" {
+/// A session's alarms: as its status says them, judged as of when its server published it
+/// (the hub's own lateness is `lost`), and `lost`.
+fn alarms_of(heard: &Heard, now: Instant) -> Vec<crate::alarms::Alarm> {
+    let published_ns = heard.said["at_ms"]
+        .as_u64()
+        .unwrap_or(0)
+        .saturating_mul(1_000_000);
+    let mut raised = crate::alarms::raised(&heard.said, published_ns);
+    if heard.state(now) == "lost" {
         raised.insert(
             0,
-            Alert {
+            crate::alarms::Alarm {
                 kind: "lost",
                 message: format!(
                     "no status for {:.1} s (the server or its bus link is down)",
@@ -154,7 +169,14 @@ fn described(server: &str, session: &str, heard: &Heard, now: Instant) -> Value 
             },
         );
     }
-    let raised: Vec<Value> = raised
+    raised
+}
+
+fn described(server: &str, session: &str, heard: &Heard, now: Instant) -> Value {
+    let mut v = heard.said.clone();
+    let state = heard.state(now);
+    let id = hub_id(server, session);
+    let raised: Vec<Value> = alarms_of(heard, now)
         .into_iter()
         .map(|a| json!({"kind": a.kind, "server": server, "session": id, "message": a.message}))
         .collect();
@@ -169,108 +191,12 @@ fn described(server: &str, session: &str, heard: &Heard, now: Instant) -> Value 
     v
 }
 
-/// One alert a session's status raises.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Alert {
-    /// `e_stopped`, `halted`, `faulted`, `link_lost`, `tip_over_margin_low`,
-    /// `recording_failed` (and the hub's own `lost`).
-    pub kind: &'static str,
-    /// What it is, in words.
-    pub message: String,
-}
-
-/// The alerts of a session's published description (its `status`: safety, faults, links,
-/// tip-over margin, recording).
-pub fn alerts(description: &Value) -> Vec<Alert> {
-    let status = &description["status"];
-    let mut raised = Vec::new();
-    let mut raise = |kind, message: String| raised.push(Alert { kind, message });
-    if status["fallen"] == true {
-        raise("e_stopped", "e-stopped: the machine fell over".into());
-    } else {
-        match status["safety"].as_str() {
-            Some("e_stopped") => raise("e_stopped", "e-stopped".into()),
-            Some("unstable") => raise(
-                "halted",
-                "halted: the force loop oscillated (instability)".into(),
-            ),
-            Some("timed_out") => raise("halted", "halted: no deadman (timeout)".into()),
-            Some("stream_lost") => raise("halted", "halted: the operator's input was lost".into()),
-            Some("machine_fault") => raise(
-                "halted",
-                format!(
-                    "halted: machine fault {}",
-                    status["machine_fault"].as_str().unwrap_or("")
-                ),
-            ),
-            _ => {}
-        }
-    }
-    if status["faulted"] == true {
-        raise("faulted", "a sensor or the machine is faulted".into());
-    }
-    for link in ["machine", "joystick"] {
-        if status["links"][link]["health"] == "lost" {
-            raise("link_lost", format!("the {link} link is lost"));
-        }
-    }
-    if let Some(m) = status["tip_over_margin_m"].as_f64()
-        && m < TIP_OVER_MARGIN_LOW_M
-    {
-        raise(
-            "tip_over_margin_low",
-            format!("tip-over margin {m:.2} m (below {TIP_OVER_MARGIN_LOW_M} m)"),
-        );
-    }
-    if status["recording"]["state"] == "failed" {
-        raise(
-            "recording_failed",
-            format!(
-                "not recording: {}",
-                status["recording"]["error"].as_str().unwrap_or("?")
-            ),
-        );
-    }
-    raised
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn status(status: Value) -> Value {
         json!({"id": "s1", "machine": "excavator", "status": status})
-    }
-
-    #[test]
-    fn each_alarming_state_raises_its_alert_and_a_quiet_one_none() {
-        let kinds = |s: Value| -> Vec<&'static str> {
-            alerts(&status(s)).into_iter().map(|a| a.kind).collect()
-        };
-        assert!(
-            kinds(json!({"safety": "running", "tip_over_margin_m": 1.2,
-                "links": {"machine": null, "joystick": {"health": "healthy"}},
-                "recording": {"state": "recording"}}))
-            .is_empty()
-        );
-        assert_eq!(kinds(json!({"safety": "e_stopped"})), ["e_stopped"]);
-        assert_eq!(kinds(json!({"safety": "unstable"})), ["halted"]);
-        assert_eq!(
-            kinds(json!({"safety": "running", "links": {"machine": {"health": "lost"}}})),
-            ["link_lost"]
-        );
-        assert_eq!(
-            kinds(json!({"safety": "running", "tip_over_margin_m": 0.1})),
-            ["tip_over_margin_low"]
-        );
-        assert_eq!(
-            kinds(
-                json!({"safety": "running", "recording": {"state": "failed", "error": "disk full"}})
-            ),
-            ["recording_failed"]
-        );
-        // NaN is null on the wire: no margin, no alert.
-        assert!(kinds(json!({"safety": "running", "tip_over_margin_m": null})).is_empty());
     }
 
     #[test]

@@ -26,6 +26,7 @@ pub fn router() -> Router<Arc<HubState>> {
         .route("/ws", get(websocket))
         .merge(crate::api::account::routes())
         .merge(crate::api::machines::routes())
+        .merge(crate::api::alarms::routes())
 }
 
 /// Stopping a machine (e-stop or disable: anyone with a token).
