@@ -734,7 +734,25 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
         assert_eq!(said, json!(true));
         let messages = b.text("messages").await;
         assert!(!messages.contains("may not"), "{messages}");
-        b.wait_for("the event log", "document.querySelector('[data-testid=events]').textContent.includes('inject_fault')", Duration::from_secs(10)).await;
+        // Issue 22 item 2: the event log says it in words, the raw request one click away.
+        b.wait_for("the event log", "document.querySelector('[data-testid=events]').textContent.includes('called the service inject a fault')", Duration::from_secs(10)).await;
+        b.wait_for(
+            "the start in words",
+            "document.querySelector('[data-testid=events]').textContent.includes('started s2: rock-tracking-reflection, feller-buncher-cat325')",
+            Duration::from_secs(10),
+        )
+        .await;
+        let raw = b.eval("(() => { const d = document.querySelector('[data-testid=events] details'); return d ? d.querySelector('code').textContent : ''; })()").await;
+        assert!(raw.as_str().unwrap().starts_with('{'), "the raw request: {raw}");
+        // Newest first; filtered by kind.
+        let first = b.eval("document.querySelector('[data-testid=events] tr.event td:nth-child(3)').textContent").await;
+        assert!(first.as_str().unwrap().contains("inject a fault"), "newest first: {first}");
+        b.eval("(() => { const k = document.querySelector('[data-testid=events-kind]'); k.value = 'session'; k.dispatchEvent(new Event('change')); return true; })()").await;
+        let kinds = b.eval("[...document.querySelectorAll('[data-testid=events] tr.event')].map((r) => r.className)").await;
+        assert!(
+            !kinds.as_array().unwrap().is_empty() && kinds.as_array().unwrap().iter().all(|c| c.as_str().unwrap().contains("session")),
+            "{kinds}"
+        );
         b
     })
     .await;
@@ -1064,6 +1082,12 @@ async fn alarms_appear_are_acknowledged_and_clear() {
             events.iter().any(|e| e["action"] == "POST /api/alarms/ack" && e["outcome"] == "ok: acknowledged" && e["detail"] == "e_stopped"),
             "{events:?}"
         );
+        b.wait_for(
+            "the acknowledgement in the event log",
+            "document.querySelector('[data-testid=events]').textContent.includes('acknowledged the alarm e stopped')",
+            Duration::from_secs(5),
+        )
+        .await;
         // The operator resets the machine: the alarm clears, on this page and the overview.
         let (mut socket, ids) = common::open_services(addr, Some("operator-token")).await;
         assert_eq!(common::call_service(&mut socket, ids["/session/lease_acquire"], 1).await["ok"], true);

@@ -4,6 +4,7 @@
 
 import { api, can } from './api.js';
 import { el, fmt, age, describeState } from './ui.js';
+import { eventsPanel } from './panels/events.js';
 
 const REFRESH_MS = 1000;
 const THUMBNAIL_MS = 5000;
@@ -93,6 +94,7 @@ export async function overview(main, context) {
     }
   }
   main.append(el('section', {}, el('h2', {}, 'Recordings'), recordings));
+  const disposeEvents = eventsPanel(main, { role: context.me.role, title: 'Event log' });
   const thumbnails = new Map();
   let stopped = false;
   const refresh = async () => {
@@ -128,5 +130,6 @@ export async function overview(main, context) {
     stopped = true;
     clearInterval(timer);
     clearInterval(slowTimer);
+    disposeEvents();
   };
 }

@@ -256,7 +256,8 @@ export async function sessionView(main, id, context, replay = null) {
     disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));
   }
   if (replay) disposers.push(replayTimeline(main, plots, { id, role, replay, call }));
-  disposers.push(eventsPanel(side, { id, role }));
+  // The session's event log below the plots, full width (a table that wraps by words).
+  disposers.push(eventsPanel(main, { id, role, limit: 50, title: 'Event log' }));
 
   // --- Refresh ------------------------------------------------------------------------
   let ended = false;

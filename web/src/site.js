@@ -7,6 +7,7 @@
 
 import { api, can } from './api.js';
 import { el, fmt, describeState } from './ui.js';
+import { eventsPanel } from './panels/events.js';
 
 const REFRESH_MS = 1000;
 const LOG_MS = 3000;
@@ -43,14 +44,6 @@ function sessionCard(session, role, say) {
     row('alerts', session.alerts.length ? session.alerts.map((a) => a.kind.replaceAll('_', ' ')).join(', ') : 'none', `alerts-${session.id}`));
 }
 
-/** The event log's table: newest first. */
-function eventRows(events) {
-  return [el('tr', {}, ['time', 'server', 'session', 'who', 'what', 'outcome'].map((h) => el('th', {}, h))),
-    ...events.slice().reverse().map((e) => el('tr', {},
-      el('td', {}, new Date(e.at_ms).toLocaleTimeString()), el('td', {}, e.server ?? ''), el('td', {}, e.session_id ?? ''),
-      el('td', {}, `${e.role} ${e.principal}`), el('td', {}, e.action), el('td', {}, e.outcome)))];
-}
-
 /** The score book's table: newest first, one row per metric. */
 function scoreRows(sets) {
   const rows = [];
@@ -71,19 +64,14 @@ export async function siteOverview(main, context) {
   const cards = el('div.cards', { 'data-testid': 'cards' });
   const problem = el('p.error', { 'data-testid': 'site-problem' });
   const said = el('p.hint', { 'data-testid': 'said' });
-  const events = el('table.recordings', { 'data-testid': 'site-events' });
   const scores = el('table.recordings', { 'data-testid': 'site-scores' });
   const say = (text, bad = false) => { said.textContent = text; said.className = bad ? 'error' : 'hint'; };
   main.append(
     el('section', {}, el('h2', {}, `Site ${context.me.site}`, ' ', bus), problem, said),
     el('section', {}, el('h2', {}, 'Servers'), servers),
     el('section', {}, el('h2', {}, 'Sessions'), cards));
-  if (can.audit(role)) {
-    main.append(el('section', {}, el('h2', {}, 'Site event log'), events),
-      el('section', {}, el('h2', {}, 'Scores'), scores));
-  } else {
-    main.append(el('p.hint', {}, 'Sign in to read the site\'s event log and scores.'));
-  }
+  const disposeEvents = eventsPanel(main, { role, title: 'Site event log' });
+  if (can.audit(role)) main.append(el('section', {}, el('h2', {}, 'Scores'), scores));
   let stopped = false;
   const refresh = async () => {
     try {
@@ -103,10 +91,9 @@ export async function siteOverview(main, context) {
   const refreshLog = async () => {
     if (!can.audit(role)) return;
     try {
-      events.replaceChildren(...eventRows((await api('/api/events?limit=30')).events));
       scores.replaceChildren(...scoreRows((await api('/api/scores?limit=20')).scores));
     } catch (e) {
-      events.replaceChildren(el('tr', {}, el('td', {}, `event log: ${e.message}`)));
+      scores.replaceChildren(el('tr', {}, el('td', {}, `scores: ${e.message}`)));
     }
   };
   await refresh();
@@ -117,5 +104,6 @@ export async function siteOverview(main, context) {
     stopped = true;
     clearInterval(timer);
     clearInterval(slowTimer);
+    disposeEvents();
   };
 }
