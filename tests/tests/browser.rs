@@ -633,6 +633,12 @@ async fn a_bad_token_is_refused_and_a_supervisor_cannot_drive() {
         let refused = b.wait_for("refused", "document.querySelector('[data-testid=sign-in-error]').textContent", Duration::from_secs(10)).await;
         assert!(refused.as_str().unwrap().starts_with("refused"), "{refused}");
         assert_eq!(b.text("identity").await, "watching (anonymous)");
+        // Issue 22 item 6: where the tokens are and what each role may do, by the sign-in.
+        b.eval("(() => { document.querySelector('[data-testid=roles-help]').open = true; return true; })()").await;
+        let help = b.text("roles-help").await;
+        for said in ["tokens.toml", "supervisor", "operator", "trainer", "e-stop", "drive", "acknowledge alarms"] {
+            assert!(help.contains(said), "{said}: {help}");
+        }
         // A supervisor: the e-stop, but no lease or stick.
         field.clear().await.unwrap();
         b.sign_in("supervisor-token", "supervisor").await;

@@ -49,8 +49,25 @@ function signInForm(message) {
         token.select();
       }
     },
-  }, token, el('button', { type: 'submit', 'data-testid': 'sign-in' }, 'Sign in'), error);
+  }, token, el('button', { type: 'submit', 'data-testid': 'sign-in' }, 'Sign in'), rolesHelp(), error);
   return form;
+}
+
+/** What each role may do, and where the tokens are (api.js `can` mirrors the server's rules). */
+export const ROLES = [
+  ['watcher (no token)', 'watch every session live: the twin, plots, gauges and alarms'],
+  ['supervisor', 'watch; e-stop any session; acknowledge alarms; take an operator\'s lease away; read the event log'],
+  ['operator', 'watch; take a session\'s lease and drive it (keyboard, gamepad, on-screen stick); e-stop; read the event log'],
+  ['trainer', 'watch; start and end sessions and scenarios, inject faults, replay recordings, set the gains; e-stop; acknowledge alarms; read the event log'],
+];
+
+/** "Which token?": where the tokens are and what each role may do. */
+function rolesHelp() {
+  return el('details.roles-help', { 'data-testid': 'roles-help' },
+    el('summary', {}, 'Which token?'),
+    el('div.roles-box', {},
+      el('p', {}, 'The server printed one token per role when it first started, and keeps them in DATA_DIR/tokens.toml (readable by its owner only). Ask whoever runs it for the one your role needs.'),
+      el('table', {}, ...ROLES.map(([role, may]) => el('tr', {}, el('th', {}, role), el('td', {}, may))))));
 }
 
 function header() {
@@ -85,7 +102,8 @@ async function render() {
   root.append(main);
   if (!state.me) {
     main.append(el('section.panel', {}, el('h2', {}, 'Sign in'),
-      el('p', {}, 'This server needs a token to watch. Ask your trainer for one (the server prints them on its first start, in DATA_DIR/tokens.toml).')));
+      el('p', {}, 'This server needs a token to watch. The server printed one per role on its first start; they are in DATA_DIR/tokens.toml. With a token you may:'),
+      el('table.roles', {}, ...ROLES.slice(1).map(([role, may]) => el('tr', {}, el('th', {}, role), el('td', {}, may))))));
     window.__hydrotwin.ready = true;
     return;
   }

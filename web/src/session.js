@@ -328,8 +328,9 @@ export async function replayView(main, recordingId, context) {
   if (!session) {
     if (!can.manage(context.me.role)) {
       main.append(el('section.panel', {}, el('h2', {}, `Recording ${recordingId}`),
-        el('p', { 'data-testid': 'replay-needs-trainer' }, 'No replay of this recording is running; a trainer starts replays.'),
-        el('a', { href: `/api/recordings/${encodeURIComponent(recordingId)}/file` }, 'Download the .mcap')));
+        el('p', { 'data-testid': 'replay-needs-trainer' }, 'No replay of this recording is running. A trainer starts replays: sign in with the trainer token to replay it here with its timeline (play, pause, seek, speed).'),
+        el('p', {}, 'Meanwhile: download the recording and open it in Foxglove (its 3D panel shows the machine and its world: /tf, /scene, /robot_description) or any MCAP reader.'),
+        el('a', { href: `/api/recordings/${encodeURIComponent(recordingId)}/file`, 'data-testid': 'download' }, 'Download the .mcap')));
       return () => {};
     }
     try {
