@@ -292,6 +292,8 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     );
     let replay = replay.json();
     assert_eq!(replay["backend"], "replay");
+    // Its world is the recording's (issue 22 item 3): the console's twin shows the trees.
+    assert_eq!(replay["scenario"], "tree-cutting", "{replay}");
     let replay_id = replay["id"].as_str().unwrap().to_owned();
     let mut viewer = connect(addr, &replay_id).await;
     subscribe(&mut viewer, 1).await;

@@ -814,18 +814,25 @@ fn start_replay(
                 .collect()
         })
         .unwrap_or_default();
+    // Its recorded time 0 and scenario (the world the console's twin shows: a built-in one).
+    let head = recording_head(&path);
+    let scenario = head
+        .metadata
+        .get("scenario")
+        .filter(|name| hydrotwin_sim::scenario::BUILTIN.iter().any(|(n, _)| n == name))
+        .cloned();
     let info = SessionInfo {
         id,
         machine: entry.machine.clone(),
         backend: BackendKind::Replay.name().into(),
-        scenario: None,
+        scenario,
         trainee,
         recording: Some(recording_id),
         joystick: None,
         coordinates,
         handle: machine.as_ref().map(HandleInfo::of),
         started_ms: crate::catalog::now_ms(),
-        start_unix_ns: recording_start(&path),
+        start_unix_ns: head.start_unix_ns,
         lease_key: String::new(),
     };
     let modes = Modes {
@@ -838,13 +845,13 @@ fn start_replay(
         .map_err(|e| SpecError::Start(e.to_string()))
 }
 
-/// The time 0 of the recording at `path` (its metadata comes first: 64 KiB are read).
-fn recording_start(path: &std::path::Path) -> u64 {
+/// The metadata of the recording at `path` (it comes first: 64 KiB are read).
+fn recording_head(path: &std::path::Path) -> RecordingInfo {
     use std::io::Read as _;
     let mut head = Vec::new();
     match std::fs::File::open(path).and_then(|f| f.take(64 * 1024).read_to_end(&mut head)) {
-        Ok(_) => hydrotwin_record::info_of(&head).start_unix_ns,
-        Err(_) => 0,
+        Ok(_) => hydrotwin_record::info_of(&head),
+        Err(_) => RecordingInfo::default(),
     }
 }
 
