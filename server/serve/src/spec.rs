@@ -819,7 +819,11 @@ fn start_replay(
     let scenario = head
         .metadata
         .get("scenario")
-        .filter(|name| hydrotwin_sim::scenario::BUILTIN.iter().any(|(n, _)| n == name))
+        .filter(|name| {
+            hydrotwin_sim::scenario::BUILTIN
+                .iter()
+                .any(|(n, _)| n == name)
+        })
         .cloned();
     let info = SessionInfo {
         id,
