@@ -1075,8 +1075,10 @@ async fn alarms_appear_are_acknowledged_and_clear() {
             b.eval("document.querySelector('[data-testid=\"alarm-e_stopped-s1\"]') === null").await,
             json!(true)
         );
-        // E-STOP: the alarm appears, with its cause and a link to the session.
-        b.click("estop").await;
+        // E-STOP by its keyboard shortcut (Esc, on the button): the alarm appears, with its
+        // cause and a link to the session.
+        assert!(b.text("estop").await.contains("Esc"), "the shortcut is on the button");
+        b.client.find(Locator::Css("body")).await.unwrap().send_keys("\u{e00c}").await.unwrap();
         b.wait_for("the e-stop alarm", "document.querySelector('[role=alert] [data-testid=\"alarm-e_stopped-s1\"]') !== null", Duration::from_secs(5)).await;
         let text = b.text("alarm-e_stopped-s1").await;
         assert!(text.contains("E-STOPPED") && text.contains("s1") && text.contains("since"), "{text}");
@@ -1125,4 +1127,42 @@ async fn hydrotwin_tests_events(addr: SocketAddr) -> Vec<Value> {
         .as_array()
         .cloned()
         .unwrap_or_default()
+}
+
+/// Issue 22 item 5: every gauge says what it measures and what good is (tooltip and legend),
+/// coloured by its thresholds; the stability margin gives the certificate's numbers; the
+/// overview's margins are judged and explained too.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn gauges_say_what_they_measure_and_what_good_is() {
+    with_browser("gauges", |b, addr| async move {
+        b.open(addr, "/").await;
+        b.wait_for("the card", "document.querySelector('[data-testid=card-s1]')", Duration::from_secs(10)).await;
+        let session = get_json(addr, "/api/sessions/s1").await;
+        let margin = session["stability_margin"].as_f64().unwrap();
+        let expected = if margin >= 0.1 { "good" } else if margin >= 0.0 { "warn" } else { "bad" };
+        let row = b.eval("(() => { const r = document.querySelector('[data-testid=stability-s1]').parentElement; return [r.dataset.level, r.title]; })()").await;
+        assert_eq!(row[0], expected, "{row}");
+        assert!(row[1].as_str().unwrap().contains("(4.14)"), "{row}");
+        b.open(addr, "/sessions/s1").await;
+        b.connected().await;
+        for testid in ["gauge-stiffness", "gauge-force", "gauge-tip", "gauge-stability", "gauge-timing"] {
+            let (legend, title) = (
+                b.text(&format!("{testid}-legend")).await,
+                b.eval(&format!("document.querySelector('[data-testid={testid}-gauge]').title")).await,
+            );
+            assert!(legend.len() > 40 && title == json!(legend), "{testid}: {legend} / {title}");
+        }
+        for testid in ["gauge-force", "gauge-tip", "gauge-stability", "gauge-timing"] {
+            assert!(b.text(&format!("{testid}-legend")).await.contains("Good:"), "{testid} says what good is");
+        }
+        // The machine at home: far from tipping, no contact.
+        b.wait_for("the tip-over gauge judged", "document.querySelector('[data-testid=gauge-tip-gauge]').dataset.level === 'good'", Duration::from_secs(10)).await;
+        b.wait_for("the force gauge judged", "document.querySelector('[data-testid=gauge-force-gauge]').dataset.level === 'good'", Duration::from_secs(10)).await;
+        // The stability margin with the certificate's numbers, judged by its sign.
+        let text = b.wait_for("the certificate's numbers", "(() => { const t = document.querySelector('[data-testid=gauge-stability]').textContent; return t.includes('certified') && t; })()", Duration::from_secs(10)).await;
+        assert!(text.as_str().unwrap().contains(&format!("{:.0} % headroom", 100.0 * margin)), "{text}");
+        assert_eq!(b.eval("document.querySelector('[data-testid=gauge-stability-gauge]').dataset.level").await, json!(expected));
+        b
+    })
+    .await;
 }

@@ -12,6 +12,13 @@ const THUMBNAIL_MS = 5000;
 /** When each session's time last advanced, on this browser's clock: `id -> {timeS, atMs}`. */
 const progress = new Map();
 
+/** `row` coloured by `level(value)` (good, warn, bad) and explained by `title`. */
+function judged(row, value, level, title) {
+  row.title = title;
+  if (Number.isFinite(value)) row.dataset.level = level(value);
+  return row;
+}
+
 function card(session, thumbnails) {
   const status = session.status || {};
   const seen = progress.get(session.id);
@@ -40,8 +47,12 @@ function card(session, thumbnails) {
     row('backend', session.backend + (session.scenario ? ` · ${session.scenario}` : '')),
     row('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—')),
     row('mode', `${session.control_mode} · ${session.reflection}`),
-    row('stability margin', Number.isFinite(session.stability_margin) ? `${(session.stability_margin * 100).toFixed(0)} % K_max headroom` : '—'),
-    row('tip-over margin', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`),
+    judged(row('stability margin', Number.isFinite(session.stability_margin) ? `${(session.stability_margin * 100).toFixed(0)} % K_max headroom${session.stability_margin < 0 ? ' (uncertified)' : ''}` : '—', `stability-${session.id}`),
+      session.stability_margin, (h) => (h >= 0.1 ? 'good' : h >= 0 ? 'warn' : 'bad'),
+      'Headroom of the joystick\'s K_max under the certificate (4.14): positive is certified, negative may oscillate.'),
+    judged(row('tip-over margin', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`),
+      status.tip_over_margin_m, (m) => (m >= 0.6 ? 'good' : m >= 0.3 ? 'warn' : 'bad'),
+      'How far the centre of mass is inside the tipping line: 0.6 m or more is good, below 0.3 m an alarm.'),
     row('session time', fmt(status.time_s, 's', 1), `time-${session.id}`),
     row('data age', session.backend === 'replay' ? 'replay' : staleMs > 1000 ? age(staleMs) : 'fresh'));
 }

@@ -44,7 +44,8 @@ export async function sessionView(main, id, context, replay = null) {
     'data-testid': 'estop',
     title: can.estop(role) ? 'Latch the e-stop: valves to neutral until reset and enabled again' : 'Sign in (supervisor, operator or trainer) to use the e-stop',
     disabled: !can.estop(role) || info.backend === 'replay',
-  }, 'E-STOP');
+    'aria-keyshortcuts': 'Escape',
+  }, 'E-STOP', el('span.shortcut', {}, 'Esc'));
   const messages = el('div.messages', { 'data-testid': 'messages' });
   const say = (text, level = 0) => {
     messages.prepend(el('div', { class: `message level${level}` }, `${new Date().toLocaleTimeString()} ${text}`));
@@ -71,11 +72,31 @@ export async function sessionView(main, id, context, replay = null) {
   twin.load(info.machine, info.scenario).catch((e) => say(`twin: ${e.message}`, 2));
 
   // --- Gauges -------------------------------------------------------------------------
-  const stiffnessGauge = new Gauge(gauges, 'joystick stiffness', { testid: 'gauge-stiffness' });
-  const forceGauge = new Gauge(gauges, 'contact force', { testid: 'gauge-force' });
-  const tipGauge = new Gauge(gauges, 'tip-over margin', { testid: 'gauge-tip', dangerHigh: false });
-  const stabilityGauge = new Gauge(gauges, 'stability margin (4.14)', { testid: 'gauge-stability', dangerHigh: false });
-  const timingGauge = new Gauge(gauges, 'loop period error p99', { testid: 'gauge-timing' });
+  // Each gauge says what it measures and what good is; coloured by those thresholds.
+  const stiffnessGauge = new Gauge(gauges, 'joystick stiffness', {
+    testid: 'gauge-stiffness', neutral: true,
+    explain: 'How stiff the handle is, as a share of K_min…K_max: it rises with the contact force (stiffness feedback). Not good or bad: what the operator feels.',
+  });
+  const forceGauge = new Gauge(gauges, 'contact force', {
+    testid: 'gauge-force',
+    levels: { good: (n) => n < 20e3, warn: (n) => n < 35e3 },
+    explain: 'The estimated force of the tool on what it touches. Good: below 20 kN; above 35 kN, ease off (full bar 40 kN).',
+  });
+  const tipGauge = new Gauge(gauges, 'tip-over margin', {
+    testid: 'gauge-tip',
+    levels: { good: (m) => m >= 0.6, warn: (m) => m >= 0.3 },
+    explain: 'How far the centre of mass is inside the tipping line. Good: 0.6 m or more; below 0.3 m is an alarm (full bar 2 m).',
+  });
+  const stabilityGauge = new Gauge(gauges, 'stability margin (4.14)', {
+    testid: 'gauge-stability',
+    levels: { good: (h) => h >= 0.1, warn: (h) => h >= 0 },
+    explain: 'Headroom of the joystick\'s K_max under the certificate B² − 4·M·K_max > 0 (4.14): how much stiffer it could be before force feedback may oscillate. Good: 10 % or more; negative: uncertified (an alarm).',
+  });
+  const timingGauge = new Gauge(gauges, 'loop period error p99', {
+    testid: 'gauge-timing',
+    levels: { good: (us) => us < 200, warn: (us) => us < 1000 },
+    explain: 'How late the control loop\'s ticks are (99th percentile). Good: under 200 µs; 1 ms is a whole 1 kHz period.',
+  });
 
   // --- Plots --------------------------------------------------------------------------
   const forceCoordinates = coordinates.slice(0, 3);
@@ -118,6 +139,21 @@ export async function sessionView(main, id, context, replay = null) {
       share = Math.max(share, (k - g.kp_min) / (g.kp_max - g.kp_min));
     }
     return Math.max(0, Math.min(1, share));
+  };
+
+  /** The stability margin with the certificate's numbers of the tightest axis. */
+  const stabilityText = (margin) => {
+    if (!Number.isFinite(margin)) return '—';
+    let tightest = null;
+    for (const [axis, g] of Object.entries(live.gains)) {
+      if (!(g.largest_certified_kp_max > 0) || !Number.isFinite(g.kp_max)) continue;
+      const h = 1 - g.kp_max / g.largest_certified_kp_max;
+      if (!tightest || h < tightest.h) tightest = { axis, h, g };
+    }
+    const numbers = tightest
+      ? ` · ${tightest.axis}: K_max ${tightest.g.kp_max.toFixed(0)} of ${tightest.g.largest_certified_kp_max.toFixed(0)} certified`
+      : '';
+    return `${(100 * margin).toFixed(0)} % headroom${numbers}`;
   };
 
   // --- The operator's feel --------------------------------------------------------------
@@ -236,6 +272,15 @@ export async function sessionView(main, id, context, replay = null) {
     }
   };
   estop.addEventListener('click', () => call('/session/estop'));
+  // Esc e-stops from anywhere on the page (the button says so).
+  const onEscape = (e) => {
+    if (e.code === 'Escape' && !estop.disabled) {
+      e.preventDefault();
+      estop.click();
+    }
+  };
+  window.addEventListener('keydown', onEscape);
+  disposers.push(() => window.removeEventListener('keydown', onEscape));
 
   // --- Operator -----------------------------------------------------------------------
   // At the hub a session is watched and stopped, never driven: drive on its own server.
@@ -266,7 +311,7 @@ export async function sessionView(main, id, context, replay = null) {
       info = await api(`/api/sessions/${encodeURIComponent(id)}`);
       ended = false;
       leaseText.textContent = info.operator ? (live.leaseHeld ? `held by you (${info.operator})` : `held by ${info.operator}`) : 'free';
-      stabilityGauge.set(info.stability_margin, Number.isFinite(info.stability_margin) ? `${(100 * info.stability_margin).toFixed(0)} % headroom` : '—');
+      stabilityGauge.set(info.stability_margin, stabilityText(info.stability_margin), info.stability_margin);
       replay?.update?.(info.status);
     } catch (e) {
       if (e.status === 404 && !ended) {
@@ -298,10 +343,10 @@ export async function sessionView(main, id, context, replay = null) {
     const k = Math.max(...mapped.filter((a) => a.index < 3).map((a) => live.stiffness[a.index]).filter(Number.isFinite));
     stiffnessGauge.set(share, `${fmt(k, 'N/m', 0)} (${(share * 100).toFixed(0)} % of K_min…K_max)`);
     const force = Math.hypot(...forceCoordinates.map((_, i) => live.force[i]).filter(Number.isFinite));
-    forceGauge.set(force / 40e3, fmt(force / 1e3, 'kN', 2));
+    forceGauge.set(force / 40e3, fmt(force / 1e3, 'kN', 2), force);
     const lift = Number.isFinite(live.trackLiftM) && live.trackLiftM > 0.005 ? ` · a track ${fmt(live.trackLiftM * 1000, 'mm', 0)} off the ground` : '';
-    tipGauge.set(live.tipMarginM / 2, `${fmt(live.tipMarginM, 'm', 2)}${lift}`);
-    timingGauge.set((live.timingP99Us || 0) / 1000, fmt(live.timingP99Us, 'µs', 0));
+    tipGauge.set(live.tipMarginM / 2, `${fmt(live.tipMarginM, 'm', 2)}${lift}`, live.tipMarginM);
+    timingGauge.set((live.timingP99Us || 0) / 1000, fmt(live.timingP99Us, 'µs', 0), live.timingP99Us);
     updateFeel();
   }, 100);
   disposers.push(() => clearInterval(readouts));

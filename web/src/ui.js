@@ -41,24 +41,41 @@ export function stiffnessUnit(axisIndex) {
 }
 
 /**
- * A horizontal gauge: label, a bar filled to `share` (0…1, coloured green → red when
- * `danger` says high is bad), and the value with its unit.
+ * A horizontal gauge: label, a bar filled to `share` (0…1), the value with its unit, and
+ * what it measures and what good is (`explain`: the tooltip and a legend under it). With
+ * `levels` (`{good: (v) => bool, warn: (v) => bool}` of the value `set` is given) the bar
+ * and the gauge are coloured by those thresholds (`good`, `warn`, else `bad`); without, it
+ * is coloured green → red by its share (`dangerHigh`: high is bad) or, with `neutral`, not.
  */
 export class Gauge {
-  constructor(container, label, { testid, dangerHigh = true } = {}) {
+  constructor(container, label, { testid, dangerHigh = true, explain = '', levels = null, neutral = false } = {}) {
     this.dangerHigh = dangerHigh;
+    this.levels = levels;
+    this.neutral = neutral;
     this.fill = el('div.fill');
     this.value = el('span.value', { 'data-testid': testid }, '—');
-    this.element = el('div.gauge', {}, el('span.label', {}, label), el('div.bar', {}, this.fill), this.value);
+    this.element = el('div.gauge', { title: explain, 'data-testid': testid && `${testid}-gauge` },
+      el('span.label', {}, label), el('div.bar', {}, this.fill), this.value,
+      explain ? el('span.legend', { 'data-testid': testid && `${testid}-legend` }, explain) : null);
     container.append(this.element);
   }
 
-  set(share, text) {
+  /** Shows `share` (0…1) and `text`; `value` is what `levels` judge. */
+  set(share, text, value = NaN) {
     const s = Number.isFinite(share) ? Math.max(0, Math.min(1, share)) : 0;
     this.fill.style.width = `${(s * 100).toFixed(1)}%`;
-    const bad = this.dangerHigh ? s : 1 - s;
-    this.fill.style.background = `hsl(${(120 * (1 - bad)).toFixed(0)} 70% 45%)`;
     this.value.textContent = text;
+    let level = '';
+    if (this.levels) {
+      level = !Number.isFinite(value) ? '' : this.levels.good(value) ? 'good' : this.levels.warn(value) ? 'warn' : 'bad';
+      this.fill.style.background = level ? `var(--${level === 'good' ? 'ok' : level})` : 'var(--muted)';
+    } else if (this.neutral) {
+      this.fill.style.background = 'var(--accent)';
+    } else {
+      const bad = this.dangerHigh ? s : 1 - s;
+      this.fill.style.background = `hsl(${(120 * (1 - bad)).toFixed(0)} 70% 45%)`;
+    }
+    this.element.dataset.level = level;
   }
 }
 
