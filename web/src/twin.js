@@ -82,7 +82,9 @@ export class Twin {
   /** @param {HTMLElement} container */
   constructor(container) {
     this.container = container;
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    // No preserveDrawingBuffer: the page's screenshots are of the composited page, and keeping the
+    // buffer would cost a copy every frame.
+    this.renderer = new THREE.WebGLRenderer({ antialias: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
     this.renderer.domElement.setAttribute('data-testid', 'twin-canvas');
