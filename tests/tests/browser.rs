@@ -1162,6 +1162,13 @@ async fn gauges_say_what_they_measure_and_what_good_is() {
         let text = b.wait_for("the certificate's numbers", "(() => { const t = document.querySelector('[data-testid=gauge-stability]').textContent; return t.includes('certified') && t; })()", Duration::from_secs(10)).await;
         assert!(text.as_str().unwrap().contains(&format!("{:.0} % headroom", 100.0 * margin)), "{text}");
         assert_eq!(b.eval("document.querySelector('[data-testid=gauge-stability-gauge]').dataset.level").await, json!(expected));
+        // Issue 22 item 4 (in part): dark by default, a light theme a click away, kept.
+        assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("dark"));
+        b.click("theme").await;
+        assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("light"));
+        b.open(addr, "/").await;
+        assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("light"), "the choice is kept");
+        b.click("theme").await;
         b
     })
     .await;

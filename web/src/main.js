@@ -18,6 +18,8 @@ import { alarmBanner } from './alarms.js';
 import { sessionView, replayView } from './session.js';
 
 const state = { me: null, dispose: null, alarms: null };
+// The theme: dark by default, the header's button switches it, the choice kept here.
+document.documentElement.dataset.theme = localStorage.getItem('hydrotwin-theme') || 'dark';
 window.__hydrotwin = { ready: false, state };
 
 async function whoAmI() {
@@ -83,10 +85,20 @@ function header() {
         },
       }, 'Sign out'))
     : el('span.identity', {}, me ? el('span', { 'data-testid': 'identity' }, 'watching (anonymous)') : null, signInForm());
+  const theme = el('button.theme', {
+    'data-testid': 'theme',
+    title: 'Switch between the dark and the light theme',
+    onclick: () => {
+      const next = document.documentElement.dataset.theme === 'dark' ? 'light' : 'dark';
+      document.documentElement.dataset.theme = next;
+      localStorage.setItem('hydrotwin-theme', next);
+      render();
+    },
+  }, document.documentElement.dataset.theme === 'dark' ? 'Light theme' : 'Dark theme');
   return el('header', {},
     el('a.brand', { href: '/', 'data-link': true }, 'hydrotwin'),
     el('nav', {}, el('a', { href: '/', 'data-link': true }, me && me.kind === 'hub' ? `Site ${me.site}` : 'Overview')),
-    who);
+    theme, who);
 }
 
 async function render() {

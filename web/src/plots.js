@@ -6,6 +6,14 @@ import uPlot from 'uplot';
 const COLOURS = ['#d62728', '#1f77b4', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2', '#17becf'];
 const REDRAW_MS = 100;
 
+/** The axes' ink and grid in the page's theme (uPlot draws on a canvas: no CSS variables). */
+function themed() {
+  const css = getComputedStyle(document.documentElement);
+  const ink = css.getPropertyValue('--ink').trim() || '#1b2430';
+  const line = css.getPropertyValue('--line').trim() || '#d9dee5';
+  return { stroke: ink, grid: { stroke: line, width: 1 }, ticks: { stroke: line, width: 1 } };
+}
+
 export class StripChart {
   /**
    * @param {HTMLElement} container
@@ -27,7 +35,7 @@ export class StripChart {
       legend: { live: false },
       cursor: { show: false },
       scales: { x: { time: false } },
-      axes: [{ label: 's', size: 30, labelSize: 14 }, { size: 56 }],
+      axes: [{ label: 's', size: 30, labelSize: 14, ...themed() }, { size: 56, ...themed() }],
       series: [{ label: 't (s)' }, ...series.map((s, i) => ({
         label: s.label, stroke: COLOURS[i % COLOURS.length], width: 1.5, dash: s.dash, spanGaps: false, points: { show: false },
       }))],

@@ -45,7 +45,7 @@ export async function sessionView(main, id, context, replay = null) {
     title: can.estop(role) ? 'Latch the e-stop: valves to neutral until reset and enabled again' : 'Sign in (supervisor, operator or trainer) to use the e-stop',
     disabled: !can.estop(role) || info.backend === 'replay',
     'aria-keyshortcuts': 'Escape',
-  }, 'E-STOP', el('span.shortcut', {}, 'Esc'));
+  }, 'E-STOP', el('span.shortcut', {}, can.estop(role) && info.backend !== 'replay' ? 'Esc' : info.backend === 'replay' ? 'a replay' : 'sign in to use'));
   const messages = el('div.messages', { 'data-testid': 'messages' });
   const say = (text, level = 0) => {
     messages.prepend(el('div', { class: `message level${level}` }, `${new Date().toLocaleTimeString()} ${text}`));
