@@ -495,6 +495,13 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
         let h = machine.undercarriage.base_height_m;
         assert!((qx - 0.025f64.sin()).abs() < 1e-9 && (qw - 0.025f64.cos()).abs() < 1e-9);
         assert!((py + h * 0.05f64.sin()).abs() < 1e-9 && (pz - h * 0.05f64.cos()).abs() < 1e-9, "{tilted}");
+        // Issue 22 item 4 (in part): a ground grid of 1 m on the ground's top, axes and the
+        // scale's legend.
+        let grid = b.eval("(() => { const t = window.__hydrotwin.twin; return [t.grid.cellM, t.grid.top, t.scene.getObjectByName('grid') !== undefined, t.scene.getObjectByName('axes') !== undefined]; })()").await;
+        assert_eq!(grid[0], json!(1));
+        assert!(grid[1].as_f64().unwrap().abs() < 0.05, "the grid on the ground: {grid}");
+        assert_eq!((grid[2].clone(), grid[3].clone()), (json!(true), json!(true)));
+        assert!(b.text("twin-scale").await.contains("grid 1 m"));
         // The twin, framed by the iso preset, against the golden.
         b.click("camera-iso").await;
         b.eval("(() => { document.querySelector('.presets').style.visibility = 'hidden'; return true; })()").await;

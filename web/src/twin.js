@@ -6,6 +6,7 @@
 // the presets side, top, operator and iso.
 
 import * as THREE from 'three';
+import { el } from './ui.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 
@@ -167,6 +168,7 @@ export class Twin {
     this.ghost.visible = false;
     (this.base || this.root).add(this.ghost);
     this.scene.add(this.arrow);
+    this.addGrid();
     this.frame('iso');
     this.loaded = true;
     this.dirty = true;
@@ -244,6 +246,39 @@ export class Twin {
     this.ghost.visible = !!ok;
     if (ok) this.ghost.position.set(target[0] * Math.cos(target[1]), target[0] * Math.sin(target[1]), target[2]);
     this.dirty = true;
+  }
+
+  /**
+   * A ground grid of 1 m cells (every 5th line stronger) on the ground's top, 40 m across,
+   * and axes beside the machine (red x forward, green y left, blue z up, 2 m long: the
+   * scene's frame, Z-up, drawn in three.js's Y-up); the box's legend says the scale.
+   */
+  addGrid() {
+    // The ground's top: below C0 by its height (the ground group also holds rocks and trees).
+    const c0 = new THREE.Vector3();
+    if (this.base) this.base.getWorldPosition(c0);
+    const top = this.base ? c0.y - this.baseHeightM : 0;
+    const fine = new THREE.GridHelper(40, 40, 0x5a5248, 0x7d7468);
+    const coarse = new THREE.GridHelper(40, 8, 0x2f2a25, 0x2f2a25);
+    for (const grid of [fine, coarse]) {
+      grid.position.y = top + 0.01;
+      grid.material.transparent = true;
+      grid.material.opacity = grid === fine ? 0.35 : 0.6;
+      grid.material.depthWrite = false;
+      grid.name = 'grid';
+      this.scene.add(grid);
+    }
+    // Scene x, y, z → three.js x, −z… : (x, y, z) → (x, z, −y).
+    const axes = new THREE.Group();
+    axes.name = 'axes';
+    // Beside the machine (3 m behind and to its right), where the machine does not hide them.
+    const at = new THREE.Vector3(c0.x - 3, top + 0.02, c0.z + 3);
+    const arrow = (direction, colour) => new THREE.ArrowHelper(direction, at, 2, colour, 0.25, 0.12);
+    axes.add(arrow(new THREE.Vector3(1, 0, 0), 0xd62d20), arrow(new THREE.Vector3(0, 0, -1), 0x24a148), arrow(new THREE.Vector3(0, 1, 0), 0x1f6fd6));
+    this.scene.add(axes);
+    this.grid = { top, cellM: 1, sizeM: 40 };
+    this.container.append(el('div.twin-scale', { 'data-testid': 'twin-scale' },
+      'grid 1 m (bold every 5 m) · axes 2 m: ', el('span.x', {}, 'x forward'), ' ', el('span.y', {}, 'y left'), ' ', el('span.z', {}, 'z up')));
   }
 
   /** Camera presets around the machine's bounds. */
