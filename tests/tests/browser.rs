@@ -747,6 +747,28 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
         assert_eq!(said, json!(true));
         let messages = b.text("messages").await;
         assert!(!messages.contains("may not"), "{messages}");
+        // Issue 22 item 4 (in part): the camera frames the machine from outside every obstacle,
+        // with a clear line of sight (tree-cutting's iso view was inside the tree).
+        let started = common::http(addr, "POST", "/api/sessions", "Authorization: Bearer trainer-token\r\n", r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"#).await;
+        assert_eq!(started.status, 201, "{}", String::from_utf8_lossy(&started.body));
+        let trees = started.json()["id"].as_str().unwrap().to_owned();
+        b.open(addr, &format!("/sessions/{trees}")).await;
+        b.wait_for("the tree-cutting twin", "window.__hydrotwin.twin && window.__hydrotwin.twin.loaded", Duration::from_secs(30)).await;
+        for preset in ["iso", "side"] {
+            let seen = b
+                .eval(&format!(
+                    "(() => {{ const t = window.__hydrotwin.twin; t.frame('{preset}'); const boxes = t.obstacles();
+                       const eye = t.camera.position.clone(); const target = t.controls.target.clone();
+                       const ray = new eye.constructor(); const dir = target.clone().sub(eye); const length = dir.length(); dir.normalize();
+                       const blocked = boxes.some((b) => {{ if (b.containsPoint(target)) return false; for (let s = 0.05; s < 0.95; s += 0.05) {{ if (b.containsPoint(eye.clone().addScaledVector(dir, s * length))) return true; }} return false; }});
+                       return [boxes.length, boxes.some((b) => b.containsPoint(eye)), blocked]; }})()"
+                ))
+                .await;
+            assert!(seen[0].as_u64().unwrap() > 0, "the world has obstacles: {seen}");
+            assert_eq!((seen[1].clone(), seen[2].clone()), (json!(false), json!(false)), "{preset}: inside an obstacle, or blocked: {seen}");
+        }
+        b.open(addr, "/sessions/s2").await;
+        b.connected().await;
         // Issue 22 item 2: the event log says it in words, the raw request one click away.
         b.wait_for("the event log", "document.querySelector('[data-testid=events]').textContent.includes('called the service inject a fault')", Duration::from_secs(10)).await;
         b.wait_for(

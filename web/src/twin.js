@@ -303,12 +303,49 @@ export class Twin {
       this.camera.position.copy(new THREE.Vector3(0.4, 0.9, 1.8).applyMatrix4(cab.matrixWorld));
       this.controls.target.copy(new THREE.Vector3(6, 0, 0.2).applyMatrix4(cab.matrixWorld));
     } else {
-      const direction = (positions[preset] || positions.iso).clone().normalize();
+      const direction = this.clearView(centre, distance, (positions[preset] || positions.iso).clone().normalize());
       this.camera.position.copy(centre).addScaledVector(direction, distance);
       this.controls.target.copy(centre);
     }
     this.controls.update();
     this.dirty = true;
+  }
+
+  /** The world's obstacles (rocks, trees: what stands on the ground), as boxes 0.5 m larger. */
+  obstacles() {
+    const boxes = [];
+    this.root.traverse((node) => {
+      if (node.isMesh && node.name !== 'ground' && node.parent?.name?.startsWith('ground')) {
+        boxes.push(new THREE.Box3().setFromObject(node).expandByScalar(0.5));
+      }
+    });
+    return boxes;
+  }
+
+  /**
+   * A view direction from `centre` at `distance` like `wanted` whose camera is inside no
+   * obstacle and sees the centre past them: `wanted`, else turned about the vertical by
+   * 45° steps, else raised, else from above.
+   */
+  clearView(centre, distance, wanted) {
+    const boxes = this.obstacles();
+    const clear = (direction) => {
+      const eye = centre.clone().addScaledVector(direction, distance);
+      if (boxes.some((b) => b.containsPoint(eye))) return false;
+      const ray = new THREE.Ray(eye, direction.clone().negate());
+      const hit = new THREE.Vector3();
+      return !boxes.some((b) => ray.intersectBox(b, hit) && hit.distanceTo(eye) < distance - 0.5 && !b.containsPoint(centre));
+    };
+    const up = new THREE.Vector3(0, 1, 0);
+    for (const raise of [0, 0.4, 0.9]) {
+      for (let turn = 0; turn < 8; turn += 1) {
+        const d = wanted.clone().applyAxisAngle(up, (turn % 2 ? -1 : 1) * Math.ceil(turn / 2) * Math.PI / 4);
+        d.y += raise;
+        d.normalize();
+        if (clear(d)) return d;
+      }
+    }
+    return new THREE.Vector3(0.001, 1, 0);
   }
 
   dispose() {
