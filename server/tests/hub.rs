@@ -15,7 +15,7 @@
 mod common;
 mod nats;
 
-use futures_util::{SinkExt as _, StreamExt as _};
+use futures_util::StreamExt as _;
 use hydrotwin::serve::auth::{Role, TokenEntry};
 use hydrotwin::serve::hub::{HubConfig, RunningHub};
 use hydrotwin::serve::site::SiteConfig;
@@ -165,30 +165,6 @@ async fn until_event(
     }
 }
 
-/// Subscribes `socket` to `topic`; its subscription id is 1.
-async fn subscribe(socket: &mut common::Socket, topic: &str) {
-    let channel = loop {
-        let m = common::next_text(socket).await;
-        if m["op"] == "advertise" {
-            break m["channels"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|c| c["topic"] == topic)
-                .unwrap_or_else(|| panic!("{topic} is advertised"))["id"]
-                .clone();
-        }
-    };
-    socket
-        .send(Message::Text(
-            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-}
-
 /// The payloads of subscription 1 on `socket` for `span`.
 async fn received(socket: &mut common::Socket, span: Duration) -> Vec<Value> {
     let until = tokio::time::Instant::now() + span;
@@ -294,7 +270,7 @@ async fn relays_a_session(at: SocketAddr) {
             .unwrap()
             .contains(&json!("services"))
     );
-    subscribe(&mut watching, "/machine/joints").await;
+    common::subscribe_topic(&mut watching, "/machine/joints").await;
     let joints = received(&mut watching, Duration::from_secs(3)).await;
     assert!(
         joints.len() >= 60,
@@ -305,7 +281,7 @@ async fn relays_a_session(at: SocketAddr) {
     // `/scene`: the machine's and the world's models first (made at the hub: too large for
     // a bus message), then what moves, relayed.
     let mut scene = hub_socket(at, "m1.s1").await;
-    subscribe(&mut scene, "/scene").await;
+    common::subscribe_topic(&mut scene, "/scene").await;
     let updates = received(&mut scene, Duration::from_secs(2)).await;
     let models: Vec<&Value> = updates[0]["entities"]
         .as_array()
@@ -330,7 +306,7 @@ async fn stops_a_machine(at: SocketAddr, servers: &[Server]) {
     // answer), seen on the machine's own stream, raised as an alert at the hub, logged.
     let m3 = servers.iter().find(|s| s.name == "m3").unwrap().addr;
     let mut own = common::connect(m3, None).await;
-    subscribe(&mut own, "/control/mode").await;
+    common::subscribe_topic(&mut own, "/control/mode").await;
     received(&mut own, Duration::from_millis(300)).await;
     let refused = common::http(at, "POST", "/api/sessions/m3.s1/estop", "", "").await;
     assert_eq!(

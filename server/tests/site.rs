@@ -119,31 +119,6 @@ async fn watcher(bus: &Bus) -> async_nats::Client {
     async_nats::connect(bus.url()).await.unwrap()
 }
 
-/// Subscribes `socket` to the session's `/control/mode` (its safety state, every frame).
-async fn subscribe_to_control_mode(socket: &mut common::Socket) {
-    use futures_util::SinkExt as _;
-    let channel = loop {
-        let m = common::next_text(socket).await;
-        if m["op"] == "advertise" {
-            break m["channels"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|c| c["topic"] == "/control/mode")
-                .expect("/control/mode is advertised")["id"]
-                .clone();
-        }
-    };
-    socket
-        .send(tokio_tungstenite::tungstenite::Message::Text(
-            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_server_publishes_status_and_telemetry_and_is_stopped_from_the_site() {
     let Some(mut bus) = Bus::new("publish") else {
@@ -187,7 +162,7 @@ async fn a_server_publishes_status_and_telemetry_and_is_stopped_from_the_site() 
     // An e-stop from anywhere on the site: answered at once, and the machine's own stream
     // (its WebSocket's /control/mode) says so.
     let mut socket = common::connect(server.addr, None).await;
-    subscribe_to_control_mode(&mut socket).await;
+    common::subscribe_topic(&mut socket, "/control/mode").await;
     let started = Instant::now();
     let reply = client
         .request(

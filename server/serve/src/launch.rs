@@ -66,6 +66,17 @@ pub fn soil(machine: &Machine) -> Environment {
     world
 }
 
+/// The world of the built-in scenario `scenario` for `machine` (flat soil without one), or
+/// why there is none.
+pub fn world_of(machine: &Machine, scenario: Option<&str>) -> Result<Environment, String> {
+    match scenario {
+        Some(name) => hydrotwin_sim::scenario::load(name)
+            .map(|s| s.world(machine))
+            .map_err(|e| e.to_string()),
+        None => Ok(soil(machine)),
+    }
+}
+
 /// Any local address of `peer`'s family, any port.
 fn unspecified(peer: SocketAddr) -> SocketAddr {
     let ip = if peer.is_ipv4() {

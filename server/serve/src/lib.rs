@@ -444,35 +444,15 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
                 source,
             })?;
     }
-    let app = api::router()
-        .with_state(Arc::clone(&state))
-        .merge(web::router(match &config.web_dir {
-            Some(dir) => web::WebFiles::Disk(dir.clone()),
-            None => web::WebFiles::Embedded,
-        }))
-        .layer(axum::middleware::from_fn_with_state(
-            Arc::new(config.allowed_hosts.clone()),
-            host_is_this_server,
-        ));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
-    let may_stop: listen::MayStop = {
-        let state = Arc::clone(&state);
-        Arc::new(move |request: &axum::http::request::Parts| {
-            let query = api::query_of(request);
-            state
-                .principal(&request.headers, query.get("token").map(String::as_str))
-                .is_ok_and(|p| allows(p.role, Action::EStop))
-        })
-    };
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(listen::serve(
+    let (tx, task) = serve_console(
         listener,
-        app,
+        Arc::clone(&state),
+        api::router(),
+        (config.web_dir.as_ref(), &config.allowed_hosts),
         Arc::clone(&state.connections),
-        may_stop,
-        rx,
-    ));
+    );
     tracing::info!(
         held = limits.held,
         reserved = limits.reserved,
@@ -487,6 +467,41 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
         shutdown: Some(tx),
         task,
     })
+}
+
+/// Serves `routes` with the console's files around them (from `web_dir`, else built in) on
+/// `listener` through `gate`, every request's `Host` checked against `allowed_hosts` and a
+/// client whose token may e-stop given a reserved place: a server's and the hub's. Returns
+/// the shutdown trigger and the serving task.
+pub(crate) fn serve_console<S: api::Authority>(
+    listener: tokio::net::TcpListener,
+    state: Arc<S>,
+    routes: axum::Router<Arc<S>>,
+    (web_dir, allowed_hosts): (Option<&std::path::PathBuf>, &[String]),
+    gate: Arc<listen::Gate>,
+) -> (
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<()>,
+) {
+    let app = routes
+        .with_state(Arc::clone(&state))
+        .merge(web::router(match web_dir {
+            Some(dir) => web::WebFiles::Disk(dir.clone()),
+            None => web::WebFiles::Embedded,
+        }))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::new(allowed_hosts.to_vec()),
+            host_is_this_server,
+        ));
+    let may_stop: listen::MayStop = Arc::new(move |request: &axum::http::request::Parts| {
+        let query = api::query_of(request);
+        state
+            .principal(&request.headers, query.get("token").map(String::as_str))
+            .is_ok_and(|p| allows(p.role, Action::EStop))
+    });
+    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(listen::serve(listener, app, gate, may_stop, rx));
+    (tx, task)
 }
 
 /// Refuses, before any route, a request whose `Host` is not this server ([`check_host`]).

@@ -40,6 +40,23 @@ pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(8);
 /// Client channels one connection may advertise (all of them `/joystick/input`).
 const MAX_CLIENT_CHANNELS: usize = 4;
 
+/// `upgrade` speaking `foxglove.websocket.v1` (or `foxglove.sdk.v1`) with the client's
+/// message limits; refused when the client asked for neither.
+pub(crate) fn foxglove_upgrade(
+    upgrade: axum::extract::WebSocketUpgrade,
+) -> Result<axum::extract::WebSocketUpgrade, crate::api::ApiError> {
+    let upgrade = upgrade
+        .protocols(foxglove::SUBPROTOCOLS)
+        .max_message_size(crate::MAX_CLIENT_MESSAGE_BYTES)
+        .max_frame_size(crate::MAX_CLIENT_MESSAGE_BYTES);
+    if upgrade.selected_protocol().is_none() {
+        return Err(crate::api::ApiError::invalid(
+            "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
+        ));
+    }
+    Ok(upgrade)
+}
+
 /// The channel id of a streamed topic (its place in [`STREAMED`] + 1).
 pub fn channel_id(topic: Topic) -> Option<u32> {
     STREAMED

@@ -72,15 +72,18 @@ pub(super) struct HubArgs {
     web_dir: Option<PathBuf>,
 }
 
+/// A settings file (TOML): its form, or why not (the file, the line, the field).
+fn read_config<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Failure> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| Failure::input("config", format!("{}: {e}", path.display())))?;
+    parse_toml::<T>(&path.display().to_string(), &text)
+        .map_err(|e| Failure::input("config", e.to_string()))
+}
+
 /// The hub's settings: the defaults, then the file, then the flags.
 fn hub_settings(args: &HubArgs) -> Result<HubConfig, Failure> {
     let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| Failure::input("config", format!("{}: {e}", path.display())))?;
-            parse_toml::<HubConfig>(&path.display().to_string(), &text)
-                .map_err(|e| Failure::input("config", e.to_string()))?
-        }
+        Some(path) => read_config::<HubConfig>(path)?,
         None => {
             if args.nats.is_none() || args.site.is_none() {
                 return Err(Failure::input(
@@ -150,12 +153,7 @@ pub(super) fn run_hub(args: HubArgs) -> Result<Value, Failure> {
 /// The settings: the defaults (data in `./data`), then the file, then the flags.
 fn settings(args: &ServeArgs) -> Result<ServeConfig, Failure> {
     let mut config = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| Failure::input("config", format!("{}: {e}", path.display())))?;
-            parse_toml::<ServeConfig>(&path.display().to_string(), &text)
-                .map_err(|e| Failure::input("config", e.to_string()))?
-        }
+        Some(path) => read_config::<ServeConfig>(path)?,
         None => ServeConfig::cli_default(),
     };
     if let Some(bind) = args.bind {

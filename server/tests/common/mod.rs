@@ -330,3 +330,27 @@ pub fn supervisor_sam() -> Vec<hydrotwin::serve::auth::TokenEntry> {
         name: "sam".into(),
     }]
 }
+
+/// Waits for the `advertise` on `socket` and subscribes to `topic` as subscription 1.
+pub async fn subscribe_topic(socket: &mut Socket, topic: &str) {
+    let channel = loop {
+        let m = next_text(socket).await;
+        if m["op"] == "advertise" {
+            break m["channels"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|c| c["topic"] == topic)
+                .unwrap_or_else(|| panic!("{topic} is advertised"))["id"]
+                .clone();
+        }
+    };
+    socket
+        .send(Message::Text(
+            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+}

@@ -44,12 +44,8 @@ async fn machine_model(
 ) -> ApiResult {
     let machine = builtin(&id)?;
     // The world around it: a scenario's (`?scenario=`), else the default flat soil.
-    let world = match query.get("scenario") {
-        Some(name) => hydrotwin_sim::scenario::load(name)
-            .map_err(ApiError::not_found)?
-            .world(&machine),
-        None => crate::launch::soil(&machine),
-    };
+    let world = crate::launch::world_of(&machine, query.get("scenario").map(String::as_str))
+        .map_err(ApiError::not_found)?;
     let environment =
         hydrotwin_scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
     let model = hydrotwin_scene::Model::build(&machine);
@@ -58,7 +54,7 @@ async fn machine_model(
 }
 
 /// The built-in machine `id` (a client names no file on the server).
-fn builtin(id: &str) -> Result<control_core::machine::Machine, ApiError> {
+pub(crate) fn builtin(id: &str) -> Result<control_core::machine::Machine, ApiError> {
     if !hydrotwin_sim::machines::BUILTIN
         .iter()
         .any(|(n, _, _)| *n == id)

@@ -238,6 +238,8 @@ pub struct ToManage;
 pub struct ToAudit;
 /// Acknowledging an alarm (supervisors and trainers).
 pub struct ToAcknowledge;
+/// Stopping a machine (e-stop or disable: anyone with a token).
+pub struct ToStop;
 
 impl Permission for ToWatch {
     const ACTION: Action = Action::Watch;
@@ -250,6 +252,9 @@ impl Permission for ToAudit {
 }
 impl Permission for ToAcknowledge {
     const ACTION: Action = Action::Acknowledge;
+}
+impl Permission for ToStop {
+    const ACTION: Action = Action::EStop;
 }
 
 /// A caller allowed `P`: the route's guard, refused (401, 403) before its body is read.

@@ -3,7 +3,7 @@
 
 use super::{Allowed, ApiError, ApiResult, Caller, JsonBody, ToManage, ToWatch, ok_json, typed};
 use crate::spec::{SessionRequest, SessionSpec, SpecError};
-use crate::{AppState, MAX_CLIENT_MESSAGE_BYTES, listen, ws};
+use crate::{AppState, listen, ws};
 use axum::Router;
 use axum::extract::{Path, Query, State, WebSocketUpgrade};
 use axum::http::StatusCode;
@@ -222,15 +222,7 @@ async fn websocket(
                 .cloned()
         })
         .ok_or_else(|| ApiError::not_found("no such session"))?;
-    let upgrade = upgrade
-        .protocols(crate::stream::foxglove::SUBPROTOCOLS)
-        .max_message_size(MAX_CLIENT_MESSAGE_BYTES)
-        .max_frame_size(MAX_CLIENT_MESSAGE_BYTES);
-    if upgrade.selected_protocol().is_none() {
-        return Err(ApiError::invalid(
-            "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
-        ));
-    }
+    let upgrade = ws::foxglove_upgrade(upgrade)?;
     // The connection's place is held for as long as the WebSocket lives.
     Ok(upgrade.on_upgrade(move |socket| async move {
         ws::serve(socket, session, state, (principal, origin)).await;

@@ -326,16 +326,6 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         Arc::clone(&state.scores),
     ));
     tokio::spawn(listen(Arc::clone(&state), client));
-    let app = routes::router()
-        .with_state(Arc::clone(&state))
-        .merge(crate::web::router(match &config.web_dir {
-            Some(dir) => crate::web::WebFiles::Disk(dir.clone()),
-            None => crate::web::WebFiles::Embedded,
-        }))
-        .layer(axum::middleware::from_fn_with_state(
-            Arc::new(config.allowed_hosts.clone()),
-            crate::host_is_this_server,
-        ));
     let listener = tokio::net::TcpListener::bind(config.bind).await?;
     let addr = listener.local_addr()?;
     // A server's connection handling (limits, read timeouts, no Nagle), its defaults.
@@ -347,26 +337,13 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         crate::listen::raise_descriptor_limit(),
     )
     .map_err(HubError::Config)?;
-    let may_stop: crate::listen::MayStop = {
-        let state = Arc::clone(&state);
-        Arc::new(move |request: &axum::http::request::Parts| {
-            let query = crate::api::query_of(request);
-            Authority::principal(
-                &*state,
-                &request.headers,
-                query.get("token").map(String::as_str),
-            )
-            .is_ok_and(|p| crate::auth::allows(p.role, crate::auth::Action::EStop))
-        })
-    };
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(crate::listen::serve(
+    let (tx, task) = crate::serve_console(
         listener,
-        app,
+        Arc::clone(&state),
+        routes::router(),
+        (config.web_dir.as_ref(), &config.allowed_hosts),
         crate::listen::Gate::new(limits),
-        may_stop,
-        rx,
-    ));
+    );
     tracing::info!(%addr, site = config.site.site, "hub serving");
     Ok(RunningHub {
         addr,

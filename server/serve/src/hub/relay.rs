@@ -147,18 +147,8 @@ async fn relay(
 /// Made at the hub, for the part is too large for a bus message (its GLBs). `None` for a
 /// machine that is not built in.
 fn fixed_scene(described: &Value) -> Option<Vec<u8>> {
-    let id = described["machine"].as_str()?;
-    if !hydrotwin_sim::machines::BUILTIN
-        .iter()
-        .any(|(n, _, _)| *n == id)
-    {
-        return None;
-    }
-    let machine = hydrotwin_sim::machines::load(id).ok()?;
-    let world = match described["scenario"].as_str() {
-        Some(name) => hydrotwin_sim::scenario::load(name).ok()?.world(&machine),
-        None => crate::launch::soil(&machine),
-    };
+    let machine = crate::api::machines::builtin(described["machine"].as_str()?).ok()?;
+    let world = crate::launch::world_of(&machine, described["scenario"].as_str()).ok()?;
     let start_unix_ns = described["start_unix_ns"].as_u64().unwrap_or(0);
     Some(
         hydrotwin_sim::described::Scene::new(&machine, &world)

@@ -3,7 +3,7 @@
 
 use super::HubState;
 use super::roster::split_id;
-use crate::api::{Allowed, ApiError, ApiResult, Caller, Permission, ToAudit, ToWatch, ok_json};
+use crate::api::{Allowed, ApiError, ApiResult, Caller, ToAudit, ToStop, ToWatch, ok_json};
 use crate::auth::Action;
 use axum::Router;
 use axum::extract::{Path, Query, State, WebSocketUpgrade};
@@ -27,13 +27,6 @@ pub fn router() -> Router<Arc<HubState>> {
         .merge(crate::api::account::routes())
         .merge(crate::api::machines::routes())
         .merge(crate::api::alarms::routes())
-}
-
-/// Stopping a machine (e-stop or disable: anyone with a token).
-pub struct ToStop;
-
-impl Permission for ToStop {
-    const ACTION: Action = Action::EStop;
 }
 
 /// Every session of the site (`id` `<server>.<session>`, `server`, `state` `live`|`lost`,
@@ -184,15 +177,7 @@ async fn websocket(
             "the site bus is not joined",
         ));
     }
-    let upgrade = upgrade
-        .protocols(crate::stream::foxglove::SUBPROTOCOLS)
-        .max_message_size(crate::MAX_CLIENT_MESSAGE_BYTES)
-        .max_frame_size(crate::MAX_CLIENT_MESSAGE_BYTES);
-    if upgrade.selected_protocol().is_none() {
-        return Err(ApiError::invalid(
-            "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
-        ));
-    }
+    let upgrade = crate::ws::foxglove_upgrade(upgrade)?;
     // The connection's place is held for as long as the WebSocket lives.
     Ok(upgrade.on_upgrade(move |socket| async move {
         super::relay::serve(socket, hub, who, id, described).await;
