@@ -260,6 +260,25 @@ impl Browser {
         .await;
     }
 
+    /// Sizes the window so that a page's viewport is `width`×`height` CSS px (the headless
+    /// window has chrome of its own).
+    async fn viewport(&self, width: i64, height: i64) {
+        self.client
+            .set_window_size(width as u32, height as u32)
+            .await
+            .unwrap();
+        let inner = self.eval("[innerWidth, innerHeight]").await;
+        let (w, h) = (inner[0].as_i64().unwrap(), inner[1].as_i64().unwrap());
+        self.client
+            .set_window_size((2 * width - w) as u32, (2 * height - h) as u32)
+            .await
+            .unwrap();
+        assert_eq!(
+            self.eval("[innerWidth, innerHeight]").await,
+            json!([width, height])
+        );
+    }
+
     /// Waits for the session view's stream to be connected, with its services.
     async fn connected(&self) {
         self.wait_for(
@@ -802,6 +821,9 @@ async fn a_trainer_replays_a_recording_with_the_timeline() {
         assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
         let id = created.json()["id"].as_str().unwrap().to_owned();
         tokio::time::sleep(Duration::from_secs(10)).await;
+        // The stiffness band as set, which the recording carries with the stiffness.
+        let band = latest(addr, &id, "/joystick/stiffness").await["band"].clone();
+        assert_eq!(band.as_array().map(Vec::len), Some(6), "{band}");
         let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
         assert_eq!(ended.status, 200);
         let recordings = get_json(addr, "/api/recordings").await;
@@ -818,6 +840,12 @@ async fn a_trainer_replays_a_recording_with_the_timeline() {
         b.open(addr, &format!("/recordings/{recording}")).await;
         b.wait_for("the timeline", "Number(document.querySelector('[data-testid=replay-scrubber]')?.max) > 2", Duration::from_secs(20)).await;
         b.wait_for("frames", "window.__hydrotwin.live.joints.length === 4", Duration::from_secs(10)).await;
+        // The stiffness gauge as it was: on the recorded band (a replay has no parameters).
+        let flat = |v: &Value| v.as_array().unwrap().iter().flat_map(numbers).collect::<Vec<f64>>();
+        let replayed = b.wait_for("the band", "window.__hydrotwin.live.bands", Duration::from_secs(5)).await;
+        assert_eq!(flat(&replayed), flat(&band));
+        let gauge = b.wait_for("the stiffness gauge", "(() => { const t = document.querySelector('[data-testid=gauge-stiffness]').textContent; return t.includes('%') && t; })()", Duration::from_secs(5)).await;
+        assert!(!gauge.as_str().unwrap().contains("(0 %"), "the replay's stiffness gauge: {gauge}");
         let replay = get_json(addr, "/api/sessions").await["sessions"]
             .as_array()
             .unwrap()
@@ -1198,6 +1226,174 @@ async fn gauges_say_what_they_measure_and_what_good_is() {
         b.open(addr, "/").await;
         assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("light"), "the choice is kept");
         b.click("theme").await;
+        b
+    })
+    .await;
+}
+
+/// A services connection to session `session` with `token`, and the services' ids by name.
+async fn services_of(
+    addr: SocketAddr,
+    session: &str,
+    token: &str,
+) -> (common::Socket, std::collections::BTreeMap<String, u32>) {
+    let mut socket = common::open(addr, &format!("?token={token}&session={session}")).await;
+    common::next_text(&mut socket).await;
+    common::next_text(&mut socket).await;
+    let services = common::next_text(&mut socket).await;
+    let ids = services["services"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["name"].as_str().unwrap().to_owned(),
+                s["id"].as_u64().unwrap() as u32,
+            )
+        })
+        .collect();
+    (socket, ids)
+}
+
+/// Issue 22 item 4: the overview is a control-room grid that fits 16 sessions on one
+/// 1920×1080 screen, and a supervisor tells from it alone which need attention and why: the
+/// e-stopped machine's tile is red and says so, the quiet ones say "no alarms"; against a
+/// golden (the session clocks masked: they tick).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sixteen_sessions_fit_one_screen_and_those_needing_attention_say_why() {
+    with_browser("overview16", |b, addr| async move {
+        let trainer = "Authorization: Bearer trainer-token\r\n";
+        for k in 2..=16 {
+            let spec = if k % 4 == 0 { r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"# } else { "{}" };
+            let created = common::http(addr, "POST", "/api/sessions", trainer, spec).await;
+            assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
+        }
+        let (mut socket, ids) = services_of(addr, "s3", "supervisor-token").await;
+        assert_eq!(common::call_service(&mut socket, ids["/session/estop"], 1).await["ok"], true);
+        b.viewport(1920, 1080).await;
+        b.open(addr, "/").await;
+        b.wait_for("16 tiles", "document.querySelectorAll('.cards > .card').length === 16", Duration::from_secs(20)).await;
+        b.wait_for("s3 red", "document.querySelector('[data-testid=card-s3]').dataset.attention === 'bad'", Duration::from_secs(10)).await;
+        let s3 = b.text("card-alarms-s3").await;
+        assert!(s3.contains("E-STOPPED: e-stopped"), "{s3}");
+        // Every tile on the one screen.
+        let fits = b
+            .eval("(() => { const w = innerWidth, h = innerHeight; return [w, h, [...document.querySelectorAll('.cards > .card')].filter((c) => { const r = c.getBoundingClientRect(); return !(r.top >= 0 && r.left >= 0 && r.bottom <= h && r.right <= w); }).map((c) => c.dataset.testid)]; })()")
+            .await;
+        assert_eq!((fits[0].clone(), fits[1].clone()), (json!(1920), json!(1080)));
+        assert_eq!(fits[2], json!([]), "tiles off the 1920×1080 screen: {fits}");
+        // The summary and each tile agree with the server's alarms.
+        let alarms = get_json(addr, "/api/alarms").await["alarms"].as_array().unwrap().clone();
+        let needing: std::collections::BTreeSet<&str> = alarms.iter().map(|a| a["session"].as_str().unwrap()).collect();
+        let summary = b.text("attention").await;
+        assert!(summary.starts_with("16 · ") && summary.contains(&format!("{} need", needing.len())), "{summary} for {needing:?}");
+        for k in 1..=16 {
+            let id = format!("s{k}");
+            let words = b.text(&format!("card-alarms-{id}")).await;
+            assert_eq!(words == "no alarms", !needing.contains(id.as_str()), "{id}: {words}");
+        }
+        // Against the golden, once every thumbnail is in.
+        b.wait_for(
+            "the thumbnails",
+            "[...document.querySelectorAll('.cards .thumbnail')].every((i) => i.complete && i.naturalWidth > 0)",
+            Duration::from_secs(60),
+        )
+        .await;
+        b.eval("(() => { for (const e of document.querySelectorAll('[data-testid^=time-]')) e.style.visibility = 'hidden'; return true; })()").await;
+        let cards = b.client.find(Locator::Css("[data-testid=cards]")).await.unwrap();
+        let (w, h, rgba) = golden::decode(&cards.screenshot().await.unwrap()).unwrap();
+        golden::check("browser-overview-16", w, h, &rgba, TWIN_TOLERANCE, &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"));
+        let errors: Vec<_> = b.log().await.into_iter().filter(|(level, _)| level == "SEVERE").collect();
+        assert!(errors.is_empty(), "console errors: {errors:?}");
+        b
+    })
+    .await;
+}
+
+/// The angle of each of the twin's joints (rad, from its Rz(θ) quaternion) and of the
+/// reading the live timeline shows, or `null`.
+const TWIN_AND_VIEWED: &str = "(() => { const t = window.__hydrotwin.twin; const v = window.__hydrotwin.history.viewing(); \
+    return [t.joints.map((j) => 2 * Math.atan2(j.quaternion.z, j.quaternion.w)), v && v.reading.joints, v && v.timeS, window.__hydrotwin.live.joints]; })()";
+
+/// Issue 22 item 4: the session page at 1400×900 has the twin, the gauges and every plot above
+/// the fold; its two dividers resize the panes (keys and pointer) and the sizes are kept;
+/// the live timeline scrubs back (the twin and the plots as they were, the e-stop and the
+/// state still live) and returns to live.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_session_page_fits_the_fold_resizes_and_scrubs_back_through_the_last_minutes() {
+    with_browser("layout", |b, addr| async move {
+        b.viewport(1400, 900).await;
+        b.open(addr, "/sessions/s1").await;
+        b.sign_in("operator-token", "operator").await;
+        b.take_the_lease_and_enable().await;
+        let below = "(() => { const h = innerHeight; const parts = { twin: document.querySelector('[data-testid=twin]'), \
+            gauges: document.querySelector('[data-testid=gauge-timing-gauge]'), estop: document.querySelector('[data-testid=estop]') }; \
+            document.querySelectorAll('.plots .chart').forEach((c, k) => { parts[`chart${k}`] = c; }); \
+            return [h, Object.keys(parts).length, Object.entries(parts).filter(([, e]) => e.getBoundingClientRect().bottom > h).map(([n]) => n)]; })()";
+        let fold = b.eval(below).await;
+        assert_eq!(fold[0], json!(900));
+        assert_eq!(fold[1], json!(8), "twin, gauges, e-stop and five plots: {fold}");
+        assert_eq!(fold[2], json!([]), "below the fold at 1400×900: {fold}");
+        // Plot titles on one line.
+        let titles = b.eval("[...document.querySelectorAll('.chart .u-title')].map((t) => t.getBoundingClientRect().height)").await;
+        assert!(numbers(&titles).iter().all(|h| *h < 20.0), "titles wrap: {titles}");
+        // The twin's divider by keys: five steps of 10 px down.
+        let height = "document.querySelector('[data-testid=twin]').getBoundingClientRect().height";
+        let before = b.eval(height).await.as_f64().unwrap();
+        let split = b.client.find(Locator::Css("[data-testid=split-twin]")).await.unwrap();
+        for _ in 0..5 {
+            split.send_keys("\u{e015}").await.unwrap();
+        }
+        let after = b.eval(height).await.as_f64().unwrap();
+        assert!((after - before - 50.0).abs() < 1.5, "the twin {before} → {after} px");
+        // The side's divider by the pointer: 100 px to the left widens the side.
+        let width = "document.querySelector('[data-testid=side]').getBoundingClientRect().width";
+        let side_before = b.eval(width).await.as_f64().unwrap();
+        b.eval("(() => { const s = document.querySelector('[data-testid=split-side]'); const r = s.getBoundingClientRect(); const y = r.top + 50, x = r.left + 4; \
+            s.dispatchEvent(new PointerEvent('pointerdown', { clientX: x, clientY: y, pointerId: 7, bubbles: true })); \
+            s.dispatchEvent(new PointerEvent('pointermove', { clientX: x - 100, clientY: y, pointerId: 7, bubbles: true })); \
+            s.dispatchEvent(new PointerEvent('pointerup', { clientX: x - 100, clientY: y, pointerId: 7, bubbles: true })); return true; })()").await;
+        let side_after = b.eval(width).await.as_f64().unwrap();
+        assert!((side_after - side_before - 100.0).abs() < 1.5, "the side {side_before} → {side_after} px");
+        // Drive for 2 s (deadman and reach out), then stop: the past differs from now.
+        let keys = KeyActions::new("keyboard".into()).then(KeyAction::Down { value: ' ' }).then(KeyAction::Down { value: 'w' });
+        b.client.perform_actions(keys).await.unwrap();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let keys = KeyActions::new("keyboard".into()).then(KeyAction::Up { value: 'w' }).then(KeyAction::Up { value: ' ' });
+        b.client.perform_actions(keys).await.unwrap();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        assert_eq!(b.text("history-time").await, "live");
+        // Scrub back 3 s, to the middle of the motion.
+        b.eval("(() => { const s = document.querySelector('[data-testid=history-scrubber]'); s.value = String(Number(s.max) - 3); s.dispatchEvent(new Event('input')); return true; })()").await;
+        let scrubbed = b.text("history-time").await;
+        assert!(scrubbed.contains("ago"), "{scrubbed}");
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        let seen = b.eval(TWIN_AND_VIEWED).await;
+        let (twin, viewed, now) = (numbers(&seen[0]), numbers(&seen[1]), numbers(&seen[3]));
+        assert!(twin.iter().zip(&viewed).all(|(a, b)| (a - b).abs() < 1e-6), "the twin shows the moment scrubbed to: {seen}");
+        assert!(viewed.iter().zip(&now).any(|(a, b)| (a - b).abs() > 0.005), "the moment scrubbed to differs from now: {seen}");
+        let viewed_at = seen[2].as_f64().unwrap();
+        let window = b.eval("window.__hydrotwin.charts.joints.shown()").await;
+        assert!((numbers(&window)[1] - viewed_at).abs() < 0.2, "the plots end at {viewed_at} s: {window}");
+        // The state and e-stop stay live while scrubbed back.
+        assert!(b.eval("document.querySelector('[data-testid=estop]').disabled").await == json!(false));
+        // Back to live: the twin follows the stream again.
+        b.click("history-live").await;
+        tokio::time::sleep(Duration::from_millis(600)).await;
+        assert_eq!(b.text("history-time").await, "live");
+        let seen = b.eval(TWIN_AND_VIEWED).await;
+        assert!(seen[1].is_null(), "{seen}");
+        let (twin, now) = (numbers(&seen[0]), numbers(&seen[3]));
+        assert!(twin.iter().zip(&now).all(|(a, b)| (a - b).abs() < 1e-3), "the twin follows again: {seen}");
+        let window = numbers(&b.eval("window.__hydrotwin.charts.joints.shown()").await);
+        assert!(window[1] > viewed_at + 2.5, "the plots follow again: {window:?}");
+        // The pane sizes are kept.
+        b.open(addr, "/sessions/s1").await;
+        b.connected().await;
+        let kept = (b.eval(height).await.as_f64().unwrap(), b.eval(width).await.as_f64().unwrap());
+        assert!((kept.0 - after).abs() < 1.5 && (kept.1 - side_after).abs() < 1.5, "{kept:?} vs {after}, {side_after}");
+        let errors: Vec<_> = b.log().await.into_iter().filter(|(level, _)| level == "SEVERE").collect();
+        assert!(errors.is_empty(), "console errors: {errors:?}");
         b
     })
     .await;

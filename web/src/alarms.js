@@ -9,7 +9,7 @@ import { el } from './ui.js';
 const REFRESH_MS = 1000;
 
 /** What each kind of alarm is, in words. */
-const KINDS = {
+export const ALARM_WORDS = {
   e_stopped: 'E-STOPPED',
   halted: 'HALTED',
   faulted: 'FAULT',
@@ -42,7 +42,7 @@ export function alarmBanner() {
         }, 'Acknowledge')
         : null;
     return el('li', { class: `alarm ${alarm.kind}${alarm.acknowledged_by ? ' acknowledged' : ''}`, 'data-testid': `alarm-${alarm.kind}-${alarm.session}` },
-      el('strong', {}, KINDS[alarm.kind] ?? alarm.kind), ' ',
+      el('strong', {}, ALARM_WORDS[alarm.kind] ?? alarm.kind), ' ',
       el('a', { href: `/sessions/${encodeURIComponent(alarm.session)}`, 'data-link': true }, alarm.session), ' ',
       el('span', {}, alarm.message), ' ',
       el('span.hint', {}, `since ${new Date(alarm.since_ms).toLocaleTimeString()}`), ' ', ack);

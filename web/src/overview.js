@@ -1,25 +1,38 @@
-// The supervisor overview: every session as a card (machine, backend, operator, mode, state,
-// stability and tip-over margins, a live thumbnail from the server's renderer), refreshed
-// every second; the recordings; trainers start simulated sessions here.
+// The supervisor overview: every session as a tile of a dense control-room grid (16 fit on a
+// 1920×1080 screen: a live thumbnail from the server's renderer, machine, backend, operator,
+// mode, state, stability and tip-over margins, its alarms in words; coloured by the worst),
+// refreshed every second; the recordings; trainers start simulated sessions here.
 
 import { api, can } from './api.js';
 import { el, fmt, age, describeState } from './ui.js';
 import { eventsPanel } from './panels/events.js';
+import { ALARM_WORDS } from './alarms.js';
 
 const REFRESH_MS = 1000;
-const THUMBNAIL_MS = 5000;
+/** A thumbnail is rendered by the server: each is renewed every 5 s, less often with more than 4. */
+const thumbnailMs = (tiles) => 5000 * Math.max(1, Math.ceil(tiles / 4));
 
 /** When each session's time last advanced, on this browser's clock: `id -> {timeS, atMs}`. */
 const progress = new Map();
 
-/** `row` coloured by `level(value)` (good, warn, bad) and explained by `title`. */
-function judged(row, value, level, title) {
-  row.title = title;
-  if (Number.isFinite(value)) row.dataset.level = level(value);
-  return row;
+/** A tile's line `label value`, coloured by `level(value)` (good, warn, bad), explained by `title`. */
+function reading(label, text, testid, { value = NaN, level = null, title = '' } = {}) {
+  const line = el('span.reading', { title }, el('span.label', {}, label), ' ', el('span', { 'data-testid': testid }, text));
+  if (level && Number.isFinite(value)) line.dataset.level = level(value);
+  return line;
 }
 
-function card(session, thumbnails) {
+/** The worst of a session's alarms, for the tile's colour: `bad` (stopped, faulted, lost), `warn`, or none. */
+function attention(alarms) {
+  if (alarms.some((a) => ['e_stopped', 'halted', 'faulted', 'link_lost', 'lost', 'stale'].includes(a.kind))) return 'bad';
+  return alarms.length ? 'warn' : '';
+}
+
+/**
+ * A session's tile in the control-room grid: thumbnail, id and machine, state, operator,
+ * mode, the stability and tip-over margins, and its alarms in words (or "no alarms").
+ */
+function tile(session, thumbnails, alarms, tiles) {
   const status = session.status || {};
   const seen = progress.get(session.id);
   const nowMs = performance.now();
@@ -29,34 +42,43 @@ function card(session, thumbnails) {
   const state = describeState(session.status, session.backend === 'replay' ? NaN : staleMs);
   let thumbnail = thumbnails.get(session.id);
   if (!thumbnail) {
-    thumbnail = el('img.thumbnail', { alt: `${session.machine} ${session.id}`, width: 320, height: 180 });
+    thumbnail = el('img.thumbnail', { alt: `${session.machine} ${session.id}`, width: 160, height: 90 });
     thumbnail.onerror = () => { thumbnail.classList.add('unavailable'); };
     thumbnail.dataset.loaded = '0';
     thumbnails.set(session.id, thumbnail);
   }
   const now = Date.now();
-  if (now - Number(thumbnail.dataset.loaded) > THUMBNAIL_MS) {
+  if (now - Number(thumbnail.dataset.loaded) > thumbnailMs(tiles)) {
     thumbnail.dataset.loaded = String(now);
     thumbnail.src = `/api/sessions/${encodeURIComponent(session.id)}/snapshot.png?w=320&h=180&camera=iso&at=${now}`;
   }
-  const row = (label, value, testid) => el('div.row', {}, el('span.label', {}, label), el('span', { 'data-testid': testid }, value));
-  return el('a.card', { href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}` },
-    thumbnail,
-    el('div.card-title', {}, el('strong', {}, session.id), ' ', session.machine),
-    el('span.state', { class: `state ${state.cls}`, 'data-testid': `state-${session.id}` }, state.text),
-    row('backend', session.backend + (session.scenario ? ` · ${session.scenario}` : '')),
-    row('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—')),
-    row('mode', `${session.control_mode} · ${session.reflection}`),
-    judged(row('stability margin', Number.isFinite(session.stability_margin) ? `${(session.stability_margin * 100).toFixed(0)} % K_max headroom${session.stability_margin < 0 ? ' (uncertified)' : ''}` : '—', `stability-${session.id}`),
-      session.stability_margin, (h) => (h >= 0.1 ? 'good' : h >= 0 ? 'warn' : 'bad'),
-      'Headroom of the joystick\'s K_max under the certificate (4.14): positive is certified, negative may oscillate.'),
-    judged(row('tip-over margin', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`),
-      status.tip_over_margin_m, (m) => (m >= 0.6 ? 'good' : m >= 0.3 ? 'warn' : 'bad'),
-      'How far the centre of mass is inside the tipping line: 0.6 m or more is good, below 0.3 m an alarm.'),
-    row('session time', fmt(status.time_s, 's', 1), `time-${session.id}`),
-    row('data age', session.backend === 'replay' ? 'replay' : staleMs > 1000 ? age(staleMs) : 'fresh'));
+  const margin = session.stability_margin;
+  const attentionLevel = attention(alarms);
+  return el('a.card', {
+    href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}`,
+    'data-attention': attentionLevel || 'none',
+  },
+  thumbnail,
+  el('div.card-body', {},
+    el('div.card-title', {}, el('strong', {}, session.id), ' ', el('span.machine', {}, session.machine),
+      el('span.state', { class: `state ${state.cls}`, 'data-testid': `state-${session.id}` }, state.text)),
+    el('div.card-line', {}, `${session.backend}${session.scenario ? ` · ${session.scenario}` : ''} · ${session.control_mode} · ${session.reflection}`),
+    el('div.card-line', {}, reading('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—'), `operator-${session.id}`)),
+    el('div.card-line', {},
+      reading('stability', Number.isFinite(margin) ? `${(margin * 100).toFixed(0)} %` : '—', `stability-${session.id}`, {
+        value: margin, level: (h) => (h >= 0.1 ? 'good' : h >= 0 ? 'warn' : 'bad'),
+        title: 'Stability margin: headroom of the joystick\'s K_max under the certificate (4.14). 10 % or more is good; negative is uncertified and may oscillate.',
+      }),
+      reading('tip-over', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`, {
+        value: status.tip_over_margin_m, level: (m) => (m >= 0.6 ? 'good' : m >= 0.3 ? 'warn' : 'bad'),
+        title: 'Tip-over margin: how far the centre of mass is inside the tipping line. 0.6 m or more is good, below 0.3 m an alarm.',
+      }),
+      reading('t', fmt(status.time_s, 's', 0), `time-${session.id}`, { title: 'Session time' }))),
+  el('ul.card-alarms', { 'data-testid': `card-alarms-${session.id}` },
+    alarms.length
+      ? alarms.map((a) => el('li', { class: a.acknowledged_by ? 'acknowledged' : '' }, `${ALARM_WORDS[a.kind] ?? a.kind}: ${a.message}`))
+      : [el('li.quiet', {}, session.backend === 'replay' ? 'a replay' : 'no alarms')]));
 }
-
 function startForm(library, context) {
   const machine = el('select', { 'data-testid': 'new-machine' }, library.machines.map((m) => el('option', { value: m }, m)));
   const scenario = el('select', { 'data-testid': 'new-scenario' });
@@ -94,9 +116,10 @@ function startForm(library, context) {
 
 export async function overview(main, context) {
   const cards = el('div.cards', { 'data-testid': 'cards' });
+  const summary = el('span.summary', { 'data-testid': 'attention' });
   const recordings = el('table.recordings', { 'data-testid': 'recordings' });
   const problem = el('p.error');
-  main.append(el('section', {}, el('h2', {}, 'Sessions'), problem, cards));
+  main.append(el('section', {}, el('h2', {}, 'Sessions ', summary), problem, cards));
   if (can.manage(context.me.role)) {
     try {
       main.append(startForm(await api('/api/library'), context));
@@ -110,8 +133,12 @@ export async function overview(main, context) {
   let stopped = false;
   const refresh = async () => {
     try {
-      const { sessions } = await api('/api/sessions');
-      cards.replaceChildren(...(sessions.length ? sessions.map((s) => card(s, thumbnails)) : [el('p', {}, 'No sessions are running.')]));
+      const [{ sessions }, { alarms }] = await Promise.all([api('/api/sessions'), api('/api/alarms')]);
+      const of = (id) => alarms.filter((a) => a.session === id);
+      cards.replaceChildren(...(sessions.length ? sessions.map((s) => tile(s, thumbnails, of(s.id), sessions.length)) : [el('p', {}, 'No sessions are running.')]));
+      const needing = sessions.filter((s) => of(s.id).length).length;
+      summary.textContent = sessions.length ? `${sessions.length} · ${needing ? `${needing} need${needing === 1 ? 's' : ''} attention` : 'none needs attention'}` : '';
+      summary.dataset.level = needing ? 'bad' : 'good';
       problem.textContent = '';
     } catch (e) {
       problem.textContent = `sessions: ${e.message}`;

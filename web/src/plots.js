@@ -1,10 +1,13 @@
-// Live strip charts (uPlot): the last `windowS` seconds of session time, redrawn at most
-// 10 times a second whatever the stream rate.
+// Live strip charts (uPlot): a window of `windowS` seconds of session time, the newest or
+// (`view(endS)`, the live timeline) one ending earlier within the `historyS` kept; redrawn at
+// most 10 times a second whatever the stream rate.
 
 import uPlot from 'uplot';
 
 const COLOURS = ['#d62728', '#1f77b4', '#2ca02c', '#ff7f0e', '#9467bd', '#8c564b', '#e377c2', '#17becf'];
 const REDRAW_MS = 100;
+/** The plot's own height (the title and legend come on top): five fit above the fold at 1400×900. */
+const CHART_HEIGHT_PX = 100;
 
 /** The axes' ink and grid in the page's theme (uPlot draws on a canvas: no CSS variables). */
 function themed() {
@@ -17,31 +20,35 @@ function themed() {
 export class StripChart {
   /**
    * @param {HTMLElement} container
-   * @param {{title: string, unit: string, series: {label: string, dash?: number[]}[], windowS?: number, scale?: number}} options
+   * @param {{title: string, unit: string, series: {label: string, dash?: number[]}[], windowS?: number, historyS?: number, scale?: number}} options
    *   `scale` multiplies every value before plotting (e.g. 1e-3 for kN).
    */
-  constructor(container, { title, unit, series, windowS = 20, scale = 1 }) {
+  constructor(container, { title, unit, series, windowS = 20, historyS = windowS, scale = 1 }) {
     this.windowS = windowS;
+    this.historyS = Math.max(windowS, historyS);
+    /** The shown window's end (session time, s), or null to follow the newest sample. */
+    this.viewEndS = null;
     this.scale = scale;
     this.data = [[], ...series.map(() => [])];
     this.lastDraw = 0;
     this.element = document.createElement('div');
     this.element.className = 'chart';
     container.appendChild(this.element);
+    this.element.title = `${title} (${unit})`;
     this.plot = new uPlot({
-      title: `${title} (${unit})`,
+      title: `${title} (${unit}; t in s)`,
       width: 360,
-      height: 160,
+      height: CHART_HEIGHT_PX,
       legend: { live: false },
       cursor: { show: false },
       scales: { x: { time: false } },
-      axes: [{ label: 's', size: 30, labelSize: 14, ...themed() }, { size: 56, ...themed() }],
+      axes: [{ size: 24, ...themed() }, { size: 48, ...themed() }],
       series: [{ label: 't (s)' }, ...series.map((s, i) => ({
         label: s.label, stroke: COLOURS[i % COLOURS.length], width: 1.5, dash: s.dash, spanGaps: false, points: { show: false },
       }))],
     }, this.data, this.element);
     this.resizeObserver = new ResizeObserver(() => {
-      this.plot.setSize({ width: Math.max(this.element.clientWidth, 120), height: 160 });
+      this.plot.setSize({ width: Math.max(this.element.clientWidth, 120), height: CHART_HEIGHT_PX });
     });
     this.resizeObserver.observe(this.element);
   }
@@ -55,15 +62,38 @@ export class StripChart {
       const v = values[i];
       column.push(Number.isFinite(v) ? v * this.scale : null);
     });
-    while (times.length && times[0] < tS - this.windowS) {
-      times.shift();
-      for (const column of columns) column.shift();
+    // What fell out of the history goes in batches of a few seconds (no shift per sample).
+    if (times[0] < tS - this.historyS - 5) {
+      let k = 0;
+      while (times[k] < tS - this.historyS) k += 1;
+      for (const column of this.data) column.splice(0, k);
     }
     const now = performance.now();
     if (now - this.lastDraw >= REDRAW_MS) {
       this.lastDraw = now;
-      this.plot.setData(this.data);
+      this.draw();
     }
+  }
+
+  /** Shows the window ending at session time `endS`, or (null) the newest. */
+  view(endS) {
+    this.viewEndS = Number.isFinite(endS) ? endS : null;
+    this.draw();
+  }
+
+  /** The shown window `[from, to]`, session time, s. */
+  shown() {
+    return [this.plot.scales.x.min, this.plot.scales.x.max];
+  }
+
+  draw() {
+    const times = this.data[0];
+    const end = this.viewEndS ?? times[times.length - 1];
+    if (!Number.isFinite(end)) return;
+    this.plot.batch(() => {
+      this.plot.setData(this.data, false);
+      this.plot.setScale('x', { min: end - this.windowS, max: end });
+    });
   }
 
   clear() {

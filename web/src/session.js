@@ -6,11 +6,12 @@ import { api, can } from './api.js';
 import { SessionStream } from './foxglove.js';
 import { Twin } from './twin.js';
 import { StripChart } from './plots.js';
-import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit } from './ui.js';
+import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit, splitter } from './ui.js';
 import { operatorPanel } from './panels/operator.js';
 import { trainerPanel } from './panels/trainer.js';
 import { replayTimeline } from './panels/replay.js';
 import { eventsPanel } from './panels/events.js';
+import { liveTimeline, HISTORY_S } from './panels/history.js';
 
 const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
 /** Frames older than this are shown as stale. */
@@ -32,7 +33,7 @@ export async function sessionView(main, id, context, replay = null) {
   const disposers = [];
   const live = {
     connected: false, lastFrameMs: NaN, unixTimeNs: NaN, timeS: NaN, safety: null, faulted: false,
-    joints: [], force: [], trueForce: [], stiffness: [], pose: [], gains: {}, tipMarginM: NaN, leaseHeld: false,
+    joints: [], force: [], trueForce: [], stiffness: [], pose: [], gains: {}, bands: null, tipMarginM: NaN, leaseHeld: false, base: null, target: null,
   };
   window.__hydrotwin.live = live;
 
@@ -54,15 +55,23 @@ export async function sessionView(main, id, context, replay = null) {
   const twinBox = el('div.twin', { 'data-testid': 'twin' });
   const presets = el('div.presets', {}, ['iso', 'side', 'top', 'operator'].map((p) => el('button', { 'data-testid': `camera-${p}`, onclick: () => twin.frame(p) }, p)));
   const gauges = el('div.gauges');
-  const side = el('div.side');
-  const plots = el('div.plots');
+  const side = el('div.side', { 'data-testid': 'side' });
+  const plots = el('div.plots', { 'data-testid': 'plots' });
+  // The control-room layout: twin over plots on the left, gauges and panels on the right,
+  // above the fold at 1400×900; both dividers drag (or take arrow keys), sizes kept.
+  const layout = el('div.session');
+  const left = el('div.left', {}, el('div.view', {}, twinBox, presets),
+    splitter(layout, { variable: '--twin-height', orientation: 'horizontal', min: 200, max: 900, initial: Math.max(260, Math.min(560, window.innerHeight - 560)), key: 'hydrotwin.twin-height', testid: 'split-twin', label: 'Resize the 3D view' }),
+    plots);
+  layout.append(left,
+    splitter(layout, { variable: '--side-width', orientation: 'vertical', min: 280, max: 800, initial: 380, sign: -1, key: 'hydrotwin.side-width', testid: 'split-side', label: 'Resize the side panels' }),
+    side);
   main.append(
     el('div.session-bar', {},
       el('h2', {}, `${info.id} · ${info.machine}`, info.scenario ? ` · ${info.scenario}` : '', ` · ${info.backend}`),
       stateBadge, connection, dataAge, estop),
     messages,
-    el('div.session', {}, el('div.view', {}, twinBox, presets), side),
-    plots);
+    layout);
   side.append(el('section.panel', {}, el('h3', {}, 'Gauges'), gauges));
 
   // --- Twin ---------------------------------------------------------------------------
@@ -99,9 +108,12 @@ export async function sessionView(main, id, context, replay = null) {
   });
 
   // --- Plots --------------------------------------------------------------------------
+  // Live pages keep the timeline's minutes; a replay seeks on the server instead.
+  const historyS = replay ? 20 : HISTORY_S;
   const forceCoordinates = coordinates.slice(0, 3);
   const forceChart = new StripChart(plots, {
-    title: 'Contact force: estimate (solid) vs true (dashed, simulation)',
+    historyS,
+    title: 'Contact force, estimate vs true',
     unit: 'kN, kN·m',
     scale: 1e-3,
     series: [...forceCoordinates.map((c) => ({ label: `${c} est (${forceUnit(c)})` })),
@@ -109,34 +121,46 @@ export async function sessionView(main, id, context, replay = null) {
   });
   const mapped = (handle?.axes || []).map((a) => ({ ...a, index: AXES.indexOf(a.axis) })).filter((a) => a.index >= 0);
   const stiffnessChart = new StripChart(plots, {
+    historyS,
     title: 'Joystick stiffness', unit: 'N/m, N·m/rad',
     series: mapped.map((a) => ({ label: `${a.axis} → ${a.task} (${stiffnessUnit(a.index)})` })),
   });
   const poseChart = new StripChart(plots, {
+    historyS,
     title: 'Joystick displacement', unit: '% of range',
     series: mapped.map((a) => ({ label: `${a.axis} → ${a.task}` })),
   });
   const jointsChart = new StripChart(plots, {
+    historyS,
     title: 'Joint angles', unit: '°',
-    series: Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} (°)` })),
+    series: Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1}` })),
   });
   const pressureChart = new StripChart(plots, {
-    title: 'Cylinder pressures, head (solid) and rod (dashed)', unit: 'MPa', scale: 1e-6,
-    series: [...Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} head` })),
-      ...Array.from({ length: coordinates.length }, (_, j) => ({ label: `joint ${j + 1} rod`, dash: [6, 4] }))],
+    historyS,
+    title: 'Cylinder pressures, head and rod', unit: 'MPa', scale: 1e-6,
+    series: [...Array.from({ length: coordinates.length }, (_, j) => ({ label: `j${j + 1} head` })),
+      ...Array.from({ length: coordinates.length }, (_, j) => ({ label: `j${j + 1} rod`, dash: [6, 4] }))],
   });
   for (const chart of [forceChart, stiffnessChart, poseChart, jointsChart, pressureChart]) disposers.push(() => chart.dispose());
   window.__hydrotwin.charts = { force: forceChart, stiffness: stiffnessChart, pose: poseChart, joints: jointsChart, pressure: pressureChart };
 
+  /** The live timeline (live pages), and whether the page shows live data (not scrubbed back). */
+  let history = null;
+  const following = () => !history?.viewing();
+
   const range = (index) => (index < 3 ? handle.translation_range_m : handle.rotation_range_rad);
-  /** The stiffest mapped axis's share of its K_min … K_max (from the parameters). */
-  const stiffnessShare = () => {
+  /**
+   * The stiffest mapped axis's share of its K_min … K_max: the band /joystick/stiffness
+   * carries (so a replay shows it as it was), else the parameters'.
+   */
+  const stiffnessShare = (r = live) => {
     let share = 0;
     for (const a of mapped) {
-      const g = live.gains[a.axis];
-      const k = live.stiffness[a.index];
-      if (!g || !Number.isFinite(k) || !(g.kp_max > g.kp_min)) continue;
-      share = Math.max(share, (k - g.kp_min) / (g.kp_max - g.kp_min));
+      const g = r.gains[a.axis];
+      const [kMin, kMax] = r.bands?.[a.index] ?? [g?.kp_min, g?.kp_max];
+      const k = r.stiffness[a.index];
+      if (!Number.isFinite(k) || !(kMax > kMin)) continue;
+      share = Math.max(share, (k - kMin) / (kMax - kMin));
     }
     return Math.max(0, Math.min(1, share));
   };
@@ -174,11 +198,11 @@ export async function sessionView(main, id, context, replay = null) {
     feel.append(el('div.feel-row', {}, el('span.label', {}, `${a.axis} → ${a.task}`), bar, value));
     return { a, marker, value, share };
   });
-  const updateFeel = () => {
+  const updateFeel = (r) => {
     for (const row of feelRows) {
-      const p = live.pose[row.a.index];
+      const p = r.pose[row.a.index];
       row.marker.style.left = `${Math.max(0, Math.min(100, row.share(Number.isFinite(p) ? p : 0)))}%`;
-      row.value.textContent = fmt(live.stiffness[row.a.index], stiffnessUnit(row.a.index), row.a.index < 3 ? 0 : 2);
+      row.value.textContent = fmt(r.stiffness[row.a.index], stiffnessUnit(row.a.index), row.a.index < 3 ? 0 : 2);
     }
   };
 
@@ -209,7 +233,7 @@ export async function sessionView(main, id, context, replay = null) {
       switch (topic) {
         case '/machine/joints':
           live.joints = value.measured_rad || [];
-          twin.pose(live.joints);
+          if (following()) twin.pose(live.joints);
           jointsChart.push(tS, live.joints.map((q) => (q === null ? null : q * DEG)));
           break;
         case '/machine/pressures': {
@@ -219,7 +243,7 @@ export async function sessionView(main, id, context, replay = null) {
         }
         case '/contact/estimate':
           live.force = value.force || [];
-          twin.setForce(live.force, live.joints[0]);
+          if (following()) twin.setForce(live.force, live.joints[0]);
           break;
         case '/contact/true':
           // The last of a frame's force topics: plot the estimate beside the truth.
@@ -228,6 +252,7 @@ export async function sessionView(main, id, context, replay = null) {
           break;
         case '/joystick/stiffness':
           live.stiffness = value.stiffness || [];
+          live.bands = value.band || null;
           stiffnessChart.push(tS, mapped.map((a) => live.stiffness[a.index]));
           break;
         case '/joystick/state':
@@ -235,7 +260,8 @@ export async function sessionView(main, id, context, replay = null) {
           poseChart.push(tS, mapped.map((a) => (100 * (live.pose[a.index] ?? NaN)) / range(a.index)));
           break;
         case '/control/command':
-          twin.setTarget(value.target);
+          live.target = value.target;
+          if (following()) twin.setTarget(value.target);
           break;
         case '/control/mode':
           live.safety = value.safety;
@@ -251,7 +277,8 @@ export async function sessionView(main, id, context, replay = null) {
         case '/machine/tip':
           live.tipMarginM = value.tip_over_margin_m;
           live.trackLiftM = value.base?.track_lift_m;
-          twin.setBase(value.base);
+          live.base = value.base;
+          if (following()) twin.setBase(value.base);
           break;
         default:
           break;
@@ -300,7 +327,20 @@ export async function sessionView(main, id, context, replay = null) {
   if (can.manage(role) && info.backend !== 'replay' && !atHub) {
     disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));
   }
-  if (replay) disposers.push(replayTimeline(main, plots, { id, role, replay, call }));
+  if (replay) disposers.push(replayTimeline(left, plots, { id, role, replay, call }));
+  else {
+    // Live: scrub back through the last minutes, and return to live.
+    history = liveTimeline(left, plots, (sample) => {
+      const r = sample ? sample.reading : live;
+      twin.pose(r.joints);
+      twin.setForce(r.force, r.joints[0]);
+      if (r.base) twin.setBase(r.base);
+      if (r.target) twin.setTarget(r.target);
+      for (const chart of Object.values(window.__hydrotwin.charts)) chart.view(sample ? sample.timeS : null);
+    });
+    window.__hydrotwin.history = history;
+    disposers.push(() => history.dispose());
+  }
   // The session's event log below the plots, full width (a table that wraps by words).
   disposers.push(eventsPanel(main, { id, role, limit: 50, title: 'Event log' }));
 
@@ -339,15 +379,18 @@ export async function sessionView(main, id, context, replay = null) {
     const sensorFaults = stale ? [] : live.sensorFaults || [];
     stateBadge.textContent = sensorFaults.length ? `${s.text} · sensor fault: ${sensorFaults.join(', ')}` : s.text;
     stateBadge.className = `state ${sensorFaults.length ? 'faulted' : s.cls}`;
-    const share = stiffnessShare();
-    const k = Math.max(...mapped.filter((a) => a.index < 3).map((a) => live.stiffness[a.index]).filter(Number.isFinite));
+    // The gauges show what the timeline shows: live, or the moment scrubbed back to.
+    history?.record(live);
+    const r = history?.viewing()?.reading ?? live;
+    const share = stiffnessShare(r);
+    const k = Math.max(...mapped.filter((a) => a.index < 3).map((a) => r.stiffness[a.index]).filter(Number.isFinite));
     stiffnessGauge.set(share, `${fmt(k, 'N/m', 0)} (${(share * 100).toFixed(0)} % of K_min…K_max)`);
-    const force = Math.hypot(...forceCoordinates.map((_, i) => live.force[i]).filter(Number.isFinite));
+    const force = Math.hypot(...forceCoordinates.map((_, i) => r.force[i]).filter(Number.isFinite));
     forceGauge.set(force / 40e3, fmt(force / 1e3, 'kN', 2), force);
-    const lift = Number.isFinite(live.trackLiftM) && live.trackLiftM > 0.005 ? ` · a track ${fmt(live.trackLiftM * 1000, 'mm', 0)} off the ground` : '';
-    tipGauge.set(live.tipMarginM / 2, `${fmt(live.tipMarginM, 'm', 2)}${lift}`, live.tipMarginM);
-    timingGauge.set((live.timingP99Us || 0) / 1000, fmt(live.timingP99Us, 'µs', 0), live.timingP99Us);
-    updateFeel();
+    const lift = Number.isFinite(r.trackLiftM) && r.trackLiftM > 0.005 ? ` · a track ${fmt(r.trackLiftM * 1000, 'mm', 0)} off the ground` : '';
+    tipGauge.set(r.tipMarginM / 2, `${fmt(r.tipMarginM, 'm', 2)}${lift}`, r.tipMarginM);
+    timingGauge.set((r.timingP99Us || 0) / 1000, fmt(r.timingP99Us, 'µs', 0), r.timingP99Us);
+    updateFeel(r);
   }, 100);
   disposers.push(() => clearInterval(readouts));
 

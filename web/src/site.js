@@ -8,6 +8,7 @@
 import { api, can } from './api.js';
 import { el, fmt, describeState } from './ui.js';
 import { eventsPanel } from './panels/events.js';
+import { ALARM_WORDS } from './alarms.js';
 
 const REFRESH_MS = 1000;
 const LOG_MS = 3000;
@@ -16,7 +17,6 @@ function sessionCard(session, role, say) {
   const status = session.status || {};
   const lost = session.state === 'lost';
   const state = lost ? { text: `lost (${(session.age_ms / 1000).toFixed(1)} s)`, cls: 'stale' } : describeState(status, NaN);
-  const row = (label, value, testid) => el('div.row', {}, el('span.label', {}, label), el('span', { 'data-testid': testid }, value));
   const stop = el('button.danger', {
     'data-testid': `estop-${session.id}`,
     disabled: !can.estop(role) || lost,
@@ -32,16 +32,23 @@ function sessionCard(session, role, say) {
       }
     },
   }, 'E-STOP');
-  return el('a.card', { href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}` },
-    el('div.card-title', {}, el('strong', {}, session.id), ' ', session.machine),
-    el('span', { class: `state ${state.cls}`, 'data-testid': `state-${session.id}` }, state.text), ' ', stop,
-    row('server', session.server, `server-${session.id}`),
-    row('backend', session.backend + (session.scenario ? ` · ${session.scenario}` : '')),
-    row('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—')),
-    row('mode', `${session.control_mode} · ${session.reflection}`),
-    row('tip-over margin', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`),
-    row('session time', fmt(status.time_s, 's', 1), `time-${session.id}`),
-    row('alerts', session.alerts.length ? session.alerts.map((a) => a.kind.replaceAll('_', ' ')).join(', ') : 'none', `alerts-${session.id}`));
+  const words = (a) => `${ALARM_WORDS[a.kind] ?? a.kind.replaceAll('_', ' ')}${a.message ? `: ${a.message}` : ''}`;
+  const bad = session.alerts.some((a) => ['e_stopped', 'halted', 'faulted', 'link_lost', 'lost', 'server_lost'].includes(a.kind));
+  return el('a.card.no-thumbnail', {
+    href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}`,
+    'data-attention': bad || lost ? 'bad' : session.alerts.length ? 'warn' : 'none',
+  },
+  el('div.card-body', {},
+    el('div.card-title', {}, el('strong', {}, session.id), ' ', el('span.machine', {}, session.machine),
+      el('span', { class: `state ${state.cls}`, 'data-testid': `state-${session.id}` }, state.text), stop),
+    el('div.card-line', {}, el('span.reading', {}, el('span.label', {}, 'server'), ' ', el('span', { 'data-testid': `server-${session.id}` }, session.server)),
+      `${session.backend}${session.scenario ? ` · ${session.scenario}` : ''} · ${session.control_mode} · ${session.reflection}`),
+    el('div.card-line', {}, el('span.reading', {}, el('span.label', {}, 'operator'), ' ', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—'))),
+    el('div.card-line', {},
+      el('span.reading', {}, el('span.label', {}, 'tip-over'), ' ', el('span', { 'data-testid': `tip-${session.id}` }, fmt(status.tip_over_margin_m, 'm', 2))),
+      el('span.reading', {}, el('span.label', {}, 't'), ' ', el('span', { 'data-testid': `time-${session.id}` }, fmt(status.time_s, 's', 1))))),
+  el('ul.card-alarms', { 'data-testid': `alerts-${session.id}` },
+    session.alerts.length ? session.alerts.map((a) => el('li', {}, words(a))) : [el('li.quiet', {}, 'no alarms')]));
 }
 
 /** The score book's table: newest first, one row per metric. */

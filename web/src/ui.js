@@ -114,3 +114,50 @@ function describeSafety(status, staleMs) {
     default: return { text: String(status.safety ?? 'unknown'), cls: 'stale' };
   }
 }
+
+/**
+ * A pane divider (`role="separator"`): dragging it, or its arrow keys when focused, sets the
+ * CSS length `variable` on `target` within `min`…`max` px (from `initial`); `sign` −1 where
+ * dragging right or down shrinks it. The size is kept in `localStorage` under `key`.
+ */
+export function splitter(target, { variable, orientation, min, max, initial, sign = 1, key, testid, label }) {
+  const handle = el(`div.splitter.${orientation}`, {
+    role: 'separator', tabindex: '0', 'aria-orientation': orientation, 'aria-label': label, title: `${label}: drag, or arrow keys`,
+    'data-testid': testid, 'aria-valuemin': String(min), 'aria-valuemax': String(max),
+  });
+  const apply = (px) => {
+    const size = Math.round(Math.max(min, Math.min(max, px)));
+    target.style.setProperty(variable, `${size}px`);
+    handle.setAttribute('aria-valuenow', String(size));
+    try { localStorage.setItem(key, String(size)); } catch { /* private mode: not kept */ }
+    return size;
+  };
+  const current = () => Number(handle.getAttribute('aria-valuenow'));
+  let kept = NaN;
+  try { kept = Number(localStorage.getItem(key) ?? NaN); } catch { /* private mode */ }
+  apply(kept > 0 ? kept : initial);
+  const along = (e) => (orientation === 'vertical' ? e.clientX : e.clientY);
+  handle.addEventListener('pointerdown', (e) => {
+    e.preventDefault();
+    const from = along(e);
+    const start = current();
+    try { handle.setPointerCapture(e.pointerId); } catch { /* a pointer the page did not see go down */ }
+    const move = (m) => apply(start + sign * (along(m) - from));
+    const up = () => {
+      handle.removeEventListener('pointermove', move);
+      handle.removeEventListener('pointerup', up);
+      handle.removeEventListener('pointercancel', up);
+    };
+    handle.addEventListener('pointermove', move);
+    handle.addEventListener('pointerup', up);
+    handle.addEventListener('pointercancel', up);
+  });
+  handle.addEventListener('keydown', (e) => {
+    const step = e.shiftKey ? 50 : 10;
+    const keys = orientation === 'vertical' ? { ArrowLeft: -1, ArrowRight: 1 } : { ArrowUp: -1, ArrowDown: 1 };
+    if (!(e.key in keys)) return;
+    e.preventDefault();
+    apply(current() + sign * keys[e.key] * step);
+  });
+  return handle;
+}

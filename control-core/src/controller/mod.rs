@@ -342,6 +342,11 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         }
     }
 
+    /// Each joystick axis's gains as set (K_max, K_nom, K_min, K_d, deadband).
+    pub fn gains(&self) -> &[AxisGains; 6] {
+        &self.gains
+    }
+
     /// The live certificate (4.14) of each joystick axis.
     pub fn certificates(&self) -> &[AxisCertificate; 6] {
         &self.certificates

@@ -427,6 +427,10 @@ pub struct JoystickStiffness {
     pub damping: [f64; 6],
     /// The law's centre per axis, m or rad.
     pub offset: [f64; 6],
+    /// Each axis's stiffness band as set, `[K_min, K_max]` (N/m or N·m/rad): what the
+    /// stiffness moves between (4.1), so that a recording shows its share as it was.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub band: Option<[[f64; 2]; 6]>,
 }
 
 impl Message for JoystickStiffness {

@@ -273,6 +273,7 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
             stiffness: laws.map(|l| l[0]),
             damping: laws.map(|l| l[1]),
             offset: laws.map(|l| l[2]),
+            band: Some(s.joystick_bands),
         }),
         pair(&t::ControlCommand {
             setpoints_rad: readings(&s.setpoints_rad[..n]),

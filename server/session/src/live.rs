@@ -166,6 +166,9 @@ pub struct Snapshot {
     pub joystick: MasterState,
     /// The joystick laws: `[stiffness, damping, offset]` per axis.
     pub joystick_laws: [[f64; 3]; 6],
+    /// Each axis's stiffness band as set, `[K_min, K_max]` (N/m or N·m/rad): what the laws'
+    /// stiffness moves between (4.1).
+    pub joystick_bands: [[f64; 2]; 6],
     /// The backend could not measure or take the command this tick.
     pub faulted: bool,
     /// Transducers whose readings are implausible, a bit per channel
@@ -693,6 +696,7 @@ where
             }),
             joystick: self.joystick,
             joystick_laws: laws,
+            joystick_bands: self.controller.gains().map(|g| [g.kp_min, g.kp_max]),
             faulted,
             sensor_faults,
             timing: TimingSummary::default(),

@@ -589,6 +589,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
                 stiffness: record.stiffness,
                 damping: out.master.axes.map(|a| a.damping),
                 offset: record.offset,
+                band: Some(self.controller.gains().map(|g| [g.kp_min, g.kp_max])),
             },
         )?;
         r.publish(
