@@ -17,14 +17,17 @@
 
 #[path = "../../server/tests/common/mod.rs"]
 mod common;
+#[path = "browser/harness.rs"]
+mod harness;
 #[path = "../../server/tests/nats/mod.rs"]
 mod nats;
 
+use harness::Browser;
+
+use fantoccini::Locator;
 use fantoccini::actions::{
     Actions, InputSource, KeyAction, KeyActions, PointerAction, TouchActions,
 };
-use fantoccini::wd::WebDriverCompatibleCommand;
-use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::{SinkExt, StreamExt};
 use hydrotwin::serve::auth::{Role, TokenEntry};
 use hydrotwin::serve::{Running, ServeConfig, start};
@@ -36,19 +39,6 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
 
-/// Chromium's flags for a closed network and a CPU-only WebGL2 (SwiftShader).
-const CHROMIUM_FLAGS: [&str; 10] = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--window-size=1280,1100",
-];
 /// Each test ends by itself within this.
 const TEST_LIMIT: Duration = Duration::from_secs(150);
 /// Screenshots: SwiftShader renders the same frame run to run; the live pose carries sensor
@@ -60,272 +50,6 @@ const TWIN_TOLERANCE: Tolerance = Tolerance {
 
 /// One browser at a time.
 static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn find(program: &str) -> Option<PathBuf> {
-    std::env::var_os("PATH").and_then(|paths| {
-        std::env::split_paths(&paths)
-            .map(|dir| dir.join(program))
-            .find(|p| p.is_file())
-    })
-}
-
-/// chromedriver's legacy log endpoint: the browser's console and network errors.
-#[derive(Debug)]
-struct BrowserLog;
-
-impl WebDriverCompatibleCommand for BrowserLog {
-    fn endpoint(
-        &self,
-        base_url: &url::Url,
-        session_id: Option<&str>,
-    ) -> Result<url::Url, url::ParseError> {
-        base_url.join(&format!(
-            "session/{}/se/log",
-            session_id.unwrap_or_default()
-        ))
-    }
-
-    fn method_and_body(&self, _: &url::Url) -> (http::Method, Option<String>) {
-        (
-            http::Method::POST,
-            Some(json!({"type": "browser"}).to_string()),
-        )
-    }
-}
-
-struct Browser {
-    client: Client,
-    driver: std::process::Child,
-    profile: PathBuf,
-}
-
-impl Browser {
-    /// Starts chromedriver and a fresh headless Chromium; `None` (skipped) where either is
-    /// missing and `CI` is not set.
-    async fn start() -> Option<Browser> {
-        let chromium = find("chromium").or_else(|| find("chromium-browser"));
-        let driver = find("chromedriver");
-        let (Some(chromium), Some(driver)) = (chromium, driver) else {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "CI is set and Chromium or chromedriver is missing (apt-get install chromium chromium-driver)"
-            );
-            eprintln!("skipped: no chromium or chromedriver on PATH");
-            return None;
-        };
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let child = std::process::Command::new(driver)
-            .arg(format!("--port={port}"))
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("chromedriver starts");
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while tokio::net::TcpStream::connect(("127.0.0.1", port))
-            .await
-            .is_err()
-        {
-            assert!(Instant::now() < deadline, "chromedriver did not listen");
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        let profile =
-            std::env::temp_dir().join(format!("hydrotwin-chromium-{}-{port}", std::process::id()));
-        let mut args: Vec<String> = CHROMIUM_FLAGS.iter().map(|s| (*s).to_owned()).collect();
-        args.push(format!("--user-data-dir={}", profile.display()));
-        let capabilities = json!({
-            "browserName": "chrome",
-            "goog:chromeOptions": {"binary": chromium, "args": args},
-            "goog:loggingPrefs": {"browser": "ALL"},
-        });
-        let Value::Object(capabilities) = capabilities else {
-            unreachable!()
-        };
-        let client = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-            .capabilities(capabilities)
-            .connect(&format!("http://127.0.0.1:{port}"))
-            .await
-            .expect("a chromedriver session");
-        Some(Browser {
-            client,
-            driver: child,
-            profile,
-        })
-    }
-
-    /// The browser's log since the last call: `(level, message)`.
-    async fn log(&self) -> Vec<(String, String)> {
-        let entries = self
-            .client
-            .issue_cmd(BrowserLog)
-            .await
-            .expect("the browser log");
-        entries
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|e| {
-                (
-                    e["level"].as_str().unwrap_or("").to_owned(),
-                    e["message"].as_str().unwrap_or("").to_owned(),
-                )
-            })
-            .collect()
-    }
-
-    /// Evaluates `expression` in the page until it is truthy; returns its value.
-    async fn wait_for(&self, what: &str, expression: &str, limit: Duration) -> Value {
-        let deadline = Instant::now() + limit;
-        let script = format!("try {{ return ({expression}); }} catch (e) {{ return null; }}");
-        loop {
-            let value = self.client.execute(&script, vec![]).await.unwrap();
-            let truthy = match &value {
-                Value::Null => false,
-                Value::Bool(b) => *b,
-                Value::Number(n) => n.as_f64() != Some(0.0),
-                Value::String(s) => !s.is_empty(),
-                _ => true,
-            };
-            if truthy {
-                return value;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{what}: `{expression}` was not true within {limit:?}"
-            );
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-    }
-
-    async fn eval(&self, expression: &str) -> Value {
-        self.client
-            .execute(&format!("return ({expression});"), vec![])
-            .await
-            .unwrap()
-    }
-
-    async fn click(&self, testid: &str) {
-        self.client
-            .find(Locator::Css(&format!("[data-testid={testid:?}]")))
-            .await
-            .unwrap_or_else(|e| panic!("no [data-testid={testid}]: {e}"))
-            .click()
-            .await
-            .unwrap();
-    }
-
-    async fn text(&self, testid: &str) -> String {
-        self.eval(&format!(
-            "document.querySelector('[data-testid={testid:?}]')?.textContent ?? ''"
-        ))
-        .await
-        .as_str()
-        .unwrap_or("")
-        .to_owned()
-    }
-
-    /// Signs in through the header's form and waits for the identity to show the role.
-    async fn sign_in(&self, token: &str, role: &str) {
-        let field = self
-            .client
-            .find(Locator::Css("[data-testid=token]"))
-            .await
-            .unwrap();
-        field.send_keys(token).await.unwrap();
-        self.click("sign-in").await;
-        self.wait_for(
-            "signed in",
-            &format!(
-                "document.querySelector('[data-testid=identity]')?.textContent.startsWith({role:?})"
-            ),
-            Duration::from_secs(10),
-        )
-        .await;
-    }
-
-    /// Opens `path` on the server and waits for the console to have rendered it.
-    async fn open(&self, addr: SocketAddr, path: &str) {
-        self.client
-            .goto(&format!("http://{addr}{path}"))
-            .await
-            .unwrap();
-        self.wait_for(
-            "ready",
-            "window.__hydrotwin && window.__hydrotwin.ready",
-            Duration::from_secs(20),
-        )
-        .await;
-    }
-
-    /// Sizes the window so that a page's viewport is `width`×`height` CSS px (the headless
-    /// window has chrome of its own).
-    async fn viewport(&self, width: i64, height: i64) {
-        self.client
-            .set_window_size(width as u32, height as u32)
-            .await
-            .unwrap();
-        let inner = self.eval("[innerWidth, innerHeight]").await;
-        let (w, h) = (inner[0].as_i64().unwrap(), inner[1].as_i64().unwrap());
-        self.client
-            .set_window_size((2 * width - w) as u32, (2 * height - h) as u32)
-            .await
-            .unwrap();
-        assert_eq!(
-            self.eval("[innerWidth, innerHeight]").await,
-            json!([width, height])
-        );
-    }
-
-    /// Waits for the session view's stream to be connected, with its services.
-    async fn connected(&self) {
-        self.wait_for(
-            "connected",
-            "window.__hydrotwin.live && window.__hydrotwin.live.connected && window.__hydrotwin.stream.services.size > 0",
-            Duration::from_secs(20),
-        )
-        .await;
-    }
-
-    /// Takes the lease and enables the session, as an operator does.
-    async fn take_the_lease_and_enable(&self) {
-        self.connected().await;
-        self.click("lease-acquire").await;
-        self.wait_for(
-            "the lease",
-            "window.__hydrotwin.live.leaseHeld",
-            Duration::from_secs(10),
-        )
-        .await;
-        self.click("enable").await;
-        self.wait_for(
-            "enabled",
-            "['timed_out', 'running'].includes(window.__hydrotwin.live.safety)",
-            Duration::from_secs(10),
-        )
-        .await;
-    }
-
-    /// Ends the WebDriver session (Chromium quits); the rest is [`Drop`]'s.
-    async fn close(self) {
-        let _ = self.client.clone().close().await;
-    }
-}
-
-impl Drop for Browser {
-    fn drop(&mut self) {
-        // Also after a panic: end chromedriver and any Chromium it left.
-        let _ = self.driver.kill();
-        let _ = self.driver.wait();
-        let _ = std::process::Command::new("pkill")
-            .args(["-f", &self.profile.display().to_string()])
-            .stderr(std::process::Stdio::null())
-            .status();
-        let _ = std::fs::remove_dir_all(&self.profile);
-    }
-}
 
 fn token(token: &str, role: Role, name: &str) -> TokenEntry {
     TokenEntry {
@@ -1219,6 +943,14 @@ async fn gauges_say_what_they_measure_and_what_good_is() {
         let text = b.wait_for("the certificate's numbers", "(() => { const t = document.querySelector('[data-testid=gauge-stability]').textContent; return t.includes('certified') && t; })()", Duration::from_secs(10)).await;
         assert!(text.as_str().unwrap().contains(&format!("{:.0} % headroom", 100.0 * margin)), "{text}");
         assert_eq!(b.eval("document.querySelector('[data-testid=gauge-stability-gauge]').dataset.level").await, json!(expected));
+        // Issue 22 item 7: a machine at rest (its readings only sensor noise) is not drawn
+        // again, though its stream goes on at 50 Hz.
+        let counts = "[window.__hydrotwin.twin.frames, window.__hydrotwin.charts.joints.data[0].length]";
+        let before = numbers(&b.eval(counts).await);
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let after = numbers(&b.eval(counts).await);
+        assert!(after[1] - before[1] > 50.0, "the stream goes on: {before:?} → {after:?}");
+        assert!(after[0] - before[0] <= 2.0, "renders at rest: {before:?} → {after:?}");
         // Issue 22 item 4 (in part): dark by default, a light theme a click away, kept.
         assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("dark"));
         b.click("theme").await;

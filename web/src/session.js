@@ -332,7 +332,7 @@ export async function sessionView(main, id, context, replay = null) {
     // Live: scrub back through the last minutes, and return to live.
     history = liveTimeline(left, plots, (sample) => {
       const r = sample ? sample.reading : live;
-      twin.pose(r.joints);
+      twin.pose(r.joints, true);
       twin.setForce(r.force, r.joints[0]);
       if (r.base) twin.setBase(r.base);
       if (r.target) twin.setTarget(r.target);

@@ -16,6 +16,13 @@ const Z = new THREE.Vector3(0, 0, 1);
 const MIN_ARROW_N = 2000;
 /** At most this many renders a second (the stream is 50 Hz; SwiftShader is a CPU). */
 const MAX_FPS = 30;
+/**
+ * Joint changes under this are not drawn (2 mm at 10 m of reach: under a pixel), so a
+ * machine at rest, whose readings carry only sensor noise, is not rendered again.
+ */
+const VISIBLE_RAD = 2e-4;
+/** Force changes under this do not move the arrow (1 cm at 1 m per 20 kN). */
+const VISIBLE_N = 200;
 
 /**
  * A two-bar cylinder piece's ends in the world: the barrel from the base pin (in the joint's
@@ -174,9 +181,16 @@ export class Twin {
     this.dirty = true;
   }
 
-  /** Poses the joints (rad); NaN or null joints stay where they were. */
-  pose(jointsRad) {
+  /**
+   * Poses the joints (rad); NaN or null joints stay where they were. Unless `exactly`, a pose
+   * within VISIBLE_RAD of the one shown is left (nothing to draw).
+   */
+  pose(jointsRad, exactly = false) {
     if (!this.loaded) return;
+    const shown = this.shownJoints || [];
+    const changed = jointsRad.some((theta, j) => Number.isFinite(theta) && !(Math.abs(theta - shown[j]) < VISIBLE_RAD));
+    if (!changed && !exactly && jointsRad.length) return;
+    this.shownJoints = jointsRad.length ? jointsRad.map((theta, j) => (Number.isFinite(theta) ? theta : shown[j])) : shown;
     jointsRad.forEach((theta, j) => {
       if (this.joints[j] && Number.isFinite(theta)) this.joints[j].quaternion.setFromAxisAngle(Z, theta);
     });
@@ -206,6 +220,9 @@ export class Twin {
     if (!this.loaded || !this.base || !base) return;
     const { roll_rad: roll, pitch_rad: pitch, heave_m: heave } = base;
     if (![roll, pitch, heave].every(Number.isFinite)) return;
+    const last = this.shownBase;
+    if (last && Math.abs(roll - last[0]) < 1e-5 && Math.abs(pitch - last[1]) < 1e-5 && Math.abs(heave - last[2]) < 1e-4) return;
+    this.shownBase = [roll, pitch, heave];
     this.base.quaternion.setFromEuler(new THREE.Euler(roll, pitch, 0, 'YXZ'));
     this.base.position.set(0, 0, this.baseHeightM).applyQuaternion(this.base.quaternion);
     this.base.position.z += heave;
@@ -225,12 +242,18 @@ export class Twin {
       force[2],
     ) : null;
     const magnitude = f ? f.length() : 0;
-    this.arrow.visible = magnitude > MIN_ARROW_N;
+    const visible = magnitude > MIN_ARROW_N;
+    const start = new THREE.Vector3();
+    this.tool.getWorldPosition(start);
+    // Nothing to draw: still hidden, or the same arrow (within VISIBLE_N) at the same tool.
+    if (!visible && !this.arrow.visible) return;
+    if (visible && this.arrow.visible && this.shownForce && f.distanceTo(this.shownForce) < VISIBLE_N
+      && start.distanceTo(this.arrow.position) < 0.002) return;
+    this.shownForce = f && f.clone();
+    this.arrow.visible = visible;
     if (this.arrow.visible) {
       // Scene Z-up to the root's Y-up.
       const direction = f.divideScalar(magnitude).transformDirection(this.base ? this.base.matrixWorld : this.root.matrixWorld);
-      const start = new THREE.Vector3();
-      this.tool.getWorldPosition(start);
       this.arrow.position.copy(start);
       this.arrow.setDirection(direction);
       const length = Math.min(Math.max(magnitude / 20e3, 0.5), 4);
@@ -243,8 +266,11 @@ export class Twin {
   setTarget(target) {
     if (!this.loaded) return;
     const ok = target && target.length >= 3 && target.slice(0, 3).every(Number.isFinite);
+    const at = ok ? new THREE.Vector3(target[0] * Math.cos(target[1]), target[0] * Math.sin(target[1]), target[2]) : null;
+    if (!ok && !this.ghost.visible) return;
+    if (ok && this.ghost.visible && at.distanceTo(this.ghost.position) < 0.002) return;
     this.ghost.visible = !!ok;
-    if (ok) this.ghost.position.set(target[0] * Math.cos(target[1]), target[0] * Math.sin(target[1]), target[2]);
+    if (ok) this.ghost.position.copy(at);
     this.dirty = true;
   }
 

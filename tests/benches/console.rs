@@ -1,0 +1,155 @@
+//! The console's cost in the browser (issue 22 item 7): the session page's frame rates on
+//! SwiftShader (the CPU WebGL2 of headless Chromium, as in the browser tests), with one
+//! session open, then with four (four windows of one browser at 1400×900, each the page of its
+//! own simulated excavator), in the same run beside each other.
+//!
+//! Per window over `WINDOW`: the twin's renders per second (the page renders only when
+//! something changed, at most 30 a second), the page's animation frames per second (its main
+//! thread's headroom) and the stream's `/machine/joints` messages per second it drew from.
+//! The windows are not throttled as hidden (a control room shows them side by side).
+//!
+//! `cargo bench -p hydrotwin-tests --bench console` (needs chromium and chromedriver).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "bench code: a panic is the failure report"
+)]
+
+#[path = "../../server/tests/common/mod.rs"]
+mod common;
+#[path = "../tests/browser/harness.rs"]
+mod harness;
+
+use harness::Browser;
+use hydrotwin::serve::auth::{Role, TokenEntry};
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::Value;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// How long each measurement counts.
+const WINDOW: Duration = Duration::from_secs(10);
+/// Starts the page's counters: the twin's renders, animation frames, joints messages.
+const START: &str = "(() => { const b = window.__bench = { raf: 0, joints: 0, frames: window.__hydrotwin.twin.frames, at: performance.now() }; \
+    (function tick() { b.raf += 1; requestAnimationFrame(tick); })(); \
+    const seen = window.__hydrotwin.charts.joints; const push = seen.push.bind(seen); seen.push = (t, v) => { b.joints += 1; push(t, v); }; return true; })()";
+/// Reads them: `[renders/s, animation frames/s, joints/s]`.
+const READ: &str = "(() => { const b = window.__bench; const s = (performance.now() - b.at) / 1000; \
+    return [(window.__hydrotwin.twin.frames - b.frames) / s, b.raf / s, b.joints / s]; })()";
+
+fn main() {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap()
+        .block_on(run());
+}
+
+async fn open_session(b: &Browser, addr: SocketAddr, session: &str) {
+    b.open(addr, &format!("/sessions/{session}")).await;
+    b.connected().await;
+    b.wait_for(
+        "the twin",
+        "window.__hydrotwin.twin.loaded && window.__hydrotwin.live.joints.length > 0",
+        Duration::from_secs(30),
+    )
+    .await;
+}
+
+/// Measures every window in `handles` over the same [`WINDOW`]: `[renders, rAF, joints]/s`.
+async fn measure(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) -> Vec<[f64; 3]> {
+    for h in handles {
+        b.client.switch_to_window(h.clone()).await.unwrap();
+        b.eval(START).await;
+    }
+    tokio::time::sleep(WINDOW).await;
+    let mut rates = Vec::new();
+    for h in handles {
+        b.client.switch_to_window(h.clone()).await.unwrap();
+        let v: Value = b.eval(READ).await;
+        let n = |k: usize| v[k].as_f64().unwrap_or(f64::NAN);
+        rates.push([n(0), n(1), n(2)]);
+    }
+    rates
+}
+
+fn row(what: &str, rates: &[[f64; 3]]) {
+    let worst = |k: usize| rates.iter().map(|r| r[k]).fold(f64::INFINITY, f64::min);
+    let mean = |k: usize| rates.iter().map(|r| r[k]).sum::<f64>() / rates.len() as f64;
+    println!(
+        "| {what} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+        mean(0),
+        worst(0),
+        mean(1),
+        worst(1),
+        mean(2)
+    );
+}
+
+async fn run() {
+    let Some(b) = Browser::start_with(&[
+        "--disable-renderer-backgrounding",
+        "--disable-backgrounding-occluded-windows",
+        "--disable-background-timer-throttling",
+    ])
+    .await
+    else {
+        eprintln!("skipped: no chromium or chromedriver");
+        return;
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![TokenEntry {
+            token: "trainer-token".into(),
+            role: Role::Trainer,
+            name: "tom".into(),
+        }],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    for _ in 0..3 {
+        let created = common::http(
+            addr,
+            "POST",
+            "/api/sessions",
+            "Authorization: Bearer trainer-token\r\n",
+            "{}",
+        )
+        .await;
+        assert_eq!(created.status, 201);
+    }
+    b.viewport(1400, 900).await;
+    let first = b.client.window().await.unwrap();
+    open_session(&b, addr, "s1").await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let one = measure(&b, std::slice::from_ref(&first)).await;
+    let mut handles = vec![first];
+    for k in 2..=4 {
+        let made = b.client.new_window(true).await.unwrap();
+        b.client
+            .switch_to_window(made.handle.clone())
+            .await
+            .unwrap();
+        b.viewport(1400, 900).await;
+        open_session(&b, addr, &format!("s{k}")).await;
+        handles.push(made.handle);
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let four = measure(&b, &handles).await;
+    println!(
+        "console on SwiftShader, 1400×900 windows, {} s each:",
+        WINDOW.as_secs()
+    );
+    println!(
+        "| open | twin renders/s mean | worst | animation frames/s mean | worst | joints msgs/s |"
+    );
+    println!("|---|---|---|---|---|---|");
+    row("1 session", &one);
+    row("4 sessions", &four);
+    b.close().await;
+    server.shutdown().await;
+}
