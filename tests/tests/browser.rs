@@ -963,30 +963,6 @@ async fn gauges_say_what_they_measure_and_what_good_is() {
     .await;
 }
 
-/// A services connection to session `session` with `token`, and the services' ids by name.
-async fn services_of(
-    addr: SocketAddr,
-    session: &str,
-    token: &str,
-) -> (common::Socket, std::collections::BTreeMap<String, u32>) {
-    let mut socket = common::open(addr, &format!("?token={token}&session={session}")).await;
-    common::next_text(&mut socket).await;
-    common::next_text(&mut socket).await;
-    let services = common::next_text(&mut socket).await;
-    let ids = services["services"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|s| {
-            (
-                s["name"].as_str().unwrap().to_owned(),
-                s["id"].as_u64().unwrap() as u32,
-            )
-        })
-        .collect();
-    (socket, ids)
-}
-
 /// Issue 22 item 4: the overview is a control-room grid that fits 16 sessions on one
 /// 1920×1080 screen, and a supervisor tells from it alone which need attention and why: the
 /// e-stopped machine's tile is red and says so, the quiet ones say "no alarms"; against a
@@ -1000,7 +976,7 @@ async fn sixteen_sessions_fit_one_screen_and_those_needing_attention_say_why() {
             let created = common::http(addr, "POST", "/api/sessions", trainer, spec).await;
             assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
         }
-        let (mut socket, ids) = services_of(addr, "s3", "supervisor-token").await;
+        let (mut socket, ids) = common::open_services_at(addr, "?token=supervisor-token&session=s3").await;
         assert_eq!(common::call_service(&mut socket, ids["/session/estop"], 1).await["ok"], true);
         b.viewport(1920, 1080).await;
         b.open(addr, "/").await;

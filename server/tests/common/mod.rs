@@ -295,7 +295,16 @@ pub async fn open_services(
     addr: SocketAddr,
     token: Option<&str>,
 ) -> (Socket, std::collections::BTreeMap<String, u32>) {
-    let mut socket = connect(addr, token).await;
+    let query = token.map(|t| format!("?token={t}")).unwrap_or_default();
+    open_services_at(addr, &query).await
+}
+
+/// [`open_services`] with the connection's whole `query` (`?token=…&session=…`).
+pub async fn open_services_at(
+    addr: SocketAddr,
+    query: &str,
+) -> (Socket, std::collections::BTreeMap<String, u32>) {
+    let mut socket = open(addr, query).await;
     next_text(&mut socket).await;
     next_text(&mut socket).await;
     let services = next_text(&mut socket).await;
