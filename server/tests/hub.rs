@@ -442,8 +442,11 @@ async fn survives_a_node_lost(at: SocketAddr, servers: &[Server], node: &mut Bus
         until_event(
             at,
             Some(&format!("{server}.s1")),
-            // The hub's consumer is made again once JetStream has its meta leader back.
-            Duration::from_secs(30),
+            // The hub's consumer is made again once JetStream has its meta leader back: NATS's
+            // own election, 0–18 s after the test's window in five runs alone, longer on a
+            // loaded machine (once over 30 s in a full suite). Nothing may be lost; how soon
+            // is the cluster's.
+            Duration::from_secs(90),
             |e| e["action"] == "connect" && e["at_ms"].as_i64().unwrap() >= killed_ms,
         )
         .await;
