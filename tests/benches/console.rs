@@ -3,10 +3,11 @@
 //! session open, then with four (four windows of one browser at 1400×900, each the page of its
 //! own simulated excavator), in the same run beside each other.
 //!
-//! Per window over `WINDOW`: the twin's renders per second (the page renders only when
-//! something changed, at most 30 a second), the page's animation frames per second (its main
-//! thread's headroom) and the stream's `/machine/joints` messages per second it drew from.
-//! The windows are not throttled as hidden (a control room shows them side by side).
+//! Per window over `WINDOW`: the twin's renders per second — the page draws only when
+//! something changed, at most 30 a second, so each window's camera is turned a little every
+//! 16 ms (a supervisor orbiting a moving machine): 30 is the goal — and the stream's
+//! `/machine/joints` messages per second it plotted. Also one window at rest (nothing to
+//! draw). The windows are not throttled as hidden (a control room shows them side by side).
 //!
 //! `cargo bench -p hydrotwin-tests --bench console` (needs chromium and chromedriver).
 
@@ -30,13 +31,15 @@ use std::time::Duration;
 
 /// How long each measurement counts.
 const WINDOW: Duration = Duration::from_secs(10);
-/// Starts the page's counters: the twin's renders, animation frames, joints messages.
-const START: &str = "(() => { const b = window.__bench = { raf: 0, joints: 0, frames: window.__hydrotwin.twin.frames, at: performance.now() }; \
-    (function tick() { b.raf += 1; requestAnimationFrame(tick); })(); \
-    const seen = window.__hydrotwin.charts.joints; const push = seen.push.bind(seen); seen.push = (t, v) => { b.joints += 1; push(t, v); }; return true; })()";
-/// Reads them: `[renders/s, animation frames/s, joints/s]`.
+/// Starts the page's counters: the twin's renders and the joints messages plotted.
+const START: &str = "(() => { const b = window.__bench = { joints: 0, frames: window.__hydrotwin.twin.frames, at: performance.now() }; \
+    const seen = window.__hydrotwin.charts.joints; if (!seen.counted) { const push = seen.push.bind(seen); seen.push = (t, v) => { window.__bench.joints += 1; push(t, v); }; seen.counted = true; } return true; })()";
+/// Turns the camera about the machine every 16 ms (something to draw).
+const ORBIT: &str = "(() => { const t = window.__hydrotwin.twin; window.__orbit = setInterval(() => { \
+    t.camera.position.sub(t.controls.target).applyAxisAngle(t.camera.up, 0.01).add(t.controls.target); t.camera.lookAt(t.controls.target); t.dirty = true; }, 16); return true; })()";
+/// Reads them: `[renders/s, joints/s]`.
 const READ: &str = "(() => { const b = window.__bench; const s = (performance.now() - b.at) / 1000; \
-    return [(window.__hydrotwin.twin.frames - b.frames) / s, b.raf / s, b.joints / s]; })()";
+    return [(window.__hydrotwin.twin.frames - b.frames) / s, b.joints / s]; })()";
 
 fn main() {
     tokio::runtime::Builder::new_multi_thread()
@@ -58,8 +61,8 @@ async fn open_session(b: &Browser, addr: SocketAddr, session: &str) {
     .await;
 }
 
-/// Measures every window in `handles` over the same [`WINDOW`]: `[renders, rAF, joints]/s`.
-async fn measure(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) -> Vec<[f64; 3]> {
+/// Measures every window in `handles` over the same [`WINDOW`]: `[renders, joints]/s`.
+async fn measure(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) -> Vec<[f64; 2]> {
     for h in handles {
         b.client.switch_to_window(h.clone()).await.unwrap();
         b.eval(START).await;
@@ -70,22 +73,28 @@ async fn measure(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) -> Vec<[
         b.client.switch_to_window(h.clone()).await.unwrap();
         let v: Value = b.eval(READ).await;
         let n = |k: usize| v[k].as_f64().unwrap_or(f64::NAN);
-        rates.push([n(0), n(1), n(2)]);
+        rates.push([n(0), n(1)]);
     }
     rates
 }
 
-fn row(what: &str, rates: &[[f64; 3]]) {
+fn row(what: &str, rates: &[[f64; 2]]) {
     let worst = |k: usize| rates.iter().map(|r| r[k]).fold(f64::INFINITY, f64::min);
     let mean = |k: usize| rates.iter().map(|r| r[k]).sum::<f64>() / rates.len() as f64;
     println!(
-        "| {what} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+        "| {what} | {:.1} | {:.1} | {:.1} |",
         mean(0),
         worst(0),
-        mean(1),
-        worst(1),
-        mean(2)
+        mean(1)
     );
+}
+
+/// Starts turning the camera in every window of `handles`.
+async fn orbit(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) {
+    for h in handles {
+        b.client.switch_to_window(h.clone()).await.unwrap();
+        b.eval(ORBIT).await;
+    }
 }
 
 async fn run() {
@@ -126,6 +135,8 @@ async fn run() {
     let first = b.client.window().await.unwrap();
     open_session(&b, addr, "s1").await;
     tokio::time::sleep(Duration::from_secs(2)).await;
+    let at_rest = measure(&b, std::slice::from_ref(&first)).await;
+    orbit(&b, std::slice::from_ref(&first)).await;
     let one = measure(&b, std::slice::from_ref(&first)).await;
     let mut handles = vec![first];
     for k in 2..=4 {
@@ -138,18 +149,25 @@ async fn run() {
         open_session(&b, addr, &format!("s{k}")).await;
         handles.push(made.handle);
     }
+    orbit(&b, &handles[1..]).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let four = measure(&b, &handles).await;
+    // Where the time goes: the same four with their plots hidden (not laid out, not drawn).
+    for h in &handles {
+        b.client.switch_to_window(h.clone()).await.unwrap();
+        b.eval("(() => { document.querySelector('[data-testid=plots]').style.display = 'none'; return true; })()").await;
+    }
+    let unplotted = measure(&b, &handles).await;
     println!(
         "console on SwiftShader, 1400×900 windows, {} s each:",
         WINDOW.as_secs()
     );
-    println!(
-        "| open | twin renders/s mean | worst | animation frames/s mean | worst | joints msgs/s |"
-    );
-    println!("|---|---|---|---|---|---|");
-    row("1 session", &one);
-    row("4 sessions", &four);
+    println!("| open | twin renders/s mean | worst | joints msgs/s plotted |");
+    println!("|---|---|---|---|");
+    row("1 session at rest", &at_rest);
+    row("1 session, camera turning", &one);
+    row("4 sessions, cameras turning", &four);
+    row("4 sessions, cameras turning, plots hidden", &unplotted);
     b.close().await;
     server.shutdown().await;
 }

@@ -951,6 +951,8 @@ async fn gauges_say_what_they_measure_and_what_good_is() {
         let after = numbers(&b.eval(counts).await);
         assert!(after[1] - before[1] > 50.0, "the stream goes on: {before:?} → {after:?}");
         assert!(after[0] - before[0] <= 2.0, "renders at rest: {before:?} → {after:?}");
+        // Nor does it ask for animation frames: one is asked for only when something changed.
+        b.wait_for("no frame asked for", "window.__hydrotwin.twin.animation === 0", Duration::from_secs(2)).await;
         // Issue 22 item 4 (in part): dark by default, a light theme a click away, kept.
         assert_eq!(b.eval("document.documentElement.dataset.theme").await, json!("dark"));
         b.click("theme").await;

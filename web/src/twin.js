@@ -112,23 +112,38 @@ export class Twin {
     this.pieces = []; // two-bar cylinder pieces
     this.loaded = false;
     this.frames = 0;
+    this.lastRender = 0;
+    this.animation = 0;
+    // One frame asked for at a time, and only while something changed (at most MAX_FPS a
+    // second): an unchanged twin costs the page no animation frames at all.
+    this.draw = () => {
+      this.animation = 0;
+      if (this.disposed || !this.changed) return;
+      const now = performance.now();
+      if (now - this.lastRender < 1000 / MAX_FPS - 1) {
+        this.animation = requestAnimationFrame(this.draw);
+        return;
+      }
+      this.lastRender = now;
+      this.changed = false;
+      this.renderer.render(this.scene, this.camera);
+      this.frames += 1;
+    };
     this.dirty = true;
     this.controls.addEventListener('change', () => { this.dirty = true; });
     this.resizeObserver = new ResizeObserver(() => this.resize());
     this.resizeObserver.observe(container);
     this.resize();
-    const loop = () => {
-      if (this.disposed) return;
-      this.animation = requestAnimationFrame(loop);
-      const now = performance.now();
-      if (this.dirty && now - (this.lastRender || 0) >= 1000 / MAX_FPS - 1) {
-        this.lastRender = now;
-        this.dirty = false;
-        this.renderer.render(this.scene, this.camera);
-        this.frames += 1;
-      }
-    };
-    loop();
+  }
+
+  /** Something changed: it is drawn at the next animation frame the rate allows. */
+  set dirty(value) {
+    this.changed = value;
+    if (value && !this.animation && !this.disposed) this.animation = requestAnimationFrame(this.draw);
+  }
+
+  get dirty() {
+    return this.changed;
   }
 
   resize() {

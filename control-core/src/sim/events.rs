@@ -30,8 +30,14 @@ pub enum MachineEvent {
         /// The base's tilt then.
         tilt: BaseTilt,
     },
-    /// A tree was grabbed, cut or bunched.
-    World(WorldEvent),
+    /// A tree was grabbed, cut or bunched, with the tool point then (C0, m): where the head
+    /// held it, or dropped it on the bunch.
+    World {
+        /// What happened to which tree.
+        event: WorldEvent,
+        /// The tool point, C0, m.
+        tool_m: [f64; 3],
+    },
 }
 
 impl MachineEvent {
@@ -53,7 +59,10 @@ impl MachineEvent {
             stepped
                 .tip_over_cleared
                 .then_some(MachineEvent::TipOverCleared),
-            stepped.world.map(MachineEvent::World),
+            stepped.world.map(|event| MachineEvent::World {
+                event,
+                tool_m: sim.tool_point().into(),
+            }),
             stepped.fell_over.then(|| MachineEvent::FellOver {
                 tilt: sim.base_tilt(),
             }),
@@ -70,9 +79,11 @@ impl MachineEvent {
             Self::TipOverCleared => "tip_over_cleared",
             Self::EndStop { .. } => "end_stop",
             Self::FellOver { .. } => "fell_over",
-            Self::World(WorldEvent::Grabbed(_)) => "grabbed",
-            Self::World(WorldEvent::Cut(_)) => "cut",
-            Self::World(WorldEvent::Bunched(_)) => "bunched",
+            Self::World { event, .. } => match event {
+                WorldEvent::Grabbed(_) => "grabbed",
+                WorldEvent::Cut(_) => "cut",
+                WorldEvent::Bunched(_) => "bunched",
+            },
         }
     }
 
@@ -106,9 +117,10 @@ impl MachineEvent {
                 tilt.roll_rad.to_degrees(),
                 tilt.track_lift_m * 1e3
             ),
-            Self::World(WorldEvent::Grabbed(i) | WorldEvent::Cut(i) | WorldEvent::Bunched(i)) => {
-                format!("tree {i}")
-            }
+            Self::World {
+                event: WorldEvent::Grabbed(i) | WorldEvent::Cut(i) | WorldEvent::Bunched(i),
+                tool_m: [x, y, z],
+            } => format!("tree {i}, the head at ({x:.2}, {y:.2}, {z:.2}) m in C0"),
         }
     }
 }

@@ -428,7 +428,10 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             };
             events.push(("action".into(), action.name().to_owned()));
             if let Some(w) = world {
-                let event = MachineEvent::World(w);
+                let event = MachineEvent::World {
+                    event: w,
+                    tool_m: self.sim.tool_point().into(),
+                };
                 events.push((event.kind().into(), event.detail(self.machine)));
             }
             self.next_action += 1;
