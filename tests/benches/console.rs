@@ -78,13 +78,13 @@ async fn measure(b: &Browser, handles: &[fantoccini::wd::WindowHandle]) -> Vec<[
     rates
 }
 
-fn row(what: &str, rates: &[[f64; 2]]) {
-    let worst = |k: usize| rates.iter().map(|r| r[k]).fold(f64::INFINITY, f64::min);
+fn row(quality: &str, what: &str, rates: &[[f64; 2]]) {
+    let each: Vec<String> = rates.iter().map(|r| format!("{:.1}", r[0])).collect();
     let mean = |k: usize| rates.iter().map(|r| r[k]).sum::<f64>() / rates.len() as f64;
     println!(
-        "| {what} | {:.1} | {:.1} | {:.1} |",
+        "| {quality} | {what} | {} | {:.1} | {:.1} |",
+        each.join(", "),
         mean(0),
-        worst(0),
         mean(1)
     );
 }
@@ -133,41 +133,43 @@ async fn run() {
     }
     b.viewport(1400, 900).await;
     let first = b.client.window().await.unwrap();
-    open_session(&b, addr, "s1").await;
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let at_rest = measure(&b, std::slice::from_ref(&first)).await;
-    orbit(&b, std::slice::from_ref(&first)).await;
-    let one = measure(&b, std::slice::from_ref(&first)).await;
     let mut handles = vec![first];
-    for k in 2..=4 {
+    for _ in 2..=4 {
         let made = b.client.new_window(true).await.unwrap();
         b.client
             .switch_to_window(made.handle.clone())
             .await
             .unwrap();
         b.viewport(1400, 900).await;
-        open_session(&b, addr, &format!("s{k}")).await;
         handles.push(made.handle);
     }
-    orbit(&b, &handles[1..]).await;
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let four = measure(&b, &handles).await;
-    // Where the time goes: the same four with their plots hidden (not laid out, not drawn).
-    for h in &handles {
-        b.client.switch_to_window(h.clone()).await.unwrap();
-        b.eval("(() => { document.querySelector('[data-testid=plots]').style.display = 'none'; return true; })()").await;
-    }
-    let unplotted = measure(&b, &handles).await;
     println!(
         "console on SwiftShader, 1400×900 windows, {} s each:",
         WINDOW.as_secs()
     );
-    println!("| open | twin renders/s mean | worst | joints msgs/s plotted |");
-    println!("|---|---|---|---|");
-    row("1 session at rest", &at_rest);
-    row("1 session, camera turning", &one);
-    row("4 sessions, cameras turning", &four);
-    row("4 sessions, cameras turning, plots hidden", &unplotted);
+    println!(
+        "| twin quality | open | twin renders/s, each window (the last focused) | mean | joints msgs/s plotted |"
+    );
+    println!("|---|---|---|---|---|");
+    for quality in ["high", "low"] {
+        // Each window the page of its own session, drawn at `quality`.
+        for (k, h) in handles.iter().enumerate() {
+            b.client.switch_to_window(h.clone()).await.unwrap();
+            b.open(addr, "/").await;
+            b.eval(&format!("(() => {{ localStorage.setItem('hydrotwin.twin-quality', '{quality}'); return true; }})()")).await;
+            open_session(&b, addr, &format!("s{}", k + 1)).await;
+        }
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let at_rest = measure(&b, &handles[..1]).await;
+        orbit(&b, &handles[..1]).await;
+        let one = measure(&b, &handles[..1]).await;
+        orbit(&b, &handles[1..]).await;
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        let four = measure(&b, &handles).await;
+        row(quality, "1 session at rest", &at_rest);
+        row(quality, "1 session, camera turning", &one);
+        row(quality, "4 sessions, cameras turning", &four);
+    }
     b.close().await;
     server.shutdown().await;
 }

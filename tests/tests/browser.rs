@@ -280,6 +280,15 @@ async fn the_console_loads_without_errors_renders_the_twin_and_updates_live() {
             TWIN_TOLERANCE,
             &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"),
         );
+        // Issue 22 item 7: on a CPU renderer (SwiftShader here) the twin draws at low quality by
+        // default (a quarter of the pixels, no multisampling); the button switches, kept.
+        assert_eq!(b.eval("[window.__hydrotwin.twin.quality, window.__hydrotwin.twin.renderer.getPixelRatio()]").await, json!(["low", 0.5]));
+        assert_eq!(b.text("twin-quality").await, "low quality");
+        b.eval("(() => { document.querySelector('.presets').style.visibility = ''; return true; })()").await;
+        b.click("twin-quality").await;
+        b.wait_for("high quality", "window.__hydrotwin?.twin?.quality === 'high' && window.__hydrotwin.twin.loaded", Duration::from_secs(20)).await;
+        assert_eq!(b.eval("window.__hydrotwin.twin.renderer.getPixelRatio()").await, json!(1));
+        assert_eq!(b.text("twin-quality").await, "high quality");
         // Nothing went wrong in the page.
         let errors: Vec<_> = b.log().await.into_iter().filter(|(level, _)| level == "SEVERE").collect();
         assert!(errors.is_empty(), "console errors: {errors:?}");

@@ -53,7 +53,16 @@ export async function sessionView(main, id, context, replay = null) {
     while (messages.childElementCount > 6) messages.lastChild.remove();
   };
   const twinBox = el('div.twin', { 'data-testid': 'twin' });
-  const presets = el('div.presets', {}, ['iso', 'side', 'top', 'operator'].map((p) => el('button', { 'data-testid': `camera-${p}`, onclick: () => twin.frame(p) }, p)));
+  // The twin's drawing quality: low (no multisampling, a quarter of the pixels) by default
+  // where WebGL runs on the CPU; the choice is kept and takes effect on reload.
+  const quality = el('button', {
+    'data-testid': 'twin-quality',
+    onclick: () => {
+      try { localStorage.setItem('hydrotwin.twin-quality', twin.quality === 'high' ? 'low' : 'high'); } catch { /* not kept */ }
+      window.location.reload();
+    },
+  });
+  const presets = el('div.presets', {}, ['iso', 'side', 'top', 'operator'].map((p) => el('button', { 'data-testid': `camera-${p}`, onclick: () => twin.frame(p) }, p)), quality);
   const gauges = el('div.gauges');
   const side = el('div.side', { 'data-testid': 'side' });
   const plots = el('div.plots', { 'data-testid': 'plots' });
@@ -78,6 +87,10 @@ export async function sessionView(main, id, context, replay = null) {
   const twin = new Twin(twinBox);
   disposers.push(() => twin.dispose());
   window.__hydrotwin.twin = twin;
+  quality.textContent = `${twin.quality} quality`;
+  quality.title = twin.quality === 'high'
+    ? 'Multisampled at the display\'s resolution. Switch to low: a quarter of the pixels, smoother on a CPU renderer'
+    : 'A quarter of the pixels, no multisampling (smooth on a CPU renderer). Switch to high: sharper edges';
   twin.load(info.machine, info.scenario).catch((e) => say(`twin: ${e.message}`, 2));
 
   // --- Gauges -------------------------------------------------------------------------

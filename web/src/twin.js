@@ -25,6 +25,27 @@ const VISIBLE_RAD = 2e-4;
 const VISIBLE_N = 200;
 
 /**
+ * How the twin is drawn: `high` (multisampled, at the display's pixel ratio) or `low` (no
+ * multisampling, half the pixels each way, scaled up: a quarter of the work). Chosen in
+ * localStorage `hydrotwin.twin-quality`; else `low` where WebGL runs on the CPU (SwiftShader,
+ * llvmpipe), `high` on a GPU.
+ */
+export function renderQuality() {
+  let chosen = null;
+  try { chosen = localStorage.getItem('hydrotwin.twin-quality'); } catch { /* private mode */ }
+  if (chosen === 'high' || chosen === 'low') return chosen;
+  try {
+    const gl = document.createElement('canvas').getContext('webgl2');
+    const info = gl && gl.getExtension('WEBGL_debug_renderer_info');
+    const name = info ? String(gl.getParameter(info.UNMASKED_RENDERER_WEBGL)) : '';
+    gl?.getExtension('WEBGL_lose_context')?.loseContext();
+    return /swiftshader|llvmpipe|softpipe|software/i.test(name) ? 'low' : 'high';
+  } catch {
+    return 'high';
+  }
+}
+
+/**
  * A two-bar cylinder piece's ends in the world: the barrel from the base pin (in the joint's
  * parent frame) towards the rod pin (in the joint's frame), the rod the other way.
  */
@@ -92,8 +113,9 @@ export class Twin {
     this.container = container;
     // No preserveDrawingBuffer: the page's screenshots are of the composited page, and keeping the
     // buffer would cost a copy every frame.
-    this.renderer = new THREE.WebGLRenderer({ antialias: true });
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.quality = renderQuality();
+    this.renderer = new THREE.WebGLRenderer({ antialias: this.quality === 'high' });
+    this.renderer.setPixelRatio(this.quality === 'high' ? Math.min(window.devicePixelRatio || 1, 2) : 0.5);
     this.renderer.outputColorSpace = THREE.SRGBColorSpace;
     this.renderer.domElement.setAttribute('data-testid', 'twin-canvas');
     container.appendChild(this.renderer.domElement);
