@@ -844,3 +844,105 @@ async fn a_rebound_host_is_refused_and_allowed_names_and_origins_are_not() {
     );
     server.shutdown().await;
 }
+
+/// Issue 24 item 1: `/healthz` answers; `/readyz` says ready while the catalog, the
+/// recordings directory, the loops and the site are well, and 503 with the failing check in
+/// words when the recordings directory is gone or the site's bus is not there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn healthz_answers_and_readyz_names_what_is_not_ready() {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-readyz-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        data_dir: Some(dir.clone()),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let health = http(addr, "GET", "/healthz", "", "").await;
+    assert_eq!(health.status, 200);
+    assert_eq!(health.json()["status"], "ok");
+    assert_eq!(health.json()["sessions"], 1);
+    let ready = http(addr, "GET", "/readyz", "", "").await;
+    assert_eq!(
+        ready.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&ready.body)
+    );
+    let body = ready.json();
+    assert_eq!(body["ready"], true);
+    for check in ["catalog", "recordings", "sessions", "site"] {
+        assert_eq!(body["checks"][check]["ok"], true, "{check}: {body}");
+    }
+    assert_eq!(
+        body["checks"]["sessions"]["detail"],
+        "1 live session loops ticking"
+    );
+    // The probe leaves nothing behind: no file, no row.
+    let recordings = dir.join("recordings");
+    assert!(std::fs::read_dir(&recordings).unwrap().all(|e| {
+        !e.unwrap()
+            .file_name()
+            .to_string_lossy()
+            .starts_with(".readyz")
+    }));
+    // The recordings directory gone: not ready, and why.
+    let moved = dir.join("recordings-moved");
+    std::fs::rename(&recordings, &moved).unwrap();
+    let ready = http(addr, "GET", "/readyz", "", "").await;
+    assert_eq!(ready.status, 503);
+    let body = ready.json();
+    assert_eq!(body["ready"], false);
+    assert_eq!(body["checks"]["recordings"]["ok"], false);
+    assert!(
+        body["checks"]["recordings"]["error"]
+            .as_str()
+            .unwrap()
+            .contains("recordings"),
+        "{body}"
+    );
+    assert_eq!(body["checks"]["catalog"]["ok"], true);
+    std::fs::rename(&moved, &recordings).unwrap();
+    assert_eq!(http(addr, "GET", "/readyz", "", "").await.status, 200);
+    server.shutdown().await;
+    // The catalog's probe row was rolled back: the file holds no trace of it.
+    let file = std::fs::read(dir.join("hydrotwin.sqlite")).unwrap();
+    let wal = std::fs::read(dir.join("hydrotwin.sqlite-wal")).unwrap_or_default();
+    let probe = b"readyz probe";
+    assert!(
+        !file
+            .windows(probe.len())
+            .chain(wal.windows(probe.len()))
+            .any(|w| w == probe),
+        "the probe row was kept"
+    );
+
+    // A site whose bus is not there: the server runs, not ready.
+    let alone = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        site: Some(hydrotwin::serve::site::SiteConfig::new(
+            "nats://127.0.0.1:1",
+            "test",
+            "alone",
+        )),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    assert_eq!(
+        http(alone.addr, "GET", "/healthz", "", "").await.status,
+        200
+    );
+    let ready = http(alone.addr, "GET", "/readyz", "", "").await;
+    assert_eq!(ready.status, 503);
+    let body = ready.json();
+    assert_eq!(body["checks"]["site"]["ok"], false, "{body}");
+    assert_eq!(
+        body["checks"]["recordings"]["detail"],
+        "no data directory: sessions are not recorded"
+    );
+    alone.shutdown().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}

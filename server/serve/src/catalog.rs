@@ -276,6 +276,20 @@ impl Catalog {
         })
     }
 
+    /// The catalog takes a write: one is made in a transaction and rolled back (for
+    /// `/readyz`).
+    pub fn check_writable(&self) -> Result<(), CatalogError> {
+        self.with(|c| {
+            c.execute_batch("BEGIN IMMEDIATE")?;
+            let wrote = c.execute(
+                "INSERT INTO trainees (name, created_ms) VALUES ('readyz probe, rolled back', 0)",
+                [],
+            );
+            c.execute_batch("ROLLBACK")?;
+            wrote.map(|_| ())
+        })
+    }
+
     /// The schema version (migrations applied).
     pub fn schema_version(&self) -> Result<i64, CatalogError> {
         self.with(|c| c.query_row("PRAGMA user_version", [], |r| r.get(0)))

@@ -87,6 +87,11 @@ pub struct AppState {
 }
 
 impl AppState {
+    /// Where recordings go (none without a data directory).
+    pub(crate) fn recordings_dir(&self) -> Option<&std::path::Path> {
+        self.recordings.as_deref()
+    }
+
     /// Who a request is, or why it is refused (origin, token).
     pub fn principal(
         &self,

@@ -1,6 +1,7 @@
 //! The REST side, by resource: `sessions` (and their snapshots and the `/ws` upgrade),
 //! `recordings`, `training` (scenario runs and trainees' scores), `machines` (the twin's
-//! model and the library), `account` (sign-in, who one is) and `events`.
+//! model and the library), `account` (sign-in, who one is), `events`, `alarms` and `health`
+//! (`/healthz`, `/readyz`).
 //!
 //! A handler names who may call it with its guard, [`Allowed`]`<ToWatch | ToManage |
 //! ToAudit>` (any caller: [`Caller`]), takes a JSON body as [`JsonBody`] and answers
@@ -10,6 +11,7 @@
 pub(crate) mod account;
 pub(crate) mod alarms;
 mod events;
+mod health;
 pub(crate) mod machines;
 mod recordings;
 mod sessions;
@@ -35,6 +37,7 @@ pub fn router() -> Router<Arc<AppState>> {
         .merge(account::routes())
         .merge(events::routes())
         .merge(alarms::routes())
+        .merge(health::routes())
 }
 
 /// What the REST guards and the account routes need of whoever serves them (a server's
