@@ -1,7 +1,9 @@
 //! Soak: a server with two simulated sessions under churn — viewers connecting, reading and
 //! leaving, an operator driving, a trainer starting and ending sessions, REST reads — for
-//! `HYDROTWIN_SOAK_S` seconds (default 600). Its resident memory after the first minute and
-//! at the end are printed; the end may not exceed the start by more than 20 % + 16 MiB.
+//! `HYDROTWIN_SOAK_S` seconds (default 600; `scripts/test` runs 60, CI 600). Its resident
+//! memory after the warm-up and at the end are printed and kept in
+//! `target/tmp/soak-memory.txt` (which `scripts/test` prints, as a passing test's output is
+//! not shown); the end may not exceed the start by more than 20 % + 16 MiB.
 
 #![allow(
     clippy::unwrap_used,
@@ -116,11 +118,17 @@ async fn memory_stays_bounded_under_churn() {
         }
     }
     let (start_kib, end_kib) = (rss_start.unwrap(), rss_kib());
-    eprintln!(
+    let summary = format!(
         "soak {soak:?}, {round} rounds: RSS {} MiB after {warm_up:?}, {} MiB at the end",
         start_kib / 1024,
         end_kib / 1024
     );
+    eprintln!("{summary}");
+    std::fs::write(
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("soak-memory.txt"),
+        format!("{summary}\n"),
+    )
+    .unwrap();
     assert!(
         end_kib <= start_kib + start_kib / 5 + 16 * 1024,
         "RSS grew from {start_kib} KiB to {end_kib} KiB"

@@ -117,14 +117,31 @@ const SKY: wgpu::Color = wgpu::Color {
 };
 
 impl Renderer {
-    /// Finds an adapter (Vulkan, else GL) and builds the pipelines.
+    /// Finds an adapter (Vulkan; GL only where there is no Vulkan adapter; or what
+    /// `WGPU_BACKEND` names) and builds the pipelines.
     pub fn new() -> Result<Renderer, RenderError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle());
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            compatible_surface: None,
-            ..Default::default()
-        }))
-        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+        let tries = wgpu::Backends::from_env().map_or_else(
+            || vec![wgpu::Backends::VULKAN, wgpu::Backends::GL],
+            |b| vec![b],
+        );
+        let mut why = String::from("no backend to try");
+        let mut found = None;
+        for backends in tries {
+            let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
+            descriptor.backends = backends;
+            let instance = wgpu::Instance::new(descriptor);
+            match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                compatible_surface: None,
+                ..Default::default()
+            })) {
+                Ok(adapter) => {
+                    found = Some(adapter);
+                    break;
+                }
+                Err(e) => why = format!("{backends:?}: {e}"),
+            }
+        }
+        let adapter = found.ok_or(RenderError::NoAdapter(why))?;
         let info = adapter.get_info();
         let limits = wgpu::Limits::downlevel_webgl2_defaults().using_resolution(adapter.limits());
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
