@@ -224,6 +224,21 @@ async fn a_hub_sees_and_stops_every_machine_of_the_site_through_a_node_and_a_ser
     }
     let servers_listed = site_sessions(at).await["servers"].as_array().unwrap().len();
     assert_eq!(servers_listed, SERVERS);
+    // Issue 24 item 1 at the hub: it answers, and is ready (its catalog, the bus).
+    let health = common::http(at, "GET", "/healthz", "", "").await;
+    assert_eq!(
+        (health.status, health.json()["sessions"].clone()),
+        (200, json!(SERVERS))
+    );
+    let ready = common::http(at, "GET", "/readyz", "", "").await;
+    assert_eq!(
+        ready.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&ready.body)
+    );
+    assert_eq!(ready.json()["checks"]["site"]["ok"], true);
+    assert_eq!(ready.json()["checks"]["catalog"]["ok"], true);
 
     relays_a_session(at).await;
     stops_a_machine(at, &servers).await;

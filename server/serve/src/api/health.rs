@@ -1,7 +1,7 @@
 //! `GET /healthz` (the process answers) and `GET /readyz` (it can do its work: the catalog
 //! takes a write, the recordings directory takes a file, every live session's loop is
-//! ticking, the site's bus is connected where one is configured), for a supervisor of the
-//! service (systemd, a load balancer, Kubernetes). No token: they say nothing a watcher may
+//! ticking, the site's bus is connected where one is configured; at the hub its catalog and
+//! the bus), for a supervisor of the service (systemd, a load balancer, Kubernetes). No token: they say nothing a watcher may
 //! not see. `/readyz` answers 200 when every check passes, else 503, with each check's
 //! outcome in words.
 
@@ -41,15 +41,47 @@ fn outcome(result: Result<Value, String>) -> Value {
     }
 }
 
+/// `catalog` takes a write (rolled back), off the async threads.
+pub(crate) async fn catalog_writable(
+    catalog: Arc<crate::catalog::Catalog>,
+) -> Result<Value, String> {
+    tokio::task::spawn_blocking(move || catalog.check_writable().map_err(|e| e.to_string()))
+        .await
+        .unwrap_or_else(|e| Err(e.to_string()))
+        .map(|()| Value::Null)
+}
+
+/// The site's bus is connected (where a site is configured).
+pub(crate) fn site_connected(link: Option<&crate::site::SiteLink>) -> Result<Value, String> {
+    match link {
+        None => Ok(json!("no site configured")),
+        Some(link) if link.state() == "connected" => Ok(Value::Null),
+        Some(_) => Err("the site's bus is not connected (it keeps trying)".to_owned()),
+    }
+}
+
+/// `{"ready", "checks"}` of named outcomes: 200 when every one passed, else 503.
+pub(crate) fn ready(checks: Vec<(&str, Result<Value, String>)>) -> axum::response::Response {
+    let ready = checks.iter().all(|(_, c)| c.is_ok());
+    let checks: serde_json::Map<String, Value> = checks
+        .into_iter()
+        .map(|(name, c)| (name.to_owned(), outcome(c)))
+        .collect();
+    let status = if ready {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    (
+        status,
+        axum::Json(json!({"ready": ready, "checks": checks})),
+    )
+        .into_response()
+}
+
 /// Every check, each in words; 503 when one fails.
 async fn readyz(State(state): State<Arc<AppState>>) -> ApiResult {
-    let catalog = {
-        let catalog = Arc::clone(&state.catalog);
-        tokio::task::spawn_blocking(move || catalog.check_writable().map_err(|e| e.to_string()))
-            .await
-            .unwrap_or_else(|e| Err(e.to_string()))
-            .map(|()| Value::Null)
-    };
+    let catalog = catalog_writable(Arc::clone(&state.catalog)).await;
     let recordings = match state.recordings_dir() {
         None => Ok(json!("no data directory: sessions are not recorded")),
         Some(dir) => {
@@ -67,30 +99,13 @@ async fn readyz(State(state): State<Arc<AppState>>) -> ApiResult {
         .map(|s| s.iter().map(|s| s.describe()).collect())
         .unwrap_or_default();
     let sessions = loops_ticking(&described, now_ns);
-    let site = match &state.site {
-        None => Ok(json!("no site configured")),
-        Some(link) if link.state() == "connected" => Ok(Value::Null),
-        Some(_) => Err("the site's bus is not connected (the server keeps trying)".to_owned()),
-    };
-    let checks = json!({
-        "catalog": outcome(catalog),
-        "recordings": outcome(recordings),
-        "sessions": outcome(sessions),
-        "site": outcome(site),
-    });
-    let ready = checks
-        .as_object()
-        .is_some_and(|c| c.values().all(|v| v["ok"] == true));
-    let status = if ready {
-        StatusCode::OK
-    } else {
-        StatusCode::SERVICE_UNAVAILABLE
-    };
-    Ok((
-        status,
-        axum::Json(json!({"ready": ready, "checks": checks})),
-    )
-        .into_response())
+    let site = site_connected(state.site.as_deref());
+    Ok(ready(vec![
+        ("catalog", catalog),
+        ("recordings", recordings),
+        ("sessions", sessions),
+        ("site", site),
+    ]))
 }
 
 /// `dir` takes a file: one is made, written and removed.

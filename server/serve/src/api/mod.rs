@@ -11,7 +11,7 @@
 pub(crate) mod account;
 pub(crate) mod alarms;
 mod events;
-mod health;
+pub(crate) mod health;
 pub(crate) mod machines;
 mod recordings;
 mod sessions;

@@ -151,6 +151,11 @@ impl HubState {
         Authority::log(self, id, who, action, "", outcome);
     }
 
+    /// The hub's own catalog (its events, kept before they reach the site's stream).
+    pub(crate) fn catalog(&self) -> Arc<Catalog> {
+        Arc::clone(&self.catalog)
+    }
+
     /// The roster, as of now.
     pub fn with_roster<T>(&self, read: impl FnOnce(&roster::Roster, Instant) -> T) -> T {
         let roster = self

@@ -24,9 +24,31 @@ pub fn router() -> Router<Arc<HubState>> {
         .route("/api/scores", get(scores))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/ws", get(websocket))
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
         .merge(crate::api::account::routes())
         .merge(crate::api::machines::routes())
         .merge(crate::api::alarms::routes())
+}
+
+/// The hub's process answers: its version and how many sessions of the site it knows.
+async fn healthz(State(hub): State<Arc<HubState>>) -> ApiResult {
+    let sessions = hub.with_roster(|r, now| r.sessions(now).len());
+    Ok(ok_json(json!({
+        "status": "ok",
+        "version": env!("CARGO_PKG_VERSION"),
+        "hub": hub.run_id,
+        "sessions": sessions,
+    })))
+}
+
+/// Ready: the hub's catalog takes a write and the site's bus is connected; 503 with which
+/// is not.
+async fn readyz(State(hub): State<Arc<HubState>>) -> ApiResult {
+    use crate::api::health;
+    let catalog = health::catalog_writable(hub.catalog()).await;
+    let site = health::site_connected(Some(&hub.link));
+    Ok(health::ready(vec![("catalog", catalog), ("site", site)]))
 }
 
 /// Every session of the site (`id` `<server>.<session>`, `server`, `state` `live`|`lost`,
