@@ -392,7 +392,8 @@ fn usage_errors_exit_2() {
             run.stdout
         );
     }
-    // Errors clap finds itself: text on stderr, exit 2.
+    // Errors clap finds itself: the same JSON envelope on stdout (which is not a terminal
+    // here), exit 2.
     for args in [
         &["kin", "fk", "--joints", "0,0,0,0"][..],
         &[
@@ -407,9 +408,30 @@ fn usage_errors_exit_2() {
         ],
     ] {
         let run = hydrotwin(args);
-        assert_eq!(run.code, 2, "{args:?}");
-        assert!(!run.stderr.is_empty());
+        assert_eq!(
+            (run.code, error_kind(&run)),
+            (2, "usage"),
+            "{args:?}: {}",
+            run.text
+        );
+        let message = run.stdout["error"]["message"].as_str().unwrap();
+        assert!(message.contains("try '--help'"), "{message}");
     }
+    // `--json-errors` is accepted everywhere; help and the version still print as text.
+    let run = hydrotwin(&["kin", "fk", "--json-errors", "--bogus"]);
+    assert_eq!((run.code, error_kind(&run)), (2, "usage"), "{}", run.text);
+    assert!(
+        run.stdout["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("--bogus")
+    );
+    let help = hydrotwin(&["kin", "--help"]);
+    assert_eq!(help.code, 0);
+    assert!(help.text.contains("Usage: hydrotwin kin"), "{}", help.text);
+    let version = hydrotwin(&["--version"]);
+    assert_eq!(version.code, 0);
+    assert!(version.text.starts_with("hydrotwin "), "{}", version.text);
 }
 
 #[test]

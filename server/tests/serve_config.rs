@@ -125,11 +125,14 @@ fn bad_configs_are_refused_with_the_line() {
         .args(["serve", "--nats", "nats://127.0.0.1:4222"])
         .output()
         .unwrap();
-    assert!(!half.status.success());
-    let said = String::from_utf8_lossy(&half.stderr);
+    // A usage error, in the JSON envelope (stdout is not a terminal here).
+    assert_eq!(half.status.code(), Some(2));
+    let said: Value = serde_json::from_slice(&half.stdout).unwrap();
+    assert_eq!(said["error"]["kind"], "usage");
+    let message = said["error"]["message"].as_str().unwrap();
     assert!(
-        said.contains("--site") && said.contains("--server-name"),
-        "{said}"
+        message.contains("--site") && message.contains("--server-name"),
+        "{message}"
     );
     let version = Command::new(BIN).arg("--version").output().unwrap();
     assert!(version.status.success());

@@ -29,6 +29,10 @@ use std::process::ExitCode;
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Usage errors as the JSON error envelope on stdout, as every other error (the default
+    /// when stdout is not a terminal).
+    #[arg(long, global = true)]
+    json_errors: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -115,15 +119,36 @@ fn init_logging() {
         .try_init();
 }
 
+/// A usage error clap found: the JSON error envelope on stdout, exit 2, when `--json-errors`
+/// is among `args` or stdout is not a terminal; else clap's own text. Help and the version
+/// print as they are.
+fn usage_error(error: &clap::Error, args: &[std::ffi::OsString]) -> ExitCode {
+    use clap::error::ErrorKind;
+    let asked = args.iter().any(|a| a == "--json-errors");
+    let shown = matches!(
+        error.kind(),
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion
+    );
+    if shown || !(asked || !std::io::IsTerminal::is_terminal(&std::io::stdout())) {
+        error.exit()
+    }
+    let text = error.render().to_string();
+    let message = text.trim().trim_start_matches("error: ");
+    let value = json!({"error": {"kind": "usage", "message": message}});
+    let _ = writeln!(std::io::stdout(), "{value}");
+    ExitCode::from(2)
+}
+
 /// Parses `args` and runs the command, printing its JSON on stdout.
 pub fn run<I, T>(args: I) -> ExitCode
 where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    let cli = match Cli::try_parse_from(&args) {
         Ok(cli) => cli,
-        Err(error) => error.exit(),
+        Err(error) => return usage_error(&error, &args),
     };
     let json = |value: Value| sim::Printed {
         text: value.to_string(),
