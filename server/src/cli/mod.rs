@@ -129,7 +129,8 @@ fn usage_error(error: &clap::Error, args: &[std::ffi::OsString]) -> ExitCode {
         error.kind(),
         ErrorKind::DisplayHelp | ErrorKind::DisplayVersion
     );
-    if shown || !(asked || !std::io::IsTerminal::is_terminal(&std::io::stdout())) {
+    let as_json = asked || !std::io::IsTerminal::is_terminal(&std::io::stdout());
+    if shown || !as_json {
         error.exit()
     }
     let text = error.render().to_string();
