@@ -864,14 +864,21 @@ async fn healthz_answers_and_readyz_names_what_is_not_ready() {
     assert_eq!(health.status, 200);
     assert_eq!(health.json()["status"], "ok");
     assert_eq!(health.json()["sessions"], 1);
-    let ready = http(addr, "GET", "/readyz", "", "").await;
-    assert_eq!(
-        ready.status,
-        200,
-        "{}",
-        String::from_utf8_lossy(&ready.body)
-    );
-    let body = ready.json();
+    // Ready once the session's loop has ticked (a probe asks again until then).
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let body = loop {
+        let ready = http(addr, "GET", "/readyz", "", "").await;
+        if ready.status == 200 {
+            break ready.json();
+        }
+        assert_eq!(ready.status, 503);
+        assert!(
+            std::time::Instant::now() < deadline,
+            "not ready: {}",
+            String::from_utf8_lossy(&ready.body)
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
     assert_eq!(body["ready"], true);
     for check in ["catalog", "recordings", "sessions", "site"] {
         assert_eq!(body["checks"][check]["ok"], true, "{check}: {body}");
