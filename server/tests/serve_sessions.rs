@@ -53,18 +53,6 @@ async fn next_message(socket: &mut Socket) -> Message {
         .unwrap()
 }
 
-/// Subscribes `channel` as subscription 1.
-async fn subscribe(socket: &mut Socket, channel: u32) {
-    socket
-        .send(Message::Text(
-            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-}
-
 /// `(log time, JSON)` of a message data frame.
 fn data(message: &Message) -> Option<(u64, Value)> {
     match message {
@@ -191,7 +179,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
 
     // The new session streams its five joints; the supervisor e-stops it (logged).
     let mut watcher = connect(addr, "s2").await;
-    subscribe(&mut watcher, 1).await;
+    common::subscribe_channel(&mut watcher, 1).await;
     let joints = loop {
         if let Some((_, v)) = data(&next_message(&mut watcher).await) {
             break v;
@@ -296,7 +284,7 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     assert_eq!(replay["scenario"], "tree-cutting", "{replay}");
     let replay_id = replay["id"].as_str().unwrap().to_owned();
     let mut viewer = connect(addr, &replay_id).await;
-    subscribe(&mut viewer, 1).await;
+    common::subscribe_channel(&mut viewer, 1).await;
     // The stream is stamped in Unix time: the recording's start plus the time since it.
     let start_unix_ns = recording.info.start_unix_ns;
     assert!(start_unix_ns > 1_700_000_000_000_000_000, "{start_unix_ns}");

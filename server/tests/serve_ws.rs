@@ -233,14 +233,7 @@ async fn a_foxglove_client_watches_and_drives_the_simulated_excavator() {
     for _ in 0..3 {
         next_text(&mut events_watcher).await;
     }
-    events_watcher
-        .send(Message::Text(
-            json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": events_channel}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
+    common::subscribe_channel(&mut events_watcher, events_channel).await;
     let mut logged = None;
     for k in 0..400 {
         socket

@@ -21,6 +21,15 @@ export const ALARM_WORDS = {
   lost: 'SERVER LOST',
 };
 
+/** Alarms that mean the machine is stopped, faulted or unheard of (the rest are warnings). */
+const STOPPING = ['e_stopped', 'halted', 'faulted', 'link_lost', 'lost', 'server_lost', 'stale'];
+
+/** The worst of `alarms` (`{kind}`), for a tile's colour: `bad`, `warn`, or '' for none. */
+export function attention(alarms) {
+  if (alarms.some((a) => STOPPING.includes(a.kind))) return 'bad';
+  return alarms.length ? 'warn' : '';
+}
+
 /** The banner: `element` to put under the header; `setRole(role)` when the user changes. */
 export function alarmBanner() {
   const list = el('ul.alarms', { role: 'alert', 'aria-live': 'assertive', 'data-testid': 'alarms' });

@@ -4,9 +4,9 @@
 // refreshed every second; the recordings; trainers start simulated sessions here.
 
 import { api, can } from './api.js';
-import { el, fmt, age, describeState } from './ui.js';
+import { el, fmt, describeState, judge, MARGIN_LEVELS } from './ui.js';
 import { eventsPanel } from './panels/events.js';
-import { ALARM_WORDS } from './alarms.js';
+import { ALARM_WORDS, attention } from './alarms.js';
 
 const REFRESH_MS = 1000;
 /** A thumbnail is rendered by the server: each is renewed every 5 s, less often with more than 4. */
@@ -15,17 +15,11 @@ const thumbnailMs = (tiles) => 5000 * Math.max(1, Math.ceil(tiles / 4));
 /** When each session's time last advanced, on this browser's clock: `id -> {timeS, atMs}`. */
 const progress = new Map();
 
-/** A tile's line `label value`, coloured by `level(value)` (good, warn, bad), explained by `title`. */
-function reading(label, text, testid, { value = NaN, level = null, title = '' } = {}) {
+/** A tile's line `label value`, coloured by `levels` of `value` (good, warn, bad), explained by `title`. */
+function reading(label, text, testid, { value = NaN, levels = null, title = '' } = {}) {
   const line = el('span.reading', { title }, el('span.label', {}, label), ' ', el('span', { 'data-testid': testid }, text));
-  if (level && Number.isFinite(value)) line.dataset.level = level(value);
+  if (levels && Number.isFinite(value)) line.dataset.level = judge(levels, value);
   return line;
-}
-
-/** The worst of a session's alarms, for the tile's colour: `bad` (stopped, faulted, lost), `warn`, or none. */
-function attention(alarms) {
-  if (alarms.some((a) => ['e_stopped', 'halted', 'faulted', 'link_lost', 'lost', 'stale'].includes(a.kind))) return 'bad';
-  return alarms.length ? 'warn' : '';
 }
 
 /**
@@ -66,11 +60,11 @@ function tile(session, thumbnails, alarms, tiles) {
     el('div.card-line', {}, reading('operator', session.operator || (session.trainee ? `— (trainee ${session.trainee})` : '—'), `operator-${session.id}`)),
     el('div.card-line', {},
       reading('stability', Number.isFinite(margin) ? `${(margin * 100).toFixed(0)} %` : '—', `stability-${session.id}`, {
-        value: margin, level: (h) => (h >= 0.1 ? 'good' : h >= 0 ? 'warn' : 'bad'),
+        value: margin, levels: MARGIN_LEVELS.stability,
         title: 'Stability margin: headroom of the joystick\'s K_max under the certificate (4.14). 10 % or more is good; negative is uncertified and may oscillate.',
       }),
       reading('tip-over', fmt(status.tip_over_margin_m, 'm', 2), `tip-${session.id}`, {
-        value: status.tip_over_margin_m, level: (m) => (m >= 0.6 ? 'good' : m >= 0.3 ? 'warn' : 'bad'),
+        value: status.tip_over_margin_m, levels: MARGIN_LEVELS.tipOver,
         title: 'Tip-over margin: how far the centre of mass is inside the tipping line. 0.6 m or more is good, below 0.3 m an alarm.',
       }),
       reading('t', fmt(status.time_s, 's', 0), `time-${session.id}`, { title: 'Session time' }))),

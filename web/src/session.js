@@ -6,7 +6,7 @@ import { api, can } from './api.js';
 import { SessionStream } from './foxglove.js';
 import { Twin } from './twin.js';
 import { StripChart } from './plots.js';
-import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit, splitter } from './ui.js';
+import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit, splitter, MARGIN_LEVELS } from './ui.js';
 import { operatorPanel } from './panels/operator.js';
 import { trainerPanel } from './panels/trainer.js';
 import { replayTimeline } from './panels/replay.js';
@@ -106,12 +106,12 @@ export async function sessionView(main, id, context, replay = null) {
   });
   const tipGauge = new Gauge(gauges, 'tip-over margin', {
     testid: 'gauge-tip',
-    levels: { good: (m) => m >= 0.6, warn: (m) => m >= 0.3 },
+    levels: MARGIN_LEVELS.tipOver,
     explain: 'How far the centre of mass is inside the tipping line. Good: 0.6 m or more; below 0.3 m is an alarm (full bar 2 m).',
   });
   const stabilityGauge = new Gauge(gauges, 'stability margin (4.14)', {
     testid: 'gauge-stability',
-    levels: { good: (h) => h >= 0.1, warn: (h) => h >= 0 },
+    levels: MARGIN_LEVELS.stability,
     explain: 'Headroom of the joystick\'s K_max under the certificate B² − 4·M·K_max > 0 (4.14): how much stiffer it could be before force feedback may oscillate. Good: 10 % or more; negative: uncertified (an alarm).',
   });
   const timingGauge = new Gauge(gauges, 'loop period error p99', {

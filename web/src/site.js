@@ -8,7 +8,7 @@
 import { api, can } from './api.js';
 import { el, fmt, describeState } from './ui.js';
 import { eventsPanel } from './panels/events.js';
-import { ALARM_WORDS } from './alarms.js';
+import { ALARM_WORDS, attention } from './alarms.js';
 
 const REFRESH_MS = 1000;
 const LOG_MS = 3000;
@@ -33,10 +33,10 @@ function sessionCard(session, role, say) {
     },
   }, 'E-STOP');
   const words = (a) => `${ALARM_WORDS[a.kind] ?? a.kind.replaceAll('_', ' ')}${a.message ? `: ${a.message}` : ''}`;
-  const bad = session.alerts.some((a) => ['e_stopped', 'halted', 'faulted', 'link_lost', 'lost', 'server_lost'].includes(a.kind));
+
   return el('a.card.no-thumbnail', {
     href: `/sessions/${encodeURIComponent(session.id)}`, 'data-link': true, 'data-testid': `card-${session.id}`,
-    'data-attention': bad || lost ? 'bad' : session.alerts.length ? 'warn' : 'none',
+    'data-attention': lost ? 'bad' : attention(session.alerts) || 'none',
   },
   el('div.card-body', {},
     el('div.card-title', {}, el('strong', {}, session.id), ' ', el('span.machine', {}, session.machine),

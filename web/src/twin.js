@@ -280,10 +280,10 @@ export class Twin {
     ) : null;
     const magnitude = f ? f.length() : 0;
     const visible = magnitude > MIN_ARROW_N;
-    const start = new THREE.Vector3();
-    this.tool.getWorldPosition(start);
     // Nothing to draw: still hidden, or the same arrow (within VISIBLE_N) at the same tool.
     if (!visible && !this.arrow.visible) return;
+    const start = new THREE.Vector3();
+    this.tool.getWorldPosition(start);
     if (visible && this.arrow.visible && this.shownForce && f.distanceTo(this.shownForce) < VISIBLE_N
       && start.distanceTo(this.arrow.position) < 0.002) return;
     this.shownForce = f && f.clone();

@@ -40,6 +40,20 @@ export function stiffnessUnit(axisIndex) {
   return axisIndex < 3 ? 'N/m' : 'N·m/rad';
 }
 
+/** What good is for the margins, wherever they are shown (`{good, warn}` of the value). */
+export const MARGIN_LEVELS = {
+  /** The stability margin's K_max headroom under (4.14): 10 % or more good, negative uncertified. */
+  stability: { good: (h) => h >= 0.1, warn: (h) => h >= 0 },
+  /** The tip-over margin, m: 0.6 m or more good, below 0.3 m an alarm. */
+  tipOver: { good: (m) => m >= 0.6, warn: (m) => m >= 0.3 },
+};
+
+/** `value` judged by `levels`: `good`, `warn`, `bad`, or '' when it is not a number. */
+export function judge(levels, value) {
+  if (!Number.isFinite(value)) return '';
+  return levels.good(value) ? 'good' : levels.warn(value) ? 'warn' : 'bad';
+}
+
 /**
  * A horizontal gauge: label, a bar filled to `share` (0…1), the value with its unit, and
  * what it measures and what good is (`explain`: the tooltip and a legend under it). With
@@ -67,7 +81,7 @@ export class Gauge {
     this.value.textContent = text;
     let level = '';
     if (this.levels) {
-      level = !Number.isFinite(value) ? '' : this.levels.good(value) ? 'good' : this.levels.warn(value) ? 'warn' : 'bad';
+      level = judge(this.levels, value);
       this.fill.style.background = level ? `var(--${level === 'good' ? 'ok' : level})` : 'var(--muted)';
     } else if (this.neutral) {
       this.fill.style.background = 'var(--accent)';

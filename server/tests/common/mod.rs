@@ -351,9 +351,15 @@ pub async fn subscribe_topic(socket: &mut Socket, topic: &str) {
                 .iter()
                 .find(|c| c["topic"] == topic)
                 .unwrap_or_else(|| panic!("{topic} is advertised"))["id"]
-                .clone();
+                .as_u64()
+                .unwrap();
         }
     };
+    subscribe_channel(socket, channel as u32).await;
+}
+
+/// Subscribes `channel` as subscription 1.
+pub async fn subscribe_channel(socket: &mut Socket, channel: u32) {
     socket
         .send(Message::Text(
             json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channel}]})

@@ -1,9 +1,9 @@
 //! `GET /healthz` (the process answers) and `GET /readyz` (it can do its work: the catalog
 //! takes a write, the recordings directory takes a file, every live session's loop is
 //! ticking, the site's bus is connected where one is configured; at the hub its catalog and
-//! the bus), for a supervisor of the service (systemd, a load balancer, Kubernetes). No token: they say nothing a watcher may
-//! not see. `/readyz` answers 200 when every check passes, else 503, with each check's
-//! outcome in words.
+//! the bus), for a supervisor of the service (systemd, a load balancer, Kubernetes). No
+//! token: they say nothing a watcher may not see. `/readyz` answers 200 when every check
+//! passes, else 503, with each check's outcome in words.
 
 use super::{ApiResult, ok_json};
 use crate::AppState;
