@@ -148,6 +148,9 @@ async fn site_events(hub: SocketAddr, session: Option<&str>) -> Vec<Value> {
         .unwrap_or_default()
 }
 
+/// How long an event logged on the site may take to reach the hub's event log.
+const EVENT_WAIT: Duration = Duration::from_secs(30);
+
 /// Waits up to `limit` for the site's event log at the hub to hold an event `matches`.
 async fn until_event(
     hub: SocketAddr,
@@ -372,13 +375,15 @@ async fn stops_a_machine(at: SocketAddr, servers: &[Server]) {
         "{alerts}"
     );
     // The server logged who stopped it, and the hub what it did: both in the site's stream.
-    let logged = until_event(at, Some("m3.s1"), Duration::from_secs(5), |e| {
+    // Kept first, then sent to JetStream and read back by the hub's consumer: seconds on a
+    // loaded machine (once over 5 s in a full suite). The e-stop itself was answered above.
+    let logged = until_event(at, Some("m3.s1"), EVENT_WAIT, |e| {
         e["action"] == "site_estop"
     })
     .await;
     assert_eq!(logged["principal"], "supervisor sam at hub", "{logged}");
     assert_eq!(logged["server"], "m3");
-    until_event(at, None, Duration::from_secs(5), |e| {
+    until_event(at, None, EVENT_WAIT, |e| {
         e["action"] == "site estop" && e["server"] == "hub"
     })
     .await;

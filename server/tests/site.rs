@@ -65,8 +65,21 @@ async fn site_reads(addr: SocketAddr, state: &str, limit: Duration) -> Duration 
 /// The actions of the events in the site's event stream, oldest first.
 async fn streamed_actions(client: &async_nats::Client) -> Vec<String> {
     let js = async_nats::jetstream::new(client.clone());
-    let mut stream = js.get_stream("HYDROTWIN_EVENTS_test").await.unwrap();
-    let last = stream.info().await.unwrap().state.last_sequence;
+    // After a node is lost, JetStream answers once the cluster has a meta leader again
+    // (NATS's election: seconds, longer on a loaded machine): asked again until then.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (stream, last) = loop {
+        let asked = async {
+            let mut stream = js.get_stream("HYDROTWIN_EVENTS_test").await.ok()?;
+            let last = stream.info().await.ok()?.state.last_sequence;
+            Some((stream, last))
+        };
+        if let Some(found) = asked.await {
+            break found;
+        }
+        assert!(Instant::now() < deadline, "the event stream did not answer");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    };
     let mut actions = Vec::new();
     for seq in 1..=last {
         if let Ok(m) = stream.get_raw_message(seq).await {
