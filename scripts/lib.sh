@@ -10,10 +10,11 @@ as_root() {
   fi
 }
 
-# Installs the packages of scripts/system-packages.txt that are missing (apt-get update first).
+# Installs the packages of each list named (files under scripts/, one package a line) that
+# are missing (apt-get update first).
 ensure_system_packages() {
   local wanted=() missing=()
-  mapfile -t wanted < <(grep -v '^\s*#' "$repo_root/scripts/system-packages.txt" | grep -v '^\s*$')
+  mapfile -t wanted < <(for list in "$@"; do cat "$repo_root/scripts/$list"; done | grep -v '^\s*#' | grep -v '^\s*$')
   for package in "${wanted[@]}"; do
     dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q 'install ok installed' || missing+=("$package")
   done

@@ -1,7 +1,7 @@
 //! `hydrotwin serve --config FILE`: `assets/serve.toml` documents exactly the defaults the
 //! binary runs with; a config with an unknown key or a bad value is refused with its line;
 //! a config's sessions and tokens are what the server runs, flags win over the file, and the
-//! logs are structured (`key=value`) on stderr. `hydrotwin --version` answers.
+//! logs are structured on stderr (`key=value`, or one JSON object a line). `hydrotwin --version` answers.
 
 #![allow(
     clippy::unwrap_used,
@@ -269,5 +269,64 @@ fn the_generated_tokens_file_is_private_and_a_readable_one_is_refused() {
     let answer: Value = serde_json::from_slice(&refused.stdout).unwrap();
     let message = answer["error"]["message"].as_str().unwrap();
     assert!(message.contains("readable by others"), "{message}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 24 item 4: `log_format = "json"` in the config (or `--log-format json`, which wins
+/// over it) makes every line on stderr one JSON object — the notices and the first start's
+/// tokens too — with a timestamp, a level and the event's fields.
+#[test]
+fn json_logs_are_one_object_a_line_and_the_flag_wins_over_the_config() {
+    let dir = temp_dir("json-logs");
+    let file = dir.join("serve.toml");
+    std::fs::write(&file, "log_format = \"json\"\n").unwrap();
+    let start = |extra: &[&str]| {
+        let mut command = Command::new(BIN);
+        command
+            .args(["serve", "--bind", "127.0.0.1:0", "--config"])
+            .arg(&file)
+            .arg("--data-dir")
+            .arg(&dir)
+            .args(extra);
+        common::serving(command)
+    };
+
+    let (mut child, _, log) = start(&[]);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(log.len() >= 4, "tokens and the session's start: {log:?}");
+    let events: Vec<Value> = log
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    for e in &events {
+        assert!(
+            e["timestamp"].as_str().is_some_and(|t| t.ends_with('Z')),
+            "{e}"
+        );
+        assert!(e["level"].is_string(), "{e}");
+        assert!(e["fields"]["message"].is_string(), "{e}");
+    }
+    let roles: Vec<&str> = events
+        .iter()
+        .filter(|e| e["fields"]["message"] == "token created")
+        .filter_map(|e| e["fields"]["role"].as_str())
+        .collect();
+    assert_eq!(roles.len(), 3, "a token per role: {roles:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e["fields"]["message"] == "session started" && e["fields"]["session"] == "s1"),
+        "{events:?}"
+    );
+
+    let (mut child, _, log) = start(&["--log-format", "text"]);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        log.iter()
+            .any(|l| l.contains("session started") && !l.starts_with('{')),
+        "the flag wins: {log:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

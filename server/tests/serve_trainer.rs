@@ -137,6 +137,38 @@ async fn gains_are_parameters_checked_by_the_certificate() {
     assert_eq!(kp_max < largest, margin > 0.0);
     assert!(margin > 0.0, "the default gains are certified: {margin}");
 
+    // A name that is no parameter is answered with an error status naming it (issue 24
+    // item 8), the known ones still with their values; setting one is refused the same way.
+    send(
+        &mut trainer,
+        json!({"op": "getParameters", "parameterNames": ["joystick.z.certificate_margins", "joystick.z.kd"], "id": "typo"}),
+    )
+    .await;
+    let status = next_op(&mut trainer, "status").await;
+    assert_eq!(status["level"], 2);
+    assert_eq!(
+        status["message"],
+        "no such parameter: joystick.z.certificate_margins"
+    );
+    let known = next_op(&mut trainer, "parameterValues").await;
+    assert_eq!(known["id"], "typo");
+    assert_eq!(value(&known, "joystick.z.kd"), kd);
+    assert_eq!(known["parameters"].as_array().unwrap().len(), 1);
+    send(
+        &mut trainer,
+        json!({"op": "setParameters", "parameters": [{"name": "joystick.w.kd", "value": 1.0}]}),
+    )
+    .await;
+    let status = next_op(&mut trainer, "status").await;
+    assert_eq!(status["level"], 2);
+    assert!(
+        status["message"]
+            .as_str()
+            .unwrap()
+            .contains("joystick.w.kd: no such parameter"),
+        "{status}"
+    );
+
     // The supervisor follows z's K_max; it may not set anything.
     send(
         &mut supervisor,

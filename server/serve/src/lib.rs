@@ -240,6 +240,33 @@ pub struct ServeConfig {
     pub read_timeout_s: f64,
     /// The site bus to join (`None`: this server works alone).
     pub site: Option<site::SiteConfig>,
+    /// How the logs on stderr are written (`--log-format` wins over it).
+    pub log_format: LogFormat,
+}
+
+/// How the long-running commands write their logs on stderr: `text` (`key=value` fields, for
+/// a person) or `json` (one object a line, for a log collector: `timestamp`, `level`,
+/// `fields` with `message`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogFormat {
+    /// `key=value` fields.
+    #[default]
+    Text,
+    /// One JSON object a line.
+    Json,
+}
+
+impl std::str::FromStr for LogFormat {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "text" => Ok(Self::Text),
+            "json" => Ok(Self::Json),
+            _ => Err(format!("{s:?}: expected text or json")),
+        }
+    }
 }
 
 impl Default for ServeConfig {
@@ -263,6 +290,7 @@ impl Default for ServeConfig {
             reserved_connections: 32,
             read_timeout_s: 10.0,
             site: None,
+            log_format: LogFormat::Text,
         }
     }
 }

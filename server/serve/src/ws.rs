@@ -597,6 +597,18 @@ fn on_text(
             {
                 values.extend(robot_description(session, &client.origin));
             }
+            let known = super::parameters::Parameters::names();
+            let unknown: Vec<&str> = parameter_names
+                .iter()
+                .filter(|n| !known.contains(n) && *n != ROBOT_DESCRIPTION)
+                .map(String::as_str)
+                .collect();
+            if !unknown.is_empty() {
+                replies.push(status(
+                    2,
+                    &format!("no such parameter: {}", unknown.join(", ")),
+                ));
+            }
             replies.push(Message::Text(Utf8Bytes::from(foxglove::parameter_values(
                 &values,
                 id.as_deref(),

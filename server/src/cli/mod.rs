@@ -33,6 +33,10 @@ pub struct Cli {
     /// when stdout is not a terminal).
     #[arg(long, global = true)]
     json_errors: bool,
+    /// How `serve`, `hub` and `rig` write their logs on stderr: `text` (`key=value`) or
+    /// `json` (one object a line) [default: the config file's `log_format`, else text].
+    #[arg(long, global = true, value_name = "text|json")]
+    log_format: Option<hydrotwin_serve::LogFormat>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -106,17 +110,21 @@ fn joints<const N: usize>(
 
 pub use hydrotwin_sim::failure::Failure;
 
-/// Structured logs (tracing, `key=value` fields) on stderr for the long-running commands;
-/// `RUST_LOG` filters them (default `info`).
-fn init_logging() {
+/// Structured logs (tracing) on stderr for the long-running commands, as `key=value` fields
+/// or one JSON object a line; `RUST_LOG` filters them (default `info`).
+fn init_logging(format: hydrotwin_serve::LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
+    let logs = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_target(false)
-        .try_init();
+        .with_target(false);
+    let _ = match format {
+        hydrotwin_serve::LogFormat::Text => logs
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .try_init(),
+        hydrotwin_serve::LogFormat::Json => logs.json().with_ansi(false).try_init(),
+    };
 }
 
 /// A usage error clap found: the JSON error envelope on stdout, exit 2, when `--json-errors`
@@ -155,11 +163,8 @@ where
         text: value.to_string(),
         code: 0,
     };
-    if matches!(
-        cli.command,
-        Command::Serve(_) | Command::Hub(_) | Command::Rig(_)
-    ) {
-        init_logging();
+    if matches!(cli.command, Command::Rig(_)) {
+        init_logging(cli.log_format.unwrap_or_default());
     }
     let result = match cli.command {
         Command::Kin(command) => kin::run(command).map(json),
@@ -167,8 +172,8 @@ where
         Command::Identify(args) => identify::run(args).map(json),
         Command::Analyze(command) => analyze::run(command).map(json),
         Command::Sim(command) => sim::run(command),
-        Command::Serve(args) => serve::run(args).map(json),
-        Command::Hub(args) => serve::run_hub(args).map(json),
+        Command::Serve(args) => serve::run(args, cli.log_format).map(json),
+        Command::Hub(args) => serve::run_hub(args, cli.log_format).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),
         Command::Rig(args) => rig::run_rig(args).map(json),
         Command::LinkKey(args) => rig::new_link_key(args).map(json),

@@ -4,7 +4,7 @@
 use super::Failure;
 use hydrotwin_serve::auth::{TokenEntry, Tokens};
 use hydrotwin_serve::hub::HubConfig;
-use hydrotwin_serve::{ServeConfig, start};
+use hydrotwin_serve::{LogFormat, ServeConfig, start};
 use hydrotwin_sim::input::parse_toml;
 use serde_json::{Value, json};
 use std::net::SocketAddr;
@@ -125,25 +125,31 @@ fn hub_settings(args: &HubArgs) -> Result<HubConfig, Failure> {
     Ok(config)
 }
 
-pub(super) fn run_hub(args: HubArgs) -> Result<Value, Failure> {
+/// Runs the site console; its logs as `log_format` says, else as its config says.
+pub(super) fn run_hub(args: HubArgs, log_format: Option<LogFormat>) -> Result<Value, Failure> {
     let runtime = tokio::runtime::Runtime::new()
         .map_err(|e| Failure::input("hub", format!("the async runtime: {e}")))?;
     runtime.block_on(async {
         let mut config = hub_settings(&args)?;
+        let format = log_format.unwrap_or(config.log_format);
+        super::init_logging(format);
         if config.tokens.is_empty()
             && let Some(dir) = &config.data_dir
         {
-            config.tokens = load_or_create_tokens(dir)?;
+            config.tokens = load_or_create_tokens(dir, format)?;
         }
         let running = hydrotwin_serve::hub::start(config)
             .await
             .map_err(|e| Failure::input("hub", e.to_string()))?;
-        eprintln!(
-            "hydrotwin: the site console is at http://{} (site {})",
-            running.addr, running.state.link.config.site
+        notice(
+            format,
+            &format!(
+                "the site console is at http://{} (site {})",
+                running.addr, running.state.link.config.site
+            ),
         );
         shutdown_signal().await;
-        eprintln!("hydrotwin: shutting down");
+        notice(format, "shutting down");
         let addr = running.addr;
         running.shutdown().await;
         Ok(json!({"served": addr.to_string(), "stopped": true}))
@@ -191,8 +197,9 @@ struct TokensFile {
     tokens: Vec<TokenEntry>,
 }
 
-/// Reads `DIR/tokens.toml`, or creates it with one fresh token per role and prints them.
-fn load_or_create_tokens(dir: &Path) -> Result<Vec<TokenEntry>, Failure> {
+/// Reads `DIR/tokens.toml`, or creates it with one fresh token per role and prints them (as
+/// log events in JSON logs).
+fn load_or_create_tokens(dir: &Path, format: LogFormat) -> Result<Vec<TokenEntry>, Failure> {
     let path = dir.join("tokens.toml");
     let io = |e: std::io::Error| Failure::input("data_dir", format!("{}: {e}", path.display()));
     if path.exists() {
@@ -209,9 +216,18 @@ fn load_or_create_tokens(dir: &Path) -> Result<Vec<TokenEntry>, Failure> {
     })
     .map_err(|e| Failure::input("tokens", e.to_string()))?;
     write_private(&path, &text).map_err(io)?;
-    eprintln!("hydrotwin: created {} with these tokens:", path.display());
-    for t in &tokens {
-        eprintln!("  {:<10} {}", t.name, t.token);
+    match format {
+        LogFormat::Text => {
+            eprintln!("hydrotwin: created {} with these tokens:", path.display());
+            for t in &tokens {
+                eprintln!("  {:<10} {}", t.name, t.token);
+            }
+        }
+        LogFormat::Json => {
+            for t in &tokens {
+                tracing::info!(file = %path.display(), role = %t.name, token = %t.token, "token created");
+            }
+        }
     }
     Ok(tokens)
 }
@@ -249,29 +265,44 @@ fn refuse_if_others_may_read(path: &Path) -> Result<(), Failure> {
     Ok(())
 }
 
-pub(super) fn run(args: ServeArgs) -> Result<Value, Failure> {
+/// Runs the server; its logs as `log_format` says, else as its config says.
+pub(super) fn run(args: ServeArgs, log_format: Option<LogFormat>) -> Result<Value, Failure> {
     let runtime = tokio::runtime::Runtime::new()
         .map_err(|e| Failure::input("server", format!("the async runtime: {e}")))?;
     runtime.block_on(async {
         let mut config = settings(&args)?;
+        let format = log_format.unwrap_or(config.log_format);
+        super::init_logging(format);
         if config.tokens.is_empty()
             && let Some(dir) = &config.data_dir
         {
-            config.tokens = load_or_create_tokens(dir)?;
+            config.tokens = load_or_create_tokens(dir, format)?;
         }
         let running = start(config)
             .await
             .map_err(|e| Failure::input("server", e.to_string()))?;
-        eprintln!(
-            "hydrotwin: the console is at http://{0} (foxglove.websocket.v1 at ws://{0}/ws)",
-            running.addr
+        notice(
+            format,
+            &format!(
+                "the console is at http://{0} (foxglove.websocket.v1 at ws://{0}/ws)",
+                running.addr
+            ),
         );
         shutdown_signal().await;
-        eprintln!("hydrotwin: shutting down");
+        notice(format, "shutting down");
         let addr = running.addr;
         running.shutdown().await;
         Ok(json!({"served": addr.to_string(), "stopped": true}))
     })
+}
+
+/// A notice for whoever started the command: a line on stderr, or an `info` event in JSON
+/// logs (so that a log collector reads every line).
+fn notice(format: LogFormat, text: &str) {
+    match format {
+        LogFormat::Text => eprintln!("hydrotwin: {text}"),
+        LogFormat::Json => tracing::info!("{text}"),
+    }
 }
 
 async fn shutdown_signal() {

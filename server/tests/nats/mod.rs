@@ -1,4 +1,4 @@
-//! A real `nats-server` for the site tests (Debian's, `scripts/system-packages.txt`): one node
+//! A real `nats-server` for the site tests (Debian's, `scripts/test-packages.txt`): one node
 //! or a three-node cluster on loopback, each on ports of its own, killed when dropped.
 
 #![allow(dead_code, reason = "each test file uses its part")]
@@ -42,7 +42,7 @@ impl Bus {
             .is_ok_and(|o| o.status.success());
         assert!(
             here || std::env::var_os("CI").is_none(),
-            "CI: nats-server (Debian package nats-server, scripts/system-packages.txt) is required"
+            "CI: nats-server (Debian package nats-server, scripts/test-packages.txt) is required"
         );
         if !here {
             eprintln!("skipped: nats-server is not installed");

@@ -53,6 +53,8 @@ pub struct HubConfig {
     pub allowed_hosts: Vec<String>,
     /// Browser origins allowed besides the hub's own.
     pub allowed_origins: Vec<String>,
+    /// How the logs on stderr are written (`--log-format` wins over it).
+    pub log_format: crate::LogFormat,
 }
 
 impl Default for HubConfig {
@@ -67,6 +69,7 @@ impl Default for HubConfig {
             web_dir: None,
             allowed_hosts: Vec::new(),
             allowed_origins: Vec::new(),
+            log_format: crate::LogFormat::Text,
         }
     }
 }
