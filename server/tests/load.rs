@@ -1,7 +1,7 @@
 //! Load: 500 WebSocket viewers across 10 simulated sessions (50 each, real sockets on
 //! 127.0.0.1, every session's loop at 1 kHz and its stream at 50 Hz) and one viewer that
 //! stops reading. Every other viewer gets at least 99 % of its session's frames, the stalled
-//! one is dropped, and the loops keep their timing.
+//! one is dropped, and the loops keep their timing while `/metrics` is scraped every 200 ms.
 
 #![allow(
     clippy::unwrap_used,
@@ -40,6 +40,35 @@ async fn loop_p99_us(addr: std::net::SocketAddr) -> Vec<u64> {
                 .unwrap()
         })
         .collect()
+}
+
+/// Scrapes `/metrics` every 200 ms while `go`, each scrape read back by an independent
+/// parser: how many, and the most WebSocket clients one counted.
+async fn scrape_while(
+    addr: std::net::SocketAddr,
+    go: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> (usize, f64) {
+    let (mut scrapes, mut most) = (0, 0.0f64);
+    while go.load(std::sync::atomic::Ordering::Relaxed) {
+        let answer = common::http(addr, "GET", "/metrics", "", "").await;
+        assert_eq!(answer.status, 200);
+        let text = String::from_utf8(answer.body).unwrap();
+        let parsed =
+            prometheus_parse::Scrape::parse(text.lines().map(|l| Ok(l.to_owned()))).unwrap();
+        let clients: f64 = parsed
+            .samples
+            .iter()
+            .filter(|s| s.metric == "hydrotwin_clients")
+            .map(|s| match s.value {
+                prometheus_parse::Value::Gauge(v) => v,
+                _ => 0.0,
+            })
+            .sum();
+        most = most.max(clients);
+        scrapes += 1;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    (scrapes, most)
 }
 
 /// A viewer of `session`: subscribes to `/loop/timing` and returns the session times of the
@@ -123,6 +152,10 @@ async fn five_hundred_viewers_and_a_stalled_one() {
         .await
         .unwrap();
 
+    // A scraper reads /metrics every 200 ms while the viewers watch (a Prometheus scrapes
+    // every 15 s): the loops keep their timing all the same.
+    let scraping = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let scraper = tokio::spawn(scrape_while(addr, std::sync::Arc::clone(&scraping)));
     let viewers: Vec<_> = (0..SESSIONS * VIEWERS_PER_SESSION)
         .map(|i| tokio::spawn(viewer(addr, format!("s{}", i % SESSIONS + 1))))
         .collect();
@@ -132,6 +165,13 @@ async fn five_hundred_viewers_and_a_stalled_one() {
     }
     let counts = received_of_published(&received);
     let loaded = loop_p99_us(addr).await;
+    scraping.store(false, std::sync::atomic::Ordering::Relaxed);
+    let (scrapes, most_clients) = scraper.await.unwrap();
+    assert!(scrapes >= 20, "{scrapes} scrapes");
+    assert!(
+        most_clients >= (SESSIONS * VIEWERS_PER_SESSION) as f64 * 0.9,
+        "/metrics counted at most {most_clients} clients"
+    );
     let worst = counts
         .iter()
         .map(|(got, published)| *got as f64 / (*published).max(1) as f64)

@@ -941,3 +941,179 @@ async fn healthz_answers_and_readyz_names_what_is_not_ready() {
     alone.shutdown().await;
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// One scrape of `/metrics`, read back by an independent parser of the Prometheus text
+/// format: its samples.
+async fn scrape(addr: SocketAddr) -> Vec<prometheus_parse::Sample> {
+    let answer = http(addr, "GET", "/metrics", "", "").await;
+    assert_eq!(answer.status, 200);
+    assert!(
+        answer
+            .headers
+            .to_ascii_lowercase()
+            .contains("content-type: text/plain; version=0.0.4"),
+        "{}",
+        answer.headers
+    );
+    let text = String::from_utf8(answer.body).unwrap();
+    let lines = text.lines().map(|l| Ok(l.to_owned()));
+    prometheus_parse::Scrape::parse(lines).unwrap().samples
+}
+
+/// The value of the sample `name` whose labels include `labels`.
+fn sample(samples: &[prometheus_parse::Sample], name: &str, labels: &[(&str, &str)]) -> f64 {
+    let found = samples
+        .iter()
+        .find(|s| s.metric == name && labels.iter().all(|(k, v)| s.labels.get(k) == Some(*v)))
+        .unwrap_or_else(|| panic!("no {name} {labels:?}"));
+    match &found.value {
+        prometheus_parse::Value::Counter(v)
+        | prometheus_parse::Value::Gauge(v)
+        | prometheus_parse::Value::Untyped(v) => *v,
+        other => panic!("{name}: {other:?}"),
+    }
+}
+
+/// Issue 24 item 2: `/metrics` in the Prometheus text format — the loop's period-error
+/// histogram, its ticks and overruns, the recording's messages and bytes, the clients by
+/// role, sessions, connections and refusals by kind — agrees with the session's own status.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn metrics_are_prometheus_text_that_agrees_with_the_session() {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-metrics-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        data_dir: Some(dir.clone()),
+        tokens: vec![TokenEntry {
+            token: "t-1".into(),
+            role: Role::Trainer,
+            name: "tom".into(),
+        }],
+        anonymous_watch: Some(true),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let _watcher = connect(addr, "s1").await;
+    let _trainer = connect_as(addr, "s1", Some("t-1")).await;
+    // Two refusals: a token that is none, and a body that is no session.
+    let bad_token = http(addr, "GET", "/api/sessions", &bearer("nope"), "").await;
+    assert_eq!(bad_token.status, 401);
+    let bad_body = http(
+        addr,
+        "POST",
+        "/api/sessions",
+        &bearer("t-1"),
+        "{\"machine\": 3}",
+    )
+    .await;
+    assert_eq!(bad_body.status, 400);
+    tokio::time::sleep(Duration::from_secs(2)).await;
+
+    let samples = scrape(addr).await;
+    let s1 = [("session", "s1")];
+    assert_eq!(sample(&samples, "hydrotwin_sessions", &[]), 1.0);
+    assert_eq!(
+        sample(
+            &samples,
+            "hydrotwin_session_info",
+            &[("session", "s1"), ("backend", "sim")]
+        ),
+        1.0
+    );
+    assert_eq!(
+        sample(
+            &samples,
+            "hydrotwin_clients",
+            &[("session", "s1"), ("role", "anonymous")]
+        ),
+        1.0
+    );
+    assert_eq!(
+        sample(
+            &samples,
+            "hydrotwin_clients",
+            &[("session", "s1"), ("role", "trainer")]
+        ),
+        1.0
+    );
+    assert_eq!(
+        sample(
+            &samples,
+            "hydrotwin_clients",
+            &[("session", "s1"), ("role", "operator")]
+        ),
+        0.0
+    );
+    let refused = |kind| {
+        sample(
+            &samples,
+            "hydrotwin_requests_refused_total",
+            &[("kind", kind)],
+        )
+    };
+    assert!(refused("unauthorized") >= 1.0);
+    assert!(refused("invalid_input") >= 1.0);
+    assert!(sample(&samples, "hydrotwin_connections", &[("state", "held")]) >= 3.0);
+
+    // The histogram: cumulative buckets up to +Inf, which is the count, which is the ticks.
+    let histogram = samples
+        .iter()
+        .find(|s| s.metric == "hydrotwin_loop_period_error_seconds")
+        .expect("the period-error histogram");
+    let prometheus_parse::Value::Histogram(buckets) = &histogram.value else {
+        panic!("{histogram:?}");
+    };
+    assert_eq!(buckets.len(), 11, "{buckets:?}");
+    assert!(
+        buckets
+            .windows(2)
+            .all(|w| w[0].count <= w[1].count && w[0].less_than < w[1].less_than)
+    );
+    assert_eq!(buckets[0].less_than, 1e-5);
+    let count = buckets.last().unwrap().count;
+    assert!(buckets.last().unwrap().less_than.is_infinite());
+    let ticks = sample(&samples, "hydrotwin_loop_ticks_total", &s1);
+    assert_eq!(count, ticks);
+    assert!(ticks > 1000.0, "2 s at 1 kHz: {ticks}");
+    assert!(sample(&samples, "hydrotwin_loop_overruns_total", &s1) <= ticks);
+    // As the session's status says it (its latest tick, the periods refreshed every 100).
+    let status = http(addr, "GET", "/api/sessions/s1", "", "").await.json();
+    let tick = status["status"]["tick"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{status}"));
+    assert!(
+        tick >= ticks && tick <= ticks + 1000.0,
+        "tick {tick}, {ticks} periods"
+    );
+    assert!(sample(&samples, "hydrotwin_recording_messages_total", &s1) > 100.0);
+    assert!(sample(&samples, "hydrotwin_recording_payload_bytes_total", &s1) > 10_000.0);
+    assert_eq!(sample(&samples, "hydrotwin_recording_failed", &s1), 0.0);
+    assert_eq!(
+        sample(&samples, "hydrotwin_snapshots_dropped_total", &s1),
+        0.0
+    );
+
+    // The clients are counted while they are connected.
+    drop(_watcher);
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let samples = scrape(addr).await;
+        if sample(
+            &samples,
+            "hydrotwin_clients",
+            &[("session", "s1"), ("role", "anonymous")],
+        ) == 0.0
+        {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the watcher is still counted"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    server.shutdown().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}

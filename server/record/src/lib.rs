@@ -135,6 +135,9 @@ pub struct Recorder {
     sender: Option<SyncSender<Item>>,
     writer: Option<JoinHandle<Result<u64, RecordError>>>,
     dropped: Arc<AtomicU64>,
+    /// Messages queued for the writer so far, and their payloads' bytes.
+    queued: AtomicU64,
+    queued_bytes: AtomicU64,
     /// Why the writer stopped, once it has failed (a full disk, a file gone).
     failure: Arc<std::sync::OnceLock<String>>,
 }
@@ -211,6 +214,8 @@ impl Recorder {
             sender: Some(sender),
             writer: Some(handle),
             dropped: Arc::new(AtomicU64::new(0)),
+            queued: AtomicU64::new(0),
+            queued_bytes: AtomicU64::new(0),
             failure,
         })
     }
@@ -218,6 +223,15 @@ impl Recorder {
     /// Messages dropped so far (a full queue, or a writer that has stopped).
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Messages queued for the writer so far and their payloads' bytes (JSON, before the
+    /// MCAP's compression).
+    pub fn queued(&self) -> (u64, u64) {
+        (
+            self.queued.load(Ordering::Relaxed),
+            self.queued_bytes.load(Ordering::Relaxed),
+        )
     }
 
     /// Why the recording stopped, if its writer has failed; what was queued after is dropped
@@ -241,13 +255,18 @@ impl Recorder {
         let Some(sender) = &self.sender else {
             return false;
         };
+        let bytes = payload.len() as u64;
         let item = Item {
             topic,
             log_time_ns,
             payload,
         };
         match sender.try_send(item) {
-            Ok(()) => true,
+            Ok(()) => {
+                self.queued.fetch_add(1, Ordering::Relaxed);
+                self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
+                true
+            }
             Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
                 self.dropped.fetch_add(1, Ordering::Relaxed);
                 false
@@ -277,12 +296,16 @@ impl Recorder {
         payload: Vec<u8>,
     ) -> Result<(), RecordError> {
         let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
+        let bytes = payload.len() as u64;
         let item = Item {
             topic,
             log_time_ns,
             payload,
         };
-        sender.send(item).map_err(|_| RecordError::WriterGone)
+        sender.send(item).map_err(|_| RecordError::WriterGone)?;
+        self.queued.fetch_add(1, Ordering::Relaxed);
+        self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
+        Ok(())
     }
 
     /// [`Recorder::record`] of a topic's message, on its topic.

@@ -20,6 +20,7 @@ pub mod auth;
 pub mod hub;
 pub mod lease;
 pub mod listen;
+pub mod metrics;
 pub mod parameters;
 mod services;
 pub mod session;
@@ -84,6 +85,8 @@ pub struct AppState {
     pub site: Option<Arc<site::SiteLink>>,
     /// The active alarms of its sessions.
     pub alarms: alarms::Alarms,
+    /// Requests refused, by error kind (for `/metrics`).
+    pub refusals: Arc<metrics::Refusals>,
 }
 
 impl AppState {
@@ -192,10 +195,12 @@ impl AppState {
     }
 }
 
-/// An error answer: `{"error": {"kind", "message"}}`.
-fn error(status: StatusCode, kind: &str, message: impl std::fmt::Display) -> Response {
+/// An error answer: `{"error": {"kind", "message"}}`, marked with its kind for `/metrics`'
+/// count of refusals.
+fn error(status: StatusCode, kind: &'static str, message: impl std::fmt::Display) -> Response {
     (
         status,
+        axum::Extension(metrics::RefusedAs(kind)),
         axum::Json(json!({"error": {"kind": kind, "message": message.to_string()}})),
     )
         .into_response()
@@ -461,6 +466,7 @@ pub async fn start(config: ServeConfig) -> Result<Running, ServeError> {
             ))
         }),
         alarms: alarms::Alarms::default(),
+        refusals: Arc::default(),
         config: config.clone(),
     });
     // Joined first, so that the boot sessions' events reach the site too.
@@ -525,6 +531,10 @@ pub(crate) fn serve_console<S: api::Authority>(
         .layer(axum::middleware::from_fn_with_state(
             Arc::new(allowed_hosts.to_vec()),
             host_is_this_server,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            Arc::clone(state.refusals()),
+            metrics::count_refusals,
         ));
     let may_stop: listen::MayStop = Arc::new(move |request: &axum::http::request::Parts| {
         let query = api::query_of(request);

@@ -209,6 +209,8 @@ pub struct LiveSession {
     frames: Arc<Mutex<Option<broadcast::Sender<Arc<Frame>>>>>,
     stop: Arc<AtomicBool>,
     bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
+    /// Its WebSocket clients by role.
+    pub clients: crate::metrics::ClientCounts,
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
@@ -342,9 +344,48 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
     }
 }
 
+/// What `/metrics` reads of a live session, as its bridge last published it (at the stream
+/// rate): the loop's own figures from its latest snapshot, the queues' drops and the
+/// recording's counts. Never asked of the loop.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoopFigures {
+    /// Period error and overruns so far.
+    pub timing: hydrotwin_session::timing::TimingSummary,
+    /// The period error's histogram so far.
+    pub period_errors: hydrotwin_session::timing::PeriodErrorHistogram,
+    /// The loop runs under SCHED_FIFO.
+    pub realtime: bool,
+    /// The machine link (hardware backend).
+    pub machine_link: Option<hydrotwin_session::link::LinkReport>,
+    /// The joystick gateway's link.
+    pub joystick_link: Option<hydrotwin_session::link::LinkReport>,
+    /// Snapshots the bridge's queue had no room for.
+    pub dropped_snapshots: u64,
+    /// Machine events likewise.
+    pub dropped_events: u64,
+    /// The recording, where one is configured.
+    pub recording: Option<RecordingFigures>,
+}
+
+/// A live session's recording in numbers.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RecordingFigures {
+    /// Messages queued for the writer.
+    pub messages: u64,
+    /// Their JSON payloads' bytes.
+    pub payload_bytes: u64,
+    /// Messages dropped.
+    pub dropped: u64,
+    /// It failed (at start, or its writer stopped).
+    pub failed: bool,
+}
+
 /// What the bridge last published.
 #[derive(Default)]
 struct Published {
+    /// A live session's figures for `/metrics` (`None`: a replay, or before the first
+    /// snapshot).
+    figures: Option<LoopFigures>,
     /// Safety, faulted, time, loop timing (live) or the replay's progress (JSON).
     status: Value,
     /// The latest frame.
@@ -393,6 +434,57 @@ fn recording_status(failed_at_start: Option<&str>, recorder: Option<&Recorder>) 
             None => json!({"state": "recording", "dropped": r.dropped()}),
         },
         (None, None) => json!({"state": "off"}),
+    }
+}
+
+/// Publishes a live session's latest state: its status, its frame and its figures.
+fn publish_live(
+    published: &Mutex<Published>,
+    s: &Snapshot,
+    frame: &Arc<Frame>,
+    handle: &SessionHandle,
+    (failed_at_start, recorder): (Option<&str>, Option<&Recorder>),
+) {
+    let Ok(mut p) = published.lock() else { return };
+    p.status = status_of(s);
+    if let Some(o) = p.status.as_object_mut() {
+        o.insert(
+            "recording".into(),
+            recording_status(failed_at_start, recorder),
+        );
+    }
+    p.frame = Some(Arc::clone(frame));
+    p.figures = Some(LoopFigures {
+        timing: s.timing,
+        period_errors: s.period_errors,
+        realtime: s.realtime,
+        machine_link: s.machine_link,
+        joystick_link: s.joystick_link,
+        dropped_snapshots: handle.dropped_snapshots(),
+        dropped_events: handle.dropped_events(),
+        recording: recording_figures(failed_at_start.is_some(), recorder),
+    });
+}
+
+/// The recording's numbers: `None` when none is configured.
+fn recording_figures(
+    failed_at_start: bool,
+    recorder: Option<&Recorder>,
+) -> Option<RecordingFigures> {
+    match recorder {
+        Some(r) => {
+            let (messages, payload_bytes) = r.queued();
+            Some(RecordingFigures {
+                messages,
+                payload_bytes,
+                dropped: r.dropped(),
+                failed: r.failure().is_some(),
+            })
+        }
+        None => failed_at_start.then(|| RecordingFigures {
+            failed: true,
+            ..RecordingFigures::default()
+        }),
     }
 }
 
@@ -492,19 +584,14 @@ fn bridge_live(
             }
         }
         if streamed {
-            if let Ok(mut p) = published.lock() {
-                p.status = status_of(&s);
-                if let Some(o) = p.status.as_object_mut() {
-                    o.insert(
-                        "recording".into(),
-                        recording_status(
-                            failed_at_start.as_deref(),
-                            recording.as_ref().map(|(r, _)| r),
-                        ),
-                    );
-                }
-                p.frame = Some(Arc::clone(&frame));
-            }
+            let recorder = recording.as_ref().map(|(r, _)| r);
+            publish_live(
+                published,
+                &s,
+                &frame,
+                &handle,
+                (failed_at_start.as_deref(), recorder),
+            );
             // No receivers is fine: nobody is watching.
             let _ = tx.send(frame);
         }
@@ -874,6 +961,7 @@ impl LiveSession {
             frames,
             stop,
             bridge: Mutex::new(Some(bridge)),
+            clients: crate::metrics::ClientCounts::default(),
         })
     }
 
@@ -913,6 +1001,11 @@ impl LiveSession {
     /// has it (a replay whose recording has no `/scene`).
     pub fn fixed_scene(&self) -> Option<Arc<Vec<u8>>> {
         self.published.lock().ok()?.fixed_scene.clone()
+    }
+
+    /// Its latest figures for `/metrics` (`None`: a replay, or before its first snapshot).
+    pub fn figures(&self) -> Option<LoopFigures> {
+        self.published.lock().ok()?.figures
     }
 
     /// The latest published frame, if any.

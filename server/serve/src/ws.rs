@@ -242,6 +242,7 @@ impl Client {
             Err(e) => format!("refused: {e}"),
         };
         if outcome.starts_with("refused") {
+            self.state.refusals.count("websocket");
             let (logged, closed) = self
                 .refusals
                 .lock()
@@ -315,7 +316,9 @@ pub async fn serve(
         "/ws",
         &Ok(format!("connection {}", client.id)),
     );
+    let counted = session.clients.join(client.principal.role);
     run(socket, &session, &client).await;
+    drop(counted);
     client.flush_refusals(&session);
     if session.lease.release(client.id) {
         client.log(

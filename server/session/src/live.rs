@@ -8,7 +8,7 @@ use super::backend::{JoystickDevice, MachineBackend, Measured, Valves};
 use super::link::LinkReport;
 use super::plausibility::SensorMonitor;
 use super::safety::{MachineFault, Safety, SafetyRefusal, SafetyState};
-use super::timing::{TimingStats, TimingSummary, run_fixed_rate};
+use super::timing::{PeriodErrorHistogram, TimingStats, TimingSummary, run_fixed_rate};
 use control_core::controller::{ControlMode, Controller, Inputs, ReflectionMode, TaskSpace};
 use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::OperatorJacobian;
@@ -178,6 +178,8 @@ pub struct Snapshot {
     pub timing: TimingSummary,
     /// The same over the last 5 to 10 s (since the last mark, taken every 5 s).
     pub timing_recent: TimingSummary,
+    /// The period error's histogram so far (refreshed with `timing`).
+    pub period_errors: PeriodErrorHistogram,
     /// Wall clock when the tick began, ns since the Unix epoch (for clients' staleness and
     /// latency).
     pub unix_time_ns: u64,
@@ -701,6 +703,7 @@ where
             sensor_faults,
             timing: TimingSummary::default(),
             timing_recent: TimingSummary::default(),
+            period_errors: PeriodErrorHistogram::default(),
             unix_time_ns: 0,
             realtime: false,
             machine_link: self.backend.link(),
@@ -738,6 +741,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
             let started = Instant::now();
             let mut timing = TimingSummary::default();
             let mut timing_recent = TimingSummary::default();
+            let mut period_errors = PeriodErrorHistogram::default();
             // Allocated once, here: the loop copies into them.
             let (mut mark, mut next_mark) = (TimingStats::default(), TimingStats::default());
             let window_ticks = ((RECENT_WINDOW_S / dt).round() as u64).max(TIMING_EVERY);
@@ -745,6 +749,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                 if tick % TIMING_EVERY == 0 {
                     timing = stats.summary();
                     timing_recent = stats.summary_since(&mark);
+                    period_errors = stats.histogram();
                 }
                 if tick % window_ticks == 0 {
                     // The recent window runs from the mark before last: 5 to 10 s long.
@@ -772,6 +777,7 @@ pub fn spawn(mut core: Box<dyn SessionTick>) -> std::io::Result<SessionHandle> {
                 let mut snapshot = Snapshot {
                     timing,
                     timing_recent,
+                    period_errors,
                     unix_time_ns,
                     realtime,
                     ..core.step(tick, now_ns)

@@ -16,6 +16,7 @@ pub struct TimingStats {
     histogram: Box<[u32; BUCKETS]>,
     ticks: u64,
     max_error_us: u64,
+    sum_error_us: u64,
     overruns: u64,
 }
 
@@ -25,9 +26,27 @@ impl Default for TimingStats {
             histogram: Box::new([0; BUCKETS]),
             ticks: 0,
             max_error_us: 0,
+            sum_error_us: 0,
             overruns: 0,
         }
     }
+}
+
+/// The upper bounds of [`PeriodErrorHistogram`]'s buckets, µs (each a multiple of the 10 µs
+/// bucket width, so that the counts are exact).
+pub const PERIOD_ERROR_BOUNDS_US: [u64; 10] = [10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10_000];
+
+/// The period error's distribution since the loop began, as a Prometheus histogram has it:
+/// how many periods erred by at most each bound of [`PERIOD_ERROR_BOUNDS_US`] (cumulative),
+/// how many in all and their sum.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PeriodErrorHistogram {
+    /// Periods with an error under `PERIOD_ERROR_BOUNDS_US[i]` (whole µs).
+    pub at_most: [u64; PERIOD_ERROR_BOUNDS_US.len()],
+    /// Periods measured.
+    pub count: u64,
+    /// Their errors' sum, µs.
+    pub sum_us: u64,
 }
 
 /// A summary of [`TimingStats`].
@@ -62,7 +81,30 @@ impl TimingStats {
         self.histogram[bucket] = self.histogram[bucket].saturating_add(1);
         self.ticks += 1;
         self.max_error_us = self.max_error_us.max(error_us);
+        self.sum_error_us = self.sum_error_us.saturating_add(error_us);
         self.overruns += u64::from(overran);
+    }
+
+    /// The cumulative histogram at [`PERIOD_ERROR_BOUNDS_US`]: one pass over the first 10 ms
+    /// of buckets, allocation-free. A period of error `e` (whole µs) sits in bucket
+    /// `⌊e / 10 µs⌋`, so the buckets below `b / 10 µs` hold exactly the errors under `b`.
+    pub fn histogram(&self) -> PeriodErrorHistogram {
+        let mut at_most = [0u64; PERIOD_ERROR_BOUNDS_US.len()];
+        let mut seen = 0u64;
+        let mut bucket = 0usize;
+        for (i, bound) in PERIOD_ERROR_BOUNDS_US.iter().enumerate() {
+            let end = ((bound / BUCKET_US) as usize).min(BUCKETS);
+            while bucket < end {
+                seen += u64::from(self.histogram[bucket]);
+                bucket += 1;
+            }
+            at_most[i] = seen;
+        }
+        PeriodErrorHistogram {
+            at_most,
+            count: self.ticks,
+            sum_us: self.sum_error_us,
+        }
     }
 
     fn percentile_us(&self, p: f64) -> u64 {
@@ -85,6 +127,7 @@ impl TimingStats {
         self.histogram.copy_from_slice(&other.histogram[..]);
         self.ticks = other.ticks;
         self.max_error_us = other.max_error_us;
+        self.sum_error_us = other.sum_error_us;
         self.overruns = other.overruns;
     }
 
@@ -180,6 +223,20 @@ pub fn run_fixed_rate(
 mod tests {
     #![allow(clippy::unwrap_used, reason = "test code")]
     use super::*;
+
+    #[test]
+    fn the_histogram_counts_each_period_under_every_bound_above_it() {
+        let nominal = Duration::from_millis(1);
+        let mut stats = TimingStats::default();
+        for error_us in [0, 9, 10, 49, 150, 999, 20_000] {
+            stats.record(nominal + Duration::from_micros(error_us), nominal, false);
+        }
+        let h = stats.histogram();
+        assert_eq!(h.count, 7);
+        assert_eq!(h.sum_us, 9 + 10 + 49 + 150 + 999 + 20_000);
+        // Under 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000 µs.
+        assert_eq!(h.at_most, [2, 3, 4, 4, 5, 5, 6, 6, 6, 6]);
+    }
 
     #[test]
     fn a_window_counts_only_the_periods_since_its_mark() {

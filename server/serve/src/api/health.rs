@@ -1,4 +1,5 @@
-//! `GET /healthz` (the process answers) and `GET /readyz` (it can do its work: the catalog
+//! `GET /healthz` (the process answers), `GET /metrics` (its figures, for a scraper) and
+//! `GET /readyz` (it can do its work: the catalog
 //! takes a write, the recordings directory takes a file, every live session's loop is
 //! ticking, the site's bus is connected where one is configured; at the hub its catalog and
 //! the bus), for a supervisor of the service (systemd, a load balancer, Kubernetes). No
@@ -19,6 +20,22 @@ pub(crate) fn routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+}
+
+/// The server in the Prometheus text format ([`crate::metrics`]), for whoever may watch
+/// (anonymous on loopback by default; else a token, as a scraper's `authorization`).
+async fn metrics(
+    State(state): State<Arc<AppState>>,
+    _: super::Allowed<super::ToWatch>,
+) -> ApiResult {
+    let sessions = state.sessions.read().map(|s| s.clone()).unwrap_or_default();
+    let text = crate::metrics::render(&sessions, state.connections.counts(), &state.refusals)
+        .map_err(|e| super::ApiError::internal("metrics", e))?;
+    Ok(super::typed(
+        text.into_bytes(),
+        "text/plain; version=0.0.4; charset=utf-8",
+    ))
 }
 
 /// The process answers: its version, server id and how many sessions it runs.

@@ -1,7 +1,7 @@
 //! The REST side, by resource: `sessions` (and their snapshots and the `/ws` upgrade),
 //! `recordings`, `training` (scenario runs and trainees' scores), `machines` (the twin's
 //! model and the library), `account` (sign-in, who one is), `events`, `alarms` and `health`
-//! (`/healthz`, `/readyz`).
+//! (`/healthz`, `/readyz`, `/metrics`).
 //!
 //! A handler names who may call it with its guard, [`Allowed`]`<ToWatch | ToManage |
 //! ToAudit>` (any caller: [`Caller`]), takes a JSON body as [`JsonBody`] and answers
@@ -70,6 +70,8 @@ pub trait Authority: Send + Sync + 'static {
     fn raised(&self) -> Vec<(String, crate::alarms::Alarm)>;
     /// The active alarms, kept here.
     fn alarms(&self) -> &crate::alarms::Alarms;
+    /// Requests refused, by error kind (counted for `/metrics`).
+    fn refusals(&self) -> &Arc<crate::metrics::Refusals>;
 }
 
 impl Authority for AppState {
@@ -119,6 +121,10 @@ impl Authority for AppState {
 
     fn alarms(&self) -> &crate::alarms::Alarms {
         &self.alarms
+    }
+
+    fn refusals(&self) -> &Arc<crate::metrics::Refusals> {
+        &self.refusals
     }
 }
 

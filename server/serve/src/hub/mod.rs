@@ -96,6 +96,8 @@ pub struct HubState {
     pub scores: Arc<book::Book>,
     /// The site's active alarms.
     pub alarms: crate::alarms::Alarms,
+    /// Requests refused, by error kind.
+    pub refusals: Arc<crate::metrics::Refusals>,
 }
 
 impl Authority for HubState {
@@ -135,6 +137,10 @@ impl Authority for HubState {
 
     fn raised(&self) -> Vec<(String, crate::alarms::Alarm)> {
         self.with_roster(roster::Roster::raised)
+    }
+
+    fn refusals(&self) -> &Arc<crate::metrics::Refusals> {
+        &self.refusals
     }
 
     fn alarms(&self) -> &crate::alarms::Alarms {
@@ -320,6 +326,7 @@ pub async fn start(config: HubConfig) -> Result<RunningHub, HubError> {
         events: Arc::default(),
         scores: Arc::default(),
         alarms: crate::alarms::Alarms::default(),
+        refusals: Arc::default(),
         config: config.clone(),
     });
     let [(events, _), (scores, _)] = crate::site::streams(&config.site.site);
