@@ -330,3 +330,135 @@ fn json_logs_are_one_object_a_line_and_the_flag_wins_over_the_config() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The path of a file of the repository.
+fn repo_file(path: &str) -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/..")).join(path)
+}
+
+/// Issue 24 item 5: `deploy/hydrotwin.service` passes `systemd-analyze verify` without a
+/// warning (its binary pointed at the one built here), names what a real-time service
+/// needs, and the command it starts — with `deploy/serve.toml` — serves.
+#[test]
+fn the_service_unit_verifies_and_its_command_serves() {
+    let unit = std::fs::read_to_string(repo_file("deploy/hydrotwin.service")).unwrap();
+    for needed in [
+        "User=hydrotwin",
+        "AmbientCapabilities=CAP_SYS_NICE",
+        "LimitRTPRIO=",
+        "MemoryMax=",
+        "Environment=MALLOC_ARENA_MAX=2",
+        "StateDirectory=hydrotwin",
+        "RestrictRealtime=no",
+    ] {
+        assert!(unit.lines().any(|l| l.starts_with(needed)), "{needed}");
+    }
+    let users = std::fs::read_to_string(repo_file("deploy/hydrotwin.sysusers")).unwrap();
+    assert!(
+        users.lines().any(|l| l.starts_with("u hydrotwin ")),
+        "{users}"
+    );
+
+    let dir = temp_dir("unit");
+    let installed = dir.join("hydrotwin.service");
+    std::fs::write(&installed, unit.replace("/usr/local/bin/hydrotwin", BIN)).unwrap();
+    match Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&installed)
+        .output()
+    {
+        Ok(out) => {
+            let said = String::from_utf8_lossy(&out.stderr);
+            assert!(out.status.success(), "systemd-analyze verify: {said}");
+            assert!(
+                !said.contains("hydrotwin.service"),
+                "systemd-analyze verify warned: {said}"
+            );
+        }
+        Err(e) => {
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "CI: systemd-analyze (Debian package systemd, scripts/test-packages.txt) is required: {e}"
+            );
+            eprintln!("skipped systemd-analyze verify: {e}");
+        }
+    }
+
+    // The unit's command, with the data directory here and a loopback port for the test.
+    let exec = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStart="))
+        .unwrap();
+    let mut args: Vec<String> = exec.split_whitespace().skip(1).map(String::from).collect();
+    let swap = |args: &mut Vec<String>, flag: &str, value: &str| {
+        let at = args.iter().position(|a| a == flag).unwrap() + 1;
+        args[at] = value.to_owned();
+    };
+    swap(
+        &mut args,
+        "--config",
+        repo_file("deploy/serve.toml").to_str().unwrap(),
+    );
+    swap(&mut args, "--data-dir", dir.to_str().unwrap());
+    args.extend(["--bind".into(), "127.0.0.1:0".into()]);
+    let mut command = Command::new(BIN);
+    command.args(&args);
+    let (mut child, addr, log) = common::serving(command);
+    let get = |path: &str| {
+        let mut stream = std::net::TcpStream::connect(addr).unwrap();
+        write!(
+            stream,
+            "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+        )
+        .unwrap();
+        let mut response = String::new();
+        stream.read_to_string(&mut response).unwrap();
+        response
+    };
+    assert!(get("/healthz").starts_with("HTTP/1.1 200"));
+    assert!(
+        get("/api/sessions").starts_with("HTTP/1.1 401"),
+        "deploy/serve.toml turns anonymous watching off"
+    );
+    assert!(
+        log.iter().all(|l| l.starts_with('{')),
+        "--log-format json: {log:?}"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 24 item 5: the container file builds in two stages and runs as a user of its own
+/// with lavapipe; every file it copies from the repository exists. (No container engine
+/// runs here: its build is not tried.)
+#[test]
+fn the_container_file_is_two_stages_and_runs_unprivileged() {
+    let file = std::fs::read_to_string(repo_file("deploy/Containerfile")).unwrap();
+    let stages: Vec<&str> = file.split("\nFROM ").skip(1).collect();
+    assert_eq!(stages.len(), 2, "a build stage and a run stage");
+    let run = stages[1];
+    assert!(
+        run.contains("mesa-vulkan-drivers"),
+        "lavapipe for snapshots"
+    );
+    assert!(run.contains("COPY --from=build /src/target/release/hydrotwin"));
+    let user = run
+        .lines()
+        .find_map(|l| l.strip_prefix("USER "))
+        .expect("a USER");
+    assert_ne!(user.trim(), "root");
+    assert!(run.contains("useradd --system"), "{run}");
+    for line in file
+        .lines()
+        .filter(|l| l.starts_with("COPY ") && !l.contains("--from"))
+    {
+        let source = line.split_whitespace().nth(1).unwrap();
+        assert!(repo_file(source).exists(), "{line}");
+    }
+    let ignored = std::fs::read_to_string(repo_file(".dockerignore")).unwrap();
+    assert!(
+        ignored.lines().any(|l| l == "target"),
+        "the build context leaves target/ out"
+    );
+}
