@@ -54,6 +54,14 @@ ensure_python_tools() {
     python3 -m pip install --quiet --break-system-packages -r "$repo_root/scripts/python-requirements.txt"
 }
 
+# Installs cargo-deny (the supply-chain check of deny.toml) when it is missing: built from
+# crates.io, about 5 minutes on 2 cores, once.
+ensure_cargo_deny() {
+  if command -v cargo-deny >/dev/null; then return 0; fi
+  echo "installing cargo-deny (cargo install --locked)"
+  cargo install --locked cargo-deny@0.22.3
+}
+
 # Fails when control-core's normal dependencies include an I/O, async, GPU or format crate
 # (../shared/style.md, item 1: layering you can see).
 # `crate` may not depend, directly or through others, on any crate matching `forbidden`.

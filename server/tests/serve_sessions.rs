@@ -1117,3 +1117,150 @@ async fn metrics_are_prometheus_text_that_agrees_with_the_session() {
     server.shutdown().await;
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The routes the API's routers declare, read from their sources: `(path, method)`.
+fn declared_routes() -> Vec<(String, String)> {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/serve/src/api");
+    let mut routes = Vec::new();
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+        for (at, _) in text.match_indices(".route(\"") {
+            let rest = &text[at + 8..];
+            let path = &rest[..rest.find('"').unwrap()];
+            // The route's arguments, to its closing parenthesis.
+            let (mut depth, mut end) = (1, 0);
+            for (i, c) in rest.char_indices() {
+                depth += match c {
+                    '(' => 1,
+                    ')' => -1,
+                    _ => 0,
+                };
+                if depth == 0 {
+                    end = i;
+                    break;
+                }
+            }
+            let handlers = &rest[path.len()..end];
+            for method in ["get", "post", "delete", "put", "patch"] {
+                let called = format!("{method}(");
+                if handlers
+                    .match_indices(&called)
+                    .any(|(i, _)| i == 0 || !handlers.as_bytes()[i - 1].is_ascii_alphanumeric())
+                {
+                    routes.push((path.to_owned(), method.to_owned()));
+                }
+            }
+        }
+    }
+    routes.sort();
+    routes
+}
+
+/// Issue 24 item 3: `/api/openapi.json` is OpenAPI 3.1 generated from the handlers: every
+/// route the routers declare is in it with its method, nothing else is, every guarded route
+/// lists its refusals in the one error shape, and real errors have exactly that shape.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_description_has_every_route_and_its_errors() {
+    use hydrotwin::serve::api::openapi::ErrorBody;
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let answer = http(addr, "GET", "/api/openapi.json", "", "").await;
+    assert_eq!(answer.status, 200);
+    let spec = answer.json();
+    assert!(
+        spec["openapi"].as_str().unwrap().starts_with("3.1"),
+        "{}",
+        spec["openapi"]
+    );
+    let error_schema = &spec["components"]["schemas"]["ErrorBody"];
+    assert_eq!(error_schema["required"], json!(["error"]), "{error_schema}");
+    let detail = &spec["components"]["schemas"]["ErrorDetail"];
+    assert_eq!(detail["required"], json!(["kind", "message"]), "{detail}");
+
+    let routes = declared_routes();
+    assert!(routes.len() >= 26, "{routes:?}");
+    // Open to anyone: these have no refusals to list.
+    let open = ["/healthz", "/readyz", "/api/openapi.json", "/api/sign-out"];
+    for (path, method) in &routes {
+        let operation = &spec["paths"][path][method];
+        assert!(
+            operation.is_object(),
+            "{method} {path} is not in the description"
+        );
+        assert!(operation["tags"][0].is_string(), "{method} {path}: a tag");
+        let responses = operation["responses"].as_object().unwrap();
+        assert!(
+            responses.keys().any(|s| s.starts_with('2') || s == "101"),
+            "{method} {path}: its answer"
+        );
+        if open.contains(&path.as_str()) {
+            continue;
+        }
+        for status in ["401", "403"] {
+            let schema = &responses
+                .get(status)
+                .unwrap_or_else(|| panic!("{method} {path}: no {status}"))["content"]["application/json"]
+                ["schema"];
+            assert_eq!(
+                schema["$ref"], "#/components/schemas/ErrorBody",
+                "{method} {path} {status}"
+            );
+        }
+        for (status, r) in responses.iter().filter(|(s, _)| s.starts_with(['4', '5'])) {
+            if path == "/readyz" {
+                continue;
+            }
+            assert_eq!(
+                r["content"]["application/json"]["schema"]["$ref"],
+                "#/components/schemas/ErrorBody",
+                "{method} {path} {status}: the one error shape"
+            );
+        }
+    }
+    // Nothing described that is not served.
+    for (path, operations) in spec["paths"].as_object().unwrap() {
+        for method in operations.as_object().unwrap().keys() {
+            assert!(
+                routes.iter().any(|(p, m)| p == path && m == method),
+                "{method} {path} is described but not routed"
+            );
+        }
+    }
+
+    // Real refusals have exactly the described shape.
+    for (method, path, headers, body, status) in [
+        ("GET", "/api/sessions/s9", "", "", 404),
+        (
+            "GET",
+            "/api/sessions",
+            "Authorization: Bearer nope\r\n",
+            "",
+            401,
+        ),
+        ("POST", "/api/sessions", "", "{}", 401),
+        ("GET", "/api/recordings/x", "", "", 400),
+        ("GET", "/api/events?limit=0", "", "", 401),
+    ] {
+        let answer = http(addr, method, path, headers, body).await;
+        assert_eq!(answer.status, status, "{method} {path}");
+        let error: ErrorBody =
+            serde_json::from_slice(&answer.body).unwrap_or_else(|e| panic!("{method} {path}: {e}"));
+        assert!(!error.error.kind.is_empty() && !error.error.message.is_empty());
+        let described = &spec["paths"][path
+            .split('?')
+            .next()
+            .unwrap()
+            .replace("s9", "{id}")
+            .replace("/x", "/{id}")][method.to_ascii_lowercase()]["responses"][status.to_string()];
+        assert!(
+            described.is_object(),
+            "{method} {path} {status} is described"
+        );
+    }
+    server.shutdown().await;
+}

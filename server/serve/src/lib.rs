@@ -201,7 +201,12 @@ fn error(status: StatusCode, kind: &'static str, message: impl std::fmt::Display
     (
         status,
         axum::Extension(metrics::RefusedAs(kind)),
-        axum::Json(json!({"error": {"kind": kind, "message": message.to_string()}})),
+        axum::Json(api::openapi::ErrorBody {
+            error: api::openapi::ErrorDetail {
+                kind: kind.to_owned(),
+                message: message.to_string(),
+            },
+        }),
     )
         .into_response()
 }

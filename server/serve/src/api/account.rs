@@ -1,6 +1,7 @@
 //! `GET /api/me` (who the request is), `POST /api/sign-in` (`{"token"}`: the
 //! `hydrotwin_token` cookie, HttpOnly, SameSite=Strict) and `POST /api/sign-out`.
 
+use super::openapi::{ErrorBody, Refused};
 use super::{ApiError, ApiResult, Authority, Caller, JsonBody, ok_json};
 use crate::auth::{Action, Principal, Role, check_origin};
 use axum::Router;
@@ -20,7 +21,16 @@ pub(crate) fn routes<S: Authority>() -> Router<Arc<S>> {
 
 /// Who the request's token (or cookie) is: `{"role", "name", "kind"}` (`kind`: `server`, or
 /// `hub` with its `site`; 401 where watching needs a token and none was given).
-async fn me<S: Authority>(State(state): State<Arc<S>>, caller: Caller) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/me",
+    tag = "account",
+    responses(
+        (status = 200, description = "Who the token is: role, name and what the console talks to", body = Object),
+        Refused,
+    ),
+)]
+pub(crate) async fn me<S: Authority>(State(state): State<Arc<S>>, caller: Caller) -> ApiResult {
     let p = caller.may(Action::Watch)?;
     let mut answer = state.console();
     if let Some(o) = answer.as_object_mut() {
@@ -31,9 +41,9 @@ async fn me<S: Authority>(State(state): State<Arc<S>>, caller: Caller) -> ApiRes
 }
 
 /// `POST /api/sign-in` body.
-#[derive(Default, serde::Deserialize)]
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct SignIn {
+pub(crate) struct SignIn {
     /// The token.
     #[serde(default)]
     token: String,
@@ -41,7 +51,18 @@ struct SignIn {
 
 /// Checks a token and sets it as the `hydrotwin_token` cookie (HttpOnly, SameSite=Strict);
 /// answers as `GET /api/me` does.
-async fn sign_in<S: Authority>(
+#[utoipa::path(
+    post,
+    path = "/api/sign-in",
+    tag = "account",
+    request_body = SignIn,
+    responses(
+        (status = 200, description = "Signed in: the hydrotwin_token cookie is set", body = Object),
+        (status = 400, description = "invalid_input: no token, or one that cannot be a cookie", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn sign_in<S: Authority>(
     State(state): State<Arc<S>>,
     headers: HeaderMap,
     JsonBody(sign): JsonBody<SignIn>,
@@ -80,7 +101,15 @@ async fn sign_in<S: Authority>(
     Ok(response)
 }
 
-async fn sign_out() -> Response {
+#[utoipa::path(
+    post,
+    path = "/api/sign-out",
+    tag = "account",
+    responses(
+        (status = 204, description = "Signed out: the cookie is cleared"),
+    ),
+)]
+pub(crate) async fn sign_out() -> Response {
     let mut response = ok_json(json!({"signed_out": true}));
     response.headers_mut().insert(
         header::SET_COOKIE,

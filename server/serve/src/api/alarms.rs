@@ -2,6 +2,7 @@
 //! who acknowledged it) and `POST /api/alarms/ack` (`{"session", "kind"}`: supervisors and
 //! trainers; logged). The same at a server and at the site hub.
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, Authority, JsonBody, ToAcknowledge, ToWatch, ok_json};
 use axum::Router;
 use axum::extract::State;
@@ -16,7 +17,19 @@ pub(crate) fn routes<S: Authority>() -> Router<Arc<S>> {
 }
 
 /// The active alarms, oldest first.
-async fn list<S: Authority>(State(state): State<Arc<S>>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/alarms",
+    tag = "alarms",
+    responses(
+        (status = 200, description = "The active alarms, oldest first", body = Object),
+        Refused,
+    ),
+)]
+pub(crate) async fn list<S: Authority>(
+    State(state): State<Arc<S>>,
+    _: Allowed<ToWatch>,
+) -> ApiResult {
     let alarms = state
         .alarms()
         .update(state.raised(), crate::catalog::now_ms());
@@ -24,9 +37,9 @@ async fn list<S: Authority>(State(state): State<Arc<S>>, _: Allowed<ToWatch>) ->
 }
 
 /// `POST /api/alarms/ack` body.
-#[derive(Default, serde::Deserialize)]
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct Acknowledgement {
+pub(crate) struct Acknowledgement {
     /// The session (as `GET /api/alarms` names it).
     #[serde(default)]
     session: String,
@@ -35,7 +48,19 @@ struct Acknowledgement {
     kind: String,
 }
 
-async fn acknowledge<S: Authority>(
+#[utoipa::path(
+    post,
+    path = "/api/alarms/ack",
+    tag = "alarms",
+    request_body = Acknowledgement,
+    responses(
+        (status = 200, description = "Acknowledged (logged)", body = Object),
+        (status = 400, description = "invalid_input: the body", body = ErrorBody),
+        (status = 404, description = "not_found: no such alarm", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn acknowledge<S: Authority>(
     State(state): State<Arc<S>>,
     Allowed(who, _): Allowed<ToAcknowledge>,
     JsonBody(ack): JsonBody<Acknowledgement>,

@@ -1,5 +1,6 @@
 //! `GET /api/events?session=&limit=`: the event log (supervisors, operators, trainers).
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, ToAudit, ok_json};
 use crate::AppState;
 use axum::Router;
@@ -13,7 +14,22 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
     Router::new().route("/api/events", get(list))
 }
 
-async fn list(
+#[utoipa::path(
+    get,
+    path = "/api/events",
+    tag = "events",
+    params(
+        ("limit" = Option<u32>, Query, description = "How many (1 to 10000)"),
+        ("session" = Option<String>, Query, description = "Only this session's"),
+    ),
+    responses(
+        (status = 200, description = "The event log, newest first", body = Object),
+        (status = 400, description = "invalid_input: limit beyond 1 to 10000", body = ErrorBody),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn list(
     State(state): State<Arc<AppState>>,
     Query(query): Query<HashMap<String, String>>,
     _: Allowed<ToAudit>,

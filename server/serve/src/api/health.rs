@@ -6,6 +6,7 @@
 //! token: they say nothing a watcher may not see. `/readyz` answers 200 when every check
 //! passes, else 503, with each check's outcome in words.
 
+use super::openapi::Refused;
 use super::{ApiResult, ok_json};
 use crate::AppState;
 use axum::Router;
@@ -25,7 +26,16 @@ pub(crate) fn routes() -> Router<Arc<AppState>> {
 
 /// The server in the Prometheus text format ([`crate::metrics`]), for whoever may watch
 /// (anonymous on loopback by default; else a token, as a scraper's `authorization`).
-async fn metrics(
+#[utoipa::path(
+    get,
+    path = "/metrics",
+    tag = "health",
+    responses(
+        (status = 200, description = "The Prometheus text format (0.0.4)", content_type = "text/plain; version=0.0.4"),
+        Refused,
+    ),
+)]
+pub(crate) async fn metrics(
     State(state): State<Arc<AppState>>,
     _: super::Allowed<super::ToWatch>,
 ) -> ApiResult {
@@ -39,7 +49,15 @@ async fn metrics(
 }
 
 /// The process answers: its version, server id and how many sessions it runs.
-async fn healthz(State(state): State<Arc<AppState>>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/healthz",
+    tag = "health",
+    responses(
+        (status = 200, description = "The process answers: status, version, server, sessions", body = Object),
+    ),
+)]
+pub(crate) async fn healthz(State(state): State<Arc<AppState>>) -> ApiResult {
     let sessions = state.sessions.read().map_or(0, |s| s.len());
     Ok(ok_json(json!({
         "status": "ok",
@@ -97,7 +115,16 @@ pub(crate) fn ready(checks: Vec<(&str, Result<Value, String>)>) -> axum::respons
 }
 
 /// Every check, each in words; 503 when one fails.
-async fn readyz(State(state): State<Arc<AppState>>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/readyz",
+    tag = "health",
+    responses(
+        (status = 200, description = "Ready: every check passed", body = Object),
+        (status = 503, description = "Not ready: each check in words", body = Object),
+    ),
+)]
+pub(crate) async fn readyz(State(state): State<Arc<AppState>>) -> ApiResult {
     let catalog = catalog_writable(Arc::clone(&state.catalog)).await;
     let recordings = match state.recordings_dir() {
         None => Ok(json!("no data directory: sessions are not recorded")),

@@ -3,6 +3,7 @@
 //! `GET /api/machines/{id}/robot.urdf` with its meshes at `GET /api/machines/{id}/meshes/{file}`
 //! (the URDF names them relative to itself).
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, Authority, ToWatch, ok_json, typed};
 use axum::Router;
 use axum::extract::{Path, Query};
@@ -20,7 +21,16 @@ pub(crate) fn routes<S: Authority>() -> Router<Arc<S>> {
 }
 
 /// What sessions can be started with: the built-in machines and scenarios.
-async fn library(_: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/library",
+    tag = "machines",
+    responses(
+        (status = 200, description = "The built-in machines and scenarios", body = Object),
+        Refused,
+    ),
+)]
+pub(crate) async fn library(_: Allowed<ToWatch>) -> ApiResult {
     let machines: Vec<&str> = hydrotwin_sim::machines::BUILTIN
         .iter()
         .map(|(id, _, _)| *id)
@@ -37,7 +47,21 @@ async fn library(_: Allowed<ToWatch>) -> ApiResult {
 
 /// The machine's twin as binary glTF (joint nodes named after the joints), with the world
 /// of `?scenario=NAME` (default: flat soil) as meshes in the scene frame.
-async fn machine_model(
+#[utoipa::path(
+    get,
+    path = "/api/machines/{id}/model.glb",
+    tag = "machines",
+    params(
+        ("id" = String, Path, description = "A built-in machine: excavator-cat215, feller-buncher-cat325"),
+        ("scenario" = Option<String>, Query, description = "Its world as meshes (flat soil by default)"),
+    ),
+    responses(
+        (status = 200, description = "The twin as binary glTF", content_type = "model/gltf-binary"),
+        (status = 404, description = "not_found: no such machine or scenario", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn machine_model(
     Path(id): Path<String>,
     Query(query): Query<HashMap<String, String>>,
     _: Allowed<ToWatch>,
@@ -72,12 +96,42 @@ fn described(id: &str) -> Result<hydrotwin_scene::urdf::Urdf, ApiError> {
 }
 
 /// The machine's robot description, URDF.
-async fn robot_description(Path(id): Path<String>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/machines/{id}/robot.urdf",
+    tag = "machines",
+    params(
+        ("id" = String, Path, description = "A built-in machine: excavator-cat215, feller-buncher-cat325"),
+    ),
+    responses(
+        (status = 200, description = "The machine's URDF", content_type = "application/xml"),
+        (status = 404, description = "not_found: no such machine", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn robot_description(Path(id): Path<String>, _: Allowed<ToWatch>) -> ApiResult {
     Ok(typed(described(&id)?.xml.into_bytes(), "application/xml"))
 }
 
 /// One of the meshes its URDF names (by name only: anything else is not found).
-async fn robot_mesh(Path((id, file)): Path<(String, String)>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/machines/{id}/meshes/{file}",
+    tag = "machines",
+    params(
+        ("id" = String, Path, description = "A built-in machine: excavator-cat215, feller-buncher-cat325"),
+        ("file" = String, Path, description = "<link>.glb"),
+    ),
+    responses(
+        (status = 200, description = "A mesh its URDF names", content_type = "model/gltf-binary"),
+        (status = 404, description = "not_found: no such machine or mesh", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn robot_mesh(
+    Path((id, file)): Path<(String, String)>,
+    _: Allowed<ToWatch>,
+) -> ApiResult {
     let described = described(&id)?;
     let (_, glb) = described
         .meshes

@@ -13,6 +13,7 @@ pub(crate) mod alarms;
 mod events;
 pub(crate) mod health;
 pub(crate) mod machines;
+pub mod openapi;
 mod recordings;
 mod sessions;
 mod training;
@@ -38,6 +39,7 @@ pub fn router() -> Router<Arc<AppState>> {
         .merge(events::routes())
         .merge(alarms::routes())
         .merge(health::routes())
+        .merge(openapi::routes())
 }
 
 /// What the REST guards and the account routes need of whoever serves them (a server's

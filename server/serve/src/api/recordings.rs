@@ -1,6 +1,7 @@
 //! `GET /api/recordings`, `GET /api/recordings/{id}`, `GET /api/recordings/{id}/file` and
 //! `POST /api/recordings/{id}/replay`.
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, JsonBody, ToManage, ToWatch, ok_json};
 use crate::AppState;
 use crate::catalog::RecordingEntry;
@@ -48,7 +49,17 @@ fn entry(state: &AppState, id: &str) -> ApiResult<RecordingEntry> {
         .ok_or_else(|| ApiError::not_found(format!("no recording {number}")))
 }
 
-async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/recordings",
+    tag = "recordings",
+    responses(
+        (status = 200, description = "The catalog's recordings, newest first", body = Object),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiResult {
     let list = state
         .catalog
         .recordings()
@@ -58,7 +69,21 @@ async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiRes
     ))
 }
 
-async fn describe(
+#[utoipa::path(
+    get,
+    path = "/api/recordings/{id}",
+    tag = "recordings",
+    params(
+        ("id" = String, Path, description = "The recording's catalog id"),
+    ),
+    responses(
+        (status = 200, description = "The recording", body = Object),
+        (status = 400, description = "invalid_input: the id is not a number", body = ErrorBody),
+        (status = 404, description = "not_found: no such recording", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn describe(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     _: Allowed<ToWatch>,
@@ -66,7 +91,22 @@ async fn describe(
     Ok(ok_json(recording_json(&entry(&state, &id)?)))
 }
 
-async fn download(
+#[utoipa::path(
+    get,
+    path = "/api/recordings/{id}/file",
+    tag = "recordings",
+    params(
+        ("id" = String, Path, description = "The recording's catalog id"),
+    ),
+    responses(
+        (status = 200, description = "The MCAP file", content_type = "application/octet-stream"),
+        (status = 400, description = "invalid_input: the id is not a number", body = ErrorBody),
+        (status = 404, description = "not_found: no such recording", body = ErrorBody),
+        (status = 410, description = "not_found: its file is gone", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn download(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     _: Allowed<ToWatch>,
@@ -96,15 +136,30 @@ async fn download(
 }
 
 /// `POST /api/recordings/{id}/replay` body.
-#[derive(Default, serde::Deserialize)]
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct ReplayBody {
+pub(crate) struct ReplayBody {
     /// Playback speed (default 1).
     #[serde(default)]
     speed: Option<f64>,
 }
 
-async fn replay(
+#[utoipa::path(
+    post,
+    path = "/api/recordings/{id}/replay",
+    tag = "recordings",
+    params(
+        ("id" = String, Path, description = "The recording's catalog id"),
+    ),
+    request_body = ReplayBody,
+    responses(
+        (status = 201, description = "The replay session started", body = Object),
+        (status = 400, description = "invalid_input: the id, the speed, or it could not start", body = ErrorBody),
+        (status = 404, description = "not_found: no such recording", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn replay(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     Allowed(who, _): Allowed<ToManage>,

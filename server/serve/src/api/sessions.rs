@@ -1,6 +1,7 @@
 //! `GET/POST /api/sessions`, `GET/DELETE /api/sessions/{id}`,
 //! `GET /api/sessions/{id}/snapshot.png` and `/ws?session=ID` (`foxglove.websocket.v1`).
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, Caller, JsonBody, ToManage, ToWatch, ok_json, typed};
 use crate::spec::{SessionRequest, SessionSpec, SpecError};
 use crate::{AppState, listen, ws};
@@ -27,7 +28,16 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/ws", get(websocket))
 }
 
-async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/sessions",
+    tag = "sessions",
+    responses(
+        (status = 200, description = "Every session with its modes, operator and latest status", body = Object),
+        Refused,
+    ),
+)]
+pub(crate) async fn list(State(state): State<Arc<AppState>>, _: Allowed<ToWatch>) -> ApiResult {
     let sessions: Vec<serde_json::Value> = state
         .sessions
         .read()
@@ -46,7 +56,20 @@ fn described(state: &AppState, session: &crate::session::LiveSession) -> serde_j
     v
 }
 
-async fn describe(
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}",
+    tag = "sessions",
+    params(
+        ("id" = String, Path, description = "The session, e.g. s1"),
+    ),
+    responses(
+        (status = 200, description = "The session", body = Object),
+        (status = 404, description = "not_found: no such session", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn describe(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     _: Allowed<ToWatch>,
@@ -57,7 +80,19 @@ async fn describe(
     Ok(ok_json(described(&state, &session)))
 }
 
-async fn create(
+#[utoipa::path(
+    post,
+    path = "/api/sessions",
+    tag = "sessions",
+    request_body(content = Object, description = "machine, backend (sim, hardware with address, replay with recording and speed), scenario, control_mode, reflection, trainee, seed, joystick, gain_profile, load_model, force_uncertified: all optional"),
+    responses(
+        (status = 201, description = "The session started", body = Object),
+        (status = 400, description = "invalid_input: a field at fault, named", body = ErrorBody),
+        (status = 503, description = "invalid_input: it could not start (too many sessions, the machine link)", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn create(
     State(state): State<Arc<AppState>>,
     Allowed(who, _): Allowed<ToManage>,
     JsonBody(request): JsonBody<SessionRequest>,
@@ -98,7 +133,20 @@ async fn create(
     }
 }
 
-async fn end(
+#[utoipa::path(
+    delete,
+    path = "/api/sessions/{id}",
+    tag = "sessions",
+    params(
+        ("id" = String, Path, description = "The session, e.g. s1"),
+    ),
+    responses(
+        (status = 200, description = "The session ended: what its recording holds", body = Object),
+        (status = 404, description = "not_found: no such session", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn end(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     Allowed(who, _): Allowed<ToManage>,
@@ -114,7 +162,25 @@ async fn end(
 
 /// A PNG of a session's latest state: `?w=&h=` (default 640×360) and `?camera=` (`side`,
 /// `top`, `operator`, `iso`: default). 503 when there is no graphics adapter.
-async fn snapshot(
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}/snapshot.png",
+    tag = "sessions",
+    params(
+        ("id" = String, Path, description = "The session, e.g. s1"),
+        ("w" = Option<u32>, Query, description = "Width, px (640)"),
+        ("h" = Option<u32>, Query, description = "Height, px (360)"),
+        ("camera" = Option<String>, Query, description = "iso, side, top, operator"),
+    ),
+    responses(
+        (status = 200, description = "A PNG of its latest state", content_type = "image/png"),
+        (status = 400, description = "invalid_input: a size beyond the largest", body = ErrorBody),
+        (status = 404, description = "not_found: no such session", body = ErrorBody),
+        (status = 503, description = "no_renderer: no graphics adapter, or the renderer is busy", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn snapshot(
     State(state): State<Arc<AppState>>,
     Path(id): Path<String>,
     Query(query): Query<HashMap<String, String>>,
@@ -195,7 +261,22 @@ async fn snapshot(
 
 /// `/ws?session=ID` (the first session by default), `foxglove.websocket.v1` or
 /// `foxglove.sdk.v1` required.
-async fn websocket(
+#[utoipa::path(
+    get,
+    path = "/ws",
+    tag = "sessions",
+    params(
+        ("session" = Option<String>, Query, description = "The session (the first by default)"),
+        ("token" = Option<String>, Query, description = "A token, for clients that cannot send headers"),
+    ),
+    responses(
+        (status = 101, description = "Switching to foxglove.websocket.v1 (or foxglove.sdk.v1)", body = Object),
+        (status = 400, description = "invalid_input: not a WebSocket upgrade, or no Foxglove subprotocol offered", body = ErrorBody),
+        (status = 404, description = "not_found: no such session", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn websocket(
     State(state): State<Arc<AppState>>,
     Query(query): Query<HashMap<String, String>>,
     caller: Caller,

@@ -1,6 +1,7 @@
 //! `POST /api/scenarios/{name}/run` (a scripted run, its scores kept for the trainee) and
 //! `GET /api/trainees/{name}/scores`.
 
+use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, JsonBody, ToAudit, ToManage, ok_json};
 use crate::AppState;
 use crate::catalog::Score;
@@ -18,9 +19,9 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
 }
 
 /// `POST /api/scenarios/{name}/run` body.
-#[derive(Default, serde::Deserialize)]
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
-struct RunBody {
+pub(crate) struct RunBody {
     /// Whose scores these are.
     #[serde(default)]
     trainee: Option<String>,
@@ -29,7 +30,24 @@ struct RunBody {
     seed: Option<u64>,
 }
 
-async fn run_scenario(
+#[utoipa::path(
+    post,
+    path = "/api/scenarios/{name}/run",
+    tag = "training",
+    params(
+        ("name" = String, Path, description = "A built-in scenario"),
+    ),
+    request_body = RunBody,
+    responses(
+        (status = 200, description = "The run's metrics and score, kept in the catalog", body = Object),
+        (status = 400, description = "invalid_input: a field at fault", body = ErrorBody),
+        (status = 404, description = "not_found: no such scenario", body = ErrorBody),
+        (status = 422, description = "simulation: the run could not go on", body = ErrorBody),
+        (status = 500, description = "catalog: the score could not be kept", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn run_scenario(
     State(state): State<Arc<AppState>>,
     Path(name): Path<String>,
     Allowed(who, _): Allowed<ToManage>,
@@ -77,7 +95,20 @@ async fn run_scenario(
     Ok(ok_json(result.to_json()))
 }
 
-async fn trainee_scores(
+#[utoipa::path(
+    get,
+    path = "/api/trainees/{name}/scores",
+    tag = "training",
+    params(
+        ("name" = String, Path, description = "The trainee"),
+    ),
+    responses(
+        (status = 200, description = "The trainee's last 20 scores", body = Object),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn trainee_scores(
     State(state): State<Arc<AppState>>,
     Path(name): Path<String>,
     _: Allowed<ToAudit>,
