@@ -462,3 +462,128 @@ fn the_container_file_is_two_stages_and_runs_unprivileged() {
         "the build context leaves target/ out"
     );
 }
+
+/// `{a,b}` groups expanded: `joystick.{x,y}.kd` → `joystick.x.kd`, `joystick.y.kd`.
+fn expand(name: &str) -> Vec<String> {
+    let Some(open) = name.find('{') else {
+        return vec![name.to_owned()];
+    };
+    let close = open + name[open..].find('}').unwrap();
+    name[open + 1..close]
+        .split(',')
+        .flat_map(|choice| expand(&format!("{}{choice}{}", &name[..open], &name[close + 1..])))
+        .collect()
+}
+
+/// Issue 24 item 8: the README names the parameters by their real names — every name it
+/// gives in backticks is one a session has, and it gives every one.
+#[test]
+fn the_readme_names_every_parameter_by_its_real_name() {
+    let readme = std::fs::read_to_string(repo_file("README.md")).unwrap();
+    let named: std::collections::BTreeSet<String> = readme
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|quoted| quoted.starts_with("joystick.") && !quoted.contains(' '))
+        .flat_map(expand)
+        .collect();
+    let real: std::collections::BTreeSet<String> =
+        hydrotwin::serve::parameters::Parameters::names()
+            .into_iter()
+            .collect();
+    let unknown: Vec<&String> = named.difference(&real).collect();
+    assert!(
+        unknown.is_empty(),
+        "the README names what is none: {unknown:?}"
+    );
+    let missing: Vec<&String> = real.difference(&named).collect();
+    assert!(missing.is_empty(), "the README leaves out {missing:?}");
+}
+
+/// Issue 24 item 5: what the unit grants is what the loops need. Started as an unprivileged
+/// user (as `User=` does) with `CAP_SYS_NICE` ambient and nothing else (as
+/// `AmbientCapabilities=` with `CapabilityBoundingSet=`), a session's loop runs under
+/// SCHED_FIFO; without it (and no real-time limit) at normal priority, and it says so.
+/// Changing user needs root with CAP_SYS_NICE, as systemd has; elsewhere the test says it
+/// did not run. (The
+/// unit's `LimitRTPRIO=` is the other way in; raising that limit here needs
+/// CAP_SYS_RESOURCE, which this machine does not give.)
+#[test]
+fn the_unit_s_capability_gives_the_loops_sched_fifo_as_an_unprivileged_user() {
+    let root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+    // CAP_SYS_NICE is capability 23: to hand it on, this process must hold it.
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let holds_sys_nice = status
+        .lines()
+        .find_map(|l| l.strip_prefix("CapEff:"))
+        .and_then(|hex| u64::from_str_radix(hex.trim(), 16).ok())
+        .is_some_and(|caps| caps & (1 << 23) != 0);
+    if !(root && holds_sys_nice) {
+        eprintln!("not root with CAP_SYS_NICE: cannot start the server as another user; not run");
+        return;
+    }
+    let realtime_with = |caps: &[&str], name: &str| -> (bool, Vec<String>) {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = temp_dir(name);
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let mut command = Command::new("setpriv");
+        command
+            .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+            .args(caps)
+            .arg("--")
+            .arg(BIN)
+            .args(["serve", "--bind", "127.0.0.1:0", "--data-dir"])
+            .arg(&dir);
+        let (mut child, addr, log) = common::serving(command);
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let realtime = loop {
+            let mut stream = std::net::TcpStream::connect(addr).unwrap();
+            write!(
+                stream,
+                "GET /api/sessions HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+            )
+            .unwrap();
+            let mut response = String::new();
+            stream.read_to_string(&mut response).unwrap();
+            let body: Value =
+                serde_json::from_str(response.split("\r\n\r\n").nth(1).unwrap()).unwrap();
+            if let Some(r) = body["sessions"][0]["status"]["realtime"].as_bool() {
+                break r;
+            }
+            assert!(Instant::now() < deadline, "no status: {body}");
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        (realtime, log)
+    };
+    let (granted, _) = realtime_with(
+        &[
+            "--inh-caps=-all,+sys_nice",
+            "--ambient-caps=+sys_nice",
+            "--bounding-set=-all,+sys_nice",
+        ],
+        "cap",
+    );
+    assert!(granted, "CAP_SYS_NICE alone gives the loop SCHED_FIFO");
+    let limit = std::fs::read_to_string("/proc/self/limits").unwrap();
+    let rtprio_zero = limit
+        .lines()
+        .find(|l| l.starts_with("Max realtime priority"))
+        .is_some_and(|l| l.split_whitespace().nth(3) == Some("0"));
+    if rtprio_zero {
+        let (plain, log) = realtime_with(&["--inh-caps=-all", "--bounding-set=-all"], "plain");
+        assert!(
+            !plain,
+            "without the capability nor a limit: normal priority"
+        );
+        assert!(
+            log.iter().any(|l| l.contains("runs at normal priority")),
+            "and it says so: {log:?}"
+        );
+    }
+}

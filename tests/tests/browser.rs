@@ -368,12 +368,20 @@ async fn the_keyboard_drives_the_machine_and_the_e_stop_halts_it() {
         .await;
         let status = get_json(addr, "/api/sessions/s1").await;
         assert_eq!(status["status"]["safety"], "e_stopped");
+        // The valves are shut: what still moves is the trapped oil giving under the soil's
+        // push as it settles (a few mrad), and then nothing.
         let stopped = latest(addr, "s1", "/machine/joints").await;
+        tokio::time::sleep(Duration::from_millis(700)).await;
+        let settled = latest(addr, "s1", "/machine/joints").await;
         tokio::time::sleep(Duration::from_millis(700)).await;
         let later = latest(addr, "s1", "/machine/joints").await;
         assert!(
-            moved(&stopped, &later) < 0.005,
-            "halted: {stopped} → {later}"
+            moved(&stopped, &settled) < 0.02,
+            "settles: {stopped} → {settled}"
+        );
+        assert!(
+            moved(&settled, &later) < 0.005,
+            "halted: {settled} → {later}"
         );
         assert_eq!(b.text("state").await, "e-stopped");
         b.client.release_actions().await.unwrap();

@@ -13,7 +13,6 @@
 //! refused requests by their error kind (`unauthorized`, `forbidden`, `invalid_input`, …;
 //! `websocket` for what a stream client was refused).
 
-use crate::auth::Role;
 use crate::session::LiveSession;
 use prometheus_client::collector::Collector;
 use prometheus_client::encoding::{DescriptorEncoder, EncodeMetric};
@@ -23,43 +22,7 @@ use prometheus_client::metrics::gauge::ConstGauge;
 use prometheus_client::registry::{Registry, Unit};
 use std::collections::BTreeMap;
 use std::fmt::Error;
-use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
-
-/// The WebSocket clients of a session by role, counted while they are connected.
-#[derive(Debug, Default)]
-pub struct ClientCounts([AtomicI64; 4]);
-
-/// A connected client, counted until dropped.
-pub struct Counted<'a>(&'a AtomicI64);
-
-impl Drop for Counted<'_> {
-    fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::Relaxed);
-    }
-}
-
-/// The roles in the order [`ClientCounts`] keeps them, with their label values.
-const ROLES: [(Role, &str); 4] = [
-    (Role::Anonymous, "anonymous"),
-    (Role::Supervisor, "supervisor"),
-    (Role::Operator, "operator"),
-    (Role::Trainer, "trainer"),
-];
-
-impl ClientCounts {
-    /// Counts a client of `role` while the guard lives.
-    pub fn join(&self, role: Role) -> Counted<'_> {
-        let i = ROLES.iter().position(|(r, _)| *r == role).unwrap_or(0);
-        self.0[i].fetch_add(1, Ordering::Relaxed);
-        Counted(&self.0[i])
-    }
-
-    /// Each role's label and its clients now.
-    fn now(&self) -> [(&'static str, i64); 4] {
-        std::array::from_fn(|i| (ROLES[i].1, self.0[i].load(Ordering::Relaxed)))
-    }
-}
 
 /// Requests refused, by their error kind.
 #[derive(Debug, Default)]

@@ -11,7 +11,7 @@ use hydrotwin_session::plausibility::channel_names;
 use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
 use std::sync::mpsc::RecvTimeoutError;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -210,7 +210,7 @@ pub struct LiveSession {
     stop: Arc<AtomicBool>,
     bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
     /// Its WebSocket clients by role.
-    pub clients: crate::metrics::ClientCounts,
+    pub clients: ClientCounts,
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
@@ -341,6 +341,41 @@ fn frame(s: &Snapshot, shape: &FrameShape) -> Frame {
     Frame {
         timestamp_ns,
         messages,
+    }
+}
+
+/// The WebSocket clients of a session by role, counted while they are connected.
+#[derive(Debug, Default)]
+pub struct ClientCounts([AtomicI64; 4]);
+
+/// A connected client, counted until dropped.
+pub struct Counted<'a>(&'a AtomicI64);
+
+impl Drop for Counted<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+/// The roles in the order [`ClientCounts`] keeps them, with their label values.
+const ROLES: [(crate::auth::Role, &str); 4] = [
+    (crate::auth::Role::Anonymous, "anonymous"),
+    (crate::auth::Role::Supervisor, "supervisor"),
+    (crate::auth::Role::Operator, "operator"),
+    (crate::auth::Role::Trainer, "trainer"),
+];
+
+impl ClientCounts {
+    /// Counts a client of `role` while the guard lives.
+    pub fn join(&self, role: crate::auth::Role) -> Counted<'_> {
+        let i = ROLES.iter().position(|(r, _)| *r == role).unwrap_or(0);
+        self.0[i].fetch_add(1, Ordering::Relaxed);
+        Counted(&self.0[i])
+    }
+
+    /// Each role's label and its clients now.
+    pub(crate) fn now(&self) -> [(&'static str, i64); 4] {
+        std::array::from_fn(|i| (ROLES[i].1, self.0[i].load(Ordering::Relaxed)))
     }
 }
 
@@ -961,7 +996,7 @@ impl LiveSession {
             frames,
             stop,
             bridge: Mutex::new(Some(bridge)),
-            clients: crate::metrics::ClientCounts::default(),
+            clients: ClientCounts::default(),
         })
     }
 

@@ -372,7 +372,7 @@ fn raise_priority() -> bool {
     .is_ok();
     if !granted {
         tracing::warn!(
-            "the control loop runs at normal priority (SCHED_FIFO needs CAP_SYS_NICE): its timing may suffer under load"
+            "the control loop runs at normal priority (SCHED_FIFO needs CAP_SYS_NICE or a real-time limit, RLIMIT_RTPRIO, of at least 50): its timing may suffer under load"
         );
     }
     granted
