@@ -1125,3 +1125,66 @@ async fn the_session_page_fits_the_fold_resizes_and_scrubs_back_through_the_last
     })
     .await;
 }
+
+/// Issue 22 items 3 and 8: a tree-cutting recording replays in its world — the scenario's
+/// ground and trees around the feller-buncher, as live — against a golden (the replay
+/// paused at 1 s, the iso preset); the same moment on flat soil does not pass for it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replay_shows_the_recording_s_world_against_a_golden() {
+    with_browser("replay-world", |b, addr| async move {
+        let trainer = "Authorization: Bearer trainer-token\r\n";
+        let body = r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"#;
+        let created = common::http(addr, "POST", "/api/sessions", trainer, body).await;
+        assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
+        let id = created.json()["id"].as_str().unwrap().to_owned();
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
+        assert_eq!(ended.status, 200);
+        let recording = get_json(addr, "/api/recordings").await["recordings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["session"] == id.as_str())
+            .expect("the ended session's recording")["id"]
+            .as_i64()
+            .unwrap();
+        b.open(addr, "/").await;
+        b.sign_in("trainer-token", "trainer").await;
+        b.open(addr, &format!("/recordings/{recording}")).await;
+        b.wait_for("the twin", "window.__hydrotwin?.twin?.loaded", Duration::from_secs(20)).await;
+        b.wait_for("frames", "window.__hydrotwin.live.joints.length === 5", Duration::from_secs(10)).await;
+        // The world is the recording's: the trees stand around the machine.
+        let obstacles = b.eval("window.__hydrotwin.twin.obstacles().length").await;
+        assert!(obstacles.as_u64().unwrap() >= 1, "the tree-cutting world's trees: {obstacles}");
+        // Paused at 1 s, so that the picture is of one moment.
+        b.eval("(() => { document.querySelector('[data-testid=replay-play]').click(); return true; })()").await;
+        b.wait_for("paused", "document.querySelector('[data-testid=replay-play]').textContent === 'Play'", Duration::from_secs(5)).await;
+        b.eval(
+            "(() => { const s = document.querySelector('[data-testid=replay-scrubber]'); s.value = '1'; s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; })()",
+        )
+        .await;
+        b.wait_for("seeked", "document.querySelector('[data-testid=replay-time]').textContent.startsWith('1.0 s')", Duration::from_secs(5)).await;
+        b.click("camera-iso").await;
+        b.eval("(() => { document.querySelector('.presets').style.visibility = 'hidden'; return true; })()").await;
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        let twin = b.client.find(Locator::Css("[data-testid=twin]")).await.unwrap();
+        let (w, h, rgba) = golden::decode(&twin.screenshot().await.unwrap()).unwrap();
+        golden::check(
+            "browser-replay-tree-cutting",
+            w,
+            h,
+            &rgba,
+            TWIN_TOLERANCE,
+            &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"),
+        );
+        // Not blind: without its world (the trees hidden) the view does not pass for it.
+        b.eval("(() => { const t = window.__hydrotwin.twin; t.root.traverse((n) => { if (n.isMesh && n.name !== 'ground' && n.parent?.name?.startsWith('ground')) n.visible = false; }); t.dirty = true; return true; })()").await;
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        let bare = golden::decode(&twin.screenshot().await.unwrap()).unwrap().2;
+        if let Ok((_, _, with_world)) = golden::decode(&std::fs::read(golden::golden_dir().join("browser-replay-tree-cutting.png")).unwrap_or_default()) {
+            assert!(golden::compare(&bare, &with_world, TWIN_TOLERANCE).is_err(), "the view without the trees matched the golden");
+        }
+        b
+    })
+    .await;
+}
