@@ -556,26 +556,16 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_trainer_replays_a_recording_with_the_timeline() {
     with_browser("replay", |b, addr| async move {
-        // A 10 s session, ended: its recording is catalogued.
-        let trainer = "Authorization: Bearer trainer-token\r\n";
-        let created = common::http(addr, "POST", "/api/sessions", trainer, "{}").await;
-        assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
-        let id = created.json()["id"].as_str().unwrap().to_owned();
-        tokio::time::sleep(Duration::from_secs(10)).await;
-        // The stiffness band as set, which the recording carries with the stiffness.
-        let band = latest(addr, &id, "/joystick/stiffness").await["band"].clone();
+        // A 10 s session, ended: its recording is catalogued. The stiffness band as set,
+        // which the recording carries with the stiffness, read before it ends.
+        let band = std::sync::Arc::new(std::sync::Mutex::new(Value::Null));
+        let seen = std::sync::Arc::clone(&band);
+        let recording = recorded(addr, "{}", Duration::from_secs(10), |id| async move {
+            *seen.lock().unwrap() = latest(addr, &id, "/joystick/stiffness").await["band"].clone();
+        })
+        .await;
+        let band = band.lock().unwrap().clone();
         assert_eq!(band.as_array().map(Vec::len), Some(6), "{band}");
-        let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
-        assert_eq!(ended.status, 200);
-        let recordings = get_json(addr, "/api/recordings").await;
-        let recording = recordings["recordings"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["session"] == id.as_str())
-            .expect("the ended session's recording")["id"]
-            .as_i64()
-            .unwrap();
         b.open(addr, "/").await;
         b.sign_in("trainer-token", "trainer").await;
         b.open(addr, &format!("/recordings/{recording}")).await;
@@ -1126,28 +1116,44 @@ async fn the_session_page_fits_the_fold_resizes_and_scrubs_back_through_the_last
     .await;
 }
 
+/// A trainer's session of `body` run for `length`, `before_end` given its id at the end,
+/// then ended: its recording's catalog id.
+async fn recorded<F, Fut>(addr: SocketAddr, body: &str, length: Duration, before_end: F) -> i64
+where
+    F: FnOnce(String) -> Fut,
+    Fut: std::future::Future<Output = ()>,
+{
+    let trainer = "Authorization: Bearer trainer-token\r\n";
+    let created = common::http(addr, "POST", "/api/sessions", trainer, body).await;
+    assert_eq!(
+        created.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&created.body)
+    );
+    let id = created.json()["id"].as_str().unwrap().to_owned();
+    tokio::time::sleep(length).await;
+    before_end(id.clone()).await;
+    let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
+    assert_eq!(ended.status, 200);
+    get_json(addr, "/api/recordings").await["recordings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["session"] == id.as_str())
+        .expect("the ended session's recording")["id"]
+        .as_i64()
+        .unwrap()
+}
+
 /// Issue 22 items 3 and 8: a tree-cutting recording replays in its world — the scenario's
 /// ground and trees around the feller-buncher, as live — against a golden (the replay
 /// paused at 1 s, the iso preset); the same moment on flat soil does not pass for it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replay_shows_the_recording_s_world_against_a_golden() {
     with_browser("replay-world", |b, addr| async move {
-        let trainer = "Authorization: Bearer trainer-token\r\n";
         let body = r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"#;
-        let created = common::http(addr, "POST", "/api/sessions", trainer, body).await;
-        assert_eq!(created.status, 201, "{}", String::from_utf8_lossy(&created.body));
-        let id = created.json()["id"].as_str().unwrap().to_owned();
-        tokio::time::sleep(Duration::from_secs(3)).await;
-        let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
-        assert_eq!(ended.status, 200);
-        let recording = get_json(addr, "/api/recordings").await["recordings"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["session"] == id.as_str())
-            .expect("the ended session's recording")["id"]
-            .as_i64()
-            .unwrap();
+        let recording = recorded(addr, body, Duration::from_secs(3), |_| async {}).await;
         b.open(addr, "/").await;
         b.sign_in("trainer-token", "trainer").await;
         b.open(addr, &format!("/recordings/{recording}")).await;
