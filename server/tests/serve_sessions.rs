@@ -1118,12 +1118,13 @@ async fn metrics_are_prometheus_text_that_agrees_with_the_session() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The routes the API's routers declare, read from their sources: `(path, method)`.
-fn declared_routes() -> Vec<(String, String)> {
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/serve/src/api");
+/// The routes the routers in `files` (under `server/serve/src/`) declare, read from their
+/// sources: `(path, method)`.
+fn declared_routes(files: &[&str]) -> Vec<(String, String)> {
+    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/serve/src"));
     let mut routes = Vec::new();
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let text = std::fs::read_to_string(entry.unwrap().path()).unwrap();
+    for file in files {
+        let text = std::fs::read_to_string(dir.join(file)).unwrap();
         for (at, _) in text.match_indices(".route(\"") {
             let rest = &text[at + 8..];
             let path = &rest[..rest.find('"').unwrap()];
@@ -1156,37 +1157,13 @@ fn declared_routes() -> Vec<(String, String)> {
     routes
 }
 
-/// Issue 24 item 3: `/api/openapi.json` is OpenAPI 3.1 generated from the handlers: every
-/// route the routers declare is in it with its method, nothing else is, every guarded route
-/// lists its refusals in the one error shape, and real errors have exactly that shape.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_openapi_description_has_every_route_and_its_errors() {
-    use hydrotwin::serve::api::openapi::ErrorBody;
-    let server = start(ServeConfig {
-        bind: "127.0.0.1:0".parse().unwrap(),
-        ..ServeConfig::default()
-    })
-    .await
-    .unwrap();
-    let addr = server.addr;
-    let answer = http(addr, "GET", "/api/openapi.json", "", "").await;
-    assert_eq!(answer.status, 200);
-    let spec = answer.json();
-    assert!(
-        spec["openapi"].as_str().unwrap().starts_with("3.1"),
-        "{}",
-        spec["openapi"]
-    );
-    let error_schema = &spec["components"]["schemas"]["ErrorBody"];
-    assert_eq!(error_schema["required"], json!(["error"]), "{error_schema}");
-    let detail = &spec["components"]["schemas"]["ErrorDetail"];
-    assert_eq!(detail["required"], json!(["kind", "message"]), "{detail}");
-
-    let routes = declared_routes();
-    assert!(routes.len() >= 26, "{routes:?}");
+/// Every route of `routes` is in `spec` with a tag, its answer and — where a guard may refuse
+/// it — 401 and 403; every error it lists is the one `ErrorBody`; and `spec` describes
+/// nothing that is not routed.
+fn all_routes_described(spec: &Value, routes: &[(String, String)]) {
     // Open to anyone: these have no refusals to list.
     let open = ["/healthz", "/readyz", "/api/openapi.json", "/api/sign-out"];
-    for (path, method) in &routes {
+    for (path, method) in routes {
         let operation = &spec["paths"][path][method];
         assert!(
             operation.is_object(),
@@ -1231,6 +1208,41 @@ async fn the_openapi_description_has_every_route_and_its_errors() {
             );
         }
     }
+}
+
+/// Issue 24 item 3: `/api/openapi.json` is OpenAPI 3.1 generated from the handlers: every
+/// route the routers declare is in it with its method, nothing else is, every guarded route
+/// lists its refusals in the one error shape, and real errors have exactly that shape.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_description_has_every_route_and_its_errors() {
+    use hydrotwin::serve::api::openapi::ErrorBody;
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let answer = http(addr, "GET", "/api/openapi.json", "", "").await;
+    assert_eq!(answer.status, 200);
+    let spec = answer.json();
+    assert!(
+        spec["openapi"].as_str().unwrap().starts_with("3.1"),
+        "{}",
+        spec["openapi"]
+    );
+    let error_schema = &spec["components"]["schemas"]["ErrorBody"];
+    assert_eq!(error_schema["required"], json!(["error"]), "{error_schema}");
+    let detail = &spec["components"]["schemas"]["ErrorDetail"];
+    assert_eq!(detail["required"], json!(["kind", "message"]), "{detail}");
+
+    let api: Vec<String> = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/serve/src/api"))
+        .unwrap()
+        .map(|e| format!("api/{}", e.unwrap().file_name().to_string_lossy()))
+        .collect();
+    let routes = declared_routes(&api.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(routes.len() >= 26, "{routes:?}");
+    all_routes_described(&spec, &routes);
 
     // Real refusals have exactly the described shape.
     for (method, path, headers, body, status) in [
@@ -1263,4 +1275,21 @@ async fn the_openapi_description_has_every_route_and_its_errors() {
         );
     }
     server.shutdown().await;
+
+    // The hub's description: its own routes and those it shares with a server.
+    let hub: Value = serde_json::from_str(
+        &<hydrotwin::serve::hub::routes::HubApiDoc as utoipa::OpenApi>::openapi()
+            .to_json()
+            .unwrap(),
+    )
+    .unwrap();
+    assert!(hub["openapi"].as_str().unwrap().starts_with("3.1"));
+    let routes = declared_routes(&[
+        "hub/routes.rs",
+        "api/account.rs",
+        "api/machines.rs",
+        "api/alarms.rs",
+    ]);
+    assert!(routes.len() >= 20, "{routes:?}");
+    all_routes_described(&hub, &routes);
 }

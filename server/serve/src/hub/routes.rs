@@ -3,6 +3,7 @@
 
 use super::HubState;
 use super::roster::split_id;
+use crate::api::openapi::{ErrorBody, Refused};
 use crate::api::{Allowed, ApiError, ApiResult, Caller, ToAudit, ToStop, ToWatch, ok_json};
 use crate::auth::Action;
 use axum::Router;
@@ -26,13 +27,22 @@ pub fn router() -> Router<Arc<HubState>> {
         .route("/ws", get(websocket))
         .route("/healthz", get(healthz))
         .route("/readyz", get(readyz))
+        .route("/api/openapi.json", get(openapi))
         .merge(crate::api::account::routes())
         .merge(crate::api::machines::routes())
         .merge(crate::api::alarms::routes())
 }
 
 /// The hub's process answers: its version and how many sessions of the site it knows.
-async fn healthz(State(hub): State<Arc<HubState>>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/healthz",
+    tag = "hub",
+    responses(
+        (status = 200, description = "The hub's process answers: version, sessions", body = Object),
+    ),
+)]
+pub(crate) async fn healthz(State(hub): State<Arc<HubState>>) -> ApiResult {
     let sessions = hub.with_roster(|r, now| r.sessions(now).len());
     Ok(ok_json(json!({
         "status": "ok",
@@ -44,7 +54,16 @@ async fn healthz(State(hub): State<Arc<HubState>>) -> ApiResult {
 
 /// Ready: the hub's catalog takes a write and the site's bus is connected; 503 with which
 /// is not.
-async fn readyz(State(hub): State<Arc<HubState>>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/readyz",
+    tag = "hub",
+    responses(
+        (status = 200, description = "Ready: the catalog takes a write, the bus is connected", body = Object),
+        (status = 503, description = "Not ready: which check failed", body = Object),
+    ),
+)]
+pub(crate) async fn readyz(State(hub): State<Arc<HubState>>) -> ApiResult {
     use crate::api::health;
     let catalog = health::catalog_writable(hub.catalog()).await;
     let site = health::site_connected(Some(&hub.link));
@@ -53,7 +72,16 @@ async fn readyz(State(hub): State<Arc<HubState>>) -> ApiResult {
 
 /// Every session of the site (`id` `<server>.<session>`, `server`, `state` `live`|`lost`,
 /// `alerts`, and what its server says of it), the servers and the site's alerts.
-async fn sessions(State(hub): State<Arc<HubState>>, _: Allowed<ToWatch>) -> ApiResult {
+#[utoipa::path(
+    get,
+    path = "/api/sessions",
+    tag = "hub",
+    responses(
+        (status = 200, description = "Every session of the site, the servers and the site's alerts", body = Object),
+        Refused,
+    ),
+)]
+pub(crate) async fn sessions(State(hub): State<Arc<HubState>>, _: Allowed<ToWatch>) -> ApiResult {
     let (sessions, servers, alerts) =
         hub.with_roster(|r, now| (r.sessions(now), r.servers(now), r.alerts(now)));
     Ok(ok_json(json!({
@@ -65,7 +93,20 @@ async fn sessions(State(hub): State<Arc<HubState>>, _: Allowed<ToWatch>) -> ApiR
     })))
 }
 
-async fn session(
+#[utoipa::path(
+    get,
+    path = "/api/sessions/{id}",
+    tag = "hub",
+    params(
+        ("id" = String, Path, description = "<server>.<session>"),
+    ),
+    responses(
+        (status = 200, description = "The session as its server last said", body = Object),
+        (status = 404, description = "not_found: no such session on the site", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn session(
     State(hub): State<Arc<HubState>>,
     Path(id): Path<String>,
     _: Allowed<ToWatch>,
@@ -75,7 +116,23 @@ async fn session(
         .ok_or_else(|| ApiError::not_found(format!("no session {id:?} on the site")))
 }
 
-async fn estop(
+#[utoipa::path(
+    post,
+    path = "/api/sessions/{id}/estop",
+    tag = "hub",
+    params(
+        ("id" = String, Path, description = "<server>.<session>"),
+    ),
+    responses(
+        (status = 200, description = "Its server e-stopped it: the reply and how long it took", body = Object),
+        (status = 404, description = "site: no such session on the site", body = ErrorBody),
+        (status = 502, description = "site: the server answered otherwise", body = ErrorBody),
+        (status = 503, description = "site: the bus is not joined", body = ErrorBody),
+        (status = 504, description = "site: the server did not answer in time", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn estop(
     State(hub): State<Arc<HubState>>,
     Path(id): Path<String>,
     Allowed(who, _): Allowed<ToStop>,
@@ -83,7 +140,23 @@ async fn estop(
     stopped(&hub, &who, &id, "estop").await
 }
 
-async fn disable(
+#[utoipa::path(
+    post,
+    path = "/api/sessions/{id}/disable",
+    tag = "hub",
+    params(
+        ("id" = String, Path, description = "<server>.<session>"),
+    ),
+    responses(
+        (status = 200, description = "Its server disabled it: the reply and how long it took", body = Object),
+        (status = 404, description = "site: no such session on the site", body = ErrorBody),
+        (status = 502, description = "site: the server answered otherwise", body = ErrorBody),
+        (status = 503, description = "site: the bus is not joined", body = ErrorBody),
+        (status = 504, description = "site: the server did not answer in time", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn disable(
     State(hub): State<Arc<HubState>>,
     Path(id): Path<String>,
     Allowed(who, _): Allowed<ToStop>,
@@ -117,7 +190,22 @@ fn limit_of(query: &HashMap<String, String>, default: usize) -> Result<usize, Ap
 /// The site's event log from its JetStream stream (as [`super::book`] holds it), oldest first: `?session=<server>.<session>`,
 /// `?server=`, `?limit=` (200). Each event as its server kept it, with `session_id` the hub's
 /// id, `server` the server's name and `seq` its place in the stream.
-async fn events(
+#[utoipa::path(
+    get,
+    path = "/api/events",
+    tag = "hub",
+    params(
+        ("session" = Option<String>, Query, description = "<server>.<session>"),
+        ("server" = Option<String>, Query, description = "A server's name"),
+        ("limit" = Option<u32>, Query, description = "How many (200; 1 to 10000)"),
+    ),
+    responses(
+        (status = 200, description = "The site's event log, oldest first", body = Object),
+        (status = 400, description = "invalid_input: limit beyond 1 to 10000", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn events(
     State(hub): State<Arc<HubState>>,
     Query(query): Query<HashMap<String, String>>,
     _: Allowed<ToAudit>,
@@ -149,7 +237,21 @@ async fn events(
 
 /// The site's score book from its JetStream stream, oldest first: `?trainee=`, `?limit=`
 /// (200 score sets).
-async fn scores(
+#[utoipa::path(
+    get,
+    path = "/api/scores",
+    tag = "hub",
+    params(
+        ("trainee" = Option<String>, Query, description = "Only this trainee's"),
+        ("limit" = Option<u32>, Query, description = "How many (200)"),
+    ),
+    responses(
+        (status = 200, description = "The site's score sets, oldest first", body = Object),
+        (status = 400, description = "invalid_input: limit beyond 1 to 10000", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn scores(
     State(hub): State<Arc<HubState>>,
     Query(query): Query<HashMap<String, String>>,
     _: Allowed<ToAudit>,
@@ -159,7 +261,21 @@ async fn scores(
 }
 
 /// One trainee's score sets, site-wide.
-async fn trainee_scores(
+#[utoipa::path(
+    get,
+    path = "/api/trainees/{name}/scores",
+    tag = "hub",
+    params(
+        ("name" = String, Path, description = "The trainee"),
+        ("limit" = Option<u32>, Query, description = "How many (200)"),
+    ),
+    responses(
+        (status = 200, description = "The trainee's score sets, site-wide", body = Object),
+        (status = 400, description = "invalid_input: limit beyond 1 to 10000", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn trainee_scores(
     State(hub): State<Arc<HubState>>,
     Path(name): Path<String>,
     Query(query): Query<HashMap<String, String>>,
@@ -177,7 +293,23 @@ async fn scored(hub: &HubState, trainee: Option<&str>, limit: usize) -> ApiResul
 
 /// `/ws?session=<server>.<session>`: the session's telemetry relayed from the bus
 /// ([`super::relay`]), `foxglove.websocket.v1` or `foxglove.sdk.v1` required.
-async fn websocket(
+#[utoipa::path(
+    get,
+    path = "/ws",
+    tag = "hub",
+    params(
+        ("session" = String, Query, description = "<server>.<session>"),
+        ("token" = Option<String>, Query, description = "A token, for clients that cannot send headers"),
+    ),
+    responses(
+        (status = 101, description = "Switching to foxglove.websocket.v1: the session's telemetry relayed from the bus"),
+        (status = 400, description = "invalid_input: no ?session=, not an upgrade, or no Foxglove subprotocol", body = ErrorBody),
+        (status = 404, description = "not_found: no such session on the site", body = ErrorBody),
+        (status = 503, description = "site: the bus is not joined", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn websocket(
     State(hub): State<Arc<HubState>>,
     Query(query): Query<HashMap<String, String>>,
     caller: Caller,
@@ -206,3 +338,48 @@ async fn websocket(
         drop(held);
     }))
 }
+
+/// The hub's API as OpenAPI 3.1 ([`HubApiDoc`]).
+#[utoipa::path(get, path = "/api/openapi.json", tag = "hub",
+    responses((status = 200, description = "The hub's REST API as OpenAPI 3.1", body = Object)))]
+pub(crate) async fn openapi() -> ApiResult {
+    use utoipa::OpenApi;
+    let text = HubApiDoc::openapi()
+        .to_json()
+        .map_err(|e| ApiError::internal("internal", e))?;
+    Ok(crate::api::typed(text.into_bytes(), "application/json"))
+}
+
+/// The hub's REST API: its own routes and those it shares with a server (account,
+/// machines, alarms), from their handlers' annotations.
+#[derive(utoipa::OpenApi)]
+#[openapi(
+    info(
+        title = "hydrotwin hub",
+        description = "The site console: every server and session of a site on its NATS bus, their telemetry relayed at /ws, e-stops over the bus."
+    ),
+    paths(
+        healthz,
+        readyz,
+        sessions,
+        session,
+        estop,
+        disable,
+        events,
+        scores,
+        trainee_scores,
+        websocket,
+        openapi,
+        crate::api::account::me,
+        crate::api::account::sign_in,
+        crate::api::account::sign_out,
+        crate::api::machines::library,
+        crate::api::machines::machine_model,
+        crate::api::machines::robot_description,
+        crate::api::machines::robot_mesh,
+        crate::api::alarms::list,
+        crate::api::alarms::acknowledge,
+    ),
+    components(schemas(ErrorBody, crate::api::openapi::ErrorDetail))
+)]
+pub struct HubApiDoc;
