@@ -669,3 +669,205 @@ fn a_machine_file_cannot_ask_for_more_than_its_joystick_renders() {
         "{refused}"
     );
 }
+
+/// The kinds of the machine events the event log holds for `session`.
+async fn machine_event_kinds(addr: SocketAddr, session: &str) -> Vec<String> {
+    let events = common::http(
+        addr,
+        "GET",
+        &format!("/api/events?session={session}&limit=500"),
+        "Authorization: Bearer trainer-1\r\n",
+        "",
+    )
+    .await
+    .json();
+    events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["action"].as_str().map(str::to_owned))
+        .collect()
+}
+
+/// Issue 22 item 3 (in part): the operator of a simulated feller-buncher among trees works
+/// its head live — grab, saw, release — and the world answers as in a scripted run: the tree
+/// is grabbed, cut through, then bunched, each a machine event in the log (and on `/events`,
+/// which the recording keeps).
+/// Where there is no head (an excavator), or without the lease, the call is refused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_operator_grabs_saws_and_bunches_a_tree() {
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("op-1", Role::Operator, "olga"),
+            token("op-2", Role::Operator, "otto"),
+            token("sup-1", Role::Supervisor, "sam"),
+        ],
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+    let created = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"#,
+    )
+    .await;
+    assert_eq!(created.status, 201);
+    let id = created.json()["id"].as_str().unwrap().to_owned();
+
+    let (mut supervisor, services) =
+        common::open_services_at(addr, &format!("?token=sup-1&session={id}")).await;
+    let head = services["/session/head"];
+    let lease = services["/session/lease_acquire"];
+    let grab = json!({"action": "grab"});
+    supervisor.send(service_call(head, 1, &grab)).await.unwrap();
+    assert!(
+        reply(&mut supervisor, 1).await.is_err(),
+        "only the lease holder works the head"
+    );
+
+    let (mut operator, services) =
+        common::open_services_at(addr, &format!("?token=op-1&session={id}")).await;
+    operator
+        .send(service_call(lease, 1, &json!({})))
+        .await
+        .unwrap();
+    reply(&mut operator, 1).await.unwrap();
+    let bad = json!({"action": "chop"});
+    operator.send(service_call(head, 2, &bad)).await.unwrap();
+    let refused = reply(&mut operator, 2).await.unwrap_err();
+    assert!(refused.contains("action"), "{refused}");
+
+    let until = |kind: &'static str, within: Duration| {
+        let id = id.clone();
+        async move {
+            let deadline = std::time::Instant::now() + within;
+            loop {
+                if machine_event_kinds(addr, &id)
+                    .await
+                    .iter()
+                    .any(|k| k == kind)
+                {
+                    return;
+                }
+                assert!(
+                    std::time::Instant::now() < deadline,
+                    "no {kind} within {within:?}"
+                );
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        }
+    };
+    // Drive the head out to the trunk (the handle pushed forward: reach in rate mode), asking
+    // the arms to close every 0.4 s until they hold it.
+    operator
+        .send(service_call(services["/session/enable"], 3, &json!({})))
+        .await
+        .unwrap();
+    reply(&mut operator, 3).await.unwrap();
+    send(
+        &mut operator,
+        json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]}),
+    )
+    .await;
+    let input = |x: f64| {
+        let mut frame = vec![1u8];
+        frame.extend_from_slice(&1u32.to_le_bytes());
+        frame.extend_from_slice(
+            json!({"pose": [x, 0.0, 0.0, 0.0, 0.0, 0.0], "deadman": true})
+                .to_string()
+                .as_bytes(),
+        );
+        Message::Binary(frame.into())
+    };
+    let mut call = 10;
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        for _ in 0..20 {
+            operator.send(input(0.003)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        call += 1;
+        operator
+            .send(service_call(head, call, &grab))
+            .await
+            .unwrap();
+        reply(&mut operator, call).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        if machine_event_kinds(addr, &id)
+            .await
+            .iter()
+            .any(|k| k == "grabbed")
+        {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the head never reached the trunk"
+        );
+    }
+    operator.send(input(0.0)).await.unwrap();
+    operator
+        .send(service_call(head, 4, &json!({"action": "saw_on"})))
+        .await
+        .unwrap();
+    reply(&mut operator, 4).await.unwrap();
+    // The saw goes through the trunk while the operator holds the handle still (their input
+    // keeps the lease).
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !machine_event_kinds(addr, &id)
+        .await
+        .iter()
+        .any(|k| k == "cut")
+    {
+        assert!(std::time::Instant::now() < deadline, "no cut within 30 s");
+        for _ in 0..10 {
+            operator.send(input(0.0)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    for (call, action) in [(5, "saw_off"), (6, "release")] {
+        operator
+            .send(service_call(head, call, &json!({"action": action})))
+            .await
+            .unwrap();
+        reply(&mut operator, call).await.unwrap();
+    }
+    until("bunched", Duration::from_secs(5)).await;
+    let kinds = machine_event_kinds(addr, &id).await;
+    let at = |k: &str| kinds.iter().position(|x| x == k).unwrap();
+    // In the order they happened (the log lists the oldest first).
+    assert!(
+        at("grabbed") < at("cut") && at("cut") < at("bunched"),
+        "{kinds:?}"
+    );
+
+    // An excavator has no felling head.
+    let (mut excavator, services) = common::open_services_at(addr, "?token=op-2&session=s1").await;
+    excavator
+        .send(service_call(
+            services["/session/lease_acquire"],
+            1,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    reply(&mut excavator, 1).await.unwrap();
+    excavator
+        .send(service_call(services["/session/head"], 2, &grab))
+        .await
+        .unwrap();
+    let refused = reply(&mut excavator, 2).await.unwrap_err();
+    assert!(refused.contains("no felling head"), "{refused}");
+    server.shutdown().await;
+}

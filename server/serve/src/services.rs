@@ -25,11 +25,12 @@ pub(super) enum SessionService {
     Replay,
     SetLoadModel,
     LeaseRevoke,
+    Head,
 }
 
 impl SessionService {
     /// Every service, in id order.
-    pub(super) const ALL: [Self; 12] = [
+    pub(super) const ALL: [Self; 13] = [
         Self::EStop,
         Self::Reset,
         Self::Enable,
@@ -42,6 +43,7 @@ impl SessionService {
         Self::Replay,
         Self::SetLoadModel,
         Self::LeaseRevoke,
+        Self::Head,
     ];
 
     /// Its id on the wire.
@@ -72,6 +74,7 @@ impl SessionService {
             Self::Replay => ("/session/replay", "hydrotwin/ReplayControl"),
             Self::SetLoadModel => ("/session/set_load_model", "hydrotwin/SetLoadModel"),
             Self::LeaseRevoke => ("/session/lease_revoke", "hydrotwin/Trigger"),
+            Self::Head => ("/session/head", "hydrotwin/HeadAction"),
         }
     }
 
@@ -99,6 +102,7 @@ impl SessionService {
                     "t_s": {"type": "number", "minimum": 0},
                     "speed": {"type": "number", "minimum": 0.01, "maximum": 100}},
                 "required": ["action"]}),
+            Self::Head => named("action", vec!["grab", "saw_on", "saw_off", "release"]),
             _ => json!({"type": "object"}),
         }
     }
@@ -186,6 +190,7 @@ impl SessionService {
                 Action::Manage,
             ),
             Self::LeaseRevoke => Request::Revoke,
+            Self::Head => drive(SessionCommand::Head(typed(&body, "action")?)),
         })
     }
 }

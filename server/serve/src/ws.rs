@@ -679,6 +679,19 @@ fn on_text(
     replies
 }
 
+/// A simulated feller-buncher whose world has trees: what `/session/head` works on (the
+/// loop refuses it elsewhere too).
+fn has_felling_head(session: &LiveSession) -> bool {
+    let info = &session.info;
+    info.backend == "sim"
+        && info.machine.starts_with("feller-buncher")
+        && info
+            .scenario
+            .as_deref()
+            .and_then(|name| hydrotwin_sim::scenario::load(name).ok())
+            .is_some_and(|s| !s.file.environment.trees.is_empty())
+}
+
 /// The read-only parameter that holds the session's machine as URDF, where Foxglove's 3D
 /// panel and ROS tools look for a robot description.
 pub const ROBOT_DESCRIPTION: &str = "/robot_description";
@@ -889,6 +902,14 @@ async fn authorise_and_act(
                 return Err(format!(
                     "faults are injected into simulated sessions; this one is {}",
                     session.info.backend
+                ));
+            }
+            if matches!(command, SessionCommand::Head(_)) && !has_felling_head(session) {
+                return Err(format!(
+                    "this session has no felling head among trees: the head is worked on a simulated feller-buncher in a world with trees (this one: {} on {}, {})",
+                    session.info.machine,
+                    session.info.backend,
+                    session.info.scenario.as_deref().unwrap_or("flat soil")
                 ));
             }
             send(session, command)?;

@@ -77,6 +77,11 @@ pub trait MachineBackend<const N: usize>: Send {
     fn inject_fault(&mut self, _channel: Channel, _kind: FaultKind, _duration_s: f64) -> bool {
         false
     }
+    /// Works the felling head ([`crate::live::HeadAction`]; simulated feller-buncher among
+    /// trees). `false`: this backend has no head to work.
+    fn head(&mut self, _action: crate::live::HeadAction) -> bool {
+        false
+    }
     /// The true state, where the backend knows it (simulated machines).
     fn truth(&self) -> Option<Truth<N>> {
         None
@@ -157,6 +162,31 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             self.events.push_back(event);
         }
         Ok(())
+    }
+
+    fn head(&mut self, action: crate::live::HeadAction) -> bool {
+        use crate::live::HeadAction;
+        if self.sim.environment.trees.is_empty() {
+            return false;
+        }
+        let world = match action {
+            HeadAction::Grab => self.sim.grab(),
+            HeadAction::Release => self.sim.release(),
+            HeadAction::SawOn | HeadAction::SawOff => {
+                self.sim.environment.saw_running = action == HeadAction::SawOn;
+                None
+            }
+        };
+        if let Some(event) = world {
+            if self.events.len() == MAX_PENDING_EVENTS {
+                self.events.pop_front();
+            }
+            self.events.push_back(MachineEvent::World {
+                event,
+                tool_m: self.sim.tool_point().into(),
+            });
+        }
+        true
     }
 
     fn inject_fault(&mut self, channel: Channel, kind: FaultKind, duration_s: f64) -> bool {

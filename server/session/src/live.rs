@@ -68,6 +68,24 @@ pub enum SessionCommand {
         /// For how long, s.
         duration_s: f64,
     },
+    /// The operator works the felling head (a simulated feller-buncher among trees).
+    Head(HeadAction),
+}
+
+/// What an operator does with a felling head: close the grab arms on the nearest standing
+/// tree within reach, run or stop the saw (it cuts a held tree through), open the arms (a
+/// carried tree drops on the bunch). The world says what came of it as a machine event.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadAction {
+    /// Close the grab arms.
+    Grab,
+    /// Run the saw.
+    SawOn,
+    /// Stop the saw.
+    SawOff,
+    /// Open the grab arms.
+    Release,
 }
 
 /// What the loop did with a command.
@@ -485,7 +503,11 @@ where
         self.applied += 1;
         let mut refused = None;
         match command {
-            SessionCommand::EStop => self.safety.estop(),
+            SessionCommand::EStop => {
+                self.safety.estop();
+                // A stop stops the saw too.
+                let _ = self.backend.head(HeadAction::SawOff);
+            }
             SessionCommand::Reset | SessionCommand::Enable if self.fallen => {
                 refused = Some(SafetyRefusal::MachineFallen);
             }
@@ -529,6 +551,13 @@ where
                 }
                 _ => refused = Some(SafetyRefusal::NoSuchModel),
             },
+            SessionCommand::Head(action) => {
+                if self.safety.estop_latched() {
+                    refused = Some(SafetyRefusal::EStopLatched);
+                } else if !self.backend.head(action) {
+                    refused = Some(SafetyRefusal::NoHead);
+                }
+            }
             SessionCommand::SetGains { axis, gains, force } => {
                 if self.controller.set_gains(axis, gains, force).is_err() {
                     refused = Some(SafetyRefusal::Uncertified);

@@ -65,6 +65,9 @@ pub enum SafetyRefusal {
     /// Gains that break the stability certificate (4.14).
     #[error("the gains break the stability certificate (4.14)")]
     Uncertified,
+    /// A felling-head action where there is no head among trees.
+    #[error("this machine has no felling head among trees (a simulated feller-buncher's)")]
+    NoHead,
     /// A fault this backend cannot take.
     #[error("this backend takes no injected faults (or holds too many)")]
     NotInjectable,
@@ -120,6 +123,11 @@ impl Safety {
     pub fn estop(&mut self) {
         self.estop_latched = true;
         self.enabled = false;
+    }
+
+    /// The e-stop is latched.
+    pub fn estop_latched(&self) -> bool {
+        self.estop_latched
     }
 
     /// Unlatches the e-stop; the session stays disabled.

@@ -14,6 +14,7 @@ const SERVICES = {
   set_reflection: 'set the force reflection', lease_acquire: 'take the operator lease',
   lease_release: 'give the operator lease back', lease_revoke: 'revoke the operator lease',
   inject_fault: 'inject a fault', replay: 'steer the replay', set_load_model: 'set the load model',
+  head: 'work the felling head',
 };
 
 /** The request's JSON, or null. */

@@ -60,6 +60,12 @@ export function operatorPanel(parent, { info, role, live, stream, call, feel, le
         el('button', { 'data-testid': 'disable', onclick: () => call('/session/disable') }, 'Disable'),
         el('button', { 'data-testid': 'reset', onclick: () => call('/session/reset') }, 'Reset e-stop')),
       el('div.row', {}, el('label', {}, 'control ', mode), el('label', {}, 'reflection ', reflection)),
+      // The felling head (a simulated feller-buncher among trees): grab, saw, release.
+      info.backend === 'sim' && info.machine.startsWith('feller-buncher')
+        ? el('div.row', { 'data-testid': 'head' }, 'head: ',
+          ...[['grab', 'Grab'], ['saw_on', 'Saw'], ['saw_off', 'Stop saw'], ['release', 'Release']].map(([action, label]) =>
+            el('button', { 'data-testid': `head-${action}`, onclick: () => call('/session/head', { action }) }, label)))
+        : null,
       el('div.sticks', {}, leftStick, deadman, rightStick),
       el('div.row.hint', {}, 'Keys: W/S reach, A/D swing, R/F height, Q/E tool, Z/C roll; hold Space as deadman. Input: ', source),
       el('h4', {}, 'What you feel (stiffness; shaded: deadband, ticks: detent notch)'), feel));
