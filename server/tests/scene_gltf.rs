@@ -154,7 +154,7 @@ fn world_of(doc: &gltf::Document, index: usize, q: &[f64]) -> Isometry3<f64> {
 fn the_glb_is_valid_named_and_poses_like_the_kinematics() {
     for machine in machines() {
         let model = Model::build(&machine);
-        let bytes = glb(&model, &machine, &[]);
+        let bytes = glb(&model, &machine, &hydrotwin::scene::WorldMeshes::default());
         let file = gltf::Gltf::from_slice(&bytes).expect("valid glTF 2.0");
         let blob = file.blob.clone().expect("a binary chunk");
         let doc = &file.document;
@@ -263,4 +263,57 @@ fn the_glb_is_valid_named_and_poses_like_the_kinematics() {
             );
         }
     }
+}
+
+/// Issue 22 item 3: each tree of the world is a node of its own in the GLB (`tree-{i}`,
+/// `extras.tree` = i) at its trunk's foot, under the world's root, with its trunk and crown
+/// about the foot — so that a client can carry or lay it — read back by the `gltf` crate.
+#[test]
+fn each_tree_is_a_node_at_its_foot() {
+    let machine = hydrotwin::machines::load("feller-buncher-cat325").unwrap();
+    let world = hydrotwin::scenario::load("tree-cutting")
+        .unwrap()
+        .world(&machine);
+    let meshes = hydrotwin::scene::environment(&world, machine.undercarriage.base_height_m, 25.0);
+    assert_eq!(meshes.trees.len(), world.trees.len());
+    let model = Model::build(&machine);
+    let bytes = glb(&model, &machine, &meshes);
+    let file = gltf::Gltf::from_slice(&bytes).expect("valid glTF 2.0");
+    let doc = &file.document;
+    let tree = doc
+        .nodes()
+        .find(|n| n.name() == Some("tree-0"))
+        .expect("a node for the tree");
+    let extras: serde_json::Value =
+        serde_json::from_str(tree.extras().as_ref().unwrap().get()).unwrap();
+    assert_eq!(extras["tree"], 0);
+    let (t, _, _) = tree.transform().decomposed();
+    let foot = world.trees[0].base_m;
+    assert!((f64::from(t[0]) - foot.x).abs() < 1e-6 && (f64::from(t[1]) - foot.y).abs() < 1e-6);
+    // Its parent is the world's root (the glTF node under the Y-up turn).
+    let root = doc.nodes().nth(1).unwrap();
+    assert!(root.children().any(|c| c.index() == tree.index()));
+    // Trunk and crown, about the foot: the trunk starts at the foot's height (z = 0 there).
+    let mesh = tree.mesh().expect("its meshes");
+    assert_eq!(mesh.primitives().count(), 2);
+    let lowest = mesh
+        .primitives()
+        .map(|p| p.bounding_box().min[2])
+        .fold(f32::INFINITY, f32::min);
+    assert!(
+        lowest.abs() < 1e-4,
+        "the trunk's foot at the node: {lowest}"
+    );
+    // And the world's root carries only what stays put (the ground, rocks): no bark.
+    let ground = root.mesh().unwrap();
+    assert_eq!(ground.primitives().count(), meshes.fixed.len());
+    let bark = tree
+        .mesh()
+        .unwrap()
+        .primitives()
+        .next()
+        .unwrap()
+        .material()
+        .index();
+    assert!(ground.primitives().all(|p| p.material().index() != bark));
 }

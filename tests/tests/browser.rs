@@ -1184,12 +1184,95 @@ async fn a_replay_shows_the_recording_s_world_against_a_golden() {
             &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"),
         );
         // Not blind: without its world (the trees hidden) the view does not pass for it.
-        b.eval("(() => { const t = window.__hydrotwin.twin; t.root.traverse((n) => { if (n.isMesh && n.name !== 'ground' && n.parent?.name?.startsWith('ground')) n.visible = false; }); t.dirty = true; return true; })()").await;
+        b.eval("(() => { const t = window.__hydrotwin.twin; t.root.traverse((n) => { if (n.isMesh && n.name !== 'ground' && (n.parent?.name?.startsWith('ground') || Number.isInteger(n.parent?.userData?.tree))) n.visible = false; }); t.dirty = true; return true; })()").await;
         tokio::time::sleep(Duration::from_millis(800)).await;
         let bare = golden::decode(&twin.screenshot().await.unwrap()).unwrap().2;
         if let Ok((_, _, with_world)) = golden::decode(&std::fs::read(golden::golden_dir().join("browser-replay-tree-cutting.png")).unwrap_or_default()) {
             assert!(golden::compare(&bare, &with_world, TWIN_TOLERANCE).is_err(), "the view without the trees matched the golden");
         }
+        b
+    })
+    .await;
+}
+
+/// The kinds of the machine events the event log holds for `session`.
+async fn logged_kinds(addr: SocketAddr, session: &str) -> Vec<String> {
+    let path = format!("/api/events?session={session}&limit=10000");
+    let events = common::http(
+        addr,
+        "GET",
+        &path,
+        "Authorization: Bearer trainer-token\r\n",
+        "",
+    )
+    .await
+    .json();
+    events["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e["action"].as_str().map(str::to_owned))
+        .collect()
+}
+
+/// Issue 22 item 3: the trees' states over time, live and in the replay. While an operator
+/// fells the tree of a tree-cutting session, the watching page's twin carries the cut tree
+/// with the head and lays the bunched one on the ground; a page opened later finds it
+/// bunched (from the event log); the recording's replay shows it bunched once played past
+/// the drop, and standing again when sought back to the start.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_twin_follows_the_trees_live_and_in_the_replay() {
+    with_browser("trees", |b, addr| async move {
+        let trainer = "Authorization: Bearer trainer-token\r\n";
+        let body = r#"{"machine": "feller-buncher-cat325", "scenario": "tree-cutting"}"#;
+        let created = common::http(addr, "POST", "/api/sessions", trainer, body).await;
+        assert_eq!(created.status, 201);
+        let id = created.json()["id"].as_str().unwrap().to_owned();
+        b.open(addr, "/").await;
+        b.sign_in("trainer-token", "trainer").await;
+        b.open(addr, &format!("/sessions/{id}")).await;
+        b.wait_for("the twin's tree", "window.__hydrotwin?.twin?.trees?.length === 1", Duration::from_secs(20)).await;
+        let standing = "window.__hydrotwin.twin.trees[0].state";
+        assert_eq!(b.eval(standing).await, json!("standing"));
+
+        let (mut operator, services) = common::open_services_at(addr, &format!("?token=operator-token&session={id}")).await;
+        operator.send(common::service_call(services["/session/lease_acquire"], 1, &json!({}))).await.unwrap();
+        assert_eq!(common::service_response(&mut operator, 1).await["ok"], true);
+        common::fell_a_tree(&mut operator, &services, || logged_kinds(addr, &id)).await;
+        b.wait_for("bunched on the page", "window.__hydrotwin.twin.trees[0].state === 'bunched'", Duration::from_secs(5)).await;
+        // Lying: the trunk's axis (its node's z) is horizontal in the scene (three.js y up).
+        let lying = "(() => { const t = window.__hydrotwin.twin; const n = t.trees[0].node; const e = n.matrixWorld.elements; const len = Math.hypot(e[8], e[9], e[10]); return Math.abs(e[9] / len); })()";
+        let vertical = b.eval(lying).await.as_f64().unwrap();
+        assert!(vertical < 0.1, "the bunched tree lies: its axis' vertical share {vertical}");
+        // The page saw it cut first: carried by the head.
+        let seen: Vec<String> = serde_json::from_value(b.eval("window.__hydrotwin.live.treeEvents.map((e) => e.kind)").await).unwrap();
+        assert_eq!(seen, ["grabbed", "cut", "bunched"]);
+
+        // A page opened now finds it bunched.
+        b.open(addr, &format!("/sessions/{id}")).await;
+        b.wait_for("bunched on a new page", "window.__hydrotwin?.twin?.trees?.[0]?.state === 'bunched'", Duration::from_secs(20)).await;
+
+        // The replay: bunched once played past the drop; standing when sought back.
+        let ended = common::http(addr, "DELETE", &format!("/api/sessions/{id}"), trainer, "").await;
+        assert_eq!(ended.status, 200);
+        let recording = get_json(addr, "/api/recordings").await["recordings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["session"] == id.as_str())
+            .expect("the session's recording")["id"]
+            .as_i64()
+            .unwrap();
+        b.open(addr, &format!("/recordings/{recording}")).await;
+        b.wait_for("the replay's tree", "window.__hydrotwin?.twin?.trees?.length === 1", Duration::from_secs(20)).await;
+        b.wait_for("bunched in the replay", "window.__hydrotwin.twin.trees[0].state === 'bunched'", Duration::from_secs(30)).await;
+        b.eval("(() => { document.querySelector('[data-testid=replay-play]').click(); return true; })()").await;
+        b.wait_for("paused", "document.querySelector('[data-testid=replay-play]').textContent === 'Play'", Duration::from_secs(5)).await;
+        b.eval(
+            "(() => { const s = document.querySelector('[data-testid=replay-scrubber]'); s.value = '0.2'; s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; })()",
+        )
+        .await;
+        b.wait_for("standing again at the start", "window.__hydrotwin.twin.trees[0].state === 'standing'", Duration::from_secs(10)).await;
         b
     })
     .await;

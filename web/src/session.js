@@ -34,6 +34,8 @@ export async function sessionView(main, id, context, replay = null) {
   const live = {
     connected: false, lastFrameMs: NaN, unixTimeNs: NaN, timeS: NaN, safety: null, faulted: false,
     joints: [], force: [], trueForce: [], stiffness: [], pose: [], gains: {}, bands: null, tipMarginM: NaN, leaseHeld: false, base: null, target: null,
+    // What happened to the world's trees so far ({tS, kind, index}), and the latest joints' time.
+    treeEvents: [], jointsTS: -Infinity,
   };
   window.__hydrotwin.live = live;
 
@@ -91,7 +93,20 @@ export async function sessionView(main, id, context, replay = null) {
   quality.title = twin.quality === 'high'
     ? 'Multisampled at the display\'s resolution. Switch to low: a quarter of the pixels, smoother on a CPU renderer'
     : 'A quarter of the pixels, no multisampling (smooth on a CPU renderer). Switch to high: sharper edges';
-  twin.load(info.machine, info.scenario).catch((e) => say(`twin: ${e.message}`, 2));
+  twin.load(info.machine, info.scenario)
+    .then(async () => {
+      // A live session's trees as its event log says they are (what happened before this
+      // page subscribed); a replay's come with its recording's /events.
+      if (info.backend !== 'replay' && twin.trees.length && can.audit(role)) {
+        const logged = await api(`/api/events?session=${encodeURIComponent(info.id)}&limit=10000`).then((r) => r.events).catch(() => []);
+        const earlier = logged
+          .filter((e) => ['grabbed', 'cut', 'bunched'].includes(e.action) && /^tree \d+/.test(e.detail || ''))
+          .map((e) => ({ tS: -Infinity, kind: e.action, index: Number(/^tree (\d+)/.exec(e.detail)[1]) }));
+        live.treeEvents = [...earlier, ...live.treeEvents.filter((e) => !earlier.some((x) => x.kind === e.kind && x.index === e.index))];
+      }
+      twin.treesAfter(live.treeEvents);
+    })
+    .catch((e) => say(`twin: ${e.message}`, 2));
 
   // --- Gauges -------------------------------------------------------------------------
   // Each gauge says what it measures and what good is; coloured by those thresholds.
@@ -244,8 +259,23 @@ export async function sessionView(main, id, context, replay = null) {
     onMessage: (topic, value, tS, receivedMs) => {
       live.lastFrameMs = receivedMs;
       switch (topic) {
+        case '/events': {
+          // What happened to the world's trees, kept in order so that a replay that seeks
+          // back (its clock goes back) shows them as they were then.
+          const tree = /^tree (\d+)/.exec(value.message || '');
+          if (tree && ['grabbed', 'cut', 'bunched'].includes(value.name)) {
+            live.treeEvents.push({ tS, kind: value.name, index: Number(tree[1]) });
+            twin.treeEvent(value.name, Number(tree[1]));
+          }
+          break;
+        }
         case '/machine/joints':
           live.joints = value.measured_rad || [];
+          if (tS < live.jointsTS - 0.5 && live.treeEvents.length) {
+            live.treeEvents = live.treeEvents.filter((e) => e.tS <= tS);
+            twin.treesAfter(live.treeEvents);
+          }
+          live.jointsTS = tS;
           if (following()) twin.pose(live.joints);
           jointsChart.push(tS, live.joints.map((q) => (q === null ? null : q * DEG)));
           break;

@@ -45,6 +45,11 @@ export function renderQuality() {
   }
 }
 
+/** A mesh of the world (the ground, a rock, a tree), not of the machine. */
+function inWorld(node) {
+  return node.parent?.name?.startsWith('ground') || Number.isInteger(node.parent?.userData?.tree);
+}
+
 /**
  * A two-bar cylinder piece's ends in the world: the barrel from the base pin (in the joint's
  * parent frame) towards the rod pin (in the joint's frame), the rod the other way.
@@ -203,6 +208,15 @@ export class Twin {
       this.pieces.push({ node, ends, restQuaternion: rest, restDirection: X.clone().applyQuaternion(rest) });
     });
     this.tool = this.joints.length ? this.root.getObjectByName(`${this.joints[this.joints.length - 1].name}_mount`) : null;
+    // The world's trees, each a node at its trunk's foot (extras.tree: its index), as they
+    // stand at the start.
+    this.trees = [];
+    this.root.traverse((node) => {
+      const index = node.userData?.tree;
+      if (Number.isInteger(index)) {
+        this.trees[index] = { node, parent: node.parent, position: node.position.clone(), quaternion: node.quaternion.clone(), state: 'standing' };
+      }
+    });
     this.arrow = new THREE.ArrowHelper(X, new THREE.Vector3(), 1, 0xe6140d, 0.4, 0.3);
     this.arrow.visible = false;
     this.ghost = new THREE.Mesh(
@@ -348,7 +362,7 @@ export class Twin {
   frame(preset) {
     const box = new THREE.Box3();
     this.root.traverse((node) => {
-      if (node.isMesh && node.name !== 'ground' && !node.parent?.name?.startsWith('ground')) box.expandByObject(node);
+      if (node.isMesh && node.name !== 'ground' && !inWorld(node)) box.expandByObject(node);
     });
     if (box.isEmpty()) box.setFromObject(this.root);
     const centre = box.getCenter(new THREE.Vector3());
@@ -374,11 +388,45 @@ export class Twin {
     this.dirty = true;
   }
 
+  /**
+   * What the world's events did to tree `index` (`/events`: `grabbed`, `cut`, `bunched`): a
+   * cut tree goes with the head (held by the grab arms), a bunched one lies on the ground
+   * where the head dropped it, along the machine's x; `standing` puts it back as at the
+   * start. Grabbed, it still stands.
+   */
+  treeEvent(kind, index) {
+    const tree = this.trees?.[index];
+    if (!tree) return;
+    const { node } = tree;
+    if (kind === 'standing') {
+      tree.parent.add(node);
+      node.position.copy(tree.position);
+      node.quaternion.copy(tree.quaternion);
+    } else if (kind === 'cut' && this.tool) {
+      this.tool.attach(node);
+    } else if (kind === 'bunched') {
+      tree.parent.attach(node);
+      // On the ground (the foot's height), lying: its up (z) turned to the machine's x.
+      node.position.z = tree.position.z + 0.2;
+      node.quaternion.setFromAxisAngle(new THREE.Vector3(0, 1, 0), Math.PI / 2);
+    } else if (kind !== 'grabbed') {
+      return;
+    }
+    tree.state = kind;
+    this.dirty = true;
+  }
+
+  /** The trees as `events` (`{kind, index}`, in order) left them from the start. */
+  treesAfter(events) {
+    this.trees?.forEach((_, i) => this.treeEvent('standing', i));
+    for (const e of events) this.treeEvent(e.kind, e.index);
+  }
+
   /** The world's obstacles (rocks, trees: what stands on the ground), as boxes 0.5 m larger. */
   obstacles() {
     const boxes = [];
     this.root.traverse((node) => {
-      if (node.isMesh && node.name !== 'ground' && node.parent?.name?.startsWith('ground')) {
+      if (node.isMesh && node.name !== 'ground' && inWorld(node)) {
         boxes.push(new THREE.Box3().setFromObject(node).expandByScalar(0.5));
       }
     });

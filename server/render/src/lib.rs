@@ -493,8 +493,16 @@ fn build(
         .and_then(|j| model.mount_pose(&posed, j))
         .unwrap_or(lift);
     if let Some(w) = view.world {
-        for (m, mesh) in environment(w, view.base_height_m, 25.0) {
-            world.material(&mesh, &Isometry3::identity(), m);
+        let meshes = environment(w, view.base_height_m, 25.0);
+        for (m, mesh) in &meshes.fixed {
+            world.material(mesh, &Isometry3::identity(), *m);
+        }
+        for tree in &meshes.trees {
+            let [x, y, z] = tree.foot_m;
+            let at = Isometry3::translation(x, y, z);
+            for (m, mesh) in &tree.parts {
+                world.material(mesh, &at, *m);
+            }
         }
     }
     // Without a world, still a plate to stand on (the machine's tracks are on it).

@@ -98,11 +98,13 @@ fn trs(local: &Isometry3<f64>) -> (Value, Value) {
     (json!([t.x, t.y, t.z]), json!([q.i, q.j, q.k, q.w]))
 }
 
-/// The GLB of `model` at its rest pose, with `environment` meshes (world frame) if given.
+/// The GLB of `model` at its rest pose, with its world (world frame) if given: the ground and
+/// rocks in the root node's mesh, each tree a child node `tree-{i}` at its trunk's foot
+/// (`extras.tree` its index in the world), so that a client can move it.
 pub fn glb(
     model: &Model,
     machine: &control_core::machine::Machine,
-    environment: &[(usize, Mesh)],
+    world: &crate::world::WorldMeshes,
 ) -> Vec<u8> {
     let mut bin = Binary::default();
     let mut meshes = Vec::new();
@@ -117,6 +119,10 @@ pub fn glb(
     }
     for (k, piece) in model.pieces.iter().enumerate() {
         children[piece.parent].push(first_piece + k);
+    }
+    let first_tree = first_piece + model.pieces.len();
+    if !model.nodes.is_empty() {
+        children[0].extend((0..world.trees.len()).map(|t| first_tree + t));
     }
     let up = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -std::f64::consts::FRAC_PI_2);
     let mut nodes = vec![json!({
@@ -143,7 +149,7 @@ pub fn glb(
         let mut n = json!({"name": node.name, "translation": translation, "rotation": rotation, "extras": extras});
         let mut parts = node.meshes.clone();
         if i == 0 {
-            parts.extend(environment.iter().cloned());
+            parts.extend(world.fixed.iter().cloned());
         }
         if let Some(mesh) = bin.mesh(&node.name, &parts, &mut meshes) {
             n["mesh"] = json!(mesh);
@@ -183,6 +189,18 @@ pub fn glb(
             n["mesh"] = json!(mesh);
         }
         nodes.push(n);
+    }
+    if !model.nodes.is_empty() {
+        // The root node's frame is the world's; a tree stands upright at its foot.
+        for (t, tree) in world.trees.iter().enumerate() {
+            let name = format!("tree-{t}");
+            let mut n = json!({"name": name, "translation": tree.foot_m, "extras": {"tree": t,
+                "pose": "the tree's foot; rotate about it to fell the tree"}});
+            if let Some(mesh) = bin.mesh(&name, &tree.parts, &mut meshes) {
+                n["mesh"] = json!(mesh);
+            }
+            nodes.push(n);
+        }
     }
     container(&model.machine, nodes, meshes, bin)
 }

@@ -19,7 +19,7 @@ pub mod world;
 pub use materials::{MATERIALS, Material, material};
 pub use overlays::Overlays;
 use parts::{link_meshes, undercarriage};
-pub use world::environment;
+pub use world::{TreeMeshes, WorldMeshes, environment};
 
 use control_core::hydraulics::{Actuator, Linkage};
 use control_core::kinematics::DhChain;

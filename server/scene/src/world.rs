@@ -56,10 +56,7 @@ pub fn solids(
     base_height_m: f64,
     extent_m: f64,
 ) -> Vec<Solid> {
-    let floor = world
-        .ground
-        .as_ref()
-        .map_or(0.0, |g| g.height_m + base_height_m);
+    let floor = floor_of(world, base_height_m);
     let mut out = vec![Solid {
         kind: "ground",
         material: material::GROUND,
@@ -80,31 +77,48 @@ pub fn solids(
         }
     }));
     for tree in &world.trees {
-        let (x, y) = (tree.base_m.x, tree.base_m.y);
-        let r = tree.diameter_m / 2.0;
-        let top = floor + tree.height_m;
-        out.push(Solid {
+        out.extend(tree_solids(tree, [tree.base_m.x, tree.base_m.y, floor]));
+    }
+    out
+}
+
+/// The ground's top in the scene's frame: the soil's height, or under the tracks where the
+/// world has no soil.
+fn floor_of(world: &control_core::sim::Environment, base_height_m: f64) -> f64 {
+    world
+        .ground
+        .as_ref()
+        .map_or(0.0, |g| g.height_m + base_height_m)
+}
+
+/// A tree standing at `base` (its trunk's foot): the trunk tapering to 0.4 of its diameter,
+/// the crown from 0.35 of its height to 5 % over it.
+fn tree_solids(tree: &control_core::sim::Tree, base: [f64; 3]) -> [Solid; 2] {
+    let [x, y, z] = base;
+    let r = tree.diameter_m / 2.0;
+    let h = tree.height_m;
+    [
+        Solid {
             kind: "trunk",
             material: material::BARK,
             shape: Shape::Frustum {
-                from: p(x, y, floor),
-                to: p(x, y, top),
+                from: p(x, y, z),
+                to: p(x, y, z + h),
                 from_radius_m: r,
                 to_radius_m: r * 0.4,
             },
-        });
-        out.push(Solid {
+        },
+        Solid {
             kind: "crown",
             material: material::FOLIAGE,
             shape: Shape::Frustum {
-                from: p(x, y, floor + tree.height_m * 0.35),
-                to: p(x, y, top + tree.height_m * 0.05),
-                from_radius_m: tree.height_m * 0.18,
+                from: p(x, y, z + h * 0.35),
+                to: p(x, y, z + h * 1.05),
+                from_radius_m: h * 0.18,
                 to_radius_m: 0.0,
             },
-        });
-    }
-    out
+        },
+    ]
 }
 
 impl Shape {
@@ -123,19 +137,57 @@ impl Shape {
     }
 }
 
-/// The world's [`solids`] as meshes, one per material (the ground's first).
+/// The world as the twin's GLB holds it: the ground and the rocks as one mesh per material
+/// (the ground's first), and each tree on its own, about its trunk's foot, so that a client
+/// can move the tree that is cut, carried or bunched.
+#[derive(Clone, Debug, Default)]
+pub struct WorldMeshes {
+    /// The ground and the rocks.
+    pub fixed: Vec<(usize, Mesh)>,
+    /// Per tree, in the world's order.
+    pub trees: Vec<TreeMeshes>,
+}
+
+/// One tree of [`WorldMeshes`].
+#[derive(Clone, Debug, Default)]
+pub struct TreeMeshes {
+    /// Its trunk's foot in the scene's frame, m.
+    pub foot_m: [f64; 3],
+    /// Its trunk and crown about the foot, one mesh per material.
+    pub parts: Vec<(usize, Mesh)>,
+}
+
+/// The world's [`solids`] as [`WorldMeshes`].
 pub fn environment(
     world: &control_core::sim::Environment,
     base_height_m: f64,
     extent_m: f64,
-) -> Vec<(usize, Mesh)> {
-    let mut out: Vec<(usize, Mesh)> = Vec::new();
-    for solid in solids(world, base_height_m, extent_m) {
+) -> WorldMeshes {
+    let mut out = WorldMeshes::default();
+    for solid in solids(world, base_height_m, extent_m)
+        .into_iter()
+        .filter(|s| !matches!(s.kind, "trunk" | "crown"))
+    {
         let mesh = solid.shape.mesh();
-        match out.iter_mut().find(|(m, _)| *m == solid.material) {
+        match out.fixed.iter_mut().find(|(m, _)| *m == solid.material) {
             Some((_, merged)) => merged.append(&mesh),
-            None => out.push((solid.material, mesh)),
+            None => out.fixed.push((solid.material, mesh)),
         }
     }
+    let floor = floor_of(world, base_height_m);
+    out.trees = world
+        .trees
+        .iter()
+        .map(|tree| {
+            let parts = tree_solids(tree, [0.0; 3])
+                .iter()
+                .map(|s| (s.material, s.shape.mesh()))
+                .collect();
+            TreeMeshes {
+                foot_m: [tree.base_m.x, tree.base_m.y, floor],
+                parts,
+            }
+        })
+        .collect();
     out
 }

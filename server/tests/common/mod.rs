@@ -369,3 +369,101 @@ pub async fn subscribe_channel(socket: &mut Socket, channel: u32) {
         .await
         .unwrap();
 }
+
+/// A `/joystick/input` message on client channel 1: the handle pushed `x` forward (m), the
+/// deadman held.
+pub fn reach_input(x: f64) -> Message {
+    let mut frame = vec![1u8];
+    frame.extend_from_slice(&1u32.to_le_bytes());
+    frame.extend_from_slice(
+        json!({"pose": [x, 0.0, 0.0, 0.0, 0.0, 0.0], "deadman": true})
+            .to_string()
+            .as_bytes(),
+    );
+    Message::Binary(frame.into())
+}
+
+/// As the lease holder on `operator` (a simulated feller-buncher in the tree-cutting world),
+/// fells the tree: enables, drives the head out to the trunk (reach, in rate mode) asking the
+/// arms to close every 0.4 s until `kinds` (the machine events logged so far) has `grabbed`,
+/// runs the saw, holding the handle still, until `cut`, stops it and opens the arms until
+/// `bunched`.
+pub async fn fell_a_tree<F, Fut>(
+    operator: &mut Socket,
+    services: &std::collections::BTreeMap<String, u32>,
+    kinds: F,
+) where
+    F: Fn() -> Fut,
+    Fut: Future<Output = Vec<String>>,
+{
+    let head = services["/session/head"];
+    let call = |id: u32, body: Value| service_call(head, id, &body);
+    operator
+        .send(service_call(services["/session/enable"], 900, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(operator, 900).await["ok"], true);
+    operator
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    let until = |kind: &'static str, seconds: u64| {
+        let deadline = std::time::Instant::now() + Duration::from_secs(seconds);
+        move |kinds: &[String]| {
+            assert!(
+                std::time::Instant::now() < deadline,
+                "no {kind} within {seconds} s"
+            );
+            kinds.iter().any(|k| k == kind)
+        }
+    };
+    let grabbed = until("grabbed", 20);
+    let mut id = 901;
+    loop {
+        for _ in 0..20 {
+            operator.send(reach_input(0.003)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        id += 1;
+        operator
+            .send(call(id, json!({"action": "grab"})))
+            .await
+            .unwrap();
+        assert_eq!(service_response(operator, id).await["ok"], true);
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        if grabbed(&kinds().await) {
+            break;
+        }
+    }
+    id += 1;
+    operator
+        .send(call(id, json!({"action": "saw_on"})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(operator, id).await["ok"], true);
+    // The saw goes through the trunk while the handle is held still (the input keeps the
+    // lease).
+    let cut = until("cut", 30);
+    while !cut(&kinds().await) {
+        for _ in 0..10 {
+            operator.send(reach_input(0.0)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+    for action in ["saw_off", "release"] {
+        id += 1;
+        operator
+            .send(call(id, json!({"action": action})))
+            .await
+            .unwrap();
+        assert_eq!(service_response(operator, id).await["ok"], true);
+    }
+    let bunched = until("bunched", 5);
+    while !bunched(&kinds().await) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
