@@ -1219,7 +1219,8 @@ async fn logged_kinds(addr: SocketAddr, session: &str) -> Vec<String> {
 /// fells the tree of a tree-cutting session, the watching page's twin carries the cut tree
 /// with the head and lays the bunched one on the ground; a page opened later finds it
 /// bunched (from the event log); the recording's replay shows it bunched once played past
-/// the drop, and standing again when sought back to the start.
+/// the drop, standing again when sought back to the start, and bunched when sought past the
+/// drop without playing there.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_twin_follows_the_trees_live_and_in_the_replay() {
     with_browser("trees", |b, addr| async move {
@@ -1273,6 +1274,15 @@ async fn the_twin_follows_the_trees_live_and_in_the_replay() {
         )
         .await;
         b.wait_for("standing again at the start", "window.__hydrotwin.twin.trees[0].state === 'standing'", Duration::from_secs(10)).await;
+        // Sought to the end without playing there: what was skipped is sent, and the tree
+        // lies bunched again.
+        b.eval(
+            "(() => { const s = document.querySelector('[data-testid=replay-scrubber]'); s.value = s.max; s.dispatchEvent(new Event('input')); s.dispatchEvent(new Event('change')); return true; })()",
+        )
+        .await;
+        b.wait_for("bunched after a seek past the drop", "window.__hydrotwin.twin.trees[0].state === 'bunched'", Duration::from_secs(10)).await;
+        let kinds: Vec<String> = serde_json::from_value(b.eval("window.__hydrotwin.live.treeEvents.map((e) => e.kind)").await).unwrap();
+        assert_eq!(kinds, ["grabbed", "cut", "bunched"], "each event kept once");
         b
     })
     .await;

@@ -262,10 +262,16 @@ export async function sessionView(main, id, context, replay = null) {
         case '/events': {
           // What happened to the world's trees, kept in order so that a replay that seeks
           // back (its clock goes back) shows them as they were then.
+          // A replay that seeks sends again what it skipped: each is kept once, in time order.
           const tree = /^tree (\d+)/.exec(value.message || '');
           if (tree && ['grabbed', 'cut', 'bunched'].includes(value.name)) {
-            live.treeEvents.push({ tS, kind: value.name, index: Number(tree[1]) });
-            twin.treeEvent(value.name, Number(tree[1]));
+            const event = { tS, kind: value.name, index: Number(tree[1]) };
+            const known = live.treeEvents.some((e) => e.tS === event.tS && e.kind === event.kind && e.index === event.index);
+            if (!known) {
+              live.treeEvents.push(event);
+              live.treeEvents.sort((a, b) => a.tS - b.tS);
+              twin.treesAfter(live.treeEvents);
+            }
           }
           break;
         }

@@ -833,6 +833,19 @@ fn bridge_replay(
         for frame in frames {
             let at = frame.timestamp_ns.saturating_sub(first_ns);
             if at < from_ns {
+                // Skipped by a seek: its machine events still go out, as they were, so that
+                // a client knows what had happened by then (the trees felled).
+                let events: Vec<_> = frame
+                    .messages
+                    .into_iter()
+                    .filter(|(topic, _)| *topic == Topic::Events)
+                    .collect();
+                if !events.is_empty() {
+                    let _ = tx.send(Arc::new(Frame {
+                        timestamp_ns: frame.timestamp_ns,
+                        messages: events,
+                    }));
+                }
                 continue;
             }
             // Wait until it is due, taking the controls meanwhile.
