@@ -147,11 +147,16 @@ export class Twin {
       this.animation = 0;
       if (this.disposed || !this.changed) return;
       const now = performance.now();
-      if (now - this.lastRender < 1000 / MAX_FPS - 1) {
+      const interval = 1000 / MAX_FPS;
+      const elapsed = now - this.lastRender;
+      if (elapsed < interval - 1) {
         this.animation = requestAnimationFrame(this.draw);
         return;
       }
-      this.lastRender = now;
+      // On the rate's cadence, not on this frame's: a frame that came late by part of an
+      // interval does not push the next one back (which cost a whole frame every so often).
+      const late = elapsed >= interval && elapsed < 2 * interval ? elapsed - interval : 0;
+      this.lastRender = now - late;
       this.changed = false;
       this.renderer.render(this.scene, this.camera);
       this.frames += 1;

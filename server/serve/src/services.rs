@@ -250,7 +250,8 @@ mod tests {
             assert!(names.insert(service.name_and_type().0));
         }
         assert_eq!(SessionService::from_id(0), None);
-        assert_eq!(SessionService::from_id(13), None);
+        let past = SessionService::ALL.len() as u32 + 1;
+        assert_eq!(SessionService::from_id(past), None);
     }
 
     #[test]
