@@ -18,6 +18,12 @@ const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
 const STALE_MS = 500;
 const DEG = 180 / Math.PI;
 
+/** A world event of a tree (`grabbed`, `cut`, `bunched`, its detail "tree i, …") at `tS`, or null. */
+function treeEventOf(kind, detail, tS) {
+  const tree = /^tree (\d+)/.exec(detail || '');
+  return tree && ['grabbed', 'cut', 'bunched'].includes(kind) ? { tS, kind, index: Number(tree[1]) } : null;
+}
+
 export async function sessionView(main, id, context, replay = null) {
   let info;
   try {
@@ -99,9 +105,7 @@ export async function sessionView(main, id, context, replay = null) {
       // page subscribed); a replay's come with its recording's /events.
       if (info.backend !== 'replay' && twin.trees.length && can.audit(role)) {
         const logged = await api(`/api/events?session=${encodeURIComponent(info.id)}&limit=10000`).then((r) => r.events).catch(() => []);
-        const earlier = logged
-          .filter((e) => ['grabbed', 'cut', 'bunched'].includes(e.action) && /^tree \d+/.test(e.detail || ''))
-          .map((e) => ({ tS: -Infinity, kind: e.action, index: Number(/^tree (\d+)/.exec(e.detail)[1]) }));
+        const earlier = logged.map((e) => treeEventOf(e.action, e.detail, -Infinity)).filter(Boolean);
         live.treeEvents = [...earlier, ...live.treeEvents.filter((e) => !earlier.some((x) => x.kind === e.kind && x.index === e.index))];
       }
       twin.treesAfter(live.treeEvents);
@@ -260,12 +264,11 @@ export async function sessionView(main, id, context, replay = null) {
       live.lastFrameMs = receivedMs;
       switch (topic) {
         case '/events': {
-          // What happened to the world's trees, kept in order so that a replay that seeks
-          // back (its clock goes back) shows them as they were then.
-          // A replay that seeks sends again what it skipped: each is kept once, in time order.
-          const tree = /^tree (\d+)/.exec(value.message || '');
-          if (tree && ['grabbed', 'cut', 'bunched'].includes(value.name)) {
-            const event = { tS, kind: value.name, index: Number(tree[1]) };
+          // What happened to the world's trees, kept once each and in time order: a replay
+          // that seeks sends again what it skipped, and one that seeks back (its clock goes
+          // back) shows them as they were then.
+          const event = treeEventOf(value.name, value.message, tS);
+          if (event) {
             const known = live.treeEvents.some((e) => e.tS === event.tS && e.kind === event.kind && e.index === event.index);
             if (!known) {
               live.treeEvents.push(event);

@@ -141,6 +141,17 @@ pub struct SimBackend<const N: usize> {
     events: VecDeque<MachineEvent>,
 }
 
+impl<const N: usize> SimBackend<N> {
+    /// Holds `event` in `events` for the loop; the oldest gives way when the queue is full (its room is
+    /// reserved: no allocation).
+    fn hold(events: &mut VecDeque<MachineEvent>, event: MachineEvent) {
+        if events.len() == MAX_PENDING_EVENTS {
+            events.pop_front();
+        }
+        events.push_back(event);
+    }
+}
+
 impl<const N: usize> MachineBackend<N> for SimBackend<N> {
     fn measure(&mut self) -> Result<Measured<N>, BackendFault> {
         let (joints_rad, pressures_pa) = self.sim.measure();
@@ -156,10 +167,7 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             Valves::Neutral => self.sim.step_neutral(dt_s)?,
         };
         for event in MachineEvent::of_step(&self.sim, &stepped) {
-            if self.events.len() == MAX_PENDING_EVENTS {
-                self.events.pop_front();
-            }
-            self.events.push_back(event);
+            Self::hold(&mut self.events, event);
         }
         Ok(())
     }
@@ -178,13 +186,8 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             }
         };
         if let Some(event) = world {
-            if self.events.len() == MAX_PENDING_EVENTS {
-                self.events.pop_front();
-            }
-            self.events.push_back(MachineEvent::World {
-                event,
-                tool_m: self.sim.tool_point().into(),
-            });
+            let tool_m = self.sim.tool_point().into();
+            Self::hold(&mut self.events, MachineEvent::World { event, tool_m });
         }
         true
     }
