@@ -24,6 +24,8 @@ use std::hint::black_box;
 use std::time::Instant;
 
 const TARGETS: usize = 10_000;
+/// Timed passes over the targets; the table gives their median.
+const TIMED_PASSES: usize = 3;
 
 /// SplitMix64: a tiny deterministic generator, so both solvers see the same targets.
 struct Rng(u64);
@@ -226,17 +228,26 @@ fn head_reached(
         && wrapped_difference(pose.roll_rad, target.roll_rad).abs() < tolerance
 }
 
-/// One pass over all targets: mean time per solve (solving only) and the share of targets
-/// whose answer `check` accepts (checked after the clock stops).
+/// Passes over all targets: the median of [`TIMED_PASSES`] (after one untimed pass that
+/// warms the caches, the branch predictor and the answers' pages) of the mean time per solve
+/// (solving and keeping the answer), and the share of targets whose answer `check` accepts
+/// (checked after the clock stops).
 fn sweep<T, R>(
     targets: &[T],
     mut solve: impl FnMut(&T) -> R,
     check: impl Fn(&T, &R) -> bool,
 ) -> (f64, f64) {
     let mut answers = Vec::with_capacity(targets.len());
-    let start = Instant::now();
-    answers.extend(targets.iter().map(&mut solve));
-    let per_solve_us = start.elapsed().as_secs_f64() * 1e6 / targets.len() as f64;
+    let mut per_solve_us = [0.0; TIMED_PASSES + 1];
+    for pass in &mut per_solve_us {
+        answers.clear();
+        let start = Instant::now();
+        answers.extend(targets.iter().map(&mut solve));
+        *pass = start.elapsed().as_secs_f64() * 1e6 / targets.len() as f64;
+    }
+    let timed = &mut per_solve_us[1..];
+    timed.sort_by(f64::total_cmp);
+    let per_solve_us = timed[TIMED_PASSES / 2];
     let reached = targets
         .iter()
         .zip(&answers)
@@ -343,7 +354,7 @@ fn report() {
         println!("{machine:<16} {solver:<26} {us:>14.3} {share:>9.2}%");
     }
     println!(
-        "(closed form: every returned solution within 1e-9 of the target; k: cold start from the home pose,"
+        "(median of {TIMED_PASSES} passes after a warm-up pass; closed form: every returned solution within 1e-9 of the target; k: cold start from the home pose,"
     );
     println!(" tolerance 1e-6 m / 1e-6 rad, 100 iterations, full task target checked after)\n");
 }

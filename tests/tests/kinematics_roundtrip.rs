@@ -9,8 +9,8 @@
 )]
 
 use control_core::kinematics::{
-    ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, JointLimit, KinematicsError,
-    Solutions, wrapped_difference,
+    ExcavatorSolutions, ExcavatorTarget, HeadTargetApproach1, HeadTargetApproach2, JointLimit,
+    KinematicsError, Solutions, wrapped_difference,
 };
 use hydrotwin_tests::{excavator, feller_buncher, same_angles};
 use nalgebra::Vector3;
@@ -45,7 +45,7 @@ fn within<const N: usize>(limits: [JointLimit; N]) -> impl Strategy<Value = [f64
     })
 }
 
-fn contains<const N: usize>(solutions: &Solutions<N>, q: &[f64; N]) -> bool {
+fn contains<const N: usize, const M: usize>(solutions: &Solutions<N, M>, q: &[f64; N]) -> bool {
     solutions.as_slice().iter().any(|s| same_angles(s, q, 1e-7))
 }
 
@@ -68,7 +68,11 @@ fn excavator_task(q: &[f64; 4], tool: [f64; 2]) -> ExcavatorTarget {
     }
 }
 
-fn assert_excavator_reaches(target: &ExcavatorTarget, tool: [f64; 2], solutions: &Solutions<4>) {
+fn assert_excavator_reaches(
+    target: &ExcavatorTarget,
+    tool: [f64; 2],
+    solutions: &ExcavatorSolutions,
+) {
     assert!(!solutions.is_empty(), "Ok with no solutions");
     for q in solutions.as_slice() {
         assert!(q.iter().all(|v| v.is_finite()), "non-finite solution {q:?}");

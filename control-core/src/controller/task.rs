@@ -26,8 +26,8 @@ pub trait TaskSpace<const N: usize>: Send + Sync {
     fn joint_limits(&self) -> &[JointLimit; N];
 }
 
-fn first<const N: usize>(
-    solutions: crate::kinematics::Solutions<N>,
+fn first<const N: usize, const M: usize>(
+    solutions: crate::kinematics::Solutions<N, M>,
 ) -> Result<[f64; N], KinematicsError> {
     solutions
         .first()

@@ -43,7 +43,23 @@ impl ArmPlane {
         link_angle_rad: f64,
         tool_offset_m: [f64; 2],
     ) -> Result<[[f64; 3]; 2], KinematicsError> {
-        let (s, c) = link_angle_rad.sin_cos();
+        self.solve_at(
+            radial_m,
+            height_m,
+            (link_angle_rad, link_angle_rad.sin_cos()),
+            tool_offset_m,
+        )
+    }
+
+    /// [`Self::solve`] with the last link's angle given with its `(sin, cos)`, which the
+    /// callers often know without trigonometry.
+    pub(crate) fn solve_at(
+        &self,
+        radial_m: f64,
+        height_m: f64,
+        (link_angle_rad, (s, c)): (f64, (f64, f64)),
+        tool_offset_m: [f64; 2],
+    ) -> Result<[[f64; 3]; 2], KinematicsError> {
         let [dx, dy] = tool_offset_m;
         // Stick end O3 relative to joint 2.
         let x = radial_m - (dx * c - dy * s) - self.a1_m;

@@ -13,6 +13,9 @@ const STRUCTURE_TOLERANCE: f64 = 1e-9;
 /// A target closer than this to the swing axis has no defined azimuth, m.
 const SWING_AXIS_TOLERANCE_M: f64 = 1e-9;
 
+/// The excavator's IK candidates: at most the two elbows.
+pub type ExcavatorSolutions = Solutions<4, 2>;
+
 /// Excavator task coordinates (2.2–2.4): the tool point in cylindrical coordinates and the
 /// bucket angle `θ_Z1 = θ2 + θ3 + θ4` about Z1.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -127,7 +130,7 @@ impl Excavator {
         &self,
         target: &ExcavatorTarget,
         tool_offset_m: [f64; 2],
-    ) -> Result<Solutions<4>, KinematicsError> {
+    ) -> Result<ExcavatorSolutions, KinematicsError> {
         let ExcavatorTarget {
             r_m,
             theta_rad,
@@ -175,10 +178,11 @@ impl Excavator {
         tool_offset_m: [f64; 2],
         seed_rad: &[f64; 4],
         ignore_limits: bool,
-    ) -> Result<Solutions<4>, KinematicsError> {
+    ) -> Result<ExcavatorSolutions, KinematicsError> {
         require_seed(seed_rad)?;
-        self.ik_candidates(target, tool_offset_m)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        let mut solutions = self.ik_candidates(target, tool_offset_m)?;
+        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
+        Ok(solutions)
     }
 
     /// The square task Jacobian `∂(r, θ, z, θ_Z1)/∂q` of the tool point `(dx, dy)` from the

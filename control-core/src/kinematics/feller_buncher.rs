@@ -21,6 +21,9 @@ const BEHIND_AXIS_TOLERANCE_M: f64 = 1e-12;
 /// |cos ψ| below this leaves θ free in approach 2 (2.40).
 const FREE_PITCH_TOLERANCE: f64 = 1e-12;
 
+/// Approach 1's IK candidates: at most two φ × two elbows.
+pub type Approach1Solutions = Solutions<5, 4>;
+
 /// Approach 1 target (2.11–2.12): the origin of C5 and the Euler angles θ (pitch) and
 /// ψ (roll); φ follows from the position. Suits an operator riding in the cab.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -62,6 +65,35 @@ pub struct FellerBuncherPose {
 pub struct FellerBuncher {
     chain: DhChain<5>,
     limits: [JointLimit; 5],
+}
+
+/// One branch of the swing and the head's tilt, the pitch with its `(sin, cos)`, which the
+/// arm plane needs.
+struct Branch {
+    /// φ = θ1, rad.
+    phi_rad: f64,
+    /// θ = −(θ2+θ3+θ4), rad.
+    pitch: (f64, (f64, f64)),
+    /// ψ = θ5, rad.
+    roll_rad: f64,
+}
+
+/// The wrist O4's distance from the swing axis in the arm plane of the swing `(sin φ, cos φ)`
+/// (clamped at 0), or `None` when it lies behind the axis: such a candidate is extraneous
+/// (2.14, 2.32), and reported as behind the axis if no branch gives a solution.
+fn in_front_of_swing_axis(wrist_in_base: &Vector3<f64>, (s, c): (f64, f64)) -> Option<f64> {
+    let radial_m = wrist_in_base.x * c + wrist_in_base.y * s;
+    (radial_m >= -BEHIND_AXIS_TOLERANCE_M).then_some(radial_m.max(0.0))
+}
+
+/// `angle + π` in (−π, π] for an angle in (−π, π]: what atan2 gives when both of its
+/// arguments are negated.
+fn half_turned(angle_rad: f64) -> f64 {
+    if angle_rad > 0.0 {
+        angle_rad - PI
+    } else {
+        angle_rad + PI
+    }
 }
 
 /// Accumulates why candidate branches failed, to report the most telling reason.
@@ -147,30 +179,27 @@ impl FellerBuncher {
         })
     }
 
-    /// Solves the arm plane for a wrist O4 at `wrist_in_base` with swing `phi_rad`, pitch θ
-    /// and roll ψ; pushes both elbows. O4 must lie in front of the swing axis (2.14, 2.32).
-    fn push_arm_solutions(
+    /// Solves the arm plane for a wrist O4 at `radial_m` from the swing axis on `branch`'s
+    /// swing and `height_m` above the base; pushes both elbows.
+    fn push_arm_solutions<const M: usize>(
         &self,
-        phi_rad: f64,
-        pitch_rad: f64,
-        roll_rad: f64,
-        wrist_in_base: &Vector3<f64>,
-        solutions: &mut Solutions<5>,
+        branch: &Branch,
+        (radial_m, height_m): (f64, f64),
+        solutions: &mut Solutions<5, M>,
         failures: &mut Failures,
     ) {
-        let (s, c) = phi_rad.sin_cos();
-        let radial_m = wrist_in_base.x * c + wrist_in_base.y * s;
-        if radial_m < -BEHIND_AXIS_TOLERANCE_M {
-            return; // Extraneous (2.14, 2.32); reported as behind the axis if nothing else is.
-        }
+        // The last link's angle in the arm plane is θ2+θ3+θ4 = −θ.
+        let (pitch_rad, (sin_pitch, cos_pitch)) = branch.pitch;
         let a4 = self.chain.links()[3].a_m;
-        match self
-            .arm_plane()
-            .solve(radial_m.max(0.0), wrist_in_base.z, -pitch_rad, [a4, 0.0])
-        {
+        match self.arm_plane().solve_at(
+            radial_m,
+            height_m,
+            (-pitch_rad, (-sin_pitch, cos_pitch)),
+            [a4, 0.0],
+        ) {
             Ok(elbows) => {
                 for [t2, t3, t4] in elbows {
-                    solutions.push([phi_rad, t2, t3, t4, roll_rad]);
+                    solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
                 }
             }
             Err(error) => failures.note(error),
@@ -181,10 +210,14 @@ impl FellerBuncher {
     /// `a*·cos φ + b*·sin φ = c*` with `a* = −y_d`, `b* = x_d`, `c* = −d1y` (2.19–2.21), the
     /// wrist is `O4 = p_d − Rz(φ)·d1` (2.22), and candidates with O4 behind the swing axis
     /// are extraneous (2.14). At most four candidates (two φ × two elbows), limits not applied.
+    ///
+    /// The two φ come with their sine and cosine without trigonometry: with
+    /// `h² = a*² + b*²` and `k = √(h² − c*²)`, `(cos φ, sin φ) = (a*·c* ± b*·k, b*·c* ∓ a*·k)/h²`
+    /// (φ = atan2(b*, a*) ∓ atan2(k, c*)).
     pub fn ik_approach1_candidates(
         &self,
         target: &HeadTargetApproach1,
-    ) -> Result<Solutions<5>, KinematicsError> {
+    ) -> Result<Approach1Solutions, KinematicsError> {
         let HeadTargetApproach1 {
             position_m: p,
             pitch_rad: theta,
@@ -201,7 +234,8 @@ impl FellerBuncher {
             -st * d_o.x * cp + ct * d_o.z,
         );
         let (a_star, b_star, c_star) = (-p.y, p.x, -d1.y);
-        let horizontal_m = (p.x * p.x + p.y * p.y).sqrt();
+        let horizontal2 = p.x * p.x + p.y * p.y;
+        let horizontal_m = horizontal2.sqrt();
         if horizontal_m <= SWING_AXIS_TOLERANCE_M && c_star.abs() <= SWING_AXIS_TOLERANCE_M {
             return Err(KinematicsError::Ambiguous {
                 reason: "the head is on the swing axis, where the swing angle is free",
@@ -215,21 +249,27 @@ impl FellerBuncher {
                 max_m: f64::INFINITY,
             });
         }
-        let base = b_star.atan2(a_star);
-        let spread = (horizontal_m * horizontal_m - c_star * c_star)
-            .max(0.0)
-            .sqrt()
-            .atan2(c_star);
+        let k = (horizontal2 - c_star * c_star).max(0.0).sqrt();
         let mut solutions = Solutions::default();
         let mut failures = Failures::default();
-        for phi in [base - spread, base + spread] {
-            let (s, c) = phi.sin_cos();
+        for spread in [k, -k] {
+            let c = (a_star * c_star + b_star * spread) / horizontal2;
+            let s = (b_star * c_star - a_star * spread) / horizontal2;
             let wrist = Vector3::new(
                 p.x - c * d1.x + s * d1.y,
                 p.y - s * d1.x - c * d1.y,
                 p.z - d1.z,
             );
-            self.push_arm_solutions(phi, theta, psi, &wrist, &mut solutions, &mut failures);
+            let Some(radial_m) = in_front_of_swing_axis(&wrist, (s, c)) else {
+                continue;
+            };
+            let branch = Branch {
+                phi_rad: s.atan2(c),
+                pitch: (theta, (st, ct)),
+                roll_rad: psi,
+            };
+            let wrist_in_plane = (radial_m, wrist.z);
+            self.push_arm_solutions(&branch, wrist_in_plane, &mut solutions, &mut failures);
         }
         if solutions.is_empty() {
             Err(failures.into_error())
@@ -243,6 +283,11 @@ impl FellerBuncher {
     /// `θ = atan2(−m'z/cψ, m'x/cψ)` (2.39) and `ψ = atan2(m'y, cψ)` (2.49); the wrist is
     /// `O4 = q − d5·Z5` (2.50) and candidates with O4 behind the swing axis are extraneous
     /// (2.32). At most eight candidates (two φ × two θ × two elbows), limits not applied.
+    ///
+    /// Only the first branch (φ, cψ > 0) takes trigonometry; turning φ by π negates m'x and
+    /// m'y, and negating cψ negates both of θ's arguments, so the others are
+    /// `(φ, θ+π, π−ψ)`, `(φ+π, π−θ, −ψ)` and `(φ+π, −θ, ψ−π)`, with Z5 negated on the
+    /// middle two.
     ///
     /// `cψ = 0` (X5 normal to the arm plane) leaves θ free (2.40–2.46): ambiguous.
     pub fn ik_approach2_candidates(
@@ -264,32 +309,48 @@ impl FellerBuncher {
         let m = x_axis / norm;
         let d_o = self.head_offset();
         let q = p - d_o.x * m;
-        if q.x * q.x + q.y * q.y <= SWING_AXIS_TOLERANCE_M * SWING_AXIS_TOLERANCE_M {
+        let q_horizontal2 = q.x * q.x + q.y * q.y;
+        if q_horizontal2 <= SWING_AXIS_TOLERANCE_M * SWING_AXIS_TOLERANCE_M {
             return Err(KinematicsError::Ambiguous {
                 reason: "p − a5·m is on the swing axis, where the swing angle is free",
             });
         }
-        let phi0 = q.y.atan2(q.x);
+        let q_horizontal = q_horizontal2.sqrt();
+        let (sf, cf) = (q.y / q_horizontal, q.x / q_horizontal);
+        let phi = q.y.atan2(q.x);
+        let (mx, my, mz) = (m.x * cf + m.y * sf, -m.x * sf + m.y * cf, m.z);
+        let cos_psi = (mx * mx + mz * mz).sqrt();
+        if cos_psi < FREE_PITCH_TOLERANCE {
+            return Err(KinematicsError::Ambiguous {
+                reason: "X5 is normal to the arm plane (ψ = ±90°), the pitch is free",
+            });
+        }
+        let (theta, psi) = ((-mz).atan2(mx), my.atan2(cos_psi));
+        let (st, ct) = (-mz / cos_psi, mx / cos_psi);
+        let ahead = (phi, (sf, cf));
+        let behind = (phi + PI, (-sf, -cf));
+        let branches = [
+            (ahead, (theta, (st, ct)), psi),
+            (ahead, (half_turned(theta), (-st, -ct)), half_turned(-psi)),
+            (behind, (half_turned(-theta), (st, -ct)), -psi),
+            (behind, (-theta, (-st, ct)), half_turned(psi)),
+        ];
         let mut solutions = Solutions::default();
         let mut failures = Failures::default();
-        for phi in [phi0, phi0 + PI] {
-            let (sf, cf) = phi.sin_cos();
-            let (mx, my, mz) = (m.x * cf + m.y * sf, -m.x * sf + m.y * cf, m.z);
-            let cos_psi = (mx * mx + mz * mz).sqrt();
-            if cos_psi < FREE_PITCH_TOLERANCE {
-                failures.ambiguous = Some(KinematicsError::Ambiguous {
-                    reason: "X5 is normal to the arm plane (ψ = ±90°), the pitch is free",
-                });
+        for ((phi_rad, (sf, cf)), pitch, roll_rad) in branches {
+            let (_, (st, ct)) = pitch;
+            let z5 = Vector3::new(cf * st, sf * st, ct);
+            let wrist = q - d_o.z * z5;
+            let Some(radial_m) = in_front_of_swing_axis(&wrist, (sf, cf)) else {
                 continue;
-            }
-            for sign in [1.0, -1.0] {
-                let theta = (-sign * mz).atan2(sign * mx);
-                let psi = my.atan2(sign * cos_psi);
-                let (st, ct) = theta.sin_cos();
-                let z5 = Vector3::new(cf * st, sf * st, ct);
-                let wrist = q - d_o.z * z5;
-                self.push_arm_solutions(phi, theta, psi, &wrist, &mut solutions, &mut failures);
-            }
+            };
+            let branch = Branch {
+                phi_rad,
+                pitch,
+                roll_rad,
+            };
+            let wrist_in_plane = (radial_m, wrist.z);
+            self.push_arm_solutions(&branch, wrist_in_plane, &mut solutions, &mut failures);
         }
         if solutions.is_empty() {
             Err(failures.into_error())
@@ -304,10 +365,11 @@ impl FellerBuncher {
         target: &HeadTargetApproach1,
         seed_rad: &[f64; 5],
         ignore_limits: bool,
-    ) -> Result<Solutions<5>, KinematicsError> {
+    ) -> Result<Approach1Solutions, KinematicsError> {
         require_seed(seed_rad)?;
-        self.ik_approach1_candidates(target)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        let mut solutions = self.ik_approach1_candidates(target)?;
+        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
+        Ok(solutions)
     }
 
     /// Approach 2 then [`Solutions::select`].
@@ -318,8 +380,9 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
         require_seed(seed_rad)?;
-        self.ik_approach2_candidates(target)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        let mut solutions = self.ik_approach2_candidates(target)?;
+        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
+        Ok(solutions)
     }
 
     /// Square task Jacobian for approach 1, `∂(r, θ_e, z, θ, ψ)/∂q`: the head origin in

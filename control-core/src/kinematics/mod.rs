@@ -14,9 +14,9 @@ mod solutions;
 pub use arm_plane::ArmPlane;
 pub use dh::{DhChain, DhLink};
 pub use error::KinematicsError;
-pub use excavator::{Excavator, ExcavatorPose, ExcavatorTarget};
+pub use excavator::{Excavator, ExcavatorPose, ExcavatorSolutions, ExcavatorTarget};
 pub use feller_buncher::{
-    FellerBuncher, FellerBuncherPose, HeadTargetApproach1, HeadTargetApproach2,
+    Approach1Solutions, FellerBuncher, FellerBuncherPose, HeadTargetApproach1, HeadTargetApproach2,
 };
 pub use solutions::{JointLimit, MAX_SOLUTIONS, Solutions, wrapped_difference};
 

@@ -78,23 +78,25 @@ impl JointLimit {
     }
 }
 
-/// Up to [`MAX_SOLUTIONS`] joint vectors, on the stack.
+/// Up to `M` joint vectors of `N` joints, on the stack: each closed form holds as many as it
+/// can give (two for the excavator, four for approach 1, [`MAX_SOLUTIONS`] for approach 2),
+/// so that a result is cheap to move.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Solutions<const N: usize> {
-    joints: [[f64; N]; MAX_SOLUTIONS],
+pub struct Solutions<const N: usize, const M: usize = MAX_SOLUTIONS> {
+    joints: [[f64; N]; M],
     len: usize,
 }
 
-impl<const N: usize> Default for Solutions<N> {
+impl<const N: usize, const M: usize> Default for Solutions<N, M> {
     fn default() -> Self {
         Self {
-            joints: [[0.0; N]; MAX_SOLUTIONS],
+            joints: [[0.0; N]; M],
             len: 0,
         }
     }
 }
 
-impl<const N: usize> Solutions<N> {
+impl<const N: usize, const M: usize> Solutions<N, M> {
     /// The candidates, selected first once [`Solutions::select`] has run.
     pub fn as_slice(&self) -> &[[f64; N]] {
         &self.joints[..self.len]
@@ -119,12 +121,11 @@ impl<const N: usize> Solutions<N> {
     /// are compared as they are: the closed forms give equal solutions equal values, and the
     /// selector places equivalent angles on the same turn before it de-duplicates.
     pub(crate) fn push(&mut self, q_rad: [f64; N]) {
-        let duplicate = self.as_slice().iter().any(|held| {
-            held.iter()
-                .zip(&q_rad)
-                .all(|(a, b)| (a - b).abs() <= SAME_SOLUTION_RAD)
-        });
-        if !duplicate && self.len < MAX_SOLUTIONS {
+        let duplicate = self
+            .as_slice()
+            .iter()
+            .any(|held| same_solution(held, &q_rad));
+        if !duplicate && self.len < M {
             self.joints[self.len] = q_rad;
             self.len += 1;
         }
@@ -142,9 +143,23 @@ impl<const N: usize> Solutions<N> {
         seed_rad: &[f64; N],
         ignore_limits: bool,
     ) -> Result<Self, KinematicsError> {
-        let mut kept = Self::default();
+        self.select_in_place(limits, seed_rad, ignore_limits)?;
+        Ok(self)
+    }
+
+    /// [`Self::select`] on this set, without moving it.
+    pub fn select_in_place(
+        &mut self,
+        limits: &[JointLimit; N],
+        seed_rad: &[f64; N],
+        ignore_limits: bool,
+    ) -> Result<(), KinematicsError> {
+        // Kept candidates are compacted to the front in place: the k-th is read before any
+        // write reaches index k.
+        let mut kept = 0;
         let mut least_violation: Option<(f64, KinematicsError)> = None;
-        for q in &mut self.joints[..self.len] {
+        for k in 0..self.len {
+            let mut q = self.joints[k];
             let mut inside = true;
             for i in 0..N {
                 let (angle, ok) = limits[i].place(q[i], seed_rad[i]);
@@ -152,7 +167,13 @@ impl<const N: usize> Solutions<N> {
                 inside &= ok;
             }
             if inside || ignore_limits {
-                kept.push(*q);
+                if !self.joints[..kept]
+                    .iter()
+                    .any(|held| same_solution(held, &q))
+                {
+                    self.joints[kept] = q;
+                    kept += 1;
+                }
                 continue;
             }
             let total: f64 = (0..N).map(|i| limits[i].violation(q[i])).sum();
@@ -169,22 +190,33 @@ impl<const N: usize> Solutions<N> {
                 least_violation = Some((total, error));
             }
         }
-        if let (true, Some((_, error))) = (kept.is_empty(), least_violation) {
+        self.len = kept;
+        if let (0, Some((_, error))) = (kept, least_violation) {
             return Err(error);
         }
-        let distance =
-            |q: &[f64; N]| -> f64 { q.iter().zip(seed_rad).map(|(a, b)| (a - b) * (a - b)).sum() };
-        // Insertion sort: at most eight entries, no allocation, stable.
-        let slice = &mut kept.joints[..kept.len];
-        for i in 1..slice.len() {
+        // Insertion sort by squared joint-space distance to the seed: at most eight entries,
+        // no allocation, stable.
+        let mut distance = [0.0; M];
+        for (d, q) in distance.iter_mut().zip(&self.joints[..kept]) {
+            *d = q.iter().zip(seed_rad).map(|(a, b)| (a - b) * (a - b)).sum();
+        }
+        for i in 1..kept {
             let mut j = i;
-            while j > 0 && distance(&slice[j]) < distance(&slice[j - 1]) {
-                slice.swap(j, j - 1);
+            while j > 0 && distance[j] < distance[j - 1] {
+                self.joints.swap(j, j - 1);
+                distance.swap(j, j - 1);
                 j -= 1;
             }
         }
-        Ok(kept)
+        Ok(())
     }
+}
+
+/// Two candidates closer than [`SAME_SOLUTION_RAD`] in every joint are one solution.
+fn same_solution<const N: usize>(a: &[f64; N], b: &[f64; N]) -> bool {
+    a.iter()
+        .zip(b)
+        .all(|(x, y)| (x - y).abs() <= SAME_SOLUTION_RAD)
 }
 
 /// `a − b` wrapped to (−π, π].

@@ -140,7 +140,7 @@ impl ArmJob for Fk<'_> {
     }
 }
 
-fn solutions_json<const N: usize>(solutions: &Solutions<N>) -> Value {
+fn solutions_json<const N: usize, const M: usize>(solutions: &Solutions<N, M>) -> Value {
     json!({"solutions": solutions.as_slice().iter().map(|q| json!({"joints": q.as_slice()})).collect::<Vec<_>>()})
 }
 
@@ -184,6 +184,7 @@ fn ik(args: IkArgs) -> Result<Value, Failure> {
                         roll_rad: t.roll,
                     };
                     arm.ik_approach1(&goal, &seed, args.ignore_limits)
+                        .map(|s| solutions_json(&s))
                 }
                 _ => {
                     let t: Approach2Json =
@@ -193,10 +194,11 @@ fn ik(args: IkArgs) -> Result<Value, Failure> {
                         x_axis: Vector3::from(t.x_axis),
                     };
                     arm.ik_approach2(&goal, &seed, args.ignore_limits)
+                        .map(|s| solutions_json(&s))
                 }
             }
             .map_err(|e| kinematic(&machine, e))?;
-            Ok(solutions_json(&solutions))
+            Ok(solutions)
         }
     }
 }
