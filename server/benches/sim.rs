@@ -5,8 +5,8 @@
 //!   and controller) beside the same seconds of the simulated machine alone holding its
 //!   set-points, so the controller's share shows.
 //! * Recorder throughput: 20 000 `/machine/joints` messages through [`Recorder`] (JSON
-//!   encoding, bounded queue, writer thread, zstd chunks) beside the raw `mcap` writer with
-//!   the same chunking and compression fed pre-encoded payloads.
+//!   encoding into batches, bounded queue, writer thread, zstd chunks) beside the raw `mcap`
+//!   writer with the same chunking and compression fed pre-encoded payloads.
 //!
 //! `cargo bench -p hydrotwin --bench sim`
 
@@ -19,9 +19,8 @@
 use control_core::machine::Arm;
 use control_core::sim::{Environment, MachineSim, Sensors};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use hydrotwin::record::{Recorder, Topic};
+use hydrotwin::record::{Recorder, Topic, topics};
 use hydrotwin::scenario::{self, RunOptions};
-use serde_json::json;
 use std::collections::BTreeMap;
 use std::hint::black_box;
 
@@ -67,16 +66,25 @@ fn real_time_factor(c: &mut Criterion) {
 
 const MESSAGES: u64 = 20_000;
 
-fn message(k: u64) -> serde_json::Value {
+/// The `k`-th `/machine/joints` message, as a scenario run records it.
+fn message(k: u64) -> topics::Joints {
     let x = k as f64 * 1e-3;
-    json!({"measured_rad": [x.sin(), 0.4 + 0.1 * x.cos(), -1.7, -0.7], "true_rad": [x.sin(), 0.4, -1.7, -0.7], "rate_rad_per_s": [x.cos(), 0.0, 0.0, 0.0]})
+    topics::Joints {
+        measured_rad: topics::readings(&[x.sin(), 0.4 + 0.1 * x.cos(), -1.7, -0.7]),
+        true_rad: Some(topics::readings(&[x.sin(), 0.4, -1.7, -0.7])),
+        rate_rad_per_s: Some(topics::readings(&[x.cos(), 0.0, 0.0, 0.0])),
+    }
 }
 
 fn recorder_throughput(c: &mut Criterion) {
     let dir = std::env::temp_dir();
     let path = dir.join(format!("hydrotwin-bench-{}.mcap", std::process::id()));
-    let payloads: Vec<Vec<u8>> = (0..MESSAGES)
-        .map(|k| serde_json::to_vec(&message(k)).unwrap())
+    // Both are given their messages built beforehand: the recorder encodes them (JSON) on the
+    // producer's thread, the raw writer is given the encoded bytes.
+    let messages: Vec<topics::Joints> = (0..MESSAGES).map(message).collect();
+    let payloads: Vec<Vec<u8>> = messages
+        .iter()
+        .map(|m| serde_json::to_vec(m).unwrap())
         .collect();
     let mut group = c.benchmark_group("record_20k_joint_messages");
     group.sample_size(10);
@@ -86,10 +94,8 @@ fn recorder_throughput(c: &mut Criterion) {
             let recorder =
                 Recorder::create(&path, 4096, &hydrotwin::record::RecordingInfo::default())
                     .unwrap();
-            for k in 0..MESSAGES {
-                recorder
-                    .record(Topic::Joints, k * 10_000_000, &message(k))
-                    .unwrap();
+            for (k, m) in (0..).zip(&messages) {
+                recorder.publish(k * 10_000_000, m).unwrap();
             }
             black_box(recorder.finish().unwrap())
         });
@@ -99,7 +105,8 @@ fn recorder_throughput(c: &mut Criterion) {
             let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
             let mut writer = mcap::WriteOptions::new()
                 .compression(Some(mcap::Compression::Zstd))
-                .chunk_size(Some(512 * 1024))
+                .compression_threads(hydrotwin::record::COMPRESSION_THREADS)
+                .chunk_size(Some(hydrotwin::record::CHUNK_BYTES))
                 .profile("")
                 .create(file)
                 .unwrap();

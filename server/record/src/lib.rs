@@ -17,8 +17,17 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError, sync_channel};
+use std::sync::mpsc::{
+    Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError, channel, sync_channel,
+};
+use std::sync::{Mutex, PoisonError};
 use std::thread::JoinHandle;
+
+/// Chunk size, bytes (before compression).
+pub const CHUNK_BYTES: u64 = 512 * 1024;
+/// zstd's worker threads: none, the writer thread compresses its chunks itself (a worker
+/// pool per recording would only compete with the loops for the cores).
+pub const COMPRESSION_THREADS: u32 = 0;
 
 /// Messages between forced chunk closes.
 pub const FLUSH_EVERY: u64 = 2000;
@@ -64,10 +73,53 @@ pub enum RecordError {
     WriterGone,
 }
 
-struct Item {
+/// Messages a batch holds before it goes to the writer (fewer when the queue is smaller).
+const BATCH_MESSAGES: usize = 256;
+/// Payload bytes a batch holds before it goes to the writer.
+const BATCH_BYTES: usize = 1 << 20;
+/// Longest time a message waits in the producer's batch: after this long without a batch,
+/// the writer takes the producer's.
+const BATCH_AGE: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// One message of a batch: its payload is the next `len` bytes of the batch's `bytes`.
+struct Entry {
     topic: Topic,
     log_time_ns: u64,
-    payload: Vec<u8>,
+    len: usize,
+}
+
+/// Messages encoded one after another into one buffer, handed to the writer together and
+/// handed back emptied: once the buffers have grown, a message allocates nothing.
+#[derive(Default)]
+struct Batch {
+    entries: Vec<Entry>,
+    bytes: Vec<u8>,
+}
+
+impl Batch {
+    fn clear(&mut self) {
+        self.entries.clear();
+        self.bytes.clear();
+    }
+
+    fn is_full(&self, messages: usize) -> bool {
+        self.entries.len() >= messages || self.bytes.len() >= BATCH_BYTES
+    }
+
+    fn messages(&self) -> impl Iterator<Item = (&Entry, &[u8])> {
+        let mut at = 0;
+        self.entries.iter().map(move |e| {
+            let payload = self.bytes.get(at..at + e.len).unwrap_or_default();
+            at += e.len;
+            (e, payload)
+        })
+    }
+}
+
+/// The producers' side: the batch being filled and the emptied ones the writer hands back.
+struct Producer {
+    batch: Batch,
+    spare: Receiver<Batch>,
 }
 
 /// What a finished recording holds.
@@ -132,9 +184,13 @@ pub fn library() -> String {
 
 /// A recording in progress.
 pub struct Recorder {
-    sender: Option<SyncSender<Item>>,
+    sender: Option<SyncSender<Batch>>,
     writer: Option<JoinHandle<Result<u64, RecordError>>>,
-    dropped: Arc<AtomicU64>,
+    /// Shared with the writer, which takes a batch that has waited [`BATCH_AGE`].
+    producer: Arc<Mutex<Producer>>,
+    /// Messages a batch holds before it is handed to the writer.
+    batch_messages: usize,
+    dropped: AtomicU64,
     /// Messages queued for the writer so far, and their payloads' bytes.
     queued: AtomicU64,
     queued_bytes: AtomicU64,
@@ -144,7 +200,8 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path` — its header naming hydrotwin, `info`'s metadata and attachments
-    /// first — and starts the writer with a queue of `capacity` messages.
+    /// first — and starts the writer with a queue of about `capacity` messages (in batches
+    /// of up to [`BATCH_MESSAGES`], one more being filled).
     pub fn create(path: &Path, capacity: usize, info: &RecordingInfo) -> Result<Self, RecordError> {
         let file = std::fs::File::create(path).map_err(|source| RecordError::Io {
             path: path.to_owned(),
@@ -156,7 +213,8 @@ impl Recorder {
         };
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
-            .chunk_size(Some(512 * 1024))
+            .compression_threads(COMPRESSION_THREADS)
+            .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(library())
             .create(BufWriter::new(file))
@@ -181,26 +239,39 @@ impl Recorder {
                 })
                 .map_err(mcap_error)?;
         }
-        let mut channels = BTreeMap::new();
+        let mut channels = [0u16; Topic::ALL.len()];
         for topic in Topic::ALL {
             let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
             let schema_id = writer
                 .add_schema(&topic.schema_name(), "jsonschema", &schema)
                 .map_err(mcap_error)?;
-            let channel = writer
+            channels[topic as usize] = writer
                 .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())
                 .map_err(mcap_error)?;
-            channels.insert(topic, channel);
         }
-        let (sender, receiver) = sync_channel::<Item>(capacity.max(1));
-        let path = path.to_owned();
+        let batch_messages = capacity.clamp(1, BATCH_MESSAGES);
+        let (sender, receiver) = sync_channel::<Batch>((capacity / batch_messages).max(1));
+        let (give_back, spare) = channel::<Batch>();
+        let producer = Arc::new(Mutex::new(Producer {
+            batch: Batch::default(),
+            spare,
+        }));
+        let writer_side = Writer {
+            path: path.to_owned(),
+            writer,
+            channels,
+            start_unix_ns: info.start_unix_ns,
+            count: 0,
+            unflushed: 0,
+            last_flush: std::time::Instant::now(),
+        };
         let failure = Arc::new(std::sync::OnceLock::new());
         let failed = Arc::clone(&failure);
-        let start_ns = info.start_unix_ns;
+        let shared = Arc::clone(&producer);
         let handle = std::thread::Builder::new()
             .name("mcap-writer".into())
             .spawn(move || {
-                let written = write_all(&path, writer, &channels, &receiver, start_ns);
+                let written = writer_side.write_all(&receiver, &shared, &give_back);
                 if let Err(e) = &written {
                     let _ = failed.set(with_causes(e));
                 }
@@ -213,7 +284,9 @@ impl Recorder {
         Ok(Self {
             sender: Some(sender),
             writer: Some(handle),
-            dropped: Arc::new(AtomicU64::new(0)),
+            producer,
+            batch_messages,
+            dropped: AtomicU64::new(0),
             queued: AtomicU64::new(0),
             queued_bytes: AtomicU64::new(0),
             failure,
@@ -242,36 +315,22 @@ impl Recorder {
 
     /// Queues a message without waiting; a full queue drops it and counts it. For real-time
     /// loops.
-    pub fn try_record(&self, topic: Topic, log_time_ns: u64, message: &Value) -> bool {
-        self.try_record_json(
-            topic,
-            log_time_ns,
-            serde_json::to_vec(message).unwrap_or_default(),
-        )
+    pub fn try_record<T: serde::Serialize + ?Sized>(
+        &self,
+        topic: Topic,
+        log_time_ns: u64,
+        message: &T,
+    ) -> bool {
+        self.enqueue(topic, log_time_ns, Wait::No, |bytes| encode(bytes, message))
+            .unwrap_or(false)
     }
 
     /// [`Recorder::try_record`] for a message already encoded as JSON.
-    pub fn try_record_json(&self, topic: Topic, log_time_ns: u64, payload: Vec<u8>) -> bool {
-        let Some(sender) = &self.sender else {
-            return false;
-        };
-        let bytes = payload.len() as u64;
-        let item = Item {
-            topic,
-            log_time_ns,
-            payload,
-        };
-        match sender.try_send(item) {
-            Ok(()) => {
-                self.queued.fetch_add(1, Ordering::Relaxed);
-                self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
-                true
-            }
-            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
-                self.dropped.fetch_add(1, Ordering::Relaxed);
-                false
-            }
-        }
+    pub fn try_record_json(&self, topic: Topic, log_time_ns: u64, payload: &[u8]) -> bool {
+        self.enqueue(topic, log_time_ns, Wait::No, |bytes| {
+            bytes.extend_from_slice(payload);
+        })
+        .unwrap_or(false)
     }
 
     /// Queues a message, waiting while the queue is full: nothing is lost. For offline runs.
@@ -281,11 +340,8 @@ impl Recorder {
         log_time_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
-        self.record_json(
-            topic,
-            log_time_ns,
-            serde_json::to_vec(message).unwrap_or_default(),
-        )
+        self.enqueue(topic, log_time_ns, Wait::Yes, |bytes| encode(bytes, message))
+            .map(drop)
     }
 
     /// [`Recorder::record`] for a message already encoded as JSON.
@@ -293,19 +349,12 @@ impl Recorder {
         &self,
         topic: Topic,
         log_time_ns: u64,
-        payload: Vec<u8>,
+        payload: &[u8],
     ) -> Result<(), RecordError> {
-        let sender = self.sender.as_ref().ok_or(RecordError::WriterGone)?;
-        let bytes = payload.len() as u64;
-        let item = Item {
-            topic,
-            log_time_ns,
-            payload,
-        };
-        sender.send(item).map_err(|_| RecordError::WriterGone)?;
-        self.queued.fetch_add(1, Ordering::Relaxed);
-        self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
-        Ok(())
+        self.enqueue(topic, log_time_ns, Wait::Yes, |bytes| {
+            bytes.extend_from_slice(payload);
+        })
+        .map(drop)
     }
 
     /// [`Recorder::record`] of a topic's message, on its topic.
@@ -313,9 +362,83 @@ impl Recorder {
         self.record(M::TOPIC, log_time_ns, message)
     }
 
+    /// The one place a message joins the queue: `encode` appends it to the batch being
+    /// filled, and a full batch goes to the writer. With [`Wait::No`] a batch the queue has no
+    /// room for is kept and filled no further: messages are refused (dropped and counted)
+    /// until the writer has taken it. `Ok(false)`: refused.
+    fn enqueue(
+        &self,
+        topic: Topic,
+        log_time_ns: u64,
+        wait: Wait,
+        encode: impl FnOnce(&mut Vec<u8>),
+    ) -> Result<bool, RecordError> {
+        let refused = || {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+            Ok(false)
+        };
+        let Some(sender) = &self.sender else {
+            return match wait {
+                Wait::Yes => Err(RecordError::WriterGone),
+                Wait::No => refused(),
+            };
+        };
+        let mut producer = self.producer.lock().unwrap_or_else(PoisonError::into_inner);
+        if producer.batch.is_full(self.batch_messages)
+            && !self.hand_off(&mut producer, sender, wait)?
+        {
+            return refused();
+        }
+        let batch = &mut producer.batch;
+        let start = batch.bytes.len();
+        encode(&mut batch.bytes);
+        let len = batch.bytes.len() - start;
+        batch.entries.push(Entry {
+            topic,
+            log_time_ns,
+            len,
+        });
+        self.queued.fetch_add(1, Ordering::Relaxed);
+        self.queued_bytes.fetch_add(len as u64, Ordering::Relaxed);
+        if producer.batch.is_full(self.batch_messages) {
+            self.hand_off(&mut producer, sender, wait)?;
+        }
+        Ok(true)
+    }
+
+    /// Hands the producer's batch to the writer and starts an emptied one; `false` when the
+    /// queue is full (kept) or the writer has stopped (its messages dropped and counted).
+    fn hand_off(
+        &self,
+        producer: &mut Producer,
+        sender: &SyncSender<Batch>,
+        wait: Wait,
+    ) -> Result<bool, RecordError> {
+        let next = producer.spare.try_recv().unwrap_or_default();
+        let batch = std::mem::replace(&mut producer.batch, next);
+        match wait {
+            Wait::Yes => sender
+                .send(batch)
+                .map(|()| true)
+                .map_err(|_| RecordError::WriterGone),
+            Wait::No => match sender.try_send(batch) {
+                Ok(()) => Ok(true),
+                Err(TrySendError::Full(batch)) => {
+                    producer.batch = batch;
+                    Ok(false)
+                }
+                Err(TrySendError::Disconnected(batch)) => {
+                    let lost = batch.entries.len() as u64;
+                    self.dropped.fetch_add(lost, Ordering::Relaxed);
+                    Ok(false)
+                }
+            },
+        }
+    }
+
     /// Closes the queue, waits for the writer and writes the summary and index.
     pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
-        self.sender = None;
+        self.close()?;
         let handle = self.writer.take().ok_or(RecordError::WriterGone)?;
         let messages = handle.join().map_err(|_| RecordError::WriterGone)??;
         Ok(RecordSummary {
@@ -323,64 +446,133 @@ impl Recorder {
             dropped: self.dropped.load(Ordering::Relaxed),
         })
     }
+
+    /// Hands the last batch to the writer and closes the queue.
+    fn close(&mut self) -> Result<(), RecordError> {
+        let Some(sender) = self.sender.take() else {
+            return Ok(());
+        };
+        let mut producer = self.producer.lock().unwrap_or_else(PoisonError::into_inner);
+        if producer.batch.entries.is_empty() {
+            return Ok(());
+        }
+        self.hand_off(&mut producer, &sender, Wait::Yes).map(drop)
+    }
+}
+
+/// Whether a producer waits for room in the queue (offline) or never does (real time).
+#[derive(Clone, Copy)]
+enum Wait {
+    Yes,
+    No,
+}
+
+/// `message` as JSON after `bytes` (nothing, if it cannot be encoded).
+fn encode<T: serde::Serialize + ?Sized>(bytes: &mut Vec<u8>, message: &T) {
+    let start = bytes.len();
+    if serde_json::to_writer(&mut *bytes, message).is_err() {
+        bytes.truncate(start);
+    }
 }
 
 impl Drop for Recorder {
     fn drop(&mut self) {
-        self.sender = None;
+        let _ = self.close();
         if let Some(handle) = self.writer.take() {
             let _ = handle.join();
         }
     }
 }
 
-fn write_all(
-    path: &Path,
-    mut writer: mcap::Writer<BufWriter<std::fs::File>>,
-    channels: &BTreeMap<Topic, u16>,
-    receiver: &Receiver<Item>,
+/// The writer thread's side: the file, the topics' channels, and when chunks were closed.
+struct Writer {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<std::fs::File>>,
+    channels: [u16; Topic::ALL.len()],
     start_unix_ns: u64,
-) -> Result<u64, RecordError> {
-    let mcap_error = |source| RecordError::Mcap {
-        path: path.to_owned(),
-        source,
-    };
-    let mut count = 0u64;
-    let mut unflushed = 0u64;
-    let mut last_flush = std::time::Instant::now();
-    loop {
-        let item = match receiver.recv_timeout(FLUSH_INTERVAL) {
-            Ok(item) => item,
-            Err(RecvTimeoutError::Timeout) => {
-                if unflushed > 0 {
-                    writer.flush().map_err(mcap_error)?;
-                    (unflushed, last_flush) = (0, std::time::Instant::now());
-                }
-                continue;
-            }
-            Err(RecvTimeoutError::Disconnected) => break,
-        };
-        let Some(&channel_id) = channels.get(&item.topic) else {
-            continue;
-        };
-        let header = MessageHeader {
-            channel_id,
-            sequence: count as u32,
-            log_time: start_unix_ns.saturating_add(item.log_time_ns),
-            publish_time: start_unix_ns.saturating_add(item.log_time_ns),
-        };
-        writer
-            .write_to_known_channel(&header, &item.payload)
-            .map_err(mcap_error)?;
-        count += 1;
-        unflushed += 1;
-        if count.is_multiple_of(FLUSH_EVERY) || last_flush.elapsed() >= FLUSH_INTERVAL {
-            writer.flush().map_err(mcap_error)?;
-            (unflushed, last_flush) = (0, std::time::Instant::now());
+    count: u64,
+    unflushed: u64,
+    last_flush: std::time::Instant,
+}
+
+impl Writer {
+    fn mcap_error(&self, source: mcap::McapError) -> RecordError {
+        RecordError::Mcap {
+            path: self.path.clone(),
+            source,
         }
     }
-    writer.finish().map_err(mcap_error)?;
-    Ok(count)
+
+    /// Writes batches as they come, and the producer's own once none has come for
+    /// [`BATCH_AGE`] (first those handed off before it, so the file keeps their order); gives
+    /// each batch back emptied (the producer's own is swapped for one the writer keeps);
+    /// closes a chunk every [`FLUSH_EVERY`] messages and [`FLUSH_INTERVAL`]; finishes the
+    /// file when the queue closes. The messages written.
+    fn write_all(
+        mut self,
+        receiver: &Receiver<Batch>,
+        producer: &Mutex<Producer>,
+        give_back: &Sender<Batch>,
+    ) -> Result<u64, RecordError> {
+        let mut kept = Batch::default();
+        let write_and_give_back = |this: &mut Self, mut batch: Batch| {
+            this.write(&batch)?;
+            batch.clear();
+            let _ = give_back.send(batch);
+            Ok::<_, RecordError>(())
+        };
+        loop {
+            match receiver.recv_timeout(BATCH_AGE) {
+                Ok(batch) => write_and_give_back(&mut self, batch)?,
+                Err(RecvTimeoutError::Timeout) => {
+                    {
+                        let mut producer = producer.lock().unwrap_or_else(PoisonError::into_inner);
+                        if !producer.batch.entries.is_empty() {
+                            std::mem::swap(&mut producer.batch, &mut kept);
+                        }
+                    }
+                    while let Ok(batch) = receiver.try_recv() {
+                        write_and_give_back(&mut self, batch)?;
+                    }
+                    self.write(&kept)?;
+                    kept.clear();
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            if self.unflushed > 0 && self.last_flush.elapsed() >= FLUSH_INTERVAL {
+                self.flush()?;
+            }
+        }
+        self.writer.finish().map_err(|e| self.mcap_error(e))?;
+        Ok(self.count)
+    }
+
+    fn write(&mut self, batch: &Batch) -> Result<(), RecordError> {
+        for (entry, payload) in batch.messages() {
+            let log_time = self.start_unix_ns.saturating_add(entry.log_time_ns);
+            let header = MessageHeader {
+                channel_id: self.channels[entry.topic as usize],
+                sequence: self.count as u32,
+                log_time,
+                publish_time: log_time,
+            };
+            if let Err(e) = self.writer.write_to_known_channel(&header, payload) {
+                return Err(self.mcap_error(e));
+            }
+            self.count += 1;
+            self.unflushed += 1;
+            if self.count.is_multiple_of(FLUSH_EVERY) {
+                self.flush()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush().map_err(|e| self.mcap_error(e))?;
+        (self.unflushed, self.last_flush) = (0, std::time::Instant::now());
+        Ok(())
+    }
 }
 
 /// One recorded message.
@@ -520,7 +712,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<Recovered, RecordError> {
     let mut skipped = 0;
     for m in &recording.messages {
         match Topic::from_name(&m.topic) {
-            Some(topic) => recorder.record_json(topic, m.log_time_ns, m.data.clone())?,
+            Some(topic) => recorder.record_json(topic, m.log_time_ns, &m.data)?,
             None => skipped += 1,
         }
     }

@@ -564,7 +564,7 @@ fn bridge_live(
             let event = Arc::new(event_frame(&e, &mut events, shape.start_unix_ns));
             if let Some((recorder, _)) = &recording {
                 for (topic, payload) in &event.messages {
-                    recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());
+                    recorder.try_record_json(*topic, event.timestamp_ns, payload);
                 }
             }
             // Streamed on its own, not kept as the latest frame.
@@ -593,7 +593,7 @@ fn bridge_live(
                 recorder.try_record_json(
                     Topic::Scene,
                     frame.timestamp_ns,
-                    shape.scene.fixed(stamp_ns).encode(),
+                    &shape.scene.fixed(stamp_ns).encode(),
                 );
                 fixed_scene_due_ns = frame
                     .timestamp_ns
@@ -607,7 +607,7 @@ fn bridge_live(
                     }
                     last_mode = Some(payload.clone());
                 }
-                recorder.try_record_json(*topic, frame.timestamp_ns, payload.clone());
+                recorder.try_record_json(*topic, frame.timestamp_ns, payload);
             }
             if let Some(why) = recorder.failure().filter(|_| !failure_noted) {
                 failure_noted = true;
@@ -637,7 +637,7 @@ fn bridge_live(
         let event = event_frame(&e, &mut events, shape.start_unix_ns);
         if let Some((recorder, _)) = &recording {
             for (topic, payload) in &event.messages {
-                recorder.try_record_json(*topic, event.timestamp_ns, payload.clone());
+                recorder.try_record_json(*topic, event.timestamp_ns, payload);
             }
         }
     }
