@@ -2,8 +2,9 @@
 //!
 //! * Real-time factor of the excavator with the controller at 1 kHz (target ≥ 200×): the
 //!   `line-up` scenario (5 simulated seconds of arm dynamics, hydraulics, sensors, joystick
-//!   and controller) beside the same seconds of the simulated machine alone holding its
-//!   set-points, so the controller's share shows.
+//!   and controller) beside the same run recording its MCAP and writing its `.npy` trace
+//!   (target ≤ 1.3× the bare run) and beside the same seconds of the simulated machine alone
+//!   holding its set-points, so the controller's share shows.
 //! * Recorder throughput: 20 000 `/machine/joints` messages through [`Recorder`] (JSON
 //!   encoding into batches, bounded queue, writer thread, zstd chunks) beside the raw `mcap`
 //!   writer with the same chunking and compression fed pre-encoded payloads.
@@ -44,6 +45,17 @@ fn real_time_factor(c: &mut Criterion) {
     group.bench_function("scenario_with_controller", |b| {
         b.iter(|| black_box(scenario::run(&line_up, &RunOptions::default()).unwrap()));
     });
+    // Issue 25 item 3: the same run recording its MCAP and writing its trace (as NumPy's
+    // `.npy`), against the bare run above.
+    let dir = std::env::temp_dir();
+    let recorded = RunOptions {
+        out: Some(dir.join(format!("hydrotwin-bench-{}.mcap", std::process::id()))),
+        trace: Some(dir.join(format!("hydrotwin-bench-{}.npy", std::process::id()))),
+        ..RunOptions::default()
+    };
+    group.bench_function("scenario_recorded_and_traced", |b| {
+        b.iter(|| black_box(scenario::run(&line_up, &recorded).unwrap()));
+    });
     group.bench_function("machine_alone_baseline", |b| {
         b.iter(|| {
             let mut sim = MachineSim::new(
@@ -62,6 +74,9 @@ fn real_time_factor(c: &mut Criterion) {
         });
     });
     group.finish();
+    for path in [recorded.out, recorded.trace].into_iter().flatten() {
+        let _ = std::fs::remove_file(path);
+    }
 }
 
 const MESSAGES: u64 = 20_000;

@@ -54,7 +54,7 @@ fn run_with_trace(text: &str, seed: u64, label: &str) -> (RunResult, Trace) {
         &s,
         &RunOptions {
             seed: Some(seed),
-            trace_csv: Some(path.clone()),
+            trace: Some(path.clone()),
             ..RunOptions::default()
         },
     )

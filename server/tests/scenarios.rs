@@ -861,3 +861,98 @@ fn check_the_hold_on_the_rock(trainee: &str, held: &str) {
         let _ = std::fs::remove_file(&path);
     }
 }
+
+/// Issue 25 item 3: `--trace FILE.npy` writes the trace as NumPy's `.npy`, one named float64
+/// field per signal; NumPy itself (the independent reader) reads back the CSV's columns and
+/// values, bit for bit, and the recording written beside it is whole.
+#[test]
+fn a_trace_as_npy_reads_back_in_numpy_as_the_csv_reads() {
+    let numpy = std::process::Command::new("python3")
+        .args(["-c", "import numpy"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        numpy || std::env::var_os("CI").is_none(),
+        "CI: python3 with numpy is required (scripts/python-requirements.txt)"
+    );
+    let (csv, npy, mcap) = (temp("trace.csv"), temp("trace.npy"), temp("trace.mcap"));
+    let (code, out) = cli(&[
+        "sim",
+        "run",
+        "--scenario",
+        "line-up",
+        "--seed",
+        "2",
+        "--trace",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let (code, out) = cli(&[
+        "sim",
+        "run",
+        "--scenario",
+        "line-up",
+        "--seed",
+        "2",
+        "--trace",
+        npy.to_str().unwrap(),
+        "--out",
+        mcap.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{out}");
+    let printed: Value = serde_json::from_str(&out).unwrap();
+    let recording = read(&mcap).unwrap();
+    assert!(!recording.truncated);
+    assert_eq!(printed["recorded"]["dropped"], 0);
+    assert_eq!(
+        printed["recorded"]["messages"].as_u64().unwrap(),
+        recording.messages.len() as u64
+    );
+    // 5 s at 100 Hz on each state topic, the run's mode once.
+    assert_eq!(recording.topic(Topic::Joints).count(), 500);
+    assert_eq!(recording.topic(Topic::ControlMode).count(), 1);
+    if !numpy {
+        eprintln!("skipped the NumPy read: python3 with numpy is not here");
+        return;
+    }
+    let checked = std::process::Command::new("python3")
+        .args([
+            "-c",
+            r#"
+import csv, json, math, sys
+import numpy
+array = numpy.load(sys.argv[1])
+with open(sys.argv[2], newline="") as f:
+    rows = list(csv.reader(f))
+names, rows = rows[0], rows[1:]
+same = lambda a, b: a == b or (math.isnan(a) and math.isnan(b))
+mismatches = sum(
+    not same(float(row[j]), float(array[name][i]))
+    for j, name in enumerate(names)
+    for i, row in enumerate(rows)
+)
+print(json.dumps({
+    "names": list(array.dtype.names) == names,
+    "float64": all(array.dtype[n] == numpy.dtype("<f8") for n in names),
+    "shape": list(array.shape),
+    "rows": len(rows),
+    "mismatches": mismatches,
+}))
+"#,
+        ])
+        .arg(&npy)
+        .arg(&csv)
+        .output()
+        .unwrap();
+    let report: Value = serde_json::from_slice(&checked.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&checked.stderr)));
+    assert_eq!(report["names"], true, "{report}");
+    assert_eq!(report["float64"], true, "{report}");
+    assert_eq!(report["rows"], 5000, "{report}");
+    assert_eq!(report["shape"], serde_json::json!([5000]), "{report}");
+    assert_eq!(report["mismatches"], 0, "{report}");
+    for path in [csv, npy, mcap] {
+        std::fs::remove_file(path).unwrap();
+    }
+}

@@ -207,6 +207,17 @@ impl Recorder {
             path: path.to_owned(),
             source,
         })?;
+        Self::from_file(file, path, capacity, info)
+    }
+
+    /// [`Self::create`] into `file`, already created at `path` (so that a caller can fail
+    /// at once on a path it cannot write, and record from another thread).
+    pub fn from_file(
+        file: std::fs::File,
+        path: &Path,
+        capacity: usize,
+        info: &RecordingInfo,
+    ) -> Result<Self, RecordError> {
         let mcap_error = |source| RecordError::Mcap {
             path: path.to_owned(),
             source,
@@ -214,6 +225,7 @@ impl Recorder {
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(COMPRESSION_THREADS)
+            .compression_level(1)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(library())
@@ -340,8 +352,10 @@ impl Recorder {
         log_time_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
-        self.enqueue(topic, log_time_ns, Wait::Yes, |bytes| encode(bytes, message))
-            .map(drop)
+        self.enqueue(topic, log_time_ns, Wait::Yes, |bytes| {
+            encode(bytes, message)
+        })
+        .map(drop)
     }
 
     /// [`Recorder::record`] for a message already encoded as JSON.

@@ -29,7 +29,8 @@ pub(super) struct RunArgs {
     /// Record the run to this MCAP file.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Write the per-tick trace of every metric signal as CSV to this file.
+    /// Write the per-tick trace of every metric signal to this file: a NumPy array (one named
+    /// float64 field per signal) when it ends in `.npy`, else CSV.
     #[arg(long)]
     trace: Option<PathBuf>,
     /// The force estimate's free-motion model instead of the scenario's: dynamic, static, or
@@ -83,7 +84,7 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
                 machine: args.machine,
                 seed: args.seed,
                 out: args.out,
-                trace_csv: args.trace,
+                trace: args.trace,
                 load_model,
             };
             let result = scenario::run(&loaded, &options).map_err(failure)?;

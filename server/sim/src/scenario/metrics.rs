@@ -123,14 +123,77 @@ impl Trace {
         self.names.iter().position(|n| n == name)
     }
 
-    /// Writes the trace as CSV, a header of signal names and one line per tick.
-    pub fn write_csv(&self, path: &std::path::Path) -> std::io::Result<()> {
-        use std::io::Write;
-        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    /// Writes the trace to `path`: [`Self::write_npy`] when its name ends in `.npy`, else
+    /// [`Self::write_csv`].
+    pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let out = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(path)?);
+        if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("npy"))
+        {
+            self.write_npy(out)
+        } else {
+            self.write_csv(out)
+        }
+    }
+
+    /// Writes the trace as CSV, a header of signal names and one line per tick (each value
+    /// as Rust prints an `f64`: the shortest decimal that reads back the same).
+    pub fn write_csv(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
         writeln!(out, "{}", self.names.join(","))?;
         for row in self.rows() {
-            let line: Vec<String> = row.iter().map(f64::to_string).collect();
-            writeln!(out, "{}", line.join(","))?;
+            for (i, value) in row.iter().enumerate() {
+                if i > 0 {
+                    out.write_all(b",")?;
+                }
+                write!(out, "{value}")?;
+            }
+            out.write_all(b"\n")?;
+        }
+        out.flush()
+    }
+
+    /// Writes the trace as a NumPy `.npy` file (format 1.0, or 2.0 for a header over 64 KiB):
+    /// a structured array with one little-endian float64 field per signal, named as the
+    /// CSV's header, one record per tick — `numpy.load(path)["tool:x"]`, or
+    /// `pandas.DataFrame(numpy.load(path))`. The values are the trace's own, bit for bit.
+    pub fn write_npy(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
+        let fields: String = self
+            .names
+            .iter()
+            .map(|n| {
+                format!(
+                    "('{}', '<f8'), ",
+                    n.replace('\\', "\\\\").replace('\'', "\\'")
+                )
+            })
+            .collect();
+        let rows = self.data.len().checked_div(self.width()).unwrap_or(0);
+        let mut header =
+            format!("{{'descr': [{fields}], 'fortran_order': False, 'shape': ({rows},), }}");
+        // The magic, the version, the header's length, then the header padded with spaces
+        // and ended by a newline so that the data start on a 64-byte boundary.
+        let long = header.len() + 11 > usize::from(u16::MAX);
+        let prefix = if long { 12 } else { 10 };
+        let padded = (prefix + header.len() + 1).div_ceil(64) * 64;
+        header.extend(std::iter::repeat_n(' ', padded - prefix - header.len() - 1));
+        header.push('\n');
+        out.write_all(b"\x93NUMPY")?;
+        if long {
+            out.write_all(&[2, 0])?;
+            let len = u32::try_from(header.len())
+                .map_err(|_| std::io::Error::other("the trace has too many signals for .npy"))?;
+            out.write_all(&len.to_le_bytes())?;
+        } else {
+            out.write_all(&[1, 0])?;
+            out.write_all(&(header.len() as u16).to_le_bytes())?;
+        }
+        out.write_all(header.as_bytes())?;
+        let mut bytes = Vec::with_capacity(8 * 4096);
+        for values in self.data.chunks(4096) {
+            bytes.clear();
+            bytes.extend(values.iter().flat_map(|v| v.to_le_bytes()));
+            out.write_all(&bytes)?;
         }
         out.flush()
     }

@@ -5,6 +5,7 @@
 mod build;
 mod file;
 mod metrics;
+mod recording;
 mod run;
 mod simulate;
 mod tick;

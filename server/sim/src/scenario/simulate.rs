@@ -13,6 +13,7 @@ use super::file::{Action, MetricKind, ScenarioFile, SensorQuality};
 use super::metrics::{
     self, EnergyBooks, EventRecord, MachineSignals, MetricResult, Trace, identify, profile_at,
 };
+use super::recording::{RecordedTick, RecordingSetup, RecordingThread};
 use super::tick::{Labels, TickRecord};
 use crate::identify::LoadModelChoice;
 use crate::input::FileError;
@@ -25,9 +26,8 @@ use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
 use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
-use hydrotwin_record::topics::{self, Reading, readings};
-use hydrotwin_record::{RecordSummary, Recorder, RecordingInfo};
-use hydrotwin_scene::urdf::Frames;
+use hydrotwin_record::topics;
+use hydrotwin_record::{RecordSummary, RecordingInfo};
 use nalgebra::Vector3;
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -45,8 +45,9 @@ pub struct RunOptions {
     pub seed: Option<u64>,
     /// Record MCAP here.
     pub out: Option<PathBuf>,
-    /// Write the per-tick trace (every metric signal) as CSV here.
-    pub trace_csv: Option<PathBuf>,
+    /// Write the per-tick trace (every metric signal) here: a NumPy `.npy` array when the
+    /// name ends in `.npy`, else CSV.
+    pub trace: Option<PathBuf>,
     /// The free-motion model instead of the scenario's.
     pub load_model: Option<LoadModelChoice>,
 }
@@ -149,13 +150,9 @@ pub(super) struct Run<'a, const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N
     trace: Trace,
     row: Vec<f64>,
     events: Vec<EventRecord>,
-    /// The recorder and its time 0 (Unix ns), when recording.
-    recorder: Option<(Recorder, u64)>,
+    /// The recording, when recording: built and written off this thread.
+    recording: Option<RecordingThread<N>>,
     record_every: u64,
-    /// The URDF's links, posed on `/tf`.
-    frames: Frames,
-    /// `/scene`, when recording, and the recording time (ns) its fixed part is due again.
-    scene: Option<(crate::described::Scene, u64)>,
 }
 
 impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clone + 'static>
@@ -222,21 +219,12 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         let ticks = (file.duration_s * file.control_rate_hz).round() as u64;
         let mut trace = Trace::new(TickRecord::<N>::column_names(&labels));
         trace.reserve_rows(ticks as usize);
-        let recorder = match &options.out {
-            Some(path) => Some(open_recording(path, file, options, machine, seed)?),
+        let recording = match &options.out {
+            Some(path) => Some(RecordingThread::start(open_recording::<N>(
+                path, file, options, machine, seed, &labels,
+            )?)?),
             None => None,
         };
-        if let Some((r, _)) = &recorder {
-            r.publish(
-                0,
-                &topics::ControlMode {
-                    mode: Some(file.mode.name().to_owned()),
-                    reflection: Some(vec![file.reflection.name().to_owned(); 6]),
-                    scenario: Some(file.name.clone()),
-                    ..topics::ControlMode::default()
-                },
-            )?;
-        }
         Ok(Self {
             file,
             options,
@@ -264,14 +252,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             trace,
             events: Vec::new(),
             record_every: ((file.control_rate_hz / RECORD_RATE_HZ).round() as u64).max(1),
-            frames: Frames::of(machine),
-            scene: recorder.as_ref().map(|_| {
-                (
-                    crate::described::Scene::new(machine, &environment(file, machine)),
-                    0,
-                )
-            }),
-            recorder,
+            recording,
             labels,
         })
     }
@@ -289,7 +270,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         let (dt, machine) = (self.dt, self.machine);
         let t = tick as f64 * dt;
         let mut new_events = self.timed_events(t);
-        let compute_started = self.recorder.as_ref().map(|_| Instant::now());
+        let compute_started = self.recording.as_ref().map(|_| Instant::now());
         let (joints_measured, pressures_measured) = self.sim.measure();
         // The base's tilt at the same instant (an inclinometer read with the resolvers and
         // transducers): what the trace's `base:*` and `/machine/tip` hold beside them, so
@@ -381,12 +362,8 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         record.flatten(&self.labels, &mut self.row);
         self.trace.push(&self.row);
         for (kind, detail) in new_events {
-            if let Some((r, start_unix_ns)) = &self.recorder {
-                let at = ns(t);
-                r.publish(
-                    at,
-                    &topics::Log::event(&kind, &detail, start_unix_ns.saturating_add(at)),
-                )?;
+            if let Some(recording) = &mut self.recording {
+                recording.event(ns(t), &kind, &detail)?;
             }
             self.events.push(EventRecord {
                 t_s: t,
@@ -395,7 +372,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             });
         }
         if tick.is_multiple_of(self.record_every) {
-            self.record(tick, &record, &out, compute_us)?;
+            self.record(tick, record, &out, compute_us)?;
         }
         Ok(())
     }
@@ -491,138 +468,39 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
         }
     }
 
-    /// The recording's messages of tick `tick` (when the run records).
+    /// Hands tick `tick` to the recording (when the run records).
     fn record(
         &mut self,
         tick: u64,
-        record: &TickRecord<N>,
+        record: TickRecord<N>,
         out: &Outputs<N>,
         compute_us: f64,
     ) -> Result<(), ScenarioError> {
-        let Some((r, start_unix_ns)) = &self.recorder else {
+        let Some(recording) = &mut self.recording else {
             return Ok(());
         };
-        let at = ns(record.t_s);
-        let tilt = &record.machine.tilt;
-        if let Some((scene, due_ns)) = &mut self.scene {
-            let stamp = start_unix_ns.saturating_add(at);
-            if at >= *due_ns {
-                r.publish(at, &scene.fixed(stamp))?;
-                *due_ns = at.saturating_add(crate::described::Scene::FIXED_EVERY_NS);
-            }
-            let overlays =
-                scene.overlays(&record.joints_measured_rad, &record.force, &record.target);
-            r.publish(
-                at,
-                &scene.moving(&record.joints_measured_rad, &overlays, stamp),
-            )?;
-        }
-        r.publish(
-            at,
-            &crate::described::transforms(
-                &self.frames,
-                &record.joints_measured_rad,
-                Some((tilt.roll_rad, tilt.pitch_rad, tilt.heave_m)),
-                start_unix_ns.saturating_add(at),
-            ),
-        )?;
-        let contact = self.sim.contact();
-        r.publish(
-            at,
-            &topics::Joints {
-                measured_rad: readings(&record.joints_measured_rad),
-                true_rad: Some(readings(&record.joints_rad)),
-                rate_rad_per_s: Some(readings(&record.rates_rad_per_s)),
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::Pressures {
-                measured_pa: topics::reading_pairs(&record.pressures_measured_pa),
-                true_pa: Some(topics::reading_pairs(&record.pressures_pa)),
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::Tip {
-                position_m: Some(record.tool_m.map(Reading)),
-                tip_over_margin_m: Reading(record.tip_margin_m),
-                base: Some(topics::BaseTilt::from(&record.machine.tilt)),
-            },
-        )?;
-        r.publish(at, &topics::Pump::from(&record.machine.pump))?;
-        r.publish(
-            at,
-            &topics::ContactEstimate {
-                force: readings(&record.force),
-                coordinates: self
-                    .labels
-                    .coordinates
-                    .iter()
-                    .map(|n| (*n).to_owned())
-                    .collect(),
-                condition: out
-                    .force
-                    .as_ref()
-                    .map(|e| e.condition)
-                    .filter(|c| c.is_finite()),
-                damped: Some(out.flags.force_damped),
-                saturated: Some(out.flags.force_saturated),
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::ContactTrue {
-                force_n: Some(record.contact_n),
-                point_m: Some(contact.point_m.into()),
-                operator: readings(&record.true_force),
-            },
-        )?;
-        let state = self.joystick.state();
-        r.publish(
-            at,
-            &topics::JoystickState {
-                pose: state.pose,
-                velocity: state.velocity,
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::JoystickStiffness {
-                stiffness: record.stiffness,
-                damping: out.master.axes.map(|a| a.damping),
-                offset: record.offset,
-                band: Some(self.controller.gains().map(|g| [g.kp_min, g.kp_max])),
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::ControlCommand {
-                setpoints_rad: readings(&record.setpoints_rad),
-                target: readings(&record.target),
-                target_rate: Some(readings(&out.target_rate)),
-            },
-        )?;
-        r.publish(
-            at,
-            &topics::LoopTiming {
-                tick,
-                time_s: None,
-                unix_time_ns: None,
-                period_s: Some(self.dt),
-                compute_us: Some(compute_us),
-                commands_applied: None,
-                since_start: None,
-                recent: None,
-            },
-        )?;
-        Ok(())
+        recording.tick(RecordedTick {
+            tick,
+            record,
+            compute_us,
+            condition: out
+                .force
+                .as_ref()
+                .map(|e| e.condition)
+                .filter(|c| c.is_finite()),
+            force_damped: out.flags.force_damped,
+            force_saturated: out.flags.force_saturated,
+            target_rate: out.target_rate,
+            damping: out.master.axes.map(|a| a.damping),
+            band: self.controller.gains().map(|g| [g.kp_min, g.kp_max]),
+            joystick_velocity: self.joystick.state().velocity,
+            contact_point_m: self.sim.contact().point_m.into(),
+        })
     }
 
-    /// The metrics over the trace, the trace's CSV, the recording closed, the final state.
-    fn finish(self) -> Result<RunResult, ScenarioError> {
+    /// Every metric of the scenario over the trace and the events.
+    fn metrics(&self, sim_time_s: f64) -> Result<Vec<MetricResult>, ScenarioError> {
         let file = self.file;
-        let sim_time_s = self.ticks as f64 * self.dt;
         let mut results: Vec<MetricResult> = Vec::with_capacity(file.metrics.len());
         let mut identification: Option<Value> = None;
         for m in &file.metrics {
@@ -649,15 +527,35 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
                 )
             })?);
         }
-        if let Some(path) = &self.options.trace_csv {
-            self.trace
-                .write_csv(path)
-                .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))?;
-        }
-        let recorded = match self.recorder {
-            Some((r, _)) => Some(r.finish()?),
-            None => None,
-        };
+        Ok(results)
+    }
+
+    /// The metrics over the trace, the trace's file (written beside them), the recording
+    /// closed, the final state.
+    fn finish(self) -> Result<RunResult, ScenarioError> {
+        let file = self.file;
+        let sim_time_s = self.ticks as f64 * self.dt;
+        let trace = &self.trace;
+        let (results, written) = std::thread::scope(|scope| {
+            let writing = self.options.trace.as_deref().map(|path| {
+                scope.spawn(move || {
+                    trace
+                        .write(path)
+                        .map_err(|e| ScenarioError::Simulation(format!("{}: {e}", path.display())))
+                })
+            });
+            let results = self.metrics(sim_time_s);
+            let written = writing.map_or(Ok(()), |w| {
+                w.join().unwrap_or_else(|_| {
+                    Err(ScenarioError::Simulation(
+                        "the trace's writer panicked".into(),
+                    ))
+                })
+            });
+            (results, written)
+        });
+        let (results, ()) = (results?, written?);
+        let recorded = self.recording.map(RecordingThread::finish).transpose()?;
         let mut final_state_bits: Vec<u64> = self
             .sim
             .joints_rad()
@@ -767,16 +665,18 @@ fn start_pose<const N: usize>(
     })
 }
 
-/// The run's recording at `path`: starting now, saying which machine, scenario, seed, modes
-/// and free-motion model it is of, with the machine file, its URDF and its GLB in the
-/// scenario's world attached.
-fn open_recording(
+/// The run's recording at `path` (created here, so that a path that cannot be written
+/// fails at once): starting now, saying which machine, scenario, seed, modes and free-motion
+/// model it is of, with the machine file, its URDF and its GLB in the scenario's world
+/// attached (built by the recording thread).
+fn open_recording<const N: usize>(
     path: &std::path::Path,
     file: &ScenarioFile,
     options: &RunOptions,
     machine: &Machine,
     seed: u64,
-) -> Result<(Recorder, u64), ScenarioError> {
+    labels: &Labels,
+) -> Result<RecordingSetup, ScenarioError> {
     let spec = options.machine.as_deref().unwrap_or(&file.machine);
     let load_model = options
         .load_model
@@ -794,8 +694,26 @@ fn open_recording(
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
-    let attachments =
-        crate::described::machine_attachments(spec, machine, &environment(file, machine));
-    let info = RecordingInfo::now(metadata, attachments);
-    Ok((Recorder::create(path, 4096, &info)?, info.start_unix_ns))
+    let created = std::fs::File::create(path).map_err(|source| {
+        ScenarioError::Record(hydrotwin_record::RecordError::Io {
+            path: path.to_owned(),
+            source,
+        })
+    })?;
+    Ok(RecordingSetup {
+        path: path.to_owned(),
+        file: created,
+        info: RecordingInfo::now(metadata, Vec::new()),
+        spec: spec.to_owned(),
+        machine: machine.clone(),
+        world: environment(file, machine),
+        mode: topics::ControlMode {
+            mode: Some(file.mode.name().to_owned()),
+            reflection: Some(vec![file.reflection.name().to_owned(); 6]),
+            scenario: Some(file.name.clone()),
+            ..topics::ControlMode::default()
+        },
+        coordinates: labels.coordinates.iter().map(|c| (*c).to_owned()).collect(),
+        period_s: 1.0 / file.control_rate_hz,
+    })
 }
