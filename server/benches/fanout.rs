@@ -1,15 +1,16 @@
-//! WebSocket fan-out: 100 `foxglove.websocket.v1` clients on loopback, each subscribed to the
+//! WebSocket fan-out: 500 `foxglove.websocket.v1` clients on loopback, each subscribed to the
 //! seven state topics of the simulated excavator's session (channels 1–7, `/loop/timing`
 //! last; the console's tip, true-contact and handle topics are left out): 7 messages a frame,
 //! a frame every 17th tick of the 1 kHz loop (58.8 Hz), beside a bare tokio-tungstenite
 //! server broadcasting frames of the same shape (7 binary messages, 60 Hz) from a thread to
-//! 100 clients, in the same run.
+//! 500 clients, in the same run (issue 25 item 4; the budget: p99 ≤ 20 ms, ≤ 1.3× the bare
+//! broadcast).
 //!
 //! Each criterion iteration is one frame; its time is the latency from the loop's tick (its
 //! `unix_time_ns` stamp on `/loop/timing`, the frame's last message) to the moment the last
-//! of the 100 clients has it. Printed beside: the per-client latency p50/p99/max, and the
+//! of the 500 clients has it. Printed beside: the per-client latency p50/p99/max, and the
 //! loop's p99 period error over its recent window (5–10 s, all of it under the load) with no
-//! client and with 100 (the ratio should be ~1: the loop never waits on the network).
+//! client and with 500 (the ratio should be ~1: the loop never waits on the network).
 //!
 //! `cargo bench -p hydrotwin --bench fanout`
 
@@ -31,7 +32,7 @@ use tokio::sync::{broadcast, mpsc};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
-const CLIENTS: usize = 100;
+const CLIENTS: usize = 500;
 /// The subscription id clients give `/loop/timing` (channel 7).
 const TIMING: u32 = 7;
 
@@ -245,7 +246,7 @@ fn fanout(c: &mut Criterion) {
         p99
     });
 
-    let mut group = c.benchmark_group("fanout_100_clients");
+    let mut group = c.benchmark_group(format!("fanout_{CLIENTS}_clients"));
     let (server, mut frames) = runtime.block_on(async {
         let server = hydrotwin_server().await;
         let frames = clients(server.addr).await;

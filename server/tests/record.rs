@@ -103,3 +103,41 @@ fn a_full_queue_drops_for_real_time_producers_and_counts() {
     assert_eq!(read(&path).unwrap().messages.len() as u64, accepted);
     std::fs::remove_file(&path).unwrap();
 }
+
+/// Issue 25 item 2: a real-time producer's messages, fewer than a batch, reach the file in a
+/// closed chunk within a second while the recording goes on (the writer takes a batch that
+/// has waited), in order; none is lost at the end.
+#[test]
+fn a_few_messages_reach_the_file_within_a_second_while_recording_goes_on() {
+    let path = temp("latency");
+    let recorder =
+        Recorder::create(&path, 4096, &hydrotwin::record::RecordingInfo::default()).unwrap();
+    for k in 0..10u64 {
+        assert!(recorder.try_record(Topic::Joints, k, &json!({"k": k})));
+    }
+    let written = std::time::Instant::now();
+    loop {
+        let n = read(&path).map_or(0, |r| r.messages.len());
+        if n == 10 {
+            break;
+        }
+        assert!(
+            written.elapsed() < std::time::Duration::from_secs(1),
+            "{n} of 10 messages in the file after a second"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    for k in 10..20u64 {
+        assert!(recorder.try_record(Topic::Joints, k, &json!({"k": k})));
+    }
+    let summary = recorder.finish().unwrap();
+    assert_eq!((summary.messages, summary.dropped), (20, 0));
+    let recording = read(&path).unwrap();
+    let ks: Vec<u64> = recording
+        .messages
+        .iter()
+        .map(|m| m.message()["k"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ks, (0..20).collect::<Vec<_>>());
+    std::fs::remove_file(&path).unwrap();
+}
