@@ -876,31 +876,21 @@ fn a_trace_as_npy_reads_back_in_numpy_as_the_csv_reads() {
         "CI: python3 with numpy is required (scripts/python-requirements.txt)"
     );
     let (csv, npy, mcap) = (temp("trace.csv"), temp("trace.npy"), temp("trace.mcap"));
-    let (code, out) = cli(&[
-        "sim",
-        "run",
-        "--scenario",
-        "line-up",
-        "--seed",
-        "2",
-        "--trace",
-        csv.to_str().unwrap(),
-    ]);
-    assert_eq!(code, 0, "{out}");
-    let (code, out) = cli(&[
-        "sim",
-        "run",
-        "--scenario",
-        "line-up",
-        "--seed",
-        "2",
+    let line_up = |more: &[&str]| {
+        let mut args = vec!["sim", "run", "--scenario", "line-up", "--seed", "2"];
+        args.extend_from_slice(more);
+        let (code, out) = cli(&args);
+        assert_eq!(code, 0, "{out}");
+        out
+    };
+    line_up(&["--trace", csv.to_str().unwrap()]);
+    let out = line_up(&[
         "--trace",
         npy.to_str().unwrap(),
         "--out",
         mcap.to_str().unwrap(),
         "--json",
     ]);
-    assert_eq!(code, 0, "{out}");
     let printed: Value = serde_json::from_str(&out).unwrap();
     let recording = read(&mcap).unwrap();
     assert!(!recording.truncated);
