@@ -2,7 +2,8 @@
 //! seven state topics of the simulated excavator's session (channels 1–7, `/loop/timing`
 //! last; the console's tip, true-contact and handle topics are left out): 7 messages a frame,
 //! a frame every 17th tick of the 1 kHz loop (58.8 Hz), beside a bare tokio-tungstenite
-//! server broadcasting frames of the same shape (7 binary messages, 60 Hz) from a thread to
+//! server broadcasting frames of the same shape (7 binary messages of the sizes hydrotwin
+//! sent, fed and flushed once a frame, 60 Hz) from a thread to
 //! 500 clients, in the same run (issue 25 item 4; the budget: p99 ≤ 20 ms, ≤ 1.3× the bare
 //! broadcast).
 //!
@@ -27,6 +28,7 @@ use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::{broadcast, mpsc};
 use tokio_tungstenite::tungstenite::Message;
@@ -43,9 +45,22 @@ fn unix_ns() -> u64 {
         .as_nanos() as u64
 }
 
+/// Payload bytes and messages the first client received per subscription (index 1–7), so
+/// that the bare broadcast sends messages of hydrotwin's sizes.
+static PAYLOAD_BYTES: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
+static PAYLOADS: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
+
+/// The mean payload size per subscription 1–7 that the first client received, bytes.
+fn mean_payload_bytes() -> [usize; 7] {
+    std::array::from_fn(|k| {
+        let n = PAYLOADS[k + 1].load(Ordering::Relaxed).max(1);
+        (PAYLOAD_BYTES[k + 1].load(Ordering::Relaxed) / n) as usize
+    })
+}
+
 /// One client: subscribes channels 1–7 as subscriptions 1–7 and reports `(stamp, latency)`
-/// for every `/loop/timing` message.
-async fn client(addr: SocketAddr, tx: mpsc::UnboundedSender<(u64, u64)>) {
+/// for every `/loop/timing` message; the first (`measure`) counts its payloads' sizes.
+async fn client(addr: SocketAddr, tx: mpsc::UnboundedSender<(u64, u64)>, measure: bool) {
     let mut request = format!("ws://{addr}/ws").into_client_request().unwrap();
     request.headers_mut().insert(
         "Sec-WebSocket-Protocol",
@@ -65,7 +80,15 @@ async fn client(addr: SocketAddr, tx: mpsc::UnboundedSender<(u64, u64)>) {
         let Message::Binary(b) = message else {
             continue;
         };
-        if b.len() < 13 || b[0] != 1 || u32::from_le_bytes(b[1..5].try_into().unwrap()) != TIMING {
+        if b.len() < 13 || b[0] != 1 {
+            continue;
+        }
+        let subscription = u32::from_le_bytes(b[1..5].try_into().unwrap());
+        if measure && (1..=7).contains(&subscription) {
+            PAYLOAD_BYTES[subscription as usize].fetch_add(b.len() as u64 - 13, Ordering::Relaxed);
+            PAYLOADS[subscription as usize].fetch_add(1, Ordering::Relaxed);
+        }
+        if subscription != TIMING {
             continue;
         }
         let received = unix_ns();
@@ -125,8 +148,8 @@ impl Frames {
 
 async fn clients(addr: SocketAddr) -> Frames {
     let (tx, rx) = mpsc::unbounded_channel();
-    for _ in 0..CLIENTS {
-        tokio::spawn(client(addr, tx.clone()));
+    for k in 0..CLIENTS {
+        tokio::spawn(client(addr, tx.clone(), k == 0));
     }
     let mut frames = Frames {
         rx,
@@ -159,9 +182,11 @@ fn loop_p99_us(server: &Running) -> f64 {
 /// Long enough for the recent timing window to hold only what came after.
 const SETTLE: Duration = Duration::from_secs(11);
 
-/// The baseline: accept, then forward every broadcast frame's messages; a thread makes
-/// 60 frames a second of seven 13 + 150-byte messages, the last stamped.
-async fn bare_server() -> (SocketAddr, Arc<std::sync::atomic::AtomicBool>) {
+/// The baseline: accept, then forward every broadcast frame's messages (fed, one flush a
+/// frame, as the server writes them); a thread makes 60 frames a second of seven messages
+/// with a 13-byte header and a JSON payload of `payload_bytes` (hydrotwin's sizes), the last
+/// stamped.
+async fn bare_server(payload_bytes: [usize; 7]) -> (SocketAddr, Arc<AtomicBool>) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let (tx, _) = broadcast::channel::<Arc<Vec<Vec<u8>>>>(64);
@@ -184,23 +209,27 @@ async fn bare_server() -> (SocketAddr, Arc<std::sync::atomic::AtomicBool>) {
                 };
                 let (mut sink, mut source) = ws.split();
                 tokio::spawn(async move { while let Some(Ok(_)) = source.next().await {} });
+                // A frame's messages are fed, then flushed once, as the server writes them.
                 while let Ok(frame) = rx.recv().await {
                     for m in frame.iter() {
-                        if sink.send(Message::Binary(m.clone().into())).await.is_err() {
+                        if sink.feed(Message::Binary(m.clone().into())).await.is_err() {
                             return;
                         }
+                    }
+                    if sink.flush().await.is_err() {
+                        return;
                     }
                 }
             });
         }
     });
-    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     std::thread::spawn(move || {
         let period = Duration::from_secs_f64(1.0 / 60.0);
         let start = Instant::now();
         let mut k = 0u32;
-        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+        while !flag.load(Ordering::Relaxed) {
             k += 1;
             let deadline = start + period * k;
             if let Some(wait) = deadline.checked_duration_since(Instant::now()) {
@@ -209,14 +238,13 @@ async fn bare_server() -> (SocketAddr, Arc<std::sync::atomic::AtomicBool>) {
             let stamp = unix_ns();
             let frame: Vec<Vec<u8>> = (1..=7u32)
                 .map(|sub| {
-                    let payload = if sub == TIMING {
-                        format!(
-                            "{{\"unix_time_ns\":{stamp},\"pad\":\"{}\"}}",
-                            "x".repeat(110)
-                        )
+                    let head = if sub == TIMING {
+                        format!("{{\"unix_time_ns\":{stamp},\"pad\":\"")
                     } else {
-                        format!("{{\"pad\":\"{}\"}}", "x".repeat(140))
+                        "{\"pad\":\"".to_owned()
                     };
+                    let pad = payload_bytes[sub as usize - 1].saturating_sub(head.len() + 2);
+                    let payload = format!("{head}{}\"}}", "x".repeat(pad));
                     let mut m = vec![1u8];
                     m.extend_from_slice(&sub.to_le_bytes());
                     m.extend_from_slice(&u64::from(k).to_le_bytes());
@@ -266,13 +294,17 @@ fn fanout(c: &mut Criterion) {
     drop(frames);
     runtime.block_on(server.shutdown());
 
-    let (addr, stop) = runtime.block_on(bare_server());
+    let sizes = mean_payload_bytes();
+    println!(
+        "hydrotwin's payloads per subscription 1–7 (the bare broadcast's sizes): {sizes:?} bytes"
+    );
+    let (addr, stop) = runtime.block_on(bare_server(sizes));
     let mut bare = runtime.block_on(clients(addr));
     group.bench_function("bare_tokio_tungstenite_broadcast", |b| {
         b.iter_custom(|n| runtime.block_on(bare.take(n)));
     });
     bare.report("bare tokio-tungstenite");
-    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    stop.store(true, Ordering::Relaxed);
     group.finish();
     println!(
         "loop p99 period error: {idle:.0} µs with no client, {loaded:.0} µs with {CLIENTS} (ratio {:.2}; loop under SCHED_FIFO: {realtime})",

@@ -40,15 +40,22 @@ pub const SILENT_AFTER: std::time::Duration = std::time::Duration::from_secs(8);
 /// Client channels one connection may advertise (all of them `/joystick/input`).
 const MAX_CLIENT_CHANNELS: usize = 4;
 
+/// How much a connection reads from its client at a time, bytes. tungstenite zero-fills
+/// this much of its read buffer before every read, and a connection tries a read after each
+/// frame it sends: at the default 128 KiB, 500 clients at 60 Hz spent a fifth of the fan-out's
+/// CPU in that `memset` (issue 25 item 4). A client's longer messages arrive in several reads.
+const CLIENT_READ_BUFFER_BYTES: usize = 4096;
+
 /// `upgrade` speaking `foxglove.websocket.v1` (or `foxglove.sdk.v1`) with the client's
-/// message limits; refused when the client asked for neither.
+/// message limits and read buffer; refused when the client asked for neither.
 pub(crate) fn foxglove_upgrade(
     upgrade: axum::extract::WebSocketUpgrade,
 ) -> Result<axum::extract::WebSocketUpgrade, crate::api::ApiError> {
     let upgrade = upgrade
         .protocols(foxglove::SUBPROTOCOLS)
         .max_message_size(crate::MAX_CLIENT_MESSAGE_BYTES)
-        .max_frame_size(crate::MAX_CLIENT_MESSAGE_BYTES);
+        .max_frame_size(crate::MAX_CLIENT_MESSAGE_BYTES)
+        .read_buffer_size(CLIENT_READ_BUFFER_BYTES);
     if upgrade.selected_protocol().is_none() {
         return Err(crate::api::ApiError::invalid(
             "a foxglove.websocket.v1 or foxglove.sdk.v1 subprotocol is required",
