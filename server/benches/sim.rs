@@ -46,15 +46,25 @@ fn real_time_factor(c: &mut Criterion) {
         b.iter(|| black_box(scenario::run(&line_up, &RunOptions::default()).unwrap()));
     });
     // Issue 25 item 3: the same run recording its MCAP and writing its trace (as NumPy's
-    // `.npy`), against the bare run above.
+    // `.npy`), against the bare run above. Each run writes new files and removes them:
+    // ext4 writes a file back at once when it is closed after being truncated and rewritten
+    // (`auto_da_alloc`), so rewriting one path every iteration would time the disk.
     let dir = std::env::temp_dir();
-    let recorded = RunOptions {
-        out: Some(dir.join(format!("hydrotwin-bench-{}.mcap", std::process::id()))),
-        trace: Some(dir.join(format!("hydrotwin-bench-{}.npy", std::process::id()))),
-        ..RunOptions::default()
-    };
+    let mut run = 0u64;
     group.bench_function("scenario_recorded_and_traced", |b| {
-        b.iter(|| black_box(scenario::run(&line_up, &recorded).unwrap()));
+        b.iter(|| {
+            run += 1;
+            let name = format!("hydrotwin-bench-{}-{run}", std::process::id());
+            let recorded = RunOptions {
+                out: Some(dir.join(format!("{name}.mcap"))),
+                trace: Some(dir.join(format!("{name}.npy"))),
+                ..RunOptions::default()
+            };
+            black_box(scenario::run(&line_up, &recorded).unwrap());
+            for path in [recorded.out, recorded.trace].into_iter().flatten() {
+                std::fs::remove_file(path).unwrap();
+            }
+        });
     });
     group.bench_function("machine_alone_baseline", |b| {
         b.iter(|| {
@@ -74,9 +84,6 @@ fn real_time_factor(c: &mut Criterion) {
         });
     });
     group.finish();
-    for path in [recorded.out, recorded.trace].into_iter().flatten() {
-        let _ = std::fs::remove_file(path);
-    }
 }
 
 const MESSAGES: u64 = 20_000;
@@ -92,8 +99,16 @@ fn message(k: u64) -> topics::Joints {
 }
 
 fn recorder_throughput(c: &mut Criterion) {
+    // A new file every iteration, removed after it (see `real_time_factor`).
     let dir = std::env::temp_dir();
-    let path = dir.join(format!("hydrotwin-bench-{}.mcap", std::process::id()));
+    let mut run = 0u64;
+    let mut fresh = move || {
+        run += 1;
+        dir.join(format!(
+            "hydrotwin-bench-{}-record-{run}.mcap",
+            std::process::id()
+        ))
+    };
     // Both are given their messages built beforehand: the recorder encodes them (JSON) on the
     // producer's thread, the raw writer is given the encoded bytes.
     let messages: Vec<topics::Joints> = (0..MESSAGES).map(message).collect();
@@ -106,21 +121,25 @@ fn recorder_throughput(c: &mut Criterion) {
     group.throughput(Throughput::Elements(MESSAGES));
     group.bench_function("recorder", |b| {
         b.iter(|| {
+            let path = fresh();
             let recorder =
                 Recorder::create(&path, 4096, &hydrotwin::record::RecordingInfo::default())
                     .unwrap();
             for (k, m) in (0..).zip(&messages) {
                 recorder.publish(k * 10_000_000, m).unwrap();
             }
-            black_box(recorder.finish().unwrap())
+            black_box(recorder.finish().unwrap());
+            std::fs::remove_file(&path).unwrap();
         });
     });
     group.bench_function("raw_mcap_writer_baseline", |b| {
         b.iter(|| {
+            let path = fresh();
             let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
             let mut writer = mcap::WriteOptions::new()
                 .compression(Some(mcap::Compression::Zstd))
                 .compression_threads(hydrotwin::record::COMPRESSION_THREADS)
+                .compression_level(hydrotwin::record::COMPRESSION_LEVEL)
                 .chunk_size(Some(hydrotwin::record::CHUNK_BYTES))
                 .profile("")
                 .create(file)
@@ -142,10 +161,11 @@ fn recorder_throughput(c: &mut Criterion) {
                 writer.write_to_known_channel(&header, payload).unwrap();
             }
             writer.finish().unwrap();
+            drop(writer);
+            std::fs::remove_file(&path).unwrap();
         });
     });
     group.finish();
-    let _ = std::fs::remove_file(&path);
 }
 
 criterion_group!(benches, real_time_factor, recorder_throughput);

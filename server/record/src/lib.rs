@@ -28,6 +28,8 @@ pub const CHUNK_BYTES: u64 = 512 * 1024;
 /// zstd's worker threads: none, the writer thread compresses its chunks itself (a worker
 /// pool per recording would only compete with the loops for the cores).
 pub const COMPRESSION_THREADS: u32 = 0;
+/// zstd's level: 1, the fastest (the chunks are a fifth of the JSON's size at it).
+pub const COMPRESSION_LEVEL: u32 = 1;
 
 /// Messages between forced chunk closes.
 pub const FLUSH_EVERY: u64 = 2000;
@@ -225,7 +227,7 @@ impl Recorder {
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
             .compression_threads(COMPRESSION_THREADS)
-            .compression_level(1)
+            .compression_level(COMPRESSION_LEVEL)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(library())
