@@ -19,7 +19,7 @@
 
 use control_core::machine::Arm;
 use control_core::sim::{Environment, MachineSim, Sensors};
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{BatchSize, Criterion, Throughput, criterion_group, criterion_main};
 use hydrotwin::record::{Recorder, Topic, topics};
 use hydrotwin::scenario::{self, RunOptions};
 use std::collections::BTreeMap;
@@ -46,25 +46,22 @@ fn real_time_factor(c: &mut Criterion) {
         b.iter(|| black_box(scenario::run(&line_up, &RunOptions::default()).unwrap()));
     });
     // Issue 25 item 3: the same run recording its MCAP and writing its trace (as NumPy's
-    // `.npy`), against the bare run above. Each run writes new files and removes them:
-    // ext4 writes a file back at once when it is closed after being truncated and rewritten
-    // (`auto_da_alloc`), so rewriting one path every iteration would time the disk.
-    let dir = std::env::temp_dir();
-    let mut run = 0u64;
+    // `.npy`), against the bare run above.
+    let mut fresh = fresh_paths();
     group.bench_function("scenario_recorded_and_traced", |b| {
-        b.iter(|| {
-            run += 1;
-            let name = format!("hydrotwin-bench-{}-{run}", std::process::id());
-            let recorded = RunOptions {
-                out: Some(dir.join(format!("{name}.mcap"))),
-                trace: Some(dir.join(format!("{name}.npy"))),
-                ..RunOptions::default()
-            };
-            black_box(scenario::run(&line_up, &recorded).unwrap());
-            for path in [recorded.out, recorded.trace].into_iter().flatten() {
-                std::fs::remove_file(path).unwrap();
-            }
-        });
+        b.iter_batched(
+            || Removed(vec![fresh("mcap"), fresh("npy")]),
+            |files| {
+                let recorded = RunOptions {
+                    out: Some(files.0[0].clone()),
+                    trace: Some(files.0[1].clone()),
+                    ..RunOptions::default()
+                };
+                black_box(scenario::run(&line_up, &recorded).unwrap());
+                files
+            },
+            BatchSize::PerIteration,
+        );
     });
     group.bench_function("machine_alone_baseline", |b| {
         b.iter(|| {
@@ -86,6 +83,33 @@ fn real_time_factor(c: &mut Criterion) {
     group.finish();
 }
 
+/// New file paths in the temporary directory, one a call (`fresh("mcap")`). Each iteration
+/// writes new files: ext4 writes a file back at once when it is closed after being truncated
+/// and rewritten (`auto_da_alloc`), so rewriting one path every iteration would time the disk.
+fn fresh_paths() -> impl FnMut(&str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir();
+    let mut made = 0u64;
+    move |extension| {
+        made += 1;
+        dir.join(format!(
+            "hydrotwin-bench-{}-{made}.{extension}",
+            std::process::id()
+        ))
+    }
+}
+
+/// Files an iteration wrote, removed when criterion drops the iteration's output (outside
+/// the timing: removing a recording is not part of making it).
+struct Removed(Vec<std::path::PathBuf>);
+
+impl Drop for Removed {
+    fn drop(&mut self) {
+        for path in &self.0 {
+            let _ = std::fs::remove_file(path);
+        }
+    }
+}
+
 const MESSAGES: u64 = 20_000;
 
 /// The `k`-th `/machine/joints` message, as a scenario run records it.
@@ -99,16 +123,7 @@ fn message(k: u64) -> topics::Joints {
 }
 
 fn recorder_throughput(c: &mut Criterion) {
-    // A new file every iteration, removed after it (see `real_time_factor`).
-    let dir = std::env::temp_dir();
-    let mut run = 0u64;
-    let mut fresh = move || {
-        run += 1;
-        dir.join(format!(
-            "hydrotwin-bench-{}-record-{run}.mcap",
-            std::process::id()
-        ))
-    };
+    let mut fresh = fresh_paths();
     // Both are given their messages built beforehand: the recorder encodes them (JSON) on the
     // producer's thread, the raw writer is given the encoded bytes.
     let messages: Vec<topics::Joints> = (0..MESSAGES).map(message).collect();
@@ -120,50 +135,55 @@ fn recorder_throughput(c: &mut Criterion) {
     group.sample_size(10);
     group.throughput(Throughput::Elements(MESSAGES));
     group.bench_function("recorder", |b| {
-        b.iter(|| {
-            let path = fresh();
-            let recorder =
-                Recorder::create(&path, 4096, &hydrotwin::record::RecordingInfo::default())
-                    .unwrap();
-            for (k, m) in (0..).zip(&messages) {
-                recorder.publish(k * 10_000_000, m).unwrap();
-            }
-            black_box(recorder.finish().unwrap());
-            std::fs::remove_file(&path).unwrap();
-        });
+        b.iter_batched(
+            || Removed(vec![fresh("mcap")]),
+            |file| {
+                let info = hydrotwin::record::RecordingInfo::default();
+                let recorder = Recorder::create(&file.0[0], 4096, &info).unwrap();
+                for (k, m) in (0..).zip(&messages) {
+                    recorder.publish(k * 10_000_000, m).unwrap();
+                }
+                black_box(recorder.finish().unwrap());
+                file
+            },
+            BatchSize::PerIteration,
+        );
     });
     group.bench_function("raw_mcap_writer_baseline", |b| {
-        b.iter(|| {
-            let path = fresh();
-            let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
-            let mut writer = mcap::WriteOptions::new()
-                .compression(Some(mcap::Compression::Zstd))
-                .compression_threads(hydrotwin::record::COMPRESSION_THREADS)
-                .compression_level(hydrotwin::record::COMPRESSION_LEVEL)
-                .chunk_size(Some(hydrotwin::record::CHUNK_BYTES))
-                .profile("")
-                .create(file)
-                .unwrap();
-            let schema = serde_json::to_vec(&Topic::Joints.schema()).unwrap();
-            let schema_id = writer
-                .add_schema(Topic::Joints.name(), "jsonschema", &schema)
-                .unwrap();
-            let channel = writer
-                .add_channel(schema_id, Topic::Joints.name(), "json", &BTreeMap::new())
-                .unwrap();
-            for (k, payload) in payloads.iter().enumerate() {
-                let header = mcap::records::MessageHeader {
-                    channel_id: channel,
-                    sequence: k as u32,
-                    log_time: k as u64 * 10_000_000,
-                    publish_time: k as u64 * 10_000_000,
-                };
-                writer.write_to_known_channel(&header, payload).unwrap();
-            }
-            writer.finish().unwrap();
-            drop(writer);
-            std::fs::remove_file(&path).unwrap();
-        });
+        b.iter_batched(
+            || Removed(vec![fresh("mcap")]),
+            |written| {
+                let file = std::io::BufWriter::new(std::fs::File::create(&written.0[0]).unwrap());
+                let mut writer = mcap::WriteOptions::new()
+                    .compression(Some(mcap::Compression::Zstd))
+                    .compression_threads(hydrotwin::record::COMPRESSION_THREADS)
+                    .compression_level(hydrotwin::record::COMPRESSION_LEVEL)
+                    .chunk_size(Some(hydrotwin::record::CHUNK_BYTES))
+                    .profile("")
+                    .create(file)
+                    .unwrap();
+                let schema = serde_json::to_vec(&Topic::Joints.schema()).unwrap();
+                let schema_id = writer
+                    .add_schema(Topic::Joints.name(), "jsonschema", &schema)
+                    .unwrap();
+                let channel = writer
+                    .add_channel(schema_id, Topic::Joints.name(), "json", &BTreeMap::new())
+                    .unwrap();
+                for (k, payload) in payloads.iter().enumerate() {
+                    let header = mcap::records::MessageHeader {
+                        channel_id: channel,
+                        sequence: k as u32,
+                        log_time: k as u64 * 10_000_000,
+                        publish_time: k as u64 * 10_000_000,
+                    };
+                    writer.write_to_known_channel(&header, payload).unwrap();
+                }
+                writer.finish().unwrap();
+                drop(writer);
+                written
+            },
+            BatchSize::PerIteration,
+        );
     });
     group.finish();
 }
