@@ -867,14 +867,7 @@ fn check_the_hold_on_the_rock(trainee: &str, held: &str) {
 /// values, bit for bit, and the recording written beside it is whole.
 #[test]
 fn a_trace_as_npy_reads_back_in_numpy_as_the_csv_reads() {
-    let numpy = std::process::Command::new("python3")
-        .args(["-c", "import numpy"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        numpy || std::env::var_os("CI").is_none(),
-        "CI: python3 with numpy is required (scripts/python-requirements.txt)"
-    );
+    let numpy = common::python_with("numpy");
     let (csv, npy, mcap) = (temp("trace.csv"), temp("trace.npy"), temp("trace.mcap"));
     let line_up = |more: &[&str]| {
         let mut args = vec!["sim", "run", "--scenario", "line-up", "--seed", "2"];

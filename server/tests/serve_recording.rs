@@ -215,15 +215,7 @@ fn a_failed_recording_is_raised_and_the_session_goes_on() {
 /// Whether Python's `mcap` reader and `jsonschema` validator are here (the independent
 /// readers; `scripts/test` installs them). Under CI their absence fails the test.
 fn python_readers() -> bool {
-    let here = Command::new("python3")
-        .args(["-c", "import mcap, jsonschema"])
-        .status()
-        .is_ok_and(|s| s.success());
-    assert!(
-        here || std::env::var_os("CI").is_none(),
-        "CI: python3 with mcap and jsonschema is required (scripts/python-requirements.txt)"
-    );
-    here
+    common::python_with("mcap, jsonschema")
 }
 
 /// Issue 19 item 1: every message a live session streams, every message of its recording

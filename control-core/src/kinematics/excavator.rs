@@ -180,9 +180,8 @@ impl Excavator {
         ignore_limits: bool,
     ) -> Result<ExcavatorSolutions, KinematicsError> {
         require_seed(seed_rad)?;
-        let mut solutions = self.ik_candidates(target, tool_offset_m)?;
-        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
-        Ok(solutions)
+        self.ik_candidates(target, tool_offset_m)?
+            .select(&self.limits, seed_rad, ignore_limits)
     }
 
     /// The square task Jacobian `∂(r, θ, z, θ_Z1)/∂q` of the tool point `(dx, dy)` from the

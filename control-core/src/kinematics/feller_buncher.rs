@@ -367,9 +367,8 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Approach1Solutions, KinematicsError> {
         require_seed(seed_rad)?;
-        let mut solutions = self.ik_approach1_candidates(target)?;
-        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
-        Ok(solutions)
+        self.ik_approach1_candidates(target)?
+            .select(&self.limits, seed_rad, ignore_limits)
     }
 
     /// Approach 2 then [`Solutions::select`].
@@ -380,9 +379,8 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
         require_seed(seed_rad)?;
-        let mut solutions = self.ik_approach2_candidates(target)?;
-        solutions.select_in_place(&self.limits, seed_rad, ignore_limits)?;
-        Ok(solutions)
+        self.ik_approach2_candidates(target)?
+            .select(&self.limits, seed_rad, ignore_limits)
     }
 
     /// Square task Jacobian for approach 1, `∂(r, θ_e, z, θ, ψ)/∂q`: the head origin in

@@ -143,17 +143,6 @@ impl<const N: usize, const M: usize> Solutions<N, M> {
         seed_rad: &[f64; N],
         ignore_limits: bool,
     ) -> Result<Self, KinematicsError> {
-        self.select_in_place(limits, seed_rad, ignore_limits)?;
-        Ok(self)
-    }
-
-    /// [`Self::select`] on this set, without moving it.
-    pub fn select_in_place(
-        &mut self,
-        limits: &[JointLimit; N],
-        seed_rad: &[f64; N],
-        ignore_limits: bool,
-    ) -> Result<(), KinematicsError> {
         // Kept candidates are compacted to the front in place: the k-th is read before any
         // write reaches index k.
         let mut kept = 0;
@@ -208,7 +197,7 @@ impl<const N: usize, const M: usize> Solutions<N, M> {
                 j -= 1;
             }
         }
-        Ok(())
+        Ok(self)
     }
 }
 

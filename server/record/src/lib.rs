@@ -205,11 +205,16 @@ impl Recorder {
     /// first — and starts the writer with a queue of about `capacity` messages (in batches
     /// of up to [`BATCH_MESSAGES`], one more being filled).
     pub fn create(path: &Path, capacity: usize, info: &RecordingInfo) -> Result<Self, RecordError> {
-        let file = std::fs::File::create(path).map_err(|source| RecordError::Io {
+        Self::from_file(Self::create_file(path)?, path, capacity, info)
+    }
+
+    /// Creates (or truncates) the file a recording at `path` is written to, for
+    /// [`Self::from_file`].
+    pub fn create_file(path: &Path) -> Result<std::fs::File, RecordError> {
+        std::fs::File::create(path).map_err(|source| RecordError::Io {
             path: path.to_owned(),
             source,
-        })?;
-        Self::from_file(file, path, capacity, info)
+        })
     }
 
     /// [`Self::create`] into `file`, already created at `path` (so that a caller can fail

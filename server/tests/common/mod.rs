@@ -218,6 +218,21 @@ pub fn run(binary: &str, args: &[&str]) -> Run {
     }
 }
 
+/// Whether python3 can import every one of `modules` (`"mcap, jsonschema"`: the
+/// independent readers of scripts/python-requirements.txt, which `scripts/test` installs).
+/// Under CI their absence fails the test.
+pub fn python_with(modules: &str) -> bool {
+    let here = std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        here || std::env::var_os("CI").is_none(),
+        "CI: python3 with {modules} is required (scripts/python-requirements.txt)"
+    );
+    here
+}
+
 /// The session tests' machine: the built-in excavator, its arm, its home pose and its
 /// controller there (default config, the thesis's static model).
 pub fn excavator_at_home() -> (

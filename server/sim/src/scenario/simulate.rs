@@ -694,15 +694,9 @@ fn open_recording<const N: usize>(
     .into_iter()
     .map(|(k, v)| (k.to_owned(), v))
     .collect();
-    let created = std::fs::File::create(path).map_err(|source| {
-        ScenarioError::Record(hydrotwin_record::RecordError::Io {
-            path: path.to_owned(),
-            source,
-        })
-    })?;
     Ok(RecordingSetup {
         path: path.to_owned(),
-        file: created,
+        file: hydrotwin_record::Recorder::create_file(path)?,
         info: RecordingInfo::now(metadata, Vec::new()),
         spec: spec.to_owned(),
         machine: machine.clone(),
