@@ -4,7 +4,7 @@
 //! own simulated excavator), in the same run beside each other.
 //!
 //! Per window over `WINDOW`: the twin's renders per second — the page draws only when
-//! something changed, at most 30 a second, so each window's camera is turned a little every
+//! something changed, at most at the stream's rate (50 a second), so each window's camera is turned a little every
 //! 16 ms (a supervisor orbiting a moving machine): 30 is the goal — and the stream's
 //! `/machine/joints` messages per second it plotted. Also one window at rest (nothing to
 //! draw). The windows are not throttled as hidden (a control room shows them side by side).

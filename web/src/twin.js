@@ -14,8 +14,8 @@ const X = new THREE.Vector3(1, 0, 0);
 const Z = new THREE.Vector3(0, 0, 1);
 /** Forces under this are not drawn: the estimate's noise in free motion is about 1 kN. */
 const MIN_ARROW_N = 2000;
-/** At most this many renders a second (the stream is 50 Hz; SwiftShader is a CPU). */
-const MAX_FPS = 30;
+/** At most this many renders a second: the stream's rate (`/machine/joints` at 50 Hz), no more. */
+const MAX_FPS = 50;
 /**
  * Joint changes under this are not drawn (2 mm at 10 m of reach: under a pixel), so a
  * machine at rest, whose readings carry only sensor noise, is not rendered again.
@@ -43,6 +43,26 @@ export function renderQuality() {
   } catch {
     return 'high';
   }
+}
+
+/**
+ * At `low`, every surface of `root` shaded as Lambert (diffuse only) instead of the GLB's
+ * physically based material: the same colours, a fraction of the work per pixel on a CPU.
+ */
+function diffuseOnly(root) {
+  const swapped = new Map();
+  root.traverse((node) => {
+    if (!node.isMesh || !node.material?.isMeshStandardMaterial) return;
+    const m = node.material;
+    if (!swapped.has(m)) {
+      swapped.set(m, new THREE.MeshLambertMaterial({
+        color: m.color, map: m.map, vertexColors: m.vertexColors, transparent: m.transparent,
+        opacity: m.opacity, side: m.side, name: m.name,
+      }));
+      m.dispose();
+    }
+    node.material = swapped.get(m);
+  });
 }
 
 /** A mesh of the world (the ground, a rock, a tree), not of the machine. */
@@ -194,6 +214,7 @@ export class Twin {
     this.root = gltf.scene;
     this.scene.add(this.root);
     this.root.updateMatrixWorld(true);
+    if (this.quality === 'low') diffuseOnly(this.root);
     this.root.traverse((node) => {
       const extras = node.userData || {};
       if (Number.isInteger(extras.joint)) this.joints[extras.joint] = node;
@@ -226,7 +247,7 @@ export class Twin {
     this.arrow.visible = false;
     this.ghost = new THREE.Mesh(
       new THREE.SphereGeometry(0.18, 16, 10),
-      new THREE.MeshStandardMaterial({ color: 0x33aaff, transparent: true, opacity: 0.45 }),
+      new (this.quality === 'low' ? THREE.MeshLambertMaterial : THREE.MeshStandardMaterial)({ color: 0x33aaff, transparent: true, opacity: 0.45 }),
     );
     this.ghost.visible = false;
     (this.base || this.root).add(this.ghost);
