@@ -43,7 +43,7 @@ pub const JOYSTICK_AXES: [&str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
 
 /// Gains of one joystick axis (tables 6.7, 6.9). Translation axes (x, y, z) in N/m, N·s/m
 /// and m; rotation axes (rx, ry, rz) in N·m/rad, N·m·s/rad and rad.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AxisGains {
     /// Highest stiffness K_max.
     pub kp_max: f64,

@@ -15,7 +15,7 @@ use crate::machine::{LinkInertia, Machine};
 use nalgebra::SVector;
 
 /// Which free-motion model a session or scenario estimates the contact force with.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum FreeMotion {
     /// `τ = g(q)`, the thesis's (6.5–6.9).
     Static,

@@ -321,6 +321,15 @@ impl<const N: usize> MachineSim<N> {
         &self.at_stop
     }
 
+    /// [`Self::at_stop`] as a signal: −1 retracted, 1 extended, 0 free.
+    pub fn at_stop_signal(&self) -> [f64; N] {
+        self.at_stop.map(|s| match s {
+            None => 0.0,
+            Some(StrokeEnd::Retracted) => -1.0,
+            Some(StrokeEnd::Extended) => 1.0,
+        })
+    }
+
     /// The true contact wrench, C0.
     pub fn contact(&self) -> &ContactWrench {
         &self.contact

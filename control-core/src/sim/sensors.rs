@@ -3,7 +3,7 @@
 //! tests. Deterministic for a seed.
 
 /// A transducer.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Channel {
     /// The resolver of joint i.
     Joint(usize),
@@ -12,7 +12,7 @@ pub enum Channel {
 }
 
 /// How a transducer fails.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum FaultKind {
     /// Holds the last good value.
     Stuck,

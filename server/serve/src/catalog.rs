@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// The migrations, in order. Never edit one that has shipped: add the next.
-const MIGRATIONS: [&str; 1] = ["
+const MIGRATIONS: [&str; 2] = [
+    "
 CREATE TABLE trainees (
     id INTEGER PRIMARY KEY,
     name TEXT NOT NULL UNIQUE,
@@ -59,7 +60,29 @@ CREATE TABLE events (
     outcome TEXT NOT NULL
 );
 CREATE INDEX events_by_session ON events (server, session_id, id);
-"];
+",
+    "
+CREATE TABLE attempts (
+    id INTEGER PRIMARY KEY,
+    server TEXT NOT NULL,
+    session_id TEXT NOT NULL,
+    trainee_id INTEGER REFERENCES trainees(id),
+    scenario TEXT NOT NULL,
+    started_ms INTEGER NOT NULL,
+    ended_ms INTEGER NOT NULL,
+    elapsed_s REAL NOT NULL,
+    completed INTEGER NOT NULL,
+    passed INTEGER NOT NULL,
+    metrics TEXT NOT NULL,
+    incidents TEXT NOT NULL,
+    recording_id INTEGER,
+    setup TEXT NOT NULL,
+    inputs BLOB
+);
+CREATE INDEX attempts_by_trainee ON attempts (trainee_id, id);
+ALTER TABLE scores ADD COLUMN attempt_id INTEGER REFERENCES attempts(id);
+",
+];
 
 /// Why the catalog failed.
 #[derive(Debug, thiserror::Error)]
@@ -165,6 +188,71 @@ pub struct Score<'a> {
     pub value: Option<f64>,
     /// Within its bounds.
     pub passed: bool,
+}
+
+/// A scored attempt to keep.
+pub struct AttemptEntry<'a> {
+    /// This server run.
+    pub server: &'a str,
+    /// The session it was driven in.
+    pub session: &'a str,
+    /// Who drove it (created on first use).
+    pub trainee: Option<&'a str>,
+    /// The scenario.
+    pub scenario: &'a str,
+    /// When it began, ms since the Unix epoch.
+    pub started_ms: i64,
+    /// Seconds driven.
+    pub elapsed_s: f64,
+    /// The scenario's whole time was driven.
+    pub completed: bool,
+    /// Completed with every metric passed.
+    pub passed: bool,
+    /// Its metrics.
+    pub metrics: &'a [hydrotwin_sim::scenario::MetricResult],
+    /// What happened in it.
+    pub incidents: &'a [crate::attempt::Incident],
+    /// The session's recording, if any.
+    pub recording: Option<i64>,
+    /// What its session was started from ([`crate::attempt::AttemptSetup::describe`]).
+    pub setup: &'a serde_json::Value,
+    /// Its input log ([`crate::attempt::InputLog::encode`]); `None` where it has gaps.
+    pub inputs: Option<&'a [u8]>,
+}
+
+/// A kept attempt, as `GET /api/attempts/{id}` gives it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AttemptRecord {
+    /// Its id.
+    pub id: i64,
+    /// The server run and the session it was driven in.
+    pub server: String,
+    /// The session.
+    pub session: String,
+    /// Who drove it.
+    pub trainee: Option<String>,
+    /// The scenario.
+    pub scenario: String,
+    /// When it began and ended, ms since the Unix epoch.
+    pub started_ms: i64,
+    /// When it ended.
+    pub ended_ms: i64,
+    /// Seconds driven.
+    pub elapsed_s: f64,
+    /// The scenario's whole time was driven.
+    pub completed: bool,
+    /// Completed with every metric passed.
+    pub passed: bool,
+    /// `{name: {kind, value, min, max, passed}}`.
+    pub metrics: serde_json::Value,
+    /// `[{t_s, kind, detail}]`.
+    pub incidents: serde_json::Value,
+    /// The session's recording, if any.
+    pub recording: Option<i64>,
+    /// What its session was started from.
+    pub setup: serde_json::Value,
+    /// Bytes of its input log (0: none kept).
+    pub input_bytes: i64,
 }
 
 /// The catalog database.
@@ -527,6 +615,105 @@ impl Catalog {
             });
         }
         Ok(())
+    }
+
+    /// Keeps a scored attempt and each of its metrics as a score of its trainee (linked to
+    /// it), in one transaction; returns its id.
+    pub fn add_attempt(&self, a: &AttemptEntry<'_>) -> Result<i64, CatalogError> {
+        let at = now_ms();
+        let metrics = serde_json::Value::Object(
+            a.metrics
+                .iter()
+                .map(|m| (m.name.clone(), m.to_json()))
+                .collect(),
+        )
+        .to_string();
+        let incidents = serde_json::to_string(a.incidents).unwrap_or_else(|_| "[]".into());
+        let id = self.with(|c| {
+            let tx = c.unchecked_transaction()?;
+            let trainee = Self::trainee_id(&tx, a.trainee)?;
+            tx.execute(
+                "INSERT INTO attempts (server, session_id, trainee_id, scenario, started_ms, ended_ms, elapsed_s, completed, passed, metrics, incidents, recording_id, setup, inputs)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
+                params![a.server, a.session, trainee, a.scenario, a.started_ms, at, a.elapsed_s, a.completed, a.passed, metrics, incidents, a.recording, a.setup.to_string(), a.inputs],
+            )?;
+            let id = tx.last_insert_rowid();
+            for m in a.metrics {
+                tx.execute(
+                    "INSERT INTO scores (trainee_id, scenario, metric, value, passed, at_ms, attempt_id) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                    params![trainee, a.scenario, m.name, Some(m.value).filter(|v| v.is_finite()), m.passed, at, id],
+                )?;
+            }
+            tx.commit()?;
+            Ok(id)
+        })?;
+        if let Some(forward) = self.forward.get() {
+            let _ = forward.send(Kept::Scores {
+                at_ms: at,
+                trainee: a.trainee.map(str::to_owned),
+                scores: a
+                    .metrics
+                    .iter()
+                    .map(|m| {
+                        (
+                            a.scenario.to_owned(),
+                            m.name.clone(),
+                            Some(m.value).filter(|v| v.is_finite()),
+                            m.passed,
+                        )
+                    })
+                    .collect(),
+            });
+        }
+        Ok(id)
+    }
+
+    /// A kept attempt, if there is one of that id.
+    pub fn attempt(&self, id: i64) -> Result<Option<AttemptRecord>, CatalogError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT a.id, a.server, a.session_id, t.name, a.scenario, a.started_ms, a.ended_ms, a.elapsed_s, a.completed, a.passed, a.metrics, a.incidents, a.recording_id, a.setup, length(a.inputs)
+                 FROM attempts a LEFT JOIN trainees t ON t.id = a.trainee_id WHERE a.id = ?1",
+                params![id],
+                |r| {
+                    let json = |i: usize| -> rusqlite::Result<serde_json::Value> {
+                        let text: String = r.get(i)?;
+                        Ok(serde_json::from_str(&text).unwrap_or(serde_json::Value::Null))
+                    };
+                    Ok(AttemptRecord {
+                        id: r.get(0)?,
+                        server: r.get(1)?,
+                        session: r.get(2)?,
+                        trainee: r.get(3)?,
+                        scenario: r.get(4)?,
+                        started_ms: r.get(5)?,
+                        ended_ms: r.get(6)?,
+                        elapsed_s: r.get(7)?,
+                        completed: r.get(8)?,
+                        passed: r.get(9)?,
+                        metrics: json(10)?,
+                        incidents: json(11)?,
+                        recording: r.get(12)?,
+                        setup: json(13)?,
+                        input_bytes: r.get::<_, Option<i64>>(14)?.unwrap_or(0),
+                    })
+                },
+            )
+            .optional()
+        })
+    }
+
+    /// A kept attempt's input log, if it has one.
+    pub fn attempt_inputs(&self, id: i64) -> Result<Option<Vec<u8>>, CatalogError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT inputs FROM attempts WHERE id = ?1",
+                params![id],
+                |r| r.get::<_, Option<Vec<u8>>>(0),
+            )
+            .optional()
+            .map(Option::flatten)
+        })
     }
 
     /// A trainee's scores, oldest first: `(scenario, metric, value, passed, at_ms)`.

@@ -11,6 +11,7 @@
 //! (the first by default). Everything else is the browser console ([`web`]).
 
 pub mod alarms;
+pub mod attempt;
 pub mod catalog;
 pub mod launch;
 pub mod stream;

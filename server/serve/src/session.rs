@@ -170,6 +170,8 @@ pub enum Source {
         frames: Frames,
         /// The machine and its world on `/scene`.
         scene: hydrotwin_sim::described::Scene,
+        /// A scenario session's attempt, scored as it is driven.
+        attempt: Option<crate::attempt::LiveAttempt>,
     },
     /// An MCAP recording played at `speed` × its recorded pace, once.
     Replay {
@@ -211,6 +213,8 @@ pub struct LiveSession {
     bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
     /// Its WebSocket clients by role.
     pub clients: ClientCounts,
+    /// A scenario session's attempt: where it stands ([`crate::attempt::LiveAttempt`]).
+    attempt: Option<Arc<Mutex<Value>>>,
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
@@ -523,6 +527,30 @@ fn recording_figures(
     }
 }
 
+/// The commands the loop applied, to the attempt's input log (when there is an attempt: the
+/// queue is otherwise left to drop what it cannot hold).
+fn drain_applied(handle: &SessionHandle, attempt: Option<&mut crate::attempt::LiveAttempt>) {
+    if let Some(attempt) = attempt {
+        while let Ok(a) = handle.applied.try_recv() {
+            attempt.applied(&a);
+        }
+    }
+}
+
+/// A tick to the attempt, and the scenario's faults it says are due to the loop.
+fn feed_attempt(
+    attempt: Option<&mut crate::attempt::LiveAttempt>,
+    s: &Snapshot,
+    handle: &mut SessionHandle,
+) {
+    let Some(attempt) = attempt else { return };
+    for command in attempt.snapshot(s, handle.dropped_snapshots()) {
+        if let Err(why) = handle.send(command) {
+            tracing::warn!(error = %why, "the scenario's fault was not injected");
+        }
+    }
+}
+
 /// Publishes a live loop's snapshots until `stop`, passing its machine events to `events`;
 /// stops the loop and closes the recording.
 #[allow(
@@ -533,8 +561,11 @@ fn bridge_live(
     mut handle: SessionHandle,
     stream_every: u64,
     recording: Result<Option<(Recorder, u64)>, String>,
-    mut events: EventSink,
-    mut notes: NoteSink,
+    (mut events, mut notes, mut attempt): (
+        EventSink,
+        NoteSink,
+        Option<crate::attempt::LiveAttempt>,
+    ),
     shape: &FrameShape,
     tx: &broadcast::Sender<Arc<Frame>>,
     published: &Mutex<Published>,
@@ -560,7 +591,11 @@ fn bridge_live(
     }
     while !stop.load(Ordering::Relaxed) {
         let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
+        drain_applied(&handle, attempt.as_mut());
         while let Ok(e) = handle.machine_events.try_recv() {
+            if let Some(attempt) = &mut attempt {
+                attempt.event(&e);
+            }
             let event = Arc::new(event_frame(&e, &mut events, shape.start_unix_ns));
             if let Some((recorder, _)) = &recording {
                 for (topic, payload) in &event.messages {
@@ -575,6 +610,7 @@ fn bridge_live(
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => break,
         };
+        feed_attempt(attempt.as_mut(), &s, &mut handle);
         let streamed = s.tick >= stream_from;
         if streamed {
             stream_from = (s.tick / every + 1) * every;
@@ -632,6 +668,11 @@ fn bridge_live(
         }
     }
     let _ = handle.stop();
+    if let Some(attempt) = &mut attempt {
+        // Scored as it stands (what the loop did after the bridge's last snapshot is not
+        // part of it).
+        attempt.close(handle.dropped_snapshots());
+    }
     // What the loop did up to its last tick.
     while let Ok(e) = handle.machine_events.try_recv() {
         let event = event_frame(&e, &mut events, shape.start_unix_ns);
@@ -932,6 +973,12 @@ impl LiveSession {
         let (frames, _) = broadcast::channel(CLIENT_QUEUE_FRAMES);
         let stop = Arc::new(AtomicBool::new(false));
         let published = Arc::new(Mutex::new(Published::default()));
+        let attempt = match &source {
+            Source::Live {
+                attempt: Some(a), ..
+            } => Some(a.progress()),
+            _ => None,
+        };
         let (commander, replay, controls) = match &source {
             Source::Live { handle, .. } => (Some(handle.commander()), None, None),
             Source::Replay { .. } => {
@@ -961,12 +1008,12 @@ impl LiveSession {
                         notes,
                         frames,
                         scene,
+                        attempt,
                     } => bridge_live(
                         handle,
                         stream_every,
                         recording,
-                        events,
-                        notes,
+                        (events, notes, attempt),
                         &FrameShape {
                             coordinates: names,
                             frames,
@@ -1010,6 +1057,7 @@ impl LiveSession {
             stop,
             bridge: Mutex::new(Some(bridge)),
             clients: ClientCounts::default(),
+            attempt,
         })
     }
 
@@ -1090,6 +1138,10 @@ impl LiveSession {
                 .map(|p| p.status.clone())
                 .unwrap_or(Value::Null);
             o.insert("status".into(), status);
+            if let Some(attempt) = &self.attempt {
+                let progress = attempt.lock().map(|p| p.clone()).unwrap_or(Value::Null);
+                o.insert("attempt".into(), progress);
+            }
         }
         v
     }

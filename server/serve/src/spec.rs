@@ -3,6 +3,7 @@
 
 use super::parameters::Parameters;
 use super::session::{EventSink, HandleInfo, LiveSession, Modes, NoteSink, SessionInfo, Source};
+use crate::attempt::{AttemptSetup, AttemptSink, LiveAttempt};
 use crate::catalog::{Catalog, SessionEntry};
 use crate::launch::{BackendChoice, soil, spawn_machine_with};
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
@@ -465,6 +466,14 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
     };
     let load_model = load_model_choice.kind();
     let (parameters, forced) = starting_gains(&machine, live)?;
+    let setup = attempt_of(
+        scenario,
+        &machine,
+        ctx,
+        &choice,
+        &load_model_choice,
+        &joystick,
+    );
     let handle = spawn_machine_with(
         &machine,
         ctx.control_rate_hz,
@@ -508,27 +517,70 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         .ok()
         .and_then(|r| r.as_ref().map(|r| r.2));
     catalog_started(ctx, &info, &modes)?;
-    let stream_every = (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64;
-    let frames = hydrotwin_scene::urdf::Frames::of(&machine);
-    let scene = hydrotwin_sim::described::Scene::new(&machine, &world);
-    let events = machine_event_log(ctx, &info.id, machine);
-    let notes = session_notes(ctx, &info.id);
-    LiveSession::new(
-        info,
-        modes,
-        Some(parameters),
-        Source::Live {
-            handle,
-            stream_every,
-            recording: recording.map(|r| r.map(|(r, every, _)| (r, every))),
-            events,
-            notes,
-            frames,
-            scene,
+    let recording = recording.map(|r| r.map(|(r, every, _)| (r, every)));
+    let source = live_source(ctx, &info, (&machine, &world), (handle, recording), setup);
+    LiveSession::new(info, modes, Some(parameters), source)
+        .map(|session| session.with_lease_timeout(ctx.lease_timeout))
+        .map_err(|e| SpecError::Start(e.to_string()))
+}
+
+/// What the bridge of the session `info` publishes from: its loop, its recording, its
+/// event log, its frames and scene, its attempt.
+fn live_source(
+    ctx: &Context<'_>,
+    info: &SessionInfo,
+    (machine, world): (&Machine, &control_core::sim::Environment),
+    (handle, recording): (SessionHandle, Result<Option<(Recorder, u64)>, String>),
+    attempt: Option<AttemptSetup>,
+) -> Source {
+    Source::Live {
+        handle,
+        stream_every: (ctx.control_rate_hz / ctx.stream_rate_hz).round().max(1.0) as u64,
+        recording,
+        events: machine_event_log(ctx, &info.id, machine.clone()),
+        notes: session_notes(ctx, &info.id),
+        frames: hydrotwin_scene::urdf::Frames::of(machine),
+        scene: hydrotwin_sim::described::Scene::new(machine, world),
+        attempt: attempt.map(|s| live_attempt(ctx, info, s)),
+    }
+}
+
+/// A simulated scenario session's attempt at the scenario's task, as it is started (its
+/// input log replays it unless a joystick gateway drives it).
+fn attempt_of(
+    scenario: Option<&Scenario>,
+    machine: &Machine,
+    ctx: &Context<'_>,
+    choice: &BackendChoice,
+    load_model: &LoadModelChoice,
+    joystick: &Option<(SocketAddr, LinkKey)>,
+) -> Option<AttemptSetup> {
+    match (choice, scenario) {
+        (BackendChoice::Sim { .. }, Some(scenario)) => Some(AttemptSetup {
+            scenario: scenario.clone(),
+            machine: machine.clone(),
+            rate_hz: ctx.control_rate_hz,
+            choice: choice.clone(),
+            load_model: load_model.clone(),
+            replayable: joystick.is_none(),
+        }),
+        _ => None,
+    }
+}
+
+/// The attempt of the session `info`, kept in the catalog.
+fn live_attempt(ctx: &Context<'_>, info: &SessionInfo, setup: AttemptSetup) -> LiveAttempt {
+    LiveAttempt::new(
+        setup,
+        AttemptSink {
+            catalog: std::sync::Arc::clone(ctx.catalog),
+            server: ctx.server_id.to_owned(),
+            session: info.id.clone(),
+            trainee: info.trainee.clone(),
+            recording: info.recording,
+            started_ms: info.started_ms,
         },
     )
-    .map(|session| session.with_lease_timeout(ctx.lease_timeout))
-    .map_err(|e| SpecError::Start(e.to_string()))
 }
 
 /// A real machine's name for its site-wide operator lease: `machine-<address>`, every

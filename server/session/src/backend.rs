@@ -41,6 +41,16 @@ pub struct Truth<const N: usize> {
     pub tool_m: [f64; 3],
     /// The force on the tool from outside the arm and where it acts, in C0 (N, m).
     pub contact: control_core::sim::ContactWrench,
+    /// The valve spools, −1 … 1.
+    pub spools: [f64; N],
+    /// Each cylinder at a stop: −1 retracted, 1 extended, 0 free.
+    pub at_stop: [f64; N],
+    /// Mass carried at the tool, kg.
+    pub payload_kg: f64,
+    /// The energy audit's books since the simulation started.
+    pub energy: control_core::sim::EnergyAudit,
+    /// Energy the environment holds now, J.
+    pub environment_held_j: f64,
 }
 
 /// How the valves are driven this tick.
@@ -220,6 +230,11 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
             pressures_pa: self.sim.pressures_pa(),
             tool_m: self.sim.tool_point().into(),
             contact: *self.sim.contact(),
+            spools: self.sim.spools(),
+            at_stop: self.sim.at_stop_signal(),
+            payload_kg: self.sim.payload_kg(),
+            energy: *self.sim.energy(),
+            environment_held_j: self.sim.environment_energy_j(),
         })
     }
 

@@ -14,15 +14,15 @@ use control_core::dynamics::{FreeMotion, LoadModel};
 use control_core::kinematics::OperatorJacobian;
 use control_core::machine::AxisGains;
 use control_core::master::MasterState;
-use control_core::sim::{BaseTilt, Channel, FaultKind, MachineEvent, PumpState};
+use control_core::sim::{BaseTilt, Channel, EnergyAudit, FaultKind, MachineEvent, PumpState};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// What clients ask of a session.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// What clients ask of a session (serialised as a scored attempt's input log keeps it).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub enum SessionCommand {
     /// Latch the e-stop: valves neutral from this tick.
     EStop,
@@ -98,6 +98,8 @@ pub struct Applied {
     pub command: SessionCommand,
     /// The tick that applied it.
     pub tick: u64,
+    /// The loop's clock when it did, ns since the loop started.
+    pub now_ns: u64,
     /// A refusal, if any.
     pub refused: Option<SafetyRefusal>,
 }
@@ -125,6 +127,16 @@ pub struct TrueState {
     pub contact_n: [f64; 3],
     /// Where it acts, C0, m.
     pub contact_point_m: [f64; 3],
+    /// The valve spools, −1 … 1.
+    pub spools: [f64; MAX_JOINTS],
+    /// Each cylinder at a stop: −1 retracted, 1 extended, 0 free.
+    pub at_stop: [f64; MAX_JOINTS],
+    /// Mass carried at the tool, kg.
+    pub payload_kg: f64,
+    /// The energy audit's books since the simulation started.
+    pub energy: EnergyAudit,
+    /// Energy the environment holds now (soil, rocks, slings), J.
+    pub environment_held_j: f64,
 }
 
 /// How the force estimate was solved this tick.
@@ -146,6 +158,9 @@ pub struct Snapshot {
     pub dof: usize,
     /// Tick number.
     pub tick: u64,
+    /// The loop's clock when the tick began, ns since the loop started (what the safety
+    /// timeouts are judged by).
+    pub loop_ns: u64,
     /// Seconds since the session started (nominal: tick × period).
     pub time_s: f64,
     /// The loop's period, s.
@@ -568,6 +583,7 @@ where
             number: self.applied,
             command,
             tick,
+            now_ns,
             refused,
         }
     }
@@ -697,6 +713,7 @@ where
         Snapshot {
             dof: N,
             tick,
+            loop_ns: now_ns,
             time_s: tick as f64 * dt,
             period_s: dt,
             compute_us: f64::NAN,
@@ -724,6 +741,11 @@ where
                 tool_m: t.tool_m,
                 contact_n: t.contact.force_n.into(),
                 contact_point_m: t.contact.point_m.into(),
+                spools: padded(&t.spools),
+                at_stop: padded(&t.at_stop),
+                payload_kg: t.payload_kg,
+                energy: t.energy,
+                environment_held_j: t.environment_held_j,
             }),
             joystick: self.joystick,
             joystick_laws: laws,

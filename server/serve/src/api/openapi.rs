@@ -62,6 +62,8 @@ pub(crate) enum Refused {
         super::recordings::replay,
         super::training::run_scenario,
         super::training::trainee_scores,
+        super::training::attempt,
+        super::training::rescore_attempt,
         super::machines::library,
         super::machines::machine_model,
         super::machines::robot_description,

@@ -1,5 +1,7 @@
-//! `POST /api/scenarios/{name}/run` (a scripted run, its scores kept for the trainee) and
-//! `GET /api/trainees/{name}/scores`.
+//! `POST /api/scenarios/{name}/run` (a scripted run, its scores kept for the trainee),
+//! `GET /api/trainees/{name}/scores`, and a driven attempt at a scenario as kept:
+//! `GET /api/attempts/{id}` (its score, incidents and recording) and
+//! `GET /api/attempts/{id}/rescore` (its input log replayed through the same loop).
 
 use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, JsonBody, ToAudit, ToManage, ok_json};
@@ -16,6 +18,8 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
+        .route("/api/attempts/{id}", get(attempt))
+        .route("/api/attempts/{id}/rescore", get(rescore_attempt))
 }
 
 /// `POST /api/scenarios/{name}/run` body.
@@ -118,4 +122,86 @@ pub(crate) async fn trainee_scores(
         .scores_of(&name)
         .map_err(|e| ApiError::internal("catalog", e))?;
     Ok(ok_json(json!({"trainee": name, "scores": scores})))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/attempts/{id}",
+    tag = "training",
+    params(("id" = i64, Path, description = "The attempt's catalog id")),
+    responses(
+        (status = 200, description = "The attempt: trainee, scenario, when, how long, completed, passed, each metric, its incidents, its recording, what its session was started from", body = Object),
+        (status = 404, description = "not_found: no such attempt", body = ErrorBody),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn attempt(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<i64>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    let record = state
+        .catalog
+        .attempt(id)
+        .map_err(|e| ApiError::internal("catalog", e))?
+        .ok_or_else(|| ApiError::not_found(format!("no attempt {id}")))?;
+    Ok(ok_json(json!(record)))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/attempts/{id}/rescore",
+    tag = "training",
+    params(("id" = i64, Path, description = "The attempt's catalog id")),
+    responses(
+        (status = 200, description = "The attempt scored again from its input log: `{metrics, incidents, elapsed_s, completed, passed, same}` (`same`: every metric and incident as kept)", body = Object),
+        (status = 404, description = "not_found: no such attempt", body = ErrorBody),
+        (status = 409, description = "no_input_log: the attempt kept none (a joystick gateway drove it, or the loop dropped ticks)", body = ErrorBody),
+        (status = 422, description = "rescore: its setup or log could not be replayed", body = ErrorBody),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn rescore_attempt(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<i64>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    let record = state
+        .catalog
+        .attempt(id)
+        .map_err(|e| ApiError::internal("catalog", e))?
+        .ok_or_else(|| ApiError::not_found(format!("no attempt {id}")))?;
+    let inputs = state
+        .catalog
+        .attempt_inputs(id)
+        .map_err(|e| ApiError::internal("catalog", e))?
+        .ok_or_else(|| {
+            ApiError::new(
+                StatusCode::CONFLICT,
+                "no_input_log",
+                format!("attempt {id} kept no input log (a joystick gateway drove it, or its loop dropped ticks)"),
+            )
+        })?;
+    let unprocessable =
+        |why: String| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rescore", why);
+    let setup =
+        crate::attempt::AttemptSetup::from_description(&record.setup).map_err(unprocessable)?;
+    let log = crate::attempt::InputLog::decode(&inputs).map_err(unprocessable)?;
+    let scored = tokio::task::spawn_blocking(move || crate::attempt::rescore(&setup, &log))
+        .await?
+        .map_err(|e| unprocessable(e.to_string()))?;
+    let metrics = scored.metrics_json();
+    let incidents = json!(scored.incidents);
+    let same = metrics == record.metrics && incidents == record.incidents;
+    Ok(ok_json(json!({
+        "attempt": id,
+        "metrics": metrics,
+        "incidents": incidents,
+        "elapsed_s": scored.elapsed_s,
+        "completed": scored.completed,
+        "passed": scored.passed(),
+        "same": same,
+    })))
 }

@@ -267,6 +267,11 @@ impl MetricResult {
         }
     }
 
+    /// `m` without a value (its window was not reached): not passed.
+    pub(super) fn unmeasured(m: &MetricFile) -> Self {
+        Self::new(m, f64::NAN)
+    }
+
     /// `{"value", "min", "max", "passed"}`.
     pub fn to_json(&self) -> Value {
         json!({

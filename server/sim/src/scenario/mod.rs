@@ -2,6 +2,7 @@
 //! loaded from a built-in name or a file, run by [`run`] as fast as the machine allows, and
 //! judged by the bounds its file gives each metric.
 
+mod attempt;
 mod build;
 mod file;
 mod metrics;
@@ -10,12 +11,13 @@ mod run;
 mod simulate;
 mod tick;
 
-pub use build::parse_fault;
+pub use attempt::Attempt;
+pub use build::{fault, parse_fault};
 pub use file::{BUILTIN, FaultKindName, ScenarioFile};
-pub use metrics::EventRecord;
-pub use metrics::MetricResult;
+pub use metrics::{EnergyBooks, EventRecord, MachineSignals, MetricResult};
 pub use run::run;
 pub use simulate::{RunOptions, RunResult};
+pub use tick::{Labels, TickRecord};
 
 use crate::input::{FileError, Named, builtin_or_file, parse_toml};
 use crate::machines;

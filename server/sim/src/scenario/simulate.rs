@@ -25,7 +25,7 @@ use control_core::machine::Machine;
 use control_core::master::{
     AxisLaw, HandInput, MaglevJoystick, MaglevParams, Master, MasterCommand,
 };
-use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors, StrokeEnd};
+use control_core::sim::{Fault, MachineEvent, MachineSim, Sensors};
 use hydrotwin_record::topics;
 use hydrotwin_record::{RecordSummary, RecordingInfo};
 use nalgebra::Vector3;
@@ -343,11 +343,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             oscillating: out.flags.oscillating,
             rates_rad_per_s: *self.sim.joint_rates(),
             spools: self.sim.spools(),
-            at_stop: self.sim.at_stop().map(|s| match s {
-                None => 0.0,
-                Some(StrokeEnd::Retracted) => -1.0,
-                Some(StrokeEnd::Extended) => 1.0,
-            }),
+            at_stop: self.sim.at_stop_signal(),
             machine: MachineSignals {
                 pump: *self.sim.pump(),
                 tilt: base_measured,

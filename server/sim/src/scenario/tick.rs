@@ -66,8 +66,9 @@ pub struct TickRecord<const N: usize> {
 }
 
 impl<const N: usize> TickRecord<N> {
-    /// A record with every value NaN (or zero), for the column names.
-    fn blank() -> Self {
+    /// A record with every value NaN (or zero): the column names' record, and the start of
+    /// one filled from elsewhere.
+    pub fn blank() -> Self {
         let nan = [f64::NAN; N];
         Self {
             t_s: f64::NAN,

@@ -1,0 +1,362 @@
+//! A trainee's attempt at a scenario, driven live (issue 23 item 1): a trainer starts a
+//! `line-up` session for a trainee; an operator takes the lease, enables and pushes the
+//! handle up over a real WebSocket; the session says how the attempt stands while it runs;
+//! at the scenario's end it is scored by the scenario's own metrics and kept in the catalog
+//! with its recording and incidents, its metrics among the trainee's scores; and its input
+//! log replayed through the same loop gives the same score.
+
+#![allow(
+    clippy::too_many_lines,
+    clippy::unwrap_used,
+    clippy::expect_used,
+    reason = "test code: a panic is the failure report; the test reads as one story, end to end"
+)]
+
+use futures_util::SinkExt;
+use hydrotwin::serve::auth::{Role, TokenEntry};
+use hydrotwin::serve::{ServeConfig, start};
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+mod common;
+use common::{service_call, service_response};
+
+/// A `/joystick/input` message on client channel 1: the handle pushed `z` up (m), the
+/// deadman held.
+fn up_input(z: f64) -> Message {
+    let mut frame = vec![1u8];
+    frame.extend_from_slice(&1u32.to_le_bytes());
+    frame.extend_from_slice(
+        json!({"pose": [0.0, 0.0, z, 0.0, 0.0, 0.0], "deadman": true})
+            .to_string()
+            .as_bytes(),
+    );
+    Message::Binary(frame.into())
+}
+
+async fn get(addr: SocketAddr, path: &str) -> common::Answer {
+    common::http(addr, "GET", path, "Authorization: Bearer trainer-1\r\n", "").await
+}
+
+async fn attempt_of(addr: SocketAddr, session: &str) -> Value {
+    let answer = get(addr, &format!("/api/sessions/{session}")).await;
+    assert_eq!(
+        answer.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&answer.body)
+    );
+    answer.json()["attempt"].clone()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_its_inputs() {
+    let dir = std::env::temp_dir().join(format!("hydrotwin-attempts-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let token = |t: &str, role, name: &str| TokenEntry {
+        token: t.into(),
+        role,
+        name: name.into(),
+    };
+    let server = start(ServeConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        tokens: vec![
+            token("trainer-1", Role::Trainer, "tom"),
+            token("op-1", Role::Operator, "olga"),
+        ],
+        data_dir: Some(dir.clone()),
+        ..ServeConfig::default()
+    })
+    .await
+    .unwrap();
+    let addr = server.addr;
+
+    // A session on flat soil is no attempt at anything.
+    let plain = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        "{}",
+    )
+    .await;
+    assert_eq!(
+        plain.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&plain.body)
+    );
+    let plain = plain.json()["id"].as_str().unwrap().to_owned();
+    assert!(attempt_of(addr, &plain).await.is_null());
+
+    let created = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"scenario": "line-up", "trainee": "tina"}"#,
+    )
+    .await;
+    assert_eq!(
+        created.status,
+        201,
+        "{}",
+        String::from_utf8_lossy(&created.body)
+    );
+    let session = created.json()["id"].as_str().unwrap().to_owned();
+    let waiting = attempt_of(addr, &session).await;
+    assert_eq!(waiting["stage"], "waiting", "{waiting}");
+    assert_eq!(waiting["scenario"], "line-up");
+    assert_eq!(waiting["duration_s"], 5.0);
+
+    let (mut operator, services) =
+        common::open_services_at(addr, &format!("?token=op-1&session={session}")).await;
+    operator
+        .send(service_call(
+            services["/session/lease_acquire"],
+            1,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 1).await["ok"], true);
+    operator
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    // Held at the centre, then enabled: the attempt begins with the first driven tick.
+    for _ in 0..5 {
+        operator.send(up_input(0.0)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    operator
+        .send(service_call(services["/session/enable"], 2, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 2).await["ok"], true);
+
+    // Up for 3 s, then the handle back at the centre until the scenario's time is up.
+    let began = Instant::now();
+    let mut running = Vec::new();
+    let scored = loop {
+        assert!(
+            began.elapsed() < Duration::from_secs(30),
+            "no score within 30 s: {:?}",
+            running.last()
+        );
+        let z = if began.elapsed() < Duration::from_secs(3) {
+            0.012
+        } else {
+            0.0
+        };
+        for _ in 0..10 {
+            operator.send(up_input(z)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let progress = attempt_of(addr, &session).await;
+        if progress["stage"] == "scored" {
+            break progress;
+        }
+        running.push(progress);
+    };
+    // While it ran, the session said how far it was and how each metric stood.
+    let during = running
+        .iter()
+        .find(|p| p["stage"] == "running" && p["elapsed_s"].as_f64().unwrap() > 1.0)
+        .expect("a running attempt past its first second");
+    assert!(during["elapsed_s"].as_f64().unwrap() < 5.0, "{during}");
+    assert!(
+        during["metrics"]["travel_m"]["value"].as_f64().is_some(),
+        "{during}"
+    );
+    assert_eq!(scored["elapsed_s"], 5.0, "{scored}");
+    let id = scored["attempt"].as_i64().expect("kept in the catalog");
+    assert_eq!(scored["dropped_ticks"], 0, "{scored}");
+
+    let kept = get(addr, &format!("/api/attempts/{id}")).await;
+    assert_eq!(kept.status, 200, "{}", String::from_utf8_lossy(&kept.body));
+    let kept = kept.json();
+    assert_eq!(kept["trainee"], "tina");
+    assert_eq!(kept["scenario"], "line-up");
+    assert_eq!(kept["session"], session.as_str());
+    assert_eq!(kept["completed"], true);
+    assert!(kept["input_bytes"].as_i64().unwrap() > 1000, "{kept}");
+    let recording =
+        get(addr, &format!("/api/sessions/{session}")).await.json()["recording"].clone();
+    assert!(recording.is_i64());
+    assert_eq!(kept["recording"], recording);
+    // Every metric of the scenario file, scored by its own bounds, as the session said.
+    let scenario = hydrotwin::scenario::load("line-up").unwrap();
+    let metrics = kept["metrics"].as_object().unwrap();
+    assert_eq!(metrics.len(), scenario.file.metrics.len());
+    for m in &scenario.file.metrics {
+        let v = &metrics[&m.name];
+        assert_eq!(v["min"], json!(m.min), "{}", m.name);
+        assert_eq!(v["max"], json!(m.max), "{}", m.name);
+    }
+    assert_eq!(kept["metrics"], scored["metrics"]);
+    // Driven up for 3 s: the tool travelled up the line.
+    let travel = metrics["travel_m"]["value"].as_f64().unwrap();
+    assert!(travel > 0.2, "travel {travel} m");
+    let all_passed = metrics.values().all(|v| v["passed"] == true);
+    assert_eq!(kept["passed"], all_passed);
+    assert_eq!(kept["incidents"], json!([]), "{kept}");
+
+    // The trainee's scores hold the attempt's metrics.
+    let scores = get(addr, "/api/trainees/tina/scores").await.json();
+    let names: Vec<&str> = scores["scores"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["scenario"] == "line-up")
+        .map(|s| s["metric"].as_str().unwrap())
+        .collect();
+    assert_eq!(names.len(), scenario.file.metrics.len(), "{scores}");
+
+    // The same inputs through the same loop: the same score, bit for bit.
+    let again = get(addr, &format!("/api/attempts/{id}/rescore")).await;
+    assert_eq!(
+        again.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&again.body)
+    );
+    let again = again.json();
+    assert_eq!(again["same"], true, "{again}");
+    assert_eq!(again["metrics"], kept["metrics"]);
+    assert_eq!(again["completed"], true);
+
+    // Not a replay of a kept score: other inputs through the same loop score otherwise.
+    let setup = hydrotwin::serve::attempt::AttemptSetup::from_description(&kept["setup"]).unwrap();
+    let inputs = server.state.catalog.attempt_inputs(id).unwrap().unwrap();
+    let mut log = hydrotwin::serve::attempt::InputLog::decode(&inputs).unwrap();
+    for c in &mut log.commands {
+        if let hydrotwin::session::live::SessionCommand::Joystick { pose, .. } = &mut c.command {
+            pose[2] *= 0.1;
+        }
+    }
+    let halved = hydrotwin::serve::attempt::rescore(&setup, &log).unwrap();
+    let halved_travel = halved
+        .metrics
+        .iter()
+        .find(|m| m.name == "travel_m")
+        .unwrap()
+        .value;
+    assert!(
+        halved_travel < 0.8 * travel,
+        "a tenth of the push: travel {halved_travel} m against {travel} m"
+    );
+
+    // A second attempt with incidents: the trainer injects a sensor fault, the operator
+    // hits the e-stop; both are kept with the attempt, at their times.
+    let created = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"scenario": "line-up", "trainee": "tina"}"#,
+    )
+    .await;
+    assert_eq!(created.status, 201);
+    let second = created.json()["id"].as_str().unwrap().to_owned();
+    let (mut trainer, trainer_services) =
+        common::open_services_at(addr, &format!("?token=trainer-1&session={second}")).await;
+    let (mut operator, services) =
+        common::open_services_at(addr, &format!("?token=op-1&session={second}")).await;
+    operator
+        .send(service_call(
+            services["/session/lease_acquire"],
+            1,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 1).await["ok"], true);
+    operator
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    operator.send(up_input(0.0)).await.unwrap();
+    operator
+        .send(service_call(services["/session/enable"], 2, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 2).await["ok"], true);
+    for _ in 0..50 {
+        operator.send(up_input(0.012)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    trainer
+        .send(service_call(
+            trainer_services["/session/inject_fault"],
+            3,
+            &json!({"channel": "pressure:1:head", "kind": "stuck", "duration_s": 0.5}),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut trainer, 3).await["ok"], true);
+    for _ in 0..25 {
+        operator.send(up_input(0.012)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    operator
+        .send(service_call(services["/session/estop"], 4, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 4).await["ok"], true);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let scored = loop {
+        assert!(
+            Instant::now() < deadline,
+            "the second attempt was not scored"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let progress = attempt_of(addr, &second).await;
+        if progress["stage"] == "scored" {
+            break progress;
+        }
+    };
+    let incidents = scored["incidents"].as_array().unwrap();
+    let at = |kind: &str| {
+        incidents
+            .iter()
+            .find(|i| i["kind"] == kind)
+            .unwrap_or_else(|| panic!("no {kind} in {incidents:?}"))["t_s"]
+            .as_f64()
+            .unwrap()
+    };
+    let (fault, estop) = (at("fault_injected"), at("e_stop"));
+    assert!(0.5 < fault && fault < estop && estop < 5.0, "{incidents:?}");
+    let second_id = scored["attempt"].as_i64().unwrap();
+    let kept = get(addr, &format!("/api/attempts/{second_id}"))
+        .await
+        .json();
+    assert_eq!(kept["incidents"], scored["incidents"]);
+    assert_eq!(kept["completed"], true);
+    let again = get(addr, &format!("/api/attempts/{second_id}/rescore"))
+        .await
+        .json();
+    assert_eq!(again["same"], true, "{again}");
+
+    assert_eq!(get(addr, "/api/attempts/999999").await.status, 404);
+    let watcher = common::http(addr, "GET", &format!("/api/attempts/{id}"), "", "").await;
+    assert_eq!(
+        watcher.status,
+        401,
+        "{}",
+        String::from_utf8_lossy(&watcher.body)
+    );
+    server.shutdown().await;
+    let _ = std::fs::remove_dir_all(&dir);
+}
