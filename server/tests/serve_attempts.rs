@@ -349,6 +349,27 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
         .json();
     assert_eq!(again["same"], true, "{again}");
 
+    // The trainee's record: both attempts, oldest first, and the scenario's summary.
+    let record = get(addr, "/api/trainees/tina").await;
+    assert_eq!(record.status, 200, "{}", String::from_utf8_lossy(&record.body));
+    let record = record.json();
+    let attempts = record["attempts"].as_array().unwrap();
+    assert_eq!(attempts.len(), 2, "{record}");
+    assert_eq!(attempts[0]["id"], id);
+    assert_eq!(attempts[1]["id"], second_id);
+    assert_eq!(attempts[1]["incidents"], scored["incidents"]);
+    assert_eq!(attempts[0]["recording"], recording);
+    let line_up = &record["scenarios"]["line-up"];
+    assert_eq!(line_up["attempts"], 2);
+    let scores: Vec<f64> = attempts.iter().map(|a| a["score"].as_f64().unwrap()).collect();
+    assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)), "{scores:?}");
+    let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(line_up["best"]["score"], best);
+    assert_eq!(line_up["latest"]["attempt"], second_id);
+    assert_eq!(line_up["scores"].as_array().unwrap().len(), 2);
+    assert!(line_up["trend"].is_string());
+    assert_eq!(get(addr, "/api/trainees/nobody").await.status, 404);
+
     assert_eq!(get(addr, "/api/attempts/999999").await.status, 404);
     let watcher = common::http(addr, "GET", &format!("/api/attempts/{id}"), "", "").await;
     assert_eq!(

@@ -672,34 +672,33 @@ impl Catalog {
     pub fn attempt(&self, id: i64) -> Result<Option<AttemptRecord>, CatalogError> {
         self.with(|c| {
             c.query_row(
-                "SELECT a.id, a.server, a.session_id, t.name, a.scenario, a.started_ms, a.ended_ms, a.elapsed_s, a.completed, a.passed, a.metrics, a.incidents, a.recording_id, a.setup, length(a.inputs)
-                 FROM attempts a LEFT JOIN trainees t ON t.id = a.trainee_id WHERE a.id = ?1",
+                &format!("{ATTEMPT_COLUMNS} WHERE a.id = ?1"),
                 params![id],
-                |r| {
-                    let json = |i: usize| -> rusqlite::Result<serde_json::Value> {
-                        let text: String = r.get(i)?;
-                        Ok(serde_json::from_str(&text).unwrap_or(serde_json::Value::Null))
-                    };
-                    Ok(AttemptRecord {
-                        id: r.get(0)?,
-                        server: r.get(1)?,
-                        session: r.get(2)?,
-                        trainee: r.get(3)?,
-                        scenario: r.get(4)?,
-                        started_ms: r.get(5)?,
-                        ended_ms: r.get(6)?,
-                        elapsed_s: r.get(7)?,
-                        completed: r.get(8)?,
-                        passed: r.get(9)?,
-                        metrics: json(10)?,
-                        incidents: json(11)?,
-                        recording: r.get(12)?,
-                        setup: json(13)?,
-                        input_bytes: r.get::<_, Option<i64>>(14)?.unwrap_or(0),
-                    })
-                },
+                attempt_row,
             )
             .optional()
+        })
+    }
+
+    /// Whether the catalog knows the trainee `name` (a session, a score or an attempt).
+    pub fn trainee_known(&self, name: &str) -> Result<bool, CatalogError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT EXISTS (SELECT 1 FROM trainees WHERE name = ?1)",
+                params![name],
+                |r| r.get(0),
+            )
+        })
+    }
+
+    /// A trainee's attempts, oldest first.
+    pub fn attempts_of(&self, trainee: &str) -> Result<Vec<AttemptRecord>, CatalogError> {
+        self.with(|c| {
+            let mut statement = c.prepare(&format!(
+                "{ATTEMPT_COLUMNS} WHERE t.name = ?1 ORDER BY a.id"
+            ))?;
+            let rows = statement.query_map(params![trainee], attempt_row)?;
+            rows.collect()
         })
     }
 
@@ -750,6 +749,45 @@ pub struct ScoreEntry {
     pub passed: bool,
     /// When, ms since the Unix epoch.
     pub at_ms: i64,
+}
+
+/// The columns [`attempt_row`] reads, with the trainee's name.
+const ATTEMPT_COLUMNS: &str = "SELECT a.id, a.server, a.session_id, t.name, a.scenario, a.started_ms, a.ended_ms, a.elapsed_s, a.completed, a.passed, a.metrics, a.incidents, a.recording_id, a.setup, length(a.inputs)
+     FROM attempts a LEFT JOIN trainees t ON t.id = a.trainee_id";
+
+fn attempt_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<AttemptRecord> {
+    let json = |i: usize| -> rusqlite::Result<serde_json::Value> {
+        let text: String = r.get(i)?;
+        Ok(serde_json::from_str(&text).unwrap_or(serde_json::Value::Null))
+    };
+    Ok(AttemptRecord {
+        id: r.get(0)?,
+        server: r.get(1)?,
+        session: r.get(2)?,
+        trainee: r.get(3)?,
+        scenario: r.get(4)?,
+        started_ms: r.get(5)?,
+        ended_ms: r.get(6)?,
+        elapsed_s: r.get(7)?,
+        completed: r.get(8)?,
+        passed: r.get(9)?,
+        metrics: json(10)?,
+        incidents: json(11)?,
+        recording: r.get(12)?,
+        setup: json(13)?,
+        input_bytes: r.get::<_, Option<i64>>(14)?.unwrap_or(0),
+    })
+}
+
+impl AttemptRecord {
+    /// The share of its metrics within their bounds, 0 … 1 (0 with none).
+    pub fn score(&self) -> f64 {
+        let Some(metrics) = self.metrics.as_object() else {
+            return 0.0;
+        };
+        let passed = metrics.values().filter(|m| m["passed"] == true).count();
+        passed as f64 / metrics.len().max(1) as f64
+    }
 }
 
 fn recording_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<RecordingEntry> {

@@ -62,6 +62,7 @@ pub(crate) enum Refused {
         super::recordings::replay,
         super::training::run_scenario,
         super::training::trainee_scores,
+        super::training::trainee,
         super::training::attempt,
         super::training::rescore_attempt,
         super::machines::library,

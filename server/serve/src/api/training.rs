@@ -18,6 +18,7 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
     Router::new()
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
+        .route("/api/trainees/{name}", get(trainee))
         .route("/api/attempts/{id}", get(attempt))
         .route("/api/attempts/{id}/rescore", get(rescore_attempt))
 }
@@ -204,4 +205,112 @@ pub(crate) async fn rescore_attempt(
         "passed": scored.passed(),
         "same": same,
     })))
+}
+
+/// How a trainee's scores at a scenario move: the mean of the latest (up to three) against
+/// the mean of the three before them; `new` with fewer than two attempts.
+fn trend(scores: &[f64]) -> &'static str {
+    if scores.len() < 2 {
+        return "new";
+    }
+    let latest = scores.len().div_ceil(2).min(3);
+    let (before, after) = scores.split_at(scores.len() - latest);
+    let before = &before[before.len().saturating_sub(3)..];
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
+    match mean(after) - mean(before) {
+        d if d > 0.05 => "improving",
+        d if d < -0.05 => "declining",
+        _ => "steady",
+    }
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/trainees/{name}",
+    tag = "training",
+    params(("name" = String, Path, description = "The trainee")),
+    responses(
+        (status = 200, description = "The trainee's record: every attempt (scenario, when, how long, score, metrics, incidents, recording), oldest first; per scenario the attempts, the passes, the best and the latest attempt and the trend", body = Object),
+        (status = 404, description = "not_found: no such trainee", body = ErrorBody),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn trainee(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    let catalog = |e| ApiError::internal("catalog", e);
+    if !state.catalog.trainee_known(&name).map_err(catalog)? {
+        return Err(ApiError::not_found(format!("no trainee {name:?}")));
+    }
+    let attempts = state.catalog.attempts_of(&name).map_err(catalog)?;
+    let mut scenarios: std::collections::BTreeMap<&str, Vec<&crate::catalog::AttemptRecord>> =
+        std::collections::BTreeMap::new();
+    for a in &attempts {
+        scenarios.entry(&a.scenario).or_default().push(a);
+    }
+    let brief = |a: &crate::catalog::AttemptRecord| json!({"attempt": a.id, "score": a.score(), "passed": a.passed, "started_ms": a.started_ms});
+    let scenarios: serde_json::Map<String, serde_json::Value> = scenarios
+        .into_iter()
+        .map(|(scenario, tried)| {
+            let scores: Vec<f64> = tried.iter().map(|a| a.score()).collect();
+            // The best: the highest score, the latest of equals.
+            let best = tried
+                .iter()
+                .rev()
+                .max_by(|a, b| a.score().total_cmp(&b.score()))
+                .map(|a| brief(a));
+            (
+                scenario.to_owned(),
+                json!({
+                    "attempts": tried.len(),
+                    "passed": tried.iter().filter(|a| a.passed).count(),
+                    "best": best,
+                    "latest": tried.last().map(|a| brief(a)),
+                    "trend": trend(&scores),
+                    "scores": tried.iter().map(|a| json!([a.started_ms, a.score()])).collect::<Vec<_>>(),
+                }),
+            )
+        })
+        .collect();
+    let attempts: Vec<serde_json::Value> = attempts
+        .iter()
+        .map(|a| {
+            json!({
+                "id": a.id,
+                "scenario": a.scenario,
+                "session": a.session,
+                "started_ms": a.started_ms,
+                "ended_ms": a.ended_ms,
+                "elapsed_s": a.elapsed_s,
+                "completed": a.completed,
+                "passed": a.passed,
+                "score": a.score(),
+                "metrics": a.metrics,
+                "incidents": a.incidents,
+                "recording": a.recording,
+            })
+        })
+        .collect();
+    Ok(ok_json(
+        json!({"trainee": name, "attempts": attempts, "scenarios": scenarios}),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::trend;
+
+    #[test]
+    fn a_trend_compares_the_latest_scores_with_those_before() {
+        assert_eq!(trend(&[]), "new");
+        assert_eq!(trend(&[0.5]), "new");
+        assert_eq!(trend(&[0.2, 0.8]), "improving");
+        assert_eq!(trend(&[0.8, 0.2]), "declining");
+        assert_eq!(trend(&[0.5, 0.52]), "steady");
+        // The latest three against the three before them; older ones do not count.
+        assert_eq!(trend(&[1.0, 0.1, 0.1, 0.1, 0.6, 0.6, 0.6]), "improving");
+    }
 }
