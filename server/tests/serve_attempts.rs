@@ -351,7 +351,12 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
 
     // The trainee's record: both attempts, oldest first, and the scenario's summary.
     let record = get(addr, "/api/trainees/tina").await;
-    assert_eq!(record.status, 200, "{}", String::from_utf8_lossy(&record.body));
+    assert_eq!(
+        record.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&record.body)
+    );
     let record = record.json();
     let attempts = record["attempts"].as_array().unwrap();
     assert_eq!(attempts.len(), 2, "{record}");
@@ -361,7 +366,10 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     assert_eq!(attempts[0]["recording"], recording);
     let line_up = &record["scenarios"]["line-up"];
     assert_eq!(line_up["attempts"], 2);
-    let scores: Vec<f64> = attempts.iter().map(|a| a["score"].as_f64().unwrap()).collect();
+    let scores: Vec<f64> = attempts
+        .iter()
+        .map(|a| a["score"].as_f64().unwrap())
+        .collect();
     assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)), "{scores:?}");
     let best = scores.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     assert_eq!(line_up["best"]["score"], best);

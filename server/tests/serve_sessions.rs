@@ -609,7 +609,11 @@ async fn trainers_manage_sessions_recordings_replays_and_the_catalog_keeps_them(
     // Shutdown closes every recording; the catalog file outlives the server.
     server.shutdown().await;
     let catalog = Catalog::open(&dir.join("hydrotwin.sqlite")).unwrap();
-    assert_eq!(catalog.schema_version().unwrap(), 2, "both migrations applied (the attempts are the second)");
+    assert_eq!(
+        catalog.schema_version().unwrap(),
+        2,
+        "both migrations applied (the attempts are the second)"
+    );
     let kept = catalog.recordings().unwrap();
     assert_eq!(
         kept.len(),

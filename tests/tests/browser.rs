@@ -1287,3 +1287,208 @@ async fn the_twin_follows_the_trees_live_and_in_the_replay() {
     })
     .await;
 }
+
+/// Issue 23: a trainee drives a scenario in the browser; the session page shows the attempt
+/// running, then scored metric by metric; the trainee's record (one click away) lists it
+/// with its recording a click further, and draws the progress chart. The progress chart of
+/// a fixed record (four attempts at two scenarios, kept straight into the catalog) against
+/// a golden.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
+    let _one = ONE_BROWSER.lock().await;
+    let Some(b) = Browser::start().await else {
+        return;
+    };
+    let data = data_dir("trainee");
+    let server = server(&data).await;
+    let addr = server.addr;
+    let drive = async {
+        let trainer = "Authorization: Bearer trainer-token\r\n";
+        let created = common::http(
+            addr,
+            "POST",
+            "/api/sessions",
+            trainer,
+            r#"{"scenario": "line-up", "trainee": "tina"}"#,
+        )
+        .await;
+        assert_eq!(
+            created.status,
+            201,
+            "{}",
+            String::from_utf8_lossy(&created.body)
+        );
+        let id = created.json()["id"].as_str().unwrap().to_owned();
+        b.open(addr, &format!("/sessions/{id}")).await;
+        b.sign_in("operator-token", "operator").await;
+        b.wait_for(
+            "the attempt panel",
+            "document.querySelector('[data-testid=attempt]')?.dataset.stage === 'waiting'",
+            Duration::from_secs(10),
+        )
+        .await;
+        assert!(
+            b.text("attempt-stage").await.starts_with("Waiting"),
+            "{}",
+            b.text("attempt-stage").await
+        );
+        b.take_the_lease_and_enable().await;
+        // Hold the deadman (Space) and push the handle up (R) for 3 s, then let go.
+        let keys = KeyActions::new("keyboard".into())
+            .then(KeyAction::Down { value: ' ' })
+            .then(KeyAction::Down { value: 'r' });
+        b.client.perform_actions(keys).await.unwrap();
+        b.wait_for(
+            "running",
+            "document.querySelector('[data-testid=attempt]').dataset.stage === 'running'",
+            Duration::from_secs(10),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        let running = b.text("attempt-stage").await;
+        assert!(running.starts_with("Running: "), "{running}");
+        let keys = KeyActions::new("keyboard".into()).then(KeyAction::Up { value: 'r' });
+        b.client.perform_actions(keys).await.unwrap();
+        b.wait_for(
+            "scored",
+            "document.querySelector('[data-testid=attempt]').dataset.stage === 'scored'",
+            Duration::from_secs(20),
+        )
+        .await;
+        let keys = KeyActions::new("keyboard".into()).then(KeyAction::Up { value: ' ' });
+        b.client.perform_actions(keys).await.unwrap();
+        let described = get_json(addr, &format!("/api/sessions/{id}")).await;
+        let attempt = &described["attempt"];
+        let scenario = hydrotwin::scenario::load("line-up").unwrap();
+        let rows = b.eval("[...document.querySelectorAll('[data-testid=attempt-metrics] tbody tr')].map((r) => [r.dataset.metric, r.className])").await;
+        let rows = rows.as_array().unwrap();
+        assert_eq!(rows.len(), scenario.file.metrics.len(), "{rows:?}");
+        for row in rows {
+            let name = row[0].as_str().unwrap();
+            let passed = attempt["metrics"][name]["passed"].as_bool().unwrap();
+            assert_eq!(row[1], if passed { "pass" } else { "fail" }, "{name}");
+        }
+        let stage = b.text("attempt-stage").await;
+        let verdict = if attempt["passed"] == true {
+            "Scored: passed"
+        } else {
+            "Scored: not passed"
+        };
+        assert!(stage.starts_with(verdict), "{stage} for {attempt}");
+        // The record, one click away.
+        b.click("trainee-record").await;
+        b.wait_for(
+            "the record",
+            "document.querySelector('[data-testid=trainee-attempts]')",
+            Duration::from_secs(10),
+        )
+        .await;
+        assert_eq!(
+            b.client.current_url().await.unwrap().path(),
+            "/trainees/tina"
+        );
+        assert_eq!(
+            b.text("trainee-summary").await,
+            format!(
+                "1 attempt at 1 scenario; {} passed.",
+                u8::from(attempt["passed"] == true)
+            )
+        );
+        let recording = described["recording"].as_i64().unwrap();
+        let link = b
+            .eval(&format!(
+                "document.querySelector('[data-attempt=\"{}\"] a').getAttribute('href')",
+                attempt["attempt"]
+            ))
+            .await;
+        assert_eq!(link, json!(format!("/recordings/{recording}")));
+        b.wait_for(
+            "the chart",
+            "document.querySelector('[data-testid=progress-chart] canvas')",
+            Duration::from_secs(5),
+        )
+        .await;
+        // A fixed record against the golden.
+        let result = |name: &str, passed: bool| hydrotwin::scenario::MetricResult {
+            name: name.into(),
+            kind: hydrotwin::scenario::MetricKind::Maximum,
+            value: if passed { 1.0 } else { 3.0 },
+            min: None,
+            max: Some(2.0),
+            passed,
+        };
+        let setup = json!({"scenario": "line-up"});
+        for (k, (scenario, passes)) in [
+            ("line-up", 1),
+            ("step-boom", 3),
+            ("line-up", 2),
+            ("step-boom", 4),
+            ("line-up", 4),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let metrics: Vec<_> = (0..4)
+                .map(|m| result(&format!("m{m}"), m < passes))
+                .collect();
+            server
+                .state
+                .catalog
+                .add_attempt(&hydrotwin::catalog::AttemptEntry {
+                    server: "golden",
+                    session: "s0",
+                    trainee: Some("gina"),
+                    scenario,
+                    started_ms: 1_798_000_000_000 + k as i64 * 3_600_000,
+                    elapsed_s: 5.0,
+                    completed: true,
+                    passed: passes == 4,
+                    metrics: &metrics,
+                    incidents: &[],
+                    recording: None,
+                    setup: &setup,
+                    inputs: None,
+                })
+                .unwrap();
+        }
+        b.open(addr, "/trainees/gina").await;
+        b.wait_for(
+            "the chart",
+            "document.querySelector('[data-testid=progress-chart] canvas')",
+            Duration::from_secs(5),
+        )
+        .await;
+        let cells = b.eval("[...document.querySelectorAll('[data-testid=trainee-scenarios] tr[data-scenario]')].map((r) => [...r.children].map((c) => c.textContent))").await;
+        assert_eq!(
+            cells,
+            json!([
+                ["line-up", "3", "1", "100 %", "100 %", "improving"],
+                ["step-boom", "2", "1", "100 %", "100 %", "improving"]
+            ])
+        );
+        let chart = b
+            .client
+            .find(Locator::Css("[data-testid=progress-chart]"))
+            .await
+            .unwrap();
+        let (w, h, rgba) = golden::decode(&chart.screenshot().await.unwrap()).unwrap();
+        golden::check(
+            "browser-trainee-progress",
+            w,
+            h,
+            &rgba,
+            TWIN_TOLERANCE,
+            &PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("snapshots"),
+        );
+        let log = b.log().await;
+        assert!(
+            log.iter().all(|(level, _)| level != "SEVERE"),
+            "console errors: {log:?}"
+        );
+    };
+    tokio::time::timeout(TEST_LIMIT, drive)
+        .await
+        .unwrap_or_else(|_| panic!("trainee: not done within {TEST_LIMIT:?}"));
+    b.close().await;
+    server.shutdown().await;
+}

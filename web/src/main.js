@@ -16,6 +16,7 @@ import { overview } from './overview.js';
 import { siteOverview } from './site.js';
 import { alarmBanner } from './alarms.js';
 import { sessionView, replayView } from './session.js';
+import { traineeView } from './trainee.js';
 
 const state = { me: null, dispose: null, alarms: null };
 // The theme: dark by default, the header's button switches it, the choice kept here.
@@ -126,6 +127,8 @@ async function render() {
     state.dispose = await sessionView(main, decodeURIComponent(match[1]), context);
   } else if ((match = path.match(/^\/recordings\/([^/]+)$/))) {
     state.dispose = await replayView(main, decodeURIComponent(match[1]), context);
+  } else if ((match = path.match(/^\/trainees\/([^/]+)$/))) {
+    state.dispose = await traineeView(main, decodeURIComponent(match[1]));
   } else if (state.me.kind === 'hub') {
     state.dispose = await siteOverview(main, context);
   } else {

@@ -9,6 +9,7 @@ import { StripChart } from './plots.js';
 import { el, fmt, age, Gauge, describeState, forceUnit, stiffnessUnit, splitter, MARGIN_LEVELS } from './ui.js';
 import { operatorPanel } from './panels/operator.js';
 import { trainerPanel } from './panels/trainer.js';
+import { attemptPanel } from './panels/attempt.js';
 import { replayTimeline } from './panels/replay.js';
 import { eventsPanel } from './panels/events.js';
 import { liveTimeline, HISTORY_S } from './panels/history.js';
@@ -375,7 +376,9 @@ export async function sessionView(main, id, context, replay = null) {
       el('div.row', {}, el('span.label', {}, 'operator'), leaseText)));
   }
 
-  // --- Trainer, replay timeline, events: panels of their own -------------------------
+  // --- The attempt (a scenario session), trainer, replay timeline, events -------------
+  const attempt = info.attempt ? attemptPanel(side, info) : null;
+  if (attempt) disposers.push(attempt.dispose);
   if (can.manage(role) && info.backend !== 'replay' && !atHub) {
     disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));
   }
@@ -405,6 +408,7 @@ export async function sessionView(main, id, context, replay = null) {
       leaseText.textContent = info.operator ? (live.leaseHeld ? `held by you (${info.operator})` : `held by ${info.operator}`) : 'free';
       stabilityGauge.set(info.stability_margin, stabilityText(info.stability_margin), info.stability_margin);
       replay?.update?.(info.status);
+      attempt?.update(info);
     } catch (e) {
       if (e.status === 404 && !ended) {
         ended = true;

@@ -36,7 +36,8 @@ export function trainerPanel(parent, { id, info, call, say, navigate }) {
           } catch (e) { say(`end: ${e.message}`, 2); }
         },
       }, 'End the session')),
-    el('h4', {}, `Scores${info.trainee ? ` of ${info.trainee}` : ''}`), scores);
+    el('h4', {}, `Scores${info.trainee ? ` of ${info.trainee}` : ''}`), scores,
+    info.trainee ? el('a', { href: `/trainees/${encodeURIComponent(info.trainee)}`, 'data-link': true, 'data-testid': 'trainer-trainee-record' }, `${info.trainee}'s record and progress`) : null);
   parent.append(panel);
   if (info.trainee) {
     api(`/api/trainees/${encodeURIComponent(info.trainee)}/scores`).then(({ scores: list }) => {

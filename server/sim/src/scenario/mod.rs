@@ -13,7 +13,7 @@ mod tick;
 
 pub use attempt::Attempt;
 pub use build::{fault, parse_fault};
-pub use file::{BUILTIN, FaultKindName, ScenarioFile};
+pub use file::{BUILTIN, FaultKindName, MetricKind, ScenarioFile};
 pub use metrics::{EnergyBooks, EventRecord, MachineSignals, MetricResult};
 pub use run::run;
 pub use simulate::{RunOptions, RunResult};

@@ -1,0 +1,73 @@
+// A scenario session's attempt: the scenario's task as it is driven, scored live by the
+// scenario's own metrics (the server's `attempt` in the session's description). While it
+// waits, what begins it; while it runs, how far it is and how each metric stands; at its end
+// the verdict, each metric passed or not, the incidents and the trainee's record one click
+// away. `attemptPanel(parent, info)` → `{update(info), dispose()}`.
+
+import { el } from '../ui.js';
+
+/** A metric's value in few digits (its unit is in its name: `_m`, `_n`, `_rad`, …). */
+function value(v) {
+  if (typeof v !== 'number' || !Number.isFinite(v)) return '—';
+  const a = Math.abs(v);
+  return a !== 0 && (a < 1e-3 || a >= 1e5) ? v.toExponential(2) : v.toPrecision(3);
+}
+
+/** What a metric must be: `≥ min`, `≤ max` or both. */
+function bound(m) {
+  const parts = [];
+  if (typeof m.min === 'number') parts.push(`≥ ${value(m.min)}`);
+  if (typeof m.max === 'number') parts.push(`≤ ${value(m.max)}`);
+  return parts.join(', ');
+}
+
+/**
+ * @param {HTMLElement} parent
+ * @param {object} info the session's description
+ */
+export function attemptPanel(parent, info) {
+  const stage = el('p', { 'data-testid': 'attempt-stage' });
+  const bar = el('progress', { max: '1', value: '0', 'data-testid': 'attempt-progress' });
+  const metrics = el('tbody');
+  const incidents = el('ul.incidents', { 'data-testid': 'attempt-incidents' });
+  const record = el('p');
+  const panel = el('section.panel.attempt', { 'data-testid': 'attempt' },
+    el('h3', {}, `Attempt: ${info.attempt?.scenario ?? info.scenario}${info.trainee ? ` by ${info.trainee}` : ''}`),
+    stage, bar,
+    el('table.metrics', { 'data-testid': 'attempt-metrics' },
+      el('thead', {}, el('tr', {}, ['metric', 'now', 'must be', ''].map((h) => el('th', {}, h)))), metrics),
+    el('h4', {}, 'Incidents'), incidents, record);
+  parent.append(panel);
+
+  const update = (described) => {
+    const a = described?.attempt;
+    if (!a) return;
+    const duration = a.duration_s || 0;
+    const elapsed = a.elapsed_s || 0;
+    bar.value = duration > 0 ? Math.min(1, elapsed / duration) : 0;
+    stage.textContent = a.stage === 'waiting'
+      ? `Waiting: the attempt begins when the operator enables (${duration.toFixed(0)} s of the scenario's task).`
+      : a.stage === 'running'
+        ? `Running: ${elapsed.toFixed(1)} of ${duration.toFixed(1)} s.`
+        : `Scored: ${a.passed ? 'passed' : 'not passed'} after ${elapsed.toFixed(1)} s.`;
+    panel.dataset.stage = a.stage;
+    const rows = Object.entries(a.metrics || {}).map(([name, m]) => {
+      const known = typeof m.value === 'number';
+      const verdict = !known ? '—' : m.passed ? '✓' : '✗';
+      return el(`tr.${!known ? 'unknown' : m.passed ? 'pass' : 'fail'}`, { 'data-metric': name },
+        el('td', {}, name.replaceAll('_', ' ')), el('td.num', {}, value(m.value)), el('td', {}, bound(m)),
+        el('td', { title: !known ? 'not reached yet' : m.passed ? 'within its bounds' : 'outside its bounds' }, verdict));
+    });
+    metrics.replaceChildren(...rows);
+    const list = a.incidents || [];
+    incidents.replaceChildren(...(list.length
+      ? list.map((i) => el('li', {}, `${i.t_s.toFixed(2)} s — ${i.kind.replaceAll('_', ' ')}: ${i.detail}`))
+      : [el('li.none', {}, 'None.')]));
+    if (a.stage === 'scored' && info.trainee) {
+      record.replaceChildren(el('a', { href: `/trainees/${encodeURIComponent(info.trainee)}`, 'data-link': true, 'data-testid': 'trainee-record' },
+        `${info.trainee}'s record`), typeof a.attempt === 'number' ? ` (attempt ${a.attempt})` : '');
+    }
+  };
+  update(info);
+  return { update, dispose: () => panel.remove() };
+}
