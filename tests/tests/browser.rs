@@ -1294,6 +1294,10 @@ async fn the_twin_follows_the_trees_live_and_in_the_replay() {
 /// a fixed record (four attempts at two scenarios, kept straight into the catalog) against
 /// a golden.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[allow(
+    clippy::too_many_lines,
+    reason = "one story, end to end: the attempt driven, scored, found in the record"
+)]
 async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
     let _one = ONE_BROWSER.lock().await;
     let Some(b) = Browser::start().await else {
