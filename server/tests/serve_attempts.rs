@@ -40,6 +40,84 @@ async fn get(addr: SocketAddr, path: &str) -> common::Answer {
     common::http(addr, "GET", path, "Authorization: Bearer trainer-1\r\n", "").await
 }
 
+/// What the trainer does to session `session`'s attempt: `{"action": …}`.
+async fn instruct(addr: SocketAddr, session: &str, body: &str) -> common::Answer {
+    common::http(
+        addr,
+        "POST",
+        &format!("/api/sessions/{session}/attempt"),
+        "Authorization: Bearer trainer-1\r\n",
+        body,
+    )
+    .await
+}
+
+/// An operator's connection to `session` with the lease taken, input advertised and the
+/// machine enabled.
+async fn drive(
+    addr: SocketAddr,
+    session: &str,
+) -> (common::Socket, std::collections::BTreeMap<String, u32>) {
+    let (mut operator, services) =
+        common::open_services_at(addr, &format!("?token=op-1&session={session}")).await;
+    operator
+        .send(service_call(
+            services["/session/lease_acquire"],
+            1,
+            &json!({}),
+        ))
+        .await
+        .unwrap();
+    assert_eq!(service_response(&mut operator, 1).await["ok"], true);
+    operator
+        .send(Message::Text(
+            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
+                .to_string()
+                .into(),
+        ))
+        .await
+        .unwrap();
+    operator.send(up_input(0.0)).await.unwrap();
+    enable(&mut operator, &services, 2).await;
+    (operator, services)
+}
+
+async fn enable(
+    operator: &mut common::Socket,
+    services: &std::collections::BTreeMap<String, u32>,
+    call: u32,
+) {
+    operator
+        .send(service_call(services["/session/enable"], call, &json!({})))
+        .await
+        .unwrap();
+    assert_eq!(service_response(operator, call).await["ok"], true);
+}
+
+/// Pushes the handle up (`z` m) for `ms`, input every 20 ms.
+async fn push(operator: &mut common::Socket, z: f64, ms: u64) {
+    for _ in 0..ms / 20 {
+        operator.send(up_input(z)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// The session's attempt once scored (within 20 s).
+async fn scored_attempt(addr: SocketAddr, session: &str) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(
+            Instant::now() < deadline,
+            "{session}'s attempt was not scored"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let progress = attempt_of(addr, session).await;
+        if progress["stage"] == "scored" {
+            return progress;
+        }
+    }
+}
+
 async fn attempt_of(addr: SocketAddr, session: &str) -> Value {
     let answer = get(addr, &format!("/api/sessions/{session}")).await;
     assert_eq!(
@@ -377,6 +455,143 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     assert_eq!(line_up["scores"].as_array().unwrap().len(), 2);
     assert!(line_up["trend"].is_string());
     assert_eq!(get(addr, "/api/trainees/nobody").await.status, 404);
+
+    // The instructor's controls: a pause stops the attempt's clock (and halts the machine)
+    // until resumed; a note is kept with its time; an end scores it as it stands.
+    let created = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"scenario": "line-up", "trainee": "tina"}"#,
+    )
+    .await;
+    let third = created.json()["id"].as_str().unwrap().to_owned();
+    assert_eq!(
+        instruct(addr, &plain, r#"{"action": "pause"}"#)
+            .await
+            .status,
+        409
+    );
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "jump"}"#).await.status,
+        400
+    );
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "note"}"#).await.status,
+        400
+    );
+    let (mut operator, services) = drive(addr, &third).await;
+    push(&mut operator, 0.012, 1000).await;
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "pause"}"#)
+            .await
+            .status,
+        200
+    );
+    push(&mut operator, 0.0, 200).await;
+    let paused = attempt_of(addr, &third).await;
+    assert_eq!(paused["paused"], true, "{paused}");
+    let at_pause = paused["elapsed_s"].as_f64().unwrap();
+    push(&mut operator, 0.0, 1000).await;
+    let still = attempt_of(addr, &third).await["elapsed_s"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(still, at_pause, "the clock stands while paused");
+    let status = get(addr, &format!("/api/sessions/{third}")).await.json();
+    assert_eq!(
+        status["status"]["safety"], "disabled",
+        "a pause halts the machine"
+    );
+    assert_eq!(
+        instruct(
+            addr,
+            &third,
+            r#"{"action": "note", "text": "watch the bucket angle"}"#
+        )
+        .await
+        .status,
+        200
+    );
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "resume"}"#)
+            .await
+            .status,
+        200
+    );
+    enable(&mut operator, &services, 3).await;
+    push(&mut operator, 0.012, 1000).await;
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "end"}"#).await.status,
+        200
+    );
+    let ended = scored_attempt(addr, &third).await;
+    let elapsed = ended["elapsed_s"].as_f64().unwrap();
+    assert!(elapsed > at_pause && elapsed < 5.0, "{ended}");
+    let third_id = ended["attempt"].as_i64().unwrap();
+    let kept = get(addr, &format!("/api/attempts/{third_id}")).await.json();
+    assert_eq!(kept["completed"], false);
+    assert_eq!(kept["passed"], false);
+    assert_eq!(kept["ended"], "ended_by_instructor");
+    let notes: Vec<&str> = kept["notes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["text"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        notes,
+        ["pause", "watch the bucket angle", "resume", "end"],
+        "{kept}"
+    );
+    assert!(
+        kept["notes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|n| n["by"] == "tom")
+    );
+    let noted = kept["notes"][1]["t_s"].as_f64().unwrap();
+    assert!(
+        (noted - at_pause).abs() < 0.05,
+        "the note at {noted} s, the pause at {at_pause} s"
+    );
+    let again = get(addr, &format!("/api/attempts/{third_id}/rescore"))
+        .await
+        .json();
+    assert_eq!(
+        again["same"], true,
+        "a pause and an end replay as given: {again}"
+    );
+    assert_eq!(again["elapsed_s"], kept["elapsed_s"]);
+    // A note after the attempt.
+    let added = common::http(
+        addr,
+        "POST",
+        &format!("/api/attempts/{third_id}/notes"),
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"text": "good recovery after the pause"}"#,
+    )
+    .await;
+    assert_eq!(
+        added.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&added.body)
+    );
+    let kept = get(addr, &format!("/api/attempts/{third_id}")).await.json();
+    assert_eq!(kept["notes"].as_array().unwrap().len(), 5);
+    assert_eq!(kept["notes"][4]["text"], "good recovery after the pause");
+    assert!(kept["notes"][4]["t_s"].is_null());
+    let refused = common::http(
+        addr,
+        "POST",
+        "/api/attempts/999999/notes",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"text": "x"}"#,
+    )
+    .await;
+    assert_eq!(refused.status, 404);
 
     assert_eq!(get(addr, "/api/attempts/999999").await.status, 404);
     let watcher = common::http(addr, "GET", &format!("/api/attempts/{id}"), "", "").await;

@@ -1353,6 +1353,23 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
         assert!(running.starts_with("Running: "), "{running}");
         let keys = KeyActions::new("keyboard".into()).then(KeyAction::Up { value: 'r' });
         b.client.perform_actions(keys).await.unwrap();
+        // A trainer's note on the attempt (through the API, as the trainer's page sends it)
+        // shows on the operator's page; the operator has no instructor's controls.
+        let noted = common::http(
+            addr,
+            "POST",
+            &format!("/api/sessions/{id}/attempt"),
+            trainer,
+            r#"{"action": "note", "text": "steady push"}"#,
+        )
+        .await;
+        assert_eq!(noted.status, 200);
+        b.wait_for("the note", "document.querySelector('[data-testid=attempt-notes]').textContent.includes('tom: steady push')", Duration::from_secs(5)).await;
+        assert_eq!(
+            b.eval("document.querySelector('[data-testid=attempt-pause]') === null")
+                .await,
+            json!(true)
+        );
         b.wait_for(
             "scored",
             "document.querySelector('[data-testid=attempt]').dataset.stage === 'scored'",
@@ -1452,6 +1469,8 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
                     recording: None,
                     setup: &setup,
                     inputs: None,
+                    ended: "time_up",
+                    notes: &[],
                 })
                 .unwrap();
         }

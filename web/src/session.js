@@ -377,7 +377,7 @@ export async function sessionView(main, id, context, replay = null) {
   }
 
   // --- The attempt (a scenario session), trainer, replay timeline, events -------------
-  const attempt = info.attempt ? attemptPanel(side, info) : null;
+  const attempt = info.attempt ? attemptPanel(side, info, { instruct: can.manage(role) && !atHub, say }) : null;
   if (attempt) disposers.push(attempt.dispose);
   if (can.manage(role) && info.backend !== 'replay' && !atHub) {
     disposers.push(trainerPanel(side, { id, info, call, say, navigate: context.navigate }));

@@ -112,22 +112,46 @@ pub struct LoggedCommand {
     pub command: SessionCommand,
 }
 
-/// What a session's loop was given from its first tick: each tick's number and clock, and
-/// every command applied (in the order applied).
+/// What an instructor does to a live attempt.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AttemptControl {
+    /// Its clock stops and its ticks are not scored (the server also halts the machine).
+    Pause,
+    /// Its clock goes on (the operator enables again to drive).
+    Resume,
+    /// It ends now, scored as it stands (not completed).
+    End,
+}
+
+/// An instructor's control, before the first tick numbered `tick` or later was scored.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LoggedControl {
+    /// The tick it came before.
+    pub tick: u64,
+    /// What.
+    pub control: AttemptControl,
+}
+
+/// What a session's loop was given from its first tick: each tick's number and clock, every
+/// command applied (in the order applied), and the instructor's controls of the attempt.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct InputLog {
     /// `(tick, clock ns)` of every tick, in order.
     pub steps: Vec<(u64, u64)>,
     /// The commands, in the order applied.
     pub commands: Vec<LoggedCommand>,
+    /// The controls, in the order given.
+    pub controls: Vec<LoggedControl>,
 }
 
 impl InputLog {
     const MAGIC: &'static [u8] = b"hydrotwin-inputs-1\n";
 
     /// The log as bytes: the magic line, the tick count and each tick's number and clock as
-    /// LEB128 differences from the one before, then the commands as CBOR (every number as
-    /// it was, to the bit: JSON's decimal floats need not read back exactly).
+    /// LEB128 differences from the one before, then the commands and the controls as CBOR
+    /// (every number as it was, to the bit: JSON's decimal floats need not read back
+    /// exactly).
     pub fn encode(&self) -> Vec<u8> {
         let mut out = Self::MAGIC.to_vec();
         leb128(&mut out, self.steps.len() as u64);
@@ -138,7 +162,7 @@ impl InputLog {
             last = (tick, ns);
         }
         // Writing to a Vec cannot fail.
-        let _ = ciborium::into_writer(&self.commands, &mut out);
+        let _ = ciborium::into_writer(&(&self.commands, &self.controls), &mut out);
         out
     }
 
@@ -156,9 +180,13 @@ impl InputLog {
             last = (tick, ns);
             steps.push(last);
         }
-        let commands =
+        let (commands, controls) =
             ciborium::from_reader(rest).map_err(|e| format!("the input log's commands: {e}"))?;
-        Ok(Self { steps, commands })
+        Ok(Self {
+            steps,
+            commands,
+            controls,
+        })
     }
 }
 
@@ -243,6 +271,8 @@ trait Scoring: Send {
     fn incidents(&self) -> &[Incident];
     /// A command the loop applied (a fault injected is an incident).
     fn applied(&mut self, a: &Applied);
+    /// Paused (its ticks not scored, its clock stopped) or going on.
+    fn pause(&mut self, paused: bool);
 }
 
 /// [`Scoring`] on a machine's arm.
@@ -254,6 +284,13 @@ struct ArmScoring<const N: usize, T> {
     record: TickRecord<N>,
     dt_s: f64,
     start_tick: Option<u64>,
+    /// Session time less attempt time at the start of the ticks now scored, s (it grows by
+    /// each pause and each tick the loop skipped).
+    offset_s: f64,
+    /// Ticks scored so far.
+    steps: u64,
+    /// Paused by the instructor.
+    paused: bool,
     /// Its machine events before the attempt's first tick was seen (kept from that tick on).
     pending: Vec<SessionEvent>,
     energy_start: control_core::sim::EnergyAudit,
@@ -265,9 +302,10 @@ impl<const N: usize, T: TaskSpace<N>> ArmScoring<N, T> {
     /// Seconds into the attempt of the tick that began at session time `time_s`, if that
     /// tick is one of the attempt's.
     fn t_of(&self, time_s: f64) -> Option<f64> {
-        let start = self.start_tick? as f64 * self.dt_s;
-        let t = time_s - start;
-        (t >= -1e-9 && t + self.dt_s <= self.attempt.duration_s() + 1e-9).then_some(t)
+        self.start_tick?;
+        let t = time_s - self.offset_s;
+        (!self.paused && t >= -1e-9 && t + self.dt_s <= self.attempt.duration_s() + 1e-9)
+            .then_some(t)
     }
 
     fn keep_event(&mut self, e: &SessionEvent) {
@@ -296,13 +334,20 @@ impl<const N: usize, T: TaskSpace<N>> Scoring for ArmScoring<N, T> {
                 return;
             }
             self.start_tick = Some(s.tick);
+            self.offset_s = s.time_s;
             self.energy_start = truth.energy;
             for e in std::mem::take(&mut self.pending) {
                 self.keep_event(&e);
             }
         }
-        let start = self.start_tick.unwrap_or(s.tick);
-        let t_s = (s.tick.saturating_sub(start) + 1) as f64 * self.dt_s;
+        if self.paused {
+            return;
+        }
+        // The attempt's clock counts the ticks scored: a pause or a skipped tick does not
+        // move it.
+        self.offset_s = s.time_s - self.steps as f64 * self.dt_s;
+        self.steps += 1;
+        let t_s = self.steps as f64 * self.dt_s;
         if self.last_safety != Some(s.safety) {
             let incident = match s.safety {
                 SafetyState::EStopped => Some(("e_stop", "the e-stop latched")),
@@ -393,6 +438,10 @@ impl<const N: usize, T: TaskSpace<N>> Scoring for ArmScoring<N, T> {
         &self.incidents
     }
 
+    fn pause(&mut self, paused: bool) {
+        self.paused = paused;
+    }
+
     fn applied(&mut self, a: &Applied) {
         if let SessionCommand::InjectFault {
             channel,
@@ -439,6 +488,9 @@ impl ArmJob for ScoringOf<'_> {
             record: TickRecord::blank(),
             dt_s: 1.0 / self.rate_hz,
             start_tick: None,
+            offset_s: 0.0,
+            steps: 0,
+            paused: false,
             pending: Vec::new(),
             energy_start: control_core::sim::EnergyAudit::default(),
             last_safety: None,
@@ -513,6 +565,52 @@ pub struct AttemptSink {
     pub started_ms: i64,
 }
 
+/// An instructor's note on an attempt.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Note {
+    /// Seconds into the attempt (`None`: written after it).
+    pub t_s: Option<f64>,
+    /// When, ms since the Unix epoch.
+    pub at_ms: i64,
+    /// Who wrote it.
+    pub by: String,
+    /// What.
+    pub text: String,
+}
+
+/// What an instructor asks of a live attempt, by whom.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Instruction {
+    /// A control.
+    Control(AttemptControl),
+    /// A note.
+    Note(String),
+}
+
+/// Where an instructor's instructions to a live attempt go, with who gives them.
+pub type Instructor = std::sync::mpsc::Sender<(Instruction, String)>;
+
+/// How an attempt ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Ending {
+    /// The scenario's time was up.
+    TimeUp,
+    /// The instructor ended it.
+    Ended,
+    /// The session closed first.
+    SessionClosed,
+}
+
+impl Ending {
+    fn name(self) -> &'static str {
+        match self {
+            Self::TimeUp => "time_up",
+            Self::Ended => "ended_by_instructor",
+            Self::SessionClosed => "session_closed",
+        }
+    }
+}
+
 /// A scenario session's attempt, fed by the session's bridge thread.
 pub struct LiveAttempt {
     setup: AttemptSetup,
@@ -527,6 +625,12 @@ pub struct LiveAttempt {
     next_progress_s: f64,
     progress: Arc<Mutex<Value>>,
     sink: AttemptSink,
+    instructions: std::sync::mpsc::Receiver<(Instruction, String)>,
+    instructor: Instructor,
+    notes: Vec<Note>,
+    paused: bool,
+    /// The tick of the last snapshot seen.
+    last_tick: Option<u64>,
 }
 
 impl LiveAttempt {
@@ -534,7 +638,13 @@ impl LiveAttempt {
     pub fn new(setup: AttemptSetup, sink: AttemptSink) -> Self {
         let scoring = scoring(&setup);
         let faults = faults(&setup.scenario, setup.machine.joints.len());
+        let (instructor, instructions) = std::sync::mpsc::channel();
         let attempt = Self {
+            instructions,
+            instructor,
+            notes: Vec::new(),
+            paused: false,
+            last_tick: None,
             progress: Arc::new(Mutex::new(Value::Null)),
             scoring,
             log: InputLog::default(),
@@ -550,9 +660,54 @@ impl LiveAttempt {
         attempt
     }
 
-    /// Its progress as the session describes it ([`Self::progress_json`]), shared.
+    /// Its progress as the session describes it ([`Self::publish`]), shared.
     pub fn progress(&self) -> Arc<Mutex<Value>> {
         Arc::clone(&self.progress)
+    }
+
+    /// Where an instructor's controls and notes go (with who gives them), taken by the
+    /// bridge thread before its next tick.
+    pub fn instructor(&self) -> Instructor {
+        self.instructor.clone()
+    }
+
+    /// The instructions that have come, applied before the next tick is scored.
+    fn take_instructions(&mut self, dropped: u64) {
+        while let Ok((instruction, by)) = self.instructions.try_recv() {
+            if self.stage == Stage::Scored {
+                continue;
+            }
+            let t_s = (self.stage == Stage::Running).then(|| self.scoring.attempt().elapsed_s());
+            match instruction {
+                Instruction::Note(text) => self.notes.push(Note {
+                    t_s,
+                    at_ms: crate::catalog::now_ms(),
+                    by,
+                    text,
+                }),
+                Instruction::Control(control) => {
+                    let tick = self.last_tick.map_or(0, |t| t + 1);
+                    self.log.controls.push(LoggedControl { tick, control });
+                    self.notes.push(Note {
+                        t_s,
+                        at_ms: crate::catalog::now_ms(),
+                        by,
+                        text: format!("{control:?}").to_lowercase(),
+                    });
+                    match control {
+                        AttemptControl::Pause | AttemptControl::Resume => {
+                            self.paused = control == AttemptControl::Pause;
+                            self.scoring.pause(self.paused);
+                            self.publish(None);
+                        }
+                        AttemptControl::End if self.stage == Stage::Running => {
+                            self.finish(Ending::Ended, dropped);
+                        }
+                        AttemptControl::End => {}
+                    }
+                }
+            }
+        }
     }
 
     /// A command the loop applied.
@@ -577,11 +732,13 @@ impl LiveAttempt {
     /// One tick's snapshot (every tick, in order; `dropped`: the loop's count of snapshots
     /// it dropped so far). Returns the commands due now (the scenario's faults).
     pub fn snapshot(&mut self, s: &Snapshot, dropped: u64) -> Vec<SessionCommand> {
-        self.log.steps.push((s.tick, s.loop_ns));
-        self.dropped = dropped;
+        self.take_instructions(dropped);
         if self.stage == Stage::Scored {
             return Vec::new();
         }
+        self.log.steps.push((s.tick, s.loop_ns));
+        self.last_tick = Some(s.tick);
+        self.dropped = dropped;
         self.scoring.snapshot(s);
         let attempt = self.scoring.attempt();
         let elapsed = attempt.elapsed_s();
@@ -597,7 +754,7 @@ impl LiveAttempt {
                 self.next_fault += 1;
             }
             if attempt.is_over() {
-                self.finish(true, dropped);
+                self.finish(Ending::TimeUp, dropped);
             } else if elapsed >= self.next_progress_s {
                 self.next_progress_s = elapsed + PROGRESS_EVERY_S;
                 self.publish(None);
@@ -608,12 +765,14 @@ impl LiveAttempt {
 
     /// The session closes: an attempt under way is kept as it stands (not completed).
     pub fn close(&mut self, dropped: u64) {
+        self.take_instructions(dropped);
         if self.stage == Stage::Running {
-            self.finish(false, dropped);
+            self.finish(Ending::SessionClosed, dropped);
         }
     }
 
-    fn finish(&mut self, completed: bool, dropped: u64) {
+    fn finish(&mut self, ending: Ending, dropped: u64) {
+        let completed = ending == Ending::TimeUp;
         self.stage = Stage::Scored;
         let score = scored(self.scoring.as_ref());
         self.dropped = dropped;
@@ -634,6 +793,8 @@ impl LiveAttempt {
             recording: self.sink.recording,
             setup: &self.setup.describe(),
             inputs: inputs.as_deref(),
+            ended: ending.name(),
+            notes: &self.notes,
         };
         let id = match self.sink.catalog.add_attempt(&entry) {
             Ok(id) => Some(id),
@@ -653,7 +814,7 @@ impl LiveAttempt {
                 self.setup.scenario.file.name,
                 self.sink.trainee.as_deref().unwrap_or("no trainee")
             ),
-            &format!("{verdict}{}", if completed { "" } else { " (ended early)" }),
+            &format!("{verdict} ({})", ending.name().replace('_', " ")),
         );
         self.publish(id.map(|id| (id, score)));
     }
@@ -673,6 +834,8 @@ impl LiveAttempt {
         };
         let value = json!({
             "stage": stage,
+            "paused": self.paused,
+            "notes": self.notes,
             "scenario": attempt.scenario(),
             "elapsed_s": attempt.elapsed_s(),
             "duration_s": attempt.duration_s(),
@@ -713,7 +876,15 @@ pub fn rescore(setup: &AttemptSetup, log: &InputLog) -> Result<Scored, RescoreEr
     )?;
     let mut scoring = scoring(setup);
     let mut commands = log.commands.iter().peekable();
+    let mut controls = log.controls.iter().peekable();
     for &(tick, now_ns) in &log.steps {
+        while let Some(c) = controls.next_if(|c| c.tick <= tick) {
+            match c.control {
+                AttemptControl::Pause => scoring.pause(true),
+                AttemptControl::Resume => scoring.pause(false),
+                AttemptControl::End => return Ok(scored(scoring.as_ref())),
+            }
+        }
         while let Some(c) = commands.next_if(|c| c.tick <= tick) {
             let applied = core.apply(c.command, c.tick, c.now_ns);
             scoring.applied(&applied);
@@ -749,6 +920,10 @@ mod tests {
                     velocity: [0.0; 6],
                     deadman: true,
                 },
+            }],
+            controls: vec![LoggedControl {
+                tick: 3,
+                control: AttemptControl::Pause,
             }],
         };
         let bytes = log.encode();

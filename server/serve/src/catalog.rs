@@ -77,7 +77,9 @@ CREATE TABLE attempts (
     incidents TEXT NOT NULL,
     recording_id INTEGER,
     setup TEXT NOT NULL,
-    inputs BLOB
+    inputs BLOB,
+    ended TEXT NOT NULL,
+    notes TEXT NOT NULL
 );
 CREATE INDEX attempts_by_trainee ON attempts (trainee_id, id);
 ALTER TABLE scores ADD COLUMN attempt_id INTEGER REFERENCES attempts(id);
@@ -218,6 +220,10 @@ pub struct AttemptEntry<'a> {
     pub setup: &'a serde_json::Value,
     /// Its input log ([`crate::attempt::InputLog::encode`]); `None` where it has gaps.
     pub inputs: Option<&'a [u8]>,
+    /// How it ended: `time_up`, `ended_by_instructor` or `session_closed`.
+    pub ended: &'a str,
+    /// The instructor's notes (and controls) during it.
+    pub notes: &'a [crate::attempt::Note],
 }
 
 /// A kept attempt, as `GET /api/attempts/{id}` gives it.
@@ -253,6 +259,10 @@ pub struct AttemptRecord {
     pub setup: serde_json::Value,
     /// Bytes of its input log (0: none kept).
     pub input_bytes: i64,
+    /// How it ended: `time_up`, `ended_by_instructor` or `session_closed`.
+    pub ended: String,
+    /// `[{t_s, at_ms, by, text}]`: the instructor's notes, during it and after.
+    pub notes: serde_json::Value,
 }
 
 /// The catalog database.
@@ -629,13 +639,14 @@ impl Catalog {
         )
         .to_string();
         let incidents = serde_json::to_string(a.incidents).unwrap_or_else(|_| "[]".into());
+        let notes = serde_json::to_string(a.notes).unwrap_or_else(|_| "[]".into());
         let id = self.with(|c| {
             let tx = c.unchecked_transaction()?;
             let trainee = Self::trainee_id(&tx, a.trainee)?;
             tx.execute(
-                "INSERT INTO attempts (server, session_id, trainee_id, scenario, started_ms, ended_ms, elapsed_s, completed, passed, metrics, incidents, recording_id, setup, inputs)
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14)",
-                params![a.server, a.session, trainee, a.scenario, a.started_ms, at, a.elapsed_s, a.completed, a.passed, metrics, incidents, a.recording, a.setup.to_string(), a.inputs],
+                "INSERT INTO attempts (server, session_id, trainee_id, scenario, started_ms, ended_ms, elapsed_s, completed, passed, metrics, incidents, recording_id, setup, inputs, ended, notes)
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16)",
+                params![a.server, a.session, trainee, a.scenario, a.started_ms, at, a.elapsed_s, a.completed, a.passed, metrics, incidents, a.recording, a.setup.to_string(), a.inputs, a.ended, notes],
             )?;
             let id = tx.last_insert_rowid();
             for m in a.metrics {
@@ -702,6 +713,22 @@ impl Catalog {
         })
     }
 
+    /// Adds an instructor's note to a kept attempt; `false` where there is no such attempt.
+    pub fn add_attempt_note(
+        &self,
+        id: i64,
+        note: &crate::attempt::Note,
+    ) -> Result<bool, CatalogError> {
+        let note = serde_json::to_string(note).unwrap_or_else(|_| "{}".into());
+        self.with(|c| {
+            c.execute(
+                "UPDATE attempts SET notes = json_insert(notes, '$[#]', json(?2)) WHERE id = ?1",
+                params![id, note],
+            )
+            .map(|changed| changed == 1)
+        })
+    }
+
     /// A kept attempt's input log, if it has one.
     pub fn attempt_inputs(&self, id: i64) -> Result<Option<Vec<u8>>, CatalogError> {
         self.with(|c| {
@@ -752,7 +779,7 @@ pub struct ScoreEntry {
 }
 
 /// The columns [`attempt_row`] reads, with the trainee's name.
-const ATTEMPT_COLUMNS: &str = "SELECT a.id, a.server, a.session_id, t.name, a.scenario, a.started_ms, a.ended_ms, a.elapsed_s, a.completed, a.passed, a.metrics, a.incidents, a.recording_id, a.setup, length(a.inputs)
+const ATTEMPT_COLUMNS: &str = "SELECT a.id, a.server, a.session_id, t.name, a.scenario, a.started_ms, a.ended_ms, a.elapsed_s, a.completed, a.passed, a.metrics, a.incidents, a.recording_id, a.setup, length(a.inputs), a.ended, a.notes
      FROM attempts a LEFT JOIN trainees t ON t.id = a.trainee_id";
 
 fn attempt_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<AttemptRecord> {
@@ -776,6 +803,8 @@ fn attempt_row(r: &rusqlite::Row<'_>) -> rusqlite::Result<AttemptRecord> {
         recording: r.get(12)?,
         setup: json(13)?,
         input_bytes: r.get::<_, Option<i64>>(14)?.unwrap_or(0),
+        ended: r.get(15)?,
+        notes: json(16)?,
     })
 }
 

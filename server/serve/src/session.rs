@@ -213,8 +213,9 @@ pub struct LiveSession {
     bridge: Mutex<Option<std::thread::JoinHandle<Finished>>>,
     /// Its WebSocket clients by role.
     pub clients: ClientCounts,
-    /// A scenario session's attempt: where it stands ([`crate::attempt::LiveAttempt`]).
-    attempt: Option<Arc<Mutex<Value>>>,
+    /// A scenario session's attempt: where it stands ([`crate::attempt::LiveAttempt`]) and
+    /// where an instructor's controls and notes go.
+    attempt: Option<(Arc<Mutex<Value>>, crate::attempt::Instructor)>,
 }
 
 /// A live snapshot on every streamed topic (`/machine/pump` only from a simulated machine).
@@ -976,7 +977,7 @@ impl LiveSession {
         let attempt = match &source {
             Source::Live {
                 attempt: Some(a), ..
-            } => Some(a.progress()),
+            } => Some((a.progress(), a.instructor())),
             _ => None,
         };
         let (commander, replay, controls) = match &source {
@@ -1138,12 +1139,28 @@ impl LiveSession {
                 .map(|p| p.status.clone())
                 .unwrap_or(Value::Null);
             o.insert("status".into(), status);
-            if let Some(attempt) = &self.attempt {
+            if let Some((attempt, _)) = &self.attempt {
                 let progress = attempt.lock().map(|p| p.clone()).unwrap_or(Value::Null);
                 o.insert("attempt".into(), progress);
             }
         }
         v
+    }
+
+    /// Gives its attempt an instructor's control or note from `by`; `Err` where it has no
+    /// attempt or has stopped.
+    pub fn instruct(
+        &self,
+        instruction: crate::attempt::Instruction,
+        by: &str,
+    ) -> Result<(), String> {
+        let (_, instructor) = self
+            .attempt
+            .as_ref()
+            .ok_or("this session is no attempt at a scenario")?;
+        instructor
+            .send((instruction, by.to_owned()))
+            .map_err(|_| "the session has stopped".to_owned())
     }
 
     /// Stops its source (the loop, the recording, the replay), ends every client's stream

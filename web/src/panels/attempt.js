@@ -2,8 +2,10 @@
 // scenario's own metrics (the server's `attempt` in the session's description). While it
 // waits, what begins it; while it runs, how far it is and how each metric stands; at its end
 // the verdict, each metric passed or not, the incidents and the trainee's record one click
-// away. `attemptPanel(parent, info)` → `{update(info), dispose()}`.
+// away. A trainer (`instruct`) pauses and resumes it, ends it and adds notes.
+// `attemptPanel(parent, info, {instruct, say})` → `{update(info), dispose()}`.
 
+import { api } from '../api.js';
 import { el } from '../ui.js';
 
 /** A metric's value in few digits (its unit is in its name: `_m`, `_n`, `_rad`, …). */
@@ -24,19 +26,32 @@ function bound(m) {
 /**
  * @param {HTMLElement} parent
  * @param {object} info the session's description
+ * @param {{instruct: boolean, say: Function}} options `instruct`: the instructor's controls
  */
-export function attemptPanel(parent, info) {
+export function attemptPanel(parent, info, { instruct = false, say = () => {} } = {}) {
   const stage = el('p', { 'data-testid': 'attempt-stage' });
   const bar = el('progress', { max: '1', value: '0', 'data-testid': 'attempt-progress' });
   const metrics = el('tbody');
   const incidents = el('ul.incidents', { 'data-testid': 'attempt-incidents' });
   const record = el('p');
+  const notes = el('ul.notes', { 'data-testid': 'attempt-notes' });
+  const send = async (body) => {
+    try {
+      await api(`/api/sessions/${encodeURIComponent(info.id)}/attempt`, { method: 'POST', body });
+    } catch (e) { say(`attempt: ${e.message}`, 2); }
+  };
+  const pause = el('button', { 'data-testid': 'attempt-pause', onclick: () => send({ action: pause.dataset.paused === '1' ? 'resume' : 'pause' }) }, 'Pause');
+  const noteText = el('input', { type: 'text', maxlength: '2000', placeholder: 'a note on this attempt', 'data-testid': 'attempt-note-text' });
+  const controls = instruct ? el('div.row.controls', {}, pause,
+    el('button.danger', { 'data-testid': 'attempt-end', onclick: () => { if (window.confirm('End this attempt now? It is scored as it stands.')) send({ action: 'end' }); } }, 'End attempt'),
+    noteText,
+    el('button', { 'data-testid': 'attempt-note', onclick: () => { if (noteText.value.trim()) { send({ action: 'note', text: noteText.value }); noteText.value = ''; } } }, 'Add note')) : null;
   const panel = el('section.panel.attempt', { 'data-testid': 'attempt' },
     el('h3', {}, `Attempt: ${info.attempt?.scenario ?? info.scenario}${info.trainee ? ` by ${info.trainee}` : ''}`),
-    stage, bar,
+    stage, bar, controls,
     el('table.metrics', { 'data-testid': 'attempt-metrics' },
       el('thead', {}, el('tr', {}, ['metric', 'now', 'must be', ''].map((h) => el('th', {}, h)))), metrics),
-    el('h4', {}, 'Incidents'), incidents, record);
+    el('h4', {}, 'Incidents'), incidents, el('h4', {}, 'Notes'), notes, record);
   parent.append(panel);
 
   const update = (described) => {
@@ -51,6 +66,13 @@ export function attemptPanel(parent, info) {
         ? `Running: ${elapsed.toFixed(1)} of ${duration.toFixed(1)} s.`
         : `Scored: ${a.passed ? 'passed' : 'not passed'} after ${elapsed.toFixed(1)} s.`;
     panel.dataset.stage = a.stage;
+    if (a.paused && a.stage === 'running') stage.textContent = `Paused at ${elapsed.toFixed(1)} of ${duration.toFixed(1)} s: resume, then the operator enables.`;
+    pause.dataset.paused = a.paused ? '1' : '0';
+    pause.textContent = a.paused ? 'Resume' : 'Pause';
+    if (controls) controls.hidden = a.stage === 'scored';
+    notes.replaceChildren(...((a.notes || []).length
+      ? a.notes.map((n) => el('li', {}, `${typeof n.t_s === 'number' ? `${n.t_s.toFixed(1)} s` : 'after'} — ${n.by}: ${n.text}`))
+      : [el('li.none', {}, 'None.')]));
     const rows = Object.entries(a.metrics || {}).map(([name, m]) => {
       const known = typeof m.value === 'number';
       const verdict = !known ? '—' : m.passed ? '✓' : '✗';

@@ -64,6 +64,8 @@ pub(crate) enum Refused {
         super::training::trainee_scores,
         super::training::trainee,
         super::training::attempt,
+        super::training::note_attempt,
+        super::training::instruct_attempt,
         super::training::rescore_attempt,
         super::machines::library,
         super::machines::machine_model,

@@ -20,6 +20,8 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/trainees/{name}", get(trainee))
         .route("/api/attempts/{id}", get(attempt))
+        .route("/api/attempts/{id}/notes", post(note_attempt))
+        .route("/api/sessions/{id}/attempt", post(instruct_attempt))
         .route("/api/attempts/{id}/rescore", get(rescore_attempt))
 }
 
@@ -313,4 +315,124 @@ mod tests {
         // The latest three against the three before them; older ones do not count.
         assert_eq!(trend(&[1.0, 0.1, 0.1, 0.1, 0.6, 0.6, 0.6]), "improving");
     }
+}
+
+/// `POST /api/sessions/{id}/attempt` body: what an instructor does to the live attempt.
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct InstructBody {
+    /// `pause` (the machine halts and holds, the attempt's clock stops), `resume` (the
+    /// clock goes on once the operator enables), `end` (scored now, not completed) or
+    /// `note`.
+    action: String,
+    /// The note's text (`note` only).
+    #[serde(default)]
+    text: Option<String>,
+}
+
+/// The longest note kept, in characters.
+const MAX_NOTE_CHARS: usize = 2000;
+
+fn note_text(text: Option<String>) -> Result<String, ApiError> {
+    let text = text.unwrap_or_default();
+    let text = text.trim();
+    if text.is_empty() || text.chars().count() > MAX_NOTE_CHARS {
+        return Err(ApiError::invalid(format!(
+            "text: a note of 1 to {MAX_NOTE_CHARS} characters"
+        )));
+    }
+    Ok(text.to_owned())
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/sessions/{id}/attempt",
+    tag = "training",
+    params(("id" = String, Path, description = "A scenario session, e.g. s2")),
+    request_body = InstructBody,
+    responses(
+        (status = 200, description = "Given to the attempt (it takes it before its next tick)", body = Object),
+        (status = 400, description = "invalid_input: an unknown action, or a note without text", body = ErrorBody),
+        (status = 404, description = "not_found: no such session", body = ErrorBody),
+        (status = 409, description = "no_attempt: the session is no attempt at a scenario, or has stopped", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn instruct_attempt(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<String>,
+    Allowed(who, _): Allowed<ToManage>,
+    JsonBody(body): JsonBody<InstructBody>,
+) -> ApiResult {
+    use crate::attempt::{AttemptControl, Instruction};
+    let session = state
+        .session(&id)
+        .ok_or_else(|| ApiError::not_found(format!("no session {id:?}")))?;
+    let instruction = match body.action.as_str() {
+        "pause" => Instruction::Control(AttemptControl::Pause),
+        "resume" => Instruction::Control(AttemptControl::Resume),
+        "end" => Instruction::Control(AttemptControl::End),
+        "note" => Instruction::Note(note_text(body.text)?),
+        other => {
+            return Err(ApiError::invalid(format!(
+                "action: {other:?} is not pause, resume, end or note"
+            )));
+        }
+    };
+    session
+        .instruct(instruction.clone(), &who.name)
+        .map_err(|why| ApiError::new(StatusCode::CONFLICT, "no_attempt", why))?;
+    // A paused attempt's machine halts and holds (the operator enables again to go on).
+    if instruction == Instruction::Control(AttemptControl::Pause)
+        && let Some(commander) = &session.commander
+    {
+        let _ = commander.send(hydrotwin_session::live::SessionCommand::Disable);
+    }
+    state.log(Some(&id), &who, "attempt", &body.action, "ok");
+    Ok(ok_json(json!({"ok": true, "action": body.action})))
+}
+
+/// `POST /api/attempts/{id}/notes` body.
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct NoteBody {
+    /// The note.
+    text: String,
+}
+
+#[utoipa::path(
+    post,
+    path = "/api/attempts/{id}/notes",
+    tag = "training",
+    params(("id" = i64, Path, description = "The attempt's catalog id")),
+    request_body = NoteBody,
+    responses(
+        (status = 200, description = "The note, kept with the attempt", body = Object),
+        (status = 400, description = "invalid_input: an empty or too long note", body = ErrorBody),
+        (status = 404, description = "not_found: no such attempt", body = ErrorBody),
+        (status = 500, description = "catalog: the note could not be kept", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn note_attempt(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<i64>,
+    Allowed(who, _): Allowed<ToManage>,
+    JsonBody(body): JsonBody<NoteBody>,
+) -> ApiResult {
+    let note = crate::attempt::Note {
+        t_s: None,
+        at_ms: crate::catalog::now_ms(),
+        by: who.name.clone(),
+        text: note_text(Some(body.text))?,
+    };
+    let kept = state
+        .catalog
+        .add_attempt_note(id, &note)
+        .map_err(|e| ApiError::internal("catalog", e))?;
+    if !kept {
+        return Err(ApiError::not_found(format!("no attempt {id}")));
+    }
+    state.log(None, &who, "attempt note", &format!("attempt {id}"), "ok");
+    Ok(ok_json(json!({"ok": true, "note": note})))
 }
