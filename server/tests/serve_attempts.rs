@@ -170,6 +170,62 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     let plain = plain.json()["id"].as_str().unwrap().to_owned();
     assert!(attempt_of(addr, &plain).await.is_null());
 
+    // A curriculum for the trainee: line-up first (passed at half its metrics), then
+    // line-down, locked until then.
+    let put = |path: &'static str, body: &'static str| async move {
+        common::http(
+            addr,
+            "PUT",
+            path,
+            "Authorization: Bearer trainer-1\r\n",
+            body,
+        )
+        .await
+    };
+    let bad = put(
+        "/api/curricula/lines",
+        r#"{"title": "Lines", "steps": [{"scenario": "line-sideways"}]}"#,
+    )
+    .await;
+    assert_eq!(bad.status, 400, "{}", String::from_utf8_lossy(&bad.body));
+    let kept = put("/api/curricula/lines", r#"{"title": "Straight lines", "steps": [{"scenario": "line-up", "pass_score": 0.5}, {"scenario": "line-down"}]}"#).await;
+    assert_eq!(kept.status, 200, "{}", String::from_utf8_lossy(&kept.body));
+    assert_eq!(
+        put(
+            "/api/trainees/tina/curriculum",
+            r#"{"curriculum": "nothing"}"#
+        )
+        .await
+        .status,
+        404
+    );
+    let assigned = put(
+        "/api/trainees/tina/curriculum",
+        r#"{"curriculum": "lines"}"#,
+    )
+    .await
+    .json();
+    assert_eq!(assigned["progress"]["next"], "line-up", "{assigned}");
+    let locked = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"scenario": "line-down", "trainee": "tina"}"#,
+    )
+    .await;
+    assert_eq!(
+        locked.status,
+        409,
+        "{}",
+        String::from_utf8_lossy(&locked.body)
+    );
+    assert!(String::from_utf8_lossy(&locked.body).contains("pass line-up first"));
+    let curricula = get(addr, "/api/curricula").await.json();
+    assert_eq!(
+        curricula["curricula"][0]["steps"][1]["pass_score"], 1.0,
+        "{curricula}"
+    );
     let created = common::http(
         addr,
         "POST",
@@ -455,6 +511,41 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     assert_eq!(line_up["scores"].as_array().unwrap().len(), 2);
     assert!(line_up["trend"].is_string());
     assert_eq!(get(addr, "/api/trainees/nobody").await.status, 404);
+    // Line-up passed at half its metrics or more: line-down is unlocked.
+    let first_score = scores[0];
+    let progress = &record["curriculum"]["progress"];
+    assert_eq!(record["curriculum"]["name"], "lines");
+    if first_score >= 0.5 {
+        assert_eq!(progress["next"], "line-down", "{progress}");
+        assert_eq!(progress["steps"][0]["state"], "passed");
+        let unlocked = common::http(
+            addr,
+            "POST",
+            "/api/sessions",
+            "Authorization: Bearer trainer-1\r\n",
+            r#"{"scenario": "line-down", "trainee": "tina"}"#,
+        )
+        .await;
+        assert_eq!(
+            unlocked.status,
+            201,
+            "{}",
+            String::from_utf8_lossy(&unlocked.body)
+        );
+    } else {
+        assert_eq!(progress["next"], "line-up", "{progress}");
+    }
+    let class = get(addr, "/api/class").await.json();
+    let tina = class["trainees"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["trainee"] == "tina")
+        .unwrap();
+    assert_eq!(tina["curriculum"], "lines");
+    assert_eq!(tina["next"], progress["next"]);
+    assert_eq!(tina["attempts"], 2);
+    assert_eq!(tina["stuck"], false);
 
     // The instructor's controls: a pause stops the attempt's clock (and halts the machine)
     // until resumed; a note is kept with its time; an end scores it as it stands.

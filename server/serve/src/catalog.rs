@@ -82,6 +82,17 @@ CREATE TABLE attempts (
     notes TEXT NOT NULL
 );
 CREATE INDEX attempts_by_trainee ON attempts (trainee_id, id);
+CREATE TABLE curricula (
+    name TEXT PRIMARY KEY,
+    title TEXT NOT NULL,
+    steps TEXT NOT NULL,
+    updated_ms INTEGER NOT NULL
+);
+CREATE TABLE assignments (
+    trainee_id INTEGER PRIMARY KEY REFERENCES trainees(id),
+    curriculum TEXT NOT NULL REFERENCES curricula(name),
+    assigned_ms INTEGER NOT NULL
+);
 ALTER TABLE scores ADD COLUMN attempt_id INTEGER REFERENCES attempts(id);
 ",
 ];
@@ -726,6 +737,84 @@ impl Catalog {
                 params![id, note],
             )
             .map(|changed| changed == 1)
+        })
+    }
+
+    /// Keeps the curriculum `name` (replacing one of that name): its title and its steps as
+    /// JSON.
+    pub fn put_curriculum(
+        &self,
+        name: &str,
+        title: &str,
+        steps: &serde_json::Value,
+    ) -> Result<(), CatalogError> {
+        self.with(|c| {
+            c.execute(
+                "INSERT INTO curricula (name, title, steps, updated_ms) VALUES (?1, ?2, ?3, ?4)
+                 ON CONFLICT (name) DO UPDATE SET title = excluded.title, steps = excluded.steps, updated_ms = excluded.updated_ms",
+                params![name, title, steps.to_string(), now_ms()],
+            )
+            .map(|_| ())
+        })
+    }
+
+    /// Every curriculum: `(name, title, steps)`, by name.
+    pub fn curricula(&self) -> Result<Vec<(String, String, serde_json::Value)>, CatalogError> {
+        self.with(|c| {
+            let mut statement =
+                c.prepare("SELECT name, title, steps FROM curricula ORDER BY name")?;
+            let rows = statement.query_map([], |r| {
+                let steps: String = r.get(2)?;
+                Ok((
+                    r.get(0)?,
+                    r.get(1)?,
+                    serde_json::from_str(&steps).unwrap_or_default(),
+                ))
+            })?;
+            rows.collect()
+        })
+    }
+
+    /// Assigns `curriculum` to `trainee` (created on first use), replacing an earlier one;
+    /// `false` where there is no such curriculum.
+    pub fn assign(&self, trainee: &str, curriculum: &str) -> Result<bool, CatalogError> {
+        self.with(|c| {
+            let known: bool = c.query_row(
+                "SELECT EXISTS (SELECT 1 FROM curricula WHERE name = ?1)",
+                params![curriculum],
+                |r| r.get(0),
+            )?;
+            if !known {
+                return Ok(false);
+            }
+            let id = Self::trainee_id(c, Some(trainee))?;
+            c.execute(
+                "INSERT INTO assignments (trainee_id, curriculum, assigned_ms) VALUES (?1, ?2, ?3)
+                 ON CONFLICT (trainee_id) DO UPDATE SET curriculum = excluded.curriculum, assigned_ms = excluded.assigned_ms",
+                params![id, curriculum, now_ms()],
+            )?;
+            Ok(true)
+        })
+    }
+
+    /// The curriculum assigned to `trainee`, if any.
+    pub fn assignment(&self, trainee: &str) -> Result<Option<String>, CatalogError> {
+        self.with(|c| {
+            c.query_row(
+                "SELECT a.curriculum FROM assignments a JOIN trainees t ON t.id = a.trainee_id WHERE t.name = ?1",
+                params![trainee],
+                |r| r.get(0),
+            )
+            .optional()
+        })
+    }
+
+    /// Every trainee's name, by name.
+    pub fn trainees(&self) -> Result<Vec<String>, CatalogError> {
+        self.with(|c| {
+            let mut statement = c.prepare("SELECT name FROM trainees ORDER BY name")?;
+            let rows = statement.query_map([], |r| r.get(0))?;
+            rows.collect()
         })
     }
 

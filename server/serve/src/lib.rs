@@ -13,6 +13,7 @@
 pub mod alarms;
 pub mod attempt;
 pub mod catalog;
+pub mod curriculum;
 pub mod launch;
 pub mod stream;
 

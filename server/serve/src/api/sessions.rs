@@ -88,6 +88,7 @@ pub(crate) async fn describe(
     responses(
         (status = 201, description = "The session started", body = Object),
         (status = 400, description = "invalid_input: a field at fault, named", body = ErrorBody),
+        (status = 409, description = "locked: the scenario is a later step of the trainee's curriculum", body = ErrorBody),
         (status = 503, description = "invalid_input: it could not start (too many sessions, the machine link)", body = ErrorBody),
         Refused,
     ),
@@ -98,6 +99,20 @@ pub(crate) async fn create(
     JsonBody(request): JsonBody<SessionRequest>,
 ) -> ApiResult {
     let detail = serde_json::to_string(&request).unwrap_or_default();
+    // A trainee's curriculum unlocks its scenarios one after the other.
+    if let (Some(trainee), Some(scenario)) = (&request.trainee, &request.scenario)
+        && let Some(why) = crate::curriculum::locked(&state.catalog, trainee, scenario)
+            .map_err(|e| ApiError::internal("catalog", e))?
+    {
+        state.log(
+            None,
+            &who,
+            "POST /api/sessions",
+            &detail,
+            &format!("refused: {why}"),
+        );
+        return Err(ApiError::new(StatusCode::CONFLICT, "locked", why));
+    }
     let started = match SessionSpec::try_from(request) {
         Ok(spec) => {
             let state = Arc::clone(&state);

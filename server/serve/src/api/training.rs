@@ -19,6 +19,13 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/trainees/{name}", get(trainee))
+        .route(
+            "/api/trainees/{name}/curriculum",
+            axum::routing::put(assign_curriculum),
+        )
+        .route("/api/curricula", get(curricula))
+        .route("/api/curricula/{name}", axum::routing::put(put_curriculum))
+        .route("/api/class", get(class))
         .route("/api/attempts/{id}", get(attempt))
         .route("/api/attempts/{id}/notes", post(note_attempt))
         .route("/api/sessions/{id}/attempt", post(instruct_attempt))
@@ -296,8 +303,157 @@ pub(crate) async fn trainee(
             })
         })
         .collect();
+    let curriculum = crate::curriculum::standing(&state.catalog, &name)
+        .map_err(catalog)?
+        .map(|(name, _, progress)| json!({"name": name, "progress": progress}));
+    Ok(ok_json(json!({
+        "trainee": name,
+        "attempts": attempts,
+        "scenarios": scenarios,
+        "curriculum": curriculum,
+    })))
+}
+
+#[utoipa::path(
+    put,
+    path = "/api/curricula/{name}",
+    tag = "training",
+    params(("name" = String, Path, description = "The curriculum's name")),
+    request_body = crate::curriculum::Curriculum,
+    responses(
+        (status = 200, description = "Kept (replacing one of that name)", body = Object),
+        (status = 400, description = "invalid_input: a step at fault, named", body = ErrorBody),
+        (status = 500, description = "catalog: it could not be kept", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn put_curriculum(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    Allowed(who, _): Allowed<ToManage>,
+    JsonBody(curriculum): JsonBody<crate::curriculum::Curriculum>,
+) -> ApiResult {
+    let plain = |c: char| c.is_ascii_alphanumeric() || c == '-' || c == '_';
+    if name.is_empty() || name.len() > 64 || !name.chars().all(plain) {
+        return Err(ApiError::invalid("name: 1 to 64 letters, digits, - or _"));
+    }
+    curriculum.check().map_err(ApiError::invalid)?;
+    let steps = serde_json::to_value(&curriculum.steps).unwrap_or_default();
+    state
+        .catalog
+        .put_curriculum(&name, &curriculum.title, &steps)
+        .map_err(|e| ApiError::internal("catalog", e))?;
+    state.log(None, &who, "PUT /api/curricula", &name, "ok");
     Ok(ok_json(
-        json!({"trainee": name, "attempts": attempts, "scenarios": scenarios}),
+        json!({"name": name, "title": curriculum.title, "steps": curriculum.steps}),
+    ))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/curricula",
+    tag = "training",
+    responses(
+        (status = 200, description = "Every curriculum: name, title, steps", body = Object),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn curricula(
+    State(state): State<Arc<AppState>>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    let all = state
+        .catalog
+        .curricula()
+        .map_err(|e| ApiError::internal("catalog", e))?;
+    let list: Vec<serde_json::Value> = all
+        .into_iter()
+        .map(|(name, title, steps)| json!({"name": name, "title": title, "steps": steps}))
+        .collect();
+    Ok(ok_json(json!({"curricula": list})))
+}
+
+/// `PUT /api/trainees/{name}/curriculum` body.
+#[derive(Default, serde::Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct AssignBody {
+    /// The curriculum's name.
+    curriculum: String,
+}
+
+#[utoipa::path(
+    put,
+    path = "/api/trainees/{name}/curriculum",
+    tag = "training",
+    params(("name" = String, Path, description = "The trainee (created on first use)")),
+    request_body = AssignBody,
+    responses(
+        (status = 200, description = "Assigned: where the trainee stands in it", body = Object),
+        (status = 404, description = "not_found: no such curriculum", body = ErrorBody),
+        (status = 500, description = "catalog: it could not be kept", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn assign_curriculum(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    Allowed(who, _): Allowed<ToManage>,
+    JsonBody(body): JsonBody<AssignBody>,
+) -> ApiResult {
+    let catalog = |e| ApiError::internal("catalog", e);
+    if !state
+        .catalog
+        .assign(&name, &body.curriculum)
+        .map_err(catalog)?
+    {
+        return Err(ApiError::not_found(format!(
+            "no curriculum {:?}",
+            body.curriculum
+        )));
+    }
+    let detail = format!("{name}: {}", body.curriculum);
+    state.log(None, &who, "PUT /api/trainees/curriculum", &detail, "ok");
+    let progress = crate::curriculum::standing(&state.catalog, &name)
+        .map_err(catalog)?
+        .map(|(_, _, p)| p);
+    Ok(ok_json(
+        json!({"trainee": name, "curriculum": body.curriculum, "progress": progress}),
+    ))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/class",
+    tag = "training",
+    responses(
+        (status = 200, description = "Every trainee: their curriculum, where they are in it, whether they are stuck, their attempts and latest", body = Object),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn class(State(state): State<Arc<AppState>>, _: Allowed<ToAudit>) -> ApiResult {
+    let catalog = |e| ApiError::internal("catalog", e);
+    let mut trainees = Vec::new();
+    for name in state.catalog.trainees().map_err(catalog)? {
+        let attempts = state.catalog.attempts_of(&name).map_err(catalog)?;
+        let standing = crate::curriculum::standing(&state.catalog, &name).map_err(catalog)?;
+        let latest = attempts.last().map(|a| {
+            json!({"attempt": a.id, "scenario": a.scenario, "score": a.score(), "passed": a.passed, "started_ms": a.started_ms})
+        });
+        let progress = standing.as_ref().map(|(_, _, p)| p);
+        trainees.push(json!({
+            "trainee": name,
+            "attempts": attempts.len(),
+            "latest": latest,
+            "curriculum": standing.as_ref().map(|(n, _, _)| n),
+            "next": progress.map(|p| p["next"].clone()),
+            "done": progress.map(|p| p["done"].clone()),
+            "stuck": progress.is_some_and(|p| p["stuck"] == true),
+        }));
+    }
+    Ok(ok_json(
+        json!({"trainees": trainees, "stuck_after": crate::curriculum::STUCK_AFTER}),
     ))
 }
 
