@@ -1489,6 +1489,28 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
                 ["step-boom", "2", "1", "100 %", "100 %", "improving"]
             ])
         );
+        // The class, as a trainer sees it: both trainees, each a link to their record.
+        b.open(addr, "/").await;
+        b.click("sign-out").await;
+        b.wait_for(
+            "signed out",
+            "document.querySelector('[data-testid=token]')",
+            Duration::from_secs(10),
+        )
+        .await;
+        b.sign_in("trainer-token", "trainer").await;
+        b.open(addr, "/class").await;
+        b.wait_for("the class", "document.querySelectorAll('[data-testid=class-trainees] tr[data-trainee]').length === 2", Duration::from_secs(10)).await;
+        let class = b.eval("[...document.querySelectorAll('[data-testid=class-trainees] tr[data-trainee]')].map((r) => r.dataset.trainee)").await;
+        assert_eq!(class, json!(["gina", "tina"]));
+        b.click("nav-class").await;
+        b.open(addr, "/trainees/gina").await;
+        b.wait_for(
+            "the chart",
+            "document.querySelector('[data-testid=progress-chart] canvas')",
+            Duration::from_secs(5),
+        )
+        .await;
         let chart = b
             .client
             .find(Locator::Css("[data-testid=progress-chart]"))

@@ -16,7 +16,7 @@ import { overview } from './overview.js';
 import { siteOverview } from './site.js';
 import { alarmBanner } from './alarms.js';
 import { sessionView, replayView } from './session.js';
-import { traineeView } from './trainee.js';
+import { traineeView, classView } from './trainee.js';
 
 const state = { me: null, dispose: null, alarms: null };
 // The theme: dark by default, the header's button switches it, the choice kept here.
@@ -98,7 +98,8 @@ function header() {
   }, document.documentElement.dataset.theme === 'dark' ? 'Light theme' : 'Dark theme');
   return el('header', {},
     el('a.brand', { href: '/', 'data-link': true }, 'hydrotwin'),
-    el('nav', {}, el('a', { href: '/', 'data-link': true }, me && me.kind === 'hub' ? `Site ${me.site}` : 'Overview')),
+    el('nav', {}, el('a', { href: '/', 'data-link': true }, me && me.kind === 'hub' ? `Site ${me.site}` : 'Overview'),
+      me && me.kind !== 'hub' && ['trainer', 'supervisor'].includes(me.role) ? el('a', { href: '/class', 'data-link': true, 'data-testid': 'nav-class' }, 'Class') : null),
     theme, who);
 }
 
@@ -127,6 +128,8 @@ async function render() {
     state.dispose = await sessionView(main, decodeURIComponent(match[1]), context);
   } else if ((match = path.match(/^\/recordings\/([^/]+)$/))) {
     state.dispose = await replayView(main, decodeURIComponent(match[1]), context);
+  } else if (path === '/class') {
+    state.dispose = await classView(main);
   } else if ((match = path.match(/^\/trainees\/([^/]+)$/))) {
     state.dispose = await traineeView(main, decodeURIComponent(match[1]));
   } else if (state.me.kind === 'hub') {

@@ -61,6 +61,14 @@ export async function traineeView(main, name) {
   page.append(el('p', { 'data-testid': 'trainee-summary' },
     attempts.length ? `${attempts.length} attempt${attempts.length === 1 ? '' : 's'} at ${names.length} scenario${names.length === 1 ? '' : 's'}; ${attempts.filter((a) => a.passed).length} passed.`
       : 'No attempts yet: a scenario session started for this trainee is scored as it is driven.'));
+  if (record.curriculum) {
+    const { name: curriculum, progress } = record.curriculum;
+    page.append(el('h3', {}, `Curriculum ${curriculum}: ${progress.title}`),
+      el('p', { 'data-testid': 'trainee-next' }, progress.done ? 'Every scenario passed.'
+        : `Next: ${progress.next}${progress.stuck ? ' — stuck: no pass after several attempts' : ''}.`),
+      el('ol.steps', { 'data-testid': 'trainee-curriculum' }, ...progress.steps.map((s) => el(`li.${s.state}`, { 'data-state': s.state },
+        `${s.scenario} — ${s.state}${s.attempts ? `, ${s.attempts} attempt${s.attempts === 1 ? '' : 's'}, best ${percent(s.best_score)}` : ''} (passes at ${percent(s.pass_score)})`))));
+  }
   let plot = null;
   if (attempts.length) {
     page.append(el('h3', {}, 'Progress'));
@@ -88,4 +96,32 @@ export async function traineeView(main, name) {
     plot?.destroy();
     page.remove();
   };
+}
+
+/**
+ * The class (`/class`): every trainee, their curriculum, the scenario they are at, whether
+ * they are stuck, their attempts and latest score; each a link to their record.
+ * @param {HTMLElement} main
+ * @returns {Promise<() => void>} dispose
+ */
+export async function classView(main) {
+  const page = el('section.panel.trainee', { 'data-testid': 'class' }, el('h2', {}, 'Class'));
+  main.append(page);
+  try {
+    const { trainees, stuck_after: stuckAfter } = await api('/api/class');
+    page.append(el('p', {}, `Stuck: ${stuckAfter} attempts or more at the scenario they are at, none passed.`),
+      trainees.length ? el('table', { 'data-testid': 'class-trainees' },
+        el('tr', {}, ['trainee', 'curriculum', 'at', 'attempts', 'latest', ''].map((h) => el('th', {}, h))),
+        ...trainees.map((t) => el(`tr${t.stuck ? '.fail' : ''}`, { 'data-trainee': t.trainee },
+          el('td', {}, el('a', { href: `/trainees/${encodeURIComponent(t.trainee)}`, 'data-link': true }, t.trainee)),
+          el('td', {}, t.curriculum ?? '—'),
+          el('td', {}, t.done ? 'done' : t.next ?? '—'),
+          el('td.num', {}, String(t.attempts)),
+          el('td', {}, t.latest ? `${t.latest.scenario} ${percent(t.latest.score)}` : '—'),
+          el('td', {}, t.stuck ? 'STUCK' : ''))))
+        : el('p', {}, 'No trainees yet.'));
+  } catch (e) {
+    page.append(el('p.error', {}, e.message));
+  }
+  return () => page.remove();
 }
