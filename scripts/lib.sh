@@ -43,7 +43,7 @@ ensure_web_dependencies() {
 # Installs the Python readers of scripts/python-requirements.txt when they are missing
 # (python3 and pip first, from Debian, on a machine without them).
 ensure_python_tools() {
-  if python3 -c 'import mcap, jsonschema, numpy' 2>/dev/null; then return 0; fi
+  if python3 -c 'import mcap, jsonschema, numpy, pypdf' 2>/dev/null; then return 0; fi
   if ! python3 -m pip --version >/dev/null 2>&1; then
     echo "installing python3 and pip (for the tests' independent readers)"
     as_root apt-get update

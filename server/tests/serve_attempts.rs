@@ -692,6 +692,82 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
         "{}",
         String::from_utf8_lossy(&watcher.body)
     );
+    // The report: a PDF with a page per section — the history, then line-up's latest
+    // attempt (line-down unlocked but never driven) — read back by pypdf; the same from
+    // `hydrotwin report` on the catalog once the server is down.
+    let report = get(addr, "/api/trainees/tina/report").await;
+    assert_eq!(
+        report.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&report.body)
+    );
+    assert!(report.body.starts_with(b"%PDF-"));
+    assert_eq!(get(addr, "/api/trainees/nobody/report").await.status, 404);
     server.shutdown().await;
+    let served = dir.join("served.pdf");
+    std::fs::write(&served, &report.body).unwrap();
+    let written = dir.join("written.pdf");
+    let data = dir.to_string_lossy().into_owned();
+    let run = common::run(
+        env!("CARGO_BIN_EXE_hydrotwin"),
+        &[
+            "report",
+            "--trainee",
+            "tina",
+            "--out",
+            written.to_str().unwrap(),
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(run.code, 0, "{} {}", run.text, run.stderr);
+    let missing = common::run(
+        env!("CARGO_BIN_EXE_hydrotwin"),
+        &[
+            "report",
+            "--trainee",
+            "nobody",
+            "--out",
+            "/dev/null",
+            "--data-dir",
+            &data,
+        ],
+    );
+    assert_eq!(missing.code, 1, "{}", missing.text);
+    assert_eq!(missing.stdout["error"]["kind"], "not_found");
+    if common::python_with("pypdf") {
+        for pdf in [&served, &written] {
+            // Each page: one image of the page's bitmap, drawn on (not blank).
+            let script = format!(
+                "import pypdf, sys\nr = pypdf.PdfReader({:?})\nout = []\nfor p in r.pages:\n    xs = p['/Resources']['/XObject']\n    (name, ref), = xs.items()\n    im = ref.get_object()\n    data = im.get_data()\n    inked = sum(1 for b in data[::97] if b < 128) / len(data[::97])\n    out.append((int(im['/Width']), int(im['/Height']), round(inked, 4)))\nprint(len(r.pages), r.metadata.title, out)",
+                pdf.to_str().unwrap()
+            );
+            let read = std::process::Command::new("python3")
+                .args(["-c", &script])
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&read.stdout);
+            assert!(
+                read.status.success(),
+                "{text} {}",
+                String::from_utf8_lossy(&read.stderr)
+            );
+            assert!(
+                text.starts_with("2 hydrotwin: tina's training report [(1684, 1190, "),
+                "{text}"
+            );
+            let inked: Vec<f64> = text
+                .split("1190, ")
+                .skip(1)
+                .map(|s| s.split(')').next().unwrap().parse().unwrap())
+                .collect();
+            assert_eq!(inked.len(), 2);
+            assert!(
+                inked.iter().all(|k| *k > 0.002),
+                "every page has its plots and text: {inked:?}"
+            );
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

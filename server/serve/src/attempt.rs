@@ -273,6 +273,8 @@ trait Scoring: Send {
     fn applied(&mut self, a: &Applied);
     /// Paused (its ticks not scored, its clock stopped) or going on.
     fn pause(&mut self, paused: bool);
+    /// The attempt, its trace whole.
+    fn into_attempt(self: Box<Self>) -> Attempt;
 }
 
 /// [`Scoring`] on a machine's arm.
@@ -440,6 +442,10 @@ impl<const N: usize, T: TaskSpace<N>> Scoring for ArmScoring<N, T> {
 
     fn pause(&mut self, paused: bool) {
         self.paused = paused;
+    }
+
+    fn into_attempt(self: Box<Self>) -> Attempt {
+        self.attempt
     }
 
     fn applied(&mut self, a: &Applied) {
@@ -852,6 +858,23 @@ impl LiveAttempt {
     }
 }
 
+/// How a trainee's scores at a scenario move: the mean of the latest (up to three) against
+/// the mean of the three before them; `new` with fewer than two attempts.
+pub fn trend(scores: &[f64]) -> &'static str {
+    if scores.len() < 2 {
+        return "new";
+    }
+    let latest = scores.len().div_ceil(2).min(3);
+    let (before, after) = scores.split_at(scores.len() - latest);
+    let before = &before[before.len().saturating_sub(3)..];
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
+    match mean(after) - mean(before) {
+        d if d > 0.05 => "improving",
+        d if d < -0.05 => "declining",
+        _ => "steady",
+    }
+}
+
 /// Why an attempt cannot be scored again.
 #[derive(Debug, thiserror::Error)]
 pub enum RescoreError {
@@ -867,6 +890,16 @@ pub enum RescoreError {
 /// built it, each tick's commands applied at their tick and clock, then the tick stepped,
 /// its snapshot and events scored as live.
 pub fn rescore(setup: &AttemptSetup, log: &InputLog) -> Result<Scored, RescoreError> {
+    replayed(setup, log).map(|s| scored(s.as_ref()))
+}
+
+/// The attempt of `setup` replayed from its input log, its trace whole (the report's plots).
+pub fn replay(setup: &AttemptSetup, log: &InputLog) -> Result<Attempt, RescoreError> {
+    replayed(setup, log).map(Scoring::into_attempt)
+}
+
+/// [`rescore`]'s replay: the scoring as it stood at the log's end.
+fn replayed(setup: &AttemptSetup, log: &InputLog) -> Result<Box<dyn Scoring>, RescoreError> {
     let mut core: Box<dyn SessionTick> = session_core_with_load_model(
         &setup.machine,
         setup.rate_hz,
@@ -882,7 +915,7 @@ pub fn rescore(setup: &AttemptSetup, log: &InputLog) -> Result<Scored, RescoreEr
             match c.control {
                 AttemptControl::Pause => scoring.pause(true),
                 AttemptControl::Resume => scoring.pause(false),
-                AttemptControl::End => return Ok(scored(scoring.as_ref())),
+                AttemptControl::End => return Ok(scoring),
             }
         }
         while let Some(c) = commands.next_if(|c| c.tick <= tick) {
@@ -901,12 +934,23 @@ pub fn rescore(setup: &AttemptSetup, log: &InputLog) -> Result<Scored, RescoreEr
             break;
         }
     }
-    Ok(scored(scoring.as_ref()))
+    Ok(scoring)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_trend_compares_the_latest_scores_with_those_before() {
+        assert_eq!(trend(&[]), "new");
+        assert_eq!(trend(&[0.5]), "new");
+        assert_eq!(trend(&[0.2, 0.8]), "improving");
+        assert_eq!(trend(&[0.8, 0.2]), "declining");
+        assert_eq!(trend(&[0.5, 0.52]), "steady");
+        // The latest three against the three before them; older ones do not count.
+        assert_eq!(trend(&[1.0, 0.1, 0.1, 0.1, 0.6, 0.6, 0.6]), "improving");
+    }
 
     #[test]
     fn an_input_log_reads_back_as_written() {

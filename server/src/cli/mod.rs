@@ -10,6 +10,7 @@ mod force;
 mod identify;
 mod kin;
 mod mcap;
+mod report;
 mod rig;
 mod serve;
 mod sim;
@@ -71,6 +72,8 @@ enum Command {
     /// Simulated scenarios: thesis experiments with their metrics.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// A trainee's training report (PDF) from a server's catalog.
+    Report(report::ReportArgs),
     /// A machine in the formats other tools read (URDF).
     #[command(subcommand)]
     Export(export::ExportCommand),
@@ -172,6 +175,7 @@ where
         Command::Identify(args) => identify::run(args).map(json),
         Command::Analyze(command) => analyze::run(command).map(json),
         Command::Sim(command) => sim::run(command),
+        Command::Report(args) => report::run(args).map(json),
         Command::Serve(args) => serve::run(args, cli.log_format).map(json),
         Command::Hub(args) => serve::run_hub(args, cli.log_format).map(json),
         Command::Mcap(command) => mcap::run(command).map(json),

@@ -63,6 +63,7 @@ pub(crate) enum Refused {
         super::training::run_scenario,
         super::training::trainee_scores,
         super::training::trainee,
+        super::training::trainee_report,
         super::training::put_curriculum,
         super::training::curricula,
         super::training::assign_curriculum,

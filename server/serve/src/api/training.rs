@@ -19,6 +19,7 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/api/scenarios/{name}/run", post(run_scenario))
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/trainees/{name}", get(trainee))
+        .route("/api/trainees/{name}/report", get(trainee_report))
         .route(
             "/api/trainees/{name}/curriculum",
             axum::routing::put(assign_curriculum),
@@ -216,23 +217,6 @@ pub(crate) async fn rescore_attempt(
     })))
 }
 
-/// How a trainee's scores at a scenario move: the mean of the latest (up to three) against
-/// the mean of the three before them; `new` with fewer than two attempts.
-fn trend(scores: &[f64]) -> &'static str {
-    if scores.len() < 2 {
-        return "new";
-    }
-    let latest = scores.len().div_ceil(2).min(3);
-    let (before, after) = scores.split_at(scores.len() - latest);
-    let before = &before[before.len().saturating_sub(3)..];
-    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
-    match mean(after) - mean(before) {
-        d if d > 0.05 => "improving",
-        d if d < -0.05 => "declining",
-        _ => "steady",
-    }
-}
-
 #[utoipa::path(
     get,
     path = "/api/trainees/{name}",
@@ -278,7 +262,7 @@ pub(crate) async fn trainee(
                     "passed": tried.iter().filter(|a| a.passed).count(),
                     "best": best,
                     "latest": tried.last().map(|a| brief(a)),
-                    "trend": trend(&scores),
+                    "trend": crate::attempt::trend(&scores),
                     "scores": tried.iter().map(|a| json!([a.started_ms, a.score()])).collect::<Vec<_>>(),
                 }),
             )
@@ -457,22 +441,6 @@ pub(crate) async fn class(State(state): State<Arc<AppState>>, _: Allowed<ToAudit
     ))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::trend;
-
-    #[test]
-    fn a_trend_compares_the_latest_scores_with_those_before() {
-        assert_eq!(trend(&[]), "new");
-        assert_eq!(trend(&[0.5]), "new");
-        assert_eq!(trend(&[0.2, 0.8]), "improving");
-        assert_eq!(trend(&[0.8, 0.2]), "declining");
-        assert_eq!(trend(&[0.5, 0.52]), "steady");
-        // The latest three against the three before them; older ones do not count.
-        assert_eq!(trend(&[1.0, 0.1, 0.1, 0.1, 0.6, 0.6, 0.6]), "improving");
-    }
-}
-
 /// `POST /api/sessions/{id}/attempt` body: what an instructor does to the live attempt.
 #[derive(Default, serde::Deserialize, utoipa::ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -591,4 +559,47 @@ pub(crate) async fn note_attempt(
     }
     state.log(None, &who, "attempt note", &format!("attempt {id}"), "ok");
     Ok(ok_json(json!({"ok": true, "note": note})))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/trainees/{name}/report",
+    tag = "training",
+    params(("name" = String, Path, description = "The trainee")),
+    responses(
+        (status = 200, description = "The trainee's report: a PDF, a page per section (the attempt history, then each scenario's latest attempt and its key plots)", content_type = "application/pdf"),
+        (status = 404, description = "not_found: no such trainee", body = ErrorBody),
+        (status = 500, description = "report: the catalog could not be read, or the report drawn", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn trainee_report(
+    State(state): State<Arc<AppState>>,
+    Path(name): Path<String>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    use axum::http::{HeaderValue, header};
+    use axum::response::IntoResponse;
+    let catalog = Arc::clone(&state.catalog);
+    let who = name.clone();
+    let pdf = tokio::task::spawn_blocking(move || crate::report::trainee_report(&catalog, &who))
+        .await?
+        .map_err(|e| match e {
+            crate::report::ReportError::NoTrainee(_) => ApiError::not_found(e),
+            other => ApiError::internal("report", other),
+        })?;
+    let mut response = pdf.into_response();
+    let h = response.headers_mut();
+    h.insert(
+        header::CONTENT_TYPE,
+        HeaderValue::from_static("application/pdf"),
+    );
+    let file: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect();
+    if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"report-{file}.pdf\"")) {
+        h.insert(header::CONTENT_DISPOSITION, v);
+    }
+    Ok(response)
 }

@@ -86,6 +86,17 @@ impl Attempt {
         });
     }
 
+    /// A signal over the attempt so far, `(t s, values)` (`None`: no such signal, or no
+    /// tick yet).
+    pub fn signal(&self, name: &str) -> Option<(Vec<f64>, Vec<f64>)> {
+        self.trace.signal(name, 0.0, None).ok()
+    }
+
+    /// The trace's column names.
+    pub fn signals(&self) -> &[String] {
+        self.trace.names()
+    }
+
     /// The events so far, oldest first.
     pub fn events(&self) -> &[EventRecord] {
         &self.events

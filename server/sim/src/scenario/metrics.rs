@@ -101,6 +101,11 @@ impl Trace {
         }
     }
 
+    /// The columns' names, in order.
+    pub fn names(&self) -> &[String] {
+        &self.names
+    }
+
     /// Columns per row.
     pub fn width(&self) -> usize {
         self.names.len()
@@ -217,7 +222,7 @@ impl Trace {
             .take_while(move |r| r[0] <= to + 1e-9)
     }
 
-    fn signal(
+    pub(super) fn signal(
         &self,
         name: &str,
         from_s: f64,
