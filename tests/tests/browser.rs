@@ -1465,12 +1465,12 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
                     completed: true,
                     passed: passes == 4,
                     metrics: &metrics,
-                    incidents: &[],
+                    incidents: &json!([]),
                     recording: None,
                     setup: &setup,
                     inputs: None,
                     ended: "time_up",
-                    notes: &[],
+                    notes: &json!([]),
                 })
                 .unwrap();
         }

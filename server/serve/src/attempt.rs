@@ -795,12 +795,12 @@ impl LiveAttempt {
             completed: completed && score.completed,
             passed: score.passed(),
             metrics: &score.metrics,
-            incidents: &score.incidents,
+            incidents: &json!(score.incidents),
             recording: self.sink.recording,
             setup: &self.setup.describe(),
             inputs: inputs.as_deref(),
             ended: ending.name(),
-            notes: &self.notes,
+            notes: &json!(self.notes),
         };
         let id = match self.sink.catalog.add_attempt(&entry) {
             Ok(id) => Some(id),

@@ -224,17 +224,19 @@ pub struct AttemptEntry<'a> {
     /// Its metrics.
     pub metrics: &'a [hydrotwin_sim::scenario::MetricResult],
     /// What happened in it.
-    pub incidents: &'a [crate::attempt::Incident],
+    /// `[{t_s, kind, detail}]`.
+    pub incidents: &'a serde_json::Value,
     /// The session's recording, if any.
     pub recording: Option<i64>,
-    /// What its session was started from ([`crate::attempt::AttemptSetup::describe`]).
+    /// What its session was started from (the attempt's setup, described).
     pub setup: &'a serde_json::Value,
-    /// Its input log ([`crate::attempt::InputLog::encode`]); `None` where it has gaps.
+    /// Its input log (encoded by the attempt); `None` where it has gaps.
     pub inputs: Option<&'a [u8]>,
     /// How it ended: `time_up`, `ended_by_instructor` or `session_closed`.
     pub ended: &'a str,
     /// The instructor's notes (and controls) during it.
-    pub notes: &'a [crate::attempt::Note],
+    /// `[{t_s, at_ms, by, text}]`.
+    pub notes: &'a serde_json::Value,
 }
 
 /// A kept attempt, as `GET /api/attempts/{id}` gives it.
@@ -649,8 +651,7 @@ impl Catalog {
                 .collect(),
         )
         .to_string();
-        let incidents = serde_json::to_string(a.incidents).unwrap_or_else(|_| "[]".into());
-        let notes = serde_json::to_string(a.notes).unwrap_or_else(|_| "[]".into());
+        let (incidents, notes) = (a.incidents.to_string(), a.notes.to_string());
         let id = self.with(|c| {
             let tx = c.unchecked_transaction()?;
             let trainee = Self::trainee_id(&tx, a.trainee)?;
@@ -728,9 +729,9 @@ impl Catalog {
     pub fn add_attempt_note(
         &self,
         id: i64,
-        note: &crate::attempt::Note,
+        note: &serde_json::Value,
     ) -> Result<bool, CatalogError> {
-        let note = serde_json::to_string(note).unwrap_or_else(|_| "{}".into());
+        let note = note.to_string();
         self.with(|c| {
             c.execute(
                 "UPDATE attempts SET notes = json_insert(notes, '$[#]', json(?2)) WHERE id = ?1",

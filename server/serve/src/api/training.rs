@@ -10,7 +10,7 @@ use crate::catalog::Score;
 use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
-use axum::routing::{get, post};
+use axum::routing::{get, post, put};
 use serde_json::json;
 use std::sync::Arc;
 
@@ -20,12 +20,9 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/api/trainees/{name}/scores", get(trainee_scores))
         .route("/api/trainees/{name}", get(trainee))
         .route("/api/trainees/{name}/report", get(trainee_report))
-        .route(
-            "/api/trainees/{name}/curriculum",
-            axum::routing::put(assign_curriculum),
-        )
+        .route("/api/trainees/{name}/curriculum", put(assign_curriculum))
         .route("/api/curricula", get(curricula))
-        .route("/api/curricula/{name}", axum::routing::put(put_curriculum))
+        .route("/api/curricula/{name}", put(put_curriculum))
         .route("/api/class", get(class))
         .route("/api/attempts/{id}", get(attempt))
         .route("/api/attempts/{id}/notes", post(note_attempt))
@@ -552,7 +549,7 @@ pub(crate) async fn note_attempt(
     };
     let kept = state
         .catalog
-        .add_attempt_note(id, &note)
+        .add_attempt_note(id, &json!(note))
         .map_err(|e| ApiError::internal("catalog", e))?;
     if !kept {
         return Err(ApiError::not_found(format!("no attempt {id}")));
