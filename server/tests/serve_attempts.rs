@@ -684,6 +684,47 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     .await;
     assert_eq!(refused.status, 404);
 
+    // A restart: the scenario from its start (the machine back, disabled), a new attempt
+    // waiting; driven to its end, it is kept and replays the same through the whole session
+    // (the restart in its log).
+    assert_eq!(
+        instruct(addr, &third, r#"{"action": "restart"}"#)
+            .await
+            .status,
+        200
+    );
+    push(&mut operator, 0.0, 300).await;
+    let again_waiting = attempt_of(addr, &third).await;
+    assert_eq!(again_waiting["stage"], "waiting", "{again_waiting}");
+    assert_eq!(again_waiting["notes"], json!([]));
+    let status = get(addr, &format!("/api/sessions/{third}")).await.json();
+    assert_eq!(
+        status["status"]["safety"], "disabled",
+        "a restarted machine waits to be enabled"
+    );
+    enable(&mut operator, &services, 4).await;
+    push(&mut operator, 0.012, 2000).await;
+    let fourth = loop {
+        push(&mut operator, 0.0, 200).await;
+        let p = attempt_of(addr, &third).await;
+        if p["stage"] == "scored" {
+            break p;
+        }
+        assert_eq!(p["stage"], "running", "{p}");
+    };
+    assert_eq!(fourth["elapsed_s"], 5.0, "{fourth}");
+    let fourth_id = fourth["attempt"].as_i64().unwrap();
+    assert!(fourth_id > third_id);
+    let replayed = get(addr, &format!("/api/attempts/{fourth_id}/rescore"))
+        .await
+        .json();
+    assert_eq!(
+        replayed["same"], true,
+        "an attempt after a restart replays the same: {replayed}"
+    );
+    let travel = fourth["metrics"]["travel_m"]["value"].as_f64().unwrap();
+    assert!(travel > 0.2, "driven up again from the start: {travel} m");
+
     assert_eq!(get(addr, "/api/attempts/999999").await.status, 404);
     let watcher = common::http(addr, "GET", &format!("/api/attempts/{id}"), "", "").await;
     assert_eq!(

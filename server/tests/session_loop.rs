@@ -220,3 +220,72 @@ fn an_estop_is_never_refused_under_a_flood_of_input() {
     eprintln!("under the flood: {sent} sent, {full} refused; loop {timing:?}");
     assert!(timing.period_error_p99_us <= 1000, "{timing:?}");
 }
+
+/// A restart (a trainer's, of a scenario) puts the simulated machine and its world back as
+/// they were at the start, disabled: the truth at the next tick is the start pose again;
+/// a machine over UDP refuses it.
+#[test]
+fn a_restart_puts_the_simulated_machine_back_at_its_start() {
+    use hydrotwin::launch::{BackendChoice, session_core, soil};
+    let machine = hydrotwin::machines::load("excavator-cat215").unwrap();
+    let choice = BackendChoice::Sim {
+        world: soil(&machine),
+        start_rad: None,
+        payload_kg: 0.0,
+        seed: 7,
+    };
+    let mut core = session_core(&machine, 1000.0, choice, None).unwrap();
+    let home = machine.home_rad();
+    let mut now_ns = 0u64;
+    let mut tick = 0u64;
+    let mut step = |core: &mut Box<dyn hydrotwin::session::live::SessionTick>,
+                    commands: &[SessionCommand]| {
+        for c in commands {
+            core.apply(*c, tick, now_ns);
+        }
+        let s = core.step(tick, now_ns);
+        tick += 1;
+        now_ns += 1_000_000;
+        s
+    };
+    step(&mut core, &[SessionCommand::Enable]);
+    let push = SessionCommand::Joystick {
+        pose: [0.004, 0.0, 0.004, 0.0, 0.0, 0.0],
+        velocity: [0.0; 6],
+        deadman: true,
+    };
+    let mut s = step(&mut core, &[push]);
+    for _ in 0..1500 {
+        s = step(&mut core, &[push]);
+    }
+    let moved = s.truth.unwrap().joints_rad;
+    assert_eq!(s.safety, SafetyState::Running);
+    assert!(
+        (0..home.len()).any(|j| (moved[j] - home[j]).abs() > 0.02),
+        "driven away from home: {moved:?}"
+    );
+    let s = step(&mut core, &[SessionCommand::Restart]);
+    let truth = s.truth.unwrap();
+    for (j, q) in home.iter().enumerate() {
+        assert_eq!(truth.joints_rad[j], *q, "joint {j} back at its start");
+    }
+    assert_eq!(s.safety, SafetyState::Disabled);
+    // A real machine is not restarted from here.
+    let address = "127.0.0.1:9".parse().unwrap();
+    let key = hydrotwin::hardware::protocol::LinkKey::new([7; 32]);
+    let mut hardware = session_core(
+        &machine,
+        1000.0,
+        BackendChoice::Hardware {
+            machine: address,
+            key,
+        },
+        None,
+    )
+    .unwrap();
+    let applied = hardware.apply(SessionCommand::Restart, 0, 0);
+    assert_eq!(
+        applied.refused,
+        Some(hydrotwin::session::safety::SafetyRefusal::NotRestartable)
+    );
+}

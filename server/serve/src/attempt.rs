@@ -122,6 +122,9 @@ pub enum AttemptControl {
     Resume,
     /// It ends now, scored as it stands (not completed).
     End,
+    /// The scenario starts again: the machine and its world as at the start (the server also
+    /// restarts the simulation), an attempt under way ended, a new one waiting.
+    Restart,
 }
 
 /// An instructor's control, before the first tick numbered `tick` or later was scored.
@@ -605,6 +608,8 @@ enum Ending {
     Ended,
     /// The session closed first.
     SessionClosed,
+    /// The instructor restarted the scenario.
+    Restarted,
 }
 
 impl Ending {
@@ -613,6 +618,7 @@ impl Ending {
             Self::TimeUp => "time_up",
             Self::Ended => "ended_by_instructor",
             Self::SessionClosed => "session_closed",
+            Self::Restarted => "restarted",
         }
     }
 }
@@ -680,6 +686,10 @@ impl LiveAttempt {
     /// The instructions that have come, applied before the next tick is scored.
     fn take_instructions(&mut self, dropped: u64) {
         while let Ok((instruction, by)) = self.instructions.try_recv() {
+            if instruction == Instruction::Control(AttemptControl::Restart) {
+                self.restart(by, dropped);
+                continue;
+            }
             if self.stage == Stage::Scored {
                 continue;
             }
@@ -709,11 +719,39 @@ impl LiveAttempt {
                         AttemptControl::End if self.stage == Stage::Running => {
                             self.finish(Ending::Ended, dropped);
                         }
-                        AttemptControl::End => {}
+                        AttemptControl::End | AttemptControl::Restart => {}
                     }
                 }
             }
         }
+    }
+
+    /// The scenario starts again: an attempt under way is kept (ended by the restart), and
+    /// a new one waits for the next driven tick. The log goes on from the session's first
+    /// tick (the restart in it), so that the new attempt replays too.
+    fn restart(&mut self, by: String, dropped: u64) {
+        let t_s = (self.stage == Stage::Running).then(|| self.scoring.attempt().elapsed_s());
+        if self.stage == Stage::Running {
+            self.notes.push(Note {
+                t_s,
+                at_ms: crate::catalog::now_ms(),
+                by,
+                text: "restart".into(),
+            });
+            self.finish(Ending::Restarted, dropped);
+        }
+        let tick = self.last_tick.map_or(0, |t| t + 1);
+        self.log.controls.push(LoggedControl {
+            tick,
+            control: AttemptControl::Restart,
+        });
+        self.scoring = scoring(&self.setup);
+        self.stage = Stage::Waiting;
+        self.paused = false;
+        self.notes.clear();
+        self.next_fault = 0;
+        self.next_progress_s = 0.0;
+        self.publish(None);
     }
 
     /// A command the loop applied.
@@ -739,12 +777,14 @@ impl LiveAttempt {
     /// it dropped so far). Returns the commands due now (the scenario's faults).
     pub fn snapshot(&mut self, s: &Snapshot, dropped: u64) -> Vec<SessionCommand> {
         self.take_instructions(dropped);
-        if self.stage == Stage::Scored {
-            return Vec::new();
-        }
+        // Every tick, scored or not: a restarted scenario's next attempt replays from the
+        // session's first.
         self.log.steps.push((s.tick, s.loop_ns));
         self.last_tick = Some(s.tick);
         self.dropped = dropped;
+        if self.stage == Stage::Scored {
+            return Vec::new();
+        }
         self.scoring.snapshot(s);
         let attempt = self.scoring.attempt();
         let elapsed = attempt.elapsed_s();
@@ -908,6 +948,9 @@ fn replayed(setup: &AttemptSetup, log: &InputLog) -> Result<Box<dyn Scoring>, Re
         &setup.load_model,
     )?;
     let mut scoring = scoring(setup);
+    // An attempt ended by the instructor takes no more ticks (until a restart begins the
+    // next); the loop goes on through every tick of the log either way.
+    let mut ended = false;
     let mut commands = log.commands.iter().peekable();
     let mut controls = log.controls.iter().peekable();
     for &(tick, now_ns) in &log.steps {
@@ -915,23 +958,30 @@ fn replayed(setup: &AttemptSetup, log: &InputLog) -> Result<Box<dyn Scoring>, Re
             match c.control {
                 AttemptControl::Pause => scoring.pause(true),
                 AttemptControl::Resume => scoring.pause(false),
-                AttemptControl::End => return Ok(scoring),
+                AttemptControl::End => ended = true,
+                AttemptControl::Restart => {
+                    scoring = self::scoring(setup);
+                    ended = false;
+                }
             }
         }
         while let Some(c) = commands.next_if(|c| c.tick <= tick) {
             let applied = core.apply(c.command, c.tick, c.now_ns);
-            scoring.applied(&applied);
+            if !ended {
+                scoring.applied(&applied);
+            }
         }
         let snapshot = core.step(tick, now_ns);
         while let Some(event) = core.take_event() {
-            scoring.event(&SessionEvent {
-                time_s: snapshot.time_s,
-                event,
-            });
+            if !ended {
+                scoring.event(&SessionEvent {
+                    time_s: snapshot.time_s,
+                    event,
+                });
+            }
         }
-        scoring.snapshot(&snapshot);
-        if scoring.attempt().is_over() {
-            break;
+        if !ended {
+            scoring.snapshot(&snapshot);
         }
     }
     Ok(scoring)

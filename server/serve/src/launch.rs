@@ -100,15 +100,19 @@ fn backend<const N: usize>(
             payload_kg,
             ..
         } => {
-            let mut sim =
-                MachineSim::new(machine, *chain, q0, world, Sensors::new(seed)).map_err(|e| {
-                    StartError::Machine {
-                        machine: machine.id.clone(),
-                        reason: e.to_string(),
-                    }
-                })?;
-            sim.set_payload(payload_kg);
-            Box::new(SimBackend::new(sim))
+            let (described, chain) = (machine.clone(), *chain);
+            let build = move || -> Result<MachineSim<N>, String> {
+                let mut sim =
+                    MachineSim::new(&described, chain, q0, world.clone(), Sensors::new(seed))
+                        .map_err(|e| e.to_string())?;
+                sim.set_payload(payload_kg);
+                Ok(sim)
+            };
+            let sim = build().map_err(|reason| StartError::Machine {
+                machine: machine.id.clone(),
+                reason,
+            })?;
+            Box::new(SimBackend::new(sim).restartable(Box::new(move || build().ok())))
         }
         BackendChoice::Hardware {
             machine: address,

@@ -92,6 +92,11 @@ pub trait MachineBackend<const N: usize>: Send {
     fn head(&mut self, _action: crate::live::HeadAction) -> bool {
         false
     }
+    /// Puts the machine and its world back as they were at the start (a scenario restarted;
+    /// simulated machines only). `false`: this backend cannot.
+    fn restart(&mut self) -> bool {
+        false
+    }
     /// The true state, where the backend knows it (simulated machines).
     fn truth(&self) -> Option<Truth<N>> {
         None
@@ -149,6 +154,8 @@ pub struct SimBackend<const N: usize> {
     pub sim: MachineSim<N>,
     /// Its events not taken yet, oldest first (the oldest give way when it is full).
     events: VecDeque<MachineEvent>,
+    /// Builds the simulation as it was at the start, for a restart (`None`: none).
+    fresh: Option<Box<dyn Fn() -> Option<MachineSim<N>> + Send>>,
 }
 
 impl<const N: usize> SimBackend<N> {
@@ -218,6 +225,15 @@ impl<const N: usize> MachineBackend<N> for SimBackend<N> {
         true
     }
 
+    fn restart(&mut self) -> bool {
+        let Some(sim) = self.fresh.as_ref().and_then(|fresh| fresh()) else {
+            return false;
+        };
+        self.sim = sim;
+        self.events.clear();
+        true
+    }
+
     fn truth(&self) -> Option<Truth<N>> {
         Some(Truth {
             contact_joint_torque: self.sim.contact_joint_torque(),
@@ -252,6 +268,13 @@ impl<const N: usize> SimBackend<N> {
         Self {
             sim,
             events: VecDeque::with_capacity(MAX_PENDING_EVENTS),
+            fresh: None,
         }
+    }
+
+    /// The same, able to restart: `fresh` builds the simulation as it was at the start.
+    pub fn restartable(mut self, fresh: Box<dyn Fn() -> Option<MachineSim<N>> + Send>) -> Self {
+        self.fresh = Some(fresh);
+        self
     }
 }

@@ -70,6 +70,9 @@ pub enum SessionCommand {
     },
     /// The operator works the felling head (a simulated feller-buncher among trees).
     Head(HeadAction),
+    /// The simulated machine and its world back as they were at the start, disabled (a
+    /// trainer restarts a scenario).
+    Restart,
 }
 
 /// What an operator does with a felling head: close the grab arms on the nearest standing
@@ -566,6 +569,16 @@ where
                 }
                 _ => refused = Some(SafetyRefusal::NoSuchModel),
             },
+            SessionCommand::Restart => {
+                if self.backend.restart() {
+                    self.safety.disable();
+                    self.hold = None;
+                    self.fallen = false;
+                    self.last = None;
+                } else {
+                    refused = Some(SafetyRefusal::NotRestartable);
+                }
+            }
             SessionCommand::Head(action) => {
                 if self.safety.estop_latched() {
                     refused = Some(SafetyRefusal::EStopLatched);

@@ -71,6 +71,9 @@ pub enum SafetyRefusal {
     /// A fault this backend cannot take.
     #[error("this backend takes no injected faults (or holds too many)")]
     NotInjectable,
+    /// A restart of a machine that is not simulated.
+    #[error("only a simulated machine restarts")]
+    NotRestartable,
     /// No free-motion model of that kind for this machine.
     #[error("this session has no free-motion model of that kind")]
     NoSuchModel,

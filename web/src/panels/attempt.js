@@ -2,7 +2,8 @@
 // scenario's own metrics (the server's `attempt` in the session's description). While it
 // waits, what begins it; while it runs, how far it is and how each metric stands; at its end
 // the verdict, each metric passed or not, the incidents and the trainee's record one click
-// away. A trainer (`instruct`) pauses and resumes it, ends it and adds notes.
+// away. A trainer (`instruct`) pauses and resumes it, ends it, restarts the scenario and adds
+// notes.
 // `attemptPanel(parent, info, {instruct, say})` → `{update(info), dispose()}`.
 
 import { api } from '../api.js';
@@ -44,6 +45,7 @@ export function attemptPanel(parent, info, { instruct = false, say = () => {} } 
   const noteText = el('input', { type: 'text', maxlength: '2000', placeholder: 'a note on this attempt', 'data-testid': 'attempt-note-text' });
   const controls = instruct ? el('div.row.controls', {}, pause,
     el('button.danger', { 'data-testid': 'attempt-end', onclick: () => { if (window.confirm('End this attempt now? It is scored as it stands.')) send({ action: 'end' }); } }, 'End attempt'),
+    el('button', { 'data-testid': 'attempt-restart', title: 'the machine and its world back at the scenario\'s start; a new attempt', onclick: () => { if (window.confirm('Restart the scenario? An attempt under way is kept as ended.')) send({ action: 'restart' }); } }, 'Restart scenario'),
     noteText,
     el('button', { 'data-testid': 'attempt-note', onclick: () => { if (noteText.value.trim()) { send({ action: 'note', text: noteText.value }); noteText.value = ''; } } }, 'Add note')) : null;
   const panel = el('section.panel.attempt', { 'data-testid': 'attempt' },
@@ -69,7 +71,8 @@ export function attemptPanel(parent, info, { instruct = false, say = () => {} } 
     if (a.paused && a.stage === 'running') stage.textContent = `Paused at ${elapsed.toFixed(1)} of ${duration.toFixed(1)} s: resume, then the operator enables.`;
     pause.dataset.paused = a.paused ? '1' : '0';
     pause.textContent = a.paused ? 'Resume' : 'Pause';
-    if (controls) controls.hidden = a.stage === 'scored';
+    // After its end only a restart is left (a new attempt at the scenario).
+    if (controls) for (const b of controls.children) b.hidden = a.stage === 'scored' && b.dataset.testid !== 'attempt-restart';
     notes.replaceChildren(...((a.notes || []).length
       ? a.notes.map((n) => el('li', {}, `${typeof n.t_s === 'number' ? `${n.t_s.toFixed(1)} s` : 'after'} — ${n.by}: ${n.text}`))
       : [el('li.none', {}, 'None.')]));

@@ -11,6 +11,7 @@ use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use axum::routing::{get, post, put};
+use hydrotwin_session::live::SessionCommand;
 use serde_json::json;
 use std::sync::Arc;
 
@@ -443,8 +444,9 @@ pub(crate) async fn class(State(state): State<Arc<AppState>>, _: Allowed<ToAudit
 #[serde(deny_unknown_fields)]
 pub(crate) struct InstructBody {
     /// `pause` (the machine halts and holds, the attempt's clock stops), `resume` (the
-    /// clock goes on once the operator enables), `end` (scored now, not completed) or
-    /// `note`.
+    /// clock goes on once the operator enables), `end` (scored now, not completed),
+    /// `restart` (the scenario from its start: an attempt under way ended, a new one
+    /// waiting) or `note`.
     action: String,
     /// The note's text (`note` only).
     #[serde(default)]
@@ -493,21 +495,28 @@ pub(crate) async fn instruct_attempt(
         "pause" => Instruction::Control(AttemptControl::Pause),
         "resume" => Instruction::Control(AttemptControl::Resume),
         "end" => Instruction::Control(AttemptControl::End),
+        "restart" => Instruction::Control(AttemptControl::Restart),
         "note" => Instruction::Note(note_text(body.text)?),
         other => {
             return Err(ApiError::invalid(format!(
-                "action: {other:?} is not pause, resume, end or note"
+                "action: {other:?} is not pause, resume, end, restart or note"
             )));
         }
     };
     session
         .instruct(instruction.clone(), &who.name)
         .map_err(|why| ApiError::new(StatusCode::CONFLICT, "no_attempt", why))?;
-    // A paused attempt's machine halts and holds (the operator enables again to go on).
-    if instruction == Instruction::Control(AttemptControl::Pause)
-        && let Some(commander) = &session.commander
-    {
-        let _ = commander.send(hydrotwin_session::live::SessionCommand::Disable);
+    // A paused attempt's machine halts and holds (the operator enables again to go on); a
+    // restarted scenario's machine and world are as at the start, disabled.
+    let command = match instruction {
+        Instruction::Control(AttemptControl::Pause) => Some(SessionCommand::Disable),
+        Instruction::Control(AttemptControl::Restart) => Some(SessionCommand::Restart),
+        _ => None,
+    };
+    if let (Some(command), Some(commander)) = (command, &session.commander) {
+        commander
+            .send(command)
+            .map_err(|why| ApiError::new(StatusCode::CONFLICT, "no_attempt", why))?;
     }
     state.log(Some(&id), &who, "attempt", &body.action, "ok");
     Ok(ok_json(json!({"ok": true, "action": body.action})))
