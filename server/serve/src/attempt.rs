@@ -156,17 +156,11 @@ impl InputLog {
     /// (every number as it was, to the bit: JSON's decimal floats need not read back
     /// exactly).
     pub fn encode(&self) -> Vec<u8> {
-        let mut out = Self::MAGIC.to_vec();
-        leb128(&mut out, self.steps.len() as u64);
-        let mut last = (0u64, 0u64);
+        let mut steps = StepLog::default();
         for &(tick, ns) in &self.steps {
-            leb128(&mut out, tick.wrapping_sub(last.0));
-            leb128(&mut out, ns.wrapping_sub(last.1));
-            last = (tick, ns);
+            steps.push(tick, ns);
         }
-        // Writing to a Vec cannot fail.
-        let _ = ciborium::into_writer(&(&self.commands, &self.controls), &mut out);
-        out
+        steps.encode_with(&self.commands, &self.controls)
     }
 
     /// [`Self::encode`]'s bytes read back.
@@ -190,6 +184,35 @@ impl InputLog {
             commands,
             controls,
         })
+    }
+}
+
+/// An input log's ticks as they come, already as [`InputLog::encode`] writes them (LEB128
+/// differences: about 4 bytes a tick, a quarter of the ticks as numbers).
+#[derive(Debug, Default)]
+struct StepLog {
+    bytes: Vec<u8>,
+    count: u64,
+    last: (u64, u64),
+}
+
+impl StepLog {
+    fn push(&mut self, tick: u64, ns: u64) {
+        leb128(&mut self.bytes, tick.wrapping_sub(self.last.0));
+        leb128(&mut self.bytes, ns.wrapping_sub(self.last.1));
+        self.last = (tick, ns);
+        self.count += 1;
+    }
+
+    /// The whole log: the magic line, the tick count, the ticks, then the commands and the
+    /// controls as CBOR.
+    fn encode_with(&self, commands: &[LoggedCommand], controls: &[LoggedControl]) -> Vec<u8> {
+        let mut out = InputLog::MAGIC.to_vec();
+        leb128(&mut out, self.count);
+        out.extend_from_slice(&self.bytes);
+        // Writing to a Vec cannot fail.
+        let _ = ciborium::into_writer(&(commands, controls), &mut out);
+        out
     }
 }
 
@@ -627,7 +650,10 @@ impl Ending {
 pub struct LiveAttempt {
     setup: AttemptSetup,
     scoring: Box<dyn Scoring>,
-    log: InputLog,
+    /// The input log: its ticks (encoded as they come), the commands, the controls.
+    steps: StepLog,
+    commands: Vec<LoggedCommand>,
+    controls: Vec<LoggedControl>,
     /// Snapshots the loop dropped so far (its log starts at the session's first tick: any
     /// dropped one is a gap in it).
     dropped: u64,
@@ -659,7 +685,9 @@ impl LiveAttempt {
             last_tick: None,
             progress: Arc::new(Mutex::new(Value::Null)),
             scoring,
-            log: InputLog::default(),
+            steps: StepLog::default(),
+            commands: Vec::new(),
+            controls: Vec::new(),
             dropped: 0,
             faults,
             next_fault: 0,
@@ -703,7 +731,7 @@ impl LiveAttempt {
                 }),
                 Instruction::Control(control) => {
                     let tick = self.last_tick.map_or(0, |t| t + 1);
-                    self.log.controls.push(LoggedControl { tick, control });
+                    self.controls.push(LoggedControl { tick, control });
                     self.notes.push(Note {
                         t_s,
                         at_ms: crate::catalog::now_ms(),
@@ -741,7 +769,7 @@ impl LiveAttempt {
             self.finish(Ending::Restarted, dropped);
         }
         let tick = self.last_tick.map_or(0, |t| t + 1);
-        self.log.controls.push(LoggedControl {
+        self.controls.push(LoggedControl {
             tick,
             control: AttemptControl::Restart,
         });
@@ -756,7 +784,7 @@ impl LiveAttempt {
 
     /// A command the loop applied.
     pub fn applied(&mut self, a: &Applied) {
-        self.log.commands.push(LoggedCommand {
+        self.commands.push(LoggedCommand {
             tick: a.tick,
             now_ns: a.now_ns,
             command: a.command,
@@ -779,7 +807,7 @@ impl LiveAttempt {
         self.take_instructions(dropped);
         // Every tick, scored or not: a restarted scenario's next attempt replays from the
         // session's first.
-        self.log.steps.push((s.tick, s.loop_ns));
+        self.steps.push(s.tick, s.loop_ns);
         self.last_tick = Some(s.tick);
         self.dropped = dropped;
         if self.stage == Stage::Scored {
@@ -823,7 +851,7 @@ impl LiveAttempt {
         let score = scored(self.scoring.as_ref());
         self.dropped = dropped;
         let complete_log = self.setup.replayable && dropped == 0;
-        let inputs = complete_log.then(|| self.log.encode());
+        let inputs = complete_log.then(|| self.steps.encode_with(&self.commands, &self.controls));
         let entry = AttemptEntry {
             server: &self.sink.server,
             session: &self.sink.session,
