@@ -77,7 +77,8 @@ async fn drive(
         ))
         .await
         .unwrap();
-    operator.send(up_input(0.0)).await.unwrap();
+    // Held at the centre, then enabled: the attempt begins with the first driven tick.
+    push(&mut operator, 0.0, 100).await;
     enable(&mut operator, &services, 2).await;
     (operator, services)
 }
@@ -246,35 +247,7 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     assert_eq!(waiting["scenario"], "line-up");
     assert_eq!(waiting["duration_s"], 5.0);
 
-    let (mut operator, services) =
-        common::open_services_at(addr, &format!("?token=op-1&session={session}")).await;
-    operator
-        .send(service_call(
-            services["/session/lease_acquire"],
-            1,
-            &json!({}),
-        ))
-        .await
-        .unwrap();
-    assert_eq!(service_response(&mut operator, 1).await["ok"], true);
-    operator
-        .send(Message::Text(
-            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-    // Held at the centre, then enabled: the attempt begins with the first driven tick.
-    for _ in 0..5 {
-        operator.send(up_input(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    operator
-        .send(service_call(services["/session/enable"], 2, &json!({})))
-        .await
-        .unwrap();
-    assert_eq!(service_response(&mut operator, 2).await["ok"], true);
+    let (mut operator, _) = drive(addr, &session).await;
 
     // Up for 3 s, then the handle back at the centre until the scenario's time is up.
     let began = Instant::now();
@@ -402,31 +375,7 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     let second = created.json()["id"].as_str().unwrap().to_owned();
     let (mut trainer, trainer_services) =
         common::open_services_at(addr, &format!("?token=trainer-1&session={second}")).await;
-    let (mut operator, services) =
-        common::open_services_at(addr, &format!("?token=op-1&session={second}")).await;
-    operator
-        .send(service_call(
-            services["/session/lease_acquire"],
-            1,
-            &json!({}),
-        ))
-        .await
-        .unwrap();
-    assert_eq!(service_response(&mut operator, 1).await["ok"], true);
-    operator
-        .send(Message::Text(
-            json!({"op": "advertise", "channels": [{"id": 1, "topic": "/joystick/input", "encoding": "json", "schemaName": "hydrotwin.JoystickInput"}]})
-                .to_string()
-                .into(),
-        ))
-        .await
-        .unwrap();
-    operator.send(up_input(0.0)).await.unwrap();
-    operator
-        .send(service_call(services["/session/enable"], 2, &json!({})))
-        .await
-        .unwrap();
-    assert_eq!(service_response(&mut operator, 2).await["ok"], true);
+    let (mut operator, services) = drive(addr, &second).await;
     for _ in 0..50 {
         operator.send(up_input(0.012)).await.unwrap();
         tokio::time::sleep(Duration::from_millis(20)).await;

@@ -86,12 +86,7 @@ impl AttemptSetup {
             .ok_or("the attempt's setup has no seed")?;
         let load_model = LoadModelChoice::parse(text("load_model")?)?;
         Ok(Self {
-            choice: BackendChoice::Sim {
-                world: scenario.world(&machine),
-                start_rad: scenario.start_rad(),
-                payload_kg: scenario.file.environment.payload_kg.unwrap_or(0.0),
-                seed,
-            },
+            choice: crate::launch::simulated(&machine, Some(&scenario), Some(seed)),
             scenario,
             machine,
             rate_hz,

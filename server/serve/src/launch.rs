@@ -66,6 +66,23 @@ pub fn soil(machine: &Machine) -> Environment {
     world
 }
 
+/// The simulator of `machine` in `scenario`'s world, start pose and payload (else on flat
+/// soil at home, empty), with the sensor-noise `seed` (else the scenario's, else 1).
+pub fn simulated(
+    machine: &Machine,
+    scenario: Option<&hydrotwin_sim::scenario::Scenario>,
+    seed: Option<u64>,
+) -> BackendChoice {
+    BackendChoice::Sim {
+        world: scenario.map_or_else(|| soil(machine), |s| s.world(machine)),
+        start_rad: scenario.and_then(|s| s.start_rad()),
+        payload_kg: scenario
+            .and_then(|s| s.file.environment.payload_kg)
+            .unwrap_or(0.0),
+        seed: seed.or_else(|| scenario.map(|s| s.file.seed)).unwrap_or(1),
+    }
+}
+
 /// The world of the built-in scenario `scenario` for `machine` (flat soil without one), or
 /// why there is none.
 pub fn world_of(machine: &Machine, scenario: Option<&str>) -> Result<Environment, String> {

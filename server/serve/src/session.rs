@@ -6,7 +6,7 @@
 use hydrotwin_record::Recorder;
 use hydrotwin_record::topics::{Message as _, Topic};
 use hydrotwin_scene::urdf::Frames;
-use hydrotwin_session::live::{Commander, SessionEvent, SessionHandle, Snapshot};
+use hydrotwin_session::live::{Commander, SessionCommand, SessionEvent, SessionHandle, Snapshot};
 use hydrotwin_session::plausibility::channel_names;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -1154,13 +1154,25 @@ impl LiveSession {
         instruction: crate::attempt::Instruction,
         by: &str,
     ) -> Result<(), String> {
+        use crate::attempt::{AttemptControl, Instruction};
         let (_, instructor) = self
             .attempt
             .as_ref()
             .ok_or("this session is no attempt at a scenario")?;
+        // A paused attempt's machine halts and holds (the operator enables again to go on);
+        // a restarted scenario's machine and world are as at the start, disabled.
+        let command = match instruction {
+            Instruction::Control(AttemptControl::Pause) => Some(SessionCommand::Disable),
+            Instruction::Control(AttemptControl::Restart) => Some(SessionCommand::Restart),
+            _ => None,
+        };
         instructor
             .send((instruction, by.to_owned()))
-            .map_err(|_| "the session has stopped".to_owned())
+            .map_err(|_| "the session has stopped".to_owned())?;
+        if let (Some(command), Some(commander)) = (command, &self.commander) {
+            commander.send(command).map_err(|why| why.to_string())?;
+        }
+        Ok(())
     }
 
     /// Stops its source (the loop, the recording, the replay), ends every client's stream

@@ -636,14 +636,7 @@ fn backend_choice(
             machine: socket_address(address, "address")?,
             key: link_key(ctx, machine, "address")?,
         },
-        None => BackendChoice::Sim {
-            world: scenario.map_or_else(|| soil(machine), |s| s.world(machine)),
-            start_rad: scenario.and_then(|s| s.start_rad()),
-            payload_kg: scenario
-                .and_then(|s| s.file.environment.payload_kg)
-                .unwrap_or(0.0),
-            seed: seed.or_else(|| scenario.map(|s| s.file.seed)).unwrap_or(1),
-        },
+        None => crate::launch::simulated(machine, scenario, seed),
     })
 }
 

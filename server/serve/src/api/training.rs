@@ -11,7 +11,6 @@ use axum::Router;
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use axum::routing::{get, post, put};
-use hydrotwin_session::live::SessionCommand;
 use serde_json::json;
 use std::sync::Arc;
 
@@ -133,6 +132,15 @@ pub(crate) async fn trainee_scores(
     Ok(ok_json(json!({"trainee": name, "scores": scores})))
 }
 
+/// The kept attempt `id`, or why there is none.
+fn kept_attempt(state: &AppState, id: i64) -> ApiResult<crate::catalog::AttemptRecord> {
+    state
+        .catalog
+        .attempt(id)
+        .map_err(|e| ApiError::internal("catalog", e))?
+        .ok_or_else(|| ApiError::not_found(format!("no attempt {id}")))
+}
+
 #[utoipa::path(
     get,
     path = "/api/attempts/{id}",
@@ -150,11 +158,7 @@ pub(crate) async fn attempt(
     Path(id): Path<i64>,
     _: Allowed<ToAudit>,
 ) -> ApiResult {
-    let record = state
-        .catalog
-        .attempt(id)
-        .map_err(|e| ApiError::internal("catalog", e))?
-        .ok_or_else(|| ApiError::not_found(format!("no attempt {id}")))?;
+    let record = kept_attempt(&state, id)?;
     Ok(ok_json(json!(record)))
 }
 
@@ -177,11 +181,7 @@ pub(crate) async fn rescore_attempt(
     Path(id): Path<i64>,
     _: Allowed<ToAudit>,
 ) -> ApiResult {
-    let record = state
-        .catalog
-        .attempt(id)
-        .map_err(|e| ApiError::internal("catalog", e))?
-        .ok_or_else(|| ApiError::not_found(format!("no attempt {id}")))?;
+    let record = kept_attempt(&state, id)?;
     let inputs = state
         .catalog
         .attempt_inputs(id)
@@ -504,20 +504,8 @@ pub(crate) async fn instruct_attempt(
         }
     };
     session
-        .instruct(instruction.clone(), &who.name)
+        .instruct(instruction, &who.name)
         .map_err(|why| ApiError::new(StatusCode::CONFLICT, "no_attempt", why))?;
-    // A paused attempt's machine halts and holds (the operator enables again to go on); a
-    // restarted scenario's machine and world are as at the start, disabled.
-    let command = match instruction {
-        Instruction::Control(AttemptControl::Pause) => Some(SessionCommand::Disable),
-        Instruction::Control(AttemptControl::Restart) => Some(SessionCommand::Restart),
-        _ => None,
-    };
-    if let (Some(command), Some(commander)) = (command, &session.commander) {
-        commander
-            .send(command)
-            .map_err(|why| ApiError::new(StatusCode::CONFLICT, "no_attempt", why))?;
-    }
     state.log(Some(&id), &who, "attempt", &body.action, "ok");
     Ok(ok_json(json!({"ok": true, "action": body.action})))
 }
