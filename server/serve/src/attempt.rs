@@ -14,7 +14,7 @@
 //! log through it tick by tick: the same inputs give the same score.
 
 use crate::catalog::{AttemptEntry, Catalog};
-use crate::launch::{BackendChoice, StartError, session_core_with_load_model};
+use crate::launch::{BackendChoice, ControllerSetup, StartError, session_core_with};
 use control_core::arm::{ArmJob, ArmKind};
 use control_core::controller::TaskSpace;
 use control_core::machine::Machine;
@@ -42,8 +42,8 @@ pub struct AttemptSetup {
     pub rate_hz: f64,
     /// The simulated machine in the scenario's world.
     pub choice: BackendChoice,
-    /// The force estimate's free-motion model.
-    pub load_model: LoadModelChoice,
+    /// Its controller: the force estimate's free-motion model and the scenario's tuning.
+    pub controller: ControllerSetup,
     /// Its loop is driven only by commands (no joystick gateway), so that its input log
     /// replays it.
     pub replayable: bool,
@@ -56,7 +56,7 @@ impl AttemptSetup {
             BackendChoice::Sim { seed, .. } => Some(*seed),
             BackendChoice::Hardware { .. } => None,
         };
-        let load_model = match &self.load_model {
+        let load_model = match &self.controller.load_model {
             LoadModelChoice::Described(kind) => kind.name().to_owned(),
             LoadModelChoice::Identified { path, .. } => path.to_string_lossy().into_owned(),
         };
@@ -87,10 +87,10 @@ impl AttemptSetup {
         let load_model = LoadModelChoice::parse(text("load_model")?)?;
         Ok(Self {
             choice: crate::launch::simulated(&machine, Some(&scenario), Some(seed)),
+            controller: ControllerSetup::of(Some(&scenario), load_model),
             scenario,
             machine,
             rate_hz,
-            load_model,
             replayable: true,
         })
     }
@@ -963,12 +963,12 @@ pub fn replay(setup: &AttemptSetup, log: &InputLog) -> Result<Attempt, RescoreEr
 
 /// [`rescore`]'s replay: the scoring as it stood at the log's end.
 fn replayed(setup: &AttemptSetup, log: &InputLog) -> Result<Box<dyn Scoring>, RescoreError> {
-    let mut core: Box<dyn SessionTick> = session_core_with_load_model(
+    let mut core: Box<dyn SessionTick> = session_core_with(
         &setup.machine,
         setup.rate_hz,
         setup.choice.clone(),
         None,
-        &setup.load_model,
+        &setup.controller,
     )?;
     let mut scoring = scoring(setup);
     // An attempt ended by the instructor takes no more ticks (until a restart begins the

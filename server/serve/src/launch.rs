@@ -1,6 +1,6 @@
-//! Launching a live session for a machine (above `session` and `hardware`, which it joins): its controller (the task space of the machine, the
-//! static load model from its description) and its backend: the simulator or a machine over
-//! UDP.
+//! Launching a live session for a machine (above `session` and `hardware`, which it joins):
+//! its controller (the task space of the machine, the free-motion model and a scenario's
+//! tuning: [`ControllerSetup`]) and its backend: the simulator or a machine over UDP.
 
 use control_core::arm::{ArmJob, ArmKind};
 use control_core::controller::{Controller, ControllerConfig};
@@ -54,6 +54,34 @@ pub enum BackendChoice {
         /// The machine link's key.
         key: LinkKey,
     },
+}
+
+/// How a session's controller starts: the free-motion model its force estimate subtracts,
+/// and a scenario's tuning of it (as `hydrotwin sim run` tunes the scripted run's).
+#[derive(Clone, Debug, Default)]
+pub struct ControllerSetup {
+    /// The free-motion model (an identified set, or the machine file's parameters).
+    pub load_model: LoadModelChoice,
+    /// Rate control's hold at contact (a scenario's `hold_at_contact`; off by default).
+    pub hold_at_contact: bool,
+    /// Every axis's direct-force gain K_f, hand N per tool N (a scenario's `force_gain`;
+    /// default: from each axis's gains, [`control_core::controller::ReflectionGains::for_axis`]).
+    pub force_gain: Option<f64>,
+}
+
+impl ControllerSetup {
+    /// The controller `scenario` asks for with the free-motion model `load_model` (no
+    /// scenario: the defaults with it).
+    pub fn of(
+        scenario: Option<&hydrotwin_sim::scenario::Scenario>,
+        load_model: LoadModelChoice,
+    ) -> Self {
+        Self {
+            load_model,
+            hold_at_contact: scenario.is_some_and(|s| s.file.hold_at_contact),
+            force_gain: scenario.and_then(|s| s.file.force_gain),
+        }
+    }
 }
 
 /// Flat soil at the tracks' level with no rocks or trees: the default world.
@@ -172,26 +200,26 @@ pub fn spawn_machine(
         rate_hz,
         choice,
         joystick,
-        &LoadModelChoice::default(),
+        &ControllerSetup::default(),
     )
 }
 
-/// [`spawn_machine`] with the force estimate's free-motion model from `load_model` (an
-/// identified set, or the machine file's parameters); its other kind, from the machine
-/// file, is the spare a trainer may switch to.
+/// [`spawn_machine`] with the controller `controller` sets up: the force estimate's
+/// free-motion model (its other kind, from the machine file, is the spare a trainer may
+/// switch to) and a scenario's tuning.
 pub fn spawn_machine_with(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
     joystick: Option<(SocketAddr, LinkKey)>,
-    load_model: &LoadModelChoice,
+    controller: &ControllerSetup,
 ) -> Result<SessionHandle, StartError> {
-    Ok(spawn(session_core_with_load_model(
+    Ok(spawn(session_core_with(
         machine,
         rate_hz,
         choice,
         gateway(joystick)?,
-        load_model,
+        controller,
     )?)?)
 }
 
@@ -228,38 +256,38 @@ pub fn session_core_with_device(
     choice: BackendChoice,
     device: Option<Box<dyn JoystickDevice>>,
 ) -> Result<Box<dyn SessionTick>, StartError> {
-    session_core_with_load_model(
+    session_core_with(
         machine,
         rate_hz,
         choice,
         device,
-        &LoadModelChoice::default(),
+        &ControllerSetup::default(),
     )
 }
 
-/// [`session_core_with_device`] with the free-motion model from `load_model`.
-pub fn session_core_with_load_model(
+/// [`session_core_with_device`] with the controller `controller` sets up.
+pub fn session_core_with(
     machine: &Machine,
     rate_hz: f64,
     choice: BackendChoice,
     device: Option<Box<dyn JoystickDevice>>,
-    load_model: &LoadModelChoice,
+    controller: &ControllerSetup,
 ) -> Result<Box<dyn SessionTick>, StartError> {
     machine.on_arm(Core {
         rate_hz,
         choice,
         device,
-        load_model,
+        controller,
     })
 }
 
-/// A session's core on a machine's arm: the controller with the free-motion model asked for
-/// (and the other kind as its spare), the backend chosen, the joystick device.
+/// A session's core on a machine's arm: the controller as set up (the free-motion model
+/// asked for, the other kind as its spare), the backend chosen, the joystick device.
 struct Core<'a> {
     rate_hz: f64,
     choice: BackendChoice,
     device: Option<Box<dyn JoystickDevice>>,
-    load_model: &'a LoadModelChoice,
+    controller: &'a ControllerSetup,
 }
 
 impl ArmJob for Core<'_> {
@@ -270,8 +298,9 @@ impl ArmJob for Core<'_> {
             machine: machine.id.clone(),
             reason: reason.to_owned(),
         };
-        let kind = self.load_model.kind();
-        let identified = self
+        let setup = self.controller;
+        let kind = setup.load_model.kind();
+        let identified = setup
             .load_model
             .parameters(machine)
             .map_err(|why| bad(&why))?;
@@ -279,15 +308,17 @@ impl ArmJob for Core<'_> {
         let model = arm
             .free_motion(machine, kind, identified)
             .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
-        let controller = Controller::new(
-            machine,
-            arm.task(),
-            arm,
-            model,
-            ControllerConfig::default(),
-            q0,
-        )
-        .ok_or_else(|| bad("no controller for it"))?;
+        let config = ControllerConfig {
+            hold_at_contact: setup.hold_at_contact,
+            ..ControllerConfig::default()
+        };
+        let mut controller = Controller::new(machine, arm.task(), arm, model, config, q0)
+            .ok_or_else(|| bad("no controller for it"))?;
+        if let Some(k_f) = setup.force_gain {
+            for axis in 0..6 {
+                controller.set_force_gain(axis, k_f);
+            }
+        }
         let backend = backend(machine, arm.chain(), q0, self.choice)?;
         Ok(Box::new(
             SessionCore::new(controller, backend, self.device, self.rate_hz)?

@@ -5,7 +5,7 @@ use super::parameters::Parameters;
 use super::session::{EventSink, HandleInfo, LiveSession, Modes, NoteSink, SessionInfo, Source};
 use crate::attempt::{AttemptSetup, AttemptSink, LiveAttempt};
 use crate::catalog::{Catalog, SessionEntry};
-use crate::launch::{BackendChoice, soil, spawn_machine_with};
+use crate::launch::{BackendChoice, ControllerSetup, soil, spawn_machine_with};
 use control_core::controller::{ControlMode, ControllerConfig, ReflectionMode};
 use control_core::machine::{DEFAULT_GAIN_PROFILE, Machine};
 use hydrotwin_hardware::protocol::LinkKey;
@@ -458,30 +458,23 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
             ))
         })
         .transpose()?;
-    let load_model_choice = match live.load_model.as_deref() {
+    // The model asked for, else the scenario's (as its scripted run uses), else the default.
+    let load_model_choice = match live
+        .load_model
+        .as_deref()
+        .or(scenario.map(|s| s.file.load_model.as_str()))
+    {
         None => LoadModelChoice::default(),
         Some(name) => {
             session_load_model(name, ctx.identified).map_err(|why| field("load_model", why))?
         }
     };
     let load_model = load_model_choice.kind();
+    let controller = ControllerSetup::of(scenario, load_model_choice.clone());
     let (parameters, forced) = starting_gains(&machine, live)?;
-    let setup = attempt_of(
-        scenario,
-        &machine,
-        ctx,
-        &choice,
-        &load_model_choice,
-        &joystick,
-    );
-    let handle = spawn_machine_with(
-        &machine,
-        ctx.control_rate_hz,
-        choice,
-        joystick,
-        &load_model_choice,
-    )
-    .map_err(|e| SpecError::Start(e.to_string()))?;
+    let setup = attempt_of(scenario, &machine, ctx, &choice, &controller, &joystick);
+    let handle = spawn_machine_with(&machine, ctx.control_rate_hz, choice, joystick, &controller)
+        .map_err(|e| SpecError::Start(e.to_string()))?;
     let modes_asked = [
         SessionCommand::SetMode(control),
         SessionCommand::SetReflection(reflection),
@@ -552,7 +545,7 @@ fn attempt_of(
     machine: &Machine,
     ctx: &Context<'_>,
     choice: &BackendChoice,
-    load_model: &LoadModelChoice,
+    controller: &ControllerSetup,
     joystick: &Option<(SocketAddr, LinkKey)>,
 ) -> Option<AttemptSetup> {
     match (choice, scenario) {
@@ -561,7 +554,7 @@ fn attempt_of(
             machine: machine.clone(),
             rate_hz: ctx.control_rate_hz,
             choice: choice.clone(),
-            load_model: load_model.clone(),
+            controller: controller.clone(),
             replayable: joystick.is_none(),
         }),
         _ => None,

@@ -92,6 +92,12 @@ impl Attempt {
         self.trace.signal(name, 0.0, None).ok()
     }
 
+    /// The trace of every tick driven so far (the attempt page's, beside the reference
+    /// run's: [`super::compare::compare`]).
+    pub fn trace(&self) -> &Trace {
+        &self.trace
+    }
+
     /// The trace's column names.
     pub fn signals(&self) -> &[String] {
         self.trace.names()

@@ -87,9 +87,22 @@ pub struct EnergyBooks {
 }
 
 /// One row per tick, in a fixed column layout.
+#[derive(Clone)]
 pub struct Trace {
     names: Vec<String>,
     data: Vec<f64>,
+}
+
+impl std::fmt::Debug for Trace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trace")
+            .field("signals", &self.width())
+            .field(
+                "rows",
+                &self.data.len().checked_div(self.width()).unwrap_or(0),
+            )
+            .finish()
+    }
 }
 
 impl Trace {
@@ -222,7 +235,9 @@ impl Trace {
             .take_while(move |r| r[0] <= to + 1e-9)
     }
 
-    pub(super) fn signal(
+    /// A signal's times and values within `[from_s, to_s]`, or why there are none (no such
+    /// signal, or no sample in the window).
+    pub fn signal(
         &self,
         name: &str,
         from_s: f64,
@@ -505,7 +520,8 @@ fn rms(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-fn tool_path(m: &MetricFile, trace: &Trace) -> Result<Vec<[f64; 3]>, String> {
+/// The tool's path `[x, y, z]` (m, base frame) over the metric's window.
+pub(super) fn tool_path(m: &MetricFile, trace: &Trace) -> Result<Vec<[f64; 3]>, String> {
     let (_, x) = trace.signal("tool:x", m.from_s, m.to_s)?;
     let (_, y) = trace.signal("tool:y", m.from_s, m.to_s)?;
     let (_, z) = trace.signal("tool:z", m.from_s, m.to_s)?;
@@ -520,27 +536,37 @@ fn distance(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
-/// Largest distance of the path from the straight line through its first and last points, m.
+/// Largest distance of the path from the straight line through its first and last points, m
+/// (NaN for no path).
 fn deviation(path: &[[f64; 3]]) -> f64 {
-    let (Some(a), Some(b)) = (path.first(), path.last()) else {
+    if path.is_empty() {
         return f64::NAN;
+    }
+    distances_from_line(path).fold(0.0, f64::max)
+}
+
+/// Each point's distance from the straight line through the path's first and last points
+/// (from the first point where they meet), m: `|v × d| / |d|`, `v` the point from the
+/// first, `d` the last from the first.
+pub(super) fn distances_from_line(path: &[[f64; 3]]) -> impl Iterator<Item = f64> + '_ {
+    let (a, b) = match (path.first(), path.last()) {
+        (Some(a), Some(b)) => (*a, *b),
+        _ => ([0.0; 3], [0.0; 3]),
     };
     let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-    let length = distance(a, b);
-    if length < 1e-9 {
-        return path.iter().map(|p| distance(p, a)).fold(0.0, f64::max);
-    }
-    path.iter()
-        .map(|p| {
-            let v = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
-            let cross = [
-                v[1] * d[2] - v[2] * d[1],
-                v[2] * d[0] - v[0] * d[2],
-                v[0] * d[1] - v[1] * d[0],
-            ];
-            (cross[0].powi(2) + cross[1].powi(2) + cross[2].powi(2)).sqrt() / length
-        })
-        .fold(0.0, f64::max)
+    let length = distance(&a, &b);
+    path.iter().map(move |p| {
+        if length < 1e-9 {
+            return distance(p, &a);
+        }
+        let v = [p[0] - a[0], p[1] - a[1], p[2] - a[2]];
+        let cross = [
+            v[1] * d[2] - v[2] * d[1],
+            v[2] * d[0] - v[0] * d[2],
+            v[0] * d[1] - v[1] * d[0],
+        ];
+        (cross[0].powi(2) + cross[1].powi(2) + cross[2].powi(2)).sqrt() / length
+    })
 }
 
 /// Direction reversals: turns of the signal by more than `tolerance` from its last extreme.

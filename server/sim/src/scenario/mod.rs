@@ -4,6 +4,7 @@
 
 mod attempt;
 mod build;
+pub mod compare;
 mod file;
 mod metrics;
 mod recording;
@@ -14,7 +15,7 @@ mod tick;
 pub use attempt::Attempt;
 pub use build::{fault, parse_fault};
 pub use file::{BUILTIN, FaultKindName, MetricKind, ScenarioFile};
-pub use metrics::{EnergyBooks, EventRecord, MachineSignals, MetricResult};
+pub use metrics::{EnergyBooks, EventRecord, MachineSignals, MetricResult, Trace};
 pub use run::run;
 pub use simulate::{RunOptions, RunResult};
 pub use tick::{Labels, TickRecord};

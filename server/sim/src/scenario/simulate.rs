@@ -50,6 +50,9 @@ pub struct RunOptions {
     pub trace: Option<PathBuf>,
     /// The free-motion model instead of the scenario's.
     pub load_model: Option<LoadModelChoice>,
+    /// Give back the per-tick trace in [`RunResult::trace`] (the attempt page's reference
+    /// run).
+    pub keep_trace: bool,
 }
 
 /// The outcome of a run.
@@ -73,6 +76,8 @@ pub struct RunResult {
     pub final_state_bits: Vec<u64>,
     /// What was recorded, if anything.
     pub recorded: Option<RecordSummary>,
+    /// The per-tick trace, when [`RunOptions::keep_trace`] asked for it.
+    pub trace: Option<Trace>,
 }
 
 impl RunResult {
@@ -577,6 +582,7 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             events: self.events,
             final_state_bits,
             recorded,
+            trace: self.options.keep_trace.then_some(self.trace),
         })
     }
 }
