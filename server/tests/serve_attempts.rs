@@ -340,6 +340,106 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     assert_eq!(again["metrics"], kept["metrics"]);
     assert_eq!(again["completed"], true);
 
+    // The attempt beside the scenario's reference run (its scripted operator), on one grid:
+    // the attempt's metrics as kept, the reference's as `sim run` gives them.
+    let compared = get(addr, &format!("/api/attempts/{id}/comparison")).await;
+    assert_eq!(
+        compared.status,
+        200,
+        "{}",
+        String::from_utf8_lossy(&compared.body)
+    );
+    let compared = compared.json();
+    assert_eq!(compared["scenario"], "line-up");
+    let reference = hydrotwin::scenario::run(
+        &scenario,
+        &hydrotwin::scenario::RunOptions {
+            seed: kept["setup"]["seed"].as_u64(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let side_by_side = compared["metrics"].as_array().unwrap();
+    assert_eq!(side_by_side.len(), reference.metrics.len());
+    for (pair, m) in side_by_side.iter().zip(&reference.metrics) {
+        assert_eq!(pair["name"], m.name.as_str());
+        assert_eq!(pair["reference"]["value"], m.to_json()["value"], "{pair}");
+        assert_eq!(pair["reference"]["passed"], m.passed, "{pair}");
+        assert_eq!(
+            pair["attempt"]["value"], metrics[&m.name]["value"],
+            "{pair}"
+        );
+    }
+    let c = &compared["comparison"];
+    assert!(
+        (c["attempt_s"].as_f64().unwrap() - 5.0).abs() < 2e-3,
+        "{}",
+        c["attempt_s"]
+    );
+    assert!((c["reference_s"].as_f64().unwrap() - 5.0).abs() < 2e-3);
+    let plot = |signal: &str| -> &Value {
+        c["plots"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["signal"] == signal)
+            .unwrap_or_else(|| panic!("no plot of {signal}: {c}"))
+    };
+    let rise = |series: &Value| {
+        let values: Vec<f64> = series
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_f64)
+            .collect();
+        values.last().unwrap() - values.first().unwrap()
+    };
+    // The progress plot climbs as far as each run's travel metric says, the attempt's from
+    // the trainee's driving, the reference's from the script's.
+    let progress = plot("coordinate:z");
+    assert!(
+        (rise(&progress["attempt"]) - travel).abs() < 0.02,
+        "{}",
+        rise(&progress["attempt"])
+    );
+    let reference_travel = reference
+        .metrics
+        .iter()
+        .find(|m| m.name == "travel_m")
+        .unwrap()
+        .value;
+    assert!((rise(&progress["reference"]) - reference_travel).abs() < 0.02);
+    assert!(
+        (travel - reference_travel).abs() > 0.05,
+        "the trainee drove otherwise than the script"
+    );
+    let distance = plot("tool");
+    assert_eq!(distance["limit"], 0.04);
+    let farthest = |series: &Value| {
+        series
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_f64)
+            .fold(0.0, f64::max)
+    };
+    let deviation = metrics["deviation_from_line_m"]["value"].as_f64().unwrap();
+    assert!(farthest(&distance["attempt"]) <= deviation + 1e-12);
+    assert!(farthest(&distance["attempt"]) > 0.5 * deviation);
+    assert!(
+        plot("stiffness:x")["attempt"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(Value::is_f64)
+    );
+    assert_eq!(c["path"]["attempt"].as_array().unwrap().len() > 200, true);
+    assert!(c["path"]["attempt_line"].is_array() && c["path"]["reference_line"].is_array());
+    assert_eq!(
+        get(addr, "/api/attempts/987654/comparison").await.status,
+        404
+    );
+
     // Not a replay of a kept score: other inputs through the same loop score otherwise.
     let setup = hydrotwin::serve::attempt::AttemptSetup::from_description(&kept["setup"]).unwrap();
     let inputs = server.state.catalog.attempt_inputs(id).unwrap().unwrap();

@@ -21,8 +21,9 @@ use control_core::machine::Machine;
 use hydrotwin_session::live::{Applied, SessionCommand, SessionEvent, SessionTick, Snapshot};
 use hydrotwin_session::safety::SafetyState;
 use hydrotwin_sim::identify::LoadModelChoice;
+use hydrotwin_sim::scenario::compare::{Comparison, compare};
 use hydrotwin_sim::scenario::{
-    Attempt, EnergyBooks, Labels, MachineSignals, MetricResult, Scenario, TickRecord,
+    Attempt, EnergyBooks, Labels, MachineSignals, MetricResult, RunOptions, Scenario, TickRecord,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -959,6 +960,47 @@ pub fn rescore(setup: &AttemptSetup, log: &InputLog) -> Result<Scored, RescoreEr
 /// The attempt of `setup` replayed from its input log, its trace whole (the report's plots).
 pub fn replay(setup: &AttemptSetup, log: &InputLog) -> Result<Attempt, RescoreError> {
     replayed(setup, log).map(Scoring::into_attempt)
+}
+
+/// The attempt of `setup`, replayed from its input log, beside the scenario's reference
+/// run (its scripted operator on the same machine, seed and free-motion model): what the
+/// attempt page overlays ([`compare`]), and the reference run's metrics. The two run side
+/// by side.
+pub fn compared(
+    setup: &AttemptSetup,
+    log: &InputLog,
+) -> Result<(Comparison, Vec<MetricResult>), RescoreError> {
+    let seed = match &setup.choice {
+        BackendChoice::Sim { seed, .. } => Some(*seed),
+        BackendChoice::Hardware { .. } => None,
+    };
+    let options = RunOptions {
+        machine: Some(setup.machine.id.clone()),
+        seed,
+        load_model: Some(setup.controller.load_model.clone()),
+        keep_trace: true,
+        ..RunOptions::default()
+    };
+    let (attempt, reference) = std::thread::scope(|scope| {
+        let reference = scope.spawn(|| hydrotwin_sim::scenario::run(&setup.scenario, &options));
+        let attempt = replay(setup, log);
+        let reference = reference.join().unwrap_or_else(|_| {
+            Err(hydrotwin_sim::scenario::ScenarioError::Simulation(
+                "the reference run panicked".into(),
+            ))
+        });
+        (attempt, reference)
+    });
+    let reference =
+        reference.map_err(|e| RescoreError::Invalid(format!("the reference run: {e}")))?;
+    let trace = reference
+        .trace
+        .as_ref()
+        .ok_or_else(|| RescoreError::Invalid("the reference run kept no trace".into()))?;
+    Ok((
+        compare(&setup.scenario, attempt?.trace(), trace),
+        reference.metrics,
+    ))
 }
 
 /// [`rescore`]'s replay: the scoring as it stood at the log's end.

@@ -86,6 +86,7 @@ pub(super) fn run(command: SimCommand) -> Result<Printed, Failure> {
                 out: args.out,
                 trace: args.trace,
                 load_model,
+                keep_trace: false,
             };
             let result = scenario::run(&loaded, &options).map_err(failure)?;
             let code = if result.passed() { 0 } else { 4 };

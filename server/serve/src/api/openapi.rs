@@ -72,6 +72,7 @@ pub(crate) enum Refused {
         super::training::note_attempt,
         super::training::instruct_attempt,
         super::training::rescore_attempt,
+        super::training::compare_attempt,
         super::machines::library,
         super::machines::machine_model,
         super::machines::robot_description,

@@ -1,7 +1,8 @@
 //! `POST /api/scenarios/{name}/run` (a scripted run, its scores kept for the trainee),
 //! `GET /api/trainees/{name}/scores`, and a driven attempt at a scenario as kept:
 //! `GET /api/attempts/{id}` (its score, incidents and recording) and
-//! `GET /api/attempts/{id}/rescore` (its input log replayed through the same loop).
+//! `GET /api/attempts/{id}/rescore` (its input log replayed through the same loop) and
+//! `GET /api/attempts/{id}/comparison` (it beside the scenario's reference run).
 
 use super::openapi::{ErrorBody, Refused};
 use super::{Allowed, ApiError, ApiResult, JsonBody, ToAudit, ToManage, ok_json};
@@ -28,6 +29,7 @@ pub(super) fn routes() -> Router<Arc<AppState>> {
         .route("/api/attempts/{id}/notes", post(note_attempt))
         .route("/api/sessions/{id}/attempt", post(instruct_attempt))
         .route("/api/attempts/{id}/rescore", get(rescore_attempt))
+        .route("/api/attempts/{id}/comparison", get(compare_attempt))
 }
 
 /// `POST /api/scenarios/{name}/run` body.
@@ -181,7 +183,35 @@ pub(crate) async fn rescore_attempt(
     Path(id): Path<i64>,
     _: Allowed<ToAudit>,
 ) -> ApiResult {
-    let record = kept_attempt(&state, id)?;
+    let (record, setup, log) = kept_inputs(&state, id)?;
+    let scored = tokio::task::spawn_blocking(move || crate::attempt::rescore(&setup, &log))
+        .await?
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rescore", e.to_string()))?;
+    let metrics = scored.metrics_json();
+    let incidents = json!(scored.incidents);
+    let same = metrics == record.metrics && incidents == record.incidents;
+    Ok(ok_json(json!({
+        "attempt": id,
+        "metrics": metrics,
+        "incidents": incidents,
+        "elapsed_s": scored.elapsed_s,
+        "completed": scored.completed,
+        "passed": scored.passed(),
+        "same": same,
+    })))
+}
+
+/// The kept attempt `id` with what replays it: its setup and its input log, or why they
+/// cannot be had (none kept: 409; not readable: 422).
+fn kept_inputs(
+    state: &AppState,
+    id: i64,
+) -> ApiResult<(
+    crate::catalog::AttemptRecord,
+    crate::attempt::AttemptSetup,
+    crate::attempt::InputLog,
+)> {
+    let record = kept_attempt(state, id)?;
     let inputs = state
         .catalog
         .attempt_inputs(id)
@@ -198,20 +228,59 @@ pub(crate) async fn rescore_attempt(
     let setup =
         crate::attempt::AttemptSetup::from_description(&record.setup).map_err(unprocessable)?;
     let log = crate::attempt::InputLog::decode(&inputs).map_err(unprocessable)?;
-    let scored = tokio::task::spawn_blocking(move || crate::attempt::rescore(&setup, &log))
-        .await?
-        .map_err(|e| unprocessable(e.to_string()))?;
-    let metrics = scored.metrics_json();
-    let incidents = json!(scored.incidents);
-    let same = metrics == record.metrics && incidents == record.incidents;
+    Ok((record, setup, log))
+}
+
+#[utoipa::path(
+    get,
+    path = "/api/attempts/{id}/comparison",
+    tag = "training",
+    params(("id" = i64, Path, description = "The attempt's catalog id")),
+    responses(
+        (status = 200, description = "The attempt beside its scenario's reference run (the scripted operator's, same machine, seed and free-motion model), on one 50 Hz grid: `{attempt, trainee, scenario, comparison: {duration_s, attempt_s, reference_s, path: {attempt, reference, attempt_line, reference_line} ([r, z] m), plots: [{title, unit, signal, t_s, attempt, reference, desired, limit}]}, metrics: [{name, kind, min, max, attempt: {value, passed}, reference: {value, passed}}]}`", body = Object),
+        (status = 404, description = "not_found: no such attempt", body = ErrorBody),
+        (status = 409, description = "no_input_log: the attempt kept none (a joystick gateway drove it, or the loop dropped ticks)", body = ErrorBody),
+        (status = 422, description = "rescore: its setup or log could not be replayed, or the reference run failed", body = ErrorBody),
+        (status = 500, description = "catalog: the catalog could not be read", body = ErrorBody),
+        Refused,
+    ),
+)]
+pub(crate) async fn compare_attempt(
+    State(state): State<Arc<AppState>>,
+    Path(id): Path<i64>,
+    _: Allowed<ToAudit>,
+) -> ApiResult {
+    let (record, setup, log) = kept_inputs(&state, id)?;
+    let (comparison, reference) =
+        tokio::task::spawn_blocking(move || crate::attempt::compared(&setup, &log))
+            .await?
+            .map_err(|e| {
+                ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "rescore", e.to_string())
+            })?;
+    // Each metric of the scenario, in its order: the attempt's as kept (none where it is
+    // not scored live) beside the reference run's.
+    let metrics: Vec<serde_json::Value> = reference
+        .iter()
+        .map(|m| {
+            let (kept, run) = (&record.metrics[&m.name], m.to_json());
+            json!({
+                "name": m.name,
+                "kind": run["kind"],
+                "min": run["min"],
+                "max": run["max"],
+                "attempt": (!kept.is_null()).then(|| json!({"value": kept["value"], "passed": kept["passed"]})),
+                "reference": {"value": run["value"], "passed": run["passed"]},
+            })
+        })
+        .collect();
     Ok(ok_json(json!({
         "attempt": id,
+        "trainee": record.trainee,
+        "scenario": record.scenario,
+        "score": record.score(),
+        "passed": record.passed,
+        "comparison": comparison,
         "metrics": metrics,
-        "incidents": incidents,
-        "elapsed_s": scored.elapsed_s,
-        "completed": scored.completed,
-        "passed": scored.passed(),
-        "same": same,
     })))
 }
 
