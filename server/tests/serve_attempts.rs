@@ -794,6 +794,32 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     );
     assert!(report.body.starts_with(b"%PDF-"));
     assert_eq!(get(addr, "/api/trainees/nobody/report").await.status, 404);
+
+    // A scenario session's controller is the scenario's, as its scripted run has it: here
+    // the static model of ground-force-direct (the default is dynamic), unless asked.
+    for (body, model) in [
+        (r#"{"scenario": "ground-force-direct"}"#, "static"),
+        (
+            r#"{"scenario": "ground-force-direct", "load_model": "dynamic"}"#,
+            "dynamic",
+        ),
+    ] {
+        let created = common::http(
+            addr,
+            "POST",
+            "/api/sessions",
+            "Authorization: Bearer trainer-1\r\n",
+            body,
+        )
+        .await;
+        assert_eq!(
+            created.status,
+            201,
+            "{}",
+            String::from_utf8_lossy(&created.body)
+        );
+        assert_eq!(created.json()["load_model"], model, "{body}");
+    }
     server.shutdown().await;
     let served = dir.join("served.pdf");
     std::fs::write(&served, &report.body).unwrap();

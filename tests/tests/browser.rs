@@ -1418,7 +1418,7 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
         let recording = described["recording"].as_i64().unwrap();
         let link = b
             .eval(&format!(
-                "document.querySelector('[data-attempt=\"{}\"] a').getAttribute('href')",
+                "document.querySelector('[data-attempt=\"{}\"] a[href^=\"/recordings/\"]').getAttribute('href')",
                 attempt["attempt"]
             ))
             .await;
@@ -1429,6 +1429,92 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
             Duration::from_secs(5),
         )
         .await;
+        // The attempt beside the scenario's reference run, one click from the record.
+        let number = attempt["attempt"].as_i64().unwrap();
+        b.client
+            .find(Locator::Css(&format!(
+                "[data-attempt=\"{number}\"] a[href=\"/attempts/{number}\"]"
+            )))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        b.wait_for(
+            "the attempt page",
+            "document.querySelectorAll('[data-testid=attempt-plot] canvas').length >= 4",
+            Duration::from_secs(30),
+        )
+        .await;
+        assert_eq!(
+            b.client.current_url().await.unwrap().path(),
+            format!("/attempts/{number}")
+        );
+        let compared = common::http(
+            addr,
+            "GET",
+            &format!("/api/attempts/{number}/comparison"),
+            trainer,
+            "",
+        )
+        .await;
+        assert_eq!(compared.status, 200, "{}", compared.headers);
+        let compared = compared.json();
+        let plots = compared["comparison"]["plots"].as_array().unwrap();
+        let shown = b
+            .eval("[...document.querySelectorAll('[data-testid=attempt-plot]')].map((p) => [p.dataset.signal, [...p.querySelectorAll('.u-legend .u-series')].map((s) => s.textContent.trim())])")
+            .await;
+        let shown = shown.as_array().unwrap();
+        assert_eq!(shown.len(), plots.len(), "{shown:?}");
+        for (plot, on_page) in plots.iter().zip(shown) {
+            assert_eq!(on_page[0], plot["signal"]);
+            let legend: Vec<&str> = on_page[1]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter_map(Value::as_str)
+                .collect();
+            assert!(
+                legend.contains(&"attempt") && legend.contains(&"reference run"),
+                "{legend:?}"
+            );
+            assert_eq!(
+                legend.contains(&"bound"),
+                plot["limit"].is_number(),
+                "{legend:?}"
+            );
+        }
+        // The path in its plane: the attempt's and the reference's, as the server drew them.
+        let paths = b
+            .eval("[...document.querySelectorAll('[data-testid=attempt-path] polyline[data-series]')].map((p) => [p.dataset.series, p.getAttribute('points').split(' ').length])")
+            .await;
+        let path = &compared["comparison"]["path"];
+        assert_eq!(
+            paths,
+            json!([
+                ["reference", path["reference"].as_array().unwrap().len()],
+                ["attempt", path["attempt"].as_array().unwrap().len()]
+            ])
+        );
+        assert!(
+            b.text("attempt-time")
+                .await
+                .starts_with("Time on task: 5.0 s driven")
+        );
+        // Each metric: the attempt's verdict as kept, beside the reference run's.
+        let verdicts = b
+            .eval("[...document.querySelectorAll('[data-testid=attempt-compared-metrics] tr[data-metric]')].map((r) => [r.dataset.metric, r.children[3].textContent, r.children[5].textContent])")
+            .await;
+        let verdicts = verdicts.as_array().unwrap();
+        assert_eq!(verdicts.len(), scenario.file.metrics.len());
+        let word = |passed: bool| if passed { "pass" } else { "FAIL" };
+        for (row, m) in verdicts.iter().zip(compared["metrics"].as_array().unwrap()) {
+            let name = row[0].as_str().unwrap();
+            assert_eq!(name, m["name"]);
+            let kept = attempt["metrics"][name]["passed"].as_bool().unwrap();
+            assert_eq!(row[1], word(kept), "{name}");
+            assert_eq!(row[2], word(m["reference"]["passed"] == true), "{name}");
+        }
         // A fixed record against the golden.
         let result = |name: &str, passed: bool| hydrotwin::scenario::MetricResult {
             name: name.into(),

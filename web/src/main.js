@@ -17,6 +17,7 @@ import { siteOverview } from './site.js';
 import { alarmBanner } from './alarms.js';
 import { sessionView, replayView } from './session.js';
 import { traineeView, classView } from './trainee.js';
+import { attemptView } from './attempt.js';
 
 const state = { me: null, dispose: null, alarms: null };
 // The theme: dark by default, the header's button switches it, the choice kept here.
@@ -132,6 +133,8 @@ async function render() {
     state.dispose = await classView(main);
   } else if ((match = path.match(/^\/trainees\/([^/]+)$/))) {
     state.dispose = await traineeView(main, decodeURIComponent(match[1]));
+  } else if ((match = path.match(/^\/attempts\/(\d+)$/))) {
+    state.dispose = await attemptView(main, match[1]);
   } else if (state.me.kind === 'hub') {
     state.dispose = await siteOverview(main, context);
   } else {

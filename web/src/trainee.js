@@ -1,7 +1,8 @@
 // A trainee's record (`/trainees/{name}`): every attempt at a scenario, oldest first, with
 // its score (the share of the scenario's metrics within their bounds), incidents and
-// recording; per scenario the attempts, passes, best, latest and trend; and the progress
-// chart (uPlot): each scenario's score over its attempts.
+// recording (and a link to the attempt beside the reference run, `/attempts/{id}`); per
+// scenario the attempts, passes, best, latest and trend; and the progress chart (uPlot):
+// each scenario's score over its attempts.
 
 import uPlot from 'uplot';
 import { api } from './api.js';
@@ -85,7 +86,8 @@ export async function traineeView(main, name) {
       el('table.attempts', { 'data-testid': 'trainee-attempts' },
         el('tr', {}, ['#', 'when', 'scenario', 'driven', 'score', 'passed', 'incidents', 'recording'].map((h) => el('th', {}, h))),
         ...attempts.slice().reverse().map((a) => el(`tr.${a.passed ? 'pass' : 'fail'}`, { 'data-attempt': String(a.id) },
-          el('td.num', {}, String(a.id)), el('td', {}, when(a.started_ms)), el('td', {}, a.scenario),
+          el('td.num', {}, el('a', { href: `/attempts/${a.id}`, 'data-link': true, title: 'beside the reference run' }, String(a.id))),
+          el('td', {}, when(a.started_ms)), el('td', {}, a.scenario),
           el('td.num', {}, `${a.elapsed_s.toFixed(1)} s${a.completed ? '' : ' (ended early)'}`),
           el('td.num', {}, percent(a.score)), el('td', {}, a.passed ? 'yes' : 'no'),
           el('td', {}, a.incidents.length ? a.incidents.map((i) => i.kind.replaceAll('_', ' ')).join(', ') : 'none'),

@@ -326,3 +326,20 @@ impl ArmJob for Core<'_> {
         ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scenario_s_controller_is_tuned_as_its_file_says() {
+        let direct = hydrotwin_sim::scenario::load("ground-force-direct").expect("built-in");
+        let setup = ControllerSetup::of(Some(&direct), LoadModelChoice::default());
+        assert_eq!(setup.force_gain, direct.file.force_gain);
+        assert!(setup.force_gain.is_some());
+        let rock = hydrotwin_sim::scenario::load("rock-tracking-reflection").expect("built-in");
+        assert!(ControllerSetup::of(Some(&rock), LoadModelChoice::default()).hold_at_contact);
+        let plain = ControllerSetup::of(None, LoadModelChoice::default());
+        assert!(!plain.hold_at_contact && plain.force_gain.is_none());
+    }
+}

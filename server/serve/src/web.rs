@@ -1,5 +1,5 @@
 //! The browser console's files: `/` and the page routes (`/sessions/{id}`,
-//! `/recordings/{id}`, `/trainees/{name}`, `/class`) answer `index.html`; `/app/…` the console's own modules (`web/src/`);
+//! `/recordings/{id}`, `/trainees/{name}`, `/attempts/{id}`, `/class`) answer `index.html`; `/app/…` the console's own modules (`web/src/`);
 //! `/vendor/…` the third-party modules `web/vendor.txt` lists from `web/node_modules/`.
 //! Embedded in the binary at build time (`server/serve/build.rs`), or read from a web directory
 //! on each request (`--web-dir`, for working on the console without rebuilding).
@@ -95,7 +95,8 @@ fn answer(files: &WebFiles, path: &str) -> Response {
     }
 }
 
-/// `GET /`, `/sessions/{id}`, `/recordings/{id}`, `/trainees/{name}`: the console's page (it routes itself).
+/// `GET /`, `/sessions/{id}`, `/recordings/{id}`, `/trainees/{name}`, `/attempts/{id}`,
+/// `/class`: the console's page (it routes itself).
 pub async fn page(State(files): State<Arc<WebFiles>>) -> Response {
     answer(&files, "app/index.html")
 }
@@ -119,6 +120,7 @@ pub fn router(files: WebFiles) -> axum::Router {
         .route("/recordings/{id}", get(page))
         .route("/trainees/{name}", get(page))
         .route("/class", get(page))
+        .route("/attempts/{id}", get(page))
         .route("/app/{*path}", get(app))
         .route("/vendor/{*path}", get(vendor))
         .with_state(Arc::new(files))

@@ -90,7 +90,8 @@ export function attemptPanel(parent, info, { instruct = false, say = () => {} } 
       : [el('li.none', {}, 'None.')]));
     if (a.stage === 'scored' && info.trainee) {
       record.replaceChildren(el('a', { href: `/trainees/${encodeURIComponent(info.trainee)}`, 'data-link': true, 'data-testid': 'trainee-record' },
-        `${info.trainee}'s record`), typeof a.attempt === 'number' ? ` (attempt ${a.attempt})` : '');
+        `${info.trainee}'s record`), ...(typeof a.attempt === 'number' ? [' — ', el('a', { href: `/attempts/${a.attempt}`, 'data-link': true, 'data-testid': 'attempt-compare' },
+        `attempt ${a.attempt} beside the reference run`)] : []));
     }
   };
   update(info);
