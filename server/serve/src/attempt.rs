@@ -922,23 +922,6 @@ impl LiveAttempt {
     }
 }
 
-/// How a trainee's scores at a scenario move: the mean of the latest (up to three) against
-/// the mean of the three before them; `new` with fewer than two attempts.
-pub fn trend(scores: &[f64]) -> &'static str {
-    if scores.len() < 2 {
-        return "new";
-    }
-    let latest = scores.len().div_ceil(2).min(3);
-    let (before, after) = scores.split_at(scores.len() - latest);
-    let before = &before[before.len().saturating_sub(3)..];
-    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len().max(1) as f64;
-    match mean(after) - mean(before) {
-        d if d > 0.05 => "improving",
-        d if d < -0.05 => "declining",
-        _ => "steady",
-    }
-}
-
 /// Why an attempt cannot be scored again.
 #[derive(Debug, thiserror::Error)]
 pub enum RescoreError {
@@ -1055,17 +1038,6 @@ fn replayed(setup: &AttemptSetup, log: &InputLog) -> Result<Box<dyn Scoring>, Re
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_trend_compares_the_latest_scores_with_those_before() {
-        assert_eq!(trend(&[]), "new");
-        assert_eq!(trend(&[0.5]), "new");
-        assert_eq!(trend(&[0.2, 0.8]), "improving");
-        assert_eq!(trend(&[0.8, 0.2]), "declining");
-        assert_eq!(trend(&[0.5, 0.52]), "steady");
-        // The latest three against the three before them; older ones do not count.
-        assert_eq!(trend(&[1.0, 0.1, 0.1, 0.1, 0.6, 0.6, 0.6]), "improving");
-    }
 
     #[test]
     fn an_input_log_reads_back_as_written() {

@@ -24,6 +24,7 @@ pub mod lease;
 pub mod listen;
 pub mod metrics;
 pub mod parameters;
+pub mod record;
 pub mod report;
 mod services;
 pub mod session;

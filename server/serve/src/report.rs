@@ -10,8 +10,9 @@
 //! fonts: Debian's `fonts-dejavu-core`); each page of the PDF (pdf-writer) holds its bitmap
 //! as one Flate-compressed image.
 
-use crate::attempt::{AttemptSetup, InputLog, replay, trend};
+use crate::attempt::{AttemptSetup, InputLog, replay};
 use crate::catalog::{AttemptRecord, Catalog, CatalogError};
+use crate::record::{Brief, by_scenario};
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::sync::OnceLock;
@@ -101,12 +102,8 @@ fn history_page(trainee: &str, attempts: &[AttemptRecord]) -> Result<Vec<u8>, Re
     {
         let root = BitMapBackend::with_buffer(&mut buffer, PAGE_PX).into_drawing_area();
         let (top, bottom) = root.split_vertically(PAGE_PX.1 * 3 / 5);
-        let scenarios: Vec<&str> = {
-            let mut s: Vec<&str> = attempts.iter().map(|a| a.scenario.as_str()).collect();
-            s.sort_unstable();
-            s.dedup();
-            s
-        };
+        let records = by_scenario(attempts);
+        let scenarios: Vec<&str> = records.iter().map(|r| r.scenario.as_str()).collect();
         let n = attempts.len().max(1) as f64;
         let mut chart = ChartBuilder::on(&top)
             .caption(
@@ -158,22 +155,16 @@ fn history_page(trainee: &str, attempts: &[AttemptRecord]) -> Result<Vec<u8>, Re
             "{:<28}{:>10}{:>10}{:>10}{:>10}   trend",
             "scenario", "attempts", "passed", "best", "latest"
         )];
-        for scenario in &scenarios {
-            let tried: Vec<&AttemptRecord> = attempts
-                .iter()
-                .filter(|a| a.scenario == *scenario)
-                .collect();
-            let scores: Vec<f64> = tried.iter().map(|a| a.score()).collect();
-            let best = scores.iter().copied().fold(0.0, f64::max);
-            let last = scores.last().copied().unwrap_or(0.0);
+        for r in &records {
+            let score = |b: &Option<Brief>| b.as_ref().map_or(0.0, |b| b.score);
             lines.push(format!(
                 "{:<28}{:>10}{:>10}{:>9.0}%{:>9.0}%   {}",
-                scenario,
-                tried.len(),
-                tried.iter().filter(|a| a.passed).count(),
-                best * 100.0,
-                last * 100.0,
-                trend(&scores)
+                r.scenario,
+                r.attempts,
+                r.passed,
+                score(&r.best) * 100.0,
+                score(&r.latest) * 100.0,
+                r.trend
             ));
         }
         if attempts.is_empty() {

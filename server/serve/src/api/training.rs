@@ -306,35 +306,11 @@ pub(crate) async fn trainee(
         return Err(ApiError::not_found(format!("no trainee {name:?}")));
     }
     let attempts = state.catalog.attempts_of(&name).map_err(catalog)?;
-    let mut scenarios: std::collections::BTreeMap<&str, Vec<&crate::catalog::AttemptRecord>> =
-        std::collections::BTreeMap::new();
-    for a in &attempts {
-        scenarios.entry(&a.scenario).or_default().push(a);
-    }
-    let brief = |a: &crate::catalog::AttemptRecord| json!({"attempt": a.id, "score": a.score(), "passed": a.passed, "started_ms": a.started_ms});
-    let scenarios: serde_json::Map<String, serde_json::Value> = scenarios
-        .into_iter()
-        .map(|(scenario, tried)| {
-            let scores: Vec<f64> = tried.iter().map(|a| a.score()).collect();
-            // The best: the highest score, the latest of equals.
-            let best = tried
-                .iter()
-                .rev()
-                .max_by(|a, b| a.score().total_cmp(&b.score()))
-                .map(|a| brief(a));
-            (
-                scenario.to_owned(),
-                json!({
-                    "attempts": tried.len(),
-                    "passed": tried.iter().filter(|a| a.passed).count(),
-                    "best": best,
-                    "latest": tried.last().map(|a| brief(a)),
-                    "trend": crate::attempt::trend(&scores),
-                    "scores": tried.iter().map(|a| json!([a.started_ms, a.score()])).collect::<Vec<_>>(),
-                }),
-            )
-        })
-        .collect();
+    let scenarios: serde_json::Map<String, serde_json::Value> =
+        crate::record::by_scenario(&attempts)
+            .into_iter()
+            .map(|r| (r.scenario.clone(), json!(r)))
+            .collect();
     let attempts: Vec<serde_json::Value> = attempts
         .iter()
         .map(|a| {
