@@ -773,6 +773,31 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
     );
     let travel = fourth["metrics"]["travel_m"]["value"].as_f64().unwrap();
     assert!(travel > 0.2, "driven up again from the start: {travel} m");
+    assert_eq!(fourth["incidents"], json!([]), "a restart is no incident");
+    // From the scenario's start pose, as the reference run: the restart put the loop
+    // there too (its set-points and target), so the disabled machine waited where it was.
+    let compared = get(addr, &format!("/api/attempts/{fourth_id}/comparison"))
+        .await
+        .json();
+    let progress = compared["comparison"]["plots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["signal"] == "coordinate:z")
+        .unwrap();
+    let first = |series: &Value| {
+        series
+            .as_array()
+            .unwrap()
+            .iter()
+            .find_map(Value::as_f64)
+            .unwrap()
+    };
+    let (from, reference_from) = (first(&progress["attempt"]), first(&progress["reference"]));
+    assert!(
+        (from - reference_from).abs() < 0.005,
+        "the attempt after the restart began at z {from} m, the reference at {reference_from} m"
+    );
 
     assert_eq!(get(addr, "/api/attempts/999999").await.status, 404);
     let watcher = common::http(addr, "GET", &format!("/api/attempts/{id}"), "", "").await;

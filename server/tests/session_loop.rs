@@ -270,6 +270,40 @@ fn a_restart_puts_the_simulated_machine_back_at_its_start() {
         assert_eq!(truth.joints_rad[j], *q, "joint {j} back at its start");
     }
     assert_eq!(s.safety, SafetyState::Disabled);
+    // Enabled again, the loop starts from the start pose: its measurements, its set-points
+    // and its target there, not where the machine was before the restart.
+    let still = SessionCommand::Joystick {
+        pose: [0.0; 6],
+        velocity: [0.0; 6],
+        deadman: true,
+    };
+    for _ in 0..300 {
+        step(&mut core, &[]);
+    }
+    step(&mut core, &[SessionCommand::Enable, still]);
+    let mut s = step(&mut core, &[still]);
+    for _ in 0..500 {
+        s = step(&mut core, &[still]);
+    }
+    assert_eq!(s.safety, SafetyState::Running);
+    let truth = s.truth.unwrap().joints_rad;
+    for (j, q) in home.iter().enumerate() {
+        assert!(
+            (s.joints_rad[j] - q).abs() < 0.01,
+            "joint {j} measured {} at home {q}",
+            s.joints_rad[j]
+        );
+        assert!(
+            (s.setpoints_rad[j] - q).abs() < 0.01,
+            "joint {j} set-point {} at home {q}",
+            s.setpoints_rad[j]
+        );
+        assert!(
+            (truth[j] - q).abs() < 0.01,
+            "joint {j} held at home: {} against {q}",
+            truth[j]
+        );
+    }
     // A real machine is not restarted from here.
     let address = "127.0.0.1:9".parse().unwrap();
     let key = hydrotwin::hardware::protocol::LinkKey::new([7; 32]);

@@ -1,16 +1,17 @@
 //! A trainee's report (`hydrotwin report`, `GET /api/trainees/{name}/report`): a PDF with a
 //! page per section. The first is the attempt history: each scenario's score over the
 //! trainee's attempts and the record in numbers (attempts, passes, best, latest, trend).
-//! Then a page per scenario for its latest attempt: the task coordinates, the joystick
-//! stiffness and the force estimate beside the true contact force over the attempt's time,
-//! from its input log replayed through its loop ([`crate::attempt::replay`]), with its
-//! metrics passed or not.
+//! Then a page per scenario for its latest attempt beside the scenario's reference run, as
+//! the attempt page shows it ([`crate::attempt::compared`]: its input log replayed through
+//! its loop, the scripted operator's run on the same machine and seed): the distance from
+//! the line, the progress along the task, the contact force against the desired force and
+//! the joystick stiffness over time, with each metric of both.
 //!
 //! The plots are drawn by plotters on an RGB bitmap in DejaVu Sans (read from the system's
 //! fonts: Debian's `fonts-dejavu-core`); each page of the PDF (pdf-writer) holds its bitmap
 //! as one Flate-compressed image.
 
-use crate::attempt::{AttemptSetup, InputLog, replay};
+use crate::attempt::{AttemptSetup, InputLog, compared};
 use crate::catalog::{AttemptRecord, Catalog, CatalogError};
 use crate::record::{Brief, by_scenario};
 use plotters::prelude::*;
@@ -195,16 +196,17 @@ fn text_block<DB: DrawingBackend>(
 /// One series of a plot: its label and `(t, value)` points.
 type Series = (String, Vec<(f64, f64)>);
 
-/// A scenario's section: its latest attempt's key plots and its metrics.
+/// A scenario's section: its latest attempt's key plots beside the scenario's reference run
+/// (the attempt page's, [`crate::attempt::compared`]), and its metrics beside the run's.
 fn attempt_page(
     trainee: &str,
     a: &AttemptRecord,
     inputs: Option<&[u8]>,
 ) -> Result<Vec<u8>, ReportError> {
-    let replayed = inputs.map(|bytes| {
+    let compared = inputs.map(|bytes| {
         let setup = AttemptSetup::from_description(&a.setup)?;
         let log = InputLog::decode(bytes)?;
-        replay(&setup, &log).map_err(|e| e.to_string())
+        compared(&setup, &log).map_err(|e| e.to_string())
     });
     let mut buffer = page();
     {
@@ -225,47 +227,47 @@ fn attempt_page(
         ))
         .map_err(draw_error)?;
         let (plots, metrics) = body.split_horizontally(PAGE_PX.0 * 2 / 3);
-        match replayed {
-            Some(Ok(attempt)) => {
-                let select = |prefix: &str| -> Vec<Series> {
-                    attempt
-                        .signals()
-                        .iter()
-                        .filter(|n| n.starts_with(prefix))
-                        .filter_map(|n| {
-                            let (t, v) = attempt.signal(n)?;
-                            let points: Vec<(f64, f64)> = t
-                                .into_iter()
-                                .zip(v)
-                                .filter(|(_, v)| v.is_finite())
-                                .collect();
-                            (!points.is_empty()).then(|| (n.clone(), points))
-                        })
-                        .collect()
-                };
-                let forces: Vec<Series> = select("force:")
-                    .into_iter()
-                    .chain(select("true_force:"))
-                    .filter(|(n, _)| n.ends_with(":z") || n.ends_with(":r"))
-                    .collect();
-                let stiffness: Vec<Series> = select("stiffness:")
-                    .into_iter()
-                    .filter(|(n, _)| {
-                        ["stiffness:x", "stiffness:y", "stiffness:z"].contains(&n.as_str())
-                    })
-                    .collect();
-                let panels = plots.split_evenly((3, 1));
-                plot(
-                    &panels[0],
-                    "the tool's task coordinates (m, rad)",
-                    &select("coordinate:"),
-                )?;
-                plot(&panels[1], "joystick stiffness (N/m)", &stiffness)?;
-                plot(
-                    &panels[2],
-                    "force estimate and true contact force (N)",
-                    &forces,
-                )?;
+        let mut lines = vec!["metric: attempt / reference run".to_owned()];
+        match &compared {
+            Some(Ok((comparison, reference))) => {
+                let panels = plots.split_evenly((2, 2));
+                for (panel, p) in panels.iter().zip(&comparison.plots) {
+                    let series = |values: &[Option<f64>]| -> Vec<(f64, f64)> {
+                        p.t_s
+                            .iter()
+                            .zip(values)
+                            .filter_map(|(t, v)| v.map(|v| (*t, v)))
+                            .collect()
+                    };
+                    let mut drawn: Vec<Series> = vec![
+                        ("attempt".into(), series(&p.attempt)),
+                        ("reference run".into(), series(&p.reference)),
+                    ];
+                    if let Some(desired) = &p.desired {
+                        drawn.push((
+                            "desired".into(),
+                            p.t_s.iter().copied().zip(desired.iter().copied()).collect(),
+                        ));
+                    }
+                    if let Some(limit) = p.limit {
+                        drawn.push(("bound".into(), p.t_s.iter().map(|t| (*t, limit)).collect()));
+                    }
+                    plot(panel, &format!("{} ({})", p.title, p.unit), &drawn)?;
+                }
+                let kept = a.metrics.as_object();
+                for m in reference {
+                    let of = |v: &serde_json::Value| {
+                        let value = v["value"]
+                            .as_f64()
+                            .map_or("—".to_owned(), |x| format!("{x:.4}"));
+                        let mark = if v["passed"] == true { "pass" } else { "FAIL" };
+                        format!("{mark} {value}")
+                    };
+                    let attempt = kept
+                        .and_then(|k| k.get(&m.name))
+                        .map_or("not scored live".to_owned(), of);
+                    lines.push(format!("{}: {attempt} / {}", m.name, of(&m.to_json())));
+                }
             }
             Some(Err(why)) => text_block(
                 &plots,
@@ -279,14 +281,15 @@ fn attempt_page(
                 ],
             )?,
         }
-        let mut lines = vec!["metrics".to_owned()];
-        if let Some(m) = a.metrics.as_object() {
+        if !matches!(compared, Some(Ok(_)))
+            && let Some(m) = a.metrics.as_object()
+        {
             for (name, v) in m {
                 let value = v["value"]
                     .as_f64()
                     .map_or("—".to_owned(), |x| format!("{x:.4}"));
                 let mark = if v["passed"] == true { "pass" } else { "FAIL" };
-                lines.push(format!("{mark}  {name} = {value}"));
+                lines.push(format!("{name}: {mark} {value}"));
             }
         }
         let incidents = a.incidents.as_array().map_or(0, Vec::len);
@@ -296,8 +299,8 @@ fn attempt_page(
             for (i, line) in lines.iter().enumerate() {
                 area.draw(&Text::new(
                     line.clone(),
-                    (10, 20 + i as i32 * 26),
-                    ("sans-serif", 18).into_font().color(&BLACK),
+                    (10, 20 + i as i32 * 24),
+                    ("sans-serif", 15).into_font().color(&BLACK),
                 ))
                 .map_err(draw_error)?;
             }

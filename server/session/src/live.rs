@@ -575,6 +575,15 @@ where
                     self.hold = None;
                     self.fallen = false;
                     self.last = None;
+                    self.was_running = false;
+                    // The machine is somewhere else now: its transducers' history and the
+                    // controller's set-points, target and filters start again where it is
+                    // (a disabled loop holds its set-points, so stale ones would drive it
+                    // back to where it was before the restart).
+                    self.sensors = SensorMonitor::default();
+                    if let Ok(m) = self.backend.measure() {
+                        self.controller.reseed(&m.joints_rad);
+                    }
                 } else {
                     refused = Some(SafetyRefusal::NotRestartable);
                 }
