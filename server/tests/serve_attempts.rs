@@ -283,6 +283,10 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
         during["metrics"]["travel_m"]["value"].as_f64().is_some(),
         "{during}"
     );
+    // Its clock: session time less attempt time (the attempt began at the enable).
+    let offset = during["clock_offset_s"].as_f64().expect("running: a clock");
+    assert!(offset > 0.0 && offset < 10.0, "{during}");
+    assert_eq!(during["targets"], json!([]), "line-up tracks no profile");
     assert_eq!(scored["elapsed_s"], 5.0, "{scored}");
     let id = scored["attempt"].as_i64().expect("kept in the catalog");
     assert_eq!(scored["dropped_ticks"], 0, "{scored}");
@@ -822,6 +826,27 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
 
     // A scenario session's controller is the scenario's, as its scripted run has it: here
     // the static model of ground-force-direct (the default is dynamic), unless asked.
+    // A force-tracking scenario shows its desired force: the profile its metric scores.
+    let tracking = common::http(
+        addr,
+        "POST",
+        "/api/sessions",
+        "Authorization: Bearer trainer-1\r\n",
+        r#"{"scenario": "rock-tracking-reflection"}"#,
+    )
+    .await;
+    assert_eq!(tracking.status, 201);
+    let rock = hydrotwin::scenario::load("rock-tracking-reflection").unwrap();
+    let tracked = rock
+        .file
+        .metrics
+        .iter()
+        .find(|m| m.name == "force_error_rms_n")
+        .unwrap();
+    assert_eq!(
+        tracking.json()["attempt"]["targets"],
+        json!([{"metric": "force_error_rms_n", "signal": "true_force:z", "coordinate": "z", "profile": tracked.profile}])
+    );
     for (body, model) in [
         (r#"{"scenario": "ground-force-direct"}"#, "static"),
         (

@@ -501,6 +501,9 @@ async fn a_trainer_starts_a_scenario_session_and_injects_a_fault() {
         assert_eq!(session["machine"], "feller-buncher-cat325");
         assert_eq!(session["trainee"], "tina");
         b.connected().await;
+        // The scenario's desired force is on the force chart beside the estimate and the truth.
+        let labels = b.eval("window.__hydrotwin.charts.force.plot.series.map((s) => s.label)").await;
+        assert!(labels.as_array().unwrap().iter().any(|l| l == "z desired (kN)"), "{labels}");
         b.wait_for("the feller-buncher's twin", "window.__hydrotwin.twin.loaded && window.__hydrotwin.twin.joints.length === 5", Duration::from_secs(30)).await;
         b.click("inject-fault").await;
         let said = b.wait_for("the fault", "document.querySelector('[data-testid=messages]').textContent.includes('/session/inject_fault')", Duration::from_secs(5)).await;

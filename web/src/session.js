@@ -19,6 +19,20 @@ const AXES = ['x', 'y', 'z', 'rx', 'ry', 'rz'];
 const STALE_MS = 500;
 const DEG = 180 / Math.PI;
 
+/**
+ * A profile `[[t, value], …]` at `t`: linear between its points, its first value before
+ * them and its last after (the scenario metrics' `profile_at`).
+ */
+function profileAt(profile, t) {
+  if (!profile.length) return null;
+  if (t <= profile[0][0]) return profile[0][1];
+  for (let k = 1; k < profile.length; k += 1) {
+    const [[t0, v0], [t1, v1]] = [profile[k - 1], profile[k]];
+    if (t < t1) return v0 + ((t - t0) / (t1 - t0)) * (v1 - v0);
+  }
+  return profile[profile.length - 1][1];
+}
+
 /** A world event of a tree (`grabbed`, `cut`, `bunched`, its detail "tree i, …") at `tS`, or null. */
 function treeEventOf(kind, detail, tS) {
   const tree = /^tree (\d+)/.exec(detail || '');
@@ -39,7 +53,7 @@ export async function sessionView(main, id, context, replay = null) {
   const handle = info.handle;
   const disposers = [];
   const live = {
-    connected: false, lastFrameMs: NaN, unixTimeNs: NaN, timeS: NaN, safety: null, faulted: false,
+    connected: false, lastFrameMs: NaN, unixTimeNs: NaN, timeS: NaN, attemptClockOffsetS: NaN, safety: null, faulted: false,
     joints: [], force: [], trueForce: [], stiffness: [], pose: [], gains: {}, bands: null, tipMarginM: NaN, leaseHeld: false, base: null, target: null,
     // What happened to the world's trees so far ({tS, kind, index}), and the latest joints' time.
     treeEvents: [], jointsTS: -Infinity,
@@ -144,13 +158,21 @@ export async function sessionView(main, id, context, replay = null) {
   // Live pages keep the timeline's minutes; a replay seeks on the server instead.
   const historyS = replay ? 20 : HISTORY_S;
   const forceCoordinates = coordinates.slice(0, 3);
+  // A scenario's desired force (its attempt's targets, in attempt time) beside them while the
+  // attempt runs: what the trainee follows.
+  const targets = (info.attempt?.targets || []).filter((t) => forceCoordinates.includes(t.coordinate));
   const forceChart = new StripChart(plots, {
     historyS,
-    title: 'Contact force, estimate vs true',
+    title: targets.length ? 'Contact force, estimate vs true vs desired' : 'Contact force, estimate vs true',
     unit: 'kN, kN·m',
     scale: 1e-3,
     series: [...forceCoordinates.map((c) => ({ label: `${c} est (${forceUnit(c)})` })),
-      ...forceCoordinates.map((c) => ({ label: `${c} true (${forceUnit(c)})`, dash: [6, 4] }))],
+      ...forceCoordinates.map((c) => ({ label: `${c} true (${forceUnit(c)})`, dash: [6, 4] })),
+      ...targets.map((t) => ({ label: `${t.coordinate} desired (${forceUnit(t.coordinate)})`, dash: [2, 3] }))],
+  });
+  const desiredAt = (tS) => targets.map((t) => {
+    const offset = live.attemptClockOffsetS;
+    return Number.isFinite(offset) ? profileAt(t.profile, tS - offset) : null;
   });
   const mapped = (handle?.axes || []).map((a) => ({ ...a, index: AXES.indexOf(a.axis) })).filter((a) => a.index >= 0);
   const stiffnessChart = new StripChart(plots, {
@@ -301,7 +323,7 @@ export async function sessionView(main, id, context, replay = null) {
         case '/contact/true':
           // The last of a frame's force topics: plot the estimate beside the truth.
           live.trueForce = value.operator || [];
-          forceChart.push(tS, [...forceCoordinates.map((_, k) => live.force[k]), ...forceCoordinates.map((_, k) => live.trueForce[k])]);
+          forceChart.push(tS, [...forceCoordinates.map((_, k) => live.force[k]), ...forceCoordinates.map((_, k) => live.trueForce[k]), ...desiredAt(tS)]);
           break;
         case '/joystick/stiffness':
           live.stiffness = value.stiffness || [];
@@ -409,6 +431,8 @@ export async function sessionView(main, id, context, replay = null) {
       stabilityGauge.set(info.stability_margin, stabilityText(info.stability_margin), info.stability_margin);
       replay?.update?.(info.status);
       attempt?.update(info);
+      const a = info.attempt;
+      live.attemptClockOffsetS = a?.stage === 'running' && !a.paused ? a.clock_offset_s : NaN;
     } catch (e) {
       if (e.status === 404 && !ended) {
         ended = true;

@@ -23,7 +23,8 @@ use hydrotwin_session::safety::SafetyState;
 use hydrotwin_sim::identify::LoadModelChoice;
 use hydrotwin_sim::scenario::compare::{Comparison, compare};
 use hydrotwin_sim::scenario::{
-    Attempt, EnergyBooks, Labels, MachineSignals, MetricResult, RunOptions, Scenario, TickRecord,
+    Attempt, EnergyBooks, Labels, MachineSignals, MetricKind, MetricResult, RunOptions, Scenario,
+    TickRecord,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -289,6 +290,8 @@ trait Scoring: Send {
     fn attempt(&self) -> &Attempt;
     /// When it began: the session time of its first tick, s (`None`: not yet).
     fn began_s(&self) -> Option<f64>;
+    /// Session time less attempt time now, s (`None` before the attempt's first tick).
+    fn clock_offset_s(&self) -> Option<f64>;
     /// Its incidents so far.
     fn incidents(&self) -> &[Incident];
     /// A command the loop applied (a fault injected is an incident).
@@ -456,6 +459,10 @@ impl<const N: usize, T: TaskSpace<N>> Scoring for ArmScoring<N, T> {
 
     fn began_s(&self) -> Option<f64> {
         self.start_tick.map(|t| t as f64 * self.dt_s)
+    }
+
+    fn clock_offset_s(&self) -> Option<f64> {
+        self.start_tick.map(|_| self.offset_s)
     }
 
     fn incidents(&self) -> &[Incident] {
@@ -915,11 +922,37 @@ impl LiveAttempt {
             "incidents": score.incidents,
             "dropped_ticks": self.dropped,
             "attempt": id,
+            "clock_offset_s": self.scoring.clock_offset_s(),
+            "targets": targets(&self.setup.scenario),
         });
         if let Ok(mut p) = self.progress.lock() {
             *p = value;
         }
     }
+}
+
+/// What the scenario's task asks the trainee to follow, shown while it is driven: each
+/// `rms_error` metric's profile `[[t_s, value], …]` (attempt time) of a force along a
+/// coordinate, `[{metric, signal, coordinate, profile}]`.
+fn targets(scenario: &Scenario) -> Value {
+    scenario
+        .file
+        .metrics
+        .iter()
+        .filter(|m| m.kind == MetricKind::RmsError && !m.profile.is_empty())
+        .filter_map(|m| {
+            let coordinate = m
+                .signal
+                .strip_prefix("true_force:")
+                .or_else(|| m.signal.strip_prefix("force:"))?;
+            Some(json!({
+                "metric": m.name,
+                "signal": m.signal,
+                "coordinate": coordinate,
+                "profile": m.profile,
+            }))
+        })
+        .collect()
 }
 
 /// Why an attempt cannot be scored again.
