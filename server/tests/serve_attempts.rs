@@ -437,7 +437,7 @@ async fn a_trainee_s_live_attempt_is_scored_kept_and_scored_again_the_same_from_
             .iter()
             .any(Value::is_f64)
     );
-    assert_eq!(c["path"]["attempt"].as_array().unwrap().len() > 200, true);
+    assert!(c["path"]["attempt"].as_array().unwrap().len() > 200);
     assert!(c["path"]["attempt_line"].is_array() && c["path"]["reference_line"].is_array());
     assert_eq!(
         get(addr, "/api/attempts/987654/comparison").await.status,
