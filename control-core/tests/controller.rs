@@ -447,3 +447,27 @@ fn the_hold_at_contact_lets_go_once_the_tool_has_backed_off() {
     );
     assert!(!held && up > 10.0 * lead, "lead {up} m");
 }
+
+#[test]
+fn a_configured_force_gain_holds_through_a_gain_change() {
+    let (machine, _, defaults) = controller(ControllerConfig::default());
+    let derived = defaults.reflection(2).unwrap().gains.k_f;
+    let (_, _, mut c) = controller(ControllerConfig {
+        force_gain: Some(2.5e-4),
+        ..ControllerConfig::default()
+    });
+    assert!(
+        (derived - 2.5e-4).abs() > 1e-6,
+        "the default K_f differs: {derived}"
+    );
+    for axis in 0..6 {
+        assert_eq!(c.reflection(axis).unwrap().gains.k_f, 2.5e-4);
+    }
+    // A trainer's new gains refresh K_r and the others from K_nom and K_max; K_f stays.
+    let mut gains = machine.joystick.gains[2];
+    gains.kp_max *= 0.8;
+    c.set_gains(2, gains, true).unwrap();
+    let after = c.reflection(2).unwrap().gains;
+    assert_eq!(after.k_f, 2.5e-4);
+    assert_ne!(after.k_r, defaults.reflection(2).unwrap().gains.k_r);
+}

@@ -86,7 +86,8 @@ export async function traineeView(main, name) {
       el('table.attempts', { 'data-testid': 'trainee-attempts' },
         el('tr', {}, ['#', 'when', 'scenario', 'driven', 'score', 'passed', 'incidents', 'recording'].map((h) => el('th', {}, h))),
         ...attempts.slice().reverse().map((a) => el(`tr.${a.passed ? 'pass' : 'fail'}`, { 'data-attempt': String(a.id) },
-          el('td.num', {}, el('a', { href: `/attempts/${a.id}`, 'data-link': true, title: 'beside the reference run' }, String(a.id))),
+          el('td.num', {}, a.replayable
+            ? el('a', { href: `/attempts/${a.id}`, 'data-link': true, title: 'beside the reference run' }, String(a.id)) : String(a.id)),
           el('td', {}, when(a.started_ms)), el('td', {}, a.scenario),
           el('td.num', {}, `${a.elapsed_s.toFixed(1)} s${a.completed ? '' : ' (ended early)'}`),
           el('td.num', {}, percent(a.score)), el('td', {}, a.passed ? 'yes' : 'no'),

@@ -149,6 +149,10 @@ pub struct ControllerConfig {
     /// Rate control's anti-windup in contact ([`Flags::held_at_contact`]): off by default,
     /// because with it the thesis's comparisons no longer hold (docs/safety.md).
     pub hold_at_contact: bool,
+    /// Every axis's direct-force gain K_f, hand N per tool N (or N·m per N·m), kept through
+    /// gain changes (a scenario's `force_gain`); `None`: each axis's from its gains
+    /// ([`ReflectionGains::for_axis`]).
+    pub force_gain: Option<f64>,
 }
 
 impl Default for ControllerConfig {
@@ -161,6 +165,7 @@ impl Default for ControllerConfig {
             ramp_s: 0.25,
             hand: HandModel::default(),
             hold_at_contact: false,
+            force_gain: None,
         }
     }
 }
@@ -285,7 +290,8 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             let (sat, rate) = limits[a];
             AxisReflection::new(
                 config.reflection[a],
-                ReflectionGains::for_axis(&joystick.gains[a], sat, ranges[a], rate),
+                ReflectionGains::for_axis(&joystick.gains[a], sat, ranges[a], rate)
+                    .with_force_gain(config.force_gain),
                 sat,
             )
         });
@@ -389,7 +395,8 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
             reflection.saturation(),
             self.ranges[axis],
             self.axis_rates[axis],
-        );
+        )
+        .with_force_gain(self.config.force_gain);
         self.recertify();
         Ok(())
     }
@@ -433,15 +440,6 @@ impl<const N: usize, T: TaskSpace<N>, A: OperatorJacobian<N>> Controller<N, T, A
         self.joint_filters =
             joints_rad.map(|q| StateVariableFilter::at_rest(q, ESTIMATE_FILTER_RAD_PER_S));
         true
-    }
-
-    /// Sets an axis's direct-force gain K_f (hand N per tool N), keeping its mode.
-    pub fn set_force_gain(&mut self, axis: usize, k_f: f64) {
-        if let Some(r) = self.reflections.get_mut(axis)
-            && k_f.is_finite()
-        {
-            r.gains.k_f = k_f;
-        }
     }
 
     /// The reflection state of an axis (for the identified impedance, say).

@@ -102,6 +102,14 @@ impl ReflectionGains {
             position_scale: rate / range,
         }
     }
+
+    /// These gains with K_f set to `k_f` where it is given and finite.
+    pub fn with_force_gain(self, k_f: Option<f64>) -> Self {
+        match k_f {
+            Some(k_f) if k_f.is_finite() => Self { k_f, ..self },
+            _ => self,
+        }
+    }
 }
 
 /// What the reflection of one axis needs each tick.

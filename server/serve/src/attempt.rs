@@ -52,7 +52,8 @@ pub struct AttemptSetup {
 }
 
 impl AttemptSetup {
-    /// What the catalog keeps of it: `{scenario, machine, rate_hz, seed, load_model}`.
+    /// What the catalog keeps of it: `{scenario, machine, rate_hz, seed, load_model,
+    /// hold_at_contact, force_gain}`.
     pub fn describe(&self) -> Value {
         let seed = match &self.choice {
             BackendChoice::Sim { seed, .. } => Some(*seed),
@@ -68,6 +69,8 @@ impl AttemptSetup {
             "rate_hz": self.rate_hz,
             "seed": seed,
             "load_model": load_model,
+            "hold_at_contact": self.controller.hold_at_contact,
+            "force_gain": self.controller.force_gain,
         })
     }
 
@@ -87,9 +90,15 @@ impl AttemptSetup {
             .as_u64()
             .ok_or("the attempt's setup has no seed")?;
         let load_model = LoadModelChoice::parse(text("load_model")?)?;
+        // The tuning as it was driven (a description from before it was kept: none).
+        let controller = ControllerSetup {
+            load_model,
+            hold_at_contact: v["hold_at_contact"].as_bool().unwrap_or(false),
+            force_gain: v["force_gain"].as_f64(),
+        };
         Ok(Self {
             choice: crate::launch::simulated(&machine, Some(&scenario), Some(seed)),
-            controller: ControllerSetup::of(Some(&scenario), load_model),
+            controller,
             scenario,
             machine,
             rate_hz,
@@ -745,6 +754,9 @@ impl LiveAttempt {
                         AttemptControl::Pause | AttemptControl::Resume => {
                             self.paused = control == AttemptControl::Pause;
                             self.scoring.pause(self.paused);
+                            // The next scored tick publishes again: the clock's offset has
+                            // grown by the pause.
+                            self.next_progress_s = 0.0;
                             self.publish(None);
                         }
                         AttemptControl::End if self.stage == Stage::Running => {

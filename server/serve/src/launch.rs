@@ -310,15 +310,11 @@ impl ArmJob for Core<'_> {
             .ok_or_else(|| bad("no free-motion model for it from these parameters"))?;
         let config = ControllerConfig {
             hold_at_contact: setup.hold_at_contact,
+            force_gain: setup.force_gain,
             ..ControllerConfig::default()
         };
-        let mut controller = Controller::new(machine, arm.task(), arm, model, config, q0)
+        let controller = Controller::new(machine, arm.task(), arm, model, config, q0)
             .ok_or_else(|| bad("no controller for it"))?;
-        if let Some(k_f) = setup.force_gain {
-            for axis in 0..6 {
-                controller.set_force_gain(axis, k_f);
-            }
-        }
         let backend = backend(machine, arm.chain(), q0, self.choice)?;
         Ok(Box::new(
             SessionCore::new(controller, backend, self.device, self.rate_hz)?

@@ -227,9 +227,10 @@ fn attempt_page(
         ))
         .map_err(draw_error)?;
         let (plots, metrics) = body.split_horizontally(PAGE_PX.0 * 2 / 3);
-        let mut lines = vec!["metric: attempt / reference run".to_owned()];
+        let mut lines = Vec::new();
         match &compared {
             Some(Ok((comparison, reference))) => {
+                lines.push("metric: attempt / reference run".to_owned());
                 let panels = plots.split_evenly((2, 2));
                 for (panel, p) in panels.iter().zip(&comparison.plots) {
                     let series = |values: &[Option<f64>]| -> Vec<(f64, f64)> {
@@ -284,6 +285,7 @@ fn attempt_page(
         if !matches!(compared, Some(Ok(_)))
             && let Some(m) = a.metrics.as_object()
         {
+            lines.push("metric: the attempt's".to_owned());
             for (name, v) in m {
                 let value = v["value"]
                     .as_f64()

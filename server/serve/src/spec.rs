@@ -459,15 +459,13 @@ pub fn start(spec: &SessionSpec, id: String, ctx: &Context<'_>) -> Result<LiveSe
         })
         .transpose()?;
     // The model asked for, else the scenario's (as its scripted run uses), else the default.
-    let load_model_choice = match live
-        .load_model
-        .as_deref()
-        .or(scenario.map(|s| s.file.load_model.as_str()))
-    {
-        None => LoadModelChoice::default(),
-        Some(name) => {
+    let load_model_choice = match (live.load_model.as_deref(), scenario) {
+        (Some(name), _) => {
             session_load_model(name, ctx.identified).map_err(|why| field("load_model", why))?
         }
+        (None, Some(s)) => session_load_model(&s.file.load_model, ctx.identified)
+            .map_err(|why| field("scenario", format!("{}'s load_model: {why}", s.file.name)))?,
+        (None, None) => LoadModelChoice::default(),
     };
     let load_model = load_model_choice.kind();
     let controller = ControllerSetup::of(scenario, load_model_choice.clone());

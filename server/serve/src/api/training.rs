@@ -327,6 +327,7 @@ pub(crate) async fn trainee(
                 "metrics": a.metrics,
                 "incidents": a.incidents,
                 "recording": a.recording,
+                "replayable": a.input_bytes > 0,
             })
         })
         .collect();

@@ -116,7 +116,7 @@ pub fn compare(scenario: &Scenario, attempt: &Trace, reference: &Trace) -> Compa
         .iter()
         .find(|m| m.kind == MetricKind::Travel && m.signal.starts_with("coordinate:"))
         .map_or_else(|| format!("coordinate:{axis}"), |m| m.signal.clone());
-    let progress_unit = if travelled.ends_with("theta") || travelled.ends_with("angle") {
+    let progress_unit = if travelled.strip_prefix("coordinate:").is_some_and(is_angle) {
         "rad"
     } else {
         "m"
@@ -128,11 +128,14 @@ pub fn compare(scenario: &Scenario, attempt: &Trace, reference: &Trace) -> Compa
         format!("progress along the task ({travelled})"),
         progress_unit,
     ));
-    let tracked = file
-        .metrics
-        .iter()
-        .find(|m| m.kind == MetricKind::RmsError && !m.profile.is_empty());
+    let tracked = file.metrics.iter().find(|m| {
+        m.kind == MetricKind::RmsError && !m.profile.is_empty() && force_axis(&m.signal).is_some()
+    });
     let force = tracked.map_or_else(|| format!("true_force:{axis}"), |m| m.signal.clone());
+    let force_unit = match force_axis(&force) {
+        Some(c) if is_angle(c) => "N·m",
+        _ => "N",
+    };
     let mut force_plot = signal_plot(
         (attempt, reference),
         &grid,
@@ -142,7 +145,7 @@ pub fn compare(scenario: &Scenario, attempt: &Trace, reference: &Trace) -> Compa
         } else {
             format!("contact force ({force})")
         },
-        "N",
+        force_unit,
     );
     force_plot.desired = tracked.map(|m| grid.iter().map(|t| profile_at(&m.profile, *t)).collect());
     plots.push(force_plot);
@@ -164,7 +167,7 @@ pub fn compare(scenario: &Scenario, attempt: &Trace, reference: &Trace) -> Compa
             let window = plane_path(trace, m.from_s, m.to_s);
             Some([*window.first()?, *window.last()?])
         });
-        (thinned(whole), line)
+        (thinned(whole, file.control_rate_hz), line)
     };
     let (attempt_path, attempt_line) = plane(attempt);
     let (reference_path, reference_line) = plane(reference);
@@ -236,9 +239,22 @@ fn plane_path(trace: &Trace, from_s: f64, to_s: Option<f64>) -> Vec<[f64; 2]> {
         .collect()
 }
 
-/// Every `1 kHz / GRID_HZ`-th point of a path (its last kept): enough to draw it.
-fn thinned(path: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
-    let every = 20;
+/// The coordinate a force signal (`true_force:<c>`, `force:<c>`) is along.
+fn force_axis(signal: &str) -> Option<&str> {
+    signal
+        .strip_prefix("true_force:")
+        .or_else(|| signal.strip_prefix("force:"))
+}
+
+/// An operator coordinate that is an angle (its force a torque).
+fn is_angle(coordinate: &str) -> bool {
+    coordinate == "theta" || coordinate.ends_with("angle") || matches!(coordinate, "pitch" | "roll")
+}
+
+/// A path of ticks at `rate_hz` thinned to [`GRID_HZ`] (its last point kept): enough to
+/// draw it.
+fn thinned(path: Vec<[f64; 2]>, rate_hz: f64) -> Vec<[f64; 2]> {
+    let every = (rate_hz / GRID_HZ).round().max(1.0) as usize;
     let last = path.last().copied();
     let mut kept: Vec<[f64; 2]> = path.into_iter().step_by(every).collect();
     if let Some(last) = last
@@ -265,8 +281,10 @@ mod tests {
         let trace = reference.trace.as_ref().expect("kept");
         let c = compare(&line, trace, trace);
         assert!((c.attempt_s - line.file.duration_s).abs() < 2e-3);
-        assert_eq!(c.attempt_s, c.reference_s);
-        assert_eq!(c.path.attempt, c.path.reference);
+        assert!(
+            c.path.attempt.len() > 200 && c.path.attempt.len() < 300,
+            "thinned to 50 Hz"
+        );
         // Up the line: the path climbs about as far as the run's travel metric says.
         let climb = c.path.attempt.last().expect("path")[1] - c.path.attempt[0][1];
         let travel = reference
@@ -295,12 +313,28 @@ mod tests {
         // Sampled at 50 Hz, the largest distance is at most the metric's (every tick's).
         assert!(largest <= deviation.value + 1e-12 && largest > 0.5 * deviation.value);
         for plot in &c.plots {
-            assert_eq!(plot.attempt, plot.reference, "{}", plot.title);
             assert_eq!(plot.t_s.len(), plot.attempt.len());
             assert!(plot.attempt.iter().filter(|v| v.is_some()).count() > 200);
         }
         assert_eq!(c.plots[1].signal, "coordinate:z");
         assert!(c.plots[2].desired.is_none());
+        // Beside another run (a seed's other sensor noise), each keeps its own.
+        let other = run(
+            &line,
+            &RunOptions {
+                seed: Some(line.file.seed + 1),
+                ..options.clone()
+            },
+        )
+        .expect("runs");
+        let c = compare(&line, other.trace.as_ref().expect("kept"), trace);
+        let stiffness = &c.plots[3];
+        assert_eq!(stiffness.signal, "stiffness:x");
+        assert_eq!(
+            stiffness.reference,
+            compare(&line, trace, trace).plots[3].reference
+        );
+        assert_ne!(stiffness.attempt, stiffness.reference);
 
         let rock = super::super::load("rock-tracking-reflection").expect("built-in");
         let tracked = run(&rock, &options).expect("runs");

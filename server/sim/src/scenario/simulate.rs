@@ -199,17 +199,13 @@ impl<'a, const N: usize, T: TaskSpace<N> + 'static, A: OperatorJacobian<N> + Clo
             mode: file.mode,
             reflection: [file.reflection; 6],
             hold_at_contact: file.hold_at_contact,
+            force_gain: file.force_gain,
             ..ControllerConfig::default()
         };
-        let mut controller =
+        let controller =
             Controller::new(machine, task, arm, model, config, q0).ok_or_else(|| {
                 ScenarioError::Simulation("the controller cannot be built for this machine".into())
             })?;
-        if let Some(k_f) = file.force_gain {
-            for axis in 0..6 {
-                controller.set_force_gain(axis, k_f);
-            }
-        }
         let joystick = idle_joystick(machine)?;
         let hand = operator::<N>(
             &file.operator,
