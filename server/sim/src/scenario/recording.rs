@@ -1,5 +1,6 @@
 //! A run's recording, built off the simulation thread: the run hands each recorded tick's
-//! numbers ([`RecordedTick`], a copy) and its events to a thread of its own, which builds the
+//! numbers ([`RecordedTick`], a copy) and its events to a thread of its own, in batches
+//! ([`BATCH`]: one wake of the thread per batch), which builds the
 //! topics' messages (`/scene`, `/tf`, the machine, contact, joystick, control and loop topics)
 //! and queues them on the [`Recorder`], whose writer thread compresses and writes them. The
 //! queue is bounded and the run waits on it: nothing is lost.
@@ -16,9 +17,13 @@ use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::thread::JoinHandle;
 
-/// Recorded ticks and events the run may be ahead of the recording thread (at 100 Hz,
-/// ten seconds of the run: room for the thread's start).
-const QUEUE: usize = 1024;
+/// Recorded ticks and events handed over at once (at 100 Hz, 0.16 s of the run): the
+/// thread is woken once a batch, not once a tick (a wake is a system call on the run's
+/// thread).
+const BATCH: usize = 16;
+/// Batches the run may be ahead of the recording thread (at 100 Hz, ten seconds of the run:
+/// room for the thread's start).
+const QUEUE: usize = 1024 / BATCH;
 /// Messages the recorder's queue holds.
 const RECORDED_MESSAGES: usize = 4096;
 
@@ -63,7 +68,11 @@ enum Item<const N: usize> {
 
 /// The run's side of the recording thread.
 pub(super) struct RecordingThread<const N: usize> {
-    sender: Option<SyncSender<Item<N>>>,
+    /// The items not handed over yet, in time order.
+    batch: Vec<Item<N>>,
+    sender: Option<SyncSender<Vec<Item<N>>>>,
+    /// Batches the thread has emptied, to be filled again (no allocation once running).
+    emptied: Receiver<Vec<Item<N>>>,
     thread: Option<JoinHandle<Result<RecordSummary, ScenarioError>>>,
 }
 
@@ -71,13 +80,16 @@ impl<const N: usize> RecordingThread<N> {
     /// Starts the thread that writes `setup`'s recording: the machine's attachments and
     /// `/control/mode` first, then each tick and event the run hands it.
     pub(super) fn start(setup: RecordingSetup) -> Result<Self, ScenarioError> {
-        let (sender, items) = sync_channel(QUEUE);
+        let (sender, batches) = sync_channel(QUEUE);
+        let (giving_back, emptied) = sync_channel(QUEUE + 1);
         let thread = std::thread::Builder::new()
             .name("scenario-recording".into())
-            .spawn(move || MessageBuilder::open(setup)?.run(&items))
+            .spawn(move || MessageBuilder::open(setup)?.run(&batches, &giving_back))
             .map_err(|e| ScenarioError::Simulation(format!("the recording thread: {e}")))?;
         Ok(Self {
+            batch: Vec::with_capacity(BATCH),
             sender: Some(sender),
+            emptied,
             thread: Some(thread),
         })
     }
@@ -101,12 +113,27 @@ impl<const N: usize> RecordingThread<N> {
         })
     }
 
-    /// Queues `item`, waiting for room; a thread that has stopped gives its error.
+    /// Queues `item`, handing the batch over (waiting for room) once it is full; a thread
+    /// that has stopped gives its error.
     fn send(&mut self, item: Item<N>) -> Result<(), ScenarioError> {
+        self.batch.push(item);
+        if self.batch.len() < BATCH {
+            return Ok(());
+        }
+        self.hand_over()
+    }
+
+    /// Hands the batch to the thread, taking an emptied one (or a new one) to fill next.
+    fn hand_over(&mut self) -> Result<(), ScenarioError> {
+        let next = self
+            .emptied
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(BATCH));
+        let full = std::mem::replace(&mut self.batch, next);
         let sent = self
             .sender
             .as_ref()
-            .is_some_and(|sender| sender.send(item).is_ok());
+            .is_some_and(|sender| sender.send(full).is_ok());
         if sent {
             Ok(())
         } else {
@@ -116,8 +143,12 @@ impl<const N: usize> RecordingThread<N> {
         }
     }
 
-    /// Waits for the thread to record everything queued and to finish the file.
+    /// Hands over what is left, then waits for the thread to record everything and to
+    /// finish the file.
     pub(super) fn finish(mut self) -> Result<RecordSummary, ScenarioError> {
+        if !self.batch.is_empty() {
+            self.hand_over()?;
+        }
         self.join()
     }
 
@@ -193,21 +224,26 @@ impl MessageBuilder {
 
     fn run<const N: usize>(
         mut self,
-        items: &Receiver<Item<N>>,
+        batches: &Receiver<Vec<Item<N>>>,
+        giving_back: &SyncSender<Vec<Item<N>>>,
     ) -> Result<RecordSummary, ScenarioError> {
-        for item in items {
-            match item {
-                Item::Tick(tick) => self.tick(&tick)?,
-                Item::Event {
-                    at_ns,
-                    kind,
-                    detail,
-                } => {
-                    let stamp = self.start_unix_ns.saturating_add(at_ns);
-                    self.recorder
-                        .publish(at_ns, &topics::Log::event(&kind, &detail, stamp))?;
+        for mut batch in batches {
+            for item in batch.drain(..) {
+                match item {
+                    Item::Tick(tick) => self.tick(&tick)?,
+                    Item::Event {
+                        at_ns,
+                        kind,
+                        detail,
+                    } => {
+                        let stamp = self.start_unix_ns.saturating_add(at_ns);
+                        self.recorder
+                            .publish(at_ns, &topics::Log::event(&kind, &detail, stamp))?;
+                    }
                 }
             }
+            // For the run to fill again; a run that has enough spare batches lets it go.
+            let _ = giving_back.try_send(batch);
         }
         Ok(self.recorder.finish()?)
     }
