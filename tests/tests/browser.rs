@@ -1432,6 +1432,20 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
             Duration::from_secs(5),
         )
         .await;
+        // The report downloads from the record: the link's PDF, fetched as the signed-in
+        // page would save it.
+        let report = b
+            .eval(
+                "(async () => { const a = document.querySelector('[data-testid=trainee-report]');
+                   const r = await fetch(a.href, { credentials: 'same-origin' });
+                   const head = new Uint8Array(await r.arrayBuffer()).slice(0, 5);
+                   return [r.status, r.headers.get('content-type'), r.headers.get('content-disposition'), String.fromCharCode(...head)]; })()",
+            )
+            .await;
+        assert_eq!(
+            report,
+            json!([200, "application/pdf", "attachment; filename=\"report-tina.pdf\"", "%PDF-"])
+        );
         // The attempt beside the scenario's reference run, one click from the record.
         let number = attempt["attempt"].as_i64().unwrap();
         b.client

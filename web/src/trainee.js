@@ -59,6 +59,10 @@ export async function traineeView(main, name) {
   }
   const { attempts, scenarios } = record;
   const names = Object.keys(scenarios);
+  // The report (a PDF: the history and each scenario's latest attempt beside the reference
+  // run); the sign-in cookie rides along with the download.
+  page.append(el('p', {}, el('a', { href: `/api/trainees/${encodeURIComponent(name)}/report`, download: `report-${name}.pdf`, 'data-testid': 'trainee-report' },
+    'Download the training report (PDF)')));
   page.append(el('p', { 'data-testid': 'trainee-summary' },
     attempts.length ? `${attempts.length} attempt${attempts.length === 1 ? '' : 's'} at ${names.length} scenario${names.length === 1 ? '' : 's'}; ${attempts.filter((a) => a.passed).length} passed.`
       : 'No attempts yet: a scenario session started for this trainee is scored as it is driven.'));
