@@ -1444,7 +1444,12 @@ async fn a_trainee_drives_a_scenario_and_finds_the_score_in_their_record() {
             .await;
         assert_eq!(
             report,
-            json!([200, "application/pdf", "attachment; filename=\"report-tina.pdf\"", "%PDF-"])
+            json!([
+                200,
+                "application/pdf",
+                "attachment; filename=\"report-tina.pdf\"",
+                "%PDF-"
+            ])
         );
         // The attempt beside the scenario's reference run, one click from the record.
         let number = attempt["attempt"].as_i64().unwrap();

@@ -214,6 +214,79 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config())]
+
+    /// Within the limits, the feller-buncher leaves the elbow its stick cannot take unbuilt;
+    /// what it answers is exactly what the whole candidate set, selected, answers (the same
+    /// solutions in the same order, bit for bit, or the same error).
+    #[test]
+    fn feller_buncher_within_limits_answers_as_its_whole_candidate_set(
+        x in -12.0..12.0f64, y in -12.0..12.0f64, z in -10.0..10.0f64,
+        pitch in -4.0..4.0f64, roll in -4.0..4.0f64,
+        m in prop::array::uniform3(-1.0..1.0f64),
+        seed in within(*feller_buncher().limits()),
+        q in within(*feller_buncher().limits()),
+        reachable: bool,
+    ) {
+        let arm = feller_buncher();
+        let (target1, target2) = if reachable {
+            let pose = arm.fk(&q).unwrap();
+            let p = pose.head_in_base.translation.vector;
+            (
+                HeadTargetApproach1 { position_m: p, pitch_rad: pose.pitch_rad, roll_rad: pose.roll_rad },
+                HeadTargetApproach2 { position_m: p, x_axis: pose.head_in_base.rotation * Vector3::x() },
+            )
+        } else {
+            let p = Vector3::new(x, y, z);
+            (
+                HeadTargetApproach1 { position_m: p, pitch_rad: pitch, roll_rad: roll },
+                HeadTargetApproach2 { position_m: p, x_axis: Vector3::from(m) },
+            )
+        };
+        let held = |s: &[[f64; 5]]| s.to_vec();
+        let whole1 = arm
+            .ik_approach1_candidates(&target1)
+            .and_then(|c| c.select(arm.limits(), &seed, false));
+        prop_assert_eq!(
+            arm.ik_approach1(&target1, &seed, false).map(|s| held(s.as_slice())),
+            whole1.map(|s| held(s.as_slice()))
+        );
+        let whole2 = arm
+            .ik_approach2_candidates(&target2)
+            .and_then(|c| c.select(arm.limits(), &seed, false));
+        prop_assert_eq!(
+            arm.ik_approach2(&target2, &seed, false).map(|s| held(s.as_slice())),
+            whole2.map(|s| held(s.as_slice()))
+        );
+    }
+
+    /// The same for the excavator.
+    #[test]
+    fn excavator_within_limits_answers_as_its_whole_candidate_set(
+        r in -1.0..12.0f64, theta in -4.0..4.0f64, z in -8.0..8.0f64, angle in -4.0..4.0f64,
+        seed in within(*excavator().limits()),
+        q in within(*excavator().limits()),
+        reachable: bool,
+    ) {
+        let arm = excavator();
+        let tool = arm.bucket_tip_offset();
+        let target = if reachable {
+            excavator_task(&q, tool)
+        } else {
+            ExcavatorTarget { r_m: r, theta_rad: theta, z_m: z, bucket_angle_rad: angle }
+        };
+        let held = |s: &[[f64; 4]]| s.to_vec();
+        let whole = arm
+            .ik_candidates(&target, tool)
+            .and_then(|c| c.select(arm.limits(), &seed, false));
+        prop_assert_eq!(
+            arm.ik(&target, tool, &seed, false).map(|s| held(s.as_slice())),
+            whole.map(|s| held(s.as_slice()))
+        );
+    }
+}
+
 /// Outside the limits, every geometric candidate is still a true solution: both elbows and
 /// (feller-buncher) both swing and both tilt branches, when `ignore_limits` is set.
 #[test]

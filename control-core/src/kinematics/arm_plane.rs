@@ -10,10 +10,54 @@
 //! ```
 
 use super::error::KinematicsError;
+use super::solutions::JointLimit;
+use std::f64::consts::{PI, TAU};
 
 /// Reach tolerance, m: a wrist this far outside the annulus is clamped onto it (FK then
 /// misses by at most this much); farther is unreachable.
 const REACH_TOLERANCE_M: f64 = 1e-10;
+
+/// Which elbows a joint's limits leave possible: up (θ3 ≤ 0), down (θ3 ≥ 0) or both.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Elbows {
+    /// Both.
+    Both,
+    /// Elbow up only.
+    Up,
+    /// Elbow down only.
+    Down,
+}
+
+impl Elbows {
+    /// The elbows whose θ3 (up in [−π, 0], down in [0, π], any turn of them) can lie
+    /// within the stick's `limit` (its slack included).
+    pub(crate) fn within(limit: &JointLimit) -> Self {
+        if limit.continuous || limit.max_rad - limit.min_rad >= TAU {
+            return Self::Both;
+        }
+        let slack = 1e-9;
+        let reaches = |lo: f64, hi: f64| {
+            (-2..=2).any(|turns| {
+                let shift = f64::from(turns) * TAU;
+                limit.min_rad - slack <= hi + shift && limit.max_rad + slack >= lo + shift
+            })
+        };
+        match (reaches(-PI, 0.0), reaches(0.0, PI)) {
+            (true, false) => Self::Up,
+            (false, true) => Self::Down,
+            _ => Self::Both,
+        }
+    }
+
+    /// Whether the elbow up (`true`) or down is among them.
+    pub(crate) fn has(self, up: bool) -> bool {
+        match self {
+            Self::Both => true,
+            Self::Up => up,
+            Self::Down => !up,
+        }
+    }
+}
 
 /// The planar chain behind joint 1: boom foot offset a1, boom a2, stick a3, m.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -100,6 +144,27 @@ impl ArmPlane {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_stick_s_limits_say_which_elbows_it_can_take() {
+        let limit = |min_deg: f64, max_deg: f64| JointLimit {
+            min_rad: min_deg.to_radians(),
+            max_rad: max_deg.to_radians(),
+            continuous: false,
+        };
+        assert_eq!(Elbows::within(&limit(-155.0, -30.0)), Elbows::Up);
+        assert_eq!(Elbows::within(&limit(30.0, 150.0)), Elbows::Down);
+        assert_eq!(Elbows::within(&limit(-30.0, 30.0)), Elbows::Both);
+        // A turn away: 200° to 330° is −160° to −30°.
+        assert_eq!(Elbows::within(&limit(200.0, 330.0)), Elbows::Up);
+        assert_eq!(Elbows::within(&limit(-180.0, 180.0)), Elbows::Both);
+        let free = JointLimit {
+            continuous: true,
+            ..limit(-155.0, -30.0)
+        };
+        assert_eq!(Elbows::within(&free), Elbows::Both);
+        assert!(Elbows::Up.has(true) && !Elbows::Up.has(false) && Elbows::Both.has(false));
+    }
 
     #[test]
     fn both_elbows_reach_the_point() {

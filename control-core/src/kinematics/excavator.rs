@@ -1,7 +1,7 @@
 //! The 4-DOF excavator: DH table 2.1, closed-form IK (2.3)–(2.6), task Jacobian.
 
 use super::Cylindrical;
-use super::arm_plane::ArmPlane;
+use super::arm_plane::{ArmPlane, Elbows};
 use super::dh::DhChain;
 use super::error::{KinematicsError, require_finite, require_seed};
 use super::solutions::{JointLimit, Solutions};
@@ -47,6 +47,9 @@ pub struct ExcavatorPose {
 pub struct Excavator {
     chain: DhChain<4>,
     limits: [JointLimit; 4],
+    /// The elbows the stick's limits leave possible: the others' candidates are not built
+    /// when limits apply (for the CAT 215's stick, −155° to −30°, only the elbow up).
+    elbows: Elbows,
 }
 
 impl Excavator {
@@ -66,7 +69,11 @@ impl Excavator {
         if !(l2.a_m > 0.0 && l3.a_m > 0.0) {
             return Err("boom and stick lengths a2, a3 must be positive");
         }
-        Ok(Self { chain, limits })
+        Ok(Self {
+            chain,
+            limits,
+            elbows: Elbows::within(&limits[2]),
+        })
     }
 
     /// The DH chain.
@@ -131,6 +138,16 @@ impl Excavator {
         target: &ExcavatorTarget,
         tool_offset_m: [f64; 2],
     ) -> Result<ExcavatorSolutions, KinematicsError> {
+        self.candidates(target, tool_offset_m, Elbows::Both)
+    }
+
+    /// [`Self::ik_candidates`] of the elbows `elbows` only.
+    fn candidates(
+        &self,
+        target: &ExcavatorTarget,
+        tool_offset_m: [f64; 2],
+        elbows: Elbows,
+    ) -> Result<ExcavatorSolutions, KinematicsError> {
         let ExcavatorTarget {
             r_m,
             theta_rad,
@@ -164,8 +181,11 @@ impl Excavator {
         let radial_m = (r_m * r_m - d2 * d2).max(0.0).sqrt();
         let theta1 = theta_rad + d2.atan2(radial_m);
         let mut solutions = Solutions::default();
-        for [t2, t3, t4] in plane.solve(radial_m, z_m, bucket_angle_rad, tool_offset_m)? {
-            solutions.push([theta1, t2, t3, t4]);
+        let [up, down] = plane.solve(radial_m, z_m, bucket_angle_rad, tool_offset_m)?;
+        for (is_up, [t2, t3, t4]) in [(true, up), (false, down)] {
+            if elbows.has(is_up) {
+                solutions.push([theta1, t2, t3, t4]);
+            }
         }
         Ok(solutions)
     }
@@ -180,6 +200,17 @@ impl Excavator {
         ignore_limits: bool,
     ) -> Result<ExcavatorSolutions, KinematicsError> {
         require_seed(seed_rad)?;
+        // Within the limits, the stick's own rule out an elbow: its candidate is not built.
+        // If the other is not within the limits either, the whole set says why, as it
+        // always has (its least violating candidate may be the elbow left out).
+        if !ignore_limits && self.elbows != Elbows::Both {
+            let within = self
+                .candidates(target, tool_offset_m, self.elbows)
+                .and_then(|s| s.select(&self.limits, seed_rad, false));
+            if within.is_ok() {
+                return within;
+            }
+        }
         self.ik_candidates(target, tool_offset_m)?
             .select(&self.limits, seed_rad, ignore_limits)
     }

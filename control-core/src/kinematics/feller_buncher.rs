@@ -5,7 +5,7 @@
 //! `ψ = θ5` (2.8, 2.29), and the origin of C5 is `O4 + R·d_o` with `d_o = [a5, 0, d5]` (2.28).
 
 use super::Cylindrical;
-use super::arm_plane::ArmPlane;
+use super::arm_plane::{ArmPlane, Elbows};
 use super::dh::DhChain;
 use super::error::{KinematicsError, require_finite, require_seed};
 use super::solutions::{JointLimit, Solutions};
@@ -65,6 +65,9 @@ pub struct FellerBuncherPose {
 pub struct FellerBuncher {
     chain: DhChain<5>,
     limits: [JointLimit; 5],
+    /// The elbows the stick's limits leave possible: the others' candidates are not built
+    /// when limits apply (for the CAT 325's stick, −150° to −35°, only the elbow up).
+    elbows: Elbows,
 }
 
 /// One branch of the swing and the head's tilt, the pitch with its `(sin, cos)`, which the
@@ -139,7 +142,11 @@ impl FellerBuncher {
         if !(l2.a_m > 0.0 && l3.a_m > 0.0) {
             return Err("boom and stick lengths a2, a3 must be positive");
         }
-        Ok(Self { chain, limits })
+        Ok(Self {
+            chain,
+            limits,
+            elbows: Elbows::within(&limits[2]),
+        })
     }
 
     /// The DH chain.
@@ -185,7 +192,7 @@ impl FellerBuncher {
         &self,
         branch: &Branch,
         (radial_m, height_m): (f64, f64),
-        solutions: &mut Solutions<5, M>,
+        (solutions, elbows): (&mut Solutions<5, M>, Elbows),
         failures: &mut Failures,
     ) {
         // The last link's angle in the arm plane is θ2+θ3+θ4 = −θ.
@@ -197,9 +204,11 @@ impl FellerBuncher {
             (-pitch_rad, (-sin_pitch, cos_pitch)),
             [a4, 0.0],
         ) {
-            Ok(elbows) => {
-                for [t2, t3, t4] in elbows {
-                    solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
+            Ok([up, down]) => {
+                for (is_up, [t2, t3, t4]) in [(true, up), (false, down)] {
+                    if elbows.has(is_up) {
+                        solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
+                    }
                 }
             }
             Err(error) => failures.note(error),
@@ -217,6 +226,15 @@ impl FellerBuncher {
     pub fn ik_approach1_candidates(
         &self,
         target: &HeadTargetApproach1,
+    ) -> Result<Approach1Solutions, KinematicsError> {
+        self.approach1(target, Elbows::Both)
+    }
+
+    /// [`Self::ik_approach1_candidates`] of the elbows `elbows` only.
+    fn approach1(
+        &self,
+        target: &HeadTargetApproach1,
+        elbows: Elbows,
     ) -> Result<Approach1Solutions, KinematicsError> {
         let HeadTargetApproach1 {
             position_m: p,
@@ -269,7 +287,12 @@ impl FellerBuncher {
                 roll_rad: psi,
             };
             let wrist_in_plane = (radial_m, wrist.z);
-            self.push_arm_solutions(&branch, wrist_in_plane, &mut solutions, &mut failures);
+            self.push_arm_solutions(
+                &branch,
+                wrist_in_plane,
+                (&mut solutions, elbows),
+                &mut failures,
+            );
         }
         if solutions.is_empty() {
             Err(failures.into_error())
@@ -293,6 +316,15 @@ impl FellerBuncher {
     pub fn ik_approach2_candidates(
         &self,
         target: &HeadTargetApproach2,
+    ) -> Result<Solutions<5>, KinematicsError> {
+        self.approach2(target, Elbows::Both)
+    }
+
+    /// [`Self::ik_approach2_candidates`] of the elbows `elbows` only.
+    fn approach2(
+        &self,
+        target: &HeadTargetApproach2,
+        elbows: Elbows,
     ) -> Result<Solutions<5>, KinematicsError> {
         let HeadTargetApproach2 {
             position_m: p,
@@ -350,7 +382,12 @@ impl FellerBuncher {
                 roll_rad,
             };
             let wrist_in_plane = (radial_m, wrist.z);
-            self.push_arm_solutions(&branch, wrist_in_plane, &mut solutions, &mut failures);
+            self.push_arm_solutions(
+                &branch,
+                wrist_in_plane,
+                (&mut solutions, elbows),
+                &mut failures,
+            );
         }
         if solutions.is_empty() {
             Err(failures.into_error())
@@ -367,6 +404,17 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Approach1Solutions, KinematicsError> {
         require_seed(seed_rad)?;
+        // Within the limits, the stick's own rule out an elbow: its candidates are not built.
+        // If none of the others is within the limits either, the whole set says why, as
+        // it always has (its least violating candidate may be of the elbow left out).
+        if !ignore_limits && self.elbows != Elbows::Both {
+            let within = self
+                .approach1(target, self.elbows)
+                .and_then(|s| s.select(&self.limits, seed_rad, false));
+            if within.is_ok() {
+                return within;
+            }
+        }
         self.ik_approach1_candidates(target)?
             .select(&self.limits, seed_rad, ignore_limits)
     }
@@ -379,6 +427,17 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
         require_seed(seed_rad)?;
+        // Within the limits, the stick's own rule out an elbow: its candidates are not built.
+        // If none of the others is within the limits either, the whole set says why, as
+        // it always has (its least violating candidate may be of the elbow left out).
+        if !ignore_limits && self.elbows != Elbows::Both {
+            let within = self
+                .approach2(target, self.elbows)
+                .and_then(|s| s.select(&self.limits, seed_rad, false));
+            if within.is_ok() {
+                return within;
+            }
+        }
         self.ik_approach2_candidates(target)?
             .select(&self.limits, seed_rad, ignore_limits)
     }
