@@ -12,7 +12,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicI64, Ordering};
-use std::sync::mpsc::{RecvTimeoutError, TryRecvError};
+use std::sync::mpsc::RecvTimeoutError;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::sync::broadcast;
@@ -552,11 +552,6 @@ fn feed_attempt(
     }
 }
 
-/// How long a session's bridge naps when the loop has no snapshot for it (the loop makes
-/// one a tick, 1 ms at 1 kHz: a nap of 2 ms takes two or three at a time, well inside the
-/// stream's 20 ms period).
-const BRIDGE_NAP: Duration = Duration::from_millis(2);
-
 /// Publishes a live loop's snapshots until `stop`, passing its machine events to `events`;
 /// stops the loop and closes the recording.
 #[allow(
@@ -596,12 +591,7 @@ fn bridge_live(
         p.fixed_scene = Some(Arc::new(shape.scene.fixed(shape.start_unix_ns).encode()));
     }
     while !stop.load(Ordering::Relaxed) {
-        // Nothing queued: nap rather than wait on the queue, so that the loop's sends never
-        // find a sleeper to wake (a system call on the real-time thread, every tick).
-        let next = handle.snapshots.try_recv();
-        if matches!(next, Err(TryRecvError::Empty)) {
-            std::thread::sleep(BRIDGE_NAP);
-        }
+        let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
         drain_applied(&handle, attempt.as_mut());
         while let Ok(e) = handle.machine_events.try_recv() {
             if let Some(attempt) = &mut attempt {
@@ -618,8 +608,8 @@ fn bridge_live(
         }
         let s = match next {
             Ok(s) => s,
-            Err(TryRecvError::Empty) => continue,
-            Err(TryRecvError::Disconnected) => break,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
         };
         feed_attempt(attempt.as_mut(), &s, &mut handle);
         let streamed = s.tick >= stream_from;
