@@ -852,6 +852,11 @@ impl LiveAttempt {
         due
     }
 
+    /// The tick of the last snapshot it was given.
+    pub fn last_tick(&self) -> Option<u64> {
+        self.last_tick
+    }
+
     /// The session closes: an attempt under way is kept as it stands (not completed).
     pub fn close(&mut self, dropped: u64) {
         self.take_instructions(dropped);

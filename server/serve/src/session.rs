@@ -6,7 +6,9 @@
 use hydrotwin_record::Recorder;
 use hydrotwin_record::topics::{Message as _, Topic};
 use hydrotwin_scene::urdf::Frames;
-use hydrotwin_session::live::{Commander, SessionCommand, SessionEvent, SessionHandle, Snapshot};
+use hydrotwin_session::live::{
+    Applied, Commander, SessionCommand, SessionEvent, SessionHandle, Snapshot,
+};
 use hydrotwin_session::plausibility::channel_names;
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -530,21 +532,51 @@ fn recording_figures(
 
 /// The commands the loop applied, to the attempt's input log (when there is an attempt: the
 /// queue is otherwise left to drop what it cannot hold).
-fn drain_applied(handle: &SessionHandle, attempt: Option<&mut crate::attempt::LiveAttempt>) {
-    if let Some(attempt) = attempt {
-        while let Ok(a) = handle.applied.try_recv() {
-            attempt.applied(&a);
-        }
+fn drain_applied(handle: &SessionHandle, pending: &mut std::collections::VecDeque<Applied>) {
+    while let Ok(a) = handle.applied.try_recv() {
+        pending.push_back(a);
     }
 }
 
-/// A tick to the attempt, and the scenario's faults it says are due to the loop.
+/// The session's attempt at the bridge's end: the commands of the ticks the bridge saw
+/// (a later tick's were not part of it), then kept as it stands (what the loop did after
+/// the bridge's last snapshot is not part of it either).
+fn close_attempt(
+    attempt: &mut crate::attempt::LiveAttempt,
+    handle: &SessionHandle,
+    applied: &mut std::collections::VecDeque<Applied>,
+) {
+    drain_applied(handle, applied);
+    let seen = attempt.last_tick();
+    while let Some(a) = applied
+        .front()
+        .filter(|a| seen.is_some_and(|t| a.tick <= t))
+        .copied()
+    {
+        applied.pop_front();
+        attempt.applied(&a);
+    }
+    attempt.close(handle.dropped_snapshots());
+}
+
+/// A tick to the attempt, after the commands the loop applied before it (in the loop's
+/// order, as its replay applies them: the loop may run ahead of the bridge, and a command of
+/// a later tick must not reach the attempt before this tick does), and the scenario's faults
+/// it says are due to the loop.
 fn feed_attempt(
     attempt: Option<&mut crate::attempt::LiveAttempt>,
+    pending: &mut std::collections::VecDeque<Applied>,
     s: &Snapshot,
     handle: &mut SessionHandle,
 ) {
-    let Some(attempt) = attempt else { return };
+    let Some(attempt) = attempt else {
+        pending.clear();
+        return;
+    };
+    while let Some(a) = pending.front().filter(|a| a.tick <= s.tick).copied() {
+        pending.pop_front();
+        attempt.applied(&a);
+    }
     for command in attempt.snapshot(s, handle.dropped_snapshots()) {
         if let Err(why) = handle.send(command) {
             tracing::warn!(error = %why, "the scenario's fault was not injected");
@@ -590,9 +622,11 @@ fn bridge_live(
     if let Ok(mut p) = published.lock() {
         p.fixed_scene = Some(Arc::new(shape.scene.fixed(shape.start_unix_ns).encode()));
     }
+    // What the loop applied, waiting for the snapshot of its tick.
+    let mut applied = std::collections::VecDeque::with_capacity(64);
     while !stop.load(Ordering::Relaxed) {
         let next = handle.snapshots.recv_timeout(Duration::from_millis(100));
-        drain_applied(&handle, attempt.as_mut());
+        drain_applied(&handle, &mut applied);
         while let Ok(e) = handle.machine_events.try_recv() {
             if let Some(attempt) = &mut attempt {
                 attempt.event(&e);
@@ -611,7 +645,7 @@ fn bridge_live(
             Err(RecvTimeoutError::Timeout) => continue,
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        feed_attempt(attempt.as_mut(), &s, &mut handle);
+        feed_attempt(attempt.as_mut(), &mut applied, &s, &mut handle);
         let streamed = s.tick >= stream_from;
         if streamed {
             stream_from = (s.tick / every + 1) * every;
@@ -670,9 +704,7 @@ fn bridge_live(
     }
     let _ = handle.stop();
     if let Some(attempt) = &mut attempt {
-        // Scored as it stands (what the loop did after the bridge's last snapshot is not
-        // part of it).
-        attempt.close(handle.dropped_snapshots());
+        close_attempt(attempt, &handle, &mut applied);
     }
     // What the loop did up to its last tick.
     while let Ok(e) = handle.machine_events.try_recv() {
