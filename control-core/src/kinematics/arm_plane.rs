@@ -10,7 +10,7 @@
 //! ```
 
 use super::error::KinematicsError;
-use super::solutions::JointLimit;
+use super::solutions::{JointLimit, Solutions};
 use std::f64::consts::{PI, TAU};
 
 /// Reach tolerance, m: a wrist this far outside the annulus is clamped onto it (FK then
@@ -47,6 +47,24 @@ impl Elbows {
             (false, true) => Self::Down,
             _ => Self::Both,
         }
+    }
+
+    /// The selected solutions of the candidates `build` makes for these elbows (all of them
+    /// with `ignore_limits`): within the limits, only the elbows allowed (`self`) are built;
+    /// if none of theirs is within the limits, the whole set (`Elbows::Both`) says why, as
+    /// it always has (its least violating candidate may be of an elbow left out).
+    pub(crate) fn select<const N: usize, const M: usize>(
+        self,
+        (limits, seed_rad, ignore_limits): (&[JointLimit; N], &[f64; N], bool),
+        build: impl Fn(Self) -> Result<Solutions<N, M>, KinematicsError>,
+    ) -> Result<Solutions<N, M>, KinematicsError> {
+        if !ignore_limits && self != Self::Both {
+            let within = build(self).and_then(|s| s.select(limits, seed_rad, false));
+            if within.is_ok() {
+                return within;
+            }
+        }
+        build(Self::Both)?.select(limits, seed_rad, ignore_limits)
     }
 
     /// Whether the elbow up (`true`) or down is among them.

@@ -200,19 +200,10 @@ impl Excavator {
         ignore_limits: bool,
     ) -> Result<ExcavatorSolutions, KinematicsError> {
         require_seed(seed_rad)?;
-        // Within the limits, the stick's own rule out an elbow: its candidate is not built.
-        // If the other is not within the limits either, the whole set says why, as it
-        // always has (its least violating candidate may be the elbow left out).
-        if !ignore_limits && self.elbows != Elbows::Both {
-            let within = self
-                .candidates(target, tool_offset_m, self.elbows)
-                .and_then(|s| s.select(&self.limits, seed_rad, false));
-            if within.is_ok() {
-                return within;
-            }
-        }
-        self.ik_candidates(target, tool_offset_m)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        self.elbows
+            .select((&self.limits, seed_rad, ignore_limits), |elbows| {
+                self.candidates(target, tool_offset_m, elbows)
+            })
     }
 
     /// The square task Jacobian `∂(r, θ, z, θ_Z1)/∂q` of the tool point `(dx, dy)` from the

@@ -404,19 +404,10 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Approach1Solutions, KinematicsError> {
         require_seed(seed_rad)?;
-        // Within the limits, the stick's own rule out an elbow: its candidates are not built.
-        // If none of the others is within the limits either, the whole set says why, as
-        // it always has (its least violating candidate may be of the elbow left out).
-        if !ignore_limits && self.elbows != Elbows::Both {
-            let within = self
-                .approach1(target, self.elbows)
-                .and_then(|s| s.select(&self.limits, seed_rad, false));
-            if within.is_ok() {
-                return within;
-            }
-        }
-        self.ik_approach1_candidates(target)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        self.elbows
+            .select((&self.limits, seed_rad, ignore_limits), |elbows| {
+                self.approach1(target, elbows)
+            })
     }
 
     /// Approach 2 then [`Solutions::select`].
@@ -427,19 +418,10 @@ impl FellerBuncher {
         ignore_limits: bool,
     ) -> Result<Solutions<5>, KinematicsError> {
         require_seed(seed_rad)?;
-        // Within the limits, the stick's own rule out an elbow: its candidates are not built.
-        // If none of the others is within the limits either, the whole set says why, as
-        // it always has (its least violating candidate may be of the elbow left out).
-        if !ignore_limits && self.elbows != Elbows::Both {
-            let within = self
-                .approach2(target, self.elbows)
-                .and_then(|s| s.select(&self.limits, seed_rad, false));
-            if within.is_ok() {
-                return within;
-            }
-        }
-        self.ik_approach2_candidates(target)?
-            .select(&self.limits, seed_rad, ignore_limits)
+        self.elbows
+            .select((&self.limits, seed_rad, ignore_limits), |elbows| {
+                self.approach2(target, elbows)
+            })
     }
 
     /// Square task Jacobian for approach 1, `∂(r, θ_e, z, θ, ψ)/∂q`: the head origin in
