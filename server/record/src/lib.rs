@@ -76,7 +76,7 @@ pub enum RecordError {
 }
 
 /// Messages a batch holds before it goes to the writer (fewer when the queue is smaller).
-const BATCH_MESSAGES: usize = 256;
+const BATCH_MESSAGES: usize = 1024;
 /// Payload bytes a batch holds before it goes to the writer.
 const BATCH_BYTES: usize = 1 << 20;
 /// Longest time a message waits in the producer's batch: after this long without a batch,
@@ -260,9 +260,12 @@ impl Recorder {
         }
         let mut channels = [0u16; Topic::ALL.len()];
         for topic in Topic::ALL {
-            let schema = serde_json::to_vec(&topic.schema()).unwrap_or_default();
             let schema_id = writer
-                .add_schema(&topic.schema_name(), "jsonschema", &schema)
+                .add_schema(
+                    &topic.schema_name(),
+                    "jsonschema",
+                    topic.schema_json().as_bytes(),
+                )
                 .map_err(mcap_error)?;
             channels[topic as usize] = writer
                 .add_channel(schema_id, topic.name(), "json", &BTreeMap::new())

@@ -104,6 +104,13 @@ impl Topic {
         self.advertised().1.clone()
     }
 
+    /// [`Self::schema`] as JSON text, made once per process: what a recording's schema
+    /// record and a connection's advertisement hold (a recording advertises every topic, and
+    /// `/scene`'s schema alone is 50 kB).
+    pub fn schema_json(self) -> &'static str {
+        &self.advertised().2
+    }
+
     /// For a topic in one of Foxglove's well-known shapes: the shape's name and its JSON
     /// Schema as `@foxglove/schemas` 2.1.0 publishes it (`schemas/foxglove/`, checked against
     /// the package by `tests/serve_recording.rs`).
@@ -122,11 +129,21 @@ impl Topic {
         }
     }
 
-    /// Its schema's name and schema, made once per process (every connection and recording
-    /// advertises them).
-    fn advertised(self) -> &'static (String, Value) {
-        static ADVERTISED: std::sync::OnceLock<Vec<(String, Value)>> = std::sync::OnceLock::new();
-        let all = ADVERTISED.get_or_init(|| Topic::ALL.iter().map(|t| t.describe()).collect());
+    /// Its schema's name, schema and schema as JSON text, made once per process (every
+    /// connection and recording advertises them).
+    fn advertised(self) -> &'static (String, Value, String) {
+        static ADVERTISED: std::sync::OnceLock<Vec<(String, Value, String)>> =
+            std::sync::OnceLock::new();
+        let all = ADVERTISED.get_or_init(|| {
+            Topic::ALL
+                .iter()
+                .map(|t| {
+                    let (name, schema) = t.describe();
+                    let json = schema.to_string();
+                    (name, schema, json)
+                })
+                .collect()
+        });
         let at = Topic::ALL.iter().position(|t| *t == self).unwrap_or(0);
         &all[at]
     }
@@ -910,6 +927,8 @@ mod tests {
         for topic in Topic::ALL {
             let schema = topic.schema();
             assert_eq!(schema["type"], "object", "{topic:?}: {schema}");
+            let text: Value = serde_json::from_str(topic.schema_json()).unwrap_or_default();
+            assert_eq!(text, schema, "{topic:?}: its JSON text is its schema");
             assert!(schema["properties"].is_object(), "{topic:?}");
             // Ours, or Foxglove's for a topic in one of its well-known shapes.
             let name = topic.schema_name();

@@ -81,7 +81,7 @@ pub(crate) fn channels() -> Vec<Channel> {
                 topic: topic.name().to_owned(),
                 encoding: "json".into(),
                 schema_name: topic.schema_name(),
-                schema: topic.schema().to_string(),
+                schema: topic.schema_json().to_owned(),
                 schema_encoding: "jsonschema".into(),
             })
         })
