@@ -96,8 +96,8 @@ impl ArmPlane {
     /// θ3 = −(π−α)) comes first.
     ///
     /// With c = cos θ3 = (l² − a2² − a3²)/(2·a2·a3), sin θ3 = ∓√((1−c)(1+c)) is computed from
-    /// the factored differences of squares, and θ2 = atan2(z, x) − atan2(a3·s3, a2 + a3·c3),
-    /// which is (2.3)'s β + γ written with atan2 for every quadrant.
+    /// the factored differences of squares, and θ2 = atan2(z, x) ∓ atan2(a3·s3, a2 + a3·c3),
+    /// which is (2.3)'s β + γ written with atan2 for every quadrant ([`Triangle::elbow`]).
     pub fn solve(
         &self,
         radial_m: f64,
@@ -105,23 +105,25 @@ impl ArmPlane {
         link_angle_rad: f64,
         tool_offset_m: [f64; 2],
     ) -> Result<[[f64; 3]; 2], KinematicsError> {
-        self.solve_at(
+        let triangle = self.triangle(
             radial_m,
             height_m,
             (link_angle_rad, link_angle_rad.sin_cos()),
             tool_offset_m,
-        )
+        )?;
+        Ok([triangle.elbow(true), triangle.elbow(false)])
     }
 
-    /// [`Self::solve`] with the last link's angle given with its `(sin, cos)`, which the
-    /// callers often know without trigonometry.
-    pub(crate) fn solve_at(
+    /// The triangle boom–stick–foot of [`Self::solve`], with the last link's angle given
+    /// with its `(sin, cos)`, which the callers often know without trigonometry; each elbow's
+    /// angles are then [`Triangle::elbow`], built only for the elbows wanted.
+    pub(crate) fn triangle(
         &self,
         radial_m: f64,
         height_m: f64,
         (link_angle_rad, (s, c)): (f64, (f64, f64)),
         tool_offset_m: [f64; 2],
-    ) -> Result<[[f64; 3]; 2], KinematicsError> {
+    ) -> Result<Triangle, KinematicsError> {
         let [dx, dy] = tool_offset_m;
         // Stick end O3 relative to joint 2.
         let x = radial_m - (dx * c - dy * s) - self.a1_m;
@@ -146,16 +148,44 @@ impl ArmPlane {
         let cos3 = ((l * l - a2 * a2 - a3 * a3) / denominator).clamp(-1.0, 1.0);
         let product = ((far - l) * (far + l)).max(0.0) * ((l - near) * (l + near)).max(0.0);
         let sin3 = product.sqrt() / denominator;
-        // The elbows differ in the sign of sin θ3, which negates both atan2 terms.
-        let theta3 = sin3.atan2(cos3);
-        let correction = (a3 * sin3).atan2(a2 + a3 * cos3);
-        let to_wrist = z.atan2(x);
-        let (up2, down2) = (to_wrist + correction, to_wrist - correction);
-        let out = [
-            [up2, -theta3, link_angle_rad - up2 + theta3],
-            [down2, theta3, link_angle_rad - down2 - theta3],
-        ];
-        Ok(out)
+        Ok(Triangle {
+            stick_end_m: (x, z),
+            stick_from_boom: (a2 + a3 * cos3, a3 * sin3),
+            stick_rad: sin3.atan2(cos3),
+            link_angle_rad,
+        })
+    }
+}
+
+/// The arm plane's triangle for one tool point ([`ArmPlane::triangle`]): what both elbows
+/// share.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Triangle {
+    /// The stick end O3 from joint 2, (x, z), m.
+    stick_end_m: (f64, f64),
+    /// `(a2 + a3·cos|θ3|, a3·sin|θ3|)`: the stick end in the boom's direction and across it.
+    stick_from_boom: (f64, f64),
+    /// |θ3|, rad.
+    stick_rad: f64,
+    /// θ2+θ3+θ4, rad.
+    link_angle_rad: f64,
+}
+
+impl Triangle {
+    /// One elbow's `[θ2, θ3, θ4]`, up (θ3 ≤ 0) or down: θ2 = atan2(z, x) ± atan2(B, A) with
+    /// `(A, B)` = [`Self::stick_from_boom`], taken as one atan2 of the product of the two
+    /// directions, `(x + iz)·(A ± iB)` (angles add as unit complex numbers multiply), so in
+    /// (−π, π]; θ4 = (θ2+θ3+θ4) − θ2 − θ3.
+    pub(crate) fn elbow(&self, up: bool) -> [f64; 3] {
+        let (x, z) = self.stick_end_m;
+        let (along, across) = self.stick_from_boom;
+        let (across, theta3) = if up {
+            (across, -self.stick_rad)
+        } else {
+            (-across, self.stick_rad)
+        };
+        let theta2 = (z * along + x * across).atan2(x * along - z * across);
+        [theta2, theta3, self.link_angle_rad - theta2 - theta3]
     }
 }
 

@@ -181,9 +181,15 @@ impl Excavator {
         let radial_m = (r_m * r_m - d2 * d2).max(0.0).sqrt();
         let theta1 = theta_rad + d2.atan2(radial_m);
         let mut solutions = Solutions::default();
-        let [up, down] = plane.solve(radial_m, z_m, bucket_angle_rad, tool_offset_m)?;
-        for (is_up, [t2, t3, t4]) in [(true, up), (false, down)] {
-            if elbows.has(is_up) {
+        let triangle = plane.triangle(
+            radial_m,
+            z_m,
+            (bucket_angle_rad, bucket_angle_rad.sin_cos()),
+            tool_offset_m,
+        )?;
+        for up in [true, false] {
+            if elbows.has(up) {
+                let [t2, t3, t4] = triangle.elbow(up);
                 solutions.push([theta1, t2, t3, t4]);
             }
         }

@@ -198,15 +198,16 @@ impl FellerBuncher {
         // The last link's angle in the arm plane is θ2+θ3+θ4 = −θ.
         let (pitch_rad, (sin_pitch, cos_pitch)) = branch.pitch;
         let a4 = self.chain.links()[3].a_m;
-        match self.arm_plane().solve_at(
+        match self.arm_plane().triangle(
             radial_m,
             height_m,
             (-pitch_rad, (-sin_pitch, cos_pitch)),
             [a4, 0.0],
         ) {
-            Ok([up, down]) => {
-                for (is_up, [t2, t3, t4]) in [(true, up), (false, down)] {
-                    if elbows.has(is_up) {
+            Ok(triangle) => {
+                for up in [true, false] {
+                    if elbows.has(up) {
+                        let [t2, t3, t4] = triangle.elbow(up);
                         solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
                     }
                 }
