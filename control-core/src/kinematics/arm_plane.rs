@@ -96,7 +96,7 @@ impl ArmPlane {
     /// θ3 = −(π−α)) comes first.
     ///
     /// With c = cos θ3 = (l² − a2² − a3²)/(2·a2·a3), sin θ3 = ∓√((1−c)(1+c)) is computed from
-    /// the factored differences of squares, and θ2 = atan2(z, x) ∓ atan2(a3·s3, a2 + a3·c3),
+    /// the factored differences of squares, and θ2 = atan2(z, x) − atan2(a3·s3, a2 + a3·c3),
     /// which is (2.3)'s β + γ written with atan2 for every quadrant ([`Triangle::elbow`]).
     pub fn solve(
         &self,
@@ -232,6 +232,34 @@ mod tests {
                 + offset[1] * t234.cos();
             assert!((x - r).abs() < 1e-12 && (y - z).abs() < 1e-12);
             assert!((t234 - phi).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn every_quadrant_is_reached_with_the_boom_in_one_turn() {
+        // The stick end all around the boom foot, behind and above it too, where
+        // atan2(z, x) + atan2(B, A) passes π: the product's one atan2 keeps θ2 in (−π, π].
+        let arm = ArmPlane {
+            a1_m: 0.3,
+            a2_m: 5.0,
+            a3_m: 2.5,
+        };
+        let (phi, offset) = (0.4, [0.0, 0.0]);
+        for k in 0..72 {
+            let bearing = f64::from(k) * 5f64.to_radians();
+            for reach in [2.6, 4.0, 7.4] {
+                let (r, z) = (arm.a1_m + reach * bearing.cos(), reach * bearing.sin());
+                for [t2, t3, t4] in arm.solve(r, z, phi, offset).unwrap() {
+                    assert!(t2 > -PI && t2 <= PI, "θ2 {t2} at bearing {bearing}");
+                    let x = arm.a1_m + arm.a2_m * t2.cos() + arm.a3_m * (t2 + t3).cos();
+                    let y = arm.a2_m * t2.sin() + arm.a3_m * (t2 + t3).sin();
+                    assert!(
+                        (x - r).abs() < 1e-12 && (y - z).abs() < 1e-12,
+                        "at {bearing}"
+                    );
+                    assert!(((t2 + t3 + t4) - phi).abs() < 1e-12);
+                }
+            }
         }
     }
 
