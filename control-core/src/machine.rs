@@ -146,6 +146,21 @@ pub enum TaskCoordinate {
 }
 
 impl TaskCoordinate {
+    /// Every coordinate.
+    pub const ALL: [Self; 6] = [
+        Self::R,
+        Self::Theta,
+        Self::Z,
+        Self::BucketAngle,
+        Self::Pitch,
+        Self::Roll,
+    ];
+
+    /// The coordinate of a name ([`Self::name`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+
     /// The name used in machine files.
     pub fn name(self) -> &'static str {
         match self {

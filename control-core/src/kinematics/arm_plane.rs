@@ -187,6 +187,15 @@ impl Triangle {
         let theta2 = (z * along + x * across).atan2(x * along - z * across);
         [theta2, theta3, self.link_angle_rad - theta2 - theta3]
     }
+
+    /// [`Self::elbow`] of each of `elbows` to `take`, the elbow up first.
+    pub(crate) fn each_elbow(&self, elbows: Elbows, mut take: impl FnMut([f64; 3])) {
+        for up in [true, false] {
+            if elbows.has(up) {
+                take(self.elbow(up));
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -187,12 +187,7 @@ impl Excavator {
             (bucket_angle_rad, bucket_angle_rad.sin_cos()),
             tool_offset_m,
         )?;
-        for up in [true, false] {
-            if elbows.has(up) {
-                let [t2, t3, t4] = triangle.elbow(up);
-                solutions.push([theta1, t2, t3, t4]);
-            }
-        }
+        triangle.each_elbow(elbows, |[t2, t3, t4]| solutions.push([theta1, t2, t3, t4]));
         Ok(solutions)
     }
 

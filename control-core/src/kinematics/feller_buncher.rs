@@ -205,12 +205,9 @@ impl FellerBuncher {
             [a4, 0.0],
         ) {
             Ok(triangle) => {
-                for up in [true, false] {
-                    if elbows.has(up) {
-                        let [t2, t3, t4] = triangle.elbow(up);
-                        solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
-                    }
-                }
+                triangle.each_elbow(elbows, |[t2, t3, t4]| {
+                    solutions.push([branch.phi_rad, t2, t3, t4, branch.roll_rad]);
+                });
             }
             Err(error) => failures.note(error),
         }

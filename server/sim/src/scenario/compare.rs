@@ -14,6 +14,7 @@
 use super::Scenario;
 use super::file::MetricKind;
 use super::metrics::{Trace, distances_from_line, profile_at, tool_path};
+use control_core::machine::TaskCoordinate;
 use serde::Serialize;
 
 /// The time grid's rate, Hz (the stream's rate: enough for a person's motion).
@@ -248,7 +249,7 @@ fn force_axis(signal: &str) -> Option<&str> {
 
 /// An operator coordinate that is an angle (its force a torque).
 fn is_angle(coordinate: &str) -> bool {
-    coordinate == "theta" || coordinate.ends_with("angle") || matches!(coordinate, "pitch" | "roll")
+    TaskCoordinate::from_name(coordinate).is_some_and(|c| !c.is_linear())
 }
 
 /// A path of ticks at `rate_hz` thinned to [`GRID_HZ`] (its last point kept): enough to
