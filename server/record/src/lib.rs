@@ -290,9 +290,15 @@ impl Recorder {
         let failure = Arc::new(std::sync::OnceLock::new());
         let failed = Arc::clone(&failure);
         let shared = Arc::clone(&producer);
+        // The producer waits until the writer thread has run once: a new thread starts on its
+        // parent's core, and this VM left it there beside the producer for up to 9 ms while
+        // the other core idled (`perf sched`); a thread that has run and sleeps in `recv` is
+        // woken by the first hand-off on the idle core.
+        let (started, has_started) = sync_channel::<()>(0);
         let handle = std::thread::Builder::new()
             .name("mcap-writer".into())
             .spawn(move || {
+                let _ = started.send(());
                 let written = writer_side.write_all(&receiver, &shared, &give_back);
                 if let Err(e) = &written {
                     let _ = failed.set(with_causes(e));
@@ -303,6 +309,7 @@ impl Recorder {
                 path: PathBuf::from("(writer thread)"),
                 source,
             })?;
+        let _ = has_started.recv();
         Ok(Self {
             sender: Some(sender),
             writer: Some(handle),
