@@ -10,7 +10,7 @@
 //!   writer with the same chunking and compression fed pre-encoded payloads.
 //!
 //! Both ratios are also printed from runs of the two sides in alternation (`a b`, `b a`, …,
-//! [`interleaved`]): this VM's speed moves by up to 1.6× in phases of a fraction of a
+//! [`interleaved`]): this VM's speed moves by up to 1.7× in phases of a fraction of a
 //! second to seconds, and criterion times one side for seconds before the other.
 //!
 //! `cargo bench -p hydrotwin --bench sim`
