@@ -251,7 +251,7 @@ fn timed_ms(
 /// Two ways of doing one piece of work, timed in alternation — `a b`, `b a`, `a b`, … — so
 /// that this VM's slow and fast phases, which last seconds, fall on both alike. Criterion
 /// times one function for seconds and then the other, and a phase that changes between them
-/// moves their ratio by up to 1.6×.
+/// moves their ratio by up to 2× (0.55× and 1.07× for the recorder in one hour).
 struct Interleaved {
     a_ms: Vec<f64>,
     b_ms: Vec<f64>,
