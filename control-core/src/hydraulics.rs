@@ -220,7 +220,8 @@ impl FourBar {
         let (ux, uy) = (-self.alpha_rad.cos(), self.alpha_rad.sin());
         let a = [r1 * ux, r1 * uy];
         let e = [self.l_m * ux, self.l_m * uy];
-        let (sd, cd) = (theta_rad + self.gamma_rad + self.crank_angle_at_zero_rad).sin_cos();
+        let (sd, cd) =
+            crate::trig::sin_cos(theta_rad + self.gamma_rad + self.crank_angle_at_zero_rad);
         let d = [r4 * cd, r4 * sd];
         let (vx, vy) = (d[0] - a[0], d[1] - a[1]);
         let s2 = vx * vx + vy * vy;

@@ -16,3 +16,4 @@ pub mod machine;
 pub mod master;
 pub mod signal;
 pub mod sim;
+pub mod trig;

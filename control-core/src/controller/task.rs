@@ -8,6 +8,7 @@ use crate::kinematics::{
     Cylindrical, Excavator, ExcavatorTarget, FellerBuncher, HeadTargetApproach1,
     HeadTargetApproach2, JointLimit, KinematicsError,
 };
+use crate::trig::sin_cos;
 use nalgebra::Vector3;
 
 /// One machine's operator coordinates.
@@ -117,8 +118,8 @@ impl TaskSpace<5> for Approach2 {
     }
 
     fn joints_for(&self, t: &[f64; 5], seed: &[f64; 5]) -> Result<[f64; 5], KinematicsError> {
-        let (sa, ca) = t[3].sin_cos();
-        let (se, ce) = t[4].sin_cos();
+        let (sa, ca) = sin_cos(t[3]);
+        let (se, ce) = sin_cos(t[4]);
         let target = HeadTargetApproach2 {
             position_m: Vector3::new(t[0], t[1], t[2]),
             x_axis: Vector3::new(ce * ca, ce * sa, se),

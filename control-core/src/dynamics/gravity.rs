@@ -5,6 +5,7 @@
 use super::{GRAVITY_M_PER_S2, JointMotion, Regressor};
 use crate::kinematics::DhChain;
 use crate::machine::LinkInertia;
+use crate::trig::sin_cos;
 use nalgebra::{SMatrix, SVector, Vector3};
 
 /// `g(q) = ∂V/∂q` with `V = g·Σ mᵢ·zᵢ(q)` (6.7): for joint j (axis z_{j−1} through o_{j−1}),
@@ -39,7 +40,7 @@ pub fn gravity_torques<const N: usize>(
 
 fn sums(q: &[f64]) -> [(f64, f64); 3] {
     let (t2, t23, t234) = (q[1], q[1] + q[2], q[1] + q[2] + q[3]);
-    [t2.sin_cos(), t23.sin_cos(), t234.sin_cos()]
+    [sin_cos(t2), sin_cos(t23), sin_cos(t234)]
 }
 
 /// The excavator's static regressor (6.8): rows τ1..τ4, columns
@@ -134,7 +135,7 @@ impl Regressor<5, 7> for FellerBuncherGravity {
 
     fn regressor(&self, motion: &JointMotion<5>) -> SMatrix<f64, 5, 7> {
         let [(s2, c2), (s23, c23), (s234, c234)] = sums(&motion.q_rad);
-        let (s5, c5) = motion.q_rad[4].sin_cos();
+        let (s5, c5) = sin_cos(motion.q_rad[4]);
         #[rustfmt::skip]
         let y = SMatrix::<f64, 5, 7>::from_row_slice(&[
             0.0,           0.0,  0.0,  0.0, 0.0, 0.0, 0.0,

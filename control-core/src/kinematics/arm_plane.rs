@@ -108,7 +108,7 @@ impl ArmPlane {
         let triangle = self.triangle(
             radial_m,
             height_m,
-            (link_angle_rad, link_angle_rad.sin_cos()),
+            (link_angle_rad, crate::trig::sin_cos(link_angle_rad)),
             tool_offset_m,
         )?;
         Ok([triangle.elbow(true), triangle.elbow(false)])

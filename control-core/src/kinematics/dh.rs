@@ -1,6 +1,7 @@
 //! Standard Denavit–Hartenberg chains: forward kinematics of every frame and the geometric
 //! Jacobian of a point fixed in the last frame.
 
+use crate::trig::sin_cos;
 use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, SMatrix, Translation3, Vector3};
 
 /// One link of a standard DH chain with a revolute joint:
@@ -18,12 +19,12 @@ pub struct DhLink {
 impl DhLink {
     /// `ⁱ⁻¹Tᵢ(θ)`: the pose of frame Cᵢ in frame Cᵢ₋₁.
     pub fn transform(&self, theta_rad: f64) -> IsometryMatrix3<f64> {
-        self.transform_with_twist(theta_rad, self.alpha_rad.sin_cos())
+        self.transform_with_twist(theta_rad, sin_cos(self.alpha_rad))
     }
 
     /// [`Self::transform`] with `(sin αᵢ, cos αᵢ)` given (a chain keeps them).
     fn transform_with_twist(&self, theta_rad: f64, (sa, ca): (f64, f64)) -> IsometryMatrix3<f64> {
-        let (st, ct) = theta_rad.sin_cos();
+        let (st, ct) = sin_cos(theta_rad);
         #[rustfmt::skip]
         let rotation = Matrix3::new(
             ct, -st * ca,  st * sa,
@@ -52,7 +53,7 @@ impl<const N: usize> DhChain<N> {
     pub fn new(links: [DhLink; N]) -> Self {
         Self {
             links,
-            twists: links.map(|l| l.alpha_rad.sin_cos()),
+            twists: links.map(|l| sin_cos(l.alpha_rad)),
         }
     }
 

@@ -184,7 +184,7 @@ impl Excavator {
         let triangle = plane.triangle(
             radial_m,
             z_m,
-            (bucket_angle_rad, bucket_angle_rad.sin_cos()),
+            (bucket_angle_rad, crate::trig::sin_cos(bucket_angle_rad)),
             tool_offset_m,
         )?;
         triangle.each_elbow(elbows, |[t2, t3, t4]| solutions.push([theta1, t2, t3, t4]));

@@ -9,6 +9,7 @@ use super::arm_plane::{ArmPlane, Elbows};
 use super::dh::DhChain;
 use super::error::{KinematicsError, require_finite, require_seed};
 use super::solutions::{JointLimit, Solutions};
+use crate::trig::sin_cos;
 use nalgebra::{IsometryMatrix3, Matrix5, RowVector5, Vector3};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -241,8 +242,8 @@ impl FellerBuncher {
         } = *target;
         require_finite(p.as_slice(), "target position")?;
         require_finite(&[theta, psi], "target pitch and roll")?;
-        let (st, ct) = theta.sin_cos();
-        let (sp, cp) = psi.sin_cos();
+        let (st, ct) = sin_cos(theta);
+        let (sp, cp) = sin_cos(psi);
         let d_o = self.head_offset();
         let d1 = Vector3::new(
             ct * d_o.x * cp + st * d_o.z,

@@ -45,7 +45,7 @@ impl Cylindrical {
 
     /// `x = r·cos θ`, `y = r·sin θ`, `z` (2.2).
     pub fn to_point(&self) -> Vector3<f64> {
-        let (s, c) = self.theta_rad.sin_cos();
+        let (s, c) = crate::trig::sin_cos(self.theta_rad);
         Vector3::new(self.r_m * c, self.r_m * s, self.z_m)
     }
 

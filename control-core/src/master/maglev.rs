@@ -36,7 +36,7 @@ impl CoilMap {
         let mut m = Matrix6::zeros();
         for k in 0..3 {
             let angle = (k as f64) * 2.0 * std::f64::consts::PI / 3.0;
-            let (s, c) = angle.sin_cos();
+            let (s, c) = crate::trig::sin_cos(angle);
             let coils = [
                 (
                     k,

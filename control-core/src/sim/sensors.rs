@@ -74,7 +74,7 @@ impl Rng {
         }
         let (a, b) = (self.uniform().max(1e-300), self.uniform());
         let r = (-2.0 * a.ln()).sqrt();
-        let (sin, cos) = (std::f64::consts::TAU * b).sin_cos();
+        let (sin, cos) = crate::trig::sin_cos(std::f64::consts::TAU * b);
         self.spare = Some(r * sin);
         r * cos
     }
