@@ -398,10 +398,16 @@ fn base_parameters<const N: usize, const I: usize>(
     let scaled = residual.clone();
     let mut chosen: Vec<usize> = Vec::new();
     loop {
-        let next = (0..I)
+        // The largest residual leads; of columns within rounding of it (one combination
+        // seen from several parameters) the last, so that an ulp does not pick the name.
+        let norms: Vec<(usize, f64)> = (0..I)
             .filter(|c| !chosen.contains(c) && scale[*c] > 0.0)
             .map(|c| (c, residual.column(c).norm()))
-            .max_by(|a, b| a.1.total_cmp(&b.1));
+            .collect();
+        let largest_residual = norms.iter().map(|n| n.1).fold(0.0, f64::max);
+        let next = norms
+            .into_iter()
+            .rfind(|(_, n)| *n >= largest_residual * (1.0 - 1e-9));
         let Some((c, norm)) = next.filter(|(_, n)| *n > 1e-6) else {
             break;
         };
