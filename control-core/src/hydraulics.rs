@@ -217,7 +217,8 @@ impl FourBar {
             return Err(LinkageError::NonFinite);
         }
         let [r1, r2, r3, r4] = self.r_m;
-        let (ux, uy) = (-self.alpha_rad.cos(), self.alpha_rad.sin());
+        let (sin_alpha, cos_alpha) = crate::trig::sin_cos(self.alpha_rad);
+        let (ux, uy) = (-cos_alpha, sin_alpha);
         let a = [r1 * ux, r1 * uy];
         let e = [self.l_m * ux, self.l_m * uy];
         let (sd, cd) =
